@@ -1,0 +1,202 @@
+"""Typed configuration: frozen dataclasses filled from TOML, with `--set KEY=VALUE` overrides.
+
+Unknown keys, missing required keys and values of the wrong type fail at load time with a
+`ConfigError` naming the file, the dotted key and the reason. A dataclass may define
+`validate(self) -> None` raising ValueError for cross-field rules; the error is reported the same
+way. No value is ever silently replaced by a default.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown or invalid."""
+
+    def __init__(self, source: str, key: str, reason: str) -> None:
+        self.source = source
+        self.key = key
+        self.reason = reason
+        where = f"{source}: {key}" if key else source
+        super().__init__(f"{where}: {reason}")
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Parse a TOML file; a syntax error is reported with file, line and column."""
+    p = Path(path)
+    try:
+        with p.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(str(p), "", "file not found") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(str(p), "", f"invalid TOML: {e}") from None
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """`a.b=2.0` → ("a.b", 2.0); the value is read as a TOML value, else as a bare string."""
+    if "=" not in text:
+        raise ConfigError("--set", text, "expected KEY=VALUE")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise ConfigError("--set", text, "empty key")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """Return a copy of `data` with each `KEY=VALUE` override set at its dotted key."""
+    out: dict[str, Any] = _deep_copy(data)
+    for text in overrides:
+        key, value = parse_override(text)
+        node = out
+        parts = key.split(".")
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError("--set", key, f"'{part}' is not a table")
+            node = child
+        node[parts[-1]] = value
+    return out
+
+
+def load(cls: type[T], data: Mapping[str, Any], *, source: str, prefix: str = "") -> T:
+    """Build dataclass `cls` from a TOML mapping, checking every key and type."""
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls!r} is not a dataclass")
+    if not isinstance(data, Mapping):
+        raise ConfigError(source, prefix or "<root>", f"expected a table, got {_kind(data)}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(
+            source, _join(prefix, unknown[0]), f"unknown key (known: {', '.join(sorted(fields))})"
+        )
+    kwargs: dict[str, Any] = {}
+    for name, field in fields.items():
+        key = _join(prefix, name)
+        if name in data:
+            kwargs[name] = _convert(hints[name], data[name], source, key)
+        elif field.default is dataclasses.MISSING and field.default_factory is dataclasses.MISSING:
+            raise ConfigError(source, key, "missing required key")
+    try:
+        obj = cls(**kwargs)
+        validate = getattr(obj, "validate", None)
+        if validate is not None:
+            validate()
+    except ValueError as e:
+        if isinstance(e, ConfigError):
+            raise
+        raise ConfigError(source, prefix or "<root>", str(e)) from None
+    return obj
+
+
+def load_file(cls: type[T], path: str | Path, overrides: Sequence[str] = ()) -> T:
+    """Read `path`, apply overrides, build `cls`."""
+    data = apply_overrides(read_toml(path), overrides)
+    source = str(path) if not overrides else f"{path} (with --set)"
+    return load(cls, data, source=source)
+
+
+def to_dict(obj: Any) -> Any:
+    """Dataclass → plain TOML-compatible data (tuples become lists)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [to_dict(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_dict(v) for k, v in obj.items()}
+    return obj
+
+
+def _convert(tp: Any, value: Any, source: str, key: str) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _convert(arg, value, source, key)
+            except ConfigError as e:
+                errors.append(e.reason)
+        raise ConfigError(source, key, "; ".join(errors))
+    if origin is typing.Literal:
+        if value not in args:
+            allowed = ", ".join(map(repr, args))
+            raise ConfigError(source, key, f"must be one of {allowed}, got {value!r}")
+        return value
+    if dataclasses.is_dataclass(tp):
+        return load(tp, value, source=source, prefix=key)
+    if origin in (tuple, list):
+        if not isinstance(value, list | tuple):
+            raise ConfigError(source, key, f"expected an array, got {_kind(value)}")
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            if len(value) != len(args):
+                raise ConfigError(source, key, f"expected {len(args)} values, got {len(value)}")
+            pairs = enumerate(zip(args, value, strict=True))
+            items = [_convert(a, v, source, f"{key}[{i}]") for i, (a, v) in pairs]
+        else:
+            item_tp = args[0] if args else Any
+            items = [_convert(item_tp, v, source, f"{key}[{i}]") for i, v in enumerate(value)]
+        return tuple(items) if origin is tuple else items
+    if origin is dict:
+        if not isinstance(value, Mapping):
+            raise ConfigError(source, key, f"expected a table, got {_kind(value)}")
+        val_tp = args[1] if args else Any
+        return {str(k): _convert(val_tp, v, source, f"{key}.{k}") for k, v in value.items()}
+    if tp is Any:
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(source, key, f"expected true or false, got {_kind(value)}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(source, key, f"expected an integer, got {_kind(value)}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(source, key, f"expected a number, got {_kind(value)}")
+        if not math.isfinite(value):
+            raise ConfigError(source, key, f"must be finite, got {value}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(source, key, f"expected a string, got {_kind(value)}")
+        return value
+    raise TypeError(f"unsupported config type {tp!r} at {key}")
+
+
+def _join(prefix: str, name: str) -> str:
+    return f"{prefix}.{name}" if prefix else name
+
+
+def _kind(value: Any) -> str:
+    return f"{type(value).__name__} {value!r}"
+
+
+def _deep_copy(data: Any) -> Any:
+    if isinstance(data, dict):
+        return {k: _deep_copy(v) for k, v in data.items()}
+    if isinstance(data, list):
+        return [_deep_copy(v) for v in data]
+    return data

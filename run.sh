@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# One entry point for a fresh machine: makes .venv, installs coop-fc with its dev tools, runs a job.
+#   ./run.sh demo   the main job: a full SITL mission, two drones carrying the bar
+#   ./run.sh test   lint, type check of the pure core, and the test suite
+#   ./run.sh bench  the benchmarks (speed and latency targets)
+set -euo pipefail
+cd "$(dirname "$0")"
+python=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+    echo "run.sh: creating .venv with $($python --version)"
+    "$python" -m venv .venv
+fi
+stamp=.venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)
+if [ ! -f "$stamp" ]; then
+    echo "run.sh: installing coop-fc and its dependencies into .venv"
+    .venv/bin/python -m pip install --quiet --upgrade pip
+    .venv/bin/python -m pip install --quiet -e '.[dev]'
+    touch "$stamp"
+fi
+export PATH="$PWD/.venv/bin:$PATH"
+job=${1:-}
+[ $# -gt 0 ] && shift
+case "$job" in
+    demo)
+        exec coop-fc reproduce all --out runs/reproduce "$@" ;;
+    test)
+        ruff check coop_fc sitl tests
+        mypy
+        exec python -m pytest "$@" ;;
+    bench)
+        exec python -m tests.benchmarks "$@" ;;
+    *)
+        echo "usage: ./run.sh demo|test|bench [args...]" >&2
+        exit 2 ;;
+esac
