@@ -1,0 +1,33 @@
+"""Run the benchmarks: `python -m tests.benchmarks [NAME ...]` (all of them by default).
+
+Every module in this package exposing `main() -> None` is a benchmark; it prints its own figures
+and the targets they are held against. Benchmarks are not part of the test suite.
+"""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+import sys
+
+import tests.benchmarks as package
+
+
+def available() -> list[str]:
+    return sorted(m.name for m in pkgutil.iter_modules(package.__path__) if not m.name.startswith("_"))
+
+
+def run(names: list[str]) -> int:
+    known = available()
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        print(f"unknown benchmark(s): {', '.join(unknown)}; available: {', '.join(known)}")
+        return 2
+    for name in names or known:
+        print(f"== benchmark {name}", flush=True)
+        importlib.import_module(f"tests.benchmarks.{name}").main()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run(sys.argv[1:]))
