@@ -14,7 +14,8 @@ import tests.benchmarks as package
 
 
 def available() -> list[str]:
-    return sorted(m.name for m in pkgutil.iter_modules(package.__path__) if not m.name.startswith("_"))
+    modules = pkgutil.iter_modules(package.__path__)
+    return sorted(m.name for m in modules if not m.name.startswith("_"))
 
 
 def run(names: list[str]) -> int:
