@@ -1,0 +1,123 @@
+"""Per-autopilot rules for taking control: PX4 OFFBOARD and ArduCopter GUIDED_NOGPS.
+
+The two autopilots read the same SET_ATTITUDE_TARGET differently (USERS.md #6, #7), so each has
+its own flavour: the mode that accepts attitude + thrust, how to enter it, and the parameters
+that must hold before the companion may fly (protocol-facts §2, §7).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Protocol
+
+from coop_fc.adapters.link import (
+    MAV_AUTOPILOT_ARDUPILOTMEGA,
+    MAV_AUTOPILOT_PX4,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    AutopilotLink,
+    CommandResult,
+    LinkError,
+)
+
+FORCE_MAGIC = 21196.0  # COMPONENT_ARM_DISARM p2 that forces a disarm in flight
+
+
+@dataclasses.dataclass(frozen=True)
+class SafetyProfile:
+    """Autopilot-side fail-safe settings the companion requires before it flies."""
+
+    offboard_loss_timeout_max_s: float = 1.0  # PX4 COM_OF_LOSS_T upper bound
+    offboard_loss_actions: tuple[int, ...] = (4,)  # PX4 COM_OBL_RC_ACT allowed (4 = Land)
+    guided_timeout_max_s: float = 1.0  # ArduPilot GUID_TIMEOUT upper bound
+
+
+class Flavour(Protocol):
+    name: str
+    mav_autopilot: int
+    control_custom_mode: int  # custom_mode of the mode that flies our setpoints
+    stream_before_engage_s: float
+
+    def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]: ...
+
+    def engage(self, link: AutopilotLink) -> CommandResult: ...
+
+
+def arm(link: AutopilotLink) -> CommandResult:
+    return link.command(MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0.0))
+
+
+def disarm(link: AutopilotLink, *, force: bool = False) -> CommandResult:
+    return link.command(MAV_CMD_COMPONENT_ARM_DISARM, (0.0, FORCE_MAGIC if force else 0.0))
+
+
+def _read(link: AutopilotLink, name: str, problems: list[str]) -> float | None:
+    try:
+        return link.read_param(name)
+    except LinkError as e:
+        problems.append(str(e))
+        return None
+
+
+class Px4:
+    """PX4: OFFBOARD (main mode 6) entered only after setpoints have streamed for > 1 s."""
+
+    name = "px4"
+    mav_autopilot = MAV_AUTOPILOT_PX4
+    control_custom_mode = 6 << 16
+    stream_before_engage_s = 1.2
+
+    def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]:
+        problems: list[str] = []
+        loss_t = _read(link, "COM_OF_LOSS_T", problems)
+        if loss_t is not None and not 0.0 < loss_t <= profile.offboard_loss_timeout_max_s:
+            problems.append(
+                f"COM_OF_LOSS_T is {loss_t:g} s; the profile needs 0 < it <= "
+                f"{profile.offboard_loss_timeout_max_s:g} s so a dead companion is noticed"
+            )
+        action = _read(link, "COM_OBL_RC_ACT", problems)
+        if action is not None and round(action) not in profile.offboard_loss_actions:
+            problems.append(
+                f"COM_OBL_RC_ACT is {action:g}; the profile allows "
+                f"{list(profile.offboard_loss_actions)} (4 = Land) as the offboard-loss action"
+            )
+        return problems
+
+    def engage(self, link: AutopilotLink) -> CommandResult:
+        return link.command(
+            MAV_CMD_DO_SET_MODE, (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 6.0, 0.0)
+        )
+
+
+class ArduCopter:
+    """ArduCopter: GUIDED_NOGPS (20); thrust must mean thrust (GUID_OPTIONS bit 3, value 8)."""
+
+    name = "ardupilot"
+    mav_autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA
+    control_custom_mode = 20
+    stream_before_engage_s = 0.5
+    THRUST_AS_THRUST_BIT = 8
+
+    def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]:
+        problems: list[str] = []
+        options = _read(link, "GUID_OPTIONS", problems)
+        if options is not None and not round(options) & self.THRUST_AS_THRUST_BIT:
+            problems.append(
+                f"GUID_OPTIONS is {round(options)}: bit 3 (value 8, SetAttitudeTarget_"
+                "ThrustAsThrust) is clear, so ArduCopter would read thrust as a climb rate"
+            )
+        timeout = _read(link, "GUID_TIMEOUT", problems)
+        if timeout is not None and not 0.0 < timeout <= profile.guided_timeout_max_s:
+            problems.append(
+                f"GUID_TIMEOUT is {timeout:g} s; the profile needs 0 < it <= "
+                f"{profile.guided_timeout_max_s:g} s"
+            )
+        return problems
+
+    def engage(self, link: AutopilotLink) -> CommandResult:
+        mode = float(self.control_custom_mode)
+        return link.command(MAV_CMD_DO_SET_MODE, (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), mode))
+
+
+FLAVOURS: dict[str, Flavour] = {"px4": Px4(), "ardupilot": ArduCopter()}

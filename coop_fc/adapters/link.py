@@ -1,0 +1,97 @@
+"""What every autopilot link backend offers the companion (pymavlink default, MAVSDK optional).
+
+Values crossing this interface are in coop-fc's frames: positions and velocities ENU in m and m/s,
+attitudes `q_enu_flu`, thrust normalised 0..1. Each backend converts to NED/FRD at its own edge
+through `coop_fc.core.frames`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Protocol
+
+from coop_fc.core.quat import Quat
+from coop_fc.core.vec import Vec3
+
+# MAVLink constants used by both backends (mavlink common.xml).
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_PX4 = 12
+MAV_COMP_ID_AUTOPILOT1 = 1
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_LANDED_STATE_ON_GROUND = 1
+MAV_RESULT_ACCEPTED = 0
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+# Attitude + thrust, body rates ignored. THROTTLE_IGNORE (64) is never set: PX4 keeps offboard
+# alive without thrust with it (PX4 #27622) and ArduPilot rejects it.
+ATTITUDE_TYPE_MASK = 1 | 2 | 4
+
+
+class LinkError(RuntimeError):
+    """The autopilot link cannot be used (no heartbeat, wrong identity, closed)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class AutopilotIdentity:
+    """Who answered on the link."""
+
+    sysid: int
+    compid: int
+    autopilot: int  # MAV_AUTOPILOT_*
+    vehicle_type: int  # MAV_TYPE_*
+    address: str  # "host:port" the heartbeats came from
+
+
+@dataclasses.dataclass(frozen=True)
+class Telemetry:
+    """Latest autopilot state seen on the link; `*_s` stamps are the receiver's monotonic clock."""
+
+    heartbeat_s: float | None = None
+    armed: bool = False
+    custom_mode: int = 0
+    system_status: int = 0
+    landed_state: int = 0  # MAV_LANDED_STATE_*; 0 = undefined / not reported
+    local_position_s: float | None = None
+    position_enu_m: Vec3 = (0.0, 0.0, 0.0)
+    velocity_enu_mps: Vec3 = (0.0, 0.0, 0.0)
+    attitude_target_s: float | None = None
+    attitude_target_q_enu_flu: Quat | None = None
+    attitude_target_thrust: float | None = None
+    echo_mismatches: int = 0  # ATTITUDE_TARGET echoes that disagree with what was sent
+    statustexts: tuple[str, ...] = ()  # most recent last, bounded
+
+
+@dataclasses.dataclass(frozen=True)
+class CommandResult:
+    """Outcome of a COMMAND_LONG: `result` is MAV_RESULT_*, or None when no ACK came."""
+
+    command: int
+    result: int | None
+    attempts: int
+
+    @property
+    def accepted(self) -> bool:
+        return self.result == MAV_RESULT_ACCEPTED
+
+
+class AutopilotLink(Protocol):
+    """The link port. Send methods never block; `command` and `read_param` block until answered."""
+
+    def connect(self, timeout_s: float) -> AutopilotIdentity: ...
+
+    def close(self) -> None: ...
+
+    def telemetry(self) -> Telemetry: ...
+
+    def send_attitude_target(self, q_enu_flu: Quat, thrust: float, time_boot_ms: int) -> None: ...
+
+    def send_mocap(
+        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3, time_usec: int
+    ) -> None: ...
+
+    def command(self, command: int, params: Sequence[float]) -> CommandResult: ...
+
+    def read_param(self, name: str) -> float: ...

@@ -1,0 +1,520 @@
+"""MAVLink 2 link to one autopilot over UDP, encoded and decoded with pymavlink.
+
+The companion speaks as MAV_TYPE_ONBOARD_CONTROLLER with the vehicle's own system id and the
+onboard-computer component id (protocol-facts §2: PX4's onboard-computer-lost check listens for
+exactly that). URLs follow pymavlink/MAVSDK: `udpin:HOST:PORT` listens and replies to whoever sent
+the autopilot heartbeat (PX4 SITL sends to 14540+i), `udpout:HOST:PORT` sends to a fixed address.
+
+One reader thread decodes incoming frames into a `Telemetry` snapshot; sends happen on the
+caller's thread under a lock. Every datagram in and out is handed to `on_raw` for the flight log.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+import socket
+import struct
+import threading
+import time
+from collections.abc import Callable, Sequence
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from coop_fc.adapters.link import (
+    ATTITUDE_TYPE_MASK,
+    MAV_AUTOPILOT_PX4,
+    MAV_COMP_ID_AUTOPILOT1,
+    MAV_COMP_ID_ONBOARD_COMPUTER,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    AutopilotIdentity,
+    CommandResult,
+    LinkError,
+    Telemetry,
+)
+from coop_fc.core import frames, quat
+from coop_fc.core.quat import Quat
+from coop_fc.core.vec import Vec3
+
+RawSink = Callable[[str, float, bytes], None]  # (direction "in"/"out", monotonic s, datagram)
+TextSink = Callable[[str], None]
+
+_NON_VEHICLE_TYPES = {
+    mavlink2.MAV_TYPE_GCS,
+    mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+    mavlink2.MAV_TYPE_GIMBAL,
+    mavlink2.MAV_TYPE_ADSB,
+    mavlink2.MAV_TYPE_CAMERA,
+}
+_INT_PARAM_TYPES = {
+    mavlink2.MAV_PARAM_TYPE_UINT8,
+    mavlink2.MAV_PARAM_TYPE_INT8,
+    mavlink2.MAV_PARAM_TYPE_UINT16,
+    mavlink2.MAV_PARAM_TYPE_INT16,
+    mavlink2.MAV_PARAM_TYPE_UINT32,
+    mavlink2.MAV_PARAM_TYPE_INT32,
+}
+_NAN_COVARIANCE = [math.nan] + [0.0] * 20  # "covariance unknown" (first element NaN)
+_ECHO_TOLERANCE_RAD = 0.02
+_ECHO_THRUST_TOLERANCE = 0.01
+_ECHO_HISTORY = 64
+
+
+@dataclasses.dataclass(frozen=True)
+class UdpUrl:
+    """A parsed `udpin:`/`udpout:` URL."""
+
+    listen: bool
+    host: str
+    port: int
+
+    @staticmethod
+    def parse(url: str) -> UdpUrl:
+        scheme, _, rest = url.partition(":")
+        host, _, port_text = rest.rpartition(":")
+        if scheme not in ("udpin", "udpout") or not host or not port_text.isdigit():
+            raise ValueError(f"link url must be udpin:HOST:PORT or udpout:HOST:PORT, got {url!r}")
+        port = int(port_text)
+        if not 0 < port < 65536:
+            raise ValueError(f"link url port out of range in {url!r}")
+        return UdpUrl(scheme == "udpin", host, port)
+
+
+class _Sender:
+    """File-like sink pymavlink's encoder writes packed frames into."""
+
+    def __init__(self, link: MavlinkLink) -> None:
+        self._link = link
+
+    def write(self, data: bytes) -> None:
+        self._link._write(data)
+
+
+class MavlinkLink:
+    """The pymavlink backend of `coop_fc.adapters.link.AutopilotLink`.
+
+    Parameters
+    ----------
+    url : `udpin:HOST:PORT` or `udpout:HOST:PORT`.
+    sysid : the vehicle's system id; the companion uses it too, and refuses any other autopilot.
+    autopilot : "px4" or "ardupilot": selects the mocap message and parameter encoding.
+    mocap_message : "vision_position_estimate" or "odometry" (PX4); ArduPilot always ODOMETRY in
+        LOCAL_FRD / BODY_FRD, the only frames it accepts (protocol-facts §8).
+    commanding_mode : custom_mode in which ATTITUDE_TARGET echoes must match what was sent.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        sysid: int,
+        autopilot: str = "px4",
+        mocap_message: str = "vision_position_estimate",
+        commanding_mode: int = 0,
+        command_timeout_s: float = 0.5,
+        command_retries: int = 3,
+        identity_window_s: float = 1.5,
+        heartbeat_timeout_s: float = 3.0,
+        on_raw: RawSink | None = None,
+        on_statustext: TextSink | None = None,
+    ) -> None:
+        if autopilot not in ("px4", "ardupilot"):
+            raise ValueError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
+        if mocap_message not in ("vision_position_estimate", "odometry"):
+            raise ValueError(f"unknown mocap_message {mocap_message!r}")
+        self.url = UdpUrl.parse(url)
+        self.sysid = sysid
+        self.autopilot = autopilot
+        self.mocap_message = "odometry" if autopilot == "ardupilot" else mocap_message
+        self.commanding_mode = commanding_mode
+        self.command_timeout_s = command_timeout_s
+        self.command_retries = command_retries
+        self.identity_window_s = identity_window_s
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self._on_raw = on_raw
+        self._on_statustext = on_statustext
+        self._tx = mavlink2.MAVLink(_Sender(self), sysid, MAV_COMP_ID_ONBOARD_COMPUTER)
+        self._rx = mavlink2.MAVLink(None, 0, 0)
+        self._rx.robust_parsing = True
+        self._sock: socket.socket | None = None
+        self._peer: tuple[str, int] | None = None
+        self._send_lock = threading.Lock()
+        self._state_lock = threading.Condition()
+        self._telemetry = Telemetry()
+        self._heartbeat_sources: dict[int, set[str]] = collections.defaultdict(set)
+        self._vehicle_heartbeat: object | None = None
+        self._acks: dict[int, tuple[int, int]] = {}  # command -> (result, sequence)
+        self._ack_seq = 0
+        self._params: dict[str, tuple[float, int]] = {}
+        self._sent: collections.deque[tuple[Quat, float]] = collections.deque(maxlen=_ECHO_HISTORY)
+        self._texts: collections.deque[str] = collections.deque(maxlen=20)
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._t0 = time.monotonic()
+
+    # -- lifecycle ---------------------------------------------------------------------------
+
+    def connect(self, timeout_s: float) -> AutopilotIdentity:
+        """Open the socket, heartbeat, wait for the autopilot, check its identity.
+
+        Raises LinkError naming the reason: no heartbeat within `timeout_s`, a heartbeat from
+        another system id, or the same system id answering from two addresses.
+        """
+        self._open_socket()
+        deadline = time.monotonic() + timeout_s
+        with self._state_lock:
+            while self._vehicle_heartbeat is None:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    seen = self._describe_sources()
+                    raise LinkError(
+                        f"no autopilot heartbeat with system id {self.sysid} on {self._url_text()}"
+                        f" within {timeout_s:.1f} s{seen}"
+                    )
+                self._state_lock.wait(min(remaining, 0.1))
+        time.sleep(self.identity_window_s)
+        with self._state_lock:
+            msg = self._vehicle_heartbeat
+            addresses = sorted(self._heartbeat_sources.get(self.sysid, set()))
+            others = sorted(s for s in self._heartbeat_sources if s != self.sysid)
+        if len(addresses) > 1:
+            raise LinkError(
+                f"duplicate system id {self.sysid}: autopilot heartbeats from "
+                f"{' and '.join(addresses)}; give every vehicle its own MAV_SYS_ID"
+            )
+        if others:
+            raise LinkError(
+                f"autopilots with system ids {others} also answer on {self._url_text()}; "
+                f"expected only system id {self.sysid}"
+            )
+        assert msg is not None
+        return AutopilotIdentity(
+            sysid=self.sysid,
+            compid=MAV_COMP_ID_AUTOPILOT1,
+            autopilot=int(msg.autopilot),  # type: ignore[attr-defined]
+            vehicle_type=int(msg.type),  # type: ignore[attr-defined]
+            address=addresses[0],
+        )
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=1.0)
+        self._threads.clear()
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+    def __enter__(self) -> MavlinkLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- state -------------------------------------------------------------------------------
+
+    def telemetry(self) -> Telemetry:
+        with self._state_lock:
+            return dataclasses.replace(self._telemetry, statustexts=tuple(self._texts))
+
+    def time_boot_ms(self) -> int:
+        return int((time.monotonic() - self._t0) * 1000.0)
+
+    # -- sending -----------------------------------------------------------------------------
+
+    def send_attitude_target(self, q_enu_flu: Quat, thrust: float, time_boot_ms: int) -> None:
+        """SET_ATTITUDE_TARGET: q NED←FRD (w, x, y, z), collective thrust 0..1, type_mask 7."""
+        if not (quat.is_finite(q_enu_flu) and abs(quat.norm(q_enu_flu) - 1.0) < 1e-3):
+            raise ValueError(f"refusing to send a non-unit or non-finite attitude {q_enu_flu!r}")
+        if not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
+            raise ValueError(f"refusing to send thrust {thrust!r} outside 0..1")
+        q_ned_frd = frames.q_enu_flu_to_ned_frd(q_enu_flu)
+        with self._state_lock:
+            self._sent.append((q_ned_frd, thrust))
+        msg = self._tx.set_attitude_target_encode(
+            time_boot_ms & 0xFFFFFFFF,
+            self.sysid,
+            MAV_COMP_ID_AUTOPILOT1,
+            ATTITUDE_TYPE_MASK,
+            list(q_ned_frd),
+            0.0,
+            0.0,
+            0.0,
+            thrust,
+        )
+        self._send(msg)
+
+    def send_mocap(
+        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3, time_usec: int
+    ) -> None:
+        """Forward a mocap pose as the autopilot's estimator fuses it (vision-typed, NED/FRD)."""
+        p_ned = frames.enu_to_ned(position_enu_m)
+        q_ned_frd = frames.q_enu_flu_to_ned_frd(q_enu_flu)
+        if self.mocap_message == "vision_position_estimate":
+            roll, pitch, yaw = quat.to_euler_zyx(q_ned_frd)
+            msg = self._tx.vision_position_estimate_encode(
+                time_usec, p_ned[0], p_ned[1], p_ned[2], roll, pitch, yaw, _NAN_COVARIANCE
+            )
+        else:
+            # Velocity in the body FRD frame (child frame BODY_FRD).
+            v_body_frd = frames.flu_to_frd(quat.rotate(quat.conj(q_enu_flu), velocity_enu_mps))
+            frame_id = (
+                mavlink2.MAV_FRAME_LOCAL_FRD
+                if self.autopilot == "ardupilot"
+                else mavlink2.MAV_FRAME_LOCAL_NED
+            )
+            msg = self._tx.odometry_encode(
+                time_usec,
+                frame_id,
+                mavlink2.MAV_FRAME_BODY_FRD,
+                p_ned[0],
+                p_ned[1],
+                p_ned[2],
+                list(q_ned_frd),
+                v_body_frd[0],
+                v_body_frd[1],
+                v_body_frd[2],
+                math.nan,
+                math.nan,
+                math.nan,
+                _NAN_COVARIANCE,
+                _NAN_COVARIANCE,
+                0,
+                mavlink2.MAV_ESTIMATOR_TYPE_VISION,
+                0,
+            )
+        self._send(msg)
+
+    def send_heartbeat(self) -> None:
+        msg = self._tx.heartbeat_encode(
+            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+            mavlink2.MAV_AUTOPILOT_INVALID,
+            0,
+            0,
+            mavlink2.MAV_STATE_ACTIVE,
+        )
+        self._send(msg)
+
+    def command(self, command: int, params: Sequence[float]) -> CommandResult:
+        """COMMAND_LONG to the autopilot; waits for its ACK, retrying with rising confirmation."""
+        if len(params) > 7:
+            raise ValueError("COMMAND_LONG takes at most 7 parameters")
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        for attempt in range(self.command_retries + 1):
+            with self._state_lock:
+                seq_before = self._ack_seq
+            msg = self._tx.command_long_encode(
+                self.sysid, MAV_COMP_ID_AUTOPILOT1, command, attempt, *p
+            )
+            self._send(msg)
+            deadline = time.monotonic() + self.command_timeout_s
+            with self._state_lock:
+                while True:
+                    ack = self._acks.get(command)
+                    if ack is not None and ack[1] > seq_before:
+                        if ack[0] == mavlink2.MAV_RESULT_IN_PROGRESS:
+                            deadline = time.monotonic() + self.command_timeout_s
+                            seq_before = ack[1]
+                        else:
+                            return CommandResult(command, ack[0], attempt + 1)
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0.0:
+                        break
+                    self._state_lock.wait(remaining)
+        return CommandResult(command, None, self.command_retries + 1)
+
+    def read_param(self, name: str) -> float:
+        """PARAM_REQUEST_READ → the PARAM_VALUE's value (integers decoded per autopilot)."""
+        if len(name) > 16:
+            raise ValueError(f"parameter name {name!r} longer than 16 characters")
+        for _ in range(self.command_retries + 1):
+            with self._state_lock:
+                self._params.pop(name, None)
+            msg = self._tx.param_request_read_encode(
+                self.sysid, MAV_COMP_ID_AUTOPILOT1, name.encode("ascii"), -1
+            )
+            self._send(msg)
+            deadline = time.monotonic() + self.command_timeout_s
+            with self._state_lock:
+                while name not in self._params:
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0.0:
+                        break
+                    self._state_lock.wait(remaining)
+                if name in self._params:
+                    value, param_type = self._params[name]
+                    return self._decode_param(value, param_type)
+        raise LinkError(f"autopilot did not answer a read of parameter {name}")
+
+    # -- internals ---------------------------------------------------------------------------
+
+    def _decode_param(self, value: float, param_type: int) -> float:
+        if param_type in _INT_PARAM_TYPES and self.autopilot == "px4":
+            # PX4 sends integer parameters byte-wise in the float field (PARAM_ENCODE_BYTEWISE).
+            return float(struct.unpack("<i", struct.pack("<f", value))[0])
+        return float(value)
+
+    def _url_text(self) -> str:
+        kind = "udpin" if self.url.listen else "udpout"
+        return f"{kind}:{self.url.host}:{self.url.port}"
+
+    def _describe_sources(self) -> str:
+        if not self._heartbeat_sources:
+            return " (no vehicle heartbeat at all)"
+        seen = ", ".join(
+            f"sysid {s} from {', '.join(sorted(a))}" for s, a in self._heartbeat_sources.items()
+        )
+        return f" (seen: {seen})"
+
+    def _open_socket(self) -> None:
+        if self._sock is not None:
+            raise LinkError("link already connected")
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            if self.url.listen:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                sock.bind((self.url.host, self.url.port))
+            else:
+                sock.bind(("0.0.0.0", 0))
+                self._peer = (self.url.host, self.url.port)
+        except OSError as e:
+            sock.close()
+            raise LinkError(f"cannot open {self._url_text()}: {e}") from None
+        sock.settimeout(0.1)
+        self._sock = sock
+        self._stop.clear()
+        for target, name in ((self._read_loop, "mavlink-rx"), (self._heartbeat_loop, "mavlink-hb")):
+            t = threading.Thread(target=target, name=name, daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def _send(self, msg: mavlink2.MAVLink_message) -> None:
+        with self._send_lock:
+            self._tx.send(msg)
+
+    def _write(self, data: bytes) -> None:
+        sock, peer = self._sock, self._peer
+        if sock is None:
+            raise LinkError("link is closed")
+        if peer is None:
+            return  # udpin before the autopilot's first heartbeat: nobody to talk to yet
+        try:
+            sock.sendto(data, peer)
+        except OSError:
+            return  # peer unreachable (ICMP); loss shows as a missing heartbeat
+        if self._on_raw is not None:
+            self._on_raw("out", time.monotonic(), data)
+
+    def _heartbeat_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.send_heartbeat()
+            except LinkError:
+                return
+            self._stop.wait(1.0)
+
+    def _read_loop(self) -> None:
+        while not self._stop.is_set():
+            sock = self._sock
+            if sock is None:
+                return
+            try:
+                data, addr = sock.recvfrom(65535)
+            except (TimeoutError, BlockingIOError):
+                continue
+            except OSError:
+                if self._stop.is_set():
+                    return
+                continue
+            now = time.monotonic()
+            if self._on_raw is not None:
+                self._on_raw("in", now, data)
+            msgs = self._rx.parse_buffer(data) or []
+            for msg in msgs:
+                self._handle(msg, f"{addr[0]}:{addr[1]}", addr, now)
+
+    def _handle(self, msg: mavlink2.MAVLink_message, source: str, addr: object, now: float) -> None:
+        mtype = msg.get_type()
+        src_sys = msg.get_srcSystem()
+        src_comp = msg.get_srcComponent()
+        if mtype == "HEARTBEAT":
+            if msg.type in _NON_VEHICLE_TYPES or msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
+                return
+            with self._state_lock:
+                self._heartbeat_sources[src_sys].add(source)
+                if src_sys != self.sysid or src_comp != MAV_COMP_ID_AUTOPILOT1:
+                    self._state_lock.notify_all()
+                    return
+                if self._peer is None and self.url.listen:
+                    self._peer = addr  # type: ignore[assignment]
+                self._vehicle_heartbeat = msg
+                self._telemetry = dataclasses.replace(
+                    self._telemetry,
+                    heartbeat_s=now,
+                    armed=bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
+                    custom_mode=int(msg.custom_mode),
+                    system_status=int(msg.system_status),
+                )
+                self._state_lock.notify_all()
+            return
+        if src_sys != self.sysid:
+            return
+        with self._state_lock:
+            if mtype == "LOCAL_POSITION_NED":
+                self._telemetry = dataclasses.replace(
+                    self._telemetry,
+                    local_position_s=now,
+                    position_enu_m=frames.ned_to_enu((msg.x, msg.y, msg.z)),
+                    velocity_enu_mps=frames.ned_to_enu((msg.vx, msg.vy, msg.vz)),
+                )
+            elif mtype == "EXTENDED_SYS_STATE":
+                self._telemetry = dataclasses.replace(
+                    self._telemetry, landed_state=int(msg.landed_state)
+                )
+            elif mtype == "ATTITUDE_TARGET":
+                self._handle_echo(msg, now)
+            elif mtype == "COMMAND_ACK":
+                if msg.target_system in (0, self.sysid):
+                    self._ack_seq += 1
+                    self._acks[int(msg.command)] = (int(msg.result), self._ack_seq)
+                    self._state_lock.notify_all()
+            elif mtype == "PARAM_VALUE":
+                name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+                self._params[name.rstrip("\x00")] = (float(msg.param_value), int(msg.param_type))
+                self._state_lock.notify_all()
+            elif mtype == "STATUSTEXT":
+                text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+                text = text.rstrip("\x00")
+                self._texts.append(text)
+                if self._on_statustext is not None:
+                    self._on_statustext(text)
+
+    def _handle_echo(self, msg: mavlink2.MAVLink_message, now: float) -> None:
+        """Compare PX4's ATTITUDE_TARGET echo with recent setpoints (caller holds the lock)."""
+        q_ned_frd: Quat = (float(msg.q[0]), float(msg.q[1]), float(msg.q[2]), float(msg.q[3]))
+        thrust = float(msg.thrust)
+        tel = self._telemetry
+        mismatches = tel.echo_mismatches
+        commanding = tel.armed and tel.custom_mode == self.commanding_mode and self._sent
+        valid = quat.is_finite(q_ned_frd) and quat.norm(q_ned_frd) > 0.5
+        if commanding and valid and not any(_close(q_ned_frd, thrust, q, t) for q, t in self._sent):
+            mismatches += 1
+        q_enu_flu = frames.q_ned_frd_to_enu_flu(quat.normalize(q_ned_frd)) if valid else None
+        self._telemetry = dataclasses.replace(
+            tel,
+            attitude_target_s=now,
+            attitude_target_q_enu_flu=q_enu_flu,
+            attitude_target_thrust=thrust,
+            echo_mismatches=mismatches,
+        )
+
+
+def _close(q_a: Quat, thrust_a: float, q_b: Quat, thrust_b: float) -> bool:
+    dot = abs(q_a[0] * q_b[0] + q_a[1] * q_b[1] + q_a[2] * q_b[2] + q_a[3] * q_b[3])
+    angle = 2.0 * math.acos(min(1.0, dot))
+    return angle < _ECHO_TOLERANCE_RAD and abs(thrust_a - thrust_b) < _ECHO_THRUST_TOLERANCE
+
+
+def autopilot_name(autopilot: int) -> str:
+    return {MAV_AUTOPILOT_PX4: "PX4", 3: "ArduPilot"}.get(autopilot, f"autopilot type {autopilot}")

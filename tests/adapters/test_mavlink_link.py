@@ -1,0 +1,218 @@
+"""pymavlink link against a scripted autopilot on loopback: the encoded fields are what matter."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from coop_fc.adapters.link import LinkError
+from coop_fc.adapters.mavlink_link import MavlinkLink, UdpUrl
+from coop_fc.core import quat
+from tests.adapters.fake_autopilot import FakeAutopilot
+from tests.netutil import free_udp_port
+
+
+@pytest.fixture
+def pair():
+    port = free_udp_port()
+    raw: list[tuple[str, bytes]] = []
+    link = MavlinkLink(
+        f"udpin:127.0.0.1:{port}",
+        sysid=1,
+        identity_window_s=0.15,
+        command_timeout_s=0.15,
+        command_retries=2,
+        commanding_mode=6 << 16,
+        on_raw=lambda d, _t, data: raw.append((d, data)),
+    )
+    ap = FakeAutopilot(port)
+    link.connect(timeout_s=3.0)
+    yield link, ap, raw
+    link.close()
+    ap.close()
+
+
+def test_url_parsing_rejects_unknown_schemes():
+    assert UdpUrl.parse("udpin:0.0.0.0:14540") == UdpUrl(True, "0.0.0.0", 14540)
+    assert UdpUrl.parse("udpout:10.0.0.2:14580") == UdpUrl(False, "10.0.0.2", 14580)
+    with pytest.raises(ValueError, match="udpin:HOST:PORT"):
+        UdpUrl.parse("tcp:127.0.0.1:5760")
+
+
+def test_companion_heartbeat_identifies_as_onboard_controller(pair):
+    _link, ap, _raw = pair
+    hb = ap.wait_for("HEARTBEAT")
+    assert hb.type == mavlink2.MAV_TYPE_ONBOARD_CONTROLLER
+    assert hb.get_srcSystem() == 1
+    assert hb.get_srcComponent() == mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
+
+
+def test_attitude_target_fields_are_ned_frd_with_type_mask_7(pair):
+    link, ap, raw = pair
+    # Body tilted 0.3 rad about world north (ENU y): the FLU thrust axis points up and east.
+    q_enu_flu = quat.from_axis_angle((0.0, 1.0, 0.0), 0.3)
+    link.send_attitude_target(q_enu_flu, 0.62, 1234)
+    msg = ap.wait_for("SET_ATTITUDE_TARGET")
+    assert msg.type_mask == 7 and not msg.type_mask & 64
+    assert (msg.target_system, msg.target_component) == (1, 1)
+    assert msg.time_boot_ms == 1234
+    assert msg.thrust == pytest.approx(0.62)
+    q = tuple(msg.q)
+    assert q[0] >= 0.0
+    # Thrust (FRD -z) points up and east, so FRD +z points down and west: NED (0, -sin, +cos).
+    down_ned = quat.rotate(q, (0.0, 0.0, 1.0))
+    assert down_ned == pytest.approx((0.0, -math.sin(0.3), math.cos(0.3)), abs=1e-6)
+    # Body forward (FLU x, initially east) pitched down: NED (0, cos .3, sin .3).
+    fwd_ned = quat.rotate(q, (1.0, 0.0, 0.0))
+    assert fwd_ned == pytest.approx((0.0, math.cos(0.3), math.sin(0.3)), abs=1e-6)
+    assert any(d == "out" for d, _ in raw) and any(d == "in" for d, _ in raw)
+
+
+def test_yaw_north_is_identity_in_ned(pair):
+    link, ap, _ = pair
+    link.send_attitude_target(quat.from_yaw(math.pi / 2), 0.5, 1)
+    q = ap.wait_for("SET_ATTITUDE_TARGET").q
+    assert tuple(q) == pytest.approx((1.0, 0.0, 0.0, 0.0), abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("q", "thrust"),
+    [((math.nan, 0.0, 0.0, 0.0), 0.5), ((1.0, 0.0, 0.0, 0.0), 1.2), ((2.0, 0.0, 0.0, 0.0), 0.5)],
+)
+def test_bad_setpoint_is_refused_before_the_wire(pair, q, thrust):
+    link, ap, _ = pair
+    with pytest.raises(ValueError, match="refusing"):
+        link.send_attitude_target(q, thrust, 1)
+    time.sleep(0.1)
+    assert not ap.of_type("SET_ATTITUDE_TARGET")
+
+
+def test_vision_position_estimate_in_ned(pair):
+    link, ap, _ = pair
+    link.send_mocap((1.0, 2.0, 3.0), quat.IDENTITY, (0.0, 0.0, 0.0), 5_000_000)
+    msg = ap.wait_for("VISION_POSITION_ESTIMATE")
+    assert (msg.x, msg.y, msg.z) == pytest.approx((2.0, 1.0, -3.0))
+    assert msg.usec == 5_000_000
+    # Facing east (ENU yaw 0) is NED yaw +90°.
+    assert (msg.roll, msg.pitch, msg.yaw) == pytest.approx((0.0, 0.0, math.pi / 2), abs=1e-6)
+
+
+def test_ardupilot_odometry_frames_and_vision_type():
+    port = free_udp_port()
+    link = MavlinkLink(
+        f"udpin:127.0.0.1:{port}", sysid=1, autopilot="ardupilot", identity_window_s=0.2
+    )
+    ap = FakeAutopilot(port, autopilot=3)
+    try:
+        link.connect(timeout_s=3.0)
+        link.send_mocap((1.0, 0.0, 2.0), quat.from_yaw(math.pi / 2), (0.0, 1.0, 0.0), 7)
+        msg = ap.wait_for("ODOMETRY")
+        assert msg.frame_id == mavlink2.MAV_FRAME_LOCAL_FRD
+        assert msg.child_frame_id == mavlink2.MAV_FRAME_BODY_FRD
+        assert msg.estimator_type == mavlink2.MAV_ESTIMATOR_TYPE_VISION
+        assert (msg.x, msg.y, msg.z) == pytest.approx((0.0, 1.0, -2.0))
+        # Facing north, moving north at 1 m/s: body forward 1 m/s.
+        assert (msg.vx, msg.vy, msg.vz) == pytest.approx((1.0, 0.0, 0.0), abs=1e-6)
+    finally:
+        link.close()
+        ap.close()
+
+
+def test_command_is_retried_until_acknowledged(pair):
+    link, ap, _ = pair
+    attempts: list[int] = []
+
+    def ack(msg):
+        attempts.append(msg.confirmation)
+        if msg.confirmation >= 1:
+            ap.mav.command_ack_send(msg.command, 0, 0, 0, 1, 191)
+
+    ap.reply["COMMAND_LONG"] = ack
+    result = link.command(400, (1.0, 0.0))
+    assert result.accepted and result.attempts == 2
+    assert attempts == [0, 1]
+    cmd = ap.of_type("COMMAND_LONG")[-1]
+    assert (cmd.target_system, cmd.target_component, cmd.param1) == (1, 1, 1.0)
+
+
+def test_command_without_ack_reports_timeout(pair):
+    link, _ap, _ = pair
+    result = link.command(176, (1.0, 6.0, 0.0))
+    assert result.result is None and result.attempts == 3 and not result.accepted
+
+
+def test_px4_integer_parameter_is_decoded_bytewise(pair):
+    link, ap, _ = pair
+    import struct
+
+    def answer(msg):
+        as_float = struct.unpack("<f", struct.pack("<i", 4))[0]
+        ap.mav.param_value_send(b"COM_OBL_RC_ACT", as_float, mavlink2.MAV_PARAM_TYPE_INT32, 2, 0)
+
+    ap.reply["PARAM_REQUEST_READ"] = answer
+    assert link.read_param("COM_OBL_RC_ACT") == 4.0
+
+
+def test_unanswered_parameter_read_names_the_parameter(pair):
+    link, _ap, _ = pair
+    with pytest.raises(LinkError, match="COM_OF_LOSS_T"):
+        link.read_param("COM_OF_LOSS_T")
+
+
+def test_telemetry_converted_to_enu(pair):
+    link, ap, _ = pair
+    texts: list[str] = []
+    link._on_statustext = texts.append
+    ap.mav.local_position_ned_send(10, 1.0, 2.0, -3.0, 1.0, 0.0, -0.5)
+    ap.mav.extended_sys_state_send(0, mavlink2.MAV_LANDED_STATE_IN_AIR)
+    ap.mav.statustext_send(4, b"Arming denied: test")
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline and not texts:
+        time.sleep(0.01)
+    tel = link.telemetry()
+    assert tel.position_enu_m == pytest.approx((2.0, 1.0, 3.0))
+    assert tel.velocity_enu_mps == pytest.approx((0.0, 1.0, 0.5))
+    assert tel.landed_state == mavlink2.MAV_LANDED_STATE_IN_AIR
+    assert texts == ["Arming denied: test"] and tel.statustexts[-1] == "Arming denied: test"
+
+
+def test_attitude_target_echo_mismatch_is_counted_when_commanding(pair):
+    link, ap, _ = pair
+    ap.base_mode, ap.custom_mode = 1 | 128, 6 << 16
+    time.sleep(0.3)
+    link.send_attitude_target(quat.IDENTITY, 0.5, 1)
+    sent_q = list(ap.wait_for("SET_ATTITUDE_TARGET").q)
+    ap.mav.attitude_target_send(1, 7, sent_q, 0, 0, 0, 0.5)
+    ap.mav.attitude_target_send(2, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline and link.telemetry().echo_mismatches == 0:
+        time.sleep(0.01)
+    assert link.telemetry().echo_mismatches == 1
+
+
+def test_duplicate_system_id_is_refused():
+    port = free_udp_port()
+    link = MavlinkLink(f"udpin:127.0.0.1:{port}", sysid=1, identity_window_s=0.5)
+    a, b = FakeAutopilot(port), FakeAutopilot(port)
+    try:
+        with pytest.raises(LinkError, match="duplicate system id 1"):
+            link.connect(timeout_s=3.0)
+    finally:
+        link.close()
+        a.close()
+        b.close()
+
+
+def test_other_system_id_is_refused_with_what_was_seen():
+    port = free_udp_port()
+    link = MavlinkLink(f"udpin:127.0.0.1:{port}", sysid=1, identity_window_s=0.2)
+    ap = FakeAutopilot(port, sysid=2)
+    try:
+        with pytest.raises(LinkError, match="sysid 2"):
+            link.connect(timeout_s=0.8)
+    finally:
+        link.close()
+        ap.close()
