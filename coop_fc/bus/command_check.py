@@ -1,0 +1,223 @@
+"""Companion-side check of leader commands against the vehicle's limits (pure: values in, out).
+
+A command is accepted only if it decodes with a known schema version, carries only finite numbers,
+has a sequence number above the last one accepted from its sender, is fresh, and its targets lie
+inside the geofence (an ENU box) within the step, speed and spacing limits. Anything else gives a
+rejection with a code and a readable reason; a rejected command changes nothing, so nothing
+rejected moves a vehicle.
+
+Hold, land and abort are exempt from the age check only: a delayed stop is still a stop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+from coop_fc.bus.schema import LeaderCommand, SchemaError, StatusEvent, decode_as
+from coop_fc.core.vec import Vec3, norm, sub
+
+ACCEPTED = "accepted"
+REJECTION_CODES: tuple[str, ...] = (
+    "malformed", "unknown_version", "non_finite", "out_of_order", "stale", "future_stamp",
+    "outside_geofence", "step_too_large", "speed_too_high", "out_of_range", "no_reference",
+)
+SAFETY_KINDS = frozenset({"hold", "land", "abort"})
+
+
+@dataclass(frozen=True)
+class Geofence:
+    """Axis-aligned box in the world frame (ENU, m) that every target must lie inside."""
+
+    min_enu_m: Vec3
+    max_enu_m: Vec3
+
+    def validate(self) -> None:
+        for axis, lo, hi in zip("xyz", self.min_enu_m, self.max_enu_m, strict=True):
+            if not lo < hi:
+                raise ValueError(f"geofence {axis}: min {lo} must be below max {hi}")
+
+    def contains(self, p: Vec3) -> bool:
+        return all(lo <= v <= hi for v, lo, hi in zip(p, self.min_enu_m, self.max_enu_m,
+                                                        strict=True))
+
+
+@dataclass(frozen=True)
+class CommandLimits:
+    """What a companion accepts from the leader.
+
+    `max_step_m` bounds the jump of a position, altitude or spacing reference in one command;
+    `max_speed_mps` bounds a goto's requested transit speed; commands older than `max_age_s` (or
+    stamped more than `max_future_s` ahead of the companion's clock) are refused.
+    """
+
+    geofence: Geofence
+    max_step_m: float = 3.0
+    max_speed_mps: float = 1.0
+    min_spacing_m: float = 0.3
+    max_spacing_m: float = 3.0
+    max_age_s: float = 1.0
+    max_future_s: float = 0.5
+
+    def validate(self) -> None:
+        for name in ("max_step_m", "max_speed_mps", "min_spacing_m", "max_age_s"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.max_future_s < 0.0:
+            raise ValueError(f"max_future_s must be >= 0, got {self.max_future_s}")
+        if not self.min_spacing_m < self.max_spacing_m:
+            raise ValueError("min_spacing_m must be below max_spacing_m")
+
+
+@dataclass(frozen=True)
+class GateState:
+    """What the check remembers: last accepted seq per sender and the active references."""
+
+    last_seq: dict[str, int] = field(default_factory=dict)
+    target_enu_m: Vec3 | None = None
+    spacing_m: float | None = None
+    altitudes_m: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Outcome of a check. `state` is the new gate state (unchanged when rejected)."""
+
+    accepted: bool
+    code: str
+    reason: str
+    command: LeaderCommand | None
+    state: GateState
+    seq: int | None = None
+    sender: str | None = None
+
+
+def check_payload(raw: bytes, state: GateState, limits: CommandLimits, *, now_s: float,
+                  current_enu_m: Vec3 | None) -> Verdict:
+    """Decode a received payload and check it; a decoding fault is a rejection, not an error."""
+    try:
+        cmd = decode_as(LeaderCommand, raw)
+    except SchemaError as e:
+        return Verdict(False, e.code, str(e), None, state, e.seq, e.sender)
+    return check_command(cmd, state, limits, now_s=now_s, current_enu_m=current_enu_m)
+
+
+def check_command(cmd: LeaderCommand, state: GateState, limits: CommandLimits, *,
+                  now_s: float, current_enu_m: Vec3 | None) -> Verdict:
+    """Accept or reject `cmd` at companion time `now_s` (s, same clock base as `stamp_s`).
+
+    `current_enu_m` is where the commanded point is now (the leader agent's position, ENU m):
+    the first goto's step is measured from it; later ones from the previous accepted target.
+    """
+    fault = _first_fault(cmd, state, limits, now_s, current_enu_m)
+    if fault is not None:
+        code, reason = fault
+        return Verdict(False, code, reason, cmd, state, cmd.seq, cmd.sender)
+    return Verdict(True, ACCEPTED, f"{cmd.kind} accepted", cmd, _apply(cmd, state),
+                   cmd.seq, cmd.sender)
+
+
+def verdict_event(verdict: Verdict, *, source: str, seq: int, stamp_s: float) -> StatusEvent:
+    """The status event a companion publishes for a verdict."""
+    return StatusEvent(
+        source=source, seq=seq, stamp_s=stamp_s,
+        kind="command_accepted" if verdict.accepted else "command_rejected",
+        code=verdict.code, reason=verdict.reason,
+        command_seq=verdict.seq, command_sender=verdict.sender,
+    )
+
+
+def _first_fault(cmd: LeaderCommand, state: GateState, limits: CommandLimits, now_s: float,
+                 current_enu_m: Vec3 | None) -> tuple[str, str] | None:
+    numbers = [cmd.stamp_s, *(cmd.target_enu_m or ()), *cmd.altitudes_m.values()]
+    numbers += [v for v in (cmd.speed_mps, cmd.spacing_m) if v is not None]
+    if not all(math.isfinite(v) for v in numbers):
+        return "non_finite", f"{cmd.kind} command has a non-finite value"
+    last = state.last_seq.get(cmd.sender)
+    if last is not None and cmd.seq <= last:
+        return "out_of_order", (f"seq {cmd.seq} from '{cmd.sender}' is not after the last "
+                                f"accepted seq {last}")
+    age_s = now_s - cmd.stamp_s
+    if age_s > limits.max_age_s and cmd.kind not in SAFETY_KINDS:
+        return "stale", f"command is {age_s:.3f} s old (limit {limits.max_age_s} s)"
+    if -age_s > limits.max_future_s:
+        return "future_stamp", (f"command is stamped {-age_s:.3f} s in the future "
+                                f"(limit {limits.max_future_s} s): check clock sync")
+    if cmd.kind == "goto":
+        return _goto_fault(cmd, state, limits, current_enu_m)
+    if cmd.kind == "spacing":
+        return _spacing_fault(cmd, state, limits)
+    if cmd.kind == "altitude":
+        return _altitude_fault(cmd, state, limits, current_enu_m)
+    return None
+
+
+def _goto_fault(cmd: LeaderCommand, state: GateState, limits: CommandLimits,
+                current_enu_m: Vec3 | None) -> tuple[str, str] | None:
+    target = cmd.target_enu_m
+    assert target is not None  # LeaderCommand.validate guarantees it for goto
+    fence = limits.geofence
+    if not fence.contains(target):
+        return "outside_geofence", (f"target {_fmt(target)} m is outside the geofence "
+                                    f"{_fmt(fence.min_enu_m)}..{_fmt(fence.max_enu_m)} m")
+    origin = state.target_enu_m or current_enu_m
+    if origin is None:
+        return "no_reference", "no current position or previous target to measure the step from"
+    step_m = norm(sub(target, origin))
+    if step_m > limits.max_step_m:
+        return "step_too_large", (f"target is {step_m:.2f} m from the current reference "
+                                  f"(limit {limits.max_step_m} m)")
+    if cmd.speed_mps is not None and not 0.0 < cmd.speed_mps <= limits.max_speed_mps:
+        return "speed_too_high", (f"speed {cmd.speed_mps} m/s is outside (0, "
+                                  f"{limits.max_speed_mps}] m/s")
+    return None
+
+
+def _spacing_fault(cmd: LeaderCommand, state: GateState,
+                   limits: CommandLimits) -> tuple[str, str] | None:
+    d = cmd.spacing_m
+    assert d is not None
+    if not limits.min_spacing_m <= d <= limits.max_spacing_m:
+        return "out_of_range", (f"spacing {d} m is outside [{limits.min_spacing_m}, "
+                                f"{limits.max_spacing_m}] m")
+    if state.spacing_m is not None and abs(d - state.spacing_m) > limits.max_step_m:
+        return "step_too_large", (f"spacing changes by {abs(d - state.spacing_m):.2f} m "
+                                  f"(limit {limits.max_step_m} m)")
+    return None
+
+
+def _altitude_fault(cmd: LeaderCommand, state: GateState, limits: CommandLimits,
+                    current_enu_m: Vec3 | None) -> tuple[str, str] | None:
+    z_lo, z_hi = limits.geofence.min_enu_m[2], limits.geofence.max_enu_m[2]
+    for agent, z in cmd.altitudes_m.items():
+        if not z_lo <= z <= z_hi:
+            return "outside_geofence", (f"altitude {z} m for '{agent}' is outside the geofence "
+                                        f"[{z_lo}, {z_hi}] m")
+        previous = state.altitudes_m.get(agent, state.altitudes_m.get("*"))
+        if previous is None:
+            origin = state.target_enu_m or current_enu_m
+            previous = origin[2] if origin is not None else None
+        if previous is None:
+            return "no_reference", f"no current altitude to measure the step for '{agent}' from"
+        if abs(z - previous) > limits.max_step_m:
+            return "step_too_large", (f"altitude for '{agent}' changes by {abs(z - previous):.2f}"
+                                      f" m (limit {limits.max_step_m} m)")
+    return None
+
+
+def _apply(cmd: LeaderCommand, state: GateState) -> GateState:
+    last_seq = {**state.last_seq, cmd.sender: cmd.seq}
+    if cmd.kind == "goto":
+        return replace(state, last_seq=last_seq, target_enu_m=cmd.target_enu_m)
+    if cmd.kind == "spacing":
+        return replace(state, last_seq=last_seq, spacing_m=cmd.spacing_m)
+    if cmd.kind == "altitude":
+        merged = {**state.altitudes_m, **cmd.altitudes_m}
+        if "*" in cmd.altitudes_m:
+            merged = dict(cmd.altitudes_m)
+        return replace(state, last_seq=last_seq, altitudes_m=merged)
+    return replace(state, last_seq=last_seq)
+
+
+def _fmt(v: Vec3) -> str:
+    return "(" + ", ".join(f"{x:.2f}" for x in v) + ")"

@@ -1,0 +1,75 @@
+"""Every Zenoh key expression of a team, built in one place.
+
+Layout under the team prefix `coop/<team>`:
+
+- `coop/<team>/leader/cmd`            leader / operator commands (LeaderCommand)
+- `coop/<team>/agent/<id>/state`      each agent's published state (AgentState)
+- `coop/<team>/agent/<id>/status`     each agent's events: rejections, fail-safe transitions
+- `coop/<team>/alive/<id>`            liveliness token held by each running companion
+- `coop/<team>/mission/status`        mission runner progress (StatusEvent from the leader side)
+"""
+
+from __future__ import annotations
+
+import re
+
+ROOT = "coop"
+
+# One key chunk: no '/', no wildcard or reserved characters ('*', '$', '?', '#').
+_CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+def check_chunk(what: str, value: str) -> str:
+    """Return `value` if it is usable as one key chunk, else raise ValueError naming `what`."""
+    if not isinstance(value, str) or not _CHUNK.match(value):
+        raise ValueError(
+            f"{what} {value!r} is not a valid key chunk (letters, digits, '_', '-', '.' only)"
+        )
+    return value
+
+
+def team_prefix(team: str) -> str:
+    return f"{ROOT}/{check_chunk('team', team)}"
+
+
+def leader_command(team: str) -> str:
+    return f"{team_prefix(team)}/leader/cmd"
+
+
+def agent_state(team: str, agent_id: str) -> str:
+    return f"{team_prefix(team)}/agent/{check_chunk('agent id', agent_id)}/state"
+
+
+def agent_status(team: str, agent_id: str) -> str:
+    return f"{team_prefix(team)}/agent/{check_chunk('agent id', agent_id)}/status"
+
+
+def all_agent_states(team: str) -> str:
+    return f"{team_prefix(team)}/agent/*/state"
+
+
+def all_agent_status(team: str) -> str:
+    return f"{team_prefix(team)}/agent/*/status"
+
+
+def alive(team: str, agent_id: str) -> str:
+    return f"{team_prefix(team)}/alive/{check_chunk('agent id', agent_id)}"
+
+
+def all_alive(team: str) -> str:
+    return f"{team_prefix(team)}/alive/*"
+
+
+def mission_status(team: str) -> str:
+    return f"{team_prefix(team)}/mission/status"
+
+
+def agent_id_of(key: str) -> str:
+    """The agent id in an `.../agent/<id>/...` or `.../alive/<id>` key; ValueError otherwise."""
+    parts = key.split("/")
+    for marker in ("agent", "alive"):
+        if marker in parts:
+            i = parts.index(marker)
+            if i + 1 < len(parts):
+                return parts[i + 1]
+    raise ValueError(f"key {key!r} names no agent")

@@ -1,0 +1,190 @@
+"""Versioned JSON payloads of the team bus: leader commands, agent states, status events.
+
+Every payload is one JSON object carrying `type`, `schema_version`, `seq` (per-sender, strictly
+increasing) and `stamp_s` (sender's UNIX time, seconds). Vectors are ENU metres (or m/s, N) as
+named. Decoding checks the version first, then every field: unknown fields, missing fields, wrong
+types and non-finite numbers raise `SchemaError`, whose `code` says which class of fault it was
+(the companion reports that code back when it rejects a command).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Any, Literal, get_args
+
+from coop_fc.core.vec import Vec3
+from coop_fc.typed_config import ConfigError, load, to_dict
+
+SCHEMA_VERSION = 1
+SUPPORTED_VERSIONS = frozenset({1})
+
+CommandKind = Literal["goto", "spacing", "altitude", "hold", "land", "abort"]
+COMMAND_KINDS: tuple[str, ...] = get_args(CommandKind)
+Health = Literal["ok", "degraded", "failsafe"]
+EventKind = Literal["command_accepted", "command_rejected", "failsafe", "mode", "mission"]
+
+# The agent mode a companion publishes once it is on the ground with motors stopped; the mission
+# runner's `land` step completes when every agent reports it.
+MODE_LANDED = "landed"
+
+
+class SchemaError(ValueError):
+    """A payload cannot be decoded. `code` is one of: malformed, unknown_version, non_finite."""
+
+    def __init__(self, message: str, *, code: str = "malformed", seq: int | None = None,
+                 sender: str | None = None) -> None:
+        super().__init__(message)
+        self.code = code
+        self.seq = seq
+        self.sender = sender
+
+
+@dataclass(frozen=True)
+class LeaderCommand:
+    """A reference for the team from the leader / operator.
+
+    - goto: `target_enu_m` is the leader agent's desired position p_1,d (ENU, m); optional
+      `speed_mps` caps how fast the companion moves its reference towards it.
+    - spacing: `spacing_m` is the formation distance d between leader and follower (m, > 0).
+    - altitude: `altitudes_m` maps agent id → desired altitude z_i,d (ENU z, m); "*" means all.
+    - hold: keep the current position; land: descend and stop; abort: stop the mission now
+      (each companion falls back to its safe law and lands).
+    """
+
+    kind: CommandKind
+    seq: int
+    stamp_s: float
+    sender: str
+    target_enu_m: Vec3 | None = None
+    speed_mps: float | None = None
+    spacing_m: float | None = None
+    altitudes_m: dict[str, float] = field(default_factory=dict)
+    schema_version: int = SCHEMA_VERSION
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Structural rules (which fields each kind needs); limits are command_check's job."""
+        if self.kind not in COMMAND_KINDS:
+            known = ", ".join(COMMAND_KINDS)
+            raise ValueError(f"unknown command kind {self.kind!r} (known: {known})")
+        needs = {
+            "goto": ("target_enu_m",),
+            "spacing": ("spacing_m",),
+            "altitude": ("altitudes_m",),
+        }.get(self.kind, ())
+        for name in needs:
+            if not getattr(self, name):
+                raise ValueError(f"a {self.kind} command needs '{name}'")
+        extra = [
+            name
+            for name in ("target_enu_m", "speed_mps", "spacing_m", "altitudes_m")
+            if getattr(self, name) and name not in needs
+            and not (self.kind == "goto" and name == "speed_mps")
+        ]
+        if extra:
+            raise ValueError(f"a {self.kind} command takes no '{extra[0]}'")
+        if self.seq < 0:
+            raise ValueError(f"seq must be >= 0, got {self.seq}")
+
+
+@dataclass(frozen=True)
+class AgentState:
+    """One agent's published state: pose and motion (ENU), commanded force, mode and health."""
+
+    agent_id: str
+    seq: int
+    stamp_s: float
+    role: str
+    mode: str
+    health: Health
+    position_enu_m: Vec3
+    velocity_enu_mps: Vec3
+    force_enu_n: Vec3
+    reference_enu_m: Vec3 | None = None
+    load_position_enu_m: Vec3 | None = None
+    schema_version: int = SCHEMA_VERSION
+
+
+@dataclass(frozen=True)
+class StatusEvent:
+    """An event worth telling the operator: a command accepted or rejected (with the reason),
+    a fail-safe or mode transition, or mission progress. `code` is a short machine-readable tag
+    (e.g. `outside_geofence`), `reason` the readable sentence."""
+
+    source: str
+    seq: int
+    stamp_s: float
+    kind: EventKind
+    code: str
+    reason: str
+    command_seq: int | None = None
+    command_sender: str | None = None
+    schema_version: int = SCHEMA_VERSION
+
+
+Payload = LeaderCommand | AgentState | StatusEvent
+
+_TYPES: dict[str, type[Any]] = {
+    "leader_command": LeaderCommand,
+    "agent_state": AgentState,
+    "status_event": StatusEvent,
+}
+_NAMES = {cls: name for name, cls in _TYPES.items()}
+
+
+def encode(payload: Payload) -> bytes:
+    """Payload → compact JSON bytes; a non-finite number raises SchemaError (never sent)."""
+    data = {"type": _NAMES[type(payload)]}
+    data.update({k: v for k, v in to_dict(payload).items() if v is not None})
+    try:
+        return json.dumps(data, allow_nan=False, separators=(",", ":")).encode()
+    except ValueError:
+        raise SchemaError(f"{data['type']} has a non-finite value: {payload}",
+                          code="non_finite") from None
+
+
+def decode(raw: bytes | str) -> Payload:
+    """JSON bytes → the payload its `type` names, checking version and every field."""
+    try:
+        data = json.loads(raw)
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise SchemaError(f"not JSON: {e}") from None
+    if not isinstance(data, dict):
+        raise SchemaError(f"expected a JSON object, got {type(data).__name__}")
+    seq = data.get("seq") if isinstance(data.get("seq"), int) else None
+    sender = data.get("sender") if isinstance(data.get("sender"), str) else None
+    version = data.get("schema_version")
+    if version not in SUPPORTED_VERSIONS:
+        raise SchemaError(
+            f"unknown schema_version {version!r} (supported: "
+            f"{', '.join(map(str, sorted(SUPPORTED_VERSIONS)))})",
+            code="unknown_version", seq=seq, sender=sender,
+        )
+    name = data.pop("type", None)
+    cls = _TYPES.get(name) if isinstance(name, str) else None
+    if cls is None:
+        raise SchemaError(f"unknown payload type {name!r} (known: {', '.join(_TYPES)})",
+                          seq=seq, sender=sender)
+    try:
+        obj: Payload = load(cls, data, source=str(name))
+    except ConfigError as e:
+        code = "non_finite" if e.reason.startswith("must be finite") else "malformed"
+        raise SchemaError(str(e), code=code, seq=seq, sender=sender) from None
+    return obj
+
+
+def decode_as(cls: type[Any], raw: bytes | str) -> Any:
+    """Decode and check that the payload is a `cls` (LeaderCommand, AgentState, StatusEvent)."""
+    obj = decode(raw)
+    if not isinstance(obj, cls):
+        raise SchemaError(f"expected {_NAMES[cls]}, got {_NAMES[type(obj)]}")
+    return obj
+
+
+def replace(payload: Any, **changes: Any) -> Any:
+    """A copy of a payload with some fields changed (e.g. a new seq and stamp)."""
+    return dataclasses.replace(payload, **changes)

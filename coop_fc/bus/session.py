@@ -1,0 +1,161 @@
+"""Zenoh sessions from typed settings.
+
+The embedded default is peer mode on loopback with no router: every process listens on an
+ephemeral TCP port of 127.0.0.1 and finds the others by multicast scouting restricted to the `lo`
+interface (gossip then completes the mesh). That lets several companions, the SITL and the leader
+on one host find each other with no fixed ports and no router. For a lab network, set `mode =
+"client"` with `connect` naming the router's endpoint (multicast scouting off), or list the peers'
+endpoints explicitly. Transport security is zenoh's own: TLS endpoints (`tls/host:port`) with
+certificates from `[tls]`, and user–password authentication from `[auth]` (every link handshake
+presents the user and password; a listener with a dictionary file refuses any other).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import zenoh
+
+from coop_fc.bus.keys import check_chunk
+
+_SCHEMES = ("tcp/", "udp/", "tls/", "quic/", "unixsock-stream/")
+
+
+class BusError(RuntimeError):
+    """The bus cannot be set up or reached (bad endpoint, router down, unreadable secret)."""
+
+
+@dataclass(frozen=True)
+class TlsSettings:
+    """Paths to PEM files for zenoh's TLS links (`tls/...` endpoints).
+
+    `root_ca_certificate` verifies the other side; a listener needs its certificate and key; with
+    `mutual = true` connectors must present `connect_certificate`/`connect_private_key` too.
+    """
+
+    root_ca_certificate: str
+    listen_certificate: str = ""
+    listen_private_key: str = ""
+    connect_certificate: str = ""
+    connect_private_key: str = ""
+    mutual: bool = False
+    verify_name_on_connect: bool = True
+
+    def validate(self) -> None:
+        if bool(self.listen_certificate) != bool(self.listen_private_key):
+            raise ValueError("listen_certificate and listen_private_key go together")
+        if bool(self.connect_certificate) != bool(self.connect_private_key):
+            raise ValueError("connect_certificate and connect_private_key go together")
+        if self.mutual and not self.connect_certificate:
+            raise ValueError("mutual TLS needs connect_certificate and connect_private_key")
+
+
+@dataclass(frozen=True)
+class AuthSettings:
+    """Zenoh user–password authentication. The password is read from `password_file` (keep it
+    out of version control); `dictionary_file` (lines `user:password`) lists whom a listening
+    process accepts."""
+
+    user: str
+    password_file: str
+    dictionary_file: str = ""
+
+
+@dataclass(frozen=True)
+class BusSettings:
+    """Where this process meets its team on Zenoh."""
+
+    team: str = "default"
+    mode: Literal["peer", "client", "router"] = "peer"
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
+    connect: tuple[str, ...] = ()
+    multicast_scouting: bool = True
+    multicast_interface: str = "lo"
+    multicast_address: str = "224.0.0.224:7446"
+    connect_timeout_s: float = 5.0
+    tls: TlsSettings | None = None
+    auth: AuthSettings | None = None
+
+    def validate(self) -> None:
+        check_chunk("team", self.team)
+        for endpoint in (*self.listen, *self.connect):
+            if not endpoint.startswith(_SCHEMES):
+                raise ValueError(f"endpoint {endpoint!r} must start with one of {_SCHEMES}")
+            if endpoint.startswith("tls/") and self.tls is None:
+                raise ValueError(f"endpoint {endpoint!r} needs a [tls] table")
+        if self.mode == "client" and not self.connect:
+            raise ValueError("client mode needs the router's endpoint in 'connect'")
+        if self.mode == "router" and not self.listen:
+            raise ValueError("router mode needs at least one 'listen' endpoint")
+        if self.connect_timeout_s <= 0.0:
+            raise ValueError(f"connect_timeout_s must be > 0, got {self.connect_timeout_s}")
+
+
+def zenoh_config(settings: BusSettings) -> zenoh.Config:
+    """The zenoh.Config for `settings` (reads the password file; BusError if it cannot)."""
+    conf = zenoh.Config()
+
+    def put(key: str, value: object) -> None:
+        conf.insert_json5(key, json.dumps(value))
+
+    put("mode", settings.mode)
+    put("listen/endpoints", list(settings.listen))
+    put("connect/endpoints", list(settings.connect))
+    put("connect/timeout_ms", int(settings.connect_timeout_s * 1000))
+    put("scouting/multicast/enabled", settings.multicast_scouting and settings.mode != "client")
+    put("scouting/multicast/interface", settings.multicast_interface)
+    put("scouting/multicast/address", settings.multicast_address)
+    if settings.tls is not None:
+        tls = settings.tls
+        put("transport/link/tls/root_ca_certificate", _existing(tls.root_ca_certificate))
+        if tls.listen_certificate:
+            put("transport/link/tls/listen_certificate", _existing(tls.listen_certificate))
+            put("transport/link/tls/listen_private_key", _existing(tls.listen_private_key))
+        if tls.connect_certificate:
+            put("transport/link/tls/connect_certificate", _existing(tls.connect_certificate))
+            put("transport/link/tls/connect_private_key", _existing(tls.connect_private_key))
+        put("transport/link/tls/enable_mtls", tls.mutual)
+        put("transport/link/tls/verify_name_on_connect", tls.verify_name_on_connect)
+    if settings.auth is not None:
+        auth = settings.auth
+        put("transport/auth/usrpwd/user", auth.user)
+        put("transport/auth/usrpwd/password", _read_secret(auth.password_file))
+        if auth.dictionary_file:
+            put("transport/auth/usrpwd/dictionary_file", _existing(auth.dictionary_file))
+    return conf
+
+
+@contextmanager
+def open_session(settings: BusSettings) -> Iterator[zenoh.Session]:
+    """Open a zenoh session for `settings`; closed on exit. BusError when it cannot open."""
+    conf = zenoh_config(settings)
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as e:
+        where = ", ".join(settings.connect) or "the team"
+        raise BusError(f"cannot open a zenoh {settings.mode} session to {where}: {e}") from None
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def _existing(path: str) -> str:
+    if not Path(path).is_file():
+        raise BusError(f"file not found: {path}")
+    return str(path)
+
+
+def _read_secret(path: str) -> str:
+    try:
+        secret = Path(path).read_text().strip()
+    except OSError as e:
+        raise BusError(f"cannot read password file {path}: {e.strerror}") from None
+    if not secret:
+        raise BusError(f"password file {path} is empty")
+    return secret

@@ -1,0 +1,124 @@
+"""The team's bus: typed publish and polled subscribe over one zenoh session.
+
+Subscriptions are polled (`Inbox.drain()`) so that a control loop reads them on its own tick
+without callbacks running in zenoh's threads. Commands are queued (FIFO, nothing dropped unless
+the queue overflows); states keep only the newest samples (ring buffer).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import uuid
+from collections import defaultdict
+from typing import Any
+
+import zenoh
+
+from coop_fc.bus import keys
+from coop_fc.bus.schema import (
+    AgentState,
+    LeaderCommand,
+    Payload,
+    SchemaError,
+    StatusEvent,
+    decode,
+    encode,
+)
+
+
+class Inbox:
+    """Samples received on one subscription, read by polling."""
+
+    def __init__(self, subscriber: zenoh.Subscriber[Any]) -> None:
+        self._subscriber = subscriber
+        self.undecodable = 0  # payloads skipped by `drain` because they did not decode
+
+    def drain_raw(self) -> list[tuple[str, bytes]]:
+        """Every (key, payload bytes) received since the last drain, oldest first."""
+        out = []
+        while (sample := self._subscriber.try_recv()) is not None:
+            out.append((str(sample.key_expr), sample.payload.to_bytes()))
+        return out
+
+    def drain(self) -> list[Payload]:
+        """Every decodable payload received since the last drain (others are counted in
+        `undecodable`; a companion checking commands uses `drain_raw` to report them)."""
+        out = []
+        for _key, raw in self.drain_raw():
+            try:
+                out.append(decode(raw))
+            except SchemaError:
+                self.undecodable += 1
+        return out
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
+
+
+class TeamBus:
+    """Publish and subscribe the payloads of one team (`coop/<team>/...`) on a session.
+
+    `sender` names this process in the commands it sends (sequence numbers are per sender);
+    by default it is unique per process.
+    """
+
+    def __init__(self, session: zenoh.Session, team: str, sender: str | None = None) -> None:
+        keys.check_chunk("team", team)
+        self.session = session
+        self.team = team
+        self.sender = sender or f"{os.uname().nodename}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+        self._seq: defaultdict[str, int] = defaultdict(int)
+
+    def next_seq(self, stream: str) -> int:
+        """1, 2, 3, ... per named stream of this process."""
+        self._seq[stream] += 1
+        return self._seq[stream]
+
+    # --- publishing -------------------------------------------------------------------------
+
+    def command(self, kind: str, **fields: Any) -> LeaderCommand:
+        """Build a leader command with the next seq and the current time, publish it, return it."""
+        cmd = LeaderCommand(kind=kind, seq=self.next_seq("cmd"), stamp_s=time.time(),  # type: ignore[arg-type]
+                            sender=self.sender, **fields)
+        self.publish_raw(keys.leader_command(self.team), encode(cmd))
+        return cmd
+
+    def publish_state(self, state: AgentState) -> None:
+        self.publish_raw(keys.agent_state(self.team, state.agent_id), encode(state))
+
+    def publish_status(self, event: StatusEvent) -> None:
+        """Publish on the source agent's status key (`mission` events on the mission key)."""
+        key = (keys.mission_status(self.team) if event.kind == "mission"
+               else keys.agent_status(self.team, event.source))
+        self.publish_raw(key, encode(event))
+
+    def publish_raw(self, key: str, payload: bytes) -> None:
+        self.session.put(key, payload)
+
+    def declare_alive(self, agent_id: str) -> zenoh.LivelinessToken:
+        """Hold the returned token while the agent runs; others see it in `alive_agents`."""
+        return self.session.liveliness().declare_token(keys.alive(self.team, agent_id))
+
+    # --- subscribing ------------------------------------------------------------------------
+
+    def command_inbox(self, capacity: int = 256) -> Inbox:
+        return self._inbox(keys.leader_command(self.team), zenoh.handlers.FifoChannel(capacity))
+
+    def state_inbox(self, capacity: int = 64) -> Inbox:
+        return self._inbox(keys.all_agent_states(self.team), zenoh.handlers.RingChannel(capacity))
+
+    def status_inbox(self, capacity: int = 256) -> Inbox:
+        return self._inbox(keys.all_agent_status(self.team), zenoh.handlers.FifoChannel(capacity))
+
+    def mission_inbox(self, capacity: int = 256) -> Inbox:
+        return self._inbox(keys.mission_status(self.team), zenoh.handlers.FifoChannel(capacity))
+
+    def alive_agents(self, timeout_s: float = 1.0) -> list[str]:
+        """Ids of the agents whose liveliness token is visible now, sorted."""
+        replies = self.session.liveliness().get(keys.all_alive(self.team), timeout=timeout_s)
+        ids = {keys.agent_id_of(str(r.ok.key_expr)) for r in replies if r.ok is not None}
+        return sorted(ids)
+
+    def _inbox(self, key: str, handler: Any) -> Inbox:
+        return Inbox(self.session.declare_subscriber(key, handler))

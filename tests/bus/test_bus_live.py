@@ -1,0 +1,131 @@
+"""Real zenoh sessions: commands checked and verdicts published; authentication enforced."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from coop_fc.bus.command_check import CommandLimits, Geofence
+from coop_fc.bus.command_gate import CommandGate
+from coop_fc.bus.schema import LeaderCommand, StatusEvent
+from coop_fc.bus.session import AuthSettings, BusError, BusSettings, open_session
+from coop_fc.bus.team_bus import TeamBus
+from tests.netutil import free_tcp_port, unique_team
+
+pytestmark = pytest.mark.process
+
+LIMITS = CommandLimits(Geofence((-3.0, -3.0, 0.0), (3.0, 3.0, 2.5)), max_step_m=2.0)
+
+
+def wait_for(poll: Callable[[], Any], timeout_s: float = 5.0) -> Any:
+    """Call `poll` until it returns something truthy; fail after `timeout_s`."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        result = poll()
+        if result:
+            return result
+        time.sleep(0.02)
+    raise AssertionError(f"nothing after {timeout_s} s")
+
+
+def test_companion_gate_rejects_and_reports_on_its_status_key() -> None:
+    settings = BusSettings(team=unique_team("gate"))
+    with open_session(settings) as companion_s, open_session(settings) as leader_s:
+        companion = TeamBus(companion_s, settings.team)
+        leader = TeamBus(leader_s, settings.team, sender="op")
+        gate = CommandGate(companion, "1", LIMITS)
+        events = leader.status_inbox()
+        accepted: list[LeaderCommand] = []
+
+        def poll_gate() -> list[LeaderCommand]:
+            accepted.extend(gate.poll(current_enu_m=(0.0, 0.0, 1.0)))
+            return accepted
+
+        # discovery takes a moment: repeat a valid hold until the companion hears one
+        wait_for(lambda: leader.command("hold") and poll_gate())
+        leader.command("goto", target_enu_m=(0.0, 9.0, 1.0))           # outside the fence
+        leader.command("goto", target_enu_m=(1.0, 0.0, 1.2))           # fine
+        key = f"coop/{settings.team}/leader/cmd"
+        leader.publish_raw(key, b'{"schema_version": 3}')
+        nan_spacing = (b'{"type":"leader_command","schema_version":1,"seq":99,"stamp_s":%f,'
+                       b'"sender":"op","kind":"spacing","spacing_m":NaN}' % time.time())
+        leader.publish_raw(key, nan_spacing)
+        received: list[StatusEvent] = []
+
+        def poll_events() -> bool:
+            poll_gate()
+            received.extend(e for e in events.drain() if isinstance(e, StatusEvent))
+            return sum(e.kind == "command_rejected" for e in received) >= 3
+
+        wait_for(poll_events)
+        rejected = [e for e in received if e.kind == "command_rejected"]
+        assert [e.code for e in rejected] == ["outside_geofence", "unknown_version", "non_finite"]
+        assert rejected[0].source == "1" and rejected[0].command_sender == "op"
+        assert "outside the geofence" in rejected[0].reason
+        assert [c.kind for c in accepted][-1] == "goto"
+        assert accepted[-1].target_enu_m == (1.0, 0.0, 1.2)
+        assert gate.state.target_enu_m == (1.0, 0.0, 1.2)
+
+
+def _auth(tmp: Path, user: str, password: str, dictionary: bool) -> AuthSettings:
+    secret = tmp / f"{user}-{password}.secret"
+    secret.write_text(password + "\n")
+    table = tmp / "users.txt"
+    table.write_text("companion:c-pass\noperator:o-pass\n")
+    return AuthSettings(user=user, password_file=str(secret),
+                        dictionary_file=str(table) if dictionary else "")
+
+
+def test_router_with_authentication_refuses_a_session_without_credentials(
+        tmp_path: Path) -> None:
+    team = unique_team("auth")
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    router = BusSettings(team=team, mode="router", listen=(endpoint,), multicast_scouting=False,
+                         auth=_auth(tmp_path, "companion", "c-pass", dictionary=True))
+
+    def client(auth: AuthSettings | None) -> BusSettings:
+        return BusSettings(team=team, mode="client", listen=(), connect=(endpoint,),
+                           connect_timeout_s=1.0, auth=auth)
+
+    with open_session(router), \
+            open_session(client(_auth(tmp_path, "companion", "c-pass", False))) as comp_s, \
+            open_session(client(_auth(tmp_path, "operator", "o-pass", False))) as op_s:
+        inbox = TeamBus(comp_s, team).command_inbox()
+        operator = TeamBus(op_s, team)
+        got = wait_for(lambda: operator.command("hold") and inbox.drain())
+        assert got[0].kind == "hold"
+
+        with pytest.raises(BusError, match="cannot open a zenoh client session"), \
+                open_session(client(None)):
+            pass
+        with pytest.raises(BusError, match="cannot open a zenoh client session"), \
+                open_session(client(_auth(tmp_path, "operator", "wrong", False))):
+            pass
+
+
+def test_authenticated_peers_do_not_hear_an_unauthenticated_peer(tmp_path: Path) -> None:
+    team = unique_team("peerauth")
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    companion = BusSettings(team=team, listen=(endpoint,), multicast_scouting=False,
+                            auth=_auth(tmp_path, "companion", "c-pass", dictionary=True))
+    operator = BusSettings(team=team, listen=(), connect=(endpoint,), multicast_scouting=False,
+                           auth=_auth(tmp_path, "operator", "o-pass", dictionary=True))
+    intruder = BusSettings(team=team, listen=(), connect=(endpoint,), multicast_scouting=False,
+                           connect_timeout_s=1.0)
+    with open_session(companion) as comp_s, open_session(operator) as op_s:
+        inbox = TeamBus(comp_s, team).command_inbox()
+        wait_for(lambda: TeamBus(op_s, team).command("hold") and inbox.drain())
+        time.sleep(0.2)
+        inbox.drain()
+        with open_session(intruder) as bad_s:
+            bad = TeamBus(bad_s, team)
+            assert bad_s.info.peers_zid() == []
+            for _ in range(10):
+                bad.command("abort")
+                time.sleep(0.05)
+        time.sleep(0.3)
+        assert [c for c in inbox.drain() if c.kind == "abort"] == []

@@ -1,0 +1,128 @@
+"""Each rejection class of the companion's command check, and what acceptance changes."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from coop_fc.bus.command_check import (
+    REJECTION_CODES,
+    CommandLimits,
+    GateState,
+    Geofence,
+    check_command,
+    check_payload,
+    verdict_event,
+)
+from coop_fc.bus.schema import LeaderCommand, encode
+
+LIMITS = CommandLimits(
+    geofence=Geofence(min_enu_m=(-3.0, -3.0, 0.0), max_enu_m=(3.0, 3.0, 2.5)),
+    max_step_m=1.4, max_speed_mps=0.8, min_spacing_m=0.5, max_spacing_m=2.0,
+    max_age_s=1.0, max_future_s=0.2,
+)
+NOW = 1000.0
+HERE = (0.0, 0.0, 1.0)
+
+
+def goto(target: tuple[float, float, float], seq: int = 1, stamp: float = NOW, **kw: float,
+         ) -> LeaderCommand:
+    return LeaderCommand("goto", seq, stamp, "op", target_enu_m=target, **kw)
+
+
+def check(cmd: LeaderCommand, state: GateState | None = None, here: object = HERE) -> object:
+    return check_command(cmd, state or GateState(), LIMITS, now_s=NOW,
+                         current_enu_m=here)  # type: ignore[arg-type]
+
+
+def test_a_valid_goto_is_accepted_and_becomes_the_reference() -> None:
+    v = check(goto((1.0, 0.5, 1.2), speed_mps=0.5))
+    assert v.accepted and v.code == "accepted"  # type: ignore[attr-defined]
+    assert v.state.target_enu_m == (1.0, 0.5, 1.2)  # type: ignore[attr-defined]
+    assert v.state.last_seq == {"op": 1}  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize(
+    ("cmd", "code", "text"),
+    [
+        (goto((float("nan"), 0.0, 1.0)), "non_finite", "non-finite"),
+        (LeaderCommand("spacing", 1, NOW, "op", spacing_m=float("inf")), "non_finite",
+         "non-finite"),
+        (goto((0.0, 4.0, 1.0)), "outside_geofence", "outside the geofence"),
+        (goto((0.0, 0.0, -0.1)), "outside_geofence", "outside the geofence"),
+        (LeaderCommand("altitude", 1, NOW, "op", altitudes_m={"2": 3.0}), "outside_geofence",
+         "altitude 3.0 m for '2'"),
+        (goto((1.5, 1.5, 1.0)), "step_too_large", "2.12 m from the current reference"),
+        (LeaderCommand("altitude", 1, NOW, "op", altitudes_m={"*": 2.5}), "step_too_large",
+         "changes by 1.50"),
+        (goto((0.5, 0.0, 1.0), speed_mps=2.0), "speed_too_high", "speed 2.0 m/s"),
+        (goto((0.5, 0.0, 1.0), speed_mps=0.0), "speed_too_high", "outside (0, 0.8]"),
+        (LeaderCommand("spacing", 1, NOW, "op", spacing_m=0.2), "out_of_range",
+         "spacing 0.2 m is outside [0.5, 2.0] m"),
+        (goto((0.5, 0.0, 1.0), stamp=NOW - 1.5), "stale", "1.500 s old"),
+        (goto((0.5, 0.0, 1.0), stamp=NOW + 0.5), "future_stamp", "in the future"),
+    ],
+)
+def test_each_fault_is_rejected_with_its_code(cmd: LeaderCommand, code: str, text: str) -> None:
+    v = check(cmd)
+    assert code in REJECTION_CODES
+    assert not v.accepted and v.code == code  # type: ignore[attr-defined]
+    assert text in v.reason  # type: ignore[attr-defined]
+    assert v.state == GateState()  # type: ignore[attr-defined]
+
+
+def test_out_of_order_and_repeated_sequence_numbers_are_rejected() -> None:
+    state = check(goto((0.5, 0.0, 1.0), seq=5)).state  # type: ignore[attr-defined]
+    for seq in (5, 4):
+        v = check(goto((0.6, 0.0, 1.0), seq=seq), state)
+        assert v.code == "out_of_order"  # type: ignore[attr-defined]
+        assert "is not after the last accepted seq 5" in v.reason  # type: ignore[attr-defined]
+    # another sender has its own sequence
+    other = LeaderCommand("goto", 1, NOW, "mission", target_enu_m=(0.6, 0.0, 1.0))
+    assert check(other, state).accepted  # type: ignore[attr-defined]
+
+
+def test_step_is_measured_from_the_previous_target() -> None:
+    state = check(goto((1.0, 0.0, 1.0))).state  # type: ignore[attr-defined]
+    assert check(goto((2.4, 0.0, 1.0), seq=2), state).accepted  # type: ignore[attr-defined]
+    v = check(goto((-1.0, 0.0, 1.0), seq=2), state)
+    assert v.code == "step_too_large"  # type: ignore[attr-defined]
+
+
+def test_without_any_reference_a_goto_is_rejected() -> None:
+    v = check(goto((0.5, 0.0, 1.0)), here=None)
+    assert v.code == "no_reference"  # type: ignore[attr-defined]
+
+
+def test_safety_commands_are_never_refused_for_age() -> None:
+    for kind in ("hold", "land", "abort"):
+        v = check(LeaderCommand(kind, 1, NOW - 30.0, "op"))  # type: ignore[arg-type]
+        assert v.accepted, kind  # type: ignore[attr-defined]
+
+
+def test_unknown_version_and_malformed_payloads_are_rejections() -> None:
+    data = json.loads(encode(goto((0.5, 0.0, 1.0), seq=3)))
+    data["schema_version"] = 9
+    v = check_payload(json.dumps(data).encode(), GateState(), LIMITS, now_s=NOW,
+                      current_enu_m=HERE)
+    assert v.code == "unknown_version" and v.seq == 3 and v.sender == "op"
+    v = check_payload(b"{}", GateState(), LIMITS, now_s=NOW, current_enu_m=HERE)
+    assert v.code == "unknown_version"
+    v = check_payload(b"not json", GateState(), LIMITS, now_s=NOW, current_enu_m=HERE)
+    assert v.code == "malformed" and not v.accepted
+
+
+def test_verdict_event_carries_the_reason() -> None:
+    v = check(goto((0.0, 9.0, 1.0), seq=12))
+    e = verdict_event(v, source="1", seq=3, stamp_s=NOW)  # type: ignore[arg-type]
+    assert (e.kind, e.code, e.command_seq, e.command_sender) == (
+        "command_rejected", "outside_geofence", 12, "op")
+    assert "outside the geofence" in e.reason
+
+
+def test_limits_validate() -> None:
+    with pytest.raises(ValueError, match=r"geofence y: min 1\.0 must be below max 1\.0"):
+        Geofence((0.0, 1.0, 0.0), (1.0, 1.0, 1.0)).validate()
+    with pytest.raises(ValueError, match="max_step_m must be > 0"):
+        CommandLimits(LIMITS.geofence, max_step_m=0.0).validate()

@@ -1,0 +1,103 @@
+"""Key layout and payload encoding: every payload round-trips; faults decode to coded errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from coop_fc.bus import keys
+from coop_fc.bus.schema import (
+    AgentState,
+    LeaderCommand,
+    SchemaError,
+    StatusEvent,
+    decode,
+    decode_as,
+    encode,
+)
+
+COMMANDS = [
+    LeaderCommand("goto", 1, 100.0, "op", target_enu_m=(1.0, -2.0, 1.5), speed_mps=0.4),
+    LeaderCommand("spacing", 2, 100.5, "op", spacing_m=1.2),
+    LeaderCommand("altitude", 3, 101.0, "op", altitudes_m={"1": 1.5, "2": 1.3}),
+    LeaderCommand("hold", 4, 101.5, "op"),
+    LeaderCommand("land", 5, 102.0, "op"),
+    LeaderCommand("abort", 6, 102.5, "op"),
+]
+STATE = AgentState("2", 7, 55.0, "follower", "flying", "degraded", (0.1, 1.0, 1.3),
+                   (0.0, -0.2, 0.05), (0.3, 0.1, 9.7), reference_enu_m=(0.0, 1.0, 1.3),
+                   load_position_enu_m=(0.0, 0.5, 0.3))
+EVENT = StatusEvent("2", 9, 56.0, "command_rejected", "outside_geofence", "target outside",
+                    command_seq=4, command_sender="op")
+
+
+def test_keys_live_under_the_team_prefix() -> None:
+    assert keys.leader_command("lab") == "coop/lab/leader/cmd"
+    assert keys.agent_state("lab", "2") == "coop/lab/agent/2/state"
+    assert keys.agent_status("lab", "2") == "coop/lab/agent/2/status"
+    assert keys.alive("lab", "1") == "coop/lab/alive/1"
+    assert keys.agent_id_of(keys.agent_state("lab", "uav-3")) == "uav-3"
+    assert keys.agent_id_of(keys.alive("lab", "7")) == "7"
+
+
+@pytest.mark.parametrize("bad", ["", "a/b", "*", "x$y", "te am"])
+def test_keys_refuse_wildcards_and_separators(bad: str) -> None:
+    with pytest.raises(ValueError, match="not a valid key chunk"):
+        keys.team_prefix(bad)
+
+
+@pytest.mark.parametrize("payload", [*COMMANDS, STATE, EVENT], ids=lambda p: type(p).__name__)
+def test_every_payload_round_trips(payload: object) -> None:
+    raw = encode(payload)  # type: ignore[arg-type]
+    data = json.loads(raw)
+    assert data["schema_version"] == 1 and "seq" in data and "stamp_s" in data
+    assert decode(raw) == payload
+
+
+def _command_json(**changes: object) -> bytes:
+    data = json.loads(encode(COMMANDS[0]))
+    data.update(changes)
+    return json.dumps(data).encode()
+
+
+def test_unknown_version_is_coded() -> None:
+    with pytest.raises(SchemaError, match="unknown schema_version 2") as e:
+        decode(_command_json(schema_version=2))
+    assert e.value.code == "unknown_version" and e.value.seq == 1 and e.value.sender == "op"
+
+
+def test_unknown_field_is_malformed_and_named() -> None:
+    with pytest.raises(SchemaError, match="yaw_rad: unknown key") as e:
+        decode(_command_json(yaw_rad=0.3))
+    assert e.value.code == "malformed"
+
+
+def test_nan_in_json_is_non_finite() -> None:
+    raw = _command_json(target_enu_m=[float("nan"), -2.0, 1.5])
+    with pytest.raises(SchemaError, match="must be finite") as e:
+        decode(raw)
+    assert e.value.code == "non_finite"
+
+
+def test_encode_refuses_non_finite() -> None:
+    cmd = LeaderCommand("spacing", 1, 0.0, "op", spacing_m=float("inf"))
+    with pytest.raises(SchemaError) as e:
+        encode(cmd)
+    assert e.value.code == "non_finite"
+
+
+def test_kind_needs_its_fields() -> None:
+    with pytest.raises(ValueError, match="a goto command needs 'target_enu_m'"):
+        LeaderCommand("goto", 1, 0.0, "op")
+    with pytest.raises(ValueError, match="a land command takes no 'spacing_m'"):
+        LeaderCommand("land", 1, 0.0, "op", spacing_m=1.0)
+    with pytest.raises(SchemaError, match="a spacing command needs 'spacing_m'"):
+        decode(_command_json(kind="spacing", target_enu_m=None))
+
+
+def test_decode_as_checks_the_type() -> None:
+    with pytest.raises(SchemaError, match="expected leader_command, got agent_state"):
+        decode_as(LeaderCommand, encode(STATE))
+    with pytest.raises(SchemaError, match="not JSON"):
+        decode(b"\xff{")
