@@ -125,12 +125,22 @@ def _velocity_terms(q: Array, qd: Array, p: BarCableParams) -> Array:
 
 
 def accelerations(
-    q: Array, qd: Array, u: Array, p: BarCableParams, stab: Stabilisation
+    q: Array,
+    qd: Array,
+    u: Array,
+    p: BarCableParams,
+    stab: Stabilisation,
+    cable_feedthrough: float = 0.0,
 ) -> tuple[Array, Array]:
     """q̈ [SI] and λ [N/m] for agent forces u = (u_1x, u_1y, u_2x, u_2y) [N].
 
     Solves M q̈ + Aᵀλ = E u − G together with A q̈ = −Ȧq̇ − 2α Aq̇ − α² φ. M is diagonal, so
-    λ = (A M⁻¹ Aᵀ)⁻¹ (A M⁻¹ f + Ȧq̇ + 2α Aq̇ + α² φ) with f = E u − G.
+    with f = E u − G the multiplier is λ = (A M⁻¹ Aᵀ)⁻¹ (A M⁻¹ f + Ȧq̇ + 2α Aq̇ + α² φ).
+
+    `cable_feedthrough` c makes each agent add c times the cable force it feels (2 λ_i e_i) to
+    its command in the same instant, as a law fed by an ideal force sensor does (the impedance
+    law (4.52) uses c = −1, cancelling it). The algebraic loop is solved exactly: the agents'
+    columns of Aᵀ are scaled by (1 + c).
     """
     m_inv = 1.0 / p.mass_diag
     f = -p.gravity_vector
@@ -139,9 +149,10 @@ def accelerations(
     alpha = stab.alpha_per_s
     rhs = A @ (m_inv * f) + _velocity_terms(q, qd, p) + 2.0 * alpha * (A @ qd)
     rhs += alpha**2 * constraints(q, p)
-    S = (A * m_inv) @ A.T
-    lam = np.linalg.solve(S, rhs)
-    qdd = m_inv * (f - A.T @ lam)
+    C = A.copy()
+    C[:, X_1:] *= 1.0 + cable_feedthrough
+    lam = np.linalg.solve((A * m_inv) @ C.T, rhs)
+    qdd = m_inv * (f - C.T @ lam)
     return qdd, lam
 
 

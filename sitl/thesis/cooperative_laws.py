@@ -1,0 +1,121 @@
+"""The chapter-4 laws as controllers of the planar bar DAE, calling the pure core.
+
+The core works in 3D ENU; a planar vector (x, y) of chapter 4 (y up) is the 3D (x, 0, z)
+(`planar_to_vec3`). Agent 1 is the objective's leader, agent 2 the follower.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coop_fc.core.force_law import ForceLawParams, force_law, planar_to_vec3, vec3_to_planar
+from coop_fc.core.load_share import load_shares
+from coop_fc.core.objective_catalogue import ObjectiveSpec, build_terms
+from coop_fc.core.objectives import Term, evaluate_objective
+from sitl.planar.bar_cables import X_1, X_2, Y_1, Y_2, Array, BarCableParams
+from sitl.thesis.params import CooperativeExample
+
+AGENTS = ("agent_1", "agent_2")
+
+
+def bar_params(ex: CooperativeExample) -> BarCableParams:
+    """The DAE's physical parameters from a chapter-4 table."""
+    return BarCableParams(
+        m_l=ex.load.mass_kg,
+        J_l=ex.load.inertia_kg_m2,
+        l=ex.load.half_length_m,
+        m_1=ex.agent_1.mass_kg,
+        m_2=ex.agent_2.mass_kg,
+        l_1=ex.agent_1.cable_length_m,
+        l_2=ex.agent_2.cable_length_m,
+        g=ex.gravity_m_s2,
+    )
+
+
+def initial_coordinates(ex: CooperativeExample) -> tuple[Array, Array]:
+    """(q0, q̇0) of the table."""
+    i = ex.initial
+    q0 = np.array([*i.p_l_m, i.theta_l_rad, *i.p_1_m, *i.p_2_m], dtype=float)
+    qd0 = np.array([*i.v_l_m_s, i.omega_l_rad_s, *i.v_1_m_s, *i.v_2_m_s], dtype=float)
+    return q0, qd0
+
+
+def agent_positions(q: Array) -> tuple[tuple[float, float], tuple[float, float]]:
+    return (float(q[X_1]), float(q[Y_1])), (float(q[X_2]), float(q[Y_2]))
+
+
+def agent_velocities(qd: Array) -> tuple[tuple[float, float], tuple[float, float]]:
+    return (float(qd[X_1]), float(qd[Y_1])), (float(qd[X_2]), float(qd[Y_2]))
+
+
+class AcademicObjective:
+    """The objective (4.46) through the core's catalogue: per-agent ψ_i and ∂ψ_i/∂p_i."""
+
+    def __init__(self, ex: CooperativeExample) -> None:
+        spec = ObjectiveSpec(
+            kind="academic",
+            leader=AGENTS[0],
+            leader_gain_n_per_m=ex.gains.k_p_1,
+            follower_gain_n_per_m=ex.gains.k_p_2,
+        )
+        self._terms: tuple[tuple[Term, ...], ...] = tuple(build_terms(spec, a) for a in AGENTS)
+        p1d = ex.objective.p_1_d_m
+        self._refs = (planar_to_vec3(p1d), planar_to_vec3((0.0, ex.objective.y_2_d_m)))
+
+    def evaluate(self, q: Array) -> tuple[float, tuple[tuple[float, float], ...]]:
+        """(ψ_1 + ψ_2 [J], (∂ψ_1/∂p_1, ∂ψ_2/∂p_2) [N])."""
+        psi = 0.0
+        grads = []
+        for terms, p, ref in zip(self._terms, agent_positions(q), self._refs, strict=True):
+            value = evaluate_objective(terms, planar_to_vec3(p), {}, ref)
+            psi += value.psi
+            grads.append(vec3_to_planar(value.gradient_n))
+        return psi, tuple(grads)
+
+
+class ProposedLaw:
+    """The passivity-based law (4.51) = (4.33) with (4.46): force-input agents, no own states."""
+
+    n_states = 0
+
+    def __init__(self, ex: CooperativeExample) -> None:
+        l = ex.load.half_length_m
+        shares = load_shares(((-l, 0.0, 0.0), (l, 0.0, 0.0)), ex.load.mass_kg)
+        self._laws = tuple(
+            ForceLawParams(
+                mass_kg=m,
+                load_share_kg=w,
+                damping_n_s_per_m=k_v,
+                gravity_m_s2=ex.gravity_m_s2,
+            )
+            for m, w, k_v in zip(
+                (ex.agent_1.mass_kg, ex.agent_2.mass_kg),
+                shares,
+                (ex.gains.k_v_1, ex.gains.k_v_2),
+                strict=True,
+            )
+        )
+        self._objective = AcademicObjective(ex)
+
+    def desired_forces(self, q: Array, qd: Array) -> Array:
+        """u_1, u_2 of (4.51) [N], planar, stacked."""
+        _, grads = self._objective.evaluate(q)
+        out = []
+        for law, v, grad in zip(self._laws, agent_velocities(qd), grads, strict=True):
+            r = force_law(planar_to_vec3(v), planar_to_vec3(grad), law)
+            out.extend(vec3_to_planar(r.force_enu_n))
+        return np.array(out)
+
+    def initial_states(self) -> Array:
+        return np.zeros(0)
+
+    def agent_forces(self, t_s: float, q: Array, qd: Array, z: Array) -> Array:
+        return self.desired_forces(q, qd)
+
+    def state_derivative(
+        self, t_s: float, q: Array, qd: Array, z: Array, cable_on_agents_n: Array
+    ) -> Array:
+        return np.zeros(0)
+
+    def objective(self, q: Array) -> float:
+        return self._objective.evaluate(q)[0]
