@@ -1,0 +1,342 @@
+"""Exact dataclass ↔ JSON codec and JSON-schema generation for flight-log records.
+
+A record type is a (frozen) dataclass whose fields are floats, ints, bools, strings, bytes, None,
+Enums, tuples/lists of those, dicts with string keys, nested dataclasses, and Optional/Union/Literal
+of those. Encoding is JSON with Python's float repr, which is the shortest string that parses back
+to the same double, so every finite float (including -0.0) round-trips bit for bit. Non-finite
+floats, which JSON cannot spell, are written as the strings "NaN", "Infinity", "-Infinity" and
+parsed back by `float()`. Bytes are base64 strings (JSON schema `contentEncoding: base64`, which
+Foxglove understands).
+
+Encoders and decoders are compiled once per type (type hints are resolved at registration, not per
+record): replay decodes every tick's inputs and must stay far faster than real time.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import enum
+import json
+import math
+import types
+import typing
+from collections.abc import Callable
+from functools import cache
+from typing import Any
+
+Encoder = Callable[[Any], Any]
+Decoder = Callable[[Any], Any]
+
+
+class CodecError(ValueError):
+    """A record cannot be encoded or decoded for its declared type."""
+
+
+def _identity(value: Any) -> Any:
+    return value
+
+
+_SCALARS: dict[Any, dict[str, Any]] = {
+    float: {"type": "number"},
+    int: {"type": "integer"},
+    bool: {"type": "boolean"},
+    str: {"type": "string"},
+    type(None): {"type": "null"},
+    bytes: {"type": "string", "contentEncoding": "base64"},
+}
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _is_union(tp: Any) -> bool:
+    return typing.get_origin(tp) in (typing.Union, types.UnionType)
+
+
+def _tuple_items(tp: Any) -> tuple[list[Any], bool]:
+    """Item types of tuple/list hint `tp`, and whether the length is variable."""
+    origin = typing.get_origin(tp)
+    args = list(typing.get_args(tp))
+    if origin is list:
+        return [args[0] if args else Any], True
+    if not args or args[-1] is Ellipsis:
+        return [args[0] if args else Any], True
+    return args, False
+
+
+@cache
+def encoder(tp: Any) -> Encoder:
+    """A function turning a value of type `tp` into JSON-compatible data (tuples stay tuples)."""
+    if tp in (float, int, bool, str, type(None), Any):
+        return _identity
+    if tp is bytes:
+        return lambda b: base64.b64encode(b).decode("ascii")
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        return lambda e: e.value
+    if dataclasses.is_dataclass(tp):
+        return _dataclass_encoder(typing.cast(type, tp))
+    origin = typing.get_origin(tp)
+    if origin is typing.Literal:
+        return _identity
+    if _is_union(tp):
+        arms = [a for a in typing.get_args(tp) if a is not type(None)]
+        encs = [encoder(a) for a in arms]
+        if all(e is _identity for e in encs):
+            return _identity
+        if len(arms) == 1:
+            enc = encs[0]
+            return lambda v: None if v is None else enc(v)
+        return _dynamic_encode
+    if origin in (tuple, list):
+        items, _ = _tuple_items(tp)
+        encs = [encoder(a) for a in items]
+        if all(e is _identity for e in encs):
+            return _identity
+        if len(encs) == 1:
+            enc = encs[0]
+            return lambda seq: [enc(v) for v in seq]
+        return lambda seq: [e(v) for e, v in zip(encs, seq, strict=True)]
+    if origin is dict:
+        args = typing.get_args(tp)
+        enc = encoder(args[1]) if args else _identity
+        if enc is _identity:
+            return _identity
+        return lambda d: {k: enc(v) for k, v in d.items()}
+    raise CodecError(f"unsupported field type {tp!r}")
+
+
+def _dataclass_encoder(cls: type) -> Encoder:
+    hints = _hints(cls)
+    fields = [(f.name, encoder(hints[f.name])) for f in dataclasses.fields(cls)]
+    if all(enc is _identity for _, enc in fields) and not hasattr(cls, "__slots__"):
+        names = frozenset(name for name, _ in fields)
+
+        def enc_plain(obj: Any) -> Any:
+            d = vars(obj)
+            return dict(d) if d.keys() == names else {n: d[n] for n in names}
+
+        return enc_plain
+    return lambda obj: {name: enc(getattr(obj, name)) for name, enc in fields}
+
+
+def _dynamic_encode(value: Any) -> Any:
+    """Encoder for a multi-arm union: dispatch on the runtime type."""
+    return encoder(type(value))(value)
+
+
+@cache
+def decoder(tp: Any) -> Decoder:
+    """A function turning JSON data back into a value of type `tp`, exactly."""
+    if tp is float:
+        return _decode_float
+    if tp in (int, str, type(None), Any):
+        return _identity
+    if tp is bool:
+        return _decode_bool
+    if tp is bytes:
+        return lambda s: base64.b64decode(s)
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        return tp
+    if dataclasses.is_dataclass(tp):
+        return _dataclass_decoder(typing.cast(type, tp))
+    origin = typing.get_origin(tp)
+    if origin is typing.Literal:
+        allowed = typing.get_args(tp)
+
+        def dec_literal(v: Any) -> Any:
+            if v not in allowed:
+                raise CodecError(f"{v!r} is not one of {allowed!r}")
+            return v
+
+        return dec_literal
+    if _is_union(tp):
+        arms = [a for a in typing.get_args(tp) if a is not type(None)]
+        optional = len(arms) < len(typing.get_args(tp))
+        if len(arms) == 1:
+            dec = decoder(arms[0])
+            return (lambda v: None if v is None else dec(v)) if optional else dec
+        return _union_decoder(arms, optional)
+    if origin in (tuple, list):
+        return _sequence_decoder(tp, origin)
+    if origin is dict:
+        args = typing.get_args(tp)
+        dec = decoder(args[1]) if args else _identity
+        return lambda d: {k: dec(v) for k, v in d.items()}
+    raise CodecError(f"unsupported field type {tp!r}")
+
+
+def _decode_float(v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float | str):
+        raise CodecError(f"expected a number, got {v!r}")
+    return float(v)
+
+
+def _decode_bool(v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise CodecError(f"expected true or false, got {v!r}")
+    return v
+
+
+def _sequence_decoder(tp: Any, origin: Any) -> Decoder:
+    items, variable = _tuple_items(tp)
+    make = tuple if origin is tuple else list
+    if variable:
+        dec = decoder(items[0])
+        if dec is _identity:
+            return make
+        if dec is _decode_float:
+            return lambda seq: make(map(float, seq))
+        return lambda seq: make(map(dec, seq))
+    decs = [decoder(a) for a in items]
+    n = len(decs)
+    if all(d is _decode_float for d in decs):
+
+        def dec_floats(seq: Any) -> Any:
+            if len(seq) != n:
+                raise CodecError(f"expected {n} values, got {len(seq)}")
+            return make(map(float, seq))
+
+        return dec_floats
+
+    def dec_fixed(seq: Any) -> Any:
+        if len(seq) != n:
+            raise CodecError(f"expected {n} values, got {len(seq)}")
+        return make(d(v) for d, v in zip(decs, seq, strict=True))
+
+    return dec_fixed
+
+
+def _union_decoder(arms: list[Any], optional: bool) -> Decoder:
+    decs = [decoder(a) for a in arms]
+
+    def dec_union(v: Any) -> Any:
+        if v is None and optional:
+            return None
+        errors = []
+        for arm, dec in zip(arms, decs, strict=True):
+            if dataclasses.is_dataclass(arm) and not isinstance(v, dict):
+                continue
+            try:
+                return dec(v)
+            except (CodecError, TypeError, ValueError) as e:
+                errors.append(str(e))
+        raise CodecError(f"{v!r} matches none of {arms!r}: {'; '.join(errors)}")
+
+    return dec_union
+
+
+def _dataclass_decoder(cls: type) -> Decoder:
+    hints = _hints(cls)
+    fields = [(f.name, decoder(hints[f.name])) for f in dataclasses.fields(cls) if f.init]
+    names = {name for name, _ in fields}
+    label = cls.__qualname__
+
+    def dec_dataclass(d: Any) -> Any:
+        if not isinstance(d, dict):
+            raise CodecError(f"{label}: expected an object, got {d!r}")
+        try:
+            kwargs = {name: dec(d[name]) for name, dec in fields}
+        except KeyError as e:
+            raise CodecError(f"{label}: missing field {e.args[0]!r}") from None
+        except CodecError as e:
+            raise CodecError(f"{label}: {e}") from None
+        if len(d) != len(kwargs):
+            extra = sorted(set(d) - names)
+            raise CodecError(f"{label}: unknown field(s) {', '.join(extra)}")
+        return cls(**kwargs)
+
+    return dec_dataclass
+
+
+def to_jsonable(obj: Any) -> Any:
+    """JSON-compatible data for dataclass instance `obj`."""
+    return encoder(type(obj))(obj)
+
+
+def from_jsonable(cls: type[Any], data: Any) -> Any:
+    """Rebuild an instance of dataclass `cls` from `to_jsonable` output (or its JSON parse)."""
+    return decoder(cls)(data)
+
+
+def _replace_non_finite(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return "NaN" if math.isnan(value) else ("Infinity" if value > 0 else "-Infinity")
+    if isinstance(value, dict):
+        return {k: _replace_non_finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_replace_non_finite(v) for v in value]
+    return value
+
+
+def dumps(data: Any) -> bytes:
+    """Compact JSON bytes of JSON-compatible data; non-finite floats become strings."""
+    try:
+        text = json.dumps(data, separators=(",", ":"), allow_nan=False)
+    except ValueError:
+        text = json.dumps(_replace_non_finite(data), separators=(",", ":"), allow_nan=False)
+    return text.encode()
+
+
+def encode(obj: Any) -> bytes:
+    """JSON bytes of dataclass instance `obj` (exact: see the module docstring)."""
+    return dumps(to_jsonable(obj))
+
+
+def decode(cls: type[Any], payload: bytes | str) -> Any:
+    """Inverse of `encode`."""
+    return from_jsonable(cls, json.loads(payload))
+
+
+@cache
+def json_schema(tp: Any) -> dict[str, Any]:
+    """JSON schema (draft 2020-12) describing how `encode` writes type `tp`."""
+    if tp in _SCALARS:
+        return dict(_SCALARS[tp])
+    if tp is Any:
+        return {}
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        return {"enum": [m.value for m in tp], "title": tp.__qualname__}
+    if dataclasses.is_dataclass(tp):
+        hints = _hints(typing.cast(type, tp))
+        fields = dataclasses.fields(tp)
+        schema: dict[str, Any] = {
+            "type": "object",
+            "title": tp.__qualname__,
+            "properties": {f.name: json_schema(hints[f.name]) for f in fields},
+            "required": [f.name for f in fields],
+            "additionalProperties": False,
+        }
+        doc = (tp.__doc__ or "").strip().splitlines()
+        if doc and not doc[0].startswith(tp.__name__ + "("):
+            schema["description"] = doc[0]
+        return schema
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin is typing.Literal:
+        return {"enum": list(args)}
+    if _is_union(tp):
+        return {"anyOf": [json_schema(a) for a in args]}
+    if origin in (tuple, list):
+        items, variable = _tuple_items(tp)
+        if variable:
+            return {"type": "array", "items": json_schema(items[0])}
+        return {
+            "type": "array",
+            "prefixItems": [json_schema(a) for a in items],
+            "minItems": len(items),
+            "maxItems": len(items),
+        }
+    if origin is dict:
+        return {"type": "object", "additionalProperties": json_schema(args[1]) if args else {}}
+    raise CodecError(f"unsupported field type {tp!r}")
+
+
+def check_record_type(cls: type[Any]) -> None:
+    """Raise CodecError now (at start-up) if `cls` cannot be logged."""
+    if not dataclasses.is_dataclass(cls):
+        raise CodecError(f"{cls!r} is not a dataclass")
+    encoder(cls)
+    decoder(cls)
+    json_schema(cls)

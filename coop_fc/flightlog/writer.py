@@ -1,0 +1,327 @@
+"""MCAP flight-log writer: a non-blocking enqueue API in front of a background writer thread.
+
+File layout (docs/flight-logs.md): MCAP profile "coop-fc", a `coop_fc.header` metadata record
+(schema version, role, vehicle id, git revision, time anchor) and a `coop_fc.config` record (the
+effective configuration as JSON) right after the MCAP header, then one channel per record type,
+each with a JSON schema and JSON-encoded messages (exact for floats: see `codec`).
+
+Time: the caller stamps every record with its own monotonic clock in integer µs (`mono_us`). The
+writer keeps a `TimeAnchor` pairing that clock with the wall clock once, at open; each message's
+MCAP log_time is anchor.wall_us + (mono_us - anchor.mono_us) in ns (µs resolution), so logs of
+several companions whose wall clocks are synchronised (chrony/PTP, as mocap labs run) share one
+time base, while a clock step during flight cannot reorder a log. publish_time carries the raw
+monotonic stamp.
+
+Crash safety: messages go into small zstd chunks; the thread closes the chunk in progress and
+flushes (and by default fsyncs) the file every `flush_interval_s`, so a process killed with SIGKILL
+leaves a valid MCAP prefix holding everything up to its last flush. `reader.open_log` reads such an
+unfinished file; `close()` writes the summary and index so the finished file is seekable.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import json
+import os
+import socket
+import subprocess
+import threading
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Literal
+
+from mcap.writer import CompressionType, Writer
+
+from coop_fc import __version__
+from coop_fc.flightlog import codec
+
+SCHEMA_VERSION = 1
+PROFILE = "coop-fc"
+HEADER_METADATA = "coop_fc.header"
+CONFIG_METADATA = "coop_fc.config"
+STATS_METADATA = "coop_fc.writer_stats"
+
+Role = Literal["companion", "sitl-truth", "import", "replay"]
+
+
+class LogWriterError(RuntimeError):
+    """The background writer failed to encode or write some records."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TimeAnchor:
+    """One simultaneous reading of the wall clock and the caller's monotonic clock, in µs."""
+
+    wall_us: int
+    mono_us: int
+
+    @classmethod
+    def now(cls) -> TimeAnchor:
+        """Sample both system clocks (the monotonic one bracketed, to halve the skew)."""
+        m0 = time.monotonic_ns()
+        wall = time.time_ns()
+        m1 = time.monotonic_ns()
+        return cls(wall_us=wall // 1000, mono_us=(m0 + m1) // 2000)
+
+    def log_time_us(self, mono_us: int) -> int:
+        return self.wall_us + (mono_us - self.mono_us)
+
+
+@dataclasses.dataclass(frozen=True)
+class LogHeader:
+    """What a log says about itself; written once at open."""
+
+    vehicle_id: str
+    role: Role = "companion"
+    config: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    git_revision: str | None = None
+    clock: str = "monotonic"
+    """Name of the caller's clock behind `mono_us` ("monotonic", or "lockstep" in the SITL)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class WriterStats:
+    messages: int
+    max_backlog: int
+    errors: int
+
+
+def git_revision(path: str | Path | None = None) -> str | None:
+    """`git describe --always --dirty` of the checkout holding `path` (default: coop_fc), or None
+    when coop-fc does not run from a git checkout."""
+    where = Path(path) if path is not None else Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(
+            ["git", "describe", "--always", "--dirty", "--abbrev=12"],
+            cwd=where,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+class LogChannel:
+    """A declared topic: `write` is the non-blocking hot path (a type check and a queue put)."""
+
+    __slots__ = ("_key", "_put", "_writer", "record_type", "topic")
+
+    def __init__(self, writer: LogWriter, key: int, topic: str, record_type: type) -> None:
+        self._writer = writer
+        self._key = key
+        self._put = writer._pending.append
+        self.topic = topic
+        self.record_type = record_type
+
+    def write(self, mono_us: int, record: Any) -> None:
+        """Enqueue `record` stamped `mono_us` (caller's monotonic clock, integer µs)."""
+        if type(record) is not self.record_type:
+            raise TypeError(
+                f"{self.topic}: expected {self.record_type.__qualname__}, "
+                f"got {type(record).__qualname__}"
+            )
+        if self._writer._closed:
+            raise RuntimeError(f"{self.topic}: the flight log is closed")
+        self._put((self._key, mono_us, record))
+
+
+_POLL_S = 0.02
+
+
+class LogWriter:
+    """Writes one MCAP flight log from any thread without blocking the caller on disk.
+
+    Declare channels with `channel(topic, RecordType)` (at start-up: the record type is checked
+    then), write with `LogChannel.write(mono_us, record)`, and `close()` at the end: every record
+    enqueued before `close()` is written.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        header: LogHeader,
+        *,
+        anchor: TimeAnchor | None = None,
+        chunk_size_bytes: int = 256 * 1024,
+        flush_interval_s: float = 0.5,
+        fsync: bool = True,
+    ) -> None:
+        if flush_interval_s <= 0.0:
+            raise ValueError(f"flush_interval_s must be > 0, got {flush_interval_s}")
+        self.path = Path(path)
+        self.header = header
+        self.anchor = anchor if anchor is not None else TimeAnchor.now()
+        self._flush_interval_s = flush_interval_s
+        self._fsync = fsync
+        self._file = self.path.open("wb")
+        self._mcap = Writer(
+            self._file, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD
+        )
+        self._mcap.start(profile=PROFILE, library=f"coop-fc/{__version__}")
+        self._mcap.add_metadata(HEADER_METADATA, self._header_metadata())
+        config_json = codec.dumps(dict(header.config)).decode()
+        self._mcap.add_metadata(CONFIG_METADATA, {"json": config_json})
+        self._sync()
+        self._pending: collections.deque[Any] = collections.deque()
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._channels: dict[str, LogChannel] = {}
+        self._closed = False
+        self._messages = 0
+        self._max_backlog = 0
+        self._errors: list[str] = []
+        self._error_count = 0
+        # Writer-thread state: our channel key -> (MCAP channel id, encoder), sequence numbers.
+        self._targets: dict[int, tuple[int, codec.Encoder]] = {}
+        self._sequence: dict[int, int] = {}
+        self._schema_ids: dict[type, int] = {}
+        self._thread = threading.Thread(target=self._run, name="flightlog-writer", daemon=True)
+        self._thread.start()
+
+    def _header_metadata(self) -> dict[str, str]:
+        h = self.header
+        return {
+            "schema_version": str(SCHEMA_VERSION),
+            "role": h.role,
+            "vehicle_id": h.vehicle_id,
+            "git_revision": h.git_revision or "unknown",
+            "coop_fc_version": __version__,
+            "clock": h.clock,
+            "anchor_wall_us": str(self.anchor.wall_us),
+            "anchor_mono_us": str(self.anchor.mono_us),
+            "hostname": socket.gethostname(),
+        }
+
+    def channel(self, topic: str, record_type: type) -> LogChannel:
+        """Declare `topic` carrying dataclass `record_type`; the same call again returns it."""
+        with self._lock:
+            if self._closed:
+                raise RuntimeError("the flight log is closed")
+            existing = self._channels.get(topic)
+            if existing is not None:
+                if existing.record_type is not record_type:
+                    raise ValueError(
+                        f"{topic} already carries {existing.record_type.__qualname__}"
+                    )
+                return existing
+            codec.check_record_type(record_type)
+            ch = LogChannel(self, len(self._channels), topic, record_type)
+            self._channels[topic] = ch
+            self._pending.append(("channel", ch))
+            return ch
+
+    @property
+    def error(self) -> str | None:
+        """The first writer-thread error, if any (for health reporting)."""
+        return self._errors[0] if self._errors else None
+
+    @property
+    def backlog(self) -> int:
+        """Records enqueued and not yet written."""
+        return len(self._pending)
+
+    def close(self) -> WriterStats:
+        """Write everything enqueued, the summary and the index; raise if any record was lost."""
+        with self._lock:
+            if self._closed:
+                raise RuntimeError("the flight log is already closed")
+            self._closed = True
+        self._stop.set()
+        self._thread.join()
+        stats = WriterStats(self._messages, self._max_backlog, self._error_count)
+        self._mcap.add_metadata(STATS_METADATA, {k: str(v) for k, v in vars(stats).items()})
+        self._mcap.finish()
+        self._sync()
+        self._file.close()
+        if self._errors:
+            shown = "; ".join(self._errors[:3])
+            raise LogWriterError(f"{self.path}: {self._error_count} record(s) not written: {shown}")
+        return stats
+
+    def __enter__(self) -> LogWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if not self._closed:
+            self.close()
+
+    # --- writer thread -------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        # Polling a deque instead of blocking on a queue keeps `write` free of thread wake-ups
+        # (a plain append); the thread drains every `_POLL_S`, flushes every flush interval.
+        pending = self._pending
+        next_flush = time.monotonic() + self._flush_interval_s
+        while True:
+            stopping = self._stop.wait(_POLL_S)
+            backlog = len(pending)
+            self._max_backlog = max(self._max_backlog, backlog)
+            while pending:
+                self._handle(pending.popleft())
+            if stopping:
+                return  # drained: close() finishes the file
+            if time.monotonic() >= next_flush:
+                self._flush_safely()
+                next_flush = time.monotonic() + self._flush_interval_s
+
+    def _handle(self, item: Any) -> None:
+        try:
+            if item[0] == "channel":
+                ch = item[1]
+                self._targets[ch._key] = self._register(ch)
+                self._sequence[ch._key] = 0
+            else:
+                key, mono_us, record = item
+                channel_id, enc = self._targets[key]
+                seq = self._sequence[key] = self._sequence[key] + 1
+                self._write(channel_id, seq, mono_us, codec.dumps(enc(record)))
+        except Exception as e:  # recorded, reported by `error` and raised by close()
+            self._error_count += 1
+            if len(self._errors) < 10:
+                self._errors.append(f"{type(e).__name__}: {e}")
+
+    def _register(self, ch: LogChannel) -> tuple[int, codec.Encoder]:
+        cls = ch.record_type
+        schema_ids = self._schema_ids
+        if cls not in schema_ids:
+            schema = json.dumps(codec.json_schema(cls), separators=(",", ":"))
+            name = f"{cls.__module__}.{cls.__qualname__}"
+            schema_ids[cls] = self._mcap.register_schema(
+                name=name, encoding="jsonschema", data=schema.encode()
+            )
+        channel_id = self._mcap.register_channel(
+            topic=ch.topic,
+            message_encoding="json",
+            schema_id=schema_ids[cls],
+            metadata={"python_type": f"{cls.__module__}:{cls.__qualname__}"},
+        )
+        return channel_id, codec.encoder(cls)
+
+    def _write(self, channel_id: int, seq: int, mono_us: int, payload: bytes) -> None:
+        self._mcap.add_message(
+            channel_id=channel_id,
+            log_time=self.anchor.log_time_us(mono_us) * 1000,
+            publish_time=mono_us * 1000,
+            data=payload,
+            sequence=seq,
+        )
+        self._messages += 1
+
+    def _flush_safely(self) -> None:
+        try:
+            self._mcap.flush()
+            self._sync()
+        except OSError as e:
+            self._error_count += 1
+            if len(self._errors) < 10:
+                self._errors.append(f"flush failed: {e}")
+
+    def _sync(self) -> None:
+        self._file.flush()
+        if self._fsync:
+            os.fsync(self._file.fileno())

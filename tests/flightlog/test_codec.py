@@ -1,0 +1,128 @@
+"""Codec: exact round trips of frozen dataclasses, schema shape, clear errors."""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import json
+import math
+import struct
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from coop_fc.flightlog import codec
+
+
+class Mode(enum.Enum):
+    ACTIVE = "active"
+    FAILSAFE = "failsafe"
+
+
+@dataclasses.dataclass(frozen=True)
+class Pose:
+    p_enu_m: tuple[float, float, float]
+    q_enu_flu: tuple[float, float, float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class Inputs:
+    t_s: float
+    own: Pose
+    leader: Pose | None
+    gains: tuple[float, ...]
+    mode: Mode
+    name: str
+    armed: bool
+    count: int
+    flavour: str = "px4"
+
+
+def bits(x: float) -> bytes:
+    return struct.pack("<d", x)
+
+
+def sample(t_s: float, leader: Pose | None) -> Inputs:
+    own = Pose((t_s, -0.0, 1e-300), (1.0, 0.0, 0.0, 0.0))
+    return Inputs(t_s, own, leader, (0.1, 2.0 / 3.0), Mode.FAILSAFE, "uav1", True, 7)
+
+
+def test_round_trip_keeps_every_float_bit_and_type():
+    obj = sample(0.1 + 0.2, Pose((math.pi, 5e-324, -1.5), (0.5, -0.5, 0.5, -0.5)))
+    back = codec.decode(Inputs, codec.encode(obj))
+    assert back == obj
+    assert bits(back.own.p_enu_m[1]) == bits(-0.0)
+    assert bits(back.t_s) == bits(0.1 + 0.2)
+    assert isinstance(back.own.p_enu_m, tuple) and back.mode is Mode.FAILSAFE
+
+
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=3, max_size=3))
+def test_any_double_round_trips_bit_for_bit(xs):
+    obj = Pose((xs[0], xs[1], xs[2]), (1.0, 0.0, 0.0, 0.0))
+    back = codec.decode(Pose, codec.encode(obj))
+    for a, b in zip(obj.p_enu_m, back.p_enu_m, strict=True):
+        assert (math.isnan(a) and math.isnan(b)) or bits(a) == bits(b)
+
+
+def test_non_finite_floats_are_valid_json_strings():
+    payload = codec.encode(Pose((math.nan, math.inf, -math.inf), (1.0, 0.0, 0.0, 0.0)))
+
+    def reject(token: str) -> None:
+        raise AssertionError(f"bare {token} is not JSON")
+
+    strict = json.loads(payload, parse_constant=reject)
+    assert strict["p_enu_m"] == ["NaN", "Infinity", "-Infinity"]
+
+
+def test_none_optional_round_trips():
+    obj = sample(1.0, None)
+    assert codec.decode(Inputs, codec.encode(obj)) == obj
+
+
+def test_bytes_are_base64():
+    @dataclasses.dataclass(frozen=True)
+    class Frame:
+        data: bytes
+
+    payload = codec.encode(Frame(b"\xfd\x00\x01"))
+    assert json.loads(payload) == {"data": "/QAB"}
+    assert codec.decode(Frame, payload) == Frame(b"\xfd\x00\x01")
+
+
+def test_schema_describes_fields():
+    schema = codec.json_schema(Inputs)
+    assert schema["title"] == "Inputs"
+    assert schema["required"][:3] == ["t_s", "own", "leader"]
+    own = schema["properties"]["own"]["properties"]["p_enu_m"]
+    assert own == {
+        "type": "array",
+        "prefixItems": [{"type": "number"}] * 3,
+        "minItems": 3,
+        "maxItems": 3,
+    }
+    assert schema["properties"]["mode"]["enum"] == ["active", "failsafe"]
+
+
+def test_decode_errors_name_the_field():
+    good = json.loads(codec.encode(sample(1.0, None)))
+    del good["armed"]
+    with pytest.raises(codec.CodecError, match="Inputs: missing field 'armed'"):
+        codec.from_jsonable(Inputs, good)
+    extra = json.loads(codec.encode(sample(1.0, None)))
+    extra["bogus"] = 1
+    with pytest.raises(codec.CodecError, match="unknown field"):
+        codec.from_jsonable(Inputs, extra)
+    short = json.loads(codec.encode(sample(1.0, None)))
+    short["own"]["p_enu_m"] = [1.0, 2.0]
+    with pytest.raises(codec.CodecError, match="Pose: expected 3 values, got 2"):
+        codec.from_jsonable(Inputs, short)
+
+
+def test_unsupported_type_is_rejected_up_front():
+    @dataclasses.dataclass(frozen=True)
+    class Bad:
+        s: set[int]
+
+    with pytest.raises(codec.CodecError, match="unsupported field type"):
+        codec.check_record_type(Bad)

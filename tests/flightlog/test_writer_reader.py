@@ -1,0 +1,122 @@
+"""Writer and reader: what the file holds, that standard MCAP readers open it, and that nothing
+enqueued is lost."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import struct
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from coop_fc.flightlog.reader import LogFormatError, open_log
+from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
+from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor
+
+
+@dataclasses.dataclass(frozen=True)
+class Sample:
+    t_s: float
+    p_enu_m: tuple[float, float, float]
+    leader_p_enu_m: tuple[float, float, float] | None
+    mode: str
+
+
+ANCHOR = TimeAnchor(wall_us=1_700_000_000_000_000, mono_us=5_000_000)
+
+
+def write_log(path, n=300, config=None):
+    header = LogHeader("uav2", config=config or {"gains": {"k_v": 1.25}}, git_revision="abc123")
+    with LogWriter(path, header, anchor=ANCHOR, fsync=False) as w:
+        ch = w.channel("/sample", Sample)
+        mav = w.channel(TOPIC_MAVLINK, MavlinkFrame)
+        for i in range(n):
+            leader = None if i % 3 == 0 else (1.0 / (i + 1), 0.0, -2.5)
+            ch.write(5_000_000 + 10_000 * i, Sample(i * 0.01, (0.1 * i, -0.0, 1.0), leader, "a"))
+            if i % 10 == 0:
+                mav.write(5_000_000 + 10_000 * i, MavlinkFrame("tx", bytes([0xFD, i % 256])))
+    return header
+
+
+def test_header_config_and_exact_records(tmp_path):
+    path = tmp_path / "a.mcap"
+    write_log(path)
+    log = open_log(path)
+    assert not log.truncated
+    assert log.vehicle_id == "uav2" and log.role == "companion"
+    assert log.header["git_revision"] == "abc123" and log.header["schema_version"] == "1"
+    assert log.config == {"gains": {"k_v": 1.25}}
+    assert log.channels["/sample"].count == 300 and log.channels[TOPIC_MAVLINK].count == 30
+    assert log.writer_stats is not None and log.writer_stats["messages"] == "330"
+    recs = log.decoded("/sample", Sample)
+    t_us, s = recs[7]
+    assert t_us == ANCHOR.wall_us + 70_000
+    assert s == Sample(0.07, (0.1 * 7, -0.0, 1.0), (1.0 / 8, 0.0, -2.5), "a")
+    assert struct.pack("<d", s.p_enu_m[1]) == struct.pack("<d", -0.0)
+    assert log.decoded(TOPIC_MAVLINK, MavlinkFrame)[1][1] == MavlinkFrame("tx", b"\xfd\x0a")
+    assert log.duration_s == pytest.approx(2.99)
+
+
+def test_columns_are_numpy_arrays_with_none_as_nan(tmp_path):
+    path = tmp_path / "a.mcap"
+    write_log(path, n=6)
+    cols = open_log(path).columns("/sample")
+    np.testing.assert_array_equal(cols["mono_us"], 5_000_000 + 10_000 * np.arange(6))
+    np.testing.assert_array_equal(cols["p_enu_m[0]"], 0.1 * np.arange(6))
+    assert np.isnan(cols["leader_p_enu_m[0]"][0]) and cols["leader_p_enu_m[0]"][1] == 0.5
+    assert cols["mode"].dtype == object and list(cols["mode"]) == ["a"] * 6
+
+
+def test_standard_mcap_reader_opens_finished_log_with_schemas(tmp_path):
+    path = tmp_path / "a.mcap"
+    write_log(path)
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        assert reader.get_header().profile == "coop-fc"
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics.message_count == 330
+        names = {m.name for m in reader.iter_metadata()}
+        assert {"coop_fc.header", "coop_fc.config"} <= names
+        schema, channel, message = next(iter(reader.iter_messages(topics=["/sample"])))
+    assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+    assert json.loads(schema.data)["properties"]["p_enu_m"]["minItems"] == 3
+    assert json.loads(message.data)["p_enu_m"] == [0.0, -0.0, 1.0]
+
+
+def test_nothing_enqueued_is_lost_at_close(tmp_path):
+    path = tmp_path / "burst.mcap"
+    w = LogWriter(path, LogHeader("uav1"), fsync=False)
+    ch = w.channel("/sample", Sample)
+    for i in range(20_000):
+        ch.write(i, Sample(float(i), (0.0, 0.0, 0.0), None, "x"))
+    stats = w.close()
+    assert stats.messages == 20_000 and stats.errors == 0
+    ts = [s.t_s for _, s in open_log(path).decoded("/sample", Sample)]
+    assert ts == [float(i) for i in range(20_000)]
+
+
+def test_misuse_fails_loudly(tmp_path):
+    w = LogWriter(tmp_path / "m.mcap", LogHeader("uav1"), fsync=False)
+    ch = w.channel("/sample", Sample)
+    with pytest.raises(TypeError, match="/sample: expected Sample, got MavlinkFrame"):
+        ch.write(0, MavlinkFrame("rx", b""))
+    with pytest.raises(ValueError, match="already carries Sample"):
+        w.channel("/sample", MavlinkFrame)
+    w.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        ch.write(0, Sample(0.0, (0.0, 0.0, 0.0), None, "x"))
+
+
+def test_reader_rejects_other_files(tmp_path):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all")
+    with pytest.raises(LogFormatError, match="not an MCAP file"):
+        open_log(junk)
+    with pytest.raises(LogFormatError, match="no such file"):
+        open_log(tmp_path / "missing.mcap")
+    path = tmp_path / "a.mcap"
+    write_log(path, n=3)
+    with pytest.raises(LogFormatError, match=r"no channel '/nope' \(channels: /mavlink, /sample"):
+        open_log(path).topic_records("/nope")
