@@ -1,0 +1,396 @@
+"""Lifecycle and fail-safe decisions of one companion, as a pure function of time and inputs.
+
+`step(state, obs, params) -> (state, decision)` holds every rule of DESIGN.md §7 and issue 5:
+pre-flight checks gate the take-off; each phase has a timeout and a log line; stale neighbours
+drop their objective terms; stale own mocap means damping on the autopilot's velocity, then a
+landing; a lost teammate means every survivor descends at the same rate; a lost autopilot link
+means stop commanding. No I/O: the runtime feeds observations and carries out the decision, and
+log replay can feed the same observations back and get the same decisions.
+
+Phases, in order: preflight → streaming → engaging → arming → waiting_team → takeoff → active →
+landing → disarming → landed. Terminal: landed, refused (a check failed, never took off),
+link_lost.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from collections.abc import Mapping
+from typing import Literal
+
+
+class Phase(enum.StrEnum):
+    PREFLIGHT = "preflight"
+    STREAMING = "streaming"
+    ENGAGING = "engaging"
+    ARMING = "arming"
+    WAITING_TEAM = "waiting_team"
+    TAKEOFF = "takeoff"
+    ACTIVE = "active"
+    LANDING = "landing"
+    DISARMING = "disarming"
+    LANDED = "landed"
+    REFUSED = "refused"
+    LINK_LOST = "link_lost"
+
+
+TERMINAL = frozenset({Phase.LANDED, Phase.REFUSED, Phase.LINK_LOST})
+AIRBORNE = frozenset({Phase.TAKEOFF, Phase.ACTIVE, Phase.LANDING})
+# Phases a teammate reports when it is armed and ready for a common take-off (or beyond).
+READY_PHASES = frozenset({Phase.WAITING_TEAM, Phase.TAKEOFF, Phase.ACTIVE})
+
+Command = Literal["engage", "arm", "disarm"]
+# idle: level attitude at idle thrust (proof of life, motors at minimum); fly: the force law;
+# none: send nothing (hand the vehicle back to its own fail-safe).
+Control = Literal["idle", "fly", "none"]
+# mission: altitude from the mission reference; ground: descend to the ground at the landing
+# rate; blind_descent: no own position, damping about a slow descent velocity.
+Vertical = Literal["mission", "ground", "blind_descent"]
+
+
+@dataclasses.dataclass(frozen=True)
+class SupervisorParams:
+    """Timeouts (s), rates (Hz) and thresholds of the lifecycle; see docs/companion.md."""
+
+    preflight_timeout_s: float = 10.0
+    stream_before_engage_s: float = 1.2
+    engage_timeout_s: float = 5.0
+    arm_timeout_s: float = 5.0
+    command_retry_s: float = 1.0
+    team_timeout_s: float = 8.0
+    takeoff_timeout_s: float = 20.0
+    land_timeout_s: float = 30.0
+    landed_height_m: float = 0.08
+    landed_confirm_s: float = 1.0
+    disarm_timeout_s: float = 5.0
+    heartbeat_timeout_s: float = 3.0
+    fused_estimate_timeout_s: float = 1.0
+    mocap_rate_band_hz: tuple[float, float] = (80.0, 400.0)
+    own_mocap_stale_s: float = 0.1
+    own_mocap_land_after_s: float = 2.0
+    neighbour_stale_s: float = 0.2
+
+    def validate(self) -> None:
+        lo, hi = self.mocap_rate_band_hz
+        if not 0.0 < lo < hi:
+            raise ValueError(f"mocap_rate_band_hz must be 0 < low < high, got {lo}, {hi}")
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name.endswith("_s") and not value > 0.0:
+                raise ValueError(f"{f.name} must be > 0, got {value}")
+        if self.own_mocap_land_after_s <= self.own_mocap_stale_s:
+            raise ValueError("own_mocap_land_after_s must exceed own_mocap_stale_s")
+
+
+@dataclasses.dataclass(frozen=True)
+class Observation:
+    """What the runtime saw at `now_s` (monotonic s). Ages are s; None means never seen."""
+
+    now_s: float
+    heartbeat_age_s: float | None
+    armed: bool
+    in_control_mode: bool  # the autopilot reports OFFBOARD / GUIDED_NOGPS
+    landed_state_on_ground: bool
+    fused_estimate_age_s: float | None  # LOCAL_POSITION_NED
+    own_mocap_age_s: float | None
+    height_m: float | None  # own height above the take-off point (mocap, else autopilot)
+    takeoff_complete: bool = False  # reference at mission altitude and the vehicle close to it
+    mocap_missing: tuple[str, ...] = ()  # configured bodies the mocap server does not stream
+    mocap_rates_hz: tuple[tuple[str, float], ...] = ()
+    neighbour_ages_s: tuple[tuple[str, float | None], ...] = ()
+    teammates_alive: tuple[tuple[str, bool], ...] = ()  # liveliness per configured teammate
+    teammate_phases: tuple[tuple[str, str], ...] = ()  # last published phase per teammate
+    connect_problems: tuple[str, ...] = ()  # identity / parameter checks done at connect
+    command_pending: bool = False
+    last_command: Command | None = None
+    last_command_accepted: bool | None = None  # None: no ACK
+    land_requested: bool = False  # operator land/abort, or SIGTERM/SIGINT
+    land_reason: str = ""
+
+
+@dataclasses.dataclass(frozen=True)
+class SupervisorState:
+    phase: Phase = Phase.PREFLIGHT
+    since_s: float | None = None  # when the phase began
+    command_s: float | None = None  # when the last command was issued
+    own_mocap_stale: bool = False
+    stale_neighbours: frozenset[str] = frozenset()
+    lost_teammates: frozenset[str] = frozenset()
+    landed_since_s: float | None = None
+    reason: str = ""  # why the current phase was entered
+    failsafe: str = ""  # active fail-safe, "" when none
+
+
+@dataclasses.dataclass(frozen=True)
+class Decision:
+    """What the runtime must do this tick."""
+
+    phase: Phase
+    control: Control
+    vertical: Vertical
+    command: Command | None
+    use_autopilot_velocity: bool  # own mocap stale: damp on LOCAL_POSITION_NED velocity
+    stale_neighbours: frozenset[str]
+    health: Literal["ok", "degraded", "failsafe"]
+    events: tuple[str, ...]  # one readable line per transition, for the log and the bus
+
+
+def step(
+    state: SupervisorState, obs: Observation, params: SupervisorParams
+) -> tuple[SupervisorState, Decision]:
+    """Advance the lifecycle by one observation."""
+    events: list[str] = []
+    now = obs.now_s
+    if state.since_s is None:
+        state = dataclasses.replace(state, since_s=now)
+    state = _track_inputs(state, obs, params, events)
+    state = _advance(state, obs, params, events)
+    command = _command(state, obs, params)
+    if command is not None:
+        state = dataclasses.replace(state, command_s=now)
+    return state, _decide(state, command, tuple(events))
+
+
+# -- inputs that run alongside the phases ------------------------------------------------------
+
+
+def _track_inputs(
+    state: SupervisorState, obs: Observation, params: SupervisorParams, events: list[str]
+) -> SupervisorState:
+    stale = frozenset(
+        name for name, age in obs.neighbour_ages_s if age is None or age > params.neighbour_stale_s
+    )
+    for name in sorted(stale - state.stale_neighbours):
+        events.append(f"neighbour {name} stale: its objective terms dropped, damping kept")
+    for name in sorted(state.stale_neighbours - stale):
+        events.append(f"neighbour {name} fresh again: its objective terms restored")
+    own_stale = obs.own_mocap_age_s is None or obs.own_mocap_age_s > params.own_mocap_stale_s
+    if state.phase in AIRBORNE and own_stale != state.own_mocap_stale:
+        events.append(
+            "own mocap stale: damping on the autopilot's velocity estimate"
+            if own_stale
+            else "own mocap fresh again: back on mocap"
+        )
+    lost = state.lost_teammates | frozenset(n for n, alive in obs.teammates_alive if not alive)
+    return dataclasses.replace(
+        state,
+        stale_neighbours=stale,
+        own_mocap_stale=own_stale if state.phase in AIRBORNE else False,
+        lost_teammates=lost if state.phase in AIRBORNE else state.lost_teammates,
+    )
+
+
+# -- phase transitions -------------------------------------------------------------------------
+
+
+def _go(
+    state: SupervisorState, phase: Phase, now: float, reason: str, events: list[str], **kw: object
+) -> SupervisorState:
+    events.append(f"{state.phase} → {phase}: {reason}")
+    return dataclasses.replace(
+        state,
+        phase=phase,
+        since_s=now,
+        command_s=None,
+        reason=reason,
+        **kw,  # type: ignore[arg-type]
+    )
+
+
+def _advance(
+    state: SupervisorState, obs: Observation, params: SupervisorParams, events: list[str]
+) -> SupervisorState:
+    now = obs.now_s
+    phase = state.phase
+    if phase in TERMINAL:
+        return state
+    elapsed = now - (state.since_s if state.since_s is not None else now)
+    hb_lost = obs.heartbeat_age_s is None or obs.heartbeat_age_s > params.heartbeat_timeout_s
+    if hb_lost and phase != Phase.PREFLIGHT:
+        age = "never" if obs.heartbeat_age_s is None else f"{obs.heartbeat_age_s:.1f} s ago"
+        return _go(
+            state,
+            Phase.LINK_LOST,
+            now,
+            f"autopilot heartbeat lost (last {age}): stopped commanding",
+            events,
+        )
+    if obs.land_requested and phase not in (Phase.LANDING, Phase.DISARMING):
+        reason = obs.land_reason or "landing requested"
+        if phase in (Phase.TAKEOFF, Phase.ACTIVE):
+            return _go(state, Phase.LANDING, now, reason, events)
+        if obs.armed:
+            return _go(state, Phase.DISARMING, now, f"{reason}: on the ground, disarming", events)
+        return _go(state, Phase.LANDED, now, f"{reason}: handed back before take-off", events)
+
+    if phase == Phase.PREFLIGHT:
+        problems = _preflight_problems(obs, params)
+        if obs.connect_problems:
+            return _go(state, Phase.REFUSED, now, "; ".join(obs.connect_problems), events)
+        if not problems:
+            return _go(state, Phase.STREAMING, now, "pre-flight checks passed", events)
+        if elapsed > params.preflight_timeout_s:
+            why = "; ".join(problems)
+            return _go(state, Phase.REFUSED, now, f"pre-flight checks failed: {why}", events)
+        return state
+    if phase in (Phase.STREAMING, Phase.ENGAGING, Phase.ARMING, Phase.WAITING_TEAM):
+        problems = _preflight_problems(obs, params)
+        if problems:
+            why = "; ".join(problems)
+            nxt = Phase.DISARMING if obs.armed else Phase.REFUSED
+            return _go(state, nxt, now, f"check failed before take-off: {why}", events)
+    if phase == Phase.STREAMING:
+        if elapsed >= params.stream_before_engage_s:
+            return _go(state, Phase.ENGAGING, now, f"setpoints streamed {elapsed:.1f} s", events)
+        return state
+    if phase == Phase.ENGAGING:
+        if obs.in_control_mode:
+            return _go(state, Phase.ARMING, now, "autopilot in companion control mode", events)
+        if elapsed > params.engage_timeout_s:
+            why = _ack_text(obs, "engage")
+            return _go(state, Phase.REFUSED, now, f"mode change not taken: {why}", events)
+        return state
+    if phase == Phase.ARMING:
+        if obs.armed:
+            return _go(state, Phase.WAITING_TEAM, now, "armed", events)
+        if not obs.in_control_mode:
+            return _go(state, Phase.REFUSED, now, "autopilot left the control mode", events)
+        if elapsed > params.arm_timeout_s:
+            why = _ack_text(obs, "arm")
+            return _go(state, Phase.REFUSED, now, f"arming not taken: {why}", events)
+        return state
+    if phase == Phase.WAITING_TEAM:
+        if not obs.armed:
+            return _go(state, Phase.ARMING, now, "disarmed while waiting: re-arming", events)
+        waiting = [n for n, p in obs.teammate_phases if p not in READY_PHASES]
+        gone = [n for n, alive in obs.teammates_alive if not alive]
+        if not waiting and not gone:
+            return _go(state, Phase.TAKEOFF, now, "every teammate armed: common take-off", events)
+        if elapsed > params.team_timeout_s:
+            who = ", ".join(sorted(set(waiting) | set(gone)))
+            return _go(state, Phase.DISARMING, now, f"teammates not ready: {who}", events)
+        return state
+    if phase in (Phase.TAKEOFF, Phase.ACTIVE):
+        failsafe = _airborne_failsafe(state, obs, params)
+        if failsafe:
+            return _go(state, Phase.LANDING, now, failsafe, events, failsafe=failsafe)
+        if phase == Phase.TAKEOFF:
+            if obs.takeoff_complete:
+                return _go(state, Phase.ACTIVE, now, "take-off altitude reached", events)
+            if elapsed > params.takeoff_timeout_s:
+                return _go(state, Phase.LANDING, now, "take-off timed out", events)
+        return state
+    if phase == Phase.LANDING:
+        failsafe = _airborne_failsafe(state, obs, params)
+        if failsafe and not state.failsafe:
+            state = dataclasses.replace(state, failsafe=failsafe)
+            events.append(f"fail-safe while landing: {failsafe}")
+        on_ground = obs.landed_state_on_ground or (
+            obs.height_m is not None and obs.height_m < params.landed_height_m
+        )
+        if not on_ground:
+            state = dataclasses.replace(state, landed_since_s=None)
+        elif state.landed_since_s is None:
+            state = dataclasses.replace(state, landed_since_s=now)
+        elif now - state.landed_since_s >= params.landed_confirm_s:
+            return _go(state, Phase.DISARMING, now, "touched down", events)
+        if elapsed > params.land_timeout_s:
+            return _go(state, Phase.DISARMING, now, "landing timed out: disarming", events)
+        return state
+    if phase == Phase.DISARMING:
+        if not obs.armed:
+            return _go(state, Phase.LANDED, now, "disarmed", events)
+        if elapsed > params.disarm_timeout_s:
+            return _go(state, Phase.LANDED, now, "disarm not taken: handed back", events)
+        return state
+    raise AssertionError(f"unhandled phase {phase}")
+
+
+def _airborne_failsafe(state: SupervisorState, obs: Observation, params: SupervisorParams) -> str:
+    if state.lost_teammates:
+        who = ", ".join(sorted(state.lost_teammates))
+        return f"teammate {who} gone: descending in step with the team"
+    if obs.own_mocap_age_s is None or obs.own_mocap_age_s > params.own_mocap_land_after_s:
+        age = "never" if obs.own_mocap_age_s is None else f"{obs.own_mocap_age_s:.1f} s"
+        return f"own mocap stale for {age}: landing on the autopilot's velocity estimate"
+    return ""
+
+
+def _preflight_problems(obs: Observation, params: SupervisorParams) -> list[str]:
+    problems: list[str] = []
+    if obs.heartbeat_age_s is None or obs.heartbeat_age_s > params.heartbeat_timeout_s:
+        problems.append("no autopilot heartbeat")
+    if obs.mocap_missing:
+        problems.append(f"mocap bodies not streamed: {', '.join(obs.mocap_missing)}")
+    lo, hi = params.mocap_rate_band_hz
+    for name, rate in obs.mocap_rates_hz:
+        if not lo <= rate <= hi and name not in obs.mocap_missing:
+            problems.append(f"mocap body {name} at {rate:.0f} Hz, outside {lo:.0f}-{hi:.0f} Hz")
+    age = obs.fused_estimate_age_s
+    if age is None or age > params.fused_estimate_timeout_s:
+        problems.append("no fused position estimate from the autopilot (LOCAL_POSITION_NED)")
+    return problems
+
+
+def _ack_text(obs: Observation, command: Command) -> str:
+    if obs.last_command != command:
+        return "no answer"
+    if obs.last_command_accepted is None:
+        return "no COMMAND_ACK"
+    return "accepted but not reported" if obs.last_command_accepted else "rejected by autopilot"
+
+
+# -- commands and outputs ----------------------------------------------------------------------
+
+
+def _command(state: SupervisorState, obs: Observation, params: SupervisorParams) -> Command | None:
+    wanted: Command | None = {
+        Phase.ENGAGING: "engage",
+        Phase.ARMING: "arm",
+        Phase.DISARMING: "disarm",
+    }.get(state.phase)
+    if wanted is None or obs.command_pending:
+        return None
+    if state.phase == Phase.DISARMING and not obs.armed:
+        return None
+    if state.command_s is not None and obs.now_s - state.command_s < params.command_retry_s:
+        return None
+    return wanted
+
+
+_CONTROL: Mapping[Phase, Control] = {
+    Phase.PREFLIGHT: "none",
+    Phase.STREAMING: "idle",
+    Phase.ENGAGING: "idle",
+    Phase.ARMING: "idle",
+    Phase.WAITING_TEAM: "idle",
+    Phase.TAKEOFF: "fly",
+    Phase.ACTIVE: "fly",
+    Phase.LANDING: "fly",
+    Phase.DISARMING: "idle",
+    Phase.LANDED: "none",
+    Phase.REFUSED: "none",
+    Phase.LINK_LOST: "none",
+}
+
+
+def _decide(state: SupervisorState, command: Command | None, events: tuple[str, ...]) -> Decision:
+    phase = state.phase
+    vertical: Vertical = "mission"
+    if phase == Phase.LANDING:
+        vertical = "blind_descent" if state.own_mocap_stale else "ground"
+    degraded = bool(state.stale_neighbours) or state.own_mocap_stale
+    health: Literal["ok", "degraded", "failsafe"] = (
+        "failsafe" if state.failsafe else ("degraded" if degraded else "ok")
+    )
+    return Decision(
+        phase=phase,
+        control=_CONTROL[phase],
+        vertical=vertical,
+        command=command,
+        use_autopilot_velocity=state.own_mocap_stale,
+        stale_neighbours=state.stale_neighbours,
+        health=health,
+        events=events,
+    )

@@ -1,0 +1,243 @@
+"""Lifecycle and fail-safe rules of the companion, driven by scripted observations (pure)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from coop_fc.app.supervisor import (
+    Observation,
+    Phase,
+    SupervisorParams,
+    SupervisorState,
+    step,
+)
+
+P = SupervisorParams()
+DT = 0.01
+
+
+def healthy(now_s: float, **changes) -> Observation:
+    base = Observation(
+        now_s=now_s,
+        heartbeat_age_s=0.2,
+        armed=False,
+        in_control_mode=False,
+        landed_state_on_ground=True,
+        fused_estimate_age_s=0.05,
+        own_mocap_age_s=0.005,
+        height_m=0.0,
+        mocap_rates_hz=(("leader", 120.0), ("follower", 120.0)),
+        neighbour_ages_s=(("leader", 0.01),),
+        teammates_alive=(("leader", True),),
+        teammate_phases=(("leader", "waiting_team"),),
+    )
+    return dataclasses.replace(base, **changes)
+
+
+class Flight:
+    """Feeds observations tick by tick and remembers decisions."""
+
+    def __init__(self, params: SupervisorParams = P) -> None:
+        self.state = SupervisorState()
+        self.params = params
+        self.t = 0.0
+        self.decisions = []
+        self.world = {}
+
+    def run(self, seconds: float, **changes):
+        end = self.t + seconds
+        while self.t < end - 1e-9:
+            obs = healthy(self.t, **{**self.world, **changes})
+            self.state, d = step(self.state, obs, self.params)
+            self.decisions.append(d)
+            self.t += DT
+        return self.decisions[-1]
+
+    def commands(self):
+        return [d.command for d in self.decisions if d.command is not None]
+
+    def events(self):
+        return [e for d in self.decisions for e in d.events]
+
+
+def fly_to_active(f: Flight) -> None:
+    assert f.run(0.05).phase == Phase.STREAMING
+    d = f.run(1.3)
+    assert d.phase == Phase.ENGAGING and f.commands() == ["engage"]
+    f.world.update(in_control_mode=True)
+    assert f.run(0.05).phase == Phase.ARMING
+    f.world.update(armed=True)
+    f.run(0.2)
+    assert f.commands() == ["engage", "arm"]
+    assert f.state.phase == Phase.TAKEOFF
+    f.world.update(landed_state_on_ground=False, height_m=1.0, takeoff_complete=True)
+    assert f.run(0.05).phase == Phase.ACTIVE
+
+
+def test_nominal_lifecycle_from_checks_to_disarm():
+    f = Flight()
+    fly_to_active(f)
+    d = f.run(1.0)
+    assert (d.control, d.vertical, d.health) == ("fly", "mission", "ok")
+    f.world.update(land_requested=True, land_reason="operator land")
+    d = f.run(0.05)
+    assert (d.phase, d.vertical) == (Phase.LANDING, "ground")
+    f.world.update(land_requested=False, height_m=0.02)
+    d = f.run(1.2)
+    assert d.phase == Phase.DISARMING and d.control == "idle"
+    assert f.commands()[-1] == "disarm"
+    f.world.update(armed=False)
+    assert f.run(0.05).phase == Phase.LANDED
+    phases = [e.split(":")[0] for e in f.events()]
+    assert phases == [
+        "preflight → streaming",
+        "streaming → engaging",
+        "engaging → arming",
+        "arming → waiting_team",
+        "waiting_team → takeoff",
+        "takeoff → active",
+        "active → landing",
+        "landing → disarming",
+        "disarming → landed",
+    ]
+
+
+def test_setpoints_stream_before_the_mode_change_is_asked():
+    f = Flight()
+    f.run(1.0)
+    assert f.state.phase == Phase.STREAMING and f.commands() == []
+    assert f.decisions[-1].control == "idle"
+    f.run(0.3)
+    assert f.commands() == ["engage"]
+
+
+def test_missing_mocap_body_refuses_and_never_arms():
+    f = Flight()
+    d = f.run(
+        P.preflight_timeout_s + 0.5,
+        mocap_missing=("follower",),
+        mocap_rates_hz=(("leader", 120.0), ("follower", 0.0)),
+    )
+    assert d.phase == Phase.REFUSED and d.control == "none"
+    assert "mocap bodies not streamed: follower" in f.state.reason
+    assert "arm" not in f.commands()
+
+
+def test_mocap_rate_outside_band_is_named():
+    f = Flight()
+    f.run(P.preflight_timeout_s + 0.5, mocap_rates_hz=(("leader", 30.0), ("follower", 120.0)))
+    assert f.state.phase == Phase.REFUSED
+    assert "mocap body leader at 30 Hz, outside 80-400 Hz" in f.state.reason
+
+
+def test_no_fused_estimate_refuses():
+    f = Flight()
+    f.run(P.preflight_timeout_s + 0.5, fused_estimate_age_s=None)
+    assert "LOCAL_POSITION_NED" in f.state.reason and f.state.phase == Phase.REFUSED
+
+
+def test_connect_problem_refuses_at_once():
+    f = Flight()
+    d = f.run(0.02, connect_problems=("duplicate system id 1: heartbeats from a and b",))
+    assert d.phase == Phase.REFUSED and "duplicate system id 1" in f.state.reason
+
+
+def test_engage_is_retried_and_times_out_with_the_reason():
+    f = Flight()
+    f.run(1.3)
+    f.run(P.engage_timeout_s + 0.2, last_command="engage", last_command_accepted=False)
+    assert f.state.phase == Phase.REFUSED
+    assert "rejected by autopilot" in f.state.reason
+    assert f.commands().count("engage") >= 4
+
+
+def test_no_command_while_one_is_pending():
+    f = Flight()
+    f.run(3.0, command_pending=True)
+    assert f.commands() == []
+
+
+def test_take_off_waits_for_every_teammate():
+    f = Flight()
+    f.world.update(teammate_phases=(("leader", "arming"),))
+    f.run(1.3)
+    f.world.update(in_control_mode=True, armed=True)
+    f.run(1.0)
+    assert f.state.phase == Phase.WAITING_TEAM
+    f.run(P.team_timeout_s)
+    assert f.state.phase == Phase.DISARMING and "teammates not ready: leader" in f.state.reason
+
+
+def test_stale_neighbour_drops_terms_and_recovers():
+    f = Flight()
+    fly_to_active(f)
+    d = f.run(1.0, neighbour_ages_s=(("leader", 0.5),))
+    assert d.stale_neighbours == {"leader"} and d.health == "degraded"
+    assert d.phase == Phase.ACTIVE
+    d = f.run(0.1)
+    assert d.stale_neighbours == frozenset() and d.health == "ok"
+    assert any("neighbour leader stale" in e for e in f.events())
+    assert any("neighbour leader fresh again" in e for e in f.events())
+
+
+def test_short_own_mocap_dropout_damps_on_autopilot_velocity_then_recovers():
+    f = Flight()
+    fly_to_active(f)
+    d = f.run(1.0, own_mocap_age_s=0.9)
+    assert d.use_autopilot_velocity and d.phase == Phase.ACTIVE
+    d = f.run(0.1)
+    assert not d.use_autopilot_velocity and d.phase == Phase.ACTIVE
+
+
+def test_long_own_mocap_dropout_lands_blind():
+    f = Flight()
+    fly_to_active(f)
+    start = f.t
+    for _ in range(500):
+        d = f.run(DT, own_mocap_age_s=f.t - start + 0.01)
+    assert d.phase == Phase.LANDING and d.vertical == "blind_descent" and d.health == "failsafe"
+    assert "own mocap stale" in f.state.reason
+    f.world.update(own_mocap_age_s=None, landed_state_on_ground=True)
+    d = f.run(1.2)
+    assert d.phase == Phase.DISARMING
+
+
+def test_lost_teammate_makes_everyone_descend_in_step():
+    f = Flight()
+    fly_to_active(f)
+    d = f.run(0.05, teammates_alive=(("leader", False),))
+    assert d.phase == Phase.LANDING and d.vertical == "ground"
+    assert "teammate leader gone" in f.state.reason
+    # The loss is latched: a token that reappears does not restart the mission.
+    d = f.run(0.5)
+    assert d.phase == Phase.LANDING
+
+
+def test_heartbeat_loss_stops_commanding():
+    f = Flight()
+    fly_to_active(f)
+    d = f.run(0.05, heartbeat_age_s=P.heartbeat_timeout_s + 0.1)
+    assert d.phase == Phase.LINK_LOST and d.control == "none"
+    d = f.run(1.0)
+    assert d.phase == Phase.LINK_LOST
+
+
+def test_stop_before_take_off_hands_back_or_disarms():
+    f = Flight()
+    d = f.run(0.5, land_requested=True, land_reason="SIGTERM")
+    assert d.phase == Phase.LANDED and "handed back" in f.state.reason
+    g = Flight()
+    g.run(1.3)
+    g.world.update(in_control_mode=True, armed=True, teammate_phases=(("leader", "arming"),))
+    g.run(0.5)
+    d = g.run(0.05, land_requested=True, land_reason="SIGINT")
+    assert d.phase == Phase.DISARMING and g.commands()[-1] == "disarm"
+
+
+@pytest.mark.parametrize("field", ["mocap_rate_band_hz", "own_mocap_land_after_s"])
+def test_params_validation(field):
+    bad = {"mocap_rate_band_hz": (100.0, 50.0), "own_mocap_land_after_s": 0.05}[field]
+    with pytest.raises(ValueError):
+        dataclasses.replace(P, **{field: bad}).validate()
