@@ -1,0 +1,82 @@
+"""Desired force → attitude quaternion + collective thrust (appendix D, Theorem D.1.1), with yaw.
+
+Theorem D.1.1 gives the minimal rotation taking the body thrust axis b = +z (FLU) onto the force:
+
+    q' = (b·F + ‖F‖, b × F),   q_tilt = q'/‖q'‖
+
+Any rotation about the thrust axis keeps the thrust along F, so the heading is free. It is fixed
+by composing a yaw about the *body* z axis after the tilt, q = q_tilt ⊗ q_z(γ), with γ chosen so
+that the body x axis lies in the vertical plane of the desired heading ψ and points forward:
+
+    x_b = sign(n_z) · (y_c × n) / ‖y_c × n‖,   y_c = (−sin ψ, cos ψ, 0),  n = F/‖F‖
+
+(x_b ⊥ y_c puts it in span{(cos ψ, sin ψ, 0), e_z}; sign(n_z) makes x_b·(cos ψ, sin ψ, 0) > 0), and
+γ = atan2 of x_b seen in the tilted frame. Then body z = n exactly and the ZYX yaw equals ψ
+exactly. Composing with a yaw about *world* z before tilting would not keep the heading.
+Degenerate cases are defined, never NaN: ‖F‖ below `zero_force_n` gives a level attitude at
+heading ψ with zero thrust, flagged; F antiparallel to b (pointing down) uses a half turn about
+the heading axis; F horizontal along y_c uses x_b = (cos ψ, sin ψ, 0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from coop_fc.core import quat
+from coop_fc.core.quat import Quat
+from coop_fc.core.vec import Vec3
+
+ZERO_FORCE_N = 1e-6
+"""Below this force magnitude the thrust direction is undefined; the safe output is used."""
+
+
+@dataclass(frozen=True)
+class AttitudeThrust:
+    q_enu_flu: Quat
+    """Desired attitude, body FLU → world ENU, canonical (w ≥ 0)."""
+    thrust_n: float
+    """Collective thrust along body +z, N."""
+    zero_force: bool
+    """True when the force was too small to define a direction (level attitude returned)."""
+
+
+def tilt_quaternion(n: Vec3) -> Quat:
+    """Minimal rotation taking e_z onto unit vector n (D.1 with b = e_z, ‖n‖ = 1)."""
+    w = 1.0 + n[2]
+    if w < 1e-9:
+        # Antiparallel: any half turn about a horizontal axis; about x is the continuous limit
+        # for n → −e_z approached within the x–z plane.
+        return (0.0, 1.0, 0.0, 0.0)
+    s = 1.0 / math.sqrt(2.0 * w)
+    # q' = (1 + n_z, e_z × n) = (1 + n_z, −n_y, n_x, 0); ‖q'‖² = 2 (1 + n_z).
+    return (w * s, -n[1] * s, n[0] * s, 0.0)
+
+
+def force_to_attitude(
+    force_enu_n: Vec3, yaw_rad: float, zero_force_n: float = ZERO_FORCE_N
+) -> AttitudeThrust:
+    """Attitude putting body +z along force_enu_n with ZYX yaw yaw_rad, and thrust ‖F‖."""
+    fx, fy, fz = force_enu_n
+    f = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if not (math.isfinite(f) and math.isfinite(yaw_rad)):
+        raise ValueError(f"force {force_enu_n} and yaw {yaw_rad} must be finite")
+    if f < zero_force_n:
+        return AttitudeThrust(quat.canonical(quat.from_yaw(yaw_rad)), 0.0, True)
+    n = (fx / f, fy / f, fz / f)
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    # y_c × n with y_c = (−s, c, 0)
+    xb = (c * n[2], s * n[2], -s * n[1] - c * n[0])
+    xn = math.sqrt(xb[0] * xb[0] + xb[1] * xb[1] + xb[2] * xb[2])
+    if xn < 1e-9:
+        xb = (c, s, 0.0)
+    else:
+        k = (-1.0 if n[2] < 0.0 else 1.0) / xn
+        xb = (k * xb[0], k * xb[1], k * xb[2])
+    q_tilt = tilt_quaternion(n)
+    if n[2] < -1.0 + 1e-9:
+        q_tilt = quat.from_axis_angle((c, s, 0.0), math.pi)
+    v = quat.rotate(quat.conj(q_tilt), xb)
+    gamma = math.atan2(v[1], v[0])
+    q = quat.canonical(quat.normalize(quat.mul(q_tilt, quat.from_yaw(gamma))))
+    return AttitudeThrust(q, f, False)

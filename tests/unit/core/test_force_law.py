@@ -1,0 +1,76 @@
+"""Force law (4.33)/(4.37) and the passivity-preserving saturations."""
+
+import math
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from coop_fc.core import vec
+from coop_fc.core.force_law import ForceLawParams, force_law, planar_to_vec3, vec3_to_planar
+from coop_fc.core.saturation import saturate
+
+finite = st.floats(-1e3, 1e3, allow_nan=False)
+vectors = st.tuples(finite, finite, finite)
+
+
+def params(**kw):
+    base = dict(mass_kg=1.5, load_share_kg=0.4, damping_n_s_per_m=2.0)
+    base.update(kw)
+    p = ForceLawParams(**base)
+    p.validate()
+    return p
+
+
+def test_hover_force_compensates_own_mass_and_load_share_upwards():
+    out = force_law((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), params())
+    assert out.force_enu_n == pytest.approx((0.0, 0.0, (1.5 + 0.4) * 9.81))
+    assert not out.damping_saturated
+
+
+def test_unsaturated_law_is_gravity_minus_damping_minus_gradient():
+    out = force_law((1.0, -2.0, 0.5), (0.3, 0.0, -1.0), params())
+    assert out.force_enu_n == pytest.approx((-2.0 - 0.3, 4.0, 1.9 * 9.81 - 1.0 + 1.0))
+
+
+def test_saturated_damping_is_bounded_but_gravity_is_not_saturated():
+    p = params(damping_limit_n=1.0)
+    out = force_law((100.0, 0.0, 0.0), (0.0, 0.0, 0.0), p)
+    assert out.damping_saturated
+    assert out.damping_n == pytest.approx((1.0, 0.0, 0.0))
+    assert out.force_enu_n == pytest.approx((-1.0, 0.0, 1.9 * 9.81))
+
+
+@given(vectors, st.floats(0.01, 100.0), st.sampled_from(["norm", "per_axis"]))
+def test_saturations_are_passive_and_bounded(v, beta, kind):
+    s, _ = saturate(v, beta, kind)
+    assert vec.dot(v, s) >= 0.0
+    limit = beta * (1.0 + 1e-12) if kind == "norm" else beta * math.sqrt(3.0) * (1.0 + 1e-12)
+    assert vec.norm(s) <= limit
+
+
+def test_norm_saturation_keeps_direction_and_per_axis_clamps_components():
+    s, active = saturate((3.0, 4.0, 0.0), 1.0, "norm")
+    assert active and s == pytest.approx((0.6, 0.8, 0.0))
+    s, active = saturate((3.0, -0.5, 0.0), 1.0, "per_axis")
+    assert active and s == (1.0, -0.5, 0.0)
+    assert saturate((0.1, 0.1, 0.1), 1.0, "norm") == ((0.1, 0.1, 0.1), False)
+
+
+def test_bad_parameters_are_rejected_with_their_name():
+    with pytest.raises(ValueError, match="damping_limit_n"):
+        params(damping_limit_n=0.0)
+    with pytest.raises(ValueError, match="mass_kg"):
+        params(mass_kg=-1.0)
+    with pytest.raises(ValueError, match="positive"):
+        saturate((1.0, 0.0, 0.0), 0.0, "norm")
+
+
+def test_non_finite_inputs_are_an_error_not_a_setpoint():
+    with pytest.raises(ValueError, match="non-finite"):
+        force_law((math.nan, 0.0, 0.0), (0.0, 0.0, 0.0), params())
+
+
+def test_planar_embedding_round_trips():
+    assert planar_to_vec3((1.0, 2.0)) == (1.0, 0.0, 2.0)
+    assert vec3_to_planar((1.0, 5.0, 2.0)) == (1.0, 2.0)

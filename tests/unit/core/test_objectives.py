@@ -1,0 +1,187 @@
+"""Objective terms: gradients vs finite differences, ψ ≥ 0, ψ = 0 on Ω_d, Hessian, barriers."""
+
+import math
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from coop_fc.core.objective_catalogue import ObjectiveSpec, build_terms
+from coop_fc.core.objectives import (
+    AlignWith,
+    AltitudeHold,
+    BoundedAltitude,
+    OffsetFrom,
+    PositionHold,
+    SeparationBarrier,
+    SpacingBarrier,
+    evaluate_objective,
+)
+
+coord = st.floats(-5.0, 5.0, allow_nan=False)
+point = st.tuples(coord, coord, coord)
+B = "leader"
+
+TERMS = [
+    PositionHold(2.7),
+    AltitudeHold(1.3),
+    BoundedAltitude(2.0, 0.5),
+    AlignWith(B, 1.7, "x"),
+    OffsetFrom(B, (1.0, -0.5, 0.2), 0.9),
+    SpacingBarrier(B, 2.0, 1.0, 8.0, "y"),
+    SeparationBarrier(B, 1.5, 0.8, 6.0, (0.0, 1.0, 0.0)),
+]
+
+
+def value(term, p, b, ref):
+    return term.evaluate(p, {B: b}, ref)[0]
+
+
+def numeric_gradient(term, p, b, ref, h=1e-6):
+    out = []
+    for i in range(3):
+        hi = list(p)
+        lo = list(p)
+        hi[i] += h
+        lo[i] -= h
+        out.append((value(term, tuple(hi), b, ref) - value(term, tuple(lo), b, ref)) / (2 * h))
+    return tuple(out)
+
+
+def away_from_kinks(term, p, b):
+    """Finite differences are meaningless across a kink (|Δ| = 0, barrier clamp radius)."""
+    if isinstance(term, SpacingBarrier):
+        return abs(p[1] - b[1]) > 1e-3
+    if isinstance(term, SeparationBarrier):
+        return math.dist(p, b) > 1e-3
+    return True
+
+
+@pytest.mark.parametrize("term", TERMS, ids=lambda t: t.name)
+@given(p=point, b=point, ref=point)
+def test_gradient_equals_finite_differences(term, p, b, ref):
+    if not away_from_kinks(term, p, b):
+        return
+    _, grad = term.evaluate(p, {B: b}, ref)
+    assert grad == pytest.approx(numeric_gradient(term, p, b, ref), rel=1e-4, abs=1e-4)
+
+
+@pytest.mark.parametrize("term", TERMS, ids=lambda t: t.name)
+@given(p=point, b=point, ref=point)
+def test_value_is_non_negative_and_finite(term, p, b, ref):
+    psi, grad = term.evaluate(p, {B: b}, ref)
+    assert psi >= 0.0 and math.isfinite(psi)
+    assert all(math.isfinite(g) for g in grad)
+
+
+def test_psi_is_exactly_zero_on_the_desired_set():
+    ref = (1.0, 2.0, 1.5)
+    leader = (0.3, -0.4, 1.2)
+    assert PositionHold(2.0).evaluate(ref, {}, ref) == (0.0, (0.0, 0.0, 0.0))
+    assert AltitudeHold(2.0).evaluate((9.0, 9.0, 1.5), {}, ref) == (0.0, (0.0, 0.0, 0.0))
+    assert BoundedAltitude(2.0).evaluate((9.0, 9.0, 1.5), {}, ref) == (0.0, (0.0, 0.0, 0.0))
+    follower = (leader[0], leader[1] + 1.0, 1.5)
+    for term in build_terms(ObjectiveSpec("leader_follower", spacing_m=1.0), "follower"):
+        psi, grad = term.evaluate(follower, {"leader": leader}, ref)
+        assert psi == pytest.approx(0.0, abs=1e-15)
+        assert grad == pytest.approx((0.0, 0.0, 0.0), abs=1e-15)
+
+
+def test_spacing_barrier_matches_theorem_5_2_1_and_is_bounded_near_contact():
+    k, d, g_max = 2.0, 1.0, 8.0
+    term = SpacingBarrier(B, k, d, g_max, "y")
+    b = (0.0, 0.0, 0.0)
+    for dy in (0.5, 2.0, -0.5, -3.0):
+        _, grad = term.evaluate((0.0, dy, 0.0), {B: b}, b)
+        assert grad[1] == pytest.approx(k * (dy / (d * abs(dy)) - 1.0 / dy))
+    for dy in (1e-3, 1e-9, -1e-9, 0.0):
+        psi, grad = term.evaluate((0.0, dy, 0.0), {B: b}, b)
+        assert math.isfinite(psi) and abs(grad[1]) == pytest.approx(g_max)
+    # At Δy = 0 exactly it pushes toward the configured side (+y): force = −gradient > 0.
+    assert term.evaluate((0.0, 0.0, 0.0), {B: b}, b)[1][1] < 0.0
+    # Potential k(|Δ|/d − ln|Δ| + ln d − 1) outside the clamp region.
+    assert term.evaluate((0.0, 0.4, 0.0), {B: b}, b)[0] == pytest.approx(
+        k * (0.4 - math.log(0.4) - 1.0)
+    )
+
+
+def test_separation_barrier_is_one_sided_and_defined_at_contact():
+    term = SeparationBarrier(B, 1.5, 0.8, 6.0, (0.0, 2.0, 0.0))
+    b = (1.0, 1.0, 1.0)
+    assert term.evaluate((1.0, 1.9, 1.0), {B: b}, b) == (0.0, (0.0, 0.0, 0.0))
+    psi, grad = term.evaluate(b, {B: b}, b)
+    assert math.isfinite(psi) and grad == pytest.approx((0.0, -6.0, 0.0))
+
+
+def hessian_diagonal(term, p, b, ref, h=1e-5):
+    out = []
+    for i in range(3):
+        hi = list(p)
+        lo = list(p)
+        hi[i] += h
+        lo[i] -= h
+        g_hi = term.evaluate(tuple(hi), {B: b}, ref)[1][i]
+        g_lo = term.evaluate(tuple(lo), {B: b}, ref)[1][i]
+        out.append((g_hi - g_lo) / (2 * h))
+    return out
+
+
+@given(p=point, b=point, ref=point)
+def test_leader_follower_hessian_diagonal_is_positive_as_corollary_5_2_1_claims(p, b, ref):
+    k1, k2, d, g_max = 2.7, 1.9, 1.0, 50.0
+    spec = ObjectiveSpec("leader_follower", leader_gain_n_per_m=k1, follower_gain_n_per_m=k2,
+                         spacing_m=d, barrier_max_gradient_n=g_max)
+    (lead,) = build_terms(spec, "leader")
+    assert hessian_diagonal(lead, p, b, ref) == pytest.approx([k1, k1, k1], rel=1e-5)
+    dy = p[1] - b[1]
+    r_clamp = 1.0 / (g_max / k2 + 1.0 / d)
+    if abs(dy) < r_clamp + 1e-3:
+        return  # inside the documented clamp region the barrier is linear (zero curvature)
+    diag = [0.0, 0.0, 0.0]
+    for term in build_terms(spec, "follower"):
+        diag = [a + c for a, c in zip(diag, hessian_diagonal(term, p, b, ref), strict=True)]
+    # (E.3), (E.7), (E.8): k_p2, k_p2 / Δy², k_p2.
+    assert diag == pytest.approx([k2, k2 / dy**2, k2], rel=1e-3)
+
+
+def test_terms_whose_bodies_are_stale_are_dropped_and_reported():
+    terms = build_terms(ObjectiveSpec("leader_follower"), "follower")
+    p, ref = (0.0, 1.0, 1.0), (0.0, 0.0, 2.0)
+    out = evaluate_objective(terms, p, {"leader": None}, ref)
+    assert out.dropped == ("align_x:leader", "spacing_y:leader")
+    assert [name for name, _ in out.terms] == ["altitude_hold"]
+    assert out.gradient_n == pytest.approx((0.0, 0.0, -2.0))
+    full = evaluate_objective(terms, p, {"leader": (0.5, 0.0, 1.0)}, ref)
+    assert full.dropped == ()
+    assert full.gradient_n[0] == pytest.approx(2.0 * (0.0 - 0.5))
+
+
+def test_catalogue_roles():
+    assert build_terms(ObjectiveSpec("failsafe"), "leader") == ()
+    assert build_terms(ObjectiveSpec("passive_formation"), "follower") == ()
+    assert [t.name for t in build_terms(ObjectiveSpec("academic"), "follower")] == [
+        "altitude_hold"
+    ]
+    spec = ObjectiveSpec("formation", offsets_enu_m={"a": (0.0, 1.0, 0.0), "b": (0.0, -1.0, 0.0)})
+    assert [t.name for t in build_terms(spec, "a")] == [
+        "offset_from:leader", "separation:b", "separation:leader"]
+    assert [t.name for t in build_terms(spec, "leader")] == [
+        "position_hold", "separation:a", "separation:b"]
+
+
+def test_formation_zero_on_its_desired_set():
+    spec = ObjectiveSpec("formation", offsets_enu_m={"a": (0.0, 1.0, 0.0), "b": (1.0, 0.0, 0.0)})
+    leader = (2.0, 3.0, 1.0)
+    bodies = {"leader": leader, "a": (2.0, 4.0, 1.0), "b": (3.0, 3.0, 1.0)}
+    for agent in ("leader", "a", "b"):
+        out = evaluate_objective(build_terms(spec, agent), bodies[agent], bodies, leader)
+        assert out.psi == 0.0 and out.gradient_n == (0.0, 0.0, 0.0)
+
+
+def test_formation_that_violates_its_own_barrier_is_rejected():
+    spec = ObjectiveSpec("formation", offsets_enu_m={"a": (0.0, 0.5, 0.0)},
+                         separation_radius_m=0.8)
+    with pytest.raises(ValueError, match="inside separation_radius_m"):
+        build_terms(spec, "a")
+    with pytest.raises(ValueError, match="not in the formation"):
+        build_terms(ObjectiveSpec("formation", offsets_enu_m={"a": (0.0, 1.0, 0.0)}), "zz")
