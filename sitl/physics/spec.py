@@ -150,8 +150,9 @@ class LoadSpec:
     @property
     def contact_points(self) -> tuple[Vec3T, ...]:
         if self.kind == "bar":
-            h, r = 0.5 * self.length_m, self.radius_m
-            return ((h, 0.0, -r), (-h, 0.0, -r))
+            # On the axis: a round bar has no preferred roll, an off-axis point would roll it.
+            h = 0.5 * self.length_m
+            return ((h, 0.0, 0.0), (-h, 0.0, 0.0))
         if self.kind == "plate":
             return tuple((x, y, -self.radius_m) for x, y, _ in self.anchors)
         return self.contact_points_flu_m

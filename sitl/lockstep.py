@@ -1,0 +1,310 @@
+"""Lockstep runner: the companion's control core flies every vehicle of a scenario in the 3D world.
+
+One loop, one clock, no sockets, deterministic for a seed. Per physics step (default 1 ms):
+
+- mocap: the truth sampled at the mocap rate, optionally delayed and noisy (seeded);
+- control (default 100 Hz): per agent the companion's core turns its mocap view into
+  q_enu_flu + thrust in newtons, the companion's thrust model into normalised thrust, and
+  `coop_fc.core.frames` into the NED←FRD quaternion that SET_ATTITUDE_TARGET would carry;
+- inner loop (default 500 Hz): `sitl.autopilot.attitude_control` on the vehicle's attitude and
+  rates converted by the autopilot's own `sitl.autopilot.ned`, giving motor commands;
+- physics: `World.step`.
+
+The mission is a sequence of phases driven only by references: take-off (the reference climbs;
+the cables tighten; the load lifts off), transport (the leader's reference moves through the
+waypoints at the operator's speed), landing (the reference descends below the floor: the load
+touches down first, the cables go slack, then the vehicles land and their motors stop).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from coop_fc.core import frames
+from coop_fc.core.quat import tilt_rad
+from coop_fc.core.vec import Vec3
+from sitl.autopilot import ned
+from sitl.autopilot.attitude_control import AttitudeController
+from sitl.flight import AgentSetup, CompanionAgent
+from sitl.physics.world import World
+from sitl.scenario import LoadedScenario
+
+PHASES = ("takeoff", "transport", "land", "landed")
+# Vehicles count as landed after resting on the floor this long with the reference below it.
+LANDED_HOLD_S = 0.5
+# How far below the vehicles' resting height the landing reference goes, m.
+LAND_REFERENCE_DEPTH_M = 1.0
+# Motors stay off this long after landing before the run ends.
+AFTER_LANDING_S = 1.0
+
+
+@dataclass
+class Trace:
+    """Samples at the control rate: time, phase, truth, references and cable state."""
+
+    names: tuple[str, ...]
+    t_s: list[float] = field(default_factory=list)
+    phase: list[str] = field(default_factory=list)
+    vehicle_p: list[list[Vec3]] = field(default_factory=list)
+    vehicle_v: list[list[Vec3]] = field(default_factory=list)
+    vehicle_tilt_rad: list[list[float]] = field(default_factory=list)
+    reference_p: list[list[Vec3]] = field(default_factory=list)
+    load_p: list[Vec3] = field(default_factory=list)
+    load_v: list[Vec3] = field(default_factory=list)
+    load_q: list[tuple[float, float, float, float]] = field(default_factory=list)
+    tension_n: list[tuple[float, ...]] = field(default_factory=list)
+    slack: list[tuple[bool, ...]] = field(default_factory=list)
+    load_on_ground: list[bool] = field(default_factory=list)
+    dropped_terms: list[list[tuple[str, ...]]] = field(default_factory=list)
+    thrust_sp: list[list[float]] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The trace as numpy arrays (vehicle axes: [sample, vehicle, xyz])."""
+        return {
+            "t_s": np.array(self.t_s),
+            "vehicle_p": np.array(self.vehicle_p),
+            "vehicle_v": np.array(self.vehicle_v),
+            "vehicle_tilt_rad": np.array(self.vehicle_tilt_rad),
+            "reference_p": np.array(self.reference_p),
+            "load_p": np.array(self.load_p),
+            "load_v": np.array(self.load_v),
+            "tension_n": np.array(self.tension_n),
+            "slack": np.array(self.slack, dtype=bool),
+            "load_on_ground": np.array(self.load_on_ground, dtype=bool),
+            "phase": np.array(self.phase),
+        }
+
+
+class Mission:
+    """The operator/mission script: the leader's reference and the phase, as a function of time."""
+
+    def __init__(self, loaded: LoadedScenario) -> None:
+        sc = loaded.scenario
+        self._m = sc.mission
+        self._speed = sc.controller.reference_speed_m_s
+        names = [v.name for v in sc.vehicles]
+        leader = names.index(sc.controller.objective.leader)
+        x, y, z = loaded.world.start_enu_m[leader]
+        self._ground_z = z
+        self.reference: Vec3 = (x, y, z)
+        self.phase = "takeoff"
+        self.phase_start_s = 0.0
+        self._waypoint = 0
+        self._hold_until_s: float | None = None
+
+    def update(self, t_s: float, dt_s: float, all_landed: bool) -> None:
+        m = self._m
+        x, y, z = self.reference
+        if self.phase == "takeoff":
+            z = min(m.takeoff_altitude_m, z + m.climb_speed_m_s * dt_s)
+            self.reference = (x, y, z)
+            if z >= m.takeoff_altitude_m and self._hold(t_s, m.hover_s):
+                self._enter("transport", t_s)
+        elif self.phase == "transport":
+            wp = m.waypoints[self._waypoint]
+            self.reference = _toward(self.reference, wp.position_enu_m, self._speed * dt_s)
+            if self.reference == wp.position_enu_m and self._hold(t_s, wp.hold_s):
+                self._waypoint += 1
+                if self._waypoint == len(m.waypoints):
+                    self._enter("land" if m.land else "done", t_s)
+        elif self.phase == "land":
+            # Aim below the floor: once the load rests, the objective must outweigh the load
+            # share still in the gravity compensation for the vehicles to settle onto it.
+            floor = self._ground_z - LAND_REFERENCE_DEPTH_M
+            self.reference = (x, y, max(floor, z - m.land_speed_m_s * dt_s))
+            if all_landed:
+                self._enter("landed", t_s)
+
+    def _hold(self, t_s: float, hold_s: float) -> bool:
+        if self._hold_until_s is None:
+            self._hold_until_s = t_s + hold_s
+        if t_s >= self._hold_until_s:
+            self._hold_until_s = None
+            return True
+        return False
+
+    def _enter(self, phase: str, t_s: float) -> None:
+        self.phase = phase
+        self.phase_start_s = t_s
+
+
+def _toward(p: Vec3, target: Vec3, step_m: float) -> Vec3:
+    d = (target[0] - p[0], target[1] - p[1], target[2] - p[2])
+    n = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    if n <= step_m:
+        return target
+    k = step_m / n
+    return (p[0] + k * d[0], p[1] + k * d[1], p[2] + k * d[2])
+
+
+class Mocap:
+    """Truth → what the companions see: sampled at a rate, delayed, with white position noise."""
+
+    def __init__(self, rate_hz: float, latency_s: float, noise_m: float, seed: int) -> None:
+        self._period = 1.0 / rate_hz
+        self._latency = latency_s
+        self._noise = noise_m
+        self._rng = np.random.default_rng([seed, 7])
+        self._next_s = 0.0
+        self._queue: deque[tuple[float, list[Vec3], list[Vec3]]] = deque()
+        self.positions: list[Vec3] | None = None
+        self.velocities: list[Vec3] | None = None
+
+    def update(self, t_s: float, positions: list[Vec3], velocities: list[Vec3]) -> None:
+        if t_s + 1e-9 >= self._next_s:
+            self._next_s += self._period
+            if self._noise > 0.0:
+                noise = self._rng.normal(0.0, self._noise, size=(len(positions), 3)).tolist()
+                positions = [(p[0] + a, p[1] + b, p[2] + c)
+                             for p, (a, b, c) in zip(positions, noise, strict=True)]
+            self._queue.append((t_s + self._latency, positions, velocities))
+        while self._queue and self._queue[0][0] <= t_s + 1e-9:
+            _, self.positions, self.velocities = self._queue.popleft()
+
+
+@dataclass
+class RunResult:
+    scenario: LoadedScenario
+    trace: Trace
+    duration_s: float
+    phase_times_s: dict[str, float]
+
+
+def run(
+    loaded: LoadedScenario,
+    *,
+    max_duration_s: float = 300.0,
+    progress: Callable[[float], None] | None = None,
+) -> RunResult:
+    """Fly the scenario to the end of its mission (or `max_duration_s`); `progress(t_s)` is
+    called about once per simulated second."""
+    sc = loaded.scenario
+    world = World(loaded.world)
+    n = world.n_vehicles
+    names = tuple(v.name for v in sc.vehicles)
+    dt = sc.sim.step_s
+    control_every = max(1, round(1.0 / (sc.sim.control_rate_hz * dt)))
+    inner_every = max(1, round(1.0 / (sc.sim.inner_loop.rate_hz * dt)))
+    agents = [
+        CompanionAgent(AgentSetup.from_scenario(loaded, i)) for i in range(n)
+    ]
+    inner = [
+        AttitudeController(
+            loaded.vehicle_specs[i],
+            sc.sim.inner_loop,
+            v.autopilot_thr_mdl_fac
+            if v.autopilot_thr_mdl_fac is not None
+            else loaded.vehicle_specs[i].thrust_curve_factor,
+        )
+        for i, v in enumerate(sc.vehicles)
+    ]
+    mocap = Mocap(sc.sim.mocap_rate_hz, sc.sim.mocap_latency_s, sc.sim.mocap_noise_m, sc.seed)
+    mission = Mission(loaded)
+    faults = sc.mission.faults
+    trace = Trace(names)
+    setpoints: list[tuple[tuple[float, float, float, float], float]] = [
+        ((1.0, 0.0, 0.0, 0.0), 0.0)
+    ] * n
+    motors: list[tuple[float, ...]] = [(0.0, 0.0, 0.0, 0.0)] * n
+    armed = True
+    landed_since: float | None = None
+    phase_times = {"takeoff": 0.0}
+    step = 0
+    next_progress = 1.0
+    while True:
+        t = world.time_s
+        truth = world.vehicles()
+        load = world.load()
+        if step % control_every == 0:
+            positions = [s.position_enu_m for s in truth] + [load.position_enu_m]
+            velocities = [s.velocity_enu_m_s for s in truth] + [load.velocity_enu_m_s]
+            mocap.update(t, positions, velocities)
+            on_ground = all(world.vehicle_on_ground(i) for i in range(n))
+            mission.update(t, control_every * dt, landed_since is not None
+                           and t - landed_since >= LANDED_HOLD_S)
+            if mission.phase not in phase_times:
+                phase_times[mission.phase] = t
+            below = mission.reference[2] < truth[0].position_enu_m[2]
+            if mission.phase == "land" and on_ground and below:
+                landed_since = t if landed_since is None else landed_since
+            else:
+                landed_since = None
+            if mission.phase in ("landed", "done"):
+                armed = mission.phase == "done"
+            transport_t = t - phase_times.get("transport", math.inf)
+            lost = any(f.kind == "leader_pose_lost" and f.start_s <= transport_t
+                       < f.start_s + f.duration_s for f in faults)
+            failsafe = any(f.kind == "all_failsafe" and f.start_s <= transport_t for f in faults)
+            dropped_now = []
+            thrusts = []
+            refs = []
+            seen_p = mocap.positions or positions
+            seen_v = mocap.velocities or velocities
+            for i, agent in enumerate(agents):
+                ref = agent.reference_for(mission.reference)
+                refs.append(ref)
+                bodies = {names[j]: seen_p[j] for j in range(n) if j != i}
+                if lost and i != agent.leader_index:
+                    bodies[names[agent.leader_index]] = None
+                out = agent.step(seen_p[i], seen_v[i], bodies, ref, failsafe=failsafe)
+                q_ned_frd = frames.q_enu_flu_to_ned_frd(out.q_enu_flu)
+                thrust = out.thrust_normalized if armed else 0.0
+                setpoints[i] = (q_ned_frd, thrust)
+                dropped_now.append(out.dropped_terms)
+                thrusts.append(thrust)
+            _record(trace, world, t, mission.phase, refs, dropped_now, thrusts)
+            if mission.phase in ("landed", "done"):
+                wait = AFTER_LANDING_S if mission.phase == "landed" else 0.0
+                if t >= phase_times[mission.phase] + wait:
+                    break
+            if t >= max_duration_s:
+                break
+        if step % inner_every == 0:
+            for i in range(n):
+                if armed:
+                    s = truth[i]
+                    q_sp, thrust = setpoints[i]
+                    motors[i] = inner[i].update(
+                        q_sp, thrust, ned.q_ned_frd_from_enu_flu(s.q_enu_flu),
+                        ned.flu_to_frd(s.omega_flu_rad_s),
+                    )
+                else:
+                    motors[i] = (0.0, 0.0, 0.0, 0.0)
+        world.step(dt, motors)
+        step += 1
+        if progress is not None and world.time_s >= next_progress:
+            progress(world.time_s)
+            next_progress += 1.0
+    return RunResult(loaded, trace, world.time_s, phase_times)
+
+
+def _record(
+    trace: Trace,
+    world: World,
+    t: float,
+    phase: str,
+    refs: list[Vec3],
+    dropped: list[tuple[str, ...]],
+    thrusts: list[float],
+) -> None:
+    truth = world.vehicles()
+    load = world.load()
+    trace.t_s.append(t)
+    trace.phase.append(phase)
+    trace.vehicle_p.append([s.position_enu_m for s in truth])
+    trace.vehicle_v.append([s.velocity_enu_m_s for s in truth])
+    trace.vehicle_tilt_rad.append([tilt_rad(s.q_enu_flu) for s in truth])
+    trace.reference_p.append(refs)
+    trace.load_p.append(load.position_enu_m)
+    trace.load_v.append(load.velocity_enu_m_s)
+    trace.load_q.append(load.q_enu_flu)
+    trace.tension_n.append(world.cable_tensions_n)
+    trace.slack.append(world.cable_slack)
+    trace.load_on_ground.append(world.load_on_ground)
+    trace.dropped_terms.append(dropped)
+    trace.thrust_sp.append(thrusts)

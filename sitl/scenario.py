@@ -1,0 +1,266 @@
+"""Scenarios: a typed TOML description of one lockstep mission (world, vehicles, control, mission,
+success criteria), loaded from `configs/scenarios/<name>.toml` or any path.
+
+Vehicles name a type from `configs/vehicle_types/<type>.toml` (a `VehicleSpec`); everything starts
+resting on the floor, cables slack. Positions ENU in metres, yaws in rad (ENU, from east).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from coop_fc import typed_config
+from coop_fc.core.objective_catalogue import ObjectiveSpec
+from coop_fc.typed_config import ConfigError
+from sitl.autopilot.attitude_control import AttitudeGains
+from sitl.physics.spec import (
+    CableSpec,
+    GroundSpec,
+    LoadSpec,
+    VehicleSpec,
+    WindSpec,
+    WorldSpec,
+)
+
+SCHEMA_VERSION = 1
+CONFIGS_DIR = Path(__file__).resolve().parent.parent / "configs"
+SCENARIOS_DIR = CONFIGS_DIR / "scenarios"
+VEHICLE_TYPES_DIR = CONFIGS_DIR / "vehicle_types"
+
+Vec3T = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class SimSection:
+    step_s: float = 0.001
+    control_rate_hz: float = 100.0
+    mocap_rate_hz: float = 120.0
+    # Mocap the controllers see: truth sampled at mocap_rate_hz, delayed and with white noise.
+    mocap_latency_s: float = 0.0
+    mocap_noise_m: float = 0.0
+    inner_loop: AttitudeGains = field(default_factory=AttitudeGains)
+
+    def validate(self) -> None:
+        if not 0.0 < self.step_s <= 0.002:
+            raise ValueError(f"step_s must be in (0, 0.002], got {self.step_s}")
+        for name in ("control_rate_hz", "mocap_rate_hz"):
+            rate = getattr(self, name)
+            if not 1.0 <= rate <= 1.0 / self.step_s:
+                raise ValueError(f"{name} must be in [1, 1/step_s], got {rate}")
+        if self.inner_loop.rate_hz > 1.0 / self.step_s:
+            raise ValueError("inner_loop.rate_hz must not exceed the physics rate 1/step_s")
+        if self.mocap_latency_s < 0.0 or self.mocap_noise_m < 0.0:
+            raise ValueError("mocap_latency_s and mocap_noise_m must be >= 0")
+
+
+@dataclass(frozen=True)
+class VehicleEntry:
+    name: str
+    type: str
+    start_xy_m: tuple[float, float]
+    yaw_rad: float = 0.0
+    # This agent's reference = the mission reference + offset (its own altitude, spacing ...).
+    reference_offset_m: Vec3T = (0.0, 0.0, 0.0)
+    # The autopilot's belief of its motors' thrust curve (PX4 THR_MDL_FAC); None = the truth.
+    autopilot_thr_mdl_fac: float | None = None
+    # The companion's thrust model (ThrustModel.quadratic_factor); None = calibrated to match.
+    companion_quadratic_factor: float | None = None
+
+
+@dataclass(frozen=True)
+class LoadEntry:
+    spec: LoadSpec = field(default_factory=LoadSpec)
+    start_xy_m: tuple[float, float] = (0.0, 0.0)
+    yaw_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class ControllerSection:
+    """The companion's force law, objective and limits (one team-wide setting)."""
+
+    objective: ObjectiveSpec
+    damping_n_s_per_m: float = 3.0
+    damping_limit_n: float | None = 6.0
+    max_tilt_rad: float = 0.5
+    min_thrust_fraction: float = 0.05
+    max_thrust_fraction: float = 0.9
+    # The operator reference moves at most this fast (the core's reference rate limiter).
+    reference_speed_m_s: float = 0.4
+
+    def validate(self) -> None:
+        if not 0.0 <= self.min_thrust_fraction < self.max_thrust_fraction <= 1.0:
+            raise ValueError("need 0 <= min_thrust_fraction < max_thrust_fraction <= 1")
+        if not self.reference_speed_m_s > 0.0:
+            raise ValueError("reference_speed_m_s must be > 0")
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """A mission reference (the leader's, ENU m) held for `hold_s` after it is reached."""
+
+    position_enu_m: Vec3T
+    hold_s: float = 3.0
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A fault injected during the mission, relative to the start of the transport phase.
+
+    `leader_pose_lost`: the followers' mocap loses the leader's body for `duration_s`.
+    `all_failsafe`: every agent switches to the fail-safe objective ψ = 0 from `start_s` on.
+    """
+
+    kind: str
+    start_s: float
+    duration_s: float = 0.0
+
+    def validate(self) -> None:
+        if self.kind not in ("leader_pose_lost", "all_failsafe"):
+            raise ValueError(f"unknown fault kind {self.kind!r}")
+        if self.start_s < 0.0 or self.duration_s < 0.0:
+            raise ValueError("start_s and duration_s must be >= 0")
+
+
+@dataclass(frozen=True)
+class MissionSection:
+    takeoff_altitude_m: float
+    waypoints: tuple[Waypoint, ...]
+    climb_speed_m_s: float = 0.3
+    land_speed_m_s: float = 0.25
+    # Hold after take-off before the transport starts (the load settles).
+    hover_s: float = 4.0
+    land: bool = True
+    faults: tuple[Fault, ...] = ()
+
+    def validate(self) -> None:
+        if not self.takeoff_altitude_m > 0.0:
+            raise ValueError("takeoff_altitude_m must be > 0")
+        if not self.waypoints:
+            raise ValueError("at least one waypoint is needed")
+        if not (self.climb_speed_m_s > 0.0 and self.land_speed_m_s > 0.0):
+            raise ValueError("climb_speed_m_s and land_speed_m_s must be > 0")
+
+
+@dataclass(frozen=True)
+class SuccessSection:
+    """Pass/fail criteria; `load_target_xy_m` is where the load must come to rest."""
+
+    load_target_xy_m: tuple[float, float]
+    load_position_tol_m: float = 0.10
+    # Pairs (leader, follower) whose |Δy| must be `spacing_m` ± `spacing_tol_m` at the end.
+    spacing_pairs: tuple[tuple[str, str], ...] = ()
+    spacing_m: float = 1.0
+    spacing_tol_m: float = 0.05
+    safety_distance_m: float = 0.6
+    max_slack_time_s: float = 0.0
+    max_tilt_rad: float = 0.6
+    max_tension_n: float = 30.0
+    # Also required: the load at rest (speed below this) when judged.
+    rest_speed_m_s: float = 0.05
+
+
+@dataclass(frozen=True)
+class Scenario:
+    schema_version: int
+    name: str
+    description: str
+    vehicles: tuple[VehicleEntry, ...]
+    load: LoadEntry
+    cables: tuple[CableSpec, ...]
+    controller: ControllerSection
+    mission: MissionSection
+    success: SuccessSection
+    seed: int = 0
+    sim: SimSection = field(default_factory=SimSection)
+    ground: GroundSpec = field(default_factory=GroundSpec)
+    wind: WindSpec = field(default_factory=WindSpec)
+
+    def validate(self) -> None:
+        if self.schema_version != SCHEMA_VERSION:
+            raise ValueError(
+                f"schema_version {self.schema_version} is not supported (this is {SCHEMA_VERSION})"
+            )
+        names = [v.name for v in self.vehicles]
+        if len(set(names)) != len(names):
+            raise ValueError(f"vehicle names must be unique, got {names}")
+        if self.controller.objective.leader not in names:
+            raise ValueError(
+                f"controller.objective.leader {self.controller.objective.leader!r} is not a "
+                f"vehicle (vehicles: {', '.join(names)})"
+            )
+        longest = max((c.length_m for c in self.cables), default=0.0)
+        if self.mission.takeoff_altitude_m < longest + 0.2:
+            raise ValueError(
+                f"mission.takeoff_altitude_m = {self.mission.takeoff_altitude_m} m cannot lift the "
+                f"load off the floor on {longest} m cables (needs > cable + 0.2 m)"
+            )
+        for a, b in self.success.spacing_pairs:
+            if a not in names or b not in names:
+                raise ValueError(f"success.spacing_pairs names unknown vehicle in ({a}, {b})")
+
+
+@dataclass(frozen=True)
+class LoadedScenario:
+    """A scenario with its vehicle types resolved and the physics spec built."""
+
+    scenario: Scenario
+    source: str
+    vehicle_specs: tuple[VehicleSpec, ...]
+    world: WorldSpec
+
+
+def scenario_path(name_or_path: str) -> Path:
+    """`thesis-experiment` → configs/scenarios/thesis-experiment.toml; a path is used as is."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        return p
+    candidate = SCENARIOS_DIR / f"{name_or_path}.toml"
+    if not candidate.exists():
+        known = ", ".join(available())
+        raise ConfigError(name_or_path, "", f"no such scenario (known: {known})")
+    return candidate
+
+
+def available() -> list[str]:
+    return sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml"))
+
+
+def load_scenario(name_or_path: str, overrides: tuple[str, ...] = ()) -> LoadedScenario:
+    path = scenario_path(name_or_path)
+    scenario = typed_config.load_file(Scenario, path, overrides)
+    types: dict[str, VehicleSpec] = {}
+    for k, v in enumerate(scenario.vehicles):
+        if v.type not in types:
+            type_path = VEHICLE_TYPES_DIR / f"{v.type}.toml"
+            if not type_path.exists():
+                raise ConfigError(str(path), f"vehicles[{k}].type", f"no vehicle type {v.type!r}")
+            types[v.type] = typed_config.load_file(VehicleSpec, type_path)
+    specs = tuple(types[v.type] for v in scenario.vehicles)
+    return LoadedScenario(scenario, str(path), specs, build_world_spec(scenario, specs, str(path)))
+
+
+def build_world_spec(
+    scenario: Scenario, specs: tuple[VehicleSpec, ...], source: str
+) -> WorldSpec:
+    """Everything resting on the floor: feet on the ground, the load lying under its cables."""
+    h = scenario.ground.height_m if scenario.ground.enabled else 0.0
+    load = scenario.load
+    starts = tuple((v.start_xy_m[0], v.start_xy_m[1], h + s.leg_height_m)
+                   for v, s in zip(scenario.vehicles, specs, strict=True))
+    try:
+        return WorldSpec(
+            vehicles=specs,
+            start_enu_m=starts,
+            start_yaw_rad=tuple(v.yaw_rad for v in scenario.vehicles),
+            load=load.spec,
+            load_start_enu_m=(load.start_xy_m[0], load.start_xy_m[1],
+                              h - min(p[2] for p in load.spec.contact_points)),
+            load_start_yaw_rad=load.yaw_rad,
+            cables=scenario.cables,
+            ground=scenario.ground,
+            wind=scenario.wind,
+            seed=scenario.seed,
+        )
+    except ValueError as e:
+        raise ConfigError(source, "<world>", str(e)) from None
