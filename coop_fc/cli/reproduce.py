@@ -21,13 +21,27 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("target", choices=(*TARGETS, "all"))
-    p.add_argument("--out", type=Path, default=Path("runs/reproduce"),
-                   help="output directory; each target writes into OUT/TARGET/ "
-                        "(default: runs/reproduce)")
-    p.add_argument("--params", type=Path, default=None, metavar="FILE.toml",
-                   help="TOML merged over the target's shipped table (configs/reproduce/)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override one table entry, e.g. --set load.mass_kg=1.2 (repeatable)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/reproduce"),
+        help="output directory; each target writes into OUT/TARGET/ (default: runs/reproduce)",
+    )
+    p.add_argument(
+        "--params",
+        type=Path,
+        default=None,
+        metavar="FILE.toml",
+        help="TOML merged over the target's shipped table (configs/reproduce/)",
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one table entry, e.g. --set load.mass_kg=1.2 (repeatable)",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     p.set_defaults(func=run)
 
@@ -35,8 +49,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 def run(args: argparse.Namespace) -> int:
     targets = TARGETS if args.target == "all" else (args.target,)
     if args.target == "all" and (args.params is not None or args.overrides):
-        print("coop-fc reproduce: --params/--set apply to one target's table; "
-              "name the target instead of 'all'")
+        print(
+            "coop-fc reproduce: --params/--set apply to one target's table; "
+            "name the target instead of 'all'"
+        )
         return 2
     failed = 0
     for target in targets:
@@ -50,8 +66,10 @@ def run(args: argparse.Namespace) -> int:
         for check in result.checks:
             mark = "ok  " if check.passed else "FAIL"
             print(f"{target}: {mark} {check.name}: {check.detail}")
-        print(f"{target}: wrote {result.out_dir}/summary.json and "
-              f"{len(result.summary.get('figures', []))} figures")
+        print(
+            f"{target}: wrote {result.out_dir}/summary.json and "
+            f"{len(result.summary.get('figures', []))} figures"
+        )
         failed += len(result.failed)
     if failed:
         print(f"coop-fc reproduce: {failed} done-criteria failed")

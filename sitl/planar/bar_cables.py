@@ -39,7 +39,7 @@ class BarCableParams:
 
     m_l: float  #: load (bar) mass [kg]
     J_l: float  #: bar inertia about its centre of mass [kg m²]
-    l: float  #: half-length of the bar: centre of mass to each anchor [m]
+    l_bar: float  #: l, half-length of the bar: centre of mass to each anchor [m]
     m_1: float  #: agent 1 mass [kg]
     m_2: float  #: agent 2 mass [kg]
     l_1: float  #: cable 1 length [m]
@@ -47,7 +47,7 @@ class BarCableParams:
     g: float  #: gravity [m/s²]
 
     def __post_init__(self) -> None:
-        for name in ("m_l", "J_l", "l", "m_1", "m_2", "l_1", "l_2", "g"):
+        for name in ("m_l", "J_l", "l_bar", "m_1", "m_2", "l_1", "l_2", "g"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be a positive finite number, got {value}")
@@ -81,7 +81,7 @@ def anchors(q: Array, p: BarCableParams) -> tuple[Array, Array]:
     """World positions of the bar's anchor points 1 and 2 [m]."""
     r, _ = bar_direction(q[TH_L])
     p_l = q[X_L:TH_L]
-    return p_l - p.l * r, p_l + p.l * r
+    return p_l - p.l_bar * r, p_l + p.l_bar * r
 
 
 def cable_vectors(q: Array, p: BarCableParams) -> tuple[Array, Array]:
@@ -102,10 +102,10 @@ def constraint_jacobian(q: Array, p: BarCableParams) -> Array:
     _, rp = bar_direction(q[TH_L])
     A = np.zeros((2, 7))
     A[0, X_L:TH_L] = 2.0 * e1
-    A[0, TH_L] = -2.0 * p.l * (e1 @ rp)
+    A[0, TH_L] = -2.0 * p.l_bar * (e1 @ rp)
     A[0, X_1:Y_1 + 1] = -2.0 * e1
     A[1, X_L:TH_L] = 2.0 * e2
-    A[1, TH_L] = 2.0 * p.l * (e2 @ rp)
+    A[1, TH_L] = 2.0 * p.l_bar * (e2 @ rp)
     A[1, X_2:Y_2 + 1] = -2.0 * e2
     return A
 
@@ -116,11 +116,11 @@ def _velocity_terms(q: Array, qd: Array, p: BarCableParams) -> Array:
     r, rp = bar_direction(q[TH_L])
     thd = qd[TH_L]
     v_l = qd[X_L:TH_L]
-    ed1 = v_l - qd[X_1:Y_1 + 1] - p.l * rp * thd
-    ed2 = v_l - qd[X_2:Y_2 + 1] + p.l * rp * thd
+    ed1 = v_l - qd[X_1:Y_1 + 1] - p.l_bar * rp * thd
+    ed2 = v_l - qd[X_2:Y_2 + 1] + p.l_bar * rp * thd
     return np.array([
-        2.0 * (ed1 @ ed1) + 2.0 * p.l * thd**2 * (e1 @ r),
-        2.0 * (ed2 @ ed2) - 2.0 * p.l * thd**2 * (e2 @ r),
+        2.0 * (ed1 @ ed1) + 2.0 * p.l_bar * thd**2 * (e1 @ r),
+        2.0 * (ed2 @ ed2) - 2.0 * p.l_bar * thd**2 * (e2 @ r),
     ])
 
 

@@ -23,6 +23,7 @@ from sitl.planar.bar_cables import (
     Stabilisation,
     accelerations,
     cable_forces_on_agents,
+    cable_vectors,
     compensated_potential,
     compensated_potential_min,
     constraints,
@@ -69,8 +70,9 @@ class BarLog:
     u_n: Array  #: (N, 4) agent forces [N]
     drift_m2: Array  #: (N,) max |φ_i| [m²]
     storage_j: Array  #: (N,) V of (C.22) = ½ q̇ᵀMq̇ + U' − U'_min + ψ [J]
-    compression_window_s: tuple[float, float] | None  #: first/last logged or found compression
+    compression_window_s: tuple[float, float] | None  #: first/last instant a cable pushes
     min_tension_n: float  #: over the run (including the refined start)
+    compression_max_sag_deg: float | None  #: flatter cable's angle below horizontal, worst case
 
 
 def closed_loop_rhs(
@@ -153,7 +155,7 @@ def _log(
         storage[k] = (kinetic_energy(qd, p) + compensated_potential(q, p) - u_min
                       + controller.objective(q))
     tension = np.array([tensions(row, p) for row in lam])
-    window = _compression_window(p, stab, controller, times, states, tension, rtol, atol)
+    window = _compression(p, stab, controller, times, states, tension, rtol, atol)
     return BarLog(
         t_s=times,
         q=states[:, :7],
@@ -166,10 +168,16 @@ def _log(
         storage_j=storage,
         compression_window_s=window[0],
         min_tension_n=window[1],
+        compression_max_sag_deg=window[2],
     )
 
 
-def _compression_window(
+def sag_deg(q: Array, p: BarCableParams) -> float:
+    """The flatter cable's angle below the horizontal [deg] (0: a horizontal cable)."""
+    return min(float(np.degrees(np.arctan2(-e[1], abs(e[0])))) for e in cable_vectors(q, p))
+
+
+def _compression(
     p: BarCableParams,
     stab: Stabilisation,
     controller: BarController,
@@ -178,26 +186,28 @@ def _compression_window(
     tension: Array,
     rtol: float,
     atol: float,
-) -> tuple[tuple[float, float] | None, float]:
-    """Where either cable pushes, resolved finely over the first log step (the horizontal-cable
-    start of table 4.1 pushes for a few hundredths of a second) and at the log step after it."""
-    t0, t1 = float(times[0]), float(times[min(1, len(times) - 1)])
-    fine_t = np.linspace(t0, t1, 201)
-    x0 = states[0]
+) -> tuple[tuple[float, float] | None, float, float | None]:
+    """Where either cable pushes: (window, min tension, worst sag angle while pushing).
 
-    rhs = closed_loop_rhs(p, stab, controller)
-    fine_tension = []
+    Resolved finely over the first log step, where table 4.1's horizontal-cable start makes the
+    rigid model push for a few hundredths of a second, and at every logged sample after it.
+    """
+    samples: list[tuple[float, Array, Array]] = []  # (t, tensions, q)
+    t0, t1 = float(times[0]), float(times[min(1, len(times) - 1)])
     if t1 > t0:
-        sol = solve_ivp(rhs, (t0, t1), x0, method="DOP853", rtol=rtol, atol=atol, t_eval=fine_t)
+        rhs = closed_loop_rhs(p, stab, controller)
+        sol = solve_ivp(rhs, (t0, t1), states[0], method="DOP853", rtol=rtol, atol=atol,
+                        t_eval=np.linspace(t0, t1, 201))
         for k in range(sol.y.shape[1]):
-            x = sol.y[:, k]
-            q, qd, z = x[:7], x[7:14], x[14:]
-            _, lam = accelerations(q, qd, controller.agent_forces(float(sol.t[k]), q, qd, z),
-                                   p, stab)
-            fine_tension.append((float(sol.t[k]), tensions(lam, p)))
-    pushing = [t for t, tn in fine_tension if tn.min() < 0.0]
-    pushing += [float(t) for t, tn in zip(times[1:], tension[1:], strict=True) if tn.min() < 0.0]
-    minimum = min([float(tension.min())] + [float(tn.min()) for _, tn in fine_tension])
+            q, qd, z = sol.y[:7, k], sol.y[7:14, k], sol.y[14:, k]
+            u = controller.agent_forces(float(sol.t[k]), q, qd, z)
+            _, lam = accelerations(q, qd, u, p, stab)
+            samples.append((float(sol.t[k]), tensions(lam, p), q))
+    samples += [(float(t), tn, states[k + 1, :7])
+                for k, (t, tn) in enumerate(zip(times[1:], tension[1:], strict=True))]
+    minimum = min(float(tn.min()) for _, tn, _ in samples) if samples else float(tension.min())
+    pushing = [(t, sag_deg(q, p)) for t, tn, q in samples if tn.min() < 0.0]
     if not pushing:
-        return None, minimum
-    return (min(pushing), max(pushing)), minimum
+        return None, minimum, None
+    ts = [t for t, _ in pushing]
+    return (min(ts), max(ts)), minimum, max(sag for _, sag in pushing)

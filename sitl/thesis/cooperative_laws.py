@@ -6,13 +6,18 @@ The core works in 3D ENU; a planar vector (x, y) of chapter 4 (y up) is the 3D (
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from coop_fc.core.force_law import ForceLawParams, force_law, planar_to_vec3, vec3_to_planar
+from coop_fc.core.impedance import impedance_force
 from coop_fc.core.load_share import load_shares
 from coop_fc.core.objective_catalogue import ObjectiveSpec, build_terms
 from coop_fc.core.objectives import Term, evaluate_objective
+from coop_fc.core.pvtol import PvtolParams, PvtolState, force_regulation_control
 from sitl.planar.bar_cables import X_1, X_2, Y_1, Y_2, Array, BarCableParams
+from sitl.planar.pvtol_body import thrust_vector
 from sitl.thesis.params import CooperativeExample
 
 AGENTS = ("agent_1", "agent_2")
@@ -23,7 +28,7 @@ def bar_params(ex: CooperativeExample) -> BarCableParams:
     return BarCableParams(
         m_l=ex.load.mass_kg,
         J_l=ex.load.inertia_kg_m2,
-        l=ex.load.half_length_m,
+        l_bar=ex.load.half_length_m,
         m_1=ex.agent_1.mass_kg,
         m_2=ex.agent_2.mass_kg,
         l_1=ex.agent_1.cable_length_m,
@@ -79,8 +84,8 @@ class ProposedLaw:
     n_states = 0
 
     def __init__(self, ex: CooperativeExample) -> None:
-        l = ex.load.half_length_m
-        shares = load_shares(((-l, 0.0, 0.0), (l, 0.0, 0.0)), ex.load.mass_kg)
+        half = ex.load.half_length_m
+        shares = load_shares(((-half, 0.0, 0.0), (half, 0.0, 0.0)), ex.load.mass_kg)
         self._laws = tuple(
             ForceLawParams(
                 mass_kg=m,
@@ -119,3 +124,124 @@ class ProposedLaw:
 
     def objective(self, q: Array) -> float:
         return self._objective.evaluate(q)[0]
+
+
+class ImpedanceLaw:
+    """The impedance comparison law (4.52) through the core, fed by a cable-force estimate.
+
+    The law cancels the cable force on each agent; the thesis assumes it "measured or estimated".
+    With an instantaneous ideal measurement the closed loop is ill-posed at table 4.1's start (the
+    agents become position-driven and the collinear horizontal cables lock), and once the agents
+    settle nothing damps the bar's swing. So the force comes from an estimator modelled as a
+    first-order lag with time constant τ_f: ḟ̂ = (f − f̂)/τ_f, started at zero. The controller
+    states z are f̂ = (f̂_1x, f̂_1y, f̂_2x, f̂_2y) [N]. Agent 2's target x_2,d is the equilibrium
+    spacing (4.52) takes from the geometry.
+    """
+
+    n_states = 4
+
+    def __init__(self, ex: CooperativeExample, x_2_d_m: float) -> None:
+        if ex.impedance is None:
+            raise ValueError("the impedance law needs the [impedance] table")
+        self._tau_s = ex.impedance.force_estimate_time_constant_s
+        self._masses = (ex.agent_1.mass_kg, ex.agent_2.mass_kg)
+        self._kp = (ex.gains.k_p_1, ex.gains.k_p_2)
+        self._kv = (ex.gains.k_v_1, ex.gains.k_v_2)
+        p1d = ex.objective.p_1_d_m
+        self._targets = (planar_to_vec3(p1d), planar_to_vec3((x_2_d_m, ex.objective.y_2_d_m)))
+        self._g = ex.gravity_m_s2
+
+    def initial_states(self) -> Array:
+        return np.zeros(4)
+
+    def agent_forces(self, t_s: float, q: Array, qd: Array, z: Array) -> Array:
+        out = []
+        for i, (p, v) in enumerate(zip(agent_positions(q), agent_velocities(qd), strict=True)):
+            f = impedance_force(
+                planar_to_vec3(p),
+                planar_to_vec3(v),
+                self._targets[i],
+                planar_to_vec3((float(z[2 * i]), float(z[2 * i + 1]))),
+                self._masses[i],
+                self._kp[i],
+                self._kv[i],
+                self._g,
+            )
+            out.extend(vec3_to_planar(f))
+        return np.array(out)
+
+    def state_derivative(
+        self, t_s: float, q: Array, qd: Array, z: Array, cable_on_agents_n: Array
+    ) -> Array:
+        return (cable_on_agents_n - z) / self._tau_s
+
+    def objective(self, q: Array) -> float:
+        return 0.0
+
+
+class PvtolAgentsLaw:
+    """Theorem 4.2.6: PVTOL agents whose thrust vector tracks (4.51) by force regulation (3.48).
+
+    Controller states z = (θ_1, θ̇_1, u_1, u̇_1, θ_2, θ̇_2, u_2, u̇_2) [rad, rad/s, N, N/s]; the
+    force on agent i in the DAE is its thrust vector u_i (−sin θ_i, cos θ_i). The agents start
+    level in attitude rate and thrust rate, with their thrust vector equal to the law's force at
+    the initial state (the thesis gives no PVTOL initial state for this example).
+    """
+
+    n_states = 8
+
+    def __init__(self, ex: CooperativeExample) -> None:
+        if ex.pvtol_agents is None:
+            raise ValueError("the PVTOL-agent example needs the [pvtol_agents] table")
+        pa = ex.pvtol_agents
+        self._law = ProposedLaw(ex)
+        self._ex = ex
+        self._params = tuple(
+            PvtolParams(mass_kg=m, inertia_kg_m2=J, gravity_m_s2=ex.gravity_m_s2)
+            for m, J in ((ex.agent_1.mass_kg, pa.inertia_1_kg_m2),
+                         (ex.agent_2.mass_kg, pa.inertia_2_kg_m2))
+        )
+        self._gains = pa.gains
+
+    def initial_states(self) -> Array:
+        q0, qd0 = initial_coordinates(self._ex)
+        f = self._law.desired_forces(q0, qd0)
+        z = []
+        for i in range(2):
+            fx, fy = float(f[2 * i]), float(f[2 * i + 1])
+            z.extend([math.atan2(-fx, fy), 0.0, math.hypot(fx, fy), 0.0])
+        return np.array(z)
+
+    def agent_forces(self, t_s: float, q: Array, qd: Array, z: Array) -> Array:
+        out: list[float] = []
+        for i in range(2):
+            out.extend(thrust_vector(float(z[4 * i]), float(z[4 * i + 2])))
+        return np.array(out)
+
+    def state_derivative(
+        self, t_s: float, q: Array, qd: Array, z: Array, cable_on_agents_n: Array
+    ) -> Array:
+        desired = self._law.desired_forces(q, qd)
+        zd = np.empty(8)
+        for i, ((x, y), (vx, vy)) in enumerate(
+            zip(agent_positions(q), agent_velocities(qd), strict=True)
+        ):
+            th, thd, u, ud = (float(v) for v in z[4 * i:4 * i + 4])
+            state = PvtolState(x, vx, y, vy, th, thd, u, ud)
+            c = force_regulation_control(
+                state,
+                (float(desired[2 * i]), float(desired[2 * i + 1])),
+                self._gains.k_tra,
+                self._gains.k_alt,
+                self._params[i],
+            )
+            zd[4 * i:4 * i + 4] = (thd, c.torque_n_m / self._params[i].inertia_kg_m2, ud,
+                                   c.thrust_accel_n_s2)
+        return zd
+
+    def objective(self, q: Array) -> float:
+        return self._law.objective(q)
+
+    def thrust_n(self, z: Array) -> Array:
+        """Thrust magnitudes (u_1, u_2) [N] of logged controller states (N, 8)."""
+        return z[:, [2, 6]]

@@ -52,15 +52,15 @@ class BarEquilibrium:
 
 def bar_equilibrium(ex: CooperativeExample) -> BarEquilibrium:
     """The exact equilibrium of `ex` (raises ValueError if the bar cannot span the anchors)."""
-    l, l_1, l_2 = ex.load.half_length_m, ex.agent_1.cable_length_m, ex.agent_2.cable_length_m
+    half, l_1, l_2 = ex.load.half_length_m, ex.agent_1.cable_length_m, ex.agent_2.cable_length_m
     x_1, y_1 = ex.objective.p_1_d_m
     y_2 = ex.objective.y_2_d_m
     a1 = (x_1, y_1 - l_1)
     rise = (y_2 - l_2) - a1[1]
-    span2 = (2.0 * l) ** 2 - rise**2
+    span2 = (2.0 * half) ** 2 - rise**2
     if span2 <= 0.0:
         raise ValueError(
-            f"the bar (2l = {2 * l} m) cannot reach between anchors {abs(rise):.3f} m apart "
+            f"the bar (2l = {2 * half} m) cannot reach between anchors {abs(rise):.3f} m apart "
             "vertically: no equilibrium with vertical cables"
         )
     x_2 = x_1 + math.sqrt(span2)

@@ -228,6 +228,16 @@ class PvtolAgents:
 
 
 @dataclass(frozen=True)
+class ImpedanceParams:
+    """The impedance law's cable-force estimator (a first-order lag), for `cooperative`."""
+
+    force_estimate_time_constant_s: float
+
+    def validate(self) -> None:
+        _positive("impedance", force_estimate_time_constant_s=self.force_estimate_time_constant_s)
+
+
+@dataclass(frozen=True)
 class CooperativeExample:
     """Table 4.1, the gains (4.48) and the simulation settings."""
 
@@ -240,21 +250,23 @@ class CooperativeExample:
     objective: ObjectiveParams
     gains: CooperativeGains
     sim: BarSim
+    impedance: ImpedanceParams | None = None
     pvtol_agents: PvtolAgents | None = None
 
     def validate(self) -> None:
         _positive("<root>", gravity_m_s2=self.gravity_m_s2)
-        l, l_1, l_2 = self.load.half_length_m, self.agent_1.cable_length_m, self.agent_2.cable_length_m
-        if abs(l_1 - l_2) >= 2.0 * l:
+        half = self.load.half_length_m
+        l_1, l_2 = self.agent_1.cable_length_m, self.agent_2.cable_length_m
+        if abs(l_1 - l_2) >= 2.0 * half:
             raise ValueError(
-                f"|l_1 − l_2| = {abs(l_1 - l_2)} must be below the bar length 2l = {2 * l}: "
+                f"|l_1 − l_2| = {abs(l_1 - l_2)} must be below the bar length 2l = {2 * half}: "
                 "otherwise no configuration has both cables vertical"
             )
         ini = self.initial
         c, s = math.cos(ini.theta_l_rad), math.sin(ini.theta_l_rad)
         for i, (p_i, sign, l_i) in enumerate(((ini.p_1_m, -1.0, l_1), (ini.p_2_m, 1.0, l_2)), 1):
-            ex = ini.p_l_m[0] + sign * l * c - p_i[0]
-            ey = ini.p_l_m[1] + sign * l * s - p_i[1]
+            ex = ini.p_l_m[0] + sign * half * c - p_i[0]
+            ey = ini.p_l_m[1] + sign * half * s - p_i[1]
             length = math.hypot(ex, ey)
             if abs(length - l_i) > 1e-6:
                 raise ValueError(
