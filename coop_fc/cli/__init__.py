@@ -17,6 +17,9 @@ from coop_fc.typed_config import ConfigError
 # Verb modules, in the order `coop-fc --help` lists them.
 VERB_MODULES: tuple[str, ...] = (
     "reproduce",
+    "sim",
+    "leader",
+    "sitl",
 )
 
 

@@ -1,0 +1,122 @@
+"""`coop-fc sitl SCENARIO` (also `python -m sitl SCENARIO`): run the simulator in real time as one
+process until stopped."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from sitl.mocap.mocap_model import MocapNoise
+from sitl.mocap.natnet_server import NatNetConfig
+from sitl.process import Ports, ProcessOptions, serve
+from sitl.scenario import load_scenario
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", metavar="SCENARIO", help="name in configs/scenarios or a .toml path")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario value (repeatable)",
+    )
+    p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write the ground truth to DIR/sitl-truth.mcap",
+    )
+    p.add_argument(
+        "--duration-s",
+        type=float,
+        default=None,
+        help="stop after this much simulated time (default: run until stopped)",
+    )
+    p.add_argument(
+        "--mavlink-base-port",
+        type=int,
+        default=14540,
+        help="vehicle i's API/offboard link sends to this port + i (PX4: 14540)",
+    )
+    p.add_argument(
+        "--gcs-port",
+        type=int,
+        default=14550,
+        help="every vehicle's GCS link sends to this port (PX4: 14550)",
+    )
+    p.add_argument(
+        "--bind-ports",
+        choices=("px4", "any"),
+        default="px4",
+        help="local ports: PX4 SITL's (14580+i API, 18570+i GCS) or any free ones",
+    )
+    p.add_argument("--natnet-port", type=int, default=1510, help="NatNet command port")
+    p.add_argument("--natnet-data-port", type=int, default=1511, help="NatNet multicast data port")
+    p.add_argument("--natnet-rate-hz", type=float, default=120.0)
+    p.add_argument("--natnet-latency-ms", type=float, default=5.0)
+    p.add_argument("--up-axis", choices=("y", "z"), default="y", help="Motive's up-axis setting")
+    p.add_argument(
+        "--mocap-noise-m", type=float, default=0.0005, help="position noise standard deviation"
+    )
+    p.add_argument("--mocap-rot-noise-rad", type=float, default=0.002)
+    p.add_argument(
+        "--mocap-dropout",
+        type=float,
+        default=0.0,
+        help="probability a body is untracked in a frame",
+    )
+    p.add_argument("--no-multicast", action="store_true", help="serve NatNet by unicast only")
+
+
+def run(args: argparse.Namespace) -> int:
+    loaded = load_scenario(args.scenario, tuple(args.overrides))
+    bind_api, bind_gcs = (14580, 18570) if args.bind_ports == "px4" else (0, 0)
+    options = ProcessOptions(
+        speed=args.speed,
+        ports=Ports(args.mavlink_base_port, bind_api, args.gcs_port, bind_gcs),
+        natnet=NatNetConfig(
+            rate_hz=args.natnet_rate_hz,
+            latency_s=args.natnet_latency_ms / 1000.0,
+            up_axis=args.up_axis,
+            command_port=args.natnet_port,
+            data_port=args.natnet_data_port,
+            multicast=not args.no_multicast,
+            noise=MocapNoise(args.mocap_noise_m, args.mocap_rot_noise_rad, args.mocap_dropout),
+            seed=loaded.scenario.seed,
+        ),
+        out_dir=args.out,
+        duration_s=args.duration_s,
+    )
+    try:
+        options.validate()
+    except ValueError as e:
+        raise SystemExit(f"sitl: {e}") from None
+    serve(loaded, options)
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    p: argparse.ArgumentParser = subparsers.add_parser(
+        "sitl",
+        help="run the SITL in real time (emulated PX4s over MAVLink, emulated Motive over NatNet)",
+        description="Emulated PX4 autopilots (one MAVLink 2 endpoint per vehicle, PX4 SITL ports) "
+        "and an emulated OptiTrack Motive (NatNet) around the 3D world, in real time, until "
+        "SIGINT/SIGTERM.",
+    )
+    add_arguments(p)
+    p.set_defaults(func=run)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m sitl",
+        description="Run the SITL in real time: emulated PX4 autopilots over MAVLink/UDP and an "
+        "emulated OptiTrack Motive over NatNet, until stopped (SIGINT/SIGTERM).",
+    )
+    add_arguments(parser)
+    return run(parser.parse_args(argv))

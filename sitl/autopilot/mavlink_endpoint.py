@@ -1,0 +1,152 @@
+"""One vehicle's MAVLink 2 over UDP on 127.0.0.1, as PX4 SITL's links (`px4-rc.mavlink`).
+
+Two links per vehicle: the API/offboard link (PX4 ONBOARD mode) sends to 14540+i, the GCS link
+(NORMAL mode) to 14550, shared by all vehicles. Each link sends unsolicited to its remote port and,
+once a packet arrives, replies to that packet's source address. pymavlink's `MAVLink` class
+encodes (MAVLink 2 from the first packet) and decodes; garbage bytes and bad CRCs are counted and
+dropped, so one bad client cannot stop the others being served.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mav
+
+from sitl.autopilot.px4_emulator import LINK_API, LINK_GCS, Outgoing
+
+MAX_DATAGRAM = 65535
+
+
+@dataclass
+class LinkCounters:
+    """Per-link receive statistics."""
+
+    received: int = 0
+    bad_crc: int = 0
+    garbage_bytes: int = 0
+    other_system: int = 0
+    by_type: dict[str, int] = field(default_factory=dict)
+
+
+class _Sink:
+    """File-like sink pymavlink writes packed frames into."""
+
+    def __init__(self) -> None:
+        self.frames: list[bytes] = []
+
+    def write(self, data: bytes) -> None:
+        self.frames.append(bytes(data))
+
+
+class _Link:
+    def __init__(self, sysid: int, compid: int, bind_port: int, remote_port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", bind_port))
+        self.sock.setblocking(False)
+        self.remote: tuple[str, int] = ("127.0.0.1", remote_port)
+        self.sink = _Sink()
+        self.encoder = mav.MAVLink(self.sink, srcSystem=sysid, srcComponent=compid)
+        self.decoder = mav.MAVLink(None)
+        self.decoder.robust_parsing = True
+        self.counters = LinkCounters()
+
+    @property
+    def port(self) -> int:
+        return int(self.sock.getsockname()[1])
+
+
+class MavlinkEndpoint:
+    """The two UDP links of one emulated vehicle."""
+
+    def __init__(
+        self, sysid: int, api_bind_port: int, api_remote_port: int, gcs_bind_port: int,
+        gcs_remote_port: int, compid: int = 1,
+    ) -> None:
+        self.sysid = sysid
+        self.links = {
+            LINK_API: _Link(sysid, compid, api_bind_port, api_remote_port),
+            LINK_GCS: _Link(sysid, compid, gcs_bind_port, gcs_remote_port),
+        }
+
+    def sockets(self) -> list[tuple[int, socket.socket]]:
+        return [(link_id, link.sock) for link_id, link in self.links.items()]
+
+    def receive(self, link_id: int) -> list[Any]:
+        """Drain `link_id`'s socket; returns messages addressed to this system or broadcast."""
+        link = self.links[link_id]
+        out: list[Any] = []
+        while True:
+            try:
+                data, addr = link.sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except ConnectionResetError:
+                continue  # an ICMP port-unreachable for an earlier send; keep serving
+            msgs = self._decode(link, data)
+            if msgs:
+                link.remote = (addr[0], addr[1])
+            out.extend(msgs)
+
+    def _decode(self, link: _Link, data: bytes) -> list[Any]:
+        c = link.counters
+        decoder = link.decoder
+        try:
+            msgs = decoder.parse_buffer(data) or []
+        except mav.MAVError:
+            msgs = []
+            c.garbage_bytes += len(data)
+        # A datagram carries whole frames: a truncated tail is garbage, not the next one's start.
+        leftover = len(decoder.buf) - decoder.buf_index
+        if leftover > 0:
+            c.garbage_bytes += leftover
+        decoder.buf = bytearray()
+        decoder.buf_index = 0
+        decoder.expected_length = mav.HEADER_LEN_V1 + 2
+        good = []
+        for m in msgs:
+            kind = m.get_type()
+            if kind == "BAD_DATA":
+                if "invalid MAVLink CRC" in str(getattr(m, "reason", "")):
+                    c.bad_crc += 1
+                else:
+                    c.garbage_bytes += len(m.data)
+                continue
+            target = getattr(m, "target_system", 0)
+            if target not in (0, self.sysid):
+                c.other_system += 1
+                continue
+            c.received += 1
+            c.by_type[kind] = c.by_type.get(kind, 0) + 1
+            good.append(m)
+        return good
+
+    def send(self, outgoing: list[Outgoing]) -> None:
+        """Send each message on its link, or on every link when its link is None."""
+        for msg, link_id in outgoing:
+            targets = self.links.values() if link_id is None else (self.links[link_id],)
+            for link in targets:
+                self._send(link, msg)
+
+    def send_on(self, link_id: int, msgs: list[Any]) -> None:
+        link = self.links[link_id]
+        for msg in msgs:
+            self._send(link, msg)
+
+    def _send(self, link: _Link, msg: Any) -> None:
+        link.encoder.send(msg)
+        for frame in link.sink.frames:
+            # Nobody listening yet (ECONNREFUSED) or a full buffer: UDP semantics, drop it.
+            with contextlib.suppress(OSError):
+                link.sock.sendto(frame, link.remote)
+        link.sink.frames.clear()
+
+    def close(self) -> None:
+        for link in self.links.values():
+            link.sock.close()
+
+    def counters(self) -> dict[str, LinkCounters]:
+        return {"api": self.links[LINK_API].counters, "gcs": self.links[LINK_GCS].counters}

@@ -1,0 +1,727 @@
+"""The emulated PX4: MAVLink protocol state machine of one vehicle, without sockets.
+
+Fed decoded pymavlink messages and the time (`handle`), and the vehicle's sensor view (`update`),
+it answers with messages to send (`Outgoing`: a message and the link it goes to, None = every
+link) and produces the setpoint its inner loop tracks (`command`). Behaviour follows upstream PX4
+as summarised in the project's protocol notes: Commander's arming and mode rules, the offboard
+proof-of-life and loss failsafe, mavlink_receiver's SET_ATTITUDE_TARGET reading, EKF2's choice of
+what to fuse. Departures are listed in docs/sitl-process.md.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mav
+
+from sitl.autopilot import ned, px4_outer_loop
+from sitl.autopilot.ned import Quat, Vec3
+from sitl.autopilot.px4_estimator import (
+    Estimator,
+    InertialSample,
+    VisionRejectedError,
+    check_odometry_type,
+    odometry_position_ned,
+)
+from sitl.autopilot.px4_modes import Mode, mode_from_base_flags, mode_from_px4
+from sitl.autopilot.px4_params import (
+    MAV_PARAM_TYPE_INT32,
+    ParamError,
+    ParamTable,
+    decode_int32,
+)
+from sitl.autopilot.px4_streams import NORMAL_RATES_HZ, ONBOARD_RATES_HZ, StreamSchedule
+
+LINK_API, LINK_GCS = 0, 1
+FORCE_MAGIC = 21196
+MULTICOPTER_TYPES = frozenset({2, 3, 4, 13, 14, 15})
+# SET_ATTITUDE_TARGET type_mask bits.
+ROLL_RATE_IGNORE, PITCH_RATE_IGNORE, YAW_RATE_IGNORE = 1, 2, 4
+THRUST_BODY_SET, THROTTLE_IGNORE, ATTITUDE_IGNORE = 32, 64, 128
+# SET_POSITION_TARGET_LOCAL_NED: position ignore bits and accepted frames.
+POSITION_IGNORE = 1 | 2 | 4
+POSITION_FRAMES = frozenset({mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_NED})
+CAPABILITIES = (
+    mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+)
+FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # v1.15.0 release
+SENSORS_IMU = (
+    mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mav.MAV_SYS_STATUS_AHRS
+    | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+)
+MOCAP_WARNING_PERIOD_S = 5.0
+BATTERY_CELLS, CELL_V = 4, 4.1
+
+Outgoing = tuple[Any, int | None]
+
+
+@dataclass(frozen=True)
+class Command:
+    """What the inner loop tracks. Attitude mode: `q_ned_frd`; rate mode: `rates_frd_rad_s`.
+
+    `thrust_body` is PX4's normalised body-FRD thrust vector; a multicopter uses −z (0..1).
+    """
+
+    q_ned_frd: Quat | None
+    rates_frd_rad_s: Vec3 | None
+    thrust_body: Vec3
+
+    @property
+    def collective(self) -> float:
+        return max(0.0, min(1.0, -self.thrust_body[2]))
+
+
+@dataclass(frozen=True)
+class _Setpoint:
+    kind: str  # "attitude" | "rates" | "position"
+    command: Command | None
+    position_ned_m: Vec3 | None
+    yaw_rad: float
+
+
+class Px4Emulator:
+    """One vehicle's emulated autopilot (system id `MAV_SYS_ID`, component 1)."""
+
+    def __init__(self, params: ParamTable, boot_s: float) -> None:
+        self.params = params
+        self.sysid = params.get_int("MAV_SYS_ID")
+        self.compid = params.get_int("MAV_COMP_ID")
+        self.boot_s = boot_s
+        self.estimator = Estimator()
+        self.streams = {
+            LINK_API: StreamSchedule(ONBOARD_RATES_HZ, boot_s),
+            LINK_GCS: StreamSchedule(NORMAL_RATES_HZ, boot_s),
+        }
+        self.mode = Mode.AUTO_LOITER
+        self.armed = False
+        self.terminated = False
+        self.failsafe = False
+        self.on_ground = True
+        self._armed_at_s = 0.0
+        self._landed_since_s = boot_s
+        self._took_off = False
+        self._signal_at_s = -math.inf
+        self._setpoint: _Setpoint | None = None
+        self._hold_ned_m: Vec3 | None = None
+        self._home_ned_m: Vec3 | None = None
+        self._last_mocap_warning_s = -math.inf
+        self._now_s = boot_s
+        self._out: list[Outgoing] = []
+        self.ignored_other_target = 0
+        self.rejected_setpoints = 0
+        self._ping_seq = 0
+        self._handlers: dict[str, Callable[[Any, int], None]] = {
+            "COMMAND_LONG": self._on_command_long,
+            "COMMAND_INT": self._on_command_int,
+            "SET_MODE": self._on_set_mode,
+            "SET_ATTITUDE_TARGET": self._on_set_attitude_target,
+            "SET_POSITION_TARGET_LOCAL_NED": self._on_set_position_target,
+            "VISION_POSITION_ESTIMATE": self._on_vision_position,
+            "ODOMETRY": self._on_odometry,
+            "ATT_POS_MOCAP": self._on_att_pos_mocap,
+            "PARAM_REQUEST_LIST": self._on_param_request_list,
+            "PARAM_REQUEST_READ": self._on_param_request_read,
+            "PARAM_SET": self._on_param_set,
+            "PING": self._on_ping,
+            "TIMESYNC": self._on_timesync,
+        }
+
+    # ---- inputs -------------------------------------------------------------------------------
+
+    def handle(self, msg: Any, now_s: float, link: int) -> list[Outgoing]:
+        """Process one decoded message from `link`; returns what to send in reply."""
+        self._now_s = now_s
+        handler = self._handlers.get(msg.get_type())
+        if handler is not None and msg.get_srcSystem() != self.sysid:
+            handler(msg, link)
+        return self._take()
+
+    def update(self, now_s: float, sensors: InertialSample, on_ground: bool) -> list[Outgoing]:
+        """Advance the estimator and Commander's timers (failsafes, auto-disarm, land detect)."""
+        self._now_s = now_s
+        self.estimator.update(now_s, sensors)
+        if on_ground != self.on_ground:
+            self._landed_since_s = now_s
+        self.on_ground = on_ground
+        valid = self.estimator.position_valid(now_s)
+        if valid and self._home_ned_m is None:
+            self._set_home()
+        if self.armed:
+            if not on_ground:
+                self._took_off = True
+            self._check_auto_disarm(now_s)
+        if self.mode is Mode.OFFBOARD and not self.failsafe and not self._signal_fresh():
+            self._offboard_lost()
+        if self.mode.needs_position and not valid and self.armed:
+            self._enter_failsafe(Mode.AUTO_LAND, "no valid position estimate")
+        return self._take()
+
+    def telemetry(self, now_s: float, link: int) -> list[Any]:
+        """Messages due on `link` at `now_s`."""
+        self._now_s = now_s
+        return [self._build(name) for name in self.streams[link].due(now_s)]
+
+    # ---- output to the inner loop ---------------------------------------------------------------
+
+    def command(self) -> Command | None:
+        """The setpoint the attitude controller tracks now; None when the motors are off."""
+        if not self.armed or self.estimator.inertial is None:
+            return None
+        ins = self.estimator.inertial
+        yaw = ned.euler_from_quat(ins.q_ned_frd)[2]
+        hover = self.params["MPC_THR_HOVER"]
+        tilt = math.radians(self.params["MPC_TILTMAX_AIR"])
+        sp = self._setpoint
+        if self.mode is Mode.OFFBOARD and sp is not None:
+            if sp.command is not None:
+                return sp.command
+            assert sp.position_ned_m is not None
+            q, t = px4_outer_loop.hold_position(
+                self.estimator.position_ned_m, ins.velocity_ned_m_s, sp.position_ned_m,
+                sp.yaw_rad, hover, tilt,
+            )
+            return Command(q, None, (0.0, 0.0, -t))
+        if self.mode in (Mode.AUTO_LAND, Mode.AUTO_RTL, Mode.STABILIZED, Mode.MANUAL):
+            speed = self.params["MPC_LAND_SPEED"]
+            q, t = px4_outer_loop.vertical_speed(ins.velocity_ned_m_s, speed, yaw, hover, tilt)
+            return Command(q, None, (0.0, 0.0, -t if not self.on_ground else 0.0))
+        if self.mode is Mode.ALTCTL or self._hold_ned_m is None:
+            q, t = px4_outer_loop.vertical_speed(ins.velocity_ned_m_s, 0.0, yaw, hover, tilt)
+            return Command(q, None, (0.0, 0.0, -t))
+        q, t = px4_outer_loop.hold_position(
+            self.estimator.position_ned_m, ins.velocity_ned_m_s, self._hold_ned_m, yaw, hover, tilt
+        )
+        return Command(q, None, (0.0, 0.0, -t))
+
+    # ---- commands -------------------------------------------------------------------------------
+
+    def _on_command_long(self, m: Any, link: int) -> None:
+        p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
+        self._command(m, m.command, p, link)
+
+    def _on_command_int(self, m: Any, link: int) -> None:
+        p = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)
+        self._command(m, m.command, p, link)
+
+    def _command(self, m: Any, command: int, p: tuple[float, ...], link: int) -> None:
+        broadcast_ok = command in (
+            mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mav.MAV_CMD_REQUEST_PROTOCOL_VERSION
+        )
+        if not self._targets_me(m, allow_sys0=broadcast_ok):
+            return
+        sender = (m.get_srcSystem(), m.get_srcComponent())
+        result = self._run_command(command, p, link)
+        if result is not None:
+            ack = mav.MAVLink_command_ack_message(command, result, 0, 0, sender[0], sender[1])
+            self._out.append((ack, None))
+
+    def _run_command(self, command: int, p: tuple[float, ...], link: int) -> int | None:
+        if command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
+            return self._arm_disarm(p[0], p[1])
+        if command == mav.MAV_CMD_DO_SET_MODE:
+            return self._set_mode(int(p[0]), int(p[1]), int(p[2]))
+        if command == mav.MAV_CMD_NAV_LAND:
+            self._switch(Mode.AUTO_LAND)
+            return mav.MAV_RESULT_ACCEPTED
+        if command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_message_interval(int(p[0]), p[1], p[2:4], p[6], link)
+        if command == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
+            return self._get_message_interval(int(p[0]), link)
+        if command == mav.MAV_CMD_REQUEST_MESSAGE:
+            return self._request_message(int(p[0]), link)
+        if command == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return self._request_message(mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, link)
+        if command == mav.MAV_CMD_GET_HOME_POSITION:
+            return self._request_message(mav.MAVLINK_MSG_ID_HOME_POSITION, link)
+        return mav.MAV_RESULT_UNSUPPORTED
+
+    def _arm_disarm(self, p1: float, p2: float) -> int | None:
+        forced = round(p2) == FORCE_MAGIC
+        if round(p1) == 1:
+            # MAVLink arming is always external: checks run even when forced (upstream ~v1.15+).
+            return self._arm()
+        if round(p1) == 0:
+            return self._disarm(forced)
+        return None  # PX4 leaves a malformed p1 unacknowledged
+
+    def _arm(self) -> int:
+        if self.armed:
+            return mav.MAV_RESULT_ACCEPTED
+        reason = self._prearm_failure()
+        if reason is not None:
+            self._statustext(mav.MAV_SEVERITY_CRITICAL, f"Arming denied: {reason}")
+            return mav.MAV_RESULT_TEMPORARILY_REJECTED
+        self.armed = True
+        self.terminated = False
+        self._armed_at_s = self._now_s
+        self._landed_since_s = self._now_s
+        self._took_off = False
+        self._set_home()
+        self._hold_ned_m = self.estimator.position_ned_m
+        self._statustext(mav.MAV_SEVERITY_INFO, "Armed by external command")
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _prearm_failure(self) -> str | None:
+        if self.estimator.inertial is None:
+            return "sensors not ready"
+        if not self.estimator.position_valid(self._now_s):
+            return "no valid position estimate (no vision pose fused)"
+        if self.mode is Mode.OFFBOARD and not self._signal_fresh():
+            return "no offboard signal"
+        return None
+
+    def _disarm(self, forced: bool) -> int:
+        if not self.armed:
+            return mav.MAV_RESULT_ACCEPTED
+        if not self.on_ground and not forced:
+            self._statustext(mav.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
+            return mav.MAV_RESULT_TEMPORARILY_REJECTED
+        self._do_disarm("Disarmed by external command")
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _do_disarm(self, text: str) -> None:
+        self.armed = False
+        self.failsafe = False
+        self._statustext(mav.MAV_SEVERITY_INFO, text)
+
+    def _set_mode(self, base_mode: int, main_mode: int, sub_mode: int) -> int:
+        if base_mode & 1:
+            target = mode_from_px4(main_mode, sub_mode)
+            if target is None:
+                return mav.MAV_RESULT_ACCEPTED  # PX4: an unknown main mode is a no-op
+        else:
+            target = mode_from_base_flags(base_mode)
+            if target is None:
+                return mav.MAV_RESULT_ACCEPTED
+        if target is Mode.OFFBOARD and not self._signal_fresh():
+            self._statustext(
+                mav.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available"
+            )
+            return mav.MAV_RESULT_TEMPORARILY_REJECTED
+        if target.needs_position and not self.estimator.position_valid(self._now_s):
+            self._statustext(
+                mav.MAV_SEVERITY_CRITICAL,
+                f"Switching to {target.name} is currently not available: no position estimate",
+            )
+            return mav.MAV_RESULT_TEMPORARILY_REJECTED
+        self._switch(target)
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _switch(self, mode: Mode) -> None:
+        """A commanded mode change; it also ends a failsafe (as a user mode change does)."""
+        if mode is not self.mode and mode in (Mode.AUTO_LOITER, Mode.POSCTL):
+            self._hold_ned_m = self.estimator.position_ned_m
+        self.mode = mode
+        self.failsafe = False
+
+    def _set_message_interval(
+        self, msg_id: int, interval_us: float, p34: tuple[float, ...], p7: float, link: int
+    ) -> int:
+        name = _msg_name(msg_id)
+        schedule = self.streams[link]
+        if name is None or name == "HEARTBEAT" or not schedule.known(name) or any(p34) or p7:
+            return mav.MAV_RESULT_FAILED
+        schedule.set_interval_us(name, interval_us, self._now_s)
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _get_message_interval(self, msg_id: int, link: int) -> int:
+        name = _msg_name(msg_id)
+        if name is None:
+            return mav.MAV_RESULT_FAILED
+        schedule = self.streams[link]
+        interval = 1_000_000 if name == "HEARTBEAT" else schedule.interval_us(name)
+        if name != "HEARTBEAT" and not schedule.known(name):
+            interval = 0
+        self._out.append((mav.MAVLink_message_interval_message(msg_id, interval), link))
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _request_message(self, msg_id: int, link: int) -> int:
+        name = _msg_name(msg_id)
+        if name is None or (name != "AUTOPILOT_VERSION" and not self.streams[link].known(name)):
+            return mav.MAV_RESULT_DENIED
+        if name == "HOME_POSITION" and self._home_ned_m is None:
+            return mav.MAV_RESULT_DENIED
+        self._out.append((self._build(name), link))
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _on_set_mode(self, m: Any, link: int) -> None:
+        if m.target_system != self.sysid:
+            self.ignored_other_target += 1
+            return
+        main, sub = (m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF
+        result = self._set_mode(m.base_mode, main, sub)
+        ack = mav.MAVLink_command_ack_message(
+            mav.MAV_CMD_DO_SET_MODE, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()
+        )
+        self._out.append((ack, None))
+
+    # ---- setpoints ------------------------------------------------------------------------------
+
+    def _on_set_attitude_target(self, m: Any, link: int) -> None:
+        if not self.params.get_int("MAV_FWDEXTSP") or not self._targets_me(m):
+            return
+        mask = m.type_mask
+        attitude = not mask & ATTITUDE_IGNORE
+        body_rates = not mask & ROLL_RATE_IGNORE and not mask & PITCH_RATE_IGNORE
+        values = (*m.q, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust)
+        if not all(math.isfinite(v) for v in values if v is not None):
+            self.rejected_setpoints += 1
+            return
+        if attitude:
+            if mask & THRUST_BODY_SET:
+                thrust_body = tuple(float(v) for v in m.thrust_body)
+            elif mask & THROTTLE_IGNORE:
+                thrust_body = (0.0, 0.0, 0.0)
+            else:
+                thrust_body = self._fill_thrust(m.thrust)
+            q = (float(m.q[0]), float(m.q[1]), float(m.q[2]), float(m.q[3]))
+            cmd = Command(q, None, (thrust_body[0], thrust_body[1], thrust_body[2]))
+            self._offboard_signal(_Setpoint("attitude", cmd, None, 0.0))
+        elif body_rates:
+            yaw_rate = 0.0 if mask & YAW_RATE_IGNORE else m.body_yaw_rate
+            thrust = (0.0, 0.0, 0.0) if mask & THROTTLE_IGNORE else self._fill_thrust(m.thrust)
+            rates = (m.body_roll_rate, m.body_pitch_rate, yaw_rate)
+            self._offboard_signal(_Setpoint("rates", Command(None, rates, thrust), None, 0.0))
+        # else: neither attitude nor roll+pitch rates: nothing published, not even proof of life
+
+    def _fill_thrust(self, thrust: float) -> Vec3:
+        """mavlink_receiver's fill_thrust: switches on the MAV_TYPE parameter."""
+        mav_type = self.params.get_int("MAV_TYPE")
+        if mav_type in MULTICOPTER_TYPES:
+            return (0.0, 0.0, -thrust)
+        if mav_type == 0:
+            return (0.0, 0.0, 0.0)  # MAV_TYPE_GENERIC fills nothing
+        return (thrust, 0.0, 0.0)
+
+    def _on_set_position_target(self, m: Any, link: int) -> None:
+        if not self.params.get_int("MAV_FWDEXTSP") or not self._targets_me(m):
+            return
+        if m.coordinate_frame not in POSITION_FRAMES or m.type_mask & POSITION_IGNORE:
+            self.rejected_setpoints += 1
+            return
+        target = (float(m.x), float(m.y), float(m.z))
+        if not all(math.isfinite(v) for v in target):
+            self.rejected_setpoints += 1
+            return
+        yaw = float(m.yaw) if math.isfinite(m.yaw) else 0.0
+        self._offboard_signal(_Setpoint("position", None, target, yaw))
+
+    def _offboard_signal(self, sp: _Setpoint) -> None:
+        """Proof of life in any mode; the setpoint is acted on only in OFFBOARD."""
+        self._signal_at_s = self._now_s
+        if sp.kind == "position" and not self.estimator.position_valid(self._now_s):
+            return  # a position setpoint needs a valid local position to count
+        self._setpoint = sp
+
+    def _signal_fresh(self) -> bool:
+        return self._now_s - self._signal_at_s <= self.params["COM_OF_LOSS_T"]
+
+    # ---- failsafes and auto-disarm --------------------------------------------------------------
+
+    def _offboard_lost(self) -> None:
+        action = self.params.get_int("COM_OBL_RC_ACT")
+        if action == 7:
+            self._statustext(mav.MAV_SEVERITY_CRITICAL, "Failsafe: offboard lost, disarming")
+            self._do_disarm("Disarmed by failsafe")
+            return
+        if action == 6:
+            self._statustext(mav.MAV_SEVERITY_EMERGENCY, "Failsafe: offboard lost, terminating")
+            self.terminated = True
+            self._do_disarm("Flight termination")
+            return
+        target = {0: Mode.POSCTL, 1: Mode.ALTCTL, 2: Mode.STABILIZED, 3: Mode.AUTO_RTL,
+                  4: Mode.AUTO_LAND, 5: Mode.AUTO_LOITER}[action]
+        if target.needs_position and not self.estimator.position_valid(self._now_s):
+            target = Mode.AUTO_LAND  # position fallback without a position: descend
+        self._enter_failsafe(target, "no offboard signal")
+
+    def _enter_failsafe(self, target: Mode, reason: str) -> None:
+        self.failsafe = self.armed
+        if target in (Mode.AUTO_LOITER, Mode.POSCTL):
+            self._hold_ned_m = self.estimator.position_ned_m
+        self.mode = target
+        self._statustext(
+            mav.MAV_SEVERITY_CRITICAL, f"Failsafe activated: {reason}, switching to {target.name}"
+        )
+
+    def _check_auto_disarm(self, now_s: float) -> None:
+        if not self.on_ground:
+            return
+        landed_for = now_s - self._landed_since_s
+        if self._took_off:
+            limit = self.params["COM_DISARM_LAND"]
+            text = "Disarmed by landing"
+        else:
+            limit = self.params["COM_DISARM_PRFLT"]
+            landed_for = now_s - self._armed_at_s
+            text = "Disarmed by auto preflight disarming"
+        if limit > 0 and landed_for > limit:
+            self._do_disarm(text)
+
+    # ---- mocap ingestion ------------------------------------------------------------------------
+
+    def _on_vision_position(self, m: Any, link: int) -> None:
+        self._fuse((float(m.x), float(m.y), float(m.z)))
+
+    def _on_odometry(self, m: Any, link: int) -> None:
+        try:
+            check_odometry_type(m.estimator_type)
+            position = odometry_position_ned(m.frame_id, m.x, m.y, m.z)
+        except VisionRejectedError as e:
+            self._mocap_warning(str(e))
+            return
+        self._fuse(position)
+
+    def _on_att_pos_mocap(self, m: Any, link: int) -> None:
+        self._mocap_warning(
+            "ATT_POS_MOCAP is not fused by EKF2: send VISION_POSITION_ESTIMATE or ODOMETRY"
+        )
+
+    def _fuse(self, position_ned_m: Vec3) -> None:
+        try:
+            self.estimator.fuse_position(
+                self._now_s, position_ned_m, self.params.get_int("EKF2_EV_CTRL")
+            )
+        except VisionRejectedError as e:
+            self._mocap_warning(str(e))
+
+    def _mocap_warning(self, text: str) -> None:
+        if self._now_s - self._last_mocap_warning_s >= MOCAP_WARNING_PERIOD_S:
+            self._last_mocap_warning_s = self._now_s
+            self._statustext(mav.MAV_SEVERITY_WARNING, text)
+
+    # ---- parameters -----------------------------------------------------------------------------
+
+    def _on_param_request_list(self, m: Any, link: int) -> None:
+        if self._targets_me(m):
+            self._out.extend((self._param_value(n), link) for n in self.params.names)
+
+    def _on_param_request_read(self, m: Any, link: int) -> None:
+        if not self._targets_me(m):
+            return
+        names = self.params.names
+        if m.param_index >= 0:
+            if m.param_index < len(names):
+                self._out.append((self._param_value(names[m.param_index]), link))
+        elif m.param_id in names:
+            self._out.append((self._param_value(m.param_id), link))
+
+    def _on_param_set(self, m: Any, link: int) -> None:
+        if not self._targets_me(m) or m.param_id not in self.params.names:
+            return
+        value = m.param_value
+        if m.param_type == MAV_PARAM_TYPE_INT32:
+            value = float(decode_int32(m.param_value))
+        try:
+            self.params.set(m.param_id, value)
+        except ParamError as e:
+            self._statustext(mav.MAV_SEVERITY_ERROR, f"param set rejected: {e}"[:50])
+        self._out.append((self._param_value(m.param_id), None))
+
+    def _param_value(self, name: str) -> Any:
+        value, ptype = self.params.wire(name)
+        count = len(self.params.names)
+        return mav.MAVLink_param_value_message(
+            name.encode(), value, ptype, count, self.params.index(name)
+        )
+
+    # ---- ping, timesync -------------------------------------------------------------------------
+
+    def _on_ping(self, m: Any, link: int) -> None:
+        if m.target_system == 0 and m.target_component == 0:
+            reply = mav.MAVLink_ping_message(
+                m.time_usec, m.seq, m.get_srcSystem(), m.get_srcComponent()
+            )
+            self._out.append((reply, link))
+
+    def _on_timesync(self, m: Any, link: int) -> None:
+        if m.tc1 == 0:
+            self._out.append((mav.MAVLink_timesync_message(self._boot_ns(), m.ts1), link))
+
+    # ---- telemetry builders ---------------------------------------------------------------------
+
+    def _build(self, name: str) -> Any:
+        return getattr(self, f"_msg_{name.lower()}")()
+
+    def _boot_ms(self) -> int:
+        return int((self._now_s - self.boot_s) * 1e3) & 0xFFFFFFFF
+
+    def _boot_us(self) -> int:
+        return int((self._now_s - self.boot_s) * 1e6)
+
+    def _boot_ns(self) -> int:
+        return max(1, int((self._now_s - self.boot_s) * 1e9))
+
+    def _ins(self) -> InertialSample:
+        ins = self.estimator.inertial
+        if ins is None:
+            return InertialSample((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+        return ins
+
+    def system_status(self) -> int:
+        if self.terminated:
+            return mav.MAV_STATE_FLIGHT_TERMINATION
+        if not self.armed:
+            return mav.MAV_STATE_STANDBY
+        return mav.MAV_STATE_CRITICAL if self.failsafe else mav.MAV_STATE_ACTIVE
+
+    def _msg_heartbeat(self) -> Any:
+        mode = Mode.MANUAL if self.terminated else self.mode
+        return mav.MAVLink_heartbeat_message(
+            self.params.get_int("MAV_TYPE"), mav.MAV_AUTOPILOT_PX4, mode.base_mode(self.armed),
+            mode.custom_mode, self.system_status(), 3,
+        )
+
+    def _msg_attitude(self) -> Any:
+        ins = self._ins()
+        roll, pitch, yaw = ned.euler_from_quat(ins.q_ned_frd)
+        return mav.MAVLink_attitude_message(self._boot_ms(), roll, pitch, yaw, *ins.rates_frd_rad_s)
+
+    def _msg_attitude_quaternion(self) -> Any:
+        ins = self._ins()
+        return mav.MAVLink_attitude_quaternion_message(
+            self._boot_ms(), *ins.q_ned_frd, *ins.rates_frd_rad_s, [0.0, 0.0, 0.0, 0.0]
+        )
+
+    def _msg_highres_imu(self) -> Any:
+        ins = self._ins()
+        return mav.MAVLink_highres_imu_message(
+            self._boot_us(), 0.0, 0.0, -px4_outer_loop.G_M_S2, *ins.rates_frd_rad_s,
+            0.2, 0.0, 0.4, 1013.25, 0.0, -ins.baro_down_m, 25.0, 0x1FFF, 0,
+        )
+
+    def _msg_local_position_ned(self) -> Any:
+        p = self.estimator.position_ned_m
+        v = self._ins().velocity_ned_m_s
+        return mav.MAVLink_local_position_ned_message(self._boot_ms(), *p, *v)
+
+    def _msg_odometry(self) -> Any:
+        ins, p = self._ins(), self.estimator.position_ned_m
+        nan21 = [math.nan] * 21
+        pose_cov, vel_cov = list(nan21), list(nan21)
+        for i in (0, 6, 11, 15, 18, 20):
+            pose_cov[i] = vel_cov[i] = 0.01
+        v_body = ned.rotate(_conj(ins.q_ned_frd), ins.velocity_ned_m_s)
+        return mav.MAVLink_odometry_message(
+            self._boot_us(), mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD, *p,
+            list(ins.q_ned_frd), *v_body, *ins.rates_frd_rad_s, pose_cov, vel_cov, 0,
+            mav.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100,
+        )
+
+    def _msg_altitude(self) -> Any:
+        ins, down = self._ins(), self.estimator.position_ned_m[2]
+        home_down = self._home_ned_m[2] if self._home_ned_m is not None else 0.0
+        return mav.MAVLink_altitude_message(
+            self._boot_us(), -ins.baro_down_m, -ins.baro_down_m, -down, home_down - down,
+            math.nan, math.nan,
+        )
+
+    def _msg_attitude_target(self) -> Any:
+        cmd = self.command() or Command((1.0, 0.0, 0.0, 0.0), None, (0.0, 0.0, 0.0))
+        q = cmd.q_ned_frd or self._ins().q_ned_frd
+        rates = cmd.rates_frd_rad_s or (0.0, 0.0, 0.0)
+        thrust = math.sqrt(sum(c * c for c in cmd.thrust_body))
+        return mav.MAVLink_attitude_target_message(self._boot_ms(), 0, list(q), *rates, thrust)
+
+    def _msg_sys_status(self) -> Any:
+        present = SENSORS_IMU | mav.MAV_SYS_STATUS_PREARM_CHECK
+        health = SENSORS_IMU
+        if self.estimator.fused_count:
+            present |= mav.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+        if self.estimator.position_valid(self._now_s):
+            health |= mav.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+        if self._prearm_failure() is None:
+            health |= mav.MAV_SYS_STATUS_PREARM_CHECK
+        ext = mav.MAV_SYS_STATUS_EXTENSION_USED
+        voltage_mv = int(BATTERY_CELLS * CELL_V * 1000)
+        return mav.MAVLink_sys_status_message(
+            present | ext, present | ext, health | ext, 100, voltage_mv, 500, 90,
+            0, 0, 0, 0, 0, 0, 0, 0, 0,
+        )
+
+    def _msg_extended_sys_state(self) -> Any:
+        if self.on_ground:
+            landed = mav.MAV_LANDED_STATE_ON_GROUND
+        elif self.mode is Mode.AUTO_LAND:
+            landed = mav.MAV_LANDED_STATE_LANDING
+        else:
+            landed = mav.MAV_LANDED_STATE_IN_AIR
+        return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, landed)
+
+    def _msg_battery_status(self) -> Any:
+        cells = [int(CELL_V * 1000)] * BATTERY_CELLS + [65535] * 6
+        return mav.MAVLink_battery_status_message(
+            0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, 2500, cells, 500, -1, -1,
+            90, 0, mav.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0,
+        )
+
+    def _msg_home_position(self) -> Any:
+        home = self._home_ned_m or (0.0, 0.0, 0.0)
+        return mav.MAVLink_home_position_message(
+            0, 0, 0, *home, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self._boot_us()
+        )
+
+    def _msg_estimator_status(self) -> Any:
+        valid = self.estimator.position_valid(self._now_s)
+        flags = mav.ESTIMATOR_ATTITUDE | mav.ESTIMATOR_VELOCITY_HORIZ | mav.ESTIMATOR_VELOCITY_VERT
+        if valid:
+            flags |= mav.ESTIMATOR_POS_HORIZ_REL | mav.ESTIMATOR_POS_VERT_ABS
+        return mav.MAVLink_estimator_status_message(
+            self._boot_us(), flags, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.05, 0.05
+        )
+
+    def _msg_autopilot_version(self) -> Any:
+        uid = 0x5349544C00000000 + self.sysid  # PX4 SITL: uid offset by the system id
+        return mav.MAVLink_autopilot_version_message(
+            CAPABILITIES, FLIGHT_SW_VERSION, FLIGHT_SW_VERSION, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+            0, 0, uid, [0] * 18,
+        )
+
+    def _msg_timesync(self) -> Any:
+        return mav.MAVLink_timesync_message(0, self._boot_ns())
+
+    def _msg_ping(self) -> Any:
+        self._ping_seq = (self._ping_seq + 1) & 0xFFFFFFFF
+        return mav.MAVLink_ping_message(self._boot_us(), self._ping_seq, 0, 0)
+
+    # ---- helpers --------------------------------------------------------------------------------
+
+    def _targets_me(self, m: Any, allow_sys0: bool = False) -> bool:
+        ok_sys = m.target_system == self.sysid or (allow_sys0 and m.target_system == 0)
+        ok_comp = m.target_component in (self.compid, 0)
+        if not (ok_sys and ok_comp):
+            self.ignored_other_target += 1
+        return ok_sys and ok_comp
+
+    def _set_home(self) -> None:
+        self._home_ned_m = self.estimator.position_ned_m
+
+    def _statustext(self, severity: int, text: str) -> None:
+        self._out.append((mav.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0), None))
+
+    def _take(self) -> list[Outgoing]:
+        out, self._out = self._out, []
+        return out
+
+
+def _msg_name(msg_id: int) -> str | None:
+    cls = mav.mavlink_map.get(msg_id)
+    return None if cls is None else str(cls.msgname)
+
+
+def _conj(q: Quat) -> Quat:
+    return (q[0], -q[1], -q[2], -q[3])

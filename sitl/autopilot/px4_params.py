@@ -1,0 +1,103 @@
+"""The emulated PX4's parameter table and the parameter protocol's value encoding.
+
+PX4 sends INT32 parameters byte-wise inside PARAM_VALUE's float field (the capability
+PARAM_ENCODE_BYTEWISE); REAL32 ones as plain floats. Names are at most 16 characters.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+
+MAV_PARAM_TYPE_INT32 = 6
+MAV_PARAM_TYPE_REAL32 = 9
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: default value, type, and the allowed range (inclusive)."""
+
+    default: float
+    is_int: bool
+    minimum: float
+    maximum: float
+
+
+# Defaults as PX4 upstream, except where a mocap-lab multicopter airframe sets them
+# (MAV_TYPE quadrotor, EV fusion of position+yaw, vision height, offboard exempt from RC loss).
+SPECS: dict[str, ParamSpec] = {
+    "MAV_SYS_ID": ParamSpec(1, True, 1, 250),
+    "MAV_COMP_ID": ParamSpec(1, True, 1, 250),
+    "MAV_TYPE": ParamSpec(2, True, 0, 26),
+    "MAV_FWDEXTSP": ParamSpec(1, True, 0, 1),
+    "COM_OF_LOSS_T": ParamSpec(1.0, False, 0.0, 60.0),
+    "COM_OBL_RC_ACT": ParamSpec(0, True, 0, 7),
+    "COM_OBC_LOSS_T": ParamSpec(5.0, False, 0.0, 60.0),
+    "COM_RCL_EXCEPT": ParamSpec(4, True, 0, 31),
+    "COM_DISARM_PRFLT": ParamSpec(10.0, False, -1.0, 20.0),
+    "COM_DISARM_LAND": ParamSpec(2.0, False, -1.0, 20.0),
+    "COM_ARM_WO_GPS": ParamSpec(1, True, 0, 2),
+    "EKF2_EV_CTRL": ParamSpec(15, True, 0, 15),
+    "EKF2_HGT_REF": ParamSpec(3, True, 0, 3),
+    "EKF2_EV_DELAY": ParamSpec(0.0, False, 0.0, 300.0),
+    "EKF2_EVP_NOISE": ParamSpec(0.1, False, 0.01, 10.0),
+    "EKF2_EVA_NOISE": ParamSpec(0.1, False, 0.05, 1.0),
+    "MPC_THR_HOVER": ParamSpec(0.5, False, 0.1, 0.8),
+    "THR_MDL_FAC": ParamSpec(0.0, False, 0.0, 1.0),
+    "MPC_LAND_SPEED": ParamSpec(0.7, False, 0.6, 4.0),
+    "MPC_TILTMAX_AIR": ParamSpec(45.0, False, 20.0, 89.0),
+}
+
+
+class ParamError(ValueError):
+    """A parameter name or value the table does not accept."""
+
+
+class ParamTable:
+    """Current values in PX4's index order (sorted by name, as PX4's param list is)."""
+
+    def __init__(self, overrides: dict[str, float] | None = None) -> None:
+        self._values: dict[str, float] = {n: s.default for n, s in SPECS.items()}
+        self.names: tuple[str, ...] = tuple(sorted(SPECS))
+        for name, value in (overrides or {}).items():
+            self.set(name, value)
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[name]
+
+    def get_int(self, name: str) -> int:
+        return int(self._values[name])
+
+    def set(self, name: str, value: float) -> float:
+        """Set a value after checking name, type and range; returns the stored value."""
+        spec = SPECS.get(name)
+        if spec is None:
+            raise ParamError(f"unknown parameter {name!r}")
+        if not math.isfinite(value):
+            raise ParamError(f"{name}: value must be finite, got {value}")
+        if spec.is_int and value != int(value):
+            raise ParamError(f"{name}: integer parameter, got {value}")
+        if not spec.minimum <= value <= spec.maximum:
+            raise ParamError(f"{name}: {value} outside [{spec.minimum}, {spec.maximum}]")
+        self._values[name] = float(int(value)) if spec.is_int else float(value)
+        return self._values[name]
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+    def wire(self, name: str) -> tuple[float, int]:
+        """(param_value, param_type) as PX4 puts them in PARAM_VALUE."""
+        if SPECS[name].is_int:
+            return encode_int32(int(self._values[name])), MAV_PARAM_TYPE_INT32
+        return self._values[name], MAV_PARAM_TYPE_REAL32
+
+
+def encode_int32(value: int) -> float:
+    """An int32 carried byte-wise in a float32 field."""
+    return float(struct.unpack("<f", struct.pack("<i", value))[0])
+
+
+def decode_int32(wire_value: float) -> int:
+    """Inverse of `encode_int32`."""
+    return int(struct.unpack("<i", struct.pack("<f", wire_value))[0])

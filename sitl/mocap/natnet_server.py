@@ -1,0 +1,193 @@
+"""A NatNet server on UDP, as OptiTrack Motive streams: command port (default 1510) answering
+NAT_CONNECT, NAT_REQUEST_MODELDEF, NAT_REQUEST_FRAMEOFDATA, NAT_KEEPALIVE and NAT_REQUEST; frames
+sent to every client that connected (unicast, from the command socket, which is where the
+`natnet` client's unicast mode listens) and to the multicast group when the machine allows it.
+
+Frames are produced at `rate_hz` from the simulated bodies and held back by `latency_s` before
+they are sent, so the stream lags the truth the way a real system's pipeline does.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import socket
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from coop_fc.core.quat import Quat
+from coop_fc.core.vec import Vec3
+from sitl.mocap import natnet_codec as codec
+from sitl.mocap.mocap_model import MocapNoise, sample
+
+MULTICAST_GROUP = "239.255.42.99"
+CLIENT_TIMEOUT_S = 10.0
+
+
+@dataclass(frozen=True)
+class NatNetConfig:
+    """Streaming settings, as Motive's Streaming pane offers them."""
+
+    rate_hz: float = 120.0
+    latency_s: float = 0.005
+    up_axis: Literal["y", "z"] = "y"
+    command_port: int = 1510
+    data_port: int = 1511
+    multicast: bool = True
+    noise: MocapNoise = field(default_factory=MocapNoise)
+    seed: int = 0
+
+    def validate(self) -> None:
+        if not 1.0 <= self.rate_hz <= 1000.0:
+            raise ValueError(f"rate_hz must be in [1, 1000], got {self.rate_hz}")
+        if not 0.0 <= self.latency_s <= 1.0:
+            raise ValueError(f"latency_s must be in [0, 1], got {self.latency_s}")
+        self.noise.validate()
+
+
+@dataclass
+class NatNetCounters:
+    frames_sent: int = 0
+    clients: int = 0
+    bad_packets: int = 0
+    multicast_error: str = ""
+
+
+class NatNetServer:
+    """Serves the rigid bodies named `bodies` (id = position in the list + 1)."""
+
+    def __init__(self, config: NatNetConfig, bodies: list[str], start_s: float) -> None:
+        self.config = config
+        self.bodies = [(i + 1, name) for i, name in enumerate(bodies)]
+        self.counters = NatNetCounters()
+        self._rng = np.random.default_rng(config.seed)
+        self._clients: dict[tuple[str, int], float] = {}
+        self._pending: collections.deque[tuple[float, bytes]] = collections.deque()
+        self._frame = 0
+        self._last_sent: bytes | None = None
+        self._start_s = start_s
+        self._next_frame_s = start_s
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", config.command_port))
+        self.sock.setblocking(False)
+        self._multicast: socket.socket | None = None
+        if config.multicast:
+            self._open_multicast()
+
+    @property
+    def command_port(self) -> int:
+        return int(self.sock.getsockname()[1])
+
+    def _open_multicast(self) -> None:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
+            s.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+            s.setsockopt(
+                socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton("127.0.0.1")
+            )
+            s.setblocking(False)
+            s.sendto(b"", (MULTICAST_GROUP, self.config.data_port))
+        except OSError as e:
+            s.close()
+            self.counters.multicast_error = str(e)
+            return
+        self._multicast = s
+
+    def receive(self, now_s: float) -> None:
+        """Answer every command waiting on the command socket."""
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except ConnectionResetError:
+                continue
+            try:
+                message_id, payload = codec.split(data)
+            except ValueError:
+                self.counters.bad_packets += 1
+                continue
+            self._command(message_id, payload, addr, now_s)
+
+    def _command(
+        self, message_id: int, payload: bytes, addr: tuple[str, int], now_s: float
+    ) -> None:
+        if message_id == codec.NAT_CONNECT:
+            self._clients[addr] = now_s
+            multicast = self._multicast is not None
+            self._send(codec.server_info(self.config.data_port, multicast, MULTICAST_GROUP), addr)
+        elif message_id == codec.NAT_KEEPALIVE:
+            if addr in self._clients:
+                self._clients[addr] = now_s
+        elif message_id == codec.NAT_REQUEST_MODELDEF:
+            self._send(codec.model_definitions(self.bodies), addr)
+        elif message_id == codec.NAT_REQUEST_FRAMEOFDATA:
+            if self._last_sent is not None:
+                self._send(self._last_sent, addr)
+        elif message_id == codec.NAT_DISCONNECT:
+            self._clients.pop(addr, None)
+        elif message_id == codec.NAT_REQUEST:
+            self._send(codec.unrecognized(), addr)
+        else:
+            self.counters.bad_packets += 1
+            self._send(codec.unrecognized(), addr)
+        self.counters.clients = len(self._clients)
+
+    def frame_due(self, now_s: float) -> bool:
+        return now_s >= self._next_frame_s
+
+    def capture(self, now_s: float, poses: list[tuple[Vec3, Quat]]) -> None:
+        """Take one frame of `poses` (ENU position, ENU←FLU attitude; same order as `bodies`)."""
+        period = 1.0 / self.config.rate_hz
+        self._next_frame_s += period
+        if self._next_frame_s <= now_s:
+            self._next_frame_s = now_s + period
+        cfg = self.config
+        samples = [
+            sample(body_id, p, q, cfg.up_axis, cfg.noise, self._rng)
+            for (body_id, _), (p, q) in zip(self.bodies, poses, strict=True)
+        ]
+        self._frame += 1
+        exposure = self._ticks(now_s)
+        transmit = self._ticks(now_s + cfg.latency_s)
+        data = codec.frame_of_data(
+            self._frame, samples, now_s - self._start_s, exposure, transmit, transmit
+        )
+        self._pending.append((now_s + cfg.latency_s, data))
+
+    def flush(self, now_s: float) -> None:
+        """Send the frames whose latency has elapsed; forget silent clients."""
+        while self._pending and self._pending[0][0] <= now_s:
+            _, data = self._pending.popleft()
+            for addr in list(self._clients):
+                self._send(data, addr)
+            if self._multicast is not None:
+                with contextlib.suppress(OSError):
+                    self._multicast.sendto(data, (MULTICAST_GROUP, self.config.data_port))
+            self.counters.frames_sent += 1
+            self._last_sent = data
+        stale = [a for a, t in self._clients.items() if now_s - t > CLIENT_TIMEOUT_S]
+        for addr in stale:
+            del self._clients[addr]
+        self.counters.clients = len(self._clients)
+
+    def next_event_s(self) -> float:
+        t = self._next_frame_s
+        return min(t, self._pending[0][0]) if self._pending else t
+
+    def _ticks(self, t_s: float) -> int:
+        return int((t_s - self._start_s) * codec.CLOCK_HZ)
+
+    def _send(self, data: bytes, addr: tuple[str, int]) -> None:
+        try:
+            self.sock.sendto(data, addr)
+        except OSError:
+            self._clients.pop(addr, None)
+
+    def close(self) -> None:
+        self.sock.close()
+        if self._multicast is not None:
+            self._multicast.close()
