@@ -1,0 +1,50 @@
+"""`coop-fc sim SCENARIO --out DIR`: fly a scenario in lockstep and judge it.
+
+Writes summary.json (top-level `success` and its criteria), truth.mcap (the simulator's ground
+truth) and PNG figures into DIR. Exit 0 only when every criterion holds, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from tqdm import tqdm
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser("sim", help="fly a scenario in lockstep SITL and judge it")
+    p.add_argument("scenario", help="scenario name in configs/scenarios, or a path to a TOML file")
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key, e.g. --set seed=3")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    from sitl.figures import write_figures
+    from sitl.lockstep import run
+    from sitl.outcome import summarize
+    from sitl.scenario import load_scenario
+    from sitl.truth_log import write_truth_log
+
+    loaded = load_scenario(args.scenario, tuple(args.set))
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    with tqdm(desc=loaded.scenario.name, unit="sim s", leave=False) as bar:
+        def progress(t_s: float) -> None:
+            bar.update(round(t_s) - bar.n)
+
+        result = run(loaded, progress=progress)
+    summary = summarize(result)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_truth_log(result, out / "truth.mcap")
+    if not args.no_figures:
+        write_figures(result, out)
+    failed = [k for k, c in summary["criteria"].items() if not c["ok"]]
+    verdict = "success" if summary["success"] else f"FAILED ({', '.join(failed)})"
+    print(f"{loaded.scenario.name}: {verdict}; {result.duration_s:.1f} s simulated; "
+          f"results in {out}")
+    return 0 if summary["success"] else 1

@@ -1,0 +1,76 @@
+"""Score a lockstep run against its scenario's success criteria → the `summary.json` content.
+
+Judged at the end of the cruise (the transport phase, once its last hold is over): the load's
+horizontal position error and its speed, and the spacing |Δy| of each configured pair; over the
+whole flight: the minimum distance between vehicles, the maximum tilt and cable tension; during
+the cruise: how long any cable was slack. After a landing, the load must rest on the floor.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from sitl.lockstep import RunResult
+
+
+def summarize(result: RunResult) -> dict[str, Any]:
+    sc = result.scenario.scenario
+    ok = sc.success
+    a = result.trace.arrays()
+    t, phase = a["t_s"], a["phase"]
+    names = list(result.trace.names)
+    cruise = phase == "transport"
+    if not cruise.any():
+        raise ValueError("the run never reached the transport phase")
+    end = int(np.flatnonzero(cruise)[-1])
+    dt = float(np.median(np.diff(t)))
+    load_err = float(np.hypot(*(a["load_p"][end, :2] - np.array(ok.load_target_xy_m))))
+    load_speed = float(np.linalg.norm(a["load_v"][end]))
+    spacing = {}
+    for lead, follow in ok.spacing_pairs:
+        i, j = names.index(lead), names.index(follow)
+        dy = abs(float(a["vehicle_p"][end, j, 1] - a["vehicle_p"][end, i, 1]))
+        spacing[f"{lead}-{follow}"] = {"abs_dy_m": dy, "error_m": abs(dy - ok.spacing_m)}
+    p = a["vehicle_p"]
+    min_dist = math.inf
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            min_dist = min(min_dist, float(np.min(np.linalg.norm(p[:, i] - p[:, j], axis=1))))
+    slack_time = float(np.count_nonzero(a["slack"][cruise].any(axis=1)) * dt)
+    max_tilt = float(np.max(a["vehicle_tilt_rad"]))
+    max_tension = float(np.max(a["tension_n"])) if a["tension_n"].size else 0.0
+    landed = "landed" in result.phase_times_s
+    criteria: dict[str, dict[str, Any]] = {
+        "load_position_error_m": _crit(load_err, ok.load_position_tol_m, "<="),
+        "load_speed_at_end_m_s": _crit(load_speed, ok.rest_speed_m_s, "<="),
+        "min_vehicle_distance_m": _crit(min_dist, ok.safety_distance_m, ">="),
+        "cruise_slack_time_s": _crit(slack_time, ok.max_slack_time_s, "<="),
+        "max_tilt_rad": _crit(max_tilt, ok.max_tilt_rad, "<="),
+        "max_tension_n": _crit(max_tension, ok.max_tension_n, "<="),
+    }
+    for pair, value in spacing.items():
+        criteria[f"spacing_error_m[{pair}]"] = _crit(value["error_m"], ok.spacing_tol_m, "<=")
+    if sc.mission.land:
+        criteria["landed"] = {"value": landed, "limit": True, "ok": landed}
+        rest = bool(a["load_on_ground"][-1])
+        criteria["load_on_floor_at_end"] = {"value": rest, "limit": True, "ok": rest}
+    success = all(c["ok"] for c in criteria.values())
+    return {
+        "scenario": sc.name,
+        "success": success,
+        "criteria": criteria,
+        "spacing": spacing,
+        "load_final_enu_m": a["load_p"][-1].tolist(),
+        "load_at_cruise_end_enu_m": a["load_p"][end].tolist(),
+        "phase_start_s": result.phase_times_s,
+        "duration_s": result.duration_s,
+        "seed": sc.seed,
+    }
+
+
+def _crit(value: float, limit: float, op: str) -> dict[str, Any]:
+    ok = value <= limit if op == "<=" else value >= limit
+    return {"value": value, "limit": limit, "op": op, "ok": bool(ok)}
