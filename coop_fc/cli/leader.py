@@ -1,0 +1,114 @@
+"""`coop-fc leader`: send references to the team over Zenoh (one-shot, interactive, mission)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from coop_fc.bus.session import BusError, BusSettings, open_session
+from coop_fc.bus.team_bus import TeamBus
+from coop_fc.typed_config import apply_overrides, load, load_file
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser(
+        "leader",
+        help="send operator commands or a mission to the team over Zenoh",
+        description="Publish leader references to the team: one command, a mission file, or an "
+        "interactive prompt. Bus defaults: peer mode on loopback, no router.",
+    )
+    p.add_argument("--bus", metavar="FILE", help="bus settings TOML (see configs/zenoh/)")
+    p.add_argument("--team", help="team name (overrides the bus file)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a bus setting, e.g. --set mode=client",
+    )
+    p.add_argument(
+        "--wait-s",
+        type=float,
+        default=5.0,
+        help="how long to wait for live agents before sending (s)",
+    )
+    p.add_argument(
+        "--ack-timeout-s",
+        type=float,
+        default=1.0,
+        help="how long to wait for every agent's verdict per attempt (s)",
+    )
+    sub = p.add_subparsers(dest="leader_verb", metavar="COMMAND", required=True)
+    goto = sub.add_parser("goto", help="leader target X Y Z (ENU, m)")
+    goto.add_argument("xyz", nargs=3, metavar="X/Y/Z")
+    goto.add_argument("--speed-mps", help="transit speed of the reference")
+    sub.add_parser("spacing", help="formation spacing d (m)").add_argument("d")
+    sub.add_parser("altitude", help="Z for every agent, or ID=Z ...").add_argument(
+        "values", nargs="+"
+    )
+    for verb in ("hold", "land", "abort"):
+        sub.add_parser(verb, help=f"{verb} the team")
+    m = sub.add_parser("mission", help="fly a mission file (configs/missions/*.toml)")
+    m.add_argument("file")
+    sub.add_parser("interactive", help="a prompt loop of commands")
+    p.set_defaults(func=run)
+
+
+def bus_settings(path: str | None, team: str | None, overrides: list[str]) -> BusSettings:
+    """Bus settings from a file (or the embedded defaults), with overrides and the team."""
+    extra = [*overrides, *([f'team="{team}"'] if team else [])]
+    if path:
+        return load_file(BusSettings, path, extra)
+    return load(BusSettings, apply_overrides({}, extra), source="--set")
+
+
+def run(args: argparse.Namespace) -> int:
+    settings = bus_settings(args.bus, args.team, args.overrides)
+    try:
+        with open_session(settings) as session:
+            bus = TeamBus(session, settings.team)
+            return _dispatch(args, bus)
+    except BusError as e:
+        print(f"coop-fc leader: {e}", file=sys.stderr)
+        return 1
+
+
+def _dispatch(args: argparse.Namespace, bus: TeamBus) -> int:
+    from coop_fc.ops import leader as ops
+
+    verb = args.leader_verb
+    if verb == "mission":
+        return _mission(args, bus)
+    if verb == "interactive":
+        return ops.interactive(bus, stdin=sys.stdin, out=print, ack_timeout_s=args.ack_timeout_s)
+    words = [verb]
+    if verb == "goto":
+        words += [*args.xyz, *([args.speed_mps] if args.speed_mps else [])]
+    elif verb == "spacing":
+        words.append(args.d)
+    elif verb == "altitude":
+        words += args.values
+    try:
+        return ops.send_once(
+            bus, words, wait_s=args.wait_s, ack_timeout_s=args.ack_timeout_s, out=print
+        )
+    except ValueError as e:
+        print(f"coop-fc leader: {e}", file=sys.stderr)
+        return 2
+
+
+def _mission(args: argparse.Namespace, bus: TeamBus) -> int:
+    from coop_fc.ops.mission import load_mission
+    from coop_fc.ops.progress_line import ProgressLine
+    from coop_fc.ops.runner import MissionRunner
+
+    mission = load_mission(args.file)
+    with ProgressLine(mission) as display:
+        result = MissionRunner(mission, bus, on_progress=display.update).run()
+    verdict = "complete" if result.success else "FAILED"
+    print(
+        f"mission {mission.name}: {verdict} after {result.duration_s:.1f} s "
+        f"({result.steps_done}/{len(mission.steps)} steps): {result.reason}"
+    )
+    return 0 if result.success else 1

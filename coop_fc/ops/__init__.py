@@ -1,0 +1,1 @@
+"""Operator side: mission files, the mission runner and the one-command demo."""

@@ -1,0 +1,82 @@
+"""Send a leader command and collect every agent's verdict (accepted / rejected, with reason).
+
+A command no agent has answered within `ack_timeout_s` is sent again with a new sequence number
+(a lost sample on a lossy link); after `retries` attempts, or on any rejection, `CommandError`
+carries the readable reason.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from coop_fc.bus.schema import LeaderCommand, StatusEvent
+from coop_fc.bus.team_bus import TeamBus
+
+
+class CommandError(RuntimeError):
+    """A command was rejected or not acknowledged; the message says by whom and why."""
+
+
+class Commander:
+    """Leader-side command sender over a TeamBus, reading the agents' status keys."""
+
+    def __init__(
+        self,
+        bus: TeamBus,
+        *,
+        ack_timeout_s: float = 1.0,
+        retries: int = 3,
+        on_wait: Callable[[str], None] | None = None,
+        poll_s: float = 0.02,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.bus = bus
+        self.ack_timeout_s = ack_timeout_s
+        self.retries = retries
+        self.events: list[StatusEvent] = []
+        self._on_wait = on_wait
+        self._poll_s = poll_s
+        self._clock = clock
+        self._inbox = bus.status_inbox()
+
+    def poll(self) -> list[StatusEvent]:
+        """Status events received since the last poll (also appended to `events`)."""
+        new = [e for e in self._inbox.drain() if isinstance(e, StatusEvent)]
+        self.events.extend(new)
+        return new
+
+    def send(
+        self, kind: str, fields: dict[str, Any], agents: Iterable[str]
+    ) -> tuple[LeaderCommand, dict[str, StatusEvent]]:
+        """Send until every agent in `agents` has accepted; return the command and verdicts."""
+        expected = tuple(agents)
+        if not expected:
+            raise CommandError("no agent to command (none is alive on the bus)")
+        for _attempt in range(self.retries):
+            cmd = self.bus.command(kind, **fields)
+            verdicts: dict[str, StatusEvent] = {}
+            deadline = self._clock() + self.ack_timeout_s
+            while self._clock() < deadline:
+                for e in self.poll():
+                    if e.command_sender == cmd.sender and e.command_seq == cmd.seq:
+                        verdicts[e.source] = e
+                        if e.kind == "command_rejected":
+                            raise CommandError(
+                                f"agent '{e.source}' rejected {kind} (seq "
+                                f"{cmd.seq}): {e.reason} [{e.code}]"
+                            )
+                if all(a in verdicts for a in expected):
+                    return cmd, verdicts
+                if self._on_wait is not None:
+                    self._on_wait(f"sent {kind}, waiting for acknowledgement")
+                time.sleep(self._poll_s)
+        silent = [a for a in expected if a not in verdicts]
+        raise CommandError(
+            f"no acknowledgement of {kind} from agent(s) {', '.join(silent)} "
+            f"after {self.retries} attempts of {self.ack_timeout_s} s"
+        )
+
+    def close(self) -> None:
+        self._inbox.close()

@@ -1,0 +1,163 @@
+"""Operator commands: one-shot, typed interactively, or a whole mission file.
+
+`parse_command` turns the words an operator types (`goto 0 1 1.5 0.3`, `spacing 1.0`,
+`altitude 1=1.5 2=1.4`, `hold`, `land`, `abort`) into a command kind and its fields; the same
+grammar serves the command line and the interactive prompt.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterable
+from typing import Any, TextIO
+
+from coop_fc.bus.schema import AgentState, StatusEvent
+from coop_fc.bus.team_bus import TeamBus
+from coop_fc.ops.commander import Commander, CommandError
+
+USAGE = """commands:
+  goto X Y Z [SPEED]      leader target, ENU metres (optional transit speed, m/s)
+  spacing D               formation spacing d, metres
+  altitude Z | ID=Z ...   altitude of every agent, or per agent, metres
+  hold | land | abort
+  status                  latest state of every agent
+  help | quit"""
+
+
+def parse_command(words: list[str]) -> tuple[str, dict[str, Any]]:
+    """Words → (kind, fields); ValueError with a readable reason on anything else."""
+    if not words:
+        raise ValueError("empty command")
+    kind, args = words[0].lower(), words[1:]
+    if kind == "goto":
+        if len(args) not in (3, 4):
+            raise ValueError("goto takes X Y Z [SPEED]")
+        x, y, z = (_number(a, "goto coordinate") for a in args[:3])
+        fields: dict[str, Any] = {"target_enu_m": (x, y, z)}
+        if len(args) == 4:
+            fields["speed_mps"] = _number(args[3], "goto speed")
+        return kind, fields
+    if kind == "spacing":
+        if len(args) != 1:
+            raise ValueError("spacing takes one distance D")
+        return kind, {"spacing_m": _number(args[0], "spacing")}
+    if kind == "altitude":
+        if not args:
+            raise ValueError("altitude takes Z or ID=Z ...")
+        if len(args) == 1 and "=" not in args[0]:
+            return kind, {"altitudes_m": {"*": _number(args[0], "altitude")}}
+        altitudes = {}
+        for a in args:
+            agent, sep, value = a.partition("=")
+            if not sep or not agent:
+                raise ValueError(f"expected ID=Z, got {a!r}")
+            altitudes[agent] = _number(value, f"altitude of {agent}")
+        return kind, {"altitudes_m": altitudes}
+    if kind in ("hold", "land", "abort"):
+        if args:
+            raise ValueError(f"{kind} takes no arguments")
+        return kind, {}
+    raise ValueError(f"unknown command {kind!r}")
+
+
+def _number(text: str, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"{what} must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise ValueError(f"{what} must be finite, got {text!r}")
+    return value
+
+
+def wait_for_agents(bus: TeamBus, timeout_s: float) -> list[str]:
+    """Ids of the team's live agents, waiting up to `timeout_s` for at least one."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        agents = bus.alive_agents(timeout_s=min(1.0, timeout_s))
+        if agents or time.monotonic() > deadline:
+            return agents
+        time.sleep(0.1)
+
+
+def send_once(
+    bus: TeamBus,
+    words: list[str],
+    *,
+    wait_s: float,
+    ack_timeout_s: float,
+    out: Callable[[str], None],
+) -> int:
+    """Send one command to every live agent and report the verdicts; 0 when all accepted."""
+    kind, fields = parse_command(words)
+    agents = wait_for_agents(bus, wait_s)
+    if not agents:
+        out(f"no agent of team '{bus.team}' is alive on the bus (waited {wait_s} s)")
+        return 1
+    commander = Commander(bus, ack_timeout_s=ack_timeout_s)
+    try:
+        cmd, verdicts = commander.send(kind, fields, agents)
+    except CommandError as e:
+        out(f"refused: {e}")
+        return 1
+    finally:
+        commander.close()
+    for agent in sorted(verdicts):
+        out(f"agent {agent}: {verdicts[agent].reason} (seq {cmd.seq})")
+    return 0
+
+
+def interactive(
+    bus: TeamBus, *, stdin: TextIO, out: Callable[[str], None], ack_timeout_s: float
+) -> int:
+    """A small prompt loop: each line is a command for the live agents (see USAGE)."""
+    states = bus.state_inbox()
+    latest: dict[str, AgentState] = {}
+    commander = Commander(bus, ack_timeout_s=ack_timeout_s)
+    out(USAGE)
+    try:
+        while True:
+            out("leader> ")
+            line = stdin.readline()
+            if not line:
+                return 0
+            words = line.split()
+            for s in states.drain():
+                if isinstance(s, AgentState):
+                    latest[s.agent_id] = s
+            _report_events(commander.poll(), out)
+            if not words:
+                continue
+            if words[0] in ("quit", "exit"):
+                return 0
+            if words[0] == "help":
+                out(USAGE)
+                continue
+            if words[0] == "status":
+                out(_status_lines(latest.values()) or "no state received yet")
+                continue
+            try:
+                kind, fields = parse_command(words)
+                agents = bus.alive_agents(timeout_s=0.5)
+                cmd, _ = commander.send(kind, fields, agents)
+                out(f"{kind} accepted by {', '.join(agents)} (seq {cmd.seq})")
+            except (ValueError, CommandError) as e:
+                out(f"refused: {e}")
+    finally:
+        commander.close()
+        states.close()
+
+
+def _report_events(events: Iterable[StatusEvent], out: Callable[[str], None]) -> None:
+    for e in events:
+        if e.kind in ("failsafe", "mode"):
+            out(f"agent {e.source}: {e.kind} {e.code}: {e.reason}")
+
+
+def _status_lines(states: Iterable[AgentState]) -> str:
+    return "\n".join(
+        f"agent {s.agent_id} ({s.role}) {s.mode}/{s.health} at "
+        f"({s.position_enu_m[0]:.2f}, {s.position_enu_m[1]:.2f}, {s.position_enu_m[2]:.2f}) m"
+        for s in sorted(states, key=lambda s: s.agent_id)
+    )

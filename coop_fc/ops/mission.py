@@ -1,0 +1,107 @@
+"""Mission files (configs/missions/*.toml): the leader's references, step by step.
+
+A mission names its agents and its leader, and lists `[[steps]]`. Each step is one leader
+command plus the condition the runner waits for before the next:
+
+- goto: the leader's published position within `tolerance_m` of `target_enu_m` for `hold_s`;
+- altitude: every named agent ("*" = all) within `tolerance_m` of its altitude for `hold_s`;
+- spacing, hold: a dwell of `hold_s` (the formation settles under the force law);
+- land: every agent reports mode "landed".
+
+Each step fails after `timeout_s`. A file with an error is refused at load, naming the file, the
+key (e.g. `steps[2].tolerance_m`) or the TOML line, and the reason.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from coop_fc.core.vec import Vec3
+from coop_fc.typed_config import load_file
+
+MISSION_SCHEMA_VERSION = 1
+StepAction = Literal["goto", "spacing", "altitude", "hold", "land"]
+
+
+@dataclass(frozen=True)
+class MissionStep:
+    """One step: a command and what completes it. Distances m (ENU), times s, speeds m/s."""
+
+    action: StepAction
+    target_enu_m: Vec3 | None = None
+    speed_mps: float | None = None
+    spacing_m: float | None = None
+    altitudes_m: dict[str, float] = field(default_factory=dict)
+    tolerance_m: float = 0.15
+    hold_s: float = 2.0
+    timeout_s: float = 60.0
+
+    def validate(self) -> None:
+        needs = {"goto": "target_enu_m", "spacing": "spacing_m", "altitude": "altitudes_m"}
+        need = needs.get(self.action)
+        if need is not None and not getattr(self, need):
+            raise ValueError(f"a {self.action} step needs '{need}'")
+        for name in needs.values():
+            if name != need and getattr(self, name):
+                raise ValueError(f"a {self.action} step takes no '{name}'")
+        if self.speed_mps is not None and (self.action != "goto" or not self.speed_mps > 0.0):
+            raise ValueError("speed_mps belongs to goto steps and must be > 0")
+        if not self.tolerance_m > 0.0:
+            raise ValueError(f"tolerance_m must be > 0, got {self.tolerance_m}")
+        if self.hold_s < 0.0:
+            raise ValueError(f"hold_s must be >= 0, got {self.hold_s}")
+        if not self.timeout_s > self.hold_s:
+            raise ValueError(f"timeout_s ({self.timeout_s}) must exceed hold_s ({self.hold_s})")
+        if self.spacing_m is not None and not self.spacing_m > 0.0:
+            raise ValueError(f"spacing_m must be > 0, got {self.spacing_m}")
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A whole mission: who flies it, when it may start, and its steps in order."""
+
+    schema_version: int
+    name: str
+    agents: tuple[str, ...]
+    leader_id: str
+    steps: tuple[MissionStep, ...]
+    start_mode: str = "active"
+    start_timeout_s: float = 60.0
+    ack_timeout_s: float = 1.0
+    ack_retries: int = 3
+
+    def validate(self) -> None:
+        if self.schema_version != MISSION_SCHEMA_VERSION:
+            raise ValueError(
+                f"schema_version {self.schema_version} is not supported "
+                f"(this coop-fc reads {MISSION_SCHEMA_VERSION})"
+            )
+        if not self.agents:
+            raise ValueError("agents must name at least one agent")
+        if len(set(self.agents)) != len(self.agents):
+            raise ValueError(f"agents has duplicates: {list(self.agents)}")
+        if self.leader_id not in self.agents:
+            raise ValueError(f"leader_id '{self.leader_id}' is not in agents {list(self.agents)}")
+        if not self.steps:
+            raise ValueError("a mission needs at least one step")
+        for i, step in enumerate(self.steps):
+            unknown = set(step.altitudes_m) - {"*", *self.agents}
+            if unknown:
+                raise ValueError(
+                    f"steps[{i}].altitudes_m names unknown agent '{sorted(unknown)[0]}'"
+                )
+        if not (
+            self.start_timeout_s > 0.0
+            and self.ack_timeout_s > 0.0
+            and self.ack_retries >= 1
+            and math.isfinite(self.start_timeout_s)
+        ):
+            raise ValueError("start_timeout_s, ack_timeout_s must be > 0 and ack_retries >= 1")
+
+
+def load_mission(path: str | Path, overrides: tuple[str, ...] = ()) -> Mission:
+    """Load and check a mission file; ConfigError names the file, key or line and the reason."""
+    return load_file(Mission, path, overrides)

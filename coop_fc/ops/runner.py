@@ -1,0 +1,217 @@
+"""The mission runner: sends a mission's steps to the team and waits on the team's state.
+
+Each command is sent with its own sequence number and acknowledged by every agent's verdict on
+its status key (resent if no verdict arrives; a rejection fails the mission with the agent's
+reason). A step completes when its condition holds (`step_watch`); a timeout, a rejection, an
+agent whose state stops arriving, or an agent leaving the flying mode fails the mission, and the
+runner then sends `abort` so that every companion lands.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from coop_fc.bus.schema import AgentState, StatusEvent
+from coop_fc.bus.team_bus import TeamBus
+from coop_fc.ops.commander import Commander, CommandError
+from coop_fc.ops.mission import Mission, MissionStep
+from coop_fc.ops.step_watch import StepWatch
+
+
+class MissionError(RuntimeError):
+    """The mission cannot continue; the message is the readable reason."""
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What the runner shows while it flies (`phase` e.g. "step 3/5 goto")."""
+
+    phase: str
+    step_index: int
+    detail: str
+    error_m: float | None
+    states: dict[str, AgentState]
+    events: tuple[StatusEvent, ...] = ()
+
+
+@dataclass
+class MissionResult:
+    success: bool
+    reason: str
+    steps_done: int
+    duration_s: float
+    rejections: list[StatusEvent] = field(default_factory=list)
+    failsafes: list[StatusEvent] = field(default_factory=list)
+
+
+class MissionRunner:
+    """Runs one mission over a TeamBus. `on_progress` is called every `period_s`."""
+
+    def __init__(
+        self,
+        mission: Mission,
+        bus: TeamBus,
+        *,
+        on_progress: Callable[[Progress], None] | None = None,
+        period_s: float = 0.05,
+        state_timeout_s: float = 2.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.mission = mission
+        self.bus = bus
+        self.period_s = period_s
+        self.state_timeout_s = state_timeout_s
+        self._on_progress = on_progress
+        self._clock = clock
+        self._states: dict[str, AgentState] = {}
+        self._state_seen_s: dict[str, float] = {}
+        self._state_inbox = bus.state_inbox()
+        self._commander = Commander(
+            bus,
+            ack_timeout_s=mission.ack_timeout_s,
+            retries=mission.ack_retries,
+            on_wait=self._on_ack_wait,
+            clock=clock,
+        )
+        self._phase = "waiting for the team"
+        self._step_index = -1
+
+    def run(self) -> MissionResult:
+        """Fly the mission; never raises for a mission fault (see `MissionResult.reason`).
+        On Ctrl-C the team is sent `abort` before the interrupt propagates."""
+        t0 = self._clock()
+        done = 0
+        try:
+            self._wait_for_start()
+            for i, step in enumerate(self.mission.steps):
+                self._step_index = i
+                self._phase = f"step {i + 1}/{len(self.mission.steps)} {step.action}"
+                self._send_acknowledged(step)
+                self._watch(step)
+                done = i + 1
+        except MissionError as e:
+            self._abort()
+            return self._result(False, str(e), done, t0)
+        except KeyboardInterrupt:
+            self._abort()
+            raise
+        finally:
+            self._state_inbox.close()
+            self._commander.close()
+        return self._result(True, f"mission '{self.mission.name}' complete", done, t0)
+
+    # --- phases -----------------------------------------------------------------------------
+
+    def _wait_for_start(self) -> None:
+        m = self.mission
+        deadline = self._clock() + m.start_timeout_s
+        while True:
+            self._pump()
+            waiting = [
+                a for a in m.agents if a not in self._states or self._states[a].mode != m.start_mode
+            ]
+            if not waiting:
+                return
+            detail = ", ".join(
+                f"{a} ({self._states[a].mode if a in self._states else 'silent'})" for a in waiting
+            )
+            if self._clock() > deadline:
+                raise MissionError(
+                    f"agents not in mode '{m.start_mode}' within {m.start_timeout_s} s: {detail}"
+                )
+            self._show(f"waiting for {detail}", None)
+            time.sleep(self.period_s)
+
+    def _send_acknowledged(self, step: MissionStep) -> None:
+        try:
+            self._commander.send(step.action, _command_fields(step), self.mission.agents)
+        except CommandError as e:
+            raise MissionError(str(e)) from None
+
+    def _watch(self, step: MissionStep) -> None:
+        m = self.mission
+        watch = StepWatch(step, leader_id=m.leader_id, agents=m.agents, started_s=self._clock())
+        while True:
+            self._pump()
+            now = self._clock()
+            for a in m.agents:
+                age_s = now - self._state_seen_s.get(a, -1e9)
+                if age_s > self.state_timeout_s:
+                    raise MissionError(f"no state from agent '{a}' for {min(age_s, 1e3):.1f} s")
+                mode = self._states[a].mode
+                if step.action != "land" and mode != m.start_mode:
+                    raise MissionError(
+                        f"agent '{a}' left mode '{m.start_mode}' (now '{mode}') "
+                        f"during {step.action}"
+                    )
+            status = watch.update(self._states, now)
+            if status.outcome == "done":
+                return
+            if status.outcome == "timeout":
+                raise MissionError(status.detail)
+            self._show(status.detail, status.error_m)
+            time.sleep(self.period_s)
+
+    def _abort(self) -> None:
+        """Send abort and wait for the agents' verdicts (reported, never raised)."""
+        try:
+            self._commander.send("abort", {}, self.mission.agents)
+            self._show("abort acknowledged by every agent", None)
+        except Exception as e:  # the bus may be the fault; the mission's reason still stands
+            self._show(f"abort not acknowledged: {e}", None)
+
+    # --- plumbing ---------------------------------------------------------------------------
+
+    def _pump(self) -> None:
+        self._pump_states()
+        self._commander.poll()
+
+    def _events_of(self, kind: str) -> list[StatusEvent]:
+        return [e for e in self._commander.events if e.kind == kind]
+
+    def _pump_states(self) -> None:
+        now = self._clock()
+        for state in self._state_inbox.drain():
+            if isinstance(state, AgentState) and state.agent_id in self.mission.agents:
+                self._states[state.agent_id] = state
+                self._state_seen_s[state.agent_id] = now
+
+    def _on_ack_wait(self, detail: str) -> None:
+        self._pump_states()
+        self._show(detail, None)
+
+    def _show(self, detail: str, error_m: float | None) -> None:
+        if self._on_progress is not None:
+            self._on_progress(
+                Progress(
+                    self._phase,
+                    self._step_index,
+                    detail,
+                    error_m,
+                    dict(self._states),
+                    tuple(self._events_of("failsafe")),
+                )
+            )
+
+    def _result(self, ok: bool, reason: str, done: int, t0: float) -> MissionResult:
+        return MissionResult(
+            ok,
+            reason,
+            done,
+            self._clock() - t0,
+            self._events_of("command_rejected"),
+            self._events_of("failsafe"),
+        )
+
+
+def _command_fields(step: MissionStep) -> dict[str, Any]:
+    if step.action == "goto":
+        return {"target_enu_m": step.target_enu_m, "speed_mps": step.speed_mps}
+    if step.action == "spacing":
+        return {"spacing_m": step.spacing_m}
+    if step.action == "altitude":
+        return {"altitudes_m": dict(step.altitudes_m)}
+    return {}

@@ -1,0 +1,72 @@
+"""A stand-in team for runner tests: kinematic agents behind real CommandGates on real zenoh.
+
+Each agent starts in mode "active", moves its position towards its reference at a fixed speed,
+publishes its AgentState at 20 Hz and its verdicts on its status key; land → mode "landed".
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from coop_fc.bus.command_check import CommandLimits, Geofence
+from coop_fc.bus.command_gate import CommandGate
+from coop_fc.bus.schema import AgentState
+from coop_fc.bus.session import BusSettings, open_session
+from coop_fc.bus.team_bus import TeamBus
+from coop_fc.core.vec import Vec3, add, norm, scale, sub
+
+LIMITS = CommandLimits(Geofence((-3.0, -3.0, 0.0), (3.0, 3.0, 2.5)), max_step_m=2.5,
+                       max_speed_mps=1.0)
+
+
+class FakeTeam:
+    def __init__(self, team: str, agents: dict[str, Vec3], speed_mps: float = 2.0) -> None:
+        self.team = team
+        self.positions = dict(agents)
+        self.refs = dict(agents)
+        self.modes = dict.fromkeys(agents, "active")
+        self.received: list[str] = []
+        self.speed_mps = speed_mps
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self) -> FakeTeam:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+    def _run(self) -> None:
+        with open_session(BusSettings(team=self.team)) as session:
+            buses = {a: TeamBus(session, self.team, sender=a) for a in self.positions}
+            gates = {a: CommandGate(buses[a], a, LIMITS) for a in self.positions}
+            tokens = [buses[a].declare_alive(a) for a in self.positions]
+            dt = 0.05
+            while not self._stop.is_set():
+                for a, gate in gates.items():
+                    for cmd in gate.poll(current_enu_m=self.positions["1"]):
+                        self.received.append(f"{a}:{cmd.kind}")
+                        if cmd.kind == "goto" and a == "1" and cmd.target_enu_m:
+                            self.refs[a] = cmd.target_enu_m
+                        elif cmd.kind == "altitude":
+                            z = cmd.altitudes_m.get(a, cmd.altitudes_m.get("*"))
+                            if z is not None:
+                                p = self.refs[a]
+                                self.refs[a] = (p[0], p[1], z)
+                        elif cmd.kind in ("land", "abort"):
+                            self.modes[a] = "landed"
+                    step = sub(self.refs[a], self.positions[a])
+                    dist = norm(step)
+                    move = min(dist, self.speed_mps * dt)
+                    if dist > 0.0:
+                        self.positions[a] = add(self.positions[a], scale(move / dist, step))
+                    buses[a].publish_state(AgentState(
+                        a, buses[a].next_seq("state"), time.time(),
+                        "leader" if a == "1" else "follower", self.modes[a], "ok",
+                        self.positions[a], (0.0, 0.0, 0.0), (0.0, 0.0, 9.8)))
+                time.sleep(dt)
+            for t in tokens:
+                t.undeclare()

@@ -1,0 +1,102 @@
+"""The mission runner and the leader verbs against a stand-in team over real zenoh."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from coop_fc.bus.session import BusSettings, open_session
+from coop_fc.bus.team_bus import TeamBus
+from coop_fc.cli import main
+from coop_fc.ops.mission import load_mission
+from coop_fc.ops.runner import MissionRunner, Progress
+from tests.netutil import unique_team
+from tests.ops.fake_team import FakeTeam
+
+pytestmark = pytest.mark.process
+
+MISSION = """
+schema_version = 1
+name = "short"
+agents = ["1", "2"]
+leader_id = "1"
+start_timeout_s = 10.0
+[[steps]]
+action = "altitude"
+altitudes_m = {{ "1" = 1.2, "2" = 1.1 }}
+hold_s = 0.2
+timeout_s = 5.0
+[[steps]]
+action = "goto"
+target_enu_m = {target}
+tolerance_m = 0.05
+hold_s = 0.3
+timeout_s = {timeout}
+[[steps]]
+action = "land"
+timeout_s = 5.0
+"""
+
+START = {"1": (0.0, 0.0, 1.0), "2": (0.0, 1.0, 1.0)}
+
+
+def _run(tmp_path: Path, target: str, timeout: float = 5.0) -> tuple[object, list[Progress],
+                                                                        FakeTeam]:
+    path = tmp_path / "m.toml"
+    path.write_text(MISSION.format(target=target, timeout=timeout))
+    mission = load_mission(path)
+    team = unique_team("mission")
+    seen: list[Progress] = []
+    with FakeTeam(team, START) as fake, open_session(BusSettings(team=team)) as session:
+        result = MissionRunner(mission, TeamBus(session, team), on_progress=seen.append).run()
+    return result, seen, fake
+
+
+def test_mission_flies_step_by_step_on_the_teams_state(tmp_path: Path) -> None:
+    result, seen, fake = _run(tmp_path, "[0.5, 0.5, 1.2]")
+    assert result.success, result.reason  # type: ignore[attr-defined]
+    assert result.steps_done == 3  # type: ignore[attr-defined]
+    assert fake.positions["1"] == pytest.approx((0.5, 0.5, 1.2), abs=1e-6)
+    assert fake.modes == {"1": "landed", "2": "landed"}
+    # every agent heard every step, in order, once accepted
+    assert [r for r in fake.received if r.startswith("1:")] == ["1:altitude", "1:goto", "1:land"]
+    phases = {p.phase for p in seen}
+    assert {"step 1/3 altitude", "step 2/3 goto", "step 3/3 land"} <= phases
+    assert any(p.error_m is not None and p.error_m > 0.3 for p in seen if "goto" in p.phase)
+
+
+def test_a_target_outside_the_geofence_fails_with_the_companions_reason(tmp_path: Path) -> None:
+    result, _seen, fake = _run(tmp_path, "[0.0, 9.0, 1.2]")
+    assert not result.success  # type: ignore[attr-defined]
+    assert "agent '1' rejected goto" in result.reason  # type: ignore[attr-defined]
+    assert "outside the geofence" in result.reason  # type: ignore[attr-defined]
+    assert result.steps_done == 1  # type: ignore[attr-defined]
+    assert fake.modes == {"1": "landed", "2": "landed"}  # the runner sent abort
+    assert "1:goto" not in fake.received
+
+
+def test_an_unreachable_target_times_out_with_the_distance(tmp_path: Path) -> None:
+    # inside the fence but too far to reach in the step's time at the team's speed
+    result, _seen, _fake = _run(tmp_path, "[2.4, 0.0, 1.2]", timeout=1.0)
+    assert not result.success  # type: ignore[attr-defined]
+    assert "goto not complete within 1.0 s: leader '1'" in result.reason  # type: ignore
+
+
+def test_leader_one_shot_verbs_report_verdicts(capsys: pytest.CaptureFixture[str]) -> None:
+    team = unique_team("oneshot")
+    with FakeTeam(team, START) as fake:
+        assert main(["leader", "--team", team, "goto", "0.5", "0", "1"]) == 0
+        out = capsys.readouterr().out
+        assert "agent 1: goto accepted" in out and "agent 2: goto accepted" in out
+        assert main(["leader", "--team", team, "spacing", "9"]) == 1
+        out = capsys.readouterr().out
+        assert "refused: agent '" in out and "spacing 9.0 m is outside [0.3, 3.0] m" in out
+        assert main(["leader", "--team", team, "land"]) == 0
+    assert fake.modes == {"1": "landed", "2": "landed"}
+
+
+def test_leader_without_a_team_says_so(capsys: pytest.CaptureFixture[str]) -> None:
+    team = unique_team("nobody")
+    assert main(["leader", "--team", team, "--wait-s", "0.5", "hold"]) == 1
+    assert f"no agent of team '{team}' is alive" in capsys.readouterr().out
