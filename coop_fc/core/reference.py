@@ -1,0 +1,48 @@
+"""Reference rate limiter: move a position reference toward a target at bounded speed.
+
+Used for take-off and landing ramps and for waypoint steps, so that a step in the operator's
+target never becomes a step in the objective's error. Horizontal and vertical speeds are bounded
+separately (the horizontal step keeps its direction). Pure: the caller passes dt from its clock.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from coop_fc.core.vec import Vec3
+
+
+@dataclass(frozen=True)
+class RampLimits:
+    max_horizontal_speed_m_s: float
+    max_vertical_speed_m_s: float
+
+    def validate(self) -> None:
+        for key in ("max_horizontal_speed_m_s", "max_vertical_speed_m_s"):
+            value = getattr(self, key)
+            if not (value > 0.0 and math.isfinite(value)):
+                raise ValueError(f"{key} must be positive and finite, got {value}")
+
+
+def ramp_toward(
+    current_enu_m: Vec3, target_enu_m: Vec3, limits: RampLimits, dt_s: float
+) -> tuple[Vec3, bool]:
+    """The reference after dt_s seconds of motion toward target, and whether it arrived."""
+    if not (dt_s >= 0.0 and math.isfinite(dt_s)):
+        raise ValueError(f"dt_s must be finite and >= 0, got {dt_s}")
+    if not all(math.isfinite(c) for c in (*current_enu_m, *target_enu_m)):
+        raise ValueError(f"reference and target must be finite: {current_enu_m}, {target_enu_m}")
+    dx, dy = target_enu_m[0] - current_enu_m[0], target_enu_m[1] - current_enu_m[1]
+    dz = target_enu_m[2] - current_enu_m[2]
+    h = math.hypot(dx, dy)
+    h_step = limits.max_horizontal_speed_m_s * dt_s
+    z_step = limits.max_vertical_speed_m_s * dt_s
+    if h > h_step:
+        k = h_step / h
+        x, y = current_enu_m[0] + k * dx, current_enu_m[1] + k * dy
+    else:
+        x, y = target_enu_m[0], target_enu_m[1]
+    z = target_enu_m[2] if abs(dz) <= z_step else current_enu_m[2] + math.copysign(z_step, dz)
+    arrived = h <= h_step and abs(dz) <= z_step
+    return (x, y, z), arrived

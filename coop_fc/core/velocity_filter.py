@@ -1,0 +1,124 @@
+"""Velocity estimate from mocap positions: a constant-velocity Kalman filter with dt from stamps.
+
+Raw differences of mocap positions amplify the position noise by 1/dt (at 120 Hz, 1 mm of noise is
+0.17 m/s) and break on repeated or dropped frames. This filter models each axis as
+(position, velocity) driven by white acceleration of standard deviation `accel_noise_m_s2`
+(piecewise constant over a sample interval) and measured with noise `position_noise_m`. The three
+axes share one 2×2 covariance (same dt, same noise), so an update costs a few dozen flops.
+
+Robustness: a sample with a stamp not newer than the last one (repeated or out of order) is
+ignored and reported; a gap longer than `max_gap_s` restarts the filter at the new position
+with zero velocity and a large velocity variance, so a stale velocity is never extrapolated.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from coop_fc.core.vec import Vec3
+
+
+@dataclass(frozen=True)
+class VelocityFilterParams:
+    position_noise_m: float = 0.001
+    accel_noise_m_s2: float = 5.0
+    max_gap_s: float = 0.25
+    initial_velocity_std_m_s: float = 1.0
+
+    def validate(self) -> None:
+        for key in (
+            "position_noise_m",
+            "accel_noise_m_s2",
+            "max_gap_s",
+            "initial_velocity_std_m_s",
+        ):
+            value = getattr(self, key)
+            if not (value > 0.0 and math.isfinite(value)):
+                raise ValueError(f"{key} must be positive and finite, got {value}")
+
+
+@dataclass(frozen=True)
+class VelocityFilterState:
+    stamp_s: float | None = None
+    """Stamp of the last accepted sample (None before the first)."""
+    position_enu_m: Vec3 = (0.0, 0.0, 0.0)
+    velocity_enu_m_s: Vec3 = (0.0, 0.0, 0.0)
+    p_pos: float = 0.0
+    """Position variance, m² (same on every axis)."""
+    p_cross: float = 0.0
+    """Position–velocity covariance, m²/s."""
+    p_vel: float = 0.0
+    """Velocity variance, m²/s²."""
+    ignored_samples: int = 0
+    """Samples ignored so far because their stamp was not newer."""
+    restarts: int = 0
+    """Times the filter restarted (first sample, or a gap longer than max_gap_s)."""
+
+
+def _restart(
+    state: VelocityFilterState, stamp_s: float, position: Vec3, params: VelocityFilterParams
+) -> VelocityFilterState:
+    return VelocityFilterState(
+        stamp_s,
+        position,
+        (0.0, 0.0, 0.0),
+        params.position_noise_m**2,
+        0.0,
+        params.initial_velocity_std_m_s**2,
+        state.ignored_samples,
+        state.restarts + 1,
+    )
+
+
+def update(
+    state: VelocityFilterState,
+    stamp_s: float,
+    position_enu_m: Vec3,
+    params: VelocityFilterParams,
+) -> VelocityFilterState:
+    """Fold one position sample (stamp in s, position ENU in m) into the estimate."""
+    if not (math.isfinite(stamp_s) and all(math.isfinite(c) for c in position_enu_m)):
+        raise ValueError(f"sample must be finite: stamp {stamp_s}, position {position_enu_m}")
+    if state.stamp_s is None:
+        return _restart(state, stamp_s, position_enu_m, params)
+    dt = stamp_s - state.stamp_s
+    if dt <= 0.0:
+        return VelocityFilterState(
+            state.stamp_s,
+            state.position_enu_m,
+            state.velocity_enu_m_s,
+            state.p_pos,
+            state.p_cross,
+            state.p_vel,
+            state.ignored_samples + 1,
+            state.restarts,
+        )
+    if dt > params.max_gap_s:
+        return _restart(state, stamp_s, position_enu_m, params)
+    # Predict: x ← F x, P ← F P Fᵀ + Q with F = [[1, dt], [0, 1]].
+    qa = params.accel_noise_m_s2**2
+    p00 = state.p_pos + 2.0 * dt * state.p_cross + dt * dt * state.p_vel + qa * dt**4 / 4.0
+    p01 = state.p_cross + dt * state.p_vel + qa * dt**3 / 2.0
+    p11 = state.p_vel + qa * dt * dt
+    # Update with H = [1, 0].
+    s = p00 + params.position_noise_m**2
+    k0, k1 = p00 / s, p01 / s
+    pos, vel = state.position_enu_m, state.velocity_enu_m_s
+    new_pos = []
+    new_vel = []
+    for i in range(3):
+        predicted = pos[i] + dt * vel[i]
+        innovation = position_enu_m[i] - predicted
+        new_pos.append(predicted + k0 * innovation)
+        new_vel.append(vel[i] + k1 * innovation)
+    return VelocityFilterState(
+        stamp_s,
+        (new_pos[0], new_pos[1], new_pos[2]),
+        (new_vel[0], new_vel[1], new_vel[2]),
+        (1.0 - k0) * p00,
+        (1.0 - k0) * p01,
+        p11 - k1 * p01,
+        state.ignored_samples,
+        state.restarts,
+    )

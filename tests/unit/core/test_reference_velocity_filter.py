@@ -1,0 +1,83 @@
+"""Reference ramps and the mocap velocity filter."""
+
+import math
+import random
+
+import pytest
+
+from coop_fc.core.reference import RampLimits, ramp_toward
+from coop_fc.core.velocity_filter import VelocityFilterParams, VelocityFilterState, update
+
+RAMP = RampLimits(max_horizontal_speed_m_s=1.0, max_vertical_speed_m_s=0.5)
+
+
+def test_ramp_moves_at_bounded_speed_and_arrives_exactly():
+    ref, arrived = ramp_toward((0.0, 0.0, 0.0), (3.0, 4.0, 1.0), RAMP, 1.0)
+    assert ref == pytest.approx((0.6, 0.8, 0.5)) and not arrived
+    t = 0.0
+    while not arrived:
+        ref, arrived = ramp_toward(ref, (3.0, 4.0, 1.0), RAMP, 0.1)
+        t += 0.1
+    assert ref == (3.0, 4.0, 1.0)
+    assert t == pytest.approx(4.0, abs=0.11)  # 5 m at 1 m/s, less the first second
+
+
+def test_ramp_descends_and_rejects_negative_dt():
+    ref, _ = ramp_toward((0.0, 0.0, 2.0), (0.0, 0.0, 0.0), RAMP, 0.2)
+    assert ref == pytest.approx((0.0, 0.0, 1.9))
+    assert ramp_toward(ref, (0.0, 0.0, 0.0), RAMP, 0.0) == (ref, False)
+    with pytest.raises(ValueError, match="dt_s"):
+        ramp_toward(ref, (0.0, 0.0, 0.0), RAMP, -0.1)
+
+
+PARAMS = VelocityFilterParams(position_noise_m=0.001, accel_noise_m_s2=2.0, max_gap_s=0.25)
+
+
+def run(samples):
+    state = VelocityFilterState()
+    for t, p in samples:
+        state = update(state, t, p, PARAMS)
+    return state
+
+
+def test_filter_beats_raw_differences_on_noisy_constant_velocity():
+    rng = random.Random(1)
+    vel = (0.5, -0.3, 0.1)
+    dt = 1.0 / 120.0
+    samples = []
+    for i in range(240):
+        t = i * dt
+        samples.append((t, tuple(vel[k] * t + rng.gauss(0.0, 0.001) for k in range(3))))
+    state = VelocityFilterState()
+    filt_err, raw_err = [], []
+    for i, (t, p) in enumerate(samples):
+        state = update(state, t, p, PARAMS)
+        if i >= 120:
+            filt_err.append(math.dist(state.velocity_enu_m_s, vel))
+            prev = samples[i - 1][1]
+            raw = tuple((p[k] - prev[k]) / dt for k in range(3))
+            raw_err.append(math.dist(raw, vel))
+    filt_rms = math.sqrt(sum(e * e for e in filt_err) / len(filt_err))
+    raw_rms = math.sqrt(sum(e * e for e in raw_err) / len(raw_err))
+    assert filt_rms < raw_rms / 5.0
+    assert filt_rms < 0.05
+
+
+def test_repeated_and_out_of_order_samples_are_ignored():
+    samples = [(i * 0.01, (0.2 * i * 0.01, 0.0, 0.0)) for i in range(50)]
+    state = run(samples)
+    repeated = update(state, samples[-1][0], (5.0, 5.0, 5.0), PARAMS)
+    older = update(repeated, 0.1, (5.0, 5.0, 5.0), PARAMS)
+    assert older.position_enu_m == state.position_enu_m
+    assert older.velocity_enu_m_s == state.velocity_enu_m_s
+    assert older.ignored_samples == 2
+
+
+def test_dropped_samples_keep_the_estimate_and_long_gaps_restart():
+    samples = [(i * 0.01, (1.0 * i * 0.01, 0.0, 0.0)) for i in range(100) if i % 3 != 0]
+    state = run(samples)
+    assert state.velocity_enu_m_s[0] == pytest.approx(1.0, abs=1e-3)
+    assert state.restarts == 1
+    late = update(state, state.stamp_s + 1.0, (3.0, 0.0, 0.0), PARAMS)
+    assert late.restarts == 2 and late.velocity_enu_m_s == (0.0, 0.0, 0.0)
+    assert late.position_enu_m == (3.0, 0.0, 0.0)
