@@ -9,7 +9,7 @@ companion's configured thrust model. This module only wires those functions to a
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from coop_fc.core.attitude import force_to_attitude
 from coop_fc.core.force_law import ForceLawParams, force_law
@@ -101,6 +101,9 @@ class CompanionAgent:
     def __init__(self, setup: AgentSetup) -> None:
         self.setup = setup
         self.leader_index = setup.leader_index
+        # After touch-down the load's weight is on the floor: compensating it would hold the
+        # vehicles up (a formation follower tracks the landed leader only up to w g / k).
+        self._unloaded = replace(setup.force_law, load_share_kg=0.0)
 
     def reference_for(self, mission_reference: Vec3) -> Vec3:
         o = self.setup.reference_offset_m
@@ -115,11 +118,13 @@ class CompanionAgent:
         reference_enu_m: Vec3,
         *,
         failsafe: bool = False,
+        load_landed: bool = False,
     ) -> AgentOutput:
         s = self.setup
         terms = () if failsafe else s.terms
         objective = evaluate_objective(terms, position_enu_m, bodies, reference_enu_m)
-        law = force_law(velocity_enu_m_s, objective.gradient_n, s.force_law)
+        params = self._unloaded if load_landed else s.force_law
+        law = force_law(velocity_enu_m_s, objective.gradient_n, params)
         force, flags = limit_thrust_vector(law.force_enu_n, s.limits)
         att = force_to_attitude(force, s.yaw_rad)
         thrust = thrust_n_to_normalized(att.thrust_n, s.thrust_model)

@@ -39,6 +39,8 @@ PHASES = ("takeoff", "transport", "land", "landed")
 LANDED_HOLD_S = 0.5
 # How far below the vehicles' resting height the landing reference goes, m.
 LAND_REFERENCE_DEPTH_M = 1.0
+# The load counts as down when mocap sees it this close to its resting height, m.
+LOAD_DOWN_M = 0.03
 # Motors stay off this long after landing before the run ends.
 AFTER_LANDING_S = 1.0
 
@@ -205,6 +207,7 @@ def run(
     ]
     mocap = Mocap(sc.sim.mocap_rate_hz, sc.sim.mocap_latency_s, sc.sim.mocap_noise_m, sc.seed)
     mission = Mission(loaded)
+    load_rest_z = loaded.world.load_start_enu_m[2]
     faults = sc.mission.faults
     trace = Trace(names)
     setpoints: list[tuple[tuple[float, float, float, float], float]] = [
@@ -245,13 +248,16 @@ def run(
             refs = []
             seen_p = mocap.positions or positions
             seen_v = mocap.velocities or velocities
+            # The landing sequence sees the load back at its resting height.
+            load_landed = mission.phase == "land" and seen_p[n][2] < load_rest_z + LOAD_DOWN_M
             for i, agent in enumerate(agents):
                 ref = agent.reference_for(mission.reference)
                 refs.append(ref)
                 bodies = {names[j]: seen_p[j] for j in range(n) if j != i}
                 if lost and i != agent.leader_index:
                     bodies[names[agent.leader_index]] = None
-                out = agent.step(seen_p[i], seen_v[i], bodies, ref, failsafe=failsafe)
+                out = agent.step(seen_p[i], seen_v[i], bodies, ref, failsafe=failsafe,
+                                 load_landed=load_landed)
                 q_ned_frd = frames.q_enu_flu_to_ned_frd(out.q_enu_flu)
                 thrust = out.thrust_normalized if armed else 0.0
                 setpoints[i] = (q_ned_frd, thrust)
