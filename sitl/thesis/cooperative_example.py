@@ -48,6 +48,7 @@ class LawSpec:
     title: str
     make: Callable[[CooperativeExample], BarController]
     storage_is_lyapunov: bool
+    thrust_states: tuple[int, int] | None = None  #: indices of the agents' thrust [N] in z
 
 
 def laws_for_target(target: str) -> dict[str, LawSpec]:
@@ -64,7 +65,7 @@ def laws_for_target(target: str) -> dict[str, LawSpec]:
     if target == "cooperative-pvtol":
         return {
             "proposed": LawSpec("proposed (4.51), PVTOL agents (3.48)", PvtolAgentsLaw,
-                                storage_is_lyapunov=False),
+                                storage_is_lyapunov=False, thrust_states=(2, 6)),
         }
     raise ValueError(f"{target!r} is not a chapter-4 target")
 
@@ -132,8 +133,17 @@ def law_checks(
             rise <= tol,
             f"largest step increase {rise:+.2e} J (tolerance {tol:.1e} J)",
         ))
+    thrust_min = None
+    if spec.thrust_states is not None:
+        thrust_min = float(log.z[:, list(spec.thrust_states)].min())
+        checks.append(Check(
+            f"{name}: PVTOL thrust stays positive (away from the singularity u = 0)",
+            thrust_min > 0.0,
+            f"min thrust {thrust_min:.3f} N",
+        ))
     entry = {
         "law": spec.title,
+        "min_thrust_n": thrust_min,
         "final": final,
         "error_vs_exact": errors,
         "max_constraint_drift_m2": float(log.drift_m2.max()),
@@ -217,6 +227,14 @@ def write_figures(
         ("cable_tension", "Cable tensions (negative: the rigid cable pushes)", "T [N]",
          lambda log: [Curve("T_1", log.tension_n[:, 0]), Curve("T_2", log.tension_n[:, 1])]),
     ]
+    for col, name in ((0, "theta"), (2, "u")):
+        if all(laws[n].thrust_states is not None for n in laws):
+            specs.append((
+                f"agents_{name}", f"PVTOL agents' {'attitude' if col == 0 else 'thrust'}",
+                "[rad]" if col == 0 else "[N]",
+                lambda log, c=col, s=name: [Curve(f"{s}_1", log.z[:, c]),
+                                            Curve(f"{s}_2", log.z[:, c + 4])],
+            ))
     return [
         save_figure(out_dir / f"{target}_{stem}.png", caption, ylabel, panels(fn))
         for stem, caption, ylabel, fn in specs

@@ -15,7 +15,7 @@ from coop_fc.core.impedance import impedance_force
 from coop_fc.core.load_share import load_shares
 from coop_fc.core.objective_catalogue import ObjectiveSpec, build_terms
 from coop_fc.core.objectives import Term, evaluate_objective
-from coop_fc.core.pvtol import PvtolParams, PvtolState, force_regulation_control
+from coop_fc.core.pvtol import Gains4, PvtolParams, PvtolState, force_regulation_control
 from sitl.planar.bar_cables import X_1, X_2, Y_1, Y_2, Array, BarCableParams
 from sitl.planar.pvtol_body import thrust_vector
 from sitl.thesis.params import CooperativeExample
@@ -201,7 +201,7 @@ class PvtolAgentsLaw:
             for m, J in ((ex.agent_1.mass_kg, pa.inertia_1_kg_m2),
                          (ex.agent_2.mass_kg, pa.inertia_2_kg_m2))
         )
-        self._gains = pa.gains
+        self._gains: Gains4 = (0.0, 0.0, pa.k_13, pa.k_14)
 
     def initial_states(self) -> Array:
         q0, qd0 = initial_coordinates(self._ex)
@@ -231,8 +231,8 @@ class PvtolAgentsLaw:
             c = force_regulation_control(
                 state,
                 (float(desired[2 * i]), float(desired[2 * i + 1])),
-                self._gains.k_tra,
-                self._gains.k_alt,
+                self._gains,
+                self._gains,
                 self._params[i],
             )
             zd[4 * i:4 * i + 4] = (thd, c.torque_n_m / self._params[i].inertia_kg_m2, ud,

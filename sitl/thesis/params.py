@@ -213,17 +213,25 @@ class BarSim:
 
 @dataclass(frozen=True)
 class PvtolAgents:
-    """PVTOL agents under force regulation (3.48), for the `cooperative-pvtol` target."""
+    """PVTOL agents under force regulation (3.48), for the `cooperative-pvtol` target.
+
+    (3.48) uses only the third and fourth gains of each chain: K_13 on the thrust-acceleration
+    error and K_14 on the jerk. They set how fast the thrust vector follows the cooperative
+    law's force, and that loop must be fast enough for Theorem 4.2.6's condition (4.39).
+    """
 
     inertia_1_kg_m2: float
     inertia_2_kg_m2: float
-    gains: LinearGains
+    k_13: float  #: [1/s²] gain on (F/m − u/m)
+    k_14: float  #: [1/s] gain on d(F/m)/dt
 
     def validate(self) -> None:
         _positive(
             "pvtol_agents",
             inertia_1_kg_m2=self.inertia_1_kg_m2,
             inertia_2_kg_m2=self.inertia_2_kg_m2,
+            k_13=self.k_13,
+            k_14=self.k_14,
         )
 
 
