@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
+from coop_fc.core.checks import require_positive
 from coop_fc.core.objectives import (
     AlignWith,
     AltitudeHold,
@@ -60,12 +61,11 @@ class ObjectiveSpec:
     separation_gain_n: float = 1.0
 
     def validate(self) -> None:
-        for key in ("leader_gain_n_per_m", "follower_gain_n_per_m", "spacing_m",
-                    "barrier_max_gradient_n", "altitude_scale_m", "separation_radius_m",
-                    "separation_gain_n"):
-            value = getattr(self, key)
-            if not (value > 0.0 and math.isfinite(value)):
-                raise ValueError(f"{key} must be positive and finite, got {value}")
+        require_positive(
+            self, "leader_gain_n_per_m", "follower_gain_n_per_m", "spacing_m",
+            "barrier_max_gradient_n", "altitude_scale_m", "separation_radius_m",
+            "separation_gain_n",
+        )
         if self.kind == "formation":
             self._validate_formation()
 

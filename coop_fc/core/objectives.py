@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Literal, Protocol
 
 from coop_fc.core.vec import Vec3
@@ -123,11 +124,11 @@ class AlignWith:
     gain_n_per_m: float
     axis: Axis = "x"
 
-    @property
+    @cached_property
     def name(self) -> str:
         return f"align_{self.axis}:{self.body}"
 
-    @property
+    @cached_property
     def needs(self) -> tuple[str, ...]:
         return (self.body,)
 
@@ -145,11 +146,11 @@ class OffsetFrom:
     offset_enu_m: Vec3
     gain_n_per_m: float
 
-    @property
+    @cached_property
     def name(self) -> str:
         return f"offset_from:{self.body}"
 
-    @property
+    @cached_property
     def needs(self) -> tuple[str, ...]:
         return (self.body,)
 
@@ -195,11 +196,11 @@ class SpacingBarrier:
     max_gradient_n: float
     axis: Axis = "y"
 
-    @property
+    @cached_property
     def name(self) -> str:
         return f"spacing_{self.axis}:{self.body}"
 
-    @property
+    @cached_property
     def needs(self) -> tuple[str, ...]:
         return (self.body,)
 
@@ -227,11 +228,11 @@ class SeparationBarrier:
     max_gradient_n: float
     escape_direction_enu: Vec3 = (1.0, 0.0, 0.0)
 
-    @property
+    @cached_property
     def name(self) -> str:
         return f"separation:{self.body}"
 
-    @property
+    @cached_property
     def needs(self) -> tuple[str, ...]:
         return (self.body,)
 

@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from coop_fc.core.checks import require_positive
+
 Gains4 = tuple[float, float, float, float]
 State8 = tuple[float, float, float, float, float, float, float, float]
 """ξ = (x, z, ẋ, ż, ẍ, z̈ + g, x⁽³⁾, z⁽³⁾)."""
@@ -35,10 +37,7 @@ class PvtolParams:
     """|u| below this is treated as ±singular_thrust_n inside E⁻¹ (guard of det E = u/J)."""
 
     def validate(self) -> None:
-        for key in ("mass_kg", "inertia_kg_m2", "gravity_m_s2", "singular_thrust_n"):
-            value = getattr(self, key)
-            if not (value > 0.0 and math.isfinite(value)):
-                raise ValueError(f"{key} must be positive and finite, got {value}")
+        require_positive(self, "mass_kg", "inertia_kg_m2", "gravity_m_s2", "singular_thrust_n")
 
 
 @dataclass(frozen=True)

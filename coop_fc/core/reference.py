@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from coop_fc.core.checks import require_positive
 from coop_fc.core.vec import Vec3
 
 
@@ -19,10 +20,7 @@ class RampLimits:
     max_vertical_speed_m_s: float
 
     def validate(self) -> None:
-        for key in ("max_horizontal_speed_m_s", "max_vertical_speed_m_s"):
-            value = getattr(self, key)
-            if not (value > 0.0 and math.isfinite(value)):
-                raise ValueError(f"{key} must be positive and finite, got {value}")
+        require_positive(self, "max_horizontal_speed_m_s", "max_vertical_speed_m_s")
 
 
 def ramp_toward(

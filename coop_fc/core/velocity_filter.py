@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from coop_fc.core.checks import require_positive
 from coop_fc.core.vec import Vec3
 
 
@@ -27,15 +28,9 @@ class VelocityFilterParams:
     initial_velocity_std_m_s: float = 1.0
 
     def validate(self) -> None:
-        for key in (
-            "position_noise_m",
-            "accel_noise_m_s2",
-            "max_gap_s",
-            "initial_velocity_std_m_s",
-        ):
-            value = getattr(self, key)
-            if not (value > 0.0 and math.isfinite(value)):
-                raise ValueError(f"{key} must be positive and finite, got {value}")
+        require_positive(
+            self, "position_noise_m", "accel_noise_m_s2", "max_gap_s", "initial_velocity_std_m_s"
+        )
 
 
 @dataclass(frozen=True)

@@ -81,3 +81,10 @@ def test_dropped_samples_keep_the_estimate_and_long_gaps_restart():
     late = update(state, state.stamp_s + 1.0, (3.0, 0.0, 0.0), PARAMS)
     assert late.restarts == 2 and late.velocity_enu_m_s == (0.0, 0.0, 0.0)
     assert late.position_enu_m == (3.0, 0.0, 0.0)
+
+
+def test_bad_parameters_name_the_key():
+    with pytest.raises(ValueError, match="max_vertical_speed_m_s must be positive"):
+        RampLimits(1.0, 0.0).validate()
+    with pytest.raises(ValueError, match="max_gap_s must be positive"):
+        VelocityFilterParams(max_gap_s=math.inf).validate()

@@ -1,0 +1,13 @@
+"""Validation helpers shared by the core's parameter dataclasses."""
+
+from __future__ import annotations
+
+import math
+
+
+def require_positive(obj: object, *keys: str) -> None:
+    """Raise ValueError naming the first of `keys` whose value on obj is not positive and finite."""
+    for key in keys:
+        value = getattr(obj, key)
+        if not (value > 0.0 and math.isfinite(value)):
+            raise ValueError(f"{key} must be positive and finite, got {value}")
