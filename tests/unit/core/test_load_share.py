@@ -61,3 +61,26 @@ def test_any_geometry_containing_the_com_balances_with_non_negative_shares(ancho
     w = load_shares(anchors, 2.5)
     assert min(w) >= 0.0
     assert balance(anchors, w) == pytest.approx((2.5, 0.0, 0.0), abs=1e-7)
+
+
+def test_more_than_three_anchors_give_the_minimum_norm_split():
+    """Cross-check against a generic constrained optimiser on an irregular pentagon."""
+    import numpy as np
+    from scipy.optimize import minimize
+
+    anchors = [(1.2, 0.1, 0.0), (0.3, 1.0, 0.0), (-0.9, 0.6, 0.0), (-0.7, -0.8, 0.0),
+               (0.5, -1.1, 0.0)]
+    w = load_shares(anchors, 2.0)
+    A = np.array([[1.0] * 5, [a[0] for a in anchors], [a[1] for a in anchors]])
+    b = np.array([2.0, 0.0, 0.0])
+    ref = minimize(lambda x: 0.5 * x @ x, np.full(5, 0.4), jac=lambda x: x, method="SLSQP",
+                   bounds=[(0.0, None)] * 5,
+                   constraints=[{"type": "eq", "fun": lambda x: A @ x - b, "jac": lambda x: A}],
+                   options={"ftol": 1e-14, "maxiter": 500})
+    assert ref.success
+    assert w == pytest.approx(tuple(ref.x), abs=1e-6)
+    # A lopsided layout where the min-norm solution leaves one anchor slack (w = 0).
+    anchors = [(1.0, 0.0, 0.0), (-1.0, 1.0, 0.0), (-1.0, -1.0, 0.0), (3.0, 0.0, 0.0)]
+    w = load_shares(anchors, 1.0)
+    assert min(w) >= 0.0 and balance(anchors, w) == pytest.approx((1.0, 0.0, 0.0), abs=1e-9)
+    assert sum(x * x for x in w) <= sum(x * x for x in (0.5, 0.25, 0.25, 0.0)) + 1e-12
