@@ -8,6 +8,7 @@ that must hold before the companion may fly (protocol-facts §2, §7).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Protocol
 
 from coop_fc.adapters.link import (
@@ -31,6 +32,8 @@ class SafetyProfile:
     offboard_loss_timeout_max_s: float = 1.0  # PX4 COM_OF_LOSS_T upper bound
     offboard_loss_actions: tuple[int, ...] = (4,)  # PX4 COM_OBL_RC_ACT allowed (4 = Land)
     guided_timeout_max_s: float = 1.0  # ArduPilot GUID_TIMEOUT upper bound
+    # Write the profile's values (then verify them by reading back) instead of only checking.
+    set_params: bool = False
 
 
 class Flavour(Protocol):
@@ -60,6 +63,25 @@ def _read(link: AutopilotLink, name: str, problems: list[str]) -> float | None:
         return None
 
 
+def _ensure(
+    link: AutopilotLink,
+    name: str,
+    ok: Callable[[float], bool],
+    wanted: Callable[[float], float],
+    profile: SafetyProfile,
+    problems: list[str],
+) -> float | None:
+    """Read `name`; when it fails `ok` and the profile says so, write `wanted(value)`."""
+    value = _read(link, name, problems)
+    if value is None or ok(value) or not profile.set_params:
+        return value
+    try:
+        return link.set_param(name, wanted(value))
+    except LinkError as e:
+        problems.append(str(e))
+        return None
+
+
 class Px4:
     """PX4: OFFBOARD (main mode 6) entered only after setpoints have streamed for > 1 s."""
 
@@ -70,13 +92,24 @@ class Px4:
 
     def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]:
         problems: list[str] = []
-        loss_t = _read(link, "COM_OF_LOSS_T", problems)
+        max_t = profile.offboard_loss_timeout_max_s
+        actions = profile.offboard_loss_actions
+        loss_t = _ensure(
+            link, "COM_OF_LOSS_T", lambda v: 0.0 < v <= max_t, lambda v: max_t, profile, problems
+        )
         if loss_t is not None and not 0.0 < loss_t <= profile.offboard_loss_timeout_max_s:
             problems.append(
                 f"COM_OF_LOSS_T is {loss_t:g} s; the profile needs 0 < it <= "
                 f"{profile.offboard_loss_timeout_max_s:g} s so a dead companion is noticed"
             )
-        action = _read(link, "COM_OBL_RC_ACT", problems)
+        action = _ensure(
+            link,
+            "COM_OBL_RC_ACT",
+            lambda v: round(v) in actions,
+            lambda v: actions[0],
+            profile,
+            problems,
+        )
         if action is not None and round(action) not in profile.offboard_loss_actions:
             problems.append(
                 f"COM_OBL_RC_ACT is {action:g}; the profile allows "
@@ -101,13 +134,24 @@ class ArduCopter:
 
     def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]:
         problems: list[str] = []
-        options = _read(link, "GUID_OPTIONS", problems)
+        bit = self.THRUST_AS_THRUST_BIT
+        options = _ensure(
+            link,
+            "GUID_OPTIONS",
+            lambda v: bool(round(v) & bit),
+            lambda v: round(v) | bit,
+            profile,
+            problems,
+        )
         if options is not None and not round(options) & self.THRUST_AS_THRUST_BIT:
             problems.append(
                 f"GUID_OPTIONS is {round(options)}: bit 3 (value 8, SetAttitudeTarget_"
                 "ThrustAsThrust) is clear, so ArduCopter would read thrust as a climb rate"
             )
-        timeout = _read(link, "GUID_TIMEOUT", problems)
+        max_g = profile.guided_timeout_max_s
+        timeout = _ensure(
+            link, "GUID_TIMEOUT", lambda v: 0.0 < v <= max_g, lambda v: max_g, profile, problems
+        )
         if timeout is not None and not 0.0 < timeout <= profile.guided_timeout_max_s:
             problems.append(
                 f"GUID_TIMEOUT is {timeout:g} s; the profile needs 0 < it <= "

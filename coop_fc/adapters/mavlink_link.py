@@ -347,6 +347,30 @@ class MavlinkLink:
                     return self._decode_param(value, param_type)
         raise LinkError(f"autopilot did not answer a read of parameter {name}")
 
+    def set_param(self, name: str, value: float) -> float:
+        """PARAM_SET with the parameter's own type; returns the value the autopilot echoes."""
+        self.read_param(name)
+        with self._state_lock:
+            param_type = self._params[name][1]
+        wire = float(value)
+        if param_type in _INT_PARAM_TYPES and self.autopilot == "px4":
+            wire = struct.unpack("<f", struct.pack("<i", round(value)))[0]
+        for _ in range(self.command_retries + 1):
+            with self._state_lock:
+                self._params.pop(name, None)
+            msg = self._tx.param_set_encode(
+                self.sysid, MAV_COMP_ID_AUTOPILOT1, name.encode("ascii"), wire, param_type
+            )
+            self._send(msg)
+            deadline = time.monotonic() + self.command_timeout_s
+            with self._state_lock:
+                while name not in self._params and time.monotonic() < deadline:
+                    self._state_lock.wait(max(0.0, deadline - time.monotonic()))
+                if name in self._params:
+                    echoed, echoed_type = self._params[name]
+                    return self._decode_param(echoed, echoed_type)
+        raise LinkError(f"autopilot did not acknowledge setting parameter {name}")
+
     # -- internals ---------------------------------------------------------------------------
 
     def _decode_param(self, value: float, param_type: int) -> float:

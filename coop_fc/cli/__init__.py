@@ -19,7 +19,10 @@ VERB_MODULES: tuple[str, ...] = (
     "reproduce",
     "sim",
     "leader",
+    "demo",
     "sitl",
+    "companion",
+    "log",
 )
 
 

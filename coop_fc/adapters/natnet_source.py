@@ -1,0 +1,180 @@
+"""Mocap poses from an OptiTrack NatNet server through the `natnet` client library.
+
+Unicast by default: the client sends keep-alives from its own ephemeral port and the server
+answers every client that did, so several companions on one host each get the whole stream
+(DESIGN.md §6). The server's up axis (Motive streams Y-up unless set to Z-up) is converted to ENU
+here and nowhere else; body axes are converted the same way, so a body defined in Motive with
+its x axis forward comes out FLU.
+
+Each sample carries the receiver's monotonic stamp (s) and, when the server sends NatNet ≥ 3
+high-resolution stamps, the server-side latency in clock ticks (camera mid-exposure → transmit).
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import natnet
+
+from coop_fc.core.quat import Quat
+from coop_fc.core.vec import Vec3
+
+UpAxis = Literal["y", "z"]
+_RATE_WINDOW_S = 1.0
+
+
+class MocapError(RuntimeError):
+    """The mocap server cannot be reached or does not stream what is configured."""
+
+
+@dataclasses.dataclass(frozen=True)
+class MocapSample:
+    """One rigid-body pose: ENU position (m), attitude q_enu_flu, receive time (monotonic s)."""
+
+    body: str
+    position_enu_m: Vec3
+    q_enu_flu: Quat
+    frame_number: int
+    received_s: float
+    server_latency_ticks: int | None
+    tracking_valid: bool
+
+
+def to_enu(
+    position: Sequence[float], rot_xyzw: Sequence[float], up_axis: UpAxis
+) -> tuple[Vec3, Quat]:
+    """NatNet (x, y, z) and (qx, qy, qz, qw) in the server's frame → ENU position, q_enu_flu.
+
+    Y-up (x, y, z) maps to Z-up (x, -z, y), a proper rotation (+90° about x), applied to the
+    position and, by conjugation, to the quaternion's vector part.
+    """
+    x, y, z = (float(position[0]), float(position[1]), float(position[2]))
+    qx, qy, qz, qw = (
+        float(rot_xyzw[0]),
+        float(rot_xyzw[1]),
+        float(rot_xyzw[2]),
+        float(rot_xyzw[3]),
+    )
+    if up_axis == "z":
+        return (x, y, z), (qw, qx, qy, qz)
+    return (x, -z, y), (qw, qx, -qz, qy)
+
+
+class NatNetSource:
+    """Latest pose per configured body, with a receive-rate estimate per body."""
+
+    def __init__(
+        self,
+        bodies: Sequence[str],
+        *,
+        server_ip: str = "127.0.0.1",
+        local_ip: str = "127.0.0.1",
+        command_port: int = 1510,
+        data_port: int = 1511,
+        multicast: bool = False,
+        multicast_address: str = "239.255.42.99",
+        up_axis: UpAxis = "z",
+    ) -> None:
+        if not bodies:
+            raise ValueError("at least one mocap body must be configured")
+        self.bodies = tuple(bodies)
+        self.up_axis = up_axis
+        self._client = natnet.NatNetClient(
+            server_ip_address=server_ip,
+            local_ip_address=local_ip,
+            multicast_address=multicast_address,
+            command_port=command_port,
+            data_port=data_port,
+            use_multicast=multicast,
+        )
+        self._lock = threading.Lock()
+        self._names: dict[int, str] = {}
+        self._described = threading.Event()
+        self._latest: dict[str, MocapSample] = {}
+        self._stamps: dict[str, collections.deque[float]] = {
+            b: collections.deque(maxlen=2000) for b in self.bodies
+        }
+        self.frames_received = 0
+        self._client.on_data_description_received_event.handlers.append(self._on_descriptions)
+        self._client.on_data_frame_received_event.handlers.append(self._on_frame)
+
+    def start(self, timeout_s: float) -> None:
+        """Connect, read the body descriptions and check every configured name is streamed."""
+        try:
+            self._client.connect(timeout=timeout_s)
+        except (TimeoutError, OSError) as e:
+            raise MocapError(
+                f"no NatNet server answered at {self._client.server_ip_address}:"
+                f"{self._client.command_port} within {timeout_s:.1f} s ({e!r})"
+            ) from None
+        self._client.run_async()
+        deadline = time.monotonic() + timeout_s
+        while not self._described.is_set() and time.monotonic() < deadline:
+            self._client.request_modeldef()
+            self._described.wait(0.2)
+        if not self._described.is_set():
+            raise MocapError("the NatNet server sent no rigid-body descriptions")
+        missing = self.missing_bodies()
+        if missing:
+            with self._lock:
+                known = sorted(self._names.values())
+            raise MocapError(
+                f"mocap bodies not streamed: {', '.join(missing)} "
+                f"(the server streams: {', '.join(known) or 'none'}); check the names in Motive"
+            )
+
+    def close(self) -> None:
+        self._client.shutdown()
+
+    def missing_bodies(self) -> tuple[str, ...]:
+        with self._lock:
+            known = set(self._names.values())
+        return tuple(b for b in self.bodies if b not in known)
+
+    def latest(self, body: str) -> MocapSample | None:
+        with self._lock:
+            return self._latest.get(body)
+
+    def rates_hz(self, now_s: float) -> tuple[tuple[str, float], ...]:
+        """Samples per second received for each body over the last second."""
+        out = []
+        with self._lock:
+            for body, stamps in self._stamps.items():
+                while stamps and stamps[0] < now_s - _RATE_WINDOW_S:
+                    stamps.popleft()
+                out.append((body, len(stamps) / _RATE_WINDOW_S))
+        return tuple(out)
+
+    # -- natnet callbacks (its receive thread) ---------------------------------------------------
+
+    def _on_descriptions(self, descriptions: Any) -> None:
+        names = {rb.id_num: rb.name for rb in descriptions.rigid_bodies if rb.name}
+        with self._lock:
+            self._names.update(names)
+        self._described.set()
+
+    def _on_frame(self, frame: Any) -> None:
+        now = time.monotonic()
+        suffix = frame.suffix
+        latency: int | None = None
+        if suffix.stamp_transmit is not None and suffix.stamp_camera_mid_exposure is not None:
+            latency = int(suffix.stamp_transmit) - int(suffix.stamp_camera_mid_exposure)
+        with self._lock:
+            self.frames_received += 1
+            for rb in frame.rigid_bodies:
+                name = self._names.get(rb.id_num)
+                if name is None or name not in self._stamps:
+                    continue
+                valid = rb.tracking_valid is not False
+                if not valid:
+                    continue  # an untracked body is a missing sample, never a zero pose
+                position, q = to_enu(rb.pos, rb.rot, self.up_axis)
+                self._latest[name] = MocapSample(
+                    name, position, q, frame.prefix.frame_number, now, latency, valid
+                )
+                self._stamps[name].append(now)

@@ -1,0 +1,79 @@
+"""The companion's side of the team bus: commands in, teammates' states and liveliness in, our
+state and status out, all polled from the control loop (no callbacks into our state).
+
+Teammate loss is seen through Zenoh liveliness: every companion holds a token while it runs; a
+killed process's token disappears when its session dies, which arrives here as a DELETE sample.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Any
+
+import zenoh
+
+from coop_fc.bus import keys
+from coop_fc.bus.schema import AgentState, StatusEvent
+from coop_fc.bus.session import BusSettings, open_session
+from coop_fc.bus.team_bus import Inbox, TeamBus
+
+
+class TeamLink:
+    """Open with `with TeamLink(settings, agent_id) as team:`; poll once per tick."""
+
+    def __init__(self, settings: BusSettings, agent_id: str) -> None:
+        self.settings = settings
+        self.agent_id = agent_id
+        self.alive: set[str] = set()
+        self._stack = contextlib.ExitStack()
+        self.bus: TeamBus | None = None
+        self._commands: Inbox | None = None
+        self._states: Inbox | None = None
+        self._liveliness: Any = None
+
+    def __enter__(self) -> TeamLink:
+        session = self._stack.enter_context(open_session(self.settings))
+        team = self.settings.team
+        self.bus = TeamBus(session, team, sender=self.agent_id)
+        self._commands = self.bus.command_inbox()
+        self._states = self.bus.state_inbox()
+        self._liveliness = session.liveliness().declare_subscriber(
+            keys.all_alive(team), zenoh.handlers.FifoChannel(256), history=True
+        )
+        token = self.bus.declare_alive(self.agent_id)
+        self._stack.callback(token.undeclare)
+        self._stack.callback(self._liveliness.undeclare)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stack.close()
+
+    def poll_commands(self) -> list[tuple[str, bytes]]:
+        assert self._commands is not None
+        return self._commands.drain_raw()
+
+    def poll_states(self) -> list[AgentState]:
+        assert self._states is not None
+        return [s for s in self._states.drain() if isinstance(s, AgentState)]
+
+    def poll_alive(self) -> set[str]:
+        """Agent ids whose liveliness token is up, as of the samples received so far."""
+        while (sample := self._liveliness.try_recv()) is not None:
+            agent = keys.agent_id_of(str(sample.key_expr))
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.alive.add(agent)
+            else:
+                self.alive.discard(agent)
+        return self.alive
+
+    def publish_state(self, state: AgentState) -> None:
+        assert self.bus is not None
+        self.bus.publish_state(state)
+
+    def publish_status(self, event: StatusEvent) -> None:
+        assert self.bus is not None
+        self.bus.publish_status(event)
+
+    def next_seq(self, stream: str) -> int:
+        assert self.bus is not None
+        return self.bus.next_seq(stream)

@@ -1,0 +1,580 @@
+"""The companion runtime: one process per drone, wiring ports to the pure core and supervisor.
+
+Ports (constructor): the autopilot link, the mocap source, the team bus, the flight log, the
+clock. `run(stop)` connects and checks, then ticks at `control.rate_hz` on the monotonic clock:
+
+    read ports → supervisor.step → control_tick → final_guard → SET_ATTITUDE_TARGET
+              → mocap forwarding → state / status publishing → tick record
+
+Commands to the autopilot (mode, arm, disarm) block on their ACK, so a worker thread runs them
+while the loop keeps streaming; their results come back as observations.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import queue
+import threading
+import time
+from collections.abc import Callable
+
+from coop_fc.adapters.autopilot import FLAVOURS, Flavour, arm, disarm
+from coop_fc.adapters.link import (
+    MAV_LANDED_STATE_ON_GROUND,
+    AutopilotLink,
+    CommandResult,
+    LinkError,
+)
+from coop_fc.adapters.natnet_source import MocapError, MocapSample, NatNetSource
+from coop_fc.adapters.team_link import TeamLink
+from coop_fc.app import records, supervisor
+from coop_fc.app.config import CompanionConfig
+from coop_fc.app.control import (
+    ControlOutput,
+    ControlParams,
+    control_tick,
+    final_guard,
+    idle_setpoint,
+)
+from coop_fc.app.supervisor import Decision, Observation, Phase, SupervisorState
+from coop_fc.bus.command_check import GateState, check_payload, verdict_event
+from coop_fc.bus.schema import AgentState, StatusEvent
+from coop_fc.core import velocity_filter
+from coop_fc.core.force_law import ForceLawParams
+from coop_fc.core.objective_catalogue import build_terms
+from coop_fc.core.reference import RampLimits, ramp_toward
+from coop_fc.core.thrust_limits import ThrustLimits
+from coop_fc.core.vec import Vec3
+from coop_fc.flightlog.writer import LogChannel, LogWriter
+
+log = logging.getLogger("coop_fc.companion")
+
+EXIT_LANDED = 0
+EXIT_REFUSED = 3
+EXIT_LINK_LOST = 4
+# Aim the landing reference this far below the take-off point: once the load rests, the
+# objective must outweigh the load share still in the gravity term for the vehicle to settle.
+LAND_REFERENCE_DEPTH_M = 0.3
+_FAILED_TICKS_LOGGED = 5
+
+
+class CommandWorker:
+    """Runs one blocking autopilot command at a time off the control thread."""
+
+    def __init__(self, link: AutopilotLink, flavour: Flavour) -> None:
+        self._link = link
+        self._flavour = flavour
+        self._jobs: queue.Queue[str | None] = queue.Queue()
+        self.pending = False
+        self.last: str | None = None
+        self.last_result: CommandResult | None = None
+        self._thread = threading.Thread(target=self._run, name="autopilot-commands", daemon=True)
+        self._thread.start()
+
+    def submit(self, command: str) -> None:
+        self.pending = True
+        self.last = command
+        self.last_result = None
+        self._jobs.put(command)
+
+    def close(self) -> None:
+        self._jobs.put(None)
+        self._thread.join(timeout=3.0)
+
+    def _run(self) -> None:
+        while (job := self._jobs.get()) is not None:
+            run: Callable[[], CommandResult] = {
+                "engage": lambda: self._flavour.engage(self._link),
+                "arm": lambda: arm(self._link),
+                "disarm": lambda: disarm(self._link),
+            }[job]
+            try:
+                self.last_result = run()
+            except LinkError as e:
+                log.warning("command %s failed: %s", job, e)
+            self.pending = False
+
+
+@dataclasses.dataclass
+class _Loop:
+    """Mutable runtime state of the loop (everything pure lives in the supervisor)."""
+
+    supervisor: SupervisorState = dataclasses.field(default_factory=SupervisorState)
+    filter: velocity_filter.VelocityFilterState = dataclasses.field(
+        default_factory=velocity_filter.VelocityFilterState
+    )
+    last_sample_s: float | None = None
+    home_enu_m: Vec3 | None = None
+    reference_enu_m: Vec3 | None = None
+    mission_altitude_m: float = 0.0
+    goto_xy_m: tuple[float, float] | None = None
+    gate: GateState = dataclasses.field(default_factory=GateState)
+    land_requested: bool = False
+    land_reason: str = ""
+    teammate_phases: dict[str, str] = dataclasses.field(default_factory=dict)
+    last_forward_s: float = -math.inf
+    last_forwarded_sample_s: float | None = None
+    last_state_s: float = -math.inf
+    last_force_enu_n: Vec3 = (0.0, 0.0, 0.0)
+    failed_ticks: int = 0
+
+
+class Companion:
+    """One drone's companion. `run()` returns the process exit code."""
+
+    def __init__(
+        self,
+        cfg: CompanionConfig,
+        *,
+        link: AutopilotLink,
+        mocap: NatNetSource,
+        team: TeamLink | None,
+        log_writer: LogWriter | None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.cfg = cfg
+        self.link = link
+        self.mocap = mocap
+        self.team = team
+        self.clock = clock
+        self.flavour = FLAVOURS[cfg.link.autopilot]
+        self.state = _Loop(mission_altitude_m=cfg.mission.takeoff_altitude_m)
+        self._writer = log_writer
+        self._tick_ch: LogChannel | None = None
+        self._event_ch: LogChannel | None = None
+        self._command_ch: LogChannel | None = None
+        if log_writer is not None:
+            self._tick_ch = log_writer.channel(records.TOPIC_TICK, records.TickRecord)
+            self._event_ch = log_writer.channel(records.TOPIC_EVENT, records.EventRecord)
+            self._command_ch = log_writer.channel(records.TOPIC_COMMAND, records.CommandRecord)
+        self.params = self._control_params(cfg.control.objective.spacing_m)
+        self.filter_params = velocity_filter.VelocityFilterParams()
+        self.ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.climb_speed_mps)
+        self.land_ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.land_speed_mps)
+        self.connect_problems: tuple[str, ...] = ()
+        self.worker: CommandWorker | None = None
+
+    # -- set-up ----------------------------------------------------------------------------------
+
+    def _control_params(self, spacing_m: float) -> ControlParams:
+        cfg = self.cfg
+        v = cfg.vehicle
+        c = cfg.control
+        spec = dataclasses.replace(c.objective, spacing_m=spacing_m)
+        max_n = v.thrust_model.max_thrust_n
+        return ControlParams(
+            terms=build_terms(spec, v.id),
+            force_law=ForceLawParams(
+                mass_kg=v.mass_kg,
+                load_share_kg=v.load_share_kg,
+                damping_n_s_per_m=c.damping_n_s_per_m,
+                damping_limit_n=c.damping_limit_n,
+            ),
+            limits=ThrustLimits(
+                min_thrust_n=c.min_thrust_fraction * max_n,
+                max_thrust_n=c.max_thrust_fraction * max_n,
+                max_tilt_rad=c.max_tilt_rad,
+            ),
+            thrust_model=v.thrust_model,
+            yaw_rad=v.yaw_rad,
+        )
+
+    def connect(self) -> tuple[str, ...]:
+        """Link, identity, autopilot parameters, mocap bodies: the problems found (empty = ok)."""
+        cfg = self.cfg
+        problems: list[str] = []
+        self.event(f"connecting to the autopilot on {cfg.link.url}")
+        try:
+            identity = self.link.connect(cfg.link.connect_timeout_s)
+        except LinkError as e:
+            return (str(e),)
+        self.event(
+            f"autopilot system {identity.sysid} (MAV_AUTOPILOT {identity.autopilot}) "
+            f"at {identity.address}"
+        )
+        if identity.autopilot != self.flavour.mav_autopilot:
+            problems.append(
+                f"link.autopilot is {cfg.link.autopilot!r} but the heartbeat says MAV_AUTOPILOT "
+                f"{identity.autopilot}"
+            )
+        else:
+            problems.extend(self.flavour.check_params(self.link, cfg.checks))
+        self.event(f"connecting to the mocap server at {cfg.mocap.server_ip}")
+        try:
+            self.mocap.start(cfg.mocap.connect_timeout_s)
+        except MocapError as e:
+            problems.append(str(e))
+        return tuple(problems)
+
+    # -- the loop --------------------------------------------------------------------------------
+
+    def run(self, stop: threading.Event) -> int:
+        self.connect_problems = self.connect()
+        for p in self.connect_problems:
+            self.event(f"refusing to fly: {p}")
+        self.worker = CommandWorker(self.link, self.flavour)
+        period = 1.0 / self.cfg.control.rate_hz
+        next_s = self.clock()
+        try:
+            while True:
+                now = self.clock()
+                if stop.is_set() and not self.state.land_requested:
+                    self.state.land_requested = True
+                    self.state.land_reason = "stop signal"
+                decision = self.tick(now)
+                if decision.phase in supervisor.TERMINAL:
+                    break
+                next_s += period
+                delay = next_s - self.clock()
+                if delay > 0.0:
+                    time.sleep(delay)
+                else:
+                    next_s = self.clock()  # overran: do not try to catch up with a burst
+        finally:
+            self.worker.close()
+        phase = self.state.supervisor.phase
+        return {Phase.LANDED: EXIT_LANDED, Phase.LINK_LOST: EXIT_LINK_LOST}.get(phase, EXIT_REFUSED)
+
+    def tick(self, now: float) -> Decision:
+        st = self.state
+        t0 = time.perf_counter()
+        tel = self.link.telemetry()
+        own = self.mocap.latest(self.cfg.vehicle.id)
+        self._update_velocity(own)
+        bodies = self._neighbours(now)
+        self._poll_team(now, own)
+        obs = self._observation(now, tel, own, bodies)
+        st.supervisor, decision = supervisor.step(st.supervisor, obs, self.cfg.supervisor)
+        for text in decision.events:
+            self.event(text, phase=decision.phase, publish=True, failsafe=st.supervisor.failsafe)
+        if decision.command is not None and self.worker is not None:
+            self.worker.submit(decision.command)
+        velocity, source = self._damping_velocity(decision, tel.velocity_enu_mps)
+        out = self._control(decision, own, velocity, bodies, now)
+        q, thrust = (
+            (out.q_enu_flu, out.thrust)
+            if out is not None
+            else idle_setpoint(self.cfg.vehicle.yaw_rad)
+        )
+        guarded = final_guard(q, thrust, self.cfg.control.max_tilt_rad, 1.0)
+        compute_us = (time.perf_counter() - t0) * 1e6
+        sent = False
+        if decision.control != "none":
+            if guarded is None:
+                self._failed_tick(q, thrust)
+            else:
+                self.link.send_attitude_target(guarded[0], guarded[1], self._boot_ms(now))
+                sent = True
+        self._forward_mocap(now, own)
+        self._publish_state(now, decision, own, velocity, out)
+        self._record(
+            now, decision, obs, tel, own, velocity, source, bodies, out, q, thrust, sent, compute_us
+        )
+        return decision
+
+    # -- pieces of a tick ------------------------------------------------------------------------
+
+    def _boot_ms(self, now: float) -> int:
+        return int(now * 1000.0) & 0xFFFFFFFF
+
+    def _update_velocity(self, own: MocapSample | None) -> None:
+        st = self.state
+        if own is None or own.received_s == st.last_sample_s:
+            return
+        st.last_sample_s = own.received_s
+        st.filter = velocity_filter.update(
+            st.filter, own.received_s, own.position_enu_m, self.filter_params
+        )
+        if st.home_enu_m is None:
+            st.home_enu_m = own.position_enu_m
+
+    def _neighbours(self, now: float) -> dict[str, Vec3 | None]:
+        stale_s = self.cfg.supervisor.neighbour_stale_s
+        out: dict[str, Vec3 | None] = {}
+        for name in self.cfg.mocap.neighbours:
+            s = self.mocap.latest(name)
+            out[name] = (
+                s.position_enu_m if s is not None and now - s.received_s <= stale_s else None
+            )
+        return out
+
+    def _poll_team(self, now: float, own: MocapSample | None) -> None:
+        if self.team is None:
+            return
+        st = self.state
+        for state in self.team.poll_states():
+            if state.agent_id != self.cfg.vehicle.id:
+                st.teammate_phases[state.agent_id] = state.mode
+        for _key, raw in self.team.poll_commands():
+            leader_pos = self._leader_position(own)
+            verdict = check_payload(
+                raw, st.gate, self.cfg.commands, now_s=time.time(), current_enu_m=leader_pos
+            )
+            st.gate = verdict.state
+            kind = verdict.command.kind if verdict.command is not None else None
+            if self._command_ch is not None:
+                self._command_ch.write(
+                    _us(now),
+                    records.CommandRecord(verdict.accepted, verdict.code, verdict.reason, kind),
+                )
+            seq = self.team.next_seq("status")
+            self.team.publish_status(
+                verdict_event(verdict, source=self.cfg.vehicle.id, seq=seq, stamp_s=time.time())
+            )
+            if verdict.accepted and verdict.command is not None:
+                self._apply_command(verdict.command.kind)
+
+    def _leader_position(self, own: MocapSample | None) -> Vec3 | None:
+        leader = self.cfg.control.objective.leader
+        if leader == self.cfg.vehicle.id:
+            return own.position_enu_m if own is not None else None
+        s = self.mocap.latest(leader)
+        return s.position_enu_m if s is not None else None
+
+    def _apply_command(self, kind: str) -> None:
+        st, gate = self.state, self.state.gate
+        if kind == "goto" and gate.target_enu_m is not None:
+            st.goto_xy_m = (gate.target_enu_m[0], gate.target_enu_m[1])
+            if self.cfg.is_leader:
+                st.mission_altitude_m = gate.target_enu_m[2]
+        elif kind == "spacing" and gate.spacing_m is not None:
+            self.params = self._control_params(gate.spacing_m)
+        elif kind == "altitude":
+            alt = gate.altitudes_m.get(self.cfg.vehicle.id, gate.altitudes_m.get("*"))
+            if alt is not None:
+                st.mission_altitude_m = alt
+        elif kind == "hold" and st.reference_enu_m is not None:
+            st.goto_xy_m = (st.reference_enu_m[0], st.reference_enu_m[1])
+        elif kind in ("land", "abort"):
+            st.land_requested = True
+            st.land_reason = f"operator {kind}"
+
+    def _observation(
+        self, now: float, tel, own: MocapSample | None, bodies: dict[str, Vec3 | None]
+    ) -> Observation:
+        st = self.state
+        home_z = st.home_enu_m[2] if st.home_enu_m is not None else 0.0
+        own_age = now - own.received_s if own is not None else None
+        if (
+            own is not None
+            and own_age is not None
+            and own_age <= self.cfg.supervisor.own_mocap_stale_s
+        ):
+            height: float | None = own.position_enu_m[2] - home_z
+        elif tel.local_position_s is not None:
+            height = tel.position_enu_m[2] - home_z
+        else:
+            height = None
+        ref = st.reference_enu_m
+        takeoff_done = (
+            ref is not None
+            and abs(ref[2] - st.mission_altitude_m) < 1e-9
+            and height is not None
+            and abs(height + home_z - st.mission_altitude_m) < self.cfg.mission.takeoff_tolerance_m
+        )
+        neighbour_ages = tuple(
+            (name, self._age(now, self.mocap.latest(name))) for name in self.cfg.mocap.neighbours
+        )
+        teammates = self.cfg.team.teammates
+        alive = self.team.poll_alive() if self.team is not None else set(teammates)
+        worker = self.worker
+        result = worker.last_result if worker is not None else None
+        return Observation(
+            now_s=now,
+            heartbeat_age_s=None if tel.heartbeat_s is None else now - tel.heartbeat_s,
+            armed=tel.armed,
+            in_control_mode=tel.custom_mode == self.flavour.control_custom_mode,
+            landed_state_on_ground=tel.landed_state == MAV_LANDED_STATE_ON_GROUND,
+            fused_estimate_age_s=None
+            if tel.local_position_s is None
+            else now - tel.local_position_s,
+            own_mocap_age_s=own_age,
+            height_m=height,
+            takeoff_complete=takeoff_done,
+            mocap_missing=self.mocap.missing_bodies() if self.mocap.frames_received else (),
+            mocap_rates_hz=self.mocap.rates_hz(now),
+            neighbour_ages_s=neighbour_ages,
+            teammates_alive=tuple((n, n in alive) for n in teammates),
+            teammate_phases=tuple((n, st.teammate_phases.get(n, "unknown")) for n in teammates),
+            connect_problems=self.connect_problems,
+            command_pending=worker.pending if worker is not None else False,
+            last_command=worker.last if worker is not None else None,  # type: ignore[arg-type]
+            last_command_accepted=None if result is None else result.accepted,
+            land_requested=st.land_requested,
+            land_reason=st.land_reason,
+        )
+
+    @staticmethod
+    def _age(now: float, sample: MocapSample | None) -> float | None:
+        return None if sample is None else now - sample.received_s
+
+    def _damping_velocity(self, decision: Decision, ap_velocity: Vec3) -> tuple[Vec3, str]:
+        if not decision.use_autopilot_velocity:
+            return self.state.filter.velocity_enu_m_s, "mocap"
+        if decision.vertical == "blind_descent":
+            # Damping about a slow descent: the law holds v = (0, 0, -blind_descent_speed).
+            s = self.cfg.mission.blind_descent_speed_mps
+            return (ap_velocity[0], ap_velocity[1], ap_velocity[2] + s), "autopilot"
+        return ap_velocity, "autopilot"
+
+    def _control(
+        self,
+        decision: Decision,
+        own: MocapSample | None,
+        velocity: Vec3,
+        bodies: dict[str, Vec3 | None],
+        now: float,
+    ) -> ControlOutput | None:
+        st = self.state
+        if decision.control != "fly":
+            st.reference_enu_m = None
+            return None
+        position = st.filter.position_enu_m
+        if st.reference_enu_m is None:
+            st.reference_enu_m = position  # take-off starts from where the vehicle rests
+        home = st.home_enu_m or position
+        xy = st.goto_xy_m if st.goto_xy_m is not None and self.cfg.is_leader else home[:2]
+        if decision.vertical == "mission":
+            target, ramp = (xy[0], xy[1], st.mission_altitude_m), self.ramp
+        else:
+            target, ramp = (
+                (st.reference_enu_m[0], st.reference_enu_m[1], home[2] - LAND_REFERENCE_DEPTH_M),
+                self.land_ramp,
+            )
+        dt = 1.0 / self.cfg.control.rate_hz
+        st.reference_enu_m, _ = ramp_toward(st.reference_enu_m, target, ramp, dt)
+        bodies_with_stale = {
+            n: (None if n in decision.stale_neighbours else p) for n, p in bodies.items()
+        }
+        out = control_tick(
+            position,
+            velocity,
+            bodies_with_stale,
+            st.reference_enu_m,
+            self.params,
+            objective_on=not decision.use_autopilot_velocity,
+        )
+        st.last_force_enu_n = out.limited_force_enu_n
+        return out
+
+    def _failed_tick(self, q, thrust: float) -> None:
+        st = self.state
+        st.failed_ticks += 1
+        if st.failed_ticks <= _FAILED_TICKS_LOGGED:
+            self.event(f"setpoint withheld by the final guard: q={q}, thrust={thrust}")
+
+    def _forward_mocap(self, now: float, own: MocapSample | None) -> None:
+        st = self.state
+        if own is None or own.received_s == st.last_forwarded_sample_s:
+            return
+        if now - st.last_forward_s < 1.0 / self.cfg.link.mocap_forward_rate_hz:
+            return
+        if now - own.received_s > self.cfg.supervisor.own_mocap_stale_s:
+            return
+        st.last_forward_s = now
+        st.last_forwarded_sample_s = own.received_s
+        self.link.send_mocap(
+            own.position_enu_m, own.q_enu_flu, st.filter.velocity_enu_m_s, _us(own.received_s)
+        )
+
+    def _publish_state(
+        self,
+        now: float,
+        decision: Decision,
+        own: MocapSample | None,
+        velocity: Vec3,
+        out: ControlOutput | None,
+    ) -> None:
+        st = self.state
+        if self.team is None or now - st.last_state_s < 1.0 / self.cfg.team.state_rate_hz:
+            return
+        st.last_state_s = now
+        self.team.publish_state(
+            AgentState(
+                agent_id=self.cfg.vehicle.id,
+                seq=self.team.next_seq("state"),
+                stamp_s=time.time(),
+                role="leader" if self.cfg.is_leader else "follower",
+                mode=str(decision.phase),
+                health=decision.health,
+                position_enu_m=st.filter.position_enu_m,
+                velocity_enu_mps=velocity,
+                force_enu_n=out.limited_force_enu_n if out is not None else (0.0, 0.0, 0.0),
+                reference_enu_m=st.reference_enu_m,
+            )
+        )
+
+    def _record(
+        self,
+        now,
+        decision,
+        obs,
+        tel,
+        own,
+        velocity,
+        source,
+        bodies,
+        out,
+        q,
+        thrust,
+        sent,
+        compute_us,
+    ) -> None:
+        if self._tick_ch is None:
+            return
+        zero = (0.0, 0.0, 0.0)
+        rec = records.TickRecord(
+            phase=str(decision.phase),
+            control=decision.control,
+            vertical=decision.vertical,
+            health=decision.health,
+            failsafe=self.state.supervisor.failsafe,
+            own_position_enu_m=own.position_enu_m if own is not None else None,
+            own_mocap_age_s=obs.own_mocap_age_s,
+            velocity_enu_mps=velocity,
+            velocity_source=source,
+            neighbours_enu_m=tuple(bodies.items()),
+            reference_enu_m=self.state.reference_enu_m or zero,
+            heartbeat_age_s=obs.heartbeat_age_s,
+            armed=tel.armed,
+            custom_mode=tel.custom_mode,
+            autopilot_velocity_enu_mps=tel.velocity_enu_mps,
+            psi=out.psi if out is not None else 0.0,
+            gradient_n=out.gradient_n if out is not None else zero,
+            force_enu_n=out.force_enu_n if out is not None else zero,
+            limited_force_enu_n=out.limited_force_enu_n if out is not None else zero,
+            dropped_terms=out.dropped_terms if out is not None else (),
+            limits_active=out.limits_active if out is not None else (),
+            sent=sent,
+            q_enu_flu=q,
+            thrust=thrust,
+            compute_us=compute_us,
+        )
+        self._tick_ch.write(_us(now), rec)
+
+    def event(
+        self, text: str, *, phase: Phase | None = None, publish: bool = False, failsafe: str = ""
+    ) -> None:
+        """One readable line: to the console, the flight log and (transitions) the bus."""
+        phase = phase or self.state.supervisor.phase
+        log.info("[%s] %s", self.cfg.vehicle.id, text)
+        if self._event_ch is not None:
+            self._event_ch.write(_us(self.clock()), records.EventRecord(str(phase), text))
+        if publish and self.team is not None:
+            kind = "failsafe" if failsafe and text.endswith(failsafe) else "mode"
+            self.team.publish_status(
+                StatusEvent(
+                    source=self.cfg.vehicle.id,
+                    seq=self.team.next_seq("status"),
+                    stamp_s=time.time(),
+                    kind=kind,
+                    code=str(phase),
+                    reason=text,
+                )
+            )
+
+
+def _us(t_s: float) -> int:
+    return int(t_s * 1e6)

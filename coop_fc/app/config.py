@@ -1,0 +1,181 @@
+"""Configuration of one companion process (`coop-fc companion --config FILE.toml`).
+
+Loaded with `coop_fc.typed_config`: unknown or missing keys and bad values stop the process at
+start with the file, the dotted key and the reason. Sections: [vehicle] identity and airframe,
+[link] MAVLink, [mocap] NatNet, [control] force law and objective, [mission] take-off and
+landing, [supervisor] timeouts and bands, [checks] autopilot fail-safe profile, [team] who flies
+with us, [bus] Zenoh, [commands] limits on leader commands, [log] the flight log.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Literal
+
+from coop_fc import typed_config
+from coop_fc.adapters.autopilot import SafetyProfile
+from coop_fc.app.supervisor import SupervisorParams
+from coop_fc.bus.command_check import CommandLimits, Geofence
+from coop_fc.bus.session import BusSettings
+from coop_fc.core.objective_catalogue import ObjectiveSpec
+from coop_fc.core.thrust_model import ThrustModel
+
+SCHEMA_VERSION = 1
+Vec3T = tuple[float, float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class VehicleSection:
+    id: str  # agent id: the mocap body name, the Zenoh agent id and the objective's name
+    sysid: int  # MAVLink system id of the autopilot (the companion uses it too)
+    mass_kg: float
+    thrust_model: ThrustModel
+    load_share_kg: float  # w_i, this agent's share of the load's weight
+    yaw_rad: float = 0.0  # commanded heading, ENU (from east, counter-clockwise)
+
+    def validate(self) -> None:
+        if not 1 <= self.sysid <= 250:
+            raise ValueError(f"sysid must be in 1..250, got {self.sysid}")
+        if not self.mass_kg > 0.0 or self.load_share_kg < 0.0:
+            raise ValueError("mass_kg must be > 0 and load_share_kg >= 0")
+
+
+@dataclasses.dataclass(frozen=True)
+class LinkSection:
+    url: str  # udpin:HOST:PORT (PX4 SITL sends to 14540+i) or udpout:HOST:PORT
+    backend: Literal["pymavlink", "mavsdk"] = "pymavlink"
+    autopilot: Literal["px4", "ardupilot"] = "px4"
+    mocap_message: Literal["vision_position_estimate", "odometry"] = "vision_position_estimate"
+    mocap_forward_rate_hz: float = 50.0
+    connect_timeout_s: float = 10.0
+    command_timeout_s: float = 0.5
+    command_retries: int = 3
+    identity_window_s: float = 1.5
+
+    def validate(self) -> None:
+        from coop_fc.adapters.mavlink_link import UdpUrl
+
+        UdpUrl.parse(self.url)
+        if not 1.0 <= self.mocap_forward_rate_hz <= 250.0:
+            raise ValueError(
+                f"mocap_forward_rate_hz must be in 1..250, got {self.mocap_forward_rate_hz}"
+            )
+
+
+@dataclasses.dataclass(frozen=True)
+class MocapSection:
+    neighbours: tuple[str, ...] = ()  # bodies besides our own that the objective needs
+    server_ip: str = "127.0.0.1"
+    local_ip: str = "127.0.0.1"
+    command_port: int = 1510
+    data_port: int = 1511
+    multicast: bool = False
+    multicast_address: str = "239.255.42.99"
+    up_axis: Literal["y", "z"] = "z"
+    connect_timeout_s: float = 5.0
+    velocity_cutoff_hz: float = 15.0  # velocity filter bandwidth
+
+
+@dataclasses.dataclass(frozen=True)
+class ControlSection:
+    objective: ObjectiveSpec
+    rate_hz: float = 100.0
+    damping_n_s_per_m: float = 3.0
+    damping_limit_n: float | None = 6.0
+    max_tilt_rad: float = 0.5
+    min_thrust_fraction: float = 0.05
+    max_thrust_fraction: float = 0.9
+    reference_speed_mps: float = 0.4  # how fast the reference may move (rate limiter)
+
+    def validate(self) -> None:
+        if not 20.0 <= self.rate_hz <= 1000.0:
+            raise ValueError(f"rate_hz must be in 20..1000, got {self.rate_hz}")
+        if not 0.0 <= self.min_thrust_fraction < self.max_thrust_fraction <= 1.0:
+            raise ValueError("need 0 <= min_thrust_fraction < max_thrust_fraction <= 1")
+
+
+@dataclasses.dataclass(frozen=True)
+class MissionSection:
+    """Take-off and landing; the leader's horizontal reference comes from leader commands."""
+
+    takeoff_altitude_m: float  # this agent's altitude reference after take-off (ENU z, m)
+    climb_speed_mps: float = 0.3
+    land_speed_mps: float = 0.3  # common descent rate of the team (match MPC_LAND_SPEED)
+    blind_descent_speed_mps: float = 0.3  # descent without own mocap (damping about it)
+    takeoff_tolerance_m: float = 0.15
+
+    def validate(self) -> None:
+        for name in (
+            "takeoff_altitude_m",
+            "climb_speed_mps",
+            "land_speed_mps",
+            "blind_descent_speed_mps",
+            "takeoff_tolerance_m",
+        ):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0")
+
+
+@dataclasses.dataclass(frozen=True)
+class TeamSection:
+    teammates: tuple[str, ...] = ()  # agent ids of the other companions carrying the load
+    state_rate_hz: float = 20.0
+
+
+@dataclasses.dataclass(frozen=True)
+class LogSection:
+    folder: str = "runs/flight-logs"
+    enabled: bool = True
+    flush_interval_s: float = 0.5
+    raw_mavlink: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class CompanionConfig:
+    schema_version: int
+    vehicle: VehicleSection
+    link: LinkSection
+    control: ControlSection
+    mission: MissionSection
+    mocap: MocapSection = dataclasses.field(default_factory=MocapSection)
+    supervisor: SupervisorParams = dataclasses.field(default_factory=SupervisorParams)
+    checks: SafetyProfile = dataclasses.field(default_factory=SafetyProfile)
+    team: TeamSection = dataclasses.field(default_factory=TeamSection)
+    bus: BusSettings = dataclasses.field(default_factory=BusSettings)
+    commands: CommandLimits = dataclasses.field(
+        default_factory=lambda: CommandLimits(Geofence((-5.0, -5.0, 0.0), (5.0, 5.0, 3.0)))
+    )
+    log: LogSection = dataclasses.field(default_factory=LogSection)
+
+    def validate(self) -> None:
+        if self.schema_version != SCHEMA_VERSION:
+            raise ValueError(f"schema_version must be {SCHEMA_VERSION}, got {self.schema_version}")
+        if self.vehicle.id in self.team.teammates:
+            raise ValueError(f"team.teammates must not list this vehicle ({self.vehicle.id})")
+        if self.vehicle.id in self.mocap.neighbours:
+            raise ValueError("mocap.neighbours must not list this vehicle's own body")
+        objective = self.control.objective
+        needs_leader = objective.kind in ("leader_follower", "formation", "academic")
+        if (
+            needs_leader
+            and self.vehicle.id != objective.leader
+            and (objective.leader not in self.mocap.neighbours)
+        ):
+            raise ValueError(
+                f"control.objective.leader {objective.leader!r} must be in mocap.neighbours: "
+                "a follower's objective needs the leader's pose"
+            )
+
+    @property
+    def bodies(self) -> tuple[str, ...]:
+        return (self.vehicle.id, *self.mocap.neighbours)
+
+    @property
+    def is_leader(self) -> bool:
+        return self.vehicle.id == self.control.objective.leader
+
+
+def load_config(path: str | Path, overrides: tuple[str, ...] = ()) -> CompanionConfig:
+    """Read a companion TOML file with `--set KEY=VALUE` overrides; ConfigError on any fault."""
+    return typed_config.load_file(CompanionConfig, path, overrides)

@@ -1,0 +1,141 @@
+"""`coop-fc companion --config FILE.toml [--set KEY=VALUE ...]`: one drone's companion process.
+
+SIGTERM or SIGINT once: land if airborne (or hand the vehicle back if still on the ground), then
+close the flight log and exit. A second signal exits at once (the log is still closed).
+Exit codes: 0 landed, 2 configuration error, 3 refused to fly (a check failed), 4 autopilot link
+lost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from coop_fc.adapters.link import AutopilotLink
+from coop_fc.adapters.natnet_source import NatNetSource
+from coop_fc.adapters.team_link import TeamLink
+from coop_fc.app.companion import Companion
+from coop_fc.app.config import CompanionConfig, load_config
+from coop_fc.app.records import TOPIC_MAVLINK, MavlinkRecord
+from coop_fc.flightlog.writer import LogHeader, LogWriter, git_revision
+from coop_fc.typed_config import to_dict
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("companion", help="run one drone's companion (MAVLink, mocap, bus)")
+    p.add_argument("--config", required=True, type=Path, metavar="FILE.toml")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a configuration value (repeatable)",
+    )
+    p.add_argument(
+        "--log-file",
+        type=Path,
+        default=None,
+        help="flight log path (default: <log.folder>/<vehicle>-<time>.mcap)",
+    )
+    p.set_defaults(func=main)
+
+
+def make_link(cfg: CompanionConfig, on_raw: Any) -> AutopilotLink:
+    """The configured link backend (`link.backend`)."""
+    flavour_mode = {"px4": 6 << 16, "ardupilot": 20}[cfg.link.autopilot]
+    common = dict(
+        sysid=cfg.vehicle.sysid,
+        autopilot=cfg.link.autopilot,
+        mocap_message=cfg.link.mocap_message,
+        commanding_mode=flavour_mode,
+        command_timeout_s=cfg.link.command_timeout_s,
+        command_retries=cfg.link.command_retries,
+        identity_window_s=cfg.link.identity_window_s,
+        on_raw=on_raw,
+        on_statustext=lambda text: logging.getLogger("coop_fc.autopilot").info(
+            "[%s] autopilot says: %s", cfg.vehicle.id, text
+        ),
+    )
+    if cfg.link.backend == "mavsdk":
+        from coop_fc.adapters.mavsdk_link import MavsdkLink
+
+        return MavsdkLink(cfg.link.url, **common)
+    from coop_fc.adapters.mavlink_link import MavlinkLink
+
+    return MavlinkLink(cfg.link.url, **common)
+
+
+def main(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config, tuple(args.overrides))
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    return run(cfg, log_file=args.log_file)
+
+
+def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
+    """Run the companion until it has landed, refused or lost its link; returns the exit code."""
+    stop = threading.Event()
+    signals = {"count": 0}
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        signals["count"] += 1
+        logging.getLogger("coop_fc.companion").info(
+            "[%s] %s: %s",
+            cfg.vehicle.id,
+            signal.Signals(signum).name,
+            "landing / handing back" if signals["count"] == 1 else "exiting now",
+        )
+        stop.set()
+        if signals["count"] > 1:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    with contextlib.ExitStack() as stack:
+        writer = None
+        raw_sink = None
+        if cfg.log.enabled:
+            path = log_file or Path(cfg.log.folder) / (
+                f"{cfg.vehicle.id}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+            )
+            path.parent.mkdir(parents=True, exist_ok=True)
+            writer = LogWriter(
+                path,
+                LogHeader(
+                    vehicle_id=cfg.vehicle.id, config=to_dict(cfg), git_revision=git_revision()
+                ),
+                flush_interval_s=cfg.log.flush_interval_s,
+            )
+            stack.callback(writer.close)
+            if cfg.log.raw_mavlink:
+                raw = writer.channel(TOPIC_MAVLINK, MavlinkRecord)
+                raw_sink = lambda d, t, data: raw.write(int(t * 1e6), MavlinkRecord(d, data))  # noqa: E731
+        link = make_link(cfg, raw_sink)
+        stack.callback(link.close)
+        mocap = NatNetSource(
+            cfg.bodies,
+            server_ip=cfg.mocap.server_ip,
+            local_ip=cfg.mocap.local_ip,
+            command_port=cfg.mocap.command_port,
+            data_port=cfg.mocap.data_port,
+            multicast=cfg.mocap.multicast,
+            multicast_address=cfg.mocap.multicast_address,
+            up_axis=cfg.mocap.up_axis,
+        )
+        stack.callback(mocap.close)
+        team = stack.enter_context(TeamLink(cfg.bus, cfg.vehicle.id))
+        companion = Companion(cfg, link=link, mocap=mocap, team=team, log_writer=writer)
+        try:
+            code = companion.run(stop)
+        except KeyboardInterrupt:
+            code = 130
+        companion.event(
+            f"companion exits with code {code} in phase {companion.state.supervisor.phase}"
+        )
+        return code

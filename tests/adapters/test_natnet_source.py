@@ -1,0 +1,109 @@
+"""NatNet client adapter against the SITL's NatNet server on loopback (real `natnet` library)."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import pytest
+
+from coop_fc.adapters.natnet_source import MocapError, NatNetSource, to_enu
+from coop_fc.core import quat
+from sitl.mocap.mocap_model import MocapNoise
+from sitl.mocap.natnet_server import NatNetConfig, NatNetServer
+from tests.netutil import free_udp_port
+
+
+@pytest.mark.parametrize(
+    ("pos", "rot", "up", "p_enu", "q_enu"),
+    [
+        ((1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0), "z", (1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0)),
+        # Y-up: (east, up, -north).
+        ((1.0, 3.0, -2.0), (0.0, 0.0, 0.0, 1.0), "y", (1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0)),
+        # A yaw about Motive's up axis (y) is a yaw about ENU z.
+        (
+            (0.0, 0.0, 0.0),
+            (0.0, math.sin(0.3), 0.0, math.cos(0.3)),
+            "y",
+            (0.0, 0.0, 0.0),
+            (math.cos(0.3), 0.0, 0.0, math.sin(0.3)),
+        ),
+    ],
+)
+def test_up_axis_conversion(pos, rot, up, p_enu, q_enu):
+    p, q = to_enu(pos, rot, up)
+    assert p == pytest.approx(p_enu)
+    assert q == pytest.approx(q_enu)
+
+
+class _Serve:
+    def __init__(self, bodies, poses, rate_hz=120.0):
+        cfg = NatNetConfig(
+            rate_hz=rate_hz,
+            latency_s=0.0,
+            up_axis="y",
+            command_port=free_udp_port(),
+            multicast=False,
+            noise=MocapNoise(position_std_m=0.0, rotation_std_rad=0.0),
+        )
+        self.server = NatNetServer(cfg, bodies, time.monotonic())
+        self.poses = poses
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        while not self.stop.is_set():
+            now = time.monotonic()
+            self.server.receive(now)
+            if self.server.frame_due(now):
+                self.server.capture(now, self.poses)
+            self.server.flush(now)
+            time.sleep(0.001)
+
+    def close(self):
+        self.stop.set()
+        self.thread.join()
+        self.server.close()
+
+
+def test_two_clients_on_one_host_each_get_the_stream():
+    yaw = quat.from_yaw(0.5)
+    serve = _Serve(["leader", "follower"], [((1.0, 2.0, 1.5), yaw), ((1.0, 3.0, 1.5), yaw)])
+    a = NatNetSource(["leader"], command_port=serve.server.command_port, up_axis="y")
+    b = NatNetSource(["follower", "leader"], command_port=serve.server.command_port, up_axis="y")
+    try:
+        a.start(timeout_s=3.0)
+        b.start(timeout_s=3.0)
+        time.sleep(1.2)
+        now = time.monotonic()
+        s = a.latest("leader")
+        assert s is not None and s.position_enu_m == pytest.approx((1.0, 2.0, 1.5), abs=1e-5)
+        assert s.q_enu_flu == pytest.approx(yaw, abs=1e-5)
+        assert now - s.received_s < 0.1
+        f = b.latest("follower")
+        assert f is not None and f.position_enu_m == pytest.approx((1.0, 3.0, 1.5), abs=1e-5)
+        rates = dict(b.rates_hz(now))
+        assert 90.0 < rates["follower"] < 150.0 and 90.0 < rates["leader"] < 150.0
+    finally:
+        a.close()
+        b.close()
+        serve.close()
+
+
+def test_missing_body_is_named_with_what_the_server_streams():
+    serve = _Serve(["leader"], [((0.0, 0.0, 0.0), quat.IDENTITY)])
+    src = NatNetSource(["leader", "follwer"], command_port=serve.server.command_port)
+    try:
+        with pytest.raises(MocapError, match=r"not streamed: follwer \(the server streams: leader"):
+            src.start(timeout_s=2.0)
+    finally:
+        src.close()
+        serve.close()
+
+
+def test_no_server_is_a_clear_error():
+    src = NatNetSource(["leader"], command_port=free_udp_port())
+    with pytest.raises(MocapError, match="no NatNet server answered"):
+        src.start(timeout_s=0.5)
