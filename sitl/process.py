@@ -176,6 +176,7 @@ class SitlProcess:
         self._step = 0
         self._next_truth_s = 0.0
         self._stop = False
+        self.handler_errors = 0
 
     def _open_log(self, out_dir: Path) -> None:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -296,6 +297,7 @@ class SitlProcess:
         """Receive statistics per vehicle link and of the NatNet server."""
         out: dict[str, Any] = {v.name: v.endpoint.counters() for v in self.vehicles}
         out["natnet"] = self.natnet.counters
+        out["handler_errors"] = self.handler_errors
         return out
 
     def close(self) -> None:
@@ -313,7 +315,11 @@ def _receiver(v: _Vehicle, link_id: int, proc: SitlProcess) -> Callable[[], None
     def receive() -> None:
         t = proc.world.time_s
         for msg in v.endpoint.receive(link_id):
-            v.endpoint.send(v.emulator.handle(msg, t, link_id))
+            try:
+                v.endpoint.send(v.emulator.handle(msg, t, link_id))
+            except Exception as e:  # a message the emulator cannot digest must not stop the SITL
+                proc.handler_errors += 1
+                print(f"sitl: {v.name}: error handling {msg.get_type()}: {e!r}", file=sys.stderr)
 
     return receive
 

@@ -146,7 +146,8 @@ class Px4Emulator:
         """Process one decoded message from `link`; returns what to send in reply."""
         self._now_s = now_s
         handler = self._handlers.get(msg.get_type())
-        if handler is not None and msg.get_srcSystem() != self.sysid:
+        own = msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid
+        if handler is not None and not own:  # PX4 ignores its own (looped-back) messages
             handler(msg, link)
         return self._take()
 
@@ -233,16 +234,18 @@ class Px4Emulator:
         if command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
             return self._arm_disarm(p[0], p[1])
         if command == mav.MAV_CMD_DO_SET_MODE:
-            return self._set_mode(int(p[0]), int(p[1]), int(p[2]))
+            return self._set_mode(_int(p[0]), _int(p[1]), _int(p[2]))
         if command == mav.MAV_CMD_NAV_LAND:
             self._switch(Mode.AUTO_LAND)
             return mav.MAV_RESULT_ACCEPTED
         if command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_message_interval(int(p[0]), p[1], p[2:4], p[6], link)
+            p34 = tuple(v for v in p[2:4] if math.isfinite(v))
+            p7 = p[6] if math.isfinite(p[6]) else 0.0
+            return self._set_message_interval(_int(p[0]), p[1], p34, p7, link)
         if command == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
-            return self._get_message_interval(int(p[0]), link)
+            return self._get_message_interval(_int(p[0]), link)
         if command == mav.MAV_CMD_REQUEST_MESSAGE:
-            return self._request_message(int(p[0]), link)
+            return self._request_message(_int(p[0]), link)
         if command == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return self._request_message(mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, link)
         if command == mav.MAV_CMD_GET_HOME_POSITION:
@@ -250,11 +253,11 @@ class Px4Emulator:
         return mav.MAV_RESULT_UNSUPPORTED
 
     def _arm_disarm(self, p1: float, p2: float) -> int | None:
-        forced = round(p2) == FORCE_MAGIC
-        if round(p1) == 1:
+        forced = math.isfinite(p2) and round(p2) == FORCE_MAGIC  # MAVSDK sends p2 = NaN
+        if math.isfinite(p1) and round(p1) == 1:
             # MAVLink arming is always external: checks run even when forced (upstream ~v1.15+).
             return self._arm()
-        if round(p1) == 0:
+        if math.isfinite(p1) and round(p1) == 0:
             return self._disarm(forced)
         return None  # PX4 leaves a malformed p1 unacknowledged
 
@@ -279,7 +282,7 @@ class Px4Emulator:
         if self.estimator.inertial is None:
             return "sensors not ready"
         if not self.estimator.position_valid(self._now_s):
-            return "no valid position estimate (no vision pose fused)"
+            return "no vision pose fused"
         if self.mode is Mode.OFFBOARD and not self._signal_fresh():
             return "no offboard signal"
         return None
@@ -315,7 +318,7 @@ class Px4Emulator:
         if target.needs_position and not self.estimator.position_valid(self._now_s):
             self._statustext(
                 mav.MAV_SEVERITY_CRITICAL,
-                f"Switching to {target.name} is currently not available: no position estimate",
+                f"Switching to {target.name} denied: no position estimate",
             )
             return mav.MAV_RESULT_TEMPORARILY_REJECTED
         self._switch(target)
@@ -333,7 +336,8 @@ class Px4Emulator:
     ) -> int:
         name = _msg_name(msg_id)
         schedule = self.streams[link]
-        if name is None or name == "HEARTBEAT" or not schedule.known(name) or any(p34) or p7:
+        bad = not math.isfinite(interval_us) or any(p34) or p7
+        if name is None or name == "HEARTBEAT" or not schedule.known(name) or bad:
             return mav.MAV_RESULT_FAILED
         schedule.set_interval_us(name, interval_us, self._now_s)
         return mav.MAV_RESULT_ACCEPTED
@@ -721,6 +725,11 @@ class Px4Emulator:
 def _msg_name(msg_id: int) -> str | None:
     cls = mav.mavlink_map.get(msg_id)
     return None if cls is None else str(cls.msgname)
+
+
+def _int(value: float) -> int:
+    """A command parameter as an integer; NaN ("unused" for many senders) reads as -1."""
+    return int(value) if math.isfinite(value) else -1
 
 
 def _conj(q: Quat) -> Quat:
