@@ -79,7 +79,7 @@ def test_more_than_three_anchors_give_the_minimum_norm_split():
                    options={"ftol": 1e-14, "maxiter": 500})
     assert ref.success
     assert w == pytest.approx(tuple(ref.x), abs=1e-6)
-    # A lopsided layout where the min-norm solution leaves one anchor slack (w = 0).
+    # An anchor far out: still balanced, and no larger in norm than a hand-made feasible split.
     anchors = [(1.0, 0.0, 0.0), (-1.0, 1.0, 0.0), (-1.0, -1.0, 0.0), (3.0, 0.0, 0.0)]
     w = load_shares(anchors, 1.0)
     assert min(w) >= 0.0 and balance(anchors, w) == pytest.approx((1.0, 0.0, 0.0), abs=1e-9)
