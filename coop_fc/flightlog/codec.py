@@ -1,9 +1,14 @@
 """Exact dataclass ↔ JSON codec and JSON-schema generation for flight-log records.
 
 A record type is a (frozen) dataclass whose fields are floats, ints, bools, strings, bytes, None,
-Enums, tuples/lists of those, dicts with string keys, nested dataclasses, and Optional/Union/Literal
-of those. Encoding is JSON with Python's float repr, which is the shortest string that parses back
-to the same double, so every finite float (including -0.0) round-trips bit for bit. Non-finite
+Enums, tuples/lists of those, dicts or Mappings with string keys, nested dataclasses, and
+Optional/Union/Literal of those. A field typed by a Protocol or other non-dataclass class (say
+`tuple[Term, ...]`) holds dataclass instances of any concrete type, written as
+{"type": "module:Class", "value": {...}}; decoding resolves the class from coop_fc's modules or
+modules already imported, and never imports anything else.
+
+Encoding is JSON with Python's float repr, which is the shortest string that parses back to the
+same double, so every finite float (including -0.0) round-trips bit for bit. Non-finite
 floats, which JSON cannot spell, are written as the strings "NaN", "Infinity", "-Infinity" and
 parsed back by `float()`. Bytes are base64 strings (JSON schema `contentEncoding: base64`, which
 Foxglove understands).
@@ -17,11 +22,13 @@ from __future__ import annotations
 import base64
 import dataclasses
 import enum
+import importlib
 import json
 import math
+import sys
 import types
 import typing
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from functools import cache
 from typing import Any
 
@@ -77,6 +84,8 @@ def encoder(tp: Any) -> Encoder:
         return lambda e: e.value
     if dataclasses.is_dataclass(tp):
         return _dataclass_encoder(typing.cast(type, tp))
+    if _is_polymorphic(tp):
+        return _tagged_encode
     origin = typing.get_origin(tp)
     if origin is typing.Literal:
         return _identity
@@ -98,13 +107,61 @@ def encoder(tp: Any) -> Encoder:
             enc = encs[0]
             return lambda seq: [enc(v) for v in seq]
         return lambda seq: [e(v) for e, v in zip(encs, seq, strict=True)]
-    if origin is dict:
+    if origin in (dict, Mapping):
         args = typing.get_args(tp)
         enc = encoder(args[1]) if args else _identity
-        if enc is _identity:
+        if enc is _identity and origin is dict:
             return _identity
         return lambda d: {k: enc(v) for k, v in d.items()}
     raise CodecError(f"unsupported field type {tp!r}")
+
+
+def _is_polymorphic(tp: Any) -> bool:
+    """A plain class (a Protocol, an ABC) standing for dataclasses of several concrete types."""
+    return (
+        isinstance(tp, type)
+        and typing.get_origin(tp) is None
+        and tp not in _SCALARS
+        and not issubclass(tp, enum.Enum)
+        and not dataclasses.is_dataclass(tp)
+        and tp.__module__ != "builtins"
+    )
+
+
+def _type_tag(cls: type) -> str:
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+def _tagged_encode(value: Any) -> Any:
+    cls = type(value)
+    if not dataclasses.is_dataclass(cls):
+        raise CodecError(f"{cls.__qualname__} is not a dataclass and cannot be logged")
+    return {"type": _type_tag(cls), "value": encoder(cls)(value)}
+
+
+@cache
+def _resolve_tag(tag: str) -> type:
+    module_name, _, qualname = tag.partition(":")
+    module = sys.modules.get(module_name)
+    if module is None and (module_name == "coop_fc" or module_name.startswith("coop_fc.")):
+        module = importlib.import_module(module_name)
+    if module is None:
+        raise CodecError(f"unknown record type {tag!r} (module not loaded)")
+    obj: Any = module
+    for part in qualname.split("."):
+        obj = getattr(obj, part, None)
+    if not (isinstance(obj, type) and dataclasses.is_dataclass(obj)):
+        raise CodecError(f"unknown record type {tag!r}")
+    return obj
+
+
+def _tagged_decoder(base: type) -> Decoder:
+    def dec_tagged(d: Any) -> Any:
+        if not (isinstance(d, dict) and set(d) == {"type", "value"}):
+            raise CodecError(f"expected {{type, value}} for a {base.__qualname__}, got {d!r}")
+        return decoder(_resolve_tag(d["type"]))(d["value"])
+
+    return dec_tagged
 
 
 def _dataclass_encoder(cls: type) -> Encoder:
@@ -141,6 +198,8 @@ def decoder(tp: Any) -> Decoder:
         return tp
     if dataclasses.is_dataclass(tp):
         return _dataclass_decoder(typing.cast(type, tp))
+    if _is_polymorphic(tp):
+        return _tagged_decoder(tp)
     origin = typing.get_origin(tp)
     if origin is typing.Literal:
         allowed = typing.get_args(tp)
@@ -160,7 +219,7 @@ def decoder(tp: Any) -> Decoder:
         return _union_decoder(arms, optional)
     if origin in (tuple, list):
         return _sequence_decoder(tp, origin)
-    if origin is dict:
+    if origin in (dict, Mapping):
         args = typing.get_args(tp)
         dec = decoder(args[1]) if args else _identity
         return lambda d: {k: dec(v) for k, v in d.items()}
@@ -298,6 +357,14 @@ def json_schema(tp: Any) -> dict[str, Any]:
         return {}
     if isinstance(tp, type) and issubclass(tp, enum.Enum):
         return {"enum": [m.value for m in tp], "title": tp.__qualname__}
+    if _is_polymorphic(tp):
+        return {
+            "type": "object",
+            "title": tp.__qualname__,
+            "description": "a concrete record: its Python type and its fields",
+            "properties": {"type": {"type": "string"}, "value": {"type": "object"}},
+            "required": ["type", "value"],
+        }
     if dataclasses.is_dataclass(tp):
         hints = _hints(typing.cast(type, tp))
         fields = dataclasses.fields(tp)
@@ -328,7 +395,7 @@ def json_schema(tp: Any) -> dict[str, Any]:
             "minItems": len(items),
             "maxItems": len(items),
         }
-    if origin is dict:
+    if origin in (dict, Mapping):
         return {"type": "object", "additionalProperties": json_schema(args[1]) if args else {}}
     raise CodecError(f"unsupported field type {tp!r}")
 

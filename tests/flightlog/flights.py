@@ -31,7 +31,7 @@ def circle_flight(n: int = 200, rate_hz: float = 50.0) -> list[NedSample]:
         v = (f32(-0.2 * math.sin(a)), f32(0.2 * math.cos(a)), f32(0.0))
         yaw = 0.1 * t
         q = (f32(math.cos(yaw / 2)), f32(0.0), f32(0.0), f32(math.sin(yaw / 2)))
-        out.append(NedSample(int(round(t * 1e6)) + 1_000_000, p, v, q, (0.0, 0.0, f32(0.1))))
+        out.append(NedSample(round(t * 1e6) + 1_000_000, p, v, q, (0.0, 0.0, f32(0.1))))
     return out
 
 

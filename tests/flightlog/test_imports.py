@@ -40,7 +40,7 @@ def test_import_converts_every_sample_to_enu_flu(tmp_path, suffix):
 
 
 def test_import_errors_are_clear(tmp_path):
-    with pytest.raises(FlightImportError, match="unknown flight-log type '.bin'"):
+    with pytest.raises(FlightImportError, match=r"unknown flight-log type '\.bin'"):
         read_flight(tmp_path / "x.bin")
     with pytest.raises(FlightImportError, match="no such file"):
         read_flight(tmp_path / "x.ulg")

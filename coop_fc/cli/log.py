@@ -1,0 +1,108 @@
+"""`coop-fc log`: inspect, plot, replay and export flight logs (logic in coop_fc.flightlog)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    parser = subparsers.add_parser(
+        "log",
+        help="inspect, plot, replay and export flight logs",
+        description="Inspect, plot, replay and export coop-fc flight logs (MCAP); replay real "
+        "single-vehicle flights (.tlog, .ulg) through the controller.",
+    )
+    verbs = parser.add_subparsers(dest="log_verb", metavar="ACTION", required=True)
+
+    info = verbs.add_parser("info", help="duration, channels, rates, gaps, events, signal ranges")
+    info.add_argument("log", type=Path)
+    info.set_defaults(func=_info)
+
+    export = verbs.add_parser("export", help="one CSV per channel, MAVLink as .tlog, metadata")
+    export.add_argument("log", type=Path)
+    export.add_argument("--csv", type=Path, required=True, metavar="DIR", help="output folder")
+    export.set_defaults(func=_export)
+
+    plot = verbs.add_parser("plot", help="the chapter-5 figures of one or more agents' logs")
+    plot.add_argument(
+        "logs",
+        type=Path,
+        nargs="+",
+        metavar="LOG",
+        help="companion logs (one per agent) and optionally the SITL truth log",
+    )
+    plot.add_argument("--out", type=Path, required=True, metavar="DIR")
+    plot.set_defaults(func=_plot)
+
+    replay = verbs.add_parser(
+        "replay",
+        help="re-run the controller on a log's inputs; check or compare setpoints",
+        description="Re-run agent_controller.step on every logged tick. Without changes every "
+        "setpoint must match the log bit for bit (exit 1 and the first differing tick and field "
+        "otherwise). With --config/--set (AgentParams fields, e.g. --set force_law."
+        "damping_n_s_per_m=2.0) it writes what the changed parameters would have commanded, "
+        "beside what was commanded, with figures. A .tlog or .ulg of a real flight is replayed "
+        "with the parameters of --config (required then).",
+    )
+    replay.add_argument("log", type=Path)
+    replay.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="TOML of AgentParams values (partial: the logged ones fill the rest)",
+    )
+    replay.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        dest="overrides",
+        help="override one AgentParams field (repeatable)",
+    )
+    replay.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="folder for the comparison (default: next to the log)",
+    )
+    replay.set_defaults(func=_replay)
+
+
+def _info(args: argparse.Namespace) -> int:
+    from coop_fc.flightlog.info import format_summary, summarize
+    from coop_fc.flightlog.reader import open_log
+
+    print(format_summary(summarize(open_log(args.log))))
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from coop_fc.flightlog.export import export_csv
+    from coop_fc.flightlog.reader import open_log
+
+    for path in export_csv(open_log(args.log), args.csv):
+        print(path)
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from coop_fc.flightlog.plot import plot_logs
+    from coop_fc.flightlog.reader import open_log
+
+    for path in plot_logs([open_log(p) for p in args.logs], args.out):
+        print(path)
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from coop_fc.flightlog import replay
+
+    return replay.run_cli(
+        args.log,
+        config=args.config,
+        overrides=args.overrides,
+        out_dir=args.out,
+        stdout=sys.stdout,
+    )

@@ -1,0 +1,72 @@
+"""`coop-fc log export`: one CSV per channel, the raw MAVLink traffic as a .tlog, and a JSON file
+with the log's header, configuration and channel schemas.
+
+CSV columns are `t_s` (seconds since the log's first record), `log_time_us` (shared time base),
+`mono_us` (writer's monotonic clock) and the flattened fields (`p_enu_m[0]`, `setpoint.thrust`);
+floats are written with repr, so a CSV keeps every bit. The .tlog holds both directions in the
+format QGroundControl and MAVExplorer read (8-byte big-endian µs wall-clock stamp, then the packet).
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import json
+import struct
+from pathlib import Path
+
+from coop_fc.flightlog.reader import FlightLog
+from coop_fc.flightlog.records import TOPIC_MAVLINK
+
+
+def _file_name(topic: str) -> str:
+    return topic.strip("/").replace("/", "_") or "root"
+
+
+def export_csv(log: FlightLog, out_dir: str | Path) -> list[Path]:
+    """Write the export files into `out_dir` (created if needed); returns the paths written."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    start_us = log.start_us or 0
+    written = []
+    for topic in sorted(log.channels):
+        cols = log.columns(topic)
+        names = list(cols)
+        path = out / f"{_file_name(topic)}.csv"
+        with path.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["t_s", *names])
+            n = len(cols["log_time_us"])
+            for i in range(n):
+                t_s = (int(cols["log_time_us"][i]) - start_us) * 1e-6
+                w.writerow([repr(t_s), *(_cell(cols[k][i]) for k in names)])
+        written.append(path)
+    if log.has(TOPIC_MAVLINK):
+        path = out / "mavlink.tlog"
+        with path.open("wb") as f:
+            for r in log.topic_records(TOPIC_MAVLINK):
+                frame = json.loads(r.data)
+                f.write(struct.pack(">Q", r.log_time_us) + base64.b64decode(frame["data"]))
+        written.append(path)
+    meta = {
+        "header": log.header,
+        "config": log.config,
+        "truncated": log.truncated,
+        "writer_stats": log.writer_stats,
+        "channels": {
+            t: {"count": c.count, "schema_name": c.schema_name, "schema": c.schema}
+            for t, c in sorted(log.channels.items())
+        },
+    }
+    path = out / "metadata.json"
+    path.write_text(json.dumps(meta, indent=2) + "\n")
+    written.append(path)
+    return written
+
+
+def _cell(value: object) -> str:
+    if hasattr(value, "item"):  # numpy scalar → Python scalar (repr of np.float64 is verbose)
+        value = value.item()
+    if isinstance(value, float):
+        return repr(value)
+    return "" if value is None else str(value)

@@ -1,0 +1,197 @@
+"""`coop-fc log info`: what is in a flight log, in one screen.
+
+Duration, agent, channels with their rates and largest gaps, the setpoint rate, every logged
+event (fail-safe and lifecycle transitions), stretches where the mocap input went stale, and the
+range of every numeric input and output signal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+
+import numpy as np
+
+from coop_fc.flightlog.reader import FlightLog
+from coop_fc.flightlog.records import TOPIC_EVENTS, TOPIC_INPUTS, TOPIC_OUTPUTS
+
+GAP_FACTOR = 3.0
+"""A gap is an interval longer than this many median periods of its channel."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ChannelSummary:
+    topic: str
+    count: int
+    rate_hz: float
+    """Median rate (1 / median interval); 0 with fewer than two records."""
+    max_gap_s: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Gap:
+    topic: str
+    start_s: float
+    """Time of the last record before the gap, s since the log's start."""
+    length_s: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Event:
+    t_s: float
+    kind: str
+    state: str
+    text: str
+
+
+@dataclasses.dataclass(frozen=True)
+class SignalRange:
+    name: str
+    minimum: float
+    maximum: float
+
+
+@dataclasses.dataclass(frozen=True)
+class LogSummary:
+    path: str
+    vehicle_id: str
+    role: str
+    git_revision: str
+    start_utc: str
+    duration_s: float
+    truncated: bool
+    channels: tuple[ChannelSummary, ...]
+    setpoint_rate_hz: float
+    gaps: tuple[Gap, ...]
+    mocap_stale: tuple[Gap, ...]
+    """Stretches where the controller found its own mocap pose missing or too old."""
+    events: tuple[Event, ...]
+    signals: tuple[SignalRange, ...]
+
+
+def _intervals_s(stamps_us: np.ndarray) -> np.ndarray:
+    return np.diff(np.sort(stamps_us)).astype(np.float64) * 1e-6
+
+
+def _stretches(t_us: np.ndarray, flag: np.ndarray, start_us: int) -> list[Gap]:
+    """Runs of True in `flag`, from the first flagged tick to the first clear one after it."""
+    out = []
+    on = flag.astype(bool)
+    edges = np.flatnonzero(np.diff(np.concatenate(([False], on, [False])).astype(np.int8)))
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        end = t_us[b] if b < len(t_us) else t_us[-1]
+        out.append(Gap("mocap", (int(t_us[a]) - start_us) * 1e-6, (int(end) - int(t_us[a])) * 1e-6))
+    return out
+
+
+def summarize(log: FlightLog) -> LogSummary:
+    start_us = log.start_us or 0
+    channels = []
+    gaps = []
+    for topic, info in sorted(log.channels.items()):
+        stamps = np.array([r.log_time_us for r in log.topic_records(topic)], dtype=np.int64)
+        dt = _intervals_s(stamps)
+        positive = dt[dt > 0]
+        median = float(np.median(positive)) if positive.size else 0.0
+        channels.append(
+            ChannelSummary(
+                topic,
+                info.count,
+                1.0 / median if median > 0 else 0.0,
+                float(dt.max()) if dt.size else 0.0,
+            )
+        )
+        if topic in (TOPIC_INPUTS, TOPIC_OUTPUTS) and median > 0:
+            sorted_stamps = np.sort(stamps)
+            for i in np.flatnonzero(dt > GAP_FACTOR * median):
+                gaps.append(Gap(topic, (sorted_stamps[i] - start_us) * 1e-6, float(dt[i])))
+    mocap_stale = []
+    if log.has(TOPIC_OUTPUTS):
+        cols = log.columns(TOPIC_OUTPUTS)
+        if "own_position_stale" in cols:
+            mocap_stale = _stretches(cols["log_time_us"], cols["own_position_stale"], start_us)
+    rates = {c.topic: c.rate_hz for c in channels}
+    events = []
+    if log.has(TOPIC_EVENTS):
+        for r in log.topic_records(TOPIC_EVENTS):
+            e = json.loads(r.data)
+            events.append(
+                Event(
+                    (r.log_time_us - start_us) * 1e-6,
+                    e.get("kind", ""),
+                    e.get("state", ""),
+                    e.get("text", ""),
+                )
+            )
+    signals = []
+    for topic in (TOPIC_INPUTS, TOPIC_OUTPUTS):
+        if not log.has(topic):
+            continue
+        for name, col in log.columns(topic).items():
+            if name in ("log_time_us", "mono_us") or col.dtype == object:
+                continue
+            values = col.astype(np.float64)
+            finite = values[np.isfinite(values)]
+            if finite.size:
+                prefix = "in" if topic == TOPIC_INPUTS else "out"
+                signals.append(
+                    SignalRange(f"{prefix}.{name}", float(finite.min()), float(finite.max()))
+                )
+    start_utc = (
+        datetime.datetime.fromtimestamp(start_us * 1e-6, datetime.UTC).isoformat(
+            timespec="milliseconds"
+        )
+        if log.start_us is not None
+        else "-"
+    )
+    return LogSummary(
+        path=str(log.path),
+        vehicle_id=log.vehicle_id,
+        role=log.role,
+        git_revision=log.header.get("git_revision", "unknown"),
+        start_utc=start_utc,
+        duration_s=log.duration_s,
+        truncated=log.truncated,
+        channels=tuple(channels),
+        setpoint_rate_hz=rates.get(TOPIC_OUTPUTS, 0.0),
+        gaps=tuple(gaps),
+        mocap_stale=tuple(mocap_stale),
+        events=tuple(events),
+        signals=tuple(signals),
+    )
+
+
+def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
+    lines = [
+        f"log        {s.path}",
+        f"vehicle    {s.vehicle_id} ({s.role}), coop-fc {s.git_revision}",
+        f"start      {s.start_utc}, duration {s.duration_s:.3f} s"
+        + (
+            "  [cut short: no footer, written by a process that did not close it]"
+            if s.truncated
+            else ""
+        ),
+        f"setpoints  {s.setpoint_rate_hz:.1f} Hz",
+        "channels   topic                     count    rate_hz   max_gap_s",
+    ]
+    for c in s.channels:
+        row = f"{c.topic:<24} {c.count:>6} {c.rate_hz:>10.1f} {c.max_gap_s:>11.3f}"
+        lines.append(f"           {row}")
+    lines.append(f"gaps       {len(s.gaps)} (intervals > {GAP_FACTOR:g}x the median period)")
+    for g in s.gaps[:20]:
+        lines.append(f"           {g.topic} at {g.start_s:.3f} s: {g.length_s:.3f} s")
+    lines.append(f"mocap      {len(s.mocap_stale)} stale stretch(es) (own pose missing or old)")
+    for g in s.mocap_stale[:20]:
+        lines.append(f"           from {g.start_s:.3f} s for {g.length_s:.3f} s")
+    lines.append(f"events     {len(s.events)}")
+    for e in s.events:
+        state = f" -> {e.state}" if e.state else ""
+        lines.append(f"           {e.t_s:9.3f} s  {e.kind}{state}: {e.text}")
+    if s.signals:
+        lines.append("signals    name                                          min          max")
+        for sig in s.signals[:max_signals]:
+            lines.append(f"           {sig.name:<40} {sig.minimum:>12.5g} {sig.maximum:>12.5g}")
+        if len(s.signals) > max_signals:
+            lines.append(f"           ... {len(s.signals) - max_signals} more (log export --csv)")
+    return "\n".join(lines)

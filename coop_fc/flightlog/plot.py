@@ -1,0 +1,320 @@
+"""`coop-fc log plot`: the thesis' chapter-5 figures from companion logs, on one time base.
+
+Positions x, y, z per agent with references, spacing between agents, altitudes, speeds, attitude
+(roll, pitch, yaw), angular speed and the 3D trajectory, plus force components, limits active and,
+when the SITL's truth log is given, cable tensions. Companion logs give the agent's own estimate
+(inputs), the commanded attitude (outputs) and, when the raw MAVLink traffic holds
+ATTITUDE_QUATERNION, the measured attitude and body rates (converted NED/FRD → ENU/FLU by
+`coop_fc.core.frames`). Time is seconds since the earliest record of all logs given.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import itertools
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from coop_fc.core import frames, quat
+from coop_fc.flightlog.reader import FlightLog
+from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_MAVLINK, TOPIC_OUTPUTS
+
+if TYPE_CHECKING:
+    from coop_fc.flightlog.replay import ReplayResult
+
+
+@dataclasses.dataclass
+class AgentSeries:
+    name: str
+    t_us: np.ndarray
+    p_enu_m: np.ndarray
+    """(N, 3); NaN where the agent had no position."""
+    v_enu_m_s: np.ndarray
+    p_ref_enu_m: np.ndarray | None = None
+    rpy_rad: np.ndarray | None = None
+    """(M, 3) attitude (measured when available, else commanded) at `rpy_t_us`."""
+    rpy_t_us: np.ndarray | None = None
+    rpy_label: str = ""
+    omega_rad_s: np.ndarray | None = None
+    """(M, 3) body rates FLU at `rpy_t_us` (measured only)."""
+    force_enu_n: np.ndarray | None = None
+    limits: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+
+
+def _vec(cols: dict[str, np.ndarray], name: str, n: int = 3) -> np.ndarray:
+    return np.column_stack([cols[f"{name}[{i}]"].astype(float) for i in range(n)])
+
+
+def _companion_series(log: FlightLog) -> AgentSeries:
+    cin = log.columns(TOPIC_INPUTS)
+    n = len(cin["log_time_us"])
+    p = _vec(cin, "position_enu_m") if "position_enu_m[0]" in cin else np.full((n, 3), np.nan)
+    s = AgentSeries(log.vehicle_id, cin["log_time_us"], p, _vec(cin, "velocity_enu_m_s"),
+                    p_ref_enu_m=_vec(cin, "reference.position_enu_m"))
+    if log.has(TOPIC_OUTPUTS):
+        outs = log.payloads(TOPIC_OUTPUTS)
+        t_out = np.array([r.log_time_us for r in log.topic_records(TOPIC_OUTPUTS)])
+        s.force_enu_n = np.array([o["force_enu_n"] for o in outs], dtype=float)
+        names = sorted({k for o in outs for k in o["limits_active"]})
+        s.limits = {k: np.array([k in o["limits_active"] for o in outs]) for k in names}
+        s.rpy_t_us = t_out
+        s.rpy_rad = np.array([quat.to_euler_zyx(tuple(o["q_enu_flu"])) for o in outs])
+        s.rpy_label = "commanded"
+    if log.has(TOPIC_MAVLINK):
+        measured = _measured_attitude(log)
+        if measured is not None:
+            s.rpy_t_us, s.rpy_rad, s.omega_rad_s = measured
+            s.rpy_label = "measured"
+    return s
+
+
+def _measured_attitude(log: FlightLog) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """ATTITUDE_QUATERNION packets received from the autopilot, decoded with pymavlink."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    t, rpy, omega = [], [], []
+    for r in log.topic_records(TOPIC_MAVLINK):
+        frame = json.loads(r.data)
+        if frame["direction"] != "rx":
+            continue
+        for msg in parser.parse_buffer(base64.b64decode(frame["data"])) or []:
+            if msg.get_type() != "ATTITUDE_QUATERNION":
+                continue
+            q = frames.q_ned_frd_to_enu_flu((msg.q1, msg.q2, msg.q3, msg.q4))
+            t.append(r.log_time_us)
+            rpy.append(quat.to_euler_zyx(q))
+            omega.append(frames.frd_to_flu((msg.rollspeed, msg.pitchspeed, msg.yawspeed)))
+    if not t:
+        return None
+    return np.array(t), np.array(rpy), np.array(omega)
+
+
+def _truth_series(log: FlightLog) -> tuple[list[AgentSeries], dict[str, Any]]:
+    agents = []
+    extra: dict[str, Any] = {}
+    for topic in sorted(log.channels):
+        if topic.startswith("/truth/vehicle/"):
+            c = log.columns(topic)
+            agents.append(AgentSeries(
+                f"{topic.rsplit('/', 1)[-1]} (truth)", c["log_time_us"],
+                _vec(c, "position_enu_m"), _vec(c, "velocity_enu_m_s"),
+                p_ref_enu_m=_vec(c, "reference_enu_m"),
+            ))
+    if log.has("/truth/load"):
+        c = log.columns("/truth/load")
+        extra["load"] = (c["log_time_us"], _vec(c, "position_enu_m"))
+    if log.has("/truth/cables"):
+        c = log.columns("/truth/cables")
+        k = sorted(x for x in c if x.startswith("tension_n["))
+        extra["tension"] = (c["log_time_us"], np.column_stack([c[x] for x in k]))
+    return agents, extra
+
+
+def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
+    """Write the figures (PNG) into `out_dir`; returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not logs:
+        raise ValueError("no logs to plot")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    agents: list[AgentSeries] = []
+    extra: dict[str, Any] = {}
+    for log in logs:
+        if log.role == "sitl-truth":
+            a, e = _truth_series(log)
+            agents += a
+            extra.update(e)
+        elif log.has(TOPIC_INPUTS):
+            agents.append(_companion_series(log))
+        else:
+            raise ValueError(f"{log.path}: neither a companion log with {TOPIC_INPUTS} nor a "
+                             "SITL truth log")
+    t0 = min(int(log.start_us) for log in logs if log.start_us is not None)
+
+    def ts(t_us: np.ndarray) -> np.ndarray:
+        return (t_us.astype(np.int64) - t0) * 1e-6
+
+    written: list[Path] = []
+
+    def save(fig: Any, name: str) -> None:
+        fig.tight_layout()
+        path = out / f"{name}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
+    for ax, i, label in zip(axes, range(3), ("x", "y", "z"), strict=True):
+        for a in agents:
+            line, = ax.plot(ts(a.t_us), a.p_enu_m[:, i], label=a.name)
+            if a.p_ref_enu_m is not None:
+                ax.plot(ts(a.t_us), a.p_ref_enu_m[:, i], "--", color=line.get_color(),
+                        label=f"{a.name} ref")
+        ax.set_ylabel(f"{label} [m]")
+        ax.grid(True)
+    axes[0].legend(fontsize=7, ncol=2)
+    axes[-1].set_xlabel("t [s]")
+    save(fig, "positions")
+
+    if len(agents) >= 2:
+        fig, ax = plt.subplots(figsize=(8, 4))
+        for a, b in itertools.combinations(agents, 2):
+            pb = np.column_stack([np.interp(a.t_us, b.t_us, b.p_enu_m[:, i]) for i in range(3)])
+            ax.plot(ts(a.t_us), np.linalg.norm(a.p_enu_m - pb, axis=1), label=f"{a.name}–{b.name}")
+        ax.set_ylabel("spacing [m]")
+        ax.set_xlabel("t [s]")
+        ax.legend(fontsize=7)
+        ax.grid(True)
+        save(fig, "spacing")
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for a in agents:
+        ax.plot(ts(a.t_us), a.p_enu_m[:, 2], label=a.name)
+    if "load" in extra:
+        ax.plot(ts(extra["load"][0]), extra["load"][1][:, 2], "k", label="load")
+    ax.set_ylabel("altitude z [m]")
+    ax.set_xlabel("t [s]")
+    ax.legend(fontsize=7)
+    ax.grid(True)
+    save(fig, "altitudes")
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for a in agents:
+        ax.plot(ts(a.t_us), np.linalg.norm(a.v_enu_m_s, axis=1), label=a.name)
+    ax.set_ylabel("speed [m/s]")
+    ax.set_xlabel("t [s]")
+    ax.legend(fontsize=7)
+    ax.grid(True)
+    save(fig, "speeds")
+
+    with_att = [a for a in agents if a.rpy_rad is not None and a.rpy_t_us is not None]
+    if with_att:
+        fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
+        for ax, i, label in zip(axes, range(3), ("roll", "pitch", "yaw"), strict=True):
+            for a in with_att:
+                assert a.rpy_rad is not None and a.rpy_t_us is not None
+                ax.plot(ts(a.rpy_t_us), np.degrees(a.rpy_rad[:, i]),
+                        label=f"{a.name} ({a.rpy_label})")
+            ax.set_ylabel(f"{label} [deg]")
+            ax.grid(True)
+        axes[0].legend(fontsize=7)
+        axes[-1].set_xlabel("t [s]")
+        save(fig, "attitude")
+
+    with_rates = [a for a in agents if a.omega_rad_s is not None]
+    if with_rates:
+        fig, ax = plt.subplots(figsize=(8, 4))
+        for a in with_rates:
+            assert a.omega_rad_s is not None and a.rpy_t_us is not None
+            ax.plot(ts(a.rpy_t_us), np.linalg.norm(a.omega_rad_s, axis=1), label=a.name)
+        ax.set_ylabel("angular speed [rad/s]")
+        ax.set_xlabel("t [s]")
+        ax.legend(fontsize=7)
+        ax.grid(True)
+        save(fig, "angular_speed")
+
+    fig = plt.figure(figsize=(7, 6))
+    ax3 = fig.add_subplot(projection="3d")
+    for a in agents:
+        ax3.plot(a.p_enu_m[:, 0], a.p_enu_m[:, 1], a.p_enu_m[:, 2], label=a.name)
+    if "load" in extra:
+        lp = extra["load"][1]
+        ax3.plot(lp[:, 0], lp[:, 1], lp[:, 2], "k", label="load")
+    ax3.set_xlabel("x [m]")
+    ax3.set_ylabel("y [m]")
+    ax3.set_zlabel("z [m]")
+    ax3.legend(fontsize=7)
+    save(fig, "trajectory_3d")
+
+    with_force = [a for a in agents if a.force_enu_n is not None]
+    if with_force:
+        fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
+        for ax, i, label in zip(axes, range(3), ("F_x", "F_y", "F_z"), strict=True):
+            for a in with_force:
+                assert a.force_enu_n is not None and a.rpy_t_us is not None
+                ax.plot(ts(a.t_us[: len(a.force_enu_n)]), a.force_enu_n[:, i], label=a.name)
+            ax.set_ylabel(f"{label} [N]")
+            ax.grid(True)
+        axes[0].legend(fontsize=7)
+        axes[-1].set_xlabel("t [s]")
+        save(fig, "force")
+
+        fig, ax = plt.subplots(figsize=(8, 3 + 0.3 * len(with_force)))
+        row = 0
+        labels = []
+        for a in with_force:
+            for name, on in a.limits.items():
+                t = ts(a.t_us[: len(on)])
+                ax.fill_between(t, row + 0.1, row + 0.9, where=on, step="post")
+                labels.append(f"{a.name}: {name}")
+                row += 1
+        ax.set_yticks([i + 0.5 for i in range(row)], labels, fontsize=7)
+        ax.set_xlabel("t [s]")
+        ax.set_title("limits active" if row else "limits active: none")
+        save(fig, "limits")
+
+    if "tension" in extra:
+        fig, ax = plt.subplots(figsize=(8, 4))
+        t, tension = extra["tension"]
+        for i in range(tension.shape[1]):
+            ax.plot(ts(t), tension[:, i], label=f"cable {i}")
+        ax.set_ylabel("tension [N]")
+        ax.set_xlabel("t [s]")
+        ax.legend(fontsize=7)
+        ax.grid(True)
+        save(fig, "cable_tensions")
+    return written
+
+
+def _pick(record: Any, name: str, index: int | None) -> float:
+    value = record[name] if index is None else record[name][index]
+    return float(value)
+
+
+def plot_replay_comparison(result: ReplayResult, out_dir: Path) -> list[Path]:
+    """Thrust, force and attitude: replayed (and logged, when there is a log) against time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from coop_fc.flightlog import codec
+
+    t = np.array(result.time_s)
+    new = [codec.to_jsonable(o) for o in result.replayed]
+    fig, axes = plt.subplots(5, 1, sharex=True, figsize=(8, 10))
+    series = [("thrust_norm", None, "thrust [0-1]")] + [
+        ("force_enu_n", i, f"F_{c} [N]") for i, c in enumerate("xyz")
+    ]
+    for ax, (name, i, label) in zip(axes, series, strict=False):
+        ax.plot(t, [_pick(o, name, i) for o in new], label="replayed")
+        if result.logged:
+            ax.plot(t, [_pick(o, name, i) for o in result.logged], "--", label="logged")
+        ax.set_ylabel(label)
+        ax.grid(True)
+    tilt_new = [math.degrees(quat.tilt_rad(tuple(o["q_enu_flu"]))) for o in new]
+    axes[4].plot(t, tilt_new, label="replayed")
+    if result.logged:
+        tilt_old = [math.degrees(quat.tilt_rad(tuple(o["q_enu_flu"]))) for o in result.logged]
+        axes[4].plot(t, tilt_old, "--", label="logged")
+    axes[4].set_ylabel("tilt [deg]")
+    axes[4].grid(True)
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    path = out_dir / "replay_comparison.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]

@@ -1,0 +1,346 @@
+"""`coop-fc log replay`: re-run `agent_controller.step` on a log's inputs, tick by tick.
+
+With the logged parameters every output must equal the logged one bit for bit (compared as the
+exact JSON encoding: equal bytes ⇔ equal doubles); the first tick and field that differ are
+reported otherwise. With changed parameters (`--config`, `--set` on AgentParams fields) the
+replayed outputs are what the new parameters would have commanded on the same inputs; they are
+written beside the logged ones (CSV + figures). Note that this is open loop: the vehicle's
+response to the different commands is not simulated (use the SITL for that).
+
+A .tlog or .ulg of a real flight is replayed the same way from `imports.read_flight` samples, with
+the parameters and reference of a TOML file (see docs/flight-logs.md).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import struct
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+from coop_fc import typed_config
+from coop_fc.core.agent_controller import (
+    AgentParams,
+    ControllerState,
+    Reference,
+    TickInputs,
+    TickOutputs,
+    step,
+)
+from coop_fc.flightlog import codec
+from coop_fc.flightlog.imports import VehicleSample, read_flight
+from coop_fc.flightlog.reader import FlightLog, LogFormatError, open_log
+from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_PARAMS, TOPIC_STATE
+
+
+class ReplayError(ValueError):
+    """The log cannot be replayed (missing params or state, unpaired records, bad overrides)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Mismatch:
+    tick: int
+    """0-based index of the tick in the log."""
+    time_s: float
+    """The tick's `TickInputs.time_s`."""
+    field: str
+    """Flattened field name, e.g. `q_enu_flu[2]`."""
+    logged: Any
+    replayed: Any
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplayResult:
+    vehicle_id: str
+    ticks: int
+    matched: int
+    """Ticks whose outputs equal the logged ones bit for bit."""
+    first_mismatch: Mismatch | None
+    time_s: tuple[float, ...]
+    logged: tuple[Any, ...]
+    """Logged outputs as JSON data (empty for an imported flight)."""
+    replayed: tuple[TickOutputs, ...]
+
+    @property
+    def identical(self) -> bool:
+        return self.first_mismatch is None and self.ticks > 0
+
+
+# --- parameter changes --------------------------------------------------------------------------
+
+
+def _set_path(data: Any, key: str, value: Any) -> None:
+    """Set dotted `key` (list items by index: `terms.0.value.gain_n_per_m`) in JSON data; the
+    key must exist, so a typo is an error, not a new field."""
+    parts = key.split(".")
+    node = data
+    for i, part in enumerate(parts):
+        last = i == len(parts) - 1
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise ReplayError(f"--set {key}: {part!r} is not an index of a {len(node)}-list")
+            if last:
+                node[int(part)] = value
+            else:
+                node = node[int(part)]
+        elif isinstance(node, dict):
+            if part not in node:
+                known = ", ".join(sorted(node))
+                raise ReplayError(f"--set {key}: no field {part!r} (fields: {known})")
+            if last:
+                node[part] = value
+            else:
+                node = node[part]
+        else:
+            raise ReplayError(f"--set {key}: {parts[i - 1]!r} has no fields")
+
+
+def _merge(base: Any, patch: Mapping[str, Any], where: str) -> Any:
+    out = dict(base)
+    for k, v in patch.items():
+        if k not in out:
+            raise ReplayError(f"{where}: no field {k!r} (fields: {', '.join(sorted(out))})")
+        out[k] = _merge(out[k], v, f"{where}.{k}") if isinstance(v, dict) else v
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamChanges:
+    """Changes applied to every logged AgentParams record: a TOML table, then KEY=VALUE."""
+
+    table: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    overrides: tuple[str, ...] = ()
+    source: str = "--config"
+
+    @property
+    def empty(self) -> bool:
+        return not self.table and not self.overrides
+
+    def apply(self, params_json: Any) -> AgentParams:
+        data = _merge(params_json, self.table, self.source) if self.table else params_json
+        data = json.loads(json.dumps(data))  # private copy to edit
+        for text in self.overrides:
+            key, value = typed_config.parse_override(text)
+            _set_path(data, key, value)
+        try:
+            params: AgentParams = codec.from_jsonable(AgentParams, data)
+            params.validate()
+        except (codec.CodecError, ValueError, TypeError) as e:
+            raise ReplayError(f"changed parameters are invalid: {e}") from None
+        return params
+
+
+# --- replay of a coop-fc log --------------------------------------------------------------------
+
+
+def _flatten(value: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
+    if isinstance(value, dict):
+        for k, v in value.items():
+            yield from _flatten(v, f"{prefix}.{k}" if prefix else k)
+    elif isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            yield from _flatten(v, f"{prefix}[{i}]")
+        if not value:
+            yield prefix, "[]"
+    else:
+        yield prefix, value
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, float) and isinstance(b, float):
+        return struct.pack("<d", a) == struct.pack("<d", b)
+    return bool(type(a) is type(b) and a == b)
+
+
+def first_difference(logged: Any, replayed: Any) -> tuple[str, Any, Any]:
+    """The first flattened field where two JSON records differ (exactly)."""
+    a = dict(_flatten(logged))
+    b = dict(_flatten(replayed))
+    for key in list(a) + [k for k in b if k not in a]:
+        if key not in a or key not in b or not _same(a[key], b[key]):
+            return key, a.get(key, "<absent>"), b.get(key, "<absent>")
+    return "", None, None
+
+
+def replay_log(log: FlightLog, changes: ParamChanges | None = None) -> ReplayResult:
+    """Re-run every logged tick; see the module docstring."""
+    changes = changes or ParamChanges()
+    dec_inputs = codec.decoder(TickInputs)
+    dec_state = codec.decoder(ControllerState)
+    encode = codec.encoder(TickOutputs)
+    params: AgentParams | None = None
+    state: ControllerState | None = None
+    pending: tuple[float, TickOutputs] | None = None
+    times: list[float] = []
+    logged: list[Any] = []
+    replayed: list[TickOutputs] = []
+    matched = 0
+    first: Mismatch | None = None
+    topics = (TOPIC_PARAMS, TOPIC_STATE, TOPIC_INPUTS, TOPIC_OUTPUTS)
+    for r in log.records(topics, order="write"):
+        topic = r.topic
+        if topic == TOPIC_INPUTS:
+            if params is None or state is None:
+                missing = "params" if params is None else "controller state"
+                raise ReplayError(f"{log.path}: a tick before any logged {missing}")
+            inputs = dec_inputs(json.loads(r.data))
+            state, out = step(state, inputs, params)
+            pending = (inputs.time_s, out)
+        elif topic == TOPIC_OUTPUTS:
+            if pending is None:
+                raise ReplayError(f"{log.path}: outputs at {r.log_time_us} us without inputs")
+            time_s, out = pending
+            pending = None
+            tick = len(replayed)
+            times.append(time_s)
+            replayed.append(out)
+            if codec.dumps(encode(out)) == r.data:
+                matched += 1
+                logged.append(None)  # filled lazily below: most ticks need no parse
+                continue
+            logged_json = json.loads(r.data)
+            logged.append(logged_json)
+            if first is None:
+                replayed_json = json.loads(codec.encode(out))
+                key, a, b = first_difference(logged_json, replayed_json)
+                first = Mismatch(tick, time_s, key, a, b)
+        elif topic == TOPIC_PARAMS:
+            raw = json.loads(r.data)
+            params = changes.apply(raw) if not changes.empty else codec.from_jsonable(
+                AgentParams, raw)
+        else:
+            state = dec_state(json.loads(r.data))
+    outputs_records = log.topic_records(TOPIC_OUTPUTS) if log.has(TOPIC_OUTPUTS) else []
+    full_logged = tuple(
+        json.loads(outputs_records[i].data) if v is None else v for i, v in enumerate(logged)
+    )
+    return ReplayResult(log.vehicle_id, len(replayed), matched, first, tuple(times),
+                        full_logged, tuple(replayed))
+
+
+# --- replay of an imported real flight ---------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class ImportReplaySettings:
+    """What a single-vehicle flight log lacks: the agent's parameters and its reference."""
+
+    params: AgentParams
+    reference: Reference
+    pose_age_s: float = 0.0
+
+
+def load_import_settings(path: str | Path) -> ImportReplaySettings:
+    """TOML with `[params]` (AgentParams fields; terms as {type, value} tables) and
+    `[reference]` (position_enu_m, yaw_rad)."""
+    data = typed_config.read_toml(path)
+    unknown = sorted(set(data) - {"params", "reference", "pose_age_s"})
+    if unknown:
+        raise typed_config.ConfigError(str(path), unknown[0], "unknown key "
+                                       "(known: params, pose_age_s, reference)")
+    for key in ("params", "reference"):
+        if key not in data:
+            raise typed_config.ConfigError(str(path), key, "missing required table")
+    try:
+        params: AgentParams = codec.from_jsonable(AgentParams, data["params"])
+        params.validate()
+        reference: Reference = codec.from_jsonable(Reference, data["reference"])
+    except (codec.CodecError, ValueError, TypeError) as e:
+        raise typed_config.ConfigError(str(path), "params", str(e)) from None
+    return ImportReplaySettings(params, reference, float(data.get("pose_age_s", 0.0)))
+
+
+def replay_flight(
+    samples: Sequence[VehicleSample], settings: ImportReplaySettings
+) -> ReplayResult:
+    """What coop-fc would have commanded at each sample of a real flight (open loop)."""
+    state = ControllerState()
+    t0 = samples[0].t_us if samples else 0
+    times, outs = [], []
+    for s in samples:
+        t_s = (s.t_us - t0) * 1e-6
+        inputs = TickInputs(t_s, s.p_enu_m, s.v_enu_m_s, settings.pose_age_s, settings.reference)
+        state, out = step(state, inputs, settings.params)
+        times.append(t_s)
+        outs.append(out)
+    return ReplayResult("import", len(outs), 0, None, tuple(times), (), tuple(outs))
+
+
+# --- comparison output --------------------------------------------------------------------------
+
+_COMPARED = ("thrust_norm", "thrust_n", "force_enu_n", "q_enu_flu", "limits_active")
+
+
+def write_comparison(result: ReplayResult, out_dir: Path) -> list[Path]:
+    """CSV of logged vs replayed key outputs per tick, and figures of both."""
+    from coop_fc.flightlog.plot import plot_replay_comparison
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "replay_comparison.csv"
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        cols: list[str] = []
+        for name in _COMPARED:
+            cols += [f"{name}:replayed"] + ([f"{name}:logged"] if result.logged else [])
+        w.writerow(["time_s", *cols])
+        for i, t in enumerate(result.time_s):
+            out = codec.to_jsonable(result.replayed[i])
+            row: list[Any] = [repr(t)]
+            for name in _COMPARED:
+                row.append(json.dumps(out[name]))
+                if result.logged:
+                    row.append(json.dumps(result.logged[i][name]))
+            w.writerow(row)
+    return [path, *plot_replay_comparison(result, out_dir)]
+
+
+def run_cli(
+    path: Path, *, config: Path | None, overrides: Sequence[str], out_dir: Path | None,
+    stdout: IO[str],
+) -> int:
+    """The `log replay` verb: exit 0 on a bit-exact replay or a written comparison, 1 when an
+    unchanged replay differs from the log, 2 on unusable input."""
+    try:
+        if path.suffix.lower() in (".tlog", ".ulg"):
+            if config is None:
+                raise ReplayError("replaying a .tlog/.ulg needs --config with [params] and "
+                                  "[reference] (docs/flight-logs.md)")
+            result = replay_flight(read_flight(path), load_import_settings(config))
+            out = out_dir or path.with_suffix(".replay")
+            for p in write_comparison(result, out):
+                print(p, file=stdout)
+            print(f"replayed {result.ticks} samples of {path}", file=stdout)
+            return 0
+        log = open_log(path)
+        table = typed_config.read_toml(config) if config is not None else {}
+        changes = ParamChanges(table, tuple(overrides), str(config or "--config"))
+        result = replay_log(log, changes)
+    except (ReplayError, LogFormatError, codec.CodecError, ValueError) as e:
+        if isinstance(e, typed_config.ConfigError):
+            raise
+        print(f"coop-fc log replay: {e}", file=stdout)
+        return 2
+    suffix = " (log cut short)" if log.truncated else ""
+    if changes.empty:
+        if result.identical:
+            print(f"{path}: all {result.ticks} ticks reproduced bit for bit{suffix}", file=stdout)
+            return 0
+        m = result.first_mismatch
+        if m is None:
+            print(f"{path}: no ticks to replay", file=stdout)
+            return 1
+        print(f"{path}: {result.matched}/{result.ticks} ticks identical; first difference at "
+              f"tick {m.tick} (t = {m.time_s!r} s) in {m.field}: logged {m.logged!r}, "
+              f"replayed {m.replayed!r}", file=stdout)
+        return 1
+    out = out_dir or path.with_suffix(".replay")
+    for p in write_comparison(result, out):
+        print(p, file=stdout)
+    m = result.first_mismatch
+    where = (f"first changed command at tick {m.tick} (t = {m.time_s!r} s) in {m.field}"
+             if m else "the changes leave every command as logged")
+    print(f"{path}: {result.ticks} ticks replayed with changed parameters; {where}", file=stdout)
+    return 0

@@ -1,0 +1,112 @@
+"""Companion-style flight logs made by driving `agent_controller.step` with synthetic inputs
+through the flight-log writer: the same calls, in the same order, as the companion makes."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from coop_fc.core import frames
+from coop_fc.core.agent_controller import (
+    AgentParams,
+    ControllerState,
+    Reference,
+    TickInputs,
+    TickOutputs,
+    step,
+)
+from coop_fc.core.force_law import ForceLawParams
+from coop_fc.core.objective_catalogue import ObjectiveSpec, build_terms
+from coop_fc.core.thrust_limits import ThrustLimits
+from coop_fc.core.thrust_model import ThrustModel
+from coop_fc.flightlog import records
+from coop_fc.flightlog.records import LogEvent, MavlinkFrame
+from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor
+
+SPEC = ObjectiveSpec("leader_follower", leader_gain_n_per_m=3.16, follower_gain_n_per_m=3.16,
+                     spacing_m=1.0)
+ANCHOR_WALL_US = 1_765_000_000_000_000
+
+
+def agent_params(agent: str, damping: float = 2.7) -> AgentParams:
+    params = AgentParams(
+        agent=agent,
+        force_law=ForceLawParams(mass_kg=1.5, load_share_kg=0.435, damping_n_s_per_m=damping,
+                                 damping_limit_n=5.0),
+        terms=build_terms(SPEC, agent),
+        limits=ThrustLimits(min_thrust_n=2.0, max_thrust_n=38.0, max_tilt_rad=math.radians(35)),
+        thrust_model=ThrustModel(max_thrust_n=40.0, quadratic_factor=0.3),
+    )
+    params.validate()
+    return params
+
+
+def positions(t: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Leader and follower positions: climbing, then moving east, with a sway."""
+    z = min(1.5, 0.2 + 0.5 * t)
+    x = 0.3 * max(0.0, t - 2.0)
+    sway = 0.05 * math.sin(2.0 * t)
+    return (x, sway, z), (x - 0.1 * sway, 1.0 + sway, z - 0.02)
+
+
+def write_agent_log(
+    path: Path, agent: str, *, duration_s: float = 4.0, rate_hz: float = 100.0,
+    damping: float = 2.7, gain_change_at_s: float | None = None,
+) -> Path:
+    """One agent's log. The leader's mocap drops out for 0.3 s at t = 2.5 s; the follower loses
+    the leader's pose for 0.5 s from t = 1.5 s. `gain_change_at_s` logs new damping mid-flight."""
+    params = agent_params(agent, damping)
+    header = LogHeader(agent, config={"agent": agent, "damping_n_s_per_m": damping},
+                       git_revision="test")
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    dt_us = round(1e6 / rate_hz)
+    with LogWriter(path, header, anchor=TimeAnchor(ANCHOR_WALL_US, 0), fsync=False) as log:
+        ch_params = log.channel(records.TOPIC_PARAMS, AgentParams)
+        ch_state = log.channel(records.TOPIC_STATE, ControllerState)
+        ch_in = log.channel(records.TOPIC_INPUTS, TickInputs)
+        ch_out = log.channel(records.TOPIC_OUTPUTS, TickOutputs)
+        ch_mav = log.channel(records.TOPIC_MAVLINK, MavlinkFrame)
+        ch_ev = log.channel(records.TOPIC_EVENTS, LogEvent)
+        state = ControllerState()
+        ch_params.write(0, params)
+        ch_state.write(0, state)
+        last_p = None
+        was_stale = False
+        for k in range(int(duration_s * rate_hz)):
+            t_us = k * dt_us
+            t = t_us * 1e-6
+            if gain_change_at_s is not None and k == round(gain_change_at_s * rate_hz):
+                params = agent_params(agent, damping * 2.0)
+                ch_params.write(t_us, params)
+            lead, foll = positions(t)
+            own = lead if agent == "leader" else foll
+            v = ((own[0] - last_p[0]) * rate_hz, (own[1] - last_p[1]) * rate_hz,
+                 (own[2] - last_p[2]) * rate_hz) if last_p else (0.0, 0.0, 0.0)
+            last_p = own
+            dropout = agent == "leader" and 2.5 <= t < 2.8
+            leader_lost = agent != "leader" and 1.5 <= t < 2.0
+            bodies = {} if agent == "leader" else {"leader": None if leader_lost else lead}
+            inputs = TickInputs(
+                time_s=t, position_enu_m=None if dropout else own, velocity_enu_m_s=v,
+                pose_age_s=0.2 if dropout else 0.004,
+                reference=Reference((0.3 * max(0.0, t - 2.0), 0.0 if agent == "leader" else 1.0,
+                                     1.5), 0.0),
+                bodies=bodies,
+            )
+            ch_in.write(t_us, inputs)
+            state, out = step(state, inputs, params)
+            ch_out.write(t_us, out)
+            if out.terms_changed or (k > 0 and out.own_position_stale != was_stale):
+                kind = "failsafe"
+                text = f"dropped {', '.join(out.dropped_terms) or 'nothing'}"
+                ch_ev.write(t_us, LogEvent(kind, text, "damping_only" if out.dropped_terms
+                                           else "nominal"))
+            was_stale = out.own_position_stale
+            if k % 2 == 0:
+                q = frames.q_enu_flu_to_ned_frd(out.q_enu_flu)
+                msg = mavlink.MAVLink_attitude_quaternion_message(
+                    k * 10, *q, 0.01, -0.02, 0.03, [0.0] * 4)
+                ch_mav.write(t_us, MavlinkFrame("rx", bytes(msg.pack(mav))))
+    return path

@@ -1,0 +1,171 @@
+"""Replay: bit-exact reproduction of logged setpoints, the first tick a changed gain affects, and
+real single-vehicle flights replayed against independently computed commands."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from coop_fc.cli import main
+from coop_fc.core import quat
+from coop_fc.flightlog.reader import open_log
+from coop_fc.flightlog.replay import ParamChanges, ReplayError, replay_log
+from tests.flightlog.flights import circle_flight, write_tlog, write_ulog
+from tests.flightlog.synthetic import write_agent_log
+
+
+@pytest.fixture(scope="module")
+def follower_log(tmp_path_factory):
+    return write_agent_log(tmp_path_factory.mktemp("logs") / "follower.mcap", "follower")
+
+
+def test_unchanged_replay_reproduces_every_setpoint_bit_for_bit(follower_log):
+    result = replay_log(open_log(follower_log))
+    assert result.ticks == 400 and result.matched == 400 and result.identical
+
+
+def test_replay_follows_a_gain_change_logged_mid_flight(tmp_path):
+    path = write_agent_log(tmp_path / "l.mcap", "leader", duration_s=2.0, gain_change_at_s=1.0)
+    assert replay_log(open_log(path)).identical
+
+
+def test_changed_damping_differs_first_at_the_first_moving_tick(follower_log):
+    # Tick 0 has zero velocity, so damping has no effect there; tick 1 is the first that moves.
+    result = replay_log(open_log(follower_log),
+                        ParamChanges(overrides=("force_law.damping_n_s_per_m=3.0",)))
+    m = result.first_mismatch
+    assert m is not None and m.tick == 1 and m.time_s == 0.01
+    assert m.field == "force_request_enu_n[0]"
+    # Independent check: the damping force on x changes by Δk · v_x (no saturation here).
+    inputs = open_log(follower_log).payloads("/tick/inputs")[1]
+    assert m.logged - m.replayed == pytest.approx((3.0 - 2.7) * inputs["velocity_enu_m_s"][0])
+
+
+def test_changed_term_gain_by_list_index(follower_log):
+    terms = open_log(follower_log).payloads("/agent/params")[0]["terms"]
+    i = next(k for k, t in enumerate(terms) if t["type"].endswith(":AltitudeHold"))
+    result = replay_log(open_log(follower_log),
+                        ParamChanges(overrides=(f"terms.{i}.value.gain_n_per_m=5.0",)))
+    assert result.first_mismatch is not None and result.first_mismatch.tick == 0
+
+
+def test_bad_override_names_the_field(follower_log):
+    with pytest.raises(ReplayError, match="no field 'dampign' \\(fields: damping_limit_n"):
+        replay_log(open_log(follower_log), ParamChanges(overrides=("force_law.dampign=1",)))
+    with pytest.raises(ReplayError, match="must be >= 0"):
+        replay_log(open_log(follower_log),
+                   ParamChanges(overrides=("force_law.damping_n_s_per_m=-1.0",)))
+
+
+def test_tampered_log_reports_first_tick_and_field(tmp_path, follower_log):
+    data = follower_log.read_bytes()
+    # Re-write the log with one output changed: replay must point at it.
+    from coop_fc.flightlog import codec
+    from coop_fc.flightlog.writer import LogHeader, LogWriter
+
+    log = open_log(follower_log)
+    out = tmp_path / "tampered.mcap"
+    with LogWriter(out, LogHeader("follower"), fsync=False) as w:
+        chans = {}
+        n_out = 0
+        for r in log.records(order="write"):
+            if r.topic not in chans:
+                info = log.channels[r.topic]
+                module, _, name = info.python_type.partition(":")
+                cls = codec._resolve_tag(f"{module}:{name}")
+                chans[r.topic] = (w.channel(r.topic, cls), cls)
+            ch, cls = chans[r.topic]
+            obj = codec.decode(cls, r.data)
+            if r.topic == "/tick/outputs":
+                if n_out == 123:
+                    import dataclasses
+
+                    obj = dataclasses.replace(obj, thrust_norm=math.nextafter(obj.thrust_norm, 2))
+                n_out += 1
+            ch.write(r.mono_us, obj)
+    assert len(data) > 0
+    result = replay_log(open_log(out))
+    assert result.matched == 399
+    assert result.first_mismatch is not None
+    assert (result.first_mismatch.tick, result.first_mismatch.field) == (123, "thrust_norm")
+
+
+def test_cli_replay_exit_codes_and_comparison(tmp_path, follower_log, capsys):
+    assert main(["log", "replay", str(follower_log)]) == 0
+    assert "all 400 ticks reproduced bit for bit" in capsys.readouterr().out
+    out = tmp_path / "cmp"
+    code = main(["log", "replay", str(follower_log), "--set",
+                 "force_law.damping_n_s_per_m=3.0", "--out", str(out)])
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "first changed command at tick 1" in text
+    assert (out / "replay_comparison.csv").stat().st_size > 0
+    assert (out / "replay_comparison.png").stat().st_size > 0
+
+
+SETTINGS = """
+pose_age_s = 0.0
+[reference]
+position_enu_m = [0.0, 0.0, 1.2]
+yaw_rad = 0.0
+[params]
+agent = "solo"
+max_own_pose_age_s = 0.1
+zero_force_n = 0.001
+[params.force_law]
+mass_kg = 1.5
+load_share_kg = 0.0
+damping_n_s_per_m = 2.0
+damping_limit_n = 100.0
+saturation = "norm"
+gravity_m_s2 = 9.81
+[params.limits]
+min_thrust_n = 1.0
+max_thrust_n = 38.0
+max_tilt_rad = 0.6
+[params.thrust_model]
+max_thrust_n = 40.0
+quadratic_factor = 0.0
+[[params.terms]]
+type = "coop_fc.core.objectives:PositionHold"
+value = { gain_n_per_m = 3.0 }
+"""
+
+
+@pytest.mark.parametrize("suffix", [".tlog", ".ulg"])
+def test_real_flight_replay_commands_match_hand_computed_law(tmp_path, suffix, capsys):
+    truth = circle_flight(n=100)
+    flight = tmp_path / f"flight{suffix}"
+    (write_tlog if suffix == ".tlog" else write_ulog)(flight, truth)
+    cfg = tmp_path / "solo.toml"
+    cfg.write_text(SETTINGS)
+    out = tmp_path / "out"
+    assert main(["log", "replay", str(flight), "--config", str(cfg), "--out", str(out)]) == 0
+    assert "replayed 100 samples" in capsys.readouterr().out
+    import csv
+    import json
+
+    rows = list(csv.DictReader((out / "replay_comparison.csv").open()))
+    assert len(rows) == 100
+    for row, s in zip(rows, truth, strict=True):
+        # Hand-computed: F = m g e_z − k_v v − k_p (p − p_ref), in ENU (NED: e, n, −d).
+        p = (s.p_ned_m[1], s.p_ned_m[0], -s.p_ned_m[2])
+        v = (s.v_ned_m_s[1], s.v_ned_m_s[0], -s.v_ned_m_s[2])
+        ref = (0.0, 0.0, 1.2)
+        f = [-2.0 * v[i] - 3.0 * (p[i] - ref[i]) for i in range(3)]
+        f[2] += 1.5 * 9.81
+        got = json.loads(row["force_enu_n:replayed"])
+        assert got == pytest.approx(f, abs=1e-9)
+        thrust = math.sqrt(sum(x * x for x in f))
+        assert float(row["thrust_norm:replayed"]) == pytest.approx(thrust / 40.0, abs=1e-12)
+        q = tuple(json.loads(row["q_enu_flu:replayed"]))
+        body_z = quat.rotate(q, (0.0, 0.0, 1.0))
+        assert body_z == pytest.approx([x / thrust for x in f], abs=1e-9)
+
+
+def test_real_flight_replay_needs_settings(tmp_path, capsys):
+    flight = tmp_path / "f.ulg"
+    write_ulog(flight, circle_flight(n=5))
+    assert main(["log", "replay", str(flight)]) == 2
+    assert "needs --config" in capsys.readouterr().out
