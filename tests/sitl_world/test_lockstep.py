@@ -1,0 +1,128 @@
+"""Closed-loop lockstep flights: inner-loop signs, scenario successes, fault runs, the verb."""
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from coop_fc.cli import main as cli_main
+from sitl.autopilot import ned
+from sitl.autopilot.attitude_control import AttitudeController, AttitudeGains
+from sitl.lockstep import run
+from sitl.outcome import summarize
+from sitl.physics import LoadSpec, VehicleSpec, World, WorldSpec
+from sitl.scenario import load_scenario
+
+
+def test_pitch_forward_ned_setpoint_accelerates_north_in_enu_truth():
+    v = VehicleSpec()
+    world = World(WorldSpec(vehicles=(v,), start_enu_m=((0.0, 0.0, 5.0),), start_yaw_rad=(0.0,),
+                            load=LoadSpec(), load_start_enu_m=(9.0, 0.0, 0.0),
+                            load_start_yaw_rad=0.0, cables=()))
+    ctl = AttitudeController(v, AttitudeGains(), thr_mdl_fac=0.0)
+    # Nose north (NED yaw 0), pitch 10° nose down: FRD pitch is negative.
+    q_sp = ned.quat_from_euler(0.0, math.radians(-10.0), 0.0)
+    thrust = v.mass_kg * 9.81 / v.max_thrust_n / math.cos(math.radians(10.0))
+    world.set_rotor_thrusts_n(0, [v.mass_kg * 9.81 / 4] * 4)
+    for k in range(1500):
+        s = world.vehicle(0)
+        if k % 2 == 0:
+            cmd = ctl.update(q_sp, thrust, ned.q_ned_frd_from_enu_flu(s.q_enu_flu),
+                             ned.flu_to_frd(s.omega_flu_rad_s))
+        world.step(0.001, [cmd])
+    s = world.vehicle(0)
+    assert s.velocity_enu_m_s[1] > 1.0          # north is +y in ENU
+    assert abs(s.velocity_enu_m_s[0]) < 0.3    # not east
+    _roll, pitch, yaw = ned.euler_from_quat(ned.q_ned_frd_from_enu_flu(s.q_enu_flu))
+    assert pitch == pytest.approx(math.radians(-10.0), abs=math.radians(1.0))
+    assert abs(yaw) < math.radians(3.0)
+
+
+def test_miscalibrated_thrust_model_shows_as_altitude_error_not_a_crash():
+    # A companion that believes its motors quadratic while they are linear under-thrusts.
+    over = ["mission.land=false"]
+    good = run(load_scenario("thesis-experiment", tuple(over)))
+    loaded = load_scenario("thesis-experiment", tuple(over))
+    vehicles = list(loaded.scenario.vehicles)
+    vehicles[1] = dataclasses.replace(vehicles[1], companion_quadratic_factor=0.5)
+    sc = dataclasses.replace(loaded.scenario, vehicles=tuple(vehicles))
+    bad = run(dataclasses.replace(loaded, scenario=sc))
+    z_good = good.trace.arrays()["vehicle_p"][-1, 1, 2]
+    z_bad = bad.trace.arrays()["vehicle_p"][-1, 1, 2]
+    assert 0.05 < abs(z_bad - z_good) < 1.0
+    assert np.max(bad.trace.arrays()["vehicle_tilt_rad"]) < 0.3
+
+
+@pytest.mark.parametrize("name", ["thesis-experiment", "three-agents-plate"])
+def test_scenario_succeeds(name):
+    summary = summarize(run(load_scenario(name)))
+    assert summary["success"], summary["criteria"]
+    assert summary["criteria"]["load_position_error_m"]["value"] <= 0.10
+    assert summary["criteria"]["cruise_slack_time_s"]["value"] == 0.0
+
+
+def test_implicit_follower_completes_the_transport_through_the_cables():
+    result = run(load_scenario("implicit-follower"))
+    summary = summarize(result)
+    assert summary["success"]
+    a = result.trace.arrays()
+    start = a["vehicle_p"][0, 1, 0]
+    end = a["vehicle_p"][a["phase"] == "transport"][-1, 1, 0]
+    # The follower had no leader information yet was dragged along x by the cables alone.
+    assert end - start > 0.1
+
+
+def test_leader_pose_lost_for_2_s_drops_formation_terms_and_recovers():
+    faults = ("mission.faults=[{kind='leader_pose_lost', start_s=2.0, duration_s=2.0}]",
+              "mission.waypoints=[{position_enu_m=[1.0, -0.5, 1.6], hold_s=14.0}]")
+    result = run(load_scenario("thesis-experiment", faults))
+    tr = result.trace
+    dropped = [d[1] for d in tr.dropped_terms]
+    lost = [k for k, d in enumerate(dropped) if d]
+    assert lost, "the follower must have dropped terms"
+    span = (tr.t_s[lost[-1]] - tr.t_s[lost[0]])
+    assert span == pytest.approx(2.0, abs=0.05)
+    assert all("leader" in name for k in lost for name in dropped[k])
+    assert not any(d[0] for d in tr.dropped_terms)  # the leader keeps its objective
+    summary = summarize(result)
+    assert summary["success"], summary["criteria"]
+
+
+def test_a_1_s_gust_is_dissipated():
+    gust = ("wind.gusts=[{start_s=12.0, duration_s=1.0, velocity_enu_m_s=[3.0, 0.0, 0.0]}]",
+            "mission.land=false")
+    result = run(load_scenario("thesis-experiment", gust))
+    a = result.trace.arrays()
+    t = a["t_s"]
+    speeds = np.linalg.norm(a["vehicle_v"], axis=2).max(axis=1)
+    during = speeds[(t > 12.0) & (t < 13.5)].max()
+    after = speeds[t > t[-1] - 1.0].max()
+    assert during > 0.1, "the gust must disturb the vehicles"
+    assert after < 0.05
+
+
+def test_all_agents_to_failsafe_while_moving_stops_every_vehicle():
+    faults = ("mission.faults=[{kind='all_failsafe', start_s=1.5}]", "mission.land=false")
+    result = run(load_scenario("thesis-experiment", faults))
+    a = result.trace.arrays()
+    t = a["t_s"]
+    moving = np.linalg.norm(a["vehicle_v"], axis=2).max(axis=1)
+    t_fault = result.phase_times_s["transport"] + 1.5
+    assert moving[np.argmin(np.abs(t - t_fault))] > 0.1, "vehicles must be moving at the switch"
+    assert np.all(np.linalg.norm(a["vehicle_v"][-1], axis=1) < 0.05)
+    assert np.linalg.norm(a["load_v"][-1]) < 0.05
+
+
+def test_sim_verb_writes_summary_log_figures_and_exit_code(tmp_path):
+    code = cli_main(["sim", "thesis-experiment", "--out", str(tmp_path)])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert code == 0 and summary["success"] is True
+    for name in ("truth.mcap", "trajectory_3d.png", "positions.png", "spacing.png",
+                 "altitudes.png", "tensions.png"):
+        assert (tmp_path / name).stat().st_size > 1000
+    # A scenario whose criteria cannot hold exits 1.
+    code = cli_main(["sim", "thesis-experiment", "--out", str(tmp_path / "strict"),
+                     "--no-figures", "--set", "success.load_position_tol_m=0.000001"])
+    assert code == 1

@@ -1,0 +1,125 @@
+"""Physics checks of the 3D world: energy, free fall, cable tension-only behaviour, determinism."""
+
+import math
+
+import pytest
+
+from sitl.physics import BodyState, CableSpec, GroundSpec, LoadSpec, VehicleSpec, World, WorldSpec
+
+QUAD = VehicleSpec(linear_drag_n_s_m=0.0, cable_attach_flu_m=(0.0, 0.0, 0.0))
+
+
+STATIC_DROP_M = 1.0 + 0.15 * 9.81 / 2000  # cable length + static stretch under half the bar
+
+
+def two_quads_and_bar(
+    z_m: float, *, damping: float = 0.0, ground: bool = False, drop_m: float = STATIC_DROP_M
+) -> WorldSpec:
+    """The bar hanging drop_m below the vehicles (default: taut at its static stretch)."""
+    return WorldSpec(
+        vehicles=(QUAD, QUAD),
+        start_enu_m=((0.0, -0.5, z_m), (0.0, 0.5, z_m)),
+        start_yaw_rad=(0.0, 0.0),
+        load=LoadSpec(linear_drag_n_s_m=0.0),
+        load_start_enu_m=(0.0, 0.0, z_m - drop_m),
+        load_start_yaw_rad=math.pi / 2,
+        cables=(CableSpec(0, 1, damping_n_s_m=damping), CableSpec(1, 0, damping_n_s_m=damping)),
+        ground=GroundSpec(enabled=ground),
+    )
+
+
+def test_energy_drift_below_half_percent_over_10_s_with_taut_cables():
+    # GIVEN the bar hanging taut and swinging sideways, vehicles held by constant vertical thrust
+    # (a conservative force: its potential is -T z), no damping, no wind, no floor.
+    world = World(two_quads_and_bar(50.0))
+    load = world.load()
+    world.set_load_state(BodyState(load.position_enu_m, (0.6, 0.0, 0.0), load.q_enu_flu,
+                                   (0.0, 0.0, 0.0)))
+    hover = (QUAD.mass_kg + 0.15) * 9.81 / 4
+    for i in range(2):
+        world.set_rotor_thrusts_n(i, [hover] * 4)
+    cmd = [[hover / QUAD.max_thrust_per_rotor_n] * 4] * 2
+
+    def total() -> float:
+        lift = sum(4 * hover * v.position_enu_m[2] for v in world.vehicles())
+        return world.energy_j() - lift
+
+    e0 = total()
+    rest = e0 - 0.5 * 0.3 * 0.6**2  # the energy of the motion is the swing's kinetic energy
+    worst = 0.0
+    tensions = []
+    for _ in range(10_000):
+        world.step(0.001, cmd)
+        worst = max(worst, abs(total() - e0))
+        tensions.append(world.cable_tensions_n)
+    # THEN the drift is < 0.5 % of the total energy and also small against the swing's energy.
+    assert worst < 0.005 * abs(e0)
+    assert worst < 0.05 * (e0 - rest)
+    assert all(t > 0.0 for pair in tensions for t in pair), "cables must stay taut"
+
+
+def test_free_fall_matches_g():
+    world = World(two_quads_and_bar(100.0, drop_m=0.5))
+    for _ in range(1000):
+        world.step(0.001, [[0.0] * 4] * 2)
+    v = world.vehicle(0)
+    assert v.velocity_enu_m_s[2] == pytest.approx(-9.81, rel=1e-9)
+    assert v.position_enu_m[2] == pytest.approx(100.0 - 0.5 * 9.81 * 1.0**2, abs=0.01)
+    assert all(world.cable_slack)
+
+
+def test_slack_cable_carries_no_force_and_tension_is_never_negative():
+    # Vehicles start 0.3 m lower than the cable length: slack; then one climbs hard and snaps it.
+    spec = two_quads_and_bar(50.0, damping=20.0)
+    world = World(spec)
+    for i in range(2):
+        v = world.vehicle(i)
+        world.set_vehicle_state(i, BodyState((v.position_enu_m[0], v.position_enu_m[1], 49.7),
+                                             (0.0, 0.0, 0.0), v.q_enu_flu, (0.0, 0.0, 0.0)))
+    load_v0 = world.load().velocity_enu_m_s
+    world.step(0.001, [[0.0] * 4] * 2)
+    assert world.cable_slack == (True, True)
+    assert world.cable_tensions_n == (0.0, 0.0)
+    # The load fell freely: only gravity acted on it.
+    assert world.load().velocity_enu_m_s[2] == pytest.approx(load_v0[2] - 9.81e-3, abs=1e-12)
+    seen = []
+    for k in range(3000):
+        cmd = [[1.0] * 4, [0.3] * 4] if k % 400 < 200 else [[0.0] * 4, [0.5] * 4]
+        world.step(0.001, cmd)
+        seen.extend(world.cable_tensions_n)
+    assert min(seen) >= 0.0
+    assert max(seen) > 1.0, "the scenario must actually tension the cables"
+    assert any(t == 0.0 for t in seen), "and slacken them again"
+
+
+def test_everything_rests_on_the_floor_and_the_load_lifts_off_when_pulled():
+    spec = two_quads_and_bar(0.08, ground=True)
+    spec = WorldSpec(**{**spec.__dict__, "load_start_enu_m": (0.0, 0.0, 0.0)})
+    world = World(spec)
+    for _ in range(500):
+        world.step(0.001, [[0.0] * 4] * 2)
+    assert world.load_on_ground and world.vehicle_on_ground(0)
+    assert abs(world.vehicle(0).position_enu_m[2] - 0.08) < 0.005
+    thrust = (QUAD.mass_kg + 0.3) * 9.81 / QUAD.max_thrust_n
+    for _ in range(6000):
+        world.step(0.001, [[thrust] * 4] * 2)
+        if not world.load_on_ground:
+            break
+    assert not world.load_on_ground
+    assert not any(world.cable_slack)
+
+
+def test_equal_seeds_give_identical_runs_and_other_seeds_differ():
+    from sitl.physics import CrosswindSpec, WindSpec
+
+    def final(seed: int) -> tuple:
+        base = two_quads_and_bar(20.0)
+        wind = WindSpec(crosswind=CrosswindSpec(force_n=1.0, torque_n_m=0.01))
+        spec = WorldSpec(**{**base.__dict__, "seed": seed, "wind": wind})
+        world = World(spec)
+        for _ in range(500):
+            world.step(0.001, [[0.5] * 4] * 2)
+        return world.vehicle(0).position_enu_m + world.load().position_enu_m
+
+    assert final(4) == final(4)
+    assert final(4) != final(5)
