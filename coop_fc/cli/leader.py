@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 
 from coop_fc.bus.session import BusError, BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
@@ -52,6 +53,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     m = sub.add_parser("mission", help="fly a mission file (configs/missions/*.toml)")
     m.add_argument("file")
     sub.add_parser("interactive", help="a prompt loop of commands")
+    sub.add_parser("router", help="run a zenoh router in this process until Ctrl-C "
+                                  "(use with --bus configs/zenoh/router.toml)")
     p.set_defaults(func=run)
 
 
@@ -65,6 +68,10 @@ def bus_settings(path: str | None, team: str | None, overrides: list[str]) -> Bu
 
 def run(args: argparse.Namespace) -> int:
     settings = bus_settings(args.bus, args.team, args.overrides)
+    if args.leader_verb == "router" and settings.mode != "router":
+        print("coop-fc leader router: the bus settings must have mode = \"router\"",
+              file=sys.stderr)
+        return 2
     try:
         with open_session(settings) as session:
             bus = TeamBus(session, settings.team)
@@ -78,6 +85,10 @@ def _dispatch(args: argparse.Namespace, bus: TeamBus) -> int:
     from coop_fc.ops import leader as ops
 
     verb = args.leader_verb
+    if verb == "router":
+        print(f"zenoh router {bus.session.info.zid()} running; Ctrl-C stops it", flush=True)
+        threading.Event().wait()
+        return 0
     if verb == "mission":
         return _mission(args, bus)
     if verb == "interactive":

@@ -48,7 +48,8 @@ class MissionResult:
 
 
 class MissionRunner:
-    """Runs one mission over a TeamBus. `on_progress` is called every `period_s`."""
+    """Runs one mission over a TeamBus. `on_progress` is called every `period_s`; `check`
+    (e.g. "are my child processes alive?") returns a reason to stop the mission, or None."""
 
     def __init__(
         self,
@@ -58,6 +59,7 @@ class MissionRunner:
         on_progress: Callable[[Progress], None] | None = None,
         period_s: float = 0.05,
         state_timeout_s: float = 2.0,
+        check: Callable[[], str | None] | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.mission = mission
@@ -66,6 +68,8 @@ class MissionRunner:
         self.state_timeout_s = state_timeout_s
         self._on_progress = on_progress
         self._clock = clock
+        self._check = check
+        self._aborting = False
         self._states: dict[str, AgentState] = {}
         self._state_seen_s: dict[str, float] = {}
         self._state_inbox = bus.state_inbox()
@@ -157,6 +161,7 @@ class MissionRunner:
 
     def _abort(self) -> None:
         """Send abort and wait for the agents' verdicts (reported, never raised)."""
+        self._aborting = True
         try:
             self._commander.send("abort", {}, self.mission.agents)
             self._show("abort acknowledged by every agent", None)
@@ -168,6 +173,7 @@ class MissionRunner:
     def _pump(self) -> None:
         self._pump_states()
         self._commander.poll()
+        self._run_check()
 
     def _events_of(self, kind: str) -> list[StatusEvent]:
         return [e for e in self._commander.events if e.kind == kind]
@@ -181,7 +187,14 @@ class MissionRunner:
 
     def _on_ack_wait(self, detail: str) -> None:
         self._pump_states()
+        self._run_check()
         self._show(detail, None)
+
+    def _run_check(self) -> None:
+        if self._check is not None and not self._aborting:
+            reason = self._check()
+            if reason:
+                raise MissionError(reason)
 
     def _show(self, detail: str, error_m: float | None) -> None:
         if self._on_progress is not None:

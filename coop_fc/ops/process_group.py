@@ -1,0 +1,96 @@
+"""Child processes of one run, each in its own process group, always stopped together.
+
+Every child's stdout and stderr go to its own log file in the run folder. `stop_all` sends
+SIGINT (the processes' clean shutdown), then SIGTERM, then SIGKILL to each child's process group,
+waiting `grace_s` between steps, so that nothing the run started is left behind — also when the
+caller fails or is interrupted (the group is a context manager).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+
+import coop_fc
+
+# Runs `coop-fc VERB ...` with this interpreter, installed or not.
+COOP_FC = [sys.executable, "-c", "import sys; from coop_fc.cli import main; sys.exit(main())"]
+
+
+@dataclass
+class Child:
+    name: str
+    argv: list[str]
+    log_path: Path
+    popen: subprocess.Popen[bytes]
+
+    def exit_code(self) -> int | None:
+        return self.popen.poll()
+
+    def log_tail(self, lines: int = 5) -> str:
+        try:
+            text = self.log_path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return " | ".join(text[-lines:])
+
+
+class ProcessGroup:
+    """Starts named children with logs in `log_dir`; stops every one of them on exit."""
+
+    def __init__(self, log_dir: Path, grace_s: float = 5.0) -> None:
+        self.log_dir = log_dir
+        self.grace_s = grace_s
+        self.children: list[Child] = []
+        log_dir.mkdir(parents=True, exist_ok=True)
+
+    def start(self, name: str, argv: list[str]) -> Child:
+        log_path = self.log_dir / f"{name}.log"
+        env = dict(os.environ)
+        root = str(Path(coop_fc.__file__).resolve().parents[1])
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        env["PYTHONUNBUFFERED"] = "1"
+        with log_path.open("wb") as log:
+            popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+        child = Child(name, argv, log_path, popen)
+        self.children.append(child)
+        return child
+
+    def first_exited(self) -> Child | None:
+        """A child that has already exited (it should not have, while the run goes on)."""
+        return next((c for c in self.children if c.exit_code() is not None), None)
+
+    def stop_all(self) -> dict[str, int]:
+        """Stop every child (SIGINT, SIGTERM, SIGKILL to its group); return the exit codes."""
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            running = [c for c in self.children if c.exit_code() is None]
+            if not running:
+                break
+            for c in running:
+                _signal_group(c.popen.pid, sig)
+            deadline = time.monotonic() + self.grace_s
+            while time.monotonic() < deadline and any(c.exit_code() is None for c in running):
+                time.sleep(0.05)
+        for c in self.children:
+            c.popen.wait()
+        return {c.name: c.popen.returncode for c in self.children}
+
+    def __enter__(self) -> ProcessGroup:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.stop_all()
+
+
+def _signal_group(pgid: int, sig: signal.Signals) -> None:
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(pgid, sig)

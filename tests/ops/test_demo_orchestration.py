@@ -1,0 +1,58 @@
+"""Demo orchestration with real child processes: failures are readable, nothing is left behind."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from coop_fc.ops.demo import DemoOptions, run_demo
+from coop_fc.ops.process_group import ProcessGroup
+from tests.netutil import unique_team
+
+pytestmark = pytest.mark.process
+
+STUBBORN = ("import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+            "print('ready', flush=True); time.sleep(60)")
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def test_stop_all_escalates_until_every_child_is_gone(tmp_path: Path) -> None:
+    with ProcessGroup(tmp_path, grace_s=0.5) as group:
+        polite = group.start("polite", [sys.executable, "-c", "import time; time.sleep(60)"])
+        stubborn = group.start("stubborn", [sys.executable, "-c", STUBBORN])
+        deadline = time.monotonic() + 10.0
+        while "ready" not in stubborn.log_path.read_text() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert group.first_exited() is None
+    assert polite.popen.returncode == -2          # SIGINT was enough
+    assert stubborn.popen.returncode == -15       # ignored SIGINT, stopped by SIGTERM
+    assert _gone(polite.popen.pid) and _gone(stubborn.popen.pid)
+    assert (tmp_path / "polite.log").is_file()
+
+
+def test_a_child_that_dies_fails_the_demo_with_its_reason(tmp_path: Path) -> None:
+    opts = DemoOptions(out_root=tmp_path, team=unique_team("demo"),
+                       companion_args=("no-such-verb", "{agent}"))
+    code, run_dir = run_demo(opts, out=lambda _line: None)
+    assert code == 1
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["success"] is False
+    assert "companion-leader exited with code 2" in summary["reason"]
+    assert "invalid choice: 'no-such-verb'" in summary["reason"]
+    crit = summary["criteria"]
+    assert crit["mission_complete"]["ok"] is False
+    assert "sitl: " in crit["children_stopped_cleanly"]["detail"]
+    logs = {p.name for p in (run_dir / "logs").iterdir()}
+    assert logs == {"sitl.log", "companion-leader.log", "companion-follower.log"}
