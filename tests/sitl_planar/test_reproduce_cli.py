@@ -1,0 +1,51 @@
+"""`coop-fc reproduce`: parameter errors name file and key; failures exit non-zero with reasons."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from coop_fc.cli import main
+from coop_fc.typed_config import ConfigError
+from sitl.thesis.params import load_params
+
+
+def test_unknown_key_names_file_and_key(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[load]\nmas_kg = 1.0\n")
+    with pytest.raises(ConfigError) as info:
+        load_params("cooperative", bad)
+    assert str(bad) in str(info.value) and "load.mas_kg" in str(info.value)
+
+
+def test_initial_state_off_the_cables_is_rejected(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[initial]\np_1_m = [-1.0, 0.0]\n")
+    with pytest.raises(ConfigError, match="violates cable 1"):
+        load_params("cooperative", bad)
+
+
+def test_cli_reports_config_error_with_exit_2(tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[gains]\nk_p_1 = -1.0\n")
+    code = main(["reproduce", "cooperative", "--params", str(bad), "--out", str(tmp_path)])
+    assert code == 2
+    assert "k_p_1 must be positive" in capsys.readouterr().err
+
+
+def test_short_horizon_fails_convergence_with_reason(tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["reproduce", "cooperative", "--out", str(tmp_path), "--no-progress",
+                 "--set", "sim.t_final_s=3.0"])
+    out = capsys.readouterr().out
+    assert code == 1
+    assert "FAIL proposed: final state at the exact equilibrium" in out
+    summary = json.loads((tmp_path / "cooperative" / "summary.json").read_text())
+    assert summary["passed"] is False
+    assert set(summary["laws"]["impedance"]["final"]) == {
+        "x_1", "y_1", "x_2", "y_2", "x_l", "y_l", "theta_l"}
+    assert summary["thesis_reported"]["x_2"] == 0.9177
+    assert (tmp_path / "cooperative" / "cooperative_fig4-3_lateral_position.png").stat().st_size
