@@ -13,7 +13,8 @@ and (ü, τ) = E⁻¹ (m (u_tra, u_alt) − F) (3.19) leaves two 4-integrator ch
 i.e. (x, z, ẋ, ż, ẍ, z̈ + g, x⁽³⁾, z⁽³⁾). Departures from the printed (3.23): its fourth entry ż/2
 is ż, and its seventh entry's sign slip (−(u̇ sin θ − u θ̇ cos θ)/m) is corrected to (3.8).
 Near u = 0 the inverse is guarded: |u| below `singular_thrust_n` is replaced by that value (with
-u's sign, + at 0) inside E⁻¹ and the output is flagged, so τ stays finite.
+u's sign, + at 0) inside E⁻¹ and the output is flagged, so τ stays finite. The plant itself
+(3.3)–(3.5) is simulated in `sitl.planar`, not here.
 """
 
 from __future__ import annotations
@@ -144,25 +145,3 @@ def force_regulation_control(
     u_tra = -k_tra[2] * (xi[4] - force_xz_n[0] / m) - k_tra[3] * xi[6]
     u_alt = -k_alt[2] * (xi[5] - force_xz_n[1] / m) - k_alt[3] * xi[7]
     return decouple(s, u_tra, u_alt, params)
-
-
-def dynamics(
-    s: PvtolState, control: PvtolControl, params: PvtolParams,
-    disturbance_xz_n: tuple[float, float] = (0.0, 0.0),
-) -> PvtolState:
-    """Time derivative of the extended PVTOL state under (ü, τ) and an external force, (3.3)–(3.5).
-
-    Returned as a PvtolState of derivatives (ẋ, ẍ, ż, z̈, θ̇, θ̈, u̇, ü), for integrators.
-    """
-    m = params.mass_kg
-    u = s.thrust_n
-    return PvtolState(
-        x=s.x_dot,
-        x_dot=(-u * math.sin(s.theta) + disturbance_xz_n[0]) / m,
-        z=s.z_dot,
-        z_dot=(u * math.cos(s.theta) + disturbance_xz_n[1]) / m - params.gravity_m_s2,
-        theta=s.theta_dot,
-        theta_dot=control.torque_n_m / params.inertia_kg_m2,
-        thrust_n=s.thrust_rate_n_s,
-        thrust_rate_n_s=control.thrust_accel_n_s2,
-    )

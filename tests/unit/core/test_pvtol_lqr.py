@@ -16,11 +16,22 @@ from coop_fc.core.pvtol import (
     PvtolParams,
     PvtolState,
     decouple,
-    dynamics,
     force_regulation_control,
     state_transform,
     tracking_control,
 )
+
+
+def dynamics(s: PvtolState, control: PvtolControl, p: PvtolParams) -> PvtolState:
+    """Test-local plant (3.3)–(3.5) with the thrust extension: derivatives of every state."""
+    u = s.thrust_n
+    return PvtolState(
+        s.x_dot, -u * math.sin(s.theta) / p.mass_kg,
+        s.z_dot, u * math.cos(s.theta) / p.mass_kg - p.gravity_m_s2,
+        s.theta_dot, control.torque_n_m / p.inertia_kg_m2,
+        s.thrust_rate_n_s, control.thrust_accel_n_s2,
+    )
+
 
 K_352 = (1.0, 2.91712925, 3.75482154, 2.74219676)
 TABLE_3_1 = PvtolParams(mass_kg=1.8, inertia_kg_m2=0.79, gravity_m_s2=9.81)
