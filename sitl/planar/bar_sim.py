@@ -31,6 +31,9 @@ from sitl.planar.bar_cables import (
     tensions,
 )
 
+#: Length of the start [s] re-integrated on a 501-point grid to resolve a pushing cable.
+FINE_START_S = 0.5
+
 
 class BarController(Protocol):
     """What drives the agents of the bar DAE."""
@@ -189,15 +192,17 @@ def _compression(
 ) -> tuple[tuple[float, float] | None, float, float | None]:
     """Where either cable pushes: (window, min tension, worst sag angle while pushing).
 
-    Resolved finely over the first log step, where table 4.1's horizontal-cable start makes the
-    rigid model push for a few hundredths of a second, and at every logged sample after it.
+    Resolved on a fine grid over the first `FINE_START_S` (at least one log step), where table
+    4.1's horizontal-cable start makes the rigid model push for about a tenth of a second, and at
+    every logged sample.
     """
     samples: list[tuple[float, Array, Array]] = []  # (t, tensions, q)
-    t0, t1 = float(times[0]), float(times[min(1, len(times) - 1)])
+    t0 = float(times[0])
+    t1 = min(float(times[-1]), t0 + max(FINE_START_S, float(times[min(1, len(times) - 1)]) - t0))
     if t1 > t0:
         rhs = closed_loop_rhs(p, stab, controller)
         sol = solve_ivp(rhs, (t0, t1), states[0], method="DOP853", rtol=rtol, atol=atol,
-                        t_eval=np.linspace(t0, t1, 201))
+                        t_eval=np.linspace(t0, t1, 501))
         for k in range(sol.y.shape[1]):
             q, qd, z = sol.y[:7, k], sol.y[7:14, k], sol.y[14:, k]
             u = controller.agent_forces(float(sol.t[k]), q, qd, z)
