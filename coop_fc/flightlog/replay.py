@@ -165,9 +165,22 @@ def first_difference(logged: Any, replayed: Any) -> tuple[str, Any, Any]:
     return "", None, None
 
 
-def replay_log(log: FlightLog, changes: ParamChanges | None = None) -> ReplayResult:
-    """Re-run every logged tick; see the module docstring."""
+def replay_log(
+    log: FlightLog, changes: ParamChanges | None = None, *, keep_logged: bool | None = None
+) -> ReplayResult:
+    """Re-run every logged tick; see the module docstring. `keep_logged` (default: when there
+    are changes) keeps the logged outputs as JSON data for a comparison."""
     changes = changes or ParamChanges()
+    needed = (TOPIC_PARAMS, TOPIC_STATE, TOPIC_INPUTS, TOPIC_OUTPUTS)
+    missing = [t for t in needed if not log.has(t)]
+    if missing:
+        raise ReplayError(
+            f"{log.path}: cannot be replayed: no {', '.join(missing)} records (replay needs the "
+            "AgentParams, ControllerState, TickInputs and TickOutputs of agent_controller.step; "
+            f"this log has {', '.join(sorted(log.channels)) or 'no channels'})"
+        )
+    if keep_logged is None:
+        keep_logged = not changes.empty
     dec_inputs = codec.decoder(TickInputs)
     dec_state = codec.decoder(ControllerState)
     encode = codec.encoder(TickOutputs)
@@ -199,7 +212,7 @@ def replay_log(log: FlightLog, changes: ParamChanges | None = None) -> ReplayRes
             replayed.append(out)
             if codec.dumps(encode(out)) == r.data:
                 matched += 1
-                logged.append(None)  # filled lazily below: most ticks need no parse
+                logged.append(None)  # parsed at the end if kept: most ticks need no parse
                 continue
             logged_json = json.loads(r.data)
             logged.append(logged_json)
@@ -213,10 +226,12 @@ def replay_log(log: FlightLog, changes: ParamChanges | None = None) -> ReplayRes
                 AgentParams, raw)
         else:
             state = dec_state(json.loads(r.data))
-    outputs_records = log.topic_records(TOPIC_OUTPUTS) if log.has(TOPIC_OUTPUTS) else []
-    full_logged = tuple(
-        json.loads(outputs_records[i].data) if v is None else v for i, v in enumerate(logged)
-    )
+    full_logged: tuple[Any, ...] = ()
+    if keep_logged:
+        outputs_records = log.topic_records(TOPIC_OUTPUTS)
+        full_logged = tuple(
+            json.loads(outputs_records[i].data) if v is None else v for i, v in enumerate(logged)
+        )
     return ReplayResult(log.vehicle_id, len(replayed), matched, first, tuple(times),
                         full_logged, tuple(replayed))
 
@@ -344,3 +359,18 @@ def run_cli(
              if m else "the changes leave every command as logged")
     print(f"{path}: {result.ticks} ticks replayed with changed parameters; {where}", file=stdout)
     return 0
+
+
+def _replay_path(path: str) -> ReplayResult:
+    return replay_log(open_log(path))
+
+
+def replay_logs(paths: Sequence[str | Path], *, workers: int = 1) -> list[ReplayResult]:
+    """Replay several agents' logs unchanged, in `workers` processes (logs are independent)."""
+    names = [str(p) for p in paths]
+    if workers <= 1 or len(names) <= 1:
+        return [_replay_path(p) for p in names]
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=min(workers, len(names))) as pool:
+        return list(pool.map(_replay_path, names))

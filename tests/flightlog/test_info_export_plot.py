@@ -1,0 +1,106 @@
+"""`log info`, `log export` and `log plot` on companion-style logs and the SITL truth log."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+from pymavlink import mavutil
+
+from coop_fc.cli import main
+from coop_fc.core import frames
+from coop_fc.flightlog.info import summarize
+from coop_fc.flightlog.reader import open_log
+from tests.flightlog.synthetic import write_agent_log
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("logs")
+    return (write_agent_log(d / "leader.mcap", "leader"),
+            write_agent_log(d / "follower.mcap", "follower"))
+
+
+def test_info_reports_rates_dropouts_and_transitions(logs, capsys):
+    s = summarize(open_log(logs[0]))
+    assert s.vehicle_id == "leader" and s.setpoint_rate_hz == pytest.approx(100.0)
+    assert s.duration_s == pytest.approx(3.99)
+    (stale,) = s.mocap_stale  # the leader's 0.3 s mocap dropout at 2.5 s
+    assert stale.start_s == pytest.approx(2.5) and stale.length_s == pytest.approx(0.3)
+    assert [(e.t_s, e.state) for e in s.events] == [
+        (pytest.approx(2.5), "damping_only"), (pytest.approx(2.8), "nominal")]
+    thrust = next(x for x in s.signals if x.name == "out.thrust_norm")
+    assert 0.0 < thrust.minimum <= thrust.maximum <= 1.0
+    assert main(["log", "info", str(logs[1])]) == 0
+    text = capsys.readouterr().out
+    assert "/tick/outputs" in text and "failsafe -> damping_only" in text
+
+
+def test_export_writes_exact_csv_tlog_and_metadata(logs, tmp_path):
+    out = tmp_path / "csv"
+    assert main(["log", "export", str(logs[0]), "--csv", str(out)]) == 0
+    rows = list(csv.DictReader((out / "tick_outputs.csv").open()))
+    logged = open_log(logs[0]).payloads("/tick/outputs")
+    assert len(rows) == 400
+    assert float(rows[57]["q_enu_flu[1]"]) == logged[57]["q_enu_flu"][1]  # repr: exact
+    assert rows[57]["t_s"] == repr(0.57)
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["header"]["vehicle_id"] == "leader"
+    assert meta["channels"]["/tick/inputs"]["schema"]["title"] == "TickInputs"
+    # The raw traffic opens with pymavlink's tlog reader, stamps on the shared time base.
+    mlog = mavutil.mavlink_connection(str(out / "mavlink.tlog"))
+    msgs = []
+    while (m := mlog.recv_match(type="ATTITUDE_QUATERNION")) is not None:
+        msgs.append(m)
+    assert len(msgs) == 200
+    assert msgs[1]._timestamp == pytest.approx(open_log(logs[0]).start_us * 1e-6 + 0.02)
+    q_ned_frd = frames.q_enu_flu_to_ned_frd(tuple(logged[2]["q_enu_flu"]))
+    got = (msgs[1].q1, msgs[1].q2, msgs[1].q3, msgs[1].q4)
+    assert got == pytest.approx(q_ned_frd, abs=1e-7)  # float32 on the wire
+
+
+def write_truth(path):
+    from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor
+    from sitl.truth_log import CablesTruth, LoadTruth, VehicleTruth
+    from tests.flightlog.synthetic import ANCHOR_WALL_US, positions
+
+    header = LogHeader("sitl", role="sitl-truth", clock="lockstep")
+    with LogWriter(path, header, anchor=TimeAnchor(ANCHOR_WALL_US, 0), fsync=False) as w:
+        chans = [w.channel(f"/truth/vehicle/{n}", VehicleTruth) for n in ("leader", "follower")]
+        load = w.channel("/truth/load", LoadTruth)
+        cables = w.channel("/truth/cables", CablesTruth)
+        for k in range(0, 400, 2):
+            t_us = k * 10_000
+            for ch, p in zip(chans, positions(t_us * 1e-6), strict=True):
+                ch.write(t_us, VehicleTruth("x", p, (0.0, 0.0, 0.0), 0.0, p, 0.5, ()))
+            load.write(t_us, LoadTruth((0.0, 0.5, 0.3), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0),
+                                       False))
+            cables.write(t_us, CablesTruth((4.2, 4.3), (False, False)))
+
+
+def test_plot_writes_the_chapter5_figures_for_two_agents_and_the_truth(logs, tmp_path):
+    truth = tmp_path / "truth.mcap"
+    write_truth(truth)
+    out = tmp_path / "fig"
+    assert main(["log", "plot", *map(str, logs), str(truth), "--out", str(out)]) == 0
+    names = {p.stem for p in out.glob("*.png")}
+    assert {"positions", "spacing", "altitudes", "speeds", "attitude", "angular_speed",
+            "trajectory_3d", "force", "limits", "cable_tensions"} <= names
+
+
+def test_replay_of_a_log_without_controller_records_says_what_is_missing(tmp_path, capsys):
+    import dataclasses
+
+    from coop_fc.flightlog.writer import LogHeader, LogWriter
+
+    @dataclasses.dataclass(frozen=True)
+    class Other:
+        x: float
+
+    path = tmp_path / "other.mcap"
+    with LogWriter(path, LogHeader("uav1"), fsync=False) as w:
+        w.channel("companion/tick", Other).write(0, Other(1.0))
+    assert main(["log", "replay", str(path)]) == 2
+    assert "no /agent/params, /controller/state, /tick/inputs, /tick/outputs records" in (
+        capsys.readouterr().out)
