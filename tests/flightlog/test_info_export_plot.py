@@ -104,3 +104,23 @@ def test_replay_of_a_log_without_controller_records_says_what_is_missing(tmp_pat
     assert main(["log", "replay", str(path)]) == 2
     assert "no /agent/params, /controller/state, /tick/inputs, /tick/outputs records" in (
         capsys.readouterr().out)
+
+
+def test_plot_and_info_read_the_companion_runtime_tick_record(tmp_path):
+    from coop_fc.app import records as app
+    from coop_fc.flightlog.writer import LogHeader, LogWriter
+
+    path = tmp_path / "companion.mcap"
+    with LogWriter(path, LogHeader("uav1"), fsync=False) as w:
+        ch = w.channel(app.TOPIC_TICK, app.TickRecord)
+        for k in range(50):
+            p = (0.01 * k, 0.0, 1.0)
+            ch.write(k * 10_000, app.TickRecord(
+                "active", "fly", "hold", "ok", "", p, 0.004, (1.0, 0.0, 0.0), "mocap",
+                (("leader", None),), (0.5, 0.0, 1.0), 0.01, True, 6, (1.0, 0.0, 0.0), 0.1,
+                (0.0, 0.0, 0.0), (0.1, 0.0, 19.0), (0.1, 0.0, 19.0), (), ("tilt",) * (k > 40),
+                True, (1.0, 0.0, 0.0, 0.0), 0.5, 12.0))
+    assert summarize(open_log(path)).channels[0].rate_hz == pytest.approx(100.0)
+    out = tmp_path / "fig"
+    assert main(["log", "plot", str(path), "--out", str(out)]) == 0
+    assert {"positions", "attitude", "force", "limits"} <= {p.stem for p in out.glob("*.png")}
