@@ -200,7 +200,10 @@ class Companion:
                 f"{identity.autopilot}"
             )
         else:
-            problems.extend(self.flavour.check_params(self.link, cfg.checks))
+            found = self.flavour.check_params(self.link, cfg.checks)
+            problems.extend(found)
+            if not found:
+                self.event(f"autopilot fail-safe parameters match the profile {cfg.checks}")
         self.event(f"connecting to the mocap server at {cfg.mocap.server_ip}")
         try:
             self.mocap.start(cfg.mocap.connect_timeout_s)
@@ -319,6 +322,7 @@ class Companion:
                     _us(now),
                     records.CommandRecord(verdict.accepted, verdict.code, verdict.reason, kind),
                 )
+            self.event(f"leader command {verdict.sender}#{verdict.seq}: {verdict.reason}")
             seq = self.team.next_seq("status")
             self.team.publish_status(
                 verdict_event(verdict, source=self.cfg.vehicle.id, seq=seq, stamp_s=time.time())

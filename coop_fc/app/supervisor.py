@@ -91,7 +91,7 @@ class Observation:
     heartbeat_age_s: float | None
     armed: bool
     in_control_mode: bool  # the autopilot reports OFFBOARD / GUIDED_NOGPS
-    landed_state_on_ground: bool
+    landed_state_on_ground: bool  # EXTENDED_SYS_STATE says ON_GROUND
     fused_estimate_age_s: float | None  # LOCAL_POSITION_NED
     own_mocap_age_s: float | None
     height_m: float | None  # own height above the take-off point (mocap, else autopilot)
@@ -161,10 +161,11 @@ def _track_inputs(
     stale = frozenset(
         name for name, age in obs.neighbour_ages_s if age is None or age > params.neighbour_stale_s
     )
-    for name in sorted(stale - state.stale_neighbours):
-        events.append(f"neighbour {name} stale: its objective terms dropped, damping kept")
-    for name in sorted(state.stale_neighbours - stale):
-        events.append(f"neighbour {name} fresh again: its objective terms restored")
+    if state.phase != Phase.PREFLIGHT:
+        for name in sorted(stale - state.stale_neighbours):
+            events.append(f"neighbour {name} stale: its objective terms dropped, damping kept")
+        for name in sorted(state.stale_neighbours - stale):
+            events.append(f"neighbour {name} fresh again: its objective terms restored")
     own_stale = obs.own_mocap_age_s is None or obs.own_mocap_age_s > params.own_mocap_stale_s
     if state.phase in AIRBORNE and own_stale != state.own_mocap_stale:
         events.append(
@@ -286,6 +287,8 @@ def _advance(
         if failsafe and not state.failsafe:
             state = dataclasses.replace(state, failsafe=failsafe)
             events.append(f"fail-safe while landing: {failsafe}")
+        # Our own height decides (the autopilot's land detector waits for low thrust, which
+        # comes only in the disarming phase's idle setpoints); its ON_GROUND also counts.
         on_ground = obs.landed_state_on_ground or (
             obs.height_m is not None and obs.height_m < params.landed_height_m
         )
@@ -311,6 +314,9 @@ def _airborne_failsafe(state: SupervisorState, obs: Observation, params: Supervi
     if state.lost_teammates:
         who = ", ".join(sorted(state.lost_teammates))
         return f"teammate {who} gone: descending in step with the team"
+    landing = sorted(n for n, p in obs.teammate_phases if p == Phase.LANDING)
+    if landing and state.phase != Phase.LANDING:
+        return f"teammate {', '.join(landing)} landing: descending in step with the team"
     if obs.own_mocap_age_s is None or obs.own_mocap_age_s > params.own_mocap_land_after_s:
         age = "never" if obs.own_mocap_age_s is None else f"{obs.own_mocap_age_s:.1f} s"
         return f"own mocap stale for {age}: landing on the autopilot's velocity estimate"

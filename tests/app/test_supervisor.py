@@ -215,6 +215,13 @@ def test_lost_teammate_makes_everyone_descend_in_step():
     assert d.phase == Phase.LANDING
 
 
+def test_a_landing_teammate_takes_the_team_down():
+    f = Flight()
+    fly_to_active(f)
+    d = f.run(0.05, teammate_phases=(("leader", "landing"),))
+    assert d.phase == Phase.LANDING and "teammate leader landing" in f.state.reason
+
+
 def test_heartbeat_loss_stops_commanding():
     f = Flight()
     fly_to_active(f)

@@ -1,0 +1,196 @@
+"""Companion processes against a real SITL process, an operator on Zenoh, and a lossy mocap path.
+
+Everything runs over real sockets on free loopback ports, with a unique Zenoh team per test.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+from coop_fc.bus.session import BusSettings, open_session
+from coop_fc.bus.team_bus import TeamBus
+from coop_fc.flightlog.reader import FlightLog, open_log
+from tests.sitl_process.conftest import REPO, SitlRun
+
+CONFIGS = REPO / "configs" / "companions"
+RUN_CLI = "import sys; from coop_fc.cli import main; sys.exit(main())"
+
+
+@dataclass
+class CompanionRun:
+    name: str
+    proc: subprocess.Popen[bytes]
+    out_path: Path
+    log_path: Path
+
+    def output(self) -> str:
+        return self.out_path.read_text(errors="replace")
+
+    def wait_for(self, text: str, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if text in self.output():
+                return
+            if self.proc.poll() is not None and text not in self.output():
+                break
+            time.sleep(0.1)
+        raise AssertionError(f"{self.name}: no '{text}' within {timeout_s} s:\n{self.output()}")
+
+    def wait_exit(self, timeout_s: float) -> int:
+        try:
+            return self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            raise AssertionError(f"{self.name} did not exit:\n{self.output()}") from None
+
+    def flight_log(self) -> FlightLog:
+        return open_log(self.log_path)
+
+
+def start_companion(
+    tmp_path: Path,
+    config: str,
+    *,
+    api_port: int,
+    natnet_port: int,
+    team: str,
+    extra: tuple[str, ...] = (),
+) -> CompanionRun:
+    name = Path(config).stem
+    out = tmp_path / f"{name}.out"
+    log_path = tmp_path / f"{name}.mcap"
+    cmd = [
+        sys.executable,
+        "-c",
+        RUN_CLI,
+        "companion",
+        "--config",
+        str(CONFIGS / config),
+        "--set",
+        f'link.url="udpin:127.0.0.1:{api_port}"',
+        "--set",
+        f"mocap.command_port={natnet_port}",
+        "--set",
+        f'bus.team="{team}"',
+        "--set",
+        "link.identity_window_s=0.5",
+        "--log-file",
+        str(log_path),
+        *extra,
+    ]
+    env = dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED="1")
+    with out.open("wb") as f:
+        proc = subprocess.Popen(cmd, cwd=REPO, stdout=f, stderr=subprocess.STDOUT, env=env)
+    return CompanionRun(name, proc, out, log_path)
+
+
+def kill_all(*runs: CompanionRun) -> None:
+    for r in runs:
+        if r.proc.poll() is None:
+            r.proc.send_signal(signal.SIGKILL)
+            r.proc.wait()
+
+
+@contextmanager
+def operator(team: str) -> Iterator[TeamBus]:
+    """An operator's session on the team bus (peer on loopback, as the companions)."""
+    with open_session(BusSettings(team=team)) as session:
+        yield TeamBus(session, team, sender="operator")
+
+
+def ticks(run: CompanionRun) -> list[dict]:
+    return run.flight_log().payloads("companion/tick")
+
+
+def events(run: CompanionRun) -> list[str]:
+    return [e["text"] for e in run.flight_log().payloads("companion/event")]
+
+
+def assert_setpoints_sane(records: list[dict], max_tilt_rad: float) -> None:
+    """Every setpoint sent is finite, unit, within the tilt limit and inside 0..1."""
+    sent = [r for r in records if r["sent"]]
+    assert sent, "no setpoint was sent"
+    for r in sent:
+        q, thrust = r["q_enu_flu"], r["thrust"]
+        assert all(isinstance(c, float) and math.isfinite(c) for c in (*q, thrust)), r
+        assert abs(math.sqrt(sum(c * c for c in q)) - 1.0) < 1e-6
+        assert 0.0 <= thrust <= 1.0
+        tilt = math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2))))
+        assert tilt <= max_tilt_rad + 1e-6
+
+
+def truth(sitl: SitlRun) -> list[dict]:
+    """The SITL's ground truth (after it stopped)."""
+    return open_log(sitl.out_dir / "sitl-truth.mcap").payloads("/sitl/truth")
+
+
+class MocapGate:
+    """A UDP relay between one NatNet client and the server that can drop the stream for a while.
+
+    The companion talks to `port`; the relay forwards to the SITL's NatNet command port and back.
+    `drop(seconds)` discards server → client datagrams for that long: the mocap stream is lost
+    on the way to that one companion, as a pulled network cable would do.
+    """
+
+    def __init__(self, server_port: int) -> None:
+        self.client_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.client_side.bind(("127.0.0.1", 0))
+        self.server_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.server_side.bind(("127.0.0.1", 0))
+        for s in (self.client_side, self.server_side):
+            s.settimeout(0.05)
+        self.port = self.client_side.getsockname()[1]
+        self.server = ("127.0.0.1", server_port)
+        self.client: tuple[str, int] | None = None
+        self.drop_until = 0.0
+        self.dropped = 0
+        self._stop = threading.Event()
+        self._threads = [
+            threading.Thread(target=self._up, daemon=True),
+            threading.Thread(target=self._down, daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+
+    def drop(self, seconds: float) -> None:
+        self.drop_until = time.monotonic() + seconds
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join()
+        self.client_side.close()
+        self.server_side.close()
+
+    def _up(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data, addr = self.client_side.recvfrom(65535)
+            except TimeoutError:
+                continue
+            self.client = addr
+            self.server_side.sendto(data, self.server)
+
+    def _down(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data, _ = self.server_side.recvfrom(65535)
+            except TimeoutError:
+                continue
+            if time.monotonic() < self.drop_until:
+                self.dropped += 1
+                continue
+            if self.client is not None:
+                self.client_side.sendto(data, self.client)

@@ -1,0 +1,173 @@
+"""Two companion processes fly the thesis experiment against the SITL process (real time).
+
+Done-when of issue 5: the mission succeeds with the criteria of the world issue; a killed
+leader is landed by its autopilot's offboard-loss fail-safe while the follower descends in step;
+own-mocap dropouts of 1 s are ridden out and of 5 s end in a landing; the SIGKILLed companion's
+log is readable; SIGTERM lands and closes the log; no setpoint is ever non-finite.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import time
+
+import pytest
+
+from coop_fc.flightlog.reader import open_log
+from tests.companion_process.harness import (
+    MocapGate,
+    assert_setpoints_sane,
+    events,
+    kill_all,
+    operator,
+    start_companion,
+    ticks,
+    truth,
+)
+from tests.netutil import unique_team
+from tests.sitl_process.conftest import start_sitl
+
+pytestmark = [pytest.mark.process, pytest.mark.slow]
+
+MAX_TILT_RAD = 0.5
+TARGET = (1.0, -0.5, 1.6)  # the leader's goal; the load's is then (1.0, 0.0)
+
+
+def fly_pair(tmp_path, sitl, team, *, follower_port=None, extra=()):
+    leader = start_companion(
+        tmp_path,
+        "thesis-leader.toml",
+        api_port=sitl.api_base,
+        natnet_port=sitl.natnet_port,
+        team=team,
+        extra=extra,
+    )
+    follower = start_companion(
+        tmp_path,
+        "thesis-follower.toml",
+        api_port=sitl.api_base + 1,
+        natnet_port=follower_port or sitl.natnet_port,
+        team=team,
+        extra=extra,
+    )
+    return leader, follower
+
+
+def test_two_companions_fly_the_thesis_experiment(tmp_path):
+    sitl = start_sitl(tmp_path)
+    team = unique_team("mission")
+    leader, follower = fly_pair(tmp_path, sitl, team)
+    try:
+        with operator(team) as op:
+            for c in (leader, follower):
+                c.wait_for("takeoff → active", 40.0)
+            op.command("goto", target_enu_m=TARGET, speed_mps=0.3)
+            time.sleep(12.0)
+            op.command("land")
+            assert leader.wait_exit(30.0) == 0, leader.output()
+            assert follower.wait_exit(30.0) == 0, follower.output()
+    finally:
+        kill_all(leader, follower)
+        sitl.stop()
+    for c in (leader, follower):
+        recs = ticks(c)
+        assert_setpoints_sane(recs, MAX_TILT_RAD)
+        phases = [r["phase"] for r in recs]
+        assert phases[-1] == "landed" or "disarming" in phases
+        assert "leader command operator#1: goto accepted" in events(c)
+    # Judge the transport in the ground truth, at the end of the cruise (before the landing).
+    samples = truth(sitl)
+    cruise = [s for s in samples if all(s["armed"]) and s["load"]["position_enu_m"][2] > 0.3]
+    end = cruise[-1]
+    load = end["load"]["position_enu_m"]
+    (lx, ly, lz), (fx, fy, fz) = (v["position_enu_m"] for v in end["vehicles"])
+    assert math.hypot(load[0] - 1.0, load[1] - 0.0) < 0.10
+    assert abs(abs(fy - ly) - 1.0) < 0.05
+    assert math.dist((lx, ly, lz), (fx, fy, fz)) > 0.6
+    assert all(not a for a in samples[-1]["armed"])
+
+
+def test_leader_killed_follower_descends_in_step_and_log_survives(tmp_path):
+    sitl = start_sitl(tmp_path)
+    team = unique_team("kill")
+    leader, follower = fly_pair(tmp_path, sitl, team)
+    try:
+        for c in (leader, follower):
+            c.wait_for("takeoff → active", 40.0)
+        time.sleep(2.0)
+        killed_at = time.monotonic()
+        leader.proc.send_signal(signal.SIGKILL)
+        leader.proc.wait()
+        follower.wait_for("teammate leader gone: descending in step", 10.0)
+        detected_s = time.monotonic() - killed_at
+        assert follower.wait_exit(40.0) == 0, follower.output()
+    finally:
+        kill_all(leader, follower)
+        sitl.stop()
+    assert detected_s < 8.0
+    # The SIGKILLed companion's log is readable up to its last second.
+    log = open_log(leader.log_path)
+    recs = log.payloads("companion/tick")
+    assert recs and recs[-1]["phase"] == "active"
+    assert log.duration_s > 5.0
+    assert_setpoints_sane(recs, MAX_TILT_RAD)
+    assert_setpoints_sane(ticks(follower), MAX_TILT_RAD)
+    samples = truth(sitl)
+    final = samples[-1]
+    for v in final["vehicles"]:
+        assert v["position_enu_m"][2] < 0.3  # both on the floor
+    # Nobody was dragged: each vehicle came down near where it was flying.
+    at_kill = next(s for s in samples if s["vehicles"][0]["position_enu_m"][2] > 1.4)
+    for before, after in zip(at_kill["vehicles"], final["vehicles"], strict=True):
+        shift = math.dist(before["position_enu_m"][:2], after["position_enu_m"][:2])
+        assert shift < 0.5
+
+
+def test_mocap_dropouts_one_second_recovers_five_seconds_lands(tmp_path):
+    sitl = start_sitl(tmp_path)
+    team = unique_team("dropout")
+    gate = MocapGate(sitl.natnet_port)
+    leader, follower = fly_pair(tmp_path, sitl, team, follower_port=gate.port)
+    try:
+        for c in (leader, follower):
+            c.wait_for("takeoff → active", 40.0)
+        time.sleep(2.0)
+        gate.drop(1.0)
+        follower.wait_for("own mocap stale: damping on the autopilot's velocity", 3.0)
+        follower.wait_for("own mocap fresh again", 4.0)
+        time.sleep(3.0)
+        assert "landing" not in follower.output()
+        gate.drop(5.0)
+        follower.wait_for("own mocap stale for", 6.0)
+        leader.wait_for("teammate follower landing: descending in step", 5.0)
+        assert follower.wait_exit(40.0) == 0, follower.output()
+        assert leader.wait_exit(40.0) == 0, leader.output()
+    finally:
+        kill_all(leader, follower)
+        gate.close()
+        sitl.stop()
+    recs = ticks(follower)
+    assert_setpoints_sane(recs, MAX_TILT_RAD)
+    assert any(r["velocity_source"] == "autopilot" for r in recs)
+    assert all(v["position_enu_m"][2] < 0.3 for v in truth(sitl)[-1]["vehicles"])
+
+
+def test_sigterm_lands_and_closes_the_log(tmp_path):
+    sitl = start_sitl(tmp_path)
+    team = unique_team("sigterm")
+    leader, follower = fly_pair(tmp_path, sitl, team)
+    try:
+        for c in (leader, follower):
+            c.wait_for("takeoff → active", 40.0)
+        for c in (leader, follower):
+            c.proc.send_signal(signal.SIGTERM)
+        for c in (leader, follower):
+            assert c.wait_exit(40.0) == 0, c.output()
+    finally:
+        kill_all(leader, follower)
+        sitl.stop()
+    for c in (leader, follower):
+        log = c.flight_log()
+        assert log.writer_stats is not None  # close() wrote the summary
+        assert "active → landing: stop signal" in events(c)
