@@ -14,8 +14,9 @@ that the body x axis lies in the vertical plane of the desired heading ψ and po
 γ = atan2 of x_b seen in the tilted frame. Then body z = n exactly and the ZYX yaw equals ψ
 exactly. Composing with a yaw about *world* z before tilting would not keep the heading.
 Degenerate cases are defined, never NaN: ‖F‖ below `zero_force_n` gives a level attitude at
-heading ψ with zero thrust, flagged; F antiparallel to b (pointing down) uses a half turn about
-the heading axis; F horizontal along y_c uses x_b = (cos ψ, sin ψ, 0).
+heading ψ with zero thrust, flagged; F near or exactly antiparallel to b (pointing down) goes
+through a well-conditioned tilt (`tilt_quaternion`) and still gets body x along the heading;
+F horizontal along y_c uses x_b = (cos ψ, sin ψ, 0).
 """
 
 from __future__ import annotations
@@ -42,15 +43,20 @@ class AttitudeThrust:
 
 
 def tilt_quaternion(n: Vec3) -> Quat:
-    """Minimal rotation taking e_z onto unit vector n (D.1 with b = e_z, ‖n‖ = 1)."""
-    w = 1.0 + n[2]
-    if w < 1e-9:
-        # Antiparallel: any half turn about a horizontal axis; about x is the continuous limit
-        # for n → −e_z approached within the x–z plane.
-        return (0.0, 1.0, 0.0, 0.0)
-    s = 1.0 / math.sqrt(2.0 * w)
-    # q' = (1 + n_z, e_z × n) = (1 + n_z, −n_y, n_x, 0); ‖q'‖² = 2 (1 + n_z).
-    return (w * s, -n[1] * s, n[0] * s, 0.0)
+    """A rotation taking e_z onto the unit vector n, well conditioned for every n.
+
+    For n_z ≥ 0 it is the minimal rotation of D.1 with b = e_z: q' = (1 + n_z, e_z × n). For
+    n_z < 0 that formula loses accuracy (1 + n_z cancels; exactly antiparallel it is 0/0), so a
+    half turn about x (e_z → −e_z) is followed by the minimal rotation −e_z → n, whose q' is
+    (1 − n_z, −e_z × n). The heading is set afterwards (`force_to_attitude`), so which rotation
+    about n this picks does not matter.
+    """
+    if n[2] >= 0.0:
+        s = 1.0 / math.sqrt(2.0 * (1.0 + n[2]))
+        return ((1.0 + n[2]) * s, -n[1] * s, n[0] * s, 0.0)
+    s = 1.0 / math.sqrt(2.0 * (1.0 - n[2]))
+    # (1 − n_z, n_y, −n_x, 0)·s ⊗ (0, 1, 0, 0)
+    return (-n[1] * s, (1.0 - n[2]) * s, 0.0, n[0] * s)
 
 
 def force_to_attitude(
@@ -58,7 +64,7 @@ def force_to_attitude(
 ) -> AttitudeThrust:
     """Attitude putting body +z along force_enu_n with ZYX yaw yaw_rad, and thrust ‖F‖."""
     fx, fy, fz = force_enu_n
-    f = math.sqrt(fx * fx + fy * fy + fz * fz)
+    f = math.hypot(fx, fy, fz)
     if not (math.isfinite(f) and math.isfinite(yaw_rad)):
         raise ValueError(f"force {force_enu_n} and yaw {yaw_rad} must be finite")
     if f < zero_force_n:
@@ -74,8 +80,6 @@ def force_to_attitude(
         k = (-1.0 if n[2] < 0.0 else 1.0) / xn
         xb = (k * xb[0], k * xb[1], k * xb[2])
     q_tilt = tilt_quaternion(n)
-    if n[2] < -1.0 + 1e-9:
-        q_tilt = quat.from_axis_angle((c, s, 0.0), math.pi)
     v = quat.rotate(quat.conj(q_tilt), xb)
     gamma = math.atan2(v[1], v[0])
     q = quat.canonical(quat.normalize(quat.mul(q_tilt, quat.from_yaw(gamma))))

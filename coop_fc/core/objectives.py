@@ -228,6 +228,11 @@ class SeparationBarrier:
     max_gradient_n: float
     escape_direction_enu: Vec3 = (1.0, 0.0, 0.0)
 
+    def __post_init__(self) -> None:
+        if not math.hypot(*self.escape_direction_enu) > 0.0:
+            raise ValueError(f"separation barrier to {self.body!r} needs a non-zero escape "
+                             "direction")
+
     @cached_property
     def name(self) -> str:
         return f"separation:{self.body}"
@@ -243,15 +248,13 @@ class SeparationBarrier:
         if r >= self.radius_m:
             return 0.0, (0.0, 0.0, 0.0)
         value, slope = _barrier(self.gain_n, self.radius_m, self.max_gradient_n, r)
-        u = (e[0] / r, e[1] / r, e[2] / r) if r > 0.0 else _normalised(self.escape_direction_enu)
+        if r > 0.0:
+            u = (e[0] / r, e[1] / r, e[2] / r)
+        else:
+            d = self.escape_direction_enu
+            n = math.hypot(*d)
+            u = (d[0] / n, d[1] / n, d[2] / n)
         return value, (slope * u[0], slope * u[1], slope * u[2])
-
-
-def _normalised(v: Vec3) -> Vec3:
-    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    if not n > 0.0:
-        return (1.0, 0.0, 0.0)
-    return (v[0] / n, v[1] / n, v[2] / n)
 
 
 @dataclass(frozen=True)

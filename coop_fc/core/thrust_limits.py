@@ -15,6 +15,9 @@ from dataclasses import dataclass
 
 from coop_fc.core.vec import Vec3
 
+_NO_DIRECTION_N = 1e-9
+"""A requested force shorter than this has no usable direction: minimum thrust goes straight up."""
+
 
 @dataclass(frozen=True)
 class ThrustLimits:
@@ -78,10 +81,10 @@ def limit_thrust_vector(force_enu_n: Vec3, limits: ThrustLimits) -> tuple[Vec3, 
             max_hit = True
         k = h_allowed / h
         fx, fy = k * fx, k * fy
-    n = math.sqrt(fx * fx + fy * fy + fz * fz)
+    n = math.hypot(fx, fy, fz)
     if n < t_min:
         min_hit = True
-        if n > 0.0:
+        if n > _NO_DIRECTION_N:
             k = t_min / n
             fx, fy, fz = k * fx, k * fy, k * fz
         else:

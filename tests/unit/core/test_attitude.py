@@ -66,7 +66,8 @@ def test_q_and_minus_q_are_the_same_output(force, yaw):
     assert q[0] >= 0.0
     neg = (-q[0], -q[1], -q[2], -q[3])
     assert quat.rotate(neg, (0.3, -0.2, 0.9)) == pytest.approx(quat.rotate(q, (0.3, -0.2, 0.9)))
-    assert quat.canonical(neg) == q
+    if q[0] > 0.0:  # at w = 0 (a half turn) both signs have w >= 0: the rotation is what counts
+        assert quat.canonical(neg) == q
 
 
 def test_zero_and_tiny_forces_give_the_flagged_safe_output_never_nan():
@@ -158,3 +159,13 @@ def test_thrust_outside_the_model_range_is_an_error():
         thrust_n_to_normalized(41.0, model)
     with pytest.raises(ValueError, match="quadratic_factor"):
         ThrustModel(max_thrust_n=40.0, quadratic_factor=1.5).validate()
+
+
+def test_near_antiparallel_and_subnormal_forces_stay_exact_and_finite():
+    force = (0.0, 1e-4, -3.0)
+    out = force_to_attitude(force, 0.0)
+    assert body_z(out.q_enu_flu) == pytest.approx(vec.scale(1.0 / vec.norm(force), force),
+                                                  abs=1e-12)
+    for tiny in (6.5e-160, 2.2e-311):
+        f, flags = limit_thrust_vector((0.0, 0.0, tiny), LIMITS)
+        assert f == (0.0, 0.0, 2.0) and flags.min_thrust

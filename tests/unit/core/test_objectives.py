@@ -185,3 +185,8 @@ def test_formation_that_violates_its_own_barrier_is_rejected():
         build_terms(spec, "a")
     with pytest.raises(ValueError, match="not in the formation"):
         build_terms(ObjectiveSpec("formation", offsets_enu_m={"a": (0.0, 1.0, 0.0)}), "zz")
+
+
+def test_separation_barrier_without_an_escape_direction_is_rejected():
+    with pytest.raises(ValueError, match="non-zero escape direction"):
+        SeparationBarrier(B, 1.0, 0.8, 5.0, (0.0, 0.0, 0.0))
