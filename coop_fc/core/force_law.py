@@ -75,7 +75,7 @@ def force_law(
     lift = (params.mass_kg + params.load_share_kg) * params.gravity_m_s2
     g = objective_gradient_n
     force = (-damping[0] - g[0], -damping[1] - g[1], lift - damping[2] - g[2])
-    if not all(math.isfinite(c) for c in force):
+    if not (math.isfinite(force[0]) and math.isfinite(force[1]) and math.isfinite(force[2])):
         raise ValueError(
             f"force law produced a non-finite force {force} from velocity {velocity_enu_m_s} "
             f"and gradient {objective_gradient_n}"

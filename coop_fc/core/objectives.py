@@ -286,14 +286,16 @@ def evaluate_objective(
     dropped: list[str] = []
     present: dict[str, Vec3] = {}
     for term in terms:
-        needed = term.needs
-        if any(bodies.get(name) is None for name in needed):
+        missing = False
+        for name in term.needs:
+            pos = bodies.get(name)
+            if pos is None:
+                missing = True
+                break
+            present[name] = pos
+        if missing:
             dropped.append(term.name)
             continue
-        for name in needed:
-            pos = bodies[name]
-            assert pos is not None
-            present[name] = pos
         value, grad = term.evaluate(p, present, p_ref)
         gx += grad[0]
         gy += grad[1]
