@@ -1,5 +1,6 @@
 """Force law (4.33)/(4.37) and the passivity-preserving saturations."""
 
+import itertools
 import math
 
 import pytest
@@ -74,3 +75,32 @@ def test_non_finite_inputs_are_an_error_not_a_setpoint():
 def test_planar_embedding_round_trips():
     assert planar_to_vec3((1.0, 2.0)) == (1.0, 0.0, 2.0)
     assert vec3_to_planar((1.0, 5.0, 2.0)) == (1.0, 2.0)
+
+
+@pytest.mark.parametrize("kind", ["norm", "per_axis"])
+def test_closed_loop_storage_never_increases(kind):
+    """Passivity: for a free agent, E = ½ m ‖v‖² + ψ decays under the saturated law, since
+    dE/dt = −vᵀ σ_β(k_v v) ≤ 0 once gravity is compensated."""
+    from coop_fc.core.objective_catalogue import ObjectiveSpec, build_terms
+    from coop_fc.core.objectives import evaluate_objective
+
+    p_law = params(load_share_kg=0.0, damping_limit_n=0.8, saturation=kind)
+    terms = build_terms(ObjectiveSpec("leader_follower", spacing_m=1.0), "follower")
+    leader, ref = {"leader": (0.0, 0.0, 1.0)}, (0.0, 0.0, 1.5)
+    m, dt = p_law.mass_kg, 1e-3
+    p, v = (1.0, 0.3, 0.2), (0.5, -1.0, 0.8)
+
+    def storage(p, v):
+        return 0.5 * m * vec.dot(v, v) + evaluate_objective(terms, p, leader, ref).psi
+
+    energies = [storage(p, v)]
+    for _ in range(6000):
+        grad = evaluate_objective(terms, p, leader, ref).gradient_n
+        force = force_law(v, grad, p_law).force_enu_n
+        accel = vec.scale(1.0 / m, vec.sub(force, (0.0, 0.0, m * p_law.gravity_m_s2)))
+        v = vec.add(v, vec.scale(dt, accel))
+        p = vec.add(p, vec.scale(dt, v))
+        energies.append(storage(p, v))
+    rises = [b - a for a, b in itertools.pairwise(energies)]
+    assert max(rises) < 1e-3 * energies[0]  # only integration error, no energy injected
+    assert energies[-1] < 0.3 * energies[0]
