@@ -11,6 +11,7 @@ what to fuse. Departures are listed in docs/sitl-process.md.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -387,7 +388,7 @@ class Px4Emulator:
             return
         if attitude:
             if mask & THRUST_BODY_SET:
-                thrust_body = tuple(float(v) for v in m.thrust_body)
+                thrust_body = _thrust_body_extension(m)
             elif mask & THROTTLE_IGNORE:
                 thrust_body = (0.0, 0.0, 0.0)
             else:
@@ -725,6 +726,20 @@ class Px4Emulator:
 def _msg_name(msg_id: int) -> str | None:
     cls = mav.mavlink_map.get(msg_id)
     return None if cls is None else str(cls.msgname)
+
+
+def _thrust_body_extension(m: Any) -> Vec3:
+    """SET_ATTITUDE_TARGET's `thrust_body` extension read from the wire payload (offset 39).
+
+    The pymavlink dialect used here predates the extension, so its decoder drops those bytes.
+    MAVLink 2 trims trailing zero bytes, hence the padding; a MAVLink 1 frame carries none.
+    """
+    frame = bytes(m.get_msgbuf())
+    if frame[0] != mav.PROTOCOL_MARKER_V2:
+        return (0.0, 0.0, 0.0)
+    payload = frame[10 : 10 + frame[1]].ljust(51, b"\0")
+    x, y, z = struct.unpack_from("<3f", payload, 39)
+    return (x, y, z)
 
 
 def _int(value: float) -> int:

@@ -1,0 +1,277 @@
+"""The emulated PX4's protocol state machine, fed decoded messages and a time (no sockets)."""
+
+from __future__ import annotations
+
+import math
+import struct
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v20 import common as mav
+from pymavlink.generator.mavcrc import x25crc
+
+from sitl.autopilot import ned
+from sitl.autopilot.px4_emulator import LINK_API, LINK_GCS, Px4Emulator
+from sitl.autopilot.px4_estimator import InertialSample
+from sitl.autopilot.px4_params import ParamTable, decode_int32
+
+CLIENT = (1, 191)  # a companion on the vehicle's own system id
+LEVEL = InertialSample((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+
+
+def decoded(msg: Any, src: tuple[int, int] = CLIENT) -> Any:
+    enc = mav.MAVLink(None, srcSystem=src[0], srcComponent=src[1])
+    return mav.MAVLink(None).parse_buffer(msg.pack(enc))[0]
+
+
+def with_thrust_body(msg: Any, thrust_body: tuple[float, float, float]) -> Any:
+    """A SET_ATTITUDE_TARGET frame carrying the thrust_body extension, re-framed by hand
+    (this pymavlink dialect does not know the extension)."""
+    enc = mav.MAVLink(None, srcSystem=CLIENT[0], srcComponent=CLIENT[1])
+    frame = bytearray(msg.pack(enc))
+    payload = bytes(frame[10 : 10 + frame[1]]).ljust(39, b"\0") + struct.pack("<3f", *thrust_body)
+    header = bytes([0xFD, len(payload)]) + bytes(frame[2:10])
+    crc = x25crc(header[1:] + payload)
+    crc.accumulate(bytes([msg.crc_extra]))
+    raw = header + payload + struct.pack("<H", crc.crc)
+    return mav.MAVLink(None).parse_buffer(raw)[0]
+
+
+class Rig:
+    """An emulator plus a clock; `send` returns the replies."""
+
+    def __init__(self, **params: float) -> None:
+        self.ap = Px4Emulator(ParamTable(params), boot_s=0.0)
+        self.t = 0.0
+        self.ap.update(self.t, LEVEL, on_ground=True)
+
+    def send(self, msg: Any, src: tuple[int, int] = CLIENT, link: int = LINK_API) -> list[Any]:
+        return [m for m, _ in self.ap.handle(decoded(msg, src), self.t, link)]
+
+    def advance(self, dt: float, on_ground: bool = True) -> list[Any]:
+        out = []
+        steps = max(1, round(dt / 0.01))
+        for _ in range(steps):
+            self.t += dt / steps
+            out += [m for m, _ in self.ap.update(self.t, LEVEL, on_ground)]
+        return out
+
+    def command(self, cmd: int, *p: float, target: tuple[int, int] = (1, 1)) -> list[Any]:
+        params = [*p, 0, 0, 0, 0, 0, 0, 0][:7]
+        return self.send(mav.MAVLink_command_long_message(*target, cmd, 0, *params))
+
+    def vision(self, n: float = 1.0, e: float = 2.0, d: float = -0.1) -> list[Any]:
+        return self.send(mav.MAVLink_vision_position_estimate_message(0, n, e, d, 0, 0, 0))
+
+    def attitude(self, mask: int = 7, q: tuple[float, ...] = (1, 0, 0, 0), thrust: float = 0.4,
+                 rates: tuple[float, float, float] = (0, 0, 0), target: int = 1) -> list[Any]:
+        msg = mav.MAVLink_set_attitude_target_message(
+            0, target, 1, mask, list(q), *rates, thrust)
+        return [m for m, _ in self.ap.handle(with_thrust_body(msg, (0.1, 0.2, -0.7)), self.t, 0)]
+
+    def heartbeat(self) -> Any:
+        return self.ap._build("HEARTBEAT")
+
+
+def ack(replies: list[Any], command: int) -> Any:
+    acks = [m for m in replies if m.get_type() == "COMMAND_ACK" and m.command == command]
+    assert len(acks) == 1, replies
+    return acks[0]
+
+
+def texts(replies: list[Any]) -> list[str]:
+    return [m.text for m in replies if m.get_type() == "STATUSTEXT"]
+
+
+def test_heartbeat_encodes_px4_modes_and_status() -> None:
+    rig = Rig()
+    hb = rig.heartbeat()
+    assert (hb.type, hb.autopilot) == (2, mav.MAV_AUTOPILOT_PX4)
+    assert (hb.base_mode, hb.custom_mode, hb.system_status) == (29, 50593792, 3)  # HOLD
+    rig.vision()
+    rig.attitude()
+    assert ack(rig.command(176, 1, 6, 0), 176).result == mav.MAV_RESULT_ACCEPTED
+    ack(rig.command(400, 1), 400)
+    hb = rig.heartbeat()
+    assert (hb.base_mode, hb.custom_mode, hb.system_status) == (145, 393216, 4)  # OFFBOARD armed
+
+
+def test_arming_needs_a_fused_vision_pose_and_says_why() -> None:
+    rig = Rig()
+    replies = rig.command(400, 1, 21196)  # forced: MAVLink arming still runs the checks
+    assert ack(replies, 400).result == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    assert texts(replies) == ["Arming denied: no vision pose fused"]
+    assert ack(replies, 400).target_system == 1 and ack(replies, 400).target_component == 191
+    rig.vision()
+    assert ack(rig.command(400, 1), 400).result == mav.MAV_RESULT_ACCEPTED
+    # The pose goes stale after EKF2's aid timeout: HOLD fails over to LAND.
+    replies = rig.advance(1.2)
+    assert rig.ap.mode.name == "AUTO_LAND" and any("Failsafe" in t for t in texts(replies))
+
+
+@pytest.mark.parametrize("estimator_type, fused", [(0, True), (2, True), (3, True), (6, False),
+                                                    (8, False)])
+def test_odometry_is_fused_only_when_vision_typed(estimator_type: int, fused: bool) -> None:
+    rig = Rig()
+    nan21 = [math.nan] * 21
+    replies = rig.send(mav.MAVLink_odometry_message(
+        0, mav.MAV_FRAME_LOCAL_FRD, mav.MAV_FRAME_BODY_FRD, 3.0, 4.0, -1.0, [1, 0, 0, 0],
+        0, 0, 0, 0, 0, 0, nan21, nan21, 0, estimator_type, 100))
+    assert rig.ap.estimator.position_valid(rig.t) is fused
+    if fused:
+        assert rig.ap.estimator.position_ned_m == (3.0, 4.0, -1.0)
+    else:
+        assert texts(replies) and "ODOMETRY" in texts(replies)[0]
+
+
+def test_odometry_enu_frame_is_converted_and_att_pos_mocap_is_not_fused() -> None:
+    rig = Rig()
+    nan21 = [math.nan] * 21
+    rig.send(mav.MAVLink_odometry_message(
+        0, mav.MAV_FRAME_LOCAL_ENU, mav.MAV_FRAME_BODY_FRD, 3.0, 4.0, 1.0, [1, 0, 0, 0],
+        0, 0, 0, 0, 0, 0, nan21, nan21, 0, 2, 100))
+    assert rig.ap.estimator.position_ned_m == (4.0, 3.0, -1.0)
+    rig2 = Rig()
+    replies = rig2.send(
+        mav.MAVLink_att_pos_mocap_message(0, [1, 0, 0, 0], 1, 2, 3, [math.nan] * 21)
+    )
+    assert not rig2.ap.estimator.position_valid(rig2.t)
+    assert texts(replies) == [
+        "ATT_POS_MOCAP is not fused by EKF2: send VISION_POSITION_ESTIMATE or ODOMETRY"[:50]
+    ]
+
+
+def test_offboard_needs_a_fresh_stream_and_loss_triggers_the_configured_failsafe() -> None:
+    rig = Rig(COM_OBL_RC_ACT=4)  # Land
+    rig.vision()
+    replies = rig.command(176, 1, 6, 0)
+    assert ack(replies, 176).result == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    assert texts(replies) == ["Switching to Offboard is currently not available"]
+    rig.attitude()  # proof of life counts in any mode
+    assert ack(rig.command(176, 1, 6, 0), 176).result == mav.MAV_RESULT_ACCEPTED
+    ack(rig.command(400, 1), 400)
+    for _ in range(9):  # 0.9 s more of vision only: still within COM_OF_LOSS_T = 1 s
+        rig.advance(0.1)
+        rig.vision()
+    assert rig.ap.mode.name == "OFFBOARD"
+    rig.advance(0.15)
+    assert rig.ap.mode.name == "AUTO_LAND" and rig.ap.system_status() == mav.MAV_STATE_CRITICAL
+
+
+def test_set_attitude_target_is_read_as_px4_reads_it() -> None:
+    rig = Rig()
+    rig.vision()
+    rig.attitude()
+    rig.command(176, 1, 6, 0)
+    ack(rig.command(400, 1), 400)
+    q = ned.quat_from_euler(0.1, -0.2, 0.3)
+    rig.attitude(mask=7, q=q, thrust=0.6)
+    cmd = rig.ap.command()
+    assert cmd is not None and cmd.q_ned_frd == pytest.approx(q, abs=1e-6)  # used as is
+    assert cmd.thrust_body == pytest.approx((0.0, 0.0, -0.6))  # multicopter: z = -thrust
+    rig.attitude(mask=7 | 64, thrust=0.6)
+    assert rig.ap.command().thrust_body == (0.0, 0.0, 0.0)  # THROTTLE_IGNORE: thrust 0
+    rig.attitude(mask=7 | 32, thrust=0.6)
+    assert rig.ap.command().thrust_body == pytest.approx((0.1, 0.2, -0.7))  # thrust_body
+    rig.attitude(mask=128 | 4, rates=(0.1, -0.2, 0.3), thrust=0.5)
+    cmd = rig.ap.command()
+    assert cmd.q_ned_frd is None and cmd.rates_frd_rad_s == pytest.approx((0.1, -0.2, 0.0))
+    # Attitude ignored and roll rate ignored: nothing, not even proof of life.
+    signal_before = rig.ap._signal_at_s
+    rig.t += 0.5
+    rig.attitude(mask=128 | 1, thrust=0.5)
+    assert rig.ap._signal_at_s == signal_before
+    # Another system's setpoint is ignored and counted.
+    rig.attitude(target=7, thrust=0.9)
+    assert rig.ap.ignored_other_target == 1
+    rig.attitude(mask=7, q=(math.nan, 0, 0, 0))
+    assert rig.ap.rejected_setpoints == 1
+
+
+def test_setpoints_act_only_in_offboard() -> None:
+    rig = Rig()
+    rig.vision()
+    ack(rig.command(400, 1), 400)
+    rig.attitude(mask=7, q=ned.quat_from_euler(0.0, -0.5, 0.0), thrust=0.9)
+    cmd = rig.ap.command()  # HOLD: the emulator's own position hold, level-ish, not 0.9
+    assert cmd is not None and cmd.collective < 0.9
+    assert ned.euler_from_quat(cmd.q_ned_frd)[1] == pytest.approx(0.0, abs=0.05)
+
+
+def test_disarm_refused_in_air_unless_forced_and_auto_disarm_after_preflight_timeout() -> None:
+    rig = Rig()
+    rig.vision()
+    ack(rig.command(400, 1), 400)
+    rig.advance(0.1, on_ground=False)
+    rig.vision()
+    replies = rig.command(400, 0)
+    assert ack(replies, 400).result == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    assert texts(replies) == ["Disarming denied: not landed"]
+    assert ack(rig.command(400, 0, 21196), 400).result == mav.MAV_RESULT_ACCEPTED
+    rig2 = Rig(COM_DISARM_PRFLT=2.0)
+    rig2.vision()
+    ack(rig2.command(400, 1), 400)
+    for _ in range(25):
+        rig2.advance(0.1)
+        rig2.vision()
+    assert not rig2.ap.armed
+
+
+def test_commands_requests_and_intervals() -> None:
+    rig = Rig()
+    assert ack(rig.command(31000), 31000).result == mav.MAV_RESULT_UNSUPPORTED
+    replies = rig.command(512, 148)
+    assert ack(replies, 512).result == mav.MAV_RESULT_ACCEPTED
+    version = next(m for m in replies if m.get_type() == "AUTOPILOT_VERSION")
+    needed = (mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+              | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+              | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET)
+    assert version.capabilities & needed == needed
+    assert ack(rig.command(520, 1), 520).result == mav.MAV_RESULT_ACCEPTED
+    assert ack(rig.command(512, 242), 512).result == mav.MAV_RESULT_DENIED  # no home yet
+    rig.vision()
+    rig.advance(0.01)
+    assert ack(rig.command(512, 242), 512).result == mav.MAV_RESULT_ACCEPTED
+    assert ack(rig.command(512, 9999), 512).result == mav.MAV_RESULT_DENIED
+    assert ack(rig.command(511, 0, 1e6), 511).result == mav.MAV_RESULT_FAILED  # HEARTBEAT
+    assert ack(rig.command(511, 30, 1e6 / 7), 511).result == mav.MAV_RESULT_ACCEPTED
+    assert rig.ap.streams[LINK_API].interval_us("ATTITUDE") == round(1e6 / 7)
+    assert rig.ap.streams[LINK_GCS].interval_us("ATTITUDE") == round(1e6 / 15)  # per link
+    assert rig.command(400, 1, target=(2, 1)) == []  # another system: silently ignored
+    hb_base = rig.heartbeat().base_mode
+    assert ack(rig.send(mav.MAVLink_set_mode_message(1, 1, 6 << 16)), 176).result == 1
+    assert rig.heartbeat().base_mode == hb_base  # OFFBOARD refused: no stream
+
+
+def test_params_ping_and_timesync() -> None:
+    rig = Rig(MAV_SYS_ID=1)
+    values = rig.send(mav.MAVLink_param_request_list_message(1, 1))
+    assert [v.param_index for v in values] == list(range(len(values)))
+    by_name = {v.param_id: v for v in values}
+    assert decode_int32(by_name["EKF2_EV_CTRL"].param_value) == 15
+    assert by_name["EKF2_EV_CTRL"].param_type == mav.MAV_PARAM_TYPE_INT32
+    (v,) = rig.send(mav.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", 0.3, 9))
+    assert v.param_value == pytest.approx(0.3, rel=1e-6)
+    assert rig.ap.params["COM_OF_LOSS_T"] == pytest.approx(0.3, rel=1e-6)
+    replies = rig.send(mav.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", 99.0, 9))
+    assert rig.ap.params["COM_OF_LOSS_T"] == pytest.approx(0.3, rel=1e-6)
+    assert "rejected" in texts(replies)[0]
+    (pong,) = rig.send(mav.MAVLink_ping_message(123, 7, 0, 0), src=(42, 3))
+    assert (pong.time_usec, pong.seq, pong.target_system, pong.target_component) == (123, 7, 42, 3)
+    rig.t = 2.5
+    (ts,) = rig.send(mav.MAVLink_timesync_message(0, 555))
+    assert (ts.tc1, ts.ts1) == (2_500_000_000, 555)
+
+
+def test_telemetry_rates_per_link() -> None:
+    rig = Rig()
+    counts: dict[int, dict[str, int]] = {LINK_API: {}, LINK_GCS: {}}
+    for k in range(1000):
+        for link in (LINK_API, LINK_GCS):
+            for m in rig.ap.telemetry(k * 0.001, link):
+                counts[link][m.get_type()] = counts[link].get(m.get_type(), 0) + 1
+    api, gcs = counts[LINK_API], counts[LINK_GCS]
+    assert api["HEARTBEAT"] == gcs["HEARTBEAT"] == 1
+    assert api["ATTITUDE"] == 100 and api["ATTITUDE_QUATERNION"] == 50
+    assert api["LOCAL_POSITION_NED"] == 30 and api["SYS_STATUS"] == 5
+    assert gcs["ATTITUDE"] == 15 and "ODOMETRY" not in gcs
