@@ -62,6 +62,7 @@ class Telemetry:
     attitude_target_thrust: float | None = None
     echo_mismatches: int = 0  # ATTITUDE_TARGET echoes that disagree with what was sent
     statustexts: tuple[str, ...] = ()  # most recent last, bounded
+    identity_conflict: str = ""  # e.g. our system id heard from a second address; "" if none
 
 
 @dataclasses.dataclass(frozen=True)

@@ -179,10 +179,7 @@ class MavlinkLink:
             addresses = sorted(self._heartbeat_sources.get(self.sysid, set()))
             others = sorted(s for s in self._heartbeat_sources if s != self.sysid)
         if len(addresses) > 1:
-            raise LinkError(
-                f"duplicate system id {self.sysid}: autopilot heartbeats from "
-                f"{' and '.join(addresses)}; give every vehicle its own MAV_SYS_ID"
-            )
+            raise LinkError(_duplicate_text(self.sysid, addresses))
         if others:
             raise LinkError(
                 f"autopilots with system ids {others} also answer on {self._url_text()}; "
@@ -466,7 +463,14 @@ class MavlinkLink:
             if msg.type in _NON_VEHICLE_TYPES or msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
                 return
             with self._state_lock:
-                self._heartbeat_sources[src_sys].add(source)
+                sources = self._heartbeat_sources[src_sys]
+                if source not in sources:
+                    sources.add(source)
+                    if src_sys == self.sysid and len(sources) > 1:
+                        conflict = _duplicate_text(self.sysid, sorted(sources))
+                        self._telemetry = dataclasses.replace(
+                            self._telemetry, identity_conflict=conflict
+                        )
                 if src_sys != self.sysid or src_comp != MAV_COMP_ID_AUTOPILOT1:
                     self._state_lock.notify_all()
                     return
@@ -532,6 +536,13 @@ class MavlinkLink:
             attitude_target_thrust=thrust,
             echo_mismatches=mismatches,
         )
+
+
+def _duplicate_text(sysid: int, addresses: list[str]) -> str:
+    return (
+        f"duplicate system id {sysid}: autopilot heartbeats from {' and '.join(addresses)}; "
+        "give every vehicle its own MAV_SYS_ID"
+    )
 
 
 def _close(q_a: Quat, thrust_a: float, q_b: Quat, thrust_b: float) -> bool:

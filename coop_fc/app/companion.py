@@ -403,6 +403,7 @@ class Companion:
             teammates_alive=tuple((n, n in alive) for n in teammates),
             teammate_phases=tuple((n, st.teammate_phases.get(n, "unknown")) for n in teammates),
             connect_problems=self.connect_problems,
+            link_problem=tel.identity_conflict,
             command_pending=worker.pending if worker is not None else False,
             last_command=worker.last if worker is not None else None,  # type: ignore[arg-type]
             last_command_accepted=None if result is None else result.accepted,

@@ -102,6 +102,7 @@ class Observation:
     teammates_alive: tuple[tuple[str, bool], ...] = ()  # liveliness per configured teammate
     teammate_phases: tuple[tuple[str, str], ...] = ()  # last published phase per teammate
     connect_problems: tuple[str, ...] = ()  # identity / parameter checks done at connect
+    link_problem: str = ""  # found later on the link (a second autopilot with our system id)
     command_pending: bool = False
     last_command: Command | None = None
     last_command_accepted: bool | None = None  # None: no ACK
@@ -317,6 +318,8 @@ def _airborne_failsafe(state: SupervisorState, obs: Observation, params: Supervi
     landing = sorted(n for n, p in obs.teammate_phases if p == Phase.LANDING)
     if landing and state.phase != Phase.LANDING:
         return f"teammate {', '.join(landing)} landing: descending in step with the team"
+    if obs.link_problem:
+        return f"{obs.link_problem}: landing"
     if obs.own_mocap_age_s is None or obs.own_mocap_age_s > params.own_mocap_land_after_s:
         age = "never" if obs.own_mocap_age_s is None else f"{obs.own_mocap_age_s:.1f} s"
         return f"own mocap stale for {age}: landing on the autopilot's velocity estimate"
@@ -324,7 +327,7 @@ def _airborne_failsafe(state: SupervisorState, obs: Observation, params: Supervi
 
 
 def _preflight_problems(obs: Observation, params: SupervisorParams) -> list[str]:
-    problems: list[str] = []
+    problems: list[str] = [obs.link_problem] if obs.link_problem else []
     if obs.heartbeat_age_s is None or obs.heartbeat_age_s > params.heartbeat_timeout_s:
         problems.append("no autopilot heartbeat")
     if obs.mocap_missing:

@@ -248,3 +248,15 @@ def test_params_validation(field):
     bad = {"mocap_rate_band_hz": (100.0, 50.0), "own_mocap_land_after_s": 0.05}[field]
     with pytest.raises(ValueError):
         dataclasses.replace(P, **{field: bad}).validate()
+
+
+def test_second_autopilot_with_our_system_id_blocks_take_off_and_lands_in_flight():
+    dup = "duplicate system id 1: autopilot heartbeats from a and b"
+    f = Flight()
+    f.run(1.3)
+    f.run(0.05, link_problem=dup)
+    assert f.state.phase == Phase.REFUSED and dup in f.state.reason
+    g = Flight()
+    fly_to_active(g)
+    d = g.run(0.05, link_problem=dup)
+    assert d.phase == Phase.LANDING and dup in g.state.reason

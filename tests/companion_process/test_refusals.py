@@ -1,0 +1,56 @@
+"""A companion that cannot fly safely refuses before arming and says why (real SITL process)."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.companion_process.harness import kill_all, start_companion
+from tests.netutil import unique_team
+from tests.sitl_process.conftest import start_sitl
+
+pytestmark = pytest.mark.process
+
+EXIT_REFUSED = 3
+
+
+def test_missing_mocap_body_refuses_to_arm(tmp_path):
+    sitl = start_sitl(tmp_path)
+    c = start_companion(
+        tmp_path,
+        "thesis-follower.toml",
+        api_port=sitl.api_base + 1,
+        natnet_port=sitl.natnet_port,
+        team=unique_team("ghost"),
+        extra=("--set", 'mocap.neighbours=["leader", "ghost"]'),
+    )
+    try:
+        assert c.wait_exit(30.0) == EXIT_REFUSED, c.output()
+    finally:
+        kill_all(c)
+        sitl.stop()
+    out = c.output()
+    assert "mocap bodies not streamed: ghost (the server streams: follower, leader, load)" in out
+    assert "→ refused" in out and "arming" not in out
+
+
+def test_duplicate_system_id_refuses_to_arm(tmp_path):
+    first = start_sitl(tmp_path / "a")
+    # A second simulator whose vehicle 0 is also system id 1, on the same companion port.
+    second = start_sitl(tmp_path / "b", "--mavlink-base-port", str(first.api_base))
+    c = start_companion(
+        tmp_path,
+        "thesis-leader.toml",
+        api_port=first.api_base,
+        natnet_port=first.natnet_port,
+        team=unique_team("dup"),
+    )
+    try:
+        assert c.wait_exit(30.0) == EXIT_REFUSED, c.output()
+    finally:
+        kill_all(c)
+        first.stop()
+        second.stop()
+    out = c.output()
+    assert "duplicate system id 1: autopilot heartbeats from 127.0.0.1:" in out
+    assert "give every vehicle its own MAV_SYS_ID" in out
+    assert "arming" not in out
