@@ -1,9 +1,14 @@
-"""One companion's control tick in lockstep, built from the companion's own `coop_fc.core` parts.
+"""One companion's control core in lockstep: `agent_controller.step` on a mocap-filtered state.
 
-Per tick: objective gradient (`objectives.evaluate_objective`, dropping terms whose bodies are
-stale) → force law (4.37) with the agent's load share → physical limits (`thrust_limits`) →
-attitude + thrust (Theorem D.1.1, `attitude.force_to_attitude`) → normalised thrust through the
-companion's configured thrust model. This module only wires those functions to a scenario.
+The simulator flies each vehicle with exactly the function the companion process and log replay
+call (`coop_fc.core.agent_controller.step`); this module only builds its `AgentParams` from a
+scenario and feeds it what a companion would have: its own position and velocity from the core's
+velocity filter (`coop_fc.core.velocity_filter`) on the sampled mocap positions, the neighbours'
+mocap positions, and the ramped reference.
+
+Two mission situations change parameters, as a companion would change them (and log them):
+once the load rests on the floor the load share of the gravity term is dropped
+(`load_share_kg = 0`), and the `all_failsafe` fault runs no objective terms (ψ = 0, §4.2.4).
 """
 
 from __future__ import annotations
@@ -11,14 +16,12 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
-from coop_fc.core.attitude import force_to_attitude
-from coop_fc.core.force_law import ForceLawParams, force_law
+from coop_fc.core import agent_controller, velocity_filter
+from coop_fc.core.force_law import ForceLawParams
 from coop_fc.core.load_share import load_shares
 from coop_fc.core.objective_catalogue import build_terms
-from coop_fc.core.objectives import Term, evaluate_objective
-from coop_fc.core.quat import Quat
-from coop_fc.core.thrust_limits import ThrustLimits, limit_thrust_vector
-from coop_fc.core.thrust_model import ThrustModel, thrust_n_to_normalized
+from coop_fc.core.thrust_limits import ThrustLimits
+from coop_fc.core.thrust_model import ThrustModel
 from coop_fc.core.vec import Vec3
 from sitl.scenario import LoadedScenario
 
@@ -27,14 +30,11 @@ from sitl.scenario import LoadedScenario
 class AgentSetup:
     """What one companion is configured with (its own view, not the simulator's truth)."""
 
-    name: str
     leader_index: int
     reference_offset_m: Vec3
     yaw_rad: float
-    terms: tuple[Term, ...]
-    force_law: ForceLawParams
-    limits: ThrustLimits
-    thrust_model: ThrustModel
+    params: agent_controller.AgentParams
+    filter: velocity_filter.VelocityFilterParams
 
     @classmethod
     def from_scenario(cls, loaded: LoadedScenario, i: int) -> AgentSetup:
@@ -48,12 +48,8 @@ class AgentSetup:
         names = [v.name for v in sc.vehicles]
         fac = (vehicle.companion_quadratic_factor if vehicle.companion_quadratic_factor is not None
                else _calibrated_factor(loaded, i))
-        return cls(
-            name=vehicle.name,
-            leader_index=names.index(ctl.objective.leader),
-            reference_offset_m=vehicle.reference_offset_m,
-            yaw_rad=vehicle.yaw_rad,
-            terms=build_terms(ctl.objective, vehicle.name),
+        params = agent_controller.AgentParams(
+            agent=vehicle.name,
             force_law=ForceLawParams(
                 mass_kg=spec.mass_kg,
                 load_share_kg=share,
@@ -61,12 +57,20 @@ class AgentSetup:
                 damping_limit_n=ctl.damping_limit_n,
                 gravity_m_s2=loaded.world.gravity_m_s2,
             ),
+            terms=build_terms(ctl.objective, vehicle.name),
             limits=ThrustLimits(
                 min_thrust_n=ctl.min_thrust_fraction * spec.max_thrust_n,
                 max_thrust_n=ctl.max_thrust_fraction * spec.max_thrust_n,
                 max_tilt_rad=ctl.max_tilt_rad,
             ),
             thrust_model=ThrustModel(spec.max_thrust_n, fac),
+        )
+        return cls(
+            leader_index=names.index(ctl.objective.leader),
+            reference_offset_m=vehicle.reference_offset_m,
+            yaw_rad=vehicle.yaw_rad,
+            params=params,
+            filter=velocity_filter.VelocityFilterParams(),
         )
 
 
@@ -88,45 +92,64 @@ def _calibrated_factor(loaded: LoadedScenario, i: int) -> float:
 
 @dataclass(frozen=True)
 class AgentOutput:
-    q_enu_flu: Quat
-    thrust_normalized: float
-    force_enu_n: Vec3
+    tick: agent_controller.TickOutputs
+    """What `agent_controller.step` returned."""
     dropped_terms: tuple[str, ...]
-    limits_active: tuple[str, ...]
+    """Objective terms not run this tick: those the core dropped, or all of them in fail-safe."""
 
 
 class CompanionAgent:
-    """The control core of one companion, called once per control tick."""
+    """The control core of one companion: `observe` each new mocap sample of its own body, then
+    `step` once per control tick."""
 
     def __init__(self, setup: AgentSetup) -> None:
+        setup.params.validate()
+        setup.filter.validate()
         self.setup = setup
         self.leader_index = setup.leader_index
+        self.state = agent_controller.ControllerState()
+        self.filter = velocity_filter.VelocityFilterState()
         # After touch-down the load's weight is on the floor: compensating it would hold the
         # vehicles up (a formation follower tracks the landed leader only up to w g / k).
-        self._unloaded = replace(setup.force_law, load_share_kg=0.0)
+        loaded = setup.params
+        unloaded = replace(loaded, force_law=replace(loaded.force_law, load_share_kg=0.0))
+        self._params = {
+            (failsafe, load_landed): replace(p, terms=()) if failsafe else p
+            for failsafe in (False, True)
+            for load_landed, p in ((False, loaded), (True, unloaded))
+        }
+        self._all_terms = tuple(t.name for t in loaded.terms)
 
     def reference_for(self, mission_reference: Vec3) -> Vec3:
         o = self.setup.reference_offset_m
         return (mission_reference[0] + o[0], mission_reference[1] + o[1],
                 mission_reference[2] + o[2])
 
+    def observe(self, stamp_s: float, position_enu_m: Vec3) -> None:
+        """Fold one new mocap sample of the own body (capture stamp, s; ENU, m)."""
+        self.filter = velocity_filter.update(self.filter, stamp_s, position_enu_m,
+                                             self.setup.filter)
+
     def step(
         self,
-        position_enu_m: Vec3,
-        velocity_enu_m_s: Vec3,
+        t_s: float,
         bodies: Mapping[str, Vec3 | None],
         reference_enu_m: Vec3,
         *,
         failsafe: bool = False,
         load_landed: bool = False,
     ) -> AgentOutput:
-        s = self.setup
-        terms = () if failsafe else s.terms
-        objective = evaluate_objective(terms, position_enu_m, bodies, reference_enu_m)
-        params = self._unloaded if load_landed else s.force_law
-        law = force_law(velocity_enu_m_s, objective.gradient_n, params)
-        force, flags = limit_thrust_vector(law.force_enu_n, s.limits)
-        att = force_to_attitude(force, s.yaw_rad)
-        thrust = thrust_n_to_normalized(att.thrust_n, s.thrust_model)
-        dropped = objective.dropped + (tuple(t.name for t in s.terms) if failsafe else ())
-        return AgentOutput(att.q_enu_flu, thrust, force, dropped, flags.names())
+        """One control tick at time t_s on the filtered own state and the neighbours' mocap."""
+        f = self.filter
+        seen = f.stamp_s is not None
+        inputs = agent_controller.TickInputs(
+            time_s=t_s,
+            position_enu_m=f.position_enu_m if seen else None,
+            velocity_enu_m_s=f.velocity_enu_m_s,
+            pose_age_s=t_s - f.stamp_s if f.stamp_s is not None else float("inf"),
+            reference=agent_controller.Reference(reference_enu_m, self.setup.yaw_rad),
+            bodies=bodies,
+        )
+        params = self._params[failsafe, load_landed]
+        self.state, out = agent_controller.step(self.state, inputs, params)
+        return AgentOutput(out, self._all_terms if failsafe else out.dropped_terms)

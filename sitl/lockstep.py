@@ -2,9 +2,10 @@
 
 One loop, one clock, no sockets, deterministic for a seed. Per physics step (default 1 ms):
 
-- mocap: the truth sampled at the mocap rate, optionally delayed and noisy (seeded);
-- control (default 100 Hz): per agent the companion's core turns its mocap view into
-  q_enu_flu + thrust in newtons, the companion's thrust model into normalised thrust, and
+- mocap: the true positions sampled at the mocap rate, optionally delayed and noisy (seeded);
+- control (default 100 Hz): each agent folds its newest own mocap sample into the core's velocity
+  filter, then `coop_fc.core.agent_controller.step` (via `sitl.flight`) turns the filtered state,
+  the neighbours' mocap and the ramped reference into q_enu_flu + normalised thrust, and
   `coop_fc.core.frames` into the NED←FRD quaternion that SET_ATTITUDE_TARGET would carry;
 - inner loop (default 500 Hz): `sitl.autopilot.attitude_control` on the vehicle's attitude and
   rates converted by the autopilot's own `sitl.autopilot.ned`, giving motor commands;
@@ -27,6 +28,7 @@ import numpy as np
 
 from coop_fc.core import frames
 from coop_fc.core.quat import tilt_rad
+from coop_fc.core.reference import RampLimits, ramp_toward
 from coop_fc.core.vec import Vec3
 from sitl.autopilot import ned
 from sitl.autopilot.attitude_control import AttitudeController
@@ -83,12 +85,20 @@ class Trace:
 
 
 class Mission:
-    """The operator/mission script: the leader's reference and the phase, as a function of time."""
+    """The operator/mission script: the leader's reference and the phase, as a function of time.
+
+    Every move of the reference goes through the core's rate limiter (`reference.ramp_toward`),
+    with the limits a companion uses: the operator's horizontal speed, and the climb speed (take-off
+    and transport) or the landing speed (landing) vertically."""
 
     def __init__(self, loaded: LoadedScenario) -> None:
         sc = loaded.scenario
         self._m = sc.mission
-        self._speed = sc.controller.reference_speed_m_s
+        speed = sc.controller.reference_speed_m_s
+        self._ramp = RampLimits(speed, self._m.climb_speed_m_s)
+        self._land_ramp = RampLimits(speed, self._m.land_speed_m_s)
+        self._ramp.validate()
+        self._land_ramp.validate()
         names = [v.name for v in sc.vehicles]
         leader = names.index(sc.controller.objective.leader)
         x, y, z = loaded.world.start_enu_m[leader]
@@ -101,16 +111,14 @@ class Mission:
 
     def update(self, t_s: float, dt_s: float, all_landed: bool) -> None:
         m = self._m
-        x, y, z = self.reference
+        x, y, _ = self.reference
         if self.phase == "takeoff":
-            z = min(m.takeoff_altitude_m, z + m.climb_speed_m_s * dt_s)
-            self.reference = (x, y, z)
-            if z >= m.takeoff_altitude_m and self._hold(t_s, m.hover_s):
+            arrived = self._ramp_to((x, y, m.takeoff_altitude_m), self._ramp, dt_s)
+            if arrived and self._hold(t_s, m.hover_s):
                 self._enter("transport", t_s)
         elif self.phase == "transport":
             wp = m.waypoints[self._waypoint]
-            self.reference = _toward(self.reference, wp.position_enu_m, self._speed * dt_s)
-            if self.reference == wp.position_enu_m and self._hold(t_s, wp.hold_s):
+            if self._ramp_to(wp.position_enu_m, self._ramp, dt_s) and self._hold(t_s, wp.hold_s):
                 self._waypoint += 1
                 if self._waypoint == len(m.waypoints):
                     self._enter("land" if m.land else "done", t_s)
@@ -118,9 +126,13 @@ class Mission:
             # Aim below the floor: once the load rests, the objective must outweigh the load
             # share still in the gravity compensation for the vehicles to settle onto it.
             floor = self._ground_z - LAND_REFERENCE_DEPTH_M
-            self.reference = (x, y, max(floor, z - m.land_speed_m_s * dt_s))
+            self._ramp_to((x, y, floor), self._land_ramp, dt_s)
             if all_landed:
                 self._enter("landed", t_s)
+
+    def _ramp_to(self, target: Vec3, limits: RampLimits, dt_s: float) -> bool:
+        self.reference, arrived = ramp_toward(self.reference, target, limits, dt_s)
+        return arrived
 
     def _hold(self, t_s: float, hold_s: float) -> bool:
         if self._hold_until_s is None:
@@ -135,38 +147,38 @@ class Mission:
         self.phase_start_s = t_s
 
 
-def _toward(p: Vec3, target: Vec3, step_m: float) -> Vec3:
-    d = (target[0] - p[0], target[1] - p[1], target[2] - p[2])
-    n = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    if n <= step_m:
-        return target
-    k = step_m / n
-    return (p[0] + k * d[0], p[1] + k * d[1], p[2] + k * d[2])
-
-
 class Mocap:
-    """Truth → what the companions see: sampled at a rate, delayed, with white position noise."""
+    """Truth → what the companions see: positions sampled at the mocap rate (on the physics
+    step), delayed by the latency, with white position noise (seeded). Velocity is not part of
+    mocap: each companion estimates its own with the core's velocity filter."""
 
     def __init__(self, rate_hz: float, latency_s: float, noise_m: float, seed: int) -> None:
         self._period = 1.0 / rate_hz
         self._latency = latency_s
         self._noise = noise_m
         self._rng = np.random.default_rng([seed, 7])
-        self._next_s = 0.0
-        self._queue: deque[tuple[float, list[Vec3], list[Vec3]]] = deque()
+        self.next_sample_s = 0.0
+        """Time of the next capture: the runner calls `capture` once the clock reaches it."""
+        self._queue: deque[tuple[float, float, list[Vec3]]] = deque()
+        self.stamp_s: float | None = None
+        """Capture time of the latest delivered frame (None before the first)."""
         self.positions: list[Vec3] | None = None
-        self.velocities: list[Vec3] | None = None
+        """Body positions of the latest delivered frame (vehicles, then the load), ENU, m."""
 
-    def update(self, t_s: float, positions: list[Vec3], velocities: list[Vec3]) -> None:
-        if t_s + 1e-9 >= self._next_s:
-            self._next_s += self._period
-            if self._noise > 0.0:
-                noise = self._rng.normal(0.0, self._noise, size=(len(positions), 3)).tolist()
-                positions = [(p[0] + a, p[1] + b, p[2] + c)
-                             for p, (a, b, c) in zip(positions, noise, strict=True)]
-            self._queue.append((t_s + self._latency, positions, velocities))
-        while self._queue and self._queue[0][0] <= t_s + 1e-9:
-            _, self.positions, self.velocities = self._queue.popleft()
+    def capture(self, t_s: float, positions: list[Vec3]) -> None:
+        self.next_sample_s += self._period
+        if self._noise > 0.0:
+            noise = self._rng.normal(0.0, self._noise, size=(len(positions), 3)).tolist()
+            positions = [(p[0] + a, p[1] + b, p[2] + c)
+                         for p, (a, b, c) in zip(positions, noise, strict=True)]
+        self._queue.append((t_s + self._latency, t_s, positions))
+
+    def deliver(self, t_s: float) -> None:
+        """Make the newest frame whose latency has elapsed by t_s the latest one (called when the
+        companions read mocap: frames superseded in between are never seen, as on a real link)."""
+        q = self._queue
+        while q and q[0][0] <= t_s + 1e-9:
+            _, self.stamp_s, self.positions = q.popleft()
 
 
 @dataclass
@@ -219,14 +231,23 @@ def run(
     phase_times = {"takeoff": 0.0}
     step = 0
     next_progress = 1.0
+    observed_stamp_s: float | None = None
     while True:
         t = world.time_s
-        truth = world.vehicles()
-        load = world.load()
-        if step % control_every == 0:
-            positions = [s.position_enu_m for s in truth] + [load.position_enu_m]
-            velocities = [s.velocity_enu_m_s for s in truth] + [load.velocity_enu_m_s]
-            mocap.update(t, positions, velocities)
+        control_tick = step % control_every == 0
+        inner_tick = step % inner_every == 0
+        capture = t + 1e-9 >= mocap.next_sample_s
+        if control_tick or inner_tick or capture:  # the truth is read only when used
+            truth = world.vehicles()
+        if capture:
+            mocap.capture(t, [s.position_enu_m for s in truth] + [world.load().position_enu_m])
+        if control_tick:
+            mocap.deliver(t)
+            seen_p = mocap.positions
+            if seen_p is not None and mocap.stamp_s != observed_stamp_s:
+                observed_stamp_s = mocap.stamp_s
+                for i, agent in enumerate(agents):
+                    agent.observe(observed_stamp_s, seen_p[i])
             on_ground = all(world.vehicle_on_ground(i) for i in range(n))
             mission.update(t, control_every * dt, landed_since is not None
                            and t - landed_since >= LANDED_HOLD_S)
@@ -246,20 +267,20 @@ def run(
             dropped_now = []
             thrusts = []
             refs = []
-            seen_p = mocap.positions or positions
-            seen_v = mocap.velocities or velocities
             # The landing sequence sees the load back at its resting height.
-            load_landed = mission.phase == "land" and seen_p[n][2] < load_rest_z + LOAD_DOWN_M
+            load_landed = (mission.phase == "land" and seen_p is not None
+                           and seen_p[n][2] < load_rest_z + LOAD_DOWN_M)
             for i, agent in enumerate(agents):
                 ref = agent.reference_for(mission.reference)
                 refs.append(ref)
-                bodies = {names[j]: seen_p[j] for j in range(n) if j != i}
+                bodies: dict[str, Vec3 | None] = {
+                    names[j]: None if seen_p is None else seen_p[j] for j in range(n) if j != i
+                }
                 if lost and i != agent.leader_index:
                     bodies[names[agent.leader_index]] = None
-                out = agent.step(seen_p[i], seen_v[i], bodies, ref, failsafe=failsafe,
-                                 load_landed=load_landed)
-                q_ned_frd = frames.q_enu_flu_to_ned_frd(out.q_enu_flu)
-                thrust = out.thrust_normalized if armed else 0.0
+                out = agent.step(t, bodies, ref, failsafe=failsafe, load_landed=load_landed)
+                q_ned_frd = frames.q_enu_flu_to_ned_frd(out.tick.q_enu_flu)
+                thrust = out.tick.thrust_norm if armed else 0.0
                 setpoints[i] = (q_ned_frd, thrust)
                 dropped_now.append(out.dropped_terms)
                 thrusts.append(thrust)
@@ -270,7 +291,7 @@ def run(
                     break
             if t >= max_duration_s:
                 break
-        if step % inner_every == 0:
+        if inner_tick:
             for i in range(n):
                 if armed:
                     s = truth[i]
