@@ -25,9 +25,11 @@ COMMAND_KINDS: tuple[str, ...] = get_args(CommandKind)
 Health = Literal["ok", "degraded", "failsafe"]
 EventKind = Literal["command_accepted", "command_rejected", "failsafe", "mode", "mission"]
 
-# The agent mode a companion publishes once it is on the ground with motors stopped; the mission
-# runner's `land` step completes when every agent reports it.
+# The agent mode a companion publishes once it is on the ground with motors stopped, and the
+# modes that mean "touched down"; the mission runner's `land` step completes when every agent
+# reports one of ON_GROUND_MODES (a companion may exit right after disarming).
 MODE_LANDED = "landed"
+ON_GROUND_MODES = frozenset({"disarming", MODE_LANDED})
 
 
 class SchemaError(ValueError):

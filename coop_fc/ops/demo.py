@@ -42,6 +42,7 @@ class DemoOptions:
     team: str = ""
     load_target_xy_m: tuple[float, float] = (1.0, 0.0)  # the scenario's [success] target
     delivery_tolerance_m: float = 0.3
+    landing_wait_s: float = 60.0  # how long companions may take to land and exit after the end
     companion_args: tuple[str, ...] = (
         "companion", "--config", "{configs}/companions/thesis-{agent}.toml",
         "--set", 'bus.team="{team}"', "--log-file", "{run_dir}/flight-logs/{agent}.mcap")
@@ -71,16 +72,23 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
         with open_session(BusSettings(team=team)) as session, ProgressLine(mission) as line:
 
             def children_alive() -> str | None:
-                dead = group.first_exited()
-                if dead is None:
-                    return None
-                return f"{dead.name} exited with code {dead.exit_code()}: {dead.log_tail()}"
+                # a companion exits 0 once landed; any other exit fails the run at once
+                for c in group.children:
+                    code = c.exit_code()
+                    if code is not None and not (c.name.startswith("companion-") and code == 0):
+                        return f"{c.name} exited with code {code}: {c.log_tail()}"
+                return None
 
             def show(progress: Progress) -> None:
                 line.update(progress, _load_text(progress))
 
             result = MissionRunner(mission, TeamBus(session, team), on_progress=show,
                                    check=children_alive).run()
+        # after land or abort the companions land and exit by themselves; give them the time
+        companions = [c for c in group.children if c.name.startswith("companion-")]
+        deadline = time.monotonic() + opts.landing_wait_s
+        while time.monotonic() < deadline and any(c.exit_code() is None for c in companions):
+            time.sleep(0.1)
     codes = {c.name: c.popen.returncode for c in group.children}
     summary = _write_summary(run_dir, mission, result, codes, result.reason, opts)
     verdict = "success" if summary["success"] else "FAILED"

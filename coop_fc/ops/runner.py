@@ -14,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from coop_fc.bus.schema import AgentState, StatusEvent
+from coop_fc.bus.schema import ON_GROUND_MODES, AgentState, StatusEvent
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.ops.commander import Commander, CommandError
 from coop_fc.ops.mission import Mission, MissionStep
@@ -143,7 +143,8 @@ class MissionRunner:
             now = self._clock()
             for a in m.agents:
                 age_s = now - self._state_seen_s.get(a, -1e9)
-                if age_s > self.state_timeout_s:
+                down = step.action == "land" and self._states[a].mode in ON_GROUND_MODES
+                if age_s > self.state_timeout_s and not down:
                     raise MissionError(f"no state from agent '{a}' for {min(age_s, 1e3):.1f} s")
                 mode = self._states[a].mode
                 if step.action != "land" and mode != m.start_mode:

@@ -9,7 +9,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
 
-from coop_fc.bus.schema import MODE_LANDED, AgentState
+from coop_fc.bus.schema import ON_GROUND_MODES, AgentState
 from coop_fc.core.vec import norm, sub
 from coop_fc.ops.mission import MissionStep
 
@@ -89,7 +89,10 @@ class StepWatch:
                 ),
             )
         if step.action == "land":
-            flying = [a for a in self.agents if a not in states or states[a].mode != MODE_LANDED]
+            flying = [
+                a for a in self.agents
+                if a not in states or states[a].mode not in ON_GROUND_MODES
+            ]
             return (
                 None,
                 not flying,

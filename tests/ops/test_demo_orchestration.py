@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -49,7 +50,7 @@ def test_a_child_that_dies_fails_the_demo_with_its_reason(tmp_path: Path) -> Non
     assert code == 1
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["success"] is False
-    assert "companion-leader exited with code 2" in summary["reason"]
+    assert re.search(r"companion-(leader|follower) exited with code 2", summary["reason"])
     assert "invalid choice: 'no-such-verb'" in summary["reason"]
     crit = summary["criteria"]
     assert crit["mission_complete"]["ok"] is False

@@ -1,0 +1,39 @@
+"""`coop-fc demo` end to end: SITL + companions + mission over real sockets, then cleanup."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from coop_fc.ops.demo import REPO_CONFIGS, DemoOptions, run_demo
+from tests.netutil import unique_team
+
+pytestmark = [pytest.mark.process, pytest.mark.slow]
+
+
+def test_demo_flies_the_thesis_mission_and_delivers_the_load(tmp_path: Path) -> None:
+    code, run_dir = run_demo(DemoOptions(out_root=tmp_path, team=unique_team("demo")),
+                             out=lambda _line: None)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert code == 0, summary
+    assert summary["success"] is True
+    assert summary["steps_done"] == 5
+    assert all(c["ok"] for c in summary["criteria"].values())
+    assert (run_dir / "sitl" / "sitl-truth.mcap").is_file()
+    assert (run_dir / "load_track.png").is_file()
+    assert sorted(p.name for p in (run_dir / "flight-logs").iterdir()) == [
+        "follower.mcap", "leader.mcap"]
+
+
+def test_an_unreachable_target_fails_the_demo_with_a_readable_reason(tmp_path: Path) -> None:
+    text = (REPO_CONFIGS / "missions" / "thesis_transport.toml").read_text()
+    bad = tmp_path / "unreachable.toml"
+    bad.write_text(text.replace("[1.0, -0.5, 1.6]", "[1.0, -9.5, 1.6]"))
+    code, run_dir = run_demo(DemoOptions(mission=bad, out_root=tmp_path,
+                                         team=unique_team("demo")), out=lambda _line: None)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert code == 1 and summary["success"] is False
+    assert "rejected goto" in summary["reason"] and "outside the geofence" in summary["reason"]
+    assert summary["criteria"]["children_stopped_cleanly"]["ok"] is True
