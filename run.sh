@@ -22,7 +22,7 @@ job=${1:-}
 [ $# -gt 0 ] && shift
 case "$job" in
     demo)
-        exec coop-fc reproduce all --out runs/reproduce "$@" ;;
+        exec coop-fc demo "$@" ;;
     test)
         ruff check coop_fc sitl tests
         mypy
