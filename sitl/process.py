@@ -198,9 +198,7 @@ class SitlProcess:
                 f" -> {api.remote[1]}, GCS udp 127.0.0.1:{gcs.port} -> {gcs.remote[1]}"
             )
         n = self.natnet
-        mode = "unicast+multicast" if n.counters.multicast_error == "" and n.config.multicast else (
-            "unicast" + (f" (multicast unavailable: {n.counters.multicast_error})"
-                         if n.counters.multicast_error else ""))
+        mode = f"multicast 239.255.42.99:{n.config.data_port}" if n.config.multicast else "unicast"
         bodies = ", ".join(f"{i}={name}" for i, name in n.bodies)
         lines.append(
             f"NatNet 4.0 command udp 127.0.0.1:{n.command_port}, {n.config.rate_hz:g} Hz, "

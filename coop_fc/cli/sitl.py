@@ -70,7 +70,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=0.0,
         help="probability a body is untracked in a frame",
     )
-    p.add_argument("--no-multicast", action="store_true", help="serve NatNet by unicast only")
+    p.add_argument("--multicast", action="store_true",
+                   help="NatNet multicast transmission (Motive's default) instead of unicast")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -85,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
             up_axis=args.up_axis,
             command_port=args.natnet_port,
             data_port=args.natnet_data_port,
-            multicast=not args.no_multicast,
+            multicast=args.multicast,
             noise=MocapNoise(args.mocap_noise_m, args.mocap_rot_noise_rad, args.mocap_dropout),
             seed=loaded.scenario.seed,
         ),

@@ -1,7 +1,10 @@
 """A NatNet server on UDP, as OptiTrack Motive streams: command port (default 1510) answering
-NAT_CONNECT, NAT_REQUEST_MODELDEF, NAT_REQUEST_FRAMEOFDATA, NAT_KEEPALIVE and NAT_REQUEST; frames
-sent to every client that connected (unicast, from the command socket, which is where the
-`natnet` client's unicast mode listens) and to the multicast group when the machine allows it.
+NAT_CONNECT, NAT_REQUEST_MODELDEF, NAT_REQUEST_FRAMEOFDATA, NAT_KEEPALIVE and NAT_REQUEST.
+
+Transmission, as Motive's setting: unicast sends each frame to every client that connected and
+keeps sending keep-alives (from the command socket, which is where the `natnet` client's unicast
+mode listens); multicast sends each frame once to 239.255.42.99:data_port on the loopback
+interface (Motive's default type; an error at start if the machine does not allow it).
 
 Frames are produced at `rate_hz` from the simulated bodies and held back by `latency_s` before
 they are sent, so the stream lags the truth the way a real system's pipeline does.
@@ -35,7 +38,7 @@ class NatNetConfig:
     up_axis: Literal["y", "z"] = "y"
     command_port: int = 1510
     data_port: int = 1511
-    multicast: bool = True
+    multicast: bool = False
     noise: MocapNoise = field(default_factory=MocapNoise)
     seed: int = 0
 
@@ -52,7 +55,6 @@ class NatNetCounters:
     frames_sent: int = 0
     clients: int = 0
     bad_packets: int = 0
-    multicast_error: str = ""
 
 
 class NatNetServer:
@@ -92,8 +94,8 @@ class NatNetServer:
             s.sendto(b"", (MULTICAST_GROUP, self.config.data_port))
         except OSError as e:
             s.close()
-            self.counters.multicast_error = str(e)
-            return
+            self.sock.close()
+            raise OSError(f"NatNet multicast to {MULTICAST_GROUP} not possible here: {e}") from e
         self._multicast = s
 
     def receive(self, now_s: float) -> None:
@@ -162,9 +164,10 @@ class NatNetServer:
         """Send the frames whose latency has elapsed; forget silent clients."""
         while self._pending and self._pending[0][0] <= now_s:
             _, data = self._pending.popleft()
-            for addr in list(self._clients):
-                self._send(data, addr)
-            if self._multicast is not None:
+            if self._multicast is None:
+                for addr in list(self._clients):
+                    self._send(data, addr)
+            else:
                 with contextlib.suppress(OSError):
                     self._multicast.sendto(data, (MULTICAST_GROUP, self.config.data_port))
             self.counters.frames_sent += 1

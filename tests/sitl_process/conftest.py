@@ -94,7 +94,7 @@ def start_sitl(tmp_path: Path, *extra: str, scenario: str = "thesis-experiment")
     cmd = [
         sys.executable, "-m", "sitl", scenario, "--bind-ports", "any",
         "--mavlink-base-port", str(api_base), "--gcs-port", str(gcs_port),
-        "--natnet-port", str(natnet_port), "--no-multicast", "--out", str(out_dir), *extra,
+        "--natnet-port", str(natnet_port), "--out", str(out_dir), *extra,
     ]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(

@@ -15,6 +15,7 @@ import pytest
 
 from coop_fc.flightlog.reader import FlightLog
 from sitl.process import TRUTH_TOPIC, TruthSample
+from tests.netutil import free_udp_port
 from tests.sitl_process.conftest import SitlRun, start_sitl
 
 pytestmark = pytest.mark.process
@@ -122,3 +123,25 @@ def test_z_up_without_noise_is_the_truth(tmp_path: Path) -> None:
     # The load bar lies along north (yaw 90° in ENU): its quaternion (x, y, z, w) says so.
     qx, qy, qz, qw = by_id[3].rot
     assert abs(qz) == pytest.approx(abs(qw), abs=1e-3) and abs(qx) < 1e-3 and abs(qy) < 1e-3
+
+
+def test_multicast_transmission_reaches_a_multicast_client(tmp_path: Path) -> None:
+    data_port = free_udp_port()
+    run = start_sitl(tmp_path, "--multicast", "--natnet-data-port", str(data_port))
+    client = natnet.NatNetClient(
+        server_ip_address="127.0.0.1", local_ip_address="127.0.0.1",
+        command_port=run.natnet_port, data_port=data_port, use_multicast=True,
+    )
+    got: list[Any] = []
+    client.on_data_frame_received_event.handlers.append(got.append)
+    try:
+        client.connect(timeout=5.0)
+        client.run_async()
+        time.sleep(1.0)
+        client.shutdown()
+    finally:
+        run.stop()
+    numbers = [f.prefix.frame_number for f in got]
+    assert len(numbers) >= 100
+    assert numbers == list(range(numbers[0], numbers[0] + len(numbers)))  # once each, in order
+    assert {rb.id_num for rb in got[-1].rigid_bodies} == {1, 2, 3}
