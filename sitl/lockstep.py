@@ -33,7 +33,7 @@ from coop_fc.core.vec import Vec3
 from sitl.autopilot import ned
 from sitl.autopilot.attitude_control import AttitudeController
 from sitl.flight import AgentSetup, CompanionAgent
-from sitl.physics.world import World
+from sitl.physics.world import BodyState, World
 from sitl.scenario import LoadedScenario
 
 PHASES = ("takeoff", "transport", "land", "landed")
@@ -284,7 +284,7 @@ def run(
                 setpoints[i] = (q_ned_frd, thrust)
                 dropped_now.append(out.dropped_terms)
                 thrusts.append(thrust)
-            _record(trace, world, t, mission.phase, refs, dropped_now, thrusts)
+            _record(trace, world, truth, t, mission.phase, refs, dropped_now, thrusts)
             if mission.phase in ("landed", "done"):
                 wait = AFTER_LANDING_S if mission.phase == "landed" else 0.0
                 if t >= phase_times[mission.phase] + wait:
@@ -313,13 +313,13 @@ def run(
 def _record(
     trace: Trace,
     world: World,
+    truth: list[BodyState],
     t: float,
     phase: str,
     refs: list[Vec3],
     dropped: list[tuple[str, ...]],
     thrusts: list[float],
 ) -> None:
-    truth = world.vehicles()
     load = world.load()
     trace.t_s.append(t)
     trace.phase.append(phase)
