@@ -97,7 +97,10 @@ def run(args: argparse.Namespace) -> int:
         options.validate()
     except ValueError as e:
         raise SystemExit(f"sitl: {e}") from None
-    serve(loaded, options)
+    try:
+        serve(loaded, options)
+    except OSError as e:  # a port in use, multicast refused: say which, do not trace back
+        raise SystemExit(f"sitl: {e} (another SITL running? try --bind-ports any)") from None
     return 0
 
 

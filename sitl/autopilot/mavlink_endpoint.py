@@ -45,7 +45,11 @@ class _Sink:
 class _Link:
     def __init__(self, sysid: int, compid: int, bind_port: int, remote_port: int) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", bind_port))
+        try:
+            self.sock.bind(("127.0.0.1", bind_port))
+        except OSError as e:
+            self.sock.close()
+            raise OSError(f"cannot bind MAVLink UDP 127.0.0.1:{bind_port}: {e.strerror}") from e
         self.sock.setblocking(False)
         self.remote: tuple[str, int] = ("127.0.0.1", remote_port)
         self.sink = _Sink()

@@ -72,7 +72,13 @@ class NatNetServer:
         self._start_s = start_s
         self._next_frame_s = start_s
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", config.command_port))
+        try:
+            self.sock.bind(("127.0.0.1", config.command_port))
+        except OSError as e:
+            self.sock.close()
+            port = config.command_port
+            raise OSError(f"cannot bind NatNet UDP 127.0.0.1:{port}: {e.strerror}") from e
+
         self.sock.setblocking(False)
         self._multicast: socket.socket | None = None
         if config.multicast:
