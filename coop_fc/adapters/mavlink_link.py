@@ -212,8 +212,8 @@ class MavlinkLink:
     # -- state -------------------------------------------------------------------------------
 
     def telemetry(self) -> Telemetry:
-        with self._state_lock:
-            return dataclasses.replace(self._telemetry, statustexts=tuple(self._texts))
+        # The snapshot is immutable and replaced whole by the reader thread: no lock, no copy.
+        return self._telemetry
 
     def time_boot_ms(self) -> int:
         return int((time.monotonic() - self._t0) * 1000.0)
@@ -515,6 +515,9 @@ class MavlinkLink:
                 text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
                 text = text.rstrip("\x00")
                 self._texts.append(text)
+                self._telemetry = dataclasses.replace(
+                    self._telemetry, statustexts=tuple(self._texts)
+                )
                 if self._on_statustext is not None:
                     self._on_statustext(text)
 

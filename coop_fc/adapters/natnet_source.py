@@ -100,6 +100,7 @@ class NatNetSource:
             b: collections.deque(maxlen=2000) for b in self.bodies
         }
         self.frames_received = 0
+        self._new_frame = threading.Event()
         self._client.on_data_description_received_event.handlers.append(self._on_descriptions)
         self._client.on_data_frame_received_event.handlers.append(self._on_frame)
 
@@ -130,6 +131,12 @@ class NatNetSource:
 
     def close(self) -> None:
         self._client.shutdown()
+
+    def wait_frame(self, timeout_s: float) -> bool:
+        """Block until a frame with a configured body arrives (True) or `timeout_s` passes."""
+        arrived = self._new_frame.wait(timeout_s)
+        self._new_frame.clear()
+        return arrived
 
     def missing_bodies(self) -> tuple[str, ...]:
         with self._lock:
@@ -178,3 +185,4 @@ class NatNetSource:
                     name, position, q, frame.prefix.frame_number, now, latency, valid
                 )
                 self._stamps[name].append(now)
+                self._new_frame.set()

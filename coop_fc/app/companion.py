@@ -214,9 +214,14 @@ class Companion:
     # -- the loop --------------------------------------------------------------------------------
 
     def run(self, stop: threading.Event) -> int:
+        """Connect and check, then fly until a terminal phase; returns the exit code."""
         self.connect_problems = self.connect()
         for p in self.connect_problems:
             self.event(f"refusing to fly: {p}")
+        return self.loop(stop)
+
+    def loop(self, stop: threading.Event) -> int:
+        """The control loop (after `connect`): tick until a terminal phase."""
         self.worker = CommandWorker(self.link, self.flavour)
         period = 1.0 / self.cfg.control.rate_hz
         next_s = self.clock()
@@ -231,10 +236,13 @@ class Companion:
                     break
                 next_s += period
                 delay = next_s - self.clock()
-                if delay > 0.0:
-                    time.sleep(delay)
-                else:
+                if delay <= 0.0:
                     next_s = self.clock()  # overran: do not try to catch up with a burst
+                elif self.cfg.control.trigger == "mocap":
+                    if self.mocap.wait_frame(delay):
+                        next_s = self.clock()  # the frame starts the tick; the period restarts
+                else:
+                    time.sleep(delay)
         finally:
             self.worker.close()
         phase = self.state.supervisor.phase

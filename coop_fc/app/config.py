@@ -81,6 +81,9 @@ class MocapSection:
 class ControlSection:
     objective: ObjectiveSpec
     rate_hz: float = 100.0
+    # periodic: tick at rate_hz. mocap: tick as each mocap frame arrives (lowest latency), with
+    # rate_hz as the watchdog rate when frames stop.
+    trigger: Literal["periodic", "mocap"] = "periodic"
     damping_n_s_per_m: float = 3.0
     damping_limit_n: float | None = 6.0
     max_tilt_rad: float = 0.5

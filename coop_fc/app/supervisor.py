@@ -174,12 +174,20 @@ def _track_inputs(
             if own_stale
             else "own mocap fresh again: back on mocap"
         )
-    lost = state.lost_teammates | frozenset(n for n, alive in obs.teammates_alive if not alive)
+    airborne = state.phase in AIRBORNE
+    lost = state.lost_teammates
+    if airborne and not all(alive for _, alive in obs.teammates_alive):
+        lost = lost | frozenset(n for n, alive in obs.teammates_alive if not alive)
+    own_stale = own_stale and airborne
+    unchanged = (stale, own_stale, lost) == (
+        state.stale_neighbours,
+        state.own_mocap_stale,
+        state.lost_teammates,
+    )
+    if unchanged:
+        return state
     return dataclasses.replace(
-        state,
-        stale_neighbours=stale,
-        own_mocap_stale=own_stale if state.phase in AIRBORNE else False,
-        lost_teammates=lost if state.phase in AIRBORNE else state.lost_teammates,
+        state, stale_neighbours=stale, own_mocap_stale=own_stale, lost_teammates=lost
     )
 
 
