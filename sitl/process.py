@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from coop_fc.core import quat
-from coop_fc.flightlog.writer import LogHeader, LogWriter, git_revision
+from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor, git_revision
 from coop_fc.typed_config import to_dict
 from sitl.autopilot import ned
 from sitl.autopilot.attitude_control import AttitudeController
@@ -183,9 +183,12 @@ class SitlProcess:
         config = {"scenario": to_dict(self.loaded.scenario), "options": {
             "speed": self.options.speed, "natnet": to_dict(self.options.natnet)}}
         header = LogHeader(
-            vehicle_id="sitl", role="sitl-truth", config=config, git_revision=git_revision()
+            vehicle_id="sitl", role="sitl-truth", config=config, git_revision=git_revision(),
+            clock="simulated",
         )
-        self.log = LogWriter(out_dir / "sitl-truth.mcap", header)
+        # Records are stamped in simulated µs; simulated time 0 is the wall clock at start.
+        anchor = TimeAnchor(wall_us=time.time_ns() // 1000, mono_us=0)
+        self.log = LogWriter(out_dir / "sitl-truth.mcap", header, anchor=anchor)
         self._truth_channel = self.log.channel(TRUTH_TOPIC, TruthSample)
 
     def describe(self) -> list[str]:
