@@ -275,3 +275,22 @@ def test_telemetry_rates_per_link() -> None:
     assert api["ATTITUDE"] == 100 and api["ATTITUDE_QUATERNION"] == 50
     assert api["LOCAL_POSITION_NED"] == 30 and api["SYS_STATUS"] == 5
     assert gcs["ATTITUDE"] == 15 and "ODOMETRY" not in gcs
+
+
+def test_attitude_target_echoes_the_tracked_setpoint_and_sys_status_health() -> None:
+    rig = Rig()
+    status = rig.ap._build("SYS_STATUS")
+    prearm, vision = mav.MAV_SYS_STATUS_PREARM_CHECK, mav.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+    assert status.onboard_control_sensors_present & prearm
+    assert not status.onboard_control_sensors_health & (prearm | vision)
+    rig.vision()
+    status = rig.ap._build("SYS_STATUS")
+    assert status.onboard_control_sensors_health & prearm
+    assert status.onboard_control_sensors_health & vision
+    rig.attitude()
+    rig.command(176, 1, 6, 0)
+    ack(rig.command(400, 1), 400)
+    q = ned.quat_from_euler(0.0, -0.15, 1.0)
+    rig.attitude(mask=7, q=q, thrust=0.55)
+    echo = rig.ap._build("ATTITUDE_TARGET")
+    assert echo.q == pytest.approx(list(q), abs=1e-6) and echo.thrust == pytest.approx(0.55)
