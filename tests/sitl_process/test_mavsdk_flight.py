@@ -14,7 +14,7 @@ from typing import Any
 import natnet
 import pytest
 from mavsdk import ComponentType, Configuration, Mavsdk
-from mavsdk.plugins.action.action import Action
+from mavsdk.plugins.action.action import Action, ActionError
 from mavsdk.plugins.mocap.mocap import (
     AngleBody,
     Covariance,
@@ -110,6 +110,11 @@ def test_mavsdk_arms_offboard_and_pitch_forward_flies_north(tmp_path: Path) -> N
         tel = {i: Telemetry(s) for i, s in systems.items()}
         act = {i: Action(s) for i, s in systems.items()}
         off = {i: Offboard(s) for i, s in systems.items()}
+        # No mocap forwarded yet: not armable, and arming is refused.
+        wait_until(lambda: tel[1].health().is_gyrometer_calibration_ok, 3.0, "health")
+        assert not tel[1].health().is_armable
+        with pytest.raises(ActionError, match="DENIED"):
+            act[1].arm()
         bridge = MocapBridge(run.natnet_port, {i: Mocap(s) for i, s in systems.items()})
         for i, t in tel.items():
             wait_until(lambda t=t: t.health().is_armable and t.health().is_home_position_ok,
