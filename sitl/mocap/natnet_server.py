@@ -1,8 +1,8 @@
 """A NatNet server on UDP, as OptiTrack Motive streams: command port (default 1510) answering
 NAT_CONNECT, NAT_REQUEST_MODELDEF, NAT_REQUEST_FRAMEOFDATA, NAT_KEEPALIVE and NAT_REQUEST.
 
-Transmission, as Motive's setting: unicast sends each frame to every client that connected and
-keeps sending keep-alives (from the command socket, which is where the `natnet` client's unicast
+Transmission, as Motive's setting: unicast sends each frame to every address that connected or
+sends keep-alives (the `natnet` client does both from its command socket, where its unicast
 mode listens); multicast sends each frame once to 239.255.42.99:data_port on the loopback
 interface (Motive's default type; an error at start if the machine does not allow it).
 
@@ -128,8 +128,9 @@ class NatNetServer:
             multicast = self._multicast is not None
             self._send(codec.server_info(self.config.data_port, multicast, MULTICAST_GROUP), addr)
         elif message_id == codec.NAT_KEEPALIVE:
-            if addr in self._clients:
-                self._clients[addr] = now_s
+            # Unicast goes to every address that keeps alive (an SDK client may do so from its
+            # data socket rather than the one it connected from).
+            self._clients[addr] = now_s
         elif message_id == codec.NAT_REQUEST_MODELDEF:
             self._send(codec.model_definitions(self.bodies), addr)
         elif message_id == codec.NAT_REQUEST_FRAMEOFDATA:

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import motioncapture
 import natnet
 import numpy as np
 import pytest
@@ -145,3 +146,27 @@ def test_multicast_transmission_reaches_a_multicast_client(tmp_path: Path) -> No
     assert len(numbers) >= 100
     assert numbers == list(range(numbers[0], numbers[0] + len(numbers)))  # once each, in order
     assert {rb.id_num for rb in got[-1].rigid_bodies} == {1, 2, 3}
+
+
+def test_motioncapture_library_reads_every_body_over_multicast(tmp_path: Path) -> None:
+    """libmotioncapture's OptiTrack backend (the `motioncapture` package) takes the transmission
+    type and data port from SERVERINFO and joins the multicast group on the given interface."""
+    data_port = free_udp_port()
+    run = start_sitl(tmp_path, "--multicast", "--natnet-data-port", str(data_port),
+                     "--mocap-noise-m", "0", "--mocap-rot-noise-rad", "0")
+    try:
+        mc = motioncapture.connect("optitrack", {
+            "hostname": "127.0.0.1", "interface_ip": "127.0.0.1",
+            "port_command": str(run.natnet_port),
+        })
+        for _ in range(30):
+            mc.waitForNextFrame()
+        bodies = {name: (np.array(rb.position), rb.rotation) for name, rb in mc.rigidBodies.items()}
+    finally:
+        run.stop()
+    truth = truth_positions(run)
+    assert sorted(bodies) == ["follower", "leader", "load"]
+    for name, (position_yup, _) in bodies.items():
+        np.testing.assert_allclose(yup_to_enu(tuple(position_yup)), truth[name], atol=1e-3)
+    load_q = bodies["load"][1]  # bar along north: 90° about Motive's up axis (+y)
+    assert abs(load_q.y) == pytest.approx(abs(load_q.w), abs=1e-3) and abs(load_q.x) < 1e-3
