@@ -51,6 +51,14 @@ class Ports:
     def bind(self, base: int, i: int) -> int:
         return 0 if base == 0 else base + i
 
+    def validate(self) -> None:
+        for name, lowest in (("api_remote_base", 1), ("gcs_remote", 1), ("api_bind_base", 0),
+                             ("gcs_bind_base", 0)):
+            port = getattr(self, name)
+            if not lowest <= port <= 65519:  # room for 16 vehicles above a base
+                what = "a UDP port" if lowest else "0 (any) or a UDP port"
+                raise ValueError(f"{name} must be {what} in [{lowest}, 65519], got {port}")
+
 
 @dataclass(frozen=True)
 class ProcessOptions:
@@ -67,6 +75,7 @@ class ProcessOptions:
             raise ValueError(f"speed must be in [0.05, 20], got {self.speed}")
         if not 0.0005 <= self.batch_period_s <= 0.02:
             raise ValueError(f"batch_period_s must be in [0.0005, 0.02], got {self.batch_period_s}")
+        self.ports.validate()
         self.natnet.validate()
 
 
@@ -346,7 +355,7 @@ def serve(
         counters = proc.counters()
         proc.close()
     print(
-        f"sitl: stopped after {stats.sim_time_s:.1f} s simulated, cpu "
+        f"sitl: stopped after {stats.sim_time_s:.2f} s simulated in {stats.wall_time_s:.2f} s, cpu "
         f"{100 * stats.cpu_fraction:.0f}% of one core, worst lag {1000 * stats.worst_lag_s:.1f} ms",
         file=out,
     )

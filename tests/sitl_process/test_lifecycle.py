@@ -1,0 +1,58 @@
+"""The SITL process's lifecycle: SIGTERM stops it cleanly, its ports are released, its truth log
+is a finished MCAP; --speed scales simulated time against the wall clock."""
+
+from __future__ import annotations
+
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from coop_fc.flightlog.reader import FlightLog
+from sitl.process import TRUTH_TOPIC, TruthSample
+from tests.netutil import free_udp_port
+from tests.sitl_process.conftest import REPO, free_udp_block, start_sitl
+
+pytestmark = pytest.mark.process
+
+
+def test_sigterm_stops_cleanly_and_releases_ports(tmp_path: Path) -> None:
+    run = start_sitl(tmp_path)
+    ports = [int(p) for p in re.findall(r"udp 127\.0\.0\.1:(\d+)", "\n".join(run.lines))]
+    assert len(ports) == 5  # two links per vehicle, one NatNet command port
+    time.sleep(0.5)
+    run.proc.send_signal(signal.SIGTERM)
+    text = run.stop()
+    assert "sitl: stopped after" in text
+    for port in ports:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", port))  # released
+    log = FlightLog(run.out_dir / "sitl-truth.mcap")
+    assert not log.truncated and log.role == "sitl-truth"
+    samples = log.decoded(TRUTH_TOPIC, TruthSample)
+    assert len(samples) >= 40 and samples[0][1].modes == ("AUTO_LOITER", "AUTO_LOITER")
+
+
+def test_speed_factor_runs_simulated_time_faster(tmp_path: Path) -> None:
+    cmd = [sys.executable, "-m", "sitl", "thesis-experiment", "--bind-ports", "any",
+           "--mavlink-base-port", str(free_udp_block(2)), "--gcs-port", str(free_udp_port()),
+           "--natnet-port", "0", "--speed", "2", "--duration-s", "2"]
+    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert done.returncode == 0, done.stdout + done.stderr
+    found = re.search(r"stopped after ([\d.]+) s simulated in ([\d.]+) s", done.stdout)
+    assert found is not None, done.stdout
+    assert float(found.group(1)) == pytest.approx(2.0, abs=0.01)
+    assert float(found.group(2)) == pytest.approx(1.0, abs=0.1)
+    assert "running thesis-experiment at 2x real time" in done.stdout
+
+
+def test_bad_port_is_a_clear_error(tmp_path: Path) -> None:
+    cmd = [sys.executable, "-m", "sitl", "thesis-experiment", "--mavlink-base-port", "0"]
+    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert done.returncode != 0
+    assert "api_remote_base must be a UDP port" in done.stderr
