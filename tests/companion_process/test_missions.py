@@ -54,10 +54,13 @@ def fly_pair(tmp_path, sitl, team, *, follower_port=None, extra=()):
     return leader, follower
 
 
-def test_two_companions_fly_the_thesis_experiment(tmp_path):
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_two_companions_fly_the_thesis_experiment(tmp_path, backend):
     sitl = start_sitl(tmp_path)
     team = unique_team("mission")
-    leader, follower = fly_pair(tmp_path, sitl, team)
+    leader, follower = fly_pair(
+        tmp_path, sitl, team, extra=("--set", f'link.backend="{backend}"')
+    )
     try:
         with operator(team) as op:
             for c in (leader, follower):

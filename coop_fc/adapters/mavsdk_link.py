@@ -1,0 +1,264 @@
+"""The MAVSDK backend of `AutopilotLink` (native `mavsdk` ≥ 4 binding; select `link.backend`).
+
+MAVSDK does the connection, arming (Action), offboard start/stop and setpoint streaming
+(Offboard.set_attitude, re-sent by MAVSDK at 20 Hz: type_mask 7, thrust 0..1), mocap forwarding
+(Mocap.set_vision_position_estimate) and parameters (Param). Telemetry comes through the
+mavlink_direct plugin, which hands over every HEARTBEAT, LOCAL_POSITION_NED, EXTENDED_SYS_STATE,
+ATTITUDE_TARGET and STATUSTEXT with its fields, so both backends fill `Telemetry` the same way.
+
+Differences from the pymavlink backend, and why:
+- MAVSDK does not expose source addresses, so the identity check (one autopilot with our system
+  id, no other) runs first with a pymavlink probe on the same URL, which then hands the port over.
+- Attitude goes as ZYX Euler angles of q NED←FRD; MAVSDK rebuilds the same quaternion (exact
+  away from pitch ±90°, which the tilt limit excludes).
+- PX4 only: MAVSDK's offboard watchdog stops the stream in GUIDED_NOGPS after 3 s
+  (protocol-facts §9), so ArduPilot needs the pymavlink backend.
+- Raw bytes are not available: incoming messages are logged as their JSON fields instead.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import mavsdk
+from mavsdk.plugins.action import Action, ActionError
+from mavsdk.plugins.mavlink_direct import MavlinkDirect
+from mavsdk.plugins.mocap import AngleBody, Covariance, Mocap, PositionBody, VisionPositionEstimate
+from mavsdk.plugins.offboard import Attitude, Offboard, OffboardError
+from mavsdk.plugins.param import Param, ParamError
+
+from coop_fc.adapters.link import (
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_COMP_ID_ONBOARD_COMPUTER,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    AutopilotIdentity,
+    CommandResult,
+    LinkError,
+    Telemetry,
+)
+from coop_fc.adapters.mavlink_link import MavlinkLink, RawSink, TextSink, UdpUrl
+from coop_fc.core import frames, quat
+from coop_fc.core.quat import Quat
+from coop_fc.core.vec import Vec3
+
+_REJECTED = 1  # MAV_RESULT_TEMPORARILY_REJECTED
+_SUBSCRIBED = (
+    "HEARTBEAT",
+    "LOCAL_POSITION_NED",
+    "EXTENDED_SYS_STATE",
+    "ATTITUDE_TARGET",
+    "STATUSTEXT",
+)
+
+
+class MavsdkLink:
+    """Same constructor and methods as `MavlinkLink` (see there for the parameters)."""
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        sysid: int,
+        autopilot: str = "px4",
+        mocap_message: str = "vision_position_estimate",
+        commanding_mode: int = 0,
+        command_timeout_s: float = 0.5,
+        command_retries: int = 3,
+        identity_window_s: float = 1.5,
+        heartbeat_timeout_s: float = 3.0,
+        on_raw: RawSink | None = None,
+        on_statustext: TextSink | None = None,
+    ) -> None:
+        if autopilot != "px4":
+            raise ValueError(
+                "the MAVSDK backend flies PX4 only: its offboard watchdog stops setpoints in "
+                "ArduPilot's GUIDED_NOGPS after 3 s; use link.backend = 'pymavlink'"
+            )
+        if mocap_message != "vision_position_estimate":
+            raise ValueError("the MAVSDK backend forwards mocap as VISION_POSITION_ESTIMATE only")
+        self.url = UdpUrl.parse(url)
+        self.sysid = sysid
+        self.commanding_mode = commanding_mode
+        self._probe = MavlinkLink(
+            url,
+            sysid=sysid,
+            autopilot=autopilot,
+            identity_window_s=identity_window_s,
+            heartbeat_timeout_s=heartbeat_timeout_s,
+        )
+        self._on_raw = on_raw
+        self._on_statustext = on_statustext
+        self._lock = threading.Lock()
+        self._telemetry = Telemetry()
+        self._texts: list[str] = []
+        self._mavsdk: Any = None
+        self._plugins: dict[str, Any] = {}
+
+    def connect(self, timeout_s: float) -> AutopilotIdentity:
+        t0 = time.monotonic()
+        try:
+            identity = self._probe.connect(timeout_s)
+        finally:
+            self._probe.close()
+        scheme = "udpin" if self.url.listen else "udpout"
+        config = mavsdk.Configuration.create_manual(self.sysid, MAV_COMP_ID_ONBOARD_COMPUTER, True)
+        self._mavsdk = mavsdk.Mavsdk(config)
+        result = self._mavsdk.add_any_connection(f"{scheme}://{self.url.host}:{self.url.port}")
+        if result != mavsdk.ConnectionResult.SUCCESS:
+            raise LinkError(
+                f"MAVSDK cannot open {scheme}://{self.url.host}:{self.url.port}: {result}"
+            )
+        remaining = max(1.0, timeout_s - (time.monotonic() - t0))
+        system = self._mavsdk.first_autopilot(remaining)
+        if system is None:
+            raise LinkError(f"MAVSDK found no autopilot on {self.url.host}:{self.url.port}")
+        if system.get_system_id() != self.sysid:
+            raise LinkError(
+                f"MAVSDK connected to system {system.get_system_id()}, not {self.sysid}"
+            )
+        self._plugins = {
+            "action": Action(system),
+            "offboard": Offboard(system),
+            "mocap": Mocap(system),
+            "param": Param(system),
+            "direct": MavlinkDirect(system),
+        }
+        for name in _SUBSCRIBED:
+            self._plugins["direct"].subscribe_message(name, self._on_message)
+        return identity
+
+    def close(self) -> None:
+        self._probe.close()
+        if self._mavsdk is not None:
+            for plugin in self._plugins.values():
+                plugin.destroy()
+            self._plugins.clear()
+            self._mavsdk.destroy()
+            self._mavsdk = None
+
+    def telemetry(self) -> Telemetry:
+        return self._telemetry
+
+    def send_attitude_target(self, q_enu_flu: Quat, thrust: float, time_boot_ms: int) -> None:
+        if not (quat.is_finite(q_enu_flu) and abs(quat.norm(q_enu_flu) - 1.0) < 1e-3):
+            raise ValueError(f"refusing to send a non-unit or non-finite attitude {q_enu_flu!r}")
+        if not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
+            raise ValueError(f"refusing to send thrust {thrust!r} outside 0..1")
+        roll, pitch, yaw = quat.to_euler_zyx(frames.q_enu_flu_to_ned_frd(q_enu_flu))
+        self._plugin("offboard").set_attitude(
+            Attitude(math.degrees(roll), math.degrees(pitch), math.degrees(yaw), thrust)
+        )
+
+    def send_mocap(
+        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3, time_usec: int
+    ) -> None:
+        n, e, d = frames.enu_to_ned(position_enu_m)
+        roll, pitch, yaw = quat.to_euler_zyx(frames.q_enu_flu_to_ned_frd(q_enu_flu))
+        self._plugin("mocap").set_vision_position_estimate(
+            VisionPositionEstimate(
+                time_usec,
+                PositionBody(n, e, d),
+                AngleBody(roll, pitch, yaw),
+                Covariance([math.nan]),
+            )
+        )
+
+    def command(self, command: int, params: Sequence[float]) -> CommandResult:
+        """Arm/disarm through Action, OFFBOARD through Offboard.start (others refused)."""
+        try:
+            if command == MAV_CMD_DO_SET_MODE and len(params) > 1 and round(params[1]) == 6:
+                self._plugin("offboard").start()
+            elif command == MAV_CMD_COMPONENT_ARM_DISARM and params and params[0] == 1.0:
+                self._plugin("action").arm()
+            elif command == MAV_CMD_COMPONENT_ARM_DISARM and params:
+                self._plugin("action").disarm()
+            else:
+                raise ValueError(f"the MAVSDK backend does not send command {command} {params}")
+        except (ActionError, OffboardError) as e:
+            timeout = "TIMEOUT" in str(e).upper()
+            return CommandResult(command, None if timeout else _REJECTED, 1)
+        return CommandResult(command, 0, 1)
+
+    def read_param(self, name: str) -> float:
+        param = self._plugin("param")
+        try:
+            return float(param.get_param_float(name))
+        except ParamError:
+            pass
+        try:
+            return float(param.get_param_int(name))
+        except ParamError as e:
+            raise LinkError(f"autopilot did not answer a read of parameter {name}: {e}") from None
+
+    def set_param(self, name: str, value: float) -> float:
+        param = self._plugin("param")
+        try:
+            param.set_param_float(name, float(value))
+        except ParamError:
+            try:
+                param.set_param_int(name, round(value))
+            except ParamError as e:
+                raise LinkError(f"autopilot refused parameter {name} = {value}: {e}") from None
+        return self.read_param(name)
+
+    # -- internals -------------------------------------------------------------------------------
+
+    def _plugin(self, name: str) -> Any:
+        plugin = self._plugins.get(name)
+        if plugin is None:
+            raise LinkError("MAVSDK link is not connected")
+        return plugin
+
+    def _on_message(self, msg: Any, _user_data: Any) -> None:
+        """mavlink_direct callback (MAVSDK's thread): fold one message into the snapshot."""
+        now = time.monotonic()
+        if msg.system_id != self.sysid:
+            return
+        if self._on_raw is not None:
+            self._on_raw("in", now, f'{{"{msg.message_name}":{msg.fields_json}}}'.encode())
+        f = json.loads(msg.fields_json)
+        name = msg.message_name
+        with self._lock:
+            tel = self._telemetry
+            if name == "HEARTBEAT" and msg.component_id == 1:
+                tel = dataclasses.replace(
+                    tel,
+                    heartbeat_s=now,
+                    armed=bool(f["base_mode"] & MAV_MODE_FLAG_SAFETY_ARMED),
+                    custom_mode=int(f["custom_mode"]),
+                    system_status=int(f["system_status"]),
+                )
+            elif name == "LOCAL_POSITION_NED":
+                tel = dataclasses.replace(
+                    tel,
+                    local_position_s=now,
+                    position_enu_m=frames.ned_to_enu((f["x"], f["y"], f["z"])),
+                    velocity_enu_mps=frames.ned_to_enu((f["vx"], f["vy"], f["vz"])),
+                )
+            elif name == "EXTENDED_SYS_STATE":
+                tel = dataclasses.replace(tel, landed_state=int(f["landed_state"]))
+            elif name == "ATTITUDE_TARGET":
+                q = tuple(float(c) for c in f["q"])
+                valid = len(q) == 4 and quat.is_finite(q) and quat.norm(q) > 0.5  # type: ignore[arg-type]
+                tel = dataclasses.replace(
+                    tel,
+                    attitude_target_s=now,
+                    attitude_target_thrust=float(f["thrust"]),
+                    attitude_target_q_enu_flu=(
+                        frames.q_ned_frd_to_enu_flu(quat.normalize(q)) if valid else None  # type: ignore[arg-type]
+                    ),
+                )
+            elif name == "STATUSTEXT":
+                text = str(f.get("text", ""))
+                self._texts = [*self._texts[-19:], text]
+                tel = dataclasses.replace(tel, statustexts=tuple(self._texts))
+                if self._on_statustext is not None:
+                    self._on_statustext(text)
+            self._telemetry = tel
