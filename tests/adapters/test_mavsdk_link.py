@@ -1,0 +1,64 @@
+"""MAVSDK backend against a scripted autopilot on loopback: what MAVSDK puts on the wire."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+
+from coop_fc.adapters.mavsdk_link import MavsdkLink
+from coop_fc.core import quat
+from tests.adapters.fake_autopilot import FakeAutopilot
+from tests.netutil import free_udp_port
+
+
+@pytest.fixture(scope="module")
+def pair():
+    port = free_udp_port()
+    ap = FakeAutopilot(port)
+    link = MavsdkLink(f"udpin:127.0.0.1:{port}", sysid=1, identity_window_s=0.3)
+    link.connect(timeout_s=5.0)
+    # MAVSDK takes the port over from the identity probe; wait for its first heartbeat.
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline and not ap.of_type("HEARTBEAT"):
+        time.sleep(0.05)
+    yield link, ap
+    link.close()
+    ap.close()
+
+
+def test_attitude_setpoint_is_type_mask_7_with_the_same_quaternion(pair):
+    link, ap = pair
+    q_enu_flu = quat.from_axis_angle((0.0, 1.0, 0.0), 0.3)
+    link.send_attitude_target(q_enu_flu, 0.55, 0)
+    msg = ap.wait_for("SET_ATTITUDE_TARGET", timeout_s=3.0)
+    assert msg.type_mask == 7
+    assert (msg.target_system, msg.target_component) == (1, 1)
+    assert msg.thrust == pytest.approx(0.55, abs=1e-6)
+    down_ned = quat.rotate(tuple(msg.q), (0.0, 0.0, 1.0))
+    assert down_ned == pytest.approx((0.0, -math.sin(0.3), math.cos(0.3)), abs=1e-5)
+
+
+def test_mocap_goes_out_as_vision_position_estimate_in_ned(pair):
+    link, ap = pair
+    link.send_mocap((1.0, 2.0, 3.0), quat.IDENTITY, (0.0, 0.0, 0.0), 1234)
+    msg = ap.wait_for("VISION_POSITION_ESTIMATE", timeout_s=3.0)
+    assert (msg.x, msg.y, msg.z) == pytest.approx((2.0, 1.0, -3.0))
+    assert msg.yaw == pytest.approx(math.pi / 2, abs=1e-5)
+
+
+def test_heartbeat_fills_telemetry(pair):
+    link, ap = pair
+    ap.base_mode, ap.custom_mode = 1 | 128, 6 << 16
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline and not link.telemetry().armed:
+        time.sleep(0.05)
+    tel = link.telemetry()
+    assert tel.armed and tel.custom_mode == 6 << 16
+    ap.base_mode, ap.custom_mode = 1, 0
+
+
+def test_ardupilot_is_refused_with_the_reason():
+    with pytest.raises(ValueError, match="GUIDED_NOGPS after 3 s"):
+        MavsdkLink("udpin:127.0.0.1:1", sysid=1, autopilot="ardupilot")

@@ -1,0 +1,37 @@
+"""Every shipped companion config loads; bad values stop the start with file, key and reason."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from coop_fc.app.config import load_config
+from coop_fc.typed_config import ConfigError
+
+CONFIGS = sorted((Path(__file__).resolve().parents[2] / "configs" / "companions").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.stem)
+def test_shipped_config_loads(path):
+    cfg = load_config(path)
+    assert cfg.vehicle.id in cfg.bodies
+
+
+@pytest.mark.parametrize(
+    ("override", "key", "reason"),
+    [
+        ("vehicle.sysid=0", "vehicle", "sysid must be in 1..250"),
+        ('link.url="tcp:1.2.3.4:5"', "link", "udpin:HOST:PORT"),
+        ('link.autopilot="inav"', "link.autopilot", "must be one of"),
+        ("mocap.neighbours=[]", "<root>", "must be in mocap.neighbours"),
+        ("supervisor.mocap_rate_band_hz=[200.0, 100.0]", "supervisor", "0 < low < high"),
+        ("control.rate_hz=5.0", "control", "rate_hz must be in 20..1000"),
+    ],
+)
+def test_bad_value_names_file_key_and_reason(override, key, reason):
+    path = next(p for p in CONFIGS if p.stem == "thesis-follower")
+    with pytest.raises(ConfigError) as e:
+        load_config(path, (override,))
+    assert e.value.key == key and reason in e.value.reason
+    assert "thesis-follower.toml" in str(e.value)
