@@ -119,6 +119,7 @@ class _Loop:
     last_state_s: float = -math.inf
     last_force_enu_n: Vec3 = (0.0, 0.0, 0.0)
     failed_ticks: int = 0
+    echo_mismatches: int = 0
 
 
 class Companion:
@@ -253,6 +254,13 @@ class Companion:
         t0 = time.perf_counter()
         tel = self.link.telemetry()
         own = self.mocap.latest(self.cfg.vehicle.id)
+        if tel.echo_mismatches != st.echo_mismatches:
+            if st.echo_mismatches == 0 or tel.echo_mismatches % 100 == 0:
+                self.event(
+                    f"the autopilot's ATTITUDE_TARGET differs from what was sent "
+                    f"({tel.echo_mismatches} times): check the link and the autopilot's mode"
+                )
+            st.echo_mismatches = tel.echo_mismatches
         self._update_velocity(own)
         bodies = self._neighbours(now)
         self._poll_team(now, own)
