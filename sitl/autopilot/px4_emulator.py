@@ -65,6 +65,8 @@ SENSORS_IMU = (
     | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 )
 MOCAP_WARNING_PERIOD_S = 5.0
+# Land detector hysteresis (PX4's LNDMC_TRIG_TIME is 1 s for "landed").
+TAKEOFF_TRIGGER_S, LAND_TRIGGER_S = 0.3, 1.0
 BATTERY_CELLS, CELL_V = 4, 4.1
 
 Outgoing = tuple[Any, int | None]
@@ -111,7 +113,9 @@ class Px4Emulator:
         self.armed = False
         self.terminated = False
         self.failsafe = False
-        self.on_ground = True
+        self.on_ground = True  # the land detector's state
+        self._contact = True
+        self._contact_since_s = boot_s
         self._armed_at_s = 0.0
         self._landed_since_s = boot_s
         self._took_off = False
@@ -153,17 +157,25 @@ class Px4Emulator:
         return self._take()
 
     def update(self, now_s: float, sensors: InertialSample, on_ground: bool) -> list[Outgoing]:
-        """Advance the estimator and Commander's timers (failsafes, auto-disarm, land detect)."""
+        """Advance the estimator and Commander's timers (failsafes, auto-disarm, land detect).
+
+        `on_ground` is the raw contact sense; the land detector changes state only once it has
+        held for TAKEOFF_TRIGGER_S (in air) or LAND_TRIGGER_S (landed), as PX4's hysteresis.
+        """
         self._now_s = now_s
         self.estimator.update(now_s, sensors)
-        if on_ground != self.on_ground:
+        if on_ground != self._contact:
+            self._contact, self._contact_since_s = on_ground, now_s
+        held = now_s - self._contact_since_s
+        trigger = LAND_TRIGGER_S if on_ground else TAKEOFF_TRIGGER_S
+        if on_ground != self.on_ground and held >= trigger:
+            self.on_ground = on_ground
             self._landed_since_s = now_s
-        self.on_ground = on_ground
         valid = self.estimator.position_valid(now_s)
         if valid and self._home_ned_m is None:
             self._set_home()
         if self.armed:
-            if not on_ground:
+            if not self.on_ground:
                 self._took_off = True
             self._check_auto_disarm(now_s)
         if self.mode is Mode.OFFBOARD and not self.failsafe and not self._signal_fresh():

@@ -202,7 +202,10 @@ def test_disarm_refused_in_air_unless_forced_and_auto_disarm_after_preflight_tim
     rig = Rig()
     rig.vision()
     ack(rig.command(400, 1), 400)
-    rig.advance(0.1, on_ground=False)
+    rig.advance(0.2, on_ground=False)  # contact lost briefly: still landed (hysteresis)
+    assert rig.ap.on_ground
+    rig.advance(0.2, on_ground=False)
+    assert not rig.ap.on_ground
     rig.vision()
     replies = rig.command(400, 0)
     assert ack(replies, 400).result == mav.MAV_RESULT_TEMPORARILY_REJECTED
