@@ -405,7 +405,11 @@ class Px4Emulator:
                 thrust_body = (0.0, 0.0, 0.0)
             else:
                 thrust_body = self._fill_thrust(m.thrust)
-            q = (float(m.q[0]), float(m.q[1]), float(m.q[2]), float(m.q[3]))
+            norm = math.sqrt(sum(float(c) * float(c) for c in m.q))
+            if norm < 0.5:  # not a rotation (e.g. all zeros): PX4's controller would misbehave
+                self.rejected_setpoints += 1
+                return
+            q = (m.q[0] / norm, m.q[1] / norm, m.q[2] / norm, m.q[3] / norm)
             cmd = Command(q, None, (thrust_body[0], thrust_body[1], thrust_body[2]))
             self._offboard_signal(_Setpoint("attitude", cmd, None, 0.0))
         elif body_rates:

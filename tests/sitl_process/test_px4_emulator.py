@@ -185,7 +185,8 @@ def test_set_attitude_target_is_read_as_px4_reads_it() -> None:
     rig.attitude(target=7, thrust=0.9)
     assert rig.ap.ignored_other_target == 1
     rig.attitude(mask=7, q=(math.nan, 0, 0, 0))
-    assert rig.ap.rejected_setpoints == 1
+    rig.attitude(mask=7, q=(0, 0, 0, 0))
+    assert rig.ap.rejected_setpoints == 2
 
 
 def test_setpoints_act_only_in_offboard() -> None:
