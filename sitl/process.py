@@ -305,7 +305,10 @@ class SitlProcess:
 
     def counters(self) -> dict[str, Any]:
         """Receive statistics per vehicle link and of the NatNet server."""
-        out: dict[str, Any] = {v.name: v.endpoint.counters() for v in self.vehicles}
+        out: dict[str, Any] = {
+            v.name: {**v.endpoint.counters(), "autopilot": v.emulator.counters}
+            for v in self.vehicles
+        }
         out["natnet"] = self.natnet.counters
         out["handler_errors"] = self.handler_errors
         return out

@@ -88,6 +88,14 @@ class Command:
         return max(0.0, min(1.0, -self.thrust_body[2]))
 
 
+@dataclass
+class EmulatorCounters:
+    """Messages the autopilot dropped: addressed to another system/component, or unusable."""
+
+    ignored_other_target: int = 0
+    rejected_setpoints: int = 0
+
+
 @dataclass(frozen=True)
 class _Setpoint:
     kind: str  # "attitude" | "rates" | "position"
@@ -126,8 +134,7 @@ class Px4Emulator:
         self._last_mocap_warning_s = -math.inf
         self._now_s = boot_s
         self._out: list[Outgoing] = []
-        self.ignored_other_target = 0
-        self.rejected_setpoints = 0
+        self.counters = EmulatorCounters()
         self._ping_seq = 0
         self._handlers: dict[str, Callable[[Any, int], None]] = {
             "COMMAND_LONG": self._on_command_long,
@@ -377,7 +384,7 @@ class Px4Emulator:
 
     def _on_set_mode(self, m: Any, link: int) -> None:
         if m.target_system != self.sysid:
-            self.ignored_other_target += 1
+            self.counters.ignored_other_target += 1
             return
         main, sub = (m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF
         result = self._set_mode(m.base_mode, main, sub)
@@ -396,7 +403,7 @@ class Px4Emulator:
         body_rates = not mask & ROLL_RATE_IGNORE and not mask & PITCH_RATE_IGNORE
         values = (*m.q, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust)
         if not all(math.isfinite(v) for v in values if v is not None):
-            self.rejected_setpoints += 1
+            self.counters.rejected_setpoints += 1
             return
         if attitude:
             if mask & THRUST_BODY_SET:
@@ -407,7 +414,7 @@ class Px4Emulator:
                 thrust_body = self._fill_thrust(m.thrust)
             norm = math.sqrt(sum(float(c) * float(c) for c in m.q))
             if norm < 0.5:  # not a rotation (e.g. all zeros): PX4's controller would misbehave
-                self.rejected_setpoints += 1
+                self.counters.rejected_setpoints += 1
                 return
             q = (m.q[0] / norm, m.q[1] / norm, m.q[2] / norm, m.q[3] / norm)
             cmd = Command(q, None, (thrust_body[0], thrust_body[1], thrust_body[2]))
@@ -432,11 +439,11 @@ class Px4Emulator:
         if not self.params.get_int("MAV_FWDEXTSP") or not self._targets_me(m):
             return
         if m.coordinate_frame not in POSITION_FRAMES or m.type_mask & POSITION_IGNORE:
-            self.rejected_setpoints += 1
+            self.counters.rejected_setpoints += 1
             return
         target = (float(m.x), float(m.y), float(m.z))
         if not all(math.isfinite(v) for v in target):
-            self.rejected_setpoints += 1
+            self.counters.rejected_setpoints += 1
             return
         yaw = float(m.yaw) if math.isfinite(m.yaw) else 0.0
         self._offboard_signal(_Setpoint("position", None, target, yaw))
@@ -725,7 +732,7 @@ class Px4Emulator:
         ok_sys = m.target_system == self.sysid or (allow_sys0 and m.target_system == 0)
         ok_comp = m.target_component in (self.compid, 0)
         if not (ok_sys and ok_comp):
-            self.ignored_other_target += 1
+            self.counters.ignored_other_target += 1
         return ok_sys and ok_comp
 
     def _set_home(self) -> None:

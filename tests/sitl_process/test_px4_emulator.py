@@ -183,10 +183,10 @@ def test_set_attitude_target_is_read_as_px4_reads_it() -> None:
     assert rig.ap._signal_at_s == signal_before
     # Another system's setpoint is ignored and counted.
     rig.attitude(target=7, thrust=0.9)
-    assert rig.ap.ignored_other_target == 1
+    assert rig.ap.counters.ignored_other_target == 1
     rig.attitude(mask=7, q=(math.nan, 0, 0, 0))
     rig.attitude(mask=7, q=(0, 0, 0, 0))
-    assert rig.ap.rejected_setpoints == 2
+    assert rig.ap.counters.rejected_setpoints == 2
 
 
 def test_setpoints_act_only_in_offboard() -> None:

@@ -178,6 +178,8 @@ def test_garbage_is_dropped_counted_and_survived(sitl: SitlRun) -> None:
         s.sendto(b"\x00\x01", ("127.0.0.1", sitl.natnet_port))  # truncated NatNet packet
     # A command for another system on vehicle 1's port: no ACK, counted.
     c1.mav.command_long_send(9, 1, MAV.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    # ... and one for another component of this system: the autopilot ignores it, counted.
+    c1.mav.command_long_send(1, 42, MAV.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     time.sleep(0.5)
     # Everyone is still served: vehicle 1 answers, vehicle 2 and the GCS link still hear.
     drain(c1)
@@ -196,5 +198,6 @@ def test_garbage_is_dropped_counted_and_survived(sitl: SitlRun) -> None:
     assert sitl.counter("leader", "api", "bad_crc") >= 5
     assert sitl.counter("leader", "api", "garbage_bytes") >= 10 * 64
     assert sitl.counter("leader", "api", "other_system") == 1
+    assert sitl.counter("leader", "autopilot", "ignored_other_target") == 1
     assert sitl.counter("natnet", "", "bad_packets") == 1
     assert "sitl: counters handler_errors: 0" in sitl.lines
