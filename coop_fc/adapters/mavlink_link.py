@@ -59,6 +59,7 @@ _NAN_COVARIANCE = [math.nan] + [0.0] * 20  # "covariance unknown" (first element
 _ECHO_TOLERANCE_RAD = 0.02
 _ECHO_THRUST_TOLERANCE = 0.01
 _ECHO_HISTORY = 64
+_ECHO_PERSISTENT = 3  # consecutive disagreeing echoes that count as one mismatch
 
 
 @dataclasses.dataclass(frozen=True)
@@ -149,6 +150,7 @@ class MavlinkLink:
         self._params: dict[str, tuple[float, int]] = {}
         self._sent: collections.deque[tuple[Quat, float]] = collections.deque(maxlen=_ECHO_HISTORY)
         self._texts: collections.deque[str] = collections.deque(maxlen=20)
+        self._echo_bad_run = 0
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._t0 = time.monotonic()
@@ -530,7 +532,12 @@ class MavlinkLink:
         commanding = tel.armed and tel.custom_mode == self.commanding_mode and self._sent
         valid = quat.is_finite(q_ned_frd) and quat.norm(q_ned_frd) > 0.5
         if commanding and valid and not any(_close(q_ned_frd, thrust, q, t) for q, t in self._sent):
-            mismatches += 1
+            # Count persistent disagreement only: one echo across a mode change is normal.
+            self._echo_bad_run += 1
+            if self._echo_bad_run == _ECHO_PERSISTENT:
+                mismatches += 1
+        else:
+            self._echo_bad_run = 0
         q_enu_flu = frames.q_ned_frd_to_enu_flu(quat.normalize(q_ned_frd)) if valid else None
         self._telemetry = dataclasses.replace(
             tel,

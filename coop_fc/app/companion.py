@@ -375,6 +375,7 @@ class Companion:
         self, now: float, tel, own: MocapSample | None, bodies: dict[str, Vec3 | None]
     ) -> Observation:
         st = self.state
+        airborne = st.supervisor.phase in supervisor.AIRBORNE
         home_z = st.home_enu_m[2] if st.home_enu_m is not None else 0.0
         own_age = now - own.received_s if own is not None else None
         if (
@@ -413,8 +414,9 @@ class Companion:
             own_mocap_age_s=own_age,
             height_m=height,
             takeoff_complete=takeoff_done,
-            mocap_missing=self.mocap.missing_bodies() if self.mocap.frames_received else (),
-            mocap_rates_hz=self.mocap.rates_hz(now),
+            # Body and rate checks gate the take-off; in flight staleness is what matters.
+            mocap_missing=() if airborne else self.mocap.missing_bodies(),
+            mocap_rates_hz=() if airborne else self.mocap.rates_hz(now),
             neighbour_ages_s=neighbour_ages,
             teammates_alive=tuple((n, n in alive) for n in teammates),
             teammate_phases=tuple((n, st.teammate_phases.get(n, "unknown")) for n in teammates),

@@ -186,7 +186,13 @@ def test_attitude_target_echo_mismatch_is_counted_when_commanding(pair):
     link.send_attitude_target(quat.IDENTITY, 0.5, 1)
     sent_q = list(ap.wait_for("SET_ATTITUDE_TARGET").q)
     ap.mav.attitude_target_send(1, 7, sent_q, 0, 0, 0, 0.5)
-    ap.mav.attitude_target_send(2, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)
+    for k in range(2):  # two disagreeing echoes in a row: a transition, not counted
+        ap.mav.attitude_target_send(2 + k, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)
+    ap.mav.attitude_target_send(4, 7, sent_q, 0, 0, 0, 0.5)
+    time.sleep(0.2)
+    assert link.telemetry().echo_mismatches == 0
+    for k in range(3):  # three in a row: the autopilot flies something else
+        ap.mav.attitude_target_send(5 + k, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)
     deadline = time.monotonic() + 2.0
     while time.monotonic() < deadline and link.telemetry().echo_mismatches == 0:
         time.sleep(0.01)
