@@ -234,7 +234,7 @@ class SitlProcess:
                 target_s = (self.clock() - t0_wall) * speed
                 lag_s = (target_s - self.world.time_s) / speed
                 self.stats.worst_lag_s = max(self.stats.worst_lag_s, lag_s)
-                self._advance_to(target_s)
+                self.advance_to(target_s)
                 self._serve(sockets)
                 end_s = self.options.duration_s
                 if end_s is not None and self.world.time_s >= end_s:
@@ -257,7 +257,7 @@ class SitlProcess:
         table[self.natnet.sock] = lambda: self.natnet.receive(self.world.time_s)
         return table
 
-    def _advance_to(self, target_s: float) -> None:
+    def advance_to(self, target_s: float) -> None:
         """Step the physics (and at the inner-loop rate the autopilots) up to `target_s`."""
         world, dt = self.world, self.dt_s
         while world.time_s + 0.5 * dt <= target_s:

@@ -130,6 +130,8 @@ class Px4Emulator:
         self._signal_at_s = -math.inf
         self._setpoint: _Setpoint | None = None
         self._hold_ned_m: Vec3 | None = None
+        self._velocity_loop = px4_outer_loop.VelocityController(px4_outer_loop.PositionGains())
+        self._outer_command: Command | None = None
         self._home_ned_m: Vec3 | None = None
         self._last_mocap_warning_s = -math.inf
         self._now_s = boot_s
@@ -169,6 +171,7 @@ class Px4Emulator:
         `on_ground` is the raw contact sense; the land detector changes state only once it has
         held for TAKEOFF_TRIGGER_S (in air) or LAND_TRIGGER_S (landed), as PX4's hysteresis.
         """
+        dt_s = max(0.0, now_s - self._now_s)
         self._now_s = now_s
         self.estimator.update(now_s, sensors)
         if on_ground != self._contact:
@@ -189,6 +192,7 @@ class Px4Emulator:
             self._offboard_lost()
         if self.mode.needs_position and not valid and self.armed:
             self._enter_failsafe(Mode.AUTO_LAND, "no valid position estimate")
+        self._run_outer_loop(dt_s)
         return self._take()
 
     def telemetry(self, now_s: float, link: int) -> list[Any]:
@@ -199,34 +203,56 @@ class Px4Emulator:
     # ---- output to the inner loop ---------------------------------------------------------------
 
     def command(self) -> Command | None:
-        """The setpoint the attitude controller tracks now; None when the motors are off."""
+        """The setpoint the attitude controller tracks now; None when the motors are off.
+
+        An offboard attitude/rate setpoint is passed through as received; otherwise the
+        emulator's own outer loop's latest output (computed in `update`).
+        """
         if not self.armed or self.estimator.inertial is None:
             return None
-        ins = self.estimator.inertial
-        yaw = ned.euler_from_quat(ins.q_ned_frd)[2]
-        hover = self.params["MPC_THR_HOVER"]
-        tilt = math.radians(self.params["MPC_TILTMAX_AIR"])
         sp = self._setpoint
-        if self.mode is Mode.OFFBOARD and sp is not None:
-            if sp.command is not None:
-                return sp.command
-            assert sp.position_ned_m is not None
-            q, t = px4_outer_loop.hold_position(
-                self.estimator.position_ned_m, ins.velocity_ned_m_s, sp.position_ned_m,
-                sp.yaw_rad, hover, tilt,
+        if self.mode is Mode.OFFBOARD and sp is not None and sp.command is not None:
+            return sp.command
+        return self._outer_command
+
+    def _run_outer_loop(self, dt_s: float) -> None:
+        """HOLD/POSCTL/OFFBOARD-position: position hold; ALTCTL: height hold, level;
+        LAND (and RTL/STABILIZED, which descend here): down at MPC_LAND_SPEED."""
+        ins = self.estimator.inertial
+        if not self.armed or ins is None:
+            self._velocity_loop.reset()
+            self._outer_command = None
+            return
+        position = self.estimator.position_ned_m
+        yaw = ned.euler_from_quat(ins.q_ned_frd)[2]
+        gains = self._velocity_loop.gains
+        sp = self._setpoint
+        if self.mode is Mode.OFFBOARD and sp is not None and sp.position_ned_m is not None:
+            yaw = sp.yaw_rad
+            velocity_sp = px4_outer_loop.velocity_for_position(sp.position_ned_m, position, gains)
+        elif self.mode in (Mode.AUTO_LAND, Mode.AUTO_RTL, Mode.STABILIZED, Mode.MANUAL):
+            velocity_sp = (0.0, 0.0, self.params["MPC_LAND_SPEED"])
+            if self._hold_ned_m is not None and self.estimator.position_valid(self._now_s):
+                target = (self._hold_ned_m[0], self._hold_ned_m[1], position[2])
+                vx, vy, _ = px4_outer_loop.velocity_for_position(target, position, gains)
+                velocity_sp = (vx, vy, velocity_sp[2])
+        elif self.mode is Mode.ALTCTL or self._hold_ned_m is None:
+            target_down = self._hold_ned_m[2] if self._hold_ned_m is not None else position[2]
+            _, _, vz = px4_outer_loop.velocity_for_position(
+                (position[0], position[1], target_down), position, gains
             )
-            return Command(q, None, (0.0, 0.0, -t))
-        if self.mode in (Mode.AUTO_LAND, Mode.AUTO_RTL, Mode.STABILIZED, Mode.MANUAL):
-            speed = self.params["MPC_LAND_SPEED"]
-            q, t = px4_outer_loop.vertical_speed(ins.velocity_ned_m_s, speed, yaw, hover, tilt)
-            return Command(q, None, (0.0, 0.0, -t if not self.on_ground else 0.0))
-        if self.mode is Mode.ALTCTL or self._hold_ned_m is None:
-            q, t = px4_outer_loop.vertical_speed(ins.velocity_ned_m_s, 0.0, yaw, hover, tilt)
-            return Command(q, None, (0.0, 0.0, -t))
-        q, t = px4_outer_loop.hold_position(
-            self.estimator.position_ned_m, ins.velocity_ned_m_s, self._hold_ned_m, yaw, hover, tilt
+            velocity_sp = (0.0, 0.0, vz)
+        else:
+            velocity_sp = px4_outer_loop.velocity_for_position(self._hold_ned_m, position, gains)
+        if self.on_ground and velocity_sp[2] > 0.0:
+            self._velocity_loop.reset()  # landed and descending: idle, no integral wind-up
+            self._outer_command = Command(ins.q_ned_frd, None, (0.0, 0.0, 0.0))
+            return
+        q, thrust = self._velocity_loop.update(
+            dt_s, velocity_sp, ins.velocity_ned_m_s, yaw, self.params["MPC_THR_HOVER"],
+            math.radians(self.params["MPC_TILTMAX_AIR"]),
         )
-        return Command(q, None, (0.0, 0.0, -t))
+        self._outer_command = Command(q, None, (0.0, 0.0, -thrust))
 
     # ---- commands -------------------------------------------------------------------------------
 
@@ -346,7 +372,7 @@ class Px4Emulator:
 
     def _switch(self, mode: Mode) -> None:
         """A commanded mode change; it also ends a failsafe (as a user mode change does)."""
-        if mode is not self.mode and mode in (Mode.AUTO_LOITER, Mode.POSCTL):
+        if mode is not self.mode and mode in (Mode.AUTO_LOITER, Mode.POSCTL, Mode.ALTCTL):
             self._hold_ned_m = self.estimator.position_ned_m
         self.mode = mode
         self.failsafe = False
@@ -479,7 +505,7 @@ class Px4Emulator:
 
     def _enter_failsafe(self, target: Mode, reason: str) -> None:
         self.failsafe = self.armed
-        if target in (Mode.AUTO_LOITER, Mode.POSCTL):
+        if target in (Mode.AUTO_LOITER, Mode.POSCTL, Mode.ALTCTL, Mode.AUTO_LAND):
             self._hold_ned_m = self.estimator.position_ned_m
         self.mode = target
         self._statustext(

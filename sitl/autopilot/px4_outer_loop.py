@@ -1,20 +1,39 @@
-"""The emulated PX4's own outer loops for the modes that do not take offboard setpoints.
+"""The emulated PX4's own outer loop for the modes that take no offboard attitude: HOLD/POSCTL
+(and OFFBOARD position setpoints) hold a position, ALTCTL holds height level, LAND descends at
+MPC_LAND_SPEED.
 
-HOLD/POSCTL hold a position, ALTCTL holds height level, LAND descends at MPC_LAND_SPEED. Each
-returns an attitude (NED←FRD) and a normalised collective thrust, which the inner loop tracks.
-A PD law on position/velocity gives a desired acceleration; its thrust direction and magnitude
-follow from a = g e_down + (thrust/hover)·g·(body −z), the hover-thrust model PX4 uses.
+Cascaded as PX4's multicopter position control: a P loop on position gives a velocity setpoint
+(limited), a PI loop on velocity gives an acceleration (the integral absorbs hover-thrust errors,
+e.g. a carried load, which PX4's hover-thrust estimator and integrators absorb likewise), and the
+acceleration becomes an attitude (NED←FRD) and a normalised collective thrust through the
+hover-thrust model a = g e_down + (thrust / hover) g (body −z). Gains are PX4's defaults
+(MPC_XY_P, MPC_Z_P, MPC_XY_VEL_*_ACC, MPC_Z_VEL_*_ACC).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from sitl.autopilot import ned
 from sitl.autopilot.ned import Quat, Vec3
 
 G_M_S2 = 9.80665
-KP_POS, KD_VEL, KP_VZ = 1.0, 1.8, 2.0
+
+
+@dataclass(frozen=True)
+class PositionGains:
+    xy_p_1_s: float = 0.95
+    z_p_1_s: float = 1.0
+    xy_vel_p_1_s: float = 1.8
+    xy_vel_i_1_s2: float = 0.4
+    z_vel_p_1_s: float = 4.0
+    z_vel_i_1_s2: float = 2.0
+    xy_vel_max_m_s: float = 2.0
+    z_vel_max_up_m_s: float = 1.0
+    z_vel_max_down_m_s: float = 1.0
+    # Anti-windup: the integral never asks for more than this acceleration.
+    integral_max_m_s2: float = 3.0
 
 
 def thrust_for_acceleration(
@@ -38,27 +57,47 @@ def thrust_for_acceleration(
     return ned.quat_from_euler(roll, pitch, yaw_rad), thrust
 
 
-def hold_position(
-    position_ned_m: Vec3,
-    velocity_ned_m_s: Vec3,
-    target_ned_m: Vec3,
-    yaw_rad: float,
-    hover_thrust: float,
-    tilt_max_rad: float,
-) -> tuple[Quat, float]:
-    """PD position hold (HOLD / POSCTL without sticks)."""
-    acc = tuple(
-        KP_POS * (t - p) - KD_VEL * v
-        for t, p, v in zip(target_ned_m, position_ned_m, velocity_ned_m_s, strict=True)
-    )
-    return thrust_for_acceleration((acc[0], acc[1], acc[2]), yaw_rad, hover_thrust, tilt_max_rad)
+def velocity_for_position(
+    target_ned_m: Vec3, position_ned_m: Vec3, gains: PositionGains
+) -> Vec3:
+    """The position loop: a limited velocity setpoint toward the target (NED)."""
+    vx = gains.xy_p_1_s * (target_ned_m[0] - position_ned_m[0])
+    vy = gains.xy_p_1_s * (target_ned_m[1] - position_ned_m[1])
+    vz = gains.z_p_1_s * (target_ned_m[2] - position_ned_m[2])
+    horizontal = math.hypot(vx, vy)
+    if horizontal > gains.xy_vel_max_m_s:
+        vx, vy = vx * gains.xy_vel_max_m_s / horizontal, vy * gains.xy_vel_max_m_s / horizontal
+    vz = max(-gains.z_vel_max_up_m_s, min(gains.z_vel_max_down_m_s, vz))
+    return (vx, vy, vz)
 
 
-def vertical_speed(
-    velocity_ned_m_s: Vec3, down_speed_m_s: float, yaw_rad: float, hover_thrust: float,
-    tilt_max_rad: float,
-) -> tuple[Quat, float]:
-    """Level attitude (horizontal velocity damped) at a commanded down-speed (ALTCTL, LAND)."""
-    vn, ve, vd = velocity_ned_m_s
-    acc = (-KD_VEL * vn, -KD_VEL * ve, KP_VZ * (down_speed_m_s - vd))
-    return thrust_for_acceleration(acc, yaw_rad, hover_thrust, tilt_max_rad)
+class VelocityController:
+    """PI on velocity (NED) with a clamped integral; `reset` when a mode starts."""
+
+    def __init__(self, gains: PositionGains) -> None:
+        self.gains = gains
+        self._integral: list[float] = [0.0, 0.0, 0.0]
+
+    def reset(self) -> None:
+        self._integral = [0.0, 0.0, 0.0]
+
+    def update(
+        self,
+        dt_s: float,
+        velocity_sp_ned_m_s: Vec3,
+        velocity_ned_m_s: Vec3,
+        yaw_rad: float,
+        hover_thrust: float,
+        tilt_max_rad: float,
+    ) -> tuple[Quat, float]:
+        g = self.gains
+        kp = (g.xy_vel_p_1_s, g.xy_vel_p_1_s, g.z_vel_p_1_s)
+        ki = (g.xy_vel_i_1_s2, g.xy_vel_i_1_s2, g.z_vel_i_1_s2)
+        acc = [0.0, 0.0, 0.0]
+        for k in range(3):
+            error = velocity_sp_ned_m_s[k] - velocity_ned_m_s[k]
+            i = self._integral[k] + ki[k] * error * dt_s
+            self._integral[k] = max(-g.integral_max_m_s2, min(g.integral_max_m_s2, i))
+            acc[k] = kp[k] * error + self._integral[k]
+        acc_ned = (acc[0], acc[1], acc[2])
+        return thrust_for_acceleration(acc_ned, yaw_rad, hover_thrust, tilt_max_rad)

@@ -194,6 +194,7 @@ def test_setpoints_act_only_in_offboard() -> None:
     rig.vision()
     ack(rig.command(400, 1), 400)
     rig.attitude(mask=7, q=ned.quat_from_euler(0.0, -0.5, 0.0), thrust=0.9)
+    rig.advance(0.02)
     cmd = rig.ap.command()  # HOLD: the emulator's own position hold, level-ish, not 0.9
     assert cmd is not None and cmd.collective < 0.9
     assert ned.euler_from_quat(cmd.q_ned_frd)[1] == pytest.approx(0.0, abs=0.05)
