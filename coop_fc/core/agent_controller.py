@@ -22,14 +22,17 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
+from math import isfinite
+from typing import Any, TypeVar
 
-from coop_fc.core.attitude import ZERO_FORCE_N, force_to_attitude
-from coop_fc.core.force_law import ForceLawParams, force_law
-from coop_fc.core.objectives import Term, evaluate_objective
+from coop_fc.core.attitude import ZERO_FORCE_N, attitude_thrust
+from coop_fc.core.force_law import ForceLaw, ForceLawParams
+from coop_fc.core.objectives import Objective, ObjectiveSum, Term
 from coop_fc.core.quat import Quat
-from coop_fc.core.thrust_limits import ThrustLimits, limit_thrust_vector
+from coop_fc.core.thrust_limits import ThrustLimiter, ThrustLimits, limit_names
 from coop_fc.core.thrust_model import ThrustModel, thrust_n_to_normalized
-from coop_fc.core.vec import Vec3
+from coop_fc.core.vec import Vec3, is_finite
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,32 @@ class AgentParams:
             raise ValueError(f"max_own_pose_age_s must be positive, got {self.max_own_pose_age_s}")
         if not self.zero_force_n > 0.0:
             raise ValueError(f"zero_force_n must be positive, got {self.zero_force_n}")
+
+    @cached_property
+    def _tick(self) -> _TickConstants:
+        """What `step` derives from these params, computed on the first tick and kept."""
+        return _TickConstants(self)
+
+
+class _TickConstants:
+    """The per-tick forms of an agent's params: constants derived, names and methods looked up."""
+
+    __slots__ = (
+        "force_law",
+        "limiter",
+        "max_own_pose_age_s",
+        "objective",
+        "thrust_model",
+        "zero_force_n",
+    )
+
+    def __init__(self, params: AgentParams) -> None:
+        self.objective = Objective(params.terms)
+        self.force_law = ForceLaw(params.force_law)
+        self.limiter = ThrustLimiter(params.limits)
+        self.thrust_model = params.thrust_model
+        self.max_own_pose_age_s = params.max_own_pose_age_s
+        self.zero_force_n = params.zero_force_n
 
 
 @dataclass(frozen=True)
@@ -119,66 +148,90 @@ class TickOutputs:
     damping_n: Vec3
 
 
-def _finite(v: Vec3) -> bool:
-    return math.isfinite(v[0]) and math.isfinite(v[1]) and math.isfinite(v[2])
+_R = TypeVar("_R")
+_new = object.__new__
+_set = object.__setattr__
+_NO_GRADIENT: Vec3 = (0.0, 0.0, 0.0)
+
+
+def _record(cls: type[_R], values: dict[str, Any]) -> _R:
+    """`cls(**values)` for a frozen dataclass given all its fields in order, minus the cost.
+
+    The generated __init__ of a frozen dataclass sets each field through object.__setattr__,
+    which for TickOutputs costs more than all the tick's arithmetic; the instance made here is
+    the same (same attributes in the same order, equal, same repr and encoding).
+    """
+    obj = _new(cls)
+    _set(obj, "__dict__", values)
+    return obj
 
 
 def step(
     state: ControllerState, inputs: TickInputs, params: AgentParams
 ) -> tuple[ControllerState, TickOutputs]:
     """Run one tick; see the module docstring. `params` must have been validated."""
-    if not math.isfinite(inputs.time_s):
-        raise ValueError(f"tick time must be finite, got {inputs.time_s}")
-    if state.last_time_s is not None and inputs.time_s < state.last_time_s:
-        raise ValueError(
-            f"tick time went backwards: {inputs.time_s} s after {state.last_time_s} s"
-        )
-    if not _finite(inputs.velocity_enu_m_s):
-        raise ValueError(f"own velocity must be finite, got {inputs.velocity_enu_m_s}")
+    # A sum of finite values is finite unless it overflows, so one isfinite call per vector
+    # checks the usual case; `is_finite` decides when the sum is not.
+    time_s = inputs.time_s
+    if not isfinite(time_s):
+        raise ValueError(f"tick time must be finite, got {time_s}")
+    last_time_s = state.last_time_s
+    if last_time_s is not None and time_s < last_time_s:
+        raise ValueError(f"tick time went backwards: {time_s} s after {last_time_s} s")
+    v = inputs.velocity_enu_m_s
+    if not isfinite(v[0] + v[1] + v[2]) and not is_finite(v):
+        raise ValueError(f"own velocity must be finite, got {v}")
     ref = inputs.reference
-    if not (_finite(ref.position_enu_m) and math.isfinite(ref.yaw_rad)):
+    p_ref, yaw_rad = ref.position_enu_m, ref.yaw_rad
+    if not isfinite(p_ref[0] + p_ref[1] + p_ref[2] + yaw_rad) and not (
+        is_finite(p_ref) and isfinite(yaw_rad)
+    ):
         raise ValueError(f"reference must be finite, got {ref}")
 
+    c: _TickConstants = params._tick
     p = inputs.position_enu_m
-    stale = p is None or not inputs.pose_age_s <= params.max_own_pose_age_s
-    if p is not None and not _finite(p):
+    stale = p is None or not inputs.pose_age_s <= c.max_own_pose_age_s
+    if p is not None and not isfinite(p[0] + p[1] + p[2]) and not is_finite(p):
         raise ValueError(f"own position must be finite or None, got {p}")
-    gradient: Vec3 = (0.0, 0.0, 0.0)
-    psi = 0.0
-    psi_terms: tuple[tuple[str, float], ...] = ()
+    objective: ObjectiveSum
     if stale or p is None:
-        dropped = tuple(t.name for t in params.terms)
+        objective = _NO_GRADIENT, 0.0, (), (), c.objective.names
     else:
         bodies = inputs.bodies
         for name, pos in bodies.items():
-            if pos is not None and not _finite(pos):
+            if pos is not None and not isfinite(pos[0] + pos[1] + pos[2]) and not is_finite(pos):
                 raise ValueError(f"position of body {name!r} must be finite or None, got {pos}")
-        objective = evaluate_objective(params.terms, p, bodies, ref.position_enu_m)
-        gradient, psi = objective.gradient_n, objective.psi
-        psi_terms, dropped = objective.terms, objective.dropped
+        objective = c.objective(p, bodies, p_ref)
+    gradient, psi, psi_terms, active, dropped = objective
 
-    law = force_law(inputs.velocity_enu_m_s, gradient, params.force_law)
-    force, flags = limit_thrust_vector(law.force_enu_n, params.limits)
-    att = force_to_attitude(force, ref.yaw_rad, params.zero_force_n)
-    thrust_norm = thrust_n_to_normalized(att.thrust_n, params.thrust_model)
+    force_request, damping, saturated = c.force_law(v, gradient)
+    fx, fy, fz, tilt, max_thrust, min_thrust = c.limiter(*force_request)
+    q, thrust_n, zero_force = attitude_thrust(fx, fy, fz, yaw_rad, c.zero_force_n)
+    thrust_norm = thrust_n_to_normalized(thrust_n, c.thrust_model)
 
-    limits = (("damping_saturation",) if law.damping_saturated else ()) + flags.names()
-    if att.zero_force:
-        limits += ("zero_force",)
-    outputs = TickOutputs(
-        force_request_enu_n=law.force_enu_n,
-        force_enu_n=force,
-        q_enu_flu=att.q_enu_flu,
-        thrust_n=att.thrust_n,
-        thrust_norm=thrust_norm,
-        psi=psi,
-        psi_terms=psi_terms,
-        active_terms=tuple(name for name, _ in psi_terms),
-        dropped_terms=dropped,
-        terms_changed=state.ticks > 0 and dropped != state.dropped_terms,
-        limits_active=limits,
-        own_position_stale=stale,
-        objective_gradient_n=gradient,
-        damping_n=law.damping_n,
-    )
-    return ControllerState(inputs.time_s, state.ticks + 1, dropped), outputs
+    limits: tuple[str, ...] = ()
+    if saturated or tilt or max_thrust or min_thrust or zero_force:
+        limits = (("damping_saturation",) if saturated else ()) + limit_names(
+            tilt, max_thrust, min_thrust
+        ) + (("zero_force",) if zero_force else ())
+    ticks = state.ticks
+    outputs: TickOutputs = _record(TickOutputs, {
+        "force_request_enu_n": force_request,
+        "force_enu_n": (fx, fy, fz),
+        "q_enu_flu": q,
+        "thrust_n": thrust_n,
+        "thrust_norm": thrust_norm,
+        "psi": psi,
+        "psi_terms": psi_terms,
+        "active_terms": active,
+        "dropped_terms": dropped,
+        "terms_changed": ticks > 0 and dropped != state.dropped_terms,
+        "limits_active": limits,
+        "own_position_stale": stale,
+        "objective_gradient_n": gradient,
+        "damping_n": damping,
+    })
+    new_state: ControllerState = _record(ControllerState, {
+        "last_time_s": time_s, "ticks": ticks + 1, "dropped_terms": dropped,
+    })
+    return new_state, outputs

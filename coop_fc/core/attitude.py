@@ -21,8 +21,8 @@ F horizontal along y_c uses x_b = (cos ψ, sin ψ, 0).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from math import atan2, cos, hypot, isfinite, sin, sqrt
 
 from coop_fc.core import quat
 from coop_fc.core.quat import Quat
@@ -52,11 +52,51 @@ def tilt_quaternion(n: Vec3) -> Quat:
     about n this picks does not matter.
     """
     if n[2] >= 0.0:
-        s = 1.0 / math.sqrt(2.0 * (1.0 + n[2]))
+        s = 1.0 / sqrt(2.0 * (1.0 + n[2]))
         return ((1.0 + n[2]) * s, -n[1] * s, n[0] * s, 0.0)
-    s = 1.0 / math.sqrt(2.0 * (1.0 - n[2]))
+    s = 1.0 / sqrt(2.0 * (1.0 - n[2]))
     # (1 − n_z, n_y, −n_x, 0)·s ⊗ (0, 1, 0, 0)
     return (-n[1] * s, (1.0 - n[2]) * s, 0.0, n[0] * s)
+
+
+def attitude_thrust(
+    fx: float, fy: float, fz: float, yaw_rad: float, zero_force_n: float
+) -> tuple[Quat, float, bool]:
+    """`force_to_attitude` on finite components, without the record: (q_enu_flu, thrust_n,
+    zero_force). The per-tick form, for callers that have checked their inputs."""
+    f = hypot(fx, fy, fz)
+    if f < zero_force_n:
+        return quat.canonical(quat.from_yaw(yaw_rad)), 0.0, True
+    n0, n1, n2 = fx / f, fy / f, fz / f
+    c, s = cos(yaw_rad), sin(yaw_rad)
+    # x_b ∝ y_c × n with y_c = (−s, c, 0)
+    b0, b1, b2 = c * n2, s * n2, -s * n1 - c * n0
+    xn = sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+    if xn < 1e-9:
+        b0, b1, b2 = c, s, 0.0
+    else:
+        k = (-1.0 if n2 < 0.0 else 1.0) / xn
+        b0, b1, b2 = k * b0, k * b1, k * b2
+    # The rest is canonical(normalize(mul(q_tilt, from_yaw(atan2(v_y, v_x))))) with
+    # v = rotate(conj(q_tilt), x_b), written out with the same floating-point operations in the
+    # same order as those `quat` functions (so the result is bit-identical to composing them;
+    # tests check it), saving their calls and tuples on the per-tick path.
+    aw, ax, ay, az = tilt_quaternion((n0, n1, n2))
+    x, y, z = -ax, -ay, -az  # conj(q_tilt): x_b seen in the tilted frame
+    tx = 2.0 * (y * b2 - z * b1)
+    ty = 2.0 * (z * b0 - x * b2)
+    tz = 2.0 * (x * b1 - y * b0)
+    half_gamma = 0.5 * atan2(b1 + aw * ty + (z * tx - x * tz), b0 + aw * tx + (y * tz - z * ty))
+    bw, bx, by, bz = cos(half_gamma), 0.0, 0.0, sin(half_gamma)  # from_yaw(γ)
+    w = aw * bw - ax * bx - ay * by - az * bz
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    m = sqrt(w * w + x * x + y * y + z * z)  # ≈ 1: a product of unit quaternions
+    w, x, y, z = w / m, x / m, y / m, z / m
+    if w >= 0.0:
+        return (w, x, y, z), f, False
+    return (-w, -x, -y, -z), f, False
 
 
 def force_to_attitude(
@@ -64,23 +104,6 @@ def force_to_attitude(
 ) -> AttitudeThrust:
     """Attitude putting body +z along force_enu_n with ZYX yaw yaw_rad, and thrust ‖F‖."""
     fx, fy, fz = force_enu_n
-    f = math.hypot(fx, fy, fz)
-    if not (math.isfinite(f) and math.isfinite(yaw_rad)):
+    if not (isfinite(hypot(fx, fy, fz)) and isfinite(yaw_rad)):
         raise ValueError(f"force {force_enu_n} and yaw {yaw_rad} must be finite")
-    if f < zero_force_n:
-        return AttitudeThrust(quat.canonical(quat.from_yaw(yaw_rad)), 0.0, True)
-    n = (fx / f, fy / f, fz / f)
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    # y_c × n with y_c = (−s, c, 0)
-    xb = (c * n[2], s * n[2], -s * n[1] - c * n[0])
-    xn = math.sqrt(xb[0] * xb[0] + xb[1] * xb[1] + xb[2] * xb[2])
-    if xn < 1e-9:
-        xb = (c, s, 0.0)
-    else:
-        k = (-1.0 if n[2] < 0.0 else 1.0) / xn
-        xb = (k * xb[0], k * xb[1], k * xb[2])
-    q_tilt = tilt_quaternion(n)
-    v = quat.rotate(quat.conj(q_tilt), xb)
-    gamma = math.atan2(v[1], v[0])
-    q = quat.canonical(quat.normalize(quat.mul(q_tilt, quat.from_yaw(gamma))))
-    return AttitudeThrust(q, f, False)
+    return AttitudeThrust(*attitude_thrust(fx, fy, fz, yaw_rad, zero_force_n))

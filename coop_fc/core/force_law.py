@@ -14,10 +14,10 @@ them as (x, 0, z) so the same code serves both.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from math import isfinite
 
-from coop_fc.core.saturation import SaturationKind, saturate
+from coop_fc.core.saturation import Saturation, SaturationKind, saturation_of
 from coop_fc.core.vec import Vec3
 
 STANDARD_GRAVITY_M_S2 = 9.81
@@ -62,25 +62,54 @@ class ForceLawResult:
     damping_saturated: bool
 
 
+class ForceLaw:
+    """(4.37) for fixed `ForceLawParams`, its constants derived once (the per-tick form).
+
+    Calling it with (v_i, ∂ψ_i/∂p_i) returns (u_i, σ_β(k_v v_i), whether σ_β was active), exactly
+    as `force_law` computes them. The params must have been validated.
+    """
+
+    __slots__ = ("_damping", "_limit", "_saturation", "lift_n")
+
+    def __init__(self, params: ForceLawParams) -> None:
+        self._damping = params.damping_n_s_per_m
+        self._limit = params.damping_limit_n
+        self._saturation: Saturation | None = (
+            None if self._limit is None else saturation_of(params.saturation)
+        )
+        self.lift_n = (params.mass_kg + params.load_share_kg) * params.gravity_m_s2
+        """(m_i + w_i) g, N."""
+
+    def __call__(
+        self, velocity_enu_m_s: Vec3, objective_gradient_n: Vec3
+    ) -> tuple[Vec3, Vec3, bool]:
+        k = self._damping
+        v = velocity_enu_m_s
+        raw = (k * v[0], k * v[1], k * v[2])
+        if self._saturation is None or self._limit is None:
+            damping, saturated = raw, False
+        else:
+            damping, saturated = self._saturation(raw, self._limit)
+        g = objective_gradient_n
+        fx, fy, fz = -damping[0] - g[0], -damping[1] - g[1], self.lift_n - damping[2] - g[2]
+        # A sum of finite values is finite unless it overflows; only then look closer.
+        if not isfinite(fx + fy + fz) and not (isfinite(fx) and isfinite(fy) and isfinite(fz)):
+            raise ValueError(
+                f"force law produced a non-finite force {(fx, fy, fz)} from velocity "
+                f"{velocity_enu_m_s} and gradient {objective_gradient_n}"
+            )
+        return (fx, fy, fz), damping, saturated
+
+
 def force_law(
     velocity_enu_m_s: Vec3, objective_gradient_n: Vec3, params: ForceLawParams
 ) -> ForceLawResult:
     """Evaluate (4.37) (or (4.33) when `params.damping_limit_n` is None)."""
-    k = params.damping_n_s_per_m
-    raw = (k * velocity_enu_m_s[0], k * velocity_enu_m_s[1], k * velocity_enu_m_s[2])
-    if params.damping_limit_n is None:
-        damping, saturated = raw, False
-    else:
-        damping, saturated = saturate(raw, params.damping_limit_n, params.saturation)
-    lift = (params.mass_kg + params.load_share_kg) * params.gravity_m_s2
-    g = objective_gradient_n
-    force = (-damping[0] - g[0], -damping[1] - g[1], lift - damping[2] - g[2])
-    if not (math.isfinite(force[0]) and math.isfinite(force[1]) and math.isfinite(force[2])):
-        raise ValueError(
-            f"force law produced a non-finite force {force} from velocity {velocity_enu_m_s} "
-            f"and gradient {objective_gradient_n}"
-        )
-    return ForceLawResult(force, (0.0, 0.0, lift), damping, saturated)
+    if params.damping_limit_n is not None and not params.damping_limit_n > 0.0:
+        raise ValueError(f"saturation limit must be positive, got {params.damping_limit_n}")
+    law = ForceLaw(params)
+    force, damping, saturated = law(velocity_enu_m_s, objective_gradient_n)
+    return ForceLawResult(force, (0.0, 0.0, law.lift_n), damping, saturated)
 
 
 def planar_to_vec3(p_xz: tuple[float, float]) -> Vec3:

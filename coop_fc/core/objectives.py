@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from functools import cached_property
 from typing import Literal, Protocol
 
 from coop_fc.core.vec import Vec3
@@ -41,9 +40,11 @@ class Term(Protocol):
 
 
 def _unit(axis: int, value: float) -> Vec3:
-    out = [0.0, 0.0, 0.0]
-    out[axis] = value
-    return (out[0], out[1], out[2])
+    if axis == 0:
+        return (value, 0.0, 0.0)
+    if axis == 1:
+        return (0.0, value, 0.0)
+    return (0.0, 0.0, value)
 
 
 def log_cosh(x: float) -> float:
@@ -124,11 +125,11 @@ class AlignWith:
     gain_n_per_m: float
     axis: Axis = "x"
 
-    @cached_property
+    @property
     def name(self) -> str:
         return f"align_{self.axis}:{self.body}"
 
-    @cached_property
+    @property
     def needs(self) -> tuple[str, ...]:
         return (self.body,)
 
@@ -146,11 +147,11 @@ class OffsetFrom:
     offset_enu_m: Vec3
     gain_n_per_m: float
 
-    @cached_property
+    @property
     def name(self) -> str:
         return f"offset_from:{self.body}"
 
-    @cached_property
+    @property
     def needs(self) -> tuple[str, ...]:
         return (self.body,)
 
@@ -196,11 +197,11 @@ class SpacingBarrier:
     max_gradient_n: float
     axis: Axis = "y"
 
-    @cached_property
+    @property
     def name(self) -> str:
         return f"spacing_{self.axis}:{self.body}"
 
-    @cached_property
+    @property
     def needs(self) -> tuple[str, ...]:
         return (self.body,)
 
@@ -233,11 +234,11 @@ class SeparationBarrier:
             raise ValueError(f"separation barrier to {self.body!r} needs a non-zero escape "
                              "direction")
 
-    @cached_property
+    @property
     def name(self) -> str:
         return f"separation:{self.body}"
 
-    @cached_property
+    @property
     def needs(self) -> tuple[str, ...]:
         return (self.body,)
 
@@ -271,6 +272,51 @@ class ObjectiveValue:
     """Names of the terms left out because a body they need had no position."""
 
 
+ObjectiveSum = tuple[Vec3, float, tuple[tuple[str, float], ...], tuple[str, ...], tuple[str, ...]]
+"""(Σ ∂ψ_i/∂p_i, Σ ψ_i, (name, ψ_i) of the terms evaluated, their names, the names dropped)."""
+
+
+class Objective:
+    """`evaluate_objective` for fixed terms (the per-tick form): each term's name, needs and
+    evaluate method are looked up once; calling it returns an `ObjectiveSum`."""
+
+    __slots__ = ("_entries", "names")
+
+    def __init__(self, terms: tuple[Term, ...]) -> None:
+        self._entries = tuple((term.name, term.needs, term.evaluate) for term in terms)
+        self.names = tuple(name for name, _, _ in self._entries)
+        """Names of all the terms, in order."""
+
+    def __call__(
+        self, p: Vec3, bodies: Mapping[str, Vec3 | None], p_ref: Vec3
+    ) -> ObjectiveSum:
+        gx = gy = gz = psi = 0.0
+        values: list[tuple[str, float]] = []
+        dropped: list[str] | None = None
+        present: dict[str, Vec3] = {}
+        get = bodies.get
+        for name, needs, evaluate in self._entries:
+            for body in needs:
+                pos = get(body)
+                if pos is None:
+                    if dropped is None:
+                        dropped = []
+                    dropped.append(name)
+                    break
+                present[body] = pos
+            else:
+                value, grad = evaluate(p, present, p_ref)
+                gx += grad[0]
+                gy += grad[1]
+                gz += grad[2]
+                psi += value
+                values.append((name, value))
+        if dropped is None:
+            return (gx, gy, gz), psi, tuple(values), self.names, ()
+        active = tuple(name for name, _ in values)
+        return (gx, gy, gz), psi, tuple(values), active, tuple(dropped)
+
+
 def evaluate_objective(
     terms: tuple[Term, ...],
     p: Vec3,
@@ -281,25 +327,5 @@ def evaluate_objective(
 
     A body given as None (stale) or absent from `bodies` counts as missing.
     """
-    gx = gy = gz = psi = 0.0
-    values: list[tuple[str, float]] = []
-    dropped: list[str] = []
-    present: dict[str, Vec3] = {}
-    for term in terms:
-        missing = False
-        for name in term.needs:
-            pos = bodies.get(name)
-            if pos is None:
-                missing = True
-                break
-            present[name] = pos
-        if missing:
-            dropped.append(term.name)
-            continue
-        value, grad = term.evaluate(p, present, p_ref)
-        gx += grad[0]
-        gy += grad[1]
-        gz += grad[2]
-        psi += value
-        values.append((term.name, value))
-    return ObjectiveValue((gx, gy, gz), psi, tuple(values), tuple(dropped))
+    gradient, psi, values, _, dropped = Objective(terms)(p, bodies, p_ref)
+    return ObjectiveValue(gradient, psi, values, dropped)

@@ -11,6 +11,7 @@ Both forms satisfy vᵀσ_β(v) ≥ 0 for every v, which is what keeps the satur
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Literal
 
 from coop_fc.core.vec import Vec3
@@ -37,12 +38,22 @@ def saturate_per_axis(v: Vec3, beta: float) -> tuple[Vec3, bool]:
     return out, out != v
 
 
+Saturation = Callable[[Vec3, float], tuple[Vec3, bool]]
+"""σ_β as a function (v, β) → (σ_β(v), whether the clamp was active)."""
+
+_SATURATIONS: dict[str, Saturation] = {"norm": saturate_norm, "per_axis": saturate_per_axis}
+
+
+def saturation_of(kind: SaturationKind) -> Saturation:
+    """The σ_β function of the given kind, for callers that look it up once and apply it often."""
+    try:
+        return _SATURATIONS[kind]
+    except KeyError:
+        raise ValueError(f"unknown saturation kind {kind!r} (known: norm, per_axis)") from None
+
+
 def saturate(v: Vec3, beta: float, kind: SaturationKind) -> tuple[Vec3, bool]:
     """σ_β(v) of the given kind; beta must be positive."""
     if not beta > 0.0:
         raise ValueError(f"saturation limit must be positive, got {beta}")
-    if kind == "norm":
-        return saturate_norm(v, beta)
-    if kind == "per_axis":
-        return saturate_per_axis(v, beta)
-    raise ValueError(f"unknown saturation kind {kind!r} (known: norm, per_axis)")
+    return saturation_of(kind)(v, beta)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from math import hypot, isfinite, sqrt
 
 from coop_fc.core.vec import Vec3
 
@@ -54,39 +55,71 @@ class LimitFlags:
 
     def names(self) -> tuple[str, ...]:
         """Names of the active limits, for logs and status."""
-        pairs = (("tilt", self.tilt), ("max_thrust", self.max_thrust),
-                 ("min_thrust", self.min_thrust))
-        return tuple(name for name, active in pairs if active)
+        return limit_names(self.tilt, self.max_thrust, self.min_thrust)
+
+
+_LIMIT_NAMES: tuple[tuple[str, ...], ...] = tuple(
+    tuple(name for bit, name in enumerate(("tilt", "max_thrust", "min_thrust")) if i >> bit & 1)
+    for i in range(8)
+)
+
+
+def limit_names(tilt: bool, max_thrust: bool, min_thrust: bool) -> tuple[str, ...]:
+    """("tilt", "max_thrust", "min_thrust"), in that order, restricted to the active ones."""
+    return _LIMIT_NAMES[tilt | max_thrust << 1 | min_thrust << 2]
+
+
+class ThrustLimiter:
+    """`limit_thrust_vector` for fixed `ThrustLimits`, constants derived once (the per-tick form).
+
+    Calling it with a finite (f_x, f_y, f_z) returns the feasible force's components and the
+    tilt, max_thrust and min_thrust flags, exactly as `limit_thrust_vector` computes them.
+    """
+
+    __slots__ = ("_t_max", "_t_max_sq", "_t_min", "_tan_tilt")
+
+    def __init__(self, limits: ThrustLimits) -> None:
+        self._t_max, self._t_min = limits.max_thrust_n, limits.min_thrust_n
+        self._t_max_sq = self._t_max * self._t_max
+        self._tan_tilt = math.tan(limits.max_tilt_rad)
+
+    def __call__(
+        self, fx: float, fy: float, fz: float
+    ) -> tuple[float, float, float, bool, bool, bool]:
+        t_max = self._t_max
+        tilt = max_hit = min_hit = False
+        if fz > t_max:
+            fz, max_hit = t_max, True
+        elif fz < 0.0:
+            fz, min_hit = 0.0, True
+        h = hypot(fx, fy)
+        h_tilt = fz * self._tan_tilt
+        rest = self._t_max_sq - fz * fz
+        h_thrust = sqrt(rest) if rest > 0.0 else 0.0
+        h_allowed = h_thrust if h_thrust < h_tilt else h_tilt  # min(h_tilt, h_thrust)
+        if h > h_allowed:
+            if h_tilt <= h_thrust:
+                tilt = True
+            else:
+                max_hit = True
+            k = h_allowed / h
+            fx, fy = k * fx, k * fy
+        n = hypot(fx, fy, fz)
+        t_min = self._t_min
+        if n < t_min:
+            min_hit = True
+            if n > _NO_DIRECTION_N:
+                k = t_min / n
+                fx, fy, fz = k * fx, k * fy, k * fz
+            else:
+                fx, fy, fz = 0.0, 0.0, t_min
+        return fx, fy, fz, tilt, max_hit, min_hit
 
 
 def limit_thrust_vector(force_enu_n: Vec3, limits: ThrustLimits) -> tuple[Vec3, LimitFlags]:
     """The feasible force nearest in intent to `force_enu_n` (vertical priority), and the flags."""
     fx, fy, fz = force_enu_n
-    if not (math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz)):
+    if not (isfinite(fx) and isfinite(fy) and isfinite(fz)):
         raise ValueError(f"requested force must be finite, got {force_enu_n}")
-    t_max, t_min = limits.max_thrust_n, limits.min_thrust_n
-    tilt = max_hit = min_hit = False
-    if fz > t_max:
-        fz, max_hit = t_max, True
-    elif fz < 0.0:
-        fz, min_hit = 0.0, True
-    h = math.hypot(fx, fy)
-    h_tilt = fz * math.tan(limits.max_tilt_rad)
-    h_thrust = math.sqrt(max(0.0, t_max * t_max - fz * fz))
-    h_allowed = min(h_tilt, h_thrust)
-    if h > h_allowed:
-        if h_tilt <= h_thrust:
-            tilt = True
-        else:
-            max_hit = True
-        k = h_allowed / h
-        fx, fy = k * fx, k * fy
-    n = math.hypot(fx, fy, fz)
-    if n < t_min:
-        min_hit = True
-        if n > _NO_DIRECTION_N:
-            k = t_min / n
-            fx, fy, fz = k * fx, k * fy, k * fz
-        else:
-            fx, fy, fz = 0.0, 0.0, t_min
+    fx, fy, fz, tilt, max_hit, min_hit = ThrustLimiter(limits)(fx, fy, fz)
     return (fx, fy, fz), LimitFlags(tilt=tilt, max_thrust=max_hit, min_thrust=min_hit)

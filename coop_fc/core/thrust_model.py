@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from math import sqrt
 
 _RANGE_TOL = 1e-9
 
@@ -46,9 +47,11 @@ def thrust_n_to_normalized(thrust_n: float, model: ThrustModel) -> float:
         raise ValueError(
             f"thrust {thrust_n} N is outside the model's range [0, {model.max_thrust_n}] N"
         )
-    t = min(1.0, max(0.0, t))
-    if t == 0.0:
+    if not t > 0.0:
         return 0.0
-    a = 1.0 - model.quadratic_factor
-    u = 2.0 * t / (a + math.sqrt(a * a + 4.0 * model.quadratic_factor * t))
-    return min(1.0, u)
+    if t > 1.0:
+        t = 1.0
+    f = model.quadratic_factor
+    a = 1.0 - f
+    u = 2.0 * t / (a + sqrt(a * a + 4.0 * f * t))
+    return u if u < 1.0 else 1.0
