@@ -24,12 +24,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from math import isfinite
-from typing import Any, TypeVar
 
 from coop_fc.core.attitude import ZERO_FORCE_N, attitude_thrust
 from coop_fc.core.force_law import ForceLaw, ForceLawParams
 from coop_fc.core.objectives import Objective, ObjectiveSum, Term
 from coop_fc.core.quat import Quat
+from coop_fc.core.records import record
 from coop_fc.core.thrust_limits import ThrustLimiter, ThrustLimits, limit_names
 from coop_fc.core.thrust_model import ThrustModel, thrust_n_to_normalized
 from coop_fc.core.vec import Vec3, is_finite
@@ -148,22 +148,7 @@ class TickOutputs:
     damping_n: Vec3
 
 
-_R = TypeVar("_R")
-_new = object.__new__
-_set = object.__setattr__
 _NO_GRADIENT: Vec3 = (0.0, 0.0, 0.0)
-
-
-def _record(cls: type[_R], values: dict[str, Any]) -> _R:
-    """`cls(**values)` for a frozen dataclass given all its fields in order, minus the cost.
-
-    The generated __init__ of a frozen dataclass sets each field through object.__setattr__,
-    which for TickOutputs costs more than all the tick's arithmetic; the instance made here is
-    the same (same attributes in the same order, equal, same repr and encoding).
-    """
-    obj = _new(cls)
-    _set(obj, "__dict__", values)
-    return obj
 
 
 def step(
@@ -215,7 +200,7 @@ def step(
             tilt, max_thrust, min_thrust
         ) + (("zero_force",) if zero_force else ())
     ticks = state.ticks
-    outputs: TickOutputs = _record(TickOutputs, {
+    outputs: TickOutputs = record(TickOutputs, {
         "force_request_enu_n": force_request,
         "force_enu_n": (fx, fy, fz),
         "q_enu_flu": q,
@@ -231,7 +216,7 @@ def step(
         "objective_gradient_n": gradient,
         "damping_n": damping,
     })
-    new_state: ControllerState = _record(ControllerState, {
+    new_state: ControllerState = record(ControllerState, {
         "last_time_s": time_s, "ticks": ticks + 1, "dropped_terms": dropped,
     })
     return new_state, outputs

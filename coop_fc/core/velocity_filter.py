@@ -13,10 +13,12 @@ with zero velocity and a large velocity variance, so a stale velocity is never e
 
 from __future__ import annotations
 
-import math
+import dataclasses
 from dataclasses import dataclass
+from math import isfinite
 
 from coop_fc.core.checks import require_positive
+from coop_fc.core.records import record
 from coop_fc.core.vec import Vec3
 
 
@@ -73,47 +75,40 @@ def update(
     params: VelocityFilterParams,
 ) -> VelocityFilterState:
     """Fold one position sample (stamp in s, position ENU in m) into the estimate."""
-    if not (math.isfinite(stamp_s) and all(math.isfinite(c) for c in position_enu_m)):
-        raise ValueError(f"sample must be finite: stamp {stamp_s}, position {position_enu_m}")
-    if state.stamp_s is None:
-        return _restart(state, stamp_s, position_enu_m, params)
-    dt = stamp_s - state.stamp_s
+    m = position_enu_m
+    # A sum of finite values is finite unless it overflows; only then look component-wise.
+    if not isfinite(stamp_s + m[0] + m[1] + m[2]) and not (
+        isfinite(stamp_s) and all(isfinite(c) for c in m)
+    ):
+        raise ValueError(f"sample must be finite: stamp {stamp_s}, position {m}")
+    last_s = state.stamp_s
+    if last_s is None:
+        return _restart(state, stamp_s, m, params)
+    dt = stamp_s - last_s
     if dt <= 0.0:
-        return VelocityFilterState(
-            state.stamp_s,
-            state.position_enu_m,
-            state.velocity_enu_m_s,
-            state.p_pos,
-            state.p_cross,
-            state.p_vel,
-            state.ignored_samples + 1,
-            state.restarts,
-        )
+        return dataclasses.replace(state, ignored_samples=state.ignored_samples + 1)
     if dt > params.max_gap_s:
-        return _restart(state, stamp_s, position_enu_m, params)
+        return _restart(state, stamp_s, m, params)
     # Predict: x ← F x, P ← F P Fᵀ + Q with F = [[1, dt], [0, 1]].
     qa = params.accel_noise_m_s2**2
-    p00 = state.p_pos + 2.0 * dt * state.p_cross + dt * dt * state.p_vel + qa * dt**4 / 4.0
-    p01 = state.p_cross + dt * state.p_vel + qa * dt**3 / 2.0
-    p11 = state.p_vel + qa * dt * dt
-    # Update with H = [1, 0].
+    p_cross, p_vel = state.p_cross, state.p_vel
+    p00 = state.p_pos + 2.0 * dt * p_cross + dt * dt * p_vel + qa * dt**4 / 4.0
+    p01 = p_cross + dt * p_vel + qa * dt**3 / 2.0
+    p11 = p_vel + qa * dt * dt
+    # Update with H = [1, 0], the same gain on every axis.
     s = p00 + params.position_noise_m**2
     k0, k1 = p00 / s, p01 / s
     pos, vel = state.position_enu_m, state.velocity_enu_m_s
-    new_pos = []
-    new_vel = []
-    for i in range(3):
-        predicted = pos[i] + dt * vel[i]
-        innovation = position_enu_m[i] - predicted
-        new_pos.append(predicted + k0 * innovation)
-        new_vel.append(vel[i] + k1 * innovation)
-    return VelocityFilterState(
-        stamp_s,
-        (new_pos[0], new_pos[1], new_pos[2]),
-        (new_vel[0], new_vel[1], new_vel[2]),
-        (1.0 - k0) * p00,
-        (1.0 - k0) * p01,
-        p11 - k1 * p01,
-        state.ignored_samples,
-        state.restarts,
-    )
+    x, y, z = pos[0] + dt * vel[0], pos[1] + dt * vel[1], pos[2] + dt * vel[2]
+    ix, iy, iz = m[0] - x, m[1] - y, m[2] - z
+    new_state: VelocityFilterState = record(VelocityFilterState, {
+        "stamp_s": stamp_s,
+        "position_enu_m": (x + k0 * ix, y + k0 * iy, z + k0 * iz),
+        "velocity_enu_m_s": (vel[0] + k1 * ix, vel[1] + k1 * iy, vel[2] + k1 * iz),
+        "p_pos": (1.0 - k0) * p00,
+        "p_cross": (1.0 - k0) * p01,
+        "p_vel": p11 - k1 * p01,
+        "ignored_samples": state.ignored_samples,
+        "restarts": state.restarts,
+    })
+    return new_state

@@ -29,6 +29,7 @@ from coop_fc.core.objectives import evaluate_objective
 from coop_fc.core.saturation import saturation_of
 from coop_fc.core.thrust_limits import ThrustLimits, limit_thrust_vector
 from coop_fc.core.thrust_model import ThrustModel, thrust_n_to_normalized
+from coop_fc.core.velocity_filter import VelocityFilterParams, VelocityFilterState, update
 
 SPEC = ObjectiveSpec("leader_follower", spacing_m=1.0)
 
@@ -171,3 +172,14 @@ def test_unknown_saturation_kind_is_an_error_naming_the_known_ones():
     with pytest.raises(ValueError, match="unknown saturation kind 'cubic'"):
         step(ControllerState(), TickInputs(1.0, None, (0.0, 0.0, 0.0), 0.0,
                                            Reference((0.0, 0.0, 1.5))), params)
+
+
+def test_velocity_filter_states_are_those_their_constructor_makes():
+    params = VelocityFilterParams()
+    state = update(VelocityFilterState(), 0.0, (0.0, 0.0, 1.0), params)
+    state = update(state, 0.01, (0.01, -0.0, 1.0), params)
+    assert list(vars(state)) == [f.name for f in dataclasses.fields(VelocityFilterState)]
+    assert VelocityFilterState(**vars(state)) == state and state.restarts == 1
+    assert state.velocity_enu_m_s[0] > 0.0 and state.stamp_s == 0.01
+    with pytest.raises(ValueError, match="sample must be finite"):
+        update(state, 0.02, (math.inf, 0.0, 0.0), params)
