@@ -3,8 +3,15 @@
 Ports (constructor): the autopilot link, the mocap source, the team bus, the flight log, the
 clock. `run(stop)` connects and checks, then ticks at `control.rate_hz` on the monotonic clock:
 
-    read ports → supervisor.step → control_tick → final_guard → SET_ATTITUDE_TARGET
-              → mocap forwarding → state / status publishing → tick record
+    read ports → supervisor.step → agent_controller.step → final_guard → SET_ATTITUDE_TARGET
+              → mocap forwarding → state / status publishing → log records
+
+The controller is `coop_fc.core.agent_controller.step`, the tick every part shares. The
+supervisor's fail-safes reach it only through its inputs and params: a stale neighbour's body is
+None in `TickInputs.bodies` (the core drops exactly the terms that need it), own mocap lost means
+the fail-safe params with no terms (ψ = 0) and the autopilot's velocity as the damped velocity.
+Each flying tick's params (on change), inputs and outputs are enqueued on the flight log's
+controller channels, so `coop-fc log replay` reproduces every setpoint bit for bit.
 
 Commands to the autopilot (mode, arm, disarm) block on their ACK, so a worker thread runs them
 while the loop keeps streaming; their results come back as observations.
@@ -26,27 +33,22 @@ from coop_fc.adapters.link import (
     AutopilotLink,
     CommandResult,
     LinkError,
+    Telemetry,
 )
 from coop_fc.adapters.natnet_source import MocapError, MocapSample, NatNetSource
 from coop_fc.adapters.team_link import TeamLink
 from coop_fc.app import records, supervisor
 from coop_fc.app.config import CompanionConfig
-from coop_fc.app.control import (
-    ControlOutput,
-    ControlParams,
-    control_tick,
-    final_guard,
-    idle_setpoint,
-)
+from coop_fc.app.control import agent_params, failsafe_params, final_guard, idle_setpoint
 from coop_fc.app.supervisor import Decision, Observation, Phase, SupervisorState
 from coop_fc.bus.command_check import GateState, check_payload, verdict_event
 from coop_fc.bus.schema import AgentState, StatusEvent
-from coop_fc.core import velocity_filter
-from coop_fc.core.force_law import ForceLawParams
-from coop_fc.core.objective_catalogue import build_terms
+from coop_fc.core import agent_controller, velocity_filter
+from coop_fc.core.agent_controller import AgentParams, ControllerState, TickOutputs
+from coop_fc.core.quat import Quat
 from coop_fc.core.reference import RampLimits, ramp_toward
-from coop_fc.core.thrust_limits import ThrustLimits
 from coop_fc.core.vec import Vec3
+from coop_fc.flightlog import records as log_records
 from coop_fc.flightlog.writer import LogChannel, LogWriter
 
 log = logging.getLogger("coop_fc.companion")
@@ -105,6 +107,7 @@ class _Loop:
     filter: velocity_filter.VelocityFilterState = dataclasses.field(
         default_factory=velocity_filter.VelocityFilterState
     )
+    controller: ControllerState = dataclasses.field(default_factory=ControllerState)
     last_sample_s: float | None = None
     home_enu_m: Vec3 | None = None
     reference_enu_m: Vec3 | None = None
@@ -117,7 +120,6 @@ class _Loop:
     last_forward_s: float = -math.inf
     last_forwarded_sample_s: float | None = None
     last_state_s: float = -math.inf
-    last_force_enu_n: Vec3 = (0.0, 0.0, 0.0)
     failed_ticks: int = 0
     echo_mismatches: int = 0
 
@@ -143,14 +145,27 @@ class Companion:
         self.flavour = FLAVOURS[cfg.link.autopilot]
         self.state = _Loop(mission_altitude_m=cfg.mission.takeoff_altitude_m)
         self._writer = log_writer
+        self.params = agent_params(cfg, cfg.control.objective.spacing_m)
+        self.failsafe_params = failsafe_params(self.params)
+        self._logged_params: AgentParams | None = None
         self._tick_ch: LogChannel | None = None
         self._event_ch: LogChannel | None = None
         self._command_ch: LogChannel | None = None
+        self._params_ch: LogChannel | None = None
+        self._inputs_ch: LogChannel | None = None
+        self._outputs_ch: LogChannel | None = None
         if log_writer is not None:
             self._tick_ch = log_writer.channel(records.TOPIC_TICK, records.TickRecord)
-            self._event_ch = log_writer.channel(records.TOPIC_EVENT, records.EventRecord)
+            self._event_ch = log_writer.channel(log_records.TOPIC_EVENTS, log_records.LogEvent)
             self._command_ch = log_writer.channel(records.TOPIC_COMMAND, records.CommandRecord)
-        self.params = self._control_params(cfg.control.objective.spacing_m)
+            self._params_ch = log_writer.channel(log_records.TOPIC_PARAMS, AgentParams)
+            self._inputs_ch = log_writer.channel(
+                log_records.TOPIC_INPUTS, agent_controller.TickInputs
+            )
+            self._outputs_ch = log_writer.channel(log_records.TOPIC_OUTPUTS, TickOutputs)
+            log_writer.channel(log_records.TOPIC_STATE, ControllerState).write(
+                _us(clock()), self.state.controller
+            )
         self.filter_params = velocity_filter.VelocityFilterParams()
         self.ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.climb_speed_mps)
         self.land_ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.land_speed_mps)
@@ -158,29 +173,6 @@ class Companion:
         self.worker: CommandWorker | None = None
 
     # -- set-up ----------------------------------------------------------------------------------
-
-    def _control_params(self, spacing_m: float) -> ControlParams:
-        cfg = self.cfg
-        v = cfg.vehicle
-        c = cfg.control
-        spec = dataclasses.replace(c.objective, spacing_m=spacing_m)
-        max_n = v.thrust_model.max_thrust_n
-        return ControlParams(
-            terms=build_terms(spec, v.id),
-            force_law=ForceLawParams(
-                mass_kg=v.mass_kg,
-                load_share_kg=v.load_share_kg,
-                damping_n_s_per_m=c.damping_n_s_per_m,
-                damping_limit_n=c.damping_limit_n,
-            ),
-            limits=ThrustLimits(
-                min_thrust_n=c.min_thrust_fraction * max_n,
-                max_thrust_n=c.max_thrust_fraction * max_n,
-                max_tilt_rad=c.max_tilt_rad,
-            ),
-            thrust_model=v.thrust_model,
-            yaw_rad=v.yaw_rad,
-        )
 
     def connect(self) -> tuple[str, ...]:
         """Link, identity, autopilot parameters, mocap bodies: the problems found (empty = ok)."""
@@ -271,26 +263,28 @@ class Companion:
         if decision.command is not None and self.worker is not None:
             self.worker.submit(decision.command)
         velocity, source = self._damping_velocity(decision, tel.velocity_enu_mps)
-        out = self._control(decision, own, velocity, bodies, now)
-        q, thrust = (
-            (out.q_enu_flu, out.thrust)
-            if out is not None
-            else idle_setpoint(self.cfg.vehicle.yaw_rad)
-        )
-        guarded = final_guard(q, thrust, self.cfg.control.max_tilt_rad, 1.0)
+        out: TickOutputs | None = None
+        setpoint: tuple[Quat, float] | None = None
+        if decision.control == "fly":
+            out = self._control(decision, velocity, bodies, now)
+            if out is not None:
+                setpoint = out.q_enu_flu, out.thrust_norm
+        else:
+            st.reference_enu_m = None
+            setpoint = idle_setpoint(self.cfg.vehicle.yaw_rad)
         compute_us = (time.perf_counter() - t0) * 1e6
         sent = False
-        if decision.control != "none":
+        if setpoint is not None and decision.control != "none":
+            guarded = final_guard(*setpoint, self.cfg.control.max_tilt_rad)
             if guarded is None:
-                self._failed_tick(q, thrust)
+                self._failed_tick(f"setpoint withheld by the final guard: q={setpoint[0]}, "
+                                  f"thrust={setpoint[1]}")
             else:
                 self.link.send_attitude_target(guarded[0], guarded[1], self._boot_ms(now))
                 sent = True
         self._forward_mocap(now, own)
-        self._publish_state(now, decision, own, velocity, out)
-        self._record(
-            now, decision, obs, tel, own, velocity, source, bodies, out, q, thrust, sent, compute_us
-        )
+        self._publish_state(now, decision, velocity, out)
+        self._record(now, decision, obs, tel, own, source, setpoint, sent, compute_us)
         return decision
 
     # -- pieces of a tick ------------------------------------------------------------------------
@@ -360,7 +354,8 @@ class Companion:
             if self.cfg.is_leader:
                 st.mission_altitude_m = gate.target_enu_m[2]
         elif kind == "spacing" and gate.spacing_m is not None:
-            self.params = self._control_params(gate.spacing_m)
+            self.params = agent_params(self.cfg, gate.spacing_m)
+            self.failsafe_params = failsafe_params(self.params)
         elif kind == "altitude":
             alt = gate.altitudes_m.get(self.cfg.vehicle.id, gate.altitudes_m.get("*"))
             if alt is not None:
@@ -372,7 +367,7 @@ class Companion:
             st.land_reason = f"operator {kind}"
 
     def _observation(
-        self, now: float, tel, own: MocapSample | None, bodies: dict[str, Vec3 | None]
+        self, now: float, tel: Telemetry, own: MocapSample | None, bodies: dict[str, Vec3 | None]
     ) -> Observation:
         st = self.state
         airborne = st.supervisor.phase in supervisor.AIRBORNE
@@ -443,18 +438,13 @@ class Companion:
         return ap_velocity, "autopilot"
 
     def _control(
-        self,
-        decision: Decision,
-        own: MocapSample | None,
-        velocity: Vec3,
-        bodies: dict[str, Vec3 | None],
-        now: float,
-    ) -> ControlOutput | None:
+        self, decision: Decision, velocity: Vec3, bodies: dict[str, Vec3 | None], now: float
+    ) -> TickOutputs | None:
+        """Ramp the reference, run `agent_controller.step`, log its params, inputs and outputs;
+        None (and a logged line) when no setpoint can be made from the inputs."""
         st = self.state
-        if decision.control != "fly":
-            st.reference_enu_m = None
-            return None
-        position = st.filter.position_enu_m
+        f = st.filter
+        position = f.position_enu_m
         if st.reference_enu_m is None:
             st.reference_enu_m = position  # take-off starts from where the vehicle rests
         home = st.home_enu_m or position
@@ -468,25 +458,37 @@ class Companion:
             )
         dt = 1.0 / self.cfg.control.rate_hz
         st.reference_enu_m, _ = ramp_toward(st.reference_enu_m, target, ramp, dt)
-        bodies_with_stale = {
-            n: (None if n in decision.stale_neighbours else p) for n, p in bodies.items()
-        }
-        out = control_tick(
-            position,
-            velocity,
-            bodies_with_stale,
-            st.reference_enu_m,
-            self.params,
-            objective_on=not decision.use_autopilot_velocity,
+        stale = decision.stale_neighbours
+        inputs = agent_controller.TickInputs(
+            time_s=now,
+            position_enu_m=position if f.stamp_s is not None else None,
+            velocity_enu_m_s=velocity,
+            pose_age_s=now - f.stamp_s if f.stamp_s is not None else math.inf,
+            reference=agent_controller.Reference(st.reference_enu_m, self.cfg.vehicle.yaw_rad),
+            bodies={n: (None if n in stale else p) for n, p in bodies.items()},
         )
-        st.last_force_enu_n = out.limited_force_enu_n
+        # Own mocap lost: the fail-safe law, no objective terms (damping on the autopilot's
+        # velocity, gravity compensation).
+        params = self.failsafe_params if decision.use_autopilot_velocity else self.params
+        try:
+            st.controller, out = agent_controller.step(st.controller, inputs, params)
+        except ValueError as e:  # non-finite inputs (e.g. an invalid autopilot velocity)
+            self._failed_tick(f"setpoint withheld: {e}")
+            return None
+        if self._inputs_ch is not None and self._outputs_ch is not None:
+            stamp = _us(now)
+            if params is not self._logged_params and self._params_ch is not None:
+                self._params_ch.write(stamp, params)
+                self._logged_params = params
+            self._inputs_ch.write(stamp, inputs)
+            self._outputs_ch.write(stamp, out)
         return out
 
-    def _failed_tick(self, q, thrust: float) -> None:
+    def _failed_tick(self, text: str) -> None:
         st = self.state
         st.failed_ticks += 1
         if st.failed_ticks <= _FAILED_TICKS_LOGGED:
-            self.event(f"setpoint withheld by the final guard: q={q}, thrust={thrust}")
+            self.event(text)
 
     def _forward_mocap(self, now: float, own: MocapSample | None) -> None:
         st = self.state
@@ -506,9 +508,8 @@ class Companion:
         self,
         now: float,
         decision: Decision,
-        own: MocapSample | None,
         velocity: Vec3,
-        out: ControlOutput | None,
+        out: TickOutputs | None,
     ) -> None:
         st = self.state
         if self.team is None or now - st.last_state_s < 1.0 / self.cfg.team.state_rate_hz:
@@ -524,52 +525,39 @@ class Companion:
                 health=decision.health,
                 position_enu_m=st.filter.position_enu_m,
                 velocity_enu_mps=velocity,
-                force_enu_n=out.limited_force_enu_n if out is not None else (0.0, 0.0, 0.0),
+                force_enu_n=out.force_enu_n if out is not None else (0.0, 0.0, 0.0),
                 reference_enu_m=st.reference_enu_m,
             )
         )
 
     def _record(
         self,
-        now,
-        decision,
-        obs,
-        tel,
-        own,
-        velocity,
-        source,
-        bodies,
-        out,
-        q,
-        thrust,
-        sent,
-        compute_us,
+        now: float,
+        decision: Decision,
+        obs: Observation,
+        tel: Telemetry,
+        own: MocapSample | None,
+        source: str,
+        setpoint: tuple[Quat, float] | None,
+        sent: bool,
+        compute_us: float,
     ) -> None:
         if self._tick_ch is None:
             return
-        zero = (0.0, 0.0, 0.0)
+        q, thrust = setpoint if setpoint is not None else ((1.0, 0.0, 0.0, 0.0), 0.0)
         rec = records.TickRecord(
             phase=str(decision.phase),
             control=decision.control,
             vertical=decision.vertical,
             health=decision.health,
             failsafe=self.state.supervisor.failsafe,
-            own_position_enu_m=own.position_enu_m if own is not None else None,
+            own_mocap_enu_m=own.position_enu_m if own is not None else None,
             own_mocap_age_s=obs.own_mocap_age_s,
-            velocity_enu_mps=velocity,
             velocity_source=source,
-            neighbours_enu_m=tuple(bodies.items()),
-            reference_enu_m=self.state.reference_enu_m or zero,
             heartbeat_age_s=obs.heartbeat_age_s,
             armed=tel.armed,
             custom_mode=tel.custom_mode,
             autopilot_velocity_enu_mps=tel.velocity_enu_mps,
-            psi=out.psi if out is not None else 0.0,
-            gradient_n=out.gradient_n if out is not None else zero,
-            force_enu_n=out.force_enu_n if out is not None else zero,
-            limited_force_enu_n=out.limited_force_enu_n if out is not None else zero,
-            dropped_terms=out.dropped_terms if out is not None else (),
-            limits_active=out.limits_active if out is not None else (),
             sent=sent,
             q_enu_flu=q,
             thrust=thrust,
@@ -583,16 +571,22 @@ class Companion:
         """One readable line: to the console, the flight log and (transitions) the bus."""
         phase = phase or self.state.supervisor.phase
         log.info("[%s] %s", self.cfg.vehicle.id, text)
+        is_failsafe = bool(failsafe) and text.endswith(failsafe)
         if self._event_ch is not None:
-            self._event_ch.write(_us(self.clock()), records.EventRecord(str(phase), text))
+            # Transitions carry the state entered; other lines (checks, commands) none.
+            category, state = (
+                ("failsafe", failsafe) if is_failsafe
+                else ("lifecycle", str(phase)) if publish
+                else ("note", "")
+            )
+            self._event_ch.write(_us(self.clock()), log_records.LogEvent(category, text, state))
         if publish and self.team is not None:
-            kind = "failsafe" if failsafe and text.endswith(failsafe) else "mode"
             self.team.publish_status(
                 StatusEvent(
                     source=self.cfg.vehicle.id,
                     seq=self.team.next_seq("status"),
                     stamp_s=time.time(),
-                    kind=kind,
+                    kind="failsafe" if is_failsafe else "mode",
                     code=str(phase),
                     reason=text,
                 )

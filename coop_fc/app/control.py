@@ -1,76 +1,61 @@
-"""The companion's control tick: mocap + reference → force → q_enu_flu + normalised thrust.
+"""The companion's controller set-up and the last check before the wire.
 
-Pure. Wires the core in the order of DESIGN.md §5: objective gradient (terms whose bodies are
-stale are dropped) → force law (4.37) with this agent's load share → physical limits → attitude
-and thrust (Theorem D.1.1) → normalised thrust through the vehicle's thrust model. `final_guard`
-is the last check before the wire: a setpoint that is not finite, not unit, tilted past the
-limit or outside 0..1 is never sent.
+The control tick itself is `coop_fc.core.agent_controller.step`, the one every part shares (the
+lockstep simulator and log replay call it too). This module builds its `AgentParams` from the
+companion's configuration, the fail-safe variant the supervisor switches to (no objective terms:
+ψ = 0, damping and gravity compensation only, §4.2.4), and the idle setpoint sent on the ground.
+
+`final_guard` checks the values actually put on the wire, for both the idle and the flying path:
+`step` guarantees finite outputs within the configured limits by construction; the guard checks
+them at run time, independently of the core's implementation, so that a regression there
+withholds a setpoint (and says so) instead of reaching the autopilot or raising in the link.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
 
+from coop_fc.app.config import CompanionConfig
 from coop_fc.core import quat
-from coop_fc.core.attitude import force_to_attitude
-from coop_fc.core.force_law import ForceLawParams, force_law
-from coop_fc.core.objectives import Term, evaluate_objective
+from coop_fc.core.agent_controller import AgentParams
+from coop_fc.core.force_law import ForceLawParams
+from coop_fc.core.objective_catalogue import build_terms
 from coop_fc.core.quat import Quat
-from coop_fc.core.thrust_limits import ThrustLimits, limit_thrust_vector
-from coop_fc.core.thrust_model import ThrustModel, thrust_n_to_normalized
-from coop_fc.core.vec import Vec3
+from coop_fc.core.thrust_limits import ThrustLimits
 
 
-@dataclasses.dataclass(frozen=True)
-class ControlParams:
-    terms: tuple[Term, ...]
-    force_law: ForceLawParams
-    limits: ThrustLimits
-    thrust_model: ThrustModel
-    yaw_rad: float
-
-
-@dataclasses.dataclass(frozen=True)
-class ControlOutput:
-    q_enu_flu: Quat
-    thrust: float  # normalised 0..1
-    force_enu_n: Vec3  # requested by the law, before limits
-    limited_force_enu_n: Vec3
-    gradient_n: Vec3
-    psi: float
-    dropped_terms: tuple[str, ...]
-    limits_active: tuple[str, ...]
-
-
-def control_tick(
-    position_enu_m: Vec3,
-    velocity_enu_mps: Vec3,
-    bodies: Mapping[str, Vec3 | None],
-    reference_enu_m: Vec3,
-    params: ControlParams,
-    *,
-    objective_on: bool = True,
-) -> ControlOutput:
-    """One tick of the force law; `objective_on=False` is the fail-safe law ψ = 0."""
-    terms = params.terms if objective_on else ()
-    objective = evaluate_objective(terms, position_enu_m, bodies, reference_enu_m)
-    law = force_law(velocity_enu_mps, objective.gradient_n, params.force_law)
-    force, flags = limit_thrust_vector(law.force_enu_n, params.limits)
-    att = force_to_attitude(force, params.yaw_rad)
-    thrust = thrust_n_to_normalized(att.thrust_n, params.thrust_model)
-    dropped = objective.dropped if objective_on else tuple(t.name for t in params.terms)
-    return ControlOutput(
-        att.q_enu_flu,
-        thrust,
-        law.force_enu_n,
-        force,
-        objective.gradient_n,
-        objective.psi,
-        dropped,
-        flags.names(),
+def agent_params(cfg: CompanionConfig, spacing_m: float) -> AgentParams:
+    """This vehicle's controller parameters; `spacing_m` is the objective's current spacing d
+    (a leader `spacing` command changes it in flight). Validated."""
+    v = cfg.vehicle
+    c = cfg.control
+    max_n = v.thrust_model.max_thrust_n
+    params = AgentParams(
+        agent=v.id,
+        force_law=ForceLawParams(
+            mass_kg=v.mass_kg,
+            load_share_kg=v.load_share_kg,
+            damping_n_s_per_m=c.damping_n_s_per_m,
+            damping_limit_n=c.damping_limit_n,
+        ),
+        terms=build_terms(dataclasses.replace(c.objective, spacing_m=spacing_m), v.id),
+        limits=ThrustLimits(
+            min_thrust_n=c.min_thrust_fraction * max_n,
+            max_thrust_n=c.max_thrust_fraction * max_n,
+            max_tilt_rad=c.max_tilt_rad,
+        ),
+        thrust_model=v.thrust_model,
+        # The core's own-pose staleness gate and the supervisor's agree on when mocap is old.
+        max_own_pose_age_s=cfg.supervisor.own_mocap_stale_s,
     )
+    params.validate()
+    return params
+
+
+def failsafe_params(params: AgentParams) -> AgentParams:
+    """The same agent with no objective terms: ψ = 0, the fail-safe law (own mocap lost)."""
+    return dataclasses.replace(params, terms=())
 
 
 def idle_setpoint(yaw_rad: float) -> tuple[Quat, float]:
@@ -78,16 +63,15 @@ def idle_setpoint(yaw_rad: float) -> tuple[Quat, float]:
     return quat.canonical(quat.from_yaw(yaw_rad)), 0.0
 
 
-def final_guard(
-    q_enu_flu: Quat, thrust: float, max_tilt_rad: float, max_thrust: float
-) -> tuple[Quat, float] | None:
-    """The setpoint if it is safe to send, else None (the caller sends nothing and says so)."""
+def final_guard(q_enu_flu: Quat, thrust: float, max_tilt_rad: float) -> tuple[Quat, float] | None:
+    """The setpoint if it is safe to send (finite, unit, tilt within the limit, thrust in 0..1),
+    else None (the caller sends nothing and says so)."""
     if not (quat.is_finite(q_enu_flu) and math.isfinite(thrust)):
         return None
     if abs(quat.norm(q_enu_flu) - 1.0) > 1e-6:
         return None
     if quat.tilt_rad(q_enu_flu) > max_tilt_rad + 1e-6:
         return None
-    if not 0.0 <= thrust <= max_thrust + 1e-9:
+    if not 0.0 <= thrust <= 1.0:
         return None
     return q_enu_flu, thrust

@@ -1,9 +1,12 @@
-"""Flight-log records of the companion (one MCAP channel each; see docs/companion.md).
+"""Flight-log records the companion adds to those of the log layer (see docs/companion.md).
 
-Every tick writes one `TickRecord`: its inputs (mocap, telemetry, reference), the supervisor's
-observation and decision, the controller's internals and the setpoint put on the wire. Events,
-leader-command verdicts and the raw MAVLink datagrams in both directions go to their own channels.
-All stamps are the companion's monotonic clock in µs (the writer anchors it to wall time).
+The controller's own records go on the log layer's channels (`coop_fc.flightlog.records`): the
+`AgentParams` on every change, the `ControllerState` at start, and per flying tick the exact
+`TickInputs` handed to `agent_controller.step` and the `TickOutputs` it returned, so that
+`coop-fc log replay` re-runs the flight bit for bit. Events go to `/events` (`LogEvent`), raw
+MAVLink to `/mavlink` (`MavlinkFrame`). What only the runtime knows is recorded here: every
+tick's `TickRecord` (the supervisor's decision, telemetry, the raw mocap sample, the setpoint put
+on the wire) and every leader command's verdict. Stamps are the companion's monotonic clock, µs.
 """
 
 from __future__ import annotations
@@ -14,47 +17,36 @@ from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
 
 TOPIC_TICK = "companion/tick"
-TOPIC_EVENT = "companion/event"
 TOPIC_COMMAND = "companion/command"
-TOPIC_MAVLINK = "mavlink/raw"
 
 
 @dataclasses.dataclass(frozen=True)
 class TickRecord:
+    """One tick of the runtime, whether or not the controller ran (idle, none)."""
+
     phase: str
-    control: str  # idle / fly / none
+    control: str
+    """idle / fly / none (supervisor.Control)."""
     vertical: str
     health: str
     failsafe: str
-    # inputs
-    own_position_enu_m: Vec3 | None
+    own_mocap_enu_m: Vec3 | None
+    """The latest raw mocap position of the own body (the controller gets the filtered one)."""
     own_mocap_age_s: float | None
-    velocity_enu_mps: Vec3  # the velocity the damping used
-    velocity_source: str  # "mocap" (filtered) or "autopilot"
-    neighbours_enu_m: tuple[tuple[str, Vec3 | None], ...]
-    reference_enu_m: Vec3
+    velocity_source: str
+    """Which velocity the damping used: "mocap" (filtered) or "autopilot"."""
     heartbeat_age_s: float | None
     armed: bool
     custom_mode: int
     autopilot_velocity_enu_mps: Vec3
-    # internals
-    psi: float
-    gradient_n: Vec3
-    force_enu_n: Vec3
-    limited_force_enu_n: Vec3
-    dropped_terms: tuple[str, ...]
-    limits_active: tuple[str, ...]
-    # output
     sent: bool
+    """A setpoint went on the wire this tick (False: control "none", or withheld)."""
     q_enu_flu: Quat
+    """The setpoint of this tick (the controller's, or the idle one)."""
     thrust: float
-    compute_us: float  # time spent in this tick before the send
-
-
-@dataclasses.dataclass(frozen=True)
-class EventRecord:
-    phase: str
-    text: str
+    """Normalised collective thrust 0..1 of that setpoint."""
+    compute_us: float
+    """Time spent in this tick before the send, µs."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,9 +55,3 @@ class CommandRecord:
     code: str
     reason: str
     kind: str | None
-
-
-@dataclasses.dataclass(frozen=True)
-class MavlinkRecord:
-    direction: str  # "in" from the autopilot, "out" to it
-    data: bytes

@@ -22,7 +22,7 @@ from coop_fc.adapters.natnet_source import NatNetSource
 from coop_fc.adapters.team_link import TeamLink
 from coop_fc.app.companion import Companion
 from coop_fc.app.config import CompanionConfig, load_config
-from coop_fc.app.records import TOPIC_MAVLINK, MavlinkRecord
+from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
 from coop_fc.flightlog.writer import LogHeader, LogWriter, git_revision
 from coop_fc.typed_config import to_dict
 
@@ -114,8 +114,11 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
             )
             stack.callback(writer.close)
             if cfg.log.raw_mavlink:
-                raw = writer.channel(TOPIC_MAVLINK, MavlinkRecord)
-                raw_sink = lambda d, t, data: raw.write(int(t * 1e6), MavlinkRecord(d, data))  # noqa: E731
+                raw = writer.channel(TOPIC_MAVLINK, MavlinkFrame)
+
+                def raw_sink(direction: str, t_s: float, data: bytes) -> None:
+                    frame = MavlinkFrame("rx" if direction == "in" else "tx", data)
+                    raw.write(int(t_s * 1e6), frame)
         link = make_link(cfg, raw_sink)
         stack.callback(link.close)
         mocap = NatNetSource(

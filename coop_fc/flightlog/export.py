@@ -15,12 +15,8 @@ import json
 import struct
 from pathlib import Path
 
-from coop_fc.app import records as app_records
 from coop_fc.flightlog.reader import FlightLog
 from coop_fc.flightlog.records import TOPIC_MAVLINK
-
-# Raw MAVLink channels: this layer's, and the companion runtime's.
-MAVLINK_TOPICS = (TOPIC_MAVLINK, app_records.TOPIC_MAVLINK)
 
 
 def _file_name(topic: str) -> str:
@@ -45,11 +41,10 @@ def export_csv(log: FlightLog, out_dir: str | Path) -> list[Path]:
                 t_s = (int(cols["log_time_us"][i]) - start_us) * 1e-6
                 w.writerow([repr(t_s), *(_cell(cols[k][i]) for k in names)])
         written.append(path)
-    raw_topics = [t for t in MAVLINK_TOPICS if log.has(t)]
-    if raw_topics:
+    if log.has(TOPIC_MAVLINK):
         path = out / "mavlink.tlog"
         with path.open("wb") as f:
-            for r in log.records(raw_topics):
+            for r in log.records((TOPIC_MAVLINK,)):
                 frame = json.loads(r.data)
                 f.write(struct.pack(">Q", r.log_time_us) + base64.b64decode(frame["data"]))
         written.append(path)

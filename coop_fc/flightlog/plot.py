@@ -21,7 +21,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from coop_fc.app import records as app_records
 from coop_fc.core import frames, quat
 from coop_fc.flightlog.reader import FlightLog
 from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_MAVLINK, TOPIC_OUTPUTS
@@ -75,42 +74,18 @@ def _companion_series(log: FlightLog) -> AgentSeries:
     return s
 
 
-def _companion_tick_series(log: FlightLog) -> AgentSeries:
-    """A log of the companion runtime's per-tick record (`coop_fc.app.records.TickRecord`)."""
-    c = log.columns(app_records.TOPIC_TICK)
-    n = len(c["log_time_us"])
-    p = (_vec(c, "own_position_enu_m") if "own_position_enu_m[0]" in c
-         else np.full((n, 3), np.nan))
-    s = AgentSeries(log.vehicle_id, c["log_time_us"], p, _vec(c, "velocity_enu_mps"),
-                    p_ref_enu_m=_vec(c, "reference_enu_m"),
-                    force_enu_n=_vec(c, "limited_force_enu_n"))
-    ticks = log.payloads(app_records.TOPIC_TICK)
-    names = sorted({k for t in ticks for k in t["limits_active"]})
-    s.limits = {k: np.array([k in t["limits_active"] for t in ticks]) for k in names}
-    s.rpy_t_us = c["log_time_us"]
-    s.rpy_rad = np.array([quat.to_euler_zyx(tuple(t["q_enu_flu"])) for t in ticks])
-    s.rpy_label = "commanded"
-    measured = _measured_attitude(log, app_records.TOPIC_MAVLINK, "in")
-    if measured is not None:
-        s.rpy_t_us, s.rpy_rad, s.omega_rad_s = measured
-        s.rpy_label = "measured"
-    return s
-
-
-def _measured_attitude(
-    log: FlightLog, topic: str = TOPIC_MAVLINK, received: str = "rx"
-) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def _measured_attitude(log: FlightLog) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """ATTITUDE_QUATERNION packets received from the autopilot, decoded with pymavlink."""
     from pymavlink.dialects.v20 import common as mavlink
 
     parser = mavlink.MAVLink(None)
     parser.robust_parsing = True
     t, rpy, omega = [], [], []
-    if not log.has(topic):
+    if not log.has(TOPIC_MAVLINK):
         return None
-    for r in log.topic_records(topic):
+    for r in log.topic_records(TOPIC_MAVLINK):
         frame = json.loads(r.data)
-        if frame["direction"] != received:
+        if frame["direction"] != "rx":
             continue
         for msg in parser.parse_buffer(base64.b64decode(frame["data"])) or []:
             if msg.get_type() != "ATTITUDE_QUATERNION":
@@ -165,8 +140,6 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
             extra.update(e)
         elif log.has(TOPIC_INPUTS):
             agents.append(_companion_series(log))
-        elif log.has(app_records.TOPIC_TICK):
-            agents.append(_companion_tick_series(log))
         else:
             raise ValueError(f"{log.path}: neither a companion log with {TOPIC_INPUTS} nor a "
                              "SITL truth log")

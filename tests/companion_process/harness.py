@@ -115,7 +115,7 @@ def ticks(run: CompanionRun) -> list[dict]:
 
 
 def events(run: CompanionRun) -> list[str]:
-    return [e["text"] for e in run.flight_log().payloads("companion/event")]
+    return [e["text"] for e in run.flight_log().payloads("/events")]
 
 
 def assert_setpoints_sane(records: list[dict], max_tilt_rad: float) -> None:

@@ -1,6 +1,7 @@
 """Two companion processes fly the thesis experiment against the SITL process (real time).
 
-Done-when of issue 5: the mission succeeds with the criteria of the world issue; a killed
+Done-when of issue 5: the mission succeeds with the criteria of the world issue, and both
+companions' logs replay bit for bit through `coop-fc log replay` (issue 7); a killed
 leader is landed by its autopilot's offboard-loss fail-safe while the follower descends in step;
 own-mocap dropouts of 1 s are ridden out and of 5 s end in a landing; the SIGKILLed companion's
 log is readable; SIGTERM lands and closes the log; no setpoint is ever non-finite.
@@ -24,6 +25,12 @@ from tests.companion_process.harness import (
     start_companion,
     ticks,
     truth,
+)
+from tests.companion_process.replay_checks import (
+    assert_changed_damping_gain_via_the_verb,
+    assert_changed_damping_limit_shows_at_first_affected_tick,
+    assert_info_and_plot,
+    assert_replays_bit_for_bit,
 )
 from tests.netutil import unique_team
 from tests.sitl_process.conftest import start_sitl
@@ -55,7 +62,7 @@ def fly_pair(tmp_path, sitl, team, *, follower_port=None, extra=()):
 
 
 @pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
-def test_two_companions_fly_the_thesis_experiment(tmp_path, backend):
+def test_two_companions_fly_the_thesis_experiment(tmp_path, backend, capsys):
     sitl = start_sitl(tmp_path)
     team = unique_team("mission")
     leader, follower = fly_pair(
@@ -89,6 +96,13 @@ def test_two_companions_fly_the_thesis_experiment(tmp_path, backend):
     assert abs(abs(fy - ly) - 1.0) < 0.05
     assert math.dist((lx, ly, lz), (fx, fy, fz)) > 0.6
     assert all(not a for a in samples[-1]["armed"])
+    # Both companions' logs replay bit for bit; a changed gain shows at its first affected tick.
+    for c in (leader, follower):
+        assert_replays_bit_for_bit(c)
+        assert_changed_damping_limit_shows_at_first_affected_tick(c)
+    assert_changed_damping_gain_via_the_verb(follower, tmp_path / "replay", capsys)
+    if backend == "pymavlink":  # raw MAVLink in the log: measured attitude and rates
+        assert_info_and_plot([leader, follower], tmp_path / "figures", capsys)
 
 
 def test_leader_killed_follower_descends_in_step_and_log_survives(tmp_path):

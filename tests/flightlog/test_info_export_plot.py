@@ -106,21 +106,14 @@ def test_replay_of_a_log_without_controller_records_says_what_is_missing(tmp_pat
         capsys.readouterr().out)
 
 
-def test_plot_and_info_read_the_companion_runtime_tick_record(tmp_path):
+def test_plot_of_a_log_without_controller_inputs_names_what_it_needs(tmp_path):
     from coop_fc.app import records as app
+    from coop_fc.flightlog.plot import plot_logs
     from coop_fc.flightlog.writer import LogHeader, LogWriter
 
-    path = tmp_path / "companion.mcap"
+    path = tmp_path / "runtime-only.mcap"
     with LogWriter(path, LogHeader("uav1"), fsync=False) as w:
-        ch = w.channel(app.TOPIC_TICK, app.TickRecord)
-        for k in range(50):
-            p = (0.01 * k, 0.0, 1.0)
-            ch.write(k * 10_000, app.TickRecord(
-                "active", "fly", "hold", "ok", "", p, 0.004, (1.0, 0.0, 0.0), "mocap",
-                (("leader", None),), (0.5, 0.0, 1.0), 0.01, True, 6, (1.0, 0.0, 0.0), 0.1,
-                (0.0, 0.0, 0.0), (0.1, 0.0, 19.0), (0.1, 0.0, 19.0), (), ("tilt",) * (k > 40),
-                True, (1.0, 0.0, 0.0, 0.0), 0.5, 12.0))
-    assert summarize(open_log(path)).channels[0].rate_hz == pytest.approx(100.0)
-    out = tmp_path / "fig"
-    assert main(["log", "plot", str(path), "--out", str(out)]) == 0
-    assert {"positions", "attitude", "force", "limits"} <= {p.stem for p in out.glob("*.png")}
+        ch = w.channel(app.TOPIC_COMMAND, app.CommandRecord)
+        ch.write(0, app.CommandRecord(True, "ok", "goto accepted", "goto"))
+    with pytest.raises(ValueError, match="neither a companion log with /tick/inputs"):
+        plot_logs([open_log(path)], tmp_path / "fig")

@@ -1,0 +1,85 @@
+"""Checks of a companion's flight log through the log verbs: bit-exact replay, a changed gain,
+`log info` and `log plot` (shared by the process tests that fly missions)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from coop_fc.cli import main
+from coop_fc.flightlog.info import summarize
+from coop_fc.flightlog.reader import open_log
+from coop_fc.flightlog.replay import ParamChanges, replay_log
+from tests.companion_process.harness import CompanionRun
+
+
+def assert_replays_bit_for_bit(run: CompanionRun) -> int:
+    """Every setpoint the companion logged comes back bit for bit from `log replay`."""
+    log = run.flight_log()
+    result = replay_log(log)
+    logged = log.payloads("/tick/outputs")
+    assert result.ticks == len(logged) > 500, (result.ticks, len(logged))
+    assert result.first_mismatch is None and result.matched == result.ticks, result.first_mismatch
+    # The setpoints on the wire are those outputs: every sent flying tick has one.
+    flying = [t for t in log.payloads("companion/tick") if t["control"] == "fly" and t["sent"]]
+    assert len(flying) == len(logged)
+    assert all(t["q_enu_flu"] == o["q_enu_flu"] and t["thrust"] == o["thrust_norm"]
+               for t, o in zip(flying, logged, strict=True))
+    return result.ticks
+
+
+def assert_changed_damping_limit_shows_at_first_affected_tick(run: CompanionRun) -> None:
+    """Half the largest damping force flown as the new limit: replay differs first exactly at
+    the first tick whose logged damping exceeded it, and the replayed damping there is clamped."""
+    log = run.flight_log()
+    (params,) = log.payloads("/agent/params")[:1]
+    assert params["force_law"]["saturation"] == "norm"
+    outs = log.payloads("/tick/outputs")
+    norms = [math.sqrt(sum(c * c for c in o["damping_n"])) for o in outs]
+    new_limit = 0.5 * max(norms)
+    expected = next(i for i, n in enumerate(norms) if n > new_limit)
+    assert expected > 0
+    result = replay_log(log, ParamChanges(overrides=(f"force_law.damping_limit_n={new_limit!r}",)))
+    m = result.first_mismatch
+    assert m is not None and m.tick == expected, (m, expected)
+    assert m.field.startswith(("force_request_enu_n", "damping_n")), m
+    replayed = result.replayed[expected]
+    assert math.sqrt(sum(c * c for c in replayed.damping_n)) <= new_limit * (1 + 1e-12)
+    assert "damping_saturation" in replayed.limits_active
+
+
+def assert_changed_damping_gain_via_the_verb(run: CompanionRun, out_dir: Path, capsys) -> None:
+    """`log replay --set force_law.damping_n_s_per_m=…` names the first tick with a non-zero
+    velocity (where k v changes) and writes the comparison files."""
+    log = run.flight_log()
+    inputs = log.payloads("/tick/inputs")
+    expected = next(i for i, x in enumerate(inputs) if any(c != 0.0 for c in x["velocity_enu_m_s"]))
+    k = log.payloads("/agent/params")[0]["force_law"]["damping_n_s_per_m"]
+    capsys.readouterr()
+    code = main(["log", "replay", str(run.log_path), "--set",
+                 f"force_law.damping_n_s_per_m={k + 1.0!r}", "--out", str(out_dir)])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert f"first changed command at tick {expected} " in text, (expected, text)
+    assert (out_dir / "replay_comparison.csv").stat().st_size > 0
+    assert (out_dir / "replay_comparison.png").stat().st_size > 0
+
+
+def assert_info_and_plot(runs: list[CompanionRun], out_dir: Path, capsys) -> None:
+    """`log info` reports the setpoint rate and the transitions; `log plot` draws both agents."""
+    for run in runs:
+        s = summarize(open_log(run.log_path))
+        assert s.vehicle_id == run.name.removeprefix("thesis-")
+        assert 90.0 < s.setpoint_rate_hz < 110.0  # control.rate_hz = 100
+        states = [e.state for e in s.events if e.kind == "lifecycle"]
+        assert "active" in states and "landed" in states
+        thrust = next(x for x in s.signals if x.name == "out.thrust_norm")
+        assert 0.0 <= thrust.minimum < thrust.maximum <= 1.0
+        capsys.readouterr()
+        assert main(["log", "info", str(run.log_path)]) == 0
+        text = capsys.readouterr().out
+        assert "/tick/outputs" in text and "lifecycle -> active" in text
+    assert main(["log", "plot", *(str(r.log_path) for r in runs), "--out", str(out_dir)]) == 0
+    names = {p.stem for p in out_dir.glob("*.png")}
+    assert {"positions", "spacing", "altitudes", "speeds", "attitude", "angular_speed",
+            "trajectory_3d", "force", "limits"} <= names
