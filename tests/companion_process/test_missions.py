@@ -167,6 +167,10 @@ def test_mocap_dropouts_one_second_recovers_five_seconds_lands(tmp_path):
     recs = ticks(follower)
     assert_setpoints_sane(recs, MAX_TILT_RAD)
     assert any(r["velocity_source"] == "autopilot" for r in recs)
+    # The fail-safe reached the controller as params with no terms, and replays bit for bit.
+    params = follower.flight_log().payloads("/agent/params")
+    assert [len(p["terms"]) > 0 for p in params][:3] == [True, False, True]
+    assert_replays_bit_for_bit(follower)
     assert all(v["position_enu_m"][2] < 0.3 for v in truth(sitl)[-1]["vehicles"])
 
 
