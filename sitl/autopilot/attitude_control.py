@@ -71,53 +71,79 @@ class AttitudeController:
         mix = np.linalg.inv(effect)
         # Per rotor: newtons per N of collective and per N·m of roll, pitch, yaw torque.
         self._mix = tuple(tuple(float(v) for v in row) for row in mix)
+        # The curve inversion's constants: n = a c + f c², c = (−a + √(a² + 4 f n)) / (2 f).
+        a = 1.0 - thr_mdl_fac
+        self._inverse_curve = (-a, a * a, 4.0 * thr_mdl_fac, 2.0 * thr_mdl_fac)
 
     def update(
         self, q_sp_ned_frd: Quat, thrust_sp: float, q_ned_frd: Quat, omega_frd_rad_s: Vec3
     ) -> tuple[float, float, float, float]:
         """Motor commands in [0, 1] for the setpoint and the measured attitude and body rates."""
-        if not (math.isfinite(thrust_sp) and all(math.isfinite(c) for c in q_sp_ned_frd)):
+        bw, bx, by, bz = q_sp_ned_frd
+        isfinite = math.isfinite
+        if not (isfinite(thrust_sp) and isfinite(bw) and isfinite(bx) and isfinite(by)
+                and isfinite(bz)):
             raise ValueError("non-finite attitude setpoint")
         thrust_sp = 0.0 if thrust_sp < 0.0 else (1.0 if thrust_sp > 1.0 else thrust_sp)
         # q_e = conj(q) ⊗ q_sp: the rotation from the current body to the setpoint body.
         aw, ax, ay, az = q_ned_frd
-        bw, bx, by, bz = q_sp_ned_frd
         ew = aw * bw + ax * bx + ay * by + az * bz
         ex = aw * bx - ax * bw - ay * bz + az * by
         ey = aw * by + ax * bz - ay * bw - az * bx
         ez = aw * bz - ax * by + ay * bx - az * bw
         sign = 2.0 if ew >= 0.0 else -2.0
         wx, wy, wz = omega_frd_rad_s
-        kp, kd = self._kp, self._kd
-        tx = kp[0] * sign * ex - kd[0] * wx
-        ty = kp[1] * sign * ey - kd[1] * wy
-        tz = kp[2] * sign * ez - kd[2] * wz
-        return self._mix_to_motors(thrust_sp * 4.0 * self._rotor_max_n, tx, ty, tz)
+        kp0, kp1, kp2 = self._kp
+        kd0, kd1, kd2 = self._kd
+        return self._mix_to_motors(
+            thrust_sp * 4.0 * self._rotor_max_n,
+            kp0 * sign * ex - kd0 * wx,
+            kp1 * sign * ey - kd1 * wy,
+            kp2 * sign * ez - kd2 * wz,
+        )
 
     def _mix_to_motors(
         self, collective_n: float, tx: float, ty: float, tz: float
     ) -> tuple[float, float, float, float]:
+        """Per-rotor normalised thrusts from the allocation, desaturated, then motor commands.
+        Unrolled over the four rotors (it runs at the inner-loop rate for every vehicle)."""
         fmax = self._rotor_max_n
-        base = []
-        torque = []
-        for m0, m1, m2, m3 in self._mix:
-            base.append(m0 * collective_n / fmax)
-            torque.append((m1 * tx + m2 * ty + m3 * tz) / fmax)
-        span = max(torque) - min(torque)
+        (a0, a1, a2, a3), (b0, b1, b2, b3), (c0, c1, c2, c3), (d0, d1, d2, d3) = self._mix
+        n0 = a0 * collective_n / fmax
+        n1 = b0 * collective_n / fmax
+        n2 = c0 * collective_n / fmax
+        n3 = d0 * collective_n / fmax
+        q0 = (a1 * tx + a2 * ty + a3 * tz) / fmax
+        q1 = (b1 * tx + b2 * ty + b3 * tz) / fmax
+        q2 = (c1 * tx + c2 * ty + c3 * tz) / fmax
+        q3 = (d1 * tx + d2 * ty + d3 * tz) / fmax
+        span = max(q0, q1, q2, q3) - min(q0, q1, q2, q3)
         if span > 1.0:  # torques alone exceed the rotors' range: keep their ratios, scale down
-            torque = [t / span for t in torque]
-        n = [b + t for b, t in zip(base, torque, strict=True)]
-        low, high = min(n), max(n)
+            q0, q1, q2, q3 = q0 / span, q1 / span, q2 / span, q3 / span
+        n0 += q0
+        n1 += q1
+        n2 += q2
+        n3 += q3
+        low = min(n0, n1, n2, n3)
         if low < 0.0:  # shift up (more thrust) to keep attitude authority at low thrust
-            n = [v - low for v in n]
-        elif high > 1.0:  # shift down (less thrust) at the top
-            n = [v - (high - 1.0) for v in n]
-        fac = self._fac
-        out = []
-        for v in n:
-            v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
-            if fac > 0.0:
-                a = 1.0 - fac
-                v = (-a + math.sqrt(a * a + 4.0 * fac * v)) / (2.0 * fac)
-            out.append(v)
-        return (out[0], out[1], out[2], out[3])
+            n0, n1, n2, n3 = n0 - low, n1 - low, n2 - low, n3 - low
+        else:
+            high = max(n0, n1, n2, n3)
+            if high > 1.0:  # shift down (less thrust) at the top
+                over = high - 1.0
+                n0, n1, n2, n3 = n0 - over, n1 - over, n2 - over, n3 - over
+        n0 = 0.0 if n0 < 0.0 else (1.0 if n0 > 1.0 else n0)
+        n1 = 0.0 if n1 < 0.0 else (1.0 if n1 > 1.0 else n1)
+        n2 = 0.0 if n2 < 0.0 else (1.0 if n2 > 1.0 else n2)
+        n3 = 0.0 if n3 < 0.0 else (1.0 if n3 > 1.0 else n3)
+        if self._fac > 0.0:
+            neg_a, a_sq, four_f, two_f = self._inverse_curve
+            sqrt = math.sqrt
+            n0 = (neg_a + sqrt(a_sq + four_f * n0)) / two_f
+            n1 = (neg_a + sqrt(a_sq + four_f * n1)) / two_f
+            n2 = (neg_a + sqrt(a_sq + four_f * n2)) / two_f
+            n3 = (neg_a + sqrt(a_sq + four_f * n3)) / two_f
+            # The inversion of n = 1 can round to 1 + 2⁻⁵²: commands stay in [0, 1].
+            n0, n1, n2, n3 = (1.0 if n0 > 1.0 else n0, 1.0 if n1 > 1.0 else n1,
+                              1.0 if n2 > 1.0 else n2, 1.0 if n3 > 1.0 else n3)
+        return (n0, n1, n2, n3)

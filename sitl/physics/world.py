@@ -64,7 +64,9 @@ class World:
             for v in spec.vehicles
         ]
         self._rotor_thrust_n = [[0.0, 0.0, 0.0, 0.0] for _ in range(n)]
-        self._motor_alpha: dict[tuple[int, float], float] = {}
+        self._alpha_dt_s = 0.0
+        self._motor_alpha = [0.0] * n
+        """Per vehicle 1 − exp(−dt/τ) of the motor lag, for the step `_alpha_dt_s`."""
         # Contact points per body (body frame) and the reach that bounds them.
         self._contacts: list[tuple[Vec3, ...]] = []
         for v in spec.vehicles:
@@ -84,8 +86,31 @@ class World:
         ]
         self._tension_n = [0.0] * len(spec.cables)
         self._stretch_m = [0.0] * len(spec.cables)
-        self._crosswind = [(0.0, 0.0, 0.0, 0.0, 0.0)] * n
+        self._crosswind: list[tuple[float, float, float, float, float]] | None = None
+        """Per vehicle (w₁ x, w₁ y, w₂ x, w₂ y, w₂ z) of the current hold; None while all zero."""
         self._next_crosswind_s = 0.0
+        # Constants of the step, unpacked there in one go (see `step`).
+        wind = spec.wind
+        self._wind_on = any(c != 0.0 for c in wind.steady_enu_m_s) or bool(wind.gusts)
+        gnd = spec.ground
+        self._ground = ((gnd.height_m, gnd.stiffness_n_m, gnd.damping_n_s_m,
+                         gnd.friction_coefficient, gnd.friction_slip_m_s)
+                        if gnd.enabled else None)
+        self._vehicle_consts = []
+        for i, v in enumerate(spec.vehicles):
+            if len(self._rotors[i]) != 4:
+                raise ValueError(f"vehicle {i}: expected 4 rotors, got {len(self._rotors[i])}")
+            rotors = tuple(x for rx, ry, kq in self._rotors[i] for x in (-rx, ry, kq))
+            cables = tuple((k, *attach, *anchor, length, stiff, damp)
+                           for k, (j, attach, anchor, length, stiff, damp)
+                           in enumerate(self._cables) if j == i)
+            self._vehicle_consts.append((
+                v.mass_kg, v.mass_kg * self._g, v.linear_drag_n_s_m, *v.inertia_kg_m2,
+                v.max_thrust_per_rotor_n, 1.0 - v.thrust_curve_factor, v.thrust_curve_factor,
+                *rotors, self._reach[i], self._contacts[i], cables,
+            ))
+        self._load_drag = (load.linear_drag_n_s_m, load.mass_kg * self._g)
+        self._load_consts = (load.mass_kg, *load.inertia, self._reach[n], self._contacts[n])
 
     # ---- read-only access ---------------------------------------------------------------------
 
@@ -157,216 +182,195 @@ class World:
     # ---- the step -----------------------------------------------------------------------------
 
     def step(self, dt_s: float, motor_commands: Sequence[Sequence[float]]) -> None:
-        """Advance by dt_s (s) with each vehicle's 4 motor commands in [0, 1] (clipped)."""
+        """Advance by dt_s (s) with each vehicle's 4 motor commands in [0, 1] (clipped).
+
+        One pass per vehicle (its rotors, cables, contacts and integration), then the load: the
+        cables read the load's state from the start of the step and the load integrates last, so
+        this is the same computation as summing all forces first. Inlined on purpose (see the
+        module docstring); `energy_j` and the tests check it."""
         n = self.n_vehicles
         if len(motor_commands) != n:
             raise ValueError(f"expected motor commands for {n} vehicles, got {len(motor_commands)}")
         if not 0.0 < dt_s <= 0.01:
             raise ValueError(f"dt_s must be in (0, 0.01], got {dt_s}")
+        if dt_s != self._alpha_dt_s:
+            self._alpha_dt_s = dt_s
+            self._motor_alpha = [1.0 - math.exp(-dt_s / v.motor_time_constant_s)
+                                 for v in self.spec.vehicles]
         t = self._time_s
-        g = self._g
-        states = self._state
-        masses = self._mass
-        wx_air, wy_air, wz_air = self._air_velocity(t)
+        if self._wind_on:
+            wx_air, wy_air, wz_air = self._air_velocity(t)
+        else:
+            wx_air = wy_air = wz_air = 0.0
         if t >= self._next_crosswind_s:
             self._draw_crosswind()
         crosswind = self._crosswind
+        sqrt = math.sqrt
+        hdt = 0.5 * dt_s
+        states = self._state
+        thrusts_n = self._rotor_thrust_n
+        alphas = self._motor_alpha
+        tension_n = self._tension_n
+        stretch_m = self._stretch_m
+        flags = self._contact_flags
+        ground = self._ground
+        gh = ground[0] if ground is not None else 0.0
 
-        # Rotation matrices (body→world) and force/torque accumulators.
-        rot = []
-        force = []
-        torque = []
-        for b, s in enumerate(states):
-            qw, qx, qy, qz = s[6], s[7], s[8], s[9]
+        # The load: rotation (body→world) and force/torque accumulators.
+        (lpx, lpy, lpz, lvx, lvy, lvz, lqw, lqx, lqy, lqz, lox, loy, loz) = states[n]
+        xx, yy, zz = lqx * lqx, lqy * lqy, lqz * lqz
+        xy, xz, yz = lqx * lqy, lqx * lqz, lqy * lqz
+        wx, wy, wz = lqw * lqx, lqw * lqy, lqw * lqz
+        l0, l1, l2 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)
+        l3, l4, l5 = 2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)
+        l6, l7, l8 = 2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)
+        c, mg = self._load_drag
+        lfx, lfy, lfz = c * (wx_air - lvx), c * (wy_air - lvy), c * (wz_air - lvz) - mg
+        ltx = lty = ltz = 0.0
+
+        for i in range(n):
+            (m, mg, c, jx, jy, jz, tmax, omf, fac,
+             rx0, ry0, kq0, rx1, ry1, kq1, rx2, ry2, kq2, rx3, ry3, kq3,
+             reach, contacts, cables) = self._vehicle_consts[i]
+            (px, py, pz, vx, vy, vz, qw, qx, qy, qz, ox, oy, oz) = states[i]
             xx, yy, zz = qx * qx, qy * qy, qz * qz
             xy, xz, yz = qx * qy, qx * qz, qy * qz
             wx, wy, wz = qw * qx, qw * qy, qw * qz
-            rot.append((
-                1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
-                2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
-                2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy),
-            ))
-            c = self._drag[b]
-            m = masses[b]
-            force.append([c * (wx_air - s[3]), c * (wy_air - s[4]), c * (wz_air - s[5]) - m * g])
-            torque.append([0.0, 0.0, 0.0])
+            r0, r1, r2 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)
+            r3, r4, r5 = 2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)
+            r6, r7, r8 = 2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)
 
-        # Rotors: first-order lag of each rotor's thrust towards its commanded thrust.
-        for i in range(n):
-            vspec = self.spec.vehicles[i]
-            key = (i, dt_s)
-            alpha = self._motor_alpha.get(key)
-            if alpha is None:
-                alpha = 1.0 - math.exp(-dt_s / vspec.motor_time_constant_s)
-                self._motor_alpha[key] = alpha
-            tmax = vspec.max_thrust_per_rotor_n
-            fac = vspec.thrust_curve_factor
-            thrusts = self._rotor_thrust_n[i]
-            cmds = motor_commands[i]
-            total = tau_x = tau_y = tau_z = 0.0
-            for j, (rx, ry, kq) in enumerate(self._rotors[i]):
-                cmd = cmds[j]
-                cmd = 0.0 if not cmd > 0.0 else (1.0 if cmd > 1.0 else cmd)
-                target = tmax * ((1.0 - fac) * cmd + fac * cmd * cmd)
-                f = thrusts[j] + alpha * (target - thrusts[j])
-                thrusts[j] = f
-                total += f
-                tau_x += ry * f
-                tau_y -= rx * f
-                tau_z += kq * f
-            r = rot[i]
-            fb = force[i]
-            cw = crosswind[i]
-            fb[0] += total * r[2] + cw[0]
-            fb[1] += total * r[5] + cw[1]
-            fb[2] += total * r[8]
-            tb = torque[i]
-            tb[0] += tau_x + cw[2]
-            tb[1] += tau_y + cw[3]
-            tb[2] += tau_z + cw[4]
+            # Rotors: first-order lag of each rotor's thrust towards its commanded thrust
+            # T_max ((1 - f) c + f c²); the rotor moment (y f, -x f) and drag torque k f.
+            alpha = alphas[i]
+            t0, t1, t2, t3 = thrusts_n[i]
+            c0, c1, c2, c3 = motor_commands[i]
+            c0 = 0.0 if not c0 > 0.0 else (1.0 if c0 > 1.0 else c0)
+            c1 = 0.0 if not c1 > 0.0 else (1.0 if c1 > 1.0 else c1)
+            c2 = 0.0 if not c2 > 0.0 else (1.0 if c2 > 1.0 else c2)
+            c3 = 0.0 if not c3 > 0.0 else (1.0 if c3 > 1.0 else c3)
+            t0 += alpha * (tmax * (omf * c0 + fac * c0 * c0) - t0)
+            t1 += alpha * (tmax * (omf * c1 + fac * c1 * c1) - t1)
+            t2 += alpha * (tmax * (omf * c2 + fac * c2 * c2) - t2)
+            t3 += alpha * (tmax * (omf * c3 + fac * c3 * c3) - t3)
+            thrusts_n[i] = [t0, t1, t2, t3]
+            total = t0 + t1 + t2 + t3
+            tx = ry0 * t0 + ry1 * t1 + ry2 * t2 + ry3 * t3
+            ty = rx0 * t0 + rx1 * t1 + rx2 * t2 + rx3 * t3  # rx: the hubs' x, negated
+            tz = kq0 * t0 + kq1 * t1 + kq2 * t2 + kq3 * t3
+            if crosswind is None:
+                fx = c * (wx_air - vx) + total * r2
+                fy = c * (wy_air - vy) + total * r5
+            else:
+                w1x, w1y, w2x, w2y, w2z = crosswind[i]
+                fx = c * (wx_air - vx) + (total * r2 + w1x)
+                fy = c * (wy_air - vy) + (total * r5 + w1y)
+                tx += w2x
+                ty += w2y
+                tz += w2z
+            fz = c * (wz_air - vz) - mg + total * r8
 
-        # Cables: tension-only spring-dampers between a vehicle point and a load anchor.
-        ls = states[n]
-        lr = rot[n]
-        lf = force[n]
-        lt = torque[n]
-        for k, (i, (ax, ay, az), (bx, by, bz), length, stiff, damp) in enumerate(self._cables):
-            s = states[i]
-            r = rot[i]
-            # Vehicle attach point and its velocity (ω × r in body, rotated to world).
-            pax = s[0] + r[0] * ax + r[1] * ay + r[2] * az
-            pay = s[1] + r[3] * ax + r[4] * ay + r[5] * az
-            paz = s[2] + r[6] * ax + r[7] * ay + r[8] * az
-            ox, oy, oz = s[10], s[11], s[12]
-            cx, cy, cz = oy * az - oz * ay, oz * ax - ox * az, ox * ay - oy * ax
-            vax = s[3] + r[0] * cx + r[1] * cy + r[2] * cz
-            vay = s[4] + r[3] * cx + r[4] * cy + r[5] * cz
-            vaz = s[5] + r[6] * cx + r[7] * cy + r[8] * cz
-            # Load anchor and its velocity.
-            pbx = ls[0] + lr[0] * bx + lr[1] * by + lr[2] * bz
-            pby = ls[1] + lr[3] * bx + lr[4] * by + lr[5] * bz
-            pbz = ls[2] + lr[6] * bx + lr[7] * by + lr[8] * bz
-            ox, oy, oz = ls[10], ls[11], ls[12]
-            cx, cy, cz = oy * bz - oz * by, oz * bx - ox * bz, ox * by - oy * bx
-            vbx = ls[3] + lr[0] * cx + lr[1] * cy + lr[2] * cz
-            vby = ls[4] + lr[3] * cx + lr[4] * cy + lr[5] * cz
-            vbz = ls[5] + lr[6] * cx + lr[7] * cy + lr[8] * cz
-            dx, dy, dz = pbx - pax, pby - pay, pbz - paz
-            dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-            stretch = dist - length
-            self._stretch_m[k] = stretch
-            if stretch <= 0.0:
-                self._tension_n[k] = 0.0
-                continue
-            ux, uy, uz = dx / dist, dy / dist, dz / dist
-            rate = (vbx - vax) * ux + (vby - vay) * uy + (vbz - vaz) * uz
-            tension = stiff * stretch + damp * rate
-            if tension < 0.0:
-                tension = 0.0
-            self._tension_n[k] = tension
-            fx, fy, fz = tension * ux, tension * uy, tension * uz
-            fv = force[i]
-            fv[0] += fx
-            fv[1] += fy
-            fv[2] += fz
-            lf[0] -= fx
-            lf[1] -= fy
-            lf[2] -= fz
-            # Torques: r × (Rᵀ F) in each body's frame.
-            ex = r[0] * fx + r[3] * fy + r[6] * fz
-            ey = r[1] * fx + r[4] * fy + r[7] * fz
-            ez = r[2] * fx + r[5] * fy + r[8] * fz
-            tv = torque[i]
-            tv[0] += ay * ez - az * ey
-            tv[1] += az * ex - ax * ez
-            tv[2] += ax * ey - ay * ex
-            ex = -(lr[0] * fx + lr[3] * fy + lr[6] * fz)
-            ey = -(lr[1] * fx + lr[4] * fy + lr[7] * fz)
-            ez = -(lr[2] * fx + lr[5] * fy + lr[8] * fz)
-            lt[0] += by * ez - bz * ey
-            lt[1] += bz * ex - bx * ez
-            lt[2] += bx * ey - by * ex
+            # Cables: tension-only spring-dampers between a vehicle point and a load anchor.
+            for k, ax, ay, az, bx, by, bz, length, stiff, damp in cables:
+                # Vehicle attach point and its velocity (ω × r in body, rotated to world).
+                pax = px + r0 * ax + r1 * ay + r2 * az
+                pay = py + r3 * ax + r4 * ay + r5 * az
+                paz = pz + r6 * ax + r7 * ay + r8 * az
+                # Load anchor.
+                dx = lpx + l0 * bx + l1 * by + l2 * bz - pax
+                dy = lpy + l3 * bx + l4 * by + l5 * bz - pay
+                dz = lpz + l6 * bx + l7 * by + l8 * bz - paz
+                dist = sqrt(dx * dx + dy * dy + dz * dz)
+                stretch = dist - length
+                stretch_m[k] = stretch
+                if stretch <= 0.0:
+                    tension_n[k] = 0.0
+                    continue
+                cx, cy, cz = oy * az - oz * ay, oz * ax - ox * az, ox * ay - oy * ax
+                vax = vx + r0 * cx + r1 * cy + r2 * cz
+                vay = vy + r3 * cx + r4 * cy + r5 * cz
+                vaz = vz + r6 * cx + r7 * cy + r8 * cz
+                cx, cy, cz = loy * bz - loz * by, loz * bx - lox * bz, lox * by - loy * bx
+                vbx = lvx + l0 * cx + l1 * cy + l2 * cz
+                vby = lvy + l3 * cx + l4 * cy + l5 * cz
+                vbz = lvz + l6 * cx + l7 * cy + l8 * cz
+                ux, uy, uz = dx / dist, dy / dist, dz / dist
+                tension = stiff * stretch + damp * ((vbx - vax) * ux + (vby - vay) * uy
+                                                    + (vbz - vaz) * uz)
+                if tension < 0.0:
+                    tension = 0.0
+                tension_n[k] = tension
+                ux *= tension
+                uy *= tension
+                uz *= tension
+                fx += ux
+                fy += uy
+                fz += uz
+                lfx -= ux
+                lfy -= uy
+                lfz -= uz
+                # Torques: r × (Rᵀ F) in each body's frame.
+                ex = r0 * ux + r3 * uy + r6 * uz
+                ey = r1 * ux + r4 * uy + r7 * uz
+                ez = r2 * ux + r5 * uy + r8 * uz
+                tx += ay * ez - az * ey
+                ty += az * ex - ax * ez
+                tz += ax * ey - ay * ex
+                ex = -(l0 * ux + l3 * uy + l6 * uz)
+                ey = -(l1 * ux + l4 * uy + l7 * uz)
+                ez = -(l2 * ux + l5 * uy + l8 * uz)
+                ltx += by * ez - bz * ey
+                lty += bz * ex - bx * ez
+                ltz += bx * ey - by * ex
 
-        # Ground: penalty normal force and regularised Coulomb friction at each contact point.
-        ground = self.spec.ground
-        if ground.enabled:
-            self._ground_forces(states, rot, force, torque)
+            # Ground: only bodies whose contact points can reach the floor.
+            if ground is not None and pz - reach <= gh:
+                acc = [fx, fy, fz, tx, ty, tz]
+                flags[i] = _contact(ground, contacts, states[i],
+                                    (r0, r1, r2, r3, r4, r5, r6, r7, r8), acc)
+                fx, fy, fz, tx, ty, tz = acc
+            else:
+                flags[i] = False
 
-        # Semi-implicit Euler: rates first, then poses from the new rates.
-        for b, s in enumerate(states):
-            m = masses[b]
-            jx, jy, jz = self._inertia[b]
-            fb = force[b]
-            tb = torque[b]
-            vx = s[3] + dt_s * fb[0] / m
-            vy = s[4] + dt_s * fb[1] / m
-            vz = s[5] + dt_s * fb[2] / m
-            ox, oy, oz = s[10], s[11], s[12]
+            # Semi-implicit Euler: rates first, then poses from the new rates.
+            vx += dt_s * fx / m
+            vy += dt_s * fy / m
+            vz += dt_s * fz / m
             hx, hy, hz = jx * ox, jy * oy, jz * oz
-            ox += dt_s * (tb[0] - (oy * hz - oz * hy)) / jx
-            oy += dt_s * (tb[1] - (oz * hx - ox * hz)) / jy
-            oz += dt_s * (tb[2] - (ox * hy - oy * hx)) / jz
-            qw, qx, qy, qz = s[6], s[7], s[8], s[9]
-            hdt = 0.5 * dt_s
+            ox += dt_s * (tx - (oy * hz - oz * hy)) / jx
+            oy += dt_s * (ty - (oz * hx - ox * hz)) / jy
+            oz += dt_s * (tz - (ox * hy - oy * hx)) / jz
             nw = qw - hdt * (qx * ox + qy * oy + qz * oz)
             nx = qx + hdt * (qw * ox + qy * oz - qz * oy)
             ny = qy + hdt * (qw * oy + qz * ox - qx * oz)
             nz = qz + hdt * (qw * oz + qx * oy - qy * ox)
-            inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-            s[0] += dt_s * vx
-            s[1] += dt_s * vy
-            s[2] += dt_s * vz
-            s[3], s[4], s[5] = vx, vy, vz
-            s[6], s[7], s[8], s[9] = nw * inv, nx * inv, ny * inv, nz * inv
-            s[10], s[11], s[12] = ox, oy, oz
-        self._time_s = t + dt_s
+            inv = 1.0 / sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+            states[i] = [px + dt_s * vx, py + dt_s * vy, pz + dt_s * vz, vx, vy, vz,
+                         nw * inv, nx * inv, ny * inv, nz * inv, ox, oy, oz]
 
-    def _ground_forces(
-        self,
-        states: list[list[float]],
-        rot: list[tuple[float, ...]],
-        force: list[list[float]],
-        torque: list[list[float]],
-    ) -> None:
-        ground = self.spec.ground
-        h = ground.height_m
-        k_n, c_n = ground.stiffness_n_m, ground.damping_n_s_m
-        mu, slip = ground.friction_coefficient, ground.friction_slip_m_s
-        for b, s in enumerate(states):
-            if s[2] - self._reach[b] > h:
-                self._contact_flags[b] = False
-                continue
-            r = rot[b]
-            touching = False
-            ox, oy, oz = s[10], s[11], s[12]
-            for px, py, pz in self._contacts[b]:
-                z = s[2] + r[6] * px + r[7] * py + r[8] * pz
-                depth = h - z
-                if depth <= 0.0:
-                    continue
-                touching = True
-                cx, cy, cz = oy * pz - oz * py, oz * px - ox * pz, ox * py - oy * px
-                vx = s[3] + r[0] * cx + r[1] * cy + r[2] * cz
-                vy = s[4] + r[3] * cx + r[4] * cy + r[5] * cz
-                vz = s[5] + r[6] * cx + r[7] * cy + r[8] * cz
-                normal = k_n * depth - c_n * vz
-                if normal <= 0.0:
-                    continue
-                speed = math.sqrt(vx * vx + vy * vy)
-                scale = mu * normal / (speed if speed > slip else slip)
-                fx, fy, fz = -scale * vx, -scale * vy, normal
-                fb = force[b]
-                fb[0] += fx
-                fb[1] += fy
-                fb[2] += fz
-                ex = r[0] * fx + r[3] * fy + r[6] * fz
-                ey = r[1] * fx + r[4] * fy + r[7] * fz
-                ez = r[2] * fx + r[5] * fy + r[8] * fz
-                tb = torque[b]
-                tb[0] += py * ez - pz * ey
-                tb[1] += pz * ex - px * ez
-                tb[2] += px * ey - py * ex
-            self._contact_flags[b] = touching
+        m, jx, jy, jz, reach, contacts = self._load_consts
+        if ground is not None and lpz - reach <= gh:
+            acc = [lfx, lfy, lfz, ltx, lty, ltz]
+            flags[n] = _contact(ground, contacts, states[n], (l0, l1, l2, l3, l4, l5, l6, l7, l8),
+                                acc)
+            lfx, lfy, lfz, ltx, lty, ltz = acc
+        else:
+            flags[n] = False
+        lvx += dt_s * lfx / m
+        lvy += dt_s * lfy / m
+        lvz += dt_s * lfz / m
+        hx, hy, hz = jx * lox, jy * loy, jz * loz
+        lox += dt_s * (ltx - (loy * hz - loz * hy)) / jx
+        loy += dt_s * (lty - (loz * hx - lox * hz)) / jy
+        loz += dt_s * (ltz - (lox * hy - loy * hx)) / jz
+        nw = lqw - hdt * (lqx * lox + lqy * loy + lqz * loz)
+        nx = lqx + hdt * (lqw * lox + lqy * loz - lqz * loy)
+        ny = lqy + hdt * (lqw * loy + lqz * lox - lqx * loz)
+        nz = lqz + hdt * (lqw * loz + lqx * loy - lqy * lox)
+        inv = 1.0 / sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        states[n] = [lpx + dt_s * lvx, lpy + dt_s * lvy, lpz + dt_s * lvz, lvx, lvy, lvz,
+                     nw * inv, nx * inv, ny * inv, nz * inv, lox, loy, loz]
+        self._time_s = t + dt_s
 
     def _air_velocity(self, t: float) -> Vec3:
         wind = self.spec.wind
@@ -387,6 +391,47 @@ class World:
         u = self._rng.uniform(-1.0, 1.0, size=(self.n_vehicles, 5))
         f, m = cw.force_n, cw.torque_n_m
         self._crosswind = [(f * a, f * b, m * c, m * d, m * e) for a, b, c, d, e in u.tolist()]
+
+
+def _contact(
+    ground: tuple[float, float, float, float, float],
+    points: tuple[Vec3, ...],
+    s: list[float],
+    r: tuple[float, ...],
+    acc: list[float],
+) -> bool:
+    """Add the floor's penalty normal force and regularised Coulomb friction at each contact
+    point of body state s (rotation r, row-major body→world) to acc = [F world, τ body]; True
+    when a point is below the floor. ground = (height, k, c, μ, slip speed)."""
+    h, k_n, c_n, mu, slip = ground
+    r0, r1, r2, r3, r4, r5, r6, r7, r8 = r
+    ox, oy, oz = s[10], s[11], s[12]
+    touching = False
+    for px, py, pz in points:
+        depth = h - (s[2] + r6 * px + r7 * py + r8 * pz)
+        if depth <= 0.0:
+            continue
+        touching = True
+        cx, cy, cz = oy * pz - oz * py, oz * px - ox * pz, ox * py - oy * px
+        vx = s[3] + r0 * cx + r1 * cy + r2 * cz
+        vy = s[4] + r3 * cx + r4 * cy + r5 * cz
+        vz = s[5] + r6 * cx + r7 * cy + r8 * cz
+        normal = k_n * depth - c_n * vz
+        if normal <= 0.0:
+            continue
+        speed = math.sqrt(vx * vx + vy * vy)
+        scale = mu * normal / (speed if speed > slip else slip)
+        fx, fy, fz = -scale * vx, -scale * vy, normal
+        acc[0] += fx
+        acc[1] += fy
+        acc[2] += fz
+        ex = r0 * fx + r3 * fy + r6 * fz
+        ey = r1 * fx + r4 * fy + r7 * fz
+        ez = r2 * fx + r5 * fy + r8 * fz
+        acc[3] += py * ez - pz * ey
+        acc[4] += pz * ex - px * ez
+        acc[5] += px * ey - py * ex
+    return touching
 
 
 def _initial(position: Sequence[float], yaw_rad: float) -> list[float]:

@@ -123,3 +123,41 @@ def test_equal_seeds_give_identical_runs_and_other_seeds_differ():
 
     assert final(4) == final(4)
     assert final(4) != final(5)
+
+
+def test_listing_the_cables_in_another_order_gives_the_same_motion():
+    # Everything on the floor, then an uneven climb: contacts, friction, both cables and the
+    # load's torques all act; only the order of the load's force sums may differ (rounding).
+    base = two_quads_and_bar(0.08, ground=True, damping=4.0)
+    base = WorldSpec(**{**base.__dict__, "load_start_enu_m": (0.0, 0.0, 0.0)})
+    swapped = WorldSpec(**{**base.__dict__, "cables": base.cables[::-1]})
+    worlds = [World(base), World(swapped)]
+    cmd = [[0.63, 0.63, 0.632, 0.632], [0.62] * 4]
+    for _ in range(1500):
+        for world in worlds:
+            world.step(0.001, cmd)
+    a, b = worlds
+    assert not a.load_on_ground, "the scenario must lift the load"
+    for i in range(2):
+        for x, y in zip(a.vehicle(i).position_enu_m, b.vehicle(i).position_enu_m, strict=True):
+            assert x == pytest.approx(y, abs=1e-12)
+    for x, y in zip(a.load().q_enu_flu, b.load().q_enu_flu, strict=True):
+        assert x == pytest.approx(y, abs=1e-12)
+    assert a.cable_tensions_n == pytest.approx(b.cable_tensions_n[::-1], abs=1e-9)
+
+
+def test_motor_lag_is_first_order_at_whatever_step_size_is_used():
+    quad = VehicleSpec(thrust_curve_factor=0.4, motor_time_constant_s=0.03)
+    spec = WorldSpec(vehicles=(quad,), start_enu_m=((0.0, 0.0, 10.0),), start_yaw_rad=(0.0,),
+                     load=LoadSpec(), load_start_enu_m=(0.0, 0.0, 1.0), load_start_yaw_rad=0.0,
+                     cables=())
+    world = World(spec)
+    target = quad.max_thrust_per_rotor_n * (0.6 * 0.5 + 0.4 * 0.25)  # command 0.5 on the curve
+    world.step(0.001, [[0.5, 0.5, 0.5, 2.0]])  # the last command is clipped to 1
+    first = target * (1.0 - math.exp(-0.001 / 0.03))
+    assert world.rotor_thrusts_n(0)[0] == pytest.approx(first, rel=1e-12)
+    full = quad.max_thrust_per_rotor_n * (1.0 - math.exp(-0.001 / 0.03))
+    assert world.rotor_thrusts_n(0)[3] == pytest.approx(full, rel=1e-12)
+    world.step(0.005, [[0.5] * 4])
+    second = first + (target - first) * (1.0 - math.exp(-0.005 / 0.03))
+    assert world.rotor_thrusts_n(0)[0] == pytest.approx(second, rel=1e-12)
