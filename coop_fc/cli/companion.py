@@ -22,6 +22,7 @@ from coop_fc.adapters.natnet_source import NatNetSource
 from coop_fc.adapters.team_link import TeamLink
 from coop_fc.app.companion import Companion
 from coop_fc.app.config import CompanionConfig, load_config
+from coop_fc.cli.options import add_overrides
 from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
 from coop_fc.flightlog.writer import LogHeader, LogWriter, git_revision
 from coop_fc.typed_config import to_dict
@@ -30,14 +31,7 @@ from coop_fc.typed_config import to_dict
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("companion", help="run one drone's companion (MAVLink, mocap, bus)")
     p.add_argument("--config", required=True, type=Path, metavar="FILE.toml")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a configuration value (repeatable)",
-    )
+    add_overrides(p, "a configuration value")
     p.add_argument(
         "--log-file",
         type=Path,

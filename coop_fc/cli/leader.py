@@ -8,6 +8,7 @@ import threading
 
 from coop_fc.bus.session import BusError, BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
+from coop_fc.cli.options import add_overrides
 from coop_fc.typed_config import apply_overrides, load, load_file
 
 
@@ -20,14 +21,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     p.add_argument("--bus", metavar="FILE", help="bus settings TOML (see configs/zenoh/)")
     p.add_argument("--team", help="team name (overrides the bus file)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a bus setting, e.g. --set mode=client",
-    )
+    add_overrides(p, "a bus setting, e.g. --set mode=client")
     p.add_argument(
         "--wait-s",
         type=float,

@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from coop_fc.cli.options import add_overrides
+
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser(
@@ -53,14 +55,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="FILE",
         help="TOML of AgentParams values (partial: the logged ones fill the rest)",
     )
-    replay.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        dest="overrides",
-        help="override one AgentParams field (repeatable)",
-    )
+    add_overrides(replay, "one AgentParams field")
     replay.add_argument(
         "--out",
         type=Path,

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from coop_fc.cli.options import add_overrides
 from sitl.thesis.reproduce import TARGETS, reproduce
 
 
@@ -34,14 +35,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="FILE.toml",
         help="TOML merged over the target's shipped table (configs/reproduce/)",
     )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override one table entry, e.g. --set load.mass_kg=1.2 (repeatable)",
-    )
+    add_overrides(p, "one table entry, e.g. --set load.mass_kg=1.2")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     p.set_defaults(func=run)
 

@@ -12,13 +12,14 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from coop_fc.cli.options import add_overrides
+
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser("sim", help="fly a scenario in lockstep SITL and judge it")
     p.add_argument("scenario", help="scenario name in configs/scenarios, or a path to a TOML file")
     p.add_argument("--out", required=True, type=Path, help="output directory")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a scenario key, e.g. --set seed=3")
+    add_overrides(p, "a scenario key, e.g. --set seed=3")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=main)
 
@@ -30,7 +31,7 @@ def main(args: argparse.Namespace) -> int:
     from sitl.scenario import load_scenario
     from sitl.truth_log import write_truth_log
 
-    loaded = load_scenario(args.scenario, tuple(args.set))
+    loaded = load_scenario(args.scenario, tuple(args.overrides))
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     with tqdm(desc=loaded.scenario.name, unit="sim s", leave=False) as bar:

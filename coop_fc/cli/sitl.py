@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from coop_fc.cli.options import add_overrides
 from sitl.mocap.mocap_model import MocapNoise
 from sitl.mocap.natnet_server import NatNetConfig
 from sitl.process import Ports, ProcessOptions, serve
@@ -15,14 +16,7 @@ from sitl.scenario import load_scenario
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO", help="name in configs/scenarios or a .toml path")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario value (repeatable)",
-    )
+    add_overrides(p, "a scenario value")
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
     p.add_argument(
         "--out",
