@@ -232,12 +232,18 @@ def run(
     step = 0
     next_progress = 1.0
     observed_stamp_s: float | None = None
+    # Per-step work hoisted into locals: this loop runs at the physics rate.
+    world_step = world.step
+    inner_updates = [c.update for c in inner]
+    to_ned_frd = ned.q_ned_frd_from_enu_flu
+    to_frd = ned.flu_to_frd
+    stopped = [(0.0, 0.0, 0.0, 0.0)] * n
     while True:
         t = world.time_s
         control_tick = step % control_every == 0
         inner_tick = step % inner_every == 0
         capture = t + 1e-9 >= mocap.next_sample_s
-        if control_tick or inner_tick or capture:  # the truth is read only when used
+        if control_tick or capture:  # the truth is read only when used
             truth = world.vehicles()
         if capture:
             mocap.capture(t, [s.position_enu_m for s in truth] + [world.load().position_enu_m])
@@ -292,17 +298,15 @@ def run(
             if t >= max_duration_s:
                 break
         if inner_tick:
-            for i in range(n):
-                if armed:
-                    s = truth[i]
-                    q_sp, thrust = setpoints[i]
-                    motors[i] = inner[i].update(
-                        q_sp, thrust, ned.q_ned_frd_from_enu_flu(s.q_enu_flu),
-                        ned.flu_to_frd(s.omega_flu_rad_s),
-                    )
-                else:
-                    motors[i] = (0.0, 0.0, 0.0, 0.0)
-        world.step(dt, motors)
+            if armed:
+                motors = [
+                    update(q_sp, thrust, to_ned_frd(q_enu_flu), to_frd(omega_flu))
+                    for update, (q_sp, thrust), (q_enu_flu, omega_flu)
+                    in zip(inner_updates, setpoints, world.vehicle_attitudes(), strict=True)
+                ]
+            else:
+                motors = stopped
+        world_step(dt, motors)
         step += 1
         if progress is not None and world.time_s >= next_progress:
             progress(world.time_s)

@@ -129,6 +129,12 @@ class World:
     def vehicles(self) -> list[BodyState]:
         return [_view(s) for s in self._state[: self.n_vehicles]]
 
+    def vehicle_attitudes(self) -> list[tuple[Quat, Vec3]]:
+        """Each vehicle's (q_enu_flu, omega_flu_rad_s), all an inner loop reads: cheaper than
+        `vehicles()` at the inner-loop rate."""
+        return [((s[6], s[7], s[8], s[9]), (s[10], s[11], s[12]))
+                for s in self._state[: self.n_vehicles]]
+
     @property
     def cable_tensions_n(self) -> tuple[float, ...]:
         """Tension of each cable after the last step, N (>= 0; 0 when slack)."""
