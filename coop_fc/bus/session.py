@@ -34,8 +34,10 @@ class BusError(RuntimeError):
 class TlsSettings:
     """Paths to PEM files for zenoh's TLS links (`tls/...` endpoints).
 
-    `root_ca_certificate` verifies the other side; a listener needs its certificate and key; with
-    `mutual = true` connectors must present `connect_certificate`/`connect_private_key` too.
+    `root_ca_certificate` verifies the other side (a listener's certificate, and with `mutual` a
+    connector's); a `tls/` listener needs its certificate and key. `mutual = true` (zenoh's
+    `enable_mtls`) must be set on both sides: the listener then demands a client certificate and
+    a connector presents `connect_certificate`/`connect_private_key` only when it is set.
     """
 
     root_ca_certificate: str
@@ -51,8 +53,8 @@ class TlsSettings:
             raise ValueError("listen_certificate and listen_private_key go together")
         if bool(self.connect_certificate) != bool(self.connect_private_key):
             raise ValueError("connect_certificate and connect_private_key go together")
-        if self.mutual and not self.connect_certificate:
-            raise ValueError("mutual TLS needs connect_certificate and connect_private_key")
+        if self.connect_certificate and not self.mutual:
+            raise ValueError("connect_certificate is presented only with mutual = true")
 
 
 @dataclass(frozen=True)
@@ -88,6 +90,8 @@ class BusSettings:
                 raise ValueError(f"endpoint {endpoint!r} must start with one of {_SCHEMES}")
             if endpoint.startswith("tls/") and self.tls is None:
                 raise ValueError(f"endpoint {endpoint!r} needs a [tls] table")
+        if self.tls is not None:
+            self._validate_tls(self.tls)
         if self.mode == "client" and not self.connect:
             raise ValueError("client mode needs the router's endpoint in 'connect'")
         if self.mode == "router" and not self.listen:
@@ -95,9 +99,27 @@ class BusSettings:
         if self.connect_timeout_s <= 0.0:
             raise ValueError(f"connect_timeout_s must be > 0, got {self.connect_timeout_s}")
 
+    def _validate_tls(self, tls: TlsSettings) -> None:
+        tls.validate()
+        tls_listen = [e for e in self.listen if e.startswith("tls/")]
+        # a peer also dials the tls/ endpoints it discovers by scouting
+        dials_tls = any(e.startswith("tls/") for e in self.connect) or (
+            self.mode == "peer" and bool(tls_listen))
+        if tls_listen and not tls.listen_certificate:
+            raise ValueError(f"listening on {tls_listen[0]!r} needs listen_certificate and "
+                             "listen_private_key")
+        if tls.mutual and dials_tls and not tls.connect_certificate:
+            raise ValueError("mutual TLS: connecting over tls/ needs connect_certificate and "
+                             "connect_private_key")
+
 
 def zenoh_config(settings: BusSettings) -> zenoh.Config:
-    """The zenoh.Config for `settings` (reads the password file; BusError if it cannot)."""
+    """The zenoh.Config for `settings` (reads the password file). BusError if the settings break
+    a rule (settings built in code get the checks a TOML file gets) or a file cannot be read."""
+    try:
+        settings.validate()
+    except ValueError as e:
+        raise BusError(f"bus settings: {e}") from None
     conf = zenoh.Config()
 
     def put(key: str, value: object) -> None:

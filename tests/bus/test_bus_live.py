@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import pytest
 
@@ -14,22 +12,12 @@ from coop_fc.bus.command_gate import CommandGate
 from coop_fc.bus.schema import LeaderCommand, StatusEvent
 from coop_fc.bus.session import AuthSettings, BusError, BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
+from tests.bus.polling import wait_for
 from tests.netutil import free_tcp_port, unique_team
 
 pytestmark = pytest.mark.process
 
 LIMITS = CommandLimits(Geofence((-3.0, -3.0, 0.0), (3.0, 3.0, 2.5)), max_step_m=2.0)
-
-
-def wait_for(poll: Callable[[], Any], timeout_s: float = 5.0) -> Any:
-    """Call `poll` until it returns something truthy; fail after `timeout_s`."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        result = poll()
-        if result:
-            return result
-        time.sleep(0.02)
-    raise AssertionError(f"nothing after {timeout_s} s")
 
 
 def test_companion_gate_rejects_and_reports_on_its_status_key() -> None:

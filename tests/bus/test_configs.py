@@ -29,3 +29,27 @@ def test_bad_bus_settings_name_the_key() -> None:
         load(BusSettings, {"listen": ["tls/127.0.0.1:7447"]}, source="x.toml")
     with pytest.raises(ConfigError, match="mode: must be one of"):
         load(BusSettings, {"mode": "server"}, source="x.toml")
+
+
+def test_tls_settings_that_zenoh_would_not_honour_are_refused() -> None:
+    ca = {"root_ca_certificate": "ca.pem"}
+    with pytest.raises(ConfigError, match="needs listen_certificate and listen_private_key"):
+        load(BusSettings, {"mode": "router", "listen": ["tls/0.0.0.0:7447"], "tls": ca},
+             source="x.toml")
+    client = {"mode": "client", "listen": [], "connect": ["tls/10.0.0.1:7447"]}
+    with pytest.raises(ConfigError, match="mutual TLS: connecting over tls/ needs"):
+        load(BusSettings, {**client, "tls": {**ca, "mutual": True}}, source="x.toml")
+    with pytest.raises(ConfigError, match="presented only with mutual = true"):
+        load(BusSettings, {**client, "tls": {**ca, "connect_certificate": "c.pem",
+                                             "connect_private_key": "k.pem"}}, source="x.toml")
+    # a router that only listens demands client certificates without having one itself
+    router = load(BusSettings, {"mode": "router", "listen": ["tls/0.0.0.0:7447"],
+                                "tls": {**ca, "listen_certificate": "r.pem",
+                                        "listen_private_key": "r-key.pem", "mutual": True}},
+                  source="x.toml")
+    assert router.tls is not None and router.tls.mutual
+
+
+def test_settings_built_in_code_are_checked_too() -> None:
+    with pytest.raises(BusError, match="bus settings: client mode needs the router's endpoint"):
+        zenoh_config(BusSettings(mode="client"))
