@@ -411,32 +411,35 @@ def _contact(
     when a point is below the floor. ground = (height, k, c, μ, slip speed)."""
     h, k_n, c_n, mu, slip = ground
     r0, r1, r2, r3, r4, r5, r6, r7, r8 = r
+    pz0, vx0, vy0, vz0 = s[2], s[3], s[4], s[5]
     ox, oy, oz = s[10], s[11], s[12]
+    fx0, fy0, fz0, tx0, ty0, tz0 = acc
     touching = False
     for px, py, pz in points:
-        depth = h - (s[2] + r6 * px + r7 * py + r8 * pz)
+        depth = h - (pz0 + r6 * px + r7 * py + r8 * pz)
         if depth <= 0.0:
             continue
         touching = True
         cx, cy, cz = oy * pz - oz * py, oz * px - ox * pz, ox * py - oy * px
-        vx = s[3] + r0 * cx + r1 * cy + r2 * cz
-        vy = s[4] + r3 * cx + r4 * cy + r5 * cz
-        vz = s[5] + r6 * cx + r7 * cy + r8 * cz
+        vz = vz0 + r6 * cx + r7 * cy + r8 * cz
         normal = k_n * depth - c_n * vz
         if normal <= 0.0:
             continue
+        vx = vx0 + r0 * cx + r1 * cy + r2 * cz
+        vy = vy0 + r3 * cx + r4 * cy + r5 * cz
         speed = math.sqrt(vx * vx + vy * vy)
         scale = mu * normal / (speed if speed > slip else slip)
-        fx, fy, fz = -scale * vx, -scale * vy, normal
-        acc[0] += fx
-        acc[1] += fy
-        acc[2] += fz
-        ex = r0 * fx + r3 * fy + r6 * fz
-        ey = r1 * fx + r4 * fy + r7 * fz
-        ez = r2 * fx + r5 * fy + r8 * fz
-        acc[3] += py * ez - pz * ey
-        acc[4] += pz * ex - px * ez
-        acc[5] += px * ey - py * ex
+        fx, fy = -scale * vx, -scale * vy
+        fx0 += fx
+        fy0 += fy
+        fz0 += normal
+        ex = r0 * fx + r3 * fy + r6 * normal
+        ey = r1 * fx + r4 * fy + r7 * normal
+        ez = r2 * fx + r5 * fy + r8 * normal
+        tx0 += py * ez - pz * ey
+        ty0 += pz * ex - px * ez
+        tz0 += px * ey - py * ex
+    acc[:] = fx0, fy0, fz0, tx0, ty0, tz0
     return touching
 
 
