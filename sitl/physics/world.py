@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -96,7 +97,8 @@ class World:
         self._ground = ((gnd.height_m, gnd.stiffness_n_m, gnd.damping_n_s_m,
                          gnd.friction_coefficient, gnd.friction_slip_m_s)
                         if gnd.enabled else None)
-        self._vehicle_consts = []
+        # Per vehicle, in the order `step` unpacks them (mixed floats and tuples).
+        self._vehicle_consts: list[tuple[Any, ...]] = []
         for i, v in enumerate(spec.vehicles):
             if len(self._rotors[i]) != 4:
                 raise ValueError(f"vehicle {i}: expected 4 rotors, got {len(self._rotors[i])}")
@@ -178,9 +180,9 @@ class World:
             e += 0.5 * (inertia[0] * s[10] ** 2 + inertia[1] * s[11] ** 2 + inertia[2] * s[12] ** 2)
         load = self._state[self.n_vehicles]
         for i, attach, anchor, length, k, _ in self._cables:
-            a = _point(self._state[i], attach)
-            b = _point(load, anchor)
-            stretch = math.dist(a, b) - length
+            pa = _point(self._state[i], attach)
+            pb = _point(load, anchor)
+            stretch = math.dist(pa, pb) - length
             if stretch > 0.0:
                 e += 0.5 * k * stretch * stretch
         return e

@@ -1,6 +1,8 @@
 """Real-time factor of lockstep flights at 1 kHz physics, inner loops and the control core included.
 
 Targets: thesis-experiment (2 quadrotors + bar + 2 cables) >= 20x real time; 16 vehicles >= 2x.
+The machine is shared and noisy: each figure is the best of `REPEATS` runs, wall clock (the
+target) and process CPU time (less sensitive to other load).
 """
 
 from __future__ import annotations
@@ -13,11 +15,19 @@ from sitl.lockstep import run
 from sitl.physics.spec import CableSpec, LoadSpec
 from sitl.scenario import LoadedScenario, build_world_spec, load_scenario
 
+REPEATS = 3
 
-def _factor(loaded: LoadedScenario, duration_s: float) -> float:
-    t0 = time.perf_counter()
-    result = run(loaded, max_duration_s=duration_s)
-    return result.duration_s / (time.perf_counter() - t0)
+
+def _factors(loaded: LoadedScenario, duration_s: float) -> tuple[float, float]:
+    """Best (wall, CPU) real-time factors over REPEATS runs."""
+    wall = cpu = 0.0
+    for _ in range(REPEATS):
+        t0, c0 = time.perf_counter(), time.process_time()
+        result = run(loaded, max_duration_s=duration_s)
+        t1, c1 = time.perf_counter(), time.process_time()
+        wall = max(wall, result.duration_s / (t1 - t0))
+        cpu = max(cpu, result.duration_s / (c1 - c0))
+    return wall, cpu
 
 
 def sixteen_vehicles() -> LoadedScenario:
@@ -47,9 +57,10 @@ def sixteen_vehicles() -> LoadedScenario:
 
 
 def main() -> None:
-    two = _factor(load_scenario("thesis-experiment"), 60.0)
+    print(f"best of {REPEATS} runs; wall clock (CPU time)")
+    two, two_cpu = _factors(load_scenario("thesis-experiment"), 60.0)
     print(f"thesis-experiment (2 quads + bar, 1 kHz, whole mission): {two:6.1f}x real time "
-          f"(target >= 20x)")
-    many = _factor(sixteen_vehicles(), 5.0)
+          f"({two_cpu:.1f}x) (target >= 20x)")
+    many, many_cpu = _factors(sixteen_vehicles(), 5.0)
     print(f"16 vehicles + load, 1 kHz, 5 s of take-off:              {many:6.1f}x real time "
-          f"(target >= 2x)")
+          f"({many_cpu:.1f}x) (target >= 2x)")
