@@ -32,6 +32,8 @@ from collections.abc import Callable, Mapping
 from functools import cache
 from typing import Any
 
+from coop_fc.core.records import record
+
 Encoder = Callable[[Any], Any]
 Decoder = Callable[[Any], Any]
 
@@ -168,11 +170,13 @@ def _dataclass_encoder(cls: type) -> Encoder:
     hints = _hints(cls)
     fields = [(f.name, encoder(hints[f.name])) for f in dataclasses.fields(cls)]
     if all(enc is _identity for _, enc in fields) and not hasattr(cls, "__slots__"):
-        names = frozenset(name for name, _ in fields)
+        # Field order, always: an instance dict with extra keys (a cached property) or filled in
+        # another order must still give the same bytes in every process.
+        names = tuple(name for name, _ in fields)
 
         def enc_plain(obj: Any) -> Any:
             d = vars(obj)
-            return dict(d) if d.keys() == names else {n: d[n] for n in names}
+            return dict(d) if tuple(d) == names else {n: d[n] for n in names}
 
         return enc_plain
     return lambda obj: {name: enc(getattr(obj, name)) for name, enc in fields}
@@ -227,6 +231,8 @@ def decoder(tp: Any) -> Decoder:
 
 
 def _decode_float(v: Any) -> float:
+    if type(v) is float:
+        return v
     if isinstance(v, bool) or not isinstance(v, int | float | str):
         raise CodecError(f"expected a number, got {v!r}")
     return float(v)
@@ -291,6 +297,7 @@ def _dataclass_decoder(cls: type) -> Decoder:
     fields = [(f.name, decoder(hints[f.name])) for f in dataclasses.fields(cls) if f.init]
     names = {name for name, _ in fields}
     label = cls.__qualname__
+    make = _record_maker(cls)
 
     def dec_dataclass(d: Any) -> Any:
         if not isinstance(d, dict):
@@ -304,9 +311,21 @@ def _dataclass_decoder(cls: type) -> Decoder:
         if len(d) != len(kwargs):
             extra = sorted(set(d) - names)
             raise CodecError(f"{label}: unknown field(s) {', '.join(extra)}")
-        return cls(**kwargs)
+        return make(kwargs)
 
     return dec_dataclass
+
+
+def _record_maker(cls: type) -> Callable[[dict[str, Any]], Any]:
+    """`cls(**values)`, by `core.records.record` when that builds the same instance: the
+    dataclass-generated `__init__` (a frozen one sets each field through `object.__setattr__`,
+    most of a decode's time), no `__post_init__`, no slots, every field an `__init__` argument."""
+    init = cls.__dict__.get("__init__")
+    generated = getattr(getattr(init, "__code__", None), "co_filename", "") == "<string>"
+    if (generated and not hasattr(cls, "__post_init__") and not hasattr(cls, "__slots__")
+            and all(f.init for f in dataclasses.fields(cls))):
+        return lambda values: record(cls, values)
+    return lambda values: cls(**values)
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -329,13 +348,43 @@ def _replace_non_finite(value: Any) -> Any:
     return value
 
 
+_COMPACT = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+# The C encoder `JSONEncoder.encode` builds on every call, built once (no circular-reference
+# markers: records are trees). Same bytes as `json.dumps(data, separators=(",", ":"))`.
+_C_ENCODE = (
+    json.encoder.c_make_encoder(  # type: ignore[attr-defined]
+        None, _COMPACT.default, json.encoder.encode_basestring_ascii, None, ":", ",", False,
+        False, False)
+    if getattr(json.encoder, "c_make_encoder", None) is not None else None
+)
+
+
+def _compact(data: Any) -> str:
+    return "".join(_C_ENCODE(data, 0)) if _C_ENCODE is not None else _COMPACT.encode(data)
+
+
 def dumps(data: Any) -> bytes:
     """Compact JSON bytes of JSON-compatible data; non-finite floats become strings."""
     try:
-        text = json.dumps(data, separators=(",", ":"), allow_nan=False)
+        text = _compact(data)
     except ValueError:
-        text = json.dumps(_replace_non_finite(data), separators=(",", ":"), allow_nan=False)
+        text = _compact(_replace_non_finite(data))
     return text.encode()
+
+
+_SCAN = json.JSONDecoder().scan_once
+
+
+def loads(payload: bytes | str) -> Any:
+    """`json.loads` of one compact JSON document, without its per-call wrappers (encoding
+    detection, whitespace matching): replay parses two payloads per tick."""
+    text = payload.decode() if isinstance(payload, bytes) else payload
+    try:
+        value, end = _SCAN(text, 0)
+    except (StopIteration, ValueError):
+        end = -1
+    # Surrounding whitespace, trailing data or a syntax error: json.loads accepts or explains it.
+    return value if end == len(text) else json.loads(text)
 
 
 def encode(obj: Any) -> bytes:
@@ -345,7 +394,7 @@ def encode(obj: Any) -> bytes:
 
 def decode(cls: type[Any], payload: bytes | str) -> Any:
     """Inverse of `encode`."""
-    return from_jsonable(cls, json.loads(payload))
+    return from_jsonable(cls, loads(payload))
 
 
 @cache

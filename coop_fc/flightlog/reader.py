@@ -1,24 +1,32 @@
 """Flight-log reader: metadata, time-ordered records and pyulog-style columns from an MCAP log.
 
-The file is read sequentially with the mcap library's stream reader, so a log whose writer was
-killed (no summary, a partial record at the end) opens with everything up to its last complete
-chunk; `FlightLog.truncated` says so. Times are integer µs: `log_time_us` on the shared
+The file is read sequentially, so a log whose writer was killed (no summary, a partial record at
+the end) opens with everything up to its last complete chunk; `FlightLog.truncated` says so.
+Records are framed here with `struct` (opcode, length) and message records split the same way;
+chunks, schemas, channels, metadata, header and footer are parsed and decompressed by the mcap
+library, and the indexes, which a sequential read does not need, are skipped: the library's
+stream reader spends most of a log's opening time reading message records and indexes field by
+field. Times are integer µs: `log_time_us` on the shared
 (wall-clock-anchored) time base, `mono_us` the writer's monotonic stamp.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import math
+import struct
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Header, McapRecord, Metadata, Schema
+from mcap.stream_reader import get_chunk_data_stream
 
 from coop_fc.flightlog import codec
 from coop_fc.flightlog.writer import (
@@ -66,40 +74,15 @@ class FlightLog:
         self._load()
 
     def _load(self) -> None:
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
-        finished = False
-        with self.path.open("rb") as f:
-            reader = StreamReader(f, record_size_limit=1 << 30)
-            try:
-                for rec in reader.records:
-                    if isinstance(rec, Message):
-                        ch = channels[rec.channel_id]
-                        r = LogRecord(
-                            ch.topic, rec.log_time // 1000, rec.publish_time // 1000, rec.data
-                        )
-                        self._records.append(r)
-                        self._by_topic[ch.topic].append(r)
-                    elif isinstance(rec, Channel):
-                        channels[rec.id] = rec
-                        schema = schemas.get(rec.schema_id)
-                        name = schema.name if schema else ""
-                        body = json.loads(schema.data) if schema and schema.data else {}
-                        py = rec.metadata.get("python_type", "")
-                        self._channel_meta[rec.topic] = (name, body, py)
-                        self._by_topic.setdefault(rec.topic, [])
-                    elif isinstance(rec, Schema):
-                        schemas[rec.id] = rec
-                    elif isinstance(rec, Metadata):
-                        self.metadata[rec.name] = dict(rec.metadata)
-                    elif isinstance(rec, Footer):
-                        finished = True
-                    elif isinstance(rec, Header):
-                        self.profile = rec.profile
-            except McapError as e:
-                if not self._records and not self.metadata:
-                    raise LogFormatError(f"{self.path}: not an MCAP file ({e})") from None
-                self.truncation = f"{type(e).__name__} {e}".strip()
+        self._schemas: dict[int, Schema] = {}
+        self._channels: dict[int, Channel] = {}
+        data = self.path.read_bytes()
+        if data[:len(_MAGIC)] != _MAGIC:
+            raise LogFormatError(f"{self.path}: not an MCAP file (no MCAP magic)")
+        try:
+            finished = self._split(data, len(_MAGIC), top_level=True)
+        except McapError as e:
+            raise LogFormatError(f"{self.path}: malformed MCAP record ({e})") from None
         if not finished:
             self.truncated = True
             self.truncation = self.truncation or "no footer"
@@ -113,8 +96,72 @@ class FlightLog:
                 f"{self.path}: log schema version {version} is newer than this coop-fc "
                 f"({SCHEMA_VERSION}); upgrade coop-fc to read it"
             )
+        del self._schemas, self._channels
         # Stable sort: keeps write order on equal stamps.
         self._sorted = sorted(self._records, key=lambda r: r.log_time_us)
+
+    def _load_record(self, rec: McapRecord) -> None:
+        if isinstance(rec, Channel):
+            self._channels[rec.id] = rec
+            schema = self._schemas.get(rec.schema_id)
+            name = schema.name if schema else ""
+            body = json.loads(schema.data) if schema and schema.data else {}
+            py = rec.metadata.get("python_type", "")
+            self._channel_meta[rec.topic] = (name, body, py)
+            self._by_topic.setdefault(rec.topic, [])
+        elif isinstance(rec, Schema):
+            self._schemas[rec.id] = rec
+        elif isinstance(rec, Metadata):
+            self.metadata[rec.name] = dict(rec.metadata)
+        elif isinstance(rec, Header):
+            self.profile = rec.profile
+
+    def _unknown_channel(self, channel_id: int) -> LogFormatError:
+        return LogFormatError(f"{self.path}: message on channel {channel_id} before its channel")
+
+    def _split(self, data: bytes, offset: int, *, top_level: bool) -> bool:
+        """Load the records of `data` (the file after its magic, or a decompressed chunk) from
+        `offset`; True when the file's footer was reached. A record cut short ends the file
+        (sets `truncation`), or is an error inside a chunk."""
+        size = len(data)
+        head = _RECORD_HEAD.unpack_from
+        message = _MESSAGE_HEAD.unpack_from
+        channels = self._channels
+        records = self._records
+        by_topic = self._by_topic
+        while offset < size:
+            end = offset + _RECORD_HEAD.size
+            if end <= size:
+                opcode, length = head(data, offset)
+                body = end
+                end = body + length
+            if end > size:
+                where = f"record at byte {offset} of {size} cut short"
+                if not top_level:
+                    raise LogFormatError(f"{self.path}: chunk {where}")
+                self.truncation = where
+                return False
+            offset = end
+            if opcode == Opcode.MESSAGE:
+                if length < _MESSAGE_HEAD.size:
+                    raise LogFormatError(f"{self.path}: message record of {length} bytes")
+                channel_id, _sequence, log_time, publish_time = message(data, body)
+                ch = channels.get(channel_id)
+                if ch is None:
+                    raise self._unknown_channel(channel_id)
+                r = LogRecord(ch.topic, log_time // 1000, publish_time // 1000,
+                              data[body + _MESSAGE_HEAD.size:offset])
+                records.append(r)
+                by_topic[r.topic].append(r)
+            elif opcode == Opcode.CHUNK and top_level:
+                chunk = Chunk.read(ReadDataStream(io.BytesIO(data[body:end])))
+                stream, chunk_size = get_chunk_data_stream(chunk)
+                self._split(stream.read(chunk_size), 0, top_level=False)
+            elif opcode == Opcode.FOOTER and top_level:
+                return True
+            elif opcode in _PARSED:
+                self._load_record(_PARSED[opcode](ReadDataStream(io.BytesIO(data[body:end]))))
+        return False
 
     # --- metadata ------------------------------------------------------------------------------
 
@@ -222,6 +269,20 @@ class FlightLog:
         for key, values in cols.items():
             out[key] = _to_array(values)
         return out
+
+
+_MAGIC = b"\x89MCAP0\r\n"
+_PARSED: dict[int, Any] = {
+    Opcode.HEADER: Header.read,
+    Opcode.SCHEMA: Schema.read,
+    Opcode.CHANNEL: Channel.read,
+    Opcode.METADATA: Metadata.read,
+}
+"""Records read by the library; the rest are messages, chunks, the footer, or not needed."""
+_RECORD_HEAD = struct.Struct("<BQ")
+"""Every MCAP record: opcode, length of the body."""
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+"""A Message body before its data: channel id, sequence, log_time and publish_time (ns)."""
 
 
 def _flatten(value: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:

@@ -181,9 +181,13 @@ def replay_log(
         )
     if keep_logged is None:
         keep_logged = not changes.empty
+    loads, dumps = codec.loads, codec.dumps
     dec_inputs = codec.decoder(TickInputs)
     dec_state = codec.decoder(ControllerState)
     encode = codec.encoder(TickOutputs)
+    # A companion switches between a few AgentParams (fail-safe and back): decoding each once
+    # also keeps the per-tick forms `step` derives from them.
+    params_by_payload: dict[bytes, AgentParams] = {}
     params: AgentParams | None = None
     state: ControllerState | None = None
     pending: tuple[float, TickOutputs] | None = None
@@ -199,7 +203,7 @@ def replay_log(
             if params is None or state is None:
                 missing = "params" if params is None else "controller state"
                 raise ReplayError(f"{log.path}: a tick before any logged {missing}")
-            inputs = dec_inputs(json.loads(r.data))
+            inputs = dec_inputs(loads(r.data))
             state, out = step(state, inputs, params)
             pending = (inputs.time_s, out)
         elif topic == TOPIC_OUTPUTS:
@@ -210,7 +214,7 @@ def replay_log(
             tick = len(replayed)
             times.append(time_s)
             replayed.append(out)
-            if codec.dumps(encode(out)) == r.data:
+            if dumps(encode(out)) == r.data:
                 matched += 1
                 logged.append(None)  # parsed at the end if kept: most ticks need no parse
                 continue
@@ -221,11 +225,14 @@ def replay_log(
                 key, a, b = first_difference(logged_json, replayed_json)
                 first = Mismatch(tick, time_s, key, a, b)
         elif topic == TOPIC_PARAMS:
-            raw = json.loads(r.data)
-            params = changes.apply(raw) if not changes.empty else codec.from_jsonable(
-                AgentParams, raw)
+            params = params_by_payload.get(r.data)
+            if params is None:
+                raw = loads(r.data)
+                params = changes.apply(raw) if not changes.empty else codec.from_jsonable(
+                    AgentParams, raw)
+                params_by_payload[r.data] = params
         else:
-            state = dec_state(json.loads(r.data))
+            state = dec_state(loads(r.data))
     full_logged: tuple[Any, ...] = ()
     if keep_logged:
         outputs_records = log.topic_records(TOPIC_OUTPUTS)
@@ -372,5 +379,9 @@ def replay_logs(paths: Sequence[str | Path], *, workers: int = 1) -> list[Replay
         return [_replay_path(p) for p in names]
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(max_workers=min(workers, len(names))) as pool:
-        return list(pool.map(_replay_path, names))
+    # This process replays the first log while the others run in workers: one process start
+    # and one result transfer fewer.
+    with ProcessPoolExecutor(max_workers=min(workers, len(names)) - 1) as pool:
+        rest = pool.map(_replay_path, names[1:])
+        first = _replay_path(names[0])
+        return [first, *rest]

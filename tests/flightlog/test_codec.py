@@ -126,3 +126,38 @@ def test_unsupported_type_is_rejected_up_front():
 
     with pytest.raises(codec.CodecError, match="unsupported field type"):
         codec.check_record_type(Bad)
+
+
+ENCODE_IN_CHILD = """
+import dataclasses, functools, sys
+from coop_fc.flightlog import codec
+
+@dataclasses.dataclass(frozen=True)
+class Gains:
+    kp: float
+    kd: float
+    ki: float
+    name: str
+
+    @functools.cached_property
+    def total(self) -> float:
+        return self.kp + self.kd + self.ki
+
+g = Gains(1.5, 0.25, 0.0, "uav1")
+assert g.total == 1.75  # an extra key in the instance dict
+sys.stdout.buffer.write(codec.encode(g))
+"""
+
+
+def test_encoding_is_in_field_order_whatever_the_hash_seed():
+    import os
+    import subprocess
+    import sys
+
+    outputs = set()
+    for seed in ("1", "2", "3", "4"):
+        env = {**os.environ, "PYTHONHASHSEED": seed}
+        done = subprocess.run([sys.executable, "-c", ENCODE_IN_CHILD], env=env, check=True,
+                              capture_output=True, timeout=60)
+        outputs.add(done.stdout)
+    assert outputs == {b'{"kp":1.5,"kd":0.25,"ki":0.0,"name":"uav1"}'}
