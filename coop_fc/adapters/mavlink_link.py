@@ -33,6 +33,7 @@ from coop_fc.adapters.link import (
     LinkError,
     Telemetry,
 )
+from coop_fc.adapters.mavlink_frames import FrameEncoder
 from coop_fc.core import frames, quat
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
@@ -136,6 +137,13 @@ class MavlinkLink:
         self._on_raw = on_raw
         self._on_statustext = on_statustext
         self._tx = mavlink2.MAVLink(_Sender(self), sysid, MAV_COMP_ID_ONBOARD_COMPUTER)
+        # The per-tick messages are framed directly (same bytes, a fraction of the cost).
+        self._attitude_frame = FrameEncoder(
+            mavlink2.MAVLink_set_attitude_target_message, sysid, MAV_COMP_ID_ONBOARD_COMPUTER
+        ).frame
+        self._vision_frame = FrameEncoder(
+            mavlink2.MAVLink_vision_position_estimate_message, sysid, MAV_COMP_ID_ONBOARD_COMPUTER
+        ).frame
         self._rx = mavlink2.MAVLink(None, 0, 0)
         self._rx.robust_parsing = True
         self._sock: socket.socket | None = None
@@ -224,25 +232,25 @@ class MavlinkLink:
 
     def send_attitude_target(self, q_enu_flu: Quat, thrust: float, time_boot_ms: int) -> None:
         """SET_ATTITUDE_TARGET: q NED←FRD (w, x, y, z), collective thrust 0..1, type_mask 7."""
-        if not (quat.is_finite(q_enu_flu) and abs(quat.norm(q_enu_flu) - 1.0) < 1e-3):
+        w, x, y, z = q_enu_flu
+        # A sum of squares is finite exactly when every component is (NaN and inf propagate).
+        norm_sq = w * w + x * x + y * y + z * z
+        if not (math.isfinite(norm_sq) and abs(math.sqrt(norm_sq) - 1.0) < 1e-3):
             raise ValueError(f"refusing to send a non-unit or non-finite attitude {q_enu_flu!r}")
         if not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
             raise ValueError(f"refusing to send thrust {thrust!r} outside 0..1")
         q_ned_frd = frames.q_enu_flu_to_ned_frd(q_enu_flu)
-        with self._state_lock:
-            self._sent.append((q_ned_frd, thrust))
-        msg = self._tx.set_attitude_target_encode(
-            time_boot_ms & 0xFFFFFFFF,
-            self.sysid,
-            MAV_COMP_ID_AUTOPILOT1,
-            ATTITUDE_TYPE_MASK,
-            list(q_ned_frd),
-            0.0,
-            0.0,
-            0.0,
-            thrust,
-        )
-        self._send(msg)
+        # Appending to a deque is atomic; the reader compares the echo with a snapshot of it.
+        self._sent.append((q_ned_frd, thrust))
+        qw, qx, qy, qz = q_ned_frd
+        with self._send_lock:
+            seq = self._next_seq()
+            self._write(
+                self._attitude_frame(
+                    seq, time_boot_ms & 0xFFFFFFFF, qw, qx, qy, qz, 0.0, 0.0, 0.0, thrust,
+                    self.sysid, MAV_COMP_ID_AUTOPILOT1, ATTITUDE_TYPE_MASK,
+                )
+            )
 
     def send_mocap(
         self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3, time_usec: int
@@ -252,37 +260,42 @@ class MavlinkLink:
         q_ned_frd = frames.q_enu_flu_to_ned_frd(q_enu_flu)
         if self.mocap_message == "vision_position_estimate":
             roll, pitch, yaw = quat.to_euler_zyx(q_ned_frd)
-            msg = self._tx.vision_position_estimate_encode(
-                time_usec, p_ned[0], p_ned[1], p_ned[2], roll, pitch, yaw, _NAN_COVARIANCE
-            )
-        else:
-            # Velocity in the body FRD frame (child frame BODY_FRD).
-            v_body_frd = frames.flu_to_frd(quat.rotate(quat.conj(q_enu_flu), velocity_enu_mps))
-            frame_id = (
-                mavlink2.MAV_FRAME_LOCAL_FRD
-                if self.autopilot == "ardupilot"
-                else mavlink2.MAV_FRAME_LOCAL_NED
-            )
-            msg = self._tx.odometry_encode(
-                time_usec,
-                frame_id,
-                mavlink2.MAV_FRAME_BODY_FRD,
-                p_ned[0],
-                p_ned[1],
-                p_ned[2],
-                list(q_ned_frd),
-                v_body_frd[0],
-                v_body_frd[1],
-                v_body_frd[2],
-                math.nan,
-                math.nan,
-                math.nan,
-                _NAN_COVARIANCE,
-                _NAN_COVARIANCE,
-                0,
-                mavlink2.MAV_ESTIMATOR_TYPE_VISION,
-                0,
-            )
+            with self._send_lock:
+                seq = self._next_seq()
+                self._write(
+                    self._vision_frame(
+                        seq, time_usec, p_ned[0], p_ned[1], p_ned[2], roll, pitch, yaw,
+                        *_NAN_COVARIANCE, 0,
+                    )
+                )
+            return
+        # Velocity in the body FRD frame (child frame BODY_FRD).
+        v_body_frd = frames.flu_to_frd(quat.rotate(quat.conj(q_enu_flu), velocity_enu_mps))
+        frame_id = (
+            mavlink2.MAV_FRAME_LOCAL_FRD
+            if self.autopilot == "ardupilot"
+            else mavlink2.MAV_FRAME_LOCAL_NED
+        )
+        msg = self._tx.odometry_encode(
+            time_usec,
+            frame_id,
+            mavlink2.MAV_FRAME_BODY_FRD,
+            p_ned[0],
+            p_ned[1],
+            p_ned[2],
+            list(q_ned_frd),
+            v_body_frd[0],
+            v_body_frd[1],
+            v_body_frd[2],
+            math.nan,
+            math.nan,
+            math.nan,
+            _NAN_COVARIANCE,
+            _NAN_COVARIANCE,
+            0,
+            mavlink2.MAV_ESTIMATOR_TYPE_VISION,
+            0,
+        )
         self._send(msg)
 
     def send_heartbeat(self) -> None:
@@ -416,18 +429,27 @@ class MavlinkLink:
         with self._send_lock:
             self._tx.send(msg)
 
+    def _next_seq(self) -> int:
+        """The frame sequence number, shared with pymavlink's encoder (caller holds the send
+        lock)."""
+        tx = self._tx
+        seq = tx.seq
+        tx.seq = (seq + 1) & 0xFF
+        return seq
+
     def _write(self, data: bytes) -> None:
         sock, peer = self._sock, self._peer
         if sock is None:
             raise LinkError("link is closed")
         if peer is None:
             return  # udpin before the autopilot's first heartbeat: nobody to talk to yet
+        sent_s = time.monotonic()  # handed to the socket: the tx stamp in the log
         try:
             sock.sendto(data, peer)
         except OSError:
             return  # peer unreachable (ICMP); loss shows as a missing heartbeat
         if self._on_raw is not None:
-            self._on_raw("out", time.monotonic(), data)
+            self._on_raw("out", sent_s, data)
 
     def _heartbeat_loop(self) -> None:
         while not self._stop.is_set():
@@ -531,7 +553,8 @@ class MavlinkLink:
         mismatches = tel.echo_mismatches
         commanding = tel.armed and tel.custom_mode == self.commanding_mode and self._sent
         valid = quat.is_finite(q_ned_frd) and quat.norm(q_ned_frd) > 0.5
-        if commanding and valid and not any(_close(q_ned_frd, thrust, q, t) for q, t in self._sent):
+        sent = tuple(self._sent)  # a snapshot: the control thread appends without the lock
+        if commanding and valid and not any(_close(q_ned_frd, thrust, q, t) for q, t in sent):
             # Count persistent disagreement only: one echo across a mode change is normal.
             self._echo_bad_run += 1
             if self._echo_bad_run == _ECHO_PERSISTENT:

@@ -144,8 +144,8 @@ class NatNetSource:
         return tuple(b for b in self.bodies if b not in known)
 
     def latest(self, body: str) -> MocapSample | None:
-        with self._lock:
-            return self._latest.get(body)
+        # Lock-free: the receive thread replaces whole immutable samples (an atomic dict store).
+        return self._latest.get(body)
 
     def rates_hz(self, now_s: float) -> tuple[tuple[str, float], ...]:
         """Samples per second received for each body over the last second."""
@@ -171,18 +171,22 @@ class NatNetSource:
         latency: int | None = None
         if suffix.stamp_transmit is not None and suffix.stamp_camera_mid_exposure is not None:
             latency = int(suffix.stamp_transmit) - int(suffix.stamp_camera_mid_exposure)
+        # Samples are built outside the lock, so the control loop never waits on the parsing.
+        samples = []
+        for rb in frame.rigid_bodies:
+            name = self._names.get(rb.id_num)
+            if name is None or name not in self._stamps:
+                continue
+            if rb.tracking_valid is False:
+                continue  # an untracked body is a missing sample, never a zero pose
+            position, q = to_enu(rb.pos, rb.rot, self.up_axis)
+            samples.append(
+                MocapSample(name, position, q, frame.prefix.frame_number, now, latency, True)
+            )
         with self._lock:
             self.frames_received += 1
-            for rb in frame.rigid_bodies:
-                name = self._names.get(rb.id_num)
-                if name is None or name not in self._stamps:
-                    continue
-                valid = rb.tracking_valid is not False
-                if not valid:
-                    continue  # an untracked body is a missing sample, never a zero pose
-                position, q = to_enu(rb.pos, rb.rot, self.up_axis)
-                self._latest[name] = MocapSample(
-                    name, position, q, frame.prefix.frame_number, now, latency, valid
-                )
-                self._stamps[name].append(now)
-                self._new_frame.set()
+            for sample in samples:
+                self._latest[sample.body] = sample
+                self._stamps[sample.body].append(now)
+        if samples:
+            self._new_frame.set()

@@ -23,6 +23,7 @@ import dataclasses
 import logging
 import math
 import queue
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -46,6 +47,7 @@ from coop_fc.bus.schema import AgentState, StatusEvent
 from coop_fc.core import agent_controller, velocity_filter
 from coop_fc.core.agent_controller import AgentParams, ControllerState, TickOutputs
 from coop_fc.core.quat import Quat
+from coop_fc.core.records import record
 from coop_fc.core.reference import RampLimits, ramp_toward
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog import records as log_records
@@ -60,6 +62,7 @@ EXIT_LINK_LOST = 4
 # objective must outweigh the load share still in the gravity term for the vehicle to settle.
 LAND_REFERENCE_DEPTH_M = 0.3
 _FAILED_TICKS_LOGGED = 5
+LOOP_SWITCH_INTERVAL_S = 0.0002
 
 
 class CommandWorker:
@@ -218,6 +221,10 @@ class Companion:
         self.worker = CommandWorker(self.link, self.flavour)
         period = 1.0 / self.cfg.control.rate_hz
         next_s = self.clock()
+        # The receive and log threads hold the interpreter lock for up to the switch interval
+        # (5 ms by default) when the loop wakes; a short interval bounds that wait.
+        switch_interval_s = sys.getswitchinterval()
+        sys.setswitchinterval(min(switch_interval_s, LOOP_SWITCH_INTERVAL_S))
         try:
             while True:
                 now = self.clock()
@@ -235,11 +242,21 @@ class Companion:
                     if self.mocap.wait_frame(delay):
                         next_s = self.clock()  # the frame starts the tick; the period restarts
                 else:
-                    time.sleep(delay)
+                    self._sleep_until(next_s)
         finally:
+            sys.setswitchinterval(switch_interval_s)
             self.worker.close()
         phase = self.state.supervisor.phase
         return {Phase.LANDED: EXIT_LANDED, Phase.LINK_LOST: EXIT_LINK_LOST}.get(phase, EXIT_REFUSED)
+
+    def _sleep_until(self, deadline_s: float) -> None:
+        """Sleep to `control.spin_s` before the deadline, then poll the clock up to it."""
+        early_s = deadline_s - self.cfg.control.spin_s - self.clock()
+        if early_s > 0.0:
+            time.sleep(early_s)
+        clock = self.clock
+        while clock() < deadline_s:
+            pass
 
     def tick(self, now: float) -> Decision:
         st = self.state
@@ -397,31 +414,37 @@ class Companion:
         alive = self.team.poll_alive() if self.team is not None else set(teammates)
         worker = self.worker
         result = worker.last_result if worker is not None else None
-        return Observation(
-            now_s=now,
-            heartbeat_age_s=None if tel.heartbeat_s is None else now - tel.heartbeat_s,
-            armed=tel.armed,
-            in_control_mode=tel.custom_mode == self.flavour.control_custom_mode,
-            landed_state_on_ground=tel.landed_state == MAV_LANDED_STATE_ON_GROUND,
-            fused_estimate_age_s=None
-            if tel.local_position_s is None
-            else now - tel.local_position_s,
-            own_mocap_age_s=own_age,
-            height_m=height,
-            takeoff_complete=takeoff_done,
-            # Body and rate checks gate the take-off; in flight staleness is what matters.
-            mocap_missing=() if airborne else self.mocap.missing_bodies(),
-            mocap_rates_hz=() if airborne else self.mocap.rates_hz(now),
-            neighbour_ages_s=neighbour_ages,
-            teammates_alive=tuple((n, n in alive) for n in teammates),
-            teammate_phases=tuple((n, st.teammate_phases.get(n, "unknown")) for n in teammates),
-            connect_problems=self.connect_problems,
-            link_problem=tel.identity_conflict,
-            command_pending=worker.pending if worker is not None else False,
-            last_command=worker.last if worker is not None else None,  # type: ignore[arg-type]
-            last_command_accepted=None if result is None else result.accepted,
-            land_requested=st.land_requested,
-            land_reason=st.land_reason,
+        # `record`: a 21-field frozen dataclass's __init__ costs more than the rest of the tick.
+        return record(
+            Observation,
+            {
+                "now_s": now,
+                "heartbeat_age_s": None if tel.heartbeat_s is None else now - tel.heartbeat_s,
+                "armed": tel.armed,
+                "in_control_mode": tel.custom_mode == self.flavour.control_custom_mode,
+                "landed_state_on_ground": tel.landed_state == MAV_LANDED_STATE_ON_GROUND,
+                "fused_estimate_age_s": (
+                    None if tel.local_position_s is None else now - tel.local_position_s
+                ),
+                "own_mocap_age_s": own_age,
+                "height_m": height,
+                "takeoff_complete": takeoff_done,
+                # Body and rate checks gate the take-off; in flight staleness is what matters.
+                "mocap_missing": () if airborne else self.mocap.missing_bodies(),
+                "mocap_rates_hz": () if airborne else self.mocap.rates_hz(now),
+                "neighbour_ages_s": neighbour_ages,
+                "teammates_alive": tuple((n, n in alive) for n in teammates),
+                "teammate_phases": tuple(
+                    (n, st.teammate_phases.get(n, "unknown")) for n in teammates
+                ),
+                "connect_problems": self.connect_problems,
+                "link_problem": tel.identity_conflict,
+                "command_pending": worker.pending if worker is not None else False,
+                "last_command": worker.last if worker is not None else None,
+                "last_command_accepted": None if result is None else result.accepted,
+                "land_requested": st.land_requested,
+                "land_reason": st.land_reason,
+            },
         )
 
     @staticmethod
@@ -459,14 +482,17 @@ class Companion:
         dt = 1.0 / self.cfg.control.rate_hz
         st.reference_enu_m, _ = ramp_toward(st.reference_enu_m, target, ramp, dt)
         stale = decision.stale_neighbours
-        inputs = agent_controller.TickInputs(
-            time_s=now,
-            position_enu_m=position if f.stamp_s is not None else None,
-            velocity_enu_m_s=velocity,
-            pose_age_s=now - f.stamp_s if f.stamp_s is not None else math.inf,
-            reference=agent_controller.Reference(st.reference_enu_m, self.cfg.vehicle.yaw_rad),
-            bodies={n: (None if n in stale else p) for n, p in bodies.items()},
-        )
+        reference = record(agent_controller.Reference, {
+            "position_enu_m": st.reference_enu_m, "yaw_rad": self.cfg.vehicle.yaw_rad,
+        })
+        inputs = record(agent_controller.TickInputs, {
+            "time_s": now,
+            "position_enu_m": position if f.stamp_s is not None else None,
+            "velocity_enu_m_s": velocity,
+            "pose_age_s": now - f.stamp_s if f.stamp_s is not None else math.inf,
+            "reference": reference,
+            "bodies": {n: (None if n in stale else p) for n, p in bodies.items()},
+        })
         # Own mocap lost: the fail-safe law, no objective terms (damping on the autopilot's
         # velocity, gravity compensation).
         params = self.failsafe_params if decision.use_autopilot_velocity else self.params
@@ -545,24 +571,24 @@ class Companion:
         if self._tick_ch is None:
             return
         q, thrust = setpoint if setpoint is not None else ((1.0, 0.0, 0.0, 0.0), 0.0)
-        rec = records.TickRecord(
-            phase=str(decision.phase),
-            control=decision.control,
-            vertical=decision.vertical,
-            health=decision.health,
-            failsafe=self.state.supervisor.failsafe,
-            own_mocap_enu_m=own.position_enu_m if own is not None else None,
-            own_mocap_age_s=obs.own_mocap_age_s,
-            velocity_source=source,
-            heartbeat_age_s=obs.heartbeat_age_s,
-            armed=tel.armed,
-            custom_mode=tel.custom_mode,
-            autopilot_velocity_enu_mps=tel.velocity_enu_mps,
-            sent=sent,
-            q_enu_flu=q,
-            thrust=thrust,
-            compute_us=compute_us,
-        )
+        rec = record(records.TickRecord, {
+            "phase": str(decision.phase),
+            "control": decision.control,
+            "vertical": decision.vertical,
+            "health": decision.health,
+            "failsafe": self.state.supervisor.failsafe,
+            "own_mocap_enu_m": own.position_enu_m if own is not None else None,
+            "own_mocap_age_s": obs.own_mocap_age_s,
+            "velocity_source": source,
+            "heartbeat_age_s": obs.heartbeat_age_s,
+            "armed": tel.armed,
+            "custom_mode": tel.custom_mode,
+            "autopilot_velocity_enu_mps": tel.velocity_enu_mps,
+            "sent": sent,
+            "q_enu_flu": q,
+            "thrust": thrust,
+            "compute_us": compute_us,
+        })
         self._tick_ch.write(_us(now), rec)
 
     def event(

@@ -90,10 +90,18 @@ class ControlSection:
     min_thrust_fraction: float = 0.05
     max_thrust_fraction: float = 0.9
     reference_speed_mps: float = 0.4  # how fast the reference may move (rate limiter)
+    # Periodic loop: sleep to this long before each deadline, then poll the clock (the kernel
+    # wakes a sleeper up to ~1 ms late on a loaded machine). 0 = plain sleep.
+    spin_s: float = 0.0003
 
     def validate(self) -> None:
         if not 20.0 <= self.rate_hz <= 1000.0:
             raise ValueError(f"rate_hz must be in 20..1000, got {self.rate_hz}")
+        if not 0.0 <= self.spin_s <= 0.25 / self.rate_hz:
+            raise ValueError(
+                f"spin_s must be in 0..a quarter of the period ({0.25 / self.rate_hz:g} s), "
+                f"got {self.spin_s}"
+            )
         if not 0.0 <= self.min_thrust_fraction < self.max_thrust_fraction <= 1.0:
             raise ValueError("need 0 <= min_thrust_fraction < max_thrust_fraction <= 1")
 

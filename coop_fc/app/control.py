@@ -66,9 +66,12 @@ def idle_setpoint(yaw_rad: float) -> tuple[Quat, float]:
 def final_guard(q_enu_flu: Quat, thrust: float, max_tilt_rad: float) -> tuple[Quat, float] | None:
     """The setpoint if it is safe to send (finite, unit, tilt within the limit, thrust in 0..1),
     else None (the caller sends nothing and says so)."""
-    if not (quat.is_finite(q_enu_flu) and math.isfinite(thrust)):
+    w, x, y, z = q_enu_flu
+    # A sum of squares is finite exactly when every component is (NaN and inf propagate).
+    norm_sq = w * w + x * x + y * y + z * z
+    if not (math.isfinite(norm_sq) and math.isfinite(thrust)):
         return None
-    if abs(quat.norm(q_enu_flu) - 1.0) > 1e-6:
+    if abs(math.sqrt(norm_sq) - 1.0) > 1e-6:
         return None
     if quat.tilt_rad(q_enu_flu) > max_tilt_rad + 1e-6:
         return None

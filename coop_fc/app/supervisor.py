@@ -19,6 +19,8 @@ import enum
 from collections.abc import Mapping
 from typing import Literal
 
+from coop_fc.core.records import record
+
 
 class Phase(enum.StrEnum):
     PREFLIGHT = "preflight"
@@ -401,13 +403,14 @@ def _decide(state: SupervisorState, command: Command | None, events: tuple[str, 
     health: Literal["ok", "degraded", "failsafe"] = (
         "failsafe" if state.failsafe else ("degraded" if degraded else "ok")
     )
-    return Decision(
-        phase=phase,
-        control=_CONTROL[phase],
-        vertical=vertical,
-        command=command,
-        use_autopilot_velocity=state.own_mocap_stale,
-        stale_neighbours=state.stale_neighbours,
-        health=health,
-        events=events,
-    )
+    # `record`: the same instance as the constructor's, without its per-field __setattr__.
+    return record(Decision, {
+        "phase": phase,
+        "control": _CONTROL[phase],
+        "vertical": vertical,
+        "command": command,
+        "use_autopilot_velocity": state.own_mocap_stale,
+        "stale_neighbours": state.stale_neighbours,
+        "health": health,
+        "events": events,
+    })

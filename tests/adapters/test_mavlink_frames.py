@@ -1,0 +1,63 @@
+"""The direct MAVLink 2 framing gives pymavlink's bytes exactly, and pymavlink parses them."""
+
+from __future__ import annotations
+
+import math
+import random
+
+from pymavlink.dialects.v20 import common as mavlink2
+from pymavlink.generator import mavcrc
+
+from coop_fc.adapters.mavlink_frames import FrameEncoder, x25_crc
+
+_COV = [math.nan] + [0.0] * 20
+
+
+class _Capture:
+    def __init__(self) -> None:
+        self.frames: list[bytes] = []
+
+    def write(self, data: bytes) -> None:
+        self.frames.append(data)
+
+
+def test_crc_matches_pymavlink() -> None:
+    rng = random.Random(1)
+    for n in (0, 1, 7, 40, 255):
+        data = bytes(rng.randrange(256) for _ in range(n))
+        assert x25_crc(data) == mavcrc.x25crc(data).crc
+
+
+def test_frames_equal_pymavlink_and_parse_back() -> None:
+    rng = random.Random(2)
+    out = _Capture()
+    mav = mavlink2.MAVLink(out, 7, 191)
+    attitude = FrameEncoder(mavlink2.MAVLink_set_attitude_target_message, 7, 191).frame
+    vision = FrameEncoder(mavlink2.MAVLink_vision_position_estimate_message, 7, 191).frame
+    parser = mavlink2.MAVLink(None, 0, 0)
+    for i in range(300):
+        q = [rng.uniform(-1.0, 1.0) for _ in range(4)]
+        thrust = 0.0 if i % 5 == 0 else rng.random()  # zero thrust: trailing zeros truncated
+        t_ms = rng.randrange(2**32)
+        seq = mav.seq
+        mav.send(mav.set_attitude_target_encode(t_ms, 7, 1, 7, q, 0.0, 0.0, 0.0, thrust))
+        frame = attitude(seq, t_ms, *q, 0.0, 0.0, 0.0, thrust, 7, 1, 7)
+        assert frame == out.frames[-1]
+        msg = parser.parse_char(frame)
+        assert msg is not None and msg.get_type() == "SET_ATTITUDE_TARGET"
+        assert (msg.type_mask, msg.target_system, msg.get_seq()) == (7, 7, seq)
+        usec = rng.randrange(2**63)
+        pose = [rng.uniform(-5.0, 5.0) for _ in range(6)]
+        seq = mav.seq
+        mav.send(mav.vision_position_estimate_encode(usec, *pose, _COV))
+        assert vision(seq, usec, *pose, *_COV, 0) == out.frames[-1]
+
+
+def test_all_zero_payload_keeps_one_byte() -> None:
+    out = _Capture()
+    mav = mavlink2.MAVLink(out, 1, 191)
+    mav.send(mav.set_attitude_target_encode(0, 0, 0, 0, [0.0] * 4, 0.0, 0.0, 0.0, 0.0))
+    frame = FrameEncoder(mavlink2.MAVLink_set_attitude_target_message, 1, 191).frame(
+        0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0
+    )
+    assert frame == out.frames[-1] and frame[1] == 1
