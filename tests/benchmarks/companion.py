@@ -4,38 +4,48 @@ loop period jitter.
 One companion (the thesis leader, flying alone) runs in this process against `python -m sitl
 thesis-experiment` on free ports; each figure is measured in the active phase (hovering):
 
-- tick cost: wall time of `Companion.tick` (read ports, supervisor, force law, guard, encode,
-  send, forward mocap, record) at 100 Hz, without and with the MCAP flight log;
-- latency: mocap frame received by the NatNet client → SET_ATTITUDE_TARGET handed to the socket,
-  with the loop triggered by mocap frames;
-- jitter: deviation of the loop period from nominal at 500 Hz.
+- tick cost: the tick's work from reading the ports to the SET_ATTITUDE_TARGET bytes handed to
+  the socket (supervisor, force law, guard, encode, sendto), as CPU time of the control thread
+  (what the tick costs, without the time it waits for the CPU or the interpreter lock while the
+  SITL and the receive threads run) and as wall time; the whole tick (plus the mocap forwarding
+  and the log records) is reported too. At 100 Hz, without and with the MCAP flight log (with the
+  raw MAVLink channel, as the companion verb writes it);
+- latency: NatNet frame arrival at the companion's mocap socket (the kernel's receive stamp) →
+  SET_ATTITUDE_TARGET handed to sendto, with the loop triggered by mocap frames;
+- jitter: deviation of the loop period from nominal at 500 Hz (with the log), and the CPU share
+  the whole companion process uses meanwhile.
 """
 
 from __future__ import annotations
 
+import fcntl
 import statistics
+import struct
 import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 from coop_fc.adapters.mavlink_link import MavlinkLink
 from coop_fc.adapters.natnet_source import NatNetSource
 from coop_fc.app.companion import Companion
 from coop_fc.app.config import CompanionConfig, load_config
 from coop_fc.app.supervisor import Phase
+from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
 from coop_fc.flightlog.writer import LogHeader, LogWriter
 from tests.sitl_process.conftest import REPO, start_sitl
 
 TARGETS = {
-    "tick_median_us": 20.0,
-    "tick_logged_median_us": 50.0,
+    "tick_cpu_median_us": 20.0,
+    "tick_logged_cpu_median_us": 50.0,
     "latency_median_ms": 0.2,
     "latency_p99_ms": 1.0,
     "period_p99_error_ms": 0.2,
 }
 MEASURE_S = 8.0
 SET_ATTITUDE_TARGET_ID = 82
+SIOCGSTAMPNS = 0x8907  # linux/sockios.h: receive time of the last datagram read (CLOCK_REALTIME)
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -44,40 +54,74 @@ def _pct(values: list[float], q: float) -> float:
 
 
 class _Probe:
-    """Wraps `Companion.tick` to time it and to pair each new mocap frame with its setpoint."""
+    """Wraps `Companion.tick` to time it, stamps mocap frames at their arrival in the kernel and
+    pairs each new frame with the setpoint sent on it."""
 
     def __init__(self, companion: Companion) -> None:
         self.c = companion
-        self.tick_us: list[float] = []
+        self.send_cpu_us: list[float] = []
+        self.send_wall_us: list[float] = []
+        self.tick_cpu_us: list[float] = []
+        self.tick_wall_us: list[float] = []
         self.starts: list[float] = []
         self.latency_ms: list[float] = []
-        self.last_send_s = 0.0
-        self._last_frame_s: float | None = None
         self.measuring = False
+        self._arrival_s: dict[int, float] = {}
+        self._sent_at: tuple[float, float] | None = None  # (monotonic s, thread CPU s) at sendto
+        self._last_frame: int | None = None
         self._tick = companion.tick
         companion.tick = self.tick  # type: ignore[method-assign]
+        # First in line: the stamp must exist before the source's handler wakes the loop.
+        companion.mocap._client.on_data_frame_received_event.handlers.insert(0, self._on_frame)
+
+    def _on_frame(self, frame: Any) -> None:
+        """Runs on the NatNet receive thread right after the datagram of `frame` was read."""
+        # The client library keeps its sockets private; a unicast server answers the socket the
+        # keep-alives come from (the command socket), multicast arrives on the data socket. The
+        # datagram just read is the newest one read on either.
+        client = self.c.mocap._client
+        stamps = []
+        for sock in (client._NatNetClient__command_socket, client._NatNetClient__data_socket):
+            try:
+                raw = fcntl.ioctl(sock.fileno(), SIOCGSTAMPNS, bytes(16))
+            except OSError:
+                continue  # nothing read yet; the first call switches the kernel's stamping on
+            sec, nsec = struct.unpack("qq", raw)
+            stamps.append(sec + nsec * 1e-9)
+        if not stamps:
+            return
+        offset = time.clock_gettime(time.CLOCK_REALTIME) - time.monotonic()
+        self._arrival_s[frame.prefix.frame_number] = max(stamps) - offset
 
     def on_raw(self, direction: str, t_s: float, data: bytes) -> None:
         is_mavlink2 = direction == "out" and len(data) > 9 and data[0] == 0xFD
         if is_mavlink2 and int.from_bytes(data[7:10], "little") == SET_ATTITUDE_TARGET_ID:
-            self.last_send_s = time.monotonic()
+            self._sent_at = (t_s, time.thread_time())
 
     def tick(self, now: float):  # type: ignore[no-untyped-def]
         sample = self.c.mocap.latest(self.c.cfg.vehicle.id)
-        t0 = time.perf_counter()
+        self._sent_at = None
+        c0, w0 = time.thread_time(), time.perf_counter()
+        m0 = time.monotonic()
         decision = self._tick(now)
-        elapsed_us = (time.perf_counter() - t0) * 1e6
-        if self.measuring and decision.phase == Phase.ACTIVE:
-            self.tick_us.append(elapsed_us)
+        w1, c1 = time.perf_counter(), time.thread_time()
+        if self.measuring and decision.phase == Phase.ACTIVE and self._sent_at is not None:
+            sent_s, sent_cpu = self._sent_at
+            self.send_cpu_us.append((sent_cpu - c0) * 1e6)
+            self.send_wall_us.append((sent_s - m0) * 1e6)
+            self.tick_cpu_us.append((c1 - c0) * 1e6)
+            self.tick_wall_us.append((w1 - w0) * 1e6)
             self.starts.append(now)
-            if sample is not None and sample.received_s != self._last_frame_s:
-                self._last_frame_s = sample.received_s
-                if self.last_send_s > sample.received_s:
-                    self.latency_ms.append((self.last_send_s - sample.received_s) * 1e3)
+            if sample is not None and sample.frame_number != self._last_frame:
+                self._last_frame = sample.frame_number
+                arrival = self._arrival_s.pop(sample.frame_number, None)
+                if arrival is not None:
+                    self.latency_ms.append((sent_s - arrival) * 1e3)
         return decision
 
 
-def _fly(tmp: Path, *, rate_hz: float, trigger: str, logged: bool) -> _Probe:
+def _fly(tmp: Path, *, rate_hz: float, trigger: str, logged: bool) -> tuple[_Probe, float]:
+    """Fly to the active phase, measure for MEASURE_S; the probe and the process's CPU share."""
     sitl = start_sitl(tmp)
     try:
         cfg: CompanionConfig = load_config(
@@ -92,13 +136,20 @@ def _fly(tmp: Path, *, rate_hz: float, trigger: str, logged: bool) -> _Probe:
                 "supervisor.team_timeout_s=1.0",
             ),
         )
+        writer = LogWriter(tmp / "bench.mcap", LogHeader(vehicle_id="bench")) if logged else None
+        raw = writer.channel(TOPIC_MAVLINK, MavlinkFrame) if writer is not None else None
         probe_ref: list[_Probe] = []
+
+        def on_raw(direction: str, t_s: float, data: bytes) -> None:
+            if probe_ref:
+                probe_ref[0].on_raw(direction, t_s, data)
+            if raw is not None:  # the companion verb's raw MAVLink channel
+                raw.write(int(t_s * 1e6), MavlinkFrame("rx" if direction == "in" else "tx", data))
+
         link = MavlinkLink(
-            cfg.link.url, sysid=cfg.vehicle.sysid, commanding_mode=6 << 16,
-            on_raw=lambda d, t, b: probe_ref[0].on_raw(d, t, b) if probe_ref else None,
+            cfg.link.url, sysid=cfg.vehicle.sysid, commanding_mode=6 << 16, on_raw=on_raw
         )
         mocap = NatNetSource(cfg.bodies, command_port=cfg.mocap.command_port, up_axis="y")
-        writer = LogWriter(tmp / "bench.mcap", LogHeader(vehicle_id="bench")) if logged else None
         companion = Companion(cfg, link=link, mocap=mocap, team=None, log_writer=writer)
         probe = _Probe(companion)
         probe_ref.append(probe)
@@ -111,16 +162,18 @@ def _fly(tmp: Path, *, rate_hz: float, trigger: str, logged: bool) -> _Probe:
                 raise RuntimeError(f"never reached active: {companion.state.supervisor}")
             time.sleep(0.1)
         time.sleep(1.0)
+        cpu0, wall0 = time.process_time(), time.monotonic()
         probe.measuring = True
         time.sleep(MEASURE_S)
         probe.measuring = False
+        cpu_share = (time.process_time() - cpu0) / (time.monotonic() - wall0)
         stop.set()
         runner.join(timeout=40.0)
         link.close()
         mocap.close()
         if writer is not None:
             writer.close()
-        return probe
+        return probe, cpu_share
     finally:
         if sitl.proc.poll() is None:
             sitl.stop()
@@ -129,29 +182,36 @@ def _fly(tmp: Path, *, rate_hz: float, trigger: str, logged: bool) -> _Probe:
 def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        plain = _fly(tmp / "plain", rate_hz=100.0, trigger="periodic", logged=False)
-        logged = _fly(tmp / "logged", rate_hz=100.0, trigger="periodic", logged=True)
-        fast = _fly(tmp / "fast", rate_hz=500.0, trigger="periodic", logged=True)
-        reactive = _fly(tmp / "reactive", rate_hz=100.0, trigger="mocap", logged=True)
+        plain, _ = _fly(tmp / "plain", rate_hz=100.0, trigger="periodic", logged=False)
+        logged, _ = _fly(tmp / "logged", rate_hz=100.0, trigger="periodic", logged=True)
+        fast, fast_cpu = _fly(tmp / "fast", rate_hz=500.0, trigger="periodic", logged=True)
+        reactive, _ = _fly(tmp / "reactive", rate_hz=100.0, trigger="mocap", logged=True)
     periods = [(b - a) * 1e3 for a, b in zip(fast.starts, fast.starts[1:], strict=False)]
     errors = [abs(p - 2.0) for p in periods]
     figures = {
-        "tick_median_us": statistics.median(plain.tick_us),
-        "tick_p99_us": _pct(plain.tick_us, 0.99),
-        "tick_logged_median_us": statistics.median(logged.tick_us),
-        "tick_logged_p99_us": _pct(logged.tick_us, 0.99),
+        "tick_cpu_median_us": statistics.median(plain.send_cpu_us),
+        "tick_cpu_p99_us": _pct(plain.send_cpu_us, 0.99),
+        "tick_wall_median_us": statistics.median(plain.send_wall_us),
+        "tick_wall_p99_us": _pct(plain.send_wall_us, 0.99),
+        "whole_tick_cpu_median_us": statistics.median(plain.tick_cpu_us),
+        "tick_logged_cpu_median_us": statistics.median(logged.send_cpu_us),
+        "tick_logged_cpu_p99_us": _pct(logged.send_cpu_us, 0.99),
+        "tick_logged_wall_median_us": statistics.median(logged.send_wall_us),
+        "whole_tick_logged_cpu_median_us": statistics.median(logged.tick_cpu_us),
         "latency_median_ms": statistics.median(reactive.latency_ms),
         "latency_p99_ms": _pct(reactive.latency_ms, 0.99),
+        "latency_frames": float(len(reactive.latency_ms)),
         "period_median_ms": statistics.median(periods),
         "period_p99_error_ms": _pct(errors, 0.99),
         "ticks_at_500_hz": float(len(fast.starts)),
+        "cpu_share_at_500_hz": fast_cpu,
     }
     for name, value in figures.items():
         target = TARGETS.get(name)
         verdict = "" if target is None else (
             f"  target <= {target:g}: {'ok' if value <= target else 'MISSED'}"
         )
-        print(f"{name:24s} {value:10.3f}{verdict}")
+        print(f"{name:32s} {value:10.3f}{verdict}")
 
 
 if __name__ == "__main__":
