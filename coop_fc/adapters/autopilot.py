@@ -8,6 +8,7 @@ that must hold before the companion may fly (protocol-facts §2, §7).
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import Protocol
 
@@ -53,6 +54,11 @@ def arm(link: AutopilotLink) -> CommandResult:
 
 def disarm(link: AutopilotLink, *, force: bool = False) -> CommandResult:
     return link.command(MAV_CMD_COMPONENT_ARM_DISARM, (0.0, FORCE_MAGIC if force else 0.0))
+
+
+def _integer(value: float) -> int | None:
+    """An integer parameter's value; None when the autopilot sent something not finite."""
+    return round(value) if math.isfinite(value) else None
 
 
 def _read(link: AutopilotLink, name: str, problems: list[str]) -> float | None:
@@ -105,12 +111,12 @@ class Px4:
         action = _ensure(
             link,
             "COM_OBL_RC_ACT",
-            lambda v: round(v) in actions,
+            lambda v: _integer(v) in actions,
             lambda v: actions[0],
             profile,
             problems,
         )
-        if action is not None and round(action) not in profile.offboard_loss_actions:
+        if action is not None and _integer(action) not in actions:
             problems.append(
                 f"COM_OBL_RC_ACT is {action:g}; the profile allows "
                 f"{list(profile.offboard_loss_actions)} (4 = Land) as the offboard-loss action"
@@ -138,15 +144,17 @@ class ArduCopter:
         options = _ensure(
             link,
             "GUID_OPTIONS",
-            lambda v: bool(round(v) & bit),
-            lambda v: round(v) | bit,
+            lambda v: bool((_integer(v) or 0) & bit),
+            lambda v: (_integer(v) or 0) | bit,
             profile,
             problems,
         )
-        if options is not None and not round(options) & self.THRUST_AS_THRUST_BIT:
+        if options is not None and not (_integer(options) or 0) & bit:
+            needed = (_integer(options) or 0) | bit
             problems.append(
-                f"GUID_OPTIONS is {round(options)}: bit 3 (value 8, SetAttitudeTarget_"
-                "ThrustAsThrust) is clear, so ArduCopter would read thrust as a climb rate"
+                f"GUID_OPTIONS is {options:g}: bit 3 (value 8, SetAttitudeTarget_ThrustAsThrust) "
+                f"is clear, so ArduCopter would read thrust as a climb rate; set GUID_OPTIONS to "
+                f"{needed} (or checks.set_params = true)"
             )
         max_g = profile.guided_timeout_max_s
         timeout = _ensure(

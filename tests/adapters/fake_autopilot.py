@@ -1,12 +1,24 @@
-"""A scripted autopilot endpoint on loopback UDP for link unit tests (not the SITL's emulator)."""
+"""A scripted autopilot endpoint on loopback UDP for link unit tests (not the SITL's emulator).
+
+`FakeAutopilot` heartbeats and records; `serve_params` and `serve_commands` make it answer the
+parameter protocol and COMMAND_LONG the way PX4 or ArduCopter do (protocol-facts §2, §7), and
+`arducopter` builds one that identifies as an ArduCopter quadrotor.
+"""
 
 from __future__ import annotations
 
 import socket
+import struct
 import threading
 import time
+from collections.abc import Collection
 
 from pymavlink.dialects.v20 import common as mavlink2
+
+# ArduCopter flight-mode numbers (custom_mode), protocol-facts §7.
+ARDUCOPTER_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "LAND": 9, "GUIDED_NOGPS": 20}
+_INT32 = mavlink2.MAV_PARAM_TYPE_INT32
+_REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32
 
 
 class FakeAutopilot:
@@ -25,6 +37,9 @@ class FakeAutopilot:
         self.custom_mode = 0
         self.received: list[mavlink2.MAVLink_message] = []
         self.reply: dict[str, object] = {}  # message type -> callable(msg) run by the reader
+        # name -> (value, MAV_PARAM_TYPE_*) once `serve_params` is called; values as numbers.
+        self.params: dict[str, tuple[float, int]] = {}
+        self.read_only: set[str] = set()  # PARAM_SET on these is answered with the old value
         self._stop = threading.Event()
         self._threads = [
             threading.Thread(target=self._beat, daemon=True),
@@ -54,6 +69,75 @@ class FakeAutopilot:
             t.join()
         self.sock.close()
 
+    # -- scripted answers -------------------------------------------------------------------
+
+    def serve_params(self, params: dict[str, float | tuple[float, int]]) -> None:
+        """Answer PARAM_REQUEST_READ and PARAM_SET from `params` (a bare value is REAL32).
+
+        Integer parameters go out as PX4 sends them (the int's bytes in the float field) when
+        this is a PX4, by value when it is an ArduPilot; an unknown name gets no answer.
+        """
+        for name, entry in params.items():
+            self.params[name] = entry if isinstance(entry, tuple) else (float(entry), _REAL32)
+        self.reply["PARAM_REQUEST_READ"] = lambda msg: self._send_param(_name(msg.param_id))
+        self.reply["PARAM_SET"] = self._on_param_set
+
+    def serve_commands(self, modes: Collection[int]) -> None:
+        """Answer DO_SET_MODE (COMMAND_LONG or SET_MODE) and arm/disarm as ArduCopter does.
+
+        A mode is accepted only with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and a number in `modes`
+        (then the heartbeat reports it), otherwise FAILED; arming sets SAFETY_ARMED.
+        """
+        self.reply["COMMAND_LONG"] = lambda msg: self._on_command(msg, modes)
+        self.reply["SET_MODE"] = lambda msg: self._on_set_mode(msg, modes)
+
+    def _send_param(self, name: str) -> None:
+        if name not in self.params:
+            return
+        value, param_type = self.params[name]
+        wire = value
+        if self.autopilot == mavlink2.MAV_AUTOPILOT_PX4 and param_type == _INT32:
+            wire = struct.unpack("<f", struct.pack("<i", round(value)))[0]
+        index = list(self.params).index(name)
+        self.mav.param_value_send(name.encode(), wire, param_type, len(self.params), index)
+
+    def _on_param_set(self, msg: mavlink2.MAVLink_message) -> None:
+        name = _name(msg.param_id)
+        if name not in self.params:
+            return
+        param_type = self.params[name][1]
+        value = float(msg.param_value)
+        if self.autopilot == mavlink2.MAV_AUTOPILOT_PX4 and param_type == _INT32:
+            value = float(struct.unpack("<i", struct.pack("<f", msg.param_value))[0])
+        if name not in self.read_only:
+            self.params[name] = (value, param_type)
+        self._send_param(name)
+
+    def _set_mode(self, base_mode: int, custom_mode: int, modes: Collection[int]) -> int:
+        if not base_mode & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or custom_mode not in modes:
+            return mavlink2.MAV_RESULT_FAILED
+        self.custom_mode = custom_mode
+        return mavlink2.MAV_RESULT_ACCEPTED
+
+    def _on_command(self, msg: mavlink2.MAVLink_message, modes: Collection[int]) -> None:
+        if msg.command == mavlink2.MAV_CMD_DO_SET_MODE:
+            result = self._set_mode(round(msg.param1), round(msg.param2), modes)
+        elif msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+            armed = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+            self.base_mode = (
+                self.base_mode | armed if msg.param1 == 1.0 else self.base_mode & ~armed
+            )
+            result = mavlink2.MAV_RESULT_ACCEPTED
+        else:
+            result = mavlink2.MAV_RESULT_UNSUPPORTED
+        self.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), 191)
+
+    def _on_set_mode(self, msg: mavlink2.MAVLink_message, modes: Collection[int]) -> None:
+        result = self._set_mode(msg.base_mode, msg.custom_mode, modes)
+        self.mav.command_ack_send(mavlink2.MAVLINK_MSG_ID_SET_MODE, result, 0, 0, 0, 0)
+
+    # -- threads ----------------------------------------------------------------------------
+
     def _beat(self) -> None:
         while not self._stop.is_set():
             self.mav.heartbeat_send(2, self.autopilot, self.base_mode, self.custom_mode, 3)
@@ -72,3 +156,22 @@ class FakeAutopilot:
                 handler = self.reply.get(msg.get_type())
                 if handler is not None:
                     handler(msg)  # type: ignore[operator]
+
+
+def arducopter(
+    companion_port: int, params: dict[str, float | tuple[float, int]], *, sysid: int = 1
+) -> FakeAutopilot:
+    """An ArduCopter quadrotor in STABILIZE: ARDUPILOTMEGA heartbeat, its modes, `params`."""
+    ap = FakeAutopilot(companion_port, sysid=sysid, autopilot=mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    ap.base_mode = (
+        mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED
+    )
+    ap.custom_mode = ARDUCOPTER_MODES["STABILIZE"]
+    ap.serve_params(params)
+    ap.serve_commands(ARDUCOPTER_MODES.values())
+    return ap
+
+
+def _name(param_id: str | bytes) -> str:
+    text = param_id if isinstance(param_id, str) else param_id.decode()
+    return text.rstrip("\x00")

@@ -1,0 +1,188 @@
+"""Autopilot flavours over the pymavlink link against a scripted PX4 / ArduCopter on loopback.
+
+The parameter checks decide whether the companion may fly (protocol-facts §2, §7): what matters
+is the verdict, its text, and what went on the wire (PARAM_SET, DO_SET_MODE, arm).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Iterator
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from coop_fc.adapters.autopilot import ArduCopter, Px4, SafetyProfile, arm
+from coop_fc.adapters.mavlink_link import MavlinkLink
+from tests.adapters.fake_autopilot import FakeAutopilot, arducopter
+from tests.netutil import free_udp_port
+
+INT32 = mavlink2.MAV_PARAM_TYPE_INT32
+ARDU = ArduCopter()
+PX4 = Px4()
+
+
+@contextlib.contextmanager
+def connected(
+    autopilot: str, params: dict[str, float | tuple[float, int]]
+) -> Iterator[tuple[MavlinkLink, FakeAutopilot]]:
+    port = free_udp_port()
+    link = MavlinkLink(
+        f"udpin:127.0.0.1:{port}",
+        sysid=1,
+        autopilot=autopilot,
+        identity_window_s=0.15,
+        command_timeout_s=0.2,
+        command_retries=1,
+    )
+    if autopilot == "ardupilot":
+        ap = arducopter(port, params)
+    else:
+        ap = FakeAutopilot(port, autopilot=mavlink2.MAV_AUTOPILOT_PX4)
+        ap.serve_params(params)
+    try:
+        link.connect(timeout_s=3.0)
+        yield link, ap
+    finally:
+        link.close()
+        ap.close()
+
+
+def ardu_params(options: float, timeout_s: float = 1.0) -> dict[str, float | tuple[float, int]]:
+    return {"GUID_OPTIONS": (options, INT32), "GUID_TIMEOUT": timeout_s}
+
+
+# -- ArduCopter ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("options", "needed"), [(0, 8), (1 | 4, 13), (16, 24), (256, 264)])
+def test_arducopter_without_thrust_bit_refuses_and_names_the_value(options, needed):
+    with connected("ardupilot", ardu_params(options)) as (link, ap):
+        problems = ARDU.check_params(link, SafetyProfile())
+        assert len(problems) == 1
+        assert f"GUID_OPTIONS is {options}" in problems[0]
+        assert "bit 3 (value 8" in problems[0] and "climb rate" in problems[0]
+        assert f"set GUID_OPTIONS to {needed}" in problems[0]
+        # Checking only reads: nothing written, no mode change, no arm.
+        assert not ap.of_type("PARAM_SET") and not ap.of_type("COMMAND_LONG")
+        assert ap.params["GUID_OPTIONS"][0] == options
+
+
+@pytest.mark.parametrize("options", [8, 8 | 1, 8 | 1 | 4 | 128])
+def test_arducopter_with_thrust_bit_passes(options):
+    with connected("ardupilot", ardu_params(options)) as (link, ap):
+        assert ARDU.check_params(link, SafetyProfile()) == []
+        reads = {m.param_id for m in ap.of_type("PARAM_REQUEST_READ")}
+        assert reads == {"GUID_OPTIONS", "GUID_TIMEOUT"}
+
+
+@pytest.mark.parametrize(("timeout_s", "max_s"), [(3.0, 1.0), (0.5, 0.2), (0.0, 1.0)])
+def test_arducopter_guided_timeout_outside_profile_refuses(timeout_s, max_s):
+    with connected("ardupilot", ardu_params(8, timeout_s)) as (link, _ap):
+        problems = ARDU.check_params(link, SafetyProfile(guided_timeout_max_s=max_s))
+        assert problems == [
+            f"GUID_TIMEOUT is {timeout_s:g} s; the profile needs 0 < it <= {max_s:g} s"
+        ]
+
+
+def test_arducopter_unanswered_parameter_is_a_refusal():
+    with connected("ardupilot", {"GUID_OPTIONS": (8, INT32)}) as (link, _ap):
+        problems = ARDU.check_params(link, SafetyProfile())
+        assert problems == ["autopilot did not answer a read of parameter GUID_TIMEOUT"]
+
+
+def test_arducopter_engage_requests_guided_nogps_then_arms():
+    with connected("ardupilot", ardu_params(8)) as (link, ap):
+        result = ARDU.engage(link)
+        assert result.accepted
+        cmd = ap.of_type("COMMAND_LONG")[-1]
+        assert cmd.command == mavlink2.MAV_CMD_DO_SET_MODE
+        assert (cmd.target_system, cmd.target_component) == (1, 1)
+        assert round(cmd.param1) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        assert cmd.param2 == 20.0 == ARDU.control_custom_mode
+        # The heartbeat now reports GUIDED_NOGPS: the companion's "in control mode" test.
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline and link.telemetry().custom_mode != 20:
+            time.sleep(0.02)
+        assert link.telemetry().custom_mode == ARDU.control_custom_mode
+        assert arm(link).accepted
+        armed = ap.of_type("COMMAND_LONG")[-1]
+        assert (armed.command, armed.param1) == (mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+
+
+def test_arducopter_set_params_writes_and_reads_back():
+    with connected("ardupilot", ardu_params(1, 3.0)) as (link, ap):
+        assert ARDU.check_params(link, SafetyProfile(set_params=True)) == []
+        sets = {m.param_id: m for m in ap.of_type("PARAM_SET")}
+        # The thrust bit is added to the options already set, by value (ArduPilot's encoding).
+        assert sets["GUID_OPTIONS"].param_value == 9.0
+        assert sets["GUID_OPTIONS"].param_type == INT32
+        assert sets["GUID_TIMEOUT"].param_value == pytest.approx(1.0)
+        assert ap.params["GUID_OPTIONS"] == (9.0, INT32)
+        assert link.read_param("GUID_OPTIONS") == 9.0
+
+
+def test_arducopter_write_that_does_not_take_is_refused():
+    with connected("ardupilot", ardu_params(0)) as (link, ap):
+        ap.read_only.add("GUID_OPTIONS")
+        problems = ARDU.check_params(link, SafetyProfile(set_params=True))
+        assert ap.of_type("PARAM_SET")
+        assert len(problems) == 1 and "GUID_OPTIONS is 0" in problems[0]
+
+
+def test_arducopter_non_finite_options_is_refused_not_raised():
+    with connected("ardupilot", {"GUID_OPTIONS": float("nan"), "GUID_TIMEOUT": 1.0}) as (link, _):
+        problems = ARDU.check_params(link, SafetyProfile())
+        assert len(problems) == 1 and "GUID_OPTIONS is nan" in problems[0]
+
+
+# -- PX4 -------------------------------------------------------------------------------------
+
+
+def px4_params(loss_t: float, action: int) -> dict[str, float | tuple[float, int]]:
+    return {"COM_OF_LOSS_T": loss_t, "COM_OBL_RC_ACT": (action, INT32)}
+
+
+@pytest.mark.parametrize(("loss_t", "action"), [(1.0, 4), (0.5, 4)])
+def test_px4_profile_values_pass(loss_t, action):
+    with connected("px4", px4_params(loss_t, action)) as (link, ap):
+        assert PX4.check_params(link, SafetyProfile()) == []
+        assert not ap.of_type("PARAM_SET")
+
+
+def test_px4_offboard_loss_action_outside_profile_refuses():
+    with connected("px4", px4_params(1.0, 0)) as (link, _ap):
+        problems = PX4.check_params(link, SafetyProfile())
+        assert problems == [
+            "COM_OBL_RC_ACT is 0; the profile allows [4] (4 = Land) as the offboard-loss action"
+        ]
+
+
+def test_px4_offboard_loss_timeout_outside_profile_refuses():
+    with connected("px4", px4_params(5.0, 4)) as (link, _ap):
+        problems = PX4.check_params(link, SafetyProfile(offboard_loss_timeout_max_s=1.0))
+        assert problems == [
+            "COM_OF_LOSS_T is 5 s; the profile needs 0 < it <= 1 s so a dead companion is noticed"
+        ]
+
+
+def test_px4_set_params_writes_bytewise_and_reads_back():
+    with connected("px4", px4_params(5.0, 0)) as (link, ap):
+        assert PX4.check_params(link, SafetyProfile(set_params=True)) == []
+        sets = {m.param_id: m for m in ap.of_type("PARAM_SET")}
+        assert sets["COM_OF_LOSS_T"].param_value == pytest.approx(1.0)
+        assert sets["COM_OBL_RC_ACT"].param_type == INT32
+        assert ap.params == {
+            "COM_OF_LOSS_T": (pytest.approx(1.0), mavlink2.MAV_PARAM_TYPE_REAL32),
+            "COM_OBL_RC_ACT": (4.0, INT32),
+        }
+        assert link.read_param("COM_OBL_RC_ACT") == 4.0
+
+
+def test_px4_engage_requests_offboard():
+    with connected("px4", px4_params(1.0, 4)) as (link, ap):
+        ap.reply["COMMAND_LONG"] = lambda m: ap.mav.command_ack_send(m.command, 0, 0, 0, 1, 191)
+        assert PX4.engage(link).accepted
+        cmd = ap.of_type("COMMAND_LONG")[-1]
+        assert (cmd.command, cmd.param1, cmd.param2, cmd.param3) == (176, 1.0, 6.0, 0.0)
