@@ -7,16 +7,25 @@ is the verdict, its text, and what went on the wire (PARAM_SET, DO_SET_MODE, arm
 from __future__ import annotations
 
 import contextlib
+import threading
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from coop_fc.adapters.autopilot import ArduCopter, Px4, SafetyProfile, arm
 from coop_fc.adapters.mavlink_link import MavlinkLink
+from coop_fc.adapters.natnet_source import NatNetSource
+from coop_fc.app.companion import EXIT_REFUSED, Companion
+from coop_fc.app.config import load_config
+from coop_fc.core import quat
 from tests.adapters.fake_autopilot import FakeAutopilot, arducopter
+from tests.adapters.test_natnet_source import _Serve
 from tests.netutil import free_udp_port
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "companions"
 
 INT32 = mavlink2.MAV_PARAM_TYPE_INT32
 ARDU = ArduCopter()
@@ -186,3 +195,55 @@ def test_px4_engage_requests_offboard():
         assert PX4.engage(link).accepted
         cmd = ap.of_type("COMMAND_LONG")[-1]
         assert (cmd.command, cmd.param1, cmd.param2, cmd.param3) == (176, 1.0, 6.0, 0.0)
+
+
+# -- the companion ---------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def ardupilot_companion(options: int) -> Iterator[tuple[Companion, FakeAutopilot]]:
+    """The shipped ArduCopter example's companion against a scripted ArduCopter and mocap."""
+    port = free_udp_port()
+    ap = arducopter(port, ardu_params(options))
+    serve = _Serve(["leader", "follower"], [((0.0, 0.0, 0.0), quat.IDENTITY)] * 2)
+    cfg = load_config(
+        CONFIGS / "ardupilot-example.toml",
+        (
+            f'link.url="udpin:127.0.0.1:{port}"',
+            'mocap.server_ip="127.0.0.1"',
+            'mocap.local_ip="127.0.0.1"',
+            f"mocap.command_port={serve.server.command_port}",
+            f"mocap.data_port={free_udp_port()}",
+            "link.connect_timeout_s=3.0",
+        ),
+    )
+    link = MavlinkLink(cfg.link.url, sysid=cfg.vehicle.sysid, autopilot="ardupilot")
+    mocap = NatNetSource(
+        cfg.bodies,
+        command_port=cfg.mocap.command_port,
+        data_port=cfg.mocap.data_port,
+        up_axis=cfg.mocap.up_axis,
+    )
+    try:
+        yield Companion(cfg, link=link, mocap=mocap, team=None, log_writer=None), ap
+    finally:
+        mocap.close()
+        link.close()
+        serve.close()
+        ap.close()
+
+
+def test_companion_refuses_to_fly_without_thrust_bit_and_never_arms():
+    with ardupilot_companion(options=1) as (companion, ap):
+        assert companion.run(threading.Event()) == EXIT_REFUSED
+        assert len(companion.connect_problems) == 1
+        assert "set GUID_OPTIONS to 9" in companion.connect_problems[0]
+        commands = {m.command for m in ap.of_type("COMMAND_LONG")}
+        assert mavlink2.MAV_CMD_COMPONENT_ARM_DISARM not in commands
+        assert mavlink2.MAV_CMD_DO_SET_MODE not in commands
+        assert ap.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED == 0
+
+
+def test_companion_connects_when_the_thrust_bit_is_set():
+    with ardupilot_companion(options=8) as (companion, _ap):
+        assert companion.connect() == ()
