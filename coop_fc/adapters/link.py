@@ -63,6 +63,11 @@ class Telemetry:
     echo_mismatches: int = 0  # ATTITUDE_TARGET echoes that disagree with what was sent
     statustexts: tuple[str, ...] = ()  # most recent last, bounded
     identity_conflict: str = ""  # e.g. our system id heard from a second address; "" if none
+    # TIMESYNC estimate (pymavlink backend): autopilot clock − companion monotonic clock, ns, and
+    # the round trip of the sample it comes from; None until a first reply.
+    timesync_offset_ns: int | None = None
+    timesync_rtt_ns: int | None = None
+    timesync_converged: bool = False
 
 
 @dataclasses.dataclass(frozen=True)

@@ -7,6 +7,12 @@ the autopilot heartbeat (PX4 SITL sends to 14540+i), `udpout:HOST:PORT` sends to
 
 One reader thread decodes incoming frames into a `Telemetry` snapshot; sends happen on the
 caller's thread under a lock. Every datagram in and out is handed to `on_raw` for the flight log.
+
+A second thread sends the heartbeat (1 Hz) and TIMESYNC requests (`timesync_rate_hz`); the replies
+feed `coop_fc.adapters.timesync`, whose estimate is in the telemetry. Once it has converged, the
+forwarded mocap is stamped in the autopilot's clock (before: the companion's monotonic clock). The
+autopilot's own TIMESYNC requests are not answered: PX4 would then convert those stamps a second
+time (it adds its offset to the companion's clock once its filter converges).
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ from collections.abc import Callable, Sequence
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from coop_fc.adapters import timesync
 from coop_fc.adapters.link import (
     ATTITUDE_TYPE_MASK,
     MAV_AUTOPILOT_PX4,
@@ -61,6 +68,17 @@ _ECHO_TOLERANCE_RAD = 0.02
 _ECHO_THRUST_TOLERANCE = 0.01
 _ECHO_HISTORY = 64
 _ECHO_PERSISTENT = 3  # consecutive disagreeing echoes that count as one mismatch
+_HEARTBEAT_PERIOD_S = 1.0
+_TIMESYNC_PENDING = 16  # requests whose reply is still matched (older ones are late anyway)
+
+
+class _TimesyncLayout:
+    """TIMESYNC with its MAVLink 2 extension fields (target_system, target_component), which this
+    pymavlink dialect predates; extension fields leave CRC_EXTRA unchanged."""
+
+    id = mavlink2.MAVLINK_MSG_ID_TIMESYNC
+    crc_extra = mavlink2.MAVLink_timesync_message.crc_extra
+    unpacker = struct.Struct("<qqBB")  # tc1, ts1, target_system, target_component
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,6 +122,8 @@ class MavlinkLink:
     mocap_message : "vision_position_estimate" or "odometry" (PX4); ArduPilot always ODOMETRY in
         LOCAL_FRD / BODY_FRD, the only frames it accepts (protocol-facts §8).
     commanding_mode : custom_mode in which ATTITUDE_TARGET echoes must match what was sent.
+    timesync_rate_hz : TIMESYNC requests per second (0 = none: mocap keeps the companion's clock).
+    timesync_params : the offset filter's settings (None: the defaults, after PX4's).
     """
 
     def __init__(
@@ -120,7 +140,11 @@ class MavlinkLink:
         heartbeat_timeout_s: float = 3.0,
         on_raw: RawSink | None = None,
         on_statustext: TextSink | None = None,
+        timesync_rate_hz: float = 2.0,
+        timesync_params: timesync.TimesyncParams | None = None,
     ) -> None:
+        if not (timesync_rate_hz == 0.0 or 0.1 <= timesync_rate_hz <= 50.0):
+            raise ValueError(f"timesync_rate_hz must be 0 (off) or 0.1..50, got {timesync_rate_hz}")
         if autopilot not in ("px4", "ardupilot"):
             raise ValueError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
         if mocap_message not in ("vision_position_estimate", "odometry"):
@@ -144,6 +168,17 @@ class MavlinkLink:
         self._vision_frame = FrameEncoder(
             mavlink2.MAVLink_vision_position_estimate_message, sysid, MAV_COMP_ID_ONBOARD_COMPUTER
         ).frame
+        self._timesync_frame = FrameEncoder(
+            _TimesyncLayout, sysid, MAV_COMP_ID_ONBOARD_COMPUTER
+        ).frame
+        self.timesync_rate_hz = timesync_rate_hz
+        self._timesync_params = timesync_params or timesync.TimesyncParams()
+        self._timesync = timesync.TimesyncState()  # reader thread only
+        self._timesync_pending: collections.deque[int] = collections.deque(
+            maxlen=_TIMESYNC_PENDING
+        )
+        # remote − local (ns) once converged, else None: read whole by the sending thread.
+        self._clock_offset_ns: int | None = None
         self._rx = mavlink2.MAVLink(None, 0, 0)
         self._rx.robust_parsing = True
         self._sock: socket.socket | None = None
@@ -255,7 +290,16 @@ class MavlinkLink:
     def send_mocap(
         self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3, time_usec: int
     ) -> None:
-        """Forward a mocap pose as the autopilot's estimator fuses it (vision-typed, NED/FRD)."""
+        """Forward a mocap pose as the autopilot's estimator fuses it (vision-typed, NED/FRD).
+
+        `time_usec` is the sample's time on the companion's monotonic clock (µs); once TIMESYNC
+        has converged it goes on the wire in the autopilot's clock (µs since its boot).
+        """
+        offset_ns = self._clock_offset_ns
+        if offset_ns is not None:
+            remote_usec = time_usec + offset_ns // 1000
+            if remote_usec >= 0:  # a sample from before the autopilot's boot keeps its stamp
+                time_usec = remote_usec
         p_ned = frames.enu_to_ned(position_enu_m)
         q_ned_frd = frames.q_enu_flu_to_ned_frd(q_enu_flu)
         if self.mocap_message == "vision_position_estimate":
@@ -307,6 +351,14 @@ class MavlinkLink:
             mavlink2.MAV_STATE_ACTIVE,
         )
         self._send(msg)
+
+    def send_timesync_request(self) -> None:
+        """TIMESYNC request: tc1 = 0, ts1 = our monotonic ns, addressed to the autopilot."""
+        with self._send_lock:
+            seq = self._next_seq()
+            ts1 = time.monotonic_ns()
+            self._timesync_pending.append(ts1)
+            self._write(self._timesync_frame(seq, 0, ts1, self.sysid, MAV_COMP_ID_AUTOPILOT1))
 
     def command(self, command: int, params: Sequence[float]) -> CommandResult:
         """COMMAND_LONG to the autopilot; waits for its ACK, retrying with rising confirmation."""
@@ -452,12 +504,21 @@ class MavlinkLink:
             self._on_raw("out", sent_s, data)
 
     def _heartbeat_loop(self) -> None:
+        """Heartbeat at 1 Hz and TIMESYNC requests at `timesync_rate_hz`, on one thread."""
+        timesync_period_s = 1.0 / self.timesync_rate_hz if self.timesync_rate_hz else math.inf
+        next_heartbeat_s = next_timesync_s = time.monotonic()
         while not self._stop.is_set():
+            now = time.monotonic()
             try:
-                self.send_heartbeat()
+                if now >= next_heartbeat_s:
+                    self.send_heartbeat()
+                    next_heartbeat_s = max(next_heartbeat_s + _HEARTBEAT_PERIOD_S, now)
+                if now >= next_timesync_s:
+                    self.send_timesync_request()
+                    next_timesync_s = max(next_timesync_s + timesync_period_s, now)
             except LinkError:
                 return
-            self._stop.wait(1.0)
+            self._stop.wait(max(0.0, min(next_heartbeat_s, next_timesync_s) - time.monotonic()))
 
     def _read_loop(self) -> None:
         while not self._stop.is_set():
@@ -526,6 +587,8 @@ class MavlinkLink:
                 )
             elif mtype == "ATTITUDE_TARGET":
                 self._handle_echo(msg, now)
+            elif mtype == "TIMESYNC":
+                self._handle_timesync(msg, now)
             elif mtype == "COMMAND_ACK":
                 if msg.target_system in (0, self.sysid):
                     self._ack_seq += 1
@@ -544,6 +607,24 @@ class MavlinkLink:
                 )
                 if self._on_statustext is not None:
                     self._on_statustext(text)
+
+    def _handle_timesync(self, msg: mavlink2.MAVLink_message, now: float) -> None:
+        """A reply to one of our requests feeds the offset filter (caller holds the lock)."""
+        tc1, ts1 = int(msg.tc1), int(msg.ts1)
+        if tc1 == 0 or ts1 not in self._timesync_pending:
+            return  # the autopilot's own request (not answered, see above), or not ours
+        self._timesync_pending.remove(ts1)
+        state, _verdict = timesync.update(
+            self._timesync, ts1, tc1, round(now * 1e9), self._timesync_params
+        )
+        self._timesync = state
+        self._clock_offset_ns = state.offset_ns if state.converged else None
+        self._telemetry = dataclasses.replace(
+            self._telemetry,
+            timesync_offset_ns=state.offset_ns,
+            timesync_rtt_ns=state.rtt_ns,
+            timesync_converged=state.converged,
+        )
 
     def _handle_echo(self, msg: mavlink2.MAVLink_message, now: float) -> None:
         """Compare PX4's ATTITUDE_TARGET echo with recent setpoints (caller holds the lock)."""

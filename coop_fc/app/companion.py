@@ -125,6 +125,7 @@ class _Loop:
     last_state_s: float = -math.inf
     failed_ticks: int = 0
     echo_mismatches: int = 0
+    timesync_converged: bool = False
 
 
 class Companion:
@@ -270,6 +271,9 @@ class Companion:
                     f"({tel.echo_mismatches} times): check the link and the autopilot's mode"
                 )
             st.echo_mismatches = tel.echo_mismatches
+        if tel.timesync_converged != st.timesync_converged:
+            st.timesync_converged = tel.timesync_converged
+            self._timesync_event(tel)
         self._update_velocity(own)
         bodies = self._neighbours(now)
         self._poll_team(now, own)
@@ -305,6 +309,17 @@ class Companion:
         return decision
 
     # -- pieces of a tick ------------------------------------------------------------------------
+
+    def _timesync_event(self, tel: Telemetry) -> None:
+        if tel.timesync_converged and tel.timesync_offset_ns is not None:
+            self.event(
+                f"TIMESYNC converged: autopilot clock = companion clock "
+                f"{tel.timesync_offset_ns / 1e9:+.6f} s (round trip "
+                f"{(tel.timesync_rtt_ns or 0) / 1e6:.2f} ms); mocap now stamped in its clock"
+            )
+        else:
+            self.event("TIMESYNC restarted (autopilot clock jumped): mocap stamped in the "
+                       "companion's clock until it converges again")
 
     def _boot_ms(self, now: float) -> int:
         return int(now * 1000.0) & 0xFFFFFFFF
@@ -588,6 +603,9 @@ class Companion:
             "q_enu_flu": q,
             "thrust": thrust,
             "compute_us": compute_us,
+            "timesync_offset_ns": tel.timesync_offset_ns,
+            "timesync_rtt_ns": tel.timesync_rtt_ns,
+            "timesync_converged": tel.timesync_converged,
         })
         self._tick_ch.write(_us(now), rec)
 

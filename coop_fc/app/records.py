@@ -47,6 +47,12 @@ class TickRecord:
     """Normalised collective thrust 0..1 of that setpoint."""
     compute_us: float
     """Time spent in this tick before the send, µs."""
+    timesync_offset_ns: int | None
+    """TIMESYNC estimate: autopilot clock − companion monotonic clock, ns (None: no reply yet)."""
+    timesync_rtt_ns: int | None
+    """Round trip of the TIMESYNC sample the offset comes from, ns."""
+    timesync_converged: bool
+    """Forwarded mocap is stamped in the autopilot's clock (else in the companion's)."""
 
 
 @dataclasses.dataclass(frozen=True)
