@@ -52,6 +52,7 @@ class LinkSection:
     command_timeout_s: float = 0.5
     command_retries: int = 3
     identity_window_s: float = 1.5
+    timesync_rate_hz: float = 2.0  # MAVLink TIMESYNC requests (pymavlink backend); 0 = off
 
     def validate(self) -> None:
         from coop_fc.adapters.mavlink_link import UdpUrl
@@ -60,6 +61,10 @@ class LinkSection:
         if not 1.0 <= self.mocap_forward_rate_hz <= 250.0:
             raise ValueError(
                 f"mocap_forward_rate_hz must be in 1..250, got {self.mocap_forward_rate_hz}"
+            )
+        if self.timesync_rate_hz != 0.0 and not 0.1 <= self.timesync_rate_hz <= 50.0:
+            raise ValueError(
+                f"timesync_rate_hz must be 0 (off) or in 0.1..50, got {self.timesync_rate_hz}"
             )
 
 

@@ -63,7 +63,7 @@ def make_link(cfg: CompanionConfig, on_raw: Any) -> AutopilotLink:
         return MavsdkLink(cfg.link.url, **common)
     from coop_fc.adapters.mavlink_link import MavlinkLink
 
-    return MavlinkLink(cfg.link.url, **common)
+    return MavlinkLink(cfg.link.url, timesync_rate_hz=cfg.link.timesync_rate_hz, **common)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -27,6 +27,7 @@ def test_shipped_config_loads(path):
         ("mocap.neighbours=[]", "<root>", "must be in mocap.neighbours"),
         ("supervisor.mocap_rate_band_hz=[200.0, 100.0]", "supervisor", "0 < low < high"),
         ("control.rate_hz=5.0", "control", "rate_hz must be in 20..1000"),
+        ("link.timesync_rate_hz=100.0", "link", "timesync_rate_hz must be 0 (off)"),
     ],
 )
 def test_bad_value_names_file_key_and_reason(override, key, reason):
