@@ -1,0 +1,68 @@
+"""`coop-fc config show KIND FILE [--set KEY=VALUE]`: the effective configuration, as JSON.
+
+Loads a file exactly as the verb that uses it would (same schema, same defaults, same checks),
+applies the overrides, and prints every value, defaults included: what will really fly. A bad
+value fails with the file, key and reason, as it would at start.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from typing import Any
+
+from coop_fc.cli.options import add_overrides
+from coop_fc.typed_config import to_dict
+
+
+def _companion(path: str, overrides: tuple[str, ...]) -> Any:
+    from coop_fc.app.config import load_config
+
+    return load_config(path, overrides)
+
+
+def _scenario(path: str, overrides: tuple[str, ...]) -> Any:
+    from sitl.scenario import load_scenario
+
+    loaded = load_scenario(path, overrides)
+    return {"scenario": loaded.scenario, "vehicle_types": loaded.vehicle_specs}
+
+
+def _mission(path: str, overrides: tuple[str, ...]) -> Any:
+    from coop_fc.ops.mission import load_mission
+
+    return load_mission(path, overrides)
+
+
+def _bus(path: str, overrides: tuple[str, ...]) -> Any:
+    from coop_fc.bus.session import BusSettings
+    from coop_fc.typed_config import load_file
+
+    return load_file(BusSettings, path, overrides)
+
+
+LOADERS: dict[str, Callable[[str, tuple[str, ...]], Any]] = {
+    "companion": _companion,
+    "scenario": _scenario,
+    "mission": _mission,
+    "bus": _bus,
+}
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("config", help="show the effective configuration of a file")
+    sub = p.add_subparsers(dest="config_verb", metavar="show", required=True)
+    show = sub.add_parser("show", help="print every value, defaults included, as JSON")
+    show.add_argument("kind", choices=sorted(LOADERS), help="what the file configures")
+    show.add_argument("file", help="TOML path (a scenario may also be given by name)")
+    add_overrides(show, "a value before showing it")
+    show.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    effective = LOADERS[args.kind](args.file, tuple(args.overrides))
+    json.dump(to_dict(effective), sys.stdout, indent=2)
+    sys.stdout.write("\n")
+    return 0
