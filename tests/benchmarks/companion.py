@@ -13,7 +13,11 @@ thesis-experiment` on free ports; each figure is measured in the active phase (h
 - latency: NatNet frame arrival at the companion's mocap socket (the kernel's receive stamp) →
   SET_ATTITUDE_TARGET handed to sendto, with the loop triggered by mocap frames;
 - jitter: deviation of the loop period from nominal at 500 Hz (with the log), and the CPU share
-  the whole companion process uses meanwhile.
+  the whole companion process uses meanwhile;
+- the platform's cold factor: a fixed piece of pure-Python work timed back to back and right
+  after a sleep of one 100 Hz period. The tick runs after such a sleep; on a virtual machine whose
+  core idles meanwhile, the interpreter's branch predictor and caches are cold then, and every
+  piece of the tick costs this factor more than in a warm micro-benchmark.
 """
 
 from __future__ import annotations
@@ -120,6 +124,31 @@ class _Probe:
         return decision
 
 
+def _python_work() -> int:
+    """A fixed piece of interpreted work (~8 µs warm): a loop of additions and comparisons."""
+    total = 0
+    for i in range(300):
+        if i & 1:
+            total += i
+    return total
+
+
+def _cold_factor(n: int = 200, sleep_s: float = 0.01) -> tuple[float, float]:
+    """Median wall time (µs) of `_python_work` run back to back, and right after `sleep_s`."""
+    clock = time.perf_counter
+    warm, cold = [], []
+    for _ in range(n):
+        t0 = clock()
+        _python_work()
+        warm.append((clock() - t0) * 1e6)
+    for _ in range(n):
+        time.sleep(sleep_s)
+        t0 = clock()
+        _python_work()
+        cold.append((clock() - t0) * 1e6)
+    return statistics.median(warm), statistics.median(cold)
+
+
 def _fly(tmp: Path, *, rate_hz: float, trigger: str, logged: bool) -> tuple[_Probe, float]:
     """Fly to the active phase, measure for MEASURE_S; the probe and the process's CPU share."""
     sitl = start_sitl(tmp)
@@ -180,6 +209,7 @@ def _fly(tmp: Path, *, rate_hz: float, trigger: str, logged: bool) -> tuple[_Pro
 
 
 def main() -> None:
+    work_warm_us, work_cold_us = _cold_factor()
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         plain, _ = _fly(tmp / "plain", rate_hz=100.0, trigger="periodic", logged=False)
@@ -204,7 +234,11 @@ def main() -> None:
         "period_median_ms": statistics.median(periods),
         "period_p99_error_ms": _pct(errors, 0.99),
         "ticks_at_500_hz": float(len(fast.starts)),
+        "tick_logged_cpu_500_hz_median_us": statistics.median(fast.send_cpu_us),
         "cpu_share_at_500_hz": fast_cpu,
+        "python_work_warm_us": work_warm_us,
+        "python_work_after_sleep_us": work_cold_us,
+        "cold_factor": work_cold_us / work_warm_us,
     }
     for name, value in figures.items():
         target = TARGETS.get(name)
