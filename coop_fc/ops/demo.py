@@ -3,15 +3,19 @@
 Starts the SITL process (emulated PX4s over MAVLink/UDP, emulated Motive over NatNet), one
 companion process per agent of the mission, and flies the mission from this process over the
 embedded Zenoh bus (peer mode on loopback). Progress (mission phase, load position, errors) is
-shown while it flies. The run folder gets every process's log, the SITL ground truth, a figure of
-the load's track and `summary.json` with a top-level `success` and the criteria behind it. Every
-child is stopped on success, failure and Ctrl-C.
+shown while it flies. The run folder gets every process's log, the SITL ground truth, the
+chapter-5 figures (`figures/`, from the companions' flight logs and the truth log), a figure of the
+load's track and `summary.json` with a top-level `success` and the criteria behind it: the
+mission's own (complete, nothing rejected, children stopped, load delivered) and the scenario's
+flight-quality criteria judged on the ground truth by `sitl.outcome.flight_criteria`, the same rules
+as `coop-fc sim`. Every child is stopped on success, failure and Ctrl-C.
 """
 
 from __future__ import annotations
 
 import importlib.util
 import json
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -20,7 +24,6 @@ from typing import Any
 
 from coop_fc.bus.session import BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
-from coop_fc.core.vec import norm, sub
 from coop_fc.ops.mission import Mission, load_mission
 from coop_fc.ops.process_group import COOP_FC, ProcessGroup
 from coop_fc.ops.progress_line import ProgressLine
@@ -40,8 +43,7 @@ class DemoOptions:
     mission: Path = REPO_CONFIGS / "missions" / "thesis_transport.toml"
     out_root: Path = Path("runs")
     team: str = ""
-    load_target_xy_m: tuple[float, float] = (1.0, 0.0)  # the scenario's [success] target
-    delivery_tolerance_m: float = 0.3
+    delivery_tolerance_m: float = 0.3  # final rest of the load vs the scenario's target
     landing_wait_s: float = 60.0  # how long companions may take to land and exit after the end
     companion_args: tuple[str, ...] = (
         "companion", "--config", "{configs}/companions/thesis-{agent}.toml",
@@ -62,6 +64,7 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
         out(f"demo: FAILED: {reason}")
         return 1, run_dir
     result: MissionResult | None = None
+    step_start_us: dict[int, int] = {}  # wall-clock µs (the logs' time base) each step began
     with ProcessGroup(run_dir / "logs") as group:
         group.start("sitl", [*COOP_FC, "sitl", opts.scenario, "--out", str(run_dir / "sitl")])
         for index, agent in enumerate(mission.agents):
@@ -80,21 +83,26 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
                 return None
 
             def show(progress: Progress) -> None:
+                step_start_us.setdefault(progress.step_index, time.time_ns() // 1000)
                 line.update(progress, _load_text(progress))
 
             result = MissionRunner(mission, TeamBus(session, team), on_progress=show,
                                    check=children_alive).run()
+            step_start_us.setdefault(len(mission.steps), time.time_ns() // 1000)
         # after land or abort the companions land and exit by themselves; give them the time
         companions = [c for c in group.children if c.name.startswith("companion-")]
         deadline = time.monotonic() + opts.landing_wait_s
         while time.monotonic() < deadline and any(c.exit_code() is None for c in companions):
             time.sleep(0.1)
     codes = {c.name: c.popen.returncode for c in group.children}
-    summary = _write_summary(run_dir, mission, result, codes, result.reason, opts)
+    summary = _write_summary(run_dir, mission, result, codes, result.reason, opts,
+                             _cruise_window_us(mission, step_start_us))
     verdict = "success" if summary["success"] else "FAILED"
     out(f"demo: {verdict}: {result.reason}")
     for name, crit in summary["criteria"].items():
-        out(f"demo:   {'ok  ' if crit['ok'] else 'FAIL'} {name}: {crit['detail']}")
+        out(f"demo:   {'ok  ' if crit['ok'] else 'FAIL'} {name}: {_detail(crit)}")
+    for name, why in summary.get("not_judged", {}).items():
+        out(f"demo:   --   {name}: {why}")
     return (0 if summary["success"] else 1), run_dir
 
 
@@ -113,8 +121,24 @@ def _load_text(progress: Progress) -> str:
     return ""
 
 
+def _detail(crit: dict[str, Any]) -> str:
+    if "detail" in crit:
+        return str(crit["detail"])
+    return f"{crit['value']:.3f} (limit {crit['op']} {crit['limit']:g})"
+
+
+def _cruise_window_us(mission: Mission, step_start_us: dict[int, int]) -> tuple[int, int] | None:
+    """The cruise on the logs' time base: from the first goto's start to the start of the step
+    after the last goto (or the mission's end); None when the mission did not get that far."""
+    gotos = [i for i, s in enumerate(mission.steps) if s.action == "goto"]
+    if not gotos or gotos[0] not in step_start_us or gotos[-1] + 1 not in step_start_us:
+        return None
+    return step_start_us[gotos[0]], step_start_us[gotos[-1] + 1]
+
+
 def _write_summary(run_dir: Path, mission: Mission, result: MissionResult | None,
-                   exit_codes: dict[str, int], reason: str, opts: DemoOptions) -> dict[str, Any]:
+                   exit_codes: dict[str, int], reason: str, opts: DemoOptions,
+                   cruise_us: tuple[int, int] | None = None) -> dict[str, Any]:
     criteria: dict[str, dict[str, Any]] = {
         "mission_complete": {"ok": bool(result and result.success), "detail": reason},
         "no_command_rejected": {
@@ -124,7 +148,15 @@ def _write_summary(run_dir: Path, mission: Mission, result: MissionResult | None
             "ok": bool(exit_codes) and all(c in (0, -2, 130) for c in exit_codes.values()),
             "detail": ", ".join(f"{k}: {v}" for k, v in exit_codes.items()) or "none started"},
     }
-    criteria["load_delivered"] = _delivery(run_dir, mission, opts)
+    truth = run_dir / "sitl" / TRUTH_FILE
+    not_judged: dict[str, str] = {}
+    if result is None:
+        pass
+    elif not truth.is_file():
+        criteria["ground_truth"] = {"ok": False, "detail": f"no ground truth at {truth}"}
+    else:
+        criteria.update(_truth_criteria(truth, mission, opts, cruise_us, not_judged))
+        _write_figures(run_dir, truth, criteria)
     summary = {
         "success": all(c["ok"] for c in criteria.values()),
         "reason": reason,
@@ -133,43 +165,91 @@ def _write_summary(run_dir: Path, mission: Mission, result: MissionResult | None
         "steps_done": result.steps_done if result else 0,
         "duration_s": round(result.duration_s, 2) if result else 0.0,
         "criteria": criteria,
+        "not_judged": not_judged,
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
 
-def _delivery(run_dir: Path, mission: Mission, opts: DemoOptions) -> dict[str, Any]:
-    """The load's final position (SITL ground truth): on the floor at the delivery point."""
+def _truth_criteria(truth: Path, mission: Mission, opts: DemoOptions,
+                    cruise_us: tuple[int, int] | None,
+                    not_judged: dict[str, str]) -> dict[str, dict[str, Any]]:
+    """The scenario's flight-quality criteria and the load's delivery, on the SITL's truth log."""
+    import numpy as np
+
+    from coop_fc.core.quat import tilt_rad
+    from coop_fc.flightlog.reader import open_log
+    from sitl.outcome import flight_criteria
+    from sitl.scenario import load_scenario
+
+    scenario = load_scenario(opts.scenario).scenario
+    log = open_log(truth)
+    records = log.topic_records(TRUTH_TOPIC)
+    samples = log.payloads(TRUTH_TOPIC)
+    if not samples:
+        return {"ground_truth": {"ok": False, "detail": f"the ground truth log {truth} is empty"}}
+    t_us = np.array([r.log_time_us for r in records], dtype=np.int64)
+    a = {
+        "vehicle_p": np.array([[v["position_enu_m"] for v in s["vehicles"]] for s in samples]),
+        "vehicle_tilt_rad": np.array(
+            [[tilt_rad(tuple(v["q_enu_flu"])) for v in s["vehicles"]] for s in samples]),
+        "load_p": np.array([s["load"]["position_enu_m"] for s in samples]),
+        "load_v": np.array([s["load"]["velocity_enu_m_s"] for s in samples]),
+    }
     targets = [s.target_enu_m for s in mission.steps if s.action == "goto" and s.target_enu_m]
-    truth = run_dir / "sitl" / TRUTH_FILE
-    if not targets:
-        return {"ok": False, "detail": "the mission has no goto target to deliver to"}
-    if not truth.is_file():
-        return {"ok": False, "detail": f"no ground truth at {truth}"}
+    _write_load_track(truth.parent.parent, a["load_p"], targets)
+    for name in ("cruise_slack_time_s", "max_tension_n"):
+        not_judged[name] = "the SITL truth log has no cable state"
+    criteria = {"load_delivered": _delivery(a["load_p"][-1], scenario.success.load_target_xy_m,
+                                            opts.delivery_tolerance_m)}
+    cruise = (np.zeros(len(t_us), dtype=bool) if cruise_us is None
+              else (t_us >= cruise_us[0]) & (t_us <= cruise_us[1]))
+    if not cruise.any():
+        criteria["cruise_flown"] = {"ok": False, "detail": "the mission did not fly its gotos"
+                                    " to the end, so the cruise cannot be judged"}
+        return criteria
+    end = int(np.flatnonzero(cruise)[-1])
+    dt_s = float(np.median(np.diff(t_us))) * 1e-6
+    names = [v.name for v in scenario.vehicles]
+    flight, _ = flight_criteria(scenario.success, names, a, end, cruise, dt_s)
+    return {**criteria, **flight}
+
+
+def _delivery(final: Any, target_xy_m: tuple[float, float], tol_m: float) -> dict[str, Any]:
+    """The load's final position: on the floor at the delivery point."""
+    gx, gy = target_xy_m
+    error_m = float(math.hypot(final[0] - gx, final[1] - gy))
+    return {"ok": bool(error_m <= tol_m and final[2] < 0.2),
+            "detail": f"load rests at ({final[0]:.2f}, {final[1]:.2f}, {final[2]:.2f}) m, "
+                      f"{error_m:.2f} m from the delivery point ({gx}, {gy}) (tolerance {tol_m})"}
+
+
+def _write_figures(run_dir: Path, truth: Path, criteria: dict[str, dict[str, Any]]) -> None:
+    """The chapter-5 figures of the companions' flight logs and the truth log into figures/;
+    a plotting failure is a failed criterion, not a crash of the demo."""
+    from coop_fc.flightlog.plot import plot_logs
     from coop_fc.flightlog.reader import open_log
 
-    samples = open_log(truth).payloads(TRUTH_TOPIC)
-    if not samples:
-        return {"ok": False, "detail": "the ground truth log is empty"}
-    load_track = [tuple(s["load"]["position_enu_m"]) for s in samples]
-    _write_figure(run_dir, load_track, targets)
-    final = load_track[-1]
-    gx, gy = opts.load_target_xy_m
-    error_m = norm(sub((final[0], final[1], 0.0), (gx, gy, 0.0)))
-    tol = opts.delivery_tolerance_m
-    return {"ok": error_m <= tol and final[2] < 0.2,
-            "detail": f"load rests at ({final[0]:.2f}, {final[1]:.2f}, {final[2]:.2f}) m, "
-                      f"{error_m:.2f} m from the delivery point ({gx}, {gy}) (tolerance {tol})"}
+    paths = [*sorted((run_dir / "flight-logs").glob("*.mcap")), truth]
+    try:
+        written = plot_logs([open_log(p) for p in paths], run_dir / "figures")
+    except Exception as e:
+        criteria["figures_written"] = {"ok": False, "detail": f"plotting failed: {e!r}"}
+        return
+    criteria["figures_written"] = {
+        "ok": bool(written), "detail": f"{len(written)} figures in {run_dir / 'figures'}"}
 
 
-def _write_figure(run_dir: Path, track: list[Any], targets: list[Any]) -> None:
+def _write_load_track(run_dir: Path, track: Any, targets: list[Any]) -> None:
+    """load_track.png: the load's ground-truth track seen from above, with the leader's targets
+    (the chapter-5 figures do not show the load)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5, 5))
-    ax.plot([p[0] for p in track], [p[1] for p in track], label="load (ground truth)")
+    ax.plot(track[:, 0], track[:, 1], label="load (ground truth)")
     ax.plot([t[0] for t in targets], [t[1] for t in targets], "x", label="leader targets")
     ax.set_xlabel("x east [m]")
     ax.set_ylabel("y north [m]")

@@ -1,8 +1,14 @@
-"""Live mission progress on the terminal: a tqdm bar over the steps with the current detail."""
+"""Live mission progress: a tqdm bar over the steps with the current detail on a terminal; plain
+lines (one per step or phase change, else at most one per `period_s`) when the output is a file
+or a pipe, so logs do not get one endless line of redraws."""
 
 from __future__ import annotations
 
+import sys
+import time
+from collections.abc import Callable
 from types import TracebackType
+from typing import TextIO
 
 from tqdm import tqdm
 
@@ -13,24 +19,36 @@ from coop_fc.ops.runner import Progress
 class ProgressLine:
     """`with ProgressLine(mission) as p: runner(on_progress=p.update)`."""
 
-    def __init__(self, mission: Mission, extra: str = "") -> None:
-        self._bar = tqdm(
-            total=len(mission.steps),
-            unit="step",
-            desc=mission.name,
-            bar_format="{desc} {n_fmt}/{total_fmt} [{elapsed}] {postfix}",
-        )
+    def __init__(self, mission: Mission, extra: str = "", stream: TextIO | None = None,
+                 period_s: float = 5.0, clock: Callable[[], float] = time.monotonic) -> None:
+        self._stream = stream if stream is not None else sys.stderr
+        self._name = mission.name
+        self._total = len(mission.steps)
+        self._period_s = period_s
+        self._clock = clock
+        self._last: tuple[int, str] | None = None
+        self._last_s = -float("inf")
+        self._bar: tqdm | None = None
+        if self._stream.isatty():
+            self._bar = tqdm(total=self._total, unit="step", desc=mission.name, file=self._stream,
+                             bar_format="{desc} {n_fmt}/{total_fmt} [{elapsed}] {postfix}")
         self.extra = extra
 
     def update(self, progress: Progress, extra: str = "") -> None:
         done = max(progress.step_index, 0)
-        if done != self._bar.n:
-            self._bar.n = done
         err = f" err {progress.error_m:.2f} m" if progress.error_m is not None else ""
         warn = f" | {len(progress.events)} fail-safe event(s)" if progress.events else ""
-        self._bar.set_postfix_str(
-            f"{progress.phase}: {progress.detail}{err}{warn}{extra or self.extra}", refresh=True
-        )
+        text = f"{progress.phase}: {progress.detail}{err}{warn}{extra or self.extra}"
+        if self._bar is not None:
+            if done != self._bar.n:
+                self._bar.n = done
+            self._bar.set_postfix_str(text, refresh=True)
+            return
+        now = self._clock()
+        key = (done, progress.phase)
+        if key != self._last or now - self._last_s >= self._period_s:
+            self._last, self._last_s = key, now
+            print(f"{self._name} {done}/{self._total} {text}", file=self._stream, flush=True)
 
     def __enter__(self) -> ProgressLine:
         return self
@@ -41,4 +59,5 @@ class ProgressLine:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        self._bar.close()
+        if self._bar is not None:
+            self._bar.close()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -23,6 +24,16 @@ def test_demo_flies_the_thesis_mission_and_delivers_the_load(tmp_path: Path) -> 
     assert all(c["ok"] for c in summary["criteria"].values())
     assert (run_dir / "sitl" / "sitl-truth.mcap").is_file()
     assert (run_dir / "load_track.png").is_file()
+    crit = summary["criteria"]
+    for name in ("load_position_error_m", "min_vehicle_distance_m", "max_tilt_rad",
+                 "spacing_error_m[leader-follower]"):
+        assert math.isfinite(crit[name]["value"]) and crit[name]["ok"] is True, (name, crit)
+    assert crit["load_position_error_m"]["limit"] == 0.10
+    assert crit["spacing_error_m[leader-follower]"]["limit"] == 0.05
+    assert crit["min_vehicle_distance_m"]["limit"] == 0.6  # the scenario's safety distance
+    assert set(summary["not_judged"]) == {"cruise_slack_time_s", "max_tension_n"}
+    assert {"positions", "spacing", "altitudes", "speeds", "attitude", "trajectory_3d",
+            "force"} <= {p.stem for p in (run_dir / "figures").glob("*.png")}
     assert sorted(p.name for p in (run_dir / "flight-logs").iterdir()) == [
         "follower.mcap", "leader.mcap"]
 
