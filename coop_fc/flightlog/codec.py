@@ -19,12 +19,15 @@ record): replay decodes every tick's inputs and must stay far faster than real t
 
 from __future__ import annotations
 
+import array
 import base64
 import dataclasses
 import enum
 import importlib
+import itertools
 import json
 import math
+import operator
 import sys
 import types
 import typing
@@ -336,6 +339,96 @@ def to_jsonable(obj: Any) -> Any:
 def from_jsonable(cls: type[Any], data: Any) -> Any:
     """Rebuild an instance of dataclass `cls` from `to_jsonable` output (or its JSON parse)."""
     return decoder(cls)(data)
+
+
+Matcher = Callable[[Any, Any], bool]
+_LEAF_KINDS = {float: "f", str: "s", bool: "b"}
+
+
+def _field_kind(tp: Any) -> tuple[str, str] | None:
+    """How a dataclass field's leaves are gathered: ("leaf", kind), ("seq", kind) for a tuple or
+    list of one scalar type, ("rows", kinds) for a variable tuple of fixed scalar tuples."""
+    if tp in _LEAF_KINDS:
+        return "leaf", _LEAF_KINDS[tp]
+    if typing.get_origin(tp) not in (tuple, list):
+        return None
+    items, variable = _tuple_items(tp)
+    if all(a in _LEAF_KINDS for a in items) and len({_LEAF_KINDS[a] for a in items}) == 1:
+        return "seq", _LEAF_KINDS[items[0]]
+    if variable and typing.get_origin(items[0]) is tuple:
+        row, row_variable = _tuple_items(items[0])
+        if not row_variable and all(a in _LEAF_KINDS for a in row):
+            return "rows", "".join(_LEAF_KINDS[a] for a in row)
+    return None
+
+
+def _gather_source(plan: list[tuple[str, str]]) -> str:
+    """Source of `gather(v)`: the leaves of field values `v` as (floats, strs, bools, lengths),
+    one straight-line expression per bucket (a per-leaf Python step cost more than the repr)."""
+    buckets: dict[str, list[str]] = {"f": [], "s": [], "b": []}
+    lens: list[str] = []
+    rows: list[str] = []
+    for i, (shape, kinds) in enumerate(plan):
+        if shape == "leaf":
+            buckets[kinds].append(f"v[{i}]")
+        elif shape == "seq":
+            buckets[kinds].append(f"*v[{i}]")
+            lens.append(f"len(v[{i}])")
+        else:
+            lens += [f"len(v[{i}])", f"*map(len, v[{i}])"]
+            rows.append(f"    r{i} = list(chain(v[{i}]))")
+            for j, k in enumerate(kinds):
+                buckets[k].append(f"*r{i}[{j}::{len(kinds)}]")
+    lists = ", ".join(f"[{', '.join(buckets[k])}]" for k in "fsb")
+    return "\n".join(["def gather(v):", *rows, f"    return {lists}, [{', '.join(lens)}]"])
+
+
+_FLOAT = {float}
+
+
+@cache
+def matcher(tp: Any) -> Matcher | None:
+    """For dataclass type `tp`, a test `match(obj, data)` that `obj` encodes to exactly the JSON
+    `data` was parsed from (`dumps(encoder(tp)(obj)) == dumps(data)`) without writing any text:
+    floats compare as their 8 bytes (sign of zero included) and must be floats on both sides,
+    booleans by identity, strings by value, sequences with their lengths. It may answer False for
+    a record that does encode to the same bytes (a non-finite float, an int in a float field):
+    compare the bytes then. None when a field type is not handled (Optional, dict, Enum, bytes,
+    nested records, Protocols).
+
+    Replay compares every tick's outputs with the logged ones: `repr` of their floats was most of
+    that cost; parsing the logged payload costs less, and this test gathers each kind of leaf in
+    one expression, comparing them with C-level calls.
+    """
+    if not dataclasses.is_dataclass(tp) or _is_polymorphic(tp):
+        return None
+    hints = _hints(typing.cast(type, tp))
+    names = tuple(f.name for f in dataclasses.fields(tp))
+    kinds = [_field_kind(hints[n]) for n in names]
+    if any(k is None for k in kinds):
+        return None
+    scope: dict[str, Any] = {"chain": itertools.chain.from_iterable}
+    exec(_gather_source(typing.cast(list[tuple[str, str]], kinds)), scope)
+    gather = scope["gather"]
+    fields_of = operator.attrgetter(*names)
+    values = fields_of if len(names) > 1 else lambda obj: (fields_of(obj),)
+    same_objects = operator.is_
+    doubles = array.array
+
+    def match(obj: Any, data: Any) -> bool:
+        if type(data) is not dict or tuple(data) != names:
+            return False
+        try:
+            fa, sa, ba, la = gather(values(obj))
+            fb, sb, bb, lb = gather(tuple(data.values()))
+        except TypeError:  # a leaf where a sequence belongs, or the reverse
+            return False
+        # Strings from JSON are str, and only a str equals one.
+        return (la == lb and sa == sb and len(ba) == len(bb) and all(map(same_objects, ba, bb))
+                and set(map(type, fa + fb)) <= _FLOAT
+                and doubles("d", fa).tobytes() == doubles("d", fb).tobytes())
+
+    return match
 
 
 def _replace_non_finite(value: Any) -> Any:

@@ -1,7 +1,8 @@
 """`coop-fc log replay`: re-run `agent_controller.step` on a log's inputs, tick by tick.
 
-With the logged parameters every output must equal the logged one bit for bit (compared as the
-exact JSON encoding: equal bytes ⇔ equal doubles); the first tick and field that differ are
+With the logged parameters every output must equal the logged one bit for bit (as its exact
+JSON encoding would: equal bytes ⇔ equal doubles; tested on the parsed values by
+`codec.matcher`, and by the bytes where it cannot decide); the first tick and field that differ are
 reported otherwise. With changed parameters (`--config`, `--set` on AgentParams fields) the
 replayed outputs are what the new parameters would have commanded on the same inputs; they are
 written beside the logged ones (CSV + figures). Note that this is open loop: the vehicle's
@@ -185,6 +186,8 @@ def replay_log(
     dec_inputs = codec.decoder(TickInputs)
     dec_state = codec.decoder(ControllerState)
     encode = codec.encoder(TickOutputs)
+    same = codec.matcher(TickOutputs)
+    assert same is not None, "TickOutputs has a field type codec.matcher does not handle"
     # A companion switches between a few AgentParams (fail-safe and back): decoding each once
     # also keeps the per-tick forms `step` derives from them.
     params_by_payload: dict[bytes, AgentParams] = {}
@@ -214,12 +217,14 @@ def replay_log(
             tick = len(replayed)
             times.append(time_s)
             replayed.append(out)
-            if dumps(encode(out)) == r.data:
+            # Exact either way: the value test answers for nearly every tick without writing
+            # any float text; the bytes decide whatever it cannot (NaN, an int for a float).
+            logged_json = loads(r.data)
+            logged.append(logged_json if keep_logged else None)
+            if same(out, logged_json) or dumps(encode(out)) == r.data:
                 matched += 1
-                logged.append(None)  # parsed at the end if kept: most ticks need no parse
                 continue
-            logged_json = json.loads(r.data)
-            logged.append(logged_json)
+            logged[-1] = logged_json
             if first is None:
                 replayed_json = json.loads(codec.encode(out))
                 key, a, b = first_difference(logged_json, replayed_json)
@@ -233,12 +238,7 @@ def replay_log(
                 params_by_payload[r.data] = params
         else:
             state = dec_state(loads(r.data))
-    full_logged: tuple[Any, ...] = ()
-    if keep_logged:
-        outputs_records = log.topic_records(TOPIC_OUTPUTS)
-        full_logged = tuple(
-            json.loads(outputs_records[i].data) if v is None else v for i, v in enumerate(logged)
-        )
+    full_logged = tuple(logged) if keep_logged else ()
     return ReplayResult(log.vehicle_id, len(replayed), matched, first, tuple(times),
                         full_logged, tuple(replayed))
 

@@ -161,3 +161,33 @@ def test_encoding_is_in_field_order_whatever_the_hash_seed():
                               capture_output=True, timeout=60)
         outputs.add(done.stdout)
     assert outputs == {b'{"kp":1.5,"kd":0.25,"ki":0.0,"name":"uav1"}'}
+
+
+def test_matcher_accepts_only_outputs_that_encode_to_the_logged_bytes():
+    from coop_fc.core.agent_controller import TickOutputs
+
+    match = codec.matcher(TickOutputs)
+    assert match is not None
+    base = TickOutputs(
+        force_request_enu_n=(0.1, -0.0, 21.0), force_enu_n=(0.1, 0.0, 21.0),
+        q_enu_flu=(1.0, 0.0, 0.0, 0.0), thrust_n=21.0, thrust_norm=0.6, psi=1.5,
+        psi_terms=(("a", 0.5), ("b", 1.0)), active_terms=("a", "b"), dropped_terms=(),
+        terms_changed=False, limits_active=("tilt",), own_position_stale=False,
+        objective_gradient_n=(0.0, 0.0, -3.0), damping_n=(0.0, 0.0, 0.0))
+    logged = codec.loads(codec.encode(base))
+    assert match(base, logged)
+    variants = [
+        {"force_request_enu_n": (0.1, 0.0, 21.0)},  # sign of zero
+        {"thrust_norm": math.nextafter(0.6, 1.0)},  # one ulp
+        {"thrust_n": 21},  # an int where the log has a float: the bytes decide
+        {"psi": math.nan},  # non-finite: the bytes decide
+        {"terms_changed": 0},  # equal to False, written differently
+        {"psi_terms": (("a", 0.5),)},
+        {"psi_terms": (("a", 0.5), ("c", 1.0))},
+        {"limits_active": ()},
+        {"q_enu_flu": (1.0, 0.0, 0.0)},
+    ]
+    for change in variants:
+        other = dataclasses.replace(base, **change)
+        assert not match(other, logged), change
+        assert (codec.encode(other) == codec.encode(base)) is False, change
