@@ -33,9 +33,10 @@ from sitl.autopilot.px4_params import ParamTable
 from sitl.mocap.natnet_server import NatNetConfig, NatNetServer
 from sitl.physics import BodyState, World
 from sitl.scenario import LoadedScenario
+from sitl.truth_log import PROCESS_TRUTH_TOPIC
 
 G_M_S2 = 9.80665
-TRUTH_TOPIC = "/sitl/truth"
+TRUTH_TOPIC = PROCESS_TRUTH_TOPIC
 LOAD_BODY_NAME = "load"
 
 
@@ -81,13 +82,16 @@ class ProcessOptions:
 
 @dataclass(frozen=True)
 class TruthSample:
-    """Ground truth of every body (ENU, FLU, w-first quaternions body→world)."""
+    """Ground truth of every body (ENU, FLU, w-first quaternions body→world) and of the cables
+    (tension N per cable, 0 when slack; slack flag per cable), in the scenario's cable order."""
 
     t_s: float
     vehicles: tuple[BodyState, ...]
     load: BodyState
     armed: tuple[bool, ...]
     modes: tuple[str, ...]
+    cable_tensions_n: tuple[float, ...]
+    cable_slack: tuple[bool, ...]
 
 
 @dataclass
@@ -300,6 +304,8 @@ class SitlProcess:
             load=self.world.load(),
             armed=tuple(v.emulator.armed for v in self.vehicles),
             modes=tuple(v.emulator.mode.name for v in self.vehicles),
+            cable_tensions_n=self.world.cable_tensions_n,
+            cable_slack=self.world.cable_slack,
         )
         self._truth_channel.write(int(t * 1e6), sample)
 

@@ -1,14 +1,28 @@
-"""The simulator's ground-truth log: an MCAP file (role `sitl-truth`) through the project's
-flight-log writer, one JSON-schema'd channel per record type, stamped with lockstep time."""
+"""The simulator's ground-truth logs (MCAP, role `sitl-truth`) and their one reader.
+
+Two writers: the lockstep run (`write_truth_log`, one JSON-schema'd channel per record type,
+stamped with lockstep time) and the real-time SITL process (`sitl.process`, one `TruthSample`
+per record on `PROCESS_TRUTH_TOPIC`, stamped with simulated time). `read_truth` turns either into
+the same arrays, used by the figures and by the demo's scoring.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
 
 from coop_fc import typed_config
+from coop_fc.core.quat import tilt_rad
 from coop_fc.flightlog.writer import LogHeader, LogWriter
-from sitl.lockstep import RunResult
+
+if TYPE_CHECKING:
+    from coop_fc.flightlog.reader import FlightLog
+    from sitl.lockstep import RunResult
+
+PROCESS_TRUTH_TOPIC = "/sitl/truth"
 
 Vec3T = tuple[float, float, float]
 
@@ -70,3 +84,87 @@ def write_truth_log(result: RunResult, path: Path) -> Path:
                 phase.write(us, PhaseTruth(tr.phase[k]))
                 last_phase = tr.phase[k]
     return path
+
+
+@dataclass(frozen=True)
+class TruthSeries:
+    """Ground truth as arrays on the log's time base (ENU, SI units).
+
+    `vehicle_p`, `vehicle_v` [sample, vehicle, xyz], `vehicle_tilt_rad` [sample, vehicle],
+    `load_p`, `load_v` [sample, xyz], `tension_n`, `slack` [sample, cable]; `reference_p`
+    [sample, vehicle, xyz] only in the lockstep log (the real-time SITL does not see references).
+    """
+
+    t_us: np.ndarray
+    names: tuple[str, ...]
+    vehicle_p: np.ndarray
+    vehicle_v: np.ndarray
+    vehicle_tilt_rad: np.ndarray
+    load_p: np.ndarray
+    load_v: np.ndarray
+    tension_n: np.ndarray
+    slack: np.ndarray
+    reference_p: np.ndarray | None = None
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The arrays `sitl.outcome.flight_criteria` judges."""
+        return {"vehicle_p": self.vehicle_p, "vehicle_tilt_rad": self.vehicle_tilt_rad,
+                "load_p": self.load_p, "load_v": self.load_v,
+                "tension_n": self.tension_n, "slack": self.slack}
+
+
+def read_truth(log: FlightLog) -> TruthSeries:
+    """The ground truth of a `sitl-truth` log of either writer; ValueError when it has none."""
+    if log.has(PROCESS_TRUTH_TOPIC):
+        return _read_process_truth(log)
+    if log.has("/truth/load"):
+        return _read_lockstep_truth(log)
+    raise ValueError(f"{log.path}: no ground truth ({PROCESS_TRUTH_TOPIC} or /truth/load)")
+
+
+def _read_process_truth(log: FlightLog) -> TruthSeries:
+    samples = log.payloads(PROCESS_TRUTH_TOPIC)
+    if not samples:
+        raise ValueError(f"{log.path}: {PROCESS_TRUTH_TOPIC} has no records")
+    t_us = np.array([r.log_time_us for r in log.topic_records(PROCESS_TRUTH_TOPIC)], np.int64)
+    vehicles = log.config.get("scenario", {}).get("vehicles", [])
+    n = len(samples[0]["vehicles"])
+    names = tuple(v["name"] for v in vehicles) if len(vehicles) == n else tuple(
+        f"vehicle{i}" for i in range(n))
+    return TruthSeries(
+        t_us=t_us, names=names,
+        vehicle_p=np.array([[v["position_enu_m"] for v in s["vehicles"]] for s in samples]),
+        vehicle_v=np.array([[v["velocity_enu_m_s"] for v in s["vehicles"]] for s in samples]),
+        vehicle_tilt_rad=np.array(
+            [[tilt_rad(tuple(v["q_enu_flu"])) for v in s["vehicles"]] for s in samples]),
+        load_p=np.array([s["load"]["position_enu_m"] for s in samples]),
+        load_v=np.array([s["load"]["velocity_enu_m_s"] for s in samples]),
+        tension_n=np.array([s["cable_tensions_n"] for s in samples], dtype=float),
+        slack=np.array([s["cable_slack"] for s in samples], dtype=bool),
+    )
+
+
+def _read_lockstep_truth(log: FlightLog) -> TruthSeries:
+    def vec(c: dict[str, np.ndarray], name: str) -> np.ndarray:
+        return np.column_stack([c[f"{name}[{i}]"].astype(float) for i in range(3)])
+
+    def indexed(c: dict[str, np.ndarray], name: str) -> np.ndarray:
+        keys = sorted((k for k in c if k.startswith(f"{name}[")),
+                      key=lambda k: int(k[len(name) + 1:-1]))
+        return np.column_stack([c[k] for k in keys])
+
+    topics = sorted(t for t in log.channels if t.startswith("/truth/vehicle/"))
+    cols = [log.columns(t) for t in topics]
+    load = log.columns("/truth/load")
+    cables = log.columns("/truth/cables")
+    return TruthSeries(
+        t_us=load["log_time_us"].astype(np.int64),
+        names=tuple(t.rsplit("/", 1)[-1] for t in topics),
+        vehicle_p=np.stack([vec(c, "position_enu_m") for c in cols], axis=1),
+        vehicle_v=np.stack([vec(c, "velocity_enu_m_s") for c in cols], axis=1),
+        vehicle_tilt_rad=np.column_stack([c["tilt_rad"].astype(float) for c in cols]),
+        load_p=vec(load, "position_enu_m"), load_v=vec(load, "velocity_enu_m_s"),
+        tension_n=indexed(cables, "tension_n").astype(float),
+        slack=indexed(cables, "slack").astype(bool),
+        reference_p=np.stack([vec(c, "reference_enu_m") for c in cols], axis=1),
+    )

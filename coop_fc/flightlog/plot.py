@@ -2,9 +2,10 @@
 
 Positions x, y, z per agent with references, spacing between agents, altitudes, speeds, attitude
 (roll, pitch, yaw), angular speed and the 3D trajectory, plus force components, limits active and,
-when the SITL's truth log is given, cable tensions. Companion logs give the agent's own estimate
-(inputs), the commanded attitude (outputs) and, when the raw MAVLink traffic holds
-ATTITUDE_QUATERNION, the measured attitude and body rates (converted NED/FRD → ENU/FLU by
+when a SITL truth log is given (`sitl.truth_log.read_truth`: the lockstep run's or the real-time
+SITL process's), the vehicles' true positions, the load and the cable tensions. Companion logs
+give the agent's own estimate (inputs), the commanded attitude (outputs) and, when the raw MAVLink
+traffic holds ATTITUDE_QUATERNION, the measured attitude and body rates (NED/FRD → ENU/FLU by
 `coop_fc.core.frames`). Time is seconds since the earliest record of all logs given.
 """
 
@@ -100,24 +101,16 @@ def _measured_attitude(log: FlightLog) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 def _truth_series(log: FlightLog) -> tuple[list[AgentSeries], dict[str, Any]]:
-    agents = []
-    extra: dict[str, Any] = {}
-    for topic in sorted(log.channels):
-        if topic.startswith("/truth/vehicle/"):
-            c = log.columns(topic)
-            agents.append(AgentSeries(
-                f"{topic.rsplit('/', 1)[-1]} (truth)", c["log_time_us"],
-                _vec(c, "position_enu_m"), _vec(c, "velocity_enu_m_s"),
-                p_ref_enu_m=_vec(c, "reference_enu_m"),
-            ))
-    if log.has("/truth/load"):
-        c = log.columns("/truth/load")
-        extra["load"] = (c["log_time_us"], _vec(c, "position_enu_m"))
-    if log.has("/truth/cables"):
-        c = log.columns("/truth/cables")
-        k = sorted(x for x in c if x.startswith("tension_n["))
-        extra["tension"] = (c["log_time_us"], np.column_stack([c[x] for x in k]))
-    return agents, extra
+    """Vehicles, load and cable tensions of a SITL truth log of either writer."""
+    from sitl.truth_log import read_truth
+
+    tr = read_truth(log)
+    agents = [
+        AgentSeries(f"{name} (truth)", tr.t_us, tr.vehicle_p[:, i], tr.vehicle_v[:, i],
+                    p_ref_enu_m=None if tr.reference_p is None else tr.reference_p[:, i])
+        for i, name in enumerate(tr.names)
+    ]
+    return agents, {"load": (tr.t_us, tr.load_p), "tension": (tr.t_us, tr.tension_n)}
 
 
 def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:

@@ -31,7 +31,6 @@ from coop_fc.ops.runner import MissionResult, MissionRunner, Progress
 
 REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 TRUTH_FILE = "sitl-truth.mcap"
-TRUTH_TOPIC = "/sitl/truth"
 
 
 @dataclass(frozen=True)
@@ -101,8 +100,6 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
     out(f"demo: {verdict}: {result.reason}")
     for name, crit in summary["criteria"].items():
         out(f"demo:   {'ok  ' if crit['ok'] else 'FAIL'} {name}: {_detail(crit)}")
-    for name, why in summary.get("not_judged", {}).items():
-        out(f"demo:   --   {name}: {why}")
     return (0 if summary["success"] else 1), run_dir
 
 
@@ -149,13 +146,12 @@ def _write_summary(run_dir: Path, mission: Mission, result: MissionResult | None
             "detail": ", ".join(f"{k}: {v}" for k, v in exit_codes.items()) or "none started"},
     }
     truth = run_dir / "sitl" / TRUTH_FILE
-    not_judged: dict[str, str] = {}
     if result is None:
         pass
     elif not truth.is_file():
         criteria["ground_truth"] = {"ok": False, "detail": f"no ground truth at {truth}"}
     else:
-        criteria.update(_truth_criteria(truth, mission, opts, cruise_us, not_judged))
+        criteria.update(_truth_criteria(truth, mission, opts, cruise_us))
         _write_figures(run_dir, truth, criteria)
     summary = {
         "success": all(c["ok"] for c in criteria.values()),
@@ -165,41 +161,30 @@ def _write_summary(run_dir: Path, mission: Mission, result: MissionResult | None
         "steps_done": result.steps_done if result else 0,
         "duration_s": round(result.duration_s, 2) if result else 0.0,
         "criteria": criteria,
-        "not_judged": not_judged,
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
 
 def _truth_criteria(truth: Path, mission: Mission, opts: DemoOptions,
-                    cruise_us: tuple[int, int] | None,
-                    not_judged: dict[str, str]) -> dict[str, dict[str, Any]]:
+                    cruise_us: tuple[int, int] | None) -> dict[str, dict[str, Any]]:
     """The scenario's flight-quality criteria and the load's delivery, on the SITL's truth log."""
     import numpy as np
 
-    from coop_fc.core.quat import tilt_rad
     from coop_fc.flightlog.reader import open_log
     from sitl.outcome import flight_criteria
     from sitl.scenario import load_scenario
+    from sitl.truth_log import read_truth
 
     scenario = load_scenario(opts.scenario).scenario
-    log = open_log(truth)
-    records = log.topic_records(TRUTH_TOPIC)
-    samples = log.payloads(TRUTH_TOPIC)
-    if not samples:
-        return {"ground_truth": {"ok": False, "detail": f"the ground truth log {truth} is empty"}}
-    t_us = np.array([r.log_time_us for r in records], dtype=np.int64)
-    a = {
-        "vehicle_p": np.array([[v["position_enu_m"] for v in s["vehicles"]] for s in samples]),
-        "vehicle_tilt_rad": np.array(
-            [[tilt_rad(tuple(v["q_enu_flu"])) for v in s["vehicles"]] for s in samples]),
-        "load_p": np.array([s["load"]["position_enu_m"] for s in samples]),
-        "load_v": np.array([s["load"]["velocity_enu_m_s"] for s in samples]),
-    }
+    try:
+        series = read_truth(open_log(truth))
+    except ValueError as e:
+        return {"ground_truth": {"ok": False, "detail": str(e)}}
+    t_us = series.t_us
+    a = series.arrays()
     targets = [s.target_enu_m for s in mission.steps if s.action == "goto" and s.target_enu_m]
     _write_load_track(truth.parent.parent, a["load_p"], targets)
-    for name in ("cruise_slack_time_s", "max_tension_n"):
-        not_judged[name] = "the SITL truth log has no cable state"
     criteria = {"load_delivered": _delivery(a["load_p"][-1], scenario.success.load_target_xy_m,
                                             opts.delivery_tolerance_m)}
     cruise = (np.zeros(len(t_us), dtype=bool) if cruise_us is None

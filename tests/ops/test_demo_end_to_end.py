@@ -31,9 +31,12 @@ def test_demo_flies_the_thesis_mission_and_delivers_the_load(tmp_path: Path) -> 
     assert crit["load_position_error_m"]["limit"] == 0.10
     assert crit["spacing_error_m[leader-follower]"]["limit"] == 0.05
     assert crit["min_vehicle_distance_m"]["limit"] == 0.6  # the scenario's safety distance
-    assert set(summary["not_judged"]) == {"cruise_slack_time_s", "max_tension_n"}
+    assert "not_judged" not in summary
+    # The cables' state is in the SITL's truth log, so slack and tension are judged too.
+    assert 0.0 < crit["max_tension_n"]["value"] <= crit["max_tension_n"]["limit"]
+    assert 0.0 <= crit["cruise_slack_time_s"]["value"] <= crit["cruise_slack_time_s"]["limit"]
     assert {"positions", "spacing", "altitudes", "speeds", "attitude", "trajectory_3d",
-            "force"} <= {p.stem for p in (run_dir / "figures").glob("*.png")}
+            "force", "cable_tensions"} <= {p.stem for p in (run_dir / "figures").glob("*.png")}
     assert sorted(p.name for p in (run_dir / "flight-logs").iterdir()) == [
         "follower.mcap", "leader.mcap"]
 
