@@ -275,9 +275,9 @@ class Companion:
             st.timesync_converged = tel.timesync_converged
             self._timesync_event(tel)
         self._update_velocity(own)
-        bodies = self._neighbours(now)
+        bodies, neighbour_ages = self._neighbours(now)
         self._poll_team(now, own)
-        obs = self._observation(now, tel, own, bodies)
+        obs = self._observation(now, tel, own, neighbour_ages)
         st.supervisor, decision = supervisor.step(st.supervisor, obs, self.cfg.supervisor)
         for text in decision.events:
             self.event(text, phase=decision.phase, publish=True, failsafe=st.supervisor.failsafe)
@@ -335,15 +335,23 @@ class Companion:
         if st.home_enu_m is None:
             st.home_enu_m = own.position_enu_m
 
-    def _neighbours(self, now: float) -> dict[str, Vec3 | None]:
+    def _neighbours(
+        self, now: float
+    ) -> tuple[dict[str, Vec3 | None], tuple[tuple[str, float | None], ...]]:
+        """The neighbours' positions (None when stale) and their samples' ages (None: never)."""
         stale_s = self.cfg.supervisor.neighbour_stale_s
-        out: dict[str, Vec3 | None] = {}
+        positions: dict[str, Vec3 | None] = {}
+        ages: list[tuple[str, float | None]] = []
         for name in self.cfg.mocap.neighbours:
             s = self.mocap.latest(name)
-            out[name] = (
-                s.position_enu_m if s is not None and now - s.received_s <= stale_s else None
-            )
-        return out
+            if s is None:
+                positions[name] = None
+                ages.append((name, None))
+                continue
+            age = now - s.received_s
+            positions[name] = s.position_enu_m if age <= stale_s else None
+            ages.append((name, age))
+        return positions, tuple(ages)
 
     def _poll_team(self, now: float, own: MocapSample | None) -> None:
         if self.team is None:
@@ -399,7 +407,11 @@ class Companion:
             st.land_reason = f"operator {kind}"
 
     def _observation(
-        self, now: float, tel: Telemetry, own: MocapSample | None, bodies: dict[str, Vec3 | None]
+        self,
+        now: float,
+        tel: Telemetry,
+        own: MocapSample | None,
+        neighbour_ages: tuple[tuple[str, float | None], ...],
     ) -> Observation:
         st = self.state
         airborne = st.supervisor.phase in supervisor.AIRBORNE
@@ -421,9 +433,6 @@ class Companion:
             and abs(ref[2] - st.mission_altitude_m) < 1e-9
             and height is not None
             and abs(height + home_z - st.mission_altitude_m) < self.cfg.mission.takeoff_tolerance_m
-        )
-        neighbour_ages = tuple(
-            (name, self._age(now, self.mocap.latest(name))) for name in self.cfg.mocap.neighbours
         )
         teammates = self.cfg.team.teammates
         alive = self.team.poll_alive() if self.team is not None else set(teammates)
@@ -448,9 +457,9 @@ class Companion:
                 "mocap_missing": () if airborne else self.mocap.missing_bodies(),
                 "mocap_rates_hz": () if airborne else self.mocap.rates_hz(now),
                 "neighbour_ages_s": neighbour_ages,
-                "teammates_alive": tuple((n, n in alive) for n in teammates),
+                "teammates_alive": tuple([(n, n in alive) for n in teammates]),
                 "teammate_phases": tuple(
-                    (n, st.teammate_phases.get(n, "unknown")) for n in teammates
+                    [(n, st.teammate_phases.get(n, "unknown")) for n in teammates]
                 ),
                 "connect_problems": self.connect_problems,
                 "link_problem": tel.identity_conflict,
@@ -461,10 +470,6 @@ class Companion:
                 "land_reason": st.land_reason,
             },
         )
-
-    @staticmethod
-    def _age(now: float, sample: MocapSample | None) -> float | None:
-        return None if sample is None else now - sample.received_s
 
     def _damping_velocity(self, decision: Decision, ap_velocity: Vec3) -> tuple[Vec3, str]:
         if not decision.use_autopilot_velocity:
@@ -506,7 +511,9 @@ class Companion:
             "velocity_enu_m_s": velocity,
             "pose_age_s": now - f.stamp_s if f.stamp_s is not None else math.inf,
             "reference": reference,
-            "bodies": {n: (None if n in stale else p) for n, p in bodies.items()},
+            # `bodies` is this tick's own dict: passed on as it is unless a neighbour is stale.
+            "bodies": {n: (None if n in stale else p) for n, p in bodies.items()}
+            if stale else bodies,
         })
         # Own mocap lost: the fail-safe law, no objective terms (damping on the autopilot's
         # velocity, gravity compensation).

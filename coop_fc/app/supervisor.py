@@ -41,6 +41,7 @@ TERMINAL = frozenset({Phase.LANDED, Phase.REFUSED, Phase.LINK_LOST})
 AIRBORNE = frozenset({Phase.TAKEOFF, Phase.ACTIVE, Phase.LANDING})
 # Phases a teammate reports when it is armed and ready for a common take-off (or beyond).
 READY_PHASES = frozenset({Phase.WAITING_TEAM, Phase.TAKEOFF, Phase.ACTIVE})
+_NONE_STALE: frozenset[str] = frozenset()
 
 Command = Literal["engage", "arm", "disarm"]
 # idle: level attitude at idle thrust (proof of life, motors at minimum); fly: the force law;
@@ -161,10 +162,13 @@ def step(
 def _track_inputs(
     state: SupervisorState, obs: Observation, params: SupervisorParams, events: list[str]
 ) -> SupervisorState:
-    stale = frozenset(
-        name for name, age in obs.neighbour_ages_s if age is None or age > params.neighbour_stale_s
-    )
-    if state.phase != Phase.PREFLIGHT:
+    limit_s = params.neighbour_stale_s
+    stale = _NONE_STALE
+    for _, age in obs.neighbour_ages_s:
+        if age is None or age > limit_s:
+            stale = frozenset(n for n, a in obs.neighbour_ages_s if a is None or a > limit_s)
+            break
+    if stale != state.stale_neighbours and state.phase != Phase.PREFLIGHT:
         for name in sorted(stale - state.stale_neighbours):
             events.append(f"neighbour {name} stale: its objective terms dropped, damping kept")
         for name in sorted(state.stale_neighbours - stale):
@@ -178,8 +182,11 @@ def _track_inputs(
         )
     airborne = state.phase in AIRBORNE
     lost = state.lost_teammates
-    if airborne and not all(alive for _, alive in obs.teammates_alive):
-        lost = lost | frozenset(n for n, alive in obs.teammates_alive if not alive)
+    if airborne:
+        for _, alive in obs.teammates_alive:
+            if not alive:
+                lost = lost | frozenset(n for n, a in obs.teammates_alive if not a)
+                break
     own_stale = own_stale and airborne
     unchanged = (stale, own_stale, lost) == (
         state.stale_neighbours,
@@ -325,9 +332,11 @@ def _airborne_failsafe(state: SupervisorState, obs: Observation, params: Supervi
     if state.lost_teammates:
         who = ", ".join(sorted(state.lost_teammates))
         return f"teammate {who} gone: descending in step with the team"
-    landing = sorted(n for n, p in obs.teammate_phases if p == Phase.LANDING)
-    if landing and state.phase != Phase.LANDING:
-        return f"teammate {', '.join(landing)} landing: descending in step with the team"
+    if state.phase != Phase.LANDING:
+        for _, teammate_phase in obs.teammate_phases:
+            if teammate_phase == Phase.LANDING:
+                landing = sorted(n for n, p in obs.teammate_phases if p == Phase.LANDING)
+                return f"teammate {', '.join(landing)} landing: descending in step with the team"
     if obs.link_problem:
         return f"{obs.link_problem}: landing"
     if obs.own_mocap_age_s is None or obs.own_mocap_age_s > params.own_mocap_land_after_s:
@@ -364,11 +373,7 @@ def _ack_text(obs: Observation, command: Command) -> str:
 
 
 def _command(state: SupervisorState, obs: Observation, params: SupervisorParams) -> Command | None:
-    wanted: Command | None = {
-        Phase.ENGAGING: "engage",
-        Phase.ARMING: "arm",
-        Phase.DISARMING: "disarm",
-    }.get(state.phase)
+    wanted = _COMMANDS.get(state.phase)
     if wanted is None or obs.command_pending:
         return None
     if state.phase == Phase.DISARMING and not obs.armed:
@@ -378,6 +383,11 @@ def _command(state: SupervisorState, obs: Observation, params: SupervisorParams)
     return wanted
 
 
+_COMMANDS: Mapping[Phase, Command] = {
+    Phase.ENGAGING: "engage",
+    Phase.ARMING: "arm",
+    Phase.DISARMING: "disarm",
+}
 _CONTROL: Mapping[Phase, Control] = {
     Phase.PREFLIGHT: "none",
     Phase.STREAMING: "idle",

@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 
 from coop_fc.core.checks import require_positive
-from coop_fc.core.vec import Vec3
+from coop_fc.core.vec import Vec3, is_finite
 
 
 @dataclass(frozen=True)
@@ -29,10 +29,13 @@ def ramp_toward(
     """The reference after dt_s seconds of motion toward target, and whether it arrived."""
     if not (dt_s >= 0.0 and math.isfinite(dt_s)):
         raise ValueError(f"dt_s must be finite and >= 0, got {dt_s}")
-    if not all(math.isfinite(c) for c in (*current_enu_m, *target_enu_m)):
-        raise ValueError(f"reference and target must be finite: {current_enu_m}, {target_enu_m}")
     dx, dy = target_enu_m[0] - current_enu_m[0], target_enu_m[1] - current_enu_m[1]
     dz = target_enu_m[2] - current_enu_m[2]
+    # One sum is finite when every coordinate is (it runs every tick); `is_finite` decides
+    # otherwise (a sum of huge finite values can overflow).
+    total = current_enu_m[0] + current_enu_m[1] + current_enu_m[2] + dx + dy + dz
+    if not math.isfinite(total) and not (is_finite(current_enu_m) and is_finite(target_enu_m)):
+        raise ValueError(f"reference and target must be finite: {current_enu_m}, {target_enu_m}")
     h = math.hypot(dx, dy)
     h_step = limits.max_horizontal_speed_m_s * dt_s
     z_step = limits.max_vertical_speed_m_s * dt_s

@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from coop_fc.core import frames, quat
 
@@ -71,3 +73,12 @@ def test_yaw_conversion(yaw_enu, yaw_ned):
     assert frames.yaw_enu_to_ned(yaw_enu) == pytest.approx(yaw_ned)
     assert frames.yaw_ned_to_enu(yaw_ned) == pytest.approx(math.atan2(math.sin(yaw_enu),
                                                                       math.cos(yaw_enu)))
+
+
+@given(st.tuples(*[st.floats(-1.0, 1.0)] * 4).filter(lambda q: sum(c * c for c in q) > 1e-6))
+def test_attitude_conversion_equals_the_frame_change_product(raw):
+    """The expanded conversion is the product Q_NED_ENU ⊗ q ⊗ Q_FLU_FRD (canonical), exactly."""
+    q = quat.normalize(raw)
+    product = quat.canonical(quat.mul(quat.mul(frames.Q_NED_ENU, q), frames.Q_FLU_FRD))
+    assert frames.q_enu_flu_to_ned_frd(q) == product
+    assert frames.q_ned_frd_to_enu_flu(q) == product
