@@ -1,5 +1,5 @@
-"""The SITL as one real-time process: the 3D world, an emulated PX4 per vehicle over MAVLink/UDP,
-and an emulated OptiTrack Motive over NatNet, until stopped.
+"""The SITL as one real-time process: the 3D world, an emulated PX4 or ArduCopter per vehicle over
+MAVLink/UDP, and an emulated OptiTrack Motive over NatNet, until stopped.
 
 Scheduling: the physics runs at its fixed step (1 kHz) in catch-up batches against
 `time.monotonic()` (scaled by `speed`); between batches the process sleeps in `select` on every
@@ -19,20 +19,20 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Protocol, TextIO
 
 from coop_fc.core import quat
 from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor, git_revision
 from coop_fc.typed_config import to_dict
 from sitl.autopilot import ned
-from sitl.autopilot.attitude_control import AttitudeController
-from sitl.autopilot.mavlink_endpoint import MavlinkEndpoint
-from sitl.autopilot.px4_emulator import LINK_API, LINK_GCS, Command, Px4Emulator
-from sitl.autopilot.px4_estimator import inertial_from_truth
-from sitl.autopilot.px4_params import ParamTable
+from sitl.autopilot.ardu_emulator import ArduCopterEmulator
+from sitl.autopilot.attitude_control import AttitudeController, Command
+from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS, MavlinkEndpoint, Outgoing
+from sitl.autopilot.px4_emulator import Px4Emulator
+from sitl.autopilot.px4_estimator import InertialSample, inertial_from_truth
 from sitl.mocap.natnet_server import NatNetConfig, NatNetServer
 from sitl.physics import BodyState, World
-from sitl.scenario import LoadedScenario
+from sitl.scenario import LoadedScenario, autopilot_param_table
 from sitl.truth_log import PROCESS_TRUTH_TOPIC
 
 G_M_S2 = 9.80665
@@ -109,6 +109,25 @@ class RunStats:
         return self.cpu_time_s / self.wall_time_s if self.wall_time_s > 0 else 0.0
 
 
+class Autopilot(Protocol):
+    """What the process needs of an emulated autopilot (`Px4Emulator`, `ArduCopterEmulator`)."""
+
+    sysid: int
+    armed: bool
+    counters: Any
+
+    @property
+    def mode(self) -> Any: ...
+
+    def handle(self, msg: Any, now_s: float, link: int) -> list[Outgoing]: ...
+
+    def update(self, now_s: float, sensors: InertialSample, on_ground: bool) -> list[Outgoing]: ...
+
+    def telemetry(self, now_s: float, link: int) -> list[Any]: ...
+
+    def command(self) -> Command | None: ...
+
+
 class _Vehicle:
     """One vehicle's autopilot: protocol state machine, endpoint and inner loop."""
 
@@ -117,12 +136,23 @@ class _Vehicle:
         spec = loaded.vehicle_specs[i]
         fac = entry.autopilot_thr_mdl_fac
         thr_mdl_fac = spec.thrust_curve_factor if fac is None else fac
-        hover = spec.mass_kg * G_M_S2 / spec.max_thrust_n
-        params = ParamTable(
-            {"MAV_SYS_ID": i + 1, "THR_MDL_FAC": thr_mdl_fac, "MPC_THR_HOVER": round(hover, 3)}
-        )
+        hover = round(spec.mass_kg * G_M_S2 / spec.max_thrust_n, 3)
         self.name = entry.name
-        self.emulator = Px4Emulator(params, boot_s=0.0)
+        self.emulator: Autopilot
+        if entry.autopilot == "ardupilot":
+            # MOT_THST_EXPO is ArduCopter's thrust curve, the same form as PX4's THR_MDL_FAC.
+            params = autopilot_param_table(
+                entry, {"SYSID_THISMAV": i + 1, "MOT_THST_EXPO": thr_mdl_fac,
+                        "MOT_THST_HOVER": hover}
+            )
+            self.emulator = ArduCopterEmulator(params, boot_s=0.0)
+            thr_mdl_fac = params["MOT_THST_EXPO"]
+        else:
+            params = autopilot_param_table(
+                entry, {"MAV_SYS_ID": i + 1, "THR_MDL_FAC": thr_mdl_fac, "MPC_THR_HOVER": hover}
+            )
+            self.emulator = Px4Emulator(params, boot_s=0.0)
+            thr_mdl_fac = params["THR_MDL_FAC"]
         p = options.ports
         self.endpoint = MavlinkEndpoint(
             i + 1, p.bind(p.api_bind_base, i), p.api_remote_base + i,

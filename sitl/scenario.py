@@ -9,10 +9,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 from coop_fc import typed_config
 from coop_fc.core.objective_catalogue import ObjectiveSpec
 from coop_fc.typed_config import ConfigError
+from sitl.autopilot import ardu_params, px4_params
 from sitl.autopilot.attitude_control import AttitudeGains
 from sitl.physics.spec import (
     CableSpec,
@@ -66,6 +68,10 @@ class VehicleEntry:
     autopilot_thr_mdl_fac: float | None = None
     # The companion's thrust model (ThrustModel.quadratic_factor); None = calibrated to match.
     companion_quadratic_factor: float | None = None
+    # Which autopilot the real-time SITL emulates for this vehicle, and parameters its
+    # parameter file sets (names of that autopilot's table, e.g. ATC_ANGLE_BOOST = 0).
+    autopilot: Literal["px4", "ardupilot"] = "px4"
+    autopilot_params: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -236,8 +242,24 @@ def load_scenario(name_or_path: str, overrides: tuple[str, ...] = ()) -> LoadedS
             if not type_path.exists():
                 raise ConfigError(str(path), f"vehicles[{k}].type", f"no vehicle type {v.type!r}")
             types[v.type] = typed_config.load_file(VehicleSpec, type_path)
+    for k, v in enumerate(scenario.vehicles):
+        try:
+            autopilot_param_table(v)
+        except px4_params.ParamError as e:
+            raise ConfigError(str(path), f"vehicles[{k}].autopilot_params", str(e)) from None
     specs = tuple(types[v.type] for v in scenario.vehicles)
     return LoadedScenario(scenario, str(path), specs, build_world_spec(scenario, specs, str(path)))
+
+
+def autopilot_param_table(
+    entry: VehicleEntry, defaults: dict[str, float] | None = None
+) -> px4_params.ParamTable:
+    """The vehicle's autopilot parameters: `defaults` (set by the SITL per vehicle), then the
+    scenario's `autopilot_params`, in the table of the autopilot it names."""
+    values = {**(defaults or {}), **entry.autopilot_params}
+    if entry.autopilot == "ardupilot":
+        return px4_params.ParamTable(values, ardu_params.SPECS, bytewise=False)
+    return px4_params.ParamTable(values)
 
 
 def build_world_spec(

@@ -29,6 +29,23 @@ from sitl.physics.spec import VehicleSpec
 
 
 @dataclass(frozen=True)
+class Command:
+    """What an emulated autopilot asks its inner loop to track. Attitude mode: `q_ned_frd`;
+    rate mode: `rates_frd_rad_s` (integrated into an attitude by the caller).
+
+    `thrust_body` is the normalised body-FRD thrust vector; a multicopter uses −z (0..1).
+    """
+
+    q_ned_frd: Quat | None
+    rates_frd_rad_s: Vec3 | None
+    thrust_body: Vec3
+
+    @property
+    def collective(self) -> float:
+        return max(0.0, min(1.0, -self.thrust_body[2]))
+
+
+@dataclass(frozen=True)
 class AttitudeGains:
     """PD gains per FRD body axis: k_p in 1/s² (per rad of error), k_d in 1/s."""
 

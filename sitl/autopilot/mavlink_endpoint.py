@@ -2,7 +2,8 @@
 
 Two links per vehicle: the API/offboard link (PX4 ONBOARD mode) sends to 14540+i, the GCS link
 (NORMAL mode) to 14550, shared by all vehicles. Each link sends unsolicited to its remote port and,
-once a packet arrives, replies to that packet's source address. pymavlink's `MAVLink` class
+once a packet arrives, replies to that packet's source address (the emulated ArduCopter uses the
+same two links). pymavlink's `MAVLink` class
 encodes (MAVLink 2 from the first packet) and decodes; garbage bytes and bad CRCs are counted and
 dropped, so one bad client cannot stop the others being served.
 """
@@ -10,14 +11,16 @@ dropped, so one bad client cannot stop the others being served.
 from __future__ import annotations
 
 import contextlib
+import math
 import socket
 from dataclasses import dataclass, field
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
-from sitl.autopilot.px4_emulator import LINK_API, LINK_GCS, Outgoing
-
+# The two links of a vehicle; an emulator's reply names its link, None = every link.
+LINK_API, LINK_GCS = 0, 1
+Outgoing = tuple[Any, int | None]
 MAX_DATAGRAM = 65535
 
 
@@ -154,3 +157,14 @@ class MavlinkEndpoint:
 
     def counters(self) -> dict[str, LinkCounters]:
         return {"api": self.links[LINK_API].counters, "gcs": self.links[LINK_GCS].counters}
+
+
+def message_name(msg_id: int) -> str | None:
+    """The MAVLink message name of an id (for SET_MESSAGE_INTERVAL, REQUEST_MESSAGE)."""
+    cls = mav.mavlink_map.get(msg_id)
+    return None if cls is None else str(cls.msgname)
+
+
+def int_param(value: float) -> int:
+    """A command parameter as an integer; NaN ("unused" for many senders) reads as -1."""
+    return int(value) if math.isfinite(value) else -1

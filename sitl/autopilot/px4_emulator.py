@@ -19,6 +19,14 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mav
 
 from sitl.autopilot import ned, px4_outer_loop
+from sitl.autopilot.attitude_control import Command
+from sitl.autopilot.mavlink_endpoint import (
+    LINK_API,
+    LINK_GCS,
+    Outgoing,
+    int_param,
+    message_name,
+)
 from sitl.autopilot.ned import Quat, Vec3
 from sitl.autopilot.px4_estimator import (
     Estimator,
@@ -28,15 +36,9 @@ from sitl.autopilot.px4_estimator import (
     odometry_position_ned,
 )
 from sitl.autopilot.px4_modes import Mode, mode_from_base_flags, mode_from_px4
-from sitl.autopilot.px4_params import (
-    MAV_PARAM_TYPE_INT32,
-    ParamError,
-    ParamTable,
-    decode_int32,
-)
+from sitl.autopilot.px4_params import ParamError, ParamTable
 from sitl.autopilot.px4_streams import NORMAL_RATES_HZ, ONBOARD_RATES_HZ, StreamSchedule
 
-LINK_API, LINK_GCS = 0, 1
 FORCE_MAGIC = 21196
 MULTICOPTER_TYPES = frozenset({2, 3, 4, 13, 14, 15})
 # SET_ATTITUDE_TARGET type_mask bits.
@@ -68,25 +70,6 @@ MOCAP_WARNING_PERIOD_S = 5.0
 # Land detector hysteresis (PX4's LNDMC_TRIG_TIME is 1 s for "landed").
 TAKEOFF_TRIGGER_S, LAND_TRIGGER_S = 0.3, 1.0
 BATTERY_CELLS, CELL_V = 4, 4.1
-
-Outgoing = tuple[Any, int | None]
-
-
-@dataclass(frozen=True)
-class Command:
-    """What the inner loop tracks. Attitude mode: `q_ned_frd`; rate mode: `rates_frd_rad_s`.
-
-    `thrust_body` is PX4's normalised body-FRD thrust vector; a multicopter uses −z (0..1).
-    """
-
-    q_ned_frd: Quat | None
-    rates_frd_rad_s: Vec3 | None
-    thrust_body: Vec3
-
-    @property
-    def collective(self) -> float:
-        return max(0.0, min(1.0, -self.thrust_body[2]))
-
 
 @dataclass
 class EmulatorCounters:
@@ -280,18 +263,18 @@ class Px4Emulator:
         if command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
             return self._arm_disarm(p[0], p[1])
         if command == mav.MAV_CMD_DO_SET_MODE:
-            return self._set_mode(_int(p[0]), _int(p[1]), _int(p[2]))
+            return self._set_mode(int_param(p[0]), int_param(p[1]), int_param(p[2]))
         if command == mav.MAV_CMD_NAV_LAND:
             self._switch(Mode.AUTO_LAND)
             return mav.MAV_RESULT_ACCEPTED
         if command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             p34 = tuple(v for v in p[2:4] if math.isfinite(v))
             p7 = p[6] if math.isfinite(p[6]) else 0.0
-            return self._set_message_interval(_int(p[0]), p[1], p34, p7, link)
+            return self._set_message_interval(int_param(p[0]), p[1], p34, p7, link)
         if command == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
-            return self._get_message_interval(_int(p[0]), link)
+            return self._get_message_interval(int_param(p[0]), link)
         if command == mav.MAV_CMD_REQUEST_MESSAGE:
-            return self._request_message(_int(p[0]), link)
+            return self._request_message(int_param(p[0]), link)
         if command == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return self._request_message(mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, link)
         if command == mav.MAV_CMD_GET_HOME_POSITION:
@@ -380,7 +363,7 @@ class Px4Emulator:
     def _set_message_interval(
         self, msg_id: int, interval_us: float, p34: tuple[float, ...], p7: float, link: int
     ) -> int:
-        name = _msg_name(msg_id)
+        name = message_name(msg_id)
         schedule = self.streams[link]
         bad = not math.isfinite(interval_us) or any(p34) or p7
         if name is None or name == "HEARTBEAT" or not schedule.known(name) or bad:
@@ -389,7 +372,7 @@ class Px4Emulator:
         return mav.MAV_RESULT_ACCEPTED
 
     def _get_message_interval(self, msg_id: int, link: int) -> int:
-        name = _msg_name(msg_id)
+        name = message_name(msg_id)
         if name is None:
             return mav.MAV_RESULT_FAILED
         schedule = self.streams[link]
@@ -400,7 +383,7 @@ class Px4Emulator:
         return mav.MAV_RESULT_ACCEPTED
 
     def _request_message(self, msg_id: int, link: int) -> int:
-        name = _msg_name(msg_id)
+        name = message_name(msg_id)
         if name is None or (name != "AUTOPILOT_VERSION" and not self.streams[link].known(name)):
             return mav.MAV_RESULT_DENIED
         if name == "HOME_POSITION" and self._home_ned_m is None:
@@ -562,36 +545,23 @@ class Px4Emulator:
 
     def _on_param_request_list(self, m: Any, link: int) -> None:
         if self._targets_me(m):
-            self._out.extend((self._param_value(n), link) for n in self.params.names)
+            self._out.extend((self.params.value_message(n), link) for n in self.params.names)
 
     def _on_param_request_read(self, m: Any, link: int) -> None:
         if not self._targets_me(m):
             return
-        names = self.params.names
-        if m.param_index >= 0:
-            if m.param_index < len(names):
-                self._out.append((self._param_value(names[m.param_index]), link))
-        elif m.param_id in names:
-            self._out.append((self._param_value(m.param_id), link))
+        name = self.params.lookup(m.param_id, m.param_index)
+        if name is not None:
+            self._out.append((self.params.value_message(name), link))
 
     def _on_param_set(self, m: Any, link: int) -> None:
         if not self._targets_me(m) or m.param_id not in self.params.names:
             return
-        value = m.param_value
-        if m.param_type == MAV_PARAM_TYPE_INT32:
-            value = float(decode_int32(m.param_value))
         try:
-            self.params.set(m.param_id, value)
+            self.params.set_from_wire(m.param_id, m.param_value, m.param_type)
         except ParamError as e:
             self._statustext(mav.MAV_SEVERITY_ERROR, f"param set rejected: {e}"[:50])
-        self._out.append((self._param_value(m.param_id), None))
-
-    def _param_value(self, name: str) -> Any:
-        value, ptype = self.params.wire(name)
-        count = len(self.params.names)
-        return mav.MAVLink_param_value_message(
-            name.encode(), value, ptype, count, self.params.index(name)
-        )
+        self._out.append((self.params.value_message(m.param_id), None))
 
     # ---- ping, timesync -------------------------------------------------------------------------
 
@@ -772,10 +742,6 @@ class Px4Emulator:
         return out
 
 
-def _msg_name(msg_id: int) -> str | None:
-    cls = mav.mavlink_map.get(msg_id)
-    return None if cls is None else str(cls.msgname)
-
 
 def _thrust_body_extension(m: Any) -> Vec3:
     """SET_ATTITUDE_TARGET's `thrust_body` extension read from the wire payload (offset 39).
@@ -790,10 +756,6 @@ def _thrust_body_extension(m: Any) -> Vec3:
     x, y, z = struct.unpack_from("<3f", payload, 39)
     return (x, y, z)
 
-
-def _int(value: float) -> int:
-    """A command parameter as an integer; NaN ("unused" for many senders) reads as -1."""
-    return int(value) if math.isfinite(value) else -1
 
 
 def _conj(q: Quat) -> Quat:

@@ -1,27 +1,39 @@
-"""The emulated PX4's parameter table and the parameter protocol's value encoding.
+"""Parameter tables of the emulated autopilots and the parameter protocol's value encoding.
 
 PX4 sends INT32 parameters byte-wise inside PARAM_VALUE's float field (the capability
-PARAM_ENCODE_BYTEWISE); REAL32 ones as plain floats. Names are at most 16 characters.
+PARAM_ENCODE_BYTEWISE); ArduPilot sends every value as a plain float with the parameter's own
+type (INT8, INT16, INT32, REAL32). Names are at most 16 characters. `ParamTable` holds either
+autopilot's table (`SPECS` here are PX4's; ArduCopter's are in `ardu_params`).
 """
 
 from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
+from pymavlink.dialects.v20 import common as mav
+
+MAV_PARAM_TYPE_INT8 = 2
+MAV_PARAM_TYPE_INT16 = 4
 MAV_PARAM_TYPE_INT32 = 6
 MAV_PARAM_TYPE_REAL32 = 9
 
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """One parameter: default value, type, and the allowed range (inclusive)."""
+    """One parameter: default value, type, and the allowed range (inclusive).
+
+    `wire_type` is the MAV_PARAM_TYPE sent in PARAM_VALUE (None: INT32 or REAL32 by `is_int`).
+    """
 
     default: float
     is_int: bool
     minimum: float
     maximum: float
+    wire_type: int | None = None
 
 
 # Defaults as PX4 upstream, except where a mocap-lab multicopter airframe sets them
@@ -55,11 +67,21 @@ class ParamError(ValueError):
 
 
 class ParamTable:
-    """Current values in PX4's index order (sorted by name, as PX4's param list is)."""
+    """Current values in index order (sorted by name, as PX4's param list is).
 
-    def __init__(self, overrides: dict[str, float] | None = None) -> None:
-        self._values: dict[str, float] = {n: s.default for n, s in SPECS.items()}
-        self.names: tuple[str, ...] = tuple(sorted(SPECS))
+    `bytewise`: integers travel byte-wise in the float field (PX4), else as float values.
+    """
+
+    def __init__(
+        self,
+        overrides: Mapping[str, float] | None = None,
+        specs: Mapping[str, ParamSpec] | None = None,
+        bytewise: bool = True,
+    ) -> None:
+        self._specs = dict(SPECS if specs is None else specs)
+        self.bytewise = bytewise
+        self._values: dict[str, float] = {n: s.default for n, s in self._specs.items()}
+        self.names: tuple[str, ...] = tuple(sorted(self._specs))
         for name, value in (overrides or {}).items():
             self.set(name, value)
 
@@ -71,7 +93,7 @@ class ParamTable:
 
     def set(self, name: str, value: float) -> float:
         """Set a value after checking name, type and range; returns the stored value."""
-        spec = SPECS.get(name)
+        spec = self._specs.get(name)
         if spec is None:
             raise ParamError(f"unknown parameter {name!r}")
         if not math.isfinite(value):
@@ -87,10 +109,32 @@ class ParamTable:
         return self.names.index(name)
 
     def wire(self, name: str) -> tuple[float, int]:
-        """(param_value, param_type) as PX4 puts them in PARAM_VALUE."""
-        if SPECS[name].is_int:
+        """(param_value, param_type) as the autopilot puts them in PARAM_VALUE."""
+        spec = self._specs[name]
+        if spec.is_int and self.bytewise:
             return encode_int32(int(self._values[name])), MAV_PARAM_TYPE_INT32
-        return self._values[name], MAV_PARAM_TYPE_REAL32
+        default_type = MAV_PARAM_TYPE_INT32 if spec.is_int else MAV_PARAM_TYPE_REAL32
+        return self._values[name], spec.wire_type or default_type
+
+    def value_message(self, name: str) -> Any:
+        """PARAM_VALUE for `name`, with the table's count and the parameter's index."""
+        value, ptype = self.wire(name)
+        return mav.MAVLink_param_value_message(
+            name.encode(), value, ptype, len(self.names), self.index(name)
+        )
+
+    def lookup(self, param_id: str, param_index: int) -> str | None:
+        """The parameter a PARAM_REQUEST_READ names (index >= 0 wins), None if there is none."""
+        if param_index >= 0:
+            return self.names[param_index] if param_index < len(self.names) else None
+        return param_id if param_id in self._values else None
+
+    def set_from_wire(self, name: str, wire_value: float, param_type: int) -> float:
+        """PARAM_SET's value decoded per the table's encoding, then `set` (ParamError if bad)."""
+        value = wire_value
+        if self.bytewise and param_type == MAV_PARAM_TYPE_INT32:
+            value = float(decode_int32(wire_value))
+        return self.set(name, value)
 
 
 def encode_int32(value: int) -> float:

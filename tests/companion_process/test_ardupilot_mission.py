@@ -1,0 +1,136 @@
+"""Two companions with the ArduCopter flavour fly the thesis experiment against the SITL's emulated
+ArduCopters (GUIDED_NOGPS, ExternalNav, GUID_OPTIONS written by the companion), judged as the PX4
+mission is; a companion facing ArduCopter's default GUID_OPTIONS without `set_params` refuses.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mav
+
+from tests.companion_process.harness import (
+    CompanionRun,
+    assert_setpoints_sane,
+    events,
+    kill_all,
+    operator,
+    start_companion,
+    ticks,
+    truth,
+)
+from tests.companion_process.test_missions import MAX_TILT_RAD, TARGET
+from tests.netutil import unique_team
+from tests.sitl_process.conftest import start_sitl
+
+pytestmark = [pytest.mark.process, pytest.mark.slow]
+
+SCENARIO = "thesis-experiment-ardupilot"
+EXIT_REFUSED = 3
+
+
+def test_two_ardupilot_companions_fly_the_thesis_experiment(tmp_path):
+    sitl = start_sitl(tmp_path, scenario=SCENARIO)
+    team = unique_team("ardu-mission")
+    pair = [
+        start_companion(tmp_path, f"thesis-{role}-ardupilot.toml", api_port=sitl.api_base + k,
+                        natnet_port=sitl.natnet_port, team=team)
+        for k, role in enumerate(("leader", "follower"))
+    ]
+    try:
+        with operator(team) as op:
+            for c in pair:
+                c.wait_for("takeoff → active", 40.0)
+            op.command("goto", target_enu_m=TARGET, speed_mps=0.3)
+            time.sleep(12.0)
+            op.command("land")
+            for c in pair:
+                assert c.wait_exit(30.0) == 0, c.output()
+    finally:
+        kill_all(*pair)
+        sitl.stop()
+    for c in pair:
+        recs = ticks(c)
+        assert_setpoints_sane(recs, MAX_TILT_RAD)
+        assert "autopilot in companion control mode" in c.output()
+        assert "leader command operator#1: goto accepted" in events(c)
+    samples = truth(sitl)
+    assert {m for s in samples for m in s["modes"] if any(s["armed"])} == {"GUIDED_NOGPS"}
+    cruise = [s for s in samples if all(s["armed"]) and s["load"]["position_enu_m"][2] > 0.3]
+    end = cruise[-1]
+    load = end["load"]["position_enu_m"]
+    (lx, ly, lz), (fx, fy, fz) = (v["position_enu_m"] for v in end["vehicles"])
+    assert math.hypot(load[0] - 1.0, load[1] - 0.0) < 0.10
+    assert abs(abs(fy - ly) - 1.0) < 0.05
+    assert math.dist((lx, ly, lz), (fx, fy, fz)) > 0.6
+    assert all(not a for a in samples[-1]["armed"])
+
+
+@pytest.fixture(scope="module")
+def refused(tmp_path_factory) -> tuple[CompanionRun, int]:
+    """The leader's companion without `set_params` against ArduCopter's default GUID_OPTIONS."""
+    tmp_path = tmp_path_factory.mktemp("ardu-refusal")
+    sitl = start_sitl(tmp_path, scenario=SCENARIO)
+    c = start_companion(
+        tmp_path, "thesis-leader-ardupilot.toml", api_port=sitl.api_base,
+        natnet_port=sitl.natnet_port, team=unique_team("ardu-refusal"),
+        extra=("--set", "checks.set_params=false"),
+    )
+    try:
+        code = c.wait_exit(30.0)
+    finally:
+        kill_all(c)
+        sitl.stop()
+    return c, code
+
+
+def test_without_thrust_bit_the_companion_refuses_and_says_why(refused):
+    run, code = refused
+    out = run.output()
+    assert code == EXIT_REFUSED, out
+    assert "GUID_OPTIONS is 0: bit 3 (value 8, SetAttitudeTarget_ThrustAsThrust) is clear" in out
+    assert "set GUID_OPTIONS to 8 (or checks.set_params = true)" in out
+    assert "arming" not in out
+    # It asked for GUID_OPTIONS and wrote nothing (the log's own record of the link).
+    sent = _sent(run)
+    assert any(m.get_type() == "PARAM_REQUEST_READ" and m.param_id == "GUID_OPTIONS" for m in sent)
+    assert not any(m.get_type() == "PARAM_SET" for m in sent)
+
+
+def _sent(run: CompanionRun) -> list:
+    """The MAVLink messages the companion sent, decoded from its flight log."""
+    parser = mav.MAVLink(None)
+    out = []
+    for frame in run.flight_log().payloads("/mavlink"):
+        if frame["direction"] == "tx":
+            out.extend(parser.parse_buffer(frame["data"]) or [])
+    return out
+
+
+@pytest.mark.xfail(
+    reason="companion bug: ArduCopter streams LOCAL_POSITION_NED at SRn_POSITION (1 Hz by "
+    "default) and never sends EXTENDED_SYS_STATE or ATTITUDE_TARGET unasked; the link does "
+    "not request them (SET_MESSAGE_INTERVAL), so its 1 s fused-estimate check flaps",
+    strict=True,
+)
+def test_companion_asks_arducopter_for_the_telemetry_it_reads(refused):
+    requested = {
+        round(m.param1): m.param2 for m in _sent(refused[0])
+        if m.get_type() == "COMMAND_LONG" and m.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL
+    }
+    assert 0 < requested.get(mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 0) <= 100_000
+    assert mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE in requested
+
+
+@pytest.mark.xfail(
+    reason="companion bug: ArduCopter boosts a thrust-as-thrust setpoint by 1/cos(tilt) "
+    "(ATC_ANGLE_BOOST = 1 by default); the ArduCopter flavour does not check ATC_ANGLE_BOOST",
+    strict=True,
+)
+def test_companion_checks_arducopter_angle_boost(refused):
+    reads = {
+        m.param_id for m in _sent(refused[0]) if m.get_type() == "PARAM_REQUEST_READ"
+    }
+    assert "ATC_ANGLE_BOOST" in reads
