@@ -63,6 +63,7 @@ EXIT_LINK_LOST = 4
 LAND_REFERENCE_DEPTH_M = 0.3
 _FAILED_TICKS_LOGGED = 5
 LOOP_SWITCH_INTERVAL_S = 0.0002
+MOCAP_RATE_PERIOD_S = 0.5
 
 
 class CommandWorker:
@@ -123,6 +124,8 @@ class _Loop:
     last_forward_s: float = -math.inf
     last_forwarded_sample_s: float | None = None
     last_state_s: float = -math.inf
+    mocap_rates_hz: tuple[tuple[str, float], ...] = ()
+    rates_measured_s: float = -math.inf
     failed_ticks: int = 0
     echo_mismatches: int = 0
     timesync_converged: bool = False
@@ -453,9 +456,9 @@ class Companion:
                 "own_mocap_age_s": own_age,
                 "height_m": height,
                 "takeoff_complete": takeoff_done,
-                # Body and rate checks gate the take-off; in flight staleness is what matters.
+                # The body check gates the take-off; the rates gate it and are watched in flight.
                 "mocap_missing": () if airborne else self.mocap.missing_bodies(),
-                "mocap_rates_hz": () if airborne else self.mocap.rates_hz(now),
+                "mocap_rates_hz": self._mocap_rates(now, airborne),
                 "neighbour_ages_s": neighbour_ages,
                 "teammates_alive": tuple([(n, n in alive) for n in teammates]),
                 "teammate_phases": tuple(
@@ -470,6 +473,15 @@ class Companion:
                 "land_reason": st.land_reason,
             },
         )
+
+    def _mocap_rates(self, now: float, airborne: bool) -> tuple[tuple[str, float], ...]:
+        """Receive rates per body: every tick before take-off, in flight every
+        MOCAP_RATE_PERIOD_S (a rate over a one-second window changes slowly)."""
+        st = self.state
+        if not airborne or now - st.rates_measured_s >= MOCAP_RATE_PERIOD_S:
+            st.mocap_rates_hz = self.mocap.rates_hz(now)
+            st.rates_measured_s = now
+        return st.mocap_rates_hz
 
     def _damping_velocity(self, decision: Decision, ap_velocity: Vec3) -> tuple[Vec3, str]:
         if not decision.use_autopilot_velocity:

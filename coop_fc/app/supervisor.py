@@ -3,9 +3,10 @@
 `step(state, obs, params) -> (state, decision)` holds every rule of DESIGN.md §7 and issue 5:
 pre-flight checks gate the take-off; each phase has a timeout and a log line; stale neighbours
 drop their objective terms; stale own mocap means damping on the autopilot's velocity, then a
-landing; a lost teammate means every survivor descends at the same rate; a lost autopilot link
-means stop commanding. No I/O: the runtime feeds observations and carries out the decision, and
-log replay can feed the same observations back and get the same decisions.
+landing; a mocap body received at a rate outside the band in flight is a warning (degraded
+health, logged and published); a lost teammate means every survivor descends at the same rate; a
+lost autopilot link means stop commanding. No I/O: the runtime feeds observations and carries
+out the decision, and log replay can feed the same observations back and get the same decisions.
 
 Phases, in order: preflight → streaming → engaging → arming → waiting_team → takeoff → active →
 landing → disarming → landed. Terminal: landed, refused (a check failed, never took off),
@@ -41,7 +42,7 @@ TERMINAL = frozenset({Phase.LANDED, Phase.REFUSED, Phase.LINK_LOST})
 AIRBORNE = frozenset({Phase.TAKEOFF, Phase.ACTIVE, Phase.LANDING})
 # Phases a teammate reports when it is armed and ready for a common take-off (or beyond).
 READY_PHASES = frozenset({Phase.WAITING_TEAM, Phase.TAKEOFF, Phase.ACTIVE})
-_NONE_STALE: frozenset[str] = frozenset()
+_NO_NAMES: frozenset[str] = frozenset()
 
 Command = Literal["engage", "arm", "disarm"]
 # idle: level attitude at idle thrust (proof of life, motors at minimum); fly: the force law;
@@ -100,7 +101,7 @@ class Observation:
     height_m: float | None  # own height above the take-off point (mocap, else autopilot)
     takeoff_complete: bool = False  # reference at mission altitude and the vehicle close to it
     mocap_missing: tuple[str, ...] = ()  # configured bodies the mocap server does not stream
-    mocap_rates_hz: tuple[tuple[str, float], ...] = ()
+    mocap_rates_hz: tuple[tuple[str, float], ...] = ()  # per body over the last second
     neighbour_ages_s: tuple[tuple[str, float | None], ...] = ()
     teammates_alive: tuple[tuple[str, bool], ...] = ()  # liveliness per configured teammate
     teammate_phases: tuple[tuple[str, str], ...] = ()  # last published phase per teammate
@@ -121,6 +122,8 @@ class SupervisorState:
     own_mocap_stale: bool = False
     stale_neighbours: frozenset[str] = frozenset()
     lost_teammates: frozenset[str] = frozenset()
+    # Airborne: bodies whose receive rate is outside the band (a warning; staleness acts).
+    off_rate_bodies: frozenset[str] = frozenset()
     landed_since_s: float | None = None
     reason: str = ""  # why the current phase was entered
     failsafe: str = ""  # active fail-safe, "" when none
@@ -163,7 +166,7 @@ def _track_inputs(
     state: SupervisorState, obs: Observation, params: SupervisorParams, events: list[str]
 ) -> SupervisorState:
     limit_s = params.neighbour_stale_s
-    stale = _NONE_STALE
+    stale = _NO_NAMES
     for _, age in obs.neighbour_ages_s:
         if age is None or age > limit_s:
             stale = frozenset(n for n, a in obs.neighbour_ages_s if a is None or a > limit_s)
@@ -188,16 +191,41 @@ def _track_inputs(
                 lost = lost | frozenset(n for n, a in obs.teammates_alive if not a)
                 break
     own_stale = own_stale and airborne
-    unchanged = (stale, own_stale, lost) == (
+    off_rate = _off_rate_bodies(obs, params) if airborne else _NO_NAMES
+    if off_rate != state.off_rate_bodies:
+        rates = dict(obs.mocap_rates_hz)
+        lo, hi = params.mocap_rate_band_hz
+        for name in sorted(off_rate - state.off_rate_bodies):
+            events.append(
+                f"mocap body {name} at {rates[name]:.0f} Hz in flight, outside {lo:.0f}-{hi:.0f} "
+                "Hz: flying on (the staleness fail-safes act if it stops)"
+            )
+        for name in sorted(state.off_rate_bodies - off_rate):
+            rate = f"{rates[name]:.0f} Hz" if name in rates else "no rate measured"
+            events.append(f"mocap body {name} back inside the rate band ({rate})")
+    unchanged = (stale, own_stale, lost, off_rate) == (
         state.stale_neighbours,
         state.own_mocap_stale,
         state.lost_teammates,
+        state.off_rate_bodies,
     )
     if unchanged:
         return state
     return dataclasses.replace(
-        state, stale_neighbours=stale, own_mocap_stale=own_stale, lost_teammates=lost
+        state,
+        stale_neighbours=stale,
+        own_mocap_stale=own_stale,
+        lost_teammates=lost,
+        off_rate_bodies=off_rate,
     )
+
+
+def _off_rate_bodies(obs: Observation, params: SupervisorParams) -> frozenset[str]:
+    lo, hi = params.mocap_rate_band_hz
+    for _, rate in obs.mocap_rates_hz:
+        if not lo <= rate <= hi:
+            return frozenset(n for n, r in obs.mocap_rates_hz if not lo <= r <= hi)
+    return _NO_NAMES
 
 
 # -- phase transitions -------------------------------------------------------------------------
@@ -409,7 +437,7 @@ def _decide(state: SupervisorState, command: Command | None, events: tuple[str, 
     vertical: Vertical = "mission"
     if phase == Phase.LANDING:
         vertical = "blind_descent" if state.own_mocap_stale else "ground"
-    degraded = bool(state.stale_neighbours) or state.own_mocap_stale
+    degraded = bool(state.stale_neighbours or state.off_rate_bodies) or state.own_mocap_stale
     health: Literal["ok", "degraded", "failsafe"] = (
         "failsafe" if state.failsafe else ("degraded" if degraded else "ok")
     )

@@ -260,3 +260,19 @@ def test_second_autopilot_with_our_system_id_blocks_take_off_and_lands_in_flight
     fly_to_active(g)
     d = g.run(0.05, link_problem=dup)
     assert d.phase == Phase.LANDING and dup in g.state.reason
+
+
+def test_mocap_rate_outside_band_in_flight_warns_and_recovers_without_landing():
+    f = Flight()
+    fly_to_active(f)
+    d = f.run(1.0, mocap_rates_hz=(("leader", 120.0), ("follower", 45.0)))
+    assert d.phase == Phase.ACTIVE and d.health == "degraded"
+    assert f.state.off_rate_bodies == {"follower"}
+    assert (
+        "mocap body follower at 45 Hz in flight, outside 80-400 Hz: flying on (the staleness "
+        "fail-safes act if it stops)" in f.events()
+    )
+    d = f.run(0.1)
+    assert d.phase == Phase.ACTIVE and d.health == "ok"
+    assert "mocap body follower back inside the rate band (120 Hz)" in f.events()
+    assert len([e for e in f.events() if "rate band" in e or "in flight, outside" in e]) == 2
