@@ -5,6 +5,7 @@ mission is; a companion facing ArduCopter's default GUID_OPTIONS without `set_pa
 
 from __future__ import annotations
 
+import base64
 import math
 import time
 
@@ -105,7 +106,7 @@ def _sent(run: CompanionRun) -> list:
     out = []
     for frame in run.flight_log().payloads("/mavlink"):
         if frame["direction"] == "tx":
-            out.extend(parser.parse_buffer(frame["data"]) or [])
+            out.extend(parser.parse_buffer(base64.b64decode(frame["data"])) or [])
     return out
 
 
