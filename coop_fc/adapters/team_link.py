@@ -36,7 +36,7 @@ class TeamLink:
         team = self.settings.team
         self.bus = TeamBus(session, team, sender=self.agent_id)
         self._commands = self.bus.command_inbox()
-        self._states = self.bus.state_inbox()
+        self._states = self.bus.state_inbox(remote_only=True)
         self._liveliness = session.liveliness().declare_subscriber(
             keys.all_alive(team), zenoh.handlers.FifoChannel(256), history=True
         )

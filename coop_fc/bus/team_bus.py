@@ -105,8 +105,14 @@ class TeamBus:
     def command_inbox(self, capacity: int = 256) -> Inbox:
         return self._inbox(keys.leader_command(self.team), zenoh.handlers.FifoChannel(capacity))
 
-    def state_inbox(self, capacity: int = 64) -> Inbox:
-        return self._inbox(keys.all_agent_states(self.team), zenoh.handlers.RingChannel(capacity))
+    def state_inbox(self, capacity: int = 64, *, remote_only: bool = False) -> Inbox:
+        """Every agent's state; `remote_only` leaves out what this session publishes itself (an
+        agent's own state, which it would otherwise receive and decode again)."""
+        return self._inbox(
+            keys.all_agent_states(self.team),
+            zenoh.handlers.RingChannel(capacity),
+            zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY,
+        )
 
     def status_inbox(self, capacity: int = 256) -> Inbox:
         return self._inbox(keys.all_agent_status(self.team), zenoh.handlers.FifoChannel(capacity))
@@ -120,5 +126,5 @@ class TeamBus:
         ids = {keys.agent_id_of(str(r.ok.key_expr)) for r in replies if r.ok is not None}
         return sorted(ids)
 
-    def _inbox(self, key: str, handler: Any) -> Inbox:
-        return Inbox(self.session.declare_subscriber(key, handler))
+    def _inbox(self, key: str, handler: Any, origin: Any = zenoh.Locality.ANY) -> Inbox:
+        return Inbox(self.session.declare_subscriber(key, handler, allowed_origin=origin))

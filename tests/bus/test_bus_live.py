@@ -7,9 +7,10 @@ from pathlib import Path
 
 import pytest
 
+from coop_fc.adapters.team_link import TeamLink
 from coop_fc.bus.command_check import CommandLimits, Geofence
 from coop_fc.bus.command_gate import CommandGate
-from coop_fc.bus.schema import LeaderCommand, StatusEvent
+from coop_fc.bus.schema import AgentState, LeaderCommand, StatusEvent
 from coop_fc.bus.session import AuthSettings, BusError, BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
 from tests.bus.polling import wait_for
@@ -117,3 +118,27 @@ def test_authenticated_peers_do_not_hear_an_unauthenticated_peer(tmp_path: Path)
                 time.sleep(0.05)
         time.sleep(0.3)
         assert [c for c in inbox.drain() if c.kind == "abort"] == []
+
+
+def test_a_companion_hears_its_teammates_states_but_not_its_own() -> None:
+    """The team link subscribes to every agent's state but leaves out its own publications (a
+    local session would hand them back, to be decoded again every tick)."""
+    settings = BusSettings(team=unique_team("states"))
+
+    def state(agent: str, seq: int) -> AgentState:
+        return AgentState(agent_id=agent, seq=seq, stamp_s=time.time(), role="follower",
+                          mode="active", health="ok", position_enu_m=(0.0, 0.0, 1.0),
+                          velocity_enu_mps=(0.0, 0.0, 0.0), force_enu_n=(0.0, 0.0, 15.0))
+
+    with TeamLink(settings, "leader") as leader, TeamLink(settings, "follower") as follower:
+        wait_for(lambda: "follower" in leader.poll_alive() and "leader" in follower.poll_alive())
+        heard: list[AgentState] = []
+        for seq in range(5):
+            leader.publish_state(state("leader", seq))
+            follower.publish_state(state("follower", seq))
+            time.sleep(0.05)
+            heard.extend(follower.poll_states())
+        heard.extend(wait_for(follower.poll_states, 1.0) if len(heard) < 5 else [])
+        own = leader.poll_states()
+    assert {s.agent_id for s in heard} == {"leader"} and len(heard) == 5
+    assert {s.agent_id for s in own} == {"follower"}
