@@ -58,7 +58,8 @@ def test_two_ardupilot_companions_fly_the_thesis_experiment(tmp_path):
         assert "autopilot in companion control mode" in c.output()
         assert "leader command operator#1: goto accepted" in events(c)
     samples = truth(sitl)
-    assert {m for s in samples for m in s["modes"] if any(s["armed"])} == {"GUIDED_NOGPS"}
+    armed_modes = {m for s in samples for m, a in zip(s["modes"], s["armed"], strict=True) if a}
+    assert armed_modes == {"GUIDED_NOGPS"}
     cruise = [s for s in samples if all(s["armed"]) and s["load"]["position_enu_m"][2] > 0.3]
     end = cruise[-1]
     load = end["load"]["position_enu_m"]
