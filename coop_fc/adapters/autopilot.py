@@ -1,8 +1,10 @@
 """Per-autopilot rules for taking control: PX4 OFFBOARD and ArduCopter GUIDED_NOGPS.
 
 The two autopilots read the same SET_ATTITUDE_TARGET differently (USERS.md #6, #7), so each has
-its own flavour: the mode that accepts attitude + thrust, how to enter it, and the parameters
-that must hold before the companion may fly (protocol-facts §2, §7).
+its own flavour: the mode that accepts attitude + thrust, how to enter it, the parameters that
+must hold before the companion may fly (protocol-facts §2, §7), and the telemetry it must be
+asked for (PX4 streams what the companion reads on its onboard link; ArduCopter streams by its
+SRn_* rates, LOCAL_POSITION_NED at 1 Hz by default and EXTENDED_SYS_STATE not at all).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from coop_fc.adapters.link import (
     MAV_AUTOPILOT_PX4,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     AutopilotLink,
     CommandResult,
@@ -24,6 +27,12 @@ from coop_fc.adapters.link import (
 )
 
 FORCE_MAGIC = 21196.0  # COMPONENT_ARM_DISARM p2 that forces a disarm in flight
+# (message id, name, Hz) the ArduCopter flavour asks for with SET_MESSAGE_INTERVAL.
+ARDUCOPTER_TELEMETRY_HZ = (
+    (32, "LOCAL_POSITION_NED", 30.0),
+    (245, "EXTENDED_SYS_STATE", 5.0),
+    (83, "ATTITUDE_TARGET", 10.0),
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,6 +53,8 @@ class Flavour(Protocol):
     stream_before_engage_s: float
 
     def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]: ...
+
+    def request_telemetry(self, link: AutopilotLink) -> list[str]: ...
 
     def engage(self, link: AutopilotLink) -> CommandResult: ...
 
@@ -123,6 +134,11 @@ class Px4:
             )
         return problems
 
+    def request_telemetry(self, link: AutopilotLink) -> list[str]:
+        """Nothing to ask: PX4's onboard link streams LOCAL_POSITION_NED, EXTENDED_SYS_STATE and
+        ATTITUDE_TARGET by default (protocol-facts §4)."""
+        return []
+
     def engage(self, link: AutopilotLink) -> CommandResult:
         return link.command(
             MAV_CMD_DO_SET_MODE, (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 6.0, 0.0)
@@ -165,6 +181,33 @@ class ArduCopter:
                 f"GUID_TIMEOUT is {timeout:g} s; the profile needs 0 < it <= "
                 f"{profile.guided_timeout_max_s:g} s"
             )
+        # The companion's thrust already is the whole thrust along the tilted body axis; with
+        # angle boost ArduCopter divides it by cos(tilt) again and the vehicle climbs in turns.
+        boost = _ensure(
+            link, "ATC_ANGLE_BOOST", lambda v: _integer(v) == 0, lambda v: 0.0, profile, problems
+        )
+        if boost is not None and _integer(boost) != 0:
+            problems.append(
+                f"ATC_ANGLE_BOOST is {boost:g}: ArduCopter would divide our thrust by cos(tilt); "
+                "set ATC_ANGLE_BOOST to 0 (or checks.set_params = true)"
+            )
+        return problems
+
+    def request_telemetry(self, link: AutopilotLink) -> list[str]:
+        """SET_MESSAGE_INTERVAL for what the companion reads: the fused estimate (its 1 s
+        freshness check needs more than the 1 Hz default), the landed state and the echo."""
+        problems = []
+        for msg_id, name, rate_hz in ARDUCOPTER_TELEMETRY_HZ:
+            try:
+                result = link.command(MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), 1e6 / rate_hz))
+            except LinkError as e:
+                problems.append(f"asking ArduCopter for {name}: {e}")
+                continue
+            if not result.accepted:
+                problems.append(
+                    f"ArduCopter refused SET_MESSAGE_INTERVAL for {name} at {rate_hz:g} Hz "
+                    f"(MAV_RESULT {result.result}); set the SRn_* stream rates of this port"
+                )
         return problems
 
     def engage(self, link: AutopilotLink) -> CommandResult:

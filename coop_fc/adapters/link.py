@@ -25,6 +25,7 @@ MAV_LANDED_STATE_ON_GROUND = 1
 MAV_RESULT_ACCEPTED = 0
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
 # Attitude + thrust, body rates ignored. THROTTLE_IGNORE (64) is never set: PX4 keeps offboard
 # alive without thrust with it (PX4 #27622) and ArduPilot rejects it.
 ATTITUDE_TYPE_MASK = 1 | 2 | 4

@@ -204,6 +204,7 @@ class Companion:
             problems.extend(found)
             if not found:
                 self.event(f"autopilot fail-safe parameters match the profile {cfg.checks}")
+            problems.extend(self.flavour.request_telemetry(self.link))
         self.event(f"connecting to the mocap server at {cfg.mocap.server_ip}")
         try:
             self.mocap.start(cfg.mocap.connect_timeout_s)

@@ -40,6 +40,7 @@ class FakeAutopilot:
         # name -> (value, MAV_PARAM_TYPE_*) once `serve_params` is called; values as numbers.
         self.params: dict[str, tuple[float, int]] = {}
         self.read_only: set[str] = set()  # PARAM_SET on these is answered with the old value
+        self.refused_commands: set[int] = set()  # COMMAND_LONGs answered FAILED
         self._stop = threading.Event()
         self._threads = [
             threading.Thread(target=self._beat, daemon=True),
@@ -128,6 +129,12 @@ class FakeAutopilot:
                 self.base_mode | armed if msg.param1 == 1.0 else self.base_mode & ~armed
             )
             result = mavlink2.MAV_RESULT_ACCEPTED
+        elif msg.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = (
+                mavlink2.MAV_RESULT_FAILED
+                if msg.command in self.refused_commands
+                else mavlink2.MAV_RESULT_ACCEPTED
+            )
         else:
             result = mavlink2.MAV_RESULT_UNSUPPORTED
         self.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), 191)

@@ -28,6 +28,7 @@ from tests.netutil import free_udp_port
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "companions"
 
 INT32 = mavlink2.MAV_PARAM_TYPE_INT32
+INT8 = mavlink2.MAV_PARAM_TYPE_INT8
 ARDU = ArduCopter()
 PX4 = Px4()
 
@@ -58,8 +59,14 @@ def connected(
         ap.close()
 
 
-def ardu_params(options: float, timeout_s: float = 1.0) -> dict[str, float | tuple[float, int]]:
-    return {"GUID_OPTIONS": (options, INT32), "GUID_TIMEOUT": timeout_s}
+def ardu_params(
+    options: float, timeout_s: float = 1.0, boost: int = 0
+) -> dict[str, float | tuple[float, int]]:
+    return {
+        "GUID_OPTIONS": (options, INT32),
+        "GUID_TIMEOUT": timeout_s,
+        "ATC_ANGLE_BOOST": (boost, INT8),
+    }
 
 
 # -- ArduCopter ------------------------------------------------------------------------------
@@ -83,7 +90,7 @@ def test_arducopter_with_thrust_bit_passes(options):
     with connected("ardupilot", ardu_params(options)) as (link, ap):
         assert ARDU.check_params(link, SafetyProfile()) == []
         reads = {m.param_id for m in ap.of_type("PARAM_REQUEST_READ")}
-        assert reads == {"GUID_OPTIONS", "GUID_TIMEOUT"}
+        assert reads == {"GUID_OPTIONS", "GUID_TIMEOUT", "ATC_ANGLE_BOOST"}
 
 
 @pytest.mark.parametrize(("timeout_s", "max_s"), [(3.0, 1.0), (0.5, 0.2), (0.0, 1.0)])
@@ -96,7 +103,7 @@ def test_arducopter_guided_timeout_outside_profile_refuses(timeout_s, max_s):
 
 
 def test_arducopter_unanswered_parameter_is_a_refusal():
-    with connected("ardupilot", {"GUID_OPTIONS": (8, INT32)}) as (link, _ap):
+    with connected("ardupilot", {"GUID_OPTIONS": (8, INT32), "ATC_ANGLE_BOOST": 0}) as (link, _ap):
         problems = ARDU.check_params(link, SafetyProfile())
         assert problems == ["autopilot did not answer a read of parameter GUID_TIMEOUT"]
 
@@ -141,9 +148,41 @@ def test_arducopter_write_that_does_not_take_is_refused():
 
 
 def test_arducopter_non_finite_options_is_refused_not_raised():
-    with connected("ardupilot", {"GUID_OPTIONS": float("nan"), "GUID_TIMEOUT": 1.0}) as (link, _):
+    params = {"GUID_OPTIONS": float("nan"), "GUID_TIMEOUT": 1.0, "ATC_ANGLE_BOOST": 0.0}
+    with connected("ardupilot", params) as (link, _):
         problems = ARDU.check_params(link, SafetyProfile())
         assert len(problems) == 1 and "GUID_OPTIONS is nan" in problems[0]
+
+
+def test_arducopter_angle_boost_refuses_and_is_written_off_with_set_params():
+    with connected("ardupilot", ardu_params(8, boost=1)) as (link, ap):
+        assert ARDU.check_params(link, SafetyProfile()) == [
+            "ATC_ANGLE_BOOST is 1: ArduCopter would divide our thrust by cos(tilt); set "
+            "ATC_ANGLE_BOOST to 0 (or checks.set_params = true)"
+        ]
+        assert ARDU.check_params(link, SafetyProfile(set_params=True)) == []
+        assert ap.params["ATC_ANGLE_BOOST"] == (0.0, INT8)
+
+
+def test_arducopter_is_asked_for_the_telemetry_the_companion_reads():
+    with connected("ardupilot", ardu_params(8)) as (link, ap):
+        assert ARDU.request_telemetry(link) == []
+        asked = {
+            round(m.param1): m.param2 for m in ap.of_type("COMMAND_LONG")
+            if m.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL
+        }
+        assert asked == {
+            mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: pytest.approx(1e6 / 30.0),
+            mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: pytest.approx(1e6 / 5.0),
+            mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET: pytest.approx(1e6 / 10.0),
+        }
+        ap.refused_commands.add(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL)
+        problems = ARDU.request_telemetry(link)
+        assert len(problems) == 3
+        assert problems[0] == (
+            "ArduCopter refused SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED at 30 Hz "
+            "(MAV_RESULT 4); set the SRn_* stream rates of this port"
+        )
 
 
 # -- PX4 -------------------------------------------------------------------------------------

@@ -111,28 +111,23 @@ def _sent(run: CompanionRun) -> list:
     return out
 
 
-@pytest.mark.xfail(
-    reason="companion bug: ArduCopter streams LOCAL_POSITION_NED at SRn_POSITION (1 Hz by "
-    "default) and never sends EXTENDED_SYS_STATE or ATTITUDE_TARGET unasked; the link does "
-    "not request them (SET_MESSAGE_INTERVAL), so its 1 s fused-estimate check flaps",
-    strict=True,
-)
 def test_companion_asks_arducopter_for_the_telemetry_it_reads(refused):
     requested = {
         round(m.param1): m.param2 for m in _sent(refused[0])
         if m.get_type() == "COMMAND_LONG" and m.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL
     }
-    assert 0 < requested.get(mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 0) <= 100_000
-    assert mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE in requested
+    assert requested == {
+        mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: pytest.approx(1e6 / 30.0),
+        mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: pytest.approx(1e6 / 5.0),
+        mav.MAVLINK_MSG_ID_ATTITUDE_TARGET: pytest.approx(1e6 / 10.0),
+    }
 
 
-@pytest.mark.xfail(
-    reason="companion bug: ArduCopter boosts a thrust-as-thrust setpoint by 1/cos(tilt) "
-    "(ATC_ANGLE_BOOST = 1 by default); the ArduCopter flavour does not check ATC_ANGLE_BOOST",
-    strict=True,
-)
 def test_companion_checks_arducopter_angle_boost(refused):
     reads = {
         m.param_id for m in _sent(refused[0]) if m.get_type() == "PARAM_REQUEST_READ"
     }
     assert "ATC_ANGLE_BOOST" in reads
+    assert "ATC_ANGLE_BOOST is 1: ArduCopter would divide our thrust by cos(tilt)" in (
+        refused[0].output()
+    )

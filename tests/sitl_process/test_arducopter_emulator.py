@@ -36,6 +36,9 @@ class Client:
 
     def __init__(self, port: int, sysid: int, north_m: float) -> None:
         self.c = connect(port, sysid)
+        # ArduCopter streams by SRn_* rates (1 Hz by default): ask for what `settle` reads.
+        for msg_id in (MAV.MAVLINK_MSG_ID_ATTITUDE, MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+            command(self.c, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / 30.0)
         self.pose: tuple[int, int, tuple[float, float, float]] | None = None
         self.setpoint: tuple[int, tuple[float, ...], float] | None = None
         self._north_m = north_m
