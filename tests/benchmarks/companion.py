@@ -84,6 +84,7 @@ class _Probe:
         self.latency_ms: list[float] = []
         self.back_to_back_us: list[float] = []
         self.measuring = False
+        self._repeating = False
         self._ticks = 0
         self._arrival_s: dict[int, float] = {}
         self._sent_at: tuple[float, float] | None = None  # (monotonic s, thread CPU s) at sendto
@@ -113,6 +114,8 @@ class _Probe:
         self._arrival_s[frame.prefix.frame_number] = max(stamps) - offset
 
     def on_raw(self, direction: str, t_s: float, data: bytes) -> None:
+        if self._repeating:
+            return  # the back-to-back runs time the whole tick; no stamp needed
         is_mavlink2 = direction == "out" and len(data) > 9 and data[0] == 0xFD
         if is_mavlink2 and int.from_bytes(data[7:10], "little") == SET_ATTITUDE_TARGET_ID:
             self._sent_at = (t_s, time.thread_time())
@@ -146,11 +149,13 @@ class _Probe:
         with no new mocap sample in between it changes nothing but the counters and sends the
         same setpoint); the first run, which pays for the sleep before it, is dropped."""
         clock = time.perf_counter
+        self._repeating = True
         for i in range(BACK_TO_BACK_RUNS + 1):
             t0 = clock()
             self._tick(now)
             if i:
                 self.back_to_back_us.append((clock() - t0) * 1e6)
+        self._repeating = False
 
 
 class _ReferenceWorkload:
