@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 
 from coop_fc.core import agent_controller, velocity_filter
 from coop_fc.core.force_law import ForceLawParams
+from coop_fc.core.landing import without_load_share
 from coop_fc.core.load_share import load_shares
 from coop_fc.core.objective_catalogue import build_terms
 from coop_fc.core.thrust_limits import ThrustLimits
@@ -112,7 +113,7 @@ class CompanionAgent:
         # After touch-down the load's weight is on the floor: compensating it would hold the
         # vehicles up (a formation follower tracks the landed leader only up to w g / k).
         loaded = setup.params
-        unloaded = replace(loaded, force_law=replace(loaded.force_law, load_share_kg=0.0))
+        unloaded = without_load_share(loaded)
         self._params = {
             (failsafe, load_landed): replace(p, terms=()) if failsafe else p
             for failsafe in (False, True)

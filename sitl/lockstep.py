@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coop_fc.core import frames
+from coop_fc.core.landing import load_is_down
 from coop_fc.core.quat import tilt_rad
 from coop_fc.core.reference import RampLimits, ramp_toward
 from coop_fc.core.vec import Vec3
@@ -41,8 +42,6 @@ PHASES = ("takeoff", "transport", "land", "landed")
 LANDED_HOLD_S = 0.5
 # How far below the vehicles' resting height the landing reference goes, m.
 LAND_REFERENCE_DEPTH_M = 1.0
-# The load counts as down when mocap sees it this close to its resting height, m.
-LOAD_DOWN_M = 0.03
 # Motors stay off this long after landing before the run ends.
 AFTER_LANDING_S = 1.0
 
@@ -275,7 +274,7 @@ def run(
             refs = []
             # The landing sequence sees the load back at its resting height.
             load_landed = (mission.phase == "land" and seen_p is not None
-                           and seen_p[n][2] < load_rest_z + LOAD_DOWN_M)
+                           and load_is_down(seen_p[n][2], load_rest_z))
             for i, agent in enumerate(agents):
                 ref = agent.reference_for(mission.reference)
                 refs.append(ref)

@@ -46,6 +46,7 @@ from coop_fc.bus.command_check import GateState, check_payload, verdict_event
 from coop_fc.bus.schema import AgentState, StatusEvent
 from coop_fc.core import agent_controller, velocity_filter
 from coop_fc.core.agent_controller import AgentParams, ControllerState, TickOutputs
+from coop_fc.core.landing import load_is_down, without_load_share
 from coop_fc.core.quat import Quat
 from coop_fc.core.records import record
 from coop_fc.core.reference import RampLimits, ramp_toward
@@ -126,6 +127,8 @@ class _Loop:
     last_state_s: float = -math.inf
     mocap_rates_hz: tuple[tuple[str, float], ...] = ()
     rates_measured_s: float = -math.inf
+    load_rest_z_m: float | None = None  # the load body's height before take-off
+    load_down: bool = False  # landing: the load rests on the floor again
     failed_ticks: int = 0
     echo_mismatches: int = 0
     timesync_converged: bool = False
@@ -152,8 +155,7 @@ class Companion:
         self.flavour = FLAVOURS[cfg.link.autopilot]
         self.state = _Loop(mission_altitude_m=cfg.mission.takeoff_altitude_m)
         self._writer = log_writer
-        self.params = agent_params(cfg, cfg.control.objective.spacing_m)
-        self.failsafe_params = failsafe_params(self.params)
+        self._set_params(agent_params(cfg, cfg.control.objective.spacing_m))
         self._logged_params: AgentParams | None = None
         self._tick_ch: LogChannel | None = None
         self._event_ch: LogChannel | None = None
@@ -287,6 +289,7 @@ class Companion:
             self.event(text, phase=decision.phase, publish=True, failsafe=st.supervisor.failsafe)
         if decision.command is not None and self.worker is not None:
             self.worker.submit(decision.command)
+        self._watch_load(now, decision.phase)
         velocity, source = self._damping_velocity(decision, tel.velocity_enu_mps)
         out: TickOutputs | None = None
         setpoint: tuple[Quat, float] | None = None
@@ -398,8 +401,7 @@ class Companion:
             if self.cfg.is_leader:
                 st.mission_altitude_m = gate.target_enu_m[2]
         elif kind == "spacing" and gate.spacing_m is not None:
-            self.params = agent_params(self.cfg, gate.spacing_m)
-            self.failsafe_params = failsafe_params(self.params)
+            self._set_params(agent_params(self.cfg, gate.spacing_m))
         elif kind == "altitude":
             alt = gate.altitudes_m.get(self.cfg.vehicle.id, gate.altitudes_m.get("*"))
             if alt is not None:
@@ -474,6 +476,37 @@ class Companion:
                 "land_reason": st.land_reason,
             },
         )
+
+    def _watch_load(self, now: float, phase: Phase) -> None:
+        """Before take-off, note where the load rests; while landing, drop the load share once
+        mocap sees it back there (`coop_fc.core.landing`)."""
+        body = self.cfg.mocap.load_body
+        st = self.state
+        if body is None or st.load_down:
+            return
+        load = self.mocap.latest(body)
+        if load is None or now - load.received_s > self.cfg.supervisor.neighbour_stale_s:
+            return
+        z = load.position_enu_m[2]
+        if phase not in supervisor.AIRBORNE and phase not in supervisor.TERMINAL:
+            st.load_rest_z_m = z
+        elif (
+            phase == Phase.LANDING
+            and st.load_rest_z_m is not None
+            and load_is_down(z, st.load_rest_z_m)
+        ):
+            st.load_down = True
+            self._set_params(self.params)
+            self.event(
+                f"load {body} back on the floor ({z:.2f} m, rested at "
+                f"{st.load_rest_z_m:.2f} m): load share dropped from the gravity term"
+            )
+
+    def _set_params(self, params: AgentParams) -> None:
+        """The controller's params and their fail-safe variant (without the load share once the
+        load is down)."""
+        self.params = without_load_share(params) if self.state.load_down else params
+        self.failsafe_params = failsafe_params(self.params)
 
     def _mocap_rates(self, now: float, airborne: bool) -> tuple[tuple[str, float], ...]:
         """Receive rates per body: every tick before take-off, in flight every

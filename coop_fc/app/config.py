@@ -71,6 +71,9 @@ class LinkSection:
 @dataclasses.dataclass(frozen=True)
 class MocapSection:
     neighbours: tuple[str, ...] = ()  # bodies besides our own that the objective needs
+    # The load's rigid body, if the mocap tracks it: once it rests back at its take-off height
+    # during the landing, the load share leaves the gravity term (coop_fc.core.landing).
+    load_body: str | None = None
     server_ip: str = "127.0.0.1"
     local_ip: str = "127.0.0.1"
     command_port: int = 1510
@@ -171,6 +174,12 @@ class CompanionConfig:
             raise ValueError(f"team.teammates must not list this vehicle ({self.vehicle.id})")
         if self.vehicle.id in self.mocap.neighbours:
             raise ValueError("mocap.neighbours must not list this vehicle's own body")
+        load = self.mocap.load_body
+        if load is not None and (load == self.vehicle.id or load in self.mocap.neighbours):
+            raise ValueError(
+                f"mocap.load_body {load!r} must be a body of its own, not this vehicle's or a "
+                "neighbour's"
+            )
         objective = self.control.objective
         needs_leader = objective.kind in ("leader_follower", "formation", "academic")
         if (
@@ -185,7 +194,9 @@ class CompanionConfig:
 
     @property
     def bodies(self) -> tuple[str, ...]:
-        return (self.vehicle.id, *self.mocap.neighbours)
+        """Every mocap body this companion reads (each checked before take-off)."""
+        load = (self.mocap.load_body,) if self.mocap.load_body is not None else ()
+        return (self.vehicle.id, *self.mocap.neighbours, *load)
 
     @property
     def is_leader(self) -> bool:

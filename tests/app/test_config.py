@@ -16,6 +16,8 @@ CONFIGS = sorted((Path(__file__).resolve().parents[2] / "configs" / "companions"
 def test_shipped_config_loads(path):
     cfg = load_config(path)
     assert cfg.vehicle.id in cfg.bodies
+    if cfg.mocap.load_body is not None:  # checked before take-off like every other body
+        assert cfg.bodies[-1] == cfg.mocap.load_body
 
 
 @pytest.mark.parametrize(
@@ -28,6 +30,7 @@ def test_shipped_config_loads(path):
         ("supervisor.mocap_rate_band_hz=[200.0, 100.0]", "supervisor", "0 < low < high"),
         ("control.rate_hz=5.0", "control", "rate_hz must be in 20..1000"),
         ("link.timesync_rate_hz=100.0", "link", "timesync_rate_hz must be 0 (off)"),
+        ('mocap.load_body="leader"', "<root>", "load_body 'leader' must be a body of its own"),
     ],
 )
 def test_bad_value_names_file_key_and_reason(override, key, reason):

@@ -86,6 +86,11 @@ def test_two_companions_fly_the_thesis_experiment(tmp_path, backend, capsys):
         phases = [r["phase"] for r in recs]
         assert phases[-1] == "landed" or "disarming" in phases
         assert "leader command operator#1: goto accepted" in events(c)
+        # The landing saw the bar back on the floor and dropped the load share from then on.
+        down = [e for e in events(c) if e.startswith("load load back on the floor")]
+        assert len(down) == 1 and down[0].endswith("load share dropped from the gravity term")
+        shares = [p["force_law"]["load_share_kg"] for p in c.flight_log().payloads("/agent/params")]
+        assert shares[0] > 0.0 and shares[-1] == 0.0
     # Judge the transport in the ground truth, at the end of the cruise (before the landing).
     samples = truth(sitl)
     cruise = [s for s in samples if all(s["armed"]) and s["load"]["position_enu_m"][2] > 0.3]
