@@ -7,7 +7,11 @@ here and nowhere else; body axes are converted the same way, so a body defined i
 its x axis forward comes out FLU.
 
 Each sample carries the receiver's monotonic stamp (s) and, when the server sends NatNet ≥ 3
-high-resolution stamps, the server-side latency in clock ticks (camera mid-exposure → transmit).
+high-resolution stamps, the server-side latency (camera mid-exposure → transmit) in the server's
+clock ticks and in seconds. SERVERINFO carries that clock's frequency, but the client library
+does not read it; the frames do give both clocks, so the frequency is measured: mid-exposure
+ticks over the frame timestamp (s) elapsed since the first frame, once a second has passed
+(USERS.md #3: latency in explicit units).
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ from coop_fc.core.vec import Vec3
 
 UpAxis = Literal["y", "z"]
 _RATE_WINDOW_S = 1.0
+# Frame time over which the server's clock rate is measured before latencies get seconds, s.
+_CLOCK_BASELINE_S = 1.0
 
 
 class MocapError(RuntimeError):
@@ -43,6 +49,7 @@ class MocapSample:
     received_s: float
     server_latency_ticks: int | None
     tracking_valid: bool
+    server_latency_s: float | None = None  # None until the server's clock rate is measured
 
 
 def to_enu(
@@ -100,6 +107,8 @@ class NatNetSource:
             b: collections.deque(maxlen=2000) for b in self.bodies
         }
         self.frames_received = 0
+        self._clock_origin: tuple[float, int] | None = None  # (frame timestamp s, ticks)
+        self.server_clock_hz: float | None = None
         self._new_frame = threading.Event()
         self._client.on_data_description_received_event.handlers.append(self._on_descriptions)
         self._client.on_data_frame_received_event.handlers.append(self._on_frame)
@@ -157,6 +166,19 @@ class NatNetSource:
                 out.append((body, len(stamps) / _RATE_WINDOW_S))
         return tuple(out)
 
+    def _measure_clock(self, timestamp_s: float, exposure_ticks: int) -> float | None:
+        """The server's high-resolution clock rate (Hz) from the frames seen so far, or None
+        while less than `_CLOCK_BASELINE_S` of frame time has passed (receive thread only)."""
+        origin = self._clock_origin
+        if origin is None or exposure_ticks < origin[1] or timestamp_s < origin[0]:
+            self._clock_origin = (timestamp_s, exposure_ticks)  # first frame, or a restart
+            self.server_clock_hz = None
+            return None
+        elapsed_s = timestamp_s - origin[0]
+        if elapsed_s >= _CLOCK_BASELINE_S:
+            self.server_clock_hz = (exposure_ticks - origin[1]) / elapsed_s
+        return self.server_clock_hz
+
     # -- natnet callbacks (its receive thread) ---------------------------------------------------
 
     def _on_descriptions(self, descriptions: Any) -> None:
@@ -169,8 +191,13 @@ class NatNetSource:
         now = time.monotonic()
         suffix = frame.suffix
         latency: int | None = None
+        latency_s: float | None = None
         if suffix.stamp_transmit is not None and suffix.stamp_camera_mid_exposure is not None:
-            latency = int(suffix.stamp_transmit) - int(suffix.stamp_camera_mid_exposure)
+            exposure = int(suffix.stamp_camera_mid_exposure)
+            latency = int(suffix.stamp_transmit) - exposure
+            clock_hz = self._measure_clock(float(suffix.timestamp), exposure)
+            if clock_hz is not None:
+                latency_s = latency / clock_hz
         # Samples are built outside the lock, so the control loop never waits on the parsing.
         samples = []
         for rb in frame.rigid_bodies:
@@ -181,7 +208,9 @@ class NatNetSource:
                 continue  # an untracked body is a missing sample, never a zero pose
             position, q = to_enu(rb.pos, rb.rot, self.up_axis)
             samples.append(
-                MocapSample(name, position, q, frame.prefix.frame_number, now, latency, True)
+                MocapSample(
+                    name, position, q, frame.prefix.frame_number, now, latency, True, latency_s
+                )
             )
         with self._lock:
             self.frames_received += 1

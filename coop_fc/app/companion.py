@@ -647,6 +647,7 @@ class Companion:
             "failsafe": self.state.supervisor.failsafe,
             "own_mocap_enu_m": own.position_enu_m if own is not None else None,
             "own_mocap_age_s": obs.own_mocap_age_s,
+            "mocap_server_latency_s": own.server_latency_s if own is not None else None,
             "velocity_source": source,
             "heartbeat_age_s": obs.heartbeat_age_s,
             "armed": tel.armed,

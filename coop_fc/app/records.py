@@ -33,6 +33,10 @@ class TickRecord:
     own_mocap_enu_m: Vec3 | None
     """The latest raw mocap position of the own body (the controller gets the filtered one)."""
     own_mocap_age_s: float | None
+    """Age of that sample at this tick (receive → tick), s."""
+    mocap_server_latency_s: float | None
+    """The mocap server's own latency for that sample (camera mid-exposure → transmit), s; None
+    before the server's clock rate is measured or when it sends no high-resolution stamps."""
     velocity_source: str
     """Which velocity the damping used: "mocap" (filtered) or "autopilot"."""
     heartbeat_age_s: float | None

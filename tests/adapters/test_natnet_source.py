@@ -10,6 +10,7 @@ import pytest
 
 from coop_fc.adapters.natnet_source import MocapError, NatNetSource, to_enu
 from coop_fc.core import quat
+from sitl.mocap import natnet_codec
 from sitl.mocap.mocap_model import MocapNoise
 from sitl.mocap.natnet_server import NatNetConfig, NatNetServer
 from tests.netutil import free_udp_port
@@ -38,10 +39,10 @@ def test_up_axis_conversion(pos, rot, up, p_enu, q_enu):
 
 
 class _Serve:
-    def __init__(self, bodies, poses, rate_hz=120.0):
+    def __init__(self, bodies, poses, rate_hz=120.0, latency_s=0.0):
         cfg = NatNetConfig(
             rate_hz=rate_hz,
-            latency_s=0.0,
+            latency_s=latency_s,
             up_axis="y",
             command_port=free_udp_port(),
             multicast=False,
@@ -89,6 +90,29 @@ def test_two_clients_on_one_host_each_get_the_stream():
     finally:
         a.close()
         b.close()
+        serve.close()
+
+
+def test_server_latency_in_seconds_once_the_server_clock_rate_is_measured():
+    """The server's latency comes in its clock's ticks; the source measures that clock's rate
+    (the emulated Motive's: 10 MHz, from SERVERINFO, which the client library does not read)
+    against the frame timestamps and reports the latency in seconds after a second of frames."""
+    serve = _Serve(["leader"], [((0.0, 0.0, 1.0), quat.IDENTITY)], latency_s=0.004)
+    source = NatNetSource(["leader"], command_port=serve.server.command_port, up_axis="y")
+    try:
+        source.start(timeout_s=3.0)
+        first = None
+        while first is None:
+            first = source.latest("leader")
+            time.sleep(0.01)
+        assert first.server_latency_ticks == pytest.approx(40_000, abs=2)
+        assert first.server_latency_s is None  # no clock rate yet
+        time.sleep(1.3)
+        s = source.latest("leader")
+        assert source.server_clock_hz == pytest.approx(natnet_codec.CLOCK_HZ, rel=1e-6)
+        assert s is not None and s.server_latency_s == pytest.approx(0.004, abs=1e-6)
+    finally:
+        source.close()
         serve.close()
 
 
