@@ -1,20 +1,18 @@
-"""The emulated ArduCopter: MAVLink protocol state machine of one vehicle, without sockets.
+"""The emulated ArduCopter: an `EmulatedAutopilot` with ArduCopter's rules.
 
-The same interface as `Px4Emulator` (`handle`, `update`, `telemetry`, `command`), so the SITL
-process runs either per vehicle. Behaviour follows upstream ArduCopter as summarised in the
-project's protocol notes (§7, §8): mode numbers and base_mode, DO_SET_MODE / SET_MODE answered
-ACCEPTED or FAILED, arming with the force magic values, GUIDED / GUIDED_NOGPS reading
-SET_ATTITUDE_TARGET (`handle_message_set_attitude_target`, `ModeGuided::set_angle`,
-`angle_control_run`: thrust as thrust only with GUID_OPTIONS bit 3, else a climb rate around 0.5;
-level and zero climb rate after GUID_TIMEOUT), ExternalNav pose ingestion (VISO_TYPE, EK3 sources,
-ODOMETRY only in LOCAL_FRD / BODY_FRD), LAND and the land detector, SRn_* stream rates and
-SET_MESSAGE_INTERVAL. Departures are listed in docs/sitl-process.md.
+The same interface as `Px4Emulator`, so the SITL process runs either per vehicle. Behaviour follows
+upstream ArduCopter as summarised in the project's protocol notes (§7, §8): mode numbers and
+base_mode, DO_SET_MODE / SET_MODE answered ACCEPTED or FAILED, arming with the force magic values,
+GUIDED / GUIDED_NOGPS reading SET_ATTITUDE_TARGET (`handle_message_set_attitude_target`,
+`ModeGuided::set_angle`, `angle_control_run`: thrust as thrust only with GUID_OPTIONS bit 3, else a
+climb rate around 0.5; level and zero climb rate after GUID_TIMEOUT), ExternalNav pose ingestion
+(VISO_TYPE, EK3 sources, ODOMETRY only in LOCAL_FRD / BODY_FRD), LAND and the land detector, SRn_*
+stream rates and SET_MESSAGE_INTERVAL. Departures are listed in docs/sitl-process.md.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,18 +22,12 @@ from sitl.autopilot import ned
 from sitl.autopilot.ardu_modes import Mode, base_mode, mode_from_number
 from sitl.autopilot.ardu_params import EXTERNAL_NAV, STREAM_GROUPS
 from sitl.autopilot.attitude_control import Command
-from sitl.autopilot.mavlink_endpoint import (
-    LINK_API,
-    LINK_GCS,
-    Outgoing,
-    int_param,
-    message_name,
-)
+from sitl.autopilot.emulated_autopilot import EmulatedAutopilot, EmulatorCounters
+from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS, int_param
 from sitl.autopilot.ned import Quat, Vec3
-from sitl.autopilot.px4_estimator import Estimator, InertialSample, VisionRejectedError
+from sitl.autopilot.px4_estimator import InertialSample, VisionRejectedError
 from sitl.autopilot.px4_outer_loop import PositionGains, VelocityController, velocity_for_position
-from sitl.autopilot.px4_params import ParamError, ParamTable
-from sitl.autopilot.px4_streams import StreamSchedule
+from sitl.autopilot.px4_params import ParamTable
 
 FORCE_ARM_MAGIC, FORCE_DISARM_MAGIC = 2989, 21196
 THRUST_AS_THRUST = 8  # GUID_OPTIONS bit 3, SetAttitudeTarget_ThrustAsThrust
@@ -51,28 +43,6 @@ STREAM_PREFIX = {LINK_API: "SR1_", LINK_GCS: "SR0_"}
 ON_REQUEST_ONLY = ("ATTITUDE_QUATERNION", "ATTITUDE_TARGET", "EXTENDED_SYS_STATE")
 # REQUEST_DATA_STREAM ids (MAV_DATA_STREAM) of the groups served.
 DATA_STREAMS = {2: "EXT_STAT", 6: "POSITION", 10: "EXTRA1", 12: "EXTRA3"}
-CAPABILITIES = (
-    mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
-    | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-    | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-    | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-    | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-    | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-    | mav.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
-    | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-)
-FLIGHT_SW_VERSION = (4 << 24) | (6 << 16) | (0 << 8) | 255  # 4.6.0 official
-SENSORS = (
-    mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
-    | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-    | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
-    | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-    | mav.MAV_SYS_STATUS_AHRS
-    | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-)
-WARNING_PERIOD_S = 5.0
-BATTERY_CELLS, CELL_V = 4, 4.1
 # ArduCopter's position controller defaults (PSC_POSXY_P, PSC_POSZ_P, PSC_VELXY_P/I, PSC_VELZ_P;
 # WPNAV speeds), in the shared cascade's terms.
 GAINS = PositionGains(
@@ -82,12 +52,10 @@ GAINS = PositionGains(
 
 
 @dataclass
-class ArduCounters:
-    """Messages the autopilot dropped: another target, outside a guided mode, or unusable."""
+class ArduCounters(EmulatorCounters):
+    """Besides the shared counts: setpoints outside a guided mode, poses not fused."""
 
-    ignored_other_target: int = 0
     ignored_not_guided: int = 0
-    rejected_setpoints: int = 0
     dropped_poses: int = 0
 
 
@@ -102,20 +70,42 @@ class _AngleTarget:
     at_s: float
 
 
-class ArduCopterEmulator:
+class ArduCopterEmulator(EmulatedAutopilot):
     """One vehicle's emulated ArduCopter (system id SYSID_THISMAV, component 1)."""
 
+    PARAM_REJECTED_TEXT = "Param set rejected"
+    ACKS_ON_EVERY_LINK = False
+    SET_MODE_ACK_COMMAND = mav.MAVLINK_MSG_ID_SET_MODE
+    REQUEST_REFUSED = mav.MAV_RESULT_FAILED
+    LAND_MODE = Mode.LAND
+    SYS_STATUS_EXTENSION = 0
+    BATTERY_FUNCTION = mav.MAV_BATTERY_FUNCTION_UNKNOWN
+    BATTERY_TYPE = mav.MAV_BATTERY_TYPE_UNKNOWN
+    BATTERY_TEMPERATURE_CDEGC = 32767  # INT16_MAX: unknown
+    CAPABILITIES = (
+        mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+        | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+        | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+        | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+        | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+        | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+        | mav.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
+        | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    )
+    FLIGHT_SW_VERSION = (4 << 24) | (6 << 16) | (0 << 8) | 255  # 4.6.0 official
+    MIDDLEWARE_SW_VERSION = 0
+    UID_BASE = 0x4150000000000000
+
+    mode: Mode
+    counters: ArduCounters
+
     def __init__(self, params: ParamTable, boot_s: float) -> None:
-        self.params = params
-        self.sysid = params.get_int("SYSID_THISMAV")
-        self.compid = 1
-        self.boot_s = boot_s
-        self.estimator = Estimator()
-        self.streams = {link: StreamSchedule(self._default_rates(link), boot_s)
-                        for link in (LINK_API, LINK_GCS)}
+        super().__init__(
+            params, params.get_int("SYSID_THISMAV"), 1, boot_s,
+            {link: _stream_rates(params, link) for link in (LINK_API, LINK_GCS)}, ArduCounters(),
+        )
         self.mode = Mode.STABILIZE
-        self.armed = False
-        self.failsafe = False
         self.land_complete = True
         self._contact = True
         self._low_contact_since_s: float | None = boot_s
@@ -126,70 +116,24 @@ class ArduCopterEmulator:
         self._loop = VelocityController(GAINS)
         self._outer: Command | None = None
         self._throttle_in = 0.0
-        self._home_ned_m: Vec3 | None = None
-        self._last_warning_s = -math.inf
-        self._now_s = boot_s
-        self._out: list[Outgoing] = []
-        self.counters = ArduCounters()
-        self._handlers: dict[str, Callable[[Any, int], None]] = {
-            "COMMAND_LONG": self._on_command_long,
-            "COMMAND_INT": self._on_command_int,
-            "SET_MODE": self._on_set_mode,
-            "SET_ATTITUDE_TARGET": self._on_set_attitude_target,
-            "VISION_POSITION_ESTIMATE": self._on_vision_position,
-            "ATT_POS_MOCAP": self._on_att_pos_mocap,
-            "ODOMETRY": self._on_odometry,
-            "PARAM_REQUEST_LIST": self._on_param_request_list,
-            "PARAM_REQUEST_READ": self._on_param_request_read,
-            "PARAM_SET": self._on_param_set,
-            "REQUEST_DATA_STREAM": self._on_request_data_stream,
-            "TIMESYNC": self._on_timesync,
-        }
+        self._handlers["REQUEST_DATA_STREAM"] = self._on_request_data_stream
 
-    def _default_rates(self, link: int) -> dict[str, float]:
-        prefix = STREAM_PREFIX[link]
-        rates = {name: float(self.params[prefix + group])
-                 for group, names in STREAM_GROUPS.items() for name in names}
-        return {**rates, **dict.fromkeys(ON_REQUEST_ONLY, 0.0)}
+    # ---- timers -------------------------------------------------------------------------------
 
-    # ---- inputs -------------------------------------------------------------------------------
-
-    def handle(self, msg: Any, now_s: float, link: int) -> list[Outgoing]:
-        """Process one decoded message from `link`; returns what to send in reply."""
-        self._now_s = now_s
-        handler = self._handlers.get(msg.get_type())
-        own = msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid
-        if handler is not None and not own:
-            handler(msg, link)
-        return self._take()
-
-    def update(self, now_s: float, sensors: InertialSample, on_ground: bool) -> list[Outgoing]:
-        """Advance the estimator, the land detector, the guided timeout, failsafes and the
-        autopilot's own controllers; `on_ground` is the raw contact sense."""
-        dt_s = max(0.0, now_s - self._now_s)
-        self._now_s = now_s
-        self.estimator.update(now_s, sensors)
-        valid = self.estimator.position_valid(now_s)
-        if valid and self._home_ned_m is None:
-            self._home_ned_m = self.estimator.position_ned_m
+    def _advance(self, now_s: float, dt_s: float, on_ground: bool, position_valid: bool) -> None:
+        """The land detector, auto-disarm, the EKF failsafe, the guided timeout and the
+        autopilot's own controllers."""
         self._detect_land(now_s, on_ground)
         if self.armed:
             self._auto_disarm(now_s)
-        if self.armed and self.mode.requires_position and not valid:
+        if self.armed and self.mode.requires_position and not position_valid:
             self.failsafe = True
             self._switch(Mode.LAND)
             self._statustext(mav.MAV_SEVERITY_CRITICAL, "EKF Failsafe: changed to LAND Mode")
-        elif self.failsafe and valid:
+        elif self.failsafe and position_valid:
             self.failsafe = False
         self._check_guided_timeout(now_s)
         self._run_controllers(dt_s)
-        return self._take()
-
-    def telemetry(self, now_s: float, link: int) -> list[Any]:
-        """Messages due on `link` at `now_s` (LOCAL_POSITION_NED only with a position)."""
-        self._now_s = now_s
-        built = (self._build(name) for name in self.streams[link].due(now_s))
-        return [m for m in built if m is not None]
 
     # ---- output to the inner loop ---------------------------------------------------------------
 
@@ -333,36 +277,11 @@ class ArduCopterEmulator:
 
     # ---- commands -------------------------------------------------------------------------------
 
-    def _on_command_long(self, m: Any, link: int) -> None:
-        p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
-        self._command(m, m.command, p, link)
-
-    def _on_command_int(self, m: Any, link: int) -> None:
-        p = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)
-        self._command(m, m.command, p, link)
-
-    def _command(self, m: Any, command: int, p: tuple[float, ...], link: int) -> None:
-        if not self._targets_me(m):
-            return
-        result = self._run_command(command, p, link)
-        ack = mav.MAVLink_command_ack_message(
-            command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()
-        )
-        self._out.append((ack, link))
-
-    def _run_command(self, command: int, p: tuple[float, ...], link: int) -> int:
-        if command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
-            return self._arm_disarm(p[0], p[1])
+    def _autopilot_command(self, command: int, p: tuple[float, ...], link: int) -> int:
         if command == mav.MAV_CMD_DO_SET_MODE:
-            return self._set_mode_common(int_param(p[0]), int_param(p[1]))
+            return self._set_mode_encoded(int_param(p[0]), int_param(p[1]))
         if command == mav.MAV_CMD_NAV_LAND:
             return self._set_mode(Mode.LAND.value)
-        if command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_message_interval(int_param(p[0]), p[1], link)
-        if command == mav.MAV_CMD_REQUEST_MESSAGE:
-            return self._request_message(int_param(p[0]), link)
-        if command == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            return self._request_message(mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, link)
         return mav.MAV_RESULT_UNSUPPORTED
 
     def _arm_disarm(self, p1: float, p2: float) -> int:
@@ -388,7 +307,7 @@ class ArduCopterEmulator:
         self.armed = True
         self.land_complete = True
         self._landed_since_s = self._now_s
-        self._home_ned_m = self.estimator.position_ned_m
+        self._set_home()
         self._hold_ned_m = self.estimator.position_ned_m
         self._statustext(mav.MAV_SEVERITY_INFO, "Arming motors")
         return mav.MAV_RESULT_ACCEPTED
@@ -402,16 +321,11 @@ class ArduCopterEmulator:
             return "PreArm: Need Position Estimate"
         return None
 
-    def _do_disarm(self, text: str) -> None:
-        self.armed = False
-        self.failsafe = False
-        self._statustext(mav.MAV_SEVERITY_INFO, text)
-
-    def _set_mode_common(self, base: int, custom: int) -> int:
+    def _set_mode_encoded(self, base_mode: int, custom_mode: int) -> int:
         """`_set_mode_common`: only CUSTOM_MODE_ENABLED requests are honoured."""
-        if not base & 1:
+        if not base_mode & 1:
             return mav.MAV_RESULT_FAILED
-        return self._set_mode(custom)
+        return self._set_mode(custom_mode)
 
     def _set_mode(self, number: int) -> int:
         mode = mode_from_number(number)
@@ -447,34 +361,6 @@ class ArduCopterEmulator:
         yaw = ned.euler_from_quat(ins.q_ned_frd)[2] if ins is not None else 0.0
         level = ned.quat_from_euler(0.0, 0.0, yaw)
         self._target = _AngleTarget(level, (0.0, 0.0, 0.0), 0.0, False, self._now_s)
-
-    def _on_set_mode(self, m: Any, link: int) -> None:
-        if m.target_system != self.sysid:
-            self.counters.ignored_other_target += 1
-            return
-        result = self._set_mode_common(m.base_mode, m.custom_mode)
-        ack = mav.MAVLink_command_ack_message(
-            mav.MAVLINK_MSG_ID_SET_MODE, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()
-        )
-        self._out.append((ack, link))
-
-    def _set_message_interval(self, msg_id: int, interval_us: float, link: int) -> int:
-        name = message_name(msg_id)
-        schedule = self.streams[link]
-        if name is None or not schedule.known(name) or not math.isfinite(interval_us):
-            return mav.MAV_RESULT_FAILED
-        schedule.set_interval_us(name, interval_us, self._now_s)
-        return mav.MAV_RESULT_ACCEPTED
-
-    def _request_message(self, msg_id: int, link: int) -> int:
-        name = message_name(msg_id)
-        if name is None or (name != "AUTOPILOT_VERSION" and not self.streams[link].known(name)):
-            return mav.MAV_RESULT_FAILED
-        msg = self._build(name)
-        if msg is None:
-            return mav.MAV_RESULT_FAILED
-        self._out.append((msg, link))
-        return mav.MAV_RESULT_ACCEPTED
 
     def _on_request_data_stream(self, m: Any, link: int) -> None:
         """The legacy stream request MAVProxy sends: sets an SRn group's rate on this link."""
@@ -533,9 +419,6 @@ class ArduCopterEmulator:
 
     # ---- mocap ingestion ------------------------------------------------------------------------
 
-    def _on_vision_position(self, m: Any, link: int) -> None:
-        self._fuse((float(m.x), float(m.y), float(m.z)))
-
     def _on_att_pos_mocap(self, m: Any, link: int) -> None:
         self._fuse((float(m.x), float(m.y), float(m.z)))
 
@@ -560,52 +443,14 @@ class ArduCopterEmulator:
             self.counters.dropped_poses += 1
             self._warning("EKF3: ExternalNav not a position source (EK3_SRC1_*)")
 
-    def _warning(self, text: str) -> None:
-        if self._now_s - self._last_warning_s >= WARNING_PERIOD_S:
-            self._last_warning_s = self._now_s
-            self._statustext(mav.MAV_SEVERITY_WARNING, text)
-
-    # ---- parameters -----------------------------------------------------------------------------
-
-    def _on_param_request_list(self, m: Any, link: int) -> None:
-        if self._targets_me(m):
-            self._out.extend((self.params.value_message(n), link) for n in self.params.names)
-
-    def _on_param_request_read(self, m: Any, link: int) -> None:
-        if not self._targets_me(m):
-            return
-        name = self.params.lookup(m.param_id, m.param_index)
-        if name is not None:
-            self._out.append((self.params.value_message(name), link))
-
-    def _on_param_set(self, m: Any, link: int) -> None:
-        if not self._targets_me(m) or m.param_id not in self.params.names:
-            return
-        try:
-            self.params.set_from_wire(m.param_id, m.param_value, m.param_type)
-        except ParamError as e:
-            self._statustext(mav.MAV_SEVERITY_ERROR, f"Param set rejected: {e}"[:50])
-        self._out.append((self.params.value_message(m.param_id), None))
-
-    def _on_timesync(self, m: Any, link: int) -> None:
-        """`handle_timesync`: tc1 = the receive time in µs, as ns; ts1 echoed."""
-        if m.tc1 == 0:
-            now_ns = max(1, int((self._now_s - self.boot_s) * 1e6)) * 1000
-            self._out.append((mav.MAVLink_timesync_message(now_ns, m.ts1), link))
-
     # ---- telemetry builders ---------------------------------------------------------------------
 
-    def _build(self, name: str) -> Any:
-        return getattr(self, f"_msg_{name.lower()}")()
+    def _boot_ns(self) -> int:
+        """`handle_timesync` answers with its µs clock as ns."""
+        return max(1, self._boot_us()) * 1000
 
-    def _boot_ms(self) -> int:
-        return int((self._now_s - self.boot_s) * 1e3) & 0xFFFFFFFF
-
-    def _ins(self) -> InertialSample:
-        ins = self.estimator.inertial
-        if ins is None:
-            return InertialSample((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
-        return ins
+    def _landed(self) -> bool:
+        return self.land_complete
 
     def system_status(self) -> int:
         if self.failsafe:
@@ -626,22 +471,11 @@ class ArduCopterEmulator:
             self.system_status(), 3,
         )
 
-    def _msg_attitude(self) -> Any:
-        ins = self._ins()
-        roll, pitch, yaw = ned.euler_from_quat(ins.q_ned_frd)
-        return mav.MAVLink_attitude_message(self._boot_ms(), roll, pitch, yaw, *ins.rates_frd_rad_s)
-
-    def _msg_attitude_quaternion(self) -> Any:
-        ins = self._ins()
-        return mav.MAVLink_attitude_quaternion_message(
-            self._boot_ms(), *ins.q_ned_frd, *ins.rates_frd_rad_s, [0.0, 0.0, 0.0, 0.0]
-        )
-
     def _msg_local_position_ned(self) -> Any:
+        """Only with a valid position estimate (None: not sent, REQUEST_MESSAGE fails)."""
         if not self.estimator.position_valid(self._now_s):
             return None
-        p, v = self.estimator.position_ned_m, self._ins().velocity_ned_m_s
-        return mav.MAVLink_local_position_ned_message(self._boot_ms(), *p, *v)
+        return super()._msg_local_position_ned()
 
     def _msg_attitude_target(self) -> Any:
         """The attitude target and `get_throttle_in()` (before angle boost), type_mask 0."""
@@ -652,57 +486,13 @@ class ArduCopterEmulator:
             self._boot_ms(), 0, list(q), *rates, self._throttle_in
         )
 
-    def _msg_sys_status(self) -> Any:
-        present = SENSORS | mav.MAV_SYS_STATUS_PREARM_CHECK
-        health = SENSORS
-        if self.estimator.fused_count:
-            present |= mav.MAV_SYS_STATUS_SENSOR_VISION_POSITION
-        if self.estimator.position_valid(self._now_s):
-            health |= mav.MAV_SYS_STATUS_SENSOR_VISION_POSITION
-        if self._prearm_failure() is None:
-            health |= mav.MAV_SYS_STATUS_PREARM_CHECK
-        voltage_mv = int(BATTERY_CELLS * CELL_V * 1000)
-        return mav.MAVLink_sys_status_message(
-            present, present, health, 100, voltage_mv, 500, 90, 0, 0, 0, 0, 0, 0, 0, 0, 0
-        )
 
-    def _msg_extended_sys_state(self) -> Any:
-        if self.land_complete:
-            landed = mav.MAV_LANDED_STATE_ON_GROUND
-        elif self.mode is Mode.LAND:
-            landed = mav.MAV_LANDED_STATE_LANDING
-        else:
-            landed = mav.MAV_LANDED_STATE_IN_AIR
-        return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, landed)
-
-    def _msg_battery_status(self) -> Any:
-        cells = [int(CELL_V * 1000)] * BATTERY_CELLS + [65535] * 6
-        return mav.MAVLink_battery_status_message(
-            0, mav.MAV_BATTERY_FUNCTION_UNKNOWN, mav.MAV_BATTERY_TYPE_UNKNOWN, 32767, cells, 500,
-            -1, -1, 90, 0, mav.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0,
-        )
-
-    def _msg_autopilot_version(self) -> Any:
-        uid = 0x4150000000000000 + self.sysid
-        return mav.MAVLink_autopilot_version_message(
-            CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid,
-            [0] * 18,
-        )
-
-    # ---- helpers --------------------------------------------------------------------------------
-
-    def _targets_me(self, m: Any) -> bool:
-        ok = m.target_system == self.sysid and m.target_component in (self.compid, 0)
-        if not ok:
-            self.counters.ignored_other_target += 1
-        return ok
-
-    def _statustext(self, severity: int, text: str) -> None:
-        self._out.append((mav.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0), None))
-
-    def _take(self) -> list[Outgoing]:
-        out, self._out = self._out, []
-        return out
+def _stream_rates(params: ParamTable, link: int) -> dict[str, float]:
+    """A link's default rates: its SRn_* group rates, the on-request-only messages off."""
+    prefix = STREAM_PREFIX[link]
+    rates = {name: float(params[prefix + group])
+             for group, names in STREAM_GROUPS.items() for name in names}
+    return {**rates, **dict.fromkeys(ON_REQUEST_ONLY, 0.0)}
 
 
 def _climb_rate_m_s(thrust: float, speed_up_cm_s: float, speed_dn_cm_s: float) -> float:

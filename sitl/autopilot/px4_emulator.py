@@ -1,18 +1,15 @@
-"""The emulated PX4: MAVLink protocol state machine of one vehicle, without sockets.
+"""The emulated PX4: an `EmulatedAutopilot` with PX4's rules.
 
-Fed decoded pymavlink messages and the time (`handle`), and the vehicle's sensor view (`update`),
-it answers with messages to send (`Outgoing`: a message and the link it goes to, None = every
-link) and produces the setpoint its inner loop tracks (`command`). Behaviour follows upstream PX4
-as summarised in the project's protocol notes: Commander's arming and mode rules, the offboard
-proof-of-life and loss failsafe, mavlink_receiver's SET_ATTITUDE_TARGET reading, EKF2's choice of
-what to fuse. Departures are listed in docs/sitl-process.md.
+Behaviour follows upstream PX4 as summarised in the project's protocol notes: Commander's arming
+and mode rules, the offboard proof-of-life and loss failsafe, mavlink_receiver's
+SET_ATTITUDE_TARGET reading, EKF2's choice of what to fuse, PX4's stream rates, PING and the
+telemetry only PX4 sends. Departures are listed in docs/sitl-process.md.
 """
 
 from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,24 +17,17 @@ from pymavlink.dialects.v20 import common as mav
 
 from sitl.autopilot import ned, px4_outer_loop
 from sitl.autopilot.attitude_control import Command
-from sitl.autopilot.mavlink_endpoint import (
-    LINK_API,
-    LINK_GCS,
-    Outgoing,
-    int_param,
-    message_name,
-)
+from sitl.autopilot.emulated_autopilot import EmulatedAutopilot, EmulatorCounters
+from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS, int_param, message_name
 from sitl.autopilot.ned import Quat, Vec3
 from sitl.autopilot.px4_estimator import (
-    Estimator,
-    InertialSample,
     VisionRejectedError,
     check_odometry_type,
     odometry_position_ned,
 )
 from sitl.autopilot.px4_modes import Mode, mode_from_base_flags, mode_from_px4
-from sitl.autopilot.px4_params import ParamError, ParamTable
-from sitl.autopilot.px4_streams import NORMAL_RATES_HZ, ONBOARD_RATES_HZ, StreamSchedule
+from sitl.autopilot.px4_params import ParamTable
+from sitl.autopilot.px4_streams import NORMAL_RATES_HZ, ONBOARD_RATES_HZ
 
 FORCE_MAGIC = 21196
 MULTICOPTER_TYPES = frozenset({2, 3, 4, 13, 14, 15})
@@ -47,36 +37,8 @@ THRUST_BODY_SET, THROTTLE_IGNORE, ATTITUDE_IGNORE = 32, 64, 128
 # SET_POSITION_TARGET_LOCAL_NED: position ignore bits and accepted frames.
 POSITION_IGNORE = 1 | 2 | 4
 POSITION_FRAMES = frozenset({mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_NED})
-CAPABILITIES = (
-    mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
-    | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-    | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-    | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-    | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-    | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-    | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-)
-FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # v1.15.0 release
-SENSORS_IMU = (
-    mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
-    | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-    | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
-    | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-    | mav.MAV_SYS_STATUS_AHRS
-    | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-)
-MOCAP_WARNING_PERIOD_S = 5.0
 # Land detector hysteresis (PX4's LNDMC_TRIG_TIME is 1 s for "landed").
 TAKEOFF_TRIGGER_S, LAND_TRIGGER_S = 0.3, 1.0
-BATTERY_CELLS, CELL_V = 4, 4.1
-
-@dataclass
-class EmulatorCounters:
-    """Messages the autopilot dropped: addressed to another system/component, or unusable."""
-
-    ignored_other_target: int = 0
-    rejected_setpoints: int = 0
 
 
 @dataclass(frozen=True)
@@ -87,23 +49,44 @@ class _Setpoint:
     yaw_rad: float
 
 
-class Px4Emulator:
-    """One vehicle's emulated autopilot (system id `MAV_SYS_ID`, component 1)."""
+class Px4Emulator(EmulatedAutopilot):
+    """One vehicle's emulated PX4 (system id `MAV_SYS_ID`, component `MAV_COMP_ID`)."""
+
+    PARAM_REJECTED_TEXT = "param set rejected"
+    ACKS_ON_EVERY_LINK = True  # vehicle_command_ack goes out on every MAVLink instance
+    BROADCAST_COMMANDS = frozenset(
+        {mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mav.MAV_CMD_REQUEST_PROTOCOL_VERSION}
+    )
+    SET_MODE_ACK_COMMAND = mav.MAV_CMD_DO_SET_MODE  # SET_MODE is converted into that command
+    REQUEST_REFUSED = mav.MAV_RESULT_DENIED
+    LAND_MODE = Mode.AUTO_LAND
+    SYS_STATUS_EXTENSION = mav.MAV_SYS_STATUS_EXTENSION_USED
+    BATTERY_FUNCTION = mav.MAV_BATTERY_FUNCTION_ALL
+    BATTERY_TYPE = mav.MAV_BATTERY_TYPE_LIPO
+    BATTERY_TEMPERATURE_CDEGC = 2500
+    CAPABILITIES = (
+        mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+        | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+        | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+        | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+        | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+        | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+        | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    )
+    FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # v1.15.0 release
+    MIDDLEWARE_SW_VERSION = FLIGHT_SW_VERSION
+    UID_BASE = 0x5349544C00000000  # PX4 SITL: uid offset by the system id
+
+    mode: Mode
 
     def __init__(self, params: ParamTable, boot_s: float) -> None:
-        self.params = params
-        self.sysid = params.get_int("MAV_SYS_ID")
-        self.compid = params.get_int("MAV_COMP_ID")
-        self.boot_s = boot_s
-        self.estimator = Estimator()
-        self.streams = {
-            LINK_API: StreamSchedule(ONBOARD_RATES_HZ, boot_s),
-            LINK_GCS: StreamSchedule(NORMAL_RATES_HZ, boot_s),
-        }
+        super().__init__(
+            params, params.get_int("MAV_SYS_ID"), params.get_int("MAV_COMP_ID"), boot_s,
+            {LINK_API: ONBOARD_RATES_HZ, LINK_GCS: NORMAL_RATES_HZ}, EmulatorCounters(),
+        )
         self.mode = Mode.AUTO_LOITER
-        self.armed = False
         self.terminated = False
-        self.failsafe = False
         self.on_ground = True  # the land detector's state
         self._contact = True
         self._contact_since_s = boot_s
@@ -115,48 +98,20 @@ class Px4Emulator:
         self._hold_ned_m: Vec3 | None = None
         self._velocity_loop = px4_outer_loop.VelocityController(px4_outer_loop.PositionGains())
         self._outer_command: Command | None = None
-        self._home_ned_m: Vec3 | None = None
-        self._last_mocap_warning_s = -math.inf
-        self._now_s = boot_s
-        self._out: list[Outgoing] = []
-        self.counters = EmulatorCounters()
         self._ping_seq = 0
-        self._handlers: dict[str, Callable[[Any, int], None]] = {
-            "COMMAND_LONG": self._on_command_long,
-            "COMMAND_INT": self._on_command_int,
-            "SET_MODE": self._on_set_mode,
-            "SET_ATTITUDE_TARGET": self._on_set_attitude_target,
+        self._handlers.update({
             "SET_POSITION_TARGET_LOCAL_NED": self._on_set_position_target,
-            "VISION_POSITION_ESTIMATE": self._on_vision_position,
-            "ODOMETRY": self._on_odometry,
-            "ATT_POS_MOCAP": self._on_att_pos_mocap,
-            "PARAM_REQUEST_LIST": self._on_param_request_list,
-            "PARAM_REQUEST_READ": self._on_param_request_read,
-            "PARAM_SET": self._on_param_set,
             "PING": self._on_ping,
-            "TIMESYNC": self._on_timesync,
-        }
+        })
 
-    # ---- inputs -------------------------------------------------------------------------------
+    # ---- Commander's timers ---------------------------------------------------------------------
 
-    def handle(self, msg: Any, now_s: float, link: int) -> list[Outgoing]:
-        """Process one decoded message from `link`; returns what to send in reply."""
-        self._now_s = now_s
-        handler = self._handlers.get(msg.get_type())
-        own = msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid
-        if handler is not None and not own:  # PX4 ignores its own (looped-back) messages
-            handler(msg, link)
-        return self._take()
+    def _advance(self, now_s: float, dt_s: float, on_ground: bool, position_valid: bool) -> None:
+        """Land detector, auto-disarm, offboard-loss and position failsafes, the outer loop.
 
-    def update(self, now_s: float, sensors: InertialSample, on_ground: bool) -> list[Outgoing]:
-        """Advance the estimator and Commander's timers (failsafes, auto-disarm, land detect).
-
-        `on_ground` is the raw contact sense; the land detector changes state only once it has
-        held for TAKEOFF_TRIGGER_S (in air) or LAND_TRIGGER_S (landed), as PX4's hysteresis.
+        The land detector changes state only once the contact sense has held for
+        TAKEOFF_TRIGGER_S (in air) or LAND_TRIGGER_S (landed), as PX4's hysteresis.
         """
-        dt_s = max(0.0, now_s - self._now_s)
-        self._now_s = now_s
-        self.estimator.update(now_s, sensors)
         if on_ground != self._contact:
             self._contact, self._contact_since_s = on_ground, now_s
         held = now_s - self._contact_since_s
@@ -164,24 +119,15 @@ class Px4Emulator:
         if on_ground != self.on_ground and held >= trigger:
             self.on_ground = on_ground
             self._landed_since_s = now_s
-        valid = self.estimator.position_valid(now_s)
-        if valid and self._home_ned_m is None:
-            self._set_home()
         if self.armed:
             if not self.on_ground:
                 self._took_off = True
             self._check_auto_disarm(now_s)
         if self.mode is Mode.OFFBOARD and not self.failsafe and not self._signal_fresh():
             self._offboard_lost()
-        if self.mode.needs_position and not valid and self.armed:
+        if self.mode.needs_position and not position_valid and self.armed:
             self._enter_failsafe(Mode.AUTO_LAND, "no valid position estimate")
         self._run_outer_loop(dt_s)
-        return self._take()
-
-    def telemetry(self, now_s: float, link: int) -> list[Any]:
-        """Messages due on `link` at `now_s`."""
-        self._now_s = now_s
-        return [self._build(name) for name in self.streams[link].due(now_s)]
 
     # ---- output to the inner loop ---------------------------------------------------------------
 
@@ -239,44 +185,14 @@ class Px4Emulator:
 
     # ---- commands -------------------------------------------------------------------------------
 
-    def _on_command_long(self, m: Any, link: int) -> None:
-        p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
-        self._command(m, m.command, p, link)
-
-    def _on_command_int(self, m: Any, link: int) -> None:
-        p = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)
-        self._command(m, m.command, p, link)
-
-    def _command(self, m: Any, command: int, p: tuple[float, ...], link: int) -> None:
-        broadcast_ok = command in (
-            mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mav.MAV_CMD_REQUEST_PROTOCOL_VERSION
-        )
-        if not self._targets_me(m, allow_sys0=broadcast_ok):
-            return
-        sender = (m.get_srcSystem(), m.get_srcComponent())
-        result = self._run_command(command, p, link)
-        if result is not None:
-            ack = mav.MAVLink_command_ack_message(command, result, 0, 0, sender[0], sender[1])
-            self._out.append((ack, None))
-
-    def _run_command(self, command: int, p: tuple[float, ...], link: int) -> int | None:
-        if command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
-            return self._arm_disarm(p[0], p[1])
+    def _autopilot_command(self, command: int, p: tuple[float, ...], link: int) -> int | None:
         if command == mav.MAV_CMD_DO_SET_MODE:
             return self._set_mode(int_param(p[0]), int_param(p[1]), int_param(p[2]))
         if command == mav.MAV_CMD_NAV_LAND:
             self._switch(Mode.AUTO_LAND)
             return mav.MAV_RESULT_ACCEPTED
-        if command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
-            p34 = tuple(v for v in p[2:4] if math.isfinite(v))
-            p7 = p[6] if math.isfinite(p[6]) else 0.0
-            return self._set_message_interval(int_param(p[0]), p[1], p34, p7, link)
         if command == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
             return self._get_message_interval(int_param(p[0]), link)
-        if command == mav.MAV_CMD_REQUEST_MESSAGE:
-            return self._request_message(int_param(p[0]), link)
-        if command == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            return self._request_message(mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, link)
         if command == mav.MAV_CMD_GET_HOME_POSITION:
             return self._request_message(mav.MAVLINK_MSG_ID_HOME_POSITION, link)
         return mav.MAV_RESULT_UNSUPPORTED
@@ -325,10 +241,9 @@ class Px4Emulator:
         self._do_disarm("Disarmed by external command")
         return mav.MAV_RESULT_ACCEPTED
 
-    def _do_disarm(self, text: str) -> None:
-        self.armed = False
-        self.failsafe = False
-        self._statustext(mav.MAV_SEVERITY_INFO, text)
+    def _set_mode_encoded(self, base_mode: int, custom_mode: int) -> int:
+        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+        return self._set_mode(base_mode, main, sub)
 
     def _set_mode(self, base_mode: int, main_mode: int, sub_mode: int) -> int:
         if base_mode & 1:
@@ -360,16 +275,9 @@ class Px4Emulator:
         self.mode = mode
         self.failsafe = False
 
-    def _set_message_interval(
-        self, msg_id: int, interval_us: float, p34: tuple[float, ...], p7: float, link: int
-    ) -> int:
-        name = message_name(msg_id)
-        schedule = self.streams[link]
-        bad = not math.isfinite(interval_us) or any(p34) or p7
-        if name is None or name == "HEARTBEAT" or not schedule.known(name) or bad:
-            return mav.MAV_RESULT_FAILED
-        schedule.set_interval_us(name, interval_us, self._now_s)
-        return mav.MAV_RESULT_ACCEPTED
+    def _message_interval_refused(self, p: tuple[float, ...]) -> bool:
+        """PX4 fails a request with p3, p4 or p7 non-zero (HEARTBEAT fails as no stream)."""
+        return any(v != 0.0 for v in (p[2], p[3], p[6]) if math.isfinite(v))
 
     def _get_message_interval(self, msg_id: int, link: int) -> int:
         name = message_name(msg_id)
@@ -381,26 +289,6 @@ class Px4Emulator:
             interval = 0
         self._out.append((mav.MAVLink_message_interval_message(msg_id, interval), link))
         return mav.MAV_RESULT_ACCEPTED
-
-    def _request_message(self, msg_id: int, link: int) -> int:
-        name = message_name(msg_id)
-        if name is None or (name != "AUTOPILOT_VERSION" and not self.streams[link].known(name)):
-            return mav.MAV_RESULT_DENIED
-        if name == "HOME_POSITION" and self._home_ned_m is None:
-            return mav.MAV_RESULT_DENIED
-        self._out.append((self._build(name), link))
-        return mav.MAV_RESULT_ACCEPTED
-
-    def _on_set_mode(self, m: Any, link: int) -> None:
-        if m.target_system != self.sysid:
-            self.counters.ignored_other_target += 1
-            return
-        main, sub = (m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF
-        result = self._set_mode(m.base_mode, main, sub)
-        ack = mav.MAVLink_command_ack_message(
-            mav.MAV_CMD_DO_SET_MODE, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()
-        )
-        self._out.append((ack, None))
 
     # ---- setpoints ------------------------------------------------------------------------------
 
@@ -511,20 +399,17 @@ class Px4Emulator:
 
     # ---- mocap ingestion ------------------------------------------------------------------------
 
-    def _on_vision_position(self, m: Any, link: int) -> None:
-        self._fuse((float(m.x), float(m.y), float(m.z)))
-
     def _on_odometry(self, m: Any, link: int) -> None:
         try:
             check_odometry_type(m.estimator_type)
             position = odometry_position_ned(m.frame_id, m.x, m.y, m.z)
         except VisionRejectedError as e:
-            self._mocap_warning(str(e))
+            self._warning(str(e))
             return
         self._fuse(position)
 
     def _on_att_pos_mocap(self, m: Any, link: int) -> None:
-        self._mocap_warning(
+        self._warning(
             "ATT_POS_MOCAP is not fused by EKF2: send VISION_POSITION_ESTIMATE or ODOMETRY"
         )
 
@@ -534,36 +419,9 @@ class Px4Emulator:
                 self._now_s, position_ned_m, self.params.get_int("EKF2_EV_CTRL")
             )
         except VisionRejectedError as e:
-            self._mocap_warning(str(e))
+            self._warning(str(e))
 
-    def _mocap_warning(self, text: str) -> None:
-        if self._now_s - self._last_mocap_warning_s >= MOCAP_WARNING_PERIOD_S:
-            self._last_mocap_warning_s = self._now_s
-            self._statustext(mav.MAV_SEVERITY_WARNING, text)
-
-    # ---- parameters -----------------------------------------------------------------------------
-
-    def _on_param_request_list(self, m: Any, link: int) -> None:
-        if self._targets_me(m):
-            self._out.extend((self.params.value_message(n), link) for n in self.params.names)
-
-    def _on_param_request_read(self, m: Any, link: int) -> None:
-        if not self._targets_me(m):
-            return
-        name = self.params.lookup(m.param_id, m.param_index)
-        if name is not None:
-            self._out.append((self.params.value_message(name), link))
-
-    def _on_param_set(self, m: Any, link: int) -> None:
-        if not self._targets_me(m) or m.param_id not in self.params.names:
-            return
-        try:
-            self.params.set_from_wire(m.param_id, m.param_value, m.param_type)
-        except ParamError as e:
-            self._statustext(mav.MAV_SEVERITY_ERROR, f"param set rejected: {e}"[:50])
-        self._out.append((self.params.value_message(m.param_id), None))
-
-    # ---- ping, timesync -------------------------------------------------------------------------
+    # ---- ping -----------------------------------------------------------------------------------
 
     def _on_ping(self, m: Any, link: int) -> None:
         if m.target_system == 0 and m.target_component == 0:
@@ -572,29 +430,10 @@ class Px4Emulator:
             )
             self._out.append((reply, link))
 
-    def _on_timesync(self, m: Any, link: int) -> None:
-        if m.tc1 == 0:
-            self._out.append((mav.MAVLink_timesync_message(self._boot_ns(), m.ts1), link))
-
     # ---- telemetry builders ---------------------------------------------------------------------
 
-    def _build(self, name: str) -> Any:
-        return getattr(self, f"_msg_{name.lower()}")()
-
-    def _boot_ms(self) -> int:
-        return int((self._now_s - self.boot_s) * 1e3) & 0xFFFFFFFF
-
-    def _boot_us(self) -> int:
-        return int((self._now_s - self.boot_s) * 1e6)
-
-    def _boot_ns(self) -> int:
-        return max(1, int((self._now_s - self.boot_s) * 1e9))
-
-    def _ins(self) -> InertialSample:
-        ins = self.estimator.inertial
-        if ins is None:
-            return InertialSample((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
-        return ins
+    def _landed(self) -> bool:
+        return self.on_ground
 
     def system_status(self) -> int:
         if self.terminated:
@@ -610,28 +449,12 @@ class Px4Emulator:
             mode.custom_mode, self.system_status(), 3,
         )
 
-    def _msg_attitude(self) -> Any:
-        ins = self._ins()
-        roll, pitch, yaw = ned.euler_from_quat(ins.q_ned_frd)
-        return mav.MAVLink_attitude_message(self._boot_ms(), roll, pitch, yaw, *ins.rates_frd_rad_s)
-
-    def _msg_attitude_quaternion(self) -> Any:
-        ins = self._ins()
-        return mav.MAVLink_attitude_quaternion_message(
-            self._boot_ms(), *ins.q_ned_frd, *ins.rates_frd_rad_s, [0.0, 0.0, 0.0, 0.0]
-        )
-
     def _msg_highres_imu(self) -> Any:
         ins = self._ins()
         return mav.MAVLink_highres_imu_message(
             self._boot_us(), 0.0, 0.0, -px4_outer_loop.G_M_S2, *ins.rates_frd_rad_s,
             0.2, 0.0, 0.4, 1013.25, 0.0, -ins.baro_down_m, 25.0, 0x1FFF, 0,
         )
-
-    def _msg_local_position_ned(self) -> Any:
-        p = self.estimator.position_ned_m
-        v = self._ins().velocity_ned_m_s
-        return mav.MAVLink_local_position_ned_message(self._boot_ms(), *p, *v)
 
     def _msg_odometry(self) -> Any:
         ins, p = self._ins(), self.estimator.position_ned_m
@@ -661,38 +484,6 @@ class Px4Emulator:
         thrust = math.sqrt(sum(c * c for c in cmd.thrust_body))
         return mav.MAVLink_attitude_target_message(self._boot_ms(), 0, list(q), *rates, thrust)
 
-    def _msg_sys_status(self) -> Any:
-        present = SENSORS_IMU | mav.MAV_SYS_STATUS_PREARM_CHECK
-        health = SENSORS_IMU
-        if self.estimator.fused_count:
-            present |= mav.MAV_SYS_STATUS_SENSOR_VISION_POSITION
-        if self.estimator.position_valid(self._now_s):
-            health |= mav.MAV_SYS_STATUS_SENSOR_VISION_POSITION
-        if self._prearm_failure() is None:
-            health |= mav.MAV_SYS_STATUS_PREARM_CHECK
-        ext = mav.MAV_SYS_STATUS_EXTENSION_USED
-        voltage_mv = int(BATTERY_CELLS * CELL_V * 1000)
-        return mav.MAVLink_sys_status_message(
-            present | ext, present | ext, health | ext, 100, voltage_mv, 500, 90,
-            0, 0, 0, 0, 0, 0, 0, 0, 0,
-        )
-
-    def _msg_extended_sys_state(self) -> Any:
-        if self.on_ground:
-            landed = mav.MAV_LANDED_STATE_ON_GROUND
-        elif self.mode is Mode.AUTO_LAND:
-            landed = mav.MAV_LANDED_STATE_LANDING
-        else:
-            landed = mav.MAV_LANDED_STATE_IN_AIR
-        return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, landed)
-
-    def _msg_battery_status(self) -> Any:
-        cells = [int(CELL_V * 1000)] * BATTERY_CELLS + [65535] * 6
-        return mav.MAVLink_battery_status_message(
-            0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, 2500, cells, 500, -1, -1,
-            90, 0, mav.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0,
-        )
-
     def _msg_home_position(self) -> Any:
         home = self._home_ned_m or (0.0, 0.0, 0.0)
         return mav.MAVLink_home_position_message(
@@ -708,39 +499,12 @@ class Px4Emulator:
             self._boot_us(), flags, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.05, 0.05
         )
 
-    def _msg_autopilot_version(self) -> Any:
-        uid = 0x5349544C00000000 + self.sysid  # PX4 SITL: uid offset by the system id
-        return mav.MAVLink_autopilot_version_message(
-            CAPABILITIES, FLIGHT_SW_VERSION, FLIGHT_SW_VERSION, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-            0, 0, uid, [0] * 18,
-        )
-
     def _msg_timesync(self) -> Any:
         return mav.MAVLink_timesync_message(0, self._boot_ns())
 
     def _msg_ping(self) -> Any:
         self._ping_seq = (self._ping_seq + 1) & 0xFFFFFFFF
         return mav.MAVLink_ping_message(self._boot_us(), self._ping_seq, 0, 0)
-
-    # ---- helpers --------------------------------------------------------------------------------
-
-    def _targets_me(self, m: Any, allow_sys0: bool = False) -> bool:
-        ok_sys = m.target_system == self.sysid or (allow_sys0 and m.target_system == 0)
-        ok_comp = m.target_component in (self.compid, 0)
-        if not (ok_sys and ok_comp):
-            self.counters.ignored_other_target += 1
-        return ok_sys and ok_comp
-
-    def _set_home(self) -> None:
-        self._home_ned_m = self.estimator.position_ned_m
-
-    def _statustext(self, severity: int, text: str) -> None:
-        self._out.append((mav.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0), None))
-
-    def _take(self) -> list[Outgoing]:
-        out, self._out = self._out, []
-        return out
-
 
 
 def _thrust_body_extension(m: Any) -> Vec3:
@@ -755,7 +519,6 @@ def _thrust_body_extension(m: Any) -> Vec3:
     payload = frame[10 : 10 + frame[1]].ljust(51, b"\0")
     x, y, z = struct.unpack_from("<3f", payload, 39)
     return (x, y, z)
-
 
 
 def _conj(q: Quat) -> Quat:
