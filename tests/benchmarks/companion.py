@@ -59,6 +59,7 @@ TARGETS = {
 }
 MEASURE_S = 8.0
 SET_ATTITUDE_TARGET_ID = 82
+ISSUE_REFERENCE_US = 6.0  # the issue's figure for the reference workload on its machine
 BACK_TO_BACK_EVERY = 25  # active ticks between two back-to-back runs
 BACK_TO_BACK_RUNS = 20
 SIOCGSTAMPNS = 0x8907  # linux/sockios.h: receive time of the last datagram read (CLOCK_REALTIME)
@@ -314,6 +315,11 @@ def main() -> None:
         "cpu_share_at_500_hz": fast_cpu,
         **platform,
     }
+    # The issue measured its reference workload at ~6 µs: the tick on that scale (information,
+    # not a verdict: the targets are judged on this machine's own figures above).
+    scale = ISSUE_REFERENCE_US / platform["reference_back_to_back_us"]
+    figures["tick_median_at_issue_scale_us"] = figures["tick_median_us"] * scale
+    figures["tick_logged_median_at_issue_scale_us"] = figures["tick_logged_median_us"] * scale
     for name, value in figures.items():
         target = TARGETS.get(name)
         verdict = "" if target is None else (
