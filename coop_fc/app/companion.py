@@ -498,7 +498,7 @@ class Companion:
             st.load_down = True
             self._set_params(self.params)
             self.event(
-                f"load {body} back on the floor ({z:.2f} m, rested at "
+                f"the load (mocap body {body}) is back on the floor at {z:.2f} m (rested at "
                 f"{st.load_rest_z_m:.2f} m): load share dropped from the gravity term"
             )
 

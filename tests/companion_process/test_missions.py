@@ -87,7 +87,7 @@ def test_two_companions_fly_the_thesis_experiment(tmp_path, backend, capsys):
         assert phases[-1] == "landed" or "disarming" in phases
         assert "leader command operator#1: goto accepted" in events(c)
         # The landing saw the bar back on the floor and dropped the load share from then on.
-        down = [e for e in events(c) if e.startswith("load load back on the floor")]
+        down = [e for e in events(c) if e.startswith("the load (mocap body load) is back on")]
         assert len(down) == 1 and down[0].endswith("load share dropped from the gravity term")
         shares = [p["force_law"]["load_share_kg"] for p in c.flight_log().payloads("/agent/params")]
         assert shares[0] > 0.0 and shares[-1] == 0.0
