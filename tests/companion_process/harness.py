@@ -141,7 +141,8 @@ class MocapGate:
 
     The companion talks to `port`; the relay forwards to the SITL's NatNet command port and back.
     `drop(seconds)` discards server → client datagrams for that long: the mocap stream is lost
-    on the way to that one companion, as a pulled network cable would do.
+    on the way to that one companion, as a pulled network cable would do. `thin(keep_every,
+    seconds)` forwards only every `keep_every`-th datagram for that long (a slower stream).
     """
 
     def __init__(self, server_port: int) -> None:
@@ -155,6 +156,8 @@ class MocapGate:
         self.server = ("127.0.0.1", server_port)
         self.client: tuple[str, int] | None = None
         self.drop_until = 0.0
+        self.thin_until = 0.0
+        self.keep_every = 1
         self.dropped = 0
         self._stop = threading.Event()
         self._threads = [
@@ -166,6 +169,10 @@ class MocapGate:
 
     def drop(self, seconds: float) -> None:
         self.drop_until = time.monotonic() + seconds
+
+    def thin(self, keep_every: int, seconds: float) -> None:
+        self.keep_every = keep_every
+        self.thin_until = time.monotonic() + seconds
 
     def close(self) -> None:
         self._stop.set()
@@ -184,12 +191,15 @@ class MocapGate:
             self.server_side.sendto(data, self.server)
 
     def _down(self) -> None:
+        count = 0
         while not self._stop.is_set():
             try:
                 data, _ = self.server_side.recvfrom(65535)
             except TimeoutError:
                 continue
-            if time.monotonic() < self.drop_until:
+            count += 1
+            now = time.monotonic()
+            if now < self.drop_until or (now < self.thin_until and count % self.keep_every):
                 self.dropped += 1
                 continue
             if self.client is not None:

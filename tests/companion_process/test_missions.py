@@ -3,7 +3,8 @@
 Done-when of issue 5: the mission succeeds with the criteria of the world issue, and both
 companions' logs replay bit for bit through `coop-fc log replay` (issue 7); a killed
 leader is landed by its autopilot's offboard-loss fail-safe while the follower descends in step;
-own-mocap dropouts of 1 s are ridden out and of 5 s end in a landing; the SIGKILLed companion's
+own-mocap dropouts of 1 s are ridden out and of 5 s end in a landing (a half-rate stream is
+only a warning); the SIGKILLed companion's
 log is readable; SIGTERM lands and closes the log; no setpoint is ever non-finite.
 """
 
@@ -155,6 +156,11 @@ def test_mocap_dropouts_one_second_recovers_five_seconds_lands(tmp_path):
         for c in (leader, follower):
             c.wait_for("takeoff → active", 40.0)
         time.sleep(2.0)
+        # A stream at half the rate (60 Hz) is a warning in flight, not a landing.
+        gate.thin(2, 2.5)
+        follower.wait_for("Hz in flight, outside 80-400 Hz: flying on", 3.0)
+        follower.wait_for("mocap body follower back inside the rate band", 4.0)
+        assert "mocap body follower at " in follower.output()
         gate.drop(1.0)
         follower.wait_for("own mocap stale: damping on the autopilot's velocity", 3.0)
         follower.wait_for("own mocap fresh again", 4.0)
@@ -172,6 +178,7 @@ def test_mocap_dropouts_one_second_recovers_five_seconds_lands(tmp_path):
     recs = ticks(follower)
     assert_setpoints_sane(recs, MAX_TILT_RAD)
     assert any(r["velocity_source"] == "autopilot" for r in recs)
+    assert any(r["phase"] == "active" and r["health"] == "degraded" for r in recs)
     # The fail-safe reached the controller as params with no terms, and replays bit for bit.
     params = follower.flight_log().payloads("/agent/params")
     assert [len(p["terms"]) > 0 for p in params][:3] == [True, False, True]
