@@ -18,6 +18,7 @@ from coop_fc.adapters.autopilot import SafetyProfile
 from coop_fc.app.supervisor import SupervisorParams
 from coop_fc.bus.command_check import CommandLimits, Geofence
 from coop_fc.bus.session import BusSettings
+from coop_fc.core.checks import require_positive
 from coop_fc.core.objective_catalogue import ObjectiveSpec
 from coop_fc.core.thrust_model import ThrustModel
 
@@ -125,15 +126,14 @@ class MissionSection:
     takeoff_tolerance_m: float = 0.15
 
     def validate(self) -> None:
-        for name in (
+        require_positive(
+            self,
             "takeoff_altitude_m",
             "climb_speed_mps",
             "land_speed_mps",
             "blind_descent_speed_mps",
             "takeoff_tolerance_m",
-        ):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name} must be > 0")
+        )
 
 
 @dataclasses.dataclass(frozen=True)

@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from coop_fc.bus.schema import LeaderCommand, SchemaError, StatusEvent, decode_as
+from coop_fc.core.checks import require_positive
 from coop_fc.core.vec import Vec3, norm, sub
 
 ACCEPTED = "accepted"
@@ -60,9 +61,7 @@ class CommandLimits:
     max_future_s: float = 0.5
 
     def validate(self) -> None:
-        for name in ("max_step_m", "max_speed_mps", "min_spacing_m", "max_age_s"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        require_positive(self, "max_step_m", "max_speed_mps", "min_spacing_m", "max_age_s")
         if self.max_future_s < 0.0:
             raise ValueError(f"max_future_s must be >= 0, got {self.max_future_s}")
         if not self.min_spacing_m < self.max_spacing_m:

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from coop_fc.core.checks import require_positive
+
 Array = NDArray[np.float64]
 
 #: Index of each coordinate in q.
@@ -47,10 +49,7 @@ class BarCableParams:
     g: float  #: gravity [m/s²]
 
     def __post_init__(self) -> None:
-        for name in ("m_l", "J_l", "l_bar", "m_1", "m_2", "l_1", "l_2", "g"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be a positive finite number, got {value}")
+        require_positive(self, "m_l", "J_l", "l_bar", "m_1", "m_2", "l_1", "l_2", "g")
 
     @property
     def mass_diag(self) -> Array:

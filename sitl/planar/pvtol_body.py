@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from coop_fc.core.checks import require_positive
+
 Array = NDArray[np.float64]
 
 #: Index of each entry of the PVTOL state.
@@ -34,10 +36,7 @@ class PvtolParams:
     g: float
 
     def __post_init__(self) -> None:
-        for name in ("m", "J", "g"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be a positive finite number, got {value}")
+        require_positive(self, "m", "J", "g")
 
 
 def thrust_vector(theta_rad: float, thrust_n: float) -> tuple[float, float]:

@@ -124,5 +124,5 @@ def test_verdict_event_carries_the_reason() -> None:
 def test_limits_validate() -> None:
     with pytest.raises(ValueError, match=r"geofence y: min 1\.0 must be below max 1\.0"):
         Geofence((0.0, 1.0, 0.0), (1.0, 1.0, 1.0)).validate()
-    with pytest.raises(ValueError, match="max_step_m must be > 0"):
+    with pytest.raises(ValueError, match="max_step_m must be positive and finite"):
         CommandLimits(LIMITS.geofence, max_step_m=0.0).validate()
