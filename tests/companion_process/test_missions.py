@@ -87,6 +87,10 @@ def test_two_companions_fly_the_thesis_experiment(tmp_path, backend, capsys):
         phases = [r["phase"] for r in recs]
         assert phases[-1] == "landed" or "disarming" in phases
         assert "leader command operator#1: goto accepted" in events(c)
+        # The emulated Motive's own latency (the SITL's default 5 ms), in seconds in every tick
+        # record once the server's clock rate is measured (its first second of frames).
+        latencies = [r["mocap_server_latency_s"] for r in recs[-500:]]
+        assert all(lat == pytest.approx(0.005, abs=1e-6) for lat in latencies)
         # The landing saw the bar back on the floor and dropped the load share from then on.
         down = [e for e in events(c) if e.startswith("the load (mocap body load) is back on")]
         assert len(down) == 1 and down[0].endswith("load share dropped from the gravity term")
