@@ -59,6 +59,12 @@ class LinkSection:
         from coop_fc.adapters.mavlink_link import UdpUrl
 
         UdpUrl.parse(self.url)
+        if self.backend == "mavsdk" and self.autopilot != "px4":
+            raise ValueError(
+                "backend 'mavsdk' flies PX4 only (its offboard plugin stops after 3 s in "
+                "ArduCopter's GUIDED_NOGPS): use backend = 'pymavlink' for autopilot = "
+                f"{self.autopilot!r}"
+            )
         if not 1.0 <= self.mocap_forward_rate_hz <= 250.0:
             raise ValueError(
                 f"mocap_forward_rate_hz must be in 1..250, got {self.mocap_forward_rate_hz}"

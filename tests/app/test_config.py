@@ -39,3 +39,12 @@ def test_bad_value_names_file_key_and_reason(override, key, reason):
         load_config(path, (override,))
     assert e.value.key == key and reason in e.value.reason
     assert "thesis-follower.toml" in str(e.value)
+
+
+def test_mavsdk_backend_with_ardupilot_is_refused_with_the_reason():
+    path = next(p for p in CONFIGS if p.stem == "ardupilot-example")
+    with pytest.raises(ConfigError) as e:
+        load_config(path, ('link.backend="mavsdk"',))
+    assert e.value.key == "link"
+    assert "backend 'mavsdk' flies PX4 only" in e.value.reason
+    assert "use backend = 'pymavlink' for autopilot = 'ardupilot'" in e.value.reason
