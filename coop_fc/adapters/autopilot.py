@@ -85,18 +85,23 @@ def _ensure(
     name: str,
     ok: Callable[[float], bool],
     wanted: Callable[[float], float],
+    why: Callable[[float], str],
     profile: SafetyProfile,
     problems: list[str],
-) -> float | None:
-    """Read `name`; when it fails `ok` and the profile says so, write `wanted(value)`."""
+) -> None:
+    """Read `name`; when it fails `ok` and the profile says so, write `wanted(value)`; a value
+    that still fails `ok` is a problem, `why(value)`."""
     value = _read(link, name, problems)
-    if value is None or ok(value) or not profile.set_params:
-        return value
-    try:
-        return link.set_param(name, wanted(value))
-    except LinkError as e:
-        problems.append(str(e))
-        return None
+    if value is None:
+        return
+    if not ok(value) and profile.set_params:
+        try:
+            value = link.set_param(name, wanted(value))
+        except LinkError as e:
+            problems.append(str(e))
+            return
+    if not ok(value):
+        problems.append(why(value))
 
 
 class Px4:
@@ -111,27 +116,26 @@ class Px4:
         problems: list[str] = []
         max_t = profile.offboard_loss_timeout_max_s
         actions = profile.offboard_loss_actions
-        loss_t = _ensure(
-            link, "COM_OF_LOSS_T", lambda v: 0.0 < v <= max_t, lambda v: max_t, profile, problems
+        _ensure(
+            link,
+            "COM_OF_LOSS_T",
+            lambda v: 0.0 < v <= max_t,
+            lambda v: max_t,
+            lambda v: f"COM_OF_LOSS_T is {v:g} s; the profile needs 0 < it <= {max_t:g} s so a "
+            "dead companion is noticed",
+            profile,
+            problems,
         )
-        if loss_t is not None and not 0.0 < loss_t <= profile.offboard_loss_timeout_max_s:
-            problems.append(
-                f"COM_OF_LOSS_T is {loss_t:g} s; the profile needs 0 < it <= "
-                f"{profile.offboard_loss_timeout_max_s:g} s so a dead companion is noticed"
-            )
-        action = _ensure(
+        _ensure(
             link,
             "COM_OBL_RC_ACT",
             lambda v: _integer(v) in actions,
             lambda v: actions[0],
+            lambda v: f"COM_OBL_RC_ACT is {v:g}; the profile allows {list(actions)} (4 = Land) "
+            "as the offboard-loss action",
             profile,
             problems,
         )
-        if action is not None and _integer(action) not in actions:
-            problems.append(
-                f"COM_OBL_RC_ACT is {action:g}; the profile allows "
-                f"{list(profile.offboard_loss_actions)} (4 = Land) as the offboard-loss action"
-            )
         return problems
 
     def request_telemetry(self, link: AutopilotLink) -> list[str]:
@@ -157,40 +161,39 @@ class ArduCopter:
     def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]:
         problems: list[str] = []
         bit = self.THRUST_AS_THRUST_BIT
-        options = _ensure(
+        _ensure(
             link,
             "GUID_OPTIONS",
             lambda v: bool((_integer(v) or 0) & bit),
             lambda v: (_integer(v) or 0) | bit,
+            lambda v: f"GUID_OPTIONS is {v:g}: bit 3 (value 8, SetAttitudeTarget_ThrustAsThrust) "
+            "is clear, so ArduCopter would read thrust as a climb rate; set GUID_OPTIONS to "
+            f"{(_integer(v) or 0) | bit} (or checks.set_params = true)",
             profile,
             problems,
         )
-        if options is not None and not (_integer(options) or 0) & bit:
-            needed = (_integer(options) or 0) | bit
-            problems.append(
-                f"GUID_OPTIONS is {options:g}: bit 3 (value 8, SetAttitudeTarget_ThrustAsThrust) "
-                f"is clear, so ArduCopter would read thrust as a climb rate; set GUID_OPTIONS to "
-                f"{needed} (or checks.set_params = true)"
-            )
         max_g = profile.guided_timeout_max_s
-        timeout = _ensure(
-            link, "GUID_TIMEOUT", lambda v: 0.0 < v <= max_g, lambda v: max_g, profile, problems
+        _ensure(
+            link,
+            "GUID_TIMEOUT",
+            lambda v: 0.0 < v <= max_g,
+            lambda v: max_g,
+            lambda v: f"GUID_TIMEOUT is {v:g} s; the profile needs 0 < it <= {max_g:g} s",
+            profile,
+            problems,
         )
-        if timeout is not None and not 0.0 < timeout <= profile.guided_timeout_max_s:
-            problems.append(
-                f"GUID_TIMEOUT is {timeout:g} s; the profile needs 0 < it <= "
-                f"{profile.guided_timeout_max_s:g} s"
-            )
         # The companion's thrust already is the whole thrust along the tilted body axis; with
         # angle boost ArduCopter divides it by cos(tilt) again and the vehicle climbs in turns.
-        boost = _ensure(
-            link, "ATC_ANGLE_BOOST", lambda v: _integer(v) == 0, lambda v: 0.0, profile, problems
+        _ensure(
+            link,
+            "ATC_ANGLE_BOOST",
+            lambda v: _integer(v) == 0,
+            lambda v: 0.0,
+            lambda v: f"ATC_ANGLE_BOOST is {v:g}: ArduCopter would divide our thrust by "
+            "cos(tilt); set ATC_ANGLE_BOOST to 0 (or checks.set_params = true)",
+            profile,
+            problems,
         )
-        if boost is not None and _integer(boost) != 0:
-            problems.append(
-                f"ATC_ANGLE_BOOST is {boost:g}: ArduCopter would divide our thrust by cos(tilt); "
-                "set ATC_ANGLE_BOOST to 0 (or checks.set_params = true)"
-            )
         return problems
 
     def request_telemetry(self, link: AutopilotLink) -> list[str]:
