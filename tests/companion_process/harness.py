@@ -204,3 +204,17 @@ class MocapGate:
                 continue
             if self.client is not None:
                 self.client_side.sendto(data, self.client)
+
+
+def assert_thesis_transport(samples: list[dict], goal_xy_m: tuple[float, float]) -> None:
+    """The world issue's criteria on the SITL truth at the end of the cruise (before the
+    landing): load within 0.10 m of its goal, spacing |Δy| within 0.05 m of 1 m, the vehicles
+    apart; every vehicle disarmed at the end."""
+    cruise = [s for s in samples if all(s["armed"]) and s["load"]["position_enu_m"][2] > 0.3]
+    end = cruise[-1]
+    load = end["load"]["position_enu_m"]
+    (lx, ly, lz), (fx, fy, fz) = (v["position_enu_m"] for v in end["vehicles"])
+    assert math.hypot(load[0] - goal_xy_m[0], load[1] - goal_xy_m[1]) < 0.10
+    assert abs(abs(fy - ly) - 1.0) < 0.05
+    assert math.dist((lx, ly, lz), (fx, fy, fz)) > 0.6
+    assert all(not a for a in samples[-1]["armed"])

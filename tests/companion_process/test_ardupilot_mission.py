@@ -6,7 +6,6 @@ mission is; a companion facing ArduCopter's default GUID_OPTIONS without `set_pa
 from __future__ import annotations
 
 import base64
-import math
 import time
 
 import pytest
@@ -15,6 +14,7 @@ from pymavlink.dialects.v20 import common as mav
 from tests.companion_process.harness import (
     CompanionRun,
     assert_setpoints_sane,
+    assert_thesis_transport,
     events,
     kill_all,
     operator,
@@ -22,7 +22,7 @@ from tests.companion_process.harness import (
     ticks,
     truth,
 )
-from tests.companion_process.test_missions import MAX_TILT_RAD, TARGET
+from tests.companion_process.test_missions import LOAD_GOAL_XY_M, MAX_TILT_RAD, TARGET
 from tests.netutil import unique_team
 from tests.sitl_process.conftest import start_sitl
 
@@ -60,14 +60,7 @@ def test_two_ardupilot_companions_fly_the_thesis_experiment(tmp_path):
     samples = truth(sitl)
     armed_modes = {m for s in samples for m, a in zip(s["modes"], s["armed"], strict=True) if a}
     assert armed_modes == {"GUIDED_NOGPS"}
-    cruise = [s for s in samples if all(s["armed"]) and s["load"]["position_enu_m"][2] > 0.3]
-    end = cruise[-1]
-    load = end["load"]["position_enu_m"]
-    (lx, ly, lz), (fx, fy, fz) = (v["position_enu_m"] for v in end["vehicles"])
-    assert math.hypot(load[0] - 1.0, load[1] - 0.0) < 0.10
-    assert abs(abs(fy - ly) - 1.0) < 0.05
-    assert math.dist((lx, ly, lz), (fx, fy, fz)) > 0.6
-    assert all(not a for a in samples[-1]["armed"])
+    assert_thesis_transport(samples, LOAD_GOAL_XY_M)
 
 
 @pytest.fixture(scope="module")

@@ -20,6 +20,7 @@ from coop_fc.flightlog.reader import open_log
 from tests.companion_process.harness import (
     MocapGate,
     assert_setpoints_sane,
+    assert_thesis_transport,
     events,
     kill_all,
     operator,
@@ -39,7 +40,8 @@ from tests.sitl_process.conftest import start_sitl
 pytestmark = [pytest.mark.process, pytest.mark.slow]
 
 MAX_TILT_RAD = 0.5
-TARGET = (1.0, -0.5, 1.6)  # the leader's goal; the load's is then (1.0, 0.0)
+TARGET = (1.0, -0.5, 1.6)  # the leader's goal; the load's is then LOAD_GOAL_XY_M
+LOAD_GOAL_XY_M = (1.0, 0.0)
 
 
 def fly_pair(tmp_path, sitl, team, *, follower_port=None, extra=()):
@@ -98,14 +100,7 @@ def test_two_companions_fly_the_thesis_experiment(tmp_path, backend, capsys):
         assert shares[0] > 0.0 and shares[-1] == 0.0
     # Judge the transport in the ground truth, at the end of the cruise (before the landing).
     samples = truth(sitl)
-    cruise = [s for s in samples if all(s["armed"]) and s["load"]["position_enu_m"][2] > 0.3]
-    end = cruise[-1]
-    load = end["load"]["position_enu_m"]
-    (lx, ly, lz), (fx, fy, fz) = (v["position_enu_m"] for v in end["vehicles"])
-    assert math.hypot(load[0] - 1.0, load[1] - 0.0) < 0.10
-    assert abs(abs(fy - ly) - 1.0) < 0.05
-    assert math.dist((lx, ly, lz), (fx, fy, fz)) > 0.6
-    assert all(not a for a in samples[-1]["armed"])
+    assert_thesis_transport(samples, LOAD_GOAL_XY_M)
     # Both companions' logs replay bit for bit; a changed gain shows at its first affected tick.
     for c in (leader, follower):
         assert_replays_bit_for_bit(c)
