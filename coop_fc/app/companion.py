@@ -482,19 +482,17 @@ class Companion:
         mocap sees it back there (`coop_fc.core.landing`)."""
         body = self.cfg.mocap.load_body
         st = self.state
-        if body is None or st.load_down:
-            return
+        on_ground = phase not in supervisor.AIRBORNE and phase not in supervisor.TERMINAL
+        landing = phase == Phase.LANDING and st.load_rest_z_m is not None
+        if body is None or st.load_down or not (on_ground or landing):
+            return  # nothing to watch in cruise: no lookup on the flying tick
         load = self.mocap.latest(body)
         if load is None or now - load.received_s > self.cfg.supervisor.neighbour_stale_s:
             return
         z = load.position_enu_m[2]
-        if phase not in supervisor.AIRBORNE and phase not in supervisor.TERMINAL:
+        if on_ground:
             st.load_rest_z_m = z
-        elif (
-            phase == Phase.LANDING
-            and st.load_rest_z_m is not None
-            and load_is_down(z, st.load_rest_z_m)
-        ):
+        elif st.load_rest_z_m is not None and load_is_down(z, st.load_rest_z_m):
             st.load_down = True
             self._set_params(self.params)
             self.event(
