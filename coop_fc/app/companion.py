@@ -63,7 +63,10 @@ EXIT_LINK_LOST = 4
 # objective must outweigh the load share still in the gravity term for the vehicle to settle.
 LAND_REFERENCE_DEPTH_M = 0.3
 _FAILED_TICKS_LOGGED = 5
-LOOP_SWITCH_INTERVAL_S = 0.0002
+# The receive and log threads hold the interpreter lock for up to the switch interval (5 ms by
+# default) when the loop wakes. A short interval bounds that wait; of 200, 50 and 20 µs, 50 µs
+# made the fewest late periods at 500 Hz (docs/companion.md, Timing).
+LOOP_SWITCH_INTERVAL_S = 0.00005
 MOCAP_RATE_PERIOD_S = 0.5
 
 
@@ -228,8 +231,6 @@ class Companion:
         self.worker = CommandWorker(self.link, self.flavour)
         period = 1.0 / self.cfg.control.rate_hz
         next_s = self.clock()
-        # The receive and log threads hold the interpreter lock for up to the switch interval
-        # (5 ms by default) when the loop wakes; a short interval bounds that wait.
         switch_interval_s = sys.getswitchinterval()
         sys.setswitchinterval(min(switch_interval_s, LOOP_SWITCH_INTERVAL_S))
         try:
@@ -249,21 +250,12 @@ class Companion:
                     if self.mocap.wait_frame(delay):
                         next_s = self.clock()  # the frame starts the tick; the period restarts
                 else:
-                    self._sleep_until(next_s)
+                    sleep_until(next_s, self.cfg.control.spin_s, self.clock)
         finally:
             sys.setswitchinterval(switch_interval_s)
             self.worker.close()
         phase = self.state.supervisor.phase
         return {Phase.LANDED: EXIT_LANDED, Phase.LINK_LOST: EXIT_LINK_LOST}.get(phase, EXIT_REFUSED)
-
-    def _sleep_until(self, deadline_s: float) -> None:
-        """Sleep to `control.spin_s` before the deadline, then poll the clock up to it."""
-        early_s = deadline_s - self.cfg.control.spin_s - self.clock()
-        if early_s > 0.0:
-            time.sleep(early_s)
-        clock = self.clock
-        while clock() < deadline_s:
-            pass
 
     def tick(self, now: float) -> Decision:
         st = self.state
@@ -687,6 +679,16 @@ class Companion:
                     reason=text,
                 )
             )
+
+
+def sleep_until(deadline_s: float, spin_s: float, clock: Callable[[], float]) -> None:
+    """Sleep to `spin_s` before the deadline, then poll the clock up to it (the periodic loop's
+    wait: the kernel wakes a sleeper up to ~1 ms late on a loaded machine)."""
+    early_s = deadline_s - spin_s - clock()
+    if early_s > 0.0:
+        time.sleep(early_s)
+    while clock() < deadline_s:
+        pass
 
 
 def _us(t_s: float) -> int:

@@ -18,15 +18,20 @@ active phase (hovering):
 - jitter: deviation of the loop period from nominal at 500 Hz (with the log), and the CPU share
   the whole companion process uses meanwhile;
 - the platform: the issue's reference workload (a scalar force law, quaternion, thrust, pymavlink
-  pack and a UDP send), timed back to back and after idle gaps of 0.1–10 ms. On a shared virtual
-  machine the caches and branch predictors of the core decay while the loop sleeps, so any code
-  run once per period costs several times its back-to-back figure; this row says by how much here.
+  pack and a UDP send), timed back to back and after idle gaps of 0.1–10 ms, and back to back in
+  flight right after each burst of ticks (the same conditions: the scale of the tick's figure).
+  On a shared virtual machine the caches and branch predictors of the core decay while the loop
+  sleeps, so any code run once per period costs several times its back-to-back figure; these rows
+  say by how much here. And a bare 500 Hz loop with nothing in it, waiting as the companion
+  waits (`companion.sleep_until`) and spinning the whole period: the period error the machine
+  alone makes.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import itertools
 import math
 import socket
 import statistics
@@ -42,8 +47,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from coop_fc.adapters.mavlink_link import MavlinkLink
 from coop_fc.adapters.natnet_source import NatNetSource
 from coop_fc.adapters.team_link import TeamLink
-from coop_fc.app.companion import Companion
-from coop_fc.app.config import CompanionConfig, load_config
+from coop_fc.app.companion import Companion, sleep_until
+from coop_fc.app.config import CompanionConfig, ControlSection, load_config
 from coop_fc.app.supervisor import Phase
 from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
 from coop_fc.flightlog.writer import LogHeader, LogWriter
@@ -63,6 +68,9 @@ ISSUE_REFERENCE_US = 6.0  # the issue's figure for the reference workload on its
 BACK_TO_BACK_EVERY = 25  # active ticks between two back-to-back runs
 BACK_TO_BACK_RUNS = 20
 SIOCGSTAMPNS = 0x8907  # linux/sockios.h: receive time of the last datagram read (CLOCK_REALTIME)
+FAST_RATE_HZ = 500.0
+LATE_MS = 0.2  # a period this far off nominal counts as late (the jitter target)
+BARE_LOOP_S = 5.0
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -74,9 +82,13 @@ class _Probe:
     """Wraps `Companion.tick` to time it, stamps mocap frames at their arrival in the kernel and
     pairs each new frame with the setpoint sent on it."""
 
-    def __init__(self, companion: Companion, *, back_to_back: bool) -> None:
+    def __init__(
+        self, companion: Companion, *, back_to_back: bool, reference: _ReferenceWorkload
+    ) -> None:
         self.c = companion
         self.back_to_back = back_to_back
+        self.reference = reference
+        self.reference_us: list[float] = []
         self.send_cpu_us: list[float] = []
         self.send_wall_us: list[float] = []
         self.tick_cpu_us: list[float] = []
@@ -148,7 +160,8 @@ class _Probe:
     def _back_to_back(self, now: float) -> None:
         """The same tick again, BACK_TO_BACK_RUNS times in a row on the live state (at hover
         with no new mocap sample in between it changes nothing but the counters and sends the
-        same setpoint); the first run, which pays for the sleep before it, is dropped."""
+        same setpoint); the first run, which pays for the sleep before it, is dropped. Then the
+        reference workload as many times, in the same conditions."""
         clock = time.perf_counter
         self._repeating = True
         for i in range(BACK_TO_BACK_RUNS + 1):
@@ -157,6 +170,7 @@ class _Probe:
             if i:
                 self.back_to_back_us.append((clock() - t0) * 1e6)
         self._repeating = False
+        self.reference_us.extend(self.reference.timings_us(0.0, BACK_TO_BACK_RUNS))
 
 
 class _ReferenceWorkload:
@@ -205,23 +219,53 @@ class _ReferenceWorkload:
         self._rx.close()
 
 
-def _platform() -> dict[str, float]:
-    """The reference workload back to back and after idle gaps (medians, µs)."""
-    ref = _ReferenceWorkload()
-    try:
-        ref.timings_us(0.0, 2000)  # warm-up
-        figures = {"reference_back_to_back_us": statistics.median(ref.timings_us(0.0, 2000))}
-        for gap_ms in (0.1, 1.0, 10.0):
-            figures[f"reference_after_{gap_ms:g}_ms_idle_us"] = statistics.median(
-                ref.timings_us(gap_ms / 1e3)
-            )
-        return figures
-    finally:
-        ref.close()
+def _period_errors_ms(starts: list[float], rate_hz: float) -> list[float]:
+    period_s = 1.0 / rate_hz
+    return [abs(b - a - period_s) * 1e3 for a, b in itertools.pairwise(starts)]
+
+
+def _late_share(errors_ms: list[float]) -> float:
+    return sum(e > LATE_MS for e in errors_ms) / len(errors_ms)
+
+
+def _bare_loop_errors_ms(spin_s: float) -> list[float]:
+    """Period errors of a 500 Hz loop that does nothing but wait for its next deadline."""
+    clock = time.monotonic
+    period_s = 1.0 / FAST_RATE_HZ
+    next_s = clock()
+    end_s = next_s + BARE_LOOP_S
+    starts = []
+    while (now := clock()) < end_s:
+        starts.append(now)
+        next_s += period_s
+        sleep_until(next_s, spin_s, clock)
+    return _period_errors_ms(starts, FAST_RATE_HZ)
+
+
+def _platform(ref: _ReferenceWorkload) -> dict[str, float]:
+    """The reference workload back to back and after idle gaps (medians, µs); the bare loop's
+    period error waiting as the companion does and spinning the whole period."""
+    ref.timings_us(0.0, 2000)  # warm-up
+    figures = {"reference_back_to_back_us": statistics.median(ref.timings_us(0.0, 2000))}
+    for gap_ms in (0.1, 1.0, 10.0):
+        figures[f"reference_after_{gap_ms:g}_ms_idle_us"] = statistics.median(
+            ref.timings_us(gap_ms / 1e3)
+        )
+    for name, spin_s in (("waiting", ControlSection.spin_s), ("spinning", 1.0 / FAST_RATE_HZ)):
+        errors = _bare_loop_errors_ms(spin_s)
+        figures[f"bare_loop_{name}_period_p99_error_ms"] = _pct(errors, 0.99)
+        figures[f"bare_loop_{name}_late_share"] = _late_share(errors)
+    return figures
 
 
 def _fly(
-    tmp: Path, *, rate_hz: float, trigger: str, logged: bool, back_to_back: bool = False
+    tmp: Path,
+    ref: _ReferenceWorkload,
+    *,
+    rate_hz: float,
+    trigger: str,
+    logged: bool,
+    back_to_back: bool = False,
 ) -> tuple[_Probe, float]:
     """Fly to the active phase, measure for MEASURE_S; the probe and the process's CPU share."""
     sitl = start_sitl(tmp)
@@ -256,7 +300,7 @@ def _fly(
         )
         mocap = NatNetSource(cfg.bodies, command_port=cfg.mocap.command_port, up_axis="y")
         companion = Companion(cfg, link=link, mocap=mocap, team=team, log_writer=writer)
-        probe = _Probe(companion, back_to_back=back_to_back)
+        probe = _Probe(companion, back_to_back=back_to_back, reference=ref)
         probe_ref.append(probe)
         stop = threading.Event()
         runner = threading.Thread(target=companion.run, args=(stop,), daemon=True)
@@ -282,19 +326,21 @@ def _fly(
 
 
 def main() -> None:
-    platform = _platform()
-    with tempfile.TemporaryDirectory() as d:
+    ref = _ReferenceWorkload()
+    with tempfile.TemporaryDirectory() as d, contextlib.closing(ref):
+        platform = _platform(ref)
         tmp = Path(d)
         plain, _ = _fly(
-            tmp / "plain", rate_hz=100.0, trigger="periodic", logged=False, back_to_back=True
+            tmp / "plain", ref, rate_hz=100.0, trigger="periodic", logged=False, back_to_back=True
         )
         logged, _ = _fly(
-            tmp / "logged", rate_hz=100.0, trigger="periodic", logged=True, back_to_back=True
+            tmp / "logged", ref, rate_hz=100.0, trigger="periodic", logged=True, back_to_back=True
         )
-        fast, fast_cpu = _fly(tmp / "fast", rate_hz=500.0, trigger="periodic", logged=True)
-        reactive, _ = _fly(tmp / "reactive", rate_hz=100.0, trigger="mocap", logged=True)
-    periods = [(b - a) * 1e3 for a, b in zip(fast.starts, fast.starts[1:], strict=False)]
-    errors = [abs(p - 2.0) for p in periods]
+        fast, fast_cpu = _fly(
+            tmp / "fast", ref, rate_hz=FAST_RATE_HZ, trigger="periodic", logged=True
+        )
+        reactive, _ = _fly(tmp / "reactive", ref, rate_hz=100.0, trigger="mocap", logged=True)
+    errors = _period_errors_ms(fast.starts, FAST_RATE_HZ)
     figures = {
         "tick_median_us": statistics.median(plain.back_to_back_us),
         "tick_p99_us": _pct(plain.back_to_back_us, 0.99),
@@ -309,15 +355,17 @@ def main() -> None:
         "latency_median_ms": statistics.median(reactive.latency_ms),
         "latency_p99_ms": _pct(reactive.latency_ms, 0.99),
         "latency_frames": float(len(reactive.latency_ms)),
-        "period_median_ms": statistics.median(periods),
         "period_p99_error_ms": _pct(errors, 0.99),
+        "period_late_share": _late_share(errors),
         "ticks_at_500_hz": float(len(fast.starts)),
         "cpu_share_at_500_hz": fast_cpu,
         **platform,
+        "reference_in_flight_us": statistics.median(plain.reference_us + logged.reference_us),
     }
-    # The issue measured its reference workload at ~6 µs: the tick on that scale (information,
-    # not a verdict: the targets are judged on this machine's own figures above).
-    scale = ISSUE_REFERENCE_US / platform["reference_back_to_back_us"]
+    # The issue measured its reference workload at ~6 µs: the tick on that scale, from the
+    # reference run in the same conditions (information, not a verdict: the targets are judged on
+    # this machine's own figures above).
+    scale = ISSUE_REFERENCE_US / figures["reference_in_flight_us"]
     figures["tick_median_at_issue_scale_us"] = figures["tick_median_us"] * scale
     figures["tick_logged_median_at_issue_scale_us"] = figures["tick_logged_median_us"] * scale
     for name, value in figures.items():
