@@ -6,10 +6,12 @@ gradient of one joint function (the follower's k_p2 (x_2 − x_1) has no counter
 in the leader's row), so a term here is a per-agent potential, evaluated by that agent alone.
 
 A term is a frozen dataclass with `name`, `needs` (names of the tracked bodies whose positions it
-reads, besides the agent's own) and `evaluate(p, bodies, p_ref) → (ψ, ∂ψ/∂p)`. `p_ref` is the
-agent's current reference position (ENU, m) from the operator or mission. Positions in metres
-(ENU), ψ in joules (N·m), gradients in newtons. Every term satisfies ψ ≥ 0, ψ = 0 exactly on its
-desired set, and returns finite values for every finite input.
+reads, besides the agent's own), `reference_axes` (the ENU axes of `p_ref` it reads: a flight
+log's plot draws only those as the agent's reference) and `evaluate(p, bodies, p_ref) → (ψ,
+∂ψ/∂p)`. `p_ref` is the agent's current reference position (ENU, m) from the operator or
+mission. Positions in metres (ENU), ψ in joules (N·m), gradients in newtons. Every term
+satisfies ψ ≥ 0, ψ = 0 exactly on its desired set, and returns finite values for every finite
+input.
 """
 
 from __future__ import annotations
@@ -33,6 +35,9 @@ class Term(Protocol):
 
     @property
     def needs(self) -> tuple[str, ...]: ...
+
+    @property
+    def reference_axes(self) -> tuple[int, ...]: ...
 
     def evaluate(
         self, p: Vec3, bodies: Mapping[str, Vec3], p_ref: Vec3
@@ -67,6 +72,10 @@ class PositionHold:
     def needs(self) -> tuple[str, ...]:
         return ()
 
+    @property
+    def reference_axes(self) -> tuple[int, ...]:
+        return (0, 1, 2)
+
     def evaluate(self, p: Vec3, bodies: Mapping[str, Vec3], p_ref: Vec3) -> tuple[float, Vec3]:
         k = self.gain_n_per_m
         e = (p[0] - p_ref[0], p[1] - p_ref[1], p[2] - p_ref[2])
@@ -86,6 +95,10 @@ class AltitudeHold:
     @property
     def needs(self) -> tuple[str, ...]:
         return ()
+
+    @property
+    def reference_axes(self) -> tuple[int, ...]:
+        return (2,)
 
     def evaluate(self, p: Vec3, bodies: Mapping[str, Vec3], p_ref: Vec3) -> tuple[float, Vec3]:
         e = p[2] - p_ref[2]
@@ -111,6 +124,10 @@ class BoundedAltitude:
     def needs(self) -> tuple[str, ...]:
         return ()
 
+    @property
+    def reference_axes(self) -> tuple[int, ...]:
+        return (2,)
+
     def evaluate(self, p: Vec3, bodies: Mapping[str, Vec3], p_ref: Vec3) -> tuple[float, Vec3]:
         s = self.length_scale_m
         a = (p[2] - p_ref[2]) / s
@@ -133,6 +150,10 @@ class AlignWith:
     def needs(self) -> tuple[str, ...]:
         return (self.body,)
 
+    @property
+    def reference_axes(self) -> tuple[int, ...]:
+        return ()
+
     def evaluate(self, p: Vec3, bodies: Mapping[str, Vec3], p_ref: Vec3) -> tuple[float, Vec3]:
         i = _AXIS_INDEX[self.axis]
         e = p[i] - bodies[self.body][i]
@@ -154,6 +175,10 @@ class OffsetFrom:
     @property
     def needs(self) -> tuple[str, ...]:
         return (self.body,)
+
+    @property
+    def reference_axes(self) -> tuple[int, ...]:
+        return ()
 
     def evaluate(self, p: Vec3, bodies: Mapping[str, Vec3], p_ref: Vec3) -> tuple[float, Vec3]:
         b, o, k = bodies[self.body], self.offset_enu_m, self.gain_n_per_m
@@ -205,6 +230,10 @@ class SpacingBarrier:
     def needs(self) -> tuple[str, ...]:
         return (self.body,)
 
+    @property
+    def reference_axes(self) -> tuple[int, ...]:
+        return ()
+
     def evaluate(self, p: Vec3, bodies: Mapping[str, Vec3], p_ref: Vec3) -> tuple[float, Vec3]:
         i = _AXIS_INDEX[self.axis]
         delta = p[i] - bodies[self.body][i]
@@ -241,6 +270,10 @@ class SeparationBarrier:
     @property
     def needs(self) -> tuple[str, ...]:
         return (self.body,)
+
+    @property
+    def reference_axes(self) -> tuple[int, ...]:
+        return ()
 
     def evaluate(self, p: Vec3, bodies: Mapping[str, Vec3], p_ref: Vec3) -> tuple[float, Vec3]:
         b = bodies[self.body]

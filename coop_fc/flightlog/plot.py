@@ -23,8 +23,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from coop_fc.core import frames, quat
+from coop_fc.core.agent_controller import AgentParams
+from coop_fc.flightlog import codec
 from coop_fc.flightlog.reader import FlightLog
-from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_MAVLINK, TOPIC_OUTPUTS
+from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_MAVLINK, TOPIC_OUTPUTS, TOPIC_PARAMS
 
 if TYPE_CHECKING:
     from coop_fc.flightlog.replay import ReplayResult
@@ -38,6 +40,7 @@ class AgentSeries:
     """(N, 3); NaN where the agent had no position."""
     v_enu_m_s: np.ndarray
     p_ref_enu_m: np.ndarray | None = None
+    """(N, 3); NaN on the axes the agent's objective in force did not read."""
     rpy_rad: np.ndarray | None = None
     """(M, 3) attitude (measured when available, else commanded) at `rpy_t_us`."""
     rpy_t_us: np.ndarray | None = None
@@ -56,8 +59,10 @@ def _companion_series(log: FlightLog) -> AgentSeries:
     cin = log.columns(TOPIC_INPUTS)
     n = len(cin["log_time_us"])
     p = _vec(cin, "position_enu_m") if "position_enu_m[0]" in cin else np.full((n, 3), np.nan)
+    p_ref = _vec(cin, "reference.position_enu_m")
+    p_ref[~_reference_axes_read(log, n)] = np.nan
     s = AgentSeries(log.vehicle_id, cin["log_time_us"], p, _vec(cin, "velocity_enu_m_s"),
-                    p_ref_enu_m=_vec(cin, "reference.position_enu_m"))
+                    p_ref_enu_m=p_ref)
     if log.has(TOPIC_OUTPUTS):
         outs = log.payloads(TOPIC_OUTPUTS)
         t_out = np.array([r.log_time_us for r in log.topic_records(TOPIC_OUTPUTS)])
@@ -73,6 +78,30 @@ def _companion_series(log: FlightLog) -> AgentSeries:
             s.rpy_t_us, s.rpy_rad, s.omega_rad_s = measured
             s.rpy_label = "measured"
     return s
+
+
+def _reference_axes_read(log: FlightLog, n: int) -> np.ndarray:
+    """(n, 3) booleans per tick: the reference axes the objective terms in force read (the
+    follower of Th. 5.2.1 reads only z). Every axis for ticks before any logged AgentParams."""
+    read = np.ones((n, 3), dtype=bool)
+    decode = codec.decoder(AgentParams)
+    axes_by_payload: dict[bytes, np.ndarray] = {}
+    current = np.ones(3, dtype=bool)
+    tick = 0
+    for r in log.records((TOPIC_PARAMS, TOPIC_INPUTS), order="write"):
+        if r.topic == TOPIC_INPUTS:
+            read[tick] = current
+            tick += 1
+            continue
+        axes = axes_by_payload.get(r.data)
+        if axes is None:
+            params: AgentParams = decode(codec.loads(r.data))
+            axes = np.zeros(3, dtype=bool)
+            for term in params.terms:
+                axes[list(term.reference_axes)] = True
+            axes_by_payload[r.data] = axes
+        current = axes
+    return read
 
 
 def _measured_attitude(log: FlightLog) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -154,7 +183,7 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
     for ax, i, label in zip(axes, range(3), ("x", "y", "z"), strict=True):
         for a in agents:
             line, = ax.plot(ts(a.t_us), a.p_enu_m[:, i], label=a.name)
-            if a.p_ref_enu_m is not None:
+            if a.p_ref_enu_m is not None and not np.isnan(a.p_ref_enu_m[:, i]).all():
                 ax.plot(ts(a.t_us), a.p_ref_enu_m[:, i], "--", color=line.get_color(),
                         label=f"{a.name} ref")
         ax.set_ylabel(f"{label} [m]")

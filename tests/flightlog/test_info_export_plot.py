@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 
+import numpy as np
 import pytest
 from pymavlink import mavutil
 
@@ -87,6 +88,19 @@ def test_plot_writes_the_chapter5_figures_for_two_agents_and_the_truth(logs, tmp
     names = {p.stem for p in out.glob("*.png")}
     assert {"positions", "spacing", "altitudes", "speeds", "attitude", "angular_speed",
             "trajectory_3d", "force", "limits", "cable_tensions"} <= names
+
+
+def test_plot_draws_only_the_reference_axes_the_objective_reads(logs):
+    from coop_fc.flightlog.plot import _companion_series
+
+    leader, follower = (_companion_series(open_log(p)) for p in logs)
+    logged_z = [r["reference"]["position_enu_m"][2] for r in open_log(logs[1]).payloads(
+        "/tick/inputs")]
+    assert leader.p_ref_enu_m is not None and follower.p_ref_enu_m is not None
+    assert not np.isnan(leader.p_ref_enu_m).any()  # the leader holds its whole reference
+    # Th. 5.2.1's follower aligns x with the leader, keeps its spacing on y, holds z_ref.
+    assert np.isnan(follower.p_ref_enu_m[:, :2]).all()
+    assert follower.p_ref_enu_m[:, 2].tolist() == logged_z
 
 
 def test_replay_of_a_log_without_controller_records_says_what_is_missing(tmp_path, capsys):

@@ -74,6 +74,19 @@ def test_value_is_non_negative_and_finite(term, p, b, ref):
     assert all(math.isfinite(g) for g in grad)
 
 
+@pytest.mark.parametrize("term", TERMS, ids=lambda t: t.name)
+def test_reference_axes_are_exactly_the_reference_coordinates_the_term_reads(term):
+    p, b, ref = (0.3, -0.4, 1.1), (1.2, 0.5, 0.9), (-0.7, 0.6, 1.6)
+    base = term.evaluate(p, {B: b}, ref)
+    read = []
+    for i in range(3):
+        moved = list(ref)
+        moved[i] += 0.25
+        if term.evaluate(p, {B: b}, tuple(moved)) != base:
+            read.append(i)
+    assert tuple(read) == term.reference_axes
+
+
 def test_psi_is_exactly_zero_on_the_desired_set():
     ref = (1.0, 2.0, 1.5)
     leader = (0.3, -0.4, 1.2)
