@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from coop_fc.cli.options import add_overrides
@@ -65,6 +67,25 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     replay.set_defaults(func=_replay)
 
 
+def _refusing_bad_input(verb: Callable[[argparse.Namespace], int]) -> Callable[..., int]:
+    """Exit 2 with one line naming the file and the reason (a missing or malformed log, an
+    output folder that cannot be written), as `log replay` does, instead of a traceback."""
+
+    @functools.wraps(verb)
+    def run(args: argparse.Namespace) -> int:
+        from coop_fc.flightlog.codec import CodecError
+        from coop_fc.flightlog.reader import LogFormatError
+
+        try:
+            return verb(args)
+        except (LogFormatError, CodecError, OSError) as e:
+            print(f"coop-fc log {args.log_verb}: {e}", file=sys.stderr)
+            return 2
+
+    return run
+
+
+@_refusing_bad_input
 def _info(args: argparse.Namespace) -> int:
     from coop_fc.flightlog.info import format_summary, summarize
     from coop_fc.flightlog.reader import open_log
@@ -73,6 +94,7 @@ def _info(args: argparse.Namespace) -> int:
     return 0
 
 
+@_refusing_bad_input
 def _export(args: argparse.Namespace) -> int:
     from coop_fc.flightlog.export import export_csv
     from coop_fc.flightlog.reader import open_log
@@ -82,6 +104,7 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+@_refusing_bad_input
 def _plot(args: argparse.Namespace) -> int:
     from coop_fc.flightlog.plot import plot_logs
     from coop_fc.flightlog.reader import open_log

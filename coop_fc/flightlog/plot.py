@@ -25,7 +25,7 @@ import numpy as np
 from coop_fc.core import frames, quat
 from coop_fc.core.agent_controller import AgentParams
 from coop_fc.flightlog import codec
-from coop_fc.flightlog.reader import FlightLog
+from coop_fc.flightlog.reader import FlightLog, LogFormatError
 from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_MAVLINK, TOPIC_OUTPUTS, TOPIC_PARAMS
 
 if TYPE_CHECKING:
@@ -163,8 +163,9 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
         elif log.has(TOPIC_INPUTS):
             agents.append(_companion_series(log))
         else:
-            raise ValueError(f"{log.path}: neither a companion log with {TOPIC_INPUTS} nor a "
-                             "SITL truth log")
+            raise LogFormatError(
+                f"{log.path}: neither a companion log with {TOPIC_INPUTS} nor a SITL truth log"
+            )
     t0 = min(int(log.start_us) for log in logs if log.start_us is not None)
 
     def ts(t_us: np.ndarray) -> np.ndarray:
@@ -188,7 +189,9 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
                         label=f"{a.name} ref")
         ax.set_ylabel(f"{label} [m]")
         ax.grid(True)
-    axes[0].legend(fontsize=7, ncol=2)
+    # One legend for the three axes: a reference may be drawn on some of them only.
+    legend = {lab: h for ax in axes for h, lab in zip(*ax.get_legend_handles_labels(), strict=True)}
+    axes[0].legend(legend.values(), legend.keys(), fontsize=7, ncol=2)
     axes[-1].set_xlabel("t [s]")
     save(fig, "positions")
 

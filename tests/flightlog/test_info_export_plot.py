@@ -103,6 +103,19 @@ def test_plot_draws_only_the_reference_axes_the_objective_reads(logs):
     assert follower.p_ref_enu_m[:, 2].tolist() == logged_z
 
 
+@pytest.mark.parametrize("verb", [["info"], ["export", "--csv", "OUT"], ["plot", "--out", "OUT"]])
+def test_a_missing_or_foreign_file_is_one_line_and_exit_2(verb, tmp_path, capsys):
+    foreign = tmp_path / "notes.mcap"
+    foreign.write_text("not a log")
+    for path, reason in ((tmp_path / "absent.mcap", "no such file"),
+                         (foreign, "not an MCAP file (no MCAP magic)")):
+        args = ["log", verb[0], str(path), *(str(tmp_path / a) if a == "OUT" else a
+                                             for a in verb[1:])]
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert err == f"coop-fc log {verb[0]}: {path}: {reason}\n"
+
+
 def test_replay_of_a_log_without_controller_records_says_what_is_missing(tmp_path, capsys):
     import dataclasses
 
