@@ -2,10 +2,7 @@
 
 import sys
 
-from coop_fc.cli.sitl import main
-from coop_fc.typed_config import ConfigError
+from coop_fc.cli import run_verb
+from coop_fc.cli.sitl import parser, run
 
-try:
-    sys.exit(main())
-except ConfigError as e:
-    sys.exit(f"sitl: configuration error: {e}")
+sys.exit(run_verb(run, parser().parse_args(), prog="sitl"))

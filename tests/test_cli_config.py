@@ -1,4 +1,5 @@
-"""`coop-fc config show`: the effective configuration, overrides applied, errors as at start."""
+"""`coop-fc config show`: the effective configuration, overrides applied, errors as at start; and
+the one line any verb prints for an output path it cannot make."""
 
 from __future__ import annotations
 
@@ -31,3 +32,17 @@ def test_bad_value_is_refused_with_file_key_and_reason(capsys):
     assert code == 2
     err = capsys.readouterr().err
     assert "thesis-leader.toml" in err and "control" in err and "rate_hz must be in" in err
+
+
+def test_an_output_path_that_cannot_be_made_is_one_line_and_exit_2(tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    for args, path in (
+        (["sim", "thesis-experiment", "--out", str(blocker / "run")], blocker / "run"),
+        (["reproduce", "pvtol", "--out", str(blocker / "repro")], blocker / "repro" / "pvtol"),
+        (["companion", "--config", "configs/companions/thesis-leader.toml",
+          "--log-file", str(blocker / "log" / "leader.mcap")], blocker / "log"),
+    ):
+        assert main(args) == 2, args
+        err = capsys.readouterr().err
+        assert err.endswith(f"coop-fc: cannot write {path}: Not a directory\n"), err

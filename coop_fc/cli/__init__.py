@@ -10,7 +10,7 @@ import argparse
 import importlib
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from coop_fc import __version__
 from coop_fc.typed_config import ConfigError
@@ -42,19 +42,32 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    return run_verb(args.func, args)
+
+
+def run_verb(
+    func: Callable[[argparse.Namespace], int], args: argparse.Namespace, prog: str = "coop-fc"
+) -> int:
+    """Run one verb; a configuration error, a path that cannot be written, an interrupt or a
+    closed pipe become one line on stderr and an exit code instead of a traceback."""
     try:
-        code: int = args.func(args)
+        return func(args)
     except ConfigError as e:
-        print(f"coop-fc: configuration error: {e}", file=sys.stderr)
+        print(f"{prog}: configuration error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("coop-fc: interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         # The reader of our output went away (e.g. `| head`): not an error of ours.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    return code
+    except OSError as e:
+        if e.filename is None:  # a socket's, a process's: not a path the user gave
+            raise
+        # An output folder or file that cannot be made or written (a read-only disk, a typo).
+        print(f"{prog}: cannot write {e.filename}: {e.strerror}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -68,8 +68,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def _refusing_bad_input(verb: Callable[[argparse.Namespace], int]) -> Callable[..., int]:
-    """Exit 2 with one line naming the file and the reason (a missing or malformed log, an
-    output folder that cannot be written), as `log replay` does, instead of a traceback."""
+    """Exit 2 with one line naming the file and the reason (a missing or malformed log), as
+    `log replay` does, instead of a traceback."""
 
     @functools.wraps(verb)
     def run(args: argparse.Namespace) -> int:
@@ -78,7 +78,7 @@ def _refusing_bad_input(verb: Callable[[argparse.Namespace], int]) -> Callable[.
 
         try:
             return verb(args)
-        except (LogFormatError, CodecError, OSError) as e:
+        except (LogFormatError, CodecError) as e:
             print(f"coop-fc log {args.log_verb}: {e}", file=sys.stderr)
             return 2
 

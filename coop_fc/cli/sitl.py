@@ -94,6 +94,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         serve(loaded, options)
     except OSError as e:  # a port in use, multicast refused: say which, do not trace back
+        if e.filename is not None:
+            raise  # the output folder: `coop-fc` names the path
         raise SystemExit(f"sitl: {e} (another SITL running? try --bind-ports any)") from None
     return 0
 
@@ -110,11 +112,12 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+def parser() -> argparse.ArgumentParser:
+    """The parser of `python -m sitl` (the same options as `coop-fc sitl`)."""
+    p = argparse.ArgumentParser(
         prog="python -m sitl",
         description="Run the SITL in real time: emulated PX4 autopilots over MAVLink/UDP and an "
         "emulated OptiTrack Motive over NatNet, until stopped (SIGINT/SIGTERM).",
     )
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+    add_arguments(p)
+    return p
