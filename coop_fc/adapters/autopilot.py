@@ -41,6 +41,9 @@ class SafetyProfile:
 
     offboard_loss_timeout_max_s: float = 1.0  # PX4 COM_OF_LOSS_T upper bound
     offboard_loss_actions: tuple[int, ...] = (4,)  # PX4 COM_OBL_RC_ACT allowed (4 = Land)
+    # PX4 COM_RCL_EXCEPT bit 2 (value 4) set: losing RC in OFFBOARD is no fail-safe (a lab that
+    # flies without a transmitter); false: it is (a safety pilot's RC loss lands the vehicle).
+    offboard_ignores_rc_loss: bool = True
     guided_timeout_max_s: float = 1.0  # ArduPilot GUID_TIMEOUT upper bound
     # Write the profile's values (then verify them by reading back) instead of only checking.
     set_params: bool = False
@@ -136,7 +139,42 @@ class Px4:
             profile,
             problems,
         )
+        self._check_rc_loss_exception(link, profile, problems)
         return problems
+
+    OFFBOARD_RC_LOSS_BIT = 4  # COM_RCL_EXCEPT bits: 0 Mission, 1 Hold, 2 Offboard
+
+    def _check_rc_loss_exception(
+        self, link: AutopilotLink, profile: SafetyProfile, problems: list[str]
+    ) -> None:
+        """COM_RCL_EXCEPT is a bitmask (USERS.md #13: 2 exempts Hold, not Offboard)."""
+        bit = self.OFFBOARD_RC_LOSS_BIT
+        exempt = profile.offboard_ignores_rc_loss
+
+        def ok(v: float) -> bool:
+            bits = _integer(v)
+            return bits is not None and bool(bits & bit) == exempt
+
+        def wanted(v: float) -> int:
+            bits = _integer(v) or 0
+            return bits | bit if exempt else bits & ~bit
+
+        def why(v: float) -> str:
+            if exempt:
+                return (
+                    f"COM_RCL_EXCEPT is {v:g}: bit 2 (value 4, Offboard) is clear, so losing RC "
+                    "in OFFBOARD triggers PX4's RC-loss fail-safe (2 exempts Hold, not Offboard); "
+                    f"set COM_RCL_EXCEPT to {wanted(v)} (or checks.set_params = true), or "
+                    "checks.offboard_ignores_rc_loss = false to keep that fail-safe"
+                )
+            return (
+                f"COM_RCL_EXCEPT is {v:g}: bit 2 (value 4, Offboard) is set, so losing RC in "
+                "OFFBOARD is ignored, but checks.offboard_ignores_rc_loss = false wants PX4's "
+                f"RC-loss fail-safe there; set COM_RCL_EXCEPT to {wanted(v)} (or "
+                "checks.set_params = true)"
+            )
+
+        _ensure(link, "COM_RCL_EXCEPT", ok, wanted, why, profile, problems)
 
     def request_telemetry(self, link: AutopilotLink) -> list[str]:
         """Nothing to ask: PX4's onboard link streams LOCAL_POSITION_NED, EXTENDED_SYS_STATE and

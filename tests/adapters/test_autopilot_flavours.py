@@ -188,8 +188,14 @@ def test_arducopter_is_asked_for_the_telemetry_the_companion_reads():
 # -- PX4 -------------------------------------------------------------------------------------
 
 
-def px4_params(loss_t: float, action: int) -> dict[str, float | tuple[float, int]]:
-    return {"COM_OF_LOSS_T": loss_t, "COM_OBL_RC_ACT": (action, INT32)}
+def px4_params(
+    loss_t: float, action: int, rc_except: int = 4
+) -> dict[str, float | tuple[float, int]]:
+    return {
+        "COM_OF_LOSS_T": loss_t,
+        "COM_OBL_RC_ACT": (action, INT32),
+        "COM_RCL_EXCEPT": (rc_except, INT32),
+    }
 
 
 @pytest.mark.parametrize(("loss_t", "action"), [(1.0, 4), (0.5, 4)])
@@ -224,8 +230,41 @@ def test_px4_set_params_writes_bytewise_and_reads_back():
         assert ap.params == {
             "COM_OF_LOSS_T": (pytest.approx(1.0), mavlink2.MAV_PARAM_TYPE_REAL32),
             "COM_OBL_RC_ACT": (4.0, INT32),
+            "COM_RCL_EXCEPT": (4.0, INT32),
         }
         assert link.read_param("COM_OBL_RC_ACT") == 4.0
+
+
+def test_px4_rc_loss_exception_of_hold_only_refuses_and_names_the_value_that_exempts_offboard():
+    # USERS.md #13: COM_RCL_EXCEPT = 2 is bit 1 (Hold); Offboard is bit 2 (value 4).
+    with connected("px4", px4_params(1.0, 4, rc_except=2)) as (link, ap):
+        (problem,) = PX4.check_params(link, SafetyProfile())
+        assert problem.startswith(
+            "COM_RCL_EXCEPT is 2: bit 2 (value 4, Offboard) is clear, so losing RC in OFFBOARD "
+            "triggers PX4's RC-loss fail-safe (2 exempts Hold, not Offboard); set COM_RCL_EXCEPT "
+            "to 6 (or checks.set_params = true)"
+        )
+        assert not ap.of_type("PARAM_SET")
+
+
+@pytest.mark.parametrize(("exempt", "before", "after"), [(True, 3, 7), (False, 5, 1)])
+def test_px4_set_params_sets_or_clears_only_the_offboard_bit(exempt, before, after):
+    profile = SafetyProfile(offboard_ignores_rc_loss=exempt, set_params=True)
+    with connected("px4", px4_params(1.0, 4, rc_except=before)) as (link, ap):
+        assert PX4.check_params(link, profile) == []
+        (written,) = ap.of_type("PARAM_SET")
+        assert written.param_id == "COM_RCL_EXCEPT" and written.param_type == INT32
+        assert ap.params["COM_RCL_EXCEPT"] == (float(after), INT32)
+
+
+def test_px4_rc_loss_fail_safe_wanted_but_offboard_exempt_refuses():
+    with connected("px4", px4_params(1.0, 4, rc_except=4)) as (link, _ap):
+        problems = PX4.check_params(link, SafetyProfile(offboard_ignores_rc_loss=False))
+        assert problems == [
+            "COM_RCL_EXCEPT is 4: bit 2 (value 4, Offboard) is set, so losing RC in OFFBOARD is "
+            "ignored, but checks.offboard_ignores_rc_loss = false wants PX4's RC-loss fail-safe "
+            "there; set COM_RCL_EXCEPT to 0 (or checks.set_params = true)"
+        ]
 
 
 def test_px4_engage_requests_offboard():
