@@ -26,6 +26,8 @@ MAV_RESULT_ACCEPTED = 0
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAVLINK_MSG_ID_AUTOPILOT_VERSION = 148
 # Attitude + thrust, body rates ignored. THROTTLE_IGNORE (64) is never set: PX4 keeps offboard
 # alive without thrust with it (PX4 #27622) and ArduPilot rejects it.
 ATTITUDE_TYPE_MASK = 1 | 2 | 4
@@ -44,6 +46,23 @@ class AutopilotIdentity:
     autopilot: int  # MAV_AUTOPILOT_*
     vehicle_type: int  # MAV_TYPE_*
     address: str  # "host:port" the heartbeats came from
+    # From AUTOPILOT_VERSION; None when the autopilot did not answer REQUEST_MESSAGE for it.
+    uid: int | None = None  # the board's 64-bit unique id (0: the autopilot has none)
+    flight_sw_version: int | None = None  # 0xMMmmppTT: major, minor, patch, release type
+
+    def describe(self) -> str:
+        """One line for the log: who answered, which firmware, which board."""
+        text = f"autopilot system {self.sysid} (MAV_AUTOPILOT {self.autopilot}) at {self.address}"
+        if self.uid is None or self.flight_sw_version is None:
+            return f"{text}, no AUTOPILOT_VERSION answered"
+        v = self.flight_sw_version
+        return (f"{text}, firmware {v >> 24 & 0xFF}.{v >> 16 & 0xFF}.{v >> 8 & 0xFF}, "
+                f"uid {uid_text(self.uid)}")
+
+
+def uid_text(uid: int) -> str:
+    """A board uid as the companion prints it and `link.autopilot_uid` takes it."""
+    return f"0x{uid:016x}"
 
 
 @dataclasses.dataclass(frozen=True)

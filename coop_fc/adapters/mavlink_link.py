@@ -32,9 +32,11 @@ from coop_fc.adapters import timesync
 from coop_fc.adapters.link import (
     ATTITUDE_TYPE_MASK,
     MAV_AUTOPILOT_PX4,
+    MAV_CMD_REQUEST_MESSAGE,
     MAV_COMP_ID_AUTOPILOT1,
     MAV_COMP_ID_ONBOARD_COMPUTER,
     MAV_MODE_FLAG_SAFETY_ARMED,
+    MAVLINK_MSG_ID_AUTOPILOT_VERSION,
     AutopilotIdentity,
     CommandResult,
     LinkError,
@@ -188,6 +190,7 @@ class MavlinkLink:
         self._telemetry = Telemetry()
         self._heartbeat_sources: dict[int, set[str]] = collections.defaultdict(set)
         self._vehicle_heartbeat: object | None = None
+        self._version: object | None = None  # the autopilot's AUTOPILOT_VERSION
         self._acks: dict[int, tuple[int, int]] = {}  # command -> (result, sequence)
         self._ack_seq = 0
         self._params: dict[str, tuple[float, int]] = {}
@@ -231,13 +234,37 @@ class MavlinkLink:
                 f"expected only system id {self.sysid}"
             )
         assert msg is not None
+        version = self._request_version()
         return AutopilotIdentity(
             sysid=self.sysid,
             compid=MAV_COMP_ID_AUTOPILOT1,
             autopilot=int(msg.autopilot),  # type: ignore[attr-defined]
             vehicle_type=int(msg.type),  # type: ignore[attr-defined]
             address=addresses[0],
+            uid=None if version is None else int(version.uid),  # type: ignore[attr-defined]
+            flight_sw_version=(
+                None if version is None else int(version.flight_sw_version)  # type: ignore[attr-defined]
+            ),
         )
+
+    def _request_version(self) -> object | None:
+        """AUTOPILOT_VERSION by REQUEST_MESSAGE, asked twice, `command_timeout_s` each; None
+        when it does not come (older firmware: the identity is then heartbeat-only)."""
+        for confirmation in range(2):
+            self._send(self._tx.command_long_encode(
+                self.sysid, MAV_COMP_ID_AUTOPILOT1, MAV_CMD_REQUEST_MESSAGE, confirmation,
+                float(MAVLINK_MSG_ID_AUTOPILOT_VERSION), 0, 0, 0, 0, 0, 0,
+            ))
+            deadline = time.monotonic() + self.command_timeout_s
+            with self._state_lock:
+                while self._version is None:
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0.0:
+                        break
+                    self._state_lock.wait(remaining)
+                if self._version is not None:
+                    return self._version
+        return None
 
     def close(self) -> None:
         self._stop.set()
@@ -594,6 +621,9 @@ class MavlinkLink:
                     self._ack_seq += 1
                     self._acks[int(msg.command)] = (int(msg.result), self._ack_seq)
                     self._state_lock.notify_all()
+            elif mtype == "AUTOPILOT_VERSION" and src_comp == MAV_COMP_ID_AUTOPILOT1:
+                self._version = msg
+                self._state_lock.notify_all()
             elif mtype == "PARAM_VALUE":
                 name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
                 self._params[name.rstrip("\x00")] = (float(msg.param_value), int(msg.param_type))

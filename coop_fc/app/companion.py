@@ -35,6 +35,7 @@ from coop_fc.adapters.link import (
     CommandResult,
     LinkError,
     Telemetry,
+    uid_text,
 )
 from coop_fc.adapters.natnet_source import MocapError, MocapSample, NatNetSource
 from coop_fc.adapters.team_link import TeamLink
@@ -195,10 +196,17 @@ class Companion:
             identity = self.link.connect(cfg.link.connect_timeout_s)
         except LinkError as e:
             return (str(e),)
-        self.event(
-            f"autopilot system {identity.sysid} (MAV_AUTOPILOT {identity.autopilot}) "
-            f"at {identity.address}"
-        )
+        self.event(identity.describe())
+        wanted_uid = cfg.link.expected_uid
+        if wanted_uid is not None and identity.uid != wanted_uid:
+            found = (
+                "no AUTOPILOT_VERSION" if identity.uid is None else f"uid {uid_text(identity.uid)}"
+            )
+            return (
+                f"the autopilot on {cfg.link.url} answers with {found}, not link.autopilot_uid "
+                f"{uid_text(wanted_uid)}: this link reaches another vehicle (or the uid is "
+                "wrong)",
+            )
         if identity.autopilot != self.flavour.mav_autopilot:
             problems.append(
                 f"link.autopilot is {cfg.link.autopilot!r} but the heartbeat says MAV_AUTOPILOT "

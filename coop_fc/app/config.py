@@ -54,11 +54,28 @@ class LinkSection:
     command_retries: int = 3
     identity_window_s: float = 1.5
     timesync_rate_hz: float = 2.0  # MAVLink TIMESYNC requests (pymavlink backend); 0 = off
+    # The board this companion belongs to: AUTOPILOT_VERSION's uid as the companion prints it
+    # at connect ("0x…"); another board on the link is refused. None: not checked.
+    autopilot_uid: str | None = None
+
+    @property
+    def expected_uid(self) -> int | None:
+        return None if self.autopilot_uid is None else int(self.autopilot_uid, 16)
 
     def validate(self) -> None:
         from coop_fc.adapters.mavlink_link import UdpUrl
 
         UdpUrl.parse(self.url)
+        if self.autopilot_uid is not None:
+            try:
+                uid = int(self.autopilot_uid, 16)
+            except ValueError:
+                uid = -1
+            if not (self.autopilot_uid.lower().startswith("0x") and 0 < uid < 1 << 64):
+                raise ValueError(
+                    f"autopilot_uid must be the board's uid in hex as the companion prints it "
+                    f"(0x followed by up to 16 hex digits, not 0), got {self.autopilot_uid!r}"
+                )
         if self.backend == "mavsdk" and self.autopilot != "px4":
             raise ValueError(
                 "backend 'mavsdk' flies PX4 only (its offboard plugin stops after 3 s in "

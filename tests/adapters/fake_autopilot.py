@@ -41,6 +41,8 @@ class FakeAutopilot:
         self.params: dict[str, tuple[float, int]] = {}
         self.read_only: set[str] = set()  # PARAM_SET on these is answered with the old value
         self.refused_commands: set[int] = set()  # COMMAND_LONGs answered FAILED
+        # (uid, flight_sw_version) sent as AUTOPILOT_VERSION on REQUEST_MESSAGE; None: silent.
+        self.version: tuple[int, int] | None = None
         self._stop = threading.Event()
         self._threads = [
             threading.Thread(target=self._beat, daemon=True),
@@ -160,6 +162,11 @@ class FakeAutopilot:
                 return
             for msg in self.parser.parse_buffer(data) or []:
                 self.received.append(msg)
+                if self.version is not None and _asks_for_version(msg):
+                    uid, sw = self.version
+                    self.mav.autopilot_version_send(
+                        0, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
+                    )
                 handler = self.reply.get(msg.get_type())
                 if handler is not None:
                     handler(msg)  # type: ignore[operator]
@@ -182,3 +189,11 @@ def arducopter(
 def _name(param_id: str | bytes) -> str:
     text = param_id if isinstance(param_id, str) else param_id.decode()
     return text.rstrip("\x00")
+
+
+def _asks_for_version(msg: mavlink2.MAVLink_message) -> bool:
+    return (
+        msg.get_type() == "COMMAND_LONG"
+        and msg.command == mavlink2.MAV_CMD_REQUEST_MESSAGE
+        and round(msg.param1) == mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+    )

@@ -80,8 +80,12 @@ def test_arducopter_without_thrust_bit_refuses_and_names_the_value(options, need
         assert f"GUID_OPTIONS is {options}" in problems[0]
         assert "bit 3 (value 8" in problems[0] and "climb rate" in problems[0]
         assert f"set GUID_OPTIONS to {needed}" in problems[0]
-        # Checking only reads: nothing written, no mode change, no arm.
-        assert not ap.of_type("PARAM_SET") and not ap.of_type("COMMAND_LONG")
+        # Checking only reads: nothing written, no mode change, no arm (only the connect's
+        # request for AUTOPILOT_VERSION went out as a command).
+        assert not ap.of_type("PARAM_SET")
+        assert {m.command for m in ap.of_type("COMMAND_LONG")} == {
+            mavlink2.MAV_CMD_REQUEST_MESSAGE
+        }
         assert ap.params["GUID_OPTIONS"][0] == options
 
 

@@ -222,3 +222,29 @@ def test_other_system_id_is_refused_with_what_was_seen():
     finally:
         link.close()
         ap.close()
+
+
+@pytest.mark.parametrize("answers", [True, False])
+def test_identity_carries_the_autopilot_version_when_the_autopilot_answers(answers):
+    port = free_udp_port()
+    link = MavlinkLink(
+        f"udpin:127.0.0.1:{port}", sysid=1, identity_window_s=0.15, command_timeout_s=0.2
+    )
+    ap = FakeAutopilot(port)
+    if answers:
+        ap.version = (0x0036_0031_3251_4701, 0x010F_02FF)  # 1.15.2, release
+    try:
+        identity = link.connect(timeout_s=3.0)
+    finally:
+        link.close()
+        ap.close()
+    asks = [m for m in ap.of_type("COMMAND_LONG") if m.command == 512]
+    assert all((m.param1, m.target_system, m.target_component) == (148, 1, 1) for m in asks)
+    if answers:
+        assert (identity.uid, identity.flight_sw_version) == (0x0036_0031_3251_4701, 0x010F_02FF)
+        assert identity.describe().endswith(", firmware 1.15.2, uid 0x0036003132514701")
+        assert len(asks) == 1
+    else:
+        assert identity.uid is None and identity.flight_sw_version is None
+        assert identity.describe().endswith(", no AUTOPILOT_VERSION answered")
+        assert [m.confirmation for m in asks] == [0, 1]  # asked twice, then heartbeat-only

@@ -31,6 +31,9 @@ def test_shipped_config_loads(path):
         ("control.rate_hz=5.0", "control", "rate_hz must be in 20..1000"),
         ("link.timesync_rate_hz=100.0", "link", "timesync_rate_hz must be 0 (off)"),
         ('mocap.load_body="leader"', "<root>", "load_body 'leader' must be a body of its own"),
+        ('link.autopilot_uid="5349544c00000001"', "link", "autopilot_uid must be the board's uid"),
+        ('link.autopilot_uid="0xnothex"', "link", "0x followed by up to 16 hex digits"),
+        ('link.autopilot_uid="0x10000000000000000"', "link", "got '0x10000000000000000'"),
     ],
 )
 def test_bad_value_names_file_key_and_reason(override, key, reason):
@@ -48,3 +51,10 @@ def test_mavsdk_backend_with_ardupilot_is_refused_with_the_reason():
     assert e.value.key == "link"
     assert "backend 'mavsdk' flies PX4 only" in e.value.reason
     assert "use backend = 'pymavlink' for autopilot = 'ardupilot'" in e.value.reason
+
+
+def test_autopilot_uid_is_read_as_the_hex_the_companion_prints():
+    path = next(p for p in CONFIGS if p.stem == "thesis-leader")
+    cfg = load_config(path, ('link.autopilot_uid="0x5349544C00000001"',))
+    assert cfg.link.expected_uid == 0x5349544C00000001
+    assert load_config(path, ()).link.expected_uid is None

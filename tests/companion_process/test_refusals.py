@@ -54,3 +54,27 @@ def test_duplicate_system_id_refuses_to_arm(tmp_path):
     assert "duplicate system id 1: autopilot heartbeats from 127.0.0.1:" in out
     assert "give every vehicle its own MAV_SYS_ID" in out
     assert "arming" not in out
+
+
+def test_another_boards_uid_refuses_before_its_parameters_are_checked_or_written(tmp_path):
+    sitl = start_sitl(tmp_path)
+    c = start_companion(
+        tmp_path,
+        "thesis-leader.toml",
+        api_port=sitl.api_base,
+        natnet_port=sitl.natnet_port,
+        team=unique_team("uid"),
+        # The SITL's vehicle 0 is system id 1: its board uid is 0x5349544c00000001.
+        extra=("--set", 'link.autopilot_uid="0x5349544c00000002"'),
+    )
+    try:
+        assert c.wait_exit(30.0) == EXIT_REFUSED, c.output()
+    finally:
+        kill_all(c)
+        sitl.stop()
+    out = c.output()
+    assert "firmware 1.15.0, uid 0x5349544c00000001" in out
+    assert ("answers with uid 0x5349544c00000001, not link.autopilot_uid 0x5349544c00000002: "
+            "this link reaches another vehicle") in out
+    # The profile's set_params = true would write COM_OBL_RC_ACT: refused before that.
+    assert "fail-safe parameters match" not in out and "arming" not in out
