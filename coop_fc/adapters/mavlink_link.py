@@ -32,10 +32,12 @@ from coop_fc.adapters import timesync
 from coop_fc.adapters.link import (
     ATTITUDE_TYPE_MASK,
     MAV_AUTOPILOT_PX4,
+    MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_REQUEST_MESSAGE,
     MAV_COMP_ID_AUTOPILOT1,
     MAV_COMP_ID_ONBOARD_COMPUTER,
     MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_RESULT_ACCEPTED,
     MAVLINK_MSG_ID_AUTOPILOT_VERSION,
     AutopilotIdentity,
     CommandResult,
@@ -408,12 +410,20 @@ class MavlinkLink:
                             deadline = time.monotonic() + self.command_timeout_s
                             seq_before = ack[1]
                         else:
+                            self._note_arming(command, ack[0], p[0])
                             return CommandResult(command, ack[0], attempt + 1)
                     remaining = deadline - time.monotonic()
                     if remaining <= 0.0:
                         break
                     self._state_lock.wait(remaining)
         return CommandResult(command, None, self.command_retries + 1)
+
+    def _note_arming(self, command: int, result: int, param1: float) -> None:
+        """An accepted arm/disarm is the armed state now (caller holds the lock): PX4's 1 Hz
+        heartbeat says so up to a second later, and until then the disarmed vehicle's
+        ATTITUDE_TARGET echo would count as a setpoint mismatch."""
+        if command == MAV_CMD_COMPONENT_ARM_DISARM and result == MAV_RESULT_ACCEPTED:
+            self._telemetry = dataclasses.replace(self._telemetry, armed=param1 == 1.0)
 
     def read_param(self, name: str) -> float:
         """PARAM_REQUEST_READ → the PARAM_VALUE's value (integers decoded per autopilot)."""

@@ -43,6 +43,7 @@ class FakeAutopilot:
         self.refused_commands: set[int] = set()  # COMMAND_LONGs answered FAILED
         # (uid, flight_sw_version) sent as AUTOPILOT_VERSION on REQUEST_MESSAGE; None: silent.
         self.version: tuple[int, int] | None = None
+        self.beating = True  # False: no heartbeats (a slow heartbeat, or a silent vehicle)
         self._stop = threading.Event()
         self._threads = [
             threading.Thread(target=self._beat, daemon=True),
@@ -149,7 +150,8 @@ class FakeAutopilot:
 
     def _beat(self) -> None:
         while not self._stop.is_set():
-            self.mav.heartbeat_send(2, self.autopilot, self.base_mode, self.custom_mode, 3)
+            if self.beating:
+                self.mav.heartbeat_send(2, self.autopilot, self.base_mode, self.custom_mode, 3)
             self._stop.wait(0.2)
 
     def _read(self) -> None:

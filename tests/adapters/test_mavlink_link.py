@@ -248,3 +248,14 @@ def test_identity_carries_the_autopilot_version_when_the_autopilot_answers(answe
         assert identity.uid is None and identity.flight_sw_version is None
         assert identity.describe().endswith(", no AUTOPILOT_VERSION answered")
         assert [m.confirmation for m in asks] == [0, 1]  # asked twice, then heartbeat-only
+
+
+def test_an_accepted_arm_or_disarm_is_the_armed_state_before_the_next_heartbeat(pair):
+    link, ap, _raw = pair
+    ap.serve_commands(())
+    ap.beating = False  # PX4 beats at 1 Hz: the ACK comes well before the next heartbeat
+    time.sleep(0.3)
+    assert link.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0.0)).accepted
+    assert link.telemetry().armed
+    assert link.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, 0.0)).accepted
+    assert not link.telemetry().armed
