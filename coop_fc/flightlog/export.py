@@ -9,12 +9,12 @@ format QGroundControl and MAVExplorer read (8-byte big-endian µs wall-clock sta
 
 from __future__ import annotations
 
-import base64
 import csv
 import json
 import struct
 from pathlib import Path
 
+from coop_fc.flightlog import mavlink_traffic
 from coop_fc.flightlog.reader import FlightLog
 from coop_fc.flightlog.records import TOPIC_MAVLINK
 
@@ -44,9 +44,8 @@ def export_csv(log: FlightLog, out_dir: str | Path) -> list[Path]:
     if log.has(TOPIC_MAVLINK):
         path = out / "mavlink.tlog"
         with path.open("wb") as f:
-            for r in log.records((TOPIC_MAVLINK,)):
-                frame = json.loads(r.data)
-                f.write(struct.pack(">Q", r.log_time_us) + base64.b64decode(frame["data"]))
+            for t_us, _, data in mavlink_traffic.datagrams(log):
+                f.write(struct.pack(">Q", t_us) + data)
         written.append(path)
     meta = {
         "header": log.header,

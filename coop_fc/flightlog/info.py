@@ -1,8 +1,9 @@
 """`coop-fc log info`: what is in a flight log, in one screen.
 
 Duration, agent, channels with their rates and largest gaps, the setpoint rate, every logged
-event (fail-safe and lifecycle transitions), stretches where the mocap input went stale, and the
-range of every numeric input and output signal.
+event (fail-safe and lifecycle transitions), stretches where the mocap input went stale, the
+MAVLink link's load per direction and message (the per-drone link budget), and the range of
+every numeric input and output signal.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import json
 
 import numpy as np
 
+from coop_fc.flightlog.mavlink_traffic import LinkTraffic, traffic
 from coop_fc.flightlog.reader import FlightLog
 from coop_fc.flightlog.records import TOPIC_EVENTS, TOPIC_INPUTS, TOPIC_OUTPUTS
 
@@ -67,6 +69,8 @@ class LogSummary:
     mocap_stale: tuple[Gap, ...]
     """Stretches where the controller found its own mocap pose missing or too old."""
     events: tuple[Event, ...]
+    link: LinkTraffic | None
+    """The raw MAVLink channel's load; None without one."""
     signals: tuple[SignalRange, ...]
 
 
@@ -158,6 +162,7 @@ def summarize(log: FlightLog) -> LogSummary:
         gaps=tuple(gaps),
         mocap_stale=tuple(mocap_stale),
         events=tuple(events),
+        link=traffic(log),
         signals=tuple(signals),
     )
 
@@ -188,6 +193,16 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
     for e in s.events:
         state = f" -> {e.state}" if e.state else ""
         lines.append(f"           {e.t_s:9.3f} s  {e.kind}{state}: {e.text}")
+    if s.link is not None:
+        k = s.link
+        lines.append(
+            f"link       MAVLink over {k.span_s:.1f} s: tx {k.tx_bytes_per_s / 1000:.2f} kB/s, "
+            f"rx {k.rx_bytes_per_s / 1000:.2f} kB/s (frame bytes: UDP payload)"
+        )
+        lines.append("           way  message                          count    rate_hz     kB/s")
+        for m in k.by_message:
+            row = f"{m.name:<30} {m.count:>7} {m.rate_hz:>10.1f} {m.bytes_per_s / 1000:>8.2f}"
+            lines.append(f"           {m.direction}   {row}")
     if s.signals:
         lines.append("signals    name                                          min          max")
         for sig in s.signals[:max_signals]:

@@ -11,10 +11,8 @@ traffic holds ATTITUDE_QUATERNION, the measured attitude and body rates (NED/FRD
 
 from __future__ import annotations
 
-import base64
 import dataclasses
 import itertools
-import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -24,7 +22,7 @@ import numpy as np
 
 from coop_fc.core import frames, quat
 from coop_fc.core.agent_controller import AgentParams
-from coop_fc.flightlog import codec
+from coop_fc.flightlog import codec, mavlink_traffic
 from coop_fc.flightlog.reader import FlightLog, LogFormatError
 from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_MAVLINK, TOPIC_OUTPUTS, TOPIC_PARAMS
 
@@ -105,25 +103,15 @@ def _reference_axes_read(log: FlightLog, n: int) -> np.ndarray:
 
 
 def _measured_attitude(log: FlightLog) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """ATTITUDE_QUATERNION packets received from the autopilot, decoded with pymavlink."""
-    from pymavlink.dialects.v20 import common as mavlink
-
-    parser = mavlink.MAVLink(None)
-    parser.robust_parsing = True
+    """ATTITUDE_QUATERNION packets received from the autopilot."""
     t, rpy, omega = [], [], []
-    if not log.has(TOPIC_MAVLINK):
-        return None
-    for r in log.topic_records(TOPIC_MAVLINK):
-        frame = json.loads(r.data)
-        if frame["direction"] != "rx":
+    for t_us, _, msg in mavlink_traffic.messages(log, "rx"):
+        if msg.get_type() != "ATTITUDE_QUATERNION":
             continue
-        for msg in parser.parse_buffer(base64.b64decode(frame["data"])) or []:
-            if msg.get_type() != "ATTITUDE_QUATERNION":
-                continue
-            q = frames.q_ned_frd_to_enu_flu((msg.q1, msg.q2, msg.q3, msg.q4))
-            t.append(r.log_time_us)
-            rpy.append(quat.to_euler_zyx(q))
-            omega.append(frames.frd_to_flu((msg.rollspeed, msg.pitchspeed, msg.yawspeed)))
+        q = frames.q_ned_frd_to_enu_flu((msg.q1, msg.q2, msg.q3, msg.q4))
+        t.append(t_us)
+        rpy.append(quat.to_euler_zyx(q))
+        omega.append(frames.frd_to_flu((msg.rollspeed, msg.pitchspeed, msg.yawspeed)))
     if not t:
         return None
     return np.array(t), np.array(rpy), np.array(omega)

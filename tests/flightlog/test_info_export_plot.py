@@ -38,6 +38,26 @@ def test_info_reports_rates_dropouts_and_transitions(logs, capsys):
     assert "/tick/outputs" in text and "failsafe -> damping_only" in text
 
 
+def test_info_measures_the_link_load_per_direction_and_message(logs, capsys):
+    from pymavlink.dialects.v20 import common as mavlink
+
+    link = summarize(open_log(logs[0])).link
+    assert link is not None
+    # 200 ATTITUDE_QUATERNION received, one every 20 ms from t = 0 to 3.98 s; nothing sent.
+    (row,) = link.by_message
+    assert (row.direction, row.name, row.count) == ("rx", "ATTITUDE_QUATERNION", 200)
+    assert link.span_s == pytest.approx(3.98)
+    assert row.rate_hz == pytest.approx(200 / 3.98)
+    frame = mavlink.MAVLink_attitude_quaternion_message(0, 1.0, 0.0, 0.0, 0.0, 0.01, -0.02, 0.03,
+                                                        [0.0] * 4).pack(mavlink.MAVLink(None))
+    assert link.rx_bytes_per_s == pytest.approx(200 * len(frame) / 3.98)
+    assert link.tx_bytes_per_s == 0.0
+    assert main(["log", "info", str(logs[0])]) == 0
+    out = capsys.readouterr().out
+    assert "link       MAVLink over 4.0 s: tx 0.00 kB/s, rx " in out
+    assert "rx   ATTITUDE_QUATERNION                200       50.3" in out
+
+
 def test_export_writes_exact_csv_tlog_and_metadata(logs, tmp_path):
     out = tmp_path / "csv"
     assert main(["log", "export", str(logs[0]), "--csv", str(out)]) == 0

@@ -1,0 +1,87 @@
+"""The raw MAVLink channel of a companion log: its datagrams, the messages in them, the load.
+
+The companion logs every datagram it sends ("tx") and receives ("rx") on `TOPIC_MAVLINK` as
+bytes; pymavlink parses them back, one parser per direction (a datagram may hold several
+messages). `traffic` sums what the link carried per direction and message type: the per-drone
+link budget (USERS.md #20), measured on the flight rather than estimated.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import json
+from collections.abc import Iterator
+from typing import Any
+
+from coop_fc.flightlog.reader import FlightLog
+from coop_fc.flightlog.records import TOPIC_MAVLINK
+
+
+def datagrams(log: FlightLog) -> Iterator[tuple[int, str, bytes]]:
+    """(log_time_us, "tx" | "rx", bytes) of every logged datagram, in write order."""
+    if not log.has(TOPIC_MAVLINK):
+        return
+    for r in log.topic_records(TOPIC_MAVLINK):
+        frame = json.loads(r.data)
+        yield r.log_time_us, frame["direction"], base64.b64decode(frame["data"])
+
+
+def messages(log: FlightLog, direction: str | None = None) -> Iterator[tuple[int, str, Any]]:
+    """(log_time_us, direction, pymavlink message) of every parsed message, optionally of one
+    direction only; bytes that do not parse (a torn datagram) are skipped."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    parsers: dict[str, Any] = {}
+    for t_us, way, data in datagrams(log):
+        if direction is not None and way != direction:
+            continue
+        parser = parsers.get(way)
+        if parser is None:
+            parser = parsers[way] = mavlink.MAVLink(None)
+            parser.robust_parsing = True
+        for msg in parser.parse_buffer(data) or []:
+            if msg.get_type() != "BAD_DATA":
+                yield t_us, way, msg
+
+
+@dataclasses.dataclass(frozen=True)
+class MessageTraffic:
+    direction: str
+    name: str
+    count: int
+    rate_hz: float
+    bytes_per_s: float
+    """MAVLink frame bytes (header, payload, CRC, signature if any): UDP payload."""
+
+
+@dataclasses.dataclass(frozen=True)
+class LinkTraffic:
+    span_s: float
+    """From the first to the last logged datagram."""
+    tx_bytes_per_s: float
+    rx_bytes_per_s: float
+    by_message: tuple[MessageTraffic, ...]
+    """Per direction (tx first), largest load first."""
+
+
+def traffic(log: FlightLog) -> LinkTraffic | None:
+    """The link's load over the logged span; None when the log has no raw MAVLink."""
+    counts: dict[tuple[str, str], list[int]] = {}
+    first = last = None
+    for t_us, way, msg in messages(log):
+        first = t_us if first is None else first
+        last = t_us
+        entry = counts.setdefault((way, msg.get_type()), [0, 0])
+        entry[0] += 1
+        entry[1] += len(msg.get_msgbuf())
+    if first is None or last is None:
+        return None
+    span_s = max((last - first) * 1e-6, 1e-6)
+    rows = [
+        MessageTraffic(way, name, n, n / span_s, size / span_s)
+        for (way, name), (n, size) in counts.items()
+    ]
+    rows.sort(key=lambda m: (m.direction != "tx", -m.bytes_per_s))
+    total = {way: sum(m.bytes_per_s for m in rows if m.direction == way) for way in ("tx", "rx")}
+    return LinkTraffic(span_s, total["tx"], total["rx"], tuple(rows))
