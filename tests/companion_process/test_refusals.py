@@ -13,22 +13,29 @@ pytestmark = pytest.mark.process
 EXIT_REFUSED = 3
 
 
-def test_missing_mocap_body_refuses_to_arm(tmp_path):
+def refused_output(tmp_path, config: str, vehicle: int, *extra: str) -> str:
+    """What a companion for SITL vehicle `vehicle` printed before refusing (exit 3) to fly."""
     sitl = start_sitl(tmp_path)
     c = start_companion(
         tmp_path,
-        "thesis-follower.toml",
-        api_port=sitl.api_base + 1,
+        config,
+        api_port=sitl.api_base + vehicle,
         natnet_port=sitl.natnet_port,
-        team=unique_team("ghost"),
-        extra=("--set", 'mocap.neighbours=["leader", "ghost"]'),
+        team=unique_team("refusal"),
+        extra=extra,
     )
     try:
         assert c.wait_exit(30.0) == EXIT_REFUSED, c.output()
     finally:
         kill_all(c)
         sitl.stop()
-    out = c.output()
+    return c.output()
+
+
+def test_missing_mocap_body_refuses_to_arm(tmp_path):
+    out = refused_output(
+        tmp_path, "thesis-follower.toml", 1, "--set", 'mocap.neighbours=["leader", "ghost"]'
+    )
     assert "mocap bodies not streamed: ghost (the server streams: follower, leader, load)" in out
     assert "→ refused" in out and "arming" not in out
 
@@ -57,22 +64,10 @@ def test_duplicate_system_id_refuses_to_arm(tmp_path):
 
 
 def test_another_boards_uid_refuses_before_its_parameters_are_checked_or_written(tmp_path):
-    sitl = start_sitl(tmp_path)
-    c = start_companion(
-        tmp_path,
-        "thesis-leader.toml",
-        api_port=sitl.api_base,
-        natnet_port=sitl.natnet_port,
-        team=unique_team("uid"),
-        # The SITL's vehicle 0 is system id 1: its board uid is 0x5349544c00000001.
-        extra=("--set", 'link.autopilot_uid="0x5349544c00000002"'),
+    # The SITL's vehicle 0 is system id 1: its board uid is 0x5349544c00000001.
+    out = refused_output(
+        tmp_path, "thesis-leader.toml", 0, "--set", 'link.autopilot_uid="0x5349544c00000002"'
     )
-    try:
-        assert c.wait_exit(30.0) == EXIT_REFUSED, c.output()
-    finally:
-        kill_all(c)
-        sitl.stop()
-    out = c.output()
     assert "firmware 1.15.0, uid 0x5349544c00000001" in out
     assert ("answers with uid 0x5349544c00000001, not link.autopilot_uid 0x5349544c00000002: "
             "this link reaches another vehicle") in out
