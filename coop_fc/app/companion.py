@@ -238,6 +238,7 @@ class Companion:
         """The control loop (after `connect`): tick until a terminal phase."""
         self.worker = CommandWorker(self.link, self.flavour)
         period = 1.0 / self.cfg.control.rate_hz
+        spin_s = period if self.cfg.control.spin_whole_period else self.cfg.control.spin_s
         next_s = self.clock()
         switch_interval_s = sys.getswitchinterval()
         sys.setswitchinterval(min(switch_interval_s, LOOP_SWITCH_INTERVAL_S))
@@ -258,7 +259,7 @@ class Companion:
                     if self.mocap.wait_frame(delay):
                         next_s = self.clock()  # the frame starts the tick; the period restarts
                 else:
-                    sleep_until(next_s, self.cfg.control.spin_s, self.clock)
+                    sleep_until(next_s, spin_s, self.clock)
         finally:
             sys.setswitchinterval(switch_interval_s)
             self.worker.close()

@@ -125,6 +125,10 @@ class ControlSection:
     # Periodic loop: sleep to this long before each deadline, then poll the clock (the kernel
     # wakes a sleeper up to ~1 ms late on a loaded machine). 0 = plain sleep.
     spin_s: float = 0.0003
+    # Poll the clock the whole period instead of sleeping: the tightest period (what 500 Hz
+    # within 0.2 ms needs) for a whole core; for a vehicle computer that reserves a core for
+    # the companion (isolcpus, taskset).
+    spin_whole_period: bool = False
 
     def validate(self) -> None:
         if not 20.0 <= self.rate_hz <= 1000.0:

@@ -283,7 +283,9 @@ def test_px4_engage_requests_offboard():
 
 
 @contextlib.contextmanager
-def ardupilot_companion(options: int) -> Iterator[tuple[Companion, FakeAutopilot]]:
+def ardupilot_companion(
+    options: int, *overrides: str
+) -> Iterator[tuple[Companion, FakeAutopilot]]:
     """The shipped ArduCopter example's companion against a scripted ArduCopter and mocap."""
     port = free_udp_port()
     ap = arducopter(port, ardu_params(options))
@@ -297,6 +299,7 @@ def ardupilot_companion(options: int) -> Iterator[tuple[Companion, FakeAutopilot
             f"mocap.command_port={serve.server.command_port}",
             f"mocap.data_port={free_udp_port()}",
             "link.connect_timeout_s=3.0",
+            *overrides,
         ),
     )
     link = MavlinkLink(cfg.link.url, sysid=cfg.vehicle.sysid, autopilot="ardupilot")
@@ -329,3 +332,23 @@ def test_companion_refuses_to_fly_without_thrust_bit_and_never_arms():
 def test_companion_connects_when_the_thrust_bit_is_set():
     with ardupilot_companion(options=8) as (companion, _ap):
         assert companion.connect() == ()
+
+
+@pytest.mark.parametrize(("overrides", "spin_s"), [((), 0.0003),
+                                                   (("control.spin_whole_period=true",), 0.01)])
+def test_the_loop_spins_the_configured_part_of_each_period(overrides, spin_s, monkeypatch):
+    from coop_fc.app import companion as companion_module
+
+    waits: list[float] = []
+    monkeypatch.setattr(companion_module, "sleep_until", lambda d, s, clock: (
+        waits.append(s), companion_module.time.sleep(max(0.0, d - clock()))))
+    with ardupilot_companion(8, "control.rate_hz=100.0", *overrides) as (companion, _ap):
+        assert companion.connect() == ()
+        stop = threading.Event()
+        loop = threading.Thread(target=companion.loop, args=(stop,))
+        loop.start()
+        time.sleep(0.3)
+        stop.set()  # on the ground: the companion hands the vehicle back and ends
+        loop.join(timeout=10.0)
+    assert not loop.is_alive()
+    assert len(waits) > 10 and set(waits) == {spin_s}

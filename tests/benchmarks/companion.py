@@ -16,7 +16,9 @@ active phase (hovering):
 - latency: NatNet frame arrival at the companion's mocap socket (the kernel's receive stamp) →
   SET_ATTITUDE_TARGET handed to sendto, with the loop triggered by mocap frames;
 - jitter: deviation of the loop period from nominal at 500 Hz (with the log), and the CPU share
-  the whole companion process uses meanwhile;
+  the whole companion process uses meanwhile: spinning the whole period
+  (`control.spin_whole_period`, the setting for 500 Hz on a core of its own; the target's row)
+  and waiting as by default (sleep, then poll the clock for `control.spin_s`);
 - the platform: the issue's reference workload (a scalar force law, quaternion, thrust, pymavlink
   pack and a UDP send), timed back to back and after idle gaps of 0.1–10 ms, and back to back in
   flight right after each burst of ticks (the same conditions: the scale of the tick's figure).
@@ -266,6 +268,7 @@ def _fly(
     trigger: str,
     logged: bool,
     back_to_back: bool = False,
+    spin_whole_period: bool = False,
 ) -> tuple[_Probe, float]:
     """Fly to the active phase, measure for MEASURE_S; the probe and the process's CPU share."""
     sitl = start_sitl(tmp)
@@ -282,6 +285,7 @@ def _fly(
                 "mission.takeoff_altitude_m=1.2",
                 "supervisor.team_timeout_s=1.0",
                 f'bus.team="{unique_team("bench")}"',
+                f"control.spin_whole_period={str(spin_whole_period).lower()}",
             ),
         )
         team = stack.enter_context(TeamLink(cfg.bus, cfg.vehicle.id))
@@ -337,10 +341,15 @@ def main() -> None:
             tmp / "logged", ref, rate_hz=100.0, trigger="periodic", logged=True, back_to_back=True
         )
         fast, fast_cpu = _fly(
-            tmp / "fast", ref, rate_hz=FAST_RATE_HZ, trigger="periodic", logged=True
+            tmp / "fast", ref, rate_hz=FAST_RATE_HZ, trigger="periodic", logged=True,
+            spin_whole_period=True,
+        )
+        sleeping, sleeping_cpu = _fly(
+            tmp / "sleeping", ref, rate_hz=FAST_RATE_HZ, trigger="periodic", logged=True
         )
         reactive, _ = _fly(tmp / "reactive", ref, rate_hz=100.0, trigger="mocap", logged=True)
     errors = _period_errors_ms(fast.starts, FAST_RATE_HZ)
+    sleeping_errors = _period_errors_ms(sleeping.starts, FAST_RATE_HZ)
     figures = {
         "tick_median_us": statistics.median(plain.back_to_back_us),
         "tick_p99_us": _pct(plain.back_to_back_us, 0.99),
@@ -359,6 +368,9 @@ def main() -> None:
         "period_late_share": _late_share(errors),
         "ticks_at_500_hz": float(len(fast.starts)),
         "cpu_share_at_500_hz": fast_cpu,
+        "period_p99_error_sleeping_ms": _pct(sleeping_errors, 0.99),
+        "period_late_share_sleeping": _late_share(sleeping_errors),
+        "cpu_share_at_500_hz_sleeping": sleeping_cpu,
         **platform,
         "reference_in_flight_us": statistics.median(plain.reference_us + logged.reference_us),
     }
