@@ -257,14 +257,9 @@ class MavlinkLink:
                 self.sysid, MAV_COMP_ID_AUTOPILOT1, MAV_CMD_REQUEST_MESSAGE, confirmation,
                 float(MAVLINK_MSG_ID_AUTOPILOT_VERSION), 0, 0, 0, 0, 0, 0,
             ))
-            deadline = time.monotonic() + self.command_timeout_s
             with self._state_lock:
-                while self._version is None:
-                    remaining = deadline - time.monotonic()
-                    if remaining <= 0.0:
-                        break
-                    self._state_lock.wait(remaining)
-                if self._version is not None:
+                if self._state_lock.wait_for(lambda: self._version is not None,
+                                             self.command_timeout_s):
                     return self._version
         return None
 
@@ -436,14 +431,8 @@ class MavlinkLink:
                 self.sysid, MAV_COMP_ID_AUTOPILOT1, name.encode("ascii"), -1
             )
             self._send(msg)
-            deadline = time.monotonic() + self.command_timeout_s
             with self._state_lock:
-                while name not in self._params:
-                    remaining = deadline - time.monotonic()
-                    if remaining <= 0.0:
-                        break
-                    self._state_lock.wait(remaining)
-                if name in self._params:
+                if self._state_lock.wait_for(lambda: name in self._params, self.command_timeout_s):
                     value, param_type = self._params[name]
                     return self._decode_param(value, param_type)
         raise LinkError(f"autopilot did not answer a read of parameter {name}")
@@ -463,11 +452,8 @@ class MavlinkLink:
                 self.sysid, MAV_COMP_ID_AUTOPILOT1, name.encode("ascii"), wire, param_type
             )
             self._send(msg)
-            deadline = time.monotonic() + self.command_timeout_s
             with self._state_lock:
-                while name not in self._params and time.monotonic() < deadline:
-                    self._state_lock.wait(max(0.0, deadline - time.monotonic()))
-                if name in self._params:
+                if self._state_lock.wait_for(lambda: name in self._params, self.command_timeout_s):
                     echoed, echoed_type = self._params[name]
                     return self._decode_param(echoed, echoed_type)
         raise LinkError(f"autopilot did not acknowledge setting parameter {name}")

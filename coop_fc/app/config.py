@@ -68,9 +68,9 @@ class LinkSection:
         UdpUrl.parse(self.url)
         if self.autopilot_uid is not None:
             try:
-                uid = int(self.autopilot_uid, 16)
+                uid = self.expected_uid or 0
             except ValueError:
-                uid = -1
+                uid = 0
             if not (self.autopilot_uid.lower().startswith("0x") and 0 < uid < 1 << 64):
                 raise ValueError(
                     f"autopilot_uid must be the board's uid in hex as the companion prints it "

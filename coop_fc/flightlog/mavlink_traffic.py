@@ -8,23 +8,23 @@ link budget (USERS.md #20), measured on the flight rather than estimated.
 
 from __future__ import annotations
 
-import base64
 import dataclasses
-import json
 from collections.abc import Iterator
 from typing import Any
 
+from coop_fc.flightlog import codec
 from coop_fc.flightlog.reader import FlightLog
-from coop_fc.flightlog.records import TOPIC_MAVLINK
+from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
 
 
 def datagrams(log: FlightLog) -> Iterator[tuple[int, str, bytes]]:
     """(log_time_us, "tx" | "rx", bytes) of every logged datagram, in write order."""
     if not log.has(TOPIC_MAVLINK):
         return
+    decode = codec.decoder(MavlinkFrame)
     for r in log.topic_records(TOPIC_MAVLINK):
-        frame = json.loads(r.data)
-        yield r.log_time_us, frame["direction"], base64.b64decode(frame["data"])
+        frame: MavlinkFrame = decode(codec.loads(r.data))
+        yield r.log_time_us, frame.direction, frame.data
 
 
 def messages(log: FlightLog, direction: str | None = None) -> Iterator[tuple[int, str, Any]]:
