@@ -57,6 +57,8 @@ class Flavour(Protocol):
 
     def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]: ...
 
+    def describe_profile(self, profile: SafetyProfile) -> str: ...
+
     def request_telemetry(self, link: AutopilotLink) -> list[str]: ...
 
     def engage(self, link: AutopilotLink) -> CommandResult: ...
@@ -141,6 +143,14 @@ class Px4:
         )
         self._check_rc_loss_exception(link, profile, problems)
         return problems
+
+    def describe_profile(self, profile: SafetyProfile) -> str:
+        """What `check_params` requires, in PX4's parameter names (for the log)."""
+        rc_loss = "set" if profile.offboard_ignores_rc_loss else "clear"
+        return (
+            f"COM_OF_LOSS_T <= {profile.offboard_loss_timeout_max_s:g} s, COM_OBL_RC_ACT in "
+            f"{list(profile.offboard_loss_actions)}, COM_RCL_EXCEPT bit 2 (Offboard) {rc_loss}"
+        )
 
     OFFBOARD_RC_LOSS_BIT = 4  # COM_RCL_EXCEPT bits: 0 Mission, 1 Hold, 2 Offboard
 
@@ -233,6 +243,13 @@ class ArduCopter:
             problems,
         )
         return problems
+
+    def describe_profile(self, profile: SafetyProfile) -> str:
+        """What `check_params` requires, in ArduCopter's parameter names (for the log)."""
+        return (
+            "GUID_OPTIONS bit 3 (thrust as thrust) set, GUID_TIMEOUT <= "
+            f"{profile.guided_timeout_max_s:g} s, ATC_ANGLE_BOOST 0"
+        )
 
     def request_telemetry(self, link: AutopilotLink) -> list[str]:
         """SET_MESSAGE_INTERVAL for what the companion reads: the fused estimate (its 1 s

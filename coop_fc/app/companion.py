@@ -69,6 +69,11 @@ _FAILED_TICKS_LOGGED = 5
 # made the fewest late periods at 500 Hz (docs/companion.md, Timing).
 LOOP_SWITCH_INTERVAL_S = 0.00005
 MOCAP_RATE_PERIOD_S = 0.5
+# The flight log's writer thread stays off the interpreter from this long before each periodic
+# deadline (the loop wakes `control.spin_s` before it) to this long after (the tick's ~0.1 ms),
+# each at most a quarter of the period: the writer keeps at least half of every period.
+LOG_PAUSE_BEFORE_S = 0.0005
+LOG_PAUSE_AFTER_S = 0.0005
 
 
 class CommandWorker:
@@ -216,7 +221,10 @@ class Companion:
             found = self.flavour.check_params(self.link, cfg.checks)
             problems.extend(found)
             if not found:
-                self.event(f"autopilot fail-safe parameters match the profile {cfg.checks}")
+                self.event(
+                    "autopilot fail-safe parameters match the profile: "
+                    + self.flavour.describe_profile(cfg.checks)
+                )
             problems.extend(self.flavour.request_telemetry(self.link))
         self.event(f"connecting to the mocap server at {cfg.mocap.server_ip}")
         try:
@@ -239,6 +247,9 @@ class Companion:
         self.worker = CommandWorker(self.link, self.flavour)
         period = 1.0 / self.cfg.control.rate_hz
         spin_s = period if self.cfg.control.spin_whole_period else self.cfg.control.spin_s
+        pause_before_s = min(LOG_PAUSE_BEFORE_S, period / 4.0)
+        pause_s = pause_before_s + min(LOG_PAUSE_AFTER_S, period / 4.0)
+        writer = self._writer if self.cfg.control.trigger == "periodic" else None
         next_s = self.clock()
         switch_interval_s = sys.getswitchinterval()
         sys.setswitchinterval(min(switch_interval_s, LOOP_SWITCH_INTERVAL_S))
@@ -259,6 +270,8 @@ class Companion:
                     if self.mocap.wait_frame(delay):
                         next_s = self.clock()  # the frame starts the tick; the period restarts
                 else:
+                    if writer is not None:  # the time around the next tick is the loop's
+                        writer.pause_in(delay - pause_before_s, pause_s)
                     sleep_until(next_s, spin_s, self.clock)
         finally:
             sys.setswitchinterval(switch_interval_s)

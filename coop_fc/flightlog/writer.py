@@ -16,6 +16,11 @@ Crash safety: messages go into small zstd chunks; the thread closes the chunk in
 flushes (and by default fsyncs) the file every `flush_interval_s`, so a process killed with SIGKILL
 leaves a valid MCAP prefix holding everything up to its last flush. `reader.open_log` reads such an
 unfinished file; `close()` writes the summary and index so the finished file is seekable.
+
+Sharing the interpreter: Python threads take turns on one interpreter lock, and a control loop
+that wakes while this thread encodes waits for it (docs/companion.md, Timing). `pause_in` lets the
+loop reserve the time around its next tick: the thread does no work then, and what is enqueued
+meanwhile waits for the pause to end.
 """
 
 from __future__ import annotations
@@ -131,6 +136,8 @@ class LogChannel:
 
 
 _POLL_S = 0.02
+MAX_PAUSE_S = 0.05
+"""Longest pause `pause_in` accepts: a reservation around one tick, not a way to stop the log."""
 
 
 class LogWriter:
@@ -168,6 +175,7 @@ class LogWriter:
         self._mcap.add_metadata(CONFIG_METADATA, {"json": config_json})
         self._sync()
         self._pending: collections.deque[Any] = collections.deque()
+        self._pause_s = (0.0, 0.0)  # (from, until) on time.monotonic: replaced whole
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._channels: dict[str, LogChannel] = {}
@@ -214,6 +222,17 @@ class LogWriter:
             self._channels[topic] = ch
             self._pending.append(("channel", ch))
             return ch
+
+    def pause_in(self, delay_s: float, duration_s: float) -> None:
+        """Keep the writer thread idle from `delay_s` from now (≤ 0: now) for `duration_s`.
+
+        Relative times, so the caller's clock need not be this thread's. A later call replaces
+        the pause; records enqueued meanwhile are written when it ends.
+        """
+        if not 0.0 < duration_s <= MAX_PAUSE_S:
+            raise ValueError(f"pause duration must be in (0, {MAX_PAUSE_S}] s, got {duration_s}")
+        start_s = time.monotonic() + max(delay_s, 0.0)
+        self._pause_s = (start_s, start_s + duration_s)
 
     @property
     def error(self) -> str | None:
@@ -262,12 +281,22 @@ class LogWriter:
             backlog = len(pending)
             self._max_backlog = max(self._max_backlog, backlog)
             while pending:
+                self._wait_out_pause()
                 self._handle(pending.popleft())
             if stopping:
                 return  # drained: close() finishes the file
             if time.monotonic() >= next_flush:
+                self._wait_out_pause()
                 self._flush_safely()
                 next_flush = time.monotonic() + self._flush_interval_s
+
+    def _wait_out_pause(self) -> None:
+        while True:  # a pause renewed while this thread slept holds it again
+            start_s, until_s = self._pause_s
+            now = time.monotonic()
+            if not start_s <= now < until_s:
+                return
+            time.sleep(until_s - now)
 
     def _handle(self, item: Any) -> None:
         try:

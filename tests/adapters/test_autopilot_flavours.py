@@ -20,7 +20,10 @@ from coop_fc.adapters.mavlink_link import MavlinkLink
 from coop_fc.adapters.natnet_source import NatNetSource
 from coop_fc.app.companion import EXIT_REFUSED, Companion
 from coop_fc.app.config import load_config
+from coop_fc.app.records import TOPIC_TICK, TickRecord
 from coop_fc.core import quat
+from coop_fc.flightlog.reader import open_log
+from coop_fc.flightlog.writer import LogHeader, LogWriter
 from tests.adapters.fake_autopilot import FakeAutopilot, arducopter
 from tests.adapters.test_natnet_source import _Serve
 from tests.netutil import free_udp_port
@@ -284,7 +287,7 @@ def test_px4_engage_requests_offboard():
 
 @contextlib.contextmanager
 def ardupilot_companion(
-    options: int, *overrides: str
+    options: int, *overrides: str, log_writer: LogWriter | None = None
 ) -> Iterator[tuple[Companion, FakeAutopilot]]:
     """The shipped ArduCopter example's companion against a scripted ArduCopter and mocap."""
     port = free_udp_port()
@@ -310,7 +313,7 @@ def ardupilot_companion(
         up_axis=cfg.mocap.up_axis,
     )
     try:
-        yield Companion(cfg, link=link, mocap=mocap, team=None, log_writer=None), ap
+        yield Companion(cfg, link=link, mocap=mocap, team=None, log_writer=log_writer), ap
     finally:
         mocap.close()
         link.close()
@@ -329,9 +332,20 @@ def test_companion_refuses_to_fly_without_thrust_bit_and_never_arms():
         assert ap.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED == 0
 
 
-def test_companion_connects_when_the_thrust_bit_is_set():
-    with ardupilot_companion(options=8) as (companion, _ap):
+def test_companion_connects_when_the_thrust_bit_is_set(caplog):
+    with ardupilot_companion(options=8) as (companion, _ap), caplog.at_level("INFO"):
         assert companion.connect() == ()
+    assert (
+        "autopilot fail-safe parameters match the profile: GUID_OPTIONS bit 3 (thrust as thrust) "
+        "set, GUID_TIMEOUT <= 1 s, ATC_ANGLE_BOOST 0" in caplog.text
+    )
+
+
+def test_px4_profile_is_described_in_its_parameter_names():
+    profile = SafetyProfile(offboard_loss_timeout_max_s=0.5, offboard_ignores_rc_loss=False)
+    assert PX4.describe_profile(profile) == (
+        "COM_OF_LOSS_T <= 0.5 s, COM_OBL_RC_ACT in [4], COM_RCL_EXCEPT bit 2 (Offboard) clear"
+    )
 
 
 @pytest.mark.parametrize(("overrides", "spin_s"), [((), 0.0003),
@@ -352,3 +366,35 @@ def test_the_loop_spins_the_configured_part_of_each_period(overrides, spin_s, mo
         loop.join(timeout=10.0)
     assert not loop.is_alive()
     assert len(waits) > 10 and set(waits) == {spin_s}
+
+
+@pytest.mark.parametrize("trigger", ["periodic", "mocap"])
+def test_the_periodic_loop_keeps_the_log_writer_off_the_time_around_each_tick(
+    tmp_path, monkeypatch, trigger
+):
+    writer = LogWriter(tmp_path / "pauses.mcap", LogHeader("leader"), fsync=False)
+    pauses: list[tuple[float, float]] = []
+    pause_in = writer.pause_in
+    monkeypatch.setattr(writer, "pause_in", lambda d, s: (pauses.append((d, s)), pause_in(d, s)))
+    overrides = ("control.rate_hz=100.0", f'control.trigger="{trigger}"')
+    with ardupilot_companion(8, *overrides, log_writer=writer) as (companion, _ap):
+        assert companion.connect() == ()
+        tick, ticks_run = companion.tick, []
+        monkeypatch.setattr(companion, "tick", lambda now: (ticks_run.append(now), tick(now))[1])
+        stop = threading.Event()
+        loop = threading.Thread(target=companion.loop, args=(stop,))
+        loop.start()
+        time.sleep(0.3)
+        stop.set()
+        loop.join(timeout=10.0)
+    assert not loop.is_alive()
+    writer.close()
+    if trigger == "periodic":
+        # From 0.5 ms before each deadline to 0.5 ms after; the deadline is at most a period away.
+        assert len(pauses) > 10 and {s for _, s in pauses} == {0.001}
+        assert all(-0.0005 <= d <= 0.01 - 0.0005 for d, _ in pauses)
+    else:
+        assert pauses == []  # a tick on each frame: when the next is due is not known
+    assert len(pauses) < len(ticks_run)  # none after the last tick or an overrun
+    logged = list(open_log(tmp_path / "pauses.mcap").decoded(TOPIC_TICK, TickRecord))
+    assert len(logged) == len(ticks_run)  # the pauses delay records, they lose none

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import struct
+import time
 
 import numpy as np
 import pytest
@@ -95,6 +97,35 @@ def test_nothing_enqueued_is_lost_at_close(tmp_path):
     assert stats.messages == 20_000 and stats.errors == 0
     ts = [s.t_s for _, s in open_log(path).decoded("/sample", Sample)]
     assert ts == [float(i) for i in range(20_000)]
+
+
+def test_a_pause_holds_records_back_and_loses_none(tmp_path):
+    w = LogWriter(tmp_path / "pause.mcap", LogHeader("uav1"), fsync=False)
+    ch = w.channel("/sample", Sample)
+    while w.backlog:  # the channel's declaration, written by the thread
+        time.sleep(0.005)
+    w.pause_in(0.0, 0.05)
+    for i in range(10):
+        ch.write(i, Sample(float(i), (0.0, 0.0, 0.0), None, "x"))
+    # Renewed as a control loop renews it, for ten times the writer's 20 ms poll.
+    end = time.monotonic() + 0.2
+    while time.monotonic() < end:
+        w.pause_in(0.0, 0.05)
+        time.sleep(0.005)
+    assert w.backlog == 10
+    end = time.monotonic() + 2.0
+    while w.backlog and time.monotonic() < end:
+        time.sleep(0.01)
+    assert w.backlog == 0  # written once the pauses stop, before close
+    assert w.close().messages == 10
+
+
+@pytest.mark.parametrize("duration_s", [0.0, -0.001, 0.051, math.nan])
+def test_pause_duration_out_of_range_is_refused(tmp_path, duration_s):
+    with LogWriter(tmp_path / "p.mcap", LogHeader("uav1"), fsync=False) as w, pytest.raises(
+        ValueError, match=r"pause duration must be in \(0, 0.05\] s"
+    ):
+        w.pause_in(0.0, duration_s)
 
 
 def test_misuse_fails_loudly(tmp_path):
