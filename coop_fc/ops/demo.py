@@ -140,7 +140,8 @@ def _write_summary(run_dir: Path, mission: Mission, result: MissionResult | None
         "mission_complete": {"ok": bool(result and result.success), "detail": reason},
         "no_command_rejected": {
             "ok": result is not None and not result.rejections,
-            "detail": "; ".join(e.reason for e in result.rejections) if result else "not flown"},
+            "detail": ("; ".join(e.reason for e in result.rejections) or "every command accepted")
+            if result else "not flown"},
         "children_stopped_cleanly": {
             "ok": bool(exit_codes) and all(c in (0, -2, 130) for c in exit_codes.values()),
             "detail": ", ".join(f"{k}: {v}" for k, v in exit_codes.items()) or "none started"},

@@ -32,6 +32,7 @@ def test_demo_flies_the_thesis_mission_and_delivers_the_load(tmp_path: Path) -> 
     assert crit["spacing_error_m[leader-follower]"]["limit"] == 0.05
     assert crit["min_vehicle_distance_m"]["limit"] == 0.6  # the scenario's safety distance
     assert "not_judged" not in summary
+    assert crit["no_command_rejected"]["detail"] == "every command accepted"
     # The cables' state is in the SITL's truth log, so slack and tension are judged too.
     assert 0.0 < crit["max_tension_n"]["value"] <= crit["max_tension_n"]["limit"]
     assert 0.0 <= crit["cruise_slack_time_s"]["value"] <= crit["cruise_slack_time_s"]["limit"]
