@@ -369,7 +369,7 @@ def test_the_loop_spins_the_configured_part_of_each_period(overrides, spin_s, mo
 
 
 @pytest.mark.parametrize("trigger", ["periodic", "mocap"])
-def test_the_periodic_loop_keeps_the_log_writer_off_the_time_around_each_tick(
+def test_the_periodic_loop_alone_keeps_the_log_writer_off_the_time_around_each_tick(
     tmp_path, monkeypatch, trigger
 ):
     writer = LogWriter(tmp_path / "pauses.mcap", LogHeader("leader"), fsync=False)
