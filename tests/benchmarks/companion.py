@@ -38,6 +38,7 @@ import math
 import socket
 import statistics
 import struct
+import sys
 import tempfile
 import threading
 import time
@@ -271,6 +272,10 @@ def _fly(
     spin_whole_period: bool = False,
 ) -> tuple[_Probe, float]:
     """Fly to the active phase, measure for MEASURE_S; the probe and the process's CPU share."""
+    _progress(
+        f"flying at {rate_hz:g} Hz, trigger {trigger}, {'with' if logged else 'without'} the log"
+        + (", spinning the whole period" if spin_whole_period else "")
+    )
     sitl = start_sitl(tmp)
     with contextlib.ExitStack() as stack:
         stack.callback(lambda: sitl.stop() if sitl.proc.poll() is None else None)
@@ -329,9 +334,15 @@ def _fly(
         return probe, cpu_share
 
 
+def _progress(text: str) -> None:
+    """One line per stage on stderr (the figures go to stdout): the benchmark takes minutes."""
+    print(f"  {text} ...", file=sys.stderr, flush=True)
+
+
 def main() -> None:
     ref = _ReferenceWorkload()
     with tempfile.TemporaryDirectory() as d, contextlib.closing(ref):
+        _progress("timing the reference workload and a bare 500 Hz loop")
         platform = _platform(ref)
         tmp = Path(d)
         plain, _ = _fly(
