@@ -248,7 +248,7 @@ class Companion:
         period = 1.0 / self.cfg.control.rate_hz
         spin_s = period if self.cfg.control.spin_whole_period else self.cfg.control.spin_s
         pause_before_s = min(LOG_PAUSE_BEFORE_S, period / 4.0)
-        pause_s = pause_before_s + min(LOG_PAUSE_AFTER_S, period / 4.0)
+        pause_duration_s = pause_before_s + min(LOG_PAUSE_AFTER_S, period / 4.0)
         writer = self._writer if self.cfg.control.trigger == "periodic" else None
         next_s = self.clock()
         switch_interval_s = sys.getswitchinterval()
@@ -271,7 +271,7 @@ class Companion:
                         next_s = self.clock()  # the frame starts the tick; the period restarts
                 else:
                     if writer is not None:  # the time around the next tick is the loop's
-                        writer.pause_in(delay - pause_before_s, pause_s)
+                        writer.pause_in(delay - pause_before_s, pause_duration_s)
                     sleep_until(next_s, spin_s, self.clock)
         finally:
             sys.setswitchinterval(switch_interval_s)
