@@ -18,17 +18,24 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import select
+import socket
 import threading
 import time
 from collections.abc import Sequence
 from typing import Any, Literal
 
 import natnet
+from natnet.packet_buffer import PacketBuffer
 
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
 
 UpAxis = Literal["y", "z"]
+# Unicast keep-alive period when frames are read on the caller's thread, s (Motive and the
+# in-repo server drop a unicast client after seconds of silence).
+KEEP_ALIVE_PERIOD_S = 0.1
+_DATAGRAM_BYTES = 64 * 1024
 _RATE_WINDOW_S = 1.0
 # Frame time over which the server's clock rate is measured before latencies get seconds, s.
 _CLOCK_BASELINE_S = 1.0
@@ -110,6 +117,8 @@ class NatNetSource:
         self._clock_origin: tuple[float, int] | None = None  # (frame timestamp s, ticks)
         self.server_clock_hz: float | None = None
         self._new_frame = threading.Event()
+        self._on_caller = False
+        self._keep_alive_due_s = 0.0
         self._client.on_data_description_received_event.handlers.append(self._on_descriptions)
         self._client.on_data_frame_received_event.handlers.append(self._on_frame)
 
@@ -141,11 +150,78 @@ class NatNetSource:
     def close(self) -> None:
         self._client.shutdown()
 
-    def wait_frame(self, timeout_s: float) -> bool:
-        """Block until a frame with a configured body arrives (True) or `timeout_s` passes."""
-        arrived = self._new_frame.wait(timeout_s)
+    def receive_on_caller(self) -> None:
+        """Stop the client's receive threads: from now on frames are read only in `wait_frame`,
+        on the calling thread, so a frame starts the caller's work without a thread hand-off.
+
+        Call it just before the caller's loop: frames that wait in the socket meanwhile all get
+        the stamp of the `wait_frame` that reads them."""
+        self._client.stop_async()
+        self._on_caller = True
+        self._keep_alive_due_s = time.monotonic()
+
+    def wait_frame(self, timeout_s: float, *, spin: bool = False) -> bool:
+        """Block until a frame with a configured body arrives (True) or `timeout_s` passes.
+
+        After `receive_on_caller`, this reads and parses every datagram waiting, here; with
+        `spin` it polls the sockets instead of sleeping, so the core stays warm for the tick (a
+        core of the caller's own)."""
+        if not self._on_caller:
+            arrived = self._new_frame.wait(timeout_s)
+            self._new_frame.clear()
+            return arrived
         self._new_frame.clear()
-        return arrived
+        sockets = self._sockets()
+        deadline_s = time.monotonic() + timeout_s
+        while True:
+            wait_s = 0.0 if spin else max(deadline_s - time.monotonic(), 0.0)
+            ready, _, _ = select.select(sockets, (), (), wait_s)
+            for sock in ready:
+                self._read_waiting(sock)
+            now = time.monotonic()
+            if self._new_frame.is_set() or now >= deadline_s:
+                break
+        if now >= self._keep_alive_due_s and not self._client.use_multicast:
+            self._client.send_request(natnet.NatNetClient.NAT_KEEPALIVE)
+            self._keep_alive_due_s = now + KEEP_ALIVE_PERIOD_S
+        return self._new_frame.is_set()
+
+    def _sockets(self) -> tuple[socket.socket, ...]:
+        """The client's command and data sockets (unicast frames come to the command socket,
+        which sends the keep-alives; multicast ones to the data socket). natnet 0.3 keeps them
+        private and has no other way to wait on both."""
+        client = self._client
+        return tuple(
+            s
+            for s in (client._NatNetClient__command_socket, client._NatNetClient__data_socket)
+            if s is not None
+        )
+
+    def _read_waiting(self, sock: socket.socket) -> None:
+        """Parse every datagram waiting on `sock` with the client's parsers and pass frames and
+        descriptions to the client's handlers, as its receive threads do (but without their
+        keep-alive per datagram: each one wakes the server, on a shared machine a ~0.2 ms stall
+        of this thread)."""
+        client = self._client
+        while True:
+            try:
+                data = sock.recv(_DATAGRAM_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return
+            except ConnectionResetError:
+                continue  # an ICMP error of an earlier send; the next datagram may be fine
+            if len(data) < 4:
+                continue
+            buffer = PacketBuffer(data)
+            message_id = buffer.read_uint16()
+            buffer.read_uint16()  # the payload size; the datagram's own length is what counts
+            version = client.protocol_version
+            if message_id == natnet.NatNetClient.NAT_FRAMEOFDATA:
+                frame = natnet.DataFrame.read_from_buffer(buffer, version)
+                client.on_data_frame_received_event.call(frame)
+            elif message_id == natnet.NatNetClient.NAT_MODELDEF:
+                descriptions = natnet.DataDescriptions.read_from_buffer(buffer, version)
+                client.on_data_description_received_event.call(descriptions)
 
     def missing_bodies(self) -> tuple[str, ...]:
         with self._lock:

@@ -249,7 +249,11 @@ class Companion:
         spin_s = period if self.cfg.control.spin_whole_period else self.cfg.control.spin_s
         pause_before_s = min(LOG_PAUSE_BEFORE_S, period / 4.0)
         pause_duration_s = pause_before_s + min(LOG_PAUSE_AFTER_S, period / 4.0)
-        writer = self._writer if self.cfg.control.trigger == "periodic" else None
+        on_frames = self.cfg.control.trigger == "mocap"
+        spin_frames = on_frames and self.cfg.control.spin_whole_period
+        writer = None if on_frames else self._writer
+        if on_frames:  # the frame's own thread ticks on it: no hand-off between threads
+            self.mocap.receive_on_caller()
         next_s = self.clock()
         switch_interval_s = sys.getswitchinterval()
         sys.setswitchinterval(min(switch_interval_s, LOOP_SWITCH_INTERVAL_S))
@@ -264,11 +268,11 @@ class Companion:
                     break
                 next_s += period
                 delay = next_s - self.clock()
-                if delay <= 0.0:
-                    next_s = self.clock()  # overran: do not try to catch up with a burst
-                elif self.cfg.control.trigger == "mocap":
-                    if self.mocap.wait_frame(delay):
+                if on_frames:  # read the frames even after an overrun: nobody else does
+                    if self.mocap.wait_frame(delay, spin=spin_frames) or delay <= 0.0:
                         next_s = self.clock()  # the frame starts the tick; the period restarts
+                elif delay <= 0.0:
+                    next_s = self.clock()  # overran: do not try to catch up with a burst
                 else:
                     if writer is not None:  # the time around the next tick is the loop's
                         writer.pause_in(delay - pause_before_s, pause_duration_s)

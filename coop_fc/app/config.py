@@ -113,8 +113,8 @@ class MocapSection:
 class ControlSection:
     objective: ObjectiveSpec
     rate_hz: float = 100.0
-    # periodic: tick at rate_hz. mocap: tick as each mocap frame arrives (lowest latency), with
-    # rate_hz as the watchdog rate when frames stop.
+    # periodic: tick at rate_hz. mocap: tick as each mocap frame arrives (lowest latency: the
+    # loop's thread reads the frames itself), with rate_hz as the watchdog rate when frames stop.
     trigger: Literal["periodic", "mocap"] = "periodic"
     damping_n_s_per_m: float = 3.0
     damping_limit_n: float | None = 6.0
@@ -125,9 +125,9 @@ class ControlSection:
     # Periodic loop: sleep to this long before each deadline, then poll the clock (the kernel
     # wakes a sleeper up to ~1 ms late on a loaded machine). 0 = plain sleep.
     spin_s: float = 0.0003
-    # Poll the clock the whole period instead of sleeping: the tightest period (what 500 Hz
-    # within 0.2 ms needs) for a whole core; for a vehicle computer that reserves a core for
-    # the companion (isolcpus, taskset).
+    # Poll the clock (trigger "mocap": the mocap sockets) the whole period instead of sleeping:
+    # the tightest period (what 500 Hz within 0.2 ms needs) and the lowest latency, for a whole
+    # core; for a vehicle computer that reserves a core for the companion (isolcpus, taskset).
     spin_whole_period: bool = False
 
     def validate(self) -> None:

@@ -54,6 +54,7 @@ class NatNetConfig:
 class NatNetCounters:
     frames_sent: int = 0
     clients: int = 0
+    keep_alives: int = 0
     bad_packets: int = 0
 
 
@@ -131,6 +132,7 @@ class NatNetServer:
             # Unicast goes to every address that keeps alive (an SDK client may do so from its
             # data socket rather than the one it connected from).
             self._clients[addr] = now_s
+            self.counters.keep_alives += 1
         elif message_id == codec.NAT_REQUEST_MODELDEF:
             self._send(codec.model_definitions(self.bodies), addr)
         elif message_id == codec.NAT_REQUEST_FRAMEOFDATA:

@@ -398,3 +398,33 @@ def test_the_periodic_loop_alone_keeps_the_log_writer_off_the_time_around_each_t
     assert len(pauses) < len(ticks_run)  # none after the last tick or an overrun
     logged = list(open_log(tmp_path / "pauses.mcap").decoded(TOPIC_TICK, TickRecord))
     assert len(logged) == len(ticks_run)  # the pauses delay records, they lose none
+
+
+def test_the_mocap_triggered_loop_reads_each_frame_on_its_own_thread_and_ticks_on_it(
+    monkeypatch,
+):
+    """With `control.trigger = "mocap"` the loop's thread parses the frames itself (no hand-off
+    from the client library's thread) and ticks once per 120 Hz frame, above its 20 Hz
+    watchdog rate."""
+    overrides = ("control.rate_hz=20.0", 'control.trigger="mocap"')
+    with ardupilot_companion(8, *overrides) as (companion, _ap):
+        assert companion.connect() == ()
+        readers: list[int] = []
+        companion.mocap._client.on_data_frame_received_event.handlers.append(
+            lambda _frame: readers.append(threading.get_ident())
+        )
+        tick, ticks_run = companion.tick, []
+        monkeypatch.setattr(companion, "tick", lambda now: (ticks_run.append(now), tick(now))[1])
+        stop = threading.Event()
+        loop = threading.Thread(target=companion.loop, args=(stop,))
+        loop.start()
+        while not ticks_run:
+            time.sleep(0.001)
+        first_reader = len(readers)
+        time.sleep(0.5)
+        stop.set()
+        loop.join(timeout=10.0)
+    assert not loop.is_alive()
+    assert len(readers) - first_reader > 30 and set(readers[first_reader:]) == {loop.ident}
+    span_s = ticks_run[-1] - ticks_run[0]
+    assert 90.0 < (len(ticks_run) - 1) / span_s < 150.0

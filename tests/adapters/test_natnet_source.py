@@ -8,7 +8,12 @@ import time
 
 import pytest
 
-from coop_fc.adapters.natnet_source import MocapError, NatNetSource, to_enu
+from coop_fc.adapters.natnet_source import (
+    KEEP_ALIVE_PERIOD_S,
+    MocapError,
+    NatNetSource,
+    to_enu,
+)
 from coop_fc.core import quat
 from sitl.mocap import natnet_codec
 from sitl.mocap.mocap_model import MocapNoise
@@ -111,6 +116,38 @@ def test_server_latency_in_seconds_once_the_server_clock_rate_is_measured():
         s = source.latest("leader")
         assert source.server_clock_hz == pytest.approx(natnet_codec.CLOCK_HZ, rel=1e-6)
         assert s is not None and s.server_latency_s == pytest.approx(0.004, abs=1e-6)
+    finally:
+        source.close()
+        serve.close()
+
+
+def test_frames_read_on_the_callers_thread_wake_it_and_keep_the_stream_alive():
+    """After `receive_on_caller` the library's threads are gone; `wait_frame` wakes on each
+    frame, updates the pose and keeps the unicast stream alive at its own period (not one
+    keep-alive per datagram), and times out once the server goes quiet."""
+    serve = _Serve(["leader"], [((1.0, 2.0, 1.5), quat.IDENTITY)], rate_hz=120.0)
+    source = NatNetSource(["leader"], command_port=serve.server.command_port, up_axis="y")
+    try:
+        source.start(timeout_s=3.0)
+        source.receive_on_caller()
+        assert not source._client.running_asynchronously
+        keep_alives0 = serve.server.counters.keep_alives
+        woken, t0 = 0, time.monotonic()
+        while time.monotonic() - t0 < 2.0:
+            woken += source.wait_frame(0.05)
+        elapsed_s = time.monotonic() - t0
+        s = source.latest("leader")
+        assert s is not None and s.position_enu_m == pytest.approx((1.0, 2.0, 1.5), abs=1e-5)
+        assert time.monotonic() - s.received_s < 0.05
+        assert 100.0 < woken / elapsed_s < 140.0  # one wake per 120 Hz frame
+        keep_alive_hz = (serve.server.counters.keep_alives - keep_alives0) / elapsed_s
+        assert 0.5 / KEEP_ALIVE_PERIOD_S < keep_alive_hz < 1.5 / KEEP_ALIVE_PERIOD_S
+        serve.stop.set()
+        serve.thread.join()
+        source.wait_frame(0.05)  # what was already on its way
+        t1 = time.monotonic()
+        assert source.wait_frame(0.2) is False
+        assert time.monotonic() - t1 >= 0.19
     finally:
         source.close()
         serve.close()

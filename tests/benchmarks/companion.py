@@ -14,7 +14,9 @@ active phase (hovering):
 - the same tick as the 100 Hz loop runs it (after sleeping ~9.9 ms), from reading the ports to the
   setpoint's `sendto`, as thread CPU time and wall time: what this machine delivers;
 - latency: NatNet frame arrival at the companion's mocap socket (the kernel's receive stamp) →
-  SET_ATTITUDE_TARGET handed to sendto, with the loop triggered by mocap frames;
+  SET_ATTITUDE_TARGET handed to sendto, with the loop triggered by mocap frames (read on the
+  loop's thread), blocking until each frame as by default and polling the sockets the whole
+  period (`control.spin_whole_period`);
 - jitter: deviation of the loop period from nominal at 500 Hz (with the log), and the CPU share
   the whole companion process uses meanwhile: spinning the whole period
   (`control.spin_whole_period`, the setting for 500 Hz on a core of its own; the target's row)
@@ -111,7 +113,8 @@ class _Probe:
         companion.mocap._client.on_data_frame_received_event.handlers.insert(0, self._on_frame)
 
     def _on_frame(self, frame: Any) -> None:
-        """Runs on the NatNet receive thread right after the datagram of `frame` was read."""
+        """Runs where the datagram of `frame` was read (the NatNet receive thread, or the loop
+        thread with `control.trigger = "mocap"`), right after reading it."""
         # The client library keeps its sockets private; a unicast server answers the socket the
         # keep-alives come from (the command socket), multicast arrives on the data socket. The
         # datagram just read is the newest one read on either.
@@ -359,6 +362,10 @@ def main() -> None:
             tmp / "sleeping", ref, rate_hz=FAST_RATE_HZ, trigger="periodic", logged=True
         )
         reactive, _ = _fly(tmp / "reactive", ref, rate_hz=100.0, trigger="mocap", logged=True)
+        reactive_spinning, _ = _fly(
+            tmp / "reactive_spinning", ref, rate_hz=100.0, trigger="mocap", logged=True,
+            spin_whole_period=True,
+        )
     errors = _period_errors_ms(fast.starts, FAST_RATE_HZ)
     sleeping_errors = _period_errors_ms(sleeping.starts, FAST_RATE_HZ)
     figures = {
@@ -375,6 +382,8 @@ def main() -> None:
         "latency_median_ms": statistics.median(reactive.latency_ms),
         "latency_p99_ms": _pct(reactive.latency_ms, 0.99),
         "latency_frames": float(len(reactive.latency_ms)),
+        "latency_spinning_median_ms": statistics.median(reactive_spinning.latency_ms),
+        "latency_spinning_p99_ms": _pct(reactive_spinning.latency_ms, 0.99),
         "period_p99_error_ms": _pct(errors, 0.99),
         "period_late_share": _late_share(errors),
         "ticks_at_500_hz": float(len(fast.starts)),

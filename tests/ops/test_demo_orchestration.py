@@ -30,7 +30,8 @@ def _gone(pid: int) -> bool:
 
 
 def test_stop_all_escalates_until_every_child_is_gone(tmp_path: Path) -> None:
-    with ProcessGroup(tmp_path, grace_s=0.5) as group:
+    # The grace is what a loaded two-core machine needs for a Python child to act on SIGINT.
+    with ProcessGroup(tmp_path, grace_s=3.0) as group:
         polite = group.start("polite", [sys.executable, "-c", "import time; time.sleep(60)"])
         stubborn = group.start("stubborn", [sys.executable, "-c", STUBBORN])
         deadline = time.monotonic() + 10.0
