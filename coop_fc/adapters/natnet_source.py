@@ -119,6 +119,8 @@ class NatNetSource:
         self._new_frame = threading.Event()
         self._on_caller = False
         self._keep_alive_due_s = 0.0
+        self.bad_datagrams = 0  # datagrams `wait_frame` could not parse, and the last reason
+        self.last_bad_datagram = ""
         self._client.on_data_description_received_event.handlers.append(self._on_descriptions)
         self._client.on_data_frame_received_event.handlers.append(self._on_frame)
 
@@ -208,7 +210,7 @@ class NatNetSource:
                 data = sock.recv(_DATAGRAM_BYTES)
             except (BlockingIOError, InterruptedError):
                 return
-            except ConnectionResetError:
+            except ConnectionError:
                 continue  # an ICMP error of an earlier send; the next datagram may be fine
             if len(data) < 4:
                 continue
@@ -216,11 +218,20 @@ class NatNetSource:
             message_id = buffer.read_uint16()
             buffer.read_uint16()  # the payload size; the datagram's own length is what counts
             version = client.protocol_version
+            try:
+                if message_id == natnet.NatNetClient.NAT_FRAMEOFDATA:
+                    frame = natnet.DataFrame.read_from_buffer(buffer, version)
+                elif message_id == natnet.NatNetClient.NAT_MODELDEF:
+                    descriptions = natnet.DataDescriptions.read_from_buffer(buffer, version)
+                else:
+                    continue
+            except Exception as e:  # a malformed datagram must not stop the caller's loop
+                self.bad_datagrams += 1
+                self.last_bad_datagram = f"message {message_id}: {type(e).__name__}: {e}"
+                continue
             if message_id == natnet.NatNetClient.NAT_FRAMEOFDATA:
-                frame = natnet.DataFrame.read_from_buffer(buffer, version)
                 client.on_data_frame_received_event.call(frame)
-            elif message_id == natnet.NatNetClient.NAT_MODELDEF:
-                descriptions = natnet.DataDescriptions.read_from_buffer(buffer, version)
+            else:
                 client.on_data_description_received_event.call(descriptions)
 
     def missing_bodies(self) -> tuple[str, ...]:

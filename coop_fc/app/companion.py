@@ -252,9 +252,10 @@ class Companion:
         on_frames = self.cfg.control.trigger == "mocap"
         spin_frames = on_frames and self.cfg.control.spin_whole_period
         writer = None if on_frames else self._writer
-        if on_frames:  # the frame's own thread ticks on it: no hand-off between threads
+        if on_frames:  # this thread reads each frame and ticks on it: no thread hand-off
             self.mocap.receive_on_caller()
         next_s = self.clock()
+        bad_reported = 0
         switch_interval_s = sys.getswitchinterval()
         sys.setswitchinterval(min(switch_interval_s, LOOP_SWITCH_INTERVAL_S))
         try:
@@ -271,6 +272,11 @@ class Companion:
                 if on_frames:  # read the frames even after an overrun: nobody else does
                     if self.mocap.wait_frame(delay, spin=spin_frames) or delay <= 0.0:
                         next_s = self.clock()  # the frame starts the tick; the period restarts
+                    bad = self.mocap.bad_datagrams
+                    if bad > bad_reported and (bad_reported == 0 or bad - bad_reported >= 100):
+                        self.event(f"mocap datagrams skipped, unreadable ({bad} so far); last: "
+                                   f"{self.mocap.last_bad_datagram}")
+                        bad_reported = bad
                 elif delay <= 0.0:
                     next_s = self.clock()  # overran: do not try to catch up with a burst
                 else:

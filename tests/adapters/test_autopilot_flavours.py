@@ -7,6 +7,7 @@ is the verdict, its text, and what went on the wire (PARAM_SET, DO_SET_MODE, arm
 from __future__ import annotations
 
 import contextlib
+import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -24,6 +25,7 @@ from coop_fc.app.records import TOPIC_TICK, TickRecord
 from coop_fc.core import quat
 from coop_fc.flightlog.reader import open_log
 from coop_fc.flightlog.writer import LogHeader, LogWriter
+from sitl.mocap import natnet_codec
 from tests.adapters.fake_autopilot import FakeAutopilot, arducopter
 from tests.adapters.test_natnet_source import _Serve
 from tests.netutil import free_udp_port
@@ -401,13 +403,18 @@ def test_the_periodic_loop_alone_keeps_the_log_writer_off_the_time_around_each_t
 
 
 def test_the_mocap_triggered_loop_reads_each_frame_on_its_own_thread_and_ticks_on_it(
-    monkeypatch,
+    monkeypatch, caplog
 ):
     """With `control.trigger = "mocap"` the loop's thread parses the frames itself (no hand-off
     from the client library's thread) and ticks once per 120 Hz frame, above its 20 Hz
-    watchdog rate."""
+    watchdog rate; an unreadable datagram is skipped and said."""
     overrides = ("control.rate_hz=20.0", 'control.trigger="mocap"')
-    with ardupilot_companion(8, *overrides) as (companion, _ap):
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    with (
+        contextlib.closing(sender),
+        ardupilot_companion(8, *overrides) as (companion, _ap),
+        caplog.at_level("INFO"),
+    ):
         assert companion.connect() == ()
         readers: list[int] = []
         companion.mocap._client.on_data_frame_received_event.handlers.append(
@@ -421,6 +428,8 @@ def test_the_mocap_triggered_loop_reads_each_frame_on_its_own_thread_and_ticks_o
         while not ticks_run:
             time.sleep(0.001)
         first_reader = len(readers)
+        truncated = natnet_codec.packet(natnet_codec.NAT_FRAMEOFDATA, b"\x01\x00")
+        sender.sendto(truncated, companion.mocap._sockets()[0].getsockname())
         time.sleep(0.5)
         stop.set()
         loop.join(timeout=10.0)
@@ -428,3 +437,4 @@ def test_the_mocap_triggered_loop_reads_each_frame_on_its_own_thread_and_ticks_o
     assert len(readers) - first_reader > 30 and set(readers[first_reader:]) == {loop.ident}
     span_s = ticks_run[-1] - ticks_run[0]
     assert 90.0 < (len(ticks_run) - 1) / span_s < 150.0
+    assert "mocap datagrams skipped, unreadable (1 so far); last: message 7: error:" in caplog.text

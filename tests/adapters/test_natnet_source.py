@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import socket
 import threading
 import time
 
@@ -149,6 +150,31 @@ def test_frames_read_on_the_callers_thread_wake_it_and_keep_the_stream_alive():
         assert source.wait_frame(0.2) is False
         assert time.monotonic() - t1 >= 0.19
     finally:
+        source.close()
+        serve.close()
+
+
+def test_an_unreadable_datagram_read_on_the_callers_thread_is_counted_and_skipped():
+    serve = _Serve(["leader"], [((1.0, 2.0, 1.5), quat.IDENTITY)], rate_hz=120.0)
+    source = NatNetSource(["leader"], command_port=serve.server.command_port, up_axis="y")
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        source.start(timeout_s=3.0)
+        source.receive_on_caller()
+        truncated = natnet_codec.packet(natnet_codec.NAT_FRAMEOFDATA, b"\x01\x00")
+        sender.sendto(truncated, source._sockets()[0].getsockname())
+        deadline = time.monotonic() + 2.0
+        while source.bad_datagrams == 0 and time.monotonic() < deadline:
+            source.wait_frame(0.05)
+        assert source.bad_datagrams == 1
+        assert source.last_bad_datagram.startswith("message 7: error: ")  # struct.error
+        before = source.latest("leader")
+        assert source.wait_frame(0.5) is True  # the stream goes on
+        after = source.latest("leader")
+        assert before is not None and after is not None
+        assert after.frame_number > before.frame_number
+    finally:
+        sender.close()
         source.close()
         serve.close()
 

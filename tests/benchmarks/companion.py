@@ -16,7 +16,8 @@ active phase (hovering):
 - latency: NatNet frame arrival at the companion's mocap socket (the kernel's receive stamp) →
   SET_ATTITUDE_TARGET handed to sendto, with the loop triggered by mocap frames (read on the
   loop's thread), blocking until each frame as by default and polling the sockets the whole
-  period (`control.spin_whole_period`);
+  period (`control.spin_whole_period`); and its parts' medians (blocking): arrival → parsed
+  (wake-up and the library's parse), parsed → tick start, tick start → sendto;
 - jitter: deviation of the loop period from nominal at 500 Hz (with the log), and the CPU share
   the whole companion process uses meanwhile: spinning the whole period
   (`control.spin_whole_period`, the setting for 500 Hz on a core of its own; the target's row)
@@ -100,11 +101,14 @@ class _Probe:
         self.tick_wall_us: list[float] = []
         self.starts: list[float] = []
         self.latency_ms: list[float] = []
+        # Each latency's parts (ms): arrival → parsed (wake-up and the library's parse), parsed →
+        # tick start (the source's handler, the hand-off if any), tick start → sendto.
+        self.latency_parts_ms: list[tuple[float, float, float]] = []
         self.back_to_back_us: list[float] = []
         self.measuring = False
         self._repeating = False
         self._ticks = 0
-        self._arrival_s: dict[int, float] = {}
+        self._arrival_s: dict[int, tuple[float, float]] = {}  # frame → (arrival, parsed) s
         self._sent_at: tuple[float, float] | None = None  # (monotonic s, thread CPU s) at sendto
         self._last_frame: int | None = None
         self._tick = companion.tick
@@ -129,8 +133,9 @@ class _Probe:
             stamps.append(sec + nsec * 1e-9)
         if not stamps:
             return
-        offset = time.clock_gettime(time.CLOCK_REALTIME) - time.monotonic()
-        self._arrival_s[frame.prefix.frame_number] = max(stamps) - offset
+        parsed_s = time.monotonic()
+        offset = time.clock_gettime(time.CLOCK_REALTIME) - parsed_s
+        self._arrival_s[frame.prefix.frame_number] = (max(stamps) - offset, parsed_s)
 
     def on_raw(self, direction: str, t_s: float, data: bytes) -> None:
         if self._repeating:
@@ -155,9 +160,13 @@ class _Probe:
             self.starts.append(now)
             if sample is not None and sample.frame_number != self._last_frame:
                 self._last_frame = sample.frame_number
-                arrival = self._arrival_s.pop(sample.frame_number, None)
-                if arrival is not None:
+                stamps = self._arrival_s.pop(sample.frame_number, None)
+                if stamps is not None:
+                    arrival, parsed = stamps
                     self.latency_ms.append((sent_s - arrival) * 1e3)
+                    self.latency_parts_ms.append(
+                        ((parsed - arrival) * 1e3, (m0 - parsed) * 1e3, (sent_s - m0) * 1e3)
+                    )
             self._ticks += 1
             if self.back_to_back and self._ticks % BACK_TO_BACK_EVERY == 0:
                 self._back_to_back(now)
@@ -384,6 +393,10 @@ def main() -> None:
         "latency_frames": float(len(reactive.latency_ms)),
         "latency_spinning_median_ms": statistics.median(reactive_spinning.latency_ms),
         "latency_spinning_p99_ms": _pct(reactive_spinning.latency_ms, 0.99),
+        **{
+            f"latency_{part}_median_ms": statistics.median(p[i] for p in reactive.latency_parts_ms)
+            for i, part in enumerate(("arrival_to_parsed", "parsed_to_tick", "tick_to_send"))
+        },
         "period_p99_error_ms": _pct(errors, 0.99),
         "period_late_share": _late_share(errors),
         "ticks_at_500_hz": float(len(fast.starts)),

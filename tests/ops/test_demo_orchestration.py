@@ -19,6 +19,10 @@ pytestmark = pytest.mark.process
 
 STUBBORN = ("import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
             "print('ready', flush=True); time.sleep(60)")
+# Handles SIGINT as the project's processes do, by installing its handler: a child inherits an
+# ignored SIGINT (as a shell's background job has it) and Python then installs none of its own.
+POLITE = ("import signal, time; signal.signal(signal.SIGINT, signal.default_int_handler); "
+          "print('ready', flush=True); time.sleep(60)")
 
 
 def _gone(pid: int) -> bool:
@@ -30,12 +34,13 @@ def _gone(pid: int) -> bool:
 
 
 def test_stop_all_escalates_until_every_child_is_gone(tmp_path: Path) -> None:
-    # The grace is what a loaded two-core machine needs for a Python child to act on SIGINT.
-    with ProcessGroup(tmp_path, grace_s=3.0) as group:
-        polite = group.start("polite", [sys.executable, "-c", "import time; time.sleep(60)"])
+    with ProcessGroup(tmp_path, grace_s=0.5) as group:
+        polite = group.start("polite", [sys.executable, "-c", POLITE])
         stubborn = group.start("stubborn", [sys.executable, "-c", STUBBORN])
         deadline = time.monotonic() + 10.0
-        while "ready" not in stubborn.log_path.read_text() and time.monotonic() < deadline:
+        while time.monotonic() < deadline and not all(
+            "ready" in c.log_path.read_text() for c in (polite, stubborn)
+        ):
             time.sleep(0.02)
         assert group.first_exited() is None
     assert polite.popen.returncode == -2          # SIGINT was enough
