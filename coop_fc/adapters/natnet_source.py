@@ -2,9 +2,12 @@
 
 Unicast by default: the client sends keep-alives from its own ephemeral port and the server
 answers every client that did, so several companions on one host each get the whole stream
-(DESIGN.md §6). The server's up axis (Motive streams Y-up unless set to Z-up) is converted to ENU
-here and nowhere else; body axes are converted the same way, so a body defined in Motive with
-its x axis forward comes out FLU.
+(DESIGN.md §6). The client library makes the connection and parses the packets; the datagrams
+are read here, by a receive thread of ours or by the caller's own thread (`receive_on_caller`),
+so that an unreadable datagram is skipped and counted rather than ending the stream, and the
+keep-alive goes out at its own period. The server's up axis (Motive streams Y-up unless set to
+Z-up) is converted to ENU here and nowhere else; body axes are converted the same way, so a body
+defined in Motive with its x axis forward comes out FLU.
 
 Each sample carries the receiver's monotonic stamp (s) and, when the server sends NatNet ≥ 3
 high-resolution stamps, the server-side latency (camera mid-exposure → transmit) in the server's
@@ -32,9 +35,10 @@ from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
 
 UpAxis = Literal["y", "z"]
-# Unicast keep-alive period when frames are read on the caller's thread, s (Motive and the
-# in-repo server drop a unicast client after seconds of silence).
+# Unicast keep-alive period, s (Motive and the in-repo server drop a unicast client after
+# seconds of silence).
 KEEP_ALIVE_PERIOD_S = 0.1
+_READER_WAIT_S = 0.1  # the receive thread's wait, s: how soon it sees `close`
 _DATAGRAM_BYTES = 64 * 1024
 _RATE_WINDOW_S = 1.0
 # Frame time over which the server's clock rate is measured before latencies get seconds, s.
@@ -118,7 +122,10 @@ class NatNetSource:
         self.server_clock_hz: float | None = None
         self._new_frame = threading.Event()
         self._on_caller = False
+        self._reader: threading.Thread | None = None
+        self._reader_stop = threading.Event()
         self._keep_alive_due_s = 0.0
+        self._body_frames = 0  # frames that brought a configured body (read by `_receive`)
         self.bad_datagrams = 0  # datagrams `wait_frame` could not parse, and the last reason
         self.last_bad_datagram = ""
         self._client.on_data_description_received_event.handlers.append(self._on_descriptions)
@@ -133,7 +140,9 @@ class NatNetSource:
                 f"no NatNet server answered at {self._client.server_ip_address}:"
                 f"{self._client.command_port} within {timeout_s:.1f} s ({e!r})"
             ) from None
-        self._client.run_async()
+        self._reader_stop.clear()
+        self._reader = threading.Thread(target=self._read_loop, name="natnet-reader", daemon=True)
+        self._reader.start()
         deadline = time.monotonic() + timeout_s
         while not self._described.is_set() and time.monotonic() < deadline:
             self._client.request_modeldef()
@@ -150,17 +159,17 @@ class NatNetSource:
             )
 
     def close(self) -> None:
+        self._stop_reader()
         self._client.shutdown()
 
     def receive_on_caller(self) -> None:
-        """Stop the client's receive threads: from now on frames are read only in `wait_frame`,
-        on the calling thread, so a frame starts the caller's work without a thread hand-off.
+        """Stop the receive thread: from now on frames are read only in `wait_frame`, on the
+        calling thread, so a frame starts the caller's work without a thread hand-off.
 
         Call it just before the caller's loop: frames that wait in the socket meanwhile all get
         the stamp of the `wait_frame` that reads them."""
-        self._client.stop_async()
+        self._stop_reader()
         self._on_caller = True
-        self._keep_alive_due_s = time.monotonic()
 
     def wait_frame(self, timeout_s: float, *, spin: bool = False) -> bool:
         """Block until a frame with a configured body arrives (True) or `timeout_s` passes.
@@ -168,12 +177,28 @@ class NatNetSource:
         After `receive_on_caller`, this reads and parses every datagram waiting, here; with
         `spin` it polls the sockets instead of sleeping, so the core stays warm for the tick (a
         core of the caller's own)."""
-        if not self._on_caller:
-            arrived = self._new_frame.wait(timeout_s)
-            self._new_frame.clear()
-            return arrived
+        if self._on_caller:
+            return self._receive(timeout_s, spin)
+        arrived = self._new_frame.wait(timeout_s)
         self._new_frame.clear()
+        return arrived
+
+    def _read_loop(self) -> None:
+        """The receive thread (from `start` until `receive_on_caller` or `close`)."""
+        while not self._reader_stop.is_set():
+            self._receive(_READER_WAIT_S, spin=False)
+
+    def _stop_reader(self) -> None:
+        self._reader_stop.set()
+        if self._reader is not None:
+            self._reader.join()
+            self._reader = None
+
+    def _receive(self, timeout_s: float, spin: bool) -> bool:
+        """Read and parse every datagram that arrives until one brings a configured body (True)
+        or `timeout_s` passes; keep the unicast stream alive."""
         sockets = self._sockets()
+        seen = self._body_frames
         deadline_s = time.monotonic() + timeout_s
         while True:
             wait_s = 0.0 if spin else max(deadline_s - time.monotonic(), 0.0)
@@ -181,12 +206,12 @@ class NatNetSource:
             for sock in ready:
                 self._read_waiting(sock)
             now = time.monotonic()
-            if self._new_frame.is_set() or now >= deadline_s:
+            if self._body_frames != seen or now >= deadline_s:
                 break
         if now >= self._keep_alive_due_s and not self._client.use_multicast:
             self._client.send_request(natnet.NatNetClient.NAT_KEEPALIVE)
             self._keep_alive_due_s = now + KEEP_ALIVE_PERIOD_S
-        return self._new_frame.is_set()
+        return self._body_frames != seen
 
     def _sockets(self) -> tuple[socket.socket, ...]:
         """The client's command and data sockets (unicast frames come to the command socket,
@@ -201,9 +226,10 @@ class NatNetSource:
 
     def _read_waiting(self, sock: socket.socket) -> None:
         """Parse every datagram waiting on `sock` with the client's parsers and pass frames and
-        descriptions to the client's handlers, as its receive threads do (but without their
-        keep-alive per datagram: each one wakes the server, on a shared machine a ~0.2 ms stall
-        of this thread)."""
+        descriptions to the client's handlers, as the client's own receive threads would. Not
+        those threads: they send a keep-alive per datagram (each wakes the server: on a shared
+        machine a ~0.2 ms stall of the reader), and an unreadable datagram ends them, and with
+        them the mocap stream, for good."""
         client = self._client
         while True:
             try:
@@ -266,7 +292,7 @@ class NatNetSource:
             self.server_clock_hz = (exposure_ticks - origin[1]) / elapsed_s
         return self.server_clock_hz
 
-    # -- natnet callbacks (its receive thread) ---------------------------------------------------
+    # -- natnet callbacks (the receive thread, or the caller's) ------------------------------------
 
     def _on_descriptions(self, descriptions: Any) -> None:
         names = {rb.id_num: rb.name for rb in descriptions.rigid_bodies if rb.name}
@@ -305,4 +331,5 @@ class NatNetSource:
                 self._latest[sample.body] = sample
                 self._stamps[sample.body].append(now)
         if samples:
+            self._body_frames += 1
             self._new_frame.set()

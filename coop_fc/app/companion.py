@@ -269,14 +269,14 @@ class Companion:
                     break
                 next_s += period
                 delay = next_s - self.clock()
+                bad = self.mocap.bad_datagrams
+                if bad > bad_reported and (bad_reported == 0 or bad - bad_reported >= 100):
+                    self.event(f"mocap datagrams skipped, unreadable ({bad} so far); last: "
+                               f"{self.mocap.last_bad_datagram}")
+                    bad_reported = bad
                 if on_frames:  # read the frames even after an overrun: nobody else does
                     if self.mocap.wait_frame(delay, spin=spin_frames) or delay <= 0.0:
                         next_s = self.clock()  # the frame starts the tick; the period restarts
-                    bad = self.mocap.bad_datagrams
-                    if bad > bad_reported and (bad_reported == 0 or bad - bad_reported >= 100):
-                        self.event(f"mocap datagrams skipped, unreadable ({bad} so far); last: "
-                                   f"{self.mocap.last_bad_datagram}")
-                        bad_reported = bad
                 elif delay <= 0.0:
                     next_s = self.clock()  # overran: do not try to catch up with a burst
                 else:

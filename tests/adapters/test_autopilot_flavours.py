@@ -438,3 +438,26 @@ def test_the_mocap_triggered_loop_reads_each_frame_on_its_own_thread_and_ticks_o
     span_s = ticks_run[-1] - ticks_run[0]
     assert 90.0 < (len(ticks_run) - 1) / span_s < 150.0
     assert "mocap datagrams skipped, unreadable (1 so far); last: message 7: error:" in caplog.text
+
+
+def test_an_unreadable_mocap_datagram_is_said_and_the_periodic_loop_keeps_its_mocap(caplog):
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    with (
+        contextlib.closing(sender),
+        ardupilot_companion(8, "control.rate_hz=100.0") as (companion, _ap),
+        caplog.at_level("INFO"),
+    ):
+        assert companion.connect() == ()
+        stop = threading.Event()
+        loop = threading.Thread(target=companion.loop, args=(stop,))
+        loop.start()
+        truncated = natnet_codec.packet(natnet_codec.NAT_FRAMEOFDATA, b"\x01\x00")
+        sender.sendto(truncated, companion.mocap._sockets()[0].getsockname())
+        time.sleep(0.3)
+        sample = companion.mocap.latest("leader")
+        age_s = None if sample is None else time.monotonic() - sample.received_s
+        stop.set()
+        loop.join(timeout=10.0)
+    assert not loop.is_alive()
+    assert "mocap datagrams skipped, unreadable (1 so far); last: message 7: error:" in caplog.text
+    assert age_s is not None and age_s < 0.05  # frames still arrive, at 120 Hz

@@ -123,15 +123,15 @@ def test_server_latency_in_seconds_once_the_server_clock_rate_is_measured():
 
 
 def test_frames_read_on_the_callers_thread_wake_it_and_keep_the_stream_alive():
-    """After `receive_on_caller` the library's threads are gone; `wait_frame` wakes on each
-    frame, updates the pose and keeps the unicast stream alive at its own period (not one
-    keep-alive per datagram), and times out once the server goes quiet."""
+    """After `receive_on_caller` the receive thread is gone; `wait_frame` wakes on each frame,
+    updates the pose and keeps the unicast stream alive at its own period (not one keep-alive
+    per datagram), and times out once the server goes quiet."""
     serve = _Serve(["leader"], [((1.0, 2.0, 1.5), quat.IDENTITY)], rate_hz=120.0)
     source = NatNetSource(["leader"], command_port=serve.server.command_port, up_axis="y")
     try:
         source.start(timeout_s=3.0)
         source.receive_on_caller()
-        assert not source._client.running_asynchronously
+        assert source._reader is None and not source._client.running_asynchronously
         keep_alives0 = serve.server.counters.keep_alives
         woken, t0 = 0, time.monotonic()
         while time.monotonic() - t0 < 2.0:
@@ -154,16 +154,22 @@ def test_frames_read_on_the_callers_thread_wake_it_and_keep_the_stream_alive():
         serve.close()
 
 
-def test_an_unreadable_datagram_read_on_the_callers_thread_is_counted_and_skipped():
+@pytest.mark.parametrize("reader", ["receive thread", "caller"])
+def test_an_unreadable_datagram_is_counted_and_skipped_and_the_stream_goes_on(reader):
+    """The client library's own receive thread would end on it, and the stream with it."""
     serve = _Serve(["leader"], [((1.0, 2.0, 1.5), quat.IDENTITY)], rate_hz=120.0)
     source = NatNetSource(["leader"], command_port=serve.server.command_port, up_axis="y")
     sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         source.start(timeout_s=3.0)
-        source.receive_on_caller()
+        if reader == "caller":
+            source.receive_on_caller()
+        deadline = time.monotonic() + 2.0
+        while source.latest("leader") is None and time.monotonic() < deadline:
+            source.wait_frame(0.05)
         truncated = natnet_codec.packet(natnet_codec.NAT_FRAMEOFDATA, b"\x01\x00")
         sender.sendto(truncated, source._sockets()[0].getsockname())
-        deadline = time.monotonic() + 2.0
+        deadline += 2.0
         while source.bad_datagrams == 0 and time.monotonic() < deadline:
             source.wait_frame(0.05)
         assert source.bad_datagrams == 1
