@@ -126,7 +126,7 @@ class NatNetSource:
         self._reader_stop = threading.Event()
         self._keep_alive_due_s = 0.0
         self._body_frames = 0  # frames that brought a configured body (read by `_receive`)
-        self.bad_datagrams = 0  # datagrams `wait_frame` could not parse, and the last reason
+        self.bad_datagrams = 0  # datagrams that could not be read, and the last reason
         self.last_bad_datagram = ""
         self._client.on_data_description_received_event.handlers.append(self._on_descriptions)
         self._client.on_data_frame_received_event.handlers.append(self._on_frame)
@@ -247,18 +247,13 @@ class NatNetSource:
             try:
                 if message_id == natnet.NatNetClient.NAT_FRAMEOFDATA:
                     frame = natnet.DataFrame.read_from_buffer(buffer, version)
+                    client.on_data_frame_received_event.call(frame)
                 elif message_id == natnet.NatNetClient.NAT_MODELDEF:
                     descriptions = natnet.DataDescriptions.read_from_buffer(buffer, version)
-                else:
-                    continue
-            except Exception as e:  # a malformed datagram must not stop the caller's loop
+                    client.on_data_description_received_event.call(descriptions)
+            except Exception as e:  # one datagram, counted and said: never the end of the stream
                 self.bad_datagrams += 1
                 self.last_bad_datagram = f"message {message_id}: {type(e).__name__}: {e}"
-                continue
-            if message_id == natnet.NatNetClient.NAT_FRAMEOFDATA:
-                client.on_data_frame_received_event.call(frame)
-            else:
-                client.on_data_description_received_event.call(descriptions)
 
     def missing_bodies(self) -> tuple[str, ...]:
         with self._lock:
