@@ -234,11 +234,12 @@ class NatNetSource:
         while True:
             try:
                 data = sock.recv(_DATAGRAM_BYTES)
-            except (BlockingIOError, InterruptedError):
+            except BlockingIOError:
                 return
             except ConnectionError:
                 continue  # an ICMP error of an earlier send; the next datagram may be fine
             if len(data) < 4:
+                self._skip(f"{len(data)} bytes, shorter than a NatNet header")
                 continue
             buffer = PacketBuffer(data)
             message_id = buffer.read_uint16()
@@ -252,8 +253,11 @@ class NatNetSource:
                     descriptions = natnet.DataDescriptions.read_from_buffer(buffer, version)
                     client.on_data_description_received_event.call(descriptions)
             except Exception as e:  # one datagram, counted and said: never the end of the stream
-                self.bad_datagrams += 1
-                self.last_bad_datagram = f"message {message_id}: {type(e).__name__}: {e}"
+                self._skip(f"message {message_id}: {type(e).__name__}: {e}")
+
+    def _skip(self, reason: str) -> None:
+        self.bad_datagrams += 1
+        self.last_bad_datagram = reason
 
     def missing_bodies(self) -> tuple[str, ...]:
         with self._lock:

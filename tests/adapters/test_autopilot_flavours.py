@@ -406,8 +406,8 @@ def test_the_mocap_triggered_loop_reads_each_frame_on_its_own_thread_and_ticks_o
     monkeypatch, caplog
 ):
     """With `control.trigger = "mocap"` the loop's thread parses the frames itself (no hand-off
-    from the client library's thread) and ticks once per 120 Hz frame, above its 20 Hz
-    watchdog rate; an unreadable datagram is skipped and said."""
+    from a receive thread) and ticks once per 120 Hz frame, above its 20 Hz watchdog rate; an
+    unreadable datagram is skipped and said."""
     overrides = ("control.rate_hz=20.0", 'control.trigger="mocap"')
     sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     with (

@@ -131,7 +131,7 @@ def test_frames_read_on_the_callers_thread_wake_it_and_keep_the_stream_alive():
     try:
         source.start(timeout_s=3.0)
         source.receive_on_caller()
-        assert source._reader is None and not source._client.running_asynchronously
+        assert source._reader is None
         keep_alives0 = serve.server.counters.keep_alives
         woken, t0 = 0, time.monotonic()
         while time.monotonic() - t0 < 2.0:
@@ -179,6 +179,12 @@ def test_an_unreadable_datagram_is_counted_and_skipped_and_the_stream_goes_on(re
         after = source.latest("leader")
         assert before is not None and after is not None
         assert after.frame_number > before.frame_number
+        sender.sendto(b"\x07\x00", source._sockets()[0].getsockname())  # not even a header
+        deadline = time.monotonic() + 2.0
+        while source.bad_datagrams == 1 and time.monotonic() < deadline:
+            source.wait_frame(0.05)
+        assert source.bad_datagrams == 2
+        assert source.last_bad_datagram == "2 bytes, shorter than a NatNet header"
     finally:
         sender.close()
         source.close()
