@@ -331,4 +331,5 @@ class NatNetSource:
                 self._stamps[sample.body].append(now)
         if samples:
             self._body_frames += 1
-            self._new_frame.set()
+            if not self._on_caller:  # the receive thread's frames wake `wait_frame`
+                self._new_frame.set()

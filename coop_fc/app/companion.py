@@ -69,6 +69,7 @@ _FAILED_TICKS_LOGGED = 5
 # made the fewest late periods at 500 Hz (docs/companion.md, Timing).
 LOOP_SWITCH_INTERVAL_S = 0.00005
 MOCAP_RATE_PERIOD_S = 0.5
+REPORT_EVERY = 100  # a fault that repeats (echo mismatch, unreadable datagram) is said this often
 # The flight log's writer thread stays off the interpreter from this long before each periodic
 # deadline (the loop wakes `control.spin_s` before it) to this long after (the tick's ~0.1 ms),
 # each at most a quarter of the period: the writer keeps at least half of every period.
@@ -139,7 +140,7 @@ class _Loop:
     load_rest_z_m: float | None = None  # the load body's height before take-off
     load_down: bool = False  # landing: the load rests on the floor again
     failed_ticks: int = 0
-    echo_mismatches: int = 0
+    echo_mismatches_said: int = 0  # the count of the last report (`report_due`)
     timesync_converged: bool = False
 
 
@@ -270,7 +271,7 @@ class Companion:
                 next_s += period
                 delay = next_s - self.clock()
                 bad = self.mocap.bad_datagrams
-                if bad > bad_reported and (bad_reported == 0 or bad - bad_reported >= 100):
+                if report_due(bad, bad_reported):
                     self.event(f"mocap datagrams skipped, unreadable ({bad} so far); last: "
                                f"{self.mocap.last_bad_datagram}")
                     bad_reported = bad
@@ -294,13 +295,13 @@ class Companion:
         t0 = time.perf_counter()
         tel = self.link.telemetry()
         own = self.mocap.latest(self.cfg.vehicle.id)
-        if tel.echo_mismatches != st.echo_mismatches:
-            if st.echo_mismatches == 0 or tel.echo_mismatches % 100 == 0:
-                self.event(
-                    f"the autopilot's ATTITUDE_TARGET differs from what was sent "
-                    f"({tel.echo_mismatches} times): check the link and the autopilot's mode"
-                )
-            st.echo_mismatches = tel.echo_mismatches
+        mismatches, said = tel.echo_mismatches, st.echo_mismatches_said
+        if mismatches != said and report_due(mismatches, said):
+            self.event(
+                f"the autopilot's ATTITUDE_TARGET differs from what was sent "
+                f"({mismatches} times): check the link and the autopilot's mode"
+            )
+            st.echo_mismatches_said = mismatches
         if tel.timesync_converged != st.timesync_converged:
             st.timesync_converged = tel.timesync_converged
             self._timesync_event(tel)
@@ -711,6 +712,12 @@ class Companion:
                     reason=text,
                 )
             )
+
+
+def report_due(count: int, said: int) -> bool:
+    """Whether a growing fault count is to be said again: at its first, then once it has grown
+    by REPORT_EVERY since it was last said (`said`), however far it jumped between two looks."""
+    return count > said and (said == 0 or count - said >= REPORT_EVERY)
 
 
 def sleep_until(deadline_s: float, spin_s: float, clock: Callable[[], float]) -> None:
