@@ -2,8 +2,8 @@
 
 Unicast by default: the client sends keep-alives from its own ephemeral port and the server
 answers every client that did, so several companions on one host each get the whole stream
-(DESIGN.md §6). The client library makes the connection and parses the packets; the datagrams
-are read here, by a receive thread of ours or by the caller's own thread (`receive_on_caller`),
+(DESIGN.md §6). The client library makes the connection and parses the packets (with cached
+arguments, `natnet_parse`); the datagrams are read here, by a receive thread of ours or by the caller's own thread (`receive_on_caller`),
 so that an unreadable datagram is skipped and counted rather than ending the stream, and the
 keep-alive goes out at its own period. The server's up axis (Motive streams Y-up unless set to
 Z-up) is converted to ENU here and nowhere else; body axes are converted the same way, so a body
@@ -29,8 +29,8 @@ from collections.abc import Sequence
 from typing import Any, Literal
 
 import natnet
-from natnet.packet_buffer import PacketBuffer
 
+from coop_fc.adapters.natnet_parse import CachedBuffer, CachedVersion
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
 
@@ -125,6 +125,7 @@ class NatNetSource:
         self._reader: threading.Thread | None = None
         self._reader_stop = threading.Event()
         self._keep_alive_due_s = 0.0
+        self._version: tuple[Any, CachedVersion | None] = (None, None)  # client's, ours
         self._body_frames = 0  # frames that brought a configured body (read by `_receive`)
         self.bad_datagrams = 0  # datagrams that could not be read, and the last reason
         self.last_bad_datagram = ""
@@ -241,10 +242,10 @@ class NatNetSource:
             if len(data) < 4:
                 self._skip(f"{len(data)} bytes, shorter than a NatNet header")
                 continue
-            buffer = PacketBuffer(data)
+            buffer = CachedBuffer(data)
             message_id = buffer.read_uint16()
             buffer.read_uint16()  # the payload size; the datagram's own length is what counts
-            version = client.protocol_version
+            version = self._parse_version()
             try:
                 if message_id == natnet.NatNetClient.NAT_FRAMEOFDATA:
                     frame = natnet.DataFrame.read_from_buffer(buffer, version)
@@ -254,6 +255,15 @@ class NatNetSource:
                     client.on_data_description_received_event.call(descriptions)
             except Exception as e:  # one datagram, counted and said: never the end of the stream
                 self._skip(f"message {message_id}: {type(e).__name__}: {e}")
+
+    def _parse_version(self) -> CachedVersion | None:
+        """The protocol version the client negotiated, as the parsers' cached comparator."""
+        negotiated = self._client.protocol_version
+        seen, cached = self._version
+        if negotiated is not seen:
+            cached = CachedVersion(negotiated) if negotiated is not None else None
+            self._version = (negotiated, cached)
+        return cached
 
     def _skip(self, reason: str) -> None:
         self.bad_datagrams += 1
