@@ -29,7 +29,9 @@ active phase (hovering):
   sleeps, so any code run once per period costs several times its back-to-back figure; these rows
   say by how much here. And a bare 500 Hz loop with nothing in it, waiting as the companion
   waits (`companion.sleep_until`) and spinning the whole period: the period error the machine
-  alone makes.
+  alone makes; and a bare relay of the SITL's NatNet frames (each frame's arrival → a fixed
+  datagram handed to sendto, nothing in between), blocking and polling: the part of the latency
+  target the machine takes before any parse or tick.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ import contextlib
 import fcntl
 import itertools
 import math
+import select
 import socket
 import statistics
 import struct
@@ -51,7 +54,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from coop_fc.adapters.mavlink_link import MavlinkLink
-from coop_fc.adapters.natnet_source import NatNetSource
+from coop_fc.adapters.natnet_source import KEEP_ALIVE_PERIOD_S, NatNetSource
 from coop_fc.adapters.team_link import TeamLink
 from coop_fc.app.companion import Companion, sleep_until
 from coop_fc.app.config import CompanionConfig, ControlSection, load_config
@@ -77,6 +80,8 @@ SIOCGSTAMPNS = 0x8907  # linux/sockios.h: receive time of the last datagram read
 FAST_RATE_HZ = 500.0
 LATE_MS = 0.2  # a period this far off nominal counts as late (the jitter target)
 BARE_LOOP_S = 5.0
+BARE_RELAY_S = 8.0
+NAT_KEEPALIVE = 10  # NatNet message id
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -119,23 +124,13 @@ class _Probe:
     def _on_frame(self, frame: Any) -> None:
         """Runs where the datagram of `frame` was read (the NatNet receive thread, or the loop
         thread with `control.trigger = "mocap"`), right after reading it."""
-        # The client library keeps its sockets private; a unicast server answers the socket the
-        # keep-alives come from (the command socket), multicast arrives on the data socket. The
-        # datagram just read is the newest one read on either.
-        client = self.c.mocap._client
-        stamps = []
-        for sock in (client._NatNetClient__command_socket, client._NatNetClient__data_socket):
-            try:
-                raw = fcntl.ioctl(sock.fileno(), SIOCGSTAMPNS, bytes(16))
-            except OSError:
-                continue  # nothing read yet; the first call switches the kernel's stamping on
-            sec, nsec = struct.unpack("qq", raw)
-            stamps.append(sec + nsec * 1e-9)
-        if not stamps:
-            return
+        # The source's sockets: a unicast server answers the socket the keep-alives come from
+        # (the command socket), multicast arrives on the data socket. The datagram just read is
+        # the newest one read on either.
         parsed_s = time.monotonic()
-        offset = time.clock_gettime(time.CLOCK_REALTIME) - parsed_s
-        self._arrival_s[frame.prefix.frame_number] = (max(stamps) - offset, parsed_s)
+        stamps = [s for s in map(_kernel_arrival_s, self.c.mocap._sockets()) if s is not None]
+        if stamps:
+            self._arrival_s[frame.prefix.frame_number] = (max(stamps), parsed_s)
 
     def on_raw(self, direction: str, t_s: float, data: bytes) -> None:
         if self._repeating:
@@ -257,6 +252,62 @@ def _bare_loop_errors_ms(spin_s: float) -> list[float]:
     return _period_errors_ms(starts, FAST_RATE_HZ)
 
 
+def _kernel_arrival_s(sock: socket.socket) -> float | None:
+    """The kernel's receive time of the last datagram read on `sock`, on time.monotonic."""
+    try:
+        raw = fcntl.ioctl(sock.fileno(), SIOCGSTAMPNS, bytes(16))
+    except OSError:
+        return None  # nothing read yet; the first call switches the kernel's stamping on
+    sec, nsec = struct.unpack("qq", raw)
+    return sec + nsec * 1e-9 - (time.clock_gettime(time.CLOCK_REALTIME) - time.monotonic())
+
+
+def _bare_relay_latency_ms(tmp: Path, *, spin: bool) -> list[float]:
+    """NatNet frame arrival → a fixed datagram handed to sendto, with nothing in between (no
+    parse, no tick): a raw unicast client of the SITL process, waiting in `select` as the
+    mocap-triggered loop does (or polling, with `spin`), alone in this process while the SITL
+    runs. What this machine leaves of the latency target to any Python process."""
+    _progress("relaying bare NatNet frames" + (", spinning" if spin else ""))
+    wait_s = 0.0 if spin else KEEP_ALIVE_PERIOD_S
+    sitl = start_sitl(tmp)
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    latencies: list[float] = []
+    try:
+        rx.bind(("127.0.0.1", 0))
+        sink.bind(("127.0.0.1", 0))
+        rx.setblocking(False)
+        sink.setblocking(False)
+        server, sink_address = ("127.0.0.1", sitl.natnet_port), sink.getsockname()
+        keep_alive, payload = struct.pack("<HH", NAT_KEEPALIVE, 0), bytes(53)
+        keep_alive_s = 0.0
+        end_s = time.monotonic() + 1.0 + BARE_RELAY_S
+        measure_from_s = end_s - BARE_RELAY_S
+        while (now := time.monotonic()) < end_s:
+            if now >= keep_alive_s:
+                rx.sendto(keep_alive, server)
+                keep_alive_s = now + KEEP_ALIVE_PERIOD_S
+            ready, _, _ = select.select([rx], [], [], wait_s)
+            while ready:
+                try:
+                    rx.recv(65536)
+                except BlockingIOError:
+                    break
+                arrival_s = _kernel_arrival_s(rx)
+                sink.sendto(payload, sink_address)
+                sent_s = time.monotonic()
+                if arrival_s is not None and arrival_s >= measure_from_s:
+                    latencies.append((sent_s - arrival_s) * 1e3)
+            with contextlib.suppress(BlockingIOError):
+                while True:
+                    sink.recv(512)
+    finally:
+        rx.close()
+        sink.close()
+        sitl.stop()
+    return latencies
+
+
 def _platform(ref: _ReferenceWorkload) -> dict[str, float]:
     """The reference workload back to back and after idle gaps (medians, µs); the bare loop's
     period error waiting as the companion does and spinning the whole period."""
@@ -375,6 +426,8 @@ def main() -> None:
             tmp / "reactive_spinning", ref, rate_hz=100.0, trigger="mocap", logged=True,
             spin_whole_period=True,
         )
+        relay = _bare_relay_latency_ms(tmp / "relay", spin=False)
+        relay_spinning = _bare_relay_latency_ms(tmp / "relay_spinning", spin=True)
     errors = _period_errors_ms(fast.starts, FAST_RATE_HZ)
     sleeping_errors = _period_errors_ms(sleeping.starts, FAST_RATE_HZ)
     figures = {
@@ -397,6 +450,10 @@ def main() -> None:
             f"latency_{part}_median_ms": statistics.median(p[i] for p in reactive.latency_parts_ms)
             for i, part in enumerate(("arrival_to_parsed", "parsed_to_tick", "tick_to_send"))
         },
+        "bare_relay_latency_median_ms": statistics.median(relay),
+        "bare_relay_latency_p99_ms": _pct(relay, 0.99),
+        "bare_relay_spinning_latency_median_ms": statistics.median(relay_spinning),
+        "bare_relay_spinning_latency_p99_ms": _pct(relay_spinning, 0.99),
         "period_p99_error_ms": _pct(errors, 0.99),
         "period_late_share": _late_share(errors),
         "ticks_at_500_hz": float(len(fast.starts)),
