@@ -3,11 +3,12 @@
 Unicast by default: the client sends keep-alives from its own ephemeral port and the server
 answers every client that did, so several companions on one host each get the whole stream
 (DESIGN.md §6). The client library makes the connection and parses the packets (with cached
-arguments, `natnet_parse`); the datagrams are read here, by a receive thread of ours or by the caller's own thread (`receive_on_caller`),
-so that an unreadable datagram is skipped and counted rather than ending the stream, and the
-keep-alive goes out at its own period. The server's up axis (Motive streams Y-up unless set to
-Z-up) is converted to ENU here and nowhere else; body axes are converted the same way, so a body
-defined in Motive with its x axis forward comes out FLU.
+arguments, `natnet_parse`); the datagrams are read here, by a receive thread of ours or by the
+caller's own thread (`receive_on_caller`), so that an unreadable datagram is skipped and counted
+rather than ending the stream, and the keep-alive goes out at its own period. The server's up
+axis (Motive streams Y-up unless set to Z-up) is converted to ENU here and nowhere else; body
+axes are converted the same way, so a body defined in Motive with its x axis forward comes out
+FLU.
 
 Each sample carries the receiver's monotonic stamp (s) and, when the server sends NatNet ≥ 3
 high-resolution stamps, the server-side latency (camera mid-exposure → transmit) in the server's
