@@ -32,15 +32,15 @@ class CachedVersion(natnet.Version):
 
     def __init__(self, version: natnet.Version) -> None:
         super().__init__(*version.components)
-        self._mine: tuple[int, ...] = tuple(version.components)
         self._order: dict[tuple[int, ...], int] = {}  # other's components → -1, 0, 1
 
     def _compare(self, other: natnet.Version) -> int:
         theirs = other.components
         order = self._order.get(theirs)
         if order is None:
-            n = min(len(self._mine), len(theirs))
-            a, b = self._mine[:n], theirs[:n]
+            mine = self.components
+            n = min(len(mine), len(theirs))
+            a, b = mine[:n], theirs[:n]
             order = self._order[theirs] = (a > b) - (a < b)
         return order
 

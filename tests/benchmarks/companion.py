@@ -61,6 +61,7 @@ from coop_fc.app.config import CompanionConfig, ControlSection, load_config
 from coop_fc.app.supervisor import Phase
 from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
 from coop_fc.flightlog.writer import LogHeader, LogWriter
+from sitl.mocap import natnet_codec
 from tests.netutil import unique_team
 from tests.sitl_process.conftest import REPO, start_sitl
 
@@ -81,7 +82,9 @@ FAST_RATE_HZ = 500.0
 LATE_MS = 0.2  # a period this far off nominal counts as late (the jitter target)
 BARE_LOOP_S = 5.0
 BARE_RELAY_S = 8.0
-NAT_KEEPALIVE = 10  # NatNet message id
+# A SET_ATTITUDE_TARGET frame on the wire: MAVLink 2 header 10 + payload 39 (the trailing zero
+# extension trimmed) + checksum 2; the bare relay sends a datagram this long.
+SETPOINT_FRAME_BYTES = 51
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -279,7 +282,8 @@ def _bare_relay_latency_ms(tmp: Path, *, spin: bool) -> list[float]:
         rx.setblocking(False)
         sink.setblocking(False)
         server, sink_address = ("127.0.0.1", sitl.natnet_port), sink.getsockname()
-        keep_alive, payload = struct.pack("<HH", NAT_KEEPALIVE, 0), bytes(53)
+        keep_alive = natnet_codec.packet(natnet_codec.NAT_KEEPALIVE, b"")
+        payload = bytes(SETPOINT_FRAME_BYTES)
         keep_alive_s = 0.0
         end_s = time.monotonic() + 1.0 + BARE_RELAY_S
         measure_from_s = end_s - BARE_RELAY_S
