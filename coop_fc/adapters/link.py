@@ -112,6 +112,15 @@ class AutopilotLink(Protocol):
 
     def telemetry(self) -> Telemetry: ...
 
+    def receive_on_caller(self) -> None:
+        """Read the autopilot's messages only in `read_waiting`, on the calling thread."""
+
+    def read_waiting(self) -> None:
+        """After `receive_on_caller`: handle every message waiting, without blocking."""
+
+    def receive_on_thread(self) -> None:
+        """Read the autopilot's messages on the link's own thread again (the default)."""
+
     def send_attitude_target(self, q_enu_flu: Quat, thrust: float, time_boot_ms: int) -> None: ...
 
     def send_mocap(

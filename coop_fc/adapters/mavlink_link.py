@@ -73,6 +73,7 @@ _ECHO_THRUST_TOLERANCE = 0.01
 _ECHO_HISTORY = 64
 _ECHO_PERSISTENT = 3  # consecutive disagreeing echoes that count as one mismatch
 _HEARTBEAT_PERIOD_S = 1.0
+_READER_WAIT_S = 0.1  # the receive thread's wait per recv: how soon it sees a stop
 _TIMESYNC_PENDING = 16  # requests whose reply is still matched (older ones are late anyway)
 
 
@@ -177,7 +178,7 @@ class MavlinkLink:
         ).frame
         self.timesync_rate_hz = timesync_rate_hz
         self._timesync_params = timesync_params or timesync.TimesyncParams()
-        self._timesync = timesync.TimesyncState()  # reader thread only
+        self._timesync = timesync.TimesyncState()  # the reading thread only
         self._timesync_pending: collections.deque[int] = collections.deque(
             maxlen=_TIMESYNC_PENDING
         )
@@ -201,6 +202,8 @@ class MavlinkLink:
         self._echo_bad_run = 0
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
+        self._reader: threading.Thread | None = None  # None: read by `read_waiting` callers
+        self._reader_stop = threading.Event()
         self._t0 = time.monotonic()
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -265,6 +268,7 @@ class MavlinkLink:
 
     def close(self) -> None:
         self._stop.set()
+        self._stop_reader()
         for t in self._threads:
             t.join(timeout=1.0)
         self._threads.clear()
@@ -492,13 +496,56 @@ class MavlinkLink:
         except OSError as e:
             sock.close()
             raise LinkError(f"cannot open {self._url_text()}: {e}") from None
-        sock.settimeout(0.1)
         self._sock = sock
         self._stop.clear()
-        for target, name in ((self._read_loop, "mavlink-rx"), (self._heartbeat_loop, "mavlink-hb")):
-            t = threading.Thread(target=target, name=name, daemon=True)
-            t.start()
-            self._threads.append(t)
+        t = threading.Thread(target=self._heartbeat_loop, name="mavlink-hb", daemon=True)
+        t.start()
+        self._threads.append(t)
+        self.receive_on_thread()
+
+    def receive_on_thread(self) -> None:
+        """Read the autopilot's messages on a receive thread of the link's own (after `connect`,
+        the default; again after `receive_on_caller`)."""
+        if self._reader is not None:
+            return
+        if self._sock is None:
+            raise LinkError("link is closed")
+        self._sock.settimeout(_READER_WAIT_S)
+        self._reader_stop.clear()
+        self._reader = threading.Thread(target=self._read_loop, name="mavlink-rx", daemon=True)
+        self._reader.start()
+
+    def receive_on_caller(self) -> None:
+        """Stop the receive thread: from now on messages are read only in `read_waiting`, on the
+        calling thread (a loop that polls its sockets the whole period: no other thread then
+        takes the interpreter from it when a message arrives). The caller must call
+        `read_waiting` often: telemetry, ACKs (`command` from other threads waits for them) and
+        TIMESYNC replies are handled there."""
+        self._stop_reader()
+        if self._sock is not None:
+            self._sock.setblocking(False)
+
+    def read_waiting(self) -> None:
+        """Read and handle every datagram waiting on the socket, without blocking (after
+        `receive_on_caller`)."""
+        sock = self._sock
+        if sock is None or self._reader is not None:
+            return  # closed, or the receive thread reads
+        while True:
+            try:
+                data, addr = sock.recvfrom(65535)
+            except OSError:
+                # Nothing waiting, or an ICMP error of an earlier send: read again next call
+                # (a link that stays silent shows as a stale heartbeat).
+                return
+            self._take(data, addr)
+
+    def _stop_reader(self) -> None:
+        reader = self._reader
+        if reader is not None:
+            self._reader_stop.set()
+            reader.join()
+            self._reader = None
 
     def _send(self, msg: mavlink2.MAVLink_message) -> None:
         with self._send_lock:
@@ -544,7 +591,8 @@ class MavlinkLink:
             self._stop.wait(max(0.0, min(next_heartbeat_s, next_timesync_s) - time.monotonic()))
 
     def _read_loop(self) -> None:
-        while not self._stop.is_set():
+        """The receive thread (see `receive_on_thread`)."""
+        while not self._reader_stop.is_set():
             sock = self._sock
             if sock is None:
                 return
@@ -553,15 +601,18 @@ class MavlinkLink:
             except (TimeoutError, BlockingIOError):
                 continue
             except OSError:
-                if self._stop.is_set():
+                if self._reader_stop.is_set():
                     return
                 continue
-            now = time.monotonic()
-            if self._on_raw is not None:
-                self._on_raw("in", now, data)
-            msgs = self._rx.parse_buffer(data) or []
-            for msg in msgs:
-                self._handle(msg, f"{addr[0]}:{addr[1]}", addr, now)
+            self._take(data, addr)
+
+    def _take(self, data: bytes, addr: tuple[str, int]) -> None:
+        """One datagram from the autopilot, on the reading thread: logged raw, parsed, handled."""
+        now = time.monotonic()
+        if self._on_raw is not None:
+            self._on_raw("in", now, data)
+        for msg in self._rx.parse_buffer(data) or []:
+            self._handle(msg, f"{addr[0]}:{addr[1]}", addr, now)
 
     def _handle(self, msg: mavlink2.MAVLink_message, source: str, addr: object, now: float) -> None:
         mtype = msg.get_type()

@@ -146,6 +146,17 @@ class MavsdkLink:
     def telemetry(self) -> Telemetry:
         return self._telemetry
 
+    # MAVSDK reads the link in mavsdk_server (a process of its own) and hands telemetry over on
+    # its own threads: there is no reading to move onto the caller's thread.
+    def receive_on_caller(self) -> None:
+        pass
+
+    def read_waiting(self) -> None:
+        pass
+
+    def receive_on_thread(self) -> None:
+        pass
+
     def send_attitude_target(self, q_enu_flu: Quat, thrust: float, time_boot_ms: int) -> None:
         if not (quat.is_finite(q_enu_flu) and abs(quat.norm(q_enu_flu) - 1.0) < 1e-3):
             raise ValueError(f"refusing to send a non-unit or non-finite attitude {q_enu_flu!r}")

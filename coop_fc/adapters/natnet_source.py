@@ -173,14 +173,13 @@ class NatNetSource:
         self._stop_reader()
         self._on_caller = True
 
-    def wait_frame(self, timeout_s: float, *, spin: bool = False) -> bool:
+    def wait_frame(self, timeout_s: float) -> bool:
         """Block until a frame with a configured body arrives (True) or `timeout_s` passes.
 
-        After `receive_on_caller`, this reads and parses every datagram waiting, here; with
-        `spin` it polls the sockets instead of sleeping, so the core stays warm for the tick (a
-        core of the caller's own)."""
+        After `receive_on_caller`, this reads and parses every datagram waiting, here (with
+        `timeout_s` 0: what is waiting now, without blocking)."""
         if self._on_caller:
-            return self._receive(timeout_s, spin)
+            return self._receive(timeout_s)
         arrived = self._new_frame.wait(timeout_s)
         self._new_frame.clear()
         return arrived
@@ -188,7 +187,7 @@ class NatNetSource:
     def _read_loop(self) -> None:
         """The receive thread (from `start` until `receive_on_caller` or `close`)."""
         while not self._reader_stop.is_set():
-            self._receive(_READER_WAIT_S, spin=False)
+            self._receive(_READER_WAIT_S)
 
     def _stop_reader(self) -> None:
         self._reader_stop.set()
@@ -196,14 +195,14 @@ class NatNetSource:
             self._reader.join()
             self._reader = None
 
-    def _receive(self, timeout_s: float, spin: bool) -> bool:
+    def _receive(self, timeout_s: float) -> bool:
         """Read and parse every datagram that arrives until one brings a configured body (True)
         or `timeout_s` passes; keep the unicast stream alive."""
         sockets = self._sockets()
         seen = self._body_frames
         deadline_s = time.monotonic() + timeout_s
         while True:
-            wait_s = 0.0 if spin else max(deadline_s - time.monotonic(), 0.0)
+            wait_s = max(deadline_s - time.monotonic(), 0.0)
             ready, _, _ = select.select(sockets, (), (), wait_s)
             for sock in ready:
                 self._read_waiting(sock)

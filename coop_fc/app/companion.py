@@ -247,14 +247,18 @@ class Companion:
         """The control loop (after `connect`): tick until a terminal phase."""
         self.worker = CommandWorker(self.link, self.flavour)
         period = 1.0 / self.cfg.control.rate_hz
-        spin_s = period if self.cfg.control.spin_whole_period else self.cfg.control.spin_s
+        spin_s = self.cfg.control.spin_s
         pause_before_s = min(LOG_PAUSE_BEFORE_S, period / 4.0)
         pause_duration_s = pause_before_s + min(LOG_PAUSE_AFTER_S, period / 4.0)
         on_frames = self.cfg.control.trigger == "mocap"
-        spin_frames = on_frames and self.cfg.control.spin_whole_period
+        # Spinning the whole period, this thread reads the mocap and the autopilot's messages
+        # itself between ticks: no receive thread then takes the interpreter from it.
+        reads_here = self.cfg.control.spin_whole_period
         writer = None if on_frames else self._writer
-        if on_frames:  # this thread reads each frame and ticks on it: no thread hand-off
+        if on_frames or reads_here:  # a frame starts the tick with no thread hand-off
             self.mocap.receive_on_caller()
+        if reads_here:
+            self.link.receive_on_caller()
         next_s = self.clock()
         bad_reported = 0
         switch_interval_s = sys.getswitchinterval()
@@ -276,19 +280,41 @@ class Companion:
                                f"{self.mocap.last_bad_datagram}")
                     bad_reported = bad
                 if on_frames:  # read the frames even after an overrun: nobody else does
-                    if self.mocap.wait_frame(delay, spin=spin_frames) or delay <= 0.0:
+                    arrived = (
+                        self._read_until(next_s, on_frame=True) if reads_here
+                        else self.mocap.wait_frame(delay)
+                    )
+                    if arrived or delay <= 0.0:
                         next_s = self.clock()  # the frame starts the tick; the period restarts
                 elif delay <= 0.0:
+                    if reads_here:
+                        self._read_until(next_s, on_frame=False)  # once: nobody else reads
                     next_s = self.clock()  # overran: do not try to catch up with a burst
                 else:
                     if writer is not None:  # the time around the next tick is the loop's
                         writer.pause_in(delay - pause_before_s, pause_duration_s)
-                    sleep_until(next_s, spin_s, self.clock)
+                    if reads_here:
+                        self._read_until(next_s, on_frame=False)
+                    else:
+                        sleep_until(next_s, spin_s, self.clock)
         finally:
             sys.setswitchinterval(switch_interval_s)
+            if reads_here:  # the last command's ACK, if one is pending, needs a reader
+                self.link.receive_on_thread()
             self.worker.close()
         phase = self.state.supervisor.phase
         return {Phase.LANDED: EXIT_LANDED, Phase.LINK_LOST: EXIT_LINK_LOST}.get(phase, EXIT_REFUSED)
+
+    def _read_until(self, deadline_s: float, *, on_frame: bool) -> bool:
+        """Poll the autopilot link's and the mocap's sockets on this thread, handling what comes,
+        until `deadline_s` (at least once) or, with `on_frame`, a frame with a configured body
+        (True)."""
+        while True:
+            self.link.read_waiting()
+            if self.mocap.wait_frame(0.0) and on_frame:
+                return True
+            if self.clock() >= deadline_s:
+                return False
 
     def tick(self, now: float) -> Decision:
         st = self.state

@@ -125,9 +125,10 @@ class ControlSection:
     # Periodic loop: sleep to this long before each deadline, then poll the clock (the kernel
     # wakes a sleeper up to ~1 ms late on a loaded machine). 0 = plain sleep.
     spin_s: float = 0.0003
-    # Poll the clock (trigger "mocap": the mocap sockets) the whole period instead of sleeping:
-    # the tightest period (what 500 Hz within 0.2 ms needs) and the lowest latency, for a whole
-    # core; for a vehicle computer that reserves a core for the companion (isolcpus, taskset).
+    # Poll the sockets and the clock the whole period instead of sleeping, the loop's thread
+    # reading the mocap and the autopilot link itself (no receive threads): the tightest period
+    # (what 500 Hz within 0.2 ms needs) and the lowest latency, for a whole core; for a vehicle
+    # computer that reserves a core for the companion (isolcpus, taskset).
     spin_whole_period: bool = False
 
     def validate(self) -> None:

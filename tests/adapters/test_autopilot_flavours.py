@@ -350,15 +350,13 @@ def test_px4_profile_is_described_in_its_parameter_names():
     )
 
 
-@pytest.mark.parametrize(("overrides", "spin_s"), [((), 0.0003),
-                                                   (("control.spin_whole_period=true",), 0.01)])
-def test_the_loop_spins_the_configured_part_of_each_period(overrides, spin_s, monkeypatch):
+def test_the_loop_sleeps_to_spin_s_before_each_deadline(monkeypatch):
     from coop_fc.app import companion as companion_module
 
     waits: list[float] = []
     monkeypatch.setattr(companion_module, "sleep_until", lambda d, s, clock: (
         waits.append(s), companion_module.time.sleep(max(0.0, d - clock()))))
-    with ardupilot_companion(8, "control.rate_hz=100.0", *overrides) as (companion, _ap):
+    with ardupilot_companion(8, "control.rate_hz=100.0") as (companion, _ap):
         assert companion.connect() == ()
         stop = threading.Event()
         loop = threading.Thread(target=companion.loop, args=(stop,))
@@ -367,7 +365,37 @@ def test_the_loop_spins_the_configured_part_of_each_period(overrides, spin_s, mo
         stop.set()  # on the ground: the companion hands the vehicle back and ends
         loop.join(timeout=10.0)
     assert not loop.is_alive()
-    assert len(waits) > 10 and set(waits) == {spin_s}
+    assert len(waits) > 10 and set(waits) == {0.0003}
+
+
+@pytest.mark.parametrize("trigger", ["periodic", "mocap"])
+def test_spinning_the_whole_period_the_loop_reads_link_and_mocap_itself(trigger, monkeypatch):
+    from coop_fc.app import companion as companion_module
+
+    sleeps: list[float] = []
+    monkeypatch.setattr(companion_module, "sleep_until", lambda d, s, clock: (
+        sleeps.append(s), companion_module.time.sleep(max(0.0, d - clock()))))
+    overrides = ("control.rate_hz=100.0", "control.spin_whole_period=true",
+                 f'control.trigger="{trigger}"')
+    with ardupilot_companion(8, *overrides) as (companion, _ap):
+        assert companion.connect() == ()
+        stop = threading.Event()
+        loop = threading.Thread(target=companion.loop, args=(stop,))
+        loop.start()
+        time.sleep(0.3)  # the threads that read until now are gone
+        readers = {t.name for t in threading.enumerate()} & {"mavlink-rx", "natnet-reader"}
+        heartbeat_s = companion.link.telemetry().heartbeat_s
+        pose_s = companion.mocap.latest("leader").received_s
+        time.sleep(0.5)
+        # What came meanwhile was read: the autopilot beats at 5 Hz, the mocap streams.
+        assert companion.link.telemetry().heartbeat_s > heartbeat_s
+        assert companion.mocap.latest("leader").received_s > pose_s
+        stop.set()
+        loop.join(timeout=10.0)
+        after = {t.name for t in threading.enumerate()}
+    assert not loop.is_alive()
+    assert readers == set() and sleeps == []
+    assert "mavlink-rx" in after  # once the loop ends, for a pending command's ACK
 
 
 @pytest.mark.parametrize("trigger", ["periodic", "mocap"])

@@ -259,3 +259,54 @@ def test_an_accepted_arm_or_disarm_is_the_armed_state_before_the_next_heartbeat(
     assert link.telemetry().armed
     assert link.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, 0.0)).accepted
     assert not link.telemetry().armed
+
+
+def _threads_named(name: str) -> int:
+    import threading
+
+    return sum(t.name == name for t in threading.enumerate())
+
+
+def test_received_on_the_caller_nothing_is_handled_until_it_reads(pair):
+    link, ap, raw = pair
+    link.receive_on_caller()
+    assert _threads_named("mavlink-rx") == 0
+    ap.mav.local_position_ned_send(10, 1.0, 2.0, -3.0, 0.0, 0.0, 0.0)
+    time.sleep(0.2)  # delivered to the socket, and nobody reads it
+    assert link.telemetry().local_position_s is None
+    logged = len(raw)
+    t0 = time.monotonic()
+    link.read_waiting()
+    assert time.monotonic() - t0 < 0.05  # never waits for more
+    assert link.telemetry().position_enu_m == pytest.approx((2.0, 1.0, 3.0))
+    # The raw frames read are handed on as the receive thread hands them (message id 32).
+    assert (
+        "in", 32) in [(d, int.from_bytes(data[7:10], "little")) for d, data in raw[logged:]]
+
+
+def test_a_command_from_another_thread_is_acknowledged_while_the_caller_reads(pair):
+    import threading
+
+    link, ap, _ = pair
+    ap.reply["COMMAND_LONG"] = lambda msg: ap.mav.command_ack_send(msg.command, 0, 0, 0, 1, 191)
+    link.receive_on_caller()
+    results = []
+    worker = threading.Thread(target=lambda: results.append(link.command(400, (1.0, 0.0))))
+    worker.start()
+    while worker.is_alive():
+        link.read_waiting()
+    assert results[0].accepted and results[0].attempts == 1
+
+
+def test_reading_goes_back_to_the_link_thread(pair):
+    link, ap, _ = pair
+    link.receive_on_caller()
+    link.receive_on_thread()
+    assert _threads_named("mavlink-rx") == 1
+    ap.mav.local_position_ned_send(10, 4.0, 5.0, -6.0, 0.0, 0.0, 0.0)
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline and link.telemetry().local_position_s is None:
+        time.sleep(0.01)
+    assert link.telemetry().position_enu_m == pytest.approx((5.0, 4.0, 6.0))
+    link.close()
+    assert _threads_named("mavlink-rx") == 0
