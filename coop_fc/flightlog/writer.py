@@ -136,6 +136,10 @@ class LogChannel:
 
 
 _POLL_S = 0.02
+CHUNK_SIZE_BYTES = 8 * 1024 * 1024
+"""Bound on a chunk's uncompressed size, above what a 500 Hz companion logs in a flush interval:
+chunks end at the flushes, which wait out the loop's pause (`pause_in`), rather than at
+whichever record fills one (ending a chunk runs milliseconds of the mcap library's Python)."""
 MAX_PAUSE_S = 0.05
 """Longest pause `pause_in` accepts: a reservation around one tick, not a way to stop the log."""
 
@@ -154,7 +158,7 @@ class LogWriter:
         header: LogHeader,
         *,
         anchor: TimeAnchor | None = None,
-        chunk_size_bytes: int = 256 * 1024,
+        chunk_size_bytes: int = CHUNK_SIZE_BYTES,
         flush_interval_s: float = 0.5,
         fsync: bool = True,
     ) -> None:

@@ -99,6 +99,20 @@ def test_nothing_enqueued_is_lost_at_close(tmp_path):
     assert ts == [float(i) for i in range(20_000)]
 
 
+def test_chunks_end_at_the_flushes_not_at_the_records(tmp_path):
+    """A flush interval's worth of a 500 Hz companion (~0.55 MiB here) stays one chunk: it is
+    ended by the flush, not by whichever record would fill a smaller bound."""
+    path = tmp_path / "chunks.mcap"
+    w = LogWriter(path, LogHeader("uav1"), fsync=False, flush_interval_s=60.0)
+    ch = w.channel("/sample", Sample)
+    for i in range(6_000):  # ~100 bytes of JSON each
+        ch.write(i, Sample(float(i), (0.1 * i, -0.2 * i, 1.0), (1.0, 2.0, 3.0), "active"))
+    w.close()
+    with path.open("rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert len(chunks) == 1 and chunks[0].uncompressed_size > 512 * 1024
+
+
 def test_a_pause_holds_records_back_and_loses_none(tmp_path):
     w = LogWriter(tmp_path / "pause.mcap", LogHeader("uav1"), fsync=False)
     ch = w.channel("/sample", Sample)
