@@ -44,14 +44,14 @@ TARGET = (1.0, -0.5, 1.6)  # the leader's goal; the load's is then LOAD_GOAL_XY_
 LOAD_GOAL_XY_M = (1.0, 0.0)
 
 
-def fly_pair(tmp_path, sitl, team, *, follower_port=None, extra=()):
+def fly_pair(tmp_path, sitl, team, *, follower_port=None, extra=(), leader_extra=()):
     leader = start_companion(
         tmp_path,
         "thesis-leader.toml",
         api_port=sitl.api_base,
         natnet_port=sitl.natnet_port,
         team=team,
-        extra=extra,
+        extra=(*extra, *leader_extra),
     )
     follower = start_companion(
         tmp_path,
@@ -64,12 +64,17 @@ def fly_pair(tmp_path, sitl, team, *, follower_port=None, extra=()):
     return leader, follower
 
 
-@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
-def test_two_companions_fly_the_thesis_experiment(tmp_path, backend, capsys):
+# The leader spinning the whole period reads its link and mocap on the loop's thread (one
+# companion only: a spinning one takes a whole core of the two).
+@pytest.mark.parametrize(
+    ("backend", "leader_spins"), [("pymavlink", False), ("mavsdk", False), ("pymavlink", True)]
+)
+def test_two_companions_fly_the_thesis_experiment(tmp_path, backend, leader_spins, capsys):
     sitl = start_sitl(tmp_path)
     team = unique_team("mission")
+    spin = ("--set", "control.spin_whole_period=true") if leader_spins else ()
     leader, follower = fly_pair(
-        tmp_path, sitl, team, extra=("--set", f'link.backend="{backend}"')
+        tmp_path, sitl, team, extra=("--set", f'link.backend="{backend}"'), leader_extra=spin
     )
     try:
         with operator(team) as op:
