@@ -16,8 +16,8 @@ active phase (hovering):
 - latency: NatNet frame arrival at the companion's mocap socket (the kernel's receive stamp) →
   SET_ATTITUDE_TARGET handed to sendto, with the loop triggered by mocap frames (read on the
   loop's thread), blocking until each frame as by default and polling the sockets the whole
-  period (`control.spin_whole_period`); and its parts' medians (blocking): arrival → parsed
-  (wake-up and the library's parse), parsed → tick start, tick start → sendto;
+  period (`control.spin_whole_period`), each against the targets; and their parts' medians:
+  arrival → parsed (wake-up and the library's parse), parsed → tick start, tick start → sendto;
 - jitter: deviation of the loop period from nominal at 500 Hz (with the log), and the CPU share
   the whole companion process uses meanwhile: spinning the whole period
   (`control.spin_whole_period`, the setting for 500 Hz on a core of its own; the target's row)
@@ -70,6 +70,8 @@ TARGETS = {
     "tick_logged_median_us": 50.0,
     "latency_median_ms": 0.2,
     "latency_p99_ms": 1.0,
+    "latency_spinning_median_ms": 0.2,
+    "latency_spinning_p99_ms": 1.0,
     "period_p99_error_ms": 0.2,
 }
 MEASURE_S = 8.0
@@ -451,7 +453,10 @@ def main() -> None:
         "latency_spinning_median_ms": statistics.median(reactive_spinning.latency_ms),
         "latency_spinning_p99_ms": _pct(reactive_spinning.latency_ms, 0.99),
         **{
-            f"latency_{part}_median_ms": statistics.median(p[i] for p in reactive.latency_parts_ms)
+            f"latency_{mode}{part}_median_ms": statistics.median(
+                p[i] for p in probe.latency_parts_ms
+            )
+            for mode, probe in (("", reactive), ("spinning_", reactive_spinning))
             for i, part in enumerate(("arrival_to_parsed", "parsed_to_tick", "tick_to_send"))
         },
         "bare_relay_latency_median_ms": statistics.median(relay),
