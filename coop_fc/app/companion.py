@@ -75,6 +75,8 @@ REPORT_EVERY = 100  # a fault that repeats (echo mismatch, unreadable datagram) 
 # each at most a quarter of the period: the writer keeps at least half of every period.
 LOG_PAUSE_BEFORE_S = 0.0005
 LOG_PAUSE_AFTER_S = 0.0005
+# Spinning periodic loop: no warm-up of the pure core (~25 µs) closer than this to a deadline.
+WARM_UP_MARGIN_S = 0.0001
 
 
 class CommandWorker:
@@ -142,6 +144,10 @@ class _Loop:
     failed_ticks: int = 0
     echo_mismatches_said: int = 0  # the count of the last report (`report_due`)
     timesync_converged: bool = False
+    # The last tick's inputs to the pure core, for `Companion._warm_up`.
+    last_observation: Observation | None = None
+    last_control: tuple[agent_controller.TickInputs, AgentParams] | None = None
+    warming: bool = True  # False once a warm-up has failed (said once)
 
 
 class Companion:
@@ -308,13 +314,31 @@ class Companion:
     def _read_until(self, deadline_s: float, *, on_frame: bool) -> bool:
         """Poll the autopilot link's and the mocap's sockets on this thread, handling what comes,
         until `deadline_s` (at least once) or, with `on_frame`, a frame with a configured body
-        (True)."""
+        (True); in between, keep the pure core warm (`_warm_up`)."""
         while True:
             self.link.read_waiting()
             if self.mocap.wait_frame(0.0) and on_frame:
                 return True
-            if self.clock() >= deadline_s:
+            left_s = deadline_s - self.clock()
+            if left_s <= 0.0:
                 return False
+            if left_s > WARM_UP_MARGIN_S and self.state.warming:
+                self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Run the supervisor and the controller on the last tick's inputs, results dropped
+        (pure functions: nothing changes). On a core that polls between frames the host still
+        evicts the tick's code and data from its caches; this keeps them there, and the next
+        tick reaches `sendto` ~60 µs sooner on the development VM (docs/companion.md)."""
+        st = self.state
+        try:
+            if st.last_observation is not None:
+                supervisor.step(st.supervisor, st.last_observation, self.cfg.supervisor)
+            if st.last_control is not None:
+                agent_controller.step(st.controller, *st.last_control)
+        except Exception as e:  # never the loop's end: the inputs were a tick's own
+            st.warming = False
+            self.event(f"warm-up of the control core stopped: {type(e).__name__}: {e}")
 
     def tick(self, now: float) -> Decision:
         st = self.state
@@ -336,6 +360,7 @@ class Companion:
         self._poll_team(now, own)
         obs = self._observation(now, tel, own, neighbour_ages)
         st.supervisor, decision = supervisor.step(st.supervisor, obs, self.cfg.supervisor)
+        st.last_observation = obs
         for text in decision.events:
             self.event(text, phase=decision.phase, publish=True, failsafe=st.supervisor.failsafe)
         if decision.command is not None and self.worker is not None:
@@ -618,6 +643,7 @@ class Companion:
         except ValueError as e:  # non-finite inputs (e.g. an invalid autopilot velocity)
             self._failed_tick(f"setpoint withheld: {e}")
             return None
+        st.last_control = inputs, params
         if self._inputs_ch is not None and self._outputs_ch is not None:
             stamp = _us(now)
             if params is not self._logged_params and self._params_ch is not None:

@@ -7,6 +7,7 @@ is the verdict, its text, and what went on the wire (PARAM_SET, DO_SET_MODE, arm
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import socket
 import threading
 import time
@@ -23,6 +24,7 @@ from coop_fc.app.companion import EXIT_REFUSED, Companion
 from coop_fc.app.config import load_config
 from coop_fc.app.records import TOPIC_TICK, TickRecord
 from coop_fc.core import quat
+from coop_fc.core.agent_controller import Reference, TickInputs
 from coop_fc.flightlog.reader import open_log
 from coop_fc.flightlog.writer import LogHeader, LogWriter
 from sitl.mocap import natnet_codec
@@ -396,6 +398,59 @@ def test_spinning_the_whole_period_the_loop_reads_link_and_mocap_itself(trigger,
     assert not loop.is_alive()
     assert readers == set() and sleeps == []
     assert "mavlink-rx" in after  # once the loop ends, for a pending command's ACK
+
+
+def _hover_inputs(companion: Companion) -> tuple[TickInputs, object]:
+    reference = Reference((0.0, 0.0, 1.2), 0.0)
+    inputs = TickInputs(1.0, (0.0, 0.0, 1.1), (0.1, 0.0, 0.0), 0.01, reference, {})
+    return inputs, companion.params
+
+
+def test_the_warm_up_runs_the_core_on_the_last_inputs_and_changes_nothing(monkeypatch):
+    from coop_fc.app import companion as companion_module
+
+    calls: list[str] = []
+
+    def counted(step, name):
+        def run(*args):
+            calls.append(name)
+            return step(*args)
+        return run
+
+    for module, name in ((companion_module.agent_controller, "controller"),
+                         (companion_module.supervisor, "supervisor")):
+        monkeypatch.setattr(module, "step", counted(module.step, name))
+    with ardupilot_companion(8) as (companion, _ap):
+        assert companion.connect() == ()
+        companion.tick(companion.clock())  # on the ground: the observation, no control
+        st = companion.state
+        st.last_control = _hover_inputs(companion)
+        before = dataclasses.replace(st)
+        calls.clear()
+        for _ in range(5):
+            companion._warm_up()
+        fields = [f.name for f in dataclasses.fields(st)]
+        assert [n for n in fields if getattr(st, n) is not getattr(before, n)] == []
+    assert calls == ["supervisor", "controller"] * 5
+
+
+def test_a_failing_warm_up_is_said_once_and_the_loop_goes_on(monkeypatch, caplog):
+    from coop_fc.app import companion as companion_module
+
+    def broken(*_args):
+        raise RuntimeError("boom")
+
+    with ardupilot_companion(8) as (companion, _ap):
+        assert companion.connect() == ()
+        companion.state.last_control = _hover_inputs(companion)
+        monkeypatch.setattr(companion_module.agent_controller, "step", broken)
+        with caplog.at_level("INFO", logger="coop_fc"):
+            assert companion._read_until(companion.clock() + 0.05, on_frame=False) is False
+    assert companion.state.warming is False
+    said = [r.getMessage() for r in caplog.records if "warm-up" in r.getMessage()]
+    assert len(said) == 1 and said[0].endswith(
+        "warm-up of the control core stopped: RuntimeError: boom"
+    )
 
 
 @pytest.mark.parametrize("trigger", ["periodic", "mocap"])
