@@ -569,7 +569,9 @@ class MavlinkLink:
         try:
             sock.sendto(data, peer)
         except OSError:
-            return  # peer unreachable (ICMP); loss shows as a missing heartbeat
+            # Peer unreachable (ICMP), or, with the socket non-blocking (`receive_on_caller`), its
+            # send buffer full: the loss shows as a missing heartbeat.
+            return
         if self._on_raw is not None:
             self._on_raw("out", sent_s, data)
 
