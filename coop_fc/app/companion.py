@@ -146,7 +146,7 @@ class _Loop:
     timesync_converged: bool = False
     # The last tick's inputs to the pure core, for `Companion._warm_up`.
     last_observation: Observation | None = None
-    last_control: tuple[agent_controller.TickInputs, AgentParams] | None = None
+    last_inputs: agent_controller.TickInputs | None = None
     warming: bool = True  # False once a warm-up has failed (said once)
 
 
@@ -326,16 +326,17 @@ class Companion:
                 self._warm_up()
 
     def _warm_up(self) -> None:
-        """Run the supervisor and the controller on the last tick's inputs, results dropped
-        (pure functions: nothing changes). On a core that polls between frames the host still
-        evicts the tick's code and data from its caches; this keeps them there, and the next
-        tick reaches `sendto` ~60 µs sooner on the development VM (docs/companion.md)."""
+        """Run the supervisor and the controller (its nominal params) on the last tick's inputs,
+        results dropped (pure functions: nothing changes). On a core that polls between frames
+        the host still evicts the tick's code and data from its caches; this keeps them there,
+        and the next tick reaches `sendto` ~60 µs sooner on the development VM
+        (docs/companion.md)."""
         st = self.state
         try:
             if st.last_observation is not None:
                 supervisor.step(st.supervisor, st.last_observation, self.cfg.supervisor)
-            if st.last_control is not None:
-                agent_controller.step(st.controller, *st.last_control)
+            if st.last_inputs is not None:
+                agent_controller.step(st.controller, st.last_inputs, self.params)
         except Exception as e:  # never the loop's end: the inputs were a tick's own
             st.warming = False
             self.event(f"warm-up of the control core stopped: {type(e).__name__}: {e}")
@@ -643,7 +644,7 @@ class Companion:
         except ValueError as e:  # non-finite inputs (e.g. an invalid autopilot velocity)
             self._failed_tick(f"setpoint withheld: {e}")
             return None
-        st.last_control = inputs, params
+        st.last_inputs = inputs
         if self._inputs_ch is not None and self._outputs_ch is not None:
             stamp = _us(now)
             if params is not self._logged_params and self._params_ch is not None:

@@ -400,10 +400,9 @@ def test_spinning_the_whole_period_the_loop_reads_link_and_mocap_itself(trigger,
     assert "mavlink-rx" in after  # once the loop ends, for a pending command's ACK
 
 
-def _hover_inputs(companion: Companion) -> tuple[TickInputs, object]:
+def _hover_inputs() -> TickInputs:
     reference = Reference((0.0, 0.0, 1.2), 0.0)
-    inputs = TickInputs(1.0, (0.0, 0.0, 1.1), (0.1, 0.0, 0.0), 0.01, reference, {})
-    return inputs, companion.params
+    return TickInputs(1.0, (0.0, 0.0, 1.1), (0.1, 0.0, 0.0), 0.01, reference, {})
 
 
 def test_the_warm_up_runs_the_core_on_the_last_inputs_and_changes_nothing(monkeypatch):
@@ -424,7 +423,7 @@ def test_the_warm_up_runs_the_core_on_the_last_inputs_and_changes_nothing(monkey
         assert companion.connect() == ()
         companion.tick(companion.clock())  # on the ground: the observation, no control
         st = companion.state
-        st.last_control = _hover_inputs(companion)
+        st.last_inputs = _hover_inputs()
         before = dataclasses.replace(st)
         calls.clear()
         for _ in range(5):
@@ -442,7 +441,7 @@ def test_a_failing_warm_up_is_said_once_and_the_loop_goes_on(monkeypatch, caplog
 
     with ardupilot_companion(8) as (companion, _ap):
         assert companion.connect() == ()
-        companion.state.last_control = _hover_inputs(companion)
+        companion.state.last_inputs = _hover_inputs()
         monkeypatch.setattr(companion_module.agent_controller, "step", broken)
         with caplog.at_level("INFO", logger="coop_fc"):
             assert companion._read_until(companion.clock() + 0.05, on_frame=False) is False
