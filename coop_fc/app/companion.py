@@ -60,6 +60,7 @@ log = logging.getLogger("coop_fc.companion")
 EXIT_LANDED = 0
 EXIT_REFUSED = 3
 EXIT_LINK_LOST = 4
+EXIT_HANDED_BACK = 5
 # Aim the landing reference this far below the take-off point: once the load rests, the
 # objective must outweigh the load share still in the gravity term for the vehicle to settle.
 LAND_REFERENCE_DEPTH_M = 0.3
@@ -309,7 +310,11 @@ class Companion:
                 self.link.receive_on_thread()
             self.worker.close()
         phase = self.state.supervisor.phase
-        return {Phase.LANDED: EXIT_LANDED, Phase.LINK_LOST: EXIT_LINK_LOST}.get(phase, EXIT_REFUSED)
+        return {
+            Phase.LANDED: EXIT_LANDED,
+            Phase.LINK_LOST: EXIT_LINK_LOST,
+            Phase.HANDED_BACK: EXIT_HANDED_BACK,
+        }.get(phase, EXIT_REFUSED)
 
     def _read_until(self, deadline_s: float, *, on_frame: bool) -> bool:
         """Poll the autopilot link's and the mocap's sockets on this thread, handling what comes,

@@ -9,8 +9,9 @@ lost autopilot link means stop commanding. No I/O: the runtime feeds observation
 out the decision, and log replay can feed the same observations back and get the same decisions.
 
 Phases, in order: preflight → streaming → engaging → arming → waiting_team → takeoff → active →
-landing → disarming → landed. Terminal: landed, refused (a check failed, never took off),
-link_lost.
+landing → disarming → landed. Terminal: landed, refused (a check failed, never took off; through
+disarming when armed), link_lost, handed_back (a landing that timed out in the air: the
+autopilot's own offboard-loss fail-safe has the vehicle).
 """
 
 from __future__ import annotations
@@ -36,9 +37,10 @@ class Phase(enum.StrEnum):
     LANDED = "landed"
     REFUSED = "refused"
     LINK_LOST = "link_lost"
+    HANDED_BACK = "handed_back"
 
 
-TERMINAL = frozenset({Phase.LANDED, Phase.REFUSED, Phase.LINK_LOST})
+TERMINAL = frozenset({Phase.LANDED, Phase.REFUSED, Phase.LINK_LOST, Phase.HANDED_BACK})
 AIRBORNE = frozenset({Phase.TAKEOFF, Phase.ACTIVE, Phase.LANDING})
 # Phases a teammate reports when it is armed and ready for a common take-off (or beyond).
 READY_PHASES = frozenset({Phase.WAITING_TEAM, Phase.TAKEOFF, Phase.ACTIVE})
@@ -63,6 +65,9 @@ class SupervisorParams:
     arm_timeout_s: float = 5.0
     command_retry_s: float = 1.0
     team_timeout_s: float = 8.0
+    # A teammate's view of the team lags ours by its state period and the bus: how long it may
+    # still report waiting_team once our take-off began.
+    takeoff_sync_s: float = 1.0
     takeoff_timeout_s: float = 20.0
     land_timeout_s: float = 30.0
     landed_height_m: float = 0.08
@@ -127,6 +132,7 @@ class SupervisorState:
     landed_since_s: float | None = None
     reason: str = ""  # why the current phase was entered
     failsafe: str = ""  # active fail-safe, "" when none
+    after_disarm: Phase = Phase.LANDED  # where disarming ends (refused: a check failed)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -192,7 +198,7 @@ def _track_inputs(
                 break
     own_stale = own_stale and airborne
     off_rate = _off_rate_bodies(obs, params) if airborne else _NO_NAMES
-    if off_rate != state.off_rate_bodies:
+    if off_rate != state.off_rate_bodies and airborne:  # on the ground the watch ends silently
         rates = dict(obs.mocap_rates_hz)
         lo, hi = params.mocap_rate_band_hz
         for name in sorted(off_rate - state.off_rate_bodies):
@@ -267,7 +273,7 @@ def _advance(
         reason = obs.land_reason or "landing requested"
         if phase in (Phase.TAKEOFF, Phase.ACTIVE):
             return _go(state, Phase.LANDING, now, reason, events)
-        if obs.armed:
+        if _may_be_armed(obs):
             return _go(state, Phase.DISARMING, now, f"{reason}: on the ground, disarming", events)
         return _go(state, Phase.LANDED, now, f"{reason}: handed back before take-off", events)
 
@@ -285,8 +291,7 @@ def _advance(
         problems = _preflight_problems(obs, params)
         if problems:
             why = "; ".join(problems)
-            nxt = Phase.DISARMING if obs.armed else Phase.REFUSED
-            return _go(state, nxt, now, f"check failed before take-off: {why}", events)
+            return _refuse(state, obs, f"check failed before take-off: {why}", events)
     if phase == Phase.STREAMING:
         if elapsed >= params.stream_before_engage_s:
             return _go(state, Phase.ENGAGING, now, f"setpoints streamed {elapsed:.1f} s", events)
@@ -296,16 +301,16 @@ def _advance(
             return _go(state, Phase.ARMING, now, "autopilot in companion control mode", events)
         if elapsed > params.engage_timeout_s:
             why = _ack_text(obs, "engage")
-            return _go(state, Phase.REFUSED, now, f"mode change not taken: {why}", events)
+            return _refuse(state, obs, f"mode change not taken: {why}", events)
         return state
     if phase == Phase.ARMING:
         if obs.armed:
             return _go(state, Phase.WAITING_TEAM, now, "armed", events)
         if not obs.in_control_mode:
-            return _go(state, Phase.REFUSED, now, "autopilot left the control mode", events)
+            return _refuse(state, obs, "autopilot left the control mode", events)
         if elapsed > params.arm_timeout_s:
             why = _ack_text(obs, "arm")
-            return _go(state, Phase.REFUSED, now, f"arming not taken: {why}", events)
+            return _refuse(state, obs, f"arming not taken: {why}", events)
         return state
     if phase == Phase.WAITING_TEAM:
         if not obs.armed:
@@ -316,10 +321,10 @@ def _advance(
             return _go(state, Phase.TAKEOFF, now, "every teammate armed: common take-off", events)
         if elapsed > params.team_timeout_s:
             who = ", ".join(sorted(set(waiting) | set(gone)))
-            return _go(state, Phase.DISARMING, now, f"teammates not ready: {who}", events)
+            return _refuse(state, obs, f"teammates not ready: {who}", events)
         return state
     if phase in (Phase.TAKEOFF, Phase.ACTIVE):
-        failsafe = _airborne_failsafe(state, obs, params)
+        failsafe = _airborne_failsafe(state, obs, params, elapsed)
         if failsafe:
             return _go(state, Phase.LANDING, now, failsafe, events, failsafe=failsafe)
         if phase == Phase.TAKEOFF:
@@ -329,7 +334,7 @@ def _advance(
                 return _go(state, Phase.LANDING, now, "take-off timed out", events)
         return state
     if phase == Phase.LANDING:
-        failsafe = _airborne_failsafe(state, obs, params)
+        failsafe = _airborne_failsafe(state, obs, params, elapsed)
         if failsafe and not state.failsafe:
             state = dataclasses.replace(state, failsafe=failsafe)
             events.append(f"fail-safe while landing: {failsafe}")
@@ -345,32 +350,76 @@ def _advance(
         elif now - state.landed_since_s >= params.landed_confirm_s:
             return _go(state, Phase.DISARMING, now, "touched down", events)
         if elapsed > params.land_timeout_s:
-            return _go(state, Phase.DISARMING, now, "landing timed out: disarming", events)
+            if on_ground:
+                return _go(state, Phase.DISARMING, now, "landing timed out on the ground", events)
+            # Idle thrust would drop the vehicle: stop commanding, and its offboard-loss
+            # fail-safe (checked at connect) takes it down.
+            height = "unknown" if obs.height_m is None else f"{obs.height_m:.2f} m"
+            return _go(
+                state,
+                Phase.HANDED_BACK,
+                now,
+                f"landing timed out after {params.land_timeout_s:g} s in the air (height "
+                f"{height}): stopped commanding, the autopilot's own fail-safe takes over",
+                events,
+            )
         return state
     if phase == Phase.DISARMING:
-        if not obs.armed:
-            return _go(state, Phase.LANDED, now, "disarmed", events)
-        if elapsed > params.disarm_timeout_s:
-            return _go(state, Phase.LANDED, now, "disarm not taken: handed back", events)
-        return state
+        then = state.after_disarm
+        if obs.armed:
+            if elapsed > params.disarm_timeout_s:
+                return _go(state, then, now, "disarm not taken: handed back", events)
+            return state
+        if _arm_unsettled(obs) and elapsed <= params.disarm_timeout_s:
+            return state  # an arm in flight, or acknowledged and not yet in the heartbeat
+        return _go(state, then, now, "disarmed", events)
     raise AssertionError(f"unhandled phase {phase}")
 
 
-def _airborne_failsafe(state: SupervisorState, obs: Observation, params: SupervisorParams) -> str:
+def _airborne_failsafe(
+    state: SupervisorState, obs: Observation, params: SupervisorParams, elapsed_s: float
+) -> str:
     if state.lost_teammates:
         who = ", ".join(sorted(state.lost_teammates))
         return f"teammate {who} gone: descending in step with the team"
     if state.phase != Phase.LANDING:
-        for _, teammate_phase in obs.teammate_phases:
-            if teammate_phase == Phase.LANDING:
-                landing = sorted(n for n, p in obs.teammate_phases if p == Phase.LANDING)
-                return f"teammate {', '.join(landing)} landing: descending in step with the team"
+        landing = sorted(n for n, p in obs.teammate_phases if p == Phase.LANDING)
+        if landing:
+            return f"teammate {', '.join(landing)} landing: descending in step with the team"
+        # Any teammate not flying (back on the ground, refused, its link lost) leaves the load
+        # to us: down together. One still waiting is its view lagging ours, for a moment.
+        syncing = state.phase == Phase.TAKEOFF and elapsed_s <= params.takeoff_sync_s
+        behind = sorted(
+            f"{n} in {p}"
+            for n, p in obs.teammate_phases
+            if p not in AIRBORNE and not (syncing and p == Phase.WAITING_TEAM)
+        )
+        if behind:
+            return f"teammate {', '.join(behind)}, not flying: descending in step with the team"
     if obs.link_problem:
         return f"{obs.link_problem}: landing"
     if obs.own_mocap_age_s is None or obs.own_mocap_age_s > params.own_mocap_land_after_s:
         age = "never" if obs.own_mocap_age_s is None else f"{obs.own_mocap_age_s:.1f} s"
         return f"own mocap stale for {age}: landing on the autopilot's velocity estimate"
     return ""
+
+
+def _refuse(
+    state: SupervisorState, obs: Observation, reason: str, events: list[str]
+) -> SupervisorState:
+    """Refuse to fly: at once, or through disarming when the vehicle is (or may become) armed."""
+    if _may_be_armed(obs):
+        return _go(state, Phase.DISARMING, obs.now_s, reason, events, after_disarm=Phase.REFUSED)
+    return _go(state, Phase.REFUSED, obs.now_s, reason, events)
+
+
+def _may_be_armed(obs: Observation) -> bool:
+    return obs.armed or _arm_unsettled(obs)
+
+
+def _arm_unsettled(obs: Observation) -> bool:
+    """An arm request still in flight, or acknowledged before the heartbeat shows it."""
+    return obs.last_command == "arm" and (obs.command_pending or obs.last_command_accepted is True)
 
 
 def _preflight_problems(obs: Observation, params: SupervisorParams) -> list[str]:
@@ -429,6 +478,7 @@ _CONTROL: Mapping[Phase, Control] = {
     Phase.LANDED: "none",
     Phase.REFUSED: "none",
     Phase.LINK_LOST: "none",
+    Phase.HANDED_BACK: "none",
 }
 
 

@@ -3,7 +3,7 @@
 SIGTERM or SIGINT once: land if airborne (or hand the vehicle back if still on the ground), then
 close the flight log and exit. A second signal exits at once (the log is still closed).
 Exit codes: 0 landed, 2 configuration error or an unwritable flight-log path, 3 refused to fly (a
-check failed), 4 autopilot link lost.
+check failed), 4 autopilot link lost, 5 handed back in the air (a landing that timed out).
 """
 
 from __future__ import annotations

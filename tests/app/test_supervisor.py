@@ -62,7 +62,8 @@ class Flight:
         return [e for d in self.decisions for e in d.events]
 
 
-def fly_to_active(f: Flight) -> None:
+def take_off(f: Flight) -> None:
+    """Checks, mode, arm, common take-off (the teammate reporting waiting_team)."""
     assert f.run(0.05).phase == Phase.STREAMING
     d = f.run(1.3)
     assert d.phase == Phase.ENGAGING and f.commands() == ["engage"]
@@ -72,7 +73,16 @@ def fly_to_active(f: Flight) -> None:
     f.run(0.2)
     assert f.commands() == ["engage", "arm"]
     assert f.state.phase == Phase.TAKEOFF
-    f.world.update(landed_state_on_ground=False, height_m=1.0, takeoff_complete=True)
+
+
+def fly_to_active(f: Flight) -> None:
+    take_off(f)
+    f.world.update(
+        landed_state_on_ground=False,
+        height_m=1.0,
+        takeoff_complete=True,
+        teammate_phases=(("leader", "active"),),
+    )
     assert f.run(0.05).phase == Phase.ACTIVE
 
 
@@ -168,6 +178,8 @@ def test_take_off_waits_for_every_teammate():
     assert f.state.phase == Phase.WAITING_TEAM
     f.run(P.team_timeout_s)
     assert f.state.phase == Phase.DISARMING and "teammates not ready: leader" in f.state.reason
+    f.world.update(armed=False)
+    assert f.run(0.05).phase == Phase.REFUSED  # never took off: a refusal (exit code 3)
 
 
 def test_stale_neighbour_drops_terms_and_recovers():
@@ -276,3 +288,107 @@ def test_mocap_rate_outside_band_in_flight_warns_and_recovers_without_landing():
     assert d.phase == Phase.ACTIVE and d.health == "ok"
     assert "mocap body follower back inside the rate band (120 Hz)" in f.events()
     assert len([e for e in f.events() if "rate band" in e or "in flight, outside" in e]) == 2
+
+
+@pytest.mark.parametrize(
+    "teammate", ["arming", "disarming", "refused", "landed", "link_lost", "handed_back"]
+)
+def test_a_teammate_not_flying_takes_the_team_down(teammate):
+    f = Flight()
+    fly_to_active(f)
+    d = f.run(0.05, teammate_phases=(("leader", teammate),))
+    assert d.phase == Phase.LANDING and d.health == "failsafe"
+    assert f.state.reason == (
+        f"teammate leader in {teammate}, not flying: descending in step with the team"
+    )
+
+
+def test_a_teammate_still_waiting_gets_the_take_off_sync_then_the_team_lands():
+    f = Flight()
+    take_off(f)  # the teammate still reports waiting_team
+    started_s = f.state.since_s
+    assert f.run(started_s + P.takeoff_sync_s - 0.05 - f.t).phase == Phase.TAKEOFF
+    d = f.run(0.1)
+    assert d.phase == Phase.LANDING
+    assert "teammate leader in waiting_team, not flying" in f.state.reason
+
+
+def test_a_landing_that_times_out_in_the_air_hands_back_instead_of_idling():
+    f = Flight()
+    fly_to_active(f)
+    f.run(0.05, land_requested=True, land_reason="operator land")
+    f.world.update(height_m=0.6)
+    d = f.run(P.land_timeout_s + 0.1)
+    assert d.phase == Phase.HANDED_BACK and d.control == "none" and d.command is None
+    assert "landing timed out after 30 s in the air (height 0.60 m)" in f.state.reason
+    assert not any(x.control == "idle" for x in f.decisions if x.phase != Phase.STREAMING
+                   and x.phase not in (Phase.ENGAGING, Phase.ARMING, Phase.WAITING_TEAM))
+
+
+def test_a_landing_that_times_out_on_the_ground_disarms():
+    f = Flight()
+    fly_to_active(f)
+    f.run(0.05, land_requested=True)
+    landing_s = f.state.since_s
+    # The autopilot's ON_GROUND flickers, so touch-down is never confirmed for 1 s.
+    while f.t < landing_s + P.land_timeout_s - 0.6:
+        f.run(0.3, landed_state_on_ground=True, height_m=0.5)
+        f.run(0.2, landed_state_on_ground=False, height_m=0.5)
+    f.run(0.8, landed_state_on_ground=True, height_m=0.5)
+    assert f.state.phase == Phase.DISARMING
+    assert "landing timed out on the ground" in f.state.reason
+
+
+def test_a_stop_while_the_arm_is_in_flight_disarms_once_it_lands():
+    f = Flight()
+    f.run(1.3)
+    f.world.update(in_control_mode=True)
+    f.run(0.05)
+    assert f.state.phase == Phase.ARMING and f.commands()[-1] == "arm"
+    f.world.update(command_pending=True, last_command="arm")
+    d = f.run(0.05, land_requested=True, land_reason="stop signal")
+    assert d.phase == Phase.DISARMING and d.control == "idle"
+    d = f.run(0.5, land_requested=True)
+    assert d.phase == Phase.DISARMING and f.commands()[-1] == "arm"  # waits for the ACK
+    # Accepted; the heartbeat still says disarmed: wait for it, not "disarmed".
+    f.world.update(command_pending=False, last_command_accepted=True)
+    assert f.run(0.3, land_requested=True).phase == Phase.DISARMING
+    f.world.update(armed=True)
+    f.run(0.05, land_requested=True)
+    assert f.commands()[-1] == "disarm"
+    f.world.update(armed=False, last_command="disarm")
+    assert f.run(0.05, land_requested=True).phase == Phase.LANDED
+
+
+def test_a_rejected_arm_does_not_hold_up_the_stop():
+    f = Flight()
+    f.run(1.3)
+    f.world.update(in_control_mode=True, last_command="arm", last_command_accepted=False)
+    d = f.run(0.05, land_requested=True, land_reason="stop signal")
+    assert d.phase == Phase.LANDED and "handed back before take-off" in f.state.reason
+
+
+def test_a_check_failing_after_arming_disarms_then_refuses():
+    f = Flight()
+    f.world.update(teammate_phases=(("leader", "arming"),))
+    f.run(1.3)
+    f.world.update(in_control_mode=True, armed=True)
+    f.run(0.5)
+    assert f.state.phase == Phase.WAITING_TEAM
+    d = f.run(0.05, fused_estimate_age_s=None)
+    assert d.phase == Phase.DISARMING and "LOCAL_POSITION_NED" in f.state.reason
+    assert f.commands()[-1] == "disarm"
+    f.world.update(armed=False)
+    assert f.run(0.05, fused_estimate_age_s=None).phase == Phase.REFUSED
+
+
+def test_the_rate_watch_ends_silently_on_the_ground():
+    f = Flight()
+    fly_to_active(f)
+    slow = (("leader", 120.0), ("follower", 45.0))
+    f.run(0.5, mocap_rates_hz=slow)
+    f.run(0.05, mocap_rates_hz=slow, land_requested=True)
+    f.world.update(height_m=0.02)
+    f.run(1.2, mocap_rates_hz=slow)
+    assert f.state.phase == Phase.DISARMING and f.state.off_rate_bodies == frozenset()
+    assert not any("back inside the rate band" in e for e in f.events())
