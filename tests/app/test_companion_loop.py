@@ -1,0 +1,135 @@
+"""The companion's loop carrying out the supervisor's endings, against an in-process link and
+mocap (no sockets: the autopilot's timing is scripted here, e.g. an arm ACK that takes 0.6 s)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+from coop_fc.adapters.link import MAV_CMD_COMPONENT_ARM_DISARM, CommandResult, Telemetry
+from coop_fc.adapters.natnet_source import MocapSample
+from coop_fc.app.companion import EXIT_HANDED_BACK, EXIT_LANDED, Companion
+from coop_fc.app.config import load_config
+from coop_fc.app.control import idle_setpoint
+from coop_fc.core import quat
+from coop_fc.core.vec import Vec3
+
+CONFIG = Path(__file__).parents[2] / "configs" / "companions" / "thesis-leader.toml"
+PX4_OFFBOARD = 6 << 16
+ARM_ACK_S = 0.6
+
+
+class ScriptedAutopilot:
+    """A PX4 in the loop's terms: ACKs every command (the arm after ARM_ACK_S, on the command
+    worker's thread), reports the vehicle at `position_enu_m`, records every setpoint."""
+
+    def __init__(self, on_arm_request: threading.Event | None = None) -> None:
+        self.armed = False
+        self.mode = 0
+        self.position_enu_m: Vec3 = (0.0, 0.0, 0.0)
+        self.commands: list[tuple[str, bool]] = []  # ("arm" | "disarm" | mode, armed after)
+        self.setpoints: list[tuple[float, float]] = []  # (height m, thrust)
+        self._on_arm_request = on_arm_request
+
+    def telemetry(self) -> Telemetry:
+        now = time.monotonic()
+        return Telemetry(
+            heartbeat_s=now, armed=self.armed, custom_mode=self.mode,
+            landed_state=1 if self.position_enu_m[2] == 0.0 else 2,  # ON_GROUND, IN_AIR
+            local_position_s=now, position_enu_m=self.position_enu_m,
+        )
+
+    def command(self, command: int, params: tuple[float, ...]) -> CommandResult:
+        if command == MAV_CMD_COMPONENT_ARM_DISARM and params[0] == 1.0:
+            if self._on_arm_request is not None:
+                self._on_arm_request.set()
+            time.sleep(ARM_ACK_S)
+            self.armed = True
+            self.commands.append(("arm", True))
+        elif command == MAV_CMD_COMPONENT_ARM_DISARM:
+            self.armed = False
+            self.commands.append(("disarm", False))
+        else:
+            self.mode = PX4_OFFBOARD
+            self.commands.append(("mode", self.armed))
+        return CommandResult(command, 0, 1)
+
+    def send_attitude_target(self, q_enu_flu: quat.Quat, thrust: float, boot_ms: int) -> None:
+        self.setpoints.append((self.position_enu_m[2], thrust))
+
+    def send_mocap(self, *_: object) -> None:
+        pass
+
+    def receive_on_caller(self) -> None:
+        pass
+
+    def receive_on_thread(self) -> None:
+        pass
+
+
+class Mocap:
+    """Every configured body fresh at 120 Hz; the own body where the autopilot says it is."""
+
+    bad_datagrams = 0
+    last_bad_datagram = ""
+
+    def __init__(self, bodies: tuple[str, ...], ap: ScriptedAutopilot) -> None:
+        self.bodies = bodies
+        self._ap = ap
+
+    def latest(self, body: str) -> MocapSample:
+        p = self._ap.position_enu_m if body == "leader" else (1.0, 0.0, 0.0)
+        return MocapSample(body, p, quat.IDENTITY, 0, time.monotonic(), None, True)
+
+    def missing_bodies(self) -> tuple[str, ...]:
+        return ()
+
+    def rates_hz(self, _now_s: float) -> tuple[tuple[str, float], ...]:
+        return tuple((b, 120.0) for b in self.bodies)
+
+    def receive_on_caller(self) -> None:
+        pass
+
+
+def companion(ap: ScriptedAutopilot, *overrides: str) -> Companion:
+    cfg = load_config(CONFIG, ("team.teammates=[]", *overrides))
+    return Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=None, log_writer=None)
+
+
+def test_a_stop_while_the_arm_ack_is_on_its_way_leaves_the_vehicle_disarmed():
+    stop = threading.Event()
+    ap = ScriptedAutopilot(on_arm_request=stop)  # the operator stops as the arm goes out
+    c = companion(ap)
+    assert c.loop(stop) == EXIT_LANDED
+    assert ap.commands == [("mode", False), ("arm", True), ("disarm", False)]
+    assert not ap.armed
+    assert c.state.supervisor.reason == "disarmed"
+
+
+def test_a_landing_that_times_out_in_the_air_stops_commanding_and_exits_handed_back():
+    ap = ScriptedAutopilot()
+    c = companion(
+        ap, "mission.takeoff_altitude_m=0.3", "mission.climb_speed_mps=1.0",
+        "supervisor.land_timeout_s=1.0",
+    )
+    stop = threading.Event()
+
+    def fly() -> None:  # the vehicle climbs at take-off, then hangs at 0.3 m whatever it is told
+        while c.state.supervisor.phase != "takeoff":
+            time.sleep(0.01)
+        ap.position_enu_m = (0.0, 0.0, 0.3)
+        while c.state.supervisor.phase != "active":
+            time.sleep(0.01)
+        stop.set()  # SIGTERM: land
+
+    pilot = threading.Thread(target=fly, daemon=True)
+    pilot.start()
+    assert c.loop(stop) == EXIT_HANDED_BACK
+    pilot.join(timeout=5.0)
+    assert c.state.supervisor.phase == "handed_back"
+    assert "landing timed out after 1 s in the air (height 0.30 m)" in c.state.supervisor.reason
+    assert ap.armed and ("disarm", False) not in ap.commands
+    idle_thrust = idle_setpoint(0.0)[1]
+    in_the_air = [thrust for height_m, thrust in ap.setpoints if height_m > 0.0]
+    assert len(in_the_air) > 100 and min(in_the_air) > idle_thrust + 0.1
