@@ -21,6 +21,7 @@ from coop_fc.adapters.link import (
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MULTICOPTER_TYPES,
     AutopilotLink,
     CommandResult,
     LinkError,
@@ -54,6 +55,8 @@ class Flavour(Protocol):
     mav_autopilot: int
     control_custom_mode: int  # custom_mode of the mode that flies our setpoints
     stream_before_engage_s: float
+    vehicle_type_fix: str  # what sets the heartbeat's MAV_TYPE, for a refusal
+
 
     def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]: ...
 
@@ -70,6 +73,18 @@ def arm(link: AutopilotLink) -> CommandResult:
 
 def disarm(link: AutopilotLink, *, force: bool = False) -> CommandResult:
     return link.command(MAV_CMD_COMPONENT_ARM_DISARM, (0.0, FORCE_MAGIC if force else 0.0))
+
+
+def check_vehicle_type(flavour: Flavour, vehicle_type: int) -> list[str]:
+    """The heartbeat's MAV_TYPE must be a multicopter's: for any other PX4's offboard thrust goes
+    elsewhere, and MAV_TYPE_GENERIC (0) leaves it at 0 while offboard stays alive (protocol-facts
+    §1)."""
+    if vehicle_type in MULTICOPTER_TYPES:
+        return []
+    return [
+        f"the heartbeat says MAV_TYPE {vehicle_type}, not a multicopter type "
+        f"{list(MULTICOPTER_TYPES)}; {flavour.vehicle_type_fix}"
+    ]
 
 
 def _integer(value: float) -> int | None:
@@ -116,6 +131,10 @@ class Px4:
     mav_autopilot = MAV_AUTOPILOT_PX4
     control_custom_mode = 6 << 16
     stream_before_engage_s = 1.2
+    vehicle_type_fix = (
+        "PX4 puts the offboard thrust on body z for these only (MAV_TYPE 0 leaves it at 0 while "
+        "OFFBOARD stays on); set PX4's MAV_TYPE to the airframe's (2 = quadrotor)"
+    )
 
     def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]:
         problems: list[str] = []
@@ -204,6 +223,7 @@ class ArduCopter:
     mav_autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA
     control_custom_mode = 20
     stream_before_engage_s = 0.5
+    vehicle_type_fix = "set FRAME_CLASS to the multicopter frame (the heartbeat's type follows it)"
     THRUST_AS_THRUST_BIT = 8
 
     def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]:

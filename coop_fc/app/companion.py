@@ -28,7 +28,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from coop_fc.adapters.autopilot import FLAVOURS, Flavour, arm, disarm
+from coop_fc.adapters.autopilot import FLAVOURS, Flavour, arm, check_vehicle_type, disarm
 from coop_fc.adapters.link import (
     MAV_LANDED_STATE_ON_GROUND,
     AutopilotLink,
@@ -224,6 +224,8 @@ class Companion:
                 f"link.autopilot is {cfg.link.autopilot!r} but the heartbeat says MAV_AUTOPILOT "
                 f"{identity.autopilot}"
             )
+        elif wrong_type := check_vehicle_type(self.flavour, identity.vehicle_type):
+            problems.extend(wrong_type)
         else:
             found = self.flavour.check_params(self.link, cfg.checks)
             problems.extend(found)

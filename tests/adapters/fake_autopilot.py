@@ -24,7 +24,9 @@ _REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32
 class FakeAutopilot:
     """Sends heartbeats to `companion_port`, records everything it receives, answers on demand."""
 
-    def __init__(self, companion_port: int, *, sysid: int = 1, autopilot: int = 12) -> None:
+    def __init__(
+        self, companion_port: int, *, sysid: int = 1, autopilot: int = 12, vehicle_type: int = 2
+    ) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
@@ -33,6 +35,7 @@ class FakeAutopilot:
         self.mav = mavlink2.MAVLink(self, sysid, 1)
         self.parser = mavlink2.MAVLink(None, 0, 0)
         self.autopilot = autopilot
+        self.vehicle_type = vehicle_type  # the heartbeat's MAV_TYPE (2 = quadrotor)
         self.base_mode = 1
         self.custom_mode = 0
         self.received: list[mavlink2.MAVLink_message] = []
@@ -151,7 +154,9 @@ class FakeAutopilot:
     def _beat(self) -> None:
         while not self._stop.is_set():
             if self.beating:
-                self.mav.heartbeat_send(2, self.autopilot, self.base_mode, self.custom_mode, 3)
+                self.mav.heartbeat_send(
+                    self.vehicle_type, self.autopilot, self.base_mode, self.custom_mode, 3
+                )
             self._stop.wait(0.2)
 
     def _read(self) -> None:

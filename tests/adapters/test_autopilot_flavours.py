@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from coop_fc.adapters.autopilot import ArduCopter, Px4, SafetyProfile, arm
+from coop_fc.adapters.autopilot import ArduCopter, Px4, SafetyProfile, arm, check_vehicle_type
 from coop_fc.adapters.mavlink_link import MavlinkLink
 from coop_fc.adapters.natnet_source import NatNetSource
 from coop_fc.app.companion import EXIT_REFUSED, Companion
@@ -286,6 +286,30 @@ def test_px4_engage_requests_offboard():
         assert (cmd.command, cmd.param1, cmd.param2, cmd.param3) == (176, 1.0, 6.0, 0.0)
 
 
+# -- either autopilot ------------------------------------------------------------------------
+
+PX4_NO_MULTICOPTER = (
+    "the heartbeat says MAV_TYPE 0, not a multicopter type [2, 3, 4, 13, 14, 15]; PX4 puts the "
+    "offboard thrust on body z for these only (MAV_TYPE 0 leaves it at 0 while OFFBOARD stays "
+    "on); set PX4's MAV_TYPE to the airframe's (2 = quadrotor)"
+)
+
+
+@pytest.mark.parametrize(("vehicle_type", "problems"), [(0, [PX4_NO_MULTICOPTER]), (2, [])])
+def test_px4_heartbeat_type_must_be_a_multicopter(vehicle_type, problems):
+    port = free_udp_port()
+    link = MavlinkLink(f"udpin:127.0.0.1:{port}", sysid=1, identity_window_s=0.15,
+                       command_timeout_s=0.1)
+    ap = FakeAutopilot(port, vehicle_type=vehicle_type)
+    try:
+        identity = link.connect(timeout_s=3.0)
+    finally:
+        link.close()
+        ap.close()
+    assert identity.vehicle_type == vehicle_type
+    assert check_vehicle_type(PX4, identity.vehicle_type) == problems
+
+
 # -- the companion ---------------------------------------------------------------------------
 
 
@@ -334,6 +358,19 @@ def test_companion_refuses_to_fly_without_thrust_bit_and_never_arms():
         assert mavlink2.MAV_CMD_COMPONENT_ARM_DISARM not in commands
         assert mavlink2.MAV_CMD_DO_SET_MODE not in commands
         assert ap.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED == 0
+
+
+def test_companion_refuses_a_vehicle_whose_heartbeat_is_no_multicopter_and_reads_nothing():
+    with ardupilot_companion(options=8) as (companion, ap):
+        ap.vehicle_type = mavlink2.MAV_TYPE_GENERIC
+        assert companion.run(threading.Event()) == EXIT_REFUSED
+        assert companion.connect_problems == (
+            "the heartbeat says MAV_TYPE 0, not a multicopter type [2, 3, 4, 13, 14, 15]; set "
+            "FRAME_CLASS to the multicopter frame (the heartbeat's type follows it)",
+        )
+        assert not ap.of_type("PARAM_REQUEST_READ") and not ap.of_type("PARAM_SET")
+        commands = {m.command for m in ap.of_type("COMMAND_LONG")}
+        assert mavlink2.MAV_CMD_COMPONENT_ARM_DISARM not in commands
 
 
 def test_companion_connects_when_the_thrust_bit_is_set(caplog):

@@ -7,6 +7,7 @@ import time
 
 import pytest
 
+from coop_fc.adapters.autopilot import Px4, check_vehicle_type
 from coop_fc.adapters.mavsdk_link import MavsdkLink
 from coop_fc.core import quat
 from tests.adapters.fake_autopilot import FakeAutopilot
@@ -62,3 +63,16 @@ def test_heartbeat_fills_telemetry(pair):
 def test_ardupilot_is_refused_with_the_reason():
     with pytest.raises(ValueError, match="GUIDED_NOGPS after 3 s"):
         MavsdkLink("udpin:127.0.0.1:1", sysid=1, autopilot="ardupilot")
+
+
+def test_identity_comes_from_the_probe_with_the_heartbeats_vehicle_type():
+    port = free_udp_port()
+    ap = FakeAutopilot(port, vehicle_type=0)  # MAV_TYPE_GENERIC: PX4 flies at zero thrust
+    link = MavsdkLink(f"udpin:127.0.0.1:{port}", sysid=1, identity_window_s=0.3)
+    try:
+        identity = link.connect(timeout_s=5.0)
+    finally:
+        link.close()
+        ap.close()
+    assert identity.vehicle_type == 0
+    assert check_vehicle_type(Px4(), identity.vehicle_type)  # the companion refuses it
