@@ -29,6 +29,7 @@ from collections.abc import Callable, Sequence
 from pymavlink.dialects.v20 import common as mavlink2
 
 from coop_fc.adapters import timesync
+from coop_fc.adapters.attitude_echo import EchoCheck
 from coop_fc.adapters.link import (
     ATTITUDE_TYPE_MASK,
     MAV_AUTOPILOT_PX4,
@@ -68,10 +69,6 @@ _INT_PARAM_TYPES = {
     mavlink2.MAV_PARAM_TYPE_INT32,
 }
 _NAN_COVARIANCE = [math.nan] + [0.0] * 20  # "covariance unknown" (first element NaN)
-_ECHO_TOLERANCE_RAD = 0.02
-_ECHO_THRUST_TOLERANCE = 0.01
-_ECHO_HISTORY = 64
-_ECHO_PERSISTENT = 3  # consecutive disagreeing echoes that count as one mismatch
 _HEARTBEAT_PERIOD_S = 1.0
 _READER_WAIT_S = 0.1  # the receive thread's wait per recv: how soon it sees a stop
 _TIMESYNC_PENDING = 16  # requests whose reply is still matched (older ones are late anyway)
@@ -197,9 +194,8 @@ class MavlinkLink:
         self._acks: dict[int, tuple[int, int]] = {}  # command -> (result, sequence)
         self._ack_seq = 0
         self._params: dict[str, tuple[float, int]] = {}
-        self._sent: collections.deque[tuple[Quat, float]] = collections.deque(maxlen=_ECHO_HISTORY)
+        self._echo = EchoCheck()
         self._texts: collections.deque[str] = collections.deque(maxlen=20)
-        self._echo_bad_run = 0
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._reader: threading.Thread | None = None  # None: read by `read_waiting` callers
@@ -303,8 +299,7 @@ class MavlinkLink:
         if not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
             raise ValueError(f"refusing to send thrust {thrust!r} outside 0..1")
         q_ned_frd = frames.q_enu_flu_to_ned_frd(q_enu_flu)
-        # Appending to a deque is atomic; the reader compares the echo with a snapshot of it.
-        self._sent.append((q_ned_frd, thrust))
+        self._echo.sent(q_ned_frd, thrust)
         qw, qx, qy, qz = q_ned_frd
         with self._send_lock:
             seq = self._next_seq()
@@ -662,7 +657,12 @@ class MavlinkLink:
                     self._telemetry, landed_state=int(msg.landed_state)
                 )
             elif mtype == "ATTITUDE_TARGET":
-                self._handle_echo(msg, now)
+                q_ned_frd: Quat = (
+                    float(msg.q[0]), float(msg.q[1]), float(msg.q[2]), float(msg.q[3])
+                )
+                self._telemetry = self._echo.fold(
+                    self._telemetry, q_ned_frd, float(msg.thrust), self.commanding_mode, now
+                )
             elif mtype == "TIMESYNC":
                 self._handle_timesync(msg, now)
             elif mtype == "COMMAND_ACK":
@@ -705,43 +705,12 @@ class MavlinkLink:
             timesync_converged=state.converged,
         )
 
-    def _handle_echo(self, msg: mavlink2.MAVLink_message, now: float) -> None:
-        """Compare PX4's ATTITUDE_TARGET echo with recent setpoints (caller holds the lock)."""
-        q_ned_frd: Quat = (float(msg.q[0]), float(msg.q[1]), float(msg.q[2]), float(msg.q[3]))
-        thrust = float(msg.thrust)
-        tel = self._telemetry
-        mismatches = tel.echo_mismatches
-        commanding = tel.armed and tel.custom_mode == self.commanding_mode and self._sent
-        valid = quat.is_finite(q_ned_frd) and quat.norm(q_ned_frd) > 0.5
-        sent = tuple(self._sent)  # a snapshot: the control thread appends without the lock
-        if commanding and valid and not any(_close(q_ned_frd, thrust, q, t) for q, t in sent):
-            # Count persistent disagreement only: one echo across a mode change is normal.
-            self._echo_bad_run += 1
-            if self._echo_bad_run == _ECHO_PERSISTENT:
-                mismatches += 1
-        else:
-            self._echo_bad_run = 0
-        q_enu_flu = frames.q_ned_frd_to_enu_flu(quat.normalize(q_ned_frd)) if valid else None
-        self._telemetry = dataclasses.replace(
-            tel,
-            attitude_target_s=now,
-            attitude_target_q_enu_flu=q_enu_flu,
-            attitude_target_thrust=thrust,
-            echo_mismatches=mismatches,
-        )
-
 
 def _duplicate_text(sysid: int, addresses: list[str]) -> str:
     return (
         f"duplicate system id {sysid}: autopilot heartbeats from {' and '.join(addresses)}; "
         "give every vehicle its own MAV_SYS_ID"
     )
-
-
-def _close(q_a: Quat, thrust_a: float, q_b: Quat, thrust_b: float) -> bool:
-    dot = abs(q_a[0] * q_b[0] + q_a[1] * q_b[1] + q_a[2] * q_b[2] + q_a[3] * q_b[3])
-    angle = 2.0 * math.acos(min(1.0, dot))
-    return angle < _ECHO_TOLERANCE_RAD and abs(thrust_a - thrust_b) < _ECHO_THRUST_TOLERANCE
 
 
 def autopilot_name(autopilot: int) -> str:

@@ -8,7 +8,8 @@ ATTITUDE_TARGET and STATUSTEXT with its fields, so both backends fill `Telemetry
 
 Differences from the pymavlink backend, and why:
 - MAVSDK does not expose source addresses, so the identity check (one autopilot with our system
-  id, no other) runs first with a pymavlink probe on the same URL, which then hands the port over.
+  id, no other) runs first with a pymavlink probe on the same URL, which then hands the port over;
+  the pymavlink backend's in-flight duplicate-system-id check cannot be done here.
 - Attitude goes as ZYX Euler angles of q NED←FRD; MAVSDK rebuilds the same quaternion (exact
   away from pitch ±90°, which the tilt limit excludes).
 - PX4 only: MAVSDK's offboard watchdog stops the stream in GUIDED_NOGPS after 3 s
@@ -33,6 +34,7 @@ from mavsdk.plugins.mocap import AngleBody, Covariance, Mocap, PositionBody, Vis
 from mavsdk.plugins.offboard import Attitude, Offboard, OffboardError
 from mavsdk.plugins.param import Param, ParamError
 
+from coop_fc.adapters.attitude_echo import EchoCheck
 from coop_fc.adapters.link import (
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
@@ -97,6 +99,7 @@ class MavsdkLink:
         self._on_statustext = on_statustext
         self._lock = threading.Lock()
         self._telemetry = Telemetry()
+        self._echo = EchoCheck()
         self._texts: list[str] = []
         self._mavsdk: Any = None
         self._plugins: dict[str, Any] = {}
@@ -162,7 +165,9 @@ class MavsdkLink:
             raise ValueError(f"refusing to send a non-unit or non-finite attitude {q_enu_flu!r}")
         if not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
             raise ValueError(f"refusing to send thrust {thrust!r} outside 0..1")
-        roll, pitch, yaw = quat.to_euler_zyx(frames.q_enu_flu_to_ned_frd(q_enu_flu))
+        q_ned_frd = frames.q_enu_flu_to_ned_frd(q_enu_flu)
+        roll, pitch, yaw = quat.to_euler_zyx(q_ned_frd)
+        self._echo.sent(q_ned_frd, thrust)
         self._plugin("offboard").set_attitude(
             Attitude(math.degrees(roll), math.degrees(pitch), math.degrees(yaw), thrust)
         )
@@ -186,10 +191,17 @@ class MavsdkLink:
         try:
             if command == MAV_CMD_DO_SET_MODE and len(params) > 1 and round(params[1]) == 6:
                 self._plugin("offboard").start()
-            elif command == MAV_CMD_COMPONENT_ARM_DISARM and params and params[0] == 1.0:
-                self._plugin("action").arm()
             elif command == MAV_CMD_COMPONENT_ARM_DISARM and params:
-                self._plugin("action").disarm()
+                arming = params[0] == 1.0
+                if arming:
+                    self._plugin("action").arm()
+                else:
+                    self._plugin("action").disarm()
+                # The armed state now, as in the pymavlink backend (`MavlinkLink._note_arming`):
+                # the 1 Hz heartbeat says so up to a second later, and until then the disarmed
+                # vehicle's echo would count as a setpoint mismatch.
+                with self._lock:
+                    self._telemetry = dataclasses.replace(self._telemetry, armed=arming)
             else:
                 raise ValueError(f"the MAVSDK backend does not send command {command} {params}")
         except (ActionError, OffboardError) as e:
@@ -255,17 +267,10 @@ class MavsdkLink:
                 )
             elif name == "EXTENDED_SYS_STATE":
                 tel = dataclasses.replace(tel, landed_state=int(f["landed_state"]))
-            elif name == "ATTITUDE_TARGET":
-                q = tuple(float(c) for c in f["q"])
-                valid = len(q) == 4 and quat.is_finite(q) and quat.norm(q) > 0.5  # type: ignore[arg-type]
-                tel = dataclasses.replace(
-                    tel,
-                    attitude_target_s=now,
-                    attitude_target_thrust=float(f["thrust"]),
-                    attitude_target_q_enu_flu=(
-                        frames.q_ned_frd_to_enu_flu(quat.normalize(q)) if valid else None  # type: ignore[arg-type]
-                    ),
-                )
+            elif name == "ATTITUDE_TARGET" and len(f["q"]) == 4:
+                w, x, y, z = (float(c) for c in f["q"])
+                thrust = float(f["thrust"])
+                tel = self._echo.fold(tel, (w, x, y, z), thrust, self.commanding_mode, now)
             elif name == "STATUSTEXT":
                 text = str(f.get("text", ""))
                 self._texts = [*self._texts[-19:], text]

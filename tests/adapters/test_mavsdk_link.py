@@ -18,7 +18,9 @@ from tests.netutil import free_udp_port
 def pair():
     port = free_udp_port()
     ap = FakeAutopilot(port)
-    link = MavsdkLink(f"udpin:127.0.0.1:{port}", sysid=1, identity_window_s=0.3)
+    link = MavsdkLink(
+        f"udpin:127.0.0.1:{port}", sysid=1, identity_window_s=0.3, commanding_mode=6 << 16
+    )
     link.connect(timeout_s=5.0)
     # MAVSDK takes the port over from the identity probe; wait for its first heartbeat.
     deadline = time.monotonic() + 3.0
@@ -57,6 +59,36 @@ def test_heartbeat_fills_telemetry(pair):
         time.sleep(0.05)
     tel = link.telemetry()
     assert tel.armed and tel.custom_mode == 6 << 16
+    ap.base_mode, ap.custom_mode = 1, 0
+
+
+def test_attitude_target_echo_mismatch_is_counted_when_commanding(pair):
+    link, ap = pair
+    ap.base_mode, ap.custom_mode = 1 | 128, 6 << 16  # armed in OFFBOARD
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline and not link.telemetry().armed:
+        time.sleep(0.05)
+    link.send_attitude_target(quat.from_yaw(0.4), 0.5, 0)
+    time.sleep(0.2)  # MAVSDK re-sends the setpoint: take one of its latest
+    sent_q = list(ap.wait_for("SET_ATTITUDE_TARGET").q)
+
+    def echoes(q, count):
+        for _ in range(count):
+            ap.mav.attitude_target_send(0, 7, q, 0, 0, 0, 0.5)
+            time.sleep(0.02)
+
+    echoes(sent_q, 1)
+    echoes([1.0, 0.0, 0.0, 0.0], 2)  # two disagreeing in a row: a transition, not counted
+    echoes(sent_q, 1)
+    time.sleep(0.3)
+    tel = link.telemetry()
+    assert tel.echo_mismatches == 0
+    assert tel.attitude_target_q_enu_flu == pytest.approx(quat.from_yaw(0.4), abs=1e-5)
+    echoes([1.0, 0.0, 0.0, 0.0], 3)  # three in a row: the autopilot flies something else
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline and link.telemetry().echo_mismatches == 0:
+        time.sleep(0.02)
+    assert link.telemetry().echo_mismatches == 1
     ap.base_mode, ap.custom_mode = 1, 0
 
 
