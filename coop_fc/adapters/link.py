@@ -127,8 +127,9 @@ class AutopilotLink(Protocol):
     def send_attitude_target(self, q_enu_flu: Quat, thrust: float, time_boot_ms: int) -> None: ...
 
     def send_mocap(
-        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3, time_usec: int
-    ) -> None: ...
+        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3 | None, time_usec: int
+    ) -> None:
+        """Forward a mocap pose; `velocity_enu_mps` None: no velocity estimate (yet)."""
 
     def command(self, command: int, params: Sequence[float]) -> CommandResult: ...
 

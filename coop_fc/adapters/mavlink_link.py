@@ -311,13 +311,24 @@ class MavlinkLink:
             )
 
     def send_mocap(
-        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3, time_usec: int
+        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3 | None, time_usec: int
     ) -> None:
         """Forward a mocap pose as the autopilot's estimator fuses it (vision-typed, NED/FRD).
 
         `time_usec` is the sample's time on the companion's monotonic clock (µs); once TIMESYNC
         has converged it goes on the wire in the autopilot's clock (µs since its boot).
+        `velocity_enu_mps` None (no estimate yet, e.g. after a mocap gap): the pose without
+        velocity (PX4), or nothing for this sample (ArduPilot).
         """
+        # Without an estimate, send neither a zero velocity (a false measurement of a moving
+        # vehicle) nor NaN (neither autopilot is documented to read NaN ODOMETRY velocity as
+        # unknown, protocol-facts §5, §8). ArduPilot turns ODOMETRY's velocity into a vision
+        # speed, and how it reads VISION_POSITION_ESTIMATE's frame against ODOMETRY's LOCAL_FRD
+        # is not documented: skipping one sample assumes nothing. PX4 takes
+        # VISION_POSITION_ESTIMATE into the same estimator input, in NED, as vision ODOMETRY in
+        # LOCAL_NED (§5): the pose goes on.
+        if velocity_enu_mps is None and self.autopilot == "ardupilot":
+            return
         offset_ns = self._clock_offset_ns
         if offset_ns is not None:
             remote_usec = time_usec + offset_ns // 1000
@@ -325,7 +336,7 @@ class MavlinkLink:
                 time_usec = remote_usec
         p_ned = frames.enu_to_ned(position_enu_m)
         q_ned_frd = frames.q_enu_flu_to_ned_frd(q_enu_flu)
-        if self.mocap_message == "vision_position_estimate":
+        if self.mocap_message == "vision_position_estimate" or velocity_enu_mps is None:
             roll, pitch, yaw = quat.to_euler_zyx(q_ned_frd)
             with self._send_lock:
                 seq = self._next_seq()

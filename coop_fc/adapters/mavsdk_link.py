@@ -173,8 +173,9 @@ class MavsdkLink:
         )
 
     def send_mocap(
-        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3, time_usec: int
+        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3 | None, time_usec: int
     ) -> None:
+        """VISION_POSITION_ESTIMATE: the pose only, so the velocity is not used."""
         n, e, d = frames.enu_to_ned(position_enu_m)
         roll, pitch, yaw = quat.to_euler_zyx(frames.q_enu_flu_to_ned_frd(q_enu_flu))
         self._plugin("mocap").set_vision_position_estimate(

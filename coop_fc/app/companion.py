@@ -672,9 +672,10 @@ class Companion:
             return
         st.last_forward_s = now
         st.last_forwarded_sample_s = own.received_s
-        self.link.send_mocap(
-            own.position_enu_m, own.q_enu_flu, st.filter.velocity_enu_m_s, _us(own.received_s)
-        )
+        f = st.filter
+        # After a restart (a mocap gap) the filter's zero is no velocity: forward none.
+        velocity = f.velocity_enu_m_s if f.velocity_valid else None
+        self.link.send_mocap(own.position_enu_m, own.q_enu_flu, velocity, _us(own.received_s))
 
     def _publish_state(
         self,

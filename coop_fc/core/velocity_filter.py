@@ -8,7 +8,8 @@ axes share one 2×2 covariance (same dt, same noise), so an update costs a few d
 
 Robustness: a sample with a stamp not newer than the last one (repeated or out of order) is
 ignored and reported; a gap longer than `max_gap_s` restarts the filter at the new position
-with zero velocity and a large velocity variance, so a stale velocity is never extrapolated.
+with zero velocity and a large velocity variance, so a stale velocity is never extrapolated. The
+restart's zero is no estimate: `velocity_valid` is False until the next sample is folded in.
 """
 
 from __future__ import annotations
@@ -51,6 +52,9 @@ class VelocityFilterState:
     """Samples ignored so far because their stamp was not newer."""
     restarts: int = 0
     """Times the filter restarted (first sample, or a gap longer than max_gap_s)."""
+    velocity_valid: bool = False
+    """Whether `velocity_enu_m_s` is an estimate: False before the first sample and from a
+    restart until the next sample (the restart's zero)."""
 
 
 def _restart(
@@ -65,6 +69,7 @@ def _restart(
         params.initial_velocity_std_m_s**2,
         state.ignored_samples,
         state.restarts + 1,
+        False,
     )
 
 
@@ -110,5 +115,6 @@ def update(
         "p_vel": p11 - k1 * p01,
         "ignored_samples": state.ignored_samples,
         "restarts": state.restarts,
+        "velocity_valid": True,
     })
     return new_state

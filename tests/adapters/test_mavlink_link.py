@@ -121,6 +121,46 @@ def test_ardupilot_odometry_frames_and_vision_type():
         ap.close()
 
 
+def test_px4_odometry_without_a_velocity_estimate_goes_as_the_pose_alone():
+    port = free_udp_port()
+    link = MavlinkLink(
+        f"udpin:127.0.0.1:{port}", sysid=1, mocap_message="odometry", identity_window_s=0.15,
+        command_timeout_s=0.1,
+    )
+    ap = FakeAutopilot(port)
+    try:
+        link.connect(timeout_s=3.0)
+        link.send_mocap((1.0, 2.0, 3.0), quat.IDENTITY, None, 11)
+        msg = ap.wait_for("VISION_POSITION_ESTIMATE")
+        assert (msg.x, msg.y, msg.z, msg.usec) == pytest.approx((2.0, 1.0, -3.0, 11))
+        link.send_mocap((1.0, 2.0, 3.0), quat.IDENTITY, (1.0, 0.0, 0.0), 12)
+        assert ap.wait_for("ODOMETRY").time_usec == 12
+        assert len(ap.of_type("VISION_POSITION_ESTIMATE")) == 1
+    finally:
+        link.close()
+        ap.close()
+
+
+def test_ardupilot_gets_no_odometry_without_a_velocity_estimate():
+    port = free_udp_port()
+    link = MavlinkLink(
+        f"udpin:127.0.0.1:{port}", sysid=1, autopilot="ardupilot", identity_window_s=0.15,
+        command_timeout_s=0.1,
+    )
+    ap = FakeAutopilot(port, autopilot=3)
+    try:
+        link.connect(timeout_s=3.0)
+        link.send_mocap((1.0, 0.0, 2.0), quat.IDENTITY, None, 21)
+        link.send_mocap((1.0, 0.0, 2.0), quat.IDENTITY, (0.0, 1.0, 0.0), 22)
+        assert ap.wait_for("ODOMETRY").time_usec == 22
+        time.sleep(0.1)
+        assert [m.time_usec for m in ap.of_type("ODOMETRY")] == [22]
+        assert not ap.of_type("VISION_POSITION_ESTIMATE")
+    finally:
+        link.close()
+        ap.close()
+
+
 def test_command_is_retried_until_acknowledged(pair):
     link, ap, _ = pair
     attempts: list[int] = []

@@ -83,6 +83,18 @@ def test_dropped_samples_keep_the_estimate_and_long_gaps_restart():
     assert late.position_enu_m == (3.0, 0.0, 0.0)
 
 
+def test_velocity_is_valid_from_the_second_sample_after_each_restart():
+    first = update(VelocityFilterState(), 0.0, (0.0, 0.0, 0.0), PARAMS)
+    assert not VelocityFilterState().velocity_valid and not first.velocity_valid
+    second = update(first, 0.01, (0.01, 0.0, 0.0), PARAMS)
+    assert second.velocity_valid
+    assert update(second, 0.01, (9.0, 0.0, 0.0), PARAMS).velocity_valid  # ignored: kept
+    after_gap = update(second, 0.5, (0.5, 0.0, 0.0), PARAMS)
+    assert after_gap.restarts == 2 and not after_gap.velocity_valid
+    again = update(after_gap, 0.51, (0.51, 0.0, 0.0), PARAMS)
+    assert again.velocity_valid and again.velocity_enu_m_s[0] == pytest.approx(1.0, abs=0.05)
+
+
 def test_bad_parameters_name_the_key():
     with pytest.raises(ValueError, match="max_vertical_speed_m_s must be positive"):
         RampLimits(1.0, 0.0).validate()

@@ -1,0 +1,50 @@
+"""The companion's mocap forwarding: no velocity goes to the autopilot while the velocity filter
+has no estimate (its first sample, and the first after a gap that restarts it)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from coop_fc.adapters.natnet_source import MocapSample, NatNetSource
+from coop_fc.app.companion import Companion
+from coop_fc.app.config import load_config
+from coop_fc.core import quat
+from coop_fc.core.vec import Vec3
+
+LEADER = Path(__file__).resolve().parents[2] / "configs" / "companions" / "thesis-leader.toml"
+
+
+class _MocapSink:
+    """The link's `send_mocap` alone, recording the velocity each pose goes with."""
+
+    def __init__(self) -> None:
+        self.velocities: list[Vec3 | None] = []
+
+    def send_mocap(
+        self, position_enu_m: Vec3, q_enu_flu: quat.Quat, velocity_enu_mps: Vec3 | None,
+        time_usec: int,
+    ) -> None:
+        self.velocities.append(velocity_enu_mps)
+
+
+def test_no_velocity_is_forwarded_until_the_filter_has_an_estimate_again():
+    cfg = load_config(LEADER)
+    sink = _MocapSink()
+    mocap = NatNetSource(cfg.bodies)  # never started: the samples are handed in below
+    companion = Companion(cfg, link=sink, mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    # Moving east at 1 m/s, a sample every 25 ms (each forwarded), with a 0.3 s gap after 0.5 s.
+    stamps_s = [i * 0.025 for i in range(21)] + [0.8 + i * 0.025 for i in range(4)]
+    try:
+        for t in stamps_s:
+            sample = MocapSample(cfg.vehicle.id, (t, 0.0, 1.0), quat.IDENTITY, 0, t, None, True)
+            companion._update_velocity(sample)
+            companion._forward_mocap(t, sample)
+    finally:
+        mocap.close()
+    v = sink.velocities
+    assert len(v) == len(stamps_s)
+    assert v[0] is None and v[21] is None  # the first sample, the first after the gap
+    for k in [*range(1, 21), *range(22, 25)]:
+        assert v[k] == pytest.approx((1.0, 0.0, 0.0), abs=0.05)
