@@ -28,6 +28,9 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
 MAVLINK_MSG_ID_AUTOPILOT_VERSION = 148
+# Heartbeat MAV_TYPEs for which PX4's offboard `fill_thrust` puts the collective thrust on body z
+# (quadrotor, coaxial, helicopter, hexarotor, octorotor, tricopter; protocol-facts §1).
+MULTICOPTER_TYPES = (2, 3, 4, 13, 14, 15)
 # Attitude + thrust, body rates ignored. THROTTLE_IGNORE (64) is never set: PX4 keeps offboard
 # alive without thrust with it (PX4 #27622) and ArduPilot rejects it.
 ATTITUDE_TYPE_MASK = 1 | 2 | 4
@@ -124,8 +127,9 @@ class AutopilotLink(Protocol):
     def send_attitude_target(self, q_enu_flu: Quat, thrust: float, time_boot_ms: int) -> None: ...
 
     def send_mocap(
-        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3, time_usec: int
-    ) -> None: ...
+        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3 | None, time_usec: int
+    ) -> None:
+        """Forward a mocap pose; `velocity_enu_mps` None: no velocity estimate (yet)."""
 
     def command(self, command: int, params: Sequence[float]) -> CommandResult: ...
 

@@ -28,7 +28,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from coop_fc.adapters.autopilot import FLAVOURS, Flavour, arm, disarm
+from coop_fc.adapters.autopilot import FLAVOURS, Flavour, arm, check_vehicle_type, disarm
 from coop_fc.adapters.link import (
     MAV_LANDED_STATE_ON_GROUND,
     AutopilotLink,
@@ -225,6 +225,8 @@ class Companion:
                 f"link.autopilot is {cfg.link.autopilot!r} but the heartbeat says MAV_AUTOPILOT "
                 f"{identity.autopilot}"
             )
+        elif wrong_type := check_vehicle_type(self.flavour, identity.vehicle_type):
+            problems.extend(wrong_type)
         else:
             found = self.flavour.check_params(self.link, cfg.checks)
             problems.extend(found)
@@ -675,9 +677,10 @@ class Companion:
             return
         st.last_forward_s = now
         st.last_forwarded_sample_s = own.received_s
-        self.link.send_mocap(
-            own.position_enu_m, own.q_enu_flu, st.filter.velocity_enu_m_s, _us(own.received_s)
-        )
+        f = st.filter
+        # After a restart (a mocap gap) the filter's zero is no velocity: forward none.
+        velocity = f.velocity_enu_m_s if f.velocity_valid else None
+        self.link.send_mocap(own.position_enu_m, own.q_enu_flu, velocity, _us(own.received_s))
 
     def _publish_state(
         self,
