@@ -57,7 +57,6 @@ class Flavour(Protocol):
     stream_before_engage_s: float
     vehicle_type_fix: str  # what sets the heartbeat's MAV_TYPE, for a refusal
 
-
     def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]: ...
 
     def describe_profile(self, profile: SafetyProfile) -> str: ...

@@ -600,8 +600,13 @@ class Companion:
         return st.mocap_rates_hz
 
     def _damping_velocity(self, decision: Decision, ap_velocity: Vec3) -> tuple[Vec3, str]:
+        f = self.state.filter
         if not decision.use_autopilot_velocity:
-            return self.state.filter.velocity_enu_m_s, "mocap"
+            # Right after a restart (the first sample after a gap) the filter has no velocity:
+            # damp on the autopilot's for that tick rather than on the restart's zero.
+            if f.velocity_valid:
+                return f.velocity_enu_m_s, "mocap"
+            return ap_velocity, "autopilot"
         if decision.vertical == "blind_descent":
             # Damping about a slow descent: the law holds v = (0, 0, -blind_descent_speed).
             s = self.cfg.mission.blind_descent_speed_mps

@@ -1,5 +1,6 @@
-"""The companion's mocap forwarding: no velocity goes to the autopilot while the velocity filter
-has no estimate (its first sample, and the first after a gap that restarts it)."""
+"""The companion while the velocity filter has no estimate (its first sample, and the first after
+a gap that restarts it): no velocity goes to the autopilot, and the damping takes the
+autopilot's."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import pytest
 from coop_fc.adapters.natnet_source import MocapSample, NatNetSource
 from coop_fc.app.companion import Companion
 from coop_fc.app.config import load_config
+from coop_fc.app.supervisor import Decision, Phase
 from coop_fc.core import quat
 from coop_fc.core.vec import Vec3
 
@@ -48,3 +50,22 @@ def test_no_velocity_is_forwarded_until_the_filter_has_an_estimate_again():
     assert v[0] is None and v[21] is None  # the first sample, the first after the gap
     for k in [*range(1, 21), *range(22, 25)]:
         assert v[k] == pytest.approx((1.0, 0.0, 0.0), abs=0.05)
+
+
+def test_the_tick_after_a_restart_damps_on_the_autopilot_velocity():
+    cfg = load_config(LEADER)
+    mocap = NatNetSource(cfg.bodies)  # never started
+    companion = Companion(cfg, link=_MocapSink(), mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    flying = Decision(Phase.ACTIVE, "fly", "mission", None, False, frozenset(), "ok", ())
+    ap_velocity = (0.9, 0.1, 0.0)
+    try:
+        sources = []
+        for t in (0.0, 0.01, 0.02, 0.5, 0.51):  # a 0.48 s gap restarts the filter
+            sample = MocapSample(cfg.vehicle.id, (t, 0.0, 1.0), quat.IDENTITY, 0, t, None, True)
+            companion._update_velocity(sample)
+            sources.append(companion._damping_velocity(flying, ap_velocity))
+    finally:
+        mocap.close()
+    assert [s for _, s in sources] == ["autopilot", "mocap", "mocap", "autopilot", "mocap"]
+    assert sources[0][0] == ap_velocity and sources[3][0] == ap_velocity
+    assert sources[4][0][0] == pytest.approx(1.0, abs=0.05)
