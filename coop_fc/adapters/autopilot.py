@@ -54,7 +54,6 @@ class Flavour(Protocol):
     name: str
     mav_autopilot: int
     control_custom_mode: int  # custom_mode of the mode that flies our setpoints
-    stream_before_engage_s: float
     vehicle_type_fix: str  # what sets the heartbeat's MAV_TYPE, for a refusal
 
     def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]: ...
@@ -129,7 +128,6 @@ class Px4:
     name = "px4"
     mav_autopilot = MAV_AUTOPILOT_PX4
     control_custom_mode = 6 << 16
-    stream_before_engage_s = 1.2
     vehicle_type_fix = (
         "PX4 puts the offboard thrust on body z for these only (MAV_TYPE 0 leaves it at 0 while "
         "OFFBOARD stays on); set PX4's MAV_TYPE to the airframe's (2 = quadrotor)"
@@ -221,7 +219,6 @@ class ArduCopter:
     name = "ardupilot"
     mav_autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA
     control_custom_mode = 20
-    stream_before_engage_s = 0.5
     vehicle_type_fix = "set FRAME_CLASS to the multicopter frame (the heartbeat's type follows it)"
     THRUST_AS_THRUST_BIT = 8
 
