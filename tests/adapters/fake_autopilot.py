@@ -2,18 +2,23 @@
 
 `FakeAutopilot` heartbeats and records; `serve_params` and `serve_commands` make it answer the
 parameter protocol and COMMAND_LONG the way PX4 or ArduCopter do (protocol-facts §2, §7), and
-`arducopter` builds one that identifies as an ArduCopter quadrotor.
+`arducopter` builds one that identifies as an ArduCopter quadrotor; `connected` pairs one with a
+connected pymavlink link.
 """
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import struct
 import threading
 import time
-from collections.abc import Collection
+from collections.abc import Collection, Iterator
 
 from pymavlink.dialects.v20 import common as mavlink2
+
+from coop_fc.adapters.mavlink_link import MavlinkLink
+from tests.netutil import free_udp_port
 
 # ArduCopter flight-mode numbers (custom_mode), protocol-facts §7.
 ARDUCOPTER_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "LAND": 9, "GUIDED_NOGPS": 20}
@@ -204,3 +209,30 @@ def _asks_for_version(msg: mavlink2.MAVLink_message) -> bool:
         and msg.command == mavlink2.MAV_CMD_REQUEST_MESSAGE
         and round(msg.param1) == mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION
     )
+
+
+@contextlib.contextmanager
+def connected(
+    autopilot: str = "px4",
+    params: dict[str, float | tuple[float, int]] | None = None,
+    **link_options: object,
+) -> Iterator[tuple[MavlinkLink, FakeAutopilot]]:
+    """A pymavlink link of `autopilot`'s flavour connected to a scripted PX4 or ArduCopter that
+    serves `params`; quick timeouts unless `link_options` say otherwise."""
+    port = free_udp_port()
+    options = {"identity_window_s": 0.15, "command_timeout_s": 0.2, "command_retries": 1}
+    link = MavlinkLink(
+        f"udpin:127.0.0.1:{port}", sysid=1, autopilot=autopilot,
+        **{**options, **link_options},  # type: ignore[arg-type]
+    )
+    if autopilot == "ardupilot":
+        ap = arducopter(port, params or {})
+    else:
+        ap = FakeAutopilot(port, autopilot=mavlink2.MAV_AUTOPILOT_PX4)
+        ap.serve_params(params or {})
+    try:
+        link.connect(timeout_s=3.0)
+        yield link, ap
+    finally:
+        link.close()
+        ap.close()

@@ -28,7 +28,7 @@ from coop_fc.core.agent_controller import Reference, TickInputs
 from coop_fc.flightlog.reader import open_log
 from coop_fc.flightlog.writer import LogHeader, LogWriter
 from sitl.mocap import natnet_codec
-from tests.adapters.fake_autopilot import FakeAutopilot, arducopter
+from tests.adapters.fake_autopilot import FakeAutopilot, arducopter, connected
 from tests.adapters.test_natnet_source import _Serve
 from tests.netutil import free_udp_port
 
@@ -38,32 +38,6 @@ INT32 = mavlink2.MAV_PARAM_TYPE_INT32
 INT8 = mavlink2.MAV_PARAM_TYPE_INT8
 ARDU = ArduCopter()
 PX4 = Px4()
-
-
-@contextlib.contextmanager
-def connected(
-    autopilot: str, params: dict[str, float | tuple[float, int]]
-) -> Iterator[tuple[MavlinkLink, FakeAutopilot]]:
-    port = free_udp_port()
-    link = MavlinkLink(
-        f"udpin:127.0.0.1:{port}",
-        sysid=1,
-        autopilot=autopilot,
-        identity_window_s=0.15,
-        command_timeout_s=0.2,
-        command_retries=1,
-    )
-    if autopilot == "ardupilot":
-        ap = arducopter(port, params)
-    else:
-        ap = FakeAutopilot(port, autopilot=mavlink2.MAV_AUTOPILOT_PX4)
-        ap.serve_params(params)
-    try:
-        link.connect(timeout_s=3.0)
-        yield link, ap
-    finally:
-        link.close()
-        ap.close()
 
 
 def ardu_params(

@@ -11,7 +11,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from coop_fc.adapters.link import LinkError
 from coop_fc.adapters.mavlink_link import MavlinkLink, UdpUrl
 from coop_fc.core import quat
-from tests.adapters.fake_autopilot import FakeAutopilot
+from tests.adapters.fake_autopilot import FakeAutopilot, connected
 from tests.netutil import free_udp_port
 
 
@@ -101,13 +101,7 @@ def test_vision_position_estimate_in_ned(pair):
 
 
 def test_ardupilot_odometry_frames_and_vision_type():
-    port = free_udp_port()
-    link = MavlinkLink(
-        f"udpin:127.0.0.1:{port}", sysid=1, autopilot="ardupilot", identity_window_s=0.2
-    )
-    ap = FakeAutopilot(port, autopilot=3)
-    try:
-        link.connect(timeout_s=3.0)
+    with connected("ardupilot") as (link, ap):
         link.send_mocap((1.0, 0.0, 2.0), quat.from_yaw(math.pi / 2), (0.0, 1.0, 0.0), 7)
         msg = ap.wait_for("ODOMETRY")
         assert msg.frame_id == mavlink2.MAV_FRAME_LOCAL_FRD
@@ -116,49 +110,26 @@ def test_ardupilot_odometry_frames_and_vision_type():
         assert (msg.x, msg.y, msg.z) == pytest.approx((0.0, 1.0, -2.0))
         # Facing north, moving north at 1 m/s: body forward 1 m/s.
         assert (msg.vx, msg.vy, msg.vz) == pytest.approx((1.0, 0.0, 0.0), abs=1e-6)
-    finally:
-        link.close()
-        ap.close()
 
 
 def test_px4_odometry_without_a_velocity_estimate_goes_as_the_pose_alone():
-    port = free_udp_port()
-    link = MavlinkLink(
-        f"udpin:127.0.0.1:{port}", sysid=1, mocap_message="odometry", identity_window_s=0.15,
-        command_timeout_s=0.1,
-    )
-    ap = FakeAutopilot(port)
-    try:
-        link.connect(timeout_s=3.0)
+    with connected(mocap_message="odometry") as (link, ap):
         link.send_mocap((1.0, 2.0, 3.0), quat.IDENTITY, None, 11)
         msg = ap.wait_for("VISION_POSITION_ESTIMATE")
         assert (msg.x, msg.y, msg.z, msg.usec) == pytest.approx((2.0, 1.0, -3.0, 11))
         link.send_mocap((1.0, 2.0, 3.0), quat.IDENTITY, (1.0, 0.0, 0.0), 12)
         assert ap.wait_for("ODOMETRY").time_usec == 12
         assert len(ap.of_type("VISION_POSITION_ESTIMATE")) == 1
-    finally:
-        link.close()
-        ap.close()
 
 
 def test_ardupilot_gets_no_odometry_without_a_velocity_estimate():
-    port = free_udp_port()
-    link = MavlinkLink(
-        f"udpin:127.0.0.1:{port}", sysid=1, autopilot="ardupilot", identity_window_s=0.15,
-        command_timeout_s=0.1,
-    )
-    ap = FakeAutopilot(port, autopilot=3)
-    try:
-        link.connect(timeout_s=3.0)
+    with connected("ardupilot") as (link, ap):
         link.send_mocap((1.0, 0.0, 2.0), quat.IDENTITY, None, 21)
         link.send_mocap((1.0, 0.0, 2.0), quat.IDENTITY, (0.0, 1.0, 0.0), 22)
         assert ap.wait_for("ODOMETRY").time_usec == 22
         time.sleep(0.1)
         assert [m.time_usec for m in ap.of_type("ODOMETRY")] == [22]
         assert not ap.of_type("VISION_POSITION_ESTIMATE")
-    finally:
-        link.close()
-        ap.close()
 
 
 def test_command_is_retried_until_acknowledged(pair):

@@ -169,13 +169,19 @@ def test_no_command_while_one_is_pending():
     assert f.commands() == []
 
 
-def test_take_off_waits_for_every_teammate():
+def armed_waiting_for_the_leader() -> Flight:
+    """Armed in waiting_team, the teammate still arming."""
     f = Flight()
     f.world.update(teammate_phases=(("leader", "arming"),))
     f.run(1.3)
     f.world.update(in_control_mode=True, armed=True)
-    f.run(1.0)
+    f.run(0.5)
     assert f.state.phase == Phase.WAITING_TEAM
+    return f
+
+
+def test_take_off_waits_for_every_teammate():
+    f = armed_waiting_for_the_leader()
     f.run(P.team_timeout_s)
     assert f.state.phase == Phase.DISARMING and "teammates not ready: leader" in f.state.reason
     f.world.update(armed=False)
@@ -369,12 +375,7 @@ def test_a_rejected_arm_does_not_hold_up_the_stop():
 
 
 def test_a_check_failing_after_arming_disarms_then_refuses():
-    f = Flight()
-    f.world.update(teammate_phases=(("leader", "arming"),))
-    f.run(1.3)
-    f.world.update(in_control_mode=True, armed=True)
-    f.run(0.5)
-    assert f.state.phase == Phase.WAITING_TEAM
+    f = armed_waiting_for_the_leader()
     d = f.run(0.05, fused_estimate_age_s=None)
     assert d.phase == Phase.DISARMING and "LOCAL_POSITION_NED" in f.state.reason
     assert f.commands()[-1] == "disarm"
