@@ -32,13 +32,20 @@ class ConfigError(ValueError):
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
-    """Parse a TOML file; a syntax error is reported with file, line and column."""
+    """Parse a TOML file; a syntax error is reported with file, line and column, a path that
+    cannot be read or text that is not UTF-8 with the file and the reason."""
     p = Path(path)
     try:
         with p.open("rb") as f:
             return tomllib.load(f)
     except FileNotFoundError:
         raise ConfigError(str(p), "", "file not found") from None
+    except IsADirectoryError:
+        raise ConfigError(str(p), "", "cannot read: is a directory") from None
+    except OSError as e:
+        raise ConfigError(str(p), "", f"cannot read: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(str(p), "", f"not UTF-8 text (byte {e.start}: {e.reason})") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(str(p), "", f"invalid TOML: {e}") from None
 

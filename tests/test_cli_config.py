@@ -46,3 +46,15 @@ def test_an_output_path_that_cannot_be_made_is_one_line_and_exit_2(tmp_path, cap
         assert main(args) == 2, args
         err = capsys.readouterr().err
         assert err.endswith(f"coop-fc: cannot write {path}: Not a directory\n"), err
+
+
+def test_a_config_path_that_cannot_be_read_is_a_configuration_error(tmp_path, capsys):
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"\x00\xff\xfe garbage")
+    for path, reason in ((binary, "not UTF-8 text (byte 1: invalid start byte)"),
+                         (tmp_path, "cannot read: is a directory")):
+        for args in (["config", "show", "companion", str(path)],
+                     ["companion", "--config", str(path)]):
+            assert main(args) == 2, args
+            err = capsys.readouterr().err
+            assert err == f"coop-fc: configuration error: {path}: {reason}\n", args

@@ -169,3 +169,11 @@ def test_real_flight_replay_needs_settings(tmp_path, capsys):
     write_ulog(flight, circle_flight(n=5))
     assert main(["log", "replay", str(flight)]) == 2
     assert "needs --config" in capsys.readouterr().out
+
+
+def test_cli_replay_names_a_config_file_that_is_not_utf8(tmp_path, follower_log, capsys):
+    config = tmp_path / "gains.toml"
+    config.write_bytes(b"\xff\xfe")
+    assert main(["log", "replay", str(follower_log), "--config", str(config)]) == 2
+    assert capsys.readouterr().err == (
+        f"coop-fc: configuration error: {config}: not UTF-8 text (byte 0: invalid start byte)\n")
