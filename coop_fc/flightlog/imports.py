@@ -15,6 +15,7 @@ from pathlib import Path
 from coop_fc.core import frames
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
+from coop_fc.flightlog.reader import not_a_file
 
 
 class FlightImportError(ValueError):
@@ -69,8 +70,8 @@ def read_tlog(path: str | Path) -> list[VehicleSample]:
     from pymavlink import mavutil
 
     p = Path(path)
-    if not p.is_file():
-        raise FlightImportError(f"{p}: no such file")
+    if reason := not_a_file(p):
+        raise FlightImportError(f"{p}: {reason}")
     mlog = mavutil.mavlink_connection(str(p), dialect="common")
     positions: list[tuple[int, Vec3, Vec3]] = []
     attitudes: list[_Attitude] = []
@@ -103,8 +104,8 @@ def read_ulog(path: str | Path) -> list[VehicleSample]:
     from pyulog import ULog
 
     p = Path(path)
-    if not p.is_file():
-        raise FlightImportError(f"{p}: no such file")
+    if reason := not_a_file(p):
+        raise FlightImportError(f"{p}: {reason}")
     wanted = ["vehicle_local_position", "vehicle_attitude", "vehicle_angular_velocity"]
     try:
         ulog = ULog(str(p), wanted)

@@ -313,9 +313,16 @@ def _is_numberish(v: Any) -> bool:
     return v is None or isinstance(v, int | float) or v in ("NaN", "Infinity", "-Infinity")
 
 
+def not_a_file(path: Path) -> str:
+    """Why `path` cannot be read as a log ("no such file", "is a directory"); "" for a file."""
+    if path.is_file():
+        return ""
+    return "is a directory" if path.is_dir() else "no such file"
+
+
 def open_log(path: str | Path) -> FlightLog:
     """Load a coop-fc MCAP flight log (finished or cut short)."""
     p = Path(path)
-    if not p.is_file():
-        raise LogFormatError(f"{p}: no such file")
+    if reason := not_a_file(p):
+        raise LogFormatError(f"{p}: {reason}")
     return FlightLog(p)

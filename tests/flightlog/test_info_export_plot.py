@@ -127,13 +127,24 @@ def test_plot_draws_only_the_reference_axes_the_objective_reads(logs):
 def test_a_missing_or_foreign_file_is_one_line_and_exit_2(verb, tmp_path, capsys):
     foreign = tmp_path / "notes.mcap"
     foreign.write_text("not a log")
+    folder = tmp_path / "folder.mcap"
+    folder.mkdir()
     for path, reason in ((tmp_path / "absent.mcap", "no such file"),
+                         (folder, "is a directory"),
                          (foreign, "not an MCAP file (no MCAP magic)")):
         args = ["log", verb[0], str(path), *(str(tmp_path / a) if a == "OUT" else a
                                              for a in verb[1:])]
         assert main(args) == 2
         err = capsys.readouterr().err
         assert err == f"coop-fc log {verb[0]}: {path}: {reason}\n"
+
+
+@pytest.mark.parametrize("name", ["folder.mcap", "folder.ulg"])
+def test_replay_of_a_directory_says_it_is_one(name, tmp_path, capsys):
+    folder = tmp_path / name
+    folder.mkdir()
+    assert main(["log", "replay", str(folder), "--config", str(tmp_path / "p.toml")]) == 2
+    assert capsys.readouterr().out == f"coop-fc log replay: {folder}: is a directory\n"
 
 
 def test_replay_of_a_log_without_controller_records_says_what_is_missing(tmp_path, capsys):
