@@ -25,6 +25,7 @@ from coop_fc.adapters.link import (
     CommandResult,
     LinkError,
 )
+from coop_fc.core.checks import require_positive
 
 FORCE_MAGIC = 21196.0  # COMPONENT_ARM_DISARM p2 that forces a disarm in flight
 # (message id, name, Hz) the ArduCopter flavour asks for with SET_MESSAGE_INTERVAL.
@@ -47,6 +48,9 @@ class SafetyProfile:
     guided_timeout_max_s: float = 1.0  # ArduPilot GUID_TIMEOUT upper bound
     # Write the profile's values (then verify them by reading back) instead of only checking.
     set_params: bool = False
+
+    def validate(self) -> None:
+        require_positive(self, "offboard_loss_timeout_max_s", "guided_timeout_max_s")
 
 
 class Flavour(Protocol):

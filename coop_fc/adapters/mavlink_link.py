@@ -45,6 +45,7 @@ from coop_fc.adapters.link import (
     Telemetry,
 )
 from coop_fc.adapters.mavlink_frames import FrameEncoder
+from coop_fc.addresses import check_host, split_host_port
 from coop_fc.core import frames, quat
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
@@ -97,12 +98,10 @@ class UdpUrl:
     @staticmethod
     def parse(url: str) -> UdpUrl:
         scheme, _, rest = url.partition(":")
-        host, _, port_text = rest.rpartition(":")
-        if scheme not in ("udpin", "udpout") or not host or not port_text.isdigit():
+        if scheme not in ("udpin", "udpout"):
             raise ValueError(f"link url must be udpin:HOST:PORT or udpout:HOST:PORT, got {url!r}")
-        port = int(port_text)
-        if not 0 < port < 65536:
-            raise ValueError(f"link url port out of range in {url!r}")
+        host, port = split_host_port(f"link url {url!r}", rest)
+        check_host(f"the host of link url {url!r}", host)
         return UdpUrl(scheme == "udpin", host, port)
 
 

@@ -15,10 +15,11 @@ from typing import Literal
 
 from coop_fc import typed_config
 from coop_fc.adapters.autopilot import SafetyProfile
+from coop_fc.addresses import check_ipv4, check_port
 from coop_fc.app.supervisor import SupervisorParams
 from coop_fc.bus.command_check import CommandLimits, Geofence
 from coop_fc.bus.session import BusSettings
-from coop_fc.core.checks import require_positive
+from coop_fc.core.checks import require_non_negative, require_positive
 from coop_fc.core.objective_catalogue import ObjectiveSpec
 from coop_fc.core.thrust_model import ThrustModel
 
@@ -66,6 +67,8 @@ class LinkSection:
         from coop_fc.adapters.mavlink_link import UdpUrl
 
         UdpUrl.parse(self.url)
+        require_positive(self, "connect_timeout_s", "command_timeout_s", "identity_window_s")
+        require_non_negative(self, "command_retries")
         if self.autopilot_uid is not None:
             try:
                 uid = self.expected_uid or 0
@@ -107,6 +110,13 @@ class MocapSection:
     up_axis: Literal["y", "z"] = "z"
     connect_timeout_s: float = 5.0
     velocity_cutoff_hz: float = 15.0  # velocity filter bandwidth
+
+    def validate(self) -> None:
+        for key in ("server_ip", "local_ip", "multicast_address"):
+            check_ipv4(key, getattr(self, key))
+        for key in ("command_port", "data_port"):
+            check_port(key, getattr(self, key))
+        require_positive(self, "connect_timeout_s")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,6 +179,9 @@ class TeamSection:
     teammates: tuple[str, ...] = ()  # agent ids of the other companions carrying the load
     state_rate_hz: float = 20.0
 
+    def validate(self) -> None:
+        require_positive(self, "state_rate_hz")
+
 
 @dataclasses.dataclass(frozen=True)
 class LogSection:
@@ -176,6 +189,9 @@ class LogSection:
     enabled: bool = True
     flush_interval_s: float = 0.5
     raw_mavlink: bool = True
+
+    def validate(self) -> None:
+        require_positive(self, "flush_interval_s")
 
 
 @dataclasses.dataclass(frozen=True)

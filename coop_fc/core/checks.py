@@ -1,4 +1,4 @@
-"""Validation helpers shared by the core's parameter dataclasses."""
+"""Validation helpers shared by the core's parameter dataclasses and the configuration."""
 
 from __future__ import annotations
 
@@ -11,3 +11,11 @@ def require_positive(obj: object, *keys: str) -> None:
         value = getattr(obj, key)
         if not (value > 0.0 and math.isfinite(value)):
             raise ValueError(f"{key} must be positive and finite, got {value}")
+
+
+def require_non_negative(obj: object, *keys: str) -> None:
+    """Raise ValueError naming the first of `keys` whose value on obj is negative or not finite."""
+    for key in keys:
+        value = getattr(obj, key)
+        if not (value >= 0.0 and math.isfinite(value)):
+            raise ValueError(f"{key} must be >= 0 and finite, got {value}")

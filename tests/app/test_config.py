@@ -34,6 +34,26 @@ def test_shipped_config_loads(path):
         ('link.autopilot_uid="5349544c00000001"', "link", "autopilot_uid must be the board's uid"),
         ('link.autopilot_uid="0xnothex"', "link", "0x followed by up to 16 hex digits"),
         ('link.autopilot_uid="0x10000000000000000"', "link", "got '0x10000000000000000'"),
+        ("team.state_rate_hz=0", "team", "state_rate_hz must be positive"),
+        ("log.flush_interval_s=-1", "log", "flush_interval_s must be positive"),
+        ("log.flush_interval_s=0", "log", "flush_interval_s must be positive"),
+        ("mocap.command_port=70000", "mocap", "command_port must be in 1..65535, got 70000"),
+        ("mocap.data_port=0", "mocap", "data_port must be in 1..65535, got 0"),
+        ("mocap.connect_timeout_s=-5", "mocap", "connect_timeout_s must be positive"),
+        ('mocap.server_ip="999.1.1.1"', "mocap", "server_ip must be an IPv4 address"),
+        ('mocap.local_ip="localhost"', "mocap", "local_ip must be an IPv4 address"),
+        ('mocap.multicast_address="239.255.42"', "mocap", "multicast_address must be an IPv4"),
+        ("link.connect_timeout_s=-1", "link", "connect_timeout_s must be positive"),
+        ("link.command_timeout_s=0", "link", "command_timeout_s must be positive"),
+        ("link.identity_window_s=-1", "link", "identity_window_s must be positive"),
+        ("link.command_retries=-1", "link", "command_retries must be >= 0"),
+        ('link.url="udpin:not a host:14540"', "link", "host of link url 'udpin:not a host:14540' "
+         "must be an IPv4 address or a host name, got 'not a host'"),
+        ('link.url="udpout:999.1.1.1:14540"', "link", "got '999.1.1.1'"),
+        ('link.url="udpin:127.0.0.1:99999"', "link", "port of link url 'udpin:127.0.0.1:99999' "
+         "must be in 1..65535, got 99999"),
+        ('link.url="udpin:127.0.0.1"', "link", "must be HOST:PORT"),
+        ("checks.guided_timeout_max_s=0", "checks", "guided_timeout_max_s must be positive"),
     ],
 )
 def test_bad_value_names_file_key_and_reason(override, key, reason):
@@ -58,3 +78,11 @@ def test_autopilot_uid_is_read_as_the_hex_the_companion_prints():
     cfg = load_config(path, ('link.autopilot_uid="0x5349544C00000001"',))
     assert cfg.link.expected_uid == 0x5349544C00000001
     assert load_config(path, ()).link.expected_uid is None
+
+
+@pytest.mark.parametrize("override", [
+    'link.url="udpout:router.lab-1.local:14550"', 'link.url="udpin:localhost:14540"',
+    "link.command_retries=0", 'mocap.server_ip="10.0.0.2"',
+])
+def test_good_addresses_and_counts_load(override):
+    load_config(next(p for p in CONFIGS if p.stem == "thesis-follower"), (override,))
