@@ -34,6 +34,16 @@ def test_bad_value_is_refused_with_file_key_and_reason(capsys):
     assert "thesis-leader.toml" in err and "control" in err and "rate_hz must be in" in err
 
 
+def test_a_controller_limit_the_core_refuses_stops_show_and_start_alike(capsys):
+    for verb in (["config", "show", "companion"], ["companion", "--config"]):
+        code = main([*verb, "configs/companions/thesis-leader.toml",
+                     "--set", "control.max_tilt_rad=3.0"])
+        assert code == 2
+        assert capsys.readouterr().err == (
+            "coop-fc: configuration error: configs/companions/thesis-leader.toml (with --set): "
+            "control: max_tilt_rad must be in (0, π/2), got 3.0\n")
+
+
 def test_an_output_path_that_cannot_be_made_is_one_line_and_exit_2(tmp_path, capsys):
     blocker = tmp_path / "a-file"
     blocker.write_text("")

@@ -19,10 +19,8 @@ import math
 from coop_fc.app.config import CompanionConfig
 from coop_fc.core import quat
 from coop_fc.core.agent_controller import AgentParams
-from coop_fc.core.force_law import ForceLawParams
 from coop_fc.core.objective_catalogue import build_terms
 from coop_fc.core.quat import Quat
-from coop_fc.core.thrust_limits import ThrustLimits
 
 
 def agent_params(cfg: CompanionConfig, spacing_m: float) -> AgentParams:
@@ -30,21 +28,11 @@ def agent_params(cfg: CompanionConfig, spacing_m: float) -> AgentParams:
     (a leader `spacing` command changes it in flight). Validated."""
     v = cfg.vehicle
     c = cfg.control
-    max_n = v.thrust_model.max_thrust_n
     params = AgentParams(
         agent=v.id,
-        force_law=ForceLawParams(
-            mass_kg=v.mass_kg,
-            load_share_kg=v.load_share_kg,
-            damping_n_s_per_m=c.damping_n_s_per_m,
-            damping_limit_n=c.damping_limit_n,
-        ),
+        force_law=c.force_law(v.mass_kg, v.load_share_kg),
         terms=build_terms(dataclasses.replace(c.objective, spacing_m=spacing_m), v.id),
-        limits=ThrustLimits(
-            min_thrust_n=c.min_thrust_fraction * max_n,
-            max_thrust_n=c.max_thrust_fraction * max_n,
-            max_tilt_rad=c.max_tilt_rad,
-        ),
+        limits=c.thrust_limits(v.thrust_model.max_thrust_n),
         thrust_model=v.thrust_model,
         # The core's own-pose staleness gate and the supervisor's agree on when mocap is old.
         max_own_pose_age_s=cfg.supervisor.own_mocap_stale_s,
