@@ -1,8 +1,9 @@
-"""Checks of network addresses in configuration: ports, IPv4 addresses, host names, HOST:PORT.
+"""Checks of network addresses in configuration: ports, IPv4 (multicast) addresses, host names,
+HOST:PORT.
 
 Each raises ValueError naming what it checked (a key, or the URL the value came from), so that a
 `validate()` can call it and `typed_config` reports the file and section. The companion's links
-(MAVLink over UDP, NatNet) are IPv4 only.
+(MAVLink over UDP, NatNet) are IPv4 only, and so are the multicast groups.
 """
 
 from __future__ import annotations
@@ -32,6 +33,12 @@ def check_ipv4(name: str, text: str) -> None:
     """An IPv4 address in dotted form (no host name)."""
     if not _is_ipv4(text):
         raise ValueError(f"{name} must be an IPv4 address, got {text!r}")
+
+
+def check_multicast(name: str, text: str) -> None:
+    """An IPv4 multicast group address (224.0.0.0/4)."""
+    if not (_is_ipv4(text) and ipaddress.IPv4Address(text).is_multicast):
+        raise ValueError(f"{name} must be an IPv4 multicast address (224.0.0.0/4), got {text!r}")
 
 
 def check_host(name: str, text: str) -> None:

@@ -15,7 +15,7 @@ from typing import Literal
 
 from coop_fc import typed_config
 from coop_fc.adapters.autopilot import SafetyProfile
-from coop_fc.addresses import check_ipv4, check_port
+from coop_fc.addresses import check_ipv4, check_multicast, check_port
 from coop_fc.app.supervisor import SupervisorParams
 from coop_fc.bus.command_check import CommandLimits, Geofence
 from coop_fc.bus.session import BusSettings
@@ -114,8 +114,9 @@ class MocapSection:
     velocity_cutoff_hz: float = 15.0  # velocity filter bandwidth
 
     def validate(self) -> None:
-        for key in ("server_ip", "local_ip", "multicast_address"):
-            check_ipv4(key, getattr(self, key))
+        check_ipv4("server_ip", self.server_ip)
+        check_ipv4("local_ip", self.local_ip)
+        check_multicast("multicast_address", self.multicast_address)
         for key in ("command_port", "data_port"):
             check_port(key, getattr(self, key))
         require_positive(self, "connect_timeout_s")

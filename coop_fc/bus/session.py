@@ -13,6 +13,7 @@ presents the user and password; a listener with a dictionary file refuses any ot
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ from typing import Literal
 
 import zenoh
 
+from coop_fc.addresses import check_multicast, split_host_port
 from coop_fc.bus.keys import check_chunk
 
 _SCHEMES = ("tcp/", "udp/", "tls/", "quic/", "unixsock-stream/")
@@ -90,6 +92,11 @@ class BusSettings:
                 raise ValueError(f"endpoint {endpoint!r} must start with one of {_SCHEMES}")
             if endpoint.startswith("tls/") and self.tls is None:
                 raise ValueError(f"endpoint {endpoint!r} needs a [tls] table")
+        for endpoints, listening in ((self.listen, True), (self.connect, False)):
+            for endpoint in endpoints:
+                _check_endpoint_port(endpoint, listening=listening)
+        group, _ = split_host_port("multicast_address", self.multicast_address)
+        check_multicast("the group of multicast_address", group)
         if self.tls is not None:
             self._validate_tls(self.tls)
         if self.mode == "client" and not self.connect:
@@ -111,6 +118,15 @@ class BusSettings:
         if tls.mutual and dials_tls and not tls.connect_certificate:
             raise ValueError("mutual TLS: connecting over tls/ needs connect_certificate and "
                              "connect_private_key")
+
+
+def _check_endpoint_port(endpoint: str, *, listening: bool) -> None:
+    """The port of an IP endpoint (`tcp/HOST:PORT`, metadata after `?` or `#` aside); 0, any free
+    port, only where it listens."""
+    scheme, _, rest = endpoint.partition("/")
+    if scheme != "unixsock-stream":
+        address = re.split("[?#]", rest, maxsplit=1)[0]
+        split_host_port(f"endpoint {endpoint!r}", address, any_ok=listening)
 
 
 def zenoh_config(settings: BusSettings) -> zenoh.Config:

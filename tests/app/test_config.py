@@ -43,6 +43,7 @@ def test_shipped_config_loads(path):
         ('mocap.server_ip="999.1.1.1"', "mocap", "server_ip must be an IPv4 address"),
         ('mocap.local_ip="localhost"', "mocap", "local_ip must be an IPv4 address"),
         ('mocap.multicast_address="239.255.42"', "mocap", "multicast_address must be an IPv4"),
+        ('mocap.multicast_address="10.0.0.1"', "mocap", "multicast address (224.0.0.0/4)"),
         ("link.connect_timeout_s=-1", "link", "connect_timeout_s must be positive"),
         ("link.command_timeout_s=0", "link", "command_timeout_s must be positive"),
         ("link.identity_window_s=-1", "link", "identity_window_s must be positive"),

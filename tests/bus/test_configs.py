@@ -31,6 +31,27 @@ def test_bad_bus_settings_name_the_key() -> None:
         load(BusSettings, {"mode": "server"}, source="x.toml")
 
 
+@pytest.mark.parametrize(("settings", "reason"), [
+    ({"connect": ["tcp/127.0.0.1:70000"]},
+     "the port of endpoint 'tcp/127.0.0.1:70000' must be in 1..65535, got 70000"),
+    ({"connect": ["tcp/10.0.0.1:0"]}, "must be in 1..65535, got 0"),
+    ({"listen": ["tcp/127.0.0.1:65536#iface=lo"]}, "must be 0 (any) or in 1..65535, got 65536"),
+    ({"listen": ["udp/127.0.0.1"]}, "endpoint 'udp/127.0.0.1' must be HOST:PORT"),
+    ({"multicast_address": "224.0.0.224:99999"}, "port of multicast_address must be in 1..65535"),
+    ({"multicast_address": "224.0.0.224"}, "multicast_address must be HOST:PORT"),
+    ({"multicast_address": "10.0.0.1:7446"}, "must be an IPv4 multicast address"),
+])
+def test_bad_ports_and_groups_name_the_endpoint(settings, reason) -> None:
+    with pytest.raises(ConfigError) as e:
+        load(BusSettings, settings, source="x.toml")
+    assert e.value.key == "<root>" and reason in e.value.reason
+
+
+def test_any_port_where_it_listens_and_ipv6_endpoints_pass() -> None:
+    load(BusSettings, {"listen": ["tcp/[::1]:0", "unixsock-stream//tmp/z.sock"],
+                       "connect": ["quic/router.lab:7447?prio=1"]}, source="x.toml")
+
+
 def test_tls_settings_that_zenoh_would_not_honour_are_refused() -> None:
     ca = {"root_ca_certificate": "ca.pem"}
     with pytest.raises(ConfigError, match="needs listen_certificate and listen_private_key"):
