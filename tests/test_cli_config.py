@@ -68,3 +68,13 @@ def test_a_config_path_that_cannot_be_read_is_a_configuration_error(tmp_path, ca
             assert main(args) == 2, args
             err = capsys.readouterr().err
             assert err == f"coop-fc: configuration error: {path}: {reason}\n", args
+
+
+def test_demo_refuses_a_bad_scenario_or_mission_before_starting_anything(tmp_path, capsys):
+    bad_mission = tmp_path / "m.toml"
+    bad_mission.write_text("schema_version = 1\n")
+    for args, reason in ((["--scenario", "nope"], "nope: no such scenario"),
+                         (["--mission", str(bad_mission)], f"{bad_mission}: name: missing")):
+        assert main(["demo", *args, "--out", str(tmp_path / "runs")]) == 2
+        assert reason in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()

@@ -50,8 +50,12 @@ class DemoOptions:
 
 
 def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int, Path]:
-    """Fly the demo; return (exit code, run folder). 0 only when every criterion holds."""
+    """Fly the demo; return (exit code, run folder). 0 only when every criterion holds. A bad
+    mission or scenario is a ConfigError before anything starts."""
+    from sitl.scenario import load_scenario
+
     mission = load_mission(opts.mission)
+    load_scenario(opts.scenario)
     team = opts.team or f"demo-{int(time.time())}"
     run_dir = opts.out_root / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True, exist_ok=True)
