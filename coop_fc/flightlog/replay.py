@@ -166,6 +166,24 @@ def first_difference(logged: Any, replayed: Any) -> tuple[str, Any, Any]:
     return "", None, None
 
 
+def _why_not_replayable(log: FlightLog, missing: Sequence[str]) -> str:
+    """Absent channels (not a companion's log) and empty ones (a companion that never flew: it
+    logs the controller's ticks only while the force law commands) are told apart."""
+    channels = log.channels
+    absent = [t for t in missing if t not in channels]
+    empty = [t for t in missing if t in channels]
+    why = []
+    if absent:
+        why.append(
+            f"no {', '.join(absent)} records (replay needs the AgentParams, ControllerState, "
+            "TickInputs and TickOutputs of agent_controller.step; this log has "
+            f"{', '.join(sorted(channels)) or 'no channels'})"
+        )
+    if empty:
+        why.append(f"its {', '.join(empty)} channels hold no records (the companion never flew)")
+    return "; ".join(why)
+
+
 def replay_log(
     log: FlightLog, changes: ParamChanges | None = None, *, keep_logged: bool | None = None
 ) -> ReplayResult:
@@ -175,11 +193,7 @@ def replay_log(
     needed = (TOPIC_PARAMS, TOPIC_STATE, TOPIC_INPUTS, TOPIC_OUTPUTS)
     missing = [t for t in needed if not log.has(t)]
     if missing:
-        raise ReplayError(
-            f"{log.path}: cannot be replayed: no {', '.join(missing)} records (replay needs the "
-            "AgentParams, ControllerState, TickInputs and TickOutputs of agent_controller.step; "
-            f"this log has {', '.join(sorted(log.channels)) or 'no channels'})"
-        )
+        raise ReplayError(f"{log.path}: cannot be replayed: {_why_not_replayable(log, missing)}")
     if keep_logged is None:
         keep_logged = not changes.empty
     loads, dumps = codec.loads, codec.dumps

@@ -164,6 +164,23 @@ def test_replay_of_a_log_without_controller_records_says_what_is_missing(tmp_pat
         capsys.readouterr().out)
 
 
+def test_replay_of_a_companion_that_never_flew_says_its_channels_are_empty(tmp_path, capsys):
+    from coop_fc.core.agent_controller import AgentParams, ControllerState, TickInputs, TickOutputs
+    from coop_fc.flightlog import records
+    from coop_fc.flightlog.writer import LogHeader, LogWriter
+
+    path = tmp_path / "refused.mcap"
+    with LogWriter(path, LogHeader("leader"), fsync=False) as w:  # as a refused companion
+        w.channel(records.TOPIC_PARAMS, AgentParams)
+        w.channel(records.TOPIC_INPUTS, TickInputs)
+        w.channel(records.TOPIC_OUTPUTS, TickOutputs)
+        w.channel(records.TOPIC_STATE, ControllerState).write(0, ControllerState())
+    assert main(["log", "replay", str(path)]) == 2
+    assert capsys.readouterr().out == (
+        f"coop-fc log replay: {path}: cannot be replayed: its /agent/params, /tick/inputs, "
+        "/tick/outputs channels hold no records (the companion never flew)\n")
+
+
 def test_plot_of_a_log_without_controller_inputs_names_what_it_needs(tmp_path):
     from coop_fc.app import records as app
     from coop_fc.flightlog.plot import plot_logs
