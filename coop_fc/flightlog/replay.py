@@ -72,6 +72,23 @@ class ReplayResult:
 
 # --- parameter changes --------------------------------------------------------------------------
 
+_NON_FINITE = ("NaN", "Infinity", "-Infinity")  # how the codec writes those floats
+
+
+def _is_number(v: Any) -> bool:
+    return (isinstance(v, int | float) and not isinstance(v, bool)) or (
+        isinstance(v, str) and v in _NON_FINITE)
+
+
+def _checked(where: str, logged: Any, value: Any) -> Any:
+    """`value` for a field logged as `logged`: a number for a number, true or false for a bool,
+    so that a wrong value is refused naming its key."""
+    if _is_number(logged) and not _is_number(value):
+        raise ReplayError(f"{where}: expected a number, got {value!r}")
+    if isinstance(logged, bool) and not isinstance(value, bool):
+        raise ReplayError(f"{where}: expected true or false, got {value!r}")
+    return value
+
 
 def _set_path(data: Any, key: str, value: Any) -> None:
     """Set dotted `key` (list items by index: `terms.0.value.gain_n_per_m`) in JSON data; the
@@ -84,7 +101,7 @@ def _set_path(data: Any, key: str, value: Any) -> None:
             if not part.isdigit() or int(part) >= len(node):
                 raise ReplayError(f"--set {key}: {part!r} is not an index of a {len(node)}-list")
             if last:
-                node[int(part)] = value
+                node[int(part)] = _checked(f"--set {key}", node[int(part)], value)
             else:
                 node = node[int(part)]
         elif isinstance(node, dict):
@@ -92,7 +109,7 @@ def _set_path(data: Any, key: str, value: Any) -> None:
                 known = ", ".join(sorted(node))
                 raise ReplayError(f"--set {key}: no field {part!r} (fields: {known})")
             if last:
-                node[part] = value
+                node[part] = _checked(f"--set {key}", node[part], value)
             else:
                 node = node[part]
         else:
@@ -104,7 +121,8 @@ def _merge(base: Any, patch: Mapping[str, Any], where: str) -> Any:
     for k, v in patch.items():
         if k not in out:
             raise ReplayError(f"{where}: no field {k!r} (fields: {', '.join(sorted(out))})")
-        out[k] = _merge(out[k], v, f"{where}.{k}") if isinstance(v, dict) else v
+        key = f"{where}.{k}"
+        out[k] = _merge(out[k], v, key) if isinstance(v, dict) else _checked(key, out[k], v)
     return out
 
 

@@ -177,3 +177,14 @@ def test_cli_replay_names_a_config_file_that_is_not_utf8(tmp_path, follower_log,
     assert main(["log", "replay", str(follower_log), "--config", str(config)]) == 2
     assert capsys.readouterr().err == (
         f"coop-fc: configuration error: {config}: not UTF-8 text (byte 0: invalid start byte)\n")
+
+
+def test_cli_replay_names_the_key_of_a_value_of_the_wrong_kind(tmp_path, follower_log, capsys):
+    code = main(["log", "replay", str(follower_log), "--set", "force_law.damping_n_s_per_m=abc"])
+    assert code == 2
+    assert capsys.readouterr().out == (
+        "coop-fc log replay: --set force_law.damping_n_s_per_m: expected a number, got 'abc'\n")
+    config = tmp_path / "gains.toml"
+    config.write_text('[force_law]\ndamping_n_s_per_m = "abc"\n')
+    assert main(["log", "replay", str(follower_log), "--config", str(config)]) == 2
+    assert "force_law.damping_n_s_per_m: expected a number, got 'abc'" in capsys.readouterr().out
