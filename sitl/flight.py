@@ -16,12 +16,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
-from coop_fc.core import agent_controller, velocity_filter
-from coop_fc.core.force_law import ForceLawParams
+from coop_fc.core import agent_controller, controller_settings, velocity_filter
 from coop_fc.core.landing import without_load_share
 from coop_fc.core.load_share import load_shares
 from coop_fc.core.objective_catalogue import build_terms
-from coop_fc.core.thrust_limits import ThrustLimits
 from coop_fc.core.thrust_model import ThrustModel
 from coop_fc.core.vec import Vec3
 from sitl.scenario import LoadedScenario
@@ -51,19 +49,11 @@ class AgentSetup:
                else _calibrated_factor(loaded, i))
         params = agent_controller.AgentParams(
             agent=vehicle.name,
-            force_law=ForceLawParams(
-                mass_kg=spec.mass_kg,
-                load_share_kg=share,
-                damping_n_s_per_m=ctl.damping_n_s_per_m,
-                damping_limit_n=ctl.damping_limit_n,
-                gravity_m_s2=loaded.world.gravity_m_s2,
+            force_law=controller_settings.force_law_params(
+                ctl, spec.mass_kg, share, loaded.world.gravity_m_s2
             ),
             terms=build_terms(ctl.objective, vehicle.name),
-            limits=ThrustLimits(
-                min_thrust_n=ctl.min_thrust_fraction * spec.max_thrust_n,
-                max_thrust_n=ctl.max_thrust_fraction * spec.max_thrust_n,
-                max_tilt_rad=ctl.max_tilt_rad,
-            ),
+            limits=controller_settings.thrust_limits(ctl, spec.max_thrust_n),
             thrust_model=ThrustModel(spec.max_thrust_n, fac),
         )
         return cls(

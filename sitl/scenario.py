@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Literal
 
 from coop_fc import typed_config
+from coop_fc.core import controller_settings
 from coop_fc.core.objective_catalogue import ObjectiveSpec
 from coop_fc.typed_config import ConfigError
 from sitl.autopilot import ardu_params, px4_params
@@ -95,8 +96,7 @@ class ControllerSection:
     reference_speed_m_s: float = 0.4
 
     def validate(self) -> None:
-        if not 0.0 <= self.min_thrust_fraction < self.max_thrust_fraction <= 1.0:
-            raise ValueError("need 0 <= min_thrust_fraction < max_thrust_fraction <= 1")
+        controller_settings.check(self)
         if not self.reference_speed_m_s > 0.0:
             raise ValueError("reference_speed_m_s must be > 0")
 

@@ -19,10 +19,9 @@ from coop_fc.addresses import check_ipv4, check_multicast, check_port
 from coop_fc.app.supervisor import SupervisorParams
 from coop_fc.bus.command_check import CommandLimits, Geofence
 from coop_fc.bus.session import BusSettings
+from coop_fc.core import controller_settings
 from coop_fc.core.checks import require_non_negative, require_positive
-from coop_fc.core.force_law import ForceLawParams
 from coop_fc.core.objective_catalogue import ObjectiveSpec
-from coop_fc.core.thrust_limits import ThrustLimits
 from coop_fc.core.thrust_model import ThrustModel
 
 SCHEMA_VERSION = 1
@@ -152,31 +151,8 @@ class ControlSection:
                 f"spin_s must be in 0..a quarter of the period ({0.25 / self.rate_hz:g} s), "
                 f"got {self.spin_s}"
             )
-        if not 0.0 <= self.min_thrust_fraction < self.max_thrust_fraction <= 1.0:
-            raise ValueError("need 0 <= min_thrust_fraction < max_thrust_fraction <= 1")
+        controller_settings.check(self)
         require_positive(self, "reference_speed_mps")
-        # The core's own checks of what the companion builds from these values at start: the
-        # limits in units of the vehicle's maximum thrust, the force law of a unit mass (the
-        # masses are [vehicle]'s, checked there).
-        self.thrust_limits(1.0).validate()
-        self.force_law(1.0, 0.0).validate()
-
-    def thrust_limits(self, max_thrust_n: float) -> ThrustLimits:
-        """The thrust range and tilt limit of a vehicle of maximum thrust `max_thrust_n`."""
-        return ThrustLimits(
-            min_thrust_n=self.min_thrust_fraction * max_thrust_n,
-            max_thrust_n=self.max_thrust_fraction * max_thrust_n,
-            max_tilt_rad=self.max_tilt_rad,
-        )
-
-    def force_law(self, mass_kg: float, load_share_kg: float) -> ForceLawParams:
-        """The force law's parameters for a vehicle of these masses."""
-        return ForceLawParams(
-            mass_kg=mass_kg,
-            load_share_kg=load_share_kg,
-            damping_n_s_per_m=self.damping_n_s_per_m,
-            damping_limit_n=self.damping_limit_n,
-        )
 
 
 @dataclasses.dataclass(frozen=True)

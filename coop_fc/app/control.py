@@ -17,7 +17,7 @@ import dataclasses
 import math
 
 from coop_fc.app.config import CompanionConfig
-from coop_fc.core import quat
+from coop_fc.core import controller_settings, quat
 from coop_fc.core.agent_controller import AgentParams
 from coop_fc.core.objective_catalogue import build_terms
 from coop_fc.core.quat import Quat
@@ -30,9 +30,9 @@ def agent_params(cfg: CompanionConfig, spacing_m: float) -> AgentParams:
     c = cfg.control
     params = AgentParams(
         agent=v.id,
-        force_law=c.force_law(v.mass_kg, v.load_share_kg),
+        force_law=controller_settings.force_law_params(c, v.mass_kg, v.load_share_kg),
         terms=build_terms(dataclasses.replace(c.objective, spacing_m=spacing_m), v.id),
-        limits=c.thrust_limits(v.thrust_model.max_thrust_n),
+        limits=controller_settings.thrust_limits(c, v.thrust_model.max_thrust_n),
         thrust_model=v.thrust_model,
         # The core's own-pose staleness gate and the supervisor's agree on when mocap is old.
         max_own_pose_age_s=cfg.supervisor.own_mocap_stale_s,
