@@ -34,6 +34,16 @@ def test_bad_value_is_refused_with_file_key_and_reason(capsys):
     assert "thesis-leader.toml" in err and "control" in err and "rate_hz must be in" in err
 
 
+def test_a_controller_limit_the_core_refuses_stops_show_and_start_alike(capsys):
+    for verb in (["config", "show", "companion"], ["companion", "--config"]):
+        code = main([*verb, "configs/companions/thesis-leader.toml",
+                     "--set", "control.max_tilt_rad=3.0"])
+        assert code == 2
+        assert capsys.readouterr().err == (
+            "coop-fc: configuration error: configs/companions/thesis-leader.toml (with --set): "
+            "control: max_tilt_rad must be in (0, π/2), got 3.0\n")
+
+
 def test_an_output_path_that_cannot_be_made_is_one_line_and_exit_2(tmp_path, capsys):
     blocker = tmp_path / "a-file"
     blocker.write_text("")
@@ -46,3 +56,25 @@ def test_an_output_path_that_cannot_be_made_is_one_line_and_exit_2(tmp_path, cap
         assert main(args) == 2, args
         err = capsys.readouterr().err
         assert err.endswith(f"coop-fc: cannot write {path}: Not a directory\n"), err
+
+
+def test_a_config_path_that_cannot_be_read_is_a_configuration_error(tmp_path, capsys):
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"\x00\xff\xfe garbage")
+    for path, reason in ((binary, "not UTF-8 text (byte 1: invalid start byte)"),
+                         (tmp_path, "cannot read: is a directory")):
+        for args in (["config", "show", "companion", str(path)],
+                     ["companion", "--config", str(path)]):
+            assert main(args) == 2, args
+            err = capsys.readouterr().err
+            assert err == f"coop-fc: configuration error: {path}: {reason}\n", args
+
+
+def test_demo_refuses_a_bad_scenario_or_mission_before_starting_anything(tmp_path, capsys):
+    bad_mission = tmp_path / "m.toml"
+    bad_mission.write_text("schema_version = 1\n")
+    for args, reason in ((["--scenario", "nope"], "nope: no such scenario"),
+                         (["--mission", str(bad_mission)], f"{bad_mission}: name: missing")):
+        assert main(["demo", *args, "--out", str(tmp_path / "runs")]) == 2
+        assert reason in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()

@@ -15,10 +15,12 @@ from typing import Literal
 
 from coop_fc import typed_config
 from coop_fc.adapters.autopilot import SafetyProfile
+from coop_fc.addresses import check_ipv4, check_multicast, check_port
 from coop_fc.app.supervisor import SupervisorParams
 from coop_fc.bus.command_check import CommandLimits, Geofence
 from coop_fc.bus.session import BusSettings
-from coop_fc.core.checks import require_positive
+from coop_fc.core import controller_settings
+from coop_fc.core.checks import require_non_negative, require_positive
 from coop_fc.core.objective_catalogue import ObjectiveSpec
 from coop_fc.core.thrust_model import ThrustModel
 
@@ -66,6 +68,8 @@ class LinkSection:
         from coop_fc.adapters.mavlink_link import UdpUrl
 
         UdpUrl.parse(self.url)
+        require_positive(self, "connect_timeout_s", "command_timeout_s", "identity_window_s")
+        require_non_negative(self, "command_retries")
         if self.autopilot_uid is not None:
             try:
                 uid = self.expected_uid or 0
@@ -108,6 +112,14 @@ class MocapSection:
     connect_timeout_s: float = 5.0
     velocity_cutoff_hz: float = 15.0  # velocity filter bandwidth
 
+    def validate(self) -> None:
+        check_ipv4("server_ip", self.server_ip)
+        check_ipv4("local_ip", self.local_ip)
+        check_multicast("multicast_address", self.multicast_address)
+        for key in ("command_port", "data_port"):
+            check_port(key, getattr(self, key))
+        require_positive(self, "connect_timeout_s")
+
 
 @dataclasses.dataclass(frozen=True)
 class ControlSection:
@@ -139,8 +151,8 @@ class ControlSection:
                 f"spin_s must be in 0..a quarter of the period ({0.25 / self.rate_hz:g} s), "
                 f"got {self.spin_s}"
             )
-        if not 0.0 <= self.min_thrust_fraction < self.max_thrust_fraction <= 1.0:
-            raise ValueError("need 0 <= min_thrust_fraction < max_thrust_fraction <= 1")
+        controller_settings.check(self)
+        require_positive(self, "reference_speed_mps")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,6 +181,9 @@ class TeamSection:
     teammates: tuple[str, ...] = ()  # agent ids of the other companions carrying the load
     state_rate_hz: float = 20.0
 
+    def validate(self) -> None:
+        require_positive(self, "state_rate_hz")
+
 
 @dataclasses.dataclass(frozen=True)
 class LogSection:
@@ -176,6 +191,9 @@ class LogSection:
     enabled: bool = True
     flush_interval_s: float = 0.5
     raw_mavlink: bool = True
+
+    def validate(self) -> None:
+        require_positive(self, "flush_interval_s")
 
 
 @dataclasses.dataclass(frozen=True)

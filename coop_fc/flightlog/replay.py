@@ -72,6 +72,23 @@ class ReplayResult:
 
 # --- parameter changes --------------------------------------------------------------------------
 
+_NON_FINITE = ("NaN", "Infinity", "-Infinity")  # how the codec writes those floats
+
+
+def _is_number(v: Any) -> bool:
+    return (isinstance(v, int | float) and not isinstance(v, bool)) or (
+        isinstance(v, str) and v in _NON_FINITE)
+
+
+def _checked(where: str, logged: Any, value: Any) -> Any:
+    """`value` for a field logged as `logged`: a number for a number, true or false for a bool,
+    so that a wrong value is refused naming its key."""
+    if _is_number(logged) and not _is_number(value):
+        raise ReplayError(f"{where}: expected a number, got {value!r}")
+    if isinstance(logged, bool) and not isinstance(value, bool):
+        raise ReplayError(f"{where}: expected true or false, got {value!r}")
+    return value
+
 
 def _set_path(data: Any, key: str, value: Any) -> None:
     """Set dotted `key` (list items by index: `terms.0.value.gain_n_per_m`) in JSON data; the
@@ -84,7 +101,7 @@ def _set_path(data: Any, key: str, value: Any) -> None:
             if not part.isdigit() or int(part) >= len(node):
                 raise ReplayError(f"--set {key}: {part!r} is not an index of a {len(node)}-list")
             if last:
-                node[int(part)] = value
+                node[int(part)] = _checked(f"--set {key}", node[int(part)], value)
             else:
                 node = node[int(part)]
         elif isinstance(node, dict):
@@ -92,7 +109,7 @@ def _set_path(data: Any, key: str, value: Any) -> None:
                 known = ", ".join(sorted(node))
                 raise ReplayError(f"--set {key}: no field {part!r} (fields: {known})")
             if last:
-                node[part] = value
+                node[part] = _checked(f"--set {key}", node[part], value)
             else:
                 node = node[part]
         else:
@@ -104,7 +121,8 @@ def _merge(base: Any, patch: Mapping[str, Any], where: str) -> Any:
     for k, v in patch.items():
         if k not in out:
             raise ReplayError(f"{where}: no field {k!r} (fields: {', '.join(sorted(out))})")
-        out[k] = _merge(out[k], v, f"{where}.{k}") if isinstance(v, dict) else v
+        key = f"{where}.{k}"
+        out[k] = _merge(out[k], v, key) if isinstance(v, dict) else _checked(key, out[k], v)
     return out
 
 
@@ -166,6 +184,24 @@ def first_difference(logged: Any, replayed: Any) -> tuple[str, Any, Any]:
     return "", None, None
 
 
+def _why_not_replayable(log: FlightLog, missing: Sequence[str]) -> str:
+    """Absent channels (not a companion's log) and empty ones (a companion that never flew: it
+    logs the controller's ticks only while the force law commands) are told apart."""
+    channels = log.channels
+    absent = [t for t in missing if t not in channels]
+    empty = [t for t in missing if t in channels]
+    why = []
+    if absent:
+        why.append(
+            f"no {', '.join(absent)} records (replay needs the AgentParams, ControllerState, "
+            "TickInputs and TickOutputs of agent_controller.step; this log has "
+            f"{', '.join(sorted(channels)) or 'no channels'})"
+        )
+    if empty:
+        why.append(f"its {', '.join(empty)} channels hold no records (the companion never flew)")
+    return "; ".join(why)
+
+
 def replay_log(
     log: FlightLog, changes: ParamChanges | None = None, *, keep_logged: bool | None = None
 ) -> ReplayResult:
@@ -175,11 +211,7 @@ def replay_log(
     needed = (TOPIC_PARAMS, TOPIC_STATE, TOPIC_INPUTS, TOPIC_OUTPUTS)
     missing = [t for t in needed if not log.has(t)]
     if missing:
-        raise ReplayError(
-            f"{log.path}: cannot be replayed: no {', '.join(missing)} records (replay needs the "
-            "AgentParams, ControllerState, TickInputs and TickOutputs of agent_controller.step; "
-            f"this log has {', '.join(sorted(log.channels)) or 'no channels'})"
-        )
+        raise ReplayError(f"{log.path}: cannot be replayed: {_why_not_replayable(log, missing)}")
     if keep_logged is None:
         keep_logged = not changes.empty
     loads, dumps = codec.loads, codec.dumps
