@@ -110,7 +110,6 @@ class MocapSection:
     multicast_address: str = "239.255.42.99"
     up_axis: Literal["y", "z"] = "z"
     connect_timeout_s: float = 5.0
-    velocity_cutoff_hz: float = 15.0  # velocity filter bandwidth
 
     def validate(self) -> None:
         check_ipv4("server_ip", self.server_ip)
