@@ -20,6 +20,7 @@ from typing import Literal
 
 import numpy as np
 
+from coop_fc.addresses import check_port
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
 from sitl.mocap import natnet_codec as codec
@@ -47,6 +48,8 @@ class NatNetConfig:
             raise ValueError(f"rate_hz must be in [1, 1000], got {self.rate_hz}")
         if not 0.0 <= self.latency_s <= 1.0:
             raise ValueError(f"latency_s must be in [0, 1], got {self.latency_s}")
+        check_port("command_port", self.command_port, any_ok=True)
+        check_port("data_port", self.data_port, any_ok=True)
         self.noise.validate()
 
 

@@ -51,8 +51,16 @@ def test_speed_factor_runs_simulated_time_faster(tmp_path: Path) -> None:
     assert "running thesis-experiment at 2x real time" in done.stdout
 
 
-def test_bad_port_is_a_clear_error(tmp_path: Path) -> None:
-    cmd = [sys.executable, "-m", "sitl", "thesis-experiment", "--mavlink-base-port", "0"]
+@pytest.mark.parametrize(
+    ("option", "value", "said"),
+    [
+        ("--mavlink-base-port", "0", "api_remote_base must be a UDP port"),
+        ("--natnet-port", "70000", "command_port must be 0 (any) or in 1..65535, got 70000"),
+        ("--natnet-data-port", "-1", "data_port must be 0 (any) or in 1..65535, got -1"),
+    ],
+)
+def test_bad_port_is_a_clear_error(tmp_path: Path, option: str, value: str, said: str) -> None:
+    cmd = [sys.executable, "-m", "sitl", "thesis-experiment", option, value]
     done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=30)
     assert done.returncode != 0
-    assert "api_remote_base must be a UDP port" in done.stderr
+    assert said in done.stderr and "Traceback" not in done.stderr
