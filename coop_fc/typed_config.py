@@ -183,9 +183,13 @@ def _convert(tp: Any, value: Any, source: str, key: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(source, key, f"expected a number, got {_kind(value)}")
-        if not math.isfinite(value):
+        try:
+            number = float(value)
+        except OverflowError:  # an integer beyond any float (JSON has no bound on them)
+            raise ConfigError(source, key, "must be finite, got an integer too large") from None
+        if not math.isfinite(number):
             raise ConfigError(source, key, f"must be finite, got {value}")
-        return float(value)
+        return number
     if tp is str:
         if not isinstance(value, str):
             raise ConfigError(source, key, f"expected a string, got {_kind(value)}")

@@ -19,6 +19,9 @@ from coop_fc.typed_config import ConfigError, load, to_dict
 
 SCHEMA_VERSION = 1
 SUPPORTED_VERSIONS = frozenset({1})
+# The largest payload decoded: every legitimate one is well under 2 KiB, and a companion decodes
+# on its control thread, so a flood of large payloads must not cost it a long parse.
+MAX_PAYLOAD_BYTES = 8192
 
 CommandKind = Literal["goto", "spacing", "altitude", "hold", "land", "abort"]
 COMMAND_KINDS: tuple[str, ...] = get_args(CommandKind)
@@ -150,17 +153,20 @@ def encode(payload: Payload) -> bytes:
 
 
 def decode(raw: bytes | str) -> Payload:
-    """JSON bytes → the payload its `type` names, checking version and every field."""
+    """JSON bytes → the payload its `type` names, checking version and every field. Any fault of
+    the input, however it is built, is a SchemaError."""
+    if len(raw) > MAX_PAYLOAD_BYTES:
+        raise SchemaError(f"payload of {len(raw)} bytes, larger than {MAX_PAYLOAD_BYTES}")
     try:
         data = json.loads(raw)
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+    except (ValueError, RecursionError) as e:  # not UTF-8, not JSON, nested or numbers too deep
         raise SchemaError(f"not JSON: {e}") from None
     if not isinstance(data, dict):
         raise SchemaError(f"expected a JSON object, got {type(data).__name__}")
     seq = data.get("seq") if isinstance(data.get("seq"), int) else None
     sender = data.get("sender") if isinstance(data.get("sender"), str) else None
     version = data.get("schema_version")
-    if version not in SUPPORTED_VERSIONS:
+    if not isinstance(version, int) or version not in SUPPORTED_VERSIONS:
         raise SchemaError(
             f"unknown schema_version {version!r} (supported: "
             f"{', '.join(map(str, sorted(SUPPORTED_VERSIONS)))})",

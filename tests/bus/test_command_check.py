@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+from dataclasses import fields
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from coop_fc.bus.command_check import (
     REJECTION_CODES,
@@ -15,7 +19,14 @@ from coop_fc.bus.command_check import (
     check_payload,
     verdict_event,
 )
-from coop_fc.bus.schema import LeaderCommand, encode
+from coop_fc.bus.schema import (
+    AgentState,
+    LeaderCommand,
+    SchemaError,
+    StatusEvent,
+    decode,
+    encode,
+)
 
 LIMITS = CommandLimits(
     geofence=Geofence(min_enu_m=(-3.0, -3.0, 0.0), max_enu_m=(3.0, 3.0, 2.5)),
@@ -126,3 +137,65 @@ def test_limits_validate() -> None:
         Geofence((0.0, 1.0, 0.0), (1.0, 1.0, 1.0)).validate()
     with pytest.raises(ValueError, match="max_step_m must be positive and finite"):
         CommandLimits(LIMITS.geofence, max_step_m=0.0).validate()
+
+
+def _json_values() -> st.SearchStrategy[object]:
+    scalars = (
+        st.none() | st.booleans() | st.integers() | st.integers(2**1020, 2**1100) | st.floats()
+        | st.text(max_size=8)
+    )
+    return st.recursive(
+        scalars,
+        lambda inner: st.lists(inner, max_size=4)
+        | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+        max_leaves=12,
+    )
+
+
+_FIELDS = st.sampled_from([
+    "type", "schema_version", "kind", "seq", "stamp_s", "sender", "target_enu_m", "speed_mps",
+    "spacing_m", "altitudes_m",
+])
+
+
+def _command_like(fields: dict[str, object]) -> bytes:
+    base: dict[str, object] = {
+        "type": "leader_command", "schema_version": 1, "kind": "goto", "seq": 1,
+        "stamp_s": NOW, "sender": "op", "target_enu_m": [1.0, 0.0, 1.0],
+    }
+    return json.dumps({**base, **fields}, allow_nan=True).encode()
+
+
+@pytest.mark.parametrize(
+    ("raw", "code"),
+    [
+        (_command_like({}).replace(b"[1.0,", b"[1" + b"0" * 400 + b","), "non_finite"),
+        (b"1" * 5000, "malformed"),  # more digits than Python converts
+        (b"[" * 5000 + b"]" * 5000, "malformed"),  # nested beyond the parser's recursion
+        (_command_like({"sender": "x" * 9000}), "malformed"),  # beyond MAX_PAYLOAD_BYTES
+    ],
+    ids=["integer-beyond-float", "long-integer", "deep-nesting", "oversized"],
+)
+def test_a_hostile_payload_is_a_rejection_not_an_exception(raw: bytes, code: str) -> None:
+    v = check_payload(raw, GateState(), LIMITS, now_s=NOW, current_enu_m=HERE)
+    assert not v.accepted and v.code == code and v.command is None
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.sampled_from(["agent_state", "status_event"]),
+       st.dictionaries(
+           st.sampled_from([f.name for c in (AgentState, StatusEvent) for f in fields(c)]),
+           _json_values(), max_size=8,
+       ))
+def test_no_state_or_status_payload_makes_decoding_raise(kind: str, values: dict[str, object]):
+    raw = json.dumps({"type": kind, "schema_version": 1, **values}, allow_nan=True).encode()
+    with contextlib.suppress(SchemaError):
+        decode(raw)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=64) | st.dictionaries(_FIELDS | st.text(max_size=6), _json_values(),
+                                                max_size=4).map(_command_like))
+def test_no_payload_makes_the_check_raise(raw: bytes) -> None:
+    v = check_payload(raw, GateState(), LIMITS, now_s=NOW, current_enu_m=HERE)
+    assert v.accepted == (v.code == "accepted")
