@@ -293,7 +293,7 @@ class Px4Emulator(EmulatedAutopilot):
     # ---- setpoints ------------------------------------------------------------------------------
 
     def _on_set_attitude_target(self, m: Any, link: int) -> None:
-        if not self.params.get_int("MAV_FWDEXTSP") or not self._targets_me(m):
+        if not self.params.get_int("MAV_FWDEXTSP") or not self._targets_me(m, allow_sys0=True):
             return
         mask = m.type_mask
         attitude = not mask & ATTITUDE_IGNORE
@@ -333,7 +333,7 @@ class Px4Emulator(EmulatedAutopilot):
         return (thrust, 0.0, 0.0)
 
     def _on_set_position_target(self, m: Any, link: int) -> None:
-        if not self.params.get_int("MAV_FWDEXTSP") or not self._targets_me(m):
+        if not self.params.get_int("MAV_FWDEXTSP") or not self._targets_me(m, allow_sys0=True):
             return
         if m.coordinate_frame not in POSITION_FRAMES or m.type_mask & POSITION_IGNORE:
             self.counters.rejected_setpoints += 1

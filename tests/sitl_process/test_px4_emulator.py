@@ -299,3 +299,22 @@ def test_attitude_target_echoes_the_tracked_setpoint_and_sys_status_health() -> 
     rig.attitude(mask=7, q=q, thrust=0.55)
     echo = rig.ap._build("ATTITUDE_TARGET")
     assert echo.q == pytest.approx(list(q), abs=1e-6) and echo.thrust == pytest.approx(0.55)
+
+
+def position_target(target: int = 1, n: float = 1.0) -> Any:
+    """SET_POSITION_TARGET_LOCAL_NED: position and yaw given (LOCAL_NED)."""
+    return mav.MAVLink_set_position_target_local_ned_message(
+        0, target, 1, mav.MAV_FRAME_LOCAL_NED, 0b100111111000, n, 0.0, -1.0,
+        0, 0, 0, 0, 0, 0, 0.0, 0)
+
+
+def test_setpoints_addressed_to_system_0_count() -> None:
+    rig = Rig()
+    rig.vision()
+    rig.attitude(target=0)
+    assert rig.ap._signal_fresh() and rig.ap.counters.ignored_other_target == 0
+    rig.t += 2.0
+    rig.vision()
+    rig.send(position_target(target=0))
+    assert rig.ap._signal_fresh() and rig.ap.counters.ignored_other_target == 0
+    assert ack(rig.command(176, 1, 6, 0), 176).result == mav.MAV_RESULT_ACCEPTED
