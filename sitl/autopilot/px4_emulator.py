@@ -296,30 +296,28 @@ class Px4Emulator(EmulatedAutopilot):
         if not self.params.get_int("MAV_FWDEXTSP") or not self._targets_me(m, allow_sys0=True):
             return
         mask = m.type_mask
-        attitude = not mask & ATTITUDE_IGNORE
-        body_rates = not mask & ROLL_RATE_IGNORE and not mask & PITCH_RATE_IGNORE
-        values = (*m.q, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust)
-        if not all(math.isfinite(v) for v in values if v is not None):
-            self.counters.rejected_setpoints += 1
-            return
-        if attitude:
+        yaw_rate = 0.0 if mask & YAW_RATE_IGNORE else float(m.body_yaw_rate)
+        if not mask & ATTITUDE_IGNORE:
             if mask & THRUST_BODY_SET:
                 thrust_body = _thrust_body_extension(m)
             elif mask & THROTTLE_IGNORE:
                 thrust_body = (0.0, 0.0, 0.0)
             else:
                 thrust_body = self._fill_thrust(m.thrust)
-            norm = math.sqrt(sum(float(c) * float(c) for c in m.q))
-            if norm < 0.5:  # not a rotation (e.g. all zeros): PX4's controller would misbehave
+            q = tuple(float(c) for c in m.q)
+            norm = math.sqrt(sum(c * c for c in q))
+            # Not a rotation (e.g. all zeros): PX4's controller would misbehave.
+            if not _finite(*q, yaw_rate, *thrust_body) or norm < 0.5:
                 self.counters.rejected_setpoints += 1
                 return
-            q = (m.q[0] / norm, m.q[1] / norm, m.q[2] / norm, m.q[3] / norm)
-            cmd = Command(q, None, (thrust_body[0], thrust_body[1], thrust_body[2]))
+            cmd = Command((q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm), None, thrust_body)
             self._offboard_signal(_Setpoint("attitude", cmd, None, 0.0))
-        elif body_rates:
-            yaw_rate = 0.0 if mask & YAW_RATE_IGNORE else m.body_yaw_rate
+        elif not mask & ROLL_RATE_IGNORE and not mask & PITCH_RATE_IGNORE:
             thrust = (0.0, 0.0, 0.0) if mask & THROTTLE_IGNORE else self._fill_thrust(m.thrust)
-            rates = (m.body_roll_rate, m.body_pitch_rate, yaw_rate)
+            rates = (float(m.body_roll_rate), float(m.body_pitch_rate), yaw_rate)
+            if not _finite(*rates, *thrust):
+                self.counters.rejected_setpoints += 1
+                return
             self._offboard_signal(_Setpoint("rates", Command(None, rates, thrust), None, 0.0))
         # else: neither attitude nor roll+pitch rates: nothing published, not even proof of life
 
@@ -339,7 +337,7 @@ class Px4Emulator(EmulatedAutopilot):
             self.counters.rejected_setpoints += 1
             return
         target = (float(m.x), float(m.y), float(m.z))
-        if not all(math.isfinite(v) for v in target):
+        if not _finite(*target):
             self.counters.rejected_setpoints += 1
             return
         yaw = float(m.yaw) if math.isfinite(m.yaw) else 0.0
@@ -519,6 +517,10 @@ def _thrust_body_extension(m: Any) -> Vec3:
     payload = frame[10 : 10 + frame[1]].ljust(51, b"\0")
     x, y, z = struct.unpack_from("<3f", payload, 39)
     return (x, y, z)
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
 
 
 def _conj(q: Quat) -> Quat:

@@ -318,3 +318,18 @@ def test_setpoints_addressed_to_system_0_count() -> None:
     rig.send(position_target(target=0))
     assert rig.ap._signal_fresh() and rig.ap.counters.ignored_other_target == 0
     assert ack(rig.command(176, 1, 6, 0), 176).result == mav.MAV_RESULT_ACCEPTED
+
+
+def test_non_finite_values_only_in_fields_the_mask_selects_reject_a_setpoint() -> None:
+    rig = Rig()
+    nan = math.nan
+    rig.attitude(mask=7, rates=(nan, nan, nan))  # rates ignored
+    rig.attitude(mask=7 | 64, thrust=nan)  # thrust ignored
+    rig.attitude(mask=7 | 32, thrust=nan)  # thrust_body used instead
+    rig.attitude(mask=128 | 4, q=(nan, nan, nan, nan), rates=(0.1, 0.2, nan))  # rates branch
+    assert rig.ap.counters.rejected_setpoints == 0
+    assert rig.ap._setpoint is not None and rig.ap._setpoint.kind == "rates"
+    rig.attitude(mask=7, thrust=nan)
+    rig.attitude(mask=3, rates=(0, 0, nan))  # attitude with the yaw rate selected
+    rig.attitude(mask=128, rates=(nan, 0, 0))
+    assert rig.ap.counters.rejected_setpoints == 3
