@@ -346,11 +346,15 @@ class Px4Emulator(EmulatedAutopilot):
     def _offboard_signal(self, sp: _Setpoint) -> None:
         """Proof of life in any mode; the setpoint is acted on only in OFFBOARD."""
         self._signal_at_s = self._now_s
-        if sp.kind == "position" and not self.estimator.position_valid(self._now_s):
-            return  # a position setpoint needs a valid local position to count
         self._setpoint = sp
 
     def _signal_fresh(self) -> bool:
+        """offboardCheck: the latest setpoint is recent, and a position one has a valid local
+        position to act on."""
+        sp = self._setpoint
+        position_sp = sp is not None and sp.kind == "position"
+        if position_sp and not self.estimator.position_valid(self._now_s):
+            return False
         return self._now_s - self._signal_at_s <= self.params["COM_OF_LOSS_T"]
 
     # ---- failsafes and auto-disarm --------------------------------------------------------------

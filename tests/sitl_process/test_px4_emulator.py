@@ -333,3 +333,19 @@ def test_non_finite_values_only_in_fields_the_mask_selects_reject_a_setpoint() -
     rig.attitude(mask=3, rates=(0, 0, nan))  # attitude with the yaw rate selected
     rig.attitude(mask=128, rates=(nan, 0, 0))
     assert rig.ap.counters.rejected_setpoints == 3
+
+
+def test_a_position_setpoint_stream_is_no_offboard_signal_without_a_local_position() -> None:
+    rig = Rig()
+    rig.send(position_target())
+    assert not rig.ap._signal_fresh()
+    replies = rig.command(176, 1, 6, 0)
+    assert ack(replies, 176).result == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    rig.vision()
+    assert rig.ap._signal_fresh()  # the same setpoint counts once the position is valid
+    assert ack(rig.command(176, 1, 6, 0), 176).result == mav.MAV_RESULT_ACCEPTED
+    ack(rig.command(400, 1), 400)
+    for _ in range(12):  # the stream goes on, the pose stops: the signal is lost with it
+        rig.advance(0.1)
+        rig.send(position_target())
+    assert rig.ap.mode.name != "OFFBOARD" and rig.ap.failsafe
