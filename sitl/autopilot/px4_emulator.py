@@ -39,6 +39,12 @@ POSITION_IGNORE = 1 | 2 | 4
 POSITION_FRAMES = frozenset({mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_NED})
 # Land detector hysteresis (PX4's LNDMC_TRIG_TIME is 1 s for "landed").
 TAKEOFF_TRIGGER_S, LAND_TRIGGER_S = 0.3, 1.0
+# Modes that hold the position (or height) the vehicle is at when they come into effect.
+HOLD_MODES = (Mode.AUTO_LOITER, Mode.POSCTL, Mode.ALTCTL)
+# COM_OBL_RC_ACT: the fallback modes, and the two actions that end the flight instead.
+OFFBOARD_LOSS_MODES = {0: Mode.POSCTL, 1: Mode.ALTCTL, 2: Mode.STABILIZED, 3: Mode.AUTO_RTL,
+                       4: Mode.AUTO_LAND, 5: Mode.AUTO_LOITER}
+OBL_TERMINATE, OBL_DISARM = 6, 7
 
 
 @dataclass(frozen=True)
@@ -78,14 +84,15 @@ class Px4Emulator(EmulatedAutopilot):
     MIDDLEWARE_SW_VERSION = FLIGHT_SW_VERSION
     UID_BASE = 0x5349544C00000000  # PX4 SITL: uid offset by the system id
 
-    mode: Mode
+    mode: Mode  # in effect (nav_state): the user's, or a failsafe's fallback
+    user_mode: Mode  # the mode last commanded (PX4's user_intended_mode)
 
     def __init__(self, params: ParamTable, boot_s: float) -> None:
         super().__init__(
             params, params.get_int("MAV_SYS_ID"), params.get_int("MAV_COMP_ID"), boot_s,
             {LINK_API: ONBOARD_RATES_HZ, LINK_GCS: NORMAL_RATES_HZ}, EmulatorCounters(),
         )
-        self.mode = Mode.AUTO_LOITER
+        self.user_mode = self.mode = Mode.AUTO_LOITER
         self.terminated = False
         self.on_ground = True  # the land detector's state
         self._contact = True
@@ -94,6 +101,7 @@ class Px4Emulator(EmulatedAutopilot):
         self._landed_since_s = boot_s
         self._took_off = False
         self._signal_at_s = -math.inf
+        self._offboard_lost = False
         self._setpoint: _Setpoint | None = None
         self._hold_ned_m: Vec3 | None = None
         self._velocity_loop = px4_outer_loop.VelocityController(px4_outer_loop.PositionGains())
@@ -123,10 +131,7 @@ class Px4Emulator(EmulatedAutopilot):
             if not self.on_ground:
                 self._took_off = True
             self._check_auto_disarm(now_s)
-        if self.mode is Mode.OFFBOARD and not self.failsafe and not self._signal_fresh():
-            self._offboard_lost()
-        if self.mode.needs_position and not position_valid and self.armed:
-            self._enter_failsafe(Mode.AUTO_LAND, "no valid position estimate")
+        self._update_failsafe(position_valid)
         self._run_outer_loop(dt_s)
 
     # ---- output to the inner loop ---------------------------------------------------------------
@@ -269,11 +274,16 @@ class Px4Emulator(EmulatedAutopilot):
         return mav.MAV_RESULT_ACCEPTED
 
     def _switch(self, mode: Mode) -> None:
-        """A commanded mode change; it also ends a failsafe (as a user mode change does)."""
-        if mode is not self.mode and mode in (Mode.AUTO_LOITER, Mode.POSCTL, Mode.ALTCTL):
+        """A commanded mode change: the user's mode, in effect at once (the next update
+        re-evaluates the failsafes for it)."""
+        self.user_mode = mode
+        self._take_mode(mode)
+        self.failsafe = False
+
+    def _take_mode(self, mode: Mode) -> None:
+        if mode is not self.mode and mode in HOLD_MODES:
             self._hold_ned_m = self.estimator.position_ned_m
         self.mode = mode
-        self.failsafe = False
 
     def _message_interval_refused(self, p: tuple[float, ...]) -> bool:
         """PX4 fails a request with p3, p4 or p7 non-zero (HEARTBEAT fails as no stream)."""
@@ -359,28 +369,47 @@ class Px4Emulator(EmulatedAutopilot):
 
     # ---- failsafes and auto-disarm --------------------------------------------------------------
 
-    def _offboard_lost(self) -> None:
+    def _update_failsafe(self, position_valid: bool) -> None:
+        """Re-evaluated every update, as PX4's checkModeFallback: a fallback replaces the user's
+        mode only while its condition holds, so the user's mode (OFFBOARD) returns once the
+        setpoints resume or the position comes back. Terminate and Disarm act once, when the
+        offboard signal is lost, and end the flight (a Land ends it with the auto-disarm)."""
+        lost = self.user_mode is Mode.OFFBOARD and not self._signal_fresh()
         action = self.params.get_int("COM_OBL_RC_ACT")
-        if action == 7:
-            self._statustext(mav.MAV_SEVERITY_CRITICAL, "Failsafe: offboard lost, disarming")
-            self._do_disarm("Disarmed by failsafe")
-            return
-        if action == 6:
-            self._statustext(mav.MAV_SEVERITY_EMERGENCY, "Failsafe: offboard lost, terminating")
-            self.terminated = True
-            self._do_disarm("Flight termination")
-            return
-        target = {0: Mode.POSCTL, 1: Mode.ALTCTL, 2: Mode.STABILIZED, 3: Mode.AUTO_RTL,
-                  4: Mode.AUTO_LAND, 5: Mode.AUTO_LOITER}[action]
-        if target.needs_position and not self.estimator.position_valid(self._now_s):
-            target = Mode.AUTO_LAND  # position fallback without a position: descend
-        self._enter_failsafe(target, "no offboard signal")
+        if lost and not self._offboard_lost and self.armed:
+            if action == OBL_DISARM:
+                self._statustext(mav.MAV_SEVERITY_CRITICAL, "Failsafe: offboard lost, disarming")
+                self._do_disarm("Disarmed by failsafe")
+            elif action == OBL_TERMINATE:
+                self._statustext(mav.MAV_SEVERITY_EMERGENCY, "Failsafe: offboard lost, terminating")
+                self.terminated = True
+                self._do_disarm("Flight termination")
+        self._offboard_lost = lost
+        fallback = self._fallback(lost, action, position_valid)
+        self.failsafe = fallback is not None and self.armed
+        if fallback is None:
+            self._take_mode(self.user_mode)
+        elif fallback[0] is not self.mode:
+            self._enter_failsafe(*fallback)
+
+    def _fallback(self, offboard_lost: bool, action: int, position_valid: bool
+                  ) -> tuple[Mode, str] | None:
+        """The mode that replaces the user's now, and why; None when none does."""
+        if offboard_lost:
+            target = OFFBOARD_LOSS_MODES.get(action)
+            if target is None:
+                return None  # Terminate, Disarm: no mode to fall back to
+            if target.needs_position and not position_valid:
+                target = Mode.AUTO_LAND  # position fallback without a position: descend
+            return target, "no offboard signal"
+        if self.armed and self.user_mode.needs_position and not position_valid:
+            return Mode.AUTO_LAND, "no valid position estimate"
+        return None
 
     def _enter_failsafe(self, target: Mode, reason: str) -> None:
-        self.failsafe = self.armed
-        if target in (Mode.AUTO_LOITER, Mode.POSCTL, Mode.ALTCTL, Mode.AUTO_LAND):
-            self._hold_ned_m = self.estimator.position_ned_m
-        self.mode = target
+        if target is Mode.AUTO_LAND:
+            self._hold_ned_m = self.estimator.position_ned_m  # lands where it is
+        self._take_mode(target)
         self._statustext(
             mav.MAV_SEVERITY_CRITICAL, f"Failsafe activated: {reason}, switching to {target.name}"
         )

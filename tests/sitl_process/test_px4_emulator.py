@@ -349,3 +349,57 @@ def test_a_position_setpoint_stream_is_no_offboard_signal_without_a_local_positi
         rig.advance(0.1)
         rig.send(position_target())
     assert rig.ap.mode.name != "OFFBOARD" and rig.ap.failsafe
+
+
+def armed_in_offboard(**params: float) -> Rig:
+    rig = Rig(**params)
+    rig.vision()
+    rig.attitude()
+    assert ack(rig.command(176, 1, 6, 0), 176).result == mav.MAV_RESULT_ACCEPTED
+    ack(rig.command(400, 1), 400)
+    return rig
+
+
+def fly(rig: Rig, seconds: float, setpoints: bool) -> None:
+    """`seconds` in the air with the pose forwarded at 10 Hz, and setpoints if asked."""
+    for _ in range(round(seconds / 0.1)):
+        rig.vision()
+        if setpoints:
+            rig.attitude()
+        rig.advance(0.1, on_ground=False)
+
+
+@pytest.mark.parametrize(("action", "fallback"), [(0, "POSCTL"), (4, "AUTO_LAND"),
+                                                  (5, "AUTO_LOITER")])
+def test_offboard_returns_when_the_setpoints_resume(action: int, fallback: str) -> None:
+    rig = armed_in_offboard(COM_OBL_RC_ACT=action)
+    fly(rig, 1.5, setpoints=False)
+    hb = rig.heartbeat()
+    assert rig.ap.mode.name == fallback and hb.system_status == mav.MAV_STATE_CRITICAL
+    fly(rig, 0.1, setpoints=True)
+    hb = rig.heartbeat()
+    assert (hb.custom_mode, hb.system_status) == (393216, mav.MAV_STATE_ACTIVE)  # OFFBOARD
+    assert rig.ap.armed and not rig.ap.failsafe
+
+
+@pytest.mark.parametrize("action", [6, 7])
+def test_offboard_loss_terminate_and_disarm_end_the_flight(action: int) -> None:
+    rig = armed_in_offboard(COM_OBL_RC_ACT=action)
+    fly(rig, 1.5, setpoints=False)
+    assert not rig.ap.armed and rig.ap.terminated is (action == 6)
+    fly(rig, 1.0, setpoints=True)  # the setpoints resume: the flight stays ended
+    assert not rig.ap.armed and rig.ap.terminated is (action == 6)
+    assert rig.heartbeat().system_status != mav.MAV_STATE_ACTIVE
+
+
+def test_a_commanded_mode_ends_the_failsafe_and_the_lost_position_fallback_clears() -> None:
+    rig = armed_in_offboard()
+    fly(rig, 1.5, setpoints=False)
+    assert rig.ap.mode.name == "POSCTL" and rig.ap.failsafe
+    assert ack(rig.command(176, 1, 4, 3), 176).result == mav.MAV_RESULT_ACCEPTED  # HOLD
+    fly(rig, 0.5, setpoints=True)  # the stream no longer brings OFFBOARD back
+    assert rig.ap.mode.name == "AUTO_LOITER" and not rig.ap.failsafe
+    rig.advance(1.2, on_ground=False)  # no pose for longer than the aid timeout
+    assert rig.ap.mode.name == "AUTO_LAND" and rig.ap.failsafe
+    fly(rig, 0.1, setpoints=False)
+    assert rig.ap.mode.name == "AUTO_LOITER" and not rig.ap.failsafe
