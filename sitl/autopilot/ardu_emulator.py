@@ -420,17 +420,18 @@ class ArduCopterEmulator(EmulatedAutopilot):
     # ---- mocap ingestion ------------------------------------------------------------------------
 
     def _on_att_pos_mocap(self, m: Any, link: int) -> None:
-        self._fuse((float(m.x), float(m.y), float(m.z)))
+        self._fuse((float(m.x), float(m.y), float(m.z)), int(m.time_usec), link)
 
     def _on_odometry(self, m: Any, link: int) -> None:
         """Accepted only in LOCAL_FRD with BODY_FRD velocity, else silently dropped."""
         if m.frame_id != FRAME_LOCAL_FRD or m.child_frame_id != FRAME_BODY_FRD:
             self.counters.dropped_poses += 1
             return
-        self._fuse((float(m.x), float(m.y), float(m.z)))
+        self._fuse((float(m.x), float(m.y), float(m.z)), int(m.time_usec), link)
 
-    def _fuse(self, position_ned_m: Vec3) -> None:
-        """AP_VisualOdom → EKF3: only with VISO_TYPE = 1 and ExternalNav sources."""
+    def _fuse(self, position_ned_m: Vec3, stamp_us: int, link: int) -> None:
+        """AP_VisualOdom → EKF3: only with VISO_TYPE = 1 and ExternalNav sources; fused at
+        arrival (its timestamp correction is not emulated, the stamp is not read)."""
         if self.params.get_int("VISO_TYPE") != 1:
             self.counters.dropped_poses += 1
             self._warning("VisualOdom: not enabled (VISO_TYPE)")

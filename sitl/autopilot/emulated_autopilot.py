@@ -235,7 +235,7 @@ class EmulatedAutopilot(ABC):
     def _on_set_attitude_target(self, m: Any, link: int) -> None: ...
 
     def _on_vision_position(self, m: Any, link: int) -> None:
-        self._fuse((float(m.x), float(m.y), float(m.z)))
+        self._fuse((float(m.x), float(m.y), float(m.z)), int(m.usec), link)
 
     @abstractmethod
     def _on_odometry(self, m: Any, link: int) -> None: ...
@@ -244,8 +244,9 @@ class EmulatedAutopilot(ABC):
     def _on_att_pos_mocap(self, m: Any, link: int) -> None: ...
 
     @abstractmethod
-    def _fuse(self, position_ned_m: Vec3) -> None:
-        """Hand a mocap position to the estimator, as the autopilot's settings allow."""
+    def _fuse(self, position_ned_m: Vec3, stamp_us: int, link: int) -> None:
+        """Hand a mocap position, stamped `stamp_us` by its sender, to the estimator, as the
+        autopilot's settings allow."""
 
     def _warning(self, text: str) -> None:
         """A WARNING STATUSTEXT at most once per WARNING_PERIOD_S, not at a pose stream's rate."""

@@ -23,11 +23,13 @@ from sitl.autopilot.ned import Quat, Vec3
 from sitl.autopilot.px4_estimator import (
     VisionRejectedError,
     check_odometry_type,
+    in_fusion_window,
     odometry_position_ned,
 )
 from sitl.autopilot.px4_modes import Mode, mode_from_base_flags, mode_from_px4
 from sitl.autopilot.px4_params import ParamTable
 from sitl.autopilot.px4_streams import NORMAL_RATES_HZ, ONBOARD_RATES_HZ
+from sitl.autopilot.px4_timesync import Timesync
 
 FORCE_MAGIC = 21196
 MULTICOPTER_TYPES = frozenset({2, 3, 4, 13, 14, 15})
@@ -45,6 +47,13 @@ HOLD_MODES = (Mode.AUTO_LOITER, Mode.POSCTL, Mode.ALTCTL)
 OFFBOARD_LOSS_MODES = {0: Mode.POSCTL, 1: Mode.ALTCTL, 2: Mode.STABILIZED, 3: Mode.AUTO_RTL,
                        4: Mode.AUTO_LAND, 5: Mode.AUTO_LOITER}
 OBL_TERMINATE, OBL_DISARM = 6, 7
+
+
+@dataclass
+class Px4Counters(EmulatorCounters):
+    """Besides the shared counts: vision poses timed outside EKF2's fusion window."""
+
+    mistimed_poses: int = 0
 
 
 @dataclass(frozen=True)
@@ -84,14 +93,16 @@ class Px4Emulator(EmulatedAutopilot):
     MIDDLEWARE_SW_VERSION = FLIGHT_SW_VERSION
     UID_BASE = 0x5349544C00000000  # PX4 SITL: uid offset by the system id
 
+    counters: Px4Counters
     mode: Mode  # in effect (nav_state): the user's, or a failsafe's fallback
     user_mode: Mode  # the mode last commanded (PX4's user_intended_mode)
 
     def __init__(self, params: ParamTable, boot_s: float) -> None:
         super().__init__(
             params, params.get_int("MAV_SYS_ID"), params.get_int("MAV_COMP_ID"), boot_s,
-            {LINK_API: ONBOARD_RATES_HZ, LINK_GCS: NORMAL_RATES_HZ}, EmulatorCounters(),
+            {LINK_API: ONBOARD_RATES_HZ, LINK_GCS: NORMAL_RATES_HZ}, Px4Counters(),
         )
+        self.timesync = {LINK_API: Timesync(), LINK_GCS: Timesync()}  # one per MAVLink link
         self.user_mode = self.mode = Mode.AUTO_LOITER
         self.terminated = False
         self.on_ground = True  # the land detector's state
@@ -437,14 +448,20 @@ class Px4Emulator(EmulatedAutopilot):
         except VisionRejectedError as e:
             self._warning(str(e))
             return
-        self._fuse(position)
+        self._fuse(position, int(m.time_usec), link)
 
     def _on_att_pos_mocap(self, m: Any, link: int) -> None:
         self._warning(
             "ATT_POS_MOCAP is not fused by EKF2: send VISION_POSITION_ESTIMATE or ODOMETRY"
         )
 
-    def _fuse(self, position_ned_m: Vec3) -> None:
+    def _fuse(self, position_ned_m: Vec3, stamp_us: int, link: int) -> None:
+        """EKF2 takes the sample at `sync_stamp` of its stamp; outside its fusion window it is
+        not fused (and counted)."""
+        sample_us = self.timesync[link].sync_stamp_us(stamp_us, self._boot_us())
+        if not in_fusion_window(self.boot_s + sample_us * 1e-6, self._now_s):
+            self.counters.mistimed_poses += 1
+            return
         try:
             self.estimator.fuse_position(
                 self._now_s, position_ned_m, self.params.get_int("EKF2_EV_CTRL")
@@ -452,7 +469,7 @@ class Px4Emulator(EmulatedAutopilot):
         except VisionRejectedError as e:
             self._warning(str(e))
 
-    # ---- ping -----------------------------------------------------------------------------------
+    # ---- ping, timesync -------------------------------------------------------------------------
 
     def _on_ping(self, m: Any, link: int) -> None:
         if m.target_system == 0 and m.target_component == 0:
@@ -460,6 +477,13 @@ class Px4Emulator(EmulatedAutopilot):
                 m.time_usec, m.seq, m.get_srcSystem(), m.get_srcComponent()
             )
             self._out.append((reply, link))
+
+    def _on_timesync(self, m: Any, link: int) -> None:
+        """Requests are answered; a reply (tc1 > 0) feeds that link's offset (the round-trip
+        check leaves out replies to requests it did not send just now)."""
+        super()._on_timesync(m, link)
+        if m.tc1 > 0:
+            self.timesync[link].reply(self._boot_us(), m.tc1, m.ts1)
 
     # ---- telemetry builders ---------------------------------------------------------------------
 

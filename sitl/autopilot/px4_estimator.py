@@ -6,6 +6,7 @@ Attitude, body rates, velocity and barometric height come from the emulated iner
 (UNKNOWN, NAIVE, VISION, VIO) are fused; between samples the position is propagated with the
 velocity; it stops being valid `aid_timeout_s` after the last fused sample. ATT_POS_MOCAP and
 ODOMETRY typed MOCAP(6) are not fused (EKF2 does not subscribe to `vehicle_mocap_odometry`).
+`in_fusion_window` tells whether a sample's time is still inside EKF2's fusion window.
 
 All outputs are NED / FRD, metres, seconds.
 """
@@ -25,6 +26,12 @@ ESTIMATOR_MOCAP = 6
 EV_CTRL_HPOS, EV_CTRL_VPOS = 1, 2
 # EKF2 declares horizontal aiding lost after this long without an aiding sample.
 AID_TIMEOUT_S = 1.0
+# EKF2 fuses a buffered sample while its fusion horizon is less than 100 ms past the sample's
+# time (RingBuffer::pop_first_older_than), never later.
+FUSION_WINDOW_S = 0.1
+# The emulator's limit for samples timed ahead of it: EKF2 would hold them until its horizon
+# gets there (and meanwhile refuse the samples timed before them); the emulator drops them.
+FUTURE_LIMIT_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -93,6 +100,16 @@ class Estimator:
         self._fused_at_s = now_s
         self._propagated_s = now_s
         self.fused_count += 1
+
+
+def in_fusion_window(sample_s: float, now_s: float) -> bool:
+    """Whether EKF2 fuses a vision sample of time `sample_s` that arrives at `now_s`.
+
+    The emulator's fusion horizon is the arrival time. PX4's lags behind by its largest sensor
+    delay and moves the sample's time back by EKF2_EV_DELAY; with vision the only delayed aid,
+    the two are equal.
+    """
+    return now_s - FUSION_WINDOW_S < sample_s <= now_s + FUTURE_LIMIT_S
 
 
 def odometry_position_ned(frame_id: int, x: float, y: float, z: float) -> Vec3:

@@ -14,6 +14,7 @@ from sitl.autopilot import ned
 from sitl.autopilot.px4_emulator import LINK_API, LINK_GCS, Px4Emulator
 from sitl.autopilot.px4_estimator import InertialSample
 from sitl.autopilot.px4_params import ParamTable, decode_int32
+from sitl.autopilot.px4_timesync import CONVERGENCE_SAMPLES, Timesync
 
 CLIENT = (1, 191)  # a companion on the vehicle's own system id
 LEVEL = InertialSample((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
@@ -60,8 +61,8 @@ class Rig:
         params = [*p, 0, 0, 0, 0, 0, 0, 0][:7]
         return self.send(mav.MAVLink_command_long_message(*target, cmd, 0, *params))
 
-    def vision(self, n: float = 1.0, e: float = 2.0, d: float = -0.1) -> list[Any]:
-        return self.send(mav.MAVLink_vision_position_estimate_message(0, n, e, d, 0, 0, 0))
+    def vision(self, n: float = 1.0, e: float = 2.0, d: float = -0.1, usec: int = 0) -> list[Any]:
+        return self.send(mav.MAVLink_vision_position_estimate_message(usec, n, e, d, 0, 0, 0))
 
     def attitude(self, mask: int = 7, q: tuple[float, ...] = (1, 0, 0, 0), thrust: float = 0.4,
                  rates: tuple[float, float, float] = (0, 0, 0), target: int = 1) -> list[Any]:
@@ -403,3 +404,58 @@ def test_a_commanded_mode_ends_the_failsafe_and_the_lost_position_fallback_clear
     assert rig.ap.mode.name == "AUTO_LAND" and rig.ap.failsafe
     fly(rig, 0.1, setpoints=False)
     assert rig.ap.mode.name == "AUTO_LOITER" and not rig.ap.failsafe
+
+
+def answer_timesync(rig: Rig, peer_offset_s: float, replies: int) -> None:
+    """Answer the emulator's TIMESYNC requests as a peer whose clock reads boot + offset."""
+    for _ in range(replies):
+        rig.t += 0.1
+        ts1 = round(rig.t * 1e9)  # the emulator's request, sent now
+        tc1 = round((rig.t + 0.001 + peer_offset_s) * 1e9)  # read by the peer 1 ms later
+        rig.t += 0.002
+        rig.send(mav.MAVLink_timesync_message(tc1, ts1))
+
+
+def test_vision_is_fused_at_its_synced_stamp_only_within_ekf2s_window() -> None:
+    rig = Rig()
+    peer_s = 1000.0  # the peer's clock reads the emulator's boot clock + 1000 s
+
+    def peer_us(age_s: float = 0.0) -> int:
+        return round((rig.t + peer_s - age_s) * 1e6)
+
+    rig.vision(n=1.0, usec=10**15)  # not synced: stamped at reception, as PX4's sync_stamp
+    answer_timesync(rig, peer_s, 499)
+    rig.vision(n=2.0, usec=peer_us(age_s=0.5))  # PX4 converges after 500 samples
+    assert rig.ap.estimator.position_ned_m[0] == 2.0
+    answer_timesync(rig, peer_s, 1)
+    rig.vision(n=3.0, usec=peer_us(age_s=0.02))  # 20 ms old: fused
+    assert rig.ap.estimator.position_ned_m[0] == 3.0
+    for usec in (peer_us(age_s=0.15), peer_us(age_s=-0.2), 10**15, 0):  # old, ahead, absurd
+        rig.vision(n=9.0, usec=usec)
+    nan21 = [math.nan] * 21
+    rig.send(mav.MAVLink_odometry_message(
+        peer_us(age_s=0.5), mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD, 9.0, 0.0, 0.0,
+        [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, nan21, nan21, 0, 2, 100))
+    assert rig.ap.estimator.position_ned_m[0] == 3.0 and rig.ap.counters.mistimed_poses == 5
+    assert rig.ap.timesync[LINK_API].offset_us == pytest.approx(-peer_s * 1e6, abs=100)
+    # The GCS link's peer never answered: its stamps are not read.
+    rig.send(mav.MAVLink_vision_position_estimate_message(0, 4.0, 0, 0, 0, 0, 0), link=LINK_GCS)
+    assert rig.ap.estimator.position_ned_m[0] == 4.0
+
+
+def test_timesync_takes_quick_round_trips_and_restarts_after_a_jump() -> None:
+    sync = Timesync()
+
+    def round_trip(sent_us: int, peer_ahead_us: int) -> None:  # 2 ms, read by the peer at 1 ms
+        sync.reply(sent_us + 2_000, (sent_us + 1_000 + peer_ahead_us) * 1000, sent_us * 1000)
+
+    sync.reply(now_us=50_000, tc1_ns=7 * 10**9, ts1_ns=10_000_000)  # 40 ms round trip: unused
+    assert sync.samples == 0
+    for k in range(CONVERGENCE_SAMPLES):
+        round_trip(1_000_000 + 100_000 * k, peer_ahead_us=5_000_000)
+    assert sync.converged and sync.offset_us == pytest.approx(-5_000_000)
+    assert sync.sync_stamp_us(5_000_000 + 1234, now_us=0) == pytest.approx(1234)
+    for k in range(6):  # the peer's clock jumped by 1 s: the sixth far sample restarts
+        round_trip(60_000_000 + 100_000 * k, peer_ahead_us=6_000_000)
+        assert sync.converged is (k < 5)
+    assert sync.sync_stamp_us(123, now_us=77) == 77.0
