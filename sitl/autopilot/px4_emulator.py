@@ -23,11 +23,13 @@ from sitl.autopilot.ned import Quat, Vec3
 from sitl.autopilot.px4_estimator import (
     VisionRejectedError,
     check_odometry_type,
+    in_fusion_window,
     odometry_position_ned,
 )
 from sitl.autopilot.px4_modes import Mode, mode_from_base_flags, mode_from_px4
 from sitl.autopilot.px4_params import ParamTable
 from sitl.autopilot.px4_streams import NORMAL_RATES_HZ, ONBOARD_RATES_HZ
+from sitl.autopilot.px4_timesync import Timesync
 
 FORCE_MAGIC = 21196
 MULTICOPTER_TYPES = frozenset({2, 3, 4, 13, 14, 15})
@@ -39,6 +41,19 @@ POSITION_IGNORE = 1 | 2 | 4
 POSITION_FRAMES = frozenset({mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_NED})
 # Land detector hysteresis (PX4's LNDMC_TRIG_TIME is 1 s for "landed").
 TAKEOFF_TRIGGER_S, LAND_TRIGGER_S = 0.3, 1.0
+# Modes that hold the position (or height) the vehicle is at when they come into effect.
+HOLD_MODES = (Mode.AUTO_LOITER, Mode.POSCTL, Mode.ALTCTL)
+# COM_OBL_RC_ACT: the fallback modes, and the two actions that end the flight instead.
+OFFBOARD_LOSS_MODES = {0: Mode.POSCTL, 1: Mode.ALTCTL, 2: Mode.STABILIZED, 3: Mode.AUTO_RTL,
+                       4: Mode.AUTO_LAND, 5: Mode.AUTO_LOITER}
+OBL_TERMINATE, OBL_DISARM = 6, 7
+
+
+@dataclass
+class Px4Counters(EmulatorCounters):
+    """Besides the shared counts: vision poses timed outside EKF2's fusion window."""
+
+    mistimed_poses: int = 0
 
 
 @dataclass(frozen=True)
@@ -78,14 +93,17 @@ class Px4Emulator(EmulatedAutopilot):
     MIDDLEWARE_SW_VERSION = FLIGHT_SW_VERSION
     UID_BASE = 0x5349544C00000000  # PX4 SITL: uid offset by the system id
 
-    mode: Mode
+    counters: Px4Counters
+    mode: Mode  # in effect (nav_state): the user's, or a failsafe's fallback
+    user_mode: Mode  # the mode last commanded (PX4's user_intended_mode)
 
     def __init__(self, params: ParamTable, boot_s: float) -> None:
         super().__init__(
             params, params.get_int("MAV_SYS_ID"), params.get_int("MAV_COMP_ID"), boot_s,
-            {LINK_API: ONBOARD_RATES_HZ, LINK_GCS: NORMAL_RATES_HZ}, EmulatorCounters(),
+            {LINK_API: ONBOARD_RATES_HZ, LINK_GCS: NORMAL_RATES_HZ}, Px4Counters(),
         )
-        self.mode = Mode.AUTO_LOITER
+        self.timesync = {LINK_API: Timesync(), LINK_GCS: Timesync()}  # one per MAVLink link
+        self.user_mode = self.mode = Mode.AUTO_LOITER
         self.terminated = False
         self.on_ground = True  # the land detector's state
         self._contact = True
@@ -94,6 +112,7 @@ class Px4Emulator(EmulatedAutopilot):
         self._landed_since_s = boot_s
         self._took_off = False
         self._signal_at_s = -math.inf
+        self._offboard_lost = False
         self._setpoint: _Setpoint | None = None
         self._hold_ned_m: Vec3 | None = None
         self._velocity_loop = px4_outer_loop.VelocityController(px4_outer_loop.PositionGains())
@@ -123,10 +142,7 @@ class Px4Emulator(EmulatedAutopilot):
             if not self.on_ground:
                 self._took_off = True
             self._check_auto_disarm(now_s)
-        if self.mode is Mode.OFFBOARD and not self.failsafe and not self._signal_fresh():
-            self._offboard_lost()
-        if self.mode.needs_position and not position_valid and self.armed:
-            self._enter_failsafe(Mode.AUTO_LAND, "no valid position estimate")
+        self._update_failsafe(position_valid)
         self._run_outer_loop(dt_s)
 
     # ---- output to the inner loop ---------------------------------------------------------------
@@ -269,11 +285,16 @@ class Px4Emulator(EmulatedAutopilot):
         return mav.MAV_RESULT_ACCEPTED
 
     def _switch(self, mode: Mode) -> None:
-        """A commanded mode change; it also ends a failsafe (as a user mode change does)."""
-        if mode is not self.mode and mode in (Mode.AUTO_LOITER, Mode.POSCTL, Mode.ALTCTL):
+        """A commanded mode change: the user's mode, in effect at once (the next update
+        re-evaluates the failsafes for it)."""
+        self.user_mode = mode
+        self._take_mode(mode)
+        self.failsafe = False
+
+    def _take_mode(self, mode: Mode) -> None:
+        if mode is not self.mode and mode in HOLD_MODES:
             self._hold_ned_m = self.estimator.position_ned_m
         self.mode = mode
-        self.failsafe = False
 
     def _message_interval_refused(self, p: tuple[float, ...]) -> bool:
         """PX4 fails a request with p3, p4 or p7 non-zero (HEARTBEAT fails as no stream)."""
@@ -293,33 +314,31 @@ class Px4Emulator(EmulatedAutopilot):
     # ---- setpoints ------------------------------------------------------------------------------
 
     def _on_set_attitude_target(self, m: Any, link: int) -> None:
-        if not self.params.get_int("MAV_FWDEXTSP") or not self._targets_me(m):
+        if not self.params.get_int("MAV_FWDEXTSP") or not self._targets_me(m, allow_sys0=True):
             return
         mask = m.type_mask
-        attitude = not mask & ATTITUDE_IGNORE
-        body_rates = not mask & ROLL_RATE_IGNORE and not mask & PITCH_RATE_IGNORE
-        values = (*m.q, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust)
-        if not all(math.isfinite(v) for v in values if v is not None):
-            self.counters.rejected_setpoints += 1
-            return
-        if attitude:
+        yaw_rate = 0.0 if mask & YAW_RATE_IGNORE else float(m.body_yaw_rate)
+        if not mask & ATTITUDE_IGNORE:
             if mask & THRUST_BODY_SET:
                 thrust_body = _thrust_body_extension(m)
             elif mask & THROTTLE_IGNORE:
                 thrust_body = (0.0, 0.0, 0.0)
             else:
                 thrust_body = self._fill_thrust(m.thrust)
-            norm = math.sqrt(sum(float(c) * float(c) for c in m.q))
-            if norm < 0.5:  # not a rotation (e.g. all zeros): PX4's controller would misbehave
+            q = tuple(float(c) for c in m.q)
+            norm = math.sqrt(sum(c * c for c in q))
+            # Not a rotation (e.g. all zeros): PX4's controller would misbehave.
+            if not _finite(*q, yaw_rate, *thrust_body) or norm < 0.5:
                 self.counters.rejected_setpoints += 1
                 return
-            q = (m.q[0] / norm, m.q[1] / norm, m.q[2] / norm, m.q[3] / norm)
-            cmd = Command(q, None, (thrust_body[0], thrust_body[1], thrust_body[2]))
+            cmd = Command((q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm), None, thrust_body)
             self._offboard_signal(_Setpoint("attitude", cmd, None, 0.0))
-        elif body_rates:
-            yaw_rate = 0.0 if mask & YAW_RATE_IGNORE else m.body_yaw_rate
+        elif not mask & ROLL_RATE_IGNORE and not mask & PITCH_RATE_IGNORE:
             thrust = (0.0, 0.0, 0.0) if mask & THROTTLE_IGNORE else self._fill_thrust(m.thrust)
-            rates = (m.body_roll_rate, m.body_pitch_rate, yaw_rate)
+            rates = (float(m.body_roll_rate), float(m.body_pitch_rate), yaw_rate)
+            if not _finite(*rates, *thrust):
+                self.counters.rejected_setpoints += 1
+                return
             self._offboard_signal(_Setpoint("rates", Command(None, rates, thrust), None, 0.0))
         # else: neither attitude nor roll+pitch rates: nothing published, not even proof of life
 
@@ -333,13 +352,13 @@ class Px4Emulator(EmulatedAutopilot):
         return (thrust, 0.0, 0.0)
 
     def _on_set_position_target(self, m: Any, link: int) -> None:
-        if not self.params.get_int("MAV_FWDEXTSP") or not self._targets_me(m):
+        if not self.params.get_int("MAV_FWDEXTSP") or not self._targets_me(m, allow_sys0=True):
             return
         if m.coordinate_frame not in POSITION_FRAMES or m.type_mask & POSITION_IGNORE:
             self.counters.rejected_setpoints += 1
             return
         target = (float(m.x), float(m.y), float(m.z))
-        if not all(math.isfinite(v) for v in target):
+        if not _finite(*target):
             self.counters.rejected_setpoints += 1
             return
         yaw = float(m.yaw) if math.isfinite(m.yaw) else 0.0
@@ -348,37 +367,60 @@ class Px4Emulator(EmulatedAutopilot):
     def _offboard_signal(self, sp: _Setpoint) -> None:
         """Proof of life in any mode; the setpoint is acted on only in OFFBOARD."""
         self._signal_at_s = self._now_s
-        if sp.kind == "position" and not self.estimator.position_valid(self._now_s):
-            return  # a position setpoint needs a valid local position to count
         self._setpoint = sp
 
     def _signal_fresh(self) -> bool:
+        """offboardCheck: the latest setpoint is recent, and a position one has a valid local
+        position to act on."""
+        sp = self._setpoint
+        position_sp = sp is not None and sp.kind == "position"
+        if position_sp and not self.estimator.position_valid(self._now_s):
+            return False
         return self._now_s - self._signal_at_s <= self.params["COM_OF_LOSS_T"]
 
     # ---- failsafes and auto-disarm --------------------------------------------------------------
 
-    def _offboard_lost(self) -> None:
+    def _update_failsafe(self, position_valid: bool) -> None:
+        """Re-evaluated every update, as PX4's checkModeFallback: a fallback replaces the user's
+        mode only while its condition holds, so the user's mode (OFFBOARD) returns once the
+        setpoints resume or the position comes back. Terminate and Disarm act once, when the
+        offboard signal is lost, and end the flight (a Land ends it with the auto-disarm)."""
+        lost = self.user_mode is Mode.OFFBOARD and not self._signal_fresh()
         action = self.params.get_int("COM_OBL_RC_ACT")
-        if action == 7:
-            self._statustext(mav.MAV_SEVERITY_CRITICAL, "Failsafe: offboard lost, disarming")
-            self._do_disarm("Disarmed by failsafe")
-            return
-        if action == 6:
-            self._statustext(mav.MAV_SEVERITY_EMERGENCY, "Failsafe: offboard lost, terminating")
-            self.terminated = True
-            self._do_disarm("Flight termination")
-            return
-        target = {0: Mode.POSCTL, 1: Mode.ALTCTL, 2: Mode.STABILIZED, 3: Mode.AUTO_RTL,
-                  4: Mode.AUTO_LAND, 5: Mode.AUTO_LOITER}[action]
-        if target.needs_position and not self.estimator.position_valid(self._now_s):
-            target = Mode.AUTO_LAND  # position fallback without a position: descend
-        self._enter_failsafe(target, "no offboard signal")
+        if lost and not self._offboard_lost and self.armed:
+            if action == OBL_DISARM:
+                self._statustext(mav.MAV_SEVERITY_CRITICAL, "Failsafe: offboard lost, disarming")
+                self._do_disarm("Disarmed by failsafe")
+            elif action == OBL_TERMINATE:
+                self._statustext(mav.MAV_SEVERITY_EMERGENCY, "Failsafe: offboard lost, terminating")
+                self.terminated = True
+                self._do_disarm("Flight termination")
+        self._offboard_lost = lost
+        fallback = self._fallback(lost, action, position_valid)
+        self.failsafe = fallback is not None and self.armed
+        if fallback is None:
+            self._take_mode(self.user_mode)
+        elif fallback[0] is not self.mode:
+            self._enter_failsafe(*fallback)
+
+    def _fallback(self, offboard_lost: bool, action: int, position_valid: bool
+                  ) -> tuple[Mode, str] | None:
+        """The mode that replaces the user's now, and why; None when none does."""
+        if offboard_lost:
+            target = OFFBOARD_LOSS_MODES.get(action)
+            if target is None:
+                return None  # Terminate, Disarm: no mode to fall back to
+            if target.needs_position and not position_valid:
+                target = Mode.AUTO_LAND  # position fallback without a position: descend
+            return target, "no offboard signal"
+        if self.armed and self.user_mode.needs_position and not position_valid:
+            return Mode.AUTO_LAND, "no valid position estimate"
+        return None
 
     def _enter_failsafe(self, target: Mode, reason: str) -> None:
-        self.failsafe = self.armed
-        if target in (Mode.AUTO_LOITER, Mode.POSCTL, Mode.ALTCTL, Mode.AUTO_LAND):
-            self._hold_ned_m = self.estimator.position_ned_m
-        self.mode = target
+        if target is Mode.AUTO_LAND:
+            self._hold_ned_m = self.estimator.position_ned_m  # lands where it is
+        self._take_mode(target)
         self._statustext(
             mav.MAV_SEVERITY_CRITICAL, f"Failsafe activated: {reason}, switching to {target.name}"
         )
@@ -406,14 +448,20 @@ class Px4Emulator(EmulatedAutopilot):
         except VisionRejectedError as e:
             self._warning(str(e))
             return
-        self._fuse(position)
+        self._fuse(position, int(m.time_usec), link)
 
     def _on_att_pos_mocap(self, m: Any, link: int) -> None:
         self._warning(
             "ATT_POS_MOCAP is not fused by EKF2: send VISION_POSITION_ESTIMATE or ODOMETRY"
         )
 
-    def _fuse(self, position_ned_m: Vec3) -> None:
+    def _fuse(self, position_ned_m: Vec3, stamp_us: int, link: int) -> None:
+        """EKF2 takes the sample at `sync_stamp` of its stamp; outside its fusion window it is
+        not fused (and counted)."""
+        sample_us = self.timesync[link].sync_stamp_us(stamp_us, self._boot_us())
+        if not in_fusion_window(self.boot_s + sample_us * 1e-6, self._now_s):
+            self.counters.mistimed_poses += 1
+            return
         try:
             self.estimator.fuse_position(
                 self._now_s, position_ned_m, self.params.get_int("EKF2_EV_CTRL")
@@ -421,7 +469,7 @@ class Px4Emulator(EmulatedAutopilot):
         except VisionRejectedError as e:
             self._warning(str(e))
 
-    # ---- ping -----------------------------------------------------------------------------------
+    # ---- ping, timesync -------------------------------------------------------------------------
 
     def _on_ping(self, m: Any, link: int) -> None:
         if m.target_system == 0 and m.target_component == 0:
@@ -429,6 +477,13 @@ class Px4Emulator(EmulatedAutopilot):
                 m.time_usec, m.seq, m.get_srcSystem(), m.get_srcComponent()
             )
             self._out.append((reply, link))
+
+    def _on_timesync(self, m: Any, link: int) -> None:
+        """Requests are answered; a reply (tc1 > 0) feeds that link's offset (the round-trip
+        check leaves out replies to requests it did not send just now)."""
+        super()._on_timesync(m, link)
+        if m.tc1 > 0:
+            self.timesync[link].reply(self._boot_us(), m.tc1, m.ts1)
 
     # ---- telemetry builders ---------------------------------------------------------------------
 
@@ -519,6 +574,10 @@ def _thrust_body_extension(m: Any) -> Vec3:
     payload = frame[10 : 10 + frame[1]].ljust(51, b"\0")
     x, y, z = struct.unpack_from("<3f", payload, 39)
     return (x, y, z)
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
 
 
 def _conj(q: Quat) -> Quat:
