@@ -94,6 +94,12 @@ def test_kind_needs_its_fields() -> None:
         LeaderCommand("land", 1, 0.0, "op", spacing_m=1.0)
     with pytest.raises(SchemaError, match="a spacing command needs 'spacing_m'"):
         decode(_command_json(kind="spacing", target_enu_m=None))
+    for name in ("spacing_m", "speed_mps"):  # zero is a value, not an absent field
+        with pytest.raises(ValueError, match=f"a hold command takes no '{name}'"):
+            LeaderCommand("hold", 1, 0.0, "op", **{name: 0.0})
+    with pytest.raises(ValueError, match="altitude command needs 'altitudes_m'"):
+        LeaderCommand("altitude", 1, 0.0, "op")
+    assert LeaderCommand("spacing", 1, 0.0, "op", spacing_m=0.0).spacing_m == 0.0
 
 
 def test_decode_as_checks_the_type() -> None:
