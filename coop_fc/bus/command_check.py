@@ -78,6 +78,11 @@ class GateState:
     altitudes_m: dict[str, float] = field(default_factory=dict)
 
 
+def altitude_in_force(state: GateState, agent: str) -> float | None:
+    """`agent`'s altitude reference (ENU z, m): its own entry, else the "*" one, else None."""
+    return state.altitudes_m.get(agent, state.altitudes_m.get("*"))
+
+
 @dataclass(frozen=True)
 class Verdict:
     """Outcome of a check. `state` is the new gate state (unchanged when rejected)."""
@@ -188,18 +193,22 @@ def _spacing_fault(cmd: LeaderCommand, state: GateState,
 def _altitude_fault(cmd: LeaderCommand, state: GateState, limits: CommandLimits,
                     current_enu_m: Vec3 | None) -> tuple[str, str] | None:
     z_lo, z_hi = limits.geofence.min_enu_m[2], limits.geofence.max_enu_m[2]
+    origin = state.target_enu_m or current_enu_m
+    fallback = () if origin is None else (origin[2],)
     for agent, z in cmd.altitudes_m.items():
         if not z_lo <= z <= z_hi:
             return "outside_geofence", (f"altitude {z} m for '{agent}' is outside the geofence "
                                         f"[{z_lo}, {z_hi}] m")
-        previous = state.altitudes_m.get(agent, state.altitudes_m.get("*"))
-        if previous is None:
-            origin = state.target_enu_m or current_enu_m
-            previous = origin[2] if origin is not None else None
-        if previous is None:
+        if agent == "*":  # every agent's: measured from each altitude in force
+            previous = tuple(state.altitudes_m.values()) or fallback
+        else:
+            own = altitude_in_force(state, agent)
+            previous = fallback if own is None else (own,)
+        if not previous:
             return "no_reference", f"no current altitude to measure the step for '{agent}' from"
-        if abs(z - previous) > limits.max_step_m:
-            return "step_too_large", (f"altitude for '{agent}' changes by {abs(z - previous):.2f}"
+        change = max(abs(z - p) for p in previous)
+        if change > limits.max_step_m:
+            return "step_too_large", (f"altitude for '{agent}' changes by {change:.2f}"
                                       f" m (limit {limits.max_step_m} m)")
     return None
 

@@ -103,6 +103,25 @@ def test_step_is_measured_from_the_previous_target() -> None:
     assert v.code == "step_too_large"  # type: ignore[attr-defined]
 
 
+@pytest.mark.parametrize(
+    ("in_force", "z", "accepted"),
+    [
+        ({"leader": 1.0, "2": 2.5}, 1.0, False),  # 2 would drop 1.5 m
+        ({"leader": 1.0, "2": 2.5}, 1.8, True),
+        ({"*": 1.0, "2": 2.5}, 1.0, False),  # an earlier "*" and an agent's own
+        ({"*": 2.5}, 1.0, False),
+    ],
+)
+def test_an_altitude_for_all_is_measured_from_every_altitude_in_force(
+    in_force: dict[str, float], z: float, accepted: bool,
+) -> None:
+    cmd = LeaderCommand("altitude", 1, NOW, "op", altitudes_m={"*": z})
+    v = check(cmd, GateState(altitudes_m=in_force))
+    assert v.accepted == accepted  # type: ignore[attr-defined]
+    if not accepted:
+        assert "altitude for '*' changes by 1.50 m" in v.reason  # type: ignore[attr-defined]
+
+
 def test_without_any_reference_a_goto_is_rejected() -> None:
     v = check(goto((0.5, 0.0, 1.0)), here=None)
     assert v.code == "no_reference"  # type: ignore[attr-defined]
