@@ -454,7 +454,8 @@ class Companion:
         for _key, raw in self.team.poll_commands():
             leader_pos = self._leader_position(own)
             verdict = check_payload(
-                raw, st.gate, self.cfg.commands, now_s=time.time(), current_enu_m=leader_pos
+                raw, st.gate, self.cfg.commands, now_s=time.time(), current_enu_m=leader_pos,
+                leader_id=self.cfg.control.objective.leader,
             )
             st.gate = verdict.state
             kind = verdict.command.kind if verdict.command is not None else None

@@ -70,7 +70,12 @@ class CommandLimits:
 
 @dataclass(frozen=True)
 class GateState:
-    """What the check remembers: last accepted seq per sender and the active references."""
+    """What the check remembers: last accepted seq per sender and the references in force.
+
+    `altitudes_m` maps agent id (or "*", every agent without an entry) to its altitude reference
+    (ENU z, m); an accepted goto sets the leader's. A companion seeds the spacing and its own
+    altitude with what it flies before any command.
+    """
 
     last_seq: dict[str, int] = field(default_factory=dict)
     target_enu_m: Vec3 | None = None
@@ -97,27 +102,29 @@ class Verdict:
 
 
 def check_payload(raw: bytes, state: GateState, limits: CommandLimits, *, now_s: float,
-                  current_enu_m: Vec3 | None) -> Verdict:
+                  current_enu_m: Vec3 | None, leader_id: str) -> Verdict:
     """Decode a received payload and check it; a decoding fault is a rejection, not an error."""
     try:
         cmd = decode_as(LeaderCommand, raw)
     except SchemaError as e:
         return Verdict(False, e.code, str(e), None, state, e.seq, e.sender)
-    return check_command(cmd, state, limits, now_s=now_s, current_enu_m=current_enu_m)
+    return check_command(cmd, state, limits, now_s=now_s, current_enu_m=current_enu_m,
+                         leader_id=leader_id)
 
 
 def check_command(cmd: LeaderCommand, state: GateState, limits: CommandLimits, *,
-                  now_s: float, current_enu_m: Vec3 | None) -> Verdict:
+                  now_s: float, current_enu_m: Vec3 | None, leader_id: str) -> Verdict:
     """Accept or reject `cmd` at companion time `now_s` (s, same clock base as `stamp_s`).
 
-    `current_enu_m` is where the commanded point is now (the leader agent's position, ENU m):
-    the first goto's step is measured from it; later ones from the previous accepted target.
+    `leader_id` is the leader agent, whose position a goto commands; `current_enu_m` is where it
+    is now (ENU m). A goto's step is measured from the previous accepted target (the first one
+    from `current_enu_m`), with the leader's altitude in force as z when one is set.
     """
-    fault = _first_fault(cmd, state, limits, now_s, current_enu_m)
+    fault = _first_fault(cmd, state, limits, now_s, current_enu_m, leader_id)
     if fault is not None:
         code, reason = fault
         return Verdict(False, code, reason, cmd, state, cmd.seq, cmd.sender)
-    return Verdict(True, ACCEPTED, f"{cmd.kind} accepted", cmd, _apply(cmd, state),
+    return Verdict(True, ACCEPTED, f"{cmd.kind} accepted", cmd, _apply(cmd, state, leader_id),
                    cmd.seq, cmd.sender)
 
 
@@ -132,7 +139,7 @@ def verdict_event(verdict: Verdict, *, source: str, seq: int, stamp_s: float) ->
 
 
 def _first_fault(cmd: LeaderCommand, state: GateState, limits: CommandLimits, now_s: float,
-                 current_enu_m: Vec3 | None) -> tuple[str, str] | None:
+                 current_enu_m: Vec3 | None, leader_id: str) -> tuple[str, str] | None:
     numbers = [cmd.stamp_s, *(cmd.target_enu_m or ()), *cmd.altitudes_m.values()]
     numbers += [v for v in (cmd.speed_mps, cmd.spacing_m) if v is not None]
     if not all(math.isfinite(v) for v in numbers):
@@ -148,7 +155,7 @@ def _first_fault(cmd: LeaderCommand, state: GateState, limits: CommandLimits, no
         return "future_stamp", (f"command is stamped {-age_s:.3f} s in the future "
                                 f"(limit {limits.max_future_s} s): check clock sync")
     if cmd.kind == "goto":
-        return _goto_fault(cmd, state, limits, current_enu_m)
+        return _goto_fault(cmd, state, limits, current_enu_m, leader_id)
     if cmd.kind == "spacing":
         return _spacing_fault(cmd, state, limits)
     if cmd.kind == "altitude":
@@ -157,7 +164,7 @@ def _first_fault(cmd: LeaderCommand, state: GateState, limits: CommandLimits, no
 
 
 def _goto_fault(cmd: LeaderCommand, state: GateState, limits: CommandLimits,
-                current_enu_m: Vec3 | None) -> tuple[str, str] | None:
+                current_enu_m: Vec3 | None, leader_id: str) -> tuple[str, str] | None:
     target = cmd.target_enu_m
     assert target is not None  # LeaderCommand.validate guarantees it for goto
     fence = limits.geofence
@@ -167,7 +174,8 @@ def _goto_fault(cmd: LeaderCommand, state: GateState, limits: CommandLimits,
     origin = state.target_enu_m or current_enu_m
     if origin is None:
         return "no_reference", "no current position or previous target to measure the step from"
-    step_m = norm(sub(target, origin))
+    z = altitude_in_force(state, leader_id)
+    step_m = norm(sub(target, origin if z is None else (origin[0], origin[1], z)))
     if step_m > limits.max_step_m:
         return "step_too_large", (f"target is {step_m:.2f} m from the current reference "
                                   f"(limit {limits.max_step_m} m)")
@@ -213,10 +221,12 @@ def _altitude_fault(cmd: LeaderCommand, state: GateState, limits: CommandLimits,
     return None
 
 
-def _apply(cmd: LeaderCommand, state: GateState) -> GateState:
+def _apply(cmd: LeaderCommand, state: GateState, leader_id: str) -> GateState:
     last_seq = {**state.last_seq, cmd.sender: cmd.seq}
-    if cmd.kind == "goto":
-        return replace(state, last_seq=last_seq, target_enu_m=cmd.target_enu_m)
+    if cmd.kind == "goto" and cmd.target_enu_m is not None:
+        altitudes = {**state.altitudes_m, leader_id: cmd.target_enu_m[2]}
+        return replace(state, last_seq=last_seq, target_enu_m=cmd.target_enu_m,
+                       altitudes_m=altitudes)
     if cmd.kind == "spacing":
         return replace(state, last_seq=last_seq, spacing_m=cmd.spacing_m)
     if cmd.kind == "altitude":

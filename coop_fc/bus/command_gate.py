@@ -25,10 +25,11 @@ from coop_fc.core.vec import Vec3
 class CommandGate:
     """Polls the team's command key for one agent and publishes a verdict for each command."""
 
-    def __init__(self, bus: TeamBus, agent_id: str, limits: CommandLimits,
+    def __init__(self, bus: TeamBus, agent_id: str, limits: CommandLimits, *, leader_id: str,
                  on_verdict: Callable[[Verdict], None] | None = None) -> None:
         self.bus = bus
         self.agent_id = agent_id
+        self.leader_id = leader_id
         self.limits = limits
         self.state = GateState()
         self._on_verdict = on_verdict
@@ -45,7 +46,7 @@ class CommandGate:
         for _key, raw in self._inbox.drain_raw():
             t = time.time() if now_s is None else now_s
             verdict = check_payload(raw, self.state, self.limits, now_s=t,
-                                    current_enu_m=current_enu_m)
+                                    current_enu_m=current_enu_m, leader_id=self.leader_id)
             self.state = verdict.state
             self.bus.publish_status(verdict_event(
                 verdict, source=self.agent_id, seq=self.bus.next_seq("status"), stamp_s=t))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
-from dataclasses import fields
+from dataclasses import fields, replace
 
 import pytest
 from hypothesis import given, settings
@@ -15,6 +15,7 @@ from coop_fc.bus.command_check import (
     CommandLimits,
     GateState,
     Geofence,
+    Verdict,
     check_command,
     check_payload,
     verdict_event,
@@ -35,6 +36,7 @@ LIMITS = CommandLimits(
 )
 NOW = 1000.0
 HERE = (0.0, 0.0, 1.0)
+LEADER = "leader"
 
 
 def goto(target: tuple[float, float, float], seq: int = 1, stamp: float = NOW, **kw: float,
@@ -44,13 +46,19 @@ def goto(target: tuple[float, float, float], seq: int = 1, stamp: float = NOW, *
 
 def check(cmd: LeaderCommand, state: GateState | None = None, here: object = HERE) -> object:
     return check_command(cmd, state or GateState(), LIMITS, now_s=NOW,
-                         current_enu_m=here)  # type: ignore[arg-type]
+                         current_enu_m=here, leader_id=LEADER)  # type: ignore[arg-type]
+
+
+def check_raw(raw: bytes) -> Verdict:
+    return check_payload(raw, GateState(), LIMITS, now_s=NOW, current_enu_m=HERE,
+                         leader_id=LEADER)
 
 
 def test_a_valid_goto_is_accepted_and_becomes_the_reference() -> None:
     v = check(goto((1.0, 0.5, 1.2), speed_mps=0.5))
     assert v.accepted and v.code == "accepted"  # type: ignore[attr-defined]
     assert v.state.target_enu_m == (1.0, 0.5, 1.2)  # type: ignore[attr-defined]
+    assert v.state.altitudes_m == {LEADER: 1.2}  # type: ignore[attr-defined]
     assert v.state.last_seq == {"op": 1}  # type: ignore[attr-defined]
 
 
@@ -122,6 +130,31 @@ def test_an_altitude_for_all_is_measured_from_every_altitude_in_force(
         assert "altitude for '*' changes by 1.50 m" in v.reason  # type: ignore[attr-defined]
 
 
+def test_a_goto_is_measured_from_the_leaders_altitude_in_force() -> None:
+    state = check(goto((1.0, 0.0, 1.0))).state  # type: ignore[attr-defined]
+    raised = check(LeaderCommand("altitude", 2, NOW, "op", altitudes_m={LEADER: 2.4}), state)
+    state = raised.state  # type: ignore[attr-defined]
+    v = check(goto((1.0, 0.0, 0.9), seq=3), state)  # 0.1 m from the target, 1.5 m below 2.4
+    assert v.code == "step_too_large"  # type: ignore[attr-defined]
+    assert "1.50 m from the current reference" in v.reason  # type: ignore[attr-defined]
+    assert check(goto((1.0, 0.0, 1.6), seq=3), state).accepted  # type: ignore[attr-defined]
+    # another agent's altitude, or one for all overridden by the leader's, does not count
+    for in_force in ({"2": 2.4}, {"*": 2.4, LEADER: 1.0}):
+        v = check(goto((1.0, 0.0, 0.9), seq=3), replace(state, altitudes_m=in_force))
+        assert v.accepted, in_force  # type: ignore[attr-defined]
+
+
+def test_an_altitude_for_the_leader_is_measured_from_the_last_goto() -> None:
+    state = GateState(altitudes_m={LEADER: 1.0})
+    state = check(goto((0.0, 0.0, 2.2)), state).state  # type: ignore[attr-defined]
+    assert state.altitudes_m == {LEADER: 2.2}
+    v = check(LeaderCommand("altitude", 2, NOW, "op", altitudes_m={LEADER: 0.7}), state)
+    assert v.code == "step_too_large"  # type: ignore[attr-defined]
+    assert "changes by 1.50 m" in v.reason  # type: ignore[attr-defined]
+    v = check(LeaderCommand("altitude", 2, NOW, "op", altitudes_m={"*": 0.7}), state)
+    assert v.code == "step_too_large"  # type: ignore[attr-defined]
+
+
 def test_without_any_reference_a_goto_is_rejected() -> None:
     v = check(goto((0.5, 0.0, 1.0)), here=None)
     assert v.code == "no_reference"  # type: ignore[attr-defined]
@@ -136,12 +169,11 @@ def test_safety_commands_are_never_refused_for_age() -> None:
 def test_unknown_version_and_malformed_payloads_are_rejections() -> None:
     data = json.loads(encode(goto((0.5, 0.0, 1.0), seq=3)))
     data["schema_version"] = 9
-    v = check_payload(json.dumps(data).encode(), GateState(), LIMITS, now_s=NOW,
-                      current_enu_m=HERE)
+    v = check_raw(json.dumps(data).encode())
     assert v.code == "unknown_version" and v.seq == 3 and v.sender == "op"
-    v = check_payload(b"{}", GateState(), LIMITS, now_s=NOW, current_enu_m=HERE)
+    v = check_raw(b"{}")
     assert v.code == "unknown_version"
-    v = check_payload(b"not json", GateState(), LIMITS, now_s=NOW, current_enu_m=HERE)
+    v = check_raw(b"not json")
     assert v.code == "malformed" and not v.accepted
 
 
@@ -198,7 +230,7 @@ def _command_like(fields: dict[str, object]) -> bytes:
     ids=["integer-beyond-float", "long-integer", "deep-nesting", "oversized"],
 )
 def test_a_hostile_payload_is_a_rejection_not_an_exception(raw: bytes, code: str) -> None:
-    v = check_payload(raw, GateState(), LIMITS, now_s=NOW, current_enu_m=HERE)
+    v = check_raw(raw)
     assert not v.accepted and v.code == code and v.command is None
 
 
@@ -218,5 +250,5 @@ def test_no_state_or_status_payload_makes_decoding_raise(kind: str, values: dict
 @given(st.binary(max_size=64) | st.dictionaries(_FIELDS | st.text(max_size=6), _json_values(),
                                                 max_size=4).map(_command_like))
 def test_no_payload_makes_the_check_raise(raw: bytes) -> None:
-    v = check_payload(raw, GateState(), LIMITS, now_s=NOW, current_enu_m=HERE)
+    v = check_raw(raw)
     assert v.accepted == (v.code == "accepted")
