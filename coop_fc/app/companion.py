@@ -43,7 +43,12 @@ from coop_fc.app import records, supervisor
 from coop_fc.app.config import CompanionConfig
 from coop_fc.app.control import agent_params, failsafe_params, final_guard, idle_setpoint
 from coop_fc.app.supervisor import Decision, Observation, Phase, SupervisorState
-from coop_fc.bus.command_check import GateState, check_payload, verdict_event
+from coop_fc.bus.command_check import (
+    GateState,
+    altitude_in_force,
+    check_payload,
+    verdict_event,
+)
 from coop_fc.bus.schema import AgentState, StatusEvent
 from coop_fc.core import agent_controller, velocity_filter
 from coop_fc.core.agent_controller import AgentParams, ControllerState, TickOutputs
@@ -170,7 +175,11 @@ class Companion:
         self.team = team
         self.clock = clock
         self.flavour = FLAVOURS[cfg.link.autopilot]
-        self.state = _Loop(mission_altitude_m=cfg.mission.takeoff_altitude_m)
+        takeoff_z = cfg.mission.takeoff_altitude_m
+        # The gate measures the first commands from what is in force before any command.
+        gate = GateState(spacing_m=cfg.control.objective.spacing_m,
+                         altitudes_m={cfg.vehicle.id: takeoff_z})
+        self.state = _Loop(mission_altitude_m=takeoff_z, gate=gate)
         self._writer = log_writer
         self._set_params(agent_params(cfg, cfg.control.objective.spacing_m))
         self._logged_params: AgentParams | None = None
@@ -488,7 +497,7 @@ class Companion:
         elif kind == "spacing" and gate.spacing_m is not None:
             self._set_params(agent_params(self.cfg, gate.spacing_m))
         elif kind == "altitude":
-            alt = gate.altitudes_m.get(self.cfg.vehicle.id, gate.altitudes_m.get("*"))
+            alt = altitude_in_force(gate, self.cfg.vehicle.id)
             if alt is not None:
                 st.mission_altitude_m = alt
         elif kind == "hold" and st.reference_enu_m is not None:
