@@ -49,7 +49,7 @@ from coop_fc.bus.command_check import (
     check_payload,
     verdict_event,
 )
-from coop_fc.bus.schema import AgentState, StatusEvent
+from coop_fc.bus.schema import AgentState, LeaderCommand, StatusEvent
 from coop_fc.core import agent_controller, velocity_filter
 from coop_fc.core.agent_controller import AgentParams, ControllerState, TickOutputs
 from coop_fc.core.landing import load_is_down, without_load_share
@@ -126,6 +126,8 @@ class CommandWorker:
 class _Loop:
     """Mutable runtime state of the loop (everything pure lives in the supervisor)."""
 
+    # The mission ramp in force: the configured speeds, or a goto's lower horizontal speed.
+    ramp: RampLimits
     supervisor: SupervisorState = dataclasses.field(default_factory=SupervisorState)
     filter: velocity_filter.VelocityFilterState = dataclasses.field(
         default_factory=velocity_filter.VelocityFilterState
@@ -179,7 +181,9 @@ class Companion:
         # The gate measures the first commands from what is in force before any command.
         gate = GateState(spacing_m=cfg.control.objective.spacing_m,
                          altitudes_m={cfg.vehicle.id: takeoff_z})
-        self.state = _Loop(mission_altitude_m=takeoff_z, gate=gate)
+        self.ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.climb_speed_mps)
+        self.land_ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.land_speed_mps)
+        self.state = _Loop(ramp=self.ramp, mission_altitude_m=takeoff_z, gate=gate)
         self._writer = log_writer
         self._set_params(agent_params(cfg, cfg.control.objective.spacing_m))
         self._logged_params: AgentParams | None = None
@@ -202,8 +206,6 @@ class Companion:
                 _us(clock()), self.state.controller
             )
         self.filter_params = velocity_filter.VelocityFilterParams()
-        self.ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.climb_speed_mps)
-        self.land_ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.land_speed_mps)
         self.connect_problems: tuple[str, ...] = ()
         self.worker: CommandWorker | None = None
 
@@ -479,7 +481,7 @@ class Companion:
                 verdict_event(verdict, source=self.cfg.vehicle.id, seq=seq, stamp_s=time.time())
             )
             if verdict.accepted and verdict.command is not None:
-                self._apply_command(verdict.command.kind)
+                self._apply_command(verdict.command)
 
     def _leader_position(self, own: MocapSample | None) -> Vec3 | None:
         leader = self.cfg.control.objective.leader
@@ -488,12 +490,14 @@ class Companion:
         s = self.mocap.latest(leader)
         return s.position_enu_m if s is not None else None
 
-    def _apply_command(self, kind: str) -> None:
-        st, gate = self.state, self.state.gate
+    def _apply_command(self, cmd: LeaderCommand) -> None:
+        """Take an accepted command's references (the gate state holds them) into the loop."""
+        st, gate, kind = self.state, self.state.gate, cmd.kind
         if kind == "goto" and gate.target_enu_m is not None:
             st.goto_xy_m = (gate.target_enu_m[0], gate.target_enu_m[1])
-            if self.cfg.is_leader:
+            if self.cfg.is_leader:  # a follower's reference ignores the goto
                 st.mission_altitude_m = gate.target_enu_m[2]
+                st.ramp = self._goto_ramp(cmd.speed_mps)
         elif kind == "spacing" and gate.spacing_m is not None:
             self._set_params(agent_params(self.cfg, gate.spacing_m))
         elif kind == "altitude":
@@ -505,6 +509,12 @@ class Companion:
         elif kind in ("land", "abort"):
             st.land_requested = True
             st.land_reason = f"operator {kind}"
+
+    def _goto_ramp(self, speed_mps: float | None) -> RampLimits:
+        """The mission ramp toward a goto: its speed, if lower, caps the horizontal one."""
+        if speed_mps is None or speed_mps >= self.ramp.max_horizontal_speed_m_s:
+            return self.ramp
+        return dataclasses.replace(self.ramp, max_horizontal_speed_m_s=speed_mps)
 
     def _observation(
         self,
@@ -636,7 +646,7 @@ class Companion:
         home = st.home_enu_m or position
         xy = st.goto_xy_m if st.goto_xy_m is not None and self.cfg.is_leader else home[:2]
         if decision.vertical == "mission":
-            target, ramp = (xy[0], xy[1], st.mission_altitude_m), self.ramp
+            target, ramp = (xy[0], xy[1], st.mission_altitude_m), st.ramp
         else:
             target, ramp = (
                 (st.reference_enu_m[0], st.reference_enu_m[1], home[2] - LAND_REFERENCE_DEPTH_M),

@@ -1,5 +1,5 @@
 """Leader commands as the companion applies them (`_poll_team`), with no bus: what its gate
-measures the first commands from."""
+measures the first commands from, and a goto's speed on the reference ramp."""
 
 from __future__ import annotations
 
@@ -9,7 +9,10 @@ from pathlib import Path
 from coop_fc.adapters.natnet_source import MocapSample
 from coop_fc.app.companion import Companion
 from coop_fc.app.config import load_config
+from coop_fc.app.supervisor import Decision, Phase
 from coop_fc.bus.schema import LeaderCommand, StatusEvent, encode
+from coop_fc.core import quat
+from coop_fc.core.vec import Vec3
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "companions"
 
@@ -19,11 +22,12 @@ class _Team:
 
     def __init__(self) -> None:
         self._payloads: list[tuple[str, bytes]] = []
+        self._seq = 0
         self.verdicts: list[StatusEvent] = []
 
     def send(self, kind: str, **fields: object) -> None:
-        seq = len(self._payloads) + len(self.verdicts) + 1
-        cmd = LeaderCommand(kind, seq, time.time(), "op", **fields)  # type: ignore[arg-type]
+        self._seq += 1
+        cmd = LeaderCommand(kind, self._seq, time.time(), "op", **fields)  # type: ignore[arg-type]
         self._payloads.append(("leader/cmd", encode(cmd)))
 
     def poll_states(self) -> list[object]:
@@ -41,28 +45,33 @@ class _Team:
 
 
 class _Mocap:
-    """No bodies seen (the companion is only asked where the leader is)."""
+    """The bodies at fixed positions (`positions`, ENU m); none seen until set."""
 
-    def latest(self, _body: str) -> MocapSample | None:
-        return None
+    def __init__(self) -> None:
+        self.positions: dict[str, Vec3] = {}
+
+    def latest(self, body: str) -> MocapSample | None:
+        p = self.positions.get(body)
+        return None if p is None else MocapSample(body, p, quat.IDENTITY, 0, 0.0, None, True)
 
 
-def companion(agent: str, *overrides: str) -> tuple[Companion, _Team]:
+def companion(agent: str, *overrides: str) -> tuple[Companion, _Team, _Mocap]:
     cfg = load_config(CONFIGS / f"thesis-{agent}.toml", overrides)
-    team = _Team()
-    c = Companion(cfg, link=None, mocap=_Mocap(), team=team, log_writer=None)  # type: ignore[arg-type]
-    return c, team
+    team, mocap = _Team(), _Mocap()
+    c = Companion(cfg, link=None, mocap=mocap, team=team, log_writer=None)  # type: ignore[arg-type]
+    return c, team, mocap
 
 
 def codes(c: Companion, team: _Team) -> list[str]:
-    c._poll_team(0.0, None)
+    """Poll the commands sent: the verdicts' codes."""
+    c._poll_team(0.0, c.mocap.latest(c.cfg.vehicle.id))
     got = [e.code for e in team.verdicts]
     team.verdicts.clear()
     return got
 
 
 def test_the_first_spacing_is_measured_from_the_configured_one():
-    c, team = companion("leader", "commands.max_step_m=0.5")  # configured spacing 1.0 m
+    c, team, _ = companion("leader", "commands.max_step_m=0.5")  # configured spacing 1.0 m
     team.send("spacing", spacing_m=1.6)
     assert codes(c, team) == ["step_too_large"]
     team.send("spacing", spacing_m=1.4)
@@ -72,10 +81,57 @@ def test_the_first_spacing_is_measured_from_the_configured_one():
 
 def test_the_first_altitude_is_measured_from_the_take_off_altitude():
     for agent in ("leader", "follower"):  # both take off to 1.6 m
-        c, team = companion(agent, "commands.max_step_m=0.5")
+        c, team, _ = companion(agent, "commands.max_step_m=0.5")
         team.send("altitude", altitudes_m={agent: 2.2})
         team.send("altitude", altitudes_m={"*": 0.9})
         assert codes(c, team) == ["step_too_large", "step_too_large"], agent
         team.send("altitude", altitudes_m={"*": 1.9})
         assert codes(c, team) == ["accepted"], agent
         assert c.state.mission_altitude_m == 1.9
+
+
+def reference_speeds(c: Companion, ticks: int) -> tuple[float, float]:
+    """Fly `ticks` control ticks, the vehicle still: the horizontal and vertical speed of the
+    reference over them (m/s)."""
+    c._update_velocity(c.mocap.latest(c.cfg.vehicle.id))
+    flying = Decision(Phase.ACTIVE, "fly", "mission", None, False, frozenset(), "ok", ())
+    start = c.state.reference_enu_m or c.state.filter.position_enu_m
+    last = c.state.last_inputs
+    t0 = 0.0 if last is None else last.time_s  # the controller's clock only goes forward
+    for k in range(1, ticks + 1):
+        assert c._control(flying, (0.0, 0.0, 0.0), {}, t0 + k * 0.01) is not None
+    end = c.state.reference_enu_m
+    assert end is not None
+    duration_s = ticks / c.cfg.control.rate_hz
+    return (
+        ((end[0] - start[0]) ** 2 + (end[1] - start[1]) ** 2) ** 0.5 / duration_s,
+        abs(end[2] - start[2]) / duration_s,
+    )
+
+
+def test_a_goto_speed_caps_the_leaders_horizontal_reference_speed_until_the_next_goto():
+    c, team, mocap = companion("leader")  # reference_speed_mps 0.3, climb_speed_mps 0.3
+    mocap.positions["leader"] = (0.0, 0.0, 1.6)
+    team.send("goto", target_enu_m=(1.0, 0.0, 2.0), speed_mps=0.1)
+    assert codes(c, team) == ["accepted"]
+    h, v = reference_speeds(c, 50)
+    assert abs(h - 0.1) < 1e-9 and abs(v - 0.3) < 1e-9  # the climb keeps its speed
+    team.send("altitude", altitudes_m={"leader": 2.0})
+    team.send("hold")
+    assert codes(c, team) == ["accepted", "accepted"]
+    assert c.state.ramp.max_horizontal_speed_m_s == 0.1
+    for fields, speed in (({"speed_mps": 0.8}, 0.3), ({}, 0.3), ({"speed_mps": 0.2}, 0.2)):
+        team.send("goto", target_enu_m=(-0.5, 0.0, 2.0), **fields)
+        assert codes(c, team) == ["accepted"], fields
+        assert abs(reference_speeds(c, 20)[0] - speed) < 1e-9, fields
+
+
+def test_a_follower_keeps_its_reference_and_speed_on_a_goto():
+    c, team, mocap = companion("follower")
+    mocap.positions.update(leader=(0.0, 0.0, 1.6), follower=(0.0, 1.0, 1.6))
+    team.send("goto", target_enu_m=(1.0, 0.0, 2.0), speed_mps=0.1)
+    assert codes(c, team) == ["accepted"]  # measured from the leader's body
+    assert c.state.ramp is c.ramp and c.state.mission_altitude_m == 1.6
+    h, _ = reference_speeds(c, 10)
+    assert h == 0.0  # held over its take-off point
+
