@@ -83,7 +83,7 @@ class LeaderCommand:
         }.get(self.kind, ())
         for name in needs:
             if not _given(getattr(self, name)):
-                raise ValueError(f"a {self.kind} command needs '{name}'")
+                raise ValueError(f"the {self.kind} command needs '{name}'")
         extra = [
             name
             for name in ("target_enu_m", "speed_mps", "spacing_m", "altitudes_m")
@@ -91,7 +91,7 @@ class LeaderCommand:
             and not (self.kind == "goto" and name == "speed_mps")
         ]
         if extra:
-            raise ValueError(f"a {self.kind} command takes no '{extra[0]}'")
+            raise ValueError(f"the {self.kind} command takes no '{extra[0]}'")
         if self.seq < 0:
             raise ValueError(f"seq must be >= 0, got {self.seq}")
 

@@ -88,16 +88,16 @@ def test_encode_refuses_non_finite() -> None:
 
 
 def test_kind_needs_its_fields() -> None:
-    with pytest.raises(ValueError, match="a goto command needs 'target_enu_m'"):
+    with pytest.raises(ValueError, match="the goto command needs 'target_enu_m'"):
         LeaderCommand("goto", 1, 0.0, "op")
-    with pytest.raises(ValueError, match="a land command takes no 'spacing_m'"):
+    with pytest.raises(ValueError, match="the land command takes no 'spacing_m'"):
         LeaderCommand("land", 1, 0.0, "op", spacing_m=1.0)
-    with pytest.raises(SchemaError, match="a spacing command needs 'spacing_m'"):
+    with pytest.raises(SchemaError, match="the spacing command needs 'spacing_m'"):
         decode(_command_json(kind="spacing", target_enu_m=None))
     for name in ("spacing_m", "speed_mps"):  # zero is a value, not an absent field
-        with pytest.raises(ValueError, match=f"a hold command takes no '{name}'"):
+        with pytest.raises(ValueError, match=f"the hold command takes no '{name}'"):
             LeaderCommand("hold", 1, 0.0, "op", **{name: 0.0})
-    with pytest.raises(ValueError, match="altitude command needs 'altitudes_m'"):
+    with pytest.raises(ValueError, match="the altitude command needs 'altitudes_m'"):
         LeaderCommand("altitude", 1, 0.0, "op")
     assert LeaderCommand("spacing", 1, 0.0, "op", spacing_m=0.0).spacing_m == 0.0
 
