@@ -12,10 +12,15 @@ several companions whose wall clocks are synchronised (chrony/PTP, as mocap labs
 time base, while a clock step during flight cannot reorder a log. publish_time carries the raw
 monotonic stamp.
 
-Crash safety: messages go into small zstd chunks; the thread closes the chunk in progress and
-flushes (and by default fsyncs) the file every `flush_interval_s`, so a process killed with SIGKILL
-leaves a valid MCAP prefix holding everything up to its last flush. `reader.open_log` reads such an
+Crash safety: messages go into zstd chunks; the thread closes the chunk in progress and writes
+(and by default fsyncs) it every `flush_interval_s`, so a process killed with SIGKILL leaves a
+valid MCAP prefix holding everything up to its last flush. `reader.open_log` reads such an
 unfinished file; `close()` writes the summary and index so the finished file is seekable.
+
+Disk errors: the mcap library writes into memory (`_Staged`) and only whole flushes reach the
+file. A write that fails (a full disk) is cut off the file again, back to the end of the last
+complete one, and retried whole at the next flush; past `MAX_UNWRITTEN_BYTES` the writer gives up
+and the file ends there. Either way it never holds a partial record followed by more data.
 
 Sharing the interpreter: Python threads take turns on one interpreter lock, and a control loop
 that wakes while this thread encodes waits for it (docs/companion.md, Timing). `pause_in` lets the
@@ -91,6 +96,7 @@ class WriterStats:
     messages: int
     max_backlog: int
     errors: int
+    """Records not written because of an encoding or disk error."""
 
 
 def git_revision(path: str | Path | None = None) -> str | None:
@@ -142,6 +148,29 @@ chunks end at the flushes, which wait out the loop's pause (`pause_in`), rather 
 whichever record fills one (ending a chunk runs milliseconds of the mcap library's Python)."""
 MAX_PAUSE_S = 0.05
 """Longest pause `pause_in` accepts: a reservation around one tick, not a way to stop the log."""
+MAX_UNWRITTEN_BYTES = 64 * 1024 * 1024
+"""Log bytes kept in memory for a retry while the disk refuses them (minutes of a companion's
+log); past it the writer gives up and the file ends at its last complete write."""
+
+
+class _Staged:
+    """The mcap writer's output stream: bytes held in memory until `LogWriter._commit` writes
+    them to the file; `tell` counts them as written, so a retried write keeps every offset."""
+
+    def __init__(self) -> None:
+        self.data = bytearray()
+        self.committed = 0
+        """Bytes in the file: the end of its last complete write."""
+
+    def write(self, data: bytes) -> int:
+        self.data += data
+        return len(data)
+
+    def tell(self) -> int:
+        return self.committed + len(self.data)
+
+    def flush(self) -> None:
+        pass
 
 
 class LogWriter:
@@ -149,7 +178,8 @@ class LogWriter:
 
     Declare channels with `channel(topic, RecordType)` (at start-up: the record type is checked
     then), write with `LogChannel.write(mono_us, record)`, and `close()` at the end: every record
-    enqueued before `close()` is written.
+    enqueued before `close()` is written. Records lost to an error are counted; `error` names
+    the first cause as it happens and `close()` raises naming them.
     """
 
     def __init__(
@@ -169,25 +199,34 @@ class LogWriter:
         self.anchor = anchor if anchor is not None else TimeAnchor.now()
         self._flush_interval_s = flush_interval_s
         self._fsync = fsync
-        self._file = self.path.open("wb")
+        self._errors: list[str] = []
+        self._lost = 0
+        self._gave_up = False
+        self._file = self.path.open("wb", buffering=0)
+        self._out = _Staged()
         self._mcap = Writer(
-            self._file, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD
+            self._out,  # type: ignore[arg-type]  # write, tell and flush are all it uses
+            chunk_size=chunk_size_bytes,
+            compression=CompressionType.ZSTD,
         )
         self._mcap.start(profile=PROFILE, library=f"coop-fc/{__version__}")
         self._mcap.add_metadata(HEADER_METADATA, self._header_metadata())
         config_json = codec.dumps(dict(header.config)).decode()
         self._mcap.add_metadata(CONFIG_METADATA, {"json": config_json})
-        self._sync()
+        self._messages = 0  # records in the file
+        self._staged = 0  # records handed to the mcap writer since the last complete write
+        try:
+            self._commit()
+        except OSError:
+            self._file.close()
+            raise
         self._pending: collections.deque[Any] = collections.deque()
         self._pause_s = (0.0, 0.0)  # (from, until) on time.monotonic: replaced whole
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._channels: dict[str, LogChannel] = {}
         self._closed = False
-        self._messages = 0
         self._max_backlog = 0
-        self._errors: list[str] = []
-        self._error_count = 0
         # Writer-thread state: our channel key -> (MCAP channel id, encoder), sequence numbers.
         self._targets: dict[int, tuple[int, codec.Encoder]] = {}
         self._sequence: dict[int, int] = {}
@@ -240,7 +279,8 @@ class LogWriter:
 
     @property
     def error(self) -> str | None:
-        """The first writer-thread error, if any (for health reporting)."""
+        """The first error (a record not encoded, a write refused), if any, for health
+        reporting; a write that succeeds on a retry leaves it set."""
         return self._errors[0] if self._errors else None
 
     @property
@@ -249,22 +289,33 @@ class LogWriter:
         return len(self._pending)
 
     def close(self) -> WriterStats:
-        """Write everything enqueued, the summary and the index; raise if any record was lost."""
+        """Write everything enqueued, the summary and the index; raise LogWriterError if any
+        record was lost or the file could not be finished."""
         with self._lock:
             if self._closed:
                 raise RuntimeError("the flight log is already closed")
             self._closed = True
         self._stop.set()
         self._thread.join()
-        stats = WriterStats(self._messages, self._max_backlog, self._error_count)
-        self._mcap.add_metadata(STATS_METADATA, {k: str(v) for k, v in vars(stats).items()})
-        self._mcap.finish()
-        self._sync()
+        stats = WriterStats(self._messages + self._staged, self._max_backlog, self._lost)
+        finished = False
+        if not self._gave_up:
+            self._mcap.add_metadata(STATS_METADATA, {k: str(v) for k, v in vars(stats).items()})
+            self._mcap.finish()
+            try:
+                self._commit()
+                finished = True
+            except OSError as e:
+                self._note(f"closing failed: {e}")
+                self._give_up()
         self._file.close()
-        if self._errors:
-            shown = "; ".join(self._errors[:3])
-            raise LogWriterError(f"{self.path}: {self._error_count} record(s) not written: {shown}")
-        return stats
+        if finished and not self._lost:
+            return stats
+        problems = [f"{self._lost} record(s) not written"] if self._lost else []
+        if not finished:
+            problems.append(f"no summary: the file ends at byte {self._out.committed}")
+        shown = "; ".join(self._errors[:3])
+        raise LogWriterError(f"{self.path}: {', '.join(problems)} ({shown})")
 
     def __enter__(self) -> LogWriter:
         return self
@@ -291,7 +342,7 @@ class LogWriter:
                 return  # drained: close() finishes the file
             if time.monotonic() >= next_flush:
                 self._wait_out_pause()
-                self._flush_safely()
+                self._flush()
                 next_flush = time.monotonic() + self._flush_interval_s
 
     def _wait_out_pause(self) -> None:
@@ -303,20 +354,23 @@ class LogWriter:
             time.sleep(until_s - now)
 
     def _handle(self, item: Any) -> None:
+        is_record = item[0] != "channel"  # else a channel's declaration
+        if self._gave_up:
+            self._lost += is_record
+            return
         try:
-            if item[0] == "channel":
-                ch = item[1]
-                self._targets[ch._key] = self._register(ch)
-                self._sequence[ch._key] = 0
-            else:
+            if is_record:
                 key, mono_us, record = item
                 channel_id, enc = self._targets[key]
                 seq = self._sequence[key] = self._sequence[key] + 1
                 self._write(channel_id, seq, mono_us, codec.dumps(enc(record)))
+            else:
+                ch = item[1]
+                self._targets[ch._key] = self._register(ch)
+                self._sequence[ch._key] = 0
         except Exception as e:  # recorded, reported by `error` and raised by close()
-            self._error_count += 1
-            if len(self._errors) < 10:
-                self._errors.append(f"{type(e).__name__}: {e}")
+            self._lost += is_record
+            self._note(f"{type(e).__name__}: {e}")
 
     def _register(self, ch: LogChannel) -> tuple[int, codec.Encoder]:
         cls = ch.record_type
@@ -343,18 +397,53 @@ class LogWriter:
             data=payload,
             sequence=seq,
         )
-        self._messages += 1
+        self._staged += 1
 
-    def _flush_safely(self) -> None:
+    def _flush(self) -> None:
+        """End the chunk in progress and write it; a refused write stays staged for the next
+        flush, up to MAX_UNWRITTEN_BYTES."""
+        if self._gave_up:
+            return
+        self._mcap.flush()
         try:
-            self._mcap.flush()
-            self._sync()
+            self._commit()
         except OSError as e:
-            self._error_count += 1
-            if len(self._errors) < 10:
-                self._errors.append(f"flush failed: {e}")
+            self._note(f"flush failed: {e}")
+            if len(self._out.data) > MAX_UNWRITTEN_BYTES:
+                self._give_up()
 
-    def _sync(self) -> None:
-        self._file.flush()
-        if self._fsync:
-            os.fsync(self._file.fileno())
+    def _commit(self) -> None:
+        """Write (and fsync) every staged byte, or raise with the file cut back to its last
+        complete write: a partial one is never followed by more data."""
+        out = self._out
+        data = memoryview(bytes(out.data))
+        try:
+            done = 0
+            while done < len(data):
+                done += self._file.write(data[done:])
+            if self._fsync:
+                os.fsync(self._file.fileno())
+        except OSError:
+            try:
+                self._file.truncate(out.committed)
+                self._file.seek(out.committed)
+            except OSError as e:  # the file's end is unknown: nothing more may follow
+                self._note(f"cutting a failed write failed: {e}")
+                self._give_up()
+            raise
+        out.committed += len(data)
+        out.data.clear()
+        self._messages += self._staged
+        self._staged = 0
+
+    def _give_up(self) -> None:
+        """Write nothing more: the file ends at its last complete write; the records staged
+        and all to come are counted as lost."""
+        self._gave_up = True
+        self._lost += self._staged
+        self._staged = 0
+        self._out.data.clear()
+
+    def _note(self, text: str) -> None:
+        if len(self._errors) < 10 and text not in self._errors:
+            self._errors.append(text)

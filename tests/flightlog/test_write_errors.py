@@ -1,0 +1,130 @@
+"""A disk that refuses writes (ENOSPC, simulated on the log's file object) costs the records it
+refused and no more: the file never holds a partial record followed by later data."""
+
+from __future__ import annotations
+
+import dataclasses
+import errno
+import time
+from collections.abc import Callable, Iterable
+
+import pytest
+from mcap.exceptions import EndOfFile
+from mcap.reader import make_reader
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+
+from coop_fc.flightlog import writer
+from coop_fc.flightlog.reader import open_log
+from coop_fc.flightlog.writer import LogChannel, LogHeader, LogWriter, LogWriterError
+
+
+@dataclasses.dataclass(frozen=True)
+class Tick:
+    index: int
+    p_enu_m: tuple[float, float, float]
+
+
+def write(ch: LogChannel, indexes: Iterable[int]) -> None:
+    for i in indexes:
+        ch.write(10_000 * i, Tick(i, (0.1 * i, -0.2 * i, 1.0 / 3.0)))
+
+
+def wait_for(condition: Callable[[], object]) -> None:
+    end = time.monotonic() + 5.0
+    while not condition():
+        assert time.monotonic() < end, "the writer thread did not get there"
+        time.sleep(0.005)
+
+
+def fill_disk(w: LogWriter, monkeypatch: pytest.MonkeyPatch) -> Callable[[], None]:
+    """From now on the log's file takes half of the next write, then refuses every write, until
+    the returned function frees the disk."""
+    real = w._file.write
+    torn = []
+
+    def full(data: memoryview) -> int:
+        if not torn:
+            torn.append(real(data[: len(data) // 2]))
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(w._file, "write", full)
+    return lambda: monkeypatch.setattr(w._file, "write", real)
+
+
+def indexes(path) -> list[int]:
+    return [t["index"] for t in open_log(path).payloads("/tick")]
+
+
+def stream_reader_count(path) -> int:
+    count = 0
+    try:
+        with path.open("rb") as f:
+            for rec in StreamReader(f).records:
+                count += isinstance(rec, Message)
+    except EndOfFile:
+        pass
+    return count
+
+
+def test_a_disk_full_for_a_while_loses_nothing_once_it_frees(tmp_path, monkeypatch):
+    path = tmp_path / "full.mcap"
+    w = LogWriter(path, LogHeader("uav1"), fsync=False, flush_interval_s=0.02)
+    ch = w.channel("/tick", Tick)
+    write(ch, range(100))
+    wait_for(lambda: w._messages == 100)
+    good_size = path.stat().st_size
+    free = fill_disk(w, monkeypatch)
+    write(ch, range(100, 200))
+    wait_for(lambda: w.error)
+    time.sleep(0.05)  # more flushes refused
+    assert path.stat().st_size == good_size  # the half write was cut off again
+    free()
+    write(ch, range(200, 300))
+    stats = w.close()
+    assert (stats.messages, stats.errors) == (300, 0)
+    assert w.error == "flush failed: [Errno 28] No space left on device"
+    assert indexes(path) == list(range(300)) and not open_log(path).truncated
+    with path.open("rb") as f:  # the retried bytes landed where the index says
+        reader = make_reader(f)
+        assert reader.get_summary().statistics.message_count == 300
+        assert [m.log_time for _, _, m in reader.iter_messages()][-1] == (
+            w.anchor.log_time_us(2_990_000) * 1000
+        )
+    assert stream_reader_count(path) == 300
+
+
+def test_a_disk_that_stays_full_ends_the_log_and_counts_each_lost_record(tmp_path, monkeypatch):
+    monkeypatch.setattr(writer, "MAX_UNWRITTEN_BYTES", 0)  # give up at the first refusal
+    path = tmp_path / "full.mcap"
+    w = LogWriter(path, LogHeader("uav1"), fsync=False, flush_interval_s=0.02)
+    ch = w.channel("/tick", Tick)
+    write(ch, range(100))
+    wait_for(lambda: w._messages == 100)
+    good_size = path.stat().st_size
+    fill_disk(w, monkeypatch)
+    write(ch, range(100, 150))
+    wait_for(lambda: w._gave_up)
+    write(ch, range(150, 175))
+    with pytest.raises(LogWriterError) as e:
+        w.close()
+    assert str(e.value) == (
+        f"{path}: 75 record(s) not written, no summary: the file ends at byte {good_size} "
+        "(flush failed: [Errno 28] No space left on device)"
+    )
+    assert path.stat().st_size == good_size
+    assert indexes(path) == list(range(100)) and open_log(path).truncated
+    assert stream_reader_count(path) == 100
+
+
+def test_a_disk_still_full_at_close_leaves_the_last_complete_write(tmp_path, monkeypatch):
+    path = tmp_path / "full.mcap"
+    w = LogWriter(path, LogHeader("uav1"), fsync=False, flush_interval_s=0.02)
+    ch = w.channel("/tick", Tick)
+    write(ch, range(40))
+    wait_for(lambda: w._messages == 40)
+    fill_disk(w, monkeypatch)
+    write(ch, range(40, 60))
+    with pytest.raises(LogWriterError, match=r": 20 record\(s\) not written, no summary"):
+        w.close()
+    assert indexes(path) == list(range(40))
