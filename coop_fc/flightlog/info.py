@@ -62,7 +62,8 @@ class LogSummary:
     git_revision: str
     start_utc: str
     duration_s: float
-    truncated: bool
+    truncation: str | None
+    """Why the log ends early (`FlightLog.truncation`); None for a closed log."""
     channels: tuple[ChannelSummary, ...]
     setpoint_rate_hz: float
     gaps: tuple[Gap, ...]
@@ -156,7 +157,7 @@ def summarize(log: FlightLog) -> LogSummary:
         git_revision=log.header.get("git_revision", "unknown"),
         start_utc=start_utc,
         duration_s=log.duration_s,
-        truncated=log.truncated,
+        truncation=log.truncation,
         channels=tuple(channels),
         setpoint_rate_hz=rates.get(TOPIC_OUTPUTS, 0.0),
         gaps=tuple(gaps),
@@ -172,11 +173,7 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
         f"log        {s.path}",
         f"vehicle    {s.vehicle_id} ({s.role}), coop-fc {s.git_revision}",
         f"start      {s.start_utc}, duration {s.duration_s:.3f} s"
-        + (
-            "  [cut short: no footer, written by a process that did not close it]"
-            if s.truncated
-            else ""
-        ),
+        + (f"  [cut short: {s.truncation}]" if s.truncation else ""),
         f"setpoints  {s.setpoint_rate_hz:.1f} Hz",
         "channels   topic                     count    rate_hz   max_gap_s",
     ]

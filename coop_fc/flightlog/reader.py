@@ -1,7 +1,9 @@
 """Flight-log reader: metadata, time-ordered records and pyulog-style columns from an MCAP log.
 
 The file is read sequentially, so a log whose writer was killed (no summary, a partial record at
-the end) opens with everything up to its last complete chunk; `FlightLog.truncated` says so.
+the end) opens with everything up to its last complete chunk; `FlightLog.truncated` says so. A
+chunk that cannot be read (it fails to decompress, its checksum or its records) ends the readable
+log the same way, whatever follows it.
 Records are framed here with `struct` (opcode, length) and message records split the same way;
 chunks, schemas, channels, metadata, header and footer are parsed and decompressed by the mcap
 library, and the indexes, which a sequential read does not need, are skipped: the library's
@@ -22,6 +24,7 @@ from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
+import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
@@ -85,7 +88,7 @@ class FlightLog:
             raise LogFormatError(f"{self.path}: malformed MCAP record ({e})") from None
         if not finished:
             self.truncated = True
-            self.truncation = self.truncation or "no footer"
+            self.truncation = self.truncation or "no footer: the writing process did not close it"
         if self.profile != PROFILE or HEADER_METADATA not in self.metadata:
             raise LogFormatError(
                 f"{self.path}: not a coop-fc flight log (profile {self.profile!r})"
@@ -121,8 +124,8 @@ class FlightLog:
 
     def _split(self, data: bytes, offset: int, *, top_level: bool) -> bool:
         """Load the records of `data` (the file after its magic, or a decompressed chunk) from
-        `offset`; True when the file's footer was reached. A record cut short ends the file
-        (sets `truncation`), or is an error inside a chunk."""
+        `offset`; True when the file's footer was reached. A record cut short or a chunk that
+        cannot be read ends the file (sets `truncation`); inside a chunk, a cut is an error."""
         size = len(data)
         head = _RECORD_HEAD.unpack_from
         message = _MESSAGE_HEAD.unpack_from
@@ -136,12 +139,12 @@ class FlightLog:
                 body = end
                 end = body + length
             if end > size:
-                where = f"record at byte {offset} of {size} cut short"
+                where = f"the record at byte {offset} of {size} is incomplete"
                 if not top_level:
                     raise LogFormatError(f"{self.path}: chunk {where}")
                 self.truncation = where
                 return False
-            offset = end
+            start, offset = offset, end
             if opcode == Opcode.MESSAGE:
                 if length < _MESSAGE_HEAD.size:
                     raise LogFormatError(f"{self.path}: message record of {length} bytes")
@@ -154,14 +157,28 @@ class FlightLog:
                 records.append(r)
                 by_topic[r.topic].append(r)
             elif opcode == Opcode.CHUNK and top_level:
-                chunk = Chunk.read(ReadDataStream(io.BytesIO(data[body:end])))
-                stream, chunk_size = get_chunk_data_stream(chunk)
-                self._split(stream.read(chunk_size), 0, top_level=False)
+                if problem := self._load_chunk(data[body:end]):
+                    self.truncation = f"the chunk at byte {start} cannot be read ({problem})"
+                    return False
             elif opcode == Opcode.FOOTER and top_level:
                 return True
             elif opcode in _PARSED:
                 self._load_record(_PARSED[opcode](ReadDataStream(io.BytesIO(data[body:end]))))
         return False
+
+    def _load_chunk(self, record: bytes) -> str:
+        """Load one chunk's records, all or none; what is wrong with it ("" if nothing)."""
+        loaded = len(self._records)
+        try:
+            chunk = Chunk.read(ReadDataStream(io.BytesIO(record)))
+            stream, chunk_size = get_chunk_data_stream(chunk, validate_crc=True)
+            self._split(stream.read(chunk_size), 0, top_level=False)
+        except (McapError, zstandard.ZstdError, struct.error, ValueError) as e:
+            for r in self._records[loaded:]:
+                self._by_topic[r.topic].pop()
+            del self._records[loaded:]
+            return f"{type(e).__name__}: {e}"
+        return ""
 
     # --- metadata ------------------------------------------------------------------------------
 

@@ -1,5 +1,6 @@
 """A disk that refuses writes (ENOSPC, simulated on the log's file object) costs the records it
-refused and no more: the file never holds a partial record followed by later data."""
+refused and no more: the file never holds a partial record followed by later data, and the
+reader ends a log at a chunk it cannot read instead of failing."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from mcap.reader import make_reader
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
+from coop_fc.cli import main
 from coop_fc.flightlog import writer
 from coop_fc.flightlog.reader import open_log
 from coop_fc.flightlog.writer import LogChannel, LogHeader, LogWriter, LogWriterError
@@ -128,3 +130,33 @@ def test_a_disk_still_full_at_close_leaves_the_last_complete_write(tmp_path, mon
     with pytest.raises(LogWriterError, match=r": 20 record\(s\) not written, no summary"):
         w.close()
     assert indexes(path) == list(range(40))
+
+
+def chunked_log(path) -> tuple[bytes, list[tuple[int, int]]]:
+    """A finished log of 300 ticks in many chunks: its bytes, each chunk's (offset, length)."""
+    w = LogWriter(path, LogHeader("uav1"), fsync=False, chunk_size_bytes=2_000)
+    write(w.channel("/tick", Tick), range(300))
+    w.close()
+    with path.open("rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    return path.read_bytes(), [(c.chunk_start_offset, c.chunk_length) for c in chunks]
+
+
+@pytest.mark.parametrize("damage", ["torn then more data", "corrupted"])
+def test_a_chunk_that_cannot_be_read_ends_the_log_as_a_cut(tmp_path, capsys, damage):
+    data, chunks = chunked_log(tmp_path / "full.mcap")
+    (start, length), (next_start, _) = chunks[3], chunks[4]
+    if damage == "torn then more data":  # a write cut in half, then the next flush's bytes
+        bad = data[:start + length // 2] + data[next_start:]
+    else:
+        bad = bytearray(data)
+        bad[start + length // 2] ^= 0xFF
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(bytes(bad))
+    log = open_log(path)
+    assert log.truncated and log.truncation is not None
+    assert log.truncation.startswith(f"the chunk at byte {start} cannot be read (")
+    ticks = indexes(path)
+    assert ticks == list(range(len(ticks))) and 20 < len(ticks) < 300
+    assert main(["log", "info", str(path)]) == 0
+    assert f"[cut short: the chunk at byte {start} cannot be read" in capsys.readouterr().out
