@@ -95,6 +95,7 @@ class LogHeader:
 class WriterStats:
     messages: int
     max_backlog: int
+    """Most records waiting in the queue at once (measured at enqueue)."""
     errors: int
     """Records not written because of an encoding or disk error."""
 
@@ -120,12 +121,12 @@ def git_revision(path: str | Path | None = None) -> str | None:
 class LogChannel:
     """A declared topic: `write` is the non-blocking hot path (a type check and a queue put)."""
 
-    __slots__ = ("_key", "_put", "_writer", "record_type", "topic")
+    __slots__ = ("_key", "_pending", "_writer", "record_type", "topic")
 
     def __init__(self, writer: LogWriter, key: int, topic: str, record_type: type) -> None:
         self._writer = writer
         self._key = key
-        self._put = writer._pending.append
+        self._pending = writer._pending
         self.topic = topic
         self.record_type = record_type
 
@@ -136,9 +137,13 @@ class LogChannel:
                 f"{self.topic}: expected {self.record_type.__qualname__}, "
                 f"got {type(record).__qualname__}"
             )
-        if self._writer._closed:
+        w = self._writer
+        if w._closed:
             raise RuntimeError(f"{self.topic}: the flight log is closed")
-        self._put((self._key, mono_us, record))
+        backlog = len(self._pending)
+        self._pending.append((self._key, mono_us, record))
+        if backlog >= w._max_backlog:
+            w._max_backlog = backlog + 1
 
 
 _POLL_S = 0.02
@@ -328,22 +333,23 @@ class LogWriter:
 
     def _run(self) -> None:
         # Polling a deque instead of blocking on a queue keeps `write` free of thread wake-ups
-        # (a plain append); the thread drains every `_POLL_S`, flushes every flush interval.
+        # (a plain append); the thread drains every `_POLL_S` and flushes every flush interval,
+        # in the middle of a drain too: a backlog does not hold the flushes back.
         pending = self._pending
         next_flush = time.monotonic() + self._flush_interval_s
         while True:
             stopping = self._stop.wait(_POLL_S)
-            backlog = len(pending)
-            self._max_backlog = max(self._max_backlog, backlog)
-            while pending:
+            while True:
+                if time.monotonic() >= next_flush:
+                    self._wait_out_pause()
+                    self._flush()
+                    next_flush = time.monotonic() + self._flush_interval_s
+                if not pending:
+                    break
                 self._wait_out_pause()
                 self._handle(pending.popleft())
             if stopping:
                 return  # drained: close() finishes the file
-            if time.monotonic() >= next_flush:
-                self._wait_out_pause()
-                self._flush()
-                next_flush = time.monotonic() + self._flush_interval_s
 
     def _wait_out_pause(self) -> None:
         while True:  # a pause renewed while this thread slept holds it again

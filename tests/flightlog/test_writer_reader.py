@@ -7,6 +7,7 @@ import dataclasses
 import json
 import math
 import struct
+import threading
 import time
 
 import numpy as np
@@ -132,6 +133,39 @@ def test_a_pause_holds_records_back_and_loses_none(tmp_path):
         time.sleep(0.01)
     assert w.backlog == 0  # written once the pauses stop, before close
     assert w.close().messages == 10
+
+
+def hold_writer(w: LogWriter, monkeypatch: pytest.MonkeyPatch) -> threading.Event:
+    """Keep the writer thread on the next record it writes until the returned event is set."""
+    gate = threading.Event()
+    write = w._write
+
+    def held(*args: object) -> None:
+        gate.wait(5.0)
+        write(*args)
+
+    monkeypatch.setattr(w, "_write", held)
+    return gate
+
+
+def test_a_backlog_is_measured_as_it_builds_and_holds_no_flush_back(tmp_path, monkeypatch):
+    w = LogWriter(tmp_path / "backlog.mcap", LogHeader("uav1"), fsync=False,
+                  flush_interval_s=0.01)
+    ch = w.channel("/sample", Sample)
+    gate = hold_writer(w, monkeypatch)
+    flush = w._flush
+    backlog_at_flush = []
+    monkeypatch.setattr(w, "_flush", lambda: (backlog_at_flush.append(w.backlog), flush()))
+    ch.write(0, Sample(0.0, (0.0, 0.0, 0.0), None, "x"))
+    while w.backlog:  # the thread holds the first record
+        time.sleep(0.005)
+    for i in range(1, 501):
+        ch.write(i, Sample(float(i), (0.0, 0.0, 0.0), None, "x"))
+    time.sleep(0.02)  # past the flush interval
+    gate.set()
+    stats = w.close()
+    assert stats.max_backlog == 500 and stats.messages == 501
+    assert max(backlog_at_flush) == 500  # flushed once the held record was written
 
 
 @pytest.mark.parametrize("duration_s", [0.0, -0.001, 0.051, math.nan])
