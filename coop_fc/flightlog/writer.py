@@ -98,6 +98,8 @@ class WriterStats:
     """Most records waiting in the queue at once (measured at enqueue)."""
     errors: int
     """Records not written because of an encoding or disk error."""
+    dropped: int
+    """Records refused because the queue held `QUEUE_LIMIT`."""
 
 
 def git_revision(path: str | Path | None = None) -> str | None:
@@ -121,17 +123,19 @@ def git_revision(path: str | Path | None = None) -> str | None:
 class LogChannel:
     """A declared topic: `write` is the non-blocking hot path (a type check and a queue put)."""
 
-    __slots__ = ("_key", "_pending", "_writer", "record_type", "topic")
+    __slots__ = ("_key", "_limit", "_pending", "_writer", "record_type", "topic")
 
     def __init__(self, writer: LogWriter, key: int, topic: str, record_type: type) -> None:
         self._writer = writer
         self._key = key
         self._pending = writer._pending
+        self._limit = writer._queue_limit
         self.topic = topic
         self.record_type = record_type
 
     def write(self, mono_us: int, record: Any) -> None:
-        """Enqueue `record` stamped `mono_us` (caller's monotonic clock, integer µs)."""
+        """Enqueue `record` stamped `mono_us` (caller's monotonic clock, integer µs); a full
+        queue drops it (counted)."""
         if type(record) is not self.record_type:
             raise TypeError(
                 f"{self.topic}: expected {self.record_type.__qualname__}, "
@@ -141,6 +145,9 @@ class LogChannel:
         if w._closed:
             raise RuntimeError(f"{self.topic}: the flight log is closed")
         backlog = len(self._pending)
+        if backlog >= self._limit:
+            w._drop()
+            return
         self._pending.append((self._key, mono_us, record))
         if backlog >= w._max_backlog:
             w._max_backlog = backlog + 1
@@ -153,6 +160,9 @@ chunks end at the flushes, which wait out the loop's pause (`pause_in`), rather 
 whichever record fills one (ending a chunk runs milliseconds of the mcap library's Python)."""
 MAX_PAUSE_S = 0.05
 """Longest pause `pause_in` accepts: a reservation around one tick, not a way to stop the log."""
+QUEUE_LIMIT = 50_000
+"""Records the queue holds (~10 s of a 500 Hz companion's ten a tick, ~1 kB each in memory);
+a record enqueued beyond it is dropped and counted."""
 MAX_UNWRITTEN_BYTES = 64 * 1024 * 1024
 """Log bytes kept in memory for a retry while the disk refuses them (minutes of a companion's
 log); past it the writer gives up and the file ends at its last complete write."""
@@ -183,8 +193,8 @@ class LogWriter:
 
     Declare channels with `channel(topic, RecordType)` (at start-up: the record type is checked
     then), write with `LogChannel.write(mono_us, record)`, and `close()` at the end: every record
-    enqueued before `close()` is written. Records lost to an error are counted; `error` names
-    the first cause as it happens and `close()` raises naming them.
+    enqueued before `close()` is written. Records lost (an error, a full queue) are counted;
+    `error` names the first cause as it happens and `close()` raises naming them.
     """
 
     def __init__(
@@ -196,6 +206,7 @@ class LogWriter:
         chunk_size_bytes: int = CHUNK_SIZE_BYTES,
         flush_interval_s: float = 0.5,
         fsync: bool = True,
+        queue_limit: int = QUEUE_LIMIT,
     ) -> None:
         if flush_interval_s <= 0.0:
             raise ValueError(f"flush_interval_s must be > 0, got {flush_interval_s}")
@@ -204,8 +215,10 @@ class LogWriter:
         self.anchor = anchor if anchor is not None else TimeAnchor.now()
         self._flush_interval_s = flush_interval_s
         self._fsync = fsync
+        self._queue_limit = queue_limit
         self._errors: list[str] = []
         self._lost = 0
+        self._dropped = 0
         self._gave_up = False
         self._file = self.path.open("wb", buffering=0)
         self._out = _Staged()
@@ -284,8 +297,8 @@ class LogWriter:
 
     @property
     def error(self) -> str | None:
-        """The first error (a record not encoded, a write refused), if any, for health
-        reporting; a write that succeeds on a retry leaves it set."""
+        """The first error (a record not encoded, a write refused, a full queue), if any, for
+        health reporting; a write that succeeds on a retry leaves it set."""
         return self._errors[0] if self._errors else None
 
     @property
@@ -302,7 +315,9 @@ class LogWriter:
             self._closed = True
         self._stop.set()
         self._thread.join()
-        stats = WriterStats(self._messages + self._staged, self._max_backlog, self._lost)
+        stats = WriterStats(
+            self._messages + self._staged, self._max_backlog, self._lost, self._dropped
+        )
         finished = False
         if not self._gave_up:
             self._mcap.add_metadata(STATS_METADATA, {k: str(v) for k, v in vars(stats).items()})
@@ -314,9 +329,11 @@ class LogWriter:
                 self._note(f"closing failed: {e}")
                 self._give_up()
         self._file.close()
-        if finished and not self._lost:
+        if finished and not (self._lost or self._dropped):
             return stats
         problems = [f"{self._lost} record(s) not written"] if self._lost else []
+        if self._dropped:
+            problems.append(f"{self._dropped} record(s) dropped at a full queue")
         if not finished:
             problems.append(f"no summary: the file ends at byte {self._out.committed}")
         shown = "; ".join(self._errors[:3])
@@ -449,6 +466,11 @@ class LogWriter:
         self._lost += self._staged
         self._staged = 0
         self._out.data.clear()
+
+    def _drop(self) -> None:
+        if not self._dropped:
+            self._note(f"queue full ({self._queue_limit} records): records dropped")
+        self._dropped += 1
 
     def _note(self, text: str) -> None:
         if len(self._errors) < 10 and text not in self._errors:

@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 
 from coop_fc.flightlog.reader import LogFormatError, open_log
 from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
-from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor
+from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError, TimeAnchor
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,6 +166,25 @@ def test_a_backlog_is_measured_as_it_builds_and_holds_no_flush_back(tmp_path, mo
     stats = w.close()
     assert stats.max_backlog == 500 and stats.messages == 501
     assert max(backlog_at_flush) == 500  # flushed once the held record was written
+
+
+def test_a_full_queue_drops_records_and_counts_them(tmp_path, monkeypatch):
+    path = tmp_path / "full.mcap"
+    w = LogWriter(path, LogHeader("uav1"), fsync=False, queue_limit=100)
+    ch = w.channel("/sample", Sample)
+    gate = hold_writer(w, monkeypatch)
+    for i in range(151):  # the first is held by the thread, 100 wait, 50 find the queue full
+        ch.write(i, Sample(float(i), (0.0, 0.0, 0.0), None, "x"))
+        while i == 0 and w.backlog:
+            time.sleep(0.005)
+    assert w.error == "queue full (100 records): records dropped"
+    gate.set()
+    with pytest.raises(LogWriterError, match=r": 50 record\(s\) dropped at a full queue \(queue"):
+        w.close()
+    log = open_log(path)
+    assert log.writer_stats == {"messages": "101", "max_backlog": "100", "errors": "0",
+                                "dropped": "50"}
+    assert [s.t_s for _, s in log.decoded("/sample", Sample)] == [float(i) for i in range(101)]
 
 
 @pytest.mark.parametrize("duration_s", [0.0, -0.001, 0.051, math.nan])
