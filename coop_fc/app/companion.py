@@ -270,6 +270,7 @@ class Companion:
             self.link.receive_on_caller()
         next_s = self.clock()
         bad_reported = 0
+        log_watch = self._writer  # None once its first error is said
         switch_interval_s = sys.getswitchinterval()
         sys.setswitchinterval(min(switch_interval_s, LOOP_SWITCH_INTERVAL_S))
         try:
@@ -288,6 +289,10 @@ class Companion:
                     self.event(f"mocap datagrams skipped, unreadable ({bad} so far); last: "
                                f"{self.mocap.last_bad_datagram}")
                     bad_reported = bad
+                if log_watch is not None and log_watch.error is not None:
+                    self.event(f"flight log error: {log_watch.error} (the flight goes on; the "
+                               "log may miss records)", publish=True)
+                    log_watch = None
                 if on_frames:  # read the frames even after an overrun: nobody else does
                     arrived = (
                         self._read_until(next_s, on_frame=True) if reads_here

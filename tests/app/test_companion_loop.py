@@ -3,17 +3,22 @@ mocap (no sockets: the autopilot's timing is scripted here, e.g. an arm ACK that
 
 from __future__ import annotations
 
+import errno
 import threading
 import time
 from pathlib import Path
+
+import pytest
 
 from coop_fc.adapters.link import MAV_CMD_COMPONENT_ARM_DISARM, CommandResult, Telemetry
 from coop_fc.adapters.natnet_source import MocapSample
 from coop_fc.app.companion import EXIT_HANDED_BACK, EXIT_LANDED, Companion
 from coop_fc.app.config import load_config
 from coop_fc.app.control import idle_setpoint
+from coop_fc.bus.schema import StatusEvent
 from coop_fc.core import quat
 from coop_fc.core.vec import Vec3
+from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError
 
 CONFIG = Path(__file__).parents[2] / "configs" / "companions" / "thesis-leader.toml"
 PX4_OFFBOARD = 6 << 16
@@ -92,6 +97,31 @@ class Mocap:
         pass
 
 
+class Team:
+    """A bus with no teammates that keeps what the companion publishes."""
+
+    def __init__(self) -> None:
+        self.statuses: list[StatusEvent] = []
+
+    def poll_states(self) -> list[object]:
+        return []
+
+    def poll_commands(self) -> list[tuple[str, bytes]]:
+        return []
+
+    def poll_alive(self) -> set[str]:
+        return set()
+
+    def next_seq(self, _stream: str) -> int:
+        return len(self.statuses)
+
+    def publish_state(self, _state: object) -> None:
+        pass
+
+    def publish_status(self, event: StatusEvent) -> None:
+        self.statuses.append(event)
+
+
 def companion(ap: ScriptedAutopilot, *overrides: str) -> Companion:
     cfg = load_config(CONFIG, ("team.teammates=[]", *overrides))
     return Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=None, log_writer=None)
@@ -133,3 +163,38 @@ def test_a_landing_that_times_out_in_the_air_stops_commanding_and_exits_handed_b
     idle_thrust = idle_setpoint(0.0)[1]
     in_the_air = [thrust for height_m, thrust in ap.setpoints if height_m > 0.0]
     assert len(in_the_air) > 100 and min(in_the_air) > idle_thrust + 0.1
+
+
+def test_a_flight_log_error_is_said_once_and_published_and_the_flight_goes_on(
+    tmp_path, monkeypatch, caplog
+):
+    ap = ScriptedAutopilot()
+    cfg = load_config(CONFIG, ("team.teammates=[]",))
+    writer = LogWriter(tmp_path / "f.mcap", LogHeader("leader"), fsync=False,
+                       flush_interval_s=0.02)
+
+    def disk_full(_data: object) -> int:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(writer._file, "write", disk_full)
+    team = Team()
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=writer)
+    stop = threading.Event()
+    said = "flight log error: flush failed: [Errno 28] No space left on device"
+
+    def operator() -> None:  # lands once the error is out, and a few flushes have failed more
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end and not any(e.reason.startswith(said)
+                                                 for e in team.statuses):
+            time.sleep(0.01)
+        time.sleep(0.1)
+        stop.set()
+
+    threading.Thread(target=operator, daemon=True).start()
+    with caplog.at_level("INFO", logger="coop_fc.companion"):
+        assert c.loop(stop) == EXIT_LANDED
+    assert [e.kind for e in team.statuses if e.reason.startswith(said)] == ["mode"]
+    assert sum(said in r.getMessage() for r in caplog.records) == 1
+    with pytest.raises(LogWriterError, match="not written"):
+        writer.close()
+
