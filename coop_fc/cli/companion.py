@@ -1,7 +1,8 @@
 """`coop-fc companion --config FILE.toml [--set KEY=VALUE ...]`: one drone's companion process.
 
 SIGTERM or SIGINT once: land if airborne (or hand the vehicle back if still on the ground), then
-close the flight log and exit. A second signal exits at once (the log is still closed).
+close the flight log and exit. A second signal exits at once (the log is still closed). A flight
+log that lost records is one line on stderr at exit, not a change of the exit code.
 Exit codes: 0 landed, 2 configuration error or an unwritable flight-log path, 3 refused to fly (a
 check failed), 4 autopilot link lost, 5 handed back in the air (a landing that timed out).
 """
@@ -12,6 +13,7 @@ import argparse
 import contextlib
 import logging
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -24,7 +26,7 @@ from coop_fc.app.companion import Companion
 from coop_fc.app.config import CompanionConfig, load_config
 from coop_fc.cli.options import add_overrides
 from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
-from coop_fc.flightlog.writer import LogHeader, LogWriter, git_revision
+from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError, git_revision
 from coop_fc.typed_config import to_dict
 
 
@@ -64,6 +66,14 @@ def make_link(cfg: CompanionConfig, on_raw: Any) -> AutopilotLink:
     from coop_fc.adapters.mavlink_link import MavlinkLink
 
     return MavlinkLink(cfg.link.url, timesync_rate_hz=cfg.link.timesync_rate_hz, **common)
+
+
+def close_log(writer: LogWriter) -> None:
+    """Close the flight log; what it lost is one line on stderr (the flight's exit code stays)."""
+    try:
+        writer.close()
+    except LogWriterError as e:
+        print(f"coop-fc companion: flight log: {e}", file=sys.stderr)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -106,7 +116,7 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
                 ),
                 flush_interval_s=cfg.log.flush_interval_s,
             )
-            stack.callback(writer.close)
+            stack.callback(close_log, writer)
             if cfg.log.raw_mavlink:
                 raw = writer.channel(TOPIC_MAVLINK, MavlinkFrame)
 

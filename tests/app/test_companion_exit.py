@@ -1,0 +1,90 @@
+"""`coop-fc companion`'s ending, in process with its ports replaced: a flight log that lost
+records is said in one line and the flight's exit code is kept."""
+
+from __future__ import annotations
+
+import errno
+import signal
+import threading
+from pathlib import Path
+
+import pytest
+
+from coop_fc.app.companion import EXIT_LANDED
+from coop_fc.app.config import load_config
+from coop_fc.cli import companion as cli
+from coop_fc.flightlog.reader import open_log
+from coop_fc.flightlog.records import TOPIC_EVENTS, LogEvent
+from coop_fc.flightlog.writer import LogWriter
+
+CONFIG = Path(__file__).parents[2] / "configs" / "companions" / "thesis-leader.toml"
+
+
+class Port:
+    def __init__(self, *_: object, **__: object) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> Port:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        pass
+
+
+class Flight:
+    """A companion that logs ten events and lands when `fly` returns; `fly` is set per test."""
+
+    fly = staticmethod(lambda writer, stop: None)
+
+    def __init__(self, _cfg: object, *, log_writer: LogWriter, **_: object) -> None:
+        self.writer = log_writer
+        self.events = log_writer.channel(TOPIC_EVENTS, LogEvent)
+        self.state = type("State", (), {"supervisor": type("S", (), {"phase": "landed"})})
+
+    def run(self, stop: threading.Event) -> int:
+        for i in range(10):
+            self.events.write(i, LogEvent("note", f"tick {i}", ""))
+        self.fly(self.writer, stop)
+        return EXIT_LANDED
+
+    def event(self, text: str) -> None:
+        self.events.write(10, LogEvent("note", text, ""))
+
+
+@pytest.fixture
+def companion(monkeypatch: pytest.MonkeyPatch):
+    """`cli.run` on the thesis leader's config with fake ports; the signal handlers it installs
+    are put back afterwards."""
+    monkeypatch.setattr(cli, "make_link", lambda *_: Port())
+    monkeypatch.setattr(cli, "NatNetSource", Port)
+    monkeypatch.setattr(cli, "TeamLink", Port)
+    monkeypatch.setattr(cli, "Companion", Flight)
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    yield lambda log_file: cli.run(load_config(CONFIG, ()), log_file=log_file)
+    for s, handler in handlers.items():
+        signal.signal(s, handler)
+
+
+def test_a_log_that_lost_records_is_one_line_on_stderr_and_the_exit_code_stays(
+    companion, monkeypatch, tmp_path, capsys
+):
+    def fill_the_disk(writer: LogWriter, _stop: threading.Event) -> None:
+        def full(_data: object) -> int:
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        monkeypatch.setattr(writer._file, "write", full)
+
+    monkeypatch.setattr(Flight, "fly", staticmethod(fill_the_disk))
+    path = tmp_path / "f.mcap"
+    assert companion(path) == EXIT_LANDED
+    err = capsys.readouterr().err.splitlines()
+    assert err == [
+        f"coop-fc companion: flight log: {path}: 11 record(s) not written, no summary: the "
+        f"file ends at byte {path.stat().st_size} (closing failed: [Errno 28] No space left on "
+        "device)"
+    ]
+    assert open_log(path).truncated
+
