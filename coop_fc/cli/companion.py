@@ -1,7 +1,8 @@
 """`coop-fc companion --config FILE.toml [--set KEY=VALUE ...]`: one drone's companion process.
 
 SIGTERM or SIGINT once: land if airborne (or hand the vehicle back if still on the ground), then
-close the flight log and exit. A second signal exits at once (the log is still closed). A flight
+close the flight log and exit. A second signal exits at once (the log is still closed); once the
+companion is closing down, further signals are said and wait for the log to be closed. A flight
 log that lost records is one line on stderr at exit, not a change of the exit code.
 Exit codes: 0 landed, 2 configuration error or an unwritable flight-log path, 3 refused to fly (a
 check failed), 4 autopilot link lost, 5 handed back in the air (a landing that timed out).
@@ -85,18 +86,21 @@ def main(args: argparse.Namespace) -> int:
 def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
     """Run the companion until it has landed, refused or lost its link; returns the exit code."""
     stop = threading.Event()
-    signals = {"count": 0}
+    signals = {"count": 0, "closing": False}  # closing: the flight is over, ports are closing
 
     def on_signal(signum: int, _frame: Any) -> None:
         signals["count"] += 1
+        exit_now = signals["count"] > 1 and not signals["closing"]
         logging.getLogger("coop_fc.companion").info(
             "[%s] %s: %s",
             cfg.vehicle.id,
             signal.Signals(signum).name,
-            "landing / handing back" if signals["count"] == 1 else "exiting now",
+            "closing down, the flight log first" if signals["closing"]
+            else "exiting now" if exit_now
+            else "landing / handing back",
         )
         stop.set()
-        if signals["count"] > 1:
+        if exit_now:
             raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_signal)
@@ -142,6 +146,8 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
             code = companion.run(stop)
         except KeyboardInterrupt:
             code = 130
+        finally:
+            signals["closing"] = True  # from here on a signal cannot stop the log being closed
         companion.event(
             f"companion exits with code {code} in phase {companion.state.supervisor.phase}"
         )

@@ -1,9 +1,10 @@
-"""`coop-fc companion`'s ending, in process with its ports replaced: a flight log that lost
-records is said in one line and the flight's exit code is kept."""
+"""`coop-fc companion`'s ending, in process with its ports replaced: the flight log is closed
+whatever comes (a disk error, a second signal), and the flight's exit code is kept."""
 
 from __future__ import annotations
 
 import errno
+import os
 import signal
 import threading
 from pathlib import Path
@@ -88,3 +89,27 @@ def test_a_log_that_lost_records_is_one_line_on_stderr_and_the_exit_code_stays(
     ]
     assert open_log(path).truncated
 
+
+def test_a_second_signal_while_the_log_closes_does_not_stop_it_closing(
+    companion, monkeypatch, tmp_path
+):
+    def land_on_signal(_writer: LogWriter, stop: threading.Event) -> None:
+        os.kill(os.getpid(), signal.SIGTERM)  # the operator: land
+        assert stop.wait(5.0)
+
+    close = LogWriter.close
+
+    def impatient_close(self: LogWriter) -> object:
+        os.kill(os.getpid(), signal.SIGTERM)  # the operator again, as the log closes
+        return close(self)
+
+    monkeypatch.setattr(Flight, "fly", staticmethod(land_on_signal))
+    monkeypatch.setattr(LogWriter, "close", impatient_close)
+    path = tmp_path / "f.mcap"
+    try:
+        code = companion(path)
+    except KeyboardInterrupt:
+        pytest.fail("the second signal interrupted the closing of the flight log")
+    assert code == EXIT_LANDED
+    log = open_log(path)
+    assert not log.truncated and log.channels[TOPIC_EVENTS].count == 11
