@@ -88,7 +88,9 @@ class FlightLog:
             raise LogFormatError(f"{self.path}: malformed MCAP record ({e})") from None
         if not finished:
             self.truncated = True
-            self.truncation = self.truncation or "no footer: the writing process did not close it"
+            self.truncation = self.truncation or (
+                "no footer: the writer did not finish it (killed, or its disk full)"
+            )
         if self.profile != PROFILE or HEADER_METADATA not in self.metadata:
             raise LogFormatError(
                 f"{self.path}: not a coop-fc flight log (profile {self.profile!r})"
