@@ -1,7 +1,9 @@
 """`coop-fc companion --config FILE.toml [--set KEY=VALUE ...]`: one drone's companion process.
 
 SIGTERM or SIGINT once: land if airborne (or hand the vehicle back if still on the ground), then
-close the flight log and exit. A second signal exits at once (the log is still closed).
+close the flight log and exit. A second signal exits at once (the log is still closed); once the
+companion is closing down, further signals are said and wait for the log to be closed. A flight
+log that lost records is one line on stderr at exit, not a change of the exit code.
 Exit codes: 0 landed, 2 configuration error or an unwritable flight-log path, 3 refused to fly (a
 check failed), 4 autopilot link lost, 5 handed back in the air (a landing that timed out).
 """
@@ -12,6 +14,7 @@ import argparse
 import contextlib
 import logging
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -24,7 +27,7 @@ from coop_fc.app.companion import Companion
 from coop_fc.app.config import CompanionConfig, load_config
 from coop_fc.cli.options import add_overrides
 from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
-from coop_fc.flightlog.writer import LogHeader, LogWriter, git_revision
+from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError, git_revision
 from coop_fc.typed_config import to_dict
 
 
@@ -66,6 +69,14 @@ def make_link(cfg: CompanionConfig, on_raw: Any) -> AutopilotLink:
     return MavlinkLink(cfg.link.url, timesync_rate_hz=cfg.link.timesync_rate_hz, **common)
 
 
+def close_log(writer: LogWriter) -> None:
+    """Close the flight log; what it lost is one line on stderr (the flight's exit code stays)."""
+    try:
+        writer.close()
+    except LogWriterError as e:
+        print(f"coop-fc companion: flight log: {e}", file=sys.stderr)
+
+
 def main(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, tuple(args.overrides))
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
@@ -75,18 +86,21 @@ def main(args: argparse.Namespace) -> int:
 def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
     """Run the companion until it has landed, refused or lost its link; returns the exit code."""
     stop = threading.Event()
-    signals = {"count": 0}
+    signals = {"count": 0, "closing": False}  # closing: the flight is over, ports are closing
 
     def on_signal(signum: int, _frame: Any) -> None:
         signals["count"] += 1
+        exit_now = signals["count"] > 1 and not signals["closing"]
         logging.getLogger("coop_fc.companion").info(
             "[%s] %s: %s",
             cfg.vehicle.id,
             signal.Signals(signum).name,
-            "landing / handing back" if signals["count"] == 1 else "exiting now",
+            "closing down, the flight log first" if signals["closing"]
+            else "exiting now" if exit_now
+            else "landing / handing back",
         )
         stop.set()
-        if signals["count"] > 1:
+        if exit_now:
             raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_signal)
@@ -106,7 +120,7 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
                 ),
                 flush_interval_s=cfg.log.flush_interval_s,
             )
-            stack.callback(writer.close)
+            stack.callback(close_log, writer)
             if cfg.log.raw_mavlink:
                 raw = writer.channel(TOPIC_MAVLINK, MavlinkFrame)
 
@@ -132,6 +146,8 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
             code = companion.run(stop)
         except KeyboardInterrupt:
             code = 130
+        finally:
+            signals["closing"] = True  # from here on a signal cannot stop the log being closed
         companion.event(
             f"companion exits with code {code} in phase {companion.state.supervisor.phase}"
         )
