@@ -7,11 +7,8 @@ import subprocess
 import sys
 import time
 
-from mcap.exceptions import EndOfFile
-from mcap.records import Message
-from mcap.stream_reader import StreamReader
-
 from coop_fc.flightlog.reader import open_log
+from tests.flightlog.standard_reader import message_count
 
 CHILD = """
 import dataclasses, sys, time
@@ -58,11 +55,4 @@ def test_sigkilled_writer_leaves_a_readable_prefix(tmp_path):
     assert ticks[-1]["p_enu_m"][2] == 1.0 / 3.0
 
     # The mcap library's own stream reader reads the same messages, then hits the cut.
-    count = 0
-    try:
-        with path.open("rb") as f:
-            for rec in StreamReader(f).records:
-                count += isinstance(rec, Message)
-    except EndOfFile:
-        pass
-    assert count == len(ticks)
+    assert message_count(path) == len(ticks)

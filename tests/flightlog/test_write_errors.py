@@ -8,17 +8,16 @@ import dataclasses
 import errno
 import time
 from collections.abc import Callable, Iterable
+from pathlib import Path
 
 import pytest
-from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
-from mcap.records import Message
-from mcap.stream_reader import StreamReader
 
 from coop_fc.cli import main
 from coop_fc.flightlog import writer
 from coop_fc.flightlog.reader import open_log
 from coop_fc.flightlog.writer import LogChannel, LogHeader, LogWriter, LogWriterError
+from tests.flightlog.standard_reader import message_count
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,23 +57,18 @@ def indexes(path) -> list[int]:
     return [t["index"] for t in open_log(path).payloads("/tick")]
 
 
-def stream_reader_count(path) -> int:
-    count = 0
-    try:
-        with path.open("rb") as f:
-            for rec in StreamReader(f).records:
-                count += isinstance(rec, Message)
-    except EndOfFile:
-        pass
-    return count
-
-
-def test_a_disk_full_for_a_while_loses_nothing_once_it_frees(tmp_path, monkeypatch):
+def started_log(tmp_path, ticks: int) -> tuple[Path, LogWriter, LogChannel]:
+    """A log flushing every 20 ms whose first `ticks` records are on the disk."""
     path = tmp_path / "full.mcap"
     w = LogWriter(path, LogHeader("uav1"), fsync=False, flush_interval_s=0.02)
     ch = w.channel("/tick", Tick)
-    write(ch, range(100))
-    wait_for(lambda: w._messages == 100)
+    write(ch, range(ticks))
+    wait_for(lambda: w._messages == ticks)
+    return path, w, ch
+
+
+def test_a_disk_full_for_a_while_loses_nothing_once_it_frees(tmp_path, monkeypatch):
+    path, w, ch = started_log(tmp_path, 100)
     good_size = path.stat().st_size
     free = fill_disk(w, monkeypatch)
     write(ch, range(100, 200))
@@ -93,16 +87,12 @@ def test_a_disk_full_for_a_while_loses_nothing_once_it_frees(tmp_path, monkeypat
         assert [m.log_time for _, _, m in reader.iter_messages()][-1] == (
             w.anchor.log_time_us(2_990_000) * 1000
         )
-    assert stream_reader_count(path) == 300
+    assert message_count(path) == 300
 
 
 def test_a_disk_that_stays_full_ends_the_log_and_counts_each_lost_record(tmp_path, monkeypatch):
     monkeypatch.setattr(writer, "MAX_UNWRITTEN_BYTES", 0)  # give up at the first refusal
-    path = tmp_path / "full.mcap"
-    w = LogWriter(path, LogHeader("uav1"), fsync=False, flush_interval_s=0.02)
-    ch = w.channel("/tick", Tick)
-    write(ch, range(100))
-    wait_for(lambda: w._messages == 100)
+    path, w, ch = started_log(tmp_path, 100)
     good_size = path.stat().st_size
     fill_disk(w, monkeypatch)
     write(ch, range(100, 150))
@@ -116,15 +106,11 @@ def test_a_disk_that_stays_full_ends_the_log_and_counts_each_lost_record(tmp_pat
     )
     assert path.stat().st_size == good_size
     assert indexes(path) == list(range(100)) and open_log(path).truncated
-    assert stream_reader_count(path) == 100
+    assert message_count(path) == 100
 
 
 def test_a_disk_still_full_at_close_leaves_the_last_complete_write(tmp_path, monkeypatch):
-    path = tmp_path / "full.mcap"
-    w = LogWriter(path, LogHeader("uav1"), fsync=False, flush_interval_s=0.02)
-    ch = w.channel("/tick", Tick)
-    write(ch, range(40))
-    wait_for(lambda: w._messages == 40)
+    path, w, ch = started_log(tmp_path, 40)
     fill_disk(w, monkeypatch)
     write(ch, range(40, 60))
     with pytest.raises(LogWriterError, match=r": 20 record\(s\) not written, no summary"):
