@@ -82,12 +82,12 @@ class LeaderCommand:
             "altitude": ("altitudes_m",),
         }.get(self.kind, ())
         for name in needs:
-            if not _given(getattr(self, name)):
+            if not is_given(getattr(self, name)):
                 raise ValueError(f"the {self.kind} command needs '{name}'")
         extra = [
             name
             for name in ("target_enu_m", "speed_mps", "spacing_m", "altitudes_m")
-            if _given(getattr(self, name)) and name not in needs
+            if is_given(getattr(self, name)) and name not in needs
             and not (self.kind == "goto" and name == "speed_mps")
         ]
         if extra:
@@ -96,7 +96,7 @@ class LeaderCommand:
             raise ValueError(f"seq must be >= 0, got {self.seq}")
 
 
-def _given(value: object) -> bool:
+def is_given(value: object) -> bool:
     """Whether an optional field is set: any number counts, 0.0 too; no altitudes do not."""
     return value is not None and value != {}
 

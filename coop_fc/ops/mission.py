@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from coop_fc.bus.schema import is_given
 from coop_fc.core.vec import Vec3
 from coop_fc.typed_config import load_file
 
@@ -42,10 +43,10 @@ class MissionStep:
     def validate(self) -> None:
         needs = {"goto": "target_enu_m", "spacing": "spacing_m", "altitude": "altitudes_m"}
         need = needs.get(self.action)
-        if need is not None and not getattr(self, need):
+        if need is not None and not is_given(getattr(self, need)):
             raise ValueError(f"a {self.action} step needs '{need}'")
         for name in needs.values():
-            if name != need and getattr(self, name):
+            if name != need and is_given(getattr(self, name)):
                 raise ValueError(f"a {self.action} step takes no '{name}'")
         if self.speed_mps is not None and (self.action != "goto" or not self.speed_mps > 0.0):
             raise ValueError("speed_mps belongs to goto steps and must be > 0")
