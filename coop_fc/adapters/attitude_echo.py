@@ -40,9 +40,11 @@ class EchoCheck:
         `commanding_mode` is the custom_mode in which echoes must match."""
         mismatches = tel.echo_mismatches
         valid = quat.is_finite(q_ned_frd) and quat.norm(q_ned_frd) > 0.5
-        sent = tuple(self._sent)  # a snapshot: the sending thread appends meanwhile
-        commanding = tel.armed and tel.custom_mode == commanding_mode and sent
-        if commanding and valid and not any(_close(q_ned_frd, thrust, q, t) for q, t in sent):
+        commanding = tel.armed and tel.custom_mode == commanding_mode and self._sent
+        # A snapshot, taken only when compared: the sending thread appends meanwhile.
+        if commanding and valid and not any(
+            _close(q_ned_frd, thrust, q, t) for q, t in tuple(self._sent)
+        ):
             self._bad_run += 1
             if self._bad_run == PERSISTENT:
                 mismatches += 1

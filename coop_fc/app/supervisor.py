@@ -383,19 +383,22 @@ def _airborne_failsafe(
         who = ", ".join(sorted(state.lost_teammates))
         return f"teammate {who} gone: descending in step with the team"
     if state.phase != Phase.LANDING:
-        landing = sorted(n for n, p in obs.teammate_phases if p == Phase.LANDING)
-        if landing:
-            return f"teammate {', '.join(landing)} landing: descending in step with the team"
         # Any teammate not flying (back on the ground, refused, its link lost) leaves the load
         # to us: down together. One still waiting is its view lagging ours, for a moment.
         syncing = state.phase == Phase.TAKEOFF and elapsed_s <= params.takeoff_sync_s
-        behind = sorted(
-            f"{n} in {p}"
-            for n, p in obs.teammate_phases
-            if p not in AIRBORNE and not (syncing and p == Phase.WAITING_TEAM)
-        )
+        landing: list[str] = []
+        behind: list[str] = []
+        for n, p in obs.teammate_phases:
+            if p == Phase.LANDING:
+                landing.append(n)
+            elif p not in AIRBORNE and not (syncing and p == Phase.WAITING_TEAM):
+                behind.append(f"{n} in {p}")
+        if landing:
+            who = ", ".join(sorted(landing))
+            return f"teammate {who} landing: descending in step with the team"
         if behind:
-            return f"teammate {', '.join(behind)}, not flying: descending in step with the team"
+            who = ", ".join(sorted(behind))
+            return f"teammate {who}, not flying: descending in step with the team"
     if obs.link_problem:
         return f"{obs.link_problem}: landing"
     if obs.own_mocap_age_s is None or obs.own_mocap_age_s > params.own_mocap_land_after_s:

@@ -92,9 +92,7 @@ class BusSettings:
                 raise ValueError(f"endpoint {endpoint!r} must start with one of {_SCHEMES}")
             if endpoint.startswith("tls/") and self.tls is None:
                 raise ValueError(f"endpoint {endpoint!r} needs a [tls] table")
-        for endpoints, listening in ((self.listen, True), (self.connect, False)):
-            for endpoint in endpoints:
-                _check_endpoint_port(endpoint, listening=listening)
+            _check_endpoint_port(endpoint, listening=endpoint in self.listen)
         group, _ = split_host_port("multicast_address", self.multicast_address)
         check_multicast("the group of multicast_address", group)
         if self.tls is not None:
