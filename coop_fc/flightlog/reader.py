@@ -69,8 +69,7 @@ class FlightLog:
         self.path = Path(path)
         self.profile = ""
         self.metadata: dict[str, dict[str, str]] = {}
-        self.truncated = False
-        self.truncation: str | None = None
+        self.truncation: str | None = None  # why the log ends early; None: it is whole
         self._records: list[LogRecord] = []
         self._by_topic: dict[str, list[LogRecord]] = {}
         self._channel_meta: dict[str, tuple[str, dict[str, Any], str]] = {}
@@ -87,7 +86,6 @@ class FlightLog:
         except McapError as e:
             raise LogFormatError(f"{self.path}: malformed MCAP record ({e})") from None
         if not finished:
-            self.truncated = True
             self.truncation = self.truncation or (
                 "no footer: the writer did not finish it (killed, or its disk full)"
             )
@@ -124,10 +122,16 @@ class FlightLog:
     def _unknown_channel(self, channel_id: int) -> LogFormatError:
         return LogFormatError(f"{self.path}: message on channel {channel_id} before its channel")
 
+    @property
+    def truncated(self) -> bool:
+        """Whether the log ends before its footer (`truncation` says why)."""
+        return self.truncation is not None
+
     def _split(self, data: bytes, offset: int, *, top_level: bool) -> bool:
         """Load the records of `data` (the file after its magic, or a decompressed chunk) from
         `offset`; True when the file's footer was reached. A record cut short or a chunk that
-        cannot be read ends the file (sets `truncation`); inside a chunk, a cut is an error."""
+        cannot be read ends the file (sets `truncation`); inside a chunk, a cut is a
+        LogFormatError, which makes `_load_chunk` drop the chunk whole."""
         size = len(data)
         head = _RECORD_HEAD.unpack_from
         message = _MESSAGE_HEAD.unpack_from
