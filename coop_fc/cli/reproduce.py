@@ -2,15 +2,17 @@
 
 Targets: pvtol (chapter 3), cooperative (chapter 4, proposed and impedance laws), cooperative-pvtol
 (chapter 4 with PVTOL agents), all. Exit status 1 when a done-criterion fails (each failure is
-printed with its numbers), 2 on a configuration error.
+printed with its numbers) or a run diverges (one line on stderr), 2 on a configuration error.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from coop_fc.cli.options import add_overrides
+from sitl.planar import SimulationDivergedError
 from sitl.thesis.reproduce import TARGETS, reproduce
 
 
@@ -45,18 +47,24 @@ def run(args: argparse.Namespace) -> int:
     if args.target == "all" and (args.params is not None or args.overrides):
         print(
             "coop-fc reproduce: --params/--set apply to one target's table; "
-            "name the target instead of 'all'"
+            "name the target instead of 'all'",
+            file=sys.stderr,
         )
         return 2
     failed = 0
     for target in targets:
-        result = reproduce(
-            target,
-            out_dir=args.out,
-            params_file=args.params,
-            overrides=tuple(args.overrides),
-            progress=not args.no_progress,
-        )
+        try:
+            result = reproduce(
+                target,
+                out_dir=args.out,
+                params_file=args.params,
+                overrides=tuple(args.overrides),
+                progress=not args.no_progress,
+            )
+        except SimulationDivergedError as e:
+            print(f"coop-fc reproduce: {target}: the simulation diverged: {e}", file=sys.stderr)
+            failed += 1
+            continue
         for check in result.checks:
             mark = "ok  " if check.passed else "FAIL"
             print(f"{target}: {mark} {check.name}: {check.detail}")

@@ -17,6 +17,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from tqdm import tqdm
 
+from sitl.planar import SimulationDivergedError
 from sitl.planar.bar_cables import (
     Array,
     BarCableParams,
@@ -124,11 +125,12 @@ def simulate_bar(
                 rhs, (times[k], times[k + 1]), x, method="DOP853", rtol=rtol, atol=atol
             )
             if not sol.success:
-                raise RuntimeError(f"{label}: integration failed at t = {times[k]:.3f} s: "
-                                   f"{sol.message}")
+                raise SimulationDivergedError(
+                    f"{label}: integration failed at t = {times[k]:.3f} s: {sol.message}")
             x = sol.y[:, -1]
             if not np.all(np.isfinite(x)):
-                raise RuntimeError(f"{label}: non-finite state at t = {times[k + 1]:.3f} s")
+                raise SimulationDivergedError(
+                    f"{label}: non-finite state at t = {times[k + 1]:.3f} s")
             states[k + 1] = x
             bar.update()
     return _log(p, stab, controller, times, states, n_z, rtol, atol)

@@ -12,8 +12,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from coop_fc.typed_config import ConfigError, apply_overrides, load, read_toml
 
+SCHEMA_VERSION = 1
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "reproduce"
 
 #: Reproduction targets and the shipped table of each.
@@ -28,6 +31,19 @@ def _positive(owner: str, **values: float) -> None:
     for name, value in values.items():
         if not value > 0.0:
             raise ValueError(f"{owner}.{name} must be positive, got {value}")
+
+
+def _schema(version: int) -> None:
+    if version != SCHEMA_VERSION:
+        raise ValueError(
+            f"schema_version {version} is not supported (this is {SCHEMA_VERSION})"
+        )
+
+
+def _whole_steps(value: float, step: float) -> bool:
+    """True when `value` is a whole number of `step`s (to rounding)."""
+    ratio = value / step
+    return abs(ratio - round(ratio)) <= 1e-9 * max(1.0, ratio)
 
 
 # ----------------------------------------------------------------------------- chapter 3 (PVTOL)
@@ -68,9 +84,18 @@ class LinearGains:
     k_alt: tuple[float, float, float, float]
 
     def validate(self) -> None:
+        """Each closed chain s⁴ + K_4 s³ + K_3 s² + K_2 s + K_1 must be Hurwitz (positive gains
+        are necessary, not sufficient: 10, 1, 1, 1 is unstable)."""
         for name in ("k_tra", "k_alt"):
-            if any(k <= 0.0 for k in getattr(self, name)):
-                raise ValueError(f"{name}: all gains must be positive (Hurwitz chain)")
+            k = getattr(self, name)
+            roots = np.roots([1.0, k[3], k[2], k[1], k[0]])
+            worst = roots[np.argmax(roots.real)]
+            if any(g <= 0.0 for g in k) or worst.real >= 0.0:
+                raise ValueError(
+                    f"{name}: the closed chain s^4 + K_4 s^3 + K_3 s^2 + K_2 s + K_1 is not "
+                    f"Hurwitz (a root at {worst:.4g} 1/s); every gain must be positive and "
+                    "the Routh conditions hold"
+                )
 
 
 @dataclass(frozen=True)
@@ -102,6 +127,10 @@ class PvtolSim:
         )
         if self.integration_step_s > self.log_step_s:
             raise ValueError("sim.integration_step_s must not exceed sim.log_step_s")
+        if not _whole_steps(self.log_step_s, self.integration_step_s):
+            raise ValueError("sim.log_step_s must be a whole number of sim.integration_step_s")
+        if not _whole_steps(self.t_final_s, self.log_step_s):
+            raise ValueError("sim.t_final_s must be a whole number of sim.log_step_s")
 
 
 @dataclass(frozen=True)
@@ -118,11 +147,11 @@ class PvtolExample:
     sim: PvtolSim
 
     def validate(self) -> None:
+        _schema(self.schema_version)
         _positive("<root>", gravity_m_s2=self.gravity_m_s2)
         if self.initial.thrust_n <= 0.0:
             raise ValueError("initial.thrust_n must be positive: u = 0 is the law's singularity")
-        ratio = self.crosswind.hold_s / self.sim.integration_step_s
-        if abs(ratio - round(ratio)) > 1e-9:
+        if not _whole_steps(self.crosswind.hold_s, self.sim.integration_step_s):
             raise ValueError("crosswind.hold_s must be a whole number of sim.integration_step_s")
 
 
@@ -262,6 +291,7 @@ class CooperativeExample:
     pvtol_agents: PvtolAgents | None = None
 
     def validate(self) -> None:
+        _schema(self.schema_version)
         _positive("<root>", gravity_m_s2=self.gravity_m_s2)
         half = self.load.half_length_m
         l_1, l_2 = self.agent_1.cable_length_m, self.agent_2.cable_length_m

@@ -26,7 +26,7 @@ from tqdm import tqdm
 from coop_fc.core.lqr import chain_lqr_gain, integrator_chain
 from coop_fc.core.pvtol import AxisTrajectory, PvtolControl, PvtolParams, PvtolState
 from coop_fc.core.pvtol import tracking_control as core_tracking_control
-from sitl.planar import pvtol_body
+from sitl.planar import SimulationDivergedError, pvtol_body
 from sitl.planar.crosswind import Crosswind, make_crosswind
 from sitl.planar.pvtol_body import TH, THD, UD, XD, ZD, Array, U, X, Z
 from sitl.thesis.checks import Check
@@ -59,7 +59,8 @@ def _core_state(s: Array) -> PvtolState:
 def simulate_pvtol(
     ex: PvtolExample, wind: Crosswind | None, *, progress: bool = False, label: str = "pvtol"
 ) -> PvtolLog:
-    """RK4 with step `sim.integration_step_s`, logged every `sim.log_step_s`."""
+    """RK4 with step `sim.integration_step_s`, logged every `sim.log_step_s` (whole numbers of
+    each other and of `sim.t_final_s`, as `PvtolSim.validate` checks)."""
     v, ini, ref, sim = ex.vehicle, ex.initial, ex.reference, ex.sim
     plant = pvtol_body.PvtolParams(m=v.mass_kg, J=v.inertia_kg_m2, g=ex.gravity_m_s2)
     params = PvtolParams(mass_kg=v.mass_kg, inertia_kg_m2=v.inertia_kg_m2,
@@ -68,9 +69,7 @@ def simulate_pvtol(
     z_d = AxisTrajectory(ref.z_m, ref.vz_m_s)
     h = sim.integration_step_s
     per_log = round(sim.log_step_s / h)
-    if abs(per_log * h - sim.log_step_s) > 1e-9 * sim.log_step_s:
-        raise ValueError("sim.log_step_s must be a whole number of sim.integration_step_s")
-    n_log = math.ceil(sim.t_final_s / sim.log_step_s - 1e-9)
+    n_log = round(sim.t_final_s / sim.log_step_s)
     guard_hits = 0
 
     def control(s: Array) -> PvtolControl:
@@ -102,7 +101,7 @@ def simulate_pvtol(
                 s = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
                 min_thrust = min(min_thrust, float(s[U]))
             if not np.all(np.isfinite(s)):
-                raise RuntimeError(f"{label}: non-finite state at t = {t:.3f} s")
+                raise SimulationDivergedError(f"{label}: non-finite state at t = {t:.3f} s")
             states[k + 1] = s
             bar.update()
     controls = [control(row) for row in states]
