@@ -22,7 +22,7 @@ from coop_fc.core.load_share import load_shares
 from coop_fc.core.objective_catalogue import build_terms
 from coop_fc.core.thrust_model import ThrustModel
 from coop_fc.core.vec import Vec3
-from sitl.scenario import LoadedScenario
+from sitl.scenario import LoadedScenario, companion_quadratic_factor
 
 
 @dataclass(frozen=True)
@@ -45,8 +45,7 @@ class AgentSetup:
         shares = load_shares([anchors[c.anchor] for c in sc.cables], sc.load.spec.mass_kg)
         share = sum(w for c, w in zip(sc.cables, shares, strict=True) if c.vehicle == i)
         names = [v.name for v in sc.vehicles]
-        fac = (vehicle.companion_quadratic_factor if vehicle.companion_quadratic_factor is not None
-               else _calibrated_factor(loaded, i))
+        fac = companion_quadratic_factor(vehicle, spec)
         params = agent_controller.AgentParams(
             agent=vehicle.name,
             force_law=controller_settings.force_law_params(
@@ -63,22 +62,6 @@ class AgentSetup:
             params=params,
             filter=velocity_filter.VelocityFilterParams(),
         )
-
-
-def _calibrated_factor(loaded: LoadedScenario, i: int) -> float:
-    """The companion model that matches motors + autopilot: linear when the autopilot knows the
-    motors' curve, the motors' own curve when the autopilot assumes linear motors."""
-    vehicle = loaded.scenario.vehicles[i]
-    truth = loaded.vehicle_specs[i].thrust_curve_factor
-    belief = vehicle.autopilot_thr_mdl_fac if vehicle.autopilot_thr_mdl_fac is not None else truth
-    if belief == truth:
-        return 0.0
-    if belief == 0.0:
-        return truth
-    raise ValueError(
-        f"vehicle {vehicle.name}: no calibrated companion model for motors with THR_MDL_FAC "
-        f"{truth} flown with {belief}; set companion_quadratic_factor explicitly"
-    )
 
 
 @dataclass(frozen=True)

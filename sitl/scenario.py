@@ -13,6 +13,8 @@ from typing import Literal
 
 from coop_fc import typed_config
 from coop_fc.core import controller_settings
+from coop_fc.core.checks import require_non_negative, require_positive
+from coop_fc.core.load_share import LoadShareError, load_shares
 from coop_fc.core.objective_catalogue import ObjectiveSpec
 from coop_fc.typed_config import ConfigError
 from sitl.autopilot import ardu_params, px4_params
@@ -53,6 +55,15 @@ class SimSection:
                 raise ValueError(f"{name} must be in [1, 1/step_s], got {rate}")
         if self.inner_loop.rate_hz > 1.0 / self.step_s:
             raise ValueError("inner_loop.rate_hz must not exceed the physics rate 1/step_s")
+        # The lockstep runs control and the inner loop every k-th physics step.
+        for name, rate in (("control_rate_hz", self.control_rate_hz),
+                           ("inner_loop.rate_hz", self.inner_loop.rate_hz)):
+            steps = 1.0 / (rate * self.step_s)
+            if abs(steps - round(steps)) > 1e-9 * steps:
+                raise ValueError(
+                    f"{name} = {rate} Hz is not a whole number of physics steps "
+                    f"(1/(rate step_s) = {steps:.4g} with step_s = {self.step_s} s)"
+                )
         if self.mocap_latency_s < 0.0 or self.mocap_noise_m < 0.0:
             raise ValueError("mocap_latency_s and mocap_noise_m must be >= 0")
 
@@ -108,6 +119,9 @@ class Waypoint:
     position_enu_m: Vec3T
     hold_s: float = 3.0
 
+    def validate(self) -> None:
+        require_non_negative(self, "hold_s")
+
 
 @dataclass(frozen=True)
 class Fault:
@@ -146,6 +160,7 @@ class MissionSection:
             raise ValueError("at least one waypoint is needed")
         if not (self.climb_speed_m_s > 0.0 and self.land_speed_m_s > 0.0):
             raise ValueError("climb_speed_m_s and land_speed_m_s must be > 0")
+        require_non_negative(self, "hover_s")
 
 
 @dataclass(frozen=True)
@@ -164,6 +179,11 @@ class SuccessSection:
     max_tension_n: float = 30.0
     # Also required: the load at rest (speed below this) when judged.
     rest_speed_m_s: float = 0.05
+
+    def validate(self) -> None:
+        require_positive(self, "load_position_tol_m", "spacing_m", "spacing_tol_m",
+                         "max_tilt_rad", "max_tension_n", "rest_speed_m_s")
+        require_non_negative(self, "safety_distance_m", "max_slack_time_s")
 
 
 @dataclass(frozen=True)
@@ -187,6 +207,8 @@ class Scenario:
             raise ValueError(
                 f"schema_version {self.schema_version} is not supported (this is {SCHEMA_VERSION})"
             )
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
         names = [v.name for v in self.vehicles]
         if len(set(names)) != len(names):
             raise ValueError(f"vehicle names must be unique, got {names}")
@@ -242,13 +264,40 @@ def load_scenario(name_or_path: str, overrides: tuple[str, ...] = ()) -> LoadedS
             if not type_path.exists():
                 raise ConfigError(str(path), f"vehicles[{k}].type", f"no vehicle type {v.type!r}")
             types[v.type] = typed_config.load_file(VehicleSpec, type_path)
-    for k, v in enumerate(scenario.vehicles):
+    specs = tuple(types[v.type] for v in scenario.vehicles)
+    for k, (v, s) in enumerate(zip(scenario.vehicles, specs, strict=True)):
         try:
             autopilot_param_table(v)
         except px4_params.ParamError as e:
             raise ConfigError(str(path), f"vehicles[{k}].autopilot_params", str(e)) from None
-    specs = tuple(types[v.type] for v in scenario.vehicles)
-    return LoadedScenario(scenario, str(path), specs, build_world_spec(scenario, specs, str(path)))
+        try:
+            companion_quadratic_factor(v, s)
+        except ValueError as e:
+            raise ConfigError(str(path), f"vehicles[{k}].autopilot_thr_mdl_fac", str(e)) from None
+    world = build_world_spec(scenario, specs, str(path))
+    try:
+        load_shares([world.load.anchors[c.anchor] for c in world.cables], world.load.mass_kg)
+    except LoadShareError as e:
+        raise ConfigError(str(path), "cables", str(e)) from None
+    return LoadedScenario(scenario, str(path), specs, world)
+
+
+def companion_quadratic_factor(entry: VehicleEntry, spec: VehicleSpec) -> float:
+    """The companion's thrust model (`ThrustModel.quadratic_factor`): the scenario's, else the one
+    that matches motors + autopilot: linear when the autopilot knows the motors' curve, the
+    motors' own curve when it assumes linear motors; ValueError for any other belief."""
+    if entry.companion_quadratic_factor is not None:
+        return entry.companion_quadratic_factor
+    truth = spec.thrust_curve_factor
+    belief = entry.autopilot_thr_mdl_fac if entry.autopilot_thr_mdl_fac is not None else truth
+    if belief == truth:
+        return 0.0
+    if belief == 0.0:
+        return truth
+    raise ValueError(
+        f"no calibrated companion model for motors with THR_MDL_FAC {truth} flown with "
+        f"{belief}; set companion_quadratic_factor explicitly"
+    )
 
 
 def autopilot_param_table(
@@ -271,7 +320,7 @@ def build_world_spec(
     starts = tuple((v.start_xy_m[0], v.start_xy_m[1], h + s.leg_height_m)
                    for v, s in zip(scenario.vehicles, specs, strict=True))
     try:
-        return WorldSpec(
+        world = WorldSpec(
             vehicles=specs,
             start_enu_m=starts,
             start_yaw_rad=tuple(v.yaw_rad for v in scenario.vehicles),
@@ -284,5 +333,7 @@ def build_world_spec(
             wind=scenario.wind,
             seed=scenario.seed,
         )
+        world.validate()
     except ValueError as e:
         raise ConfigError(source, "<world>", str(e)) from None
+    return world

@@ -44,6 +44,7 @@ class World:
     """Simulated bodies 0..n-1 are the vehicles, body n is the load."""
 
     def __init__(self, spec: WorldSpec) -> None:
+        spec.validate()
         self.spec = spec
         self.n_vehicles = len(spec.vehicles)
         self._time_s = 0.0

@@ -1,0 +1,65 @@
+"""Scenario values out of range, inconsistent or unflyable fail at load with the key named."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from coop_fc.typed_config import ConfigError
+from sitl.scenario import SCENARIOS_DIR, load_scenario
+
+
+def _variant(tmp_path: Path, old: str, new: str, name: str = "thesis-experiment") -> Path:
+    text = (SCENARIOS_DIR / f"{name}.toml").read_text()
+    assert old in text
+    path = tmp_path / "variant.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("sim.control_rate_hz=300", "sim: control_rate_hz = 300.0 Hz is not a whole number"),
+        ("sim.step_s=0.0015", "sim: control_rate_hz = 100.0 Hz is not a whole number"),
+        ("sim.inner_loop.rate_hz=300", "sim: inner_loop.rate_hz = 300.0 Hz is not a whole"),
+        ("seed=-1", "<root>: seed must be >= 0, got -1"),
+        ("mission.hover_s=-1", "mission: hover_s must be >= 0 and finite, got -1.0"),
+        ("mission.waypoints=[{position_enu_m=[1.0,0.0,1.6],hold_s=-2.0}]",
+         "mission.waypoints[0]: hold_s must be >= 0 and finite, got -2.0"),
+        ("success.load_position_tol_m=-1", "success: load_position_tol_m must be positive"),
+        ("success.spacing_tol_m=0", "success: spacing_tol_m must be positive"),
+        ("success.max_tension_n=nan", "success.max_tension_n: must be finite"),
+        ("success.safety_distance_m=-0.1", "success: safety_distance_m must be >= 0"),
+    ],
+)
+def test_bad_value_names_its_key(override: str, message: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        load_scenario("thesis-experiment", (override,))
+    assert message in str(info.value)
+
+
+def test_cable_to_a_vehicle_that_does_not_exist(tmp_path: Path) -> None:
+    path = _variant(tmp_path, "vehicle = 1\n", "vehicle = 5\n")
+    with pytest.raises(ConfigError, match=r"cables\[1\]\.vehicle = 5, only 2 vehicles"):
+        load_scenario(str(path))
+
+
+def test_cable_to_an_anchor_the_load_does_not_have(tmp_path: Path) -> None:
+    path = _variant(tmp_path, "anchor = 0\n", "anchor = 7\n")
+    with pytest.raises(ConfigError, match=r"cables\[1\]\.anchor = 7, the load has 2"):
+        load_scenario(str(path))
+
+
+def test_a_load_its_cables_cannot_balance_is_a_config_error() -> None:
+    # A plate on two of its three corners: the centre of mass is off the line between them.
+    with pytest.raises(ConfigError, match=r"cables: .*cannot balance its weight"):
+        load_scenario("thesis-experiment", ("load.spec.kind=plate",))
+
+
+def test_an_autopilot_belief_without_a_calibrated_companion_model(tmp_path: Path) -> None:
+    path = _variant(tmp_path, 'type = "lab-quad-1500"\n',
+                    'type = "lab-quad-1500"\nautopilot_thr_mdl_fac = 0.3\n')
+    with pytest.raises(ConfigError, match=r"vehicles\[0\]\.autopilot_thr_mdl_fac: no calibrated"):
+        load_scenario(str(path))
