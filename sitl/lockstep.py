@@ -186,6 +186,9 @@ class RunResult:
     trace: Trace
     duration_s: float
     phase_times_s: dict[str, float]
+    completed: bool
+    """The mission reached its end (landed, or its last hold without landing) before
+    `max_duration_s` cut the run off."""
 
 
 def run(
@@ -194,8 +197,8 @@ def run(
     max_duration_s: float = 300.0,
     progress: Callable[[float], None] | None = None,
 ) -> RunResult:
-    """Fly the scenario to the end of its mission (or `max_duration_s`); `progress(t_s)` is
-    called about once per simulated second."""
+    """Fly the scenario to the end of its mission (or `max_duration_s`, then the result is not
+    `completed`); `progress(t_s)` is called about once per simulated second."""
     sc = loaded.scenario
     world = World(loaded.world)
     n = world.n_vehicles
@@ -310,7 +313,8 @@ def run(
         if progress is not None and world.time_s >= next_progress:
             progress(world.time_s)
             next_progress += 1.0
-    return RunResult(loaded, trace, world.time_s, phase_times)
+    completed = mission.phase in ("landed", "done")
+    return RunResult(loaded, trace, world.time_s, phase_times, completed)
 
 
 def _record(

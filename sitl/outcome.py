@@ -28,11 +28,12 @@ def summarize(result: RunResult) -> dict[str, Any]:
     t, phase = a["t_s"], a["phase"]
     names = list(result.trace.names)
     cruise = phase == "transport"
-    if not cruise.any():
-        raise ValueError("the run never reached the transport phase")
-    end = int(np.flatnonzero(cruise)[-1])
-    dt = float(np.median(np.diff(t)))
+    # A run cut off before the transport is judged at its last sample (and is not completed).
+    end = int(np.flatnonzero(cruise)[-1]) if cruise.any() else len(t) - 1
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     criteria, spacing = flight_criteria(ok, names, a, end, cruise, dt)
+    criteria["mission_completed"] = {"value": result.completed, "limit": True, "op": "==",
+                                     "ok": result.completed}
     landed = "landed" in result.phase_times_s
     if sc.mission.land:
         criteria["landed"] = {"value": landed, "limit": True, "ok": landed}

@@ -16,7 +16,7 @@ import numpy as np
 
 from coop_fc import typed_config
 from coop_fc.core.quat import tilt_rad
-from coop_fc.flightlog.writer import LogHeader, LogWriter
+from coop_fc.flightlog.writer import QUEUE_LIMIT, LogHeader, LogWriter
 
 if TYPE_CHECKING:
     from coop_fc.flightlog.reader import FlightLog
@@ -63,7 +63,11 @@ def write_truth_log(result: RunResult, path: Path) -> Path:
         vehicle_id="sitl", role="sitl-truth", clock="lockstep",
         config=typed_config.to_dict(result.scenario.scenario),
     )
-    with LogWriter(path, header, fsync=False) as log:
+    # Lockstep writes faster than the disk: room in the queue for every record of the run (at
+    # most one per vehicle, load, cables and phase a sample, plus the channels) instead of the
+    # companion's bounded queue, which drops what a long run enqueues beyond it.
+    records = len(tr.t_s) * (len(tr.names) + 3) + len(tr.names) + 4
+    with LogWriter(path, header, fsync=False, queue_limit=max(QUEUE_LIMIT, records)) as log:
         vehicles = [log.channel(f"/truth/vehicle/{n}", VehicleTruth) for n in tr.names]
         load = log.channel("/truth/load", LoadTruth)
         cables = log.channel("/truth/cables", CablesTruth)
