@@ -31,6 +31,7 @@ from coop_fc.core.landing import load_is_down
 from coop_fc.core.quat import tilt_rad
 from coop_fc.core.reference import RampLimits, ramp_toward
 from coop_fc.core.vec import Vec3
+from sitl import SimulationDivergedError
 from sitl.autopilot import ned
 from sitl.autopilot.attitude_control import AttitudeController
 from sitl.flight import AgentSetup, CompanionAgent
@@ -198,7 +199,8 @@ def run(
     progress: Callable[[float], None] | None = None,
 ) -> RunResult:
     """Fly the scenario to the end of its mission (or `max_duration_s`, then the result is not
-    `completed`); `progress(t_s)` is called about once per simulated second."""
+    `completed`); `progress(t_s)` is called about once per simulated second.
+    SimulationDivergedError when the world's state stops being finite."""
     sc = loaded.scenario
     world = World(loaded.world)
     n = world.n_vehicles
@@ -248,7 +250,14 @@ def run(
         if control_tick or capture:  # the truth is read only when used
             truth = world.vehicles()
         if capture:
-            mocap.capture(t, [s.position_enu_m for s in truth] + [world.load().position_enu_m])
+            seen = [s.position_enu_m for s in truth] + [world.load().position_enu_m]
+            if not all(math.isfinite(c) for p in seen for c in p):
+                raise SimulationDivergedError(
+                    f"non-finite state at t = {t:.3f} s: sim.step_s = {dt} s is too long for "
+                    "the stiffest floor contact or cable on the lightest body (lower it, or "
+                    "ground.stiffness_n_m / cables' stiffness_n_m, or raise the load's mass)"
+                )
+            mocap.capture(t, seen)
         if control_tick:
             mocap.deliver(t)
             seen_p = mocap.positions

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from coop_fc.cli.options import add_overrides
-from sitl.planar import SimulationDivergedError
+from sitl import SimulationDivergedError
 from sitl.thesis.reproduce import TARGETS, reproduce
 
 

@@ -1,18 +1,21 @@
 """`coop-fc sim SCENARIO --out DIR`: fly a scenario in lockstep and judge it.
 
 Writes summary.json (top-level `success` and its criteria), truth.mcap (the simulator's ground
-truth) and PNG figures into DIR. Exit 0 only when every criterion holds, 1 otherwise.
+truth) and PNG figures into DIR. Exit 0 only when every criterion holds, 1 otherwise (also when
+the world's state stops being finite: one line on stderr, nothing written).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from tqdm import tqdm
 
 from coop_fc.cli.options import add_overrides
+from sitl import SimulationDivergedError
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -38,7 +41,13 @@ def main(args: argparse.Namespace) -> int:
         def progress(t_s: float) -> None:
             bar.update(round(t_s) - bar.n)
 
-        result = run(loaded, progress=progress)
+        try:
+            result = run(loaded, progress=progress)
+        except SimulationDivergedError as e:
+            bar.close()
+            print(f"coop-fc sim: {loaded.scenario.name}: the simulation diverged: {e}",
+                  file=sys.stderr)
+            return 1
     summary = summarize(result)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     write_truth_log(result, out / "truth.mcap")

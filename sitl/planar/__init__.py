@@ -1,6 +1,3 @@
 """Planar models of the thesis: the PVTOL rigid body (chapter 3), the crosswind disturbance, and
 the two-agent rigid-cable bar system of §4.1 as an index-reduced DAE."""
 
-
-class SimulationDivergedError(RuntimeError):
-    """A planar run left the finite numbers or its integrator gave up (named in the message)."""

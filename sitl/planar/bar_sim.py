@@ -17,7 +17,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from tqdm import tqdm
 
-from sitl.planar import SimulationDivergedError
+from sitl import SimulationDivergedError
 from sitl.planar.bar_cables import (
     Array,
     BarCableParams,

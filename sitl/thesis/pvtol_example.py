@@ -26,7 +26,8 @@ from tqdm import tqdm
 from coop_fc.core.lqr import chain_lqr_gain, integrator_chain
 from coop_fc.core.pvtol import AxisTrajectory, PvtolControl, PvtolParams, PvtolState
 from coop_fc.core.pvtol import tracking_control as core_tracking_control
-from sitl.planar import SimulationDivergedError, pvtol_body
+from sitl import SimulationDivergedError
+from sitl.planar import pvtol_body
 from sitl.planar.crosswind import Crosswind, make_crosswind
 from sitl.planar.pvtol_body import TH, THD, UD, XD, ZD, Array, U, X, Z
 from sitl.thesis.checks import Check

@@ -6,6 +6,9 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+import pytest
+
+from coop_fc.cli import main as cli_main
 from coop_fc.flightlog.reader import open_log
 from sitl.lockstep import RunResult, Trace, run
 from sitl.outcome import summarize
@@ -57,3 +60,15 @@ def test_a_long_run_writes_every_sample_to_the_truth_log(tmp_path: Path) -> None
     assert isinstance(result, RunResult)
     path = write_truth_log(result, tmp_path / "truth.mcap")
     assert len(read_truth(open_log(path)).t_us) == n
+
+
+def test_a_diverging_world_is_one_line_and_exit_1(tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    # A 10 g bar on the default floor: the 1 ms step is far too long for its contact.
+    argv = ["sim", "thesis-experiment", "--out", str(tmp_path), "--no-figures",
+            "--set", "load.spec.mass_kg=0.01"]
+    assert cli_main(argv) == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines[-1].startswith("coop-fc sim: thesis-experiment: the simulation diverged: "
+                                "non-finite state at t = ")
+    assert "sim.step_s" in lines[-1] and not (tmp_path / "summary.json").exists()
