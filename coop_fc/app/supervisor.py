@@ -3,10 +3,11 @@
 `step(state, obs, params) -> (state, decision)` holds every rule of DESIGN.md §7 and issue 5:
 pre-flight checks gate the take-off; each phase has a timeout and a log line; stale neighbours
 drop their objective terms; stale own mocap means damping on the autopilot's velocity, then a
-landing; a mocap body received at a rate outside the band in flight is a warning (degraded
-health, logged and published); a lost teammate means every survivor descends at the same rate; a
-lost autopilot link means stop commanding. No I/O: the runtime feeds observations and carries
-out the decision, and log replay can feed the same observations back and get the same decisions.
+landing (stale data is fresh again once within its threshold for `fresh_again_after_s`); a mocap
+body received at a rate outside the band in flight is a warning (degraded health, logged and
+published); a lost teammate means every survivor descends at the same rate; a lost autopilot
+link means stop commanding. No I/O: the runtime feeds observations and carries out the
+decision, and log replay can feed the same observations back and get the same decisions.
 
 Phases, in order: preflight → streaming → engaging → arming → waiting_team → takeoff → active →
 landing → disarming → landed. Terminal: landed, refused (a check failed, never took off; through
@@ -46,6 +47,9 @@ AIRBORNE = frozenset({Phase.TAKEOFF, Phase.ACTIVE, Phase.LANDING})
 READY_PHASES = frozenset({Phase.WAITING_TEAM, Phase.TAKEOFF, Phase.ACTIVE})
 _NO_NAMES: frozenset[str] = frozenset()
 
+# Longest hysteresis dwell accepted (`SupervisorParams.fresh_again_after_s`), s.
+MAX_FRESH_AGAIN_AFTER_S = 5.0
+
 Command = Literal["engage", "arm", "disarm"]
 # idle: level attitude at idle thrust (proof of life, motors at minimum); fly: the force law;
 # none: send nothing (hand the vehicle back to its own fail-safe).
@@ -79,6 +83,10 @@ class SupervisorParams:
     own_mocap_stale_s: float = 0.1
     own_mocap_land_after_s: float = 2.0
     neighbour_stale_s: float = 0.2
+    # Hysteresis of both staleness thresholds: stale data counts as fresh again once its age
+    # has stayed within the threshold this long (an age jittering about it: one drop, one
+    # restore).
+    fresh_again_after_s: float = 0.5
 
     def validate(self) -> None:
         lo, hi = self.mocap_rate_band_hz
@@ -90,6 +98,12 @@ class SupervisorParams:
                 raise ValueError(f"{f.name} must be > 0, got {value}")
         if self.own_mocap_land_after_s <= self.own_mocap_stale_s:
             raise ValueError("own_mocap_land_after_s must exceed own_mocap_stale_s")
+        if self.fresh_again_after_s > MAX_FRESH_AGAIN_AFTER_S:
+            raise ValueError(
+                f"fresh_again_after_s must be at most {MAX_FRESH_AGAIN_AFTER_S:g} s (a longer "
+                "dwell keeps inputs that came back out of the objective), got "
+                f"{self.fresh_again_after_s}"
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,6 +140,9 @@ class SupervisorState:
     command_s: float | None = None  # when the last command was issued
     own_mocap_stale: bool = False
     stale_neighbours: frozenset[str] = frozenset()
+    # Stale inputs whose age is back within the threshold, and since when (hysteresis).
+    own_mocap_fresh_since_s: float | None = None
+    neighbours_fresh_since_s: tuple[tuple[str, float], ...] = ()
     lost_teammates: frozenset[str] = frozenset()
     # Airborne: bodies whose receive rate is outside the band (a warning; staleness acts).
     off_rate_bodies: frozenset[str] = frozenset()
@@ -171,23 +188,39 @@ def step(
 def _track_inputs(
     state: SupervisorState, obs: Observation, params: SupervisorParams, events: list[str]
 ) -> SupervisorState:
+    now, dwell_s = obs.now_s, params.fresh_again_after_s
     limit_s = params.neighbour_stale_s
     stale = _NO_NAMES
     for _, age in obs.neighbour_ages_s:
         if age is None or age > limit_s:
             stale = frozenset(n for n, a in obs.neighbour_ages_s if a is None or a > limit_s)
             break
+    fresh_since: tuple[tuple[str, float], ...] = ()
+    if state.stale_neighbours:  # the stale ones within the threshold again wait out the dwell
+        since = dict(state.neighbours_fresh_since_s)
+        waiting = []
+        for name in sorted(state.stale_neighbours - stale):
+            still, since_s = _still_stale(True, False, since.get(name), now, dwell_s)
+            if still and since_s is not None:
+                waiting.append((name, since_s))
+        fresh_since = tuple(waiting)
+        stale = stale | frozenset(name for name, _ in waiting)
     if stale != state.stale_neighbours and state.phase != Phase.PREFLIGHT:
         for name in sorted(stale - state.stale_neighbours):
             events.append(f"neighbour {name} stale: its objective terms dropped, damping kept")
         for name in sorted(state.stale_neighbours - stale):
-            events.append(f"neighbour {name} fresh again: its objective terms restored")
-    own_stale = obs.own_mocap_age_s is None or obs.own_mocap_age_s > params.own_mocap_stale_s
+            events.append(
+                f"neighbour {name} fresh again (for {dwell_s:g} s): its objective terms restored"
+            )
+    own_over = obs.own_mocap_age_s is None or obs.own_mocap_age_s > params.own_mocap_stale_s
+    own_stale, own_since_s = _still_stale(
+        state.own_mocap_stale, own_over, state.own_mocap_fresh_since_s, now, dwell_s
+    )
     if state.phase in AIRBORNE and own_stale != state.own_mocap_stale:
         events.append(
             "own mocap stale: damping on the autopilot's velocity estimate"
             if own_stale
-            else "own mocap fresh again: back on mocap"
+            else f"own mocap fresh again (for {dwell_s:g} s): back on mocap"
         )
     airborne = state.phase in AIRBORNE
     lost = state.lost_teammates
@@ -197,6 +230,7 @@ def _track_inputs(
                 lost = lost | frozenset(n for n, a in obs.teammates_alive if not a)
                 break
     own_stale = own_stale and airborne
+    own_since_s = own_since_s if own_stale else None
     off_rate = _off_rate_bodies(obs, params) if airborne else _NO_NAMES
     if off_rate != state.off_rate_bodies and airborne:  # on the ground the watch ends silently
         rates = dict(obs.mocap_rates_hz)
@@ -209,11 +243,13 @@ def _track_inputs(
         for name in sorted(state.off_rate_bodies - off_rate):
             rate = f"{rates[name]:.0f} Hz" if name in rates else "no rate measured"
             events.append(f"mocap body {name} back inside the rate band ({rate})")
-    unchanged = (stale, own_stale, lost, off_rate) == (
+    unchanged = (stale, own_stale, lost, off_rate, own_since_s, fresh_since) == (
         state.stale_neighbours,
         state.own_mocap_stale,
         state.lost_teammates,
         state.off_rate_bodies,
+        state.own_mocap_fresh_since_s,
+        state.neighbours_fresh_since_s,
     )
     if unchanged:
         return state
@@ -223,7 +259,25 @@ def _track_inputs(
         own_mocap_stale=own_stale,
         lost_teammates=lost,
         off_rate_bodies=off_rate,
+        own_mocap_fresh_since_s=own_since_s,
+        neighbours_fresh_since_s=fresh_since,
     )
+
+
+def _still_stale(
+    was_stale: bool, over: bool, fresh_since_s: float | None, now_s: float, dwell_s: float
+) -> tuple[bool, float | None]:
+    """The staleness hysteresis: (stale, fresh since). Data older than its threshold (`over`)
+    is stale at once; stale data is fresh again once it has been within the threshold for
+    `dwell_s` (since `fresh_since_s`, or from now)."""
+    if over:
+        return True, None
+    if not was_stale:
+        return False, None
+    since_s = now_s if fresh_since_s is None else fresh_since_s
+    if now_s - since_s >= dwell_s:
+        return False, None
+    return True, since_s
 
 
 def _off_rate_bodies(obs: Observation, params: SupervisorParams) -> frozenset[str]:

@@ -28,6 +28,10 @@ def test_shipped_config_loads(path):
         ('link.autopilot="inav"', "link.autopilot", "must be one of"),
         ("mocap.neighbours=[]", "<root>", "must be in mocap.neighbours"),
         ("supervisor.mocap_rate_band_hz=[200.0, 100.0]", "supervisor", "0 < low < high"),
+        ("supervisor.fresh_again_after_s=0", "supervisor", "fresh_again_after_s must be > 0"),
+        ("supervisor.fresh_again_after_s=6.0", "supervisor",
+         "fresh_again_after_s must be at most 5 s (a longer dwell keeps inputs that came back "
+         "out of the objective), got 6.0"),
         ("control.rate_hz=5.0", "control", "rate_hz must be in 20..1000"),
         ("link.timesync_rate_hz=100.0", "link", "timesync_rate_hz must be 0 (off)"),
         ('mocap.load_body="leader"', "<root>", "load_body 'leader' must be a body of its own"),

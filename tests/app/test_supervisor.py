@@ -194,6 +194,8 @@ def test_stale_neighbour_drops_terms_and_recovers():
     d = f.run(1.0, neighbour_ages_s=(("leader", 0.5),))
     assert d.stale_neighbours == {"leader"} and d.health == "degraded"
     assert d.phase == Phase.ACTIVE
+    d = f.run(P.fresh_again_after_s - 0.05)  # fresh, for less than the hysteresis dwell
+    assert d.stale_neighbours == {"leader"}
     d = f.run(0.1)
     assert d.stale_neighbours == frozenset() and d.health == "ok"
     assert any("neighbour leader stale" in e for e in f.events())
@@ -205,8 +207,47 @@ def test_short_own_mocap_dropout_damps_on_autopilot_velocity_then_recovers():
     fly_to_active(f)
     d = f.run(1.0, own_mocap_age_s=0.9)
     assert d.use_autopilot_velocity and d.phase == Phase.ACTIVE
+    d = f.run(P.fresh_again_after_s - 0.05)  # fresh, for less than the hysteresis dwell
+    assert d.use_autopilot_velocity
     d = f.run(0.1)
     assert not d.use_autopilot_velocity and d.phase == Phase.ACTIVE
+
+
+def jittering(threshold_s: float, ticks: int) -> list[float]:
+    """Ages that cross `threshold_s` every tick, a millisecond either side."""
+    return [threshold_s + (0.001 if k % 2 else -0.001) for k in range(ticks)]
+
+
+def _leader_age(age: float) -> dict[str, object]:
+    return {"neighbour_ages_s": (("leader", age),)}
+
+
+@pytest.mark.parametrize(
+    ("threshold_s", "observe", "is_stale", "event"),
+    [
+        (P.neighbour_stale_s, _leader_age, lambda d: d.stale_neighbours == {"leader"},
+         "neighbour leader"),
+        (P.own_mocap_stale_s, lambda age: {"own_mocap_age_s": age},
+         lambda d: d.use_autopilot_velocity, "own mocap"),
+    ],
+    ids=["neighbour", "own mocap"],
+)
+def test_an_age_jittering_around_the_threshold_drops_and_restores_once(
+    threshold_s, observe, is_stale, event
+):
+    f = Flight()
+    fly_to_active(f)
+    start = len(f.decisions)
+    for age in jittering(threshold_s, 100):
+        f.run(DT, **observe(age))
+    # Stale from the first crossing on, while the age jitters; still flying.
+    assert all(is_stale(d) for d in f.decisions[start + 1:])
+    assert f.state.phase == Phase.ACTIVE
+    d = f.run(P.fresh_again_after_s + 0.05)
+    assert not is_stale(d) and d.health == "ok"
+    dropped = [e for e in f.events() if e.startswith(f"{event} stale")]
+    restored = [e for e in f.events() if e.startswith(f"{event} fresh again")]
+    assert (len(dropped), len(restored)) == (1, 1)
 
 
 def test_long_own_mocap_dropout_lands_blind():
@@ -261,9 +302,15 @@ def test_stop_before_take_off_hands_back_or_disarms():
     assert d.phase == Phase.DISARMING and g.commands()[-1] == "disarm"
 
 
-@pytest.mark.parametrize("field", ["mocap_rate_band_hz", "own_mocap_land_after_s"])
+@pytest.mark.parametrize(
+    "field", ["mocap_rate_band_hz", "own_mocap_land_after_s", "fresh_again_after_s"]
+)
 def test_params_validation(field):
-    bad = {"mocap_rate_band_hz": (100.0, 50.0), "own_mocap_land_after_s": 0.05}[field]
+    bad = {
+        "mocap_rate_band_hz": (100.0, 50.0),
+        "own_mocap_land_after_s": 0.05,
+        "fresh_again_after_s": 6.0,
+    }[field]
     with pytest.raises(ValueError):
         dataclasses.replace(P, **{field: bad}).validate()
 
