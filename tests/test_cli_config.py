@@ -4,6 +4,9 @@ the one line any verb prints for an output path it cannot make."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
+
+import pytest
 
 from coop_fc.cli import main
 
@@ -56,6 +59,14 @@ def test_an_output_path_that_cannot_be_made_is_one_line_and_exit_2(tmp_path, cap
         assert main(args) == 2, args
         err = capsys.readouterr().err
         assert err.endswith(f"coop-fc: cannot write {path}: Not a directory\n"), err
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full (a disk always full)")
+def test_a_flight_log_the_disk_refuses_at_open_is_one_line_and_exit_2(capsys):
+    args = ["companion", "--config", "configs/companions/thesis-leader.toml",
+            "--log-file", "/dev/full"]
+    assert main(args) == 2
+    assert capsys.readouterr().err == "coop-fc: cannot write /dev/full: No space left on device\n"
 
 
 def test_a_config_path_that_cannot_be_read_is_a_configuration_error(tmp_path, capsys):

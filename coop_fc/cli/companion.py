@@ -4,8 +4,9 @@ SIGTERM or SIGINT once: land if airborne (or hand the vehicle back if still on t
 close the flight log and exit. A second signal exits at once (the log is still closed); once the
 companion is closing down, further signals are said and wait for the log to be closed. A flight
 log that lost records is one line on stderr at exit, not a change of the exit code.
-Exit codes: 0 landed, 2 configuration error or an unwritable flight-log path, 3 refused to fly (a
-check failed), 4 autopilot link lost, 5 handed back in the air (a landing that timed out).
+Exit codes: 0 landed, 2 configuration error or a flight log that cannot be made or written at
+start (a read-only folder, a full disk: `run_verb` names the path and the reason), 3 refused to
+fly (a check failed), 4 autopilot link lost, 5 handed back in the air (a landing that timed out).
 """
 
 from __future__ import annotations

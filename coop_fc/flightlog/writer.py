@@ -20,7 +20,9 @@ unfinished file; `close()` writes the summary and index so the finished file is 
 Disk errors: the mcap library writes into memory (`_Staged`) and only whole flushes reach the
 file. A write that fails (a full disk) is cut off the file again, back to the end of the last
 complete one, and retried whole at the next flush; past `MAX_UNWRITTEN_BYTES` the writer gives up
-and the file ends there. Either way it never holds a partial record followed by more data.
+and the file ends there. Either way it never holds a partial record followed by more data. A
+file the disk refuses at open (its header, before any record) raises OSError naming the file,
+as a file that cannot be created does.
 
 Sharing the interpreter: Python threads take turns on one interpreter lock, and a control loop
 that wakes while this thread encodes waits for it (docs/companion.md, Timing). `pause_in` lets the
@@ -235,9 +237,9 @@ class LogWriter:
         self._staged = 0  # records handed to the mcap writer since the last complete write
         try:
             self._commit()
-        except OSError:
+        except OSError as e:  # a full or failing disk at open: say which file, like open() does
             self._file.close()
-            raise
+            raise OSError(e.errno, e.strerror or str(e), str(self.path)) from e
         self._pending: collections.deque[Any] = collections.deque()
         self._pause_s = (0.0, 0.0)  # (from, until) on time.monotonic: replaced whole
         self._stop = threading.Event()

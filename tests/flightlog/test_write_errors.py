@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import errno
+import io
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -116,6 +117,22 @@ def test_a_disk_still_full_at_close_leaves_the_last_complete_write(tmp_path, mon
     with pytest.raises(LogWriterError, match=r": 20 record\(s\) not written, no summary"):
         w.close()
     assert indexes(path) == list(range(40))
+
+
+class _FullDisk(io.FileIO):
+    """A file on a disk that refuses every write."""
+
+    def write(self, _data: object) -> int:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+
+def test_a_log_the_disk_refuses_at_open_is_an_os_error_naming_the_file(tmp_path, monkeypatch):
+    path = tmp_path / "full.mcap"
+    monkeypatch.setattr(writer.Path, "open", lambda p, mode, buffering: _FullDisk(p, "wb"))
+    with pytest.raises(OSError) as e:
+        LogWriter(path, LogHeader("uav1"))
+    assert (e.value.errno, e.value.filename) == (errno.ENOSPC, str(path))
+    assert str(e.value) == f"[Errno 28] No space left on device: '{path}'"
 
 
 def chunked_log(path) -> tuple[bytes, list[tuple[int, int]]]:
