@@ -1,5 +1,6 @@
 """`coop-fc log export`: one CSV per channel, the raw MAVLink traffic as a .tlog, and a JSON file
-with the log's header, configuration and channel schemas.
+with the log's header, configuration, channel schemas and, for a log cut short, why
+(`FlightLog.truncation`).
 
 CSV columns are `t_s` (seconds since the log's first record), `log_time_us` (shared time base),
 `mono_us` (writer's monotonic clock) and the flattened fields (`p_enu_m[0]`, `setpoint.thrust`);
@@ -51,6 +52,7 @@ def export_csv(log: FlightLog, out_dir: str | Path) -> list[Path]:
         "header": log.header,
         "config": log.config,
         "truncated": log.truncated,
+        "truncation": log.truncation,  # why the log ends early; None for a whole one
         "writer_stats": log.writer_stats,
         "channels": {
             t: {"count": c.count, "schema_name": c.schema_name, "schema": c.schema}

@@ -68,6 +68,7 @@ def test_export_writes_exact_csv_tlog_and_metadata(logs, tmp_path):
     assert rows[57]["t_s"] == repr(0.57)
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["header"]["vehicle_id"] == "leader"
+    assert (meta["truncated"], meta["truncation"]) == (False, None)  # a closed log: whole
     assert meta["channels"]["/tick/inputs"]["schema"]["title"] == "TickInputs"
     # The raw traffic opens with pymavlink's tlog reader, stamps on the shared time base.
     mlog = mavutil.mavlink_connection(str(out / "mavlink.tlog"))

@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import errno
 import io
+import json
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -163,3 +164,7 @@ def test_a_chunk_that_cannot_be_read_ends_the_log_as_a_cut(tmp_path, capsys, dam
     assert ticks == list(range(len(ticks))) and 20 < len(ticks) < 300
     assert main(["log", "info", str(path)]) == 0
     assert f"[cut short: the chunk at byte {start} cannot be read" in capsys.readouterr().out
+    out = tmp_path / "export"
+    assert main(["log", "export", str(path), "--csv", str(out)]) == 0
+    meta = json.loads((out / "metadata.json").read_text())
+    assert (meta["truncated"], meta["truncation"]) == (True, log.truncation)
