@@ -46,6 +46,7 @@ from coop_fc.adapters.link import (
     Telemetry,
 )
 from coop_fc.adapters.mavlink_frames import FrameEncoder
+from coop_fc.adapters.receive_thread import ReceiveThread
 from coop_fc.addresses import check_host, split_host_port
 from coop_fc.core import frames, quat
 from coop_fc.core.quat import Quat
@@ -197,8 +198,8 @@ class MavlinkLink:
         self._texts: collections.deque[str] = collections.deque(maxlen=20)
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
-        self._reader: threading.Thread | None = None  # None: read by `read_waiting` callers
-        self._reader_stop = threading.Event()
+        # Not running: read by `read_waiting` callers.
+        self._reader = ReceiveThread("mavlink-rx", self._read_loop)
         self._t0 = time.monotonic()
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -263,7 +264,7 @@ class MavlinkLink:
 
     def close(self) -> None:
         self._stop.set()
-        self._stop_reader()
+        self._reader.stop()
         for t in self._threads:
             t.join(timeout=1.0)
         self._threads.clear()
@@ -511,13 +512,11 @@ class MavlinkLink:
     def receive_on_thread(self) -> None:
         """Read the autopilot's messages on a receive thread of the link's own (after `connect`,
         the default; again after `receive_on_caller`)."""
-        if self._reader is not None:
+        if self._reader.running:
             return
         if self._sock is None:
             raise LinkError("link is closed")
         self._sock.settimeout(_READER_WAIT_S)
-        self._reader_stop.clear()
-        self._reader = threading.Thread(target=self._read_loop, name="mavlink-rx", daemon=True)
         self._reader.start()
 
     def receive_on_caller(self) -> None:
@@ -526,7 +525,7 @@ class MavlinkLink:
         takes the interpreter from it when a message arrives). The caller must call
         `read_waiting` often: telemetry, ACKs (`command` from other threads waits for them) and
         TIMESYNC replies are handled there."""
-        self._stop_reader()
+        self._reader.stop()
         if self._sock is not None:
             self._sock.setblocking(False)
 
@@ -534,7 +533,7 @@ class MavlinkLink:
         """Read and handle every datagram waiting on the socket, without blocking (after
         `receive_on_caller`)."""
         sock = self._sock
-        if sock is None or self._reader is not None:
+        if sock is None or self._reader.running:
             return  # closed, or the receive thread reads
         while True:
             try:
@@ -544,13 +543,6 @@ class MavlinkLink:
                 # (a link that stays silent shows as a stale heartbeat).
                 return
             self._take(data, addr)
-
-    def _stop_reader(self) -> None:
-        reader = self._reader
-        if reader is not None:
-            self._reader_stop.set()
-            reader.join()
-            self._reader = None
 
     def _send(self, msg: mavlink2.MAVLink_message) -> None:
         with self._send_lock:
@@ -599,7 +591,8 @@ class MavlinkLink:
 
     def _read_loop(self) -> None:
         """The receive thread (see `receive_on_thread`)."""
-        while not self._reader_stop.is_set():
+        reader = self._reader
+        while not reader.stopping:
             sock = self._sock
             if sock is None:
                 return
@@ -608,7 +601,7 @@ class MavlinkLink:
             except (TimeoutError, BlockingIOError):
                 continue
             except OSError:
-                if self._reader_stop.is_set():
+                if reader.stopping:
                     return
                 continue
             self._take(data, addr)

@@ -32,6 +32,7 @@ from typing import Any, Literal
 import natnet
 
 from coop_fc.adapters.natnet_parse import CachedBuffer, CachedVersion
+from coop_fc.adapters.receive_thread import ReceiveThread
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
 
@@ -123,8 +124,7 @@ class NatNetSource:
         self.server_clock_hz: float | None = None
         self._new_frame = threading.Event()
         self._on_caller = False
-        self._reader: threading.Thread | None = None
-        self._reader_stop = threading.Event()
+        self._reader = ReceiveThread("natnet-reader", self._read_loop)
         self._keep_alive_due_s = 0.0
         self._version: tuple[Any, CachedVersion | None] = (None, None)  # client's, ours
         self._body_frames = 0  # frames that brought a configured body (read by `_receive`)
@@ -142,8 +142,6 @@ class NatNetSource:
                 f"no NatNet server answered at {self._client.server_ip_address}:"
                 f"{self._client.command_port} within {timeout_s:.1f} s ({e!r})"
             ) from None
-        self._reader_stop.clear()
-        self._reader = threading.Thread(target=self._read_loop, name="natnet-reader", daemon=True)
         self._reader.start()
         deadline = time.monotonic() + timeout_s
         while not self._described.is_set() and time.monotonic() < deadline:
@@ -161,7 +159,7 @@ class NatNetSource:
             )
 
     def close(self) -> None:
-        self._stop_reader()
+        self._reader.stop()
         self._client.shutdown()
 
     def receive_on_caller(self) -> None:
@@ -170,7 +168,7 @@ class NatNetSource:
 
         Call it just before the caller's loop: frames that wait in the socket meanwhile all get
         the stamp of the `wait_frame` that reads them."""
-        self._stop_reader()
+        self._reader.stop()
         self._on_caller = True
 
     def wait_frame(self, timeout_s: float) -> bool:
@@ -186,14 +184,9 @@ class NatNetSource:
 
     def _read_loop(self) -> None:
         """The receive thread (from `start` until `receive_on_caller` or `close`)."""
-        while not self._reader_stop.is_set():
+        reader = self._reader
+        while not reader.stopping:
             self._receive(_READER_WAIT_S)
-
-    def _stop_reader(self) -> None:
-        self._reader_stop.set()
-        if self._reader is not None:
-            self._reader.join()
-            self._reader = None
 
     def _receive(self, timeout_s: float) -> bool:
         """Read and parse every datagram that arrives until one brings a configured body (True)

@@ -131,7 +131,8 @@ def test_frames_read_on_the_callers_thread_wake_it_and_keep_the_stream_alive():
     try:
         source.start(timeout_s=3.0)
         source.receive_on_caller()
-        assert source._reader is None
+        assert not source._reader.running
+        assert not any(t.name == "natnet-reader" for t in threading.enumerate())
         keep_alives0 = serve.server.counters.keep_alives
         woken, t0 = 0, time.monotonic()
         while time.monotonic() - t0 < 2.0:
