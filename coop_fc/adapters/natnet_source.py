@@ -125,6 +125,8 @@ class NatNetSource:
         self._new_frame = threading.Event()
         self._on_caller = False
         self._reader = ReceiveThread("natnet-reader", self._read_loop)
+        # The client's sockets, as `connect` made them (none before, none after `close`).
+        self._socks: tuple[socket.socket, ...] = ()
         self._keep_alive_due_s = 0.0
         self._version: tuple[Any, CachedVersion | None] = (None, None)  # client's, ours
         self._body_frames = 0  # frames that brought a configured body (read by `_receive`)
@@ -142,6 +144,7 @@ class NatNetSource:
                 f"no NatNet server answered at {self._client.server_ip_address}:"
                 f"{self._client.command_port} within {timeout_s:.1f} s ({e!r})"
             ) from None
+        self._socks = self._client_sockets()
         self._reader.start()
         deadline = time.monotonic() + timeout_s
         while not self._described.is_set() and time.monotonic() < deadline:
@@ -161,6 +164,7 @@ class NatNetSource:
     def close(self) -> None:
         self._reader.stop()
         self._client.shutdown()
+        self._socks = ()
 
     def receive_on_caller(self) -> None:
         """Stop the receive thread: from now on frames are read only in `wait_frame`, on the
@@ -191,7 +195,7 @@ class NatNetSource:
     def _receive(self, timeout_s: float) -> bool:
         """Read and parse every datagram that arrives until one brings a configured body (True)
         or `timeout_s` passes; keep the unicast stream alive."""
-        sockets = self._sockets()
+        sockets = self._socks
         seen = self._body_frames
         deadline_s = time.monotonic() + timeout_s
         while True:
@@ -208,6 +212,10 @@ class NatNetSource:
         return self._body_frames != seen
 
     def _sockets(self) -> tuple[socket.socket, ...]:
+        """The client's command and data sockets, as `start` found them."""
+        return self._socks
+
+    def _client_sockets(self) -> tuple[socket.socket, ...]:
         """The client's command and data sockets (unicast frames come to the command socket,
         which sends the keep-alives; multicast ones to the data socket). natnet 0.3 keeps them
         private and has no other way to wait on both."""

@@ -155,6 +155,32 @@ def test_frames_read_on_the_callers_thread_wake_it_and_keep_the_stream_alive():
         serve.close()
 
 
+def test_the_sockets_are_found_once_per_connection_and_again_after_a_restart():
+    serve = _Serve(["leader"], [((0.0, 0.0, 1.0), quat.IDENTITY)])
+    source = NatNetSource(["leader"], command_port=serve.server.command_port, up_axis="y")
+    try:
+        assert source._sockets() == ()
+        source.start(timeout_s=3.0)
+        first = source._sockets()
+        assert len(first) == 2 and source._sockets() is first  # not rebuilt on every poll
+        source.close()
+        assert source._sockets() == ()
+        source.start(timeout_s=3.0)
+        again = source._sockets()
+        assert len(again) == 2 and not set(again) & set(first)  # the new connection's
+        restarted_s = time.monotonic()
+        deadline = restarted_s + 2.0
+        while time.monotonic() < deadline:
+            s = source.latest("leader")
+            if s is not None and s.received_s > restarted_s:
+                break
+            time.sleep(0.01)
+        assert s is not None and s.received_s > restarted_s  # read on the new sockets
+    finally:
+        source.close()
+        serve.close()
+
+
 @pytest.mark.parametrize("reader", ["receive thread", "caller"])
 def test_an_unreadable_datagram_is_counted_and_skipped_and_the_stream_goes_on(reader):
     """The client library's own receive thread would end on it, and the stream with it."""
