@@ -45,6 +45,10 @@ TERMINAL = frozenset({Phase.LANDED, Phase.REFUSED, Phase.LINK_LOST, Phase.HANDED
 AIRBORNE = frozenset({Phase.TAKEOFF, Phase.ACTIVE, Phase.LANDING})
 # Phases a teammate reports when it is armed and ready for a common take-off (or beyond).
 READY_PHASES = frozenset({Phase.WAITING_TEAM, Phase.TAKEOFF, Phase.ACTIVE})
+# Groups tested every tick: a set lookup, where each `Phase.X` costs a class attribute lookup
+# through the enum's metaclass (~0.1-0.2 µs, unspecialised).
+_CLIMBING_OR_ACTIVE = frozenset({Phase.TAKEOFF, Phase.ACTIVE})
+_ARMING_STEPS = frozenset({Phase.STREAMING, Phase.ENGAGING, Phase.ARMING, Phase.WAITING_TEAM})
 _NO_NAMES: frozenset[str] = frozenset()
 
 # Longest hysteresis dwell accepted (`SupervisorParams.fresh_again_after_s`), s.
@@ -325,59 +329,13 @@ def _advance(
         )
     if obs.land_requested and phase not in (Phase.LANDING, Phase.DISARMING):
         reason = obs.land_reason or "landing requested"
-        if phase in (Phase.TAKEOFF, Phase.ACTIVE):
+        if phase in _CLIMBING_OR_ACTIVE:
             return _go(state, Phase.LANDING, now, reason, events)
         if _may_be_armed(obs):
             return _go(state, Phase.DISARMING, now, f"{reason}: on the ground, disarming", events)
         return _go(state, Phase.LANDED, now, f"{reason}: handed back before take-off", events)
 
-    if phase == Phase.PREFLIGHT:
-        problems = _preflight_problems(obs, params)
-        if obs.connect_problems:
-            return _go(state, Phase.REFUSED, now, "; ".join(obs.connect_problems), events)
-        if not problems:
-            return _go(state, Phase.STREAMING, now, "pre-flight checks passed", events)
-        if elapsed > params.preflight_timeout_s:
-            why = "; ".join(problems)
-            return _go(state, Phase.REFUSED, now, f"pre-flight checks failed: {why}", events)
-        return state
-    if phase in (Phase.STREAMING, Phase.ENGAGING, Phase.ARMING, Phase.WAITING_TEAM):
-        problems = _preflight_problems(obs, params)
-        if problems:
-            why = "; ".join(problems)
-            return _refuse(state, obs, f"check failed before take-off: {why}", events)
-    if phase == Phase.STREAMING:
-        if elapsed >= params.stream_before_engage_s:
-            return _go(state, Phase.ENGAGING, now, f"setpoints streamed {elapsed:.1f} s", events)
-        return state
-    if phase == Phase.ENGAGING:
-        if obs.in_control_mode:
-            return _go(state, Phase.ARMING, now, "autopilot in companion control mode", events)
-        if elapsed > params.engage_timeout_s:
-            why = _ack_text(obs, "engage")
-            return _refuse(state, obs, f"mode change not taken: {why}", events)
-        return state
-    if phase == Phase.ARMING:
-        if obs.armed:
-            return _go(state, Phase.WAITING_TEAM, now, "armed", events)
-        if not obs.in_control_mode:
-            return _refuse(state, obs, "autopilot left the control mode", events)
-        if elapsed > params.arm_timeout_s:
-            why = _ack_text(obs, "arm")
-            return _refuse(state, obs, f"arming not taken: {why}", events)
-        return state
-    if phase == Phase.WAITING_TEAM:
-        if not obs.armed:
-            return _go(state, Phase.ARMING, now, "disarmed while waiting: re-arming", events)
-        waiting = [n for n, p in obs.teammate_phases if p not in READY_PHASES]
-        gone = [n for n, alive in obs.teammates_alive if not alive]
-        if not waiting and not gone:
-            return _go(state, Phase.TAKEOFF, now, "every teammate armed: common take-off", events)
-        if elapsed > params.team_timeout_s:
-            who = ", ".join(sorted(set(waiting) | set(gone)))
-            return _refuse(state, obs, f"teammates not ready: {who}", events)
-        return state
-    if phase in (Phase.TAKEOFF, Phase.ACTIVE):
+    if phase in _CLIMBING_OR_ACTIVE:
         failsafe = _airborne_failsafe(state, obs, params, elapsed)
         if failsafe:
             return _go(state, Phase.LANDING, now, failsafe, events, failsafe=failsafe)
@@ -418,6 +376,52 @@ def _advance(
                 events,
             )
         return state
+    if phase == Phase.PREFLIGHT:
+        problems = _preflight_problems(obs, params)
+        if obs.connect_problems:
+            return _go(state, Phase.REFUSED, now, "; ".join(obs.connect_problems), events)
+        if not problems:
+            return _go(state, Phase.STREAMING, now, "pre-flight checks passed", events)
+        if elapsed > params.preflight_timeout_s:
+            why = "; ".join(problems)
+            return _go(state, Phase.REFUSED, now, f"pre-flight checks failed: {why}", events)
+        return state
+    if phase in _ARMING_STEPS:
+        problems = _preflight_problems(obs, params)
+        if problems:
+            why = "; ".join(problems)
+            return _refuse(state, obs, f"check failed before take-off: {why}", events)
+    if phase == Phase.STREAMING:
+        if elapsed >= params.stream_before_engage_s:
+            return _go(state, Phase.ENGAGING, now, f"setpoints streamed {elapsed:.1f} s", events)
+        return state
+    if phase == Phase.ENGAGING:
+        if obs.in_control_mode:
+            return _go(state, Phase.ARMING, now, "autopilot in companion control mode", events)
+        if elapsed > params.engage_timeout_s:
+            why = _ack_text(obs, "engage")
+            return _refuse(state, obs, f"mode change not taken: {why}", events)
+        return state
+    if phase == Phase.ARMING:
+        if obs.armed:
+            return _go(state, Phase.WAITING_TEAM, now, "armed", events)
+        if not obs.in_control_mode:
+            return _refuse(state, obs, "autopilot left the control mode", events)
+        if elapsed > params.arm_timeout_s:
+            why = _ack_text(obs, "arm")
+            return _refuse(state, obs, f"arming not taken: {why}", events)
+        return state
+    if phase == Phase.WAITING_TEAM:
+        if not obs.armed:
+            return _go(state, Phase.ARMING, now, "disarmed while waiting: re-arming", events)
+        waiting = [n for n, p in obs.teammate_phases if p not in READY_PHASES]
+        gone = [n for n, alive in obs.teammates_alive if not alive]
+        if not waiting and not gone:
+            return _go(state, Phase.TAKEOFF, now, "every teammate armed: common take-off", events)
+        if elapsed > params.team_timeout_s:
+            who = ", ".join(sorted(set(waiting) | set(gone)))
+            return _refuse(state, obs, f"teammates not ready: {who}", events)
+        return state
     if phase == Phase.DISARMING:
         then = state.after_disarm
         if obs.armed:
@@ -436,10 +440,10 @@ def _airborne_failsafe(
     if state.lost_teammates:
         who = ", ".join(sorted(state.lost_teammates))
         return f"teammate {who} gone: descending in step with the team"
-    if state.phase != Phase.LANDING:
+    if state.phase in _CLIMBING_OR_ACTIVE:  # (not landing: called in the airborne phases)
         # Any teammate not flying (back on the ground, refused, its link lost) leaves the load
         # to us: down together. One still waiting is its view lagging ours, for a moment.
-        syncing = state.phase == Phase.TAKEOFF and elapsed_s <= params.takeoff_sync_s
+        syncing = elapsed_s <= params.takeoff_sync_s and state.phase == Phase.TAKEOFF
         landing: list[str] = []
         behind: list[str] = []
         for n, p in obs.teammate_phases:
