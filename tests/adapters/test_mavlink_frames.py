@@ -61,3 +61,22 @@ def test_all_zero_payload_keeps_one_byte() -> None:
         0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0
     )
     assert frame == out.frames[-1] and frame[1] == 1
+
+
+def test_both_framing_paths_equal_pymavlink_for_every_sequence_number() -> None:
+    """A payload ending in a non-zero byte takes the precomputed headers, one ending in zeros is
+    trimmed first: each the same bytes as pymavlink's, seq wrapping through 0..255 twice."""
+    rng = random.Random(3)
+    out = _Capture()
+    mav = mavlink2.MAVLink(out, 3, 191)
+    attitude = FrameEncoder(mavlink2.MAVLink_set_attitude_target_message, 3, 191).frame
+    parser = mavlink2.MAVLink(None, 0, 0)
+    for i in range(512):
+        q = [rng.uniform(-1.0, 1.0) for _ in range(4)]
+        type_mask = (7, 0, 128, 1)[i % 4]  # the last payload byte: zero → trimmed
+        seq = mav.seq
+        mav.send(mav.set_attitude_target_encode(i, 3, 1, type_mask, q, 0.1, 0.0, 0.0, 0.5))
+        frame = attitude(seq, i, *q, 0.1, 0.0, 0.0, 0.5, 3, 1, type_mask)
+        assert frame == out.frames[-1]
+        msg = parser.parse_char(frame)
+        assert msg is not None and (msg.get_seq(), msg.type_mask) == (seq, type_mask)
