@@ -155,29 +155,23 @@ def step(
     state: ControllerState, inputs: TickInputs, params: AgentParams
 ) -> tuple[ControllerState, TickOutputs]:
     """Run one tick; see the module docstring. `params` must have been validated."""
-    # A sum of finite values is finite unless it overflows, so one isfinite call per vector
-    # checks the usual case; `is_finite` decides when the sum is not.
     time_s = inputs.time_s
-    if not isfinite(time_s):
-        raise ValueError(f"tick time must be finite, got {time_s}")
     last_time_s = state.last_time_s
-    if last_time_s is not None and time_s < last_time_s:
-        raise ValueError(f"tick time went backwards: {time_s} s after {last_time_s} s")
     v = inputs.velocity_enu_m_s
-    if not isfinite(v[0] + v[1] + v[2]) and not is_finite(v):
-        raise ValueError(f"own velocity must be finite, got {v}")
     ref = inputs.reference
     p_ref, yaw_rad = ref.position_enu_m, ref.yaw_rad
-    if not isfinite(p_ref[0] + p_ref[1] + p_ref[2] + yaw_rad) and not (
-        is_finite(p_ref) and isfinite(yaw_rad)
-    ):
-        raise ValueError(f"reference must be finite, got {ref}")
-
-    c: _TickConstants = params._tick
     p = inputs.position_enu_m
+    # A sum of finite values is finite unless it overflows, so one isfinite call checks every
+    # input in the usual case; `_check_finite` names the first one that is not.
+    total = time_s + v[0] + v[1] + v[2] + p_ref[0] + p_ref[1] + p_ref[2] + yaw_rad
+    if p is not None:
+        total += p[0] + p[1] + p[2]
+    if not isfinite(total):
+        _check_finite(inputs, last_time_s)
+    if last_time_s is not None and time_s < last_time_s:
+        raise ValueError(f"tick time went backwards: {time_s} s after {last_time_s} s")
+    c: _TickConstants = params._tick
     stale = p is None or not inputs.pose_age_s <= c.max_own_pose_age_s
-    if p is not None and not isfinite(p[0] + p[1] + p[2]) and not is_finite(p):
-        raise ValueError(f"own position must be finite or None, got {p}")
     objective: ObjectiveSum
     if stale or p is None:
         objective = _NO_GRADIENT, 0.0, (), (), c.objective.names
@@ -220,3 +214,22 @@ def step(
         "last_time_s": time_s, "ticks": ticks + 1, "dropped_terms": dropped,
     })
     return new_state, outputs
+
+
+def _check_finite(inputs: TickInputs, last_time_s: float | None) -> None:
+    """Raise ValueError naming the first input of `step` that is not finite, in `step`'s order
+    of checks: the time, its order (left to `step`), velocity, reference, position. None: the sum
+    of finite values overflowed, which is fine."""
+    time_s = inputs.time_s
+    if not isfinite(time_s):
+        raise ValueError(f"tick time must be finite, got {time_s}")
+    if last_time_s is not None and time_s < last_time_s:
+        return  # `step` says the time went backwards
+    if not is_finite(inputs.velocity_enu_m_s):
+        raise ValueError(f"own velocity must be finite, got {inputs.velocity_enu_m_s}")
+    ref = inputs.reference
+    if not (is_finite(ref.position_enu_m) and isfinite(ref.yaw_rad)):
+        raise ValueError(f"reference must be finite, got {ref}")
+    p = inputs.position_enu_m
+    if p is not None and not is_finite(p):
+        raise ValueError(f"own position must be finite or None, got {p}")

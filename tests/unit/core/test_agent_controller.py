@@ -107,6 +107,31 @@ def test_time_going_backwards_and_non_finite_inputs_are_errors():
         tick(FOLLOWER, (0.0, 1.0, 1.5), bodies={"leader": (math.nan, 0.0, 0.0)})
 
 
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_each_non_finite_input_is_named_and_huge_finite_inputs_pass(bad):
+    """One sum checks every input on the usual path; a non-finite one is still named, in the
+    order time, its order, velocity, reference, own position, and finite values whose sum
+    overflows are no error."""
+    state, _ = tick(LEADER, (0.0, 0.0, 1.5), t=2.0)
+    p0 = (0.0, 0.0, 1.5)
+    cases = [
+        (dict(t=bad), "tick time must be finite"),
+        (dict(v=(0.0, bad, 0.0)), "own velocity must be finite"),
+        (dict(ref=(0.0, 0.0, bad)), "reference must be finite"),
+        (dict(yaw=bad), "reference must be finite"),
+        (dict(p=(bad, 0.0, 1.5)), "own position must be finite"),
+        (dict(t=1.0, v=(bad, 0.0, 0.0)), "backwards"),  # the order comes before the velocity
+    ]
+    for kwargs, message in cases:
+        kwargs.setdefault("p", p0)
+        kwargs.setdefault("t", 3.0)
+        with pytest.raises(ValueError, match=message):
+            tick(LEADER, state=state, **kwargs)
+    huge = 1.7e308  # time + yaw overflows; each is finite, and the law takes either
+    _, out = tick(LEADER, p0, yaw=huge, t=huge)
+    assert all(math.isfinite(c) for c in out.q_enu_flu)
+
 def test_limits_above_the_thrust_model_are_rejected():
     params = AgentParams("a", LEADER.force_law, (), ThrustLimits(1.0, 50.0, 0.5),
                          ThrustModel(max_thrust_n=40.0))
