@@ -14,7 +14,7 @@ withholds a setpoint (and says so) instead of reaching the autopilot or raising 
 from __future__ import annotations
 
 import dataclasses
-import math
+from math import isfinite, sqrt
 
 from coop_fc.app.config import CompanionConfig
 from coop_fc.core import controller_settings, quat
@@ -55,14 +55,13 @@ def final_guard(q_enu_flu: Quat, thrust: float, max_tilt_rad: float) -> tuple[Qu
     """The setpoint if it is safe to send (finite, unit, tilt within the limit, thrust in 0..1),
     else None (the caller sends nothing and says so)."""
     w, x, y, z = q_enu_flu
-    # A sum of squares is finite exactly when every component is (NaN and inf propagate).
+    # A sum of squares is finite exactly when every component is (NaN and inf propagate); a
+    # finite thrust outside 0..1 is refused below, so the one sum checks both in range.
     norm_sq = w * w + x * x + y * y + z * z
-    if not (math.isfinite(norm_sq) and math.isfinite(thrust)):
+    if not (isfinite(norm_sq + thrust) and 0.0 <= thrust <= 1.0):
         return None
-    if abs(math.sqrt(norm_sq) - 1.0) > 1e-6:
+    if abs(sqrt(norm_sq) - 1.0) > 1e-6:
         return None
     if quat.tilt_rad(q_enu_flu) > max_tilt_rad + 1e-6:
-        return None
-    if not 0.0 <= thrust <= 1.0:
         return None
     return q_enu_flu, thrust
