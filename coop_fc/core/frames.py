@@ -44,28 +44,23 @@ def frd_to_flu(v_frd: Vec3) -> Vec3:
 
 
 def q_enu_flu_to_ned_frd(q_enu_flu: Quat) -> Quat:
-    """Attitude ENU←FLU → attitude NED←FRD, canonical (w >= 0)."""
-    return _change_frames(q_enu_flu)
+    """Attitude ENU←FLU → attitude NED←FRD, canonical (w >= 0).
 
-
-def q_ned_frd_to_enu_flu(q_ned_frd: Quat) -> Quat:
-    """Attitude NED←FRD → attitude ENU←FLU, canonical (w >= 0)."""
-    return _change_frames(q_ned_frd)
-
-
-def _change_frames(q: Quat) -> Quat:
-    """canonical(Q_NED_ENU ⊗ q ⊗ Q_FLU_FRD), expanded (it runs on every setpoint).
-
-    Both frame changes are their own inverses, so the same map converts either way. The product
-    is (−h(w+z), −h(x+y), h(y−x), h(z−w)) with h = √½, negated when its w is negative; the
-    terms are rounded as in the product, so the result equals it bit for bit (up to signed
-    zeros).
+    canonical(Q_NED_ENU ⊗ q ⊗ Q_FLU_FRD), expanded (it runs on every setpoint): the product is
+    (−h(w+z), −h(x+y), h(y−x), h(z−w)) with h = √½, negated when its w is negative; the terms
+    are rounded as in the product, so the result equals it bit for bit (up to signed zeros).
     """
-    w, x, y, z = q
+    w, x, y, z = q_enu_flu
     hw, hx, hy, hz = _H * w, _H * x, _H * y, _H * z
     if hw + hz <= 0.0:
         return (-(hw + hz), -(hx + hy), hy - hx, hz - hw)
     return (hw + hz, hx + hy, hx - hy, hw - hz)
+
+
+def q_ned_frd_to_enu_flu(q_ned_frd: Quat) -> Quat:
+    """Attitude NED←FRD → attitude ENU←FLU, canonical (w >= 0): the same map, since both frame
+    changes are their own inverses."""
+    return q_enu_flu_to_ned_frd(q_ned_frd)
 
 
 def yaw_enu_to_ned(yaw_enu_rad: float) -> float:
