@@ -20,6 +20,7 @@ while the loop keeps streaming; their results come back as observations.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import logging
 import math
 import queue
@@ -83,6 +84,7 @@ LOG_PAUSE_BEFORE_S = 0.0005
 LOG_PAUSE_AFTER_S = 0.0005
 # Spinning periodic loop: no warm-up of the pure core (~25 µs) closer than this to a deadline.
 WARM_UP_MARGIN_S = 0.0001
+_UNKNOWN = itertools.repeat("unknown")  # a teammate's phase before its first state
 
 
 class CommandWorker:
@@ -185,6 +187,7 @@ class Companion:
         self.land_ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.land_speed_mps)
         self.state = _Loop(ramp=self.ramp, mission_altitude_m=takeoff_z, gate=gate)
         self._writer = log_writer
+        self._period_s = 1.0 / cfg.control.rate_hz
         self._set_params(agent_params(cfg, cfg.control.objective.spacing_m))
         self._logged_params: AgentParams | None = None
         self._tick_ch: LogChannel | None = None
@@ -266,7 +269,7 @@ class Companion:
     def loop(self, stop: threading.Event) -> int:
         """The control loop (after `connect`): tick until a terminal phase."""
         self.worker = CommandWorker(self.link, self.flavour)
-        period = 1.0 / self.cfg.control.rate_hz
+        period = self._period_s
         spin_s = self.cfg.control.spin_s
         pause_before_s = min(LOG_PAUSE_BEFORE_S, period / 4.0)
         pause_duration_s = pause_before_s + min(LOG_PAUSE_AFTER_S, period / 4.0)
@@ -572,9 +575,12 @@ class Companion:
                 "mocap_missing": () if airborne else self.mocap.missing_bodies(),
                 "mocap_rates_hz": self._mocap_rates(now, airborne),
                 "neighbour_ages_s": neighbour_ages,
-                "teammates_alive": tuple([(n, n in alive) for n in teammates]),
+                # zip and map: no comprehension's frame per tick.
+                "teammates_alive": tuple(
+                    zip(teammates, map(alive.__contains__, teammates), strict=True)
+                ),
                 "teammate_phases": tuple(
-                    [(n, st.teammate_phases.get(n, "unknown")) for n in teammates]
+                    zip(teammates, map(st.teammate_phases.get, teammates, _UNKNOWN), strict=True)
                 ),
                 "connect_problems": self.connect_problems,
                 "link_problem": tel.identity_conflict,
@@ -657,8 +663,7 @@ class Companion:
                 (st.reference_enu_m[0], st.reference_enu_m[1], home[2] - LAND_REFERENCE_DEPTH_M),
                 self.land_ramp,
             )
-        dt = 1.0 / self.cfg.control.rate_hz
-        st.reference_enu_m, _ = ramp_toward(st.reference_enu_m, target, ramp, dt)
+        st.reference_enu_m, _ = ramp_toward(st.reference_enu_m, target, ramp, self._period_s)
         stale = decision.stale_neighbours
         reference = record(agent_controller.Reference, {
             "position_enu_m": st.reference_enu_m, "yaw_rad": self.cfg.vehicle.yaw_rad,
