@@ -54,7 +54,9 @@ class TeamLink:
 
     def poll_states(self) -> list[AgentState]:
         assert self._states is not None
-        return [s for s in self._states.drain() if isinstance(s, AgentState)]
+        states = self._states.drain()
+        # Most ticks bring none: no comprehension's frame for an empty list.
+        return [s for s in states if isinstance(s, AgentState)] if states else []
 
     def poll_alive(self) -> set[str]:
         """Agent ids whose liveliness token is up, as of the samples received so far."""
