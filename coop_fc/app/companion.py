@@ -411,7 +411,10 @@ class Companion:
                 self._failed_tick(f"setpoint withheld by the final guard: q={setpoint[0]}, "
                                   f"thrust={setpoint[1]}")
             else:
-                self.link.send_attitude_target(guarded[0], guarded[1], self._boot_ms(now))
+                # time_boot_ms: the tick's time in ms, wrapped to 32 bits as the field.
+                self.link.send_attitude_target(
+                    guarded[0], guarded[1], int(now * 1000.0) & 0xFFFFFFFF
+                )
                 sent = True
         self._forward_mocap(now, own)
         self._publish_state(now, decision, velocity, out)
@@ -430,9 +433,6 @@ class Companion:
         else:
             self.event("TIMESYNC restarted (autopilot clock jumped): mocap stamped in the "
                        "companion's clock until it converges again")
-
-    def _boot_ms(self, now: float) -> int:
-        return int(now * 1000.0) & 0xFFFFFFFF
 
     def _update_velocity(self, own: MocapSample | None) -> None:
         st = self.state
