@@ -3,13 +3,15 @@
 Unknown keys, missing required keys and values of the wrong type fail at load time with a
 `ConfigError` naming the file, the dotted key and the reason. A dataclass may define
 `validate(self) -> None` raising ValueError for cross-field rules; the error is reported the same
-way. No value is ever silently replaced by a default.
+way. No value is ever silently replaced by a default. An override's key is dotted and may pick an
+array's entry (`cables[0].length_m`); an entry the array does not have is an error.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 import types
 import typing
@@ -18,6 +20,11 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 T = TypeVar("T")
+
+# A --set key's dots, except inside brackets; one part: a name, then any number of [index].
+_KEY_DOT = re.compile(r"\.(?![^\[]*\])")
+_KEY_PART = re.compile(r"([^.\[\]]+)((?:\[[^\[\]]*\])*)")
+_KEY_INDEX = re.compile(r"\[([^\[\]]*)\]")
 
 
 class ConfigError(ValueError):
@@ -65,19 +72,73 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key, value
 
 
+def key_path(key: str) -> tuple[str | int, ...]:
+    """`cables[0].length_m` → ("cables", 0, "length_m"): dotted names, each followed by any
+    number of `[i]` indices (from 0) into arrays; ConfigError naming the key if malformed."""
+    path: list[str | int] = []
+    for part in _KEY_DOT.split(key):
+        m = _KEY_PART.fullmatch(part)
+        if m is None:
+            raise ConfigError(
+                "--set", key, f"malformed part {part!r} (expected NAME or NAME[INDEX]...)"
+            )
+        path.append(m[1])
+        for raw in _KEY_INDEX.findall(m[2]):
+            where = key_text(path)
+            if not re.fullmatch(r"[+-]?[0-9]+", raw.strip()):
+                raise ConfigError("--set", key, f"index [{raw}] of '{where}' is not an integer")
+            if int(raw) < 0:
+                raise ConfigError(
+                    "--set", key, f"index [{raw}] of '{where}' is negative (entries count from 0)"
+                )
+            path.append(int(raw))
+    return tuple(path)
+
+
+def key_text(path: Sequence[str | int]) -> str:
+    """("cables", 0, "length_m") → `cables[0].length_m`."""
+    return "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in path).lstrip(".")
+
+
+def check_step(node: Any, path: Sequence[str | int], depth: int, key: str) -> None:
+    """Refuse step `path[depth]` of the override of `key` into `node`, the value at
+    `path[:depth]`: a name needs a table, an index an array with that entry."""
+    step = path[depth]
+    where = key_text(path[:depth])
+    if isinstance(step, int):
+        if not isinstance(node, list):
+            raise ConfigError("--set", key, f"'{where}' is not an array, it has no [{step}]")
+        if step >= len(node):
+            entries = {0: "no entries", 1: "1 entry, [0]"}.get(
+                len(node), f"{len(node)} entries, [0] to [{len(node) - 1}]"
+            )
+            raise ConfigError("--set", key, f"index [{step}] out of range: '{where}' has {entries}")
+    elif not isinstance(node, dict):
+        pick = f"[{step}]" if step.isdigit() else f"[0].{step}"
+        hint = f" (an array: index it, e.g. {where}{pick})" if isinstance(node, list) else ""
+        raise ConfigError("--set", key, f"'{where}' is not a table{hint}")
+
+
 def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
-    """Return a copy of `data` with each `KEY=VALUE` override set at its dotted key."""
+    """Return a copy of `data` with each `KEY=VALUE` override set at its key (`key_path`); a
+    table the data leaves out is created, an array entry must exist."""
     out: dict[str, Any] = _deep_copy(data)
     for text in overrides:
         key, value = parse_override(text)
-        node = out
-        parts = key.split(".")
-        for part in parts[:-1]:
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
-                raise ConfigError("--set", key, f"'{part}' is not a table")
-            node = child
-        node[parts[-1]] = value
+        path = key_path(key)
+        node: Any = out
+        for depth, step in enumerate(path):
+            check_step(node, path, depth, key)
+            if depth == len(path) - 1:
+                node[step] = value
+            elif isinstance(step, str) and step not in node:
+                if isinstance(path[depth + 1], int):
+                    where = key_text(path[: depth + 1])
+                    missing = f"[{path[depth + 1]}] (set the whole array)"
+                    raise ConfigError("--set", key, f"'{where}' is not set, so it has no {missing}")
+                node = node.setdefault(step, {})
+            else:
+                node = node[step]
     return out
 
 

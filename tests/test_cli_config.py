@@ -89,3 +89,84 @@ def test_demo_refuses_a_bad_scenario_or_mission_before_starting_anything(tmp_pat
         assert main(["demo", *args, "--out", str(tmp_path / "runs")]) == 2
         assert reason in capsys.readouterr().err
     assert not (tmp_path / "runs").exists()
+
+
+SCENARIO = "configs/scenarios/thesis-experiment.toml"
+
+
+def test_set_reaches_one_entry_of_an_array_and_one_value_inside_it(capsys):
+    code = main(["config", "show", "scenario", SCENARIO, "--set", "cables[1].length_m=1.2",
+                 "--set", "vehicles[0].start_xy_m[1]=-0.6", "--set", "vehicles[+1].yaw_rad=0.5"])
+    assert code == 0
+    shown = json.loads(capsys.readouterr().out)["scenario"]
+    assert [c["length_m"] for c in shown["cables"]] == [1.0, 1.2]
+    assert [v["start_xy_m"] for v in shown["vehicles"]] == [[0.0, -0.6], [0.0, 0.5]]
+    assert [v["yaw_rad"] for v in shown["vehicles"]] == [0.0, 0.5]
+
+
+@pytest.mark.parametrize(("override", "reason"), [
+    ("cables[2].length_m=1.2",
+     "--set: cables[2].length_m: index [2] out of range: 'cables' has 2 entries, [0] to [1]"),
+    ("vehicles[0].start_xy_m[2]=1.0", "--set: vehicles[0].start_xy_m[2]: index [2] out of "
+     "range: 'vehicles[0].start_xy_m' has 2 entries, [0] to [1]"),
+    ("cables[-1].length_m=1.2",
+     "--set: cables[-1].length_m: index [-1] of 'cables' is negative (entries count from 0)"),
+    ("cables[one].length_m=1.2",
+     "--set: cables[one].length_m: index [one] of 'cables' is not an integer"),
+    ("cables[1.5].length_m=1.2",
+     "--set: cables[1.5].length_m: index [1.5] of 'cables' is not an integer"),
+    ("cables[].length_m=1.2", "--set: cables[].length_m: index [] of 'cables' is not an integer"),
+    ("load[0].mass_kg=1.2", "--set: load[0].mass_kg: 'load' is not an array, it has no [0]"),
+    ("seed[0]=2", "--set: seed[0]: 'seed' is not an array, it has no [0]"),
+    ("load.spec.mass_kg.x=2", "--set: load.spec.mass_kg.x: 'load.spec.mass_kg' is not a table"),
+    ("cables.length_m=1.2", "--set: cables.length_m: 'cables' is not a table "
+     "(an array: index it, e.g. cables[0].length_m)"),
+    ("cables.1.length_m=1.2", "--set: cables.1.length_m: 'cables' is not a table "
+     "(an array: index it, e.g. cables[1])"),
+    ("cables[0.length_m=1", "--set: cables[0.length_m: malformed part 'cables[0' "
+     "(expected NAME or NAME[INDEX]...)"),
+    ("[0].length_m=1", "--set: [0].length_m: malformed part '[0]' "
+     "(expected NAME or NAME[INDEX]...)"),
+    ("mission.faults[0].kind=x", "--set: mission.faults[0].kind: 'mission.faults' is not set, "
+     "so it has no [0] (set the whole array)"),
+])
+def test_a_bad_index_is_refused_naming_the_key(override, reason, capsys):
+    assert main(["config", "show", "scenario", SCENARIO, "--set", override]) == 2
+    assert capsys.readouterr().err == f"coop-fc: configuration error: {reason}\n"
+
+
+@pytest.mark.parametrize(("override", "reason"), [
+    ("cables[0].length_m=long", "cables[0].length_m: expected a number, got str 'long'"),
+    ("vehicles[1].start_xy_m[0]=true",
+     "vehicles[1].start_xy_m[0]: expected a number, got bool True"),
+    ("cables[1].lenght_m=1.2",
+     "cables[1].lenght_m: unknown key (known: anchor, damping_n_s_m, length_m, stiffness_n_m, "
+     "vehicle)"),
+])
+def test_an_indexed_value_is_checked_as_any_other(override, reason, capsys):
+    assert main(["config", "show", "scenario", SCENARIO, "--set", override]) == 2
+    assert capsys.readouterr().err == (
+        f"coop-fc: configuration error: {SCENARIO} (with --set): {reason}\n")
+
+
+SET = ["--set", "nope[3].x=1"]
+
+
+@pytest.mark.parametrize("args", [
+    ["config", "show", "companion", "configs/companions/thesis-leader.toml", *SET],
+    ["companion", "--config", "configs/companions/thesis-leader.toml", *SET],
+    ["config", "show", "scenario", SCENARIO, *SET],
+    ["config", "show", "mission", "configs/missions/thesis_transport.toml", *SET],
+    ["config", "show", "bus", "configs/zenoh/embedded.toml", *SET],
+    ["sim", SCENARIO, "--out", "OUT", *SET],
+    ["sitl", SCENARIO, "--out", "OUT", *SET],
+    ["reproduce", "cooperative", "--out", "OUT", *SET],
+    ["leader", *SET, "hold"],
+])
+def test_every_verb_with_set_reads_indices_alike(args, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main([str(out) if a == "OUT" else a for a in args]) == 2
+    assert capsys.readouterr().err == (
+        "coop-fc: configuration error: --set: nope[3].x: "
+        "'nope' is not set, so it has no [3] (set the whole array)\n")
+    assert not out.exists()

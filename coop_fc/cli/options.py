@@ -14,5 +14,6 @@ def add_overrides(parser: argparse.ArgumentParser | Any, what: str) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help=f"override {what} (repeatable)",
+        help=f"override {what} (repeatable); KEY: dotted names, NAME[i] for entry i (from 0) "
+        "of an array; VALUE: TOML, else a bare string",
     )

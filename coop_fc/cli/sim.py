@@ -22,7 +22,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p = subparsers.add_parser("sim", help="fly a scenario in lockstep SITL and judge it")
     p.add_argument("scenario", help="scenario name in configs/scenarios, or a path to a TOML file")
     p.add_argument("--out", required=True, type=Path, help="output directory")
-    add_overrides(p, "a scenario key, e.g. --set seed=3")
+    add_overrides(p, "a scenario key, e.g. --set seed=3 or --set cables[0].length_m=1.2")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=main)
 

@@ -16,7 +16,7 @@ from sitl.scenario import load_scenario
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO", help="name in configs/scenarios or a .toml path")
-    add_overrides(p, "a scenario value")
+    add_overrides(p, "a scenario value, e.g. --set vehicles[1].yaw_rad=0.5")
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
     p.add_argument(
         "--out",

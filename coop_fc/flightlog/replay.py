@@ -91,29 +91,19 @@ def _checked(where: str, logged: Any, value: Any) -> Any:
 
 
 def _set_path(data: Any, key: str, value: Any) -> None:
-    """Set dotted `key` (list items by index: `terms.0.value.gain_n_per_m`) in JSON data; the
+    """Set `key` (`typed_config.key_path`: `terms[0].value.gain_n_per_m`) in JSON data; the
     key must exist, so a typo is an error, not a new field."""
-    parts = key.split(".")
+    path = typed_config.key_path(key)
     node = data
-    for i, part in enumerate(parts):
-        last = i == len(parts) - 1
-        if isinstance(node, list):
-            if not part.isdigit() or int(part) >= len(node):
-                raise ReplayError(f"--set {key}: {part!r} is not an index of a {len(node)}-list")
-            if last:
-                node[int(part)] = _checked(f"--set {key}", node[int(part)], value)
-            else:
-                node = node[int(part)]
-        elif isinstance(node, dict):
-            if part not in node:
-                known = ", ".join(sorted(node))
-                raise ReplayError(f"--set {key}: no field {part!r} (fields: {known})")
-            if last:
-                node[part] = _checked(f"--set {key}", node[part], value)
-            else:
-                node = node[part]
+    for depth, part in enumerate(path):
+        typed_config.check_step(node, path, depth, key)
+        if isinstance(part, str) and part not in node:
+            known = ", ".join(sorted(node))
+            raise ReplayError(f"--set {key}: no field {part!r} (fields: {known})")
+        if depth == len(path) - 1:
+            node[part] = _checked(f"--set {key}", node[part], value)
         else:
-            raise ReplayError(f"--set {key}: {parts[i - 1]!r} has no fields")
+            node = node[part]
 
 
 def _merge(base: Any, patch: Mapping[str, Any], where: str) -> Any:
