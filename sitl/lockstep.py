@@ -100,8 +100,9 @@ class Mission:
         self._ramp.validate()
         self._land_ramp.validate()
         names = [v.name for v in sc.vehicles]
-        leader = names.index(sc.controller.objective.leader)
-        x, y, z = loaded.world.start_enu_m[leader]
+        self.leader = names.index(sc.controller.objective.leader)
+        """Index of the leader among the scenario's vehicles."""
+        x, y, z = loaded.world.start_enu_m[self.leader]
         self._ground_z = z
         self.reference: Vec3 = (x, y, z)
         self.phase = "takeoff"
@@ -270,7 +271,10 @@ def run(
                            and t - landed_since >= LANDED_HOLD_S)
             if mission.phase not in phase_times:
                 phase_times[mission.phase] = t
-            below = mission.reference[2] < truth[0].position_enu_m[2]
+            # The leader's reference against the leader's height, wherever it is listed: with
+            # other leg heights or reference offsets, another vehicle's height says nothing.
+            lead = mission.leader
+            below = agents[lead].reference_for(mission.reference)[2] < truth[lead].position_enu_m[2]
             if mission.phase == "land" and on_ground and below:
                 landed_since = t if landed_since is None else landed_since
             else:

@@ -13,7 +13,7 @@ from sitl.autopilot.attitude_control import AttitudeController, AttitudeGains
 from sitl.lockstep import run
 from sitl.outcome import summarize
 from sitl.physics import LoadSpec, VehicleSpec, World, WorldSpec
-from sitl.scenario import load_scenario
+from sitl.scenario import build_world_spec, load_scenario
 
 
 def test_pitch_forward_ned_setpoint_accelerates_north_in_enu_truth():
@@ -72,6 +72,34 @@ def test_implicit_follower_completes_the_transport_through_the_cables():
     end = a["vehicle_p"][a["phase"] == "transport"][-1, 1, 0]
     # The follower had no leader information yet was dragged along x by the cables alone.
     assert end - start > 0.1
+
+
+def _tall_leader_run(leader_first: bool):
+    """thesis-experiment with a leader on 0.6 m legs and a follower flying 0.6 m lower, listed
+    leader first or follower first."""
+    swapped = ('vehicles[0].name="follower"', "vehicles[0].start_xy_m=[0.0, 0.5]",
+               'vehicles[1].name="leader"', "vehicles[1].start_xy_m=[0.0, -0.5]",
+               "cables[0].anchor=0", "cables[1].anchor=1")
+    leader = 0 if leader_first else 1
+    loaded = load_scenario("thesis-experiment", (
+        "mission.takeoff_altitude_m=2.0", "mission.hover_s=1.0",
+        "mission.waypoints=[{position_enu_m=[0.0, -0.5, 2.0], hold_s=0.0}]",
+        f"vehicles[{1 - leader}].reference_offset_m=[0.0, 0.0, -0.6]",
+        *(() if leader_first else swapped)))
+    assert loaded.scenario.vehicles[leader].name == "leader"
+    specs = list(loaded.vehicle_specs)
+    specs[leader] = dataclasses.replace(specs[leader], leg_height_m=0.6)
+    world = build_world_spec(loaded.scenario, tuple(specs), loaded.source)
+    return run(dataclasses.replace(loaded, vehicle_specs=tuple(specs), world=world))
+
+
+def test_landing_is_judged_on_the_leader_wherever_it_is_listed():
+    # Both vehicles rest while the landing reference is still above the short follower's
+    # resting height: the order of the vehicles in the file must not change when they land.
+    first, second = _tall_leader_run(leader_first=True), _tall_leader_run(leader_first=False)
+    assert first.completed and second.completed
+    landed = first.phase_times_s["landed"], second.phase_times_s["landed"]
+    assert landed[1] == pytest.approx(landed[0], abs=0.05)
 
 
 def test_leader_pose_lost_for_2_s_drops_formation_terms_and_recovers():
