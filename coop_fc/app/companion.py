@@ -44,12 +44,8 @@ from coop_fc.app import records, supervisor
 from coop_fc.app.config import CompanionConfig
 from coop_fc.app.control import agent_params, failsafe_params, final_guard, idle_setpoint
 from coop_fc.app.supervisor import Decision, Observation, Phase, SupervisorState
-from coop_fc.bus.command_check import (
-    GateState,
-    altitude_in_force,
-    check_payload,
-    verdict_event,
-)
+from coop_fc.bus.command_check import GateState, Verdict, altitude_in_force
+from coop_fc.bus.command_gate import CommandGate
 from coop_fc.bus.schema import AgentState, LeaderCommand, StatusEvent
 from coop_fc.core import agent_controller, velocity_filter
 from coop_fc.core.agent_controller import AgentParams, ControllerState, TickOutputs
@@ -140,7 +136,7 @@ class _Loop:
     reference_enu_m: Vec3 | None = None
     mission_altitude_m: float = 0.0
     goto_xy_m: tuple[float, float] | None = None
-    gate: GateState = dataclasses.field(default_factory=GateState)
+    tick_s: float = 0.0  # the current tick's time (the stamp of its command records)
     land_requested: bool = False
     land_reason: str = ""
     teammate_phases: dict[str, str] = dataclasses.field(default_factory=dict)
@@ -181,11 +177,15 @@ class Companion:
         self.flavour = FLAVOURS[cfg.link.autopilot]
         takeoff_z = cfg.mission.takeoff_altitude_m
         # The gate measures the first commands from what is in force before any command.
-        gate = GateState(spacing_m=cfg.control.objective.spacing_m,
-                         altitudes_m={cfg.vehicle.id: takeoff_z})
+        self.gate = None if team is None else CommandGate(
+            team.poll_commands, team, cfg.vehicle.id, cfg.commands,
+            leader_id=cfg.control.objective.leader, on_verdict=self._on_verdict,
+            state=GateState(spacing_m=cfg.control.objective.spacing_m,
+                            altitudes_m={cfg.vehicle.id: takeoff_z}),
+        )
         self.ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.climb_speed_mps)
         self.land_ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.land_speed_mps)
-        self.state = _Loop(ramp=self.ramp, mission_altitude_m=takeoff_z, gate=gate)
+        self.state = _Loop(ramp=self.ramp, mission_altitude_m=takeoff_z)
         self._writer = log_writer
         self._period_s = 1.0 / cfg.control.rate_hz
         self._set_params(agent_params(cfg, cfg.control.objective.spacing_m))
@@ -470,26 +470,21 @@ class Companion:
         for state in self.team.poll_states():
             if state.agent_id != self.cfg.vehicle.id:
                 st.teammate_phases[state.agent_id] = state.mode
-        for _key, raw in self.team.poll_commands():
-            leader_pos = self._leader_position(own)
-            verdict = check_payload(
-                raw, st.gate, self.cfg.commands, now_s=time.time(), current_enu_m=leader_pos,
-                leader_id=self.cfg.control.objective.leader,
+        if self.gate is not None:
+            st.tick_s = now
+            self.gate.poll(current_enu_m=self._leader_position(own))
+
+    def _on_verdict(self, verdict: Verdict) -> None:
+        """Log a command's verdict (its status event is out) and apply it if accepted."""
+        kind = verdict.command.kind if verdict.command is not None else None
+        if self._command_ch is not None:
+            self._command_ch.write(
+                _us(self.state.tick_s),
+                records.CommandRecord(verdict.accepted, verdict.code, verdict.reason, kind),
             )
-            st.gate = verdict.state
-            kind = verdict.command.kind if verdict.command is not None else None
-            if self._command_ch is not None:
-                self._command_ch.write(
-                    _us(now),
-                    records.CommandRecord(verdict.accepted, verdict.code, verdict.reason, kind),
-                )
-            self.event(f"leader command {verdict.sender}#{verdict.seq}: {verdict.reason}")
-            seq = self.team.next_seq("status")
-            self.team.publish_status(
-                verdict_event(verdict, source=self.cfg.vehicle.id, seq=seq, stamp_s=time.time())
-            )
-            if verdict.accepted and verdict.command is not None:
-                self._apply_command(verdict.command)
+        self.event(f"leader command {verdict.sender}#{verdict.seq}: {verdict.reason}")
+        if verdict.accepted and verdict.command is not None:
+            self._apply_command(verdict.command, verdict.state)
 
     def _leader_position(self, own: MocapSample | None) -> Vec3 | None:
         leader = self.cfg.control.objective.leader
@@ -498,9 +493,9 @@ class Companion:
         s = self.mocap.latest(leader)
         return s.position_enu_m if s is not None else None
 
-    def _apply_command(self, cmd: LeaderCommand) -> None:
-        """Take an accepted command's references (the gate state holds them) into the loop."""
-        st, gate, kind = self.state, self.state.gate, cmd.kind
+    def _apply_command(self, cmd: LeaderCommand, gate: GateState) -> None:
+        """Take an accepted command's references (`gate`, the state after it) into the loop."""
+        st, kind = self.state, cmd.kind
         if kind == "goto" and gate.target_enu_m is not None:
             st.goto_xy_m = (gate.target_enu_m[0], gate.target_enu_m[1])
             if self.cfg.is_leader:  # a follower's reference ignores the goto

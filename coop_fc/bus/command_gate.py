@@ -1,14 +1,16 @@
 """Companion side of the command path: receive, check, report, hand over.
 
 Every received command gets a verdict from `command_check`, published as a StatusEvent on the
-agent's status key (accepted or rejected, with the reason); only accepted commands are returned
-to the caller, so nothing rejected can reach the control law.
+agent's status key (accepted or rejected, with the reason); only accepted commands are handed
+over, so nothing rejected can reach the control law. The companion and the test teams use this
+one gate.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import Protocol
 
 from coop_fc.bus.command_check import (
     CommandLimits,
@@ -17,23 +19,37 @@ from coop_fc.bus.command_check import (
     check_payload,
     verdict_event,
 )
-from coop_fc.bus.schema import LeaderCommand
-from coop_fc.bus.team_bus import TeamBus
+from coop_fc.bus.schema import LeaderCommand, StatusEvent
 from coop_fc.core.vec import Vec3
 
 
-class CommandGate:
-    """Polls the team's command key for one agent and publishes a verdict for each command."""
+class StatusPublisher(Protocol):
+    """Where verdicts go: a `TeamBus` or the companion's `TeamLink`."""
 
-    def __init__(self, bus: TeamBus, agent_id: str, limits: CommandLimits, *, leader_id: str,
+    def next_seq(self, stream: str) -> int: ...
+
+    def publish_status(self, event: StatusEvent) -> None: ...
+
+
+class CommandGate:
+    """Checks one agent's received commands and publishes a verdict for each.
+
+    `receive` returns the (key, payload) pairs received since its last call (an inbox's
+    `drain_raw`); `state` is what the gate starts from; `on_verdict` sees each verdict after
+    its status event is published and the gate state updated.
+    """
+
+    def __init__(self, receive: Callable[[], list[tuple[str, bytes]]],
+                 publisher: StatusPublisher, agent_id: str, limits: CommandLimits, *,
+                 leader_id: str, state: GateState | None = None,
                  on_verdict: Callable[[Verdict], None] | None = None) -> None:
-        self.bus = bus
         self.agent_id = agent_id
         self.leader_id = leader_id
         self.limits = limits
-        self.state = GateState()
+        self.state = GateState() if state is None else state
+        self._receive = receive
+        self._publisher = publisher
         self._on_verdict = on_verdict
-        self._inbox = bus.command_inbox()
 
     def poll(self, *, current_enu_m: Vec3 | None, now_s: float | None = None,
              ) -> list[LeaderCommand]:
@@ -43,18 +59,16 @@ class CommandGate:
         (defaults to the wall clock, the clock the senders stamp with).
         """
         accepted = []
-        for _key, raw in self._inbox.drain_raw():
+        for _key, raw in self._receive():
             t = time.time() if now_s is None else now_s
             verdict = check_payload(raw, self.state, self.limits, now_s=t,
                                     current_enu_m=current_enu_m, leader_id=self.leader_id)
             self.state = verdict.state
-            self.bus.publish_status(verdict_event(
-                verdict, source=self.agent_id, seq=self.bus.next_seq("status"), stamp_s=t))
+            self._publisher.publish_status(verdict_event(
+                verdict, source=self.agent_id, seq=self._publisher.next_seq("status"),
+                stamp_s=t))
             if self._on_verdict is not None:
                 self._on_verdict(verdict)
             if verdict.accepted and verdict.command is not None:
                 accepted.append(verdict.command)
         return accepted
-
-    def close(self) -> None:
-        self._inbox.close()

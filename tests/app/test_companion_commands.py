@@ -1,5 +1,6 @@
-"""Leader commands as the companion applies them (`_poll_team`), with no bus: what its gate
-measures the first commands from, and a goto's speed on the reference ramp."""
+"""Leader commands as the companion applies them (`_poll_team`), with no bus: what each verdict
+leaves behind, what its gate measures the first commands from, and a goto's speed on the
+reference ramp."""
 
 from __future__ import annotations
 
@@ -7,12 +8,14 @@ import time
 from pathlib import Path
 
 from coop_fc.adapters.natnet_source import MocapSample
+from coop_fc.app import records
 from coop_fc.app.companion import Companion
 from coop_fc.app.config import load_config
 from coop_fc.app.supervisor import Decision, Phase
 from coop_fc.bus.schema import LeaderCommand, StatusEvent, encode
 from coop_fc.core import quat
 from coop_fc.core.vec import Vec3
+from coop_fc.flightlog import records as log_records
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "companions"
 
@@ -55,10 +58,29 @@ class _Mocap:
         return None if p is None else MocapSample(body, p, quat.IDENTITY, 0, 0.0, None, True)
 
 
-def companion(agent: str, *overrides: str) -> tuple[Companion, _Team, _Mocap]:
+class _Log:
+    """The flight log's channels: keeps every (stamp, record) written, per topic."""
+
+    def __init__(self) -> None:
+        self.written: dict[str, list[tuple[int, object]]] = {}
+
+    def channel(self, topic: str, _type: type) -> _Log:
+        return _Channel(self.written.setdefault(topic, []))  # type: ignore[return-value]
+
+
+class _Channel:
+    def __init__(self, out: list[tuple[int, object]]) -> None:
+        self.out = out
+
+    def write(self, stamp_us: int, rec: object) -> None:
+        self.out.append((stamp_us, rec))
+
+
+def companion(agent: str, *overrides: str, log: _Log | None = None,
+              ) -> tuple[Companion, _Team, _Mocap]:
     cfg = load_config(CONFIGS / f"thesis-{agent}.toml", overrides)
     team, mocap = _Team(), _Mocap()
-    c = Companion(cfg, link=None, mocap=mocap, team=team, log_writer=None)  # type: ignore[arg-type]
+    c = Companion(cfg, link=None, mocap=mocap, team=team, log_writer=log)  # type: ignore[arg-type]
     return c, team, mocap
 
 
@@ -70,13 +92,35 @@ def codes(c: Companion, team: _Team) -> list[str]:
     return got
 
 
+def test_each_verdict_is_published_recorded_in_the_flight_log_and_said() -> None:
+    log = _Log()
+    c, team, mocap = companion("leader", log=log)
+    mocap.positions["leader"] = (0.0, 0.0, 1.6)
+    team.send("goto", target_enu_m=(0.0, 9.0, 1.6))  # outside the geofence
+    team.send("goto", target_enu_m=(0.5, 0.0, 1.6))
+    c._poll_team(12.5, c.mocap.latest("leader"))
+    assert [(e.source, e.seq, e.kind, e.code, e.command_seq, e.command_sender)
+            for e in team.verdicts] == [
+        ("leader", 0, "command_rejected", "outside_geofence", 1, "op"),
+        ("leader", 1, "command_accepted", "accepted", 2, "op"),
+    ]
+    reason = team.verdicts[0].reason
+    assert log.written[records.TOPIC_COMMAND] == [
+        (12_500_000, records.CommandRecord(False, "outside_geofence", reason, "goto")),
+        (12_500_000, records.CommandRecord(True, "accepted", "goto accepted", "goto")),
+    ]
+    said = [e.text for _, e in log.written[log_records.TOPIC_EVENTS]]  # type: ignore[attr-defined]
+    assert said == [f"leader command op#1: {reason}", "leader command op#2: goto accepted"]
+    assert c.state.goto_xy_m == (0.5, 0.0)  # only the accepted goto moved the reference
+
+
 def test_the_first_spacing_is_measured_from_the_configured_one():
     c, team, _ = companion("leader", "commands.max_step_m=0.5")  # configured spacing 1.0 m
     team.send("spacing", spacing_m=1.6)
     assert codes(c, team) == ["step_too_large"]
     team.send("spacing", spacing_m=1.4)
     assert codes(c, team) == ["accepted"]
-    assert c.state.gate.spacing_m == 1.4
+    assert c.gate is not None and c.gate.state.spacing_m == 1.4
 
 
 def test_the_first_altitude_is_measured_from_the_take_off_altitude():

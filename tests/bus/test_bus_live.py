@@ -26,7 +26,8 @@ def test_companion_gate_rejects_and_reports_on_its_status_key() -> None:
     with open_session(settings) as companion_s, open_session(settings) as leader_s:
         companion = TeamBus(companion_s, settings.team)
         leader = TeamBus(leader_s, settings.team, sender="op")
-        gate = CommandGate(companion, "1", LIMITS, leader_id="1")
+        gate = CommandGate(companion.command_inbox().drain_raw, companion, "1", LIMITS,
+                           leader_id="1")
         events = leader.status_inbox()
         accepted: list[LeaderCommand] = []
 

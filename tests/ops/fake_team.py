@@ -42,7 +42,8 @@ class FakeTeam:
     def _run(self) -> None:
         with open_session(BusSettings(team=self.team)) as session:
             buses = {a: TeamBus(session, self.team, sender=a) for a in self.positions}
-            gates = {a: CommandGate(buses[a], a, LIMITS, leader_id="1") for a in self.positions}
+            gates = {a: CommandGate(buses[a].command_inbox().drain_raw, buses[a], a, LIMITS,
+                                    leader_id="1") for a in self.positions}
             tokens = [buses[a].declare_alive(a) for a in self.positions]
             dt = 0.05
             while not self._stop.is_set():
