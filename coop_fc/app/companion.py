@@ -176,12 +176,14 @@ class Companion:
         self.clock = clock
         self.flavour = FLAVOURS[cfg.link.autopilot]
         takeoff_z = cfg.mission.takeoff_altitude_m
-        # The gate measures the first commands from what is in force before any command.
+        # The gate measures the first commands from what is in force before any command: the
+        # team's spacing and take-off altitude, for every agent ("*"), so that each agent's gate
+        # (the leader's, a follower's) starts from the same state and gives the same verdicts.
         self.gate = None if team is None else CommandGate(
             team.poll_commands, team, cfg.vehicle.id, cfg.commands,
             leader_id=cfg.control.objective.leader, on_verdict=self._on_verdict,
             state=GateState(spacing_m=cfg.control.objective.spacing_m,
-                            altitudes_m={cfg.vehicle.id: takeoff_z}),
+                            altitudes_m={"*": takeoff_z}),
         )
         self.ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.climb_speed_mps)
         self.land_ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.land_speed_mps)

@@ -158,7 +158,9 @@ class ControlSection:
 class MissionSection:
     """Take-off and landing; the leader's horizontal reference comes from leader commands."""
 
-    takeoff_altitude_m: float  # this agent's altitude reference after take-off (ENU z, m)
+    # This agent's altitude reference after take-off (ENU z, m); the command gates take it as
+    # every agent's, so the team's companions configure the same (docs/operator.md).
+    takeoff_altitude_m: float
     climb_speed_mps: float = 0.3
     land_speed_mps: float = 0.3  # common descent rate of the team (match MPC_LAND_SPEED)
     blind_descent_speed_mps: float = 0.3  # descent without own mocap (damping about it)

@@ -134,6 +134,27 @@ def test_the_first_altitude_is_measured_from_the_take_off_altitude():
         assert c.state.mission_altitude_m == 1.9
 
 
+def test_a_leader_and_a_follower_give_the_same_verdicts_from_the_ground() -> None:
+    """Every gate measures from the leader's reference in force: before any goto, the take-off
+    altitude, wherever the leader's body is (here still on the ground)."""
+    verdicts = {}
+    for agent in ("leader", "follower"):  # both take off to 1.6 m
+        c, team, mocap = companion(agent, "commands.max_step_m=0.5")
+        mocap.positions.update(leader=(0.0, 0.0, 0.05), follower=(0.0, 1.0, 0.05))
+        got: list[str] = []
+        for kind, fields in (
+            ("goto", {"target_enu_m": (0.3, 0.0, 1.6)}),
+            ("altitude", {"altitudes_m": {"*": 1.9}}),
+            ("goto", {"target_enu_m": (0.3, 0.3, 1.9)}),
+            ("goto", {"target_enu_m": (0.3, 0.3, 1.2)}),  # 0.7 m below the last target
+        ):
+            team.send(kind, **fields)
+            got += codes(c, team)
+        verdicts[agent] = got
+    assert verdicts["leader"] == ["accepted"] * 3 + ["step_too_large"]
+    assert verdicts["follower"] == verdicts["leader"]
+
+
 def reference_speeds(c: Companion, ticks: int) -> tuple[float, float]:
     """Fly `ticks` control ticks, the vehicle still: the horizontal and vertical speed of the
     reference over them (m/s)."""
