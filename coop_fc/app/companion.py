@@ -553,7 +553,7 @@ class Companion:
         alive = self.team.poll_alive() if self.team is not None else set(teammates)
         worker = self.worker
         result = worker.last_result if worker is not None else None
-        # `record`: a 21-field frozen dataclass's __init__ costs more than the rest of the tick.
+        # `record`: a 22-field frozen dataclass's __init__ costs more than the rest of the tick.
         return record(
             Observation,
             {
@@ -567,6 +567,7 @@ class Companion:
                 ),
                 "own_mocap_age_s": own_age,
                 "height_m": height,
+                "own_velocity_valid": st.filter.velocity_valid,
                 "takeoff_complete": takeoff_done,
                 # The body check gates the take-off; the rates gate it and are watched in flight.
                 "mocap_missing": () if airborne else self.mocap.missing_bodies(),
@@ -628,13 +629,8 @@ class Companion:
         return st.mocap_rates_hz
 
     def _damping_velocity(self, decision: Decision, ap_velocity: Vec3) -> tuple[Vec3, str]:
-        f = self.state.filter
         if not decision.use_autopilot_velocity:
-            # Right after a restart (the first sample after a gap) the filter has no velocity:
-            # damp on the autopilot's for that tick rather than on the restart's zero.
-            if f.velocity_valid:
-                return f.velocity_enu_m_s, "mocap"
-            return ap_velocity, "autopilot"
+            return self.state.filter.velocity_enu_m_s, "mocap"
         if decision.vertical == "blind_descent":
             # Damping about a slow descent: the law holds v = (0, 0, -blind_descent_speed).
             s = self.cfg.mission.blind_descent_speed_mps
@@ -677,7 +673,7 @@ class Companion:
         })
         # Own mocap lost: the fail-safe law, no objective terms (damping on the autopilot's
         # velocity, gravity compensation).
-        params = self.failsafe_params if decision.use_autopilot_velocity else self.params
+        params = self.failsafe_params if decision.failsafe_law else self.params
         try:
             st.controller, out = agent_controller.step(st.controller, inputs, params)
         except ValueError as e:  # non-finite inputs (e.g. an invalid autopilot velocity)

@@ -2,7 +2,8 @@
 
 `step(state, obs, params) -> (state, decision)` holds every rule of DESIGN.md §7 and issue 5:
 pre-flight checks gate the take-off; each phase has a timeout and a log line; stale neighbours
-drop their objective terms; stale own mocap means damping on the autopilot's velocity, then a
+drop their objective terms; stale own mocap means damping on the autopilot's velocity (as does
+an own velocity estimate that has just restarted), then a
 landing (stale data is fresh again once within its threshold for `fresh_again_after_s`); a mocap
 body received at a rate outside the band in flight is a warning (degraded health, logged and
 published); a lost teammate means every survivor descends at the same rate; a lost autopilot
@@ -122,6 +123,8 @@ class Observation:
     fused_estimate_age_s: float | None  # LOCAL_POSITION_NED
     own_mocap_age_s: float | None
     height_m: float | None  # own height above the take-off point (mocap, else autopilot)
+    # The mocap velocity filter has an estimate (False on its first sample and after a restart).
+    own_velocity_valid: bool = True
     takeoff_complete: bool = False  # reference at mission altitude and the vehicle close to it
     mocap_missing: tuple[str, ...] = ()  # configured bodies the mocap server does not stream
     mocap_rates_hz: tuple[tuple[str, float], ...] = ()  # per body over the last second
@@ -164,10 +167,12 @@ class Decision:
     control: Control
     vertical: Vertical
     command: Command | None
-    use_autopilot_velocity: bool  # own mocap stale: damp on LOCAL_POSITION_NED velocity
+    # Damp on LOCAL_POSITION_NED velocity: own mocap stale, or no own velocity estimate.
+    use_autopilot_velocity: bool
     stale_neighbours: frozenset[str]
     health: Literal["ok", "degraded", "failsafe"]
     events: tuple[str, ...]  # one readable line per transition, for the log and the bus
+    failsafe_law: bool = False  # own mocap stale: no objective terms (damping, gravity only)
 
 
 def step(
@@ -183,7 +188,7 @@ def step(
     command = _command(state, obs, params)
     if command is not None:
         state = dataclasses.replace(state, command_s=now)
-    return state, _decide(state, command, tuple(events))
+    return state, _decide(state, command, obs.own_velocity_valid, tuple(events))
 
 
 # -- inputs that run alongside the phases ------------------------------------------------------
@@ -543,7 +548,12 @@ _CONTROL: Mapping[Phase, Control] = {
 }
 
 
-def _decide(state: SupervisorState, command: Command | None, events: tuple[str, ...]) -> Decision:
+def _decide(
+    state: SupervisorState,
+    command: Command | None,
+    own_velocity_valid: bool,
+    events: tuple[str, ...],
+) -> Decision:
     phase = state.phase
     vertical: Vertical = "mission"
     if phase == Phase.LANDING:
@@ -558,8 +568,9 @@ def _decide(state: SupervisorState, command: Command | None, events: tuple[str, 
         "control": _CONTROL[phase],
         "vertical": vertical,
         "command": command,
-        "use_autopilot_velocity": state.own_mocap_stale,
+        "use_autopilot_velocity": state.own_mocap_stale or not own_velocity_valid,
         "stale_neighbours": state.stale_neighbours,
         "health": health,
         "events": events,
+        "failsafe_law": state.own_mocap_stale,
     })

@@ -8,10 +8,12 @@ from pathlib import Path
 
 import pytest
 
+from coop_fc.adapters.link import Telemetry
 from coop_fc.adapters.natnet_source import MocapSample, NatNetSource
+from coop_fc.app import supervisor
 from coop_fc.app.companion import Companion
 from coop_fc.app.config import load_config
-from coop_fc.app.supervisor import Decision, Phase
+from coop_fc.app.supervisor import Phase, SupervisorState
 from coop_fc.core import quat
 from coop_fc.core.vec import Vec3
 
@@ -56,14 +58,17 @@ def test_the_tick_after_a_restart_damps_on_the_autopilot_velocity():
     cfg = load_config(LEADER)
     mocap = NatNetSource(cfg.bodies)  # never started
     companion = Companion(cfg, link=_MocapSink(), mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
-    flying = Decision(Phase.ACTIVE, "fly", "mission", None, False, frozenset(), "ok", ())
+    state = SupervisorState(phase=Phase.ACTIVE, since_s=0.0)
     ap_velocity = (0.9, 0.1, 0.0)
     try:
         sources = []
         for t in (0.0, 0.01, 0.02, 0.5, 0.51):  # a 0.48 s gap restarts the filter
             sample = MocapSample(cfg.vehicle.id, (t, 0.0, 1.0), quat.IDENTITY, 0, t, None, True)
             companion._update_velocity(sample)
-            sources.append(companion._damping_velocity(flying, ap_velocity))
+            tel = Telemetry(heartbeat_s=t, local_position_s=t, velocity_enu_mps=ap_velocity)
+            obs = companion._observation(t, tel, sample, ())
+            state, decision = supervisor.step(state, obs, cfg.supervisor)  # the tick's decision
+            sources.append(companion._damping_velocity(decision, ap_velocity))
     finally:
         mocap.close()
     assert [s for _, s in sources] == ["autopilot", "mocap", "mocap", "autopilot", "mocap"]

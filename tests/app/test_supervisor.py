@@ -213,6 +213,23 @@ def test_short_own_mocap_dropout_damps_on_autopilot_velocity_then_recovers():
     assert not d.use_autopilot_velocity and d.phase == Phase.ACTIVE
 
 
+def test_a_restarted_own_velocity_estimate_damps_on_autopilot_velocity_for_that_tick():
+    f = Flight()
+    fly_to_active(f)
+    d = f.run(DT, own_velocity_valid=False)  # the first sample after a gap restarts the filter
+    assert d.use_autopilot_velocity and not d.failsafe_law and d.health == "ok"
+    assert d.phase == Phase.ACTIVE and d.vertical == "mission"
+    d = f.run(DT)
+    assert not d.use_autopilot_velocity and not d.failsafe_law
+    d = f.run(1.0, own_mocap_age_s=0.9)
+    assert d.use_autopilot_velocity and d.failsafe_law  # own mocap stale: the fail-safe law
+
+
+def test_no_own_velocity_estimate_damps_on_autopilot_velocity_on_the_ground_too():
+    d = Flight().run(DT, own_velocity_valid=False)
+    assert d.phase == Phase.STREAMING and d.use_autopilot_velocity and not d.failsafe_law
+
+
 def jittering(threshold_s: float, ticks: int) -> list[float]:
     """Ages that cross `threshold_s` every tick, a millisecond either side."""
     return [threshold_s + (0.001 if k % 2 else -0.001) for k in range(ticks)]
