@@ -22,7 +22,11 @@ from sitl.autopilot import ned
 from sitl.autopilot.ardu_modes import Mode, base_mode, mode_from_number
 from sitl.autopilot.ardu_params import EXTERNAL_NAV, STREAM_GROUPS
 from sitl.autopilot.attitude_control import Command
-from sitl.autopilot.emulated_autopilot import EmulatedAutopilot, EmulatorCounters
+from sitl.autopilot.emulated_autopilot import (
+    EmulatedAutopilot,
+    EmulatorCounters,
+    pose_position_ned_m,
+)
 from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS, int_param
 from sitl.autopilot.ned import Quat, Vec3
 from sitl.autopilot.px4_estimator import InertialSample, VisionRejectedError
@@ -420,16 +424,16 @@ class ArduCopterEmulator(EmulatedAutopilot):
     # ---- mocap ingestion ------------------------------------------------------------------------
 
     def _on_att_pos_mocap(self, m: Any, link: int) -> None:
-        self._fuse((float(m.x), float(m.y), float(m.z)), int(m.time_usec), link)
+        self._fuse(pose_position_ned_m(m))
 
     def _on_odometry(self, m: Any, link: int) -> None:
         """Accepted only in LOCAL_FRD with BODY_FRD velocity, else silently dropped."""
         if m.frame_id != FRAME_LOCAL_FRD or m.child_frame_id != FRAME_BODY_FRD:
             self.counters.dropped_poses += 1
             return
-        self._fuse((float(m.x), float(m.y), float(m.z)), int(m.time_usec), link)
+        self._fuse(pose_position_ned_m(m))
 
-    def _fuse(self, position_ned_m: Vec3, stamp_us: int, link: int) -> None:
+    def _fuse(self, position_ned_m: Vec3) -> None:
         """AP_VisualOdom → EKF3: only with VISO_TYPE = 1 and ExternalNav sources; fused at
         arrival (its timestamp correction is not emulated, the stamp is not read)."""
         if self.params.get_int("VISO_TYPE") != 1:

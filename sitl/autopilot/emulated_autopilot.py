@@ -41,6 +41,11 @@ BATTERY_CELLS, CELL_V = 4, 4.1
 WARNING_PERIOD_S = 5.0  # a repeated warning (e.g. each rejected pose) at most this often
 
 
+def pose_position_ned_m(m: Any) -> Vec3:
+    """The NED position (x, y, z) of a mocap pose message."""
+    return float(m.x), float(m.y), float(m.z)
+
+
 @dataclass
 class EmulatorCounters:
     """Messages the autopilot dropped: addressed to another system/component, or unusable."""
@@ -235,7 +240,7 @@ class EmulatedAutopilot(ABC):
     def _on_set_attitude_target(self, m: Any, link: int) -> None: ...
 
     def _on_vision_position(self, m: Any, link: int) -> None:
-        self._fuse((float(m.x), float(m.y), float(m.z)), int(m.usec), link)
+        self._fuse(pose_position_ned_m(m))
 
     @abstractmethod
     def _on_odometry(self, m: Any, link: int) -> None: ...
@@ -244,9 +249,8 @@ class EmulatedAutopilot(ABC):
     def _on_att_pos_mocap(self, m: Any, link: int) -> None: ...
 
     @abstractmethod
-    def _fuse(self, position_ned_m: Vec3, stamp_us: int, link: int) -> None:
-        """Hand a mocap position, stamped `stamp_us` by its sender, to the estimator, as the
-        autopilot's settings allow."""
+    def _fuse(self, position_ned_m: Vec3) -> None:
+        """Hand a mocap position to the estimator now, as the autopilot's settings allow."""
 
     def _warning(self, text: str) -> None:
         """A WARNING STATUSTEXT at most once per WARNING_PERIOD_S, not at a pose stream's rate."""

@@ -17,7 +17,11 @@ from pymavlink.dialects.v20 import common as mav
 
 from sitl.autopilot import ned, px4_outer_loop
 from sitl.autopilot.attitude_control import Command
-from sitl.autopilot.emulated_autopilot import EmulatedAutopilot, EmulatorCounters
+from sitl.autopilot.emulated_autopilot import (
+    EmulatedAutopilot,
+    EmulatorCounters,
+    pose_position_ned_m,
+)
 from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS, int_param, message_name
 from sitl.autopilot.ned import Quat, Vec3
 from sitl.autopilot.px4_estimator import (
@@ -448,20 +452,27 @@ class Px4Emulator(EmulatedAutopilot):
         except VisionRejectedError as e:
             self._warning(str(e))
             return
-        self._fuse(position, int(m.time_usec), link)
+        self._fuse_at(position, int(m.time_usec), link)
+
+    def _on_vision_position(self, m: Any, link: int) -> None:
+        self._fuse_at(pose_position_ned_m(m), int(m.usec), link)
 
     def _on_att_pos_mocap(self, m: Any, link: int) -> None:
         self._warning(
             "ATT_POS_MOCAP is not fused by EKF2: send VISION_POSITION_ESTIMATE or ODOMETRY"
         )
 
-    def _fuse(self, position_ned_m: Vec3, stamp_us: int, link: int) -> None:
-        """EKF2 takes the sample at `sync_stamp` of its stamp; outside its fusion window it is
-        not fused (and counted)."""
+    def _fuse_at(self, position_ned_m: Vec3, stamp_us: int, link: int) -> None:
+        """EKF2 takes the sample, stamped `stamp_us` by its sender on `link`, at `sync_stamp` of
+        that stamp; outside its fusion window it is not fused (and counted)."""
         sample_us = self.timesync[link].sync_stamp_us(stamp_us, self._boot_us())
         if not in_fusion_window(self.boot_s + sample_us * 1e-6, self._now_s):
             self.counters.mistimed_poses += 1
             return
+        self._fuse(position_ned_m)
+
+    def _fuse(self, position_ned_m: Vec3) -> None:
+        """EKF2_EV_CTRL says which axes of the pose are fused."""
         try:
             self.estimator.fuse_position(
                 self._now_s, position_ned_m, self.params.get_int("EKF2_EV_CTRL")
