@@ -233,10 +233,30 @@ def decoder(tp: Any) -> Decoder:
     raise CodecError(f"unsupported field type {tp!r}")
 
 
+# How `dumps` writes the non-finite floats, which JSON has no number for.
+NON_FINITE = ("NaN", "Infinity", "-Infinity")
+
+
+def is_number(v: Any) -> bool:
+    """`v` is JSON data of a float: a number (not a bool), or a non-finite one as `dumps` writes
+    it."""
+    return (isinstance(v, int | float) and not isinstance(v, bool)) or (
+        isinstance(v, str) and v in NON_FINITE)
+
+
+def check_like(logged: Any, value: Any) -> None:
+    """Refuse `value` (CodecError) in place of JSON data `logged` as the decoders do: a number
+    for a number, true or false for a bool; anything else is left to the decoders."""
+    if is_number(logged):
+        _decode_float(value)
+    elif isinstance(logged, bool):
+        _decode_bool(value)
+
+
 def _decode_float(v: Any) -> float:
     if type(v) is float:
         return v
-    if isinstance(v, bool) or not isinstance(v, int | float | str):
+    if not is_number(v):
         raise CodecError(f"expected a number, got {v!r}")
     return float(v)
 
@@ -433,7 +453,8 @@ def matcher(tp: Any) -> Matcher | None:
 
 def _replace_non_finite(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
-        return "NaN" if math.isnan(value) else ("Infinity" if value > 0 else "-Infinity")
+        nan, inf, minus_inf = NON_FINITE
+        return nan if math.isnan(value) else (inf if value > 0 else minus_inf)
     if isinstance(value, dict):
         return {k: _replace_non_finite(v) for k, v in value.items()}
     if isinstance(value, list | tuple):

@@ -333,7 +333,7 @@ def _to_array(values: list[Any]) -> np.ndarray:
 
 
 def _is_numberish(v: Any) -> bool:
-    return v is None or isinstance(v, int | float) or v in ("NaN", "Infinity", "-Infinity")
+    return v is None or isinstance(v, int | float) or v in codec.NON_FINITE
 
 
 def not_a_file(path: Path) -> str:

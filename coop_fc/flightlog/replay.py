@@ -72,21 +72,13 @@ class ReplayResult:
 
 # --- parameter changes --------------------------------------------------------------------------
 
-_NON_FINITE = ("NaN", "Infinity", "-Infinity")  # how the codec writes those floats
-
-
-def _is_number(v: Any) -> bool:
-    return (isinstance(v, int | float) and not isinstance(v, bool)) or (
-        isinstance(v, str) and v in _NON_FINITE)
-
-
 def _checked(where: str, logged: Any, value: Any) -> Any:
-    """`value` for a field logged as `logged`: a number for a number, true or false for a bool,
-    so that a wrong value is refused naming its key."""
-    if _is_number(logged) and not _is_number(value):
-        raise ReplayError(f"{where}: expected a number, got {value!r}")
-    if isinstance(logged, bool) and not isinstance(value, bool):
-        raise ReplayError(f"{where}: expected true or false, got {value!r}")
+    """`value` for a field logged as `logged`, by the codec's check (`codec.check_like`), so
+    that a wrong value is refused naming its key."""
+    try:
+        codec.check_like(logged, value)
+    except codec.CodecError as e:
+        raise ReplayError(f"{where}: {e}") from None
     return value
 
 

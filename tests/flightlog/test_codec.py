@@ -6,6 +6,7 @@ import dataclasses
 import enum
 import json
 import math
+import re
 import struct
 
 import pytest
@@ -117,6 +118,32 @@ def test_decode_errors_name_the_field():
     short["own"]["p_enu_m"] = [1.0, 2.0]
     with pytest.raises(codec.CodecError, match="Pose: expected 3 values, got 2"):
         codec.from_jsonable(Inputs, short)
+
+
+def test_a_float_field_takes_numbers_and_the_written_non_finite_spellings_only():
+    @dataclasses.dataclass(frozen=True)
+    class Gain:
+        k: float
+        on: bool
+
+    for text in codec.NON_FINITE:
+        assert codec.dumps(codec.to_jsonable(Gain(float(text), True))) == (
+            f'{{"k":"{text}","on":true}}'.encode())
+    assert math.isinf(codec.from_jsonable(Gain, {"k": "-Infinity", "on": True}).k)
+    for bad in ("abc", "1.5", True, None):
+        message = f"Gain: expected a number, got {bad!r}"
+        with pytest.raises(codec.CodecError, match=re.escape(message)):
+            codec.from_jsonable(Gain, {"k": bad, "on": True})
+    with pytest.raises(codec.CodecError, match="Gain: expected true or false, got 1"):
+        codec.from_jsonable(Gain, {"k": 1.0, "on": 1})
+    # The same checks, by the JSON data a value stands in for.
+    codec.check_like(2.0, "NaN")
+    codec.check_like("Infinity", 3)
+    codec.check_like("text", 3)  # not a number nor a bool: left to the decoders
+    with pytest.raises(codec.CodecError, match="expected a number, got 'abc'"):
+        codec.check_like(2, "abc")
+    with pytest.raises(codec.CodecError, match=re.escape("expected true or false, got 1.0")):
+        codec.check_like(False, 1.0)
 
 
 def test_unsupported_type_is_rejected_up_front():
