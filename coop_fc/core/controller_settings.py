@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Protocol
 
 from coop_fc.core.force_law import STANDARD_GRAVITY_M_S2, ForceLawParams
-from coop_fc.core.thrust_limits import ThrustLimits
+from coop_fc.core.thrust_limits import ThrustLimits, require_thrust_order
 
 
 class ControllerSettings(Protocol):
@@ -60,7 +60,6 @@ def thrust_limits(c: ControllerSettings, max_thrust_n: float) -> ThrustLimits:
 def check(c: ControllerSettings) -> None:
     """ValueError naming the first setting the core refuses: the limits in units of the vehicle's
     maximum thrust, the force law of a unit mass (the masses are the vehicle's to check)."""
-    if not 0.0 <= c.min_thrust_fraction < c.max_thrust_fraction <= 1.0:
-        raise ValueError("need 0 <= min_thrust_fraction < max_thrust_fraction <= 1")
+    require_thrust_order(c.min_thrust_fraction, c.max_thrust_fraction, "_fraction", top=1.0)
     thrust_limits(c, 1.0).validate()
     force_law_params(c, 1.0, 0.0).validate()

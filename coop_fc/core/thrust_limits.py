@@ -20,6 +20,19 @@ _NO_DIRECTION_N = 1e-9
 """A requested force shorter than this has no usable direction: minimum thrust goes straight up."""
 
 
+def require_thrust_order(
+    min_thrust: float, max_thrust: float, unit: str, top: float = math.inf
+) -> None:
+    """ValueError unless 0 <= min_thrust < max_thrust <= top (finite), the range named
+    `min_thrust{unit}`, `max_thrust{unit}` (`_n`: newtons; `_fraction`: of the maximum, top 1)."""
+    if not (0.0 <= min_thrust < max_thrust <= top and math.isfinite(max_thrust)):
+        bound = f"<= {top:g}" if math.isfinite(top) else "(finite)"
+        raise ValueError(
+            f"thrust limits need 0 <= min_thrust{unit} < max_thrust{unit} {bound}, got "
+            f"{min_thrust}, {max_thrust}"
+        )
+
+
 @dataclass(frozen=True)
 class ThrustLimits:
     """Feasible thrust vectors of one vehicle."""
@@ -32,11 +45,7 @@ class ThrustLimits:
     """Largest angle between body z and world z, in (0, π/2)."""
 
     def validate(self) -> None:
-        if not (0.0 <= self.min_thrust_n < self.max_thrust_n and math.isfinite(self.max_thrust_n)):
-            raise ValueError(
-                "thrust limits need 0 <= min_thrust_n < max_thrust_n (finite), got "
-                f"{self.min_thrust_n}, {self.max_thrust_n}"
-            )
+        require_thrust_order(self.min_thrust_n, self.max_thrust_n, "_n")
         if not 0.0 < self.max_tilt_rad < 0.5 * math.pi:
             raise ValueError(f"max_tilt_rad must be in (0, π/2), got {self.max_tilt_rad}")
 

@@ -64,6 +64,10 @@ def test_shipped_config_loads(path):
         ("control.damping_n_s_per_m=-1.0", "control", "damping_n_s_per_m must be >= 0"),
         ("control.damping_limit_n=0.0", "control", "damping_limit_n must be positive"),
         ("control.reference_speed_mps=0.0", "control", "reference_speed_mps must be positive"),
+        ("control.max_thrust_fraction=1.5", "control",
+         "need 0 <= min_thrust_fraction < max_thrust_fraction <= 1, got 0.05, 1.5"),
+        ("control.min_thrust_fraction=0.95", "control",
+         "need 0 <= min_thrust_fraction < max_thrust_fraction <= 1, got 0.95, 0.9"),
     ],
 )
 def test_bad_value_names_file_key_and_reason(override, key, reason):
