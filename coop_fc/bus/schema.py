@@ -22,6 +22,9 @@ SUPPORTED_VERSIONS = frozenset({1})
 # The largest payload decoded: every legitimate one is well under 2 KiB, and a companion decodes
 # on its control thread, so a flood of large payloads must not cost it a long parse.
 MAX_PAYLOAD_BYTES = 8192
+# An agent state's `settings_digest`: this many lowercase hex digits (coop_fc.app.config).
+SETTINGS_DIGEST_CHARS = 12
+_HEX_DIGITS = frozenset("0123456789abcdef")
 
 CommandKind = Literal["goto", "spacing", "altitude", "hold", "land", "abort"]
 COMMAND_KINDS: tuple[str, ...] = get_args(CommandKind)
@@ -103,7 +106,12 @@ def is_given(value: object) -> bool:
 
 @dataclass(frozen=True)
 class AgentState:
-    """One agent's published state: pose and motion (ENU), commanded force, mode and health."""
+    """One agent's published state: pose and motion (ENU), commanded force, mode and health.
+
+    `settings_digest` stands for the settings its team must share (`coop_fc.app.config.
+    team_settings`); teammates refuse to take off with an agent whose digest differs from
+    theirs. Optional: a state without it (an older companion's) decodes with None.
+    """
 
     agent_id: str
     seq: int
@@ -116,7 +124,18 @@ class AgentState:
     force_enu_n: Vec3
     reference_enu_m: Vec3 | None = None
     load_position_enu_m: Vec3 | None = None
+    settings_digest: str | None = None
     schema_version: int = SCHEMA_VERSION
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        d = self.settings_digest
+        if d is not None and not (len(d) == SETTINGS_DIGEST_CHARS and _HEX_DIGITS.issuperset(d)):
+            raise ValueError(
+                f"settings_digest must be {SETTINGS_DIGEST_CHARS} lowercase hex digits, got {d!r}"
+            )
 
 
 @dataclass(frozen=True)

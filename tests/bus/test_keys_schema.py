@@ -15,6 +15,7 @@ from coop_fc.bus.schema import (
     decode,
     decode_as,
     encode,
+    replace,
 )
 
 COMMANDS = [
@@ -28,6 +29,7 @@ COMMANDS = [
 STATE = AgentState("2", 7, 55.0, "follower", "flying", "degraded", (0.1, 1.0, 1.3),
                    (0.0, -0.2, 0.05), (0.3, 0.1, 9.7), reference_enu_m=(0.0, 1.0, 1.3),
                    load_position_enu_m=(0.0, 0.5, 0.3))
+TEAM_STATE = replace(STATE, settings_digest="0123456789ab")
 EVENT = StatusEvent("2", 9, 56.0, "command_rejected", "outside_geofence", "target outside",
                     command_seq=4, command_sender="op")
 
@@ -47,7 +49,8 @@ def test_keys_refuse_wildcards_and_separators(bad: str) -> None:
         keys.team_prefix(bad)
 
 
-@pytest.mark.parametrize("payload", [*COMMANDS, STATE, EVENT], ids=lambda p: type(p).__name__)
+@pytest.mark.parametrize("payload", [*COMMANDS, STATE, TEAM_STATE, EVENT],
+                         ids=lambda p: type(p).__name__)
 def test_every_payload_round_trips(payload: object) -> None:
     raw = encode(payload)  # type: ignore[arg-type]
     data = json.loads(raw)
@@ -59,6 +62,23 @@ def _command_json(**changes: object) -> bytes:
     data = json.loads(encode(COMMANDS[0]))
     data.update(changes)
     return json.dumps(data).encode()
+
+
+def test_a_state_without_a_settings_digest_still_decodes() -> None:
+    data = json.loads(encode(TEAM_STATE))
+    del data["settings_digest"]  # as a companion without team-settings digests publishes it
+    state = decode(json.dumps(data))
+    assert state == STATE and isinstance(state, AgentState) and state.settings_digest is None
+
+
+@pytest.mark.parametrize("bad", ["", "0123456789a", "0123456789abc", "0123456789AB", "xyz"])
+def test_a_malformed_settings_digest_is_malformed(bad: str) -> None:
+    data = {**json.loads(encode(STATE)), "settings_digest": bad}
+    with pytest.raises(SchemaError, match="settings_digest must be 12 lowercase hex") as e:
+        decode(json.dumps(data))
+    assert e.value.code == "malformed"
+    with pytest.raises(ValueError, match="settings_digest must be 12 lowercase hex"):
+        replace(STATE, settings_digest=bad)
 
 
 def test_unknown_version_is_coded() -> None:
