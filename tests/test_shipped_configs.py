@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from coop_fc import typed_config
-from coop_fc.app.config import load_config
+from coop_fc.app.config import load_config, settings_digest, team_settings
 from coop_fc.bus.session import BusSettings
 from coop_fc.ops.mission import load_mission
 from sitl import lockstep
@@ -91,3 +91,11 @@ def test_a_scenario_controller_the_core_refuses_is_refused_at_load(override, rea
     with pytest.raises(typed_config.ConfigError) as err:
         load_scenario("thesis-experiment", (override,))
     assert err.value.key == "controller" and reason in err.value.reason
+
+
+@pytest.mark.parametrize("flavour", ["", "-ardupilot"])
+def test_the_thesis_teams_configs_share_their_team_settings(flavour):
+    leader, follower = (load_config(CONFIGS / "companions" / f"thesis-{role}{flavour}.toml", ())
+                        for role in ("leader", "follower"))
+    assert team_settings(leader) == team_settings(follower)
+    assert settings_digest(leader) == settings_digest(follower)

@@ -10,6 +10,8 @@ with us, [bus] Zenoh, [commands] limits on leader commands, [log] the flight log
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 from pathlib import Path
 from typing import Literal
 
@@ -18,6 +20,7 @@ from coop_fc.adapters.autopilot import SafetyProfile
 from coop_fc.addresses import check_ipv4, check_multicast, check_port
 from coop_fc.app.supervisor import SupervisorParams
 from coop_fc.bus.command_check import CommandLimits, Geofence
+from coop_fc.bus.schema import SETTINGS_DIGEST_CHARS
 from coop_fc.bus.session import BusSettings
 from coop_fc.core import controller_settings
 from coop_fc.core.checks import require_non_negative, require_positive
@@ -159,7 +162,7 @@ class MissionSection:
     """Take-off and landing; the leader's horizontal reference comes from leader commands."""
 
     # This agent's altitude reference after take-off (ENU z, m); the command gates take it as
-    # every agent's, so the team's companions configure the same (docs/operator.md).
+    # every agent's, so the team's companions configure the same (`team_settings`).
     takeoff_altitude_m: float
     climb_speed_mps: float = 0.3
     land_speed_mps: float = 0.3  # common descent rate of the team (match MPC_LAND_SPEED)
@@ -248,6 +251,36 @@ class CompanionConfig:
     @property
     def is_leader(self) -> bool:
         return self.vehicle.id == self.control.objective.leader
+
+
+def team_settings(cfg: CompanionConfig) -> dict[str, object]:
+    """The settings every companion of a team must configure alike, by dotted key: what the
+    command gates measure from (take-off altitude, spacing, leader, every `[commands]` limit)
+    and what the team coordinates on (team and members, objective kind, common descent rate).
+    The one list of them (docs/operator.md); per-agent settings (airframe, gains) are not in it.
+    """
+    objective = cfg.control.objective
+    return {
+        "bus.team": cfg.bus.team,
+        "team.members": sorted({cfg.vehicle.id, *cfg.team.teammates}),
+        "control.objective.kind": objective.kind,
+        "control.objective.leader": objective.leader,
+        "control.objective.spacing_m": objective.spacing_m,
+        "mission.takeoff_altitude_m": cfg.mission.takeoff_altitude_m,
+        "mission.land_speed_mps": cfg.mission.land_speed_mps,
+        "commands": typed_config.to_dict(cfg.commands),  # the whole section, geofence too
+    }
+
+
+def settings_digest(cfg: CompanionConfig) -> str:
+    """A short, stable digest of `team_settings(cfg)`, published in every agent state."""
+    text = json.dumps(team_settings(cfg), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:SETTINGS_DIGEST_CHARS]
+
+
+def describe_team_settings(cfg: CompanionConfig) -> str:
+    """`team_settings(cfg)` as one line, `key=value; …` (values as JSON)."""
+    return "; ".join(f"{k}={json.dumps(v)}" for k, v in sorted(team_settings(cfg).items()))
 
 
 def load_config(path: str | Path, overrides: tuple[str, ...] = ()) -> CompanionConfig:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from coop_fc.app.config import load_config
+from coop_fc.app.config import load_config, settings_digest, team_settings
 from coop_fc.typed_config import ConfigError
 
 CONFIGS = sorted((Path(__file__).resolve().parents[2] / "configs" / "companions").glob("*.toml"))
@@ -100,3 +100,40 @@ def test_autopilot_uid_is_read_as_the_hex_the_companion_prints():
 ])
 def test_good_addresses_and_counts_load(override):
     load_config(next(p for p in CONFIGS if p.stem == "thesis-follower"), (override,))
+
+
+LEADER = CONFIGS[[p.stem for p in CONFIGS].index("thesis-leader")]
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ("mission.takeoff_altitude_m=1.5",),
+        ("mission.land_speed_mps=0.2",),
+        ("control.objective.spacing_m=1.2",),
+        ('control.objective.leader="follower"', 'mocap.neighbours=["follower"]'),
+        ('control.objective.kind="bounded_altitude"',),
+        ("commands.max_step_m=0.5",),
+        ("commands.geofence.max_enu_m=[3.0, 3.0, 3.0]",),
+        ('team.teammates=["follower", "third"]',),
+        ('bus.team="other"',),
+    ],
+    ids=lambda o: o[0].split("=")[0],
+)
+def test_each_shared_setting_changes_the_settings_digest(overrides):
+    base = load_config(LEADER)
+    assert settings_digest(load_config(LEADER, overrides)) != settings_digest(base)
+
+
+def test_the_settings_digest_is_short_stable_and_ignores_what_agents_differ_in():
+    digest = settings_digest(load_config(LEADER))
+    assert len(digest) == 12 and set(digest) <= set("0123456789abcdef")
+    for same in ("mission.takeoff_altitude_m=1.60", "vehicle.mass_kg=2.0", "control.rate_hz=200.0",
+                 "mission.climb_speed_mps=0.5", "control.objective.leader_gain_n_per_m=3.0"):
+        assert settings_digest(load_config(LEADER, (same,))) == digest, same
+    two = (settings_digest(load_config(LEADER, (f"mission.takeoff_altitude_m={z}",)))
+           for z in ("2", "2.0"))
+    assert len(set(two)) == 1  # an integer in TOML is the same number
+    shared = team_settings(load_config(LEADER))
+    assert shared["team.members"] == ["follower", "leader"]
+    assert shared["commands"]["geofence"]["min_enu_m"] == [-3.0, -3.0, 0.0]
