@@ -1,14 +1,16 @@
 """Lifecycle and fail-safe decisions of one companion, as a pure function of time and inputs.
 
 `step(state, obs, params) -> (state, decision)` holds every rule of DESIGN.md §7 and issue 5:
-pre-flight checks gate the take-off; each phase has a timeout and a log line; stale neighbours
-drop their objective terms; stale own mocap means damping on the autopilot's velocity (as does
-an own velocity estimate that has just restarted), then a
-landing (stale data is fresh again once within its threshold for `fresh_again_after_s`); a mocap
-body received at a rate outside the band in flight is a warning (degraded health, logged and
-published); a lost teammate means every survivor descends at the same rate; a lost autopilot
-link means stop commanding. No I/O: the runtime feeds observations and carries out the
-decision, and log replay can feed the same observations back and get the same decisions.
+pre-flight checks gate the take-off, and so does every teammate's team-settings digest (one
+that differs from ours is a refusal, one not yet published a teammate not ready); each phase
+has a timeout and a log line; stale neighbours drop their objective terms; stale own mocap
+means damping on the autopilot's velocity (as does an own velocity estimate that has just
+restarted), then a landing (stale data is fresh again once within its threshold for
+`fresh_again_after_s`); a mocap body received at a rate outside the band in flight is a warning
+(degraded health, logged and published); a lost teammate means every survivor descends at the
+same rate; a lost autopilot link means stop commanding. No I/O: the runtime feeds observations
+and carries out the decision, and log replay can feed the same observations back and get the
+same decisions.
 
 Phases, in order: preflight → streaming → engaging → arming → waiting_team → takeoff → active →
 landing → disarming → landed. Terminal: landed, refused (a check failed, never took off; through
@@ -50,6 +52,7 @@ READY_PHASES = frozenset({Phase.WAITING_TEAM, Phase.TAKEOFF, Phase.ACTIVE})
 # through the enum's metaclass (~0.1-0.2 µs, unspecialised).
 _CLIMBING_OR_ACTIVE = frozenset({Phase.TAKEOFF, Phase.ACTIVE})
 _ARMING_STEPS = frozenset({Phase.STREAMING, Phase.ENGAGING, Phase.ARMING, Phase.WAITING_TEAM})
+_BEFORE_TAKEOFF = _ARMING_STEPS | {Phase.PREFLIGHT}
 _NO_NAMES: frozenset[str] = frozenset()
 
 # Longest hysteresis dwell accepted (`SupervisorParams.fresh_again_after_s`), s.
@@ -131,6 +134,9 @@ class Observation:
     neighbour_ages_s: tuple[tuple[str, float | None], ...] = ()
     teammates_alive: tuple[tuple[str, bool], ...] = ()  # liveliness per configured teammate
     teammate_phases: tuple[tuple[str, str], ...] = ()  # last published phase per teammate
+    # Before take-off every teammate's published team-settings digest must equal ours.
+    settings_digest: str = ""  # ours (coop_fc.app.config.settings_digest)
+    teammate_digests: tuple[tuple[str, str | None], ...] = ()  # last published; None: none yet
     connect_problems: tuple[str, ...] = ()  # identity / parameter checks done at connect
     link_problem: str = ""  # found later on the link (a second autopilot with our system id)
     command_pending: bool = False
@@ -381,6 +387,8 @@ def _advance(
                 events,
             )
         return state
+    if phase in _BEFORE_TAKEOFF and (differ := _settings_differ(obs)):
+        return _refuse(state, obs, differ, events)
     if phase == Phase.PREFLIGHT:
         problems = _preflight_problems(obs, params)
         if obs.connect_problems:
@@ -421,11 +429,15 @@ def _advance(
             return _go(state, Phase.ARMING, now, "disarmed while waiting: re-arming", events)
         waiting = [n for n, p in obs.teammate_phases if p not in READY_PHASES]
         gone = [n for n, alive in obs.teammates_alive if not alive]
-        if not waiting and not gone:
+        undigested = [n for n, d in obs.teammate_digests if d is None]
+        if not waiting and not gone and not undigested:
             return _go(state, Phase.TAKEOFF, now, "every teammate armed: common take-off", events)
         if elapsed > params.team_timeout_s:
-            who = ", ".join(sorted(set(waiting) | set(gone)))
-            return _refuse(state, obs, f"teammates not ready: {who}", events)
+            who = ", ".join(sorted(set(waiting) | set(gone) | set(undigested)))
+            why = (
+                f" (no team-settings digest yet from {', '.join(undigested)})" if undigested else ""
+            )
+            return _refuse(state, obs, f"teammates not ready: {who}{why}", events)
         return state
     if phase == Phase.DISARMING:
         then = state.after_disarm
@@ -502,6 +514,22 @@ def _preflight_problems(obs: Observation, params: SupervisorParams) -> list[str]
     if age is None or age > params.fused_estimate_timeout_s:
         problems.append("no fused position estimate from the autopilot (LOCAL_POSITION_NED)")
     return problems
+
+
+def _settings_differ(obs: Observation) -> str:
+    """Why we may not fly with the team: the teammates whose published team-settings digest
+    differs from ours ("" when none does; one that has published none is only not ready)."""
+    ours = obs.settings_digest
+    differ = sorted((n, d) for n, d in obs.teammate_digests if d is not None and d != ours)
+    if not differ:
+        return ""
+    who = ", ".join(n for n, _ in differ)
+    digests = ", ".join(f"{n} {d}" for n, d in differ)
+    return (
+        f"team settings differ from teammate{'s' if len(differ) > 1 else ''} {who} (settings "
+        f"digest {digests}, ours {ours}): the team's companions must configure the same shared "
+        "settings (each logs them at start as 'team settings'; docs/operator.md)"
+    )
 
 
 def _ack_text(obs: Observation, command: Command) -> str:

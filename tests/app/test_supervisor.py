@@ -457,3 +457,48 @@ def test_the_rate_watch_ends_silently_on_the_ground():
     f.run(1.2, mocap_rates_hz=slow)
     assert f.state.phase == Phase.DISARMING and f.state.off_rate_bodies == frozenset()
     assert not any("back inside the rate band" in e for e in f.events())
+
+
+OURS, THEIRS = "0123456789ab", "ba9876543210"
+
+
+def test_a_teammate_with_other_team_settings_is_refused_naming_it():
+    f = Flight()
+    f.world.update(settings_digest=OURS, teammate_digests=(("leader", THEIRS),))
+    assert f.run(0.05).phase == Phase.REFUSED
+    assert f.state.reason.startswith("team settings differ from teammate leader (")
+    assert f"settings digest leader {THEIRS}, ours {OURS}" in f.state.reason
+    assert f.commands() == []
+
+
+def test_a_settings_digest_that_differs_once_armed_disarms_and_refuses():
+    f = armed_waiting_for_the_leader()
+    f.world.update(settings_digest=OURS, teammate_digests=(("leader", THEIRS),))
+    assert f.run(0.05).phase == Phase.DISARMING and "team settings differ" in f.state.reason
+    f.world.update(armed=False)
+    assert f.run(0.05).phase == Phase.REFUSED
+
+
+def test_teammates_with_the_same_team_settings_take_off():
+    f = Flight()
+    f.world.update(settings_digest=OURS, teammate_digests=(("leader", OURS),))
+    take_off(f)
+
+
+def test_a_teammate_without_a_settings_digest_is_not_ready_not_different():
+    f = armed_waiting_for_the_leader()
+    f.world.update(teammate_phases=(("leader", "waiting_team"),), settings_digest=OURS,
+                   teammate_digests=(("leader", None),))
+    assert f.run(P.team_timeout_s - 1.0).phase == Phase.WAITING_TEAM
+    f.run(1.0)
+    assert f.state.phase == Phase.DISARMING
+    assert f.state.reason == ("teammates not ready: leader (no team-settings digest yet from "
+                              "leader)")
+
+
+def test_a_settings_digest_that_differs_in_flight_changes_nothing():
+    f = Flight()
+    f.world.update(settings_digest=OURS, teammate_digests=(("leader", OURS),))
+    fly_to_active(f)
+    d = f.run(1.0, teammate_digests=(("leader", THEIRS),))
+    assert d.phase == Phase.ACTIVE and d.events == () and d.health == "ok"
