@@ -41,7 +41,7 @@ from coop_fc.adapters.link import (
 from coop_fc.adapters.natnet_source import MocapError, MocapSample, NatNetSource
 from coop_fc.adapters.team_link import TeamLink
 from coop_fc.app import records, supervisor
-from coop_fc.app.config import CompanionConfig
+from coop_fc.app.config import CompanionConfig, describe_team_settings, settings_digest
 from coop_fc.app.control import agent_params, failsafe_params, final_guard, idle_setpoint
 from coop_fc.app.supervisor import Decision, Observation, Phase, SupervisorState
 from coop_fc.bus.command_check import GateState, Verdict, altitude_in_force
@@ -140,6 +140,7 @@ class _Loop:
     land_requested: bool = False
     land_reason: str = ""
     teammate_phases: dict[str, str] = dataclasses.field(default_factory=dict)
+    teammate_digests: dict[str, str | None] = dataclasses.field(default_factory=dict)
     last_forward_s: float = -math.inf
     last_forwarded_sample_s: float | None = None
     last_state_s: float = -math.inf
@@ -211,6 +212,7 @@ class Companion:
                 _us(clock()), self.state.controller
             )
         self.filter_params = velocity_filter.VelocityFilterParams()
+        self.settings_digest = settings_digest(cfg)
         self.connect_problems: tuple[str, ...] = ()
         self.worker: CommandWorker | None = None
 
@@ -220,6 +222,8 @@ class Companion:
         """Link, identity, autopilot parameters, mocap bodies: the problems found (empty = ok)."""
         cfg = self.cfg
         problems: list[str] = []
+        # What teammates compare (by digest) before take-off: the operator's diff of two.
+        self.event(f"team settings {self.settings_digest}: {describe_team_settings(cfg)}")
         self.event(f"connecting to the autopilot on {cfg.link.url}")
         try:
             identity = self.link.connect(cfg.link.connect_timeout_s)
@@ -472,6 +476,7 @@ class Companion:
         for state in self.team.poll_states():
             if state.agent_id != self.cfg.vehicle.id:
                 st.teammate_phases[state.agent_id] = state.mode
+                st.teammate_digests[state.agent_id] = state.settings_digest
         if self.gate is not None:
             st.tick_s = now
             self.gate.poll(current_enu_m=self._leader_position(own))
@@ -553,7 +558,7 @@ class Companion:
         alive = self.team.poll_alive() if self.team is not None else set(teammates)
         worker = self.worker
         result = worker.last_result if worker is not None else None
-        # `record`: a 22-field frozen dataclass's __init__ costs more than the rest of the tick.
+        # `record`: a large frozen dataclass's __init__ costs more than the rest of the tick.
         return record(
             Observation,
             {
@@ -579,6 +584,10 @@ class Companion:
                 ),
                 "teammate_phases": tuple(
                     zip(teammates, map(st.teammate_phases.get, teammates, _UNKNOWN), strict=True)
+                ),
+                "settings_digest": self.settings_digest,
+                "teammate_digests": tuple(
+                    zip(teammates, map(st.teammate_digests.get, teammates), strict=True)
                 ),
                 "connect_problems": self.connect_problems,
                 "link_problem": tel.identity_conflict,
@@ -733,6 +742,7 @@ class Companion:
                 velocity_enu_mps=velocity,
                 force_enu_n=out.force_enu_n if out is not None else (0.0, 0.0, 0.0),
                 reference_enu_m=st.reference_enu_m,
+                settings_digest=self.settings_digest,
             )
         )
 

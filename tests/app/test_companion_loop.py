@@ -12,15 +12,16 @@ import pytest
 
 from coop_fc.adapters.link import MAV_CMD_COMPONENT_ARM_DISARM, CommandResult, Telemetry
 from coop_fc.adapters.natnet_source import MocapSample
-from coop_fc.app.companion import EXIT_HANDED_BACK, EXIT_LANDED, Companion
-from coop_fc.app.config import load_config
+from coop_fc.app.companion import EXIT_HANDED_BACK, EXIT_LANDED, EXIT_REFUSED, Companion
+from coop_fc.app.config import load_config, settings_digest
 from coop_fc.app.control import idle_setpoint
-from coop_fc.bus.schema import StatusEvent
+from coop_fc.bus.schema import AgentState, StatusEvent
 from coop_fc.core import quat
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError
 
 CONFIG = Path(__file__).parents[2] / "configs" / "companions" / "thesis-leader.toml"
+FOLLOWER_CONFIG = CONFIG.with_name("thesis-follower.toml")
 PX4_OFFBOARD = 6 << 16
 ARM_ACK_S = 0.6
 
@@ -198,3 +199,60 @@ def test_a_flight_log_error_is_said_once_and_published_and_the_flight_goes_on(
     with pytest.raises(LogWriterError, match="not written"):
         writer.close()
 
+
+
+class TeamWithFollower(Team):
+    """The bus with the follower alive, armed and waiting, publishing `digest`; keeps the
+    states the companion publishes."""
+
+    def __init__(self, digest: str) -> None:
+        super().__init__()
+        self.digest = digest
+        self.states: list[AgentState] = []
+
+    def poll_states(self) -> list[object]:
+        return [AgentState("follower", 1, time.time(), "follower", "waiting_team", "ok",
+                           (1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 14.7),
+                           settings_digest=self.digest)]
+
+    def poll_alive(self) -> set[str]:
+        return {"follower"}
+
+    def publish_state(self, state: AgentState) -> None:  # type: ignore[override]
+        self.states.append(state)
+
+
+def test_a_follower_configured_with_another_take_off_altitude_is_refused_before_arming():
+    ap = ScriptedAutopilot()
+    cfg = load_config(CONFIG)
+    theirs = settings_digest(load_config(FOLLOWER_CONFIG, ("mission.takeoff_altitude_m=1.5",)))
+    team = TeamWithFollower(theirs)
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    assert c.loop(threading.Event()) == EXIT_REFUSED
+    reason = c.state.supervisor.reason
+    assert reason.startswith("team settings differ from teammate follower (settings digest "
+                             f"follower {theirs}, ours {settings_digest(cfg)})")
+    assert ap.commands == [] and not ap.armed
+    refusals = [e.reason for e in team.statuses if e.code == "refused"]
+    assert refusals == [f"preflight → refused: {reason}"]
+    assert team.states and {s.settings_digest for s in team.states} == {settings_digest(cfg)}
+
+
+def test_a_follower_with_the_same_team_settings_takes_off_with_us():
+    ap = ScriptedAutopilot()
+    cfg = load_config(CONFIG)
+    assert settings_digest(load_config(FOLLOWER_CONFIG)) == settings_digest(cfg)
+    team = TeamWithFollower(settings_digest(cfg))
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    stop = threading.Event()
+
+    def operator() -> None:  # lands once the common take-off began
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and c.state.supervisor.phase != "takeoff":
+            time.sleep(0.01)
+        stop.set()
+
+    threading.Thread(target=operator, daemon=True).start()
+    assert c.loop(stop) == EXIT_LANDED
+    assert any(e.code == "takeoff" and "common take-off" in e.reason for e in team.statuses)
+    assert ("arm", True) in ap.commands and ("disarm", False) in ap.commands
