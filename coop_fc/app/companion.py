@@ -248,9 +248,9 @@ class Companion:
         elif wrong_type := check_vehicle_type(self.flavour, identity.vehicle_type):
             problems.extend(wrong_type)
         else:
-            found = self.flavour.check_params(self.link, cfg.checks)
-            problems.extend(found)
-            if not found:
+            param_problems = self.flavour.check_params(self.link, cfg.checks)
+            problems.extend(param_problems)
+            if not param_problems:
                 self.event(
                     "autopilot fail-safe parameters match the profile: "
                     + self.flavour.describe_profile(cfg.checks)

@@ -145,9 +145,9 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
     extra: dict[str, Any] = {}
     for log in logs:
         if log.role == "sitl-truth":
-            a, e = _truth_series(log)
-            agents += a
-            extra.update(e)
+            truth_agents, truth_extra = _truth_series(log)
+            agents += truth_agents
+            extra.update(truth_extra)
         elif log.has(TOPIC_INPUTS):
             agents.append(_companion_series(log))
         else:

@@ -218,8 +218,8 @@ def replay_log(
         topic = r.topic
         if topic == TOPIC_INPUTS:
             if params is None or state is None:
-                missing = "params" if params is None else "controller state"
-                raise ReplayError(f"{log.path}: a tick before any logged {missing}")
+                absent = "params" if params is None else "controller state"
+                raise ReplayError(f"{log.path}: a tick before any logged {absent}")
             inputs = dec_inputs(loads(r.data))
             state, out = step(state, inputs, params)
             pending = (inputs.time_s, out)
