@@ -213,7 +213,7 @@ def _convert(tp: Any, value: Any, source: str, key: str) -> Any:
             raise ConfigError(source, key, f"must be one of {allowed}, got {value!r}")
         return value
     if dataclasses.is_dataclass(tp):
-        return load(tp, value, source=source, prefix=key)
+        return load(typing.cast(type, tp), value, source=source, prefix=key)
     if origin in (tuple, list):
         if not isinstance(value, list | tuple):
             raise ConfigError(source, key, f"expected an array, got {_kind(value)}")

@@ -187,7 +187,8 @@ def _dataclass_encoder(cls: type) -> Encoder:
 
 def _dynamic_encode(value: Any) -> Any:
     """Encoder for a multi-arm union: dispatch on the runtime type."""
-    return encoder(type(value))(value)
+    tp: type = type(value)  # plain `type`: mypy takes a `type[Any]` for unhashable
+    return encoder(tp)(value)
 
 
 @cache
@@ -353,12 +354,14 @@ def _record_maker(cls: type) -> Callable[[dict[str, Any]], Any]:
 
 def to_jsonable(obj: Any) -> Any:
     """JSON-compatible data for dataclass instance `obj`."""
-    return encoder(type(obj))(obj)
+    tp: type = type(obj)  # plain `type`, as in `_dynamic_encode`
+    return encoder(tp)(obj)
 
 
 def from_jsonable(cls: type[Any], data: Any) -> Any:
     """Rebuild an instance of dataclass `cls` from `to_jsonable` output (or its JSON parse)."""
-    return decoder(cls)(data)
+    tp: type = cls  # plain `type`, as in `_dynamic_encode`
+    return decoder(tp)(data)
 
 
 Matcher = Callable[[Any, Any], bool]
@@ -486,7 +489,8 @@ def dumps(data: Any) -> bytes:
     return text.encode()
 
 
-_SCAN = json.JSONDecoder().scan_once
+# Set by `JSONDecoder.__init__`, but absent from the standard library's stubs.
+_SCAN: Callable[[str, int], tuple[Any, int]] = json.JSONDecoder().scan_once  # type: ignore[attr-defined]
 
 
 def loads(payload: bytes | str) -> Any:
@@ -529,17 +533,18 @@ def json_schema(tp: Any) -> dict[str, Any]:
             "required": ["type", "value"],
         }
     if dataclasses.is_dataclass(tp):
-        hints = _hints(typing.cast(type, tp))
-        fields = dataclasses.fields(tp)
+        cls = typing.cast(type, tp)
+        hints = _hints(cls)
+        fields = dataclasses.fields(cls)
         schema: dict[str, Any] = {
             "type": "object",
-            "title": tp.__qualname__,
+            "title": cls.__qualname__,
             "properties": {f.name: json_schema(hints[f.name]) for f in fields},
             "required": [f.name for f in fields],
             "additionalProperties": False,
         }
-        doc = (tp.__doc__ or "").strip().splitlines()
-        if doc and not doc[0].startswith(tp.__name__ + "("):
+        doc = (cls.__doc__ or "").strip().splitlines()
+        if doc and not doc[0].startswith(cls.__name__ + "("):
             schema["description"] = doc[0]
         return schema
     origin = typing.get_origin(tp)

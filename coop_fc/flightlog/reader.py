@@ -264,7 +264,8 @@ class FlightLog:
 
     def decoded(self, topic: str, cls: type[Any]) -> list[tuple[int, Any]]:
         """(log_time_us, record) pairs of one topic rebuilt as `cls` instances, exactly."""
-        dec = codec.decoder(cls)
+        tp: type = cls  # plain `type`: mypy takes a `type[Any]` for unhashable
+        dec = codec.decoder(tp)
         out = []
         for r in self.topic_records(topic):
             try:
