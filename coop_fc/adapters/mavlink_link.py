@@ -552,7 +552,7 @@ class MavlinkLink:
         """The frame sequence number, shared with pymavlink's encoder (caller holds the send
         lock)."""
         tx = self._tx
-        seq = tx.seq
+        seq: int = tx.seq  # pymavlink is untyped; its encoder's sequence is an int
         tx.seq = (seq + 1) & 0xFF
         return seq
 

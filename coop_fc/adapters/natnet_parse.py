@@ -27,7 +27,7 @@ from natnet.packet_buffer import PacketBuffer
 _STRUCTS: dict[str, struct.Struct] = {}
 
 
-class CachedVersion(natnet.Version):
+class CachedVersion(natnet.Version):  # type: ignore[misc]  # natnet is untyped
     """A protocol version whose comparisons with another version are worked out once."""
 
     def __init__(self, version: natnet.Version) -> None:
@@ -44,16 +44,16 @@ class CachedVersion(natnet.Version):
             order = self._order[theirs] = (a > b) - (a < b)
         return order
 
-    def __ge__(self, other: natnet.Version) -> bool:  # type: ignore[override]
+    def __ge__(self, other: natnet.Version) -> bool:
         return self._compare(other) >= 0
 
-    def __gt__(self, other: natnet.Version) -> bool:  # type: ignore[override]
+    def __gt__(self, other: natnet.Version) -> bool:
         return self._compare(other) > 0
 
-    def __le__(self, other: natnet.Version) -> bool:  # type: ignore[override]
+    def __le__(self, other: natnet.Version) -> bool:
         return self._compare(other) <= 0
 
-    def __lt__(self, other: natnet.Version) -> bool:  # type: ignore[override]
+    def __lt__(self, other: natnet.Version) -> bool:
         return self._compare(other) < 0
 
     def __eq__(self, other: object) -> bool:
@@ -67,7 +67,7 @@ class CachedVersion(natnet.Version):
         return self._compare(other) != 0
 
 
-class CachedBuffer(PacketBuffer):
+class CachedBuffer(PacketBuffer):  # type: ignore[misc]  # natnet is untyped
     """`PacketBuffer` reading each value with a `struct.Struct` made once per format string."""
 
     def read(self, data_type: struct.Struct | str) -> tuple[Any, ...]:

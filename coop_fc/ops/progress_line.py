@@ -8,7 +8,7 @@ import sys
 import time
 from collections.abc import Callable
 from types import TracebackType
-from typing import TextIO
+from typing import NoReturn, TextIO
 
 from tqdm import tqdm
 
@@ -28,7 +28,7 @@ class ProgressLine:
         self._clock = clock
         self._last: tuple[int, str] | None = None
         self._last_s = -float("inf")
-        self._bar: tqdm | None = None
+        self._bar: tqdm[NoReturn] | None = None
         if self._stream.isatty():
             self._bar = tqdm(total=self._total, unit="step", desc=mission.name, file=self._stream,
                              bar_format="{desc} {n_fmt}/{total_fmt} [{elapsed}] {postfix}")
