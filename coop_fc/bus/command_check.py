@@ -73,8 +73,9 @@ class GateState:
     """What the check remembers: last accepted seq per sender and the references in force.
 
     `altitudes_m` maps agent id (or "*", every agent without an entry) to its altitude reference
-    (ENU z, m); an accepted goto sets the leader's. A companion seeds the spacing and its own
-    altitude with what it flies before any command.
+    (ENU z, m); an accepted goto sets the leader's. A companion seeds the spacing and the "*"
+    altitude with the team's configured spacing and take-off altitude, so every agent's gate
+    starts from the same state.
     """
 
     last_seq: dict[str, int] = field(default_factory=dict)
