@@ -586,7 +586,8 @@ class Companion:
                     zip(teammates, map(st.teammate_phases.get, teammates, _UNKNOWN), strict=True)
                 ),
                 "settings_digest": self.settings_digest,
-                "teammate_digests": tuple(
+                # Compared before take-off only: not built on the flying ticks.
+                "teammate_digests": () if airborne else tuple(
                     zip(teammates, map(st.teammate_digests.get, teammates), strict=True)
                 ),
                 "connect_problems": self.connect_problems,
