@@ -100,9 +100,8 @@ class Mission:
         self._ramp.validate()
         self._land_ramp.validate()
         names = [v.name for v in sc.vehicles]
-        self.leader = names.index(sc.controller.objective.leader)
-        """Index of the leader among the scenario's vehicles."""
-        x, y, z = loaded.world.start_enu_m[self.leader]
+        leader = names.index(sc.controller.objective.leader)
+        x, y, z = loaded.world.start_enu_m[leader]
         self._ground_z = z
         self.reference: Vec3 = (x, y, z)
         self.phase = "takeoff"
@@ -188,9 +187,12 @@ class RunResult:
     trace: Trace
     duration_s: float
     phase_times_s: dict[str, float]
-    completed: bool
-    """The mission reached its end (landed, or its last hold without landing) before
-    `max_duration_s` cut the run off."""
+
+    @property
+    def completed(self) -> bool:
+        """The mission reached its end (landed, or its last hold without landing) before
+        `max_duration_s` cut the run off."""
+        return "landed" in self.phase_times_s or "done" in self.phase_times_s
 
 
 def run(
@@ -266,16 +268,20 @@ def run(
                 observed_stamp_s = mocap.stamp_s
                 for i, agent in enumerate(agents):
                     agent.observe(observed_stamp_s, seen_p[i])
-            on_ground = all(world.vehicle_on_ground(i) for i in range(n))
             mission.update(t, control_every * dt, landed_since is not None
                            and t - landed_since >= LANDED_HOLD_S)
             if mission.phase not in phase_times:
                 phase_times[mission.phase] = t
-            # The leader's reference against the leader's height, wherever it is listed: with
-            # other leg heights or reference offsets, another vehicle's height says nothing.
-            lead = mission.leader
-            below = agents[lead].reference_for(mission.reference)[2] < truth[lead].position_enu_m[2]
-            if mission.phase == "land" and on_ground and below:
+            # Landed: every vehicle on the floor and the leader's reference below the leader's
+            # height, wherever it is listed (with other leg heights or reference offsets,
+            # another vehicle's height says nothing).
+            lead = agents[0].leader_index
+            if (
+                mission.phase == "land"
+                and all(world.vehicle_on_ground(i) for i in range(n))
+                and agents[lead].reference_for(mission.reference)[2]
+                < truth[lead].position_enu_m[2]
+            ):
                 landed_since = t if landed_since is None else landed_since
             else:
                 landed_since = None
@@ -326,8 +332,7 @@ def run(
         if progress is not None and world.time_s >= next_progress:
             progress(world.time_s)
             next_progress += 1.0
-    completed = mission.phase in ("landed", "done")
-    return RunResult(loaded, trace, world.time_s, phase_times, completed)
+    return RunResult(loaded, trace, world.time_s, phase_times)
 
 
 def _record(
