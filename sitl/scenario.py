@@ -13,7 +13,7 @@ from typing import Literal
 
 from coop_fc import typed_config
 from coop_fc.core import controller_settings
-from coop_fc.core.checks import require_non_negative, require_positive
+from coop_fc.core.checks import is_whole_multiple, require_non_negative, require_positive
 from coop_fc.core.load_share import LoadShareError, load_shares
 from coop_fc.core.objective_catalogue import ObjectiveSpec
 from coop_fc.typed_config import ConfigError
@@ -58,8 +58,8 @@ class SimSection:
         # The lockstep runs control and the inner loop every k-th physics step.
         for name, rate in (("control_rate_hz", self.control_rate_hz),
                            ("inner_loop.rate_hz", self.inner_loop.rate_hz)):
-            steps = 1.0 / (rate * self.step_s)
-            if abs(steps - round(steps)) > 1e-9 * steps:
+            if not is_whole_multiple(1.0 / rate, self.step_s):
+                steps = 1.0 / (rate * self.step_s)
                 raise ValueError(
                     f"{name} = {rate} Hz is not a whole number of physics steps "
                     f"(1/(rate step_s) = {steps:.4g} with step_s = {self.step_s} s)"

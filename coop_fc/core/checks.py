@@ -19,3 +19,9 @@ def require_non_negative(obj: object, *keys: str) -> None:
         value = getattr(obj, key)
         if not (value >= 0.0 and math.isfinite(value)):
             raise ValueError(f"{key} must be >= 0 and finite, got {value}")
+
+
+def is_whole_multiple(value: float, step: float) -> bool:
+    """True when `value` is a whole number of `step`s, to rounding (a relative 1e-9)."""
+    ratio = value / step
+    return abs(ratio - round(ratio)) <= 1e-9 * max(1.0, ratio)

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from coop_fc.core.checks import is_whole_multiple
 from coop_fc.typed_config import ConfigError, apply_overrides, load, read_toml
 
 SCHEMA_VERSION = 1
@@ -38,12 +39,6 @@ def _schema(version: int) -> None:
         raise ValueError(
             f"schema_version {version} is not supported (this is {SCHEMA_VERSION})"
         )
-
-
-def _whole_steps(value: float, step: float) -> bool:
-    """True when `value` is a whole number of `step`s (to rounding)."""
-    ratio = value / step
-    return abs(ratio - round(ratio)) <= 1e-9 * max(1.0, ratio)
 
 
 # ----------------------------------------------------------------------------- chapter 3 (PVTOL)
@@ -127,9 +122,9 @@ class PvtolSim:
         )
         if self.integration_step_s > self.log_step_s:
             raise ValueError("sim.integration_step_s must not exceed sim.log_step_s")
-        if not _whole_steps(self.log_step_s, self.integration_step_s):
+        if not is_whole_multiple(self.log_step_s, self.integration_step_s):
             raise ValueError("sim.log_step_s must be a whole number of sim.integration_step_s")
-        if not _whole_steps(self.t_final_s, self.log_step_s):
+        if not is_whole_multiple(self.t_final_s, self.log_step_s):
             raise ValueError("sim.t_final_s must be a whole number of sim.log_step_s")
 
 
@@ -151,7 +146,7 @@ class PvtolExample:
         _positive("<root>", gravity_m_s2=self.gravity_m_s2)
         if self.initial.thrust_n <= 0.0:
             raise ValueError("initial.thrust_n must be positive: u = 0 is the law's singularity")
-        if not _whole_steps(self.crosswind.hold_s, self.sim.integration_step_s):
+        if not is_whole_multiple(self.crosswind.hold_s, self.sim.integration_step_s):
             raise ValueError("crosswind.hold_s must be a whole number of sim.integration_step_s")
 
 
