@@ -33,8 +33,14 @@ def test_positive_gains_that_make_an_unstable_chain_are_rejected() -> None:
         load_params("pvtol", overrides=("gains.k_tra=[10.0, 1.0, 1.0, 1.0]",))
 
 
-def test_the_shipped_gains_pass_the_hurwitz_check() -> None:
-    assert load_params("pvtol").gains.k_tra[1] == pytest.approx(2.91712925)
+def test_the_shipped_gains_make_hurwitz_chains_by_routh() -> None:
+    # Routh for s⁴ + a3 s³ + a2 s² + a1 s + a0: every a > 0, a3 a2 > a1, a3 a2 a1 > a1² + a3² a0;
+    # an independent check of what the loader accepts with its roots.
+    gains = load_params("pvtol").gains
+    for a0, a1, a2, a3 in (gains.k_tra, gains.k_alt):
+        assert min(a0, a1, a2, a3) > 0.0
+        assert a3 * a2 > a1
+        assert a3 * a2 * a1 > a1 * a1 + a3 * a3 * a0
 
 
 def test_a_run_that_diverges_is_one_line_and_exit_1(tmp_path: Path,
