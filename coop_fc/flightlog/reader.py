@@ -334,7 +334,7 @@ def _to_array(values: list[Any]) -> np.ndarray:
 
 
 def _is_numberish(v: Any) -> bool:
-    return v is None or isinstance(v, int | float) or v in codec.NON_FINITE
+    return v is None or isinstance(v, bool) or codec.is_number(v)
 
 
 def not_a_file(path: Path) -> str:
