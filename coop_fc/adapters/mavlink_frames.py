@@ -19,52 +19,44 @@ from typing import Any
 
 _MAGIC_V2 = 0xFD
 _REVERSE8 = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
-_REVERSE16_HI = [int(f"{b:08b}"[::-1], 2) for b in range(256)]
 _crc_hqx = binascii.crc_hqx
-
-
-def x25_crc(data: bytes) -> int:
-    """MAVLink's CRC-16/MCRF4XX of `data` (the CRC_EXTRA byte included by the caller)."""
-    c = _crc_hqx(data.translate(_REVERSE8), 0xFFFF)
-    return (_REVERSE16_HI[c & 0xFF] << 8) | _REVERSE16_HI[c >> 8]
 
 
 class FrameEncoder:
     """Frames one message type: `frame(seq, *fields)` with the fields in wire order
     (`msg_class.ordered_fieldnames`, arrays flattened) → the datagram bytes.
 
-    A payload that ends in a non-zero byte keeps its full length, so its header depends on the
-    sequence number alone: the 256 headers and the checksum state after each are computed once,
-    and framing is one pack, one checksum over the payload and two joins.
+    MAVLink 2 drops the payload's trailing zero bytes, so a header depends on the trimmed
+    payload's length and the sequence number alone: each header met and the checksum state after
+    it are computed once and kept (at most 256 per length; a message type's payloads mostly
+    trim to one or two lengths), and framing is one pack, one strip, one checksum over the
+    payload and two joins.
     """
 
-    __slots__ = ("_extra", "_full_crcs", "_full_headers", "_head", "_pack", "_tail")
+    __slots__ = ("_extra", "_head", "_headers", "_pack")
 
     def __init__(self, msg_class: Any, sysid: int, compid: int) -> None:
-        layout = struct.Struct(msg_class.unpacker.format)
-        self._pack = layout.pack
+        self._pack = struct.Struct(msg_class.unpacker.format).pack
         msgid = int(msg_class.id)
         # Bytes after (len, incompat, compat, seq): sysid, compid, 24-bit message id.
         self._head = bytes((sysid, compid, msgid & 0xFF, (msgid >> 8) & 0xFF, msgid >> 16))
-        self._tail = bytes((int(msg_class.crc_extra),))
-        self._extra = self._tail.translate(_REVERSE8)
-        size = layout.size
-        self._full_headers = tuple(
-            bytes((_MAGIC_V2, size, 0, 0, seq)) + self._head for seq in range(256)
-        )
-        self._full_crcs = tuple(
-            _crc_hqx(header[1:].translate(_REVERSE8), 0xFFFF) for header in self._full_headers
-        )
+        self._extra = bytes((int(msg_class.crc_extra),)).translate(_REVERSE8)
+        self._headers: dict[int, tuple[bytes, int]] = {}  # length << 8 | seq → header, CRC state
 
     def frame(self, seq: int, *fields: Any) -> bytes:
-        payload = self._pack(*fields)
-        if payload[-1]:
-            # x25_crc(header[1:] + payload + CRC_EXTRA), continued from the header's state; the
-            # big-endian bytes of the bit-reversed CRC, each bit-reversed, are its wire bytes.
-            c = _crc_hqx(self._extra, _crc_hqx(payload.translate(_REVERSE8), self._full_crcs[seq]))
-            return self._full_headers[seq] + payload + c.to_bytes(2, "big").translate(_REVERSE8)
-        # MAVLink 2 drops the payload's trailing zero bytes (at least one byte stays).
-        payload = payload.rstrip(b"\x00") or b"\x00"
-        body = bytes((len(payload), 0, 0, seq)) + self._head + payload
-        crc = x25_crc(body + self._tail)
-        return bytes((_MAGIC_V2,)) + body + bytes((crc & 0xFF, crc >> 8))
+        payload = self._pack(*fields).rstrip(b"\x00") or b"\x00"  # at least one byte stays
+        key = len(payload) << 8 | seq
+        entry = self._headers.get(key)
+        if entry is None:
+            entry = self._headers[key] = self._header(len(payload), seq)
+        header, state = entry
+        # x25_crc(header[1:] + payload + CRC_EXTRA), continued from the header's state; the
+        # big-endian bytes of the bit-reversed CRC, each bit-reversed, are its wire bytes.
+        c = _crc_hqx(self._extra, _crc_hqx(payload.translate(_REVERSE8), state))
+        return header + payload + c.to_bytes(2, "big").translate(_REVERSE8)
+
+    def _header(self, length: int, seq: int) -> tuple[bytes, int]:
+        """The header of a `length`-byte payload numbered `seq`, and the checksum state after
+        it (the magic byte is not checksummed)."""
+        header = bytes((_MAGIC_V2, length, 0, 0, seq)) + self._head
+        return header, _crc_hqx(header[1:].translate(_REVERSE8), 0xFFFF)

@@ -25,6 +25,7 @@ import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -170,6 +171,9 @@ class MavlinkLink:
         self._vision_frame = FrameEncoder(
             mavlink2.MAVLink_vision_position_estimate_message, sysid, MAV_COMP_ID_ONBOARD_COMPUTER
         ).frame
+        self._odometry_frame = FrameEncoder(
+            mavlink2.MAVLink_odometry_message, sysid, MAV_COMP_ID_ONBOARD_COMPUTER
+        ).frame
         self._timesync_frame = FrameEncoder(
             _TimesyncLayout, sysid, MAV_COMP_ID_ONBOARD_COMPUTER
         ).frame
@@ -300,15 +304,10 @@ class MavlinkLink:
             raise ValueError(f"refusing to send thrust {thrust!r} outside 0..1")
         q_ned_frd = frames.q_enu_flu_to_ned_frd(q_enu_flu)
         self._echo.sent(q_ned_frd, thrust)
-        qw, qx, qy, qz = q_ned_frd
-        with self._send_lock:
-            seq = self._next_seq()
-            self._write(
-                self._attitude_frame(
-                    seq, time_boot_ms & 0xFFFFFFFF, qw, qx, qy, qz, 0.0, 0.0, 0.0, thrust,
-                    self.sysid, MAV_COMP_ID_AUTOPILOT1, ATTITUDE_TYPE_MASK,
-                )
-            )
+        self._send_framed(
+            self._attitude_frame, time_boot_ms & 0xFFFFFFFF, *q_ned_frd, 0.0, 0.0, 0.0, thrust,
+            self.sysid, MAV_COMP_ID_AUTOPILOT1, ATTITUDE_TYPE_MASK,
+        )
 
     def send_mocap(
         self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3 | None, time_usec: int
@@ -338,14 +337,10 @@ class MavlinkLink:
         q_ned_frd = frames.q_enu_flu_to_ned_frd(q_enu_flu)
         if self.mocap_message == "vision_position_estimate" or velocity_enu_mps is None:
             roll, pitch, yaw = quat.to_euler_zyx(q_ned_frd)
-            with self._send_lock:
-                seq = self._next_seq()
-                self._write(
-                    self._vision_frame(
-                        seq, time_usec, p_ned[0], p_ned[1], p_ned[2], roll, pitch, yaw,
-                        *_NAN_COVARIANCE, 0,
-                    )
-                )
+            self._send_framed(
+                self._vision_frame, time_usec, p_ned[0], p_ned[1], p_ned[2], roll, pitch, yaw,
+                *_NAN_COVARIANCE, 0,
+            )
             return
         # Velocity in the body FRD frame (child frame BODY_FRD).
         v_body_frd = frames.flu_to_frd(quat.rotate(quat.conj(q_enu_flu), velocity_enu_mps))
@@ -354,27 +349,12 @@ class MavlinkLink:
             if self.autopilot == "ardupilot"
             else mavlink2.MAV_FRAME_LOCAL_NED
         )
-        msg = self._tx.odometry_encode(
-            time_usec,
-            frame_id,
-            mavlink2.MAV_FRAME_BODY_FRD,
-            p_ned[0],
-            p_ned[1],
-            p_ned[2],
-            list(q_ned_frd),
-            v_body_frd[0],
-            v_body_frd[1],
-            v_body_frd[2],
-            math.nan,
-            math.nan,
-            math.nan,
-            _NAN_COVARIANCE,
-            _NAN_COVARIANCE,
-            0,
-            mavlink2.MAV_ESTIMATOR_TYPE_VISION,
-            0,
+        self._send_framed(
+            self._odometry_frame, time_usec, p_ned[0], p_ned[1], p_ned[2], *q_ned_frd,
+            v_body_frd[0], v_body_frd[1], v_body_frd[2], math.nan, math.nan, math.nan,
+            *_NAN_COVARIANCE, *_NAN_COVARIANCE, frame_id, mavlink2.MAV_FRAME_BODY_FRD,
+            0, mavlink2.MAV_ESTIMATOR_TYPE_VISION, 0,
         )
-        self._send(msg)
 
     def send_heartbeat(self) -> None:
         msg = self._tx.heartbeat_encode(
@@ -547,6 +527,11 @@ class MavlinkLink:
     def _send(self, msg: mavlink2.MAVLink_message) -> None:
         with self._send_lock:
             self._tx.send(msg)
+
+    def _send_framed(self, frame: Callable[..., bytes], *fields: Any) -> None:
+        """A `FrameEncoder` frame of `fields`, numbered in the link's sequence."""
+        with self._send_lock:
+            self._write(frame(self._next_seq(), *fields))
 
     def _next_seq(self) -> int:
         """The frame sequence number, shared with pymavlink's encoder (caller holds the send

@@ -6,9 +6,8 @@ import math
 import random
 
 from pymavlink.dialects.v20 import common as mavlink2
-from pymavlink.generator import mavcrc
 
-from coop_fc.adapters.mavlink_frames import FrameEncoder, x25_crc
+from coop_fc.adapters.mavlink_frames import FrameEncoder
 
 _COV = [math.nan] + [0.0] * 20
 
@@ -19,13 +18,6 @@ class _Capture:
 
     def write(self, data: bytes) -> None:
         self.frames.append(data)
-
-
-def test_crc_matches_pymavlink() -> None:
-    rng = random.Random(1)
-    for n in (0, 1, 7, 40, 255):
-        data = bytes(rng.randrange(256) for _ in range(n))
-        assert x25_crc(data) == mavcrc.x25crc(data).crc
 
 
 def test_frames_equal_pymavlink_and_parse_back() -> None:
@@ -63,14 +55,17 @@ def test_all_zero_payload_keeps_one_byte() -> None:
     assert frame == out.frames[-1] and frame[1] == 1
 
 
-def test_both_framing_paths_equal_pymavlink_for_every_sequence_number() -> None:
-    """A payload ending in a non-zero byte takes the precomputed headers, one ending in zeros is
-    trimmed first: each the same bytes as pymavlink's, seq wrapping through 0..255 twice."""
+def test_every_length_and_sequence_number_equals_pymavlink() -> None:
+    """Payloads trimmed to several lengths (the last bytes zero or not), seq wrapping through
+    0..255 twice: each frame the same bytes as pymavlink's, for the three messages streamed."""
     rng = random.Random(3)
     out = _Capture()
     mav = mavlink2.MAVLink(out, 3, 191)
     attitude = FrameEncoder(mavlink2.MAVLink_set_attitude_target_message, 3, 191).frame
+    vision = FrameEncoder(mavlink2.MAVLink_vision_position_estimate_message, 3, 191).frame
+    odometry = FrameEncoder(mavlink2.MAVLink_odometry_message, 3, 191).frame
     parser = mavlink2.MAVLink(None, 0, 0)
+    lengths: set[int] = set()
     for i in range(512):
         q = [rng.uniform(-1.0, 1.0) for _ in range(4)]
         type_mask = (7, 0, 128, 1)[i % 4]  # the last payload byte: zero → trimmed
@@ -78,5 +73,28 @@ def test_both_framing_paths_equal_pymavlink_for_every_sequence_number() -> None:
         mav.send(mav.set_attitude_target_encode(i, 3, 1, type_mask, q, 0.1, 0.0, 0.0, 0.5))
         frame = attitude(seq, i, *q, 0.1, 0.0, 0.0, 0.5, 3, 1, type_mask)
         assert frame == out.frames[-1]
+        lengths.add(frame[1])
         msg = parser.parse_char(frame)
         assert msg is not None and (msg.get_seq(), msg.type_mask) == (seq, type_mask)
+
+        cov = _COV if i % 3 else [0.0] * 21  # all-zero covariance: trimmed into the pose
+        reset = i % 2
+        seq = mav.seq
+        mav.send(mav.vision_position_estimate_encode(i, 1.0, -2.0, 0.5, 0.1, 0.2, 0.3, cov, reset))
+        frame = vision(seq, i, 1.0, -2.0, 0.5, 0.1, 0.2, 0.3, *cov, reset)
+        assert frame == out.frames[-1]
+        lengths.add(frame[1])
+
+        seq = mav.seq
+        mav.send(mav.odometry_encode(
+            i, 1, 8, 1.0, -2.0, 0.5, q, 0.1, 0.2, 0.3, math.nan, math.nan, math.nan, cov, cov,
+            reset, 3, i % 101,
+        ))
+        frame = odometry(
+            seq, i, 1.0, -2.0, 0.5, *q, 0.1, 0.2, 0.3, math.nan, math.nan, math.nan, *cov, *cov,
+            1, 8, reset, 3, i % 101,
+        )
+        assert frame == out.frames[-1]
+        msg = parser.parse_char(frame)
+        assert msg is not None and (msg.get_seq(), msg.estimator_type) == (seq, 3)
+    assert len(lengths) >= 4
