@@ -136,7 +136,6 @@ class _Loop:
     reference_enu_m: Vec3 | None = None
     mission_altitude_m: float = 0.0
     goto_xy_m: tuple[float, float] | None = None
-    tick_s: float = 0.0  # the current tick's time (the stamp of its command records)
     land_requested: bool = False
     land_reason: str = ""
     teammate_phases: dict[str, str] = dataclasses.field(default_factory=dict)
@@ -182,7 +181,7 @@ class Companion:
         # (the leader's, a follower's) starts from the same state and gives the same verdicts.
         self.gate = None if team is None else CommandGate(
             team.poll_commands, team, cfg.vehicle.id, cfg.commands,
-            leader_id=cfg.control.objective.leader, on_verdict=self._on_verdict,
+            leader_id=cfg.control.objective.leader,
             state=GateState(spacing_m=cfg.control.objective.spacing_m,
                             altitudes_m={"*": takeoff_z}),
         )
@@ -478,15 +477,18 @@ class Companion:
                 st.teammate_phases[state.agent_id] = state.mode
                 st.teammate_digests[state.agent_id] = state.settings_digest
         if self.gate is not None:
-            st.tick_s = now
-            self.gate.poll(current_enu_m=self._leader_position(own))
+            self.gate.poll(
+                current_enu_m=self._leader_position(own),
+                on_verdict=lambda verdict: self._on_verdict(now, verdict),
+            )
 
-    def _on_verdict(self, verdict: Verdict) -> None:
-        """Log a command's verdict (its status event is out) and apply it if accepted."""
+    def _on_verdict(self, now: float, verdict: Verdict) -> None:
+        """Log a command's verdict (its status event is out; the record stamped with the tick's
+        time `now`) and apply it if accepted."""
         kind = verdict.command.kind if verdict.command is not None else None
         if self._command_ch is not None:
             self._command_ch.write(
-                _us(self.state.tick_s),
+                _us(now),
                 records.CommandRecord(verdict.accepted, verdict.code, verdict.reason, kind),
             )
         self.event(f"leader command {verdict.sender}#{verdict.seq}: {verdict.reason}")

@@ -35,28 +35,26 @@ class CommandGate:
     """Checks one agent's received commands and publishes a verdict for each.
 
     `receive` returns the (key, payload) pairs received since its last call (an inbox's
-    `drain_raw`); `state` is what the gate starts from; `on_verdict` sees each verdict after
-    its status event is published and the gate state updated.
+    `drain_raw`); `state` is what the gate starts from.
     """
 
     def __init__(self, receive: Callable[[], list[tuple[str, bytes]]],
                  publisher: StatusPublisher, agent_id: str, limits: CommandLimits, *,
-                 leader_id: str, state: GateState | None = None,
-                 on_verdict: Callable[[Verdict], None] | None = None) -> None:
+                 leader_id: str, state: GateState | None = None) -> None:
         self.agent_id = agent_id
         self.leader_id = leader_id
         self.limits = limits
         self.state = GateState() if state is None else state
         self._receive = receive
         self._publisher = publisher
-        self._on_verdict = on_verdict
 
     def poll(self, *, current_enu_m: Vec3 | None, now_s: float | None = None,
-             ) -> list[LeaderCommand]:
+             on_verdict: Callable[[Verdict], None] | None = None) -> list[LeaderCommand]:
         """Check every command received since the last poll; return the accepted ones in order.
 
         `current_enu_m` is the leader agent's position now (ENU, m), `now_s` the UNIX time
-        (defaults to the wall clock, the clock the senders stamp with).
+        (defaults to the wall clock, the clock the senders stamp with); `on_verdict` sees each
+        verdict after its status event is published and the gate state updated.
         """
         accepted = []
         for _key, raw in self._receive():
@@ -67,8 +65,8 @@ class CommandGate:
             self._publisher.publish_status(verdict_event(
                 verdict, source=self.agent_id, seq=self._publisher.next_seq("status"),
                 stamp_s=t))
-            if self._on_verdict is not None:
-                self._on_verdict(verdict)
+            if on_verdict is not None:
+                on_verdict(verdict)
             if verdict.accepted and verdict.command is not None:
                 accepted.append(verdict.command)
         return accepted
