@@ -33,12 +33,19 @@ import types
 import typing
 from collections.abc import Callable, Mapping
 from functools import cache
-from typing import Any
+from typing import Any, TypeVar
 
 from coop_fc.core.records import record
 
 Encoder = Callable[[Any], Any]
 Decoder = Callable[[Any], Any]
+_T = TypeVar("_T")
+
+
+def _per_type(build: Callable[[Any], _T]) -> Callable[[Any], _T]:
+    """`functools.cache` of `build`, called with any type hint: the cache's stubs take only
+    `Hashable` arguments, and mypy does not count `type[Any]` as one."""
+    return cache(build)
 
 
 class CodecError(ValueError):
@@ -78,7 +85,7 @@ def _tuple_items(tp: Any) -> tuple[list[Any], bool]:
     return args, False
 
 
-@cache
+@_per_type
 def encoder(tp: Any) -> Encoder:
     """A function turning a value of type `tp` into JSON-compatible data (tuples stay tuples)."""
     if tp in (float, int, bool, str, type(None), Any):
@@ -187,11 +194,10 @@ def _dataclass_encoder(cls: type) -> Encoder:
 
 def _dynamic_encode(value: Any) -> Any:
     """Encoder for a multi-arm union: dispatch on the runtime type."""
-    tp: type = type(value)  # plain `type`: mypy takes a `type[Any]` for unhashable
-    return encoder(tp)(value)
+    return encoder(type(value))(value)
 
 
-@cache
+@_per_type
 def decoder(tp: Any) -> Decoder:
     """A function turning JSON data back into a value of type `tp`, exactly."""
     if tp is float:
@@ -354,14 +360,12 @@ def _record_maker(cls: type) -> Callable[[dict[str, Any]], Any]:
 
 def to_jsonable(obj: Any) -> Any:
     """JSON-compatible data for dataclass instance `obj`."""
-    tp: type = type(obj)  # plain `type`, as in `_dynamic_encode`
-    return encoder(tp)(obj)
+    return encoder(type(obj))(obj)
 
 
 def from_jsonable(cls: type[Any], data: Any) -> Any:
     """Rebuild an instance of dataclass `cls` from `to_jsonable` output (or its JSON parse)."""
-    tp: type = cls  # plain `type`, as in `_dynamic_encode`
-    return decoder(tp)(data)
+    return decoder(cls)(data)
 
 
 Matcher = Callable[[Any, Any], bool]
@@ -409,7 +413,7 @@ def _gather_source(plan: list[tuple[str, str]]) -> str:
 _FLOAT = {float}
 
 
-@cache
+@_per_type
 def matcher(tp: Any) -> Matcher | None:
     """For dataclass type `tp`, a test `match(obj, data)` that `obj` encodes to exactly the JSON
     `data` was parsed from (`dumps(encoder(tp)(obj)) == dumps(data)`) without writing any text:
@@ -515,7 +519,7 @@ def decode(cls: type[Any], payload: bytes | str) -> Any:
     return from_jsonable(cls, loads(payload))
 
 
-@cache
+@_per_type
 def json_schema(tp: Any) -> dict[str, Any]:
     """JSON schema (draft 2020-12) describing how `encode` writes type `tp`."""
     if tp in _SCALARS:

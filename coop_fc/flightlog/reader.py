@@ -264,8 +264,7 @@ class FlightLog:
 
     def decoded(self, topic: str, cls: type[Any]) -> list[tuple[int, Any]]:
         """(log_time_us, record) pairs of one topic rebuilt as `cls` instances, exactly."""
-        tp: type = cls  # plain `type`: mypy takes a `type[Any]` for unhashable
-        dec = codec.decoder(tp)
+        dec = codec.decoder(cls)
         out = []
         for r in self.topic_records(topic):
             try:
