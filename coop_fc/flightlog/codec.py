@@ -31,7 +31,7 @@ import operator
 import sys
 import types
 import typing
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from functools import cache
 from typing import Any, TypeVar
 
@@ -258,6 +258,23 @@ def check_like(logged: Any, value: Any) -> None:
         _decode_float(value)
     elif isinstance(logged, bool):
         _decode_bool(value)
+
+
+def flatten(value: Any, prefix: str = "", *, empty: str | None = None
+            ) -> Iterator[tuple[str, Any]]:
+    """The leaves of JSON data `value` with their keys, `a.b` for a field and `v[0]` for an
+    item. An empty list has no leaf, or the leaf `empty` when given (so that a list emptied is
+    told by its own key)."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            yield from flatten(v, f"{prefix}.{k}" if prefix else str(k), empty=empty)
+    elif isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            yield from flatten(v, f"{prefix}[{i}]", empty=empty)
+        if not value and empty is not None:
+            yield prefix, empty
+    else:
+        yield prefix, value
 
 
 def _decode_float(v: Any) -> float:

@@ -280,7 +280,7 @@ class FlightLog:
         n = len(recs)
         cols: dict[str, list[Any]] = {}
         for i, r in enumerate(recs):
-            for key, value in _flatten(json.loads(r.data)):
+            for key, value in codec.flatten(json.loads(r.data)):
                 col = cols.get(key)
                 if col is None:
                     col = cols[key] = [None] * n
@@ -306,17 +306,6 @@ _RECORD_HEAD = struct.Struct("<BQ")
 """Every MCAP record: opcode, length of the body."""
 _MESSAGE_HEAD = struct.Struct("<HIQQ")
 """A Message body before its data: channel id, sequence, log_time and publish_time (ns)."""
-
-
-def _flatten(value: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
-    if isinstance(value, dict):
-        for k, v in value.items():
-            yield from _flatten(v, f"{prefix}.{k}" if prefix else str(k))
-    elif isinstance(value, list):
-        for i, v in enumerate(value):
-            yield from _flatten(v, f"{prefix}[{i}]")
-    else:
-        yield prefix, value
 
 
 def _to_array(values: list[Any]) -> np.ndarray:

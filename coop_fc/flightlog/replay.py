@@ -18,7 +18,7 @@ import csv
 import dataclasses
 import json
 import struct
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -137,19 +137,6 @@ class ParamChanges:
 # --- replay of a coop-fc log --------------------------------------------------------------------
 
 
-def _flatten(value: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
-    if isinstance(value, dict):
-        for k, v in value.items():
-            yield from _flatten(v, f"{prefix}.{k}" if prefix else k)
-    elif isinstance(value, list | tuple):
-        for i, v in enumerate(value):
-            yield from _flatten(v, f"{prefix}[{i}]")
-        if not value:
-            yield prefix, "[]"
-    else:
-        yield prefix, value
-
-
 def _same(a: Any, b: Any) -> bool:
     if isinstance(a, float) and isinstance(b, float):
         return struct.pack("<d", a) == struct.pack("<d", b)
@@ -158,8 +145,8 @@ def _same(a: Any, b: Any) -> bool:
 
 def first_difference(logged: Any, replayed: Any) -> tuple[str, Any, Any]:
     """The first flattened field where two JSON records differ (exactly)."""
-    a = dict(_flatten(logged))
-    b = dict(_flatten(replayed))
+    a = dict(codec.flatten(logged, empty="[]"))
+    b = dict(codec.flatten(replayed, empty="[]"))
     for key in list(a) + [k for k in b if k not in a]:
         if key not in a or key not in b or not _same(a[key], b[key]):
             return key, a.get(key, "<absent>"), b.get(key, "<absent>")

@@ -10,7 +10,7 @@ import pytest
 from coop_fc.cli import main
 from coop_fc.core import quat
 from coop_fc.flightlog.reader import open_log
-from coop_fc.flightlog.replay import ParamChanges, ReplayError, replay_log
+from coop_fc.flightlog.replay import ParamChanges, ReplayError, first_difference, replay_log
 from coop_fc.typed_config import ConfigError
 from tests.flightlog.flights import circle_flight, write_tlog, write_ulog
 from tests.flightlog.synthetic import write_agent_log
@@ -72,6 +72,16 @@ def test_bad_override_names_the_field(follower_log):
     with pytest.raises(ReplayError, match="must be >= 0"):
         replay_log(open_log(follower_log),
                    ParamChanges(overrides=("force_law.damping_n_s_per_m=-1.0",)))
+
+
+def test_first_difference_names_an_emptied_list_by_its_own_key():
+    logged = {"thrust_norm": 0.5, "limits_active": [], "q": [1.0, -0.0]}
+    assert first_difference(logged, {**logged, "limits_active": ["tilt"]}) == (
+        "limits_active", "[]", "<absent>")
+    assert first_difference({**logged, "limits_active": ["tilt"]}, logged) == (
+        "limits_active[0]", "tilt", "<absent>")
+    assert first_difference(logged, {**logged, "q": [1.0, 0.0]}) == ("q[1]", -0.0, 0.0)
+    assert first_difference(logged, dict(logged)) == ("", None, None)
 
 
 def test_tampered_log_reports_first_tick_and_field(tmp_path, follower_log):

@@ -72,6 +72,22 @@ def test_columns_are_numpy_arrays_with_none_as_nan(tmp_path):
     assert cols["mode"].dtype == object and list(cols["mode"]) == ["a"] * 6
 
 
+@dataclasses.dataclass(frozen=True)
+class Tagged:
+    tags: tuple[str, ...]
+
+
+def test_columns_of_a_list_are_its_items_and_an_empty_list_has_none(tmp_path):
+    path = tmp_path / "a.mcap"
+    with LogWriter(path, LogHeader("uav2"), anchor=ANCHOR, fsync=False) as w:
+        ch = w.channel("/tagged", Tagged)
+        ch.write(5_000_000, Tagged(()))
+        ch.write(5_010_000, Tagged(("a", "b")))
+    cols = open_log(path).columns("/tagged")
+    assert set(cols) == {"log_time_us", "mono_us", "tags[0]", "tags[1]"}
+    assert list(cols["tags[0]"]) == [None, "a"]
+
+
 def test_standard_mcap_reader_opens_finished_log_with_schemas(tmp_path):
     path = tmp_path / "a.mcap"
     write_log(path)
