@@ -97,7 +97,8 @@ class LogHeader:
 class WriterStats:
     messages: int
     max_backlog: int
-    """Most records waiting in the queue at once (measured at enqueue)."""
+    """Most records waiting in the queue at once (measured by the writer thread as it takes
+    each)."""
     errors: int
     """Records not written because of an encoding or disk error."""
     dropped: int
@@ -146,13 +147,10 @@ class LogChannel:
         w = self._writer
         if w._closed:
             raise RuntimeError(f"{self.topic}: the flight log is closed")
-        backlog = len(self._pending)
-        if backlog >= self._limit:
+        if len(self._pending) >= self._limit:
             w._drop()
             return
         self._pending.append((self._key, mono_us, record))
-        if backlog >= w._max_backlog:
-            w._max_backlog = backlog + 1
 
 
 _POLL_S = 0.02
@@ -366,6 +364,8 @@ class LogWriter:
                 if not pending:
                     break
                 self._wait_out_pause()
+                # The queue only shrinks here, so its longest is measured just before a take.
+                self._max_backlog = max(self._max_backlog, len(pending))
                 self._handle(pending.popleft())
             if stopping:
                 return  # drained: close() finishes the file

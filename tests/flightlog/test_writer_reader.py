@@ -130,25 +130,33 @@ def test_chunks_end_at_the_flushes_not_at_the_records(tmp_path):
     assert len(chunks) == 1 and chunks[0].uncompressed_size > 512 * 1024
 
 
+def renew_pause(w: LogWriter, for_s: float) -> None:
+    """Renew the writer's pause as a control loop renews it, for `for_s`."""
+    end = time.monotonic() + for_s
+    while time.monotonic() < end:
+        w.pause_in(0.0, 0.05)
+        time.sleep(0.005)
+
+
 def test_a_pause_holds_records_back_and_loses_none(tmp_path):
     w = LogWriter(tmp_path / "pause.mcap", LogHeader("uav1"), fsync=False)
     ch = w.channel("/sample", Sample)
     while w.backlog:  # the channel's declaration, written by the thread
         time.sleep(0.005)
     w.pause_in(0.0, 0.05)
-    for i in range(10):
+    ch.write(0, Sample(0.0, (0.0, 0.0, 0.0), None, "x"))
+    renew_pause(w, 0.05)  # the thread finds the record at its 20 ms poll and waits
+    for i in range(1, 10):
         ch.write(i, Sample(float(i), (0.0, 0.0, 0.0), None, "x"))
-    # Renewed as a control loop renews it, for ten times the writer's 20 ms poll.
-    end = time.monotonic() + 0.2
-    while time.monotonic() < end:
-        w.pause_in(0.0, 0.05)
-        time.sleep(0.005)
+    renew_pause(w, 0.2)
     assert w.backlog == 10
     end = time.monotonic() + 2.0
     while w.backlog and time.monotonic() < end:
         time.sleep(0.01)
     assert w.backlog == 0  # written once the pauses stop, before close
-    assert w.close().messages == 10
+    stats = w.close()
+    assert stats.messages == 10
+    assert stats.max_backlog == 10  # what piled up during the pause, counted once it ends
 
 
 def hold_writer(w: LogWriter, monkeypatch: pytest.MonkeyPatch) -> threading.Event:
