@@ -184,6 +184,11 @@ class _Staged:
     def tell(self) -> int:
         return self.committed + len(self.data)
 
+    def drop(self) -> None:
+        """Forget the staged bytes: a new buffer, as the old one may still be viewed (by a
+        write that failed, from its traceback) and a viewed bytearray cannot be resized."""
+        self.data = bytearray()
+
     def flush(self) -> None:
         pass
 
@@ -439,9 +444,10 @@ class LogWriter:
 
     def _commit(self) -> None:
         """Write (and fsync) every staged byte, or raise with the file cut back to its last
-        complete write: a partial one is never followed by more data."""
+        complete write: a partial one is never followed by more data. The bytes are written in
+        place, not copied: only the writer thread stages them (`close` once it has ended)."""
         out = self._out
-        data = memoryview(bytes(out.data))
+        data = memoryview(out.data)
         try:
             done = 0
             while done < len(data):
@@ -457,7 +463,7 @@ class LogWriter:
                 self._give_up()
             raise
         out.committed += len(data)
-        out.data.clear()
+        out.drop()
         self._messages += self._staged
         self._staged = 0
 
@@ -467,7 +473,7 @@ class LogWriter:
         self._gave_up = True
         self._lost += self._staged
         self._staged = 0
-        self._out.data.clear()
+        self._out.drop()
 
     def _drop(self) -> None:
         if not self._dropped:
