@@ -98,6 +98,16 @@ def _set_path(data: Any, key: str, value: Any) -> None:
             node = node[part]
 
 
+def _override(data: Any, text: str) -> None:
+    """Apply `--set KEY=VALUE` to JSON data; a refusal of the key's syntax or of an index
+    (`typed_config`'s ConfigError) is a ReplayError `--set KEY: why`, as every other one."""
+    try:
+        key, value = typed_config.parse_override(text)
+        _set_path(data, key, value)
+    except typed_config.ConfigError as e:
+        raise ReplayError(f"{e.source} {e.key}: {e.reason}") from None
+
+
 def _merge(base: Any, patch: Mapping[str, Any], where: str) -> Any:
     out = dict(base)
     for k, v in patch.items():
@@ -124,8 +134,7 @@ class ParamChanges:
         data = _merge(params_json, self.table, self.source) if self.table else params_json
         data = json.loads(json.dumps(data))  # private copy to edit
         for text in self.overrides:
-            key, value = typed_config.parse_override(text)
-            _set_path(data, key, value)
+            _override(data, text)
         try:
             params: AgentParams = codec.from_jsonable(AgentParams, data)
             params.validate()

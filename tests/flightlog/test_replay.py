@@ -11,7 +11,6 @@ from coop_fc.cli import main
 from coop_fc.core import quat
 from coop_fc.flightlog.reader import open_log
 from coop_fc.flightlog.replay import ParamChanges, ReplayError, first_difference, replay_log
-from coop_fc.typed_config import ConfigError
 from tests.flightlog.flights import circle_flight, write_tlog, write_ulog
 from tests.flightlog.synthetic import write_agent_log
 
@@ -50,20 +49,29 @@ def test_changed_term_gain_by_list_index(follower_log):
                         ParamChanges(overrides=(f"terms[{i}].value.gain_n_per_m=5.0",)))
     assert result.first_mismatch is not None and result.first_mismatch.tick == 0
     # The index syntax of every other --set; a dotted index points at it.
-    with pytest.raises(ConfigError, match=rf"'terms' is not a table \(an array: index it, "
+    with pytest.raises(ReplayError, match=rf"'terms' is not a table \(an array: index it, "
                                           rf"e.g. terms\[{i}\]\)"):
         replay_log(open_log(follower_log),
                    ParamChanges(overrides=(f"terms.{i}.value.gain_n_per_m=5.0",)))
 
 
-def test_cli_replay_refuses_an_index_out_of_range_naming_the_key(follower_log, capsys):
-    n = len(open_log(follower_log).payloads("/agent/params")[0]["terms"])
+def test_cli_replay_refuses_an_index_out_of_range_as_a_missing_field(follower_log, capsys):
+    """Both name the key the same way: `--set KEY: why`, after the verb."""
+    params = open_log(follower_log).payloads("/agent/params")[0]
+    n = len(params["terms"])
     code = main(["log", "replay", str(follower_log), "--set", f"terms[{n}].value.gain_n_per_m=1"])
     assert code == 2
     last = f"[0] to [{n - 1}]" if n > 1 else "[0]"
-    assert capsys.readouterr().err == (
-        f"coop-fc: configuration error: --set: terms[{n}].value.gain_n_per_m: index [{n}] out of "
-        f"range: 'terms' has {n} entr{'ies' if n > 1 else 'y'}, {last}\n")
+    assert capsys.readouterr() == (
+        f"coop-fc log replay: --set terms[{n}].value.gain_n_per_m: index [{n}] out of range: "
+        f"'terms' has {n} entr{'ies' if n > 1 else 'y'}, {last}\n", "")
+    assert main(["log", "replay", str(follower_log), "--set", "force_law.dampign=1"]) == 2
+    assert capsys.readouterr() == (
+        "coop-fc log replay: --set force_law.dampign: no field 'dampign' (fields: "
+        f"{', '.join(sorted(params['force_law']))})\n", "")
+    assert main(["log", "replay", str(follower_log), "--set", "terms[x]=1"]) == 2
+    assert capsys.readouterr() == (
+        "coop-fc log replay: --set terms[x]: index [x] of 'terms' is not an integer\n", "")
 
 
 def test_bad_override_names_the_field(follower_log):
