@@ -265,9 +265,10 @@ class ImportReplaySettings:
     pose_age_s: float = 0.0
 
 
-def load_import_settings(path: str | Path) -> ImportReplaySettings:
+def load_import_settings(path: str | Path, overrides: Sequence[str] = ()) -> ImportReplaySettings:
     """TOML with `[params]` (AgentParams fields; terms as {type, value} tables) and
-    `[reference]` (position_enu_m, yaw_rad)."""
+    `[reference]` (position_enu_m, yaw_rad); `overrides` (`--set KEY=VALUE`) change `[params]`
+    fields by the same paths as in the replay of a coop-fc log."""
     data = typed_config.read_toml(path)
     unknown = sorted(set(data) - {"params", "reference", "pose_age_s"})
     if unknown:
@@ -276,6 +277,8 @@ def load_import_settings(path: str | Path) -> ImportReplaySettings:
     for key in ("params", "reference"):
         if key not in data:
             raise typed_config.ConfigError(str(path), key, "missing required table")
+    for text in overrides:
+        _override(data["params"], text)
     try:
         params: AgentParams = codec.from_jsonable(AgentParams, data["params"])
         params.validate()
@@ -340,7 +343,7 @@ def run_cli(
             if config is None:
                 raise ReplayError("replaying a .tlog/.ulg needs --config with [params] and "
                                   "[reference] (docs/flight-logs.md)")
-            result = replay_flight(read_flight(path), load_import_settings(config))
+            result = replay_flight(read_flight(path), load_import_settings(config, overrides))
             out = out_dir or path.with_suffix(".replay")
             for p in write_comparison(result, out):
                 print(p, file=stdout)

@@ -198,6 +198,35 @@ def test_real_flight_replay_commands_match_hand_computed_law(tmp_path, suffix, c
         assert body_z == pytest.approx([x / thrust for x in f], abs=1e-9)
 
 
+@pytest.mark.parametrize("suffix", [".tlog", ".ulg"])
+def test_real_flight_replay_applies_set_to_the_params(tmp_path, suffix, capsys):
+    """`--set` changes the settings' [params] by the paths it takes for a coop-fc log: the
+    damping and the term's gain replayed here are the overridden ones, not the file's."""
+    truth = circle_flight(n=20)
+    flight = tmp_path / f"flight{suffix}"
+    (write_tlog if suffix == ".tlog" else write_ulog)(flight, truth)
+    cfg = tmp_path / "solo.toml"
+    cfg.write_text(SETTINGS)
+    out = tmp_path / "out"
+    args = ["log", "replay", str(flight), "--config", str(cfg), "--out", str(out),
+            "--set", "force_law.damping_n_s_per_m=0.5", "--set", "terms[0].value.gain_n_per_m=7.0"]
+    assert main(args) == 0
+    import csv
+    import json
+
+    rows = list(csv.DictReader((out / "replay_comparison.csv").open()))
+    for row, s in zip(rows, truth, strict=True):
+        p = (s.p_ned_m[1], s.p_ned_m[0], -s.p_ned_m[2])
+        v = (s.v_ned_m_s[1], s.v_ned_m_s[0], -s.v_ned_m_s[2])
+        f = [-0.5 * v[i] - 7.0 * (p[i] - (0.0, 0.0, 1.2)[i]) for i in range(3)]
+        f[2] += 1.5 * 9.81
+        assert json.loads(row["force_enu_n:replayed"]) == pytest.approx(f, abs=1e-9)
+    capsys.readouterr()
+    assert main([*args[:-4], "--set", "force_law.dampin=0.5"]) == 2
+    assert capsys.readouterr().out.startswith(
+        "coop-fc log replay: --set force_law.dampin: no field 'dampin' (fields: ")
+
+
 def test_real_flight_replay_needs_settings(tmp_path, capsys):
     flight = tmp_path / "f.ulg"
     write_ulog(flight, circle_flight(n=5))
