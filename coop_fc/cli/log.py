@@ -123,4 +123,5 @@ def _replay(args: argparse.Namespace) -> int:
         overrides=args.overrides,
         out_dir=args.out,
         stdout=sys.stdout,
+        stderr=sys.stderr,
     )

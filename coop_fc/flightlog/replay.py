@@ -334,10 +334,11 @@ def write_comparison(result: ReplayResult, out_dir: Path) -> list[Path]:
 
 def run_cli(
     path: Path, *, config: Path | None, overrides: Sequence[str], out_dir: Path | None,
-    stdout: IO[str],
+    stdout: IO[str], stderr: IO[str],
 ) -> int:
     """The `log replay` verb: exit 0 on a bit-exact replay or a written comparison, 1 when an
-    unchanged replay differs from the log, 2 on unusable input."""
+    unchanged replay differs from the log, 2 on unusable input (one line on `stderr`, as the
+    other `log` verbs)."""
     try:
         if path.suffix.lower() in (".tlog", ".ulg"):
             if config is None:
@@ -356,7 +357,7 @@ def run_cli(
     except (ReplayError, LogFormatError, codec.CodecError, ValueError) as e:
         if isinstance(e, typed_config.ConfigError):
             raise
-        print(f"coop-fc log replay: {e}", file=stdout)
+        print(f"coop-fc log replay: {e}", file=stderr)
         return 2
     suffix = " (log cut short)" if log.truncated else ""
     if changes.empty:

@@ -145,7 +145,7 @@ def test_replay_of_a_directory_says_it_is_one(name, tmp_path, capsys):
     folder = tmp_path / name
     folder.mkdir()
     assert main(["log", "replay", str(folder), "--config", str(tmp_path / "p.toml")]) == 2
-    assert capsys.readouterr().out == f"coop-fc log replay: {folder}: is a directory\n"
+    assert capsys.readouterr().err == f"coop-fc log replay: {folder}: is a directory\n"
 
 
 def test_replay_of_a_log_without_controller_records_says_what_is_missing(tmp_path, capsys):
@@ -162,7 +162,7 @@ def test_replay_of_a_log_without_controller_records_says_what_is_missing(tmp_pat
         w.channel("companion/tick", Other).write(0, Other(1.0))
     assert main(["log", "replay", str(path)]) == 2
     assert "no /agent/params, /controller/state, /tick/inputs, /tick/outputs records" in (
-        capsys.readouterr().out)
+        capsys.readouterr().err)
 
 
 def test_replay_of_a_companion_that_never_flew_says_its_channels_are_empty(tmp_path, capsys):
@@ -177,7 +177,7 @@ def test_replay_of_a_companion_that_never_flew_says_its_channels_are_empty(tmp_p
         w.channel(records.TOPIC_OUTPUTS, TickOutputs)
         w.channel(records.TOPIC_STATE, ControllerState).write(0, ControllerState())
     assert main(["log", "replay", str(path)]) == 2
-    assert capsys.readouterr().out == (
+    assert capsys.readouterr().err == (
         f"coop-fc log replay: {path}: cannot be replayed: its /agent/params, /tick/inputs, "
         "/tick/outputs channels hold no records (the companion never flew)\n")
 

@@ -62,16 +62,16 @@ def test_cli_replay_refuses_an_index_out_of_range_as_a_missing_field(follower_lo
     code = main(["log", "replay", str(follower_log), "--set", f"terms[{n}].value.gain_n_per_m=1"])
     assert code == 2
     last = f"[0] to [{n - 1}]" if n > 1 else "[0]"
-    assert capsys.readouterr() == (
+    assert capsys.readouterr() == ("",
         f"coop-fc log replay: --set terms[{n}].value.gain_n_per_m: index [{n}] out of range: "
-        f"'terms' has {n} entr{'ies' if n > 1 else 'y'}, {last}\n", "")
+        f"'terms' has {n} entr{'ies' if n > 1 else 'y'}, {last}\n")
     assert main(["log", "replay", str(follower_log), "--set", "force_law.dampign=1"]) == 2
-    assert capsys.readouterr() == (
+    assert capsys.readouterr() == ("",
         "coop-fc log replay: --set force_law.dampign: no field 'dampign' (fields: "
-        f"{', '.join(sorted(params['force_law']))})\n", "")
+        f"{', '.join(sorted(params['force_law']))})\n")
     assert main(["log", "replay", str(follower_log), "--set", "terms[x]=1"]) == 2
     assert capsys.readouterr() == (
-        "coop-fc log replay: --set terms[x]: index [x] of 'terms' is not an integer\n", "")
+        "", "coop-fc log replay: --set terms[x]: index [x] of 'terms' is not an integer\n")
 
 
 def test_bad_override_names_the_field(follower_log):
@@ -223,7 +223,7 @@ def test_real_flight_replay_applies_set_to_the_params(tmp_path, suffix, capsys):
         assert json.loads(row["force_enu_n:replayed"]) == pytest.approx(f, abs=1e-9)
     capsys.readouterr()
     assert main([*args[:-4], "--set", "force_law.dampin=0.5"]) == 2
-    assert capsys.readouterr().out.startswith(
+    assert capsys.readouterr().err.startswith(
         "coop-fc log replay: --set force_law.dampin: no field 'dampin' (fields: ")
 
 
@@ -231,7 +231,7 @@ def test_real_flight_replay_needs_settings(tmp_path, capsys):
     flight = tmp_path / "f.ulg"
     write_ulog(flight, circle_flight(n=5))
     assert main(["log", "replay", str(flight)]) == 2
-    assert "needs --config" in capsys.readouterr().out
+    assert "needs --config" in capsys.readouterr().err
 
 
 def test_cli_replay_names_a_config_file_that_is_not_utf8(tmp_path, follower_log, capsys):
@@ -245,9 +245,9 @@ def test_cli_replay_names_a_config_file_that_is_not_utf8(tmp_path, follower_log,
 def test_cli_replay_names_the_key_of_a_value_of_the_wrong_kind(tmp_path, follower_log, capsys):
     code = main(["log", "replay", str(follower_log), "--set", "force_law.damping_n_s_per_m=abc"])
     assert code == 2
-    assert capsys.readouterr().out == (
+    assert capsys.readouterr().err == (
         "coop-fc log replay: --set force_law.damping_n_s_per_m: expected a number, got 'abc'\n")
     config = tmp_path / "gains.toml"
     config.write_text('[force_law]\ndamping_n_s_per_m = "abc"\n')
     assert main(["log", "replay", str(follower_log), "--config", str(config)]) == 2
-    assert "force_law.damping_n_s_per_m: expected a number, got 'abc'" in capsys.readouterr().out
+    assert "force_law.damping_n_s_per_m: expected a number, got 'abc'" in capsys.readouterr().err
