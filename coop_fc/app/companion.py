@@ -139,6 +139,7 @@ class _Loop:
     land_requested: bool = False
     land_reason: str = ""
     teammate_phases: dict[str, str] = dataclasses.field(default_factory=dict)
+    leader_reference_enu_m: Vec3 | None = None  # the leader's, as it last published it
     teammate_digests: dict[str, str | None] = dataclasses.field(default_factory=dict)
     last_forward_s: float = -math.inf
     last_forwarded_sample_s: float | None = None
@@ -472,10 +473,13 @@ class Companion:
         if self.team is None:
             return
         st = self.state
+        leader = self.cfg.control.objective.leader
         for state in self.team.poll_states():
             if state.agent_id != self.cfg.vehicle.id:
                 st.teammate_phases[state.agent_id] = state.mode
                 st.teammate_digests[state.agent_id] = state.settings_digest
+                if state.agent_id == leader:
+                    st.leader_reference_enu_m = state.reference_enu_m
         if self.gate is not None:
             self.gate.poll(
                 current_enu_m=self._leader_position(own),
@@ -496,9 +500,17 @@ class Companion:
             self._apply_command(verdict.command, verdict.state)
 
     def _leader_position(self, own: MocapSample | None) -> Vec3 | None:
+        """Where the gate measures a first goto from: the leader's reference while it flies one
+        (the leader's own, or as it last published it: the same numbers on every agent), else
+        the leader's mocap body (on the ground, before take-off)."""
         leader = self.cfg.control.objective.leader
+        st = self.state
         if leader == self.cfg.vehicle.id:
+            if st.reference_enu_m is not None:
+                return st.reference_enu_m
             return own.position_enu_m if own is not None else None
+        if st.leader_reference_enu_m is not None:
+            return st.leader_reference_enu_m
         s = self.mocap.latest(leader)
         return s.position_enu_m if s is not None else None
 

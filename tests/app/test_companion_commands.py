@@ -12,7 +12,7 @@ from coop_fc.app import records
 from coop_fc.app.companion import Companion
 from coop_fc.app.config import load_config
 from coop_fc.app.supervisor import Decision, Phase
-from coop_fc.bus.schema import LeaderCommand, StatusEvent, encode
+from coop_fc.bus.schema import AgentState, LeaderCommand, StatusEvent, encode
 from coop_fc.core import quat
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog import records as log_records
@@ -21,20 +21,23 @@ CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "companions"
 
 
 class _Team:
-    """The team link's command side: hands over the payloads sent, keeps the verdicts."""
+    """The team link's command side: hands over the payloads sent and the teammates' states,
+    keeps the verdicts."""
 
     def __init__(self) -> None:
         self._payloads: list[tuple[str, bytes]] = []
         self._seq = 0
         self.verdicts: list[StatusEvent] = []
+        self.states: list[AgentState] = []  # the teammates' states the next poll receives
 
     def send(self, kind: str, **fields: object) -> None:
         self._seq += 1
         cmd = LeaderCommand(kind, self._seq, time.time(), "op", **fields)  # type: ignore[arg-type]
         self._payloads.append(("leader/cmd", encode(cmd)))
 
-    def poll_states(self) -> list[object]:
-        return []
+    def poll_states(self) -> list[AgentState]:
+        states, self.states = self.states, []
+        return states
 
     def poll_commands(self) -> list[tuple[str, bytes]]:
         payloads, self._payloads = self._payloads, []
@@ -153,6 +156,26 @@ def test_a_leader_and_a_follower_give_the_same_verdicts_from_the_ground() -> Non
         verdicts[agent] = got
     assert verdicts["leader"] == ["accepted"] * 3 + ["step_too_large"]
     assert verdicts["follower"] == verdicts["leader"]
+
+
+def test_a_first_goto_at_the_step_limit_gets_the_same_verdict_wherever_mocap_sees_the_leader():
+    """In flight the first goto is measured from the leader's reference (its own, and as it
+    publishes it): not from its mocap body, which each agent reads at another moment. Here
+    the follower sees the leader 1 mm behind; measured from the body, the follower would
+    reject a goto 0.5 m away that the leader accepts."""
+    hover = (0.0, 0.0, 1.6)
+    verdicts = {}
+    for agent, seen in (("leader", hover), ("follower", (-0.001, 0.0, 1.6))):
+        c, team, mocap = companion(agent, "commands.max_step_m=0.5")
+        mocap.positions.update(leader=seen, follower=(0.0, 1.0, 1.6))
+        if agent == "leader":
+            c.state.reference_enu_m = hover
+        else:
+            team.states.append(AgentState("leader", 7, time.time(), "leader", "active", "ok",
+                                          seen, (0.0, 0.0, 0.0), (0.0, 0.0, 14.7), hover))
+        team.send("goto", target_enu_m=(0.5, 0.0, 1.6))
+        verdicts[agent] = codes(c, team)
+    assert verdicts == {"leader": ["accepted"], "follower": ["accepted"]}
 
 
 def reference_speeds(c: Companion, ticks: int) -> tuple[float, float]:
