@@ -31,7 +31,6 @@ from coop_fc.core.landing import load_is_down
 from coop_fc.core.quat import tilt_rad
 from coop_fc.core.reference import RampLimits, ramp_toward
 from coop_fc.core.vec import Vec3
-from sitl import SimulationDivergedError
 from sitl.autopilot import ned
 from sitl.autopilot.attitude_control import AttitudeController
 from sitl.flight import AgentSetup, CompanionAgent
@@ -253,14 +252,8 @@ def run(
         if control_tick or capture:  # the truth is read only when used
             truth = world.vehicles()
         if capture:
-            seen = [s.position_enu_m for s in truth] + [world.load().position_enu_m]
-            if not all(math.isfinite(c) for p in seen for c in p):
-                raise SimulationDivergedError(
-                    f"non-finite state at t = {t:.3f} s: sim.step_s = {dt} s is too long for "
-                    "the stiffest floor contact or cable on the lightest body (lower it, or "
-                    "ground.stiffness_n_m / cables' stiffness_n_m, or raise the load's mass)"
-                )
-            mocap.capture(t, seen)
+            world.check_finite(dt)
+            mocap.capture(t, [s.position_enu_m for s in truth] + [world.load().position_enu_m])
         if control_tick:
             mocap.deliver(t)
             seen_p = mocap.positions

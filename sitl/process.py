@@ -24,6 +24,7 @@ from typing import Any, Protocol, TextIO
 from coop_fc.core import quat
 from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor, git_revision
 from coop_fc.typed_config import to_dict
+from sitl import SimulationDivergedError
 from sitl.autopilot import ned
 from sitl.autopilot.ardu_emulator import ArduCopterEmulator
 from sitl.autopilot.attitude_control import AttitudeController, Command
@@ -305,6 +306,7 @@ class SitlProcess:
                     v.endpoint.send(v.emulator.update(t, sensors, world.vehicle_on_ground(i)))
                     v.control(s, dt * self.inner_every)
             world.step(dt, [v.motors for v in self.vehicles])
+            world.check_finite(dt)  # before anything reads the state: no NaN leaves the process
             self._step += 1
             t = world.time_s
             if self.natnet.frame_due(t):
@@ -376,7 +378,8 @@ def _receiver(v: _Vehicle, link_id: int, proc: SitlProcess) -> Callable[[], None
 def serve(
     loaded: LoadedScenario, options: ProcessOptions, out: TextIO = sys.stdout
 ) -> RunStats:
-    """Run the SITL until SIGINT/SIGTERM (or `duration_s`); prints its ports, then its figures."""
+    """Run the SITL until SIGINT/SIGTERM (or `duration_s`); prints its ports, then its figures.
+    A world whose state stops being finite ends it with SystemExit naming `sim.step_s`."""
     proc = SitlProcess(loaded, options, time.monotonic)
     previous = {s: signal.signal(s, proc.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -387,7 +390,11 @@ def serve(
             print(f"sitl: running {loaded.scenario.name} at {options.speed:g}x real time",
                   file=out, flush=True)
 
-        stats = proc.run(ready)
+        try:
+            stats = proc.run(ready)
+        except SimulationDivergedError as e:  # one line and exit 1, as `coop-fc sim`
+            raise SystemExit(
+                f"sitl: {loaded.scenario.name}: the simulation diverged: {e}") from None
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)

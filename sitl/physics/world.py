@@ -27,6 +27,7 @@ import numpy as np
 from coop_fc.core import quat, vec
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
+from sitl import SimulationDivergedError
 from sitl.physics.spec import WorldSpec
 
 
@@ -157,6 +158,17 @@ class World:
 
     def rotor_thrusts_n(self, i: int) -> tuple[float, ...]:
         return tuple(self._rotor_thrust_n[i])
+
+    def check_finite(self, step_s: float) -> None:
+        """SimulationDivergedError, naming the step `step_s` it is run at, unless every body's
+        state is finite. One sum over the state: a nan or inf anywhere (or an overflow, which a
+        diverging state is) makes it non-finite, cheap enough to run before every read."""
+        if not math.isfinite(sum(map(sum, self._state))):
+            raise SimulationDivergedError(
+                f"non-finite state at t = {self._time_s:.3f} s: sim.step_s = {step_s} s is too "
+                "long for the stiffest floor contact or cable on the lightest body (lower it, or "
+                "ground.stiffness_n_m / cables' stiffness_n_m, or raise the load's mass)"
+            )
 
     # ---- test and scenario set-up -------------------------------------------------------------
 

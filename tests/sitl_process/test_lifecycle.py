@@ -64,3 +64,16 @@ def test_bad_port_is_a_clear_error(tmp_path: Path, option: str, value: str, said
     done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=30)
     assert done.returncode != 0
     assert said in done.stderr and "Traceback" not in done.stderr
+
+
+def test_a_diverging_world_is_one_line_and_exit_1(tmp_path: Path) -> None:
+    cmd = [sys.executable, "-m", "sitl", "thesis-experiment", "--bind-ports", "any",
+           "--mavlink-base-port", str(free_udp_block(2)), "--gcs-port", str(free_udp_port()),
+           "--natnet-port", "0", "--duration-s", "2", "--out", str(tmp_path),
+           "--set", "ground.stiffness_n_m=1e9", "--set", "load.spec.mass_kg=0.01"]
+    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert done.returncode == 1, done.stdout + done.stderr
+    (line,) = done.stderr.splitlines()
+    assert line.startswith("sitl: thesis-experiment: the simulation diverged: non-finite state")
+    assert "sim.step_s" in line and "stopped after" not in done.stdout
+    assert not FlightLog(tmp_path / "sitl-truth.mcap").truncated

@@ -4,6 +4,7 @@ import math
 
 import pytest
 
+from sitl import SimulationDivergedError
 from sitl.physics import BodyState, CableSpec, GroundSpec, LoadSpec, VehicleSpec, World, WorldSpec
 
 QUAD = VehicleSpec(linear_drag_n_s_m=0.0, cable_attach_flu_m=(0.0, 0.0, 0.0))
@@ -161,3 +162,14 @@ def test_motor_lag_is_first_order_at_whatever_step_size_is_used():
     world.step(0.005, [[0.5] * 4])
     second = first + (target - first) * (1.0 - math.exp(-0.005 / 0.03))
     assert world.rotor_thrusts_n(0)[0] == pytest.approx(second, rel=1e-12)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e308])
+def test_check_finite_names_the_step_when_any_state_component_is_not_finite(bad: float):
+    world = World(two_quads_and_bar(2.0))
+    world.check_finite(0.001)  # the start is finite
+    s = world.vehicle(1)
+    rates = (0.0, bad, bad)  # 1e308 twice: finite, but a state that has overflowed its sum
+    world.set_vehicle_state(1, BodyState(s.position_enu_m, s.velocity_enu_m_s, s.q_enu_flu, rates))
+    with pytest.raises(SimulationDivergedError, match=r"at t = 0\.000 s: sim\.step_s = 0\.002 s"):
+        world.check_finite(0.002)
