@@ -8,6 +8,7 @@ the same arrays, used by the figures and by the demo's scoring.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -16,7 +17,7 @@ import numpy as np
 
 from coop_fc import typed_config
 from coop_fc.core.quat import tilt_rad
-from coop_fc.flightlog.writer import QUEUE_LIMIT, LogHeader, LogWriter
+from coop_fc.flightlog.writer import LogHeader, LogWriter
 
 if TYPE_CHECKING:
     from coop_fc.flightlog.reader import FlightLog
@@ -63,11 +64,9 @@ def write_truth_log(result: RunResult, path: Path) -> Path:
         vehicle_id="sitl", role="sitl-truth", clock="lockstep",
         config=typed_config.to_dict(result.scenario.scenario),
     )
-    # Lockstep writes faster than the disk: room in the queue for every record of the run (at
-    # most one per vehicle, load, cables and phase a sample, plus the channels) instead of the
-    # companion's bounded queue, which drops what a long run enqueues beyond it.
-    records = len(tr.t_s) * (len(tr.names) + 3) + len(tr.names) + 4
-    with LogWriter(path, header, fsync=False, queue_limit=max(QUEUE_LIMIT, records)) as log:
+    # An offline writer, faster than the disk: an unbounded queue keeps every record of the run
+    # (the companion's bounded one drops what a long run enqueues beyond it).
+    with LogWriter(path, header, fsync=False, queue_limit=sys.maxsize) as log:
         vehicles = [log.channel(f"/truth/vehicle/{n}", VehicleTruth) for n in tr.names]
         load = log.channel("/truth/load", LoadTruth)
         cables = log.channel("/truth/cables", CablesTruth)
