@@ -388,10 +388,12 @@ class Px4Emulator(EmulatedAutopilot):
         """Re-evaluated every update, as PX4's checkModeFallback: a fallback replaces the user's
         mode only while its condition holds, so the user's mode (OFFBOARD) returns once the
         setpoints resume or the position comes back. Terminate and Disarm act once, when the
-        offboard signal is lost, and end the flight (a Land ends it with the auto-disarm)."""
+        offboard signal is lost, and end the flight (a Land ends it with the auto-disarm).
+        COM_OBL_RC_ACT is read only while the signal is lost, and then on every update, so a
+        PARAM_SET takes effect as in PX4."""
         lost = self.user_mode is Mode.OFFBOARD and not self._signal_fresh()
-        action = self.params.get_int("COM_OBL_RC_ACT")
-        if lost and not self._offboard_lost and self.armed:
+        action = self.params.get_int("COM_OBL_RC_ACT") if lost else None
+        if action is not None and not self._offboard_lost and self.armed:
             if action == OBL_DISARM:
                 self._statustext(mav.MAV_SEVERITY_CRITICAL, "Failsafe: offboard lost, disarming")
                 self._do_disarm("Disarmed by failsafe")
@@ -400,18 +402,19 @@ class Px4Emulator(EmulatedAutopilot):
                 self.terminated = True
                 self._do_disarm("Flight termination")
         self._offboard_lost = lost
-        fallback = self._fallback(lost, action, position_valid)
+        fallback = self._fallback(action, position_valid)
         self.failsafe = fallback is not None and self.armed
         if fallback is None:
             self._take_mode(self.user_mode)
         elif fallback[0] is not self.mode:
             self._enter_failsafe(*fallback)
 
-    def _fallback(self, offboard_lost: bool, action: int, position_valid: bool
+    def _fallback(self, offboard_loss_action: int | None, position_valid: bool
                   ) -> tuple[Mode, str] | None:
-        """The mode that replaces the user's now, and why; None when none does."""
-        if offboard_lost:
-            target = OFFBOARD_LOSS_MODES.get(action)
+        """The mode that replaces the user's now, and why; None when none does.
+        `offboard_loss_action` is COM_OBL_RC_ACT while the offboard signal is lost, else None."""
+        if offboard_loss_action is not None:
+            target = OFFBOARD_LOSS_MODES.get(offboard_loss_action)
             if target is None:
                 return None  # Terminate, Disarm: no mode to fall back to
             if target.needs_position and not position_valid:

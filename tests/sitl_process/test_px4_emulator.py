@@ -13,7 +13,7 @@ from pymavlink.generator.mavcrc import x25crc
 from sitl.autopilot import ned
 from sitl.autopilot.px4_emulator import LINK_API, LINK_GCS, Px4Emulator
 from sitl.autopilot.px4_estimator import InertialSample
-from sitl.autopilot.px4_params import ParamTable, decode_int32
+from sitl.autopilot.px4_params import ParamTable, decode_int32, encode_int32
 from sitl.autopilot.px4_timesync import CONVERGENCE_SAMPLES, Timesync
 
 CLIENT = (1, 191)  # a companion on the vehicle's own system id
@@ -391,6 +391,22 @@ def test_offboard_loss_terminate_and_disarm_end_the_flight(action: int) -> None:
     fly(rig, 1.0, setpoints=True)  # the setpoints resume: the flight stays ended
     assert not rig.ap.armed and rig.ap.terminated is (action == 6)
     assert rig.heartbeat().system_status != mav.MAV_STATE_ACTIVE
+
+
+def test_com_obl_rc_act_set_in_flight_decides_the_fallback_even_during_the_loss() -> None:
+    rig = armed_in_offboard(COM_OBL_RC_ACT=0)  # Position
+
+    def set_action(action: int) -> None:
+        rig.send(mav.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", encode_int32(action),
+                                               mav.MAV_PARAM_TYPE_INT32))
+
+    fly(rig, 0.5, setpoints=True)
+    set_action(5)  # Hold
+    fly(rig, 1.5, setpoints=False)
+    assert rig.ap.mode.name == "AUTO_LOITER" and rig.ap.failsafe
+    set_action(4)  # Land, while the signal is still lost
+    fly(rig, 0.1, setpoints=False)
+    assert rig.ap.mode.name == "AUTO_LAND" and rig.ap.failsafe
 
 
 def test_a_commanded_mode_ends_the_failsafe_and_the_lost_position_fallback_clears() -> None:
