@@ -27,6 +27,14 @@ from sitl.autopilot.emulated_autopilot import (
     EmulatorCounters,
     pose_position_ned_m,
 )
+from sitl.autopilot.mav_enums import (
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_UNSUPPORTED,
+    MAV_STATE_ACTIVE,
+    MAV_STATE_CRITICAL,
+    MAV_STATE_STANDBY,
+)
 from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS, int_param
 from sitl.autopilot.ned import Quat, Vec3
 from sitl.autopilot.px4_estimator import InertialSample, VisionRejectedError
@@ -80,7 +88,7 @@ class ArduCopterEmulator(EmulatedAutopilot):
     PARAM_REJECTED_TEXT = "Param set rejected"
     ACKS_ON_EVERY_LINK = False
     SET_MODE_ACK_COMMAND = mav.MAVLINK_MSG_ID_SET_MODE
-    REQUEST_REFUSED = mav.MAV_RESULT_FAILED
+    REQUEST_REFUSED = MAV_RESULT_FAILED
     LAND_MODE = Mode.LAND
     SYS_STATUS_EXTENSION = 0
     BATTERY_FUNCTION = mav.MAV_BATTERY_FUNCTION_UNKNOWN
@@ -286,7 +294,7 @@ class ArduCopterEmulator(EmulatedAutopilot):
             return self._set_mode_encoded(int_param(p[0]), int_param(p[1]))
         if command == mav.MAV_CMD_NAV_LAND:
             return self._set_mode(Mode.LAND.value)
-        return mav.MAV_RESULT_UNSUPPORTED
+        return MAV_RESULT_UNSUPPORTED
 
     def _arm_disarm(self, p1: float, p2: float) -> int:
         forced_arm = p2 in (FORCE_ARM_MAGIC, FORCE_DISARM_MAGIC)
@@ -294,27 +302,27 @@ class ArduCopterEmulator(EmulatedAutopilot):
             return self._arm(checks=not forced_arm)
         if p1 == 0.0:
             if not self.armed:
-                return mav.MAV_RESULT_ACCEPTED
+                return MAV_RESULT_ACCEPTED
             if not self.land_complete and p2 != FORCE_DISARM_MAGIC:
-                return mav.MAV_RESULT_FAILED  # Copter refuses a disarm it cannot see landed
+                return MAV_RESULT_FAILED  # Copter refuses a disarm it cannot see landed
             self._do_disarm("Disarming motors")
-            return mav.MAV_RESULT_ACCEPTED
-        return mav.MAV_RESULT_UNSUPPORTED
+            return MAV_RESULT_ACCEPTED
+        return MAV_RESULT_UNSUPPORTED
 
     def _arm(self, checks: bool) -> int:
         if self.armed:
-            return mav.MAV_RESULT_ACCEPTED
+            return MAV_RESULT_ACCEPTED
         reason = self._prearm_failure() if checks else None
         if reason is not None:
             self._statustext(mav.MAV_SEVERITY_CRITICAL, reason)
-            return mav.MAV_RESULT_FAILED
+            return MAV_RESULT_FAILED
         self.armed = True
         self.land_complete = True
         self._landed_since_s = self._now_s
         self._set_home()
         self._hold_ned_m = self.estimator.position_ned_m
         self._statustext(mav.MAV_SEVERITY_INFO, "Arming motors")
-        return mav.MAV_RESULT_ACCEPTED
+        return MAV_RESULT_ACCEPTED
 
     def _prearm_failure(self) -> str | None:
         if self.estimator.inertial is None:
@@ -328,23 +336,23 @@ class ArduCopterEmulator(EmulatedAutopilot):
     def _set_mode_encoded(self, base_mode: int, custom_mode: int) -> int:
         """`_set_mode_common`: only CUSTOM_MODE_ENABLED requests are honoured."""
         if not base_mode & 1:
-            return mav.MAV_RESULT_FAILED
+            return MAV_RESULT_FAILED
         return self._set_mode(custom_mode)
 
     def _set_mode(self, number: int) -> int:
         mode = mode_from_number(number)
         if mode is None:
             self._statustext(mav.MAV_SEVERITY_WARNING, f"No such mode {number}")
-            return mav.MAV_RESULT_FAILED
+            return MAV_RESULT_FAILED
         if mode is self.mode:
-            return mav.MAV_RESULT_ACCEPTED
+            return MAV_RESULT_ACCEPTED
         if mode.requires_position and not self.estimator.position_valid(self._now_s):
             self._statustext(
                 mav.MAV_SEVERITY_WARNING, f"Mode change to {mode.name} failed: requires position"
             )
-            return mav.MAV_RESULT_FAILED
+            return MAV_RESULT_FAILED
         self._switch(mode)
-        return mav.MAV_RESULT_ACCEPTED
+        return MAV_RESULT_ACCEPTED
 
     def _switch(self, mode: Mode) -> None:
         self.mode = mode
@@ -459,8 +467,8 @@ class ArduCopterEmulator(EmulatedAutopilot):
 
     def system_status(self) -> int:
         if self.failsafe:
-            return mav.MAV_STATE_CRITICAL
-        return mav.MAV_STATE_STANDBY if self.land_complete else mav.MAV_STATE_ACTIVE
+            return MAV_STATE_CRITICAL
+        return MAV_STATE_STANDBY if self.land_complete else MAV_STATE_ACTIVE
 
     def _position_control(self) -> bool:
         """Whether the horizontal position controller runs (base_mode's GUIDED flag)."""

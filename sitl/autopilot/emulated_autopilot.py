@@ -23,6 +23,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from sitl.autopilot import ned
 from sitl.autopilot.attitude_control import Command
+from sitl.autopilot.mav_enums import MAV_RESULT_ACCEPTED, MAV_RESULT_FAILED
 from sitl.autopilot.mavlink_endpoint import Outgoing, int_param, message_name
 from sitl.autopilot.ned import Vec3
 from sitl.autopilot.px4_estimator import Estimator, InertialSample
@@ -212,9 +213,9 @@ class EmulatedAutopilot(ABC):
         schedule = self.streams[link]
         if (name is None or not schedule.known(name) or not math.isfinite(p[1])
                 or self._message_interval_refused(p)):
-            return mav.MAV_RESULT_FAILED
+            return MAV_RESULT_FAILED
         schedule.set_interval_us(name, p[1], self._now_s)
-        return mav.MAV_RESULT_ACCEPTED
+        return MAV_RESULT_ACCEPTED
 
     def _message_interval_refused(self, p: tuple[float, ...]) -> bool:
         """Whether the autopilot refuses SET_MESSAGE_INTERVAL's other parameters."""
@@ -232,7 +233,7 @@ class EmulatedAutopilot(ABC):
         if msg is None:
             return self.REQUEST_REFUSED
         self._out.append((msg, link))
-        return mav.MAV_RESULT_ACCEPTED
+        return MAV_RESULT_ACCEPTED
 
     # ---- setpoints and mocap ingestion ---------------------------------------------------------
 

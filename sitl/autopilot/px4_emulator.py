@@ -22,6 +22,17 @@ from sitl.autopilot.emulated_autopilot import (
     EmulatorCounters,
     pose_position_ned_m,
 )
+from sitl.autopilot.mav_enums import (
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_RESULT_UNSUPPORTED,
+    MAV_STATE_ACTIVE,
+    MAV_STATE_CRITICAL,
+    MAV_STATE_FLIGHT_TERMINATION,
+    MAV_STATE_STANDBY,
+)
 from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS, int_param, message_name
 from sitl.autopilot.ned import Quat, Vec3
 from sitl.autopilot.px4_estimator import (
@@ -77,7 +88,7 @@ class Px4Emulator(EmulatedAutopilot):
         {mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mav.MAV_CMD_REQUEST_PROTOCOL_VERSION}
     )
     SET_MODE_ACK_COMMAND = mav.MAV_CMD_DO_SET_MODE  # SET_MODE is converted into that command
-    REQUEST_REFUSED = mav.MAV_RESULT_DENIED
+    REQUEST_REFUSED = MAV_RESULT_DENIED
     LAND_MODE = Mode.AUTO_LAND
     SYS_STATUS_EXTENSION = mav.MAV_SYS_STATUS_EXTENSION_USED
     BATTERY_FUNCTION = mav.MAV_BATTERY_FUNCTION_ALL
@@ -210,12 +221,12 @@ class Px4Emulator(EmulatedAutopilot):
             return self._set_mode(int_param(p[0]), int_param(p[1]), int_param(p[2]))
         if command == mav.MAV_CMD_NAV_LAND:
             self._switch(Mode.AUTO_LAND)
-            return mav.MAV_RESULT_ACCEPTED
+            return MAV_RESULT_ACCEPTED
         if command == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
             return self._get_message_interval(int_param(p[0]), link)
         if command == mav.MAV_CMD_GET_HOME_POSITION:
             return self._request_message(mav.MAVLINK_MSG_ID_HOME_POSITION, link)
-        return mav.MAV_RESULT_UNSUPPORTED
+        return MAV_RESULT_UNSUPPORTED
 
     def _arm_disarm(self, p1: float, p2: float) -> int | None:
         forced = math.isfinite(p2) and round(p2) == FORCE_MAGIC  # MAVSDK sends p2 = NaN
@@ -228,11 +239,11 @@ class Px4Emulator(EmulatedAutopilot):
 
     def _arm(self) -> int:
         if self.armed:
-            return mav.MAV_RESULT_ACCEPTED
+            return MAV_RESULT_ACCEPTED
         reason = self._prearm_failure()
         if reason is not None:
             self._statustext(mav.MAV_SEVERITY_CRITICAL, f"Arming denied: {reason}")
-            return mav.MAV_RESULT_TEMPORARILY_REJECTED
+            return MAV_RESULT_TEMPORARILY_REJECTED
         self.armed = True
         self.terminated = False
         self._armed_at_s = self._now_s
@@ -241,7 +252,7 @@ class Px4Emulator(EmulatedAutopilot):
         self._set_home()
         self._hold_ned_m = self.estimator.position_ned_m
         self._statustext(mav.MAV_SEVERITY_INFO, "Armed by external command")
-        return mav.MAV_RESULT_ACCEPTED
+        return MAV_RESULT_ACCEPTED
 
     def _prearm_failure(self) -> str | None:
         if self.estimator.inertial is None:
@@ -254,12 +265,12 @@ class Px4Emulator(EmulatedAutopilot):
 
     def _disarm(self, forced: bool) -> int:
         if not self.armed:
-            return mav.MAV_RESULT_ACCEPTED
+            return MAV_RESULT_ACCEPTED
         if not self.on_ground and not forced:
             self._statustext(mav.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
-            return mav.MAV_RESULT_TEMPORARILY_REJECTED
+            return MAV_RESULT_TEMPORARILY_REJECTED
         self._do_disarm("Disarmed by external command")
-        return mav.MAV_RESULT_ACCEPTED
+        return MAV_RESULT_ACCEPTED
 
     def _set_mode_encoded(self, base_mode: int, custom_mode: int) -> int:
         main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
@@ -269,24 +280,24 @@ class Px4Emulator(EmulatedAutopilot):
         if base_mode & 1:
             target = mode_from_px4(main_mode, sub_mode)
             if target is None:
-                return mav.MAV_RESULT_ACCEPTED  # PX4: an unknown main mode is a no-op
+                return MAV_RESULT_ACCEPTED  # PX4: an unknown main mode is a no-op
         else:
             target = mode_from_base_flags(base_mode)
             if target is None:
-                return mav.MAV_RESULT_ACCEPTED
+                return MAV_RESULT_ACCEPTED
         if target is Mode.OFFBOARD and not self._signal_fresh():
             self._statustext(
                 mav.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available"
             )
-            return mav.MAV_RESULT_TEMPORARILY_REJECTED
+            return MAV_RESULT_TEMPORARILY_REJECTED
         if target.needs_position and not self.estimator.position_valid(self._now_s):
             self._statustext(
                 mav.MAV_SEVERITY_CRITICAL,
                 f"Switching to {target.name} denied: no position estimate",
             )
-            return mav.MAV_RESULT_TEMPORARILY_REJECTED
+            return MAV_RESULT_TEMPORARILY_REJECTED
         self._switch(target)
-        return mav.MAV_RESULT_ACCEPTED
+        return MAV_RESULT_ACCEPTED
 
     def _switch(self, mode: Mode) -> None:
         """A commanded mode change: the user's mode, in effect at once (the next update
@@ -307,13 +318,13 @@ class Px4Emulator(EmulatedAutopilot):
     def _get_message_interval(self, msg_id: int, link: int) -> int:
         name = message_name(msg_id)
         if name is None:
-            return mav.MAV_RESULT_FAILED
+            return MAV_RESULT_FAILED
         schedule = self.streams[link]
         interval = 1_000_000 if name == "HEARTBEAT" else schedule.interval_us(name)
         if name != "HEARTBEAT" and not schedule.known(name):
             interval = 0
         self._out.append((mav.MAVLink_message_interval_message(msg_id, interval), link))
-        return mav.MAV_RESULT_ACCEPTED
+        return MAV_RESULT_ACCEPTED
 
     # ---- setpoints ------------------------------------------------------------------------------
 
@@ -506,10 +517,10 @@ class Px4Emulator(EmulatedAutopilot):
 
     def system_status(self) -> int:
         if self.terminated:
-            return mav.MAV_STATE_FLIGHT_TERMINATION
+            return MAV_STATE_FLIGHT_TERMINATION
         if not self.armed:
-            return mav.MAV_STATE_STANDBY
-        return mav.MAV_STATE_CRITICAL if self.failsafe else mav.MAV_STATE_ACTIVE
+            return MAV_STATE_STANDBY
+        return MAV_STATE_CRITICAL if self.failsafe else MAV_STATE_ACTIVE
 
     def _msg_heartbeat(self) -> Any:
         mode = Mode.MANUAL if self.terminated else self.mode
