@@ -159,10 +159,9 @@ class Mocap:
         self.next_sample_s = 0.0
         """Time of the next capture: the runner calls `capture` once the clock reaches it."""
         self._queue: deque[tuple[float, float, list[Vec3]]] = deque()
-        self.stamp_s: float | None = None
-        """Capture time of the latest delivered frame (None before the first)."""
-        self.positions: list[Vec3] | None = None
-        """Body positions of the latest delivered frame (vehicles, then the load), ENU, m."""
+        self.frame: tuple[float, list[Vec3]] | None = None
+        """The latest delivered frame (None before the first): its capture time and the body
+        positions (vehicles, then the load), ENU, m."""
 
     def capture(self, t_s: float, positions: list[Vec3]) -> None:
         self.next_sample_s += self._period
@@ -177,7 +176,8 @@ class Mocap:
         companions read mocap: frames superseded in between are never seen, as on a real link)."""
         q = self._queue
         while q and q[0][0] <= t_s + 1e-9:
-            _, self.stamp_s, self.positions = q.popleft()
+            _, stamp_s, positions = q.popleft()
+            self.frame = stamp_s, positions
 
 
 @dataclass
@@ -231,7 +231,7 @@ def run(
     setpoints: list[tuple[tuple[float, float, float, float], float]] = [
         ((1.0, 0.0, 0.0, 0.0), 0.0)
     ] * n
-    motors: list[tuple[float, ...]] = [(0.0, 0.0, 0.0, 0.0)] * n
+    motors: list[tuple[float, float, float, float]] = [(0.0, 0.0, 0.0, 0.0)] * n
     armed = True
     landed_since: float | None = None
     phase_times = {"takeoff": 0.0}
@@ -256,11 +256,13 @@ def run(
             mocap.capture(t, [s.position_enu_m for s in truth] + [world.load().position_enu_m])
         if control_tick:
             mocap.deliver(t)
-            seen_p = mocap.positions
-            if seen_p is not None and mocap.stamp_s != observed_stamp_s:
-                observed_stamp_s = mocap.stamp_s
-                for i, agent in enumerate(agents):
-                    agent.observe(observed_stamp_s, seen_p[i])
+            seen_p = None
+            if mocap.frame is not None:
+                stamp_s, seen_p = mocap.frame
+                if stamp_s != observed_stamp_s:
+                    observed_stamp_s = stamp_s
+                    for i, agent in enumerate(agents):
+                        agent.observe(stamp_s, seen_p[i])
             mission.update(t, control_every * dt, landed_since is not None
                            and t - landed_since >= LANDED_HOLD_S)
             if mission.phase not in phase_times:
