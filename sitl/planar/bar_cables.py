@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -150,7 +151,8 @@ def accelerations(
     rhs += alpha**2 * constraints(q, p)
     C = A.copy()
     C[:, X_1:] *= 1.0 + cable_feedthrough
-    lam = np.linalg.solve((A * m_inv) @ C.T, rhs)
+    # float64 in, float64 out: numpy's stubs type solve's result only as `floating`.
+    lam = cast(Array, np.linalg.solve((A * m_inv) @ C.T, rhs))
     qdd = m_inv * (f - C.T @ lam)
     return qdd, lam
 
@@ -163,7 +165,7 @@ def cable_forces_on_agents(q: Array, lam: Array, p: BarCableParams) -> tuple[Arr
 
 def tensions(lam: Array, p: BarCableParams) -> Array:
     """Cable tensions T_i = 2 λ_i l_i [N]; negative means the rigid cable is pushing."""
-    return 2.0 * lam * np.array([p.l_1, p.l_2])
+    return 2.0 * lam * np.array([p.l_1, p.l_2], dtype=np.float64)
 
 
 def compensated_potential(q: Array, p: BarCableParams) -> float:
@@ -172,7 +174,7 @@ def compensated_potential(q: Array, p: BarCableParams) -> float:
     U' = m_l g (y_l − (y_1 + y_2)/2); its minimum over the constraint set, with both cables hanging
     straight down, is −m_l g (l_1 + l_2)/2 (see `compensated_potential_min`).
     """
-    return p.m_l * p.g * (q[Y_L] - 0.5 * (q[Y_1] + q[Y_2]))
+    return p.m_l * p.g * float(q[Y_L] - 0.5 * (q[Y_1] + q[Y_2]))
 
 
 def compensated_potential_min(p: BarCableParams) -> float:

@@ -206,6 +206,11 @@ def write_figures(
                  ) -> Callable[[BarLog], list[Curve]]:
         return lambda log: [curve(log), Curve(label, np.full(len(log.t_s), value))]
 
+    def agents_z(col: int, name: str) -> Callable[[BarLog], list[Curve]]:
+        """The two PVTOL agents' thrust-state column `col` (agent 2's four columns on)."""
+        return lambda log: [Curve(f"{name}_1", log.z[:, col]),
+                            Curve(f"{name}_2", log.z[:, col + 4])]
+
     specs: list[tuple[str, str, str, Callable[[BarLog], list[Curve]]]] = [
         ("fig4-3_lateral_position", "Agents' lateral position", "x [m]",
          lambda log: [q(X_1, "x_1")(log), q(X_2, "x_2")(log),
@@ -232,8 +237,7 @@ def write_figures(
             specs.append((
                 f"agents_{name}", f"PVTOL agents' {'attitude' if col == 0 else 'thrust'}",
                 "[rad]" if col == 0 else "[N]",
-                lambda log, c=col, s=name: [Curve(f"{s}_1", log.z[:, c]),
-                                            Curve(f"{s}_2", log.z[:, c + 4])],
+                agents_z(col, name),
             ))
     return [
         save_figure(out_dir / f"{target}_{stem}.png", caption, ylabel, panels(fn))

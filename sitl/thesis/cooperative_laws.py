@@ -105,7 +105,7 @@ class ProposedLaw:
     def desired_forces(self, q: Array, qd: Array) -> Array:
         """u_1, u_2 of (4.51) [N], planar, stacked."""
         _, grads = self._objective.evaluate(q)
-        out = []
+        out: list[float] = []
         for law, v, grad in zip(self._laws, agent_velocities(qd), grads, strict=True):
             r = force_law(planar_to_vec3(v), planar_to_vec3(grad), law)
             out.extend(vec3_to_planar(r.force_enu_n))
@@ -155,7 +155,7 @@ class ImpedanceLaw:
         return np.zeros(4)
 
     def agent_forces(self, t_s: float, q: Array, qd: Array, z: Array) -> Array:
-        out = []
+        out: list[float] = []
         for i, (p, v) in enumerate(zip(agent_positions(q), agent_velocities(qd), strict=True)):
             f = impedance_force(
                 planar_to_vec3(p),

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import linalg
+from scipy import linalg  # type: ignore[import-untyped]  # scipy ships no types
 from tqdm import tqdm
 
 from coop_fc.core.lqr import chain_lqr_gain, integrator_chain
@@ -107,7 +107,7 @@ def simulate_pvtol(
             bar.update()
     controls = [control(row) for row in states]
     return PvtolLog(
-        t_s=np.arange(n_log + 1) * sim.log_step_s,
+        t_s=np.arange(n_log + 1, dtype=np.float64) * sim.log_step_s,
         s=states,
         udd_n_s2=np.array([c.thrust_accel_n_s2 for c in controls]),
         tau_nm=np.array([c.torque_n_m for c in controls]),
