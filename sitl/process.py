@@ -24,7 +24,6 @@ from typing import Any, Protocol, TextIO
 from coop_fc.core import quat
 from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor, git_revision
 from coop_fc.typed_config import to_dict
-from sitl import SimulationDivergedError
 from sitl.autopilot import ned
 from sitl.autopilot.ardu_emulator import ArduCopterEmulator
 from sitl.autopilot.attitude_control import AttitudeController, Command
@@ -379,7 +378,7 @@ def serve(
     loaded: LoadedScenario, options: ProcessOptions, out: TextIO = sys.stdout
 ) -> RunStats:
     """Run the SITL until SIGINT/SIGTERM (or `duration_s`); prints its ports, then its figures.
-    A world whose state stops being finite ends it with SystemExit naming `sim.step_s`."""
+    A world whose state stops being finite ends it, closed, with SimulationDivergedError."""
     proc = SitlProcess(loaded, options, time.monotonic)
     previous = {s: signal.signal(s, proc.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -390,11 +389,7 @@ def serve(
             print(f"sitl: running {loaded.scenario.name} at {options.speed:g}x real time",
                   file=out, flush=True)
 
-        try:
-            stats = proc.run(ready)
-        except SimulationDivergedError as e:  # one line and exit 1, as `coop-fc sim`
-            raise SystemExit(
-                f"sitl: {loaded.scenario.name}: the simulation diverged: {e}") from None
+        stats = proc.run(ready)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)

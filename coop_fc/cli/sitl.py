@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from coop_fc.cli.options import add_overrides
+from sitl import SimulationDivergedError
 from sitl.mocap.mocap_model import MocapNoise
 from sitl.mocap.natnet_server import NatNetConfig
 from sitl.process import Ports, ProcessOptions, serve
@@ -93,6 +94,8 @@ def run(args: argparse.Namespace) -> int:
         raise SystemExit(f"sitl: {e}") from None
     try:
         serve(loaded, options)
+    except SimulationDivergedError as e:  # one line and exit 1, as `coop-fc sim`
+        raise SystemExit(f"sitl: {loaded.scenario.name}: the simulation diverged: {e}") from None
     except OSError as e:  # a port in use, multicast refused: say which, do not trace back
         if e.filename is not None:
             raise  # the output folder: `coop-fc` names the path
