@@ -167,28 +167,43 @@ value = { gain_n_per_m = 3.0 }
 """
 
 
-@pytest.mark.parametrize("suffix", [".tlog", ".ulg"])
-def test_real_flight_replay_commands_match_hand_computed_law(tmp_path, suffix, capsys):
-    truth = circle_flight(n=100)
+def _replay_flight(tmp_path, suffix: str, n: int, *args: str) -> tuple[list, list[dict], int]:
+    """A synthetic real flight of `n` samples as `suffix`, replayed by the verb with SETTINGS
+    and `args`: the truth, the comparison rows and the exit code."""
+    import csv
+
+    truth = circle_flight(n=n)
     flight = tmp_path / f"flight{suffix}"
     (write_tlog if suffix == ".tlog" else write_ulog)(flight, truth)
     cfg = tmp_path / "solo.toml"
     cfg.write_text(SETTINGS)
     out = tmp_path / "out"
-    assert main(["log", "replay", str(flight), "--config", str(cfg), "--out", str(out)]) == 0
-    assert "replayed 100 samples" in capsys.readouterr().out
-    import csv
+    code = main(["log", "replay", str(flight), "--config", str(cfg), "--out", str(out), *args])
+    if code != 0:
+        return truth, [], code
+    return truth, list(csv.DictReader((out / "replay_comparison.csv").open())), code
+
+
+def _hand_force(s, damping: float, gain: float) -> list[float]:
+    """F = m g e_z − k_v v − k_p (p − p_ref), in ENU (NED: e, n, −d), m = 1.5 kg, p_ref 1.2 m up."""
+    p = (s.p_ned_m[1], s.p_ned_m[0], -s.p_ned_m[2])
+    v = (s.v_ned_m_s[1], s.v_ned_m_s[0], -s.v_ned_m_s[2])
+    ref = (0.0, 0.0, 1.2)
+    f = [-damping * v[i] - gain * (p[i] - ref[i]) for i in range(3)]
+    f[2] += 1.5 * 9.81
+    return f
+
+
+@pytest.mark.parametrize("suffix", [".tlog", ".ulg"])
+def test_real_flight_replay_commands_match_hand_computed_law(tmp_path, suffix, capsys):
     import json
 
-    rows = list(csv.DictReader((out / "replay_comparison.csv").open()))
+    truth, rows, code = _replay_flight(tmp_path, suffix, 100)
+    assert code == 0
+    assert "replayed 100 samples" in capsys.readouterr().out
     assert len(rows) == 100
     for row, s in zip(rows, truth, strict=True):
-        # Hand-computed: F = m g e_z − k_v v − k_p (p − p_ref), in ENU (NED: e, n, −d).
-        p = (s.p_ned_m[1], s.p_ned_m[0], -s.p_ned_m[2])
-        v = (s.v_ned_m_s[1], s.v_ned_m_s[0], -s.v_ned_m_s[2])
-        ref = (0.0, 0.0, 1.2)
-        f = [-2.0 * v[i] - 3.0 * (p[i] - ref[i]) for i in range(3)]
-        f[2] += 1.5 * 9.81
+        f = _hand_force(s, 2.0, 3.0)
         got = json.loads(row["force_enu_n:replayed"])
         assert got == pytest.approx(f, abs=1e-9)
         thrust = math.sqrt(sum(x * x for x in f))
@@ -202,27 +217,17 @@ def test_real_flight_replay_commands_match_hand_computed_law(tmp_path, suffix, c
 def test_real_flight_replay_applies_set_to_the_params(tmp_path, suffix, capsys):
     """`--set` changes the settings' [params] by the paths it takes for a coop-fc log: the
     damping and the term's gain replayed here are the overridden ones, not the file's."""
-    truth = circle_flight(n=20)
-    flight = tmp_path / f"flight{suffix}"
-    (write_tlog if suffix == ".tlog" else write_ulog)(flight, truth)
-    cfg = tmp_path / "solo.toml"
-    cfg.write_text(SETTINGS)
-    out = tmp_path / "out"
-    args = ["log", "replay", str(flight), "--config", str(cfg), "--out", str(out),
-            "--set", "force_law.damping_n_s_per_m=0.5", "--set", "terms[0].value.gain_n_per_m=7.0"]
-    assert main(args) == 0
-    import csv
     import json
 
-    rows = list(csv.DictReader((out / "replay_comparison.csv").open()))
+    changes = ("--set", "force_law.damping_n_s_per_m=0.5", "--set", "terms[0].value.gain_n_per_m=7")
+    truth, rows, code = _replay_flight(tmp_path, suffix, 20, *changes)
+    assert code == 0 and len(rows) == 20
     for row, s in zip(rows, truth, strict=True):
-        p = (s.p_ned_m[1], s.p_ned_m[0], -s.p_ned_m[2])
-        v = (s.v_ned_m_s[1], s.v_ned_m_s[0], -s.v_ned_m_s[2])
-        f = [-0.5 * v[i] - 7.0 * (p[i] - (0.0, 0.0, 1.2)[i]) for i in range(3)]
-        f[2] += 1.5 * 9.81
+        f = _hand_force(s, 0.5, 7.0)
         assert json.loads(row["force_enu_n:replayed"]) == pytest.approx(f, abs=1e-9)
     capsys.readouterr()
-    assert main([*args[:-4], "--set", "force_law.dampin=0.5"]) == 2
+    _, _, code = _replay_flight(tmp_path, suffix, 20, "--set", "force_law.dampin=0.5")
+    assert code == 2
     assert capsys.readouterr().err.startswith(
         "coop-fc log replay: --set force_law.dampin: no field 'dampin' (fields: ")
 
