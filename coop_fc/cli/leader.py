@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import threading
 
@@ -24,13 +25,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add_overrides(p, "a bus setting, e.g. --set mode=client")
     p.add_argument(
         "--wait-s",
-        type=float,
+        type=seconds,
         default=5.0,
         help="how long to wait for live agents before sending (s)",
     )
     p.add_argument(
         "--ack-timeout-s",
-        type=float,
+        type=seconds,
         default=1.0,
         help="how long to wait for every agent's verdict per attempt (s)",
     )
@@ -50,6 +51,17 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     sub.add_parser("router", help="run a zenoh router in this process until Ctrl-C "
                                   "(use with --bus configs/zenoh/router.toml)")
     p.set_defaults(func=run)
+
+
+def seconds(text: str) -> float:
+    """A duration option: a finite number of seconds above 0 (NaN or inf would wait forever)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
+    return value
 
 
 def bus_settings(path: str | None, team: str | None, overrides: list[str]) -> BusSettings:
