@@ -10,7 +10,7 @@ import threading
 from coop_fc.bus.session import BusError, BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.cli.options import add_overrides
-from coop_fc.typed_config import apply_overrides, load, load_file
+from coop_fc.typed_config import apply_overrides, load, read_toml
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -65,11 +65,16 @@ def seconds(text: str) -> float:
 
 
 def bus_settings(path: str | None, team: str | None, overrides: list[str]) -> BusSettings:
-    """Bus settings from a file (or the embedded defaults), with overrides and the team."""
-    extra = [*overrides, *([f'team="{team}"'] if team else [])]
-    if path:
-        return load_file(BusSettings, path, extra)
-    return load(BusSettings, apply_overrides({}, extra), source="--set")
+    """Bus settings from a file (or the embedded defaults), with overrides, then the team as
+    given (an empty one is refused, not replaced by the file's)."""
+    data = apply_overrides(read_toml(path) if path else {}, overrides)
+    given = [*(["--set"] if overrides else []), *(["--team"] if team is not None else [])]
+    if team is not None:
+        data["team"] = team
+    source = path or "bus defaults"
+    if given:
+        source += f" (with {' and '.join(given)})"
+    return load(BusSettings, data, source=source)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from coop_fc.cli import build_parser
+from coop_fc.cli import build_parser, main
 
 
 @pytest.mark.parametrize("option", ["--wait-s", "--ack-timeout-s"])
@@ -19,3 +19,12 @@ def test_a_duration_that_is_not_finite_and_positive_is_refused(
     assert exit_.value.code == 2
     assert (f"argument {option}: must be a finite number of seconds > 0, got '{value}'"
             in capsys.readouterr().err)
+
+
+@pytest.mark.parametrize("team", ["", 'a"b', "a/b"])
+def test_a_team_name_is_checked_as_given(team: str, capsys: pytest.CaptureFixture[str]) -> None:
+    # an empty --team once fell back to the file's team, and a quote was read as TOML syntax
+    assert main(["leader", "--team", team, "--wait-s", "0.5", "hold"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("coop-fc: configuration error: bus defaults (with --team): ")
+    assert f"team {team!r} is not a valid key chunk" in err
