@@ -14,7 +14,6 @@ key (e.g. `steps[2].tolerance_m`) or the TOML line, and the reason.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -94,13 +93,11 @@ class Mission:
                 raise ValueError(
                     f"steps[{i}].altitudes_m names unknown agent '{sorted(unknown)[0]}'"
                 )
-        if not (
-            self.start_timeout_s > 0.0
-            and self.ack_timeout_s > 0.0
-            and self.ack_retries >= 1
-            and math.isfinite(self.start_timeout_s)
-        ):
-            raise ValueError("start_timeout_s, ack_timeout_s must be > 0 and ack_retries >= 1")
+        for name in ("start_timeout_s", "ack_timeout_s"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.ack_retries < 1:
+            raise ValueError(f"ack_retries must be >= 1, got {self.ack_retries}")
 
 
 def load_mission(path: str | Path, overrides: tuple[str, ...] = ()) -> Mission:

@@ -53,6 +53,12 @@ def _write(tmp_path: Path, text: str) -> Path:
         ('leader_id = "1"', 'leader_id = "3"', "<root>", "leader_id '3' is not in agents"),
         ('name = "t"\n', '', "name", "missing required key"),
         ('schema_version = 1', 'schema_version = 2', "<root>", "schema_version 2 is not"),
+        ('leader_id = "1"', 'leader_id = "1"\nstart_timeout_s = 0.0', "<root>",
+         "start_timeout_s must be > 0, got 0.0"),
+        ('leader_id = "1"', 'leader_id = "1"\nack_timeout_s = -1.0', "<root>",
+         "ack_timeout_s must be > 0, got -1.0"),
+        ('leader_id = "1"', 'leader_id = "1"\nack_retries = 0', "<root>",
+         "ack_retries must be >= 1, got 0"),
     ],
 )
 def test_a_mission_with_an_error_is_refused_naming_file_key_and_reason(
