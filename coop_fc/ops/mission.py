@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from coop_fc.app.supervisor import Phase
 from coop_fc.bus.schema import is_given
 from coop_fc.core.vec import Vec3
 from coop_fc.typed_config import load_file
@@ -87,6 +88,11 @@ class Mission:
             raise ValueError(f"leader_id '{self.leader_id}' is not in agents {list(self.agents)}")
         if not self.steps:
             raise ValueError("a mission needs at least one step")
+        if self.start_mode not in set(Phase):
+            raise ValueError(
+                f"start_mode {self.start_mode!r} is not a mode a companion reports "
+                f"(one of: {', '.join(Phase)})"
+            )
         for i, step in enumerate(self.steps):
             unknown = set(step.altitudes_m) - {"*", *self.agents}
             if unknown:

@@ -59,6 +59,8 @@ def _write(tmp_path: Path, text: str) -> Path:
          "ack_timeout_s must be > 0, got -1.0"),
         ('leader_id = "1"', 'leader_id = "1"\nack_retries = 0', "<root>",
          "ack_retries must be >= 1, got 0"),
+        ('leader_id = "1"', 'leader_id = "1"\nstart_mode = "activ"', "<root>",
+         "start_mode 'activ' is not a mode a companion reports (one of: preflight,"),
     ],
 )
 def test_a_mission_with_an_error_is_refused_naming_file_key_and_reason(
