@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Literal
 
 from coop_fc.app.supervisor import Phase
+from coop_fc.bus.keys import check_chunk
 from coop_fc.bus.schema import is_given
 from coop_fc.core.vec import Vec3
 from coop_fc.typed_config import load_file
@@ -82,6 +83,8 @@ class Mission:
             )
         if not self.agents:
             raise ValueError("agents must name at least one agent")
+        for agent in self.agents:
+            check_chunk("agent id", agent)
         if len(set(self.agents)) != len(self.agents):
             raise ValueError(f"agents has duplicates: {list(self.agents)}")
         if self.leader_id not in self.agents:
