@@ -6,7 +6,7 @@ command plus the condition the runner waits for before the next:
 - goto: the leader's published position within `tolerance_m` of `target_enu_m` for `hold_s`;
 - altitude: every named agent ("*" = all) within `tolerance_m` of its altitude for `hold_s`;
 - spacing, hold: a dwell of `hold_s` (the formation settles under the force law);
-- land: every agent reports mode "landed".
+- land: every agent reports a touched-down mode ("disarming" or "landed").
 
 Each step fails after `timeout_s`. A file with an error is refused at load, naming the file, the
 key (e.g. `steps[2].tolerance_m`) or the TOML line, and the reason.
@@ -45,10 +45,10 @@ class MissionStep:
         needs = {"goto": "target_enu_m", "spacing": "spacing_m", "altitude": "altitudes_m"}
         need = needs.get(self.action)
         if need is not None and not is_given(getattr(self, need)):
-            raise ValueError(f"a {self.action} step needs '{need}'")
+            raise ValueError(f"{self.action} steps need '{need}'")
         for name in needs.values():
             if name != need and is_given(getattr(self, name)):
-                raise ValueError(f"a {self.action} step takes no '{name}'")
+                raise ValueError(f"{self.action} steps take no '{name}'")
         if self.speed_mps is not None and (self.action != "goto" or not self.speed_mps > 0.0):
             raise ValueError("speed_mps belongs to goto steps and must be > 0")
         if not self.tolerance_m > 0.0:
