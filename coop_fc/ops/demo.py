@@ -22,12 +22,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from coop_fc.bus.keys import check_chunk
 from coop_fc.bus.session import BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.ops.mission import Mission, load_mission
 from coop_fc.ops.process_group import COOP_FC, ProcessGroup
 from coop_fc.ops.progress_line import ProgressLine
 from coop_fc.ops.runner import MissionResult, MissionRunner, Progress
+from coop_fc.typed_config import ConfigError
 
 REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 TRUTH_FILE = "sitl-truth.mcap"
@@ -51,12 +53,16 @@ class DemoOptions:
 
 def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int, Path]:
     """Fly the demo; return (exit code, run folder). 0 only when every criterion holds. A bad
-    mission or scenario is a ConfigError before anything starts."""
+    mission, scenario or team name is a ConfigError before anything starts."""
     from sitl.scenario import load_scenario
 
     mission = load_mission(opts.mission)
     load_scenario(opts.scenario)
     team = opts.team or f"demo-{int(time.time())}"
+    try:
+        check_chunk("team", team)
+    except ValueError as e:
+        raise ConfigError("--team", "", str(e)) from None
     run_dir = opts.out_root / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True, exist_ok=True)
     out(f"demo: run folder {run_dir}")
