@@ -150,7 +150,7 @@ class MissionRunner:
                 if step.action != "land" and mode != m.start_mode:
                     raise MissionError(
                         f"agent '{a}' left mode '{m.start_mode}' (now '{mode}') "
-                        f"during {step.action}"
+                        f"during {step.action}{self._why(a, mode)}"
                     )
             status = watch.update(self._states, now)
             if status.outcome == "done":
@@ -185,6 +185,13 @@ class MissionRunner:
             if isinstance(state, AgentState) and state.agent_id in self.mission.agents:
                 self._states[state.agent_id] = state
                 self._state_seen_s[state.agent_id] = now
+
+    def _why(self, agent: str, mode: str) -> str:
+        """": <the agent's own reason>" for entering `mode`, from its latest mode or fail-safe
+        event, when one has arrived (it is published before the state that shows the mode)."""
+        said = [e for e in self._commander.events
+                if e.source == agent and e.kind in ("mode", "failsafe") and e.code == mode]
+        return f": {said[-1].reason}" if said else ""
 
     def _on_ack_wait(self, detail: str) -> None:
         self._pump_states()

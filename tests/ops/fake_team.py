@@ -2,6 +2,8 @@
 
 Each agent starts in mode "active", moves its position towards its reference at a fixed speed,
 publishes its AgentState at 20 Hz and its verdicts on its status key; land → mode "landed".
+`leave(agent, mode, reason)` makes an agent change mode on its own, telling why on its status key
+first, as a companion does.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import time
 
 from coop_fc.bus.command_check import CommandLimits, Geofence
 from coop_fc.bus.command_gate import CommandGate
-from coop_fc.bus.schema import AgentState
+from coop_fc.bus.schema import AgentState, StatusEvent
 from coop_fc.bus.session import BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.core.vec import Vec3, add, norm, scale, sub
@@ -28,6 +30,7 @@ class FakeTeam:
         self.modes = dict.fromkeys(agents, "active")
         self.received: list[str] = []
         self.speed_mps = speed_mps
+        self._leaving: dict[str, tuple[str, str]] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -39,6 +42,9 @@ class FakeTeam:
         self._stop.set()
         self._thread.join(timeout=5.0)
 
+    def leave(self, agent: str, mode: str, reason: str) -> None:
+        self._leaving[agent] = (mode, reason)
+
     def _run(self) -> None:
         with open_session(BusSettings(team=self.team)) as session:
             buses = {a: TeamBus(session, self.team, sender=a) for a in self.positions}
@@ -47,6 +53,11 @@ class FakeTeam:
             tokens = [buses[a].declare_alive(a) for a in self.positions]
             dt = 0.05
             while not self._stop.is_set():
+                for a, (mode, reason) in list(self._leaving.items()):
+                    del self._leaving[a]
+                    self.modes[a] = mode
+                    buses[a].publish_status(StatusEvent(
+                        a, buses[a].next_seq("status"), time.time(), "mode", mode, reason))
                 for a, gate in gates.items():
                     for cmd in gate.poll(current_enu_m=self.positions["1"]):
                         self.received.append(f"{a}:{cmd.kind}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -41,15 +42,22 @@ timeout_s = 5.0
 START = {"1": (0.0, 0.0, 1.0), "2": (0.0, 1.0, 1.0)}
 
 
-def _run(tmp_path: Path, target: str, timeout: float = 5.0) -> tuple[object, list[Progress],
-                                                                        FakeTeam]:
+def _run(tmp_path: Path, target: str, timeout: float = 5.0,
+         on_goto: Callable[[FakeTeam], None] | None = None) -> tuple[object, list[Progress],
+                                                                      FakeTeam]:
     path = tmp_path / "m.toml"
     path.write_text(MISSION.format(target=target, timeout=timeout))
     mission = load_mission(path)
     team = unique_team("mission")
     seen: list[Progress] = []
     with FakeTeam(team, START) as fake, open_session(BusSettings(team=team)) as session:
-        result = MissionRunner(mission, TeamBus(session, team), on_progress=seen.append).run()
+
+        def show(progress: Progress) -> None:
+            seen.append(progress)
+            if on_goto is not None and "goto" in progress.phase:
+                on_goto(fake)
+
+        result = MissionRunner(mission, TeamBus(session, team), on_progress=show).run()
     return result, seen, fake
 
 
@@ -81,6 +89,23 @@ def test_an_unreachable_target_times_out_with_the_distance(tmp_path: Path) -> No
     result, _seen, _fake = _run(tmp_path, "[2.4, 0.0, 1.2]", timeout=1.0)
     assert not result.success  # type: ignore[attr-defined]
     assert "goto not complete within 1.0 s: leader '1'" in result.reason  # type: ignore
+
+
+def test_an_agent_leaving_the_flying_mode_fails_the_mission_with_its_own_reason(
+        tmp_path: Path) -> None:
+    told: list[str] = []
+
+    def leave(fake: FakeTeam) -> None:
+        if not told:  # once: the abort that follows lands the agent for good
+            told.append("2")
+            fake.leave("2", "landing", "active → landing: teammate 1 gone")
+
+    result, _seen, fake = _run(tmp_path, "[1.5, 0.0, 1.2]", on_goto=leave)
+    assert not result.success  # type: ignore[attr-defined]
+    assert result.reason == (  # type: ignore[attr-defined]
+        "agent '2' left mode 'active' (now 'landing') during goto: "
+        "active → landing: teammate 1 gone")
+    assert fake.modes == {"1": "landed", "2": "landed"}  # the runner sent abort
 
 
 def test_leader_one_shot_verbs_report_verdicts(capsys: pytest.CaptureFixture[str]) -> None:
