@@ -27,29 +27,38 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--wait-s",
         type=seconds,
         default=5.0,
-        help="how long to wait for live agents before sending (s)",
+        help="one command: how long to wait for live agents before sending (s; a mission "
+        "waits its file's start_timeout_s)",
     )
     p.add_argument(
         "--ack-timeout-s",
         type=seconds,
         default=1.0,
-        help="how long to wait for every agent's verdict per attempt (s)",
+        help="one command or interactive: how long to wait for every agent's verdict per "
+        "attempt (s; a mission uses its file's ack_timeout_s)",
     )
     sub = p.add_subparsers(dest="leader_verb", metavar="COMMAND", required=True)
-    goto = sub.add_parser("goto", help="leader target X Y Z (ENU, m)")
-    goto.add_argument("xyz", nargs=3, metavar="X/Y/Z")
-    goto.add_argument("--speed-mps", help="transit speed of the reference")
-    sub.add_parser("spacing", help="formation spacing d (m)").add_argument("d")
-    sub.add_parser("altitude", help="Z for every agent, or ID=Z ...").add_argument(
-        "values", nargs="+"
+
+    def verb(name: str, about: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=about, description=about)
+
+    goto = verb("goto", "move the leader's target to X Y Z (ENU, m)")
+    for axis in "XYZ":
+        goto.add_argument(axis.lower(), metavar=axis, help=f"target {axis}, ENU metres")
+    goto.add_argument("--speed-mps", help="transit speed of the reference (m/s; default: the "
+                                          "companions' configured reference speed)")
+    verb("spacing", "set the formation spacing d").add_argument("d", help="metres")
+    verb("altitude", "set every agent's altitude, or some agents' each").add_argument(
+        "values", nargs="+", metavar="Z | ID=Z", help="metres: one Z for all, or ID=Z per agent"
     )
-    for verb in ("hold", "land", "abort"):
-        sub.add_parser(verb, help=f"{verb} the team")
-    m = sub.add_parser("mission", help="fly a mission file (configs/missions/*.toml)")
-    m.add_argument("file")
-    sub.add_parser("interactive", help="a prompt loop of commands")
-    sub.add_parser("router", help="run a zenoh router in this process until Ctrl-C "
-                                  "(use with --bus configs/zenoh/router.toml)")
+    for name in ("hold", "land", "abort"):
+        verb(name, f"{name} the team")
+    verb("mission", "fly a mission file step by step (see configs/missions/)").add_argument(
+        "file", help="mission TOML"
+    )
+    verb("interactive", "a prompt: one command per line, 'help' lists them")
+    verb("router", "run a zenoh router in this process until Ctrl-C "
+                   "(use with --bus configs/zenoh/router.toml)")
     p.set_defaults(func=run)
 
 
@@ -106,7 +115,7 @@ def _dispatch(args: argparse.Namespace, bus: TeamBus) -> int:
         return ops.interactive(bus, stdin=sys.stdin, out=print, ack_timeout_s=args.ack_timeout_s)
     words = [verb]
     if verb == "goto":
-        words += [*args.xyz, *([args.speed_mps] if args.speed_mps else [])]
+        words += [args.x, args.y, args.z, *([args.speed_mps] if args.speed_mps else [])]
     elif verb == "spacing":
         words.append(args.d)
     elif verb == "altitude":
