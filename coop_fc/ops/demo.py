@@ -26,7 +26,7 @@ from coop_fc.bus.keys import check_chunk
 from coop_fc.bus.session import BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.ops.mission import Mission, load_mission
-from coop_fc.ops.process_group import COOP_FC, ProcessGroup
+from coop_fc.ops.process_group import COOP_FC, Child, ProcessGroup
 from coop_fc.ops.progress_line import ProgressLine
 from coop_fc.ops.runner import MissionResult, MissionRunner, Progress
 from coop_fc.typed_config import ConfigError
@@ -69,7 +69,7 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
     missing = _missing_parts()
     if missing:
         reason = f"cannot fly the demo: {missing}"
-        _write_summary(run_dir, mission, None, {}, reason, opts)
+        _write_summary(run_dir, mission, None, [], reason, opts)
         out(f"demo: FAILED: {reason}")
         return 1, run_dir
     result: MissionResult | None = None
@@ -103,8 +103,7 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
         deadline = time.monotonic() + opts.landing_wait_s
         while time.monotonic() < deadline and any(c.exit_code() is None for c in companions):
             time.sleep(0.1)
-    codes = {c.name: c.popen.returncode for c in group.children}
-    summary = _write_summary(run_dir, mission, result, codes, result.reason, opts,
+    summary = _write_summary(run_dir, mission, result, group.children, result.reason, opts,
                              _cruise_window_us(mission, step_start_us))
     verdict = "success" if summary["success"] else "FAILED"
     out(f"demo: {verdict}: {result.reason}")
@@ -143,8 +142,19 @@ def _cruise_window_us(mission: Mission, step_start_us: dict[int, int]) -> tuple[
     return step_start_us[gotos[0]], step_start_us[gotos[-1] + 1]
 
 
+def _clean(child: Child) -> bool:
+    """Exited by itself (0) or on the demo's SIGINT (-2, or 130 from the interrupt handler)."""
+    return child.popen.returncode in (0, -2, 130)
+
+
+def _exit_text(child: Child) -> str:
+    """A child's exit code, with its last log lines when it did not stop cleanly."""
+    text = f"{child.name}: {child.popen.returncode}"
+    return text if _clean(child) else f"{text} ({child.log_tail(2)})"
+
+
 def _write_summary(run_dir: Path, mission: Mission, result: MissionResult | None,
-                   exit_codes: dict[str, int], reason: str, opts: DemoOptions,
+                   children: list[Child], reason: str, opts: DemoOptions,
                    cruise_us: tuple[int, int] | None = None) -> dict[str, Any]:
     criteria: dict[str, dict[str, Any]] = {
         "mission_complete": {"ok": bool(result and result.success), "detail": reason},
@@ -153,8 +163,8 @@ def _write_summary(run_dir: Path, mission: Mission, result: MissionResult | None
             "detail": ("; ".join(e.reason for e in result.rejections) or "every command accepted")
             if result else "not flown"},
         "children_stopped_cleanly": {
-            "ok": bool(exit_codes) and all(c in (0, -2, 130) for c in exit_codes.values()),
-            "detail": ", ".join(f"{k}: {v}" for k, v in exit_codes.items()) or "none started"},
+            "ok": bool(children) and all(_clean(c) for c in children),
+            "detail": ", ".join(map(_exit_text, children)) or "none started"},
     }
     truth = run_dir / "sitl" / TRUTH_FILE
     if result is None:

@@ -60,6 +60,9 @@ def test_a_child_that_dies_fails_the_demo_with_its_reason(tmp_path: Path) -> Non
     assert "invalid choice: 'no-such-verb'" in summary["reason"]
     crit = summary["criteria"]
     assert crit["mission_complete"]["ok"] is False
-    assert "sitl: " in crit["children_stopped_cleanly"]["detail"]
+    stopped = crit["children_stopped_cleanly"]["detail"]
+    assert "sitl: " in stopped
+    # a child that did not stop cleanly is shown with its last words, not only its code
+    assert re.search(r"companion-leader: 2 \(.*invalid choice: 'no-such-verb'", stopped)
     logs = {p.name for p in (run_dir / "logs").iterdir()}
     assert logs == {"sitl.log", "companion-leader.log", "companion-follower.log"}
