@@ -16,9 +16,13 @@ def register(subparsers: Any) -> None:
         description="Start the SITL, one companion process per vehicle and the leader mission "
                     "over real sockets (embedded Zenoh, no router); write a run folder with logs, "
                     "ground truth, figures and summary.json; exit 0 only on success.")
-    p.add_argument("--scenario", default=defaults.scenario)
-    p.add_argument("--mission", type=Path, default=defaults.mission)
-    p.add_argument("--out", type=Path, default=defaults.out_root, help="parent of the run folder")
+    p.add_argument("--scenario", default=defaults.scenario,
+                   help="the SITL scenario: a name in configs/scenarios/ or a TOML path "
+                        "(default: %(default)s)")
+    p.add_argument("--mission", type=Path, default=defaults.mission,
+                   help="the mission TOML to fly (default: configs/missions/thesis_transport.toml)")
+    p.add_argument("--out", type=Path, default=defaults.out_root,
+                   help="parent of the run folder (default: %(default)s)")
     p.add_argument("--team", default="", help="Zenoh team name (default: unique per run)")
     p.set_defaults(func=run)
 
