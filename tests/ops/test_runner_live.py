@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -11,6 +14,7 @@ from coop_fc.bus.session import BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.cli import main
 from coop_fc.ops.mission import load_mission
+from coop_fc.ops.process_group import COOP_FC
 from coop_fc.ops.runner import MissionRunner, Progress
 from tests.netutil import unique_team
 from tests.ops.fake_team import FakeTeam
@@ -106,6 +110,29 @@ def test_an_agent_leaving_the_flying_mode_fails_the_mission_with_its_own_reason(
         "agent '2' left mode 'active' (now 'landing') during goto: "
         "active → landing: teammate 1 gone")
     assert fake.modes == {"1": "landed", "2": "landed"}  # the runner sent abort
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_stopped_leader_mission_sends_abort_before_it_exits(
+        tmp_path: Path, sig: signal.Signals) -> None:
+    path = tmp_path / "m.toml"
+    path.write_text(MISSION.format(target="[2.4, 0.0, 1.2]", timeout=30.0))
+    team = unique_team("stopped")
+    with FakeTeam(team, START, speed_mps=0.2) as fake:
+        # SIGINT ignored, as a shell's background job has it: the verb must still stop on it
+        leader = subprocess.Popen([*COOP_FC, "leader", "--team", team, "mission", str(path)],
+                                  stderr=subprocess.PIPE, text=True,
+                                  preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+        deadline = time.monotonic() + 15.0
+        while "1:goto" not in fake.received and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert "1:goto" in fake.received
+        leader.send_signal(sig)
+        _out, err = leader.communicate(timeout=15.0)
+        assert leader.returncode == 130, err
+        assert "coop-fc: interrupted" in err
+        assert "1:abort" in fake.received and "2:abort" in fake.received
+        assert fake.modes == {"1": "landed", "2": "landed"}
 
 
 def test_leader_one_shot_verbs_report_verdicts(capsys: pytest.CaptureFixture[str]) -> None:
