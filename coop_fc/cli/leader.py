@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
-import signal
 import sys
 import threading
-from collections.abc import Iterator
 
 from coop_fc.bus.session import BusError, BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
@@ -135,10 +132,10 @@ def _dispatch(args: argparse.Namespace, bus: TeamBus) -> int:
 def _mission(args: argparse.Namespace, bus: TeamBus) -> int:
     from coop_fc.ops.mission import load_mission
     from coop_fc.ops.progress_line import ProgressLine
-    from coop_fc.ops.runner import MissionRunner
+    from coop_fc.ops.runner import MissionRunner, stop_signals_interrupt
 
     mission = load_mission(args.file)
-    with _signals_interrupt(), ProgressLine(mission) as display:
+    with stop_signals_interrupt(), ProgressLine(mission) as display:
         result = MissionRunner(mission, bus, on_progress=display.update).run()
     verdict = "complete" if result.success else "FAILED"
     print(
@@ -146,16 +143,3 @@ def _mission(args: argparse.Namespace, bus: TeamBus) -> int:
         f"({result.steps_done}/{len(mission.steps)} steps): {result.reason}"
     )
     return 0 if result.success else 1
-
-
-@contextlib.contextmanager
-def _signals_interrupt() -> Iterator[None]:
-    """SIGTERM, and SIGINT even where the parent left it ignored (a shell's background job),
-    interrupt the mission as Ctrl-C does, so that the runner sends the team abort before exiting."""
-    stops = (signal.SIGINT, signal.SIGTERM)
-    previous = {s: signal.signal(s, signal.default_int_handler) for s in stops}
-    try:
-        yield
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)

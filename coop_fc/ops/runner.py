@@ -9,8 +9,10 @@ runner then sends `abort` so that every companion lands.
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -226,6 +228,19 @@ class MissionRunner:
             self._events_of("command_rejected"),
             self._events_of("failsafe"),
         )
+
+
+@contextlib.contextmanager
+def stop_signals_interrupt() -> Iterator[None]:
+    """SIGTERM, and SIGINT even where the parent left it ignored (a shell's background job),
+    interrupt as Ctrl-C does, so that a running mission sends the team abort before exiting."""
+    stops = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, signal.default_int_handler) for s in stops}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 def _command_fields(step: MissionStep) -> dict[str, Any]:
