@@ -8,7 +8,7 @@ chapter-5 figures (`figures/`, from the companions' flight logs and the truth lo
 load's track and `summary.json` with a top-level `success` and the criteria behind it: the
 mission's own (complete, nothing rejected, children stopped, load delivered) and the scenario's
 flight-quality criteria judged on the ground truth by `sitl.outcome.flight_criteria`, the same rules
-as `coop-fc sim`. Every child is stopped on success, failure and Ctrl-C.
+as `coop-fc sim`. Every child is stopped on success, failure, Ctrl-C, SIGINT and SIGTERM.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from coop_fc.bus.team_bus import TeamBus
 from coop_fc.ops.mission import Mission, load_mission
 from coop_fc.ops.process_group import COOP_FC, Child, ProcessGroup
 from coop_fc.ops.progress_line import ProgressLine
-from coop_fc.ops.runner import MissionResult, MissionRunner, Progress
+from coop_fc.ops.runner import MissionResult, MissionRunner, Progress, stop_signals_interrupt
 from coop_fc.typed_config import ConfigError
 
 REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -74,7 +74,7 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
         return 1, run_dir
     result: MissionResult | None = None
     step_start_us: dict[int, int] = {}  # wall-clock µs (the logs' time base) each step began
-    with ProcessGroup(run_dir / "logs") as group:
+    with stop_signals_interrupt(), ProcessGroup(run_dir / "logs") as group:
         group.start("sitl", [*COOP_FC, "sitl", opts.scenario, "--out", str(run_dir / "sitl")])
         for index, agent in enumerate(mission.agents):
             fill = {"agent": agent, "index": str(index), "team": team, "scenario": opts.scenario,

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
+import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -66,3 +69,48 @@ def test_a_child_that_dies_fails_the_demo_with_its_reason(tmp_path: Path) -> Non
     assert re.search(r"companion-leader: 2 \(.*invalid choice: 'no-such-verb'", stopped)
     logs = {p.name for p in (run_dir / "logs").iterdir()}
     assert logs == {"sitl.log", "companion-leader.log", "companion-follower.log"}
+
+
+def _processes_naming(text: str, but: int) -> list[int]:
+    """Pids of the processes whose command line contains `text`, this test's and `but` aside."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit() and int(entry.name) not in (os.getpid(), but):
+            try:
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            except OSError:
+                continue
+            if text in cmdline:
+                pids.append(int(entry.name))
+    return pids
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_demo_stopped_by_a_signal_stops_every_child(tmp_path: Path, sig: signal.Signals) -> None:
+    team = unique_team("stopdemo")
+    # companions that wait quietly for a team that never comes, in the run folder's name
+    args = ("leader", "--team", f"{team}-none", "--wait-s", "60", "--set", "mode=peer", "hold")
+    script = ("from pathlib import Path; from coop_fc.ops.demo import DemoOptions, run_demo; "
+              f"run_demo(DemoOptions(out_root=Path({str(tmp_path)!r}), team={team!r}, "
+              f"companion_args={args!r}))")
+    # SIGINT ignored, as a shell's background job has it: the demo must still stop on it
+    demo = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    def children() -> list[int]:  # each leads its own process group
+        return sorted({*_processes_naming(f"{team}-none", demo.pid),
+                       *_processes_naming(str(tmp_path), demo.pid)})
+
+    try:
+        deadline = time.monotonic() + 20.0
+        while len(children()) < 3 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert len(children()) == 3  # the SITL and two companions
+        demo.send_signal(sig)
+        demo.wait(timeout=30.0)
+        assert children() == []
+    finally:
+        demo.kill()
+        for pid in children():
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(pid, signal.SIGKILL)
