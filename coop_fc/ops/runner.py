@@ -126,7 +126,8 @@ class MissionRunner:
             )
             if self._clock() > deadline:
                 raise MissionError(
-                    f"agents not in mode '{m.start_mode}' within {m.start_timeout_s} s: {detail}"
+                    f"agents not in mode '{m.start_mode}' within {m.start_timeout_s} s on team "
+                    f"'{self.bus.team}': {detail}"
                 )
             self._show(f"waiting for {detail}", None)
             time.sleep(self.period_s)

@@ -135,6 +135,19 @@ def test_a_stopped_leader_mission_sends_abort_before_it_exits(
         assert fake.modes == {"1": "landed", "2": "landed"}
 
 
+def test_a_team_that_never_answers_fails_the_start_naming_the_team(tmp_path: Path) -> None:
+    # the likeliest cause is a leader on another team than the companions (a forgotten --team)
+    path = tmp_path / "m.toml"
+    path.write_text(MISSION.format(target="[0.5, 0.5, 1.2]", timeout=5.0).replace(
+        "start_timeout_s = 10.0", "start_timeout_s = 0.5"))
+    team = unique_team("nobody")
+    with open_session(BusSettings(team=team)) as session:
+        result = MissionRunner(load_mission(path), TeamBus(session, team)).run()
+    assert not result.success
+    assert result.reason == (
+        f"agents not in mode 'active' within 0.5 s on team '{team}': 1 (silent), 2 (silent)")
+
+
 def test_leader_one_shot_verbs_report_verdicts(capsys: pytest.CaptureFixture[str]) -> None:
     team = unique_team("oneshot")
     with FakeTeam(team, START) as fake:
