@@ -129,7 +129,7 @@ class MissionRunner:
                     f"agents not in mode '{m.start_mode}' within {m.start_timeout_s} s on team "
                     f"'{self.bus.team}': {detail}"
                 )
-            self._show(f"waiting for {detail}", None)
+            self._show(detail, None)  # the phase says "waiting for the team"
             time.sleep(self.period_s)
 
     def _send_acknowledged(self, step: MissionStep) -> None:

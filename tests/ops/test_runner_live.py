@@ -141,9 +141,12 @@ def test_a_team_that_never_answers_fails_the_start_naming_the_team(tmp_path: Pat
     path.write_text(MISSION.format(target="[0.5, 0.5, 1.2]", timeout=5.0).replace(
         "start_timeout_s = 10.0", "start_timeout_s = 0.5"))
     team = unique_team("nobody")
+    seen: list[Progress] = []
     with open_session(BusSettings(team=team)) as session:
-        result = MissionRunner(load_mission(path), TeamBus(session, team)).run()
+        result = MissionRunner(load_mission(path), TeamBus(session, team),
+                               on_progress=seen.append).run()
     assert not result.success
+    assert (seen[0].phase, seen[0].detail) == ("waiting for the team", "1 (silent), 2 (silent)")
     assert result.reason == (
         f"agents not in mode 'active' within 0.5 s on team '{team}': 1 (silent), 2 (silent)")
 
