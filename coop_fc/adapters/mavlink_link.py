@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import errno
 import math
 import socket
 import struct
@@ -474,14 +475,17 @@ class MavlinkLink:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             if self.url.listen:
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                # No SO_REUSEADDR: with it a second listener binds the same port without an
+                # error and takes the autopilot's datagrams from the first, mid-flight.
                 sock.bind((self.url.host, self.url.port))
             else:
                 sock.bind(("0.0.0.0", 0))
                 self._peer = (self.url.host, self.url.port)
         except OSError as e:
             sock.close()
-            raise LinkError(f"cannot open {self._url_text()}: {e}") from None
+            hint = (" (another companion or MAVLink program already listens there)"
+                    if e.errno == errno.EADDRINUSE else "")
+            raise LinkError(f"cannot open {self._url_text()}: {e}{hint}") from None
         self._sock = sock
         self._stop.clear()
         t = threading.Thread(target=self._heartbeat_loop, name="mavlink-hb", daemon=True)

@@ -223,6 +223,26 @@ def test_duplicate_system_id_is_refused():
         b.close()
 
 
+def test_a_second_listener_on_the_same_port_is_refused_not_fed(pair):
+    """A second companion pointed at the port a first one listens on must fail to open, not
+    bind beside it and take the autopilot's datagrams from the flying one."""
+    link, _ap, _raw = pair
+    url = f"udpin:127.0.0.1:{link.url.port}"
+    second = MavlinkLink(url, sysid=1)
+    try:
+        with pytest.raises(LinkError, match=(
+                f"cannot open {url}: .*Address already in use.* \\(another companion or "
+                "MAVLink program already listens there\\)")):
+            second.connect(timeout_s=1.0)
+    finally:
+        second.close()
+    before = link.telemetry().heartbeat_s
+    deadline = time.monotonic() + 3.0
+    while link.telemetry().heartbeat_s == before and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert link.telemetry().heartbeat_s != before  # the first still hears the autopilot
+
+
 def test_other_system_id_is_refused_with_what_was_seen():
     port = free_udp_port()
     link = MavlinkLink(f"udpin:127.0.0.1:{port}", sysid=1, identity_window_s=0.2)
