@@ -14,6 +14,14 @@ from sitl.mocap.natnet_server import NatNetConfig
 from sitl.process import Ports, ProcessOptions, serve
 from sitl.scenario import load_scenario
 
+# --bind-ports any alone moves the local MAVLink ports only: the vehicles would still send to
+# the other SITL's companions and the NatNet port would still clash.
+PORT_CLASH_HINT = (
+    "another SITL running? stop it, or give this one ports of its own: --bind-ports any, "
+    "--mavlink-base-port, --gcs-port, --natnet-port (its companions: link.url, "
+    "mocap.command_port)"
+)
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO", help="name in configs/scenarios or a .toml path")
@@ -99,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     except OSError as e:  # a port in use, multicast refused: say which, do not trace back
         if e.filename is not None:
             raise  # the output folder: `coop-fc` names the path
-        raise SystemExit(f"sitl: {e} (another SITL running? try --bind-ports any)") from None
+        raise SystemExit(f"sitl: {e} ({PORT_CLASH_HINT})") from None
     return 0
 
 

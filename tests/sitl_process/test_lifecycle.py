@@ -66,6 +66,21 @@ def test_bad_port_is_a_clear_error(tmp_path: Path, option: str, value: str, said
     assert said in done.stderr and "Traceback" not in done.stderr
 
 
+def test_a_port_in_use_is_one_line_naming_the_ports_to_change(tmp_path: Path) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as held:
+        held.bind(("127.0.0.1", 0))  # another SITL's NatNet port, say
+        port = held.getsockname()[1]
+        cmd = [sys.executable, "-m", "sitl", "thesis-experiment", "--bind-ports", "any",
+               "--mavlink-base-port", str(free_udp_block(2)), "--gcs-port", str(free_udp_port()),
+               "--natnet-port", str(port), "--duration-s", "1"]
+        done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert done.returncode == 1, done.stdout + done.stderr
+    (line,) = done.stderr.splitlines()
+    assert line.startswith(f"sitl: cannot bind NatNet UDP 127.0.0.1:{port}: ")
+    # --bind-ports any alone would not move this port, nor the ports the vehicles send to.
+    assert "--natnet-port" in line and "--mavlink-base-port" in line and "--gcs-port" in line
+
+
 def test_a_diverging_world_is_one_line_and_exit_1(tmp_path: Path) -> None:
     cmd = [sys.executable, "-m", "sitl", "thesis-experiment", "--bind-ports", "any",
            "--mavlink-base-port", str(free_udp_block(2)), "--gcs-port", str(free_udp_port()),
