@@ -23,10 +23,19 @@ PORT_CLASH_HINT = (
 )
 
 
+DESCRIPTION = (
+    "The scenario's 3D world in real time, until SIGINT/SIGTERM: one emulated autopilot per "
+    "vehicle over MAVLink 2/UDP (PX4 on PX4 SITL's ports, or ArduCopter where the scenario's "
+    "vehicle says autopilot = \"ardupilot\") and an emulated OptiTrack Motive over NatNet. "
+    "Companions connect to it as to a lab's vehicles (configs/companions/)."
+)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO", help="name in configs/scenarios or a .toml path")
     add_overrides(p, "a scenario value, e.g. --set vehicles[1].yaw_rad=0.5")
-    p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="simulated seconds per wall second (default %(default)s)")
     p.add_argument(
         "--out",
         type=Path,
@@ -38,40 +47,49 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--duration-s",
         type=float,
         default=None,
+        metavar="S",
         help="stop after this much simulated time (default: run until stopped)",
     )
     p.add_argument(
         "--mavlink-base-port",
         type=int,
         default=14540,
-        help="vehicle i's API/offboard link sends to this port + i (PX4: 14540)",
+        metavar="PORT",
+        help="vehicle i's API/offboard link sends to this port + i (default %(default)s, PX4's)",
     )
     p.add_argument(
         "--gcs-port",
         type=int,
         default=14550,
-        help="every vehicle's GCS link sends to this port (PX4: 14550)",
+        metavar="PORT",
+        help="every vehicle's GCS link sends to this port (default %(default)s, PX4's)",
     )
     p.add_argument(
         "--bind-ports",
         choices=("px4", "any"),
         default="px4",
-        help="local ports: PX4 SITL's (14580+i API, 18570+i GCS) or any free ones",
+        help="local ports: PX4 SITL's (14580+i API, 18570+i GCS; the default) or any free ones",
     )
-    p.add_argument("--natnet-port", type=int, default=1510, help="NatNet command port")
-    p.add_argument("--natnet-data-port", type=int, default=1511, help="NatNet multicast data port")
-    p.add_argument("--natnet-rate-hz", type=float, default=120.0)
-    p.add_argument("--natnet-latency-ms", type=float, default=5.0)
-    p.add_argument("--up-axis", choices=("y", "z"), default="y", help="Motive's up-axis setting")
-    p.add_argument(
-        "--mocap-noise-m", type=float, default=0.0005, help="position noise standard deviation"
-    )
-    p.add_argument("--mocap-rot-noise-rad", type=float, default=0.002)
+    p.add_argument("--natnet-port", type=int, default=1510, metavar="PORT",
+                   help="NatNet command port (default %(default)s, Motive's; 0: any free one)")
+    p.add_argument("--natnet-data-port", type=int, default=1511, metavar="PORT",
+                   help="NatNet multicast data port (default %(default)s, Motive's)")
+    p.add_argument("--natnet-rate-hz", type=float, default=120.0, metavar="HZ",
+                   help="mocap frame rate (default %(default)s)")
+    p.add_argument("--natnet-latency-ms", type=float, default=5.0, metavar="MS",
+                   help="each frame is held back this long before it is sent (default %(default)s)")
+    p.add_argument("--up-axis", choices=("y", "z"), default="y",
+                   help="Motive's up-axis setting (default %(default)s, Motive's)")
+    p.add_argument("--mocap-noise-m", type=float, default=0.0005, metavar="M",
+                   help="position noise standard deviation (default %(default)s)")
+    p.add_argument("--mocap-rot-noise-rad", type=float, default=0.002, metavar="RAD",
+                   help="rotation noise standard deviation (default %(default)s)")
     p.add_argument(
         "--mocap-dropout",
         type=float,
         default=0.0,
-        help="probability a body is untracked in a frame",
+        metavar="P",
+        help="probability a body is untracked in a frame (default %(default)s)",
     )
     p.add_argument("--multicast", action="store_true",
                    help="NatNet multicast transmission (Motive's default) instead of unicast")
@@ -114,10 +132,8 @@ def run(args: argparse.Namespace) -> int:
 def register(subparsers: Any) -> None:
     p: argparse.ArgumentParser = subparsers.add_parser(
         "sitl",
-        help="run the SITL in real time (emulated PX4s over MAVLink, emulated Motive over NatNet)",
-        description="Emulated PX4 autopilots (one MAVLink 2 endpoint per vehicle, PX4 SITL ports) "
-        "and an emulated OptiTrack Motive (NatNet) around the 3D world, in real time, until "
-        "SIGINT/SIGTERM.",
+        help="run the SITL in real time (emulated PX4s or ArduCopters, emulated Motive)",
+        description=DESCRIPTION,
     )
     add_arguments(p)
     p.set_defaults(func=run)
@@ -125,10 +141,6 @@ def register(subparsers: Any) -> None:
 
 def parser() -> argparse.ArgumentParser:
     """The parser of `python -m sitl` (the same options as `coop-fc sitl`)."""
-    p = argparse.ArgumentParser(
-        prog="python -m sitl",
-        description="Run the SITL in real time: emulated PX4 autopilots over MAVLink/UDP and an "
-        "emulated OptiTrack Motive over NatNet, until stopped (SIGINT/SIGTERM).",
-    )
+    p = argparse.ArgumentParser(prog="python -m sitl", description=DESCRIPTION)
     add_arguments(p)
     return p

@@ -1,0 +1,29 @@
+"""`coop-fc sitl --help` (and `python -m sitl --help`) say what every option does and its
+default, and which autopilots the process emulates."""
+
+from __future__ import annotations
+
+import argparse
+
+from coop_fc.cli.sitl import parser
+
+
+def options(p: argparse.ArgumentParser) -> list[argparse.Action]:
+    return [a for a in p._actions if a.option_strings and a.dest != "help"]
+
+
+def test_every_option_says_what_it_does_and_its_default() -> None:
+    p = parser()
+    help_text = p.format_help()
+    for action in options(p):
+        assert action.help, f"{action.option_strings[0]} has no help"
+        if action.default not in (None, False, []):
+            assert "(default" in action.help or "the default" in action.help, (
+                f"{action.option_strings[0]} does not say its default"
+            )
+    assert "(default 14540, PX4's)" in help_text and "(default 1510, Motive's" in help_text
+
+
+def test_the_description_names_both_emulated_autopilots() -> None:
+    description = parser().description or ""
+    assert "PX4" in description and "ArduCopter" in description and "NatNet" in description
