@@ -1,12 +1,10 @@
 """`coop-fc companion --config FILE.toml [--set KEY=VALUE ...]`: one drone's companion process.
 
-SIGTERM or SIGINT once: land if airborne (or hand the vehicle back if still on the ground), then
-close the flight log and exit. A second signal exits at once (the log is still closed); once the
-companion is closing down, further signals are said and wait for the log to be closed. A flight
-log that lost records is one line on stderr at exit, not a change of the exit code.
-Exit codes: 0 landed, 2 configuration error or a flight log that cannot be made or written at
-start (a read-only folder, a full disk: `run_verb` names the path and the reason), 3 refused to
-fly (a check failed), 4 autopilot link lost, 5 handed back in the air (a landing that timed out).
+`DESCRIPTION` is its `--help`: what it runs, how a signal stops it, its exit codes. A second
+signal exits at once (the log is still closed); once the companion is closing down, further
+signals are said and wait for the log to be closed. A flight log that lost records is one line
+on stderr at exit, not a change of the exit code; one that cannot be made or written at start
+(a read-only folder, a full disk) is exit 2, `run_verb` naming the path and the reason.
 """
 
 from __future__ import annotations
@@ -25,22 +23,47 @@ from coop_fc.adapters.link import AutopilotLink
 from coop_fc.adapters.natnet_source import NatNetSource
 from coop_fc.adapters.team_link import TeamLink
 from coop_fc.app.companion import Companion
-from coop_fc.app.config import CompanionConfig, load_config
+from coop_fc.app.config import CompanionConfig, LinkSection, load_config
 from coop_fc.cli.options import add_overrides
 from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
 from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError, git_revision
 from coop_fc.typed_config import to_dict
 
+DESCRIPTION = f"""\
+One drone's companion: its mocap over NatNet, the cooperative force law to its
+autopilot over MAVLink, its team over Zenoh, an MCAP flight log. One process
+per vehicle, started once its autopilot (or `coop-fc sitl`) runs: it waits
+link.connect_timeout_s ({LinkSection.connect_timeout_s:g} s by default) for the heartbeat, then
+refuses. It checks, arms, takes off with its team and flies the leader's
+commands until told to land.
+
+SIGINT (Ctrl-C) or SIGTERM: land if airborne, hand the vehicle back if still
+on the ground, close the flight log, exit. A second one: exit at once (130);
+the autopilot's offboard-loss fail-safe then has the vehicle.
+
+exit codes: 0 landed (or handed back before take-off), 2 configuration error or
+a flight log that cannot be written, 3 refused to fly (the reason is printed),
+4 autopilot link lost, 5 handed back in the air (a landing that timed out),
+130 interrupted twice. See docs/companion.md.
+"""
+
 
 def register(subparsers: Any) -> None:
-    p = subparsers.add_parser("companion", help="run one drone's companion (MAVLink, mocap, bus)")
-    p.add_argument("--config", required=True, type=Path, metavar="FILE.toml")
+    p = subparsers.add_parser(
+        "companion",
+        help="run one drone's companion (MAVLink, mocap, bus)",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--config", required=True, type=Path, metavar="FILE.toml",
+                   help="the companion's configuration (configs/companions/)")
     add_overrides(p, "a configuration value")
     p.add_argument(
         "--log-file",
         type=Path,
         default=None,
-        help="flight log path (default: <log.folder>/<vehicle>-<time>.mcap)",
+        metavar="FILE.mcap",
+        help="flight log path (default: <log.folder>/<vehicle.id>-<time>.mcap)",
     )
     p.set_defaults(func=main)
 
