@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from tests.companion_process.harness import kill_all, start_companion
-from tests.netutil import unique_team
+from tests.companion_process.harness import events, kill_all, start_companion
+from tests.netutil import free_udp_port, unique_team
 from tests.sitl_process.conftest import start_sitl
 
 pytestmark = pytest.mark.process
@@ -38,6 +38,34 @@ def test_missing_mocap_body_refuses_to_arm(tmp_path):
     )
     assert "mocap bodies not streamed: ghost (the server streams: follower, leader, load)" in out
     assert "→ refused" in out and "arming" not in out
+
+
+def test_a_companion_started_before_its_autopilot_refuses_after_the_connect_timeout(tmp_path):
+    port = free_udp_port()  # no simulator yet
+    c = start_companion(
+        tmp_path,
+        "thesis-leader.toml",
+        api_port=port,
+        natnet_port=free_udp_port(),
+        team=unique_team("early"),
+        extra=("--set", "link.connect_timeout_s=1.0"),
+    )
+    try:
+        assert c.wait_exit(20.0) == EXIT_REFUSED, c.output()
+    finally:
+        kill_all(c)
+    assert (f"refusing to fly: no autopilot heartbeat with system id 1 on udpin:127.0.0.1:{port}"
+            " within 1.0 s (no vehicle heartbeat at all)") in c.output()
+    assert any("preflight → refused: no autopilot heartbeat" in e for e in events(c))  # logged
+
+
+def test_a_vehicle_the_simulator_does_not_serve_refuses_naming_the_one_that_answers(tmp_path):
+    out = refused_output(
+        tmp_path, "thesis-leader.toml", 0,
+        "--set", "vehicle.sysid=3", "--set", "link.connect_timeout_s=2.0",
+    )
+    assert "no autopilot heartbeat with system id 3 on udpin:127.0.0.1:" in out
+    assert "within 2.0 s (seen: sysid 1 from 127.0.0.1:" in out and "arming" not in out
 
 
 def test_duplicate_system_id_refuses_to_arm(tmp_path):
