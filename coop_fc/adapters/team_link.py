@@ -3,11 +3,14 @@ state and status out, all polled from the control loop (no callbacks into our st
 
 Teammate loss is seen through Zenoh liveliness: every companion holds a token while it runs; a
 killed process's token disappears when its session dies, which arrives here as a DELETE sample.
+A companion declares its token (`announce`) only once it has seen that no other session holds
+its agent id's (`others_hold`): a second companion for one vehicle must not speak for it.
 """
 
 from __future__ import annotations
 
 import contextlib
+import time
 from typing import Any
 
 import zenoh
@@ -30,6 +33,8 @@ class TeamLink:
         self._commands: Inbox | None = None
         self._states: Inbox | None = None
         self._liveliness: Any = None
+        self._opened_s = 0.0
+        self._announced = False
 
     def __enter__(self) -> TeamLink:
         session = self._stack.enter_context(open_session(self.settings))
@@ -40,10 +45,29 @@ class TeamLink:
         self._liveliness = session.liveliness().declare_subscriber(
             keys.all_alive(team), zenoh.handlers.FifoChannel(256), history=True
         )
-        token = self.bus.declare_alive(self.agent_id)
-        self._stack.callback(token.undeclare)
         self._stack.callback(self._liveliness.undeclare)
+        self._opened_s = time.monotonic()
         return self
+
+    def others_hold(self, agent_id: str, settle_s: float) -> bool:
+        """Whether another session holds `agent_id`'s liveliness token, as seen once `settle_s`
+        have passed since the link opened (the time to hear the tokens of peers already up;
+        waits for the rest of it if needed). Before `announce`, for our own id."""
+        while True:
+            if agent_id in self.poll_alive():
+                return True
+            left_s = self._opened_s + settle_s - time.monotonic()
+            if left_s <= 0.0:
+                return False
+            time.sleep(min(left_s, 0.02))
+
+    def announce(self) -> None:
+        """Declare our liveliness token: teammates see us alive from now until we close."""
+        assert self.bus is not None
+        if not self._announced:
+            token = self.bus.declare_alive(self.agent_id)
+            self._stack.callback(token.undeclare)
+            self._announced = True
 
     def __exit__(self, *exc: object) -> None:
         self._stack.close()

@@ -81,6 +81,10 @@ LOG_PAUSE_AFTER_S = 0.0005
 # Spinning periodic loop: no warm-up of the pure core (~25 µs) closer than this to a deadline.
 WARM_UP_MARGIN_S = 0.0001
 _UNKNOWN = itertools.repeat("unknown")  # a teammate's phase before its first state
+# Before announcing itself, a companion listens this long after opening the team link for a
+# token of its own id (a second companion for one vehicle); on loopback the tokens of peers
+# already up arrive within milliseconds, and connecting takes longer than this anyway.
+TEAM_SETTLE_S = 1.0
 
 
 class CommandWorker:
@@ -263,11 +267,28 @@ class Companion:
             problems.append(str(e))
         return tuple(problems)
 
+    def _join_team(self) -> tuple[str, ...]:
+        """Announce this agent on the team bus, unless another companion already holds its id:
+        then refuse, and stay off the bus (no token, state or status that teammates would take
+        for the flying one's)."""
+        team = self.team
+        if team is None:
+            return ()
+        if team.others_hold(self.cfg.vehicle.id, TEAM_SETTLE_S):
+            self.team = self.gate = None
+            return (
+                f"another companion of vehicle {self.cfg.vehicle.id!r} is already on team "
+                f"{self.cfg.bus.team!r} (its liveliness token is up): one companion per "
+                "vehicle; this one stays off the team bus",
+            )
+        team.announce()
+        return ()
+
     # -- the loop --------------------------------------------------------------------------------
 
     def run(self, stop: threading.Event) -> int:
         """Connect and check, then fly until a terminal phase; returns the exit code."""
-        self.connect_problems = self.connect()
+        self.connect_problems = self.connect() + self._join_team()
         for p in self.connect_problems:
             self.event(f"refusing to fly: {p}")
         return self.loop(stop)

@@ -10,7 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from coop_fc.adapters.link import MAV_CMD_COMPONENT_ARM_DISARM, CommandResult, Telemetry
+from coop_fc.adapters.link import (
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    CommandResult,
+    LinkError,
+    Telemetry,
+)
 from coop_fc.adapters.natnet_source import MocapSample
 from coop_fc.app.companion import EXIT_HANDED_BACK, EXIT_LANDED, EXIT_REFUSED, Companion
 from coop_fc.app.config import load_config, settings_digest
@@ -256,3 +261,57 @@ def test_a_follower_with_the_same_team_settings_takes_off_with_us():
     assert c.loop(stop) == EXIT_LANDED
     assert any(e.code == "takeoff" and "common take-off" in e.reason for e in team.statuses)
     assert ("arm", True) in ap.commands and ("disarm", False) in ap.commands
+
+
+class LinkInUse(ScriptedAutopilot):
+    """An autopilot link whose port another companion already listens on."""
+
+    def connect(self, _timeout_s: float) -> None:
+        raise LinkError("cannot open udpin:127.0.0.1:14540: [Errno 98] Address already in use")
+
+
+class TeamWithLeaderFlying(Team):
+    """The bus where another companion already holds the leader's token."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.published: list[object] = []
+        self.announced = False
+
+    def others_hold(self, agent_id: str, _settle_s: float) -> bool:
+        return agent_id == "leader"
+
+    def announce(self) -> None:
+        self.announced = True
+
+    def publish_state(self, state: object) -> None:
+        self.published.append(state)
+
+    def publish_status(self, event: StatusEvent) -> None:
+        self.published.append(event)
+
+
+def test_a_second_companion_for_a_vehicle_refuses_and_stays_off_the_team_bus():
+    """Its refusal must not reach the team as the flying leader's state (a teammate would land
+    for it), nor its token (gone at its exit, read as the leader's loss)."""
+    ap = LinkInUse()
+    cfg = load_config(CONFIG)
+    team = TeamWithLeaderFlying()
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    assert c.run(threading.Event()) == EXIT_REFUSED
+    assert c.state.supervisor.reason.startswith("cannot open udpin:127.0.0.1:14540")
+    assert c.connect_problems[1] == (
+        "another companion of vehicle 'leader' is already on team 'thesis' (its liveliness "
+        "token is up): one companion per vehicle; this one stays off the team bus")
+    assert team.published == [] and not team.announced and ap.commands == []
+
+
+def test_a_companion_alone_with_its_id_announces_itself_on_the_team():
+    ap = LinkInUse()
+    cfg = load_config(FOLLOWER_CONFIG)
+    team = TeamWithLeaderFlying()
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    assert c.run(threading.Event()) == EXIT_REFUSED  # its own link problem, said on the bus
+    assert team.announced and c.connect_problems == (
+        "cannot open udpin:127.0.0.1:14540: [Errno 98] Address already in use",)
+    assert any(isinstance(p, AgentState) and p.mode == "refused" for p in team.published)

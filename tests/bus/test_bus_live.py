@@ -132,6 +132,8 @@ def test_a_companion_hears_its_teammates_states_but_not_its_own() -> None:
                           velocity_enu_mps=(0.0, 0.0, 0.0), force_enu_n=(0.0, 0.0, 15.0))
 
     with TeamLink(settings, "leader") as leader, TeamLink(settings, "follower") as follower:
+        leader.announce()
+        follower.announce()
         wait_for(lambda: "follower" in leader.poll_alive() and "leader" in follower.poll_alive())
         heard: list[AgentState] = []
         for seq in range(5):
@@ -143,3 +145,16 @@ def test_a_companion_hears_its_teammates_states_but_not_its_own() -> None:
         own = leader.poll_states()
     assert {s.agent_id for s in heard} == {"leader"} and len(heard) == 5
     assert {s.agent_id for s in own} == {"follower"}
+
+
+def test_a_second_team_link_for_an_agent_sees_the_first_ones_token_before_announcing() -> None:
+    """`others_hold` tells a companion, before it announces itself, that another session
+    already holds its id's token; an id nobody holds is free once the settle time has passed."""
+    settings = BusSettings(team=unique_team("dup"))
+    with TeamLink(settings, "leader") as first:
+        assert not first.others_hold("leader", 0.3)
+        first.announce()
+        with TeamLink(settings, "leader") as second, TeamLink(settings, "follower") as other:
+            assert second.others_hold("leader", 2.0)
+            assert other.others_hold("leader", 2.0)
+            assert not other.others_hold("follower", 0.3)
