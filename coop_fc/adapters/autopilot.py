@@ -60,7 +60,9 @@ class Flavour(Protocol):
     control_custom_mode: int  # custom_mode of the mode that flies our setpoints
     vehicle_type_fix: str  # what sets the heartbeat's MAV_TYPE, for a refusal
 
-    def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]: ...
+    def check_params(
+        self, link: AutopilotLink, profile: SafetyProfile, written: list[str] | None = None
+    ) -> list[str]: ...
 
     def describe_profile(self, profile: SafetyProfile) -> str: ...
 
@@ -110,18 +112,23 @@ def _ensure(
     why: Callable[[float], str],
     profile: SafetyProfile,
     problems: list[str],
+    written: list[str] | None,
 ) -> None:
-    """Read `name`; when it fails `ok` and the profile says so, write `wanted(value)`; a value
-    that still fails `ok` is a problem, `why(value)`."""
+    """Read `name`; when it fails `ok` and the profile says so, write `wanted(value)` (noted in
+    `written` as "NAME old → new", the value read back); a value that still fails `ok` is a
+    problem, `why(value)`."""
     value = _read(link, name, problems)
     if value is None:
         return
     if not ok(value) and profile.set_params:
+        old = value
         try:
             value = link.set_param(name, wanted(value))
         except LinkError as e:
             problems.append(str(e))
             return
+        if written is not None:
+            written.append(f"{name} {old:g} → {value:g}")
     if not ok(value):
         problems.append(why(value))
 
@@ -137,7 +144,11 @@ class Px4:
         "OFFBOARD stays on); set PX4's MAV_TYPE to the airframe's (2 = quadrotor)"
     )
 
-    def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]:
+    def check_params(
+        self, link: AutopilotLink, profile: SafetyProfile, written: list[str] | None = None
+    ) -> list[str]:
+        """The profile's problems with the autopilot's parameters (after writing the profile's
+        values with `set_params`; each write noted in `written`)."""
         problems: list[str] = []
         max_t = profile.offboard_loss_timeout_max_s
         actions = profile.offboard_loss_actions
@@ -150,6 +161,7 @@ class Px4:
             "dead companion is noticed",
             profile,
             problems,
+            written,
         )
         _ensure(
             link,
@@ -160,8 +172,9 @@ class Px4:
             "as the offboard-loss action",
             profile,
             problems,
+            written,
         )
-        self._check_rc_loss_exception(link, profile, problems)
+        self._check_rc_loss_exception(link, profile, problems, written)
         return problems
 
     def describe_profile(self, profile: SafetyProfile) -> str:
@@ -175,7 +188,11 @@ class Px4:
     OFFBOARD_RC_LOSS_BIT = 4  # COM_RCL_EXCEPT bits: 0 Mission, 1 Hold, 2 Offboard
 
     def _check_rc_loss_exception(
-        self, link: AutopilotLink, profile: SafetyProfile, problems: list[str]
+        self,
+        link: AutopilotLink,
+        profile: SafetyProfile,
+        problems: list[str],
+        written: list[str] | None,
     ) -> None:
         """COM_RCL_EXCEPT is a bitmask (USERS.md #13: 2 exempts Hold, not Offboard)."""
         bit = self.OFFBOARD_RC_LOSS_BIT
@@ -204,7 +221,7 @@ class Px4:
                 "checks.set_params = true)"
             )
 
-        _ensure(link, "COM_RCL_EXCEPT", ok, wanted, why, profile, problems)
+        _ensure(link, "COM_RCL_EXCEPT", ok, wanted, why, profile, problems, written)
 
     def request_telemetry(self, link: AutopilotLink) -> list[str]:
         """Nothing to ask: PX4's onboard link streams LOCAL_POSITION_NED, EXTENDED_SYS_STATE and
@@ -226,7 +243,11 @@ class ArduCopter:
     vehicle_type_fix = "set FRAME_CLASS to the multicopter frame (the heartbeat's type follows it)"
     THRUST_AS_THRUST_BIT = 8
 
-    def check_params(self, link: AutopilotLink, profile: SafetyProfile) -> list[str]:
+    def check_params(
+        self, link: AutopilotLink, profile: SafetyProfile, written: list[str] | None = None
+    ) -> list[str]:
+        """The profile's problems with the autopilot's parameters (after writing the profile's
+        values with `set_params`; each write noted in `written`)."""
         problems: list[str] = []
         bit = self.THRUST_AS_THRUST_BIT
         _ensure(
@@ -239,6 +260,7 @@ class ArduCopter:
             f"{(_integer(v) or 0) | bit} (or checks.set_params = true)",
             profile,
             problems,
+            written,
         )
         max_g = profile.guided_timeout_max_s
         _ensure(
@@ -249,6 +271,7 @@ class ArduCopter:
             lambda v: f"GUID_TIMEOUT is {v:g} s; the profile needs 0 < it <= {max_g:g} s",
             profile,
             problems,
+            written,
         )
         # The companion's thrust already is the whole thrust along the tilted body axis; with
         # angle boost ArduCopter divides it by cos(tilt) again and the vehicle climbs in turns.
@@ -261,6 +284,7 @@ class ArduCopter:
             "cos(tilt); set ATC_ANGLE_BOOST to 0 (or checks.set_params = true)",
             profile,
             problems,
+            written,
         )
         return problems
 

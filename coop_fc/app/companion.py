@@ -252,7 +252,10 @@ class Companion:
         elif wrong_type := check_vehicle_type(self.flavour, identity.vehicle_type):
             problems.extend(wrong_type)
         else:
-            param_problems = self.flavour.check_params(self.link, cfg.checks)
+            written: list[str] = []
+            param_problems = self.flavour.check_params(self.link, cfg.checks, written)
+            for change in written:
+                self.event(f"autopilot parameter written (checks.set_params): {change}")
             problems.extend(param_problems)
             if not param_problems:
                 self.event(
@@ -516,7 +519,9 @@ class Companion:
                 _us(now),
                 records.CommandRecord(verdict.accepted, verdict.code, verdict.reason, kind),
             )
-        self.event(f"leader command {verdict.sender}#{verdict.seq}: {verdict.reason}")
+        outcome = verdict.reason if verdict.accepted else (
+            f"{kind or 'command'} rejected ({verdict.code}): {verdict.reason}")
+        self.event(f"leader command {verdict.sender}#{verdict.seq}: {outcome}")
         if verdict.accepted and verdict.command is not None:
             self._apply_command(verdict.command, verdict.state)
 

@@ -114,7 +114,9 @@ def test_arducopter_engage_requests_guided_nogps_then_arms():
 
 def test_arducopter_set_params_writes_and_reads_back():
     with connected("ardupilot", ardu_params(1, 3.0)) as (link, ap):
-        assert ARDU.check_params(link, SafetyProfile(set_params=True)) == []
+        written: list[str] = []
+        assert ARDU.check_params(link, SafetyProfile(set_params=True), written) == []
+        assert written == ["GUID_OPTIONS 1 → 9", "GUID_TIMEOUT 3 → 1"]  # each write, for the log
         sets = {m.param_id: m for m in ap.of_type("PARAM_SET")}
         # The thrust bit is added to the options already set, by value (ArduPilot's encoding).
         assert sets["GUID_OPTIONS"].param_value == 9.0
@@ -208,7 +210,9 @@ def test_px4_offboard_loss_timeout_outside_profile_refuses():
 
 def test_px4_set_params_writes_bytewise_and_reads_back():
     with connected("px4", px4_params(5.0, 0)) as (link, ap):
-        assert PX4.check_params(link, SafetyProfile(set_params=True)) == []
+        written: list[str] = []
+        assert PX4.check_params(link, SafetyProfile(set_params=True), written) == []
+        assert written == ["COM_OF_LOSS_T 5 → 1", "COM_OBL_RC_ACT 0 → 4"]  # each write, for the log
         sets = {m.param_id: m for m in ap.of_type("PARAM_SET")}
         assert sets["COM_OF_LOSS_T"].param_value == pytest.approx(1.0)
         assert sets["COM_OBL_RC_ACT"].param_type == INT32

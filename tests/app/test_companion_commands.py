@@ -113,7 +113,8 @@ def test_each_verdict_is_published_recorded_in_the_flight_log_and_said() -> None
         (12_500_000, records.CommandRecord(True, "accepted", "goto accepted", "goto")),
     ]
     said = [e.text for _, e in log.written[log_records.TOPIC_EVENTS]]  # type: ignore[attr-defined]
-    assert said == [f"leader command op#1: {reason}", "leader command op#2: goto accepted"]
+    assert said == [f"leader command op#1: goto rejected (outside_geofence): {reason}",
+                    "leader command op#2: goto accepted"]
     assert c.state.goto_xy_m == (0.5, 0.0)  # only the accepted goto moved the reference
 
 
