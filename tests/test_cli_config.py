@@ -86,7 +86,9 @@ def test_demo_refuses_a_bad_scenario_or_mission_before_starting_anything(tmp_pat
     bad_mission.write_text("schema_version = 1\n")
     for args, reason in ((["--scenario", "nope"], "nope: no such scenario"),
                          (["--mission", str(bad_mission)], f"{bad_mission}: name: missing"),
-                         (["--team", "a/b"], "--team: team 'a/b' is not a valid key chunk")):
+                         (["--team", "a/b"], "--team: team 'a/b' is not a valid key chunk"),
+                         (["--scenario", "three-agents-plate"],
+                          "agents: follower: not a vehicle of scenario 'three-agents-plate'")):
         assert main(["demo", *args, "--out", str(tmp_path / "runs")]) == 2
         assert reason in capsys.readouterr().err
     assert not (tmp_path / "runs").exists()

@@ -16,6 +16,8 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import random
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -38,7 +40,8 @@ TRUTH_FILE = "sitl-truth.mcap"
 @dataclass(frozen=True)
 class DemoOptions:
     """What to fly and where to write it. `companion_args` is the companion command line per
-    agent; `{agent}`, `{index}`, `{team}`, `{scenario}`, `{configs}`, `{run_dir}` are filled."""
+    agent; `{agent}`, `{index}`, `{team}`, `{scenario}`, `{configs}`, `{run_dir}`, and the
+    run's own ports `{mavlink_port}` (the agent's vehicle's) and `{natnet_port}` are filled."""
 
     scenario: str = "thesis-experiment"
     mission: Path = REPO_CONFIGS / "missions" / "thesis_transport.toml"
@@ -48,7 +51,45 @@ class DemoOptions:
     landing_wait_s: float = 60.0  # how long companions may take to land and exit after the end
     companion_args: tuple[str, ...] = (
         "companion", "--config", "{configs}/companions/thesis-{agent}.toml",
-        "--set", 'bus.team="{team}"', "--log-file", "{run_dir}/flight-logs/{agent}.mcap")
+        "--set", 'bus.team="{team}"', "--log-file", "{run_dir}/flight-logs/{agent}.mcap",
+        "--set", 'link.url="udpin:127.0.0.1:{mavlink_port}"',
+        "--set", "mocap.command_port={natnet_port}")
+
+
+@dataclass(frozen=True)
+class DemoPorts:
+    """The run's own UDP ports, free when chosen, so that a demo flies beside another SITL
+    session (the PX4 SITL ports of a manual one, another demo): vehicle i's companion listens
+    on `mavlink_base + i`, the SITL's GCS link sends to `gcs`, its NatNet server listens on
+    `natnet`; the SITL binds its own ports wherever the system puts them."""
+
+    mavlink_base: int
+    gcs: int
+    natnet: int
+
+    def sitl_args(self) -> list[str]:
+        return ["--bind-ports", "any", "--mavlink-base-port", str(self.mavlink_base),
+                "--gcs-port", str(self.gcs), "--natnet-port", str(self.natnet)]
+
+
+def free_ports(vehicles: int, rng: random.Random | None = None) -> DemoPorts:
+    """A run of `vehicles` consecutive free UDP ports on loopback, and two more."""
+    rng = rng or random.Random()
+    for _ in range(100):
+        base = rng.randrange(20000, 60000 - vehicles - 2)
+        ports = range(base, base + vehicles + 2)
+        if all(_udp_free(p) for p in ports):
+            return DemoPorts(base, base + vehicles, base + vehicles + 1)
+    raise OSError("no run of free UDP ports on 127.0.0.1 for the demo")
+
+
+def _udp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
 
 
 def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int, Path]:
@@ -57,7 +98,12 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
     from sitl.scenario import load_scenario
 
     mission = load_mission(opts.mission)
-    load_scenario(opts.scenario)
+    vehicles = [v.name for v in load_scenario(opts.scenario).scenario.vehicles]
+    unserved = [a for a in mission.agents if a not in vehicles]
+    if unserved:
+        raise ConfigError(str(opts.mission), "agents", (
+            f"{', '.join(unserved)}: not a vehicle of scenario {opts.scenario!r} "
+            f"(its vehicles: {', '.join(vehicles)})"))
     team = opts.team or f"demo-{int(time.time())}"
     try:
         check_chunk("team", team)
@@ -74,11 +120,17 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
         return 1, run_dir
     result: MissionResult | None = None
     step_start_us: dict[int, int] = {}  # wall-clock µs (the logs' time base) each step began
+    ports = free_ports(len(vehicles))
+    out(f"demo: ports: MAVLink {ports.mavlink_base}..{ports.mavlink_base + len(vehicles) - 1}, "
+        f"GCS {ports.gcs}, NatNet {ports.natnet}")
     with stop_signals_interrupt(), ProcessGroup(run_dir / "logs") as group:
-        group.start("sitl", [*COOP_FC, "sitl", opts.scenario, "--out", str(run_dir / "sitl")])
+        group.start("sitl", [*COOP_FC, "sitl", opts.scenario, "--out", str(run_dir / "sitl"),
+                             *ports.sitl_args()])
         for index, agent in enumerate(mission.agents):
             fill = {"agent": agent, "index": str(index), "team": team, "scenario": opts.scenario,
-                    "configs": str(REPO_CONFIGS), "run_dir": str(run_dir)}
+                    "configs": str(REPO_CONFIGS), "run_dir": str(run_dir),
+                    "mavlink_port": str(ports.mavlink_base + vehicles.index(agent)),
+                    "natnet_port": str(ports.natnet)}
             group.start(f"companion-{agent}",
                         [*COOP_FC, *(a.format(**fill) for a in opts.companion_args)])
         with open_session(BusSettings(team=team)) as session, ProgressLine(mission) as line:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import socket
 from pathlib import Path
 
 import pytest
@@ -15,8 +16,23 @@ pytestmark = [pytest.mark.process, pytest.mark.slow]
 
 
 def test_demo_flies_the_thesis_mission_and_delivers_the_load(tmp_path: Path) -> None:
-    code, run_dir = run_demo(DemoOptions(out_root=tmp_path, team=unique_team("demo")),
-                             out=lambda _line: None)
+    """Flown on ports of its own: here the PX4 SITL ports a manual session would hold are
+    taken for the whole run."""
+    taken = []
+    for port in (14540, 14541, 14550, 1510):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:  # held already (another session): taken all the same
+            s.close()
+            continue
+        taken.append(s)
+    try:
+        code, run_dir = run_demo(DemoOptions(out_root=tmp_path, team=unique_team("demo")),
+                                 out=lambda _line: None)
+    finally:
+        for s in taken:
+            s.close()
     summary = json.loads((run_dir / "summary.json").read_text())
     assert code == 0, summary
     assert summary["success"] is True

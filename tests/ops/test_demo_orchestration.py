@@ -5,8 +5,10 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import random
 import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -14,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from coop_fc.ops.demo import DemoOptions, run_demo
+from coop_fc.ops.demo import DemoOptions, free_ports, run_demo
 from coop_fc.ops.process_group import ProcessGroup
 from tests.netutil import unique_team
 
@@ -114,3 +116,18 @@ def test_a_demo_stopped_by_a_signal_stops_every_child(tmp_path: Path, sig: signa
         for pid in children():
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(pid, signal.SIGKILL)
+
+
+def test_the_demo_ports_are_free_and_a_taken_run_is_passed_over() -> None:
+    first = free_ports(2, random.Random(7))
+    held = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    held.bind(("127.0.0.1", first.mavlink_base + 1))  # the second vehicle's port of that run
+    try:
+        ports = free_ports(2, random.Random(7))
+    finally:
+        held.close()
+    assert ports.mavlink_base != first.mavlink_base
+    assert (ports.gcs, ports.natnet) == (ports.mavlink_base + 2, ports.mavlink_base + 3)
+    assert ports.sitl_args() == [
+        "--bind-ports", "any", "--mavlink-base-port", str(ports.mavlink_base),
+        "--gcs-port", str(ports.gcs), "--natnet-port", str(ports.natnet)]
