@@ -649,10 +649,10 @@ class Companion:
         landing = phase == Phase.LANDING and st.load_rest_z_m is not None
         if body is None or st.load_down or not (on_ground or landing):
             return  # nothing to watch in cruise: no lookup on the flying tick
-        load = self.mocap.latest(body)
-        if load is None or now - load.received_s > self.cfg.supervisor.neighbour_stale_s:
+        load = self._load_position(now)
+        if load is None:
             return
-        z = load.position_enu_m[2]
+        z = load[2]
         if on_ground:
             st.load_rest_z_m = z
         elif st.load_rest_z_m is not None and load_is_down(z, st.load_rest_z_m):
@@ -783,9 +783,19 @@ class Companion:
                 velocity_enu_mps=velocity,
                 force_enu_n=out.force_enu_n if out is not None else (0.0, 0.0, 0.0),
                 reference_enu_m=st.reference_enu_m,
+                load_position_enu_m=self._load_position(now),
                 settings_digest=self.settings_digest,
             )
         )
+
+    def _load_position(self, now: float) -> Vec3 | None:
+        """The load body's mocap position for the team's view (None when not configured, not
+        seen or stale)."""
+        body = self.cfg.mocap.load_body
+        load = self.mocap.latest(body) if body is not None else None
+        if load is None or now - load.received_s > self.cfg.supervisor.neighbour_stale_s:
+            return None
+        return load.position_enu_m
 
     def _record(
         self,

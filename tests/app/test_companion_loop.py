@@ -238,6 +238,8 @@ def test_a_follower_configured_with_another_take_off_altitude_is_refused_before_
     assert reason.startswith("team settings differ from teammate follower (settings digest "
                              f"follower {theirs}, ours {settings_digest(cfg)})")
     assert ap.commands == [] and not ap.armed
+    # Its states carry what mocap shows of the load (for the team's and the operator's view).
+    assert team.states and all(s.load_position_enu_m == (1.0, 0.0, 0.0) for s in team.states)
     refusals = [e.reason for e in team.statuses if e.code == "refused"]
     assert refusals == [f"preflight → refused: {reason}"]
     assert team.states and {s.settings_digest for s in team.states} == {settings_digest(cfg)}
