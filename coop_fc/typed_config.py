@@ -198,14 +198,15 @@ def _convert(tp: Any, value: Any, source: str, key: str) -> Any:
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
+        arms = [a for a in args if a is not type(None)]
+        if len(arms) == 1:  # X | None given a value: X's error, naming the key inside it
+            return _convert(arms[0], value, source, key)
         errors = []
-        for arg in args:
-            if arg is type(None):
-                continue
+        for arg in arms:
             try:
                 return _convert(arg, value, source, key)
             except ConfigError as e:
-                errors.append(e.reason)
+                errors.append(e.reason if e.key == key else f"{e.key}: {e.reason}")
         raise ConfigError(source, key, "; ".join(errors))
     if origin is typing.Literal:
         if value not in args:

@@ -29,6 +29,11 @@ def test_bad_bus_settings_name_the_key() -> None:
         load(BusSettings, {"listen": ["tls/127.0.0.1:7447"]}, source="x.toml")
     with pytest.raises(ConfigError, match="mode: must be one of"):
         load(BusSettings, {"mode": "server"}, source="x.toml")
+    # A fault inside an optional table names the key inside it, not the table alone.
+    with pytest.raises(ConfigError) as caught:
+        load(BusSettings, {"tls": {"mutual": True}}, source="x.toml")
+    assert (caught.value.key, caught.value.reason) == (
+        "tls.root_ca_certificate", "missing required key")
 
 
 @pytest.mark.parametrize(("settings", "reason"), [
