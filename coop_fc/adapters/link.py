@@ -17,6 +17,7 @@ from coop_fc.core.vec import Vec3
 # MAVLink constants used by both backends (mavlink common.xml).
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
+_AUTOPILOT_NAMES = {MAV_AUTOPILOT_ARDUPILOTMEGA: "ArduPilot", MAV_AUTOPILOT_PX4: "PX4"}
 MAV_COMP_ID_AUTOPILOT1 = 1
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 MAV_MODE_FLAG_SAFETY_ARMED = 128
@@ -55,12 +56,18 @@ class AutopilotIdentity:
 
     def describe(self) -> str:
         """One line for the log: who answered, which firmware, which board."""
-        text = f"autopilot system {self.sysid} (MAV_AUTOPILOT {self.autopilot}) at {self.address}"
+        text = f"autopilot system {self.sysid} ({autopilot_text(self.autopilot)}) at {self.address}"
         if self.uid is None or self.flight_sw_version is None:
             return f"{text}, no AUTOPILOT_VERSION answered"
         v = self.flight_sw_version
         return (f"{text}, firmware {v >> 24 & 0xFF}.{v >> 16 & 0xFF}.{v >> 8 & 0xFF}, "
                 f"uid {uid_text(self.uid)}")
+
+
+def autopilot_text(autopilot: int) -> str:
+    """A heartbeat's autopilot type for a log line: "MAV_AUTOPILOT 12, PX4"."""
+    name = _AUTOPILOT_NAMES.get(autopilot)
+    return f"MAV_AUTOPILOT {autopilot}" + (f", {name}" if name else "")
 
 
 def uid_text(uid: int) -> str:

@@ -36,6 +36,7 @@ from coop_fc.adapters.link import (
     CommandResult,
     LinkError,
     Telemetry,
+    autopilot_text,
     uid_text,
 )
 from coop_fc.adapters.natnet_source import MocapError, MocapSample, NatNetSource
@@ -246,8 +247,8 @@ class Companion:
             )
         if identity.autopilot != self.flavour.mav_autopilot:
             problems.append(
-                f"link.autopilot is {cfg.link.autopilot!r} but the heartbeat says MAV_AUTOPILOT "
-                f"{identity.autopilot}"
+                f"link.autopilot is {cfg.link.autopilot!r} but the heartbeat says "
+                f"{autopilot_text(identity.autopilot)}"
             )
         elif wrong_type := check_vehicle_type(self.flavour, identity.vehicle_type):
             problems.extend(wrong_type)

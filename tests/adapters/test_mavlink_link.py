@@ -273,7 +273,9 @@ def test_identity_carries_the_autopilot_version_when_the_autopilot_answers(answe
     assert all((m.param1, m.target_system, m.target_component) == (148, 1, 1) for m in asks)
     if answers:
         assert (identity.uid, identity.flight_sw_version) == (0x0036_0031_3251_4701, 0x010F_02FF)
-        assert identity.describe().endswith(", firmware 1.15.2, uid 0x0036003132514701")
+        assert identity.describe() == (
+            f"autopilot system 1 (MAV_AUTOPILOT 12, PX4) at {identity.address}, firmware "
+            "1.15.2, uid 0x0036003132514701")
         assert len(asks) == 1
     else:
         assert identity.uid is None and identity.flight_sw_version is None
