@@ -166,6 +166,11 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
     return conf
 
 
+# zenoh's errors end with the Rust source line they were raised at (" at /…/x.rs:388."): that
+# is its build's, not the user's.
+_ZENOH_SOURCE = re.compile(r"\s+at \S+\.rs:\d+\.?$")
+
+
 @contextmanager
 def open_session(settings: BusSettings) -> Iterator[zenoh.Session]:
     """Open a zenoh session for `settings`; closed on exit. BusError when it cannot open."""
@@ -174,7 +179,9 @@ def open_session(settings: BusSettings) -> Iterator[zenoh.Session]:
         session = zenoh.open(conf)
     except zenoh.ZError as e:
         where = ", ".join(settings.connect) or "the team"
-        raise BusError(f"cannot open a zenoh {settings.mode} session to {where}: {e}") from None
+        reason = _ZENOH_SOURCE.sub("", str(e))
+        raise BusError(f"cannot open a zenoh {settings.mode} session to {where}: {reason}"
+                       ) from None
     try:
         yield session
     finally:

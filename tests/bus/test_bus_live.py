@@ -89,9 +89,10 @@ def test_router_with_authentication_refuses_a_session_without_credentials(
         got = wait_for(lambda: operator.command("hold") and inbox.drain())
         assert got[0].kind == "hold"
 
-        with pytest.raises(BusError, match="cannot open a zenoh client session"), \
+        with pytest.raises(BusError, match="cannot open a zenoh client session") as refused, \
                 open_session(client(None)):
             pass
+        assert ".rs:" not in str(refused.value)  # not the zenoh build's source line
         with pytest.raises(BusError, match="cannot open a zenoh client session"), \
                 open_session(client(_auth(tmp_path, "operator", "wrong", False))):
             pass
