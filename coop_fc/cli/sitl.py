@@ -4,6 +4,7 @@ process until stopped."""
 from __future__ import annotations
 
 import argparse
+import errno
 from pathlib import Path
 from typing import Any
 
@@ -125,7 +126,9 @@ def run(args: argparse.Namespace) -> int:
     except OSError as e:  # a port in use, multicast refused: say which, do not trace back
         if e.filename is not None:
             raise  # the output folder: `coop-fc` names the path
-        raise SystemExit(f"sitl: {e} ({PORT_CLASH_HINT})") from None
+        cause = e.__cause__  # the socket's own error, under the one naming the port
+        in_use = isinstance(cause, OSError) and cause.errno == errno.EADDRINUSE
+        raise SystemExit(f"sitl: {e}" + (f" ({PORT_CLASH_HINT})" if in_use else "")) from None
     return 0
 
 

@@ -4,7 +4,11 @@ default, and which autopilots the process emulates."""
 from __future__ import annotations
 
 import argparse
+import errno
 
+import pytest
+
+from coop_fc.cli import sitl as sitl_verb
 from coop_fc.cli.sitl import parser
 
 
@@ -27,3 +31,19 @@ def test_every_option_says_what_it_does_and_its_default() -> None:
 def test_the_description_names_both_emulated_autopilots() -> None:
     description = parser().description or ""
     assert "PX4" in description and "ArduCopter" in description and "NatNet" in description
+
+
+@pytest.mark.parametrize(("cause", "hinted"), [(errno.EADDRINUSE, True), (errno.ENODEV, False)])
+def test_only_a_port_in_use_gets_the_hint_about_another_sitl(monkeypatch, cause, hinted):
+    def serve(*_args: object) -> None:
+        try:
+            raise OSError(cause, "the socket's error")
+        except OSError as e:
+            raise OSError("cannot do it: the socket's error") from e
+
+    monkeypatch.setattr(sitl_verb, "serve", serve)
+    with pytest.raises(SystemExit) as stopped:
+        sitl_verb.run(parser().parse_args(["thesis-experiment"]))
+    text = str(stopped.value.code)
+    assert text.startswith("sitl: cannot do it: the socket's error")
+    assert ("another SITL running?" in text) is hinted
