@@ -447,7 +447,8 @@ class Companion:
                     guarded[0], guarded[1], int(now * 1000.0) & 0xFFFFFFFF
                 )
                 sent = True
-        self._forward_mocap(now, own)
+        if decision.phase not in supervisor.TERMINAL:  # a refused vehicle gets nothing from us
+            self._forward_mocap(now, own)
         self._publish_state(now, decision, velocity, out)
         self._record(now, decision, obs, tel, own, source, setpoint, sent, compute_us)
         return decision

@@ -393,6 +393,8 @@ def _advance(
         problems = _preflight_problems(obs, params)
         if obs.connect_problems:
             return _go(state, Phase.REFUSED, now, "; ".join(obs.connect_problems), events)
+        if obs.armed:  # someone else's vehicle: refused as it is, never disarmed by us
+            return _go(state, Phase.REFUSED, now, _armed_by_another(obs), events)
         if not problems:
             return _go(state, Phase.STREAMING, now, "pre-flight checks passed", events)
         if elapsed > params.preflight_timeout_s:
@@ -514,6 +516,16 @@ def _preflight_problems(obs: Observation, params: SupervisorParams) -> list[str]
     if age is None or age > params.fused_estimate_timeout_s:
         problems.append("no fused position estimate from the autopilot (LOCAL_POSITION_NED)")
     return problems
+
+
+def _armed_by_another(obs: Observation) -> str:
+    """Why an autopilot found armed in pre-flight is not ours to fly: another program, a pilot
+    or another companion armed it, and it may be flying."""
+    where = "on the ground" if obs.landed_state_on_ground else "maybe in the air"
+    return (
+        "the autopilot is armed before the companion engaged: another program, a pilot or "
+        f"another companion has this vehicle ({where}); refusing to take control"
+    )
 
 
 def _settings_differ(obs: Observation) -> str:

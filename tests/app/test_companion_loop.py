@@ -317,3 +317,29 @@ def test_a_companion_alone_with_its_id_announces_itself_on_the_team():
     assert team.announced and c.connect_problems == (
         "cannot open udpin:127.0.0.1:14540: [Errno 98] Address already in use",)
     assert any(isinstance(p, AgentState) and p.mode == "refused" for p in team.published)
+
+
+class FlyingAutopilot(ScriptedAutopilot):
+    """An autopilot another companion (or a pilot) already flies: armed, in OFFBOARD, in the air;
+    records the mocap samples forwarded to it."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.armed, self.mode, self.position_enu_m = True, PX4_OFFBOARD, (0.0, 0.0, 1.0)
+        self.mocap_sent: list[object] = []
+
+    def send_mocap(self, *sample: object) -> None:
+        self.mocap_sent.append(sample)
+
+
+def test_a_companion_started_against_an_armed_autopilot_refuses_and_sends_it_nothing():
+    ap = FlyingAutopilot()
+    team = Team()
+    cfg = load_config(CONFIG, ("team.teammates=[]",))
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    assert c.loop(threading.Event()) == EXIT_REFUSED
+    assert c.state.supervisor.reason.startswith(
+        "the autopilot is armed before the companion engaged: ")
+    assert ap.commands == [] and ap.setpoints == [] and ap.mocap_sent == []
+    assert ap.armed  # not disarmed under whoever flies it
+    assert [e.code for e in team.statuses] == ["refused"]

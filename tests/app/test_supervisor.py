@@ -502,3 +502,13 @@ def test_a_settings_digest_that_differs_in_flight_changes_nothing():
     fly_to_active(f)
     d = f.run(1.0, teammate_digests=(("leader", THEIRS),))
     assert d.phase == Phase.ACTIVE and d.events == () and d.health == "ok"
+
+
+def test_an_autopilot_armed_before_the_companion_engaged_is_refused_untouched():
+    f = Flight()
+    d = f.run(0.05, armed=True, in_control_mode=True, landed_state_on_ground=False)
+    assert d.phase == Phase.REFUSED and d.control == "none"
+    assert f.state.reason.startswith("the autopilot is armed before the companion engaged: ")
+    assert f.state.reason.endswith("refusing to take control")
+    # Never streamed, never commanded: someone else's vehicle is not disarmed either.
+    assert f.commands() == [] and {x.control for x in f.decisions} == {"none"}
