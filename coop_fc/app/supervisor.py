@@ -14,8 +14,9 @@ same decisions.
 
 Phases, in order: preflight → streaming → engaging → arming → waiting_team → takeoff → active →
 landing → disarming → landed. Terminal: landed, refused (a check failed, never took off; through
-disarming when armed), link_lost, handed_back (a landing that timed out in the air: the
-autopilot's own offboard-loss fail-safe has the vehicle).
+disarming when armed), link_lost, handed_back (the autopilot has the vehicle: a landing that
+timed out in the air, left to its offboard-loss fail-safe; a disarm of its own in take-off or
+flight; the control mode left while armed, in any airborne phase).
 """
 
 from __future__ import annotations
@@ -338,6 +339,8 @@ def _advance(
             f"autopilot heartbeat lost (last {age}): stopped commanding",
             events,
         )
+    if phase in AIRBORNE and (took_over := _autopilot_took_over(phase, obs)):
+        return _go(state, Phase.HANDED_BACK, now, took_over, events)
     if obs.land_requested and phase not in (Phase.LANDING, Phase.DISARMING):
         reason = obs.land_reason or "landing requested"
         if phase in _CLIMBING_OR_ACTIVE:
@@ -481,6 +484,26 @@ def _airborne_failsafe(
     if obs.own_mocap_age_s is None or obs.own_mocap_age_s > params.own_mocap_land_after_s:
         age = "never" if obs.own_mocap_age_s is None else f"{obs.own_mocap_age_s:.1f} s"
         return f"own mocap stale for {age}: landing on the autopilot's velocity estimate"
+    return ""
+
+
+def _autopilot_took_over(phase: Phase, obs: Observation) -> str:
+    """Why the autopilot has the vehicle now ("" when it has not): it disarmed on its own in
+    take-off or flight (its land detector, a fail-safe, a pilot: the flight is over, and never
+    re-armed), or it left the control mode while armed (our setpoints no longer fly it). A
+    disarm while landing is the expected end: touch-down decides there."""
+    if not obs.armed and phase in _CLIMBING_OR_ACTIVE:
+        height = "unknown" if obs.height_m is None else f"{obs.height_m:.2f} m"
+        where = "on the ground" if obs.landed_state_on_ground else "in the air"
+        return (
+            f"the autopilot disarmed on its own in {phase} (height {height}, {where}): the "
+            "flight ends, stopped commanding, never re-arming"
+        )
+    if obs.armed and not obs.in_control_mode:
+        return (
+            f"the autopilot left the companion control mode in {phase}, armed: a pilot or its "
+            "own fail-safe has the vehicle, stopped commanding"
+        )
     return ""
 
 

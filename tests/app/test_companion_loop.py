@@ -343,3 +343,24 @@ def test_a_companion_started_against_an_armed_autopilot_refuses_and_sends_it_not
     assert ap.commands == [] and ap.setpoints == [] and ap.mocap_sent == []
     assert ap.armed  # not disarmed under whoever flies it
     assert [e.code for e in team.statuses] == ["refused"]
+
+
+def test_an_autopilot_that_disarms_during_the_take_off_ends_the_flight_at_once():
+    ap = ScriptedAutopilot()
+    c = companion(ap, "mission.takeoff_altitude_m=1.0")
+    disarm: dict[str, float] = {}  # when, and how many setpoints were sent by then
+
+    def land_detector() -> None:  # PX4's "Disarmed by landing" as the climb begins
+        while c.state.supervisor.phase != "takeoff":
+            time.sleep(0.01)
+        time.sleep(0.2)
+        disarm["sent"] = len(ap.setpoints)
+        ap.armed = False
+        disarm["at_s"] = time.monotonic()
+
+    threading.Thread(target=land_detector, daemon=True).start()
+    assert c.loop(threading.Event()) == EXIT_HANDED_BACK
+    assert time.monotonic() - disarm["at_s"] < 0.5  # not the take-off timeout
+    assert c.state.supervisor.reason.startswith("the autopilot disarmed on its own in takeoff")
+    assert ap.commands == [("mode", False), ("arm", True)]  # never re-armed, nor disarmed
+    assert len(ap.setpoints) <= disarm["sent"] + 2  # stopped commanding

@@ -512,3 +512,49 @@ def test_an_autopilot_armed_before_the_companion_engaged_is_refused_untouched():
     assert f.state.reason.endswith("refusing to take control")
     # Never streamed, never commanded: someone else's vehicle is not disarmed either.
     assert f.commands() == [] and {x.control for x in f.decisions} == {"none"}
+
+
+@pytest.mark.parametrize("fly", [take_off, fly_to_active], ids=["takeoff", "active"])
+def test_an_autopilot_that_disarms_on_its_own_in_flight_ends_the_flight_at_once(fly):
+    f = Flight()
+    fly(f)
+    flying = f.state.phase
+    commands = f.commands()
+    d = f.run(DT, armed=False)  # e.g. PX4's "Disarmed by landing" during the take-off
+    assert d.phase == Phase.HANDED_BACK and d.control == "none" and d.command is None
+    assert f.state.reason.startswith(f"the autopilot disarmed on its own in {flying} (")
+    assert d.events == (f"{flying} → handed_back: {f.state.reason}",)
+    f.run(2.0, armed=False)
+    assert f.commands() == commands  # never re-armed
+
+
+@pytest.mark.parametrize("fly", [take_off, fly_to_active], ids=["takeoff", "active"])
+def test_an_autopilot_that_leaves_the_control_mode_in_flight_is_handed_back_at_once(fly):
+    f = Flight()
+    fly(f)
+    flying = f.state.phase
+    d = f.run(DT, in_control_mode=False)  # a pilot switched mode, or its own fail-safe did
+    assert d.phase == Phase.HANDED_BACK and d.control == "none"
+    assert f.state.reason.startswith(
+        f"the autopilot left the companion control mode in {flying}, armed: ")
+
+
+def test_an_autopilot_that_leaves_the_control_mode_while_landing_is_handed_back():
+    f = Flight()
+    fly_to_active(f)
+    f.run(0.05, land_requested=True)
+    d = f.run(DT, land_requested=True, in_control_mode=False)
+    assert d.phase == Phase.HANDED_BACK
+    assert "left the companion control mode in landing" in f.state.reason
+
+
+def test_an_autopilot_that_disarms_after_touch_down_ends_the_landing_as_expected():
+    f = Flight()
+    fly_to_active(f)
+    f.run(0.05, land_requested=True)
+    f.world.update(land_requested=False, height_m=0.02, landed_state_on_ground=True)
+    d = f.run(0.3, armed=False)  # its land detector disarmed first, mode kept or not
+    assert d.phase == Phase.LANDING and d.health == "ok"
+    f.run(1.0, armed=False, in_control_mode=False)
+    assert f.state.phase == Phase.LANDED and f.state.reason == "disarmed"
+    assert "disarm" not in f.commands()
