@@ -579,12 +579,15 @@ class Companion:
         airborne = st.supervisor.phase in supervisor.AIRBORNE
         home_z = st.home_enu_m[2] if st.home_enu_m is not None else 0.0
         own_age = now - own.received_s if own is not None else None
-        if (
-            own is not None
+        position = (
+            own.position_enu_m
+            if own is not None
             and own_age is not None
             and own_age <= self.cfg.supervisor.own_mocap_stale_s
-        ):
-            height: float | None = own.position_enu_m[2] - home_z
+            else None
+        )
+        if position is not None:
+            height: float | None = position[2] - home_z
         elif tel.local_position_s is not None:
             height = tel.position_enu_m[2] - home_z
         else:
@@ -614,6 +617,8 @@ class Companion:
                 ),
                 "own_mocap_age_s": own_age,
                 "height_m": height,
+                "own_position_enu_m": position,
+                "geofence": self.cfg.commands.geofence,
                 "own_velocity_valid": st.filter.velocity_valid,
                 "takeoff_complete": takeoff_done,
                 # The body check gates the take-off; the rates gate it and are watched in flight.

@@ -23,10 +23,13 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 from collections.abc import Mapping
 from typing import Literal
 
+from coop_fc.bus.command_check import Geofence
 from coop_fc.core.records import record
+from coop_fc.core.vec import Vec3
 
 
 class Phase(enum.StrEnum):
@@ -96,6 +99,8 @@ class SupervisorParams:
     # has stayed within the threshold this long (an age jittering about it: one drop, one
     # restore).
     fresh_again_after_s: float = 0.5
+    # In the air, the own mocap position this far outside `[commands] geofence` means landing.
+    geofence_margin_m: float = 0.5
 
     def validate(self) -> None:
         lo, hi = self.mocap_rate_band_hz
@@ -107,6 +112,9 @@ class SupervisorParams:
                 raise ValueError(f"{f.name} must be > 0, got {value}")
         if self.own_mocap_land_after_s <= self.own_mocap_stale_s:
             raise ValueError("own_mocap_land_after_s must exceed own_mocap_stale_s")
+        if not 0.0 <= self.geofence_margin_m < math.inf:
+            raise ValueError(f"geofence_margin_m must be finite and >= 0, got "
+                             f"{self.geofence_margin_m}")
         if self.fresh_again_after_s > MAX_FRESH_AGAIN_AFTER_S:
             raise ValueError(
                 f"fresh_again_after_s must be at most {MAX_FRESH_AGAIN_AFTER_S:g} s (a longer "
@@ -127,6 +135,8 @@ class Observation:
     fused_estimate_age_s: float | None  # LOCAL_POSITION_NED
     own_mocap_age_s: float | None
     height_m: float | None  # own height above the take-off point (mocap, else autopilot)
+    own_position_enu_m: Vec3 | None = None  # own mocap position while fresh
+    geofence: Geofence | None = None  # the command limits' box, watched in the air
     # The mocap velocity filter has an estimate (False on its first sample and after a restart).
     own_velocity_valid: bool = True
     takeoff_complete: bool = False  # reference at mission altitude and the vehicle close to it
@@ -484,7 +494,30 @@ def _airborne_failsafe(
     if obs.own_mocap_age_s is None or obs.own_mocap_age_s > params.own_mocap_land_after_s:
         age = "never" if obs.own_mocap_age_s is None else f"{obs.own_mocap_age_s:.1f} s"
         return f"own mocap stale for {age}: landing on the autopilot's velocity estimate"
-    return ""
+    return _outside_geofence(obs, params.geofence_margin_m)
+
+
+def _outside_geofence(obs: Observation, margin_m: float) -> str:
+    """Why the own mocap position is too far outside the geofence ("" when it is not, or when
+    either is unknown)."""
+    p, fence = obs.own_position_enu_m, obs.geofence
+    if p is None or fence is None:
+        return ""
+    lo, hi = fence.min_enu_m, fence.max_enu_m
+    if (
+        lo[0] - margin_m <= p[0] <= hi[0] + margin_m
+        and lo[1] - margin_m <= p[1] <= hi[1] + margin_m
+        and lo[2] - margin_m <= p[2] <= hi[2] + margin_m
+    ):
+        return ""
+    return (
+        f"own position {_xyz(p)} m outside the geofence {_xyz(lo)}..{_xyz(hi)} m by more than "
+        f"{margin_m:g} m: landing"
+    )
+
+
+def _xyz(v: Vec3) -> str:
+    return f"({v[0]:.2f}, {v[1]:.2f}, {v[2]:.2f})"
 
 
 def _autopilot_took_over(phase: Phase, obs: Observation) -> str:

@@ -364,3 +364,35 @@ def test_an_autopilot_that_disarms_during_the_take_off_ends_the_flight_at_once()
     assert c.state.supervisor.reason.startswith("the autopilot disarmed on its own in takeoff")
     assert ap.commands == [("mode", False), ("arm", True)]  # never re-armed, nor disarmed
     assert len(ap.setpoints) <= disarm["sent"] + 2  # stopped commanding
+
+
+def test_the_own_mocap_position_leaving_the_geofence_in_flight_lands_and_says_so():
+    ap = ScriptedAutopilot()
+    cfg = load_config(CONFIG, ("team.teammates=[]", "mission.takeoff_altitude_m=0.3",
+                               "mission.climb_speed_mps=1.0"))
+    team = Team()
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    stop = threading.Event()
+
+    def reached(phase: str) -> bool:
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end and c.state.supervisor.phase != phase:
+            time.sleep(0.01)
+        return c.state.supervisor.phase == phase
+
+    def fly() -> None:  # climbs, drifts 0.7 m past the fence's +x side, then comes down
+        reached("takeoff")
+        ap.position_enu_m = (0.0, 0.0, 0.3)
+        reached("active")
+        ap.position_enu_m = (3.7, 0.0, 0.3)
+        if not reached("landing"):
+            stop.set()  # the operator's land: the fence did not act
+        ap.position_enu_m = (3.7, 0.0, 0.0)
+
+    threading.Thread(target=fly, daemon=True).start()
+    assert c.loop(stop) == EXIT_LANDED
+    said = ("own position (3.70, 0.00, 0.30) m outside the geofence (-3.00, -3.00, 0.00).."
+            "(3.00, 3.00, 2.50) m by more than 0.5 m: landing")
+    assert c.state.supervisor.failsafe == said
+    assert [(e.kind, e.code) for e in team.statuses if e.reason.endswith(said)] == [
+        ("failsafe", "landing")]

@@ -32,6 +32,8 @@ def test_shipped_config_loads(path):
         ("supervisor.fresh_again_after_s=6.0", "supervisor",
          "fresh_again_after_s must be at most 5 s (a longer dwell keeps inputs that came back "
          "out of the objective), got 6.0"),
+        ("supervisor.geofence_margin_m=-0.5", "supervisor",
+         "geofence_margin_m must be finite and >= 0, got -0.5"),
         ("control.rate_hz=5.0", "control", "rate_hz must be in 20..1000"),
         ("link.timesync_rate_hz=100.0", "link", "timesync_rate_hz must be 0 (off)"),
         ('mocap.load_body="leader"', "<root>", "load_body 'leader' must be a body of its own"),

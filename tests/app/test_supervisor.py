@@ -13,6 +13,7 @@ from coop_fc.app.supervisor import (
     SupervisorState,
     step,
 )
+from coop_fc.bus.command_check import Geofence
 
 P = SupervisorParams()
 DT = 0.01
@@ -320,14 +321,16 @@ def test_stop_before_take_off_hands_back_or_disarms():
 
 
 @pytest.mark.parametrize(
-    "field", ["mocap_rate_band_hz", "own_mocap_land_after_s", "fresh_again_after_s"]
+    ("field", "bad"),
+    [
+        ("mocap_rate_band_hz", (100.0, 50.0)),
+        ("own_mocap_land_after_s", 0.05),
+        ("fresh_again_after_s", 6.0),
+        ("geofence_margin_m", -0.1),
+        ("geofence_margin_m", float("nan")),
+    ],
 )
-def test_params_validation(field):
-    bad = {
-        "mocap_rate_band_hz": (100.0, 50.0),
-        "own_mocap_land_after_s": 0.05,
-        "fresh_again_after_s": 6.0,
-    }[field]
+def test_params_validation(field, bad):
     with pytest.raises(ValueError):
         dataclasses.replace(P, **{field: bad}).validate()
 
@@ -558,3 +561,37 @@ def test_an_autopilot_that_disarms_after_touch_down_ends_the_landing_as_expected
     f.run(1.0, armed=False, in_control_mode=False)
     assert f.state.phase == Phase.LANDED and f.state.reason == "disarmed"
     assert "disarm" not in f.commands()
+
+
+FENCE = Geofence((-3.0, -3.0, 0.0), (3.0, 3.0, 2.5))
+
+
+def test_leaving_the_geofence_by_more_than_the_margin_in_flight_lands():
+    f = Flight()
+    f.world.update(geofence=FENCE, own_position_enu_m=(0.0, 0.0, 0.0))
+    fly_to_active(f)
+    d = f.run(0.5, own_position_enu_m=(3.0 + P.geofence_margin_m - 0.01, -1.0, 1.0))
+    assert d.phase == Phase.ACTIVE and d.health == "ok"  # within the margin: flying on
+    d = f.run(DT, own_position_enu_m=(3.6, -1.0, 1.0))
+    assert d.phase == Phase.LANDING and d.health == "failsafe"
+    assert f.state.failsafe == (
+        "own position (3.60, -1.00, 1.00) m outside the geofence (-3.00, -3.00, 0.00).."
+        "(3.00, 3.00, 2.50) m by more than 0.5 m: landing"
+    )
+    assert d.events == (f"active → landing: {f.state.failsafe}",)
+
+
+def test_the_geofence_is_watched_from_the_take_off_and_not_on_the_ground():
+    f = armed_waiting_for_the_leader()
+    f.world.update(geofence=FENCE, own_position_enu_m=(0.0, 0.0, -1.0))  # 1 m below the floor
+    assert f.run(1.0).phase == Phase.WAITING_TEAM  # the ground phases do not look at it
+    f.world.update(teammate_phases=(("leader", "waiting_team"),))
+    assert f.run(DT).phase == Phase.TAKEOFF
+    assert f.run(DT).phase == Phase.LANDING and "outside the geofence" in f.state.reason
+
+
+def test_no_own_position_is_not_outside_the_geofence():
+    f = Flight()
+    f.world.update(geofence=FENCE, own_position_enu_m=None)
+    fly_to_active(f)
+    assert f.run(0.5).phase == Phase.ACTIVE
