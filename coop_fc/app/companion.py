@@ -48,7 +48,7 @@ from coop_fc.app.supervisor import Decision, Observation, Phase, SupervisorState
 from coop_fc.bus.command_check import GateState, Verdict, altitude_in_force
 from coop_fc.bus.command_gate import CommandGate
 from coop_fc.bus.schema import AgentState, LeaderCommand, StatusEvent
-from coop_fc.core import agent_controller, velocity_filter
+from coop_fc.core import agent_controller, quat, velocity_filter
 from coop_fc.core.agent_controller import AgentParams, ControllerState, TickOutputs
 from coop_fc.core.landing import load_is_down, without_load_share
 from coop_fc.core.quat import Quat
@@ -619,6 +619,11 @@ class Companion:
                 "height_m": height,
                 "own_position_enu_m": position,
                 "geofence": self.cfg.commands.geofence,
+                # On the ground a level vehicle reads level unless mocap.up_axis is wrong.
+                "own_tilt_rad": (
+                    None if airborne or own is None or position is None
+                    else quat.tilt_rad(own.q_enu_flu)
+                ),
                 "own_velocity_valid": st.filter.velocity_valid,
                 "takeoff_complete": takeoff_done,
                 # The body check gates the take-off; the rates gate it and are watched in flight.

@@ -101,6 +101,10 @@ class SupervisorParams:
     fresh_again_after_s: float = 0.5
     # In the air, the own mocap position this far outside `[commands] geofence` means landing.
     geofence_margin_m: float = 0.5
+    # Before take-off the vehicle stands level on the floor (mocap z = 0): an own body tilted
+    # more, or further from the floor, is a wrong mocap.up_axis (or body), and no take-off.
+    max_ground_tilt_rad: float = 0.35
+    max_ground_height_m: float = 0.3
 
     def validate(self) -> None:
         lo, hi = self.mocap_rate_band_hz
@@ -115,6 +119,12 @@ class SupervisorParams:
         if not 0.0 <= self.geofence_margin_m < math.inf:
             raise ValueError(f"geofence_margin_m must be finite and >= 0, got "
                              f"{self.geofence_margin_m}")
+        if not 0.0 < self.max_ground_tilt_rad < math.pi / 2:
+            raise ValueError(f"max_ground_tilt_rad must be > 0 and < pi/2, got "
+                             f"{self.max_ground_tilt_rad}")
+        if not 0.0 < self.max_ground_height_m < math.inf:
+            raise ValueError(f"max_ground_height_m must be finite and > 0, got "
+                             f"{self.max_ground_height_m}")
         if self.fresh_again_after_s > MAX_FRESH_AGAIN_AFTER_S:
             raise ValueError(
                 f"fresh_again_after_s must be at most {MAX_FRESH_AGAIN_AFTER_S:g} s (a longer "
@@ -137,6 +147,7 @@ class Observation:
     height_m: float | None  # own height above the take-off point (mocap, else autopilot)
     own_position_enu_m: Vec3 | None = None  # own mocap position while fresh
     geofence: Geofence | None = None  # the command limits' box, watched in the air
+    own_tilt_rad: float | None = None  # own mocap attitude's tilt, before take-off only
     # The mocap velocity filter has an estimate (False on its first sample and after a restart).
     own_velocity_valid: bool = True
     takeoff_complete: bool = False  # reference at mission altitude and the vehicle close to it
@@ -571,6 +582,27 @@ def _preflight_problems(obs: Observation, params: SupervisorParams) -> list[str]
     age = obs.fused_estimate_age_s
     if age is None or age > params.fused_estimate_timeout_s:
         problems.append("no fused position estimate from the autopilot (LOCAL_POSITION_NED)")
+    problems.extend(_ground_pose_problems(obs, params))
+    return problems
+
+
+def _ground_pose_problems(obs: Observation, params: SupervisorParams) -> list[str]:
+    """A vehicle waiting for take-off stands level on the floor. A wrong mocap.up_axis turns
+    the world by 90° about x: a heading shows as a tilt, the north coordinate as the height."""
+    hint = "check mocap.up_axis against Motive's Up Axis setting"
+    problems = []
+    tilt = obs.own_tilt_rad
+    if tilt is not None and tilt > params.max_ground_tilt_rad:
+        problems.append(
+            f"own body tilted {math.degrees(tilt):.0f}° ({tilt:.2f} rad) on the ground, more "
+            f"than max_ground_tilt_rad {params.max_ground_tilt_rad:g} rad: {hint}"
+        )
+    p = obs.own_position_enu_m
+    if p is not None and abs(p[2]) > params.max_ground_height_m:
+        problems.append(
+            f"own body at height {p[2]:.2f} m on the ground, more than max_ground_height_m "
+            f"{params.max_ground_height_m:g} m from the floor: {hint}"
+        )
     return problems
 
 

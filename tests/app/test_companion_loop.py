@@ -4,6 +4,7 @@ mocap (no sockets: the autopilot's timing is scripted here, e.g. an arm ACK that
 from __future__ import annotations
 
 import errno
+import math
 import threading
 import time
 from pathlib import Path
@@ -16,7 +17,7 @@ from coop_fc.adapters.link import (
     LinkError,
     Telemetry,
 )
-from coop_fc.adapters.natnet_source import MocapSample
+from coop_fc.adapters.natnet_source import MocapSample, to_enu
 from coop_fc.app.companion import EXIT_HANDED_BACK, EXIT_LANDED, EXIT_REFUSED, Companion
 from coop_fc.app.config import load_config, settings_digest
 from coop_fc.app.control import idle_setpoint
@@ -24,6 +25,7 @@ from coop_fc.bus.schema import AgentState, StatusEvent
 from coop_fc.core import quat
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError
+from sitl.mocap.mocap_model import enu_to_motive, q_motive
 
 CONFIG = Path(__file__).parents[2] / "configs" / "companions" / "thesis-leader.toml"
 FOLLOWER_CONFIG = CONFIG.with_name("thesis-follower.toml")
@@ -396,3 +398,59 @@ def test_the_own_mocap_position_leaving_the_geofence_in_flight_lands_and_says_so
     assert c.state.supervisor.failsafe == said
     assert [(e.kind, e.code) for e in team.statuses if e.reason.endswith(said)] == [
         ("failsafe", "landing")]
+
+
+class Motive(Mocap):
+    """The own body as the SITL's emulated Motive streams it with its Up Axis `served`, read
+    through the companion's `mocap.up_axis` (`configured`): the vehicle at `position_enu_m`,
+    level at `heading_rad`."""
+
+    def __init__(self, bodies: tuple[str, ...], ap: ScriptedAutopilot, served: str,
+                 configured: str, position_enu_m: Vec3, heading_rad: float) -> None:
+        super().__init__(bodies, ap)
+        w, x, y, z = q_motive(quat.from_yaw(heading_rad), served)
+        self._pose = to_enu(enu_to_motive(position_enu_m, served),
+                            (x, y, z, w), configured)
+
+    def latest(self, body: str) -> MocapSample:
+        if body != "leader":
+            return super().latest(body)
+        return MocapSample(body, *self._pose, 0, time.monotonic(), None, True)
+
+
+START = (0.0, -0.5, 0.08)  # the thesis leader's place, resting on its legs
+
+
+@pytest.mark.parametrize(
+    ("served", "position_enu_m", "heading_rad", "refusal"),
+    [
+        ("z", START, 0.0, "own body at height -0.50 m on the ground"),
+        ("z", (0.0, 0.0, 0.08), math.pi / 2, "own body tilted 90° (1.57 rad) on the ground"),
+        ("y", START, 0.0, "own body at height 0.50 m on the ground"),
+        ("y", (0.0, 0.0, 0.08), math.pi / 2, "own body tilted 90° (1.57 rad) on the ground"),
+    ],
+    ids=["z-up served, y read", "z-up served, y read, heading 90°", "y-up served, z read",
+         "y-up served, z read, heading 90°"],
+)
+def test_a_mocap_up_axis_that_is_not_motive_s_refuses_the_take_off(
+    served, position_enu_m, heading_rad, refusal
+):
+    configured = "y" if served == "z" else "z"
+    ap = ScriptedAutopilot()
+    cfg = load_config(CONFIG, ("team.teammates=[]", f'mocap.up_axis="{configured}"',
+                               "supervisor.preflight_timeout_s=0.3"))
+    mocap = Motive(cfg.bodies, ap, served, configured, position_enu_m, heading_rad)
+    c = Companion(cfg, link=ap, mocap=mocap, team=None, log_writer=None)
+    assert c.loop(threading.Event()) == EXIT_REFUSED
+    assert refusal in c.state.supervisor.reason
+    assert "check mocap.up_axis against Motive's Up Axis setting" in c.state.supervisor.reason
+    assert ap.commands == []
+
+
+@pytest.mark.parametrize("axis", ["y", "z"])
+def test_a_mocap_up_axis_that_is_motive_s_passes_the_ground_checks_at_any_heading(axis):
+    ap = ScriptedAutopilot()
+    cfg = load_config(CONFIG, ("team.teammates=[]", f'mocap.up_axis="{axis}"'))
+    mocap = Motive(cfg.bodies, ap, axis, axis, START, 2.5)
+    c = Companion(cfg, link=ap, mocap=mocap, team=None, log_writer=None)
+    assert c.tick(time.monotonic()).phase == "streaming"

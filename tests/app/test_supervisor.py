@@ -328,6 +328,11 @@ def test_stop_before_take_off_hands_back_or_disarms():
         ("fresh_again_after_s", 6.0),
         ("geofence_margin_m", -0.1),
         ("geofence_margin_m", float("nan")),
+        ("max_ground_tilt_rad", 0.0),
+        ("max_ground_tilt_rad", 1.5708),
+        ("max_ground_tilt_rad", float("nan")),
+        ("max_ground_height_m", 0.0),
+        ("max_ground_height_m", float("inf")),
     ],
 )
 def test_params_validation(field, bad):
@@ -583,7 +588,7 @@ def test_leaving_the_geofence_by_more_than_the_margin_in_flight_lands():
 
 def test_the_geofence_is_watched_from_the_take_off_and_not_on_the_ground():
     f = armed_waiting_for_the_leader()
-    f.world.update(geofence=FENCE, own_position_enu_m=(0.0, 0.0, -1.0))  # 1 m below the floor
+    f.world.update(geofence=FENCE, own_position_enu_m=(0.0, 3.6, 0.08))  # past the +y side
     assert f.run(1.0).phase == Phase.WAITING_TEAM  # the ground phases do not look at it
     f.world.update(teammate_phases=(("leader", "waiting_team"),))
     assert f.run(DT).phase == Phase.TAKEOFF
@@ -595,3 +600,39 @@ def test_no_own_position_is_not_outside_the_geofence():
     f.world.update(geofence=FENCE, own_position_enu_m=None)
     fly_to_active(f)
     assert f.run(0.5).phase == Phase.ACTIVE
+
+
+UP_AXIS_HINT = "check mocap.up_axis against Motive's Up Axis setting"
+
+
+def test_an_own_body_tilted_on_the_ground_refuses_naming_the_up_axis():
+    f = Flight()
+    d = f.run(P.preflight_timeout_s + 0.5, own_tilt_rad=1.5708)  # heading 90°, axes swapped
+    assert d.phase == Phase.REFUSED and "arm" not in f.commands()
+    assert (
+        "own body tilted 90° (1.57 rad) on the ground, more than max_ground_tilt_rad 0.35 rad: "
+        + UP_AXIS_HINT
+    ) in f.state.reason
+
+
+def test_an_own_body_off_the_floor_before_take_off_refuses_naming_the_up_axis():
+    f = Flight()
+    d = f.run(P.preflight_timeout_s + 0.5, own_position_enu_m=(0.0, -0.08, -0.5))
+    assert d.phase == Phase.REFUSED
+    assert (
+        "own body at height -0.50 m on the ground, more than max_ground_height_m 0.3 m from "
+        "the floor: " + UP_AXIS_HINT
+    ) in f.state.reason
+
+
+def test_a_level_body_on_the_floor_takes_off():
+    f = Flight()
+    f.world.update(own_tilt_rad=P.max_ground_tilt_rad - 0.01,
+                   own_position_enu_m=(0.0, -0.5, P.max_ground_height_m - 0.01))
+    take_off(f)
+
+
+def test_a_ground_pose_check_failing_after_arming_disarms_then_refuses():
+    f = armed_waiting_for_the_leader()
+    d = f.run(DT, own_tilt_rad=0.5)
+    assert d.phase == Phase.DISARMING and "own body tilted 29°" in f.state.reason
