@@ -8,9 +8,12 @@ means damping on the autopilot's velocity (as does an own velocity estimate that
 restarted), then a landing (stale data is fresh again once within its threshold for
 `fresh_again_after_s`); a mocap body received at a rate outside the band in flight is a warning
 (degraded health, logged and published); a lost teammate means every survivor descends at the
-same rate; a lost autopilot link means stop commanding. No I/O: the runtime feeds observations
-and carries out the decision, and log replay can feed the same observations back and get the
-same decisions.
+same rate; a lost autopilot link means stop commanding. An autopilot armed before we engage is
+refused untouched, one that disarms on its own or leaves the control mode in the air is handed
+back; an own body not standing level on the floor is no take-off (a wrong mocap up axis), and
+one outside the geofence (by a margin) in the air a landing. No I/O: the runtime feeds
+observations and carries out the decision, and log replay can feed the same observations back
+and get the same decisions.
 
 Phases, in order: preflight → streaming → engaging → arming → waiting_team → takeoff → active →
 landing → disarming → landed. Terminal: landed, refused (a check failed, never took off; through
