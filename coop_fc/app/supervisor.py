@@ -60,6 +60,7 @@ READY_PHASES = frozenset({Phase.WAITING_TEAM, Phase.TAKEOFF, Phase.ACTIVE})
 _CLIMBING_OR_ACTIVE = frozenset({Phase.TAKEOFF, Phase.ACTIVE})
 _ARMING_STEPS = frozenset({Phase.STREAMING, Phase.ENGAGING, Phase.ARMING, Phase.WAITING_TEAM})
 _BEFORE_TAKEOFF = _ARMING_STEPS | {Phase.PREFLIGHT}
+_BEFORE_OUR_ARM = frozenset({Phase.STREAMING, Phase.ENGAGING})
 _NO_NAMES: frozenset[str] = frozenset()
 
 # Longest hysteresis dwell accepted (`SupervisorParams.fresh_again_after_s`), s.
@@ -421,13 +422,15 @@ def _advance(
         if obs.connect_problems:
             return _go(state, Phase.REFUSED, now, "; ".join(obs.connect_problems), events)
         if obs.armed:  # someone else's vehicle: refused as it is, never disarmed by us
-            return _go(state, Phase.REFUSED, now, _armed_by_another(obs), events)
+            return _go(state, Phase.REFUSED, now, _armed_by_another(obs, "engaged"), events)
         if not problems:
             return _go(state, Phase.STREAMING, now, "pre-flight checks passed", events)
         if elapsed > params.preflight_timeout_s:
             why = "; ".join(problems)
             return _go(state, Phase.REFUSED, now, f"pre-flight checks failed: {why}", events)
         return state
+    if phase in _BEFORE_OUR_ARM and obs.armed:  # we arm in `arming` only: not ours either
+        return _go(state, Phase.REFUSED, now, _armed_by_another(obs, "armed it"), events)
     if phase in _ARMING_STEPS:
         problems = _preflight_problems(obs, params)
         if problems:
@@ -456,6 +459,8 @@ def _advance(
     if phase == Phase.WAITING_TEAM:
         if not obs.armed:
             return _go(state, Phase.ARMING, now, "disarmed while waiting: re-arming", events)
+        if not obs.in_control_mode:  # as in `arming`: no take-off in another's mode
+            return _refuse(state, obs, "autopilot left the control mode", events)
         waiting = [n for n, p in obs.teammate_phases if p not in READY_PHASES]
         gone = [n for n, alive in obs.teammates_alive if not alive]
         undigested = [n for n, d in obs.teammate_digests if d is None]
@@ -609,12 +614,13 @@ def _ground_pose_problems(obs: Observation, params: SupervisorParams) -> list[st
     return problems
 
 
-def _armed_by_another(obs: Observation) -> str:
-    """Why an autopilot found armed in pre-flight is not ours to fly: another program, a pilot
-    or another companion armed it, and it may be flying."""
+def _armed_by_another(obs: Observation, before: str) -> str:
+    """Why an autopilot found armed before the companion armed it (in pre-flight, or while it
+    streams and engages) is not ours to fly: another program, a pilot or another companion
+    armed it, and it may be flying."""
     where = "on the ground" if obs.landed_state_on_ground else "maybe in the air"
     return (
-        "the autopilot is armed before the companion engaged: another program, a pilot or "
+        f"the autopilot is armed before the companion {before}: another program, a pilot or "
         f"another companion has this vehicle ({where}); refusing to take control"
     )
 

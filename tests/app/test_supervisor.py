@@ -175,7 +175,9 @@ def armed_waiting_for_the_leader() -> Flight:
     f = Flight()
     f.world.update(teammate_phases=(("leader", "arming"),))
     f.run(1.3)
-    f.world.update(in_control_mode=True, armed=True)
+    f.world.update(in_control_mode=True)
+    f.run(0.05)  # engaged: the arm goes out in `arming`
+    f.world.update(armed=True)
     f.run(0.5)
     assert f.state.phase == Phase.WAITING_TEAM
     return f
@@ -314,7 +316,9 @@ def test_stop_before_take_off_hands_back_or_disarms():
     assert d.phase == Phase.LANDED and "handed back" in f.state.reason
     g = Flight()
     g.run(1.3)
-    g.world.update(in_control_mode=True, armed=True, teammate_phases=(("leader", "arming"),))
+    g.world.update(in_control_mode=True, teammate_phases=(("leader", "arming"),))
+    g.run(0.05)
+    g.world.update(armed=True)
     g.run(0.5)
     d = g.run(0.05, land_requested=True, land_reason="SIGINT")
     assert d.phase == Phase.DISARMING and g.commands()[-1] == "disarm"
@@ -520,6 +524,36 @@ def test_an_autopilot_armed_before_the_companion_engaged_is_refused_untouched():
     assert f.state.reason.endswith("refusing to take control")
     # Never streamed, never commanded: someone else's vehicle is not disarmed either.
     assert f.commands() == [] and {x.control for x in f.decisions} == {"none"}
+
+
+@pytest.mark.parametrize("phase", [Phase.STREAMING, Phase.ENGAGING])
+def test_an_autopilot_armed_while_the_companion_streams_or_engages_is_refused_untouched(phase):
+    """The companion arms in `arming` only: an arm before that is someone else's."""
+    f = Flight()
+    assert f.run(0.05).phase == Phase.STREAMING
+    if phase == Phase.ENGAGING:
+        assert f.run(1.3).phase == Phase.ENGAGING
+    commands = f.commands()
+    d = f.run(DT, armed=True)
+    assert d.phase == Phase.REFUSED and d.control == "none" and d.command is None
+    assert f.state.reason.startswith("the autopilot is armed before the companion armed it: ")
+    assert f.commands() == commands  # no disarm, no arm: left as it is
+
+
+def test_an_autopilot_that_leaves_the_control_mode_while_the_team_waits_is_refused():
+    """Armed and waiting for the team, the mode is left (a pilot, a fail-safe): no take-off in
+    it, refused as in `arming`, through disarming."""
+    f = Flight()
+    f.world.update(teammate_phases=(("leader", "arming"),))  # the team is not ready yet
+    assert f.run(0.05).phase == Phase.STREAMING
+    f.run(1.3)
+    f.world.update(in_control_mode=True)
+    f.run(0.05)
+    f.world.update(armed=True)
+    assert f.run(0.2).phase == Phase.WAITING_TEAM
+    d = f.run(DT, in_control_mode=False)
+    assert d.phase == Phase.DISARMING
+    assert d.events == ("waiting_team → disarming: autopilot left the control mode",)
 
 
 @pytest.mark.parametrize("fly", [take_off, fly_to_active], ids=["takeoff", "active"])
