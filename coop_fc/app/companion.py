@@ -44,7 +44,13 @@ from coop_fc.adapters.team_link import TeamLink
 from coop_fc.app import records, supervisor
 from coop_fc.app.config import CompanionConfig, describe_team_settings, settings_digest
 from coop_fc.app.control import agent_params, failsafe_params, final_guard, idle_setpoint
-from coop_fc.app.supervisor import Decision, Observation, Phase, SupervisorState
+from coop_fc.app.supervisor import (
+    Decision,
+    Observation,
+    Phase,
+    SupervisorState,
+    armed_by_another,
+)
 from coop_fc.bus.command_check import GateState, Verdict, altitude_in_force
 from coop_fc.bus.command_gate import CommandGate
 from coop_fc.bus.schema import AgentState, LeaderCommand, StatusEvent
@@ -245,6 +251,9 @@ class Companion:
                 f"{uid_text(wanted_uid)}: this link reaches another vehicle (or the uid is "
                 "wrong)",
             )
+        tel = self.link.telemetry()
+        if tel.armed:  # someone else's vehicle: no parameter read or written, no request
+            return (armed_by_another(tel.landed_state == MAV_LANDED_STATE_ON_GROUND, "engaged"),)
         if identity.autopilot != self.flavour.mav_autopilot:
             problems.append(
                 f"link.autopilot is {cfg.link.autopilot!r} but the heartbeat says "

@@ -60,7 +60,7 @@ READY_PHASES = frozenset({Phase.WAITING_TEAM, Phase.TAKEOFF, Phase.ACTIVE})
 _CLIMBING_OR_ACTIVE = frozenset({Phase.TAKEOFF, Phase.ACTIVE})
 _ARMING_STEPS = frozenset({Phase.STREAMING, Phase.ENGAGING, Phase.ARMING, Phase.WAITING_TEAM})
 _BEFORE_TAKEOFF = _ARMING_STEPS | {Phase.PREFLIGHT}
-_BEFORE_OUR_ARM = frozenset({Phase.STREAMING, Phase.ENGAGING})
+_BEFORE_OUR_ARM = frozenset({Phase.PREFLIGHT, Phase.STREAMING, Phase.ENGAGING})
 _NO_NAMES: frozenset[str] = frozenset()
 
 # Longest hysteresis dwell accepted (`SupervisorParams.fresh_again_after_s`), s.
@@ -366,6 +366,12 @@ def _advance(
         )
     if phase in AIRBORNE and (took_over := _autopilot_took_over(phase, obs)):
         return _go(state, Phase.HANDED_BACK, now, took_over, events)
+    if phase in _BEFORE_OUR_ARM and obs.armed:
+        # Someone else's vehicle (we arm in `arming` only): refused as it is, before anything
+        # else here could disarm it or stream to it (a stop signal, a settings mismatch).
+        before = "engaged" if phase == Phase.PREFLIGHT else "armed it"
+        reason = armed_by_another(obs.landed_state_on_ground, before)
+        return _go(state, Phase.REFUSED, now, reason, events)
     if obs.land_requested and phase not in (Phase.LANDING, Phase.DISARMING):
         reason = obs.land_reason or "landing requested"
         if phase in _CLIMBING_OR_ACTIVE:
@@ -421,16 +427,12 @@ def _advance(
         problems = _preflight_problems(obs, params)
         if obs.connect_problems:
             return _go(state, Phase.REFUSED, now, "; ".join(obs.connect_problems), events)
-        if obs.armed:  # someone else's vehicle: refused as it is, never disarmed by us
-            return _go(state, Phase.REFUSED, now, _armed_by_another(obs, "engaged"), events)
         if not problems:
             return _go(state, Phase.STREAMING, now, "pre-flight checks passed", events)
         if elapsed > params.preflight_timeout_s:
             why = "; ".join(problems)
             return _go(state, Phase.REFUSED, now, f"pre-flight checks failed: {why}", events)
         return state
-    if phase in _BEFORE_OUR_ARM and obs.armed:  # we arm in `arming` only: not ours either
-        return _go(state, Phase.REFUSED, now, _armed_by_another(obs, "armed it"), events)
     if phase in _ARMING_STEPS:
         problems = _preflight_problems(obs, params)
         if problems:
@@ -614,11 +616,11 @@ def _ground_pose_problems(obs: Observation, params: SupervisorParams) -> list[st
     return problems
 
 
-def _armed_by_another(obs: Observation, before: str) -> str:
-    """Why an autopilot found armed before the companion armed it (in pre-flight, or while it
-    streams and engages) is not ours to fly: another program, a pilot or another companion
-    armed it, and it may be flying."""
-    where = "on the ground" if obs.landed_state_on_ground else "maybe in the air"
+def armed_by_another(on_ground: bool, before: str) -> str:
+    """Why an autopilot found armed before the companion armed it (at connect, in pre-flight,
+    or while it streams and engages) is not ours to fly: another program, a pilot or another
+    companion armed it, and it may be flying."""
+    where = "on the ground" if on_ground else "maybe in the air"
     return (
         f"the autopilot is armed before the companion {before}: another program, a pilot or "
         f"another companion has this vehicle ({where}); refusing to take control"

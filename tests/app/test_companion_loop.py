@@ -12,7 +12,9 @@ from pathlib import Path
 import pytest
 
 from coop_fc.adapters.link import (
+    MAV_AUTOPILOT_PX4,
     MAV_CMD_COMPONENT_ARM_DISARM,
+    AutopilotIdentity,
     CommandResult,
     LinkError,
     Telemetry,
@@ -334,16 +336,49 @@ class FlyingAutopilot(ScriptedAutopilot):
         self.mocap_sent.append(sample)
 
 
-def test_a_companion_started_against_an_armed_autopilot_refuses_and_sends_it_nothing():
+class ConnectingFlyingAutopilot(FlyingAutopilot):
+    """The same, reached through `connect`: records every parameter read or write."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.params: list[str] = []
+
+    def connect(self, _timeout_s: float) -> AutopilotIdentity:
+        return AutopilotIdentity(1, 1, MAV_AUTOPILOT_PX4, 2, "127.0.0.1:14580")
+
+    def read_param(self, name: str) -> float:
+        self.params.append(f"read {name}")
+        return 0.0
+
+    def set_param(self, name: str, value: float) -> float:
+        self.params.append(f"set {name}")
+        return value
+
+
+@pytest.mark.parametrize("stop", [False, True], ids=["flying", "stop_signal_at_once"])
+def test_a_companion_started_against_an_armed_autopilot_refuses_and_sends_it_nothing(stop):
+    """Not a parameter read or written, nor a setpoint, command or mocap sample; not disarmed
+    under whoever flies it, even with a stop signal already there (Ctrl-C while it connects)."""
+    ap = ConnectingFlyingAutopilot()
+    cfg = load_config(CONFIG, ("team.teammates=[]", "checks.set_params=true"))
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=None, log_writer=None)
+    stopped = threading.Event()
+    if stop:
+        stopped.set()
+    assert c.run(stopped) == EXIT_REFUSED
+    assert c.state.supervisor.reason.startswith(
+        "the autopilot is armed before the companion engaged: ")
+    assert ap.params == [] and ap.commands == [] and ap.setpoints == [] and ap.mocap_sent == []
+    assert ap.armed
+
+
+def test_an_armed_autopilot_refused_in_the_loop_hears_of_it_on_the_team_bus():
     ap = FlyingAutopilot()
     team = Team()
     cfg = load_config(CONFIG, ("team.teammates=[]",))
     c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
     assert c.loop(threading.Event()) == EXIT_REFUSED
-    assert c.state.supervisor.reason.startswith(
-        "the autopilot is armed before the companion engaged: ")
-    assert ap.commands == [] and ap.setpoints == [] and ap.mocap_sent == []
-    assert ap.armed  # not disarmed under whoever flies it
+    assert ap.commands == [] and ap.setpoints == [] and ap.mocap_sent == [] and ap.armed
     assert [e.code for e in team.statuses] == ["refused"]
 
 

@@ -540,6 +540,26 @@ def test_an_autopilot_armed_while_the_companion_streams_or_engages_is_refused_un
     assert f.commands() == commands  # no disarm, no arm: left as it is
 
 
+@pytest.mark.parametrize("phase", [Phase.PREFLIGHT, Phase.STREAMING, Phase.ENGAGING])
+@pytest.mark.parametrize("also", [
+    {"land_requested": True, "land_reason": "stop signal"},
+    {"teammate_digests": (("leader", "ffffffffffff"),)},
+], ids=["stop_signal", "settings_differ"])
+def test_an_autopilot_armed_by_another_is_refused_untouched_whatever_else_is_due(phase, also):
+    """A stop signal or a settings mismatch, due the same tick, would disarm it (they go
+    through disarming when armed): the armed check comes first."""
+    f = Flight()
+    if phase != Phase.PREFLIGHT:
+        assert f.run(0.05).phase == Phase.STREAMING
+    if phase == Phase.ENGAGING:
+        assert f.run(1.3).phase == Phase.ENGAGING
+    commands = f.commands()
+    d = f.run(DT, armed=True, **also)
+    assert d.phase == Phase.REFUSED and d.control == "none" and d.command is None
+    assert "armed before the companion" in f.state.reason
+    assert f.commands() == commands
+
+
 def test_an_autopilot_that_leaves_the_control_mode_while_the_team_waits_is_refused():
     """Armed and waiting for the team, the mode is left (a pilot, a fail-safe): no take-off in
     it, refused as in `arming`, through disarming."""
