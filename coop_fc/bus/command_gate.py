@@ -52,9 +52,10 @@ class CommandGate:
              on_verdict: Callable[[Verdict], None] | None = None) -> list[LeaderCommand]:
         """Check every command received since the last poll; return the accepted ones in order.
 
-        `current_enu_m` is the leader agent's position now (ENU, m), `now_s` the UNIX time
-        (defaults to the wall clock, the clock the senders stamp with); `on_verdict` sees each
-        verdict after its status event is published and the gate state updated.
+        `current_enu_m` is where the leader agent is meant to be now (ENU, m: the companion
+        passes the leader's reference while it flies one, else its mocap body), `now_s` the
+        UNIX time (defaults to the wall clock, the clock the senders stamp with); `on_verdict`
+        sees each verdict after its status event is published and the gate state updated.
         """
         accepted = []
         for _key, raw in self._receive():

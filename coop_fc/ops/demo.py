@@ -35,6 +35,7 @@ from coop_fc.typed_config import ConfigError
 
 REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 TRUTH_FILE = "sitl-truth.mcap"
+EPHEMERAL_PORTS_FROM = 32768  # Linux's default ip_local_port_range starts here
 
 
 @dataclass(frozen=True)
@@ -73,10 +74,12 @@ class DemoPorts:
 
 
 def free_ports(vehicles: int, rng: random.Random | None = None) -> DemoPorts:
-    """A run of `vehicles` consecutive free UDP ports on loopback, and two more."""
+    """A run of `vehicles` consecutive free UDP ports on loopback, and two more, below Linux's
+    ephemeral range (32768 up), where the sockets bound to port 0 meanwhile (the SITL's, with
+    `--bind-ports any`) cannot take them."""
     rng = rng or random.Random()
     for _ in range(100):
-        base = rng.randrange(20000, 60000 - vehicles - 2)
+        base = rng.randrange(20000, EPHEMERAL_PORTS_FROM - vehicles - 2)
         ports = range(base, base + vehicles + 2)
         if all(_udp_free(p) for p in ports):
             return DemoPorts(base, base + vehicles, base + vehicles + 1)
