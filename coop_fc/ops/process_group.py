@@ -13,7 +13,9 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -69,7 +71,16 @@ class ProcessGroup:
         return next((c for c in self.children if c.exit_code() is not None), None)
 
     def stop_all(self) -> dict[str, int]:
-        """Stop every child (SIGINT, SIGTERM, SIGKILL to its group); return the exit codes."""
+        """Stop every child (SIGINT, SIGTERM, SIGKILL to its group); return the exit codes.
+        A SIGINT or SIGTERM to us meanwhile (a second Ctrl-C) waits: the children, each in a
+        session of its own, get no terminal signal, and an interrupted stop would leave them."""
+        with _stop_signals_held():
+            self._stop_each()
+        for c in self.children:
+            c.popen.wait()
+        return {c.name: c.popen.returncode for c in self.children}
+
+    def _stop_each(self) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
             running = [c for c in self.children if c.exit_code() is None]
             if not running:
@@ -79,9 +90,6 @@ class ProcessGroup:
             deadline = time.monotonic() + self.grace_s
             while time.monotonic() < deadline and any(c.exit_code() is None for c in running):
                 time.sleep(0.05)
-        for c in self.children:
-            c.popen.wait()
-        return {c.name: c.popen.returncode for c in self.children}
 
     def __enter__(self) -> ProcessGroup:
         return self
@@ -89,6 +97,22 @@ class ProcessGroup:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.stop_all()
+
+
+@contextlib.contextmanager
+def _stop_signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM ignored for the block (in the main thread, where Python handles them;
+    a signal that came is then dropped, as the stop it asks for is under way)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    stops = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, signal.SIG_IGN) for s in stops}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 def _signal_group(pgid: int, sig: signal.Signals) -> None:

@@ -11,6 +11,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -18,6 +19,7 @@ import pytest
 
 from coop_fc.ops.demo import DemoOptions, free_ports, run_demo
 from coop_fc.ops.process_group import ProcessGroup
+from coop_fc.ops.runner import stop_signals_interrupt
 from tests.netutil import unique_team
 
 pytestmark = pytest.mark.process
@@ -131,3 +133,18 @@ def test_the_demo_ports_are_free_and_a_taken_run_is_passed_over() -> None:
     assert ports.sitl_args() == [
         "--bind-ports", "any", "--mavlink-base-port", str(ports.mavlink_base),
         "--gcs-port", str(ports.gcs), "--natnet-port", str(ports.natnet)]
+
+
+def test_a_second_stop_signal_while_the_children_stop_does_not_leave_them_running(tmp_path):
+    """A Ctrl-C (or SIGTERM) while the group stops its children: the stop goes on to the end."""
+    with stop_signals_interrupt():
+        group = ProcessGroup(tmp_path, grace_s=0.5)
+        stubborn = group.start("stubborn", [sys.executable, "-c", STUBBORN])
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and "ready" not in stubborn.log_path.read_text():
+            time.sleep(0.02)
+        again = threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGINT))
+        again.start()  # while SIGINT is ignored by the child and the group waits its grace
+        codes = group.stop_all()
+        again.join()
+    assert codes == {"stubborn": -15} and _gone(stubborn.popen.pid)
