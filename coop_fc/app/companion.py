@@ -92,6 +92,9 @@ _UNKNOWN = itertools.repeat("unknown")  # a teammate's phase before its first st
 # token of its own id (a second companion for one vehicle); on loopback the tokens of peers
 # already up arrive within milliseconds, and connecting takes longer than this anyway.
 TEAM_SETTLE_S = 1.0
+# Terminal phases in which the autopilot gets no mocap from us: not ours (refused), on the
+# ground (landed), or unreachable. A handed-back vehicle still flies on it.
+_NOT_FED = supervisor.TERMINAL - {Phase.HANDED_BACK}
 
 
 class CommandWorker:
@@ -166,6 +169,7 @@ class _Loop:
     last_observation: Observation | None = None
     last_inputs: agent_controller.TickInputs | None = None
     warming: bool = True  # False once a warm-up has failed (said once)
+    feeding_after_hand_back: bool = False  # handed back, still forwarding mocap (said once)
 
 
 class Companion:
@@ -334,7 +338,7 @@ class Companion:
                     self.state.land_requested = True
                     self.state.land_reason = "stop signal"
                 decision = self.tick(now)
-                if decision.phase in supervisor.TERMINAL:
+                if decision.phase in supervisor.TERMINAL and not self._feeds_the_autopilot():
                     break
                 next_s += period
                 delay = next_s - self.clock()
@@ -376,6 +380,26 @@ class Companion:
             Phase.LINK_LOST: EXIT_LINK_LOST,
             Phase.HANDED_BACK: EXIT_HANDED_BACK,
         }.get(phase, EXIT_REFUSED)
+
+    def _feeds_the_autopilot(self) -> bool:
+        """After a hand-back the loop goes on forwarding mocap (no setpoint, no command) while
+        the autopilot is armed and its link alive: a pilot's position mode or the autopilot's
+        own fail-safe landing fly on that estimate. It ends at the disarm or a lost link (a
+        second stop signal ends the process at once)."""
+        st = self.state
+        if st.supervisor.phase != Phase.HANDED_BACK:
+            return False
+        tel = self.link.telemetry()
+        beat = tel.heartbeat_s
+        alive = beat is not None and self.clock() - beat <= self.cfg.supervisor.heartbeat_timeout_s
+        feeding = tel.armed and alive
+        if feeding != st.feeding_after_hand_back:
+            st.feeding_after_hand_back = feeding
+            self.event(
+                "handed back: forwarding mocap to the autopilot until it disarms" if feeding
+                else "the autopilot disarmed (or its link went): mocap forwarding ends"
+            )
+        return feeding
 
     def _read_until(self, deadline_s: float, *, on_frame: bool) -> bool:
         """Poll the autopilot link's and the mocap's sockets on this thread, handling what comes,
@@ -456,7 +480,7 @@ class Companion:
                     guarded[0], guarded[1], int(now * 1000.0) & 0xFFFFFFFF
                 )
                 sent = True
-        if decision.phase not in supervisor.TERMINAL:  # a refused vehicle gets nothing from us
+        if decision.phase not in _NOT_FED:  # a refused vehicle gets nothing from us
             self._forward_mocap(now, own)
         self._publish_state(now, decision, velocity, out)
         self._record(now, decision, obs, tel, own, source, setpoint, sent, compute_us)

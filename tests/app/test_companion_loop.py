@@ -45,6 +45,7 @@ class ScriptedAutopilot:
         self.position_enu_m: Vec3 = (0.0, 0.0, 0.0)
         self.commands: list[tuple[str, bool]] = []  # ("arm" | "disarm" | mode, armed after)
         self.setpoints: list[tuple[float, float]] = []  # (height m, thrust)
+        self.mocap_sent: list[object] = []  # the mocap samples forwarded
         self._on_arm_request = on_arm_request
 
     def telemetry(self) -> Telemetry:
@@ -73,8 +74,8 @@ class ScriptedAutopilot:
     def send_attitude_target(self, q_enu_flu: quat.Quat, thrust: float, boot_ms: int) -> None:
         self.setpoints.append((self.position_enu_m[2], thrust))
 
-    def send_mocap(self, *_: object) -> None:
-        pass
+    def send_mocap(self, *sample: object) -> None:
+        self.mocap_sent.append(sample)
 
     def receive_on_caller(self) -> None:
         pass
@@ -155,6 +156,8 @@ def test_a_landing_that_times_out_in_the_air_stops_commanding_and_exits_handed_b
     )
     stop = threading.Event()
 
+    fed: dict[str, int] = {}
+
     def fly() -> None:  # the vehicle climbs at take-off, then hangs at 0.3 m whatever it is told
         while c.state.supervisor.phase != "takeoff":
             time.sleep(0.01)
@@ -162,6 +165,12 @@ def test_a_landing_that_times_out_in_the_air_stops_commanding_and_exits_handed_b
         while c.state.supervisor.phase != "active":
             time.sleep(0.01)
         stop.set()  # SIGTERM: land
+        while c.state.supervisor.phase != "handed_back":
+            time.sleep(0.01)
+        fed["setpoints"], fed["mocap"] = len(ap.setpoints), len(ap.mocap_sent)
+        time.sleep(0.5)  # the autopilot's own fail-safe lands it on the mocap we still forward
+        fed["mocap_later"] = len(ap.mocap_sent)
+        ap.armed = False
 
     pilot = threading.Thread(target=fly, daemon=True)
     pilot.start()
@@ -169,7 +178,9 @@ def test_a_landing_that_times_out_in_the_air_stops_commanding_and_exits_handed_b
     pilot.join(timeout=5.0)
     assert c.state.supervisor.phase == "handed_back"
     assert "landing timed out after 1 s in the air (height 0.30 m)" in c.state.supervisor.reason
-    assert ap.armed and ("disarm", False) not in ap.commands
+    assert ("disarm", False) not in ap.commands
+    assert fed["mocap_later"] >= fed["mocap"] + 10  # mocap forwarded until the disarm (50 Hz)
+    assert len(ap.setpoints) <= fed["setpoints"] + 1  # and no setpoint
     idle_thrust = idle_setpoint(0.0)[1]
     in_the_air = [thrust for height_m, thrust in ap.setpoints if height_m > 0.0]
     assert len(in_the_air) > 100 and min(in_the_air) > idle_thrust + 0.1
@@ -324,16 +335,12 @@ def test_a_companion_alone_with_its_id_announces_itself_on_the_team():
 
 
 class FlyingAutopilot(ScriptedAutopilot):
-    """An autopilot another companion (or a pilot) already flies: armed, in OFFBOARD, in the air;
-    records the mocap samples forwarded to it."""
+    """An autopilot another companion (or a pilot) already flies: armed, in OFFBOARD, in the
+    air."""
 
     def __init__(self) -> None:
         super().__init__()
         self.armed, self.mode, self.position_enu_m = True, PX4_OFFBOARD, (0.0, 0.0, 1.0)
-        self.mocap_sent: list[object] = []
-
-    def send_mocap(self, *sample: object) -> None:
-        self.mocap_sent.append(sample)
 
 
 class ConnectingFlyingAutopilot(FlyingAutopilot):
@@ -489,3 +496,32 @@ def test_a_mocap_up_axis_that_is_motive_s_passes_the_ground_checks_at_any_headin
     mocap = Motive(cfg.bodies, ap, axis, axis, START, 2.5)
     c = Companion(cfg, link=ap, mocap=mocap, team=None, log_writer=None)
     assert c.tick(time.monotonic()).phase == "streaming"
+
+
+def test_a_pilot_taking_the_vehicle_in_flight_is_handed_back_and_fed_mocap_until_it_lands():
+    """A mode change in flight (a pilot's Position mode, the autopilot's fail-safe): no more
+    setpoints, but the mocap goes on, or the autopilot's position estimate goes with it."""
+    ap = ScriptedAutopilot()
+    c = companion(ap, "mission.takeoff_altitude_m=0.3", "mission.climb_speed_mps=1.0")
+    seen: dict[str, int] = {}
+
+    def pilot() -> None:
+        while c.state.supervisor.phase != "takeoff":
+            time.sleep(0.01)
+        ap.position_enu_m = (0.0, 0.0, 0.3)
+        while c.state.supervisor.phase != "active":
+            time.sleep(0.01)
+        ap.mode = 3 << 16  # POSCTL
+        while c.state.supervisor.phase != "handed_back":
+            time.sleep(0.01)
+        seen["setpoints"], seen["mocap"] = len(ap.setpoints), len(ap.mocap_sent)
+        time.sleep(0.5)
+        seen["mocap_later"] = len(ap.mocap_sent)
+        ap.armed = False  # landed by the pilot
+
+    threading.Thread(target=pilot, daemon=True).start()
+    assert c.loop(threading.Event()) == EXIT_HANDED_BACK
+    assert c.state.supervisor.reason.startswith("the autopilot left the companion control mode")
+    assert seen["mocap_later"] >= seen["mocap"] + 10
+    assert len(ap.setpoints) <= seen["setpoints"] + 1
+    assert ("disarm", False) not in ap.commands
