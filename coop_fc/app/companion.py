@@ -51,7 +51,7 @@ from coop_fc.app.supervisor import (
     SupervisorState,
     armed_by_another,
 )
-from coop_fc.bus.command_check import GateState, Verdict, altitude_in_force
+from coop_fc.bus.command_check import GateState, Geofence, Verdict, altitude_in_force
 from coop_fc.bus.command_gate import CommandGate
 from coop_fc.bus.schema import AgentState, LeaderCommand, StatusEvent
 from coop_fc.core import agent_controller, quat, velocity_filter
@@ -201,6 +201,7 @@ class Companion:
             state=GateState(spacing_m=cfg.control.objective.spacing_m,
                             altitudes_m={"*": takeoff_z}),
         )
+        self.watch_fence = watch_fence(cfg, cfg.control.objective.spacing_m)
         self.ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.climb_speed_mps)
         self.land_ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.land_speed_mps)
         self.state = _Loop(ramp=self.ramp, mission_altitude_m=takeoff_z)
@@ -585,6 +586,7 @@ class Companion:
                 st.ramp = self._goto_ramp(cmd.speed_mps)
         elif kind == "spacing" and gate.spacing_m is not None:
             self._set_params(agent_params(self.cfg, gate.spacing_m))
+            self.watch_fence = watch_fence(self.cfg, gate.spacing_m)
         elif kind == "altitude":
             alt = altitude_in_force(gate, self.cfg.vehicle.id)
             if alt is not None:
@@ -651,7 +653,7 @@ class Companion:
                 "own_mocap_age_s": own_age,
                 "height_m": height,
                 "own_position_enu_m": position,
-                "geofence": self.cfg.commands.geofence,
+                "geofence": self.watch_fence,
                 # On the ground a level vehicle reads level unless mocap.up_axis is wrong.
                 "own_tilt_rad": (
                     None if airborne or own is None or position is None
@@ -907,6 +909,18 @@ class Companion:
                     reason=text,
                 )
             )
+
+
+def watch_fence(cfg: CompanionConfig, spacing_m: float) -> Geofence:
+    """The box the own position is watched against: the command geofence, which bounds the
+    leader's targets, grown horizontally by the spacing in force for every other agent (a
+    follower flies that far from the leader, so an accepted goto can put it outside)."""
+    fence = cfg.commands.geofence
+    if cfg.is_leader:
+        return fence
+    (x0, y0, z0), (x1, y1, z1) = fence.min_enu_m, fence.max_enu_m
+    d = spacing_m
+    return Geofence((x0 - d, y0 - d, z0), (x1 + d, y1 + d, z1))
 
 
 def report_due(count: int, said: int) -> bool:

@@ -515,12 +515,14 @@ def _airborne_failsafe(
     if obs.own_mocap_age_s is None or obs.own_mocap_age_s > params.own_mocap_land_after_s:
         age = "never" if obs.own_mocap_age_s is None else f"{obs.own_mocap_age_s:.1f} s"
         return f"own mocap stale for {age}: landing on the autopilot's velocity estimate"
-    return _outside_geofence(obs, params.geofence_margin_m)
+    outside = _outside_geofence(obs, params.geofence_margin_m)
+    return f"{outside}: landing" if outside else ""
 
 
 def _outside_geofence(obs: Observation, margin_m: float) -> str:
-    """Why the own mocap position is too far outside the geofence ("" when it is not, or when
-    either is unknown)."""
+    """Where the own mocap position is, too far outside the geofence ("" when it is not, or
+    when either is unknown). Horizontally and above: the fence's floor bounds targets, and a
+    vehicle takes off and lands through it."""
     p, fence = obs.own_position_enu_m, obs.geofence
     if p is None or fence is None:
         return ""
@@ -528,12 +530,12 @@ def _outside_geofence(obs: Observation, margin_m: float) -> str:
     if (
         lo[0] - margin_m <= p[0] <= hi[0] + margin_m
         and lo[1] - margin_m <= p[1] <= hi[1] + margin_m
-        and lo[2] - margin_m <= p[2] <= hi[2] + margin_m
+        and p[2] <= hi[2] + margin_m
     ):
         return ""
     return (
         f"own position {_xyz(p)} m outside the geofence {_xyz(lo)}..{_xyz(hi)} m by more than "
-        f"{margin_m:g} m: landing"
+        f"{margin_m:g} m"
     )
 
 
@@ -593,6 +595,8 @@ def _preflight_problems(obs: Observation, params: SupervisorParams) -> list[str]
     if age is None or age > params.fused_estimate_timeout_s:
         problems.append("no fused position estimate from the autopilot (LOCAL_POSITION_NED)")
     problems.extend(_ground_pose_problems(obs, params))
+    if outside := _outside_geofence(obs, params.geofence_margin_m):
+        problems.append(f"{outside}: no take-off from there")
     return problems
 
 

@@ -224,3 +224,17 @@ def test_a_follower_keeps_its_reference_and_speed_on_a_goto():
     h, _ = reference_speeds(c, 10)
     assert h == 0.0  # held over its take-off point
 
+
+
+def test_a_follower_is_watched_against_the_geofence_grown_by_the_spacing_in_force():
+    """The gate bounds the leader's targets by the fence; a follower flies the spacing away from
+    the leader, so its own-position watch allows that much more, horizontally."""
+    leader, _, _ = companion("leader")
+    assert leader.watch_fence == leader.cfg.commands.geofence
+    follower, team, mocap = companion("follower")
+    mocap.positions.update(leader=(0.0, 0.0, 1.6), follower=(0.0, 1.0, 1.6))
+    assert follower.watch_fence.min_enu_m == (-4.0, -4.0, 0.0)  # ±3 m fence, 1 m spacing
+    assert follower.watch_fence.max_enu_m == (4.0, 4.0, 2.5)
+    team.send("spacing", spacing_m=1.5)
+    assert codes(follower, team) == ["accepted"]
+    assert follower.watch_fence.max_enu_m == (4.5, 4.5, 2.5)

@@ -640,13 +640,25 @@ def test_leaving_the_geofence_by_more_than_the_margin_in_flight_lands():
     assert d.events == (f"active → landing: {f.state.failsafe}",)
 
 
-def test_the_geofence_is_watched_from_the_take_off_and_not_on_the_ground():
+def test_a_vehicle_standing_outside_the_geofence_does_not_take_off():
+    """On the ground too: it would take off and land at once (through disarming once armed)."""
     f = armed_waiting_for_the_leader()
-    f.world.update(geofence=FENCE, own_position_enu_m=(0.0, 3.6, 0.08))  # past the +y side
-    assert f.run(1.0).phase == Phase.WAITING_TEAM  # the ground phases do not look at it
-    f.world.update(teammate_phases=(("leader", "waiting_team"),))
-    assert f.run(DT).phase == Phase.TAKEOFF
-    assert f.run(DT).phase == Phase.LANDING and "outside the geofence" in f.state.reason
+    d = f.run(DT, geofence=FENCE, own_position_enu_m=(0.0, 3.6, 0.08))  # past the +y side
+    assert d.phase == Phase.DISARMING
+    assert f.state.reason == (
+        "check failed before take-off: own position (0.00, 3.60, 0.08) m outside the geofence "
+        "(-3.00, -3.00, 0.00)..(3.00, 3.00, 2.50) m by more than 0.5 m: no take-off from there")
+
+
+def test_the_geofence_floor_bounds_targets_not_the_vehicle_taking_off_or_landing():
+    """A fence whose floor is 1 m up (targets at least that high): the vehicle climbs from the
+    ground and lands through it."""
+    high_floor = Geofence((-3.0, -3.0, 1.0), (3.0, 3.0, 2.5))
+    f = Flight()
+    f.world.update(geofence=high_floor, own_position_enu_m=(0.0, 0.0, 0.08))
+    fly_to_active(f)
+    assert f.run(0.5).phase == Phase.ACTIVE
+    assert f.run(DT, own_position_enu_m=(0.0, 0.0, 3.1)).phase == Phase.LANDING  # above: out
 
 
 def test_no_own_position_is_not_outside_the_geofence():
