@@ -3,8 +3,10 @@ state and status out, all polled from the control loop (no callbacks into our st
 
 Teammate loss is seen through Zenoh liveliness: every companion holds a token while it runs; a
 killed process's token disappears when its session dies, which arrives here as a DELETE sample.
-A companion declares its token (`announce`) only once it has seen that no other session holds
-its agent id's (`others_hold`): a second companion for one vehicle must not speak for it.
+A second companion for one vehicle must not speak for it: from its opening, the link holds a
+claim on its agent id (a token of its own session, `keys.claim`), and a companion declares its
+alive token (`announce`) only once it has seen no other session's claim (`others_claim`). Two
+links opened together both see the other's claim and both refuse.
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ class TeamLink:
         self._commands: Inbox | None = None
         self._states: Inbox | None = None
         self._liveliness: Any = None
+        self._claims: Any = None
+        self._own_claim = ""
         self._opened_s = 0.0
         self._announced = False
 
@@ -46,16 +50,30 @@ class TeamLink:
             keys.all_alive(team), zenoh.handlers.FifoChannel(256), history=True
         )
         self._stack.callback(self._liveliness.undeclare)
+        self._claim(session, team)
         self._opened_s = time.monotonic()
         return self
 
-    def others_hold(self, agent_id: str, settle_s: float) -> bool:
-        """Whether another session holds `agent_id`'s liveliness token, as seen once `settle_s`
-        have passed since the link opened (the time to hear the tokens of peers already up;
-        waits for the rest of it if needed). Before `announce`, for our own id."""
+    def _claim(self, session: zenoh.Session, team: str) -> None:
+        """Hold our session's claim on our agent id for the link's life, and listen for every
+        session's claim on it (with history: the claims already held). Read once, by
+        `others_claim`: a ring, so the claims of later starts never fill it and stall zenoh."""
+        self._own_claim = keys.claim(team, self.agent_id, str(session.zid()))
+        token = session.liveliness().declare_token(self._own_claim)
+        self._stack.callback(token.undeclare)
+        self._claims = session.liveliness().declare_subscriber(
+            keys.claims(team, self.agent_id), zenoh.handlers.RingChannel(16), history=True
+        )
+        self._stack.callback(self._claims.undeclare)
+
+    def others_claim(self, settle_s: float) -> bool:
+        """Whether another session claims our agent id, as seen once `settle_s` have passed
+        since the link opened (the time to hear the claims of peers opened before or with us;
+        waits for the rest of it if needed). Before `announce`."""
         while True:
-            if agent_id in self.poll_alive():
-                return True
+            while (sample := self._claims.try_recv()) is not None:
+                if sample.kind == zenoh.SampleKind.PUT and str(sample.key_expr) != self._own_claim:
+                    return True
             left_s = self._opened_s + settle_s - time.monotonic()
             if left_s <= 0.0:
                 return False

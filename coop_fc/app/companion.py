@@ -88,9 +88,9 @@ LOG_PAUSE_AFTER_S = 0.0005
 # Spinning periodic loop: no warm-up of the pure core (~25 µs) closer than this to a deadline.
 WARM_UP_MARGIN_S = 0.0001
 _UNKNOWN = itertools.repeat("unknown")  # a teammate's phase before its first state
-# Before announcing itself, a companion listens this long after opening the team link for a
-# token of its own id (a second companion for one vehicle); on loopback the tokens of peers
-# already up arrive within milliseconds, and connecting takes longer than this anyway.
+# Before announcing itself, a companion listens this long after opening the team link for
+# another session's claim on its id (a second companion for one vehicle); on loopback the claims
+# of peers arrive within milliseconds, and connecting takes longer than this anyway.
 TEAM_SETTLE_S = 1.0
 # Terminal phases in which the autopilot gets no mocap from us: not ours (refused), on the
 # ground (landed), or unreachable. A handed-back vehicle still flies on it.
@@ -286,13 +286,13 @@ class Companion:
         return tuple(problems)
 
     def _join_team(self) -> tuple[str, ...]:
-        """Announce this agent on the team bus, unless another companion already holds its id:
+        """Announce this agent on the team bus, unless another companion claims its id too:
         then refuse, and stay off the bus (no token, state or status that teammates would take
         for the flying one's)."""
         team = self.team
         if team is None:
             return ()
-        if team.others_hold(self.cfg.vehicle.id, TEAM_SETTLE_S):
+        if team.others_claim(TEAM_SETTLE_S):
             self.team = self.gate = None
             return (
                 f"another companion of vehicle {self.cfg.vehicle.id!r} is already on team "

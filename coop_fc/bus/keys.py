@@ -6,6 +6,8 @@ Layout under the team prefix `coop/<team>`:
 - `coop/<team>/agent/<id>/state`      each agent's published state (AgentState)
 - `coop/<team>/agent/<id>/status`     each agent's events: rejections, fail-safe transitions
 - `coop/<team>/alive/<id>`            liveliness token held by each running companion
+- `coop/<team>/claim/<id>/<session>`  liveliness token of each companion's claim on its id, held
+                                      from its team link's opening (the duplicate check)
 - `coop/<team>/mission/status`        mission runner progress (StatusEvent from the leader side)
 """
 
@@ -58,6 +60,17 @@ def alive(team: str, agent_id: str) -> str:
 
 def all_alive(team: str) -> str:
     return f"{team_prefix(team)}/alive/*"
+
+
+def claim(team: str, agent_id: str, session_id: str) -> str:
+    """The key of the token by which one zenoh session claims `agent_id`; outside `alive/*`, so
+    no one takes a claim for an agent alive."""
+    agent = check_chunk("agent id", agent_id)
+    return f"{team_prefix(team)}/claim/{agent}/{check_chunk('session id', session_id)}"
+
+
+def claims(team: str, agent_id: str) -> str:
+    return f"{team_prefix(team)}/claim/{check_chunk('agent id', agent_id)}/*"
 
 
 def mission_status(team: str) -> str:

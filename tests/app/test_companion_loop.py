@@ -288,15 +288,17 @@ class LinkInUse(ScriptedAutopilot):
 
 
 class TeamWithLeaderFlying(Team):
-    """The bus where another companion already holds the leader's token."""
+    """The bus, as the link for `agent_id` sees it, where another companion already claims the
+    leader's id."""
 
-    def __init__(self) -> None:
+    def __init__(self, agent_id: str) -> None:
         super().__init__()
+        self.agent_id = agent_id
         self.published: list[object] = []
         self.announced = False
 
-    def others_hold(self, agent_id: str, _settle_s: float) -> bool:
-        return agent_id == "leader"
+    def others_claim(self, _settle_s: float) -> bool:
+        return self.agent_id == "leader"
 
     def announce(self) -> None:
         self.announced = True
@@ -313,7 +315,7 @@ def test_a_second_companion_for_a_vehicle_refuses_and_stays_off_the_team_bus():
     for it), nor its token (gone at its exit, read as the leader's loss)."""
     ap = LinkInUse()
     cfg = load_config(CONFIG)
-    team = TeamWithLeaderFlying()
+    team = TeamWithLeaderFlying(cfg.vehicle.id)
     c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
     assert c.run(threading.Event()) == EXIT_REFUSED
     assert c.state.supervisor.reason.startswith("cannot open udpin:127.0.0.1:14540")
@@ -326,7 +328,7 @@ def test_a_second_companion_for_a_vehicle_refuses_and_stays_off_the_team_bus():
 def test_a_companion_alone_with_its_id_announces_itself_on_the_team():
     ap = LinkInUse()
     cfg = load_config(FOLLOWER_CONFIG)
-    team = TeamWithLeaderFlying()
+    team = TeamWithLeaderFlying(cfg.vehicle.id)
     c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
     assert c.run(threading.Event()) == EXIT_REFUSED  # its own link problem, said on the bus
     assert team.announced and c.connect_problems == (

@@ -148,14 +148,30 @@ def test_a_companion_hears_its_teammates_states_but_not_its_own() -> None:
     assert {s.agent_id for s in own} == {"follower"}
 
 
-def test_a_second_team_link_for_an_agent_sees_the_first_ones_token_before_announcing() -> None:
-    """`others_hold` tells a companion, before it announces itself, that another session
-    already holds its id's token; an id nobody holds is free once the settle time has passed."""
+def test_a_team_link_opened_after_an_agents_first_sees_its_claim() -> None:
+    """A link alone with its id sees no other claim once the settle time has passed; its claim,
+    held on after it announces, is seen by a second link for that id, not by one for another
+    id (which sees the first's alive token only)."""
     settings = BusSettings(team=unique_team("dup"))
     with TeamLink(settings, "leader") as first:
-        assert not first.others_hold("leader", 0.3)
+        assert not first.others_claim(0.3)
         first.announce()
         with TeamLink(settings, "leader") as second, TeamLink(settings, "follower") as other:
-            assert second.others_hold("leader", 2.0)
-            assert other.others_hold("leader", 2.0)
-            assert not other.others_hold("follower", 0.3)
+            assert second.others_claim(2.0)
+            assert not other.others_claim(0.3)
+            assert wait_for(other.poll_alive) == {"leader"}
+
+
+def test_team_links_for_one_agent_opened_together_both_see_the_others_claim() -> None:
+    """The claim is up from the link's opening, before either checks or announces: two
+    companions for one vehicle started together both refuse, neither flies unseen by the
+    other; a claim is no alive token."""
+    settings = BusSettings(team=unique_team("dup"))
+    with (
+        TeamLink(settings, "leader") as first,
+        TeamLink(settings, "leader") as second,
+        TeamLink(settings, "follower") as other,
+    ):
+        assert first.others_claim(2.0) and second.others_claim(2.0)
+        assert not other.others_claim(0.3)
+        assert other.poll_alive() == set()
