@@ -155,9 +155,9 @@ class _Loop:
     teammate_phases: dict[str, str] = dataclasses.field(default_factory=dict)
     leader_reference_enu_m: Vec3 | None = None  # the leader's, as it last published it
     teammate_digests: dict[str, str | None] = dataclasses.field(default_factory=dict)
-    last_forward_s: float = -math.inf
+    forward_due_s: float = -math.inf  # when the next mocap sample may be forwarded
     last_forwarded_sample_s: float | None = None
-    last_state_s: float = -math.inf
+    state_due_s: float = -math.inf  # when the next agent state is due
     mocap_rates_hz: tuple[tuple[str, float], ...] = ()
     rates_measured_s: float = -math.inf
     load_rest_z_m: float | None = None  # the load body's height before take-off
@@ -296,7 +296,7 @@ class Companion:
             self.team = self.gate = None
             return (
                 f"another companion of vehicle {self.cfg.vehicle.id!r} is already on team "
-                f"{self.cfg.bus.team!r} (its liveliness token is up): one companion per "
+                f"{self.cfg.bus.team!r} (another session claims its id): one companion per "
                 "vehicle; this one stays off the team bus",
             )
         team.announce()
@@ -796,11 +796,10 @@ class Companion:
         st = self.state
         if own is None or own.received_s == st.last_forwarded_sample_s:
             return
-        if now - st.last_forward_s < 1.0 / self.cfg.link.mocap_forward_rate_hz:
+        if now < st.forward_due_s or now - own.received_s > self.cfg.supervisor.own_mocap_stale_s:
             return
-        if now - own.received_s > self.cfg.supervisor.own_mocap_stale_s:
-            return
-        st.last_forward_s = now
+        period_s = 1.0 / self.cfg.link.mocap_forward_rate_hz
+        st.forward_due_s = next_due(st.forward_due_s, now, period_s)
         st.last_forwarded_sample_s = own.received_s
         f = st.filter
         # After a restart (a mocap gap) the filter's zero is no velocity: forward none.
@@ -815,9 +814,9 @@ class Companion:
         out: TickOutputs | None,
     ) -> None:
         st = self.state
-        if self.team is None or now - st.last_state_s < 1.0 / self.cfg.team.state_rate_hz:
+        if self.team is None or now < st.state_due_s:
             return
-        st.last_state_s = now
+        st.state_due_s = next_due(st.state_due_s, now, 1.0 / self.cfg.team.state_rate_hz)
         self.team.publish_state(
             AgentState(
                 agent_id=self.cfg.vehicle.id,
@@ -921,6 +920,15 @@ def watch_fence(cfg: CompanionConfig, spacing_m: float) -> Geofence:
     (x0, y0, z0), (x1, y1, z1) = fence.min_enu_m, fence.max_enu_m
     d = spacing_m
     return Geofence((x0 - d, y0 - d, z0), (x1 + d, y1 + d, z1))
+
+
+def next_due(due_s: float, now_s: float, period_s: float) -> float:
+    """The deadline after one due at `due_s` and met at `now_s`: a period after the last, so
+    that a rate kept on ticks holds on average whatever their jitter (a "period since the last
+    one" test waits a whole extra tick whenever a tick comes a little early); after a gap, a
+    period from now, not a burst to catch up."""
+    following = due_s + period_s
+    return following if following > now_s else now_s + period_s
 
 
 def report_due(count: int, said: int) -> bool:

@@ -320,8 +320,8 @@ def test_a_second_companion_for_a_vehicle_refuses_and_stays_off_the_team_bus():
     assert c.run(threading.Event()) == EXIT_REFUSED
     assert c.state.supervisor.reason.startswith("cannot open udpin:127.0.0.1:14540")
     assert c.connect_problems[1] == (
-        "another companion of vehicle 'leader' is already on team 'thesis' (its liveliness "
-        "token is up): one companion per vehicle; this one stays off the team bus")
+        "another companion of vehicle 'leader' is already on team 'thesis' (another session "
+        "claims its id): one companion per vehicle; this one stays off the team bus")
     assert team.published == [] and not team.announced and ap.commands == []
 
 

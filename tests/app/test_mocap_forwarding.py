@@ -11,7 +11,7 @@ import pytest
 from coop_fc.adapters.link import Telemetry
 from coop_fc.adapters.natnet_source import MocapSample, NatNetSource
 from coop_fc.app import supervisor
-from coop_fc.app.companion import Companion
+from coop_fc.app.companion import Companion, next_due
 from coop_fc.app.config import load_config
 from coop_fc.app.supervisor import Phase, SupervisorState
 from coop_fc.core import quat
@@ -74,3 +74,29 @@ def test_the_tick_after_a_restart_damps_on_the_autopilot_velocity():
     assert [s for _, s in sources] == ["autopilot", "mocap", "mocap", "autopilot", "mocap"]
     assert sources[0][0] == ap_velocity and sources[3][0] == ap_velocity
     assert sources[4][0][0] == pytest.approx(1.0, abs=0.05)
+
+
+def test_mocap_is_forwarded_at_the_configured_rate_from_jittering_ticks():
+    """100 Hz ticks jittering by ±0.3 ms and 120 Hz mocap: 50 Hz forwarded (the default), not
+    the ~37 Hz a "a period since the last one" test gave when a tick came a little early."""
+    cfg = load_config(LEADER)
+    sink = _MocapSink()
+    mocap = NatNetSource(cfg.bodies)  # never started: the samples are handed in below
+    companion = Companion(cfg, link=sink, mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    try:
+        for k in range(1000):  # 10 s
+            now = k * 0.01 + (0.0003 if k % 2 else -0.0003)
+            received = int(now * 120.0) / 120.0  # the latest 120 Hz sample
+            sample = MocapSample(cfg.vehicle.id, (0.0, 0.0, 1.0), quat.IDENTITY, 0, received,
+                                 None, True)
+            companion._forward_mocap(now, sample)
+    finally:
+        mocap.close()
+    assert cfg.link.mocap_forward_rate_hz == 50.0
+    assert 495 <= len(sink.velocities) <= 501
+
+
+def test_next_due_keeps_the_rate_and_starts_afresh_after_a_gap():
+    assert next_due(1.00, 1.001, 0.02) == pytest.approx(1.02)  # a period after the last
+    assert next_due(1.00, 0.995 + 0.006, 0.02) == pytest.approx(1.02)
+    assert next_due(1.00, 1.50, 0.02) == pytest.approx(1.52)  # a gap: no burst
