@@ -18,6 +18,7 @@ in call overhead than the arithmetic they do.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -29,6 +30,12 @@ from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
 from sitl import SimulationDivergedError
 from sitl.physics.spec import WorldSpec
+
+# A state component (m, m/s, rad/s; quaternions stay within 1) beyond this has diverged: no lab
+# flight comes near it, and a diverging state passes it long before the values MAVLink's float32
+# fields cannot carry (beyond 3.4e38), which the SITL would otherwise try to send.
+DIVERGED_BEYOND = 1e6
+_DIVERGED_SQ = DIVERGED_BEYOND**2
 
 
 @dataclass(frozen=True)
@@ -161,9 +168,11 @@ class World:
 
     def check_finite(self, step_s: float) -> None:
         """SimulationDivergedError, naming the step `step_s` it is run at, unless every body's
-        state is finite. One sum over the state: a nan or inf anywhere (or an overflow, which a
-        diverging state is) makes it non-finite, cheap enough to run before every read."""
-        if not math.isfinite(sum(map(sum, self._state))):
+        state is finite and within `DIVERGED_BEYOND` (a diverging state passes through huge
+        finite values first, which MAVLink's float32 fields cannot carry). One sum of squares
+        over the state, cheap enough to run before every read: a nan fails the comparison, an
+        overflow is inf."""
+        if not sum(sum(map(operator.mul, s, s)) for s in self._state) < _DIVERGED_SQ:
             raise SimulationDivergedError(
                 f"non-finite state at t = {self._time_s:.3f} s: sim.step_s = {step_s} s is too "
                 "long for the stiffest floor contact or cable on the lightest body (lower it, or "

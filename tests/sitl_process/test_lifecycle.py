@@ -88,7 +88,9 @@ def test_a_diverging_world_is_one_line_and_exit_1(tmp_path: Path) -> None:
            "--set", "ground.stiffness_n_m=1e9", "--set", "load.spec.mass_kg=0.01"]
     done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=30)
     assert done.returncode == 1, done.stdout + done.stderr
-    (line,) = done.stderr.splitlines()
+    lines = done.stderr.splitlines()
+    assert len(lines) == 1, done.stderr  # the one line, no traceback (e.g. a float32 overflow)
+    (line,) = lines
     assert line.startswith("sitl: thesis-experiment: the simulation diverged: non-finite state")
     assert "sim.step_s" in line and "stopped after" not in done.stdout
     assert not FlightLog(tmp_path / "sitl-truth.mcap").truncated

@@ -164,12 +164,14 @@ def test_motor_lag_is_first_order_at_whatever_step_size_is_used():
     assert world.rotor_thrusts_n(0)[0] == pytest.approx(second, rel=1e-12)
 
 
-@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e308])
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e308, 2e6])
 def test_check_finite_names_the_step_when_any_state_component_is_not_finite(bad: float):
+    """2e6 rad/s is finite, but a state on its way there: the SITL's float32 MAVLink fields
+    overflowed on such values before the nan came (a traceback, not the one line)."""
     world = World(two_quads_and_bar(2.0))
     world.check_finite(0.001)  # the start is finite
     s = world.vehicle(1)
-    rates = (0.0, bad, bad)  # 1e308 twice: finite, but a state that has overflowed its sum
+    rates = (0.0, bad, bad)  # 1e308 twice: finite, but its squares overflow
     world.set_vehicle_state(1, BodyState(s.position_enu_m, s.velocity_enu_m_s, s.q_enu_flu, rates))
     with pytest.raises(SimulationDivergedError, match=r"at t = 0\.000 s: sim\.step_s = 0\.002 s"):
         world.check_finite(0.002)
