@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 import coop_fc
 
@@ -74,7 +75,7 @@ class ProcessGroup:
         """Stop every child (SIGINT, SIGTERM, SIGKILL to its group); return the exit codes.
         A SIGINT or SIGTERM to us meanwhile (a second Ctrl-C) waits: the children, each in a
         session of its own, get no terminal signal, and an interrupted stop would leave them."""
-        with _stop_signals_held():
+        with stop_signals(signal.SIG_IGN):  # a signal that comes is dropped: the stop is on
             self._stop_each()
         for c in self.children:
             c.popen.wait()
@@ -100,19 +101,19 @@ class ProcessGroup:
 
 
 @contextlib.contextmanager
-def _stop_signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM ignored for the block (in the main thread, where Python handles them;
-    a signal that came is then dropped, as the stop it asks for is under way)."""
+def stop_signals(handler: Any) -> Iterator[None]:
+    """SIGINT and SIGTERM handled by `handler` (a function, or `signal.SIG_IGN`) for the block,
+    the previous handlers back after it; in the main thread only, where Python handles them
+    (elsewhere the block runs as it is)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    stops = (signal.SIGINT, signal.SIGTERM)
-    previous = {s: signal.signal(s, signal.SIG_IGN) for s in stops}
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        for s, before in previous.items():
+            signal.signal(s, before)
 
 
 def _signal_group(pgid: int, sig: signal.Signals) -> None:

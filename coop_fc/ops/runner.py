@@ -12,7 +12,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,6 +20,7 @@ from coop_fc.bus.schema import ON_GROUND_MODES, AgentState, StatusEvent
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.ops.commander import Commander, CommandError
 from coop_fc.ops.mission import Mission, MissionStep
+from coop_fc.ops.process_group import stop_signals
 from coop_fc.ops.step_watch import StepWatch
 
 
@@ -231,17 +232,10 @@ class MissionRunner:
         )
 
 
-@contextlib.contextmanager
-def stop_signals_interrupt() -> Iterator[None]:
+def stop_signals_interrupt() -> contextlib.AbstractContextManager[None]:
     """SIGTERM, and SIGINT even where the parent left it ignored (a shell's background job),
     interrupt as Ctrl-C does, so that a running mission sends the team abort before exiting."""
-    stops = (signal.SIGINT, signal.SIGTERM)
-    previous = {s: signal.signal(s, signal.default_int_handler) for s in stops}
-    try:
-        yield
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+    return stop_signals(signal.default_int_handler)
 
 
 def _command_fields(step: MissionStep) -> dict[str, Any]:
