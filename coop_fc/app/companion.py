@@ -388,12 +388,10 @@ class Companion:
         own fail-safe landing fly on that estimate. It ends at the disarm or a lost link (a
         second stop signal ends the process at once)."""
         st = self.state
-        if st.supervisor.phase != Phase.HANDED_BACK:
+        obs = st.last_observation  # this tick's
+        if st.supervisor.phase != Phase.HANDED_BACK or obs is None:
             return False
-        tel = self.link.telemetry()
-        beat = tel.heartbeat_s
-        alive = beat is not None and self.clock() - beat <= self.cfg.supervisor.heartbeat_timeout_s
-        feeding = tel.armed and alive
+        feeding = obs.armed and not supervisor.heartbeat_lost(obs, self.cfg.supervisor)
         if feeding != st.feeding_after_hand_back:
             st.feeding_after_hand_back = feeding
             self.event(

@@ -354,8 +354,7 @@ def _advance(
     if phase in TERMINAL:
         return state
     elapsed = now - (state.since_s if state.since_s is not None else now)
-    hb_lost = obs.heartbeat_age_s is None or obs.heartbeat_age_s > params.heartbeat_timeout_s
-    if hb_lost and phase != Phase.PREFLIGHT:
+    if heartbeat_lost(obs, params) and phase != Phase.PREFLIGHT:
         age = "never" if obs.heartbeat_age_s is None else f"{obs.heartbeat_age_s:.1f} s ago"
         return _go(
             state,
@@ -581,9 +580,14 @@ def _arm_unsettled(obs: Observation) -> bool:
     return obs.last_command == "arm" and (obs.command_pending or obs.last_command_accepted is True)
 
 
+def heartbeat_lost(obs: Observation, params: SupervisorParams) -> bool:
+    """No autopilot heartbeat yet, or none for longer than `heartbeat_timeout_s`."""
+    return obs.heartbeat_age_s is None or obs.heartbeat_age_s > params.heartbeat_timeout_s
+
+
 def _preflight_problems(obs: Observation, params: SupervisorParams) -> list[str]:
     problems: list[str] = [obs.link_problem] if obs.link_problem else []
-    if obs.heartbeat_age_s is None or obs.heartbeat_age_s > params.heartbeat_timeout_s:
+    if heartbeat_lost(obs, params):
         problems.append("no autopilot heartbeat")
     if obs.mocap_missing:
         problems.append(f"mocap bodies not streamed: {', '.join(obs.mocap_missing)}")
