@@ -19,6 +19,7 @@ from coop_fc.adapters.link import (
     MAV_AUTOPILOT_PX4,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_NAV_LAND,
     MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     MULTICOPTER_TYPES,
@@ -77,6 +78,13 @@ def arm(link: AutopilotLink) -> CommandResult:
 
 def disarm(link: AutopilotLink, *, force: bool = False) -> CommandResult:
     return link.command(MAV_CMD_COMPONENT_ARM_DISARM, (0.0, FORCE_MAGIC if force else 0.0))
+
+
+def land(link: AutopilotLink) -> CommandResult:
+    """The autopilot's own land mode, where the vehicle is (NaN: its current yaw and place): PX4
+    AUTO_LAND, ArduCopter LAND, both of which descend on their own altitude estimate when they
+    have no position."""
+    return link.command(MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan))
 
 
 def check_vehicle_type(flavour: Flavour, vehicle_type: int) -> list[str]:

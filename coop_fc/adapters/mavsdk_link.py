@@ -38,6 +38,7 @@ from coop_fc.adapters.attitude_echo import EchoCheck
 from coop_fc.adapters.link import (
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
+    MAV_CMD_NAV_LAND,
     MAV_COMP_ID_ONBOARD_COMPUTER,
     MAV_MODE_FLAG_SAFETY_ARMED,
     AutopilotIdentity,
@@ -188,7 +189,8 @@ class MavsdkLink:
         )
 
     def command(self, command: int, params: Sequence[float]) -> CommandResult:
-        """Arm/disarm through Action, OFFBOARD through Offboard.start (others refused)."""
+        """Arm/disarm and land through Action, OFFBOARD through Offboard.start (others
+        refused)."""
         try:
             if command == MAV_CMD_DO_SET_MODE and len(params) > 1 and round(params[1]) == 6:
                 self._plugin("offboard").start()
@@ -203,6 +205,8 @@ class MavsdkLink:
                 # vehicle's echo would count as a setpoint mismatch.
                 with self._lock:
                     self._telemetry = dataclasses.replace(self._telemetry, armed=arming)
+            elif command == MAV_CMD_NAV_LAND:
+                self._plugin("action").land()
             else:
                 raise ValueError(f"the MAVSDK backend does not send command {command} {params}")
         except (ActionError, OffboardError) as e:

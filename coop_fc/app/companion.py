@@ -29,7 +29,14 @@ import threading
 import time
 from collections.abc import Callable
 
-from coop_fc.adapters.autopilot import FLAVOURS, Flavour, arm, check_vehicle_type, disarm
+from coop_fc.adapters.autopilot import (
+    FLAVOURS,
+    Flavour,
+    arm,
+    check_vehicle_type,
+    disarm,
+    land,
+)
 from coop_fc.adapters.link import (
     MAV_LANDED_STATE_ON_GROUND,
     AutopilotLink,
@@ -126,6 +133,7 @@ class CommandWorker:
                 "engage": lambda: self._flavour.engage(self._link),
                 "arm": lambda: arm(self._link),
                 "disarm": lambda: disarm(self._link),
+                "land": lambda: land(self._link),
             }[job]
             try:
                 self.last_result = run()
@@ -383,10 +391,10 @@ class Companion:
         }.get(phase, EXIT_REFUSED)
 
     def _feeds_the_autopilot(self) -> bool:
-        """After a hand-back the loop goes on forwarding mocap (no setpoint, no command) while
-        the autopilot is armed and its link alive: a pilot's position mode or the autopilot's
-        own fail-safe landing fly on that estimate. It ends at the disarm or a lost link (a
-        second stop signal ends the process at once)."""
+        """After a hand-back the loop goes on forwarding mocap (no setpoint; no command but the
+        land of a hand-back of ours) while the autopilot is armed and its link alive: a pilot's
+        position mode or the autopilot's own landing fly on that estimate. It ends at the disarm
+        or a lost link (a second stop signal ends the process at once)."""
         st = self.state
         obs = st.last_observation  # this tick's
         if st.supervisor.phase != Phase.HANDED_BACK or obs is None:

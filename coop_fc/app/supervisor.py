@@ -5,21 +5,22 @@ pre-flight checks gate the take-off, and so does every teammate's team-settings 
 that differs from ours is a refusal, one not yet published a teammate not ready); each phase
 has a timeout and a log line; stale neighbours drop their objective terms; stale own mocap
 means damping on the autopilot's velocity (as does an own velocity estimate that has just
-restarted), then a landing (stale data is fresh again once within its threshold for
-`fresh_again_after_s`); a mocap body received at a rate outside the band in flight is a warning
-(degraded health, logged and published); a lost teammate means every survivor descends at the
-same rate; a lost autopilot link means stop commanding. An autopilot armed before we engage is
-refused untouched, one that disarms on its own or leaves the control mode in the air is handed
-back; an own body not standing level on the floor is no take-off (a wrong mocap up axis), and
-one outside the geofence (by a margin) in the air a landing. No I/O: the runtime feeds
-observations and carries out the decision, and log replay can feed the same observations back
-and get the same decisions.
+restarted; with that stale too, the autopilot's land mode), then a landing (stale data is fresh
+again once within its threshold for `fresh_again_after_s`); a mocap body received at a rate
+outside the band in flight is a warning (degraded health, logged and published); a lost
+teammate means every survivor descends at the same rate; a lost autopilot link means stop
+commanding. An autopilot armed before we engage is refused untouched, one that disarms on its
+own or leaves the control mode in the air is handed back; an own body not standing level on the
+floor is no take-off (a wrong mocap up axis), and one outside the geofence (by a margin) in the
+air a landing. No I/O: the runtime feeds observations and carries out the decision, and log
+replay can feed the same observations back and get the same decisions.
 
 Phases, in order: preflight → streaming → engaging → arming → waiting_team → takeoff → active →
 landing → disarming → landed. Terminal: landed, refused (a check failed, never took off; through
-disarming when armed), link_lost, handed_back (the autopilot has the vehicle: a landing that
-timed out in the air, left to its offboard-loss fail-safe; a disarm of its own in take-off or
-flight; the control mode left while armed, in any airborne phase).
+disarming when armed), link_lost, handed_back (the autopilot has the vehicle: a disarm of its
+own in take-off or flight; the control mode left while armed, in any airborne phase; or, with
+its land mode commanded, a landing that timed out in the air, or own mocap lost with the
+autopilot's velocity estimate stale too).
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ _NO_NAMES: frozenset[str] = frozenset()
 # Longest hysteresis dwell accepted (`SupervisorParams.fresh_again_after_s`), s.
 MAX_FRESH_AGAIN_AFTER_S = 5.0
 
-Command = Literal["engage", "arm", "disarm"]
+Command = Literal["engage", "arm", "disarm", "land"]
 # idle: level attitude at idle thrust (proof of life, motors at minimum); fly: the force law;
 # none: send nothing (hand the vehicle back to its own fail-safe).
 Control = Literal["idle", "fly", "none"]
@@ -98,6 +99,9 @@ class SupervisorParams:
     mocap_rate_band_hz: tuple[float, float] = (80.0, 400.0)
     own_mocap_stale_s: float = 0.1
     own_mocap_land_after_s: float = 2.0
+    # Own mocap stale: the autopilot's velocity (LOCAL_POSITION_NED) older than this leaves
+    # nothing to damp on, and the vehicle goes to the autopilot's own land mode.
+    autopilot_velocity_stale_s: float = 0.5
     neighbour_stale_s: float = 0.2
     # Hysteresis of both staleness thresholds: stale data counts as fresh again once its age
     # has stayed within the threshold this long (an age jittering about it: one drop, one
@@ -189,6 +193,9 @@ class SupervisorState:
     reason: str = ""  # why the current phase was entered
     failsafe: str = ""  # active fail-safe, "" when none
     after_disarm: Phase = Phase.LANDED  # where disarming ends (refused: a check failed)
+    # Handed back in the air by us: the autopilot's land mode is commanded until it leaves the
+    # control mode or disarms ("due"; "rejected" once it has refused, said once).
+    hand_back_land: Literal["", "due", "rejected"] = ""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -352,7 +359,7 @@ def _advance(
     now = obs.now_s
     phase = state.phase
     if phase in TERMINAL:
-        return state
+        return _hand_back_land(state, obs, events) if state.hand_back_land else state
     elapsed = now - (state.since_s if state.since_s is not None else now)
     if heartbeat_lost(obs, params) and phase != Phase.PREFLIGHT:
         age = "never" if obs.heartbeat_age_s is None else f"{obs.heartbeat_age_s:.1f} s ago"
@@ -365,6 +372,21 @@ def _advance(
         )
     if phase in AIRBORNE and (took_over := _autopilot_took_over(phase, obs)):
         return _go(state, Phase.HANDED_BACK, now, took_over, events)
+    if phase in AIRBORNE and state.own_mocap_stale and (
+        (ap_age := obs.fused_estimate_age_s) is None or ap_age > params.autopilot_velocity_stale_s
+    ):
+        # Neither our position nor the autopilot's velocity: the law would hold a thrust
+        # open loop (ArduCopter stops LOCAL_POSITION_NED once ExternalNav is lost).
+        when = "never received" if ap_age is None else f"{ap_age:.1f} s old"
+        return _go(
+            state,
+            Phase.HANDED_BACK,
+            now,
+            f"own mocap stale and the autopilot's velocity estimate (LOCAL_POSITION_NED) {when}: "
+            "nothing to damp on, stopped sending setpoints, the autopilot's land mode commanded",
+            events,
+            hand_back_land="due",
+        )
     if phase in _BEFORE_OUR_ARM and obs.armed:
         # Someone else's vehicle (we arm in `arming` only): refused as it is, before anything
         # else here could disarm it or stream to it (a stop signal, a settings mismatch).
@@ -408,16 +430,17 @@ def _advance(
         if elapsed > params.land_timeout_s:
             if on_ground:
                 return _go(state, Phase.DISARMING, now, "landing timed out on the ground", events)
-            # Idle thrust would drop the vehicle: stop commanding, and its offboard-loss
-            # fail-safe (checked at connect) takes it down.
+            # Idle thrust would drop the vehicle: the autopilot's own land mode takes it down
+            # (ArduCopter's GUIDED_NOGPS would hold it in the air once setpoints stop).
             height = "unknown" if obs.height_m is None else f"{obs.height_m:.2f} m"
             return _go(
                 state,
                 Phase.HANDED_BACK,
                 now,
                 f"landing timed out after {params.land_timeout_s:g} s in the air (height "
-                f"{height}): stopped commanding, the autopilot's own fail-safe takes over",
+                f"{height}): stopped sending setpoints, the autopilot's land mode commanded",
                 events,
+                hand_back_land="due",
             )
         return state
     if phase in _BEFORE_TAKEOFF and (differ := _settings_differ(obs)):
@@ -542,6 +565,29 @@ def _xyz(v: Vec3) -> str:
     return f"({v[0]:.2f}, {v[1]:.2f}, {v[2]:.2f})"
 
 
+def _hand_back_land(
+    state: SupervisorState, obs: Observation, events: list[str]
+) -> SupervisorState:
+    """Follow the land command of a hand-back of ours: done once the autopilot leaves the
+    control mode (for its land mode, or a pilot's) or disarms; a refusal is said once (the
+    command is retried every `command_retry_s`, and on PX4 the offboard-loss fail-safe acts)."""
+    if not obs.armed or not obs.in_control_mode:
+        events.append(
+            "the autopilot left the companion control mode after the land command: it has "
+            "the vehicle" if obs.armed else "the autopilot disarmed after the land command"
+        )
+        return dataclasses.replace(state, hand_back_land="")
+    if (
+        state.hand_back_land == "due"
+        and obs.last_command == "land"
+        and obs.last_command_accepted is False
+        and not obs.command_pending
+    ):
+        events.append("the autopilot rejected the land command: retrying")
+        return dataclasses.replace(state, hand_back_land="rejected")
+    return state
+
+
 def _autopilot_took_over(phase: Phase, obs: Observation) -> str:
     """Why the autopilot has the vehicle now ("" when it has not): it disarmed on its own in
     take-off or flight (its land detector, a fail-safe, a pilot: the flight is over, and never
@@ -663,7 +709,7 @@ def _ack_text(obs: Observation, command: Command) -> str:
 
 
 def _command(state: SupervisorState, obs: Observation, params: SupervisorParams) -> Command | None:
-    wanted = _COMMANDS.get(state.phase)
+    wanted = "land" if state.hand_back_land else _COMMANDS.get(state.phase)
     if wanted is None or obs.command_pending:
         return None
     if state.phase == Phase.DISARMING and not obs.armed:

@@ -8,6 +8,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+from coop_fc.adapters.autopilot import land
 from coop_fc.adapters.link import LinkError
 from coop_fc.adapters.mavlink_link import MavlinkLink, UdpUrl
 from coop_fc.core import quat
@@ -147,6 +148,17 @@ def test_command_is_retried_until_acknowledged(pair):
     assert attempts == [0, 1]
     cmd = ap.of_type("COMMAND_LONG")[-1]
     assert (cmd.target_system, cmd.target_component, cmd.param1) == (1, 1, 1.0)
+
+
+def test_land_is_nav_land_where_the_vehicle_is(pair):
+    link, ap, _ = pair
+    ap.reply["COMMAND_LONG"] = lambda msg: ap.mav.command_ack_send(msg.command, 0, 0, 0, 1, 191)
+    assert land(link).accepted
+    cmd = ap.of_type("COMMAND_LONG")[-1]
+    assert (cmd.command, cmd.target_system, cmd.target_component) == (21, 1, 1)
+    assert (cmd.param1, cmd.param2, cmd.param3) == (0.0, 0.0, 0.0)
+    # Yaw, latitude, longitude, altitude: NaN, the vehicle's own (no place of ours).
+    assert all(math.isnan(v) for v in (cmd.param4, cmd.param5, cmd.param6, cmd.param7))
 
 
 def test_command_without_ack_reports_timeout(pair):

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from coop_fc.adapters.autopilot import Px4, check_vehicle_type
+from coop_fc.adapters.autopilot import Px4, check_vehicle_type, land
 from coop_fc.adapters.mavsdk_link import MavsdkLink
 from coop_fc.core import quat
 from tests.adapters.fake_autopilot import FakeAutopilot
@@ -90,6 +90,19 @@ def test_attitude_target_echo_mismatch_is_counted_when_commanding(pair):
         time.sleep(0.02)
     assert link.telemetry().echo_mismatches == 1
     ap.base_mode, ap.custom_mode = 1, 0
+
+
+def test_land_goes_out_through_action_as_nav_land(pair):
+    link, ap = pair
+    ap.reply["COMMAND_LONG"] = lambda msg: ap.mav.command_ack_send(
+        msg.command, 0, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+    )
+    try:
+        assert land(link).accepted
+        cmd = ap.wait_for("COMMAND_LONG", timeout_s=3.0)
+    finally:
+        ap.reply.pop("COMMAND_LONG")
+    assert (cmd.command, cmd.target_system, cmd.target_component) == (21, 1, 1)
 
 
 def test_ardupilot_is_refused_with_the_reason():

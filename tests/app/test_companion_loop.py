@@ -14,6 +14,7 @@ import pytest
 from coop_fc.adapters.link import (
     MAV_AUTOPILOT_PX4,
     MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_NAV_LAND,
     AutopilotIdentity,
     CommandResult,
     LinkError,
@@ -32,6 +33,7 @@ from sitl.mocap.mocap_model import enu_to_motive, q_motive
 CONFIG = Path(__file__).parents[2] / "configs" / "companions" / "thesis-leader.toml"
 FOLLOWER_CONFIG = CONFIG.with_name("thesis-follower.toml")
 PX4_OFFBOARD = 6 << 16
+PX4_AUTO_LAND = 4 << 16 | 6 << 24
 ARM_ACK_S = 0.6
 
 
@@ -43,7 +45,8 @@ class ScriptedAutopilot:
         self.armed = False
         self.mode = 0
         self.position_enu_m: Vec3 = (0.0, 0.0, 0.0)
-        self.commands: list[tuple[str, bool]] = []  # ("arm" | "disarm" | mode, armed after)
+        # ("arm" | "disarm" | "land" | "mode", armed after)
+        self.commands: list[tuple[str, bool]] = []
         self.setpoints: list[tuple[float, float]] = []  # (height m, thrust)
         self.mocap_sent: list[object] = []  # the mocap samples forwarded
         self._on_arm_request = on_arm_request
@@ -66,6 +69,9 @@ class ScriptedAutopilot:
         elif command == MAV_CMD_COMPONENT_ARM_DISARM:
             self.armed = False
             self.commands.append(("disarm", False))
+        elif command == MAV_CMD_NAV_LAND:
+            self.mode = PX4_AUTO_LAND
+            self.commands.append(("land", self.armed))
         else:
             self.mode = PX4_OFFBOARD
             self.commands.append(("mode", self.armed))
@@ -148,7 +154,7 @@ def test_a_stop_while_the_arm_ack_is_on_its_way_leaves_the_vehicle_disarmed():
     assert c.state.supervisor.reason == "disarmed"
 
 
-def test_a_landing_that_times_out_in_the_air_stops_commanding_and_exits_handed_back():
+def test_a_landing_that_times_out_in_the_air_hands_back_to_the_autopilots_land_mode(caplog):
     ap = ScriptedAutopilot()
     c = companion(
         ap, "mission.takeoff_altitude_m=0.3", "mission.climb_speed_mps=1.0",
@@ -168,17 +174,20 @@ def test_a_landing_that_times_out_in_the_air_stops_commanding_and_exits_handed_b
         while c.state.supervisor.phase != "handed_back":
             time.sleep(0.01)
         fed["setpoints"], fed["mocap"] = len(ap.setpoints), len(ap.mocap_sent)
-        time.sleep(0.5)  # the autopilot's own fail-safe lands it on the mocap we still forward
+        time.sleep(0.5)  # the autopilot's land mode lands it on the mocap we still forward
         fed["mocap_later"] = len(ap.mocap_sent)
         ap.armed = False
 
     pilot = threading.Thread(target=fly, daemon=True)
     pilot.start()
-    assert c.loop(stop) == EXIT_HANDED_BACK
+    with caplog.at_level("INFO", logger="coop_fc.companion"):
+        assert c.loop(stop) == EXIT_HANDED_BACK
     pilot.join(timeout=5.0)
     assert c.state.supervisor.phase == "handed_back"
     assert "landing timed out after 1 s in the air (height 0.30 m)" in c.state.supervisor.reason
-    assert ("disarm", False) not in ap.commands
+    assert ap.commands == [("mode", False), ("arm", True), ("land", True)]
+    said = "the autopilot left the companion control mode after the land command: it has"
+    assert sum(said in r.getMessage() for r in caplog.records) == 1
     assert fed["mocap_later"] >= fed["mocap"] + 10  # mocap forwarded until the disarm (50 Hz)
     assert len(ap.setpoints) <= fed["setpoints"] + 1  # and no setpoint
     idle_thrust = idle_setpoint(0.0)[1]

@@ -401,10 +401,68 @@ def test_a_landing_that_times_out_in_the_air_hands_back_instead_of_idling():
     f.run(0.05, land_requested=True, land_reason="operator land")
     f.world.update(height_m=0.6)
     d = f.run(P.land_timeout_s + 0.1)
-    assert d.phase == Phase.HANDED_BACK and d.control == "none" and d.command is None
+    assert d.phase == Phase.HANDED_BACK and d.control == "none"
     assert "landing timed out after 30 s in the air (height 0.60 m)" in f.state.reason
     assert not any(x.control == "idle" for x in f.decisions if x.phase != Phase.STREAMING
                    and x.phase not in (Phase.ENGAGING, Phase.ARMING, Phase.WAITING_TEAM))
+    # The autopilot's own land mode takes it down (GUIDED_NOGPS would hold it in the air).
+    assert f.commands() == ["engage", "arm", "land"]
+
+
+def lose_own_mocap(f: Flight, seconds: float, estimate_lost_after_s: float) -> None:
+    """Own mocap stops; the autopilot's LOCAL_POSITION_NED stops this long after it (as
+    ArduCopter's does once ExternalNav is gone)."""
+    start = f.t
+    while f.t < start + seconds - 1e-9:
+        lost = f.t - start
+        estimate_age = max(0.03, lost - estimate_lost_after_s)
+        f.run(DT, own_mocap_age_s=lost + 0.01, fused_estimate_age_s=estimate_age)
+
+
+def test_own_mocap_lost_with_the_autopilots_velocity_stale_too_hands_back_to_its_land_mode():
+    f = Flight()
+    fly_to_active(f)
+    start = f.t
+    lose_own_mocap(f, 1.6, estimate_lost_after_s=0.6)
+    handed = next(k for k, d in enumerate(f.decisions) if d.phase == Phase.HANDED_BACK)
+    # Damping on the autopilot's velocity while it is fresh enough, then its land mode.
+    assert all(d.phase == Phase.ACTIVE for d in f.decisions[handed - 50:handed])
+    assert f.decisions[handed - 1].use_autopilot_velocity
+    assert f.decisions[handed].command == "land" and f.decisions[handed].control == "none"
+    lost_s = 0.6 + P.autopilot_velocity_stale_s
+    assert start + lost_s <= DT * handed <= start + lost_s + 2 * DT
+    assert f.state.reason == (
+        "own mocap stale and the autopilot's velocity estimate (LOCAL_POSITION_NED) 0.5 s old: "
+        "nothing to damp on, stopped sending setpoints, the autopilot's land mode commanded"
+    )
+    # Retried at the command period while the autopilot stays in the control mode.
+    f.run(1.05, own_mocap_age_s=None, fused_estimate_age_s=None)
+    assert f.commands() == ["engage", "arm", "land", "land"]
+    assert all(d.control == "none" for d in f.decisions[handed:])
+    f.run(2.0, own_mocap_age_s=None, fused_estimate_age_s=None, in_control_mode=False)
+    assert f.commands() == ["engage", "arm", "land", "land"]  # in its land mode: no more
+    assert f.events()[-1] == (
+        "the autopilot left the companion control mode after the land command: it has the vehicle"
+    )
+
+
+def test_a_land_command_the_autopilot_rejects_is_said_once_and_retried():
+    f = Flight()
+    fly_to_active(f)
+    lose_own_mocap(f, 1.0, estimate_lost_after_s=0.0)
+    assert f.state.phase == Phase.HANDED_BACK and f.commands() == ["engage", "arm", "land"]
+    f.run(3.0, own_mocap_age_s=None, last_command="land", last_command_accepted=False)
+    assert f.commands() == ["engage", "arm", "land", "land", "land", "land"]
+    assert f.events().count("the autopilot rejected the land command: retrying") == 1
+    f.run(0.1, own_mocap_age_s=None, armed=False)
+    assert f.events()[-1] == "the autopilot disarmed after the land command"
+
+
+def test_own_mocap_never_stale_keeps_flying_with_the_autopilots_estimate_gone():
+    f = Flight()
+    fly_to_active(f)
+    d = f.run(2.0, fused_estimate_age_s=None)
+    assert d.phase == Phase.ACTIVE and not d.use_autopilot_velocity
 
 
 def test_a_landing_that_times_out_on_the_ground_disarms():

@@ -13,6 +13,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from tests.companion_process.harness import (
     CompanionRun,
+    MocapGate,
     assert_setpoints_sane,
     assert_thesis_transport,
     events,
@@ -30,6 +31,8 @@ pytestmark = [pytest.mark.process, pytest.mark.slow]
 
 SCENARIO = "thesis-experiment-ardupilot"
 EXIT_REFUSED = 3
+EXIT_HANDED_BACK = 5
+LAND_SPEED_M_S = 0.5  # ArduCopter's LAND_SPEED default, 50 cm/s
 
 
 def test_two_ardupilot_companions_fly_the_thesis_experiment(tmp_path):
@@ -61,6 +64,49 @@ def test_two_ardupilot_companions_fly_the_thesis_experiment(tmp_path):
     armed_modes = {m for s in samples for m, a in zip(s["modes"], s["armed"], strict=True) if a}
     assert armed_modes == {"GUIDED_NOGPS"}
     assert_thesis_transport(samples, LOAD_GOAL_XY_M)
+
+
+def test_a_follower_losing_its_mocap_is_landed_by_arducopters_land_mode(tmp_path):
+    """ArduCopter stops LOCAL_POSITION_NED once ExternalNav is gone: with no velocity left to
+    damp on, the follower's companion hands the vehicle to LAND, which descends at LAND_SPEED
+    on its own altitude estimate; the leader lands in step with its half of the bar."""
+    sitl = start_sitl(tmp_path, scenario=SCENARIO)
+    team = unique_team("ardu-blind")
+    gate = MocapGate(sitl.natnet_port)
+    pair = [
+        start_companion(tmp_path, f"thesis-{role}-ardupilot.toml", api_port=sitl.api_base + k,
+                        natnet_port=port, team=team)
+        for k, (role, port) in enumerate((("leader", sitl.natnet_port), ("follower", gate.port)))
+    ]
+    leader, follower = pair
+    try:
+        for c in pair:
+            c.wait_for("takeoff → active", 40.0)
+        time.sleep(2.0)
+        gate.drop(6.0)
+        follower.wait_for("the autopilot's velocity estimate (LOCAL_POSITION_NED)", 4.0)
+        leader.wait_for("teammate follower in handed_back, not flying: descending in step", 3.0)
+        assert follower.wait_exit(40.0) == EXIT_HANDED_BACK, follower.output()
+        assert leader.wait_exit(40.0) == 0, leader.output()
+    finally:
+        kill_all(*pair)
+        gate.close()
+        sitl.stop()
+    assert "the autopilot left the companion control mode after the land command" in (
+        follower.output())
+    assert_setpoints_sane(ticks(follower), MAX_TILT_RAD)
+    samples = truth(sitl)
+    lost = next(k for k, s in enumerate(samples) if s["modes"][1] == "LAND")
+    follower_zv = [(s["vehicles"][1]["position_enu_m"][2], s["vehicles"][1]["velocity_enu_m_s"][2])
+                   for s in samples[lost:]]
+    # LAND's rate, not a fall: an overshoot as the bar's pull changes, then LAND_SPEED.
+    assert min(v for _, v in follower_zv) > -0.75
+    settled = [v for z, v in follower_zv if 0.3 < z < 0.9]
+    assert settled and all(abs(v + LAND_SPEED_M_S) < 0.08 for v in settled)
+    assert {s["modes"][1] for s in samples[lost:]} == {"LAND"}
+    end = samples[-1]
+    assert end["armed"] == [False, False]
+    assert all(v["position_enu_m"][2] < 0.3 for v in end["vehicles"])
 
 
 @pytest.fixture(scope="module")
