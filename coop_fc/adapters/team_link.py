@@ -37,6 +37,7 @@ class TeamLink:
         self._liveliness: Any = None
         self._claims: Any = None
         self._own_claim = ""
+        self._other_claims: set[str] = set()  # claim keys up, as read by `others_claim`
         self._opened_s = 0.0
         self._announced = False
 
@@ -69,14 +70,19 @@ class TeamLink:
     def others_claim(self, settle_s: float) -> bool:
         """Whether another session claims our agent id, as seen once `settle_s` have passed
         since the link opened (the time to hear the claims of peers opened before or with us;
-        waits for the rest of it if needed). Before `announce`."""
+        waits for the rest of it if needed): a claim withdrawn by then (a companion that has
+        exited) is none. Before `announce`."""
+        claims = self._other_claims
         while True:
             while (sample := self._claims.try_recv()) is not None:
-                if sample.kind == zenoh.SampleKind.PUT and str(sample.key_expr) != self._own_claim:
-                    return True
+                key = str(sample.key_expr)
+                if sample.kind == zenoh.SampleKind.PUT:
+                    claims.add(key)
+                else:
+                    claims.discard(key)
             left_s = self._opened_s + settle_s - time.monotonic()
             if left_s <= 0.0:
-                return False
+                return bool(claims - {self._own_claim})
             time.sleep(min(left_s, 0.02))
 
     def announce(self) -> None:

@@ -162,6 +162,16 @@ def test_a_team_link_opened_after_an_agents_first_sees_its_claim() -> None:
             assert wait_for(other.poll_alive) == {"leader"}
 
 
+def test_a_claim_withdrawn_while_a_link_settles_is_no_claim() -> None:
+    """A companion for the same id that exits (its session closed, its claim deleted) while
+    another settles leaves no claim: the one settling goes on rather than refusing."""
+    settings = BusSettings(team=unique_team("dup"))
+    with TeamLink(settings, "leader") as second:
+        with TeamLink(settings, "leader"):
+            time.sleep(0.3)  # its claim reaches the second link
+        assert not second.others_claim(2.0)
+
+
 def test_team_links_for_one_agent_opened_together_both_see_the_others_claim() -> None:
     """The claim is up from the link's opening, before either checks or announces: two
     companions for one vehicle started together both refuse, neither flies unseen by the
