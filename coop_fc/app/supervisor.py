@@ -194,7 +194,7 @@ class SupervisorState:
     failsafe: str = ""  # active fail-safe, "" when none
     after_disarm: Phase = Phase.LANDED  # where disarming ends (refused: a check failed)
     # Handed back in the air by us: the autopilot's land mode is commanded until it leaves the
-    # control mode or disarms ("due"; "rejected" once it has refused, said once).
+    # control mode or disarms ("due"; "rejected" once it has not taken it, said once).
     hand_back_land: Literal["", "due", "rejected"] = ""
 
 
@@ -583,7 +583,8 @@ def _hand_back_land(
         and obs.last_command_accepted is False
         and not obs.command_pending
     ):
-        events.append("the autopilot rejected the land command: retrying")
+        events.append("the autopilot did not take the land command (rejected or no answer): "
+                      "retrying")
         return dataclasses.replace(state, hand_back_land="rejected")
     return state
 

@@ -453,7 +453,8 @@ def test_a_land_command_the_autopilot_rejects_is_said_once_and_retried():
     assert f.state.phase == Phase.HANDED_BACK and f.commands() == ["engage", "arm", "land"]
     f.run(3.0, own_mocap_age_s=None, last_command="land", last_command_accepted=False)
     assert f.commands() == ["engage", "arm", "land", "land", "land", "land"]
-    assert f.events().count("the autopilot rejected the land command: retrying") == 1
+    said = "the autopilot did not take the land command (rejected or no answer): retrying"
+    assert f.events().count(said) == 1
     f.run(0.1, own_mocap_age_s=None, armed=False)
     assert f.events()[-1] == "the autopilot disarmed after the land command"
 
