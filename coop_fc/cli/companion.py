@@ -43,7 +43,8 @@ the autopilot's offboard-loss fail-safe then has the vehicle.
 
 exit codes: 0 landed (or handed back before take-off), 2 configuration error or
 a flight log that cannot be written, 3 refused to fly (the reason is printed),
-4 autopilot link lost, 5 handed back in the air (a landing that timed out, or
+4 autopilot link lost, 5 handed back in the air (a landing that timed out or
+own mocap and the autopilot's estimate both lost: its land mode commanded; or
 the autopilot disarmed on its own or left the control mode in flight),
 130 interrupted twice. See docs/companion.md.
 """

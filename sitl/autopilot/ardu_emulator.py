@@ -484,12 +484,6 @@ class ArduCopterEmulator(EmulatedAutopilot):
             self.system_status(), 3,
         )
 
-    def _msg_local_position_ned(self) -> Any:
-        """Only with a valid position estimate (None: not sent, REQUEST_MESSAGE fails)."""
-        if not self.estimator.position_valid(self._now_s):
-            return None
-        return super()._msg_local_position_ned()
-
     def _msg_attitude_target(self) -> Any:
         """The attitude target and `get_throttle_in()` (before angle boost), type_mask 0."""
         cmd = self.command()

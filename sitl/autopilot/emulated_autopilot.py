@@ -328,6 +328,11 @@ class EmulatedAutopilot(ABC):
         )
 
     def _msg_local_position_ned(self) -> Any:
+        """Only with a valid position estimate, as both autopilots send it (PX4's stream needs
+        xy_valid and v_xy_valid; ArduPilot's a position from its EKF). None: not sent, and a
+        REQUEST_MESSAGE for it fails."""
+        if not self.estimator.position_valid(self._now_s):
+            return None
         p = self.estimator.position_ned_m
         v = self._ins().velocity_ned_m_s
         return mav.MAVLink_local_position_ned_message(self._boot_ms(), *p, *v)

@@ -33,9 +33,16 @@ from sitl.autopilot.mav_enums import (
     MAV_STATE_FLIGHT_TERMINATION,
     MAV_STATE_STANDBY,
 )
-from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS, int_param, message_name
+from sitl.autopilot.mavlink_endpoint import (
+    LINK_API,
+    LINK_GCS,
+    Outgoing,
+    int_param,
+    message_name,
+)
 from sitl.autopilot.ned import Quat, Vec3
 from sitl.autopilot.px4_estimator import (
+    InertialSample,
     VisionRejectedError,
     check_odometry_type,
     in_fusion_window,
@@ -54,6 +61,9 @@ THRUST_BODY_SET, THROTTLE_IGNORE, ATTITUDE_IGNORE = 32, 64, 128
 # SET_POSITION_TARGET_LOCAL_NED: position ignore bits and accepted frames.
 POSITION_IGNORE = 1 | 2 | 4
 POSITION_FRAMES = frozenset({mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_NED})
+# The hover-thrust estimate's time constant: PX4's estimator (MPC_USE_HTE) settles within
+# seconds of steady flight.
+HOVER_THRUST_TAU_S = 2.0
 # Land detector hysteresis (PX4's LNDMC_TRIG_TIME is 1 s for "landed").
 TAKEOFF_TRIGGER_S, LAND_TRIGGER_S = 0.3, 1.0
 # Modes that hold the position (or height) the vehicle is at when they come into effect.
@@ -131,12 +141,19 @@ class Px4Emulator(EmulatedAutopilot):
         self._setpoint: _Setpoint | None = None
         self._hold_ned_m: Vec3 | None = None
         self._velocity_loop = px4_outer_loop.VelocityController(px4_outer_loop.PositionGains())
+        self.hover_thrust = params["MPC_THR_HOVER"]  # the outer loop's, estimated in flight
         self._outer_command: Command | None = None
         self._ping_seq = 0
         self._handlers.update({
             "SET_POSITION_TARGET_LOCAL_NED": self._on_set_position_target,
             "PING": self._on_ping,
         })
+
+    def update(self, now_s: float, sensors: InertialSample, on_ground: bool) -> list[Outgoing]:
+        # EKF2_NOAID_TOUT (µs): how long EKF2 dead-reckons without aiding before it declares
+        # the horizontal position invalid (and LOCAL_POSITION_NED stops).
+        self.estimator.aid_timeout_s = self.params["EKF2_NOAID_TOUT"] * 1e-6
+        return super().update(now_s, sensors, on_ground)
 
     # ---- Commander's timers ---------------------------------------------------------------------
 
@@ -158,7 +175,23 @@ class Px4Emulator(EmulatedAutopilot):
                 self._took_off = True
             self._check_auto_disarm(now_s)
         self._update_failsafe(position_valid)
+        self._estimate_hover_thrust(dt_s)
         self._run_outer_loop(dt_s)
+
+    def _estimate_hover_thrust(self, dt_s: float) -> None:
+        """PX4's hover-thrust estimator (MPC_USE_HTE, on by default) in any mode while flying:
+        the vertical part of the collective thrust, low-passed (a carried load shows in it);
+        MPC_THR_HOVER on the ground or with the estimator off. The outer loop hovers on it, so
+        a mode taking over from offboard starts from the thrust the vehicle flies with."""
+        if not self.params["MPC_USE_HTE"] or self.on_ground or not self.armed:
+            self.hover_thrust = self.params["MPC_THR_HOVER"]
+            return
+        ins, command = self.estimator.inertial, self.command()
+        if ins is None or command is None:  # a mode just taken over: its loop starts next update
+            return
+        x, y = ins.q_ned_frd[1], ins.q_ned_frd[2]
+        vertical = command.collective * (1.0 - 2.0 * (x * x + y * y))  # × cos(tilt)
+        self.hover_thrust += (vertical - self.hover_thrust) * min(1.0, dt_s / HOVER_THRUST_TAU_S)
 
     # ---- output to the inner loop ---------------------------------------------------------------
 
@@ -177,16 +210,19 @@ class Px4Emulator(EmulatedAutopilot):
 
     def _run_outer_loop(self, dt_s: float) -> None:
         """HOLD/POSCTL/OFFBOARD-position: position hold; ALTCTL: height hold, level;
-        LAND (and RTL/STABILIZED, which descend here): down at MPC_LAND_SPEED."""
+        LAND (and RTL/STABILIZED, which descend here): down at MPC_LAND_SPEED. Idle, and reset,
+        while offboard attitude setpoints fly the vehicle (PX4's position controller is off
+        then: nothing winds up for the mode that takes over)."""
         ins = self.estimator.inertial
-        if not self.armed or ins is None:
+        sp = self._setpoint
+        offboard_attitude = self.mode is Mode.OFFBOARD and sp is not None and sp.command is not None
+        if not self.armed or ins is None or offboard_attitude:
             self._velocity_loop.reset()
             self._outer_command = None
             return
         position = self.estimator.position_ned_m
         yaw = ned.euler_from_quat(ins.q_ned_frd)[2]
         gains = self._velocity_loop.gains
-        sp = self._setpoint
         if self.mode is Mode.OFFBOARD and sp is not None and sp.position_ned_m is not None:
             yaw = sp.yaw_rad
             velocity_sp = px4_outer_loop.velocity_for_position(sp.position_ned_m, position, gains)
@@ -209,7 +245,7 @@ class Px4Emulator(EmulatedAutopilot):
             self._outer_command = Command(ins.q_ned_frd, None, (0.0, 0.0, 0.0))
             return
         q, thrust = self._velocity_loop.update(
-            dt_s, velocity_sp, ins.velocity_ned_m_s, yaw, self.params["MPC_THR_HOVER"],
+            dt_s, velocity_sp, ins.velocity_ned_m_s, yaw, self.hover_thrust,
             math.radians(self.params["MPC_TILTMAX_AIR"]),
         )
         self._outer_command = Command(q, None, (0.0, 0.0, -thrust))

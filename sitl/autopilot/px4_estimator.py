@@ -24,7 +24,8 @@ FRAME_LOCAL_NED, FRAME_LOCAL_ENU, FRAME_LOCAL_FRD, FRAME_LOCAL_FLU = 1, 4, 20, 2
 VISION_ESTIMATORS = frozenset({0, 1, 2, 3})
 ESTIMATOR_MOCAP = 6
 EV_CTRL_HPOS, EV_CTRL_VPOS = 1, 2
-# EKF2 declares horizontal aiding lost after this long without an aiding sample.
+# The horizontal position stops being valid this long after the last aiding sample: the
+# emulated ArduCopter EKF3's figure (the PX4 emulator reads EKF2_NOAID_TOUT, 5 s by default).
 AID_TIMEOUT_S = 1.0
 # EKF2 fuses a buffered sample while its fusion horizon is less than 100 ms past the sample's
 # time (RingBuffer::pop_first_older_than), never later.

@@ -51,11 +51,13 @@ SPECS: dict[str, ParamSpec] = {
     "COM_DISARM_LAND": ParamSpec(2.0, False, -1.0, 20.0),
     "COM_ARM_WO_GPS": ParamSpec(1, True, 0, 2),
     "EKF2_EV_CTRL": ParamSpec(15, True, 0, 15),
+    "EKF2_NOAID_TOUT": ParamSpec(5_000_000, True, 500_000, 10_000_000),  # µs
     "EKF2_HGT_REF": ParamSpec(3, True, 0, 3),
     "EKF2_EV_DELAY": ParamSpec(0.0, False, 0.0, 300.0),
     "EKF2_EVP_NOISE": ParamSpec(0.1, False, 0.01, 10.0),
     "EKF2_EVA_NOISE": ParamSpec(0.1, False, 0.05, 1.0),
     "MPC_THR_HOVER": ParamSpec(0.5, False, 0.1, 0.8),
+    "MPC_USE_HTE": ParamSpec(1, True, 0, 1),
     "THR_MDL_FAC": ParamSpec(0.0, False, 0.0, 1.0),
     "MPC_LAND_SPEED": ParamSpec(0.7, False, 0.6, 4.0),
     "MPC_TILTMAX_AIR": ParamSpec(45.0, False, 20.0, 89.0),

@@ -190,6 +190,42 @@ def test_mocap_dropouts_one_second_recovers_five_seconds_lands(tmp_path):
     assert all(v["position_enu_m"][2] < 0.3 for v in truth(sitl)[-1]["vehicles"])
 
 
+def test_own_mocap_lost_past_ekf2s_dead_reckoning_hands_the_vehicle_to_px4s_land(tmp_path):
+    """A follower's mocap gone for longer: its blind landing damps on PX4's velocity until
+    PX4 stops LOCAL_POSITION_NED (EKF2_NOAID_TOUT, 5 s); with nothing left to damp on, the
+    companion commands PX4's Land, which takes the vehicle down; the leader lands in step."""
+    sitl = start_sitl(tmp_path)
+    team = unique_team("noaid")
+    gate = MocapGate(sitl.natnet_port)
+    leader, follower = fly_pair(tmp_path, sitl, team, follower_port=gate.port)
+    try:
+        for c in (leader, follower):
+            c.wait_for("takeoff → active", 40.0)
+        time.sleep(2.0)
+        gate.drop(9.0)
+        follower.wait_for("own mocap stale for", 4.0)
+        leader.wait_for("teammate follower landing: descending in step", 3.0)
+        follower.wait_for("the autopilot's velocity estimate (LOCAL_POSITION_NED)", 6.0)
+        assert follower.wait_exit(40.0) == 5, follower.output()
+        assert leader.wait_exit(40.0) == 0, leader.output()
+    finally:
+        kill_all(leader, follower)
+        gate.close()
+        sitl.stop()
+    assert "the autopilot left the companion control mode after the land command" in (
+        follower.output())
+    recs = ticks(follower)
+    assert_setpoints_sane(recs, MAX_TILT_RAD)
+    # Blind, on PX4's velocity, before the hand-back (no setpoint after it).
+    assert any(r["velocity_source"] == "autopilot" and r["phase"] == "landing" for r in recs)
+    samples = truth(sitl)
+    landing = next(k for k, s in enumerate(samples) if s["modes"][1] == "AUTO_LAND")
+    assert samples[landing]["vehicles"][1]["position_enu_m"][2] > 0.3  # handed back in the air
+    assert {s["modes"][1] for s in samples[landing:] if s["armed"][1]} == {"AUTO_LAND"}
+    assert samples[-1]["armed"] == [False, False]
+    assert all(v["position_enu_m"][2] < 0.3 for v in samples[-1]["vehicles"])
+
+
 def test_sigterm_lands_and_closes_the_log(tmp_path):
     sitl = start_sitl(tmp_path)
     team = unique_team("sigterm")

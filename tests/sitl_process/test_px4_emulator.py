@@ -105,9 +105,26 @@ def test_arming_needs_a_fused_vision_pose_and_says_why() -> None:
     assert ack(replies, 400).target_system == 1 and ack(replies, 400).target_component == 191
     rig.vision()
     assert ack(rig.command(400, 1), 400).result == mav.MAV_RESULT_ACCEPTED
-    # The pose goes stale after EKF2's aid timeout: HOLD fails over to LAND.
-    replies = rig.advance(1.2)
+    # The pose goes stale after EKF2_NOAID_TOUT (5 s): HOLD fails over to LAND.
+    rig.advance(4.9)
+    assert rig.ap.mode.name == "AUTO_LOITER"
+    replies = rig.advance(0.2)
     assert rig.ap.mode.name == "AUTO_LAND" and any("Failsafe" in t for t in texts(replies))
+
+
+def test_local_position_ned_only_while_the_position_is_valid() -> None:
+    """PX4's stream sends LOCAL_POSITION_NED only with xy_valid and v_xy_valid: from the first
+    fused vision pose until EKF2_NOAID_TOUT after the last."""
+    rig = Rig(EKF2_NOAID_TOUT=2_000_000)
+    assert rig.ap._build("LOCAL_POSITION_NED") is None
+    rig.vision()
+    rig.advance(1.9)
+    msg = rig.ap._build("LOCAL_POSITION_NED")
+    assert (msg.x, msg.y, msg.z) == pytest.approx((1.0, 2.0, -0.1))
+    rig.advance(0.2)
+    assert rig.ap._build("LOCAL_POSITION_NED") is None
+    rig.vision()
+    assert rig.ap._build("LOCAL_POSITION_NED") is not None
 
 
 @pytest.mark.parametrize("estimator_type, fused", [(0, True), (2, True), (3, True), (6, False),
@@ -271,6 +288,7 @@ def test_params_ping_and_timesync() -> None:
 
 def test_telemetry_rates_per_link() -> None:
     rig = Rig()
+    rig.vision()  # LOCAL_POSITION_NED needs a valid position
     counts: dict[int, dict[str, int]] = {LINK_API: {}, LINK_GCS: {}}
     for k in range(1000):
         for link in (LINK_API, LINK_GCS):
@@ -346,7 +364,7 @@ def test_a_position_setpoint_stream_is_no_offboard_signal_without_a_local_positi
     assert rig.ap._signal_fresh()  # the same setpoint counts once the position is valid
     assert ack(rig.command(176, 1, 6, 0), 176).result == mav.MAV_RESULT_ACCEPTED
     ack(rig.command(400, 1), 400)
-    for _ in range(12):  # the stream goes on, the pose stops: the signal is lost with it
+    for _ in range(52):  # the stream goes on, the pose stops: the signal is lost with it
         rig.advance(0.1)
         rig.send(position_target())
     assert rig.ap.mode.name != "OFFBOARD" and rig.ap.failsafe
@@ -368,6 +386,25 @@ def fly(rig: Rig, seconds: float, setpoints: bool) -> None:
         if setpoints:
             rig.attitude()
         rig.advance(0.1, on_ground=False)
+
+
+def test_land_taking_over_from_offboard_starts_from_the_thrust_flown() -> None:
+    """Under offboard attitude setpoints PX4's position controller is off (nothing winds up) and
+    its hover-thrust estimator follows the thrust flown (a carried load shows in it): the Land
+    the offboard loss brings descends from that thrust, not from MPC_THR_HOVER."""
+    rig = armed_in_offboard(COM_OBL_RC_ACT=4)
+    for _ in range(100):  # 10 s in offboard at 0.62, more than MPC_THR_HOVER (0.5): a load
+        rig.vision(d=-1.0)
+        rig.attitude(thrust=0.62)
+        rig.advance(0.1, on_ground=False)
+    assert rig.ap.hover_thrust == pytest.approx(0.62, abs=0.002)
+    while rig.ap.mode.name == "OFFBOARD":  # the setpoints stop: COM_OF_LOSS_T, then Land
+        rig.vision(d=-1.0)
+        rig.advance(0.01, on_ground=False)
+    assert rig.ap.mode.name == "AUTO_LAND"
+    # At rest, MPC_LAND_SPEED (0.7 m/s) asked: the P term alone (MPC_Z_VEL_P_ACC 4) below hover.
+    expected = 0.62 * (1.0 - 4.0 * 0.7 / 9.80665)
+    assert rig.ap.command().collective == pytest.approx(expected, abs=0.01)
 
 
 @pytest.mark.parametrize(("action", "fallback"), [(0, "POSCTL"), (4, "AUTO_LAND"),
@@ -416,7 +453,7 @@ def test_a_commanded_mode_ends_the_failsafe_and_the_lost_position_fallback_clear
     assert ack(rig.command(176, 1, 4, 3), 176).result == mav.MAV_RESULT_ACCEPTED  # HOLD
     fly(rig, 0.5, setpoints=True)  # the stream no longer brings OFFBOARD back
     assert rig.ap.mode.name == "AUTO_LOITER" and not rig.ap.failsafe
-    rig.advance(1.2, on_ground=False)  # no pose for longer than the aid timeout
+    rig.advance(5.2, on_ground=False)  # no pose for longer than EKF2_NOAID_TOUT (5 s)
     assert rig.ap.mode.name == "AUTO_LAND" and rig.ap.failsafe
     fly(rig, 0.1, setpoints=False)
     assert rig.ap.mode.name == "AUTO_LOITER" and not rig.ap.failsafe
