@@ -144,6 +144,10 @@ def test_leader_killed_follower_descends_in_step_and_log_survives(tmp_path):
     final = samples[-1]
     for v in final["vehicles"]:
         assert v["position_enu_m"][2] < 0.3  # both on the floor
+    # PX4's Land took the leader down at about MPC_LAND_SPEED (0.7 m/s), not in a fall.
+    landing = [s["vehicles"][0]["velocity_enu_m_s"][2] for s in samples
+               if s["modes"][0] == "AUTO_LAND" and s["vehicles"][0]["position_enu_m"][2] > 0.15]
+    assert landing and min(landing) > -1.1
     # Nobody was dragged: each vehicle came down near where it was flying.
     at_kill = next(s for s in samples if s["vehicles"][0]["position_enu_m"][2] > 1.4)
     for before, after in zip(at_kill["vehicles"], final["vehicles"], strict=True):
