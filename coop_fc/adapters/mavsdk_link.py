@@ -19,6 +19,7 @@ Differences from the pymavlink backend, and why:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -206,6 +207,11 @@ class MavsdkLink:
                 with self._lock:
                     self._telemetry = dataclasses.replace(self._telemetry, armed=arming)
             elif command == MAV_CMD_NAV_LAND:
+                # MAVSDK re-sends the last attitude at 20 Hz until its offboard stops, which
+                # would hold PX4 in OFFBOARD on it: stop first (stop() ends the stream, then
+                # asks for Hold; a refused Hold, without a position, changes nothing).
+                with contextlib.suppress(OffboardError):
+                    self._plugin("offboard").stop()
                 self._plugin("action").land()
             else:
                 raise ValueError(f"the MAVSDK backend does not send command {command} {params}")

@@ -12,8 +12,7 @@ teammate means every survivor descends at the same rate; a lost autopilot link m
 commanding. An autopilot armed before we engage is refused untouched, one that disarms on its
 own or leaves the control mode in the air is handed back; an own body not standing level on the
 floor is no take-off (a wrong mocap up axis), and one outside the geofence (by a margin) in the
-air a landing. No I/O: the runtime feeds observations and carries out the decision, and log
-replay can feed the same observations back and get the same decisions.
+air a landing. No I/O: the runtime feeds observations and carries out the decision.
 
 Phases, in order: preflight → streaming → engaging → arming → waiting_team → takeoff → active →
 landing → disarming → landed. Terminal: landed, refused (a check failed, never took off; through
@@ -99,9 +98,12 @@ class SupervisorParams:
     mocap_rate_band_hz: tuple[float, float] = (80.0, 400.0)
     own_mocap_stale_s: float = 0.1
     own_mocap_land_after_s: float = 2.0
-    # Own mocap stale: the autopilot's velocity (LOCAL_POSITION_NED) older than this leaves
-    # nothing to damp on, and the vehicle goes to the autopilot's own land mode.
+    # Own mocap stale: the autopilot's velocity (LOCAL_POSITION_NED) older than this, for
+    # `autopilot_velocity_confirm_s` on end (not one late tick), leaves nothing to damp on, and
+    # the vehicle goes to the autopilot's own land mode. Before take-off the estimate must be
+    # this fresh too.
     autopilot_velocity_stale_s: float = 0.5
+    autopilot_velocity_confirm_s: float = 0.3
     neighbour_stale_s: float = 0.2
     # Hysteresis of both staleness thresholds: stale data counts as fresh again once its age
     # has stayed within the threshold this long (an age jittering about it: one drop, one
@@ -193,6 +195,8 @@ class SupervisorState:
     reason: str = ""  # why the current phase was entered
     failsafe: str = ""  # active fail-safe, "" when none
     after_disarm: Phase = Phase.LANDED  # where disarming ends (refused: a check failed)
+    # Airborne with own mocap stale: since when the autopilot's velocity has been stale too.
+    no_velocity_since_s: float | None = None
     # Handed back in the air by us: the autopilot's land mode is commanded until it leaves the
     # control mode or disarms ("due"; "rejected" once it has not taken it, said once).
     hand_back_land: Literal["", "due", "rejected"] = ""
@@ -372,21 +376,25 @@ def _advance(
         )
     if phase in AIRBORNE and (took_over := _autopilot_took_over(phase, obs)):
         return _go(state, Phase.HANDED_BACK, now, took_over, events)
-    if phase in AIRBORNE and state.own_mocap_stale and (
-        (ap_age := obs.fused_estimate_age_s) is None or ap_age > params.autopilot_velocity_stale_s
-    ):
-        # Neither our position nor the autopilot's velocity: the law would hold a thrust
-        # open loop (ArduCopter stops LOCAL_POSITION_NED once ExternalNav is lost).
-        when = "never received" if ap_age is None else f"{ap_age:.1f} s old"
-        return _go(
-            state,
-            Phase.HANDED_BACK,
-            now,
-            f"own mocap stale and the autopilot's velocity estimate (LOCAL_POSITION_NED) {when}: "
-            "nothing to damp on, stopped sending setpoints, the autopilot's land mode commanded",
-            events,
-            hand_back_land="due",
-        )
+    if phase in AIRBORNE:
+        state = _track_no_velocity(state, obs, params)
+        since_s = state.no_velocity_since_s
+        if since_s is not None and now - since_s >= params.autopilot_velocity_confirm_s:
+            # Neither our position nor the autopilot's velocity: the law would hold a thrust
+            # open loop (ArduCopter stops LOCAL_POSITION_NED once ExternalNav is lost, PX4 at
+            # EKF2_NOAID_TOUT).
+            ap_age = obs.fused_estimate_age_s
+            when = "never received" if ap_age is None else f"{ap_age:.1f} s old"
+            return _go(
+                state,
+                Phase.HANDED_BACK,
+                now,
+                f"own mocap stale and the autopilot's velocity estimate (LOCAL_POSITION_NED) "
+                f"{when}: nothing to damp on, stopped sending setpoints, the autopilot's land "
+                "mode commanded",
+                events,
+                hand_back_land="due",
+            )
     if phase in _BEFORE_OUR_ARM and obs.armed:
         # Someone else's vehicle (we arm in `arming` only): refused as it is, before anything
         # else here could disarm it or stream to it (a stop signal, a settings mismatch).
@@ -418,9 +426,7 @@ def _advance(
             events.append(f"fail-safe while landing: {failsafe}")
         # Our own height decides (the autopilot's land detector waits for low thrust, which
         # comes only in the disarming phase's idle setpoints); its ON_GROUND also counts.
-        on_ground = obs.landed_state_on_ground or (
-            obs.height_m is not None and obs.height_m < params.landed_height_m
-        )
+        on_ground = _on_ground(obs, params)
         if not on_ground:
             state = dataclasses.replace(state, landed_since_s=None)
         elif state.landed_since_s is None:
@@ -565,6 +571,30 @@ def _xyz(v: Vec3) -> str:
     return f"({v[0]:.2f}, {v[1]:.2f}, {v[2]:.2f})"
 
 
+def _track_no_velocity(
+    state: SupervisorState, obs: Observation, params: SupervisorParams
+) -> SupervisorState:
+    """Since when the vehicle, armed and not on the ground, has had neither its own mocap nor
+    the autopilot's velocity (None while it has either)."""
+    age = obs.fused_estimate_age_s
+    lost = (
+        state.own_mocap_stale
+        and (age is None or age > params.autopilot_velocity_stale_s)
+        and obs.armed
+        and not _on_ground(obs, params)
+    )
+    if lost == (state.no_velocity_since_s is not None):
+        return state
+    return dataclasses.replace(state, no_velocity_since_s=obs.now_s if lost else None)
+
+
+def _on_ground(obs: Observation, params: SupervisorParams) -> bool:
+    """The autopilot's ON_GROUND, or our height below `landed_height_m`."""
+    return obs.landed_state_on_ground or (
+        obs.height_m is not None and obs.height_m < params.landed_height_m
+    )
+
+
 def _hand_back_land(
     state: SupervisorState, obs: Observation, events: list[str]
 ) -> SupervisorState:
@@ -645,6 +675,12 @@ def _preflight_problems(obs: Observation, params: SupervisorParams) -> list[str]
     age = obs.fused_estimate_age_s
     if age is None or age > params.fused_estimate_timeout_s:
         problems.append("no fused position estimate from the autopilot (LOCAL_POSITION_NED)")
+    elif age > params.autopilot_velocity_stale_s:
+        problems.append(
+            f"the autopilot's fused estimate (LOCAL_POSITION_NED) is {age:.1f} s old, more than "
+            f"autopilot_velocity_stale_s {params.autopilot_velocity_stale_s:g} s: it must stream "
+            "faster (the own-mocap fail-safe damps on it)"
+        )
     problems.extend(_ground_pose_problems(obs, params))
     if outside := _outside_geofence(obs, params.geofence_margin_m):
         problems.append(f"{outside}: no take-off from there")
@@ -710,7 +746,10 @@ def _ack_text(obs: Observation, command: Command) -> str:
 
 
 def _command(state: SupervisorState, obs: Observation, params: SupervisorParams) -> Command | None:
-    wanted = "land" if state.hand_back_land else _COMMANDS.get(state.phase)
+    if state.hand_back_land:  # while the autopilot is ours to hand to its land mode
+        wanted: Command | None = "land" if obs.armed and obs.in_control_mode else None
+    else:
+        wanted = _COMMANDS.get(state.phase)
     if wanted is None or obs.command_pending:
         return None
     if state.phase == Phase.DISARMING and not obs.armed:

@@ -256,8 +256,7 @@ class Px4Emulator(EmulatedAutopilot):
         if command == mav.MAV_CMD_DO_SET_MODE:
             return self._set_mode(int_param(p[0]), int_param(p[1]), int_param(p[2]))
         if command == mav.MAV_CMD_NAV_LAND:
-            self._switch(Mode.AUTO_LAND)
-            return MAV_RESULT_ACCEPTED
+            return self._command_mode(Mode.AUTO_LAND)
         if command == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
             return self._get_message_interval(int_param(p[0]), link)
         if command == mav.MAV_CMD_GET_HOME_POSITION:
@@ -321,12 +320,19 @@ class Px4Emulator(EmulatedAutopilot):
             target = mode_from_base_flags(base_mode)
             if target is None:
                 return MAV_RESULT_ACCEPTED
+        return self._command_mode(target)
+
+    def _command_mode(self, target: Mode) -> int:
+        """A commanded mode change, refused as PX4's mode requirements refuse it: OFFBOARD
+        without a fresh setpoint stream; the position modes, and Land (its relaxed local
+        position), without a valid position (the fail-safe fallbacks still descend)."""
         if target is Mode.OFFBOARD and not self._signal_fresh():
             self._statustext(
                 mav.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available"
             )
             return MAV_RESULT_TEMPORARILY_REJECTED
-        if target.needs_position and not self.estimator.position_valid(self._now_s):
+        needs_position = target.needs_position or target is Mode.AUTO_LAND
+        if needs_position and not self.estimator.position_valid(self._now_s):
             self._statustext(
                 mav.MAV_SEVERITY_CRITICAL,
                 f"Switching to {target.name} denied: no position estimate",

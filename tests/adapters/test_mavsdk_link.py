@@ -92,17 +92,28 @@ def test_attitude_target_echo_mismatch_is_counted_when_commanding(pair):
     ap.base_mode, ap.custom_mode = 1, 0
 
 
-def test_land_goes_out_through_action_as_nav_land(pair):
+def test_land_stops_the_setpoint_stream_and_goes_out_as_nav_land(pair):
+    """MAVSDK re-sends the last attitude at 20 Hz: a land ends that stream first (else PX4
+    stays in OFFBOARD on it), then sends NAV_LAND through Action."""
     link, ap = pair
     ap.reply["COMMAND_LONG"] = lambda msg: ap.mav.command_ack_send(
         msg.command, 0, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
     )
+    link.send_attitude_target(quat.IDENTITY, 0.5, 0)
+    time.sleep(0.3)
+    assert len(ap.of_type("SET_ATTITUDE_TARGET")) >= 3  # re-sent by MAVSDK
     try:
         assert land(link).accepted
-        cmd = ap.wait_for("COMMAND_LONG", timeout_s=3.0)
+        time.sleep(0.1)
+        streamed = len(ap.of_type("SET_ATTITUDE_TARGET"))
+        time.sleep(0.5)
+        assert len(ap.of_type("SET_ATTITUDE_TARGET")) == streamed
     finally:
         ap.reply.pop("COMMAND_LONG")
-    assert (cmd.command, cmd.target_system, cmd.target_component) == (21, 1, 1)
+    commands = [m.command for m in ap.of_type("COMMAND_LONG")]
+    assert commands[-1] == 21 and 176 in commands  # Offboard.stop's Hold, then the land
+    cmd = ap.of_type("COMMAND_LONG")[-1]
+    assert (cmd.target_system, cmd.target_component) == (1, 1)
 
 
 def test_ardupilot_is_refused_with_the_reason():

@@ -429,10 +429,10 @@ def test_own_mocap_lost_with_the_autopilots_velocity_stale_too_hands_back_to_its
     assert all(d.phase == Phase.ACTIVE for d in f.decisions[handed - 50:handed])
     assert f.decisions[handed - 1].use_autopilot_velocity
     assert f.decisions[handed].command == "land" and f.decisions[handed].control == "none"
-    lost_s = 0.6 + P.autopilot_velocity_stale_s
+    lost_s = 0.6 + P.autopilot_velocity_stale_s + P.autopilot_velocity_confirm_s
     assert start + lost_s <= DT * handed <= start + lost_s + 2 * DT
     assert f.state.reason == (
-        "own mocap stale and the autopilot's velocity estimate (LOCAL_POSITION_NED) 0.5 s old: "
+        "own mocap stale and the autopilot's velocity estimate (LOCAL_POSITION_NED) 0.8 s old: "
         "nothing to damp on, stopped sending setpoints, the autopilot's land mode commanded"
     )
     # Retried at the command period while the autopilot stays in the control mode.
@@ -444,6 +444,42 @@ def test_own_mocap_lost_with_the_autopilots_velocity_stale_too_hands_back_to_its
     assert f.events()[-1] == (
         "the autopilot left the companion control mode after the land command: it has the vehicle"
     )
+
+
+def test_one_late_tick_of_both_estimates_is_no_hand_back():
+    """A loop that stalled half a second sees both ages old on one tick, then fresh data."""
+    f = Flight()
+    fly_to_active(f)
+    f.run(DT, own_mocap_age_s=0.6, fused_estimate_age_s=0.6)
+    d = f.run(1.0)
+    assert d.phase == Phase.ACTIVE and f.commands() == ["engage", "arm"]
+
+
+def test_a_vehicle_on_the_ground_or_disarmed_is_not_handed_to_its_land_mode():
+    """Touched down (and disarmed) with the markers hidden and the estimate gone: the landing
+    ends as usual, no land command to a vehicle on the floor."""
+    f = Flight()
+    fly_to_active(f)
+    lose_own_mocap(f, 1.0, estimate_lost_after_s=10.0)  # blind: own mocap stale
+    f.run(0.05, land_requested=True, land_reason="operator land",
+          own_mocap_age_s=1.1, fused_estimate_age_s=0.03)
+    assert f.state.phase == Phase.LANDING
+    f.run(1.5, own_mocap_age_s=None, fused_estimate_age_s=None, landed_state_on_ground=True,
+          height_m=0.02, armed=False)
+    assert f.state.phase == Phase.LANDED
+    assert "land" not in f.commands()
+
+
+def test_an_estimate_too_slow_to_damp_on_refuses_the_take_off():
+    """A LOCAL_POSITION_NED at 1 Hz (a NORMAL-mode link) is there, but too slow for the
+    own-mocap fail-safe to damp on."""
+    f = Flight()
+    d = f.run(P.preflight_timeout_s + 0.1, fused_estimate_age_s=0.7)
+    assert d.phase == Phase.REFUSED
+    assert (
+        "the autopilot's fused estimate (LOCAL_POSITION_NED) is 0.7 s old, more than "
+        "autopilot_velocity_stale_s 0.5 s: it must stream faster"
+    ) in f.state.reason
 
 
 def test_a_land_command_the_autopilot_rejects_is_said_once_and_retried():

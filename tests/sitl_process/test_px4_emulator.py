@@ -388,6 +388,21 @@ def fly(rig: Rig, seconds: float, setpoints: bool) -> None:
         rig.advance(0.1, on_ground=False)
 
 
+def test_a_commanded_land_needs_a_position_as_px4s_mode_requirements() -> None:
+    """PX4's Land needs its relaxed local position: without one NAV_LAND is refused (the
+    offboard-loss fallback still descends); with one it lands."""
+    rig = armed_in_offboard(EKF2_NOAID_TOUT=1_000_000)
+    rig.advance(1.2, on_ground=False)  # no pose for longer than EKF2_NOAID_TOUT
+    replies = rig.command(mav.MAV_CMD_NAV_LAND)
+    assert ack(replies, mav.MAV_CMD_NAV_LAND).result == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    assert texts(replies) == ["Switching to AUTO_LAND denied: no position estimate"[:50]]
+    assert rig.ap.user_mode.name == "OFFBOARD"
+    rig.vision()
+    replies = rig.command(mav.MAV_CMD_NAV_LAND)
+    assert ack(replies, mav.MAV_CMD_NAV_LAND).result == mav.MAV_RESULT_ACCEPTED
+    assert rig.ap.mode.name == "AUTO_LAND"
+
+
 def test_land_taking_over_from_offboard_starts_from_the_thrust_flown() -> None:
     """Under offboard attitude setpoints PX4's position controller is off (nothing winds up) and
     its hover-thrust estimator follows the thrust flown (a carried load shows in it): the Land
