@@ -207,18 +207,26 @@ class MavsdkLink:
                 with self._lock:
                     self._telemetry = dataclasses.replace(self._telemetry, armed=arming)
             elif command == MAV_CMD_NAV_LAND:
-                # MAVSDK re-sends the last attitude at 20 Hz until its offboard stops, which
-                # would hold PX4 in OFFBOARD on it: stop first (stop() ends the stream, then
-                # asks for Hold; a refused Hold, without a position, changes nothing).
-                with contextlib.suppress(OffboardError):
-                    self._plugin("offboard").stop()
-                self._plugin("action").land()
+                self._land()
             else:
                 raise ValueError(f"the MAVSDK backend does not send command {command} {params}")
         except (ActionError, OffboardError) as e:
             timeout = "TIMEOUT" in str(e).upper()
             return CommandResult(command, None if timeout else _REJECTED, 1)
         return CommandResult(command, 0, 1)
+
+    def _land(self) -> None:
+        """Action.land; refused (PX4 has no position), MAVSDK's 20 Hz re-sending of the last
+        attitude would hold PX4 in OFFBOARD on it, so the offboard stream is stopped
+        (Offboard.stop ends it, then asks for Hold, refused without a position) for PX4's
+        offboard-loss fail-safe to act. A land taken needs no stop: MAVSDK's offboard
+        watchdog ends the stream at the next heartbeat outside OFFBOARD."""
+        try:
+            self._plugin("action").land()
+        except ActionError:
+            with contextlib.suppress(OffboardError):
+                self._plugin("offboard").stop()
+            raise
 
     def read_param(self, name: str) -> float:
         param = self._plugin("param")

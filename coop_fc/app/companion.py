@@ -627,9 +627,13 @@ class Companion:
             and own_age <= self.cfg.supervisor.own_mocap_stale_s
             else None
         )
+        estimate_age = None if tel.local_position_s is None else now - tel.local_position_s
         if position is not None:
             height: float | None = position[2] - home_z
-        elif tel.local_position_s is not None:
+        elif (
+            estimate_age is not None
+            and estimate_age <= self.cfg.supervisor.autopilot_velocity_stale_s
+        ):  # a height frozen with a stopped estimate would read as flying, or as touched down
             height = tel.position_enu_m[2] - home_z
         else:
             height = None
@@ -653,9 +657,7 @@ class Companion:
                 "armed": tel.armed,
                 "in_control_mode": tel.custom_mode == self.flavour.control_custom_mode,
                 "landed_state_on_ground": tel.landed_state == MAV_LANDED_STATE_ON_GROUND,
-                "fused_estimate_age_s": (
-                    None if tel.local_position_s is None else now - tel.local_position_s
-                ),
+                "fused_estimate_age_s": estimate_age,
                 "own_mocap_age_s": own_age,
                 "height_m": height,
                 "own_position_enu_m": position,

@@ -154,7 +154,8 @@ class Observation:
     landed_state_on_ground: bool  # EXTENDED_SYS_STATE says ON_GROUND
     fused_estimate_age_s: float | None  # LOCAL_POSITION_NED
     own_mocap_age_s: float | None
-    height_m: float | None  # own height above the take-off point (mocap, else autopilot)
+    # Own height above the take-off point: mocap, else the autopilot's estimate while fresh.
+    height_m: float | None
     own_position_enu_m: Vec3 | None = None  # own mocap position while fresh
     geofence: Geofence | None = None  # the command limits' box, watched in the air
     own_tilt_rad: float | None = None  # own mocap attitude's tilt, before take-off only
@@ -574,14 +575,16 @@ def _xyz(v: Vec3) -> str:
 def _track_no_velocity(
     state: SupervisorState, obs: Observation, params: SupervisorParams
 ) -> SupervisorState:
-    """Since when the vehicle, armed and not on the ground, has had neither its own mocap nor
-    the autopilot's velocity (None while it has either)."""
-    age = obs.fused_estimate_age_s
+    """Since when the vehicle, armed and not reported on the ground, has had neither its own
+    mocap nor the autopilot's velocity (None while it has either). Only the autopilot's
+    ON_GROUND tells the ground here: a height would come from the estimate that stopped."""
+    age, own_age = obs.fused_estimate_age_s, obs.own_mocap_age_s
     lost = (
         state.own_mocap_stale
+        and (own_age is None or own_age > params.own_mocap_stale_s)  # not back, in the dwell
         and (age is None or age > params.autopilot_velocity_stale_s)
         and obs.armed
-        and not _on_ground(obs, params)
+        and not obs.landed_state_on_ground
     )
     if lost == (state.no_velocity_since_s is not None):
         return state
@@ -598,24 +601,25 @@ def _on_ground(obs: Observation, params: SupervisorParams) -> bool:
 def _hand_back_land(
     state: SupervisorState, obs: Observation, events: list[str]
 ) -> SupervisorState:
-    """Follow the land command of a hand-back of ours: done once the autopilot leaves the
-    control mode (for its land mode, or a pilot's) or disarms; a refusal is said once (the
-    command is retried every `command_retry_s`, and on PX4 the offboard-loss fail-safe acts)."""
-    if not obs.armed or not obs.in_control_mode:
-        events.append(
-            "the autopilot left the companion control mode after the land command: it has "
-            "the vehicle" if obs.armed else "the autopilot disarmed after the land command"
-        )
-        return dataclasses.replace(state, hand_back_land="")
+    """Follow the land command of a hand-back of ours: a land not taken is said once (it is
+    retried every `command_retry_s` while the autopilot stays in the control mode, where,
+    with our setpoints stopped, PX4's offboard-loss fail-safe acts too); done once the
+    autopilot leaves the control mode (for its land mode, a fail-safe's or a pilot's) or
+    disarms."""
     if (
         state.hand_back_land == "due"
         and obs.last_command == "land"
         and obs.last_command_accepted is False
         and not obs.command_pending
     ):
-        events.append("the autopilot did not take the land command (rejected or no answer): "
-                      "retrying")
-        return dataclasses.replace(state, hand_back_land="rejected")
+        events.append("the autopilot did not take the land command (rejected or no answer)")
+        state = dataclasses.replace(state, hand_back_land="rejected")
+    if not obs.armed or not obs.in_control_mode:
+        events.append(
+            "the autopilot left the companion control mode: it has the vehicle" if obs.armed
+            else "the autopilot disarmed: the hand-back ends"
+        )
+        return dataclasses.replace(state, hand_back_land="")
     return state
 
 
@@ -677,7 +681,7 @@ def _preflight_problems(obs: Observation, params: SupervisorParams) -> list[str]
         problems.append("no fused position estimate from the autopilot (LOCAL_POSITION_NED)")
     elif age > params.autopilot_velocity_stale_s:
         problems.append(
-            f"the autopilot's fused estimate (LOCAL_POSITION_NED) is {age:.1f} s old, more than "
+            f"the autopilot's fused estimate (LOCAL_POSITION_NED) is {age:.2f} s old, more than "
             f"autopilot_velocity_stale_s {params.autopilot_velocity_stale_s:g} s: it must stream "
             "faster (the own-mocap fail-safe damps on it)"
         )

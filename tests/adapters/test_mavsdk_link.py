@@ -92,28 +92,38 @@ def test_attitude_target_echo_mismatch_is_counted_when_commanding(pair):
     ap.base_mode, ap.custom_mode = 1, 0
 
 
-def test_land_stops_the_setpoint_stream_and_goes_out_as_nav_land(pair):
-    """MAVSDK re-sends the last attitude at 20 Hz: a land ends that stream first (else PX4
-    stays in OFFBOARD on it), then sends NAV_LAND through Action."""
+def test_land_goes_out_as_nav_land_and_a_refused_one_stops_the_setpoint_stream(pair):
+    """Land through Action; refused, MAVSDK's 20 Hz re-sending of the last attitude is
+    stopped (it would hold PX4 in OFFBOARD on it) so the offboard-loss fail-safe can act."""
     link, ap = pair
-    ap.reply["COMMAND_LONG"] = lambda msg: ap.mav.command_ack_send(
-        msg.command, 0, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
-    )
+    results = {21: 0}  # NAV_LAND: ACCEPTED, then TEMPORARILY_REJECTED
+
+    def answer(msg):
+        result = results.get(msg.command, 0)
+        ap.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(),
+                                msg.get_srcComponent())
+
+    ap.reply["COMMAND_LONG"] = answer
     link.send_attitude_target(quat.IDENTITY, 0.5, 0)
-    time.sleep(0.3)
-    assert len(ap.of_type("SET_ATTITUDE_TARGET")) >= 3  # re-sent by MAVSDK
     try:
         assert land(link).accepted
+        assert [m.command for m in ap.of_type("COMMAND_LONG")][-1] == 21
+        time.sleep(0.3)
+        before = len(ap.of_type("SET_ATTITUDE_TARGET"))
+        time.sleep(0.3)
+        assert len(ap.of_type("SET_ATTITUDE_TARGET")) > before  # a land taken: no stop
+        results[21] = 1
+        assert not land(link).accepted
         time.sleep(0.1)
         streamed = len(ap.of_type("SET_ATTITUDE_TARGET"))
         time.sleep(0.5)
-        assert len(ap.of_type("SET_ATTITUDE_TARGET")) == streamed
+        assert len(ap.of_type("SET_ATTITUDE_TARGET")) == streamed  # the stream has ended
     finally:
         ap.reply.pop("COMMAND_LONG")
-    commands = [m.command for m in ap.of_type("COMMAND_LONG")]
-    assert commands[-1] == 21 and 176 in commands  # Offboard.stop's Hold, then the land
-    cmd = ap.of_type("COMMAND_LONG")[-1]
-    assert (cmd.target_system, cmd.target_component) == (1, 1)
+    modes_and_lands = [m for m in ap.of_type("COMMAND_LONG") if m.command in (21, 176)]
+    # The land taken, the refused one, then Offboard.stop's Hold (and nothing in between).
+    assert [m.command for m in modes_and_lands][-3:] == [21, 21, 176]
+    assert {(m.target_system, m.target_component) for m in modes_and_lands[-3:]} == {(1, 1)}
 
 
 def test_ardupilot_is_refused_with_the_reason():

@@ -186,7 +186,7 @@ def test_a_landing_that_times_out_in_the_air_hands_back_to_the_autopilots_land_m
     assert c.state.supervisor.phase == "handed_back"
     assert "landing timed out after 1 s in the air (height 0.30 m)" in c.state.supervisor.reason
     assert ap.commands == [("mode", False), ("arm", True), ("land", True)]
-    said = "the autopilot left the companion control mode after the land command: it has"
+    said = "the autopilot left the companion control mode: it has the vehicle"
     assert sum(said in r.getMessage() for r in caplog.records) == 1
     assert fed["mocap_later"] >= fed["mocap"] + 10  # mocap forwarded until the disarm (50 Hz)
     assert len(ap.setpoints) <= fed["setpoints"] + 1  # and no setpoint

@@ -442,7 +442,7 @@ def test_own_mocap_lost_with_the_autopilots_velocity_stale_too_hands_back_to_its
     f.run(2.0, own_mocap_age_s=None, fused_estimate_age_s=None, in_control_mode=False)
     assert f.commands() == ["engage", "arm", "land", "land"]  # in its land mode: no more
     assert f.events()[-1] == (
-        "the autopilot left the companion control mode after the land command: it has the vehicle"
+        "the autopilot left the companion control mode: it has the vehicle"
     )
 
 
@@ -470,6 +470,61 @@ def test_a_vehicle_on_the_ground_or_disarmed_is_not_handed_to_its_land_mode():
     assert "land" not in f.commands()
 
 
+def both_lost(f: Flight, seconds: float, **changes) -> None:
+    """Own mocap and the autopilot's estimate stopped together, 0.2 s before this call."""
+    start = f.t
+    while f.t < start + seconds - 1e-9:
+        age = f.t - start + 0.2
+        f.run(DT, own_mocap_age_s=age, fused_estimate_age_s=age, **changes)
+
+
+def test_no_hand_back_while_the_autopilot_reports_the_vehicle_on_the_ground():
+    f = Flight()
+    fly_to_active(f)
+    both_lost(f, 1.5, landed_state_on_ground=True)
+    assert f.state.phase == Phase.ACTIVE and "land" not in f.commands()
+    both_lost(f, 1.0)  # in the air again: the hand-back follows
+    assert f.state.phase == Phase.HANDED_BACK
+
+
+def test_no_hand_back_of_a_disarmed_vehicle_while_landing():
+    f = Flight()
+    fly_to_active(f)
+    f.run(0.05, land_requested=True, land_reason="operator land")
+    both_lost(f, 1.5, armed=False)  # a disarm while landing is the expected end
+    assert f.state.phase == Phase.LANDING and "land" not in f.commands()
+
+
+def test_a_height_from_the_stopped_estimate_does_not_hold_off_the_hand_back():
+    """Mocap lost while lifting off: the estimate's last height reads below landed_height_m,
+    but only the autopilot's ON_GROUND tells the ground here."""
+    f = Flight()
+    take_off(f)
+    f.world.update(landed_state_on_ground=False, height_m=0.05)
+    both_lost(f, 1.0)
+    assert f.state.phase == Phase.HANDED_BACK and f.commands()[-1] == "land"
+
+
+def test_mocap_back_within_the_dwell_is_no_hand_back():
+    """Own mocap fresh again is still 'stale' for the hysteresis dwell; an autopilot estimate
+    slow to resume then is no reason to hand the vehicle back."""
+    f = Flight()
+    fly_to_active(f)
+    f.run(0.2, own_mocap_age_s=0.5)
+    f.run(P.fresh_again_after_s - 0.05, fused_estimate_age_s=None)
+    assert f.state.own_mocap_stale and f.state.phase == Phase.ACTIVE
+
+
+def test_a_land_timeout_with_the_vehicle_disarmed_sends_no_land():
+    f = Flight()
+    fly_to_active(f)
+    f.run(0.05, land_requested=True, land_reason="operator land")
+    f.world.update(height_m=0.6)
+    f.run(P.land_timeout_s - 0.05)
+    f.run(0.2, armed=False)  # disarmed in the air (a kill switch) as the landing times out
+    assert f.state.phase == Phase.HANDED_BACK and "land" not in f.commands()
+
+
 def test_an_estimate_too_slow_to_damp_on_refuses_the_take_off():
     """A LOCAL_POSITION_NED at 1 Hz (a NORMAL-mode link) is there, but too slow for the
     own-mocap fail-safe to damp on."""
@@ -477,7 +532,7 @@ def test_an_estimate_too_slow_to_damp_on_refuses_the_take_off():
     d = f.run(P.preflight_timeout_s + 0.1, fused_estimate_age_s=0.7)
     assert d.phase == Phase.REFUSED
     assert (
-        "the autopilot's fused estimate (LOCAL_POSITION_NED) is 0.7 s old, more than "
+        "the autopilot's fused estimate (LOCAL_POSITION_NED) is 0.70 s old, more than "
         "autopilot_velocity_stale_s 0.5 s: it must stream faster"
     ) in f.state.reason
 
@@ -489,10 +544,10 @@ def test_a_land_command_the_autopilot_rejects_is_said_once_and_retried():
     assert f.state.phase == Phase.HANDED_BACK and f.commands() == ["engage", "arm", "land"]
     f.run(3.0, own_mocap_age_s=None, last_command="land", last_command_accepted=False)
     assert f.commands() == ["engage", "arm", "land", "land", "land", "land"]
-    said = "the autopilot did not take the land command (rejected or no answer): retrying"
+    said = "the autopilot did not take the land command (rejected or no answer)"
     assert f.events().count(said) == 1
     f.run(0.1, own_mocap_age_s=None, armed=False)
-    assert f.events()[-1] == "the autopilot disarmed after the land command"
+    assert f.events()[-1] == "the autopilot disarmed: the hand-back ends"
 
 
 def test_own_mocap_never_stale_keeps_flying_with_the_autopilots_estimate_gone():

@@ -92,7 +92,7 @@ def test_a_follower_losing_its_mocap_is_landed_by_arducopters_land_mode(tmp_path
         kill_all(*pair)
         gate.close()
         sitl.stop()
-    assert "the autopilot left the companion control mode after the land command" in (
+    assert "the autopilot left the companion control mode: it has the vehicle" in (
         follower.output())
     assert_setpoints_sane(ticks(follower), MAX_TILT_RAD)
     samples = truth(sitl)

@@ -194,7 +194,7 @@ def test_mocap_dropouts_one_second_recovers_five_seconds_lands(tmp_path):
     assert all(v["position_enu_m"][2] < 0.3 for v in truth(sitl)[-1]["vehicles"])
 
 
-def test_own_mocap_lost_past_ekf2s_dead_reckoning_hands_the_vehicle_to_px4s_land(tmp_path):
+def test_own_mocap_lost_past_ekf2s_dead_reckoning_hands_the_vehicle_to_px4s_fail_safe(tmp_path):
     """A follower's mocap gone for longer: its blind landing damps on PX4's velocity until
     PX4 stops LOCAL_POSITION_NED (EKF2_NOAID_TOUT, 5 s); with nothing left to damp on, the
     companion stops its setpoints and commands Land, which PX4 refuses without a position, so
@@ -219,7 +219,7 @@ def test_own_mocap_lost_past_ekf2s_dead_reckoning_hands_the_vehicle_to_px4s_land
         sitl.stop()
     said = follower.output()
     assert "the autopilot did not take the land command (rejected or no answer)" in said
-    assert "the autopilot left the companion control mode after the land command" in said
+    assert "the autopilot left the companion control mode: it has the vehicle" in said
     recs = ticks(follower)
     assert_setpoints_sane(recs, MAX_TILT_RAD)
     # Blind, on PX4's velocity, before the hand-back (no setpoint after it).
