@@ -13,7 +13,6 @@ from pymavlink.dialects.v20 import common as mav
 
 from tests.companion_process.harness import (
     CompanionRun,
-    MocapGate,
     assert_setpoints_sane,
     assert_thesis_transport,
     events,
@@ -23,7 +22,12 @@ from tests.companion_process.harness import (
     ticks,
     truth,
 )
-from tests.companion_process.test_missions import LOAD_GOAL_XY_M, MAX_TILT_RAD, TARGET
+from tests.companion_process.test_missions import (
+    LOAD_GOAL_XY_M,
+    MAX_TILT_RAD,
+    TARGET,
+    active_pair_behind_a_gate,
+)
 from tests.netutil import unique_team
 from tests.sitl_process.conftest import start_sitl
 
@@ -70,28 +74,14 @@ def test_a_follower_losing_its_mocap_is_landed_by_arducopters_land_mode(tmp_path
     """ArduCopter stops LOCAL_POSITION_NED once ExternalNav is gone: with no velocity left to
     damp on, the follower's companion hands the vehicle to LAND, which descends at LAND_SPEED
     on its own altitude estimate; the leader lands in step with its half of the bar."""
-    sitl = start_sitl(tmp_path, scenario=SCENARIO)
-    team = unique_team("ardu-blind")
-    gate = MocapGate(sitl.natnet_port)
-    pair = [
-        start_companion(tmp_path, f"thesis-{role}-ardupilot.toml", api_port=sitl.api_base + k,
-                        natnet_port=port, team=team)
-        for k, (role, port) in enumerate((("leader", sitl.natnet_port), ("follower", gate.port)))
-    ]
-    leader, follower = pair
-    try:
-        for c in pair:
-            c.wait_for("takeoff → active", 40.0)
-        time.sleep(2.0)
+    with active_pair_behind_a_gate(
+        tmp_path, "ardu-blind", scenario=SCENARIO, flavour="-ardupilot"
+    ) as (sitl, gate, leader, follower):
         gate.drop(6.0)
         follower.wait_for("the autopilot's velocity estimate (LOCAL_POSITION_NED)", 4.0)
         leader.wait_for("teammate follower in handed_back, not flying: descending in step", 3.0)
         assert follower.wait_exit(40.0) == EXIT_HANDED_BACK, follower.output()
         assert leader.wait_exit(40.0) == 0, leader.output()
-    finally:
-        kill_all(*pair)
-        gate.close()
-        sitl.stop()
     assert "the autopilot left the companion control mode: it has the vehicle" in (
         follower.output())
     assert_setpoints_sane(ticks(follower), MAX_TILT_RAD)

@@ -10,6 +10,7 @@ log is readable; SIGTERM lands and closes the log; no setpoint is ever non-finit
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 import time
@@ -44,10 +45,11 @@ TARGET = (1.0, -0.5, 1.6)  # the leader's goal; the load's is then LOAD_GOAL_XY_
 LOAD_GOAL_XY_M = (1.0, 0.0)
 
 
-def fly_pair(tmp_path, sitl, team, *, follower_port=None, extra=(), leader_extra=()):
+def fly_pair(tmp_path, sitl, team, *, follower_port=None, extra=(), leader_extra=(), flavour=""):
+    """The thesis leader and follower companions (configs `thesis-<role><flavour>.toml`)."""
     leader = start_companion(
         tmp_path,
-        "thesis-leader.toml",
+        f"thesis-leader{flavour}.toml",
         api_port=sitl.api_base,
         natnet_port=sitl.natnet_port,
         team=team,
@@ -55,13 +57,33 @@ def fly_pair(tmp_path, sitl, team, *, follower_port=None, extra=(), leader_extra
     )
     follower = start_companion(
         tmp_path,
-        "thesis-follower.toml",
+        f"thesis-follower{flavour}.toml",
         api_port=sitl.api_base + 1,
         natnet_port=follower_port or sitl.natnet_port,
         team=team,
         extra=extra,
     )
     return leader, follower
+
+
+@contextlib.contextmanager
+def active_pair_behind_a_gate(tmp_path, name, *, scenario="thesis-experiment", flavour=""):
+    """The SITL and the thesis pair, 2 s into the active phase, the follower's NatNet through
+    a MocapGate: (sitl, gate, leader, follower); all stopped at the end."""
+    sitl = start_sitl(tmp_path, scenario=scenario)
+    gate = MocapGate(sitl.natnet_port)
+    leader, follower = fly_pair(
+        tmp_path, sitl, unique_team(name), follower_port=gate.port, flavour=flavour
+    )
+    try:
+        for c in (leader, follower):
+            c.wait_for("takeoff → active", 40.0)
+        time.sleep(2.0)
+        yield sitl, gate, leader, follower
+    finally:
+        kill_all(leader, follower)
+        gate.close()
+        sitl.stop()
 
 
 # The leader spinning the whole period reads its link and mocap on the loop's thread (one
@@ -156,14 +178,7 @@ def test_leader_killed_follower_descends_in_step_and_log_survives(tmp_path):
 
 
 def test_mocap_dropouts_one_second_recovers_five_seconds_lands(tmp_path):
-    sitl = start_sitl(tmp_path)
-    team = unique_team("dropout")
-    gate = MocapGate(sitl.natnet_port)
-    leader, follower = fly_pair(tmp_path, sitl, team, follower_port=gate.port)
-    try:
-        for c in (leader, follower):
-            c.wait_for("takeoff → active", 40.0)
-        time.sleep(2.0)
+    with active_pair_behind_a_gate(tmp_path, "dropout") as (sitl, gate, leader, follower):
         # A stream at half the rate (60 Hz) is a warning in flight, not a landing.
         gate.thin(2, 2.5)
         follower.wait_for("Hz in flight, outside 80-400 Hz: flying on", 3.0)
@@ -179,10 +194,6 @@ def test_mocap_dropouts_one_second_recovers_five_seconds_lands(tmp_path):
         leader.wait_for("teammate follower landing: descending in step", 5.0)
         assert follower.wait_exit(40.0) == 0, follower.output()
         assert leader.wait_exit(40.0) == 0, leader.output()
-    finally:
-        kill_all(leader, follower)
-        gate.close()
-        sitl.stop()
     recs = ticks(follower)
     assert_setpoints_sane(recs, MAX_TILT_RAD)
     assert any(r["velocity_source"] == "autopilot" for r in recs)
@@ -199,24 +210,13 @@ def test_own_mocap_lost_past_ekf2s_dead_reckoning_hands_the_vehicle_to_px4s_fail
     PX4 stops LOCAL_POSITION_NED (EKF2_NOAID_TOUT, 5 s); with nothing left to damp on, the
     companion stops its setpoints and commands Land, which PX4 refuses without a position, so
     its offboard-loss fail-safe takes the vehicle down; the leader lands in step."""
-    sitl = start_sitl(tmp_path)
-    team = unique_team("noaid")
-    gate = MocapGate(sitl.natnet_port)
-    leader, follower = fly_pair(tmp_path, sitl, team, follower_port=gate.port)
-    try:
-        for c in (leader, follower):
-            c.wait_for("takeoff → active", 40.0)
-        time.sleep(2.0)
+    with active_pair_behind_a_gate(tmp_path, "noaid") as (sitl, gate, leader, follower):
         gate.drop(9.0)
         follower.wait_for("own mocap stale for", 4.0)
         leader.wait_for("teammate follower landing: descending in step", 3.0)
         follower.wait_for("the autopilot's velocity estimate (LOCAL_POSITION_NED)", 6.0)
         assert follower.wait_exit(40.0) == 5, follower.output()
         assert leader.wait_exit(40.0) == 0, leader.output()
-    finally:
-        kill_all(leader, follower)
-        gate.close()
-        sitl.stop()
     said = follower.output()
     assert "the autopilot did not take the land command (rejected or no answer)" in said
     assert "the autopilot left the companion control mode: it has the vehicle" in said
