@@ -427,7 +427,9 @@ def _advance(
             events.append(f"fail-safe while landing: {failsafe}")
         # Our own height decides (the autopilot's land detector waits for low thrust, which
         # comes only in the disarming phase's idle setpoints); its ON_GROUND also counts.
-        on_ground = _on_ground(obs, params)
+        on_ground = obs.landed_state_on_ground or (
+            obs.height_m is not None and obs.height_m < params.landed_height_m
+        )
         if not on_ground:
             state = dataclasses.replace(state, landed_since_s=None)
         elif state.landed_since_s is None:
@@ -589,13 +591,6 @@ def _track_no_velocity(
     if lost == (state.no_velocity_since_s is not None):
         return state
     return dataclasses.replace(state, no_velocity_since_s=obs.now_s if lost else None)
-
-
-def _on_ground(obs: Observation, params: SupervisorParams) -> bool:
-    """The autopilot's ON_GROUND, or our height below `landed_height_m`."""
-    return obs.landed_state_on_ground or (
-        obs.height_m is not None and obs.height_m < params.landed_height_m
-    )
 
 
 def _hand_back_land(

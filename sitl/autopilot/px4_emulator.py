@@ -36,13 +36,11 @@ from sitl.autopilot.mav_enums import (
 from sitl.autopilot.mavlink_endpoint import (
     LINK_API,
     LINK_GCS,
-    Outgoing,
     int_param,
     message_name,
 )
 from sitl.autopilot.ned import Quat, Vec3
 from sitl.autopilot.px4_estimator import (
-    InertialSample,
     VisionRejectedError,
     check_odometry_type,
     in_fusion_window,
@@ -144,16 +142,21 @@ class Px4Emulator(EmulatedAutopilot):
         self.hover_thrust = params["MPC_THR_HOVER"]  # the outer loop's, estimated in flight
         self._outer_command: Command | None = None
         self._ping_seq = 0
+        self._apply_params()
         self._handlers.update({
             "SET_POSITION_TARGET_LOCAL_NED": self._on_set_position_target,
             "PING": self._on_ping,
         })
 
-    def update(self, now_s: float, sensors: InertialSample, on_ground: bool) -> list[Outgoing]:
-        # EKF2_NOAID_TOUT (µs): how long EKF2 dead-reckons without aiding before it declares
-        # the horizontal position invalid (and LOCAL_POSITION_NED stops).
+    def _apply_params(self) -> None:
+        """Parameters the emulation reads outside the parameter table: EKF2_NOAID_TOUT (µs),
+        how long EKF2 dead-reckons without aiding before the horizontal position is invalid
+        (and LOCAL_POSITION_NED stops)."""
         self.estimator.aid_timeout_s = self.params["EKF2_NOAID_TOUT"] * 1e-6
-        return super().update(now_s, sensors, on_ground)
+
+    def _on_param_set(self, m: Any, link: int) -> None:
+        super()._on_param_set(m, link)
+        self._apply_params()
 
     # ---- Commander's timers ---------------------------------------------------------------------
 
@@ -331,8 +334,7 @@ class Px4Emulator(EmulatedAutopilot):
                 mav.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available"
             )
             return MAV_RESULT_TEMPORARILY_REJECTED
-        needs_position = target.needs_position or target is Mode.AUTO_LAND
-        if needs_position and not self.estimator.position_valid(self._now_s):
+        if target.needs_position_when_commanded and not self.estimator.position_valid(self._now_s):
             self._statustext(
                 mav.MAV_SEVERITY_CRITICAL,
                 f"Switching to {target.name} denied: no position estimate",

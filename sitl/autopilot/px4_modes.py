@@ -49,6 +49,13 @@ class Mode(enum.Enum):
         """Modes PX4 refuses (and fails out of) without a valid local position estimate."""
         return self in (Mode.POSCTL, Mode.AUTO_LOITER, Mode.AUTO_RTL)
 
+    @property
+    def needs_position_when_commanded(self) -> bool:
+        """Modes a command cannot enter without a valid local position: those above, and Land
+        (its relaxed local position). Land is still where the fail-safes fall back to without
+        one: the emulation's Descend."""
+        return self.needs_position or self is Mode.AUTO_LAND
+
     def base_mode(self, armed: bool) -> int:
         """HEARTBEAT base_mode: 81/209 manual-like, 29/157 AUTO.*, 17/145 OFFBOARD."""
         flags = CUSTOM_MODE_ENABLED

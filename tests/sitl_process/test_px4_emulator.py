@@ -125,6 +125,11 @@ def test_local_position_ned_only_while_the_position_is_valid() -> None:
     assert rig.ap._build("LOCAL_POSITION_NED") is None
     rig.vision()
     assert rig.ap._build("LOCAL_POSITION_NED") is not None
+    # Set over MAVLink, EKF2_NOAID_TOUT takes effect at once.
+    rig.send(mav.MAVLink_param_set_message(1, 1, b"EKF2_NOAID_TOUT", encode_int32(500_000),
+                                           mav.MAV_PARAM_TYPE_INT32))
+    rig.advance(0.6)
+    assert rig.ap._build("LOCAL_POSITION_NED") is None
 
 
 @pytest.mark.parametrize("estimator_type, fused", [(0, True), (2, True), (3, True), (6, False),
