@@ -34,6 +34,7 @@ import natnet
 from coop_fc.adapters.natnet_parse import CachedBuffer, CachedVersion
 from coop_fc.adapters.receive_thread import ReceiveThread
 from coop_fc.core.quat import Quat
+from coop_fc.core.records import record
 from coop_fc.core.vec import Vec3
 
 UpAxis = Literal["y", "z"]
@@ -323,6 +324,7 @@ class NatNetSource:
                 latency_s = latency / clock_hz
         # Samples are built outside the lock, so the control loop never waits on the parsing.
         samples = []
+        frame_number = frame.prefix.frame_number
         for rb in frame.rigid_bodies:
             name = self._names.get(rb.id_num)
             if name is None or name not in self._stamps:
@@ -330,11 +332,18 @@ class NatNetSource:
             if rb.tracking_valid is False:
                 continue  # an untracked body is a missing sample, never a zero pose
             position, q = to_enu(rb.pos, rb.rot, self.up_axis)
-            samples.append(
-                MocapSample(
-                    name, position, q, frame.prefix.frame_number, now, latency, True, latency_s
-                )
-            )
+            # `record`: the frame → setpoint path, where the frozen __init__'s per-field
+            # __setattr__ would cost more than the conversion.
+            samples.append(record(MocapSample, {
+                "body": name,
+                "position_enu_m": position,
+                "q_enu_flu": q,
+                "frame_number": frame_number,
+                "received_s": now,
+                "server_latency_ticks": latency,
+                "tracking_valid": True,
+                "server_latency_s": latency_s,
+            }))
         with self._lock:
             self.frames_received += 1
             for sample in samples:

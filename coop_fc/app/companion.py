@@ -4,7 +4,7 @@ Ports (constructor): the autopilot link, the mocap source, the team bus, the fli
 clock. `run(stop)` connects and checks, then ticks at `control.rate_hz` on the monotonic clock:
 
     read ports → supervisor.step → agent_controller.step → final_guard → SET_ATTITUDE_TARGET
-              → mocap forwarding → state / status publishing → log records
+              → team messages read → mocap forwarding → state / status publishing → log records
 
 The controller is `coop_fc.core.agent_controller.step`, the tick every part shares. The
 supervisor's fail-safes reach it only through its inputs and params: a stale neighbour's body is
@@ -455,7 +455,13 @@ class Companion:
             self._timesync_event(tel)
         self._update_velocity(own)
         bodies, neighbour_ages = self._neighbours(now)
-        self._poll_team(now, own)
+        # The team's messages come at `team.state_rate_hz` and commands seldom. On the ground
+        # the checks before take-off read them first; in flight they are read after the
+        # setpoint is out (the next tick takes them, ≤ one period later), off the mocap frame
+        # → setpoint path.
+        flying = st.supervisor.phase in supervisor.AIRBORNE
+        if not flying:
+            self._poll_team(now, own)
         obs = self._observation(now, tel, own, neighbour_ages)
         st.supervisor, decision = supervisor.step(st.supervisor, obs, self.cfg.supervisor)
         st.last_observation = obs
@@ -487,6 +493,8 @@ class Companion:
                     guarded[0], guarded[1], int(now * 1000.0) & 0xFFFFFFFF
                 )
                 sent = True
+        if flying:
+            self._poll_team(now, own)
         if decision.phase not in _NOT_FED:  # a refused vehicle gets nothing from us
             self._forward_mocap(now, own)
         self._publish_state(now, decision, velocity, out)
