@@ -895,6 +895,7 @@ class Companion:
             "timesync_offset_ns": tel.timesync_offset_ns,
             "timesync_rtt_ns": tel.timesync_rtt_ns,
             "timesync_converged": tel.timesync_converged,
+            "fused_estimate_age_s": obs.fused_estimate_age_s,
         })
         self._tick_ch.write(_us(now), rec)
 

@@ -57,6 +57,10 @@ class TickRecord:
     """Round trip of the TIMESYNC sample the offset comes from, ns."""
     timesync_converged: bool
     """Forwarded mocap is stamped in the autopilot's clock (else in the companion's)."""
+    fused_estimate_age_s: float | None = None
+    """Age of the autopilot's latest LOCAL_POSITION_NED at this tick, s (None: none yet). With
+    own mocap stale, past `supervisor.autopilot_velocity_stale_s` it hands the vehicle back
+    (the field came in log schema 2; records of older logs read None)."""
 
 
 @dataclasses.dataclass(frozen=True)

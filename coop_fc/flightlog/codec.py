@@ -341,8 +341,12 @@ def _union_decoder(arms: list[Any], optional: bool) -> Decoder:
 
 def _dataclass_decoder(cls: type) -> Decoder:
     hints = _hints(cls)
-    fields = [(f.name, decoder(hints[f.name])) for f in dataclasses.fields(cls) if f.init]
+    init_fields = [f for f in dataclasses.fields(cls) if f.init]
+    fields = [(f.name, decoder(hints[f.name])) for f in init_fields]
     names = {name for name, _ in fields}
+    # A field added to a record type later has a default: a record of an older log, written
+    # without it, decodes with that default.
+    defaults = {f.name: f.default for f in init_fields if f.default is not dataclasses.MISSING}
     label = cls.__qualname__
     make = _record_maker(cls)
 
@@ -352,15 +356,28 @@ def _dataclass_decoder(cls: type) -> Decoder:
         try:
             kwargs = {name: dec(d[name]) for name, dec in fields}
         except KeyError as e:
-            raise CodecError(f"{label}: missing field {e.args[0]!r}") from None
+            missing = [name for name, _ in fields if name not in d and name not in defaults]
+            if missing or not defaults:
+                raise CodecError(f"{label}: missing field {(missing or e.args)[0]!r}") from None
+            try:
+                kwargs = {n: dec(d[n]) if n in d else defaults[n] for n, dec in fields}
+            except CodecError as e:
+                raise CodecError(f"{label}: {e}") from None
+            _no_unknown_fields(label, d, names)
+            return make(kwargs)
         except CodecError as e:
             raise CodecError(f"{label}: {e}") from None
         if len(d) != len(kwargs):
-            extra = sorted(set(d) - names)
-            raise CodecError(f"{label}: unknown field(s) {', '.join(extra)}")
+            _no_unknown_fields(label, d, names)
         return make(kwargs)
 
     return dec_dataclass
+
+
+def _no_unknown_fields(label: str, d: dict[str, Any], names: set[str]) -> None:
+    extra = sorted(set(d) - names)
+    if extra:
+        raise CodecError(f"{label}: unknown field(s) {', '.join(extra)}")
 
 
 def _record_maker(cls: type) -> Callable[[dict[str, Any]], Any]:

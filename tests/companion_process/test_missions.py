@@ -224,6 +224,12 @@ def test_own_mocap_lost_past_ekf2s_dead_reckoning_hands_the_vehicle_to_px4s_fail
     assert_setpoints_sane(recs, MAX_TILT_RAD)
     # Blind, on PX4's velocity, before the hand-back (no setpoint after it).
     assert any(r["velocity_source"] == "autopilot" and r["phase"] == "landing" for r in recs)
+    # The age of PX4's estimate that decided it, in every tick's record: fresh while flying
+    # (dead-reckoned after the loss), past autopilot_velocity_stale_s (0.5 s) for the confirm
+    # time (0.3 s) at the hand-back.
+    back = next(k for k, r in enumerate(recs) if r["phase"] == "handed_back")
+    assert all(r["fused_estimate_age_s"] < 0.5 for r in recs[:back] if r["phase"] == "active")
+    assert recs[back]["fused_estimate_age_s"] >= 0.8
     samples = truth(sitl)
     landing = next(k for k, s in enumerate(samples) if s["modes"][1] == "AUTO_LAND")
     assert samples[landing]["vehicles"][1]["position_enu_m"][2] > 0.3  # handed back in the air

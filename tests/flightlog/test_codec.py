@@ -120,6 +120,20 @@ def test_decode_errors_name_the_field():
         codec.from_jsonable(Inputs, short)
 
 
+def test_a_record_of_an_older_log_without_a_field_added_since_takes_its_default():
+    older = json.loads(codec.encode(dataclasses.replace(sample(1.0, None), flavour="ardupilot")))
+    del older["flavour"]
+    assert codec.from_jsonable(Inputs, older) == sample(1.0, None)  # flavour "px4"
+    del older["armed"]  # a field without a default is still required
+    with pytest.raises(codec.CodecError, match="Inputs: missing field 'armed'"):
+        codec.from_jsonable(Inputs, older)
+    extra = json.loads(codec.encode(sample(1.0, None)))
+    del extra["flavour"]
+    extra["bogus"] = 1
+    with pytest.raises(codec.CodecError, match=re.escape("Inputs: unknown field(s) bogus")):
+        codec.from_jsonable(Inputs, extra)
+
+
 def test_a_float_field_takes_numbers_and_the_written_non_finite_spellings_only():
     @dataclasses.dataclass(frozen=True)
     class Gain:

@@ -49,7 +49,7 @@ def test_header_config_and_exact_records(tmp_path):
     log = open_log(path)
     assert not log.truncated
     assert log.vehicle_id == "uav2" and log.role == "companion"
-    assert log.header["git_revision"] == "abc123" and log.header["schema_version"] == "1"
+    assert log.header["git_revision"] == "abc123" and log.header["schema_version"] == "2"
     assert log.config == {"gains": {"k_v": 1.25}}
     assert log.channels["/sample"].count == 300 and log.channels[TOPIC_MAVLINK].count == 30
     assert log.writer_stats is not None and log.writer_stats["messages"] == "330"
