@@ -4,7 +4,10 @@ Ports (constructor): the autopilot link, the mocap source, the team bus, the fli
 clock. `run(stop)` connects and checks, then ticks at `control.rate_hz` on the monotonic clock:
 
     read ports → supervisor.step → agent_controller.step → final_guard → SET_ATTITUDE_TARGET
-              → team messages read → mocap forwarding → state / status publishing → log records
+              → mocap forwarding → state / status publishing → log records
+
+The team's messages (teammates' states, leader commands) are read with the ports on the ground
+and, in flight, right after SET_ATTITUDE_TARGET (the next tick takes them).
 
 The controller is `coop_fc.core.agent_controller.step`, the tick every part shares. The
 supervisor's fail-safes reach it only through its inputs and params: a stale neighbour's body is

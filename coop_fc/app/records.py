@@ -50,7 +50,8 @@ class TickRecord:
     thrust: float
     """Normalised collective thrust 0..1 of that setpoint."""
     compute_us: float
-    """Time spent in this tick before the send, µs."""
+    """Time spent in this tick before the send, µs (on the ground it includes reading the
+    team's messages; in flight they are read after the send)."""
     timesync_offset_ns: int | None
     """TIMESYNC estimate: autopilot clock − companion monotonic clock, ns (None: no reply yet)."""
     timesync_rtt_ns: int | None
