@@ -105,6 +105,7 @@ class MavsdkLink:
         self._texts: list[str] = []
         self._mavsdk: Any = None
         self._plugins: dict[str, Any] = {}
+        self._param_is_int: dict[str, bool] = {}  # name → its type, as `read_param` found it
 
     def connect(self, timeout_s: float) -> AutopilotIdentity:
         t0 = time.monotonic()
@@ -229,25 +230,38 @@ class MavsdkLink:
             raise
 
     def read_param(self, name: str) -> float:
+        """The parameter's value; its type (float or integer, which MAVSDK's reads ask for) is
+        kept for `set_param`."""
         param = self._plugin("param")
         try:
-            return float(param.get_param_float(name))
+            value = float(param.get_param_float(name))
         except ParamError:
             pass
+        else:
+            self._param_is_int[name] = False
+            return value
         try:
-            return float(param.get_param_int(name))
+            value = float(param.get_param_int(name))
         except ParamError as e:
             raise LinkError(f"autopilot did not answer a read of parameter {name}: {e}") from None
+        self._param_is_int[name] = True
+        return value
 
     def set_param(self, name: str, value: float) -> float:
+        """Write `name` as the type it was read as (read first if it was not). A PARAM_SET of
+        the other type is refused by PX4 ("[pm] param types mismatch", no answer, so MAVSDK
+        waits out its retries), and older PX4 releases copied its four bytes into the
+        parameter."""
+        if name not in self._param_is_int:
+            self.read_param(name)
         param = self._plugin("param")
         try:
-            param.set_param_float(name, float(value))
-        except ParamError:
-            try:
+            if self._param_is_int[name]:
                 param.set_param_int(name, round(value))
-            except ParamError as e:
-                raise LinkError(f"autopilot refused parameter {name} = {value}: {e}") from None
+            else:
+                param.set_param_float(name, float(value))
+        except ParamError as e:
+            raise LinkError(f"autopilot refused parameter {name} = {value}: {e}") from None
         return self.read_param(name)
 
     # -- internals -------------------------------------------------------------------------------

@@ -27,7 +27,7 @@ from sitl.autopilot.mav_enums import MAV_RESULT_ACCEPTED, MAV_RESULT_FAILED
 from sitl.autopilot.mavlink_endpoint import Outgoing, int_param, message_name
 from sitl.autopilot.ned import Vec3
 from sitl.autopilot.px4_estimator import Estimator, InertialSample
-from sitl.autopilot.px4_params import ParamError, ParamTable
+from sitl.autopilot.px4_params import ParamError, ParamTable, ParamTypeMismatchError
 from sitl.autopilot.px4_streams import StreamSchedule
 
 SENSORS = (
@@ -273,11 +273,15 @@ class EmulatedAutopilot(ABC):
             self._out.append((self.params.value_message(name), link))
 
     def _on_param_set(self, m: Any, link: int) -> None:
-        """The value after the set goes to every link, also when the set was refused."""
+        """The value after the set goes to every link, also when the set was refused (but for
+        PX4's type mismatch, which is only said)."""
         if not self._targets_me(m) or m.param_id not in self.params.names:
             return
         try:
             self.params.set_from_wire(m.param_id, m.param_value, m.param_type)
+        except ParamTypeMismatchError as e:  # PX4: said (as info), nothing written, no PARAM_VALUE
+            self._statustext(mav.MAV_SEVERITY_INFO, str(e)[:50])
+            return
         except ParamError as e:
             self._statustext(mav.MAV_SEVERITY_ERROR, f"{self.PARAM_REJECTED_TEXT}: {e}"[:50])
         self._out.append((self.params.value_message(m.param_id), None))

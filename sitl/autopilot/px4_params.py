@@ -68,6 +68,12 @@ class ParamError(ValueError):
     """A parameter name or value the table does not accept."""
 
 
+class ParamTypeMismatchError(ParamError):
+    """A PX4 PARAM_SET whose param_type is not the parameter's own (INT32 for an integer,
+    REAL32 for a float): PX4 says "[pm] param types mismatch param: NAME", writes nothing and
+    answers no PARAM_VALUE (mavlink_parameters.cpp)."""
+
+
 class ParamTable:
     """Current values in index order (sorted by name, as PX4's param list is).
 
@@ -132,10 +138,16 @@ class ParamTable:
         return param_id if param_id in self._values else None
 
     def set_from_wire(self, name: str, wire_value: float, param_type: int) -> float:
-        """PARAM_SET's value decoded per the table's encoding, then `set` (ParamError if bad)."""
+        """PARAM_SET's value decoded per the table's encoding, then `set` (ParamError if bad;
+        ParamTypeMismatchError, on PX4's table, for a param_type that is not the parameter's)."""
         value = wire_value
-        if self.bytewise and param_type == MAV_PARAM_TYPE_INT32:
-            value = float(decode_int32(wire_value))
+        if self.bytewise:
+            spec = self._specs.get(name)
+            own_type = MAV_PARAM_TYPE_INT32 if spec and spec.is_int else MAV_PARAM_TYPE_REAL32
+            if spec is not None and param_type != own_type:
+                raise ParamTypeMismatchError(f"[pm] param types mismatch param: {name}")
+            if param_type == MAV_PARAM_TYPE_INT32:
+                value = float(decode_int32(wire_value))
         return self.set(name, value)
 
 

@@ -6,6 +6,7 @@ import math
 import time
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink2
 
 from coop_fc.adapters.autopilot import Px4, check_vehicle_type, land
 from coop_fc.adapters.mavsdk_link import MavsdkLink
@@ -142,3 +143,29 @@ def test_identity_comes_from_the_probe_with_the_heartbeats_vehicle_type():
         ap.close()
     assert identity.vehicle_type == 0
     assert check_vehicle_type(Px4(), identity.vehicle_type)  # the companion refuses it
+
+
+def test_a_parameter_is_written_as_the_type_it_was_read_as(pair, capfd):
+    """An integer parameter goes out as one INT32 PARAM_SET and a float one as REAL32: no write
+    of the other type first, which MAVSDK refuses with "Wrong type in param set" on the
+    terminal (PX4's COM_OBL_RC_ACT is an int32, COM_OF_LOSS_T a float)."""
+    link, ap = pair
+    ap.serve_params({"COM_OBL_RC_ACT": (0, mavlink2.MAV_PARAM_TYPE_INT32), "COM_OF_LOSS_T": 1.0})
+    assert link.read_param("COM_OBL_RC_ACT") == 0.0
+    assert link.read_param("COM_OF_LOSS_T") == 1.0
+    capfd.readouterr()
+    sets_before = len(ap.of_type("PARAM_SET"))
+    assert link.set_param("COM_OBL_RC_ACT", 4) == 4.0
+    assert link.set_param("COM_OF_LOSS_T", 0.5) == 0.5
+    sets = ap.of_type("PARAM_SET")[sets_before:]
+    assert [(_param_name(m), m.param_type) for m in sets] == [
+        ("COM_OBL_RC_ACT", mavlink2.MAV_PARAM_TYPE_INT32),
+        ("COM_OF_LOSS_T", mavlink2.MAV_PARAM_TYPE_REAL32),
+    ]
+    said = capfd.readouterr()
+    assert "type" not in (said.out + said.err).lower(), said
+
+
+def _param_name(msg) -> str:  # type: ignore[no-untyped-def]
+    raw = msg.param_id
+    return (raw.decode() if isinstance(raw, bytes) else raw).rstrip("\x00")
