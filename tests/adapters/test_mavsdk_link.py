@@ -169,3 +169,28 @@ def test_a_parameter_is_written_as_the_type_it_was_read_as(pair, capfd):
 def _param_name(msg) -> str:  # type: ignore[no-untyped-def]
     raw = msg.param_id
     return (raw.decode() if isinstance(raw, bytes) else raw).rstrip("\x00")
+
+
+def test_mavsdk_stops_re_sending_the_last_setpoint_once_the_heartbeat_leaves_offboard(pair):
+    """After a hand-back on a mode change (a pilot's, or the autopilot's own land), the
+    companion sends no more setpoints, and MAVSDK ends its 20 Hz re-sending of the last one at
+    the first heartbeat outside OFFBOARD (once the stream has run 3 s: MAVSDK ignores the
+    heartbeats of its first 3 s, which may predate the switch to OFFBOARD); a later switch
+    back to OFFBOARD does not fly it."""
+    link, ap = pair
+    offboard, position = 6 << 16, 3 << 16  # PX4 main modes OFFBOARD and POSCTL
+    ap.custom_mode = offboard
+    try:
+        link.send_attitude_target(quat.IDENTITY, 0.5, 0)
+        time.sleep(3.2)  # a flight: heartbeats (5 Hz here) in OFFBOARD, MAVSDK re-sending
+        before = len(ap.of_type("SET_ATTITUDE_TARGET"))
+        time.sleep(0.3)
+        assert len(ap.of_type("SET_ATTITUDE_TARGET")) >= before + 4  # 20 Hz
+        ap.custom_mode = position
+        time.sleep(0.6)  # the next heartbeats show the pilot's mode
+        streamed = len(ap.of_type("SET_ATTITUDE_TARGET"))
+        ap.custom_mode = offboard
+        time.sleep(0.6)
+        assert len(ap.of_type("SET_ATTITUDE_TARGET")) == streamed  # ended, and stays ended
+    finally:
+        ap.custom_mode = 0
