@@ -248,10 +248,9 @@ class MavsdkLink:
         return value
 
     def set_param(self, name: str, value: float) -> float:
-        """Write `name` as the type it was read as (read first if it was not). A PARAM_SET of
-        the other type is refused by PX4 ("[pm] param types mismatch", no answer, so MAVSDK
-        waits out its retries), and older PX4 releases copied its four bytes into the
-        parameter."""
+        """Write `name` as the type it was read as (read first if it was not). PX4 drops a
+        PARAM_SET of the other type with no answer (so MAVSDK waits out its retries), and old
+        PX4 releases copied its four bytes into the parameter."""
         if name not in self._param_is_int:
             self.read_param(name)
         param = self._plugin("param")

@@ -15,6 +15,7 @@ import dataclasses
 
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
+from coop_fc.flightlog.codec import since_schema
 
 TOPIC_TICK = "companion/tick"
 TOPIC_COMMAND = "companion/command"
@@ -58,10 +59,10 @@ class TickRecord:
     """Round trip of the TIMESYNC sample the offset comes from, ns."""
     timesync_converged: bool
     """Forwarded mocap is stamped in the autopilot's clock (else in the companion's)."""
-    fused_estimate_age_s: float | None = None
+    fused_estimate_age_s: float | None = since_schema(2, None)
     """Age of the autopilot's latest LOCAL_POSITION_NED at this tick, s (None: none yet). With
     own mocap stale, past `supervisor.autopilot_velocity_stale_s` it hands the vehicle back
-    (the field came in log schema 2; records of older logs read None)."""
+    (records of older logs read None)."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -339,14 +339,24 @@ def _union_decoder(arms: list[Any], optional: bool) -> Decoder:
     return dec_union
 
 
+SINCE_SCHEMA = "coop_fc_since_schema"
+
+
+def since_schema(version: int, default: Any) -> Any:
+    """A record field added in log schema `version`, with the `default` its records in older
+    logs decode with (an immutable value: no factory)."""
+    return dataclasses.field(default=default, metadata={SINCE_SCHEMA: version})
+
+
 def _dataclass_decoder(cls: type) -> Decoder:
     hints = _hints(cls)
     init_fields = [f for f in dataclasses.fields(cls) if f.init]
     fields = [(f.name, decoder(hints[f.name])) for f in init_fields]
     names = {name for name, _ in fields}
-    # A field added to a record type later has a default: a record of an older log, written
-    # without it, decodes with that default.
-    defaults = {f.name: f.default for f in init_fields if f.default is not dataclasses.MISSING}
+    # A field added to a record type after its first schema is marked `since_schema(n)`: a
+    # record of an older log, written without it, decodes with its default. Any other field
+    # missing is an error.
+    defaults = {f.name: f.default for f in init_fields if SINCE_SCHEMA in f.metadata}
     label = cls.__qualname__
     make = _record_maker(cls)
 

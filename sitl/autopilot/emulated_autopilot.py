@@ -274,13 +274,12 @@ class EmulatedAutopilot(ABC):
 
     def _on_param_set(self, m: Any, link: int) -> None:
         """The value after the set goes to every link, also when the set was refused (but for
-        PX4's type mismatch, which is only said)."""
+        PX4's type mismatch, which gets no answer)."""
         if not self._targets_me(m) or m.param_id not in self.params.names:
             return
         try:
             self.params.set_from_wire(m.param_id, m.param_value, m.param_type)
-        except ParamTypeMismatchError as e:  # PX4: said (as info), nothing written, no PARAM_VALUE
-            self._statustext(mav.MAV_SEVERITY_INFO, str(e)[:50])
+        except ParamTypeMismatchError:  # PX4: nothing written, nothing answered
             return
         except ParamError as e:
             self._statustext(mav.MAV_SEVERITY_ERROR, f"{self.PARAM_REJECTED_TEXT}: {e}"[:50])

@@ -70,8 +70,9 @@ class ParamError(ValueError):
 
 class ParamTypeMismatchError(ParamError):
     """A PX4 PARAM_SET whose param_type is not the parameter's own (INT32 for an integer,
-    REAL32 for a float): PX4 says "[pm] param types mismatch param: NAME", writes nothing and
-    answers no PARAM_VALUE (mavlink_parameters.cpp)."""
+    REAL32 for a float): PX4 writes nothing and answers nothing, saying "param types mismatch
+    param: NAME" on its own console only (mavlink_parameters.cpp; releases before sent it as a
+    "[pm] …" STATUSTEXT)."""
 
 
 class ParamTable:
@@ -145,7 +146,7 @@ class ParamTable:
             spec = self._specs.get(name)
             own_type = MAV_PARAM_TYPE_INT32 if spec and spec.is_int else MAV_PARAM_TYPE_REAL32
             if spec is not None and param_type != own_type:
-                raise ParamTypeMismatchError(f"[pm] param types mismatch param: {name}")
+                raise ParamTypeMismatchError(f"param types mismatch param: {name}")
             if param_type == MAV_PARAM_TYPE_INT32:
                 value = float(decode_int32(wire_value))
         return self.set(name, value)

@@ -13,7 +13,7 @@ import socket
 import struct
 import threading
 import time
-from collections.abc import Collection, Iterator
+from collections.abc import Callable, Collection, Iterator
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -66,10 +66,16 @@ class FakeAutopilot:
     def of_type(self, mtype: str) -> list[mavlink2.MAVLink_message]:
         return [m for m in list(self.received) if m.get_type() == mtype]
 
-    def wait_for(self, mtype: str, timeout_s: float = 2.0) -> mavlink2.MAVLink_message:
+    def wait_for(
+        self,
+        mtype: str,
+        timeout_s: float = 2.0,
+        where: Callable[[mavlink2.MAVLink_message], bool] = lambda m: True,
+    ) -> mavlink2.MAVLink_message:
+        """The latest message of `mtype` (that `where` accepts), waiting up to `timeout_s`."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            found = self.of_type(mtype)
+            found = [m for m in self.of_type(mtype) if where(m)]
             if found:
                 return found[-1]
             time.sleep(0.01)

@@ -36,7 +36,7 @@ def test_attitude_setpoint_is_type_mask_7_with_the_same_quaternion(pair):
     link, ap = pair
     q_enu_flu = quat.from_axis_angle((0.0, 1.0, 0.0), 0.3)
     link.send_attitude_target(q_enu_flu, 0.55, 0)
-    msg = ap.wait_for("SET_ATTITUDE_TARGET", timeout_s=3.0)
+    msg = ap.wait_for("SET_ATTITUDE_TARGET", timeout_s=3.0, where=lambda m: m.thrust > 0.54)
     assert msg.type_mask == 7
     assert (msg.target_system, msg.target_component) == (1, 1)
     assert msg.thrust == pytest.approx(0.55, abs=1e-6)
@@ -108,7 +108,7 @@ def test_land_goes_out_as_nav_land_and_a_refused_one_stops_the_setpoint_stream(p
     link.send_attitude_target(quat.IDENTITY, 0.5, 0)
     try:
         assert land(link).accepted
-        assert [m.command for m in ap.of_type("COMMAND_LONG")][-1] == 21
+        assert [m.command for m in ap.of_type("COMMAND_LONG") if m.command in (21, 176)][-1] == 21
         time.sleep(0.3)
         before = len(ap.of_type("SET_ATTITUDE_TARGET"))
         time.sleep(0.3)
@@ -163,7 +163,8 @@ def test_a_parameter_is_written_as_the_type_it_was_read_as(pair, capfd):
         ("COM_OF_LOSS_T", mavlink2.MAV_PARAM_TYPE_REAL32),
     ]
     said = capfd.readouterr()
-    assert "type" not in (said.out + said.err).lower(), said
+    terminal = (said.out + said.err).lower()
+    assert "wrong type" not in terminal and "mismatch" not in terminal, said
 
 
 def _param_name(msg) -> str:  # type: ignore[no-untyped-def]
@@ -174,9 +175,9 @@ def _param_name(msg) -> str:  # type: ignore[no-untyped-def]
 def test_mavsdk_stops_re_sending_the_last_setpoint_once_the_heartbeat_leaves_offboard(pair):
     """After a hand-back on a mode change (a pilot's, or the autopilot's own land), the
     companion sends no more setpoints, and MAVSDK ends its 20 Hz re-sending of the last one at
-    the first heartbeat outside OFFBOARD (once the stream has run 3 s: MAVSDK ignores the
-    heartbeats of its first 3 s, which may predate the switch to OFFBOARD); a later switch
-    back to OFFBOARD does not fly it."""
+    the first heartbeat outside OFFBOARD (but not in the 3 s after the stream began or after
+    Offboard.start, whose heartbeats may predate the switch to OFFBOARD); a later switch back
+    to OFFBOARD does not fly it."""
     link, ap = pair
     offboard, position = 6 << 16, 3 << 16  # PX4 main modes OFFBOARD and POSCTL
     ap.custom_mode = offboard

@@ -120,18 +120,23 @@ def test_decode_errors_name_the_field():
         codec.from_jsonable(Inputs, short)
 
 
+@dataclasses.dataclass(frozen=True)
+class Sample:
+    t_s: float
+    mode: str = "px4"
+    age_s: float | None = codec.since_schema(2, None)
+
+
 def test_a_record_of_an_older_log_without_a_field_added_since_takes_its_default():
-    older = json.loads(codec.encode(dataclasses.replace(sample(1.0, None), flavour="ardupilot")))
-    del older["flavour"]
-    assert codec.from_jsonable(Inputs, older) == sample(1.0, None)  # flavour "px4"
-    del older["armed"]  # a field without a default is still required
-    with pytest.raises(codec.CodecError, match="Inputs: missing field 'armed'"):
-        codec.from_jsonable(Inputs, older)
-    extra = json.loads(codec.encode(sample(1.0, None)))
-    del extra["flavour"]
-    extra["bogus"] = 1
-    with pytest.raises(codec.CodecError, match=re.escape("Inputs: unknown field(s) bogus")):
-        codec.from_jsonable(Inputs, extra)
+    older = {"t_s": 1.0, "mode": "ardupilot"}  # as schema 1 wrote it
+    assert codec.from_jsonable(Sample, older) == Sample(1.0, "ardupilot", None)
+    # Only a field marked since_schema may be absent; a plain default is still required.
+    with pytest.raises(codec.CodecError, match="Sample: missing field 'mode'"):
+        codec.from_jsonable(Sample, {"t_s": 1.0})
+    with pytest.raises(codec.CodecError, match="Sample: missing field 't_s'"):
+        codec.from_jsonable(Sample, {"mode": "px4"})
+    with pytest.raises(codec.CodecError, match=re.escape("Sample: unknown field(s) bogus")):
+        codec.from_jsonable(Sample, {"t_s": 1.0, "mode": "px4", "bogus": 1})
 
 
 def test_a_float_field_takes_numbers_and_the_written_non_finite_spellings_only():

@@ -9,11 +9,13 @@ import math
 import struct
 import threading
 import time
+import typing
 
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from coop_fc.app.records import TOPIC_TICK, TickRecord
 from coop_fc.flightlog.reader import LogFormatError, open_log
 from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
 from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError, TimeAnchor
@@ -41,6 +43,24 @@ def write_log(path, n=300, config=None):
             if i % 10 == 0:
                 mav.write(5_000_000 + 10_000 * i, MavlinkFrame("tx", bytes([0xFD, i % 256])))
     return header
+
+
+def test_a_schema_1_companion_tick_reads_with_the_field_added_since(tmp_path):
+    """A companion/tick record as schema 1 wrote it (no fused_estimate_age_s) decodes as
+    today's TickRecord, the field None."""
+    hints = typing.get_type_hints(TickRecord)
+    fields = [(name, hint) for name, hint in hints.items() if name != "fused_estimate_age_s"]
+    schema_1 = dataclasses.make_dataclass("TickRecord", fields, frozen=True)
+    today = TickRecord(
+        "active", "fly", "mission", "ok", "", (0.0, 0.0, 1.5), 0.004, None, "mocap", 0.2, True,
+        6 << 16, (0.0, 0.0, 0.0), True, (1.0, 0.0, 0.0, 0.0), 0.5, 31.0, None, None, False, 0.02,
+    )
+    with LogWriter(tmp_path / "v1.mcap", LogHeader("uav1"), anchor=ANCHOR, fsync=False) as w:
+        w.channel(TOPIC_TICK, schema_1).write(5_000_000, schema_1(**{
+            name: getattr(today, name) for name, _ in fields
+        }))
+    ((_, rec),) = open_log(tmp_path / "v1.mcap").decoded(TOPIC_TICK, TickRecord)
+    assert rec == dataclasses.replace(today, fused_estimate_age_s=None)
 
 
 def test_header_config_and_exact_records(tmp_path):

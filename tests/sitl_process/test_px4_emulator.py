@@ -284,10 +284,8 @@ def test_params_ping_and_timesync() -> None:
     replies = rig.send(mav.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", 99.0, 9))
     assert rig.ap.params["COM_OF_LOSS_T"] == pytest.approx(0.3, rel=1e-6)
     assert "rejected" in texts(replies)[0]
-    # A set of the other type, as PX4 takes it: said, nothing written, no PARAM_VALUE.
-    replies = rig.send(mav.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", 4.0, 9))
-    assert texts(replies) == ["[pm] param types mismatch param: COM_OBL_RC_ACT"]
-    assert [m.get_type() for m in replies] == ["STATUSTEXT"]
+    # A set of the other type, as PX4 takes it: nothing written, nothing answered.
+    assert rig.send(mav.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", 4.0, 9)) == []
     assert rig.ap.params["COM_OBL_RC_ACT"] == 0.0
     (v,) = rig.send(mav.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", encode_int32(4), 6))
     assert decode_int32(v.param_value) == 4 and rig.ap.params["COM_OBL_RC_ACT"] == 4.0
