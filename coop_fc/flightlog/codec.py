@@ -344,7 +344,7 @@ SINCE_SCHEMA = "coop_fc_since_schema"
 
 def since_schema(version: int, default: Any) -> Any:
     """A record field added in log schema `version`, with the `default` its records in older
-    logs decode with (an immutable value: no factory)."""
+    logs decode with (an immutable JSON value, decoded as the field's type: no factory)."""
     return dataclasses.field(default=default, metadata={SINCE_SCHEMA: version})
 
 
@@ -363,31 +363,20 @@ def _dataclass_decoder(cls: type) -> Decoder:
     def dec_dataclass(d: Any) -> Any:
         if not isinstance(d, dict):
             raise CodecError(f"{label}: expected an object, got {d!r}")
+        if defaults and not defaults.keys() <= d.keys():  # an older record
+            d = {**defaults, **d}
         try:
             kwargs = {name: dec(d[name]) for name, dec in fields}
         except KeyError as e:
-            missing = [name for name, _ in fields if name not in d and name not in defaults]
-            if missing or not defaults:
-                raise CodecError(f"{label}: missing field {(missing or e.args)[0]!r}") from None
-            try:
-                kwargs = {n: dec(d[n]) if n in d else defaults[n] for n, dec in fields}
-            except CodecError as e:
-                raise CodecError(f"{label}: {e}") from None
-            _no_unknown_fields(label, d, names)
-            return make(kwargs)
+            raise CodecError(f"{label}: missing field {e.args[0]!r}") from None
         except CodecError as e:
             raise CodecError(f"{label}: {e}") from None
         if len(d) != len(kwargs):
-            _no_unknown_fields(label, d, names)
+            extra = sorted(set(d) - names)
+            raise CodecError(f"{label}: unknown field(s) {', '.join(extra)}")
         return make(kwargs)
 
     return dec_dataclass
-
-
-def _no_unknown_fields(label: str, d: dict[str, Any], names: set[str]) -> None:
-    extra = sorted(set(d) - names)
-    if extra:
-        raise CodecError(f"{label}: unknown field(s) {', '.join(extra)}")
 
 
 def _record_maker(cls: type) -> Callable[[dict[str, Any]], Any]:

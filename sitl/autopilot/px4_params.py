@@ -143,9 +143,10 @@ class ParamTable:
         ParamTypeMismatchError, on PX4's table, for a param_type that is not the parameter's)."""
         value = wire_value
         if self.bytewise:
-            spec = self._specs.get(name)
-            own_type = MAV_PARAM_TYPE_INT32 if spec and spec.is_int else MAV_PARAM_TYPE_REAL32
-            if spec is not None and param_type != own_type:
+            spec = self._specs.get(name)  # an unknown name is refused by `set`
+            if spec is not None and param_type != (
+                MAV_PARAM_TYPE_INT32 if spec.is_int else MAV_PARAM_TYPE_REAL32
+            ):
                 raise ParamTypeMismatchError(f"param types mismatch param: {name}")
             if param_type == MAV_PARAM_TYPE_INT32:
                 value = float(decode_int32(wire_value))

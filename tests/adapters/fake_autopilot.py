@@ -97,7 +97,7 @@ class FakeAutopilot:
         """
         for name, entry in params.items():
             self.params[name] = entry if isinstance(entry, tuple) else (float(entry), _REAL32)
-        self.reply["PARAM_REQUEST_READ"] = lambda msg: self._send_param(_name(msg.param_id))
+        self.reply["PARAM_REQUEST_READ"] = lambda msg: self._send_param(param_name(msg.param_id))
         self.reply["PARAM_SET"] = self._on_param_set
 
     def serve_commands(self, modes: Collection[int]) -> None:
@@ -120,7 +120,7 @@ class FakeAutopilot:
         self.mav.param_value_send(name.encode(), wire, param_type, len(self.params), index)
 
     def _on_param_set(self, msg: mavlink2.MAVLink_message) -> None:
-        name = _name(msg.param_id)
+        name = param_name(msg.param_id)
         if name not in self.params:
             return
         param_type = self.params[name][1]
@@ -204,7 +204,7 @@ def arducopter(
     return ap
 
 
-def _name(param_id: str | bytes) -> str:
+def param_name(param_id: str | bytes) -> str:
     text = param_id if isinstance(param_id, str) else param_id.decode()
     return text.rstrip("\x00")
 

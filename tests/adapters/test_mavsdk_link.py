@@ -11,7 +11,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from coop_fc.adapters.autopilot import Px4, check_vehicle_type, land
 from coop_fc.adapters.mavsdk_link import MavsdkLink
 from coop_fc.core import quat
-from tests.adapters.fake_autopilot import FakeAutopilot
+from tests.adapters.fake_autopilot import FakeAutopilot, param_name
 from tests.netutil import free_udp_port
 
 
@@ -158,18 +158,13 @@ def test_a_parameter_is_written_as_the_type_it_was_read_as(pair, capfd):
     assert link.set_param("COM_OBL_RC_ACT", 4) == 4.0
     assert link.set_param("COM_OF_LOSS_T", 0.5) == 0.5
     sets = ap.of_type("PARAM_SET")[sets_before:]
-    assert [(_param_name(m), m.param_type) for m in sets] == [
+    assert [(param_name(m.param_id), m.param_type) for m in sets] == [
         ("COM_OBL_RC_ACT", mavlink2.MAV_PARAM_TYPE_INT32),
         ("COM_OF_LOSS_T", mavlink2.MAV_PARAM_TYPE_REAL32),
     ]
     said = capfd.readouterr()
     terminal = (said.out + said.err).lower()
     assert "wrong type" not in terminal and "mismatch" not in terminal, said
-
-
-def _param_name(msg) -> str:  # type: ignore[no-untyped-def]
-    raw = msg.param_id
-    return (raw.decode() if isinstance(raw, bytes) else raw).rstrip("\x00")
 
 
 def test_mavsdk_stops_re_sending_the_last_setpoint_once_the_heartbeat_leaves_offboard(pair):
