@@ -1,10 +1,11 @@
 """MAVLink 2 framing of the messages streamed every tick, without pymavlink's generic send path.
 
-pymavlink's `encode` + `send` builds a message object, a header object and computes the X.25
-checksum byte by byte in Python: ~14 µs per SET_ATTITUDE_TARGET. `FrameEncoder` takes the
-message's layout (payload struct, id, CRC_EXTRA) from pymavlink's message class once and frames
-with one `struct.pack` and a checksum in C: the same bytes, a few µs. Unsigned frames only (the
-companion does not sign its link).
+pymavlink's `encode` + `send` builds a message object and a header object for every message:
+~3.5 µs per SET_ATTITUDE_TARGET with its checksum in C (`fastcrc`, which current pymavlink
+requires), ~10 µs with its pure-Python fallback. `FrameEncoder` takes the message's layout
+(payload struct, id, CRC_EXTRA) from pymavlink's message class once and frames with one
+`struct.pack` and a checksum in C: the same bytes in ~1 µs, whichever checksum pymavlink has.
+Unsigned frames only (the companion does not sign its link).
 
 The checksum is CRC-16/MCRF4XX (X.25 polynomial 0x1021 reflected, init 0xFFFF, no final xor):
 the reflected CRC of the data equals the bit-reversed non-reflected CRC (`binascii.crc_hqx`,
