@@ -71,14 +71,33 @@ def _number(text: str, what: str) -> float:
     return value
 
 
-def wait_for_agents(bus: TeamBus, timeout_s: float) -> list[str]:
-    """Ids of the team's live agents, waiting up to `timeout_s` for at least one."""
+# A session finds its peers one by one, so a team's liveliness tokens come into view over a few
+# hundred milliseconds: the first agent seen is not yet the team. Agents are taken once none has
+# joined for this long.
+AGENTS_SETTLE_S = 1.0
+
+
+def wait_for_agents(
+    bus: TeamBus, timeout_s: float, settle_s: float = AGENTS_SETTLE_S
+) -> list[str]:
+    """Ids of the team's live agents: waits up to `timeout_s` for the first, then until no
+    other has joined for `settle_s`."""
     deadline = time.monotonic() + timeout_s
-    while True:
-        agents = bus.alive_agents(timeout_s=min(1.0, timeout_s))
-        if agents or time.monotonic() > deadline:
-            return agents
+    query_s = min(1.0, timeout_s)
+    agents = bus.alive_agents(timeout_s=query_s)
+    while not agents:
+        if time.monotonic() > deadline:
+            return []
         time.sleep(0.1)
+        agents = bus.alive_agents(timeout_s=query_s)
+    settled_s = time.monotonic() + settle_s
+    while time.monotonic() < settled_s:
+        time.sleep(0.1)
+        joined = set(bus.alive_agents(timeout_s=query_s)) - set(agents)
+        if joined:
+            agents = sorted({*agents, *joined})
+            settled_s = time.monotonic() + settle_s
+    return agents
 
 
 def send_once(
@@ -89,7 +108,8 @@ def send_once(
     ack_timeout_s: float,
     out: Callable[[str], None],
 ) -> int:
-    """Send one command to every live agent and report the verdicts; 0 when all accepted."""
+    """Send one command to every live agent and report the verdicts; 0 when all accepted and
+    no agent came on the bus meanwhile."""
     kind, fields = parse_command(words)
     agents = wait_for_agents(bus, wait_s)
     if not agents:
@@ -105,7 +125,12 @@ def send_once(
         commander.close()
     for agent in sorted(verdicts):
         out(f"agent {agent}: {verdicts[agent].reason} (seq {cmd.seq})")
-    return 0
+    # An agent found after the wait may have been reached all the same (its verdict is above).
+    late = sorted(set(bus.alive_agents(timeout_s=min(1.0, wait_s))) - set(agents) - set(verdicts))
+    for agent in late:
+        out(f"agent {agent}: came into view after the command went out, and no verdict came "
+            "from it (send the command again)")
+    return 1 if late else 0
 
 
 def interactive(

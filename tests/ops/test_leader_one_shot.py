@@ -1,0 +1,108 @@
+"""A one-shot operator command over real zenoh sessions: every agent of the team gets it, also
+when the agents come into view one after the other."""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from coop_fc.bus.command_check import CommandLimits, Geofence
+from coop_fc.bus.command_gate import CommandGate
+from coop_fc.bus.session import BusSettings, open_session
+from coop_fc.bus.team_bus import TeamBus
+from coop_fc.ops import leader as ops
+from tests.netutil import unique_team
+
+pytestmark = pytest.mark.process
+
+LIMITS = CommandLimits(Geofence((-3.0, -3.0, 0.0), (3.0, 3.0, 2.5)), max_step_m=2.0)
+
+
+@contextlib.contextmanager
+def agent(
+    settings: BusSettings, agent_id: str, received: list[str], *, answers: bool = True
+) -> Iterator[None]:
+    """One agent in a session of its own, as each companion is: its liveliness token and (if it
+    `answers`) a command gate answering on its status key."""
+    stop = threading.Event()
+    with open_session(settings) as session:
+        bus = TeamBus(session, settings.team, sender=agent_id)
+        gate = CommandGate(bus.command_inbox().drain_raw, bus, agent_id, LIMITS, leader_id="1")
+        token = bus.declare_alive(agent_id)
+
+        def answer() -> None:
+            while answers and not stop.is_set():
+                received.extend(f"{agent_id}:{c.kind}" for c in gate.poll(current_enu_m=None))
+                time.sleep(0.01)
+
+        thread = threading.Thread(target=answer, daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            thread.join(timeout=2.0)
+            token.undeclare()
+
+
+def test_a_one_shot_command_waits_for_an_agent_that_comes_into_view_after_the_first() -> None:
+    # `wait_for_agents` once returned at the first agent seen: the other, found a moment later,
+    # never got the command, and the verb still exited 0
+    settings = BusSettings(team=unique_team("oneshot"))
+    received: list[str] = []
+    lines: list[str] = []
+    with open_session(settings) as operator_s, agent(settings, "1", received):
+        bus = TeamBus(operator_s, settings.team, sender="op")
+        # the first agent is in view before the command is typed
+        deadline = time.monotonic() + 5.0
+        while bus.alive_agents(timeout_s=0.5) != ["1"]:
+            assert time.monotonic() < deadline, "agent 1 never came into view"
+        with contextlib.ExitStack() as stack:
+            # agent 2 opens its session 0.3 s after the command starts waiting
+            def second() -> None:
+                stack.enter_context(agent(settings, "2", received))
+
+            late = threading.Timer(0.3, second)
+            late.start()
+            code = ops.send_once(bus, ["hold"], wait_s=5.0, ack_timeout_s=1.0, out=lines.append)
+            late.join()
+    assert code == 0, lines
+    assert [line.split(":")[0] for line in lines] == ["agent 1", "agent 2"]
+    assert all("hold" in line for line in lines), lines
+    assert sorted(received) == ["1:hold", "2:hold"]
+
+
+def test_an_agent_seen_only_after_the_command_went_out_is_reported_and_fails_the_command(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # settling cannot rule out an agent found later still: then the operator is told. Agent 2
+    # is hidden from the operator's queries until agent 1 has the command, and gives no verdict
+    # (it did not get the command).
+    settings = BusSettings(team=unique_team("oneshot"))
+    received: list[str] = []
+    lines: list[str] = []
+    with (
+        open_session(settings) as operator_s,
+        agent(settings, "1", received),
+        agent(settings, "2", [], answers=False),
+    ):
+        bus = TeamBus(operator_s, settings.team, sender="op")
+        deadline = time.monotonic() + 5.0
+        while bus.alive_agents(timeout_s=0.5) != ["1", "2"]:
+            assert time.monotonic() < deadline, "the agents never came into view"
+        real_alive = bus.alive_agents
+
+        def alive_agents(timeout_s: float = 1.0) -> list[str]:
+            seen = real_alive(timeout_s)
+            return seen if "1:hold" in received else [a for a in seen if a != "2"]
+
+        monkeypatch.setattr(bus, "alive_agents", alive_agents)
+        code = ops.send_once(bus, ["hold"], wait_s=5.0, ack_timeout_s=1.0, out=lines.append)
+    assert code == 1
+    assert len(lines) == 2 and lines[0].startswith("agent 1: ") and "hold" in lines[0], lines
+    assert lines[1] == ("agent 2: came into view after the command went out, and no verdict "
+                        "came from it (send the command again)")
