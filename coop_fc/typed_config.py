@@ -174,11 +174,15 @@ def load(cls: type[T], data: Mapping[str, Any], *, source: str, prefix: str = ""
     return obj
 
 
+def source_of(path: str | Path, overrides: Sequence[str] = ()) -> str:
+    """How errors name a file loaded with `overrides`."""
+    return str(path) if not overrides else f"{path} (with --set)"
+
+
 def load_file(cls: type[T], path: str | Path, overrides: Sequence[str] = ()) -> T:
     """Read `path`, apply overrides, build `cls`."""
     data = apply_overrides(read_toml(path), overrides)
-    source = str(path) if not overrides else f"{path} (with --set)"
-    return load(cls, data, source=source)
+    return load(cls, data, source=source_of(path, overrides))
 
 
 def to_dict(obj: Any) -> Any:

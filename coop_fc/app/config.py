@@ -21,7 +21,7 @@ from coop_fc.addresses import check_ipv4, check_multicast, check_port
 from coop_fc.app.supervisor import SupervisorParams
 from coop_fc.bus.command_check import CommandLimits, Geofence
 from coop_fc.bus.schema import SETTINGS_DIGEST_CHARS
-from coop_fc.bus.session import BusSettings
+from coop_fc.bus.session import BusSettings, check_files
 from coop_fc.core import controller_settings
 from coop_fc.core.checks import require_non_negative, require_positive
 from coop_fc.core.objective_catalogue import ObjectiveSpec
@@ -284,5 +284,8 @@ def describe_team_settings(cfg: CompanionConfig) -> str:
 
 
 def load_config(path: str | Path, overrides: tuple[str, ...] = ()) -> CompanionConfig:
-    """Read a companion TOML file with `--set KEY=VALUE` overrides; ConfigError on any fault."""
-    return typed_config.load_file(CompanionConfig, path, overrides)
+    """Read a companion TOML file with `--set KEY=VALUE` overrides; ConfigError on any fault,
+    also a file its bus settings name that cannot be read."""
+    cfg = typed_config.load_file(CompanionConfig, path, overrides)
+    check_files(cfg.bus, source=typed_config.source_of(path, overrides), prefix="bus.")
+    return cfg

@@ -24,12 +24,22 @@ import zenoh
 
 from coop_fc.addresses import check_multicast, split_host_port
 from coop_fc.bus.keys import check_chunk
+from coop_fc.typed_config import ConfigError
 
 _SCHEMES = ("tcp/", "udp/", "tls/", "quic/", "unixsock-stream/")
 
 
 class BusError(RuntimeError):
     """The bus cannot be set up or reached (bad endpoint, router down, unreadable secret)."""
+
+
+class BusFileError(BusError):
+    """A file the bus settings name at `key` is missing or cannot be read."""
+
+    def __init__(self, key: str, reason: str) -> None:
+        self.key = key
+        self.reason = reason
+        super().__init__(f"{key}: {reason}")
 
 
 @dataclass(frozen=True)
@@ -148,21 +158,23 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
     put("scouting/multicast/address", settings.multicast_address)
     if settings.tls is not None:
         tls = settings.tls
-        put("transport/link/tls/root_ca_certificate", _existing(tls.root_ca_certificate))
+        names = ["root_ca_certificate"]
         if tls.listen_certificate:
-            put("transport/link/tls/listen_certificate", _existing(tls.listen_certificate))
-            put("transport/link/tls/listen_private_key", _existing(tls.listen_private_key))
+            names += ["listen_certificate", "listen_private_key"]
         if tls.connect_certificate:
-            put("transport/link/tls/connect_certificate", _existing(tls.connect_certificate))
-            put("transport/link/tls/connect_private_key", _existing(tls.connect_private_key))
+            names += ["connect_certificate", "connect_private_key"]
+        for name in names:
+            put(f"transport/link/tls/{name}", _existing(f"tls.{name}", getattr(tls, name)))
         put("transport/link/tls/enable_mtls", tls.mutual)
         put("transport/link/tls/verify_name_on_connect", tls.verify_name_on_connect)
     if settings.auth is not None:
         auth = settings.auth
         put("transport/auth/usrpwd/user", auth.user)
-        put("transport/auth/usrpwd/password", _read_secret(auth.password_file))
+        put("transport/auth/usrpwd/password",
+            _read_secret("auth.password_file", auth.password_file))
         if auth.dictionary_file:
-            put("transport/auth/usrpwd/dictionary_file", _existing(auth.dictionary_file))
+            put("transport/auth/usrpwd/dictionary_file",
+                _existing("auth.dictionary_file", auth.dictionary_file))
     return conf
 
 
@@ -188,17 +200,28 @@ def open_session(settings: BusSettings) -> Iterator[zenoh.Session]:
         session.close()
 
 
-def _existing(path: str) -> str:
+def check_files(settings: BusSettings, *, source: str, prefix: str = "") -> None:
+    """The files `settings` name (certificates, keys, password, user dictionary) exist and can
+    be read, as opening a session needs them; ConfigError naming `source` and the key (under
+    `prefix`, e.g. "bus." in a companion's file) otherwise. Checked at a verb's start, before
+    anything is connected."""
+    try:
+        zenoh_config(settings)
+    except BusFileError as e:
+        raise ConfigError(source, prefix + e.key, e.reason) from None
+
+
+def _existing(key: str, path: str) -> str:
     if not Path(path).is_file():
-        raise BusError(f"file not found: {path}")
+        raise BusFileError(key, f"file not found: {path}")
     return str(path)
 
 
-def _read_secret(path: str) -> str:
+def _read_secret(key: str, path: str) -> str:
     try:
         secret = Path(path).read_text().strip()
     except OSError as e:
-        raise BusError(f"cannot read password file {path}: {e.strerror}") from None
+        raise BusFileError(key, f"cannot read password file {path}: {e.strerror}") from None
     if not secret:
-        raise BusError(f"password file {path} is empty")
+        raise BusFileError(key, f"password file {path} is empty")
     return secret

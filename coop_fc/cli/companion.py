@@ -22,10 +22,11 @@ from typing import Any
 from coop_fc.adapters.link import AutopilotLink
 from coop_fc.adapters.natnet_source import NatNetSource
 from coop_fc.adapters.team_link import TeamLink
-from coop_fc.app.companion import Companion
+from coop_fc.app.companion import EXIT_REFUSED, Companion
 from coop_fc.app.config import CompanionConfig, LinkSection, load_config
+from coop_fc.bus.session import BusError
 from coop_fc.cli.options import add_overrides
-from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
+from coop_fc.flightlog.records import TOPIC_EVENTS, TOPIC_MAVLINK, LogEvent, MavlinkFrame
 from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError, git_revision
 from coop_fc.typed_config import to_dict
 
@@ -153,6 +154,15 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
                 def raw_sink(direction: str, t_s: float, data: bytes) -> None:
                     frame = MavlinkFrame("rx" if direction == "in" else "tx", data)
                     raw.write(int(t_s * 1e6), frame)
+        try:  # before the autopilot and mocap: no team (e.g. its router not up), no flight
+            team = stack.enter_context(TeamLink(cfg.bus, cfg.vehicle.id))
+        except BusError as e:
+            text = f"refused to fly: cannot join team {cfg.bus.team!r}: {e}"
+            logging.getLogger("coop_fc.companion").error("[%s] %s", cfg.vehicle.id, text)
+            if writer is not None:
+                events = writer.channel(TOPIC_EVENTS, LogEvent)
+                events.write(int(time.monotonic() * 1e6), LogEvent("lifecycle", text, "refused"))
+            return EXIT_REFUSED
         link = make_link(cfg, raw_sink)
         stack.callback(link.close)
         mocap = NatNetSource(
@@ -166,7 +176,6 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
             up_axis=cfg.mocap.up_axis,
         )
         stack.callback(mocap.close)
-        team = stack.enter_context(TeamLink(cfg.bus, cfg.vehicle.id))
         companion = Companion(cfg, link=link, mocap=mocap, team=team, log_writer=writer)
         try:
             code = companion.run(stop)

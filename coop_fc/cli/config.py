@@ -37,10 +37,12 @@ def _mission(path: str, overrides: tuple[str, ...]) -> Any:
 
 
 def _bus(path: str, overrides: tuple[str, ...]) -> Any:
-    from coop_fc.bus.session import BusSettings
-    from coop_fc.typed_config import load_file
+    from coop_fc.bus.session import BusSettings, check_files
+    from coop_fc.typed_config import load_file, source_of
 
-    return load_file(BusSettings, path, overrides)
+    settings = load_file(BusSettings, path, overrides)
+    check_files(settings, source=source_of(path, overrides))
+    return settings
 
 
 LOADERS: dict[str, Callable[[str, tuple[str, ...]], Any]] = {

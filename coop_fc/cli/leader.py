@@ -7,7 +7,7 @@ import math
 import sys
 import threading
 
-from coop_fc.bus.session import BusError, BusSettings, open_session
+from coop_fc.bus.session import BusError, BusSettings, check_files, open_session
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.cli.options import add_overrides
 from coop_fc.typed_config import apply_overrides, load, read_toml
@@ -83,7 +83,9 @@ def bus_settings(path: str | None, team: str | None, overrides: list[str]) -> Bu
     source = path or "bus defaults"
     if given:
         source += f" (with {' and '.join(given)})"
-    return load(BusSettings, data, source=source)
+    settings = load(BusSettings, data, source=source)
+    check_files(settings, source=source)
+    return settings
 
 
 def run(args: argparse.Namespace) -> int:

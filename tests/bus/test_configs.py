@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from coop_fc.bus.session import BusError, BusSettings, zenoh_config
+from coop_fc.bus.session import AuthSettings, BusError, BusSettings, check_files, zenoh_config
+from coop_fc.cli import main
 from coop_fc.typed_config import ConfigError, load, load_file
 
 FILES = sorted((Path(__file__).parents[2] / "configs" / "zenoh").glob("*.toml"))
@@ -79,3 +80,37 @@ def test_tls_settings_that_zenoh_would_not_honour_are_refused() -> None:
 def test_settings_built_in_code_are_checked_too() -> None:
     with pytest.raises(BusError, match="bus settings: client mode needs the router's endpoint"):
         zenoh_config(BusSettings(mode="client"))
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["config", "show", "bus", "configs/zenoh/client-auth-tls.toml"],
+     "configs/zenoh/client-auth-tls.toml: tls.root_ca_certificate: file not found: "
+     "secrets/lab-ca.pem"),
+    (["leader", "--bus", "configs/zenoh/router-auth.toml", "--wait-s", "0.5", "hold"],
+     "configs/zenoh/router-auth.toml: auth.password_file: cannot read password file "
+     "secrets/router.password: No such file or directory"),
+    (["config", "show", "companion", "configs/companions/thesis-leader.toml",
+      "--set", 'bus.auth={user="op", password_file="nope.password"}'],
+     "configs/companions/thesis-leader.toml (with --set): bus.auth.password_file: cannot read "
+     "password file nope.password: No such file or directory"),
+    (["companion", "--config", "configs/companions/thesis-leader.toml",
+      "--set", 'bus.tls={root_ca_certificate="nope.pem"}'],
+     "configs/companions/thesis-leader.toml (with --set): bus.tls.root_ca_certificate: file not "
+     "found: nope.pem"),
+])
+def test_a_file_the_bus_settings_name_that_cannot_be_read_stops_the_verb_at_start(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # once a traceback (companion) or exit 1 without the file and key (leader), and `config
+    # show` passed what the start then refused
+    assert main(argv) == 2
+    assert capsys.readouterr().err == f"coop-fc: configuration error: {message}\n"
+
+
+def test_an_empty_password_file_is_refused_naming_the_key(tmp_path: Path) -> None:
+    empty = tmp_path / "op.password"
+    empty.write_text("\n")
+    settings = BusSettings(auth=AuthSettings(user="op", password_file=str(empty)))
+    with pytest.raises(ConfigError) as e:
+        check_files(settings, source="lab.toml")
+    assert str(e.value) == f"lab.toml: auth.password_file: password file {empty} is empty"

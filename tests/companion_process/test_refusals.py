@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from tests.companion_process.harness import events, kill_all, start_companion
-from tests.netutil import free_udp_port, unique_team
+from tests.netutil import free_tcp_port, free_udp_port, unique_team
 from tests.sitl_process.conftest import start_sitl
 
 pytestmark = pytest.mark.process
@@ -57,6 +57,32 @@ def test_a_companion_started_before_its_autopilot_refuses_after_the_connect_time
     assert (f"refusing to fly: no autopilot heartbeat with system id 1 on udpin:127.0.0.1:{port}"
             " within 1.0 s (no vehicle heartbeat at all)") in c.output()
     assert any("preflight → refused: no autopilot heartbeat" in e for e in events(c))  # logged
+
+
+def test_a_companion_whose_router_is_not_up_refuses_to_fly_and_says_why(tmp_path):
+    # once a traceback and exit 1; the router of a lab deployment may well start later
+    router = f"tcp/127.0.0.1:{free_tcp_port()}"  # nothing listens there
+    team = unique_team("norouter")
+    c = start_companion(
+        tmp_path,
+        "thesis-leader.toml",
+        api_port=free_udp_port(),
+        natnet_port=free_udp_port(),
+        team=team,
+        extra=("--set", 'bus.mode="client"', "--set", "bus.listen=[]",
+               "--set", f'bus.connect=["{router}"]', "--set", "bus.connect_timeout_s=0.5"),
+    )
+    try:
+        assert c.wait_exit(20.0) == EXIT_REFUSED, c.output()
+    finally:
+        kill_all(c)
+    out = c.output()
+    assert "Traceback" not in out
+    assert (f"refused to fly: cannot join team '{team}': cannot open a zenoh client session to "
+            f"{router}: ") in out
+    assert [e for e in events(c) if "cannot join team" in e] == [
+        line.split("] ", 1)[1] for line in out.splitlines() if "cannot join team" in line
+    ]  # the same line in the flight log
 
 
 def test_a_vehicle_the_simulator_does_not_serve_refuses_naming_the_one_that_answers(tmp_path):
