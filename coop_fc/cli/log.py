@@ -98,9 +98,15 @@ def _info(args: argparse.Namespace) -> int:
 def _export(args: argparse.Namespace) -> int:
     from coop_fc.flightlog.export import export_csv
     from coop_fc.flightlog.reader import open_log
+    from coop_fc.flightlog.records import TOPIC_MAVLINK
 
-    for path in export_csv(open_log(args.log), args.csv):
+    log = open_log(args.log)
+    written = export_csv(log, args.csv)
+    for path in written:
         print(path)
+    if log.has(TOPIC_MAVLINK) and not any(p.suffix == ".tlog" for p in written):
+        print(f"no mavlink.tlog: {TOPIC_MAVLINK} holds the MAVSDK backend's decoded messages "
+              "(JSON, in mavlink.csv), not MAVLink frames", file=sys.stderr)
     return 0
 
 

@@ -5,7 +5,9 @@ with the log's header, configuration, channel schemas and, for a log cut short, 
 CSV columns are `t_s` (seconds since the log's first record), `log_time_us` (shared time base),
 `mono_us` (writer's monotonic clock) and the flattened fields (`p_enu_m[0]`, `setpoint.thrust`);
 floats are written with repr, so a CSV keeps every bit. The .tlog holds both directions in the
-format QGroundControl and MAVExplorer read (8-byte big-endian µs wall-clock stamp, then the packet).
+format QGroundControl and MAVExplorer read (8-byte big-endian µs wall-clock stamp, then the packet);
+a log of the MAVSDK backend, whose raw channel holds decoded messages as JSON, gets none (its
+`mavlink.csv` has them).
 """
 
 from __future__ import annotations
@@ -17,7 +19,6 @@ from pathlib import Path
 
 from coop_fc.flightlog import mavlink_traffic
 from coop_fc.flightlog.reader import FlightLog
-from coop_fc.flightlog.records import TOPIC_MAVLINK
 
 
 def _file_name(topic: str) -> str:
@@ -42,7 +43,7 @@ def export_csv(log: FlightLog, out_dir: str | Path) -> list[Path]:
                 t_s = (int(cols["log_time_us"][i]) - start_us) * 1e-6
                 w.writerow([repr(t_s), *(_cell(cols[k][i]) for k in names)])
         written.append(path)
-    if log.has(TOPIC_MAVLINK):
+    if mavlink_traffic.holds_frames(log):  # a MAVSDK-backend log has messages, not frames
         path = out / "mavlink.tlog"
         with path.open("wb") as f:
             for t_us, _, data in mavlink_traffic.datagrams(log):

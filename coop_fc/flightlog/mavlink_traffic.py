@@ -16,6 +16,16 @@ from coop_fc.flightlog import codec
 from coop_fc.flightlog.reader import FlightLog
 from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
 
+# The first byte of a MAVLink 1 and a MAVLink 2 frame. The MAVSDK backend has no raw bytes and
+# logs the messages it receives as JSON text (`{"HEARTBEAT":{...}}`) on the same channel.
+_MAGIC = (0xFE, 0xFD)
+
+
+def holds_frames(log: FlightLog) -> bool:
+    """Whether the raw channel holds MAVLink frames (the pymavlink backend's log), not the
+    MAVSDK backend's decoded messages."""
+    return any(data[:1] and data[0] in _MAGIC for _, _, data in datagrams(log))
+
 
 def datagrams(log: FlightLog) -> Iterator[tuple[int, str, bytes]]:
     """(log_time_us, "tx" | "rx", bytes) of every logged datagram, in write order."""

@@ -193,3 +193,22 @@ def test_plot_of_a_log_without_controller_inputs_names_what_it_needs(tmp_path):
         ch.write(0, app.CommandRecord(True, "ok", "goto accepted", "goto"))
     with pytest.raises(ValueError, match="neither a companion log with /tick/inputs"):
         plot_logs([open_log(path)], tmp_path / "fig")
+
+
+def test_export_of_a_mavsdk_backend_log_writes_no_tlog_and_says_why(tmp_path, capsys):
+    # its raw channel holds decoded messages as JSON: once framed into a .tlog no tool could read
+    from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
+    from coop_fc.flightlog.writer import LogHeader, LogWriter
+
+    path = tmp_path / "mavsdk.mcap"
+    with LogWriter(path, LogHeader(vehicle_id="leader"), fsync=False) as w:
+        raw = w.channel(TOPIC_MAVLINK, MavlinkFrame)
+        for k in range(3):
+            raw.write(k * 1000, MavlinkFrame("rx", b'{"HEARTBEAT":{"type":2,"autopilot":12}}'))
+    out = tmp_path / "csv"
+    assert main(["log", "export", str(path), "--csv", str(out)]) == 0
+    assert not (out / "mavlink.tlog").exists()
+    assert len(list(csv.DictReader((out / "mavlink.csv").open()))) == 3
+    assert capsys.readouterr().err == (
+        "no mavlink.tlog: /mavlink holds the MAVSDK backend's decoded messages (JSON, in "
+        "mavlink.csv), not MAVLink frames\n")
