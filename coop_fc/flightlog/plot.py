@@ -130,6 +130,11 @@ def _truth_series(log: FlightLog) -> tuple[list[AgentSeries], dict[str, Any]]:
     return agents, {"load": (tr.t_us, tr.load_p), "tension": (tr.t_us, tr.tension_n)}
 
 
+def spacing_pairs(sources: list[list[AgentSeries]]) -> list[tuple[AgentSeries, AgentSeries]]:
+    """Every pair of agents within each source (the companions' logs; each truth log)."""
+    return [pair for agents in sources for pair in itertools.combinations(agents, 2)]
+
+
 def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
     """Write the figures (PNG) into `out_dir`; returns their paths."""
     import matplotlib
@@ -142,14 +147,19 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     agents: list[AgentSeries] = []
+    # Spacing is drawn between agents of one source: the companions' estimates, or one truth
+    # log's vehicles (a vehicle's estimate against its own truth is no spacing).
+    sources: list[list[AgentSeries]] = [[]]
     extra: dict[str, Any] = {}
     for log in logs:
         if log.role == "sitl-truth":
             truth_agents, truth_extra = _truth_series(log)
             agents += truth_agents
+            sources.append(truth_agents)
             extra.update(truth_extra)
         elif log.has(TOPIC_INPUTS):
             agents.append(_companion_series(log))
+            sources[0].append(agents[-1])
         else:
             raise LogFormatError(
                 f"{log.path}: neither a companion log with {TOPIC_INPUTS} nor a SITL truth log"
@@ -183,9 +193,10 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
     axes[-1].set_xlabel("t [s]")
     save(fig, "positions")
 
-    if len(agents) >= 2:
+    pairs = spacing_pairs(sources)
+    if pairs:
         fig, ax = plt.subplots(figsize=(8, 4))
-        for a, b in itertools.combinations(agents, 2):
+        for a, b in pairs:
             pb = np.column_stack([np.interp(a.t_us, b.t_us, b.p_enu_m[:, i]) for i in range(3)])
             ax.plot(ts(a.t_us), np.linalg.norm(a.p_enu_m - pb, axis=1), label=f"{a.name}–{b.name}")
         ax.set_ylabel("spacing [m]")

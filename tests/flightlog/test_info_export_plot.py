@@ -111,6 +111,27 @@ def test_plot_writes_the_chapter5_figures_for_two_agents_and_the_truth(logs, tmp
             "trajectory_3d", "force", "limits", "cable_tensions"} <= names
 
 
+def test_spacing_is_drawn_between_agents_of_one_source(logs, tmp_path, monkeypatch):
+    # with the truth log given, every pair of all series was drawn: a vehicle's estimate against
+    # its own truth (~0 m) squeezed the real spacing's axis
+    from coop_fc.flightlog import plot
+
+    truth = tmp_path / "truth.mcap"
+    write_truth(truth)
+    drawn: list[tuple[str, str]] = []
+    real = plot.spacing_pairs
+
+    def recording(sources):
+        pairs = real(sources)
+        drawn.extend((a.name, b.name) for a, b in pairs)
+        return pairs
+
+    monkeypatch.setattr(plot, "spacing_pairs", recording)
+    assert main(["log", "plot", *map(str, logs), str(truth), "--out", str(tmp_path / "f")]) == 0
+    assert sorted(map(sorted, drawn)) == [["follower", "leader"],
+                                          ["follower (truth)", "leader (truth)"]]
+
+
 def test_plot_draws_only_the_reference_axes_the_objective_reads(logs):
     from coop_fc.flightlog.plot import _companion_series
 
