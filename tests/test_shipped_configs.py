@@ -14,6 +14,7 @@ import pytest
 from coop_fc import typed_config
 from coop_fc.app.config import load_config, settings_digest, team_settings
 from coop_fc.bus.session import BusSettings
+from coop_fc.flightlog.replay import load_import_settings
 from coop_fc.ops.mission import load_mission
 from sitl import lockstep
 from sitl.physics.spec import VehicleSpec
@@ -28,7 +29,8 @@ def _files(kind: str) -> list[Path]:
 
 
 def test_every_shipped_file_belongs_to_a_known_kind():
-    known = {"companions", "missions", "reproduce", "scenarios", "vehicle_types", "zenoh"}
+    known = {"companions", "missions", "replay", "reproduce", "scenarios", "vehicle_types",
+             "zenoh"}
     kinds = {p.parent.name for p in CONFIGS.rglob("*.toml")}
     assert kinds <= known, f"configs/ has files of unchecked kinds: {sorted(kinds - known)}"
 
@@ -41,6 +43,12 @@ def test_companion_configs_load(path):
 @pytest.mark.parametrize("path", _files("missions"), ids=lambda p: p.stem)
 def test_mission_files_load(path):
     assert load_mission(path).steps
+
+
+@pytest.mark.parametrize("path", _files("replay"), ids=lambda p: p.stem)
+def test_replay_settings_load(path):
+    # a replay of them is in tests/flightlog/test_replay.py
+    assert load_import_settings(path).params.terms
 
 
 @pytest.mark.parametrize("path", _files("zenoh"), ids=lambda p: p.stem)

@@ -4,6 +4,7 @@ real single-vehicle flights replayed against independently computed commands."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -230,6 +231,17 @@ def test_real_flight_replay_applies_set_to_the_params(tmp_path, suffix, capsys):
     assert code == 2
     assert capsys.readouterr().err.startswith(
         "coop-fc log replay: --set force_law.dampin: no field 'dampin' (fields: ")
+
+
+def test_the_shipped_single_vehicle_settings_replay_a_tlog(tmp_path, capsys):
+    # the example users start from: every field AgentParams needs is in it
+    flight = tmp_path / "flight.tlog"
+    write_tlog(flight, circle_flight(n=30))
+    settings = Path(__file__).parents[2] / "configs" / "replay" / "single-vehicle.toml"
+    code = main(["log", "replay", str(flight), "--config", str(settings),
+                 "--out", str(tmp_path / "out")])
+    assert code == 0, capsys.readouterr().err
+    assert "replayed 30 samples" in capsys.readouterr().out
 
 
 def test_real_flight_replay_needs_settings(tmp_path, capsys):
