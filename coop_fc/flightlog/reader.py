@@ -80,7 +80,9 @@ class FlightLog:
         self._channels: dict[int, Channel] = {}
         data = self.path.read_bytes()
         if data[:len(_MAGIC)] != _MAGIC:
-            raise LogFormatError(f"{self.path}: not an MCAP file (no MCAP magic)")
+            hint = (" (a .tlog or .ulg flight is read by `coop-fc log replay FLIGHT --config "
+                    "SETTINGS`)" if self.path.suffix.lower() in (".tlog", ".ulg") else "")
+            raise LogFormatError(f"{self.path}: not an MCAP file (no MCAP magic){hint}")
         try:
             finished = self._split(data, len(_MAGIC), top_level=True)
         except McapError as e:

@@ -13,6 +13,7 @@ from coop_fc.cli import main
 from coop_fc.core import frames
 from coop_fc.flightlog.info import summarize
 from coop_fc.flightlog.reader import open_log
+from tests.flightlog.flights import circle_flight, write_tlog
 from tests.flightlog.synthetic import write_agent_log
 
 
@@ -151,9 +152,13 @@ def test_a_missing_or_foreign_file_is_one_line_and_exit_2(verb, tmp_path, capsys
     foreign.write_text("not a log")
     folder = tmp_path / "folder.mcap"
     folder.mkdir()
+    tlog = tmp_path / "flight.tlog"
+    write_tlog(tlog, circle_flight(n=3))
     for path, reason in ((tmp_path / "absent.mcap", "no such file"),
                          (folder, "is a directory"),
-                         (foreign, "not an MCAP file (no MCAP magic)")):
+                         (foreign, "not an MCAP file (no MCAP magic)"),
+                         (tlog, "not an MCAP file (no MCAP magic) (a .tlog or .ulg flight is "
+                                "read by `coop-fc log replay FLIGHT --config SETTINGS`)")):
         args = ["log", verb[0], str(path), *(str(tmp_path / a) if a == "OUT" else a
                                              for a in verb[1:])]
         assert main(args) == 2
