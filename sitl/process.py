@@ -230,8 +230,7 @@ class SitlProcess:
             clock="simulated",
         )
         # Records are stamped in simulated µs; simulated time 0 is the wall clock at start.
-        anchor = TimeAnchor(wall_us=time.time_ns() // 1000, mono_us=0)
-        self.log = LogWriter(out_dir / "sitl-truth.mcap", header, anchor=anchor)
+        self.log = LogWriter(out_dir / "sitl-truth.mcap", header, anchor=TimeAnchor.zero_now())
         self._truth_channel = self.log.channel(TRUTH_TOPIC, TruthSample)
 
     def describe(self) -> list[str]:

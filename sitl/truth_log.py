@@ -17,7 +17,7 @@ import numpy as np
 
 from coop_fc import typed_config
 from coop_fc.core.quat import tilt_rad
-from coop_fc.flightlog.writer import LogHeader, LogWriter
+from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor, git_revision
 
 if TYPE_CHECKING:
     from coop_fc.flightlog.reader import FlightLog
@@ -62,11 +62,13 @@ def write_truth_log(result: RunResult, path: Path) -> Path:
     tr = result.trace
     header = LogHeader(
         vehicle_id="sitl", role="sitl-truth", clock="lockstep",
-        config=typed_config.to_dict(result.scenario.scenario),
+        config=typed_config.to_dict(result.scenario.scenario), git_revision=git_revision(),
     )
     # An offline writer, faster than the disk: an unbounded queue keeps every record of the run
-    # (the companion's bounded one drops what a long run enqueues beyond it).
-    with LogWriter(path, header, fsync=False, queue_limit=sys.maxsize) as log:
+    # (the companion's bounded one drops what a long run enqueues beyond it). Records are stamped
+    # in simulated µs; simulated time 0 is the wall clock as the log is written.
+    with LogWriter(path, header, anchor=TimeAnchor.zero_now(), fsync=False,
+                   queue_limit=sys.maxsize) as log:
         vehicles = [log.channel(f"/truth/vehicle/{n}", VehicleTruth) for n in tr.names]
         load = log.channel("/truth/load", LoadTruth)
         cables = log.channel("/truth/cables", CablesTruth)

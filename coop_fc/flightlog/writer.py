@@ -77,6 +77,11 @@ class TimeAnchor:
         m1 = time.monotonic_ns()
         return cls(wall_us=wall // 1000, mono_us=(m0 + m1) // 2000)
 
+    @classmethod
+    def zero_now(cls) -> TimeAnchor:
+        """Time 0 of a simulated clock (records stamped in simulated µs) at the wall clock now."""
+        return cls(wall_us=time.time_ns() // 1000, mono_us=0)
+
     def log_time_us(self, mono_us: int) -> int:
         return self.wall_us + (mono_us - self.mono_us)
 

@@ -3,11 +3,14 @@
 import dataclasses
 import json
 import math
+import time
 
 import numpy as np
 import pytest
 
 from coop_fc.cli import main as cli_main
+from coop_fc.flightlog.reader import open_log
+from coop_fc.flightlog.writer import git_revision
 from sitl.autopilot import ned
 from sitl.autopilot.attitude_control import AttitudeController, AttitudeGains
 from sitl.lockstep import run
@@ -150,6 +153,11 @@ def test_sim_verb_writes_summary_log_figures_and_exit_code(tmp_path):
     for name in ("truth.mcap", "trajectory_3d.png", "positions.png", "spacing.png",
                  "altitudes.png", "tensions.png"):
         assert (tmp_path / name).stat().st_size > 1000
+    # The truth log starts at the run (its start was once the host's boot time) and names the
+    # revision that wrote it.
+    truth = open_log(tmp_path / "truth.mcap")
+    assert truth.start_us is not None and abs(truth.start_us * 1e-6 - time.time()) < 60.0
+    assert truth.header["git_revision"] == (git_revision() or "unknown")
     # A scenario whose criteria cannot hold exits 1.
     code = cli_main(["sim", "thesis-experiment", "--out", str(tmp_path / "strict"),
                      "--no-figures", "--set", "success.load_position_tol_m=0.000001"])
