@@ -85,6 +85,11 @@ class VehicleEntry:
     autopilot: Literal["px4", "ardupilot"] = "px4"
     autopilot_params: dict[str, float] = field(default_factory=dict)
 
+    def validate(self) -> None:
+        q = self.companion_quadratic_factor
+        if q is not None and not 0.0 <= q <= 1.0:  # the range of ThrustModel.quadratic_factor
+            raise ValueError(f"companion_quadratic_factor must be in [0, 1], got {q}")
+
 
 @dataclass(frozen=True)
 class LoadEntry:

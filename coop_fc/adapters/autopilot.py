@@ -38,6 +38,13 @@ ARDUCOPTER_TELEMETRY_HZ = (
 )
 
 
+# PX4 COM_OBL_RC_ACT, the action when offboard setpoints stop, by value (protocol-facts §2);
+# 6 Terminate and 7 Disarm are left out: either drops the vehicle and the load in the air.
+OFFBOARD_LOSS_ACTIONS = {
+    0: "Position", 1: "Altitude", 2: "Stabilized", 3: "Return", 4: "Land", 5: "Hold",
+}
+
+
 @dataclasses.dataclass(frozen=True)
 class SafetyProfile:
     """Autopilot-side fail-safe settings the companion requires before it flies."""
@@ -53,6 +60,16 @@ class SafetyProfile:
 
     def validate(self) -> None:
         require_positive(self, "offboard_loss_timeout_max_s", "guided_timeout_max_s")
+        if not self.offboard_loss_actions:
+            raise ValueError("offboard_loss_actions must allow at least one action (4 = Land)")
+        for action in self.offboard_loss_actions:
+            if action not in OFFBOARD_LOSS_ACTIONS:
+                known = ", ".join(f"{k} {v}" for k, v in OFFBOARD_LOSS_ACTIONS.items())
+                raise ValueError(
+                    f"offboard_loss_actions: {action} is none of PX4's COM_OBL_RC_ACT values a "
+                    f"companion may leave to the autopilot ({known}; 6 Terminate and 7 Disarm "
+                    "drop the vehicle)"
+                )
 
 
 class Flavour(Protocol):

@@ -20,14 +20,19 @@ from coop_fc.adapters.autopilot import SafetyProfile
 from coop_fc.addresses import check_ipv4, check_multicast, check_port
 from coop_fc.app.supervisor import SupervisorParams
 from coop_fc.bus.command_check import CommandLimits, Geofence
+from coop_fc.bus.keys import check_chunk
 from coop_fc.bus.schema import SETTINGS_DIGEST_CHARS
 from coop_fc.bus.session import BusSettings, check_files
 from coop_fc.core import controller_settings
-from coop_fc.core.checks import require_non_negative, require_positive
+from coop_fc.core.checks import require_non_negative, require_positive, require_positive_at_most
 from coop_fc.core.objective_catalogue import ObjectiveSpec
 from coop_fc.core.thrust_model import ThrustModel
 
 SCHEMA_VERSION = 1
+# Longest wait a setting may ask for (connect, command and identity timeouts): ten minutes is a
+# typo already, and a companion waiting it out on the ground answers a signal only after it.
+MAX_WAIT_S = 600.0
+MAX_COMMAND_RETRIES = 20
 Vec3T = tuple[float, float, float]
 
 
@@ -41,10 +46,12 @@ class VehicleSection:
     yaw_rad: float = 0.0  # commanded heading, ENU (from east, counter-clockwise)
 
     def validate(self) -> None:
+        # The id names the vehicle's Zenoh keys and its flight log's file.
+        check_chunk("id", self.id)
         if not 1 <= self.sysid <= 250:
             raise ValueError(f"sysid must be in 1..250, got {self.sysid}")
-        if not self.mass_kg > 0.0 or self.load_share_kg < 0.0:
-            raise ValueError("mass_kg must be > 0 and load_share_kg >= 0")
+        require_positive(self, "mass_kg")
+        require_non_negative(self, "load_share_kg")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,8 +78,13 @@ class LinkSection:
         from coop_fc.adapters.mavlink_link import UdpUrl
 
         UdpUrl.parse(self.url)
-        require_positive(self, "connect_timeout_s", "command_timeout_s", "identity_window_s")
-        require_non_negative(self, "command_retries")
+        require_positive_at_most(
+            self, MAX_WAIT_S, "connect_timeout_s", "command_timeout_s", "identity_window_s"
+        )
+        if not 0 <= self.command_retries <= MAX_COMMAND_RETRIES:
+            raise ValueError(
+                f"command_retries must be in 0..{MAX_COMMAND_RETRIES}, got {self.command_retries}"
+            )
         if self.autopilot_uid is not None:
             try:
                 uid = self.expected_uid or 0
@@ -120,7 +132,13 @@ class MocapSection:
         check_multicast("multicast_address", self.multicast_address)
         for key in ("command_port", "data_port"):
             check_port(key, getattr(self, key))
-        require_positive(self, "connect_timeout_s")
+        if self.command_port == self.data_port:
+            raise ValueError(f"command_port and data_port must differ, both are {self.data_port}")
+        for name in self.neighbours:
+            check_chunk("a neighbour", name)
+        if len(set(self.neighbours)) != len(self.neighbours):
+            raise ValueError(f"neighbours lists a body twice: {list(self.neighbours)}")
+        require_positive_at_most(self, MAX_WAIT_S, "connect_timeout_s")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,11 +168,13 @@ class ControlSection:
             raise ValueError(f"rate_hz must be in 20..1000, got {self.rate_hz}")
         if not 0.0 <= self.spin_s <= 0.25 / self.rate_hz:
             raise ValueError(
-                f"spin_s must be in 0..a quarter of the period ({0.25 / self.rate_hz:g} s), "
-                f"got {self.spin_s}"
+                f"spin_s must be in 0..a quarter of the period at rate_hz = {self.rate_hz:g} "
+                f"({0.25 / self.rate_hz:g} s), got {self.spin_s}"
             )
         controller_settings.check(self)
-        require_positive(self, "reference_speed_mps")
+        # The core allows none (the thesis' undamped examples); in flight the fail-safe law is
+        # the damping alone.
+        require_positive(self, "damping_n_s_per_m", "reference_speed_mps")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -187,6 +207,10 @@ class TeamSection:
 
     def validate(self) -> None:
         require_positive(self, "state_rate_hz")
+        for name in self.teammates:
+            check_chunk("a teammate", name)
+        if len(set(self.teammates)) != len(self.teammates):
+            raise ValueError(f"teammates lists an agent twice: {list(self.teammates)}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -220,6 +244,21 @@ class CompanionConfig:
     def validate(self) -> None:
         if self.schema_version != SCHEMA_VERSION:
             raise ValueError(f"schema_version must be {SCHEMA_VERSION}, got {self.schema_version}")
+        # The loop forwards and publishes at most once a tick (ticking on mocap frames, at
+        # their rate: rate_hz is then the watchdog's).
+        rate = self.control.rate_hz
+        for key, value in (("link.mocap_forward_rate_hz", self.link.mocap_forward_rate_hz),
+                           ("team.state_rate_hz", self.team.state_rate_hz)):
+            if value > rate and self.control.trigger == "periodic":
+                raise ValueError(f"{key} ({value:g} Hz) must not exceed control.rate_hz "
+                                 f"({rate:g} Hz)")
+        fence = self.commands.geofence
+        if not fence.min_enu_m[2] <= self.mission.takeoff_altitude_m <= fence.max_enu_m[2]:
+            raise ValueError(
+                f"mission.takeoff_altitude_m ({self.mission.takeoff_altitude_m:g} m) must be "
+                f"inside the geofence's heights ({fence.min_enu_m[2]:g}..{fence.max_enu_m[2]:g} "
+                "m, [commands.geofence]): above it every take-off ends in a geofence landing"
+            )
         if self.vehicle.id in self.team.teammates:
             raise ValueError(f"team.teammates must not list this vehicle ({self.vehicle.id})")
         if self.vehicle.id in self.mocap.neighbours:
@@ -240,6 +279,22 @@ class CompanionConfig:
             raise ValueError(
                 f"control.objective.leader {objective.leader!r} must be in mocap.neighbours: "
                 "a follower's objective needs the leader's pose"
+            )
+        if needs_leader and self.vehicle.id != objective.leader and (
+            objective.leader not in self.team.teammates
+        ):
+            raise ValueError(
+                f"control.objective.leader {objective.leader!r} must be in team.teammates: a "
+                "follower flies with its leader's companion (its commands, its liveliness)"
+            )
+        limits = self.commands
+        if objective.kind == "leader_follower" and not (
+            limits.min_spacing_m <= objective.spacing_m <= limits.max_spacing_m
+        ):
+            raise ValueError(
+                f"control.objective.spacing_m ({objective.spacing_m:g} m) must be inside the "
+                f"spacing the commands accept ({limits.min_spacing_m:g}..{limits.max_spacing_m:g}"
+                " m, [commands])"
             )
 
     @property

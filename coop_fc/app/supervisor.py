@@ -135,6 +135,12 @@ class SupervisorParams:
         if not 0.0 < self.max_ground_height_m < math.inf:
             raise ValueError(f"max_ground_height_m must be finite and > 0, got "
                              f"{self.max_ground_height_m}")
+        if not 0.0 < self.landed_height_m <= self.max_ground_height_m:
+            raise ValueError(
+                f"landed_height_m must be > 0 and at most max_ground_height_m "
+                f"({self.max_ground_height_m:g} m, the height a vehicle may stand at): a "
+                f"touchdown seen higher disarms in the air, got {self.landed_height_m}"
+            )
         if self.fresh_again_after_s > MAX_FRESH_AGAIN_AFTER_S:
             raise ValueError(
                 f"fresh_again_after_s must be at most {MAX_FRESH_AGAIN_AFTER_S:g} s (a longer "

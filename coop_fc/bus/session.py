@@ -29,6 +29,10 @@ from coop_fc.typed_config import ConfigError
 _SCHEMES = ("tcp/", "udp/", "tls/", "quic/", "unixsock-stream/")
 
 
+# Zenoh takes the connect timeout as integer milliseconds; ten minutes is a typo already.
+MAX_CONNECT_TIMEOUT_S = 600.0
+
+
 class BusError(RuntimeError):
     """The bus cannot be set up or reached (bad endpoint, router down, unreadable secret)."""
 
@@ -111,8 +115,9 @@ class BusSettings:
             raise ValueError("client mode needs the router's endpoint in 'connect'")
         if self.mode == "router" and not self.listen:
             raise ValueError("router mode needs at least one 'listen' endpoint")
-        if self.connect_timeout_s <= 0.0:
-            raise ValueError(f"connect_timeout_s must be > 0, got {self.connect_timeout_s}")
+        if not 0.0 < self.connect_timeout_s <= MAX_CONNECT_TIMEOUT_S:
+            raise ValueError(f"connect_timeout_s must be > 0 and at most "
+                             f"{MAX_CONNECT_TIMEOUT_S:g}, got {self.connect_timeout_s}")
 
     def _validate_tls(self, tls: TlsSettings) -> None:
         tls.validate()

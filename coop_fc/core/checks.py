@@ -13,6 +13,14 @@ def require_positive(obj: object, *keys: str) -> None:
             raise ValueError(f"{key} must be positive and finite, got {value}")
 
 
+def require_positive_at_most(obj: object, top: float, *keys: str) -> None:
+    """Raise ValueError naming the first of `keys` whose value on obj is not in (0, top]."""
+    for key in keys:
+        value = getattr(obj, key)
+        if not 0.0 < value <= top:
+            raise ValueError(f"{key} must be positive and at most {top:g}, got {value}")
+
+
 def require_non_negative(obj: object, *keys: str) -> None:
     """Raise ValueError naming the first of `keys` whose value on obj is negative or not finite."""
     for key in keys:

@@ -36,12 +36,12 @@ def parse_command(words: list[str]) -> tuple[str, dict[str, Any]]:
         x, y, z = (_number(a, "goto coordinate") for a in args[:3])
         fields: dict[str, Any] = {"target_enu_m": (x, y, z)}
         if len(args) == 4:
-            fields["speed_mps"] = _number(args[3], "goto speed")
+            fields["speed_mps"] = _positive(args[3], "goto speed")
         return kind, fields
     if kind == "spacing":
         if len(args) != 1:
             raise ValueError("spacing takes one distance D")
-        return kind, {"spacing_m": _number(args[0], "spacing")}
+        return kind, {"spacing_m": _positive(args[0], "spacing")}
     if kind == "altitude":
         if not args:
             raise ValueError("altitude takes Z or ID=Z ...")
@@ -68,6 +68,13 @@ def _number(text: str, what: str) -> float:
         raise ValueError(f"{what} must be a number, got {text!r}") from None
     if not math.isfinite(value):
         raise ValueError(f"{what} must be finite, got {text!r}")
+    return value
+
+
+def _positive(text: str, what: str) -> float:
+    value = _number(text, what)
+    if not value > 0.0:
+        raise ValueError(f"{what} must be > 0, got {text!r}")
     return value
 
 

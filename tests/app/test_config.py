@@ -57,7 +57,41 @@ def test_shipped_config_loads(path):
         ("link.connect_timeout_s=-1", "link", "connect_timeout_s must be positive"),
         ("link.command_timeout_s=0", "link", "command_timeout_s must be positive"),
         ("link.identity_window_s=-1", "link", "identity_window_s must be positive"),
-        ("link.command_retries=-1", "link", "command_retries must be >= 0"),
+        ("link.command_retries=-1", "link", "command_retries must be in 0..20, got -1"),
+        ("link.command_retries=1000000", "link", "command_retries must be in 0..20"),
+        # Values once accepted that would hang, crash or fly wrong (the key and why).
+        ("link.identity_window_s=1e300", "link",
+         "identity_window_s must be positive and at most 600, got 1e+300"),
+        ("link.connect_timeout_s=3600", "link", "connect_timeout_s must be positive and at most"),
+        ("bus.connect_timeout_s=1e16", "bus", "connect_timeout_s must be > 0 and at most 600"),
+        ('vehicle.id="a/b"', "vehicle", "id 'a/b' is not a valid key chunk"),
+        ('vehicle.id=""', "vehicle", "id '' is not a valid key chunk"),
+        ("vehicle.mass_kg=0", "vehicle", "mass_kg must be positive and finite, got 0"),
+        ("vehicle.load_share_kg=-1", "vehicle", "load_share_kg must be >= 0"),
+        ("supervisor.landed_height_m=5", "supervisor",
+         "landed_height_m must be > 0 and at most max_ground_height_m (0.3 m, the height a "
+         "vehicle may stand at): a touchdown seen higher disarms in the air, got 5"),
+        ("checks.offboard_loss_actions=[]", "checks", "must allow at least one action"),
+        ("checks.offboard_loss_actions=[7]", "checks",
+         "offboard_loss_actions: 7 is none of PX4's COM_OBL_RC_ACT values"),
+        ("checks.offboard_loss_actions=[4, 6]", "checks", "6 Terminate and 7 Disarm drop"),
+        ("mission.takeoff_altitude_m=10", "<root>",
+         "mission.takeoff_altitude_m (10 m) must be inside the geofence's heights (0..2.5 m"),
+        ("control.objective.spacing_m=0.1", "<root>",
+         "control.objective.spacing_m (0.1 m) must be inside the spacing the commands accept "
+         "(0.3..3 m"),
+        ("team.teammates=[]", "<root>",
+         "control.objective.leader 'leader' must be in team.teammates"),
+        ('team.teammates=["leader", "leader"]', "team", "teammates lists an agent twice"),
+        ('mocap.neighbours=["leader", "leader"]', "mocap", "neighbours lists a body twice"),
+        ("mocap.command_port=1511", "mocap", "command_port and data_port must differ"),
+        ("control.damping_n_s_per_m=0.0", "control", "damping_n_s_per_m must be positive"),
+        ("link.mocap_forward_rate_hz=250", "<root>",
+         "link.mocap_forward_rate_hz (250 Hz) must not exceed control.rate_hz (100 Hz)"),
+        ("team.state_rate_hz=500", "<root>",
+         "team.state_rate_hz (500 Hz) must not exceed control.rate_hz (100 Hz)"),
+        ("control.rate_hz=1000", "control",
+         "spin_s must be in 0..a quarter of the period at rate_hz = 1000 (0.00025 s)"),
         ('link.url="udpin:not a host:14540"', "link", "host of link url 'udpin:not a host:14540' "
          "must be an IPv4 address or a host name, got 'not a host'"),
         ('link.url="udpout:999.1.1.1:14540"', "link", "got '999.1.1.1'"),
@@ -143,3 +177,10 @@ def test_the_settings_digest_is_short_stable_and_ignores_what_agents_differ_in()
     shared = team_settings(load_config(LEADER))
     assert shared["team.members"] == ["follower", "leader"]
     assert shared["commands"]["geofence"]["min_enu_m"] == [-3.0, -3.0, 0.0]
+
+
+@pytest.mark.parametrize("override", ["checks.offboard_loss_actions=[0, 4, 5]",
+                                      "supervisor.landed_height_m=0.3",
+                                      "control.objective.spacing_m=3.0"])
+def test_values_at_the_new_bounds_load(override):
+    load_config(next(p for p in CONFIGS if p.stem == "thesis-follower"), (override,))

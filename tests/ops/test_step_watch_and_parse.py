@@ -81,6 +81,9 @@ def test_parse_command(line: str, kind: str, fields: dict[str, object]) -> None:
         ("altitude 1=1.5 2:1.3", "expected ID=Z"),
         ("land now", "land takes no arguments"),
         ("jump", "unknown command 'jump'"),
+        ("spacing 0", "spacing must be > 0, got '0'"),
+        ("spacing -1", "spacing must be > 0"),
+        ("goto 0 0 1 -3", "goto speed must be > 0, got '-3'"),
     ],
 )
 def test_parse_command_refuses(line: str, reason: str) -> None:

@@ -32,6 +32,9 @@ def _variant(tmp_path: Path, old: str, new: str, name: str = "thesis-experiment"
         ("success.spacing_tol_m=0", "success: spacing_tol_m must be positive"),
         ("success.max_tension_n=nan", "success.max_tension_n: must be finite"),
         ("success.safety_distance_m=-0.1", "success: safety_distance_m must be >= 0"),
+        # once accepted at load and a traceback when the run built its thrust model
+        ("vehicles[0].companion_quadratic_factor=7",
+         "vehicles[0]: companion_quadratic_factor must be in [0, 1], got 7.0"),
     ],
 )
 def test_bad_value_names_its_key(override: str, message: str) -> None:
