@@ -241,6 +241,8 @@ class Companion:
         self.filter_params = velocity_filter.VelocityFilterParams()
         self.settings_digest = settings_digest(cfg)
         self.connect_problems: tuple[str, ...] = ()
+        # Connecting and checking (before `loop`): nothing engaged or armed by us yet.
+        self.connecting = True
         self.worker: CommandWorker | None = None
 
     # -- set-up ----------------------------------------------------------------------------------
@@ -324,6 +326,7 @@ class Companion:
 
     def loop(self, stop: threading.Event) -> int:
         """The control loop (after `connect`): tick until a terminal phase."""
+        self.connecting = False
         self.worker = CommandWorker(self.link, self.flavour)
         period = self._period_s
         spin_s = self.cfg.control.spin_s

@@ -40,14 +40,15 @@ commands until told to land.
 
 SIGINT (Ctrl-C) or SIGTERM: land if airborne, hand the vehicle back if still
 on the ground, close the flight log, exit. A second one: exit at once (130);
-the autopilot's offboard-loss fail-safe then has the vehicle.
+the autopilot's offboard-loss fail-safe then has the vehicle. While still
+connecting and checking (nothing engaged yet) the first one exits at once (130).
 
 exit codes: 0 landed (or handed back before take-off), 2 configuration error or
 a flight log that cannot be written, 3 refused to fly (the reason is printed),
 4 autopilot link lost, 5 handed back in the air (a landing that timed out or
 own mocap and the autopilot's estimate both lost: its land mode commanded; or
 the autopilot disarmed on its own or left the control mode in flight),
-130 interrupted twice. See docs/companion.md.
+130 interrupted twice (or once while connecting). See docs/companion.md.
 """
 
 
@@ -114,15 +115,20 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
     """Run the companion until it has landed, refused or lost its link; returns the exit code."""
     stop = threading.Event()
     signals = {"count": 0, "closing": False}  # closing: the flight is over, ports are closing
+    companions: list[Companion] = []
 
     def on_signal(signum: int, _frame: Any) -> None:
         signals["count"] += 1
-        exit_now = signals["count"] > 1 and not signals["closing"]
+        # Connecting and checking, nothing is engaged or armed by us: nothing to land or hand
+        # back, and the waits there (heartbeat, parameters, mocap) need not be sat out.
+        connecting = not companions or companions[0].connecting
+        exit_now = (signals["count"] > 1 or connecting) and not signals["closing"]
         logging.getLogger("coop_fc.companion").info(
             "[%s] %s: %s",
             cfg.vehicle.id,
             signal.Signals(signum).name,
             "closing down, the flight log first" if signals["closing"]
+            else "exiting now (still connecting, nothing engaged)" if connecting
             else "exiting now" if exit_now
             else "landing / handing back",
         )
@@ -177,6 +183,7 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
         )
         stack.callback(mocap.close)
         companion = Companion(cfg, link=link, mocap=mocap, team=team, log_writer=writer)
+        companions.append(companion)
         try:
             code = companion.run(stop)
         except KeyboardInterrupt:

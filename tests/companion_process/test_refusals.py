@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import signal
+import time
+
 import pytest
 
 from tests.companion_process.harness import events, kill_all, start_companion
@@ -83,6 +86,28 @@ def test_a_companion_whose_router_is_not_up_refuses_to_fly_and_says_why(tmp_path
     assert [e for e in events(c) if "cannot join team" in e] == [
         line.split("] ", 1)[1] for line in out.splitlines() if "cannot join team" in line
     ]  # the same line in the flight log
+
+
+def test_a_stop_signal_while_connecting_exits_at_once_with_the_log_closed(tmp_path):
+    # it once sat out the whole wait for the heartbeat (or an identity window) first
+    c = start_companion(
+        tmp_path,
+        "thesis-leader.toml",
+        api_port=free_udp_port(),  # nothing answers
+        natnet_port=free_udp_port(),
+        team=unique_team("connecting"),
+        extra=("--set", "link.connect_timeout_s=300"),
+    )
+    try:
+        c.wait_for("connecting to the autopilot", 20.0)
+        sent_s = time.monotonic()
+        c.proc.send_signal(signal.SIGTERM)
+        assert c.wait_exit(10.0) == 130, c.output()
+        assert time.monotonic() - sent_s < 5.0
+    finally:
+        kill_all(c)
+    assert "SIGTERM: exiting now (still connecting, nothing engaged)" in c.output()
+    assert c.flight_log().writer_stats is not None  # closed, not cut short
 
 
 def test_a_vehicle_the_simulator_does_not_serve_refuses_naming_the_one_that_answers(tmp_path):
