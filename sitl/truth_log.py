@@ -17,10 +17,10 @@ import numpy as np
 
 from coop_fc import typed_config
 from coop_fc.core.quat import tilt_rad
+from coop_fc.flightlog.reader import FlightLog, LogFormatError
 from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor, git_revision
 
 if TYPE_CHECKING:
-    from coop_fc.flightlog.reader import FlightLog
     from sitl.lockstep import RunResult
 
 PROCESS_TRUTH_TOPIC = "/sitl/truth"
@@ -119,12 +119,16 @@ class TruthSeries:
 
 
 def read_truth(log: FlightLog) -> TruthSeries:
-    """The ground truth of a `sitl-truth` log of either writer; ValueError when it has none."""
+    """The ground truth of a `sitl-truth` log of either writer; LogFormatError when it has none
+    (saying so when the log is cut short: its records may be past the cut)."""
     if log.has(PROCESS_TRUTH_TOPIC):
         return _read_process_truth(log)
     if log.has("/truth/load"):
         return _read_lockstep_truth(log)
-    raise ValueError(f"{log.path}: no ground truth ({PROCESS_TRUTH_TOPIC} or /truth/load)")
+    cut = f"; the log is cut short ({log.truncation})" if log.truncated else ""
+    raise LogFormatError(
+        f"{log.path}: no ground truth ({PROCESS_TRUTH_TOPIC} or /truth/load records){cut}"
+    )
 
 
 def _read_process_truth(log: FlightLog) -> TruthSeries:

@@ -238,3 +238,16 @@ def test_export_of_a_mavsdk_backend_log_writes_no_tlog_and_says_why(tmp_path, ca
     assert capsys.readouterr().err == (
         "no mavlink.tlog: /mavlink holds the MAVSDK backend's decoded messages (JSON, in "
         "mavlink.csv), not MAVLink frames\n")
+
+
+def test_plot_of_a_truth_log_cut_before_its_records_is_one_line_and_exit_2(tmp_path, capsys):
+    # once a traceback: the truth's records were past the cut
+    truth = tmp_path / "truth.mcap"
+    write_truth(truth)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(truth.read_bytes()[:2000])
+    assert main(["log", "plot", str(cut), "--out", str(tmp_path / "f")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"coop-fc log plot: {cut}: no ground truth (/sitl/truth or /truth/load "
+                          "records); the log is cut short (")
+    assert err.count("\n") == 1
