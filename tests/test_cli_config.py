@@ -61,6 +61,18 @@ def test_an_output_path_that_cannot_be_made_is_one_line_and_exit_2(tmp_path, cap
         assert err.endswith(f"coop-fc: cannot write {path}: Not a directory\n"), err
 
 
+def test_an_existing_flight_log_is_not_overwritten(tmp_path, capsys):
+    # once replaced without a word by the new flight's
+    earlier = tmp_path / "leader.mcap"
+    earlier.write_bytes(b"an earlier flight")
+    args = ["companion", "--config", "configs/companions/thesis-leader.toml",
+            "--log-file", str(earlier)]
+    assert main(args) == 2
+    assert capsys.readouterr().err == (
+        f"coop-fc: cannot write {earlier}: it exists (a flight log is not overwritten)\n")
+    assert earlier.read_bytes() == b"an earlier flight"
+
+
 @pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full (a disk always full)")
 def test_a_flight_log_the_disk_refuses_at_open_is_one_line_and_exit_2(capsys):
     args = ["companion", "--config", "configs/companions/thesis-leader.toml",

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import logging
 import signal
 import sys
@@ -146,6 +147,9 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
                 f"{cfg.vehicle.id}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
             )
             path.parent.mkdir(parents=True, exist_ok=True)
+            if path.is_file():  # another flight's log: never overwritten
+                raise FileExistsError(errno.EEXIST, "it exists (a flight log is not overwritten)",
+                                      str(path))
             writer = LogWriter(
                 path,
                 LogHeader(
