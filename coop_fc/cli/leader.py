@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import threading
 
 from coop_fc.bus.session import BusError, BusSettings, check_files, open_session
 from coop_fc.bus.team_bus import TeamBus
-from coop_fc.cli.options import add_overrides
+from coop_fc.cli.options import add_overrides, seconds
 from coop_fc.typed_config import apply_overrides, load, read_toml
 
 
@@ -60,17 +59,6 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     verb("router", "run a zenoh router in this process until Ctrl-C "
                    "(use with --bus configs/zenoh/router.toml)")
     p.set_defaults(func=run)
-
-
-def seconds(text: str) -> float:
-    """A duration option: a finite number of seconds above 0 (NaN or inf would wait forever)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
-    return value
 
 
 def bus_settings(path: str | None, team: str | None, overrides: list[str]) -> BusSettings:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from typing import Any
 
 
@@ -17,3 +18,14 @@ def add_overrides(parser: argparse.ArgumentParser | Any, what: str) -> None:
         help=f"override {what} (repeatable); KEY: dotted names, NAME[i] for entry i (from 0) "
         "of an array; VALUE: TOML, else a bare string",
     )
+
+
+def seconds(text: str) -> float:
+    """A duration option: a finite number of seconds above 0 (NaN or inf would wait forever)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
+    return value

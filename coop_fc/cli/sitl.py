@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import argparse
 import errno
+import sys
 from pathlib import Path
 from typing import Any
 
-from coop_fc.cli.options import add_overrides
+from coop_fc.cli.options import add_overrides, seconds
 from sitl import SimulationDivergedError
 from sitl.mocap.mocap_model import MocapNoise
 from sitl.mocap.natnet_server import NatNetConfig
@@ -32,6 +33,18 @@ DESCRIPTION = (
 )
 
 
+# The option each field `ProcessOptions.validate` checks is set by, for its refusal.
+_OPTION_OF = {
+    "speed": "--speed",
+    "api_remote_base": "--mavlink-base-port",
+    "gcs_remote": "--gcs-port",
+    "rate_hz": "--natnet-rate-hz",
+    "latency_s": "--natnet-latency-ms",
+    "noise standard deviations": "--mocap-noise-m/--mocap-rot-noise-rad",
+    "dropout_probability": "--mocap-dropout",
+}
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO", help="name in configs/scenarios or a .toml path")
     add_overrides(p, "a scenario value, e.g. --set vehicles[1].yaw_rad=0.5")
@@ -46,7 +59,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--duration-s",
-        type=float,
+        type=seconds,
         default=None,
         metavar="S",
         help="stop after this much simulated time (default: run until stopped)",
@@ -118,7 +131,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         options.validate()
     except ValueError as e:
-        raise SystemExit(f"sitl: {e}") from None
+        field = str(e).split(" must ", 1)[0]
+        print(f"sitl: argument {_OPTION_OF.get(field, field)}: {e}", file=sys.stderr)
+        return 2
     try:
         serve(loaded, options)
     except SimulationDivergedError as e:  # one line and exit 1, as `coop-fc sim`

@@ -47,3 +47,29 @@ def test_only_a_port_in_use_gets_the_hint_about_another_sitl(monkeypatch, cause,
     text = str(stopped.value.code)
     assert text.startswith("sitl: cannot do it: the socket's error")
     assert ("another SITL running?" in text) is hinted
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--speed", "0"], "sitl: argument --speed: speed must be in [0.05, 20], got 0.0"),
+    (["--mavlink-base-port", "70000"],
+     "sitl: argument --mavlink-base-port: api_remote_base must be a UDP port in [1, 65519], "
+     "got 70000"),
+    (["--natnet-rate-hz", "0"], "sitl: argument --natnet-rate-hz: rate_hz must be in [1, 1000]"),
+    (["--natnet-latency-ms", "-5"], "sitl: argument --natnet-latency-ms: latency_s must be in"),
+    (["--mocap-dropout", "2"],
+     "sitl: argument --mocap-dropout: dropout_probability must be in [0, 1)"),
+])
+def test_a_bad_option_is_refused_naming_the_option_exit_2(argv, message, capsys) -> None:
+    # once exit 1 naming the internal field only
+    assert sitl_verb.run(parser().parse_args(["thesis-experiment", *argv])) == 2
+    assert capsys.readouterr().err.startswith(message)
+
+
+@pytest.mark.parametrize("value", ["nan", "-1", "0"])
+def test_a_duration_that_is_not_a_positive_time_is_refused(value, capsys) -> None:
+    # nan once ran forever and -1 exited at once with 0
+    with pytest.raises(SystemExit) as stopped:
+        parser().parse_args(["thesis-experiment", "--duration-s", value])
+    assert stopped.value.code == 2
+    assert (f"argument --duration-s: must be a finite number of seconds > 0, got '{value}'"
+            in capsys.readouterr().err)
