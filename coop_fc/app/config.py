@@ -25,6 +25,7 @@ from coop_fc.bus.schema import SETTINGS_DIGEST_CHARS
 from coop_fc.bus.session import BusSettings, check_files
 from coop_fc.core import controller_settings
 from coop_fc.core.checks import require_non_negative, require_positive, require_positive_at_most
+from coop_fc.core.force_law import STANDARD_GRAVITY_M_S2
 from coop_fc.core.objective_catalogue import ObjectiveSpec
 from coop_fc.core.thrust_model import ThrustModel
 
@@ -252,6 +253,25 @@ class CompanionConfig:
             if value > rate and self.control.trigger == "periodic":
                 raise ValueError(f"{key} ({value:g} Hz) must not exceed control.rate_hz "
                                  f"({rate:g} Hz)")
+        v, c = self.vehicle, self.control
+        hover_n = (v.mass_kg + v.load_share_kg) * STANDARD_GRAVITY_M_S2
+        top_n = c.max_thrust_fraction * v.thrust_model.max_thrust_n
+        if hover_n >= top_n:
+            raise ValueError(
+                f"the vehicle cannot hover with its load share: (vehicle.mass_kg + "
+                f"load_share_kg) g = {hover_n:.1f} N, but control.max_thrust_fraction x "
+                f"vehicle.thrust_model.max_thrust_n = {top_n:.1f} N"
+            )
+        s = self.supervisor
+        frame_s = 1.0 / s.mocap_rate_band_hz[0]  # the longest gap between frames of a stream
+        for key, value in (("own_mocap_stale_s", s.own_mocap_stale_s),
+                           ("neighbour_stale_s", s.neighbour_stale_s)):
+            if value <= frame_s:
+                raise ValueError(
+                    f"supervisor.{key} ({value:g} s) must exceed the frame period of the slowest "
+                    f"mocap stream supervisor.mocap_rate_band_hz accepts ({frame_s:g} s): a "
+                    "stream in the band would read as stale between its frames"
+                )
         fence = self.commands.geofence
         if not fence.min_enu_m[2] <= self.mission.takeoff_altitude_m <= fence.max_enu_m[2]:
             raise ValueError(

@@ -90,6 +90,12 @@ def test_shipped_config_loads(path):
          "link.mocap_forward_rate_hz (250 Hz) must not exceed control.rate_hz (100 Hz)"),
         ("team.state_rate_hz=500", "<root>",
          "team.state_rate_hz (500 Hz) must not exceed control.rate_hz (100 Hz)"),
+        ("vehicle.mass_kg=10", "<root>",
+         "the vehicle cannot hover with its load share: (vehicle.mass_kg + load_share_kg) g = "),
+        ("supervisor.own_mocap_stale_s=0.001", "<root>",
+         "supervisor.own_mocap_stale_s (0.001 s) must exceed the frame period of the slowest "
+         "mocap stream supervisor.mocap_rate_band_hz accepts (0.0125 s)"),
+        ("supervisor.neighbour_stale_s=0.01", "<root>", "supervisor.neighbour_stale_s (0.01 s)"),
         ("control.rate_hz=1000", "control",
          "spin_s must be in 0..a quarter of the period at rate_hz = 1000 (0.00025 s)"),
         ('link.url="udpin:not a host:14540"', "link", "host of link url 'udpin:not a host:14540' "
