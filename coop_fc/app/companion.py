@@ -252,6 +252,8 @@ class Companion:
         cfg = self.cfg
         problems: list[str] = []
         # What teammates compare (by digest) before take-off: the operator's diff of two.
+        if self._writer is not None:
+            self.event(f"flight log {self._writer.path}")
         self.event(f"team settings {self.settings_digest}: {describe_team_settings(cfg)}")
         self.event(f"connecting to the autopilot on {cfg.link.url}")
         try:

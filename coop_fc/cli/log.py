@@ -104,6 +104,9 @@ def _export(args: argparse.Namespace) -> int:
     written = export_csv(log, args.csv)
     for path in written:
         print(path)
+    if log.truncated:  # the export holds what the log kept; metadata.json says it too
+        print(f"{args.log}: the log is cut short ({log.truncation}): exported up to its end",
+              file=sys.stderr)
     if log.has(TOPIC_MAVLINK) and not any(p.suffix == ".tlog" for p in written):
         print(f"no mavlink.tlog: {TOPIC_MAVLINK} holds the MAVSDK backend's decoded messages "
               "(JSON, in mavlink.csv), not MAVLink frames", file=sys.stderr)

@@ -60,6 +60,7 @@ def test_a_companion_started_before_its_autopilot_refuses_after_the_connect_time
     assert (f"refusing to fly: no autopilot heartbeat with system id 1 on udpin:127.0.0.1:{port}"
             " within 1.0 s (no vehicle heartbeat at all)") in c.output()
     assert any("preflight → refused: no autopilot heartbeat" in e for e in events(c))  # logged
+    assert f"flight log {c.log_path}" in c.output()  # where to look, said first
 
 
 def test_a_companion_whose_router_is_not_up_refuses_to_fly_and_says_why(tmp_path):

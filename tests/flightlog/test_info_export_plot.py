@@ -251,3 +251,14 @@ def test_plot_of_a_truth_log_cut_before_its_records_is_one_line_and_exit_2(tmp_p
     assert err.startswith(f"coop-fc log plot: {cut}: no ground truth (/sitl/truth or /truth/load "
                           "records); the log is cut short (")
     assert err.count("\n") == 1
+
+
+def test_export_of_a_log_cut_short_says_so(logs, tmp_path, capsys):
+    # once said in metadata.json alone
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(logs[0].read_bytes()[:-100])
+    assert main(["log", "export", str(cut), "--csv", str(tmp_path / "csv")]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith(f"{cut}: the log is cut short (") and err.endswith(
+        "): exported up to its end\n")
+    assert json.loads((tmp_path / "csv" / "metadata.json").read_text())["truncated"] is True
