@@ -46,7 +46,7 @@ class Mismatch:
     tick: int
     """0-based index of the tick in the log."""
     time_s: float
-    """The tick's `TickInputs.time_s`."""
+    """The tick's time, s since the log's first record (as `log info` and `log plot` count)."""
     field: str
     """Flattened field name, e.g. `q_enu_flu[2]`."""
     logged: Any
@@ -61,6 +61,7 @@ class ReplayResult:
     """Ticks whose outputs equal the logged ones bit for bit."""
     first_mismatch: Mismatch | None
     time_s: tuple[float, ...]
+    """Each tick's time, s since the log's (or the flight's) first record."""
     logged: tuple[Any, ...]
     """Logged outputs as JSON data (empty for an imported flight)."""
     replayed: tuple[TickOutputs, ...]
@@ -203,7 +204,8 @@ def replay_log(
     params_by_payload: dict[bytes, AgentParams] = {}
     params: AgentParams | None = None
     state: ControllerState | None = None
-    pending: tuple[float, TickOutputs] | None = None
+    pending: TickOutputs | None = None
+    start_us = log.start_us or 0
     times: list[float] = []
     logged: list[Any] = []
     replayed: list[TickOutputs] = []
@@ -218,12 +220,12 @@ def replay_log(
                 raise ReplayError(f"{log.path}: a tick before any logged {absent}")
             inputs = dec_inputs(loads(r.data))
             state, out = step(state, inputs, params)
-            pending = (inputs.time_s, out)
+            pending = out
         elif topic == TOPIC_OUTPUTS:
             if pending is None:
                 raise ReplayError(f"{log.path}: outputs at {r.log_time_us} us without inputs")
-            time_s, out = pending
-            pending = None
+            out, pending = pending, None
+            time_s = (r.log_time_us - start_us) * 1e-6
             tick = len(replayed)
             times.append(time_s)
             replayed.append(out)

@@ -53,10 +53,12 @@ def positions(t: float) -> tuple[tuple[float, float, float], tuple[float, float,
 
 def write_agent_log(
     path: Path, agent: str, *, duration_s: float = 4.0, rate_hz: float = 100.0,
-    damping: float = 2.7, gain_change_at_s: float | None = None,
+    damping: float = 2.7, gain_change_at_s: float | None = None, tick_clock_s: float = 0.0,
 ) -> Path:
     """One agent's log. The leader's mocap drops out for 0.3 s at t = 2.5 s; the follower loses
-    the leader's pose for 0.5 s from t = 1.5 s. `gain_change_at_s` logs new damping mid-flight."""
+    the leader's pose for 0.5 s from t = 1.5 s. `gain_change_at_s` logs new damping mid-flight.
+    The ticks' own clock (`TickInputs.time_s`, a companion's monotonic one) reads `tick_clock_s`
+    at the log's start."""
     params = agent_params(agent, damping)
     header = LogHeader(agent, config={"agent": agent, "damping_n_s_per_m": damping},
                        git_revision="test")
@@ -89,7 +91,8 @@ def write_agent_log(
             leader_lost = agent != "leader" and 1.5 <= t < 2.0
             bodies = {} if agent == "leader" else {"leader": None if leader_lost else lead}
             inputs = TickInputs(
-                time_s=t, position_enu_m=None if dropout else own, velocity_enu_m_s=v,
+                time_s=tick_clock_s + t, position_enu_m=None if dropout else own,
+                velocity_enu_m_s=v,
                 pose_age_s=0.2 if dropout else 0.004,
                 reference=Reference((0.3 * max(0.0, t - 2.0), 0.0 if agent == "leader" else 1.0,
                                      1.5), 0.0),

@@ -3,6 +3,7 @@ real single-vehicle flights replayed against independently computed commands."""
 
 from __future__ import annotations
 
+import csv
 import math
 from pathlib import Path
 
@@ -137,6 +138,17 @@ def test_cli_replay_exit_codes_and_comparison(tmp_path, follower_log, capsys):
     assert "first changed command at tick 1" in text
     assert (out / "replay_comparison.csv").stat().st_size > 0
     assert (out / "replay_comparison.png").stat().st_size > 0
+
+
+def test_replay_times_are_seconds_into_the_log_as_info_and_plot_count(tmp_path, capsys):
+    # once the companion's monotonic clock (thousands of seconds since its host booted)
+    log = write_agent_log(tmp_path / "f.mcap", "follower", tick_clock_s=6843.0)
+    out = tmp_path / "cmp"
+    assert main(["log", "replay", str(log), "--set", "force_law.damping_n_s_per_m=3.0",
+                 "--out", str(out)]) == 0
+    assert "first changed command at tick 1 (t = 0.01 s)" in capsys.readouterr().out
+    rows = list(csv.DictReader((out / "replay_comparison.csv").open()))
+    assert [float(r["time_s"]) for r in rows[:3]] == [0.0, 0.01, 0.02]
 
 
 SETTINGS = """
