@@ -59,6 +59,13 @@ class MissionStep:
             raise ValueError(f"timeout_s ({self.timeout_s}) must exceed hold_s ({self.hold_s})")
         if self.spacing_m is not None and not self.spacing_m > 0.0:
             raise ValueError(f"spacing_m must be > 0, got {self.spacing_m}")
+        # Heights above the floor (ENU z up): the gates would refuse the rest at the step.
+        target = self.target_enu_m
+        if target is not None and not target[2] > 0.0:
+            raise ValueError(f"target_enu_m's height must be > 0, got {target[2]}")
+        for agent, z in self.altitudes_m.items():
+            if not z > 0.0:
+                raise ValueError(f"altitudes_m[{agent!r}] must be > 0, got {z}")
 
 
 @dataclass(frozen=True)
