@@ -91,6 +91,8 @@ class FlightLog:
             self.truncation = self.truncation or (
                 "no footer: the writer did not finish it (killed, or its disk full)"
             )
+        elif not data.endswith(_MAGIC):  # every record whole, the file's last bytes missing
+            self.truncation = self.truncation or "the closing magic after the footer is cut short"
         if self.profile != PROFILE or HEADER_METADATA not in self.metadata:
             raise LogFormatError(
                 f"{self.path}: not a coop-fc flight log (profile {self.profile!r})"

@@ -82,6 +82,17 @@ def test_header_config_and_exact_records(tmp_path):
     assert log.duration_s == pytest.approx(2.99)
 
 
+def test_a_log_missing_only_its_last_byte_reads_as_cut_short(tmp_path):
+    # every record, the footer included, is whole: once read as a finished log
+    path = tmp_path / "a.mcap"
+    write_log(path)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[:-1])
+    log = open_log(cut)
+    assert log.truncation == "the closing magic after the footer is cut short"
+    assert log.channels["/sample"].count == 300
+
+
 def test_columns_are_numpy_arrays_with_none_as_nan(tmp_path):
     path = tmp_path / "a.mcap"
     write_log(path, n=6)
