@@ -58,7 +58,9 @@ class PhaseTruth:
     phase: str
 
 
-def write_truth_log(result: RunResult, path: Path) -> Path:
+def write_truth_log(result: RunResult, path: Path, started: TimeAnchor | None = None) -> Path:
+    """The run's ground truth as an MCAP log; `started` anchors simulated time 0 (the wall clock
+    when the run began; default: now)."""
     tr = result.trace
     header = LogHeader(
         vehicle_id="sitl", role="sitl-truth", clock="lockstep",
@@ -66,8 +68,8 @@ def write_truth_log(result: RunResult, path: Path) -> Path:
     )
     # An offline writer, faster than the disk: an unbounded queue keeps every record of the run
     # (the companion's bounded one drops what a long run enqueues beyond it). Records are stamped
-    # in simulated µs; simulated time 0 is the wall clock as the log is written.
-    with LogWriter(path, header, anchor=TimeAnchor.zero_now(), fsync=False,
+    # in simulated µs.
+    with LogWriter(path, header, anchor=started or TimeAnchor.zero_now(), fsync=False,
                    queue_limit=sys.maxsize) as log:
         vehicles = [log.channel(f"/truth/vehicle/{n}", VehicleTruth) for n in tr.names]
         load = log.channel("/truth/load", LoadTruth)
@@ -163,9 +165,13 @@ def _read_lockstep_truth(log: FlightLog) -> TruthSeries:
         return np.column_stack([c[k] for k in keys])
 
     topics = sorted(t for t in log.channels if t.startswith("/truth/vehicle/"))
-    cols = [log.columns(t) for t in topics]
-    load = log.columns("/truth/load")
-    cables = log.columns("/truth/cables")
+    every = [log.columns(t) for t in (*topics, "/truth/load", "/truth/cables")]
+    # Each step is one record per channel: a log cut mid-step has some channels one step ahead.
+    steps = min(len(c["log_time_us"]) for c in every)
+    if steps == 0:
+        cut = f"; the log is cut short ({log.truncation})" if log.truncated else ""
+        raise LogFormatError(f"{log.path}: no whole step of ground truth{cut}")
+    *cols, load, cables = ({k: v[:steps] for k, v in c.items()} for c in every)
     return TruthSeries(
         t_us=load["log_time_us"].astype(np.int64),
         names=tuple(t.rsplit("/", 1)[-1] for t in topics),

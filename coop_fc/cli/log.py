@@ -108,8 +108,8 @@ def _export(args: argparse.Namespace) -> int:
         print(f"{args.log}: the log is cut short ({log.truncation}): exported up to its end",
               file=sys.stderr)
     if log.has(TOPIC_MAVLINK) and not any(p.suffix == ".tlog" for p in written):
-        print(f"no mavlink.tlog: {TOPIC_MAVLINK} holds the MAVSDK backend's decoded messages "
-              "(JSON, in mavlink.csv), not MAVLink frames", file=sys.stderr)
+        print(f"no mavlink.tlog: {TOPIC_MAVLINK} holds the MAVSDK backend's decoded messages, "
+              "not MAVLink frames (in mavlink_messages.jsonl)", file=sys.stderr)
     return 0
 
 

@@ -28,6 +28,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def main(args: argparse.Namespace) -> int:
+    from coop_fc.flightlog.writer import TimeAnchor
     from sitl.figures import write_figures
     from sitl.lockstep import run
     from sitl.outcome import summarize
@@ -41,6 +42,7 @@ def main(args: argparse.Namespace) -> int:
         def progress(t_s: float) -> None:
             bar.update(round(t_s) - bar.n)
 
+        started = TimeAnchor.zero_now()  # the truth log's simulated time 0
         try:
             result = run(loaded, progress=progress)
         except SimulationDivergedError as e:
@@ -50,7 +52,7 @@ def main(args: argparse.Namespace) -> int:
             return 1
     summary = summarize(result)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    write_truth_log(result, out / "truth.mcap")
+    write_truth_log(result, out / "truth.mcap", started)
     if not args.no_figures:
         write_figures(result, out)
     failed = [k for k, c in summary["criteria"].items() if not c["ok"]]

@@ -6,8 +6,8 @@ CSV columns are `t_s` (seconds since the log's first record), `log_time_us` (sha
 `mono_us` (writer's monotonic clock) and the flattened fields (`p_enu_m[0]`, `setpoint.thrust`);
 floats are written with repr, so a CSV keeps every bit. The .tlog holds both directions in the
 format QGroundControl and MAVExplorer read (8-byte big-endian µs wall-clock stamp, then the packet);
-a log of the MAVSDK backend, whose raw channel holds decoded messages as JSON, gets none (its
-`mavlink.csv` has them).
+a log of the MAVSDK backend, whose raw channel holds the messages it decoded as JSON text, gets
+`mavlink_messages.jsonl` instead (one line per message: `t_s`, `direction`, `message`).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from pathlib import Path
 
 from coop_fc.flightlog import mavlink_traffic
 from coop_fc.flightlog.reader import FlightLog
+from coop_fc.flightlog.records import TOPIC_MAVLINK
 
 
 def _file_name(topic: str) -> str:
@@ -40,14 +41,22 @@ def export_csv(log: FlightLog, out_dir: str | Path) -> list[Path]:
             w.writerow(["t_s", *names])
             n = len(cols["log_time_us"])
             for i in range(n):
-                t_s = (int(cols["log_time_us"][i]) - start_us) * 1e-6
+                t_s = (int(cols["log_time_us"][i]) - start_us) / 1e6
                 w.writerow([repr(t_s), *(_cell(cols[k][i]) for k in names)])
         written.append(path)
-    if mavlink_traffic.holds_frames(log):  # a MAVSDK-backend log has messages, not frames
+    if mavlink_traffic.holds_frames(log):
         path = out / "mavlink.tlog"
         with path.open("wb") as f:
             for t_us, _, data in mavlink_traffic.datagrams(log):
                 f.write(struct.pack(">Q", t_us) + data)
+        written.append(path)
+    elif log.has(TOPIC_MAVLINK):  # a MAVSDK-backend log: the messages it decoded, as JSON text
+        path = out / "mavlink_messages.jsonl"
+        with path.open("w") as f:
+            for t_us, way, data in mavlink_traffic.datagrams(log):
+                line = {"t_s": (t_us - start_us) / 1e6, "direction": way,
+                        "message": json.loads(data)}
+                f.write(json.dumps(line) + "\n")
         written.append(path)
     meta = {
         "header": log.header,

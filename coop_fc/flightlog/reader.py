@@ -78,6 +78,7 @@ class FlightLog:
     def _load(self) -> None:
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
+        self._after_footer = b""  # the file's bytes after its footer record
         data = self.path.read_bytes()
         if data[:len(_MAGIC)] != _MAGIC:
             hint = (" (a .tlog or .ulg flight is read by `coop-fc log replay FLIGHT --config "
@@ -91,8 +92,13 @@ class FlightLog:
             self.truncation = self.truncation or (
                 "no footer: the writer did not finish it (killed, or its disk full)"
             )
-        elif not data.endswith(_MAGIC):  # every record whole, the file's last bytes missing
-            self.truncation = self.truncation or "the closing magic after the footer is cut short"
+        elif self._after_footer != _MAGIC:  # every record whole: the file's end is not
+            tail = self._after_footer
+            self.truncation = self.truncation or (
+                "the closing magic after the footer is cut short" if _MAGIC.startswith(tail)
+                else f"{len(tail) - len(_MAGIC)} bytes after the closing magic"
+                if tail.startswith(_MAGIC) else "no closing magic after the footer"
+            )
         if self.profile != PROFILE or HEADER_METADATA not in self.metadata:
             raise LogFormatError(
                 f"{self.path}: not a coop-fc flight log (profile {self.profile!r})"
@@ -103,7 +109,7 @@ class FlightLog:
                 f"{self.path}: log schema version {version} is newer than this coop-fc "
                 f"({SCHEMA_VERSION}); upgrade coop-fc to read it"
             )
-        del self._schemas, self._channels
+        del self._schemas, self._channels, self._after_footer
         # Stable sort: keeps write order on equal stamps.
         self._sorted = sorted(self._records, key=lambda r: r.log_time_us)
 
@@ -128,7 +134,8 @@ class FlightLog:
 
     @property
     def truncated(self) -> bool:
-        """Whether the log ends before its footer (`truncation` says why)."""
+        """Whether the log is not whole: it ends before its footer, or its end after the footer
+        is not the closing magic (`truncation` says why)."""
         return self.truncation is not None
 
     def _split(self, data: bytes, offset: int, *, top_level: bool) -> bool:
@@ -171,6 +178,7 @@ class FlightLog:
                     self.truncation = f"the chunk at byte {start} cannot be read ({problem})"
                     return False
             elif opcode == Opcode.FOOTER and top_level:
+                self._after_footer = data[offset:]
                 return True
             elif opcode in _PARSED:
                 self._load_record(_PARSED[opcode](ReadDataStream(io.BytesIO(data[body:end]))))

@@ -46,7 +46,7 @@ class Mismatch:
     tick: int
     """0-based index of the tick in the log."""
     time_s: float
-    """The tick's time, s since the log's first record (as `log info` and `log plot` count)."""
+    """The tick's time, s since the log's first record (as `log info` and `log export` count)."""
     field: str
     """Flattened field name, e.g. `q_enu_flu[2]`."""
     logged: Any
@@ -225,7 +225,7 @@ def replay_log(
             if pending is None:
                 raise ReplayError(f"{log.path}: outputs at {r.log_time_us} us without inputs")
             out, pending = pending, None
-            time_s = (r.log_time_us - start_us) * 1e-6
+            time_s = (r.log_time_us - start_us) / 1e6
             tick = len(replayed)
             times.append(time_s)
             replayed.append(out)

@@ -83,7 +83,9 @@ def test_export_writes_exact_csv_tlog_and_metadata(logs, tmp_path):
     assert got == pytest.approx(q_ned_frd, abs=1e-7)  # float32 on the wire
 
 
-def write_truth(path):
+def write_truth(path, *, cut_mid_step=False):
+    """A lockstep truth log of 200 steps; `cut_mid_step`: the vehicles' records of a 201st
+    step, as in a log cut between the records of one step."""
     from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor
     from sitl.truth_log import CablesTruth, LoadTruth, VehicleTruth
     from tests.flightlog.synthetic import ANCHOR_WALL_US, positions
@@ -93,10 +95,12 @@ def write_truth(path):
         chans = [w.channel(f"/truth/vehicle/{n}", VehicleTruth) for n in ("leader", "follower")]
         load = w.channel("/truth/load", LoadTruth)
         cables = w.channel("/truth/cables", CablesTruth)
-        for k in range(0, 400, 2):
+        for k in range(0, 402 if cut_mid_step else 400, 2):
             t_us = k * 10_000
             for ch, p in zip(chans, positions(t_us * 1e-6), strict=True):
                 ch.write(t_us, VehicleTruth("x", p, (0.0, 0.0, 0.0), 0.0, p, 0.5, ()))
+            if k == 400:
+                break
             load.write(t_us, LoadTruth((0.0, 0.5, 0.3), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0),
                                        False))
             cables.write(t_us, CablesTruth((4.2, 4.3), (False, False)))
@@ -234,10 +238,13 @@ def test_export_of_a_mavsdk_backend_log_writes_no_tlog_and_says_why(tmp_path, ca
     out = tmp_path / "csv"
     assert main(["log", "export", str(path), "--csv", str(out)]) == 0
     assert not (out / "mavlink.tlog").exists()
-    assert len(list(csv.DictReader((out / "mavlink.csv").open()))) == 3
+    lines = [json.loads(line) for line in (out / "mavlink_messages.jsonl").open()]
+    assert lines[1] == {"t_s": 0.001, "direction": "rx",
+                        "message": {"HEARTBEAT": {"type": 2, "autopilot": 12}}}
+    assert len(lines) == 3
     assert capsys.readouterr().err == (
-        "no mavlink.tlog: /mavlink holds the MAVSDK backend's decoded messages (JSON, in "
-        "mavlink.csv), not MAVLink frames\n")
+        "no mavlink.tlog: /mavlink holds the MAVSDK backend's decoded messages, not MAVLink "
+        "frames (in mavlink_messages.jsonl)\n")
 
 
 def test_plot_of_a_truth_log_cut_before_its_records_is_one_line_and_exit_2(tmp_path, capsys):
@@ -262,3 +269,13 @@ def test_export_of_a_log_cut_short_says_so(logs, tmp_path, capsys):
     assert err.startswith(f"{cut}: the log is cut short (") and err.endswith(
         "): exported up to its end\n")
     assert json.loads((tmp_path / "csv" / "metadata.json").read_text())["truncated"] is True
+
+
+def test_a_truth_log_cut_between_the_records_of_one_step_plots_its_whole_steps(tmp_path):
+    # the vehicles one record ahead of the load and cables once failed inside matplotlib
+    from sitl.truth_log import read_truth
+
+    truth = tmp_path / "truth.mcap"
+    write_truth(truth, cut_mid_step=True)
+    assert len(read_truth(open_log(truth)).t_us) == 200
+    assert main(["log", "plot", str(truth), "--out", str(tmp_path / "f")]) == 0

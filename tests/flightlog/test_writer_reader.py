@@ -91,6 +91,9 @@ def test_a_log_missing_only_its_last_byte_reads_as_cut_short(tmp_path):
     log = open_log(cut)
     assert log.truncation == "the closing magic after the footer is cut short"
     assert log.channels["/sample"].count == 300
+    extended = tmp_path / "extended.mcap"
+    extended.write_bytes(path.read_bytes() + b"sixteen bytes..!")
+    assert open_log(extended).truncation == "16 bytes after the closing magic"
 
 
 def test_columns_are_numpy_arrays_with_none_as_nan(tmp_path):

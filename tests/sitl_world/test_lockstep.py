@@ -147,16 +147,18 @@ def test_all_agents_to_failsafe_while_moving_stops_every_vehicle():
 
 
 def test_sim_verb_writes_summary_log_figures_and_exit_code(tmp_path):
+    before_s = time.time()
     code = cli_main(["sim", "thesis-experiment", "--out", str(tmp_path)])
+    after_s = time.time()
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert code == 0 and summary["success"] is True
     for name in ("truth.mcap", "trajectory_3d.png", "positions.png", "spacing.png",
                  "altitudes.png", "tensions.png"):
         assert (tmp_path / name).stat().st_size > 1000
-    # The truth log starts at the run (its start was once the host's boot time) and names the
+    # The truth log starts with the run (its start was once the host's boot time) and names the
     # revision that wrote it.
     truth = open_log(tmp_path / "truth.mcap")
-    assert truth.start_us is not None and abs(truth.start_us * 1e-6 - time.time()) < 60.0
+    assert truth.start_us is not None and before_s <= truth.start_us * 1e-6 <= after_s
     assert truth.header["git_revision"] == (git_revision() or "unknown")
     # A scenario whose criteria cannot hold exits 1.
     code = cli_main(["sim", "thesis-experiment", "--out", str(tmp_path / "strict"),
