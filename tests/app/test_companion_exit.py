@@ -39,6 +39,7 @@ class Flight:
     """A companion that logs ten events and lands when `fly` returns; `fly` is set per test."""
 
     fly = staticmethod(lambda writer, stop: None)
+    connecting = False  # in the air: a signal lands it
 
     def __init__(self, _cfg: object, *, log_writer: LogWriter, **_: object) -> None:
         self.writer = log_writer
