@@ -283,9 +283,11 @@ class Companion:
             problems.extend(wrong_type)
         else:
             written: list[str] = []
-            param_problems = self.flavour.check_params(self.link, cfg.checks, written)
-            for change in written:
-                self.event(f"autopilot parameter written (checks.set_params): {change}")
+            try:
+                param_problems = self.flavour.check_params(self.link, cfg.checks, written)
+            finally:  # also when a stop signal ends the connecting: every write is logged
+                for change in written:
+                    self.event(f"autopilot parameter written (checks.set_params): {change}")
             problems.extend(param_problems)
             if not param_problems:
                 self.event(

@@ -31,7 +31,7 @@ from coop_fc.core.thrust_model import ThrustModel
 
 SCHEMA_VERSION = 1
 # Longest wait a setting may ask for (connect, command and identity timeouts): ten minutes is a
-# typo already, and a companion waiting it out on the ground answers a signal only after it.
+# typo already.
 MAX_WAIT_S = 600.0
 MAX_COMMAND_RETRIES = 20
 Vec3T = tuple[float, float, float]
@@ -135,8 +135,6 @@ class MocapSection:
             check_port(key, getattr(self, key))
         if self.command_port == self.data_port:
             raise ValueError(f"command_port and data_port must differ, both are {self.data_port}")
-        for name in self.neighbours:
-            check_chunk("a neighbour", name)
         if len(set(self.neighbours)) != len(self.neighbours):
             raise ValueError(f"neighbours lists a body twice: {list(self.neighbours)}")
         require_positive_at_most(self, MAX_WAIT_S, "connect_timeout_s")
@@ -245,14 +243,6 @@ class CompanionConfig:
     def validate(self) -> None:
         if self.schema_version != SCHEMA_VERSION:
             raise ValueError(f"schema_version must be {SCHEMA_VERSION}, got {self.schema_version}")
-        # The loop forwards and publishes at most once a tick (ticking on mocap frames, at
-        # their rate: rate_hz is then the watchdog's).
-        rate = self.control.rate_hz
-        for key, value in (("link.mocap_forward_rate_hz", self.link.mocap_forward_rate_hz),
-                           ("team.state_rate_hz", self.team.state_rate_hz)):
-            if value > rate and self.control.trigger == "periodic":
-                raise ValueError(f"{key} ({value:g} Hz) must not exceed control.rate_hz "
-                                 f"({rate:g} Hz)")
         v, c = self.vehicle, self.control
         hover_n = (v.mass_kg + v.load_share_kg) * STANDARD_GRAVITY_M_S2
         top_n = c.max_thrust_fraction * v.thrust_model.max_thrust_n
@@ -305,7 +295,8 @@ class CompanionConfig:
         ):
             raise ValueError(
                 f"control.objective.leader {objective.leader!r} must be in team.teammates: a "
-                "follower flies with its leader's companion (its commands, its liveliness)"
+                "follower's objective follows the leader, and the team takes off, descends and "
+                "lands together"
             )
         limits = self.commands
         if objective.kind == "leader_follower" and not (

@@ -37,8 +37,9 @@ class BusError(RuntimeError):
     """The bus cannot be set up or reached (bad endpoint, router down, unreadable secret)."""
 
 
-class BusFileError(BusError):
-    """A file the bus settings name at `key` is missing or cannot be read."""
+class BusValueError(BusError):
+    """A value of the bus settings, at `key`, that a session cannot use: a file missing or
+    unreadable, an endpoint zenoh refuses."""
 
     def __init__(self, key: str, reason: str) -> None:
         self.key = key
@@ -155,8 +156,13 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
         conf.insert_json5(key, json.dumps(value))
 
     put("mode", settings.mode)
-    put("listen/endpoints", list(settings.listen))
-    put("connect/endpoints", list(settings.connect))
+    for key in ("listen", "connect"):
+        try:
+            put(f"{key}/endpoints", list(getattr(settings, key)))
+        except zenoh.ZError as e:  # a form our checks pass and zenoh does not ("tcp/h:1?")
+            said = _ZENOH_MESSAGE.search(str(e))  # its text inside the JSON5 parser's error
+            reason = _ZENOH_SOURCE.sub("", said.group(1) if said else str(e))
+            raise BusValueError(key, f"zenoh refuses it: {reason}") from None
     put("connect/timeout_ms", int(settings.connect_timeout_s * 1000))
     put("scouting/multicast/enabled", settings.multicast_scouting and settings.mode != "client")
     put("scouting/multicast/interface", settings.multicast_interface)
@@ -185,7 +191,8 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
 
 # zenoh's errors end with the Rust source line they were raised at (" at /…/x.rs:388."): that
 # is its build's, not the user's.
-_ZENOH_SOURCE = re.compile(r"\s+at \S+\.rs:\d+\.?$")
+_ZENOH_SOURCE = re.compile(r"\s+at \S+\.rs:\d+\.?")
+_ZENOH_MESSAGE = re.compile(r'msg: "((?:[^"\\]|\\.)*)"')
 
 
 @contextmanager
@@ -207,18 +214,18 @@ def open_session(settings: BusSettings) -> Iterator[zenoh.Session]:
 
 def check_files(settings: BusSettings, *, source: str, prefix: str = "") -> None:
     """The files `settings` name (certificates, keys, password, user dictionary) exist and can
-    be read, as opening a session needs them; ConfigError naming `source` and the key (under
-    `prefix`, e.g. "bus." in a companion's file) otherwise. Checked at a verb's start, before
-    anything is connected."""
+    be read, and zenoh takes its endpoints, as opening a session needs; ConfigError naming
+    `source` and the key (under `prefix`, e.g. "bus." in a companion's file) otherwise. Checked
+    at a verb's start, before anything is connected."""
     try:
         zenoh_config(settings)
-    except BusFileError as e:
+    except BusValueError as e:
         raise ConfigError(source, prefix + e.key, e.reason) from None
 
 
 def _existing(key: str, path: str) -> str:
     if not Path(path).is_file():
-        raise BusFileError(key, f"file not found: {path}")
+        raise BusValueError(key, f"file not found: {path}")
     return str(path)
 
 
@@ -226,7 +233,7 @@ def _read_secret(key: str, path: str) -> str:
     try:
         secret = Path(path).read_text().strip()
     except OSError as e:
-        raise BusFileError(key, f"cannot read password file {path}: {e.strerror}") from None
+        raise BusValueError(key, f"cannot read password file {path}: {e.strerror}") from None
     if not secret:
-        raise BusFileError(key, f"password file {path} is empty")
+        raise BusValueError(key, f"password file {path} is empty")
     return secret

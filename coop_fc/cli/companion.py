@@ -13,6 +13,7 @@ import argparse
 import contextlib
 import errno
 import logging
+import os
 import signal
 import sys
 import threading
@@ -42,7 +43,8 @@ commands until told to land.
 SIGINT (Ctrl-C) or SIGTERM: land if airborne, hand the vehicle back if still
 on the ground, close the flight log, exit. A second one: exit at once (130);
 the autopilot's offboard-loss fail-safe then has the vehicle. While still
-connecting and checking (nothing engaged yet) the first one exits at once (130).
+connecting and checking (nothing engaged yet) the first one exits at once (130);
+while the ports open, once they are (the team bus's open is waited out).
 
 exit codes: 0 landed (or handed back before take-off), 2 configuration error or
 a flight log that cannot be written, 3 refused to fly (the reason is printed),
@@ -112,6 +114,18 @@ def main(args: argparse.Namespace) -> int:
     return run(cfg, log_file=args.log_file)
 
 
+def reserve_log_file(path: Path) -> None:
+    """Create `path` if nobody has (atomic: of two companions started together one gets it);
+    another flight's log is never overwritten. A device (/dev/full, a FIFO) is written as is."""
+    if path.exists() and not path.is_file():
+        return
+    try:
+        os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
+    except FileExistsError:
+        raise FileExistsError(errno.EEXIST, "it exists (a flight log is not overwritten)",
+                              str(path)) from None
+
+
 def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
     """Run the companion until it has landed, refused or lost its link; returns the exit code."""
     stop = threading.Event()
@@ -121,20 +135,23 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
     def on_signal(signum: int, _frame: Any) -> None:
         signals["count"] += 1
         # Connecting and checking, nothing is engaged or armed by us: nothing to land or hand
-        # back, and the waits there (heartbeat, parameters, mocap) need not be sat out.
-        connecting = not companions or companions[0].connecting
+        # back, and the waits there (heartbeat, parameters, mocap) need not be sat out. Before
+        # the companion exists (the ports opening) the stop is taken once they are open.
+        setting_up = not companions
+        connecting = not setting_up and companions[0].connecting
         exit_now = (signals["count"] > 1 or connecting) and not signals["closing"]
         logging.getLogger("coop_fc.companion").info(
             "[%s] %s: %s",
             cfg.vehicle.id,
             signal.Signals(signum).name,
             "closing down, the flight log first" if signals["closing"]
+            else "exiting once the ports are open (nothing engaged)" if setting_up
             else "exiting now (still connecting, nothing engaged)" if connecting
             else "exiting now" if exit_now
             else "landing / handing back",
         )
         stop.set()
-        if exit_now:
+        if exit_now and not setting_up:
             raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_signal)
@@ -147,9 +164,7 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
                 f"{cfg.vehicle.id}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
             )
             path.parent.mkdir(parents=True, exist_ok=True)
-            if path.is_file():  # another flight's log: never overwritten
-                raise FileExistsError(errno.EEXIST, "it exists (a flight log is not overwritten)",
-                                      str(path))
+            reserve_log_file(path)
             writer = LogWriter(
                 path,
                 LogHeader(
@@ -187,6 +202,9 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
         )
         stack.callback(mocap.close)
         companion = Companion(cfg, link=link, mocap=mocap, team=team, log_writer=writer)
+        if stop.is_set():  # stopped while the ports opened (the bus open is waited out)
+            companion.event("stop signal before connecting: exiting, nothing engaged")
+            return 130
         companions.append(companion)
         try:
             code = companion.run(stop)

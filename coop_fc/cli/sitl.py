@@ -39,7 +39,9 @@ _OPTION_OF = {
     "api_remote_base": "--mavlink-base-port",
     "gcs_remote": "--gcs-port",
     "rate_hz": "--natnet-rate-hz",
-    "latency_s": "--natnet-latency-ms",
+    "latency_s": "--natnet-latency-ms (in ms: 0..1000)",
+    "command_port": "--natnet-port",
+    "data_port": "--natnet-data-port",
     "noise standard deviations": "--mocap-noise-m/--mocap-rot-noise-rad",
     "dropout_probability": "--mocap-dropout",
 }

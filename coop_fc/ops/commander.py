@@ -60,7 +60,7 @@ class Commander:
             deadline = self._clock() + self.ack_timeout_s
             while self._clock() < deadline:
                 for e in self.poll():
-                    if e.command_sender == cmd.sender and e.command_seq == cmd.seq:
+                    if _answers(e, cmd):
                         verdicts[e.source] = e
                         if e.kind == "command_rejected":
                             raise CommandError(
@@ -78,5 +78,25 @@ class Commander:
             f"after {self.retries} attempts of {self.ack_timeout_s} s"
         )
 
+    def await_verdicts(
+        self, cmd: LeaderCommand, agents: Iterable[str]
+    ) -> dict[str, StatusEvent]:
+        """The verdicts on `cmd` from `agents`, received so far or within `ack_timeout_s` (no
+        resend: `cmd` went out, these agents came into view after it)."""
+        wanted = set(agents)
+        verdicts = {e.source: e for e in self.events if e.source in wanted and _answers(e, cmd)}
+        deadline = self._clock() + self.ack_timeout_s
+        while len(verdicts) < len(wanted) and self._clock() < deadline:
+            time.sleep(self._poll_s)
+            verdicts.update(
+                (e.source, e) for e in self.poll() if e.source in wanted and _answers(e, cmd)
+            )
+        return verdicts
+
     def close(self) -> None:
         self._inbox.close()
+
+
+def _answers(e: StatusEvent, cmd: LeaderCommand) -> bool:
+    """Whether `e` is a verdict on `cmd`."""
+    return e.command_sender == cmd.sender and e.command_seq == cmd.seq

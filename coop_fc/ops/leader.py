@@ -125,6 +125,11 @@ def send_once(
     commander = Commander(bus, ack_timeout_s=ack_timeout_s)
     try:
         cmd, verdicts = commander.send(kind, fields, agents)
+        # An agent found after the wait may have been reached all the same: its verdict is
+        # awaited as the others' were.
+        late = set(bus.alive_agents(timeout_s=min(1.0, wait_s))) - set(agents) - set(verdicts)
+        if late:
+            verdicts.update(commander.await_verdicts(cmd, late))
     except CommandError as e:
         out(f"refused: {e}")
         return 1
@@ -132,12 +137,12 @@ def send_once(
         commander.close()
     for agent in sorted(verdicts):
         out(f"agent {agent}: {verdicts[agent].reason} (seq {cmd.seq})")
-    # An agent found after the wait may have been reached all the same (its verdict is above).
-    late = sorted(set(bus.alive_agents(timeout_s=min(1.0, wait_s))) - set(agents) - set(verdicts))
-    for agent in late:
+    unanswered = sorted(late - set(verdicts))
+    for agent in unanswered:
         out(f"agent {agent}: came into view after the command went out, and no verdict came "
             "from it (send the command again)")
-    return 1 if late else 0
+    rejected = any(v.kind == "command_rejected" for v in verdicts.values())
+    return 1 if unanswered or rejected else 0
 
 
 def interactive(

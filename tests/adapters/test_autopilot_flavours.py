@@ -360,6 +360,21 @@ def test_companion_connects_when_the_thrust_bit_is_set(caplog):
     )
 
 
+def test_a_parameter_written_before_a_stop_signal_ends_the_connecting_is_logged(
+    monkeypatch, caplog
+):
+    # a first signal while connecting now exits at once: the writes made by then must be said
+    with ardupilot_companion(options=8) as (companion, _ap), caplog.at_level("INFO"):
+        def interrupted(_link, _profile, written):
+            written.append("GUID_TIMEOUT 3 → 1")
+            raise KeyboardInterrupt  # the signal, between two parameters
+
+        monkeypatch.setattr(companion.flavour, "check_params", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            companion.connect()
+    assert "autopilot parameter written (checks.set_params): GUID_TIMEOUT 3 → 1" in caplog.text
+
+
 def test_px4_profile_is_described_in_its_parameter_names():
     profile = SafetyProfile(offboard_loss_timeout_max_s=0.5, offboard_ignores_rc_loss=False)
     assert PX4.describe_profile(profile) == (

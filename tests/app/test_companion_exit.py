@@ -114,3 +114,25 @@ def test_a_second_signal_while_the_log_closes_does_not_stop_it_closing(
     assert code == EXIT_LANDED
     log = open_log(path)
     assert not log.truncated and log.channels[TOPIC_EVENTS].count == 11
+
+
+def test_a_stop_signal_while_the_ports_open_exits_before_connecting(companion, monkeypatch,
+                                                                     tmp_path):
+    # the bus open cannot be interrupted: the signal is taken once it returns, never as an
+    # exception in the middle of opening (a log or a session left open)
+    flew: list[bool] = []
+
+    class SlowBus(Port):
+        def __enter__(self) -> SlowBus:
+            os.kill(os.getpid(), signal.SIGTERM)  # the operator, while the session opens
+            return self
+
+    monkeypatch.setattr(cli, "TeamLink", SlowBus)
+    monkeypatch.setattr(Flight, "fly", staticmethod(lambda *_: flew.append(True)))
+    path = tmp_path / "f.mcap"
+    assert companion(path) == 130
+    assert not flew
+    log = open_log(path)
+    assert not log.truncated
+    assert [e["text"] for e in log.payloads(TOPIC_EVENTS)] == [
+        "stop signal before connecting: exiting, nothing engaged"]

@@ -114,3 +114,15 @@ def test_an_empty_password_file_is_refused_naming_the_key(tmp_path: Path) -> Non
     with pytest.raises(ConfigError) as e:
         check_files(settings, source="lab.toml")
     assert str(e.value) == f"lab.toml: auth.password_file: password file {empty} is empty"
+
+
+@pytest.mark.parametrize(("endpoint", "what"), [("unixsock-stream/", "unixsock-stream/"),
+                                                ("tcp/127.0.0.1:7447?", "tcp/127.0.0.1:7447?")])
+def test_an_endpoint_zenoh_refuses_stops_show_naming_the_key(endpoint, what, capsys) -> None:
+    # forms our checks pass: once a traceback from the session's configuration
+    assert main(["config", "show", "bus", "configs/zenoh/embedded.toml",
+                 "--set", f'listen=["{endpoint}"]']) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("coop-fc: configuration error: configs/zenoh/embedded.toml (with "
+                          "--set): listen: zenoh refuses it: Endpoints must be of the form ")
+    assert err.endswith(f": {what}\n") and ".rs:" not in err

@@ -24,10 +24,12 @@ LIMITS = CommandLimits(Geofence((-3.0, -3.0, 0.0), (3.0, 3.0, 2.5)), max_step_m=
 
 @contextlib.contextmanager
 def agent(
-    settings: BusSettings, agent_id: str, received: list[str], *, answers: bool = True
+    settings: BusSettings, agent_id: str, received: list[str], *, answers: bool = True,
+    slow_s: float = 0.0,
 ) -> Iterator[None]:
     """One agent in a session of its own, as each companion is: its liveliness token and (if it
-    `answers`) a command gate answering on its status key."""
+    `answers`) a command gate answering on its status key, reading its commands every 10 ms
+    (or every `slow_s`)."""
     stop = threading.Event()
     with open_session(settings) as session:
         bus = TeamBus(session, settings.team, sender=agent_id)
@@ -37,7 +39,7 @@ def agent(
         def answer() -> None:
             while answers and not stop.is_set():
                 received.extend(f"{agent_id}:{c.kind}" for c in gate.poll(current_enu_m=None))
-                time.sleep(0.01)
+                stop.wait(slow_s or 0.01)
 
         thread = threading.Thread(target=answer, daemon=True)
         thread.start()
@@ -106,3 +108,32 @@ def test_an_agent_seen_only_after_the_command_went_out_is_reported_and_fails_the
     assert len(lines) == 2 and lines[0].startswith("agent 1: ") and "hold" in lines[0], lines
     assert lines[1] == ("agent 2: came into view after the command went out, and no verdict "
                         "came from it (send the command again)")
+
+
+def test_the_verdict_of_an_agent_seen_after_the_command_went_out_is_awaited(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # it got the command all the same, and answers after the others: once reported as silent
+    settings = BusSettings(team=unique_team("oneshot"))
+    received: list[str] = []
+    lines: list[str] = []
+    with (
+        open_session(settings) as operator_s,
+        agent(settings, "1", received),
+        agent(settings, "2", received, slow_s=0.6),
+    ):
+        bus = TeamBus(operator_s, settings.team, sender="op")
+        deadline = time.monotonic() + 5.0
+        while bus.alive_agents(timeout_s=0.5) != ["1", "2"]:
+            assert time.monotonic() < deadline, "the agents never came into view"
+        real_alive = bus.alive_agents
+
+        def alive_agents(timeout_s: float = 1.0) -> list[str]:
+            seen = real_alive(timeout_s)
+            return seen if "1:hold" in received else [a for a in seen if a != "2"]
+
+        monkeypatch.setattr(bus, "alive_agents", alive_agents)
+        code = ops.send_once(bus, ["hold"], wait_s=5.0, ack_timeout_s=1.0, out=lines.append)
+    assert code == 0, lines
+    assert [line.split(":")[0] for line in lines] == ["agent 1", "agent 2"]
+    assert sorted(received) == ["1:hold", "2:hold"]

@@ -55,7 +55,9 @@ def test_only_a_port_in_use_gets_the_hint_about_another_sitl(monkeypatch, cause,
      "sitl: argument --mavlink-base-port: api_remote_base must be a UDP port in [1, 65519], "
      "got 70000"),
     (["--natnet-rate-hz", "0"], "sitl: argument --natnet-rate-hz: rate_hz must be in [1, 1000]"),
-    (["--natnet-latency-ms", "-5"], "sitl: argument --natnet-latency-ms: latency_s must be in"),
+    (["--natnet-latency-ms", "-5"],
+     "sitl: argument --natnet-latency-ms (in ms: 0..1000): latency_s must be in"),
+    (["--natnet-data-port", "70000"], "sitl: argument --natnet-data-port: data_port must be"),
     (["--mocap-dropout", "2"],
      "sitl: argument --mocap-dropout: dropout_probability must be in [0, 1)"),
 ])
