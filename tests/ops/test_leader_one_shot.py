@@ -78,19 +78,19 @@ def test_a_one_shot_command_waits_for_an_agent_that_comes_into_view_after_the_fi
     assert sorted(received) == ["1:hold", "2:hold"]
 
 
-def test_an_agent_seen_only_after_the_command_went_out_is_reported_and_fails_the_command(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    # settling cannot rule out an agent found later still: then the operator is told. Agent 2
-    # is hidden from the operator's queries until agent 1 has the command, and gives no verdict
-    # (it did not get the command).
+def send_hold_with_agent_2_seen_late(
+    monkeypatch: pytest.MonkeyPatch, *, answers: bool, slow_s: float = 0.0
+) -> tuple[int, list[str], list[str]]:
+    """`hold` to agents 1 and 2, agent 2 hidden from the operator's liveliness queries until
+    agent 1 has the command (as an agent found after the wait is); the exit code, the lines
+    printed and the commands the agents received."""
     settings = BusSettings(team=unique_team("oneshot"))
     received: list[str] = []
     lines: list[str] = []
     with (
         open_session(settings) as operator_s,
         agent(settings, "1", received),
-        agent(settings, "2", [], answers=False),
+        agent(settings, "2", received, answers=answers, slow_s=slow_s),
     ):
         bus = TeamBus(operator_s, settings.team, sender="op")
         deadline = time.monotonic() + 5.0
@@ -104,6 +104,15 @@ def test_an_agent_seen_only_after_the_command_went_out_is_reported_and_fails_the
 
         monkeypatch.setattr(bus, "alive_agents", alive_agents)
         code = ops.send_once(bus, ["hold"], wait_s=5.0, ack_timeout_s=1.0, out=lines.append)
+    return code, lines, received
+
+
+def test_an_agent_seen_only_after_the_command_went_out_is_reported_and_fails_the_command(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # settling cannot rule out an agent found later still: then the operator is told (agent 2
+    # gives no verdict: it did not get the command)
+    code, lines, _ = send_hold_with_agent_2_seen_late(monkeypatch, answers=False)
     assert code == 1
     assert len(lines) == 2 and lines[0].startswith("agent 1: ") and "hold" in lines[0], lines
     assert lines[1] == ("agent 2: came into view after the command went out, and no verdict "
@@ -114,26 +123,7 @@ def test_the_verdict_of_an_agent_seen_after_the_command_went_out_is_awaited(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     # it got the command all the same, and answers after the others: once reported as silent
-    settings = BusSettings(team=unique_team("oneshot"))
-    received: list[str] = []
-    lines: list[str] = []
-    with (
-        open_session(settings) as operator_s,
-        agent(settings, "1", received),
-        agent(settings, "2", received, slow_s=0.6),
-    ):
-        bus = TeamBus(operator_s, settings.team, sender="op")
-        deadline = time.monotonic() + 5.0
-        while bus.alive_agents(timeout_s=0.5) != ["1", "2"]:
-            assert time.monotonic() < deadline, "the agents never came into view"
-        real_alive = bus.alive_agents
-
-        def alive_agents(timeout_s: float = 1.0) -> list[str]:
-            seen = real_alive(timeout_s)
-            return seen if "1:hold" in received else [a for a in seen if a != "2"]
-
-        monkeypatch.setattr(bus, "alive_agents", alive_agents)
-        code = ops.send_once(bus, ["hold"], wait_s=5.0, ack_timeout_s=1.0, out=lines.append)
+    code, lines, received = send_hold_with_agent_2_seen_late(monkeypatch, answers=True, slow_s=0.6)
     assert code == 0, lines
     assert [line.split(":")[0] for line in lines] == ["agent 1", "agent 2"]
     assert sorted(received) == ["1:hold", "2:hold"]
