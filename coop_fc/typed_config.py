@@ -38,6 +38,16 @@ class ConfigError(ValueError):
         super().__init__(f"{where}: {reason}")
 
 
+class KeyedValueError(ValueError):
+    """A `validate` refusal of a value at a dotted `key` below the table it checks (a check
+    across the keys of several sections names the one to change)."""
+
+    def __init__(self, key: str, reason: str) -> None:
+        self.key = key
+        self.reason = reason
+        super().__init__(f"{key}: {reason}")
+
+
 def read_toml(path: str | Path) -> dict[str, Any]:
     """Parse a TOML file; a syntax error is reported with file, line and column, a path that
     cannot be read or text that is not UTF-8 with the file and the reason."""
@@ -167,6 +177,8 @@ def load(cls: type[T], data: Mapping[str, Any], *, source: str, prefix: str = ""
         validate = getattr(obj, "validate", None)
         if validate is not None:
             validate()
+    except KeyedValueError as e:
+        raise ConfigError(source, _join(prefix, e.key), e.reason) from None
     except ValueError as e:
         if isinstance(e, ConfigError):
             raise

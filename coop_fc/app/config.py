@@ -28,6 +28,7 @@ from coop_fc.core.checks import require_non_negative, require_positive, require_
 from coop_fc.core.force_law import STANDARD_GRAVITY_M_S2
 from coop_fc.core.objective_catalogue import ObjectiveSpec
 from coop_fc.core.thrust_model import ThrustModel
+from coop_fc.typed_config import KeyedValueError
 
 SCHEMA_VERSION = 1
 # Longest wait a setting may ask for (connect, command and identity timeouts): ten minutes is a
@@ -241,71 +242,78 @@ class CompanionConfig:
     log: LogSection = dataclasses.field(default_factory=LogSection)
 
     def validate(self) -> None:
+        """The checks across sections; each names the key to change."""
         if self.schema_version != SCHEMA_VERSION:
-            raise ValueError(f"schema_version must be {SCHEMA_VERSION}, got {self.schema_version}")
+            raise KeyedValueError(
+                "schema_version", f"must be {SCHEMA_VERSION}, got {self.schema_version}"
+            )
         v, c = self.vehicle, self.control
         hover_n = (v.mass_kg + v.load_share_kg) * STANDARD_GRAVITY_M_S2
         top_n = c.max_thrust_fraction * v.thrust_model.max_thrust_n
         if hover_n >= top_n:
-            raise ValueError(
-                f"the vehicle cannot hover with its load share: (vehicle.mass_kg + "
-                f"load_share_kg) g = {hover_n:.1f} N, but control.max_thrust_fraction x "
-                f"vehicle.thrust_model.max_thrust_n = {top_n:.1f} N"
+            raise KeyedValueError(
+                "vehicle.mass_kg",
+                f"the vehicle cannot hover with its load share: (mass_kg + load_share_kg) g = "
+                f"{hover_n:.1f} N, but control.max_thrust_fraction x thrust_model.max_thrust_n "
+                f"= {top_n:.1f} N",
             )
         s = self.supervisor
         frame_s = 1.0 / s.mocap_rate_band_hz[0]  # the longest gap between frames of a stream
         for key, value in (("own_mocap_stale_s", s.own_mocap_stale_s),
                            ("neighbour_stale_s", s.neighbour_stale_s)):
             if value <= frame_s:
-                raise ValueError(
-                    f"supervisor.{key} ({value:g} s) must exceed the frame period of the slowest "
-                    f"mocap stream supervisor.mocap_rate_band_hz accepts ({frame_s:g} s): a "
-                    "stream in the band would read as stale between its frames"
+                raise KeyedValueError(
+                    f"supervisor.{key}",
+                    f"{value:g} s must exceed the frame period of the slowest mocap stream "
+                    f"mocap_rate_band_hz accepts ({frame_s:g} s): a stream in the band would "
+                    "read as stale between its frames",
                 )
         fence = self.commands.geofence
         if not fence.min_enu_m[2] <= self.mission.takeoff_altitude_m <= fence.max_enu_m[2]:
-            raise ValueError(
-                f"mission.takeoff_altitude_m ({self.mission.takeoff_altitude_m:g} m) must be "
-                f"inside the geofence's heights ({fence.min_enu_m[2]:g}..{fence.max_enu_m[2]:g} "
-                "m, [commands.geofence]): above it every take-off ends in a geofence landing"
+            raise KeyedValueError(
+                "mission.takeoff_altitude_m",
+                f"{self.mission.takeoff_altitude_m:g} m must be inside the geofence's heights "
+                f"({fence.min_enu_m[2]:g}..{fence.max_enu_m[2]:g} m, [commands.geofence]): "
+                "above it every take-off ends in a geofence landing",
             )
         if self.vehicle.id in self.team.teammates:
-            raise ValueError(f"team.teammates must not list this vehicle ({self.vehicle.id})")
+            raise KeyedValueError(
+                "team.teammates", f"must not list this vehicle ({self.vehicle.id})"
+            )
         if self.vehicle.id in self.mocap.neighbours:
-            raise ValueError("mocap.neighbours must not list this vehicle's own body")
+            raise KeyedValueError("mocap.neighbours", "must not list this vehicle's own body")
         load = self.mocap.load_body
         if load is not None and (load == self.vehicle.id or load in self.mocap.neighbours):
-            raise ValueError(
-                f"mocap.load_body {load!r} must be a body of its own, not this vehicle's or a "
-                "neighbour's"
+            raise KeyedValueError(
+                "mocap.load_body",
+                f"{load!r} must be a body of its own, not this vehicle's or a neighbour's",
             )
         objective = self.control.objective
-        needs_leader = objective.kind in ("leader_follower", "formation", "academic")
-        if (
-            needs_leader
+        follower = (
+            objective.kind in ("leader_follower", "formation", "academic")
             and self.vehicle.id != objective.leader
-            and (objective.leader not in self.mocap.neighbours)
-        ):
-            raise ValueError(
-                f"control.objective.leader {objective.leader!r} must be in mocap.neighbours: "
-                "a follower's objective needs the leader's pose"
+        )
+        if follower and objective.leader not in self.mocap.neighbours:
+            raise KeyedValueError(
+                "mocap.neighbours",
+                f"must list control.objective.leader {objective.leader!r}: a follower's "
+                "objective needs the leader's pose",
             )
-        if needs_leader and self.vehicle.id != objective.leader and (
-            objective.leader not in self.team.teammates
-        ):
-            raise ValueError(
-                f"control.objective.leader {objective.leader!r} must be in team.teammates: a "
-                "follower's objective follows the leader, and the team takes off, descends and "
-                "lands together"
+        if follower and objective.leader not in self.team.teammates:
+            raise KeyedValueError(
+                "team.teammates",
+                f"must list control.objective.leader {objective.leader!r}: a follower's "
+                "objective follows the leader, and the team takes off, descends and lands "
+                "together",
             )
         limits = self.commands
         if objective.kind == "leader_follower" and not (
             limits.min_spacing_m <= objective.spacing_m <= limits.max_spacing_m
         ):
-            raise ValueError(
-                f"control.objective.spacing_m ({objective.spacing_m:g} m) must be inside the "
-                f"spacing the commands accept ({limits.min_spacing_m:g}..{limits.max_spacing_m:g}"
-                " m, [commands])"
+            raise KeyedValueError(
+                "control.objective.spacing_m",
+                f"{objective.spacing_m:g} m must be inside the spacing the commands accept "
+                f"({limits.min_spacing_m:g}..{limits.max_spacing_m:g} m, [commands])",
             )
 
     @property
