@@ -126,6 +126,9 @@ class Waypoint:
 
     def validate(self) -> None:
         require_non_negative(self, "hold_s")
+        if not self.position_enu_m[2] > 0.0:
+            raise ValueError(f"position_enu_m's height must be > 0 (above the floor), got "
+                             f"{self.position_enu_m[2]}")
 
 
 @dataclass(frozen=True)
@@ -231,6 +234,13 @@ class Scenario:
         for a, b in self.success.spacing_pairs:
             if a not in names or b not in names:
                 raise ValueError(f"success.spacing_pairs names unknown vehicle in ({a}, {b})")
+        starts = [v.start_xy_m for v in self.vehicles]
+        if len(set(starts)) != len(starts):
+            raise ValueError(f"vehicles must start at distinct start_xy_m, got {starts}")
+        carried = [c.vehicle for c in self.cables]
+        if len(set(carried)) != len(carried):
+            raise ValueError(f"each vehicle carries at most one cable, got cables on vehicles "
+                             f"{carried}")
 
 
 @dataclass(frozen=True)

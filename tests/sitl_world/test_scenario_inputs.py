@@ -35,6 +35,12 @@ def _variant(tmp_path: Path, old: str, new: str, name: str = "thesis-experiment"
         # once accepted at load and a traceback when the run built its thrust model
         ("vehicles[0].companion_quadratic_factor=7",
          "vehicles[0]: companion_quadratic_factor must be in [0, 1], got 7.0"),
+        # once accepted: the run then failed its criteria with no word of why
+        ("mission.waypoints=[{position_enu_m=[1.0,-0.5,-5.0]}]",
+         "mission.waypoints[0]: position_enu_m's height must be > 0 (above the floor), got -5.0"),
+        ("vehicles[1].start_xy_m=[0.0,-0.5]", "vehicles must start at distinct start_xy_m"),
+        ("cables[1].vehicle=0",
+         "each vehicle carries at most one cable, got cables on vehicles [0, 0]"),
     ],
 )
 def test_bad_value_names_its_key(override: str, message: str) -> None:
