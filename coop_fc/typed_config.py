@@ -270,7 +270,10 @@ def _convert(tp: Any, value: Any, source: str, key: str) -> Any:
         return number
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(source, key, f"expected a string, got {_kind(value)}")
+            # TOML reads 0x1234 or 12 unquoted as a number (shown here in decimal)
+            quote = " (in quotes: a TOML number is not text)" if isinstance(
+                value, (int, float)) and not isinstance(value, bool) else ""
+            raise ConfigError(source, key, f"expected a string, got {_kind(value)}{quote}")
         return value
     raise TypeError(f"unsupported config type {tp!r} at {key}")
 

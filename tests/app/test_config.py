@@ -44,6 +44,8 @@ def test_shipped_config_loads(path):
         ('mocap.load_body="leader"', "mocap.load_body", "'leader' must be a body of its own"),
         ('link.autopilot_uid="5349544c00000001"', "link", "autopilot_uid must be the board's uid"),
         ('link.autopilot_uid="0xnothex"', "link", "0x followed by up to 16 hex digits"),
+        ("link.autopilot_uid=0x1234", "link.autopilot_uid",
+         "expected a string, got int 4660 (in quotes: a TOML number is not text)"),
         ('link.autopilot_uid="0x10000000000000000"', "link", "got '0x10000000000000000'"),
         ("team.state_rate_hz=0", "team", "state_rate_hz must be positive"),
         ("log.flush_interval_s=-1", "log", "flush_interval_s must be positive"),
