@@ -9,7 +9,7 @@ import threading
 from coop_fc.bus.session import BusError, BusSettings, check_files, open_session
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.cli.options import add_overrides, seconds
-from coop_fc.typed_config import apply_overrides, load, read_toml
+from coop_fc.typed_config import apply_overrides, load, read_toml, to_dict
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -64,7 +64,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 def bus_settings(path: str | None, team: str | None, overrides: list[str]) -> BusSettings:
     """Bus settings from a file (or the embedded defaults), with overrides, then the team as
     given (an empty one is refused, not replaced by the file's)."""
-    data = apply_overrides(read_toml(path) if path else {}, overrides)
+    # The embedded defaults as data, so that `--set listen[0]=…` has an array to index.
+    defaults = {k: v for k, v in to_dict(BusSettings()).items() if v is not None}
+    data = apply_overrides(read_toml(path) if path else defaults, overrides)
     given = [*(["--set"] if overrides else []), *(["--team"] if team is not None else [])]
     if team is not None:
         data["team"] = team

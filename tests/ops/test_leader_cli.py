@@ -28,3 +28,11 @@ def test_a_team_name_is_checked_as_given(team: str, capsys: pytest.CaptureFixtur
     err = capsys.readouterr().err
     assert err.startswith("coop-fc: configuration error: bus defaults (with --team): ")
     assert f"team {team!r} is not a valid key chunk" in err
+
+
+def test_set_indexes_the_embedded_defaults_when_no_bus_file_is_given() -> None:
+    # once "'listen' is not set, so it has no [0]": the defaults were not data to index
+    from coop_fc.cli.leader import bus_settings
+
+    settings = bus_settings(None, "t", ["listen[0]=tcp/127.0.0.1:7999"])
+    assert settings.listen == ("tcp/127.0.0.1:7999",) and settings.mode == "peer"
