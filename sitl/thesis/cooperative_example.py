@@ -117,13 +117,14 @@ def law_checks(
         ),
     ]
     window, sag = log.compression_window_s, log.compression_max_sag_deg
+    only_at_start = sag is None or sag < START_SAG_DEG
     checks.append(Check(
         f"{name}: no cable pushing once the cables hang",
-        sag is None or sag < START_SAG_DEG,
+        only_at_start,
         "never pushes" if window is None or sag is None else
-        f"pushes only at the horizontal-cable start, during [{window[0]:.3f}, {window[1]:.3f}] s "
-        f"(cables within {sag:.1f} deg of horizontal, limit {START_SAG_DEG:g}), "
-        f"min tension {log.min_tension_n:.3f} N",
+        f"pushes {'only at the horizontal-cable start' if only_at_start else 'with hanging cables'}"
+        f", during [{window[0]:.3f}, {window[1]:.3f}] s (cables within {sag:.1f} deg of "
+        f"horizontal, limit {START_SAG_DEG:g}), min tension {log.min_tension_n:.3f} N",
     ))
     rise = float(np.max(np.diff(log.storage_j))) if len(log.storage_j) > 1 else 0.0
     tol = storage_tolerance_j(ex, float(log.storage_j[0]))

@@ -49,3 +49,14 @@ def test_short_horizon_fails_convergence_with_reason(tmp_path: Path,
         "x_1", "y_1", "x_2", "y_2", "x_l", "y_l", "theta_l"}
     assert summary["thesis_reported"]["x_2"] == 0.9177
     assert (tmp_path / "cooperative" / "cooperative_fig4-3_lateral_position.png").stat().st_size
+
+
+def test_pushing_with_hanging_cables_is_said_so(tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    # the FAIL once said "pushes only at the horizontal-cable start" for a whole run of it
+    code = main(["reproduce", "cooperative-pvtol", "--out", str(tmp_path), "--no-progress",
+                 "--set", "pvtol_agents.k_13=3.755", "--set", "pvtol_agents.k_14=2.742",
+                 "--set", "sim.t_final_s=5.0"])
+    out = capsys.readouterr().out
+    assert code == 1
+    assert "FAIL proposed: no cable pushing once the cables hang: pushes with hanging cables" in out
