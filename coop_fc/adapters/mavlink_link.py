@@ -480,7 +480,8 @@ class MavlinkLink:
                 sock.bind((self.url.host, self.url.port))
             else:
                 sock.bind(("0.0.0.0", 0))
-                self._peer = (self.url.host, self.url.port)
+                # As the replies' source reads: what the impostor check compares with.
+                self._peer = (socket.gethostbyname(self.url.host), self.url.port)
         except OSError as e:
             sock.close()
             hint = (" (another companion or MAVLink program already listens there)"
@@ -619,7 +620,9 @@ class MavlinkLink:
                         self._telemetry = dataclasses.replace(
                             self._telemetry, identity_conflict=conflict
                         )
-                if src_sys != self.sysid or src_comp != MAV_COMP_ID_AUTOPILOT1:
+                if src_sys != self.sysid or src_comp != MAV_COMP_ID_AUTOPILOT1 or (
+                    self._peer is not None and addr != self._peer
+                ):  # another system, or another autopilot with our id (the conflict above)
                     self._state_lock.notify_all()
                     return
                 if self._peer is None and self.url.listen:
@@ -634,8 +637,8 @@ class MavlinkLink:
                 )
                 self._state_lock.notify_all()
             return
-        if src_sys != self.sysid:
-            return
+        if src_sys != self.sysid or (self._peer is not None and addr != self._peer):
+            return  # another system's, or an impostor's with our id: never our telemetry
         with self._state_lock:
             if mtype == "LOCAL_POSITION_NED":
                 self._telemetry = dataclasses.replace(

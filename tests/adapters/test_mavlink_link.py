@@ -235,6 +235,31 @@ def test_duplicate_system_id_is_refused():
         b.close()
 
 
+def test_an_autopilot_with_our_id_appearing_in_flight_is_flagged_and_never_read():
+    # its disarmed heartbeat was once taken for our autopilot's: the companion handed back and
+    # stopped commanding a vehicle armed in the air
+    with connected() as (link, ours):
+        ours.base_mode, ours.custom_mode = 1 | 128, 6 << 16  # armed, OFFBOARD
+        ours.mav.local_position_ned_send(0, 1.0, 2.0, -1.5, 0.0, 0.0, 0.0)
+        deadline = time.monotonic() + 2.0
+        while not link.telemetry().armed:
+            assert time.monotonic() < deadline, "our autopilot's armed heartbeat never came"
+            time.sleep(0.02)
+        impostor = FakeAutopilot(link.url.port)  # disarmed, in mode 0
+        try:
+            impostor.mav.local_position_ned_send(0, 9.0, 9.0, 0.0, 0.0, 0.0, 0.0)
+            while link.telemetry().identity_conflict is None:
+                assert time.monotonic() < deadline + 3.0, "the duplicate was never flagged"
+                time.sleep(0.02)
+            time.sleep(0.5)  # several of its heartbeats
+            tel = link.telemetry()
+        finally:
+            impostor.close()
+    assert "duplicate system id 1: autopilot heartbeats from 127.0.0.1:" in tel.identity_conflict
+    assert tel.armed and tel.custom_mode == 6 << 16  # still ours
+    assert tel.position_enu_m == pytest.approx((2.0, 1.0, 1.5))  # ours, not the impostor's
+
+
 def test_a_second_listener_on_the_same_port_is_refused_not_fed(pair):
     """A second companion pointed at the port a first one listens on must fail to open, not
     bind beside it and take the autopilot's datagrams from the flying one."""
