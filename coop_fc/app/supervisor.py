@@ -94,6 +94,9 @@ class SupervisorParams:
     landed_confirm_s: float = 1.0
     disarm_timeout_s: float = 5.0
     heartbeat_timeout_s: float = 3.0
+    # The autopilot's LOCAL_POSITION_NED older than this: no take-off; in flight, with own
+    # mocap fresh, its telemetry has stopped (the link, or its estimator): landing. At most
+    # COM_OF_LOSS_T's bound, the time after which PX4 may have the vehicle already.
     fused_estimate_timeout_s: float = 1.0
     mocap_rate_band_hz: tuple[float, float] = (80.0, 400.0)
     own_mocap_stale_s: float = 0.1
@@ -470,6 +473,13 @@ def _advance(
             why = "; ".join(problems)
             return _go(state, Phase.REFUSED, now, f"pre-flight checks failed: {why}", events)
         return state
+    if phase in _BEFORE_TAKEOFF and (
+        ended := sorted(f"{n} ({p})" for n, p in obs.teammate_phases if p in TERMINAL)
+    ):  # it will not take off: no arming beside it (nor waiting armed for it)
+        return _refuse(
+            state, obs, f"teammate {', '.join(ended)} will not fly: no take-off without it",
+            events,
+        )
     if phase in _ARMING_STEPS:
         problems = _preflight_problems(obs, params)
         if problems:
@@ -549,6 +559,15 @@ def _airborne_failsafe(
             return f"teammate {who}, not flying: descending in step with the team"
     if obs.link_problem:
         return f"{obs.link_problem}: landing"
+    estimate_age = obs.fused_estimate_age_s
+    if not state.own_mocap_stale and (
+        estimate_age is None or estimate_age > params.fused_estimate_timeout_s
+    ):  # its telemetry stopped, our mocap did not: the link (or its estimator) is down
+        when = "ever" if estimate_age is None else f"for {estimate_age:.1f} s"
+        return (
+            f"no LOCAL_POSITION_NED from the autopilot {when}: the link may be down and its "
+            "offboard-loss fail-safe have the vehicle; landing with the team"
+        )
     if obs.own_mocap_age_s is None or obs.own_mocap_age_s > params.own_mocap_land_after_s:
         age = "never" if obs.own_mocap_age_s is None else f"{obs.own_mocap_age_s:.1f} s"
         return f"own mocap stale for {age}: landing on the autopilot's velocity estimate"

@@ -191,6 +191,22 @@ def test_take_off_waits_for_every_teammate():
     assert f.run(0.05).phase == Phase.REFUSED  # never took off: a refusal (exit code 3)
 
 
+@pytest.mark.parametrize("when", ["streaming", "waiting_team"])
+def test_a_teammate_that_refused_stops_our_arming_at_once(when):
+    # we once armed beside it and waited armed `team_timeout_s` (8 s) before disarming
+    if when == "waiting_team":
+        f = armed_waiting_for_the_leader()
+    else:
+        f = Flight()
+        f.run(0.5)
+        assert f.state.phase == Phase.STREAMING
+    f.world.update(teammate_phases=(("leader", "refused"),))
+    f.run(0.05)
+    assert f.state.reason == "teammate leader (refused) will not fly: no take-off without it"
+    assert f.state.phase == (Phase.DISARMING if when == "waiting_team" else Phase.REFUSED)
+    assert f.commands().count("arm") == (1 if when == "waiting_team" else 0)
+
+
 def test_stale_neighbour_drops_terms_and_recovers():
     f = Flight()
     fly_to_active(f)
@@ -550,11 +566,21 @@ def test_a_land_command_the_autopilot_rejects_is_said_once_and_retried():
     assert f.events()[-1] == "the autopilot disarmed: the hand-back ends"
 
 
-def test_own_mocap_never_stale_keeps_flying_with_the_autopilots_estimate_gone():
+def test_the_autopilots_telemetry_stopping_in_flight_lands_the_team_though_own_mocap_is_fresh():
+    # A link down for 1–3 s: PX4 had the vehicle in its offboard-loss landing after
+    # COM_OF_LOSS_T (1 s) while the heartbeat's 3 s timeout had not run out, and nobody knew.
+    # Its LOCAL_POSITION_NED (tens of Hz) stops first.
     f = Flight()
     fly_to_active(f)
-    d = f.run(2.0, fused_estimate_age_s=None)
-    assert d.phase == Phase.ACTIVE and not d.use_autopilot_velocity
+    start = f.t
+    while f.t < start + 1.5 and f.state.phase == Phase.ACTIVE:
+        f.run(DT, fused_estimate_age_s=f.t - start + DT)
+    assert f.state.phase == Phase.LANDING
+    assert P.fused_estimate_timeout_s < f.t - start <= P.fused_estimate_timeout_s + 2 * DT
+    assert f.state.reason == (
+        "no LOCAL_POSITION_NED from the autopilot for 1.0 s: the link may be down and its "
+        "offboard-loss fail-safe have the vehicle; landing with the team")
+    assert not f.decisions[-1].use_autopilot_velocity  # damping on own mocap, which is fresh
 
 
 def test_a_landing_that_times_out_on_the_ground_disarms():
