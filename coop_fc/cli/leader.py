@@ -127,8 +127,16 @@ def _mission(args: argparse.Namespace, bus: TeamBus) -> int:
     from coop_fc.ops.runner import MissionRunner, stop_signals_interrupt
 
     mission = load_mission(args.file)
-    with stop_signals_interrupt(), ProgressLine(mission) as display:
-        result = MissionRunner(mission, bus, on_progress=display.update).run()
+    runner: MissionRunner | None = None
+    try:
+        with stop_signals_interrupt(), ProgressLine(mission) as display:
+            runner = MissionRunner(mission, bus, on_progress=display.update)
+            result = runner.run()
+    except KeyboardInterrupt:  # the runner has sent abort: say what came of it
+        outcome = runner.abort_outcome if runner is not None else None
+        print(f"mission {mission.name}: interrupted; {outcome or 'no abort sent'}",
+              file=sys.stderr)
+        return 130
     verdict = "complete" if result.success else "FAILED"
     print(
         f"mission {mission.name}: {verdict} after {result.duration_s:.1f} s "

@@ -73,6 +73,7 @@ class MissionRunner:
         self._clock = clock
         self._check = check
         self._aborting = False
+        self.abort_outcome: str | None = None  # what came of the abort, once one was sent
         self._states: dict[str, AgentState] = {}
         self._state_seen_s: dict[str, float] = {}
         self._state_inbox = bus.state_inbox()
@@ -165,13 +166,15 @@ class MissionRunner:
             time.sleep(self.period_s)
 
     def _abort(self) -> None:
-        """Send abort and wait for the agents' verdicts (reported, never raised)."""
+        """Send abort and wait for the agents' verdicts (reported in `abort_outcome`, never
+        raised)."""
         self._aborting = True
         try:
             self._commander.send("abort", {}, self.mission.agents)
-            self._show("abort acknowledged by every agent", None)
+            self.abort_outcome = "abort acknowledged by every agent"
         except Exception as e:  # the bus may be the fault; the mission's reason still stands
-            self._show(f"abort not acknowledged: {e}", None)
+            self.abort_outcome = f"abort not acknowledged: {e}"
+        self._show(self.abort_outcome, None)
 
     # --- plumbing ---------------------------------------------------------------------------
 

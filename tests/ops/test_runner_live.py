@@ -130,7 +130,8 @@ def test_a_stopped_leader_mission_sends_abort_before_it_exits(
         leader.send_signal(sig)
         _out, err = leader.communicate(timeout=15.0)
         assert leader.returncode == 130, err
-        assert "coop-fc: interrupted" in err
+        # what came of the abort, once only "coop-fc: interrupted"
+        assert "mission short: interrupted; abort acknowledged by every agent" in err
         assert "1:abort" in fake.received and "2:abort" in fake.received
         assert fake.modes == {"1": "landed", "2": "landed"}
 
