@@ -21,6 +21,7 @@ from pathlib import Path
 from coop_fc.bus.session import BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.flightlog.reader import FlightLog, open_log
+from tests.netutil import free_udp_port
 from tests.sitl_process.conftest import REPO, SitlRun
 
 CONFIGS = REPO / "configs" / "companions"
@@ -204,6 +205,60 @@ class MocapGate:
                 continue
             if self.client is not None:
                 self.client_side.sendto(data, self.client)
+
+
+class MavlinkGate:
+    """A UDP relay between one emulated autopilot and its companion that can cut the link both
+    ways for a while (a radio or network drop-out).
+
+    It listens where the SITL sends that vehicle's traffic (`autopilot_port`, the SITL's
+    `api_base + i`) and forwards to the companion on `companion_port`, and back. `drop(seconds)`
+    discards every datagram, either way, for that long.
+    """
+
+    def __init__(self, autopilot_port: int) -> None:
+        self.autopilot_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.autopilot_side.bind(("127.0.0.1", autopilot_port))
+        self.companion_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.companion_side.bind(("127.0.0.1", 0))
+        for s in (self.autopilot_side, self.companion_side):
+            s.settimeout(0.05)
+        self.companion_port = free_udp_port()
+        self.autopilot: tuple[str, int] | None = None
+        self.drop_until = 0.0
+        self._stop = threading.Event()
+        self._threads = [
+            threading.Thread(target=self._relay, args=(True,), daemon=True),
+            threading.Thread(target=self._relay, args=(False,), daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+
+    def drop(self, seconds: float) -> None:
+        self.drop_until = time.monotonic() + seconds
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join()
+        self.autopilot_side.close()
+        self.companion_side.close()
+
+    def _relay(self, to_companion: bool) -> None:
+        source = self.autopilot_side if to_companion else self.companion_side
+        while not self._stop.is_set():
+            try:
+                data, addr = source.recvfrom(65535)
+            except TimeoutError:
+                continue
+            if to_companion:
+                self.autopilot = addr
+            if time.monotonic() < self.drop_until:
+                continue
+            if to_companion:
+                self.companion_side.sendto(data, ("127.0.0.1", self.companion_port))
+            elif self.autopilot is not None:
+                self.autopilot_side.sendto(data, self.autopilot)
 
 
 def assert_thesis_transport(samples: list[dict], goal_xy_m: tuple[float, float]) -> None:

@@ -5,7 +5,8 @@ companions' logs replay bit for bit through `coop-fc log replay` (issue 7); a ki
 leader is landed by its autopilot's offboard-loss fail-safe while the follower descends in step;
 own-mocap dropouts of 1 s are ridden out and of 5 s end in a landing (a half-rate stream is
 only a warning); the SIGKILLed companion's
-log is readable; SIGTERM lands and closes the log; no setpoint is ever non-finite.
+log is readable; SIGTERM lands and closes the log; no setpoint is ever non-finite; a 2 s drop
+of the leader's MAVLink link (shorter than the heartbeat timeout) lands the team.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import pytest
 
 from coop_fc.flightlog.reader import open_log
 from tests.companion_process.harness import (
+    MavlinkGate,
     MocapGate,
     assert_setpoints_sane,
     assert_thesis_transport,
@@ -45,12 +47,13 @@ TARGET = (1.0, -0.5, 1.6)  # the leader's goal; the load's is then LOAD_GOAL_XY_
 LOAD_GOAL_XY_M = (1.0, 0.0)
 
 
-def fly_pair(tmp_path, sitl, team, *, follower_port=None, extra=(), leader_extra=(), flavour=""):
+def fly_pair(tmp_path, sitl, team, *, follower_port=None, extra=(), leader_extra=(), flavour="",
+             leader_link_port=None):
     """The thesis leader and follower companions (configs `thesis-<role><flavour>.toml`)."""
     leader = start_companion(
         tmp_path,
         f"thesis-leader{flavour}.toml",
-        api_port=sitl.api_base,
+        api_port=leader_link_port or sitl.api_base,
         natnet_port=sitl.natnet_port,
         team=team,
         extra=(*extra, *leader_extra),
@@ -256,3 +259,32 @@ def test_sigterm_lands_and_closes_the_log(tmp_path):
         log = c.flight_log()
         assert log.writer_stats is not None  # close() wrote the summary
         assert "active → landing: stop signal" in events(c)
+
+
+def test_a_link_drop_shorter_than_the_heartbeat_timeout_lands_the_team(tmp_path):
+    # PX4 takes the vehicle after COM_OF_LOSS_T (1 s); the heartbeat's 3 s timeout once left the
+    # companion and its team unaware of it. The autopilot's LOCAL_POSITION_NED stopping tells.
+    sitl = start_sitl(tmp_path)
+    gate = MavlinkGate(sitl.api_base)  # the leader's link, through a relay that can cut it
+    leader, follower = fly_pair(tmp_path, sitl, unique_team("linkdrop"),
+                                leader_link_port=gate.companion_port)
+    try:
+        for c in (leader, follower):
+            c.wait_for("takeoff → active", 40.0)
+        time.sleep(1.0)
+        gate.drop(2.0)
+        leader.wait_for("no LOCAL_POSITION_NED from the autopilot for 1.", 10.0)
+        follower.wait_for("teammate leader landing: descending in step with the team", 10.0)
+        codes = [c.wait_exit(60.0) for c in (leader, follower)]
+    finally:
+        kill_all(leader, follower)
+        gate.close()
+        sitl.stop()
+    assert codes[1] == 0, follower.output()
+    # 0 when the autopilot is back in OFFBOARD, flying our landing, by its next heartbeat; 5 if
+    # that heartbeat still shows its own land mode (it then has the vehicle)
+    assert codes[0] in (0, 5), leader.output()
+    assert any("active → landing: no LOCAL_POSITION_NED from the autopilot" in e
+               for e in events(leader))
+    samples = truth(sitl)
+    assert not any(samples[-1]["armed"])  # both on the ground, disarmed
