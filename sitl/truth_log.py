@@ -127,10 +127,15 @@ def read_truth(log: FlightLog) -> TruthSeries:
         return _read_process_truth(log)
     if log.has("/truth/load"):
         return _read_lockstep_truth(log)
-    cut = f"; the log is cut short ({log.truncation})" if log.truncated else ""
     raise LogFormatError(
-        f"{log.path}: no ground truth ({PROCESS_TRUTH_TOPIC} or /truth/load records){cut}"
+        f"{log.path}: no ground truth ({PROCESS_TRUTH_TOPIC} or /truth/load records)"
+        + _if_cut(log)
     )
+
+
+def _if_cut(log: FlightLog) -> str:
+    """What a missing-truth error adds for a log cut short (its records may be past the cut)."""
+    return f"; the log is cut short ({log.truncation})" if log.truncated else ""
 
 
 def _read_process_truth(log: FlightLog) -> TruthSeries:
@@ -169,8 +174,7 @@ def _read_lockstep_truth(log: FlightLog) -> TruthSeries:
     # Each step is one record per channel: a log cut mid-step has some channels one step ahead.
     steps = min(len(c["log_time_us"]) for c in every)
     if steps == 0:
-        cut = f"; the log is cut short ({log.truncation})" if log.truncated else ""
-        raise LogFormatError(f"{log.path}: no whole step of ground truth{cut}")
+        raise LogFormatError(f"{log.path}: no whole step of ground truth{_if_cut(log)}")
     *cols, load, cables = ({k: v[:steps] for k, v in c.items()} for c in every)
     return TruthSeries(
         t_us=load["log_time_us"].astype(np.int64),

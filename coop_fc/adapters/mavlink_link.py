@@ -608,6 +608,9 @@ class MavlinkLink:
         mtype = msg.get_type()
         src_sys = msg.get_srcSystem()
         src_comp = msg.get_srcComponent()
+        # Once the link has its autopilot, another address with our id is an impostor: its
+        # heartbeat raises the duplicate below, nothing of it is read as ours.
+        ours = src_sys == self.sysid and (self._peer is None or addr == self._peer)
         if mtype == "HEARTBEAT":
             if msg.type in _NON_VEHICLE_TYPES or msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
                 return
@@ -620,9 +623,7 @@ class MavlinkLink:
                         self._telemetry = dataclasses.replace(
                             self._telemetry, identity_conflict=conflict
                         )
-                if src_sys != self.sysid or src_comp != MAV_COMP_ID_AUTOPILOT1 or (
-                    self._peer is not None and addr != self._peer
-                ):  # another system, or another autopilot with our id (the conflict above)
+                if not ours or src_comp != MAV_COMP_ID_AUTOPILOT1:
                     self._state_lock.notify_all()
                     return
                 if self._peer is None and self.url.listen:
@@ -637,8 +638,8 @@ class MavlinkLink:
                 )
                 self._state_lock.notify_all()
             return
-        if src_sys != self.sysid or (self._peer is not None and addr != self._peer):
-            return  # another system's, or an impostor's with our id: never our telemetry
+        if not ours:
+            return
         with self._state_lock:
             if mtype == "LOCAL_POSITION_NED":
                 self._telemetry = dataclasses.replace(

@@ -160,9 +160,7 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
         try:
             put(f"{key}/endpoints", list(getattr(settings, key)))
         except zenoh.ZError as e:  # a form our checks pass and zenoh does not ("tcp/h:1?")
-            said = _ZENOH_MESSAGE.search(str(e))  # its text inside the JSON5 parser's error
-            reason = _ZENOH_SOURCE.sub("", said.group(1) if said else str(e))
-            raise BusValueError(key, f"zenoh refuses it: {reason}") from None
+            raise BusValueError(key, f"zenoh refuses it: {_zenoh_reason(e)}") from None
     put("connect/timeout_ms", int(settings.connect_timeout_s * 1000))
     put("scouting/multicast/enabled", settings.multicast_scouting and settings.mode != "client")
     put("scouting/multicast/interface", settings.multicast_interface)
@@ -195,6 +193,14 @@ _ZENOH_SOURCE = re.compile(r"\s+at \S+\.rs:\d+\.?")
 _ZENOH_MESSAGE = re.compile(r'msg: "((?:[^"\\]|\\.)*)"')
 
 
+def _zenoh_reason(e: Exception) -> str:
+    """A zenoh error's text for the user: its message (inside a JSON5 parser's error, if
+    that is what it is), without the Rust source lines."""
+    text = str(e)
+    said = _ZENOH_MESSAGE.search(text)
+    return _ZENOH_SOURCE.sub("", said.group(1) if said else text)
+
+
 @contextmanager
 def open_session(settings: BusSettings) -> Iterator[zenoh.Session]:
     """Open a zenoh session for `settings`; closed on exit. BusError when it cannot open."""
@@ -203,7 +209,7 @@ def open_session(settings: BusSettings) -> Iterator[zenoh.Session]:
         session = zenoh.open(conf)
     except zenoh.ZError as e:
         where = ", ".join(settings.connect) or "the team"
-        reason = _ZENOH_SOURCE.sub("", str(e))
+        reason = _zenoh_reason(e)
         raise BusError(f"cannot open a zenoh {settings.mode} session to {where}: {reason}"
                        ) from None
     try:

@@ -137,7 +137,72 @@ def truth(sitl: SitlRun) -> list[dict]:
     return open_log(sitl.out_dir / "sitl-truth.mcap").payloads("/sitl/truth")
 
 
-class MocapGate:
+class _UdpRelay:
+    """Relays datagrams between a peer learned from what it sends (on `learned_port`, 0: any
+    free one) and a fixed one (`fixed_port`), and can drop them for a while: `drop(seconds)`,
+    the fixed → learned way, or both ways with `cut_both_ways`."""
+
+    def __init__(self, learned_port: int, fixed_port: int, *, cut_both_ways: bool) -> None:
+        self.learned_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.learned_side.bind(("127.0.0.1", learned_port))
+        self.fixed_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.fixed_side.bind(("127.0.0.1", 0))
+        for s in (self.learned_side, self.fixed_side):
+            s.settimeout(0.05)
+        self.fixed = ("127.0.0.1", fixed_port)
+        self.learned: tuple[str, int] | None = None
+        self.drop_until = 0.0
+        self.dropped = 0
+        self._cut_both_ways = cut_both_ways
+        self._stop = threading.Event()
+        self._threads = [
+            threading.Thread(target=self._from_learned, daemon=True),
+            threading.Thread(target=self._from_fixed, daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+
+    def drop(self, seconds: float) -> None:
+        self.drop_until = time.monotonic() + seconds
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join()
+        self.learned_side.close()
+        self.fixed_side.close()
+
+    def _passes(self, count: int) -> bool:
+        """Whether the `count`-th datagram of the fixed → learned way goes on."""
+        return time.monotonic() >= self.drop_until
+
+    def _from_learned(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data, addr = self.learned_side.recvfrom(65535)
+            except TimeoutError:
+                continue
+            self.learned = addr
+            if self._cut_both_ways and time.monotonic() < self.drop_until:
+                continue
+            self.fixed_side.sendto(data, self.fixed)
+
+    def _from_fixed(self) -> None:
+        count = 0
+        while not self._stop.is_set():
+            try:
+                data, _ = self.fixed_side.recvfrom(65535)
+            except TimeoutError:
+                continue
+            count += 1
+            if not self._passes(count):
+                self.dropped += 1
+                continue
+            if self.learned is not None:
+                self.learned_side.sendto(data, self.learned)
+
+
+class MocapGate(_UdpRelay):
     """A UDP relay between one NatNet client and the server that can drop the stream for a while.
 
     The companion talks to `port`; the relay forwards to the SITL's NatNet command port and back.
@@ -147,67 +212,21 @@ class MocapGate:
     """
 
     def __init__(self, server_port: int) -> None:
-        self.client_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.client_side.bind(("127.0.0.1", 0))
-        self.server_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.server_side.bind(("127.0.0.1", 0))
-        for s in (self.client_side, self.server_side):
-            s.settimeout(0.05)
-        self.port = self.client_side.getsockname()[1]
-        self.server = ("127.0.0.1", server_port)
-        self.client: tuple[str, int] | None = None
-        self.drop_until = 0.0
+        super().__init__(0, server_port, cut_both_ways=False)
+        self.port = self.learned_side.getsockname()[1]
         self.thin_until = 0.0
         self.keep_every = 1
-        self.dropped = 0
-        self._stop = threading.Event()
-        self._threads = [
-            threading.Thread(target=self._up, daemon=True),
-            threading.Thread(target=self._down, daemon=True),
-        ]
-        for t in self._threads:
-            t.start()
-
-    def drop(self, seconds: float) -> None:
-        self.drop_until = time.monotonic() + seconds
 
     def thin(self, keep_every: int, seconds: float) -> None:
         self.keep_every = keep_every
         self.thin_until = time.monotonic() + seconds
 
-    def close(self) -> None:
-        self._stop.set()
-        for t in self._threads:
-            t.join()
-        self.client_side.close()
-        self.server_side.close()
-
-    def _up(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data, addr = self.client_side.recvfrom(65535)
-            except TimeoutError:
-                continue
-            self.client = addr
-            self.server_side.sendto(data, self.server)
-
-    def _down(self) -> None:
-        count = 0
-        while not self._stop.is_set():
-            try:
-                data, _ = self.server_side.recvfrom(65535)
-            except TimeoutError:
-                continue
-            count += 1
-            now = time.monotonic()
-            if now < self.drop_until or (now < self.thin_until and count % self.keep_every):
-                self.dropped += 1
-                continue
-            if self.client is not None:
-                self.client_side.sendto(data, self.client)
+    def _passes(self, count: int) -> bool:
+        thinned = time.monotonic() < self.thin_until and count % self.keep_every
+        return super()._passes(count) and not thinned
 
 
-class MavlinkGate:
+class MavlinkGate(_UdpRelay):
     """A UDP relay between one emulated autopilot and its companion that can cut the link both
     ways for a while (a radio or network drop-out).
 
@@ -217,48 +236,8 @@ class MavlinkGate:
     """
 
     def __init__(self, autopilot_port: int) -> None:
-        self.autopilot_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.autopilot_side.bind(("127.0.0.1", autopilot_port))
-        self.companion_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.companion_side.bind(("127.0.0.1", 0))
-        for s in (self.autopilot_side, self.companion_side):
-            s.settimeout(0.05)
         self.companion_port = free_udp_port()
-        self.autopilot: tuple[str, int] | None = None
-        self.drop_until = 0.0
-        self._stop = threading.Event()
-        self._threads = [
-            threading.Thread(target=self._relay, args=(True,), daemon=True),
-            threading.Thread(target=self._relay, args=(False,), daemon=True),
-        ]
-        for t in self._threads:
-            t.start()
-
-    def drop(self, seconds: float) -> None:
-        self.drop_until = time.monotonic() + seconds
-
-    def close(self) -> None:
-        self._stop.set()
-        for t in self._threads:
-            t.join()
-        self.autopilot_side.close()
-        self.companion_side.close()
-
-    def _relay(self, to_companion: bool) -> None:
-        source = self.autopilot_side if to_companion else self.companion_side
-        while not self._stop.is_set():
-            try:
-                data, addr = source.recvfrom(65535)
-            except TimeoutError:
-                continue
-            if to_companion:
-                self.autopilot = addr
-            if time.monotonic() < self.drop_until:
-                continue
-            if to_companion:
-                self.companion_side.sendto(data, ("127.0.0.1", self.companion_port))
-            elif self.autopilot is not None:
-                self.autopilot_side.sendto(data, self.autopilot)
+        super().__init__(autopilot_port, self.companion_port, cut_both_ways=True)
 
 
 def assert_thesis_transport(samples: list[dict], goal_xy_m: tuple[float, float]) -> None:
