@@ -409,12 +409,18 @@ class Companion:
         obs = st.last_observation  # this tick's
         if st.supervisor.phase != Phase.HANDED_BACK or obs is None:
             return False
-        feeding = obs.armed and not supervisor.heartbeat_lost(obs, self.cfg.supervisor)
+        link_lost = supervisor.heartbeat_lost(obs, self.cfg.supervisor)
+        feeding = obs.armed and not link_lost
         if feeding != st.feeding_after_hand_back:
             st.feeding_after_hand_back = feeding
             self.event(
                 "handed back: forwarding mocap to the autopilot until it disarms" if feeding
-                else "the autopilot disarmed (or its link went): mocap forwarding ends"
+                else (
+                    f"no autopilot heartbeat for {self.cfg.supervisor.heartbeat_timeout_s:g} s "
+                    "after the hand-back: mocap forwarding ends (its last state: armed)"
+                    if link_lost and obs.armed
+                    else "the autopilot disarmed: mocap forwarding ends"
+                )
             )
         return feeding
 

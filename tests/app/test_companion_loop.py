@@ -3,6 +3,7 @@ mocap (no sockets: the autopilot's timing is scripted here, e.g. an arm ACK that
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import math
 import threading
@@ -509,30 +510,75 @@ def test_a_mocap_up_axis_that_is_motive_s_passes_the_ground_checks_at_any_headin
     assert c.tick(time.monotonic()).phase == "streaming"
 
 
-def test_a_pilot_taking_the_vehicle_in_flight_is_handed_back_and_fed_mocap_until_it_lands():
+def _pilot_takes_over_in_flight(
+    c: Companion, ap: ScriptedAutopilot, seen: dict[str, int], after_hand_back: object
+) -> None:
+    """Fly to `active`, switch the autopilot to POSCTL, count what is sent after the hand-back,
+    then call `after_hand_back` (the pilot's landing, or the link going)."""
+    while c.state.supervisor.phase != "takeoff":
+        time.sleep(0.01)
+    ap.position_enu_m = (0.0, 0.0, 0.3)
+    while c.state.supervisor.phase != "active":
+        time.sleep(0.01)
+    ap.mode = 3 << 16  # POSCTL
+    while c.state.supervisor.phase != "handed_back":
+        time.sleep(0.01)
+    seen["setpoints"], seen["mocap"] = len(ap.setpoints), len(ap.mocap_sent)
+    time.sleep(0.5)
+    seen["mocap_later"] = len(ap.mocap_sent)
+    after_hand_back()  # type: ignore[operator]
+
+
+def test_a_pilot_taking_the_vehicle_in_flight_is_handed_back_and_fed_mocap_until_it_lands(caplog):
     """A mode change in flight (a pilot's Position mode, the autopilot's fail-safe): no more
     setpoints, but the mocap goes on, or the autopilot's position estimate goes with it."""
     ap = ScriptedAutopilot()
     c = companion(ap, "mission.takeoff_altitude_m=0.3", "mission.climb_speed_mps=1.0")
     seen: dict[str, int] = {}
 
-    def pilot() -> None:
-        while c.state.supervisor.phase != "takeoff":
-            time.sleep(0.01)
-        ap.position_enu_m = (0.0, 0.0, 0.3)
-        while c.state.supervisor.phase != "active":
-            time.sleep(0.01)
-        ap.mode = 3 << 16  # POSCTL
-        while c.state.supervisor.phase != "handed_back":
-            time.sleep(0.01)
-        seen["setpoints"], seen["mocap"] = len(ap.setpoints), len(ap.mocap_sent)
-        time.sleep(0.5)
-        seen["mocap_later"] = len(ap.mocap_sent)
-        ap.armed = False  # landed by the pilot
+    def landed_by_the_pilot() -> None:
+        ap.armed = False
 
-    threading.Thread(target=pilot, daemon=True).start()
-    assert c.loop(threading.Event()) == EXIT_HANDED_BACK
+    threading.Thread(
+        target=_pilot_takes_over_in_flight, args=(c, ap, seen, landed_by_the_pilot), daemon=True
+    ).start()
+    with caplog.at_level("INFO"):
+        assert c.loop(threading.Event()) == EXIT_HANDED_BACK
     assert c.state.supervisor.reason.startswith("the autopilot left the companion control mode")
     assert seen["mocap_later"] >= seen["mocap"] + 10
     assert len(ap.setpoints) <= seen["setpoints"] + 1
     assert ("disarm", False) not in ap.commands
+    assert "the autopilot disarmed: mocap forwarding ends" in caplog.text
+
+
+def test_a_link_lost_after_a_hand_back_ends_the_forwarding_and_says_the_vehicle_was_armed(caplog):
+    """The autopilot's heartbeat stopping while it flies on its own: the forwarding ends, and
+    the line says the link went with the vehicle last seen armed (not that it disarmed)."""
+    ap = ScriptedAutopilot()
+    c = companion(ap, "mission.takeoff_altitude_m=0.3", "mission.climb_speed_mps=1.0")
+    seen: dict[str, int] = {}
+    live = ap.telemetry
+    silent_since: list[float] = []
+
+    def telemetry() -> Telemetry:
+        tel = live()
+        if not silent_since:
+            return tel
+        return dataclasses.replace(tel, heartbeat_s=silent_since[0])
+
+    ap.telemetry = telemetry  # type: ignore[method-assign]
+
+    def link_goes() -> None:
+        silent_since.append(time.monotonic())
+
+    threading.Thread(
+        target=_pilot_takes_over_in_flight, args=(c, ap, seen, link_goes), daemon=True
+    ).start()
+    with caplog.at_level("INFO"):
+        assert c.loop(threading.Event()) == EXIT_HANDED_BACK
+    assert ap.armed
+    assert (
+        "no autopilot heartbeat for 3 s after the hand-back: mocap forwarding ends "
+        "(its last state: armed)"
+    ) in caplog.text
+    assert "the autopilot disarmed" not in caplog.text
