@@ -54,6 +54,11 @@ class AgentParams:
         self.force_law.validate()
         self.limits.validate()
         self.thrust_model.validate()
+        for i, term in enumerate(self.terms):
+            try:
+                term.validate()
+            except ValueError as e:
+                raise ValueError(f"terms[{i}] ({type(term).__name__}): {e}") from None
         if self.limits.max_thrust_n > self.thrust_model.max_thrust_n:
             raise ValueError(
                 f"limits.max_thrust_n = {self.limits.max_thrust_n} N exceeds the thrust model's "

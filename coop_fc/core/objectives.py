@@ -21,6 +21,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
+from coop_fc.core.checks import require_positive
 from coop_fc.core.vec import Vec3
 
 Axis = Literal["x", "y", "z"]
@@ -43,6 +44,11 @@ class Term(Protocol):
         self, p: Vec3, bodies: Mapping[str, Vec3], p_ref: Vec3
     ) -> tuple[float, Vec3]: ...
 
+    def validate(self) -> None:
+        """Raise ValueError naming the first field out of its range (a gain or length not
+        positive and finite, an empty body name)."""
+        ...
+
 
 def _unit(axis: int, value: float) -> Vec3:
     if axis == 0:
@@ -50,6 +56,11 @@ def _unit(axis: int, value: float) -> Vec3:
     if axis == 1:
         return (0.0, value, 0.0)
     return (0.0, 0.0, value)
+
+
+def _require_body(body: str) -> None:
+    if not body:
+        raise ValueError("body must name a mocap body, got ''")
 
 
 def log_cosh(x: float) -> float:
@@ -63,6 +74,9 @@ class PositionHold:
     """ψ = k/2 ‖p − p_ref‖²: the leader's term of the passive formation (4.44) and of Th. 5.2.1."""
 
     gain_n_per_m: float
+
+    def validate(self) -> None:
+        require_positive(self, "gain_n_per_m")
 
     @property
     def name(self) -> str:
@@ -87,6 +101,9 @@ class AltitudeHold:
     """ψ = k/2 (z − z_ref)²: agent 2's term of (4.46) and the follower's altitude in Th. 5.2.1."""
 
     gain_n_per_m: float
+
+    def validate(self) -> None:
+        require_positive(self, "gain_n_per_m")
 
     @property
     def name(self) -> str:
@@ -116,6 +133,9 @@ class BoundedAltitude:
     gain_n: float
     length_scale_m: float = 1.0
 
+    def validate(self) -> None:
+        require_positive(self, "gain_n", "length_scale_m")
+
     @property
     def name(self) -> str:
         return "bounded_altitude"
@@ -142,6 +162,10 @@ class AlignWith:
     gain_n_per_m: float
     axis: Axis = "x"
 
+    def validate(self) -> None:
+        _require_body(self.body)
+        require_positive(self, "gain_n_per_m")
+
     @property
     def name(self) -> str:
         return f"align_{self.axis}:{self.body}"
@@ -167,6 +191,12 @@ class OffsetFrom:
     body: str
     offset_enu_m: Vec3
     gain_n_per_m: float
+
+    def validate(self) -> None:
+        _require_body(self.body)
+        require_positive(self, "gain_n_per_m")
+        if not all(map(math.isfinite, self.offset_enu_m)):
+            raise ValueError(f"offset_enu_m must be finite, got {self.offset_enu_m}")
 
     @property
     def name(self) -> str:
@@ -222,6 +252,10 @@ class SpacingBarrier:
     max_gradient_n: float
     axis: Axis = "y"
 
+    def validate(self) -> None:
+        _require_body(self.body)
+        require_positive(self, "gain_n", "spacing_m", "max_gradient_n")
+
     @property
     def name(self) -> str:
         return f"spacing_{self.axis}:{self.body}"
@@ -259,9 +293,15 @@ class SeparationBarrier:
     escape_direction_enu: Vec3 = (1.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        if not math.hypot(*self.escape_direction_enu) > 0.0:
-            raise ValueError(f"separation barrier to {self.body!r} needs a non-zero escape "
-                             "direction")
+        self.validate()
+
+    def validate(self) -> None:
+        _require_body(self.body)
+        require_positive(self, "gain_n", "radius_m", "max_gradient_n")
+        n = math.hypot(*self.escape_direction_enu)
+        if not (n > 0.0 and math.isfinite(n)):
+            raise ValueError(f"separation barrier to {self.body!r} needs a finite, non-zero "
+                             "escape direction")
 
     @property
     def name(self) -> str:

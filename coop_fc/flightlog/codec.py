@@ -202,7 +202,11 @@ def decoder(tp: Any) -> Decoder:
     """A function turning JSON data back into a value of type `tp`, exactly."""
     if tp is float:
         return _decode_float
-    if tp in (int, str, type(None), Any):
+    if tp is str:
+        return _decode_str
+    if tp is int:
+        return _decode_int
+    if tp in (type(None), Any):
         return _identity
     if tp is bool:
         return _decode_bool
@@ -253,11 +257,14 @@ def is_number(v: Any) -> bool:
 
 def check_like(logged: Any, value: Any) -> None:
     """Refuse `value` (CodecError) in place of JSON data `logged` as the decoders do: a number
-    for a number, true or false for a bool; anything else is left to the decoders."""
+    for a number, true or false for a bool, a string for a string; anything else is left to the
+    decoders."""
     if is_number(logged):
         _decode_float(value)
     elif isinstance(logged, bool):
         _decode_bool(value)
+    elif isinstance(logged, str):
+        _decode_str(value)
 
 
 def flatten(value: Any, prefix: str = "", *, empty: str | None = None
@@ -275,6 +282,18 @@ def flatten(value: Any, prefix: str = "", *, empty: str | None = None
             yield prefix, empty
     else:
         yield prefix, value
+
+
+def _decode_str(v: Any) -> str:
+    if type(v) is str:
+        return v
+    raise CodecError(f"expected a string, got {v!r}")
+
+
+def _decode_int(v: Any) -> int:
+    if type(v) is int:
+        return v
+    raise CodecError(f"expected an integer, got {v!r}")
 
 
 def _decode_float(v: Any) -> float:

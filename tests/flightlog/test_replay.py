@@ -280,3 +280,19 @@ def test_cli_replay_names_the_key_of_a_value_of_the_wrong_kind(tmp_path, followe
     config.write_text('[force_law]\ndamping_n_s_per_m = "abc"\n')
     assert main(["log", "replay", str(follower_log), "--config", str(config)]) == 2
     assert "force_law.damping_n_s_per_m: expected a number, got 'abc'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("override", "why"), [
+    ("terms[0].value.gain_n_per_m=-2.0",
+     "changed parameters are invalid: terms[0] (AlignWith): gain_n_per_m must be positive and "
+     "finite, got -2.0"),
+    ("agent=3", "--set agent: expected a string, got 3"),
+    ("terms[0].value.body=7", "--set terms[0].value.body: expected a string, got 7"),
+])
+def test_cli_replay_refuses_a_gain_or_name_the_companion_would_refuse(
+    follower_log, capsys, override, why
+):
+    """A replay flies the changed law on logged inputs: a value no companion configuration
+    could give is refused, naming the key, rather than replayed."""
+    assert main(["log", "replay", str(follower_log), "--set", override]) == 2
+    assert capsys.readouterr() == ("", f"coop-fc log replay: {why}\n")
