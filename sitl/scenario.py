@@ -7,6 +7,7 @@ resting on the floor, cables slack. Positions ENU in metres, yaws in rad (ENU, f
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -211,36 +212,48 @@ class Scenario:
     wind: WindSpec = field(default_factory=WindSpec)
 
     def validate(self) -> None:
+        """Checks across sections, each refusal naming the key to change."""
+        bad = typed_config.KeyedValueError
         if self.schema_version != SCHEMA_VERSION:
-            raise ValueError(
-                f"schema_version {self.schema_version} is not supported (this is {SCHEMA_VERSION})"
-            )
+            raise bad("schema_version", f"{self.schema_version} is not supported (this is "
+                      f"{SCHEMA_VERSION})")
         if self.seed < 0:
-            raise ValueError(f"seed must be >= 0, got {self.seed}")
+            raise bad("seed", f"must be >= 0, got {self.seed}")
         names = [v.name for v in self.vehicles]
-        if len(set(names)) != len(names):
-            raise ValueError(f"vehicle names must be unique, got {names}")
+        i = _first_repeat(names)
+        if i is not None:
+            raise bad(f"vehicles[{i}].name", f"vehicle names must be unique, got {names}")
         if self.controller.objective.leader not in names:
-            raise ValueError(
-                f"controller.objective.leader {self.controller.objective.leader!r} is not a "
-                f"vehicle (vehicles: {', '.join(names)})"
-            )
+            raise bad("controller.objective.leader", f"{self.controller.objective.leader!r} is "
+                      f"not a vehicle (vehicles: {', '.join(names)})")
         longest = max((c.length_m for c in self.cables), default=0.0)
         if self.mission.takeoff_altitude_m < longest + 0.2:
-            raise ValueError(
-                f"mission.takeoff_altitude_m = {self.mission.takeoff_altitude_m} m cannot lift the "
-                f"load off the floor on {longest} m cables (needs > cable + 0.2 m)"
-            )
-        for a, b in self.success.spacing_pairs:
+            raise bad("mission.takeoff_altitude_m", f"{self.mission.takeoff_altitude_m} m cannot "
+                      f"lift the load off the floor on {longest} m cables (needs > cable + 0.2 m)")
+        for j, (a, b) in enumerate(self.success.spacing_pairs):
             if a not in names or b not in names:
-                raise ValueError(f"success.spacing_pairs names unknown vehicle in ({a}, {b})")
+                raise bad(f"success.spacing_pairs[{j}]", f"names an unknown vehicle in ({a}, {b}) "
+                          f"(vehicles: {', '.join(names)})")
         starts = [v.start_xy_m for v in self.vehicles]
-        if len(set(starts)) != len(starts):
-            raise ValueError(f"vehicles must start at distinct start_xy_m, got {starts}")
+        i = _first_repeat(starts)
+        if i is not None:
+            raise bad(f"vehicles[{i}].start_xy_m", f"vehicles must start at distinct "
+                      f"start_xy_m, got {starts}")
         carried = [c.vehicle for c in self.cables]
-        if len(set(carried)) != len(carried):
-            raise ValueError(f"each vehicle carries at most one cable, got cables on vehicles "
-                             f"{carried}")
+        i = _first_repeat(carried)
+        if i is not None:
+            raise bad(f"cables[{i}].vehicle", f"each vehicle carries at most one cable, got "
+                      f"cables on vehicles {carried}")
+
+
+def _first_repeat(values: Sequence[object]) -> int | None:
+    """The index of the first value equal to an earlier one (None: all distinct)."""
+    seen: list[object] = []
+    for i, v in enumerate(values):
+        if v in seen:
+            return i
+        seen.append(v)
+    return None
 
 
 @dataclass(frozen=True)

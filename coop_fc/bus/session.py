@@ -24,7 +24,7 @@ import zenoh
 
 from coop_fc.addresses import check_multicast, split_host_port
 from coop_fc.bus.keys import check_chunk
-from coop_fc.typed_config import ConfigError
+from coop_fc.typed_config import ConfigError, KeyedValueError
 
 _SCHEMES = ("tcp/", "udp/", "tls/", "quic/", "unixsock-stream/")
 
@@ -101,37 +101,54 @@ class BusSettings:
     auth: AuthSettings | None = None
 
     def validate(self) -> None:
-        check_chunk("team", self.team)
-        for endpoint in (*self.listen, *self.connect):
-            if not endpoint.startswith(_SCHEMES):
-                raise ValueError(f"endpoint {endpoint!r} must start with one of {_SCHEMES}")
-            if endpoint.startswith("tls/") and self.tls is None:
-                raise ValueError(f"endpoint {endpoint!r} needs a [tls] table")
-            _check_endpoint_port(endpoint, listening=endpoint in self.listen)
-        group, _ = split_host_port("multicast_address", self.multicast_address)
-        check_multicast("the group of multicast_address", group)
+        """Each refusal names the key to change."""
+        bad = KeyedValueError
+        try:
+            check_chunk("team", self.team)
+        except ValueError as e:
+            raise bad("team", str(e)) from None
+        for key in ("listen", "connect"):
+            for i, endpoint in enumerate(getattr(self, key)):
+                where = f"{key}[{i}]"
+                if not endpoint.startswith(_SCHEMES):
+                    raise bad(where, f"endpoint {endpoint!r} must start with one of {_SCHEMES}")
+                if endpoint.startswith("tls/") and self.tls is None:
+                    raise bad(where, f"endpoint {endpoint!r} needs a [tls] table")
+                try:
+                    _check_endpoint_port(endpoint, listening=key == "listen")
+                except ValueError as e:
+                    raise bad(where, str(e)) from None
+        try:
+            group, _ = split_host_port("multicast_address", self.multicast_address)
+            check_multicast("the group of multicast_address", group)
+        except ValueError as e:
+            raise bad("multicast_address", str(e)) from None
         if self.tls is not None:
             self._validate_tls(self.tls)
         if self.mode == "client" and not self.connect:
-            raise ValueError("client mode needs the router's endpoint in 'connect'")
+            raise bad("connect", "client mode needs the router's endpoint in 'connect'")
         if self.mode == "router" and not self.listen:
-            raise ValueError("router mode needs at least one 'listen' endpoint")
+            raise bad("listen", "router mode needs at least one 'listen' endpoint")
         if not 0.0 < self.connect_timeout_s <= MAX_CONNECT_TIMEOUT_S:
-            raise ValueError(f"connect_timeout_s must be > 0 and at most "
-                             f"{MAX_CONNECT_TIMEOUT_S:g}, got {self.connect_timeout_s}")
+            raise bad("connect_timeout_s", f"must be > 0 and at most "
+                      f"{MAX_CONNECT_TIMEOUT_S:g}, got {self.connect_timeout_s}")
 
     def _validate_tls(self, tls: TlsSettings) -> None:
-        tls.validate()
+        bad = KeyedValueError
+        try:
+            tls.validate()
+        except ValueError as e:
+            raise bad("tls", str(e)) from None
         tls_listen = [e for e in self.listen if e.startswith("tls/")]
         # a peer also dials the tls/ endpoints it discovers by scouting
         dials_tls = any(e.startswith("tls/") for e in self.connect) or (
             self.mode == "peer" and bool(tls_listen))
         if tls_listen and not tls.listen_certificate:
-            raise ValueError(f"listening on {tls_listen[0]!r} needs listen_certificate and "
-                             "listen_private_key")
+            raise bad("tls.listen_certificate", f"listening on {tls_listen[0]!r} needs "
+                      "listen_certificate and listen_private_key")
         if tls.mutual and dials_tls and not tls.connect_certificate:
-            raise ValueError("mutual TLS: connecting over tls/ needs connect_certificate and "
-                             "connect_private_key")
+            raise bad("tls.connect_certificate", "mutual TLS: connecting over tls/ needs "
+                      "connect_certificate and connect_private_key")
 
 
 def _check_endpoint_port(endpoint: str, *, listening: bool) -> None:

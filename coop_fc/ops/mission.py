@@ -22,7 +22,7 @@ from coop_fc.app.supervisor import Phase
 from coop_fc.bus.keys import check_chunk
 from coop_fc.bus.schema import is_given
 from coop_fc.core.vec import Vec3
-from coop_fc.typed_config import load_file
+from coop_fc.typed_config import KeyedValueError, load_file
 
 MISSION_SCHEMA_VERSION = 1
 StepAction = Literal["goto", "spacing", "altitude", "hold", "land"]
@@ -42,30 +42,32 @@ class MissionStep:
     timeout_s: float = 60.0
 
     def validate(self) -> None:
+        """Each refusal names the key to change (below the step's own `steps[i]`)."""
+        bad = KeyedValueError
         needs = {"goto": "target_enu_m", "spacing": "spacing_m", "altitude": "altitudes_m"}
         need = needs.get(self.action)
         if need is not None and not is_given(getattr(self, need)):
-            raise ValueError(f"{self.action} steps need '{need}'")
+            raise bad(need, f"{self.action} steps need '{need}'")
         for name in needs.values():
             if name != need and is_given(getattr(self, name)):
-                raise ValueError(f"{self.action} steps take no '{name}'")
+                raise bad(name, f"{self.action} steps take no '{name}'")
         if self.speed_mps is not None and (self.action != "goto" or not self.speed_mps > 0.0):
-            raise ValueError("speed_mps belongs to goto steps and must be > 0")
+            raise bad("speed_mps", "belongs to goto steps and must be > 0")
         if not self.tolerance_m > 0.0:
-            raise ValueError(f"tolerance_m must be > 0, got {self.tolerance_m}")
+            raise bad("tolerance_m", f"must be > 0, got {self.tolerance_m}")
         if self.hold_s < 0.0:
-            raise ValueError(f"hold_s must be >= 0, got {self.hold_s}")
+            raise bad("hold_s", f"must be >= 0, got {self.hold_s}")
         if not self.timeout_s > self.hold_s:
-            raise ValueError(f"timeout_s ({self.timeout_s}) must exceed hold_s ({self.hold_s})")
+            raise bad("timeout_s", f"{self.timeout_s} must exceed hold_s ({self.hold_s})")
         if self.spacing_m is not None and not self.spacing_m > 0.0:
-            raise ValueError(f"spacing_m must be > 0, got {self.spacing_m}")
+            raise bad("spacing_m", f"must be > 0, got {self.spacing_m}")
         # Heights above the floor (ENU z up): the gates would refuse the rest at the step.
         target = self.target_enu_m
         if target is not None and not target[2] > 0.0:
-            raise ValueError(f"target_enu_m's height must be > 0, got {target[2]}")
+            raise bad("target_enu_m[2]", f"the height must be > 0, got {target[2]}")
         for agent, z in self.altitudes_m.items():
             if not z > 0.0:
-                raise ValueError(f"altitudes_m[{agent!r}] must be > 0, got {z}")
+                raise bad("altitudes_m", f"the height for {agent!r} must be > 0, got {z}")
 
 
 @dataclass(frozen=True)
@@ -83,37 +85,37 @@ class Mission:
     ack_retries: int = 3
 
     def validate(self) -> None:
+        """Each refusal names the key to change."""
+        bad = KeyedValueError
         if self.schema_version != MISSION_SCHEMA_VERSION:
-            raise ValueError(
-                f"schema_version {self.schema_version} is not supported "
-                f"(this coop-fc reads {MISSION_SCHEMA_VERSION})"
-            )
+            raise bad("schema_version", f"{self.schema_version} is not supported (this coop-fc "
+                      f"reads {MISSION_SCHEMA_VERSION})")
         if not self.agents:
-            raise ValueError("agents must name at least one agent")
-        for agent in self.agents:
-            check_chunk("agent id", agent)
+            raise bad("agents", "must name at least one agent")
+        for i, agent in enumerate(self.agents):
+            try:
+                check_chunk("agent id", agent)
+            except ValueError as e:
+                raise bad(f"agents[{i}]", str(e)) from None
         if len(set(self.agents)) != len(self.agents):
-            raise ValueError(f"agents has duplicates: {list(self.agents)}")
+            raise bad("agents", f"has duplicates: {list(self.agents)}")
         if self.leader_id not in self.agents:
-            raise ValueError(f"leader_id '{self.leader_id}' is not in agents {list(self.agents)}")
+            raise bad("leader_id", f"'{self.leader_id}' is not in agents {list(self.agents)}")
         if not self.steps:
-            raise ValueError("a mission needs at least one step")
+            raise bad("steps", "a mission needs at least one step")
         if self.start_mode not in set(Phase):
-            raise ValueError(
-                f"start_mode {self.start_mode!r} is not a mode a companion reports "
-                f"(one of: {', '.join(Phase)})"
-            )
+            raise bad("start_mode", f"{self.start_mode!r} is not a mode a companion reports "
+                      f"(one of: {', '.join(Phase)})")
         for i, step in enumerate(self.steps):
             unknown = set(step.altitudes_m) - {"*", *self.agents}
             if unknown:
-                raise ValueError(
-                    f"steps[{i}].altitudes_m names unknown agent '{sorted(unknown)[0]}'"
-                )
+                raise bad(f"steps[{i}].altitudes_m", f"names unknown agent "
+                          f"'{sorted(unknown)[0]}'")
         for name in ("start_timeout_s", "ack_timeout_s"):
             if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+                raise bad(name, f"must be > 0, got {getattr(self, name)}")
         if self.ack_retries < 1:
-            raise ValueError(f"ack_retries must be >= 1, got {self.ack_retries}")
+            raise bad("ack_retries", f"must be >= 1, got {self.ack_retries}")
 
 
 def load_mission(path: str | Path, overrides: tuple[str, ...] = ()) -> Mission:

@@ -37,20 +37,26 @@ def test_bad_bus_settings_name_the_key() -> None:
         "tls.root_ca_certificate", "missing required key")
 
 
-@pytest.mark.parametrize(("settings", "reason"), [
-    ({"connect": ["tcp/127.0.0.1:70000"]},
+@pytest.mark.parametrize(("settings", "key", "reason"), [
+    ({"connect": ["tcp/127.0.0.1:70000"]}, "connect[0]",
      "the port of endpoint 'tcp/127.0.0.1:70000' must be in 1..65535, got 70000"),
-    ({"connect": ["tcp/10.0.0.1:0"]}, "must be in 1..65535, got 0"),
-    ({"listen": ["tcp/127.0.0.1:65536#iface=lo"]}, "must be 0 (any) or in 1..65535, got 65536"),
-    ({"listen": ["udp/127.0.0.1"]}, "endpoint 'udp/127.0.0.1' must be HOST:PORT"),
-    ({"multicast_address": "224.0.0.224:99999"}, "port of multicast_address must be in 1..65535"),
-    ({"multicast_address": "224.0.0.224"}, "multicast_address must be HOST:PORT"),
-    ({"multicast_address": "10.0.0.1:7446"}, "must be an IPv4 multicast address"),
+    ({"connect": ["tcp/10.0.0.1:7447", "tcp/10.0.0.1:0"]}, "connect[1]",
+     "must be in 1..65535, got 0"),
+    ({"listen": ["tcp/127.0.0.1:65536#iface=lo"]}, "listen[0]",
+     "must be 0 (any) or in 1..65535, got 65536"),
+    ({"listen": ["udp/127.0.0.1"]}, "listen[0]", "endpoint 'udp/127.0.0.1' must be HOST:PORT"),
+    ({"multicast_address": "224.0.0.224:99999"}, "multicast_address",
+     "port of multicast_address must be in 1..65535"),
+    ({"multicast_address": "224.0.0.224"}, "multicast_address",
+     "multicast_address must be HOST:PORT"),
+    ({"multicast_address": "10.0.0.1:7446"}, "multicast_address",
+     "must be an IPv4 multicast address"),
+    ({"mode": "client"}, "connect", "client mode needs the router's endpoint in 'connect'"),
 ])
-def test_bad_ports_and_groups_name_the_endpoint(settings, reason) -> None:
+def test_bad_ports_and_groups_name_the_endpoint(settings, key, reason) -> None:
     with pytest.raises(ConfigError) as e:
         load(BusSettings, settings, source="x.toml")
-    assert e.value.key == "<root>" and reason in e.value.reason
+    assert e.value.key == key and reason in e.value.reason
 
 
 def test_any_port_where_it_listens_and_ipv6_endpoints_pass() -> None:
@@ -78,7 +84,9 @@ def test_tls_settings_that_zenoh_would_not_honour_are_refused() -> None:
 
 
 def test_settings_built_in_code_are_checked_too() -> None:
-    with pytest.raises(BusError, match="bus settings: client mode needs the router's endpoint"):
+    with pytest.raises(
+        BusError, match=r"bus settings: connect: client mode needs the router.s endpoint"
+    ):
         zenoh_config(BusSettings(mode="client"))
 
 

@@ -24,7 +24,7 @@ def _variant(tmp_path: Path, old: str, new: str, name: str = "thesis-experiment"
         ("sim.control_rate_hz=300", "sim: control_rate_hz = 300.0 Hz is not a whole number"),
         ("sim.step_s=0.0015", "sim: control_rate_hz = 100.0 Hz is not a whole number"),
         ("sim.inner_loop.rate_hz=300", "sim: inner_loop.rate_hz = 300.0 Hz is not a whole"),
-        ("seed=-1", "<root>: seed must be >= 0, got -1"),
+        ("seed=-1", "seed: must be >= 0, got -1"),
         ("mission.hover_s=-1", "mission: hover_s must be >= 0 and finite, got -1.0"),
         ("mission.waypoints=[{position_enu_m=[1.0,0.0,1.6],hold_s=-2.0}]",
          "mission.waypoints[0]: hold_s must be >= 0 and finite, got -2.0"),
@@ -38,9 +38,18 @@ def _variant(tmp_path: Path, old: str, new: str, name: str = "thesis-experiment"
         # once accepted: the run then failed its criteria with no word of why
         ("mission.waypoints=[{position_enu_m=[1.0,-0.5,-5.0]}]",
          "mission.waypoints[0]: position_enu_m's height must be > 0 (above the floor), got -5.0"),
-        ("vehicles[1].start_xy_m=[0.0,-0.5]", "vehicles must start at distinct start_xy_m"),
+        ("vehicles[1].start_xy_m=[0.0,-0.5]",
+         "vehicles[1].start_xy_m: vehicles must start at distinct start_xy_m"),
         ("cables[1].vehicle=0",
-         "each vehicle carries at most one cable, got cables on vehicles [0, 0]"),
+         "cables[1].vehicle: each vehicle carries at most one cable, got cables on vehicles "
+         "[0, 0]"),
+        ('vehicles[1].name="leader"', "vehicles[1].name: vehicle names must be unique"),
+        ('controller.objective.leader="x"',
+         "controller.objective.leader: 'x' is not a vehicle (vehicles: leader, follower)"),
+        ("mission.takeoff_altitude_m=1.1",
+         "mission.takeoff_altitude_m: 1.1 m cannot lift the load off the floor on 1.0 m cables"),
+        ('success.spacing_pairs=[["leader","zz"]]',
+         "success.spacing_pairs[0]: names an unknown vehicle in (leader, zz)"),
     ],
 )
 def test_bad_value_names_its_key(override: str, message: str) -> None:
