@@ -158,7 +158,10 @@ def test_a_float_field_takes_numbers_and_the_written_non_finite_spellings_only()
     # The same checks, by the JSON data a value stands in for.
     codec.check_like(2.0, "NaN")
     codec.check_like("Infinity", 3)
-    codec.check_like("text", 3)  # not a number nor a bool: left to the decoders
+    codec.check_like("text", "other")
+    with pytest.raises(codec.CodecError, match="expected a string, got 3"):
+        codec.check_like("text", 3)
+    codec.check_like([1.0], "x")  # not a number, bool or string: left to the decoders
     with pytest.raises(codec.CodecError, match="expected a number, got 'abc'"):
         codec.check_like(2, "abc")
     with pytest.raises(codec.CodecError, match=re.escape("expected true or false, got 1.0")):
