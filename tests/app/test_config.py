@@ -66,7 +66,7 @@ def test_shipped_config_loads(path):
         ("link.identity_window_s=1e300", "link",
          "identity_window_s must be positive and at most 600, got 1e+300"),
         ("link.connect_timeout_s=3600", "link", "connect_timeout_s must be positive and at most"),
-        ("bus.connect_timeout_s=1e16", "bus", "connect_timeout_s must be > 0 and at most 600"),
+        ("bus.connect_timeout_s=1e16", "bus.connect_timeout_s", "must be > 0 and at most 600"),
         ('vehicle.id="a/b"', "vehicle", "id 'a/b' is not a valid key chunk"),
         ('vehicle.id=""', "vehicle", "id '' is not a valid key chunk"),
         ("vehicle.mass_kg=0", "vehicle", "mass_kg must be positive and finite, got 0"),
