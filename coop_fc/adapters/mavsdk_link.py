@@ -15,6 +15,12 @@ Differences from the pymavlink backend, and why:
 - PX4 only: MAVSDK's offboard watchdog stops the stream in GUIDED_NOGPS after 3 s
   (protocol-facts §9), so ArduPilot needs the pymavlink backend.
 - Raw bytes are not available: incoming messages are logged as their JSON fields instead.
+- MAVSDK goes on re-sending the last setpoint on its own thread whatever the caller does, so a
+  control loop that stalls (alive but not ticking) would leave PX4 in OFFBOARD on it with no
+  offboard-loss fail-safe. A watchdog thread here ends that: in OFFBOARD with no setpoint for
+  `setpoint_stall_s` it lands the vehicle if armed (the profile's offboard-loss action, Land), and
+  otherwise ends the stream (`Offboard.stop`). With pymavlink the stream simply stops and PX4's
+  own fail-safe acts.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import logging
 import math
 import threading
 import time
@@ -52,7 +59,13 @@ from coop_fc.core import frames, quat
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
 
+log = logging.getLogger(__name__)
+
 _REJECTED = 1  # MAV_RESULT_TEMPORARILY_REJECTED
+# The stall after which the watchdog acts: PX4's COM_OF_LOSS_T bound in the default safety
+# profile, so a stalled loop is handled no later than a dead pymavlink stream would be.
+SETPOINT_STALL_S = 1.0
+_WATCH_PERIOD_S = 0.05
 _SUBSCRIBED = (
     "HEARTBEAT",
     "LOCAL_POSITION_NED",
@@ -79,6 +92,7 @@ class MavsdkLink:
         heartbeat_timeout_s: float = 3.0,
         on_raw: RawSink | None = None,
         on_statustext: TextSink | None = None,
+        setpoint_stall_s: float = SETPOINT_STALL_S,
     ) -> None:
         if autopilot != "px4":
             raise ValueError(
@@ -106,6 +120,10 @@ class MavsdkLink:
         self._mavsdk: Any = None
         self._plugins: dict[str, Any] = {}
         self._param_is_int: dict[str, bool] = {}  # name → its type, as `read_param` found it
+        self._setpoint_stall_s = setpoint_stall_s
+        self._last_setpoint_s: float | None = None  # None: no stream, or its stall handled
+        self._closing = threading.Event()
+        self._watchdog: threading.Thread | None = None
 
     def connect(self, timeout_s: float) -> AutopilotIdentity:
         t0 = time.monotonic()
@@ -138,10 +156,18 @@ class MavsdkLink:
         }
         for name in _SUBSCRIBED:
             self._plugins["direct"].subscribe_message(name, self._on_message)
+        self._watchdog = threading.Thread(
+            target=self._watch_setpoints, name="mavsdk-setpoint-watchdog", daemon=True
+        )
+        self._watchdog.start()
         return identity
 
     def close(self) -> None:
         self._probe.close()
+        self._closing.set()
+        if self._watchdog is not None:
+            self._watchdog.join()
+            self._watchdog = None
         if self._mavsdk is not None:
             for plugin in self._plugins.values():
                 plugin.destroy()
@@ -171,6 +197,7 @@ class MavsdkLink:
         q_ned_frd = frames.q_enu_flu_to_ned_frd(q_enu_flu)
         roll, pitch, yaw = quat.to_euler_zyx(q_ned_frd)
         self._echo.sent(q_ned_frd, thrust)
+        self._last_setpoint_s = time.monotonic()
         self._plugin("offboard").set_attitude(
             Attitude(math.degrees(roll), math.degrees(pitch), math.degrees(yaw), thrust)
         )
@@ -228,6 +255,37 @@ class MavsdkLink:
             with contextlib.suppress(OffboardError):
                 self._plugin("offboard").stop()
             raise
+
+    def _watch_setpoints(self) -> None:
+        """The watchdog thread: once per stall (no `send_attitude_target` for
+        `setpoint_stall_s` while the autopilot is in OFFBOARD), land if armed, else end the
+        stream. Outside OFFBOARD it does nothing: MAVSDK's own watchdog ends the stream there,
+        and a pilot's mode is theirs."""
+        while not self._closing.wait(_WATCH_PERIOD_S):
+            last = self._last_setpoint_s
+            if last is None or time.monotonic() - last <= self._setpoint_stall_s:
+                continue
+            tel = self._telemetry
+            if tel.custom_mode != self.commanding_mode:
+                continue
+            self._last_setpoint_s = None  # the next setpoint re-arms the watchdog
+            try:
+                if tel.armed:
+                    log.error("no setpoint from the control loop for %.1f s in OFFBOARD while "
+                              "MAVSDK re-sends the last one: landing the vehicle",
+                              self._setpoint_stall_s)
+                    try:
+                        self._land()
+                    except ActionError as e:
+                        log.error("land refused (%s): MAVSDK's stream is ended, for PX4's "
+                                  "offboard-loss fail-safe to act", e)
+                else:
+                    log.error("no setpoint from the control loop for %.1f s in OFFBOARD: "
+                              "ending MAVSDK's re-sending of the last one",
+                              self._setpoint_stall_s)
+                    self._plugin("offboard").stop()
+            except (ActionError, OffboardError, LinkError) as e:
+                log.error("the setpoint watchdog's command failed: %s", e)
 
     def read_param(self, name: str) -> float:
         """The parameter's value; its type (float or integer, which MAVSDK's reads ask for) is

@@ -94,7 +94,11 @@ def make_link(cfg: CompanionConfig, on_raw: Any) -> AutopilotLink:
     if cfg.link.backend == "mavsdk":
         from coop_fc.adapters.mavsdk_link import MavsdkLink
 
-        return MavsdkLink(cfg.link.url, **common)
+        # A stalled loop is landed once PX4 would have noticed a dead stream (the profile's
+        # COM_OF_LOSS_T bound).
+        return MavsdkLink(
+            cfg.link.url, setpoint_stall_s=cfg.checks.offboard_loss_timeout_max_s, **common
+        )
     from coop_fc.adapters.mavlink_link import MavlinkLink
 
     return MavlinkLink(cfg.link.url, timesync_rate_hz=cfg.link.timesync_rate_hz, **common)

@@ -19,8 +19,10 @@ from tests.netutil import free_udp_port
 def pair():
     port = free_udp_port()
     ap = FakeAutopilot(port)
+    # These tests stop sending on purpose; the stall watchdog has tests of its own.
     link = MavsdkLink(
-        f"udpin:127.0.0.1:{port}", sysid=1, identity_window_s=0.3, commanding_mode=6 << 16
+        f"udpin:127.0.0.1:{port}", sysid=1, identity_window_s=0.3, commanding_mode=6 << 16,
+        setpoint_stall_s=60.0,
     )
     link.connect(timeout_s=5.0)
     # MAVSDK takes the port over from the identity probe; wait for its first heartbeat.
@@ -190,3 +192,79 @@ def test_mavsdk_stops_re_sending_the_last_setpoint_once_the_heartbeat_leaves_off
         assert len(ap.of_type("SET_ATTITUDE_TARGET")) == streamed  # ended, and stays ended
     finally:
         ap.custom_mode = 0
+
+
+OFFBOARD = 6 << 16
+STALL_S = 0.3
+
+
+@pytest.fixture
+def watched():
+    """A link whose setpoint watchdog acts after STALL_S, and an autopilot that ACKs every
+    COMMAND_LONG (accepted)."""
+    port = free_udp_port()
+    ap = FakeAutopilot(port)
+
+    def accept(msg):
+        ap.mav.command_ack_send(msg.command, 0, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+
+    ap.reply["COMMAND_LONG"] = accept
+    link = MavsdkLink(f"udpin:127.0.0.1:{port}", sysid=1, identity_window_s=0.3,
+                      commanding_mode=OFFBOARD, setpoint_stall_s=STALL_S)
+    link.connect(timeout_s=5.0)
+    yield link, ap
+    link.close()
+    ap.close()
+
+
+def _in_mode(link, ap, *, custom_mode, armed):
+    ap.custom_mode = custom_mode
+    ap.base_mode = 1 | 128 if armed else 1
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline and (
+        link.telemetry().custom_mode != custom_mode or link.telemetry().armed != armed
+    ):
+        time.sleep(0.02)
+    assert link.telemetry().custom_mode == custom_mode
+
+
+def _lands_and_mode_changes(ap):
+    return [m.command for m in ap.of_type("COMMAND_LONG") if m.command in (21, 176)]
+
+
+def test_a_stalled_loop_in_offboard_armed_is_landed_not_left_on_mavsdks_re_sent_setpoint(
+    watched, caplog
+):
+    """MAVSDK re-sends the last setpoint on its own thread: a loop that stops ticking but lives
+    would hold PX4 in OFFBOARD on it for ever. The watchdog lands the vehicle (NAV_LAND)."""
+    link, ap = watched
+    _in_mode(link, ap, custom_mode=OFFBOARD, armed=True)
+    with caplog.at_level("ERROR", logger="coop_fc.adapters.mavsdk_link"):
+        for _ in range(10):  # a loop ticking: no watchdog action
+            link.send_attitude_target(quat.IDENTITY, 0.5, 0)
+            time.sleep(STALL_S / 3)
+        assert _lands_and_mode_changes(ap) == []
+        time.sleep(STALL_S + 0.5)  # the loop stalls
+    assert _lands_and_mode_changes(ap) == [21]
+    assert "no setpoint from the control loop for 0.3 s in OFFBOARD" in caplog.text
+    assert "landing the vehicle" in caplog.text
+
+
+def test_a_stalled_loop_in_offboard_disarmed_ends_the_stream(watched):
+    link, ap = watched
+    _in_mode(link, ap, custom_mode=OFFBOARD, armed=False)
+    link.send_attitude_target(quat.IDENTITY, 0.1, 0)
+    time.sleep(STALL_S + 0.4)
+    assert _lands_and_mode_changes(ap) == [176]  # Offboard.stop: the stream ends, then Hold
+    streamed = len(ap.of_type("SET_ATTITUDE_TARGET"))
+    time.sleep(0.3)
+    assert len(ap.of_type("SET_ATTITUDE_TARGET")) == streamed
+
+
+def test_outside_offboard_the_watchdog_leaves_the_vehicle_to_its_mode(watched):
+    """A pilot's mode (or the autopilot's own land) is not ours to change."""
+    link, ap = watched
+    _in_mode(link, ap, custom_mode=3 << 16, armed=True)  # POSCTL
+    link.send_attitude_target(quat.IDENTITY, 0.5, 0)
+    time.sleep(STALL_S + 0.5)
+    assert _lands_and_mode_changes(ap) == []
