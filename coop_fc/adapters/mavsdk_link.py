@@ -132,7 +132,14 @@ class MavsdkLink:
         finally:
             self._probe.close()
         scheme = "udpin" if self.url.listen else "udpout"
-        config = mavsdk.Configuration.create_manual(self.sysid, MAV_COMP_ID_ONBOARD_COMPUTER, True)
+        # A companion computer's configuration: its heartbeats say MAV_TYPE_ONBOARD_CONTROLLER
+        # (18), which PX4's onboard-computer-lost check (COM_OBC_LOSS_T) listens for; a manual
+        # one says MAV_TYPE_GENERIC (0).
+        config = mavsdk.Configuration.create_with_component_type(
+            mavsdk.ComponentType.COMPANION_COMPUTER
+        )
+        config.system_id = self.sysid
+        config.component_id = MAV_COMP_ID_ONBOARD_COMPUTER
         self._mavsdk = mavsdk.Mavsdk(config)
         result = self._mavsdk.add_any_connection(f"{scheme}://{self.url.host}:{self.url.port}")
         if result != mavsdk.ConnectionResult.SUCCESS:
