@@ -57,7 +57,7 @@ def test_mocap_goes_out_as_vision_position_estimate_in_ned(pair):
 def test_its_heartbeat_is_an_onboard_controllers_with_our_ids(pair):
     """PX4 counts HEARTBEATs of MAV_TYPE_ONBOARD_CONTROLLER (18) from its own system id as the
     companion's (COM_OBC_LOSS_T)."""
-    link, ap = pair
+    _link, ap = pair
     time.sleep(1.1)  # MAVSDK's own, after the probe's
     beat = ap.of_type("HEARTBEAT")[-1]
     assert (beat.get_srcSystem(), beat.get_srcComponent()) == (1, 191)
