@@ -640,6 +640,8 @@ class MavlinkLink:
             return
         if not ours:
             return
+        if src_comp != MAV_COMP_ID_AUTOPILOT1 and mtype != "STATUSTEXT":
+            return  # another component of the vehicle (a camera, a second companion's program)
         with self._state_lock:
             if mtype == "LOCAL_POSITION_NED":
                 self._telemetry = dataclasses.replace(
@@ -662,11 +664,14 @@ class MavlinkLink:
             elif mtype == "TIMESYNC":
                 self._handle_timesync(msg, now)
             elif mtype == "COMMAND_ACK":
-                if msg.target_system in (0, self.sysid):
+                # Ours, not the ACK of another program on our system id (MAVROS, a GCS tool).
+                if msg.target_system in (0, self.sysid) and msg.target_component in (
+                    0, MAV_COMP_ID_ONBOARD_COMPUTER
+                ):
                     self._ack_seq += 1
                     self._acks[int(msg.command)] = (int(msg.result), self._ack_seq)
                     self._state_lock.notify_all()
-            elif mtype == "AUTOPILOT_VERSION" and src_comp == MAV_COMP_ID_AUTOPILOT1:
+            elif mtype == "AUTOPILOT_VERSION":
                 self._version = msg
                 self._state_lock.notify_all()
             elif mtype == "PARAM_VALUE":

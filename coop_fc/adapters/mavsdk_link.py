@@ -343,11 +343,13 @@ class MavsdkLink:
             return
         if self._on_raw is not None:
             self._on_raw("in", now, f'{{"{msg.message_name}":{msg.fields_json}}}'.encode())
-        f = json.loads(msg.fields_json)
         name = msg.message_name
+        if msg.component_id != 1 and name != "STATUSTEXT":
+            return  # another component of the vehicle, as in the pymavlink backend
+        f = json.loads(msg.fields_json)
         with self._lock:
             tel = self._telemetry
-            if name == "HEARTBEAT" and msg.component_id == 1:
+            if name == "HEARTBEAT":
                 tel = dataclasses.replace(
                     tel,
                     heartbeat_s=now,

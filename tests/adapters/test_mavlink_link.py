@@ -150,6 +150,26 @@ def test_command_is_retried_until_acknowledged(pair):
     assert (cmd.target_system, cmd.target_component, cmd.param1) == (1, 1, 1.0)
 
 
+def test_an_ack_for_another_program_on_our_system_id_is_not_taken_for_ours(pair):
+    """PX4 and ArduPilot send each COMMAND_ACK on every link, addressed to the requester: one
+    for a second program on our system id (MAVROS, a GCS tool: another component) must not
+    answer our command, nor must telemetry of another component of the vehicle be read."""
+    link, ap, _ = pair
+    other = mavlink2.MAVLink(ap, 1, 154)  # a second component of system 1 (a gimbal)
+
+    def ack(msg):
+        ap.mav.command_ack_send(msg.command, 0, 0, 0, 1, 240)  # for component 240, not 191
+        if msg.confirmation >= 1:
+            ap.mav.command_ack_send(msg.command, 4, 0, 0, 1, 191)  # ours: FAILED
+
+    ap.reply["COMMAND_LONG"] = ack
+    result = link.command(400, (1.0, 0.0))
+    assert result.result == 4 and result.attempts == 2
+    other.local_position_ned_send(0, 9.0, 9.0, -9.0, 0.0, 0.0, 0.0)
+    time.sleep(0.2)
+    assert link.telemetry().position_enu_m != (9.0, 9.0, 9.0)
+
+
 def test_land_is_nav_land_where_the_vehicle_is(pair):
     link, ap, _ = pair
     ap.reply["COMMAND_LONG"] = lambda msg: ap.mav.command_ack_send(msg.command, 0, 0, 0, 1, 191)
