@@ -45,6 +45,16 @@ OFFBOARD_LOSS_ACTIONS = {
 }
 
 
+# EKF2_EV_CTRL bits the companion needs (protocol-facts §5): 0, 1 and 3.
+_VISION_FUSION_BITS = ((1, "horizontal position"), (2, "vertical position"), (8, "yaw"))
+EXTERNAL_NAV = 6  # ArduPilot EK3_SRCn_* source value ExternalNav (protocol-facts §8)
+_EXTERNAL_NAV_SOURCES = (
+    ("EK3_SRC1_POSXY", "horizontal position"),
+    ("EK3_SRC1_POSZ", "height"),
+    ("EK3_SRC1_YAW", "heading"),
+)
+
+
 @dataclasses.dataclass(frozen=True)
 class SafetyProfile:
     """Autopilot-side fail-safe settings the companion requires before it flies."""
@@ -133,19 +143,20 @@ def _ensure(
     link: AutopilotLink,
     name: str,
     ok: Callable[[float], bool],
-    wanted: Callable[[float], float],
+    wanted: Callable[[float], float] | None,
     why: Callable[[float], str],
     profile: SafetyProfile,
     problems: list[str],
     written: list[str] | None,
 ) -> None:
     """Read `name`; when it fails `ok` and the profile says so, write `wanted(value)` (noted in
-    `written` as "NAME old → new", the value read back); a value that still fails `ok` is a
-    problem, `why(value)`."""
+    `written` as "NAME old → new", the value read back; `wanted` None: never written, a
+    parameter that takes effect only at boot); a value that still fails `ok` is a problem,
+    `why(value)`."""
     value = _read(link, name, problems)
     if value is None:
         return
-    if not ok(value) and profile.set_params:
+    if not ok(value) and profile.set_params and wanted is not None:
         old = value
         try:
             value = link.set_param(name, wanted(value))
@@ -200,6 +211,7 @@ class Px4:
             written,
         )
         self._check_rc_loss_exception(link, profile, problems, written)
+        self._check_vision_fusion(link, profile, problems, written)
         return problems
 
     def describe_profile(self, profile: SafetyProfile) -> str:
@@ -207,7 +219,40 @@ class Px4:
         rc_loss = "set" if profile.offboard_ignores_rc_loss else "clear"
         return (
             f"COM_OF_LOSS_T <= {profile.offboard_loss_timeout_max_s:g} s, COM_OBL_RC_ACT in "
-            f"{list(profile.offboard_loss_actions)}, COM_RCL_EXCEPT bit 2 (Offboard) {rc_loss}"
+            f"{list(profile.offboard_loss_actions)}, COM_RCL_EXCEPT bit 2 (Offboard) {rc_loss}, "
+            "EKF2_EV_CTRL bits 0, 1, 3 (vision horizontal and vertical position, yaw)"
+        )
+
+    def _check_vision_fusion(
+        self,
+        link: AutopilotLink,
+        profile: SafetyProfile,
+        problems: list[str],
+        written: list[str] | None,
+    ) -> None:
+        """EKF2 must fuse the forwarded mocap pose, heading included (PX4's default, 0, fuses
+        none). Our setpoint's yaw is in the mocap frame: with a compass heading off by δ, PX4
+        turns every horizontal force we command by δ."""
+        needed = sum(bit for bit, _ in _VISION_FUSION_BITS)
+
+        def why(v: float) -> str:
+            bits = _integer(v) or 0
+            missing = [name for bit, name in _VISION_FUSION_BITS if not bits & bit]
+            return (
+                f"EKF2_EV_CTRL is {v:g}: EKF2 fuses no vision {', '.join(missing)}, so PX4 "
+                "would fly on another position or heading than the mocap's; set EKF2_EV_CTRL to "
+                f"{bits | needed} (or checks.set_params = true)"
+            )
+
+        _ensure(
+            link,
+            "EKF2_EV_CTRL",
+            lambda v: (_integer(v) or 0) & needed == needed,
+            lambda v: (_integer(v) or 0) | needed,
+            why,
+            profile,
+            problems,
+            written,
         )
 
     OFFBOARD_RC_LOSS_BIT = 4  # COM_RCL_EXCEPT bits: 0 Mission, 1 Hold, 2 Offboard
@@ -311,14 +356,58 @@ class ArduCopter:
             problems,
             written,
         )
+        self._check_external_nav(link, profile, problems, written)
         return problems
 
     def describe_profile(self, profile: SafetyProfile) -> str:
         """What `check_params` requires, in ArduCopter's parameter names (for the log)."""
         return (
             "GUID_OPTIONS bit 3 (thrust as thrust) set, GUID_TIMEOUT <= "
-            f"{profile.guided_timeout_max_s:g} s, ATC_ANGLE_BOOST 0"
+            f"{profile.guided_timeout_max_s:g} s, ATC_ANGLE_BOOST 0, VISO_TYPE 1, "
+            "EK3_SRC1_POSXY, EK3_SRC1_POSZ and EK3_SRC1_YAW 6 (ExternalNav)"
         )
+
+    def _check_external_nav(
+        self,
+        link: AutopilotLink,
+        profile: SafetyProfile,
+        problems: list[str],
+        written: list[str] | None,
+    ) -> None:
+        """EKF3 must take the forwarded mocap (VISO_TYPE 1, MAVLink) as its position, height and
+        heading source; upstream's defaults are GPS, baro and compass. VISO_TYPE takes effect at
+        boot, so it is never written."""
+        _ensure(
+            link,
+            "VISO_TYPE",
+            lambda v: _integer(v) == 1,
+            None,
+            lambda v: f"VISO_TYPE is {v:g}: ArduPilot ignores the mocap we forward; set "
+            "VISO_TYPE to 1 (MAVLink) and reboot the autopilot (checks.set_params does not "
+            "write it: it takes effect at boot)",
+            profile,
+            problems,
+            written,
+        )
+        nav = EXTERNAL_NAV
+        for name, what in _EXTERNAL_NAV_SOURCES:
+
+            def why(v: float, name: str = name, what: str = what) -> str:
+                return (
+                    f"{name} is {v:g}: EKF3 would take its {what} from another source than the "
+                    f"mocap; set {name} to {nav} (ExternalNav) (or checks.set_params = true)"
+                )
+
+            _ensure(
+                link,
+                name,
+                lambda v: _integer(v) == nav,
+                lambda v: float(nav),
+                why,
+                profile,
+                problems,
+                written,
+            )
 
     def request_telemetry(self, link: AutopilotLink) -> list[str]:
         """SET_MESSAGE_INTERVAL for what the companion reads: the fused estimate (its 1 s

@@ -40,13 +40,25 @@ ARDU = ArduCopter()
 PX4 = Px4()
 
 
+# A mocap lab's EKF3 set-up: MAVLink vision, source set 1 on ExternalNav (6).
+EXTERNAL_NAV = {
+    "VISO_TYPE": (1, INT8),
+    "EK3_SRC1_POSXY": (6, INT8),
+    "EK3_SRC1_POSZ": (6, INT8),
+    "EK3_SRC1_YAW": (6, INT8),
+}
+
+
 def ardu_params(
-    options: float, timeout_s: float = 1.0, boost: int = 0
+    options: float, timeout_s: float = 1.0, boost: int = 0, **nav: int
 ) -> dict[str, float | tuple[float, int]]:
+    """ArduCopter's parameters as the checks read them; `nav` overrides EXTERNAL_NAV values."""
     return {
         "GUID_OPTIONS": (options, INT32),
         "GUID_TIMEOUT": timeout_s,
         "ATC_ANGLE_BOOST": (boost, INT8),
+        **EXTERNAL_NAV,
+        **{name: (value, INT8) for name, value in nav.items()},
     }
 
 
@@ -75,7 +87,7 @@ def test_arducopter_with_thrust_bit_passes(options):
     with connected("ardupilot", ardu_params(options)) as (link, ap):
         assert ARDU.check_params(link, SafetyProfile()) == []
         reads = {m.param_id for m in ap.of_type("PARAM_REQUEST_READ")}
-        assert reads == {"GUID_OPTIONS", "GUID_TIMEOUT", "ATC_ANGLE_BOOST"}
+        assert reads == {"GUID_OPTIONS", "GUID_TIMEOUT", "ATC_ANGLE_BOOST", *EXTERNAL_NAV}
 
 
 @pytest.mark.parametrize(("timeout_s", "max_s"), [(3.0, 1.0), (0.5, 0.2), (0.0, 1.0)])
@@ -88,7 +100,8 @@ def test_arducopter_guided_timeout_outside_profile_refuses(timeout_s, max_s):
 
 
 def test_arducopter_unanswered_parameter_is_a_refusal():
-    with connected("ardupilot", {"GUID_OPTIONS": (8, INT32), "ATC_ANGLE_BOOST": 0}) as (link, _ap):
+    params = {"GUID_OPTIONS": (8, INT32), "ATC_ANGLE_BOOST": 0, **EXTERNAL_NAV}
+    with connected("ardupilot", params) as (link, _ap):
         problems = ARDU.check_params(link, SafetyProfile())
         assert problems == ["autopilot did not answer a read of parameter GUID_TIMEOUT"]
 
@@ -135,7 +148,9 @@ def test_arducopter_write_that_does_not_take_is_refused():
 
 
 def test_arducopter_non_finite_options_is_refused_not_raised():
-    params = {"GUID_OPTIONS": float("nan"), "GUID_TIMEOUT": 1.0, "ATC_ANGLE_BOOST": 0.0}
+    params = {
+        "GUID_OPTIONS": float("nan"), "GUID_TIMEOUT": 1.0, "ATC_ANGLE_BOOST": 0.0, **EXTERNAL_NAV
+    }
     with connected("ardupilot", params) as (link, _):
         problems = ARDU.check_params(link, SafetyProfile())
         assert len(problems) == 1 and "GUID_OPTIONS is nan" in problems[0]
@@ -149,6 +164,37 @@ def test_arducopter_angle_boost_refuses_and_is_written_off_with_set_params():
         ]
         assert ARDU.check_params(link, SafetyProfile(set_params=True)) == []
         assert ap.params["ATC_ANGLE_BOOST"] == (0.0, INT8)
+
+
+def test_arducopter_without_mavlink_vision_refuses_and_never_writes_it():
+    """VISO_TYPE takes effect at boot: written in flight it would read back right while EKF3
+    still ignored the mocap, so the check names it and the reboot, set_params or not."""
+    with connected("ardupilot", ardu_params(8, VISO_TYPE=0)) as (link, ap):
+        assert ARDU.check_params(link, SafetyProfile(set_params=True)) == [
+            "VISO_TYPE is 0: ArduPilot ignores the mocap we forward; set VISO_TYPE to 1 "
+            "(MAVLink) and reboot the autopilot (checks.set_params does not write it: it takes "
+            "effect at boot)"
+        ]
+        assert not ap.of_type("PARAM_SET")
+
+
+def test_arducopter_ekf3_sources_off_the_mocap_refuse_and_are_written_with_set_params():
+    # upstream's defaults: GPS (3) for position, baro (1) for height, compass (1) for heading
+    params = ardu_params(8, EK3_SRC1_POSXY=3, EK3_SRC1_POSZ=1, EK3_SRC1_YAW=1)
+    with connected("ardupilot", params) as (link, ap):
+        problems = ARDU.check_params(link, SafetyProfile())
+        assert problems == [
+            f"{name} is {value}: EKF3 would take its {what} from another source than the mocap; "
+            f"set {name} to 6 (ExternalNav) (or checks.set_params = true)"
+            for name, value, what in (
+                ("EK3_SRC1_POSXY", 3, "horizontal position"),
+                ("EK3_SRC1_POSZ", 1, "height"),
+                ("EK3_SRC1_YAW", 1, "heading"),
+            )
+        ]
+        written: list[str] = []
+        assert ARDU.check_params(link, SafetyProfile(set_params=True), written) == []
+        assert written == ["EK3_SRC1_POSXY 3 → 6", "EK3_SRC1_POSZ 1 → 6", "EK3_SRC1_YAW 1 → 6"]
 
 
 def test_arducopter_is_asked_for_the_telemetry_the_companion_reads():
@@ -176,13 +222,32 @@ def test_arducopter_is_asked_for_the_telemetry_the_companion_reads():
 
 
 def px4_params(
-    loss_t: float, action: int, rc_except: int = 4
+    loss_t: float, action: int, rc_except: int = 4, ev_ctrl: int = 15
 ) -> dict[str, float | tuple[float, int]]:
     return {
         "COM_OF_LOSS_T": loss_t,
         "COM_OBL_RC_ACT": (action, INT32),
         "COM_RCL_EXCEPT": (rc_except, INT32),
+        "EKF2_EV_CTRL": (ev_ctrl, INT32),
     }
+
+
+@pytest.mark.parametrize(("ev_ctrl", "missing", "fix"), [
+    (0, "horizontal position, vertical position, yaw", 11),  # PX4's default
+    (7, "yaw", 15),  # position and velocity: the heading from the compass
+    (9, "vertical position", 11),
+])
+def test_px4_without_vision_fusion_refuses_naming_what_ekf2_does_not_fuse(ev_ctrl, missing, fix):
+    with connected("px4", px4_params(1.0, 4, ev_ctrl=ev_ctrl)) as (link, ap):
+        assert PX4.check_params(link, SafetyProfile()) == [
+            f"EKF2_EV_CTRL is {ev_ctrl}: EKF2 fuses no vision {missing}, so PX4 would fly on "
+            f"another position or heading than the mocap's; set EKF2_EV_CTRL to {fix} (or "
+            "checks.set_params = true)"
+        ]
+        written: list[str] = []
+        assert PX4.check_params(link, SafetyProfile(set_params=True), written) == []
+        assert written == [f"EKF2_EV_CTRL {ev_ctrl} → {fix}"]
+        assert ap.params["EKF2_EV_CTRL"] == (float(fix), INT32)
 
 
 @pytest.mark.parametrize(("loss_t", "action"), [(1.0, 4), (0.5, 4)])
@@ -220,6 +285,7 @@ def test_px4_set_params_writes_bytewise_and_reads_back():
             "COM_OF_LOSS_T": (pytest.approx(1.0), mavlink2.MAV_PARAM_TYPE_REAL32),
             "COM_OBL_RC_ACT": (4.0, INT32),
             "COM_RCL_EXCEPT": (4.0, INT32),
+            "EKF2_EV_CTRL": (15.0, INT32),
         }
         assert link.read_param("COM_OBL_RC_ACT") == 4.0
 
@@ -356,7 +422,8 @@ def test_companion_connects_when_the_thrust_bit_is_set(caplog):
         assert companion.connect() == ()
     assert (
         "autopilot fail-safe parameters match the profile: GUID_OPTIONS bit 3 (thrust as thrust) "
-        "set, GUID_TIMEOUT <= 1 s, ATC_ANGLE_BOOST 0" in caplog.text
+        "set, GUID_TIMEOUT <= 1 s, ATC_ANGLE_BOOST 0, VISO_TYPE 1, EK3_SRC1_POSXY, EK3_SRC1_POSZ "
+        "and EK3_SRC1_YAW 6 (ExternalNav)" in caplog.text
     )
 
 
@@ -378,7 +445,8 @@ def test_a_parameter_written_before_a_stop_signal_ends_the_connecting_is_logged(
 def test_px4_profile_is_described_in_its_parameter_names():
     profile = SafetyProfile(offboard_loss_timeout_max_s=0.5, offboard_ignores_rc_loss=False)
     assert PX4.describe_profile(profile) == (
-        "COM_OF_LOSS_T <= 0.5 s, COM_OBL_RC_ACT in [4], COM_RCL_EXCEPT bit 2 (Offboard) clear"
+        "COM_OF_LOSS_T <= 0.5 s, COM_OBL_RC_ACT in [4], COM_RCL_EXCEPT bit 2 (Offboard) clear, "
+        "EKF2_EV_CTRL bits 0, 1, 3 (vision horizontal and vertical position, yaw)"
     )
 
 
