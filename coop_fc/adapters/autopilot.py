@@ -211,6 +211,17 @@ class Px4:
             written,
         )
         self._check_rc_loss_exception(link, profile, problems, written)
+        _ensure(
+            link,
+            "MAV_FWDEXTSP",
+            lambda v: _integer(v) == 1,
+            lambda v: 1.0,
+            lambda v: f"MAV_FWDEXTSP is {v:g}: PX4 drops every SET_ATTITUDE_TARGET, so OFFBOARD "
+            "would be refused or lost; set MAV_FWDEXTSP to 1 (or checks.set_params = true)",
+            profile,
+            problems,
+            written,
+        )
         self._check_vision_fusion(link, profile, problems, written)
         return problems
 
@@ -220,7 +231,8 @@ class Px4:
         return (
             f"COM_OF_LOSS_T <= {profile.offboard_loss_timeout_max_s:g} s, COM_OBL_RC_ACT in "
             f"{list(profile.offboard_loss_actions)}, COM_RCL_EXCEPT bit 2 (Offboard) {rc_loss}, "
-            "EKF2_EV_CTRL bits 0, 1, 3 (vision horizontal and vertical position, yaw)"
+            "MAV_FWDEXTSP 1, EKF2_EV_CTRL bits 0, 1, 3 (vision horizontal and vertical position, "
+            "yaw)"
         )
 
     def _check_vision_fusion(

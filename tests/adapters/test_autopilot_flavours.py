@@ -195,6 +195,7 @@ def test_arducopter_ekf3_sources_off_the_mocap_refuse_and_are_written_with_set_p
         written: list[str] = []
         assert ARDU.check_params(link, SafetyProfile(set_params=True), written) == []
         assert written == ["EK3_SRC1_POSXY 3 → 6", "EK3_SRC1_POSZ 1 → 6", "EK3_SRC1_YAW 1 → 6"]
+        assert ap.params["EK3_SRC1_YAW"] == (6.0, INT8)
 
 
 def test_arducopter_is_asked_for_the_telemetry_the_companion_reads():
@@ -222,14 +223,26 @@ def test_arducopter_is_asked_for_the_telemetry_the_companion_reads():
 
 
 def px4_params(
-    loss_t: float, action: int, rc_except: int = 4, ev_ctrl: int = 15
+    loss_t: float, action: int, rc_except: int = 4, ev_ctrl: int = 15, fwdextsp: int = 1
 ) -> dict[str, float | tuple[float, int]]:
     return {
         "COM_OF_LOSS_T": loss_t,
         "COM_OBL_RC_ACT": (action, INT32),
         "COM_RCL_EXCEPT": (rc_except, INT32),
+        "MAV_FWDEXTSP": (fwdextsp, INT32),
         "EKF2_EV_CTRL": (ev_ctrl, INT32),
     }
+
+
+def test_px4_that_drops_external_setpoints_refuses_and_is_written_with_set_params():
+    """MAV_FWDEXTSP = 0: PX4's receiver drops SET_ATTITUDE_TARGET (protocol-facts §1)."""
+    with connected("px4", px4_params(1.0, 4, fwdextsp=0)) as (link, ap):
+        assert PX4.check_params(link, SafetyProfile()) == [
+            "MAV_FWDEXTSP is 0: PX4 drops every SET_ATTITUDE_TARGET, so OFFBOARD would be "
+            "refused or lost; set MAV_FWDEXTSP to 1 (or checks.set_params = true)"
+        ]
+        assert PX4.check_params(link, SafetyProfile(set_params=True)) == []
+        assert ap.params["MAV_FWDEXTSP"] == (1.0, INT32)
 
 
 @pytest.mark.parametrize(("ev_ctrl", "missing", "fix"), [
@@ -285,6 +298,7 @@ def test_px4_set_params_writes_bytewise_and_reads_back():
             "COM_OF_LOSS_T": (pytest.approx(1.0), mavlink2.MAV_PARAM_TYPE_REAL32),
             "COM_OBL_RC_ACT": (4.0, INT32),
             "COM_RCL_EXCEPT": (4.0, INT32),
+            "MAV_FWDEXTSP": (1.0, INT32),
             "EKF2_EV_CTRL": (15.0, INT32),
         }
         assert link.read_param("COM_OBL_RC_ACT") == 4.0
@@ -446,7 +460,7 @@ def test_px4_profile_is_described_in_its_parameter_names():
     profile = SafetyProfile(offboard_loss_timeout_max_s=0.5, offboard_ignores_rc_loss=False)
     assert PX4.describe_profile(profile) == (
         "COM_OF_LOSS_T <= 0.5 s, COM_OBL_RC_ACT in [4], COM_RCL_EXCEPT bit 2 (Offboard) clear, "
-        "EKF2_EV_CTRL bits 0, 1, 3 (vision horizontal and vertical position, yaw)"
+        "MAV_FWDEXTSP 1, EKF2_EV_CTRL bits 0, 1, 3 (vision horizontal and vertical position, yaw)"
     )
 
 
