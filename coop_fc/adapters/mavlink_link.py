@@ -199,6 +199,7 @@ class MavlinkLink:
         self._acks: dict[int, tuple[int, int]] = {}  # command -> (result, sequence)
         self._ack_seq = 0
         self._params: dict[str, tuple[float, int]] = {}
+        self._signed_seen = False  # our autopilot's frames carry a MAVLink 2 signature
         self._echo = EchoCheck()
         self._texts: collections.deque[str] = collections.deque(maxlen=20)
         self._stop = threading.Event()
@@ -426,7 +427,18 @@ class MavlinkLink:
                 if self._state_lock.wait_for(lambda: name in self._params, self.command_timeout_s):
                     value, param_type = self._params[name]
                     return self._decode_param(value, param_type)
-        raise LinkError(f"autopilot did not answer a read of parameter {name}")
+        raise LinkError(
+            f"autopilot did not answer a read of parameter {name}{self._unsigned_hint()}"
+        )
+
+    def _unsigned_hint(self) -> str:
+        """Why an autopilot that signs its frames may not answer: ours go unsigned."""
+        if not self._signed_seen:
+            return ""
+        return (
+            " (its frames are signed, MAVLink 2 signing, and the companion's are not: a link "
+            "with signing enforced drops them; give the companion a link without signing)"
+        )
 
     def set_param(self, name: str, value: float) -> float:
         """PARAM_SET with the parameter's own type; returns the value the autopilot echoes."""
@@ -447,7 +459,9 @@ class MavlinkLink:
                 if self._state_lock.wait_for(lambda: name in self._params, self.command_timeout_s):
                     echoed, echoed_type = self._params[name]
                     return self._decode_param(echoed, echoed_type)
-        raise LinkError(f"autopilot did not acknowledge setting parameter {name}")
+        raise LinkError(
+            f"autopilot did not acknowledge setting parameter {name}{self._unsigned_hint()}"
+        )
 
     # -- internals ---------------------------------------------------------------------------
 
@@ -611,6 +625,8 @@ class MavlinkLink:
         # Once the link has its autopilot, another address with our id is an impostor: its
         # heartbeat raises the duplicate below, nothing of it is read as ours.
         ours = src_sys == self.sysid and (self._peer is None or addr == self._peer)
+        if ours and msg.get_header().incompat_flags & mavlink2.MAVLINK_IFLAG_SIGNED:
+            self._signed_seen = True
         if mtype == "HEARTBEAT":
             if msg.type in _NON_VEHICLE_TYPES or msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
                 return

@@ -205,6 +205,26 @@ def test_unanswered_parameter_read_names_the_parameter(pair):
         link.read_param("COM_OF_LOSS_T")
 
 
+def test_an_autopilot_that_signs_its_frames_gets_its_silence_explained(pair):
+    """The companion sends unsigned MAVLink 2; an autopilot enforcing signing drops it, and its
+    first symptom is an unanswered parameter read: the refusal says why."""
+    link, ap, _ = pair
+    with pytest.raises(LinkError) as unsigned:
+        link.read_param("COM_OF_LOSS_T")
+    assert "signed" not in str(unsigned.value)
+    ap.mav.signing.secret_key = bytes(range(32))
+    ap.mav.signing.sign_outgoing = True
+    ap.mav.signing.link_id = 1
+    time.sleep(0.5)  # signed heartbeats
+    with pytest.raises(LinkError) as signed:
+        link.read_param("COM_OF_LOSS_T")
+    assert str(signed.value) == (
+        "autopilot did not answer a read of parameter COM_OF_LOSS_T (its frames are signed, "
+        "MAVLink 2 signing, and the companion's are not: a link with signing enforced drops "
+        "them; give the companion a link without signing)"
+    )
+
+
 def test_telemetry_converted_to_enu(pair):
     link, ap, _ = pair
     texts: list[str] = []
