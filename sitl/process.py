@@ -213,24 +213,32 @@ class SitlProcess:
             raise
         self.log: LogWriter | None = None
         self._truth_channel: Any = None
-        if options.out_dir is not None:
-            self._open_log(options.out_dir)
+        header = self._log_header() if options.out_dir is not None else None
+        # Simulated time 0, read once on `clock` (run() paces the physics from it) and on the wall
+        # clock (the truth log's anchor), so the truth lines up with the companions' logs.
+        self.t0_s = clock()
+        anchor = TimeAnchor.zero_now()
+        if options.out_dir is not None and header is not None:
+            self._open_log(options.out_dir, header, anchor)
         self.stats = RunStats()
         self._step = 0
         self._next_truth_s = 0.0
         self._stop = False
         self.handler_errors = 0
 
-    def _open_log(self, out_dir: Path) -> None:
-        out_dir.mkdir(parents=True, exist_ok=True)
+    def _log_header(self) -> LogHeader:
+        """The truth log's header (made before time 0: asking git for the revision takes ms)."""
         config = {"scenario": to_dict(self.loaded.scenario), "options": {
             "speed": self.options.speed, "natnet": to_dict(self.options.natnet)}}
-        header = LogHeader(
+        return LogHeader(
             vehicle_id="sitl", role="sitl-truth", config=config, git_revision=git_revision(),
             clock="simulated",
         )
-        # Records are stamped in simulated µs; simulated time 0 is the wall clock at start.
-        self.log = LogWriter(out_dir / "sitl-truth.mcap", header, anchor=TimeAnchor.zero_now())
+
+    def _open_log(self, out_dir: Path, header: LogHeader, anchor: TimeAnchor) -> None:
+        """Open the truth log; records are stamped in simulated µs, `anchor` is its time 0."""
+        out_dir.mkdir(parents=True, exist_ok=True)
+        self.log = LogWriter(out_dir / "sitl-truth.mcap", header, anchor=anchor)
         self._truth_channel = self.log.channel(TRUTH_TOPIC, TruthSample)
 
     def describe(self) -> list[str]:
@@ -255,16 +263,17 @@ class SitlProcess:
         self._stop = True
 
     def run(self, on_ready: Callable[[], None] | None = None) -> RunStats:
-        """Serve in real time until `request_stop` (or `duration_s` of simulated time)."""
+        """Serve in real time until `request_stop` (or `duration_s` of simulated time), paced
+        from the time 0 taken at set-up (any time spent before this call is caught up at once)."""
         speed = self.options.speed
-        t0_wall = self.clock()
+        t0_s = self.t0_s
         cpu0 = time.process_time()
         sockets = self._sockets()
         if on_ready is not None:
             on_ready()
         try:
             while not self._stop:
-                target_s = (self.clock() - t0_wall) * speed
+                target_s = (self.clock() - t0_s) * speed
                 lag_s = (target_s - self.world.time_s) / speed
                 self.stats.worst_lag_s = max(self.stats.worst_lag_s, lag_s)
                 self.advance_to(target_s)
@@ -272,13 +281,13 @@ class SitlProcess:
                 end_s = self.options.duration_s
                 if end_s is not None and self.world.time_s >= end_s:
                     break
-                wake = t0_wall + (self.world.time_s + self.options.batch_period_s * speed) / speed
+                wake = t0_s + (self.world.time_s + self.options.batch_period_s * speed) / speed
                 timeout = max(0.0, wake - self.clock())
                 select.select(list(sockets), [], [], timeout)
                 self.stats.batches += 1
         finally:
             self.stats.sim_time_s = self.world.time_s
-            self.stats.wall_time_s = self.clock() - t0_wall
+            self.stats.wall_time_s = self.clock() - t0_s
             self.stats.cpu_time_s = time.process_time() - cpu0
         return self.stats
 
