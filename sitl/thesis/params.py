@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from coop_fc.core.checks import is_whole_multiple
-from coop_fc.typed_config import ConfigError, apply_overrides, load, read_toml
+from coop_fc.typed_config import ConfigError, KeyedValueError, apply_overrides, load, read_toml
 
 SCHEMA_VERSION = 1
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "reproduce"
@@ -105,6 +105,8 @@ class CrosswindParams:
         if self.force_bound_n < 0.0 or self.torque_bound_nm < 0.0:
             raise ValueError("crosswind bounds must be non-negative")
         _positive("crosswind", hold_s=self.hold_s)
+        if self.seed < 0:  # numpy's generators take only non-negative seeds
+            raise KeyedValueError("seed", f"must be >= 0, got {self.seed}")
 
 
 @dataclass(frozen=True)

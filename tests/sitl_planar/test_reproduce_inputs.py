@@ -27,6 +27,15 @@ def test_unsupported_schema_version_is_rejected(target: str) -> None:
         load_params(target, overrides=("schema_version=2",))
 
 
+def test_a_negative_crosswind_seed_is_a_config_error_naming_the_key(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["reproduce", "pvtol", "--out", str(tmp_path), "--no-progress",
+                 "--set", "crosswind.seed=-1"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "crosswind.seed: must be >= 0, got -1" in err and "Traceback" not in err
+
+
 def test_positive_gains_that_make_an_unstable_chain_are_rejected() -> None:
     # s⁴ + s³ + s² + s + 10 has roots in the right half-plane although every gain is positive.
     with pytest.raises(ConfigError, match=r"gains: k_tra: .* not Hurwitz"):
