@@ -77,6 +77,14 @@ def test_implicit_follower_completes_the_transport_through_the_cables():
     assert end - start > 0.1
 
 
+def test_implicit_follower_fails_a_flight_that_leaves_the_load_where_it_was():
+    # The leader's waypoint at its start: the bar is lifted and set down again 1 m short.
+    stay = ("mission.waypoints[0].position_enu_m=[0.0, -0.5, 1.6]",)
+    summary = summarize(run(load_scenario("implicit-follower", stay)))
+    assert not summary["success"]
+    assert not summary["criteria"]["load_position_error_m"]["ok"]
+
+
 def _tall_leader_run(leader_first: bool):
     """thesis-experiment with a leader on 0.6 m legs and a follower flying 0.6 m lower, listed
     leader first or follower first."""
