@@ -11,6 +11,10 @@ One loop, one clock, no sockets, deterministic for a seed. Per physics step (def
   rates converted by the autopilot's own `sitl.autopilot.ned`, giving motor commands;
 - physics: `World.step`.
 
+No autopilot is emulated: the setpoints go straight to the inner loop, so a vehicle's `autopilot`
+and `autopilot_params`, which the real-time SITL applies, do not change a lockstep run
+(`autopilot_settings_not_applied` names them; `coop-fc sim` says so).
+
 The mission is a sequence of phases driven only by references: take-off (the reference climbs;
 the cables tighten; the load lifts off), transport (the leader's reference moves through the
 waypoints at the operator's speed), landing (the reference descends below the floor: the load
@@ -35,9 +39,12 @@ from sitl.autopilot import ned
 from sitl.autopilot.attitude_control import AttitudeController
 from sitl.flight import AgentSetup, CompanionAgent
 from sitl.physics.world import BodyState, World
-from sitl.scenario import LoadedScenario
+from sitl.scenario import LoadedScenario, Scenario
 
 PHASES = ("takeoff", "transport", "land", "landed")
+# What flies every vehicle, whichever autopilot its scenario entry names.
+INNER_LOOP = "sitl.autopilot.attitude_control"
+
 # Vehicles count as landed after resting on the floor this long with the reference below it.
 LANDED_HOLD_S = 0.5
 # How far below the vehicles' resting height the landing reference goes, m.
@@ -178,6 +185,18 @@ class Mocap:
         while q and q[0][0] <= t_s + 1e-9:
             _, stamp_s, positions = q.popleft()
             self.frame = stamp_s, positions
+
+
+def autopilot_settings_not_applied(scenario: Scenario) -> list[str]:
+    """The scenario's autopilot settings that only the real-time SITL applies (an autopilot other
+    than the PX4 default, a parameter file), as the keys that set them."""
+    out = []
+    for i, v in enumerate(scenario.vehicles):
+        if v.autopilot != "px4":
+            out.append(f'vehicles[{i}].autopilot = "{v.autopilot}"')
+        if v.autopilot_params:
+            out.append(f"vehicles[{i}].autopilot_params")
+    return out
 
 
 @dataclass

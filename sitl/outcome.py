@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from sitl.lockstep import RunResult
+from sitl.lockstep import INNER_LOOP, RunResult, autopilot_settings_not_applied
 from sitl.scenario import SuccessSection
 
 
@@ -50,6 +50,8 @@ def summarize(result: RunResult) -> dict[str, Any]:
         "phase_start_s": result.phase_times_s,
         "duration_s": result.duration_s,
         "seed": sc.seed,
+        "inner_loop": INNER_LOOP,
+        "autopilot_settings_not_applied": autopilot_settings_not_applied(sc),
     }
 
 

@@ -1,5 +1,7 @@
 """`coop-fc sim SCENARIO --out DIR`: fly a scenario in lockstep and judge it.
 
+No autopilot is emulated: a scenario's `autopilot` and `autopilot_params` (for `coop-fc sitl`)
+are named in a note on stderr and in summary.json, and do not change the run.
 Writes summary.json (top-level `success` and its criteria), truth.mcap (the simulator's ground
 truth) and PNG figures into DIR. Exit 0 only when every criterion holds, 1 otherwise (also when
 the world's state stops being finite: one line on stderr, nothing written).
@@ -30,12 +32,17 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 def main(args: argparse.Namespace) -> int:
     from coop_fc.flightlog.writer import TimeAnchor
     from sitl.figures import write_figures
-    from sitl.lockstep import run
+    from sitl.lockstep import INNER_LOOP, autopilot_settings_not_applied, run
     from sitl.outcome import summarize
     from sitl.scenario import load_scenario
     from sitl.truth_log import write_truth_log
 
     loaded = load_scenario(args.scenario, tuple(args.overrides))
+    unapplied = autopilot_settings_not_applied(loaded.scenario)
+    if unapplied:
+        print(f"coop-fc sim: note: lockstep emulates no autopilot, the setpoints go straight to "
+              f"the simulator's inner loop ({INNER_LOOP}); not applied here, only by coop-fc "
+              f"sitl: {', '.join(unapplied)}", file=sys.stderr)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     with tqdm(desc=loaded.scenario.name, unit="sim s", leave=False) as bar:

@@ -13,7 +13,7 @@ from coop_fc.flightlog.reader import open_log
 from coop_fc.flightlog.writer import git_revision
 from sitl.autopilot import ned
 from sitl.autopilot.attitude_control import AttitudeController, AttitudeGains
-from sitl.lockstep import run
+from sitl.lockstep import autopilot_settings_not_applied, run
 from sitl.outcome import summarize
 from sitl.physics import LoadSpec, VehicleSpec, World, WorldSpec
 from sitl.scenario import build_world_spec, load_scenario
@@ -83,6 +83,22 @@ def test_implicit_follower_fails_a_flight_that_leaves_the_load_where_it_was():
     summary = summarize(run(load_scenario("implicit-follower", stay)))
     assert not summary["success"]
     assert not summary["criteria"]["load_position_error_m"]["ok"]
+
+
+def test_sim_says_lockstep_flies_no_autopilot_of_the_scenario(tmp_path, capsys):
+    code = cli_main(["sim", "thesis-experiment-ardupilot", "--out", str(tmp_path), "--no-figures"])
+    assert code == 0
+    (note,) = [line for line in capsys.readouterr().err.splitlines() if "note:" in line]
+    assert "lockstep emulates no autopilot" in note and "sitl.autopilot.attitude_control" in note
+    assert 'vehicles[0].autopilot = "ardupilot", vehicles[1].autopilot = "ardupilot"' in note
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["inner_loop"] == "sitl.autopilot.attitude_control"
+    assert summary["autopilot_settings_not_applied"] == [
+        'vehicles[0].autopilot = "ardupilot"', 'vehicles[1].autopilot = "ardupilot"']
+    # A PX4 scenario with a parameter file is named too; one without has nothing to say.
+    px4 = load_scenario("thesis-experiment", ("vehicles[1].autopilot_params={THR_MDL_FAC=0.3}",))
+    assert autopilot_settings_not_applied(px4.scenario) == ["vehicles[1].autopilot_params"]
+    assert autopilot_settings_not_applied(load_scenario("thesis-experiment").scenario) == []
 
 
 def _tall_leader_run(leader_first: bool):
