@@ -5,7 +5,8 @@ with the log's header, configuration, channel schemas and, for a log cut short, 
 CSV columns are `t_s` (seconds since the log's first record), `log_time_us` (shared time base),
 `mono_us` (writer's monotonic clock) and the flattened fields (`p_enu_m[0]`, `setpoint.thrust`);
 floats are written with repr, so a CSV keeps every bit. The .tlog holds both directions in the
-format QGroundControl and MAVExplorer read (8-byte big-endian µs wall-clock stamp, then the packet);
+format QGroundControl and MAVExplorer read (8-byte big-endian µs wall-clock stamp, then the packet),
+in time order;
 a log of the MAVSDK backend, whose raw channel holds the messages it decoded as JSON text, gets
 `mavlink_messages.jsonl` instead (one line per message: `t_s`, `direction`, `message`).
 """
@@ -44,16 +45,20 @@ def export_csv(log: FlightLog, out_dir: str | Path) -> list[Path]:
                 t_s = (int(cols["log_time_us"][i]) - start_us) / 1e6
                 w.writerow([repr(t_s), *(_cell(cols[k][i]) for k in names)])
         written.append(path)
+    # In time order, equal stamps in write order: the companion stamps a datagram as it crosses
+    # the link but sends and receives on different threads, so a datagram can be written after
+    # a later-stamped one, and a tlog reader expects its stamps never to go back.
+    traffic = sorted(mavlink_traffic.datagrams(log), key=lambda d: d[0])
     if mavlink_traffic.holds_frames(log):
         path = out / "mavlink.tlog"
         with path.open("wb") as f:
-            for t_us, _, data in mavlink_traffic.datagrams(log):
+            for t_us, _, data in traffic:
                 f.write(struct.pack(">Q", t_us) + data)
         written.append(path)
     elif log.has(TOPIC_MAVLINK):  # a MAVSDK-backend log: the messages it decoded, as JSON text
         path = out / "mavlink_messages.jsonl"
         with path.open("w") as f:
-            for t_us, way, data in mavlink_traffic.datagrams(log):
+            for t_us, way, data in traffic:
                 line = {"t_s": (t_us - start_us) / 1e6, "direction": way,
                         "message": json.loads(data)}
                 f.write(json.dumps(line) + "\n")

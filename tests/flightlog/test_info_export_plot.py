@@ -225,6 +225,35 @@ def test_plot_of_a_log_without_controller_inputs_names_what_it_needs(tmp_path):
         plot_logs([open_log(path)], tmp_path / "fig")
 
 
+def test_export_writes_the_traffic_in_time_order_whatever_the_write_order(tmp_path):
+    # The companion's sending thread can log a datagram after the reading thread logged a later
+    # one; a tlog whose stamps go back confuses its readers.
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
+    from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor
+
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def heartbeat(custom_mode):
+        return bytes(mavlink.MAVLink_heartbeat_message(2, 12, 0, custom_mode, 4, 3).pack(mav))
+
+    path = tmp_path / "leader.mcap"
+    written = [(1000, "rx", 1), (1000, "rx", 2), (500, "tx", 3), (3000, "rx", 4), (2500, "tx", 5)]
+    with LogWriter(path, LogHeader(vehicle_id="leader"), anchor=TimeAnchor(10**15, 0),
+                   fsync=False) as w:
+        raw = w.channel(TOPIC_MAVLINK, MavlinkFrame)
+        for t_us, way, mode in written:
+            raw.write(t_us, MavlinkFrame(way, heartbeat(mode)))
+    out = tmp_path / "csv"
+    assert main(["log", "export", str(path), "--csv", str(out)]) == 0
+    mlog = mavutil.mavlink_connection(str(out / "mavlink.tlog"))
+    read = []
+    while (m := mlog.recv_match(type="HEARTBEAT")) is not None:
+        read.append((round(m._timestamp * 1e6) - 10**15, m.custom_mode))
+    assert read == [(500, 3), (1000, 1), (1000, 2), (2500, 5), (3000, 4)]
+
+
 def test_export_of_a_mavsdk_backend_log_writes_no_tlog_and_says_why(tmp_path, capsys):
     # its raw channel holds decoded messages as JSON: once framed into a .tlog no tool could read
     from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
