@@ -19,13 +19,13 @@ ENU world, FLU body, SI units.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from math import isfinite
 
 from coop_fc.core.attitude import ZERO_FORCE_N, attitude_thrust
+from coop_fc.core.checks import require_positive
 from coop_fc.core.force_law import ForceLaw, ForceLawParams
 from coop_fc.core.objectives import Objective, ObjectiveSum, Term
 from coop_fc.core.quat import Quat
@@ -51,9 +51,17 @@ class AgentParams:
     zero_force_n: float = ZERO_FORCE_N
 
     def validate(self) -> None:
-        self.force_law.validate()
-        self.limits.validate()
-        self.thrust_model.validate()
+        """ValueError naming the first field `step` cannot command with (it assumes these
+        params were validated). A part's refusal names the part: limits and thrust model both
+        have a max_thrust_n."""
+        parts: dict[str, ForceLawParams | ThrustLimits | ThrustModel] = {
+            "force_law": self.force_law, "limits": self.limits, "thrust_model": self.thrust_model,
+        }
+        for name, part in parts.items():
+            try:
+                part.validate()
+            except ValueError as e:
+                raise ValueError(f"{name}: {e}") from None
         for i, term in enumerate(self.terms):
             try:
                 term.validate()
@@ -64,10 +72,8 @@ class AgentParams:
                 f"limits.max_thrust_n = {self.limits.max_thrust_n} N exceeds the thrust model's "
                 f"max_thrust_n = {self.thrust_model.max_thrust_n} N"
             )
-        if not (self.max_own_pose_age_s > 0.0 and math.isfinite(self.max_own_pose_age_s)):
-            raise ValueError(f"max_own_pose_age_s must be positive, got {self.max_own_pose_age_s}")
-        if not self.zero_force_n > 0.0:
-            raise ValueError(f"zero_force_n must be positive, got {self.zero_force_n}")
+        # An infinite zero_force_n would take every force for zero (level, minimum thrust).
+        require_positive(self, "max_own_pose_age_s", "zero_force_n")
 
     @cached_property
     def _tick(self) -> _TickConstants:

@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from math import isfinite
 
+from coop_fc.core.checks import require_non_negative, require_positive
 from coop_fc.core.saturation import Saturation, SaturationKind, saturation_of
 from coop_fc.core.vec import Vec3
 
@@ -39,16 +40,14 @@ class ForceLawParams:
     gravity_m_s2: float = STANDARD_GRAVITY_M_S2
 
     def validate(self) -> None:
-        if not self.mass_kg > 0.0:
-            raise ValueError(f"mass_kg must be positive, got {self.mass_kg}")
-        if not self.load_share_kg >= 0.0:
-            raise ValueError(f"load_share_kg must be >= 0, got {self.load_share_kg}")
-        if not self.damping_n_s_per_m >= 0.0:
-            raise ValueError(f"damping_n_s_per_m must be >= 0, got {self.damping_n_s_per_m}")
+        """ValueError naming the first field out of range. Masses, gain and gravity must be
+        finite: with an infinite one the law has no force to command (inf or NaN from the first
+        tick). The damping limit may be inf: it bounds nothing, the unsaturated law as None."""
+        require_positive(self, "mass_kg")
+        require_non_negative(self, "load_share_kg", "damping_n_s_per_m")
         if self.damping_limit_n is not None and not self.damping_limit_n > 0.0:
             raise ValueError(f"damping_limit_n must be positive, got {self.damping_limit_n}")
-        if not self.gravity_m_s2 > 0.0:
-            raise ValueError(f"gravity_m_s2 must be positive, got {self.gravity_m_s2}")
+        require_positive(self, "gravity_m_s2")
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,8 @@
 """The agent controller tick: terms present/dropped, fail-safe, limits, finite outputs."""
 
+import dataclasses
 import math
+import re
 
 import pytest
 from hypothesis import given
@@ -131,6 +133,24 @@ def test_each_non_finite_input_is_named_and_huge_finite_inputs_pass(bad):
     huge = 1.7e308  # time + yaw overflows; each is finite, and the law takes either
     _, out = tick(LEADER, p0, yaw=huge, t=huge)
     assert all(math.isfinite(c) for c in out.q_enu_flu)
+
+@pytest.mark.parametrize(("change", "message"), [
+    (dict(force_law=ForceLawParams(M, W, math.inf)),
+     "force_law: damping_n_s_per_m must be >= 0 and finite, got inf"),
+    (dict(limits=ThrustLimits(2.0, math.inf, 0.5)),
+     "limits: thrust limits need 0 <= min_thrust_n < max_thrust_n (finite), got 2.0, inf"),
+    (dict(thrust_model=ThrustModel(math.inf)),
+     "thrust_model: max_thrust_n must be positive and finite, got inf"),
+    (dict(zero_force_n=math.inf), "zero_force_n must be positive and finite, got inf"),
+    (dict(max_own_pose_age_s=math.inf),
+     "max_own_pose_age_s must be positive and finite, got inf"),
+])
+def test_a_value_that_is_not_finite_is_refused_naming_its_part_and_field(change, message):
+    """Refused before any tick: an infinite gain or mass would make a NaN force mid-flight, an
+    infinite zero-force threshold would take every force for zero."""
+    with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
+        dataclasses.replace(LEADER, **change).validate()
+
 
 def test_limits_above_the_thrust_model_are_rejected():
     params = AgentParams("a", LEADER.force_law, (), ThrustLimits(1.0, 50.0, 0.5),

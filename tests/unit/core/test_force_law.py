@@ -67,6 +67,23 @@ def test_bad_parameters_are_rejected_with_their_name():
         saturate((1.0, 0.0, 0.0), 0.0, "norm")
 
 
+@pytest.mark.parametrize("field", ["mass_kg", "load_share_kg", "damping_n_s_per_m",
+                                   "gravity_m_s2"])
+@pytest.mark.parametrize("bad", [math.inf, math.nan])
+def test_a_mass_gain_or_gravity_that_is_not_finite_is_refused_by_name(field, bad):
+    """With any of them infinite the law has no force to command (inf or NaN on the first
+    tick), so the params are refused before a tick runs."""
+    with pytest.raises(ValueError, match=rf"^{field} must be .* and finite, got {bad}$"):
+        params(**{field: bad})
+
+
+def test_an_infinite_damping_limit_is_the_unsaturated_law():
+    fast = (100.0, -40.0, 3.0)
+    bounded_by_nothing = force_law(fast, (0.0, 0.0, 0.0), params(damping_limit_n=math.inf))
+    assert bounded_by_nothing == force_law(fast, (0.0, 0.0, 0.0), params(damping_limit_n=None))
+    assert not bounded_by_nothing.damping_saturated
+
+
 def test_non_finite_inputs_are_an_error_not_a_setpoint():
     with pytest.raises(ValueError, match="non-finite"):
         force_law((math.nan, 0.0, 0.0), (0.0, 0.0, 0.0), params())
