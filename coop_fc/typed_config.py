@@ -4,7 +4,8 @@ Unknown keys, missing required keys and values of the wrong type fail at load ti
 `ConfigError` naming the file, the dotted key and the reason. A dataclass may define
 `validate(self) -> None` raising ValueError for cross-field rules; the error is reported the same
 way. No value is ever silently replaced by a default. An override's key is dotted and may pick an
-array's entry (`cables[0].length_m`); an entry the array does not have is an error.
+array's entry (`cables[0].length_m`); an entry the array does not have is an error, and so is a
+key given twice.
 """
 
 from __future__ import annotations
@@ -82,6 +83,23 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key, value
 
 
+def parse_overrides(texts: Sequence[str]) -> list[tuple[str, tuple[str | int, ...], Any]]:
+    """Each `KEY=VALUE` of `texts`, in order, as (key, `key_path(key)`, value). A key given
+    twice (the same path, however written) is a ConfigError: which of the two values the user
+    meant is theirs to say, not the last one's to win silently."""
+    given: dict[tuple[str | int, ...], str] = {}
+    out = []
+    for text in texts:
+        key, value = parse_override(text)
+        path = key_path(key)
+        if path in given:
+            raise ConfigError("--set", key, f"given twice ({given[path]}, then {text.strip()}): "
+                              "give each key once")
+        given[path] = text.strip()
+        out.append((key, path, value))
+    return out
+
+
 def key_path(key: str) -> tuple[str | int, ...]:
     """`cables[0].length_m` → ("cables", 0, "length_m"): dotted names, each followed by any
     number of `[i]` indices (from 0) into arrays; ConfigError naming the key if malformed."""
@@ -131,11 +149,10 @@ def check_step(node: Any, path: Sequence[str | int], depth: int, key: str) -> No
 
 def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
     """Return a copy of `data` with each `KEY=VALUE` override set at its key (`key_path`); a
-    table the data leaves out is created, an array entry must exist."""
+    table the data leaves out is created, an array entry must exist, a key may be given once
+    (`parse_overrides`)."""
     out: dict[str, Any] = _deep_copy(data)
-    for text in overrides:
-        key, value = parse_override(text)
-        path = key_path(key)
+    for key, path, value in parse_overrides(overrides):
         node: Any = out
         for depth, step in enumerate(path):
             check_step(node, path, depth, key)

@@ -185,3 +185,27 @@ def test_every_verb_with_set_reads_indices_alike(args, tmp_path, capsys):
         "coop-fc: configuration error: --set: nope[3].x: "
         "'nope' is not set, so it has no [3] (set the whole array)\n")
     assert not out.exists()
+
+
+TWICE = ["--set", "seed=1", "--set", "seed = 2"]
+
+
+@pytest.mark.parametrize("args", [
+    ["config", "show", "companion", "configs/companions/thesis-leader.toml", *TWICE],
+    ["companion", "--config", "configs/companions/thesis-leader.toml", *TWICE],
+    ["config", "show", "scenario", SCENARIO, *TWICE],
+    ["config", "show", "mission", "configs/missions/thesis_transport.toml", *TWICE],
+    ["config", "show", "bus", "configs/zenoh/embedded.toml", *TWICE],
+    ["sim", SCENARIO, "--out", "OUT", *TWICE],
+    ["sitl", SCENARIO, "--out", "OUT", *TWICE],
+    ["reproduce", "cooperative", "--out", "OUT", *TWICE],
+    ["leader", *TWICE, "hold"],
+])
+def test_every_verb_refuses_a_key_set_twice(args, tmp_path, capsys):
+    """Which of the two values was meant is the user's to say: no verb lets the last one win."""
+    out = tmp_path / "out"
+    assert main([str(out) if a == "OUT" else a for a in args]) == 2
+    assert capsys.readouterr().err == (
+        "coop-fc: configuration error: --set: seed: given twice (seed=1, then seed = 2): "
+        "give each key once\n")
+    assert not out.exists()

@@ -15,8 +15,8 @@ def add_overrides(parser: argparse.ArgumentParser | Any, what: str) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help=f"override {what} (repeatable); KEY: dotted names, NAME[i] for entry i (from 0) "
-        "of an array; VALUE: TOML, else a bare string",
+        help=f"override {what} (repeatable, each KEY once); KEY: dotted names, NAME[i] for "
+        "entry i (from 0) of an array; VALUE: TOML, else a bare string",
     )
 
 

@@ -83,10 +83,9 @@ def _checked(where: str, logged: Any, value: Any) -> Any:
     return value
 
 
-def _set_path(data: Any, key: str, value: Any) -> None:
-    """Set `key` (`typed_config.key_path`: `terms[0].value.gain_n_per_m`) in JSON data; the
-    key must exist, so a typo is an error, not a new field."""
-    path = typed_config.key_path(key)
+def _set_path(data: Any, key: str, path: Sequence[str | int], value: Any) -> None:
+    """Set `key` at its `path` (`typed_config.key_path`: `terms[0].value.gain_n_per_m`) in JSON
+    data; the key must exist, so a typo is an error, not a new field."""
     node = data
     for depth, part in enumerate(path):
         typed_config.check_step(node, path, depth, key)
@@ -99,12 +98,13 @@ def _set_path(data: Any, key: str, value: Any) -> None:
             node = node[part]
 
 
-def _override(data: Any, text: str) -> None:
-    """Apply `--set KEY=VALUE` to JSON data; a refusal of the key's syntax or of an index
-    (`typed_config`'s ConfigError) is a ReplayError `--set KEY: why`, as every other one."""
+def _override(data: Any, texts: Sequence[str]) -> None:
+    """Apply `--set KEY=VALUE`s to JSON data; a refusal of a key's syntax, of an index or of a
+    key given twice (`typed_config`'s ConfigError) is a ReplayError `--set KEY: why`, as every
+    other one."""
     try:
-        key, value = typed_config.parse_override(text)
-        _set_path(data, key, value)
+        for key, path, value in typed_config.parse_overrides(texts):
+            _set_path(data, key, path, value)
     except typed_config.ConfigError as e:
         raise ReplayError(f"{e.source} {e.key}: {e.reason}") from None
 
@@ -134,8 +134,7 @@ class ParamChanges:
     def apply(self, params_json: Any) -> AgentParams:
         data = _merge(params_json, self.table, self.source) if self.table else params_json
         data = json.loads(json.dumps(data))  # private copy to edit
-        for text in self.overrides:
-            _override(data, text)
+        _override(data, self.overrides)
         try:
             params: AgentParams = codec.from_jsonable(AgentParams, data)
             params.validate()
@@ -279,8 +278,7 @@ def load_import_settings(path: str | Path, overrides: Sequence[str] = ()) -> Imp
     for key in ("params", "reference"):
         if key not in data:
             raise typed_config.ConfigError(str(path), key, "missing required table")
-    for text in overrides:
-        _override(data["params"], text)
+    _override(data["params"], overrides)
     try:
         params: AgentParams = codec.from_jsonable(AgentParams, data["params"])
         params.validate()

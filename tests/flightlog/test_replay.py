@@ -76,6 +76,21 @@ def test_cli_replay_refuses_an_index_out_of_range_as_a_missing_field(follower_lo
         "", "coop-fc log replay: --set terms[x]: index [x] of 'terms' is not an integer\n")
 
 
+def test_cli_replay_refuses_a_key_set_twice_however_written(tmp_path, follower_log, capsys):
+    """The last one winning would replay a value the user may not have meant."""
+    code = main(["log", "replay", str(follower_log), "--set", "terms[0].value.gain_n_per_m=3",
+                 "--set", "terms[+0].value.gain_n_per_m=4", "--out", str(tmp_path / "out")])
+    assert code == 2
+    assert capsys.readouterr() == ("", "coop-fc log replay: --set terms[+0].value.gain_n_per_m: "
+                                   "given twice (terms[0].value.gain_n_per_m=3, then "
+                                   "terms[+0].value.gain_n_per_m=4): give each key once\n")
+    assert not (tmp_path / "out").exists()
+    _, _, code = _replay_flight(tmp_path, ".tlog", 5, "--set", "force_law.mass_kg=2",
+                                "--set", "force_law.mass_kg=3")
+    assert code == 2
+    assert "--set force_law.mass_kg: given twice" in capsys.readouterr().err
+
+
 def test_bad_override_names_the_field(follower_log):
     with pytest.raises(ReplayError, match="no field 'dampign' \\(fields: damping_limit_n"):
         replay_log(open_log(follower_log), ParamChanges(overrides=("force_law.dampign=1",)))
