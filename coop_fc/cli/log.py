@@ -47,7 +47,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "setpoint must match the log bit for bit (exit 1 and the first differing tick and field "
         "otherwise). With --config/--set (AgentParams fields, e.g. --set force_law."
         "damping_n_s_per_m=2.0) it writes what the changed parameters would have commanded, "
-        "beside what was commanded, with figures. A .tlog or .ulg of a real flight is replayed "
+        "beside what was commanded, with figures; every logged params record takes every "
+        "change, the fail-safe and landed ones too, and the replay says per change the logged "
+        "and new value in each record and the ticks it was flown. A .tlog or .ulg of a real "
+        "flight is replayed "
         "with the parameters of --config (required then).",
     )
     replay.add_argument("log", type=Path)

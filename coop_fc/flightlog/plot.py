@@ -309,8 +309,9 @@ def _pick(record: Any, name: str, index: int | None) -> float:
     return float(value)
 
 
-def plot_replay_comparison(result: ReplayResult, out_dir: Path) -> list[Path]:
-    """Thrust, force and attitude: replayed (and logged, when there is a log) against time."""
+def plot_replay_comparison(result: ReplayResult, out_dir: Path, changes: str = "") -> list[Path]:
+    """Thrust, force and attitude: replayed (and logged, when there is a log) against time;
+    `changes`, the parameter changes replayed, is the title (and the PNG's Description)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -339,8 +340,10 @@ def plot_replay_comparison(result: ReplayResult, out_dir: Path) -> list[Path]:
     axes[4].grid(True)
     axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("t [s]")
+    if changes:
+        fig.suptitle(f"replayed with {changes}", fontsize=8, wrap=True)
     fig.tight_layout()
     path = out_dir / "replay_comparison.png"
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, metadata={"Description": changes} if changes else None)
     plt.close(fig)
     return [path]

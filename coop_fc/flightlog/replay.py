@@ -5,8 +5,11 @@ JSON encoding would: equal bytes ⇔ equal doubles; tested on the parsed values 
 `codec.matcher`, and by the bytes where it cannot decide); the first tick and field that differ are
 reported otherwise. With changed parameters (`--config`, `--set` on AgentParams fields) the
 replayed outputs are what the new parameters would have commanded on the same inputs; they are
-written beside the logged ones (CSV + figures). Note that this is open loop: the vehicle's
-response to the different commands is not simulated (use the SITL for that).
+written beside the logged ones (CSV + figures). Every logged AgentParams record takes every
+change, those the companion switched to in flight too (its fail-safe variant, the load share
+dropped at touchdown); `change_report` says what each change did to each record. Note that this
+is open loop: the vehicle's response to the different commands is not simulated (use the SITL
+for that).
 
 A .tlog or .ulg of a real flight is replayed the same way from `imports.read_flight` samples, with
 the parameters and reference of a TOML file (see docs/flight-logs.md).
@@ -18,7 +21,7 @@ import csv
 import dataclasses
 import json
 import struct
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -39,6 +42,21 @@ from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_PARAMS,
 
 class ReplayError(ValueError):
     """The log cannot be replayed (missing params or state, unpaired records, bad overrides)."""
+
+
+KeyPath = tuple[str | int, ...]
+"""A key as `typed_config.key_path` reads it: ("terms", 0, "value", "gain_n_per_m")."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamsRecord:
+    """One distinct AgentParams record of a log (a companion switches between a few: nominal,
+    its fail-safe variant, the one without the load share once the load is down)."""
+
+    ticks: tuple[tuple[int, int], ...]
+    """The stretches of ticks flown with it: (first, last), 0-based, inclusive."""
+    changed: tuple[tuple[Any, Any], ...]
+    """Per entry of `ReplayResult.changes`: the logged value and the replayed one (JSON data)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,6 +83,10 @@ class ReplayResult:
     logged: tuple[Any, ...]
     """Logged outputs as JSON data (empty for an imported flight)."""
     replayed: tuple[TickOutputs, ...]
+    changes: tuple[str, ...] = ()
+    """The parameter changes as applied, one per key: `--set KEY` or `FILE: KEY`."""
+    params_records: tuple[ParamsRecord, ...] = ()
+    """Each distinct logged AgentParams record, in the order first logged."""
 
     @property
     def identical(self) -> bool:
@@ -98,15 +120,32 @@ def _set_path(data: Any, key: str, path: Sequence[str | int], value: Any) -> Non
             node = node[part]
 
 
-def _override(data: Any, texts: Sequence[str]) -> None:
-    """Apply `--set KEY=VALUE`s to JSON data; a refusal of a key's syntax, of an index or of a
-    key given twice (`typed_config`'s ConfigError) is a ReplayError `--set KEY: why`, as every
-    other one."""
+def _parsed(texts: Sequence[str]) -> list[tuple[str, KeyPath, Any]]:
+    """`typed_config.parse_overrides`, its refusal (a key's syntax, an index, a key given twice)
+    a ReplayError `--set KEY: why`, as every other one."""
     try:
-        for key, path, value in typed_config.parse_overrides(texts):
-            _set_path(data, key, path, value)
+        return typed_config.parse_overrides(texts)
     except typed_config.ConfigError as e:
         raise ReplayError(f"{e.source} {e.key}: {e.reason}") from None
+
+
+def _override(data: Any, texts: Sequence[str]) -> None:
+    """Apply `--set KEY=VALUE`s to JSON data (refusals as `_parsed`'s)."""
+    for key, path, value in _parsed(texts):
+        try:
+            _set_path(data, key, path, value)
+        except typed_config.ConfigError as e:
+            raise ReplayError(f"{e.source} {e.key}: {e.reason}") from None
+
+
+def _table_paths(table: Mapping[str, Any], prefix: KeyPath = ()) -> Iterator[KeyPath]:
+    """The keys of a `--config` table's values: into its tables, not into an array (which
+    replaces the logged one whole)."""
+    for k, v in table.items():
+        if isinstance(v, dict):
+            yield from _table_paths(v, (*prefix, k))
+        else:
+            yield (*prefix, k)
 
 
 def _merge(base: Any, patch: Mapping[str, Any], where: str) -> Any:
@@ -121,7 +160,8 @@ def _merge(base: Any, patch: Mapping[str, Any], where: str) -> Any:
 
 @dataclasses.dataclass(frozen=True)
 class ParamChanges:
-    """Changes applied to every logged AgentParams record: a TOML table, then KEY=VALUE."""
+    """Changes applied to every logged AgentParams record: a TOML table, then KEY=VALUE. A gain
+    asked for applies all flight long, in the records the companion switched to as well."""
 
     table: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     overrides: tuple[str, ...] = ()
@@ -130,6 +170,16 @@ class ParamChanges:
     @property
     def empty(self) -> bool:
         return not self.table and not self.overrides
+
+    def keys(self) -> tuple[tuple[str, KeyPath], ...]:
+        """What the changes set, in the order applied: (label, path) per value of the table
+        (`FILE: KEY`), then per `--set` (`--set KEY`). A table value that a `--set` sets again,
+        or sets within, is the `--set`'s."""
+        sets = [(f"--set {key}", path) for key, path, _ in _parsed(self.overrides)]
+        table = [(f"{self.source}: {typed_config.key_text(path)}", path)
+                 for path in _table_paths(self.table)
+                 if not any(path[:len(p)] == p for _, p in sets)]
+        return (*table, *sets)
 
     def apply(self, params_json: Any) -> AgentParams:
         data = _merge(params_json, self.table, self.source) if self.table else params_json
@@ -198,9 +248,14 @@ def replay_log(
     encode = codec.encoder(TickOutputs)
     same = codec.matcher(TickOutputs)
     assert same is not None, "TickOutputs has a field type codec.matcher does not handle"
+    keys = changes.keys()
     # A companion switches between a few AgentParams (fail-safe and back): decoding each once
-    # also keeps the per-tick forms `step` derives from them.
-    params_by_payload: dict[bytes, AgentParams] = {}
+    # also keeps the per-tick forms `step` derives from them. Each is numbered by its first
+    # appearance, and `switches` holds (first tick, number) where the params in force change.
+    record_of_payload: dict[bytes, int] = {}
+    record_params: list[AgentParams] = []
+    record_changed: list[tuple[tuple[Any, Any], ...]] = []
+    switches: list[tuple[int, int]] = []
     params: AgentParams | None = None
     state: ControllerState | None = None
     pending: TickOutputs | None = None
@@ -241,17 +296,97 @@ def replay_log(
                 key, a, b = first_difference(logged_json, replayed_json)
                 first = Mismatch(tick, time_s, key, a, b)
         elif topic == TOPIC_PARAMS:
-            params = params_by_payload.get(r.data)
-            if params is None:
+            number = record_of_payload.get(r.data)
+            if number is None:
+                number = record_of_payload[r.data] = len(record_params)
                 raw = loads(r.data)
-                params = changes.apply(raw) if not changes.empty else codec.from_jsonable(
-                    AgentParams, raw)
-                params_by_payload[r.data] = params
+                logged_params: AgentParams = codec.from_jsonable(AgentParams, raw)
+                if changes.empty:
+                    record_params.append(logged_params)
+                    record_changed.append(())
+                else:
+                    changed = changes.apply(raw)
+                    record_params.append(changed)
+                    old, new = codec.to_jsonable(logged_params), codec.to_jsonable(changed)
+                    record_changed.append(tuple((_at(old, p), _at(new, p)) for _, p in keys))
+            params = record_params[number]
+            if not switches or switches[-1][1] != number:
+                # the tick this record is first in force for (one is stepped awaiting outputs)
+                switches.append((len(replayed) + (pending is not None), number))
         else:
             state = dec_state(loads(r.data))
     full_logged = tuple(logged) if keep_logged else ()
+    stretches: list[list[tuple[int, int]]] = [[] for _ in record_params]
+    ends = [tick for tick, _ in switches[1:]] + [len(replayed)]
+    for (start, number), end in zip(switches, ends, strict=True):
+        if end > start:
+            stretches[number].append((start, end - 1))
+    records = tuple(ParamsRecord(tuple(ticks), changed)
+                    for ticks, changed in zip(stretches, record_changed, strict=True))
     return ReplayResult(log.vehicle_id, len(replayed), matched, first, tuple(times),
-                        full_logged, tuple(replayed))
+                        full_logged, tuple(replayed), tuple(label for label, _ in keys), records)
+
+
+_ABSENT = object()
+"""`_at`'s value at a key the data does not have (a --config array longer than the logged)."""
+
+
+def _at(data: Any, path: KeyPath) -> Any:
+    """The value at `path` in JSON data, or `_ABSENT`."""
+    for part in path:
+        try:
+            data = data[part]
+        except (KeyError, IndexError, TypeError):
+            return _ABSENT
+    return data
+
+
+def _shown(value: Any) -> str:
+    """A value as the report shows it: a float as Python and TOML write it (inf too), other
+    JSON data as JSON."""
+    if value is _ABSENT:
+        return "absent"
+    return repr(value) if isinstance(value, float) else json.dumps(value, ensure_ascii=False)
+
+
+_STRETCHES_SHOWN = 4
+
+
+def _ticks_text(stretches: Sequence[tuple[int, int]]) -> str:
+    """`ticks 0–2423`, or with several stretches their count first: `320 ticks: 0–249,
+    280–349` (the first few of many, and how many there are)."""
+    if not stretches:
+        return "no ticks"
+    spans = [f"{a}–{b}" if b > a else f"{a}" for a, b in stretches]
+    if len(spans) == 1:
+        return f"ticks {spans[0]}" if stretches[0][1] > stretches[0][0] else f"tick {spans[0]}"
+    count = sum(b - a + 1 for a, b in stretches)
+    more = (f", … ({len(spans)} stretches)" if len(spans) > _STRETCHES_SHOWN else "")
+    return f"{count} ticks: {', '.join(spans[:_STRETCHES_SHOWN])}{more}"
+
+
+def change_report(result: ReplayResult) -> list[str]:
+    """One line per parameter change: its logged → replayed value in each distinct params
+    record and the ticks flown with that record, e.g. `--set force_law.load_share_kg: 0.435 →
+    0.435 (unchanged) in record 1 (ticks 0–2423); 0.0 → 0.435 in record 2 (ticks 2424–2840)`.
+    Every record takes every change, so a value the companion itself changed in flight (the
+    load share it drops at touchdown) is overwritten too: this is where that shows."""
+    lines = []
+    for k, label in enumerate(result.changes):
+        effects = []
+        for number, record in enumerate(result.params_records, 1):
+            old, new = (_shown(v) for v in record.changed[k])
+            same = " (unchanged)" if old == new else ""
+            effects.append(f"{old} → {new}{same} in record {number} ({_ticks_text(record.ticks)})")
+        lines.append(f"{label}: {'; '.join(effects)}")
+    return lines
+
+
+def changes_title(result: ReplayResult) -> str:
+    """The changes in brief, for a figure: `--set force_law.load_share_kg = 0.435; ...` (a
+    change sets the same value in every record)."""
+    return "; ".join(f"{label} = {_shown(result.params_records[0].changed[k][1])}"
+                     for k, label in enumerate(result.changes))
 
 
 # --- replay of an imported real flight ---------------------------------------------------------
@@ -329,7 +464,7 @@ def write_comparison(result: ReplayResult, out_dir: Path) -> list[Path]:
                 if result.logged:
                     row.append(json.dumps(result.logged[i][name]))
             w.writerow(row)
-    return [path, *plot_replay_comparison(result, out_dir)]
+    return [path, *plot_replay_comparison(result, out_dir, changes_title(result))]
 
 
 def run_cli(
@@ -375,6 +510,8 @@ def run_cli(
     out = out_dir or path.with_suffix(".replay")
     for p in write_comparison(result, out):
         print(p, file=stdout)
+    for line in change_report(result):
+        print(line, file=stdout)
     m = result.first_mismatch
     where = (f"first changed command at tick {m.tick} (t = {m.time_s!r} s) in {m.field}"
              if m else "the changes leave every command as logged")

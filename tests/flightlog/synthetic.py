@@ -8,6 +8,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from coop_fc.app.control import failsafe_params
 from coop_fc.core import frames
 from coop_fc.core.agent_controller import (
     AgentParams,
@@ -18,6 +19,7 @@ from coop_fc.core.agent_controller import (
     step,
 )
 from coop_fc.core.force_law import ForceLawParams
+from coop_fc.core.landing import without_load_share
 from coop_fc.core.objective_catalogue import ObjectiveSpec, build_terms
 from coop_fc.core.thrust_limits import ThrustLimits
 from coop_fc.core.thrust_model import ThrustModel
@@ -54,11 +56,14 @@ def positions(t: float) -> tuple[tuple[float, float, float], tuple[float, float,
 def write_agent_log(
     path: Path, agent: str, *, duration_s: float = 4.0, rate_hz: float = 100.0,
     damping: float = 2.7, gain_change_at_s: float | None = None, tick_clock_s: float = 0.0,
+    failsafe_in_dropout: bool = False, load_down_at_s: float | None = None,
 ) -> Path:
     """One agent's log. The leader's mocap drops out for 0.3 s at t = 2.5 s; the follower loses
     the leader's pose for 0.5 s from t = 1.5 s. `gain_change_at_s` logs new damping mid-flight.
-    The ticks' own clock (`TickInputs.time_s`, a companion's monotonic one) reads `tick_clock_s`
-    at the log's start."""
+    As the companion does, `failsafe_in_dropout` flies the dropout with the fail-safe params (no
+    terms) and `load_down_at_s` drops the load share from then on; params are logged where they
+    change. The ticks' own clock (`TickInputs.time_s`, a companion's monotonic one) reads
+    `tick_clock_s` at the log's start."""
     params = agent_params(agent, damping)
     header = LogHeader(agent, config={"agent": agent, "damping_n_s_per_m": damping},
                        git_revision="test")
@@ -73,6 +78,7 @@ def write_agent_log(
         ch_ev = log.channel(records.TOPIC_EVENTS, LogEvent)
         state = ControllerState()
         ch_params.write(0, params)
+        logged_params = params
         ch_state.write(0, state)
         last_p = None
         was_stale = False
@@ -81,13 +87,18 @@ def write_agent_log(
             t = t_us * 1e-6
             if gain_change_at_s is not None and k == round(gain_change_at_s * rate_hz):
                 params = agent_params(agent, damping * 2.0)
-                ch_params.write(t_us, params)
+            if load_down_at_s is not None and k == round(load_down_at_s * rate_hz):
+                params = without_load_share(params)
             lead, foll = positions(t)
             own = lead if agent == "leader" else foll
             v = ((own[0] - last_p[0]) * rate_hz, (own[1] - last_p[1]) * rate_hz,
                  (own[2] - last_p[2]) * rate_hz) if last_p else (0.0, 0.0, 0.0)
             last_p = own
             dropout = agent == "leader" and 2.5 <= t < 2.8
+            flown = failsafe_params(params) if failsafe_in_dropout and dropout else params
+            if flown != logged_params:
+                ch_params.write(t_us, flown)
+                logged_params = flown
             leader_lost = agent != "leader" and 1.5 <= t < 2.0
             bodies = {} if agent == "leader" else {"leader": None if leader_lost else lead}
             inputs = TickInputs(
@@ -99,7 +110,7 @@ def write_agent_log(
                 bodies=bodies,
             )
             ch_in.write(t_us, inputs)
-            state, out = step(state, inputs, params)
+            state, out = step(state, inputs, flown)
             ch_out.write(t_us, out)
             if out.terms_changed or (k > 0 and out.own_position_stale != was_stale):
                 kind = "failsafe"

@@ -12,7 +12,15 @@ import pytest
 from coop_fc.cli import main
 from coop_fc.core import quat
 from coop_fc.flightlog.reader import open_log
-from coop_fc.flightlog.replay import ParamChanges, ReplayError, first_difference, replay_log
+from coop_fc.flightlog.replay import (
+    ParamChanges,
+    ParamsRecord,
+    ReplayError,
+    ReplayResult,
+    change_report,
+    first_difference,
+    replay_log,
+)
 from tests.flightlog.flights import circle_flight, write_tlog, write_ulog
 from tests.flightlog.synthetic import write_agent_log
 
@@ -153,6 +161,61 @@ def test_cli_replay_exit_codes_and_comparison(tmp_path, follower_log, capsys):
     assert "first changed command at tick 1" in text
     assert (out / "replay_comparison.csv").stat().st_size > 0
     assert (out / "replay_comparison.png").stat().st_size > 0
+
+
+@pytest.fixture(scope="module")
+def landed_log(tmp_path_factory):
+    """A leader flying its nominal params, the fail-safe ones in its mocap dropout (ticks
+    250-279) and, from tick 350, the load share dropped as at touchdown."""
+    path = tmp_path_factory.mktemp("logs") / "landed.mcap"
+    return write_agent_log(path, "leader", failsafe_in_dropout=True, load_down_at_s=3.5)
+
+
+def test_the_replay_says_what_each_change_did_to_each_logged_params_record(
+    tmp_path, landed_log, capsys
+):
+    """Every record takes the change, the one the companion dropped the load share in too:
+    the report shows it there, before the first changed command it explains."""
+    assert replay_log(open_log(landed_log)).identical
+    out = tmp_path / "cmp"
+    code = main(["log", "replay", str(landed_log), "--set", "force_law.load_share_kg=0.435",
+                 "--out", str(out)])
+    assert code == 0
+    assert capsys.readouterr().out.splitlines()[2:] == [
+        "--set force_law.load_share_kg: 0.435 → 0.435 (unchanged) in record 1 (320 ticks: "
+        "0–249, 280–349); 0.435 → 0.435 (unchanged) in record 2 (ticks 250–279); 0.0 → 0.435 in "
+        "record 3 (ticks 350–399)",
+        f"{landed_log}: 400 ticks replayed with changed parameters; first changed command at "
+        "tick 350 (t = 3.5 s) in force_request_enu_n[2]",
+    ]
+    from PIL import Image
+
+    with Image.open(out / "replay_comparison.png") as figure:  # its title, as the file says it
+        assert figure.text["Description"] == "--set force_law.load_share_kg = 0.435"
+
+
+def test_the_report_names_a_config_files_changes_and_leaves_a_key_set_again_to_the_set(
+    tmp_path, landed_log, capsys
+):
+    config = tmp_path / "gains.toml"
+    config.write_text("[force_law]\ndamping_n_s_per_m = 3.0\nload_share_kg = 0.2\n")
+    assert main(["log", "replay", str(landed_log), "--config", str(config),
+                 "--set", "force_law.load_share_kg=0.3", "--out", str(tmp_path / "cmp")]) == 0
+    assert capsys.readouterr().out.splitlines()[2:4] == [
+        f"{config}: force_law.damping_n_s_per_m: 2.7 → 3.0 in record 1 (320 ticks: 0–249, "
+        "280–349); 2.7 → 3.0 in record 2 (ticks 250–279); 2.7 → 3.0 in record 3 (ticks 350–399)",
+        "--set force_law.load_share_kg: 0.435 → 0.3 in record 1 (320 ticks: 0–249, 280–349); "
+        "0.435 → 0.3 in record 2 (ticks 250–279); 0.0 → 0.3 in record 3 (ticks 350–399)",
+    ]
+
+
+def test_the_report_counts_a_record_flown_in_many_stretches_and_one_never_flown():
+    many = ParamsRecord(((0, 9), (12, 12), (20, 29), (40, 41), (50, 50)), ((2.7, 3.0),))
+    result = ReplayResult("v", 51, 0, None, (), (), (), ("--set force_law.damping_n_s_per_m",),
+                          (many, ParamsRecord((), ((5.4, 3.0),))))
+    assert change_report(result) == [
+        "--set force_law.damping_n_s_per_m: 2.7 → 3.0 in record 1 (24 ticks: 0–9, 12, 20–29, "
+        "40–41, … (5 stretches)); 5.4 → 3.0 in record 2 (no ticks)"]
 
 
 def test_replay_times_are_seconds_into_the_log_as_info_and_plot_count(tmp_path, capsys):
