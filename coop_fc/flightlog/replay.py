@@ -105,11 +105,17 @@ def _checked(where: str, logged: Any, value: Any) -> Any:
     return value
 
 
-def _set_path(data: Any, key: str, path: Sequence[str | int], value: Any) -> None:
+def _set_path(
+    data: Any, key: str, path: Sequence[str | int], value: Any, *, absent_ok: bool = False
+) -> None:
     """Set `key` at its `path` (`typed_config.key_path`: `terms[0].value.gain_n_per_m`) in JSON
-    data; the key must exist, so a typo is an error, not a new field."""
+    data; the key must exist, so a typo is an error, not a new field. With `absent_ok` an index
+    past the end of an array sets nothing (a record without that entry: the fail-safe law's
+    params have no terms)."""
     node = data
     for depth, part in enumerate(path):
+        if absent_ok and isinstance(part, int) and isinstance(node, list) and part >= len(node):
+            return
         typed_config.check_step(node, path, depth, key)
         if isinstance(part, str) and part not in node:
             known = ", ".join(sorted(node))
@@ -129,11 +135,12 @@ def _parsed(texts: Sequence[str]) -> list[tuple[str, KeyPath, Any]]:
         raise ReplayError(f"{e.source} {e.key}: {e.reason}") from None
 
 
-def _override(data: Any, texts: Sequence[str]) -> None:
-    """Apply `--set KEY=VALUE`s to JSON data (refusals as `_parsed`'s)."""
+def _override(data: Any, texts: Sequence[str], *, absent_ok: bool = False) -> None:
+    """Apply `--set KEY=VALUE`s to JSON data (refusals as `_parsed`'s; `absent_ok` as
+    `_set_path`'s)."""
     for key, path, value in _parsed(texts):
         try:
-            _set_path(data, key, path, value)
+            _set_path(data, key, path, value, absent_ok=absent_ok)
         except typed_config.ConfigError as e:
             raise ReplayError(f"{e.source} {e.key}: {e.reason}") from None
 
@@ -181,10 +188,13 @@ class ParamChanges:
                  if not any(path[:len(p)] == p for _, p in sets)]
         return (*table, *sets)
 
-    def apply(self, params_json: Any) -> AgentParams:
+    def apply(self, params_json: Any, *, absent_ok: bool = False) -> AgentParams:
+        """The changed params of one logged record; with `absent_ok`, a `--set` of an array
+        entry the record does not have leaves it as logged (`replay_log` refuses a key that no
+        record has)."""
         data = _merge(params_json, self.table, self.source) if self.table else params_json
         data = json.loads(json.dumps(data))  # private copy to edit
-        _override(data, self.overrides)
+        _override(data, self.overrides, absent_ok=absent_ok)
         try:
             params: AgentParams = codec.from_jsonable(AgentParams, data)
             params.validate()
@@ -255,6 +265,7 @@ def replay_log(
     record_of_payload: dict[bytes, int] = {}
     record_params: list[AgentParams] = []
     record_changed: list[tuple[tuple[Any, Any], ...]] = []
+    first_raw: Any = None  # the first params record as logged (to refuse a key no record has)
     switches: list[tuple[int, int]] = []
     params: AgentParams | None = None
     state: ControllerState | None = None
@@ -305,7 +316,8 @@ def replay_log(
                     record_params.append(logged_params)
                     record_changed.append(())
                 else:
-                    changed = changes.apply(raw)
+                    first_raw = raw if first_raw is None else first_raw
+                    changed = changes.apply(raw, absent_ok=True)
                     record_params.append(changed)
                     old, new = codec.to_jsonable(logged_params), codec.to_jsonable(changed)
                     record_changed.append(tuple((_at(old, p), _at(new, p)) for _, p in keys))
@@ -315,6 +327,9 @@ def replay_log(
                 switches.append((len(replayed) + (pending is not None), number))
         else:
             state = dec_state(loads(r.data))
+    for k in range(len(keys)):
+        if record_changed and all(changed[k][0] is _ABSENT for changed in record_changed):
+            changes.apply(first_raw)  # in no record: refused as the key's own error
     full_logged = tuple(logged) if keep_logged else ()
     stretches: list[list[tuple[int, int]]] = [[] for _ in record_params]
     ends = [tick for tick, _ in switches[1:]] + [len(replayed)]
@@ -375,9 +390,13 @@ def change_report(result: ReplayResult) -> list[str]:
     for k, label in enumerate(result.changes):
         effects = []
         for number, record in enumerate(result.params_records, 1):
+            ticks = _ticks_text(record.ticks)
+            if record.changed[k][0] is _ABSENT:
+                effects.append(f"not in record {number} ({ticks}): left as logged")
+                continue
             old, new = (_shown(v) for v in record.changed[k])
             same = " (unchanged)" if old == new else ""
-            effects.append(f"{old} → {new}{same} in record {number} ({_ticks_text(record.ticks)})")
+            effects.append(f"{old} → {new}{same} in record {number} ({ticks})")
         lines.append(f"{label}: {'; '.join(effects)}")
     return lines
 

@@ -382,3 +382,26 @@ def test_cli_replay_refuses_a_gain_or_name_the_companion_would_refuse(
     could give is refused, naming the key, rather than replayed."""
     assert main(["log", "replay", str(follower_log), "--set", override]) == 2
     assert capsys.readouterr() == ("", f"coop-fc log replay: {why}\n")
+
+
+def test_a_term_gain_changes_the_records_that_have_the_term_and_leaves_the_fail_safe_one(
+    landed_log, capsys
+):
+    """The fail-safe law's params have no objective terms: a term's gain changes every record
+    that has it, the fail-safe one stays as logged, and the report says so."""
+    assert main(["log", "replay", str(landed_log), "--set",
+                 "terms[0].value.gain_n_per_m=3.0"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[2] == (
+        "--set terms[0].value.gain_n_per_m: 3.16 → 3.0 in record 1 (320 ticks: 0–249, 280–349); "
+        "not in record 2 (ticks 250–279): left as logged; 3.16 → 3.0 in record 3 (ticks 350–399)"
+    )
+
+
+def test_a_term_no_record_has_is_refused_naming_the_key(landed_log, capsys):
+    assert main(["log", "replay", str(landed_log), "--set",
+                 "terms[5].value.gain_n_per_m=3.0"]) == 2
+    assert capsys.readouterr().err == (
+        "coop-fc log replay: --set terms[5].value.gain_n_per_m: index [5] out of range: 'terms' "
+        "has 1 entry, [0]\n"
+    )
