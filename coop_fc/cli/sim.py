@@ -21,11 +21,19 @@ from sitl import SimulationDivergedError
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = subparsers.add_parser("sim", help="fly a scenario in lockstep SITL and judge it")
+    p = subparsers.add_parser(
+        "sim", help="fly a scenario in lockstep SITL and judge it",
+        description="Fly SCENARIO in lockstep (faster than real time, no sockets), judge it by "
+        "its success criteria on the ground truth and write summary.json, truth.mcap and the "
+        "figures into --out. Exit 0 when every criterion holds, 1 when one fails, 2 on a bad "
+        "scenario or option.",
+    )
     p.add_argument("scenario", help="scenario name in configs/scenarios, or a path to a TOML file")
     p.add_argument("--out", required=True, type=Path, help="output directory")
     add_overrides(p, "a scenario key, e.g. --set seed=3 or --set cables[0].length_m=1.2")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--no-progress", action="store_true",
+                   help="hide the progress bar (simulated seconds flown)")
     p.set_defaults(func=main)
 
 
@@ -45,7 +53,8 @@ def main(args: argparse.Namespace) -> int:
               f"sitl: {', '.join(unapplied)}", file=sys.stderr)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    with tqdm(desc=loaded.scenario.name, unit="sim s", leave=False) as bar:
+    with tqdm(desc=loaded.scenario.name, unit=" sim s", leave=False,
+              disable=args.no_progress) as bar:
         def progress(t_s: float) -> None:
             bar.update(round(t_s) - bar.n)
 

@@ -188,3 +188,11 @@ def test_sim_verb_writes_summary_log_figures_and_exit_code(tmp_path):
     code = cli_main(["sim", "thesis-experiment", "--out", str(tmp_path / "strict"),
                      "--no-figures", "--set", "success.load_position_tol_m=0.000001"])
     assert code == 1
+
+
+def test_sim_progress_counts_simulated_seconds_and_can_be_hidden(tmp_path, capsys):
+    assert cli_main(["sim", "thesis-experiment", "--out", str(tmp_path), "--no-figures"]) == 0
+    assert " sim s [" in capsys.readouterr().err
+    assert cli_main(["sim", "thesis-experiment", "--out", str(tmp_path), "--no-figures",
+                     "--no-progress"]) == 0
+    assert capsys.readouterr().err == ""
