@@ -1,8 +1,12 @@
 """PNG figures of a lockstep run: 3D trajectory, positions with references, spacing, altitudes,
-cable tensions. Matplotlib with the non-interactive Agg backend (headless runs and CI)."""
+cable tensions. Matplotlib with the non-interactive Agg backend (headless runs and CI).
+
+A vehicle's reference is drawn on the axes its objective terms read only (the follower of
+Th. 5.2.1 reads z alone), as `coop-fc log plot` does."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -12,6 +16,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
+from coop_fc.core.objective_catalogue import ObjectiveSpec, build_terms
 from sitl.lockstep import RunResult
 
 
@@ -20,6 +25,7 @@ def write_figures(result: RunResult, out_dir: Path) -> list[Path]:
     a = result.trace.arrays()
     names = result.trace.names
     t, p, ref, load = a["t_s"], a["vehicle_p"], a["reference_p"], a["load_p"]
+    read = reference_axes_read(result.scenario.scenario.controller.objective, names)
     paths = []
 
     fig = plt.figure(figsize=(7, 6))
@@ -38,7 +44,8 @@ def write_figures(result: RunResult, out_dir: Path) -> list[Path]:
     for k, axis in enumerate("xyz"):
         for i, name in enumerate(names):
             line, = axes[k].plot(t, p[:, i, k], label=name)
-            axes[k].plot(t, ref[:, i, k], ":", color=line.get_color(), label=f"{name} ref")
+            if k in read[i]:
+                axes[k].plot(t, ref[:, i, k], ":", color=line.get_color(), label=f"{name} ref")
         axes[k].plot(t, load[:, k], "k--", label="load")
         axes[k].set_ylabel(f"{axis} [m]")
         axes[k].grid(True)
@@ -66,7 +73,8 @@ def write_figures(result: RunResult, out_dir: Path) -> list[Path]:
     fig, ax = plt.subplots(figsize=(8, 4))
     for i, name in enumerate(names):
         line, = ax.plot(t, p[:, i, 2], label=name)
-        ax.plot(t, ref[:, i, 2], ":", color=line.get_color())
+        if 2 in read[i]:
+            ax.plot(t, ref[:, i, 2], ":", color=line.get_color())
     ax.plot(t, load[:, 2], "k--", label="load")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("z [m]")
@@ -85,6 +93,14 @@ def write_figures(result: RunResult, out_dir: Path) -> list[Path]:
     ax.set_title("cable tensions (0 = slack)")
     paths.append(_save(fig, out_dir / "tensions.png"))
     return paths
+
+
+def reference_axes_read(objective: ObjectiveSpec, names: Sequence[str]) -> list[set[int]]:
+    """Per vehicle, the axes of its reference that its objective terms read."""
+    return [
+        {axis for term in build_terms(objective, name) for axis in term.reference_axes}
+        for name in names
+    ]
 
 
 def _save(fig: Figure, path: Path) -> Path:

@@ -196,3 +196,12 @@ def test_sim_progress_counts_simulated_seconds_and_can_be_hidden(tmp_path, capsy
     assert cli_main(["sim", "thesis-experiment", "--out", str(tmp_path), "--no-figures",
                      "--no-progress"]) == 0
     assert capsys.readouterr().err == ""
+
+
+def test_the_figures_draw_a_reference_only_on_the_axes_its_objective_reads():
+    """The follower of Th. 5.2.1 holds its altitude reference only: its x/y reference (where it
+    took off) is not drawn as if it were flown to."""
+    from sitl.figures import reference_axes_read
+
+    objective = load_scenario("thesis-experiment").scenario.controller.objective
+    assert reference_axes_read(objective, ["leader", "follower"]) == [{0, 1, 2}, {2}]
