@@ -36,9 +36,9 @@ def summarize(result: RunResult) -> dict[str, Any]:
                                      "ok": result.completed}
     landed = "landed" in result.phase_times_s
     if sc.mission.land:
-        criteria["landed"] = {"value": landed, "limit": True, "ok": landed}
+        criteria["landed"] = {"value": landed, "limit": True, "op": "==", "ok": landed}
         rest = bool(a["load_on_ground"][-1])
-        criteria["load_on_floor_at_end"] = {"value": rest, "limit": True, "ok": rest}
+        criteria["load_on_floor_at_end"] = {"value": rest, "limit": True, "op": "==", "ok": rest}
     success = all(c["ok"] for c in criteria.values())
     return {
         "scenario": sc.name,

@@ -176,6 +176,10 @@ def test_sim_verb_writes_summary_log_figures_and_exit_code(tmp_path):
     after_s = time.time()
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert code == 0 and summary["success"] is True
+    # every criterion says how its value was judged
+    assert {name: sorted(c) for name, c in summary["criteria"].items()} == {
+        name: ["limit", "ok", "op", "value"] for name in summary["criteria"]
+    }
     for name in ("truth.mcap", "trajectory_3d.png", "positions.png", "spacing.png",
                  "altitudes.png", "tensions.png"):
         assert (tmp_path / name).stat().st_size > 1000
