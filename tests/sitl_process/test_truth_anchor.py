@@ -13,7 +13,6 @@ from sitl.scenario import load_scenario
 from tests.netutil import free_udp_port
 from tests.sitl_process.conftest import free_udp_block
 
-
 DELAY_S = 0.2
 
 
