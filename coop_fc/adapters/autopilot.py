@@ -194,7 +194,8 @@ class Px4:
             lambda v: 0.0 < v <= max_t,
             lambda v: max_t,
             lambda v: f"COM_OF_LOSS_T is {v:g} s; the profile needs 0 < it <= {max_t:g} s so a "
-            "dead companion is noticed",
+            f"dead companion is noticed; set COM_OF_LOSS_T to {max_t:g} (or checks.set_params = "
+            "true)",
             profile,
             problems,
             written,
@@ -205,7 +206,8 @@ class Px4:
             lambda v: _integer(v) in actions,
             lambda v: actions[0],
             lambda v: f"COM_OBL_RC_ACT is {v:g}; the profile allows {list(actions)} (4 = Land) "
-            "as the offboard-loss action",
+            f"as the offboard-loss action; set COM_OBL_RC_ACT to {actions[0]} (or "
+            "checks.set_params = true)",
             profile,
             problems,
             written,

@@ -274,7 +274,8 @@ def test_px4_offboard_loss_action_outside_profile_refuses():
     with connected("px4", px4_params(1.0, 0)) as (link, _ap):
         problems = PX4.check_params(link, SafetyProfile())
         assert problems == [
-            "COM_OBL_RC_ACT is 0; the profile allows [4] (4 = Land) as the offboard-loss action"
+            "COM_OBL_RC_ACT is 0; the profile allows [4] (4 = Land) as the offboard-loss action; "
+            "set COM_OBL_RC_ACT to 4 (or checks.set_params = true)"
         ]
 
 
@@ -282,7 +283,8 @@ def test_px4_offboard_loss_timeout_outside_profile_refuses():
     with connected("px4", px4_params(5.0, 4)) as (link, _ap):
         problems = PX4.check_params(link, SafetyProfile(offboard_loss_timeout_max_s=1.0))
         assert problems == [
-            "COM_OF_LOSS_T is 5 s; the profile needs 0 < it <= 1 s so a dead companion is noticed"
+            "COM_OF_LOSS_T is 5 s; the profile needs 0 < it <= 1 s so a dead companion is "
+            "noticed; set COM_OF_LOSS_T to 1 (or checks.set_params = true)"
         ]
 
 
