@@ -24,9 +24,21 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     info.add_argument("log", type=Path)
     info.set_defaults(func=_info)
 
-    export = verbs.add_parser("export", help="one CSV per channel, MAVLink as .tlog, metadata")
-    export.add_argument("log", type=Path)
-    export.add_argument("--csv", type=Path, required=True, metavar="DIR", help="output folder")
+    export = verbs.add_parser(
+        "export",
+        help="one CSV per channel, MAVLink as .tlog, metadata",
+        description="Write one CSV per channel, the raw MAVLink traffic as mavlink.tlog (or, for "
+        "the MAVSDK backend, mavlink_messages.jsonl) and metadata.json into one folder.",
+    )
+    export.add_argument("log", type=Path, metavar="LOG")
+    export.add_argument(
+        "--out",
+        "--csv",
+        type=Path,
+        dest="out",
+        metavar="DIR",
+        help="output folder (default: LOG with suffix .export; --csv is its older name)",
+    )
     export.set_defaults(func=_export)
 
     plot = verbs.add_parser("plot", help="the chapter-5 figures of one or more agents' logs")
@@ -104,7 +116,7 @@ def _export(args: argparse.Namespace) -> int:
     from coop_fc.flightlog.records import TOPIC_MAVLINK
 
     log = open_log(args.log)
-    written = export_csv(log, args.csv)
+    written = export_csv(log, args.out or args.log.with_suffix(".export"))
     for path in written:
         print(path)
     if log.truncated:  # the export holds what the log kept; metadata.json says it too

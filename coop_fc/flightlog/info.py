@@ -205,5 +205,5 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
         for sig in s.signals[:max_signals]:
             lines.append(f"           {sig.name:<40} {sig.minimum:>12.5g} {sig.maximum:>12.5g}")
         if len(s.signals) > max_signals:
-            lines.append(f"           ... {len(s.signals) - max_signals} more (log export --csv)")
+            lines.append(f"           ... {len(s.signals) - max_signals} more (log export)")
     return "\n".join(lines)

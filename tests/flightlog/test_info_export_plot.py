@@ -61,7 +61,7 @@ def test_info_measures_the_link_load_per_direction_and_message(logs, capsys):
 
 def test_export_writes_exact_csv_tlog_and_metadata(logs, tmp_path):
     out = tmp_path / "csv"
-    assert main(["log", "export", str(logs[0]), "--csv", str(out)]) == 0
+    assert main(["log", "export", str(logs[0]), "--out", str(out)]) == 0
     rows = list(csv.DictReader((out / "tick_outputs.csv").open()))
     logged = open_log(logs[0]).payloads("/tick/outputs")
     assert len(rows) == 400
@@ -104,6 +104,17 @@ def write_truth(path, *, cut_mid_step=False):
             load.write(t_us, LoadTruth((0.0, 0.5, 0.3), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0),
                                        False))
             cables.write(t_us, CablesTruth((4.2, 4.3), (False, False)))
+
+
+def test_export_without_a_folder_writes_beside_the_log(logs, tmp_path, capsys):
+    # README's `coop-fc log export LOG`: once refused for want of --csv DIR
+    log = tmp_path / "leader.mcap"
+    log.write_bytes(logs[0].read_bytes())
+    assert main(["log", "export", str(log)]) == 0
+    out = tmp_path / "leader.export"
+    names = {p.name for p in out.iterdir()}
+    assert {"tick_outputs.csv", "mavlink.tlog", "metadata.json"} <= names
+    assert capsys.readouterr().out.splitlines()[-1] == str(out / "metadata.json")
 
 
 def test_plot_writes_the_chapter5_figures_for_two_agents_and_the_truth(logs, tmp_path):
