@@ -21,13 +21,19 @@ from coop_fc.flightlog.records import TOPIC_EVENTS, TOPIC_INPUTS, TOPIC_OUTPUTS
 GAP_FACTOR = 3.0
 """A gap is an interval longer than this many median periods of its channel."""
 
+RATE_MIN_S = 1.0
+"""A rate is given only over this long at least: a channel's when its intervals at that rate
+(within GAP_FACTOR median periods) add up to it, the link's when its span does. A median over a
+burst (events logged together, a log that ends at once) or counts over a few ms are no rate."""
+
 
 @dataclasses.dataclass(frozen=True)
 class ChannelSummary:
     topic: str
     count: int
-    rate_hz: float
-    """Median rate (1 / median interval); 0 with fewer than two records."""
+    rate_hz: float | None
+    """Median rate (1 / median interval); None when the records at it span less than
+    RATE_MIN_S together (fewer than two records, a burst, a log cut off at once)."""
     max_gap_s: float
 
 
@@ -65,7 +71,8 @@ class LogSummary:
     truncation: str | None
     """Why the log ends early (`FlightLog.truncation`); None for a closed log."""
     channels: tuple[ChannelSummary, ...]
-    setpoint_rate_hz: float
+    setpoint_rate_hz: float | None
+    """`/tick/outputs`' rate (None as for a channel's)."""
     gaps: tuple[Gap, ...]
     mocap_stale: tuple[Gap, ...]
     """Stretches where the controller found its own mocap pose missing or too old."""
@@ -77,6 +84,13 @@ class LogSummary:
 
 def _intervals_s(stamps_us: np.ndarray) -> np.ndarray:
     return np.diff(np.sort(stamps_us)).astype(np.float64) * 1e-6
+
+
+def _median_rate_hz(dt: np.ndarray, median: float) -> float | None:
+    """1 / `median` of the intervals `dt` (s), when those at that rate last RATE_MIN_S."""
+    if median <= 0 or dt[dt <= GAP_FACTOR * median].sum() < RATE_MIN_S:
+        return None
+    return 1.0 / median
 
 
 def _stretches(t_us: np.ndarray, flag: np.ndarray, start_us: int) -> list[Gap]:
@@ -103,7 +117,7 @@ def summarize(log: FlightLog) -> LogSummary:
             ChannelSummary(
                 topic,
                 info.count,
-                1.0 / median if median > 0 else 0.0,
+                _median_rate_hz(dt, median),
                 float(dt.max()) if dt.size else 0.0,
             )
         )
@@ -159,7 +173,7 @@ def summarize(log: FlightLog) -> LogSummary:
         duration_s=log.duration_s,
         truncation=log.truncation,
         channels=tuple(channels),
-        setpoint_rate_hz=rates.get(TOPIC_OUTPUTS, 0.0),
+        setpoint_rate_hz=rates.get(TOPIC_OUTPUTS),
         gaps=tuple(gaps),
         mocap_stale=tuple(mocap_stale),
         events=tuple(events),
@@ -174,11 +188,11 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
         f"vehicle    {s.vehicle_id} ({s.role}), coop-fc {s.git_revision}",
         f"start      {s.start_utc}, duration {s.duration_s:.3f} s"
         + (f"  [cut short: {s.truncation}]" if s.truncation else ""),
-        f"setpoints  {s.setpoint_rate_hz:.1f} Hz",
+        f"setpoints  {_rate(s.setpoint_rate_hz, 0, unit=' Hz')}",
         "channels   topic                     count    rate_hz   max_gap_s",
     ]
     for c in s.channels:
-        row = f"{c.topic:<24} {c.count:>6} {c.rate_hz:>10.1f} {c.max_gap_s:>11.3f}"
+        row = f"{c.topic:<24} {c.count:>6} {_rate(c.rate_hz, 10)} {c.max_gap_s:>11.3f}"
         lines.append(f"           {row}")
     lines.append(f"gaps       {len(s.gaps)} (intervals > {GAP_FACTOR:g}x the median period)")
     for g in s.gaps[:20]:
@@ -192,14 +206,18 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
         lines.append(f"           {e.t_s:9.3f} s  {e.kind}{state}: {e.text}")
     if s.link is not None:
         k = s.link
+        rated = k.span_s >= RATE_MIN_S
         lines.append(
             f"link       MAVLink over {k.span_s:.1f} s: tx {k.tx_bytes_per_s / 1000:.2f} kB/s, "
             f"rx {k.rx_bytes_per_s / 1000:.2f} kB/s (frame bytes: UDP payload)"
+            if rated
+            else f"link       MAVLink over {k.span_s:.3f} s: too short for rates"
         )
         lines.append("           way  message                          count    rate_hz     kB/s")
         for m in k.by_message:
-            row = f"{m.name:<30} {m.count:>7} {m.rate_hz:>10.1f} {m.bytes_per_s / 1000:>8.2f}"
-            lines.append(f"           {m.direction}   {row}")
+            rate = _rate(m.rate_hz if rated else None, 10)
+            load = _rate(m.bytes_per_s / 1000 if rated else None, 8, ".2f")
+            lines.append(f"           {m.direction}   {m.name:<30} {m.count:>7} {rate} {load}")
     if s.signals:
         lines.append("signals    name                                          min          max")
         for sig in s.signals[:max_signals]:
@@ -207,3 +225,8 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
         if len(s.signals) > max_signals:
             lines.append(f"           ... {len(s.signals) - max_signals} more (log export)")
     return "\n".join(lines)
+
+
+def _rate(value: float | None, width: int, spec: str = ".1f", unit: str = "") -> str:
+    """A rate right-aligned in `width` columns, with its unit; "–" where there is none."""
+    return f"{value:>{width}{spec}}{unit}" if value is not None else f"{'–':>{width}}"

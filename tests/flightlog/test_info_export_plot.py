@@ -59,6 +59,41 @@ def test_info_measures_the_link_load_per_direction_and_message(logs, capsys):
     assert "rx   ATTITUDE_QUATERNION                200       50.3" in out
 
 
+def test_info_gives_no_rate_for_a_burst_or_a_log_a_few_ms_long(tmp_path, capsys):
+    # A companion that refused at once: its events a burst (once "/events 11 3584.2 Hz"), a last
+    # one 10 s later, and MAVLink for 4 ms; beside a 100 Hz channel that lasts 1.5 s.
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from coop_fc.flightlog.records import TOPIC_EVENTS, TOPIC_MAVLINK, LogEvent, MavlinkFrame
+    from coop_fc.flightlog.writer import LogHeader, LogWriter
+
+    frame = bytes(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(
+        mavlink.MAVLink(None)))
+    path = tmp_path / "refused.mcap"
+    with LogWriter(path, LogHeader(vehicle_id="leader"), fsync=False) as w:
+        events = w.channel(TOPIC_EVENTS, LogEvent)
+        for k in range(10):
+            events.write(280 * k, LogEvent("note", f"line {k}"))
+        events.write(10_000_000, LogEvent("lifecycle", "preflight → refused: no heartbeat",
+                                          "refused"))
+        raw = w.channel(TOPIC_MAVLINK, MavlinkFrame)
+        for k in range(5):
+            raw.write(1000 * k, MavlinkFrame("rx", frame))
+        tick = w.channel("/tick", LogEvent)
+        for k in range(151):
+            tick.write(10_000 * k, LogEvent("tick", ""))
+    s = summarize(open_log(path))
+    rates = {c.topic: c.rate_hz for c in s.channels}
+    assert rates == {TOPIC_EVENTS: None, TOPIC_MAVLINK: None, "/tick": pytest.approx(100.0)}
+    assert s.setpoint_rate_hz is None  # no /tick/outputs at all
+    assert main(["log", "info", str(path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert "setpoints  –" in out
+    assert f"           {TOPIC_EVENTS:<24} {11:>6} {'–':>10} {9.997:>11.3f}" in out
+    assert "link       MAVLink over 0.004 s: too short for rates" in out
+    assert f"           rx   {'HEARTBEAT':<30} {5:>7} {'–':>10} {'–':>8}" in out
+
+
 def test_export_writes_exact_csv_tlog_and_metadata(logs, tmp_path):
     out = tmp_path / "csv"
     assert main(["log", "export", str(logs[0]), "--out", str(out)]) == 0
