@@ -130,10 +130,13 @@ def _export(args: argparse.Namespace) -> int:
 
 @_refusing_bad_input
 def _plot(args: argparse.Namespace) -> int:
-    from coop_fc.flightlog.plot import plot_logs
+    from coop_fc.flightlog.plot import mismatches, plot_logs
     from coop_fc.flightlog.reader import open_log
 
-    for path in plot_logs([open_log(p) for p in args.logs], args.out):
+    logs = [open_log(p) for p in args.logs]
+    for warning in mismatches(logs):  # drawn all the same, and said on every figure
+        print(f"coop-fc log plot: warning: {warning}", file=sys.stderr)
+    for path in plot_logs(logs, args.out):
         print(path)
     return 0
 

@@ -7,6 +7,10 @@ SITL process's), the vehicles' true positions, the load and the cable tensions. 
 give the agent's own estimate (inputs), the commanded attitude (outputs) and, when the raw MAVLink
 traffic holds ATTITUDE_QUATERNION, the measured attitude and body rates (NED/FRD → ENU/FLU by
 `coop_fc.core.frames`). Time is seconds since the earliest record of all logs given.
+
+Logs that cannot be of one flight (`mismatches`: time spans that do not overlap, companions of
+different teams) are still drawn, with a warning on every figure; `coop-fc log plot` says it on
+stderr too.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -135,8 +140,37 @@ def spacing_pairs(sources: list[list[AgentSeries]]) -> list[tuple[AgentSeries, A
     return [pair for agents in sources for pair in itertools.combinations(agents, 2)]
 
 
+def mismatches(logs: Sequence[FlightLog]) -> list[str]:
+    """Why the logs may not be of one flight, one line each: two logs whose time spans do not
+    overlap (another flight, or clocks far apart), and companion logs whose configurations name
+    different teams (`bus.team`; a truth log names none). Empty when nothing is amiss."""
+    found = []
+    spans = sorted(
+        (log.start_us, log.end_us, str(log.path))
+        for log in logs
+        if log.start_us is not None and log.end_us is not None
+    )
+    for (_, end_a, a), (start_b, _, b) in itertools.combinations(spans, 2):
+        if start_b > end_a:
+            found.append(f"the logs do not overlap in time: {b} starts "
+                         f"{(start_b - end_a) * 1e-6:.1f} s after {a} ends")
+    teams = {str(log.path): team for log in logs if (team := _team(log)) is not None}
+    if len(set(teams.values())) > 1:
+        named = ", ".join(f"{path} team {team!r}" for path, team in teams.items())
+        found.append(f"the logs name different teams: {named}")
+    return found
+
+
+def _team(log: FlightLog) -> str | None:
+    """The team a companion log's configuration names; None for a log without one."""
+    bus = log.config.get("bus")
+    team = bus.get("team") if isinstance(bus, dict) else None
+    return team if isinstance(team, str) else None
+
+
 def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
-    """Write the figures (PNG) into `out_dir`; returns their paths."""
+    """Write the figures (PNG) into `out_dir`; returns their paths. Each figure carries the
+    `mismatches` of the logs, if any, as its title."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -165,6 +199,10 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
                 f"{log.path}: neither a companion log with {TOPIC_INPUTS} nor a SITL truth log"
             )
     t0 = min(int(log.start_us) for log in logs if log.start_us is not None)
+    warning = "\n".join(
+        textwrap.fill(f"warning: {w}", 110, break_long_words=False, break_on_hyphens=False)
+        for w in mismatches(logs)
+    )
 
     def ts(t_us: np.ndarray) -> np.ndarray:
         return (t_us.astype(np.int64) - t0) * 1e-6
@@ -172,6 +210,8 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
     written: list[Path] = []
 
     def save(fig: Any, name: str) -> None:
+        if warning:
+            fig.suptitle(warning, color="tab:red", fontsize=7)
         fig.tight_layout()
         path = out / f"{name}.png"
         fig.savefig(path, dpi=110)

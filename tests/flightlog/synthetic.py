@@ -57,19 +57,23 @@ def write_agent_log(
     path: Path, agent: str, *, duration_s: float = 4.0, rate_hz: float = 100.0,
     damping: float = 2.7, gain_change_at_s: float | None = None, tick_clock_s: float = 0.0,
     failsafe_in_dropout: bool = False, load_down_at_s: float | None = None,
+    team: str | None = None, start_wall_us: int = ANCHOR_WALL_US,
 ) -> Path:
     """One agent's log. The leader's mocap drops out for 0.3 s at t = 2.5 s; the follower loses
     the leader's pose for 0.5 s from t = 1.5 s. `gain_change_at_s` logs new damping mid-flight.
     As the companion does, `failsafe_in_dropout` flies the dropout with the fail-safe params (no
     terms) and `load_down_at_s` drops the load share from then on; params are logged where they
     change. The ticks' own clock (`TickInputs.time_s`, a companion's monotonic one) reads
-    `tick_clock_s` at the log's start."""
+    `tick_clock_s` at the log's start; the log starts at `start_wall_us` (UNIX µs); its
+    configuration names `team` as the companion's `bus.team`, when given."""
     params = agent_params(agent, damping)
-    header = LogHeader(agent, config={"agent": agent, "damping_n_s_per_m": damping},
-                       git_revision="test")
+    config: dict[str, object] = {"agent": agent, "damping_n_s_per_m": damping}
+    if team is not None:
+        config["bus"] = {"team": team}
+    header = LogHeader(agent, config=config, git_revision="test")
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     dt_us = round(1e6 / rate_hz)
-    with LogWriter(path, header, anchor=TimeAnchor(ANCHOR_WALL_US, 0), fsync=False) as log:
+    with LogWriter(path, header, anchor=TimeAnchor(start_wall_us, 0), fsync=False) as log:
         ch_params = log.channel(records.TOPIC_PARAMS, AgentParams)
         ch_state = log.channel(records.TOPIC_STATE, ControllerState)
         ch_in = log.channel(records.TOPIC_INPUTS, TickInputs)

@@ -162,6 +162,48 @@ def test_plot_writes_the_chapter5_figures_for_two_agents_and_the_truth(logs, tmp
             "trajectory_3d", "force", "limits", "cable_tensions"} <= names
 
 
+def test_plot_of_logs_of_other_flights_warns_and_still_draws(tmp_path, capsys, monkeypatch):
+    # once drawn on one axis without a word: a follower of another team, flown 5 min later
+    import matplotlib.figure
+
+    from tests.flightlog.synthetic import ANCHOR_WALL_US
+
+    leader = write_agent_log(tmp_path / "leader.mcap", "leader", team="lab-a")
+    follower = write_agent_log(tmp_path / "follower.mcap", "follower", team="lab-b",
+                               start_wall_us=ANCHOR_WALL_US + 300_000_000)
+    titles: list[str] = []
+    real = matplotlib.figure.Figure.savefig
+
+    def saving(fig, *args, **kwargs):
+        titles.append(fig.get_suptitle())
+        return real(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", saving)
+    out = tmp_path / "fig"
+    assert main(["log", "plot", str(leader), str(follower), "--out", str(out)]) == 0
+    said = [
+        f"the logs do not overlap in time: {follower} starts 296.0 s after {leader} ends",
+        f"the logs name different teams: {leader} team 'lab-a', {follower} team 'lab-b'",
+    ]
+    assert capsys.readouterr().err.splitlines() == [
+        f"coop-fc log plot: warning: {w}" for w in said]
+    assert (out / "positions.png").exists()
+    assert titles and all(t.replace("\n", " ") == " ".join(f"warning: {w}" for w in said)
+                          for t in titles)
+
+
+def test_plot_of_one_flights_logs_warns_of_nothing(logs, tmp_path):
+    from coop_fc.flightlog import plot
+
+    truth = tmp_path / "truth.mcap"
+    write_truth(truth)
+    # the truth log names no team; the companions' logs, of one flight, the same one
+    same = [write_agent_log(tmp_path / f"{a}.mcap", a, team="lab-a")
+            for a in ("leader", "follower")]
+    assert plot.mismatches([open_log(p) for p in (*logs, truth)]) == []
+    assert plot.mismatches([open_log(p) for p in (*same, truth)]) == []
+
+
 def test_spacing_is_drawn_between_agents_of_one_source(logs, tmp_path, monkeypatch):
     # with the truth log given, every pair of all series was drawn: a vehicle's estimate against
     # its own truth (~0 m) squeezed the real spacing's axis
