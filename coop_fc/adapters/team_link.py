@@ -20,7 +20,7 @@ import zenoh
 from coop_fc.bus import keys
 from coop_fc.bus.schema import AgentState, StatusEvent
 from coop_fc.bus.session import BusSettings, open_session
-from coop_fc.bus.team_bus import Inbox, TeamBus
+from coop_fc.bus.team_bus import AliveWatch, Inbox, TeamBus
 
 
 class TeamLink:
@@ -29,12 +29,11 @@ class TeamLink:
     def __init__(self, settings: BusSettings, agent_id: str) -> None:
         self.settings = settings
         self.agent_id = agent_id
-        self.alive: set[str] = set()
         self._stack = contextlib.ExitStack()
         self.bus: TeamBus | None = None
         self._commands: Inbox | None = None
         self._states: Inbox | None = None
-        self._liveliness: Any = None
+        self._alive: AliveWatch | None = None
         self._claims: Any = None
         self._own_claim = ""
         self._other_claims: set[str] = set()  # claim keys up, as read by `others_claim`
@@ -47,10 +46,8 @@ class TeamLink:
         self.bus = TeamBus(session, team, sender=self.agent_id)
         self._commands = self.bus.command_inbox()
         self._states = self.bus.state_inbox(remote_only=True)
-        self._liveliness = session.liveliness().declare_subscriber(
-            keys.all_alive(team), zenoh.handlers.FifoChannel(256), history=True
-        )
-        self._stack.callback(self._liveliness.undeclare)
+        self._alive = self.bus.alive_watch()
+        self._stack.callback(self._alive.close)
         self._claim(session, team)
         self._opened_s = time.monotonic()
         return self
@@ -108,13 +105,8 @@ class TeamLink:
 
     def poll_alive(self) -> set[str]:
         """Agent ids whose liveliness token is up, as of the samples received so far."""
-        while (sample := self._liveliness.try_recv()) is not None:
-            agent = keys.agent_id_of(str(sample.key_expr))
-            if sample.kind == zenoh.SampleKind.PUT:
-                self.alive.add(agent)
-            else:
-                self.alive.discard(agent)
-        return self.alive
+        assert self._alive is not None
+        return self._alive.poll()
 
     def publish_state(self, state: AgentState) -> None:
         assert self.bus is not None

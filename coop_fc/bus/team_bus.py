@@ -56,6 +56,36 @@ class Inbox:
         self._subscriber.undeclare()
 
 
+class AliveWatch:
+    """The team's liveliness tokens as they come and go (the ones already up included), read
+    by polling: `poll()` gives the agents alive now, `seen` every agent seen alive so far. A
+    token goes when its agent's session closes or dies, so an agent in `seen` but no longer
+    alive has left the bus."""
+
+    def __init__(self, subscriber: zenoh.Subscriber[Any]) -> None:
+        self._subscriber = subscriber
+        self.alive: set[str] = set()
+        self.seen: set[str] = set()
+
+    def poll(self) -> set[str]:
+        """The agents whose token is up, as of the samples received so far."""
+        while (sample := self._subscriber.try_recv()) is not None:
+            agent = keys.agent_id_of(str(sample.key_expr))
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.alive.add(agent)
+                self.seen.add(agent)
+            else:
+                self.alive.discard(agent)
+        return self.alive
+
+    def gone(self, agent: str) -> bool:
+        """Whether `agent` was seen alive and its token has gone since (as of the last poll)."""
+        return agent in self.seen and agent not in self.alive
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
+
+
 class TeamBus:
     """Publish and subscribe the payloads of one team (`coop/<team>/...`) on a session.
 
@@ -119,6 +149,11 @@ class TeamBus:
 
     def mission_inbox(self, capacity: int = 256) -> Inbox:
         return self._inbox(keys.mission_status(self.team), zenoh.handlers.FifoChannel(capacity))
+
+    def alive_watch(self, capacity: int = 256) -> AliveWatch:
+        """Follow the team's liveliness tokens from now (with the ones already up)."""
+        return AliveWatch(self.session.liveliness().declare_subscriber(
+            keys.all_alive(self.team), zenoh.handlers.FifoChannel(capacity), history=True))
 
     def alive_agents(self, timeout_s: float = 1.0) -> list[str]:
         """Ids of the agents whose liveliness token is visible now, sorted."""

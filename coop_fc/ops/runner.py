@@ -1,10 +1,13 @@
 """The mission runner: sends a mission's steps to the team and waits on the team's state.
 
-Each command is sent with its own sequence number and acknowledged by every agent's verdict on
-its status key (resent if no verdict arrives; a rejection fails the mission with the agent's
-reason). A step completes when its condition holds (`step_watch`); a timeout, a rejection, an
-agent whose state stops arriving, or an agent leaving the flying mode fails the mission, and the
-runner then sends `abort` so that every companion lands.
+Before the first step every agent must report the start mode; one that ends first (a terminal
+mode: refused, landed, link_lost, handed_back) or leaves the bus (its liveliness token goes)
+fails the start at once, as no wait will bring it back. Each command is sent with its own
+sequence number and acknowledged by every agent's verdict on its status key (resent if no
+verdict arrives; a rejection fails the mission with the agent's reason). A step completes when
+its condition holds (`step_watch`); a timeout, a rejection, an agent whose state stops arriving,
+or an agent leaving the flying mode fails the mission, and the runner then sends `abort` so that
+every companion lands (awaiting the verdicts of the agents still on the bus and not ended).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from coop_fc.app.supervisor import TERMINAL, Phase
 from coop_fc.bus.schema import ON_GROUND_MODES, AgentState, StatusEvent
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.ops.commander import Commander, CommandError
@@ -77,6 +81,7 @@ class MissionRunner:
         self._states: dict[str, AgentState] = {}
         self._state_seen_s: dict[str, float] = {}
         self._state_inbox = bus.state_inbox()
+        self._alive = bus.alive_watch()
         self._commander = Commander(
             bus,
             ack_timeout_s=mission.ack_timeout_s,
@@ -108,24 +113,30 @@ class MissionRunner:
             raise
         finally:
             self._state_inbox.close()
+            self._alive.close()
             self._commander.close()
         return self._result(True, f"mission '{self.mission.name}' complete", done, t0)
 
     # --- phases -----------------------------------------------------------------------------
 
     def _wait_for_start(self) -> None:
+        """Until every agent reports the start mode; fails at once when one has ended or left
+        the bus (it will never report it), else after the mission's start timeout."""
         m = self.mission
         deadline = self._clock() + m.start_timeout_s
         while True:
             self._pump()
-            waiting = [
-                a for a in m.agents if a not in self._states or self._states[a].mode != m.start_mode
-            ]
+            waiting = [a for a in m.agents if self._alive.gone(a) or self._mode(a) != m.start_mode]
             if not waiting:
                 return
-            detail = ", ".join(
-                f"{a} ({self._states[a].mode if a in self._states else 'silent'})" for a in waiting
-            )
+            detail = ", ".join(map(self._describe, waiting))
+            ended = [a for a in waiting if self._alive.gone(a) or self._ended_mode(a)]
+            if ended:
+                who = ", ".join(f"'{a}'" for a in ended)
+                raise MissionError(
+                    f"agent{'s' if len(ended) > 1 else ''} {who} ended before the start on team "
+                    f"'{self.bus.team}': {detail}"
+                )
             if self._clock() > deadline:
                 raise MissionError(
                     f"agents not in mode '{m.start_mode}' within {m.start_timeout_s} s on team "
@@ -155,7 +166,7 @@ class MissionRunner:
                 if step.action != "land" and mode != m.start_mode:
                     raise MissionError(
                         f"agent '{a}' left mode '{m.start_mode}' (now '{mode}') "
-                        f"during {step.action}{self._why(a, mode)}"
+                        f"during {step.action}{self._why(a, {mode})}"
                     )
             status = watch.update(self._states, now)
             if status.outcome == "done":
@@ -166,12 +177,33 @@ class MissionRunner:
             time.sleep(self.period_s)
 
     def _abort(self) -> None:
-        """Send abort and wait for the agents' verdicts (reported in `abort_outcome`, never
-        raised)."""
+        """Send abort (to the whole team) and wait for the verdicts of the agents that can
+        give one (reported in `abort_outcome`, never raised). An agent that has left the bus or
+        ended (a terminal mode: its companion no longer commands the vehicle) cannot answer,
+        and waiting for it would only hold the mission's end back."""
         self._aborting = True
+        self._pump_states()
+        self._commander.poll()
+        agents = self.mission.agents
+        answering = [
+            a for a in agents
+            if (a in self._alive.alive or a in self._states)
+            and not self._alive.gone(a) and not self._ended_mode(a)
+        ]
+        others = ", ".join(a for a in agents if a not in answering)
         try:
-            self._commander.send("abort", {}, self.mission.agents)
-            self.abort_outcome = "abort acknowledged by every agent"
+            if not answering:
+                self.bus.command("abort")
+                self.abort_outcome = (
+                    "abort sent, no agent to acknowledge it (every one has ended or is off the "
+                    "bus)"
+                )
+            else:
+                self._commander.send("abort", {}, answering)
+                self.abort_outcome = (
+                    f"abort acknowledged by {', '.join(answering)} (not awaited from {others}: "
+                    "ended or off the bus)" if others else "abort acknowledged by every agent"
+                )
         except Exception as e:  # the bus may be the fault; the mission's reason still stands
             self.abort_outcome = f"abort not acknowledged: {e}"
         self._show(self.abort_outcome, None)
@@ -192,13 +224,47 @@ class MissionRunner:
             if isinstance(state, AgentState) and state.agent_id in self.mission.agents:
                 self._states[state.agent_id] = state
                 self._state_seen_s[state.agent_id] = now
+        self._alive.poll()
 
-    def _why(self, agent: str, mode: str) -> str:
-        """": <the agent's own reason>" for entering `mode`, from its latest mode or fail-safe
-        event, when one has arrived (it is published before the state that shows the mode)."""
-        said = [e for e in self._commander.events
-                if e.source == agent and e.kind in ("mode", "failsafe") and e.code == mode]
-        return f": {said[-1].reason}" if said else ""
+    def _mode(self, agent: str) -> str | None:
+        """The mode of the agent's latest state; None before its first."""
+        state = self._states.get(agent)
+        return state.mode if state is not None else None
+
+    def _ended_mode(self, agent: str) -> str | None:
+        """The terminal mode the agent has entered, by its latest state or by its mode events
+        (a companion may exit before its state shows the mode); None while it has not."""
+        mode = self._mode(agent)
+        if mode in TERMINAL:
+            return mode
+        said = [e.code for e in self._mode_events(agent) if e.code in TERMINAL]
+        return said[-1] if said else None
+
+    def _describe(self, agent: str) -> str:
+        """An agent as the start waits on it: "a (mode)", "a (silent)" before any state, "a
+        (refused: <its reasons>)" once ended, "a gone (last: mode)" once it left the bus
+        otherwise (its last state no longer says what it does)."""
+        mode = self._mode(agent)
+        ended = self._ended_mode(agent)
+        if ended is not None:
+            # A refusal of an armed vehicle goes through disarming, whose event says why.
+            return f"{agent} ({ended}{self._why(agent, {ended, Phase.DISARMING})})"
+        if self._alive.gone(agent):
+            return f"{agent} gone (last: {mode})" if mode is not None else f"{agent} gone"
+        return f"{agent} ({mode})" if mode is not None else f"{agent} (silent)"
+
+    def _mode_events(self, agent: str) -> list[StatusEvent]:
+        """The agent's mode and fail-safe events received so far, oldest first; each one's
+        code is the mode it entered."""
+        return [e for e in self._commander.events
+                if e.source == agent and e.kind in ("mode", "failsafe")]
+
+    def _why(self, agent: str, modes: set[str]) -> str:
+        """": <the agent's own reasons>" for entering `modes`, from its mode and fail-safe
+        events with those codes, when any has arrived (each is published before the state that
+        shows the mode)."""
+        said = [e.reason for e in self._mode_events(agent) if e.code in modes]
+        return f": {'; '.join(said)}" if said else ""
 
     def _on_ack_wait(self, detail: str) -> None:
         self._pump_states()

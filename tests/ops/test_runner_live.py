@@ -15,7 +15,7 @@ from coop_fc.bus.team_bus import TeamBus
 from coop_fc.cli import main
 from coop_fc.ops.mission import load_mission
 from coop_fc.ops.process_group import COOP_FC
-from coop_fc.ops.runner import MissionRunner, Progress
+from coop_fc.ops.runner import MissionResult, MissionRunner, Progress
 from tests.netutil import unique_team
 from tests.ops.fake_team import FakeTeam
 
@@ -150,6 +150,66 @@ def test_a_team_that_never_answers_fails_the_start_naming_the_team(tmp_path: Pat
     assert (seen[0].phase, seen[0].detail) == ("waiting for the team", "1 (silent), 2 (silent)")
     assert result.reason == (
         f"agents not in mode 'active' within 0.5 s on team '{team}': 1 (silent), 2 (silent)")
+
+
+def _start_ended_by(tmp_path: Path, act: Callable[[FakeTeam], None]) -> tuple[
+        MissionRunner, MissionResult, float, FakeTeam]:
+    """A mission whose team waits in waiting_team, and `act` done to it once the runner has
+    heard every agent; the runner, its result and its time from start to end (s)."""
+    path = tmp_path / "m.toml"
+    path.write_text(MISSION.format(target="[0.5, 0.5, 1.2]", timeout=5.0))
+    team = unique_team("ended")
+    acted: list[bool] = []
+    with FakeTeam(team, START, mode="waiting_team") as fake, \
+            open_session(BusSettings(team=team)) as session:
+
+        def show(progress: Progress) -> None:
+            if progress.detail == "1 (waiting_team), 2 (waiting_team)" and not acted:
+                acted.append(True)
+                act(fake)
+
+        runner = MissionRunner(load_mission(path), TeamBus(session, team), on_progress=show)
+        t0 = time.monotonic()
+        result = runner.run()
+        return runner, result, time.monotonic() - t0, fake
+
+
+REFUSAL = "preflight → refused: pre-flight checks failed: COM_OF_LOSS_T is 5 s"
+
+
+def test_an_agent_that_refuses_before_the_start_fails_it_at_once_with_its_reason(
+        tmp_path: Path) -> None:
+    # once waited out the whole start timeout (10 s here), shown as "waiting for the team"
+    runner, result, took_s, fake = _start_ended_by(
+        tmp_path, lambda fake: fake.leave("1", "refused", REFUSAL))
+    assert not result.success
+    assert result.reason == (
+        f"agent '1' ended before the start on team '{fake.team}': 1 (refused: {REFUSAL}), "
+        "2 (waiting_team)")
+    assert took_s < 2.0
+    assert runner.abort_outcome == (
+        "abort acknowledged by 2 (not awaited from 1: ended or off the bus)")
+    assert "2:abort" in fake.received
+
+
+@pytest.mark.parametrize("how", ["refuses and exits", "is killed"])
+def test_an_agent_gone_before_the_start_fails_it_at_once(tmp_path: Path, how: str) -> None:
+    # once shown as still waiting ("2 (waiting_team)") from its last state until the timeout
+    def end(fake: FakeTeam) -> None:
+        if how == "is killed":
+            fake.kill("2")
+        else:  # its refused state never goes out: the companion exits first
+            fake.leave("2", "refused", REFUSAL, then_exit=True)
+
+    runner, result, took_s, fake = _start_ended_by(tmp_path, end)
+    said = {"refuses and exits": f"2 (refused: {REFUSAL})",
+            "is killed": "2 gone (last: waiting_team)"}[how]
+    assert result.reason == (
+        f"agent '2' ended before the start on team '{fake.team}': 1 (waiting_team), {said}")
+    # no wait for a verdict that cannot come (once 3 attempts of 1 s)
+    assert took_s < 2.0
+    assert runner.abort_outcome == (
+        "abort acknowledged by 1 (not awaited from 2: ended or off the bus)")
 
 
 def test_leader_one_shot_verbs_report_verdicts(capsys: pytest.CaptureFixture[str]) -> None:
