@@ -195,7 +195,7 @@ class Px4:
             lambda v: max_t,
             lambda v: f"COM_OF_LOSS_T is {v:g} s; the profile needs 0 < it <= {max_t:g} s so a "
             f"dead companion is noticed; set COM_OF_LOSS_T to {max_t:g} (or checks.set_params = "
-            "true)",
+            "(or checks.set_params = true)",
             profile,
             problems,
             written,
@@ -352,7 +352,9 @@ class ArduCopter:
             "GUID_TIMEOUT",
             lambda v: 0.0 < v <= max_g,
             lambda v: max_g,
-            lambda v: f"GUID_TIMEOUT is {v:g} s; the profile needs 0 < it <= {max_g:g} s",
+            lambda v: f"GUID_TIMEOUT is {v:g} s; the profile needs 0 < it <= {max_g:g} s, so "
+            "that a dead companion's last setpoint is not flown longer; set GUID_TIMEOUT to "
+            f"{max_g:g} (or checks.set_params = true)",
             profile,
             problems,
             written,

@@ -95,7 +95,9 @@ def test_arducopter_guided_timeout_outside_profile_refuses(timeout_s, max_s):
     with connected("ardupilot", ardu_params(8, timeout_s)) as (link, _ap):
         problems = ARDU.check_params(link, SafetyProfile(guided_timeout_max_s=max_s))
         assert problems == [
-            f"GUID_TIMEOUT is {timeout_s:g} s; the profile needs 0 < it <= {max_s:g} s"
+            f"GUID_TIMEOUT is {timeout_s:g} s; the profile needs 0 < it <= {max_s:g} s, so that "
+            "a dead companion's last setpoint is not flown longer; set GUID_TIMEOUT to "
+            f"{max_s:g} (or checks.set_params = true)"
         ]
 
 
