@@ -172,7 +172,8 @@ def interactive(
                 out(USAGE)
                 continue
             if words[0] == "status":
-                out(_status_lines(latest.values()) or "no state received yet")
+                alive = set(bus.alive_agents(timeout_s=0.5))
+                out(_status_lines(latest.values(), alive) or "no state received yet")
                 continue
             try:
                 kind, fields = parse_command(words)
@@ -192,9 +193,18 @@ def _report_events(events: Iterable[StatusEvent], out: Callable[[str], None]) ->
             out(f"agent {e.source}: {e.kind} {e.code}: {e.reason}")
 
 
-def _status_lines(states: Iterable[AgentState]) -> str:
-    return "\n".join(
-        f"agent {s.agent_id} ({s.role}) {s.mode}/{s.health} at "
-        f"({s.position_enu_m[0]:.2f}, {s.position_enu_m[1]:.2f}, {s.position_enu_m[2]:.2f}) m"
-        for s in sorted(states, key=lambda s: s.agent_id)
-    )
+def _status_lines(states: Iterable[AgentState], alive: set[str]) -> str:
+    """One line per agent: its last state, said to be the last of a companion gone from the bus
+    (its liveliness token went) where it is; agents alive with no state yet too."""
+    by_id = {s.agent_id: s for s in states}
+    lines = []
+    for agent in sorted(by_id.keys() | alive):
+        s = by_id.get(agent)
+        if s is None:
+            lines.append(f"agent {agent}: alive, no state received yet")
+            continue
+        p = s.position_enu_m
+        last = (f"({s.role}) {s.mode}/{s.health} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m")
+        lines.append(f"agent {agent} {last}" if agent in alive
+                     else f"agent {agent}: gone from the bus (last: {last})")
+    return "\n".join(lines)

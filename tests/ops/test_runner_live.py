@@ -229,3 +229,42 @@ def test_leader_without_a_team_says_so(capsys: pytest.CaptureFixture[str]) -> No
     team = unique_team("nobody")
     assert main(["leader", "--team", team, "--wait-s", "0.5", "hold"]) == 1
     assert f"no agent of team '{team}' is alive" in capsys.readouterr().out
+
+
+class _Typed:
+    """A terminal's input: each line is read after its action has run and `pause_s` passed."""
+
+    def __init__(self, lines: list[tuple[str, Callable[[], None]]], pause_s: float) -> None:
+        self._lines = list(lines)
+        self._pause_s = pause_s
+
+    def readline(self) -> str:
+        if not self._lines:
+            return ""
+        line, act = self._lines.pop(0)
+        act()
+        time.sleep(self._pause_s)
+        return line + "\n"
+
+
+def test_interactive_status_says_which_agent_left_the_bus() -> None:
+    """`status` shows the last state of each agent, and of one whose companion is gone, that
+    it is gone (once shown as if it still flew)."""
+    from coop_fc.ops.leader import interactive
+
+    team = unique_team("status")
+    said: list[str] = []
+    with FakeTeam(team, START) as fake, open_session(BusSettings(team=team)) as session:
+        bus = TeamBus(session, team, sender="operator")
+        typed = _Typed([("status", lambda: None), ("status", lambda: fake.kill("2")),
+                        ("quit", lambda: None)], pause_s=1.5)
+        assert interactive(bus, stdin=typed, out=said.append, ack_timeout_s=0.5) == 0  # type: ignore[arg-type]
+    first, second = (text for text in said if text.startswith("agent"))
+    assert first.splitlines() == [
+        "agent 1 (leader) active/ok at (0.00, 0.00, 1.00) m",
+        "agent 2 (follower) active/ok at (0.00, 1.00, 1.00) m",
+    ]
+    assert second.splitlines() == [
+        "agent 1 (leader) active/ok at (0.00, 0.00, 1.00) m",
+        "agent 2: gone from the bus (last: (follower) active/ok at (0.00, 1.00, 1.00) m)",
+    ]
