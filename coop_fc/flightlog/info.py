@@ -61,6 +61,22 @@ class SignalRange:
 
 
 @dataclasses.dataclass(frozen=True)
+class MocapLatency:
+    """The own mocap pose's latency as the companion saw it, in ms: the server's own figure
+    (mid-exposure → sent, NatNet's) and the pose's age at each tick (received → tick)."""
+
+    server_median_ms: float | None
+    server_max_ms: float | None
+    age_median_ms: float
+    age_p99_ms: float
+
+
+# The companion's per-tick record carries these (coop_fc.app.records.TickRecord).
+_SERVER_LATENCY = "mocap_server_latency_s"
+_POSE_AGE = "own_mocap_age_s"
+
+
+@dataclasses.dataclass(frozen=True)
 class LogSummary:
     path: str
     vehicle_id: str
@@ -80,6 +96,33 @@ class LogSummary:
     link: LinkTraffic | None
     """The raw MAVLink channel's load; None without one."""
     signals: tuple[SignalRange, ...]
+    mocap_latency: MocapLatency | None = None
+    """None for a log without the companion's per-tick record (or no own pose in it)."""
+
+
+def _finite(col: np.ndarray) -> np.ndarray:
+    """A column's finite numbers (a None, for no sample, dropped)."""
+    values = np.array([v for v in col if v is not None], dtype=np.float64)
+    return values[np.isfinite(values)]
+
+
+def mocap_latency(log: FlightLog) -> MocapLatency | None:
+    """From the channel carrying the companion's per-tick pose age and server latency."""
+    for topic in log.channels:
+        cols = log.columns(topic)
+        if _POSE_AGE not in cols or _SERVER_LATENCY not in cols:
+            continue
+        age = _finite(cols[_POSE_AGE])
+        if not age.size:
+            return None
+        server = _finite(cols[_SERVER_LATENCY])
+        return MocapLatency(
+            float(np.median(server)) * 1e3 if server.size else None,
+            float(server.max()) * 1e3 if server.size else None,
+            float(np.median(age)) * 1e3,
+            float(np.percentile(age, 99)) * 1e3,
+        )
+    return None
 
 
 def _intervals_s(stamps_us: np.ndarray) -> np.ndarray:
@@ -179,6 +222,7 @@ def summarize(log: FlightLog) -> LogSummary:
         events=tuple(events),
         link=traffic(log),
         signals=tuple(signals),
+        mocap_latency=mocap_latency(log),
     )
 
 
@@ -200,6 +244,15 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
     lines.append(f"mocap      {len(s.mocap_stale)} stale stretch(es) (own pose missing or old)")
     for g in s.mocap_stale[:20]:
         lines.append(f"           from {g.start_s:.3f} s for {g.length_s:.3f} s")
+    if s.mocap_latency is not None:
+        lat = s.mocap_latency
+        server = (
+            f"server (mid-exposure → sent) median {lat.server_median_ms:.1f} ms, max "
+            f"{lat.server_max_ms:.1f} ms; " if lat.server_median_ms is not None
+            and lat.server_max_ms is not None else "server: not reported; "
+        )
+        lines.append(f"latency    own pose {server}age at the tick (received → tick) median "
+                     f"{lat.age_median_ms:.1f} ms, p99 {lat.age_p99_ms:.1f} ms")
     lines.append(f"events     {len(s.events)}")
     for e in s.events:
         state = f" -> {e.state}" if e.state else ""

@@ -94,6 +94,36 @@ def test_info_gives_no_rate_for_a_burst_or_a_log_a_few_ms_long(tmp_path, capsys)
     assert f"           rx   {'HEARTBEAT':<30} {5:>7} {'–':>10} {'–':>8}" in out
 
 
+def test_info_reports_the_mocap_latency_the_companion_saw(tmp_path, capsys):
+    """The server's figure and the pose's age at the tick, from the companion's tick records
+    (a lab's Motive at 150 ms latency once flew with no word of it anywhere but the CSV)."""
+    from coop_fc.app.records import TOPIC_TICK, TickRecord
+    from coop_fc.flightlog.writer import LogHeader, LogWriter
+
+    path = tmp_path / "slow-mocap.mcap"
+    with LogWriter(path, LogHeader(vehicle_id="leader"), fsync=False) as w:
+        ticks = w.channel(TOPIC_TICK, TickRecord)
+        for k in range(100):
+            seen = k >= 2  # no pose in the first two ticks
+            ticks.write(10_000 * k, TickRecord(
+                phase="active", control="fly", vertical="mission", health="ok", failsafe="",
+                own_mocap_enu_m=(0.0, 0.0, 1.0) if seen else None,
+                own_mocap_age_s=(0.002 + 0.0001 * (k % 10)) if seen else None,
+                mocap_server_latency_s=0.150 if seen else None, velocity_source="mocap",
+                heartbeat_age_s=0.1, armed=True, custom_mode=6 << 16,
+                autopilot_velocity_enu_mps=(0.0, 0.0, 0.0), sent=True,
+                q_enu_flu=(1.0, 0.0, 0.0, 0.0), thrust=0.5, compute_us=20.0,
+                timesync_offset_ns=None, timesync_rtt_ns=None, timesync_converged=False))
+    lat = summarize(open_log(path)).mocap_latency
+    assert lat is not None
+    assert (lat.server_median_ms, lat.server_max_ms) == (pytest.approx(150.0), pytest.approx(150.0))
+    assert (lat.age_median_ms, lat.age_p99_ms) == (pytest.approx(2.5), pytest.approx(2.9))
+    assert main(["log", "info", str(path)]) == 0
+    assert ("latency    own pose server (mid-exposure → sent) median 150.0 ms, max 150.0 ms; age "
+            "at the tick (received → tick) median 2.5 ms, p99 2.9 ms"
+            ) in capsys.readouterr().out.splitlines()
+
+
 def test_export_writes_exact_csv_tlog_and_metadata(logs, tmp_path):
     out = tmp_path / "csv"
     assert main(["log", "export", str(logs[0]), "--out", str(out)]) == 0
