@@ -97,7 +97,7 @@ LOG_PAUSE_BEFORE_S = 0.0005
 LOG_PAUSE_AFTER_S = 0.0005
 # Spinning periodic loop: no warm-up of the pure core (~25 µs) closer than this to a deadline.
 WARM_UP_MARGIN_S = 0.0001
-_UNKNOWN = itertools.repeat("unknown")  # a teammate's phase before its first state
+_UNKNOWN = itertools.repeat(supervisor.NO_STATE)  # a teammate's phase before its first state
 # Before announcing itself, a companion listens this long after opening the team link for
 # another session's claim on its id (a second companion for one vehicle); on loopback the claims
 # of peers arrive within milliseconds, and connecting takes longer than this anyway.

@@ -2,11 +2,13 @@
 
 `step(state, obs, params) -> (state, decision)` holds every rule of DESIGN.md §7 and issue 5:
 pre-flight checks gate the take-off, and so does every teammate's team-settings digest (one
-that differs from ours is a refusal, one not yet published a teammate not ready); each phase
-has a timeout and a log line; stale neighbours drop their objective terms; stale own mocap
-means damping on the autopilot's velocity (as does an own velocity estimate that has just
-restarted; with that stale too, the autopilot's land mode), then a landing (stale data is fresh
-again once within its threshold for `fresh_again_after_s`); a mocap body received at a rate
+that differs from ours is a refusal, one not yet published a teammate not ready); the mode
+change and the arm wait until every teammate is on the bus past its own pre-flight checks (no
+propellers armed beside a teammate that may not fly), the take-off until every one is armed;
+each phase has a timeout and a log line; stale neighbours drop their objective terms; stale
+own mocap means damping on the autopilot's velocity (as does an own velocity estimate that has
+just restarted; with that stale too, the autopilot's land mode), then a landing (stale data is
+fresh again once within its threshold for `fresh_again_after_s`); a mocap body received at a rate
 outside the band in flight is a warning (degraded health, logged and published); a lost
 teammate means every survivor descends at the same rate; a lost autopilot link means stop
 commanding. An autopilot armed before we engage is refused untouched, one that disarms on its
@@ -59,9 +61,15 @@ READY_PHASES = frozenset({Phase.WAITING_TEAM, Phase.TAKEOFF, Phase.ACTIVE})
 # through the enum's metaclass (~0.1-0.2 µs, unspecialised).
 _CLIMBING_OR_ACTIVE = frozenset({Phase.TAKEOFF, Phase.ACTIVE})
 _ARMING_STEPS = frozenset({Phase.STREAMING, Phase.ENGAGING, Phase.ARMING, Phase.WAITING_TEAM})
+# Phases a teammate reports once its pre-flight checks have passed, on its way up or flying:
+# what our mode change and arm wait for. `streaming` is among them, and every companion reaches
+# it before it waits, so companions started together cannot wait for each other for ever.
+CHECKED_PHASES = _ARMING_STEPS | _CLIMBING_OR_ACTIVE
 _BEFORE_TAKEOFF = _ARMING_STEPS | {Phase.PREFLIGHT}
 _BEFORE_OUR_ARM = frozenset({Phase.PREFLIGHT, Phase.STREAMING, Phase.ENGAGING})
 _NO_NAMES: frozenset[str] = frozenset()
+# A teammate's phase in `Observation.teammate_phases` before its first published state.
+NO_STATE = "unknown"
 
 # Longest hysteresis dwell accepted (`SupervisorParams.fresh_again_after_s`), s.
 MAX_FRESH_AGAIN_AFTER_S = 5.0
@@ -84,6 +92,11 @@ class SupervisorParams:
     engage_timeout_s: float = 5.0
     arm_timeout_s: float = 5.0
     command_retry_s: float = 1.0
+    # Streaming, disarmed and not yet engaged: how long to wait for every teammate to be on the
+    # bus past its pre-flight checks (its companion may still be connecting: up to its link's
+    # connect_timeout_s, then its own preflight_timeout_s). Nothing is armed meanwhile.
+    team_ready_timeout_s: float = 30.0
+    # Armed at idle thrust: how long to wait for every teammate to be armed too.
     team_timeout_s: float = 8.0
     # A teammate's view of the team lags ours by its state period and the bus: how long it may
     # still report waiting_team once our take-off began.
@@ -175,7 +188,8 @@ class Observation:
     mocap_rates_hz: tuple[tuple[str, float], ...] = ()  # per body over the last second
     neighbour_ages_s: tuple[tuple[str, float | None], ...] = ()
     teammates_alive: tuple[tuple[str, bool], ...] = ()  # liveliness per configured teammate
-    teammate_phases: tuple[tuple[str, str], ...] = ()  # last published phase per teammate
+    # Last published phase per teammate (NO_STATE before its first state).
+    teammate_phases: tuple[tuple[str, str], ...] = ()
     # Before take-off every teammate's published team-settings digest must equal ours.
     settings_digest: str = ""  # ours (coop_fc.app.config.settings_digest)
     teammate_digests: tuple[tuple[str, str | None], ...] = ()  # last published; None: none yet
@@ -210,6 +224,8 @@ class SupervisorState:
     # Handed back in the air by us: the autopilot's land mode is commanded until it leaves the
     # control mode or disarms ("due"; "rejected" once it has not taken it, said once).
     hand_back_land: Literal["", "due", "rejected"] = ""
+    # Streaming: the wait for the teammates' pre-flight checks has been said.
+    team_wait_said: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -486,8 +502,28 @@ def _advance(
             why = "; ".join(problems)
             return _refuse(state, obs, f"check failed before take-off: {why}", events)
     if phase == Phase.STREAMING:
-        if elapsed >= params.stream_before_engage_s:
-            return _go(state, Phase.ENGAGING, now, f"setpoints streamed {elapsed:.1f} s", events)
+        if elapsed < params.stream_before_engage_s:
+            return state
+        # No mode change, hence no arm, beside a teammate that may not fly.
+        unready = _teammates_not_ready(obs, CHECKED_PHASES)
+        if not unready:
+            checked = ", every teammate past its pre-flight checks" if obs.teammate_phases else ""
+            return _go(
+                state, Phase.ENGAGING, now, f"setpoints streamed {elapsed:.1f} s{checked}", events
+            )
+        if elapsed > params.team_ready_timeout_s:
+            return _refuse(
+                state, obs,
+                f"teammates not past their pre-flight checks within "
+                f"{params.team_ready_timeout_s:g} s: {', '.join(unready)}",
+                events,
+            )
+        if not state.team_wait_said:
+            events.append(
+                "waiting for every teammate to pass its pre-flight checks before engaging "
+                f"(at most {params.team_ready_timeout_s:g} s): {', '.join(unready)}"
+            )
+            return dataclasses.replace(state, team_wait_said=True)
         return state
     if phase == Phase.ENGAGING:
         if obs.in_control_mode:
@@ -510,17 +546,16 @@ def _advance(
             return _go(state, Phase.ARMING, now, "disarmed while waiting: re-arming", events)
         if not obs.in_control_mode:  # as in `arming`: no take-off in another's mode
             return _refuse(state, obs, "autopilot left the control mode", events)
-        waiting = [n for n, p in obs.teammate_phases if p not in READY_PHASES]
-        gone = [n for n, alive in obs.teammates_alive if not alive]
-        undigested = [n for n, d in obs.teammate_digests if d is None]
-        if not waiting and not gone and not undigested:
+        unready = _teammates_not_ready(obs, READY_PHASES)
+        if not unready:
             return _go(state, Phase.TAKEOFF, now, "every teammate armed: common take-off", events)
         if elapsed > params.team_timeout_s:
-            who = ", ".join(sorted(set(waiting) | set(gone) | set(undigested)))
-            why = (
-                f" (no team-settings digest yet from {', '.join(undigested)})" if undigested else ""
+            return _refuse(
+                state, obs,
+                f"teammates not ready to take off within {params.team_timeout_s:g} s: "
+                f"{', '.join(unready)}",
+                events,
             )
-            return _refuse(state, obs, f"teammates not ready: {who}{why}", events)
         return state
     if phase == Phase.DISARMING:
         then = state.after_disarm
@@ -740,6 +775,24 @@ def armed_by_another(on_ground: bool, before: str) -> str:
         f"the autopilot is armed before the companion {before}: another program, a pilot or "
         f"another companion has this vehicle ({where}); refusing to take control"
     )
+
+
+def _teammates_not_ready(obs: Observation, phases: frozenset[Phase]) -> list[str]:
+    """Each teammate not yet ready to go on from here, sorted, with what it lacks: its companion
+    on the bus (an alive token), a state, a phase in `phases` or a team-settings digest (with
+    none yet it is not ready, not different: `_settings_differ`)."""
+    alive = dict(obs.teammates_alive)
+    digests = dict(obs.teammate_digests)
+    unready = []
+    for name, phase in sorted(obs.teammate_phases):
+        if not alive.get(name, False):
+            unready.append(f"{name} (not on the bus)")
+        elif phase not in phases:
+            unready.append(f"{name} (no state yet)" if phase == NO_STATE
+                           else f"{name} (in {phase})")
+        elif name in digests and digests[name] is None:
+            unready.append(f"{name} (no team-settings digest yet)")
+    return unready
 
 
 def _settings_differ(obs: Observation) -> str:

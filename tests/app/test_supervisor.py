@@ -186,9 +186,101 @@ def armed_waiting_for_the_leader() -> Flight:
 def test_take_off_waits_for_every_teammate():
     f = armed_waiting_for_the_leader()
     f.run(P.team_timeout_s)
-    assert f.state.phase == Phase.DISARMING and "teammates not ready: leader" in f.state.reason
+    assert f.state.phase == Phase.DISARMING
+    assert f.state.reason == "teammates not ready to take off within 8 s: leader (in arming)"
     f.world.update(armed=False)
     assert f.run(0.05).phase == Phase.REFUSED  # never took off: a refusal (exit code 3)
+
+
+@pytest.mark.parametrize(
+    ("teammate", "said"),
+    [
+        ({"teammates_alive": (("leader", False),), "teammate_phases": (("leader", "unknown"),)},
+         "leader (not on the bus)"),
+        ({"teammate_phases": (("leader", "unknown"),)}, "leader (no state yet)"),
+        ({"teammate_phases": (("leader", "preflight"),)}, "leader (in preflight)"),
+        ({"teammate_digests": (("leader", None),)}, "leader (no team-settings digest yet)"),
+    ],
+    ids=["connecting", "no_state", "in_preflight", "no_digest"],
+)
+def test_no_mode_change_nor_arm_until_every_teammate_has_passed_its_checks(teammate, said):
+    # The follower once armed and sat armed 5 s while the leader's companion was connecting.
+    f = Flight()
+    f.world.update(teammate)
+    d = f.run(P.team_ready_timeout_s - 0.1)
+    assert d.phase == Phase.STREAMING and d.control == "idle"
+    assert f.commands() == []  # neither the mode change nor the arm
+    waiting = [e for e in f.events() if e.startswith("waiting for every teammate")]
+    assert waiting == [
+        "waiting for every teammate to pass its pre-flight checks before engaging (at most "
+        f"30 s): {said}"
+    ]
+    d = f.run(0.2)
+    assert d.phase == Phase.REFUSED and f.commands() == []
+    assert f.state.reason == f"teammates not past their pre-flight checks within 30 s: {said}"
+
+
+def test_a_teammate_passing_its_checks_within_the_wait_lets_the_mode_change_go_out():
+    f = Flight()
+    f.world.update(teammate_phases=(("leader", "preflight"),))
+    assert f.run(5.0).phase == Phase.STREAMING and f.commands() == []
+    f.world.update(teammate_phases=(("leader", "streaming"),))
+    d = f.run(DT)
+    assert d.phase == Phase.ENGAGING and d.command == "engage"
+    assert d.events == (
+        "streaming → engaging: setpoints streamed 5.0 s, every teammate past its pre-flight "
+        "checks",
+    )
+
+
+class Autopilot:
+    """Takes the mode change and the arm on the tick after they are asked."""
+
+    def __init__(self) -> None:
+        self.in_control_mode = False
+        self.armed = False
+
+    def carry_out(self, command: str | None) -> None:
+        if command == "engage":
+            self.in_control_mode = True
+        elif command == "arm":
+            self.armed = True
+
+
+def test_two_companions_started_apart_wait_for_each_other_and_take_off_together():
+    """Each waits, streaming, for the other's checks; each has reached `streaming` when it
+    waits, so neither waits for ever. The second is started 4 s after the first and its
+    checks take 2 s; each sees the other's phase of the tick before."""
+    names = ("leader", "follower")
+    sups = {n: SupervisorState() for n in names}
+    aps = {n: Autopilot() for n in names}
+    started_s = {"leader": 0.0, "follower": 4.0}
+    checks_pass_s = {"leader": 0.0, "follower": 6.0}
+    engaged_s: dict[str, float] = {}
+    t = 0.0
+    while t < 15.0 and not all(s.phase == Phase.TAKEOFF for s in sups.values()):
+        seen = {n: s.phase.value for n, s in sups.items()}  # published last tick
+        for me, other in (names, names[::-1]):
+            if t < started_s[me]:
+                continue
+            obs = healthy(
+                t,
+                fused_estimate_age_s=0.05 if t >= checks_pass_s[me] else None,
+                in_control_mode=aps[me].in_control_mode,
+                armed=aps[me].armed,
+                teammates_alive=((other, t >= started_s[other]),),
+                teammate_phases=((other, seen[other] if t >= started_s[other] else "unknown"),),
+            )
+            sups[me], d = step(sups[me], obs, P)
+            aps[me].carry_out(d.command)
+            if d.command == "engage":
+                engaged_s.setdefault(me, t)
+        t += DT
+    assert {n: s.phase for n, s in sups.items()} == {n: Phase.TAKEOFF for n in names}
+    # The first waited for the second's checks (6 s), not only its own 1.2 s of streaming.
+    assert checks_pass_s["follower"] < engaged_s["leader"] < checks_pass_s["follower"] + 0.1
+    assert engaged_s["follower"] >= checks_pass_s["follower"] + P.stream_before_engage_s
+    assert t < checks_pass_s["follower"] + P.stream_before_engage_s + 0.5
 
 
 @pytest.mark.parametrize("when", ["streaming", "waiting_team"])
@@ -680,8 +772,8 @@ def test_a_teammate_without_a_settings_digest_is_not_ready_not_different():
     assert f.run(P.team_timeout_s - 1.0).phase == Phase.WAITING_TEAM
     f.run(1.0)
     assert f.state.phase == Phase.DISARMING
-    assert f.state.reason == ("teammates not ready: leader (no team-settings digest yet from "
-                              "leader)")
+    assert f.state.reason == ("teammates not ready to take off within 8 s: leader (no "
+                              "team-settings digest yet)")
 
 
 def test_a_settings_digest_that_differs_in_flight_changes_nothing():

@@ -153,3 +153,15 @@ def test_another_boards_uid_refuses_before_its_parameters_are_checked_or_written
             "this link reaches another vehicle") in out
     # The profile's set_params = true would write COM_OBL_RC_ACT: refused before that.
     assert "fail-safe parameters match" not in out and "arming" not in out
+
+
+def test_a_follower_whose_leader_never_joins_streams_disarmed_then_refuses_naming_it(tmp_path):
+    # it once armed, and sat armed 5 s, while the leader's companion was still connecting
+    out = refused_output(
+        tmp_path, "thesis-follower.toml", 1, "--set", "supervisor.team_ready_timeout_s=3.0"
+    )
+    assert ("waiting for every teammate to pass its pre-flight checks before engaging (at most "
+            "3 s): leader (not on the bus)") in out
+    assert ("streaming → refused: teammates not past their pre-flight checks within 3 s: leader "
+            "(not on the bus)") in out
+    assert "→ engaging" not in out and "→ arming" not in out  # no mode change, no arm asked
