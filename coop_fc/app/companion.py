@@ -53,7 +53,13 @@ from coop_fc.adapters.natnet_source import MocapError, MocapSample, NatNetSource
 from coop_fc.adapters.team_link import TeamLink
 from coop_fc.app import records, supervisor
 from coop_fc.app.config import CompanionConfig, describe_team_settings, settings_digest
-from coop_fc.app.control import agent_params, failsafe_params, final_guard, idle_setpoint
+from coop_fc.app.control import (
+    agent_params,
+    failsafe_params,
+    final_guard,
+    hover_thrust,
+    idle_setpoint,
+)
 from coop_fc.app.supervisor import (
     Decision,
     Observation,
@@ -174,6 +180,7 @@ class _Loop:
     load_rest_z_m: float | None = None  # the load body's height before take-off
     load_down: bool = False  # landing: the load rests on the floor again
     failed_ticks: int = 0
+    thrust: float | None = None  # the collective thrust (0..1) of the last setpoint sent
     echo_mismatches_said: int = 0  # the count of the last report (`report_due`)
     timesync_converged: bool = False
     # The last tick's inputs to the pure core, for `Companion._warm_up`.
@@ -509,6 +516,7 @@ class Companion:
                     guarded[0], guarded[1], int(now * 1000.0) & 0xFFFFFFFF
                 )
                 sent = True
+                st.thrust = guarded[1]
         if flying:
             self._poll_team(now, own)
         if decision.phase not in _NOT_FED:  # a refused vehicle gets nothing from us
@@ -653,14 +661,15 @@ class Companion:
         )
         estimate_age = None if tel.local_position_s is None else now - tel.local_position_s
         if position is not None:
-            height: float | None = position[2] - home_z
+            altitude: float | None = position[2]
         elif (
             estimate_age is not None
             and estimate_age <= self.cfg.supervisor.autopilot_velocity_stale_s
         ):  # a height frozen with a stopped estimate would read as flying, or as touched down
-            height = tel.position_enu_m[2] - home_z
+            altitude = tel.position_enu_m[2]
         else:
-            height = None
+            altitude = None
+        height = None if altitude is None else altitude - home_z
         ref = st.reference_enu_m
         takeoff_done = (
             ref is not None
@@ -684,6 +693,10 @@ class Companion:
                 "fused_estimate_age_s": estimate_age,
                 "own_mocap_age_s": own_age,
                 "height_m": height,
+                "altitude_m": altitude,
+                "takeoff_altitude_m": st.mission_altitude_m,
+                "thrust": st.thrust,
+                "hover_thrust": self.hover_thrust,
                 "own_position_enu_m": position,
                 "geofence": self.watch_fence,
                 # On the ground a level vehicle reads level unless mocap.up_axis is wrong.
@@ -747,6 +760,7 @@ class Companion:
         load is down)."""
         self.params = without_load_share(params) if self.state.load_down else params
         self.failsafe_params = failsafe_params(self.params)
+        self.hover_thrust = hover_thrust(self.params)
 
     def _mocap_rates(self, now: float, airborne: bool) -> tuple[tuple[str, float], ...]:
         """Receive rates per body: every tick before take-off, in flight every

@@ -3,7 +3,8 @@
 The control tick itself is `coop_fc.core.agent_controller.step`, the one every part shares (the
 lockstep simulator and log replay call it too). This module builds its `AgentParams` from the
 companion's configuration, the fail-safe variant the supervisor switches to (no objective terms:
-ψ = 0, damping and gravity compensation only, §4.2.4), and the idle setpoint sent on the ground.
+ψ = 0, damping and gravity compensation only, §4.2.4), the idle setpoint sent on the ground and
+the model's hover thrust (what the take-off's timeout compares the commanded thrust with).
 
 `final_guard` checks the values actually put on the wire, for both the idle and the flying path:
 `step` guarantees finite outputs within the configured limits by construction; the guard checks
@@ -19,8 +20,10 @@ from math import isfinite, sqrt
 from coop_fc.app.config import CompanionConfig
 from coop_fc.core import controller_settings, quat
 from coop_fc.core.agent_controller import AgentParams
+from coop_fc.core.force_law import ForceLaw
 from coop_fc.core.objective_catalogue import build_terms
 from coop_fc.core.quat import Quat
+from coop_fc.core.thrust_model import thrust_n_to_normalized
 
 
 def agent_params(cfg: CompanionConfig, spacing_m: float) -> AgentParams:
@@ -44,6 +47,12 @@ def agent_params(cfg: CompanionConfig, spacing_m: float) -> AgentParams:
 def failsafe_params(params: AgentParams) -> AgentParams:
     """The same agent with no objective terms: ψ = 0, the fail-safe law (own mocap lost)."""
     return dataclasses.replace(params, terms=())
+
+
+def hover_thrust(params: AgentParams) -> float:
+    """The collective thrust command (0..1) that holds the vehicle and its load share up, by the
+    params' thrust model: what a take-off that stalls is commanding against."""
+    return thrust_n_to_normalized(ForceLaw(params.force_law).lift_n, params.thrust_model)
 
 
 def idle_setpoint(yaw_rad: float) -> tuple[Quat, float]:

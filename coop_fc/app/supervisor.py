@@ -18,10 +18,10 @@ air a landing. No I/O: the runtime feeds observations and carries out the decisi
 
 Phases, in order: preflight → streaming → engaging → arming → waiting_team → takeoff → active →
 landing → disarming → landed. Terminal: landed, refused (a check failed, never took off; through
-disarming when armed), link_lost, handed_back (the autopilot has the vehicle: a disarm of its
-own in take-off or flight; the control mode left while armed, in any airborne phase; or, with
-its land mode commanded, a landing that timed out in the air, or own mocap lost with the
-autopilot's velocity estimate stale too).
+disarming when armed; or the take-off timed out, through its landing), link_lost, handed_back
+(the autopilot has the vehicle: a disarm of its own in take-off or flight; the control mode left
+while armed, in any airborne phase; or, with its land mode commanded, a landing that timed out
+in the air, or own mocap lost with the autopilot's velocity estimate stale too).
 """
 
 from __future__ import annotations
@@ -178,6 +178,13 @@ class Observation:
     own_mocap_age_s: float | None
     # Own height above the take-off point: mocap, else the autopilot's estimate while fresh.
     height_m: float | None
+    # The take-off's figures, for its timeout's reason: own altitude (ENU z, m, from the source of
+    # height_m), the altitude the take-off climbs to (m), the collective thrust (0..1) of the last
+    # setpoint sent, the thrust model's command for hover with the load share (0..1).
+    altitude_m: float | None = None
+    takeoff_altitude_m: float | None = None
+    thrust: float | None = None
+    hover_thrust: float | None = None
     own_position_enu_m: Vec3 | None = None  # own mocap position while fresh
     geofence: Geofence | None = None  # the command limits' box, watched in the air
     own_tilt_rad: float | None = None  # own mocap attitude's tilt, before take-off only
@@ -443,7 +450,11 @@ def _advance(
             if obs.takeoff_complete:
                 return _go(state, Phase.ACTIVE, now, "take-off altitude reached", events)
             if elapsed > params.takeoff_timeout_s:
-                return _go(state, Phase.LANDING, now, "take-off timed out", events)
+                # Not a flight flown: landed, it ends refused (exit 3), not landed (exit 0).
+                return _go(
+                    state, Phase.LANDING, now, _takeoff_stalled(obs, params), events,
+                    after_disarm=Phase.REFUSED,
+                )
         return state
     if phase == Phase.LANDING:
         failsafe = _airborne_failsafe(state, obs, params, elapsed)
@@ -608,6 +619,27 @@ def _airborne_failsafe(
         return f"own mocap stale for {age}: landing on the autopilot's velocity estimate"
     outside = _outside_geofence(obs, params.geofence_margin_m)
     return f"{outside}: landing" if outside else ""
+
+
+def _takeoff_stalled(obs: Observation, params: SupervisorParams) -> str:
+    """Why the take-off timed out, in the figures that tell a wrong thrust calibration (the force
+    law owns the vertical axis, USERS.md #8): where the climb stalled against the altitude it
+    climbs to, and the thrust commanded against the thrust model's hover (a vehicle commanding
+    more than the model's hover needs more thrust than the model says: its max_thrust_n too
+    high, or the masses too low)."""
+    where = "" if obs.altitude_m is None else f" at {obs.altitude_m:.2f} m"
+    if where and obs.takeoff_altitude_m is not None:
+        where += f" of {obs.takeoff_altitude_m:.2f} m"
+    thrust = ""
+    if obs.thrust is not None and obs.hover_thrust is not None:
+        thrust = (
+            f", commanding {obs.thrust:.2f} of full thrust against the model's hover "
+            f"{obs.hover_thrust:.2f}"
+        )
+    return (
+        f"take-off timed out after {params.takeoff_timeout_s:g} s{where}{thrust}: check "
+        "vehicle.thrust_model and the load share (vehicle.mass_kg, vehicle.load_share_kg)"
+    )
 
 
 def _outside_geofence(obs: Observation, margin_m: float) -> str:

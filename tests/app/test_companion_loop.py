@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import errno
 import math
+import re
 import threading
 import time
 from pathlib import Path
@@ -582,3 +583,41 @@ def test_a_link_lost_after_a_hand_back_ends_the_forwarding_and_says_the_vehicle_
         "(its last state: armed)"
     ) in caplog.text
     assert "the autopilot disarmed" not in caplog.text
+
+
+
+def test_a_take_off_that_stalls_says_the_height_and_thrust_against_the_models_hover_and_exits_3(
+    caplog,
+):
+    """The thrust model says 34 N (the vehicle's is 29.44 N): the vehicle hangs below the
+    take-off altitude. The reason gives the tick's own figures; landed, it is no flight flown."""
+    ap = ScriptedAutopilot()
+    c = companion(ap, "vehicle.thrust_model.max_thrust_n=34.0", "mission.takeoff_altitude_m=1.0",
+                  "mission.climb_speed_mps=1.0", "supervisor.takeoff_timeout_s=1.5")
+    hanging: list[float] = []  # the thrust of each setpoint sent at the stall
+
+    def stall() -> None:
+        while c.state.supervisor.phase != "takeoff":
+            time.sleep(0.01)
+        ap.position_enu_m = (0.0, 0.0, 0.5)
+        while c.state.supervisor.phase == "takeoff":
+            time.sleep(0.01)
+        hanging.extend(thrust for height_m, thrust in ap.setpoints if height_m == 0.5)
+        ap.position_enu_m = (0.0, 0.0, 0.0)  # the landing comes down
+
+    pilot = threading.Thread(target=stall, daemon=True)
+    pilot.start()
+    with caplog.at_level("INFO", logger="coop_fc.companion"):
+        assert c.loop(threading.Event()) == EXIT_REFUSED
+    pilot.join(timeout=5.0)
+    said = re.search(
+        r"takeoff → landing: take-off timed out after 1\.5 s at 0\.50 m of 1\.00 m, commanding "
+        r"(\d\.\d\d) of full thrust against the model's hover 0\.48: check "
+        r"vehicle\.thrust_model and the load share \(vehicle\.mass_kg, vehicle\.load_share_kg\)",
+        caplog.text,
+    )
+    assert said is not None, caplog.text
+    assert said[1] in {f"{thrust:.2f}" for thrust in hanging}  # a thrust it did send
+    assert float(said[1]) > 0.48  # more than the model's hover: the model is off
+    assert ap.commands == [("mode", False), ("arm", True), ("disarm", False)]
+    assert "disarming → refused: disarmed" in caplog.text

@@ -493,6 +493,41 @@ def test_a_teammate_not_flying_takes_the_team_down(teammate):
     )
 
 
+def test_a_take_off_that_times_out_says_where_it_stalled_and_what_it_commanded():
+    """A wrong thrust calibration (max_thrust_n 34 N for a 29.44 N vehicle) stalled the leader at
+    1.11 m of 1.6 m; it said only "take-off timed out", and exited 0 once landed."""
+    f = Flight()
+    f.world.update(teammate_phases=(("leader", "takeoff"),))
+    take_off(f)
+    f.world.update(landed_state_on_ground=False, height_m=1.03, altitude_m=1.11,
+                   takeoff_altitude_m=1.6, thrust=0.7123, hover_thrust=0.5496)
+    d = f.run(P.takeoff_timeout_s + 0.1)
+    assert d.phase == Phase.LANDING and d.vertical == "ground"
+    assert f.state.reason == (
+        "take-off timed out after 20 s at 1.11 m of 1.60 m, commanding 0.71 of full thrust "
+        "against the model's hover 0.55: check vehicle.thrust_model and the load share "
+        "(vehicle.mass_kg, vehicle.load_share_kg)"
+    )
+    assert f"takeoff → landing: {f.state.reason}" in f.events()
+    f.world.update(height_m=0.02, altitude_m=0.1, landed_state_on_ground=True)
+    assert f.run(1.2).phase == Phase.DISARMING
+    f.world.update(armed=False)
+    # Landed safely, but not a flight flown: refused (exit 3), not landed (exit 0).
+    assert f.run(0.05).phase == Phase.REFUSED
+
+
+def test_a_take_off_timeout_without_figures_says_what_it_knows():
+    f = Flight()
+    f.world.update(teammate_phases=(("leader", "takeoff"),))
+    take_off(f)
+    f.world.update(landed_state_on_ground=False, height_m=None)
+    f.run(P.takeoff_timeout_s + 0.1)
+    assert f.state.reason == (
+        "take-off timed out after 20 s: check vehicle.thrust_model and the load share "
+        "(vehicle.mass_kg, vehicle.load_share_kg)"
+    )
+
+
 def test_a_teammate_still_waiting_gets_the_take_off_sync_then_the_team_lands():
     f = Flight()
     take_off(f)  # the teammate still reports waiting_team
