@@ -1,8 +1,10 @@
 """The autopilot's ATTITUDE_TARGET echo against the setpoints sent: one check for both backends.
 
 While the vehicle is armed in the commanding mode, an echo that matches none of the last
-`HISTORY` setpoints (within `TOLERANCE_RAD` and `THRUST_TOLERANCE`) is a disagreement; `PERSISTENT`
-of them in a row count as one mismatch (one echo across a mode change is normal).
+`HISTORY` setpoints (within `TOLERANCE_RAD` and `THRUST_TOLERANCE`) is a disagreement; from the
+`PERSISTENT`-th of them in a row on, each is a mismatch, stamped in `Telemetry.echo_mismatch_s`
+(one echo across a mode change is normal, and so are two). What a mismatch means to the flight
+is the supervisor's to decide: it reads the stamp's age.
 """
 
 from __future__ import annotations
@@ -36,9 +38,10 @@ class EchoCheck:
     def fold(
         self, tel: Telemetry, q_ned_frd: Quat, thrust: float, commanding_mode: int, now_s: float
     ) -> Telemetry:
-        """`tel` with the echo (q NED←FRD as received, thrust) and the mismatch count folded in;
-        `commanding_mode` is the custom_mode in which echoes must match."""
-        mismatches = tel.echo_mismatches
+        """`tel` with the echo (q NED←FRD as received, thrust) folded in, received at `now_s`,
+        and stamped as a mismatch when it is one; `commanding_mode` is the custom_mode in which
+        echoes must match."""
+        mismatch_s = tel.echo_mismatch_s
         valid = quat.is_finite(q_ned_frd) and quat.norm(q_ned_frd) > 0.5
         commanding = tel.armed and tel.custom_mode == commanding_mode and self._sent
         # A snapshot, taken only when compared: the sending thread appends meanwhile.
@@ -46,8 +49,8 @@ class EchoCheck:
             _close(q_ned_frd, thrust, q, t) for q, t in tuple(self._sent)
         ):
             self._bad_run += 1
-            if self._bad_run == PERSISTENT:
-                mismatches += 1
+            if self._bad_run >= PERSISTENT:
+                mismatch_s = now_s
         else:
             self._bad_run = 0
         q_enu_flu = frames.q_ned_frd_to_enu_flu(quat.normalize(q_ned_frd)) if valid else None
@@ -56,7 +59,7 @@ class EchoCheck:
             attitude_target_s=now_s,
             attitude_target_q_enu_flu=q_enu_flu,
             attitude_target_thrust=thrust,
-            echo_mismatches=mismatches,
+            echo_mismatch_s=mismatch_s,
         )
 
 

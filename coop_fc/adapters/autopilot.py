@@ -87,6 +87,7 @@ class Flavour(Protocol):
     mav_autopilot: int
     control_custom_mode: int  # custom_mode of the mode that flies our setpoints
     vehicle_type_fix: str  # what sets the heartbeat's MAV_TYPE, for a refusal
+    echo_stream_fix: str  # how to have it send ATTITUDE_TARGET, for the blind echo check
 
     def check_params(
         self, link: AutopilotLink, profile: SafetyProfile, written: list[str] | None = None
@@ -178,6 +179,10 @@ class Px4:
     vehicle_type_fix = (
         "PX4 puts the offboard thrust on body z for these only (MAV_TYPE 0 leaves it at 0 while "
         "OFFBOARD stays on); set PX4's MAV_TYPE to the airframe's (2 = quadrotor)"
+    )
+    echo_stream_fix = (
+        "PX4 sends it at 10 Hz on a MAVLink instance in Onboard mode: set MAV_n_MODE of the "
+        "companion's link to Onboard (2)"
     )
 
     def check_params(
@@ -325,6 +330,12 @@ class ArduCopter:
     mav_autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA
     control_custom_mode = 20
     vehicle_type_fix = "set FRAME_CLASS to the multicopter frame (the heartbeat's type follows it)"
+    echo_stream_fix = (
+        "ArduCopter sends it only when asked, and the companion asked at connect "
+        "(SET_MESSAGE_INTERVAL, 10 Hz, accepted): something has reset the interval since (a "
+        "ground station's stream request, a reboot); on the ground, restart the companion to ask "
+        "again"
+    )
     THRUST_AS_THRUST_BIT = 8
 
     def check_params(

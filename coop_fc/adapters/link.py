@@ -91,7 +91,9 @@ class Telemetry:
     attitude_target_s: float | None = None
     attitude_target_q_enu_flu: Quat | None = None
     attitude_target_thrust: float | None = None
-    echo_mismatches: int = 0  # ATTITUDE_TARGET echoes that disagree with what was sent
+    # When the latest ATTITUDE_TARGET that persistently disagrees with what was sent came
+    # (`attitude_echo`); None: none yet.
+    echo_mismatch_s: float | None = None
     statustexts: tuple[str, ...] = ()  # most recent last, bounded
     identity_conflict: str = ""  # e.g. our system id heard from a second address; "" if none
     # TIMESYNC estimate (pymavlink backend): autopilot clock − companion monotonic clock, ns, and

@@ -95,7 +95,10 @@ _FAILED_TICKS_LOGGED = 5
 # made the fewest late periods at 500 Hz (docs/companion.md, Timing).
 LOOP_SWITCH_INTERVAL_S = 0.00005
 MOCAP_RATE_PERIOD_S = 0.5
-REPORT_EVERY = 100  # a fault that repeats (echo mismatch, unreadable datagram) is said this often
+REPORT_EVERY = 100  # a fault that repeats (an unreadable datagram) is said this often
+# Armed in the control mode with no ATTITUDE_TARGET for this long, the echo check is blind (PX4
+# and ArduCopter, as asked, send it at 10 Hz).
+ECHO_BLIND_S = 1.0
 # The flight log's writer thread stays off the interpreter from this long before each periodic
 # deadline (the loop wakes `control.spin_s` before it) to this long after (the tick's ~0.1 ms),
 # each at most a quarter of the period: the writer keeps at least half of every period.
@@ -181,7 +184,9 @@ class _Loop:
     load_down: bool = False  # landing: the load rests on the floor again
     failed_ticks: int = 0
     thrust: float | None = None  # the collective thrust (0..1) of the last setpoint sent
-    echo_mismatches_said: int = 0  # the count of the last report (`report_due`)
+    # Armed in the control mode, commanding: since when (None otherwise), for the echo watch.
+    commanding_since_s: float | None = None
+    echo_blind_said: bool = False
     timesync_converged: bool = False
     # The last tick's inputs to the pure core, for `Companion._warm_up`.
     last_observation: Observation | None = None
@@ -466,13 +471,6 @@ class Companion:
         t0 = time.perf_counter()
         tel = self.link.telemetry()
         own = self.mocap.latest(self.cfg.vehicle.id)
-        mismatches, said = tel.echo_mismatches, st.echo_mismatches_said
-        if mismatches != said and report_due(mismatches, said):
-            self.event(
-                f"the autopilot's ATTITUDE_TARGET differs from what was sent "
-                f"({mismatches} times): check the link and the autopilot's mode"
-            )
-            st.echo_mismatches_said = mismatches
         if tel.timesync_converged != st.timesync_converged:
             st.timesync_converged = tel.timesync_converged
             self._timesync_event(tel)
@@ -492,6 +490,8 @@ class Companion:
             self.event(text, phase=decision.phase, publish=True, failsafe=st.supervisor.failsafe)
         if decision.command is not None and self.worker is not None:
             self.worker.submit(decision.command)
+        if not st.echo_blind_said:
+            self._watch_echo_stream(now, obs, decision, tel)
         self._watch_load(now, decision.phase)
         velocity, source = self._damping_velocity(decision, tel.velocity_enu_mps)
         out: TickOutputs | None = None
@@ -526,6 +526,32 @@ class Companion:
         return decision
 
     # -- pieces of a tick ------------------------------------------------------------------------
+
+    def _watch_echo_stream(
+        self, now: float, obs: Observation, decision: Decision, tel: Telemetry
+    ) -> None:
+        """Say once (logged and published) that the echo check is blind: armed in the control
+        mode, commanding, with no ATTITUDE_TARGET for more than ECHO_BLIND_S. A second program
+        sending setpoints (what the check sees) would go unseen; the line says how to have the
+        autopilot send it."""
+        st = self.state
+        if not (obs.armed and obs.in_control_mode and decision.control != "none"):
+            st.commanding_since_s = None
+            return
+        if st.commanding_since_s is None:
+            st.commanding_since_s = now
+        last_s = tel.attitude_target_s
+        quiet_since_s = st.commanding_since_s if last_s is None else max(
+            last_s, st.commanding_since_s
+        )
+        if now - quiet_since_s > ECHO_BLIND_S:
+            st.echo_blind_said = True
+            self.event(
+                f"no ATTITUDE_TARGET from the autopilot for {ECHO_BLIND_S:g} s, armed in the "
+                "control mode: the setpoint echo check is blind (another program's setpoints "
+                f"would go unseen); {self.flavour.echo_stream_fix}",
+                publish=True,
+            )
 
     def _timesync_event(self, tel: Telemetry) -> None:
         if tel.timesync_converged and tel.timesync_offset_ns is not None:
@@ -721,6 +747,9 @@ class Companion:
                 # Compared before take-off only: not built on the flying ticks.
                 "teammate_digests": () if airborne else tuple(
                     zip(teammates, map(st.teammate_digests.get, teammates), strict=True)
+                ),
+                "echo_mismatch_age_s": (
+                    None if tel.echo_mismatch_s is None else now - tel.echo_mismatch_s
                 ),
                 "connect_problems": self.connect_problems,
                 "link_problem": tel.identity_conflict,

@@ -9,12 +9,13 @@ each phase has a timeout and a log line; stale neighbours drop their objective t
 own mocap means damping on the autopilot's velocity (as does an own velocity estimate that has
 just restarted; with that stale too, the autopilot's land mode), then a landing (stale data is
 fresh again once within its threshold for `fresh_again_after_s`); a mocap body received at a rate
-outside the band in flight is a warning (degraded health, logged and published); a lost
-teammate means every survivor descends at the same rate; a lost autopilot link means stop
-commanding. An autopilot armed before we engage is refused untouched, one that disarms on its
-own or leaves the control mode in the air is handed back; an own body not standing level on the
-floor is no take-off (a wrong mocap up axis), and one outside the geofence (by a margin) in the
-air a landing. No I/O: the runtime feeds observations and carries out the decision.
+outside the band in flight is a warning (degraded health, logged and published), and so is an
+ATTITUDE_TARGET echo that goes on differing from the setpoints sent; a lost teammate means every
+survivor descends at the same rate; a lost autopilot link means stop commanding. An autopilot
+armed before we engage is refused untouched, one that disarms on its own or leaves the control
+mode in the air is handed back; an own body not standing level on the floor is no take-off (a
+wrong mocap up axis), and one outside the geofence (by a margin) in the air a landing. No I/O:
+the runtime feeds observations and carries out the decision.
 
 Phases, in order: preflight → streaming → engaging → arming → waiting_team → takeoff → active →
 landing → disarming → landed. Terminal: landed, refused (a check failed, never took off; through
@@ -125,6 +126,10 @@ class SupervisorParams:
     # has stayed within the threshold this long (an age jittering about it: one drop, one
     # restore).
     fresh_again_after_s: float = 0.5
+    # Health stays degraded this long after the latest ATTITUDE_TARGET that persistently
+    # differed from the setpoints sent (PX4 and ArduCopter echo at 10 Hz: a disagreement that
+    # goes on keeps it degraded).
+    echo_mismatch_hold_s: float = 2.0
     # In the air, the own mocap position this far outside `[commands] geofence` means landing.
     geofence_margin_m: float = 0.5
     # Before take-off the vehicle stands level on the floor (mocap z = 0): an own body tilted
@@ -200,6 +205,9 @@ class Observation:
     # Before take-off every teammate's published team-settings digest must equal ours.
     settings_digest: str = ""  # ours (coop_fc.app.config.settings_digest)
     teammate_digests: tuple[tuple[str, str | None], ...] = ()  # last published; None: none yet
+    # Age of the latest ATTITUDE_TARGET echo that persistently differed from the setpoints sent
+    # (armed in the control mode; `coop_fc.adapters.attitude_echo`); None: none yet.
+    echo_mismatch_age_s: float | None = None
     connect_problems: tuple[str, ...] = ()  # identity / parameter checks done at connect
     link_problem: str = ""  # found later on the link (a second autopilot with our system id)
     command_pending: bool = False
@@ -222,6 +230,8 @@ class SupervisorState:
     lost_teammates: frozenset[str] = frozenset()
     # Airborne: bodies whose receive rate is outside the band (a warning; staleness acts).
     off_rate_bodies: frozenset[str] = frozenset()
+    # The autopilot's ATTITUDE_TARGET differs from what we send (a warning: `_track_echo`).
+    echo_mismatch: bool = False
     landed_since_s: float | None = None
     reason: str = ""  # why the current phase was entered
     failsafe: str = ""  # active fail-safe, "" when none
@@ -260,6 +270,7 @@ def step(
     if state.since_s is None:
         state = dataclasses.replace(state, since_s=now)
     state = _track_inputs(state, obs, params, events)
+    state = _track_echo(state, obs, params, events)
     state = _advance(state, obs, params, events)
     command = _command(state, obs, params)
     if command is not None:
@@ -347,6 +358,35 @@ def _track_inputs(
         own_mocap_fresh_since_s=own_since_s,
         neighbours_fresh_since_s=fresh_since,
     )
+
+
+def _track_echo(
+    state: SupervisorState, obs: Observation, params: SupervisorParams, events: list[str]
+) -> SupervisorState:
+    """The setpoint echo watch (USERS.md #9): while the autopilot's ATTITUDE_TARGET goes on
+    differing from every recent setpoint sent (another program sending it setpoints: one pushed
+    a leader 0.86 m off in 1.5 s; or it flies something else), health is degraded, from the
+    first mismatch until none has come for `echo_mismatch_hold_s`; one event each way, logged
+    and published. A warning, not a landing (docs/companion.md, Fail-safes, says why). In the
+    terminal phases, where we command nothing, the watch ends silently."""
+    age = obs.echo_mismatch_age_s
+    mismatch = (
+        age is not None and age <= params.echo_mismatch_hold_s and state.phase not in TERMINAL
+    )
+    if mismatch == state.echo_mismatch:
+        return state
+    if mismatch:
+        events.append(
+            "the autopilot's ATTITUDE_TARGET differs from every recent setpoint sent, echo after "
+            "echo: another program may be sending it setpoints, or it flies something else "
+            "(check what else talks to it, and its mode); flying on, health degraded"
+        )
+    elif state.phase not in TERMINAL:
+        events.append(
+            f"the autopilot's ATTITUDE_TARGET has not differed from the setpoints sent for "
+            f"{params.echo_mismatch_hold_s:g} s: the echo warning is over"
+        )
+    return dataclasses.replace(state, echo_mismatch=mismatch)
 
 
 def _still_stale(
@@ -900,7 +940,11 @@ def _decide(
     vertical: Vertical = "mission"
     if phase == Phase.LANDING:
         vertical = "blind_descent" if state.own_mocap_stale else "ground"
-    degraded = bool(state.stale_neighbours or state.off_rate_bodies) or state.own_mocap_stale
+    degraded = (
+        bool(state.stale_neighbours or state.off_rate_bodies)
+        or state.own_mocap_stale
+        or state.echo_mismatch
+    )
     health: Literal["ok", "degraded", "failsafe"] = (
         "failsafe" if state.failsafe else ("degraded" if degraded else "ok")
     )

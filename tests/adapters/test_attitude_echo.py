@@ -15,23 +15,30 @@ SENT = quat.from_yaw(0.4)
 OTHER = quat.IDENTITY
 
 
-def fold_all(check: EchoCheck, tel: Telemetry, echoes: list[quat.Quat]) -> Telemetry:
-    for q in echoes:
-        tel = check.fold(tel, q, 0.5, OFFBOARD, 1.0)
+def fold_all(
+    check: EchoCheck, tel: Telemetry, echoes: list[quat.Quat], start_s: float = 1.0
+) -> Telemetry:
+    """The echoes, received 0.1 s apart from `start_s` (10 Hz, as PX4 and ArduCopter send)."""
+    for k, q in enumerate(echoes):
+        tel = check.fold(tel, q, 0.5, OFFBOARD, start_s + 0.1 * k)
     return tel
 
 
-@pytest.mark.parametrize(
-    ("armed", "mode", "counted"), [(True, OFFBOARD, 1), (False, OFFBOARD, 0), (True, 0, 0)]
-)
-def test_only_persistent_disagreement_while_commanding_counts(armed, mode, counted):
+@pytest.mark.parametrize(("armed", "mode", "stamped"),
+                         [(True, OFFBOARD, True), (False, OFFBOARD, False), (True, 0, False)])
+def test_only_persistent_disagreement_while_commanding_is_a_mismatch(armed, mode, stamped):
     check = EchoCheck()
     check.sent(SENT, 0.5)
     tel = Telemetry(armed=armed, custom_mode=mode)
     tel = fold_all(check, tel, [OTHER] * (PERSISTENT - 1) + [SENT])
-    assert tel.echo_mismatches == 0
-    tel = fold_all(check, tel, [OTHER] * (2 * PERSISTENT - 1))  # one run, counted once
-    assert tel.echo_mismatches == counted
+    assert tel.echo_mismatch_s is None
+    # A run of disagreeing echoes: each from the PERSISTENT-th on stamps the mismatch.
+    tel = fold_all(check, tel, [OTHER] * (2 * PERSISTENT - 1), start_s=2.0)
+    assert tel.echo_mismatch_s == (pytest.approx(2.0 + 0.1 * (2 * PERSISTENT - 2)) if stamped
+                                   else None)
+    tel = fold_all(check, tel, [SENT] * 5, start_s=3.0)  # agreeing again: the stamp stays
+    assert tel.echo_mismatch_s == (pytest.approx(2.0 + 0.1 * (2 * PERSISTENT - 2)) if stamped
+                                   else None)
 
 
 def test_the_antipodal_quaternion_matches_and_a_nonsense_one_is_no_echo():
@@ -40,12 +47,13 @@ def test_the_antipodal_quaternion_matches_and_a_nonsense_one_is_no_echo():
     tel = Telemetry(armed=True, custom_mode=OFFBOARD)
     antipodal = (-SENT[0], -SENT[1], -SENT[2], -SENT[3])
     tel = fold_all(check, tel, [antipodal] * PERSISTENT)
-    assert tel.echo_mismatches == 0 and tel.attitude_target_q_enu_flu is not None
+    assert tel.echo_mismatch_s is None and tel.attitude_target_q_enu_flu is not None
     tel = fold_all(check, tel, [(math.nan, 0.0, 0.0, 0.0)] * PERSISTENT)
-    assert tel.echo_mismatches == 0 and tel.attitude_target_q_enu_flu is None
-    assert tel.attitude_target_thrust == 0.5 and tel.attitude_target_s == 1.0
+    assert tel.echo_mismatch_s is None and tel.attitude_target_q_enu_flu is None
+    assert tel.attitude_target_thrust == 0.5
+    assert tel.attitude_target_s == pytest.approx(1.0 + 0.1 * (PERSISTENT - 1))
 
 
 def test_nothing_sent_yet_is_no_mismatch():
     tel = fold_all(EchoCheck(), Telemetry(armed=True, custom_mode=OFFBOARD), [OTHER] * PERSISTENT)
-    assert tel.echo_mismatches == 0
+    assert tel.echo_mismatch_s is None

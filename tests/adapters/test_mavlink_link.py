@@ -242,7 +242,7 @@ def test_telemetry_converted_to_enu(pair):
     assert texts == ["Arming denied: test"] and tel.statustexts[-1] == "Arming denied: test"
 
 
-def test_attitude_target_echo_mismatch_is_counted_when_commanding(pair):
+def test_attitude_target_echo_mismatch_is_stamped_when_commanding(pair):
     link, ap, _ = pair
     ap.base_mode, ap.custom_mode = 1 | 128, 6 << 16
     time.sleep(0.3)
@@ -253,13 +253,15 @@ def test_attitude_target_echo_mismatch_is_counted_when_commanding(pair):
         ap.mav.attitude_target_send(2 + k, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)
     ap.mav.attitude_target_send(4, 7, sent_q, 0, 0, 0, 0.5)
     time.sleep(0.2)
-    assert link.telemetry().echo_mismatches == 0
+    assert link.telemetry().echo_mismatch_s is None
+    before_s = time.monotonic()
     for k in range(3):  # three in a row: the autopilot flies something else
         ap.mav.attitude_target_send(5 + k, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)
     deadline = time.monotonic() + 2.0
-    while time.monotonic() < deadline and link.telemetry().echo_mismatches == 0:
+    while time.monotonic() < deadline and link.telemetry().echo_mismatch_s is None:
         time.sleep(0.01)
-    assert link.telemetry().echo_mismatches == 1
+    stamp_s = link.telemetry().echo_mismatch_s
+    assert stamp_s is not None and before_s < stamp_s <= time.monotonic()
 
 
 def test_duplicate_system_id_is_refused():

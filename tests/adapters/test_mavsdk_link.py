@@ -75,7 +75,7 @@ def test_heartbeat_fills_telemetry(pair):
     ap.base_mode, ap.custom_mode = 1, 0
 
 
-def test_attitude_target_echo_mismatch_is_counted_when_commanding(pair):
+def test_attitude_target_echo_mismatch_is_stamped_when_commanding(pair):
     link, ap = pair
     ap.base_mode, ap.custom_mode = 1 | 128, 6 << 16  # armed in OFFBOARD
     deadline = time.monotonic() + 3.0
@@ -95,13 +95,13 @@ def test_attitude_target_echo_mismatch_is_counted_when_commanding(pair):
     echoes(sent_q, 1)
     time.sleep(0.3)
     tel = link.telemetry()
-    assert tel.echo_mismatches == 0
+    assert tel.echo_mismatch_s is None
     assert tel.attitude_target_q_enu_flu == pytest.approx(quat.from_yaw(0.4), abs=1e-5)
     echoes([1.0, 0.0, 0.0, 0.0], 3)  # three in a row: the autopilot flies something else
     deadline = time.monotonic() + 2.0
-    while time.monotonic() < deadline and link.telemetry().echo_mismatches == 0:
+    while time.monotonic() < deadline and link.telemetry().echo_mismatch_s is None:
         time.sleep(0.02)
-    assert link.telemetry().echo_mismatches == 1
+    assert link.telemetry().echo_mismatch_s is not None
     ap.base_mode, ap.custom_mode = 1, 0
 
 

@@ -621,3 +621,101 @@ def test_a_take_off_that_stalls_says_the_height_and_thrust_against_the_models_ho
     assert float(said[1]) > 0.48  # more than the model's hover: the model is off
     assert ap.commands == [("mode", False), ("arm", True), ("disarm", False)]
     assert "disarming → refused: disarmed" in caplog.text
+
+
+class EchoingAutopilot(ScriptedAutopilot):
+    """Sends ATTITUDE_TARGET (at every read) unless `echoing` is off; `mismatch_s` is the stamp
+    the echo check gives a persistently disagreeing echo (None: none yet)."""
+
+    def __init__(self, echoing: bool = True) -> None:
+        super().__init__()
+        self.echoing = echoing
+        self.mismatch_s: float | None = None
+
+    def telemetry(self) -> Telemetry:
+        tel = super().telemetry()
+        return dataclasses.replace(
+            tel, attitude_target_s=tel.heartbeat_s if self.echoing else None,
+            echo_mismatch_s=self.mismatch_s,
+        )
+
+
+class RecordingTeam(Team):
+    """The bus with no teammates; keeps the states the companion publishes too."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.states: list[AgentState] = []
+
+    def publish_state(self, state: AgentState) -> None:  # type: ignore[override]
+        self.states.append(state)
+
+
+def fly_until_active_then(ap: ScriptedAutopilot, team: Team, in_flight: object) -> Companion:
+    """A companion with no teammates that climbs to 0.3 m, runs `in_flight(companion)` once
+    active, then lands on the operator's stop."""
+    cfg = load_config(CONFIG, ("team.teammates=[]", "mission.takeoff_altitude_m=0.3",
+                               "mission.climb_speed_mps=1.0"))
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    stop = threading.Event()
+
+    def fly() -> None:
+        while c.state.supervisor.phase != "takeoff":
+            time.sleep(0.01)
+        ap.position_enu_m = (0.0, 0.0, 0.3)
+        while c.state.supervisor.phase != "active":
+            time.sleep(0.01)
+        in_flight(c)  # type: ignore[operator]
+        stop.set()
+        while c.state.supervisor.phase != "landing":
+            time.sleep(0.01)
+        ap.position_enu_m = (0.0, 0.0, 0.0)
+
+    threading.Thread(target=fly, daemon=True).start()
+    assert c.loop(stop) == EXIT_LANDED
+    return c
+
+
+def test_an_echo_mismatch_is_said_on_the_bus_and_degrades_health_while_it_goes_on():
+    """A second program sent SET_ATTITUDE_TARGET for 1.5 s and pushed the leader 0.86 m off:
+    once only a local line, "(1 times)", and health nominal."""
+    ap = EchoingAutopilot()
+    team = RecordingTeam()
+
+    def second_program(_c: Companion) -> None:  # its echoes mismatch at 10 Hz for 1.5 s
+        end_s = time.monotonic() + 1.5
+        while time.monotonic() < end_s:
+            ap.mismatch_s = time.monotonic()
+            time.sleep(0.1)
+        time.sleep(2.5)  # the hold (2 s) runs out
+
+    fly_until_active_then(ap, team, second_program)
+    echo = [(e.kind, e.code, e.reason) for e in team.statuses if "ATTITUDE_TARGET" in e.reason]
+    assert echo == [
+        ("mode", "active", "the autopilot's ATTITUDE_TARGET differs from every recent setpoint "
+         "sent, echo after echo: another program may be sending it setpoints, or it flies "
+         "something else (check what else talks to it, and its mode); flying on, health "
+         "degraded"),
+        ("mode", "active", "the autopilot's ATTITUDE_TARGET has not differed from the setpoints "
+         "sent for 2 s: the echo warning is over"),
+    ]
+    degraded = [s.stamp_s for s in team.states if s.health == "degraded"]
+    assert degraded and all(s.mode == "active" for s in team.states if s.health == "degraded")
+    # Degraded from the first mismatch to the hold's end, published at the state rate (20 Hz):
+    # the wall-clock stamps span the 1.5 s of mismatches and the 2 s hold.
+    assert 3.0 < degraded[-1] - degraded[0] < 4.0
+    assert team.states[-1].health == "ok"
+
+
+@pytest.mark.parametrize("echoing", [False, True], ids=["stream_off", "streamed"])
+def test_an_echo_that_never_comes_is_said_once_to_leave_the_check_blind(echoing):
+    ap = EchoingAutopilot(echoing=echoing)
+    team = RecordingTeam()
+    fly_until_active_then(ap, team, lambda c: time.sleep(1.5))
+    blind = [e.reason for e in team.statuses if "echo check is blind" in e.reason]
+    assert blind == ([
+        "no ATTITUDE_TARGET from the autopilot for 1 s, armed in the control mode: the setpoint "
+        "echo check is blind (another program's setpoints would go unseen); PX4 sends it at 10 "
+        "Hz on a MAVLink instance in Onboard mode: set MAV_n_MODE of the companion's link to "
+        "Onboard (2)"
+    ] if not echoing else [])

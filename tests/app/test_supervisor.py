@@ -464,6 +464,36 @@ def test_second_autopilot_with_our_system_id_blocks_take_off_and_lands_in_flight
     assert d.phase == Phase.LANDING and dup in g.state.reason
 
 
+ECHO_DIFFERS = (
+    "the autopilot's ATTITUDE_TARGET differs from every recent setpoint sent, echo after echo: "
+    "another program may be sending it setpoints, or it flies something else (check what else "
+    "talks to it, and its mode); flying on, health degraded"
+)
+ECHO_BACK = (
+    "the autopilot's ATTITUDE_TARGET has not differed from the setpoints sent for 2 s: the echo "
+    "warning is over"
+)
+
+
+def test_an_echo_that_goes_on_differing_degrades_health_until_none_has_come_for_the_hold():
+    """A second program sent SET_ATTITUDE_TARGET for 1.5 s: one line, health nominal all along."""
+    f = Flight()
+    fly_to_active(f)
+    start = f.t
+    while f.t < start + 1.5 - 1e-9:  # a mismatching echo every 0.1 s (10 Hz)
+        d = f.run(DT, echo_mismatch_age_s=(f.t - start) % 0.1)
+        assert d.health == "degraded" and d.phase == Phase.ACTIVE  # flying on
+    last_s = f.t - DT
+    while f.t < last_s + P.echo_mismatch_hold_s - 1e-9:
+        d = f.run(DT, echo_mismatch_age_s=f.t - last_s)
+        assert d.health == "degraded"
+    f.run(DT, echo_mismatch_age_s=f.t - last_s)
+    d = f.run(DT, echo_mismatch_age_s=f.t - last_s)
+    assert d.health == "ok" and d.phase == Phase.ACTIVE
+    echo_lines = [e for e in f.events() if "ATTITUDE_TARGET" in e]
+    assert echo_lines == [ECHO_DIFFERS, ECHO_BACK]
+
+
 def test_mocap_rate_outside_band_in_flight_warns_and_recovers_without_landing():
     f = Flight()
     fly_to_active(f)
