@@ -200,7 +200,7 @@ class Px4:
             lambda v: max_t,
             lambda v: f"COM_OF_LOSS_T is {v:g} s; the profile needs 0 < it <= {max_t:g} s so a "
             f"dead companion is noticed; set COM_OF_LOSS_T to {max_t:g} (or checks.set_params = "
-            "(or checks.set_params = true)",
+            "true)",
             profile,
             problems,
             written,
