@@ -719,6 +719,7 @@ class Companion:
                 "fused_estimate_age_s": estimate_age,
                 "own_mocap_age_s": own_age,
                 "height_m": height,
+                "own_mocap_latency_s": own.server_latency_s if own is not None else None,
                 "altitude_m": altitude,
                 "takeoff_altitude_m": st.mission_altitude_m,
                 "thrust": st.thrust,

@@ -268,6 +268,12 @@ class CompanionConfig:
                     f"mocap_rate_band_hz accepts ({frame_s:g} s): a stream in the band would "
                     "read as stale between its frames",
                 )
+        if s.max_mocap_latency_s >= s.own_mocap_stale_s:
+            raise KeyedValueError(
+                "supervisor.max_mocap_latency_s",
+                f"{s.max_mocap_latency_s:g} s must be below own_mocap_stale_s "
+                f"({s.own_mocap_stale_s:g} s): a pose that late is stale",
+            )
         fence = self.commands.geofence
         if not fence.min_enu_m[2] <= self.mission.takeoff_altitude_m <= fence.max_enu_m[2]:
             raise KeyedValueError(

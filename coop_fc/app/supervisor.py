@@ -114,6 +114,9 @@ class SupervisorParams:
     fused_estimate_timeout_s: float = 1.0
     mocap_rate_band_hz: tuple[float, float] = (80.0, 400.0)
     own_mocap_stale_s: float = 0.1
+    # The mocap server's own latency figure for our body (NatNet: mid-exposure → sent) above
+    # this: no take-off (every pose would be flown that late; Motive reports a few ms).
+    max_mocap_latency_s: float = 0.05
     own_mocap_land_after_s: float = 2.0
     # Own mocap stale: the autopilot's velocity (LOCAL_POSITION_NED) older than this, for
     # `autopilot_velocity_confirm_s` on end (not one late tick), leaves nothing to damp on, and
@@ -183,6 +186,8 @@ class Observation:
     own_mocap_age_s: float | None
     # Own height above the take-off point: mocap, else the autopilot's estimate while fresh.
     height_m: float | None
+    # The mocap server's latency figure for the own pose (s; None: not reported).
+    own_mocap_latency_s: float | None = None
     # The take-off's figures, for its timeout's reason: own altitude (ENU z, m, from the source of
     # height_m), the altitude the take-off climbs to (m), the collective thrust (0..1) of the last
     # setpoint sent, the thrust model's command for hover with the load share (0..1).
@@ -803,6 +808,14 @@ def _preflight_problems(obs: Observation, params: SupervisorParams) -> list[str]
     for name, rate in obs.mocap_rates_hz:
         if not lo <= rate <= hi and name not in obs.mocap_missing:
             problems.append(f"mocap body {name} at {rate:.0f} Hz, outside {lo:.0f}-{hi:.0f} Hz")
+    latency = obs.own_mocap_latency_s
+    if latency is not None and latency > params.max_mocap_latency_s:
+        problems.append(
+            f"mocap latency {latency * 1e3:.0f} ms (the server's own figure, mid-exposure → "
+            f"sent), more than max_mocap_latency_s {params.max_mocap_latency_s * 1e3:.0f} ms: "
+            "every pose would be flown that late (Motive reports a few ms; check its latency "
+            "settings and the machine it runs on)"
+        )
     age = obs.fused_estimate_age_s
     if age is None or age > params.fused_estimate_timeout_s:
         problems.append("no fused position estimate from the autopilot (LOCAL_POSITION_NED)")

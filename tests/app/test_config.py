@@ -93,6 +93,8 @@ def test_shipped_config_loads(path):
          "0.001 s must exceed the frame period of the slowest mocap stream mocap_rate_band_hz "
          "accepts (0.0125 s)"),
         ("supervisor.neighbour_stale_s=0.01", "supervisor.neighbour_stale_s", "0.01 s must"),
+        ("supervisor.max_mocap_latency_s=0.1", "supervisor.max_mocap_latency_s",
+         "0.1 s must be below own_mocap_stale_s (0.1 s): a pose that late is stale"),
         ("control.rate_hz=1000", "control",
          "spin_s must be in 0..a quarter of the period at rate_hz = 1000 (0.00025 s)"),
         ('link.url="udpin:not a host:14540"', "link", "host of link url 'udpin:not a host:14540' "

@@ -1035,3 +1035,15 @@ def test_a_ground_pose_check_failing_after_arming_disarms_then_refuses():
     f = armed_waiting_for_the_leader()
     d = f.run(DT, own_tilt_rad=0.5)
     assert d.phase == Phase.DISARMING and "own body tilted 29°" in f.state.reason
+
+
+def test_a_mocap_server_reporting_a_latency_above_the_limit_stops_the_take_off():
+    """USERS.md #3: a pose 150 ms late reads fresh at its arrival; the server says how late."""
+    f = Flight()
+    d = f.run(P.preflight_timeout_s + 0.1, own_mocap_latency_s=0.150)
+    assert d.phase == Phase.REFUSED
+    assert (
+        "mocap latency 150 ms (the server's own figure, mid-exposure → sent), more than "
+        "max_mocap_latency_s 50 ms: every pose would be flown that late"
+    ) in f.state.reason
+    assert Flight().run(1.0, own_mocap_latency_s=0.005).phase == Phase.STREAMING
