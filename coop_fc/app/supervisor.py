@@ -61,6 +61,7 @@ READY_PHASES = frozenset({Phase.WAITING_TEAM, Phase.TAKEOFF, Phase.ACTIVE})
 # Groups tested every tick: a set lookup, where each `Phase.X` costs a class attribute lookup
 # through the enum's metaclass (~0.1-0.2 µs, unspecialised).
 _CLIMBING_OR_ACTIVE = frozenset({Phase.TAKEOFF, Phase.ACTIVE})
+ECHO_HOLD_MIN_S = 0.5  # ATTITUDE_TARGET comes at 10 Hz: five echoes
 _ARMING_STEPS = frozenset({Phase.STREAMING, Phase.ENGAGING, Phase.ARMING, Phase.WAITING_TEAM})
 # Phases a teammate reports once its pre-flight checks have passed, on its way up or flying:
 # what our mode change and arm wait for. `streaming` is among them, and every companion reaches
@@ -150,6 +151,12 @@ class SupervisorParams:
                 raise ValueError(f"{f.name} must be > 0, got {value}")
         if self.own_mocap_land_after_s <= self.own_mocap_stale_s:
             raise ValueError("own_mocap_land_after_s must exceed own_mocap_stale_s")
+        if self.echo_mismatch_hold_s < ECHO_HOLD_MIN_S:
+            raise ValueError(
+                f"echo_mismatch_hold_s must be at least {ECHO_HOLD_MIN_S:g} s (a few echo "
+                f"periods: shorter, health would flip at every echo), got "
+                f"{self.echo_mismatch_hold_s}"
+            )
         if not 0.0 <= self.geofence_margin_m < math.inf:
             raise ValueError(f"geofence_margin_m must be finite and >= 0, got "
                              f"{self.geofence_margin_m}")
@@ -384,7 +391,9 @@ def _track_echo(
         events.append(
             "the autopilot's ATTITUDE_TARGET differs from every recent setpoint sent, echo after "
             "echo: another program may be sending it setpoints, or it flies something else "
-            "(check what else talks to it, and its mode); flying on, health degraded"
+            "(check what else talks to it, and its mode); "
+            + ("flying on, health degraded" if state.phase in AIRBORNE
+               else "no take-off while it lasts")
         )
     elif state.phase not in TERMINAL:
         events.append(
@@ -554,9 +563,20 @@ def _advance(
         )
     if phase in _ARMING_STEPS:
         problems = _preflight_problems(obs, params)
+        if problems and phase == Phase.STREAMING:
+            # Disarmed, nothing engaged, maybe waiting long for the team: a check that fails
+            # now (a late frame, a rate dip) sends us back to preflight's own timeout.
+            why = "; ".join(problems)
+            return _go(state, Phase.PREFLIGHT, now, f"check failed before engaging: {why}: "
+                       "back to the pre-flight checks", events)
         if problems:
             why = "; ".join(problems)
             return _refuse(state, obs, f"check failed before take-off: {why}", events)
+        if state.echo_mismatch and phase != Phase.STREAMING:  # engaged: no take-off beside it
+            return _refuse(
+                state, obs, "the autopilot's ATTITUDE_TARGET differs from every recent setpoint "
+                "sent: another program may be sending it setpoints", events,
+            )
     if phase == Phase.STREAMING:
         if elapsed < params.stream_before_engage_s:
             return state
@@ -571,7 +591,8 @@ def _advance(
             return _refuse(
                 state, obs,
                 f"teammates not past their pre-flight checks within "
-                f"{params.team_ready_timeout_s:g} s: {', '.join(unready)}",
+                f"{params.team_ready_timeout_s:g} s (supervisor.team_ready_timeout_s): "
+                f"{', '.join(unready)}",
                 events,
             )
         if not state.team_wait_said:
@@ -602,14 +623,20 @@ def _advance(
             return _go(state, Phase.ARMING, now, "disarmed while waiting: re-arming", events)
         if not obs.in_control_mode:  # as in `arming`: no take-off in another's mode
             return _refuse(state, obs, "autopilot left the control mode", events)
+        alive = dict(obs.teammates_alive)
+        gone = [f"{n} (last: {p})" for n, p in obs.teammate_phases
+                if p != NO_STATE and not alive.get(n, False)]
+        if gone:  # armed at idle: not for team_timeout_s beside a companion that has gone
+            return _refuse(state, obs, f"teammate {', '.join(sorted(gone))} left the bus: no "
+                           "take-off without it", events)
         unready = _teammates_not_ready(obs, READY_PHASES)
         if not unready:
             return _go(state, Phase.TAKEOFF, now, "every teammate armed: common take-off", events)
         if elapsed > params.team_timeout_s:
             return _refuse(
                 state, obs,
-                f"teammates not ready to take off within {params.team_timeout_s:g} s: "
-                f"{', '.join(unready)}",
+                f"teammates not ready to take off within {params.team_timeout_s:g} s "
+                f"(supervisor.team_timeout_s): {', '.join(unready)}",
                 events,
             )
         return state
@@ -812,7 +839,8 @@ def _preflight_problems(obs: Observation, params: SupervisorParams) -> list[str]
     if latency is not None and latency > params.max_mocap_latency_s:
         problems.append(
             f"mocap latency {latency * 1e3:.0f} ms (the server's own figure, mid-exposure → "
-            f"sent), more than max_mocap_latency_s {params.max_mocap_latency_s * 1e3:.0f} ms: "
+            f"sent), more than supervisor.max_mocap_latency_s "
+            f"{params.max_mocap_latency_s * 1e3:.0f} ms: "
             "every pose would be flown that late (Motive reports a few ms; check its latency "
             "settings and the machine it runs on)"
         )
@@ -871,7 +899,8 @@ def _teammates_not_ready(obs: Observation, phases: frozenset[Phase]) -> list[str
     unready = []
     for name, phase in sorted(obs.teammate_phases):
         if not alive.get(name, False):
-            unready.append(f"{name} (not on the bus)")
+            unready.append(f"{name} (not on the bus)" if phase == NO_STATE
+                           else f"{name} (gone from the bus, last: {phase})")
         elif phase not in phases:
             unready.append(f"{name} (no state yet)" if phase == NO_STATE
                            else f"{name} (in {phase})")

@@ -187,7 +187,10 @@ def test_take_off_waits_for_every_teammate():
     f = armed_waiting_for_the_leader()
     f.run(P.team_timeout_s)
     assert f.state.phase == Phase.DISARMING
-    assert f.state.reason == "teammates not ready to take off within 8 s: leader (in arming)"
+    assert f.state.reason == (
+        "teammates not ready to take off within 8 s (supervisor.team_timeout_s): leader (in "
+        "arming)"
+    )
     f.world.update(armed=False)
     assert f.run(0.05).phase == Phase.REFUSED  # never took off: a refusal (exit code 3)
 
@@ -197,11 +200,13 @@ def test_take_off_waits_for_every_teammate():
     [
         ({"teammates_alive": (("leader", False),), "teammate_phases": (("leader", "unknown"),)},
          "leader (not on the bus)"),
+        ({"teammates_alive": (("leader", False),), "teammate_phases": (("leader", "streaming"),)},
+         "leader (gone from the bus, last: streaming)"),
         ({"teammate_phases": (("leader", "unknown"),)}, "leader (no state yet)"),
         ({"teammate_phases": (("leader", "preflight"),)}, "leader (in preflight)"),
         ({"teammate_digests": (("leader", None),)}, "leader (no team-settings digest yet)"),
     ],
-    ids=["connecting", "no_state", "in_preflight", "no_digest"],
+    ids=["connecting", "gone", "no_state", "in_preflight", "no_digest"],
 )
 def test_no_mode_change_nor_arm_until_every_teammate_has_passed_its_checks(teammate, said):
     # The follower once armed and sat armed 5 s while the leader's companion was connecting.
@@ -217,7 +222,10 @@ def test_no_mode_change_nor_arm_until_every_teammate_has_passed_its_checks(teamm
     ]
     d = f.run(0.2)
     assert d.phase == Phase.REFUSED and f.commands() == []
-    assert f.state.reason == f"teammates not past their pre-flight checks within 30 s: {said}"
+    assert f.state.reason == (
+        f"teammates not past their pre-flight checks within 30 s "
+        f"(supervisor.team_ready_timeout_s): {said}"
+    )
 
 
 def test_a_teammate_passing_its_checks_within_the_wait_lets_the_mode_change_go_out():
@@ -837,8 +845,8 @@ def test_a_teammate_without_a_settings_digest_is_not_ready_not_different():
     assert f.run(P.team_timeout_s - 1.0).phase == Phase.WAITING_TEAM
     f.run(1.0)
     assert f.state.phase == Phase.DISARMING
-    assert f.state.reason == ("teammates not ready to take off within 8 s: leader (no "
-                              "team-settings digest yet)")
+    assert f.state.reason == ("teammates not ready to take off within 8 s "
+                              "(supervisor.team_timeout_s): leader (no team-settings digest yet)")
 
 
 def test_a_settings_digest_that_differs_in_flight_changes_nothing():
@@ -1044,6 +1052,47 @@ def test_a_mocap_server_reporting_a_latency_above_the_limit_stops_the_take_off()
     assert d.phase == Phase.REFUSED
     assert (
         "mocap latency 150 ms (the server's own figure, mid-exposure → sent), more than "
-        "max_mocap_latency_s 50 ms: every pose would be flown that late"
+        "supervisor.max_mocap_latency_s 50 ms: every pose would be flown that late"
     ) in f.state.reason
     assert Flight().run(1.0, own_mocap_latency_s=0.005).phase == Phase.STREAMING
+
+
+def test_a_check_failing_while_streaming_goes_back_to_the_pre_flight_checks_not_to_a_refusal():
+    """Disarmed and not engaged, maybe waiting long for the team: a late frame or a rate dip
+    is waited out by preflight's own timeout (it once refused the vehicle, and the team)."""
+    f = Flight()
+    f.world.update(teammate_phases=(("leader", "preflight"),))
+    assert f.run(3.0).phase == Phase.STREAMING
+    d = f.run(DT, fused_estimate_age_s=None)
+    assert d.phase == Phase.PREFLIGHT and f.commands() == []
+    assert d.events == (
+        "streaming → preflight: check failed before engaging: no fused position estimate from "
+        "the autopilot (LOCAL_POSITION_NED): back to the pre-flight checks",
+    )
+    assert f.run(0.2).phase == Phase.STREAMING
+
+
+def test_an_echo_mismatch_once_engaged_stops_the_take_off():
+    """On the ground a refusal costs nothing: no common take-off beside another program's
+    setpoints (in flight it is a warning)."""
+    f = armed_waiting_for_the_leader()
+    d = f.run(DT, echo_mismatch_age_s=0.0)
+    assert f.state.phase == Phase.DISARMING
+    assert f.state.reason == (
+        "the autopilot's ATTITUDE_TARGET differs from every recent setpoint sent: another "
+        "program may be sending it setpoints"
+    )
+    assert any(e.endswith("no take-off while it lasts") for e in d.events)
+
+
+def test_a_teammate_gone_from_the_bus_while_we_wait_armed_is_refused_at_once():
+    f = armed_waiting_for_the_leader()
+    f.world.update(teammates_alive=(("leader", False),))
+    f.run(DT)
+    assert f.state.phase == Phase.DISARMING
+    assert f.state.reason == "teammate leader (last: arming) left the bus: no take-off without it"
+
+
+def test_an_echo_hold_shorter_than_a_few_echoes_is_refused():
+    with pytest.raises(ValueError, match=r"echo_mismatch_hold_s must be at least 0\.5 s"):
+        SupervisorParams(echo_mismatch_hold_s=0.1).validate()

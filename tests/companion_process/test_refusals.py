@@ -162,6 +162,6 @@ def test_a_follower_whose_leader_never_joins_streams_disarmed_then_refuses_namin
     )
     assert ("waiting for every teammate to pass its pre-flight checks before engaging (at most "
             "3 s): leader (not on the bus)") in out
-    assert ("streaming → refused: teammates not past their pre-flight checks within 3 s: leader "
-            "(not on the bus)") in out
+    assert ("streaming → refused: teammates not past their pre-flight checks within 3 s "
+            "(supervisor.team_ready_timeout_s): leader (not on the bus)") in out
     assert "→ engaging" not in out and "→ arming" not in out  # no mode change, no arm asked
