@@ -101,6 +101,9 @@ class Telemetry:
     timesync_offset_ns: int | None = None
     timesync_rtt_ns: int | None = None
     timesync_converged: bool = False
+    # What a backend's own setpoint watchdog last did (MAVSDK's, `MavsdkLink`), for the loop to
+    # log and publish; "" if nothing.
+    setpoint_watchdog: str = ""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,6 +138,10 @@ class AutopilotLink(Protocol):
         """Read the autopilot's messages on the link's own thread again (the default)."""
 
     def send_attitude_target(self, q_enu_flu: Quat, thrust: float, time_boot_ms: int) -> None: ...
+
+    def end_setpoints(self) -> None:
+        """No more setpoints, on purpose (a hand-back, a lost link, the end): a backend that
+        re-sends the last one on its own (MAVSDK) stops taking their absence for a stall."""
 
     def send_mocap(
         self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3 | None, time_usec: int

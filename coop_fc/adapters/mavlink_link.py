@@ -295,6 +295,9 @@ class MavlinkLink:
 
     # -- sending -----------------------------------------------------------------------------
 
+    def end_setpoints(self) -> None:
+        """Nothing to do: the stream is the companion's own sends, and it has stopped."""
+
     def send_attitude_target(self, q_enu_flu: Quat, thrust: float, time_boot_ms: int) -> None:
         """SET_ATTITUDE_TARGET: q NED←FRD (w, x, y, z), collective thrust 0..1, type_mask 7."""
         w, x, y, z = q_enu_flu

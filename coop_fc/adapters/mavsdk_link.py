@@ -122,6 +122,7 @@ class MavsdkLink:
         self._param_is_int: dict[str, bool] = {}  # name → its type, as `read_param` found it
         self._setpoint_stall_s = setpoint_stall_s
         self._last_setpoint_s: float | None = None  # None: no stream, or its stall handled
+        self._setpoint_lock = threading.Lock()  # the watchdog's check-and-act against a send
         self._closing = threading.Event()
         self._watchdog: threading.Thread | None = None
 
@@ -204,10 +205,15 @@ class MavsdkLink:
         q_ned_frd = frames.q_enu_flu_to_ned_frd(q_enu_flu)
         roll, pitch, yaw = quat.to_euler_zyx(q_ned_frd)
         self._echo.sent(q_ned_frd, thrust)
-        self._last_setpoint_s = time.monotonic()
+        with self._setpoint_lock:
+            self._last_setpoint_s = time.monotonic()
         self._plugin("offboard").set_attitude(
             Attitude(math.degrees(roll), math.degrees(pitch), math.degrees(yaw), thrust)
         )
+
+    def end_setpoints(self) -> None:
+        with self._setpoint_lock:
+            self._last_setpoint_s = None
 
     def send_mocap(
         self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3 | None, time_usec: int
@@ -269,30 +275,35 @@ class MavsdkLink:
         stream. Outside OFFBOARD it does nothing: MAVSDK's own watchdog ends the stream there,
         and a pilot's mode is theirs."""
         while not self._closing.wait(_WATCH_PERIOD_S):
-            last = self._last_setpoint_s
-            if last is None or time.monotonic() - last <= self._setpoint_stall_s:
-                continue
             tel = self._telemetry
-            if tel.custom_mode != self.commanding_mode:
-                continue
-            self._last_setpoint_s = None  # the next setpoint re-arms the watchdog
+            with self._setpoint_lock:
+                last = self._last_setpoint_s
+                if (last is None or time.monotonic() - last <= self._setpoint_stall_s
+                        or tel.custom_mode != self.commanding_mode):
+                    continue
+                self._last_setpoint_s = None  # the next setpoint re-arms the watchdog
+            stalled = (f"no setpoint from the control loop for {self._setpoint_stall_s:.1f} s "
+                       "in OFFBOARD while MAVSDK re-sends the last one")
             try:
                 if tel.armed:
-                    log.error("no setpoint from the control loop for %.1f s in OFFBOARD while "
-                              "MAVSDK re-sends the last one: landing the vehicle",
-                              self._setpoint_stall_s)
+                    self._watchdog_said(f"{stalled}: landing the vehicle")
                     try:
                         self._land()
                     except ActionError as e:
-                        log.error("land refused (%s): MAVSDK's stream is ended, for PX4's "
-                                  "offboard-loss fail-safe to act", e)
+                        self._watchdog_said(f"land refused ({e}): MAVSDK's stream is ended, "
+                                            "for PX4's offboard-loss fail-safe to act")
                 else:
-                    log.error("no setpoint from the control loop for %.1f s in OFFBOARD: "
-                              "ending MAVSDK's re-sending of the last one",
-                              self._setpoint_stall_s)
+                    self._watchdog_said(f"{stalled}: ending that re-sending")
                     self._plugin("offboard").stop()
             except (ActionError, OffboardError, LinkError) as e:
-                log.error("the setpoint watchdog's command failed: %s", e)
+                self._watchdog_said(f"the setpoint watchdog's command failed: {e}")
+
+    def _watchdog_said(self, text: str) -> None:
+        """On the terminal at once (the loop may be the one stalled), and in the telemetry for
+        the loop to log and publish when it ticks."""
+        log.error("%s", text)
+        with self._lock:
+            self._telemetry = dataclasses.replace(self._telemetry, setpoint_watchdog=text)
 
     def read_param(self, name: str) -> float:
         """The parameter's value; its type (float or integer, which MAVSDK's reads ask for) is

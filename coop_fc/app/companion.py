@@ -187,6 +187,8 @@ class _Loop:
     # Armed in the control mode, commanding: since when (None otherwise), for the echo watch.
     commanding_since_s: float | None = None
     echo_blind_said: bool = False
+    sending: bool = False  # setpoints are going out (the last one did)
+    watchdog_said: str = ""  # the link's setpoint watchdog's latest line, once logged
     timesync_converged: bool = False
     # The last tick's inputs to the pure core, for `Companion._warm_up`.
     last_observation: Observation | None = None
@@ -474,6 +476,9 @@ class Companion:
         if tel.timesync_converged != st.timesync_converged:
             st.timesync_converged = tel.timesync_converged
             self._timesync_event(tel)
+        if tel.setpoint_watchdog != st.watchdog_said:  # said on its own thread at once; logged here
+            st.watchdog_said = tel.setpoint_watchdog
+            self.event(f"link: {tel.setpoint_watchdog}", publish=True)
         self._update_velocity(own)
         bodies, neighbour_ages = self._neighbours(now)
         # The team's messages come at `team.state_rate_hz` and commands seldom. On the ground
@@ -517,6 +522,10 @@ class Companion:
                 )
                 sent = True
                 st.thrust = guarded[1]
+                st.sending = True
+        elif st.sending and decision.control == "none":  # on purpose: no stall to watch for
+            st.sending = False
+            self.link.end_setpoints()
         if flying:
             self._poll_team(now, own)
         if decision.phase not in _NOT_FED:  # a refused vehicle gets nothing from us

@@ -258,6 +258,22 @@ def test_a_stalled_loop_in_offboard_armed_is_landed_not_left_on_mavsdks_re_sent_
     assert _lands_and_mode_changes(ap) == [21]
     assert "no setpoint from the control loop for 0.3 s in OFFBOARD" in caplog.text
     assert "landing the vehicle" in caplog.text
+    # for the loop to log and publish when it ticks again
+    assert link.telemetry().setpoint_watchdog == (
+        "no setpoint from the control loop for 0.3 s in OFFBOARD while MAVSDK re-sends the last "
+        "one: landing the vehicle"
+    )
+
+
+def test_setpoints_ended_on_purpose_are_no_stall(watched):
+    """A hand-back or a lost link stops our setpoints on purpose: no landing for that."""
+    link, ap = watched
+    _in_mode(link, ap, custom_mode=OFFBOARD, armed=True)
+    link.send_attitude_target(quat.IDENTITY, 0.5, 0)
+    link.end_setpoints()
+    time.sleep(STALL_S + 0.5)
+    assert _lands_and_mode_changes(ap) == []
+    assert link.telemetry().setpoint_watchdog == ""
 
 
 def test_a_stalled_loop_in_offboard_disarmed_ends_the_stream(watched):

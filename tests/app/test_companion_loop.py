@@ -51,6 +51,7 @@ class ScriptedAutopilot:
         self.commands: list[tuple[str, bool]] = []
         self.setpoints: list[tuple[float, float]] = []  # (height m, thrust)
         self.mocap_sent: list[object] = []  # the mocap samples forwarded
+        self.setpoints_ended = 0  # `end_setpoints` calls
         self._on_arm_request = on_arm_request
 
     def telemetry(self) -> Telemetry:
@@ -78,6 +79,9 @@ class ScriptedAutopilot:
             self.mode = PX4_OFFBOARD
             self.commands.append(("mode", self.armed))
         return CommandResult(command, 0, 1)
+
+    def end_setpoints(self) -> None:
+        self.setpoints_ended += 1
 
     def send_attitude_target(self, q_enu_flu: quat.Quat, thrust: float, boot_ms: int) -> None:
         self.setpoints.append((self.position_enu_m[2], thrust))
@@ -548,6 +552,7 @@ def test_a_pilot_taking_the_vehicle_in_flight_is_handed_back_and_fed_mocap_until
     assert c.state.supervisor.reason.startswith("the autopilot left the companion control mode")
     assert seen["mocap_later"] >= seen["mocap"] + 10
     assert len(ap.setpoints) <= seen["setpoints"] + 1
+    assert ap.setpoints_ended == 1  # the link told: no stall to watch for (MAVSDK's watchdog)
     assert ("disarm", False) not in ap.commands
     assert "the autopilot disarmed: mocap forwarding ends" in caplog.text
 
@@ -719,3 +724,19 @@ def test_an_echo_that_never_comes_is_said_once_to_leave_the_check_blind(echoing)
         "Hz on a MAVLink instance in Onboard mode: set MAV_n_MODE of the companion's link to "
         "Onboard (2)"
     ] if not echoing else [])
+
+
+def test_a_line_of_the_links_setpoint_watchdog_is_logged_and_published(caplog):
+    """MAVSDK's watchdog acts on its own thread (the loop may be the one stalled); the loop
+    logs its line in the flight log and on the bus when it ticks."""
+    ap = ScriptedAutopilot()
+    c = companion(ap)
+    live = ap.telemetry
+    ap.telemetry = lambda: dataclasses.replace(  # type: ignore[method-assign]
+        live(), setpoint_watchdog="no setpoint from the control loop for 1.0 s in OFFBOARD …")
+    with caplog.at_level("INFO"):
+        c.tick(time.monotonic())
+        c.tick(time.monotonic())
+    said = [r.getMessage() for r in caplog.records if "setpoint watchdog" in r.getMessage()
+            or "no setpoint from the control loop" in r.getMessage()]
+    assert said == ["[leader] link: no setpoint from the control loop for 1.0 s in OFFBOARD …"]
