@@ -333,8 +333,8 @@ class ArduCopter:
     echo_stream_fix = (
         "ArduCopter sends it only when asked, and the companion asked at connect "
         "(SET_MESSAGE_INTERVAL, 10 Hz, accepted): something has reset the interval since (a "
-        "ground station's stream request, a reboot); on the ground, restart the companion to ask "
-        "again"
+        "ground station's stream request, a reboot); after landing, restart the companion to "
+        "ask again"
     )
     THRUST_AS_THRUST_BIT = 8
 

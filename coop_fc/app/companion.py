@@ -99,6 +99,7 @@ REPORT_EVERY = 100  # a fault that repeats (an unreadable datagram) is said this
 # Armed in the control mode with no ATTITUDE_TARGET for this long, the echo check is blind (PX4
 # and ArduCopter, as asked, send it at 10 Hz).
 ECHO_BLIND_S = 1.0
+ECHO_WATCH_PERIOD_S = 0.1  # how often the loop looks for that silence (a tenth of it)
 # The flight log's writer thread stays off the interpreter from this long before each periodic
 # deadline (the loop wakes `control.spin_s` before it) to this long after (the tick's ~0.1 ms),
 # each at most a quarter of the period: the writer keeps at least half of every period.
@@ -187,6 +188,7 @@ class _Loop:
     # Armed in the control mode, commanding: since when (None otherwise), for the echo watch.
     commanding_since_s: float | None = None
     echo_blind_said: bool = False
+    echo_watch_due_s: float = -math.inf  # the next look at the echo stream
     sending: bool = False  # setpoints are going out (the last one did)
     watchdog_said: str = ""  # the link's setpoint watchdog's latest line, once logged
     timesync_converged: bool = False
@@ -495,7 +497,8 @@ class Companion:
             self.event(text, phase=decision.phase, publish=True, failsafe=st.supervisor.failsafe)
         if decision.command is not None and self.worker is not None:
             self.worker.submit(decision.command)
-        if not st.echo_blind_said:
+        if not st.echo_blind_said and now >= st.echo_watch_due_s:
+            st.echo_watch_due_s = now + ECHO_WATCH_PERIOD_S
             self._watch_echo_stream(now, obs, decision, tel)
         self._watch_load(now, decision.phase)
         velocity, source = self._damping_velocity(decision, tel.velocity_enu_mps)
@@ -728,7 +731,10 @@ class Companion:
                 "fused_estimate_age_s": estimate_age,
                 "own_mocap_age_s": own_age,
                 "height_m": height,
-                "own_mocap_latency_s": own.server_latency_s if own is not None else None,
+                # Checked before take-off only: not read on the flying ticks.
+                "own_mocap_latency_s": (
+                    None if airborne or own is None else own.server_latency_s
+                ),
                 "altitude_m": altitude,
                 "takeoff_altitude_m": st.mission_altitude_m,
                 "thrust": st.thrust,

@@ -272,7 +272,14 @@ class CompanionConfig:
             raise KeyedValueError(
                 "supervisor.max_mocap_latency_s",
                 f"{s.max_mocap_latency_s:g} s must be below own_mocap_stale_s "
-                f"({s.own_mocap_stale_s:g} s): a pose that late is stale",
+                f"({s.own_mocap_stale_s:g} s): a pose taken that long before it arrives is "
+                "already older than own_mocap_stale_s allows",
+            )
+        if s.team_ready_timeout_s <= s.stream_before_engage_s:
+            raise KeyedValueError(
+                "supervisor.team_ready_timeout_s",
+                f"{s.team_ready_timeout_s:g} s must exceed stream_before_engage_s "
+                f"({s.stream_before_engage_s:g} s), when the wait for the team begins",
             )
         fence = self.commands.geofence
         if not fence.min_enu_m[2] <= self.mission.takeoff_altitude_m <= fence.max_enu_m[2]:

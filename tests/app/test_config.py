@@ -94,7 +94,10 @@ def test_shipped_config_loads(path):
          "accepts (0.0125 s)"),
         ("supervisor.neighbour_stale_s=0.01", "supervisor.neighbour_stale_s", "0.01 s must"),
         ("supervisor.max_mocap_latency_s=0.1", "supervisor.max_mocap_latency_s",
-         "0.1 s must be below own_mocap_stale_s (0.1 s): a pose that late is stale"),
+         "0.1 s must be below own_mocap_stale_s (0.1 s): a pose taken that long before it "
+         "arrives is already older than own_mocap_stale_s allows"),
+        ("supervisor.team_ready_timeout_s=1", "supervisor.team_ready_timeout_s",
+         "1 s must exceed stream_before_engage_s (1.2 s), when the wait for the team begins"),
         ("control.rate_hz=1000", "control",
          "spin_s must be in 0..a quarter of the period at rate_hz = 1000 (0.00025 s)"),
         ('link.url="udpin:not a host:14540"', "link", "host of link url 'udpin:not a host:14540' "

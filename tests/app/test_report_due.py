@@ -1,4 +1,4 @@
-"""The rule for saying a repeating fault again (echo mismatches, unreadable mocap datagrams)."""
+"""The rule for saying a repeating fault again (unreadable mocap datagrams)."""
 
 from coop_fc.app.companion import REPORT_EVERY, report_due
 

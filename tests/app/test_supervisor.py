@@ -484,7 +484,8 @@ ECHO_BACK = (
 
 
 def test_an_echo_that_goes_on_differing_degrades_health_until_none_has_come_for_the_hold():
-    """A second program sent SET_ATTITUDE_TARGET for 1.5 s: one line, health nominal all along."""
+    """A second program sent SET_ATTITUDE_TARGET for 1.5 s: health degraded from the first
+    mismatch until the hold has passed after the last, one line each way, flying on."""
     f = Flight()
     fly_to_active(f)
     start = f.t
