@@ -1,10 +1,11 @@
 """The autopilot's ATTITUDE_TARGET echo against the setpoints sent: one check for both backends.
 
 While the vehicle is armed in the commanding mode, an echo that matches none of the last
-`HISTORY` setpoints (within `TOLERANCE_RAD` and `THRUST_TOLERANCE`) is a disagreement; from the
-`PERSISTENT`-th of them in a row on, each is a mismatch, stamped in `Telemetry.echo_mismatch_s`
-(one echo across a mode change is normal, and so are two). What a mismatch means to the flight
-is the supervisor's to decide: it reads the stamp's age.
+`HISTORY` setpoints (within `TOLERANCE_RAD` and `THRUST_TOLERANCE`) is a disagreement; one that
+makes `PERSISTENT` of the last `WINDOW` echoes disagreements is a mismatch, stamped in
+`Telemetry.echo_mismatch_s` (one or two echoes across a mode change are normal; a second sender
+slower than us shows in some echoes only, not always in a row). What a mismatch means to the
+flight is the supervisor's to decide: it reads the stamp's age.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ TOLERANCE_RAD = 0.02
 THRUST_TOLERANCE = 0.01
 HISTORY = 64
 PERSISTENT = 3
+WINDOW = 5
 
 
 class EchoCheck:
@@ -29,7 +31,8 @@ class EchoCheck:
 
     def __init__(self) -> None:
         self._sent: collections.deque[tuple[Quat, float]] = collections.deque(maxlen=HISTORY)
-        self._bad_run = 0
+        # the last WINDOW echoes compared: True where one disagreed
+        self._recent: collections.deque[bool] = collections.deque(maxlen=WINDOW)
 
     def sent(self, q_ned_frd: Quat, thrust: float) -> None:
         """A setpoint as it goes on the wire (q NED←FRD, thrust 0..1)."""
@@ -45,14 +48,13 @@ class EchoCheck:
         valid = quat.is_finite(q_ned_frd) and quat.norm(q_ned_frd) > 0.5
         commanding = tel.armed and tel.custom_mode == commanding_mode and self._sent
         # A snapshot, taken only when compared: the sending thread appends meanwhile.
-        if commanding and valid and not any(
-            _close(q_ned_frd, thrust, q, t) for q, t in tuple(self._sent)
-        ):
-            self._bad_run += 1
-            if self._bad_run >= PERSISTENT:
+        if not commanding:
+            self._recent.clear()  # a new start when commanding begins again
+        elif valid:
+            disagrees = not any(_close(q_ned_frd, thrust, q, t) for q, t in tuple(self._sent))
+            self._recent.append(disagrees)
+            if disagrees and sum(self._recent) >= PERSISTENT:
                 mismatch_s = now_s
-        else:
-            self._bad_run = 0
         q_enu_flu = frames.q_ned_frd_to_enu_flu(quat.normalize(q_ned_frd)) if valid else None
         return dataclasses.replace(
             tel,

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from coop_fc.adapters.attitude_echo import PERSISTENT, EchoCheck
+from coop_fc.adapters.attitude_echo import PERSISTENT, WINDOW, EchoCheck
 from coop_fc.adapters.link import Telemetry
 from coop_fc.core import quat
 
@@ -32,7 +32,7 @@ def test_only_persistent_disagreement_while_commanding_is_a_mismatch(armed, mode
     tel = Telemetry(armed=armed, custom_mode=mode)
     tel = fold_all(check, tel, [OTHER] * (PERSISTENT - 1) + [SENT])
     assert tel.echo_mismatch_s is None
-    # A run of disagreeing echoes: each from the PERSISTENT-th on stamps the mismatch.
+    # A run of disagreeing echoes: each that makes PERSISTENT of the last WINDOW stamps it.
     tel = fold_all(check, tel, [OTHER] * (2 * PERSISTENT - 1), start_s=2.0)
     assert tel.echo_mismatch_s == (pytest.approx(2.0 + 0.1 * (2 * PERSISTENT - 2)) if stamped
                                    else None)
@@ -56,4 +56,23 @@ def test_the_antipodal_quaternion_matches_and_a_nonsense_one_is_no_echo():
 
 def test_nothing_sent_yet_is_no_mismatch():
     tel = fold_all(EchoCheck(), Telemetry(armed=True, custom_mode=OFFBOARD), [OTHER] * PERSISTENT)
+    assert tel.echo_mismatch_s is None
+
+
+def test_a_second_sender_slower_than_ours_shows_in_some_echoes_and_is_a_mismatch():
+    """Every other echo is the other program's setpoint: never three in a row, but three of
+    the last five (a 50 Hz sender beside our 100 Hz once went unseen)."""
+    check = EchoCheck()
+    check.sent(SENT, 0.5)
+    tel = Telemetry(armed=True, custom_mode=OFFBOARD)
+    tel = fold_all(check, tel, [OTHER, SENT, OTHER, SENT])
+    assert tel.echo_mismatch_s is None
+    tel = fold_all(check, tel, [OTHER], start_s=2.0)
+    assert (PERSISTENT, WINDOW) == (3, 5) and tel.echo_mismatch_s == pytest.approx(2.0)
+
+
+def test_two_echoes_across_a_mode_change_then_agreement_is_no_mismatch():
+    check = EchoCheck()
+    check.sent(SENT, 0.5)
+    tel = fold_all(check, Telemetry(armed=True, custom_mode=OFFBOARD), [OTHER, OTHER] + [SENT] * 10)
     assert tel.echo_mismatch_s is None
