@@ -77,7 +77,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--out",
         type=Path,
         metavar="DIR",
-        help="folder for the comparison (default: next to the log)",
+        help="folder for the comparison (default: LOG with suffix .replay, next to the log)",
     )
     replay.set_defaults(func=_replay)
 
