@@ -130,6 +130,8 @@ class SupervisorParams:
     # has stayed within the threshold this long (an age jittering about it: one drop, one
     # restore).
     fresh_again_after_s: float = 0.5
+    # Before take-off, a pre-flight check failing this long in a row refuses (shorter: held).
+    check_grace_s: float = 0.5
     # Health stays degraded this long after the latest ATTITUDE_TARGET that persistently
     # differed from the setpoints sent (PX4 and ArduCopter echo at 10 Hz: a disagreement that
     # goes on keeps it degraded).
@@ -255,6 +257,7 @@ class SupervisorState:
     hand_back_land: Literal["", "due", "rejected"] = ""
     # Streaming: the wait for the teammates' pre-flight checks has been said.
     team_wait_said: bool = False
+    check_failing_since_s: float | None = None  # before take-off: a check failing since then
 
 
 @dataclasses.dataclass(frozen=True)
@@ -562,16 +565,22 @@ def _advance(
             events,
         )
     if phase in _ARMING_STEPS:
-        problems = _preflight_problems(obs, params)
-        if problems and phase == Phase.STREAMING:
-            # Disarmed, nothing engaged, maybe waiting long for the team: a check that fails
-            # now (a late frame, a rate dip) sends us back to preflight's own timeout.
+        # A check failing before take-off holds us where we are; failing `check_grace_s` in a
+        # row, it refuses: a late frame or a one-off rate dip does not refuse the team.
+        if problems := _preflight_problems(obs, params):
+            since = state.check_failing_since_s
+            if obs.link_problem:  # another autopilot with our id: no grace
+                return _refuse(state, obs, f"check failed before take-off: {'; '.join(problems)}",
+                               events)
+            if since is None:
+                return dataclasses.replace(state, check_failing_since_s=now)
+            if now - since < params.check_grace_s:
+                return state
             why = "; ".join(problems)
-            return _go(state, Phase.PREFLIGHT, now, f"check failed before engaging: {why}: "
-                       "back to the pre-flight checks", events)
-        if problems:
-            why = "; ".join(problems)
-            return _refuse(state, obs, f"check failed before take-off: {why}", events)
+            return _refuse(state, obs, f"check failed before take-off (for {now - since:.1f} s): "
+                           f"{why}", events)
+        if state.check_failing_since_s is not None:
+            state = dataclasses.replace(state, check_failing_since_s=None)
         if state.echo_mismatch and phase != Phase.STREAMING:  # engaged: no take-off beside it
             return _refuse(
                 state, obs, "the autopilot's ATTITUDE_TARGET differs from every recent setpoint "

@@ -794,7 +794,7 @@ def test_a_rejected_arm_does_not_hold_up_the_stop():
 
 def test_a_check_failing_after_arming_disarms_then_refuses():
     f = armed_waiting_for_the_leader()
-    d = f.run(0.05, fused_estimate_age_s=None)
+    d = f.run(P.check_grace_s + 0.05, fused_estimate_age_s=None)
     assert d.phase == Phase.DISARMING and "LOCAL_POSITION_NED" in f.state.reason
     assert f.commands()[-1] == "disarm"
     f.world.update(armed=False)
@@ -985,10 +985,10 @@ def test_leaving_the_geofence_by_more_than_the_margin_in_flight_lands():
 def test_a_vehicle_standing_outside_the_geofence_does_not_take_off():
     """On the ground too: it would take off and land at once (through disarming once armed)."""
     f = armed_waiting_for_the_leader()
-    d = f.run(DT, geofence=FENCE, own_position_enu_m=(0.0, 3.6, 0.08))  # past the +y side
-    assert d.phase == Phase.DISARMING
+    d = f.run(P.check_grace_s + 0.05, geofence=FENCE, own_position_enu_m=(0.0, 3.6, 0.08))
+    assert d.phase == Phase.DISARMING  # past the +y side
     assert f.state.reason == (
-        "check failed before take-off: own position (0.00, 3.60, 0.08) m outside the geofence "
+        "check failed before take-off (for 0.5 s): own position (0.00, 3.60, 0.08) m outside the geofence "
         "(-3.00, -3.00, 0.00)..(3.00, 3.00, 2.50) m by more than 0.5 m: no take-off from there")
 
 
@@ -1042,7 +1042,7 @@ def test_a_level_body_on_the_floor_takes_off():
 
 def test_a_ground_pose_check_failing_after_arming_disarms_then_refuses():
     f = armed_waiting_for_the_leader()
-    d = f.run(DT, own_tilt_rad=0.5)
+    d = f.run(P.check_grace_s + 0.05, own_tilt_rad=0.5)
     assert d.phase == Phase.DISARMING and "own body tilted 29°" in f.state.reason
 
 
@@ -1058,19 +1058,26 @@ def test_a_mocap_server_reporting_a_latency_above_the_limit_stops_the_take_off()
     assert Flight().run(1.0, own_mocap_latency_s=0.005).phase == Phase.STREAMING
 
 
-def test_a_check_failing_while_streaming_goes_back_to_the_pre_flight_checks_not_to_a_refusal():
-    """Disarmed and not engaged, maybe waiting long for the team: a late frame or a rate dip
-    is waited out by preflight's own timeout (it once refused the vehicle, and the team)."""
+def test_a_check_failing_before_take_off_holds_and_refuses_only_if_it_lasts():
+    """Maybe waiting long for the team: a late frame or a one-off rate dip holds us where we
+    are (it once refused the vehicle, and with it the team); one that lasts refuses."""
     f = Flight()
     f.world.update(teammate_phases=(("leader", "preflight"),))
     assert f.run(3.0).phase == Phase.STREAMING
-    d = f.run(DT, fused_estimate_age_s=None)
-    assert d.phase == Phase.PREFLIGHT and f.commands() == []
-    assert d.events == (
-        "streaming → preflight: check failed before engaging: no fused position estimate from "
-        "the autopilot (LOCAL_POSITION_NED): back to the pre-flight checks",
+    f.run(P.check_grace_s - 0.05, fused_estimate_age_s=None)  # a stall of the estimate
+    f.world.update(teammate_phases=(("leader", "streaming"),))
+    d = f.run(DT, fused_estimate_age_s=None)  # still failing: held, not engaged
+    assert d.phase == Phase.STREAMING and f.commands() == []
+    assert f.run(DT).phase == Phase.ENGAGING  # back: on we go
+    f = Flight()
+    f.world.update(teammate_phases=(("leader", "preflight"),))
+    assert f.run(3.0).phase == Phase.STREAMING
+    f.run(P.check_grace_s + 0.05, fused_estimate_age_s=None)
+    assert f.state.phase == Phase.REFUSED and f.commands() == []
+    assert f.state.reason == (
+        "check failed before take-off (for 0.5 s): no fused position estimate from the "
+        "autopilot (LOCAL_POSITION_NED)"
     )
-    assert f.run(0.2).phase == Phase.STREAMING
 
 
 def test_an_echo_mismatch_once_engaged_stops_the_take_off():
