@@ -988,8 +988,9 @@ def test_a_vehicle_standing_outside_the_geofence_does_not_take_off():
     d = f.run(P.check_grace_s + 0.05, geofence=FENCE, own_position_enu_m=(0.0, 3.6, 0.08))
     assert d.phase == Phase.DISARMING  # past the +y side
     assert f.state.reason == (
-        "check failed before take-off (for 0.5 s): own position (0.00, 3.60, 0.08) m outside the geofence "
-        "(-3.00, -3.00, 0.00)..(3.00, 3.00, 2.50) m by more than 0.5 m: no take-off from there")
+        "check failed before take-off (for 0.5 s): own position (0.00, 3.60, 0.08) m outside the "
+        "geofence (-3.00, -3.00, 0.00)..(3.00, 3.00, 2.50) m by more than 0.5 m: no take-off from "
+        "there")
 
 
 def test_the_geofence_floor_bounds_targets_not_the_vehicle_taking_off_or_landing():
