@@ -176,6 +176,7 @@ class _Loop:
     teammate_phases: dict[str, str] = dataclasses.field(default_factory=dict)
     leader_reference_enu_m: Vec3 | None = None  # the leader's, as it last published it
     teammate_digests: dict[str, str | None] = dataclasses.field(default_factory=dict)
+    teammate_state_s: dict[str, float] = dataclasses.field(default_factory=dict)  # state came
     forward_due_s: float = -math.inf  # when the next mocap sample may be forwarded
     last_forwarded_sample_s: float | None = None
     state_due_s: float = -math.inf  # when the next agent state is due
@@ -614,6 +615,7 @@ class Companion:
             if state.agent_id != self.cfg.vehicle.id:
                 st.teammate_phases[state.agent_id] = state.mode
                 st.teammate_digests[state.agent_id] = state.settings_digest
+                st.teammate_state_s[state.agent_id] = now
                 if state.agent_id == leader:
                     st.leader_reference_enu_m = state.reference_enu_m
         if self.gate is not None:
@@ -759,6 +761,10 @@ class Companion:
                 "teammate_phases": tuple(
                     zip(teammates, map(st.teammate_phases.get, teammates, _UNKNOWN), strict=True)
                 ),
+                # Watched in flight only (before take-off the phases gate us).
+                "teammate_state_s": tuple(
+                    zip(teammates, map(st.teammate_state_s.get, teammates), strict=True)
+                ) if airborne else (),
                 "settings_digest": self.settings_digest,
                 # Compared before take-off only: not built on the flying ticks.
                 "teammate_digests": () if airborne else tuple(

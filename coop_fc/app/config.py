@@ -275,6 +275,13 @@ class CompanionConfig:
                 f"({s.own_mocap_stale_s:g} s): a pose taken that long before it arrives is "
                 "already older than own_mocap_stale_s allows",
             )
+        state_period_s = 1.0 / self.team.state_rate_hz
+        if s.teammate_state_timeout_s <= 2.0 * state_period_s:
+            raise KeyedValueError(
+                "supervisor.teammate_state_timeout_s",
+                f"{s.teammate_state_timeout_s:g} s must exceed two periods of team.state_rate_hz "
+                f"({2.0 * state_period_s:g} s): one late state would lose the teammate",
+            )
         if s.team_ready_timeout_s <= s.stream_before_engage_s:
             raise KeyedValueError(
                 "supervisor.team_ready_timeout_s",

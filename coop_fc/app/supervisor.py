@@ -132,6 +132,10 @@ class SupervisorParams:
     fresh_again_after_s: float = 0.5
     # Before take-off, a pre-flight check failing this long in a row refuses (shorter: held).
     check_grace_s: float = 0.5
+    # In the air, a teammate whose state (published at team.state_rate_hz) has not come for this
+    # long is lost like one gone from the bus: a frozen companion keeps its liveliness token for
+    # the bus's lease (10 s) while its autopilot may already have it on the ground.
+    teammate_state_timeout_s: float = 1.0
     # Health stays degraded this long after the latest ATTITUDE_TARGET that persistently
     # differed from the setpoints sent (PX4 and ArduCopter echo at 10 Hz: a disagreement that
     # goes on keeps it degraded).
@@ -216,6 +220,8 @@ class Observation:
     teammates_alive: tuple[tuple[str, bool], ...] = ()  # liveliness per configured teammate
     # Last published phase per teammate (NO_STATE before its first state).
     teammate_phases: tuple[tuple[str, str], ...] = ()
+    # When each teammate's latest state came (our monotonic s; None: none yet), read in flight.
+    teammate_state_s: tuple[tuple[str, float | None], ...] = ()
     # Before take-off every teammate's published team-settings digest must equal ours.
     settings_digest: str = ""  # ours (coop_fc.app.config.settings_digest)
     teammate_digests: tuple[tuple[str, str | None], ...] = ()  # last published; None: none yet
@@ -340,6 +346,10 @@ def _track_inputs(
             if not alive:
                 lost = lost | frozenset(n for n, a in obs.teammates_alive if not a)
                 break
+        quiet_after_s = now - params.teammate_state_timeout_s
+        for name, stamp in obs.teammate_state_s:
+            if stamp is not None and stamp < quiet_after_s and name not in lost:
+                lost = lost | {name}
     own_stale = own_stale and airborne
     own_since_s = own_since_s if own_stale else None
     off_rate = _off_rate_bodies(obs, params) if airborne else _NO_NAMES
@@ -665,8 +675,12 @@ def _airborne_failsafe(
     state: SupervisorState, obs: Observation, params: SupervisorParams, elapsed_s: float
 ) -> str:
     if state.lost_teammates:
-        who = ", ".join(sorted(state.lost_teammates))
-        return f"teammate {who} gone: descending in step with the team"
+        alive = dict(obs.teammates_alive)
+        who = ", ".join(
+            f"{n} silent (no state for {params.teammate_state_timeout_s:g} s)"
+            if alive.get(n, False) else f"{n} gone" for n in sorted(state.lost_teammates)
+        )
+        return f"teammate {who}: descending in step with the team"
     if state.phase in _CLIMBING_OR_ACTIVE:  # (not landing: called in the airborne phases)
         # Any teammate not flying (back on the ground, refused, its link lost) leaves the load
         # to us: down together. One still waiting is its view lagging ours, for a moment.

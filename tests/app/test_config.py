@@ -96,6 +96,8 @@ def test_shipped_config_loads(path):
         ("supervisor.max_mocap_latency_s=0.1", "supervisor.max_mocap_latency_s",
          "0.1 s must be below own_mocap_stale_s (0.1 s): a pose taken that long before it "
          "arrives is already older than own_mocap_stale_s allows"),
+        ("supervisor.teammate_state_timeout_s=0.05", "supervisor.teammate_state_timeout_s",
+         "0.05 s must exceed two periods of team.state_rate_hz (0.1 s)"),
         ("supervisor.team_ready_timeout_s=1", "supervisor.team_ready_timeout_s",
          "1 s must exceed stream_before_engage_s (1.2 s), when the wait for the team begins"),
         ("control.rate_hz=1000", "control",

@@ -1105,3 +1105,20 @@ def test_a_teammate_gone_from_the_bus_while_we_wait_armed_is_refused_at_once():
 def test_an_echo_hold_shorter_than_a_few_echoes_is_refused():
     with pytest.raises(ValueError, match=r"echo_mismatch_hold_s must be at least 0\.5 s"):
         SupervisorParams(echo_mismatch_hold_s=0.1).validate()
+
+
+def test_a_teammate_whose_state_stops_in_flight_is_lost_though_its_token_stays():
+    """A frozen companion (SIGSTOP, a hung process) keeps its liveliness token for the bus's
+    lease, 10 s, while its autopilot takes it down after COM_OF_LOSS_T: the leader once carried
+    the bar alone 9 s. Its silence loses it after teammate_state_timeout_s."""
+    f = Flight()
+    fly_to_active(f)
+    last = f.t
+    f.world.update(teammate_state_s=(("leader", last),))
+    d = f.run(P.teammate_state_timeout_s - 0.05)
+    assert d.phase == Phase.ACTIVE
+    d = f.run(0.1)
+    assert d.phase == Phase.LANDING
+    assert f.state.reason == (
+        "teammate leader silent (no state for 1 s): descending in step with the team"
+    )

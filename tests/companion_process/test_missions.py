@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import re
 import signal
 import time
 
@@ -140,6 +141,31 @@ def test_two_companions_fly_the_thesis_experiment(tmp_path, backend, leader_spin
         assert_info_and_plot([leader, follower], tmp_path / "figures", capsys)
 
 
+def test_a_frozen_follower_is_lost_by_its_silence_not_the_buss_lease(tmp_path):
+    """SIGSTOP keeps the frozen companion's liveliness token for the bus's lease (10 s) while
+    its PX4 lands the vehicle after COM_OF_LOSS_T: the leader once carried the bar alone 9 s.
+    Its states stopping lose it within teammate_state_timeout_s (1 s)."""
+    sitl = start_sitl(tmp_path)
+    team = unique_team("freeze")
+    leader, follower = fly_pair(tmp_path, sitl, team)
+    try:
+        for c in (leader, follower):
+            c.wait_for("takeoff → active", 40.0)
+        time.sleep(1.0)
+        frozen_at = time.monotonic()
+        follower.proc.send_signal(signal.SIGSTOP)
+        leader.wait_for("teammate follower silent (no state for 1 s): descending in step", 6.0)
+        detected_s = time.monotonic() - frozen_at
+        follower.proc.send_signal(signal.SIGCONT)
+        assert leader.wait_exit(40.0) == 0, leader.output()
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            follower.proc.send_signal(signal.SIGCONT)
+        kill_all(leader, follower)
+        sitl.stop()
+    assert detected_s < 3.0
+
+
 def test_leader_killed_follower_descends_in_step_and_log_survives(tmp_path):
     sitl = start_sitl(tmp_path)
     team = unique_team("kill")
@@ -151,8 +177,11 @@ def test_leader_killed_follower_descends_in_step_and_log_survives(tmp_path):
         killed_at = time.monotonic()
         leader.proc.send_signal(signal.SIGKILL)
         leader.proc.wait()
-        follower.wait_for("teammate leader gone: descending in step", 10.0)
+        # its state stops at once; its liveliness token goes when the bus sees the peer gone
+        follower.wait_for(": descending in step with the team", 10.0)
         detected_s = time.monotonic() - killed_at
+        assert re.search(r"teammate leader (gone|silent \(no state for 1 s\)): descending",
+                         follower.output()), follower.output()
         assert follower.wait_exit(40.0) == 0, follower.output()
     finally:
         kill_all(leader, follower)
