@@ -99,6 +99,7 @@ REPORT_EVERY = 100  # a fault that repeats (an unreadable datagram) is said this
 # Armed in the control mode with no ATTITUDE_TARGET for this long, the echo check is blind (PX4
 # and ArduCopter, as asked, send it at 10 Hz).
 ECHO_BLIND_S = 1.0
+LOOP_GAP_S = 0.5  # a pause between two ticks this long (or ten periods) is said
 ECHO_WATCH_PERIOD_S = 0.1  # how often the loop looks for that silence (a tenth of it)
 # The flight log's writer thread stays off the interpreter from this long before each periodic
 # deadline (the loop wakes `control.spin_s` before it) to this long after (the tick's ~0.1 ms),
@@ -367,9 +368,15 @@ class Companion:
         log_watch = self._writer  # None once its first error is said
         switch_interval_s = sys.getswitchinterval()
         sys.setswitchinterval(min(switch_interval_s, LOOP_SWITCH_INTERVAL_S))
+        last_tick_s = next_s
+        gap_said_s = max(LOOP_GAP_S, 10.0 * period)
         try:
             while True:
                 now = self.clock()
+                if now - last_tick_s > gap_said_s:  # what follows may be the gap's doing
+                    self.event(f"the control loop did not run for {now - last_tick_s:.1f} s (the "
+                               "process was stopped, or starved of the CPU)", publish=True)
+                last_tick_s = now
                 if stop.is_set() and not self.state.land_requested:
                     self.state.land_requested = True
                     self.state.land_reason = "stop signal"

@@ -740,3 +740,32 @@ def test_a_line_of_the_links_setpoint_watchdog_is_logged_and_published(caplog):
     said = [r.getMessage() for r in caplog.records if "setpoint watchdog" in r.getMessage()
             or "no setpoint from the control loop" in r.getMessage()]
     assert said == ["[leader] link: no setpoint from the control loop for 1.0 s in OFFBOARD …"]
+
+
+def test_a_pause_between_two_ticks_is_said(monkeypatch, caplog):
+    """A process stopped (SIGSTOP) or starved of the CPU: what follows (stale mocap, a lost
+    heartbeat, a teammate's landing) may be the gap's doing, and the log says there was one."""
+    from coop_fc.app import companion as companion_module
+
+    ap = ScriptedAutopilot()
+    c = companion(ap)
+    waits = [0]
+    real = companion_module.sleep_until
+
+    def sleep_until(deadline_s, spin_s, clock):
+        waits[0] += 1
+        if waits[0] == 20:
+            time.sleep(0.7)
+        real(deadline_s, spin_s, clock)
+
+    monkeypatch.setattr(companion_module, "sleep_until", sleep_until)
+    stop = threading.Event()
+    loop = threading.Thread(target=c.loop, args=(stop,))
+    with caplog.at_level("INFO"):
+        loop.start()
+        time.sleep(1.2)
+        stop.set()
+        loop.join(timeout=10.0)
+    assert not loop.is_alive()
+    gaps = [r.getMessage() for r in caplog.records if "did not run for" in r.getMessage()]
+    assert len(gaps) == 1 and gaps[0].startswith("[leader] the control loop did not run for 0.7")
