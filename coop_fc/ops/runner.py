@@ -28,6 +28,9 @@ from coop_fc.ops.process_group import stop_signals
 from coop_fc.ops.step_watch import StepWatch
 
 
+WHY_SHOWN = 3  # an agent's latest reasons shown: a cause, then the steps it ended by
+
+
 class MissionError(RuntimeError):
     """The mission cannot continue; the message is the readable reason."""
 
@@ -247,8 +250,10 @@ class MissionRunner:
         mode = self._mode(agent)
         ended = self._ended_mode(agent)
         if ended is not None:
-            # A refusal of an armed vehicle goes through disarming, whose event says why.
-            return f"{agent} ({ended}{self._why(agent, {ended, Phase.DISARMING})})"
+            # A refusal of an armed vehicle goes through disarming, whose event says why; one
+            # after a take-off that timed out, through landing too.
+            why = self._why(agent, {ended, Phase.DISARMING, Phase.LANDING})
+            return f"{agent} ({ended}{why})"
         if self._alive.gone(agent):
             return f"{agent} gone (last: {mode})" if mode is not None else f"{agent} gone"
         return f"{agent} ({mode})" if mode is not None else f"{agent} (silent)"
@@ -264,7 +269,7 @@ class MissionRunner:
         events with those codes, when any has arrived (each is published before the state that
         shows the mode)."""
         said = [e.reason for e in self._mode_events(agent) if e.code in modes]
-        return f": {'; '.join(said)}" if said else ""
+        return f": {'; '.join(said[-WHY_SHOWN:])}" if said else ""
 
     def _on_ack_wait(self, detail: str) -> None:
         self._pump_states()

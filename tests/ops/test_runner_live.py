@@ -268,3 +268,21 @@ def test_interactive_status_says_which_agent_left_the_bus() -> None:
         "agent 1 (leader) active/ok at (0.00, 0.00, 1.00) m",
         "agent 2: gone from the bus (last: (follower) active/ok at (0.00, 1.00, 1.00) m)",
     ]
+
+
+def test_a_take_off_that_timed_out_is_named_by_its_own_reason(tmp_path: Path) -> None:
+    """The companion lands, disarms and ends refused: the runner once gave only "touched
+    down; disarmed" and dropped why the take-off ended."""
+    timed_out = ("takeoff → landing: take-off timed out after 20 s at 1.05 m of 1.60 m, "
+                 "commanding 0.54 of full thrust against the model's hover 0.48")
+
+    def take_off_times_out(fake: FakeTeam) -> None:
+        fake.leave("1", "landing", timed_out)
+        time.sleep(0.3)
+        fake.leave("1", "refused", "disarming → refused: disarmed")
+
+    _runner, result, _took_s, fake = _start_ended_by(tmp_path, take_off_times_out)
+    assert not result.success
+    assert result.reason == (
+        f"agent '1' ended before the start on team '{fake.team}': 1 (refused: {timed_out}; "
+        "disarming → refused: disarmed), 2 (waiting_team)")
