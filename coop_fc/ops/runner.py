@@ -27,7 +27,6 @@ from coop_fc.ops.mission import Mission, MissionStep
 from coop_fc.ops.process_group import stop_signals
 from coop_fc.ops.step_watch import StepWatch
 
-
 WHY_SHOWN = 3  # an agent's latest reasons shown: a cause, then the steps it ended by
 
 
