@@ -132,42 +132,45 @@ def _integer(value: float) -> int | None:
     return round(value) if math.isfinite(value) else None
 
 
-def _read(link: AutopilotLink, name: str, problems: list[str]) -> float | None:
-    try:
-        return link.read_param(name)
-    except LinkError as e:
-        problems.append(str(e))
-        return None
+class _ParamCheck:
+    """One connect's parameter checks: each reads a parameter, writes the profile's value when
+    the profile says so, and collects the problems left (`problems`) and the writes made
+    (`written`, as "NAME old → new", the value read back)."""
 
+    def __init__(
+        self, link: AutopilotLink, profile: SafetyProfile, written: list[str] | None
+    ) -> None:
+        self.link = link
+        self.profile = profile
+        self.written = written
+        self.problems: list[str] = []
 
-def _ensure(
-    link: AutopilotLink,
-    name: str,
-    ok: Callable[[float], bool],
-    wanted: Callable[[float], float] | None,
-    why: Callable[[float], str],
-    profile: SafetyProfile,
-    problems: list[str],
-    written: list[str] | None,
-) -> None:
-    """Read `name`; when it fails `ok` and the profile says so, write `wanted(value)` (noted in
-    `written` as "NAME old → new", the value read back; `wanted` None: never written, a
-    parameter that takes effect only at boot); a value that still fails `ok` is a problem,
-    `why(value)`."""
-    value = _read(link, name, problems)
-    if value is None:
-        return
-    if not ok(value) and profile.set_params and wanted is not None:
-        old = value
+    def ensure(
+        self,
+        name: str,
+        ok: Callable[[float], bool],
+        wanted: Callable[[float], float] | None,
+        why: Callable[[float], str],
+    ) -> None:
+        """Read `name`; when it fails `ok` and the profile says so, write `wanted(value)`
+        (`wanted` None: never written, a parameter that takes effect only at boot); a value
+        that still fails `ok` is a problem, `why(value)`."""
         try:
-            value = link.set_param(name, wanted(value))
+            value = self.link.read_param(name)
         except LinkError as e:
-            problems.append(str(e))
+            self.problems.append(str(e))
             return
-        if written is not None:
-            written.append(f"{name} {old:g} → {value:g}")
-    if not ok(value):
-        problems.append(why(value))
+        if not ok(value) and self.profile.set_params and wanted is not None:
+            old = value
+            try:
+                value = self.link.set_param(name, wanted(value))
+            except LinkError as e:
+                self.problems.append(str(e))
+                return
+            if self.written is not None:
+                self.written.append(f"{name} {old:g} → {value:g}")
+        if not ok(value):
+            self.problems.append(why(value))
 
 
 class Px4:
@@ -190,47 +193,35 @@ class Px4:
     ) -> list[str]:
         """The profile's problems with the autopilot's parameters (after writing the profile's
         values with `set_params`; each write noted in `written`)."""
-        problems: list[str] = []
+        check = _ParamCheck(link, profile, written)
         max_t = profile.offboard_loss_timeout_max_s
         actions = profile.offboard_loss_actions
-        _ensure(
-            link,
+        check.ensure(
             "COM_OF_LOSS_T",
             lambda v: 0.0 < v <= max_t,
             lambda v: max_t,
             lambda v: f"COM_OF_LOSS_T is {v:g} s; the profile needs 0 < it <= {max_t:g} s so a "
             f"dead companion is noticed; set COM_OF_LOSS_T to {max_t:g} (or checks.set_params = "
             "true)",
-            profile,
-            problems,
-            written,
         )
-        _ensure(
-            link,
+        check.ensure(
             "COM_OBL_RC_ACT",
             lambda v: _integer(v) in actions,
             lambda v: actions[0],
             lambda v: f"COM_OBL_RC_ACT is {v:g}; the profile allows {list(actions)} (4 = Land) "
             f"as the offboard-loss action; set COM_OBL_RC_ACT to {actions[0]} (or "
             "checks.set_params = true)",
-            profile,
-            problems,
-            written,
         )
-        self._check_rc_loss_exception(link, profile, problems, written)
-        _ensure(
-            link,
+        self._check_rc_loss_exception(check)
+        check.ensure(
             "MAV_FWDEXTSP",
             lambda v: _integer(v) == 1,
             lambda v: 1.0,
             lambda v: f"MAV_FWDEXTSP is {v:g}: PX4 drops every SET_ATTITUDE_TARGET, so OFFBOARD "
             "would be refused or lost; set MAV_FWDEXTSP to 1 (or checks.set_params = true)",
-            profile,
-            problems,
-            written,
         )
-        self._check_vision_fusion(link, profile, problems, written)
-        return problems
+        self._check_vision_fusion(check)
+        return check.problems
 
     def describe_profile(self, profile: SafetyProfile) -> str:
         """What `check_params` requires, in PX4's parameter names (for the log)."""
@@ -242,13 +233,7 @@ class Px4:
             "yaw)"
         )
 
-    def _check_vision_fusion(
-        self,
-        link: AutopilotLink,
-        profile: SafetyProfile,
-        problems: list[str],
-        written: list[str] | None,
-    ) -> None:
+    def _check_vision_fusion(self, check: _ParamCheck) -> None:
         """EKF2 must fuse the forwarded mocap pose, heading included (PX4's default, 0, fuses
         none). Our setpoint's yaw is in the mocap frame: with a compass heading off by δ, PX4
         turns every horizontal force we command by δ."""
@@ -263,29 +248,19 @@ class Px4:
                 f"{bits | needed} (or checks.set_params = true)"
             )
 
-        _ensure(
-            link,
+        check.ensure(
             "EKF2_EV_CTRL",
             lambda v: (_integer(v) or 0) & needed == needed,
             lambda v: (_integer(v) or 0) | needed,
             why,
-            profile,
-            problems,
-            written,
         )
 
     OFFBOARD_RC_LOSS_BIT = 4  # COM_RCL_EXCEPT bits: 0 Mission, 1 Hold, 2 Offboard
 
-    def _check_rc_loss_exception(
-        self,
-        link: AutopilotLink,
-        profile: SafetyProfile,
-        problems: list[str],
-        written: list[str] | None,
-    ) -> None:
+    def _check_rc_loss_exception(self, check: _ParamCheck) -> None:
         """COM_RCL_EXCEPT is a bitmask (USERS.md #13: 2 exempts Hold, not Offboard)."""
         bit = self.OFFBOARD_RC_LOSS_BIT
-        exempt = profile.offboard_ignores_rc_loss
+        exempt = check.profile.offboard_ignores_rc_loss
 
         def ok(v: float) -> bool:
             bits = _integer(v)
@@ -310,7 +285,7 @@ class Px4:
                 "checks.set_params = true)"
             )
 
-        _ensure(link, "COM_RCL_EXCEPT", ok, wanted, why, profile, problems, written)
+        check.ensure("COM_RCL_EXCEPT", ok, wanted, why)
 
     def request_telemetry(self, link: AutopilotLink) -> list[str]:
         """Nothing to ask: PX4's onboard link streams LOCAL_POSITION_NED, EXTENDED_SYS_STATE and
@@ -343,48 +318,36 @@ class ArduCopter:
     ) -> list[str]:
         """The profile's problems with the autopilot's parameters (after writing the profile's
         values with `set_params`; each write noted in `written`)."""
-        problems: list[str] = []
+        check = _ParamCheck(link, profile, written)
         bit = self.THRUST_AS_THRUST_BIT
-        _ensure(
-            link,
+        check.ensure(
             "GUID_OPTIONS",
             lambda v: bool((_integer(v) or 0) & bit),
             lambda v: (_integer(v) or 0) | bit,
             lambda v: f"GUID_OPTIONS is {v:g}: bit 3 (value 8, SetAttitudeTarget_ThrustAsThrust) "
             "is clear, so ArduCopter would read thrust as a climb rate; set GUID_OPTIONS to "
             f"{(_integer(v) or 0) | bit} (or checks.set_params = true)",
-            profile,
-            problems,
-            written,
         )
         max_g = profile.guided_timeout_max_s
-        _ensure(
-            link,
+        check.ensure(
             "GUID_TIMEOUT",
             lambda v: 0.0 < v <= max_g,
             lambda v: max_g,
             lambda v: f"GUID_TIMEOUT is {v:g} s; the profile needs 0 < it <= {max_g:g} s, so "
             "that a dead companion's last setpoint is not flown longer; set GUID_TIMEOUT to "
             f"{max_g:g} (or checks.set_params = true)",
-            profile,
-            problems,
-            written,
         )
         # The companion's thrust already is the whole thrust along the tilted body axis; with
         # angle boost ArduCopter divides it by cos(tilt) again and the vehicle climbs in turns.
-        _ensure(
-            link,
+        check.ensure(
             "ATC_ANGLE_BOOST",
             lambda v: _integer(v) == 0,
             lambda v: 0.0,
             lambda v: f"ATC_ANGLE_BOOST is {v:g}: ArduCopter would divide our thrust by "
             "cos(tilt); set ATC_ANGLE_BOOST to 0 (or checks.set_params = true)",
-            profile,
-            problems,
-            written,
         )
-        self._check_external_nav(link, profile, problems, written)
-        return problems
+        self._check_external_nav(check)
+        return check.problems
 
     def describe_profile(self, profile: SafetyProfile) -> str:
         """What `check_params` requires, in ArduCopter's parameter names (for the log)."""
@@ -394,27 +357,17 @@ class ArduCopter:
             "EK3_SRC1_POSXY, EK3_SRC1_POSZ and EK3_SRC1_YAW 6 (ExternalNav)"
         )
 
-    def _check_external_nav(
-        self,
-        link: AutopilotLink,
-        profile: SafetyProfile,
-        problems: list[str],
-        written: list[str] | None,
-    ) -> None:
+    def _check_external_nav(self, check: _ParamCheck) -> None:
         """EKF3 must take the forwarded mocap (VISO_TYPE 1, MAVLink) as its position, height and
         heading source; upstream's defaults are GPS, baro and compass. VISO_TYPE takes effect at
         boot, so it is never written."""
-        _ensure(
-            link,
+        check.ensure(
             "VISO_TYPE",
             lambda v: _integer(v) == 1,
             None,
             lambda v: f"VISO_TYPE is {v:g}: ArduPilot ignores the mocap we forward; set "
             "VISO_TYPE to 1 (MAVLink) and reboot the autopilot (checks.set_params does not "
             "write it: it takes effect at boot)",
-            profile,
-            problems,
-            written,
         )
         nav = EXTERNAL_NAV
         for name, what in _EXTERNAL_NAV_SOURCES:
@@ -425,15 +378,11 @@ class ArduCopter:
                     f"mocap; set {name} to {nav} (ExternalNav) (or checks.set_params = true)"
                 )
 
-            _ensure(
-                link,
+            check.ensure(
                 name,
                 lambda v: _integer(v) == nav,
                 lambda v: float(nav),
                 why,
-                profile,
-                problems,
-                written,
             )
 
     def request_telemetry(self, link: AutopilotLink) -> list[str]:
