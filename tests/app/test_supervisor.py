@@ -707,16 +707,22 @@ def test_a_land_timeout_with_the_vehicle_disarmed_sends_no_land():
     assert f.state.phase == Phase.HANDED_BACK and "land" not in f.commands()
 
 
-def test_an_estimate_too_slow_to_damp_on_refuses_the_take_off():
-    """A LOCAL_POSITION_NED at 1 Hz (a NORMAL-mode link) is there, but too slow for the
-    own-mocap fail-safe to damp on."""
+@pytest.mark.parametrize(("seen", "reason"), [
+    # A LOCAL_POSITION_NED at 1 Hz (a NORMAL-mode link) is there, but too slow for the
+    # own-mocap fail-safe to damp on.
+    ({"fused_estimate_age_s": 0.7},
+     "the autopilot's fused estimate (LOCAL_POSITION_NED) is 0.70 s old, more than "
+     "autopilot_velocity_stale_s 0.5 s: it must stream faster"),
+    # USERS.md #3: a pose 150 ms late reads fresh at its arrival; the server says how late.
+    ({"own_mocap_latency_s": 0.150},
+     "mocap latency 150 ms (the server's own figure, mid-exposure → sent), more than "
+     "supervisor.max_mocap_latency_s 50 ms: every pose would be flown that late"),
+], ids=["slow_estimate", "mocap_latency"])
+def test_a_pre_flight_check_that_keeps_failing_refuses_the_take_off_naming_it(seen, reason):
     f = Flight()
-    d = f.run(P.preflight_timeout_s + 0.1, fused_estimate_age_s=0.7)
+    d = f.run(P.preflight_timeout_s + 0.1, **seen)
     assert d.phase == Phase.REFUSED
-    assert (
-        "the autopilot's fused estimate (LOCAL_POSITION_NED) is 0.70 s old, more than "
-        "autopilot_velocity_stale_s 0.5 s: it must stream faster"
-    ) in f.state.reason
+    assert reason in f.state.reason
 
 
 def test_a_land_command_the_autopilot_rejects_is_said_once_and_retried():
@@ -1047,15 +1053,7 @@ def test_a_ground_pose_check_failing_after_arming_disarms_then_refuses():
     assert d.phase == Phase.DISARMING and "own body tilted 29°" in f.state.reason
 
 
-def test_a_mocap_server_reporting_a_latency_above_the_limit_stops_the_take_off():
-    """USERS.md #3: a pose 150 ms late reads fresh at its arrival; the server says how late."""
-    f = Flight()
-    d = f.run(P.preflight_timeout_s + 0.1, own_mocap_latency_s=0.150)
-    assert d.phase == Phase.REFUSED
-    assert (
-        "mocap latency 150 ms (the server's own figure, mid-exposure → sent), more than "
-        "supervisor.max_mocap_latency_s 50 ms: every pose would be flown that late"
-    ) in f.state.reason
+def test_a_mocap_latency_of_a_few_ms_passes():
     assert Flight().run(1.0, own_mocap_latency_s=0.005).phase == Phase.STREAMING
 
 
