@@ -145,35 +145,21 @@ def test_a_frozen_follower_is_lost_by_its_silence_not_the_buss_lease(tmp_path):
     """SIGSTOP keeps the frozen companion's liveliness token for the bus's lease (10 s) while
     its PX4 lands the vehicle after COM_OF_LOSS_T: the leader once carried the bar alone 9 s.
     Its states stopping lose it within teammate_state_timeout_s (1 s)."""
-    sitl = start_sitl(tmp_path)
-    team = unique_team("freeze")
-    leader, follower = fly_pair(tmp_path, sitl, team)
-    try:
-        for c in (leader, follower):
-            c.wait_for("takeoff → active", 40.0)
-        time.sleep(1.0)
+    with active_pair_behind_a_gate(tmp_path, "freeze") as (_sitl, _gate, leader, follower):
         frozen_at = time.monotonic()
         follower.proc.send_signal(signal.SIGSTOP)
-        leader.wait_for("teammate follower silent (no state for 1 s): descending in step", 6.0)
-        detected_s = time.monotonic() - frozen_at
-        follower.proc.send_signal(signal.SIGCONT)
-        assert leader.wait_exit(40.0) == 0, leader.output()
-    finally:
-        with contextlib.suppress(ProcessLookupError):
+        try:
+            leader.wait_for("teammate follower silent (no state for 1 s): descending in step",
+                            6.0)
+            detected_s = time.monotonic() - frozen_at
+        finally:
             follower.proc.send_signal(signal.SIGCONT)
-        kill_all(leader, follower)
-        sitl.stop()
+        assert leader.wait_exit(40.0) == 0, leader.output()
     assert detected_s < 3.0
 
 
 def test_leader_killed_follower_descends_in_step_and_log_survives(tmp_path):
-    sitl = start_sitl(tmp_path)
-    team = unique_team("kill")
-    leader, follower = fly_pair(tmp_path, sitl, team)
-    try:
-        for c in (leader, follower):
-            c.wait_for("takeoff → active", 40.0)
-        time.sleep(2.0)
+    with active_pair_behind_a_gate(tmp_path, "kill") as (sitl, _gate, leader, follower):
         killed_at = time.monotonic()
         leader.proc.send_signal(signal.SIGKILL)
         leader.proc.wait()
@@ -183,9 +169,6 @@ def test_leader_killed_follower_descends_in_step_and_log_survives(tmp_path):
         assert re.search(r"teammate leader (gone|silent \(no state for 1 s\)): descending",
                          follower.output()), follower.output()
         assert follower.wait_exit(40.0) == 0, follower.output()
-    finally:
-        kill_all(leader, follower)
-        sitl.stop()
     assert detected_s < 8.0
     # The SIGKILLed companion's log is readable up to its last second.
     log = open_log(leader.log_path)
