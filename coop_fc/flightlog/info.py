@@ -32,8 +32,13 @@ class ChannelSummary:
     topic: str
     count: int
     rate_hz: float | None
-    """Median rate (1 / median interval); None when the records at it span less than
-    RATE_MIN_S together (fewer than two records, a burst, a log cut off at once)."""
+    """Median rate (1 / median interval): the rate a periodic channel runs at, gaps aside;
+    None when the records at it span less than RATE_MIN_S together (fewer than two records, a
+    burst, a log cut off at once)."""
+    mean_hz: float | None
+    """Records per second from the first to the last (gaps included): the rate to read for a
+    channel that interleaves several streams (the raw MAVLink), whose median interval is that
+    of its bursts; None over less than RATE_MIN_S."""
     max_gap_s: float
 
 
@@ -129,6 +134,12 @@ def _intervals_s(stamps_us: np.ndarray) -> np.ndarray:
     return np.diff(np.sort(stamps_us)).astype(np.float64) * 1e-6
 
 
+def _mean_rate_hz(dt: np.ndarray) -> float | None:
+    """Intervals per second over the span of the intervals `dt` (s), when it lasts RATE_MIN_S."""
+    span_s = float(dt.sum())
+    return dt.size / span_s if span_s >= RATE_MIN_S else None
+
+
 def _median_rate_hz(dt: np.ndarray, median: float) -> float | None:
     """1 / `median` of the intervals `dt` (s), when those at that rate last RATE_MIN_S."""
     if median <= 0 or dt[dt <= GAP_FACTOR * median].sum() < RATE_MIN_S:
@@ -161,6 +172,7 @@ def summarize(log: FlightLog) -> LogSummary:
                 topic,
                 info.count,
                 _median_rate_hz(dt, median),
+                _mean_rate_hz(dt),
                 float(dt.max()) if dt.size else 0.0,
             )
         )
@@ -233,10 +245,11 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
         f"start      {s.start_utc}, duration {s.duration_s:.3f} s"
         + (f"  [cut short: {s.truncation}]" if s.truncation else ""),
         f"setpoints  {_rate(s.setpoint_rate_hz, 0, unit=' Hz')}",
-        "channels   topic                     count    rate_hz   max_gap_s",
+        "channels   topic                     count    rate_hz    mean_hz   max_gap_s",
     ]
     for c in s.channels:
-        row = f"{c.topic:<24} {c.count:>6} {_rate(c.rate_hz, 10)} {c.max_gap_s:>11.3f}"
+        row = (f"{c.topic:<24} {c.count:>6} {_rate(c.rate_hz, 10)} {_rate(c.mean_hz, 10)} "
+               f"{c.max_gap_s:>11.3f}")
         lines.append(f"           {row}")
     lines.append(f"gaps       {len(s.gaps)} (intervals > {GAP_FACTOR:g}x the median period)")
     for g in s.gaps[:20]:

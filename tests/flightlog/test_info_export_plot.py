@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 
 import numpy as np
@@ -59,16 +60,19 @@ def test_info_measures_the_link_load_per_direction_and_message(logs, capsys):
     assert "rx   ATTITUDE_QUATERNION                200       50.3" in out
 
 
+def _heartbeat_frame() -> bytes:
+    from pymavlink.dialects.v20 import common as mavlink
+
+    return bytes(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mavlink.MAVLink(None)))
+
+
 def test_info_gives_no_rate_for_a_burst_or_a_log_a_few_ms_long(tmp_path, capsys):
     # A companion that refused at once: its events a burst (once "/events 11 3584.2 Hz"), a last
     # one 10 s later, and MAVLink for 4 ms; beside a 100 Hz channel that lasts 1.5 s.
-    from pymavlink.dialects.v20 import common as mavlink
-
     from coop_fc.flightlog.records import TOPIC_EVENTS, TOPIC_MAVLINK, LogEvent, MavlinkFrame
     from coop_fc.flightlog.writer import LogHeader, LogWriter
 
-    frame = bytes(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(
-        mavlink.MAVLink(None)))
+    frame = _heartbeat_frame()
     path = tmp_path / "refused.mcap"
     with LogWriter(path, LogHeader(vehicle_id="leader"), fsync=False) as w:
         events = w.channel(TOPIC_EVENTS, LogEvent)
@@ -89,9 +93,29 @@ def test_info_gives_no_rate_for_a_burst_or_a_log_a_few_ms_long(tmp_path, capsys)
     assert main(["log", "info", str(path)]) == 0
     out = capsys.readouterr().out.splitlines()
     assert "setpoints  –" in out
-    assert f"           {TOPIC_EVENTS:<24} {11:>6} {'–':>10} {9.997:>11.3f}" in out
+    # 10 intervals over 10 s: the mean is a rate even where the median is a burst's.
+    assert f"           {TOPIC_EVENTS:<24} {11:>6} {'–':>10} {1.0:>10.1f} {9.997:>11.3f}" in out
     assert "link       MAVLink over 0.004 s: too short for rates" in out
     assert f"           rx   {'HEARTBEAT':<30} {5:>7} {'–':>10} {'–':>8}" in out
+
+
+def test_info_gives_the_mean_rate_of_a_channel_of_interleaved_bursts(tmp_path, capsys):
+    # The raw MAVLink channel interleaves every message both ways: three frames 0.1 ms apart
+    # every 10 ms for 2 s (a setpoint out, two telemetry messages in) are 300 frames a second,
+    # where 1 / the median interval would read 10 kHz.
+    from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
+    from coop_fc.flightlog.writer import LogHeader, LogWriter
+
+    path = tmp_path / "bursts.mcap"
+    with LogWriter(path, LogHeader(vehicle_id="leader"), fsync=False) as w:
+        raw = w.channel(TOPIC_MAVLINK, MavlinkFrame)
+        for k, j in itertools.product(range(201), range(3)):
+            raw.write(10_000 * k + 100 * j, MavlinkFrame("rx", _heartbeat_frame()))
+    (row,) = summarize(open_log(path)).channels
+    assert row.mean_hz == pytest.approx(602 / 2.0002)
+    assert main(["log", "info", str(path)]) == 0
+    assert f"           {TOPIC_MAVLINK:<24} {603:>6} {'–':>10} {301.0:>10.1f} " in (
+        capsys.readouterr().out)
 
 
 def test_info_reports_the_mocap_latency_the_companion_saw(tmp_path, capsys):
