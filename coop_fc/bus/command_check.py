@@ -151,7 +151,8 @@ def _first_fault(cmd: LeaderCommand, state: GateState, limits: CommandLimits, no
                                 f"accepted seq {last}")
     age_s = now_s - cmd.stamp_s
     if age_s > limits.max_age_s and cmd.kind not in SAFETY_KINDS:
-        return "stale", f"command is {age_s:.3f} s old (limit {limits.max_age_s} s)"
+        return "stale", (f"command is {age_s:.3f} s old (limit {limits.max_age_s} s): a sender's "
+                         "clock behind ours or a slow network; check clock sync")
     if -age_s > limits.max_future_s:
         return "future_stamp", (f"command is stamped {-age_s:.3f} s in the future "
                                 f"(limit {limits.max_future_s} s): check clock sync")

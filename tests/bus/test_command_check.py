@@ -81,7 +81,9 @@ def test_a_valid_goto_is_accepted_and_becomes_the_reference() -> None:
          "spacing 0.2 m is outside [0.5, 2.0] m"),
         (LeaderCommand("spacing", 1, NOW, "op", spacing_m=0.0), "out_of_range",
          "spacing 0.0 m is outside [0.5, 2.0] m"),
-        (goto((0.5, 0.0, 1.0), stamp=NOW - 1.5), "stale", "1.500 s old"),
+        (goto((0.5, 0.0, 1.0), stamp=NOW - 1.5), "stale",
+         "1.500 s old (limit 1.0 s): a sender's clock behind ours or a slow network; check clock "
+         "sync"),
         (goto((0.5, 0.0, 1.0), stamp=NOW + 0.5), "future_stamp", "in the future"),
     ],
 )
