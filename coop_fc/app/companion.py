@@ -199,6 +199,7 @@ class _Loop:
     last_inputs: agent_controller.TickInputs | None = None
     warming: bool = True  # False once a warm-up has failed (said once)
     feeding_after_hand_back: bool = False  # handed back, still forwarding mocap (said once)
+    loop_gap_s: float = 0.0  # how long the loop did not run before this tick
 
 
 class Companion:
@@ -376,6 +377,7 @@ class Companion:
                 if now - last_tick_s > gap_said_s:  # what follows may be the gap's doing
                     self.event(f"the control loop did not run for {now - last_tick_s:.1f} s (the "
                                "process was stopped, or starved of the CPU)", publish=True)
+                self.state.loop_gap_s = now - last_tick_s
                 last_tick_s = now
                 if stop.is_set() and not self.state.land_requested:
                     self.state.land_requested = True
@@ -433,7 +435,7 @@ class Companion:
         obs = st.last_observation  # this tick's
         if st.supervisor.phase != Phase.HANDED_BACK or obs is None:
             return False
-        link_lost = supervisor.heartbeat_lost(obs, self.cfg.supervisor)
+        link_lost = supervisor.link_silent(st.supervisor, obs, self.cfg.supervisor)
         feeding = obs.armed and not link_lost
         if feeding != st.feeding_after_hand_back:
             st.feeding_after_hand_back = feeding
@@ -780,6 +782,7 @@ class Companion:
                 "echo_mismatch_age_s": (
                     None if tel.echo_mismatch_s is None else now - tel.echo_mismatch_s
                 ),
+                "loop_gap_s": st.loop_gap_s,
                 "connect_problems": self.connect_problems,
                 "link_problem": tel.identity_conflict,
                 "command_pending": worker.pending if worker is not None else False,

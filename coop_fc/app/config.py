@@ -282,6 +282,18 @@ class CompanionConfig:
                 f"{s.teammate_state_timeout_s:g} s must exceed two periods of team.state_rate_hz "
                 f"({2.0 * state_period_s:g} s): one late state would lose the teammate",
             )
+        bound_key, bound_s = (
+            ("checks.offboard_loss_timeout_max_s", self.checks.offboard_loss_timeout_max_s)
+            if self.link.autopilot == "px4"
+            else ("checks.guided_timeout_max_s", self.checks.guided_timeout_max_s)
+        )
+        if s.max_loop_gap_s > bound_s:
+            raise KeyedValueError(
+                "supervisor.max_loop_gap_s",
+                f"{s.max_loop_gap_s:g} s must be at most {bound_key} ({bound_s:g} s), the "
+                "longest the autopilot goes without setpoints before its fail-safe takes the "
+                "vehicle: a longer pause of the loop would pass unseen",
+            )
         if s.team_ready_timeout_s <= s.stream_before_engage_s:
             raise KeyedValueError(
                 "supervisor.team_ready_timeout_s",

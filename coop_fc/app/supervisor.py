@@ -22,7 +22,8 @@ landing → disarming → landed. Terminal: landed, refused (a check failed, nev
 disarming when armed; or the take-off timed out, through its landing), link_lost, handed_back
 (the autopilot has the vehicle: a disarm of its own in take-off or flight; the control mode left
 while armed, in any airborne phase; or, with its land mode commanded, a landing that timed out
-in the air, or own mocap lost with the autopilot's velocity estimate stale too).
+in the air, own mocap lost with the autopilot's velocity estimate stale too, or a pause of the
+control loop longer than the autopilot's offboard-loss bound).
 """
 
 from __future__ import annotations
@@ -69,6 +70,10 @@ _ARMING_STEPS = frozenset({Phase.STREAMING, Phase.ENGAGING, Phase.ARMING, Phase.
 CHECKED_PHASES = _ARMING_STEPS | _CLIMBING_OR_ACTIVE
 _BEFORE_TAKEOFF = _ARMING_STEPS | {Phase.PREFLIGHT}
 _BEFORE_OUR_ARM = frozenset({Phase.PREFLIGHT, Phase.STREAMING, Phase.ENGAGING})
+# Phases in which a pause of the loop (`max_loop_gap_s`) ends the flight: from streaming on, the
+# autopilot may be in the control mode on our setpoints and its offboard-loss fail-safe have had
+# it meanwhile (and streaming, the team would wait for a companion that cannot keep its loop).
+_ENGAGED = frozenset({Phase.STREAMING, Phase.ENGAGING, Phase.ARMING, Phase.WAITING_TEAM}) | AIRBORNE
 _NO_NAMES: frozenset[str] = frozenset()
 # A teammate's phase in `Observation.teammate_phases` before its first published state.
 NO_STATE = "unknown"
@@ -136,6 +141,12 @@ class SupervisorParams:
     # long is lost like one gone from the bus: a frozen companion keeps its liveliness token for
     # the bus's lease (10 s) while its autopilot may already have it on the ground.
     teammate_state_timeout_s: float = 1.0
+    # A pause of the control loop longer than this (the process stopped, starved of the CPU)
+    # has stopped the setpoint stream for longer than the autopilot's offboard-loss bound
+    # (PX4 COM_OF_LOSS_T, ArduPilot GUID_TIMEOUT, each checked at connect to be at most
+    # checks.offboard_loss_timeout_max_s / guided_timeout_max_s): its fail-safe has had the
+    # vehicle meanwhile. In the air: hand back; before take-off, from streaming on: refuse.
+    max_loop_gap_s: float = 1.0
     # Health stays degraded this long after the latest ATTITUDE_TARGET that persistently
     # differed from the setpoints sent (PX4 and ArduCopter echo at 10 Hz: a disagreement that
     # goes on keeps it degraded).
@@ -228,6 +239,8 @@ class Observation:
     # Age of the latest ATTITUDE_TARGET echo that persistently differed from the setpoints sent
     # (armed in the control mode; `coop_fc.adapters.attitude_echo`); None: none yet.
     echo_mismatch_age_s: float | None = None
+    # How long the control loop did not run before this tick (s; 0 on the first tick).
+    loop_gap_s: float = 0.0
     connect_problems: tuple[str, ...] = ()  # identity / parameter checks done at connect
     link_problem: str = ""  # found later on the link (a second autopilot with our system id)
     command_pending: bool = False
@@ -264,6 +277,9 @@ class SupervisorState:
     # Streaming: the wait for the teammates' pre-flight checks has been said.
     team_wait_said: bool = False
     check_failing_since_s: float | None = None  # before take-off: a check failing since then
+    # When the loop ran again after a pause longer than `max_loop_gap_s` (None: none yet): the
+    # heartbeat's age counts only from then, its receive path having been stopped with us.
+    resumed_s: float | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -290,6 +306,8 @@ def step(
     now = obs.now_s
     if state.since_s is None:
         state = dataclasses.replace(state, since_s=now)
+    if obs.loop_gap_s > params.max_loop_gap_s:
+        state = dataclasses.replace(state, resumed_s=now)
     state = _track_inputs(state, obs, params, events)
     state = _track_echo(state, obs, params, events)
     state = _advance(state, obs, params, events)
@@ -465,7 +483,11 @@ def _advance(
     if phase in TERMINAL:
         return _hand_back_land(state, obs, events) if state.hand_back_land else state
     elapsed = now - (state.since_s if state.since_s is not None else now)
-    if heartbeat_lost(obs, params) and phase != Phase.PREFLIGHT:
+    if obs.loop_gap_s > params.max_loop_gap_s and phase in _ENGAGED:
+        # Before any other rule: what this tick reads may be the gap's doing (a heartbeat that
+        # looks lost, teammates that look silent, telemetry queued before the gap read as new).
+        return _loop_gap(state, obs, params, events)
+    if link_silent(state, obs, params) and phase != Phase.PREFLIGHT:
         age = "never" if obs.heartbeat_age_s is None else f"{obs.heartbeat_age_s:.1f} s ago"
         return _go(
             state,
@@ -716,6 +738,32 @@ def _airborne_failsafe(
     return f"{outside}: landing" if outside else ""
 
 
+def _loop_gap(
+    state: SupervisorState, obs: Observation, params: SupervisorParams, events: list[str]
+) -> SupervisorState:
+    """The control loop did not run for longer than the autopilot's offboard-loss bound: our
+    setpoints stopped, so its fail-safe (PX4 Land; ArduCopter's level hold after GUID_TIMEOUT)
+    has had the vehicle, which may have descended, landed or disarmed meanwhile. Setpoints
+    resumed now would take PX4 back into OFFBOARD (its fallback lasts only while the signal is
+    lost) and fly a reference from before the gap: a vehicle its fail-safe put on the floor
+    would climb again. In the air: handed back, its land mode commanded; before take-off:
+    refused (disarming first when armed)."""
+    gap = (
+        f"the control loop did not run for {obs.loop_gap_s:.1f} s, more than "
+        f"supervisor.max_loop_gap_s {params.max_loop_gap_s:g} s (the autopilot's offboard-loss "
+        "bound): its fail-safe has had the vehicle meanwhile"
+    )
+    if state.phase in AIRBORNE:
+        return _go(
+            state, Phase.HANDED_BACK, obs.now_s,
+            f"{gap}; stopped sending setpoints (resumed, they would take the vehicle back on a "
+            "reference from before the pause), the autopilot's land mode commanded",
+            events, hand_back_land="due",
+        )
+    return _refuse(state, obs, f"{gap}: no take-off after it (the process was stopped, or "
+                   "starved of the CPU)", events)
+
+
 def _takeoff_stalled(obs: Observation, params: SupervisorParams) -> str:
     """Why the take-off timed out, in the figures that tell a wrong thrust calibration (the force
     law owns the vertical axis, USERS.md #8): where the climb stalled against the altitude it
@@ -841,6 +889,16 @@ def _may_be_armed(obs: Observation) -> bool:
 def _arm_unsettled(obs: Observation) -> bool:
     """An arm request still in flight, or acknowledged before the heartbeat shows it."""
     return obs.last_command == "arm" and (obs.command_pending or obs.last_command_accepted is True)
+
+
+def link_silent(state: SupervisorState, obs: Observation, params: SupervisorParams) -> bool:
+    """The autopilot's heartbeat lost (`heartbeat_lost`), counting its age only from when the
+    loop ran again after a pause of its own (`resumed_s`): the first ticks after a pause read
+    the heartbeat of before it, the receive thread stopped with the loop."""
+    resumed_s = state.resumed_s
+    if resumed_s is not None and obs.now_s - resumed_s <= params.heartbeat_timeout_s:
+        return False
+    return heartbeat_lost(obs, params)
 
 
 def heartbeat_lost(obs: Observation, params: SupervisorParams) -> bool:

@@ -49,9 +49,10 @@ while the ports open, once they are (the team bus's open is waited out).
 exit codes: 0 landed (or handed back before take-off), 2 configuration error or
 a flight log that cannot be written, 3 refused to fly (the reason is printed;
 also a take-off that timed out and landed), 4 autopilot link lost, 5 handed
-back in the air (a landing that timed out or own mocap and the autopilot's
-estimate both lost: its land mode commanded; or the autopilot disarmed on its
-own or left the control mode in flight), 130 interrupted twice (or once while
+back in the air (a landing that timed out, own mocap and the autopilot's
+estimate both lost, or the loop paused past supervisor.max_loop_gap_s: its land
+mode commanded; or the autopilot disarmed on its own or left the control mode
+in flight), 130 interrupted twice (or once while
 connecting). See docs/companion.md.
 """
 

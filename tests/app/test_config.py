@@ -98,6 +98,9 @@ def test_shipped_config_loads(path):
          "arrives is already older than own_mocap_stale_s allows"),
         ("supervisor.teammate_state_timeout_s=0.05", "supervisor.teammate_state_timeout_s",
          "0.05 s must exceed two periods of team.state_rate_hz (0.1 s)"),
+        ("supervisor.max_loop_gap_s=1.5", "supervisor.max_loop_gap_s",
+         "1.5 s must be at most checks.offboard_loss_timeout_max_s (1 s), the longest the "
+         "autopilot goes without setpoints before its fail-safe takes the vehicle"),
         ("supervisor.team_ready_timeout_s=1", "supervisor.team_ready_timeout_s",
          "1 s must exceed stream_before_engage_s (1.2 s), when the wait for the team begins"),
         ("control.rate_hz=1000", "control",

@@ -1120,3 +1120,89 @@ def test_a_teammate_whose_state_stops_in_flight_is_lost_though_its_token_stays()
     assert f.state.reason == (
         "teammate leader silent (no state for 1 s): descending in step with the team"
     )
+
+
+@pytest.mark.parametrize("airborne", [Phase.TAKEOFF, Phase.ACTIVE, Phase.LANDING])
+def test_a_loop_pause_longer_than_the_offboard_loss_bound_in_the_air_hands_back(airborne):
+    """SIGSTOP in flight: the autopilot's fail-safe (PX4 Land) has had the vehicle, maybe to the
+    floor. The tick after the pause reads telemetry queued before it as new (armed, OFFBOARD),
+    its teammates' states as old and its heartbeat maybe as lost: none of that is acted on.
+    No setpoint goes out (it would take PX4 back into OFFBOARD on the reference of before the
+    pause and lift a vehicle its fail-safe landed); its land mode is commanded."""
+    f = Flight()
+    if airborne == Phase.TAKEOFF:
+        take_off(f)
+        f.world.update(landed_state_on_ground=False, height_m=0.5)
+    else:
+        fly_to_active(f)
+        if airborne == Phase.LANDING:
+            f.run(0.05, land_requested=True, land_reason="operator land")
+    assert f.state.phase == airborne
+    f.world.update(teammate_state_s=(("leader", f.t),))
+    f.t += 6.0
+    d = f.run(DT, loop_gap_s=6.0, heartbeat_age_s=6.2, own_mocap_age_s=6.0)
+    assert (d.phase, d.control, d.command) == (Phase.HANDED_BACK, "none", "land")
+    assert f.state.reason == (
+        "the control loop did not run for 6.0 s, more than supervisor.max_loop_gap_s 1 s (the "
+        "autopilot's offboard-loss bound): its fail-safe has had the vehicle meanwhile; "
+        "stopped sending setpoints (resumed, they would take the vehicle back on a reference "
+        "from before the pause), the autopilot's land mode commanded"
+    )
+    # The autopilot's own land mode has it, then it disarms: the hand-back ends (exit 5).
+    d = f.run(0.5, in_control_mode=False)
+    assert d.phase == Phase.HANDED_BACK and d.control == "none"
+    f.run(0.5, in_control_mode=False, armed=False, landed_state_on_ground=True, height_m=0.0)
+    assert f.state.phase == Phase.HANDED_BACK
+    assert all(d.control == "none" for d in f.decisions[-100:])
+
+
+@pytest.mark.parametrize(
+    "engaged", [Phase.STREAMING, Phase.ENGAGING, Phase.ARMING, Phase.WAITING_TEAM]
+)
+def test_a_loop_pause_longer_than_the_offboard_loss_bound_before_take_off_refuses(engaged):
+    f = Flight()
+    f.run(0.5 if engaged == Phase.STREAMING else 1.3)
+    assert f.state.phase in (engaged, Phase.ENGAGING)
+    if engaged not in (Phase.STREAMING, Phase.ENGAGING):
+        f.world.update(in_control_mode=True)
+        f.run(DT)
+    if engaged == Phase.WAITING_TEAM:
+        f.world.update(armed=True, teammate_phases=(("leader", "arming"),))
+        f.run(DT)
+    assert f.state.phase == engaged
+    f.t += 3.0  # the heartbeat read on the tick after it is from before the pause
+    d = f.run(DT, loop_gap_s=3.0, heartbeat_age_s=3.2)
+    assert d.phase == (Phase.DISARMING if engaged == Phase.WAITING_TEAM else Phase.REFUSED)
+    assert f.state.reason.startswith(
+        "the control loop did not run for 3.0 s, more than supervisor.max_loop_gap_s 1 s"
+    )
+    if engaged == Phase.WAITING_TEAM:  # armed: refused once disarmed
+        assert f.state.after_disarm == Phase.REFUSED and f.commands()[-1] == "disarm"
+
+
+def test_a_loop_pause_within_the_offboard_loss_bound_flies_on():
+    f = Flight()
+    fly_to_active(f)
+    f.t += 0.8
+    d = f.run(DT, loop_gap_s=0.8)
+    assert d.phase == Phase.ACTIVE and d.control == "fly"
+    g = Flight()  # in pre-flight the checks wait for fresh data as at start
+    g.run(DT, mocap_rates_hz=(("leader", 0.0), ("follower", 0.0)))
+    g.t += 5.0
+    assert g.run(DT, loop_gap_s=5.0).phase == Phase.STREAMING
+
+
+def test_a_loop_pause_on_the_ground_is_no_lost_link_from_the_heartbeat_of_before_it():
+    """Disarming after the landing, a pause leaves the heartbeat of before it in the telemetry
+    until the receive thread, stopped with the loop, catches up: not a lost link (exit 4)."""
+    f = Flight(dataclasses.replace(P, disarm_timeout_s=10.0))  # PX4's land detector is slow
+    fly_to_active(f)
+    f.run(0.05, land_requested=True, land_reason="operator land")
+    f.run(1.2, land_requested=False, height_m=0.02)
+    assert f.state.phase == Phase.DISARMING
+    f.t += 4.0
+    f.run(DT, loop_gap_s=4.0, heartbeat_age_s=4.2)
+    f.run(0.5, heartbeat_age_s=0.3)
+    assert f.state.phase == Phase.DISARMING
+    d = f.run(3.1, heartbeat_age_s=None)  # the link is gone: counted from the pause's end
+    assert d.phase == Phase.LINK_LOST

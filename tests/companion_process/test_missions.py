@@ -144,18 +144,34 @@ def test_two_companions_fly_the_thesis_experiment(tmp_path, backend, leader_spin
 def test_a_frozen_follower_is_lost_by_its_silence_not_the_buss_lease(tmp_path):
     """SIGSTOP keeps the frozen companion's liveliness token for the bus's lease (10 s) while
     its PX4 lands the vehicle after COM_OF_LOSS_T: the leader once carried the bar alone 9 s.
-    Its states stopping lose it within teammate_state_timeout_s (1 s)."""
-    with active_pair_behind_a_gate(tmp_path, "freeze") as (_sitl, _gate, leader, follower):
+    Its states stopping lose it within teammate_state_timeout_s (1 s). Woken 6 s later, its
+    PX4 having landed it, the follower hands back (exit 5) without a setpoint: it once took
+    PX4 back into OFFBOARD and climbed the landed vehicle to 0.86 m, then exited 0."""
+    with active_pair_behind_a_gate(tmp_path, "freeze") as (sitl, _gate, leader, follower):
         frozen_at = time.monotonic()
         follower.proc.send_signal(signal.SIGSTOP)
         try:
             leader.wait_for("teammate follower silent (no state for 1 s): descending in step",
                             6.0)
             detected_s = time.monotonic() - frozen_at
+            time.sleep(max(0.0, 6.0 - (time.monotonic() - frozen_at)))
         finally:
             follower.proc.send_signal(signal.SIGCONT)
         assert leader.wait_exit(40.0) == 0, leader.output()
+        assert follower.wait_exit(30.0) == 5, follower.output()
     assert detected_s < 3.0
+    assert re.search(r"active → handed_back: the control loop did not run for 6\.\d s, more "
+                     r"than supervisor\.max_loop_gap_s 1 s", follower.output()), follower.output()
+    assert "teammate leader silent" not in follower.output()
+    recs = ticks(follower)
+    woken = next(k for k, r in enumerate(recs) if r["phase"] == "handed_back")
+    assert not any(r["sent"] for r in recs[woken:])
+    # PX4's fail-safe landed it: from the wake-up on, the follower never climbs again.
+    samples = truth(sitl)
+    landed = next(k for k, s in enumerate(samples)
+                  if s["modes"][1] == "AUTO_LAND" and s["vehicles"][1]["position_enu_m"][2] < 0.2)
+    assert max(s["vehicles"][1]["position_enu_m"][2] for s in samples[landed:]) < 0.2
+    assert not samples[-1]["armed"][1]
 
 
 def test_leader_killed_follower_descends_in_step_and_log_survives(tmp_path):
