@@ -280,6 +280,8 @@ class SupervisorState:
     # When the loop ran again after a pause longer than `max_loop_gap_s` (None: none yet): the
     # heartbeat's age counts only from then, its receive path having been stopped with us.
     resumed_s: float | None = None
+    # Before take-off: the teammates whose companion has been seen on the bus (its alive token).
+    seen_on_bus: frozenset[str] = frozenset()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -308,6 +310,8 @@ def step(
         state = dataclasses.replace(state, since_s=now)
     if obs.loop_gap_s > params.max_loop_gap_s:
         state = dataclasses.replace(state, resumed_s=now)
+    if state.phase in _BEFORE_TAKEOFF:
+        state = _track_seen_on_bus(state, obs)
     state = _track_inputs(state, obs, params, events)
     state = _track_echo(state, obs, params, events)
     state = _advance(state, obs, params, events)
@@ -401,6 +405,28 @@ def _track_inputs(
         own_mocap_fresh_since_s=own_since_s,
         neighbours_fresh_since_s=fresh_since,
     )
+
+
+def _track_seen_on_bus(state: SupervisorState, obs: Observation) -> SupervisorState:
+    for name, alive in obs.teammates_alive:
+        if alive and name not in state.seen_on_bus:
+            seen = state.seen_on_bus | {n for n, a in obs.teammates_alive if a}
+            return dataclasses.replace(state, seen_on_bus=frozenset(seen))
+    return state
+
+
+def _left_the_bus(state: SupervisorState, obs: Observation) -> list[str]:
+    """The teammates seen on the bus that are no longer on it (sorted, with their last phase):
+    their companion exited or died without saying it would not fly, or lost the network."""
+    alive = dict(obs.teammates_alive)
+    phases = dict(obs.teammate_phases)
+    gone = []
+    for name in sorted(state.seen_on_bus):
+        if not alive.get(name, False):
+            phase = phases.get(name, NO_STATE)
+            gone.append(f"{name} (last: {phase})" if phase != NO_STATE
+                        else f"{name} (before its first state)")
+    return gone
 
 
 def _track_echo(
@@ -596,6 +622,13 @@ def _advance(
             state, obs, f"teammate {', '.join(ended)} will not fly: no take-off without it",
             events,
         )
+    if phase in _ARMING_STEPS and (gone := _left_the_bus(state, obs)):
+        # Latched, as in flight: no mode change, arm or take-off beside a companion that left
+        # (waiting for it would only say so `team_ready_timeout_s` later).
+        return _refuse(
+            state, obs, f"teammate {', '.join(gone)} left the bus: no take-off without it",
+            events,
+        )
     if phase in _ARMING_STEPS:
         # A check failing before take-off holds us where we are; failing `check_grace_s` in a
         # row, it refuses: a late frame or a one-off rate dip does not refuse the team.
@@ -664,12 +697,6 @@ def _advance(
             return _go(state, Phase.ARMING, now, "disarmed while waiting: re-arming", events)
         if not obs.in_control_mode:  # as in `arming`: no take-off in another's mode
             return _refuse(state, obs, "autopilot left the control mode", events)
-        alive = dict(obs.teammates_alive)
-        gone = [f"{n} (last: {p})" for n, p in obs.teammate_phases
-                if p != NO_STATE and not alive.get(n, False)]
-        if gone:  # armed at idle: not for team_timeout_s beside a companion that has gone
-            return _refuse(state, obs, f"teammate {', '.join(sorted(gone))} left the bus: no "
-                           "take-off without it", events)
         unready = _teammates_not_ready(obs, READY_PHASES)
         if not unready:
             return _go(state, Phase.TAKEOFF, now, "every teammate armed: common take-off", events)

@@ -1206,3 +1206,48 @@ def test_a_loop_pause_on_the_ground_is_no_lost_link_from_the_heartbeat_of_before
     assert f.state.phase == Phase.DISARMING
     d = f.run(3.1, heartbeat_age_s=None)  # the link is gone: counted from the pause's end
     assert d.phase == Phase.LINK_LOST
+
+
+@pytest.mark.parametrize("when", [Phase.STREAMING, Phase.ENGAGING, Phase.ARMING])
+def test_a_teammate_that_leaves_the_bus_before_take_off_is_refused_at_once(when):
+    """Its companion died or was killed without saying it would not fly: said and refused at
+    once, not waited out for team_ready_timeout_s (30 s) with the cause named only then, nor
+    armed beside in `engaging` and `arming`."""
+    f = Flight()
+    if when == Phase.STREAMING:  # the teammate appears, then leaves, while we wait for it
+        f.world.update(teammate_phases=(("leader", "preflight"),))
+        f.run(3.0)
+    else:
+        f.run(1.3)
+        if when == Phase.ARMING:
+            f.world.update(in_control_mode=True)
+            f.run(DT)
+    assert f.state.phase == when
+    f.world.update(teammates_alive=(("leader", False),))
+    d = f.run(DT)
+    assert d.phase == Phase.REFUSED
+    assert f.commands() == (["engage", "arm"] if when == Phase.ARMING
+                            else ["engage"] if when == Phase.ENGAGING else [])
+    last = "preflight" if when == Phase.STREAMING else "waiting_team"
+    assert f.state.reason == (
+        f"teammate leader (last: {last}) left the bus: no take-off without it"
+    )
+
+
+def test_a_teammate_on_the_bus_before_its_first_state_that_leaves_is_named_so():
+    f = Flight()
+    f.world.update(teammate_phases=(("leader", "unknown"),))
+    f.run(2.0)
+    f.world.update(teammates_alive=(("leader", False),))
+    f.run(DT)
+    assert f.state.phase == Phase.REFUSED
+    assert f.state.reason == (
+        "teammate leader (before its first state) left the bus: no take-off without it"
+    )
+
+
+def test_a_teammate_not_yet_on_the_bus_is_waited_for():
+    """Never seen on the bus (its companion still connecting): waited for, as before."""
+    f = Flight()
+    d = f.run(5.0, teammates_alive=(("leader", False),), teammate_phases=(("leader", "streaming"),))
+    assert d.phase == Phase.STREAMING
