@@ -181,6 +181,7 @@ class _Loop:
     forward_due_s: float = -math.inf  # when the next mocap sample may be forwarded
     last_forwarded_sample_s: float | None = None
     state_due_s: float = -math.inf  # when the next agent state is due
+    published_phase: str = ""  # the phase of the last agent state published
     mocap_rates_hz: tuple[tuple[str, float], ...] = ()
     rates_measured_s: float = -math.inf
     load_rest_z_m: float | None = None  # the load body's height before take-off
@@ -921,9 +922,15 @@ class Companion:
         out: TickOutputs | None,
     ) -> None:
         st = self.state
-        if self.team is None or now < st.state_due_s:
+        # A new phase goes out on the tick it is entered, between the periodic states: the
+        # teammates gate on it, and the last one, terminal, would otherwise often not go out
+        # before the process exits (the team then saw only the token go, with an older phase).
+        new_phase = decision.phase != st.published_phase
+        if self.team is None or (now < st.state_due_s and not new_phase):
             return
-        st.state_due_s = next_due(st.state_due_s, now, 1.0 / self.cfg.team.state_rate_hz)
+        if now >= st.state_due_s:
+            st.state_due_s = next_due(st.state_due_s, now, 1.0 / self.cfg.team.state_rate_hz)
+        st.published_phase = decision.phase
         self.team.publish_state(
             AgentState(
                 agent_id=self.cfg.vehicle.id,

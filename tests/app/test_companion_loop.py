@@ -293,6 +293,13 @@ def test_a_follower_with_the_same_team_settings_takes_off_with_us():
     assert c.loop(stop) == EXIT_LANDED
     assert any(e.code == "takeoff" and "common take-off" in e.reason for e in team.statuses)
     assert ("arm", True) in ap.commands and ("disarm", False) in ap.commands
+    # Every phase entered is published on the tick it is entered, the terminal one included
+    # (the process exits on it: at the state period, the team once saw only the token go).
+    phases = [s.mode for s in team.states]
+    entered = [e.reason.split(": ")[0].split(" → ")[1] for e in team.statuses if " → " in e.reason]
+    published = [p for k, p in enumerate(phases) if k == 0 or phases[k - 1] != p]
+    assert published[published[0] == "preflight":] == entered
+    assert phases[-1] == "landed"
 
 
 class LinkInUse(ScriptedAutopilot):
