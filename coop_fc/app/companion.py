@@ -771,10 +771,10 @@ class Companion:
                 "teammate_phases": tuple(
                     zip(teammates, map(st.teammate_phases.get, teammates, _UNKNOWN), strict=True)
                 ),
-                # Watched in flight only (before take-off the phases gate us).
+                # In flight a silent teammate is lost; before take-off it is not ready.
                 "teammate_state_s": tuple(
                     zip(teammates, map(st.teammate_state_s.get, teammates), strict=True)
-                ) if airborne else (),
+                ),
                 "settings_digest": self.settings_digest,
                 # Compared before take-off only: not built on the flying ticks.
                 "teammate_digests": () if airborne else tuple(

@@ -231,7 +231,8 @@ class Observation:
     teammates_alive: tuple[tuple[str, bool], ...] = ()  # liveliness per configured teammate
     # Last published phase per teammate (NO_STATE before its first state).
     teammate_phases: tuple[tuple[str, str], ...] = ()
-    # When each teammate's latest state came (our monotonic s; None: none yet), read in flight.
+    # When each teammate's latest state came (our monotonic s; None: none yet): in flight a
+    # silent one is lost, before take-off it is not ready.
     teammate_state_s: tuple[tuple[str, float | None], ...] = ()
     # Before take-off every teammate's published team-settings digest must equal ours.
     settings_digest: str = ""  # ours (coop_fc.app.config.settings_digest)
@@ -655,7 +656,7 @@ def _advance(
         if elapsed < params.stream_before_engage_s:
             return state
         # No mode change, hence no arm, beside a teammate that may not fly.
-        unready = _teammates_not_ready(obs, CHECKED_PHASES)
+        unready = _teammates_not_ready(obs, CHECKED_PHASES, params)
         if not unready:
             checked = ", every teammate past its pre-flight checks" if obs.teammate_phases else ""
             return _go(
@@ -697,7 +698,7 @@ def _advance(
             return _go(state, Phase.ARMING, now, "disarmed while waiting: re-arming", events)
         if not obs.in_control_mode:  # as in `arming`: no take-off in another's mode
             return _refuse(state, obs, "autopilot left the control mode", events)
-        unready = _teammates_not_ready(obs, READY_PHASES)
+        unready = _teammates_not_ready(obs, READY_PHASES, params)
         if not unready:
             return _go(state, Phase.TAKEOFF, now, "every teammate armed: common take-off", events)
         if elapsed > params.team_timeout_s:
@@ -998,17 +999,26 @@ def armed_by_another(on_ground: bool, before: str) -> str:
     )
 
 
-def _teammates_not_ready(obs: Observation, phases: frozenset[Phase]) -> list[str]:
+def _teammates_not_ready(
+    obs: Observation, phases: frozenset[Phase], params: SupervisorParams
+) -> list[str]:
     """Each teammate not yet ready to go on from here, sorted, with what it lacks: its companion
-    on the bus (an alive token), a state, a phase in `phases` or a team-settings digest (with
-    none yet it is not ready, not different: `_settings_differ`)."""
+    on the bus (an alive token), a state, fresh states (a frozen companion keeps its token for
+    the bus's lease, and its last phase, `waiting_team` say, would read as ready for ever), a
+    phase in `phases` or a team-settings digest (with none yet it is not ready, not different:
+    `_settings_differ`)."""
     alive = dict(obs.teammates_alive)
     digests = dict(obs.teammate_digests)
+    stamps = dict(obs.teammate_state_s)
+    timeout_s = params.teammate_state_timeout_s
     unready = []
     for name, phase in sorted(obs.teammate_phases):
+        stamp = stamps.get(name)
         if not alive.get(name, False):
             unready.append(f"{name} (not on the bus)" if phase == NO_STATE
                            else f"{name} (gone from the bus, last: {phase})")
+        elif stamp is not None and obs.now_s - stamp > timeout_s:
+            unready.append(f"{name} (silent: no state for {timeout_s:g} s, last: {phase})")
         elif phase not in phases:
             unready.append(f"{name} (no state yet)" if phase == NO_STATE
                            else f"{name} (in {phase})")

@@ -1251,3 +1251,39 @@ def test_a_teammate_not_yet_on_the_bus_is_waited_for():
     f = Flight()
     d = f.run(5.0, teammates_alive=(("leader", False),), teammate_phases=(("leader", "streaming"),))
     assert d.phase == Phase.STREAMING
+
+
+def test_no_common_take_off_beside_a_teammate_whose_states_stopped():
+    """A companion frozen just after it reported `waiting_team` keeps its token for the bus's
+    lease: its last phase read as ready, and we once took off alone (landing only once its
+    silence showed in flight, takeoff_sync_s later)."""
+    f = armed_waiting_for_the_leader()
+    frozen_s = f.t
+    f.world.update(teammate_phases=(("leader", "waiting_team"),),
+                   teammate_state_s=(("leader", frozen_s - P.teammate_state_timeout_s - 0.1),))
+    f.run(P.team_timeout_s)
+    assert Phase.TAKEOFF not in {d.phase for d in f.decisions}
+    assert f.state.phase == Phase.DISARMING
+    assert f.state.reason == (
+        "teammates not ready to take off within 8 s (supervisor.team_timeout_s): leader "
+        "(silent: no state for 1 s, last: waiting_team)"
+    )
+
+
+def test_a_teammate_whose_states_come_is_ready_before_take_off():
+    f = armed_waiting_for_the_leader()
+    d = f.run(DT, teammate_phases=(("leader", "waiting_team"),),
+              teammate_state_s=(("leader", f.t - 0.05),))
+    assert d.phase == Phase.TAKEOFF
+
+
+def test_no_mode_change_beside_a_silent_teammate():
+    f = Flight()
+    f.world.update(teammate_phases=(("leader", "streaming"),),
+                   teammate_state_s=(("leader", -2.0),))
+    f.run(3.0)
+    assert f.state.phase == Phase.STREAMING and f.commands() == []
+    assert f.events()[-1] == (
+        "waiting for every teammate to pass its pre-flight checks before engaging (at most "
+        "30 s): leader (silent: no state for 1 s, last: streaming)"
+    )
