@@ -502,10 +502,14 @@ class Companion:
         if not flying:
             self._poll_team(now, own)
         obs = self._observation(now, tel, own, neighbour_ages)
+        before = st.supervisor.phase
         st.supervisor, decision = supervisor.step(st.supervisor, obs, self.cfg.supervisor)
         st.last_observation = obs
-        for text in decision.events:
-            self.event(text, phase=decision.phase, publish=True, failsafe=st.supervisor.failsafe)
+        if decision.events:
+            entered = f"{before} → {decision.phase}: "
+            for text in decision.events:
+                self.event(text, phase=decision.phase, publish=True,
+                           failsafe=st.supervisor.failsafe, transition=text.startswith(entered))
         if decision.command is not None and self.worker is not None:
             self.worker.submit(decision.command)
         if not st.echo_blind_said and now >= st.echo_watch_due_s:
@@ -998,17 +1002,25 @@ class Companion:
         self._tick_ch.write(_us(now), rec)
 
     def event(
-        self, text: str, *, phase: Phase | None = None, publish: bool = False, failsafe: str = ""
+        self,
+        text: str,
+        *,
+        phase: Phase | None = None,
+        publish: bool = False,
+        failsafe: str = "",
+        transition: bool = False,
     ) -> None:
-        """One readable line: to the console, the flight log and (transitions) the bus."""
+        """One readable line: to the console, the flight log and (transitions, warnings) the
+        bus."""
         phase = phase or self.state.supervisor.phase
         log.info("[%s] %s", self.cfg.vehicle.id, text)
         is_failsafe = bool(failsafe) and text.endswith(failsafe)
         if self._event_ch is not None:
-            # Transitions carry the state entered; other lines (checks, commands) none.
+            # Transitions carry the state entered; other lines (checks, commands, warnings: a
+            # rate outside the band, a pause of the loop) none, published or not.
             category, state = (
                 ("failsafe", failsafe) if is_failsafe
-                else ("lifecycle", str(phase)) if publish
+                else ("lifecycle", str(phase)) if transition
                 else ("note", "")
             )
             self._event_ch.write(_us(self.clock()), log_records.LogEvent(category, text, state))

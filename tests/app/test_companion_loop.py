@@ -302,6 +302,55 @@ def test_a_follower_with_the_same_team_settings_takes_off_with_us():
     assert phases[-1] == "landed"
 
 
+class TeamWithFollowerLate(TeamWithFollower):
+    """The follower still in its pre-flight checks for `late_s`, then armed and waiting."""
+
+    def __init__(self, digest: str, late_s: float) -> None:
+        super().__init__(digest)
+        self.ready_s = time.monotonic() + late_s
+
+    def poll_states(self) -> list[object]:
+        states = super().poll_states()
+        if time.monotonic() < self.ready_s:
+            states = [dataclasses.replace(s, mode="preflight") for s in states]  # type: ignore
+        return states
+
+
+def test_the_flight_log_files_only_transitions_as_lifecycle_events(tmp_path):
+    """A published line that is no transition (the wait for the team, a rate warning, a pause
+    of the loop) was filed as a `lifecycle` event carrying the phase: `coop-fc log info` showed
+    "lifecycle -> landing: mocap body follower at 37 Hz …" before the landing it did not
+    cause."""
+    from coop_fc.flightlog.reader import open_log
+
+    ap = ScriptedAutopilot()
+    cfg = load_config(CONFIG)
+    writer = LogWriter(tmp_path / "f.mcap", LogHeader("leader"), fsync=False)
+    team = TeamWithFollowerLate(settings_digest(cfg), late_s=2.0)
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=writer)
+    stop = threading.Event()
+
+    def operator() -> None:  # lands once the common take-off began
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and c.state.supervisor.phase != "takeoff":
+            time.sleep(0.01)
+        stop.set()
+
+    threading.Thread(target=operator, daemon=True).start()
+    assert c.loop(stop) == EXIT_LANDED
+    writer.close()
+    events = open_log(tmp_path / "f.mcap").payloads("/events")
+    waits = [e for e in events if e["text"].startswith("waiting for every teammate")]
+    assert waits and all((e["kind"], e["state"]) == ("note", "") for e in waits)
+    for e in events:
+        if e["kind"] == "lifecycle":
+            assert re.match(rf"\w+ → {e['state']}: ", e["text"]), e
+    lifecycle = [e["state"] for e in events if e["kind"] == "lifecycle"]
+    assert lifecycle[0] == "streaming" and lifecycle[-1] == "landed"
+    # On the bus the wait is a status event as before.
+    assert any(ev.reason.startswith("waiting for every teammate") for ev in team.statuses)
+
+
 class LinkInUse(ScriptedAutopilot):
     """An autopilot link whose port another companion already listens on."""
 
