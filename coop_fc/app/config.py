@@ -26,7 +26,7 @@ from coop_fc.bus.session import BusSettings, check_files
 from coop_fc.core import controller_settings
 from coop_fc.core.checks import require_non_negative, require_positive, require_positive_at_most
 from coop_fc.core.force_law import STANDARD_GRAVITY_M_S2
-from coop_fc.core.objective_catalogue import ObjectiveSpec
+from coop_fc.core.objective_catalogue import ObjectiveSpec, build_terms
 from coop_fc.core.thrust_model import ThrustModel
 from coop_fc.typed_config import KeyedValueError
 
@@ -338,6 +338,7 @@ class CompanionConfig:
                 "objective follows the leader, and the team takes off, descends and lands "
                 "together",
             )
+        self._check_objective_bodies()
         limits = self.commands
         if objective.kind == "leader_follower" and not (
             limits.min_spacing_m <= objective.spacing_m <= limits.max_spacing_m
@@ -347,6 +348,36 @@ class CompanionConfig:
                 f"{objective.spacing_m:g} m must be inside the spacing the commands accept "
                 f"({limits.min_spacing_m:g}..{limits.max_spacing_m:g} m, [commands])",
             )
+
+    def _check_objective_bodies(self) -> None:
+        """This vehicle's objective terms must be buildable, and every body they need must be
+        read: a term whose body is not in `mocap.neighbours` never gets its pose and is dropped
+        on every tick, without a word (a formation's separation barriers, so nothing keeps the
+        vehicles apart). The formation's other members are agents of the team: not in
+        `team.teammates`, the team would take off, descend and land without them."""
+        objective = self.control.objective
+        try:
+            terms = build_terms(objective, self.vehicle.id)
+        except ValueError as e:
+            raise KeyedValueError("control.objective", str(e)) from None
+        needed = sorted({n for t in terms for n in t.needs} - {self.vehicle.id})
+        missing = [n for n in needed if n not in self.mocap.neighbours]
+        if missing:
+            raise KeyedValueError(
+                "mocap.neighbours",
+                f"must list {', '.join(map(repr, missing))}: the {objective.kind} objective's "
+                f"terms for {self.vehicle.id!r} need their poses (without them those terms "
+                "are dropped on every tick)",
+            )
+        if objective.kind == "formation":
+            members = {objective.leader, *objective.offsets_enu_m} - {self.vehicle.id}
+            absent = sorted(members - set(self.team.teammates))
+            if absent:
+                raise KeyedValueError(
+                    "team.teammates",
+                    f"must list the formation's members {', '.join(map(repr, absent))}: the "
+                    "team takes off, descends and lands together",
+                )
 
     @property
     def bodies(self) -> tuple[str, ...]:

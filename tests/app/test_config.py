@@ -197,3 +197,39 @@ def test_the_settings_digest_is_short_stable_and_ignores_what_agents_differ_in()
                                       "control.objective.spacing_m=3.0"])
 def test_values_at_the_new_bounds_load(override):
     load_config(next(p for p in CONFIGS if p.stem == "thesis-follower"), (override,))
+
+
+# The thesis follower as one member of a three-agent formation (leader, follower, third).
+FORMATION = (
+    'control.objective.kind="formation"',
+    "control.objective.offsets_enu_m={follower=[0.0, 1.0, 0.0], third=[0.0, -1.0, 0.0]}",
+)
+
+
+def test_a_formation_member_reading_every_teammate_loads():
+    path = next(p for p in CONFIGS if p.stem == "thesis-follower")
+    cfg = load_config(
+        path, (*FORMATION, 'mocap.neighbours=["leader", "third"]',
+               'team.teammates=["leader", "third"]'),
+    )
+    assert cfg.control.objective.kind == "formation"
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key", "reason"),
+    [
+        # The separation barrier to "third" would never get its pose: dropped every tick.
+        (('team.teammates=["leader", "third"]',), "mocap.neighbours",
+         "must list 'third': the formation objective's terms for 'follower' need their poses"),
+        (('mocap.neighbours=["leader", "third"]',), "team.teammates",
+         "must list the formation's members 'third'"),
+        (('mocap.neighbours=["leader", "third"]', 'team.teammates=["leader", "third"]',
+          'vehicle.id="fourth"'), "control.objective",
+         "agent 'fourth' is not in the formation (members: follower, leader, third)"),
+    ],
+)
+def test_a_formation_member_missing_a_teammate_is_refused_at_load(overrides, key, reason):
+    path = next(p for p in CONFIGS if p.stem == "thesis-follower")
+    with pytest.raises(ConfigError) as e:
+        load_config(path, (*FORMATION, *overrides))
+    assert e.value.key == key and reason in e.value.reason, e.value
