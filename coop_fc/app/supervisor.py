@@ -365,13 +365,19 @@ def _track_inputs(
     airborne = state.phase in AIRBORNE
     lost = state.lost_teammates
     if airborne:
+        # A teammate that said `landed` has ended its flight: its companion exits, and its
+        # token and states stop, which is no loss (while we fly, its `landed` takes us down).
         for _, alive in obs.teammates_alive:
             if not alive:
-                lost = lost | frozenset(n for n, a in obs.teammates_alive if not a)
+                done = _landed_teammates(obs)
+                lost = lost | frozenset(
+                    n for n, a in obs.teammates_alive if not a and n not in done
+                )
                 break
         quiet_after_s = now - params.teammate_state_timeout_s
         for name, stamp in obs.teammate_state_s:
-            if stamp is not None and stamp < quiet_after_s and name not in lost:
+            if (stamp is not None and stamp < quiet_after_s and name not in lost
+                    and name not in _landed_teammates(obs)):
                 lost = lost | {name}
     own_stale = own_stale and airborne
     own_since_s = own_since_s if own_stale else None
@@ -459,6 +465,11 @@ def _track_echo(
             f"{params.echo_mismatch_hold_s:g} s: the echo warning is over"
         )
     return dataclasses.replace(state, echo_mismatch=mismatch)
+
+
+def _landed_teammates(obs: Observation) -> frozenset[str]:
+    """The teammates whose last reported phase is `landed`: their flight is over."""
+    return frozenset(n for n, p in obs.teammate_phases if p == Phase.LANDED)
 
 
 def _still_stale(

@@ -1287,3 +1287,38 @@ def test_no_mode_change_beside_a_silent_teammate():
         "waiting for every teammate to pass its pre-flight checks before engaging (at most "
         "30 s): leader (silent: no state for 1 s, last: streaming)"
     )
+
+
+def test_a_teammate_that_landed_and_left_is_no_failsafe_in_our_landing():
+    """Landing with the team, a teammate that touched down first says `landed` and its companion
+    exits (its token deleted, its states stop): a flight ended as planned, not a teammate lost."""
+    f = Flight()
+    fly_to_active(f)
+    f.world.update(land_requested=True, land_reason="operator land",
+                   teammate_phases=(("leader", "landing"),))
+    assert f.run(0.05).phase == Phase.LANDING
+    f.world.update(teammate_phases=(("leader", "landed"),), teammates_alive=(("leader", False),),
+                   teammate_state_s=(("leader", f.t),))
+    d = f.run(2.0)
+    assert d.phase == Phase.LANDING and d.health != "failsafe"
+    assert not [e for e in f.events() if "fail-safe" in e or "gone" in e], f.events()
+    assert f.state.lost_teammates == frozenset()
+
+
+def test_a_teammate_gone_mid_landing_before_it_landed_is_still_said():
+    f = Flight()
+    fly_to_active(f)
+    f.world.update(land_requested=True, land_reason="operator land",
+                   teammate_phases=(("leader", "landing"),))
+    assert f.run(0.05).phase == Phase.LANDING
+    f.run(0.05, teammates_alive=(("leader", False),))
+    assert "fail-safe while landing: teammate leader gone: descending in step with the team" in (
+        f.events())
+
+
+def test_a_teammate_landed_and_gone_while_we_fly_still_takes_us_down():
+    f = Flight()
+    fly_to_active(f)
+    d = f.run(0.05, teammate_phases=(("leader", "landed"),), teammates_alive=(("leader", False),))
+    assert d.phase == Phase.LANDING
+    assert "teammate leader" in f.state.reason
