@@ -231,6 +231,7 @@ class Companion:
             leader_id=cfg.control.objective.leader,
             state=GateState(spacing_m=cfg.control.objective.spacing_m,
                             altitudes_m={"*": takeoff_z}),
+            objective_kind=cfg.control.objective.kind,
         )
         self.watch_fence = watch_fence(cfg, cfg.control.objective.spacing_m)
         self.ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.climb_speed_mps)

@@ -22,7 +22,12 @@ ACCEPTED = "accepted"
 REJECTION_CODES: tuple[str, ...] = (
     "malformed", "unknown_version", "non_finite", "out_of_order", "stale", "future_stamp",
     "outside_geofence", "step_too_large", "speed_too_high", "out_of_range", "no_reference",
+    "not_applicable",
 )
+# The objectives a `spacing` command changes (its d); the others have no spacing to set.
+SPACING_OBJECTIVES = frozenset({"leader_follower"})
+# The objectives whose followers hold an offset from the leader, with no altitude of their own.
+OFFSET_OBJECTIVES = frozenset({"formation"})
 SAFETY_KINDS = frozenset({"hold", "land", "abort"})
 
 
@@ -103,25 +108,43 @@ class Verdict:
 
 
 def check_payload(raw: bytes, state: GateState, limits: CommandLimits, *, now_s: float,
-                  current_enu_m: Vec3 | None, leader_id: str) -> Verdict:
+                  current_enu_m: Vec3 | None, leader_id: str,
+                  objective_kind: str = "leader_follower") -> Verdict:
     """Decode a received payload and check it; a decoding fault is a rejection, not an error."""
     try:
         cmd = decode_as(LeaderCommand, raw)
     except SchemaError as e:
         return Verdict(False, e.code, str(e), None, state, e.seq, e.sender)
     return check_command(cmd, state, limits, now_s=now_s, current_enu_m=current_enu_m,
-                         leader_id=leader_id)
+                         leader_id=leader_id, objective_kind=objective_kind)
 
 
 def check_command(cmd: LeaderCommand, state: GateState, limits: CommandLimits, *,
-                  now_s: float, current_enu_m: Vec3 | None, leader_id: str) -> Verdict:
+                  now_s: float, current_enu_m: Vec3 | None, leader_id: str,
+                  objective_kind: str = "leader_follower") -> Verdict:
     """Accept or reject `cmd` at companion time `now_s` (s, same clock base as `stamp_s`).
 
     `leader_id` is the leader agent, whose position a goto commands; `current_enu_m` is where it
     is now (ENU m). A goto's step is measured from the previous accepted target (the first one
     from `current_enu_m`), with the leader's altitude in force as z when one is set.
+    `objective_kind` is the team's objective: a spacing command for one without a spacing
+    (`SPACING_OBJECTIVES`), or an altitude for a follower that holds an offset from the leader
+    (`OFFSET_OBJECTIVES`), would change nothing, and is rejected rather than accepted.
     """
     fault = _first_fault(cmd, state, limits, now_s, current_enu_m, leader_id)
+    if fault is None and cmd.kind == "spacing" and objective_kind not in SPACING_OBJECTIVES:
+        fault = "not_applicable", (
+            f"the team flies the {objective_kind} objective, which has no spacing to set "
+            "(spacing commands change leader_follower's d): nothing would change"
+        )
+    if fault is None and cmd.kind == "altitude" and objective_kind in OFFSET_OBJECTIVES:
+        followers = sorted(set(cmd.altitudes_m) - {leader_id, "*"})
+        if followers:
+            fault = "not_applicable", (
+                f"altitude for {', '.join(map(repr, followers))}: in the {objective_kind} "
+                "objective a follower holds its offset from the leader, not an altitude of its "
+                f"own (set the leader's, {leader_id!r}, or every agent's, '*')"
+            )
     if fault is not None:
         code, reason = fault
         return Verdict(False, code, reason, cmd, state, cmd.seq, cmd.sender)

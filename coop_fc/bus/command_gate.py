@@ -40,9 +40,11 @@ class CommandGate:
 
     def __init__(self, receive: Callable[[], list[tuple[str, bytes]]],
                  publisher: StatusPublisher, agent_id: str, limits: CommandLimits, *,
-                 leader_id: str, state: GateState | None = None) -> None:
+                 leader_id: str, state: GateState | None = None,
+                 objective_kind: str = "leader_follower") -> None:
         self.agent_id = agent_id
         self.leader_id = leader_id
+        self.objective_kind = objective_kind
         self.limits = limits
         self.state = GateState() if state is None else state
         self._receive = receive
@@ -61,7 +63,8 @@ class CommandGate:
         for _key, raw in self._receive():
             t = time.time() if now_s is None else now_s
             verdict = check_payload(raw, self.state, self.limits, now_s=t,
-                                    current_enu_m=current_enu_m, leader_id=self.leader_id)
+                                    current_enu_m=current_enu_m, leader_id=self.leader_id,
+                                    objective_kind=self.objective_kind)
             self.state = verdict.state
             self._publisher.publish_status(verdict_event(
                 verdict, source=self.agent_id, seq=self._publisher.next_seq("status"),

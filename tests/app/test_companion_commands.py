@@ -238,3 +238,18 @@ def test_a_follower_is_watched_against_the_geofence_grown_by_the_spacing_in_forc
     team.send("spacing", spacing_m=1.5)
     assert codes(follower, team) == ["accepted"]
     assert follower.watch_fence.max_enu_m == (4.5, 4.5, 2.5)
+
+
+def test_a_formation_team_rejects_spacing_and_a_followers_altitude_which_change_nothing():
+    """The formation's followers hold offsets from the leader: a spacing (leader_follower's d)
+    or a follower's own altitude would be accepted and flown as before."""
+    formation = (
+        'control.objective.kind="formation"',
+        "control.objective.offsets_enu_m={follower=[0.0, 1.0, 0.0]}",
+    )
+    for agent, other in (("leader", "follower"), ("follower", "leader")):
+        c, team, _ = companion(agent, *formation, f'mocap.neighbours=["{other}"]')
+        team.send("spacing", spacing_m=1.2)
+        team.send("altitude", altitudes_m={"follower": 1.4})
+        team.send("altitude", altitudes_m={"*": 1.4})
+        assert codes(c, team) == ["not_applicable", "not_applicable", "accepted"], agent

@@ -254,3 +254,28 @@ def test_no_state_or_status_payload_makes_decoding_raise(kind: str, values: dict
 def test_no_payload_makes_the_check_raise(raw: bytes) -> None:
     v = check_raw(raw)
     assert v.accepted == (v.code == "accepted")
+
+
+def test_a_spacing_for_an_objective_without_one_is_rejected_not_accepted() -> None:
+    spacing = LeaderCommand("spacing", 1, NOW, "op", spacing_m=1.2)
+    assert check(spacing).accepted  # type: ignore[attr-defined]
+    v = check_command(spacing, GateState(spacing_m=1.0), LIMITS, now_s=NOW, current_enu_m=HERE,
+                      leader_id=LEADER, objective_kind="formation")
+    assert not v.accepted and v.code == "not_applicable"
+    assert "formation objective, which has no spacing to set" in v.reason
+    assert v.state == GateState(spacing_m=1.0)  # left as it was
+
+
+def test_a_formation_follower_altitude_is_rejected_the_leaders_and_every_agents_accepted(
+) -> None:
+    def formation(altitudes: dict[str, float]) -> Verdict:
+        return check_command(LeaderCommand("altitude", 1, NOW, "op", altitudes_m=altitudes),
+                             GateState(), LIMITS, now_s=NOW, current_enu_m=HERE,
+                             leader_id=LEADER, objective_kind="formation")
+
+    v = formation({"left": 1.2, LEADER: 1.2})
+    assert not v.accepted and v.code == "not_applicable"
+    assert "altitude for 'left': in the formation objective a follower holds its offset" in (
+        v.reason)
+    assert formation({LEADER: 1.2}).accepted
+    assert formation({"*": 1.2}).accepted
