@@ -1041,13 +1041,19 @@ class Companion:
 def watch_fence(cfg: CompanionConfig, spacing_m: float) -> Geofence:
     """The box the own position is watched against: the command geofence, which bounds the
     leader's targets, grown horizontally by the spacing in force for every other agent (a
-    follower flies that far from the leader, so an accepted goto can put it outside)."""
+    follower flies that far from the leader, so an accepted goto can put it outside); in a
+    formation, by the follower's own offset from the leader instead (and its top by the
+    offset's height above the leader), which is where it flies."""
     fence = cfg.commands.geofence
     if cfg.is_leader:
         return fence
     (x0, y0, z0), (x1, y1, z1) = fence.min_enu_m, fence.max_enu_m
-    d = spacing_m
-    return Geofence((x0 - d, y0 - d, z0), (x1 + d, y1 + d, z1))
+    d, up = spacing_m, 0.0
+    objective = cfg.control.objective
+    if objective.kind == "formation":
+        ox, oy, oz = objective.offsets_enu_m[cfg.vehicle.id]
+        d, up = math.hypot(ox, oy), max(0.0, oz)
+    return Geofence((x0 - d, y0 - d, z0), (x1 + d, y1 + d, z1 + up))
 
 
 def next_due(due_s: float, now_s: float, period_s: float) -> float:

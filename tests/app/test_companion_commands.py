@@ -253,3 +253,15 @@ def test_a_formation_team_rejects_spacing_and_a_followers_altitude_which_change_
         team.send("altitude", altitudes_m={"follower": 1.4})
         team.send("altitude", altitudes_m={"*": 1.4})
         assert codes(c, team) == ["not_applicable", "not_applicable", "accepted"], agent
+
+
+def test_a_formation_follower_is_watched_against_the_geofence_grown_by_its_own_offset():
+    """A formation follower flies at its offset from the leader, not at the (unused) spacing:
+    with 2.5 m of offset behind a leader sent to the fence's edge, a fence grown by the
+    configured spacing (1 m) would land the team on an accepted goto."""
+    c, _, _ = companion(
+        "follower", 'control.objective.kind="formation"',
+        "control.objective.offsets_enu_m={follower=[-2.0, 1.5, 0.4]}",
+    )
+    assert c.watch_fence.min_enu_m == (-5.5, -5.5, 0.0)  # ±3 m fence, hypot(2.0, 1.5) = 2.5
+    assert c.watch_fence.max_enu_m == (5.5, 5.5, 2.9)
