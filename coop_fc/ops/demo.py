@@ -35,14 +35,18 @@ from coop_fc.typed_config import ConfigError
 
 REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 TRUTH_FILE = "sitl-truth.mcap"
+# The companion configs' suffix per autopilot: configs/companions/thesis-<agent><suffix>.toml.
+FLAVOUR_SUFFIX = {"px4": "", "ardupilot": "-ardupilot"}
 EPHEMERAL_PORTS_FROM = 32768  # Linux's default ip_local_port_range starts here
 
 
 @dataclass(frozen=True)
 class DemoOptions:
     """What to fly and where to write it. `companion_args` is the companion command line per
-    agent; `{agent}`, `{index}`, `{team}`, `{scenario}`, `{configs}`, `{run_dir}`, and the
-    run's own ports `{mavlink_port}` (the agent's vehicle's) and `{natnet_port}` are filled."""
+    agent; `{agent}`, `{index}`, `{team}`, `{scenario}`, `{configs}`, `{run_dir}`, the run's
+    own ports `{mavlink_port}` (the agent's vehicle's) and `{natnet_port}`, and `{flavour}`
+    (the suffix of the companion configs for the autopilot the scenario gives the agent's
+    vehicle: "" for PX4, "-ardupilot" for ArduCopter) are filled."""
 
     scenario: str = "thesis-experiment"
     mission: Path = REPO_CONFIGS / "missions" / "thesis_transport.toml"
@@ -51,7 +55,7 @@ class DemoOptions:
     delivery_tolerance_m: float = 0.3  # final rest of the load vs the scenario's target
     landing_wait_s: float = 60.0  # how long companions may take to land and exit after the end
     companion_args: tuple[str, ...] = (
-        "companion", "--config", "{configs}/companions/thesis-{agent}.toml",
+        "companion", "--config", "{configs}/companions/thesis-{agent}{flavour}.toml",
         "--set", 'bus.team="{team}"', "--log-file", "{run_dir}/flight-logs/{agent}.mcap",
         "--set", 'link.url="udpin:127.0.0.1:{mavlink_port}"',
         "--set", "mocap.command_port={natnet_port}")
@@ -101,7 +105,9 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
     from sitl.scenario import load_scenario
 
     mission = load_mission(opts.mission)
-    vehicles = [v.name for v in load_scenario(opts.scenario).scenario.vehicles]
+    scenario_vehicles = load_scenario(opts.scenario).scenario.vehicles
+    vehicles = [v.name for v in scenario_vehicles]
+    autopilots = {v.name: v.autopilot for v in scenario_vehicles}
     unserved = [a for a in mission.agents if a not in vehicles]
     if unserved:
         raise ConfigError(str(opts.mission), "agents", (
@@ -133,7 +139,7 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
             fill = {"agent": agent, "index": str(index), "team": team, "scenario": opts.scenario,
                     "configs": str(REPO_CONFIGS), "run_dir": str(run_dir),
                     "mavlink_port": str(ports.mavlink_base + vehicles.index(agent)),
-                    "natnet_port": str(ports.natnet)}
+                    "natnet_port": str(ports.natnet), "flavour": FLAVOUR_SUFFIX[autopilots[agent]]}
             group.start(f"companion-{agent}",
                         [*COOP_FC, *(a.format(**fill) for a in opts.companion_args)])
         with open_session(BusSettings(team=team)) as session, ProgressLine(mission) as line:

@@ -148,3 +148,20 @@ def test_a_second_stop_signal_while_the_children_stop_does_not_leave_them_runnin
         codes = group.stop_all()
         again.join()
     assert codes == {"stubborn": -15} and _gone(stubborn.popen.pid)
+
+
+def test_an_ardupilot_scenarios_agents_get_the_ardupilot_companion_configs(tmp_path):
+    """The demo's companions for `thesis-experiment-ardupilot` are started with the ArduCopter
+    flavour's configs (a PX4 config refuses the emulated ArduCopter's heartbeat): the config
+    each was given, shown back by a check made to fail, names them."""
+    opts = DemoOptions(
+        out_root=tmp_path, team=unique_team("demo"), scenario="thesis-experiment-ardupilot",
+        companion_args=("config", "show", "companion",
+                        "{configs}/companions/thesis-{agent}{flavour}.toml",
+                        "--set", "link.autopilot=1"))
+    code, run_dir = run_demo(opts, out=lambda _line: None)
+    assert code == 1
+    reason = json.loads((run_dir / "summary.json").read_text())["reason"]
+    agent = re.search(r"companion-(leader|follower) exited with code 2", reason)
+    assert agent is not None, reason
+    assert f"thesis-{agent.group(1)}-ardupilot.toml (with --set): link.autopilot" in reason
