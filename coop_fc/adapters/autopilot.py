@@ -99,6 +99,8 @@ class Flavour(Protocol):
 
     def engage(self, link: AutopilotLink) -> CommandResult: ...
 
+    def mode_name(self, custom_mode: int) -> str: ...
+
 
 def arm(link: AutopilotLink) -> CommandResult:
     return link.command(MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0.0))
@@ -171,6 +173,20 @@ class _ParamCheck:
                 self.written.append(f"{name} {old:g} → {value:g}")
         if not ok(value):
             self.problems.append(why(value))
+
+
+# PX4's main modes and AUTO sub-modes (px4_custom_mode.h; protocol-facts §3).
+_PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
+                   7: "STABILIZED"}
+_PX4_AUTO_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND",
+                   8: "FOLLOW_TARGET", 9: "PRECLAND", 10: "VTOL_TAKEOFF"}
+# ArduCopter's mode numbers (mode.h; protocol-facts §7).
+_ARDUCOPTER_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED",
+                     5: "LOITER", 6: "RTL", 7: "CIRCLE", 9: "LAND", 11: "DRIFT", 13: "SPORT",
+                     14: "FLIP", 15: "AUTOTUNE", 16: "POSHOLD", 17: "BRAKE", 18: "THROW",
+                     19: "AVOID_ADSB", 20: "GUIDED_NOGPS", 21: "SMART_RTL", 22: "FLOWHOLD",
+                     23: "FOLLOW", 24: "ZIGZAG", 25: "SYSTEMID", 26: "AUTOROTATE", 27: "AUTO_RTL",
+                     28: "TURTLE"}
 
 
 class Px4:
@@ -292,6 +308,16 @@ class Px4:
         ATTITUDE_TARGET by default (protocol-facts §4)."""
         return []
 
+    def mode_name(self, custom_mode: int) -> str:
+        """The HEARTBEAT's custom_mode ((sub << 24) | (main << 16)) as PX4 names it."""
+        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+        name = _PX4_MAIN_MODES.get(main, f"main mode {main}")
+        if main == 4:
+            name += "." + _PX4_AUTO_MODES.get(sub, f"sub mode {sub}")
+        elif sub:
+            name += f" sub mode {sub}"
+        return f"{name} ({custom_mode})"
+
     def engage(self, link: AutopilotLink) -> CommandResult:
         return link.command(
             MAV_CMD_DO_SET_MODE, (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 6.0, 0.0)
@@ -401,6 +427,10 @@ class ArduCopter:
                     f"(MAV_RESULT {result.result}); set the SRn_* stream rates of this port"
                 )
         return problems
+
+    def mode_name(self, custom_mode: int) -> str:
+        """The HEARTBEAT's custom_mode as ArduCopter names it, with its number."""
+        return f"{_ARDUCOPTER_MODES.get(custom_mode, 'unknown mode')} ({custom_mode})"
 
     def engage(self, link: AutopilotLink) -> CommandResult:
         mode = float(self.control_custom_mode)

@@ -194,6 +194,7 @@ class _Loop:
     echo_watch_due_s: float = -math.inf  # the next look at the echo stream
     sending: bool = False  # setpoints are going out (the last one did)
     watchdog_said: str = ""  # the link's setpoint watchdog's latest line, once logged
+    autopilot_mode: int | None = None  # the heartbeat's custom_mode, once said
     timesync_converged: bool = False
     # The last tick's inputs to the pure core, for `Companion._warm_up`.
     last_observation: Observation | None = None
@@ -493,6 +494,9 @@ class Companion:
         if tel.setpoint_watchdog != st.watchdog_said:  # said on its own thread at once; logged here
             st.watchdog_said = tel.setpoint_watchdog
             self.event(f"link: {tel.setpoint_watchdog}", publish=True)
+        if tel.custom_mode != st.autopilot_mode and tel.heartbeat_s is not None:
+            self._mode_event(st.autopilot_mode, tel.custom_mode)
+            st.autopilot_mode = tel.custom_mode
         self._update_velocity(own)
         bodies, neighbour_ages = self._neighbours(now)
         # The team's messages come at `team.state_rate_hz` and commands seldom. On the ground
@@ -1001,6 +1005,16 @@ class Companion:
             "fused_estimate_age_s": obs.fused_estimate_age_s,
         })
         self._tick_ch.write(_us(now), rec)
+
+    def _mode_event(self, before: int | None, now: int) -> None:
+        """Every change of the autopilot's mode, in its own names: a hand-back on a mode
+        change ("left the companion control mode") then shows which mode, a pilot's switch
+        (ALT_HOLD, LOITER, POSCTL) or a fail-safe's (LAND, RTL)."""
+        name = self.flavour.mode_name
+        if before is None:
+            self.event(f"autopilot mode: {name(now)}")
+        else:
+            self.event(f"autopilot mode: {name(before)} → {name(now)}")
 
     def event(
         self,

@@ -659,3 +659,21 @@ def test_an_unreadable_mocap_datagram_is_said_and_the_periodic_loop_keeps_its_mo
     assert not loop.is_alive()
     assert "mocap datagrams skipped, unreadable (1 so far); last: message 7: error:" in caplog.text
     assert age_s is not None and age_s < 0.05  # frames still arrive, at 120 Hz
+
+
+@pytest.mark.parametrize(
+    ("flavour", "custom_mode", "name"),
+    [
+        (Px4(), 6 << 16, "OFFBOARD (393216)"),
+        (Px4(), 3 << 16, "POSCTL (196608)"),
+        (Px4(), (6 << 24) | (4 << 16), "AUTO.LAND (100925440)"),
+        (Px4(), (3 << 24) | (4 << 16), "AUTO.LOITER (50593792)"),
+        (Px4(), 9 << 16, "main mode 9 (589824)"),
+        (ArduCopter(), 20, "GUIDED_NOGPS (20)"),
+        (ArduCopter(), 5, "LOITER (5)"),
+        (ArduCopter(), 9, "LAND (9)"),
+        (ArduCopter(), 99, "unknown mode (99)"),
+    ],
+)
+def test_a_heartbeats_mode_is_named_as_its_autopilot_names_it(flavour, custom_mode, name):
+    assert flavour.mode_name(custom_mode) == name

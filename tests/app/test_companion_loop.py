@@ -611,6 +611,8 @@ def test_a_pilot_taking_the_vehicle_in_flight_is_handed_back_and_fed_mocap_until
     assert ap.setpoints_ended == 1  # the link told: no stall to watch for (MAVSDK's watchdog)
     assert ("disarm", False) not in ap.commands
     assert "the autopilot disarmed: mocap forwarding ends" in caplog.text
+    # Which mode it went to is said: a pilot's POSCTL here, not a fail-safe's AUTO.LAND.
+    assert "autopilot mode: OFFBOARD (393216) → POSCTL (196608)" in caplog.text
 
 
 def test_a_link_lost_after_a_hand_back_ends_the_forwarding_and_says_the_vehicle_was_armed(caplog):
