@@ -61,7 +61,10 @@ class LinkSection:
     url: str  # udpin:HOST:PORT (PX4 SITL sends to 14540+i) or udpout:HOST:PORT
     backend: Literal["pymavlink", "mavsdk"] = "pymavlink"
     autopilot: Literal["px4", "ardupilot"] = "px4"
-    mocap_message: Literal["vision_position_estimate", "odometry"] = "vision_position_estimate"
+    # The message the mocap pose is forwarded in; None: the autopilot's (PX4
+    # VISION_POSITION_ESTIMATE, ArduPilot ODOMETRY in LOCAL_FRD / BODY_FRD, the only frames it
+    # accepts). ODOMETRY is for PX4 with the pymavlink backend only.
+    mocap_message: Literal["vision_position_estimate", "odometry"] | None = None
     mocap_forward_rate_hz: float = 50.0
     connect_timeout_s: float = 10.0
     command_timeout_s: float = 0.5
@@ -71,6 +74,13 @@ class LinkSection:
     # The board this companion belongs to: AUTOPILOT_VERSION's uid as the companion prints it
     # at connect ("0x…"); another board on the link is refused. None: not checked.
     autopilot_uid: str | None = None
+
+    @property
+    def forwarded_mocap_message(self) -> str:
+        """`mocap_message`, or the autopilot's when it is not set."""
+        if self.mocap_message is not None:
+            return self.mocap_message
+        return "odometry" if self.autopilot == "ardupilot" else "vision_position_estimate"
 
     @property
     def expected_uid(self) -> int | None:
@@ -102,6 +112,19 @@ class LinkSection:
                 "backend 'mavsdk' flies PX4 only (its offboard plugin stops after 3 s in "
                 "ArduCopter's GUIDED_NOGPS): use backend = 'pymavlink' for autopilot = "
                 f"{self.autopilot!r}"
+            )
+        if self.autopilot == "ardupilot" and self.mocap_message == "vision_position_estimate":
+            raise KeyedValueError(
+                "mocap_message",
+                "ArduPilot is sent the mocap as ODOMETRY (LOCAL_FRD / BODY_FRD, the only frames "
+                "it accepts, with the velocity), not VISION_POSITION_ESTIMATE: set 'odometry' "
+                "or leave it out",
+            )
+        if self.backend == "mavsdk" and self.mocap_message == "odometry":
+            raise KeyedValueError(
+                "mocap_message",
+                "the MAVSDK backend forwards the mocap as VISION_POSITION_ESTIMATE only: set "
+                "'vision_position_estimate' or leave it out, or use backend = 'pymavlink'",
             )
         if not 1.0 <= self.mocap_forward_rate_hz <= 250.0:
             raise ValueError(

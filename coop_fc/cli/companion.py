@@ -83,7 +83,7 @@ def make_link(cfg: CompanionConfig, on_raw: Any) -> AutopilotLink:
     common = dict(
         sysid=cfg.vehicle.sysid,
         autopilot=cfg.link.autopilot,
-        mocap_message=cfg.link.mocap_message,
+        mocap_message=cfg.link.forwarded_mocap_message,
         commanding_mode=flavour_mode,
         command_timeout_s=cfg.link.command_timeout_s,
         command_retries=cfg.link.command_retries,

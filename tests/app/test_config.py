@@ -233,3 +233,33 @@ def test_a_formation_member_missing_a_teammate_is_refused_at_load(overrides, key
     with pytest.raises(ConfigError) as e:
         load_config(path, (*FORMATION, *overrides))
     assert e.value.key == key and reason in e.value.reason, e.value
+
+
+@pytest.mark.parametrize(
+    ("stem", "overrides", "reason"),
+    [
+        ("thesis-leader-ardupilot", ('link.mocap_message="vision_position_estimate"',),
+         "ArduPilot is sent the mocap as ODOMETRY"),
+        # Once a traceback at start (exit 1): the MAVSDK link refused it only when built.
+        ("thesis-leader", ('link.backend="mavsdk"', 'link.mocap_message="odometry"'),
+         "the MAVSDK backend forwards the mocap as VISION_POSITION_ESTIMATE only"),
+    ],
+)
+def test_a_mocap_message_the_link_would_not_send_is_refused_at_load(stem, overrides, reason):
+    path = next(p for p in CONFIGS if p.stem == stem)
+    with pytest.raises(ConfigError) as e:
+        load_config(path, overrides)
+    assert e.value.key == "link.mocap_message" and reason in e.value.reason, e.value
+
+
+def test_the_mocap_message_left_out_is_the_autopilots(tmp_path):
+    for stem, expected in (("thesis-leader-ardupilot", "odometry"),
+                           ("thesis-leader", "vision_position_estimate")):
+        path = next(p for p in CONFIGS if p.stem == stem)
+        lines = [line for line in path.read_text().splitlines()
+                 if not line.startswith("mocap_message")]
+        bare = tmp_path / f"{stem}.toml"
+        bare.write_text("\n".join(lines) + "\n")
+        cfg = load_config(bare)
+        assert cfg.link.mocap_message is None
+        assert cfg.link.forwarded_mocap_message == expected
