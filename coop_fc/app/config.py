@@ -416,11 +416,12 @@ class CompanionConfig:
 def team_settings(cfg: CompanionConfig) -> dict[str, object]:
     """The settings every companion of a team must configure alike, by dotted key: what the
     command gates measure from (take-off altitude, spacing, leader, every `[commands]` limit)
-    and what the team coordinates on (team and members, objective kind, common descent rate).
+    and what the team coordinates on (team and members, objective kind, common descent rate,
+    and a formation's shape: its offsets and separation radius).
     The one list of them (docs/operator.md); per-agent settings (airframe, gains) are not in it.
     """
     objective = cfg.control.objective
-    return {
+    shared: dict[str, object] = {
         "bus.team": cfg.bus.team,
         "team.members": sorted({cfg.vehicle.id, *cfg.team.teammates}),
         "control.objective.kind": objective.kind,
@@ -430,6 +431,12 @@ def team_settings(cfg: CompanionConfig) -> dict[str, object]:
         "mission.land_speed_mps": cfg.mission.land_speed_mps,
         "commands": typed_config.to_dict(cfg.commands),  # the whole section, geofence too
     }
+    if objective.kind == "formation":  # its shape: each member's offset and the barriers' radius
+        shared["control.objective.offsets_enu_m"] = {
+            name: list(offset) for name, offset in sorted(objective.offsets_enu_m.items())
+        }
+        shared["control.objective.separation_radius_m"] = objective.separation_radius_m
+    return shared
 
 
 def settings_digest(cfg: CompanionConfig) -> str:

@@ -263,3 +263,19 @@ def test_the_mocap_message_left_out_is_the_autopilots(tmp_path):
         cfg = load_config(bare)
         assert cfg.link.mocap_message is None
         assert cfg.link.forwarded_mocap_message == expected
+
+
+def test_a_formations_shape_is_a_team_setting_and_leader_follower_digests_stay():
+    """Members flying different offsets (or barrier radii) would each fly its own idea of the
+    formation: the digests differ, so the team refuses before take-off."""
+    path = next(p for p in CONFIGS if p.stem == "thesis-follower")
+    team = ('mocap.neighbours=["leader", "third"]', 'team.teammates=["leader", "third"]')
+    base = settings_digest(load_config(path, (*FORMATION, *team)))
+    other = (
+        'control.objective.kind="formation"',
+        "control.objective.offsets_enu_m={follower=[0.0, 1.5, 0.0], third=[0.0, -1.0, 0.0]}",
+    )
+    assert settings_digest(load_config(path, (*other, *team))) != base
+    radius = "control.objective.separation_radius_m=0.9"
+    assert settings_digest(load_config(path, (*FORMATION, *team, radius))) != base
+    assert "control.objective.offsets_enu_m" not in team_settings(load_config(LEADER))
