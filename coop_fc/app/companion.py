@@ -628,6 +628,18 @@ class Companion:
     def _poll_team(self, now: float, own: MocapSample | None) -> None:
         if self.team is None:
             return
+        self._read_states(now)
+        if self.gate is not None:
+            self.gate.poll(
+                current_enu_m=self._leader_position(own),
+                on_verdict=lambda verdict: self._on_verdict(now, verdict),
+            )
+
+    def _read_states(self, now: float) -> None:
+        """The teammates' states received since the last read: phase, digest, when, and the
+        leader's reference."""
+        if self.team is None:
+            return
         st = self.state
         leader = self.cfg.control.objective.leader
         for state in self.team.poll_states():
@@ -637,11 +649,6 @@ class Companion:
                 st.teammate_state_s[state.agent_id] = now
                 if state.agent_id == leader:
                     st.leader_reference_enu_m = state.reference_enu_m
-        if self.gate is not None:
-            self.gate.poll(
-                current_enu_m=self._leader_position(own),
-                on_verdict=lambda verdict: self._on_verdict(now, verdict),
-            )
 
     def _on_verdict(self, now: float, verdict: Verdict) -> None:
         """Log a command's verdict (its status event is out; the record stamped with the tick's
@@ -738,6 +745,11 @@ class Companion:
         )
         teammates = self.cfg.team.teammates
         alive = self.team.poll_alive() if self.team is not None else set(teammates)
+        if airborne and not alive.issuperset(teammates):
+            # A teammate's token is gone. In flight its states are read after the setpoint, so
+            # the last ones it sent before its exit may still wait: read them first, they say
+            # whether it ended its flight (`landed`) or was lost.
+            self._read_states(now)
         worker = self.worker
         result = worker.last_result if worker is not None else None
         # `record`: a large frozen dataclass's __init__ costs more than the rest of the tick.

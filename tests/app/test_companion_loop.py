@@ -351,6 +351,66 @@ def test_the_flight_log_files_only_transitions_as_lifecycle_events(tmp_path):
     assert any(ev.reason.startswith("waiting for every teammate") for ev in team.statuses)
 
 
+class TeamWithFollowerLandingFirst(TeamWithFollower):
+    """The follower in `mode`; once `end_next` is set, the alive poll finds its token gone with
+    its `landed` state just received (not yet read): its companion ended between two ticks."""
+
+    def __init__(self, digest: str) -> None:
+        super().__init__(digest)
+        self.mode = "waiting_team"
+        self.end_next = False
+        self._pending: list[object] = []
+        self._alive = True
+
+    def _state(self, mode: str) -> AgentState:
+        return AgentState("follower", 1, time.time(), "follower", mode, "ok", (1.0, 0.0, 0.0),
+                          (0.0, 0.0, 0.0), (0.0, 0.0, 14.7), settings_digest=self.digest)
+
+    def poll_states(self) -> list[object]:
+        pending, self._pending = self._pending, []
+        return pending if not self._alive else [self._state(self.mode)]
+
+    def poll_alive(self) -> set[str]:
+        if self.end_next:
+            self.end_next, self._alive = False, False
+            self._pending = [self._state("landed")]
+        return {"follower"} if self._alive else set()
+
+
+def test_a_teammate_that_landed_and_left_between_two_ticks_is_no_failsafe(caplog):
+    """In flight the team's states are read after the setpoint: a teammate's last state
+    (`landed`) and its token's end, come together, are read in that order, not as a loss."""
+    ap = ScriptedAutopilot()
+    cfg = load_config(CONFIG, ("mission.takeoff_altitude_m=0.3", "mission.climb_speed_mps=1.0"))
+    team = TeamWithFollowerLandingFirst(settings_digest(cfg))
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    stop = threading.Event()
+
+    def phase(name: str) -> None:
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and c.state.supervisor.phase != name:
+            time.sleep(0.005)
+
+    def fly() -> None:
+        phase("takeoff")
+        team.mode = "active"
+        ap.position_enu_m = (0.0, 0.0, 0.3)
+        phase("active")
+        team.mode = "landing"
+        stop.set()  # the operator lands the team
+        phase("landing")
+        time.sleep(0.2)
+        team.end_next = True  # the follower touched down first, said landed and exited
+        time.sleep(0.3)
+        ap.position_enu_m = (0.0, 0.0, 0.0)
+
+    threading.Thread(target=fly, daemon=True).start()
+    with caplog.at_level("INFO", logger="coop_fc.companion"):
+        assert c.loop(stop) == EXIT_LANDED
+    assert not team._alive  # the follower did leave, in our landing
+    assert "fail-safe" not in caplog.text and "gone" not in caplog.text, caplog.text
+
+
 class LinkInUse(ScriptedAutopilot):
     """An autopilot link whose port another companion already listens on."""
 
