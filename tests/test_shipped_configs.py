@@ -107,3 +107,14 @@ def test_the_thesis_teams_configs_share_their_team_settings(flavour):
                         for role in ("leader", "follower"))
     assert team_settings(leader) == team_settings(follower)
     assert settings_digest(leader) == settings_digest(follower)
+
+
+def test_the_plate_teams_configs_share_their_team_settings_and_fly_the_scenarios_vehicles():
+    members = [load_config(CONFIGS / "companions" / f"plate-{role}.toml", ())
+               for role in ("leader", "left", "right")]
+    assert len({settings_digest(c) for c in members}) == 1
+    scenario = load_scenario("three-agents-plate").scenario
+    assert [c.vehicle.id for c in members] == [v.name for v in scenario.vehicles]
+    assert [c.vehicle.sysid for c in members] == [1, 2, 3]
+    assert load_mission(CONFIGS / "missions" / "plate_transport.toml").agents == tuple(
+        c.vehicle.id for c in members)
