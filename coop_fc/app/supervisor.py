@@ -63,6 +63,9 @@ READY_PHASES = frozenset({Phase.WAITING_TEAM, Phase.TAKEOFF, Phase.ACTIVE})
 # through the enum's metaclass (~0.1-0.2 µs, unspecialised).
 _CLIMBING_OR_ACTIVE = frozenset({Phase.TAKEOFF, Phase.ACTIVE})
 ECHO_HOLD_MIN_S = 0.5  # ATTITUDE_TARGET comes at 10 Hz: five echoes
+# After the arm is taken, how long a disarmed heartbeat is still read as one sent before it
+# (PX4's heartbeat comes at 1 Hz; the arm's ACK sets the armed state at once).
+ARM_SETTLE_S = 1.5
 _ARMING_STEPS = frozenset({Phase.STREAMING, Phase.ENGAGING, Phase.ARMING, Phase.WAITING_TEAM})
 # Phases a teammate reports once its pre-flight checks have passed, on its way up or flying:
 # what our mode change and arm wait for. `streaming` is among them, and every companion reaches
@@ -705,8 +708,12 @@ def _advance(
             return _refuse(state, obs, f"arming not taken: {why}", events)
         return state
     if phase == Phase.WAITING_TEAM:
-        if not obs.armed:
-            return _go(state, Phase.ARMING, now, "disarmed while waiting: re-arming", events)
+        if not obs.armed and elapsed > ARM_SETTLE_S:
+            # A pilot's switch, a ground station, the autopilot's own pre-flight auto-disarm:
+            # someone else disarmed it, and it is not ours to arm again beside them.
+            return _refuse(state, obs, "the autopilot disarmed while we waited for the team (a "
+                           "pilot, a ground station or its auto-disarm): not arming it again",
+                           events)
         if not obs.in_control_mode:  # as in `arming`: no take-off in another's mode
             return _refuse(state, obs, "autopilot left the control mode", events)
         unready = _teammates_not_ready(obs, READY_PHASES, params)

@@ -1322,3 +1322,38 @@ def test_a_teammate_landed_and_gone_while_we_fly_still_takes_us_down():
     d = f.run(0.05, teammate_phases=(("leader", "landed"),), teammates_alive=(("leader", False),))
     assert d.phase == Phase.LANDING
     assert "teammate leader" in f.state.reason
+
+
+def _armed_waiting_for_the_team() -> Flight:
+    f = Flight()
+    f.world.update(teammate_phases=(("leader", "arming"),))  # not ready: we wait, armed
+    f.run(0.05)
+    f.run(1.3)
+    f.world.update(in_control_mode=True)
+    f.run(0.05)
+    f.world.update(armed=True, last_command="arm", last_command_accepted=True)
+    f.run(0.3)
+    assert f.state.phase == Phase.WAITING_TEAM and f.commands() == ["engage", "arm"]
+    return f
+
+
+def test_a_disarm_by_someone_else_while_waiting_for_the_team_is_a_refusal_not_a_re_arm():
+    """A pilot's disarm switch (or a ground station's, or the autopilot's auto-disarm) while we
+    wait armed for the team: the vehicle is not armed again beside them."""
+    f = _armed_waiting_for_the_team()
+    f.run(1.5)  # past the arm's settling
+    f.world.update(armed=False)
+    f.run(0.5)
+    f.world.update(last_command="disarm", last_command_accepted=True)
+    f.run(0.1)
+    assert f.state.phase == Phase.REFUSED
+    assert "arm" not in f.commands()[2:], f.commands()
+    assert any(e.startswith("waiting_team → disarming: the autopilot disarmed while we waited "
+                            "for the team") for e in f.events()), f.events()
+
+
+def test_a_disarmed_heartbeat_just_after_the_arm_is_not_a_disarm():
+    f = _armed_waiting_for_the_team()
+    f.run(0.3, armed=False)  # one heartbeat sent before the arm, read after its ACK
+    f.run(0.5)
+    assert f.state.phase == Phase.WAITING_TEAM and f.commands() == ["engage", "arm"]
