@@ -7,6 +7,11 @@ Integrator: semi-implicit (symplectic) Euler — velocities and body rates from 
 then positions and attitudes from the new velocities. It costs one force evaluation per step
 (RK4 costs four, and the real-time target needs the step to be a few tens of µs in CPython), and,
 being symplectic, it has no secular energy drift on the conservative part (springs, gravity).
+The gyroscopic term ω × Jω of Euler's equations is taken at the step's midpoint rate (an explicit
+half-step predictor, then the full step): taken at the step's start it is explicit Euler on a
+rotation, which multiplies the rotational energy and angular momentum by about 1 + (h ω)² every
+step (a thin bar spinning at 20 rad/s about its axis while it tumbles gained 50 times its energy
+in 10 s, the plate 2 % at 4 rad/s); at the midpoint a torque-free body keeps both (test_physics).
 Stability of the stiff parts at step h: a cable of stiffness k pulling a mass m needs
 h·√(k/m) < 2 and the viscous terms h·c/m < 1; the defaults (k = 2000 N/m, c = 4 N s/m, a 0.15 kg
 half-load, h = 1 ms) give 0.12 and 0.03. See docs/simulator.md for the numbers.
@@ -366,10 +371,17 @@ class World:
             vx += dt_s * fx / m
             vy += dt_s * fy / m
             vz += dt_s * fz / m
+            # Euler's equations with the gyroscopic term ω × Jω at the step's midpoint rate
+            # (one explicit predictor, one corrector): explicit Euler on it gains energy and
+            # angular momentum every step; the midpoint keeps both (see the module docstring).
             hx, hy, hz = jx * ox, jy * oy, jz * oz
-            ox += dt_s * (tx - (oy * hz - oz * hy)) / jx
-            oy += dt_s * (ty - (oz * hx - ox * hz)) / jy
-            oz += dt_s * (tz - (ox * hy - oy * hx)) / jz
+            mx = ox + hdt * (tx - (oy * hz - oz * hy)) / jx
+            my = oy + hdt * (ty - (oz * hx - ox * hz)) / jy
+            mz = oz + hdt * (tz - (ox * hy - oy * hx)) / jz
+            hx, hy, hz = jx * mx, jy * my, jz * mz
+            ox += dt_s * (tx - (my * hz - mz * hy)) / jx
+            oy += dt_s * (ty - (mz * hx - mx * hz)) / jy
+            oz += dt_s * (tz - (mx * hy - my * hx)) / jz
             nw = qw - hdt * (qx * ox + qy * oy + qz * oz)
             nx = qx + hdt * (qw * ox + qy * oz - qz * oy)
             ny = qy + hdt * (qw * oy + qz * ox - qx * oz)
@@ -390,9 +402,13 @@ class World:
         lvy += dt_s * lfy / m
         lvz += dt_s * lfz / m
         hx, hy, hz = jx * lox, jy * loy, jz * loz
-        lox += dt_s * (ltx - (loy * hz - loz * hy)) / jx
-        loy += dt_s * (lty - (loz * hx - lox * hz)) / jy
-        loz += dt_s * (ltz - (lox * hy - loy * hx)) / jz
+        mx = lox + hdt * (ltx - (loy * hz - loz * hy)) / jx
+        my = loy + hdt * (lty - (loz * hx - lox * hz)) / jy
+        mz = loz + hdt * (ltz - (lox * hy - loy * hx)) / jz
+        hx, hy, hz = jx * mx, jy * my, jz * mz
+        lox += dt_s * (ltx - (my * hz - mz * hy)) / jx
+        loy += dt_s * (lty - (mz * hx - mx * hz)) / jy
+        loz += dt_s * (ltz - (mx * hy - my * hx)) / jz
         nw = lqw - hdt * (lqx * lox + lqy * loy + lqz * loz)
         nx = lqx + hdt * (lqw * lox + lqy * loz - lqz * loy)
         ny = lqy + hdt * (lqw * loy + lqz * lox - lqx * loz)

@@ -175,3 +175,54 @@ def test_check_finite_names_the_step_when_any_state_component_is_not_finite(bad:
     world.set_vehicle_state(1, BodyState(s.position_enu_m, s.velocity_enu_m_s, s.q_enu_flu, rates))
     with pytest.raises(SimulationDivergedError, match=r"at t = 0\.000 s: sim\.step_s = 0\.002 s"):
         world.check_finite(0.002)
+
+
+def _tumbling(load: LoadSpec, omega_flu: tuple[float, float, float]) -> World:
+    """The load alone in free fall (its one cable far too long to tighten), spinning."""
+    spec = WorldSpec(vehicles=(QUAD,), start_enu_m=((0.0, 0.0, 50.0),), start_yaw_rad=(0.0,),
+                     load=load, load_start_enu_m=(0.0, 0.0, 50.0), load_start_yaw_rad=0.0,
+                     cables=(CableSpec(0, 0, length_m=1000.0),), ground=GroundSpec(enabled=False))
+    world = World(spec)
+    s = world.load()
+    world.set_load_state(BodyState(s.position_enu_m, s.velocity_enu_m_s, s.q_enu_flu, omega_flu))
+    return world
+
+
+def _momentum_and_energy(world: World) -> tuple[tuple[float, float, float], float]:
+    from coop_fc.core import quat
+
+    s = world.load()
+    j = world.spec.load.inertia
+    w = s.omega_flu_rad_s
+    energy = 0.5 * (j[0] * w[0] ** 2 + j[1] * w[1] ** 2 + j[2] * w[2] ** 2)
+    return quat.rotate(s.q_enu_flu, (j[0] * w[0], j[1] * w[1], j[2] * w[2])), energy
+
+
+@pytest.mark.parametrize(
+    ("load", "omega"),
+    [
+        # The plate (inertias 1:1:2) tumbling: Euler's equations couple all three rates.
+        (LoadSpec(kind="plate", linear_drag_n_s_m=0.0), (2.0, 1.0, 4.0)),
+        # The thin bar spinning about its axis while it tumbles: a fast gyroscopic precession.
+        (LoadSpec(linear_drag_n_s_m=0.0), (20.0, 3.0, 0.0)),
+        # No symmetry at all, tumbling near its major axis.
+        (LoadSpec(kind="custom", inertia_kg_m2=(0.01, 0.02, 0.03), anchors_flu_m=((0.5, 0, 0),),
+                  contact_points_flu_m=((0.5, 0, 0),), linear_drag_n_s_m=0.0), (1.0, 1.0, 5.0)),
+    ],
+)
+def test_a_torque_free_tumbling_load_keeps_its_angular_momentum_and_energy(load, omega):
+    # GIVEN the load in free fall with no torque on it (no cable taut, no floor, no drag)
+    world = _tumbling(load, omega)
+    h0, e0 = _momentum_and_energy(world)
+    worst_h = worst_e = 0.0
+    for _ in range(5000):
+        world.step(0.001, [[0.0] * 4])
+        h, e = _momentum_and_energy(world)
+        worst_h = max(worst_h, abs(math.hypot(*h) - math.hypot(*h0)) / math.hypot(*h0))
+        worst_e = max(worst_e, abs(e - e0) / e0)
+    # THEN over 5 s its rotational energy and the size of its angular momentum stay put (the
+    # explicit gyroscopic term gained 1-2 % on the plate and multiplied the bar's energy by 7)
+    # and the momentum keeps its direction in the world to the attitude update's first order.
+    assert worst_e < 1e-3
+    assert worst_h < 1e-3
+    assert math.dist(h, h0) < 0.02 * math.hypot(*h0)
