@@ -708,7 +708,9 @@ def _advance(
             return _refuse(state, obs, f"arming not taken: {why}", events)
         return state
     if phase == Phase.WAITING_TEAM:
-        if not obs.armed and elapsed > ARM_SETTLE_S:
+        if not obs.armed:
+            if elapsed <= ARM_SETTLE_S:
+                return state  # a heartbeat sent before the arm: no take-off until one shows it
             # A pilot's switch, a ground station, the autopilot's own pre-flight auto-disarm:
             # someone else disarmed it, and it is not ours to arm again beside them.
             return _refuse(state, obs, "the autopilot disarmed while we waited for the team (a "

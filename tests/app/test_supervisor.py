@@ -1357,3 +1357,14 @@ def test_a_disarmed_heartbeat_just_after_the_arm_is_not_a_disarm():
     f.run(0.3, armed=False)  # one heartbeat sent before the arm, read after its ACK
     f.run(0.5)
     assert f.state.phase == Phase.WAITING_TEAM and f.commands() == ["engage", "arm"]
+
+
+def test_no_common_take_off_on_a_disarmed_heartbeat_just_after_the_arm():
+    """The team ready while the heartbeat read still says disarmed (sent before the arm): the
+    take-off waits for one that shows the arm, instead of climbing into a disarm hand-back."""
+    f = _armed_waiting_for_the_team()
+    f.world.update(teammate_phases=(("leader", "waiting_team"),))
+    f.run(0.1, armed=False)
+    assert f.state.phase == Phase.WAITING_TEAM
+    f.run(0.1, armed=True)
+    assert f.state.phase == Phase.TAKEOFF
