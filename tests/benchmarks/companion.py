@@ -339,8 +339,11 @@ def _fly(
     logged: bool,
     back_to_back: bool = False,
     spin_whole_period: bool = False,
+    probe_class: type[_Probe] | None = None,
+    measure_s: float = MEASURE_S,
 ) -> tuple[_Probe, float]:
-    """Fly to the active phase, measure for MEASURE_S; the probe and the process's CPU share."""
+    """Fly to the active phase, measure for `measure_s`; the probe (a `probe_class`, by default
+    `_Probe`) and the process's CPU share."""
     _progress(
         f"flying at {rate_hz:g} Hz, trigger {trigger}, {'with' if logged else 'without'} the log"
         + (", spinning the whole period" if spin_whole_period else "")
@@ -378,7 +381,7 @@ def _fly(
         )
         mocap = NatNetSource(cfg.bodies, command_port=cfg.mocap.command_port, up_axis="y")
         companion = Companion(cfg, link=link, mocap=mocap, team=team, log_writer=writer)
-        probe = _Probe(companion, back_to_back=back_to_back, reference=ref)
+        probe = (probe_class or _Probe)(companion, back_to_back=back_to_back, reference=ref)
         probe_ref.append(probe)
         stop = threading.Event()
         runner = threading.Thread(target=companion.run, args=(stop,), daemon=True)
@@ -391,7 +394,7 @@ def _fly(
         time.sleep(1.0)
         cpu0, wall0 = time.process_time(), time.monotonic()
         probe.measuring = True
-        time.sleep(MEASURE_S)
+        time.sleep(measure_s)
         probe.measuring = False
         cpu_share = (time.process_time() - cpu0) / (time.monotonic() - wall0)
         stop.set()
