@@ -1,7 +1,8 @@
-"""`coop-fc demo`: the thesis transport mission, end to end, on one machine.
+"""`coop-fc demo`: a transport mission (the thesis' by default), end to end, on one machine.
 
 Starts the SITL process (emulated PX4s over MAVLink/UDP, emulated Motive over NatNet), one
-companion process per agent of the mission, and flies the mission from this process over the
+companion process per agent of the mission (from `configs/companions/<team>-<agent>.toml`, the
+team's configs found by `companion_configs`), and flies the mission from this process over the
 embedded Zenoh bus (peer mode on loopback). Progress (mission phase, load position, errors) is
 shown while it flies. The run folder gets every process's log, the SITL ground truth, the
 chapter-5 figures (`figures/`, from the companions' flight logs and the truth log), a figure of the
@@ -19,11 +20,12 @@ import math
 import random
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from coop_fc.app.config import load_config
 from coop_fc.bus.keys import check_chunk
 from coop_fc.bus.session import BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
@@ -35,8 +37,9 @@ from coop_fc.typed_config import ConfigError
 
 REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 TRUTH_FILE = "sitl-truth.mcap"
-# The companion configs' suffix per autopilot: configs/companions/thesis-<agent><suffix>.toml.
+# The companion configs' suffix per autopilot: configs/companions/<prefix>-<agent><suffix>.toml.
 FLAVOUR_SUFFIX = {"px4": "", "ardupilot": "-ardupilot"}
+DEFAULT_COMPANIONS = "thesis"  # the prefix preferred when it has a config for every agent
 EPHEMERAL_PORTS_FROM = 32768  # Linux's default ip_local_port_range starts here
 
 
@@ -44,18 +47,21 @@ EPHEMERAL_PORTS_FROM = 32768  # Linux's default ip_local_port_range starts here
 class DemoOptions:
     """What to fly and where to write it. `companion_args` is the companion command line per
     agent; `{agent}`, `{index}`, `{team}`, `{scenario}`, `{configs}`, `{run_dir}`, the run's
-    own ports `{mavlink_port}` (the agent's vehicle's) and `{natnet_port}`, and `{flavour}`
-    (the suffix of the companion configs for the autopilot the scenario gives the agent's
-    vehicle: "" for PX4, "-ardupilot" for ArduCopter) are filled."""
+    own ports `{mavlink_port}` (the agent's vehicle's) and `{natnet_port}`, `{flavour}` (the
+    suffix of the companion configs for the autopilot the scenario gives the agent's vehicle:
+    "" for PX4, "-ardupilot" for ArduCopter) and `{companion_config}` (the agent's companion
+    config, `companion_configs`) are filled. `companions` is the configs' prefix (a name in
+    configs/companions/ or a path prefix); "" picks it (`companion_configs`)."""
 
     scenario: str = "thesis-experiment"
     mission: Path = REPO_CONFIGS / "missions" / "thesis_transport.toml"
     out_root: Path = Path("runs")
     team: str = ""
+    companions: str = ""
     delivery_tolerance_m: float = 0.3  # final rest of the load vs the scenario's target
     landing_wait_s: float = 60.0  # how long companions may take to land and exit after the end
     companion_args: tuple[str, ...] = (
-        "companion", "--config", "{configs}/companions/thesis-{agent}{flavour}.toml",
+        "companion", "--config", "{companion_config}",
         "--set", 'bus.team="{team}"', "--log-file", "{run_dir}/flight-logs/{agent}.mcap",
         "--set", 'link.url="udpin:127.0.0.1:{mavlink_port}"',
         "--set", "mocap.command_port={natnet_port}")
@@ -118,6 +124,7 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
         check_chunk("team", team)
     except ValueError as e:
         raise ConfigError("--team", "", str(e)) from None
+    configs = companion_configs(opts, mission, autopilots)
     run_dir = opts.out_root / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True, exist_ok=True)
     out(f"demo: run folder {run_dir}")
@@ -139,7 +146,8 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
             fill = {"agent": agent, "index": str(index), "team": team, "scenario": opts.scenario,
                     "configs": str(REPO_CONFIGS), "run_dir": str(run_dir),
                     "mavlink_port": str(ports.mavlink_base + vehicles.index(agent)),
-                    "natnet_port": str(ports.natnet), "flavour": FLAVOUR_SUFFIX[autopilots[agent]]}
+                    "natnet_port": str(ports.natnet), "flavour": FLAVOUR_SUFFIX[autopilots[agent]],
+                    "companion_config": str(configs[agent])}
             group.start(f"companion-{agent}",
                         [*COOP_FC, *(a.format(**fill) for a in opts.companion_args)])
         with open_session(BusSettings(team=team)) as session, ProgressLine(mission) as line:
@@ -171,6 +179,57 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
     for name, crit in summary["criteria"].items():
         out(f"demo:   {'ok  ' if crit['ok'] else 'FAIL'} {name}: {_detail(crit)}")
     return (0 if summary["success"] else 1), run_dir
+
+
+def companion_configs(opts: DemoOptions, mission: Mission,
+                      autopilots: Mapping[str, str]) -> dict[str, Path]:
+    """The companion config of each mission agent: `<prefix>-<agent><flavour>.toml`, the
+    flavour that of the autopilot the scenario gives the agent's vehicle. The prefix is
+    `opts.companions` (a name in configs/companions/, or a path prefix when it holds a `/`);
+    unset, it is `thesis` when configs/companions/ has a config for every agent, else the one
+    prefix there that has. A missing file, a config of another vehicle or autopilot, or a
+    choice the files do not make is a ConfigError naming the file and the fix, before
+    anything starts."""
+    folder = REPO_CONFIGS / "companions"
+    names = {a: f"-{a}{FLAVOUR_SUFFIX[autopilots[a]]}.toml" for a in mission.agents}
+    # the prefixes of configs/companions/ with a config for every agent
+    found = [{p.name.removesuffix(end) for p in folder.glob(f"*{end}")} for end in names.values()]
+    covering = sorted(set.intersection(*found)) if found else []
+    hint = (f"--companions {' or '.join(covering)} has a config for each of them"
+            if covering else "add the missing files, or name their prefix with --companions PREFIX")
+    if opts.companions:
+        prefix = opts.companions if "/" in opts.companions else str(folder / opts.companions)
+    elif DEFAULT_COMPANIONS in covering or len(covering) == 1:
+        prefix = str(folder / (DEFAULT_COMPANIONS if DEFAULT_COMPANIONS in covering
+                               else covering[0]))
+    elif covering:
+        raise ConfigError("--companions", "", (
+            f"configs/companions/ has configs for every agent of mission {mission.name!r} "
+            f"({', '.join(mission.agents)}) under several prefixes: {', '.join(covering)}; "
+            "name one with --companions PREFIX"))
+    else:
+        prefix = str(folder / DEFAULT_COMPANIONS)
+    paths = {a: Path(prefix + end) for a, end in names.items()}
+    missing = [a for a, p in paths.items() if not p.is_file()]
+    if missing:
+        chosen = (f"--companions {opts.companions}" if opts.companions
+                  else f"the default prefix {DEFAULT_COMPANIONS!r}")
+        raise ConfigError(str(paths[missing[0]]), "", (
+            f"no such companion config for agent {missing[0]!r} of mission {mission.name!r} "
+            f"(the demo starts each agent's companion from PREFIX-<agent>.toml, "
+            f"PREFIX-<agent>-ardupilot.toml on ArduCopter; {chosen} has none for "
+            f"{', '.join(missing)}); {hint}"))
+    for agent, path in paths.items():
+        cfg = load_config(path)
+        if cfg.vehicle.id != agent:
+            raise ConfigError(str(path), "vehicle.id", (
+                f"{cfg.vehicle.id!r} is not the agent {agent!r} this config is started for; "
+                f"{hint}"))
+        if cfg.link.autopilot != autopilots[agent]:
+            raise ConfigError(str(path), "link.autopilot", (
+                f"{cfg.link.autopilot!r}, but the scenario puts {agent!r} on "
+                f"{autopilots[agent]!r}"))
+    return paths
 
 
 def _missing_parts() -> str:

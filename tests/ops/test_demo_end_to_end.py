@@ -68,3 +68,30 @@ def test_an_unreachable_target_fails_the_demo_with_a_readable_reason(tmp_path: P
     assert code == 1 and summary["success"] is False
     assert "rejected goto" in summary["reason"] and "outside the geofence" in summary["reason"]
     assert summary["criteria"]["children_stopped_cleanly"]["ok"] is True
+
+
+def test_demo_flies_the_three_agent_plate_with_its_own_companion_configs(tmp_path: Path) -> None:
+    """`--scenario three-agents-plate --mission plate_transport.toml`: the plate team's
+    companions (configs/companions/plate-*.toml) are found by themselves and the formation is
+    judged as `coop-fc sim` judges it (no leader-follower spacing pair)."""
+    opts = DemoOptions(scenario="three-agents-plate",
+                       mission=REPO_CONFIGS / "missions" / "plate_transport.toml",
+                       out_root=tmp_path, team=unique_team("demo"))
+    code, run_dir = run_demo(opts, out=lambda _line: None)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert code == 0, summary
+    assert summary["success"] is True and summary["steps_done"] == 2
+    crit = summary["criteria"]
+    assert all(c["ok"] for c in crit.values()), crit
+    assert not [name for name in crit if name.startswith("spacing_error_m")]
+    assert crit["children_stopped_cleanly"]["detail"] == (
+        "sitl: 0, companion-leader: 0, companion-left: 0, companion-right: 0")
+    assert crit["load_position_error_m"]["limit"] == 0.10
+    assert crit["min_vehicle_distance_m"]["limit"] == 0.6
+    assert 0.0 < crit["max_tension_n"]["value"] <= crit["max_tension_n"]["limit"]
+    assert "(1.0, 0.5)" in crit["load_delivered"]["detail"]
+    assert sorted(p.name for p in (run_dir / "flight-logs").iterdir()) == [
+        "leader.mcap", "left.mcap", "right.mcap"]
+    assert {"positions", "spacing", "trajectory_3d", "cable_tensions"} <= {
+        p.stem for p in (run_dir / "figures").glob("*.png")}
+    assert (run_dir / "load_track.png").is_file()
