@@ -201,6 +201,9 @@ class _Loop:
     last_inputs: agent_controller.TickInputs | None = None
     warming: bool = True  # False once a warm-up has failed (said once)
     feeding_after_hand_back: bool = False  # handed back, still forwarding mocap (said once)
+    # In flight, the teammates whose token was gone when their states were last read before
+    # the setpoint (`Companion._observation`): read so again only when that set changes.
+    tokens_gone: frozenset[str] = frozenset()
     loop_gap_s: float = 0.0  # how long the loop did not run before this tick
 
 
@@ -748,8 +751,15 @@ class Companion:
         if airborne and not alive.issuperset(teammates):
             # A teammate's token is gone. In flight its states are read after the setpoint, so
             # the last ones it sent before its exit may still wait: read them first, they say
-            # whether it ended its flight (`landed`) or was lost.
-            self._read_states(now)
+            # whether it ended its flight (`landed`) or was lost. Only on the tick the token
+            # goes: the supervisor latches its verdict then, and on the later ticks the other
+            # teammates' states are decoded after the setpoint again, as in any flight.
+            gone = frozenset(teammates).difference(alive)
+            if gone != st.tokens_gone:
+                st.tokens_gone = gone
+                self._read_states(now)
+        elif st.tokens_gone:  # every token back: the next that goes is read for again
+            st.tokens_gone = frozenset()
         worker = self.worker
         result = worker.last_result if worker is not None else None
         # `record`: a large frozen dataclass's __init__ costs more than the rest of the tick.

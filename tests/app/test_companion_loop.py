@@ -361,12 +361,14 @@ class TeamWithFollowerLandingFirst(TeamWithFollower):
         self.end_next = False
         self._pending: list[object] = []
         self._alive = True
+        self.polls_after_end = 0  # the state reads since the token went
 
     def _state(self, mode: str) -> AgentState:
         return AgentState("follower", 1, time.time(), "follower", mode, "ok", (1.0, 0.0, 0.0),
                           (0.0, 0.0, 0.0), (0.0, 0.0, 14.7), settings_digest=self.digest)
 
     def poll_states(self) -> list[object]:
+        self.polls_after_end += not self._alive
         pending, self._pending = self._pending, []
         return pending if not self._alive else [self._state(self.mode)]
 
@@ -404,11 +406,17 @@ def test_a_teammate_that_landed_and_left_between_two_ticks_is_no_failsafe(caplog
         time.sleep(0.3)
         ap.position_enu_m = (0.0, 0.0, 0.0)
 
+    tick, ticks_after_end = c.tick, []
+    c.tick = lambda now: (ticks_after_end.extend([now] * (not team._alive)), tick(now))[1]
     threading.Thread(target=fly, daemon=True).start()
     with caplog.at_level("INFO", logger="coop_fc.companion"):
         assert c.loop(stop) == EXIT_LANDED
     assert not team._alive  # the follower did leave, in our landing
     assert "fail-safe" not in caplog.text and "gone" not in caplog.text, caplog.text
+    # Read before the setpoint on the tick the token went only: on the later ones (landing
+    # on, ~0.3 s) the states are read once, after it, as in any flight.
+    assert len(ticks_after_end) > 10
+    assert team.polls_after_end == 2 + len(ticks_after_end)
 
 
 class LinkInUse(ScriptedAutopilot):
