@@ -314,8 +314,6 @@ def step(
         state = dataclasses.replace(state, since_s=now)
     if obs.loop_gap_s > params.max_loop_gap_s:
         state = dataclasses.replace(state, resumed_s=now)
-    if state.phase in _BEFORE_TAKEOFF:
-        state = _track_seen_on_bus(state, obs)
     state = _track_inputs(state, obs, params, events)
     state = _track_echo(state, obs, params, events)
     state = _advance(state, obs, params, events)
@@ -618,6 +616,9 @@ def _advance(
                 hand_back_land="due",
             )
         return state
+    # On the ground from here on (the flying ticks have returned above): who has been on the
+    # bus, for `_left_the_bus` (the rules above end in a phase that no longer reads it).
+    state = _track_seen_on_bus(state, obs)
     if phase in _BEFORE_TAKEOFF and (differ := _settings_differ(obs)):
         return _refuse(state, obs, differ, events)
     if phase == Phase.PREFLIGHT:
@@ -943,10 +944,10 @@ def link_silent(state: SupervisorState, obs: Observation, params: SupervisorPara
     """The autopilot's heartbeat lost (`heartbeat_lost`), counting its age only from when the
     loop ran again after a pause of its own (`resumed_s`): the first ticks after a pause read
     the heartbeat of before it, the receive thread stopped with the loop."""
-    resumed_s = state.resumed_s
-    if resumed_s is not None and obs.now_s - resumed_s <= params.heartbeat_timeout_s:
+    if not heartbeat_lost(obs, params):  # every tick but a lost link's: decided here
         return False
-    return heartbeat_lost(obs, params)
+    resumed_s = state.resumed_s
+    return resumed_s is None or obs.now_s - resumed_s > params.heartbeat_timeout_s
 
 
 def heartbeat_lost(obs: Observation, params: SupervisorParams) -> bool:
