@@ -257,6 +257,20 @@ class TeamWithFollower(Team):
         self.states.append(state)
 
 
+def fly_until_takeoff_then_land(c: Companion) -> int:
+    """Run the loop, the operator landing the team once the common take-off began."""
+    stop = threading.Event()
+
+    def operator() -> None:
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and c.state.supervisor.phase != "takeoff":
+            time.sleep(0.01)
+        stop.set()
+
+    threading.Thread(target=operator, daemon=True).start()
+    return c.loop(stop)
+
+
 def test_a_follower_configured_with_another_take_off_altitude_is_refused_before_arming():
     ap = ScriptedAutopilot()
     cfg = load_config(CONFIG)
@@ -281,16 +295,7 @@ def test_a_follower_with_the_same_team_settings_takes_off_with_us():
     assert settings_digest(load_config(FOLLOWER_CONFIG)) == settings_digest(cfg)
     team = TeamWithFollower(settings_digest(cfg))
     c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
-    stop = threading.Event()
-
-    def operator() -> None:  # lands once the common take-off began
-        end = time.monotonic() + 10.0
-        while time.monotonic() < end and c.state.supervisor.phase != "takeoff":
-            time.sleep(0.01)
-        stop.set()
-
-    threading.Thread(target=operator, daemon=True).start()
-    assert c.loop(stop) == EXIT_LANDED
+    assert fly_until_takeoff_then_land(c) == EXIT_LANDED
     assert any(e.code == "takeoff" and "common take-off" in e.reason for e in team.statuses)
     assert ("arm", True) in ap.commands and ("disarm", False) in ap.commands
     # Every phase entered is published on the tick it is entered, the terminal one included
@@ -328,16 +333,7 @@ def test_the_flight_log_files_only_transitions_as_lifecycle_events(tmp_path):
     writer = LogWriter(tmp_path / "f.mcap", LogHeader("leader"), fsync=False)
     team = TeamWithFollowerLate(settings_digest(cfg), late_s=2.0)
     c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=writer)
-    stop = threading.Event()
-
-    def operator() -> None:  # lands once the common take-off began
-        end = time.monotonic() + 10.0
-        while time.monotonic() < end and c.state.supervisor.phase != "takeoff":
-            time.sleep(0.01)
-        stop.set()
-
-    threading.Thread(target=operator, daemon=True).start()
-    assert c.loop(stop) == EXIT_LANDED
+    assert fly_until_takeoff_then_land(c) == EXIT_LANDED
     writer.close()
     events = open_log(tmp_path / "f.mcap").payloads("/events")
     waits = [e for e in events if e["text"].startswith("waiting for every teammate")]
