@@ -317,6 +317,20 @@ class CompanionConfig:
                 "longest the autopilot goes without setpoints before its fail-safe takes the "
                 "vehicle: a longer pause of the loop would pass unseen",
             )
+        tick_period_s = 1.0 / self.control.rate_hz
+        if s.max_loop_gap_s <= 2.0 * tick_period_s:
+            raise KeyedValueError(
+                "supervisor.max_loop_gap_s",
+                f"{s.max_loop_gap_s:g} s must exceed two periods of control.rate_hz "
+                f"({2.0 * tick_period_s:g} s): one late tick would hand the vehicle back",
+            )
+        if s.teammate_state_timeout_s < s.max_loop_gap_s:
+            raise KeyedValueError(
+                "supervisor.teammate_state_timeout_s",
+                f"{s.teammate_state_timeout_s:g} s must be at least max_loop_gap_s "
+                f"({s.max_loop_gap_s:g} s): a pause of our own loop between the two would read "
+                "every teammate as silent, and land the team on them",
+            )
         if s.team_ready_timeout_s <= s.stream_before_engage_s:
             raise KeyedValueError(
                 "supervisor.team_ready_timeout_s",

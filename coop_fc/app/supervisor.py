@@ -149,6 +149,8 @@ class SupervisorParams:
     # (PX4 COM_OF_LOSS_T, ArduPilot GUID_TIMEOUT, each checked at connect to be at most
     # checks.offboard_loss_timeout_max_s / guided_timeout_max_s): its fail-safe has had the
     # vehicle meanwhile. In the air: hand back; before take-off, from streaming on: refuse.
+    # Above two tick periods, and at most teammate_state_timeout_s (checked at load): a shorter
+    # pause of ours would read every teammate as silent.
     max_loop_gap_s: float = 1.0
     # Health stays degraded this long after the latest ATTITUDE_TARGET that persistently
     # differed from the setpoints sent (PX4 and ArduCopter echo at 10 Hz: a disagreement that

@@ -101,6 +101,12 @@ def test_shipped_config_loads(path):
         ("supervisor.max_loop_gap_s=1.5", "supervisor.max_loop_gap_s",
          "1.5 s must be at most checks.offboard_loss_timeout_max_s (1 s), the longest the "
          "autopilot goes without setpoints before its fail-safe takes the vehicle"),
+        ("supervisor.max_loop_gap_s=0.02", "supervisor.max_loop_gap_s",
+         "0.02 s must exceed two periods of control.rate_hz (0.02 s): one late tick would hand "
+         "the vehicle back"),
+        ("supervisor.teammate_state_timeout_s=0.5", "supervisor.teammate_state_timeout_s",
+         "0.5 s must be at least max_loop_gap_s (1 s): a pause of our own loop between the two "
+         "would read every teammate as silent, and land the team on them"),
         ("supervisor.team_ready_timeout_s=1", "supervisor.team_ready_timeout_s",
          "1 s must exceed stream_before_engage_s (1.2 s), when the wait for the team begins"),
         ("control.rate_hz=1000", "control",
