@@ -298,13 +298,9 @@ class CompanionConfig:
                 f"({s.own_mocap_stale_s:g} s): a pose taken that long before it arrives is "
                 "already older than own_mocap_stale_s allows",
             )
-        state_period_s = 1.0 / self.team.state_rate_hz
-        if s.teammate_state_timeout_s <= 2.0 * state_period_s:
-            raise KeyedValueError(
-                "supervisor.teammate_state_timeout_s",
-                f"{s.teammate_state_timeout_s:g} s must exceed two periods of team.state_rate_hz "
-                f"({2.0 * state_period_s:g} s): one late state would lose the teammate",
-            )
+        _require_two_periods("supervisor.teammate_state_timeout_s", s.teammate_state_timeout_s,
+                             "team.state_rate_hz", self.team.state_rate_hz,
+                             "one late state would lose the teammate")
         bound_key, bound_s = (
             ("checks.offboard_loss_timeout_max_s", self.checks.offboard_loss_timeout_max_s)
             if self.link.autopilot == "px4"
@@ -317,13 +313,8 @@ class CompanionConfig:
                 "longest the autopilot goes without setpoints before its fail-safe takes the "
                 "vehicle: a longer pause of the loop would pass unseen",
             )
-        tick_period_s = 1.0 / self.control.rate_hz
-        if s.max_loop_gap_s <= 2.0 * tick_period_s:
-            raise KeyedValueError(
-                "supervisor.max_loop_gap_s",
-                f"{s.max_loop_gap_s:g} s must exceed two periods of control.rate_hz "
-                f"({2.0 * tick_period_s:g} s): one late tick would hand the vehicle back",
-            )
+        _require_two_periods("supervisor.max_loop_gap_s", s.max_loop_gap_s, "control.rate_hz",
+                             self.control.rate_hz, "one late tick would hand the vehicle back")
         if s.teammate_state_timeout_s < s.max_loop_gap_s:
             raise KeyedValueError(
                 "supervisor.teammate_state_timeout_s",
@@ -425,6 +416,16 @@ class CompanionConfig:
     @property
     def is_leader(self) -> bool:
         return self.vehicle.id == self.control.objective.leader
+
+
+def _require_two_periods(key: str, value_s: float, rate_key: str, rate_hz: float,
+                         why: str) -> None:
+    """The timeout `key` must exceed two periods of the rate `rate_key`: `why`, said if not."""
+    two_periods_s = 2.0 / rate_hz
+    if value_s <= two_periods_s:
+        raise KeyedValueError(
+            key, f"{value_s:g} s must exceed two periods of {rate_key} ({two_periods_s:g} s): {why}"
+        )
 
 
 def team_settings(cfg: CompanionConfig) -> dict[str, object]:
