@@ -241,7 +241,6 @@ class World:
             self._draw_crosswind()
         crosswind = self._crosswind
         sqrt = math.sqrt
-        hdt = 0.5 * dt_s
         states = self._state
         thrusts_n = self._rotor_thrust_n
         alphas = self._motor_alpha
@@ -367,28 +366,7 @@ class World:
             else:
                 flags[i] = False
 
-            # Semi-implicit Euler: rates first, then poses from the new rates.
-            vx += dt_s * fx / m
-            vy += dt_s * fy / m
-            vz += dt_s * fz / m
-            # Euler's equations with the gyroscopic term ω × Jω at the step's midpoint rate
-            # (one explicit predictor, one corrector): explicit Euler on it gains energy and
-            # angular momentum every step; the midpoint keeps both (see the module docstring).
-            hx, hy, hz = jx * ox, jy * oy, jz * oz
-            mx = ox + hdt * (tx - (oy * hz - oz * hy)) / jx
-            my = oy + hdt * (ty - (oz * hx - ox * hz)) / jy
-            mz = oz + hdt * (tz - (ox * hy - oy * hx)) / jz
-            hx, hy, hz = jx * mx, jy * my, jz * mz
-            ox += dt_s * (tx - (my * hz - mz * hy)) / jx
-            oy += dt_s * (ty - (mz * hx - mx * hz)) / jy
-            oz += dt_s * (tz - (mx * hy - my * hx)) / jz
-            nw = qw - hdt * (qx * ox + qy * oy + qz * oz)
-            nx = qx + hdt * (qw * ox + qy * oz - qz * oy)
-            ny = qy + hdt * (qw * oy + qz * ox - qx * oz)
-            nz = qz + hdt * (qw * oz + qx * oy - qy * ox)
-            inv = 1.0 / sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-            states[i] = [px + dt_s * vx, py + dt_s * vy, pz + dt_s * vz, vx, vy, vz,
-                         nw * inv, nx * inv, ny * inv, nz * inv, ox, oy, oz]
+            states[i] = _stepped(states[i], fx, fy, fz, tx, ty, tz, m, jx, jy, jz, dt_s)
 
         m, jx, jy, jz, reach, contacts = self._load_consts
         if ground is not None and lpz - reach <= gh:
@@ -398,24 +376,7 @@ class World:
             lfx, lfy, lfz, ltx, lty, ltz = acc
         else:
             flags[n] = False
-        lvx += dt_s * lfx / m
-        lvy += dt_s * lfy / m
-        lvz += dt_s * lfz / m
-        hx, hy, hz = jx * lox, jy * loy, jz * loz
-        mx = lox + hdt * (ltx - (loy * hz - loz * hy)) / jx
-        my = loy + hdt * (lty - (loz * hx - lox * hz)) / jy
-        mz = loz + hdt * (ltz - (lox * hy - loy * hx)) / jz
-        hx, hy, hz = jx * mx, jy * my, jz * mz
-        lox += dt_s * (ltx - (my * hz - mz * hy)) / jx
-        loy += dt_s * (lty - (mz * hx - mx * hz)) / jy
-        loz += dt_s * (ltz - (mx * hy - my * hx)) / jz
-        nw = lqw - hdt * (lqx * lox + lqy * loy + lqz * loz)
-        nx = lqx + hdt * (lqw * lox + lqy * loz - lqz * loy)
-        ny = lqy + hdt * (lqw * loy + lqz * lox - lqx * loz)
-        nz = lqz + hdt * (lqw * loz + lqx * loy - lqy * lox)
-        inv = 1.0 / sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-        states[n] = [lpx + dt_s * lvx, lpy + dt_s * lvy, lpz + dt_s * lvz, lvx, lvy, lvz,
-                     nw * inv, nx * inv, ny * inv, nz * inv, lox, loy, loz]
+        states[n] = _stepped(states[n], lfx, lfy, lfz, ltx, lty, ltz, m, jx, jy, jz, dt_s)
         self._time_s = t + dt_s
 
     def _air_velocity(self, t: float) -> Vec3:
@@ -437,6 +398,38 @@ class World:
         u = self._rng.uniform(-1.0, 1.0, size=(self.n_vehicles, 5))
         f, m = cw.force_n, cw.torque_n_m
         self._crosswind = [(f * a, f * b, m * c, m * d, m * e) for a, b, c, d, e in u.tolist()]
+
+
+def _stepped(
+    state: list[float], fx: float, fy: float, fz: float, tx: float, ty: float, tz: float,
+    m: float, jx: float, jy: float, jz: float, dt_s: float,
+) -> list[float]:
+    """A body's state row (position, velocity, attitude, body rates) after `dt_s` under the
+    world force (fx, fy, fz) (N) and body torque (tx, ty, tz) (N m), mass `m` (kg) and principal
+    inertia (jx, jy, jz) (kg m²). Semi-implicit Euler: rates first, then poses from the new
+    rates. Euler's equations take the gyroscopic term ω × Jω at the step's midpoint rate (one
+    explicit predictor, one corrector): explicit Euler on that term gains energy and angular
+    momentum every step; the midpoint keeps both (module docstring)."""
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, ox, oy, oz = state
+    hdt = 0.5 * dt_s
+    vx += dt_s * fx / m
+    vy += dt_s * fy / m
+    vz += dt_s * fz / m
+    hx, hy, hz = jx * ox, jy * oy, jz * oz
+    mx = ox + hdt * (tx - (oy * hz - oz * hy)) / jx
+    my = oy + hdt * (ty - (oz * hx - ox * hz)) / jy
+    mz = oz + hdt * (tz - (ox * hy - oy * hx)) / jz
+    hx, hy, hz = jx * mx, jy * my, jz * mz
+    ox += dt_s * (tx - (my * hz - mz * hy)) / jx
+    oy += dt_s * (ty - (mz * hx - mx * hz)) / jy
+    oz += dt_s * (tz - (mx * hy - my * hx)) / jz
+    nw = qw - hdt * (qx * ox + qy * oy + qz * oz)
+    nx = qx + hdt * (qw * ox + qy * oz - qz * oy)
+    ny = qy + hdt * (qw * oy + qz * ox - qx * oz)
+    nz = qz + hdt * (qw * oz + qx * oy - qy * ox)
+    inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    return [px + dt_s * vx, py + dt_s * vy, pz + dt_s * vz, vx, vy, vz,
+            nw * inv, nx * inv, ny * inv, nz * inv, ox, oy, oz]
 
 
 def _contact(
