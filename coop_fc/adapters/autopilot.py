@@ -88,6 +88,8 @@ class Flavour(Protocol):
     control_custom_mode: int  # custom_mode of the mode that flies our setpoints
     vehicle_type_fix: str  # what sets the heartbeat's MAV_TYPE, for a refusal
     echo_stream_fix: str  # how to have it send ATTITUDE_TARGET, for the blind echo check
+    # The parameter (s) after which, without setpoints, its fail-safe takes the vehicle.
+    setpoint_loss_param: str
 
     def check_params(
         self, link: AutopilotLink, profile: SafetyProfile, written: list[str] | None = None
@@ -195,6 +197,7 @@ class Px4:
     name = "px4"
     mav_autopilot = MAV_AUTOPILOT_PX4
     control_custom_mode = 6 << 16
+    setpoint_loss_param = "COM_OF_LOSS_T"
     vehicle_type_fix = (
         "PX4 puts the offboard thrust on body z for these only (MAV_TYPE 0 leaves it at 0 while "
         "OFFBOARD stays on); set PX4's MAV_TYPE to the airframe's (2 = quadrotor)"
@@ -330,6 +333,7 @@ class ArduCopter:
     name = "ardupilot"
     mav_autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA
     control_custom_mode = 20
+    setpoint_loss_param = "GUID_TIMEOUT"
     vehicle_type_fix = "set FRAME_CLASS to the multicopter frame (the heartbeat's type follows it)"
     echo_stream_fix = (
         "ArduCopter sends it only when asked, and the companion asked at connect "

@@ -264,6 +264,8 @@ class Companion:
                 _us(clock()), self.state.controller
             )
         self.filter_params = velocity_filter.VelocityFilterParams()
+        # The configured ones; `connect` lowers max_loop_gap_s to the autopilot's own timeout.
+        self.supervisor_params = cfg.supervisor
         self.settings_digest = settings_digest(cfg)
         self.connect_problems: tuple[str, ...] = ()
         # Connecting and checking (before `loop`): nothing engaged or armed by us yet.
@@ -319,6 +321,7 @@ class Companion:
                     "autopilot fail-safe parameters match the profile: "
                     + self.flavour.describe_profile(cfg.checks)
                 )
+                problems.extend(self._bound_loop_gap())
             problems.extend(self.flavour.request_telemetry(self.link))
         self.event(f"connecting to the mocap server at {cfg.mocap.server_ip}")
         try:
@@ -326,6 +329,27 @@ class Companion:
         except MocapError as e:
             problems.append(str(e))
         return tuple(problems)
+
+    def _bound_loop_gap(self) -> list[str]:
+        """A pause of the loop longer than the autopilot's own setpoint-loss timeout has had
+        its fail-safe take the vehicle: the loop-pause rule acts at that timeout when it is
+        shorter than `supervisor.max_loop_gap_s` (the profile bounds it from above only)."""
+        name = self.flavour.setpoint_loss_param
+        try:
+            timeout_s = self.link.read_param(name)
+        except LinkError as e:
+            return [str(e)]
+        configured_s = self.supervisor_params.max_loop_gap_s
+        if timeout_s < configured_s:
+            self.supervisor_params = dataclasses.replace(
+                self.supervisor_params, max_loop_gap_s=timeout_s
+            )
+            self.event(
+                f"supervisor.max_loop_gap_s {configured_s:g} s lowered to the autopilot's {name} "
+                f"{timeout_s:g} s: a longer pause of the loop has had its fail-safe take the "
+                "vehicle"
+            )
+        return []
 
     def _join_team(self) -> tuple[str, ...]:
         """Announce this agent on the team bus, unless another companion claims its id too:
@@ -441,7 +465,7 @@ class Companion:
         obs = st.last_observation  # this tick's
         if st.supervisor.phase != Phase.HANDED_BACK or obs is None:
             return False
-        link_lost = supervisor.link_silent(st.supervisor, obs, self.cfg.supervisor)
+        link_lost = supervisor.link_silent(st.supervisor, obs, self.supervisor_params)
         feeding = obs.armed and not link_lost
         if feeding != st.feeding_after_hand_back:
             st.feeding_after_hand_back = feeding
@@ -479,7 +503,7 @@ class Companion:
         st = self.state
         try:
             if st.last_observation is not None:
-                supervisor.step(st.supervisor, st.last_observation, self.cfg.supervisor)
+                supervisor.step(st.supervisor, st.last_observation, self.supervisor_params)
             if st.last_inputs is not None:
                 agent_controller.step(st.controller, st.last_inputs, self.params)
         except Exception as e:  # never the loop's end: the inputs were a tick's own
@@ -511,7 +535,7 @@ class Companion:
             self._poll_team(now, own)
         obs = self._observation(now, tel, own, neighbour_ages)
         before = st.supervisor.phase
-        st.supervisor, decision = supervisor.step(st.supervisor, obs, self.cfg.supervisor)
+        st.supervisor, decision = supervisor.step(st.supervisor, obs, self.supervisor_params)
         st.last_observation = obs
         if decision.events:
             entered = f"{before} → {decision.phase}: "

@@ -150,7 +150,8 @@ class SupervisorParams:
     # checks.offboard_loss_timeout_max_s / guided_timeout_max_s): its fail-safe has had the
     # vehicle meanwhile. In the air: hand back; before take-off, from streaming on: refuse.
     # Above two tick periods, and at most teammate_state_timeout_s (checked at load): a shorter
-    # pause of ours would read every teammate as silent.
+    # pause of ours would read every teammate as silent. The companion lowers it at connect to
+    # the autopilot's own timeout when that is shorter (`Companion._bound_loop_gap`).
     max_loop_gap_s: float = 1.0
     # Health stays degraded this long after the latest ATTITUDE_TARGET that persistently
     # differed from the setpoints sent (PX4 and ArduCopter echo at 10 Hz: a disagreement that

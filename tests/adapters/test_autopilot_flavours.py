@@ -377,11 +377,12 @@ def test_px4_heartbeat_type_must_be_a_multicopter(vehicle_type, problems):
 
 @contextlib.contextmanager
 def ardupilot_companion(
-    options: int, *overrides: str, log_writer: LogWriter | None = None
+    options: int, *overrides: str, log_writer: LogWriter | None = None,
+    guided_timeout_s: float = 1.0,
 ) -> Iterator[tuple[Companion, FakeAutopilot]]:
     """The shipped ArduCopter example's companion against a scripted ArduCopter and mocap."""
     port = free_udp_port()
-    ap = arducopter(port, ardu_params(options))
+    ap = arducopter(port, ardu_params(options, guided_timeout_s))
     serve = _Serve(["leader", "follower"], [((0.0, 0.0, 0.0), quat.IDENTITY)] * 2)
     cfg = load_config(
         CONFIGS / "ardupilot-example.toml",
@@ -443,6 +444,21 @@ def test_companion_connects_when_the_thrust_bit_is_set(caplog):
         "set, GUID_TIMEOUT <= 1 s, ATC_ANGLE_BOOST 0, VISO_TYPE 1, EK3_SRC1_POSXY, EK3_SRC1_POSZ "
         "and EK3_SRC1_YAW 6 (ExternalNav)" in caplog.text
     )
+
+
+@pytest.mark.parametrize("guided_timeout_s", [0.5, 1.0])
+def test_the_loop_pause_rule_acts_at_the_autopilots_own_setpoint_timeout(
+    guided_timeout_s, caplog
+):
+    """A pause of the loop past GUID_TIMEOUT (or PX4's COM_OF_LOSS_T) has had the autopilot's
+    fail-safe take the vehicle, even when it is shorter than supervisor.max_loop_gap_s."""
+    with ardupilot_companion(8, guided_timeout_s=guided_timeout_s) as (companion, _ap), \
+            caplog.at_level("INFO"):
+        assert companion.connect() == ()
+    assert companion.supervisor_params.max_loop_gap_s == min(guided_timeout_s, 1.0)
+    lowered = ("supervisor.max_loop_gap_s 1 s lowered to the autopilot's GUID_TIMEOUT 0.5 s: a "
+               "longer pause of the loop has had its fail-safe take the vehicle")
+    assert (lowered in caplog.text) == (guided_timeout_s < 1.0)
 
 
 def test_a_parameter_written_before_a_stop_signal_ends_the_connecting_is_logged(
