@@ -26,8 +26,12 @@ REJECTION_CODES: tuple[str, ...] = (
 )
 # The objectives a `spacing` command changes (its d); the others have no spacing to set.
 SPACING_OBJECTIVES = frozenset({"leader_follower"})
-# The objectives whose followers hold an offset from the leader, with no altitude of their own.
-OFFSET_OBJECTIVES = frozenset({"formation"})
+# The objectives whose followers have no altitude of their own: a formation's hold an offset
+# from the leader, a passive formation's run ψ = 0.
+NO_FOLLOWER_ALTITUDE_OBJECTIVES = {
+    "formation": "a follower holds its offset from the leader",
+    "passive_formation": "a follower has no objective (ψ = 0)",
+}
 SAFETY_KINDS = frozenset({"hold", "land", "abort"})
 
 
@@ -128,28 +132,36 @@ def check_command(cmd: LeaderCommand, state: GateState, limits: CommandLimits, *
     is now (ENU m). A goto's step is measured from the previous accepted target (the first one
     from `current_enu_m`), with the leader's altitude in force as z when one is set.
     `objective_kind` is the team's objective: a spacing command for one without a spacing
-    (`SPACING_OBJECTIVES`), or an altitude for a follower that holds an offset from the leader
-    (`OFFSET_OBJECTIVES`), would change nothing, and is rejected rather than accepted.
+    (`SPACING_OBJECTIVES`), or an altitude for a follower with no altitude of its own
+    (`NO_FOLLOWER_ALTITUDE_OBJECTIVES`), would change nothing whatever its values, and is
+    rejected as such before they are checked.
     """
-    fault = _first_fault(cmd, state, limits, now_s, current_enu_m, leader_id)
-    if fault is None and cmd.kind == "spacing" and objective_kind not in SPACING_OBJECTIVES:
-        fault = "not_applicable", (
-            f"the team flies the {objective_kind} objective, which has no spacing to set "
-            "(spacing commands change leader_follower's d): nothing would change"
-        )
-    if fault is None and cmd.kind == "altitude" and objective_kind in OFFSET_OBJECTIVES:
-        followers = sorted(set(cmd.altitudes_m) - {leader_id, "*"})
-        if followers:
-            fault = "not_applicable", (
-                f"altitude for {', '.join(map(repr, followers))}: in the {objective_kind} "
-                "objective a follower holds its offset from the leader, not an altitude of its "
-                f"own (set the leader's, {leader_id!r}, or every agent's, '*')"
-            )
+    fault = _not_applicable(cmd, objective_kind, leader_id) or _first_fault(
+        cmd, state, limits, now_s, current_enu_m, leader_id
+    )
     if fault is not None:
         code, reason = fault
         return Verdict(False, code, reason, cmd, state, cmd.seq, cmd.sender)
     return Verdict(True, ACCEPTED, f"{cmd.kind} accepted", cmd, _apply(cmd, state, leader_id),
                    cmd.seq, cmd.sender)
+
+
+def _not_applicable(cmd: LeaderCommand, objective_kind: str,
+                    leader_id: str) -> tuple[str, str] | None:
+    if cmd.kind == "spacing" and objective_kind not in SPACING_OBJECTIVES:
+        return "not_applicable", (
+            f"the team flies the {objective_kind} objective, which has no spacing to set "
+            "(spacing commands change leader_follower's d): nothing would change"
+        )
+    why = NO_FOLLOWER_ALTITUDE_OBJECTIVES.get(objective_kind)
+    followers = sorted(set(cmd.altitudes_m) - {leader_id, "*"})
+    if cmd.kind == "altitude" and why is not None and followers:
+        return "not_applicable", (
+            f"altitude for {', '.join(map(repr, followers))}: in the {objective_kind} objective "
+            f"{why}, not an altitude of its own (set the leader's, {leader_id!r}, or every "
+            "agent's, '*')"
+        )
+    return None
 
 
 def verdict_event(verdict: Verdict, *, source: str, seq: int, stamp_s: float) -> StatusEvent:

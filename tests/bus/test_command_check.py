@@ -279,3 +279,17 @@ def test_a_formation_follower_altitude_is_rejected_the_leaders_and_every_agents_
         v.reason)
     assert formation({LEADER: 1.2}).accepted
     assert formation({"*": 1.2}).accepted
+
+
+def test_a_command_that_would_change_nothing_is_rejected_so_whatever_its_values() -> None:
+    # A spacing outside its limits to a formation, a passive formation's follower altitude.
+    def verdict(cmd: LeaderCommand, kind: str) -> Verdict:
+        return check_command(cmd, GateState(), LIMITS, now_s=NOW, current_enu_m=HERE,
+                             leader_id=LEADER, objective_kind=kind)
+
+    v = verdict(LeaderCommand("spacing", 1, NOW, "op", spacing_m=0.1), "formation")
+    assert not v.accepted and v.code == "not_applicable"
+    v = verdict(LeaderCommand("altitude", 1, NOW, "op", altitudes_m={"2": 1.2}),
+                "passive_formation")
+    assert not v.accepted and v.code == "not_applicable"
+    assert "in the passive_formation objective a follower has no objective (ψ = 0)" in v.reason
