@@ -805,6 +805,11 @@ def _loop_gap(
         f"supervisor.max_loop_gap_s {params.max_loop_gap_s:g} s (the autopilot's offboard-loss "
         "bound): its fail-safe has had the vehicle meanwhile"
     )
+    if state.phase == Phase.LANDING and state.landed_since_s is not None:
+        # Touched down before the pause, the touch-down being confirmed: on the floor, not in
+        # the air; the landing ends as it would have (disarming, then landed).
+        return _go(state, Phase.DISARMING, obs.now_s, f"{gap}; touched down before it: "
+                   "disarming", events)
     if state.phase in AIRBORNE:
         return _go(
             state, Phase.HANDED_BACK, obs.now_s,

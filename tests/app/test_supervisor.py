@@ -1368,3 +1368,22 @@ def test_no_common_take_off_on_a_disarmed_heartbeat_just_after_the_arm():
     assert f.state.phase == Phase.WAITING_TEAM
     f.run(0.1, armed=True)
     assert f.state.phase == Phase.TAKEOFF
+
+
+def test_a_loop_pause_after_touch_down_ends_the_landing_on_the_floor_not_in_a_hand_back():
+    """Touched down, the touch-down being confirmed, when the loop paused: the vehicle is on
+    the floor, so the landing ends as it would have (disarming, landed: exit 0), not handed
+    back "in the air" with its land mode commanded."""
+    f = Flight()
+    fly_to_active(f)
+    f.run(0.05, land_requested=True, land_reason="operator land")
+    assert f.state.phase == Phase.LANDING
+    f.world.update(landed_state_on_ground=True, height_m=0.01)
+    f.run(DT)  # the touch-down seen; its confirmation under way
+    assert f.state.phase == Phase.LANDING and f.state.landed_since_s is not None
+    f.t += 3.0
+    d = f.run(DT, loop_gap_s=3.0, heartbeat_age_s=3.2)
+    assert d.phase == Phase.DISARMING and "land" not in f.commands()
+    assert f.state.reason.endswith("; touched down before it: disarming")
+    f.run(0.3, armed=False)
+    assert f.state.phase == Phase.LANDED
