@@ -71,10 +71,12 @@ def fly_pair(tmp_path, sitl, team, *, follower_port=None, extra=(), leader_extra
 
 
 @contextlib.contextmanager
-def active_pair_behind_a_gate(tmp_path, name, *, scenario="thesis-experiment", flavour=""):
-    """The SITL and the thesis pair, 2 s into the active phase, the follower's NatNet through
-    a MocapGate: (sitl, gate, leader, follower); all stopped at the end."""
-    sitl = start_sitl(tmp_path, scenario=scenario)
+def active_pair_behind_a_gate(tmp_path, name, *, scenario="thesis-experiment", flavour="",
+                              sitl_extra=()):
+    """The SITL (`sitl_extra`: more of its arguments) and the thesis pair, 2 s into the active
+    phase, the follower's NatNet through a MocapGate: (sitl, gate, leader, follower); all
+    stopped at the end."""
+    sitl = start_sitl(tmp_path, *sitl_extra, scenario=scenario)
     gate = MocapGate(sitl.natnet_port)
     leader, follower = fly_pair(
         tmp_path, sitl, unique_team(name), follower_port=gate.port, flavour=flavour
@@ -172,6 +174,28 @@ def test_a_frozen_follower_is_lost_by_its_silence_not_the_buss_lease(tmp_path):
                   if s["modes"][1] == "AUTO_LAND" and s["vehicles"][1]["position_enu_m"][2] < 0.2)
     assert max(s["vehicles"][1]["position_enu_m"][2] for s in samples[landed:]) < 0.2
     assert not samples[-1]["armed"][1]
+
+
+def test_a_pause_past_the_autopilots_own_shorter_timeout_hands_back(tmp_path):
+    """The follower's PX4 at COM_OF_LOSS_T 0.5 s, under supervisor.max_loop_gap_s (1 s): the
+    bound is lowered to it at connect, so a 0.8 s SIGSTOP, which PX4's fail-safe has answered
+    with Land, is a hand-back (exit 5), not setpoints resumed on the reference of before it."""
+    loss_t = ("--set", "vehicles[1].autopilot_params.COM_OF_LOSS_T=0.5")
+    with active_pair_behind_a_gate(tmp_path, "short", sitl_extra=loss_t) as (
+        _sitl, _gate, leader, follower
+    ):
+        follower.proc.send_signal(signal.SIGSTOP)
+        try:
+            time.sleep(0.8)
+        finally:
+            follower.proc.send_signal(signal.SIGCONT)
+        assert follower.wait_exit(30.0) == 5, follower.output()
+        assert leader.wait_exit(40.0) == 0, leader.output()
+    out = follower.output()
+    assert ("supervisor.max_loop_gap_s 1 s lowered to the autopilot's COM_OF_LOSS_T 0.5 s" in
+            out), out
+    assert re.search(r"active → handed_back: the control loop did not run for 0\.\d s, more "
+                     r"than supervisor\.max_loop_gap_s 0\.5 s", out), out
 
 
 def test_leader_killed_follower_descends_in_step_and_log_survives(tmp_path):
