@@ -802,6 +802,10 @@ class Companion:
                 "own_mocap_latency_s": (
                     None if airborne or own is None else own.server_latency_s
                 ),
+                "own_mocap_latency_unmeasured": (
+                    not airborne and own is not None and own.server_latency_s is None
+                    and own.server_latency_ticks is not None
+                ),
                 "altitude_m": altitude,
                 "takeoff_altitude_m": st.mission_altitude_m,
                 "thrust": st.thrust,

@@ -218,6 +218,9 @@ class Observation:
     height_m: float | None
     # The mocap server's latency figure for the own pose (s; None: not reported).
     own_mocap_latency_s: float | None = None
+    # The server stamps its frames but their clock rate is not measured yet (its first second of
+    # frames): the latency is unknown, not absent.
+    own_mocap_latency_unmeasured: bool = False
     # The take-off's figures, for its timeout's reason: own altitude (ENU z, m, from the source of
     # height_m), the altitude the take-off climbs to (m), the collective thrust (0..1) of the last
     # setpoint sent, the thrust model's command for hover with the load share (0..1).
@@ -626,6 +629,11 @@ def _advance(
         return _refuse(state, obs, differ, events)
     if phase == Phase.PREFLIGHT:
         problems = _preflight_problems(obs, params)
+        if obs.own_mocap_latency_unmeasured:  # known before leaving pre-flight: it may refuse
+            problems.append(
+                "mocap latency not measured yet (the server's clock rate is measured over its "
+                "first second of frames)"
+            )
         if obs.connect_problems:
             return _go(state, Phase.REFUSED, now, "; ".join(obs.connect_problems), events)
         if not problems:

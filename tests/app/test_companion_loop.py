@@ -891,3 +891,28 @@ def test_a_pause_between_two_ticks_is_said(monkeypatch, caplog):
     assert not loop.is_alive()
     gaps = [r.getMessage() for r in caplog.records if "did not run for" in r.getMessage()]
     assert len(gaps) == 1 and gaps[0].startswith("[leader] the control loop did not run for 0.7")
+
+
+class StampedMocap(Mocap):
+    """`Mocap` from a server that stamps its frames: the latency in seconds once measured."""
+
+    latency_s: float | None = None
+
+    def latest(self, body: str) -> MocapSample:
+        return dataclasses.replace(
+            super().latest(body), server_latency_ticks=2000, server_latency_s=self.latency_s
+        )
+
+
+def test_pre_flight_passes_only_once_the_servers_latency_is_measured():
+    ap = ScriptedAutopilot()
+    cfg = load_config(CONFIG, ("team.teammates=[]",))
+    mocap = StampedMocap(cfg.bodies, ap)
+    c = Companion(cfg, link=ap, mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    assert c.tick(time.monotonic()).phase == "preflight"
+    assert c.state.last_observation is not None
+    assert c.state.last_observation.own_mocap_latency_unmeasured
+    mocap.latency_s = 0.004
+    assert c.tick(time.monotonic()).phase == "streaming"
+    assert c.state.last_observation is not None
+    assert not c.state.last_observation.own_mocap_latency_unmeasured

@@ -1057,6 +1057,22 @@ def test_a_mocap_latency_of_a_few_ms_passes():
     assert Flight().run(1.0, own_mocap_latency_s=0.005).phase == Phase.STREAMING
 
 
+def test_pre_flight_waits_for_the_mocap_latency_to_be_measured():
+    """A server that stamps its frames has its latency judged before take-off: pre-flight does
+    not pass in the second before its clock rate is known."""
+    f = Flight()
+    d = f.run(1.0, own_mocap_latency_unmeasured=True)
+    assert d.phase == Phase.PREFLIGHT
+    d = f.run(DT, own_mocap_latency_unmeasured=False, own_mocap_latency_s=0.150)
+    assert d.phase == Phase.PREFLIGHT  # measured, and too late: still no pass
+    f.run(P.preflight_timeout_s, own_mocap_latency_s=0.150)
+    assert f.state.phase == Phase.REFUSED and "mocap latency 150 ms" in f.state.reason
+    f = Flight()
+    d = f.run(P.preflight_timeout_s + 0.1, own_mocap_latency_unmeasured=True)
+    assert d.phase == Phase.REFUSED
+    assert "mocap latency not measured yet" in f.state.reason
+
+
 def test_a_check_failing_before_take_off_holds_and_refuses_only_if_it_lasts():
     """Maybe waiting long for the team: a late frame or a one-off rate dip holds us where we
     are (it once refused the vehicle, and with it the team); one that lasts refuses."""
