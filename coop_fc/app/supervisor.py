@@ -32,6 +32,7 @@ import dataclasses
 import enum
 import math
 from collections.abc import Mapping
+from functools import cached_property
 from typing import Literal
 
 from coop_fc.bus.command_check import Geofence
@@ -83,6 +84,13 @@ NO_STATE = "unknown"
 
 # Longest hysteresis dwell accepted (`SupervisorParams.fresh_again_after_s`), s.
 MAX_FRESH_AGAIN_AFTER_S = 5.0
+# Hysteresis of the in-flight rate watch: a body outside `mocap_rate_band_hz` is back inside
+# only once its rate is inside by this fraction of each edge (the default band's 80..400 Hz:
+# back within 88..360 Hz), at most a quarter of the band's width, so that a narrow band keeps
+# an inner one. A one-second count under heavy dropout near 80 Hz spreads by a few
+# Hz from one measurement to the next (binomial: ~4 Hz at 20 % of 100 Hz lost), which this
+# margin takes up; leaving the band is said at once.
+RATE_BAND_REENTRY_FRACTION = 0.1
 
 Command = Literal["engage", "arm", "disarm", "land"]
 # idle: level attitude at idle thrust (proof of life, motors at minimum); fly: the force law;
@@ -163,6 +171,15 @@ class SupervisorParams:
     # more, or further from the floor, is a wrong mocap.up_axis (or body), and no take-off.
     max_ground_tilt_rad: float = 0.35
     max_ground_height_m: float = 0.3
+
+    @cached_property
+    def mocap_rate_reentry_hz(self) -> tuple[float, float]:
+        """The band a body's rate must be back in, once outside `mocap_rate_band_hz`, to be
+        inside again (`RATE_BAND_REENTRY_FRACTION`); computed once, not per tick."""
+        lo, hi = self.mocap_rate_band_hz
+        quarter_hz = (hi - lo) / 4.0
+        return (lo + min(RATE_BAND_REENTRY_FRACTION * lo, quarter_hz),
+                hi - min(RATE_BAND_REENTRY_FRACTION * hi, quarter_hz))
 
     def validate(self) -> None:
         lo, hi = self.mocap_rate_band_hz
@@ -388,7 +405,7 @@ def _track_inputs(
                 lost = lost | {name}
     own_stale = own_stale and airborne
     own_since_s = own_since_s if own_stale else None
-    off_rate = _off_rate_bodies(obs, params) if airborne else _NO_NAMES
+    off_rate = _off_rate_bodies(obs, params, state.off_rate_bodies) if airborne else _NO_NAMES
     if off_rate != state.off_rate_bodies and airborne:  # on the ground the watch ends silently
         rates = dict(obs.mocap_rates_hz)
         lo, hi = params.mocap_rate_band_hz
@@ -495,12 +512,34 @@ def _still_stale(
     return True, since_s
 
 
-def _off_rate_bodies(obs: Observation, params: SupervisorParams) -> frozenset[str]:
+def _off_rate_bodies(
+    obs: Observation, params: SupervisorParams, was_off: frozenset[str]
+) -> frozenset[str]:
+    """The bodies whose rate is outside the band, with its hysteresis: one outside at once,
+    one that was outside (`was_off`) until its rate is inside `mocap_rate_reentry_hz`, and one
+    no longer measured no longer. `was_off` itself (no new set) while none of that changes."""
     lo, hi = params.mocap_rate_band_hz
-    for _, rate in obs.mocap_rates_hz:
-        if not lo <= rate <= hi:
-            return frozenset(n for n, r in obs.mocap_rates_hz if not lo <= r <= hi)
-    return _NO_NAMES
+    if not was_off:  # every body in the band so far (the hovering tick): nothing built
+        for _, rate in obs.mocap_rates_hz:
+            if not lo <= rate <= hi:
+                return frozenset(n for n, r in obs.mocap_rates_hz if not lo <= r <= hi)
+        return _NO_NAMES
+    in_lo, in_hi = params.mocap_rate_reentry_hz
+    still_off = 0
+    for name, rate in obs.mocap_rates_hz:
+        if name in was_off:
+            if in_lo <= rate <= in_hi:
+                break  # back inside by the margin
+            still_off += 1
+        elif not lo <= rate <= hi:
+            break  # another body out
+    else:
+        if still_off == len(was_off):  # and none of them gone from the measurements
+            return was_off
+    return frozenset(
+        n for n, r in obs.mocap_rates_hz
+        if not (in_lo <= r <= in_hi if n in was_off else lo <= r <= hi)
+    )
 
 
 # -- phase transitions -------------------------------------------------------------------------

@@ -1403,3 +1403,79 @@ def test_a_loop_pause_after_touch_down_ends_the_landing_on_the_floor_not_in_a_ha
     assert f.state.reason.endswith("; touched down before it: disarming")
     f.run(0.3, armed=False)
     assert f.state.phase == Phase.LANDED
+
+
+RATE_PERIOD_S = 0.5  # the companion measures the rates this often in flight
+
+
+def rate_lines(f: Flight) -> list[str]:
+    return [e for e in f.events() if "rate band" in e or "in flight, outside" in e]
+
+
+def fly_follower_at(f: Flight, rates_hz: list[float]) -> None:
+    """One measurement of the follower's rate per period, the leader's nominal."""
+    for rate in rates_hz:
+        f.run(RATE_PERIOD_S, mocap_rates_hz=(("leader", 120.0), ("follower", rate)))
+
+
+@pytest.mark.parametrize("below, above", [(79.0, 81.0), (401.0, 399.0)])
+def test_a_rate_hovering_about_a_band_edge_is_one_warning_not_a_flicker(below, above):
+    """Heavy dropout at the edge: the rate measured outside, then just inside, by turns."""
+    f = Flight()
+    fly_to_active(f)
+    fly_follower_at(f, [below, above] * 5)
+    assert rate_lines(f) == [
+        f"mocap body follower at {below:.0f} Hz in flight, outside 80-400 Hz: flying on (the "
+        "staleness fail-safes act if it stops)"
+    ]
+    assert f.state.off_rate_bodies == {"follower"}
+    assert f.decisions[-1].health == "degraded" and f.state.phase == Phase.ACTIVE
+
+
+@pytest.mark.parametrize("below, near, well_inside", [(79.0, 86.0, 90.0), (401.0, 370.0, 350.0)])
+def test_a_rate_back_well_inside_the_band_is_said_once(below, near, well_inside):
+    f = Flight()
+    fly_to_active(f)
+    fly_follower_at(f, [below, near, near])
+    assert f.decisions[-1].health == "degraded"  # inside, but not by the margin
+    fly_follower_at(f, [well_inside, well_inside, 120.0])
+    assert rate_lines(f)[1:] == [
+        f"mocap body follower back inside the rate band ({well_inside:.0f} Hz)"
+    ]
+    assert f.state.off_rate_bodies == frozenset() and f.decisions[-1].health == "ok"
+
+
+def test_leaving_the_band_is_said_on_the_first_measurement_outside_every_time():
+    f = Flight()
+    fly_to_active(f)
+    slow = (("leader", 120.0), ("follower", 79.0))
+    d = f.run(DT, mocap_rates_hz=slow)
+    assert d.health == "degraded" and d.events == (
+        "mocap body follower at 79 Hz in flight, outside 80-400 Hz: flying on (the staleness "
+        "fail-safes act if it stops)",
+    )
+    fly_follower_at(f, [120.0])
+    d = f.run(DT, mocap_rates_hz=slow)  # out again just after it was back: said at once
+    assert d.health == "degraded" and len(d.events) == 1 and "at 79 Hz" in d.events[0]
+    # Another body leaving while the follower is still out is said at once too.
+    d = f.run(DT, mocap_rates_hz=(("leader", 70.0), ("follower", 81.0)))
+    assert d.events == (
+        "mocap body leader at 70 Hz in flight, outside 80-400 Hz: flying on (the staleness "
+        "fail-safes act if it stops)",
+    )
+    assert f.state.off_rate_bodies == {"leader", "follower"}
+
+
+def test_the_reentry_band_is_a_tenth_of_each_edge_inside_and_never_empty():
+    assert P.mocap_rate_reentry_hz == pytest.approx((88.0, 360.0))
+    narrow = SupervisorParams(mocap_rate_band_hz=(100.0, 110.0))  # a quarter of its width
+    assert narrow.mocap_rate_reentry_hz == pytest.approx((102.5, 107.5))
+
+
+def test_a_body_out_of_the_band_no_longer_measured_is_no_longer_off():
+    f = Flight()
+    fly_to_active(f)
+    fly_follower_at(f, [45.0])
+    f.run(DT, mocap_rates_hz=(("leader", 120.0),))
+    assert f.state.off_rate_bodies == frozenset()
+    assert rate_lines(f)[-1] == "mocap body follower back inside the rate band (no rate measured)"
