@@ -226,6 +226,17 @@ class Scenario:
         if self.controller.objective.leader not in names:
             raise bad("controller.objective.leader", f"{self.controller.objective.leader!r} is "
                       f"not a vehicle (vehicles: {', '.join(names)})")
+        objective = self.controller.objective
+        if objective.kind == "formation":
+            # Each vehicle flies its own place in the formation: without one it has no terms
+            # (the run would stop on it); an offset for a body that is no vehicle is not flown.
+            members = {objective.leader, *objective.offsets_enu_m}
+            faults = [f"{n!r} has none" for n in names if n not in members]
+            faults += [f"{n!r} is not a vehicle" for n in sorted(members - set(names))]
+            if faults:
+                raise bad("controller.objective.offsets_enu_m", (
+                    f"must give every vehicle but the leader an offset, and name only vehicles: "
+                    f"{', '.join(faults)} (vehicles: {', '.join(names)})"))
         longest = max((c.length_m for c in self.cables), default=0.0)
         if self.mission.takeoff_altitude_m < longest + 0.2:
             raise bad("mission.takeoff_altitude_m", f"{self.mission.takeoff_altitude_m} m cannot "

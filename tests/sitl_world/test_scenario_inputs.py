@@ -58,6 +58,16 @@ def test_bad_value_names_its_key(override: str, message: str) -> None:
     assert message in str(info.value)
 
 
+def test_a_formation_must_place_every_vehicle_and_no_other_body() -> None:
+    """Once a traceback when the run built the terms of the vehicle left out."""
+    offsets = 'controller.objective.offsets_enu_m={left=[-0.9,0.5,0.0],bogus=[-0.9,-0.5,0.0]}'
+    with pytest.raises(ConfigError) as info:
+        load_scenario("three-agents-plate", (offsets,))
+    assert ("controller.objective.offsets_enu_m: must give every vehicle but the leader an "
+            "offset, and name only vehicles: 'right' has none, 'bogus' is not a vehicle "
+            "(vehicles: leader, left, right)") in str(info.value)
+
+
 def test_cable_to_a_vehicle_that_does_not_exist(tmp_path: Path) -> None:
     path = _variant(tmp_path, "vehicle = 1\n", "vehicle = 5\n")
     with pytest.raises(ConfigError, match=r"cables\[1\]\.vehicle = 5, only 2 vehicles"):
