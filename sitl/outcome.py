@@ -4,9 +4,11 @@
 real-time SITL's truth log (`coop-fc demo`) is judged by the same rules.
 
 Judged at the end of the cruise (the transport phase, once its last hold is over): the load's
-horizontal position error and its speed, and the spacing |Δy| of each configured pair; over the
-whole flight: the minimum distance between vehicles, the maximum tilt and cable tension; during
-the cruise: how long any cable was slack. After a landing, the load must rest on the floor.
+horizontal position error and its speed, the spacing |Δy| of each configured pair and, when the
+objective is a `formation`, each follower's distance from its place (the leader's position plus
+the follower's offset); over the whole flight: the minimum distance between vehicles, the maximum
+tilt and cable tension; during the cruise: how long any cable was slack. After a landing, the
+load must rest on the floor.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from coop_fc.core.objective_catalogue import ObjectiveSpec
 from sitl.lockstep import INNER_LOOP, RunResult, autopilot_settings_not_applied
 from sitl.scenario import SuccessSection
 
@@ -31,7 +34,8 @@ def summarize(result: RunResult) -> dict[str, Any]:
     # A run cut off before the transport is judged at its last sample (and is not completed).
     end = int(np.flatnonzero(cruise)[-1]) if cruise.any() else len(t) - 1
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
-    criteria, spacing = flight_criteria(ok, names, a, end, cruise, dt)
+    criteria, spacing, formation = flight_criteria(ok, sc.controller.objective, names, a, end,
+                                                   cruise, dt)
     criteria["mission_completed"] = {"value": result.completed, "limit": True, "op": "==",
                                      "ok": result.completed}
     landed = "landed" in result.phase_times_s
@@ -45,6 +49,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
         "success": success,
         "criteria": criteria,
         "spacing": spacing,
+        "formation": formation,
         "load_final_enu_m": a["load_p"][-1].tolist(),
         "load_at_cruise_end_enu_m": a["load_p"][end].tolist(),
         "phase_start_s": result.phase_times_s,
@@ -56,16 +61,19 @@ def summarize(result: RunResult) -> dict[str, Any]:
 
 
 def flight_criteria(
-    ok: SuccessSection, names: Sequence[str], a: Mapping[str, np.ndarray], end: int,
-    cruise: np.ndarray, dt_s: float,
-) -> tuple[dict[str, dict[str, Any]], dict[str, dict[str, float]]]:
-    """The flight-quality criteria and the spacing per pair, from time series of any source.
+    ok: SuccessSection, objective: ObjectiveSpec, names: Sequence[str],
+    a: Mapping[str, np.ndarray], end: int, cruise: np.ndarray, dt_s: float,
+) -> tuple[dict[str, dict[str, Any]], dict[str, dict[str, float]], dict[str, dict[str, Any]]]:
+    """The flight-quality criteria, the spacing per pair and the formation's offsets per
+    follower, from time series of any source.
 
-    `a` holds `vehicle_p` [sample, vehicle, xyz], `vehicle_tilt_rad` [sample, vehicle],
-    `load_p`, `load_v` [sample, xyz] and, when the source has the cables' state, `slack`
-    [sample, cable] and `tension_n` [sample, cable]; without them those two criteria are left
-    out. `end` is the sample judged as the end of the cruise, `cruise` the cruise's sample mask,
-    `dt_s` the sample period.
+    `objective` is the team's (the scenario's `controller.objective`): a `formation`'s followers
+    are judged on their offsets (its `offsets_enu_m` must name vehicles of `names`). `a` holds
+    `vehicle_p` [sample, vehicle, xyz] (ENU, m), `vehicle_tilt_rad` [sample, vehicle], `load_p`,
+    `load_v` [sample, xyz] and, when the source has the cables' state, `slack` [sample, cable]
+    and `tension_n` [sample, cable]; without them those two criteria are left out. `end` is the
+    sample judged as the end of the cruise, `cruise` the cruise's sample mask, `dt_s` the sample
+    period.
     """
     load_err = float(np.hypot(*(a["load_p"][end, :2] - np.array(ok.load_target_xy_m))))
     load_speed = float(np.linalg.norm(a["load_v"][end]))
@@ -93,7 +101,29 @@ def flight_criteria(
         criteria["max_tension_n"] = _crit(max_tension, ok.max_tension_n, "<=")
     for pair, value in spacing.items():
         criteria[f"spacing_error_m[{pair}]"] = _crit(value["error_m"], ok.spacing_tol_m, "<=")
-    return criteria, spacing
+    formation = _formation_offsets(objective, names, p[end])
+    for pair, held in formation.items():
+        criteria[f"offset_error_m[{pair}]"] = _crit(held["error_m"], ok.offset_tol_m, "<=")
+    return criteria, spacing, formation
+
+
+def _formation_offsets(
+    objective: ObjectiveSpec, names: Sequence[str], p: np.ndarray
+) -> dict[str, dict[str, Any]]:
+    """Each formation follower's position relative to the leader, `p` [vehicle, xyz] (ENU, m),
+    against its offset: per "leader-follower" the `offset_enu_m`, the `relative_enu_m` flown and
+    `error_m`, the distance between the two (what the follower's OffsetFrom term drives to 0).
+    Empty unless the objective is a `formation`: no other kind gives its followers an offset."""
+    if objective.kind != "formation":
+        return {}
+    lead = p[names.index(objective.leader)]
+    held = {}
+    for follower, offset in sorted(objective.offsets_enu_m.items()):
+        relative = p[names.index(follower)] - lead
+        held[f"{objective.leader}-{follower}"] = {
+            "offset_enu_m": list(offset), "relative_enu_m": relative.tolist(),
+            "error_m": float(np.linalg.norm(relative - np.array(offset)))}
+    return held
 
 
 def _crit(value: float, limit: float, op: str) -> dict[str, Any]:

@@ -182,6 +182,9 @@ class SuccessSection:
     spacing_pairs: tuple[tuple[str, str], ...] = ()
     spacing_m: float = 1.0
     spacing_tol_m: float = 0.05
+    # A `formation`'s followers: each this close to its place (the leader plus its offset) at the
+    # end.
+    offset_tol_m: float = 0.05
     safety_distance_m: float = 0.6
     max_slack_time_s: float = 0.0
     max_tilt_rad: float = 0.6
@@ -191,7 +194,7 @@ class SuccessSection:
 
     def validate(self) -> None:
         require_positive(self, "load_position_tol_m", "spacing_m", "spacing_tol_m",
-                         "max_tilt_rad", "max_tension_n", "rest_speed_m_s")
+                         "offset_tol_m", "max_tilt_rad", "max_tension_n", "rest_speed_m_s")
         require_non_negative(self, "safety_distance_m", "max_slack_time_s")
 
 

@@ -337,7 +337,8 @@ def _truth_criteria(truth: Path, mission: Mission, opts: DemoOptions,
     end = int(np.flatnonzero(cruise)[-1])
     dt_s = float(np.median(np.diff(t_us))) * 1e-6
     names = [v.name for v in scenario.vehicles]
-    flight, _ = flight_criteria(scenario.success, names, a, end, cruise, dt_s)
+    flight, _, _ = flight_criteria(scenario.success, scenario.controller.objective, names, a,
+                                   end, cruise, dt_s)
     return {**criteria, **flight}
 
 

@@ -46,6 +46,7 @@ def test_demo_flies_the_thesis_mission_and_delivers_the_load(tmp_path: Path) -> 
         assert math.isfinite(crit[name]["value"]) and crit[name]["ok"] is True, (name, crit)
     assert crit["load_position_error_m"]["limit"] == 0.10
     assert crit["spacing_error_m[leader-follower]"]["limit"] == 0.05
+    assert not [name for name in crit if name.startswith("offset_error_m")]  # no formation
     assert crit["min_vehicle_distance_m"]["limit"] == 0.6  # the scenario's safety distance
     assert "not_judged" not in summary
     assert crit["no_command_rejected"]["detail"] == "every command accepted"
@@ -73,7 +74,8 @@ def test_an_unreachable_target_fails_the_demo_with_a_readable_reason(tmp_path: P
 def test_demo_flies_the_three_agent_plate_with_its_own_companion_configs(tmp_path: Path) -> None:
     """`--scenario three-agents-plate --mission plate_transport.toml`: the plate team's
     companions (configs/companions/plate-*.toml) are found by themselves and the formation is
-    judged as `coop-fc sim` judges it (no leader-follower spacing pair)."""
+    judged as `coop-fc sim` judges it (no leader-follower spacing pair; each follower on its
+    offset from the leader)."""
     opts = DemoOptions(scenario="three-agents-plate",
                        mission=REPO_CONFIGS / "missions" / "plate_transport.toml",
                        out_root=tmp_path, team=unique_team("demo"))
@@ -84,6 +86,9 @@ def test_demo_flies_the_three_agent_plate_with_its_own_companion_configs(tmp_pat
     crit = summary["criteria"]
     assert all(c["ok"] for c in crit.values()), crit
     assert not [name for name in crit if name.startswith("spacing_error_m")]
+    for follower in ("left", "right"):  # 1.2-2.2 mm at the end of the cruise
+        offset = crit[f"offset_error_m[leader-{follower}]"]
+        assert offset["limit"] == 0.05 and 0.0 <= offset["value"] < 0.02, offset
     assert crit["children_stopped_cleanly"]["detail"] == (
         "sitl: 0, companion-leader: 0, companion-left: 0, companion-right: 0")
     assert crit["load_position_error_m"]["limit"] == 0.10

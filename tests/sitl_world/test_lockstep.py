@@ -58,12 +58,20 @@ def test_miscalibrated_thrust_model_shows_as_altitude_error_not_a_crash():
     assert np.max(bad.trace.arrays()["vehicle_tilt_rad"]) < 0.3
 
 
-@pytest.mark.parametrize("name", ["thesis-experiment", "three-agents-plate"])
-def test_scenario_succeeds(name):
+@pytest.mark.parametrize(("name", "followers"), [
+    ("thesis-experiment", []),  # leader-follower: judged on its spacing, no offsets
+    ("three-agents-plate", ["left", "right"]),  # a formation: each follower on its offset
+])
+def test_scenario_succeeds(name, followers):
     summary = summarize(run(load_scenario(name)))
     assert summary["success"], summary["criteria"]
     assert summary["criteria"]["load_position_error_m"]["value"] <= 0.10
     assert summary["criteria"]["cruise_slack_time_s"]["value"] == 0.0
+    offsets = {k: c for k, c in summary["criteria"].items() if k.startswith("offset_error_m")}
+    assert sorted(offsets) == [f"offset_error_m[leader-{f}]" for f in followers]
+    assert sorted(summary["formation"]) == [f"leader-{f}" for f in followers]
+    for crit in offsets.values():  # 0.2 mm at the end of the shipped plate's cruise
+        assert crit["limit"] == 0.05 and 0.0 <= crit["value"] < 0.005, crit
 
 
 def test_implicit_follower_completes_the_transport_through_the_cables():

@@ -30,6 +30,7 @@ def _variant(tmp_path: Path, old: str, new: str, name: str = "thesis-experiment"
          "mission.waypoints[0]: hold_s must be >= 0 and finite, got -2.0"),
         ("success.load_position_tol_m=-1", "success: load_position_tol_m must be positive"),
         ("success.spacing_tol_m=0", "success: spacing_tol_m must be positive"),
+        ("success.offset_tol_m=-0.05", "success: offset_tol_m must be positive"),
         ("success.max_tension_n=nan", "success.max_tension_n: must be finite"),
         ("success.safety_distance_m=-0.1", "success: safety_distance_m must be >= 0"),
         # once accepted at load and a traceback when the run built its thrust model
