@@ -29,6 +29,7 @@ from coop_fc.app.config import load_config
 from coop_fc.bus.keys import check_chunk
 from coop_fc.bus.session import BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
+from coop_fc.core.objective_catalogue import ObjectiveSpec
 from coop_fc.ops.mission import Mission, load_mission
 from coop_fc.ops.process_group import COOP_FC, Child, ProcessGroup
 from coop_fc.ops.progress_line import ProgressLine
@@ -111,7 +112,8 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
     from sitl.scenario import load_scenario
 
     mission = load_mission(opts.mission)
-    scenario_vehicles = load_scenario(opts.scenario).scenario.vehicles
+    scenario = load_scenario(opts.scenario).scenario
+    scenario_vehicles = scenario.vehicles
     vehicles = [v.name for v in scenario_vehicles]
     autopilots = {v.name: v.autopilot for v in scenario_vehicles}
     unserved = [a for a in mission.agents if a not in vehicles]
@@ -124,7 +126,7 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
         check_chunk("team", team)
     except ValueError as e:
         raise ConfigError("--team", "", str(e)) from None
-    configs = companion_configs(opts, mission, autopilots)
+    configs = companion_configs(opts, mission, autopilots, scenario.controller.objective)
     run_dir = opts.out_root / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True, exist_ok=True)
     out(f"demo: run folder {run_dir}")
@@ -181,13 +183,14 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
     return (0 if summary["success"] else 1), run_dir
 
 
-def companion_configs(opts: DemoOptions, mission: Mission,
-                      autopilots: Mapping[str, str]) -> dict[str, Path]:
+def companion_configs(opts: DemoOptions, mission: Mission, autopilots: Mapping[str, str],
+                      objective: ObjectiveSpec) -> dict[str, Path]:
     """The companion config of each mission agent: `<prefix>-<agent><flavour>.toml`, the
     flavour that of the autopilot the scenario gives the agent's vehicle. The prefix is
     `opts.companions` (a name in configs/companions/, or a path prefix when it holds a `/`);
     unset, it is `thesis` when configs/companions/ has a config for every agent, else the one
-    prefix there that has. A missing file, a config of another vehicle or autopilot, or a
+    prefix there that has. A missing file, a config of another vehicle or autopilot, one whose
+    objective differs from the scenario's `objective` where the demo's criteria judge it, or a
     choice the files do not make is a ConfigError naming the file and the fix, before
     anything starts."""
     folder = REPO_CONFIGS / "companions"
@@ -229,7 +232,28 @@ def companion_configs(opts: DemoOptions, mission: Mission,
             raise ConfigError(str(path), "link.autopilot", (
                 f"{cfg.link.autopilot!r}, but the scenario puts {agent!r} on "
                 f"{autopilots[agent]!r}"))
+        if differs := _judged_difference(cfg.control.objective, objective):
+            key, flown, judged = differs
+            raise ConfigError(str(path), f"control.objective.{key}", (
+                f"{flown!r}, but the scenario's controller.objective.{key} is {judged!r}: the "
+                "demo judges the flight by the scenario's (its spacing or formation criteria)"))
     return paths
+
+
+def _judged_difference(
+    flown: ObjectiveSpec, judged: ObjectiveSpec
+) -> tuple[str, object, object] | None:
+    """The first objective setting the demo's criteria judge by (kind, leader, a
+    `leader_follower`'s spacing, a `formation`'s offsets) that differs: (key, flown, judged)."""
+    keys = ["kind", "leader"]
+    if judged.kind == "leader_follower":
+        keys.append("spacing_m")
+    elif judged.kind == "formation":
+        keys.append("offsets_enu_m")
+    for key in keys:
+        if getattr(flown, key) != getattr(judged, key):
+            return key, getattr(flown, key), getattr(judged, key)
+    return None
 
 
 def _missing_parts() -> str:
