@@ -47,6 +47,11 @@ INNER_LOOP = "sitl.autopilot.attitude_control"
 
 # Vehicles count as landed after resting on the floor this long with the reference below it.
 LANDED_HOLD_S = 0.5
+# A vehicle within this of its resting height counts as on the floor, in contact or not: a
+# formation's follower tracks the landed leader's height, and with mocap noise on it balances a
+# millimetre or two above the floor (the companion's own rule, height under
+# `supervisor.landed_height_m`, takes that as touched down too), m.
+LANDED_CLEARANCE_M = 0.005
 # How far below the vehicles' resting height the landing reference goes, m.
 LAND_REFERENCE_DEPTH_M = 1.0
 # Motors stay off this long after landing before the run ends.
@@ -245,6 +250,7 @@ def run(
     mocap = Mocap(sc.sim.mocap_rate_hz, sc.sim.mocap_latency_s, sc.sim.mocap_noise_m, sc.seed)
     mission = Mission(loaded)
     load_rest_z = loaded.world.load_start_enu_m[2]
+    down_below_z = [z + LANDED_CLEARANCE_M for _, _, z in loaded.world.start_enu_m]
     faults = sc.mission.faults
     trace = Trace(names)
     setpoints: list[tuple[tuple[float, float, float, float], float]] = [
@@ -292,7 +298,8 @@ def run(
             lead = agents[0].leader_index
             if (
                 mission.phase == "land"
-                and all(world.vehicle_on_ground(i) for i in range(n))
+                and all(world.vehicle_on_ground(i) or truth[i].position_enu_m[2] < down_below_z[i]
+                        for i in range(n))
                 and agents[lead].reference_for(mission.reference)[2]
                 < truth[lead].position_enu_m[2]
             ):

@@ -137,6 +137,16 @@ def test_landing_is_judged_on_the_leader_wherever_it_is_listed():
     assert landed[1] == pytest.approx(landed[0], abs=0.05)
 
 
+def test_a_formation_lands_under_mocap_noise():
+    """The followers track the landed leader's noisy height and balance a millimetre or two
+    above the floor: they are down all the same (the run ran to its 300 s cut-off once)."""
+    result = run(load_scenario("three-agents-plate", ("sim.mocap_noise_m=0.001",)))
+    assert result.completed and "landed" in result.phase_times_s
+    assert result.phase_times_s["landed"] - result.phase_times_s["land"] < 15.0
+    z = result.trace.arrays()["vehicle_p"][-1, :, 2]
+    assert np.all(z < 0.08 + 0.005)
+
+
 def test_leader_pose_lost_for_2_s_drops_formation_terms_and_recovers():
     faults = ("mission.faults=[{kind='leader_pose_lost', start_s=2.0, duration_s=2.0}]",
               "mission.waypoints=[{position_enu_m=[1.0, -0.5, 1.6], hold_s=14.0}]")
