@@ -139,6 +139,34 @@ def crosswind_error_sigma_m(ex: PvtolExample) -> float:
     return float(math.sqrt(P[0, 0]))
 
 
+def region_of_attraction(ex: PvtolExample) -> dict[str, Any]:
+    """The start against the ball (3.45) of Theorem 3.2.4, on the altitude chain's error.
+
+    The error is ε = ξ_alt − ξ_alt,d − γ_u
+    = (z − z_d, ż − ż_d, u cos θ/m − (z̈_d + g), z⁽³⁾ − z_d⁽³⁾).
+    The law is singular at u = 0, where ξ_6 = u cos θ/m is 0 too, i.e. ε_3 = −(z̈_d + g): a ball
+    ‖ε‖ < |z̈_d + g| = |u_d cos θ_d/m| excludes it. That is (3.45) without the "+ g" it prints,
+    which would give 2g at hover where (3.53) writes |g|. The reference here is at rest, so the
+    radius is g. (3.54) finds the start inside (9.8 < g) by leaving out the altitude error; with
+    it the norm is 9.914 > g: table 3.1 starts outside the ball, and the run's thrust staying
+    positive is shown by the simulation, not by (3.45).
+    """
+    ini, ref, m, g = ex.initial, ex.reference, ex.vehicle.mass_kg, ex.gravity_m_s2
+    err = (ini.z_m - ref.z_m, ini.vz_m_s - ref.vz_m_s,
+           ini.thrust_n * math.cos(ini.theta_rad) / m - g,
+           (ini.thrust_rate_n_s * math.cos(ini.theta_rad)
+            - ini.thrust_n * ini.omega_rad_s * math.sin(ini.theta_rad)) / m)
+    norm = math.sqrt(sum(v * v for v in err))
+    return {
+        "xi_alt_0_error_norm": norm,
+        "radius_3_45": g,
+        "inside_3_45": norm < g,
+        "thesis_reported_xi_alt_0_norm": 9.8,
+        "thesis_printed_radius_3_45": 2.0 * g,
+        "g": g,
+    }
+
+
 def position_error_m(ex: PvtolExample, log: PvtolLog) -> Array:
     return np.hypot(log.s[:, X] - ex.reference.x_m, log.s[:, Z] - ex.reference.z_m)
 
@@ -200,21 +228,12 @@ def run_example(
                 worst < CALM_TOLERANCE,
                 f"largest final error {worst:.2e} (limit {CALM_TOLERANCE:g})",
             ))
-    ini = ex.initial
-    xi_alt0 = (ini.z_m - ex.reference.z_m, ini.vz_m_s,
-               ini.thrust_n * math.cos(ini.theta_rad) / m - g,
-               (ini.thrust_rate_n_s * math.cos(ini.theta_rad)
-                - ini.thrust_n * ini.omega_rad_s * math.sin(ini.theta_rad)) / m)
     figures = [] if out_dir is None else write_figures(out_dir, target, ex, logs)
     summary = {
         "target": target,
         "exact": exact,
         "runs": runs,
-        "region_of_attraction": {
-            "xi_alt_0_error_norm": math.sqrt(sum(v * v for v in xi_alt0)),
-            "thesis_reported_xi_alt_0_norm": 9.8,
-            "g": g,
-        },
+        "region_of_attraction": region_of_attraction(ex),
         "gains": {
             "table": list(ex.gains.k_tra),
             "lqr_3_50": list(chain_lqr_gain(LQR_Q_CH3, 1.0)),

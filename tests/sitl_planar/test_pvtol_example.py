@@ -11,6 +11,7 @@ from sitl.thesis.pvtol_example import (
     crosswind_error_sigma_m,
     crosswind_for,
     position_error_m,
+    region_of_attraction,
     simulate_pvtol,
 )
 
@@ -37,3 +38,18 @@ def test_calm_run_converges_to_the_reference() -> None:
     assert np.all(log.s[:, U] > 0.0)
     # the thesis' drop: gravity wins while the thrust ramps up from 0.01 m
     assert log.s[:, Z].min() < -5.0
+
+
+def test_table_3_1_starts_outside_the_ball_of_3_45() -> None:
+    """ε_0 = (0 − 1.5, 0, 0.01 − g, 0): ‖ε_0‖ = √(1.5² + 9.8²) = 9.9141 > g = 9.81, the radius
+    |u_d cos θ_d/m| of (3.45) read without its "+ g" (which would be 2g, not the |g| of (3.53)).
+    The thesis' 9.8 of (3.54) drops the 1.5 m altitude error."""
+    roa = region_of_attraction(load_params("pvtol"))
+    assert roa["xi_alt_0_error_norm"] == pytest.approx((1.5**2 + 9.8**2) ** 0.5, abs=1e-9)
+    assert roa["xi_alt_0_error_norm"] == pytest.approx(9.914131, abs=1e-6)
+    assert roa["radius_3_45"] == 9.81
+    assert roa["inside_3_45"] is False
+    assert roa["thesis_reported_xi_alt_0_norm"] == 9.8
+    # at the reference altitude the same start is inside: only the altitude error puts it out
+    level = region_of_attraction(load_params("pvtol", overrides=("initial.z_m=1.5",)))
+    assert level["xi_alt_0_error_norm"] == pytest.approx(9.8) and level["inside_3_45"] is True
