@@ -17,6 +17,7 @@ from sitl.thesis.cooperative_example import (
     run_example,
     run_law,
 )
+from sitl.thesis.cooperative_laws import ImpedanceLaw
 from sitl.thesis.equilibrium import bar_equilibrium
 from sitl.thesis.params import load_params
 
@@ -106,3 +107,29 @@ def test_pvtol_agents_converge_with_positive_thrust() -> None:
         assert final[name] == pytest.approx(value, abs=1e-3), name
     assert log.z[:, [2, 6]].min() > 0.0
     assert log.drift_m2.max() < 1e-6
+
+
+def test_impedance_law_acts_on_agent_2s_error_and_cancels_its_cable() -> None:
+    """(4.52) as printed gives agent 2 −k_p,2 (x_d,2, y_1): a constant push −k_p,2 x_d,2 on x and
+    agent 1's altitude. What reaches the equilibrium is −k_p,2 (x_2 − x_d,2, y_2 − y_2,d), and
+    the cable's force on the agent (+e_i λ_i in (4.19)) subtracted, not added."""
+    ex = load_params("cooperative")
+    x_2d = bar_equilibrium(ex).x_2
+    law = ImpedanceLaw(ex, x_2d)
+    k_p, k_v, g = ex.gains.k_p_2, ex.gains.k_v_2, ex.gravity_m_s2
+    m_2, half_load = ex.agent_2.mass_kg, 0.5 * ex.load.mass_kg
+    # q = (x_l, y_l, θ_l, x_1, y_1, x_2, y_2); agent 1 away from its reference, agent 2 on its own
+    q = np.array([0.4, -0.9, 0.4, 0.3, 0.2, x_2d, 0.0])
+    qd = np.zeros(7)
+    cable = np.array([0.0, -half_load * g, 0.0, -half_load * g])  # both cables vertical, m_l g/2
+    u = law.agent_forces(0.0, q, qd, cable)
+    assert u[2:] == pytest.approx((0.0, (m_2 + half_load) * g), abs=1e-12)
+    # off its target by (δx, δy), moving at (vx, vy): spring and damper on its own error only
+    q2 = q.copy()
+    q2[5:] += (0.05, -0.02)
+    qd2 = qd.copy()
+    qd2[5:] = (0.1, 0.3)
+    u2 = law.agent_forces(0.0, q2, qd2, cable)
+    assert u2[2:] == pytest.approx(
+        (-k_p * 0.05 - k_v * 0.1, -k_p * -0.02 - k_v * 0.3 + (m_2 + half_load) * g), abs=1e-12
+    )
