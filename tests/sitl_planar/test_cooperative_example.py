@@ -133,3 +133,15 @@ def test_impedance_law_acts_on_agent_2s_error_and_cancels_its_cable() -> None:
     assert u2[2:] == pytest.approx(
         (-k_p * 0.05 - k_v * 0.1, -k_p * -0.02 - k_v * 0.3 + (m_2 + half_load) * g), abs=1e-12
     )
+
+
+def test_a_faster_force_estimate_leaves_the_bar_swinging_longer() -> None:
+    """With τ_f = 0.05 s instead of 0.2 s the impedance run is still 2.3e-4 m off at 60 s, in the
+    bar's x_l; the agents are within 3.4e-5 m (the figures docs/reproduction.md gives)."""
+    ex = load_params("cooperative", overrides=("impedance.force_estimate_time_constant_s=0.05",))
+    log = run_law(ex, laws_for_target("cooperative")["impedance"], progress=False, label="t")
+    final, exact = final_state(log), bar_equilibrium(ex).as_dict()
+    error = {name: abs(final[name] - value) for name, value in exact.items()}
+    assert max(error, key=error.__getitem__) == "x_l"
+    assert error["x_l"] == pytest.approx(2.30e-4, rel=0.02)
+    assert max(error[n] for n in ("x_1", "y_1", "x_2", "y_2")) == pytest.approx(3.4e-5, rel=0.03)
