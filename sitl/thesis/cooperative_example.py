@@ -91,6 +91,23 @@ def final_state(log: BarLog) -> dict[str, float]:
     return {name: float(log.q[-1, i]) for name, i in STATE_INDEX.items()}
 
 
+#: Tolerances [m, rad] for the settling instants in the summary (`settled_s`).
+SETTLE_TOLERANCES = (1e-2, 1e-3)
+
+
+def settled_s(log: BarLog, eq: BarEquilibrium, tolerance: float) -> float | None:
+    """First logged instant from which all seven coordinates stay within `tolerance` of the
+    equilibrium to the end of the run [s]; None if the last sample is not within it."""
+    exact = eq.as_dict()
+    err = np.max([np.abs(log.q[:, i] - exact[name]) for name, i in STATE_INDEX.items()], axis=0)
+    outside = np.flatnonzero(err > tolerance)
+    if len(outside) == 0:
+        return float(log.t_s[0])
+    if outside[-1] == len(err) - 1:
+        return None
+    return round(float(log.t_s[outside[-1] + 1]), 9)  # a log instant, without the float tail
+
+
 def storage_tolerance_j(ex: CooperativeExample, v0_j: float) -> float:
     """Allowed numerical increase of V between log samples: 100 local tolerances at V's scale."""
     return 100.0 * max(ex.sim.rtol * max(v0_j, 1.0), ex.sim.atol)
@@ -156,6 +173,10 @@ def law_checks(
         "storage_final_j": float(log.storage_j[-1]),
         "storage_max_step_increase_j": rise,
         "storage_tolerance_j": tol if spec.storage_is_lyapunov else None,
+        "settled_s": {f"{t:g}": settled_s(log, eq, t) for t in SETTLE_TOLERANCES},
+        "theta_l_max_rad": float(log.q[:, TH_L].max()),
+        "y_l_min_m": float(log.q[:, Y_L].min()),
+        "y_2_min_m": float(log.q[:, Y_2].min()),
     }
     return checks, entry
 

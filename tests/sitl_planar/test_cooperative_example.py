@@ -64,6 +64,22 @@ def test_both_laws_converge_to_the_exact_equilibrium(table_run: Any) -> None:
     assert failed == []
 
 
+def test_transients_of_figures_4_3_to_4_6(table_run: Any) -> None:
+    """Settling and extremes on the 0.1 s log, as computed apart in minimal coordinates
+    (x_1, y_1, cable angles, θ_l: no multipliers, no Baumgarte): the impedance law settles
+    first, the proposed law overshoots the bar's angle most."""
+    summary, _ = table_run
+    proposed, impedance = summary["laws"]["proposed"], summary["laws"]["impedance"]
+    assert proposed["settled_s"] == pytest.approx({"0.01": 17.4, "0.001": 30.7})
+    assert impedance["settled_s"] == pytest.approx({"0.01": 9.9, "0.001": 17.3})
+    assert proposed["theta_l_max_rad"] == pytest.approx(0.812, abs=1e-3)
+    assert impedance["theta_l_max_rad"] == pytest.approx(0.445, abs=1e-3)
+    assert proposed["y_l_min_m"] == pytest.approx(-0.931, abs=1e-3)
+    assert impedance["y_l_min_m"] == pytest.approx(-1.084, abs=1e-3)
+    assert proposed["y_2_min_m"] == pytest.approx(-0.042, abs=1e-3)
+    assert impedance["y_2_min_m"] == pytest.approx(-0.239, abs=1e-3)
+
+
 def test_constraint_drift_and_no_compression_once_hanging(table_run: Any) -> None:
     summary, _ = table_run
     for law in ("proposed", "impedance"):
