@@ -118,6 +118,21 @@ def test_spacing_barrier_matches_theorem_5_2_1_and_is_bounded_near_contact():
     )
 
 
+def test_spacing_barrier_is_zero_at_minus_d_as_well():
+    """(5.6)'s gradient k (Δ/(d|Δ|) − 1/Δ) vanishes at Δ = ±d: ψ has a second zero at −d, outside
+    the Ω_d of (5.2) (y_2 − y_1 = +d); the term follows (5.6) as printed."""
+    k, d = 2.0, 1.3
+    term = SpacingBarrier(B, k, d, 8.0, "y")
+    b = (0.4, -0.2, 1.0)
+    for side in (1.0, -1.0):
+        psi, grad = term.evaluate((0.4, -0.2 + side * d, 1.0), {B: b}, b)
+        assert psi == pytest.approx(0.0, abs=1e-15)
+        assert grad == pytest.approx((0.0, 0.0, 0.0), abs=1e-15)
+    # between −d and 0 the force −∂ψ/∂Δ pushes toward −d, away from the leader: no crossing
+    _, grad = term.evaluate((0.4, -0.2 - 0.5 * d, 1.0), {B: b}, b)
+    assert grad[1] > 0.0
+
+
 def test_separation_barrier_is_one_sided_and_defined_at_contact():
     term = SeparationBarrier(B, 1.5, 0.8, 6.0, (0.0, 2.0, 0.0))
     b = (1.0, 1.0, 1.0)
