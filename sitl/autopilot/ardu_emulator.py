@@ -6,8 +6,9 @@ base_mode, DO_SET_MODE / SET_MODE answered ACCEPTED or FAILED, arming with the f
 GUIDED / GUIDED_NOGPS reading SET_ATTITUDE_TARGET (`handle_message_set_attitude_target`,
 `ModeGuided::set_angle`, `angle_control_run`: thrust as thrust only with GUID_OPTIONS bit 3, else a
 climb rate around 0.5; level and zero climb rate after GUID_TIMEOUT), ExternalNav pose ingestion
-(VISO_TYPE, EK3 sources, ODOMETRY only in LOCAL_FRD / BODY_FRD), LAND and the land detector, SRn_*
-stream rates and SET_MESSAGE_INTERVAL. Departures are listed in docs/sitl-process.md.
+(VISO_TYPE, EK3 sources, ODOMETRY only in LOCAL_FRD / BODY_FRD), LAND and the land detector, the
+GCS fail-safe on SYSID_MYGCS's heartbeats (`failsafe_gcs_check`), SRn_* stream rates and
+SET_MESSAGE_INTERVAL. Departures are listed in docs/sitl-process.md.
 """
 
 from __future__ import annotations
@@ -51,6 +52,10 @@ FRAME_LOCAL_FRD, FRAME_BODY_FRD = 20, 12
 LAND_DETECT_S = 1.0
 LOW_THROTTLE = 0.1
 AIRBORNE_S = 0.3  # no contact this long: no longer landed
+# `set_mode_land_with_pause` (a fail-safe's Land): the altitude is held this long before the
+# descent (LAND_WITH_DELAY_MS).
+LAND_PAUSE_S = 4.0
+FS_GCS_LAND = 5  # FS_GCS_ENABLE: always Land
 STREAM_PREFIX = {LINK_API: "SR1_", LINK_GCS: "SR0_"}
 ON_REQUEST_ONLY = ("ATTITUDE_QUATERNION", "ATTITUDE_TARGET", "EXTENDED_SYS_STATE")
 # REQUEST_DATA_STREAM ids (MAV_DATA_STREAM) of the groups served.
@@ -128,7 +133,11 @@ class ArduCopterEmulator(EmulatedAutopilot):
         self._loop = VelocityController(GAINS)
         self._outer: Command | None = None
         self._throttle_in = 0.0
+        self._gcs_seen_s: float | None = None  # the last heartbeat from SYSID_MYGCS
+        self.gcs_failsafe = False
+        self._land_pause_until_s = -math.inf
         self._handlers["REQUEST_DATA_STREAM"] = self._on_request_data_stream
+        self._handlers["HEARTBEAT"] = self._on_heartbeat
 
     # ---- timers -------------------------------------------------------------------------------
 
@@ -145,7 +154,47 @@ class ArduCopterEmulator(EmulatedAutopilot):
         elif self.failsafe and position_valid:
             self.failsafe = False
         self._check_guided_timeout(now_s)
+        self._check_gcs_failsafe(now_s)
         self._run_controllers(dt_s)
+
+    def _check_gcs_failsafe(self, now_s: float) -> None:
+        """`failsafe_gcs_check`: with FS_GCS_ENABLE set and SYSID_MYGCS heard once, a heartbeat
+        silence longer than FS_GCS_TIMEOUT is the GCS fail-safe (once, until heard again)."""
+        action = self.params.get_int("FS_GCS_ENABLE")
+        seen_s = self._gcs_seen_s
+        if action == 0 or seen_s is None:
+            return
+        if now_s - seen_s <= self.params["FS_GCS_TIMEOUT"]:
+            if self.gcs_failsafe:
+                self.gcs_failsafe = False
+                self._statustext(mav.MAV_SEVERITY_WARNING, "GCS Failsafe Cleared")
+            return
+        if self.gcs_failsafe:
+            return
+        self.gcs_failsafe = True
+        self._on_gcs_failsafe(action)
+
+    def _on_gcs_failsafe(self, action: int) -> None:
+        """`failsafe_gcs_on_event`: nothing disarmed, a disarm on the ground, a landing goes on;
+        else FS_GCS_ENABLE 5 lands (after LAND_PAUSE_S) and the other actions try RTL, then
+        land (FS_OPTIONS' exceptions are not emulated)."""
+        if not self.armed:
+            self._statustext(mav.MAV_SEVERITY_WARNING, "GCS Failsafe")
+        elif self.land_complete:
+            self._statustext(mav.MAV_SEVERITY_WARNING, "GCS Failsafe - Disarming")
+            self._do_disarm("Disarming motors: GCS failsafe")
+        elif self.mode is Mode.LAND:
+            self._statustext(mav.MAV_SEVERITY_WARNING, "GCS Failsafe - Continuing Landing")
+        else:
+            self._statustext(mav.MAV_SEVERITY_WARNING, "GCS Failsafe")
+            if action == FS_GCS_LAND or self._set_mode(Mode.RTL.value) != MAV_RESULT_ACCEPTED:
+                self._switch(Mode.LAND)
+                self._land_pause_until_s = self._now_s + LAND_PAUSE_S
+
+    def _on_heartbeat(self, m: Any, link: int) -> None:
+        """Traffic from "my GCS" (`handle_heartbeat`): what the GCS fail-safe watches."""
+        if m.get_srcSystem() == self.params.get_int("SYSID_MYGCS"):
+            self._gcs_seen_s = self._now_s
 
     # ---- output to the inner loop ---------------------------------------------------------------
 
@@ -173,7 +222,8 @@ class ArduCopterEmulator(EmulatedAutopilot):
             self._ground_idle(ins)  # no pilot here: throttle stays at zero
             return
         if self.mode in (Mode.LAND, Mode.RTL):
-            down = self.params["LAND_SPEED"] / 100.0
+            pausing = self.mode is Mode.LAND and self._now_s < self._land_pause_until_s
+            down = 0.0 if pausing else self.params["LAND_SPEED"] / 100.0
             if self.land_complete or self._contact:
                 # Touched down: ground idle, so the land detector (low throttle) confirms it.
                 self._ground_idle(ins)
@@ -356,6 +406,7 @@ class ArduCopterEmulator(EmulatedAutopilot):
 
     def _switch(self, mode: Mode) -> None:
         self.mode = mode
+        self._land_pause_until_s = -math.inf  # only a fail-safe's Land pauses (set after this)
         self._loop.reset()
         self._hold_ned_m = self.estimator.position_ned_m
         self._target = None

@@ -38,6 +38,11 @@ SPECS: dict[str, ParamSpec] = {
     "SYSID_THISMAV": _int16(1, 1, 255),
     "GUID_OPTIONS": ParamSpec(0, True, 0, 1023, MAV_PARAM_TYPE_INT32),
     "GUID_TIMEOUT": ParamSpec(3.0, False, 0.1, 5.0),
+    # The GCS fail-safe: its action (0 off, 5 Land), the heartbeat silence that triggers it, s,
+    # and the system id whose heartbeats count ("my GCS").
+    "FS_GCS_ENABLE": _int8(0, 0, 7),
+    "FS_GCS_TIMEOUT": ParamSpec(5.0, False, 2.0, 120.0),
+    "SYSID_MYGCS": _int16(255, 1, 255),
     "DISARM_DELAY": _int8(10, 0, 127),
     "VISO_TYPE": _int8(1, 0, 3),
     "EK3_SRC1_POSXY": _int8(EXTERNAL_NAV, 0, 6),
