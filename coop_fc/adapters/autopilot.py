@@ -48,6 +48,7 @@ OFFBOARD_LOSS_ACTIONS = {
 # EKF2_EV_CTRL bits the companion needs (protocol-facts §5): 0, 1 and 3.
 _VISION_FUSION_BITS = ((1, "horizontal position"), (2, "vertical position"), (8, "yaw"))
 EXTERNAL_NAV = 6  # ArduPilot EK3_SRCn_* source value ExternalNav (protocol-facts §8)
+FS_GCS_LAND = 5  # ArduCopter FS_GCS_ENABLE: always Land
 _EXTERNAL_NAV_SOURCES = (
     ("EK3_SRC1_POSXY", "horizontal position"),
     ("EK3_SRC1_POSZ", "height"),
@@ -65,11 +66,19 @@ class SafetyProfile:
     # flies without a transmitter); false: it is (a safety pilot's RC loss lands the vehicle).
     offboard_ignores_rc_loss: bool = True
     guided_timeout_max_s: float = 1.0  # ArduPilot GUID_TIMEOUT upper bound
+    # ArduCopter: its GCS fail-safe lands the vehicle when the companion's heartbeats stop
+    # (FS_GCS_ENABLE 5 on SYSID_MYGCS = the companion's system id); GUIDED_NOGPS has no
+    # fail-safe of its own that lands. False: a dead companion's vehicle hovers, armed.
+    companion_loss_lands: bool = True
+    # ArduCopter FS_GCS_TIMEOUT upper bound: heartbeats come at 1 Hz, so two lost in a row are
+    # no fail-safe.
+    gcs_failsafe_timeout_max_s: float = 3.0
     # Write the profile's values (then verify them by reading back) instead of only checking.
     set_params: bool = False
 
     def validate(self) -> None:
-        require_positive(self, "offboard_loss_timeout_max_s", "guided_timeout_max_s")
+        require_positive(self, "offboard_loss_timeout_max_s", "guided_timeout_max_s",
+                         "gcs_failsafe_timeout_max_s")
         if not self.offboard_loss_actions:
             raise ValueError("offboard_loss_actions must allow at least one action (4 = Land)")
         for action in self.offboard_loss_actions:
@@ -377,14 +386,53 @@ class ArduCopter:
             "cos(tilt); set ATC_ANGLE_BOOST to 0 (or checks.set_params = true)",
         )
         self._check_external_nav(check)
+        if profile.companion_loss_lands:
+            self._check_gcs_failsafe(check, link.sysid)
         return check.problems
 
     def describe_profile(self, profile: SafetyProfile) -> str:
         """What `check_params` requires, in ArduCopter's parameter names (for the log)."""
+        landing = (
+            f", FS_GCS_ENABLE {FS_GCS_LAND} (Land) on SYSID_MYGCS = the companion's system id, "
+            f"FS_GCS_TIMEOUT <= {profile.gcs_failsafe_timeout_max_s:g} s"
+            if profile.companion_loss_lands else ""
+        )
         return (
             "GUID_OPTIONS bit 3 (thrust as thrust) set, GUID_TIMEOUT <= "
             f"{profile.guided_timeout_max_s:g} s, ATC_ANGLE_BOOST 0, VISO_TYPE 1, "
-            "EK3_SRC1_POSXY, EK3_SRC1_POSZ and EK3_SRC1_YAW 6 (ExternalNav)"
+            f"EK3_SRC1_POSXY, EK3_SRC1_POSZ and EK3_SRC1_YAW 6 (ExternalNav){landing}"
+        )
+
+    def _check_gcs_failsafe(self, check: _ParamCheck, sysid: int) -> None:
+        """The GCS fail-safe as the companion's loss: Land once the heartbeats of our system id
+        (SYSID_MYGCS) have stopped for FS_GCS_TIMEOUT. GUIDED_NOGPS itself only levels the
+        vehicle after GUID_TIMEOUT and holds its height."""
+        fix = "(or checks.set_params = true), or checks.companion_loss_lands = false"
+        check.ensure(
+            "FS_GCS_ENABLE",
+            lambda v: _integer(v) == FS_GCS_LAND,
+            lambda v: float(FS_GCS_LAND),
+            lambda v: f"FS_GCS_ENABLE is {v:g}: when the companion dies, ArduCopter in "
+            "GUIDED_NOGPS levels after GUID_TIMEOUT and hovers where it is, armed; set "
+            f"FS_GCS_ENABLE to {FS_GCS_LAND} (Land), so that its GCS fail-safe lands it when the "
+            f"companion's heartbeats stop {fix} to leave it to a safety pilot",
+        )
+        check.ensure(
+            "SYSID_MYGCS",
+            lambda v: _integer(v) == sysid,
+            lambda v: float(sysid),
+            lambda v: f"SYSID_MYGCS is {v:g}: the GCS fail-safe watches that system id's "
+            f"heartbeats, not the companion's ({sysid}); set SYSID_MYGCS to {sysid} (ArduCopter "
+            f"then takes RC overrides from that id only) {fix}",
+        )
+        max_s = check.profile.gcs_failsafe_timeout_max_s
+        check.ensure(
+            "FS_GCS_TIMEOUT",
+            lambda v: 0.0 < v <= max_s,
+            lambda v: max_s,
+            lambda v: f"FS_GCS_TIMEOUT is {v:g} s; the profile needs 0 < it <= {max_s:g} s, so "
+            f"that a dead companion's vehicle starts to land soon; set FS_GCS_TIMEOUT to "
+            f"{max_s:g} {fix}",
         )
 
     def _check_external_nav(self, check: _ParamCheck) -> None:

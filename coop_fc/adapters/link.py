@@ -122,6 +122,8 @@ class CommandResult:
 class AutopilotLink(Protocol):
     """The link port. Send methods never block; `command` and `read_param` block until answered."""
 
+    sysid: int  # the vehicle's system id: the autopilot's, and ours as a component on it
+
     def connect(self, timeout_s: float) -> AutopilotIdentity: ...
 
     def close(self) -> None: ...

@@ -36,6 +36,7 @@ CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "companions"
 
 INT32 = mavlink2.MAV_PARAM_TYPE_INT32
 INT8 = mavlink2.MAV_PARAM_TYPE_INT8
+INT16 = mavlink2.MAV_PARAM_TYPE_INT16
 ARDU = ArduCopter()
 PX4 = Px4()
 
@@ -49,6 +50,14 @@ EXTERNAL_NAV = {
 }
 
 
+# The GCS fail-safe landing a vehicle whose companion (system id 1) has died.
+GCS_FAILSAFE = {
+    "FS_GCS_ENABLE": (5, INT8),
+    "SYSID_MYGCS": (1, INT16),
+    "FS_GCS_TIMEOUT": 3.0,
+}
+
+
 def ardu_params(
     options: float, timeout_s: float = 1.0, boost: int = 0, **nav: int
 ) -> dict[str, float | tuple[float, int]]:
@@ -58,6 +67,7 @@ def ardu_params(
         "GUID_TIMEOUT": timeout_s,
         "ATC_ANGLE_BOOST": (boost, INT8),
         **EXTERNAL_NAV,
+        **GCS_FAILSAFE,
         **{name: (value, INT8) for name, value in nav.items()},
     }
 
@@ -87,7 +97,8 @@ def test_arducopter_with_thrust_bit_passes(options):
     with connected("ardupilot", ardu_params(options)) as (link, ap):
         assert ARDU.check_params(link, SafetyProfile()) == []
         reads = {m.param_id for m in ap.of_type("PARAM_REQUEST_READ")}
-        assert reads == {"GUID_OPTIONS", "GUID_TIMEOUT", "ATC_ANGLE_BOOST", *EXTERNAL_NAV}
+        assert reads == {"GUID_OPTIONS", "GUID_TIMEOUT", "ATC_ANGLE_BOOST", *EXTERNAL_NAV,
+                         *GCS_FAILSAFE}
 
 
 @pytest.mark.parametrize(("timeout_s", "max_s"), [(3.0, 1.0), (0.5, 0.2), (0.0, 1.0)])
@@ -102,10 +113,41 @@ def test_arducopter_guided_timeout_outside_profile_refuses(timeout_s, max_s):
 
 
 def test_arducopter_unanswered_parameter_is_a_refusal():
-    params = {"GUID_OPTIONS": (8, INT32), "ATC_ANGLE_BOOST": 0, **EXTERNAL_NAV}
+    params = {"GUID_OPTIONS": (8, INT32), "ATC_ANGLE_BOOST": 0, **EXTERNAL_NAV, **GCS_FAILSAFE}
     with connected("ardupilot", params) as (link, _ap):
         problems = ARDU.check_params(link, SafetyProfile())
         assert problems == ["autopilot did not answer a read of parameter GUID_TIMEOUT"]
+
+
+def test_arducopter_without_a_gcs_fail_safe_on_the_companion_refuses_naming_each_fix():
+    params = {**ardu_params(8), "FS_GCS_ENABLE": (0, INT8), "SYSID_MYGCS": (255, INT16),
+              "FS_GCS_TIMEOUT": 5.0}
+    with connected("ardupilot", params) as (link, _ap):
+        problems = ARDU.check_params(link, SafetyProfile())
+    assert len(problems) == 3
+    assert problems[0].startswith(
+        "FS_GCS_ENABLE is 0: when the companion dies, ArduCopter in GUIDED_NOGPS levels after "
+        "GUID_TIMEOUT and hovers where it is, armed; set FS_GCS_ENABLE to 5 (Land)")
+    assert problems[1].startswith(
+        "SYSID_MYGCS is 255: the GCS fail-safe watches that system id's heartbeats, not the "
+        "companion's (1); set SYSID_MYGCS to 1")
+    assert problems[2].startswith(
+        "FS_GCS_TIMEOUT is 5 s; the profile needs 0 < it <= 3 s")
+    assert all("or checks.companion_loss_lands = false" in p for p in problems)
+    # Left to a safety pilot: not read at all.
+    with connected("ardupilot", params) as (link, ap):
+        assert ARDU.check_params(link, SafetyProfile(companion_loss_lands=False)) == []
+        assert not {m.param_id for m in ap.of_type("PARAM_REQUEST_READ")} & set(GCS_FAILSAFE)
+
+
+def test_arducopter_gcs_fail_safe_is_written_on_the_companions_id_with_set_params():
+    params = {**ardu_params(8), "FS_GCS_ENABLE": (1, INT8), "SYSID_MYGCS": (255, INT16),
+              "FS_GCS_TIMEOUT": 5.0}
+    with connected("ardupilot", params) as (link, ap):
+        written: list[str] = []
+        assert ARDU.check_params(link, SafetyProfile(set_params=True), written) == []
+        assert written == ["FS_GCS_ENABLE 1 → 5", "SYSID_MYGCS 255 → 1", "FS_GCS_TIMEOUT 5 → 3"]
+        assert ap.params["SYSID_MYGCS"] == (1.0, INT16)
 
 
 def test_arducopter_engage_requests_guided_nogps_then_arms():
@@ -151,7 +193,8 @@ def test_arducopter_write_that_does_not_take_is_refused():
 
 def test_arducopter_non_finite_options_is_refused_not_raised():
     params = {
-        "GUID_OPTIONS": float("nan"), "GUID_TIMEOUT": 1.0, "ATC_ANGLE_BOOST": 0.0, **EXTERNAL_NAV
+        "GUID_OPTIONS": float("nan"), "GUID_TIMEOUT": 1.0, "ATC_ANGLE_BOOST": 0.0,
+        **EXTERNAL_NAV, **GCS_FAILSAFE,
     }
     with connected("ardupilot", params) as (link, _):
         problems = ARDU.check_params(link, SafetyProfile())

@@ -118,6 +118,8 @@ def test_shipped_config_loads(path):
          "must be in 1..65535, got 99999"),
         ('link.url="udpin:127.0.0.1"', "link", "must be HOST:PORT"),
         ("checks.guided_timeout_max_s=0", "checks", "guided_timeout_max_s must be positive"),
+        ("checks.gcs_failsafe_timeout_max_s=-1", "checks",
+         "gcs_failsafe_timeout_max_s must be positive"),
         # What the companion builds its controller from, checked by the core's own rules.
         ("control.max_tilt_rad=3.0", "control", "max_tilt_rad must be in (0, π/2), got 3.0"),
         ("control.damping_n_s_per_m=-1.0", "control", "damping_n_s_per_m must be >= 0"),

@@ -6,6 +6,7 @@ mission is; a companion facing ArduCopter's default GUID_OPTIONS without `set_pa
 from __future__ import annotations
 
 import base64
+import signal
 import time
 
 import pytest
@@ -160,3 +161,30 @@ def test_companion_checks_arducopter_angle_boost(refused):
     assert "ATC_ANGLE_BOOST is 1: ArduCopter would divide our thrust by cos(tilt)" in (
         refused[0].output()
     )
+
+
+def test_a_killed_leaders_arducopter_lands_it_on_its_gcs_fail_safe(tmp_path):
+    """GUIDED_NOGPS has no setpoint-loss fail-safe that lands: the companion sets ArduCopter's
+    GCS fail-safe on its own heartbeats (FS_GCS_ENABLE 5, SYSID_MYGCS, FS_GCS_TIMEOUT), so a
+    SIGKILLed leader's vehicle levels after GUID_TIMEOUT, holds its height through the timeout
+    and Land's pause, then lands; the follower descends in step."""
+    with active_pair_behind_a_gate(
+        tmp_path, "ardu-kill", scenario=SCENARIO, flavour="-ardupilot"
+    ) as (sitl, _gate, leader, follower):
+        assert "FS_GCS_ENABLE 0 → 5" in leader.output()
+        leader.proc.send_signal(signal.SIGKILL)
+        leader.proc.wait()
+        follower.wait_for(": descending in step with the team", 10.0)
+        assert follower.wait_exit(40.0) == 0, follower.output()
+        deadline = time.monotonic() + 20.0
+        while truth(sitl)[-1]["armed"][0] and time.monotonic() < deadline:
+            time.sleep(0.5)
+    samples = truth(sitl)
+    modes = [s["modes"][0] for s in samples]
+    assert "LAND" in modes, sorted(set(modes))
+    landing = [s["vehicles"][0]["velocity_enu_m_s"][2] for s in samples
+               if s["modes"][0] == "LAND" and s["vehicles"][0]["position_enu_m"][2] > 0.3]
+    assert landing and min(landing) > -0.9  # LAND_SPEED's descent, not a fall
+    end = samples[-1]
+    assert end["armed"] == [False, False]
+    assert all(v["position_enu_m"][2] < 0.3 for v in end["vehicles"])
