@@ -4,9 +4,10 @@ with the log's header, configuration, channel schemas and, for a log cut short, 
 
 CSV columns are `t_s` (seconds since the log's first record), `log_time_us` (shared time base),
 `mono_us` (writer's monotonic clock) and the flattened fields (`p_enu_m[0]`, `setpoint.thrust`);
-floats are written with repr, so a CSV keeps every bit. The .tlog holds both directions in the
-format QGroundControl and MAVExplorer read (8-byte big-endian µs wall-clock stamp, then the packet),
-in time order;
+a record's own top-level `t_s` (the SITL truth's simulated time) is written as `record.t_s`, so
+no two columns share a name. Floats are written with repr, so a CSV keeps every bit. The .tlog
+holds both directions in the format QGroundControl and MAVExplorer read (8-byte big-endian µs
+wall-clock stamp, then the packet), in time order;
 a log of the MAVSDK backend, whose raw channel holds the messages it decoded as JSON text, gets
 `mavlink_messages.jsonl` instead (one line per message: `t_s`, `direction`, `message`).
 """
@@ -21,6 +22,9 @@ from pathlib import Path
 from coop_fc.flightlog import mavlink_traffic
 from coop_fc.flightlog.reader import FlightLog
 from coop_fc.flightlog.records import TOPIC_MAVLINK
+
+_RENAMED = {"t_s": "record.t_s"}
+"""A record field named as a column the export adds, and the name it is written under."""
 
 
 def _file_name(topic: str) -> str:
@@ -39,7 +43,7 @@ def export_csv(log: FlightLog, out_dir: str | Path) -> list[Path]:
         path = out / f"{_file_name(topic)}.csv"
         with path.open("w", newline="") as f:
             w = csv.writer(f)
-            w.writerow(["t_s", *names])
+            w.writerow(["t_s", *(_RENAMED.get(n, n) for n in names)])
             n = len(cols["log_time_us"])
             for i in range(n):
                 t_s = (int(cols["log_time_us"][i]) - start_us) / 1e6

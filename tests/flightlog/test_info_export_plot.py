@@ -396,6 +396,33 @@ def test_export_writes_the_traffic_in_time_order_whatever_the_write_order(tmp_pa
     assert read == [(500, 3), (1000, 1), (1000, 2), (2500, 5), (3000, 4)]
 
 
+def test_export_of_a_record_with_its_own_t_s_keeps_every_column_name_once(tmp_path):
+    # the SITL truth's simulated time `t_s` once made a second `t_s` column beside the export's
+    import dataclasses
+
+    from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor
+
+    @dataclasses.dataclass(frozen=True)
+    class Sample:
+        t_s: float
+        x: float
+
+    path = tmp_path / "truth.mcap"
+    header = LogHeader("sitl", role="sitl-truth")
+    with LogWriter(path, header, anchor=TimeAnchor(1_000_000, 0), fsync=False) as w:
+        ch = w.channel("/sitl/truth", Sample)
+        for k in range(3):
+            ch.write(500_000 + k * 10_000, Sample(0.5 + k * 0.01, float(k)))
+    out = tmp_path / "csv"
+    assert main(["log", "export", str(path), "--out", str(out)]) == 0
+    with (out / "sitl_truth.csv").open() as f:
+        head = next(csv.reader(f))
+    assert head == ["t_s", "log_time_us", "mono_us", "record.t_s", "x"]
+    rows = list(csv.DictReader((out / "sitl_truth.csv").open()))
+    assert [r["t_s"] for r in rows] == ["0.0", "0.01", "0.02"]  # since the first record
+    assert [r["record.t_s"] for r in rows] == ["0.5", "0.51", "0.52"]  # the record's own
+
+
 def test_export_of_a_mavsdk_backend_log_writes_no_tlog_and_says_why(tmp_path, capsys):
     # its raw channel holds decoded messages as JSON: once framed into a .tlog no tool could read
     from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
