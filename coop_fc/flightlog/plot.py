@@ -194,6 +194,11 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
         elif log.has(TOPIC_INPUTS):
             agents.append(_companion_series(log))
             sources[0].append(agents[-1])
+        elif TOPIC_INPUTS in log.channels:  # a companion that refused: no flying tick logged
+            raise LogFormatError(
+                f"{log.path}: its {TOPIC_INPUTS} channel holds no records (the companion never "
+                "flew): nothing to plot"
+            )
         else:
             raise LogFormatError(
                 f"{log.path}: neither a companion log with {TOPIC_INPUTS} nor a SITL truth log"

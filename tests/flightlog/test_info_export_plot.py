@@ -367,6 +367,24 @@ def test_plot_of_a_log_without_controller_inputs_names_what_it_needs(tmp_path):
         plot_logs([open_log(path)], tmp_path / "fig")
 
 
+def test_plot_of_a_companion_that_never_flew_says_its_ticks_are_empty(tmp_path, capsys):
+    # once "neither a companion log with /tick/inputs nor a SITL truth log" on a refused one
+    from coop_fc.core.agent_controller import AgentParams, ControllerState, TickInputs, TickOutputs
+    from coop_fc.flightlog import records
+    from coop_fc.flightlog.writer import LogHeader, LogWriter
+
+    path = tmp_path / "refused.mcap"
+    with LogWriter(path, LogHeader("leader"), fsync=False) as w:  # as a refused companion
+        w.channel(records.TOPIC_PARAMS, AgentParams)
+        w.channel(records.TOPIC_INPUTS, TickInputs)
+        w.channel(records.TOPIC_OUTPUTS, TickOutputs)
+        w.channel(records.TOPIC_STATE, ControllerState).write(0, ControllerState())
+    assert main(["log", "plot", str(path), "--out", str(tmp_path / "fig")]) == 2
+    assert capsys.readouterr().err == (
+        f"coop-fc log plot: {path}: its /tick/inputs channel holds no records (the companion "
+        "never flew): nothing to plot\n")
+
+
 def test_export_writes_the_traffic_in_time_order_whatever_the_write_order(tmp_path):
     # The companion's sending thread can log a datagram after the reading thread logged a later
     # one; a tlog whose stamps go back confuses its readers.
