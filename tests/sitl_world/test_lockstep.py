@@ -212,6 +212,19 @@ def test_sim_verb_writes_summary_log_figures_and_exit_code(tmp_path):
     assert code == 1
 
 
+def test_a_failed_sim_names_each_failed_criterion_with_its_value_and_limit(tmp_path, capsys):
+    # once only the names: the numbers were in summary.json alone
+    code = cli_main(["sim", "thesis-experiment", "--out", str(tmp_path), "--no-figures",
+                     "--no-progress", "--set", "success.load_position_tol_m=0.000001"])
+    assert code == 1
+    value = json.loads((tmp_path / "summary.json").read_text())["criteria"][
+        "load_position_error_m"]["value"]
+    out = capsys.readouterr().out
+    assert out.startswith(
+        f"thesis-experiment: FAILED (load_position_error_m: {value:.3f} (limit <= 1e-06)); ")
+    assert out.endswith(f" s simulated; results in {tmp_path}\n")
+
+
 def test_sim_progress_counts_simulated_seconds_and_can_be_hidden(tmp_path, capsys):
     assert cli_main(["sim", "thesis-experiment", "--out", str(tmp_path), "--no-figures"]) == 0
     assert " sim s [" in capsys.readouterr().err
