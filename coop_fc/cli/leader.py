@@ -50,8 +50,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     verb("altitude", "set every agent's altitude, or some agents' each").add_argument(
         "values", nargs="+", metavar="Z | ID=Z", help="metres: one Z for all, or ID=Z per agent"
     )
-    for name in ("hold", "land", "abort"):
-        verb(name, f"{name} the team")
+    verb("hold", "stop the leader's horizontal target where its reference is now: the team "
+                 "hovers there")
+    verb("land", "land the team: every agent descends together, touches down and disarms")
+    verb("abort", "land the team, as land does (what a failed or interrupted mission sends)")
     verb("mission", "fly a mission file step by step (see configs/missions/)").add_argument(
         "file", help="mission TOML"
     )

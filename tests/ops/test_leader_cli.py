@@ -36,3 +36,20 @@ def test_set_indexes_the_embedded_defaults_when_no_bus_file_is_given() -> None:
 
     settings = bus_settings(None, "t", ["listen[0]=tcp/127.0.0.1:7999"])
     assert settings.listen == ("tcp/127.0.0.1:7999",) and settings.mode == "peer"
+
+
+@pytest.mark.parametrize(("verb", "says"), [
+    ("hold", "the team hovers there"),
+    ("land", "every agent descends together, touches down and disarms"),
+    ("abort", "land the team, as land does"),
+])
+def test_the_help_of_a_stop_says_what_the_team_does(
+    verb: str, says: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # once "hold the team", "abort the team": nothing on what the companions do
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["leader", verb, "--help"])
+    assert says in " ".join(capsys.readouterr().out.split())
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["leader", "--help"])
+    assert says in " ".join(capsys.readouterr().out.split())
