@@ -20,9 +20,15 @@ def available() -> list[str]:
 
 def run(names: list[str]) -> int:
     known = available()
+    if any(n in ("-h", "--help") for n in names):
+        print("usage: ./run.sh bench [NAME ...]  (python -m tests.benchmarks [NAME ...])\n"
+              "runs the named benchmarks, all of them without a name; each prints its figures "
+              f"and targets\navailable: {', '.join(known)}")
+        return 0
     unknown = [n for n in names if n not in known]
     if unknown:
-        print(f"unknown benchmark(s): {', '.join(unknown)}; available: {', '.join(known)}")
+        print(f"unknown benchmark(s): {', '.join(unknown)}; available: {', '.join(known)}",
+              file=sys.stderr)
         return 2
     for name in names or known:
         print(f"== benchmark {name}", flush=True)
