@@ -20,8 +20,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     verbs = parser.add_subparsers(dest="log_verb", metavar="ACTION", required=True)
 
-    info = verbs.add_parser("info", help="duration, channels, rates, gaps, events, signal ranges")
-    info.add_argument("log", type=Path)
+    info = verbs.add_parser(
+        "info",
+        help="duration, channels, rates, gaps, events, signal ranges",
+        description="Summarise one flight log: vehicle, revision, start and duration, every "
+        "channel's count and rates, gaps, mocap stale stretches and latency, the events, the "
+        "MAVLink link's load per message type, and the range of every input and output signal.",
+    )
+    info.add_argument("log", type=Path, metavar="LOG", help="a coop-fc flight log (MCAP)")
     info.set_defaults(func=_info)
 
     export = verbs.add_parser(
@@ -30,7 +36,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         description="Write one CSV per channel, the raw MAVLink traffic as mavlink.tlog (or, for "
         "the MAVSDK backend, mavlink_messages.jsonl) and metadata.json into one folder.",
     )
-    export.add_argument("log", type=Path, metavar="LOG")
+    export.add_argument("log", type=Path, metavar="LOG", help="a coop-fc flight log (MCAP)")
     export.add_argument(
         "--out",
         "--csv",
@@ -41,7 +47,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     export.set_defaults(func=_export)
 
-    plot = verbs.add_parser("plot", help="the chapter-5 figures of one or more agents' logs")
+    plot = verbs.add_parser(
+        "plot",
+        help="the chapter-5 figures of one or more agents' logs",
+        description="Draw the chapter-5 figures (positions, spacing, altitudes, speeds, attitude, "
+        "angular speed, 3-D trajectory, force, limits, cable tensions) of one flight's logs on "
+        "their shared time base; logs that cannot be of one flight are drawn with a warning.",
+    )
     plot.add_argument(
         "logs",
         type=Path,
@@ -49,7 +61,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="LOG",
         help="companion logs (one per agent) and optionally the SITL truth log",
     )
-    plot.add_argument("--out", type=Path, required=True, metavar="DIR")
+    plot.add_argument("--out", type=Path, required=True, metavar="DIR",
+                      help="folder for the PNG figures (made if missing)")
     plot.set_defaults(func=_plot)
 
     replay = verbs.add_parser(
@@ -65,7 +78,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "flight is replayed "
         "with the parameters of --config (required then).",
     )
-    replay.add_argument("log", type=Path)
+    replay.add_argument("log", type=Path, metavar="LOG",
+                        help="a companion's flight log (MCAP), or a .tlog/.ulg flight")
     replay.add_argument(
         "--config",
         type=Path,

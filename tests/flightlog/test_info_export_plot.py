@@ -495,3 +495,16 @@ def test_a_truth_log_cut_between_the_records_of_one_step_plots_its_whole_steps(t
     write_truth(truth, cut_mid_step=True)
     assert len(read_truth(open_log(truth)).t_us) == 200
     assert main(["log", "plot", str(truth), "--out", str(tmp_path / "f")]) == 0
+
+
+@pytest.mark.parametrize("verb", ["info", "export", "plot", "replay"])
+def test_every_log_verb_names_its_log_argument_log_and_says_what_it_takes(verb, capsys):
+    # once `log info [-h] log` with no word on what to give it, and replay's `log` beside its
+    # help's "LOG with suffix .replay"
+    with pytest.raises(SystemExit):
+        main(["log", verb, "--help"])
+    out = capsys.readouterr().out
+    usage, positional = out.split("\n\n")[0], out.split("positional arguments:\n")[1]
+    assert usage.rstrip().endswith("LOG") or "LOG [LOG ...]" in usage
+    first = positional.splitlines()[0].split()
+    assert first[0] == "LOG" and len(first) > 1  # with a help text
