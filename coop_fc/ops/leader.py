@@ -152,6 +152,12 @@ def interactive(
     states = bus.state_inbox()
     latest: dict[str, AgentState] = {}
     commander = Commander(bus, ack_timeout_s=ack_timeout_s)
+
+    def take_states() -> None:
+        for s in states.drain():
+            if isinstance(s, AgentState):
+                latest[s.agent_id] = s
+
     out(USAGE)
     try:
         while True:
@@ -160,9 +166,7 @@ def interactive(
             if not line:
                 return 0
             words = line.split()
-            for s in states.drain():
-                if isinstance(s, AgentState):
-                    latest[s.agent_id] = s
+            take_states()
             _report_events(commander.poll(), out)
             if not words:
                 continue
@@ -173,6 +177,7 @@ def interactive(
                 continue
             if words[0] == "status":
                 alive = set(bus.alive_agents(timeout_s=0.5))
+                take_states()  # those that came while the liveliness query waited, too
                 out(_status_lines(latest.values(), alive) or "no state received yet")
                 continue
             try:

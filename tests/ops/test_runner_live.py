@@ -270,6 +270,50 @@ def test_interactive_status_says_which_agent_left_the_bus() -> None:
     ]
 
 
+class _Inbox:
+    def __init__(self, batches: list[list[object]]) -> None:
+        self._batches = batches
+
+    def drain(self) -> list[object]:
+        return self._batches.pop(0) if self._batches else []
+
+    def close(self) -> None:
+        pass
+
+
+class _LateStatesBus:
+    """A team in view whose first state arrives while `status` waits on the liveliness query,
+    as it does for a session that has just found its peers."""
+
+    def __init__(self, state: object) -> None:
+        self.states = _Inbox([[], [state]])
+
+    def state_inbox(self) -> _Inbox:
+        return self.states
+
+    def status_inbox(self) -> _Inbox:
+        return _Inbox([])
+
+    def alive_agents(self, timeout_s: float) -> list[str]:
+        return ["1"]
+
+
+def test_interactive_status_shows_a_state_that_came_during_its_liveliness_query() -> None:
+    # once "agent 1: alive, no state received yet" for an agent flying and in view: the states
+    # were read before the liveliness query and not after it
+    from coop_fc.bus.schema import AgentState
+    from coop_fc.ops.leader import interactive
+
+    state = AgentState("1", 1, time.time(), "leader", "active", "ok", (0.0, 0.0, 1.0),
+                       (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    said: list[str] = []
+    typed = _Typed([("status", lambda: None), ("quit", lambda: None)], pause_s=0.0)
+    bus = _LateStatesBus(state)
+    assert interactive(bus, stdin=typed, out=said.append, ack_timeout_s=0.5) == 0  # type: ignore[arg-type]
+    assert [text for text in said if text.startswith("agent")] == [
+        "agent 1 (leader) active/ok at (0.00, 0.00, 1.00) m"]
+
+
 def test_a_take_off_that_timed_out_is_named_by_its_own_reason(tmp_path: Path) -> None:
     """The companion lands, disarms and ends refused: the runner once gave only "touched
     down; disarmed" and dropped why the take-off ended."""
