@@ -89,18 +89,20 @@ def run(args: argparse.Namespace) -> int:
     try:
         with open_session(settings) as session:
             bus = TeamBus(session, settings.team)
-            return _dispatch(args, bus)
+            return _dispatch(args, bus, settings)
     except BusError as e:
         print(f"coop-fc leader: {e}", file=sys.stderr)
         return 1
 
 
-def _dispatch(args: argparse.Namespace, bus: TeamBus) -> int:
+def _dispatch(args: argparse.Namespace, bus: TeamBus, settings: BusSettings) -> int:
     from coop_fc.ops import leader as ops
 
     verb = args.leader_verb
     if verb == "router":
-        print(f"zenoh router {bus.session.info.zid()} running; Ctrl-C stops it", flush=True)
+        where = ", ".join(settings.listen) or "no endpoint (listen is empty)"
+        print(f"zenoh router {bus.session.info.zid()} running, listening on {where}; Ctrl-C "
+              "stops it", flush=True)
         threading.Event().wait()
         return 0
     if verb == "mission":

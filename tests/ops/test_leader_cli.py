@@ -53,3 +53,28 @@ def test_the_help_of_a_stop_says_what_the_team_does(
     with pytest.raises(SystemExit):
         build_parser().parse_args(["leader", "--help"])
     assert says in " ".join(capsys.readouterr().out.split())
+
+
+def test_the_router_says_where_it_listens() -> None:
+    # once only "zenoh router <id> running": where clients connect was left to the settings file
+    import signal
+    import subprocess
+    from pathlib import Path
+
+    from coop_fc.ops.process_group import COOP_FC
+    from tests.netutil import free_tcp_port
+
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    proc = subprocess.Popen(
+        [*COOP_FC, "leader", "--bus", str(Path(__file__).parents[2] / "configs/zenoh/router.toml"),
+         "--set",
+         f'listen=["{endpoint}"]', "router"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=10)
+    assert first.startswith("zenoh router ")
+    assert first.endswith(f" running, listening on {endpoint}; Ctrl-C stops it\n")
