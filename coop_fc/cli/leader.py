@@ -101,9 +101,12 @@ def _dispatch(args: argparse.Namespace, bus: TeamBus, settings: BusSettings) -> 
     verb = args.leader_verb
     if verb == "router":
         where = ", ".join(settings.listen) or "no endpoint (listen is empty)"
+        from coop_fc.ops.runner import stop_signals_interrupt
+
         print(f"zenoh router {bus.session.info.zid()} running, listening on {where}; Ctrl-C "
               "stops it", flush=True)
-        threading.Event().wait()
+        with stop_signals_interrupt():  # SIGTERM too, and SIGINT in a shell's background job
+            threading.Event().wait()
         return 0
     if verb == "mission":
         return _mission(args, bus)

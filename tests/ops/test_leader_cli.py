@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import signal
+import subprocess
+from pathlib import Path
+
 import pytest
 
 from coop_fc.cli import build_parser, main
@@ -55,21 +59,25 @@ def test_the_help_of_a_stop_says_what_the_team_does(
     assert says in " ".join(capsys.readouterr().out.split())
 
 
+def _router(endpoint: str, *, sigint_ignored: bool) -> subprocess.Popen[str]:
+    from coop_fc.ops.process_group import COOP_FC
+
+    def ignore_sigint() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # as in a shell's background job
+
+    return subprocess.Popen(
+        [*COOP_FC, "leader", "--bus", str(Path(__file__).parents[2] / "configs/zenoh/router.toml"),
+         "--set", f'listen=["{endpoint}"]', "router"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=ignore_sigint if sigint_ignored else None)
+
+
 def test_the_router_says_where_it_listens() -> None:
     # once only "zenoh router <id> running": where clients connect was left to the settings file
-    import signal
-    import subprocess
-    from pathlib import Path
-
-    from coop_fc.ops.process_group import COOP_FC
     from tests.netutil import free_tcp_port
 
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    proc = subprocess.Popen(
-        [*COOP_FC, "leader", "--bus", str(Path(__file__).parents[2] / "configs/zenoh/router.toml"),
-         "--set",
-         f'listen=["{endpoint}"]', "router"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = _router(endpoint, sigint_ignored=False)
     try:
         assert proc.stdout is not None
         first = proc.stdout.readline()
@@ -78,3 +86,21 @@ def test_the_router_says_where_it_listens() -> None:
         proc.wait(timeout=10)
     assert first.startswith("zenoh router ")
     assert first.endswith(f" running, listening on {endpoint}; Ctrl-C stops it\n")
+
+
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM])
+def test_the_router_stops_on_sigint_or_sigterm_also_started_with_sigint_ignored(
+    stop: signal.Signals,
+) -> None:
+    # a router started as a shell's background job once ignored SIGINT, and ran on
+    from tests.netutil import free_tcp_port
+
+    proc = _router(f"tcp/127.0.0.1:{free_tcp_port()}", sigint_ignored=True)
+    try:
+        assert proc.stdout is not None
+        assert "running" in proc.stdout.readline()
+        proc.send_signal(stop)
+        assert proc.wait(timeout=10) == 130
+    finally:
+        proc.kill()
+        proc.wait()
