@@ -187,7 +187,9 @@ def decode(raw: bytes | str) -> Payload:
         raise SchemaError(f"not JSON: {e}") from None
     if not isinstance(data, dict):
         raise SchemaError(f"expected a JSON object, got {type(data).__name__}")
-    seq = data.get("seq") if isinstance(data.get("seq"), int) else None
+    # The seq and sender a rejection names; a JSON true is a Python int, and no seq.
+    raw_seq = data.get("seq")
+    seq = raw_seq if isinstance(raw_seq, int) and not isinstance(raw_seq, bool) else None
     sender = data.get("sender") if isinstance(data.get("sender"), str) else None
     version = data.get("schema_version")
     if not isinstance(version, int) or version not in SUPPORTED_VERSIONS:

@@ -127,3 +127,13 @@ def test_decode_as_checks_the_type() -> None:
         decode_as(LeaderCommand, encode(STATE))
     with pytest.raises(SchemaError, match="not JSON"):
         decode(b"\xff{")
+
+
+def test_a_boolean_seq_is_no_sequence_number_for_the_verdict() -> None:
+    # JSON's true is a Python int: taken for the seq, the rejection's status event carried
+    # command_seq true, which no decoder of status events accepts, and the verdict was lost.
+    with pytest.raises(SchemaError, match="seq: expected an integer, got bool") as e:
+        decode(_command_json(seq=True))
+    assert e.value.code == "malformed" and e.value.seq is None and e.value.sender == "op"
+    event = replace(EVENT, command_seq=e.value.seq)
+    assert decode(encode(event)) == event
