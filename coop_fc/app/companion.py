@@ -236,6 +236,7 @@ class Companion:
             state=GateState(spacing_m=cfg.control.objective.spacing_m,
                             altitudes_m={"*": takeoff_z}),
             objective_kind=cfg.control.objective.kind,
+            members=(cfg.vehicle.id, *cfg.team.teammates),
         )
         self.watch_fence = watch_fence(cfg, cfg.control.objective.spacing_m)
         self.ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.climb_speed_mps)

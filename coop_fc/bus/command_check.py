@@ -12,6 +12,7 @@ Hold, land and abort are exempt from the age check only: a delayed stop is still
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 from dataclasses import dataclass, field, replace
 
 from coop_fc.bus.schema import LeaderCommand, SchemaError, StatusEvent, decode_as
@@ -22,7 +23,7 @@ ACCEPTED = "accepted"
 REJECTION_CODES: tuple[str, ...] = (
     "malformed", "unknown_version", "non_finite", "out_of_order", "stale", "future_stamp",
     "outside_geofence", "step_too_large", "speed_too_high", "out_of_range", "no_reference",
-    "not_applicable",
+    "not_applicable", "unknown_agent",
 )
 # The objectives a `spacing` command changes (its d); the others have no spacing to set.
 SPACING_OBJECTIVES = frozenset({"leader_follower"})
@@ -113,19 +114,21 @@ class Verdict:
 
 def check_payload(raw: bytes, state: GateState, limits: CommandLimits, *, now_s: float,
                   current_enu_m: Vec3 | None, leader_id: str,
-                  objective_kind: str = "leader_follower") -> Verdict:
+                  objective_kind: str = "leader_follower",
+                  members: Collection[str] | None = None) -> Verdict:
     """Decode a received payload and check it; a decoding fault is a rejection, not an error."""
     try:
         cmd = decode_as(LeaderCommand, raw)
     except SchemaError as e:
         return Verdict(False, e.code, str(e), None, state, e.seq, e.sender)
     return check_command(cmd, state, limits, now_s=now_s, current_enu_m=current_enu_m,
-                         leader_id=leader_id, objective_kind=objective_kind)
+                         leader_id=leader_id, objective_kind=objective_kind, members=members)
 
 
 def check_command(cmd: LeaderCommand, state: GateState, limits: CommandLimits, *,
                   now_s: float, current_enu_m: Vec3 | None, leader_id: str,
-                  objective_kind: str = "leader_follower") -> Verdict:
+                  objective_kind: str = "leader_follower",
+                  members: Collection[str] | None = None) -> Verdict:
     """Accept or reject `cmd` at companion time `now_s` (s, same clock base as `stamp_s`).
 
     `leader_id` is the leader agent, whose position a goto commands; `current_enu_m` is where it
@@ -134,9 +137,12 @@ def check_command(cmd: LeaderCommand, state: GateState, limits: CommandLimits, *
     `objective_kind` is the team's objective: a spacing command for one without a spacing
     (`SPACING_OBJECTIVES`), or an altitude for a follower with no altitude of its own
     (`NO_FOLLOWER_ALTITUDE_OBJECTIVES`), would change nothing whatever its values, and is
-    rejected as such before they are checked.
+    rejected as such before they are checked. `members` are the team's agent ids (None: not
+    known): an altitude for any other agent (a misspelt id) would be taken by no one, and is
+    rejected first.
     """
-    fault = _not_applicable(cmd, objective_kind, leader_id) or _first_fault(
+    fault = _unknown_agent(cmd, members) or _not_applicable(
+        cmd, objective_kind, leader_id) or _first_fault(
         cmd, state, limits, now_s, current_enu_m, leader_id
     )
     if fault is not None:
@@ -144,6 +150,19 @@ def check_command(cmd: LeaderCommand, state: GateState, limits: CommandLimits, *
         return Verdict(False, code, reason, cmd, state, cmd.seq, cmd.sender)
     return Verdict(True, ACCEPTED, f"{cmd.kind} accepted", cmd, _apply(cmd, state, leader_id),
                    cmd.seq, cmd.sender)
+
+
+def _unknown_agent(cmd: LeaderCommand,
+                   members: Collection[str] | None) -> tuple[str, str] | None:
+    if members is None:
+        return None
+    unknown = sorted(set(cmd.altitudes_m) - {*members, "*"})
+    if not unknown:
+        return None
+    return "unknown_agent", (
+        f"altitude for {', '.join(map(repr, unknown))}, not an agent of the team "
+        f"({', '.join(map(repr, sorted(members)))}): no one would take it; nothing is changed"
+    )
 
 
 def _not_applicable(cmd: LeaderCommand, objective_kind: str,

@@ -9,7 +9,7 @@ one gate.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from typing import Protocol
 
 from coop_fc.bus.command_check import (
@@ -35,14 +35,17 @@ class CommandGate:
     """Checks one agent's received commands and publishes a verdict for each.
 
     `receive` returns the (key, payload) pairs received since its last call (an inbox's
-    `drain_raw`); `state` is what the gate starts from.
+    `drain_raw`); `state` is what the gate starts from; `members`, the team's agent ids, are
+    the agents an `altitude` may name (None: any).
     """
 
     def __init__(self, receive: Callable[[], list[tuple[str, bytes]]],
                  publisher: StatusPublisher, agent_id: str, limits: CommandLimits, *,
                  leader_id: str, state: GateState | None = None,
-                 objective_kind: str = "leader_follower") -> None:
+                 objective_kind: str = "leader_follower",
+                 members: Collection[str] | None = None) -> None:
         self.agent_id = agent_id
+        self.members = None if members is None else frozenset(members)
         self.leader_id = leader_id
         self.objective_kind = objective_kind
         self.limits = limits
@@ -64,7 +67,7 @@ class CommandGate:
             t = time.time() if now_s is None else now_s
             verdict = check_payload(raw, self.state, self.limits, now_s=t,
                                     current_enu_m=current_enu_m, leader_id=self.leader_id,
-                                    objective_kind=self.objective_kind)
+                                    objective_kind=self.objective_kind, members=self.members)
             self.state = verdict.state
             self._publisher.publish_status(verdict_event(
                 verdict, source=self.agent_id, seq=self._publisher.next_seq("status"),

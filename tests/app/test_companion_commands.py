@@ -265,3 +265,11 @@ def test_a_formation_follower_is_watched_against_the_geofence_grown_by_its_own_o
     )
     assert c.watch_fence.min_enu_m == (-5.5, -5.5, 0.0)  # ±3 m fence, hypot(2.0, 1.5) = 2.5
     assert c.watch_fence.max_enu_m == (5.5, 5.5, 2.9)
+
+
+def test_an_altitude_for_an_agent_not_in_the_team_is_rejected_by_every_agent() -> None:
+    for agent in ("leader", "follower"):
+        c, team, _ = companion(agent)
+        team.send("altitude", altitudes_m={"leader": 1.5, "folower": 1.5})
+        assert codes(c, team) == ["unknown_agent"], agent
+        assert c.state.mission_altitude_m == 1.6  # the take-off altitude, unchanged

@@ -293,3 +293,19 @@ def test_a_command_that_would_change_nothing_is_rejected_so_whatever_its_values(
                 "passive_formation")
     assert not v.accepted and v.code == "not_applicable"
     assert "in the passive_formation objective a follower has no objective (ψ = 0)" in v.reason
+
+
+def test_an_altitude_for_an_agent_not_in_the_team_is_rejected_not_taken_by_no_one() -> None:
+    def verdict(altitudes: dict[str, float]) -> Verdict:
+        return check_command(LeaderCommand("altitude", 1, NOW, "op", altitudes_m=altitudes),
+                             GateState(altitudes_m={"*": 1.0}), LIMITS, now_s=NOW,
+                             current_enu_m=HERE, leader_id=LEADER,
+                             members=(LEADER, "follower"))
+
+    v = verdict({LEADER: 1.2, "folower": 1.1})  # misspelt: accepted, it changed nothing
+    assert not v.accepted and v.code == "unknown_agent"
+    assert v.reason == ("altitude for 'folower', not an agent of the team ('follower', "
+                        "'leader'): no one would take it; nothing is changed")
+    assert v.state == GateState(altitudes_m={"*": 1.0})  # the leader's part not taken either
+    assert verdict({LEADER: 1.2, "follower": 1.1}).accepted
+    assert verdict({"*": 1.2}).accepted
