@@ -237,6 +237,7 @@ class Companion:
                             altitudes_m={"*": takeoff_z}),
             objective_kind=cfg.control.objective.kind,
             members=(cfg.vehicle.id, *cfg.team.teammates),
+            phase=lambda: self.state.supervisor.phase,
         )
         self.watch_fence = watch_fence(cfg, cfg.control.objective.spacing_m)
         self.ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.climb_speed_mps)

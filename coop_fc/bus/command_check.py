@@ -23,7 +23,7 @@ ACCEPTED = "accepted"
 REJECTION_CODES: tuple[str, ...] = (
     "malformed", "unknown_version", "non_finite", "out_of_order", "stale", "future_stamp",
     "outside_geofence", "step_too_large", "speed_too_high", "out_of_range", "no_reference",
-    "not_applicable", "unknown_agent",
+    "not_applicable", "unknown_agent", "not_flying",
 )
 # The objectives a `spacing` command changes (its d); the others have no spacing to set.
 SPACING_OBJECTIVES = frozenset({"leader_follower"})
@@ -34,6 +34,13 @@ NO_FOLLOWER_ALTITUDE_OBJECTIVES = {
     "passive_formation": "a follower has no objective (ψ = 0)",
 }
 SAFETY_KINDS = frozenset({"hold", "land", "abort"})
+# The commands that set a reference for the flight; the others are stops.
+REFERENCE_KINDS = frozenset({"goto", "spacing", "altitude"})
+# The companion's phases from the landing on: no reference is flown any more (a landing is
+# latched, and the terminal phases end the flight).
+PAST_FLYING_PHASES = frozenset(
+    {"landing", "disarming", "landed", "refused", "link_lost", "handed_back"}
+)
 
 
 @dataclass(frozen=True)
@@ -115,20 +122,23 @@ class Verdict:
 def check_payload(raw: bytes, state: GateState, limits: CommandLimits, *, now_s: float,
                   current_enu_m: Vec3 | None, leader_id: str,
                   objective_kind: str = "leader_follower",
-                  members: Collection[str] | None = None) -> Verdict:
+                  members: Collection[str] | None = None,
+                  phase: str | None = None) -> Verdict:
     """Decode a received payload and check it; a decoding fault is a rejection, not an error."""
     try:
         cmd = decode_as(LeaderCommand, raw)
     except SchemaError as e:
         return Verdict(False, e.code, str(e), None, state, e.seq, e.sender)
     return check_command(cmd, state, limits, now_s=now_s, current_enu_m=current_enu_m,
-                         leader_id=leader_id, objective_kind=objective_kind, members=members)
+                         leader_id=leader_id, objective_kind=objective_kind, members=members,
+                         phase=phase)
 
 
 def check_command(cmd: LeaderCommand, state: GateState, limits: CommandLimits, *,
                   now_s: float, current_enu_m: Vec3 | None, leader_id: str,
                   objective_kind: str = "leader_follower",
-                  members: Collection[str] | None = None) -> Verdict:
+                  members: Collection[str] | None = None,
+                  phase: str | None = None) -> Verdict:
     """Accept or reject `cmd` at companion time `now_s` (s, same clock base as `stamp_s`).
 
     `leader_id` is the leader agent, whose position a goto commands; `current_enu_m` is where it
@@ -139,10 +149,12 @@ def check_command(cmd: LeaderCommand, state: GateState, limits: CommandLimits, *
     (`NO_FOLLOWER_ALTITUDE_OBJECTIVES`), would change nothing whatever its values, and is
     rejected as such before they are checked. `members` are the team's agent ids (None: not
     known): an altitude for any other agent (a misspelt id) would be taken by no one, and is
-    rejected first.
+    rejected first. `phase` is the checking agent's (None: not known): from the landing on
+    (`PAST_FLYING_PHASES`) a goto, spacing or altitude would not be flown, and is rejected as
+    such; a stop is still taken.
     """
     fault = _unknown_agent(cmd, members) or _not_applicable(
-        cmd, objective_kind, leader_id) or _first_fault(
+        cmd, objective_kind, leader_id) or _past_flying(cmd, phase) or _first_fault(
         cmd, state, limits, now_s, current_enu_m, leader_id
     )
     if fault is not None:
@@ -162,6 +174,15 @@ def _unknown_agent(cmd: LeaderCommand,
     return "unknown_agent", (
         f"altitude for {', '.join(map(repr, unknown))}, not an agent of the team "
         f"({', '.join(map(repr, sorted(members)))}): no one would take it; nothing is changed"
+    )
+
+
+def _past_flying(cmd: LeaderCommand, phase: str | None) -> tuple[str, str] | None:
+    if phase not in PAST_FLYING_PHASES or cmd.kind not in REFERENCE_KINDS:
+        return None
+    return "not_flying", (
+        f"in phase {phase}, past flying: this {cmd.kind} would not be flown (hold, land and "
+        "abort are still taken)"
     )
 
 

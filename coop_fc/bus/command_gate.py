@@ -36,15 +36,18 @@ class CommandGate:
 
     `receive` returns the (key, payload) pairs received since its last call (an inbox's
     `drain_raw`); `state` is what the gate starts from; `members`, the team's agent ids, are
-    the agents an `altitude` may name (None: any).
+    the agents an `altitude` may name (None: any); `phase`, read as each command is checked,
+    the agent's phase (None: references taken in any).
     """
 
     def __init__(self, receive: Callable[[], list[tuple[str, bytes]]],
                  publisher: StatusPublisher, agent_id: str, limits: CommandLimits, *,
                  leader_id: str, state: GateState | None = None,
                  objective_kind: str = "leader_follower",
-                 members: Collection[str] | None = None) -> None:
+                 members: Collection[str] | None = None,
+                 phase: Callable[[], str] | None = None) -> None:
         self.agent_id = agent_id
+        self._phase = phase
         self.members = None if members is None else frozenset(members)
         self.leader_id = leader_id
         self.objective_kind = objective_kind
@@ -67,7 +70,8 @@ class CommandGate:
             t = time.time() if now_s is None else now_s
             verdict = check_payload(raw, self.state, self.limits, now_s=t,
                                     current_enu_m=current_enu_m, leader_id=self.leader_id,
-                                    objective_kind=self.objective_kind, members=self.members)
+                                    objective_kind=self.objective_kind, members=self.members,
+                                    phase=None if self._phase is None else self._phase())
             self.state = verdict.state
             self._publisher.publish_status(verdict_event(
                 verdict, source=self.agent_id, seq=self._publisher.next_seq("status"),

@@ -4,6 +4,7 @@ reference ramp."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
@@ -273,3 +274,17 @@ def test_an_altitude_for_an_agent_not_in_the_team_is_rejected_by_every_agent() -
         team.send("altitude", altitudes_m={"leader": 1.5, "folower": 1.5})
         assert codes(c, team) == ["unknown_agent"], agent
         assert c.state.mission_altitude_m == 1.6  # the take-off altitude, unchanged
+
+
+def test_a_landing_companion_rejects_a_goto_it_would_not_fly_and_takes_a_land() -> None:
+    # A team landing on a fail-safe, or handed back, once answered "goto accepted" to the
+    # operator, and the leader tool exited 0.
+    for phase in (Phase.LANDING, Phase.HANDED_BACK):
+        c, team, mocap = companion("leader")
+        mocap.positions["leader"] = (0.0, -0.5, 1.2)
+        c.state.supervisor = dataclasses.replace(c.state.supervisor, phase=phase)
+        team.send("goto", target_enu_m=(0.5, -0.5, 1.6))
+        team.send("altitude", altitudes_m={"*": 1.5})
+        team.send("land")
+        assert codes(c, team) == ["not_flying", "not_flying", "accepted"], phase
+        assert c.state.goto_xy_m is None and c.state.mission_altitude_m == 1.6

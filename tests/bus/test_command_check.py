@@ -309,3 +309,21 @@ def test_an_altitude_for_an_agent_not_in_the_team_is_rejected_not_taken_by_no_on
     assert v.state == GateState(altitudes_m={"*": 1.0})  # the leader's part not taken either
     assert verdict({LEADER: 1.2, "follower": 1.1}).accepted
     assert verdict({"*": 1.2}).accepted
+
+
+@pytest.mark.parametrize("phase", ["landing", "disarming", "landed", "handed_back"])
+def test_from_the_landing_on_a_reference_is_rejected_and_a_stop_still_taken(phase: str) -> None:
+    def verdict(cmd: LeaderCommand, phase: str | None) -> Verdict:
+        return check_command(cmd, GateState(spacing_m=1.0, altitudes_m={"*": 1.0}), LIMITS,
+                             now_s=NOW, current_enu_m=HERE, leader_id=LEADER, phase=phase)
+
+    for ref in (goto((0.5, 0.0, 1.0)), LeaderCommand("spacing", 1, NOW, "op", spacing_m=1.2),
+                LeaderCommand("altitude", 1, NOW, "op", altitudes_m={"*": 1.2})):
+        v = verdict(ref, phase)
+        assert not v.accepted and v.code == "not_flying", ref.kind
+        assert v.reason == (f"in phase {phase}, past flying: this {ref.kind} would not be flown "
+                            "(hold, land and abort are still taken)")
+        assert v.state == GateState(spacing_m=1.0, altitudes_m={"*": 1.0})
+        assert verdict(ref, "active").accepted and verdict(ref, "streaming").accepted
+    for kind in ("hold", "land", "abort"):
+        assert verdict(LeaderCommand(kind, 1, NOW, "op"), phase).accepted  # type: ignore[arg-type]
