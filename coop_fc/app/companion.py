@@ -238,6 +238,7 @@ class Companion:
             objective_kind=cfg.control.objective.kind,
             members=(cfg.vehicle.id, *cfg.team.teammates),
             phase=lambda: self.state.supervisor.phase,
+            absent=self._absent_teammates,
         )
         self.watch_fence = watch_fence(cfg, cfg.control.objective.spacing_m)
         self.ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.climb_speed_mps)
@@ -693,6 +694,11 @@ class Companion:
         self.event(f"leader command {verdict.sender}#{verdict.seq}: {outcome}")
         if verdict.accepted and verdict.command is not None:
             self._apply_command(verdict.command, verdict.state)
+
+    def _absent_teammates(self) -> list[str]:
+        """The teammates whose alive token is not up (read as a command is checked)."""
+        alive = self.team.poll_alive() if self.team is not None else ()
+        return [t for t in self.cfg.team.teammates if t not in alive]
 
     def _leader_position(self, own: MocapSample | None) -> Vec3 | None:
         """Where the gate measures a first goto from: the leader's reference while it flies one

@@ -23,7 +23,7 @@ ACCEPTED = "accepted"
 REJECTION_CODES: tuple[str, ...] = (
     "malformed", "unknown_version", "non_finite", "out_of_order", "stale", "future_stamp",
     "outside_geofence", "step_too_large", "speed_too_high", "out_of_range", "no_reference",
-    "not_applicable", "unknown_agent", "not_flying",
+    "not_applicable", "unknown_agent", "not_flying", "teammate_absent",
 )
 # The objectives a `spacing` command changes (its d); the others have no spacing to set.
 SPACING_OBJECTIVES = frozenset({"leader_follower"})
@@ -123,7 +123,8 @@ def check_payload(raw: bytes, state: GateState, limits: CommandLimits, *, now_s:
                   current_enu_m: Vec3 | None, leader_id: str,
                   objective_kind: str = "leader_follower",
                   members: Collection[str] | None = None,
-                  phase: str | None = None) -> Verdict:
+                  phase: str | None = None,
+                  absent_teammates: Collection[str] = ()) -> Verdict:
     """Decode a received payload and check it; a decoding fault is a rejection, not an error."""
     try:
         cmd = decode_as(LeaderCommand, raw)
@@ -131,14 +132,15 @@ def check_payload(raw: bytes, state: GateState, limits: CommandLimits, *, now_s:
         return Verdict(False, e.code, str(e), None, state, e.seq, e.sender)
     return check_command(cmd, state, limits, now_s=now_s, current_enu_m=current_enu_m,
                          leader_id=leader_id, objective_kind=objective_kind, members=members,
-                         phase=phase)
+                         phase=phase, absent_teammates=absent_teammates)
 
 
 def check_command(cmd: LeaderCommand, state: GateState, limits: CommandLimits, *,
                   now_s: float, current_enu_m: Vec3 | None, leader_id: str,
                   objective_kind: str = "leader_follower",
                   members: Collection[str] | None = None,
-                  phase: str | None = None) -> Verdict:
+                  phase: str | None = None,
+                  absent_teammates: Collection[str] = ()) -> Verdict:
     """Accept or reject `cmd` at companion time `now_s` (s, same clock base as `stamp_s`).
 
     `leader_id` is the leader agent, whose position a goto commands; `current_enu_m` is where it
@@ -151,10 +153,13 @@ def check_command(cmd: LeaderCommand, state: GateState, limits: CommandLimits, *
     known): an altitude for any other agent (a misspelt id) would be taken by no one, and is
     rejected first. `phase` is the checking agent's (None: not known): from the landing on
     (`PAST_FLYING_PHASES`) a goto, spacing or altitude would not be flown, and is rejected as
-    such; a stop is still taken.
+    such; a stop is still taken. `absent_teammates` are the teammates not on the bus: they
+    would not take a goto, spacing or altitude, which would then split the team (a companion
+    started later flies from its configured references), and it is rejected as such.
     """
     fault = _unknown_agent(cmd, members) or _not_applicable(
-        cmd, objective_kind, leader_id) or _past_flying(cmd, phase) or _first_fault(
+        cmd, objective_kind, leader_id) or _past_flying(cmd, phase) or _team_absent(
+        cmd, absent_teammates) or _first_fault(
         cmd, state, limits, now_s, current_enu_m, leader_id
     )
     if fault is not None:
@@ -183,6 +188,16 @@ def _past_flying(cmd: LeaderCommand, phase: str | None) -> tuple[str, str] | Non
     return "not_flying", (
         f"in phase {phase}, past flying: this {cmd.kind} would not be flown (hold, land and "
         "abort are still taken)"
+    )
+
+
+def _team_absent(cmd: LeaderCommand, absent: Collection[str]) -> tuple[str, str] | None:
+    if not absent or cmd.kind not in REFERENCE_KINDS:
+        return None
+    return "teammate_absent", (
+        f"teammate {', '.join(map(repr, sorted(absent)))} not on the bus: this {cmd.kind}, "
+        "taken by only part of the team, would split it (start every companion first; hold, "
+        "land and abort are still taken)"
     )
 
 

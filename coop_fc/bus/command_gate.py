@@ -37,7 +37,8 @@ class CommandGate:
     `receive` returns the (key, payload) pairs received since its last call (an inbox's
     `drain_raw`); `state` is what the gate starts from; `members`, the team's agent ids, are
     the agents an `altitude` may name (None: any); `phase`, read as each command is checked,
-    the agent's phase (None: references taken in any).
+    the agent's phase (None: references taken in any); `absent`, read so too, the teammates
+    not on the bus (None: none known).
     """
 
     def __init__(self, receive: Callable[[], list[tuple[str, bytes]]],
@@ -45,9 +46,11 @@ class CommandGate:
                  leader_id: str, state: GateState | None = None,
                  objective_kind: str = "leader_follower",
                  members: Collection[str] | None = None,
-                 phase: Callable[[], str] | None = None) -> None:
+                 phase: Callable[[], str] | None = None,
+                 absent: Callable[[], Collection[str]] | None = None) -> None:
         self.agent_id = agent_id
         self._phase = phase
+        self._absent = absent
         self.members = None if members is None else frozenset(members)
         self.leader_id = leader_id
         self.objective_kind = objective_kind
@@ -71,7 +74,9 @@ class CommandGate:
             verdict = check_payload(raw, self.state, self.limits, now_s=t,
                                     current_enu_m=current_enu_m, leader_id=self.leader_id,
                                     objective_kind=self.objective_kind, members=self.members,
-                                    phase=None if self._phase is None else self._phase())
+                                    phase=None if self._phase is None else self._phase(),
+                                    absent_teammates=() if self._absent is None
+                                    else self._absent())
             self.state = verdict.state
             self._publisher.publish_status(verdict_event(
                 verdict, source=self.agent_id, seq=self._publisher.next_seq("status"),

@@ -30,6 +30,7 @@ class _Team:
         self._seq = 0
         self.verdicts: list[StatusEvent] = []
         self.states: list[AgentState] = []  # the teammates' states the next poll receives
+        self.alive: set[str] = set()  # the agents whose alive token is up
 
     def send(self, kind: str, **fields: object) -> None:
         self._seq += 1
@@ -39,6 +40,9 @@ class _Team:
     def poll_states(self) -> list[AgentState]:
         states, self.states = self.states, []
         return states
+
+    def poll_alive(self) -> set[str]:
+        return self.alive
 
     def poll_commands(self) -> list[tuple[str, bytes]]:
         payloads, self._payloads = self._payloads, []
@@ -84,6 +88,7 @@ def companion(agent: str, *overrides: str, log: _Log | None = None,
               ) -> tuple[Companion, _Team, _Mocap]:
     cfg = load_config(CONFIGS / f"thesis-{agent}.toml", overrides)
     team, mocap = _Team(), _Mocap()
+    team.alive = {cfg.vehicle.id, *cfg.team.teammates}
     c = Companion(cfg, link=None, mocap=mocap, team=team, log_writer=log)  # type: ignore[arg-type]
     return c, team, mocap
 
@@ -288,3 +293,19 @@ def test_a_landing_companion_rejects_a_goto_it_would_not_fly_and_takes_a_land() 
         team.send("land")
         assert codes(c, team) == ["not_flying", "not_flying", "accepted"], phase
         assert c.state.goto_xy_m is None and c.state.mission_altitude_m == 1.6
+
+
+def test_a_reference_is_rejected_while_a_teammate_is_not_on_the_bus_and_a_stop_taken() -> None:
+    # The leader started first once took an altitude of 1.2 m its follower, started later,
+    # never saw: they flew at 1.2 m and 1.6 m under the one bar.
+    c, team, _ = companion("leader")
+    team.alive = {"leader"}
+    team.send("altitude", altitudes_m={"*": 1.2})
+    team.send("goto", target_enu_m=(0.3, -0.5, 1.6))
+    team.send("hold")
+    assert codes(c, team) == ["teammate_absent", "teammate_absent", "accepted"]
+    assert c.state.mission_altitude_m == 1.6 and c.state.goto_xy_m is None
+    team.alive = {"leader", "follower"}
+    team.send("altitude", altitudes_m={"*": 1.2})
+    assert codes(c, team) == ["accepted"]
+    assert c.state.mission_altitude_m == 1.2

@@ -327,3 +327,21 @@ def test_from_the_landing_on_a_reference_is_rejected_and_a_stop_still_taken(phas
         assert verdict(ref, "active").accepted and verdict(ref, "streaming").accepted
     for kind in ("hold", "land", "abort"):
         assert verdict(LeaderCommand(kind, 1, NOW, "op"), phase).accepted  # type: ignore[arg-type]
+
+
+def test_a_reference_while_a_teammate_is_off_the_bus_is_rejected_and_a_stop_taken() -> None:
+    def verdict(cmd: LeaderCommand, absent: tuple[str, ...]) -> Verdict:
+        return check_command(cmd, GateState(spacing_m=1.0, altitudes_m={"*": 1.0}), LIMITS,
+                             now_s=NOW, current_enu_m=HERE, leader_id=LEADER,
+                             absent_teammates=absent)
+
+    v = verdict(LeaderCommand("altitude", 1, NOW, "op", altitudes_m={"*": 1.2}), ("follower",))
+    assert not v.accepted and v.code == "teammate_absent"
+    assert v.reason == ("teammate 'follower' not on the bus: this altitude, taken by only part "
+                        "of the team, would split it (start every companion first; hold, land "
+                        "and abort are still taken)")
+    assert v.state == GateState(spacing_m=1.0, altitudes_m={"*": 1.0})
+    assert not verdict(goto((0.5, 0.0, 1.0)), ("follower",)).accepted
+    assert verdict(goto((0.5, 0.0, 1.0)), ()).accepted
+    for kind in ("hold", "land", "abort"):
+        assert verdict(LeaderCommand(kind, 1, NOW, "op"), ("follower",)).accepted  # type: ignore[arg-type]
