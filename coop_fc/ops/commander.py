@@ -1,8 +1,10 @@
 """Send a leader command and collect every agent's verdict (accepted / rejected, with reason).
 
-A command no agent has answered within `ack_timeout_s` is sent again with a new sequence number
-(a lost sample on a lossy link); after `retries` attempts, or on any rejection, `CommandError`
-carries the readable reason.
+A command not every agent has answered within `ack_timeout_s` is sent again with a new sequence
+number (a lost sample on a lossy link); after `retries` attempts, or on any rejection,
+`CommandError` carries the readable reason. A rejection is said once every agent has answered
+(or the attempt is over), with the agents that accepted the command and fly it: the team is
+then split.
 """
 
 from __future__ import annotations
@@ -59,19 +61,18 @@ class Commander:
             verdicts: dict[str, StatusEvent] = {}
             deadline = self._clock() + self.ack_timeout_s
             while self._clock() < deadline:
-                for e in self.poll():
-                    if _answers(e, cmd):
-                        verdicts[e.source] = e
-                        if e.kind == "command_rejected":
-                            raise CommandError(
-                                f"agent '{e.source}' rejected {kind} (seq "
-                                f"{cmd.seq}): {e.reason} [{e.code}]"
-                            )
+                verdicts.update((e.source, e) for e in self.poll() if _answers(e, cmd))
                 if all(a in verdicts for a in expected):
-                    return cmd, verdicts
+                    break
                 if self._on_wait is not None:
                     self._on_wait(f"sent {kind}, waiting for acknowledgement")
                 time.sleep(self._poll_s)
+            # A rejection is not sent again; it is said once every agent has answered (or the
+            # attempt is over): those that accepted took it.
+            if any(e.kind == "command_rejected" for e in verdicts.values()):
+                raise CommandError(_rejection(kind, cmd, verdicts, expected))
+            if all(a in verdicts for a in expected):
+                return cmd, verdicts
         silent = [a for a in expected if a not in verdicts]
         raise CommandError(
             f"no acknowledgement of {kind} from agent(s) {', '.join(silent)} "
@@ -95,6 +96,27 @@ class Commander:
 
     def close(self) -> None:
         self._inbox.close()
+
+
+def _rejection(kind: str, cmd: LeaderCommand, verdicts: dict[str, StatusEvent],
+               expected: tuple[str, ...]) -> str:
+    """Every rejection of `cmd`, with the agents that accepted it (the team is then split) and
+    those that did not answer."""
+    by_reason: dict[tuple[str, str], list[str]] = {}  # agents rejecting alike, said once
+    for a, e in sorted(verdicts.items()):
+        if e.kind == "command_rejected":
+            by_reason.setdefault((e.reason, e.code), []).append(a)
+    said = [f"agent '{who[0]}' rejected {kind} (seq {cmd.seq}): {reason} [{code}]"
+            + (f", and so did agent {', '.join(map(repr, who[1:]))}" if who[1:] else "")
+            for (reason, code), who in by_reason.items()]
+    accepted = sorted(a for a, e in verdicts.items() if e.kind != "command_rejected")
+    if accepted:
+        said.append(f"agent {', '.join(accepted)} accepted it and flies it: the team is split "
+                    "(send a command every agent accepts, or land the team)")
+    silent = [a for a in expected if a not in verdicts]
+    if silent:
+        said.append(f"no verdict from agent {', '.join(silent)}")
+    return "; ".join(said)
 
 
 def _answers(e: StatusEvent, cmd: LeaderCommand) -> bool:

@@ -25,7 +25,7 @@ LIMITS = CommandLimits(Geofence((-3.0, -3.0, 0.0), (3.0, 3.0, 2.5)), max_step_m=
 @contextlib.contextmanager
 def agent(
     settings: BusSettings, agent_id: str, received: list[str], *, answers: bool = True,
-    slow_s: float = 0.0,
+    slow_s: float = 0.0, limits: CommandLimits = LIMITS,
 ) -> Iterator[None]:
     """One agent in a session of its own, as each companion is: its liveliness token and (if it
     `answers`) a command gate answering on its status key, reading its commands every 10 ms
@@ -33,7 +33,7 @@ def agent(
     stop = threading.Event()
     with open_session(settings) as session:
         bus = TeamBus(session, settings.team, sender=agent_id)
-        gate = CommandGate(bus.command_inbox().drain_raw, bus, agent_id, LIMITS, leader_id="1")
+        gate = CommandGate(bus.command_inbox().drain_raw, bus, agent_id, limits, leader_id="1")
         token = bus.declare_alive(agent_id)
 
         def answer() -> None:
@@ -127,3 +127,38 @@ def test_the_verdict_of_an_agent_seen_after_the_command_went_out_is_awaited(
     assert code == 0, lines
     assert [line.split(":")[0] for line in lines] == ["agent 1", "agent 2"]
     assert sorted(received) == ["1:hold", "2:hold"]
+
+
+def test_a_command_one_agent_rejects_and_another_takes_is_said_to_split_the_team() -> None:
+    # The first rejection once ended the command: "refused: agent '2' rejected ...", with no
+    # word of agent 1, which had accepted it and flew it.
+    settings = BusSettings(team=unique_team("split"))
+    received: list[str] = []
+    lines: list[str] = []
+    narrow = CommandLimits(LIMITS.geofence, max_step_m=2.0, max_spacing_m=1.2)
+    with open_session(settings) as operator_s, agent(settings, "1", received), \
+            agent(settings, "2", received, limits=narrow):
+        bus = TeamBus(operator_s, settings.team, sender="op")
+        code = ops.send_once(bus, ["spacing", "1.5"], wait_s=5.0, ack_timeout_s=1.0,
+                             out=lines.append)
+    assert code == 1, lines
+    assert received == ["1:spacing"], lines  # sent once: a rejected command is not sent again
+    assert lines == [
+        "refused: agent '2' rejected spacing (seq 1): spacing 1.5 m is outside [0.3, 1.2] m "
+        "[out_of_range]; agent 1 accepted it and flies it: the team is split (send a command "
+        "every agent accepts, or land the team)"
+    ]
+
+
+def test_agents_rejecting_for_one_reason_are_named_in_one_sentence() -> None:
+    settings = BusSettings(team=unique_team("alike"))
+    received: list[str] = []
+    lines: list[str] = []
+    with open_session(settings) as operator_s, agent(settings, "1", received), \
+            agent(settings, "2", received):
+        bus = TeamBus(operator_s, settings.team, sender="op")
+        code = ops.send_once(bus, ["spacing", "5"], wait_s=5.0, ack_timeout_s=1.0,
+                             out=lines.append)
+    assert code == 1 and received == []
+    assert lines == ["refused: agent '1' rejected spacing (seq 1): spacing 5.0 m is outside "
+                     "[0.3, 3.0] m [out_of_range], and so did agent '2'"]
