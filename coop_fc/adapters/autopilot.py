@@ -1,10 +1,10 @@
 """Per-autopilot rules for taking control: PX4 OFFBOARD and ArduCopter GUIDED_NOGPS.
 
-The two autopilots read the same SET_ATTITUDE_TARGET differently (USERS.md #6, #7), so each has
-its own flavour: the mode that accepts attitude + thrust, how to enter it, the parameters that
-must hold before the companion may fly (protocol-facts §2, §7), and the telemetry it must be
-asked for (PX4 streams what the companion reads on its onboard link; ArduCopter streams by its
-SRn_* rates, LOCAL_POSITION_NED at 1 Hz by default and EXTENDED_SYS_STATE not at all).
+The two autopilots read the same SET_ATTITUDE_TARGET differently (the thrust field above all),
+so each has its own flavour: the mode that accepts attitude + thrust, how to enter it, the
+parameters that must hold before the companion may fly, and the telemetry it must be asked for
+(PX4 streams what the companion reads on its onboard link; ArduCopter streams by its SRn_*
+rates, LOCAL_POSITION_NED at 1 Hz by default and EXTENDED_SYS_STATE not at all).
 """
 
 from __future__ import annotations
@@ -38,16 +38,16 @@ ARDUCOPTER_TELEMETRY_HZ = (
 )
 
 
-# PX4 COM_OBL_RC_ACT, the action when offboard setpoints stop, by value (protocol-facts §2);
+# PX4 COM_OBL_RC_ACT, the action when offboard setpoints stop, by value (PX4's commander);
 # 6 Terminate and 7 Disarm are left out: either drops the vehicle and the load in the air.
 OFFBOARD_LOSS_ACTIONS = {
     0: "Position", 1: "Altitude", 2: "Stabilized", 3: "Return", 4: "Land", 5: "Hold",
 }
 
 
-# EKF2_EV_CTRL bits the companion needs (protocol-facts §5): 0, 1 and 3.
+# EKF2_EV_CTRL bits the companion needs: 0, 1 and 3.
 _VISION_FUSION_BITS = ((1, "horizontal position"), (2, "vertical position"), (8, "yaw"))
-EXTERNAL_NAV = 6  # ArduPilot EK3_SRCn_* source value ExternalNav (protocol-facts §8)
+EXTERNAL_NAV = 6  # ArduPilot EK3_SRCn_* source value ExternalNav
 FS_GCS_LAND = 5  # ArduCopter FS_GCS_ENABLE: always Land
 _EXTERNAL_NAV_SOURCES = (
     ("EK3_SRC1_POSXY", "horizontal position"),
@@ -130,8 +130,7 @@ def land(link: AutopilotLink) -> CommandResult:
 
 def check_vehicle_type(flavour: Flavour, vehicle_type: int) -> list[str]:
     """The heartbeat's MAV_TYPE must be a multicopter's: for any other PX4's offboard thrust goes
-    elsewhere, and MAV_TYPE_GENERIC (0) leaves it at 0 while offboard stays alive (protocol-facts
-    §1)."""
+    elsewhere, and MAV_TYPE_GENERIC (0) leaves it at 0 while offboard stays alive."""
     if vehicle_type in MULTICOPTER_TYPES:
         return []
     return [
@@ -186,12 +185,12 @@ class _ParamCheck:
             self.problems.append(why(value))
 
 
-# PX4's main modes and AUTO sub-modes (px4_custom_mode.h; protocol-facts §3).
+# PX4's main modes and AUTO sub-modes (px4_custom_mode.h).
 _PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
                    7: "STABILIZED"}
 _PX4_AUTO_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND",
                    8: "FOLLOW_TARGET", 9: "PRECLAND", 10: "VTOL_TAKEOFF"}
-# ArduCopter's mode numbers (mode.h; protocol-facts §7).
+# ArduCopter's mode numbers (mode.h).
 _ARDUCOPTER_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED",
                      5: "LOITER", 6: "RTL", 7: "CIRCLE", 9: "LAND", 11: "DRIFT", 13: "SPORT",
                      14: "FLIP", 15: "AUTOTUNE", 16: "POSHOLD", 17: "BRAKE", 18: "THROW",
@@ -286,7 +285,7 @@ class Px4:
     OFFBOARD_RC_LOSS_BIT = 4  # COM_RCL_EXCEPT bits: 0 Mission, 1 Hold, 2 Offboard
 
     def _check_rc_loss_exception(self, check: _ParamCheck) -> None:
-        """COM_RCL_EXCEPT is a bitmask (USERS.md #13: 2 exempts Hold, not Offboard)."""
+        """COM_RCL_EXCEPT is a bitmask (2 exempts Hold, not Offboard)."""
         bit = self.OFFBOARD_RC_LOSS_BIT
         exempt = check.profile.offboard_ignores_rc_loss
 
@@ -317,7 +316,7 @@ class Px4:
 
     def request_telemetry(self, link: AutopilotLink) -> list[str]:
         """Nothing to ask: PX4's onboard link streams LOCAL_POSITION_NED, EXTENDED_SYS_STATE and
-        ATTITUDE_TARGET by default (protocol-facts §4)."""
+        ATTITUDE_TARGET by default."""
         return []
 
     def mode_name(self, custom_mode: int) -> str:

@@ -31,7 +31,7 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
 MAVLINK_MSG_ID_AUTOPILOT_VERSION = 148
 # Heartbeat MAV_TYPEs for which PX4's offboard `fill_thrust` puts the collective thrust on body z
-# (quadrotor, coaxial, helicopter, hexarotor, octorotor, tricopter; protocol-facts §1).
+# (quadrotor, coaxial, helicopter, hexarotor, octorotor, tricopter).
 MULTICOPTER_TYPES = (2, 3, 4, 13, 14, 15)
 # Attitude + thrust, body rates ignored. THROTTLE_IGNORE (64) is never set: PX4 keeps offboard
 # alive without thrust with it (PX4 #27622) and ArduPilot rejects it.

@@ -1,9 +1,9 @@
 """MAVLink 2 link to one autopilot over UDP, encoded and decoded with pymavlink.
 
 The companion speaks as MAV_TYPE_ONBOARD_CONTROLLER with the vehicle's own system id and the
-onboard-computer component id (protocol-facts §2: PX4's onboard-computer-lost check listens for
-exactly that). URLs follow pymavlink/MAVSDK: `udpin:HOST:PORT` listens and replies to whoever sent
-the autopilot heartbeat (PX4 SITL sends to 14540+i), `udpout:HOST:PORT` sends to a fixed address.
+onboard-computer component id (PX4's onboard-computer-lost check listens for exactly that). URLs
+follow pymavlink/MAVSDK: `udpin:HOST:PORT` listens and replies to whoever sent the autopilot
+heartbeat (PX4 SITL sends to 14540+i), `udpout:HOST:PORT` sends to a fixed address.
 
 One reader thread decodes incoming frames into a `Telemetry` snapshot; sends happen on the
 caller's thread under a lock. Every datagram in and out is handed to `on_raw` for the flight log.
@@ -124,7 +124,7 @@ class MavlinkLink:
     sysid : the vehicle's system id; the companion uses it too, and refuses any other autopilot.
     autopilot : "px4" or "ardupilot": selects the mocap message and parameter encoding.
     mocap_message : "vision_position_estimate" or "odometry" (PX4); ArduPilot always ODOMETRY in
-        LOCAL_FRD / BODY_FRD, the only frames it accepts (protocol-facts §8).
+        LOCAL_FRD / BODY_FRD, the only frames it accepts.
     commanding_mode : custom_mode in which ATTITUDE_TARGET echoes must match what was sent.
     timesync_rate_hz : TIMESYNC requests per second (0 = none: mocap keeps the companion's clock).
     timesync_params : the offset filter's settings (None: the defaults, after PX4's).
@@ -326,7 +326,7 @@ class MavlinkLink:
         """
         # Without an estimate, send neither a zero velocity (a false measurement of a moving
         # vehicle) nor NaN (neither autopilot is documented to read NaN ODOMETRY velocity as
-        # unknown, protocol-facts §5, §8). ArduPilot turns ODOMETRY's velocity into a vision
+        # unknown). ArduPilot turns ODOMETRY's velocity into a vision
         # speed, and how it reads VISION_POSITION_ESTIMATE's frame against ODOMETRY's LOCAL_FRD
         # is not documented: skipping one sample assumes nothing. PX4 takes
         # VISION_POSITION_ESTIMATE into the same estimator input, in NED, as vision ODOMETRY in

@@ -13,7 +13,7 @@ Differences from the pymavlink backend, and why:
 - Attitude goes as ZYX Euler angles of q NED←FRD; MAVSDK rebuilds the same quaternion (exact
   away from pitch ±90°, which the tilt limit excludes).
 - PX4 only: MAVSDK's offboard watchdog stops the stream in GUIDED_NOGPS after 3 s
-  (protocol-facts §9), so ArduPilot needs the pymavlink backend.
+  (it decodes GUIDED_NOGPS as no offboard mode), so ArduPilot needs the pymavlink backend.
 - Raw bytes are not available: incoming messages are logged as their JSON fields instead.
 - MAVSDK goes on re-sending the last setpoint on its own thread whatever the caller does, so a
   control loop that stalls (alive but not ticking) would leave PX4 in OFFBOARD on it with no

@@ -1,8 +1,8 @@
 """Mocap poses from an OptiTrack NatNet server through the `natnet` client library.
 
 Unicast by default: the client sends keep-alives from its own ephemeral port and the server
-answers every client that did, so several companions on one host each get the whole stream
-(DESIGN.md §6). The client library makes the connection and parses the packets (with cached
+answers every client that did, so several companions on one host each get the whole stream.
+The client library makes the connection and parses the packets (with cached
 arguments, `natnet_parse`); the datagrams are read here, by a receive thread of ours or by the
 caller's own thread (`receive_on_caller`), so that an unreadable datagram is skipped and counted
 rather than ending the stream, and the keep-alive goes out at its own period. The server's up
@@ -15,7 +15,7 @@ high-resolution stamps, the server-side latency (camera mid-exposure → transmi
 clock ticks and in seconds. SERVERINFO carries that clock's frequency, but the client library
 does not read it; the frames do give both clocks, so the frequency is measured: mid-exposure
 ticks over the frame timestamp (s) elapsed since the first frame, once a second has passed
-(USERS.md #3: latency in explicit units).
+(latency in explicit units).
 """
 
 from __future__ import annotations

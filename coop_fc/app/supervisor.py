@@ -1,6 +1,6 @@
 """Lifecycle and fail-safe decisions of one companion, as a pure function of time and inputs.
 
-`step(state, obs, params) -> (state, decision)` holds every rule of DESIGN.md §7 and issue 5:
+`step(state, obs, params) -> (state, decision)` holds every lifecycle and fail-safe rule:
 pre-flight checks gate the take-off, and so does every teammate's team-settings digest (one
 that differs from ours is a refusal, one not yet published a teammate not ready); the mode
 change and the arm wait until every teammate is on the bus past its own pre-flight checks (no
@@ -463,7 +463,7 @@ def _left_the_bus(state: SupervisorState, obs: Observation) -> list[str]:
 def _track_echo(
     state: SupervisorState, obs: Observation, params: SupervisorParams, events: list[str]
 ) -> SupervisorState:
-    """The setpoint echo watch (USERS.md #9): while the autopilot's ATTITUDE_TARGET goes on
+    """The setpoint echo watch: while the autopilot's ATTITUDE_TARGET goes on
     differing from every recent setpoint sent (another program sending it setpoints: one pushed
     a leader 0.86 m off in 1.5 s; or it flies something else), health is degraded, from the
     first mismatch until none has come for `echo_mismatch_hold_s`; one event each way, logged
@@ -870,7 +870,7 @@ def _loop_gap(
 
 def _takeoff_stalled(obs: Observation, params: SupervisorParams) -> str:
     """Why the take-off timed out, in the figures that tell a wrong thrust calibration (the force
-    law owns the vertical axis, USERS.md #8): where the climb stalled against the altitude it
+    law owns the vertical axis): where the climb stalled against the altitude it
     climbs to, and the thrust commanded against the thrust model's hover (a vehicle commanding
     more than the model's hover needs more thrust than the model says: its max_thrust_n too
     high, or the masses too low)."""

@@ -1,4 +1,4 @@
-"""Static load shares w_i: how much of the load's mass each agent carries (DESIGN.md §5.1).
+"""Static load shares w_i: how much of the load's mass each agent carries.
 
 At the level hanging equilibrium with vertical cables, the cable tensions w_i g balance the load's
 weight and its moments about the centre of mass:

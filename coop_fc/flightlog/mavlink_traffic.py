@@ -3,7 +3,7 @@
 The companion logs every datagram it sends ("tx") and receives ("rx") on `TOPIC_MAVLINK` as
 bytes; pymavlink parses them back, one parser per direction (a datagram may hold several
 messages). `traffic` sums what the link carried per direction and message type: the per-drone
-link budget (USERS.md #20), measured on the flight rather than estimated.
+link budget, measured on the flight rather than estimated.
 """
 
 from __future__ import annotations

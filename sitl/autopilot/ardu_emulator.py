@@ -1,7 +1,7 @@
 """The emulated ArduCopter: an `EmulatedAutopilot` with ArduCopter's rules.
 
 The same interface as `Px4Emulator`, so the SITL process runs either per vehicle. Behaviour follows
-upstream ArduCopter as summarised in the project's protocol notes (§7, §8): mode numbers and
+upstream ArduCopter's source: mode numbers and
 base_mode, DO_SET_MODE / SET_MODE answered ACCEPTED or FAILED, arming with the force magic values,
 GUIDED / GUIDED_NOGPS reading SET_ATTITUDE_TARGET (`handle_message_set_attitude_target`,
 `ModeGuided::set_angle`, `angle_control_run`: thrust as thrust only with GUID_OPTIONS bit 3, else a

@@ -1,6 +1,6 @@
 """The emulated PX4: an `EmulatedAutopilot` with PX4's rules.
 
-Behaviour follows upstream PX4 as summarised in the project's protocol notes: Commander's arming
+Behaviour follows upstream PX4's source: Commander's arming
 and mode rules, the offboard proof-of-life and loss failsafe, mavlink_receiver's
 SET_ATTITUDE_TARGET reading, EKF2's choice of what to fuse, PX4's stream rates, PING and the
 telemetry only PX4 sends. Departures are listed in docs/sitl-process.md.

@@ -1,7 +1,7 @@
 """A scripted autopilot endpoint on loopback UDP for link unit tests (not the SITL's emulator).
 
 `FakeAutopilot` heartbeats and records; `serve_params` and `serve_commands` make it answer the
-parameter protocol and COMMAND_LONG the way PX4 or ArduCopter do (protocol-facts §2, §7), and
+parameter protocol and COMMAND_LONG the way PX4 or ArduCopter do, and
 `arducopter` builds one that identifies as an ArduCopter quadrotor; `connected` pairs one with a
 connected pymavlink link.
 """
@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from coop_fc.adapters.mavlink_link import MavlinkLink
 from tests.netutil import free_udp_port
 
-# ArduCopter flight-mode numbers (custom_mode), protocol-facts §7.
+# ArduCopter flight-mode numbers (custom_mode).
 ARDUCOPTER_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "LAND": 9, "GUIDED_NOGPS": 20}
 _INT32 = mavlink2.MAV_PARAM_TYPE_INT32
 _REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32

@@ -1,6 +1,6 @@
 """Autopilot flavours over the pymavlink link against a scripted PX4 / ArduCopter on loopback.
 
-The parameter checks decide whether the companion may fly (protocol-facts §2, §7): what matters
+The parameter checks decide whether the companion may fly: what matters
 is the verdict, its text, and what went on the wire (PARAM_SET, DO_SET_MODE, arm).
 """
 
@@ -280,7 +280,7 @@ def px4_params(
 
 
 def test_px4_that_drops_external_setpoints_refuses_and_is_written_with_set_params():
-    """MAV_FWDEXTSP = 0: PX4's receiver drops SET_ATTITUDE_TARGET (protocol-facts §1)."""
+    """MAV_FWDEXTSP = 0: PX4's receiver drops SET_ATTITUDE_TARGET."""
     with connected("px4", px4_params(1.0, 4, fwdextsp=0)) as (link, ap):
         assert PX4.check_params(link, SafetyProfile()) == [
             "MAV_FWDEXTSP is 0: PX4 drops every SET_ATTITUDE_TARGET, so OFFBOARD would be "
@@ -352,7 +352,7 @@ def test_px4_set_params_writes_bytewise_and_reads_back():
 
 
 def test_px4_rc_loss_exception_of_hold_only_refuses_and_names_the_value_that_exempts_offboard():
-    # USERS.md #13: COM_RCL_EXCEPT = 2 is bit 1 (Hold); Offboard is bit 2 (value 4).
+    # COM_RCL_EXCEPT = 2 is bit 1 (Hold); Offboard is bit 2 (value 4).
     with connected("px4", px4_params(1.0, 4, rc_except=2)) as (link, ap):
         (problem,) = PX4.check_params(link, SafetyProfile())
         assert problem.startswith(

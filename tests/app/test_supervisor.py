@@ -713,7 +713,7 @@ def test_a_land_timeout_with_the_vehicle_disarmed_sends_no_land():
     ({"fused_estimate_age_s": 0.7},
      "the autopilot's fused estimate (LOCAL_POSITION_NED) is 0.70 s old, more than "
      "autopilot_velocity_stale_s 0.5 s: it must stream faster"),
-    # USERS.md #3: a pose 150 ms late reads fresh at its arrival; the server says how late.
+    # A pose 150 ms late reads fresh at its arrival; the server says how late.
     ({"own_mocap_latency_s": 0.150},
      "mocap latency 150 ms (the server's own figure, mid-exposure → sent), more than "
      "supervisor.max_mocap_latency_s 50 ms: every pose would be flown that late"),
