@@ -6,7 +6,9 @@ inside the geofence (an ENU box) within the step, speed and spacing limits. Anyt
 rejection with a code and a readable reason; a rejected command changes nothing, so nothing
 rejected moves a vehicle.
 
-Hold, land and abort are exempt from the age check only: a delayed stop is still a stop.
+Hold, land and abort are exempt from the age and the future-stamp checks: a delayed stop, or
+one from a sender whose clock runs ahead, is still a stop (an operator whose clock is off must
+still be able to land the team).
 """
 
 from __future__ import annotations
@@ -243,7 +245,7 @@ def _first_fault(cmd: LeaderCommand, state: GateState, limits: CommandLimits, no
     if age_s > limits.max_age_s and cmd.kind not in SAFETY_KINDS:
         return "stale", (f"command is {age_s:.3f} s old (limit {limits.max_age_s} s): a sender's "
                          "clock behind ours or a slow network; check clock sync")
-    if -age_s > limits.max_future_s:
+    if -age_s > limits.max_future_s and cmd.kind not in SAFETY_KINDS:
         return "future_stamp", (f"command is stamped {-age_s:.3f} s in the future "
                                 f"(limit {limits.max_future_s} s): check clock sync")
     if cmd.kind == "goto":
@@ -326,6 +328,8 @@ def _apply(cmd: LeaderCommand, state: GateState, leader_id: str) -> GateState:
         if "*" in cmd.altitudes_m:
             merged = dict(cmd.altitudes_m)
         return replace(state, last_seq=last_seq, altitudes_m=merged)
+    if cmd.kind == "hold":  # the goto ends where the reference is: the next step counts from there
+        return replace(state, last_seq=last_seq, target_enu_m=None)
     return replace(state, last_seq=last_seq)
 
 

@@ -95,6 +95,16 @@ def test_each_fault_is_rejected_with_its_code(cmd: LeaderCommand, code: str, tex
     assert v.state == GateState()  # type: ignore[attr-defined]
 
 
+@pytest.mark.parametrize("kind", ["hold", "land", "abort"])
+@pytest.mark.parametrize("stamp", [NOW - 30.0, NOW + 30.0], ids=["delayed", "clock_ahead"])
+def test_a_stop_is_taken_whatever_its_stamp(kind: str, stamp: float) -> None:
+    v = check(LeaderCommand(kind, 1, stamp, "op"))
+    assert v.accepted, v.reason  # type: ignore[attr-defined]
+    # its sequence number still counts: a replayed stop is no new command
+    again = check(LeaderCommand(kind, 1, stamp, "op"), v.state)  # type: ignore[attr-defined]
+    assert again.code == "out_of_order"  # type: ignore[attr-defined]
+
+
 def test_out_of_order_and_repeated_sequence_numbers_are_rejected() -> None:
     state = check(goto((0.5, 0.0, 1.0), seq=5)).state  # type: ignore[attr-defined]
     for seq in (5, 4):
@@ -111,6 +121,21 @@ def test_step_is_measured_from_the_previous_target() -> None:
     assert check(goto((2.4, 0.0, 1.0), seq=2), state).accepted  # type: ignore[attr-defined]
     v = check(goto((-1.0, 0.0, 1.0), seq=2), state)
     assert v.code == "step_too_large"  # type: ignore[attr-defined]
+
+
+def test_after_a_hold_the_next_step_is_measured_from_where_the_reference_stopped() -> None:
+    """A hold stops the leader's reference on its way to the goto's target: a step measured from
+    that target could take the team twice `max_step_m` from where it holds."""
+    state = check(goto((1.4, 0.0, 1.0))).state  # type: ignore[attr-defined]
+    held_at = (0.5, 0.0, 1.0)  # the reference when the hold came
+    hold = check(LeaderCommand("hold", 2, NOW, "op"), state, held_at)
+    state = hold.state  # type: ignore[attr-defined]
+    assert state.target_enu_m is None
+    far = check(goto((0.5, 1.5, 1.0), seq=3), state, held_at)  # 1.75 m from the old target
+    assert far.code == "step_too_large"  # type: ignore[attr-defined]
+    assert "1.50 m from the current reference" in far.reason  # type: ignore[attr-defined]
+    near = check(goto((-0.5, 0.0, 1.0), seq=3), state, held_at)  # 1.9 m from the old target
+    assert near.accepted  # type: ignore[attr-defined]
 
 
 @pytest.mark.parametrize(
