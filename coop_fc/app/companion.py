@@ -691,7 +691,9 @@ class Companion:
             )
         outcome = verdict.reason if verdict.accepted else (
             f"{kind or 'command'} rejected ({verdict.code}): {verdict.reason}")
-        self.event(f"leader command {verdict.sender}#{verdict.seq}: {outcome}")
+        who = (f"{verdict.sender}#{verdict.seq}" if verdict.sender is not None
+               else "(sender unreadable)")
+        self.event(f"leader command {who}: {outcome}")
         if verdict.accepted and verdict.command is not None:
             self._apply_command(verdict.command, verdict.state)
 

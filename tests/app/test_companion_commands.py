@@ -124,6 +124,16 @@ def test_each_verdict_is_published_recorded_in_the_flight_log_and_said() -> None
     assert c.state.goto_xy_m == (0.5, 0.0)  # only the accepted goto moved the reference
 
 
+def test_an_undecodable_command_is_said_without_a_sender_it_does_not_have() -> None:
+    log = _Log()
+    c, team, _ = companion("leader", log=log)
+    team._payloads.append(("leader/cmd", b"{not json"))
+    assert codes(c, team) == ["malformed"]
+    said = [e.text for _, e in log.written[log_records.TOPIC_EVENTS]]  # type: ignore[attr-defined]
+    assert len(said) == 1
+    assert said[0].startswith("leader command (sender unreadable): command rejected (malformed):")
+
+
 def test_the_first_spacing_is_measured_from_the_configured_one():
     c, team, _ = companion("leader", "commands.max_step_m=0.5")  # configured spacing 1.0 m
     team.send("spacing", spacing_m=1.6)
