@@ -370,3 +370,11 @@ def test_a_reference_while_a_teammate_is_off_the_bus_is_rejected_and_a_stop_take
     assert verdict(goto((0.5, 0.0, 1.0)), ()).accepted
     for kind in ("hold", "land", "abort"):
         assert verdict(LeaderCommand(kind, 1, NOW, "op"), ("follower",)).accepted  # type: ignore[arg-type]
+
+
+def test_the_phases_past_flying_are_the_supervisors_landing_and_after() -> None:
+    """The bus names the companion's phases as strings: they must stay the supervisor's."""
+    from coop_fc.app.supervisor import TERMINAL, Phase
+    from coop_fc.bus.command_check import PAST_FLYING_PHASES
+
+    assert {str(p) for p in (Phase.LANDING, Phase.DISARMING, *TERMINAL)} == PAST_FLYING_PHASES
