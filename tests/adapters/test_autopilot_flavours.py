@@ -527,6 +527,18 @@ def test_px4_profile_is_described_in_its_parameter_names():
     )
 
 
+def test_arducopter_profile_is_described_in_its_parameter_names():
+    base = (
+        "GUID_OPTIONS bit 3 (thrust as thrust) set, GUID_TIMEOUT <= 1 s, ATC_ANGLE_BOOST 0, "
+        "VISO_TYPE 1, EK3_SRC1_POSXY, EK3_SRC1_POSZ and EK3_SRC1_YAW 6 (ExternalNav)"
+    )
+    assert ARDU.describe_profile(SafetyProfile()) == base + (
+        ", FS_GCS_ENABLE 5 (Land) on SYSID_MYGCS = the companion's system id, FS_GCS_TIMEOUT "
+        "<= 3 s"
+    )
+    assert ARDU.describe_profile(SafetyProfile(companion_loss_lands=False)) == base
+
+
 def test_the_loop_sleeps_to_spin_s_before_each_deadline(monkeypatch):
     from coop_fc.app import companion as companion_module
 
