@@ -337,17 +337,24 @@ def test_replay_of_a_log_without_controller_records_says_what_is_missing(tmp_pat
         capsys.readouterr().err)
 
 
-def test_replay_of_a_companion_that_never_flew_says_its_channels_are_empty(tmp_path, capsys):
+def _refused_companion_log(tmp_path):
+    """A log as a companion refused before take-off writes it: its controller channels made,
+    no tick flown."""
     from coop_fc.core.agent_controller import AgentParams, ControllerState, TickInputs, TickOutputs
     from coop_fc.flightlog import records
     from coop_fc.flightlog.writer import LogHeader, LogWriter
 
     path = tmp_path / "refused.mcap"
-    with LogWriter(path, LogHeader("leader"), fsync=False) as w:  # as a refused companion
+    with LogWriter(path, LogHeader("leader"), fsync=False) as w:
         w.channel(records.TOPIC_PARAMS, AgentParams)
         w.channel(records.TOPIC_INPUTS, TickInputs)
         w.channel(records.TOPIC_OUTPUTS, TickOutputs)
         w.channel(records.TOPIC_STATE, ControllerState).write(0, ControllerState())
+    return path
+
+
+def test_replay_of_a_companion_that_never_flew_says_its_channels_are_empty(tmp_path, capsys):
+    path = _refused_companion_log(tmp_path)
     assert main(["log", "replay", str(path)]) == 2
     assert capsys.readouterr().err == (
         f"coop-fc log replay: {path}: cannot be replayed: its /agent/params, /tick/inputs, "
@@ -369,16 +376,7 @@ def test_plot_of_a_log_without_controller_inputs_names_what_it_needs(tmp_path):
 
 def test_plot_of_a_companion_that_never_flew_says_its_ticks_are_empty(tmp_path, capsys):
     # once "neither a companion log with /tick/inputs nor a SITL truth log" on a refused one
-    from coop_fc.core.agent_controller import AgentParams, ControllerState, TickInputs, TickOutputs
-    from coop_fc.flightlog import records
-    from coop_fc.flightlog.writer import LogHeader, LogWriter
-
-    path = tmp_path / "refused.mcap"
-    with LogWriter(path, LogHeader("leader"), fsync=False) as w:  # as a refused companion
-        w.channel(records.TOPIC_PARAMS, AgentParams)
-        w.channel(records.TOPIC_INPUTS, TickInputs)
-        w.channel(records.TOPIC_OUTPUTS, TickOutputs)
-        w.channel(records.TOPIC_STATE, ControllerState).write(0, ControllerState())
+    path = _refused_companion_log(tmp_path)
     assert main(["log", "plot", str(path), "--out", str(tmp_path / "fig")]) == 2
     assert capsys.readouterr().err == (
         f"coop-fc log plot: {path}: its /tick/inputs channel holds no records (the companion "
