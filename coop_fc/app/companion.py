@@ -398,7 +398,7 @@ class Companion:
         if reads_here:
             self.link.receive_on_caller()
         next_s = self.clock()
-        bad_reported = 0
+        bad_reported = rejected_reported = 0
         log_watch = self._writer  # None once its first error is said
         switch_interval_s = sys.getswitchinterval()
         sys.setswitchinterval(min(switch_interval_s, LOOP_SWITCH_INTERVAL_S))
@@ -425,6 +425,13 @@ class Companion:
                     self.event(f"mocap datagrams skipped, unreadable ({bad} so far); last: "
                                f"{self.mocap.last_bad_datagram}")
                     bad_reported = bad
+                rejected = self.state.filter.rejected_samples
+                if report_due(rejected, rejected_reported):
+                    self.event(
+                        f"own mocap samples rejected, too far from the velocity filter's "
+                        f"prediction (a glitch of the mocap; neither flown nor forwarded): "
+                        f"{rejected} so far", publish=True)
+                    rejected_reported = rejected
                 if log_watch is not None and log_watch.error is not None:
                     self.event(f"flight log error: {log_watch.error} (the flight goes on; the "
                                "log may miss records)", publish=True)
@@ -756,7 +763,8 @@ class Companion:
         home_z = st.home_enu_m[2] if st.home_enu_m is not None else 0.0
         own_age = now - own.received_s if own is not None else None
         position = (
-            own.position_enu_m
+            # A sample the velocity filter rejected (a glitch) is no position: its estimate is.
+            (st.filter.position_enu_m if st.filter.rejected_in_row else own.position_enu_m)
             if own is not None
             and own_age is not None
             and own_age <= self.cfg.supervisor.own_mocap_stale_s
@@ -972,6 +980,8 @@ class Companion:
     def _forward_mocap(self, now: float, own: MocapSample | None) -> None:
         st = self.state
         if own is None or own.received_s == st.last_forwarded_sample_s:
+            return
+        if st.filter.rejected_in_row:  # the velocity filter's gate rejected it: a glitch
             return
         if now < st.forward_due_s or now - own.received_s > self.cfg.supervisor.own_mocap_stale_s:
             return

@@ -10,13 +10,20 @@ Robustness: a sample with a stamp not newer than the last one (repeated or out o
 ignored and reported; a gap longer than `max_gap_s` restarts the filter at the new position
 with zero velocity and a large velocity variance, so a stale velocity is never extrapolated. The
 restart's zero is no estimate: `velocity_valid` is False until the next sample is folded in.
+
+A sample farther from the prediction than a vehicle can be (`gate_m`: what the velocity's
+uncertainty and an acceleration of `max_accel_m_s2` move it over dt, plus `max_innovation_m`)
+is rejected and counted, the estimate kept: a mocap glitch of metres in one frame (a body
+mislabelled or flipped for a frame) would otherwise be a velocity of tens of m/s (2 m at 120 Hz:
+55 m/s). `max_rejected_in_row` rejections in a row mean the body really is there (its pivot
+re-defined, a body re-created): the filter restarts at it.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from math import isfinite
+from math import isfinite, sqrt
 
 from coop_fc.core.checks import require_positive
 from coop_fc.core.records import record
@@ -29,10 +36,24 @@ class VelocityFilterParams:
     accel_noise_m_s2: float = 5.0
     max_gap_s: float = 0.25
     initial_velocity_std_m_s: float = 1.0
+    # The innovation gate: a sample farther than this from the prediction is rejected, plus what
+    # 3 sigma of the velocity and `max_accel_m_s2` move the vehicle over the sample interval.
+    max_innovation_m: float = 0.05
+    max_accel_m_s2: float = 30.0
+    max_rejected_in_row: int = 5  # then the filter restarts at the new position
 
     def validate(self) -> None:
         require_positive(
-            self, "position_noise_m", "accel_noise_m_s2", "max_gap_s", "initial_velocity_std_m_s"
+            self, "position_noise_m", "accel_noise_m_s2", "max_gap_s", "initial_velocity_std_m_s",
+            "max_innovation_m", "max_accel_m_s2", "max_rejected_in_row",
+        )
+
+    def gate_m(self, dt_s: float, p_vel: float) -> float:
+        """How far (m) from the constant-velocity prediction a sample `dt_s` later may lie."""
+        return (
+            self.max_innovation_m
+            + 3.0 * sqrt(p_vel) * dt_s
+            + 0.5 * self.max_accel_m_s2 * dt_s * dt_s
         )
 
 
@@ -55,6 +76,10 @@ class VelocityFilterState:
     velocity_valid: bool = False
     """Whether `velocity_enu_m_s` is an estimate: False before the first sample and from a
     restart until the next sample (the restart's zero)."""
+    rejected_samples: int = 0
+    """Samples rejected so far, farther from the prediction than the gate."""
+    rejected_in_row: int = 0
+    """Samples rejected since the last one accepted."""
 
 
 def _restart(
@@ -70,6 +95,8 @@ def _restart(
         state.ignored_samples,
         state.restarts + 1,
         False,
+        state.rejected_samples,
+        0,
     )
 
 
@@ -106,6 +133,17 @@ def update(
     pos, vel = state.position_enu_m, state.velocity_enu_m_s
     x, y, z = pos[0] + dt * vel[0], pos[1] + dt * vel[1], pos[2] + dt * vel[2]
     ix, iy, iz = m[0] - x, m[1] - y, m[2] - z
+    gate = params.gate_m(dt, state.p_vel)
+    if ix * ix + iy * iy + iz * iz > gate * gate:
+        if state.rejected_in_row + 1 >= params.max_rejected_in_row:
+            return _restart(dataclasses.replace(
+                state, rejected_samples=state.rejected_samples + 1
+            ), stamp_s, m, params)
+        return dataclasses.replace(
+            state,
+            rejected_samples=state.rejected_samples + 1,
+            rejected_in_row=state.rejected_in_row + 1,
+        )
     new_state: VelocityFilterState = record(VelocityFilterState, {
         "stamp_s": stamp_s,
         "position_enu_m": (x + k0 * ix, y + k0 * iy, z + k0 * iz),
@@ -116,5 +154,7 @@ def update(
         "ignored_samples": state.ignored_samples,
         "restarts": state.restarts,
         "velocity_valid": True,
+        "rejected_samples": state.rejected_samples,
+        "rejected_in_row": 0,
     })
     return new_state

@@ -100,3 +100,49 @@ def test_next_due_keeps_the_rate_and_starts_afresh_after_a_gap():
     assert next_due(1.00, 1.001, 0.02) == pytest.approx(1.02)  # a period after the last
     assert next_due(1.00, 0.995 + 0.006, 0.02) == pytest.approx(1.02)
     assert next_due(1.00, 1.50, 0.02) == pytest.approx(1.52)  # a gap: no burst
+
+
+class _PoseSink(_MocapSink):
+    def __init__(self) -> None:
+        super().__init__()
+        self.positions: list[Vec3] = []
+
+    def send_mocap(
+        self, position_enu_m: Vec3, q_enu_flu: quat.Quat, velocity_enu_mps: Vec3 | None,
+        time_usec: int,
+    ) -> None:
+        super().send_mocap(position_enu_m, q_enu_flu, velocity_enu_mps, time_usec)
+        self.positions.append(position_enu_m)
+
+
+def test_a_mocap_glitch_of_metres_is_neither_forwarded_nor_flown_nor_fenced():
+    """One frame 3 m off (a body mislabelled for a frame): the autopilot is not sent it, the
+    damping's velocity stays the vehicle's, and the supervisor sees no position outside the
+    geofence."""
+    cfg = load_config(LEADER)
+    sink = _PoseSink()
+    mocap = NatNetSource(cfg.bodies)  # never started: the samples are handed in below
+    companion = Companion(cfg, link=sink, mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    state = SupervisorState(phase=Phase.ACTIVE, since_s=0.0)
+    events: list[str] = []
+    speeds = []
+    try:
+        for k in range(60):  # 40 ms apart: every sample is due for forwarding
+            t = k * 0.04
+            x = 0.3 * t + (3.0 if k == 40 else 0.0)
+            sample = MocapSample(cfg.vehicle.id, (x, 0.0, 1.0), quat.IDENTITY, k, t, None, True)
+            companion._update_velocity(sample)
+            companion._forward_mocap(t, sample)
+            tel = Telemetry(heartbeat_s=t, local_position_s=t, velocity_enu_mps=(0.3, 0.0, 0.0),
+                            armed=True)
+            obs = companion._observation(t, tel, sample, ())
+            assert obs.own_position_enu_m is not None and obs.own_position_enu_m[0] < 1.0
+            state, decision = supervisor.step(state, obs, cfg.supervisor)
+            events.extend(decision.events)
+            speeds.append(abs(companion._damping_velocity(decision, (0.3, 0.0, 0.0))[0][0]))
+    finally:
+        mocap.close()
+    assert len(sink.positions) == 59 and max(p[0] for p in sink.positions) < 1.0
+    assert max(speeds) < 0.5
+    assert companion.state.filter.rejected_samples == 1
+    assert not any("geofence" in e for e in events)

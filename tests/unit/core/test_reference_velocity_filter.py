@@ -100,3 +100,52 @@ def test_bad_parameters_name_the_key():
         RampLimits(1.0, 0.0).validate()
     with pytest.raises(ValueError, match="max_gap_s must be positive"):
         VelocityFilterParams(max_gap_s=math.inf).validate()
+
+
+def test_a_jump_of_metres_in_one_frame_is_rejected_not_a_velocity():
+    """A body mislabelled for one frame, 2 m away: without the gate, a 55 m/s velocity at 120 Hz."""
+    dt = 1.0 / 120.0
+    samples = [(i * dt, (0.5 * i * dt, 0.0, 1.0)) for i in range(240)]
+    state = run(samples)
+    t = samples[-1][0]
+    jumped = update(state, t + dt, (2.5, 0.0, 1.0), PARAMS)
+    assert jumped.rejected_samples == 1 and jumped.rejected_in_row == 1
+    assert jumped.velocity_enu_m_s == state.velocity_enu_m_s
+    assert jumped.position_enu_m == state.position_enu_m and jumped.stamp_s == state.stamp_s
+    back = update(jumped, t + 2 * dt, (0.5 * (t + 2 * dt), 0.0, 1.0), PARAMS)
+    assert back.rejected_in_row == 0 and back.velocity_valid
+    assert back.velocity_enu_m_s == pytest.approx((0.5, 0.0, 0.0), abs=0.01)
+    # A non-unit quaternion's cousin, an absurd position: rejected the same way.
+    far = update(back, t + 3 * dt, (1e6, -1e6, 1e6), PARAMS)
+    assert far.rejected_samples == 2 and far.velocity_enu_m_s == back.velocity_enu_m_s
+
+
+def test_a_body_that_stays_where_it_jumped_restarts_the_filter_there():
+    dt = 1.0 / 120.0
+    state = run([(i * dt, (0.0, 0.0, 1.0)) for i in range(120)])
+    t = state.stamp_s
+    speeds = []
+    for k in range(1, 8):
+        state = update(state, t + k * dt, (2.0, 0.0, 1.0), PARAMS)
+        speeds.append(abs(state.velocity_enu_m_s[0]))
+    assert max(speeds) < 0.01  # never the jump's velocity
+    assert state.rejected_samples == PARAMS.max_rejected_in_row
+    assert state.restarts == 2 and state.position_enu_m[0] == pytest.approx(2.0)
+    assert state.velocity_valid  # estimating again from the restart on
+
+
+def test_the_gate_passes_a_hard_manoeuvre_and_a_restart_at_speed():
+    """3 g of acceleration at 120 Hz, noise 1 mm, and the first samples after a restart of a body
+    moving at 2 m/s are not rejected."""
+    rng = random.Random(3)
+    dt = 1.0 / 120.0
+    state = VelocityFilterState()
+    for i in range(360):
+        t = i * dt
+        x = 0.5 * 30.0 * t * t if i < 120 else 0.5 * 30.0 + 30.0 * (t - 1.0) - 15.0 * (t - 1.0) ** 2
+        state = update(state, t, (x + rng.gauss(0.0, 0.001), 0.0, 1.0), PARAMS)
+    assert state.rejected_samples == 0
+    moving = VelocityFilterState()
+    for i in range(10):
+        moving = update(moving, i * dt, (2.0 * i * dt, 0.0, 1.0), PARAMS)
+    assert moving.rejected_samples == 0
