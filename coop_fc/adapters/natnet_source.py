@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import math
 import select
 import socket
 import threading
@@ -46,6 +47,8 @@ _DATAGRAM_BYTES = 64 * 1024
 _RATE_WINDOW_S = 1.0
 # Frame time over which the server's clock rate is measured before latencies get seconds, s.
 _CLOCK_BASELINE_S = 1.0
+# How far the squared norm of a streamed quaternion may be off 1 (float32 rounding is ~1e-7).
+_MAX_QUAT_NORM_ERROR = 1e-3
 
 
 class MocapError(RuntimeError):
@@ -84,6 +87,19 @@ def to_enu(
     if up_axis == "z":
         return (x, y, z), (qw, qx, qy, qz)
     return (x, -z, y), (qw, qx, -qz, qy)
+
+
+def _bad_pose(position: Vec3, q: Quat) -> str:
+    """Why a pose is none (empty when it is one): a coordinate not finite, or a quaternion whose
+    norm is off 1 by more than `_MAX_QUAT_NORM_ERROR` (Motive's floats are within ~1e-7)."""
+    w, x, y, z = q
+    n2 = w * w + x * x + y * y + z * z
+    # One sum: finite unless a value is not (or the sum overflows, which is no pose either).
+    if not math.isfinite(position[0] + position[1] + position[2] + n2):
+        return f"not finite: position {position}, quaternion {q}"
+    if abs(n2 - 1.0) > _MAX_QUAT_NORM_ERROR:
+        return f"quaternion of norm {math.sqrt(n2):.4g}, not a rotation: {q}"
+    return ""
 
 
 class NatNetSource:
@@ -133,6 +149,8 @@ class NatNetSource:
         self._body_frames = 0  # frames that brought a configured body (read by `_receive`)
         self.bad_datagrams = 0  # datagrams that could not be read, and the last reason
         self.last_bad_datagram = ""
+        self.bad_samples = 0  # rigid-body samples with a pose that is none, and the last reason
+        self.last_bad_sample = ""
         self._client.on_data_description_received_event.handlers.append(self._on_descriptions)
         self._client.on_data_frame_received_event.handlers.append(self._on_frame)
 
@@ -332,6 +350,11 @@ class NatNetSource:
             if rb.tracking_valid is False:
                 continue  # an untracked body is a missing sample, never a zero pose
             position, q = to_enu(rb.pos, rb.rot, self.up_axis)
+            problem = _bad_pose(position, q)
+            if problem:  # a missing sample too: never a NaN fed to the filter or the autopilot
+                self.bad_samples += 1
+                self.last_bad_sample = f"{name} in frame {frame_number}: {problem}"
+                continue
             # `record`: the frame → setpoint path, where the frozen __init__'s per-field
             # __setattr__ would cost more than the conversion.
             samples.append(record(MocapSample, {

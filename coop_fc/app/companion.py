@@ -398,7 +398,7 @@ class Companion:
         if reads_here:
             self.link.receive_on_caller()
         next_s = self.clock()
-        bad_reported = rejected_reported = 0
+        bad_reported = bad_poses_reported = rejected_reported = 0
         log_watch = self._writer  # None once its first error is said
         switch_interval_s = sys.getswitchinterval()
         sys.setswitchinterval(min(switch_interval_s, LOOP_SWITCH_INTERVAL_S))
@@ -425,6 +425,12 @@ class Companion:
                     self.event(f"mocap datagrams skipped, unreadable ({bad} so far); last: "
                                f"{self.mocap.last_bad_datagram}")
                     bad_reported = bad
+                bad = self.mocap.bad_samples
+                if report_due(bad, bad_poses_reported):
+                    self.event(f"mocap rigid-body samples skipped, no pose ({bad} so far; each "
+                               f"a missing sample); last: {self.mocap.last_bad_sample}",
+                               publish=True)
+                    bad_poses_reported = bad
                 rejected = self.state.filter.rejected_samples
                 if report_due(rejected, rejected_reported):
                     self.event(

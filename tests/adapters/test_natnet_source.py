@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import math
 import socket
+import struct
 import threading
 import time
+from types import SimpleNamespace
 
+import natnet
 import pytest
 
+from coop_fc.adapters.natnet_parse import CachedBuffer
 from coop_fc.adapters.natnet_source import (
     KEEP_ALIVE_PERIOD_S,
     MocapError,
@@ -233,3 +237,58 @@ def test_no_server_is_a_clear_error():
     src = NatNetSource(["leader"], command_port=free_udp_port())
     with pytest.raises(MocapError, match="no NatNet server answered"):
         src.start(timeout_s=0.5)
+
+
+def _frame(frame_number, bodies, timestamp_s=None, models_changed=False):
+    """A NAT_FRAMEOFDATA as the SITL's server lays it out, parsed by the client library: the
+    frame `_on_frame` gets. `bodies`: (id, Motive position, rotation xyzw[, tracking valid])."""
+    samples = [natnet_codec.RigidBodySample(b[0], b[1], b[2], b[3] if len(b) > 3 else True)
+               for b in bodies]
+    t = frame_number / 120.0 if timestamp_s is None else timestamp_s
+    ticks = int(t * natnet_codec.CLOCK_HZ)
+    data = natnet_codec.frame_of_data(frame_number, samples, t, ticks, ticks, ticks + 40_000)
+    if models_changed:  # the suffix's last field, the frame parameters: bit 1
+        data = data[:-2] + struct.pack("<H", 0x02)
+    buffer = CachedBuffer(data[4:])
+    return natnet.DataFrame.read_from_buffer(buffer, natnet.Version(4, 0, 0, 0))
+
+
+def _described(names):
+    """A source (never started) that has read descriptions of rigid bodies 1..n named `names`."""
+    source = NatNetSource(names, up_axis="z")
+    source._on_descriptions(SimpleNamespace(rigid_bodies=[
+        SimpleNamespace(id_num=i + 1, name=n) for i, n in enumerate(names)
+    ]))
+    return source
+
+
+_LEVEL = (0.0, 0.0, 0.0, 1.0)
+
+
+@pytest.mark.parametrize(
+    ("pos", "rot", "said"),
+    [
+        ((math.nan, 0.0, 1.0), _LEVEL, "not finite"),
+        ((0.0, 0.0, 1.0), (0.0, 0.0, math.inf, 1.0), "not finite"),
+        ((0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 0.0), "quaternion of norm 0"),  # a zero pose
+        ((0.0, 0.0, 1.0), (0.0, 0.0, 0.6, 1.0), "quaternion of norm 1.166"),
+    ],
+)
+def test_a_sample_with_no_pose_is_a_missing_sample_counted_and_said(pos, rot, said):
+    """A NaN once reached the velocity filter (which raised on the tick) and the autopilot."""
+    source = _described(["leader", "follower"])
+    try:
+        source._on_frame(_frame(1, [(1, (0.5, 0.0, 1.0), _LEVEL), (2, (1.5, 0.0, 1.0), _LEVEL)]))
+        good = source.latest("leader")
+        source._on_frame(_frame(2, [(1, pos, rot), (2, (1.6, 0.0, 1.0), _LEVEL)]))
+        assert source.latest("leader") is good  # the last pose, aging as a missing one would
+        follower = source.latest("follower")
+        assert follower is not None and follower.frame_number == 2  # the frame's others kept
+        assert source.bad_samples == 1
+        assert source.last_bad_sample.startswith("leader in frame 2: ")
+        assert said in source.last_bad_sample
+        # Motive's float32 rounding is no fault: a norm off 1 by 1e-7 is a pose.
+        source._on_frame(_frame(3, [(1, (0.5, 0.0, 1.0), (0.0, 0.0, 0.0, 1.0000001))]))
+        assert source.latest("leader").frame_number == 3 and source.bad_samples == 1
+    finally:
+        source.close()

@@ -101,6 +101,8 @@ class Mocap:
 
     bad_datagrams = 0
     last_bad_datagram = ""
+    bad_samples = 0
+    last_bad_sample = ""
 
     def __init__(self, bodies: tuple[str, ...], ap: ScriptedAutopilot) -> None:
         self.bodies = bodies
