@@ -49,6 +49,11 @@ _RATE_WINDOW_S = 1.0
 _CLOCK_BASELINE_S = 1.0
 # How far the squared norm of a streamed quaternion may be off 1 (float32 rounding is ~1e-7).
 _MAX_QUAT_NORM_ERROR = 1e-3
+# A frame numbered at most this many frames before the last one is late (UDP reordered it, or
+# repeated it) and dropped; one numbered farther back starts a new numbering: the server
+# restarted (or a recorded take looped).
+REORDER_WINDOW_FRAMES = 10
+_DESCRIBE_RETRY_S = 0.2  # how often the descriptions are asked for again while awaited
 
 
 class MocapError(RuntimeError):
@@ -102,6 +107,14 @@ def _bad_pose(position: Vec3, q: Quat) -> str:
     return ""
 
 
+def _ids(ids: Sequence[int]) -> str:
+    return ", ".join(map(str, ids))
+
+
+def _twice(ids: Sequence[int]) -> str:
+    return f"{len(ids)} rigid bodies of that name, ids {_ids(ids)}"
+
+
 class NatNetSource:
     """Latest pose per configured body, with a receive-rate estimate per body."""
 
@@ -151,6 +164,14 @@ class NatNetSource:
         self.last_bad_datagram = ""
         self.bad_samples = 0  # rigid-body samples with a pose that is none, and the last reason
         self.last_bad_sample = ""
+        self.late_frames = 0  # frames numbered before the last one (reordered, repeated), dropped
+        self._frame_number: int | None = None  # the last frame's
+        self._duplicated: dict[str, tuple[int, ...]] = {}  # configured names on several ids
+        self._awaiting_descriptions = False  # after a restart: no samples until described
+        self._models_changed = False  # the last frame said the server's models changed
+        self._describe_due_s = 0.0
+        # What the loop is to say (the stream restarted, the descriptions changed), oldest first.
+        self.events: collections.deque[str] = collections.deque(maxlen=32)
         self._client.on_data_description_received_event.handlers.append(self._on_descriptions)
         self._client.on_data_frame_received_event.handlers.append(self._on_frame)
 
@@ -171,6 +192,7 @@ class NatNetSource:
             self._described.wait(0.2)
         if not self._described.is_set():
             raise MocapError("the NatNet server sent no rigid-body descriptions")
+        self.events.clear()  # the descriptions' first reading is no change to say
         missing = self.missing_bodies()
         if missing:
             with self._lock:
@@ -290,9 +312,15 @@ class NatNetSource:
         self.last_bad_datagram = reason
 
     def missing_bodies(self) -> tuple[str, ...]:
+        """The configured bodies the server does not describe, and those it describes more than
+        once (whose samples are dropped: which is ours cannot be told), each with its ids."""
         with self._lock:
             known = set(self._names.values())
-        return tuple(b for b in self.bodies if b not in known)
+            duplicated = self._duplicated
+        return tuple(
+            b if b not in duplicated else f"{b} ({_twice(duplicated[b])})"
+            for b in self.bodies if b not in known or b in duplicated
+        )
 
     def latest(self, body: str) -> MocapSample | None:
         # Lock-free: the receive thread replaces whole immutable samples (an atomic dict store).
@@ -324,14 +352,86 @@ class NatNetSource:
     # -- natnet callbacks (the receive thread, or the caller's) ------------------------------------
 
     def _on_descriptions(self, descriptions: Any) -> None:
+        """The server's rigid bodies, all of them (a NAT_MODELDEF describes every asset): they
+        replace the last descriptions, so a body renamed or removed in Motive is no longer read
+        by its old id."""
         names = {rb.id_num: rb.name for rb in descriptions.rigid_bodies if rb.name}
+        ids: dict[str, list[int]] = {}
+        for id_num, name in names.items():
+            ids.setdefault(name, []).append(id_num)
+        duplicated = {b: tuple(sorted(ids[b])) for b in self.bodies if len(ids.get(b, ())) > 1}
         with self._lock:
-            self._names.update(names)
+            before = self._names
+            self._names = names
+            self._duplicated = duplicated
+        if self._described.is_set():
+            self._say_changes(before, names, duplicated)
+        if self._awaiting_descriptions:
+            self._awaiting_descriptions = False
+            self.events.append("rigid bodies described again after the restart: poses resume")
         self._described.set()
+
+    def _say_changes(
+        self, before: dict[int, str], names: dict[int, str], duplicated: dict[str, tuple[int, ...]]
+    ) -> None:
+        """One event naming what changed for the configured bodies (none: nothing said)."""
+        changes = []
+        for body in self.bodies:
+            old = sorted(i for i, n in before.items() if n == body)
+            new = sorted(i for i, n in names.items() if n == body)
+            if old == new:
+                continue
+            if not new:
+                changes.append(f"{body} no longer described (was id {_ids(old)}): no poses")
+            elif body in duplicated:
+                changes.append(f"{body} {_twice(duplicated[body])}: its poses dropped")
+            elif not old:
+                changes.append(f"{body} described again, id {_ids(new)}")
+            else:
+                changes.append(f"{body} now id {_ids(new)} (was {_ids(old)})")
+        if changes:
+            self.events.append("the mocap server's rigid bodies changed: " + "; ".join(changes))
+
+    def _ask_descriptions(self, now: float) -> None:
+        """Ask the server for its descriptions, at most every `_DESCRIBE_RETRY_S`."""
+        if now >= self._describe_due_s:
+            self._describe_due_s = now + _DESCRIBE_RETRY_S
+            self._client.request_modeldef()
+
+    def _sequence(self, now: float, frame_number: int, models_changed: bool) -> bool:
+        """Whether a frame is to be read: not one numbered just before the last (late: UDP
+        reordered or repeated it). A numbering that starts again is a restart of the server: its
+        clock and its rigid bodies' ids are new, so the clock rate is measured afresh and no
+        sample is read until the server has described its bodies again."""
+        last = self._frame_number
+        if last is not None and frame_number <= last:
+            if last - frame_number < REORDER_WINDOW_FRAMES:
+                self.late_frames += 1
+                return False
+            self._clock_origin = None
+            self.server_clock_hz = None
+            self._awaiting_descriptions = True
+            self._describe_due_s = 0.0
+            self.events.append(
+                f"the mocap frame numbers started again ({frame_number} after {last}): the "
+                "server restarted; no poses until it describes its rigid bodies again"
+            )
+        self._frame_number = frame_number
+        if models_changed and not self._models_changed:
+            self._describe_due_s = 0.0
+            self.events.append("the mocap server says its rigid bodies changed: asking for "
+                               "their descriptions")
+        self._models_changed = models_changed
+        if models_changed or self._awaiting_descriptions:
+            self._ask_descriptions(now)
+        return True
 
     def _on_frame(self, frame: Any) -> None:
         now = time.monotonic()
         suffix = frame.suffix
+        frame_number = frame.prefix.frame_number
+        if not self._sequence(now, frame_number, suffix.tracked_models_changed):
+            return
         latency: int | None = None
         latency_s: float | None = None
         if suffix.stamp_transmit is not None and suffix.stamp_camera_mid_exposure is not None:
@@ -342,10 +442,11 @@ class NatNetSource:
                 latency_s = latency / clock_hz
         # Samples are built outside the lock, so the control loop never waits on the parsing.
         samples = []
-        frame_number = frame.prefix.frame_number
-        for rb in frame.rigid_bodies:
-            name = self._names.get(rb.id_num)
-            if name is None or name not in self._stamps:
+        names = self._names
+        duplicated = self._duplicated
+        for rb in () if self._awaiting_descriptions else frame.rigid_bodies:
+            name = names.get(rb.id_num)
+            if name is None or name not in self._stamps or name in duplicated:
                 continue
             if rb.tracking_valid is False:
                 continue  # an untracked body is a missing sample, never a zero pose

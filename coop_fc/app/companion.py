@@ -425,6 +425,9 @@ class Companion:
                     self.event(f"mocap datagrams skipped, unreadable ({bad} so far); last: "
                                f"{self.mocap.last_bad_datagram}")
                     bad_reported = bad
+                mocap_events = self.mocap.events
+                while mocap_events:  # the stream restarted, the rigid bodies changed: rare
+                    self.event(f"mocap: {mocap_events.popleft()}", publish=True)
                 bad = self.mocap.bad_samples
                 if report_due(bad, bad_poses_reported):
                     self.event(f"mocap rigid-body samples skipped, no pose ({bad} so far; each "

@@ -49,12 +49,12 @@ def test_up_axis_conversion(pos, rot, up, p_enu, q_enu):
 
 
 class _Serve:
-    def __init__(self, bodies, poses, rate_hz=120.0, latency_s=0.0):
+    def __init__(self, bodies, poses, rate_hz=120.0, latency_s=0.0, port=None):
         cfg = NatNetConfig(
             rate_hz=rate_hz,
             latency_s=latency_s,
             up_axis="y",
-            command_port=free_udp_port(),
+            command_port=free_udp_port() if port is None else port,
             multicast=False,
             noise=MocapNoise(position_std_m=0.0, rotation_std_rad=0.0),
         )
@@ -290,5 +290,134 @@ def test_a_sample_with_no_pose_is_a_missing_sample_counted_and_said(pos, rot, sa
         # Motive's float32 rounding is no fault: a norm off 1 by 1e-7 is a pose.
         source._on_frame(_frame(3, [(1, (0.5, 0.0, 1.0), (0.0, 0.0, 0.0, 1.0000001))]))
         assert source.latest("leader").frame_number == 3 and source.bad_samples == 1
+    finally:
+        source.close()
+
+
+def _describe(source, bodies):
+    """Hand `source` the descriptions of (id, name) `bodies`, as a NAT_MODELDEF would."""
+    source._on_descriptions(SimpleNamespace(rigid_bodies=[
+        SimpleNamespace(id_num=i, name=n) for i, n in bodies
+    ]))
+
+
+def test_a_late_or_repeated_frame_is_dropped_and_a_new_numbering_is_a_restart():
+    """A frame overtaken on the way (UDP) once put the pose back a frame with a newer stamp; a
+    server restarted with its bodies in another order once had the old ids read as ours."""
+    source = _described(["leader", "follower"])
+    asks = []
+    source._client.request_modeldef = lambda: asks.append(time.monotonic())
+    try:
+        for n in (100, 101, 103):
+            source._on_frame(_frame(n, [(1, (n / 100, 0.0, 1.0), _LEVEL)]))
+        for n in (102, 103, 95):  # overtaken, repeated, 8 back: all within the window
+            source._on_frame(_frame(n, [(1, (9.0, 9.0, 9.0), _LEVEL)]))
+        assert source.late_frames == 3
+        assert source.latest("leader").frame_number == 103
+        assert list(source.events) == [] and asks == []
+        # The server restarts, its bodies in another order: leader is id 2 now.
+        source._on_frame(_frame(1, [(1, (5.0, 0.0, 1.0), _LEVEL), (2, (1.0, 0.0, 1.0), _LEVEL)],
+                                timestamp_s=0.01))
+        assert source.latest("leader").frame_number == 103  # nothing read on the old ids
+        assert len(asks) == 1
+        assert "frame numbers started again (1 after 103): the server restarted" in source.events[0]
+        assert source.server_clock_hz is None and source._clock_origin is not None
+        source._on_frame(_frame(2, [(1, (5.0, 0.0, 1.0), _LEVEL)]))
+        assert len(asks) == 1  # asked again only after a while without an answer
+        _describe(source, [(1, "follower"), (2, "leader")])
+        source._on_frame(_frame(3, [(1, (5.0, 0.0, 1.0), _LEVEL), (2, (1.0, 0.0, 1.0), _LEVEL)]))
+        assert source.latest("leader").position_enu_m == (1.0, 0.0, 1.0)
+        assert source.latest("follower").position_enu_m == (5.0, 0.0, 1.0)
+        said = list(source.events)
+        assert said[1] == ("the mocap server's rigid bodies changed: leader now id 2 (was 1); "
+                           "follower now id 1 (was 2)")
+        assert said[2] == "rigid bodies described again after the restart: poses resume"
+    finally:
+        source.close()
+
+
+def test_bodies_renamed_removed_or_doubled_while_streaming_are_described_again_and_said():
+    """The frames' "tracked models changed" flag (Motive's, as assets change) asks for the
+    descriptions again, which replace the old: a renamed or removed body is no longer read by
+    its old id, and a name on two bodies is read on neither (which is ours cannot be told)."""
+    source = _described(["leader", "follower", "load"])
+    asks = []
+    source._client.request_modeldef = lambda: asks.append(1)
+    try:
+        source._on_frame(_frame(1, [(1, (0.0, 0.0, 1.0), _LEVEL), (2, (1.0, 0.0, 1.0), _LEVEL),
+                                    (3, (0.5, 0.0, 0.1), _LEVEL)]))
+        for n in (2, 3, 4):  # the flag stays up a few frames: asked for once, said once
+            source._on_frame(_frame(n, [(1, (0.0, 0.0, 1.0), _LEVEL)], models_changed=True))
+        assert len(asks) == 1
+        assert list(source.events) == [
+            "the mocap server says its rigid bodies changed: asking for their descriptions"
+        ]
+        # follower renamed, load removed, a second body named leader (id 4).
+        _describe(source, [(1, "leader"), (2, "follower2"), (4, "leader")])
+        assert source.events[-1] == (
+            "the mocap server's rigid bodies changed: leader 2 rigid bodies of that name, ids "
+            "1, 4: its poses dropped; follower no longer described (was id 2): no poses; load "
+            "no longer described (was id 3): no poses"
+        )
+        assert source.missing_bodies() == (
+            "leader (2 rigid bodies of that name, ids 1, 4)", "follower", "load"
+        )
+        before = source.latest("leader")
+        source._on_frame(_frame(5, [(1, (0.0, 0.0, 1.0), _LEVEL), (2, (1.0, 0.0, 1.0), _LEVEL),
+                                    (4, (3.0, 0.0, 1.0), _LEVEL)]))
+        assert source.latest("leader") is before and source.latest("follower").frame_number == 1
+        _describe(source, [(1, "leader"), (2, "follower"), (3, "load")])
+        assert source.missing_bodies() == ()
+        assert source.events[-1] == (
+            "the mocap server's rigid bodies changed: leader now id 1 (was 1, 4); follower "
+            "described again, id 2; load described again, id 3"
+        )
+    finally:
+        source.close()
+
+
+def test_a_second_body_of_our_name_refuses_the_start():
+    serve = _Serve(["leader", "leader"], [((0.0, 0.0, 0.0), quat.IDENTITY)] * 2)
+    src = NatNetSource(["leader"], command_port=serve.server.command_port)
+    try:
+        with pytest.raises(MocapError, match=r"leader \(2 rigid bodies of that name, ids 1, 2\)"):
+            src.start(timeout_s=2.0)
+    finally:
+        src.close()
+        serve.close()
+
+
+def test_a_server_restarted_on_its_port_is_read_again_with_its_new_ids():
+    """Over loopback: Motive restarted with its bodies in another order. The keep-alives bring
+    the stream back from the new server, and the poses come by the new descriptions."""
+    port = free_udp_port()
+    first = _Serve(["leader", "follower"], [((1.0, 2.0, 1.5), quat.IDENTITY),
+                                            ((1.0, 3.0, 1.5), quat.IDENTITY)], port=port)
+    source = NatNetSource(["leader", "follower"], command_port=port, up_axis="y")
+    try:
+        source.start(timeout_s=3.0)
+        source.receive_on_caller()
+        t_end = time.monotonic() + 1.0
+        while time.monotonic() < t_end:
+            source.wait_frame(0.05)
+        assert source.latest("leader").position_enu_m == pytest.approx((1.0, 2.0, 1.5), abs=1e-5)
+        first.close()
+        for _ in range(10):  # 0.5 s down
+            source.wait_frame(0.05)
+        second = _Serve(["follower", "leader"], [((1.0, 3.0, 1.5), quat.IDENTITY),
+                                                 ((1.0, 2.0, 1.5), quat.IDENTITY)], port=port)
+        try:
+            restarted_s = time.monotonic()
+            t_end = restarted_s + 2.0
+            while time.monotonic() < t_end:
+                source.wait_frame(0.05)
+            leader, follower = source.latest("leader"), source.latest("follower")
+            assert leader.received_s > restarted_s + 1.0  # streamed again, to the end
+            assert leader.position_enu_m == pytest.approx((1.0, 2.0, 1.5), abs=1e-5)
+            assert follower.position_enu_m == pytest.approx((1.0, 3.0, 1.5), abs=1e-5)
+            said = "\n".join(source.events)
+            assert "the server restarted" in said and "poses resume" in said
+        finally:
+            second.close()
     finally:
         source.close()

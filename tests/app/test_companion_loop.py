@@ -3,6 +3,7 @@ mocap (no sockets: the autopilot's timing is scripted here, e.g. an arm ACK that
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import errno
 import math
@@ -10,6 +11,7 @@ import re
 import threading
 import time
 from pathlib import Path
+from typing import ClassVar
 
 import pytest
 
@@ -103,6 +105,7 @@ class Mocap:
     last_bad_datagram = ""
     bad_samples = 0
     last_bad_sample = ""
+    events: ClassVar[collections.deque[str]] = collections.deque()  # nothing to say
 
     def __init__(self, bodies: tuple[str, ...], ap: ScriptedAutopilot) -> None:
         self.bodies = bodies
