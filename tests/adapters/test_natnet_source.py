@@ -206,9 +206,13 @@ def test_an_unreadable_datagram_is_counted_and_skipped_and_the_stream_goes_on(re
         assert source.bad_datagrams == 1
         assert source.last_bad_datagram.startswith("message 7: error: ")  # struct.error
         before = source.latest("leader")
-        assert source.wait_frame(0.5) is True  # the stream goes on
-        after = source.latest("leader")
-        assert before is not None and after is not None
+        assert before is not None
+        # The stream goes on: a later frame comes (a wake-up may still be the frame of before).
+        deadline = time.monotonic() + 2.0
+        after = before
+        while after.frame_number <= before.frame_number and time.monotonic() < deadline:
+            assert source.wait_frame(0.5) is True
+            after = source.latest("leader") or after
         assert after.frame_number > before.frame_number
         sender.sendto(b"\x07\x00", source._sockets()[0].getsockname())  # not even a header
         deadline = time.monotonic() + 2.0
