@@ -103,9 +103,10 @@ def _dispatch(args: argparse.Namespace, bus: TeamBus, settings: BusSettings) -> 
         where = ", ".join(settings.listen) or "no endpoint (listen is empty)"
         from coop_fc.ops.runner import stop_signals_interrupt
 
-        print(f"zenoh router {bus.session.info.zid()} running, listening on {where}; Ctrl-C "
-              "stops it", flush=True)
         with stop_signals_interrupt():  # SIGTERM too, and SIGINT in a shell's background job
+            # Said once the stop signals are taken: a Ctrl-C right after the line stops it.
+            print(f"zenoh router {bus.session.info.zid()} running, listening on {where}; "
+                  "Ctrl-C stops it", flush=True)
             threading.Event().wait()
         return 0
     if verb == "mission":
