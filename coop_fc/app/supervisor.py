@@ -684,10 +684,7 @@ def _advance(
     if phase in _BEFORE_TAKEOFF and (
         ended := sorted(f"{n} ({p})" for n, p in obs.teammate_phases if p in TERMINAL)
     ):  # it will not take off: no arming beside it (nor waiting armed for it)
-        return _refuse(
-            state, obs, f"teammate {', '.join(ended)} will not fly: no take-off without it",
-            events,
-        )
+        return _refuse(state, obs, _will_not_fly(obs, params, ended), events)
     if phase in _ARMING_STEPS and (gone := _left_the_bus(state, obs)):
         # Latched, as in flight: no mode change, arm or take-off beside a companion that left
         # (waiting for it would only say so `team_ready_timeout_s` later).
@@ -1101,6 +1098,17 @@ def _teammates_not_ready(
         elif name in digests and digests[name] is None:
             unready.append(f"{name} (no team-settings digest yet)")
     return unready
+
+
+def _will_not_fly(obs: Observation, params: SupervisorParams, ended: list[str]) -> str:
+    """The refusal on teammates that will not fly, naming too the others not ready beside them:
+    in a team of three or more, a refusal is often another's answer to the real cause (a
+    teammate not started, killed or still in its checks), which this companion sees as well."""
+    reason = f"teammate {', '.join(ended)} will not fly: no take-off without it"
+    rest = tuple((n, p) for n, p in obs.teammate_phases if p not in TERMINAL)
+    others = _teammates_not_ready(dataclasses.replace(obs, teammate_phases=rest),
+                                  CHECKED_PHASES, params)
+    return f"{reason} (not ready beside it: {', '.join(others)})" if others else reason
 
 
 def _settings_differ(obs: Observation) -> str:

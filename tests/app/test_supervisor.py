@@ -307,6 +307,36 @@ def test_a_teammate_that_refused_stops_our_arming_at_once(when):
     assert f.commands().count("arm") == (1 if when == "waiting_team" else 0)
 
 
+@pytest.mark.parametrize(
+    ("right", "said"),
+    [
+        ((False, "unknown"), "right (not on the bus)"),
+        ((False, "engaging"), "right (gone from the bus, last: engaging)"),
+        ((True, "preflight"), "right (in preflight)"),
+    ],
+    ids=["never_started", "killed", "in_preflight"],
+)
+def test_a_teammates_refusal_names_the_others_that_keep_the_team_down_beside_it(right, said):
+    """Three companions: the one that refuses first names the real cause (a teammate not
+    started, killed, still in its checks); the third, which refuses on that refusal, names the
+    same teammate too, not only the refusal it followed."""
+    alive, phase = right
+    f = Flight()
+    f.world.update(
+        teammates_alive=(("leader", True), ("right", alive)),
+        teammate_phases=(("leader", "streaming"), ("right", phase)),
+    )
+    f.run(1.0)
+    assert f.state.phase == Phase.STREAMING
+    f.world.update(teammate_phases=(("leader", "refused"), ("right", phase)))
+    f.run(0.05)
+    assert f.state.phase == Phase.REFUSED
+    assert f.state.reason == (
+        "teammate leader (refused) will not fly: no take-off without it (not ready beside it: "
+        f"{said})"
+    )
+
+
 def test_stale_neighbour_drops_terms_and_recovers():
     f = Flight()
     fly_to_active(f)
