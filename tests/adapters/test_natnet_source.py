@@ -226,11 +226,15 @@ def test_an_unreadable_datagram_is_counted_and_skipped_and_the_stream_goes_on(re
         serve.close()
 
 
-def test_missing_body_is_named_with_what_the_server_streams():
-    serve = _Serve(["leader"], [((0.0, 0.0, 0.0), quat.IDENTITY)])
-    src = NatNetSource(["leader", "follwer"], command_port=serve.server.command_port)
+@pytest.mark.parametrize(("served", "configured", "refusal"), [
+    (["leader"], ["leader", "follwer"], r"not streamed: follwer \(the server streams: leader"),
+    (["leader", "leader"], ["leader"], r"leader \(2 rigid bodies of that name, ids 1, 2\)"),
+], ids=["missing_body", "two_bodies_of_our_name"])
+def test_a_body_the_start_cannot_read_is_named(served, configured, refusal):
+    serve = _Serve(served, [((0.0, 0.0, 0.0), quat.IDENTITY)] * len(served))
+    src = NatNetSource(configured, command_port=serve.server.command_port)
     try:
-        with pytest.raises(MocapError, match=r"not streamed: follwer \(the server streams: leader"):
+        with pytest.raises(MocapError, match=refusal):
             src.start(timeout_s=2.0)
     finally:
         src.close()
@@ -378,17 +382,6 @@ def test_bodies_renamed_removed_or_doubled_while_streaming_are_described_again_a
         )
     finally:
         source.close()
-
-
-def test_a_second_body_of_our_name_refuses_the_start():
-    serve = _Serve(["leader", "leader"], [((0.0, 0.0, 0.0), quat.IDENTITY)] * 2)
-    src = NatNetSource(["leader"], command_port=serve.server.command_port)
-    try:
-        with pytest.raises(MocapError, match=r"leader \(2 rigid bodies of that name, ids 1, 2\)"):
-            src.start(timeout_s=2.0)
-    finally:
-        src.close()
-        serve.close()
 
 
 def test_a_server_restarted_on_its_port_is_read_again_with_its_new_ids():
