@@ -430,9 +430,9 @@ def _require_two_periods(key: str, value_s: float, rate_key: str, rate_hz: float
 
 def team_settings(cfg: CompanionConfig) -> dict[str, object]:
     """The settings every companion of a team must configure alike, by dotted key: what the
-    command gates measure from (take-off altitude, spacing, leader, every `[commands]` limit)
-    and what the team coordinates on (team and members, objective kind, common descent rate,
-    and a formation's shape: its offsets and separation radius).
+    command gates measure from (take-off altitude, spacing but in a formation, leader, every
+    `[commands]` limit) and what the team coordinates on (team and members, objective kind,
+    common descent rate, and a formation's shape: its offsets and separation radius).
     The one list of them (docs/operator.md); per-agent settings (airframe, gains) are not in it.
     """
     objective = cfg.control.objective
@@ -441,7 +441,6 @@ def team_settings(cfg: CompanionConfig) -> dict[str, object]:
         "team.members": sorted({cfg.vehicle.id, *cfg.team.teammates}),
         "control.objective.kind": objective.kind,
         "control.objective.leader": objective.leader,
-        "control.objective.spacing_m": objective.spacing_m,
         "mission.takeoff_altitude_m": cfg.mission.takeoff_altitude_m,
         "mission.land_speed_mps": cfg.mission.land_speed_mps,
         "commands": typed_config.to_dict(cfg.commands),  # the whole section, geofence too
@@ -451,6 +450,8 @@ def team_settings(cfg: CompanionConfig) -> dict[str, object]:
             name: list(offset) for name, offset in sorted(objective.offsets_enu_m.items())
         }
         shared["control.objective.separation_radius_m"] = objective.separation_radius_m
+    else:  # a formation flies no spacing: its fence and commands go by the offsets
+        shared["control.objective.spacing_m"] = objective.spacing_m
     return shared
 
 

@@ -287,3 +287,7 @@ def test_a_formations_shape_is_a_team_setting_and_leader_follower_digests_stay()
     radius = "control.objective.separation_radius_m=0.9"
     assert settings_digest(load_config(path, (*FORMATION, *team, radius))) != base
     assert "control.objective.offsets_enu_m" not in team_settings(load_config(LEADER))
+    # a spacing a formation does not fly is no reason to refuse a teammate
+    spacing = "control.objective.spacing_m=1.4"
+    assert settings_digest(load_config(path, (*FORMATION, *team, spacing))) == base
+    assert settings_digest(load_config(LEADER, (spacing,))) != settings_digest(load_config(LEADER))
