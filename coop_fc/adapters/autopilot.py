@@ -163,14 +163,16 @@ class _ParamCheck:
         ok: Callable[[float], bool],
         wanted: Callable[[float], float] | None,
         why: Callable[[float], str],
+        unread: str = "",
     ) -> None:
         """Read `name`; when it fails `ok` and the profile says so, write `wanted(value)`
         (`wanted` None: never written, a parameter that takes effect only at boot); a value
-        that still fails `ok` is a problem, `why(value)`."""
+        that still fails `ok` is a problem, `why(value)`; one that cannot be read is the link's
+        error, then `unread` (what to do about it)."""
         try:
             value = self.link.read_param(name)
         except LinkError as e:
-            self.problems.append(str(e))
+            self.problems.append(f"{e}{unread}")
             return
         if not ok(value) and self.profile.set_params and wanted is not None:
             old = value
@@ -407,6 +409,9 @@ class ArduCopter:
         (SYSID_MYGCS) have stopped for FS_GCS_TIMEOUT. GUIDED_NOGPS itself only levels the
         vehicle after GUID_TIMEOUT and holds its height."""
         fix = "(or checks.set_params = true), or checks.companion_loss_lands = false"
+        # Firmware without the parameter (an older ArduCopter) cannot have the fail-safe.
+        unread = (": no GCS fail-safe to land a dead companion's vehicle on; "
+                  "checks.companion_loss_lands = false leaves it to a safety pilot")
         check.ensure(
             "FS_GCS_ENABLE",
             lambda v: _integer(v) == FS_GCS_LAND,
@@ -415,6 +420,7 @@ class ArduCopter:
             "GUIDED_NOGPS levels after GUID_TIMEOUT and hovers where it is, armed; set "
             f"FS_GCS_ENABLE to {FS_GCS_LAND} (Land), so that its GCS fail-safe lands it when the "
             f"companion's heartbeats stop {fix} to leave it to a safety pilot",
+            unread,
         )
         check.ensure(
             "SYSID_MYGCS",
@@ -423,6 +429,7 @@ class ArduCopter:
             lambda v: f"SYSID_MYGCS is {v:g}: the GCS fail-safe watches that system id's "
             f"heartbeats, not the companion's ({sysid}); set SYSID_MYGCS to {sysid} (ArduCopter "
             f"then takes RC overrides from that id only) {fix}",
+            unread,
         )
         max_s = check.profile.gcs_failsafe_timeout_max_s
         check.ensure(
@@ -432,6 +439,7 @@ class ArduCopter:
             lambda v: f"FS_GCS_TIMEOUT is {v:g} s; the profile needs 0 < it <= {max_s:g} s, so "
             f"that a dead companion's vehicle starts to land soon; set FS_GCS_TIMEOUT to "
             f"{max_s:g} {fix}",
+            unread,
         )
 
     def _check_external_nav(self, check: _ParamCheck) -> None:

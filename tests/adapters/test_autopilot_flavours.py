@@ -140,6 +140,17 @@ def test_arducopter_without_a_gcs_fail_safe_on_the_companion_refuses_naming_each
         assert not {m.param_id for m in ap.of_type("PARAM_REQUEST_READ")} & set(GCS_FAILSAFE)
 
 
+def test_arducopter_firmware_without_the_gcs_fail_safe_is_refused_saying_what_to_do():
+    params = {k: v for k, v in ardu_params(8).items() if k != "FS_GCS_TIMEOUT"}
+    with connected("ardupilot", params) as (link, _ap):
+        problems = ARDU.check_params(link, SafetyProfile())
+    assert problems == [
+        "autopilot did not answer a read of parameter FS_GCS_TIMEOUT: no GCS fail-safe to land "
+        "a dead companion's vehicle on; checks.companion_loss_lands = false leaves it to a "
+        "safety pilot"
+    ]
+
+
 def test_arducopter_gcs_fail_safe_is_written_on_the_companions_id_with_set_params():
     params = {**ardu_params(8), "FS_GCS_ENABLE": (1, INT8), "SYSID_MYGCS": (255, INT16),
               "FS_GCS_TIMEOUT": 5.0}
