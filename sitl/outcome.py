@@ -126,6 +126,17 @@ def _formation_offsets(
     return held
 
 
+def criterion_text(crit: Mapping[str, Any]) -> str:
+    """A criterion as `coop-fc sim` and `coop-fc demo` print it: its detail, or its value
+    against its limit."""
+    if "detail" in crit:
+        return str(crit["detail"])
+    value, limit = crit["value"], crit["limit"]
+    if all(isinstance(v, int | float) and not isinstance(v, bool) for v in (value, limit)):
+        return f"{value:.3f} (limit {crit['op']} {limit:g})"
+    return f"{value} (limit {crit['op']} {limit})"
+
+
 def _crit(value: float, limit: float, op: str) -> dict[str, Any]:
     ok = value <= limit if op == "<=" else value >= limit
     return {"value": value, "limit": limit, "op": op, "ok": bool(ok)}

@@ -13,7 +13,6 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
 
 from tqdm import tqdm
 
@@ -42,7 +41,7 @@ def main(args: argparse.Namespace) -> int:
     from coop_fc.flightlog.writer import TimeAnchor
     from sitl.figures import write_figures
     from sitl.lockstep import INNER_LOOP, autopilot_settings_not_applied, run
-    from sitl.outcome import summarize
+    from sitl.outcome import criterion_text, summarize
     from sitl.scenario import load_scenario
     from sitl.truth_log import write_truth_log
 
@@ -72,16 +71,9 @@ def main(args: argparse.Namespace) -> int:
     write_truth_log(result, out / "truth.mcap", started)
     if not args.no_figures:
         write_figures(result, out)
-    failed = [f"{k}: {_judged(c)}" for k, c in summary["criteria"].items() if not c["ok"]]
+    failed = [f"{k}: {criterion_text(c)}" for k, c in summary["criteria"].items() if not c["ok"]]
     verdict = "success" if summary["success"] else f"FAILED ({'; '.join(failed)})"
     print(f"{loaded.scenario.name}: {verdict}; {result.duration_s:.1f} s simulated; "
           f"results in {out}")
     return 0 if summary["success"] else 1
 
-
-def _judged(crit: dict[str, Any]) -> str:
-    """A criterion's value against its limit, as `coop-fc demo` prints it."""
-    value, limit = crit["value"], crit["limit"]
-    if isinstance(value, float) and isinstance(limit, int | float) and not isinstance(limit, bool):
-        return f"{value:.3f} (limit {crit['op']} {limit:g})"
-    return f"{value} (limit {crit['op']} {limit})"

@@ -178,8 +178,10 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
                              _cruise_window_us(mission, step_start_us))
     verdict = "success" if summary["success"] else "FAILED"
     out(f"demo: {verdict}: {result.reason}")
+    from sitl.outcome import criterion_text
+
     for name, crit in summary["criteria"].items():
-        out(f"demo:   {'ok  ' if crit['ok'] else 'FAIL'} {name}: {_detail(crit)}")
+        out(f"demo:   {'ok  ' if crit['ok'] else 'FAIL'} {name}: {criterion_text(crit)}")
     return (0 if summary["success"] else 1), run_dir
 
 
@@ -269,12 +271,6 @@ def _load_text(progress: Progress) -> str:
             x, y, z = state.load_position_enu_m
             return f" | load ({x:.2f}, {y:.2f}, {z:.2f}) m"
     return ""
-
-
-def _detail(crit: dict[str, Any]) -> str:
-    if "detail" in crit:
-        return str(crit["detail"])
-    return f"{crit['value']:.3f} (limit {crit['op']} {crit['limit']:g})"
 
 
 def _cruise_window_us(mission: Mission, step_start_us: dict[int, int]) -> tuple[int, int] | None:
