@@ -207,6 +207,15 @@ class _Loop:
     loop_gap_s: float = 0.0  # how long the loop did not run before this tick
 
 
+class _FaultsSaid:
+    """How far each repeating fault of the mocap input had grown when it was last said."""
+
+    __slots__ = ("datagrams", "rejected", "samples")
+
+    def __init__(self) -> None:
+        self.datagrams = self.samples = self.rejected = 0
+
+
 class Companion:
     """One drone's companion. `run()` returns the process exit code."""
 
@@ -398,7 +407,7 @@ class Companion:
         if reads_here:
             self.link.receive_on_caller()
         next_s = self.clock()
-        bad_reported = bad_poses_reported = rejected_reported = 0
+        said = _FaultsSaid()
         log_watch = self._writer  # None once its first error is said
         switch_interval_s = sys.getswitchinterval()
         sys.setswitchinterval(min(switch_interval_s, LOOP_SWITCH_INTERVAL_S))
@@ -420,27 +429,7 @@ class Companion:
                     break
                 next_s += period
                 delay = next_s - self.clock()
-                bad = self.mocap.bad_datagrams
-                if report_due(bad, bad_reported):
-                    self.event(f"mocap datagrams skipped, unreadable ({bad} so far); last: "
-                               f"{self.mocap.last_bad_datagram}")
-                    bad_reported = bad
-                mocap_events = self.mocap.events
-                while mocap_events:  # the stream restarted, the rigid bodies changed: rare
-                    self.event(f"mocap: {mocap_events.popleft()}", publish=True)
-                bad = self.mocap.bad_samples
-                if report_due(bad, bad_poses_reported):
-                    self.event(f"mocap rigid-body samples skipped, no pose ({bad} so far; each "
-                               f"a missing sample); last: {self.mocap.last_bad_sample}",
-                               publish=True)
-                    bad_poses_reported = bad
-                rejected = self.state.filter.rejected_samples
-                if report_due(rejected, rejected_reported):
-                    self.event(
-                        f"own mocap samples rejected, too far from the velocity filter's "
-                        f"prediction (a glitch of the mocap; neither flown nor forwarded): "
-                        f"{rejected} so far", publish=True)
-                    rejected_reported = rejected
+                self._say_input_faults(said)
                 if log_watch is not None and log_watch.error is not None:
                     self.event(f"flight log error: {log_watch.error} (the flight goes on; the "
                                "log may miss records)", publish=True)
@@ -474,6 +463,31 @@ class Companion:
             Phase.LINK_LOST: EXIT_LINK_LOST,
             Phase.HANDED_BACK: EXIT_HANDED_BACK,
         }.get(phase, EXIT_REFUSED)
+
+    def _say_input_faults(self, said: _FaultsSaid) -> None:
+        """Between two ticks: the mocap stream's rare events, and each repeating fault of the
+        mocap input at its first and then every REPORT_EVERY more (`report_due`)."""
+        mocap = self.mocap
+        bad = mocap.bad_datagrams
+        if report_due(bad, said.datagrams):
+            said.datagrams = bad
+            self.event(f"mocap datagrams skipped, unreadable ({bad} so far); last: "
+                       f"{mocap.last_bad_datagram}")
+        mocap_events = mocap.events
+        while mocap_events:  # the stream restarted, the rigid bodies changed: rare
+            self.event(f"mocap: {mocap_events.popleft()}", publish=True)
+        bad = mocap.bad_samples
+        if report_due(bad, said.samples):
+            said.samples = bad
+            self.event(f"mocap rigid-body samples skipped, no pose ({bad} so far; each a "
+                       f"missing sample); last: {mocap.last_bad_sample}", publish=True)
+        rejected = self.state.filter.rejected_samples
+        if report_due(rejected, said.rejected):
+            said.rejected = rejected
+            self.event(
+                "own mocap samples rejected, too far from the velocity filter's prediction (a "
+                f"glitch of the mocap; neither flown nor forwarded): {rejected} so far",
+                publish=True)
 
     def _feeds_the_autopilot(self) -> bool:
         """After a hand-back the loop goes on forwarding mocap (no setpoint; no command but the

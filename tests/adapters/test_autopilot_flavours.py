@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from coop_fc.adapters.autopilot import ArduCopter, Px4, SafetyProfile, arm, check_vehicle_type
 from coop_fc.adapters.mavlink_link import MavlinkLink
 from coop_fc.adapters.natnet_source import NatNetSource
-from coop_fc.app.companion import EXIT_REFUSED, Companion
+from coop_fc.app.companion import EXIT_REFUSED, REPORT_EVERY, Companion, _FaultsSaid
 from coop_fc.app.config import load_config
 from coop_fc.app.records import TOPIC_TICK, TickRecord
 from coop_fc.core import quat
@@ -759,3 +759,27 @@ def test_an_unreadable_mocap_datagram_is_said_and_the_periodic_loop_keeps_its_mo
 )
 def test_a_heartbeats_mode_is_named_as_its_autopilot_names_it(flavour, custom_mode, name):
     assert flavour.mode_name(custom_mode) == name
+
+
+def test_the_mocap_inputs_repeating_faults_are_said_at_the_first_and_every_hundred_more(caplog):
+    """Between ticks the loop says each repeating mocap fault at its first, then once it has
+    grown by REPORT_EVERY, with the count and the last reason; a fault that stops growing is
+    not said again."""
+    with ardupilot_companion(8) as (companion, _ap), caplog.at_level("INFO"):
+        said = _FaultsSaid()
+        mocap = companion.mocap
+        mocap.bad_samples, mocap.last_bad_sample = 1, "leader in frame 7: quaternion not finite"
+        companion.state.filter = dataclasses.replace(companion.state.filter, rejected_samples=2)
+        companion._say_input_faults(said)
+        mocap.bad_samples = REPORT_EVERY  # 99 more since the first: not yet
+        companion._say_input_faults(said)
+        mocap.bad_samples = REPORT_EVERY + 1
+        companion._say_input_faults(said)
+    lines = [r.getMessage() for r in caplog.records]
+    skipped = [line for line in lines if "rigid-body samples skipped" in line]
+    text = "[leader] mocap rigid-body samples skipped, no pose ({} so far; each a missing sample)"
+    last = "; last: leader in frame 7: quaternion not finite"
+    assert skipped == [text.format(1) + last, text.format(REPORT_EVERY + 1) + last]
+    rejected = [line for line in lines if "samples rejected" in line]
+    assert len(rejected) == 1 and rejected[0].endswith("neither flown nor forwarded): 2 so far")
+    assert not any("datagrams skipped" in line for line in lines)
