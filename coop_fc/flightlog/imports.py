@@ -15,6 +15,7 @@ from pathlib import Path
 from coop_fc.core import frames
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
+from coop_fc.flightlog.mavlink_traffic import ATTITUDE_MESSAGES, measured_attitude
 from coop_fc.flightlog.reader import not_a_file
 
 
@@ -50,7 +51,9 @@ def _merge(
             f"{source}: no local position (LOCAL_POSITION_NED / vehicle_local_position)"
         )
     if not attitudes:
-        raise FlightImportError(f"{source}: no attitude (ATTITUDE_QUATERNION / vehicle_attitude)")
+        raise FlightImportError(
+            f"{source}: no attitude (ATTITUDE_QUATERNION or ATTITUDE / vehicle_attitude)"
+        )
     attitudes.sort(key=lambda a: a.t_us)
     stamps = [a.t_us for a in attitudes]
     out = []
@@ -66,7 +69,8 @@ def _merge(
 
 
 def read_tlog(path: str | Path) -> list[VehicleSample]:
-    """Samples from a MAVLink telemetry log (LOCAL_POSITION_NED + ATTITUDE_QUATERNION)."""
+    """Samples from a MAVLink telemetry log (LOCAL_POSITION_NED + ATTITUDE_QUATERNION, or
+    ATTITUDE where the log has no quaternion: ArduCopter's)."""
     from pymavlink import mavutil
 
     p = Path(path)
@@ -74,10 +78,10 @@ def read_tlog(path: str | Path) -> list[VehicleSample]:
         raise FlightImportError(f"{p}: {reason}")
     mlog = mavutil.mavlink_connection(str(p), dialect="common")
     positions: list[tuple[int, Vec3, Vec3]] = []
-    attitudes: list[_Attitude] = []
+    attitudes: dict[str, list[_Attitude]] = {kind: [] for kind in ATTITUDE_MESSAGES}
     try:
         while True:
-            msg = mlog.recv_match(type=["LOCAL_POSITION_NED", "ATTITUDE_QUATERNION"])
+            msg = mlog.recv_match(type=["LOCAL_POSITION_NED", *ATTITUDE_MESSAGES])
             if msg is None:
                 break
             t_us = int(msg.time_boot_ms) * 1000
@@ -87,15 +91,12 @@ def read_tlog(path: str | Path) -> list[VehicleSample]:
                     frames.ned_to_enu((float(msg.x), float(msg.y), float(msg.z))),
                     frames.ned_to_enu((float(msg.vx), float(msg.vy), float(msg.vz))),
                 ))
-            else:
-                q_ned_frd = (float(msg.q1), float(msg.q2), float(msg.q3), float(msg.q4))
-                omega_frd = (float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))
-                attitudes.append(_Attitude(
-                    t_us, frames.q_ned_frd_to_enu_flu(q_ned_frd), frames.frd_to_flu(omega_frd)
-                ))
+            elif (measured := measured_attitude(msg)) is not None:
+                attitudes[msg.get_type()].append(_Attitude(t_us, *measured))
     finally:
         mlog.close()
-    return _merge(positions, attitudes, p)
+    # The quaternions where the autopilot sent them (PX4 sends both), else ATTITUDE (ArduCopter).
+    return _merge(positions, next((a for a in attitudes.values() if a), []), p)
 
 
 def read_ulog(path: str | Path) -> list[VehicleSample]:

@@ -1,4 +1,5 @@
-"""The raw MAVLink channel of a companion log: its datagrams, the messages in them, the load.
+"""The raw MAVLink channel of a companion log: its datagrams, the messages in them, the load;
+and the measured attitude a MAVLink message carries.
 
 The companion logs every datagram it sends ("tx") and receives ("rx") on `TOPIC_MAVLINK` as
 bytes; pymavlink parses them back, one parser per direction (a datagram may hold several
@@ -12,6 +13,9 @@ import dataclasses
 from collections.abc import Iterator
 from typing import Any
 
+from coop_fc.core import frames, quat
+from coop_fc.core.quat import Quat
+from coop_fc.core.vec import Vec3
 from coop_fc.flightlog import codec
 from coop_fc.flightlog.reader import FlightLog
 from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
@@ -53,6 +57,25 @@ def messages(log: FlightLog, direction: str | None = None) -> Iterator[tuple[int
         for msg in parser.parse_buffer(data) or []:
             if msg.get_type() != "BAD_DATA":
                 yield t_us, way, msg
+
+
+ATTITUDE_MESSAGES = ("ATTITUDE_QUATERNION", "ATTITUDE")
+"""The messages a measured attitude is read from, preferred first: PX4 streams both, ArduCopter
+streams ATTITUDE only (its EXTRA1 stream; ATTITUDE_QUATERNION is not in its default streams)."""
+
+
+def measured_attitude(msg: Any) -> tuple[Quat, Vec3] | None:
+    """(q_enu_flu, body rates FLU rad/s) of an ATTITUDE_QUATERNION or ATTITUDE message (NED/FRD
+    on the wire; ATTITUDE's roll, pitch, yaw are intrinsic Z-Y-X); None for any other."""
+    kind = msg.get_type()
+    if kind == "ATTITUDE_QUATERNION":
+        q_ned_frd: Quat = (float(msg.q1), float(msg.q2), float(msg.q3), float(msg.q4))
+    elif kind == "ATTITUDE":
+        q_ned_frd = quat.from_euler_zyx(float(msg.roll), float(msg.pitch), float(msg.yaw))
+    else:
+        return None
+    omega_frd = (float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))
+    return frames.q_ned_frd_to_enu_flu(q_ned_frd), frames.frd_to_flu(omega_frd)
 
 
 @dataclasses.dataclass(frozen=True)

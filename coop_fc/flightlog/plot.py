@@ -5,8 +5,9 @@ Positions x, y, z per agent with references, spacing between agents, altitudes, 
 when a SITL truth log is given (`sitl.truth_log.read_truth`: the lockstep run's or the real-time
 SITL process's), the vehicles' true positions, the load and the cable tensions. Companion logs
 give the agent's own estimate (inputs), the commanded attitude (outputs) and, when the raw MAVLink
-traffic holds ATTITUDE_QUATERNION, the measured attitude and body rates (NED/FRD → ENU/FLU by
-`coop_fc.core.frames`). Time is seconds since the earliest record of all logs given.
+traffic holds ATTITUDE_QUATERNION (PX4) or ATTITUDE (ArduCopter), the measured attitude and body
+rates (NED/FRD → ENU/FLU by `coop_fc.core.frames`). Time is seconds since the earliest record of
+all logs given.
 
 Logs that cannot be of one flight (`mismatches`: time spans that do not overlap, companions of
 different teams) are still drawn, with a warning on every figure; `coop-fc log plot` says it on
@@ -25,8 +26,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from coop_fc.core import frames, quat
+from coop_fc.core import quat
 from coop_fc.core.agent_controller import AgentParams
+from coop_fc.core.vec import Vec3
 from coop_fc.flightlog import codec, mavlink_traffic
 from coop_fc.flightlog.reader import FlightLog, LogFormatError
 from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_MAVLINK, TOPIC_OUTPUTS, TOPIC_PARAMS
@@ -108,18 +110,22 @@ def _reference_axes_read(log: FlightLog, n: int) -> np.ndarray:
 
 
 def _measured_attitude(log: FlightLog) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """ATTITUDE_QUATERNION packets received from the autopilot."""
-    t, rpy, omega = [], [], []
+    """The attitude and body rates the autopilot reported: its ATTITUDE_QUATERNION packets, or
+    its ATTITUDE packets when it sent no quaternion (ArduCopter)."""
+    by_kind: dict[str, tuple[list[int], list[tuple[float, float, float]], list[Vec3]]] = {
+        kind: ([], [], []) for kind in mavlink_traffic.ATTITUDE_MESSAGES
+    }
     for t_us, _, msg in mavlink_traffic.messages(log, "rx"):
-        if msg.get_type() != "ATTITUDE_QUATERNION":
-            continue
-        q = frames.q_ned_frd_to_enu_flu((msg.q1, msg.q2, msg.q3, msg.q4))
-        t.append(t_us)
-        rpy.append(quat.to_euler_zyx(q))
-        omega.append(frames.frd_to_flu((msg.rollspeed, msg.pitchspeed, msg.yawspeed)))
-    if not t:
-        return None
-    return np.array(t), np.array(rpy), np.array(omega)
+        measured = mavlink_traffic.measured_attitude(msg)
+        if measured is not None:
+            t, rpy, omega = by_kind[msg.get_type()]
+            t.append(t_us)
+            rpy.append(quat.to_euler_zyx(measured[0]))
+            omega.append(measured[1])
+    for t, rpy, omega in by_kind.values():
+        if t:
+            return np.array(t), np.array(rpy), np.array(omega)
+    return None
 
 
 def _truth_series(log: FlightLog) -> tuple[list[AgentSeries], dict[str, Any]]:

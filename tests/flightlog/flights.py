@@ -35,8 +35,21 @@ def circle_flight(n: int = 200, rate_hz: float = 50.0) -> list[NedSample]:
     return out
 
 
-def write_tlog(path: Path, samples: list[NedSample]) -> None:
-    """A telemetry log as mavutil writes it: 8-byte big-endian µs stamp, then the packet."""
+def euler_zyx(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of a unit quaternion (w, x, y, z), intrinsic Z-Y-X, as MAVLink's
+    ATTITUDE carries them (the textbook formulas, written here apart from coop_fc.core)."""
+    w, x, y, z = q
+    return (
+        math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+        math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
+        math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)),
+    )
+
+
+def write_tlog(path: Path, samples: list[NedSample], *, attitude: str = "quaternion") -> None:
+    """A telemetry log as mavutil writes it: 8-byte big-endian µs stamp, then the packet. The
+    attitude as ATTITUDE_QUATERNION (PX4), or with `attitude="euler"` as ATTITUDE (ArduCopter's
+    default streams)."""
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     with path.open("wb") as f:
         for s in samples:
@@ -44,6 +57,8 @@ def write_tlog(path: Path, samples: list[NedSample]) -> None:
             msgs = [
                 mavlink.MAVLink_attitude_quaternion_message(
                     ms, *s.q_ned_frd, *s.omega_frd_rad_s, [0.0, 0.0, 0.0, 0.0]
+                ) if attitude == "quaternion" else mavlink.MAVLink_attitude_message(
+                    ms, *euler_zyx(s.q_ned_frd), *s.omega_frd_rad_s
                 ),
                 mavlink.MAVLink_local_position_ned_message(ms, *s.p_ned_m, *s.v_ned_m_s),
             ]

@@ -9,7 +9,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from coop_fc.app.control import failsafe_params
-from coop_fc.core import frames
+from coop_fc.core import frames, quat
 from coop_fc.core.agent_controller import (
     AgentParams,
     ControllerState,
@@ -57,7 +57,7 @@ def write_agent_log(
     path: Path, agent: str, *, duration_s: float = 4.0, rate_hz: float = 100.0,
     damping: float = 2.7, gain_change_at_s: float | None = None, tick_clock_s: float = 0.0,
     failsafe_in_dropout: bool = False, load_down_at_s: float | None = None,
-    team: str | None = None, start_wall_us: int = ANCHOR_WALL_US,
+    team: str | None = None, start_wall_us: int = ANCHOR_WALL_US, attitude: str = "quaternion",
 ) -> Path:
     """One agent's log. The leader's mocap drops out for 0.3 s at t = 2.5 s; the follower loses
     the leader's pose for 0.5 s from t = 1.5 s. `gain_change_at_s` logs new damping mid-flight.
@@ -65,7 +65,9 @@ def write_agent_log(
     terms) and `load_down_at_s` drops the load share from then on; params are logged where they
     change. The ticks' own clock (`TickInputs.time_s`, a companion's monotonic one) reads
     `tick_clock_s` at the log's start; the log starts at `start_wall_us` (UNIX µs); its
-    configuration names `team` as the companion's `bus.team`, when given."""
+    configuration names `team` as the companion's `bus.team`, when given. The autopilot's
+    attitude comes back as ATTITUDE_QUATERNION (PX4), or as ATTITUDE with `attitude="euler"`
+    (ArduCopter)."""
     params = agent_params(agent, damping)
     config: dict[str, object] = {"agent": agent, "damping_n_s_per_m": damping}
     if team is not None:
@@ -125,6 +127,8 @@ def write_agent_log(
             if k % 2 == 0:
                 q = frames.q_enu_flu_to_ned_frd(out.q_enu_flu)
                 msg = mavlink.MAVLink_attitude_quaternion_message(
-                    k * 10, *q, 0.01, -0.02, 0.03, [0.0] * 4)
+                    k * 10, *q, 0.01, -0.02, 0.03, [0.0] * 4
+                ) if attitude == "quaternion" else mavlink.MAVLink_attitude_message(
+                    k * 10, *quat.to_euler_zyx(q), 0.01, -0.02, 0.03)
                 ch_mav.write(t_us, MavlinkFrame("rx", bytes(msg.pack(mav))))
     return path

@@ -11,7 +11,7 @@ import pytest
 from pymavlink import mavutil
 
 from coop_fc.cli import main
-from coop_fc.core import frames
+from coop_fc.core import frames, quat
 from coop_fc.flightlog.info import summarize
 from coop_fc.flightlog.reader import open_log
 from tests.flightlog.flights import circle_flight, write_tlog
@@ -290,6 +290,23 @@ def test_plot_draws_only_the_reference_axes_the_objective_reads(logs):
     # Th. 5.2.1's follower aligns x with the leader, keeps its spacing on y, holds z_ref.
     assert np.isnan(follower.p_ref_enu_m[:, :2]).all()
     assert follower.p_ref_enu_m[:, 2].tolist() == logged_z
+
+
+@pytest.mark.parametrize("attitude", ["quaternion", "euler"])
+def test_plot_draws_the_attitude_the_autopilot_measured_from_either_message(tmp_path, attitude):
+    """PX4 streams ATTITUDE_QUATERNION, ArduCopter ATTITUDE only: from either, the attitude
+    figure is the measured one (here the autopilot echoes the commanded attitude, on every
+    second tick) and the body rates come back FRD → FLU."""
+    from coop_fc.flightlog.plot import _companion_series
+
+    log = open_log(write_agent_log(tmp_path / "a.mcap", "leader", attitude=attitude))
+    series = _companion_series(log)
+    commanded = [quat.to_euler_zyx(tuple(o["q_enu_flu"])) for o in log.payloads("/tick/outputs")]
+    assert series.rpy_label == "measured"
+    assert series.rpy_rad is not None and series.omega_rad_s is not None
+    assert len(series.rpy_rad) == len(commanded) // 2
+    assert series.rpy_rad == pytest.approx(np.array(commanded[::2]), abs=1e-6)
+    assert series.omega_rad_s[0] == pytest.approx((0.01, 0.02, -0.03), abs=1e-7)
 
 
 @pytest.mark.parametrize("verb", [["info"], ["export", "--csv", "OUT"], ["plot", "--out", "OUT"]])
