@@ -36,6 +36,9 @@ ARDUCOPTER_TELEMETRY_HZ = (
     (245, "EXTENDED_SYS_STATE", 5.0),
     (83, "ATTITUDE_TARGET", 10.0),
 )
+# Asked for the flight log alone (its measured-attitude figures; nothing flies on it): ArduCopter
+# streams ATTITUDE in its EXTRA1 group, at the port's SRn_EXTRA1 rate, often a few Hz.
+ARDUCOPTER_LOG_TELEMETRY_HZ = ((30, "ATTITUDE", 25.0),)
 
 
 # PX4 COM_OBL_RC_ACT, the action when offboard setpoints stop, by value (PX4's commander);
@@ -106,7 +109,7 @@ class Flavour(Protocol):
 
     def describe_profile(self, profile: SafetyProfile) -> str: ...
 
-    def request_telemetry(self, link: AutopilotLink) -> list[str]: ...
+    def request_telemetry(self, link: AutopilotLink) -> tuple[list[str], list[str]]: ...
 
     def engage(self, link: AutopilotLink) -> CommandResult: ...
 
@@ -316,10 +319,10 @@ class Px4:
 
         check.ensure("COM_RCL_EXCEPT", ok, wanted, why)
 
-    def request_telemetry(self, link: AutopilotLink) -> list[str]:
-        """Nothing to ask: PX4's onboard link streams LOCAL_POSITION_NED, EXTENDED_SYS_STATE and
-        ATTITUDE_TARGET by default."""
-        return []
+    def request_telemetry(self, link: AutopilotLink) -> tuple[list[str], list[str]]:
+        """Nothing to ask: PX4's onboard link streams LOCAL_POSITION_NED, EXTENDED_SYS_STATE,
+        ATTITUDE_TARGET and ATTITUDE_QUATERNION by default."""
+        return [], []
 
     def mode_name(self, custom_mode: int) -> str:
         """The HEARTBEAT's custom_mode ((sub << 24) | (main << 16)) as PX4 names it."""
@@ -470,22 +473,19 @@ class ArduCopter:
                 why,
             )
 
-    def request_telemetry(self, link: AutopilotLink) -> list[str]:
+    def request_telemetry(self, link: AutopilotLink) -> tuple[list[str], list[str]]:
         """SET_MESSAGE_INTERVAL for what the companion reads: the fused estimate (its 1 s
-        freshness check needs more than the 1 Hz default), the landed state and the echo."""
-        problems = []
-        for msg_id, name, rate_hz in ARDUCOPTER_TELEMETRY_HZ:
-            try:
-                result = link.command(MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), 1e6 / rate_hz))
-            except LinkError as e:
-                problems.append(f"asking ArduCopter for {name}: {e}")
-                continue
-            if not result.accepted:
-                problems.append(
-                    f"ArduCopter refused SET_MESSAGE_INTERVAL for {name} at {rate_hz:g} Hz "
-                    f"(MAV_RESULT {result.result}); set the SRn_* stream rates of this port"
-                )
-        return problems
+        freshness check needs more than the 1 Hz default), the landed state and the echo; and
+        ATTITUDE for the flight log. (refusals, notes): a stream the flight needs that is
+        refused is a refusal to fly; one for the log alone, a note."""
+        problems = [p for msg_id, name, hz in ARDUCOPTER_TELEMETRY_HZ
+                    if (p := _ask_interval(link, msg_id, name, hz)) is not None]
+        notes = [
+            f"{p}: the flight log's attitude figures will have that rate"
+            for msg_id, name, hz in ARDUCOPTER_LOG_TELEMETRY_HZ
+            if (p := _ask_interval(link, msg_id, name, hz)) is not None
+        ]
+        return problems, notes
 
     def mode_name(self, custom_mode: int) -> str:
         """The HEARTBEAT's custom_mode as ArduCopter names it, with its number."""
@@ -494,6 +494,18 @@ class ArduCopter:
     def engage(self, link: AutopilotLink) -> CommandResult:
         mode = float(self.control_custom_mode)
         return link.command(MAV_CMD_DO_SET_MODE, (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), mode))
+
+
+def _ask_interval(link: AutopilotLink, msg_id: int, name: str, rate_hz: float) -> str | None:
+    """SET_MESSAGE_INTERVAL for one ArduCopter message; what went wrong, or None."""
+    try:
+        result = link.command(MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), 1e6 / rate_hz))
+    except LinkError as e:
+        return f"asking ArduCopter for {name}: {e}"
+    if not result.accepted:
+        return (f"ArduCopter refused SET_MESSAGE_INTERVAL for {name} at {rate_hz:g} Hz "
+                f"(MAV_RESULT {result.result}); set the SRn_* stream rates of this port")
+    return None
 
 
 FLAVOURS: dict[str, Flavour] = {"px4": Px4(), "ardupilot": ArduCopter()}

@@ -334,7 +334,10 @@ class Companion:
                     + self.flavour.describe_profile(cfg.checks)
                 )
                 problems.extend(self._bound_loop_gap())
-            problems.extend(self.flavour.request_telemetry(self.link))
+            refusals, notes = self.flavour.request_telemetry(self.link)
+            problems.extend(refusals)
+            for note in notes:
+                self.event(note)
         self.event(f"connecting to the mocap server at {cfg.mocap.server_ip}")
         try:
             self.mocap.start(cfg.mocap.connect_timeout_s)

@@ -256,7 +256,7 @@ def test_arducopter_ekf3_sources_off_the_mocap_refuse_and_are_written_with_set_p
 
 def test_arducopter_is_asked_for_the_telemetry_the_companion_reads():
     with connected("ardupilot", ardu_params(8)) as (link, ap):
-        assert ARDU.request_telemetry(link) == []
+        assert ARDU.request_telemetry(link) == ([], [])
         asked = {
             round(m.param1): m.param2 for m in ap.of_type("COMMAND_LONG")
             if m.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL
@@ -265,14 +265,21 @@ def test_arducopter_is_asked_for_the_telemetry_the_companion_reads():
             mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: pytest.approx(1e6 / 30.0),
             mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: pytest.approx(1e6 / 5.0),
             mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET: pytest.approx(1e6 / 10.0),
+            mavlink2.MAVLINK_MSG_ID_ATTITUDE: pytest.approx(1e6 / 25.0),  # for the log
         }
         ap.refused_commands.add(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL)
-        problems = ARDU.request_telemetry(link)
+        problems, notes = ARDU.request_telemetry(link)
         assert len(problems) == 3
         assert problems[0] == (
             "ArduCopter refused SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED at 30 Hz "
             "(MAV_RESULT 4); set the SRn_* stream rates of this port"
         )
+        # The log's stream refused: said, and no reason not to fly.
+        assert notes == [
+            "ArduCopter refused SET_MESSAGE_INTERVAL for ATTITUDE at 25 Hz (MAV_RESULT 4); set "
+            "the SRn_* stream rates of this port: the flight log's attitude figures will have "
+            "that rate"
+        ]
 
 
 # -- PX4 -------------------------------------------------------------------------------------
