@@ -10,12 +10,17 @@ axis (Motive streams Y-up unless set to Z-up) is converted to ENU here and nowhe
 axes are converted the same way, so a body defined in Motive with its x axis forward comes out
 FLU.
 
-Each sample carries the receiver's monotonic stamp (s) and, when the server sends NatNet ≥ 3
-high-resolution stamps, the server-side latency (camera mid-exposure → transmit) in the server's
-clock ticks and in seconds. SERVERINFO carries that clock's frequency, but the client library
-does not read it; the frames do give both clocks, so the frequency is measured: mid-exposure
-ticks over the frame timestamp (s) elapsed since the first frame, once a second has passed
-(latency in explicit units).
+Each sample carries the receiver's monotonic stamp (s), the frame's own time on that clock (the
+server's frame timestamp, s, plus the least delay seen: what the velocity filter integrates on, as
+a frame held up on the way would otherwise be a short interval after a long one) and, when the
+server sends NatNet ≥ 3 high-resolution stamps, the server-side latency (camera mid-exposure →
+transmit) in the server's clock ticks and in seconds. SERVERINFO carries that clock's frequency,
+but the client library does not read it; the frames do give both clocks, so the frequency is
+measured: mid-exposure ticks over the frame timestamp (s) elapsed since the first frame, once a
+second has passed (latency in explicit units).
+
+A server restart is a frame numbering that starts again, or a frame time that goes back or falls
+behind its numbering (a numbering that starts again above the last frame seen).
 """
 
 from __future__ import annotations
@@ -54,6 +59,13 @@ _MAX_QUAT_NORM_ERROR = 1e-3
 # restarted (or a recorded take looped).
 REORDER_WINDOW_FRAMES = 10
 _DESCRIBE_RETRY_S = 0.2  # how often the descriptions are asked for again while awaited
+# How fast (s per s of frame time) the frame clock's offset may rise without a frame that shows
+# it: the server's clock running slower than ours (crystals: tens of ppm; NTP slews the
+# monotonic clock by up to 500 ppm). A frame delayed on the way lies above that line.
+_CLOCK_DRIFT = 1e-3
+# A numbering that runs more than this many times ahead of the frame time, at the frame period
+# measured, is a new numbering (frames lost on the way advance both alike).
+_NUMBERING_AHEAD = 2.0
 
 
 class MocapError(RuntimeError):
@@ -69,6 +81,9 @@ class MocapSample:
     q_enu_flu: Quat
     frame_number: int
     received_s: float
+    # The frame's time on the receive clock: its server timestamp plus the least delay seen
+    # (`NatNetSource._frame_time`); at most `received_s`. What the velocity filter's dt is from.
+    frame_s: float
     server_latency_ticks: int | None
     tracking_valid: bool
     server_latency_s: float | None = None  # None until the server's clock rate is measured
@@ -165,7 +180,13 @@ class NatNetSource:
         self.bad_samples = 0  # rigid-body samples with a pose that is none, and the last reason
         self.last_bad_sample = ""
         self.late_frames = 0  # frames numbered before the last one (reordered, repeated), dropped
-        self._frame_number: int | None = None  # the last frame's
+        self._last_frame: tuple[int, float] | None = None  # its number, its server timestamp (s)
+        # The stream's frame clock (receive thread only, reset by a restart): the offset from the
+        # server's frame time to ours and the frame time it was set at; the frame period (s)
+        # from the first frame's (number, timestamp) once `_CLOCK_BASELINE_S` has passed.
+        self._offset: tuple[float, float] | None = None
+        self._period_origin: tuple[int, float] | None = None
+        self.frame_period_s: float | None = None
         self._duplicated: dict[str, tuple[int, ...]] = {}  # configured names on several ids
         self._awaiting_descriptions = False  # after a restart: no samples until described
         self._models_changed = False  # the last frame said the server's models changed
@@ -340,8 +361,9 @@ class NatNetSource:
         """The server's high-resolution clock rate (Hz) from the frames seen so far, or None
         while less than `_CLOCK_BASELINE_S` of frame time has passed (receive thread only)."""
         origin = self._clock_origin
-        if origin is None or exposure_ticks < origin[1] or timestamp_s < origin[0]:
-            self._clock_origin = (timestamp_s, exposure_ticks)  # first frame, or a restart
+        if origin is None or exposure_ticks < origin[1]:
+            # The first frame (or the first since a restart), or the ticks' clock was reset.
+            self._clock_origin = (timestamp_s, exposure_ticks)
             self.server_clock_hz = None
             return None
         elapsed_s = timestamp_s - origin[0]
@@ -398,25 +420,23 @@ class NatNetSource:
             self._describe_due_s = now + _DESCRIBE_RETRY_S
             self._client.request_modeldef()
 
-    def _sequence(self, now: float, frame_number: int, models_changed: bool) -> bool:
+    def _sequence(
+        self, now: float, frame_number: int, timestamp_s: float, models_changed: bool
+    ) -> bool:
         """Whether a frame is to be read: not one numbered just before the last (late: UDP
-        reordered or repeated it). A numbering that starts again is a restart of the server: its
-        clock and its rigid bodies' ids are new, so the clock rate is measured afresh and no
-        sample is read until the server has described its bodies again."""
-        last = self._frame_number
-        if last is not None and frame_number <= last:
-            if last - frame_number < REORDER_WINDOW_FRAMES:
+        reordered or repeated it). A frame that starts a new stream (`_restart_reason`) is a
+        restart of the server: its clocks and its rigid bodies' ids are new, so the clocks are
+        measured afresh and no sample is read until the server has described its bodies
+        again."""
+        last = self._last_frame
+        if last is not None:
+            if frame_number <= last[0] and last[0] - frame_number < REORDER_WINDOW_FRAMES:
                 self.late_frames += 1
                 return False
-            self._clock_origin = None
-            self.server_clock_hz = None
-            self._awaiting_descriptions = True
-            self._describe_due_s = 0.0
-            self.events.append(
-                f"the mocap frame numbers started again ({frame_number} after {last}): the "
-                "server restarted; no poses until it describes its rigid bodies again"
-            )
-        self._frame_number = frame_number
+            restart = self._restart_reason(last, frame_number, timestamp_s)
+            if restart:
+                self._restart(restart)
+        self._last_frame = (frame_number, timestamp_s)
         if models_changed and not self._models_changed:
             self._describe_due_s = 0.0
             self.events.append("the mocap server says its rigid bodies changed: asking for "
@@ -426,18 +446,77 @@ class NatNetSource:
             self._ask_descriptions(now)
         return True
 
+    def _restart_reason(
+        self, last: tuple[int, float], frame_number: int, timestamp_s: float
+    ) -> str:
+        """Why a frame not late starts a new stream (empty: it goes on from the `last` frame's
+        number and timestamp): its numbering starts again, or, numbered after the last, its
+        frame time goes back (a new server's clock starts at 0) or falls behind the numbering
+        (more than `_NUMBERING_AHEAD` times the frames its time allows at the frame period
+        measured, plus the reorder window): a new numbering that starts above the last."""
+        last_number, last_s = last
+        if frame_number <= last_number:
+            return f"the mocap frame numbers started again ({frame_number} after {last_number})"
+        elapsed_s = timestamp_s - last_s
+        if elapsed_s < 0.0:
+            return (f"the mocap frame time went back {-elapsed_s:.3f} s (frame {frame_number} "
+                    f"after {last_number})")
+        period_s = self.frame_period_s
+        frames = frame_number - last_number
+        if period_s is not None and frames > (
+            _NUMBERING_AHEAD * elapsed_s / period_s + REORDER_WINDOW_FRAMES
+        ):
+            return (f"the mocap frame numbers jumped {frames} ahead ({frame_number} after "
+                    f"{last_number}) in {1000 * elapsed_s:.1f} ms of frame time at "
+                    f"{1000 * period_s:.2f} ms a frame")
+        return ""
+
+    def _restart(self, reason: str) -> None:
+        """The server restarted: its clocks measured afresh, no sample read until it has
+        described its rigid bodies again (asked for at once), and said."""
+        self._clock_origin = None
+        self.server_clock_hz = None
+        self._offset = None
+        self._period_origin = None
+        self.frame_period_s = None
+        self._awaiting_descriptions = True
+        self._describe_due_s = 0.0
+        self.events.append(f"{reason}: the server restarted; no poses until it describes its "
+                           "rigid bodies again")
+
+    def _frame_time(self, now: float, frame_number: int, timestamp_s: float) -> float:
+        """The frame's time on the receive clock (receive thread only): its server timestamp
+        plus the stream's offset, the least (receive − timestamp) seen, let rise by
+        `_CLOCK_DRIFT` per second of frame time since it was set. A frame delayed on the way
+        keeps its place in the server's time, so the interval to the next one is the server's
+        (at most the receive time: the offset is at most this frame's). Also measures the
+        frame period, over the stream's first `_CLOCK_BASELINE_S` and then since."""
+        offset_s = now - timestamp_s
+        anchor = self._offset
+        if anchor is not None:
+            offset_s = min(offset_s, anchor[0] + (timestamp_s - anchor[1]) * _CLOCK_DRIFT)
+        self._offset = (offset_s, timestamp_s)
+        origin = self._period_origin
+        if origin is None:
+            self._period_origin = (frame_number, timestamp_s)
+        elif timestamp_s - origin[1] >= _CLOCK_BASELINE_S and frame_number > origin[0]:
+            self.frame_period_s = (timestamp_s - origin[1]) / (frame_number - origin[0])
+        return timestamp_s + offset_s
+
     def _on_frame(self, frame: Any) -> None:
         now = time.monotonic()
         suffix = frame.suffix
         frame_number = frame.prefix.frame_number
-        if not self._sequence(now, frame_number, suffix.tracked_models_changed):
+        timestamp_s = float(suffix.timestamp)
+        if not self._sequence(now, frame_number, timestamp_s, suffix.tracked_models_changed):
             return
+        frame_s = self._frame_time(now, frame_number, timestamp_s)
         latency: int | None = None
         latency_s: float | None = None
         if suffix.stamp_transmit is not None and suffix.stamp_camera_mid_exposure is not None:
             exposure = int(suffix.stamp_camera_mid_exposure)
             latency = int(suffix.stamp_transmit) - exposure
-            clock_hz = self._measure_clock(float(suffix.timestamp), exposure)
+            clock_hz = self._measure_clock(timestamp_s, exposure)
             if clock_hz is not None:
                 latency_s = latency / clock_hz
         # Samples are built outside the lock, so the control loop never waits on the parsing.
@@ -464,6 +543,7 @@ class NatNetSource:
                 "q_enu_flu": q,
                 "frame_number": frame_number,
                 "received_s": now,
+                "frame_s": frame_s,
                 "server_latency_ticks": latency,
                 "tracking_valid": True,
                 "server_latency_s": latency_s,

@@ -664,8 +664,8 @@ class Companion:
         if own is None or own.received_s == st.last_sample_s:
             return
         st.last_sample_s = own.received_s
-        st.filter = velocity_filter.update(
-            st.filter, own.received_s, own.position_enu_m, self.filter_params
+        st.filter = velocity_filter.update(  # on the frame's time: its receive time jitters
+            st.filter, own.frame_s, own.position_enu_m, self.filter_params
         )
         if st.home_enu_m is None:
             st.home_enu_m = own.position_enu_m

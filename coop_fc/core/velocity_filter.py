@@ -1,5 +1,9 @@
 """Velocity estimate from mocap positions: a constant-velocity Kalman filter with dt from stamps.
 
+The stamps are the samples' capture times (the companion passes the mocap frame's own time,
+`MocapSample.frame_s`, not its receive time: a frame held up on the way would be a short dt
+after a long one, and the velocity a dip and a spike).
+
 Raw differences of mocap positions amplify the position noise by 1/dt (at 120 Hz, 1 mm of noise is
 0.17 m/s) and break on repeated or dropped frames. This filter models each axis as
 (position, velocity) driven by white acceleration of standard deviation `accel_noise_m_s2`

@@ -10,8 +10,10 @@ import time
 from types import SimpleNamespace
 
 import natnet
+import numpy as np
 import pytest
 
+from coop_fc.adapters import natnet_source
 from coop_fc.adapters.natnet_parse import CachedBuffer
 from coop_fc.adapters.natnet_source import (
     KEEP_ALIVE_PERIOD_S,
@@ -416,5 +418,117 @@ def test_a_server_restarted_on_its_port_is_read_again_with_its_new_ids():
             assert "the server restarted" in said and "poses resume" in said
         finally:
             second.close()
+    finally:
+        source.close()
+
+
+class _Clock:
+    """The receive clock `_on_frame` reads (monotonic s), set by the test."""
+
+    def __init__(self) -> None:
+        self.now_s = 100.0
+
+    def monotonic(self) -> float:
+        return self.now_s
+
+
+@pytest.fixture
+def receive_clock(monkeypatch):
+    clock = _Clock()
+    monkeypatch.setattr(natnet_source, "time", clock)
+    return clock
+
+
+def test_a_frame_delayed_on_the_way_keeps_its_frame_time(receive_clock):
+    """120 Hz frames, 2 ms on the way, every 10th held up 6 ms more (the network, the receive
+    thread): their frame times keep the server's 1/120 s spacing, on the receive clock (the
+    least delay taken off), where their receive times gave a 14 ms interval and then a 2 ms one."""
+    source = _described(["leader"])
+    try:
+        frame_times, received = [], []
+        for n in range(1, 61):
+            receive_clock.now_s = 100.0 + n / 120.0 + 0.002 + (0.006 if n % 10 == 0 else 0.0)
+            source._on_frame(_frame(n, [(1, (n / 120.0, 0.0, 1.0), _LEVEL)]))
+            s = source.latest("leader")
+            assert s is not None and s.frame_number == n
+            frame_times.append(s.frame_s)
+            received.append(s.received_s)
+        # To the drift the frame clock allows (1e-3 of the interval since the last least delay).
+        assert np.diff(frame_times) == pytest.approx(1 / 120.0, abs=1e-5)
+        assert frame_times[0] == pytest.approx(100.0 + 1 / 120.0 + 0.002, abs=1e-9)
+        assert max(np.diff(received)) == pytest.approx(1 / 120.0 + 0.006, abs=1e-9)
+    finally:
+        source.close()
+
+
+def test_the_frame_clock_follows_a_server_clock_slower_than_ours(receive_clock):
+    """A server clock 500 ppm slow (NTP slewing ours): the frame times stay within a
+    millisecond of the receive times over a minute, by `_CLOCK_DRIFT`."""
+    source = _described(["leader"])
+    try:
+        for n in range(1, 120 * 60):
+            receive_clock.now_s = 100.0 + n / 120.0 * (1 + 5e-4) + 0.002
+            source._on_frame(_frame(n, [(1, (0.0, 0.0, 1.0), _LEVEL)]))
+        s = source.latest("leader")
+        assert 0.0 <= s.received_s - s.frame_s < 1e-3
+    finally:
+        source.close()
+
+
+@pytest.mark.parametrize(
+    ("frame", "timestamp_s", "said"),
+    [
+        # A new server's clock starts at 0: its frame time goes back.
+        (5000, 0.05, "the mocap frame time went back 1.192 s (frame 5000 after 149): the "
+                     "server restarted"),
+        # Its clock goes on (another machine's): the numbering runs ahead of it.
+        (5000, 150 / 120.0, "the mocap frame numbers jumped 4851 ahead (5000 after 149) in 8.3 "
+                            "ms of frame time at 8.33 ms a frame: the server restarted"),
+    ],
+)
+def test_a_restart_numbered_above_the_last_frame_is_a_restart(frame, timestamp_s, said):
+    """A restart whose numbering starts above the last frame seen was noticed only by the
+    "tracked models changed" flag, which a server need not raise: the old ids were read as
+    ours. Its frame time gives it away."""
+    source = _described(["leader", "follower"])
+    asks = []
+    source._client.request_modeldef = lambda: asks.append(1)
+    two = [(1, (5.0, 0.0, 1.0), _LEVEL), (2, (1.0, 0.0, 1.0), _LEVEL)]
+    try:
+        for n in range(1, 150):  # 1.24 s of frames: the frame period is measured
+            source._on_frame(_frame(n, two))
+        assert source.frame_period_s == pytest.approx(1 / 120.0)
+        assert source.latest("leader").position_enu_m == (5.0, 0.0, 1.0)
+        # The server restarts with leader as id 2.
+        source._on_frame(_frame(frame, two, timestamp_s=timestamp_s))
+        assert said in source.events[-1]
+        assert source.latest("leader").frame_number == 149  # nothing read on the old ids
+        assert source.frame_period_s is None and asks == [1]
+        _describe(source, [(1, "follower"), (2, "leader")])
+        source._on_frame(_frame(frame + 1, two, timestamp_s=timestamp_s + 1 / 120.0))
+        assert source.latest("leader").position_enu_m == (1.0, 0.0, 1.0)
+        assert source.latest("follower").position_enu_m == (5.0, 0.0, 1.0)
+        assert source.events[-1] == "rigid bodies described again after the restart: poses resume"
+    finally:
+        source.close()
+
+
+@pytest.mark.parametrize(
+    ("frame", "timestamp_s"),
+    [
+        (210, 210 / 120.0),  # 0.5 s of frames lost on the way: number and time advance alike
+        (150, 1.5),  # the server late with one frame: its time jumps, its numbering does not
+        (150, 149 / 120.0),  # a frame time repeated (a float32 timestamp's rounding)
+    ],
+)
+def test_frames_lost_or_late_from_the_server_are_no_restart(frame, timestamp_s):
+    source = _described(["leader"])
+    try:
+        for n in range(1, 150):
+            source._on_frame(_frame(n, [(1, (0.0, 0.0, 1.0), _LEVEL)]))
+        assert source.frame_period_s is not None
+        source._on_frame(_frame(frame, [(1, (1.0, 0.0, 1.0), _LEVEL)], timestamp_s=timestamp_s))
+        assert list(source.events) == []
+        assert source.latest("leader").frame_number == frame
     finally:
         source.close()

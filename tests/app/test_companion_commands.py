@@ -63,7 +63,7 @@ class _Mocap:
 
     def latest(self, body: str) -> MocapSample | None:
         p = self.positions.get(body)
-        return None if p is None else MocapSample(body, p, quat.IDENTITY, 0, 0.0, None, True)
+        return None if p is None else MocapSample(body, p, quat.IDENTITY, 0, 0.0, 0.0, None, True)
 
 
 class _Log:

@@ -113,7 +113,8 @@ class Mocap:
 
     def latest(self, body: str) -> MocapSample:
         p = self._ap.position_enu_m if body == "leader" else (1.0, 0.0, 0.0)
-        return MocapSample(body, p, quat.IDENTITY, 0, time.monotonic(), None, True)
+        now = time.monotonic()
+        return MocapSample(body, p, quat.IDENTITY, 0, now, now, None, True)
 
     def missing_bodies(self) -> tuple[str, ...]:
         return ()
@@ -599,7 +600,8 @@ class Motive(Mocap):
     def latest(self, body: str) -> MocapSample:
         if body != "leader":
             return super().latest(body)
-        return MocapSample(body, *self._pose, 0, time.monotonic(), None, True)
+        now = time.monotonic()
+        return MocapSample(body, *self._pose, 0, now, now, None, True)
 
 
 START = (0.0, -0.5, 0.08)  # the thesis leader's place, resting on its legs

@@ -1,6 +1,6 @@
-"""The companion while the velocity filter has no estimate (its first sample, and the first after
-a gap that restarts it): no velocity goes to the autopilot, and the damping takes the
-autopilot's."""
+"""The companion's velocity filter on the mocap samples: on the frames' own time, not their
+receive time; while it has no estimate (its first sample, and the first after a gap that
+restarts it) no velocity goes to the autopilot, and the damping takes the autopilot's."""
 
 from __future__ import annotations
 
@@ -42,7 +42,8 @@ def test_no_velocity_is_forwarded_until_the_filter_has_an_estimate_again():
     stamps_s = [i * 0.025 for i in range(21)] + [0.8 + i * 0.025 for i in range(4)]
     try:
         for t in stamps_s:
-            sample = MocapSample(cfg.vehicle.id, (t, 0.0, 1.0), quat.IDENTITY, 0, t, None, True)
+            sample = MocapSample(cfg.vehicle.id, (t, 0.0, 1.0), quat.IDENTITY, 0, t, t, None,
+                                 True)
             companion._update_velocity(sample)
             companion._forward_mocap(t, sample)
     finally:
@@ -54,6 +55,27 @@ def test_no_velocity_is_forwarded_until_the_filter_has_an_estimate_again():
         assert v[k] == pytest.approx((1.0, 0.0, 0.0), abs=0.05)
 
 
+def test_the_velocity_is_integrated_on_the_frame_time_not_the_receive_time():
+    """Moving east at 1 m/s, 120 Hz frames, every 10th received 6 ms late: the estimate stays
+    the vehicle's. On the receive times it dipped to 0.79 m/s at each late frame and rose to
+    1.05 m/s at the next."""
+    cfg = load_config(LEADER)
+    mocap = NatNetSource(cfg.bodies)  # never started: the samples are handed in below
+    companion = Companion(cfg, link=_MocapSink(), mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    speeds = []
+    try:
+        for n in range(240):
+            frame_s = n / 120.0
+            received_s = frame_s + (0.006 if n % 10 == 5 else 0.0)
+            sample = MocapSample(cfg.vehicle.id, (frame_s, 0.0, 1.0), quat.IDENTITY, n,
+                                 received_s, frame_s, None, True)
+            companion._update_velocity(sample)
+            speeds.append(companion.state.filter.velocity_enu_m_s[0])
+    finally:
+        mocap.close()
+    assert speeds[60:] == pytest.approx([1.0] * 180, abs=0.01)
+
+
 def test_the_tick_after_a_restart_damps_on_the_autopilot_velocity():
     cfg = load_config(LEADER)
     mocap = NatNetSource(cfg.bodies)  # never started
@@ -63,7 +85,8 @@ def test_the_tick_after_a_restart_damps_on_the_autopilot_velocity():
     try:
         sources = []
         for t in (0.0, 0.01, 0.02, 0.5, 0.51):  # a 0.48 s gap restarts the filter
-            sample = MocapSample(cfg.vehicle.id, (t, 0.0, 1.0), quat.IDENTITY, 0, t, None, True)
+            sample = MocapSample(cfg.vehicle.id, (t, 0.0, 1.0), quat.IDENTITY, 0, t, t, None,
+                                 True)
             companion._update_velocity(sample)
             tel = Telemetry(heartbeat_s=t, local_position_s=t, velocity_enu_mps=ap_velocity)
             obs = companion._observation(t, tel, sample, ())
@@ -88,7 +111,7 @@ def test_mocap_is_forwarded_at_the_configured_rate_from_jittering_ticks():
             now = k * 0.01 + (0.0003 if k % 2 else -0.0003)
             received = int(now * 120.0) / 120.0  # the latest 120 Hz sample
             sample = MocapSample(cfg.vehicle.id, (0.0, 0.0, 1.0), quat.IDENTITY, 0, received,
-                                 None, True)
+                                 received, None, True)
             companion._forward_mocap(now, sample)
     finally:
         mocap.close()
@@ -130,7 +153,8 @@ def test_a_mocap_glitch_of_metres_is_neither_forwarded_nor_flown_nor_fenced():
         for k in range(60):  # 40 ms apart: every sample is due for forwarding
             t = k * 0.04
             x = 0.3 * t + (3.0 if k == 40 else 0.0)
-            sample = MocapSample(cfg.vehicle.id, (x, 0.0, 1.0), quat.IDENTITY, k, t, None, True)
+            sample = MocapSample(cfg.vehicle.id, (x, 0.0, 1.0), quat.IDENTITY, k, t, t, None,
+                                 True)
             companion._update_velocity(sample)
             companion._forward_mocap(t, sample)
             tel = Telemetry(heartbeat_s=t, local_position_s=t, velocity_enu_mps=(0.3, 0.0, 0.0),
