@@ -257,6 +257,10 @@ class SitlProcess:
             f"NatNet 4.0 command udp 127.0.0.1:{n.command_port}, {n.config.rate_hz:g} Hz, "
             f"up axis {n.config.up_axis.upper()}, {mode}; rigid bodies {bodies}"
         )
+        for r in n.config.restarts:  # a fault: Motive restarts
+            then = "re-numbered in reverse" if r.bodies == "reversed" else "as before"
+            lines.append(f"NatNet restarts at {r.at_s:g} s: silent {r.down_s:g} s, then frames "
+                         f"from {r.first_frame}, rigid bodies {then}")
         return lines
 
     def request_stop(self, *_: object) -> None:
@@ -316,6 +320,8 @@ class SitlProcess:
             world.check_finite(dt)  # before anything reads the state: no NaN leaves the process
             self._step += 1
             t = world.time_s
+            if self.natnet.restart_due(t):  # a fault: Motive restarts
+                self.natnet.restart(t)
             if self.natnet.frame_due(t):
                 poses = [(s.position_enu_m, s.q_enu_flu) for s in world.vehicles()]
                 load = world.load()

@@ -12,7 +12,7 @@ from typing import Any
 from coop_fc.cli.options import add_overrides, seconds
 from sitl import SimulationDivergedError
 from sitl.mocap.mocap_model import MocapNoise
-from sitl.mocap.natnet_server import NatNetConfig
+from sitl.mocap.natnet_server import NatNetConfig, NatNetRestart
 from sitl.process import Ports, ProcessOptions, serve
 from sitl.scenario import load_scenario
 
@@ -44,6 +44,9 @@ _OPTION_OF = {
     "data_port": "--natnet-data-port",
     "noise standard deviations": "--mocap-noise-m/--mocap-rot-noise-rad",
     "dropout_probability": "--mocap-dropout",
+    "restart_at_s": "--natnet-restart",
+    "restart_down_s": "--natnet-restart-down-s",
+    "restart_first_frame": "--natnet-restart-first-frame",
 }
 
 
@@ -107,6 +110,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="P",
         help="probability a body is untracked in a frame (default %(default)s)",
     )
+    p.add_argument(
+        "--natnet-restart",
+        type=seconds,
+        action="append",
+        default=None,
+        metavar="S",
+        help="a fault: the emulated Motive restarts S simulated seconds in (repeatable): silent "
+        "--natnet-restart-down-s, then a new frame numbering, its frame clock from 0, its rigid "
+        "bodies as --natnet-restart-bodies says; clients get frames again once they keep alive "
+        "(default: never)",
+    )
+    p.add_argument("--natnet-restart-down-s", type=float, default=0.5, metavar="S",
+                   help="how long a restarting Motive is silent (default %(default)s)")
+    p.add_argument("--natnet-restart-first-frame", type=int, default=1, metavar="N",
+                   help="the first frame number after a restart; above the last one sent, the "
+                   "numbering does not go back (default %(default)s)")
+    p.add_argument("--natnet-restart-bodies", choices=("reversed", "same"), default="reversed",
+                   help="the rigid bodies' ids after a restart: in reverse order (new ids) or "
+                   "as before (default %(default)s)")
     p.add_argument("--multicast", action="store_true",
                    help="NatNet multicast transmission (Motive's default) instead of unicast")
 
@@ -126,6 +148,11 @@ def run(args: argparse.Namespace) -> int:
             multicast=args.multicast,
             noise=MocapNoise(args.mocap_noise_m, args.mocap_rot_noise_rad, args.mocap_dropout),
             seed=loaded.scenario.seed,
+            restarts=tuple(
+                NatNetRestart(at_s, args.natnet_restart_down_s, args.natnet_restart_first_frame,
+                              args.natnet_restart_bodies)
+                for at_s in sorted(args.natnet_restart or ())
+            ),
         ),
         out_dir=args.out,
         duration_s=args.duration_s,

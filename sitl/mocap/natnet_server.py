@@ -8,12 +8,20 @@ interface (Motive's default type; an error at start if the machine does not allo
 
 Frames are produced at `rate_hz` from the simulated bodies and held back by `latency_s` before
 they are sent, so the stream lags the truth the way a real system's pipeline does.
+
+Restarts (`NatNetConfig.restarts`, a fault): Motive closed and started again. The server goes
+silent (no frames, no answers, its clients and its frames in flight forgotten) for `down_s`, then
+streams a new numbering from `first_frame` with its frame timestamps from 0, its rigid bodies
+re-numbered as `bodies` says; the high-resolution stamps are the host's clock and go on. A
+unicast client gets frames again once it keeps alive (or connects) again, as from Motive.
 """
 
 from __future__ import annotations
 
 import collections
 import contextlib
+import itertools
+import math
 import socket
 from dataclasses import dataclass, field
 from typing import Literal
@@ -28,6 +36,32 @@ from sitl.mocap.mocap_model import MocapNoise, sample
 
 MULTICAST_GROUP = "239.255.42.99"
 CLIENT_TIMEOUT_S = 10.0
+_MAX_FRAME_NUMBER = 2**32 - 1  # NatNet's frame number is a uint32
+_MAX_DOWN_S = 10.0
+
+
+@dataclass(frozen=True)
+class NatNetRestart:
+    """Motive restarted `at_s` after the server started (its clock: simulated s in the SITL):
+    silent for `down_s`, then frames numbered from `first_frame` (above the last frame sent is a
+    numbering that does not go back), its rigid bodies with ids in the order given
+    (`"same"`) or in the reverse one (`"reversed"`: every id but the middle one changes)."""
+
+    at_s: float
+    down_s: float = 0.5
+    first_frame: int = 1
+    bodies: Literal["same", "reversed"] = "reversed"
+
+    def validate(self) -> None:
+        if not (math.isfinite(self.at_s) and self.at_s > 0.0):
+            raise ValueError(f"restart_at_s must be a time > 0, got {self.at_s}")
+        if not 0.0 <= self.down_s <= _MAX_DOWN_S:
+            raise ValueError(f"restart_down_s must be in [0, {_MAX_DOWN_S:g}], got {self.down_s}")
+        if not 1 <= self.first_frame <= _MAX_FRAME_NUMBER:
+            raise ValueError(f"restart_first_frame must be in [1, {_MAX_FRAME_NUMBER}], got "
+                             f"{self.first_frame}")
+        if self.bodies not in ("same", "reversed"):
+            raise ValueError(f"restart_bodies must be same or reversed, got {self.bodies!r}")
 
 
 @dataclass(frozen=True)
@@ -42,6 +76,7 @@ class NatNetConfig:
     multicast: bool = False
     noise: MocapNoise = field(default_factory=MocapNoise)
     seed: int = 0
+    restarts: tuple[NatNetRestart, ...] = ()  # in time order, each over before the next
 
     def validate(self) -> None:
         if not 1.0 <= self.rate_hz <= 1000.0:
@@ -51,6 +86,13 @@ class NatNetConfig:
         check_port("command_port", self.command_port, any_ok=True)
         check_port("data_port", self.data_port, any_ok=True)
         self.noise.validate()
+        for r in self.restarts:
+            r.validate()
+        for before, after in itertools.pairwise(self.restarts):
+            if after.at_s < before.at_s + before.down_s:
+                raise ValueError(f"restart_at_s must each come once the restart before is over "
+                                 f"(at {before.at_s:g} s, down {before.down_s:g} s), got "
+                                 f"{after.at_s:g} s")
 
 
 @dataclass
@@ -59,22 +101,28 @@ class NatNetCounters:
     clients: int = 0
     keep_alives: int = 0
     bad_packets: int = 0
+    restarts: int = 0
 
 
 class NatNetServer:
-    """Serves the rigid bodies named `bodies` (id = position in the list + 1)."""
+    """Serves the rigid bodies named `bodies` (id = position in the list + 1; after a restart
+    with its bodies reversed, n − position)."""
 
     def __init__(self, config: NatNetConfig, bodies: list[str], start_s: float) -> None:
         self.config = config
-        self.bodies = [(i + 1, name) for i, name in enumerate(bodies)]
+        self._names = list(bodies)  # the order `capture` takes the poses in
+        self.bodies = self._numbered("same")  # (id, name) in the poses' order
         self.counters = NatNetCounters()
         self._rng = np.random.default_rng(config.seed)
         self._clients: dict[tuple[str, int], float] = {}
         self._pending: collections.deque[tuple[float, bytes]] = collections.deque()
         self._frame = 0
         self._last_sent: bytes | None = None
-        self._start_s = start_s
+        self._host_s = start_s  # the high-resolution stamps' time 0 (the host's clock)
+        self._start_s = start_s  # the frame timestamps' time 0 (Motive's, new at a restart)
         self._next_frame_s = start_s
+        self._restarts = collections.deque(config.restarts)
+        self._up_s = start_s  # silent before this time (down in a restart)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(("127.0.0.1", config.command_port))
@@ -108,14 +156,42 @@ class NatNetServer:
             raise OSError(f"NatNet multicast to {MULTICAST_GROUP} not possible here: {e}") from e
         self._multicast = s
 
+    def _numbered(self, order: Literal["same", "reversed"]) -> list[tuple[int, str]]:
+        """(id, name) for each body in the poses' order, ids 1..n in that order or reversed."""
+        n = len(self._names)
+        return [(i + 1 if order == "same" else n - i, name) for i, name in enumerate(self._names)]
+
+    def restart_due(self, now_s: float) -> bool:
+        """Whether the next configured restart is due (`restart` it then)."""
+        return bool(self._restarts) and now_s >= self._host_s + self._restarts[0].at_s
+
+    def restart(self, now_s: float) -> None:
+        """Motive closed and started again (the next of `config.restarts`): silent until
+        `down_s` has passed, knowing no client and no frame in flight; then a new numbering, a
+        frame clock from 0 and the bodies re-numbered."""
+        r = self._restarts.popleft()
+        self._clients.clear()
+        self._pending.clear()
+        self._last_sent = None
+        self._up_s = now_s + r.down_s
+        self._start_s = self._up_s
+        self._next_frame_s = self._up_s
+        self._frame = r.first_frame - 1
+        self.bodies = self._numbered(r.bodies)
+        self.counters.restarts += 1
+        self.counters.clients = 0
+
     def receive(self, now_s: float) -> None:
-        """Answer every command waiting on the command socket."""
+        """Answer every command waiting on the command socket (none while down: read and
+        dropped)."""
         while True:
             try:
                 data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 return
             except ConnectionResetError:
+                continue
+            if now_s < self._up_s:
                 continue
             try:
                 message_id, payload = codec.split(data)
@@ -137,7 +213,7 @@ class NatNetServer:
             self._clients[addr] = now_s
             self.counters.keep_alives += 1
         elif message_id == codec.NAT_REQUEST_MODELDEF:
-            self._send(codec.model_definitions(self.bodies), addr)
+            self._send(codec.model_definitions(sorted(self.bodies)), addr)
         elif message_id == codec.NAT_REQUEST_FRAMEOFDATA:
             if self._last_sent is not None:
                 self._send(self._last_sent, addr)
@@ -194,7 +270,7 @@ class NatNetServer:
         return min(t, self._pending[0][0]) if self._pending else t
 
     def _ticks(self, t_s: float) -> int:
-        return int((t_s - self._start_s) * codec.CLOCK_HZ)
+        return int((t_s - self._host_s) * codec.CLOCK_HZ)
 
     def _send(self, data: bytes, addr: tuple[str, int]) -> None:
         try:

@@ -60,6 +60,13 @@ def test_only_a_port_in_use_gets_the_hint_about_another_sitl(monkeypatch, cause,
     (["--natnet-data-port", "70000"], "sitl: argument --natnet-data-port: data_port must be"),
     (["--mocap-dropout", "2"],
      "sitl: argument --mocap-dropout: dropout_probability must be in [0, 1)"),
+    (["--natnet-restart", "2", "--natnet-restart-down-s", "-1"],
+     "sitl: argument --natnet-restart-down-s: restart_down_s must be in [0, 10], got -1.0"),
+    (["--natnet-restart", "2", "--natnet-restart-first-frame", "0"],
+     "sitl: argument --natnet-restart-first-frame: restart_first_frame must be in [1, "),
+    (["--natnet-restart", "2", "--natnet-restart", "2.2"],  # the default 0.5 s down overlaps
+     "sitl: argument --natnet-restart: restart_at_s must each come once the restart before is "
+     "over (at 2 s, down 0.5 s), got 2.2 s"),
 ])
 def test_a_bad_option_is_refused_naming_the_option_exit_2(argv, message, capsys) -> None:
     # once exit 1 naming the internal field only
