@@ -6,9 +6,12 @@ scenario and feeds it what a companion would have: its own position and velocity
 velocity filter (`coop_fc.core.velocity_filter`) on the sampled mocap positions, the neighbours'
 mocap positions, and the ramped reference.
 
-Two mission situations change parameters, as a companion would change them (and log them):
-once the load rests on the floor the load share of the gravity term is dropped
-(`load_share_kg = 0`), and the `all_failsafe` fault runs no objective terms (ψ = 0, §4.2.4).
+Three mission situations change parameters, as a companion would change them (and log them):
+while landing the agent runs its landing params (`coop_fc.core.landing.landing_params`: a
+formation follower holds its offset from the leader horizontally only and its altitude on a
+landing reference of its own, `landing_reference`), once the load rests on the floor the load
+share of the gravity term is dropped (`load_share_kg = 0`), and the `all_failsafe` fault runs no
+objective terms (ψ = 0, §4.2.4).
 """
 
 from __future__ import annotations
@@ -17,7 +20,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
 from coop_fc.core import agent_controller, controller_settings, velocity_filter
-from coop_fc.core.landing import without_load_share
+from coop_fc.core.landing import (
+    landing_params,
+    landing_start_reference,
+    own_landing_axes,
+    without_load_share,
+)
 from coop_fc.core.load_share import load_shares
 from coop_fc.core.objective_catalogue import build_terms
 from coop_fc.core.thrust_model import ThrustModel
@@ -84,20 +92,30 @@ class CompanionAgent:
         self.state = agent_controller.ControllerState()
         self.filter = velocity_filter.VelocityFilterState()
         # After touch-down the load's weight is on the floor: compensating it would hold the
-        # vehicles up (a formation follower tracks the landed leader only up to w g / k).
+        # vehicles up, w g / k above their landing references.
         loaded = setup.params
-        unloaded = without_load_share(loaded)
         self._params = {
-            (failsafe, load_landed): replace(p, terms=()) if failsafe else p
+            (failsafe, landing, load_landed): replace(p, terms=()) if failsafe else p
             for failsafe in (False, True)
-            for load_landed, p in ((False, loaded), (True, unloaded))
+            for landing in (False, True)
+            for load_landed, p in _load_variants(landing_params(loaded) if landing else loaded)
         }
         self._all_terms = tuple(t.name for t in loaded.terms)
+        self.own_landing_reference = bool(own_landing_axes(loaded))
+        """Whether it lands on a reference of its own (`landing_reference`), not the mission's."""
 
     def reference_for(self, mission_reference: Vec3) -> Vec3:
         o = self.setup.reference_offset_m
         return (mission_reference[0] + o[0], mission_reference[1] + o[1],
                 mission_reference[2] + o[2])
+
+    def landing_reference(self, mission_reference: Vec3) -> Vec3:
+        """Where its landing reference starts as the landing begins, the mission's then being
+        `mission_reference`: as its companion's (`landing_start_reference`, on the filtered
+        own position)."""
+        return landing_start_reference(
+            self.reference_for(mission_reference), self.filter.position_enu_m, self.setup.params
+        )
 
     def observe(self, stamp_s: float, position_enu_m: Vec3) -> None:
         """Fold one new mocap sample of the own body (capture stamp, s; ENU, m)."""
@@ -111,6 +129,7 @@ class CompanionAgent:
         reference_enu_m: Vec3,
         *,
         failsafe: bool = False,
+        landing: bool = False,
         load_landed: bool = False,
     ) -> AgentOutput:
         """One control tick at time t_s on the filtered own state and the neighbours' mocap."""
@@ -124,6 +143,13 @@ class CompanionAgent:
             reference=agent_controller.Reference(reference_enu_m, self.setup.yaw_rad),
             bodies=bodies,
         )
-        params = self._params[failsafe, load_landed]
+        params = self._params[failsafe, landing, load_landed]
         self.state, out = agent_controller.step(self.state, inputs, params)
         return AgentOutput(out, self._all_terms if failsafe else out.dropped_terms)
+
+
+def _load_variants(
+    params: agent_controller.AgentParams,
+) -> tuple[tuple[bool, agent_controller.AgentParams], ...]:
+    """(load landed, params) for the load hanging and back on the floor."""
+    return (False, params), (True, without_load_share(params))

@@ -47,10 +47,10 @@ INNER_LOOP = "sitl.autopilot.attitude_control"
 
 # Vehicles count as landed after resting on the floor this long with the reference below it.
 LANDED_HOLD_S = 0.5
-# A vehicle within this of its resting height counts as on the floor, in contact or not: a
-# formation's follower tracks the landed leader's height, and with mocap noise on it balances a
-# millimetre or two above the floor (the companion's own rule, height under
-# `supervisor.landed_height_m`, takes that as touched down too), m.
+# A vehicle within this of its resting height counts as on the floor, in contact or not: one
+# that tracks a landed neighbour's noisy height balances a millimetre or two above the floor
+# (the companion's own rule, height under `supervisor.landed_height_m`, takes that as touched
+# down too), m.
 LANDED_CLEARANCE_M = 0.005
 # How far below the vehicles' resting height the landing reference goes, m.
 LAND_REFERENCE_DEPTH_M = 1.0
@@ -107,9 +107,10 @@ class Mission:
         self._m = sc.mission
         speed = sc.controller.reference_speed_m_s
         self._ramp = RampLimits(speed, self._m.climb_speed_m_s)
-        self._land_ramp = RampLimits(speed, self._m.land_speed_m_s)
+        self.land_ramp = RampLimits(speed, self._m.land_speed_m_s)
+        """The landing's limits, also those of an agent's own landing reference."""
         self._ramp.validate()
-        self._land_ramp.validate()
+        self.land_ramp.validate()
         names = [v.name for v in sc.vehicles]
         leader = names.index(sc.controller.objective.leader)
         x, y, z = loaded.world.start_enu_m[leader]
@@ -137,7 +138,7 @@ class Mission:
             # Aim below the floor: once the load rests, the objective must outweigh the load
             # share still in the gravity compensation for the vehicles to settle onto it.
             floor = self._ground_z - LAND_REFERENCE_DEPTH_M
-            self._ramp_to((x, y, floor), self._land_ramp, dt_s)
+            self._ramp_to((x, y, floor), self.land_ramp, dt_s)
             if all_landed:
                 self._enter("landed", t_s)
 
@@ -251,6 +252,11 @@ def run(
     mission = Mission(loaded)
     load_rest_z = loaded.world.load_start_enu_m[2]
     down_below_z = [z + LANDED_CLEARANCE_M for _, _, z in loaded.world.start_enu_m]
+    floor_z = [z - LAND_REFERENCE_DEPTH_M for _, _, z in loaded.world.start_enu_m]
+    # The landing references of the agents that land on their own (`CompanionAgent.
+    # own_landing_reference`), from the landing's start; and the leader's, once held by its fault.
+    own_refs: list[Vec3 | None] = [None] * n
+    held_ref: Vec3 | None = None
     faults = sc.mission.faults
     trace = Trace(names)
     setpoints: list[tuple[tuple[float, float, float, float], float]] = [
@@ -292,6 +298,9 @@ def run(
                            and t - landed_since >= LANDED_HOLD_S)
             if mission.phase not in phase_times:
                 phase_times[mission.phase] = t
+                if mission.phase == "land":
+                    own_refs = [a.landing_reference(mission.reference)
+                                if a.own_landing_reference else None for a in agents]
             # Landed: every vehicle on the floor and the leader's reference below the leader's
             # height, wherever it is listed (with other leg heights or reference offsets,
             # another vehicle's height says nothing).
@@ -312,21 +321,35 @@ def run(
             lost = any(f.kind == "leader_pose_lost" and f.start_s <= transport_t
                        < f.start_s + f.duration_s for f in faults)
             failsafe = any(f.kind == "all_failsafe" and f.start_s <= transport_t for f in faults)
+            held = any(f.kind == "leader_reference_held" and f.start_s <= transport_t
+                       for f in faults)
+            landing = mission.phase == "land"
             dropped_now = []
             thrusts = []
             refs = []
             # The landing sequence sees the load back at its resting height.
-            load_landed = (mission.phase == "land" and seen_p is not None
+            load_landed = (landing and seen_p is not None
                            and load_is_down(seen_p[n][2], load_rest_z))
             for i, agent in enumerate(agents):
-                ref = agent.reference_for(mission.reference)
+                own = own_refs[i]
+                if held and i == agent.leader_index:
+                    if held_ref is None:
+                        held_ref = agent.reference_for(mission.reference)
+                    ref = held_ref
+                elif landing and own is not None:
+                    ref, _ = ramp_toward(own, (own[0], own[1], floor_z[i]), mission.land_ramp,
+                                         control_every * dt)
+                    own_refs[i] = ref
+                else:
+                    ref = agent.reference_for(mission.reference)
                 refs.append(ref)
                 bodies: dict[str, Vec3 | None] = {
                     names[j]: None if seen_p is None else seen_p[j] for j in range(n) if j != i
                 }
                 if lost and i != agent.leader_index:
                     bodies[names[agent.leader_index]] = None
-                out = agent.step(t, bodies, ref, failsafe=failsafe, load_landed=load_landed)
+                out = agent.step(t, bodies, ref, failsafe=failsafe, landing=landing,
+                                 load_landed=load_landed)
                 q_ned_frd = frames.q_enu_flu_to_ned_frd(out.tick.q_enu_flu)
                 thrust = out.tick.thrust_norm if armed else 0.0
                 setpoints[i] = (q_ned_frd, thrust)

@@ -138,6 +138,9 @@ class Fault:
 
     `leader_pose_lost`: the followers' mocap loses the leader's body for `duration_s`.
     `all_failsafe`: every agent switches to the fail-safe objective ψ = 0 from `start_s` on.
+    `leader_reference_held`: the leader's reference stays where it is from `start_s` on, through
+    the landing too: a leader that does not descend (taken by its pilot, or hovering on its
+    autopilot after its companion was lost).
     """
 
     kind: str
@@ -145,7 +148,7 @@ class Fault:
     duration_s: float = 0.0
 
     def validate(self) -> None:
-        if self.kind not in ("leader_pose_lost", "all_failsafe"):
+        if self.kind not in ("leader_pose_lost", "all_failsafe", "leader_reference_held"):
             raise ValueError(f"unknown fault kind {self.kind!r}")
         if self.start_s < 0.0 or self.duration_s < 0.0:
             raise ValueError("start_s and duration_s must be >= 0")

@@ -72,7 +72,13 @@ from coop_fc.bus.command_gate import CommandGate
 from coop_fc.bus.schema import AgentState, LeaderCommand, StatusEvent
 from coop_fc.core import agent_controller, quat, velocity_filter
 from coop_fc.core.agent_controller import AgentParams, ControllerState, TickOutputs
-from coop_fc.core.landing import load_is_down, without_load_share
+from coop_fc.core.landing import (
+    landing_params,
+    landing_start_reference,
+    load_is_down,
+    own_landing_axes,
+    without_load_share,
+)
 from coop_fc.core.quat import Quat
 from coop_fc.core.records import record
 from coop_fc.core.reference import RampLimits, ramp_toward
@@ -578,6 +584,8 @@ class Companion:
             for text in decision.events:
                 self.event(text, phase=decision.phase, publish=True,
                            failsafe=st.supervisor.failsafe, transition=text.startswith(entered))
+            if decision.phase is Phase.LANDING and before is not Phase.LANDING:
+                self._begin_landing()
         if decision.command is not None and self.worker is not None:
             self.worker.submit(decision.command)
         if not st.echo_blind_said and now >= st.echo_watch_due_s:
@@ -920,9 +928,29 @@ class Companion:
                 f"{st.load_rest_z_m:.2f} m): load share dropped from the gravity term"
             )
 
+    def _begin_landing(self) -> None:
+        """The landing begins (the operator's, or a fail-safe's): from this tick the landing
+        params fly (`coop_fc.core.landing`), the reference starting where
+        `landing_start_reference` says: a formation follower's altitude from its own height,
+        whatever the leader then does."""
+        st = self.state
+        own = own_landing_axes(self.params)
+        if own and st.reference_enu_m is not None:
+            st.reference_enu_m = landing_start_reference(
+                st.reference_enu_m, st.filter.position_enu_m, self.params
+            )
+            self.event(
+                f"landing on a reference of its own from {st.reference_enu_m[2]:.2f} m at "
+                f"{self.cfg.mission.land_speed_mps:g} m/s: the offset from "
+                f"{self.cfg.control.objective.leader} held horizontally only"
+            )
+        self._set_params(self.params)
+
     def _set_params(self, params: AgentParams) -> None:
-        """The controller's params and their fail-safe variant (without the load share once the
-        load is down)."""
+        """The controller's params and their fail-safe variant: while landing their landing
+        variant, without the load share once the load is down (`coop_fc.core.landing`)."""
+        if self.state.supervisor.phase is Phase.LANDING:
+            params = landing_params(params)
         self.params = without_load_share(params) if self.state.load_down else params
         self.failsafe_params = failsafe_params(self.params)
         self.hover_thrust = hover_thrust(self.params)

@@ -11,6 +11,10 @@ Kinds (thesis equation numbers):
   leader (k_p2 (x_2 − x_1)), keep spacing d on y with the barrier of (5.6), hold altitude z_2,d.
 - `formation`: n agents. The leader holds its reference; each follower holds its offset from the
   leader; every pair keeps a one-sided spacing barrier of radius `separation_radius_m`.
+
+While landing an agent runs `landing_terms` of its terms: the same for every kind but
+`formation`, whose followers keep their offset from the leader horizontally only and hold their
+altitude on a landing ramp of their own, as the leader and the two-drone follower do already.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from coop_fc.core.objectives import (
     AlignWith,
     AltitudeHold,
     BoundedAltitude,
+    HorizontalOffsetFrom,
     OffsetFrom,
     PositionHold,
     SeparationBarrier,
@@ -135,3 +140,25 @@ def _formation_terms(spec: ObjectiveSpec, agent: str) -> tuple[Term, ...]:
             )
         )
     return tuple(terms)
+
+
+def landing_terms(terms: tuple[Term, ...]) -> tuple[Term, ...]:
+    """The terms an agent runs while landing, from those it flies with (idempotent).
+
+    Each offset from a body (a formation follower's from the leader) is held horizontally only,
+    and an altitude term of the same gain holds the agent on its own landing reference, as the
+    two-drone follower's altitude term of Th. 5.2.1 does: a leader that does not descend (taken
+    by its pilot, or hovering on its autopilot after its companion was lost) no longer holds its
+    followers up. Every other term is kept as it is; with no offset the terms are returned
+    unchanged (the same tuple).
+    """
+    if not any(isinstance(term, OffsetFrom) for term in terms):
+        return terms
+    out: list[Term] = []
+    for term in terms:
+        if isinstance(term, OffsetFrom):
+            o, k = term.offset_enu_m, term.gain_n_per_m
+            out += [HorizontalOffsetFrom(term.body, (o[0], o[1]), k), AltitudeHold(k)]
+        else:
+            out.append(term)
+    return tuple(out)

@@ -216,6 +216,41 @@ class OffsetFrom:
         return 0.5 * k * (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]), (k * e[0], k * e[1], k * e[2])
 
 
+@dataclass(frozen=True)
+class HorizontalOffsetFrom:
+    """ψ = k/2 ‖(p − (b + o))_xy‖²: hold offset o (ENU, m) from body b horizontally only.
+
+    A formation follower's offset while landing (`objective_catalogue.landing_terms`): its
+    altitude then follows a ramp of its own, not the leader's height."""
+
+    body: str
+    offset_xy_m: tuple[float, float]
+    gain_n_per_m: float
+
+    def validate(self) -> None:
+        _require_body(self.body)
+        require_positive(self, "gain_n_per_m")
+        if not all(map(math.isfinite, self.offset_xy_m)):
+            raise ValueError(f"offset_xy_m must be finite, got {self.offset_xy_m}")
+
+    @property
+    def name(self) -> str:
+        return f"offset_xy_from:{self.body}"
+
+    @property
+    def needs(self) -> tuple[str, ...]:
+        return (self.body,)
+
+    @property
+    def reference_axes(self) -> tuple[int, ...]:
+        return ()
+
+    def evaluate(self, p: Vec3, bodies: Mapping[str, Vec3], p_ref: Vec3) -> tuple[float, Vec3]:
+        b, o, k = bodies[self.body], self.offset_xy_m, self.gain_n_per_m
+        ex, ey = p[0] - b[0] - o[0], p[1] - b[1] - o[1]
+        return 0.5 * k * (ex * ex + ey * ey), (k * ex, k * ey, 0.0)
+
+
 def _clamp_radius(gain: float, spacing_m: float, max_gradient_n: float) -> float:
     """Separation below which the barrier gradient k(1/r − 1/d) would exceed max_gradient_n."""
     return 1.0 / (max_gradient_n / gain + 1.0 / spacing_m)

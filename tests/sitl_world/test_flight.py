@@ -68,6 +68,34 @@ def test_failsafe_runs_no_objective_term_and_reports_them_all_dropped():
     assert set(out.dropped_terms) == {t.name for t in agent.setup.params.terms}
 
 
+def plate(name: str) -> CompanionAgent:
+    loaded = load_scenario("three-agents-plate")
+    names = [v.name for v in loaded.scenario.vehicles]
+    return CompanionAgent(AgentSetup.from_scenario(loaded, names.index(name)))
+
+
+def test_a_landing_formation_follower_pulls_on_its_own_altitude_not_the_leaders():
+    """The leader 0.5 m below the follower, the follower on its reference: flying, the 3D
+    offset pulls it down to the leader's height; landing, only its own reference counts."""
+    agent = plate("left")
+    assert agent.own_landing_reference and not plate("leader").own_landing_reference
+    t = 0.0
+    for k in range(10):
+        t = k * MOCAP_PERIOD_S
+        agent.observe(t, (-0.2887, 0.5, 1.6))
+    bodies = {"leader": (0.5774, 0.0, 1.1), "right": (-0.2887, -0.5, 1.6)}
+    ref = agent.landing_reference((0.5774, 0.0, 1.1))
+    assert ref == (0.5774, 0.0, 1.6)  # its own height, the leader's x and y (read by no term)
+    k = agent.setup.params.terms[0].gain_n_per_m
+    fly = agent.step(t, bodies, ref).tick.objective_gradient_n
+    land = agent.step(t, bodies, ref, landing=True).tick.objective_gradient_n
+    assert fly[2] == pytest.approx(k * 0.5) and land[2] == pytest.approx(0.0, abs=1e-12)
+    low = agent.step(t, bodies, (*ref[:2], 1.4), landing=True).tick.objective_gradient_n
+    assert low[2] == pytest.approx(k * 0.2)
+    # Horizontally the offset from the leader pulls alike, flying or landing.
+    assert land[:2] == pytest.approx(fly[:2], abs=1e-12)
+
+
 def test_noisy_delayed_mocap_flight_succeeds_with_the_reference_ramped_at_its_limits():
     loaded = load_scenario("thesis-experiment",
                            ("sim.mocap_noise_m=0.001", "sim.mocap_latency_s=0.01"))

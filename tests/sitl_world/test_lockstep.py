@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from coop_fc.cli import main as cli_main
+from coop_fc.core import quat
 from coop_fc.flightlog.reader import open_log
 from coop_fc.flightlog.writer import git_revision
 from sitl.autopilot import ned
@@ -138,13 +139,52 @@ def test_landing_is_judged_on_the_leader_wherever_it_is_listed():
 
 
 def test_a_formation_lands_under_mocap_noise():
-    """The followers track the landed leader's noisy height and balance a millimetre or two
-    above the floor: they are down all the same (the run ran to its 300 s cut-off once)."""
+    """Every vehicle lands on its own ramp and balances a millimetre or two above the floor
+    under the noise: down all the same (the run ran to its 300 s cut-off once)."""
     result = run(load_scenario("three-agents-plate", ("sim.mocap_noise_m=0.001",)))
     assert result.completed and "landed" in result.phase_times_s
     assert result.phase_times_s["landed"] - result.phase_times_s["land"] < 15.0
     z = result.trace.arrays()["vehicle_p"][-1, :, 2]
     assert np.all(z < 0.08 + 0.005)
+
+
+def test_the_plate_team_lands_in_step_and_sets_the_plate_down_level():
+    """Each follower on its own landing ramp, seeded from its own height, descends with the
+    leader: before (on their offsets from the leader) they lagged it by up to 0.35 m, and the
+    plate touched down on the leader's corner first, tilted 17°."""
+    result = run(load_scenario("three-agents-plate"))
+    assert result.completed and "landed" in result.phase_times_s
+    a = result.trace.arrays()
+    landing = a["phase"] == "land"
+    z = a["vehicle_p"][landing, :, 2]
+    assert np.max(z.max(axis=1) - z.min(axis=1)) < 0.01
+    tilts = [quat.tilt_rad(q) for q, down in zip(result.trace.load_q, landing, strict=True)
+             if down]
+    assert max(tilts) < math.radians(1.0)
+    assert np.max(a["tension_n"][landing]) < 1.6  # the plate's weight shared: 1.47 N a cable
+    summary = summarize(result)
+    assert summary["success"], summary["criteria"]
+    assert math.dist(summary["load_final_enu_m"][:2], (1.0, 0.5)) < 0.005
+
+
+def test_formation_followers_land_on_their_own_ramps_under_a_leader_that_stays_up():
+    """The leader's reference held from its waypoint hold on (a leader taken by its pilot, or
+    hovering on its autopilot): the followers come down at land_speed_m_s and land beside it
+    (before, on their 3D offsets from the leader, they hovered at its height)."""
+    held = "mission.faults=[{kind='leader_reference_held', start_s=11.0}]"
+    result = run(load_scenario("three-agents-plate", (held,)), max_duration_s=36.0)
+    assert not result.completed  # the leader never lands: no `landed`
+    a = result.trace.arrays()
+    t, p, v = a["t_s"], a["vehicle_p"], a["vehicle_v"]
+    t_land = result.phase_times_s["land"]
+    land_speed = result.scenario.scenario.mission.land_speed_m_s
+    assert np.all(p[t >= t_land, 0, 2] > 1.55)  # the leader stays up, under the plate
+    for i in (1, 2):
+        # Past its ramp's start and the plate's touch-down, at the ramp's speed.
+        late = (t > t_land) & (p[:, i, 2] < 0.8) & (p[:, i, 2] > 0.3)
+        assert np.any(late)
+        assert np.mean(v[late, i, 2]) == pytest.approx(-land_speed, rel=0.05)
+        assert p[-1, i, 2] == pytest.approx(p[0, i, 2], abs=0.005)  # on the floor
 
 
 def test_leader_pose_lost_for_2_s_drops_formation_terms_and_recovers():

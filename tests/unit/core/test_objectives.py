@@ -1,16 +1,18 @@
 """Objective terms: gradients vs finite differences, ψ ≥ 0, ψ = 0 on Ω_d, Hessian, barriers."""
 
+import dataclasses
 import math
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from coop_fc.core.objective_catalogue import ObjectiveSpec, build_terms
+from coop_fc.core.objective_catalogue import ObjectiveSpec, build_terms, landing_terms
 from coop_fc.core.objectives import (
     AlignWith,
     AltitudeHold,
     BoundedAltitude,
+    HorizontalOffsetFrom,
     OffsetFrom,
     PositionHold,
     SeparationBarrier,
@@ -28,6 +30,7 @@ TERMS = [
     BoundedAltitude(2.0, 0.5),
     AlignWith(B, 1.7, "x"),
     OffsetFrom(B, (1.0, -0.5, 0.2), 0.9),
+    HorizontalOffsetFrom(B, (1.0, -0.5), 0.9),
     SpacingBarrier(B, 2.0, 1.0, 8.0, "y"),
     SeparationBarrier(B, 1.5, 0.8, 6.0, (0.0, 1.0, 0.0)),
 ]
@@ -206,6 +209,30 @@ def test_formation_zero_on_its_desired_set():
         assert out.psi == 0.0 and out.gradient_n == (0.0, 0.0, 0.0)
 
 
+def test_a_horizontal_offset_pulls_on_x_and_y_only():
+    term = HorizontalOffsetFrom(B, (1.0, -0.5), 2.0)
+    psi, grad = term.evaluate((1.5, -0.25, 0.2), {B: (0.0, 0.0, 1.6)}, (9.0, 9.0, 9.0))
+    assert grad == (1.0, 0.5, 0.0)
+    assert psi == pytest.approx(0.5 * 2.0 * (0.25 + 0.0625))
+
+
+def test_landing_terms_make_a_formation_followers_offset_horizontal_plus_its_own_altitude():
+    spec = ObjectiveSpec("formation", follower_gain_n_per_m=4.0,
+                         offsets_enu_m={"a": (-0.9, 0.5, 0.2), "b": (-0.9, -0.5, 0.0)})
+    flying = build_terms(spec, "a")
+    assert flying[0] == OffsetFrom("leader", (-0.9, 0.5, 0.2), 4.0)
+    landing = landing_terms(flying)
+    assert landing == (HorizontalOffsetFrom("leader", (-0.9, 0.5), 4.0), AltitudeHold(4.0),
+                       *flying[1:])
+    assert landing_terms(landing) is landing
+    # The leader, the thesis follower and every other kind land on the terms they fly with.
+    for kind, agent in (("formation", "leader"), ("leader_follower", "follower"),
+                        ("leader_follower", "leader"), ("academic", "follower"),
+                        ("bounded_altitude", "follower"), ("passive_formation", "follower")):
+        terms = build_terms(dataclasses.replace(spec, kind=kind), agent)
+        assert landing_terms(terms) is terms
+
+
 def test_formation_that_violates_its_own_barrier_is_rejected():
     spec = ObjectiveSpec("formation", offsets_enu_m={"a": (0.0, 0.5, 0.0)},
                          separation_radius_m=0.8)
@@ -226,6 +253,7 @@ def test_separation_barrier_without_an_escape_direction_is_rejected():
     (BoundedAltitude(2.0, -1.0), "length_scale_m must be positive and finite, got -1.0"),
     (AlignWith("", 1.0), "body must name a mocap body, got ''"),
     (OffsetFrom(B, (0.0, math.inf, 0.0), 1.0), "offset_enu_m must be finite"),
+    (HorizontalOffsetFrom(B, (math.nan, 0.0), 1.0), "offset_xy_m must be finite"),
     (SpacingBarrier(B, 1.0, 0.6, -5.0), "max_gradient_n must be positive and finite, got -5.0"),
 ])
 def test_a_term_out_of_its_range_is_refused_by_its_validate(term, why):

@@ -1,0 +1,139 @@
+"""The companion's landing objective, tick by tick against an in-process link and mocap: a
+formation follower lands on a reference of its own, seeded from its own height, whatever its
+leader does (`coop_fc.core.landing`)."""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import time
+from pathlib import Path
+from typing import ClassVar
+
+import pytest
+
+from coop_fc.adapters.natnet_source import MocapSample
+from coop_fc.app.companion import Companion
+from coop_fc.app.config import load_config
+from coop_fc.app.supervisor import Phase
+from coop_fc.core import quat
+from coop_fc.core.agent_controller import AgentParams
+from coop_fc.core.objectives import AltitudeHold, HorizontalOffsetFrom, OffsetFrom
+from coop_fc.core.vec import Vec3
+from tests.app.test_companion_loop import PX4_OFFBOARD, ScriptedAutopilot
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "companions"
+HOME = {"leader": (1.5773502691896258, 0.5, 0.08), "left": (0.7113, 1.0, 0.08),
+        "right": (0.7113, 0.0, 0.08)}
+# In flight, the leader 0.25 m below the take-off altitude (its reference: a goto's altitude);
+# the followers beside it, at its height, as their offsets (no height) put them.
+FLYING_Z = 1.35
+
+
+class Mocap:
+    """Every body fresh, where `positions` says (ENU m)."""
+
+    bad_datagrams = 0
+    last_bad_datagram = ""
+    bad_samples = 0
+    last_bad_sample = ""
+    events: ClassVar[collections.deque[str]] = collections.deque()
+
+    def __init__(self, bodies: tuple[str, ...], positions: dict[str, Vec3]) -> None:
+        self.bodies = bodies
+        self.positions = positions
+
+    def latest(self, body: str) -> MocapSample:
+        return MocapSample(body, self.positions[body], quat.IDENTITY, 0, time.monotonic(), None,
+                           True)
+
+    def missing_bodies(self) -> tuple[str, ...]:
+        return ()
+
+    def rates_hz(self, _now_s: float) -> tuple[tuple[str, float], ...]:
+        return tuple((b, 120.0) for b in self.bodies)
+
+    def receive_on_caller(self) -> None:
+        pass
+
+
+class Params:
+    """The flight log's channels, keeping the AgentParams written."""
+
+    def __init__(self) -> None:
+        self.params: list[AgentParams] = []
+
+    def channel(self, topic: str, _type: type) -> Params:
+        return self
+
+    def write(self, _stamp_us: int, rec: object) -> None:
+        if isinstance(rec, AgentParams):
+            self.params.append(rec)
+
+
+def flying(agent: str) -> tuple[Companion, Params]:
+    """The plate team's `agent` in `active` at FLYING_Z, its reference at the take-off altitude
+    (a formation follower's reference does not follow the leader's goto)."""
+    cfg = load_config(CONFIGS / f"plate-{agent}.toml", ())
+    ap = ScriptedAutopilot()
+    positions = {n: (x, y, FLYING_Z) for n, (x, y, _) in HOME.items()}
+    positions["load"] = (1.0, 0.5, FLYING_Z - 1.0)
+    ap.position_enu_m, ap.armed, ap.mode = positions[agent], True, PX4_OFFBOARD
+    log = Params()
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, positions), team=None,
+                  log_writer=log)  # type: ignore[arg-type]
+    st = c.state
+    st.supervisor = dataclasses.replace(st.supervisor, phase=Phase.ACTIVE)
+    st.home_enu_m = HOME[agent]
+    st.load_rest_z_m = 0.005
+    st.reference_enu_m = (*HOME[agent][:2], cfg.mission.takeoff_altitude_m)
+    return c, log
+
+
+def tick(c: Companion, n: int = 1) -> None:
+    """`n` ticks, one period apart, the teammates flying beside us."""
+    st = c.state
+    for _ in range(n):
+        now = time.monotonic()
+        st.teammate_phases = dict.fromkeys(c.cfg.team.teammates, str(st.supervisor.phase))
+        st.teammate_state_s = dict.fromkeys(c.cfg.team.teammates, now)
+        decision = c.tick(now)
+        assert decision.control == "fly", decision.events
+
+
+def test_a_formation_follower_lands_on_its_own_ramp_from_its_own_height():
+    c, log = flying("left")
+    offset = c.cfg.control.objective.offsets_enu_m["left"]
+    k = c.cfg.control.objective.follower_gain_n_per_m
+    tick(c, 3)
+    assert c.state.supervisor.phase == Phase.ACTIVE
+    # Flying: the offset from the leader in all three axes, no altitude of its own.
+    assert c.params.terms[0] == OffsetFrom("leader", offset, k)
+    assert not any(isinstance(t, AltitudeHold) for t in c.params.terms)
+    assert c.state.reference_enu_m[2] == 1.6
+    barriers = c.params.terms[1:]
+    c.state.land_requested, c.state.land_reason = True, "operator land"
+    tick(c)
+    assert c.state.supervisor.phase == Phase.LANDING
+    # Landing: the offset horizontal only, and its altitude on its own reference, which starts
+    # from its own height (not the 1.6 m take-off altitude it had) down at land_speed_mps.
+    assert c.params.terms[:2] == (HorizontalOffsetFrom("leader", offset[:2], k), AltitudeHold(k))
+    assert c.params.terms[2:] == barriers
+    step = c.cfg.mission.land_speed_mps / c.cfg.control.rate_hz
+    assert c.state.reference_enu_m[2] == pytest.approx(FLYING_Z - step, abs=1e-12)
+    tick(c, 10)  # the leader stays where it is: the reference goes on down
+    assert c.state.reference_enu_m[2] == pytest.approx(FLYING_Z - 11 * step, abs=1e-9)
+    # The flight log has the landing params from the first landing tick (replay flies them).
+    assert log.params[-1] is c.params and log.params[0].terms[0] == OffsetFrom("leader", offset, k)
+
+
+def test_the_formations_leader_lands_on_the_params_and_reference_it_flew_with():
+    c, _ = flying("leader")
+    tick(c)
+    before = c.params
+    c.state.land_requested, c.state.land_reason = True, "operator land"
+    tick(c)
+    assert c.state.supervisor.phase == Phase.LANDING
+    assert c.params is before
+    step = c.cfg.mission.land_speed_mps / c.cfg.control.rate_hz
+    assert c.state.reference_enu_m[2] == pytest.approx(1.6 - step, abs=1e-12)
