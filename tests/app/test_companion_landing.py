@@ -44,8 +44,8 @@ class Mocap:
         self.positions = positions
 
     def latest(self, body: str) -> MocapSample:
-        return MocapSample(body, self.positions[body], quat.IDENTITY, 0, time.monotonic(), None,
-                           True)
+        now_s = time.monotonic()
+        return MocapSample(body, self.positions[body], quat.IDENTITY, 0, now_s, now_s, None, True)
 
     def missing_bodies(self) -> tuple[str, ...]:
         return ()
