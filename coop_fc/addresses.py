@@ -1,8 +1,8 @@
 """Checks of network addresses in configuration: ports, IPv4 (multicast) addresses, host names,
 HOST:PORT.
 
-Each raises ValueError naming what it checked (a key, or the URL the value came from), so that a
-`validate()` can call it and `typed_config` reports the file and section. The companion's links
+Each refuses with a `KeyedValueError` naming the key it checked, so that a `validate()` can call
+it and `typed_config` reports the file and the full dotted key. The companion's links
 (MAVLink over UDP, NatNet) are IPv4 only, and so are the multicast groups.
 """
 
@@ -11,6 +11,8 @@ from __future__ import annotations
 import ipaddress
 import re
 
+from coop_fc.core.checks import KeyedValueError
+
 _LABEL = re.compile(r"[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?")
 
 
@@ -18,7 +20,7 @@ def check_port(name: str, port: int, *, any_ok: bool = False) -> None:
     """A UDP/TCP port in 1..65535; 0 too when `any_ok` (it means "any free port")."""
     if not (0 if any_ok else 1) <= port <= 65535:
         allowed = "0 (any) or in 1..65535" if any_ok else "in 1..65535"
-        raise ValueError(f"{name} must be {allowed}, got {port}")
+        raise KeyedValueError(name, f"must be {allowed}, got {port}")
 
 
 def _is_ipv4(text: str) -> bool:
@@ -32,13 +34,15 @@ def _is_ipv4(text: str) -> bool:
 def check_ipv4(name: str, text: str) -> None:
     """An IPv4 address in dotted form (no host name)."""
     if not _is_ipv4(text):
-        raise ValueError(f"{name} must be an IPv4 address, got {text!r}")
+        raise KeyedValueError(name, f"must be an IPv4 address, got {text!r}")
 
 
 def check_multicast(name: str, text: str) -> None:
     """An IPv4 multicast group address (224.0.0.0/4)."""
     if not (_is_ipv4(text) and ipaddress.IPv4Address(text).is_multicast):
-        raise ValueError(f"{name} must be an IPv4 multicast address (224.0.0.0/4), got {text!r}")
+        raise KeyedValueError(
+            name, f"must be an IPv4 multicast address (224.0.0.0/4), got {text!r}"
+        )
 
 
 def check_host(name: str, text: str) -> None:
@@ -50,15 +54,18 @@ def check_host(name: str, text: str) -> None:
         and not labels[-1].isdigit()
     )
     if not (is_name or _is_ipv4(text)):
-        raise ValueError(f"{name} must be an IPv4 address or a host name, got {text!r}")
+        raise KeyedValueError(name, f"must be an IPv4 address or a host name, got {text!r}")
 
 
 def split_host_port(name: str, text: str, *, any_ok: bool = False) -> tuple[str, int]:
-    """`HOST:PORT` → (host, port), the port checked (`check_port`); the host is left to the
-    caller (an IPv6 host keeps its brackets)."""
+    """`HOST:PORT` → (host, port), the port checked (`check_port`, refused as "the port must
+    be …"); the host is left to the caller (an IPv6 host keeps its brackets)."""
     host, _, port_text = text.rpartition(":")
     if not (host and port_text.isascii() and port_text.isdigit()):
-        raise ValueError(f"{name} must be HOST:PORT, got {text!r}")
+        raise KeyedValueError(name, f"must be HOST:PORT, got {text!r}")
     port = int(port_text)
-    check_port(f"the port of {name}", port, any_ok=any_ok)
+    try:
+        check_port(name, port, any_ok=any_ok)
+    except KeyedValueError as e:
+        raise KeyedValueError(name, f"the port {e.reason}") from None
     return host, port

@@ -1,11 +1,13 @@
 """Typed configuration: frozen dataclasses filled from TOML, with `--set KEY=VALUE` overrides.
 
 Unknown keys, missing required keys and values of the wrong type fail at load time with a
-`ConfigError` naming the file, the dotted key and the reason. A dataclass may define
-`validate(self) -> None` raising ValueError for cross-field rules; the error is reported the same
-way. No value is ever silently replaced by a default. An override's key is dotted and may pick an
-array's entry (`cables[0].length_m`); an entry the array does not have is an error, and so is a
-key given twice.
+`ConfigError` naming the file, the full dotted key (as the user writes it in the file or after
+`--set`) and the reason. A dataclass may define `validate(self) -> None` raising a
+`KeyedValueError` naming the key below its own table (`rate_hz` in [control] is reported as
+`control.rate_hz`); another ValueError is reported at the table's key. No value is ever silently
+replaced by a default. An override's key is dotted and may pick an array's entry
+(`cables[0].length_m`); an entry the array does not have is an error, and so is a key given
+twice.
 """
 
 from __future__ import annotations
@@ -19,6 +21,9 @@ import typing
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
+
+# The refusal a `validate` raises; the configuration's sections import it from here.
+from coop_fc.core.checks import KeyedValueError as KeyedValueError
 
 T = TypeVar("T")
 
@@ -37,16 +42,6 @@ class ConfigError(ValueError):
         self.reason = reason
         where = f"{source}: {key}" if key else source
         super().__init__(f"{where}: {reason}")
-
-
-class KeyedValueError(ValueError):
-    """A `validate` refusal of a value at a dotted `key` below the table it checks (a check
-    across the keys of several sections names the one to change)."""
-
-    def __init__(self, key: str, reason: str) -> None:
-        self.key = key
-        self.reason = reason
-        super().__init__(f"{key}: {reason}")
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:

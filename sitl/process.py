@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Protocol, TextIO
 
 from coop_fc.core import quat
+from coop_fc.core.checks import KeyedValueError
 from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor, git_revision
 from coop_fc.typed_config import to_dict
 from sitl.autopilot import ned
@@ -58,7 +59,7 @@ class Ports:
             port = getattr(self, name)
             if not lowest <= port <= 65519:  # room for 16 vehicles above a base
                 what = "a UDP port" if lowest else "0 (any) or a UDP port"
-                raise ValueError(f"{name} must be {what} in [{lowest}, 65519], got {port}")
+                raise KeyedValueError(name, f"must be {what} in [{lowest}, 65519], got {port}")
 
 
 @dataclass(frozen=True)
@@ -73,9 +74,10 @@ class ProcessOptions:
 
     def validate(self) -> None:
         if not 0.05 <= self.speed <= 20.0:
-            raise ValueError(f"speed must be in [0.05, 20], got {self.speed}")
+            raise KeyedValueError("speed", f"must be in [0.05, 20], got {self.speed}")
         if not 0.0005 <= self.batch_period_s <= 0.02:
-            raise ValueError(f"batch_period_s must be in [0.0005, 0.02], got {self.batch_period_s}")
+            raise KeyedValueError("batch_period_s",
+                                  f"must be in [0.0005, 0.02], got {self.batch_period_s}")
         self.ports.validate()
         self.natnet.validate()
 

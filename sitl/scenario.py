@@ -17,7 +17,7 @@ from coop_fc.core import controller_settings
 from coop_fc.core.checks import is_whole_multiple, require_non_negative, require_positive
 from coop_fc.core.load_share import LoadShareError, load_shares
 from coop_fc.core.objective_catalogue import ObjectiveSpec
-from coop_fc.typed_config import ConfigError
+from coop_fc.typed_config import ConfigError, KeyedValueError
 from sitl.autopilot import ardu_params, px4_params
 from sitl.autopilot.attitude_control import AttitudeGains
 from sitl.physics.spec import (
@@ -49,24 +49,25 @@ class SimSection:
 
     def validate(self) -> None:
         if not 0.0 < self.step_s <= 0.002:
-            raise ValueError(f"step_s must be in (0, 0.002], got {self.step_s}")
+            raise KeyedValueError("step_s", f"must be in (0, 0.002], got {self.step_s}")
         for name in ("control_rate_hz", "mocap_rate_hz"):
             rate = getattr(self, name)
             if not 1.0 <= rate <= 1.0 / self.step_s:
-                raise ValueError(f"{name} must be in [1, 1/step_s], got {rate}")
+                raise KeyedValueError(name, f"must be in [1, 1/step_s], got {rate}")
         if self.inner_loop.rate_hz > 1.0 / self.step_s:
-            raise ValueError("inner_loop.rate_hz must not exceed the physics rate 1/step_s")
+            raise KeyedValueError("inner_loop.rate_hz",
+                                  "must not exceed the physics rate 1/step_s")
         # The lockstep runs control and the inner loop every k-th physics step.
         for name, rate in (("control_rate_hz", self.control_rate_hz),
                            ("inner_loop.rate_hz", self.inner_loop.rate_hz)):
             if not is_whole_multiple(1.0 / rate, self.step_s):
                 steps = 1.0 / (rate * self.step_s)
-                raise ValueError(
-                    f"{name} = {rate} Hz is not a whole number of physics steps "
+                raise KeyedValueError(
+                    name,
+                    f"{rate} Hz is not a whole number of physics steps "
                     f"(1/(rate step_s) = {steps:.4g} with step_s = {self.step_s} s)"
                 )
-        if self.mocap_latency_s < 0.0 or self.mocap_noise_m < 0.0:
-            raise ValueError("mocap_latency_s and mocap_noise_m must be >= 0")
+        require_non_negative(self, "mocap_latency_s", "mocap_noise_m")
 
 
 @dataclass(frozen=True)
@@ -89,7 +90,7 @@ class VehicleEntry:
     def validate(self) -> None:
         q = self.companion_quadratic_factor
         if q is not None and not 0.0 <= q <= 1.0:  # the range of ThrustModel.quadratic_factor
-            raise ValueError(f"companion_quadratic_factor must be in [0, 1], got {q}")
+            raise KeyedValueError("companion_quadratic_factor", f"must be in [0, 1], got {q}")
 
 
 @dataclass(frozen=True)
@@ -115,7 +116,8 @@ class ControllerSection:
     def validate(self) -> None:
         controller_settings.check(self)
         if not self.reference_speed_m_s > 0.0:
-            raise ValueError("reference_speed_m_s must be > 0")
+            raise KeyedValueError("reference_speed_m_s",
+                                  f"must be > 0, got {self.reference_speed_m_s}")
 
 
 @dataclass(frozen=True)
@@ -128,8 +130,8 @@ class Waypoint:
     def validate(self) -> None:
         require_non_negative(self, "hold_s")
         if not self.position_enu_m[2] > 0.0:
-            raise ValueError(f"position_enu_m's height must be > 0 (above the floor), got "
-                             f"{self.position_enu_m[2]}")
+            raise KeyedValueError("position_enu_m[2]", f"the height must be > 0 (above the "
+                                  f"floor), got {self.position_enu_m[2]}")
 
 
 @dataclass(frozen=True)
@@ -149,9 +151,8 @@ class Fault:
 
     def validate(self) -> None:
         if self.kind not in ("leader_pose_lost", "all_failsafe", "leader_reference_held"):
-            raise ValueError(f"unknown fault kind {self.kind!r}")
-        if self.start_s < 0.0 or self.duration_s < 0.0:
-            raise ValueError("start_s and duration_s must be >= 0")
+            raise KeyedValueError("kind", f"unknown fault kind {self.kind!r}")
+        require_non_negative(self, "start_s", "duration_s")
 
 
 @dataclass(frozen=True)
@@ -166,12 +167,9 @@ class MissionSection:
     faults: tuple[Fault, ...] = ()
 
     def validate(self) -> None:
-        if not self.takeoff_altitude_m > 0.0:
-            raise ValueError("takeoff_altitude_m must be > 0")
+        require_positive(self, "takeoff_altitude_m", "climb_speed_m_s", "land_speed_m_s")
         if not self.waypoints:
-            raise ValueError("at least one waypoint is needed")
-        if not (self.climb_speed_m_s > 0.0 and self.land_speed_m_s > 0.0):
-            raise ValueError("climb_speed_m_s and land_speed_m_s must be > 0")
+            raise KeyedValueError("waypoints", "at least one waypoint is needed")
         require_non_negative(self, "hover_s")
 
 
@@ -219,7 +217,7 @@ class Scenario:
 
     def validate(self) -> None:
         """Checks across sections, each refusal naming the key to change."""
-        bad = typed_config.KeyedValueError
+        bad = KeyedValueError
         if self.schema_version != SCHEMA_VERSION:
             raise bad("schema_version", f"{self.schema_version} is not supported (this is "
                       f"{SCHEMA_VERSION})")
@@ -302,28 +300,29 @@ def available() -> list[str]:
 def load_scenario(name_or_path: str, overrides: tuple[str, ...] = ()) -> LoadedScenario:
     path = scenario_path(name_or_path)
     scenario = typed_config.load_file(Scenario, path, overrides)
+    source = typed_config.source_of(path, overrides)  # as the checks after the load name it
     types: dict[str, VehicleSpec] = {}
     for k, v in enumerate(scenario.vehicles):
         if v.type not in types:
             type_path = VEHICLE_TYPES_DIR / f"{v.type}.toml"
             if not type_path.exists():
-                raise ConfigError(str(path), f"vehicles[{k}].type", f"no vehicle type {v.type!r}")
+                raise ConfigError(source, f"vehicles[{k}].type", f"no vehicle type {v.type!r}")
             types[v.type] = typed_config.load_file(VehicleSpec, type_path)
     specs = tuple(types[v.type] for v in scenario.vehicles)
     for k, (v, s) in enumerate(zip(scenario.vehicles, specs, strict=True)):
         try:
             autopilot_param_table(v)
         except px4_params.ParamError as e:
-            raise ConfigError(str(path), f"vehicles[{k}].autopilot_params", str(e)) from None
+            raise ConfigError(source, f"vehicles[{k}].autopilot_params", str(e)) from None
         try:
             companion_quadratic_factor(v, s)
         except ValueError as e:
-            raise ConfigError(str(path), f"vehicles[{k}].autopilot_thr_mdl_fac", str(e)) from None
-    world = build_world_spec(scenario, specs, str(path))
+            raise ConfigError(source, f"vehicles[{k}].autopilot_thr_mdl_fac", str(e)) from None
+    world = build_world_spec(scenario, specs, source)
     try:
         load_shares([world.load.anchors[c.anchor] for c in world.cables], world.load.mass_kg)
     except LoadShareError as e:
-        raise ConfigError(str(path), "cables", str(e)) from None
+        raise ConfigError(source, "cables", str(e)) from None
     return LoadedScenario(scenario, str(path), specs, world)
 
 
@@ -379,6 +378,6 @@ def build_world_spec(
             seed=scenario.seed,
         )
         world.validate()
-    except ValueError as e:
-        raise ConfigError(source, "<world>", str(e)) from None
+    except KeyedValueError as e:
+        raise ConfigError(source, e.key, e.reason) from None
     return world

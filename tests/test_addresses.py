@@ -18,17 +18,17 @@ def test_hosts_that_can_be_resolved_pass(host):
 @pytest.mark.parametrize("host", ["", "not a host", "999.1.1.1", "1.2.3", "-a.b", "a-.b",
                                   "a..b", "a" * 64, "::1", "[::1]", "héte"])
 def test_hosts_that_are_neither_ipv4_nor_a_host_name_are_refused(host):
-    reason = f"host must be an IPv4 address or a host name, got {host!r}"
+    reason = f"host: must be an IPv4 address or a host name, got {host!r}"
     with pytest.raises(ValueError, match=re.escape(reason)):
         check_host("host", host)
 
 
 def test_port_zero_only_where_it_means_any():
     check_port("p", 0, any_ok=True)
-    with pytest.raises(ValueError, match=r"p must be in 1..65535, got 0"):
+    with pytest.raises(ValueError, match=r"p: must be in 1..65535, got 0"):
         check_port("p", 0)
-    with pytest.raises(ValueError, match=r"p must be 0 \(any\) or in 1..65535, got 65536"):
+    with pytest.raises(ValueError, match=r"p: must be 0 \(any\) or in 1..65535, got 65536"):
         check_port("p", 65536, any_ok=True)
     assert split_host_port("x", "[::1]:7447") == ("[::1]", 7447)
-    with pytest.raises(ValueError, match=re.escape("x must be HOST:PORT, got '1.2.3.4:²'")):
+    with pytest.raises(ValueError, match=re.escape("x: must be HOST:PORT, got '1.2.3.4:²'")):
         split_host_port("x", "1.2.3.4:²")

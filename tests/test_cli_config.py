@@ -34,7 +34,8 @@ def test_bad_value_is_refused_with_file_key_and_reason(capsys):
                  "--set", "control.rate_hz=5.0"])
     assert code == 2
     err = capsys.readouterr().err
-    assert "thesis-leader.toml" in err and "control" in err and "rate_hz must be in" in err
+    assert err == ("coop-fc: configuration error: configs/companions/thesis-leader.toml (with "
+                   "--set): control.rate_hz: must be in 20..1000, got 5.0\n")
 
 
 def test_a_controller_limit_the_core_refuses_stops_show_and_start_alike(capsys):
@@ -44,7 +45,7 @@ def test_a_controller_limit_the_core_refuses_stops_show_and_start_alike(capsys):
         assert code == 2
         assert capsys.readouterr().err == (
             "coop-fc: configuration error: configs/companions/thesis-leader.toml (with --set): "
-            "control: max_tilt_rad must be in (0, π/2), got 3.0\n")
+            "control.max_tilt_rad: must be in (0, π/2), got 3.0\n")
 
 
 def test_an_output_path_that_cannot_be_made_is_one_line_and_exit_2(tmp_path, capsys):
@@ -98,7 +99,7 @@ def test_demo_refuses_a_bad_scenario_or_mission_before_starting_anything(tmp_pat
     bad_mission.write_text("schema_version = 1\n")
     for args, reason in ((["--scenario", "nope"], "nope: no such scenario"),
                          (["--mission", str(bad_mission)], f"{bad_mission}: name: missing"),
-                         (["--team", "a/b"], "--team: team 'a/b' is not a valid key chunk"),
+                         (["--team", "a/b"], "--team: 'a/b' is not a valid key chunk"),
                          (["--scenario", "three-agents-plate"],
                           "agents: follower: not a vehicle of scenario 'three-agents-plate'")):
         assert main(["demo", *args, "--out", str(tmp_path / "runs")]) == 2

@@ -91,14 +91,14 @@ def test_a_broken_scenario_is_refused_with_file_and_key(tmp_path):
 
 
 @pytest.mark.parametrize(("override", "reason"), [
-    ("controller.max_tilt_rad=3.0", "max_tilt_rad must be in (0, π/2), got 3.0"),
-    ("controller.damping_n_s_per_m=-1.0", "damping_n_s_per_m must be >= 0"),
+    ("controller.max_tilt_rad=3.0", "must be in (0, π/2), got 3.0"),
+    ("controller.damping_n_s_per_m=-1.0", "must be >= 0"),
     ("controller.max_thrust_fraction=1.5", "need 0 <= min_thrust_fraction"),
 ])
 def test_a_scenario_controller_the_core_refuses_is_refused_at_load(override, reason):
     with pytest.raises(typed_config.ConfigError) as err:
         load_scenario("thesis-experiment", (override,))
-    assert err.value.key == "controller" and reason in err.value.reason
+    assert err.value.key == override.split("=")[0] and reason in err.value.reason
 
 
 @pytest.mark.parametrize("flavour", ["", "-ardupilot"])

@@ -27,7 +27,7 @@ from coop_fc.adapters.link import (
     CommandResult,
     LinkError,
 )
-from coop_fc.core.checks import require_positive
+from coop_fc.core.checks import KeyedValueError, require_positive
 
 FORCE_MAGIC = 21196.0  # COMPONENT_ARM_DISARM p2 that forces a disarm in flight
 # (message id, name, Hz) the ArduCopter flavour asks for with SET_MESSAGE_INTERVAL.
@@ -83,12 +83,14 @@ class SafetyProfile:
         require_positive(self, "offboard_loss_timeout_max_s", "guided_timeout_max_s",
                          "gcs_failsafe_timeout_max_s")
         if not self.offboard_loss_actions:
-            raise ValueError("offboard_loss_actions must allow at least one action (4 = Land)")
-        for action in self.offboard_loss_actions:
+            raise KeyedValueError("offboard_loss_actions",
+                                  "must allow at least one action (4 = Land)")
+        for i, action in enumerate(self.offboard_loss_actions):
             if action not in OFFBOARD_LOSS_ACTIONS:
                 known = ", ".join(f"{k} {v}" for k, v in OFFBOARD_LOSS_ACTIONS.items())
-                raise ValueError(
-                    f"offboard_loss_actions: {action} is none of PX4's COM_OBL_RC_ACT values a "
+                raise KeyedValueError(
+                    f"offboard_loss_actions[{i}]",
+                    f"{action} is none of PX4's COM_OBL_RC_ACT values a "
                     f"companion may leave to the autopilot ({known}; 6 Terminate and 7 Disarm "
                     "drop the vehicle)"
                 )

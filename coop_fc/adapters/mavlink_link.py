@@ -51,6 +51,7 @@ from coop_fc.adapters.mavlink_frames import FrameEncoder
 from coop_fc.adapters.receive_thread import ReceiveThread
 from coop_fc.addresses import check_host, split_host_port
 from coop_fc.core import frames, quat
+from coop_fc.core.checks import KeyedValueError
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
 
@@ -97,11 +98,17 @@ class UdpUrl:
 
     @staticmethod
     def parse(url: str) -> UdpUrl:
+        """`udpin:HOST:PORT` → UdpUrl; a KeyedValueError at key `url` (the [link] key it is
+        read from) says what is wrong with it."""
         scheme, _, rest = url.partition(":")
         if scheme not in ("udpin", "udpout"):
-            raise ValueError(f"link url must be udpin:HOST:PORT or udpout:HOST:PORT, got {url!r}")
-        host, port = split_host_port(f"link url {url!r}", rest)
-        check_host(f"the host of link url {url!r}", host)
+            raise KeyedValueError("url", f"must be udpin:HOST:PORT or udpout:HOST:PORT, got "
+                                  f"{url!r}")
+        host, port = split_host_port("url", rest)
+        try:
+            check_host("url", host)
+        except KeyedValueError as e:
+            raise KeyedValueError("url", f"the host {e.reason}") from None
         return UdpUrl(scheme == "udpin", host, port)
 
 

@@ -51,7 +51,7 @@ class VehicleSection:
         # The id names the vehicle's Zenoh keys and its flight log's file.
         check_chunk("id", self.id)
         if not 1 <= self.sysid <= 250:
-            raise ValueError(f"sysid must be in 1..250, got {self.sysid}")
+            raise KeyedValueError("sysid", f"must be in 1..250, got {self.sysid}")
         require_positive(self, "mass_kg")
         require_non_negative(self, "load_share_kg")
 
@@ -94,8 +94,9 @@ class LinkSection:
             self, MAX_WAIT_S, "connect_timeout_s", "command_timeout_s", "identity_window_s"
         )
         if not 0 <= self.command_retries <= MAX_COMMAND_RETRIES:
-            raise ValueError(
-                f"command_retries must be in 0..{MAX_COMMAND_RETRIES}, got {self.command_retries}"
+            raise KeyedValueError(
+                "command_retries",
+                f"must be in 0..{MAX_COMMAND_RETRIES}, got {self.command_retries}",
             )
         if self.autopilot_uid is not None:
             try:
@@ -103,13 +104,15 @@ class LinkSection:
             except ValueError:
                 uid = 0
             if not (self.autopilot_uid.lower().startswith("0x") and 0 < uid < 1 << 64):
-                raise ValueError(
-                    f"autopilot_uid must be the board's uid in hex as the companion prints it "
+                raise KeyedValueError(
+                    "autopilot_uid",
+                    f"must be the board's uid in hex as the companion prints it "
                     f"(0x followed by up to 16 hex digits, not 0), got {self.autopilot_uid!r}"
                 )
         if self.backend == "mavsdk" and self.autopilot != "px4":
-            raise ValueError(
-                "backend 'mavsdk' flies PX4 only (its offboard plugin stops after 3 s in "
+            raise KeyedValueError(
+                "backend",
+                "'mavsdk' flies PX4 only (its offboard plugin stops after 3 s in "
                 "ArduCopter's GUIDED_NOGPS): use backend = 'pymavlink' for autopilot = "
                 f"{self.autopilot!r}"
             )
@@ -127,12 +130,12 @@ class LinkSection:
                 "'vision_position_estimate' or leave it out, or use backend = 'pymavlink'",
             )
         if not 1.0 <= self.mocap_forward_rate_hz <= 250.0:
-            raise ValueError(
-                f"mocap_forward_rate_hz must be in 1..250, got {self.mocap_forward_rate_hz}"
+            raise KeyedValueError(
+                "mocap_forward_rate_hz", f"must be in 1..250, got {self.mocap_forward_rate_hz}"
             )
         if self.timesync_rate_hz != 0.0 and not 0.1 <= self.timesync_rate_hz <= 50.0:
-            raise ValueError(
-                f"timesync_rate_hz must be 0 (off) or in 0.1..50, got {self.timesync_rate_hz}"
+            raise KeyedValueError(
+                "timesync_rate_hz", f"must be 0 (off) or in 0.1..50, got {self.timesync_rate_hz}"
             )
 
 
@@ -158,9 +161,11 @@ class MocapSection:
         for key in ("command_port", "data_port"):
             check_port(key, getattr(self, key))
         if self.command_port == self.data_port:
-            raise ValueError(f"command_port and data_port must differ, both are {self.data_port}")
+            raise KeyedValueError(
+                "data_port", f"must differ from command_port, both are {self.data_port}"
+            )
         if len(set(self.neighbours)) != len(self.neighbours):
-            raise ValueError(f"neighbours lists a body twice: {list(self.neighbours)}")
+            raise KeyedValueError("neighbours", f"lists a body twice: {list(self.neighbours)}")
         require_positive_at_most(self, MAX_WAIT_S, "connect_timeout_s")
 
 
@@ -188,10 +193,11 @@ class ControlSection:
 
     def validate(self) -> None:
         if not 20.0 <= self.rate_hz <= 1000.0:
-            raise ValueError(f"rate_hz must be in 20..1000, got {self.rate_hz}")
+            raise KeyedValueError("rate_hz", f"must be in 20..1000, got {self.rate_hz}")
         if not 0.0 <= self.spin_s <= 0.25 / self.rate_hz:
-            raise ValueError(
-                f"spin_s must be in 0..a quarter of the period at rate_hz = {self.rate_hz:g} "
+            raise KeyedValueError(
+                "spin_s",
+                f"must be in 0..a quarter of the period at rate_hz = {self.rate_hz:g} "
                 f"({0.25 / self.rate_hz:g} s), got {self.spin_s}"
             )
         controller_settings.check(self)
@@ -230,10 +236,10 @@ class TeamSection:
 
     def validate(self) -> None:
         require_positive(self, "state_rate_hz")
-        for name in self.teammates:
-            check_chunk("a teammate", name)
+        for i, name in enumerate(self.teammates):
+            check_chunk(f"teammates[{i}]", name)
         if len(set(self.teammates)) != len(self.teammates):
-            raise ValueError(f"teammates lists an agent twice: {list(self.teammates)}")
+            raise KeyedValueError("teammates", f"lists an agent twice: {list(self.teammates)}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -386,8 +392,8 @@ class CompanionConfig:
         objective = self.control.objective
         try:
             terms = build_terms(objective, self.vehicle.id)
-        except ValueError as e:
-            raise KeyedValueError("control.objective", str(e)) from None
+        except KeyedValueError as e:
+            raise e.below("control.objective") from None
         needed = sorted({n for t in terms for n in t.needs} - {self.vehicle.id})
         missing = [n for n in needed if n not in self.mocap.neighbours]
         if missing:

@@ -36,6 +36,7 @@ from functools import cached_property
 from typing import Literal
 
 from coop_fc.bus.command_check import Geofence
+from coop_fc.core.checks import KeyedValueError
 from coop_fc.core.records import record
 from coop_fc.core.vec import Vec3
 
@@ -184,37 +185,40 @@ class SupervisorParams:
     def validate(self) -> None:
         lo, hi = self.mocap_rate_band_hz
         if not 0.0 < lo < hi:
-            raise ValueError(f"mocap_rate_band_hz must be 0 < low < high, got {lo}, {hi}")
+            raise KeyedValueError("mocap_rate_band_hz", f"must be 0 < low < high, got {lo}, {hi}")
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if f.name.endswith("_s") and not value > 0.0:
-                raise ValueError(f"{f.name} must be > 0, got {value}")
+                raise KeyedValueError(f.name, f"must be > 0, got {value}")
         if self.own_mocap_land_after_s <= self.own_mocap_stale_s:
-            raise ValueError("own_mocap_land_after_s must exceed own_mocap_stale_s")
+            raise KeyedValueError("own_mocap_land_after_s", "must exceed own_mocap_stale_s")
         if self.echo_mismatch_hold_s < ECHO_HOLD_MIN_S:
-            raise ValueError(
-                f"echo_mismatch_hold_s must be at least {ECHO_HOLD_MIN_S:g} s (a few echo "
+            raise KeyedValueError(
+                "echo_mismatch_hold_s",
+                f"must be at least {ECHO_HOLD_MIN_S:g} s (a few echo "
                 f"periods: shorter, health would flip at every echo), got "
                 f"{self.echo_mismatch_hold_s}"
             )
         if not 0.0 <= self.geofence_margin_m < math.inf:
-            raise ValueError(f"geofence_margin_m must be finite and >= 0, got "
-                             f"{self.geofence_margin_m}")
+            raise KeyedValueError("geofence_margin_m", f"must be finite and >= 0, got "
+                                  f"{self.geofence_margin_m}")
         if not 0.0 < self.max_ground_tilt_rad < math.pi / 2:
-            raise ValueError(f"max_ground_tilt_rad must be > 0 and < pi/2, got "
-                             f"{self.max_ground_tilt_rad}")
+            raise KeyedValueError("max_ground_tilt_rad", f"must be > 0 and < pi/2, got "
+                                  f"{self.max_ground_tilt_rad}")
         if not 0.0 < self.max_ground_height_m < math.inf:
-            raise ValueError(f"max_ground_height_m must be finite and > 0, got "
-                             f"{self.max_ground_height_m}")
+            raise KeyedValueError("max_ground_height_m", f"must be finite and > 0, got "
+                                  f"{self.max_ground_height_m}")
         if not 0.0 < self.landed_height_m <= self.max_ground_height_m:
-            raise ValueError(
-                f"landed_height_m must be > 0 and at most max_ground_height_m "
+            raise KeyedValueError(
+                "landed_height_m",
+                f"must be > 0 and at most max_ground_height_m "
                 f"({self.max_ground_height_m:g} m, the height a vehicle may stand at): a "
                 f"touchdown seen higher disarms in the air, got {self.landed_height_m}"
             )
         if self.fresh_again_after_s > MAX_FRESH_AGAIN_AFTER_S:
-            raise ValueError(
-                f"fresh_again_after_s must be at most {MAX_FRESH_AGAIN_AFTER_S:g} s (a longer "
+            raise KeyedValueError(
+                "fresh_again_after_s",
+                f"must be at most {MAX_FRESH_AGAIN_AFTER_S:g} s (a longer "
                 "dwell keeps inputs that came back out of the objective), got "
                 f"{self.fresh_again_after_s}"
             )

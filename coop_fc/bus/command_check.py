@@ -18,7 +18,7 @@ from collections.abc import Collection
 from dataclasses import dataclass, field, replace
 
 from coop_fc.bus.schema import LeaderCommand, SchemaError, StatusEvent, decode_as
-from coop_fc.core.checks import require_positive
+from coop_fc.core.checks import KeyedValueError, require_positive
 from coop_fc.core.vec import Vec3, norm, sub
 
 ACCEPTED = "accepted"
@@ -53,9 +53,10 @@ class Geofence:
     max_enu_m: Vec3
 
     def validate(self) -> None:
-        for axis, lo, hi in zip("xyz", self.min_enu_m, self.max_enu_m, strict=True):
+        for i, (lo, hi) in enumerate(zip(self.min_enu_m, self.max_enu_m, strict=True)):
             if not lo < hi:
-                raise ValueError(f"geofence {axis}: min {lo} must be below max {hi}")
+                raise KeyedValueError(f"max_enu_m[{i}]", f"{hi} must be above min_enu_m[{i}] "
+                                      f"({lo}), the box's {'xyz'[i]} side")
 
     def contains(self, p: Vec3) -> bool:
         return all(lo <= v <= hi for v, lo, hi in zip(p, self.min_enu_m, self.max_enu_m,
@@ -82,9 +83,10 @@ class CommandLimits:
     def validate(self) -> None:
         require_positive(self, "max_step_m", "max_speed_mps", "min_spacing_m", "max_age_s")
         if self.max_future_s < 0.0:
-            raise ValueError(f"max_future_s must be >= 0, got {self.max_future_s}")
+            raise KeyedValueError("max_future_s", f"must be >= 0, got {self.max_future_s}")
         if not self.min_spacing_m < self.max_spacing_m:
-            raise ValueError("min_spacing_m must be below max_spacing_m")
+            raise KeyedValueError("max_spacing_m", f"{self.max_spacing_m} must be above "
+                                  f"min_spacing_m ({self.min_spacing_m})")
 
 
 @dataclass(frozen=True)

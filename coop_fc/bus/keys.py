@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import re
 
+from coop_fc.core.checks import KeyedValueError
+
 ROOT = "coop"
 
 # One key chunk: no '/', no wildcard or reserved characters ('*', '$', '?', '#').
@@ -22,10 +24,11 @@ _CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
 
 def check_chunk(what: str, value: str) -> str:
-    """Return `value` if it is usable as one key chunk, else raise ValueError naming `what`."""
+    """Return `value` if it is usable as one key chunk, else refuse it naming `what` (the
+    configuration's key, where it comes from one)."""
     if not isinstance(value, str) or not _CHUNK.match(value):
-        raise ValueError(
-            f"{what} {value!r} is not a valid key chunk (letters, digits, '_', '-', '.' only)"
+        raise KeyedValueError(
+            what, f"{value!r} is not a valid key chunk (letters, digits, '_', '-', '.' only)"
         )
     return value
 

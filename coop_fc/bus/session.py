@@ -67,11 +67,13 @@ class TlsSettings:
 
     def validate(self) -> None:
         if bool(self.listen_certificate) != bool(self.listen_private_key):
-            raise ValueError("listen_certificate and listen_private_key go together")
+            raise KeyedValueError("listen_private_key", "goes with listen_certificate: give both "
+                                  "or neither")
         if bool(self.connect_certificate) != bool(self.connect_private_key):
-            raise ValueError("connect_certificate and connect_private_key go together")
+            raise KeyedValueError("connect_private_key", "goes with connect_certificate: give "
+                                  "both or neither")
         if self.connect_certificate and not self.mutual:
-            raise ValueError("connect_certificate is presented only with mutual = true")
+            raise KeyedValueError("connect_certificate", "is presented only with mutual = true")
 
 
 @dataclass(frozen=True)
@@ -103,10 +105,7 @@ class BusSettings:
     def validate(self) -> None:
         """Each refusal names the key to change."""
         bad = KeyedValueError
-        try:
-            check_chunk("team", self.team)
-        except ValueError as e:
-            raise bad("team", str(e)) from None
+        check_chunk("team", self.team)
         for key in ("listen", "connect"):
             for i, endpoint in enumerate(getattr(self, key)):
                 where = f"{key}[{i}]"
@@ -114,15 +113,12 @@ class BusSettings:
                     raise bad(where, f"endpoint {endpoint!r} must start with one of {_SCHEMES}")
                 if endpoint.startswith("tls/") and self.tls is None:
                     raise bad(where, f"endpoint {endpoint!r} needs a [tls] table")
-                try:
-                    _check_endpoint_port(endpoint, listening=key == "listen")
-                except ValueError as e:
-                    raise bad(where, str(e)) from None
+                _check_endpoint_port(where, endpoint, listening=key == "listen")
+        group, _ = split_host_port("multicast_address", self.multicast_address)
         try:
-            group, _ = split_host_port("multicast_address", self.multicast_address)
-            check_multicast("the group of multicast_address", group)
-        except ValueError as e:
-            raise bad("multicast_address", str(e)) from None
+            check_multicast("multicast_address", group)
+        except KeyedValueError as e:
+            raise bad("multicast_address", f"the group {e.reason}") from None
         if self.tls is not None:
             self._validate_tls(self.tls)
         if self.mode == "client" and not self.connect:
@@ -137,8 +133,8 @@ class BusSettings:
         bad = KeyedValueError
         try:
             tls.validate()
-        except ValueError as e:
-            raise bad("tls", str(e)) from None
+        except KeyedValueError as e:
+            raise e.below("tls") from None
         tls_listen = [e for e in self.listen if e.startswith("tls/")]
         # a peer also dials the tls/ endpoints it discovers by scouting
         dials_tls = any(e.startswith("tls/") for e in self.connect) or (
@@ -151,13 +147,13 @@ class BusSettings:
                       "connect_certificate and connect_private_key")
 
 
-def _check_endpoint_port(endpoint: str, *, listening: bool) -> None:
-    """The port of an IP endpoint (`tcp/HOST:PORT`, metadata after `?` or `#` aside); 0, any free
-    port, only where it listens."""
+def _check_endpoint_port(key: str, endpoint: str, *, listening: bool) -> None:
+    """The port of an IP endpoint (`tcp/HOST:PORT`, metadata after `?` or `#` aside), refused
+    naming `key`; 0, any free port, only where it listens."""
     scheme, _, rest = endpoint.partition("/")
     if scheme != "unixsock-stream":
         address = re.split("[?#]", rest, maxsplit=1)[0]
-        split_host_port(f"endpoint {endpoint!r}", address, any_ok=listening)
+        split_host_port(key, address, any_ok=listening)
 
 
 def zenoh_config(settings: BusSettings) -> zenoh.Config:

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from coop_fc.cli.options import add_overrides, seconds
+from coop_fc.core.checks import KeyedValueError
 from sitl import SimulationDivergedError
 from sitl.mocap.mocap_model import MocapNoise
 from sitl.mocap.natnet_server import NatNetConfig, NatNetRestart
@@ -33,7 +34,7 @@ DESCRIPTION = (
 )
 
 
-# The option each field `ProcessOptions.validate` checks is set by, for its refusal.
+# The option each key `ProcessOptions.validate` refuses is set by, for its refusal.
 _OPTION_OF = {
     "speed": "--speed",
     "api_remote_base": "--mavlink-base-port",
@@ -42,7 +43,8 @@ _OPTION_OF = {
     "latency_s": "--natnet-latency-ms (in ms: 0..1000)",
     "command_port": "--natnet-port",
     "data_port": "--natnet-data-port",
-    "noise standard deviations": "--mocap-noise-m/--mocap-rot-noise-rad",
+    "position_std_m": "--mocap-noise-m",
+    "rotation_std_rad": "--mocap-rot-noise-rad",
     "dropout_probability": "--mocap-dropout",
     "restart_at_s": "--natnet-restart",
     "restart_down_s": "--natnet-restart-down-s",
@@ -159,9 +161,8 @@ def run(args: argparse.Namespace) -> int:
     )
     try:
         options.validate()
-    except ValueError as e:
-        field = str(e).split(" must ", 1)[0]
-        print(f"sitl: argument {_OPTION_OF.get(field, field)}: {e}", file=sys.stderr)
+    except KeyedValueError as e:
+        print(f"sitl: argument {_OPTION_OF.get(e.key, e.key)}: {e.reason}", file=sys.stderr)
         return 2
     try:
         serve(loaded, options)

@@ -25,7 +25,7 @@ from functools import cached_property
 from math import isfinite
 
 from coop_fc.core.attitude import ZERO_FORCE_N, attitude_thrust
-from coop_fc.core.checks import require_positive
+from coop_fc.core.checks import KeyedValueError, require_positive
 from coop_fc.core.force_law import ForceLaw, ForceLawParams
 from coop_fc.core.objectives import Objective, ObjectiveSum, Term
 from coop_fc.core.quat import Quat
@@ -60,17 +60,19 @@ class AgentParams:
         for name, part in parts.items():
             try:
                 part.validate()
-            except ValueError as e:
-                raise ValueError(f"{name}: {e}") from None
+            except KeyedValueError as e:
+                raise e.below(name) from None
         for i, term in enumerate(self.terms):
             try:
                 term.validate()
-            except ValueError as e:
-                raise ValueError(f"terms[{i}] ({type(term).__name__}): {e}") from None
+            except KeyedValueError as e:
+                raise KeyedValueError(f"terms[{i}].{e.key}",
+                                      f"{e.reason} ({type(term).__name__})") from None
         if self.limits.max_thrust_n > self.thrust_model.max_thrust_n:
-            raise ValueError(
-                f"limits.max_thrust_n = {self.limits.max_thrust_n} N exceeds the thrust model's "
-                f"max_thrust_n = {self.thrust_model.max_thrust_n} N"
+            raise KeyedValueError(
+                "limits.max_thrust_n",
+                f"{self.limits.max_thrust_n} N exceeds the thrust model's "
+                f"max_thrust_n = {self.thrust_model.max_thrust_n} N",
             )
         # An infinite zero_force_n would take every force for zero (level, minimum thrust).
         require_positive(self, "max_own_pose_age_s", "zero_force_n")

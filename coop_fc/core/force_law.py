@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from math import isfinite
 
-from coop_fc.core.checks import require_non_negative, require_positive
+from coop_fc.core.checks import KeyedValueError, require_non_negative, require_positive
 from coop_fc.core.saturation import Saturation, SaturationKind, saturation_of
 from coop_fc.core.vec import Vec3
 
@@ -46,7 +46,9 @@ class ForceLawParams:
         require_positive(self, "mass_kg")
         require_non_negative(self, "load_share_kg", "damping_n_s_per_m")
         if self.damping_limit_n is not None and not self.damping_limit_n > 0.0:
-            raise ValueError(f"damping_limit_n must be positive, got {self.damping_limit_n}")
+            raise KeyedValueError(
+                "damping_limit_n", f"must be positive, got {self.damping_limit_n}"
+            )
         require_positive(self, "gravity_m_s2")
 
 

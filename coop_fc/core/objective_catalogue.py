@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from coop_fc.core.checks import require_positive
+from coop_fc.core.checks import KeyedValueError, require_positive
 from coop_fc.core.objectives import (
     AlignWith,
     AltitudeHold,
@@ -76,15 +76,16 @@ class ObjectiveSpec:
 
     def _validate_formation(self) -> None:
         if self.leader in self.offsets_enu_m:
-            raise ValueError(f"offsets_enu_m must not list the leader {self.leader!r}")
+            raise KeyedValueError("offsets_enu_m", f"must not list the leader {self.leader!r}")
         points = {self.leader: (0.0, 0.0, 0.0), **self.offsets_enu_m}
         names = sorted(points)
         for i, a in enumerate(names):
             for b in names[i + 1:]:
                 gap = math.dist(points[a], points[b])
                 if gap < self.separation_radius_m:
-                    raise ValueError(
-                        f"formation places {a!r} and {b!r} {gap:.3g} m apart, inside "
+                    raise KeyedValueError(
+                        "separation_radius_m",
+                        f"the formation places {a!r} and {b!r} {gap:.3g} m apart, inside "
                         f"separation_radius_m = {self.separation_radius_m:g} m: the barrier "
                         "would never let the formation be reached"
                     )
@@ -114,14 +115,15 @@ def build_terms(spec: ObjectiveSpec, agent: str) -> tuple[Term, ...]:
         )
     if spec.kind == "formation":
         return _formation_terms(spec, agent)
-    raise ValueError(f"unknown objective kind {spec.kind!r}")
+    raise KeyedValueError("kind", f"unknown objective kind {spec.kind!r}")
 
 
 def _formation_terms(spec: ObjectiveSpec, agent: str) -> tuple[Term, ...]:
     points: dict[str, Vec3] = {spec.leader: (0.0, 0.0, 0.0), **spec.offsets_enu_m}
     if agent not in points:
         known = ", ".join(sorted(points))
-        raise ValueError(f"agent {agent!r} is not in the formation (members: {known})")
+        raise KeyedValueError("offsets_enu_m", f"agent {agent!r} is not in the formation "
+                              f"(members: {known})")
     own = points[agent]
     terms: list[Term] = []
     if agent == spec.leader:

@@ -21,7 +21,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
-from coop_fc.core.checks import require_positive
+from coop_fc.core.checks import KeyedValueError, require_positive
 from coop_fc.core.vec import Vec3
 
 Axis = Literal["x", "y", "z"]
@@ -60,7 +60,7 @@ def _unit(axis: int, value: float) -> Vec3:
 
 def _require_body(body: str) -> None:
     if not body:
-        raise ValueError("body must name a mocap body, got ''")
+        raise KeyedValueError("body", "must name a mocap body, got ''")
 
 
 def log_cosh(x: float) -> float:
@@ -196,7 +196,7 @@ class OffsetFrom:
         _require_body(self.body)
         require_positive(self, "gain_n_per_m")
         if not all(map(math.isfinite, self.offset_enu_m)):
-            raise ValueError(f"offset_enu_m must be finite, got {self.offset_enu_m}")
+            raise KeyedValueError("offset_enu_m", f"must be finite, got {self.offset_enu_m}")
 
     @property
     def name(self) -> str:
@@ -335,8 +335,8 @@ class SeparationBarrier:
         require_positive(self, "gain_n", "radius_m", "max_gradient_n")
         n = math.hypot(*self.escape_direction_enu)
         if not (n > 0.0 and math.isfinite(n)):
-            raise ValueError(f"separation barrier to {self.body!r} needs a finite, non-zero "
-                             "escape direction")
+            raise KeyedValueError("escape_direction_enu", f"the separation barrier to "
+                                  f"{self.body!r} needs a finite, non-zero escape direction")
 
     @property
     def name(self) -> str:

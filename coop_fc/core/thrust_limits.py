@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass
 from math import hypot, isfinite, sqrt
 
+from coop_fc.core.checks import KeyedValueError
 from coop_fc.core.vec import Vec3
 
 _NO_DIRECTION_N = 1e-9
@@ -23,13 +24,16 @@ _NO_DIRECTION_N = 1e-9
 def require_thrust_order(
     min_thrust: float, max_thrust: float, unit: str, top: float = math.inf
 ) -> None:
-    """ValueError unless 0 <= min_thrust < max_thrust <= top (finite), the range named
-    `min_thrust{unit}`, `max_thrust{unit}` (`_n`: newtons; `_fraction`: of the maximum, top 1)."""
+    """Refuse unless 0 <= min_thrust < max_thrust <= top (finite), the range named
+    `min_thrust{unit}`, `max_thrust{unit}` (`_n`: newtons; `_fraction`: of the maximum, top 1),
+    at the key of the end out of place (the maximum's when it is above `top`)."""
     if not (0.0 <= min_thrust < max_thrust <= top and math.isfinite(max_thrust)):
         bound = f"<= {top:g}" if math.isfinite(top) else "(finite)"
-        raise ValueError(
+        end = "max" if not (max_thrust <= top and math.isfinite(max_thrust)) else "min"
+        raise KeyedValueError(
+            f"{end}_thrust{unit}",
             f"thrust limits need 0 <= min_thrust{unit} < max_thrust{unit} {bound}, got "
-            f"{min_thrust}, {max_thrust}"
+            f"{min_thrust}, {max_thrust}",
         )
 
 
@@ -47,7 +51,7 @@ class ThrustLimits:
     def validate(self) -> None:
         require_thrust_order(self.min_thrust_n, self.max_thrust_n, "_n")
         if not 0.0 < self.max_tilt_rad < 0.5 * math.pi:
-            raise ValueError(f"max_tilt_rad must be in (0, π/2), got {self.max_tilt_rad}")
+            raise KeyedValueError("max_tilt_rad", f"must be in (0, π/2), got {self.max_tilt_rad}")
 
 
 @dataclass(frozen=True)

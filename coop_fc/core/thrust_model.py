@@ -10,9 +10,10 @@ controller limits thrust before converting (`thrust_limits`).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from math import sqrt
+
+from coop_fc.core.checks import KeyedValueError, require_positive
 
 _RANGE_TOL = 1e-9
 
@@ -25,10 +26,10 @@ class ThrustModel:
     """f, PX4 THR_MDL_FAC: 0 linear, 1 purely quadratic."""
 
     def validate(self) -> None:
-        if not (self.max_thrust_n > 0.0 and math.isfinite(self.max_thrust_n)):
-            raise ValueError(f"max_thrust_n must be positive and finite, got {self.max_thrust_n}")
+        require_positive(self, "max_thrust_n")
         if not 0.0 <= self.quadratic_factor <= 1.0:
-            raise ValueError(f"quadratic_factor must be in [0, 1], got {self.quadratic_factor}")
+            raise KeyedValueError("quadratic_factor",
+                                  f"must be in [0, 1], got {self.quadratic_factor}")
 
 
 def normalized_to_thrust_n(u: float, model: ThrustModel) -> float:

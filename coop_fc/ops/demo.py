@@ -34,7 +34,7 @@ from coop_fc.ops.mission import Mission, load_mission
 from coop_fc.ops.process_group import COOP_FC, Child, ProcessGroup
 from coop_fc.ops.progress_line import ProgressLine
 from coop_fc.ops.runner import MissionResult, MissionRunner, Progress, stop_signals_interrupt
-from coop_fc.typed_config import ConfigError
+from coop_fc.typed_config import ConfigError, KeyedValueError
 
 REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 TRUTH_FILE = "sitl-truth.mcap"
@@ -124,8 +124,8 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
     team = opts.team or f"demo-{int(time.time())}"
     try:
         check_chunk("team", team)
-    except ValueError as e:
-        raise ConfigError("--team", "", str(e)) from None
+    except KeyedValueError as e:
+        raise ConfigError("--team", "", e.reason) from None
     configs = companion_configs(opts, mission, autopilots, scenario.controller.objective)
     run_dir = opts.out_root / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -93,10 +93,7 @@ class Mission:
         if not self.agents:
             raise bad("agents", "must name at least one agent")
         for i, agent in enumerate(self.agents):
-            try:
-                check_chunk("agent id", agent)
-            except ValueError as e:
-                raise bad(f"agents[{i}]", str(e)) from None
+            check_chunk(f"agents[{i}]", agent)
         if len(set(self.agents)) != len(self.agents):
             raise bad("agents", f"has duplicates: {list(self.agents)}")
         if self.leader_id not in self.agents:

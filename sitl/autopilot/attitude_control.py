@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coop_fc.core.checks import KeyedValueError
 from sitl.autopilot.ned import Quat, Vec3
 from sitl.physics.spec import VehicleSpec
 
@@ -57,9 +58,9 @@ class AttitudeGains:
     def validate(self) -> None:
         for name, gains in (("kp_1_s2", self.kp_1_s2), ("kd_1_s", self.kd_1_s)):
             if not all(g >= 0.0 for g in gains):
-                raise ValueError(f"{name} must be >= 0, got {gains}")
+                raise KeyedValueError(name, f"must be >= 0, got {gains}")
         if not 50.0 <= self.rate_hz <= 2000.0:
-            raise ValueError(f"rate_hz must be in [50, 2000], got {self.rate_hz}")
+            raise KeyedValueError("rate_hz", f"must be in [50, 2000], got {self.rate_hz}")
 
 
 class AttitudeController:

@@ -17,6 +17,7 @@ from typing import Literal
 import numpy as np
 
 from coop_fc.core import quat
+from coop_fc.core.checks import KeyedValueError, require_non_negative
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
 from sitl.mocap.natnet_codec import RigidBodySample
@@ -35,10 +36,10 @@ class MocapNoise:
     dropout_probability: float = 0.0
 
     def validate(self) -> None:
-        if self.position_std_m < 0 or self.rotation_std_rad < 0:
-            raise ValueError("noise standard deviations must be >= 0")
+        require_non_negative(self, "position_std_m", "rotation_std_rad")
         if not 0.0 <= self.dropout_probability < 1.0:
-            raise ValueError("dropout_probability must be in [0, 1)")
+            raise KeyedValueError("dropout_probability",
+                                  f"must be in [0, 1), got {self.dropout_probability}")
 
 
 def enu_to_motive(v: Vec3, up_axis: UpAxis) -> Vec3:

@@ -29,6 +29,7 @@ from typing import Literal
 import numpy as np
 
 from coop_fc.addresses import check_port
+from coop_fc.core.checks import KeyedValueError
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
 from sitl.mocap import natnet_codec as codec
@@ -54,14 +55,20 @@ class NatNetRestart:
 
     def validate(self) -> None:
         if not (math.isfinite(self.at_s) and self.at_s > 0.0):
-            raise ValueError(f"restart_at_s must be a time > 0, got {self.at_s}")
+            raise KeyedValueError("restart_at_s", f"must be a time > 0, got {self.at_s}")
         if not 0.0 <= self.down_s <= _MAX_DOWN_S:
-            raise ValueError(f"restart_down_s must be in [0, {_MAX_DOWN_S:g}], got {self.down_s}")
+            raise KeyedValueError(
+                "restart_down_s", f"must be in [0, {_MAX_DOWN_S:g}], got {self.down_s}"
+            )
         if not 1 <= self.first_frame <= _MAX_FRAME_NUMBER:
-            raise ValueError(f"restart_first_frame must be in [1, {_MAX_FRAME_NUMBER}], got "
-                             f"{self.first_frame}")
+            raise KeyedValueError(
+                "restart_first_frame",
+                f"must be in [1, {_MAX_FRAME_NUMBER}], got {self.first_frame}",
+            )
         if self.bodies not in ("same", "reversed"):
-            raise ValueError(f"restart_bodies must be same or reversed, got {self.bodies!r}")
+            raise KeyedValueError(
+                "restart_bodies", f"must be same or reversed, got {self.bodies!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -80,9 +87,9 @@ class NatNetConfig:
 
     def validate(self) -> None:
         if not 1.0 <= self.rate_hz <= 1000.0:
-            raise ValueError(f"rate_hz must be in [1, 1000], got {self.rate_hz}")
+            raise KeyedValueError("rate_hz", f"must be in [1, 1000], got {self.rate_hz}")
         if not 0.0 <= self.latency_s <= 1.0:
-            raise ValueError(f"latency_s must be in [0, 1], got {self.latency_s}")
+            raise KeyedValueError("latency_s", f"must be in [0, 1], got {self.latency_s}")
         check_port("command_port", self.command_port, any_ok=True)
         check_port("data_port", self.data_port, any_ok=True)
         self.noise.validate()
@@ -90,9 +97,11 @@ class NatNetConfig:
             r.validate()
         for before, after in itertools.pairwise(self.restarts):
             if after.at_s < before.at_s + before.down_s:
-                raise ValueError(f"restart_at_s must each come once the restart before is over "
-                                 f"(at {before.at_s:g} s, down {before.down_s:g} s), got "
-                                 f"{after.at_s:g} s")
+                raise KeyedValueError(
+                    "restart_at_s",
+                    f"must each come once the restart before is over (at {before.at_s:g} s, "
+                    f"down {before.down_s:g} s), got {after.at_s:g} s",
+                )
 
 
 @dataclass

@@ -10,6 +10,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
+from coop_fc.core.checks import KeyedValueError
+
 Vec3T = tuple[float, float, float]
 
 
@@ -23,7 +25,7 @@ class RotorSpec:
 
     def validate(self) -> None:
         if self.spin not in (-1, 1):
-            raise ValueError(f"spin must be +1 or -1, got {self.spin}")
+            raise KeyedValueError("spin", f"must be +1 or -1, got {self.spin}")
 
 
 def quad_x_rotors(arm_length_m: float) -> tuple[RotorSpec, ...]:
@@ -70,8 +72,8 @@ class VehicleSpec:
         _positive(self.arm_length_m, "arm_length_m")
         _positive(self.max_thrust_per_rotor_n, "max_thrust_per_rotor_n")
         if not 0.0 <= self.thrust_curve_factor <= 1.0:
-            raise ValueError(
-                f"thrust_curve_factor must be in [0, 1], got {self.thrust_curve_factor}"
+            raise KeyedValueError(
+                "thrust_curve_factor", f"must be in [0, 1], got {self.thrust_curve_factor}"
             )
         _positive(self.motor_time_constant_s, "motor_time_constant_s")
         _non_negative(self.yaw_torque_per_thrust_m, "yaw_torque_per_thrust_m")
@@ -113,12 +115,15 @@ class LoadSpec:
         _positive(self.radius_m, "radius_m")
         _non_negative(self.linear_drag_n_s_m, "linear_drag_n_s_m")
         if self.kind == "custom":
-            if self.inertia_kg_m2 is None or not self.anchors_flu_m:
-                raise ValueError("a custom load needs inertia_kg_m2 and anchors_flu_m")
-            if not self.contact_points_flu_m:
-                raise ValueError("a custom load needs contact_points_flu_m")
-        elif self.inertia_kg_m2 is not None or self.anchors_flu_m or self.contact_points_flu_m:
-            raise ValueError(f"a {self.kind} load derives inertia, anchors and contacts itself")
+            for key in ("inertia_kg_m2", "anchors_flu_m", "contact_points_flu_m"):
+                if not getattr(self, key):
+                    raise KeyedValueError(key, "a custom load needs inertia_kg_m2, anchors_flu_m "
+                                          "and contact_points_flu_m")
+        else:
+            for key in ("inertia_kg_m2", "anchors_flu_m", "contact_points_flu_m"):
+                if getattr(self, key):
+                    raise KeyedValueError(key, f"a {self.kind} load derives inertia, anchors and "
+                                          "contacts itself: leave it out")
         for i, j in enumerate(self.inertia):
             _positive(j, f"inertia_kg_m2[{i}]")
 
@@ -173,8 +178,9 @@ class CableSpec:
     damping_n_s_m: float = 4.0
 
     def validate(self) -> None:
-        if self.vehicle < 0 or self.anchor < 0:
-            raise ValueError("vehicle and anchor are indices >= 0")
+        for key in ("vehicle", "anchor"):
+            if getattr(self, key) < 0:
+                raise KeyedValueError(key, f"is an index, from 0, got {getattr(self, key)}")
         _positive(self.length_m, "length_m")
         _positive(self.stiffness_n_m, "stiffness_n_m")
         _non_negative(self.damping_n_s_m, "damping_n_s_m")
@@ -262,23 +268,26 @@ class WorldSpec:
     def validate(self) -> None:
         n = len(self.vehicles)
         if n == 0:
-            raise ValueError("at least one vehicle is needed")
-        if len(self.start_enu_m) != n or len(self.start_yaw_rad) != n:
-            raise ValueError(f"start_enu_m and start_yaw_rad need one entry per vehicle ({n})")
+            raise KeyedValueError("vehicles", "at least one vehicle is needed")
+        for key in ("start_enu_m", "start_yaw_rad"):
+            if len(getattr(self, key)) != n:
+                raise KeyedValueError(key, f"needs one entry per vehicle ({n})")
         anchors = len(self.load.anchors)
         for k, c in enumerate(self.cables):
             if c.vehicle >= n:
-                raise ValueError(f"cables[{k}].vehicle = {c.vehicle}, only {n} vehicles")
+                raise KeyedValueError(f"cables[{k}].vehicle", f"must be below {n} (there are "
+                                      f"{n} vehicles, indexed from 0), got {c.vehicle}")
             if c.anchor >= anchors:
-                raise ValueError(f"cables[{k}].anchor = {c.anchor}, the load has {anchors}")
+                raise KeyedValueError(f"cables[{k}].anchor", f"must be below {anchors} (the load "
+                                      f"has {anchors} anchors, indexed from 0), got {c.anchor}")
         _positive(self.gravity_m_s2, "gravity_m_s2")
 
 
 def _positive(value: float, name: str) -> None:
     if not value > 0.0:
-        raise ValueError(f"{name} must be > 0, got {value}")
+        raise KeyedValueError(name, f"must be > 0, got {value}")
 
 
 def _non_negative(value: float, name: str) -> None:
     if not value >= 0.0:
-        raise ValueError(f"{name} must be >= 0, got {value}")
+        raise KeyedValueError(name, f"must be >= 0, got {value}")

@@ -1147,7 +1147,7 @@ def test_a_teammate_gone_from_the_bus_while_we_wait_armed_is_refused_at_once():
 
 
 def test_an_echo_hold_shorter_than_a_few_echoes_is_refused():
-    with pytest.raises(ValueError, match=r"echo_mismatch_hold_s must be at least 0\.5 s"):
+    with pytest.raises(ValueError, match=r"echo_mismatch_hold_s: must be at least 0\.5 s"):
         SupervisorParams(echo_mismatch_hold_s=0.1).validate()
 
 

@@ -213,9 +213,10 @@ def test_verdict_event_carries_the_reason() -> None:
 
 
 def test_limits_validate() -> None:
-    with pytest.raises(ValueError, match=r"geofence y: min 1\.0 must be below max 1\.0"):
+    with pytest.raises(ValueError,
+                       match=r"max_enu_m\[1\]: 1\.0 must be above min_enu_m\[1\] \(1\.0\)"):
         Geofence((0.0, 1.0, 0.0), (1.0, 1.0, 1.0)).validate()
-    with pytest.raises(ValueError, match="max_step_m must be positive and finite"):
+    with pytest.raises(ValueError, match="max_step_m: must be positive and finite"):
         CommandLimits(LIMITS.geofence, max_step_m=0.0).validate()
 
 

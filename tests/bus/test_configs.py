@@ -39,18 +39,18 @@ def test_bad_bus_settings_name_the_key() -> None:
 
 @pytest.mark.parametrize(("settings", "key", "reason"), [
     ({"connect": ["tcp/127.0.0.1:70000"]}, "connect[0]",
-     "the port of endpoint 'tcp/127.0.0.1:70000' must be in 1..65535, got 70000"),
+     "the port must be in 1..65535, got 70000"),
     ({"connect": ["tcp/10.0.0.1:7447", "tcp/10.0.0.1:0"]}, "connect[1]",
      "must be in 1..65535, got 0"),
     ({"listen": ["tcp/127.0.0.1:65536#iface=lo"]}, "listen[0]",
      "must be 0 (any) or in 1..65535, got 65536"),
-    ({"listen": ["udp/127.0.0.1"]}, "listen[0]", "endpoint 'udp/127.0.0.1' must be HOST:PORT"),
+    ({"listen": ["udp/127.0.0.1"]}, "listen[0]", "must be HOST:PORT, got '127.0.0.1'"),
     ({"multicast_address": "224.0.0.224:99999"}, "multicast_address",
-     "port of multicast_address must be in 1..65535"),
+     "the port must be in 1..65535, got 99999"),
     ({"multicast_address": "224.0.0.224"}, "multicast_address",
-     "multicast_address must be HOST:PORT"),
+     "must be HOST:PORT, got '224.0.0.224'"),
     ({"multicast_address": "10.0.0.1:7446"}, "multicast_address",
-     "must be an IPv4 multicast address"),
+     "the group must be an IPv4 multicast address"),
     ({"mode": "client"}, "connect", "client mode needs the router's endpoint in 'connect'"),
 ])
 def test_bad_ports_and_groups_name_the_endpoint(settings, key, reason) -> None:

@@ -31,7 +31,7 @@ def test_a_team_name_is_checked_as_given(team: str, capsys: pytest.CaptureFixtur
     assert main(["leader", "--team", team, "--wait-s", "0.5", "hold"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("coop-fc: configuration error: bus defaults (with --team): ")
-    assert f"team {team!r} is not a valid key chunk" in err
+    assert f"team: {team!r} is not a valid key chunk" in err
 
 
 def test_set_indexes_the_embedded_defaults_when_no_bus_file_is_given() -> None:

@@ -50,23 +50,25 @@ def test_only_a_port_in_use_gets_the_hint_about_another_sitl(monkeypatch, cause,
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["--speed", "0"], "sitl: argument --speed: speed must be in [0.05, 20], got 0.0"),
+    (["--speed", "0"], "sitl: argument --speed: must be in [0.05, 20], got 0.0"),
     (["--mavlink-base-port", "70000"],
-     "sitl: argument --mavlink-base-port: api_remote_base must be a UDP port in [1, 65519], "
+     "sitl: argument --mavlink-base-port: must be a UDP port in [1, 65519], "
      "got 70000"),
-    (["--natnet-rate-hz", "0"], "sitl: argument --natnet-rate-hz: rate_hz must be in [1, 1000]"),
+    (["--natnet-rate-hz", "0"], "sitl: argument --natnet-rate-hz: must be in [1, 1000]"),
     (["--natnet-latency-ms", "-5"],
-     "sitl: argument --natnet-latency-ms (in ms: 0..1000): latency_s must be in"),
-    (["--natnet-data-port", "70000"], "sitl: argument --natnet-data-port: data_port must be"),
+     "sitl: argument --natnet-latency-ms (in ms: 0..1000): must be in"),
+    (["--natnet-data-port", "70000"], "sitl: argument --natnet-data-port: must be"),
     (["--mocap-dropout", "2"],
-     "sitl: argument --mocap-dropout: dropout_probability must be in [0, 1)"),
+     "sitl: argument --mocap-dropout: must be in [0, 1), got 2.0"),
     (["--natnet-restart", "2", "--natnet-restart-down-s", "-1"],
-     "sitl: argument --natnet-restart-down-s: restart_down_s must be in [0, 10], got -1.0"),
+     "sitl: argument --natnet-restart-down-s: must be in [0, 10], got -1.0"),
     (["--natnet-restart", "2", "--natnet-restart-first-frame", "0"],
-     "sitl: argument --natnet-restart-first-frame: restart_first_frame must be in [1, "),
+     "sitl: argument --natnet-restart-first-frame: must be in [1, "),
     (["--natnet-restart", "2", "--natnet-restart", "2.2"],  # the default 0.5 s down overlaps
-     "sitl: argument --natnet-restart: restart_at_s must each come once the restart before is "
+     "sitl: argument --natnet-restart: must each come once the restart before is "
      "over (at 2 s, down 0.5 s), got 2.2 s"),
+    (["--mocap-noise-m", "-1"],
+     "sitl: argument --mocap-noise-m: must be >= 0 and finite, got -1.0"),
 ])
 def test_a_bad_option_is_refused_naming_the_option_exit_2(argv, message, capsys) -> None:
     # once exit 1 naming the internal field only

@@ -54,9 +54,11 @@ def test_speed_factor_runs_simulated_time_faster(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("option", "value", "said"),
     [
-        ("--mavlink-base-port", "0", "api_remote_base must be a UDP port"),
-        ("--natnet-port", "70000", "command_port must be 0 (any) or in 1..65535, got 70000"),
-        ("--natnet-data-port", "-1", "data_port must be 0 (any) or in 1..65535, got -1"),
+        ("--mavlink-base-port", "0", "argument --mavlink-base-port: must be a UDP port"),
+        ("--natnet-port", "70000",
+         "argument --natnet-port: must be 0 (any) or in 1..65535, got 70000"),
+        ("--natnet-data-port", "-1",
+         "argument --natnet-data-port: must be 0 (any) or in 1..65535, got -1"),
     ],
 )
 def test_bad_port_is_a_clear_error(tmp_path: Path, option: str, value: str, said: str) -> None:

@@ -21,24 +21,25 @@ def _variant(tmp_path: Path, old: str, new: str, name: str = "thesis-experiment"
 @pytest.mark.parametrize(
     ("override", "message"),
     [
-        ("sim.control_rate_hz=300", "sim: control_rate_hz = 300.0 Hz is not a whole number"),
-        ("sim.step_s=0.0015", "sim: control_rate_hz = 100.0 Hz is not a whole number"),
-        ("sim.inner_loop.rate_hz=300", "sim: inner_loop.rate_hz = 300.0 Hz is not a whole"),
+        ("sim.control_rate_hz=300", "sim.control_rate_hz: 300.0 Hz is not a whole number"),
+        ("sim.step_s=0.0015", "sim.control_rate_hz: 100.0 Hz is not a whole number"),
+        ("sim.inner_loop.rate_hz=300", "sim.inner_loop.rate_hz: 300.0 Hz is not a whole"),
         ("seed=-1", "seed: must be >= 0, got -1"),
-        ("mission.hover_s=-1", "mission: hover_s must be >= 0 and finite, got -1.0"),
+        ("mission.hover_s=-1", "mission.hover_s: must be >= 0 and finite, got -1.0"),
         ("mission.waypoints=[{position_enu_m=[1.0,0.0,1.6],hold_s=-2.0}]",
-         "mission.waypoints[0]: hold_s must be >= 0 and finite, got -2.0"),
-        ("success.load_position_tol_m=-1", "success: load_position_tol_m must be positive"),
-        ("success.spacing_tol_m=0", "success: spacing_tol_m must be positive"),
-        ("success.offset_tol_m=-0.05", "success: offset_tol_m must be positive"),
+         "mission.waypoints[0].hold_s: must be >= 0 and finite, got -2.0"),
+        ("success.load_position_tol_m=-1", "success.load_position_tol_m: must be positive"),
+        ("success.spacing_tol_m=0", "success.spacing_tol_m: must be positive"),
+        ("success.offset_tol_m=-0.05", "success.offset_tol_m: must be positive"),
         ("success.max_tension_n=nan", "success.max_tension_n: must be finite"),
-        ("success.safety_distance_m=-0.1", "success: safety_distance_m must be >= 0"),
+        ("success.safety_distance_m=-0.1", "success.safety_distance_m: must be >= 0"),
         # once accepted at load and a traceback when the run built its thrust model
         ("vehicles[0].companion_quadratic_factor=7",
-         "vehicles[0]: companion_quadratic_factor must be in [0, 1], got 7.0"),
+         "vehicles[0].companion_quadratic_factor: must be in [0, 1], got 7.0"),
         # once accepted: the run then failed its criteria with no word of why
         ("mission.waypoints=[{position_enu_m=[1.0,-0.5,-5.0]}]",
-         "mission.waypoints[0]: position_enu_m's height must be > 0 (above the floor), got -5.0"),
+         "mission.waypoints[0].position_enu_m[2]: the height must be > 0 (above the floor), got "
+         "-5.0"),
         ("vehicles[1].start_xy_m=[0.0,-0.5]",
          "vehicles[1].start_xy_m: vehicles must start at distinct start_xy_m"),
         ("cables[1].vehicle=0",
@@ -71,13 +72,15 @@ def test_a_formation_must_place_every_vehicle_and_no_other_body() -> None:
 
 def test_cable_to_a_vehicle_that_does_not_exist(tmp_path: Path) -> None:
     path = _variant(tmp_path, "vehicle = 1\n", "vehicle = 5\n")
-    with pytest.raises(ConfigError, match=r"cables\[1\]\.vehicle = 5, only 2 vehicles"):
+    with pytest.raises(ConfigError, match=r"cables\[1\]\.vehicle: must be below 2 \(there are 2 "
+                       r"vehicles, indexed from 0\), got 5"):
         load_scenario(str(path))
 
 
 def test_cable_to_an_anchor_the_load_does_not_have(tmp_path: Path) -> None:
     path = _variant(tmp_path, "anchor = 0\n", "anchor = 7\n")
-    with pytest.raises(ConfigError, match=r"cables\[1\]\.anchor = 7, the load has 2"):
+    with pytest.raises(ConfigError, match=r"cables\[1\]\.anchor: must be below 2 \(the load has 2 "
+                       r"anchors, indexed from 0\), got 7"):
         load_scenario(str(path))
 
 

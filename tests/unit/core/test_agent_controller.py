@@ -136,14 +136,15 @@ def test_each_non_finite_input_is_named_and_huge_finite_inputs_pass(bad):
 
 @pytest.mark.parametrize(("change", "message"), [
     (dict(force_law=ForceLawParams(M, W, math.inf)),
-     "force_law: damping_n_s_per_m must be >= 0 and finite, got inf"),
+     "force_law.damping_n_s_per_m: must be >= 0 and finite, got inf"),
     (dict(limits=ThrustLimits(2.0, math.inf, 0.5)),
-     "limits: thrust limits need 0 <= min_thrust_n < max_thrust_n (finite), got 2.0, inf"),
+     "limits.max_thrust_n: thrust limits need 0 <= min_thrust_n < max_thrust_n (finite), got "
+     "2.0, inf"),
     (dict(thrust_model=ThrustModel(math.inf)),
-     "thrust_model: max_thrust_n must be positive and finite, got inf"),
-    (dict(zero_force_n=math.inf), "zero_force_n must be positive and finite, got inf"),
+     "thrust_model.max_thrust_n: must be positive and finite, got inf"),
+    (dict(zero_force_n=math.inf), "zero_force_n: must be positive and finite, got inf"),
     (dict(max_own_pose_age_s=math.inf),
-     "max_own_pose_age_s must be positive and finite, got inf"),
+     "max_own_pose_age_s: must be positive and finite, got inf"),
 ])
 def test_a_value_that_is_not_finite_is_refused_naming_its_part_and_field(change, message):
     """Refused before any tick: an infinite gain or mass would make a NaN force mid-flight, an

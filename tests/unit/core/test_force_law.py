@@ -73,7 +73,7 @@ def test_bad_parameters_are_rejected_with_their_name():
 def test_a_mass_gain_or_gravity_that_is_not_finite_is_refused_by_name(field, bad):
     """With any of them infinite the law has no force to command (inf or NaN on the first
     tick), so the params are refused before a tick runs."""
-    with pytest.raises(ValueError, match=rf"^{field} must be .* and finite, got {bad}$"):
+    with pytest.raises(ValueError, match=rf"^{field}: must be .* and finite, got {bad}$"):
         params(**{field: bad})
 
 

@@ -248,13 +248,13 @@ def test_separation_barrier_without_an_escape_direction_is_rejected():
 
 
 @pytest.mark.parametrize(("term", "why"), [
-    (PositionHold(0.0), "gain_n_per_m must be positive and finite, got 0.0"),
-    (AltitudeHold(math.nan), "gain_n_per_m must be positive and finite, got nan"),
-    (BoundedAltitude(2.0, -1.0), "length_scale_m must be positive and finite, got -1.0"),
-    (AlignWith("", 1.0), "body must name a mocap body, got ''"),
-    (OffsetFrom(B, (0.0, math.inf, 0.0), 1.0), "offset_enu_m must be finite"),
-    (HorizontalOffsetFrom(B, (math.nan, 0.0), 1.0), "offset_xy_m must be finite"),
-    (SpacingBarrier(B, 1.0, 0.6, -5.0), "max_gradient_n must be positive and finite, got -5.0"),
+    (PositionHold(0.0), "gain_n_per_m: must be positive and finite, got 0.0"),
+    (AltitudeHold(math.nan), "gain_n_per_m: must be positive and finite, got nan"),
+    (BoundedAltitude(2.0, -1.0), "length_scale_m: must be positive and finite, got -1.0"),
+    (AlignWith("", 1.0), "body: must name a mocap body, got ''"),
+    (OffsetFrom(B, (0.0, math.inf, 0.0), 1.0), "offset_enu_m: must be finite"),
+    (HorizontalOffsetFrom(B, (math.nan, 0.0), 1.0), "offset_xy_m: must be finite"),
+    (SpacingBarrier(B, 1.0, 0.6, -5.0), "max_gradient_n: must be positive and finite, got -5.0"),
 ])
 def test_a_term_out_of_its_range_is_refused_by_its_validate(term, why):
     with pytest.raises(ValueError) as e:

@@ -96,9 +96,9 @@ def test_velocity_is_valid_from_the_second_sample_after_each_restart():
 
 
 def test_bad_parameters_name_the_key():
-    with pytest.raises(ValueError, match="max_vertical_speed_m_s must be positive"):
+    with pytest.raises(ValueError, match="max_vertical_speed_m_s: must be positive"):
         RampLimits(1.0, 0.0).validate()
-    with pytest.raises(ValueError, match="max_gap_s must be positive"):
+    with pytest.raises(ValueError, match="max_gap_s: must be positive"):
         VelocityFilterParams(max_gap_s=math.inf).validate()
 
 

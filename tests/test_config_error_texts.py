@@ -1,0 +1,110 @@
+"""Every configuration error names the file, the full dotted key the user writes in the file or
+after `--set`, and the reason, in one form: whether a value's type, an unknown key, a section's
+own check or one across sections refused it, for companion configs, scenarios and missions."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from coop_fc.cli import main
+
+COMPANION = "configs/companions/thesis-leader.toml"
+SCENARIO = "configs/scenarios/thesis-experiment.toml"
+MISSION = "configs/missions/thesis_transport.toml"
+PREFIX = "coop-fc: configuration error: "
+
+
+def _variant(tmp_path: Path, shipped: str, old: str, new: str) -> Path:
+    """A copy of the shipped file `shipped` with its first `old` made `new`."""
+    text = Path(shipped).read_text()
+    assert old in text
+    path = tmp_path / Path(shipped).name
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+def _refusal(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    """The one line a verb refused `argv` with (exit 2), without the common prefix."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(PREFIX) and err.count("\n") == 1, err
+    return err.removeprefix(PREFIX).rstrip("\n")
+
+
+@pytest.mark.parametrize(("overrides", "message"), [
+    # a section's own check (once "control: rate_hz must be in 20..1000, got 5.0")
+    (["control.rate_hz=5"], f"{COMPANION} (with --set): control.rate_hz: must be in 20..1000, "
+     "got 5.0"),
+    (["mocap.data_port=0"], f"{COMPANION} (with --set): mocap.data_port: must be in 1..65535, "
+     "got 0"),
+    (['link.url="udpin:127.0.0.1:99999"'], f"{COMPANION} (with --set): link.url: the port must "
+     "be in 1..65535, got 99999"),
+    (['team.teammates=["follower", "a/b"]'], f"{COMPANION} (with --set): team.teammates[1]: "
+     "'a/b' is not a valid key chunk (letters, digits, '_', '-', '.' only)"),
+    (["commands.geofence.max_enu_m=[3.0, -4.0, 2.5]"], f"{COMPANION} (with --set): "
+     "commands.geofence.max_enu_m[1]: -4.0 must be above min_enu_m[1] (-3.0), the box's y side"),
+    # a type error
+    (['control.rate_hz="fast"'], f"{COMPANION} (with --set): control.rate_hz: expected a number, "
+     "got str 'fast'"),
+    # an unknown key
+    (["control.rate=100"], f"{COMPANION} (with --set): control.rate: unknown key (known: "
+     "damping_limit_n, damping_n_s_per_m, max_thrust_fraction, max_tilt_rad, "
+     "min_thrust_fraction, objective, rate_hz, reference_speed_mps, spin_s, spin_whole_period, "
+     "trigger)"),
+    # a --set override that cannot be applied
+    (["control.rate_hz=100", "control.rate_hz=200"], "--set: control.rate_hz: given twice "
+     "(control.rate_hz=100, then control.rate_hz=200): give each key once"),
+])
+def test_a_companion_config_error_names_the_dotted_key(overrides, message, capsys) -> None:
+    sets = [arg for o in overrides for arg in ("--set", o)]
+    assert _refusal(["companion", "--config", COMPANION, *sets], capsys) == message
+
+
+def test_a_companion_file_error_names_the_file_and_the_dotted_key(tmp_path, capsys) -> None:
+    path = _variant(tmp_path, COMPANION, "rate_hz = 100.0", "rate_hz = 5000.0")
+    assert _refusal(["companion", "--config", str(path)], capsys) == (
+        f"{path}: control.rate_hz: must be in 20..1000, got 5000.0")
+
+
+@pytest.mark.parametrize(("old", "new", "message"), [
+    ("step_s = 0.001", "step_s = 0.01", "sim.step_s: must be in (0, 0.002], got 0.01"),
+    ("step_s = 0.001", "step_s = 0.001\nmocap_latency_s = -0.1",
+     "sim.mocap_latency_s: must be >= 0 and finite, got -0.1"),
+    ("step_s = 0.001", 'step_s = "short"', "sim.step_s: expected a number, got str 'short'"),
+    ("step_s = 0.001", "step_s = 0.001\nsteps = 3", "sim.steps: unknown key (known: "
+     "control_rate_hz, inner_loop, mocap_latency_s, mocap_noise_m, mocap_rate_hz, step_s)"),
+])
+def test_a_scenario_file_error_names_the_dotted_key(old, new, message, tmp_path, capsys) -> None:
+    path = _variant(tmp_path, SCENARIO, old, new)
+    assert _refusal(["sitl", str(path)], capsys) == f"{path}: {message}"
+    assert _refusal(["sim", str(path), "--out", str(tmp_path / "out")], capsys) == (
+        f"{path}: {message}")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(("override", "message"), [
+    ("sim.inner_loop.rate_hz=20", "sim.inner_loop.rate_hz: must be in [50, 2000], got 20.0"),
+    ("cables[1].vehicle=5", "cables[1].vehicle: must be below 2 (there are 2 vehicles, indexed "
+     "from 0), got 5"),
+    ("load.spec.mass_kg=-1", "load.spec.mass_kg: must be > 0, got -1.0"),
+])
+def test_a_scenario_override_error_names_the_dotted_key(override, message, tmp_path,
+                                                        capsys) -> None:
+    assert _refusal(["sim", SCENARIO, "--out", str(tmp_path / "out"),
+                     "--set", override], capsys) == f"{SCENARIO} (with --set): {message}"
+
+
+@pytest.mark.parametrize(("old", "new", "message"), [
+    ("tolerance_m = 0.15", "tolerance_m = 0.0", "steps[1].tolerance_m: must be > 0, got 0.0"),
+    ("hold_s = 1.0", 'hold_s = "long"', "steps[0].hold_s: expected a number, got str 'long'"),
+    ('agents = ["leader", "follower"]', 'agents = ["leader", "fol/lower"]',
+     "agents[1]: 'fol/lower' is not a valid key chunk (letters, digits, '_', '-', '.' only)"),
+])
+def test_a_mission_file_error_names_the_dotted_key(old, new, message, tmp_path, capsys) -> None:
+    path = _variant(tmp_path, MISSION, old, new)
+    assert _refusal(["config", "show", "mission", str(path)], capsys) == f"{path}: {message}"
+    assert _refusal(["demo", "--mission", str(path), "--out", str(tmp_path / "runs")], capsys) == (
+        f"{path}: {message}")
+    assert not (tmp_path / "runs").exists()
