@@ -92,6 +92,7 @@ EXIT_LANDED = 0
 EXIT_REFUSED = 3
 EXIT_LINK_LOST = 4
 EXIT_HANDED_BACK = 5
+EXIT_CUT_SHORT = 6  # landed, but by a fail-safe or from a take-off cut short: no mission flown
 # Aim the landing reference this far below the take-off point: once the load rests, the
 # objective must outweigh the load share still in the gravity term for the vehicle to settle.
 LAND_REFERENCE_DEPTH_M = 0.3
@@ -467,6 +468,8 @@ class Companion:
                 self.link.receive_on_thread()
             self.worker.close()
         phase = self.state.supervisor.phase
+        if phase == Phase.LANDED and self.state.supervisor.cut_short:
+            return EXIT_CUT_SHORT
         return {
             Phase.LANDED: EXIT_LANDED,
             Phase.LINK_LOST: EXIT_LINK_LOST,

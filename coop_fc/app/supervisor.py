@@ -18,8 +18,10 @@ wrong mocap up axis), and one outside the geofence (by a margin) in the air a la
 the runtime feeds observations and carries out the decision.
 
 Phases, in order: preflight → streaming → engaging → arming → waiting_team → takeoff → active →
-landing → disarming → landed. Terminal: landed, refused (a check failed, never took off; through
-disarming when armed; or the take-off timed out, through its landing), link_lost, handed_back
+landing → disarming → landed. Terminal: landed (`cut_short` says why, when the landing was a
+fail-safe's or ended a take-off, not the one asked for), refused (a check failed, never took off;
+through disarming when armed; or the take-off timed out, through its landing), link_lost,
+handed_back
 (the autopilot has the vehicle: a disarm of its own in take-off or flight; the control mode left
 while armed, in any airborne phase; or, with its land mode commanded, a landing that timed out
 in the air, own mocap lost with the autopilot's velocity estimate stale too, or a pause of the
@@ -300,6 +302,10 @@ class SupervisorState:
     reason: str = ""  # why the current phase was entered
     failsafe: str = ""  # active fail-safe, "" when none
     after_disarm: Phase = Phase.LANDED  # where disarming ends (refused: a check failed)
+    # Why the flight was cut short of the mission, set as its landing begins: a fail-safe of
+    # ours, or a take-off that did not reach the take-off altitude ("": the landing asked for,
+    # or a descent in step with a teammate's landing). Landed, it is exit 6, not 0.
+    cut_short: str = ""
     # Airborne with own mocap stale: since when the autopilot's velocity has been stale too.
     no_velocity_since_s: float | None = None
     # Handed back in the air by us: the autopilot's land mode is commanded until it leaves the
@@ -614,7 +620,8 @@ def _advance(
     if obs.land_requested and phase not in (Phase.LANDING, Phase.DISARMING):
         reason = obs.land_reason or "landing requested"
         if phase in _CLIMBING_OR_ACTIVE:
-            return _go(state, Phase.LANDING, now, reason, events)
+            cut_short = f"take-off aborted: {reason}" if phase == Phase.TAKEOFF else ""
+            return _go(state, Phase.LANDING, now, reason, events, cut_short=cut_short)
         if _may_be_armed(obs):
             return _go(state, Phase.DISARMING, now, f"{reason}: on the ground, disarming", events)
         return _go(state, Phase.LANDED, now, f"{reason}: handed back before take-off", events)
@@ -622,7 +629,8 @@ def _advance(
     if phase in _CLIMBING_OR_ACTIVE:
         failsafe = _airborne_failsafe(state, obs, params, elapsed)
         if failsafe:
-            return _go(state, Phase.LANDING, now, failsafe, events, failsafe=failsafe)
+            return _go(state, Phase.LANDING, now, failsafe, events, failsafe=failsafe,
+                       cut_short=_cut_short(state, obs, failsafe))
         if phase == Phase.TAKEOFF:
             if obs.takeoff_complete:
                 return _go(state, Phase.ACTIVE, now, "take-off altitude reached", events)
@@ -791,6 +799,19 @@ def _advance(
             return state  # an arm in flight, or acknowledged and not yet in the heartbeat
         return _go(state, then, now, "disarmed", events)
     raise AssertionError(f"unhandled phase {phase}")
+
+
+def _cut_short(state: SupervisorState, obs: Observation, failsafe: str) -> str:
+    """What a fail-safe landing begun now (at the phase change, not every tick) cuts short:
+    the take-off, or the flight. "" for a descent in step with a teammate's landing (one
+    landing or back on the ground, none lost): the team's landing, whoever began it; a
+    teammate's fail-safe is that teammate's to report."""
+    if state.phase == Phase.TAKEOFF:
+        return f"take-off aborted: {failsafe}"
+    follows_team = not state.lost_teammates and any(
+        p == Phase.LANDING or p not in AIRBORNE for _, p in obs.teammate_phases
+    )
+    return "" if follows_team else failsafe
 
 
 def _airborne_failsafe(

@@ -24,7 +24,7 @@ from typing import Any
 from coop_fc.adapters.link import AutopilotLink
 from coop_fc.adapters.natnet_source import NatNetSource
 from coop_fc.adapters.team_link import TeamLink
-from coop_fc.app.companion import EXIT_REFUSED, Companion
+from coop_fc.app.companion import EXIT_CUT_SHORT, EXIT_REFUSED, Companion
 from coop_fc.app.config import CompanionConfig, LinkSection, load_config
 from coop_fc.bus.session import BusError
 from coop_fc.cli.options import add_overrides
@@ -52,7 +52,10 @@ also a take-off that timed out and landed), 4 autopilot link lost, 5 handed
 back in the air (a landing that timed out, own mocap and the autopilot's
 estimate both lost, or the loop paused past supervisor.max_loop_gap_s: its land
 mode commanded; or the autopilot disarmed on its own or left the control mode
-in flight), 130 interrupted twice (or once while
+in flight), 6 landed cut short (a fail-safe landing: a teammate lost, own mocap
+lost, the autopilot's estimate lost, outside the geofence; or a take-off
+aborted: the mission was not flown; a descent in step with a teammate's landing
+is 0, that teammate's code tells), 130 interrupted twice (or once while
 connecting). See docs/companion.md.
 """
 
@@ -218,7 +221,7 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
             code = 130
         finally:
             signals["closing"] = True  # from here on a signal cannot stop the log being closed
-        companion.event(
-            f"companion exits with code {code} in phase {companion.state.supervisor.phase}"
-        )
+        sup = companion.state.supervisor
+        why = f" (cut short: {sup.cut_short})" if code == EXIT_CUT_SHORT else ""
+        companion.event(f"companion exits with code {code} in phase {sup.phase}{why}")
         return code

@@ -1509,3 +1509,55 @@ def test_a_body_out_of_the_band_no_longer_measured_is_no_longer_off():
     f.run(DT, mocap_rates_hz=(("leader", 120.0),))
     assert f.state.off_rate_bodies == frozenset()
     assert rate_lines(f)[-1] == "mocap body follower back inside the rate band (no rate measured)"
+
+
+def touch_down(f: Flight) -> None:
+    """From `landing`: on the floor, disarmed by the companion's idle, `landed`."""
+    f.world.update(land_requested=False, height_m=0.02, landed_state_on_ground=True)
+    assert f.run(1.2).phase == Phase.DISARMING
+    f.world.update(armed=False)
+    assert f.run(0.05).phase == Phase.LANDED
+
+
+def climbing(f: Flight) -> None:
+    """In `takeoff`, off the floor, the teammate climbing too."""
+    take_off(f)
+    f.world.update(landed_state_on_ground=False, height_m=0.5,
+                   teammate_phases=(("leader", "takeoff"),))
+    assert f.run(0.05).phase == Phase.TAKEOFF
+
+
+@pytest.mark.parametrize(("cut", "said"), [
+    (dict(teammates_alive=(("leader", False),)),
+     "take-off aborted: teammate leader gone: descending in step with the team"),
+    (dict(teammate_phases=(("leader", "landing"),)),
+     "take-off aborted: teammate leader landing: descending in step with the team"),
+    (dict(land_requested=True, land_reason="operator land"), "take-off aborted: operator land"),
+])
+def test_a_take_off_cut_short_lands_saying_so(cut, said):
+    """A landing begun before the take-off altitude ends `landed` with what cut it short (the
+    companion's exit 6): once the same `landed` as a flown mission, exit 0."""
+    f = Flight()
+    climbing(f)
+    f.world.update(cut)
+    assert f.run(0.05).phase == Phase.LANDING
+    touch_down(f)
+    assert f.state.cut_short == said
+
+
+@pytest.mark.parametrize(("cut", "said"), [
+    (dict(teammates_alive=(("leader", False),)),
+     "teammate leader gone: descending in step with the team"),
+    (dict(fused_estimate_age_s=5.0), "no LOCAL_POSITION_NED from the autopilot for 5.0 s: the "
+     "link may be down and its offboard-loss fail-safe have the vehicle; landing with the team"),
+    (dict(teammate_phases=(("leader", "landing"),)), ""),  # the team's landing: followed
+    (dict(teammate_phases=(("leader", "landed"),)), ""),
+    (dict(land_requested=True, land_reason="operator land"), ""),  # the landing asked for
+])
+def test_a_fail_safe_landing_in_flight_is_told_from_the_landing_asked_for(cut, said):
+    f = Flight()
+    fly_to_active(f)
+    f.world.update(cut)
+    assert f.run(0.05).phase == Phase.LANDING
+    touch_down(f)
+    assert f.state.cut_short == said

@@ -37,6 +37,7 @@ pytestmark = [pytest.mark.process, pytest.mark.slow]
 SCENARIO = "thesis-experiment-ardupilot"
 EXIT_REFUSED = 3
 EXIT_HANDED_BACK = 5
+EXIT_CUT_SHORT = 6
 LAND_SPEED_M_S = 0.5  # ArduCopter's LAND_SPEED default, 50 cm/s
 
 
@@ -175,7 +176,7 @@ def test_a_killed_leaders_arducopter_lands_it_on_its_gcs_fail_safe(tmp_path):
         leader.proc.send_signal(signal.SIGKILL)
         leader.proc.wait()
         follower.wait_for(": descending in step with the team", 10.0)
-        assert follower.wait_exit(40.0) == 0, follower.output()
+        assert follower.wait_exit(40.0) == EXIT_CUT_SHORT, follower.output()
         deadline = time.monotonic() + 20.0
         while truth(sitl)[-1]["armed"][0] and time.monotonic() < deadline:
             time.sleep(0.5)

@@ -28,6 +28,7 @@ def test_help_names_every_exit_code() -> None:
         companion.EXIT_REFUSED: "refused to fly",
         companion.EXIT_LINK_LOST: "autopilot link lost",
         companion.EXIT_HANDED_BACK: "handed back in the air",
+        companion.EXIT_CUT_SHORT: "landed cut short",
         130: "interrupted twice",
     }
     for code, meaning in codes.items():

@@ -19,6 +19,7 @@ import time
 
 import pytest
 
+from coop_fc.app.companion import EXIT_CUT_SHORT
 from coop_fc.flightlog.reader import open_log
 from tests.companion_process.harness import (
     MavlinkGate,
@@ -159,7 +160,7 @@ def test_a_frozen_follower_is_lost_by_its_silence_not_the_buss_lease(tmp_path):
             time.sleep(max(0.0, 6.0 - (time.monotonic() - frozen_at)))
         finally:
             follower.proc.send_signal(signal.SIGCONT)
-        assert leader.wait_exit(40.0) == 0, leader.output()
+        assert leader.wait_exit(40.0) == EXIT_CUT_SHORT, leader.output()
         assert follower.wait_exit(30.0) == 5, follower.output()
     assert detected_s < 3.0
     assert re.search(r"active → handed_back: the control loop did not run for 6\.\d s, more "
@@ -208,7 +209,7 @@ def test_leader_killed_follower_descends_in_step_and_log_survives(tmp_path):
         detected_s = time.monotonic() - killed_at
         assert re.search(r"teammate leader (gone|silent \(no state for 1 s\)): descending",
                          follower.output()), follower.output()
-        assert follower.wait_exit(40.0) == 0, follower.output()
+        assert follower.wait_exit(40.0) == EXIT_CUT_SHORT, follower.output()
     assert detected_s < 8.0
     # The SIGKILLed companion's log is readable up to its last second.
     log = open_log(leader.log_path)
@@ -247,7 +248,7 @@ def test_mocap_dropouts_one_second_recovers_five_seconds_lands(tmp_path):
         gate.drop(5.0)
         follower.wait_for("own mocap stale for", 6.0)
         leader.wait_for("teammate follower landing: descending in step", 5.0)
-        assert follower.wait_exit(40.0) == 0, follower.output()
+        assert follower.wait_exit(40.0) == EXIT_CUT_SHORT, follower.output()
         assert leader.wait_exit(40.0) == 0, leader.output()
     recs = ticks(follower)
     assert_setpoints_sane(recs, MAX_TILT_RAD)
@@ -333,9 +334,10 @@ def test_a_link_drop_shorter_than_the_heartbeat_timeout_lands_the_team(tmp_path)
         gate.close()
         sitl.stop()
     assert codes[1] == 0, follower.output()
-    # 0 when the autopilot is back in OFFBOARD, flying our landing, by its next heartbeat; 5 if
-    # that heartbeat still shows its own land mode (it then has the vehicle)
-    assert codes[0] in (0, 5), leader.output()
+    # 6 (landed by a fail-safe of its own) when the autopilot is back in OFFBOARD, flying our
+    # landing, by its next heartbeat; 5 if that heartbeat still shows its own land mode (it then
+    # has the vehicle); the follower, descending in step with it, 0
+    assert codes[0] in (EXIT_CUT_SHORT, 5), leader.output()
     assert any("active → landing: no LOCAL_POSITION_NED from the autopilot" in e
                for e in events(leader))
     samples = truth(sitl)
