@@ -231,7 +231,7 @@ class HorizontalOffsetFrom:
         _require_body(self.body)
         require_positive(self, "gain_n_per_m")
         if not all(map(math.isfinite, self.offset_xy_m)):
-            raise ValueError(f"offset_xy_m must be finite, got {self.offset_xy_m}")
+            raise KeyedValueError("offset_xy_m", f"must be finite, got {self.offset_xy_m}")
 
     @property
     def name(self) -> str:

@@ -25,7 +25,13 @@ from coop_fc.adapters.link import (
     Telemetry,
 )
 from coop_fc.adapters.natnet_source import MocapSample, to_enu
-from coop_fc.app.companion import EXIT_HANDED_BACK, EXIT_LANDED, EXIT_REFUSED, Companion
+from coop_fc.app.companion import (
+    EXIT_CUT_SHORT,
+    EXIT_HANDED_BACK,
+    EXIT_LANDED,
+    EXIT_REFUSED,
+    Companion,
+)
 from coop_fc.app.config import load_config, settings_digest
 from coop_fc.app.control import idle_setpoint
 from coop_fc.bus.schema import AgentState, StatusEvent
@@ -264,7 +270,8 @@ class TeamWithFollower(Team):
 
 
 def fly_until_takeoff_then_land(c: Companion) -> int:
-    """Run the loop, the operator landing the team once the common take-off began."""
+    """Run the loop, the operator landing the team once the common take-off began (a landing
+    from the take-off: the mission cut short, EXIT_CUT_SHORT)."""
     stop = threading.Event()
 
     def operator() -> None:
@@ -301,7 +308,7 @@ def test_a_follower_with_the_same_team_settings_takes_off_with_us():
     assert settings_digest(load_config(FOLLOWER_CONFIG)) == settings_digest(cfg)
     team = TeamWithFollower(settings_digest(cfg))
     c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
-    assert fly_until_takeoff_then_land(c) == EXIT_LANDED
+    assert fly_until_takeoff_then_land(c) == EXIT_CUT_SHORT
     assert any(e.code == "takeoff" and "common take-off" in e.reason for e in team.statuses)
     assert ("arm", True) in ap.commands and ("disarm", False) in ap.commands
     # Every phase entered is published on the tick it is entered, the terminal one included
@@ -339,7 +346,7 @@ def test_the_flight_log_files_only_transitions_as_lifecycle_events(tmp_path):
     writer = LogWriter(tmp_path / "f.mcap", LogHeader("leader"), fsync=False)
     team = TeamWithFollowerLate(settings_digest(cfg), late_s=2.0)
     c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=writer)
-    assert fly_until_takeoff_then_land(c) == EXIT_LANDED
+    assert fly_until_takeoff_then_land(c) == EXIT_CUT_SHORT
     writer.close()
     events = open_log(tmp_path / "f.mcap").payloads("/events")
     waits = [e for e in events if e["text"].startswith("waiting for every teammate")]
@@ -577,7 +584,7 @@ def test_the_own_mocap_position_leaving_the_geofence_in_flight_lands_and_says_so
         ap.position_enu_m = (3.7, 0.0, 0.0)
 
     threading.Thread(target=fly, daemon=True).start()
-    assert c.loop(stop) == EXIT_LANDED
+    assert c.loop(stop) == EXIT_CUT_SHORT  # the fence's landing: a fail-safe's, not the mission's
     said = ("own position (3.70, 0.00, 0.30) m outside the geofence (-3.00, -3.00, 0.00).."
             "(3.00, 3.00, 2.50) m by more than 0.5 m: landing")
     assert c.state.supervisor.failsafe == said

@@ -362,16 +362,16 @@ def test_cli_replay_names_the_key_of_a_value_of_the_wrong_kind(tmp_path, followe
 
 @pytest.mark.parametrize(("override", "why"), [
     ("terms[0].value.gain_n_per_m=-2.0",
-     "changed parameters are invalid: terms[0] (AlignWith): gain_n_per_m must be positive and "
-     "finite, got -2.0"),
-    ("force_law.damping_n_s_per_m=inf", "changed parameters are invalid: force_law: "
-     "damping_n_s_per_m must be >= 0 and finite, got inf"),
+     "changed parameters are invalid: terms[0].gain_n_per_m: must be positive and finite, got "
+     "-2.0 (AlignWith)"),
+    ("force_law.damping_n_s_per_m=inf", "changed parameters are invalid: "
+     "force_law.damping_n_s_per_m: must be >= 0 and finite, got inf"),
     ("force_law.mass_kg=inf",
-     "changed parameters are invalid: force_law: mass_kg must be positive and finite, got inf"),
-    ("thrust_model.max_thrust_n=inf", "changed parameters are invalid: thrust_model: "
-     "max_thrust_n must be positive and finite, got inf"),
+     "changed parameters are invalid: force_law.mass_kg: must be positive and finite, got inf"),
+    ("thrust_model.max_thrust_n=inf", "changed parameters are invalid: "
+     "thrust_model.max_thrust_n: must be positive and finite, got inf"),
     ("zero_force_n=inf",
-     "changed parameters are invalid: zero_force_n must be positive and finite, got inf"),
+     "changed parameters are invalid: zero_force_n: must be positive and finite, got inf"),
     ("agent=3", "--set agent: expected a string, got 3"),
     ("terms[0].value.body=7", "--set terms[0].value.body: expected a string, got 7"),
 ])

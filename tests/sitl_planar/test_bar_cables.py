@@ -63,5 +63,5 @@ def test_agents_pushed_together_make_a_negative_multiplier() -> None:
 
 
 def test_rejects_non_positive_parameters() -> None:
-    with pytest.raises(ValueError, match="l_1 must be positive and finite"):
+    with pytest.raises(ValueError, match="l_1: must be positive and finite"):
         BarCableParams(m_l=1, J_l=1, l_bar=0.5, m_1=1, m_2=1, l_1=0.0, l_2=1, g=9.81)
