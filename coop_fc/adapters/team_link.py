@@ -6,7 +6,8 @@ killed process's token disappears when its session dies, which arrives here as a
 A second companion for one vehicle must not speak for it: from its opening, the link holds a
 claim on its agent id (a token of its own session, `keys.claim`), and a companion declares its
 alive token (`announce`) only once it has seen no other session's claim (`others_claim`). Two
-links opened together both see the other's claim and both refuse.
+links opened together both see the other's claim and both refuse. The operators' lease tokens
+are followed from the opening (`leases`), read only as a command is checked.
 """
 
 from __future__ import annotations
@@ -18,9 +19,10 @@ from typing import Any
 import zenoh
 
 from coop_fc.bus import keys
+from coop_fc.bus.command_check import Lease
 from coop_fc.bus.schema import AgentState, StatusEvent
 from coop_fc.bus.session import BusSettings, open_session
-from coop_fc.bus.team_bus import AliveWatch, Inbox, TeamBus
+from coop_fc.bus.team_bus import AliveWatch, Inbox, LeaseWatch, TeamBus
 
 
 class TeamLink:
@@ -34,6 +36,7 @@ class TeamLink:
         self._commands: Inbox | None = None
         self._states: Inbox | None = None
         self._alive: AliveWatch | None = None
+        self._leases: LeaseWatch | None = None
         self._claims: Any = None
         self._own_claim = ""
         self._other_claims: set[str] = set()  # claim keys up, as read by `others_claim`
@@ -48,6 +51,8 @@ class TeamLink:
         self._states = self.bus.state_inbox(remote_only=True)
         self._alive = self.bus.alive_watch()
         self._stack.callback(self._alive.close)
+        self._leases = self.bus.lease_watch()
+        self._stack.callback(self._leases.close)
         self._claim(session, team)
         self._opened_s = time.monotonic()
         return self
@@ -107,6 +112,11 @@ class TeamLink:
         """Agent ids whose liveliness token is up, as of the samples received so far."""
         assert self._alive is not None
         return self._alive.poll()
+
+    def leases(self) -> frozenset[Lease]:
+        """The operators' leases whose token is up (read as a command is checked)."""
+        assert self._leases is not None
+        return self._leases.leases()
 
     def publish_state(self, state: AgentState) -> None:
         assert self.bus is not None

@@ -255,6 +255,7 @@ class Companion:
             members=(cfg.vehicle.id, *cfg.team.teammates),
             phase=lambda: self.state.supervisor.phase,
             absent=self._absent_teammates,
+            leases=team.leases,
         )
         self.watch_fence = watch_fence(cfg, cfg.control.objective.spacing_m)
         self.ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.climb_speed_mps)

@@ -9,13 +9,19 @@ rejected moves a vehicle.
 Hold, land and abort are exempt from the age and the future-stamp checks: a delayed stop, or
 one from a sender whose clock runs ahead, is still a stop (an operator whose clock is off must
 still be able to land the team).
+
+A goto, spacing or altitude is taken only from the operator holding the team's current lease
+(`current_lease`: the earliest of the operators' lease tokens), so that two operators cannot
+give the agents references that each applies in its own order; hold, land and abort are taken
+from anyone (a safety pilot's second terminal must always be able to stop the team).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Collection
+from collections.abc import Collection, Iterable
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 from coop_fc.bus.schema import LeaderCommand, SchemaError, StatusEvent, decode_as
 from coop_fc.core.checks import KeyedValueError, require_positive
@@ -25,7 +31,8 @@ ACCEPTED = "accepted"
 REJECTION_CODES: tuple[str, ...] = (
     "malformed", "unknown_version", "non_finite", "out_of_order", "stale", "future_stamp",
     "outside_geofence", "step_too_large", "speed_too_high", "out_of_range", "no_reference",
-    "not_applicable", "unknown_agent", "not_flying", "teammate_absent",
+    "not_applicable", "unknown_agent", "not_flying", "teammate_absent", "another_operator",
+    "no_lease",
 )
 # The objectives a `spacing` command changes (its d); the others have no spacing to set.
 SPACING_OBJECTIVES = frozenset({"leader_follower"})
@@ -43,6 +50,22 @@ REFERENCE_KINDS = frozenset({"goto", "spacing", "altitude"})
 PAST_FLYING_PHASES = frozenset(
     {"landing", "disarming", "landed", "refused", "link_lost", "handed_back"}
 )
+
+
+class Lease(NamedTuple):
+    """An operator's lease token: taken by `sender` at `taken_ns` (UNIX time, ns, by its
+    clock). Leases order by that time, then by sender: the order of the fields."""
+
+    taken_ns: int
+    sender: str
+
+
+def current_lease(leases: Iterable[Lease]) -> Lease | None:
+    """The team's current lease: the earliest taken (a tie goes to the lower sender), None
+    when no operator holds one. Every agent computes it alike from the tokens it sees, and an
+    operator started later never displaces it: an agent that has not yet heard a newcomer's
+    token names the same holder as one that has."""
+    return min(leases, default=None)
 
 
 @dataclass(frozen=True)
@@ -128,7 +151,8 @@ def check_payload(raw: bytes, state: GateState, limits: CommandLimits, *, now_s:
                   objective_kind: str = "leader_follower",
                   members: Collection[str] | None = None,
                   phase: str | None = None,
-                  absent_teammates: Collection[str] = ()) -> Verdict:
+                  absent_teammates: Collection[str] = (),
+                  leases: Collection[Lease] | None = None) -> Verdict:
     """Decode a received payload and check it; a decoding fault is a rejection, not an error."""
     try:
         cmd = decode_as(LeaderCommand, raw)
@@ -136,7 +160,7 @@ def check_payload(raw: bytes, state: GateState, limits: CommandLimits, *, now_s:
         return Verdict(False, e.code, str(e), None, state, e.seq, e.sender)
     return check_command(cmd, state, limits, now_s=now_s, current_enu_m=current_enu_m,
                          leader_id=leader_id, objective_kind=objective_kind, members=members,
-                         phase=phase, absent_teammates=absent_teammates)
+                         phase=phase, absent_teammates=absent_teammates, leases=leases)
 
 
 def check_command(cmd: LeaderCommand, state: GateState, limits: CommandLimits, *,
@@ -144,7 +168,8 @@ def check_command(cmd: LeaderCommand, state: GateState, limits: CommandLimits, *
                   objective_kind: str = "leader_follower",
                   members: Collection[str] | None = None,
                   phase: str | None = None,
-                  absent_teammates: Collection[str] = ()) -> Verdict:
+                  absent_teammates: Collection[str] = (),
+                  leases: Collection[Lease] | None = None) -> Verdict:
     """Accept or reject `cmd` at companion time `now_s` (s, same clock base as `stamp_s`).
 
     `leader_id` is the leader agent, whose position a goto commands; `current_enu_m` is where it
@@ -160,8 +185,11 @@ def check_command(cmd: LeaderCommand, state: GateState, limits: CommandLimits, *
     such; a stop is still taken. `absent_teammates` are the teammates not on the bus: they
     would not take a goto, spacing or altitude, which would then split the team (a companion
     started later flies from its configured references), and it is rejected as such.
+    `leases` are the operators' lease tokens up (None: not known, no operator is checked): a
+    goto, spacing or altitude from any sender but the current lease's holder is rejected first
+    (whatever its values, that sender may not move the team).
     """
-    fault = _unknown_agent(cmd, members) or _not_applicable(
+    fault = _not_holder(cmd, leases) or _unknown_agent(cmd, members) or _not_applicable(
         cmd, objective_kind, leader_id) or _past_flying(cmd, phase) or _team_absent(
         cmd, absent_teammates) or _first_fault(
         cmd, state, limits, now_s, current_enu_m, leader_id
@@ -171,6 +199,28 @@ def check_command(cmd: LeaderCommand, state: GateState, limits: CommandLimits, *
         return Verdict(False, code, reason, cmd, state, cmd.seq, cmd.sender)
     return Verdict(True, ACCEPTED, f"{cmd.kind} accepted", cmd, _apply(cmd, state, leader_id),
                    cmd.seq, cmd.sender)
+
+
+def _not_holder(cmd: LeaderCommand,
+                leases: Collection[Lease] | None) -> tuple[str, str] | None:
+    if leases is None or cmd.kind not in REFERENCE_KINDS:
+        return None
+    holder = current_lease(leases)
+    if holder is None:
+        return "no_lease", (
+            "no operator holds the team's lease: goto, spacing and altitude are taken only from "
+            "the one that does (coop-fc leader and the mission runner hold it while they run): "
+            f"send this {cmd.kind} from one; hold, land and abort are still taken"
+        )
+    if holder.sender == cmd.sender:
+        return None
+    return "another_operator", (
+        f"operator {holder.sender!r} holds the team's lease: goto, spacing and altitude are "
+        "taken from it alone, so that two operators' references never reach the agents in "
+        f"different orders; send this {cmd.kind} from {holder.sender!r}, or once that operator "
+        "has exited (the lease then passes to the earliest operator still running); hold, "
+        "land and abort are still taken"
+    )
 
 
 def _unknown_agent(cmd: LeaderCommand,

@@ -15,6 +15,7 @@ from typing import Protocol
 from coop_fc.bus.command_check import (
     CommandLimits,
     GateState,
+    Lease,
     Verdict,
     check_payload,
     verdict_event,
@@ -38,7 +39,9 @@ class CommandGate:
     `drain_raw`); `state` is what the gate starts from; `members`, the team's agent ids, are
     the agents an `altitude` may name (None: any); `phase`, read as each command is checked,
     the agent's phase (None: references taken in any); `absent`, read so too, the teammates
-    not on the bus (None: none known).
+    not on the bus (None: none known); `leases`, read so too, the operators' lease tokens up
+    (None: not known, references taken from any sender). Each is read only when a command
+    arrives, never on a poll that brings none.
     """
 
     def __init__(self, receive: Callable[[], list[tuple[str, bytes]]],
@@ -47,10 +50,12 @@ class CommandGate:
                  objective_kind: str = "leader_follower",
                  members: Collection[str] | None = None,
                  phase: Callable[[], str] | None = None,
-                 absent: Callable[[], Collection[str]] | None = None) -> None:
+                 absent: Callable[[], Collection[str]] | None = None,
+                 leases: Callable[[], Collection[Lease]] | None = None) -> None:
         self.agent_id = agent_id
         self._phase = phase
         self._absent = absent
+        self._leases = leases
         self.members = None if members is None else frozenset(members)
         self.leader_id = leader_id
         self.objective_kind = objective_kind
@@ -76,7 +81,8 @@ class CommandGate:
                                     objective_kind=self.objective_kind, members=self.members,
                                     phase=None if self._phase is None else self._phase(),
                                     absent_teammates=() if self._absent is None
-                                    else self._absent())
+                                    else self._absent(),
+                                    leases=None if self._leases is None else self._leases())
             self.state = verdict.state
             self._publisher.publish_status(verdict_event(
                 verdict, source=self.agent_id, seq=self._publisher.next_seq("status"),

@@ -8,6 +8,9 @@ Layout under the team prefix `coop/<team>`:
 - `coop/<team>/alive/<id>`            liveliness token held by each running companion
 - `coop/<team>/claim/<id>/<session>`  liveliness token of each companion's claim on its id, held
                                       from its team link's opening (the duplicate check)
+- `coop/<team>/operator/<sender>/<ns>` liveliness token of each running operator tool's lease,
+                                      taken at UNIX time <ns> (ns); the earliest is the team's
+                                      current lease (`command_check.current_lease`)
 - `coop/<team>/mission/status`        mission runner progress (StatusEvent from the leader side)
 """
 
@@ -74,6 +77,25 @@ def claim(team: str, agent_id: str, session_id: str) -> str:
 
 def claims(team: str, agent_id: str) -> str:
     return f"{team_prefix(team)}/claim/{check_chunk('agent id', agent_id)}/*"
+
+
+def operator_lease(team: str, sender: str, taken_ns: int) -> str:
+    """The key of the token by which operator `sender` holds (or waits for) the team's lease,
+    taken at `taken_ns` (UNIX time, ns): the time is in the key, so that every companion orders
+    the leases alike from the tokens alone."""
+    return f"{team_prefix(team)}/operator/{check_chunk('sender', sender)}/{taken_ns:d}"
+
+
+def all_operator_leases(team: str) -> str:
+    return f"{team_prefix(team)}/operator/*/*"
+
+
+def operator_lease_of(key: str) -> tuple[str, int]:
+    """(sender, taken_ns) of an `.../operator/<sender>/<ns>` key; ValueError otherwise."""
+    parts = key.split("/")
+    if len(parts) < 3 or parts[-3] != "operator" or not parts[-1].isdigit():
+        raise ValueError(f"key {key!r} names no operator lease")
+    return parts[-2], int(parts[-1])
 
 
 def mission_status(team: str) -> str:

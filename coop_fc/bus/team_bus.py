@@ -2,12 +2,16 @@
 
 Subscriptions are polled (`Inbox.drain()`) so that a control loop reads them on its own tick
 without callbacks running in zenoh's threads. Commands are queued (FIFO, nothing dropped unless
-the queue overflows); states keep only the newest samples (ring buffer).
+the queue overflows); states keep only the newest samples (ring buffer). The operators' leases
+are the exception (`LeaseWatch`): read only when a command arrives, they are kept up to date by
+a callback, as a queue read that seldom could fill and stall zenoh, and a ring could drop a
+token's coming or going.
 """
 
 from __future__ import annotations
 
 import os
+import threading
 import time
 import uuid
 from collections import defaultdict
@@ -16,6 +20,7 @@ from typing import Any
 import zenoh
 
 from coop_fc.bus import keys
+from coop_fc.bus.command_check import Lease
 from coop_fc.bus.schema import (
     AgentState,
     LeaderCommand,
@@ -86,6 +91,39 @@ class AliveWatch:
         self._subscriber.undeclare()
 
 
+class LeaseWatch:
+    """The operators' lease tokens of a team as they come and go (the ones already up
+    included), kept by zenoh's callback under a lock: `leases()` is what is up now, at no cost
+    but a copy. A token goes when its operator's session closes or dies."""
+
+    def __init__(self, liveliness: zenoh.Liveliness, team: str) -> None:
+        self._lock = threading.Lock()
+        self._up: set[Lease] = set()
+        self._subscriber = liveliness.declare_subscriber(
+            keys.all_operator_leases(team), self._on_sample, history=True)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        """Runs in a zenoh thread: one token up or gone (a key that names no lease is no
+        operator's, and is left out)."""
+        try:
+            sender, taken_ns = keys.operator_lease_of(str(sample.key_expr))
+        except ValueError:
+            return
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._up.add(Lease(taken_ns, sender))
+            else:
+                self._up.discard(Lease(taken_ns, sender))
+
+    def leases(self) -> frozenset[Lease]:
+        """The leases whose token is up, as of the samples received so far."""
+        with self._lock:
+            return frozenset(self._up)
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
+
+
 class TeamBus:
     """Publish and subscribe the payloads of one team (`coop/<team>/...`) on a session.
 
@@ -130,6 +168,12 @@ class TeamBus:
         """Hold the returned token while the agent runs; others see it in `alive_agents`."""
         return self.session.liveliness().declare_token(keys.alive(self.team, agent_id))
 
+    def declare_lease(self, taken_ns: int) -> zenoh.LivelinessToken:
+        """Hold the returned token while this operator runs: its lease on the team, taken at
+        `taken_ns` (UNIX time, ns), seen by every `lease_watch`."""
+        return self.session.liveliness().declare_token(
+            keys.operator_lease(self.team, self.sender, taken_ns))
+
     # --- subscribing ------------------------------------------------------------------------
 
     def command_inbox(self, capacity: int = 256) -> Inbox:
@@ -154,6 +198,10 @@ class TeamBus:
         """Follow the team's liveliness tokens from now (with the ones already up)."""
         return AliveWatch(self.session.liveliness().declare_subscriber(
             keys.all_alive(self.team), zenoh.handlers.FifoChannel(capacity), history=True))
+
+    def lease_watch(self) -> LeaseWatch:
+        """Follow the team's operator leases from now (with the ones already up)."""
+        return LeaseWatch(self.session.liveliness(), self.team)
 
     def alive_agents(self, timeout_s: float = 1.0) -> list[str]:
         """Ids of the agents whose liveliness token is visible now, sorted."""

@@ -17,7 +17,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "leader",
         help="send operator commands or a mission to the team over Zenoh",
         description="Publish leader references to the team: one command, a mission file, or an "
-        "interactive prompt. Bus defaults: peer mode on loopback, no router.",
+        "interactive prompt. While it runs, it holds an operator lease on the team (a "
+        "liveliness token naming it): the companions take goto, spacing and altitude only from "
+        "the operator holding the team's lease, the earliest started of those running, and "
+        "hold, land and abort from any. Started while another operator holds it, it says so and "
+        "sends no goto, spacing or altitude (exit 1); it holds the lease once every operator "
+        "started before it has exited. Bus defaults: peer mode on loopback, no router.",
     )
     p.add_argument("--bus", metavar="FILE", help="bus settings TOML (see configs/zenoh/)")
     p.add_argument("--team", help="team name (overrides the bus file)")
@@ -41,20 +46,25 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     def verb(name: str, about: str) -> argparse.ArgumentParser:
         return sub.add_parser(name, help=about, description=about)
 
-    goto = verb("goto", "move the leader's target to X Y Z (ENU, m)")
+    motion = "; taken only from the operator holding the team's lease"
+    goto = verb("goto", "move the leader's target to X Y Z (ENU, m)" + motion)
     for axis in "XYZ":
         goto.add_argument(axis.lower(), metavar=axis, help=f"target {axis}, ENU metres")
     goto.add_argument("--speed-mps", help="transit speed of the reference (m/s; default: the "
                                           "companions' configured reference speed)")
-    verb("spacing", "set the formation spacing d").add_argument("d", help="metres")
-    verb("altitude", "set every agent's altitude, or some agents' each").add_argument(
+    verb("spacing", "set the formation spacing d" + motion).add_argument("d", help="metres")
+    verb("altitude", "set every agent's altitude, or some agents' each" + motion).add_argument(
         "values", nargs="+", metavar="Z | ID=Z", help="metres: one Z for all, or ID=Z per agent"
     )
+    anyone = "; taken from any operator, lease or not"
     verb("hold", "stop the leader's horizontal target where its reference is now: the team "
-                 "hovers there")
-    verb("land", "land the team: every agent descends together, touches down and disarms")
-    verb("abort", "land the team, as land does (what a failed or interrupted mission sends)")
-    verb("mission", "fly a mission file step by step (see configs/missions/)").add_argument(
+                 "hovers there" + anyone)
+    verb("land", "land the team: every agent descends together, touches down and disarms"
+         + anyone)
+    verb("abort", "land the team, as land does: what a failed or interrupted mission sends"
+         + anyone)
+    verb("mission", "fly a mission file step by step (see configs/missions/); not flown while "
+                    "another operator holds the team's lease").add_argument(
         "file", help="mission TOML"
     )
     verb("interactive", "a prompt: one command per line, 'help' lists them")

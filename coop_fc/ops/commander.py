@@ -4,7 +4,8 @@ A command not every agent has answered within `ack_timeout_s` is sent again with
 number (a lost sample on a lossy link); after `retries` attempts, or on any rejection,
 `CommandError` carries the readable reason. A rejection is said once every agent has answered
 (or the attempt is over), with the agents that accepted the command and fly it: the team is
-then split.
+then split. With the operator's lease, a goto, spacing or altitude is not sent at all while
+another operator holds the team's lease (the companions would refuse it).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Any
 
 from coop_fc.bus.schema import LeaderCommand, StatusEvent
 from coop_fc.bus.team_bus import TeamBus
+from coop_fc.ops.lease import OperatorLease
 
 
 class CommandError(RuntimeError):
@@ -22,7 +24,8 @@ class CommandError(RuntimeError):
 
 
 class Commander:
-    """Leader-side command sender over a TeamBus, reading the agents' status keys."""
+    """Leader-side command sender over a TeamBus, reading the agents' status keys; `lease` is
+    the operator's lease (None: commands are sent whoever holds the team's)."""
 
     def __init__(
         self,
@@ -33,8 +36,10 @@ class Commander:
         on_wait: Callable[[str], None] | None = None,
         poll_s: float = 0.02,
         clock: Callable[[], float] = time.monotonic,
+        lease: OperatorLease | None = None,
     ) -> None:
         self.bus = bus
+        self.lease = lease
         self.ack_timeout_s = ack_timeout_s
         self.retries = retries
         self.events: list[StatusEvent] = []
@@ -56,6 +61,9 @@ class Commander:
         expected = tuple(agents)
         if not expected:
             raise CommandError("no agent to command (none is alive on the bus)")
+        refusal = None if self.lease is None else self.lease.refusal(kind)
+        if refusal is not None:
+            raise CommandError(refusal)
         for _attempt in range(self.retries):
             cmd = self.bus.command(kind, **fields)
             verdicts: dict[str, StatusEvent] = {}

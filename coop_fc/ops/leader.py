@@ -2,7 +2,8 @@
 
 `parse_command` turns the words an operator types (`goto 0 1 1.5 0.3`, `spacing 1.0`,
 `altitude 1=1.5 2=1.4`, `hold`, `land`, `abort`) into a command kind and its fields; the same
-grammar serves the command line and the interactive prompt.
+grammar serves the command line and the interactive prompt. Both hold the operator's lease on
+the team while they run (`ops.lease`), and say at the start when another operator holds it.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Any, TextIO
 from coop_fc.bus.schema import AgentState, StatusEvent
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.ops.commander import Commander, CommandError
+from coop_fc.ops.lease import OperatorLease
 
 USAGE = """commands:
   goto X Y Z [SPEED]      leader target, ENU metres (optional transit speed, m/s)
@@ -116,13 +118,26 @@ def send_once(
     out: Callable[[str], None],
 ) -> int:
     """Send one command to every live agent and report the verdicts; 0 when all accepted and
-    no agent came on the bus meanwhile."""
+    no agent came on the bus meanwhile. A goto, spacing or altitude is not sent while another
+    operator holds the team's lease (said, and 1)."""
     kind, fields = parse_command(words)
-    agents = wait_for_agents(bus, wait_s)
-    if not agents:
-        out(f"no agent of team '{bus.team}' is alive on the bus (waited {wait_s} s)")
-        return 1
-    commander = Commander(bus, ack_timeout_s=ack_timeout_s)
+    with OperatorLease(bus) as lease:
+        agents = wait_for_agents(bus, wait_s)
+        if not agents:
+            out(f"no agent of team '{bus.team}' is alive on the bus (waited {wait_s} s)")
+            return 1
+        notice = lease.notice()
+        if notice is not None:
+            out(notice)
+        return _send_and_report(Commander(bus, ack_timeout_s=ack_timeout_s, lease=lease),
+                                kind, fields, agents, wait_s=wait_s, out=out)
+
+
+def _send_and_report(commander: Commander, kind: str, fields: dict[str, Any],
+                     agents: list[str], *, wait_s: float, out: Callable[[str], None]) -> int:
+    """`send_once`'s sending: the verdicts of `agents` and of any agent seen after the command
+    went out, said one by one; the exit code."""
+    bus = commander.bus
     try:
         cmd, verdicts = commander.send(kind, fields, agents)
         # An agent found after the wait may have been reached all the same: its verdict is
@@ -148,18 +163,23 @@ def send_once(
 def interactive(
     bus: TeamBus, *, stdin: TextIO, out: Callable[[str], None], ack_timeout_s: float
 ) -> int:
-    """A small prompt loop: each line is a command for the live agents (see USAGE)."""
+    """A small prompt loop: each line is a command for the live agents (see USAGE). A goto,
+    spacing or altitude is not sent while another operator holds the team's lease."""
+    lease = OperatorLease(bus)
     states = bus.state_inbox()
     latest: dict[str, AgentState] = {}
-    commander = Commander(bus, ack_timeout_s=ack_timeout_s)
+    commander = Commander(bus, ack_timeout_s=ack_timeout_s, lease=lease)
 
     def take_states() -> None:
         for s in states.drain():
             if isinstance(s, AgentState):
                 latest[s.agent_id] = s
 
-    out(USAGE)
     try:
+        notice = lease.notice()
+        if notice is not None:
+            out(notice)
+        out(USAGE)
         while True:
             out("leader> ")
             line = stdin.readline()
@@ -190,6 +210,7 @@ def interactive(
     finally:
         commander.close()
         states.close()
+        lease.close()
 
 
 def _report_events(events: Iterable[StatusEvent], out: Callable[[str], None]) -> None:

@@ -8,6 +8,9 @@ verdict arrives; a rejection fails the mission with the agent's reason). A step 
 its condition holds (`step_watch`); a timeout, a rejection, an agent whose state stops arriving,
 or an agent leaving the flying mode fails the mission, and the runner then sends `abort` so that
 every companion lands (awaiting the verdicts of the agents still on the bus and not ended).
+The runner holds the operator's lease on the team (`ops.lease`) while it runs; when another
+operator holds the team's lease at the start, the mission is not flown (and no abort is sent:
+the team is that operator's).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from coop_fc.app.supervisor import TERMINAL, Phase
 from coop_fc.bus.schema import ON_GROUND_MODES, AgentState, StatusEvent
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.ops.commander import Commander, CommandError
+from coop_fc.ops.lease import OperatorLease
 from coop_fc.ops.mission import Mission, MissionStep
 from coop_fc.ops.process_group import stop_signals
 from coop_fc.ops.step_watch import StepWatch
@@ -32,6 +36,10 @@ WHY_SHOWN = 3  # an agent's latest reasons shown: a cause, then the steps it end
 
 class MissionError(RuntimeError):
     """The mission cannot continue; the message is the readable reason."""
+
+
+class LeaseError(MissionError):
+    """Another operator holds the team's lease at the start: the mission is not flown."""
 
 
 @dataclass(frozen=True)
@@ -84,12 +92,14 @@ class MissionRunner:
         self._state_seen_s: dict[str, float] = {}
         self._state_inbox = bus.state_inbox()
         self._alive = bus.alive_watch()
+        self._lease = OperatorLease(bus, clock=clock)
         self._commander = Commander(
             bus,
             ack_timeout_s=mission.ack_timeout_s,
             retries=mission.ack_retries,
             on_wait=self._on_ack_wait,
             clock=clock,
+            lease=self._lease,
         )
         self._phase = "waiting for the team"
         self._step_index = -1
@@ -101,12 +111,15 @@ class MissionRunner:
         done = 0
         try:
             self._wait_for_start()
+            self._check_lease()  # when the start came before the lease's settling
             for i, step in enumerate(self.mission.steps):
                 self._step_index = i
                 self._phase = f"step {i + 1}/{len(self.mission.steps)} {step.action}"
                 self._send_acknowledged(step)
                 self._watch(step)
                 done = i + 1
+        except LeaseError as e:  # no abort: the team is the other operator's
+            return self._result(False, str(e), done, t0)
         except MissionError as e:
             self._abort()
             return self._result(False, str(e), done, t0)
@@ -117,6 +130,7 @@ class MissionRunner:
             self._state_inbox.close()
             self._alive.close()
             self._commander.close()
+            self._lease.close()
         return self._result(True, f"mission '{self.mission.name}' complete", done, t0)
 
     # --- phases -----------------------------------------------------------------------------
@@ -128,6 +142,8 @@ class MissionRunner:
         deadline = self._clock() + m.start_timeout_s
         while True:
             self._pump()
+            if self._lease.settled():
+                self._check_lease()
             waiting = [a for a in m.agents if self._alive.gone(a) or self._mode(a) != m.start_mode]
             if not waiting:
                 return
@@ -146,6 +162,13 @@ class MissionRunner:
                 )
             self._show(detail, None)  # the phase says "waiting for the team"
             time.sleep(self.period_s)
+
+    def _check_lease(self) -> None:
+        """Raise LeaseError, saying who holds it, when another operator holds the
+        team's lease (waits for the lease's settling first)."""
+        notice = self._lease.notice()
+        if notice is not None:
+            raise LeaseError(f"mission '{self.mission.name}' not flown: {notice}")
 
     def _send_acknowledged(self, step: MissionStep) -> None:
         try:

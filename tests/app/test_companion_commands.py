@@ -13,6 +13,7 @@ from coop_fc.app import records
 from coop_fc.app.companion import Companion
 from coop_fc.app.config import load_config
 from coop_fc.app.supervisor import Decision, Phase
+from coop_fc.bus.command_check import Lease
 from coop_fc.bus.schema import AgentState, LeaderCommand, StatusEvent, encode
 from coop_fc.core import quat
 from coop_fc.core.vec import Vec3
@@ -23,7 +24,7 @@ CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "companions"
 
 class _Team:
     """The team link's command side: hands over the payloads sent and the teammates' states,
-    keeps the verdicts."""
+    keeps the verdicts; operator "op" holds the team's lease."""
 
     def __init__(self) -> None:
         self._payloads: list[tuple[str, bytes]] = []
@@ -31,11 +32,15 @@ class _Team:
         self.verdicts: list[StatusEvent] = []
         self.states: list[AgentState] = []  # the teammates' states the next poll receives
         self.alive: set[str] = set()  # the agents whose alive token is up
+        self.leases_up = {Lease(1, "op")}  # the operators' lease tokens up
 
-    def send(self, kind: str, **fields: object) -> None:
+    def send(self, kind: str, sender: str = "op", **fields: object) -> None:
         self._seq += 1
-        cmd = LeaderCommand(kind, self._seq, time.time(), "op", **fields)  # type: ignore[arg-type]
+        cmd = LeaderCommand(kind, self._seq, time.time(), sender, **fields)  # type: ignore[arg-type]
         self._payloads.append(("leader/cmd", encode(cmd)))
+
+    def leases(self) -> set[Lease]:
+        return self.leases_up
 
     def poll_states(self) -> list[AgentState]:
         states, self.states = self.states, []
@@ -319,3 +324,14 @@ def test_a_reference_is_rejected_while_a_teammate_is_not_on_the_bus_and_a_stop_t
     team.send("altitude", altitudes_m={"*": 1.2})
     assert codes(c, team) == ["accepted"]
     assert c.state.mission_altitude_m == 1.2
+
+
+def test_a_reference_from_an_operator_without_the_lease_is_rejected_and_its_land_taken() -> None:
+    c, team, _ = companion("follower")
+    team.leases_up = {Lease(1, "op"), Lease(2, "second")}
+    team.send("altitude", sender="second", altitudes_m={"*": 1.2})
+    team.send("altitude", altitudes_m={"*": 1.4})
+    assert codes(c, team) == ["another_operator", "accepted"]
+    assert c.state.mission_altitude_m == 1.4
+    team.send("land", sender="second")
+    assert codes(c, team) == ["accepted"]

@@ -147,6 +147,9 @@ class Team:
     def poll_alive(self) -> set[str]:
         return set()
 
+    def leases(self) -> set[object]:
+        return set()
+
     def next_seq(self, _stream: str) -> int:
         return len(self.statuses)
 

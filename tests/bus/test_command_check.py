@@ -15,9 +15,11 @@ from coop_fc.bus.command_check import (
     CommandLimits,
     GateState,
     Geofence,
+    Lease,
     Verdict,
     check_command,
     check_payload,
+    current_lease,
     verdict_event,
 )
 from coop_fc.bus.schema import (
@@ -379,3 +381,62 @@ def test_the_phases_past_flying_are_the_supervisors_landing_and_after() -> None:
     from coop_fc.bus.command_check import PAST_FLYING_PHASES
 
     assert {str(p) for p in (Phase.LANDING, Phase.DISARMING, *TERMINAL)} == PAST_FLYING_PHASES
+
+
+MOTIONS = (goto((0.5, 0.0, 1.0)), LeaderCommand("spacing", 1, NOW, "op", spacing_m=1.2),
+           LeaderCommand("altitude", 1, NOW, "op", altitudes_m={"*": 1.2}))
+
+
+def by_lease(cmd: LeaderCommand, leases: tuple[Lease, ...]) -> Verdict:
+    return check_command(cmd, GateState(spacing_m=1.0, altitudes_m={"*": 1.0}), LIMITS,
+                         now_s=NOW, current_enu_m=HERE, leader_id=LEADER, leases=leases)
+
+
+def test_the_current_lease_is_the_earliest_taken_a_tie_to_the_lower_sender() -> None:
+    a, b = Lease(100, "b-host"), Lease(200, "a-host")
+    assert current_lease([b, a]) == a and current_lease([a, b]) == a
+    assert current_lease([Lease(100, "z"), Lease(100, "y")]) == Lease(100, "y")
+    assert current_lease([]) is None
+
+
+def test_a_reference_from_an_operator_not_holding_the_lease_is_rejected_naming_the_holder(
+) -> None:
+    # two operators' references once reached the agents in different orders: one applied the
+    # altitude of A then B's, another B's then A's, and they flew apart under one load
+    leases = (Lease(100, "op"), Lease(200, "other"))
+    for ref in MOTIONS:
+        mine = by_lease(ref, leases)
+        assert mine.accepted, mine.reason
+        theirs = by_lease(replace(ref, sender="other"), leases)
+        assert not theirs.accepted and theirs.code == "another_operator", ref.kind
+        assert theirs.reason == (
+            "operator 'op' holds the team's lease: goto, spacing and altitude are taken from it "
+            "alone, so that two operators' references never reach the agents in different "
+            f"orders; send this {ref.kind} from 'op', or once that operator has exited (the "
+            "lease then passes to the earliest operator still running); hold, land and abort "
+            "are still taken")
+        assert theirs.state == GateState(spacing_m=1.0, altitudes_m={"*": 1.0})
+        assert by_lease(replace(ref, sender="other"), leases[1:]).accepted  # "op" has exited
+    assert "another_operator" in REJECTION_CODES and "no_lease" in REJECTION_CODES
+
+
+def test_the_lease_is_checked_before_the_commands_values() -> None:
+    # whatever it says, a non-holder's reference would not be taken
+    far = replace(goto((0.0, 9.0, 1.0)), sender="other")
+    assert by_lease(far, (Lease(100, "op"), Lease(200, "other"))).code == "another_operator"
+
+
+def test_a_reference_when_no_operator_holds_a_lease_is_rejected() -> None:
+    v = by_lease(MOTIONS[2], ())
+    assert not v.accepted and v.code == "no_lease"
+    assert v.reason == (
+        "no operator holds the team's lease: goto, spacing and altitude are taken only from the "
+        "one that does (coop-fc leader and the mission runner hold it while they run): send "
+        "this altitude from one; hold, land and abort are still taken")
+
+
+@pytest.mark.parametrize("kind", ["hold", "land", "abort"])
+def test_a_stop_is_taken_from_any_operator_lease_or_none(kind: str) -> None:
+    stop = LeaderCommand(kind, 1, NOW, "other")  # type: ignore[arg-type]
+    for leases in ((Lease(100, "op"), Lease(200, "other")), (Lease(100, "op"),), ()):
+        assert by_lease(stop, leases).accepted, leases

@@ -43,6 +43,18 @@ def test_keys_live_under_the_team_prefix() -> None:
     assert keys.agent_id_of(keys.alive("lab", "7")) == "7"
 
 
+def test_an_operator_lease_key_names_its_sender_and_when_it_was_taken() -> None:
+    key = keys.operator_lease("lab", "host-42-ab12cd", 1_700_000_000_123_456_789)
+    assert key == "coop/lab/operator/host-42-ab12cd/1700000000123456789"
+    assert keys.operator_lease_of(key) == ("host-42-ab12cd", 1_700_000_000_123_456_789)
+    assert keys.all_operator_leases("lab") == "coop/lab/operator/*/*"
+    for other in (keys.alive("lab", "1"), "coop/lab/operator/host/soon"):
+        with pytest.raises(ValueError, match="names no operator lease"):
+            keys.operator_lease_of(other)
+    with pytest.raises(ValueError, match="sender 'a/b' is not a valid key chunk"):
+        keys.operator_lease("lab", "a/b", 1)
+
+
 @pytest.mark.parametrize("bad", ["", "a/b", "*", "x$y", "te am"])
 def test_keys_refuse_wildcards_and_separators(bad: str) -> None:
     with pytest.raises(ValueError, match="not a valid key chunk"):

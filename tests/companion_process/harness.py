@@ -21,6 +21,7 @@ from pathlib import Path
 from coop_fc.bus.session import BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.flightlog.reader import FlightLog, open_log
+from coop_fc.ops.lease import OperatorLease
 from tests.netutil import free_udp_port
 from tests.sitl_process.conftest import REPO, SitlRun
 
@@ -106,9 +107,12 @@ def kill_all(*runs: CompanionRun) -> None:
 
 @contextmanager
 def operator(team: str) -> Iterator[TeamBus]:
-    """An operator's session on the team bus (peer on loopback, as the companions)."""
+    """An operator's session on the team bus (peer on loopback, as the companions), holding
+    the team's lease as the operator tools do."""
     with open_session(BusSettings(team=team)) as session:
-        yield TeamBus(session, team, sender="operator")
+        bus = TeamBus(session, team, sender="operator")
+        with OperatorLease(bus):
+            yield bus
 
 
 def ticks(run: CompanionRun) -> list[dict]:

@@ -59,6 +59,25 @@ def test_the_help_of_a_stop_says_what_the_team_does(
     assert says in " ".join(capsys.readouterr().out.split())
 
 
+def test_the_help_says_who_moves_the_team_and_who_can_stop_it(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["leader", "--help"])
+    said = " ".join(capsys.readouterr().out.split())
+    assert ("the companions take goto, spacing and altitude only from the operator holding the "
+            "team's lease, the earliest started of those running, and hold, land and abort from "
+            "any") in said
+    assert "Started while another operator holds it, it says so and sends no goto" in said
+    for verb, says in [("goto", "taken only from the operator holding the team's lease"),
+                       ("altitude", "taken only from the operator holding the team's lease"),
+                       ("land", "taken from any operator, lease or not"),
+                       ("mission", "not flown while another operator holds the team's lease")]:
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(["leader", verb, "--help"])
+        assert says in " ".join(capsys.readouterr().out.split()), verb
+
+
 def _router(endpoint: str, *, sigint_ignored: bool) -> subprocess.Popen[str]:
     from coop_fc.ops.process_group import COOP_FC
 

@@ -281,12 +281,34 @@ class _Inbox:
         pass
 
 
+class _NoLeases:
+    """No other operator's lease in view; this one's token is held until `undeclare`."""
+
+    def leases(self) -> frozenset[object]:
+        return frozenset()
+
+    def close(self) -> None:
+        pass
+
+    def undeclare(self) -> None:
+        pass
+
+
 class _LateStatesBus:
     """A team in view whose first state arrives while `status` waits on the liveliness query,
-    as it does for a session that has just found its peers."""
+    as it does for a session that has just found its peers; no other operator on it."""
+
+    team = "late"
+    sender = "operator"
 
     def __init__(self, state: object) -> None:
         self.states = _Inbox([[], [state]])
+
+    def lease_watch(self) -> _NoLeases:
+        return _NoLeases()
+
+    def declare_lease(self, _taken_ns: int) -> _NoLeases:
+        return _NoLeases()
 
     def state_inbox(self) -> _Inbox:
         return self.states

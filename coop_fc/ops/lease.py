@@ -1,0 +1,92 @@
+"""The operator's lease on its team: one operator at a time moves the team.
+
+While an operator tool runs (a `coop-fc leader` verb, a mission runner), it holds a liveliness
+token naming it and the time it took it (`keys.operator_lease`). The companions take a goto,
+spacing or altitude only from the holder of the team's current lease, the earliest of the tokens
+up (`command_check.current_lease`), and hold, land and abort from anyone. An operator started
+while another holds the lease waits in line: it holds the lease once every operator started
+before it has exited. It says so at its start (`notice`) and sends no goto, spacing or altitude
+the companions would refuse (`refusal`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+from coop_fc.bus.command_check import REFERENCE_KINDS, Lease, current_lease
+from coop_fc.bus.team_bus import TeamBus
+
+# A session finds its peers, and their tokens, over a few hundred milliseconds: who holds the
+# lease is said once this long has passed since the tool's session joined (as long as the
+# agents' settling, `leader.AGENTS_SETTLE_S`).
+LEASE_SETTLE_S = 1.0
+
+
+class OperatorLease:
+    """This operator's lease token on `bus`'s team, from construction to `close` (also a
+    context manager), and the team's leases as it sees them."""
+
+    def __init__(self, bus: TeamBus, *, settle_s: float = LEASE_SETTLE_S,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.bus = bus
+        self._watch = bus.lease_watch()
+        self.own = Lease(time.time_ns(), bus.sender)
+        self._token = bus.declare_lease(self.own.taken_ns)
+        self._clock = clock
+        self._settled_s = clock() + settle_s
+
+    def __enter__(self) -> OperatorLease:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._token.undeclare()
+        self._watch.close()
+
+    def holder(self) -> Lease:
+        """The team's current lease as this operator sees it (its own among them: its token is
+        up from the start, whether or not its watch has heard it yet)."""
+        holder = current_lease(self._watch.leases() | {self.own})
+        assert holder is not None  # there is our own
+        return holder
+
+    def settled(self) -> bool:
+        """Whether the leases of the operators already running have had the time to come into
+        view."""
+        return self._clock() >= self._settled_s
+
+    def settle(self) -> None:
+        """Wait until the leases of the operators already running have had the time to come
+        into view (returns at once once that time has passed)."""
+        left_s = self._settled_s - self._clock()
+        if left_s > 0.0:
+            time.sleep(left_s)
+
+    def notice(self) -> str | None:
+        """What to tell the operator at its start when another holds the lease (after
+        `settle`): who, and what this operator can still do; None when it holds it."""
+        self.settle()
+        holder = self.holder()
+        if holder == self.own:
+            return None
+        return (
+            f"operator {holder.sender!r} holds the lease of team {self.bus.team!r}: the "
+            "companions take goto, spacing and altitude from it alone, and refuse them from this "
+            f"operator ({self.own.sender!r}) [another_operator]; hold, land and abort are still "
+            "taken from here. This operator holds the lease once every operator started before "
+            "it has exited"
+        )
+
+    def refusal(self, kind: str) -> str | None:
+        """Why a `kind` command is not sent (None: it may be): a goto, spacing or altitude
+        while another operator holds the lease."""
+        holder = self.holder()
+        if kind not in REFERENCE_KINDS or holder == self.own:
+            return None
+        return (
+            f"{kind} not sent: operator {holder.sender!r} holds the lease of team "
+            f"{self.bus.team!r}, and the companions would refuse it [another_operator]"
+        )
