@@ -11,6 +11,8 @@ from pymavlink.dialects.v20 import common as mav
 from pymavlink.generator.mavcrc import x25crc
 
 from sitl.autopilot import ned
+from sitl.autopilot.ardu_emulator import ArduCopterEmulator
+from sitl.autopilot.ardu_params import SPECS as ARDU_SPECS
 from sitl.autopilot.px4_emulator import LINK_API, LINK_GCS, Px4Emulator
 from sitl.autopilot.px4_estimator import InertialSample
 from sitl.autopilot.px4_params import ParamTable, decode_int32, encode_int32
@@ -269,6 +271,29 @@ def test_commands_requests_and_intervals() -> None:
     hb_base = rig.heartbeat().base_mode
     assert ack(rig.send(mav.MAVLink_set_mode_message(1, 1, 6 << 16)), 176).result == 1
     assert rig.heartbeat().base_mode == hb_base  # OFFBOARD refused: no stream
+
+
+def _board_uid(emulator: Any, sysid: int) -> int:
+    """The uid of the AUTOPILOT_VERSION `emulator` answers REQUEST_MESSAGE with."""
+    ask = mav.MAVLink_command_long_message(sysid, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0)
+    replies = [m for m, _ in emulator.handle(decoded(ask, (sysid, 191)), 0.0, LINK_API)]
+    return int(next(m for m in replies if m.get_type() == "AUTOPILOT_VERSION").uid)
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_every_emulated_vehicle_reports_a_board_uid_of_its_own(flavour: str) -> None:
+    # The SITL gives vehicle i system id i + 1: one uid per vehicle, as real boards, so that
+    # two companions reaching one vehicle show the team one autopilot and two do not.
+    def emulator(sysid: int) -> Any:
+        if flavour == "px4":
+            return Px4Emulator(ParamTable({"MAV_SYS_ID": sysid}), boot_s=0.0)
+        table = ParamTable({"SYSID_THISMAV": sysid}, ARDU_SPECS, bytewise=False)
+        return ArduCopterEmulator(table, boot_s=0.0)
+
+    uids = [_board_uid(emulator(sysid), sysid) for sysid in (1, 2, 3)]
+    assert len(set(uids)) == 3 and 0 not in uids
+    if flavour == "px4":  # what the companion's tests read as vehicle 0's board
+        assert uids[0] == 0x5349544C00000001
 
 
 def test_params_ping_and_timesync() -> None:
