@@ -5,20 +5,36 @@ increasing) and `stamp_s` (sender's UNIX time, seconds). Vectors are ENU metres 
 named. Decoding checks the version first, then every field: unknown fields, missing fields, wrong
 types and non-finite numbers raise `SchemaError`, whose `code` says which class of fault it was
 (the companion reports that code back when it rejects a command).
+
+Each payload type has its own version, raised when its layout gains a field an older decoder
+would reject (unknown fields are errors): an older coop-fc then drops the payload as
+`unknown_version`, and a newer one still decodes the older versions it lists.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args
 
 from coop_fc.core.vec import Vec3
 from coop_fc.typed_config import ConfigError, load, to_dict
 
-SCHEMA_VERSION = 1
-SUPPORTED_VERSIONS = frozenset({1})
+SCHEMA_VERSION = 1  # of leader commands and status events
+# Agent states: 2 adds `autopilot_id`; a version-1 state (an older coop-fc's) decodes without it.
+AGENT_STATE_VERSION = 2
+# The versions decoded, per payload type.
+SUPPORTED_VERSIONS: Mapping[str, frozenset[int]] = {
+    "leader_command": frozenset({1}),
+    "agent_state": frozenset({1, AGENT_STATE_VERSION}),
+    "status_event": frozenset({1}),
+}
+_ANY_VERSION = frozenset().union(*SUPPORTED_VERSIONS.values())  # a payload of no known type
+# The longest `autopilot_id` accepted: room for its longest form, a system id, an address and a
+# host name (at most 253 characters).
+MAX_AUTOPILOT_ID_CHARS = 300
 # The largest payload decoded: every legitimate one is well under 2 KiB, and a companion decodes
 # on its control thread, so a flood of large payloads must not cost it a long parse.
 MAX_PAYLOAD_BYTES = 8192
@@ -111,6 +127,11 @@ class AgentState:
     `settings_digest` stands for the settings its team must share (`coop_fc.app.config.
     team_settings`); teammates refuse to take off with an agent whose digest differs from
     theirs. Optional: a state without it (an older companion's) decodes with None.
+
+    `autopilot_id` (version 2) names the autopilot the agent's companion flies
+    (`coop_fc.adapters.link.AutopilotIdentity.autopilot_id`); teammates refuse to take off
+    beside an agent flying the same one. None: not known (its companion is not connected), or
+    a version-1 state, which cannot carry it.
     """
 
     agent_id: str
@@ -125,7 +146,8 @@ class AgentState:
     reference_enu_m: Vec3 | None = None
     load_position_enu_m: Vec3 | None = None
     settings_digest: str | None = None
-    schema_version: int = SCHEMA_VERSION
+    autopilot_id: str | None = None
+    schema_version: int = AGENT_STATE_VERSION
 
     def __post_init__(self) -> None:
         self.validate()
@@ -135,6 +157,18 @@ class AgentState:
         if d is not None and not (len(d) == SETTINGS_DIGEST_CHARS and _HEX_DIGITS.issuperset(d)):
             raise ValueError(
                 f"settings_digest must be {SETTINGS_DIGEST_CHARS} lowercase hex digits, got {d!r}"
+            )
+        a = self.autopilot_id
+        if a is None:
+            return
+        if self.schema_version < AGENT_STATE_VERSION:
+            raise ValueError(
+                f"autopilot_id needs schema_version {AGENT_STATE_VERSION}, got "
+                f"{self.schema_version}"
+            )
+        if not 0 < len(a) <= MAX_AUTOPILOT_ID_CHARS:
+            raise ValueError(
+                f"autopilot_id must be 1 to {MAX_AUTOPILOT_ID_CHARS} characters, got {len(a)}"
             )
 
 
@@ -192,10 +226,14 @@ def decode(raw: bytes | str) -> Payload:
     seq = raw_seq if isinstance(raw_seq, int) and not isinstance(raw_seq, bool) else None
     sender = data.get("sender") if isinstance(data.get("sender"), str) else None
     version = data.get("schema_version")
-    if not isinstance(version, int) or version not in SUPPORTED_VERSIONS:
+    kind = data.get("type")
+    supported = _ANY_VERSION
+    if isinstance(kind, str):
+        supported = SUPPORTED_VERSIONS.get(kind, _ANY_VERSION)
+    if not isinstance(version, int) or version not in supported:
         raise SchemaError(
             f"unknown schema_version {version!r} (supported: "
-            f"{', '.join(map(str, sorted(SUPPORTED_VERSIONS)))})",
+            f"{', '.join(map(str, sorted(supported)))})",
             code="unknown_version", seq=seq, sender=sender,
         )
     name = data.pop("type", None)

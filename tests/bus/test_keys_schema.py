@@ -29,7 +29,8 @@ COMMANDS = [
 STATE = AgentState("2", 7, 55.0, "follower", "flying", "degraded", (0.1, 1.0, 1.3),
                    (0.0, -0.2, 0.05), (0.3, 0.1, 9.7), reference_enu_m=(0.0, 1.0, 1.3),
                    load_position_enu_m=(0.0, 0.5, 0.3))
-TEAM_STATE = replace(STATE, settings_digest="0123456789ab")
+TEAM_STATE = replace(STATE, settings_digest="0123456789ab",
+                     autopilot_id="system 2, uid 0x5349544c00000002")
 EVENT = StatusEvent("2", 9, 56.0, "command_rejected", "outside_geofence", "target outside",
                     command_seq=4, command_sender="op")
 
@@ -66,7 +67,8 @@ def test_keys_refuse_wildcards_and_separators(bad: str) -> None:
 def test_every_payload_round_trips(payload: object) -> None:
     raw = encode(payload)  # type: ignore[arg-type]
     data = json.loads(raw)
-    assert data["schema_version"] == 1 and "seq" in data and "stamp_s" in data
+    version = 2 if isinstance(payload, AgentState) else 1  # each type its own
+    assert data["schema_version"] == version and "seq" in data and "stamp_s" in data
     assert decode(raw) == payload
 
 
@@ -79,8 +81,46 @@ def _command_json(**changes: object) -> bytes:
 def test_a_state_without_a_settings_digest_still_decodes() -> None:
     data = json.loads(encode(TEAM_STATE))
     del data["settings_digest"]  # as a companion without team-settings digests publishes it
+    del data["autopilot_id"]
     state = decode(json.dumps(data))
     assert state == STATE and isinstance(state, AgentState) and state.settings_digest is None
+
+
+def test_a_version_1_state_of_an_older_companion_decodes_without_an_autopilot_identity() -> None:
+    data = {**json.loads(encode(TEAM_STATE)), "schema_version": 1}
+    del data["autopilot_id"]  # version 1 has no such field
+    state = decode(json.dumps(data))
+    assert isinstance(state, AgentState) and state.schema_version == 1
+    assert state.autopilot_id is None and state.settings_digest == "0123456789ab"
+
+
+def test_a_version_1_state_cannot_carry_an_autopilot_identity() -> None:
+    data = {**json.loads(encode(TEAM_STATE)), "schema_version": 1}
+    with pytest.raises(SchemaError, match="autopilot_id needs schema_version 2, got 1") as e:
+        decode(json.dumps(data))
+    assert e.value.code == "malformed"
+
+
+@pytest.mark.parametrize("payload", [COMMANDS[0], EVENT], ids=lambda p: type(p).__name__)
+def test_version_2_is_an_agent_states_only(payload: object) -> None:
+    # An older decoder drops a version-2 state as unknown_version; the other types stay 1.
+    data = {**json.loads(encode(payload)), "schema_version": 2}  # type: ignore[arg-type]
+    with pytest.raises(SchemaError, match=r"unknown schema_version 2 \(supported: 1\)") as e:
+        decode(json.dumps(data))
+    assert e.value.code == "unknown_version"
+
+
+def test_an_agent_state_of_a_later_version_is_unknown_naming_the_ones_read() -> None:
+    data = {**json.loads(encode(TEAM_STATE)), "schema_version": 3}
+    with pytest.raises(SchemaError, match=r"unknown schema_version 3 \(supported: 1, 2\)") as e:
+        decode(json.dumps(data))
+    assert e.value.code == "unknown_version"
+
+
+@pytest.mark.parametrize("bad", ["", "x" * 301])
+def test_an_empty_or_overlong_autopilot_identity_is_malformed(bad: str) -> None:
+    with pytest.raises(ValueError, match="autopilot_id must be 1 to 300 characters"):
+        replace(STATE, autopilot_id=bad)
 
 
 @pytest.mark.parametrize("bad", ["", "0123456789a", "0123456789abc", "0123456789AB", "xyz"])
