@@ -8,6 +8,7 @@ through `coop_fc.core.frames`.
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
 from collections.abc import Sequence
 from typing import Protocol
 
@@ -63,6 +64,26 @@ class AutopilotIdentity:
         v = self.flight_sw_version
         return (f"{text}, firmware {v >> 24 & 0xFF}.{v >> 16 & 0xFF}.{v >> 8 & 0xFF}, "
                 f"uid {uid_text(self.uid)}")
+
+    def autopilot_id(self, host: str) -> str:
+        """Which autopilot this is, for the team to compare (two companions must not fly one):
+        the system id with the board's uid when the autopilot reports one, the same whatever
+        path reaches it (a MAVLink router's other endpoint too); else the system id with the
+        address its heartbeats come from, and `host` (this machine's name) when that address
+        is a loopback one, an endpoint of this machine only. The system id stays beside the
+        uid: PX4 SITL instances all report one uid, each with its own MAV_SYS_ID."""
+        if self.uid:  # None: no AUTOPILOT_VERSION answered; 0: a board without a uid
+            return f"system {self.sysid}, uid {uid_text(self.uid)}"
+        where = f" on {host}" if _is_loopback(self.address.rpartition(":")[0]) else ""
+        return f"system {self.sysid} at {self.address}{where}"
+
+
+def _is_loopback(host: str) -> bool:
+    """Whether `host`, as a heartbeat's source address reads, is a loopback address."""
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:  # a host name: not an address of this machine alone
+        return False
 
 
 def autopilot_text(autopilot: int) -> str:

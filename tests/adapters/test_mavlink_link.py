@@ -9,7 +9,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from coop_fc.adapters.autopilot import land
-from coop_fc.adapters.link import LinkError
+from coop_fc.adapters.link import AutopilotIdentity, LinkError
 from coop_fc.adapters.mavlink_link import MavlinkLink, UdpUrl
 from coop_fc.core import quat
 from tests.adapters.fake_autopilot import FakeAutopilot, connected
@@ -360,6 +360,23 @@ def test_identity_carries_the_autopilot_version_when_the_autopilot_answers(answe
         assert identity.uid is None and identity.flight_sw_version is None
         assert identity.describe().endswith(", no AUTOPILOT_VERSION answered")
         assert [m.confirmation for m in asks] == [0, 1]  # asked twice, then heartbeat-only
+
+
+@pytest.mark.parametrize(
+    ("uid", "address", "expected"),
+    [
+        # A uid names the board whatever path reaches it (a router's endpoint, another host).
+        (0x5349544C00000001, "127.0.0.1:14580", "system 1, uid 0x5349544c00000001"),
+        (0x5349544C00000001, "10.0.0.7:14550", "system 1, uid 0x5349544c00000001"),
+        # No uid: the heartbeats' address, a loopback one on this machine only.
+        (None, "127.0.0.1:14580", "system 1 at 127.0.0.1:14580 on lab-pc-2"),
+        (0, "10.0.0.7:14550", "system 1 at 10.0.0.7:14550"),  # 0: a board without a uid
+    ],
+    ids=["uid", "uid_elsewhere", "no_version_loopback", "zero_uid_network"],
+)
+def test_the_autopilot_id_the_team_compares(uid, address, expected):
+    identity = AutopilotIdentity(1, 1, 12, 2, address, uid=uid, flight_sw_version=0x010F0000)
+    assert identity.autopilot_id("lab-pc-2") == expected
 
 
 def test_an_accepted_arm_or_disarm_is_the_armed_state_before_the_next_heartbeat(pair):
