@@ -27,6 +27,7 @@ import itertools
 import logging
 import math
 import queue
+import socket
 import sys
 import threading
 import time
@@ -65,6 +66,7 @@ from coop_fc.app.supervisor import (
     Observation,
     Phase,
     SupervisorState,
+    TeamAutopilots,
     armed_by_another,
 )
 from coop_fc.bus.command_check import GateState, Geofence, Verdict, altitude_in_force
@@ -184,6 +186,7 @@ class _Loop:
     teammate_phases: dict[str, str] = dataclasses.field(default_factory=dict)
     leader_reference_enu_m: Vec3 | None = None  # the leader's, as it last published it
     teammate_digests: dict[str, str | None] = dataclasses.field(default_factory=dict)
+    teammate_autopilots: dict[str, str | None] = dataclasses.field(default_factory=dict)
     teammate_state_s: dict[str, float] = dataclasses.field(default_factory=dict)  # state came
     forward_due_s: float = -math.inf  # when the next mocap sample may be forwarded
     last_forwarded_sample_s: float | None = None
@@ -287,6 +290,8 @@ class Companion:
         # The configured ones; `connect` lowers max_loop_gap_s to the autopilot's own timeout.
         self.supervisor_params = cfg.supervisor
         self.settings_digest = settings_digest(cfg)
+        # Published, and compared with the teammates' before take-off; "" until connected.
+        self.autopilot_id = ""
         self.connect_problems: tuple[str, ...] = ()
         # Connecting and checking (before `loop`): nothing engaged or armed by us yet.
         self.connecting = True
@@ -308,6 +313,7 @@ class Companion:
         except LinkError as e:
             return (str(e),)
         self.event(identity.describe())
+        self.autopilot_id = identity.autopilot_id(socket.gethostname())
         wanted_uid = cfg.link.expected_uid
         if wanted_uid is not None and identity.uid != wanted_uid:
             found = (
@@ -711,8 +717,8 @@ class Companion:
             )
 
     def _read_states(self, now: float) -> None:
-        """The teammates' states received since the last read: phase, digest, when, and the
-        leader's reference."""
+        """The teammates' states received since the last read: phase, digest, autopilot, when,
+        and the leader's reference."""
         if self.team is None:
             return
         st = self.state
@@ -721,6 +727,7 @@ class Companion:
             if state.agent_id != self.cfg.vehicle.id:
                 st.teammate_phases[state.agent_id] = state.mode
                 st.teammate_digests[state.agent_id] = state.settings_digest
+                st.teammate_autopilots[state.agent_id] = state.autopilot_id
                 st.teammate_state_s[state.agent_id] = now
                 if state.agent_id == leader:
                     st.leader_reference_enu_m = state.reference_enu_m
@@ -895,6 +902,9 @@ class Companion:
                 "teammate_digests": () if airborne else tuple(
                     zip(teammates, map(st.teammate_digests.get, teammates), strict=True)
                 ),
+                "autopilots": None if airborne else TeamAutopilots(self.autopilot_id, tuple(
+                    zip(teammates, map(st.teammate_autopilots.get, teammates), strict=True)
+                )),
                 "echo_mismatch_age_s": (
                     None if tel.echo_mismatch_s is None else now - tel.echo_mismatch_s
                 ),
@@ -1082,6 +1092,7 @@ class Companion:
                 reference_enu_m=st.reference_enu_m,
                 load_position_enu_m=self._load_position(now),
                 settings_digest=self.settings_digest,
+                autopilot_id=self.autopilot_id or None,
             )
         )
 

@@ -1,8 +1,10 @@
 """Lifecycle and fail-safe decisions of one companion, as a pure function of time and inputs.
 
 `step(state, obs, params) -> (state, decision)` holds every lifecycle and fail-safe rule:
-pre-flight checks gate the take-off, and so does every teammate's team-settings digest (one
-that differs from ours is a refusal, one not yet published a teammate not ready); the mode
+pre-flight checks gate the take-off, and so do every teammate's team-settings digest (one
+that differs from ours is a refusal, one not yet published a teammate not ready) and its
+autopilot identity (ours: its companion and we would fly one autopilot, a refusal; none yet: a
+teammate not ready); the mode
 change and the arm wait until every teammate is on the bus past its own pre-flight checks (no
 propellers armed beside a teammate that may not fly), the take-off until every one is armed;
 each phase has a timeout and a log line; stale neighbours drop their objective terms; stale
@@ -227,6 +229,15 @@ class SupervisorParams:
 
 
 @dataclasses.dataclass(frozen=True)
+class TeamAutopilots:
+    """The autopilot identities compared before take-off (`AutopilotIdentity.autopilot_id`):
+    ours ("": not connected) and each teammate's last published one (None: none yet)."""
+
+    ours: str
+    teammates: tuple[tuple[str, str | None], ...]
+
+
+@dataclasses.dataclass(frozen=True)
 class Observation:
     """What the runtime saw at `now_s` (monotonic s). Ages are s; None means never seen."""
 
@@ -269,6 +280,9 @@ class Observation:
     # Before take-off every teammate's published team-settings digest must equal ours.
     settings_digest: str = ""  # ours (coop_fc.app.config.settings_digest)
     teammate_digests: tuple[tuple[str, str | None], ...] = ()  # last published; None: none yet
+    # Before take-off no teammate's published autopilot identity may equal ours (None: not
+    # compared, as in flight, where it is not built).
+    autopilots: TeamAutopilots | None = None
     # Age of the latest ATTITUDE_TARGET echo that persistently differed from the setpoints sent
     # (armed in the control mode; `coop_fc.adapters.attitude_echo`); None: none yet.
     echo_mismatch_age_s: float | None = None
@@ -676,7 +690,7 @@ def _advance(
     # On the ground from here on (the flying ticks have returned above): who has been on the
     # bus, for `_left_the_bus` (the rules above end in a phase that no longer reads it).
     state = _track_seen_on_bus(state, obs)
-    if phase in _BEFORE_TAKEOFF and (differ := _settings_differ(obs)):
+    if phase in _BEFORE_TAKEOFF and (differ := _same_autopilot(obs) or _settings_differ(obs)):
         return _refuse(state, obs, differ, events)
     if phase == Phase.PREFLIGHT:
         problems = _preflight_problems(obs, params)
@@ -1103,10 +1117,12 @@ def _teammates_not_ready(
     """Each teammate not yet ready to go on from here, sorted, with what it lacks: its companion
     on the bus (an alive token), a state, fresh states (a frozen companion keeps its token for
     the bus's lease, and its last phase, `waiting_team` say, would read as ready for ever), a
-    phase in `phases` or a team-settings digest (with none yet it is not ready, not different:
-    `_settings_differ`)."""
+    phase in `phases`, a team-settings digest (with none yet it is not ready, not different:
+    `_settings_differ`) or an autopilot identity (with none, `_same_autopilot` cannot tell that
+    it flies another autopilot than ours)."""
     alive = dict(obs.teammates_alive)
     digests = dict(obs.teammate_digests)
+    autopilots = dict(obs.autopilots.teammates) if obs.autopilots is not None else {}
     stamps = dict(obs.teammate_state_s)
     timeout_s = params.teammate_state_timeout_s
     unready = []
@@ -1122,6 +1138,8 @@ def _teammates_not_ready(
                            else f"{name} (in {phase})")
         elif name in digests and digests[name] is None:
             unready.append(f"{name} (no team-settings digest yet)")
+        elif name in autopilots and autopilots[name] is None:
+            unready.append(f"{name} (no autopilot identity yet; an older coop-fc sends none)")
     return unready
 
 
@@ -1149,6 +1167,29 @@ def _settings_differ(obs: Observation) -> str:
         f"team settings differ from teammate{'s' if len(differ) > 1 else ''} {who} (settings "
         f"digest {digests}, ours {ours}): the team's companions must configure the same shared "
         "settings (each logs them at start as 'team settings'; docs/operator.md)"
+    )
+
+
+def _same_autopilot(obs: Observation) -> str:
+    """Why we may not fly with the team: the teammates whose published autopilot identity is
+    ours ("" when none is). Their companion reaches our autopilot (a configuration copied with
+    its link.url and vehicle.sysid, or a MAVLink router routing two endpoints to one
+    autopilot): both would stream setpoints to one vehicle, while another under the load gets
+    none. Each of the two finds the other, so neither flies."""
+    known = obs.autopilots
+    if known is None or not known.ours:
+        return ""
+    ours = known.ours
+    same = sorted(n for n, a in known.teammates if a == ours)
+    if not same:
+        return ""
+    many = len(same) > 1
+    return (
+        f"same autopilot as teammate{'s' if many else ''} {', '.join(same)} ({ours}): "
+        f"{'their companions' if many else 'its companion'} and this one would both stream "
+        "setpoints to one vehicle, and another vehicle under the load would get none; check "
+        "link.url and vehicle.sysid in each companion's configuration (each must reach its own "
+        "vehicle's autopilot)"
     )
 
 

@@ -19,6 +19,7 @@ from coop_fc.adapters.link import (
     MAV_AUTOPILOT_PX4,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_NAV_LAND,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
     AutopilotIdentity,
     CommandResult,
     LinkError,
@@ -34,10 +35,11 @@ from coop_fc.app.companion import (
 )
 from coop_fc.app.config import load_config, settings_digest
 from coop_fc.app.control import idle_setpoint
-from coop_fc.bus.schema import AgentState, StatusEvent
+from coop_fc.bus.schema import AgentState, StatusEvent, replace
 from coop_fc.core import quat
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError
+from sitl.autopilot.px4_params import ParamTable
 from sitl.mocap.mocap_model import enu_to_motive, q_motive
 
 CONFIG = Path(__file__).parents[2] / "configs" / "companions" / "thesis-leader.toml"
@@ -251,6 +253,9 @@ def test_a_flight_log_error_is_said_once_and_published_and_the_flight_goes_on(
 
 
 
+FOLLOWER_AUTOPILOT = "system 2, uid 0x5349544c00000002"  # the follower companion's
+
+
 class TeamWithFollower(Team):
     """The bus with the follower alive, armed and waiting, publishing `digest`; keeps the
     states the companion publishes."""
@@ -263,7 +268,7 @@ class TeamWithFollower(Team):
     def poll_states(self) -> list[object]:
         return [AgentState("follower", 1, time.time(), "follower", "waiting_team", "ok",
                            (1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 14.7),
-                           settings_digest=self.digest)]
+                           settings_digest=self.digest, autopilot_id=FOLLOWER_AUTOPILOT)]
 
     def poll_alive(self) -> set[str]:
         return {"follower"}
@@ -377,7 +382,8 @@ class TeamWithFollowerLandingFirst(TeamWithFollower):
 
     def _state(self, mode: str) -> AgentState:
         return AgentState("follower", 1, time.time(), "follower", mode, "ok", (1.0, 0.0, 0.0),
-                          (0.0, 0.0, 0.0), (0.0, 0.0, 14.7), settings_digest=self.digest)
+                          (0.0, 0.0, 0.0), (0.0, 0.0, 14.7), settings_digest=self.digest,
+                          autopilot_id=FOLLOWER_AUTOPILOT)
 
     def poll_states(self) -> list[object]:
         self.polls_after_end += not self._alive
@@ -933,3 +939,85 @@ def test_pre_flight_passes_only_once_the_servers_latency_is_measured():
     assert c.tick(time.monotonic()).phase == "streaming"
     assert c.state.last_observation is not None
     assert not c.state.last_observation.own_mocap_latency_unmeasured
+
+
+class ConnectingAutopilot(ScriptedAutopilot):
+    """The scripted PX4 reached through `connect`, board uid `uid`, its parameters the
+    emulated PX4's defaults (which the profile accepts, writing what it sets)."""
+
+    def __init__(self, uid: int) -> None:
+        super().__init__()
+        self.identity = AutopilotIdentity(1, 1, MAV_AUTOPILOT_PX4, 2, "127.0.0.1:14580", uid=uid,
+                                          flight_sw_version=0x010F0000)
+        self.params = ParamTable()
+
+    def connect(self, _timeout_s: float) -> AutopilotIdentity:
+        return self.identity
+
+    def read_param(self, name: str) -> float:
+        return self.params[name]
+
+    def set_param(self, name: str, value: float) -> float:
+        return self.params.set(name, value)
+
+    def command(self, command: int, params: tuple[float, ...]) -> CommandResult:
+        if command == MAV_CMD_SET_MESSAGE_INTERVAL:  # the telemetry asked for at connect
+            return CommandResult(command, 0, 1)
+        return super().command(command, params)
+
+
+class StartedMocap(Mocap):
+    def start(self, _timeout_s: float) -> None:
+        pass
+
+
+class TeamWithFollowerOn(TeamWithFollower):
+    """The follower, armed and waiting, publishing that its companion flies `autopilot_id`."""
+
+    def __init__(self, digest: str, autopilot_id: str) -> None:
+        super().__init__(digest)
+        self.autopilot_id = autopilot_id
+
+    def poll_states(self) -> list[object]:
+        return [replace(s, autopilot_id=self.autopilot_id)  # type: ignore[arg-type]
+                for s in super().poll_states()]
+
+    def others_claim(self, _settle_s: float) -> bool:
+        return False
+
+    def announce(self) -> None:
+        pass
+
+
+def test_a_follower_whose_companion_flies_our_autopilot_is_refused_naming_it_and_the_fix():
+    # Two configurations reaching one autopilot: each companion passes its own checks.
+    ap = ConnectingAutopilot(uid=0x5349544C00000001)
+    cfg = load_config(CONFIG)
+    ours = "system 1, uid 0x5349544c00000001"
+    team = TeamWithFollowerOn(settings_digest(cfg), ours)
+    c = Companion(cfg, link=ap, mocap=StartedMocap(cfg.bodies, ap), team=team, log_writer=None)
+    assert c.run(threading.Event()) == EXIT_REFUSED
+    reason = c.state.supervisor.reason
+    assert reason == (
+        f"same autopilot as teammate follower ({ours}): its companion and this one would both "
+        "stream setpoints to one vehicle, and another vehicle under the load would get none; "
+        "check link.url and vehicle.sysid in each companion's configuration (each must reach "
+        "its own vehicle's autopilot)"
+    )
+    assert c.connect_problems == () and not ap.armed
+    assert not any(name in ("mode", "arm") for name, _ in ap.commands)
+    assert [e.reason for e in team.statuses if e.code == "refused"] == [
+        f"preflight → refused: {reason}"]
+    # What the follower's companion compares: every state we publish carries our autopilot.
+    assert team.states and {s.autopilot_id for s in team.states} == {ours}
+
+
+def test_a_follower_on_its_own_autopilot_takes_off_with_us():
+    ap = ConnectingAutopilot(uid=0x5349544C00000001)
+    cfg = load_config(CONFIG)
+    team = TeamWithFollowerOn(settings_digest(cfg), FOLLOWER_AUTOPILOT)
+    c = Companion(cfg, link=ap, mocap=StartedMocap(cfg.bodies, ap), team=team, log_writer=None)
+    c.connect_problems = c.connect()
+    assert c.connect_problems == ()
+    assert fly_until_takeoff_then_land(c) == EXIT_LANDED
+    assert ("arm", True) in ap.commands

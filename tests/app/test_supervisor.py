@@ -11,6 +11,7 @@ from coop_fc.app.supervisor import (
     Phase,
     SupervisorParams,
     SupervisorState,
+    TeamAutopilots,
     step,
 )
 from coop_fc.bus.command_check import Geofence
@@ -205,8 +206,10 @@ def test_take_off_waits_for_every_teammate():
         ({"teammate_phases": (("leader", "unknown"),)}, "leader (no state yet)"),
         ({"teammate_phases": (("leader", "preflight"),)}, "leader (in preflight)"),
         ({"teammate_digests": (("leader", None),)}, "leader (no team-settings digest yet)"),
+        ({"autopilots": TeamAutopilots("system 2, uid 0x5349544c00000002", (("leader", None),))},
+         "leader (no autopilot identity yet; an older coop-fc sends none)"),
     ],
-    ids=["connecting", "gone", "no_state", "in_preflight", "no_digest"],
+    ids=["connecting", "gone", "no_state", "in_preflight", "no_digest", "no_autopilot"],
 )
 def test_no_mode_change_nor_arm_until_every_teammate_has_passed_its_checks(teammate, said):
     # The follower once armed and sat armed 5 s while the leader's companion was connecting.
@@ -891,6 +894,68 @@ def test_a_settings_digest_that_differs_in_flight_changes_nothing():
     f.world.update(settings_digest=OURS, teammate_digests=(("leader", OURS),))
     fly_to_active(f)
     d = f.run(1.0, teammate_digests=(("leader", THEIRS),))
+    assert d.phase == Phase.ACTIVE and d.events == () and d.health == "ok"
+
+
+OUR_AP, THEIR_AP = "system 1, uid 0x5349544c00000001", "system 2, uid 0x5349544c00000002"
+
+
+def test_a_teammate_flying_our_autopilot_is_refused_naming_it_the_autopilot_and_the_fix():
+    # Two companions whose configurations reach one autopilot each passed their own checks.
+    f = Flight()
+    f.world.update(autopilots=TeamAutopilots(OUR_AP, (("leader", OUR_AP),)))
+    assert f.run(0.05).phase == Phase.REFUSED
+    assert f.state.reason == (
+        "same autopilot as teammate leader (system 1, uid 0x5349544c00000001): its companion "
+        "and this one would both stream setpoints to one vehicle, and another vehicle under the "
+        "load would get none; check link.url and vehicle.sysid in each companion's "
+        "configuration (each must reach its own vehicle's autopilot)"
+    )
+    assert f.commands() == [] and {d.control for d in f.decisions} == {"none"}
+
+
+def test_every_teammate_on_our_autopilot_is_named():
+    f = Flight()
+    f.world.update(
+        teammates_alive=(("leader", True), ("left", True), ("right", True)),
+        teammate_phases=(("leader", "streaming"), ("left", "streaming"), ("right", "streaming")),
+        autopilots=TeamAutopilots(OUR_AP, (("right", OUR_AP), ("leader", OUR_AP),
+                                           ("left", "system 3, uid 0x5349544c00000003"))),
+    )
+    assert f.run(0.05).phase == Phase.REFUSED
+    assert f.state.reason.startswith(
+        f"same autopilot as teammates leader, right ({OUR_AP}): their companions and this one "
+    )
+
+
+def test_a_teammate_found_on_our_autopilot_once_armed_disarms_and_refuses():
+    f = armed_waiting_for_the_leader()
+    f.world.update(autopilots=TeamAutopilots(OUR_AP, (("leader", OUR_AP),)))
+    assert f.run(0.05).phase == Phase.DISARMING
+    assert f.state.reason.startswith("same autopilot as teammate leader")
+    f.world.update(armed=False)
+    assert f.run(0.05).phase == Phase.REFUSED
+
+
+def test_teammates_on_their_own_autopilots_take_off():
+    f = Flight()
+    f.world.update(autopilots=TeamAutopilots(OUR_AP, (("leader", THEIR_AP),)))
+    take_off(f)
+
+
+def test_a_companion_not_connected_compares_no_autopilot():
+    # Its own refusal (the link's) is what stops it; no teammate is taken for ours.
+    f = Flight()
+    f.world.update(autopilots=TeamAutopilots("", (("leader", THEIR_AP),)))
+    take_off(f)
+
+
+def test_an_autopilot_identity_in_flight_changes_nothing():
+    # Compared before take-off only: the companion does not even build it in flight.
+    f = Flight()
+    f.world.update(autopilots=TeamAutopilots(OUR_AP, (("leader", THEIR_AP),)))
+    fly_to_active(f)
+    d = f.run(1.0, autopilots=TeamAutopilots(OUR_AP, (("leader", OUR_AP),)))
     assert d.phase == Phase.ACTIVE and d.events == () and d.health == "ok"
 
 

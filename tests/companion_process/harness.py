@@ -65,11 +65,16 @@ def start_companion(
     tmp_path: Path,
     config: str,
     *,
-    api_port: int,
+    api_port: int | None = None,
     natnet_port: int,
     team: str,
     extra: tuple[str, ...] = (),
+    link_url: str | None = None,
 ) -> CompanionRun:
+    """A companion process on `config`, its link listening on `api_port` (a SITL vehicle's API
+    link) or, instead, on `link_url`."""
+    assert (api_port is None) != (link_url is None), "an API port or a link URL"
+    url = link_url or f"udpin:127.0.0.1:{api_port}"
     name = Path(config).stem
     out = tmp_path / f"{name}.out"
     log_path = tmp_path / f"{name}.mcap"
@@ -81,7 +86,7 @@ def start_companion(
         "--config",
         str(CONFIGS / config),
         "--set",
-        f'link.url="udpin:127.0.0.1:{api_port}"',
+        f'link.url="{url}"',
         "--set",
         f"mocap.command_port={natnet_port}",
         "--set",

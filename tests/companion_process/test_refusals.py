@@ -165,3 +165,34 @@ def test_a_follower_whose_leader_never_joins_streams_disarmed_then_refuses_namin
     assert ("streaming → refused: teammates not past their pre-flight checks within 3 s "
             "(supervisor.team_ready_timeout_s): leader (not on the bus)") in out
     assert "→ engaging" not in out and "→ arming" not in out  # no mode change, no arm asked
+
+
+def test_two_companions_on_one_autopilot_both_refuse_to_arm_naming_each_other(tmp_path):
+    # The follower's configuration reaches the leader's vehicle (system id 1) through the
+    # SITL's second MAVLink endpoint of it, as a router routes two endpoints to one autopilot:
+    # each companion passes its own link checks, from its own address; the board's uid, which
+    # each publishes to the team, is the same.
+    sitl = start_sitl(tmp_path)
+    team = unique_team("oneautopilot")
+    leader = start_companion(tmp_path, "thesis-leader.toml", api_port=sitl.api_base,
+                             natnet_port=sitl.natnet_port, team=team)
+    follower = start_companion(
+        tmp_path, "thesis-follower.toml",
+        link_url=f"udpout:127.0.0.1:{sitl.served_gcs_port('leader')}",
+        natnet_port=sitl.natnet_port, team=team, extra=("--set", "vehicle.sysid=1"),
+    )
+    try:
+        assert leader.wait_exit(30.0) == EXIT_REFUSED, leader.output()
+        assert follower.wait_exit(30.0) == EXIT_REFUSED, follower.output()
+    finally:
+        kill_all(leader, follower)
+        sitl.stop()
+    uid = "uid 0x5349544c00000001"
+    for run, other in ((leader, "follower"), (follower, "leader")):
+        out = run.output()
+        assert f"firmware 1.15.0, {uid}" in out  # the same board, reached from two addresses
+        assert (f"→ refused: same autopilot as teammate {other} (system 1, {uid}): its companion "
+                "and this one would both stream setpoints to one vehicle, and another vehicle "
+                "under the load would get none; check link.url and vehicle.sysid in each "
+                "companion's configuration") in out, out
+        assert "→ engaging" not in out and "arming" not in out  # no mode change, no arm

@@ -75,6 +75,14 @@ class SitlRun:
                 return int(found.group(1))
         raise AssertionError(f"no API port printed for {vehicle}")
 
+    def served_gcs_port(self, vehicle: str) -> int:
+        """The local port of `vehicle`'s GCS link (its second MAVLink endpoint), as printed."""
+        for line in self.lines:
+            found = re.match(rf"sitl: vehicle {vehicle} .*, GCS udp 127.0.0.1:(\d+)", line)
+            if found:
+                return int(found.group(1))
+        raise AssertionError(f"no GCS port printed for {vehicle}")
+
     def counter(self, name: str, link: str, key: str) -> int:
         """A receive counter from the counters the process prints at exit."""
         for line in self.lines:
