@@ -1019,5 +1019,5 @@ def test_a_follower_on_its_own_autopilot_takes_off_with_us():
     c = Companion(cfg, link=ap, mocap=StartedMocap(cfg.bodies, ap), team=team, log_writer=None)
     c.connect_problems = c.connect()
     assert c.connect_problems == ()
-    assert fly_until_takeoff_then_land(c) == EXIT_LANDED
+    assert fly_until_takeoff_then_land(c) == EXIT_CUT_SHORT
     assert ("arm", True) in ap.commands

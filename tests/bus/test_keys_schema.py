@@ -52,7 +52,7 @@ def test_an_operator_lease_key_names_its_sender_and_when_it_was_taken() -> None:
     for other in (keys.alive("lab", "1"), "coop/lab/operator/host/soon"):
         with pytest.raises(ValueError, match="names no operator lease"):
             keys.operator_lease_of(other)
-    with pytest.raises(ValueError, match="sender 'a/b' is not a valid key chunk"):
+    with pytest.raises(ValueError, match="sender: 'a/b' is not a valid key chunk"):
         keys.operator_lease("lab", "a/b", 1)
 
 
