@@ -451,6 +451,11 @@ def _track_inputs(
     )
     if unchanged:
         return state
+    cut_short = state.cut_short
+    if lost != state.lost_teammates and state.phase == Phase.LANDING and not cut_short:
+        # Landing in step with the team, and now a teammate lost: the flight was cut short all
+        # the same (a teammate's landing state may come before its loss shows here).
+        cut_short = f"teammate {', '.join(sorted(lost - state.lost_teammates))} lost in the landing"
     return dataclasses.replace(
         state,
         stale_neighbours=stale,
@@ -459,6 +464,7 @@ def _track_inputs(
         off_rate_bodies=off_rate,
         own_mocap_fresh_since_s=own_since_s,
         neighbours_fresh_since_s=fresh_since,
+        cut_short=cut_short,
     )
 
 

@@ -1626,3 +1626,18 @@ def test_a_fail_safe_landing_in_flight_is_told_from_the_landing_asked_for(cut, s
     assert f.run(0.05).phase == Phase.LANDING
     touch_down(f)
     assert f.state.cut_short == said
+
+
+def test_a_teammate_lost_while_landing_in_step_cuts_the_flight_short():
+    """A teammate's `landing` state can come before the loss of the teammate whose fail-safe
+    began it (the plate's followers, its leader's companion killed): the descent in step is
+    then the team's fail-safe all the same, exit 6, not a flown mission's 0."""
+    f = Flight()
+    fly_to_active(f)
+    f.world.update(teammate_phases=(("leader", "landing"),))
+    assert f.run(0.05).phase == Phase.LANDING
+    assert f.state.cut_short == ""
+    f.world.update(teammates_alive=(("leader", False),))
+    f.run(0.05)
+    touch_down(f)
+    assert f.state.cut_short == "teammate leader lost in the landing"
