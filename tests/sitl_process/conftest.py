@@ -94,8 +94,11 @@ class SitlRun:
         raise AssertionError(f"no counters for {name} in:\n" + "\n".join(self.lines))
 
 
-def start_sitl(tmp_path: Path, *extra: str, scenario: str = "thesis-experiment") -> SitlRun:
-    api_base = free_udp_block(2)
+def start_sitl(
+    tmp_path: Path, *extra: str, scenario: str = "thesis-experiment", vehicles: int = 2
+) -> SitlRun:
+    """`scenario` served on free ports: `vehicles` API links from `api_base` on."""
+    api_base = free_udp_block(vehicles)
     gcs_port = free_udp_port()
     natnet_port = free_udp_port()
     out_dir = tmp_path / "sitl"
