@@ -23,7 +23,7 @@ USAGE = """commands:
   spacing D               formation spacing d, metres
   altitude Z | ID=Z ...   altitude of every agent, or per agent, metres
   hold | land | abort
-  status                  latest state of every agent
+  status                  latest state of every agent, and who holds the lease
   help | quit"""
 
 
@@ -164,7 +164,8 @@ def interactive(
     bus: TeamBus, *, stdin: TextIO, out: Callable[[str], None], ack_timeout_s: float
 ) -> int:
     """A small prompt loop: each line is a command for the live agents (see USAGE). A goto,
-    spacing or altitude is not sent while another operator holds the team's lease."""
+    spacing or altitude is not sent while another operator holds the team's lease; `status`
+    says who holds it."""
     lease = OperatorLease(bus)
     states = bus.state_inbox()
     latest: dict[str, AgentState] = {}
@@ -199,6 +200,7 @@ def interactive(
                 alive = set(bus.alive_agents(timeout_s=0.5))
                 take_states()  # those that came while the liveliness query waited, too
                 out(_status_lines(latest.values(), alive) or "no state received yet")
+                out(lease.holder_line())
                 continue
             try:
                 kind, fields = parse_command(words)

@@ -80,6 +80,20 @@ class OperatorLease:
             "it has exited"
         )
 
+    def holder_line(self) -> str:
+        """Who holds the team's lease now, for the operator's `status`: this operator, or
+        another one (then what this one does not send until it holds the lease)."""
+        holder = self.holder()
+        team = self.bus.team
+        if holder == self.own:
+            return (f"lease of team {team!r}: held by this operator ({self.own.sender!r}): the "
+                    "companions take its goto, spacing and altitude")
+        return (
+            f"lease of team {team!r}: held by operator {holder.sender!r}, not this one "
+            f"({self.own.sender!r}): no goto, spacing or altitude is sent from here until every "
+            "operator started before this one has exited; hold, land and abort are"
+        )
+
     def refusal(self, kind: str) -> str | None:
         """Why a `kind` command is not sent (None: it may be): a goto, spacing or altitude
         while another operator holds the lease."""

@@ -270,6 +270,34 @@ def test_interactive_status_says_which_agent_left_the_bus() -> None:
     ]
 
 
+def test_interactive_status_says_who_holds_the_lease() -> None:
+    """`status` names the operator holding the team's lease, another one while it runs and this
+    one once it has exited: the prompt once showed states only, so an operator refused a goto
+    could not see whose lease stood in the way, nor when it had passed to it."""
+    from coop_fc.ops.leader import interactive
+    from coop_fc.ops.lease import OperatorLease
+
+    team = unique_team("status-lease")
+    said: list[str] = []
+    with (
+        open_session(BusSettings(team=team)) as first_s,
+        open_session(BusSettings(team=team)) as second_s,
+    ):
+        first = OperatorLease(TeamBus(first_s, team, sender="first"))
+        time.sleep(0.2)  # the second starts after it
+        typed = _Typed([("status", lambda: None), ("status", first.close),
+                        ("quit", lambda: None)], pause_s=1.0)
+        bus = TeamBus(second_s, team, sender="second")
+        assert interactive(bus, stdin=typed, out=said.append, ack_timeout_s=0.5) == 0  # type: ignore[arg-type]
+    assert [text for text in said if text.startswith("lease")] == [
+        f"lease of team '{team}': held by operator 'first', not this one ('second'): no goto, "
+        "spacing or altitude is sent from here until every operator started before this one "
+        "has exited; hold, land and abort are",
+        f"lease of team '{team}': held by this operator ('second'): the companions take its "
+        "goto, spacing and altitude",
+    ]
+
+
 class _Inbox:
     def __init__(self, batches: list[list[object]]) -> None:
         self._batches = batches
