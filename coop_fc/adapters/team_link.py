@@ -7,20 +7,23 @@ A second companion for one vehicle must not speak for it: from its opening, the 
 claim on its agent id (a token of its own session, `keys.claim`), and a companion declares its
 alive token (`announce`) only once it has seen no other session's claim (`others_claim`). Two
 links opened together both see the other's claim and both refuse. The operators' lease tokens
-are followed from the opening (`leases`), read only as a command is checked.
+are followed from the opening (`leases`), read only as a command is checked. A teammate's state
+that does not decode (one of another coop-fc version: `unknown_version`) is skipped and counted;
+the first of each sender is handed to the companion (`say_undecodable_states`), to be said.
 """
 
 from __future__ import annotations
 
 import contextlib
 import time
+from collections.abc import Callable
 from typing import Any
 
 import zenoh
 
 from coop_fc.bus import keys
 from coop_fc.bus.command_check import Lease
-from coop_fc.bus.schema import AgentState, StatusEvent
+from coop_fc.bus.schema import AgentState, SchemaError, StatusEvent
 from coop_fc.bus.session import BusSettings, open_session
 from coop_fc.bus.team_bus import AliveWatch, Inbox, LeaseWatch, TeamBus
 
@@ -42,6 +45,8 @@ class TeamLink:
         self._other_claims: set[str] = set()  # claim keys up, as read by `others_claim`
         self._opened_s = 0.0
         self._announced = False
+        self._say_undecodable: Callable[[str, SchemaError], None] | None = None
+        self._undecodable_from: set[str] = set()  # senders whose first bad state was handed on
 
     def __enter__(self) -> TeamLink:
         session = self._stack.enter_context(open_session(self.settings))
@@ -107,6 +112,22 @@ class TeamLink:
         states = self._states.drain()
         # Most ticks bring none: no comprehension's frame for an empty list.
         return [s for s in states if isinstance(s, AgentState)] if states else []
+
+    def say_undecodable_states(self, say: Callable[[str, SchemaError], None]) -> None:
+        """Have `say(sender, error)` called, as `poll_states` reads it, with the first agent state
+        of each sender that does not decode; its later ones are only counted. The good path is
+        untouched: the call comes from the decode's failure alone."""
+        assert self._states is not None
+        self._say_undecodable = say
+        self._states.on_undecodable = self._undecodable_state
+
+    def _undecodable_state(self, key: str, error: SchemaError) -> None:
+        """One state skipped on `key` (`coop/<team>/agent/<sender>/state`): handed on if it is
+        its sender's first."""
+        sender = keys.agent_id_of(key)
+        if sender not in self._undecodable_from and self._say_undecodable is not None:
+            self._undecodable_from.add(sender)
+            self._say_undecodable(sender, error)
 
     def poll_alive(self) -> set[str]:
         """Agent ids whose liveliness token is up, as of the samples received so far."""

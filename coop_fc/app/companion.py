@@ -71,7 +71,7 @@ from coop_fc.app.supervisor import (
 )
 from coop_fc.bus.command_check import GateState, Geofence, Verdict, altitude_in_force
 from coop_fc.bus.command_gate import CommandGate
-from coop_fc.bus.schema import AgentState, LeaderCommand, StatusEvent
+from coop_fc.bus.schema import AgentState, LeaderCommand, SchemaError, StatusEvent
 from coop_fc.core import agent_controller, quat, velocity_filter
 from coop_fc.core.agent_controller import AgentParams, ControllerState, TickOutputs
 from coop_fc.core.landing import (
@@ -260,6 +260,8 @@ class Companion:
             absent=self._absent_teammates,
             leases=team.leases,
         )
+        if team is not None:
+            team.say_undecodable_states(self._say_undecodable_state)
         self.watch_fence = watch_fence(cfg, cfg.control.objective.spacing_m)
         self.ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.climb_speed_mps)
         self.land_ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.land_speed_mps)
@@ -731,6 +733,15 @@ class Companion:
                 st.teammate_state_s[state.agent_id] = now
                 if state.agent_id == leader:
                     st.leader_reference_enu_m = state.reference_enu_m
+
+    def _say_undecodable_state(self, sender: str, error: SchemaError) -> None:
+        """The first agent state of `sender` that cannot be decoded, said once, on the bus too
+        (its later ones are counted silently): a teammate of another coop-fc version otherwise
+        shows only as "(no state yet)" in the refusal it leads to."""
+        why = (" (a coop-fc of another version: upgrade every computer of the team together)"
+               if error.code == "unknown_version" else "")
+        self.event(f"agent state of {sender} not decoded ({error.code}): {error}; skipped, and so "
+                   f"are its next ones that do not decode, without a word{why}", publish=True)
 
     def _on_verdict(self, now: float, verdict: Verdict) -> None:
         """Log a command's verdict (its status event is out; the record stamped with the tick's

@@ -15,6 +15,7 @@ import threading
 import time
 import uuid
 from collections import defaultdict
+from collections.abc import Callable
 from typing import Any
 
 import zenoh
@@ -38,6 +39,8 @@ class Inbox:
     def __init__(self, subscriber: zenoh.Subscriber[Any]) -> None:
         self._subscriber = subscriber
         self.undecodable = 0  # payloads skipped by `drain` because they did not decode
+        # Called by `drain` with (key, error) for each payload it skips: only when one comes.
+        self.on_undecodable: Callable[[str, SchemaError], None] | None = None
 
     def drain_raw(self) -> list[tuple[str, bytes]]:
         """Every (key, payload bytes) received since the last drain, oldest first."""
@@ -48,13 +51,16 @@ class Inbox:
 
     def drain(self) -> list[Payload]:
         """Every decodable payload received since the last drain (others are counted in
-        `undecodable`; a companion checking commands uses `drain_raw` to report them)."""
+        `undecodable` and handed to `on_undecodable`; a companion checking commands uses
+        `drain_raw` to report them)."""
         out = []
-        for _key, raw in self.drain_raw():
+        for key, raw in self.drain_raw():
             try:
                 out.append(decode(raw))
-            except SchemaError:
+            except SchemaError as e:
                 self.undecodable += 1
+                if self.on_undecodable is not None:
+                    self.on_undecodable(key, e)
         return out
 
     def close(self) -> None:

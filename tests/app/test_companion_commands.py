@@ -46,6 +46,9 @@ class _Team:
         states, self.states = self.states, []
         return states
 
+    def say_undecodable_states(self, _say: object) -> None:
+        pass
+
     def poll_alive(self) -> set[str]:
         return self.alive
 

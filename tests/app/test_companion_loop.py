@@ -143,6 +143,9 @@ class Team:
     def poll_states(self) -> list[object]:
         return []
 
+    def say_undecodable_states(self, _say: object) -> None:
+        pass
+
     def poll_commands(self) -> list[tuple[str, bytes]]:
         return []
 

@@ -8,9 +8,10 @@ from pathlib import Path
 import pytest
 
 from coop_fc.adapters.team_link import TeamLink
+from coop_fc.bus import keys
 from coop_fc.bus.command_check import CommandLimits, Geofence
 from coop_fc.bus.command_gate import CommandGate
-from coop_fc.bus.schema import AgentState, LeaderCommand, StatusEvent
+from coop_fc.bus.schema import AgentState, LeaderCommand, StatusEvent, replace
 from coop_fc.bus.session import AuthSettings, BusError, BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
 from tests.bus.polling import wait_for
@@ -146,6 +147,27 @@ def test_a_companion_hears_its_teammates_states_but_not_its_own() -> None:
         own = leader.poll_states()
     assert {s.agent_id for s in heard} == {"leader"} and len(heard) == 5
     assert {s.agent_id for s in own} == {"follower"}
+
+
+def test_a_team_link_hands_on_each_senders_first_undecodable_state_only() -> None:
+    """Each sender's first state that does not decode is handed to the companion with its
+    code, the later ones of that sender only counted; a good state still comes."""
+    settings = BusSettings(team=unique_team("badstates"))
+    said: list[tuple[str, str]] = []
+    good = AgentState("left", 1, time.time(), "follower", "active", "ok", (0.0, 0.0, 1.0),
+                      (0.0, 0.0, 0.0), (0.0, 0.0, 15.0))
+    with TeamLink(settings, "leader") as link, open_session(settings) as other_s:
+        link.say_undecodable_states(lambda sender, e: said.append((sender, e.code)))
+        other = TeamBus(other_s, settings.team)
+        wait_for(lambda: other.publish_state(good) or link.poll_states())  # the peers found
+        for _ in range(3):
+            other.publish_raw(keys.agent_state(settings.team, "left"), b'{"schema_version": 3}')
+            other.publish_raw(keys.agent_state(settings.team, "right"), b"{not json")
+        last = replace(good, seq=2)
+        other.publish_state(last)  # after them: its arrival tells they have come
+        heard: list[AgentState] = []
+        wait_for(lambda: heard.extend(link.poll_states()) or last in heard, 2.0)
+    assert said == [("left", "unknown_version"), ("right", "malformed")]
 
 
 def test_a_team_link_opened_after_an_agents_first_sees_its_claim() -> None:
