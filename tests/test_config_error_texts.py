@@ -1,6 +1,7 @@
 """Every configuration error names the file, the full dotted key the user writes in the file or
 after `--set`, and the reason, in one form: whether a value's type, an unknown key, a section's
-own check or one across sections refused it, for companion configs, scenarios and missions."""
+own check or one across sections refused it, for companion configs, scenarios, missions and the
+thesis' parameter tables."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from coop_fc.cli import main
+from sitl.thesis.params import CONFIG_DIR, TABLE_FILES
 
 COMPANION = "configs/companions/thesis-leader.toml"
 SCENARIO = "configs/scenarios/thesis-experiment.toml"
@@ -108,3 +110,48 @@ def test_a_mission_file_error_names_the_dotted_key(old, new, message, tmp_path, 
     assert _refusal(["demo", "--mission", str(path), "--out", str(tmp_path / "runs")], capsys) == (
         f"{path}: {message}")
     assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize(("target", "override", "message"), [
+    # a section's own check (once "sim: sim.rtol must be positive, got 0.0")
+    ("cooperative", "sim.rtol=0", "sim.rtol: must be positive and finite, got 0.0"),
+    ("cooperative", "agent_2.mass_kg=0", "agent_2.mass_kg: must be positive and finite, got 0.0"),
+    ("pvtol", "sim.log_step_s=0.0015", "sim.log_step_s: must be a whole number of "
+     "integration_step_s (0.001), got 0.0015"),
+    ("pvtol", "sim.integration_step_s=1", "sim.integration_step_s: must not exceed log_step_s "
+     "(0.01), got 1.0"),
+    ("pvtol", "crosswind.force_bound_n=-1", "crosswind.force_bound_n: must be >= 0 and finite, "
+     "got -1.0"),
+    ("pvtol", "gains.k_tra=[10.0, 1.0, 1.0, 1.0]", "gains.k_tra: the closed chain s^4 + K_4 s^3 + "
+     "K_3 s^2 + K_2 s + K_1 is not Hurwitz (a root at 0.9376+1.362j 1/s); every gain must be "
+     "positive and the Routh conditions hold"),
+    # a check across sections, or of the table's root
+    ("pvtol", "crosswind.hold_s=0.0015", "crosswind.hold_s: must be a whole number of "
+     "sim.integration_step_s (0.001), got 0.0015"),
+    ("pvtol", "initial.thrust_n=0", "initial.thrust_n: must be positive (u = 0 is the law's "
+     "singularity), got 0.0"),
+    ("cooperative", "gravity_m_s2=0", "gravity_m_s2: must be positive and finite, got 0.0"),
+    ("cooperative-pvtol", "schema_version=2", "schema_version: 2 is not supported (this is 1)"),
+    ("cooperative", "initial.p_1_m=[-1.0, 0.0]", "initial.p_1_m: violates cable 1: 0.500000 m "
+     "from its anchor (initial.p_l_m, initial.theta_l_rad) but agent_1.cable_length_m = 1.1 m"),
+    # once a traceback from the equilibrium the run is scored against
+    ("cooperative", "objective.y_2_d_m=5", "objective.y_2_d_m: 5.0 puts the cables' anchors "
+     "5.400 m apart vertically at rest, more than the bar's length 2l = 1.0 m: no equilibrium "
+     "with vertical cables (each anchor hangs agent_i.cable_length_m below its agent's "
+     "objective)"),
+])
+def test_a_reproduce_table_error_names_the_dotted_key(target, override, message, tmp_path,
+                                                      capsys) -> None:
+    table = CONFIG_DIR / TABLE_FILES[target]
+    assert _refusal(["reproduce", target, "--out", str(tmp_path / "out"),
+                     "--set", override], capsys) == f"{table} (with --set): {message}"
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_reproduce_params_file_error_names_the_file_and_the_dotted_key(tmp_path,
+                                                                          capsys) -> None:
+    path = tmp_path / "params.toml"
+    path.write_text("[pvtol_agents]\nk_13 = 0.0\n")
+    assert _refusal(["reproduce", "cooperative-pvtol", "--params", str(path),
+                     "--out", str(tmp_path / "out")], capsys) == (
+        f"{path}: pvtol_agents.k_13: must be positive and finite, got 0.0")

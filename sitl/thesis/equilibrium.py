@@ -51,19 +51,12 @@ class BarEquilibrium:
 
 
 def bar_equilibrium(ex: CooperativeExample) -> BarEquilibrium:
-    """The exact equilibrium of `ex` (raises ValueError if the bar cannot span the anchors)."""
+    """The exact equilibrium of `ex`, whose bar spans the anchors (its `validate` checks it)."""
     half, l_1, l_2 = ex.load.half_length_m, ex.agent_1.cable_length_m, ex.agent_2.cable_length_m
     x_1, y_1 = ex.objective.p_1_d_m
     y_2 = ex.objective.y_2_d_m
     a1 = (x_1, y_1 - l_1)
-    rise = (y_2 - l_2) - a1[1]
-    span2 = (2.0 * half) ** 2 - rise**2
-    if span2 <= 0.0:
-        raise ValueError(
-            f"the bar (2l = {2 * half} m) cannot reach between anchors {abs(rise):.3f} m apart "
-            "vertically: no equilibrium with vertical cables"
-        )
-    x_2 = x_1 + math.sqrt(span2)
+    x_2 = x_1 + math.sqrt((2.0 * half) ** 2 - ex.anchor_rise_m() ** 2)
     a2 = (x_2, y_2 - l_2)
     return BarEquilibrium(
         x_1=x_1,

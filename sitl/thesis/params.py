@@ -2,7 +2,8 @@
 
 The shipped tables live in `configs/reproduce/<target>.toml`. A user file given with `--params`
 is merged over the shipped table key by key, so it need only hold the entries it changes; an
-unknown key or a wrong type is a `ConfigError` naming the user's file and the dotted key.
+unknown key, a wrong type or a value a check refuses is a `ConfigError` naming the user's file and
+the full dotted key (each `validate` raises a `KeyedValueError` naming the key below its table).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from coop_fc.core.checks import is_whole_multiple
+from coop_fc.core.checks import is_whole_multiple, require_non_negative, require_positive
 from coop_fc.typed_config import ConfigError, KeyedValueError, apply_overrides, load, read_toml
 
 SCHEMA_VERSION = 1
@@ -28,17 +29,19 @@ TABLE_FILES: dict[str, str] = {
 }
 
 
-def _positive(owner: str, **values: float) -> None:
-    for name, value in values.items():
-        if not value > 0.0:
-            raise ValueError(f"{owner}.{name} must be positive, got {value}")
-
-
 def _schema(version: int) -> None:
+    """Refuse a table of another layout than this one reads."""
     if version != SCHEMA_VERSION:
-        raise ValueError(
-            f"schema_version {version} is not supported (this is {SCHEMA_VERSION})"
+        raise KeyedValueError(
+            "schema_version", f"{version} is not supported (this is {SCHEMA_VERSION})"
         )
+
+
+def _whole_multiple(key: str, value: float, step_key: str, step: float) -> None:
+    """Refuse `value` (at `key`) unless it is a whole number of `step` (at `step_key`): the
+    fixed-step runs land on every log sample, hold and horizon only then."""
+    if not is_whole_multiple(value, step):
+        raise KeyedValueError(key, f"must be a whole number of {step_key} ({step}), got {value}")
 
 
 # ----------------------------------------------------------------------------- chapter 3 (PVTOL)
@@ -50,7 +53,7 @@ class PvtolVehicle:
     inertia_kg_m2: float
 
     def validate(self) -> None:
-        _positive("vehicle", mass_kg=self.mass_kg, inertia_kg_m2=self.inertia_kg_m2)
+        require_positive(self, "mass_kg", "inertia_kg_m2")
 
 
 @dataclass(frozen=True)
@@ -86,8 +89,9 @@ class LinearGains:
             roots = np.roots([1.0, k[3], k[2], k[1], k[0]])
             worst = roots[np.argmax(roots.real)]
             if any(g <= 0.0 for g in k) or worst.real >= 0.0:
-                raise ValueError(
-                    f"{name}: the closed chain s^4 + K_4 s^3 + K_3 s^2 + K_2 s + K_1 is not "
+                raise KeyedValueError(
+                    name,
+                    f"the closed chain s^4 + K_4 s^3 + K_3 s^2 + K_2 s + K_1 is not "
                     f"Hurwitz (a root at {worst:.4g} 1/s); every gain must be positive and "
                     "the Routh conditions hold"
                 )
@@ -102,9 +106,8 @@ class CrosswindParams:
     seed: int
 
     def validate(self) -> None:
-        if self.force_bound_n < 0.0 or self.torque_bound_nm < 0.0:
-            raise ValueError("crosswind bounds must be non-negative")
-        _positive("crosswind", hold_s=self.hold_s)
+        require_non_negative(self, "force_bound_n", "torque_bound_nm")
+        require_positive(self, "hold_s")
         if self.seed < 0:  # numpy's generators take only non-negative seeds
             raise KeyedValueError("seed", f"must be >= 0, got {self.seed}")
 
@@ -116,18 +119,15 @@ class PvtolSim:
     integration_step_s: float  #: fixed RK4 step; must divide the crosswind hold
 
     def validate(self) -> None:
-        _positive(
-            "sim",
-            t_final_s=self.t_final_s,
-            log_step_s=self.log_step_s,
-            integration_step_s=self.integration_step_s,
-        )
+        require_positive(self, "t_final_s", "log_step_s", "integration_step_s")
         if self.integration_step_s > self.log_step_s:
-            raise ValueError("sim.integration_step_s must not exceed sim.log_step_s")
-        if not is_whole_multiple(self.log_step_s, self.integration_step_s):
-            raise ValueError("sim.log_step_s must be a whole number of sim.integration_step_s")
-        if not is_whole_multiple(self.t_final_s, self.log_step_s):
-            raise ValueError("sim.t_final_s must be a whole number of sim.log_step_s")
+            raise KeyedValueError(
+                "integration_step_s",
+                f"must not exceed log_step_s ({self.log_step_s}), got {self.integration_step_s}",
+            )
+        _whole_multiple("log_step_s", self.log_step_s, "integration_step_s",
+                        self.integration_step_s)
+        _whole_multiple("t_final_s", self.t_final_s, "log_step_s", self.log_step_s)
 
 
 @dataclass(frozen=True)
@@ -145,11 +145,12 @@ class PvtolExample:
 
     def validate(self) -> None:
         _schema(self.schema_version)
-        _positive("<root>", gravity_m_s2=self.gravity_m_s2)
+        require_positive(self, "gravity_m_s2")
         if self.initial.thrust_n <= 0.0:
-            raise ValueError("initial.thrust_n must be positive: u = 0 is the law's singularity")
-        if not is_whole_multiple(self.crosswind.hold_s, self.sim.integration_step_s):
-            raise ValueError("crosswind.hold_s must be a whole number of sim.integration_step_s")
+            raise KeyedValueError("initial.thrust_n", f"must be positive (u = 0 is the law's "
+                                  f"singularity), got {self.initial.thrust_n}")
+        _whole_multiple("crosswind.hold_s", self.crosswind.hold_s, "sim.integration_step_s",
+                        self.sim.integration_step_s)
 
 
 # ------------------------------------------------------------------- chapter 4 (bar and cables)
@@ -162,12 +163,7 @@ class LoadParams:
     half_length_m: float  #: l: centre of mass to each anchor
 
     def validate(self) -> None:
-        _positive(
-            "load",
-            mass_kg=self.mass_kg,
-            inertia_kg_m2=self.inertia_kg_m2,
-            half_length_m=self.half_length_m,
-        )
+        require_positive(self, "mass_kg", "inertia_kg_m2", "half_length_m")
 
 
 @dataclass(frozen=True)
@@ -176,7 +172,7 @@ class AgentParams:
     cable_length_m: float
 
     def validate(self) -> None:
-        _positive("agent", mass_kg=self.mass_kg, cable_length_m=self.cable_length_m)
+        require_positive(self, "mass_kg", "cable_length_m")
 
 
 @dataclass(frozen=True)
@@ -215,7 +211,7 @@ class CooperativeGains:
     k_v_2: float
 
     def validate(self) -> None:
-        _positive("gains", k_p_1=self.k_p_1, k_p_2=self.k_p_2, k_v_1=self.k_v_1, k_v_2=self.k_v_2)
+        require_positive(self, "k_p_1", "k_p_2", "k_v_1", "k_v_2")
 
 
 @dataclass(frozen=True)
@@ -227,14 +223,7 @@ class BarSim:
     baumgarte_alpha_per_s: float  #: constraint stabilisation rate
 
     def validate(self) -> None:
-        _positive(
-            "sim",
-            t_final_s=self.t_final_s,
-            log_step_s=self.log_step_s,
-            rtol=self.rtol,
-            atol=self.atol,
-            baumgarte_alpha_per_s=self.baumgarte_alpha_per_s,
-        )
+        require_positive(self, "t_final_s", "log_step_s", "rtol", "atol", "baumgarte_alpha_per_s")
 
 
 @dataclass(frozen=True)
@@ -252,13 +241,7 @@ class PvtolAgents:
     k_14: float  #: [1/s] gain on d(F/m)/dt
 
     def validate(self) -> None:
-        _positive(
-            "pvtol_agents",
-            inertia_1_kg_m2=self.inertia_1_kg_m2,
-            inertia_2_kg_m2=self.inertia_2_kg_m2,
-            k_13=self.k_13,
-            k_14=self.k_14,
-        )
+        require_positive(self, "inertia_1_kg_m2", "inertia_2_kg_m2", "k_13", "k_14")
 
 
 @dataclass(frozen=True)
@@ -268,7 +251,7 @@ class ImpedanceParams:
     force_estimate_time_constant_s: float
 
     def validate(self) -> None:
-        _positive("impedance", force_estimate_time_constant_s=self.force_estimate_time_constant_s)
+        require_positive(self, "force_estimate_time_constant_s")
 
 
 @dataclass(frozen=True)
@@ -287,16 +270,34 @@ class CooperativeExample:
     impedance: ImpedanceParams | None = None
     pvtol_agents: PvtolAgents | None = None
 
+    def anchor_rise_m(self) -> float:
+        """How far anchor 2 sits above anchor 1 at the objective's rest, cables vertical:
+        (y_2,d − l_2) − (y_1,d − l_1). The bar spans the anchors only if it is below 2l."""
+        y_1 = self.objective.p_1_d_m[1] - self.agent_1.cable_length_m
+        return (self.objective.y_2_d_m - self.agent_2.cable_length_m) - y_1
+
     def validate(self) -> None:
+        """The table's own layout and gravity, an initial state on both cables, and an objective
+        the bar can rest at; each refusal names the key to change."""
         _schema(self.schema_version)
-        _positive("<root>", gravity_m_s2=self.gravity_m_s2)
+        require_positive(self, "gravity_m_s2")
+        self._check_initial_on_cables()
+        bar_m = 2.0 * self.load.half_length_m
+        rise = self.anchor_rise_m()
+        if abs(rise) >= bar_m:
+            raise KeyedValueError(
+                "objective.y_2_d_m",
+                f"{self.objective.y_2_d_m} puts the cables' anchors {abs(rise):.3f} m apart "
+                f"vertically at rest, more than the bar's length 2l = {bar_m} m: no equilibrium "
+                "with vertical cables (each anchor hangs agent_i.cable_length_m below its "
+                "agent's objective)",
+            )
+
+    def _check_initial_on_cables(self) -> None:
+        """Refuse an initial state whose agent i is not its cable's length from its anchor on
+        the bar, naming that agent's position initial.p_i_m."""
         half = self.load.half_length_m
         l_1, l_2 = self.agent_1.cable_length_m, self.agent_2.cable_length_m
-        if abs(l_1 - l_2) >= 2.0 * half:
-            raise ValueError(
-                f"|l_1 − l_2| = {abs(l_1 - l_2)} must be below the bar length 2l = {2 * half}: "
-                "otherwise no configuration has both cables vertical"
-            )
         ini = self.initial
         c, s = math.cos(ini.theta_l_rad), math.sin(ini.theta_l_rad)
         for i, (p_i, sign, l_i) in enumerate(((ini.p_1_m, -1.0, l_1), (ini.p_2_m, 1.0, l_2)), 1):
@@ -304,9 +305,10 @@ class CooperativeExample:
             ey = ini.p_l_m[1] + sign * half * s - p_i[1]
             length = math.hypot(ex, ey)
             if abs(length - l_i) > 1e-6:
-                raise ValueError(
-                    f"initial state violates cable {i}: |e_{i}| = {length:.6f} m but "
-                    f"l_{i} = {l_i} m (initial.p_{i}_m, initial.p_l_m, initial.theta_l_rad)"
+                raise KeyedValueError(
+                    f"initial.p_{i}_m",
+                    f"violates cable {i}: {length:.6f} m from its anchor (initial.p_l_m, "
+                    f"initial.theta_l_rad) but agent_{i}.cable_length_m = {l_i} m",
                 )
 
 

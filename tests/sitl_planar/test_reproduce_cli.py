@@ -33,7 +33,8 @@ def test_cli_reports_config_error_with_exit_2(tmp_path: Path,
     bad.write_text("[gains]\nk_p_1 = -1.0\n")
     code = main(["reproduce", "cooperative", "--params", str(bad), "--out", str(tmp_path)])
     assert code == 2
-    assert "k_p_1 must be positive" in capsys.readouterr().err
+    assert capsys.readouterr().err == (f"coop-fc: configuration error: {bad}: gains.k_p_1: must "
+                                       "be positive and finite, got -1.0\n")
 
 
 def test_short_horizon_fails_convergence_with_reason(tmp_path: Path,

@@ -12,18 +12,18 @@ from sitl.thesis.params import load_params
 
 
 def test_log_step_not_a_whole_number_of_integration_steps_is_a_config_error() -> None:
-    with pytest.raises(ConfigError, match=r"sim\.log_step_s must be a whole number"):
+    with pytest.raises(ConfigError, match=r"sim\.log_step_s: must be a whole number"):
         load_params("pvtol", overrides=("sim.log_step_s=0.0015",))
 
 
 def test_horizon_not_a_whole_number_of_log_steps_is_a_config_error() -> None:
-    with pytest.raises(ConfigError, match=r"sim\.t_final_s must be a whole number"):
+    with pytest.raises(ConfigError, match=r"sim\.t_final_s: must be a whole number"):
         load_params("pvtol", overrides=("sim.t_final_s=0.015",))
 
 
 @pytest.mark.parametrize("target", ["pvtol", "cooperative", "cooperative-pvtol"])
 def test_unsupported_schema_version_is_rejected(target: str) -> None:
-    with pytest.raises(ConfigError, match="schema_version 2 is not supported"):
+    with pytest.raises(ConfigError, match="schema_version: 2 is not supported"):
         load_params(target, overrides=("schema_version=2",))
 
 
@@ -38,7 +38,7 @@ def test_a_negative_crosswind_seed_is_a_config_error_naming_the_key(
 
 def test_positive_gains_that_make_an_unstable_chain_are_rejected() -> None:
     # s⁴ + s³ + s² + s + 10 has roots in the right half-plane although every gain is positive.
-    with pytest.raises(ConfigError, match=r"gains: k_tra: .* not Hurwitz"):
+    with pytest.raises(ConfigError, match=r"gains\.k_tra: .* not Hurwitz"):
         load_params("pvtol", overrides=("gains.k_tra=[10.0, 1.0, 1.0, 1.0]",))
 
 
