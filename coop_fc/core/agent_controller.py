@@ -51,9 +51,9 @@ class AgentParams:
     zero_force_n: float = ZERO_FORCE_N
 
     def validate(self) -> None:
-        """ValueError naming the first field `step` cannot command with (it assumes these
-        params were validated). A part's refusal names the part: limits and thrust model both
-        have a max_thrust_n."""
+        """KeyedValueError naming the first field `step` cannot command with (it assumes these
+        params were validated) by its attribute path: a part's refusal names the part (limits
+        and thrust model both have a max_thrust_n), a term's its entry (`terms[0].gain_n_per_m`)."""
         parts: dict[str, ForceLawParams | ThrustLimits | ThrustModel] = {
             "force_law": self.force_law, "limits": self.limits, "thrust_model": self.thrust_model,
         }
@@ -66,8 +66,7 @@ class AgentParams:
             try:
                 term.validate()
             except KeyedValueError as e:
-                raise KeyedValueError(f"terms[{i}].{e.key}",
-                                      f"{e.reason} ({type(term).__name__})") from None
+                raise e.below(f"terms[{i}]") from None
         if self.limits.max_thrust_n > self.thrust_model.max_thrust_n:
             raise KeyedValueError(
                 "limits.max_thrust_n",

@@ -31,7 +31,7 @@ import operator
 import sys
 import types
 import typing
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from functools import cache
 from typing import Any, TypeVar
 
@@ -282,6 +282,43 @@ def flatten(value: Any, prefix: str = "", *, empty: str | None = None
             yield prefix, empty
     else:
         yield prefix, value
+
+
+def encoded_path(obj: Any, path: Sequence[str | int]) -> tuple[tuple[str | int, ...], str | None]:
+    """Where the value at attribute path `path` of dataclass instance `obj` (field names, and
+    indices into tuples and lists: ("terms", 0, "gain_n_per_m")) sits in `obj`'s encoding, and
+    the class name of the innermost value on the way written tagged, or None. A value in a slot
+    typed by a Protocol is written {"type": ..., "value": {...}}, its fields one "value" deeper:
+    ("terms", 0, "value", "gain_n_per_m"), "AlignWith". So a refusal of the value can name it
+    as it is written in a log's params or a replay's settings."""
+    out: list[str | int] = []
+    kind = None
+    slot: Any = type(obj)
+    node = obj
+    for step in path:
+        slot = _single_arm(slot)
+        if _is_polymorphic(slot):
+            out.append("value")
+            kind = type(node).__qualname__
+            slot = type(node)
+        if isinstance(step, str):
+            slot = _hints(type(node))[step]
+            node = getattr(node, step)
+        else:
+            items, variable = _tuple_items(slot)
+            slot = items[0] if variable else items[step]
+            node = node[step]
+        out.append(step)
+    return tuple(out), kind
+
+
+def _single_arm(tp: Any) -> Any:
+    """`X | None` → X, which the encoder writes as it writes X; any other hint as it is."""
+    if _is_union(tp):
+        arms = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(arms) == 1:
+            return arms[0]
+    return tp
 
 
 def _decode_str(v: Any) -> str:

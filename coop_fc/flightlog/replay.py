@@ -196,11 +196,24 @@ class ParamChanges:
         data = json.loads(json.dumps(data))  # private copy to edit
         _override(data, self.overrides, absent_ok=absent_ok)
         try:
-            params: AgentParams = codec.from_jsonable(AgentParams, data)
-            params.validate()
+            return checked_params(data)
         except (codec.CodecError, ValueError, TypeError) as e:
             raise ReplayError(f"changed parameters are invalid: {e}") from None
-        return params
+
+
+def checked_params(data: Any) -> AgentParams:
+    """AgentParams from their JSON data, refused as the companion would refuse them. A value
+    `AgentParams.validate` refuses is a KeyedValueError keyed as the data writes it, which is
+    how `--set` and a settings file name it (a term's field under its `value`), the term's kind
+    beside it: `terms[0].value.gain_n_per_m (AlignWith): must be positive and finite, got -2.0`."""
+    params: AgentParams = codec.from_jsonable(AgentParams, data)
+    try:
+        params.validate()
+    except typed_config.KeyedValueError as e:
+        path, kind = codec.encoded_path(params, typed_config.key_path(e.key))
+        where = typed_config.key_text(path) + (f" ({kind})" if kind else "")
+        raise typed_config.KeyedValueError(where, e.reason) from None
+    return params
 
 
 # --- replay of a coop-fc log --------------------------------------------------------------------
@@ -433,12 +446,14 @@ def load_import_settings(path: str | Path, overrides: Sequence[str] = ()) -> Imp
         if key not in data:
             raise typed_config.ConfigError(str(path), key, "missing required table")
     _override(data["params"], overrides)
+    source = typed_config.source_of(path, overrides)
     try:
-        params: AgentParams = codec.from_jsonable(AgentParams, data["params"])
-        params.validate()
+        params = checked_params(data["params"])
         reference: Reference = codec.from_jsonable(Reference, data["reference"])
+    except typed_config.KeyedValueError as e:
+        raise typed_config.ConfigError(source, f"params.{e.key}", e.reason) from None
     except (codec.CodecError, ValueError, TypeError) as e:
-        raise typed_config.ConfigError(str(path), "params", str(e)) from None
+        raise typed_config.ConfigError(source, "params", str(e)) from None
     return ImportReplaySettings(params, reference, float(data.get("pose_age_s", 0.0)))
 
 

@@ -8,6 +8,7 @@ import json
 import math
 import re
 import struct
+import typing
 
 import pytest
 from hypothesis import given
@@ -240,3 +241,43 @@ def test_matcher_accepts_only_outputs_that_encode_to_the_logged_bytes():
         other = dataclasses.replace(base, **change)
         assert not match(other, logged), change
         assert (codec.encode(other) == codec.encode(base)) is False, change
+
+
+class Shape(typing.Protocol):
+    def area_m2(self) -> float: ...
+
+
+@dataclasses.dataclass(frozen=True)
+class Square:
+    side_m: float
+    corner_m: tuple[float, float]
+
+    def area_m2(self) -> float:
+        return self.side_m**2
+
+
+@dataclasses.dataclass(frozen=True)
+class Drawing:
+    shapes: tuple[Shape, ...]
+    frame: Shape | None
+    own: Pose
+
+
+@pytest.mark.parametrize(("path", "expected", "kind"), [
+    (("shapes", 1, "side_m"), ("shapes", 1, "value", "side_m"), "Square"),
+    (("shapes", 0, "corner_m", 1), ("shapes", 0, "value", "corner_m", 1), "Square"),
+    (("frame", "side_m"), ("frame", "value", "side_m"), "Square"),
+    (("own", "p_enu_m", 2), ("own", "p_enu_m", 2), None),
+])
+def test_a_fields_path_in_the_encoding_steps_into_the_value_of_a_tagged_one(path, expected, kind):
+    """A value in a Protocol's slot is written {type, value}: its fields are one `value` deeper
+    in the data, which is where the encoded path leads."""
+    drawing = Drawing((Square(1.0, (0.0, 0.5)), Square(2.0, (3.0, 4.0))), Square(9.0, (0.0, 0.0)),
+                      Pose((1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0)))
+    assert codec.encoded_path(drawing, path) == (expected, kind)
+    attribute, data = drawing, codec.to_jsonable(drawing)
+    for step in path:
+        attribute = getattr(attribute, step) if isinstance(step, str) else attribute[step]
+    for step in expected:
+        data = data[step]
+    assert data == attribute

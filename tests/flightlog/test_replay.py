@@ -334,6 +334,26 @@ def test_the_shipped_single_vehicle_settings_replay_a_tlog(tmp_path, capsys):
     assert "replayed 30 samples" in capsys.readouterr().out
 
 
+def test_real_flight_settings_name_a_refused_term_gain_by_its_key_in_the_file(tmp_path, capsys):
+    """The settings' [params] write a term's gains under its `value`: a refusal names that key,
+    whether the file or a --set gave the value."""
+    flight = tmp_path / "f.tlog"
+    write_tlog(flight, circle_flight(n=5))
+    shipped = Path(__file__).parents[2] / "configs" / "replay" / "single-vehicle.toml"
+    why = "params.terms[0].value.gain_n_per_m (PositionHold): must be positive and finite, got -2.0"
+    assert main(["log", "replay", str(flight), "--config", str(shipped),
+                 "--set", "terms[0].value.gain_n_per_m=-2.0"]) == 2
+    assert capsys.readouterr().err == (
+        f"coop-fc: configuration error: {shipped} (with --set): {why}\n")
+    settings = tmp_path / "settings.toml"
+    text = shipped.read_text()
+    assert "value = { gain_n_per_m = 4.0 }" in text
+    settings.write_text(text.replace("value = { gain_n_per_m = 4.0 }",
+                                     "value = { gain_n_per_m = -2.0 }"))
+    assert main(["log", "replay", str(flight), "--config", str(settings)]) == 2
+    assert capsys.readouterr().err == f"coop-fc: configuration error: {settings}: {why}\n"
+
+
 def test_real_flight_replay_needs_settings(tmp_path, capsys):
     flight = tmp_path / "f.ulg"
     write_ulog(flight, circle_flight(n=5))
@@ -361,9 +381,11 @@ def test_cli_replay_names_the_key_of_a_value_of_the_wrong_kind(tmp_path, followe
 
 
 @pytest.mark.parametrize(("override", "why"), [
+    # the key as --set writes it, the term's kind beside it (once "terms[0].gain_n_per_m: must be
+    # positive and finite, got -2.0 (AlignWith)")
     ("terms[0].value.gain_n_per_m=-2.0",
-     "changed parameters are invalid: terms[0].gain_n_per_m: must be positive and finite, got "
-     "-2.0 (AlignWith)"),
+     "changed parameters are invalid: terms[0].value.gain_n_per_m (AlignWith): must be positive "
+     "and finite, got -2.0"),
     ("force_law.damping_n_s_per_m=inf", "changed parameters are invalid: "
      "force_law.damping_n_s_per_m: must be >= 0 and finite, got inf"),
     ("force_law.mass_kg=inf",
