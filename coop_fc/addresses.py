@@ -57,12 +57,16 @@ def check_host(name: str, text: str) -> None:
         raise KeyedValueError(name, f"must be an IPv4 address or a host name, got {text!r}")
 
 
-def split_host_port(name: str, text: str, *, any_ok: bool = False) -> tuple[str, int]:
+def split_host_port(
+    name: str, text: str, *, any_ok: bool = False, form: str = "HOST:PORT", given: str = ""
+) -> tuple[str, int]:
     """`HOST:PORT` → (host, port), the port checked (`check_port`, refused as "the port must
-    be …"); the host is left to the caller (an IPv6 host keeps its brackets)."""
+    be …"); the host is left to the caller (an IPv6 host keeps its brackets). When `text` is
+    the address part of a longer value, `given` is that value and `form` what it must look like
+    (`udpin:HOST:PORT`): a refusal quotes what the user wrote, not the part cut out of it."""
     host, _, port_text = text.rpartition(":")
     if not (host and port_text.isascii() and port_text.isdigit()):
-        raise KeyedValueError(name, f"must be HOST:PORT, got {text!r}")
+        raise KeyedValueError(name, f"must be {form}, got {(given or text)!r}")
     port = int(port_text)
     try:
         check_port(name, port, any_ok=any_ok)

@@ -32,3 +32,10 @@ def test_port_zero_only_where_it_means_any():
     assert split_host_port("x", "[::1]:7447") == ("[::1]", 7447)
     with pytest.raises(ValueError, match=re.escape("x: must be HOST:PORT, got '1.2.3.4:²'")):
         split_host_port("x", "1.2.3.4:²")
+
+
+def test_an_address_cut_from_a_longer_value_is_refused_quoting_the_whole_value():
+    # a URL's HOST:PORT once quoted alone: "must be HOST:PORT, got '1.2.3.4'" for 'udp/1.2.3.4'
+    with pytest.raises(ValueError, match=re.escape(
+            "x: must be udp/HOST:PORT, got 'udp/1.2.3.4'")):
+        split_host_port("x", "1.2.3.4", form="udp/HOST:PORT", given="udp/1.2.3.4")

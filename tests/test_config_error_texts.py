@@ -43,6 +43,17 @@ def _refusal(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
      "got 0"),
     (['link.url="udpin:127.0.0.1:99999"'], f"{COMPANION} (with --set): link.url: the port must "
      "be in 1..65535, got 99999"),
+    # the whole URL quoted (once "must be HOST:PORT, got '127.0.0.1'"), whatever is wrong in it
+    (['link.url="udpin:127.0.0.1"'], f"{COMPANION} (with --set): link.url: must be "
+     "udpin:HOST:PORT or udpout:HOST:PORT, got 'udpin:127.0.0.1'"),
+    (['link.url="udpout:10.0.0.1:abc"'], f"{COMPANION} (with --set): link.url: must be "
+     "udpin:HOST:PORT or udpout:HOST:PORT, got 'udpout:10.0.0.1:abc'"),
+    (['link.url="udpin"'], f"{COMPANION} (with --set): link.url: must be udpin:HOST:PORT or "
+     "udpout:HOST:PORT, got 'udpin'"),
+    (['link.url="serial:/dev/ttyACM0:57600"'], f"{COMPANION} (with --set): link.url: must be "
+     "udpin:HOST:PORT or udpout:HOST:PORT, got 'serial:/dev/ttyACM0:57600'"),
+    (['link.url="tcp:127.0.0.1:5760"'], f"{COMPANION} (with --set): link.url: must be "
+     "udpin:HOST:PORT or udpout:HOST:PORT, got 'tcp:127.0.0.1:5760'"),
     (['team.teammates=["follower", "a/b"]'], f"{COMPANION} (with --set): team.teammates[1]: "
      "'a/b' is not a valid key chunk (letters, digits, '_', '-', '.' only)"),
     (["commands.geofence.max_enu_m=[3.0, -4.0, 2.5]"], f"{COMPANION} (with --set): "

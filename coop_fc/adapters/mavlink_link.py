@@ -100,11 +100,11 @@ class UdpUrl:
     def parse(url: str) -> UdpUrl:
         """`udpin:HOST:PORT` → UdpUrl; a KeyedValueError at key `url` (the [link] key it is
         read from) says what is wrong with it."""
+        form = "udpin:HOST:PORT or udpout:HOST:PORT"
         scheme, _, rest = url.partition(":")
         if scheme not in ("udpin", "udpout"):
-            raise KeyedValueError("url", f"must be udpin:HOST:PORT or udpout:HOST:PORT, got "
-                                  f"{url!r}")
-        host, port = split_host_port("url", rest)
+            raise KeyedValueError("url", f"must be {form}, got {url!r}")
+        host, port = split_host_port("url", rest, form=form, given=url)
         try:
             check_host("url", host)
         except KeyedValueError as e:

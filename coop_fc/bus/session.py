@@ -153,7 +153,8 @@ def _check_endpoint_port(key: str, endpoint: str, *, listening: bool) -> None:
     scheme, _, rest = endpoint.partition("/")
     if scheme != "unixsock-stream":
         address = re.split("[?#]", rest, maxsplit=1)[0]
-        split_host_port(key, address, any_ok=listening)
+        split_host_port(key, address, any_ok=listening, form=f"{scheme}/HOST:PORT",
+                        given=endpoint)
 
 
 def zenoh_config(settings: BusSettings) -> zenoh.Config:

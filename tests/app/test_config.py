@@ -122,7 +122,8 @@ def test_shipped_config_loads(path):
          "the host must be an IPv4 address or a host name, got 'not a host'"),
         ('link.url="udpout:999.1.1.1:14540"', "link.url", "got '999.1.1.1'"),
         ('link.url="udpin:127.0.0.1:99999"', "link.url", "the port must be in 1..65535, got 99999"),
-        ('link.url="udpin:127.0.0.1"', "link.url", "must be HOST:PORT"),
+        ('link.url="udpin:127.0.0.1"', "link.url", "must be udpin:HOST:PORT or udpout:HOST:PORT, "
+         "got 'udpin:127.0.0.1'"),
         ("checks.guided_timeout_max_s=0", "checks.guided_timeout_max_s", "must be positive"),
         ("checks.gcs_failsafe_timeout_max_s=-1", "checks.gcs_failsafe_timeout_max_s",
          "must be positive"),
