@@ -21,7 +21,7 @@ TICK_LIMIT_US = 30.0
 
 
 def _per_call_us(fn: object, n: int) -> float:
-    call = fn  # type: ignore[assignment]
+    call = fn
     best = math.inf
     for _ in range(5):
         start = time.perf_counter()

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from coop_fc.core.objectives import OffsetFrom
 from sitl.flight import AgentSetup, CompanionAgent
 from sitl.lockstep import run
 from sitl.outcome import summarize
@@ -80,13 +81,15 @@ def test_a_landing_formation_follower_pulls_on_its_own_altitude_not_the_leaders(
     agent = plate("left")
     assert agent.own_landing_reference and not plate("leader").own_landing_reference
     t = 0.0
-    for k in range(10):
-        t = k * MOCAP_PERIOD_S
+    for i in range(10):
+        t = i * MOCAP_PERIOD_S
         agent.observe(t, (-0.2887, 0.5, 1.6))
     bodies = {"leader": (0.5774, 0.0, 1.1), "right": (-0.2887, -0.5, 1.6)}
     ref = agent.landing_reference((0.5774, 0.0, 1.1))
     assert ref == (0.5774, 0.0, 1.6)  # its own height, the leader's x and y (read by no term)
-    k = agent.setup.params.terms[0].gain_n_per_m
+    offset = agent.setup.params.terms[0]
+    assert isinstance(offset, OffsetFrom)
+    k = offset.gain_n_per_m
     fly = agent.step(t, bodies, ref).tick.objective_gradient_n
     land = agent.step(t, bodies, ref, landing=True).tick.objective_gradient_n
     assert fly[2] == pytest.approx(k * 0.5) and land[2] == pytest.approx(0.0, abs=1e-12)

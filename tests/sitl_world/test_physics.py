@@ -83,7 +83,7 @@ def test_slack_cable_carries_no_force_and_tension_is_never_negative():
     assert world.cable_tensions_n == (0.0, 0.0)
     # The load fell freely: only gravity acted on it.
     assert world.load().velocity_enu_m_s[2] == pytest.approx(load_v0[2] - 9.81e-3, abs=1e-12)
-    seen = []
+    seen: list[float] = []
     for k in range(3000):
         cmd = [[1.0] * 4, [0.3] * 4] if k % 400 < 200 else [[0.0] * 4, [0.5] * 4]
         world.step(0.001, cmd)

@@ -3,6 +3,7 @@
 import dataclasses
 import math
 import re
+from typing import Any
 
 import pytest
 from hypothesis import given
@@ -28,7 +29,8 @@ SPEC = ObjectiveSpec("leader_follower", leader_gain_n_per_m=3.16, follower_gain_
 
 
 def make_params(agent="leader", **law):
-    base = dict(mass_kg=M, load_share_kg=W, damping_n_s_per_m=2.7, damping_limit_n=5.0)
+    base: dict[str, Any] = dict(mass_kg=M, load_share_kg=W, damping_n_s_per_m=2.7,
+                                damping_limit_n=5.0)
     base.update(law)
     params = AgentParams(
         agent=agent,

@@ -2,6 +2,7 @@
 
 import itertools
 import math
+from typing import Any
 
 import pytest
 from hypothesis import given
@@ -16,7 +17,7 @@ vectors = st.tuples(finite, finite, finite)
 
 
 def params(**kw):
-    base = dict(mass_kg=1.5, load_share_kg=0.4, damping_n_s_per_m=2.0)
+    base: dict[str, Any] = dict(mass_kg=1.5, load_share_kg=0.4, damping_n_s_per_m=2.0)
     base.update(kw)
     p = ForceLawParams(**base)
     p.validate()

@@ -61,7 +61,7 @@ def test_attitude_conversion_agrees_with_vector_conversion():
 
 def test_antipodal_quaternions_convert_to_the_same_attitude():
     q = quat.normalize((0.3, -0.5, 0.2, 0.7))
-    minus_q = tuple(-c for c in q)
+    minus_q = (-q[0], -q[1], -q[2], -q[3])
     assert frames.q_enu_flu_to_ned_frd(q) == pytest.approx(frames.q_enu_flu_to_ned_frd(minus_q))
 
 

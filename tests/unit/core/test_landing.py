@@ -57,6 +57,7 @@ def test_a_formation_follower_lands_on_a_horizontal_offset_and_an_altitude_of_it
 
 
 def test_every_other_agent_lands_on_the_params_and_reference_it_flew_with():
+    kind: ObjectiveKind
     for name, kind in (("leader", "formation"), ("follower", "leader_follower"),
                        ("leader", "leader_follower"), ("follower", "bounded_altitude")):
         flying = agent(name, kind)

@@ -66,7 +66,7 @@ def test_any_geometry_containing_the_com_balances_with_non_negative_shares(ancho
 def test_more_than_three_anchors_give_the_minimum_norm_split():
     """Cross-check against a generic constrained optimiser on an irregular pentagon."""
     import numpy as np
-    from scipy.optimize import minimize
+    from scipy.optimize import minimize  # type: ignore[import-untyped]
 
     anchors = [(1.2, 0.1, 0.0), (0.3, 1.0, 0.0), (-0.9, 0.6, 0.0), (-0.7, -0.8, 0.0),
                (0.5, -1.1, 0.0)]

@@ -7,7 +7,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from coop_fc.core.objective_catalogue import ObjectiveSpec, build_terms, landing_terms
+from coop_fc.core.objective_catalogue import (
+    ObjectiveKind,
+    ObjectiveSpec,
+    build_terms,
+    landing_terms,
+)
 from coop_fc.core.objectives import (
     AlignWith,
     AltitudeHold,
@@ -17,6 +22,7 @@ from coop_fc.core.objectives import (
     PositionHold,
     SeparationBarrier,
     SpacingBarrier,
+    Term,
     evaluate_objective,
 )
 
@@ -24,7 +30,7 @@ coord = st.floats(-5.0, 5.0, allow_nan=False)
 point = st.tuples(coord, coord, coord)
 B = "leader"
 
-TERMS = [
+TERMS: list[Term] = [
     PositionHold(2.7),
     AltitudeHold(1.3),
     BoundedAltitude(2.0, 0.5),
@@ -226,6 +232,7 @@ def test_landing_terms_make_a_formation_followers_offset_horizontal_plus_its_own
                        *flying[1:])
     assert landing_terms(landing) is landing
     # The leader, the thesis follower and every other kind land on the terms they fly with.
+    kind: ObjectiveKind
     for kind, agent in (("formation", "leader"), ("leader_follower", "follower"),
                         ("leader_follower", "leader"), ("academic", "follower"),
                         ("bounded_altitude", "follower"), ("passive_formation", "follower")):

@@ -47,7 +47,8 @@ def test_filter_beats_raw_differences_on_noisy_constant_velocity():
     samples = []
     for i in range(240):
         t = i * dt
-        samples.append((t, tuple(vel[k] * t + rng.gauss(0.0, 0.001) for k in range(3))))
+        x, y, z = (vel[k] * t + rng.gauss(0.0, 0.001) for k in range(3))
+        samples.append((t, (x, y, z)))
     state = VelocityFilterState()
     filt_err, raw_err = [], []
     for i, (t, p) in enumerate(samples):

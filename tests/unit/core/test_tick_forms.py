@@ -81,7 +81,9 @@ yaws = st.one_of(st.sampled_from([0.0, -0.0, math.pi, -math.pi / 2]), st.floats(
 
 
 @given(forces, yaws)
-def test_attitude_is_bit_identical_to_composing_the_quaternion_functions(force, yaw):
+def test_attitude_is_bit_identical_to_composing_the_quaternion_functions(
+    force: tuple[float, float, float], yaw: float
+):
     assert bits(attitude_thrust(*force, yaw, 1e-6)) == bits(composed_attitude(force, yaw))
 
 
@@ -132,7 +134,7 @@ def test_step_records_are_those_their_constructors_make():
         rebuilt = cls(**vars(record))
         assert rebuilt == record and repr(rebuilt) == repr(record)
         with pytest.raises(dataclasses.FrozenInstanceError):
-            record.ticks = 5  # type: ignore[misc]
+            setattr(record, names[0], 5)  # a field of each record (TickOutputs has no `ticks`)
     assert state == ControllerState(2.0, 1, ())
     assert isinstance(out, TickOutputs) and out.active_terms == tuple(n for n, _ in out.psi_terms)
 
