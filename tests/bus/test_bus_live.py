@@ -120,7 +120,8 @@ def test_authenticated_peers_do_not_hear_an_unauthenticated_peer(tmp_path: Path)
                 bad.command("abort")
                 time.sleep(0.05)
         time.sleep(0.3)
-        assert [c for c in inbox.drain() if c.kind == "abort"] == []
+        heard = inbox.drain()
+        assert [c for c in heard if isinstance(c, LeaderCommand) and c.kind == "abort"] == []
 
 
 def test_a_companion_hears_its_teammates_states_but_not_its_own() -> None:

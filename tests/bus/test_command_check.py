@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 from dataclasses import fields, replace
+from typing import Any
 
 import pytest
 from hypothesis import given, settings
@@ -24,6 +25,7 @@ from coop_fc.bus.command_check import (
 )
 from coop_fc.bus.schema import (
     AgentState,
+    CommandKind,
     LeaderCommand,
     SchemaError,
     StatusEvent,
@@ -41,7 +43,7 @@ HERE = (0.0, 0.0, 1.0)
 LEADER = "leader"
 
 
-def goto(target: tuple[float, float, float], seq: int = 1, stamp: float = NOW, **kw: float,
+def goto(target: tuple[float, float, float], seq: int = 1, stamp: float = NOW, **kw: Any,
          ) -> LeaderCommand:
     return LeaderCommand("goto", seq, stamp, "op", target_enu_m=target, **kw)
 
@@ -99,7 +101,7 @@ def test_each_fault_is_rejected_with_its_code(cmd: LeaderCommand, code: str, tex
 
 @pytest.mark.parametrize("kind", ["hold", "land", "abort"])
 @pytest.mark.parametrize("stamp", [NOW - 30.0, NOW + 30.0], ids=["delayed", "clock_ahead"])
-def test_a_stop_is_taken_whatever_its_stamp(kind: str, stamp: float) -> None:
+def test_a_stop_is_taken_whatever_its_stamp(kind: CommandKind, stamp: float) -> None:
     v = check(LeaderCommand(kind, 1, stamp, "op"))
     assert v.accepted, v.reason  # type: ignore[attr-defined]
     # its sequence number still counts: a replayed stop is no new command
@@ -191,7 +193,7 @@ def test_without_any_reference_a_goto_is_rejected() -> None:
 
 def test_safety_commands_are_never_refused_for_age() -> None:
     for kind in ("hold", "land", "abort"):
-        v = check(LeaderCommand(kind, 1, NOW - 30.0, "op"))  # type: ignore[arg-type]
+        v = check(LeaderCommand(kind, 1, NOW - 30.0, "op"))
         assert v.accepted, kind  # type: ignore[attr-defined]
 
 
@@ -354,7 +356,7 @@ def test_from_the_landing_on_a_reference_is_rejected_and_a_stop_still_taken(phas
         assert v.state == GateState(spacing_m=1.0, altitudes_m={"*": 1.0})
         assert verdict(ref, "active").accepted and verdict(ref, "streaming").accepted
     for kind in ("hold", "land", "abort"):
-        assert verdict(LeaderCommand(kind, 1, NOW, "op"), phase).accepted  # type: ignore[arg-type]
+        assert verdict(LeaderCommand(kind, 1, NOW, "op"), phase).accepted
 
 
 def test_a_reference_while_a_teammate_is_off_the_bus_is_rejected_and_a_stop_taken() -> None:
@@ -372,7 +374,7 @@ def test_a_reference_while_a_teammate_is_off_the_bus_is_rejected_and_a_stop_take
     assert not verdict(goto((0.5, 0.0, 1.0)), ("follower",)).accepted
     assert verdict(goto((0.5, 0.0, 1.0)), ()).accepted
     for kind in ("hold", "land", "abort"):
-        assert verdict(LeaderCommand(kind, 1, NOW, "op"), ("follower",)).accepted  # type: ignore[arg-type]
+        assert verdict(LeaderCommand(kind, 1, NOW, "op"), ("follower",)).accepted
 
 
 def test_the_phases_past_flying_are_the_supervisors_landing_and_after() -> None:

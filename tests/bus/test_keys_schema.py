@@ -168,7 +168,7 @@ def test_kind_needs_its_fields() -> None:
         decode(_command_json(kind="spacing", target_enu_m=None))
     for name in ("spacing_m", "speed_mps"):  # zero is a value, not an absent field
         with pytest.raises(ValueError, match=f"the hold command takes no '{name}'"):
-            LeaderCommand("hold", 1, 0.0, "op", **{name: 0.0})
+            LeaderCommand("hold", 1, 0.0, "op", **{name: 0.0})  # type: ignore[arg-type]  # by name
     with pytest.raises(ValueError, match="the altitude command needs 'altitudes_m'"):
         LeaderCommand("altitude", 1, 0.0, "op")
     assert LeaderCommand("spacing", 1, 0.0, "op", spacing_m=0.0).spacing_m == 0.0

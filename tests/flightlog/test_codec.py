@@ -9,6 +9,7 @@ import math
 import re
 import struct
 import typing
+from typing import Any
 
 import pytest
 from hypothesis import given
@@ -226,7 +227,7 @@ def test_matcher_accepts_only_outputs_that_encode_to_the_logged_bytes():
         objective_gradient_n=(0.0, 0.0, -3.0), damping_n=(0.0, 0.0, 0.0))
     logged = codec.loads(codec.encode(base))
     assert match(base, logged)
-    variants = [
+    variants: list[dict[str, Any]] = [
         {"force_request_enu_n": (0.1, 0.0, 21.0)},  # sign of zero
         {"thrust_norm": math.nextafter(0.6, 1.0)},  # one ulp
         {"thrust_n": 21},  # an int where the log has a float: the bytes decide

@@ -166,7 +166,9 @@ def test_export_writes_exact_csv_tlog_and_metadata(logs, tmp_path):
     while (m := mlog.recv_match(type="ATTITUDE_QUATERNION")) is not None:
         msgs.append(m)
     assert len(msgs) == 200
-    assert msgs[1]._timestamp == pytest.approx(open_log(logs[0]).start_us * 1e-6 + 0.02)
+    start_us = open_log(logs[0]).start_us
+    assert start_us is not None
+    assert msgs[1]._timestamp == pytest.approx(start_us * 1e-6 + 0.02)
     q_ned_frd = frames.q_enu_flu_to_ned_frd(tuple(logged[2]["q_enu_flu"]))
     got = (msgs[1].q1, msgs[1].q2, msgs[1].q3, msgs[1].q4)
     assert got == pytest.approx(q_ned_frd, abs=1e-7)  # float32 on the wire
@@ -405,7 +407,7 @@ def test_export_writes_the_traffic_in_time_order_whatever_the_write_order(tmp_pa
     # one; a tlog whose stamps go back confuses its readers.
     from pymavlink.dialects.v20 import common as mavlink
 
-    from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
+    from coop_fc.flightlog.records import TOPIC_MAVLINK, Direction, MavlinkFrame
     from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor
 
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -414,7 +416,8 @@ def test_export_writes_the_traffic_in_time_order_whatever_the_write_order(tmp_pa
         return bytes(mavlink.MAVLink_heartbeat_message(2, 12, 0, custom_mode, 4, 3).pack(mav))
 
     path = tmp_path / "leader.mcap"
-    written = [(1000, "rx", 1), (1000, "rx", 2), (500, "tx", 3), (3000, "rx", 4), (2500, "tx", 5)]
+    written: list[tuple[int, Direction, int]] = [
+        (1000, "rx", 1), (1000, "rx", 2), (500, "tx", 3), (3000, "rx", 4), (2500, "tx", 5)]
     with LogWriter(path, LogHeader(vehicle_id="leader"), anchor=TimeAnchor(10**15, 0),
                    fsync=False) as w:
         raw = w.channel(TOPIC_MAVLINK, MavlinkFrame)

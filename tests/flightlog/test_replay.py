@@ -188,9 +188,10 @@ def test_the_replay_says_what_each_change_did_to_each_logged_params_record(
         f"{landed_log}: 400 ticks replayed with changed parameters; first changed command at "
         "tick 350 (t = 3.5 s) in force_request_enu_n[2]",
     ]
-    from PIL import Image
+    from PIL import Image, PngImagePlugin
 
     with Image.open(out / "replay_comparison.png") as figure:  # its title, as the file says it
+        assert isinstance(figure, PngImagePlugin.PngImageFile)
         assert figure.text["Description"] == "--set force_law.load_share_kg = 0.435"
 
 

@@ -44,7 +44,7 @@ def fill_disk(w: LogWriter, monkeypatch: pytest.MonkeyPatch) -> Callable[[], Non
     """From now on the log's file takes half of the next write, then refuses every write, until
     the returned function frees the disk."""
     real = w._file.write
-    torn = []
+    torn: list[int] = []
 
     def full(data: memoryview) -> int:
         if not torn:
@@ -85,7 +85,9 @@ def test_a_disk_full_for_a_while_loses_nothing_once_it_frees(tmp_path, monkeypat
     assert indexes(path) == list(range(300)) and not open_log(path).truncated
     with path.open("rb") as f:  # the retried bytes landed where the index says
         reader = make_reader(f)
-        assert reader.get_summary().statistics.message_count == 300
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count == 300
         assert [m.log_time for _, _, m in reader.iter_messages()][-1] == (
             w.anchor.log_time_us(2_990_000) * 1000
         )
@@ -129,7 +131,7 @@ class _FullDisk(io.FileIO):
 
 def test_a_log_the_disk_refuses_at_open_is_an_os_error_naming_the_file(tmp_path, monkeypatch):
     path = tmp_path / "full.mcap"
-    monkeypatch.setattr(writer.Path, "open", lambda p, mode, buffering: _FullDisk(p, "wb"))
+    monkeypatch.setattr(Path, "open", lambda p, mode, buffering: _FullDisk(p, "wb"))
     with pytest.raises(OSError) as e:
         LogWriter(path, LogHeader("uav1"))
     assert (e.value.errno, e.value.filename) == (errno.ENOSPC, str(path))
@@ -142,7 +144,9 @@ def chunked_log(path) -> tuple[bytes, list[tuple[int, int]]]:
     write(w.channel("/tick", Tick), range(300))
     w.close()
     with path.open("rb") as f:
-        chunks = make_reader(f).get_summary().chunk_indexes
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    chunks = summary.chunk_indexes
     return path.read_bytes(), [(c.chunk_start_offset, c.chunk_length) for c in chunks]
 
 
@@ -150,6 +154,7 @@ def chunked_log(path) -> tuple[bytes, list[tuple[int, int]]]:
 def test_a_chunk_that_cannot_be_read_ends_the_log_as_a_cut(tmp_path, capsys, damage):
     data, chunks = chunked_log(tmp_path / "full.mcap")
     (start, length), (next_start, _) = chunks[3], chunks[4]
+    bad: bytes | bytearray
     if damage == "torn then more data":  # a write cut in half, then the next flush's bytes
         bad = data[:start + length // 2] + data[next_start:]
     else:

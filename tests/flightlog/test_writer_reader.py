@@ -129,10 +129,12 @@ def test_standard_mcap_reader_opens_finished_log_with_schemas(tmp_path):
         reader = make_reader(f)
         assert reader.get_header().profile == "coop-fc"
         summary = reader.get_summary()
-        assert summary is not None and summary.statistics.message_count == 330
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count == 330
         names = {m.name for m in reader.iter_metadata()}
         assert {"coop_fc.header", "coop_fc.config"} <= names
         schema, channel, message = next(iter(reader.iter_messages(topics=["/sample"])))
+    assert schema is not None
     assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
     assert json.loads(schema.data)["properties"]["p_enu_m"]["minItems"] == 3
     assert json.loads(message.data)["p_enu_m"] == [0.0, -0.0, 1.0]
@@ -160,7 +162,9 @@ def test_chunks_end_at_the_flushes_not_at_the_records(tmp_path):
         ch.write(i, Sample(float(i), (0.1 * i, -0.2 * i, 1.0), (1.0, 2.0, 3.0), "active"))
     w.close()
     with path.open("rb") as f:
-        chunks = make_reader(f).get_summary().chunk_indexes
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    chunks = summary.chunk_indexes
     assert len(chunks) == 1 and chunks[0].uncompressed_size > 512 * 1024
 
 
@@ -198,7 +202,7 @@ def hold_writer(w: LogWriter, monkeypatch: pytest.MonkeyPatch) -> threading.Even
     gate = threading.Event()
     write = w._write
 
-    def held(*args: object) -> None:
+    def held(*args: typing.Any) -> None:
         gate.wait(5.0)
         write(*args)
 
