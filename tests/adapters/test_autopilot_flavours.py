@@ -51,7 +51,7 @@ EXTERNAL_NAV = {
 
 
 # The GCS fail-safe landing a vehicle whose companion (system id 1) has died.
-GCS_FAILSAFE = {
+GCS_FAILSAFE: dict[str, float | tuple[float, int]] = {
     "FS_GCS_ENABLE": (5, INT8),
     "SYSID_MYGCS": (1, INT16),
     "FS_GCS_TIMEOUT": 3.0,
@@ -562,7 +562,7 @@ def test_the_loop_sleeps_to_spin_s_before_each_deadline(monkeypatch):
 
     waits: list[float] = []
     monkeypatch.setattr(companion_module, "sleep_until", lambda d, s, clock: (
-        waits.append(s), companion_module.time.sleep(max(0.0, d - clock()))))
+        waits.append(s), time.sleep(max(0.0, d - clock()))))
     with ardupilot_companion(8, "control.rate_hz=100.0") as (companion, _ap):
         assert companion.connect() == ()
         stop = threading.Event()
@@ -581,7 +581,7 @@ def test_spinning_the_whole_period_the_loop_reads_link_and_mocap_itself(trigger,
 
     sleeps: list[float] = []
     monkeypatch.setattr(companion_module, "sleep_until", lambda d, s, clock: (
-        sleeps.append(s), companion_module.time.sleep(max(0.0, d - clock()))))
+        sleeps.append(s), time.sleep(max(0.0, d - clock()))))
     overrides = ("control.rate_hz=100.0", "control.spin_whole_period=true",
                  f'control.trigger="{trigger}"')
     with ardupilot_companion(8, *overrides) as (companion, _ap):
@@ -592,11 +592,12 @@ def test_spinning_the_whole_period_the_loop_reads_link_and_mocap_itself(trigger,
         time.sleep(0.3)  # the threads that read until now are gone
         readers = {t.name for t in threading.enumerate()} & {"mavlink-rx", "natnet-reader"}
         heartbeat_s = companion.link.telemetry().heartbeat_s
-        pose_s = companion.mocap.latest("leader").received_s
+        pose = companion.mocap.latest("leader")
         time.sleep(0.5)
         # What came meanwhile was read: the autopilot beats at 5 Hz, the mocap streams.
-        assert companion.link.telemetry().heartbeat_s > heartbeat_s
-        assert companion.mocap.latest("leader").received_s > pose_s
+        beat, later = companion.link.telemetry().heartbeat_s, companion.mocap.latest("leader")
+        assert heartbeat_s is not None and beat is not None and beat > heartbeat_s
+        assert pose is not None and later is not None and later.received_s > pose.received_s
         stop.set()
         loop.join(timeout=10.0)
         after = {t.name for t in threading.enumerate()}
@@ -611,7 +612,8 @@ def _hover_inputs() -> TickInputs:
 
 
 def test_the_warm_up_runs_the_core_on_the_last_inputs_and_changes_nothing(monkeypatch):
-    from coop_fc.app import companion as companion_module
+    from coop_fc.app import supervisor
+    from coop_fc.core import agent_controller
 
     calls: list[str] = []
 
@@ -621,8 +623,7 @@ def test_the_warm_up_runs_the_core_on_the_last_inputs_and_changes_nothing(monkey
             return step(*args)
         return run
 
-    for module, name in ((companion_module.agent_controller, "controller"),
-                         (companion_module.supervisor, "supervisor")):
+    for module, name in ((agent_controller, "controller"), (supervisor, "supervisor")):
         monkeypatch.setattr(module, "step", counted(module.step, name))
     with ardupilot_companion(8) as (companion, _ap):
         assert companion.connect() == ()
@@ -639,7 +640,7 @@ def test_the_warm_up_runs_the_core_on_the_last_inputs_and_changes_nothing(monkey
 
 
 def test_a_failing_warm_up_is_said_once_and_the_loop_goes_on(monkeypatch, caplog):
-    from coop_fc.app import companion as companion_module
+    from coop_fc.core import agent_controller
 
     def broken(*_args):
         raise RuntimeError("boom")
@@ -647,7 +648,7 @@ def test_a_failing_warm_up_is_said_once_and_the_loop_goes_on(monkeypatch, caplog
     with ardupilot_companion(8) as (companion, _ap):
         assert companion.connect() == ()
         companion.state.last_inputs = _hover_inputs()
-        monkeypatch.setattr(companion_module.agent_controller, "step", broken)
+        monkeypatch.setattr(agent_controller, "step", broken)
         with caplog.at_level("INFO", logger="coop_fc"):
             assert companion._read_until(companion.clock() + 0.05, on_frame=False) is False
     assert companion.state.warming is False

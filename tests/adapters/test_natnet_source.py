@@ -399,7 +399,9 @@ def test_a_server_restarted_on_its_port_is_read_again_with_its_new_ids():
         t_end = time.monotonic() + 1.0
         while time.monotonic() < t_end:
             source.wait_frame(0.05)
-        assert source.latest("leader").position_enu_m == pytest.approx((1.0, 2.0, 1.5), abs=1e-5)
+        latest = source.latest("leader")
+        assert latest is not None
+        assert latest.position_enu_m == pytest.approx((1.0, 2.0, 1.5), abs=1e-5)
         first.close()
         for _ in range(10):  # 0.5 s down
             source.wait_frame(0.05)
@@ -411,6 +413,7 @@ def test_a_server_restarted_on_its_port_is_read_again_with_its_new_ids():
             while time.monotonic() < t_end:
                 source.wait_frame(0.05)
             leader, follower = source.latest("leader"), source.latest("follower")
+            assert leader is not None and follower is not None
             assert leader.received_s > restarted_s + 1.0  # streamed again, to the end
             assert leader.position_enu_m == pytest.approx((1.0, 2.0, 1.5), abs=1e-5)
             assert follower.position_enu_m == pytest.approx((1.0, 3.0, 1.5), abs=1e-5)

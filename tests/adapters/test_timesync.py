@@ -7,14 +7,16 @@ import random
 import struct
 import threading
 import time
+from collections.abc import Iterable
+from typing import Any
 
 import pytest
 
 from coop_fc.adapters import timesync
 from coop_fc.adapters.mavlink_link import MavlinkLink
 from coop_fc.core import quat
-from sitl.autopilot.mavlink_endpoint import MavlinkEndpoint
-from sitl.autopilot.px4_emulator import LINK_API, LINK_GCS, Px4Emulator
+from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS, MavlinkEndpoint
+from sitl.autopilot.px4_emulator import Px4Emulator
 from sitl.autopilot.px4_estimator import InertialSample
 from sitl.autopilot.px4_params import ParamTable
 from tests.netutil import free_udp_port
@@ -33,7 +35,7 @@ def round_trip(
     return send_ns, send_ns + out_ns + offset_ns, send_ns + out_ns + back_ns
 
 
-def feed(state, samples, params=PARAMS):
+def feed(state, samples: Iterable[tuple[int, int, int]], params=PARAMS):
     verdicts = []
     for s in samples:
         state, v = timesync.update(state, *s, params)
@@ -147,7 +149,7 @@ class EmulatedPx4:
         self.boot_s = boot_s
         self.ep = MavlinkEndpoint(1, 0, companion_port, 0, free_udp_port())
         self.vision: list[tuple[int, float]] = []  # (usec on the wire, own clock µs at receipt)
-        self.requests_seen: list[object] = []
+        self.requests_seen: list[Any] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, daemon=True)
         self._thread.start()
@@ -188,6 +190,7 @@ def test_link_offset_matches_the_emulated_boot_clock_and_stamps_mocap_in_it():
             time.sleep(0.05)
         tel = link.telemetry()
         assert tel.timesync_converged, tel
+        assert tel.timesync_offset_ns is not None and tel.timesync_rtt_ns is not None
         expected_ns = -boot_s * 1e9  # remote = local − boot_s
         assert abs(tel.timesync_offset_ns - expected_ns) < 3 * MS, (tel.timesync_offset_ns,
                                                                    expected_ns)

@@ -234,7 +234,7 @@ def test_a_goto_speed_caps_the_leaders_horizontal_reference_speed_until_the_next
     assert codes(c, team) == ["accepted", "accepted"]
     assert c.state.ramp.max_horizontal_speed_m_s == 0.1
     for fields, speed in (({"speed_mps": 0.8}, 0.3), ({}, 0.3), ({"speed_mps": 0.2}, 0.2)):
-        team.send("goto", target_enu_m=(-0.5, 0.0, 2.0), **fields)
+        team.send("goto", target_enu_m=(-0.5, 0.0, 2.0), **fields)  # type: ignore[arg-type]  # none is `sender`
         assert codes(c, team) == ["accepted"], fields
         assert abs(reference_speeds(c, 20)[0] - speed) < 1e-9, fields
 

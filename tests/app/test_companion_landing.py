@@ -80,7 +80,7 @@ def flying(agent: str) -> tuple[Companion, Params]:
     positions["load"] = (1.0, 0.5, FLYING_Z - 1.0)
     ap.position_enu_m, ap.armed, ap.mode = positions[agent], True, PX4_OFFBOARD
     log = Params()
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, positions), team=None,
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, positions), team=None,  # type: ignore[arg-type]
                   log_writer=log)  # type: ignore[arg-type]
     st = c.state
     st.supervisor = dataclasses.replace(st.supervisor, phase=Phase.ACTIVE)
@@ -110,6 +110,7 @@ def test_a_formation_follower_lands_on_its_own_ramp_from_its_own_height():
     # Flying: the offset from the leader in all three axes, no altitude of its own.
     assert c.params.terms[0] == OffsetFrom("leader", offset, k)
     assert not any(isinstance(t, AltitudeHold) for t in c.params.terms)
+    assert c.state.reference_enu_m is not None
     assert c.state.reference_enu_m[2] == 1.6
     barriers = c.params.terms[1:]
     c.state.land_requested, c.state.land_reason = True, "operator land"
@@ -136,4 +137,5 @@ def test_the_formations_leader_lands_on_the_params_and_reference_it_flew_with():
     assert c.state.supervisor.phase == Phase.LANDING
     assert c.params is before
     step = c.cfg.mission.land_speed_mps / c.cfg.control.rate_hz
+    assert c.state.reference_enu_m is not None
     assert c.state.reference_enu_m[2] == pytest.approx(1.6 - step, abs=1e-12)

@@ -25,7 +25,7 @@ from coop_fc.adapters.link import (
     LinkError,
     Telemetry,
 )
-from coop_fc.adapters.natnet_source import MocapSample, to_enu
+from coop_fc.adapters.natnet_source import MocapSample, UpAxis, to_enu
 from coop_fc.app.companion import (
     EXIT_CUT_SHORT,
     EXIT_HANDED_BACK,
@@ -165,9 +165,11 @@ class Team:
         self.statuses.append(event)
 
 
+# The fakes stand in for the autopilot link, the mocap source and the team link by their methods
+# alone: the companion is built on them with `# type: ignore[arg-type]`.
 def companion(ap: ScriptedAutopilot, *overrides: str) -> Companion:
     cfg = load_config(CONFIG, ("team.teammates=[]", *overrides))
-    return Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=None, log_writer=None)
+    return Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=None, log_writer=None)  # type: ignore[arg-type]
 
 
 def test_a_stop_while_the_arm_ack_is_on_its_way_leaves_the_vehicle_disarmed():
@@ -234,7 +236,7 @@ def test_a_flight_log_error_is_said_once_and_published_and_the_flight_goes_on(
 
     monkeypatch.setattr(writer._file, "write", disk_full)
     team = Team()
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=writer)
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=writer)  # type: ignore[arg-type]
     stop = threading.Event()
     said = "flight log error: flush failed: [Errno 28] No space left on device"
 
@@ -300,7 +302,7 @@ def test_a_follower_configured_with_another_take_off_altitude_is_refused_before_
     cfg = load_config(CONFIG)
     theirs = settings_digest(load_config(FOLLOWER_CONFIG, ("mission.takeoff_altitude_m=1.5",)))
     team = TeamWithFollower(theirs)
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
     assert c.loop(threading.Event()) == EXIT_REFUSED
     reason = c.state.supervisor.reason
     assert reason.startswith("team settings differ from teammate follower (settings digest "
@@ -318,7 +320,7 @@ def test_a_follower_with_the_same_team_settings_takes_off_with_us():
     cfg = load_config(CONFIG)
     assert settings_digest(load_config(FOLLOWER_CONFIG)) == settings_digest(cfg)
     team = TeamWithFollower(settings_digest(cfg))
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
     assert fly_until_takeoff_then_land(c) == EXIT_CUT_SHORT
     assert any(e.code == "takeoff" and "common take-off" in e.reason for e in team.statuses)
     assert ("arm", True) in ap.commands and ("disarm", False) in ap.commands
@@ -356,7 +358,7 @@ def test_the_flight_log_files_only_transitions_as_lifecycle_events(tmp_path):
     cfg = load_config(CONFIG)
     writer = LogWriter(tmp_path / "f.mcap", LogHeader("leader"), fsync=False)
     team = TeamWithFollowerLate(settings_digest(cfg), late_s=2.0)
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=writer)
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=writer)  # type: ignore[arg-type]
     assert fly_until_takeoff_then_land(c) == EXIT_CUT_SHORT
     writer.close()
     events = open_log(tmp_path / "f.mcap").payloads("/events")
@@ -406,7 +408,7 @@ def test_a_teammate_that_landed_and_left_between_two_ticks_is_no_failsafe(caplog
     ap = ScriptedAutopilot()
     cfg = load_config(CONFIG, ("mission.takeoff_altitude_m=0.3", "mission.climb_speed_mps=1.0"))
     team = TeamWithFollowerLandingFirst(settings_digest(cfg))
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
     stop = threading.Event()
 
     def phase(name: str) -> None:
@@ -428,7 +430,7 @@ def test_a_teammate_that_landed_and_left_between_two_ticks_is_no_failsafe(caplog
         ap.position_enu_m = (0.0, 0.0, 0.0)
 
     tick, ticks_after_end = c.tick, []
-    c.tick = lambda now: (ticks_after_end.extend([now] * (not team._alive)), tick(now))[1]
+    c.tick = lambda now: (ticks_after_end.extend([now] * (not team._alive)), tick(now))[1]  # type: ignore[method-assign]
     threading.Thread(target=fly, daemon=True).start()
     with caplog.at_level("INFO", logger="coop_fc.companion"):
         assert c.loop(stop) == EXIT_LANDED
@@ -476,7 +478,7 @@ def test_a_second_companion_for_a_vehicle_refuses_and_stays_off_the_team_bus():
     ap = LinkInUse()
     cfg = load_config(CONFIG)
     team = TeamWithLeaderFlying(cfg.vehicle.id)
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
     assert c.run(threading.Event()) == EXIT_REFUSED
     assert c.state.supervisor.reason.startswith("cannot open udpin:127.0.0.1:14540")
     assert c.connect_problems[1] == (
@@ -489,7 +491,7 @@ def test_a_companion_alone_with_its_id_announces_itself_on_the_team():
     ap = LinkInUse()
     cfg = load_config(FOLLOWER_CONFIG)
     team = TeamWithLeaderFlying(cfg.vehicle.id)
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
     assert c.run(threading.Event()) == EXIT_REFUSED  # its own link problem, said on the bus
     assert team.announced and c.connect_problems == (
         "cannot open udpin:127.0.0.1:14540: [Errno 98] Address already in use",)
@@ -530,7 +532,7 @@ def test_a_companion_started_against_an_armed_autopilot_refuses_and_sends_it_not
     under whoever flies it, even with a stop signal already there (Ctrl-C while it connects)."""
     ap = ConnectingFlyingAutopilot()
     cfg = load_config(CONFIG, ("team.teammates=[]", "checks.set_params=true"))
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=None, log_writer=None)
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=None, log_writer=None)  # type: ignore[arg-type]
     stopped = threading.Event()
     if stop:
         stopped.set()
@@ -545,7 +547,7 @@ def test_an_armed_autopilot_refused_in_the_loop_hears_of_it_on_the_team_bus():
     ap = FlyingAutopilot()
     team = Team()
     cfg = load_config(CONFIG, ("team.teammates=[]",))
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
     assert c.loop(threading.Event()) == EXIT_REFUSED
     assert ap.commands == [] and ap.setpoints == [] and ap.mocap_sent == [] and ap.armed
     assert [e.code for e in team.statuses] == ["refused"]
@@ -577,7 +579,7 @@ def test_the_own_mocap_position_leaving_the_geofence_in_flight_lands_and_says_so
     cfg = load_config(CONFIG, ("team.teammates=[]", "mission.takeoff_altitude_m=0.3",
                                "mission.climb_speed_mps=1.0"))
     team = Team()
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
     stop = threading.Event()
 
     def reached(phase: str) -> bool:
@@ -609,8 +611,8 @@ class Motive(Mocap):
     through the companion's `mocap.up_axis` (`configured`): the vehicle at `position_enu_m`,
     level at `heading_rad`."""
 
-    def __init__(self, bodies: tuple[str, ...], ap: ScriptedAutopilot, served: str,
-                 configured: str, position_enu_m: Vec3, heading_rad: float) -> None:
+    def __init__(self, bodies: tuple[str, ...], ap: ScriptedAutopilot, served: UpAxis,
+                 configured: UpAxis, position_enu_m: Vec3, heading_rad: float) -> None:
         super().__init__(bodies, ap)
         w, x, y, z = q_motive(quat.from_yaw(heading_rad), served)
         self._pose = to_enu(enu_to_motive(position_enu_m, served),
@@ -640,12 +642,12 @@ START = (0.0, -0.5, 0.08)  # the thesis leader's place, resting on its legs
 def test_a_mocap_up_axis_that_is_not_motive_s_refuses_the_take_off(
     served, position_enu_m, heading_rad, refusal
 ):
-    configured = "y" if served == "z" else "z"
+    configured: UpAxis = "y" if served == "z" else "z"
     ap = ScriptedAutopilot()
     cfg = load_config(CONFIG, ("team.teammates=[]", f'mocap.up_axis="{configured}"',
                                "supervisor.preflight_timeout_s=0.3"))
     mocap = Motive(cfg.bodies, ap, served, configured, position_enu_m, heading_rad)
-    c = Companion(cfg, link=ap, mocap=mocap, team=None, log_writer=None)
+    c = Companion(cfg, link=ap, mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
     assert c.loop(threading.Event()) == EXIT_REFUSED
     assert refusal in c.state.supervisor.reason
     assert "check mocap.up_axis against Motive's Up Axis setting" in c.state.supervisor.reason
@@ -657,7 +659,7 @@ def test_a_mocap_up_axis_that_is_motive_s_passes_the_ground_checks_at_any_headin
     ap = ScriptedAutopilot()
     cfg = load_config(CONFIG, ("team.teammates=[]", f'mocap.up_axis="{axis}"'))
     mocap = Motive(cfg.bodies, ap, axis, axis, START, 2.5)
-    c = Companion(cfg, link=ap, mocap=mocap, team=None, log_writer=None)
+    c = Companion(cfg, link=ap, mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
     assert c.tick(time.monotonic()).phase == "streaming"
 
 
@@ -809,7 +811,7 @@ def fly_until_active_then(ap: ScriptedAutopilot, team: Team, in_flight: object) 
     active, then lands on the operator's stop."""
     cfg = load_config(CONFIG, ("team.teammates=[]", "mission.takeoff_altitude_m=0.3",
                                "mission.climb_speed_mps=1.0"))
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
     stop = threading.Event()
 
     def fly() -> None:
@@ -982,7 +984,7 @@ class TeamWithFollowerOn(TeamWithFollower):
         self.autopilot_id = autopilot_id
 
     def poll_states(self) -> list[object]:
-        return [replace(s, autopilot_id=self.autopilot_id)  # type: ignore[arg-type]
+        return [replace(s, autopilot_id=self.autopilot_id)
                 for s in super().poll_states()]
 
     def others_claim(self, _settle_s: float) -> bool:
@@ -998,7 +1000,7 @@ def test_a_follower_whose_companion_flies_our_autopilot_is_refused_naming_it_and
     cfg = load_config(CONFIG)
     ours = "system 1, uid 0x5349544c00000001"
     team = TeamWithFollowerOn(settings_digest(cfg), ours)
-    c = Companion(cfg, link=ap, mocap=StartedMocap(cfg.bodies, ap), team=team, log_writer=None)
+    c = Companion(cfg, link=ap, mocap=StartedMocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
     assert c.run(threading.Event()) == EXIT_REFUSED
     reason = c.state.supervisor.reason
     assert reason == (
@@ -1019,7 +1021,7 @@ def test_a_follower_on_its_own_autopilot_takes_off_with_us():
     ap = ConnectingAutopilot(uid=0x5349544C00000001)
     cfg = load_config(CONFIG)
     team = TeamWithFollowerOn(settings_digest(cfg), FOLLOWER_AUTOPILOT)
-    c = Companion(cfg, link=ap, mocap=StartedMocap(cfg.bodies, ap), team=team, log_writer=None)
+    c = Companion(cfg, link=ap, mocap=StartedMocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
     c.connect_problems = c.connect()
     assert c.connect_problems == ()
     assert fly_until_takeoff_then_land(c) == EXIT_CUT_SHORT

@@ -204,7 +204,9 @@ def test_the_settings_digest_is_short_stable_and_ignores_what_agents_differ_in()
     assert len(set(two)) == 1  # an integer in TOML is the same number
     shared = team_settings(load_config(LEADER))
     assert shared["team.members"] == ["follower", "leader"]
-    assert shared["commands"]["geofence"]["min_enu_m"] == [-3.0, -3.0, 0.0]
+    commands = shared["commands"]
+    assert isinstance(commands, dict)
+    assert commands["geofence"]["min_enu_m"] == [-3.0, -3.0, 0.0]
 
 
 @pytest.mark.parametrize("override", ["checks.offboard_loss_actions=[0, 4, 5]",

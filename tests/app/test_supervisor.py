@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import pytest
 
 from coop_fc.app.supervisor import (
+    Decision,
     Observation,
     Phase,
     SupervisorParams,
@@ -45,8 +47,8 @@ class Flight:
         self.state = SupervisorState()
         self.params = params
         self.t = 0.0
-        self.decisions = []
-        self.world = {}
+        self.decisions: list[Decision] = []
+        self.world: dict[str, Any] = {}
 
     def run(self, seconds: float, **changes):
         end = self.t + seconds
@@ -604,6 +606,7 @@ def test_a_teammate_still_waiting_gets_the_take_off_sync_then_the_team_lands():
     f = Flight()
     take_off(f)  # the teammate still reports waiting_team
     started_s = f.state.since_s
+    assert started_s is not None
     assert f.run(started_s + P.takeoff_sync_s - 0.05 - f.t).phase == Phase.TAKEOFF
     d = f.run(0.1)
     assert d.phase == Phase.LANDING
@@ -793,6 +796,7 @@ def test_a_landing_that_times_out_on_the_ground_disarms():
     fly_to_active(f)
     f.run(0.05, land_requested=True)
     landing_s = f.state.since_s
+    assert landing_s is not None
     # The autopilot's ON_GROUND flickers, so touch-down is never confirmed for 1 s.
     while f.t < landing_s + P.land_timeout_s - 0.6:
         f.run(0.3, landed_state_on_ground=True, height_m=0.5)

@@ -144,7 +144,7 @@ class _Probe:
         if is_mavlink2 and int.from_bytes(data[7:10], "little") == SET_ATTITUDE_TARGET_ID:
             self._sent_at = (t_s, time.thread_time())
 
-    def tick(self, now: float):  # type: ignore[no-untyped-def]
+    def tick(self, now: float):
         sample = self.c.mocap.latest(self.c.cfg.vehicle.id)
         self._sent_at = None
         c0, w0 = time.thread_time(), time.perf_counter()

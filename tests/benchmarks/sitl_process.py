@@ -63,7 +63,7 @@ def main() -> None:
             t.start()
         client = natnet.NatNetClient(server_ip_address="127.0.0.1", local_ip_address="127.0.0.1",
                                      command_port=run.natnet_port, use_multicast=False)
-        frames = []
+        frames: list[object] = []
         client.on_data_frame_received_event.handlers.append(frames.append)
         client.connect(timeout=5)
         client.run_async()

@@ -70,6 +70,7 @@ def assert_info_and_plot(runs: list[CompanionRun], out_dir: Path, capsys) -> Non
     for run in runs:
         s = summarize(open_log(run.log_path))
         assert s.vehicle_id == run.name.removeprefix("thesis-")
+        assert s.setpoint_rate_hz is not None
         assert 90.0 < s.setpoint_rate_hz < 110.0  # control.rate_hz = 100
         states = [e.state for e in s.events if e.kind == "lifecycle"]
         assert "active" in states and "landed" in states

@@ -135,7 +135,7 @@ def test_without_thrust_bit_the_companion_refuses_and_says_why(refused):
 def _sent(run: CompanionRun) -> list:
     """The MAVLink messages the companion sent, decoded from its flight log."""
     parser = mav.MAVLink(None)
-    out = []
+    out: list = []
     for frame in run.flight_log().payloads("/mavlink"):
         if frame["direction"] == "tx":
             out.extend(parser.parse_buffer(base64.b64decode(frame["data"])) or [])

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import pytest
@@ -40,7 +40,7 @@ class Client:
         for msg_id in (MAV.MAVLINK_MSG_ID_ATTITUDE, MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
             command(self.c, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / 30.0)
         self.pose: tuple[int, int, tuple[float, float, float]] | None = None
-        self.setpoint: tuple[int, tuple[float, ...], float] | None = None
+        self.setpoint: tuple[int, Sequence[float], float] | None = None
         self._north_m = north_m
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)

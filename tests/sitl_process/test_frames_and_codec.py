@@ -58,7 +58,7 @@ def test_motive_y_up_maps_enu_axes() -> None:
 def test_packets_decode_with_the_natnet_library() -> None:
     info_pkt = codec.server_info(1511, False, "239.255.42.99")
     mid, payload = codec.split(info_pkt)
-    info = ServerInfo.read_from_buffer(PacketBuffer(payload), None)  # type: ignore[arg-type]
+    info = ServerInfo.read_from_buffer(PacketBuffer(payload), None)
     assert mid == codec.NAT_SERVERINFO and info.application_name == "Motive"
     assert info.nat_net_protocol_version == Version(4, 0, 0, 0)
     version = info.nat_net_protocol_version

@@ -13,7 +13,8 @@ from pymavlink.generator.mavcrc import x25crc
 from sitl.autopilot import ned
 from sitl.autopilot.ardu_emulator import ArduCopterEmulator
 from sitl.autopilot.ardu_params import SPECS as ARDU_SPECS
-from sitl.autopilot.px4_emulator import LINK_API, LINK_GCS, Px4Emulator
+from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS
+from sitl.autopilot.px4_emulator import Px4Emulator
 from sitl.autopilot.px4_estimator import InertialSample
 from sitl.autopilot.px4_params import ParamTable, decode_int32, encode_int32
 from sitl.autopilot.px4_timesync import CONVERGENCE_SAMPLES, Timesync
@@ -195,11 +196,14 @@ def test_set_attitude_target_is_read_as_px4_reads_it() -> None:
     assert cmd is not None and cmd.q_ned_frd == pytest.approx(q, abs=1e-6)  # used as is
     assert cmd.thrust_body == pytest.approx((0.0, 0.0, -0.6))  # multicopter: z = -thrust
     rig.attitude(mask=7 | 64, thrust=0.6)
-    assert rig.ap.command().thrust_body == (0.0, 0.0, 0.0)  # THROTTLE_IGNORE: thrust 0
+    cmd = rig.ap.command()
+    assert cmd is not None and cmd.thrust_body == (0.0, 0.0, 0.0)  # THROTTLE_IGNORE: thrust 0
     rig.attitude(mask=7 | 32, thrust=0.6)
-    assert rig.ap.command().thrust_body == pytest.approx((0.1, 0.2, -0.7))  # thrust_body
+    cmd = rig.ap.command()
+    assert cmd is not None and cmd.thrust_body == pytest.approx((0.1, 0.2, -0.7))  # thrust_body
     rig.attitude(mask=128 | 4, rates=(0.1, -0.2, 0.3), thrust=0.5)
     cmd = rig.ap.command()
+    assert cmd is not None
     assert cmd.q_ned_frd is None and cmd.rates_frd_rad_s == pytest.approx((0.1, -0.2, 0.0))
     # Attitude ignored and roll rate ignored: nothing, not even proof of life.
     signal_before = rig.ap._signal_at_s
@@ -221,7 +225,7 @@ def test_setpoints_act_only_in_offboard() -> None:
     rig.attitude(mask=7, q=ned.quat_from_euler(0.0, -0.5, 0.0), thrust=0.9)
     rig.advance(0.02)
     cmd = rig.ap.command()  # HOLD: the emulator's own position hold, level-ish, not 0.9
-    assert cmd is not None and cmd.collective < 0.9
+    assert cmd is not None and cmd.collective < 0.9 and cmd.q_ned_frd is not None
     assert ned.euler_from_quat(cmd.q_ned_frd)[1] == pytest.approx(0.0, abs=0.05)
 
 
@@ -454,7 +458,8 @@ def test_land_taking_over_from_offboard_starts_from_the_thrust_flown() -> None:
     assert rig.ap.mode.name == "AUTO_LAND"
     # At rest, MPC_LAND_SPEED (0.7 m/s) asked: the P term alone (MPC_Z_VEL_P_ACC 4) below hover.
     expected = 0.62 * (1.0 - 4.0 * 0.7 / 9.80665)
-    assert rig.ap.command().collective == pytest.approx(expected, abs=0.01)
+    cmd = rig.ap.command()
+    assert cmd is not None and cmd.collective == pytest.approx(expected, abs=0.01)
 
 
 @pytest.mark.parametrize(("action", "fallback"), [(0, "POSCTL"), (4, "AUTO_LAND"),

@@ -186,7 +186,7 @@ def test_garbage_is_dropped_counted_and_survived(sitl: SitlRun) -> None:
     c1.mav.param_request_read_send(1, 1, b"MAV_TYPE", -1)
     assert decode_int32(wait(c1, "PARAM_VALUE", param_id="MAV_TYPE").param_value) == 2
     assert wait(c2, "HEARTBEAT") is not None
-    sysids = set()
+    sysids: set[int] = set()
     deadline = time.monotonic() + 3
     while sysids != {1, 2} and time.monotonic() < deadline:
         m = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.3)
