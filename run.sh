@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One entry point for a fresh machine: makes .venv, installs coop-fc with its dev tools, runs a job.
 #   ./run.sh demo   the main job: a full SITL mission, two drones carrying the bar
-#   ./run.sh test   lint, type check of coop_fc and sitl (strict), and the test suite
+#   ./run.sh test   lint, type check of coop_fc, sitl (strict) and tests, and the test suite
 #   ./run.sh bench  the benchmarks (speed and latency targets)
 set -euo pipefail
 cd "$(dirname "$0")"
