@@ -59,7 +59,7 @@ def test_a_teammates_undecodable_states_are_said_once(tmp_path: Path) -> None:
 
         publisher = threading.Thread(target=publish_newer_states, daemon=True)
         publisher.start()
-        c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=link, log_writer=writer)
+        c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=link, log_writer=writer)  # type: ignore[arg-type]
         try:
             assert c.loop(threading.Event()) == EXIT_REFUSED  # 2 s of its states: some 20
         finally:

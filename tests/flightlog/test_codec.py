@@ -276,7 +276,8 @@ def test_a_fields_path_in_the_encoding_steps_into_the_value_of_a_tagged_one(path
     drawing = Drawing((Square(1.0, (0.0, 0.5)), Square(2.0, (3.0, 4.0))), Square(9.0, (0.0, 0.0)),
                       Pose((1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0)))
     assert codec.encoded_path(drawing, path) == (expected, kind)
-    attribute, data = drawing, codec.to_jsonable(drawing)
+    attribute: Any = drawing
+    data = codec.to_jsonable(drawing)
     for step in path:
         attribute = getattr(attribute, step) if isinstance(step, str) else attribute[step]
     for step in expected:
