@@ -453,9 +453,7 @@ def _track_inputs(
         return state
     cut_short = state.cut_short
     if lost != state.lost_teammates and state.phase == Phase.LANDING and not cut_short:
-        # Landing in step with the team, and now a teammate lost: the flight was cut short all
-        # the same (a teammate's landing state may come before its loss shows here).
-        cut_short = f"teammate {', '.join(sorted(lost - state.lost_teammates))} lost in the landing"
+        cut_short = _lost_in_flight(lost - state.lost_teammates, obs)
     return dataclasses.replace(
         state,
         stale_neighbours=stale,
@@ -466,6 +464,16 @@ def _track_inputs(
         neighbours_fresh_since_s=fresh_since,
         cut_short=cut_short,
     )
+
+
+def _lost_in_flight(newly_lost: frozenset[str], obs: Observation) -> str:
+    """While landing in step with the team: the teammates lost whose last state said they flew
+    (their companion died in the air, e.g. killed), which cuts our flight short all the same (a
+    teammate's `landing` may come before the loss that began it shows here); "" when none. A
+    teammate whose last state was terminal (handed back, link lost) ended its flight itself."""
+    phases = dict(obs.teammate_phases)
+    flying = sorted(n for n in newly_lost if phases.get(n) in AIRBORNE)
+    return f"teammate {', '.join(flying)} lost in the landing" if flying else ""
 
 
 def _track_seen_on_bus(state: SupervisorState, obs: Observation) -> SupervisorState:

@@ -1645,3 +1645,16 @@ def test_a_teammate_lost_while_landing_in_step_cuts_the_flight_short():
     f.run(0.05)
     touch_down(f)
     assert f.state.cut_short == "teammate leader lost in the landing"
+
+
+def test_a_teammate_that_ended_its_flight_itself_cuts_no_landing_short_when_it_goes():
+    """A teammate handed back (its last state terminal) takes the team down; its companion then
+    exits, and its token goes: not a loss in flight, the landing in step stays the team's."""
+    f = Flight()
+    fly_to_active(f)
+    f.world.update(teammate_phases=(("leader", "handed_back"),))
+    assert f.run(0.05).phase == Phase.LANDING
+    f.world.update(teammates_alive=(("leader", False),))
+    f.run(0.05)
+    touch_down(f)
+    assert f.state.cut_short == ""
