@@ -100,6 +100,10 @@ class FlightLog:
                 if tail.startswith(_MAGIC) else "no closing magic after the footer"
             )
         if self.profile != PROFILE or HEADER_METADATA not in self.metadata:
+            if self.truncation is not None:  # cut before the header: whose, it cannot say
+                raise LogFormatError(
+                    f"{self.path}: the log is cut short before its header ({self.truncation})"
+                )
             raise LogFormatError(
                 f"{self.path}: not a coop-fc flight log (profile {self.profile!r})"
             )

@@ -526,3 +526,22 @@ def test_every_log_verb_names_its_log_argument_log_and_says_what_it_takes(verb, 
     assert usage.rstrip().endswith("LOG") or "LOG [LOG ...]" in usage
     first = positional.splitlines()[0].split()
     assert first[0] == "LOG" and len(first) > 1  # with a help text
+
+
+@pytest.mark.parametrize("verb", [["info"], ["export", "--out", "OUT"], ["plot", "--out", "OUT"],
+                                  ["replay"]])
+def test_a_log_cut_within_its_header_says_it_is_cut_short(verb, logs, tmp_path, capsys):
+    # once "not a coop-fc flight log (profile '')", or "(profile 'coop-fc')" for a cut in the
+    # header metadata: a companion's log cut within its first bytes is still its log
+    whole = logs[0].read_bytes()
+    metadata_at = whole.index(b"coop_fc.header") - 13  # opcode, length, name length
+    for size, where in ((20, "the record at byte 8 of 20 is incomplete"),
+                        (metadata_at + 40, f"the record at byte {metadata_at} of "
+                                           f"{metadata_at + 40} is incomplete")):
+        cut = tmp_path / f"cut{size}.mcap"
+        cut.write_bytes(whole[:size])
+        args = ["log", verb[0], str(cut), *(str(tmp_path / a) if a == "OUT" else a
+                                            for a in verb[1:])]
+        assert main(args) == 2
+        assert capsys.readouterr().err == (
+            f"coop-fc log {verb[0]}: {cut}: the log is cut short before its header ({where})\n")
