@@ -201,13 +201,16 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
             agents.append(_companion_series(log))
             sources[0].append(agents[-1])
         elif TOPIC_INPUTS in log.channels:  # a companion that refused: no flying tick logged
+            why = (f"the log is cut short ({log.truncation})" if log.truncated
+                   else "the companion never flew")
             raise LogFormatError(
-                f"{log.path}: its {TOPIC_INPUTS} channel holds no records (the companion never "
-                "flew): nothing to plot"
+                f"{log.path}: its {TOPIC_INPUTS} channel holds no records ({why}): nothing to plot"
             )
         else:
+            cut = f"; the log is cut short ({log.truncation})" if log.truncated else ""
             raise LogFormatError(
-                f"{log.path}: neither a companion log with {TOPIC_INPUTS} nor a SITL truth log"
+                f"{log.path}: neither a companion log with {TOPIC_INPUTS} nor a SITL truth "
+                f"log{cut}"
             )
     t0 = min(int(log.start_us) for log in logs if log.start_us is not None)
     warning = "\n".join(

@@ -237,7 +237,8 @@ def first_difference(logged: Any, replayed: Any) -> tuple[str, Any, Any]:
 
 def _why_not_replayable(log: FlightLog, missing: Sequence[str]) -> str:
     """Absent channels (not a companion's log) and empty ones (a companion that never flew: it
-    logs the controller's ticks only while the force law commands) are told apart."""
+    logs the controller's ticks only while the force law commands) are told apart; a log cut
+    short says so instead: its records may be past the cut."""
     channels = log.channels
     absent = [t for t in missing if t not in channels]
     empty = [t for t in missing if t in channels]
@@ -249,7 +250,11 @@ def _why_not_replayable(log: FlightLog, missing: Sequence[str]) -> str:
             f"{', '.join(sorted(channels)) or 'no channels'})"
         )
     if empty:
-        why.append(f"its {', '.join(empty)} channels hold no records (the companion never flew)")
+        cause = (f"the log is cut short ({log.truncation})" if log.truncated
+                 else "the companion never flew")
+        why.append(f"its {', '.join(empty)} channels hold no records ({cause})")
+    elif log.truncated:  # the records may be past the cut
+        why.append(f"the log is cut short ({log.truncation})")
     return "; ".join(why)
 
 

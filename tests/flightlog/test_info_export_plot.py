@@ -545,3 +545,40 @@ def test_a_log_cut_within_its_header_says_it_is_cut_short(verb, logs, tmp_path, 
         assert main(args) == 2
         assert capsys.readouterr().err == (
             f"coop-fc log {verb[0]}: {cut}: the log is cut short before its header ({where})\n")
+
+
+
+def test_a_log_cut_before_the_first_tick_says_it_is_cut_short_not_that_it_never_flew(
+        tmp_path, capsys):
+    # once "(the companion never flew)": a companion's ticks may be past the cut
+    whole = _refused_companion_log(tmp_path).read_bytes()
+    cut = tmp_path / "cut.mcap"
+    for size in range(len(whole) - 1, 0, -1):  # the longest cut that loses the footer
+        cut.write_bytes(whole[:size])
+        log = open_log(cut)
+        if log.truncation is not None and log.truncation.startswith("no footer"):
+            break
+    assert "/tick/inputs" in log.channels and not log.has("/tick/inputs")
+    assert main(["log", "plot", str(cut), "--out", str(tmp_path / "fig")]) == 2
+    assert capsys.readouterr().err == (
+        f"coop-fc log plot: {cut}: its /tick/inputs channel holds no records (the log is cut "
+        f"short ({log.truncation})): nothing to plot\n")
+    assert main(["log", "replay", str(cut)]) == 2
+    assert capsys.readouterr().err == (
+        f"coop-fc log replay: {cut}: cannot be replayed: its /agent/params, /tick/inputs, "
+        f"/tick/outputs channels hold no records (the log is cut short ({log.truncation}))\n")
+    for size in range(1, len(whole)):  # the shortest cut that opens: no channel yet
+        cut.write_bytes(whole[:size])
+        try:
+            log = open_log(cut)
+            break
+        except ValueError:
+            continue
+    assert not log.channels and log.truncation is not None
+    assert main(["log", "plot", str(cut), "--out", str(tmp_path / "fig")]) == 2
+    assert capsys.readouterr().err == (
+        f"coop-fc log plot: {cut}: neither a companion log with /tick/inputs nor a SITL truth "
+        f"log; the log is cut short ({log.truncation})\n")
+    assert main(["log", "replay", str(cut)]) == 2
+    assert capsys.readouterr().err.endswith(
+        f"this log has no channels); the log is cut short ({log.truncation})\n")
