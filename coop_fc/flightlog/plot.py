@@ -251,7 +251,9 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
     if pairs:
         fig, ax = plt.subplots(figsize=(8, 4))
         for a, b in pairs:
-            pb = np.column_stack([np.interp(a.t_us, b.t_us, b.p_enu_m[:, i]) for i in range(3)])
+            # None outside b's records: a clamped end would draw a spacing nobody logged.
+            pb = np.column_stack([np.interp(a.t_us, b.t_us, b.p_enu_m[:, i], np.nan, np.nan)
+                                  for i in range(3)])
             ax.plot(ts(a.t_us), np.linalg.norm(a.p_enu_m - pb, axis=1), label=f"{a.name}–{b.name}")
         ax.set_ylabel("spacing [m]")
         ax.set_xlabel("t [s]")

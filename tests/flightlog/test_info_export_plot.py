@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -279,6 +280,35 @@ def test_spacing_is_drawn_between_agents_of_one_source(logs, tmp_path, monkeypat
     assert main(["log", "plot", *map(str, logs), str(truth), "--out", str(tmp_path / "f")]) == 0
     assert sorted(map(sorted, drawn)) == [["follower", "leader"],
                                           ["follower (truth)", "leader (truth)"]]
+
+
+
+def test_spacing_is_drawn_only_while_both_agents_have_records(tmp_path, monkeypatch):
+    # once the other agent's first or last position held: a follower whose log starts 2 s after
+    # the leader's was drawn at its first position's distance for those 2 s
+    import matplotlib.figure
+
+    from tests.flightlog.synthetic import ANCHOR_WALL_US
+
+    leader = write_agent_log(tmp_path / "leader.mcap", "leader")
+    follower = write_agent_log(tmp_path / "follower.mcap", "follower",
+                               start_wall_us=ANCHOR_WALL_US + 2_000_000)
+    lines: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    real = matplotlib.figure.Figure.savefig
+
+    def saving(fig, path, *args, **kwargs):
+        lines[Path(path).stem] = [(np.asarray(ln.get_xdata(), dtype=float),
+                                   np.asarray(ln.get_ydata(), dtype=float))
+                                  for ln in fig.axes[0].lines]
+        return real(fig, path, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", saving)
+    assert main(["log", "plot", str(leader), str(follower), "--out", str(tmp_path / "f")]) == 0
+    ((t, d),) = lines["spacing"]
+    follower_span = (t >= 2.0 - 1e-9) & (t <= 2.0 + 3.99 + 1e-9)
+    assert np.isnan(d[~follower_span]).all() and (~follower_span).sum() == 200
+    leader_seen = np.isfinite(open_log(leader).columns("/tick/inputs")["position_enu_m[0]"])
+    assert (np.isfinite(d) == (follower_span & leader_seen)).all()  # the leader's dropout aside
 
 
 def test_plot_draws_only_the_reference_axes_the_objective_reads(logs):
