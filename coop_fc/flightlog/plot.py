@@ -343,6 +343,11 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
                 labels.append(f"{a.name}: {name}")
                 row += 1
         ax.set_yticks([i + 0.5 for i in range(row)], labels, fontsize=7)
+        # The flight's ticks, also with no limit active (the axis was 0-1 s then).
+        ticks = np.concatenate([ts(a.t_us[: len(a.force_enu_n)]) for a in with_force
+                                if a.force_enu_n is not None])
+        if len(ticks):
+            ax.set_xlim(ticks.min(), ticks.max())
         ax.set_xlabel("t [s]")
         ax.set_title("limits active" if row else "limits active: none")
         save(fig, "limits")

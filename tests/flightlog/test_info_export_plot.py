@@ -311,6 +311,26 @@ def test_spacing_is_drawn_only_while_both_agents_have_records(tmp_path, monkeypa
     assert (np.isfinite(d) == (follower_span & leader_seen)).all()  # the leader's dropout aside
 
 
+
+def test_limits_figure_spans_the_flight_also_with_no_limit_active(logs, tmp_path, monkeypatch):
+    # once an empty axis from 0 to 1 s under "limits active: none", for a 4 s flight
+    import matplotlib.figure
+
+    seen: dict[str, tuple[str, tuple[float, float]]] = {}
+    real = matplotlib.figure.Figure.savefig
+
+    def saving(fig, path, *args, **kwargs):
+        seen[Path(path).stem] = (fig.axes[0].get_title(), fig.axes[0].get_xlim())
+        return real(fig, path, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", saving)
+    assert not any(o["limits_active"] for p in logs for o in open_log(p).payloads("/tick/outputs"))
+    assert main(["log", "plot", *map(str, logs), "--out", str(tmp_path / "f")]) == 0
+    title, (left, right) = seen["limits"]
+    assert title == "limits active: none"
+    assert (left, right) == pytest.approx((0.0, 3.99))
+
+
 def test_plot_draws_only_the_reference_axes_the_objective_reads(logs):
     from coop_fc.flightlog.plot import _companion_series
 
