@@ -483,8 +483,11 @@ def replay_flight(
 _COMPARED = ("thrust_norm", "thrust_n", "force_enu_n", "q_enu_flu", "limits_active")
 
 
-def write_comparison(result: ReplayResult, out_dir: Path) -> list[Path]:
-    """CSV of logged vs replayed key outputs per tick, and figures of both."""
+def write_comparison(
+    result: ReplayResult, out_dir: Path, changes: str | None = None
+) -> list[Path]:
+    """CSV of logged vs replayed key outputs per tick, and figures of both; `changes` titles
+    the figure (default: `changes_title`)."""
     from coop_fc.flightlog.plot import plot_replay_comparison
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -503,7 +506,8 @@ def write_comparison(result: ReplayResult, out_dir: Path) -> list[Path]:
                 if result.logged:
                     row.append(json.dumps(result.logged[i][name]))
             w.writerow(row)
-    return [path, *plot_replay_comparison(result, out_dir, changes_title(result))]
+    title = changes_title(result) if changes is None else changes
+    return [path, *plot_replay_comparison(result, out_dir, title)]
 
 
 def run_cli(
@@ -520,7 +524,10 @@ def run_cli(
                                   "[reference] (docs/flight-logs.md)")
             result = replay_flight(read_flight(path), load_import_settings(config, overrides))
             out = out_dir or path.with_suffix(".replay")
-            for p in write_comparison(result, out):
+            # The figure names the settings it was replayed with, as a log's replay its changes.
+            settings = "; ".join([str(config), *(f"--set {' = '.join(o.split('=', 1))}"
+                                                 for o in overrides)])
+            for p in write_comparison(result, out, settings):
                 print(p, file=stdout)
             print(f"replayed {result.ticks} samples of {path}", file=stdout)
             return 0

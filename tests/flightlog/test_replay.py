@@ -317,6 +317,14 @@ def test_real_flight_replay_applies_set_to_the_params(tmp_path, suffix, capsys):
     for row, s in zip(rows, truth, strict=True):
         f = _hand_force(s, 0.5, 7.0)
         assert json.loads(row["force_enu_n:replayed"]) == pytest.approx(f, abs=1e-9)
+    from PIL import Image, PngImagePlugin
+
+    # its figure names the settings and changes it was replayed with (once untitled)
+    with Image.open(tmp_path / "out" / "replay_comparison.png") as figure:
+        assert isinstance(figure, PngImagePlugin.PngImageFile)
+        assert figure.text["Description"] == (
+            f"{tmp_path / 'solo.toml'}; --set force_law.damping_n_s_per_m = 0.5; "
+            "--set terms[0].value.gain_n_per_m = 7")
     capsys.readouterr()
     _, _, code = _replay_flight(tmp_path, suffix, 20, "--set", "force_law.dampin=0.5")
     assert code == 2
