@@ -148,8 +148,9 @@ def spacing_pairs(sources: list[list[AgentSeries]]) -> list[tuple[AgentSeries, A
 
 def mismatches(logs: Sequence[FlightLog]) -> list[str]:
     """Why the logs may not be of one flight, one line each: two logs whose time spans do not
-    overlap (another flight, or clocks far apart), and companion logs whose configurations name
-    different teams (`bus.team`; a truth log names none). Empty when nothing is amiss."""
+    overlap (another flight, or clocks far apart), companion logs whose configurations name
+    different teams (`bus.team`; a truth log names none), and two companion logs of one vehicle.
+    Empty when nothing is amiss."""
     found = []
     spans = sorted(
         (log.start_us, log.end_us, str(log.path))
@@ -164,6 +165,14 @@ def mismatches(logs: Sequence[FlightLog]) -> list[str]:
     if len(set(teams.values())) > 1:
         named = ", ".join(f"{path} team {team!r}" for path, team in teams.items())
         found.append(f"the logs name different teams: {named}")
+    by_vehicle: dict[str, list[str]] = {}
+    for log in logs:
+        if log.role != "sitl-truth":
+            by_vehicle.setdefault(log.vehicle_id, []).append(str(log.path))
+    for vehicle, paths in by_vehicle.items():
+        if len(paths) > 1:  # drawn twice under one name
+            found.append(f"the logs are of one vehicle twice: {' and '.join(paths)} are both "
+                         f"{vehicle!r}")
     return found
 
 

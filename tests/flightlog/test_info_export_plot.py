@@ -249,6 +249,20 @@ def test_plot_of_logs_of_other_flights_warns_and_still_draws(tmp_path, capsys, m
                           for t in titles)
 
 
+
+def test_plot_of_one_vehicles_log_given_twice_warns(logs, tmp_path, capsys):
+    # once drawn without a word: two lines named "leader" and a leader–leader spacing of 0 m
+    import shutil
+
+    again = tmp_path / "leader-copy.mcap"
+    shutil.copy(logs[0], again)
+    assert main(["log", "plot", str(logs[0]), str(again), str(logs[1]),
+                 "--out", str(tmp_path / "f")]) == 0
+    assert capsys.readouterr().err == (
+        f"coop-fc log plot: warning: the logs are of one vehicle twice: {logs[0]} and {again} "
+        "are both 'leader'\n")
+
+
 def test_plot_of_one_flights_logs_warns_of_nothing(logs, tmp_path):
     from coop_fc.flightlog import plot
 
