@@ -45,10 +45,15 @@ class StepWatch:
         else:
             self._inside_since_s = None
         if now_s - self.started_s > self.step.timeout_s:
+            # Inside the tolerance, only not yet for hold_s: a distance within the tolerance
+            # alone would read as a step that was reached.
+            held = (f", inside it for {now_s - self._inside_since_s:.1f} s of the step's hold_s "
+                    f"{self.step.hold_s} s"
+                    if self._inside_since_s is not None and error_m is not None else "")
             return StepStatus(
                 "timeout",
                 error_m,
-                f"{self.step.action} not complete within {self.step.timeout_s} s: {detail}",
+                f"{self.step.action} not complete within {self.step.timeout_s} s: {detail}{held}",
             )
         return StepStatus("pending", error_m, detail)
 

@@ -39,6 +39,37 @@ def test_goto_times_out_with_the_distance_in_the_reason() -> None:
     assert "goto not complete within 3.0 s: leader '1' 2.00 m from the target" in s.detail
 
 
+def test_a_timeout_inside_the_tolerance_says_the_hold_was_not_met() -> None:
+    # Inside the tolerance when the time is up, only not for hold_s yet: the reason says so,
+    # not just a distance within the tolerance, which reads as a goto that arrived.
+    w = watch(MissionStep("goto", target_enu_m=(0.0, 1.0, 1.5), tolerance_m=0.1, hold_s=1.0,
+                          timeout_s=3.0))
+    near = {"1": state("1", (0.0, 0.98, 1.5))}
+    assert w.update({"1": state("1", (0.0, 0.5, 1.5))}, 2.0).outcome == "pending"
+    assert w.update(near, 2.6).outcome == "pending"
+    s = w.update(near, 3.1)
+    assert s.outcome == "timeout"
+    assert s.detail == (
+        "goto not complete within 3.0 s: leader '1' 0.02 m from the target (tolerance 0.1 m), "
+        "inside it for 0.5 s of the step's hold_s 1.0 s"
+    )
+    a = watch(MissionStep("altitude", altitudes_m={"*": 1.5}, tolerance_m=0.1, hold_s=2.0,
+                          timeout_s=3.0))
+    level = {"1": state("1", (0, 0, 1.5)), "2": state("2", (0, 1, 1.45))}
+    assert a.update(level, 2.0).outcome == "pending"
+    assert a.update(level, 3.5).detail.endswith(
+        "(tolerance 0.1 m), inside it for 1.5 s of the step's hold_s 2.0 s")
+
+
+def test_a_timeout_outside_the_tolerance_says_the_distance_alone() -> None:
+    w = watch(MissionStep("goto", target_enu_m=(0.0, 1.0, 1.5), tolerance_m=0.1, hold_s=1.0,
+                          timeout_s=3.0))
+    assert w.update({"1": state("1", (0.0, 0.98, 1.5))}, 2.5).outcome == "pending"
+    s = w.update({"1": state("1", (0.0, 0.5, 1.5))}, 3.1)
+    assert s.detail == ("goto not complete within 3.0 s: leader '1' 0.50 m from the target "
+                        "(tolerance 0.1 m)")
+
+
 def test_altitude_checks_every_named_agent() -> None:
     w = watch(MissionStep("altitude", altitudes_m={"1": 1.5, "2": 1.3}, hold_s=0.0,
                           tolerance_m=0.1))
