@@ -156,8 +156,11 @@ def _mission(args: argparse.Namespace, bus: TeamBus) -> int:
               file=sys.stderr)
         return 130
     verdict = "complete" if result.success else "FAILED"
+    # A failed mission has sent abort (not one another operator's lease kept from flying):
+    # what came of it, as for an interrupted one, since it lands the team.
+    aborted = f"; {runner.abort_outcome}" if runner.abort_outcome else ""
     print(
         f"mission {mission.name}: {verdict} after {result.duration_s:.1f} s "
-        f"({result.steps_done}/{len(mission.steps)} steps): {result.reason}"
+        f"({result.steps_done}/{len(mission.steps)} steps): {result.reason}{aborted}"
     )
     return 0 if result.success else 1

@@ -88,6 +88,23 @@ def test_a_target_outside_the_geofence_fails_with_the_companions_reason(tmp_path
     assert "1:goto" not in fake.received
 
 
+def test_a_failed_leader_mission_says_what_came_of_its_abort(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # the abort lands the team: the verdict line once said only the failure, as if the team
+    # were left flying
+    path = tmp_path / "m.toml"
+    path.write_text(MISSION.format(target="[0.0, 9.0, 1.2]", timeout=5.0))
+    team = unique_team("failed")
+    with FakeTeam(team, START) as fake:
+        assert main(["leader", "--team", team, "mission", str(path)]) == 1
+    out = capsys.readouterr().out.strip()
+    assert out.startswith("mission short: FAILED after "), out
+    assert "rejected goto" in out
+    assert out.endswith("[outside_geofence], and so did agent '2'; "
+                        "abort acknowledged by every agent"), out
+    assert fake.modes == {"1": "landed", "2": "landed"}
+
+
 def test_an_unreachable_target_times_out_with_the_distance(tmp_path: Path) -> None:
     # inside the fence but too far to reach in the step's time at the team's speed
     result, _seen, _fake = _run(tmp_path, "[2.4, 0.0, 1.2]", timeout=1.0)
