@@ -4,22 +4,19 @@ leader does (`coop_fc.core.landing`)."""
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import time
 from pathlib import Path
-from typing import ClassVar
 
 import pytest
 
-from coop_fc.adapters.natnet_source import MocapSample
 from coop_fc.app.companion import Companion
 from coop_fc.app.config import load_config
 from coop_fc.app.supervisor import Phase
-from coop_fc.core import quat
 from coop_fc.core.agent_controller import AgentParams
 from coop_fc.core.objectives import AltitudeHold, HorizontalOffsetFrom, OffsetFrom
 from coop_fc.core.vec import Vec3
+from tests.app import test_companion_loop as loop
 from tests.app.test_companion_loop import PX4_OFFBOARD, ScriptedAutopilot
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "companions"
@@ -30,31 +27,15 @@ HOME = {"leader": (1.5773502691896258, 0.5, 0.08), "left": (0.7113, 1.0, 0.08),
 FLYING_Z = 1.35
 
 
-class Mocap:
+class Mocap(loop.Mocap):
     """Every body fresh, where `positions` says (ENU m)."""
-
-    bad_datagrams = 0
-    last_bad_datagram = ""
-    bad_samples = 0
-    last_bad_sample = ""
-    events: ClassVar[collections.deque[str]] = collections.deque()
 
     def __init__(self, bodies: tuple[str, ...], positions: dict[str, Vec3]) -> None:
         self.bodies = bodies
         self.positions = positions
 
-    def latest(self, body: str) -> MocapSample:
-        now_s = time.monotonic()
-        return MocapSample(body, self.positions[body], quat.IDENTITY, 0, now_s, now_s, None, True)
-
-    def missing_bodies(self) -> tuple[str, ...]:
-        return ()
-
-    def rates_hz(self, _now_s: float) -> tuple[tuple[str, float], ...]:
-        return tuple((b, 120.0) for b in self.bodies)
-
-    def receive_on_caller(self) -> None:
-        pass
+    def position_of(self, body: str) -> Vec3:
+        return self.positions[body]
 
 
 class Params:

@@ -119,10 +119,12 @@ class Mocap:
         self.bodies = bodies
         self._ap = ap
 
+    def position_of(self, body: str) -> Vec3:
+        return self._ap.position_enu_m if body == "leader" else (1.0, 0.0, 0.0)
+
     def latest(self, body: str) -> MocapSample:
-        p = self._ap.position_enu_m if body == "leader" else (1.0, 0.0, 0.0)
         now = time.monotonic()
-        return MocapSample(body, p, quat.IDENTITY, 0, now, now, None, True)
+        return MocapSample(body, self.position_of(body), quat.IDENTITY, 0, now, now, None, True)
 
     def missing_bodies(self) -> tuple[str, ...]:
         return ()
