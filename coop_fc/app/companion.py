@@ -1070,7 +1070,9 @@ class Companion:
         f = st.filter
         # After a restart (a mocap gap) the filter's zero is no velocity: forward none.
         velocity = f.velocity_enu_m_s if f.velocity_valid else None
-        self.link.send_mocap(own.position_enu_m, own.q_enu_flu, velocity, _us(own.received_s))
+        # Stamped with the frame's time (`frame_s`), the velocity's own: a frame held up on the
+        # way keeps its place, as the estimator's delay compensation expects of a sample time.
+        self.link.send_mocap(own.position_enu_m, own.q_enu_flu, velocity, _us(own.frame_s))
 
     def _publish_state(
         self,

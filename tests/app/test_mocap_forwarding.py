@@ -25,12 +25,14 @@ class _MocapSink:
 
     def __init__(self) -> None:
         self.velocities: list[Vec3 | None] = []
+        self.stamps_us: list[int] = []
 
     def send_mocap(
         self, position_enu_m: Vec3, q_enu_flu: quat.Quat, velocity_enu_mps: Vec3 | None,
         time_usec: int,
     ) -> None:
         self.velocities.append(velocity_enu_mps)
+        self.stamps_us.append(time_usec)
 
 
 def test_no_velocity_is_forwarded_until_the_filter_has_an_estimate_again():
@@ -74,6 +76,27 @@ def test_the_velocity_is_integrated_on_the_frame_time_not_the_receive_time():
     finally:
         mocap.close()
     assert speeds[60:] == pytest.approx([1.0] * 180, abs=0.01)
+
+
+def test_a_forwarded_pose_is_stamped_with_its_frame_time_not_its_receive_time():
+    """A frame received 6 ms late goes to the autopilot stamped when it was taken: the
+    estimator places a sample by its stamp (PX4's `timestamp_sample`, ArduPilot's jitter
+    correction), so a late one stamped on arrival would read as newer than it is."""
+    cfg = load_config(LEADER)
+    sink = _MocapSink()
+    mocap = NatNetSource(cfg.bodies)  # never started: the samples are handed in below
+    companion = Companion(cfg, link=sink, mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    try:
+        for n in range(4):
+            frame_s = 1.0 + n * 0.025
+            received_s = frame_s + (0.006 if n == 2 else 0.0005)
+            sample = MocapSample(cfg.vehicle.id, (frame_s, 0.0, 1.0), quat.IDENTITY, n,
+                                 received_s, frame_s, None, True)
+            companion._update_velocity(sample)
+            companion._forward_mocap(received_s, sample)
+    finally:
+        mocap.close()
+    assert sink.stamps_us == pytest.approx([1_000_000, 1_025_000, 1_050_000, 1_075_000], abs=1)
 
 
 def test_the_tick_after_a_restart_damps_on_the_autopilot_velocity():
