@@ -32,6 +32,7 @@ from coop_fc.bus.schema import (
     decode,
     encode,
 )
+from coop_fc.core.vec import Vec3
 
 LIMITS = CommandLimits(
     geofence=Geofence(min_enu_m=(-3.0, -3.0, 0.0), max_enu_m=(3.0, 3.0, 2.5)),
@@ -48,9 +49,10 @@ def goto(target: tuple[float, float, float], seq: int = 1, stamp: float = NOW, *
     return LeaderCommand("goto", seq, stamp, "op", target_enu_m=target, **kw)
 
 
-def check(cmd: LeaderCommand, state: GateState | None = None, here: object = HERE) -> object:
+def check(cmd: LeaderCommand, state: GateState | None = None,
+          here: Vec3 | None = HERE) -> Verdict:
     return check_command(cmd, state or GateState(), LIMITS, now_s=NOW,
-                         current_enu_m=here, leader_id=LEADER)  # type: ignore[arg-type]
+                         current_enu_m=here, leader_id=LEADER)
 
 
 def check_raw(raw: bytes) -> Verdict:
@@ -60,10 +62,10 @@ def check_raw(raw: bytes) -> Verdict:
 
 def test_a_valid_goto_is_accepted_and_becomes_the_reference() -> None:
     v = check(goto((1.0, 0.5, 1.2), speed_mps=0.5))
-    assert v.accepted and v.code == "accepted"  # type: ignore[attr-defined]
-    assert v.state.target_enu_m == (1.0, 0.5, 1.2)  # type: ignore[attr-defined]
-    assert v.state.altitudes_m == {LEADER: 1.2}  # type: ignore[attr-defined]
-    assert v.state.last_seq == {"op": 1}  # type: ignore[attr-defined]
+    assert v.accepted and v.code == "accepted"
+    assert v.state.target_enu_m == (1.0, 0.5, 1.2)
+    assert v.state.altitudes_m == {LEADER: 1.2}
+    assert v.state.last_seq == {"op": 1}
 
 
 @pytest.mark.parametrize(
@@ -94,52 +96,52 @@ def test_a_valid_goto_is_accepted_and_becomes_the_reference() -> None:
 def test_each_fault_is_rejected_with_its_code(cmd: LeaderCommand, code: str, text: str) -> None:
     v = check(cmd)
     assert code in REJECTION_CODES
-    assert not v.accepted and v.code == code  # type: ignore[attr-defined]
-    assert text in v.reason  # type: ignore[attr-defined]
-    assert v.state == GateState()  # type: ignore[attr-defined]
+    assert not v.accepted and v.code == code
+    assert text in v.reason
+    assert v.state == GateState()
 
 
 @pytest.mark.parametrize("kind", ["hold", "land", "abort"])
 @pytest.mark.parametrize("stamp", [NOW - 30.0, NOW + 30.0], ids=["delayed", "clock_ahead"])
 def test_a_stop_is_taken_whatever_its_stamp(kind: CommandKind, stamp: float) -> None:
     v = check(LeaderCommand(kind, 1, stamp, "op"))
-    assert v.accepted, v.reason  # type: ignore[attr-defined]
+    assert v.accepted, v.reason
     # its sequence number still counts: a replayed stop is no new command
-    again = check(LeaderCommand(kind, 1, stamp, "op"), v.state)  # type: ignore[attr-defined]
-    assert again.code == "out_of_order"  # type: ignore[attr-defined]
+    again = check(LeaderCommand(kind, 1, stamp, "op"), v.state)
+    assert again.code == "out_of_order"
 
 
 def test_out_of_order_and_repeated_sequence_numbers_are_rejected() -> None:
-    state = check(goto((0.5, 0.0, 1.0), seq=5)).state  # type: ignore[attr-defined]
+    state = check(goto((0.5, 0.0, 1.0), seq=5)).state
     for seq in (5, 4):
         v = check(goto((0.6, 0.0, 1.0), seq=seq), state)
-        assert v.code == "out_of_order"  # type: ignore[attr-defined]
-        assert "is not after the last accepted seq 5" in v.reason  # type: ignore[attr-defined]
+        assert v.code == "out_of_order"
+        assert "is not after the last accepted seq 5" in v.reason
     # another sender has its own sequence
     other = LeaderCommand("goto", 1, NOW, "mission", target_enu_m=(0.6, 0.0, 1.0))
-    assert check(other, state).accepted  # type: ignore[attr-defined]
+    assert check(other, state).accepted
 
 
 def test_step_is_measured_from_the_previous_target() -> None:
-    state = check(goto((1.0, 0.0, 1.0))).state  # type: ignore[attr-defined]
-    assert check(goto((2.4, 0.0, 1.0), seq=2), state).accepted  # type: ignore[attr-defined]
+    state = check(goto((1.0, 0.0, 1.0))).state
+    assert check(goto((2.4, 0.0, 1.0), seq=2), state).accepted
     v = check(goto((-1.0, 0.0, 1.0), seq=2), state)
-    assert v.code == "step_too_large"  # type: ignore[attr-defined]
+    assert v.code == "step_too_large"
 
 
 def test_after_a_hold_the_next_step_is_measured_from_where_the_reference_stopped() -> None:
     """A hold stops the leader's reference on its way to the goto's target: a step measured from
     that target could take the team twice `max_step_m` from where it holds."""
-    state = check(goto((1.4, 0.0, 1.0))).state  # type: ignore[attr-defined]
+    state = check(goto((1.4, 0.0, 1.0))).state
     held_at = (0.5, 0.0, 1.0)  # the reference when the hold came
     hold = check(LeaderCommand("hold", 2, NOW, "op"), state, held_at)
-    state = hold.state  # type: ignore[attr-defined]
+    state = hold.state
     assert state.target_enu_m is None
     far = check(goto((0.5, 1.5, 1.0), seq=3), state, held_at)  # 1.75 m from the old target
-    assert far.code == "step_too_large"  # type: ignore[attr-defined]
-    assert "1.50 m from the current reference" in far.reason  # type: ignore[attr-defined]
+    assert far.code == "step_too_large"
+    assert "1.50 m from the current reference" in far.reason
     near = check(goto((-0.5, 0.0, 1.0), seq=3), state, held_at)  # 1.9 m from the old target
-    assert near.accepted  # type: ignore[attr-defined]
+    assert near.accepted
 
 
 @pytest.mark.parametrize(
@@ -156,45 +158,45 @@ def test_an_altitude_for_all_is_measured_from_every_altitude_in_force(
 ) -> None:
     cmd = LeaderCommand("altitude", 1, NOW, "op", altitudes_m={"*": z})
     v = check(cmd, GateState(altitudes_m=in_force))
-    assert v.accepted == accepted  # type: ignore[attr-defined]
+    assert v.accepted == accepted
     if not accepted:
-        assert "altitude for '*' changes by 1.50 m" in v.reason  # type: ignore[attr-defined]
+        assert "altitude for '*' changes by 1.50 m" in v.reason
 
 
 def test_a_goto_is_measured_from_the_leaders_altitude_in_force() -> None:
-    state = check(goto((1.0, 0.0, 1.0))).state  # type: ignore[attr-defined]
+    state = check(goto((1.0, 0.0, 1.0))).state
     raised = check(LeaderCommand("altitude", 2, NOW, "op", altitudes_m={LEADER: 2.4}), state)
-    state = raised.state  # type: ignore[attr-defined]
+    state = raised.state
     v = check(goto((1.0, 0.0, 0.9), seq=3), state)  # 0.1 m from the target, 1.5 m below 2.4
-    assert v.code == "step_too_large"  # type: ignore[attr-defined]
-    assert "1.50 m from the current reference" in v.reason  # type: ignore[attr-defined]
-    assert check(goto((1.0, 0.0, 1.6), seq=3), state).accepted  # type: ignore[attr-defined]
+    assert v.code == "step_too_large"
+    assert "1.50 m from the current reference" in v.reason
+    assert check(goto((1.0, 0.0, 1.6), seq=3), state).accepted
     # another agent's altitude, or one for all overridden by the leader's, does not count
     for in_force in ({"2": 2.4}, {"*": 2.4, LEADER: 1.0}):
         v = check(goto((1.0, 0.0, 0.9), seq=3), replace(state, altitudes_m=in_force))
-        assert v.accepted, in_force  # type: ignore[attr-defined]
+        assert v.accepted, in_force
 
 
 def test_an_altitude_for_the_leader_is_measured_from_the_last_goto() -> None:
     state = GateState(altitudes_m={LEADER: 1.0})
-    state = check(goto((0.0, 0.0, 2.2)), state).state  # type: ignore[attr-defined]
+    state = check(goto((0.0, 0.0, 2.2)), state).state
     assert state.altitudes_m == {LEADER: 2.2}
     v = check(LeaderCommand("altitude", 2, NOW, "op", altitudes_m={LEADER: 0.7}), state)
-    assert v.code == "step_too_large"  # type: ignore[attr-defined]
-    assert "changes by 1.50 m" in v.reason  # type: ignore[attr-defined]
+    assert v.code == "step_too_large"
+    assert "changes by 1.50 m" in v.reason
     v = check(LeaderCommand("altitude", 2, NOW, "op", altitudes_m={"*": 0.7}), state)
-    assert v.code == "step_too_large"  # type: ignore[attr-defined]
+    assert v.code == "step_too_large"
 
 
 def test_without_any_reference_a_goto_is_rejected() -> None:
     v = check(goto((0.5, 0.0, 1.0)), here=None)
-    assert v.code == "no_reference"  # type: ignore[attr-defined]
+    assert v.code == "no_reference"
 
 
 def test_safety_commands_are_never_refused_for_age() -> None:
     for kind in ("hold", "land", "abort"):
         v = check(LeaderCommand(kind, 1, NOW - 30.0, "op"))
-        assert v.accepted, kind  # type: ignore[attr-defined]
+        assert v.accepted, kind
 
 
 def test_unknown_version_and_malformed_payloads_are_rejections() -> None:
@@ -210,7 +212,7 @@ def test_unknown_version_and_malformed_payloads_are_rejections() -> None:
 
 def test_verdict_event_carries_the_reason() -> None:
     v = check(goto((0.0, 9.0, 1.0), seq=12))
-    e = verdict_event(v, source="1", seq=3, stamp_s=NOW)  # type: ignore[arg-type]
+    e = verdict_event(v, source="1", seq=3, stamp_s=NOW)
     assert (e.kind, e.code, e.command_seq, e.command_sender) == (
         "command_rejected", "outside_geofence", 12, "op")
     assert "outside the geofence" in e.reason
@@ -288,7 +290,7 @@ def test_no_payload_makes_the_check_raise(raw: bytes) -> None:
 
 def test_a_spacing_for_an_objective_without_one_is_rejected_not_accepted() -> None:
     spacing = LeaderCommand("spacing", 1, NOW, "op", spacing_m=1.2)
-    assert check(spacing).accepted  # type: ignore[attr-defined]
+    assert check(spacing).accepted
     v = check_command(spacing, GateState(spacing_m=1.0), LIMITS, now_s=NOW, current_enu_m=HERE,
                       leader_id=LEADER, objective_kind="formation")
     assert not v.accepted and v.code == "not_applicable"
@@ -438,7 +440,7 @@ def test_a_reference_when_no_operator_holds_a_lease_is_rejected() -> None:
 
 
 @pytest.mark.parametrize("kind", ["hold", "land", "abort"])
-def test_a_stop_is_taken_from_any_operator_lease_or_none(kind: str) -> None:
-    stop = LeaderCommand(kind, 1, NOW, "other")  # type: ignore[arg-type]
+def test_a_stop_is_taken_from_any_operator_lease_or_none(kind: CommandKind) -> None:
+    stop = LeaderCommand(kind, 1, NOW, "other")
     for leases in ((Lease(100, "op"), Lease(200, "other")), (Lease(100, "op"),), ()):
         assert by_lease(stop, leases).accepted, leases
