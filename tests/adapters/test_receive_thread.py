@@ -25,10 +25,12 @@ def test_one_thread_at_a_time_stopped_then_started_again():
     receiver.stop()  # none runs: nothing to do
     receiver.start()
     receiver.start()  # already running: no second thread
-    assert receiver.running and _named("rx-under-test") == 1
+    # (compared as tuples: an assert on one property would narrow it, for the type check, for
+    # the rest of the test)
+    assert (receiver.running, _named("rx-under-test")) == (True, 1)
     receiver.stop()
-    assert not receiver.running and _named("rx-under-test") == 0
+    assert (receiver.running, _named("rx-under-test")) == (False, 0)
     receiver.start()  # a restart clears the stop
-    assert receiver.running and not receiver.stopping
+    assert (receiver.running, receiver.stopping) == (True, False)
     receiver.stop()
     assert runs == ["rx-under-test", "rx-under-test"] and _named("rx-under-test") == 0

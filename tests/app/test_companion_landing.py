@@ -12,7 +12,7 @@ import pytest
 
 from coop_fc.app.companion import Companion
 from coop_fc.app.config import load_config
-from coop_fc.app.supervisor import Phase
+from coop_fc.app.supervisor import Decision, Phase
 from coop_fc.core.agent_controller import AgentParams
 from coop_fc.core.objectives import AltitudeHold, HorizontalOffsetFrom, OffsetFrom
 from coop_fc.core.vec import Vec3
@@ -71,8 +71,8 @@ def flying(agent: str) -> tuple[Companion, Params]:
     return c, log
 
 
-def tick(c: Companion, n: int = 1) -> None:
-    """`n` ticks, one period apart, the teammates flying beside us."""
+def tick(c: Companion, n: int = 1) -> Decision:
+    """`n` ticks, one period apart, the teammates flying beside us: the last one's decision."""
     st = c.state
     for _ in range(n):
         now = time.monotonic()
@@ -80,14 +80,14 @@ def tick(c: Companion, n: int = 1) -> None:
         st.teammate_state_s = dict.fromkeys(c.cfg.team.teammates, now)
         decision = c.tick(now)
         assert decision.control == "fly", decision.events
+    return decision
 
 
 def test_a_formation_follower_lands_on_its_own_ramp_from_its_own_height():
     c, log = flying("left")
     offset = c.cfg.control.objective.offsets_enu_m["left"]
     k = c.cfg.control.objective.follower_gain_n_per_m
-    tick(c, 3)
-    assert c.state.supervisor.phase == Phase.ACTIVE
+    assert tick(c, 3).phase == Phase.ACTIVE
     # Flying: the offset from the leader in all three axes, no altitude of its own.
     assert c.params.terms[0] == OffsetFrom("leader", offset, k)
     assert not any(isinstance(t, AltitudeHold) for t in c.params.terms)

@@ -50,7 +50,7 @@ class Flight:
         self.decisions: list[Decision] = []
         self.world: dict[str, Any] = {}
 
-    def run(self, seconds: float, **changes):
+    def run(self, seconds: float, **changes) -> Decision:
         end = self.t + seconds
         while self.t < end - 1e-9:
             obs = healthy(self.t, **{**self.world, **changes})
@@ -331,8 +331,7 @@ def test_a_teammates_refusal_names_the_others_that_keep_the_team_down_beside_it(
         teammates_alive=(("leader", True), ("right", alive)),
         teammate_phases=(("leader", "streaming"), ("right", phase)),
     )
-    f.run(1.0)
-    assert f.state.phase == Phase.STREAMING
+    assert f.run(1.0).phase == Phase.STREAMING
     f.world.update(teammate_phases=(("leader", "refused"), ("right", phase)))
     f.run(0.05)
     assert f.state.phase == Phase.REFUSED
@@ -679,9 +678,9 @@ def test_a_vehicle_on_the_ground_or_disarmed_is_not_handed_to_its_land_mode():
     f = Flight()
     fly_to_active(f)
     lose_own_mocap(f, 1.0, estimate_lost_after_s=10.0)  # blind: own mocap stale
-    f.run(0.05, land_requested=True, land_reason="operator land",
-          own_mocap_age_s=1.1, fused_estimate_age_s=0.03)
-    assert f.state.phase == Phase.LANDING
+    d = f.run(0.05, land_requested=True, land_reason="operator land",
+              own_mocap_age_s=1.1, fused_estimate_age_s=0.03)
+    assert d.phase == Phase.LANDING
     f.run(1.5, own_mocap_age_s=None, fused_estimate_age_s=None, landed_state_on_ground=True,
           height_m=0.02, armed=False)
     assert f.state.phase == Phase.LANDED

@@ -119,7 +119,9 @@ class _Probe:
         self._repeating = False
         self._ticks = 0
         self._arrival_s: dict[int, tuple[float, float]] = {}  # frame → (arrival, parsed) s
-        self._sent_at: tuple[float, float] | None = None  # (monotonic s, thread CPU s) at sendto
+        # The tick's (monotonic s, thread CPU s) at each sendto of its setpoint (a list the tick
+        # clears: a field set to None before the tick would stay None for the type check).
+        self._sent_at: list[tuple[float, float]] = []
         self._last_frame: int | None = None
         self._tick = companion.tick
         companion.tick = self.tick  # type: ignore[method-assign]
@@ -142,17 +144,17 @@ class _Probe:
             return  # the back-to-back runs time the whole tick; no stamp needed
         is_mavlink2 = direction == "out" and len(data) > 9 and data[0] == 0xFD
         if is_mavlink2 and int.from_bytes(data[7:10], "little") == SET_ATTITUDE_TARGET_ID:
-            self._sent_at = (t_s, time.thread_time())
+            self._sent_at.append((t_s, time.thread_time()))
 
     def tick(self, now: float):
         sample = self.c.mocap.latest(self.c.cfg.vehicle.id)
-        self._sent_at = None
+        self._sent_at.clear()
         c0, w0 = time.thread_time(), time.perf_counter()
         m0 = time.monotonic()
         decision = self._tick(now)
         w1, c1 = time.perf_counter(), time.thread_time()
-        if self.measuring and decision.phase == Phase.ACTIVE and self._sent_at is not None:
-            sent_s, sent_cpu = self._sent_at
+        if self.measuring and decision.phase == Phase.ACTIVE and self._sent_at:
+            sent_s, sent_cpu = self._sent_at[-1]
             self.send_cpu_us.append((sent_cpu - c0) * 1e6)
             self.send_wall_us.append((sent_s - m0) * 1e6)
             self.tick_cpu_us.append((c1 - c0) * 1e6)

@@ -176,11 +176,18 @@ def renew_pause(w: LogWriter, for_s: float) -> None:
         time.sleep(0.005)
 
 
+def drained(w: LogWriter, within_s: float) -> int:
+    """Wait, at most `within_s`, for the writer's thread to write what is enqueued: what is left."""
+    end = time.monotonic() + within_s
+    while w.backlog and time.monotonic() < end:
+        time.sleep(0.005)
+    return w.backlog
+
+
 def test_a_pause_holds_records_back_and_loses_none(tmp_path):
     w = LogWriter(tmp_path / "pause.mcap", LogHeader("uav1"), fsync=False)
     ch = w.channel("/sample", Sample)
-    while w.backlog:  # the channel's declaration, written by the thread
-        time.sleep(0.005)
+    assert drained(w, 2.0) == 0  # the channel's declaration, written by the thread
     w.pause_in(0.0, 0.05)
     ch.write(0, Sample(0.0, (0.0, 0.0, 0.0), None, "x"))
     renew_pause(w, 0.05)  # the thread finds the record at its 20 ms poll and waits
@@ -188,10 +195,7 @@ def test_a_pause_holds_records_back_and_loses_none(tmp_path):
         ch.write(i, Sample(float(i), (0.0, 0.0, 0.0), None, "x"))
     renew_pause(w, 0.2)
     assert w.backlog == 10
-    end = time.monotonic() + 2.0
-    while w.backlog and time.monotonic() < end:
-        time.sleep(0.01)
-    assert w.backlog == 0  # written once the pauses stop, before close
+    assert drained(w, 2.0) == 0  # written once the pauses stop, before close
     stats = w.close()
     assert stats.messages == 10
     assert stats.max_backlog == 10  # what piled up during the pause, counted once it ends
@@ -219,8 +223,7 @@ def test_a_backlog_is_measured_as_it_builds_and_holds_no_flush_back(tmp_path, mo
     backlog_at_flush = []
     monkeypatch.setattr(w, "_flush", lambda: (backlog_at_flush.append(w.backlog), flush()))
     ch.write(0, Sample(0.0, (0.0, 0.0, 0.0), None, "x"))
-    while w.backlog:  # the thread holds the first record
-        time.sleep(0.005)
+    assert drained(w, 2.0) == 0  # the thread holds the first record
     for i in range(1, 501):
         ch.write(i, Sample(float(i), (0.0, 0.0, 0.0), None, "x"))
     time.sleep(0.02)  # past the flush interval

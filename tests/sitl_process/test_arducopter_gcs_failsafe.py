@@ -79,11 +79,13 @@ def test_the_companions_heartbeats_stopping_land_the_vehicle_after_a_pause():
     c.take_off()
     c.advance(3.0, beat=COMPANION, streaming=HOVER)  # heard: no fail-safe
     c.heartbeat()  # the last one
-    assert c.ap.mode is Mode.GUIDED_NOGPS and not c.ap.gcs_failsafe
+    # (as tuples: an assert on the mode or the fail-safe alone would narrow it, for the type
+    # check, for the rest of the test)
+    assert (c.ap.mode, c.ap.gcs_failsafe) == (Mode.GUIDED_NOGPS, False)
     c.advance(1.9)  # the companion died: GUID_TIMEOUT levels the vehicle meanwhile
-    assert c.ap.mode is Mode.GUIDED_NOGPS
+    assert (c.ap.mode, c.ap.gcs_failsafe) == (Mode.GUIDED_NOGPS, False)
     c.advance(0.2)
-    assert c.ap.mode is Mode.LAND and c.ap.gcs_failsafe and "GCS Failsafe" in c.texts
+    assert (c.ap.mode, c.ap.gcs_failsafe) == (Mode.LAND, True) and "GCS Failsafe" in c.texts
     c.advance(LAND_PAUSE_S - 0.5)  # Land with pause: the height held (hover thrust, v = 0)
     assert c.thrust() == pytest.approx(HOVER, abs=0.02)
     c.advance(1.0)  # then the descent: less than hover thrust at rest
@@ -98,9 +100,10 @@ def test_heard_again_the_fail_safe_clears_and_a_landed_vehicle_is_disarmed():
     c.advance(1.0, beat=COMPANION)
     c.heartbeat()
     c.advance(2.5)
-    assert c.ap.gcs_failsafe
-    c.advance(0.2, beat=COMPANION)
-    assert not c.ap.gcs_failsafe and "GCS Failsafe Cleared" in c.texts
+    assert (c.ap.mode, c.ap.gcs_failsafe) == (Mode.LAND, True)
+    c.advance(0.2, beat=COMPANION)  # cleared; the landing goes on
+    assert (c.ap.mode, c.ap.gcs_failsafe) == (Mode.LAND, False)
+    assert "GCS Failsafe Cleared" in c.texts
     c.advance(3.0, on_ground=True, beat=COMPANION)  # LAND down to its disarm
     assert not c.ap.armed
     c = Copter(FS_GCS_ENABLE=5, FS_GCS_TIMEOUT=2.0, SYSID_MYGCS=1, DISARM_DELAY=0)
@@ -109,7 +112,7 @@ def test_heard_again_the_fail_safe_clears_and_a_landed_vehicle_is_disarmed():
     # touched down at zero thrust: landed, armed in GUIDED_NOGPS (no auto-disarm)
     c.advance(1.5, on_ground=True, beat=COMPANION, streaming=0.0)
     c.heartbeat()
-    assert c.ap.land_complete and c.ap.armed
+    assert (c.ap.land_complete, c.ap.armed) == (True, True)
     c.advance(2.5, on_ground=True, streaming=0.0)
     assert not c.ap.armed and "GCS Failsafe - Disarming" in c.texts
 

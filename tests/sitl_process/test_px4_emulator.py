@@ -234,9 +234,11 @@ def test_disarm_refused_in_air_unless_forced_and_auto_disarm_after_preflight_tim
     rig.vision()
     ack(rig.command(400, 1), 400)
     rig.advance(0.2, on_ground=False)  # contact lost briefly: still landed (hysteresis)
-    assert rig.ap.on_ground
+    # (as tuples: an assert on the attribute alone would narrow it, for the type check, for the
+    # rest of the test)
+    assert (rig.ap.armed, rig.ap.on_ground) == (True, True)
     rig.advance(0.2, on_ground=False)
-    assert not rig.ap.on_ground
+    assert (rig.ap.armed, rig.ap.on_ground) == (True, False)
     rig.vision()
     replies = rig.command(400, 0)
     assert ack(replies, 400).result == mav.MAV_RESULT_TEMPORARILY_REJECTED
@@ -504,14 +506,15 @@ def test_com_obl_rc_act_set_in_flight_decides_the_fallback_even_during_the_loss(
 def test_a_commanded_mode_ends_the_failsafe_and_the_lost_position_fallback_clears() -> None:
     rig = armed_in_offboard()
     fly(rig, 1.5, setpoints=False)
-    assert rig.ap.mode.name == "POSCTL" and rig.ap.failsafe
+    # (as tuples: an assert on `failsafe` alone would narrow it for the rest of the test)
+    assert (rig.ap.mode.name, rig.ap.failsafe) == ("POSCTL", True)
     assert ack(rig.command(176, 1, 4, 3), 176).result == mav.MAV_RESULT_ACCEPTED  # HOLD
     fly(rig, 0.5, setpoints=True)  # the stream no longer brings OFFBOARD back
-    assert rig.ap.mode.name == "AUTO_LOITER" and not rig.ap.failsafe
+    assert (rig.ap.mode.name, rig.ap.failsafe) == ("AUTO_LOITER", False)
     rig.advance(5.2, on_ground=False)  # no pose for longer than EKF2_NOAID_TOUT (5 s)
-    assert rig.ap.mode.name == "AUTO_LAND" and rig.ap.failsafe
+    assert (rig.ap.mode.name, rig.ap.failsafe) == ("AUTO_LAND", True)
     fly(rig, 0.1, setpoints=False)
-    assert rig.ap.mode.name == "AUTO_LOITER" and not rig.ap.failsafe
+    assert (rig.ap.mode.name, rig.ap.failsafe) == ("AUTO_LOITER", False)
 
 
 def answer_timesync(rig: Rig, peer_offset_s: float, replies: int) -> None:

@@ -99,7 +99,9 @@ def test_everything_rests_on_the_floor_and_the_load_lifts_off_when_pulled():
     world = World(spec)
     for _ in range(500):
         world.step(0.001, [[0.0] * 4] * 2)
-    assert world.load_on_ground and world.vehicle_on_ground(0)
+    # (a tuple: `assert world.load_on_ground` would narrow the property for the type check, which
+    # would take the lift-off below for one that cannot happen)
+    assert (world.load_on_ground, world.vehicle_on_ground(0)) == (True, True)
     assert abs(world.vehicle(0).position_enu_m[2] - 0.08) < 0.005
     thrust = (QUAD.mass_kg + 0.3) * 9.81 / QUAD.max_thrust_n
     for _ in range(6000):
