@@ -14,6 +14,7 @@ import struct
 import threading
 import time
 from collections.abc import Callable, Collection, Iterator
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -44,7 +45,7 @@ class FakeAutopilot:
         self.base_mode = 1
         self.custom_mode = 0
         self.received: list[mavlink2.MAVLink_message] = []
-        self.reply: dict[str, object] = {}  # message type -> callable(msg) run by the reader
+        self.reply: dict[str, Callable[[Any], None]] = {}  # message type -> run by the reader
         # name -> (value, MAV_PARAM_TYPE_*) once `serve_params` is called; values as numbers.
         self.params: dict[str, tuple[float, int]] = {}
         self.read_only: set[str] = set()  # PARAM_SET on these is answered with the old value
@@ -187,7 +188,7 @@ class FakeAutopilot:
                     )
                 handler = self.reply.get(msg.get_type())
                 if handler is not None:
-                    handler(msg)  # type: ignore[operator]
+                    handler(msg)
 
 
 def arducopter(
@@ -221,15 +222,17 @@ def _asks_for_version(msg: mavlink2.MAVLink_message) -> bool:
 def connected(
     autopilot: str = "px4",
     params: dict[str, float | tuple[float, int]] | None = None,
-    **link_options: object,
+    **link_options: Any,
 ) -> Iterator[tuple[MavlinkLink, FakeAutopilot]]:
     """A pymavlink link of `autopilot`'s flavour connected to a scripted PX4 or ArduCopter that
     serves `params`; quick timeouts unless `link_options` say otherwise."""
     port = free_udp_port()
-    options = {"identity_window_s": 0.15, "command_timeout_s": 0.2, "command_retries": 1}
+    options: dict[str, Any] = {
+        "identity_window_s": 0.15, "command_timeout_s": 0.2, "command_retries": 1,
+    }
     link = MavlinkLink(
         f"udpin:127.0.0.1:{port}", sysid=1, autopilot=autopilot,
-        **{**options, **link_options},  # type: ignore[arg-type]
+        **{**options, **link_options},
     )
     if autopilot == "ardupilot":
         ap = arducopter(port, params or {})

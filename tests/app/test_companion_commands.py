@@ -36,6 +36,7 @@ class _Team:
 
     def send(self, kind: str, sender: str = "op", **fields: object) -> None:
         self._seq += 1
+        # kind and fields as a test gives them, checked by LeaderCommand itself
         cmd = LeaderCommand(kind, self._seq, time.time(), sender, **fields)  # type: ignore[arg-type]
         self._payloads.append(("leader/cmd", encode(cmd)))
 
@@ -80,8 +81,16 @@ class _Log:
     def __init__(self) -> None:
         self.written: dict[str, list[tuple[int, object]]] = {}
 
-    def channel(self, topic: str, _type: type) -> _Log:
-        return _Channel(self.written.setdefault(topic, []))  # type: ignore[return-value]
+    def channel(self, topic: str, _type: type) -> _Channel:
+        return _Channel(self.written.setdefault(topic, []))
+
+    def said(self) -> list[str]:
+        """The events' lines, as written."""
+        lines = []
+        for _, event in self.written[log_records.TOPIC_EVENTS]:
+            assert isinstance(event, log_records.LogEvent), event
+            lines.append(event.text)
+        return lines
 
 
 class _Channel:
@@ -97,6 +106,8 @@ def companion(agent: str, *overrides: str, log: _Log | None = None,
     cfg = load_config(CONFIGS / f"thesis-{agent}.toml", overrides)
     team, mocap = _Team(), _Mocap()
     team.alive = {cfg.vehicle.id, *cfg.team.teammates}
+    # no link (the commands are checked, nothing flies); the fakes stand in for the mocap
+    # source, the team link and the log writer by the methods the command path calls
     c = Companion(cfg, link=None, mocap=mocap, team=team, log_writer=log)  # type: ignore[arg-type]
     return c, team, mocap
 
@@ -126,7 +137,7 @@ def test_each_verdict_is_published_recorded_in_the_flight_log_and_said() -> None
         (12_500_000, records.CommandRecord(False, "outside_geofence", reason, "goto")),
         (12_500_000, records.CommandRecord(True, "accepted", "goto accepted", "goto")),
     ]
-    said = [e.text for _, e in log.written[log_records.TOPIC_EVENTS]]  # type: ignore[attr-defined]
+    said = log.said()
     assert said == [f"leader command op#1: goto rejected (outside_geofence): {reason}",
                     "leader command op#2: goto accepted"]
     assert c.state.goto_xy_m == (0.5, 0.0)  # only the accepted goto moved the reference
@@ -137,7 +148,7 @@ def test_an_undecodable_command_is_said_without_a_sender_it_does_not_have() -> N
     c, team, _ = companion("leader", log=log)
     team._payloads.append(("leader/cmd", b"{not json"))
     assert codes(c, team) == ["malformed"]
-    said = [e.text for _, e in log.written[log_records.TOPIC_EVENTS]]  # type: ignore[attr-defined]
+    said = log.said()
     assert len(said) == 1
     assert said[0].startswith("leader command (sender unreadable): command rejected (malformed):")
 

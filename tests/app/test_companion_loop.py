@@ -10,6 +10,7 @@ import math
 import re
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import ClassVar
 
@@ -142,7 +143,7 @@ class Team:
     def __init__(self) -> None:
         self.statuses: list[StatusEvent] = []
 
-    def poll_states(self) -> list[object]:
+    def poll_states(self) -> list[AgentState]:
         return []
 
     def say_undecodable_states(self, _say: object) -> None:
@@ -160,7 +161,7 @@ class Team:
     def next_seq(self, _stream: str) -> int:
         return len(self.statuses)
 
-    def publish_state(self, _state: object) -> None:
+    def publish_state(self, _state: AgentState) -> None:
         pass
 
     def publish_status(self, event: StatusEvent) -> None:
@@ -272,7 +273,7 @@ class TeamWithFollower(Team):
         self.digest = digest
         self.states: list[AgentState] = []
 
-    def poll_states(self) -> list[object]:
+    def poll_states(self) -> list[AgentState]:
         return [AgentState("follower", 1, time.time(), "follower", "waiting_team", "ok",
                            (1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 14.7),
                            settings_digest=self.digest, autopilot_id=FOLLOWER_AUTOPILOT)]
@@ -280,7 +281,7 @@ class TeamWithFollower(Team):
     def poll_alive(self) -> set[str]:
         return {"follower"}
 
-    def publish_state(self, state: AgentState) -> None:  # type: ignore[override]
+    def publish_state(self, state: AgentState) -> None:
         self.states.append(state)
 
 
@@ -342,10 +343,10 @@ class TeamWithFollowerLate(TeamWithFollower):
         super().__init__(digest)
         self.ready_s = time.monotonic() + late_s
 
-    def poll_states(self) -> list[object]:
+    def poll_states(self) -> list[AgentState]:
         states = super().poll_states()
         if time.monotonic() < self.ready_s:
-            states = [dataclasses.replace(s, mode="preflight") for s in states]  # type: ignore
+            states = [dataclasses.replace(s, mode="preflight") for s in states]
         return states
 
 
@@ -383,7 +384,7 @@ class TeamWithFollowerLandingFirst(TeamWithFollower):
         super().__init__(digest)
         self.mode = "waiting_team"
         self.end_next = False
-        self._pending: list[object] = []
+        self._pending: list[AgentState] = []
         self._alive = True
         self.polls_after_end = 0  # the state reads since the token went
 
@@ -392,7 +393,7 @@ class TeamWithFollowerLandingFirst(TeamWithFollower):
                           (0.0, 0.0, 0.0), (0.0, 0.0, 14.7), settings_digest=self.digest,
                           autopilot_id=FOLLOWER_AUTOPILOT)
 
-    def poll_states(self) -> list[object]:
+    def poll_states(self) -> list[AgentState]:
         self.polls_after_end += not self._alive
         pending, self._pending = self._pending, []
         return pending if not self._alive else [self._state(self.mode)]
@@ -666,7 +667,7 @@ def test_a_mocap_up_axis_that_is_motive_s_passes_the_ground_checks_at_any_headin
 
 
 def _pilot_takes_over_in_flight(
-    c: Companion, ap: ScriptedAutopilot, seen: dict[str, int], after_hand_back: object
+    c: Companion, ap: ScriptedAutopilot, seen: dict[str, int], after_hand_back: Callable[[], None]
 ) -> None:
     """Fly to `active`, switch the autopilot to POSCTL, count what is sent after the hand-back,
     then call `after_hand_back` (the pilot's landing, or the link going)."""
@@ -681,7 +682,7 @@ def _pilot_takes_over_in_flight(
     seen["setpoints"], seen["mocap"] = len(ap.setpoints), len(ap.mocap_sent)
     time.sleep(0.5)
     seen["mocap_later"] = len(ap.mocap_sent)
-    after_hand_back()  # type: ignore[operator]
+    after_hand_back()
 
 
 def test_a_pilot_taking_the_vehicle_in_flight_is_handed_back_and_fed_mocap_until_it_lands(caplog):
@@ -804,11 +805,12 @@ class RecordingTeam(Team):
         super().__init__()
         self.states: list[AgentState] = []
 
-    def publish_state(self, state: AgentState) -> None:  # type: ignore[override]
+    def publish_state(self, state: AgentState) -> None:
         self.states.append(state)
 
 
-def fly_until_active_then(ap: ScriptedAutopilot, team: Team, in_flight: object) -> Companion:
+def fly_until_active_then(ap: ScriptedAutopilot, team: Team,
+                          in_flight: Callable[[Companion], None]) -> Companion:
     """A companion with no teammates that climbs to 0.3 m, runs `in_flight(companion)` once
     active, then lands on the operator's stop."""
     cfg = load_config(CONFIG, ("team.teammates=[]", "mission.takeoff_altitude_m=0.3",
@@ -822,7 +824,7 @@ def fly_until_active_then(ap: ScriptedAutopilot, team: Team, in_flight: object) 
         ap.position_enu_m = (0.0, 0.0, 0.3)
         while c.state.supervisor.phase != "active":
             time.sleep(0.01)
-        in_flight(c)  # type: ignore[operator]
+        in_flight(c)
         stop.set()
         while c.state.supervisor.phase != "landing":
             time.sleep(0.01)
@@ -985,7 +987,7 @@ class TeamWithFollowerOn(TeamWithFollower):
         super().__init__(digest)
         self.autopilot_id = autopilot_id
 
-    def poll_states(self) -> list[object]:
+    def poll_states(self) -> list[AgentState]:
         return [replace(s, autopilot_id=self.autopilot_id)
                 for s in super().poll_states()]
 

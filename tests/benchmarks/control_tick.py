@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 from coop_fc.core.agent_controller import AgentParams, ControllerState, Reference, TickInputs, step
 from coop_fc.core.force_law import ForceLawParams
@@ -20,13 +21,12 @@ TICK_TARGET_US = 10.0
 TICK_LIMIT_US = 30.0
 
 
-def _per_call_us(fn: object, n: int) -> float:
-    call = fn
+def _per_call_us(call: Callable[[], object], n: int) -> float:
     best = math.inf
     for _ in range(5):
         start = time.perf_counter()
         for _ in range(n):
-            call()  # type: ignore[operator]
+            call()
         best = min(best, (time.perf_counter() - start) / n * 1e6)
     return best
 

@@ -23,6 +23,7 @@ class _Bus:
 
     def send(self, sender: str, kind: str, **fields: object) -> None:
         self._seq[sender] = self._seq.get(sender, 0) + 1
+        # kind and fields as a test gives them, checked by LeaderCommand itself
         cmd = LeaderCommand(kind, self._seq[sender], time.time(), sender, **fields)  # type: ignore[arg-type]
         self.payloads.append(("leader/cmd", encode(cmd)))
 

@@ -10,6 +10,7 @@ from coop_fc.bus import keys
 from coop_fc.bus.schema import (
     AgentState,
     LeaderCommand,
+    Payload,
     SchemaError,
     StatusEvent,
     decode,
@@ -64,8 +65,8 @@ def test_keys_refuse_wildcards_and_separators(bad: str) -> None:
 
 @pytest.mark.parametrize("payload", [*COMMANDS, STATE, TEAM_STATE, EVENT],
                          ids=lambda p: type(p).__name__)
-def test_every_payload_round_trips(payload: object) -> None:
-    raw = encode(payload)  # type: ignore[arg-type]
+def test_every_payload_round_trips(payload: Payload) -> None:
+    raw = encode(payload)
     data = json.loads(raw)
     version = 2 if isinstance(payload, AgentState) else 1  # each type its own
     assert data["schema_version"] == version and "seq" in data and "stamp_s" in data
@@ -102,9 +103,9 @@ def test_a_version_1_state_cannot_carry_an_autopilot_identity() -> None:
 
 
 @pytest.mark.parametrize("payload", [COMMANDS[0], EVENT], ids=lambda p: type(p).__name__)
-def test_version_2_is_an_agent_states_only(payload: object) -> None:
+def test_version_2_is_an_agent_states_only(payload: Payload) -> None:
     # An older decoder drops a version-2 state as unknown_version; the other types stay 1.
-    data = {**json.loads(encode(payload)), "schema_version": 2}  # type: ignore[arg-type]
+    data = {**json.loads(encode(payload)), "schema_version": 2}
     with pytest.raises(SchemaError, match=r"unknown schema_version 2 \(supported: 1\)") as e:
         decode(json.dumps(data))
     assert e.value.code == "unknown_version"

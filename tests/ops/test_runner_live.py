@@ -47,8 +47,8 @@ START = {"1": (0.0, 0.0, 1.0), "2": (0.0, 1.0, 1.0)}
 
 
 def _run(tmp_path: Path, target: str, timeout: float = 5.0,
-         on_goto: Callable[[FakeTeam], None] | None = None) -> tuple[object, list[Progress],
-                                                                      FakeTeam]:
+         on_goto: Callable[[FakeTeam], None] | None = None,
+         ) -> tuple[MissionResult, list[Progress], FakeTeam]:
     path = tmp_path / "m.toml"
     path.write_text(MISSION.format(target=target, timeout=timeout))
     mission = load_mission(path)
@@ -67,8 +67,8 @@ def _run(tmp_path: Path, target: str, timeout: float = 5.0,
 
 def test_mission_flies_step_by_step_on_the_teams_state(tmp_path: Path) -> None:
     result, seen, fake = _run(tmp_path, "[0.5, 0.5, 1.2]")
-    assert result.success, result.reason  # type: ignore[attr-defined]
-    assert result.steps_done == 3  # type: ignore[attr-defined]
+    assert result.success, result.reason
+    assert result.steps_done == 3
     assert fake.positions["1"] == pytest.approx((0.5, 0.5, 1.2), abs=1e-6)
     assert fake.modes == {"1": "landed", "2": "landed"}
     # every agent heard every step, in order, once accepted
@@ -80,10 +80,10 @@ def test_mission_flies_step_by_step_on_the_teams_state(tmp_path: Path) -> None:
 
 def test_a_target_outside_the_geofence_fails_with_the_companions_reason(tmp_path: Path) -> None:
     result, _seen, fake = _run(tmp_path, "[0.0, 9.0, 1.2]")
-    assert not result.success  # type: ignore[attr-defined]
-    assert "agent '1' rejected goto" in result.reason  # type: ignore[attr-defined]
-    assert "outside the geofence" in result.reason  # type: ignore[attr-defined]
-    assert result.steps_done == 1  # type: ignore[attr-defined]
+    assert not result.success
+    assert "agent '1' rejected goto" in result.reason
+    assert "outside the geofence" in result.reason
+    assert result.steps_done == 1
     assert fake.modes == {"1": "landed", "2": "landed"}  # the runner sent abort
     assert "1:goto" not in fake.received
 
@@ -108,8 +108,8 @@ def test_a_failed_leader_mission_says_what_came_of_its_abort(
 def test_an_unreachable_target_times_out_with_the_distance(tmp_path: Path) -> None:
     # inside the fence but too far to reach in the step's time at the team's speed
     result, _seen, _fake = _run(tmp_path, "[2.4, 0.0, 1.2]", timeout=1.0)
-    assert not result.success  # type: ignore[attr-defined]
-    assert "goto not complete within 1.0 s: leader '1'" in result.reason  # type: ignore
+    assert not result.success
+    assert "goto not complete within 1.0 s: leader '1'" in result.reason
 
 
 def test_an_agent_leaving_the_flying_mode_fails_the_mission_with_its_own_reason(
@@ -122,8 +122,8 @@ def test_an_agent_leaving_the_flying_mode_fails_the_mission_with_its_own_reason(
             fake.leave("2", "landing", "active → landing: teammate 1 gone")
 
     result, _seen, fake = _run(tmp_path, "[1.5, 0.0, 1.2]", on_goto=leave)
-    assert not result.success  # type: ignore[attr-defined]
-    assert result.reason == (  # type: ignore[attr-defined]
+    assert not result.success
+    assert result.reason == (
         "agent '2' left mode 'active' (now 'landing') during goto: "
         "active → landing: teammate 1 gone")
     assert fake.modes == {"1": "landed", "2": "landed"}  # the runner sent abort
@@ -249,7 +249,8 @@ def test_leader_without_a_team_says_so(capsys: pytest.CaptureFixture[str]) -> No
 
 
 class _Typed:
-    """A terminal's input: each line is read after its action has run and `pause_s` passed."""
+    """A terminal's input: each line is read after its action has run and `pause_s` passed.
+    It stands in for the TextIO `interactive` reads by its `readline` alone."""
 
     def __init__(self, lines: list[tuple[str, Callable[[], None]]], pause_s: float) -> None:
         self._lines = list(lines)
@@ -376,6 +377,7 @@ def test_interactive_status_shows_a_state_that_came_during_its_liveliness_query(
     said: list[str] = []
     typed = _Typed([("status", lambda: None), ("quit", lambda: None)], pause_s=0.0)
     bus = _LateStatesBus(state)
+    # the bus stands in for a TeamBus by the methods interactive calls, as `typed` for a TextIO
     assert interactive(bus, stdin=typed, out=said.append, ack_timeout_s=0.5) == 0  # type: ignore[arg-type]
     assert [text for text in said if text.startswith("agent")] == [
         "agent 1 (leader) active/ok at (0.00, 0.00, 1.00) m"]

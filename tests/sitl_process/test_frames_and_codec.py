@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from natnet import DataDescriptions, DataFrame, ServerInfo, Version
 from natnet.packet_buffer import PacketBuffer
@@ -51,7 +52,8 @@ def test_motive_y_up_maps_enu_axes() -> None:
     q = q_motive((H, 0.0, 0.0, H), "y")  # facing north in ENU: yaw 90° about up
     # In Y-up the world "up" is +y: the same rotation is 90° about +y.
     assert abs(q[0]) == pytest.approx(H) and abs(q[2]) == pytest.approx(H)
-    s = sample(4, (1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0), "y", MocapNoise(0.0, 0.0), None)  # type: ignore[arg-type]
+    s = sample(4, (1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0), "y", MocapNoise(0.0, 0.0),
+               np.random.default_rng(0))  # no noise: the generator is not drawn from
     assert s.position_m == (1.0, 3.0, -2.0) and s.tracking_valid
 
 
