@@ -23,9 +23,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     info = verbs.add_parser(
         "info",
         help="duration, channels, rates, gaps, events, signal ranges",
-        description="Summarise one flight log: vehicle, revision, start and duration, every "
-        "channel's count and rates, gaps, mocap stale stretches and latency, the events, the "
-        "MAVLink link's load per message type, and the range of every input and output signal.",
+        description="Summarise one flight log: what kind of log it is (a companion's, the SITL's "
+        "ground truth), revision, start and duration, every channel's count and rates, gaps, "
+        "mocap stale stretches and latency, the events, the MAVLink link's load per message "
+        "type, and the range of every input and output signal; a line only for what the log "
+        "holds (a truth log has no setpoint, gap or mocap line).",
     )
     info.add_argument("log", type=Path, metavar="LOG", help="a coop-fc flight log (MCAP)")
     info.set_defaults(func=_info)

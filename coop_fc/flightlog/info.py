@@ -1,9 +1,11 @@
 """`coop-fc log info`: what is in a flight log, in one screen.
 
-Duration, agent, channels with their rates and largest gaps, the setpoint rate, every logged
-event (fail-safe and lifecycle transitions), stretches where the mocap input went stale, the
-MAVLink link's load per direction and message (the per-drone link budget), and the range of
-every numeric input and output signal.
+What kind of log it is (a companion's, the SITL's ground truth), duration, agent, channels with
+their rates and largest gaps, the setpoint rate, every logged event (fail-safe and lifecycle
+transitions), stretches where the mocap input went stale, the MAVLink link's load per direction
+and message (the per-drone link budget), and the range of every numeric input and output signal.
+A line is printed only for what the log holds: the SITL's truth log has no companion tick
+channels, so no setpoint rate, tick gaps or mocap lines.
 """
 
 from __future__ import annotations
@@ -81,9 +83,20 @@ _SERVER_LATENCY = "mocap_server_latency_s"
 _POSE_AGE = "own_mocap_age_s"
 
 
+def log_kind(role: str, vehicle_id: str, clock: str) -> str:
+    """What a log is, in words, from its header's role, vehicle and clock."""
+    if role == "sitl-truth":
+        run = {"lockstep": " of a lockstep run (coop-fc sim)",
+               "simulated": " of the real-time SITL process (coop-fc sitl)"}.get(clock, "")
+        return f"SITL ground truth{run}: the simulated vehicles, load and cables, in simulated time"
+    return f"{role or 'unknown'} flight log of vehicle {vehicle_id!r}"
+
+
 @dataclasses.dataclass(frozen=True)
 class LogSummary:
     path: str
+    kind: str
+    """What the log is (`log_kind`)."""
     vehicle_id: str
     role: str
     git_revision: str
@@ -221,6 +234,7 @@ def summarize(log: FlightLog) -> LogSummary:
     )
     return LogSummary(
         path=str(log.path),
+        kind=log_kind(log.role, log.vehicle_id, log.header.get("clock", "")),
         vehicle_id=log.vehicle_id,
         role=log.role,
         git_revision=log.header.get("git_revision", "unknown"),
@@ -239,22 +253,29 @@ def summarize(log: FlightLog) -> LogSummary:
 
 
 def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
+    """The summary as `log info` prints it: a line only for what the log holds (no setpoint,
+    tick-gap or mocap line without the tick channels, no events line without `/events`)."""
+    topics = {c.topic for c in s.channels}
     lines = [
         f"log        {s.path}",
-        f"vehicle    {s.vehicle_id} ({s.role}), coop-fc {s.git_revision}",
+        f"kind       {s.kind}",
+        f"revision   coop-fc {s.git_revision}",
         f"start      {s.start_utc}, duration {s.duration_s:.3f} s"
         + (f"  [cut short: {s.truncation}]" if s.truncation else ""),
-        f"setpoints  {_rate(s.setpoint_rate_hz, 0, unit=' Hz')}",
-        "channels   topic                     count    rate_hz    mean_hz   max_gap_s",
     ]
+    if TOPIC_OUTPUTS in topics:
+        lines.append(f"setpoints  {_rate(s.setpoint_rate_hz, 0, unit=' Hz')}")
+    lines.append("channels   topic                     count    rate_hz    mean_hz   max_gap_s")
     for c in s.channels:
         row = (f"{c.topic:<24} {c.count:>6} {_rate(c.rate_hz, 10)} {_rate(c.mean_hz, 10)} "
                f"{c.max_gap_s:>11.3f}")
         lines.append(f"           {row}")
-    lines.append(f"gaps       {len(s.gaps)} (intervals > {GAP_FACTOR:g}x the median period)")
+    if topics & {TOPIC_INPUTS, TOPIC_OUTPUTS}:
+        lines.append(f"gaps       {len(s.gaps)} (intervals > {GAP_FACTOR:g}x the median period)")
     for g in s.gaps[:20]:
         lines.append(f"           {g.topic} at {g.start_s:.3f} s: {g.length_s:.3f} s")
-    lines.append(f"mocap      {len(s.mocap_stale)} stale stretch(es) (own pose missing or old)")
+    if TOPIC_OUTPUTS in topics:
+        lines.append(f"mocap      {len(s.mocap_stale)} stale stretch(es) (own pose missing or old)")
     for g in s.mocap_stale[:20]:
         lines.append(f"           from {g.start_s:.3f} s for {g.length_s:.3f} s")
     if s.mocap_latency is not None:
@@ -266,7 +287,8 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
         )
         lines.append(f"latency    own pose {server}age at the tick (received → tick) median "
                      f"{lat.age_median_ms:.1f} ms, p99 {lat.age_p99_ms:.1f} ms")
-    lines.append(f"events     {len(s.events)}")
+    if TOPIC_EVENTS in topics:
+        lines.append(f"events     {len(s.events)}")
     for e in s.events:
         state = f" -> {e.state}" if e.state else ""
         lines.append(f"           {e.t_s:9.3f} s  {e.kind}{state}: {e.text}")

@@ -93,7 +93,7 @@ def test_info_gives_no_rate_for_a_burst_or_a_log_a_few_ms_long(tmp_path, capsys)
     assert s.setpoint_rate_hz is None  # no /tick/outputs at all
     assert main(["log", "info", str(path)]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert "setpoints  –" in out
+    assert not any(ln.startswith("setpoints") for ln in out)  # of a log without setpoints
     # 10 intervals over 10 s: the mean is a rate even where the median is a burst's.
     assert f"           {TOPIC_EVENTS:<24} {11:>6} {'–':>10} {1.0:>10.1f} {9.997:>11.3f}" in out
     assert "link       MAVLink over 0.004 s: too short for rates" in out
@@ -149,6 +149,32 @@ def test_info_reports_the_mocap_latency_the_companion_saw(tmp_path, capsys):
             ) in capsys.readouterr().out.splitlines()
 
 
+@pytest.mark.parametrize("clock, run", [("lockstep", "a lockstep run (coop-fc sim)"),
+                                        ("simulated", "the real-time SITL process (coop-fc sitl)")])
+def test_info_of_a_truth_log_says_what_it_is_and_only_what_it_holds(tmp_path, capsys, clock, run):
+    # once "setpoints  –", "gaps 0", "mocap 0 stale stretch(es)" and "events 0" of the
+    # simulator's log, which has no tick channel, no events, and vehicle "sitl (sitl-truth)"
+    truth = tmp_path / "truth.mcap"
+    write_truth(truth, clock=clock)
+    assert main(["log", "info", str(truth)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1] == (f"kind       SITL ground truth of {run}: the simulated vehicles, load "
+                        "and cables, in simulated time")
+    assert [ln.split()[0] for ln in lines if not ln.startswith(" ")] == [
+        "log", "kind", "revision", "start", "channels"]
+    assert not any("/tick" in ln for ln in lines)
+
+
+def test_info_of_a_companion_log_says_whose_it_is(logs, capsys):
+    assert main(["log", "info", str(logs[1])]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1:3] == ["kind       companion flight log of vehicle 'follower'",
+                          "revision   coop-fc test"]
+    assert [ln.split()[0] for ln in lines if not ln.startswith(" ")] == [
+        "log", "kind", "revision", "start", "setpoints", "channels", "gaps", "mocap", "events",
+        "link", "signals"]
+
+
 def test_export_writes_exact_csv_tlog_and_metadata(logs, tmp_path):
     out = tmp_path / "csv"
     assert main(["log", "export", str(logs[0]), "--out", str(out)]) == 0
@@ -175,14 +201,15 @@ def test_export_writes_exact_csv_tlog_and_metadata(logs, tmp_path):
     assert got == pytest.approx(q_ned_frd, abs=1e-7)  # float32 on the wire
 
 
-def write_truth(path, *, cut_mid_step=False):
+def write_truth(path, *, cut_mid_step=False, clock="lockstep"):
     """A lockstep truth log of 200 steps; `cut_mid_step`: the vehicles' records of a 201st
-    step, as in a log cut between the records of one step."""
+    step, as in a log cut between the records of one step; `clock` as its header names it
+    ("simulated": the real-time SITL process's)."""
     from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor
     from sitl.truth_log import CablesTruth, LoadTruth, VehicleTruth
     from tests.flightlog.synthetic import ANCHOR_WALL_US, positions
 
-    header = LogHeader("sitl", role="sitl-truth", clock="lockstep")
+    header = LogHeader("sitl", role="sitl-truth", clock=clock)
     with LogWriter(path, header, anchor=TimeAnchor(ANCHOR_WALL_US, 0), fsync=False) as w:
         chans = [w.channel(f"/truth/vehicle/{n}", VehicleTruth) for n in ("leader", "follower")]
         load = w.channel("/truth/load", LoadTruth)
