@@ -1,13 +1,13 @@
 """`coop-fc log plot`: the thesis' chapter-5 figures from companion logs, on one time base.
 
 Positions x, y, z per agent with references, spacing between agents, altitudes, speeds, attitude
-(roll, pitch, yaw), angular speed and the 3D trajectory, plus force components, limits active and,
-when a SITL truth log is given (`sitl.truth_log.read_truth`: the lockstep run's or the real-time
-SITL process's), the vehicles' true positions, the load and the cable tensions. Companion logs
-give the agent's own estimate (inputs), the commanded attitude (outputs) and, when the raw MAVLink
-traffic holds ATTITUDE_QUATERNION (PX4) or ATTITUDE (ArduCopter), the measured attitude and body
-rates (NED/FRD → ENU/FLU by `coop_fc.core.frames`). Time is seconds since the earliest record of
-all logs given.
+(roll, pitch, yaw of the body FLU in the world ENU, named on the figure), angular speed and the 3D
+trajectory, plus force components, limits active and, when a SITL truth log is given
+(`sitl.truth_log.read_truth`: the lockstep run's or the real-time SITL process's), the vehicles'
+true positions, the load and the cable tensions. Companion logs give the agent's own estimate
+(inputs), the commanded attitude (outputs) and, when the raw MAVLink traffic holds
+ATTITUDE_QUATERNION (PX4) or ATTITUDE (ArduCopter), the measured attitude and body rates (NED/FRD →
+ENU/FLU by `coop_fc.core.frames`). Time is seconds since the earliest record of all logs given.
 
 Logs that cannot be of one flight (`mismatches`: time spans that do not overlap, companions of
 different teams) are still drawn, with a warning on every figure; `coop-fc log plot` says it on
@@ -54,6 +54,16 @@ class AgentSeries:
     """(M, 3) body rates FLU at `rpy_t_us` (measured only)."""
     force_enu_n: np.ndarray | None = None
     limits: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+
+
+ATTITUDE_TITLE = ("body FLU (x forward, y left, z up) in world ENU (x east, y north, z up): "
+                  "z-y′-x″ Euler angles")
+"""The attitude figure's frames and angles: `quat.to_euler_zyx` of q_enu_flu, the commanded
+attitude as logged and the measured one as `coop_fc.core.frames` turns the autopilot's NED/FRD
+into. Against the autopilot's own angles (NED/FRD) the roll is the same, the pitch has the
+opposite sign and the yaw is 90° minus its heading."""
+ATTITUDE_AXES = ("roll [deg]\n> 0: right side down", "pitch [deg]\n> 0: nose down",
+                 "yaw [deg]\nfrom east, counter-clockwise")
 
 
 def _vec(cols: dict[str, np.ndarray], name: str, n: int = 3) -> np.ndarray:
@@ -293,13 +303,14 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
     with_att = [a for a in agents if a.rpy_rad is not None and a.rpy_t_us is not None]
     if with_att:
         fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
-        for ax, i, label in zip(axes, range(3), ("roll", "pitch", "yaw"), strict=True):
+        for ax, i, label in zip(axes, range(3), ATTITUDE_AXES, strict=True):
             for a in with_att:
                 assert a.rpy_rad is not None and a.rpy_t_us is not None
                 ax.plot(ts(a.rpy_t_us), np.degrees(a.rpy_rad[:, i]),
                         label=f"{a.name} ({a.rpy_label})")
-            ax.set_ylabel(f"{label} [deg]")
+            ax.set_ylabel(label, fontsize=8)
             ax.grid(True)
+        axes[0].set_title(ATTITUDE_TITLE, fontsize=8)
         axes[0].legend(fontsize=7)
         axes[-1].set_xlabel("t [s]")
         save(fig, "attitude")

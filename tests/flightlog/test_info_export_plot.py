@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -400,6 +401,38 @@ def test_plot_draws_the_attitude_the_autopilot_measured_from_either_message(tmp_
     assert len(series.rpy_rad) == len(commanded) // 2
     assert series.rpy_rad == pytest.approx(np.array(commanded[::2]), abs=1e-6)
     assert series.omega_rad_s[0] == pytest.approx((0.01, 0.02, -0.03), abs=1e-7)
+
+
+def test_the_attitude_figure_names_its_frames_and_the_sense_of_its_angles(logs, tmp_path,
+                                                                           monkeypatch):
+    # once "roll [deg]", "pitch [deg]", "yaw [deg]" of no named frame: its pitch is the
+    # opposite of the autopilot's own (NED/FRD), its yaw 90° minus the autopilot's heading
+    import matplotlib.figure
+
+    seen: dict[str, tuple[str, list[str]]] = {}
+    real = matplotlib.figure.Figure.savefig
+
+    def saving(fig, path, *args, **kwargs):
+        seen[Path(path).stem] = (fig.axes[0].get_title(), [ax.get_ylabel() for ax in fig.axes])
+        return real(fig, path, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", saving)
+    assert main(["log", "plot", *map(str, logs), "--out", str(tmp_path / "f")]) == 0
+    title, labels = seen["attitude"]
+    assert title == ("body FLU (x forward, y left, z up) in world ENU (x east, y north, z up): "
+                     "z-y′-x″ Euler angles")
+    assert labels == ["roll [deg]\n> 0: right side down", "pitch [deg]\n> 0: nose down",
+                      "yaw [deg]\nfrom east, counter-clockwise"]
+    # The senses the labels name, of the angles drawn (`quat.to_euler_zyx` of q_enu_flu).
+    nose_down, right_down = quat.from_euler_zyx(0.0, 0.3, 0.0), quat.from_euler_zyx(0.3, 0.0, 0.0)
+    assert quat.rotate(nose_down, (1.0, 0.0, 0.0))[2] < 0.0
+    assert quat.rotate(right_down, (0.0, -1.0, 0.0))[2] < 0.0
+    north = quat.from_euler_zyx(0.0, 0.0, math.pi / 2)
+    assert quat.rotate(north, (1.0, 0.0, 0.0)) == pytest.approx((0.0, 1.0, 0.0))
+    # and against the autopilot's: the same roll, the opposite pitch, yaw = 90° - heading
+    q_ned_frd = quat.from_euler_zyx(0.2, 0.3, 0.4)
+    assert quat.to_euler_zyx(frames.q_ned_frd_to_enu_flu(q_ned_frd)) == pytest.approx(
+        (0.2, -0.3, math.pi / 2 - 0.4))
 
 
 @pytest.mark.parametrize("verb", [["info"], ["export", "--csv", "OUT"], ["plot", "--out", "OUT"]])
