@@ -1,5 +1,6 @@
 """`coop-fc log export`: one CSV per channel, the raw MAVLink traffic as a .tlog, and a JSON file
-with the log's header, configuration, channel schemas and, for a log cut short, why
+with the log's header and writer statistics (their values of the types they were written from,
+`writer.metadata_values`), configuration, channel schemas and, for a log cut short, why
 (`FlightLog.truncation`).
 
 CSV columns are `t_s` (seconds since the log's first record), `log_time_us` (shared time base),
@@ -22,6 +23,7 @@ from pathlib import Path
 from coop_fc.flightlog import mavlink_traffic
 from coop_fc.flightlog.reader import FlightLog
 from coop_fc.flightlog.records import TOPIC_MAVLINK
+from coop_fc.flightlog.writer import HEADER_METADATA, STATS_METADATA, metadata_values
 
 _RENAMED = {"t_s": "record.t_s"}
 """A record field named as a column the export adds, and the name it is written under."""
@@ -67,12 +69,13 @@ def export_csv(log: FlightLog, out_dir: str | Path) -> list[Path]:
                         "message": json.loads(data)}
                 f.write(json.dumps(line) + "\n")
         written.append(path)
-    meta = {
-        "header": log.header,
+    stats = log.writer_stats
+    meta = {  # the header's and the stats' values as written (MCAP metadata holds strings)
+        "header": metadata_values(HEADER_METADATA, log.header),
         "config": log.config,
         "truncated": log.truncated,
         "truncation": log.truncation,  # why the log ends early; None for a whole one
-        "writer_stats": log.writer_stats,
+        "writer_stats": None if stats is None else metadata_values(STATS_METADATA, stats),
         "channels": {
             t: {"count": c.count, "schema_name": c.schema_name, "schema": c.schema}
             for t, c in sorted(log.channels.items())

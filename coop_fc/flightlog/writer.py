@@ -42,7 +42,7 @@ import threading
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_type_hints
 
 from mcap.writer import CompressionType, Writer
 
@@ -108,6 +108,37 @@ class WriterStats:
     """Records not written because of an encoding or disk error."""
     dropped: int
     """Records refused because the queue held `QUEUE_LIMIT`."""
+
+
+HEADER_TYPES: Mapping[str, type] = {
+    "schema_version": int, "role": str, "vehicle_id": str, "git_revision": str,
+    "coop_fc_version": str, "clock": str, "anchor_wall_us": int, "anchor_mono_us": int,
+    "hostname": str,
+}
+"""The type of each `HEADER_METADATA` entry as the writer has it (`LogWriter._header_metadata`);
+MCAP metadata holds strings only."""
+
+
+def metadata_values(name: str, entries: Mapping[str, str]) -> dict[str, Any]:
+    """The entries of the writer's metadata record `name` (`HEADER_METADATA`, `STATS_METADATA`)
+    as the values they were written from: an integer an int again, a string a string even when
+    it reads as a number (a vehicle "7", a git revision of digits). An entry the writer does not
+    write, or one that does not read as its type, stays the string it is."""
+    types = {HEADER_METADATA: HEADER_TYPES, STATS_METADATA: get_type_hints(WriterStats)}.get(
+        name, {})
+    return {key: _parsed(text, types.get(key, str)) for key, text in entries.items()}
+
+
+def _parsed(text: str, kind: type) -> Any:
+    """`text`, which is `str(value)` of a value of type `kind`, as that value."""
+    if kind is bool:
+        return {"True": True, "False": False}.get(text, text)
+    if kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            return text
+    return text
 
 
 def git_revision(path: str | Path | None = None) -> str | None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import itertools
 import json
 import math
@@ -200,6 +201,51 @@ def test_export_writes_exact_csv_tlog_and_metadata(logs, tmp_path):
     q_ned_frd = frames.q_enu_flu_to_ned_frd(tuple(logged[2]["q_enu_flu"]))
     got = (msgs[1].q1, msgs[1].q2, msgs[1].q3, msgs[1].q4)
     assert got == pytest.approx(q_ned_frd, abs=1e-7)  # float32 on the wire
+
+
+def test_export_metadata_keeps_the_types_the_header_was_written_with(tmp_path):
+    # once every header and writer-stats value a string: "schema_version": "2",
+    # "anchor_wall_us": "1765000000000000", "messages": "3"
+    import socket
+
+    from coop_fc import __version__
+    from coop_fc.flightlog.records import TOPIC_EVENTS, LogEvent
+    from coop_fc.flightlog.writer import (
+        HEADER_TYPES,
+        SCHEMA_VERSION,
+        LogHeader,
+        LogWriter,
+        TimeAnchor,
+        WriterStats,
+    )
+    from tests.flightlog.synthetic import ANCHOR_WALL_US
+
+    config = {"bus": {"team": "lab-a"}, "control": {"rate_hz": 100.0, "enabled": True}}
+    path = tmp_path / "7.mcap"  # a vehicle and a revision that read as numbers stay strings
+    with LogWriter(path, LogHeader("7", config=config, git_revision="1234567"),
+                   anchor=TimeAnchor(ANCHOR_WALL_US, 5), fsync=False) as w:
+        events = w.channel(TOPIC_EVENTS, LogEvent)
+        for k in range(3):
+            events.write(k, LogEvent("note", f"line {k}"))
+    out = tmp_path / "export"
+    assert main(["log", "export", str(path), "--out", str(out)]) == 0
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["header"] == {
+        "schema_version": SCHEMA_VERSION, "role": "companion", "vehicle_id": "7",
+        "git_revision": "1234567", "coop_fc_version": __version__, "clock": "monotonic",
+        "anchor_wall_us": ANCHOR_WALL_US, "anchor_mono_us": 5, "hostname": socket.gethostname(),
+    }
+    assert set(HEADER_TYPES) == set(open_log(path).header)  # every entry the writer writes
+    assert meta["config"] == config  # its tables objects, its numbers and booleans theirs
+    stats = meta["writer_stats"]
+    assert list(stats) == [f.name for f in dataclasses.fields(WriterStats)]
+    assert (stats["messages"], stats["errors"], stats["dropped"]) == (3, 0, 0)
+    assert type(stats["max_backlog"]) is int
+    # an entry that does not read as its type, or that the writer does not write: as it is
+    from coop_fc.flightlog.writer import HEADER_METADATA, metadata_values
+
+    assert metadata_values(HEADER_METADATA, {"schema_version": "two", "extra": "3"}) == {
+        "schema_version": "two", "extra": "3"}
 
 
 def write_truth(path, *, cut_mid_step=False, clock="lockstep"):
