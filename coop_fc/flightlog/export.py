@@ -16,6 +16,7 @@ a log of the MAVSDK backend, whose raw channel holds the messages it decoded as 
 from __future__ import annotations
 
 import csv
+import errno
 import json
 import struct
 from pathlib import Path
@@ -29,14 +30,31 @@ _RENAMED = {"t_s": "record.t_s"}
 """A record field named as a column the export adds, and the name it is written under."""
 
 
+def output_folder(path: Path) -> Path:
+    """Make the folder `path` (parents too) that a `log` verb writes into and return it; a file
+    where it or a folder above it would be is refused as an OSError naming `path`, which the
+    command line says in one line (`cannot write PATH: it is a file, not a folder (…)`)."""
+    for existing in (path, *path.parents):
+        if existing.exists():
+            if not existing.is_dir():
+                which = "it is" if existing == path else f"{existing} is"
+                raise FileExistsError(
+                    errno.EEXIST,
+                    f"{which} a file, not a folder (give --out a folder, or move the file away)",
+                    str(path),
+                )
+            break
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
 def _file_name(topic: str) -> str:
     return topic.strip("/").replace("/", "_") or "root"
 
 
 def export_csv(log: FlightLog, out_dir: str | Path) -> list[Path]:
     """Write the export files into `out_dir` (created if needed); returns the paths written."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(Path(out_dir))
     start_us = log.start_us or 0
     written = []
     for topic in sorted(log.channels):

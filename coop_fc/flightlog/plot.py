@@ -30,6 +30,7 @@ from coop_fc.core import quat
 from coop_fc.core.agent_controller import AgentParams
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog import codec, mavlink_traffic
+from coop_fc.flightlog.export import output_folder
 from coop_fc.flightlog.reader import FlightLog, LogFormatError
 from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_MAVLINK, TOPIC_OUTPUTS, TOPIC_PARAMS
 
@@ -203,8 +204,7 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
 
     if not logs:
         raise ValueError("no logs to plot")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(Path(out_dir))
     agents: list[AgentSeries] = []
     # Spacing is drawn between agents of one source: the companions' estimates, or one truth
     # log's vehicles (a vehicle's estimate against its own truth is no spacing).

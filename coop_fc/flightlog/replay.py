@@ -35,6 +35,7 @@ from coop_fc.core.agent_controller import (
     step,
 )
 from coop_fc.flightlog import codec
+from coop_fc.flightlog.export import output_folder
 from coop_fc.flightlog.imports import VehicleSample, read_flight
 from coop_fc.flightlog.reader import FlightLog, LogFormatError, open_log
 from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_PARAMS, TOPIC_STATE
@@ -490,8 +491,7 @@ def write_comparison(
     the figure (default: `changes_title`)."""
     from coop_fc.flightlog.plot import plot_replay_comparison
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / "replay_comparison.csv"
+    path = output_folder(out_dir) / "replay_comparison.csv"
     with path.open("w", newline="") as f:
         w = csv.writer(f)
         cols: list[str] = []

@@ -501,6 +501,31 @@ def test_a_missing_or_foreign_file_is_one_line_and_exit_2(verb, tmp_path, capsys
         assert err == f"coop-fc log {verb[0]}: {path}: {reason}\n"
 
 
+_CHANGED = ["--set", "force_law.damping_n_s_per_m=2.0"]
+
+
+@pytest.mark.parametrize("verb, out", [
+    (["export"], "it"), (["export", "--out"], "it"), (["export", "--out"], "below it"),
+    (["plot", "--out"], "it"), (["plot", "--out"], "below it"),
+    (["replay", *_CHANGED], "it"), (["replay", *_CHANGED, "--out"], "it"),
+    (["replay", *_CHANGED, "--out"], "below it"),
+])
+def test_an_output_folder_that_is_a_file_is_refused_naming_it(verb, out, logs, tmp_path, capsys):
+    # once "coop-fc: cannot write PATH: File exists" (or "Not a directory" below a file)
+    log = tmp_path / "leader.mcap"
+    log.write_bytes(logs[0].read_bytes())
+    given = verb[-1] == "--out"
+    file = tmp_path / "notes.txt" if given else log.with_suffix(f".{verb[0]}")
+    file.write_text("mine")
+    folder = file / "figures" if out == "below it" else file
+    assert main(["log", verb[0], str(log), *verb[1:], *([str(folder)] if given else [])]) == 2
+    which = f"{file} is" if out == "below it" else "it is"
+    assert capsys.readouterr().err == (
+        f"coop-fc: cannot write {folder}: {which} a file, not a folder (give --out a folder, or "
+        "move the file away)\n")
+    assert file.read_text() == "mine"
+
+
 @pytest.mark.parametrize("name", ["folder.mcap", "folder.ulg"])
 def test_replay_of_a_directory_says_it_is_one(name, tmp_path, capsys):
     folder = tmp_path / name
