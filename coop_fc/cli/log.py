@@ -54,7 +54,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="the chapter-5 figures of one or more agents' logs",
         description="Draw the chapter-5 figures (positions, spacing, altitudes, speeds, attitude, "
         "angular speed, 3-D trajectory, force, limits, cable tensions) of one flight's logs on "
-        "their shared time base; logs that cannot be of one flight are drawn with a warning.",
+        "their shared time base; logs that cannot be of one flight are drawn with a warning. A "
+        "folder that holds figures of an earlier plot is refused (which figure is of which "
+        "logs could not be told) unless --overwrite is given.",
     )
     plot.add_argument(
         "logs",
@@ -65,6 +67,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     plot.add_argument("--out", type=Path, required=True, metavar="DIR",
                       help="folder for the PNG figures (made if missing)")
+    plot.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the figures of an earlier plot in DIR (files named as this verb's "
+        "figures: positions.png, spacing.png, ...) and remove those this plot does not draw, "
+        "saying which; other files in DIR are left as they are",
+    )
     plot.set_defaults(func=_plot)
 
     replay = verbs.add_parser(
@@ -146,15 +155,37 @@ def _export(args: argparse.Namespace) -> int:
 
 @_refusing_bad_input
 def _plot(args: argparse.Namespace) -> int:
-    from coop_fc.flightlog.plot import mismatches, plot_logs
+    from coop_fc.flightlog.plot import earlier_figures, mismatches, plot_logs
     from coop_fc.flightlog.reader import open_log
 
     logs = [open_log(p) for p in args.logs]
+    # Figures of an earlier plot left beside this one's could not be told from them.
+    earlier = earlier_figures(args.out)
+    if earlier and not args.overwrite:
+        print(f"coop-fc log plot: {args.out} holds figures of an earlier plot "
+              f"({_names(earlier)}): beside them, which figure is of which logs could not be "
+              "told; give --overwrite to replace them, or another --out folder", file=sys.stderr)
+        return 2
     for warning in mismatches(logs):  # drawn all the same, and said on every figure
         print(f"coop-fc log plot: warning: {warning}", file=sys.stderr)
-    for path in plot_logs(logs, args.out):
+    written = plot_logs(logs, args.out)
+    for path in written:
         print(path)
+    replaced = [p for p in earlier if p in written]
+    stale = [p for p in earlier if p not in written]
+    for path in stale:
+        path.unlink()
+    if replaced:
+        print(f"coop-fc log plot: --overwrite: replaced the earlier plot's {_names(replaced)} "
+              f"in {args.out}", file=sys.stderr)
+    if stale:
+        print(f"coop-fc log plot: --overwrite: removed the earlier plot's {_names(stale)} from "
+              f"{args.out}: these logs do not draw them", file=sys.stderr)
     return 0
+
+
+def _names(paths: list[Path]) -> str:
+    return ", ".join(p.name for p in paths)
 
 
 def _replay(args: argparse.Namespace) -> int:

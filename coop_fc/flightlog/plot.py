@@ -67,6 +67,17 @@ ATTITUDE_AXES = ("roll [deg]\n> 0: right side down", "pitch [deg]\n> 0: nose dow
                  "yaw [deg]\nfrom east, counter-clockwise")
 
 
+FIGURES = ("positions", "spacing", "altitudes", "speeds", "attitude", "angular_speed",
+           "trajectory_3d", "force", "limits", "cable_tensions")
+"""Every figure `plot_logs` draws, by name (`NAME.png`); which of them depends on the logs."""
+
+
+def earlier_figures(out_dir: str | Path) -> list[Path]:
+    """The files in `out_dir` named as a figure of `FIGURES` (an earlier plot's), in that order."""
+    out = Path(out_dir)
+    return [path for name in FIGURES if (path := out / f"{name}.png").is_file()]
+
+
 def _vec(cols: dict[str, np.ndarray], name: str, n: int = 3) -> np.ndarray:
     return np.column_stack([cols[f"{name}[{i}]"].astype(float) for i in range(n)])
 
@@ -243,6 +254,7 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
     written: list[Path] = []
 
     def save(fig: Any, name: str) -> None:
+        assert name in FIGURES, name  # earlier_figures finds every figure drawn
         if warning:
             fig.suptitle(warning, color="tab:red", fontsize=7)
         fig.tight_layout()

@@ -15,6 +15,7 @@ from pymavlink import mavutil
 
 from coop_fc.cli import main
 from coop_fc.core import frames, quat
+from coop_fc.flightlog import plot
 from coop_fc.flightlog.info import summarize
 from coop_fc.flightlog.reader import open_log
 from tests.flightlog.flights import circle_flight, write_tlog
@@ -290,7 +291,68 @@ def test_plot_writes_the_chapter5_figures_for_two_agents_and_the_truth(logs, tmp
     assert main(["log", "plot", *map(str, logs), str(truth), "--out", str(out)]) == 0
     names = {p.stem for p in out.glob("*.png")}
     assert {"positions", "spacing", "altitudes", "speeds", "attitude", "angular_speed",
-            "trajectory_3d", "force", "limits", "cable_tensions"} <= names
+            "trajectory_3d", "force", "limits", "cable_tensions"} == names
+    assert set(plot.FIGURES) == names  # every figure drawn is one an earlier plot is found by
+
+
+def _folder_files(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def test_plot_into_a_folder_of_an_earlier_plot_is_refused_naming_its_figures(logs, tmp_path,
+                                                                              capsys):
+    # once drawn beside them: the truth log's cable_tensions.png of the earlier plot was left
+    # with the new figures, as if of the same logs
+    truth = tmp_path / "truth.mcap"
+    write_truth(truth)
+    out = tmp_path / "fig"
+    assert main(["log", "plot", *map(str, logs), str(truth), "--out", str(out)]) == 0
+    (out / "notes.txt").write_text("mine")
+    (out / "photo.png").write_bytes(b"mine")
+    before = _folder_files(out)
+    capsys.readouterr()
+    assert main(["log", "plot", *map(str, logs), "--out", str(out)]) == 2
+    figures = ", ".join(f"{name}.png" for name in plot.FIGURES)
+    assert capsys.readouterr() == ("", (
+        f"coop-fc log plot: {out} holds figures of an earlier plot ({figures}): beside them, "
+        "which figure is of which logs could not be told; give --overwrite to replace them, or "
+        "another --out folder\n"))
+    assert _folder_files(out) == before  # nothing written, nothing removed
+
+
+def test_plot_with_overwrite_replaces_the_earlier_plots_figures_only(logs, tmp_path, capsys):
+    truth = tmp_path / "truth.mcap"
+    write_truth(truth)
+    out = tmp_path / "fig"
+    assert main(["log", "plot", *map(str, logs), str(truth), "--out", str(out)]) == 0
+    (out / "notes.txt").write_text("mine")
+    (out / "photo.png").write_bytes(b"mine")
+    earlier = _folder_files(out)
+    capsys.readouterr()
+    assert main(["log", "plot", *map(str, logs), "--out", str(out), "--overwrite"]) == 0
+    std = capsys.readouterr()
+    drawn = [name for name in plot.FIGURES if name != "cable_tensions"]  # no truth log now
+    assert std.out.splitlines() == [str(out / f"{name}.png") for name in drawn]
+    assert std.err.splitlines() == [
+        f"coop-fc log plot: --overwrite: replaced the earlier plot's "
+        f"{', '.join(f'{name}.png' for name in drawn)} in {out}",
+        f"coop-fc log plot: --overwrite: removed the earlier plot's cable_tensions.png from "
+        f"{out}: these logs do not draw them",
+    ]
+    now = _folder_files(out)
+    assert sorted(now) == sorted([*(f"{name}.png" for name in drawn), "notes.txt", "photo.png"])
+    assert (now["notes.txt"], now["photo.png"]) == (b"mine", b"mine")
+    assert now["spacing.png"] != earlier["spacing.png"]  # drawn again, without the truth's pair
+
+
+def test_plot_into_a_folder_of_other_files_draws_beside_them(logs, tmp_path, capsys):
+    out = tmp_path / "fig"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    (out / "photo.png").write_bytes(b"mine")
+    assert main(["log", "plot", *map(str, logs), "--out", str(out)]) == 0
+    assert capsys.readouterr().err == ""
+    assert (out / "positions.png").is_file() and (out / "photo.png").read_bytes() == b"mine"
 
 
 def test_plot_of_logs_of_other_flights_warns_and_still_draws(tmp_path, capsys, monkeypatch):
