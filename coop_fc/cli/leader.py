@@ -122,7 +122,8 @@ def _dispatch(args: argparse.Namespace, bus: TeamBus, settings: BusSettings) -> 
     if verb == "mission":
         return _mission(args, bus)
     if verb == "interactive":
-        return ops.interactive(bus, stdin=sys.stdin, out=print, ack_timeout_s=args.ack_timeout_s)
+        return ops.interactive(bus, stdin=sys.stdin, out=print, ack_timeout_s=args.ack_timeout_s,
+                               prompt=_prompt if sys.stdin.isatty() else None)
     words = [verb]
     if verb == "goto":
         words += [args.x, args.y, args.z, *([args.speed_mps] if args.speed_mps else [])]
@@ -137,6 +138,14 @@ def _dispatch(args: argparse.Namespace, bus: TeamBus, settings: BusSettings) -> 
     except ValueError as e:
         print(f"coop-fc leader: {e}", file=sys.stderr)
         return 2
+
+
+def _prompt(text: str) -> None:
+    """The interactive prompt, on stderr as a shell's is: stdout keeps the answers alone (also
+    when it is a file or a pipe), said before the prompt is."""
+    sys.stdout.flush()
+    sys.stderr.write(text)
+    sys.stderr.flush()
 
 
 def _mission(args: argparse.Namespace, bus: TeamBus) -> int:

@@ -160,12 +160,22 @@ def _send_and_report(commander: Commander, kind: str, fields: dict[str, Any],
     return 1 if unanswered or rejected else 0
 
 
+PROMPT = "leader> "
+
+
 def interactive(
-    bus: TeamBus, *, stdin: TextIO, out: Callable[[str], None], ack_timeout_s: float
+    bus: TeamBus, *, stdin: TextIO, out: Callable[[str], None], ack_timeout_s: float,
+    prompt: Callable[[str], None] | None = None,
 ) -> int:
     """A small prompt loop: each line is a command for the live agents (see USAGE). A goto,
     spacing or altitude is not sent while another operator holds the team's lease; `status`
-    says who holds it."""
+    says who holds it.
+
+    `out` says one line (or several, joined by newlines); `prompt`, when given (a terminal to
+    type at), writes `PROMPT` with no line end, the typed line's echo ending that line. The
+    events that came while the prompt waited are said once the line is read, after its echo;
+    at the end of the input or an interrupt, where no echo ends the prompt's line, `prompt`
+    gets the newline that does."""
     lease = OperatorLease(bus)
     states = bus.state_inbox()
     latest: dict[str, AgentState] = {}
@@ -182,9 +192,17 @@ def interactive(
             out(notice)
         out(USAGE)
         while True:
-            out("leader> ")
-            line = stdin.readline()
+            if prompt is not None:
+                prompt(PROMPT)
+            try:
+                line = stdin.readline()
+            except KeyboardInterrupt:
+                if prompt is not None:
+                    prompt("\n")
+                raise
             if not line:
+                if prompt is not None:
+                    prompt("\n")
                 return 0
             words = line.split()
             take_states()

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import os
+import pty
+import select
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -123,3 +127,98 @@ def test_the_router_stops_on_sigint_or_sigterm_also_started_with_sigint_ignored(
     finally:
         proc.kill()
         proc.wait()
+
+
+def _read_until(fd: int, marker: bytes, timeout_s: float = 20.0) -> bytes:
+    """What a terminal's other end `fd` shows until `marker` (or its closing)."""
+    seen = b""
+    deadline = time.monotonic() + timeout_s
+    while marker not in seen:
+        assert time.monotonic() < deadline, seen
+        if select.select([fd], [], [], 0.1)[0]:
+            try:
+                chunk = os.read(fd, 1024)
+            except OSError:  # every end of the terminal closed: the process has exited
+                chunk = b""
+            if not chunk:
+                break
+            seen += chunk
+    return seen
+
+
+def _interactive_stdout_lines(team: str) -> list[str]:
+    """What the prompt says on stdout to `status` and the end of its input, its agents none."""
+    from coop_fc.ops.leader import USAGE
+
+    return [*USAGE.splitlines(), "no state received yet",
+            f"lease of team '{team}': held by this operator ("]
+
+
+def _interactive_on_a_terminal(team: str) -> tuple[subprocess.Popen[str], int]:
+    """`coop-fc leader interactive` typed at a terminal, which also shows its stderr; the
+    process and the terminal's other end (stdout a pipe)."""
+    from coop_fc.ops.process_group import COOP_FC
+
+    terminal, typed_at = pty.openpty()
+    proc = subprocess.Popen([*COOP_FC, "leader", "--team", team, "interactive"],
+                            stdin=typed_at, stdout=subprocess.PIPE, stderr=typed_at, text=True)
+    os.close(typed_at)
+    return proc, terminal
+
+
+@pytest.mark.process
+def test_the_prompt_waits_on_its_line_on_a_terminal_and_the_end_of_the_input_ends_it() -> None:
+    # "leader> " was said as a line of its own: each command was typed on the line below it
+    from tests.netutil import unique_team
+
+    team = unique_team("prompt")
+    proc, terminal = _interactive_on_a_terminal(team)
+    try:
+        screen = _read_until(terminal, b"leader> ")
+        os.write(terminal, b"status\n")
+        screen += _read_until(terminal, b"leader> ")
+        os.write(terminal, b"\x04")  # Ctrl-D: the end of the input, which echoes nothing
+        screen += _read_until(terminal, b"\0")
+        assert proc.wait(timeout=10) == 0
+        assert proc.stdout is not None
+        said = proc.stdout.read().splitlines()
+    finally:
+        proc.kill()
+        proc.wait()
+        os.close(terminal)
+    # the prompt on stderr, as a shell's: the answers on stdout are lines alone
+    assert screen == b"leader> status\r\nleader> \r\n"
+    expected = _interactive_stdout_lines(team)
+    assert said[:-1] == expected[:-1] and said[-1].startswith(expected[-1]), said
+
+
+@pytest.mark.process
+def test_the_prompt_is_not_shown_when_the_commands_come_from_a_pipe() -> None:
+    # a script's commands: its transcript was "leader> " lines between the answers
+    from coop_fc.ops.process_group import COOP_FC
+    from tests.netutil import unique_team
+
+    team = unique_team("prompt")
+    done = subprocess.run([*COOP_FC, "leader", "--team", team, "interactive"],
+                          input="status\n", capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done
+    assert "leader>" not in done.stdout + done.stderr
+    said, expected = done.stdout.splitlines(), _interactive_stdout_lines(team)
+    assert said[:-1] == expected[:-1] and said[-1].startswith(expected[-1]), said
+
+
+@pytest.mark.process
+def test_the_prompt_interrupted_ends_its_line_before_saying_so_and_exits_130() -> None:
+    from tests.netutil import unique_team
+
+    proc, terminal = _interactive_on_a_terminal(unique_team("prompt"))
+    try:
+        screen = _read_until(terminal, b"leader> ")
+        proc.send_signal(signal.SIGINT)  # Ctrl-C
+        screen += _read_until(terminal, b"\0")
+        assert proc.wait(timeout=10) == 130
+    finally:
+        proc.kill()
+        proc.wait()
+        os.close(terminal)
+    assert screen == b"leader> \r\ncoop-fc: interrupted\r\n"

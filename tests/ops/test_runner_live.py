@@ -399,3 +399,59 @@ def test_a_take_off_that_timed_out_is_named_by_its_own_reason(tmp_path: Path) ->
     assert result.reason == (
         f"agent '1' ended before the start on team '{fake.team}': 1 (refused: {timed_out}; "
         "disarming → refused: disarmed), 2 (waiting_team)")
+
+
+class _Terminal:
+    """A terminal's screen as the prompt loop leaves it: the prompt as written, each typed line
+    as its echo shows it, the lines said; the end of the input (Ctrl-D) echoes nothing."""
+
+    def __init__(self, typed: list[str]) -> None:
+        self.screen = ""
+        self._typed = list(typed)
+
+    def prompt(self, text: str) -> None:
+        self.screen += text
+
+    def say(self, text: str) -> None:
+        self.screen += text + "\n"
+
+    def readline(self) -> str:
+        if not self._typed:
+            return ""
+        line = self._typed.pop(0) + "\n"
+        self.screen += line
+        return line
+
+
+class _EventsBus(_LateStatesBus):
+    """The team of `_LateStatesBus`, whose agent's mode event comes while the prompt waits."""
+
+    def __init__(self, state: object, event: object) -> None:
+        super().__init__(state)
+        self.events = _Inbox([[event]])
+
+    def status_inbox(self) -> _Inbox:
+        return self.events
+
+
+def test_interactive_commands_are_typed_on_the_prompts_line_and_events_follow_them() -> None:
+    # the prompt was said as a line, "leader> " and a newline: each command was typed on the
+    # line below it
+    from coop_fc.bus.schema import AgentState, StatusEvent
+    from coop_fc.ops.leader import USAGE, interactive
+
+    state = AgentState("1", 1, time.time(), "leader", "active", "ok", (0.0, 0.0, 1.0),
+                       (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    event = StatusEvent("1", 1, time.time(), "mode", "landing", "active → landing: stop signal")
+    term = _Terminal(["status"])  # then the end of the input
+    bus = _EventsBus(state, event)
+    assert interactive(bus, stdin=term, out=term.say, ack_timeout_s=0.5,  # type: ignore[arg-type]
+                       prompt=term.prompt) == 0
+    assert term.screen == (
+        f"{USAGE}\n"
+        "leader> status\n"
+        "agent 1: mode landing: active → landing: stop signal\n"
+        "agent 1 (leader) active/ok at (0.00, 0.00, 1.00) m\n"
+        "lease of team 'late': held by this operator ('operator'): the companions take its "
+        "goto, spacing and altitude\n"
+        "leader> \n")  # the line the end of the input left open is ended
