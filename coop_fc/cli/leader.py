@@ -21,8 +21,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "liveliness token naming it): the companions take goto, spacing and altitude only from "
         "the operator holding the team's lease, the earliest started of those running, and "
         "hold, land and abort from any. Started while another operator holds it, it says so and "
-        "sends no goto, spacing or altitude (exit 1); it holds the lease once every operator "
-        "started before it has exited. Bus defaults: peer mode on loopback, no router.",
+        "sends no goto, spacing or altitude: a one-shot one is refused (exit 1), a mission is not "
+        "flown (exit 1), and the interactive prompt holds the lease once every operator started "
+        "before it has exited. Bus defaults: peer mode on loopback, no router.",
     )
     p.add_argument("--bus", metavar="FILE", help="bus settings TOML (see configs/zenoh/)")
     p.add_argument("--team", help="team name (overrides the bus file)")

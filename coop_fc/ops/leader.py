@@ -119,16 +119,18 @@ def send_once(
 ) -> int:
     """Send one command to every live agent and report the verdicts; 0 when all accepted and
     no agent came on the bus meanwhile. A goto, spacing or altitude is not sent while another
-    operator holds the team's lease (said, and 1)."""
+    operator holds the team's lease (said, with who holds it and what to do, and 1)."""
     kind, fields = parse_command(words)
     with OperatorLease(bus) as lease:
         agents = wait_for_agents(bus, wait_s)
         if not agents:
             out(f"no agent of team '{bus.team}' is alive on the bus (waited {wait_s} s)")
             return 1
-        notice = lease.notice()
-        if notice is not None:
-            out(notice)
+        lease.settle()
+        refusal = lease.one_shot_refusal(kind)
+        if refusal is not None:
+            out(f"refused: {refusal}")
+            return 1
         return _send_and_report(Commander(bus, ack_timeout_s=ack_timeout_s, lease=lease),
                                 kind, fields, agents, wait_s=wait_s, out=out)
 

@@ -5,8 +5,10 @@ token naming it and the time it took it (`keys.operator_lease`). The companions 
 spacing or altitude only from the holder of the team's current lease, the earliest of the tokens
 up (`command_check.current_lease`), and hold, land and abort from anyone. An operator started
 while another holds the lease waits in line: it holds the lease once every operator started
-before it has exited. It says so at its start (`notice`) and sends no goto, spacing or altitude
-the companions would refuse (`refusal`).
+before it has exited. One that runs on (the interactive prompt, a mission) says so at its start
+(`notice`) and sends no goto, spacing or altitude the companions would refuse (`refusal`); a
+one-shot command, which exits at once and so never comes to hold the lease, says it was not sent,
+who holds the lease and what to do (`one_shot_refusal`).
 """
 
 from __future__ import annotations
@@ -66,8 +68,9 @@ class OperatorLease:
             time.sleep(left_s)
 
     def notice(self) -> str | None:
-        """What to tell the operator at its start when another holds the lease (after
-        `settle`): who, and what this operator can still do; None when it holds it."""
+        """What to tell the operator of a tool that runs on (the interactive prompt, a mission)
+        at its start when another holds the lease (after `settle`): who, and what this operator
+        can still do; None when it holds it."""
         self.settle()
         holder = self.holder()
         if holder == self.own:
@@ -104,3 +107,12 @@ class OperatorLease:
             f"{kind} not sent: operator {holder.sender!r} holds the lease of team "
             f"{self.bus.team!r}, and the companions would refuse it [another_operator]"
         )
+
+    def one_shot_refusal(self, kind: str) -> str | None:
+        """Why a one-shot `kind` command is not sent (None: it may be), as `refusal` says, and
+        what to do: the command's process exits at once, so it never holds the lease."""
+        refusal = self.refusal(kind)
+        if refusal is None:
+            return None
+        return (f"{refusal}; send it from that operator, or again once no other operator of the "
+                "team is running (hold, land and abort are taken from any operator)")

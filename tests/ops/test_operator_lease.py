@@ -113,24 +113,21 @@ def test_a_second_operator_cannot_move_the_team_can_land_it_and_moves_it_once_th
                     land = second.command("land")
                     assert agent.verdict_on("second", land.seq).code == "accepted"
 
-                    # the operator tool started second says so and sends no altitude
+                    # the one-shot command started second says so and sends no altitude: it
+                    # once promised it would hold the lease once the first had exited, and
+                    # exited at once
                     refused = leader(team, "altitude", "1.5")
                     assert refused.returncode == 1, refused
-                    lines = refused.stdout.splitlines()
-                    assert lines[0].startswith(
-                        f"operator '{holder.sender}' holds the lease of team '{team}': the "
-                        "companions take goto, spacing and altitude from it alone, and refuse "
-                        "them from this operator (")
-                    assert lines[0].endswith(
-                        ") [another_operator]; hold, land and abort are still taken from here. "
-                        "This operator holds the lease once every operator started before it "
-                        "has exited")
-                    assert lines[1:] == [
+                    assert refused.stdout.splitlines() == [
                         f"refused: altitude not sent: operator '{holder.sender}' holds the lease "
-                        f"of team '{team}', and the companions would refuse it [another_operator]"]
+                        f"of team '{team}', and the companions would refuse it [another_operator]"
+                        "; send it from that operator, or again once no other operator of the "
+                        "team is running (hold, land and abort are taken from any operator)"]
+                    # a stop is taken from any operator: the lease is not its business
                     landing = leader(team, "land")
                     assert landing.returncode == 0, landing
-                    assert landing.stdout.splitlines()[1].startswith("agent 1: land accepted")
+                    assert len(landing.stdout.splitlines()) == 1, landing.stdout
+                    assert landing.stdout.startswith("agent 1: land accepted")
                     said = [v.command_sender for v in agent.verdicts]
                     assert said.count(holder.sender) == 0 and len(said) == 3, said
 
