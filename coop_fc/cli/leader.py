@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
 import threading
 
 from coop_fc.bus.session import BusError, BusSettings, check_files, open_session
@@ -11,19 +12,86 @@ from coop_fc.bus.team_bus import TeamBus
 from coop_fc.cli.options import add_overrides, seconds
 from coop_fc.typed_config import apply_overrides, load, read_toml, to_dict
 
+Exits = tuple[tuple[int, str], ...]
+
+_ONE_SHOT = ("goto", "spacing", "altitude", "hold", "land", "abort")
+# Every verb's: its bus settings, checked before the session is opened, and the session's opening.
+_BUS_EXITS: Exits = (
+    (1, "the bus session cannot be opened (an endpoint unreachable, or in use)"),
+    (2, "a bad option or argument, or bus settings refused (the file, --set, --team)"),
+)
+_SIGTERM = "SIGTERM ends it by the signal itself, 143 in a shell"
+_ONE_SHOT_EXITS: Exits = (
+    (0, "every agent accepted the command"),
+    (1, "an agent rejected it, did not answer after three attempts, or came into view after it "
+        "went out and gave no verdict, no agent was alive within --wait-s, or, for goto, "
+        "spacing and altitude, another operator holds the team's lease"),
+    (2, "a value of the command refused (a coordinate, a distance or an altitude that is not "
+        "a number)"),
+    (130, f"interrupted by Ctrl-C or SIGINT ({_SIGTERM})"),
+)
+#: What each verb's exit codes mean, besides the bus's: its --help says them, `leader --help`
+#: every verb's (docs/operator.md, `coop-fc leader`, too).
+EXITS: dict[str, Exits] = {
+    **dict.fromkeys(_ONE_SHOT, _ONE_SHOT_EXITS),
+    "mission": (
+        (0, "the mission completed"),
+        (1, "it failed (abort sent, and what came of it said), or was not flown: another "
+            "operator holds the team's lease"),
+        (2, "the mission file refused at load"),
+        (130, "interrupted by Ctrl-C, SIGINT or SIGTERM (abort sent, and what came of it said)"),
+    ),
+    "interactive": (
+        (0, "quit, exit or the end of its input, whatever the verdicts on its commands"),
+        (130, f"interrupted by Ctrl-C or SIGINT ({_SIGTERM})"),
+    ),
+    "router": (
+        (2, 'bus settings whose mode is not "router"'),
+        (130, "stopped by Ctrl-C, SIGINT or SIGTERM, the only way it ends"),
+    ),
+}
+_WIDTH = 78
+
+
+def exit_codes(verb: str) -> dict[int, str]:
+    """What each exit code of `verb` means, the bus's included."""
+    said: dict[int, list[str]] = {}
+    for code, what in (*EXITS[verb], *_BUS_EXITS):
+        said.setdefault(code, []).append(what)
+    return {code: "; ".join(said[code]) for code in sorted(said)}
+
+
+def _exit_lines(verb: str) -> str:
+    return "\n".join(textwrap.fill(what, _WIDTH, initial_indent=f"  {code:<5}",
+                                   subsequent_indent=" " * 7, break_on_hyphens=False)
+                     for code, what in exit_codes(verb).items())
+
+
+def _all_exits() -> str:
+    """Every verb's exit codes, the verbs alike said together, for `leader --help`."""
+    alike: dict[Exits, list[str]] = {}
+    for verb, exits in EXITS.items():
+        alike.setdefault(exits, []).append(verb)
+    return "\n\n".join(f"exit codes of {', '.join(verbs)}:\n{_exit_lines(verbs[0])}"
+                       for verbs in alike.values())
+
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "leader",
         help="send operator commands or a mission to the team over Zenoh",
-        description="Publish leader references to the team: one command, a mission file, or an "
-        "interactive prompt. While it runs, it holds an operator lease on the team (a "
-        "liveliness token naming it): the companions take goto, spacing and altitude only from "
-        "the operator holding the team's lease, the earliest started of those running, and "
-        "hold, land and abort from any. Started while another operator holds it, it says so and "
-        "sends no goto, spacing or altitude: a one-shot one is refused (exit 1), a mission is not "
-        "flown (exit 1), and the interactive prompt holds the lease once every operator started "
-        "before it has exited. Bus defaults: peer mode on loopback, no router.",
+        description=textwrap.fill(
+            "Publish leader references to the team: one command, a mission file, or an "
+            "interactive prompt. While it runs, it holds an operator lease on the team (a "
+            "liveliness token naming it): the companions take goto, spacing and altitude only "
+            "from the operator holding the team's lease, the earliest started of those running, "
+            "and hold, land and abort from any. Started while another operator holds it, it says "
+            "so and sends no goto, spacing or altitude: a one-shot one is refused (exit 1), a "
+            "mission is not flown (exit 1), and the interactive prompt holds the lease once "
+            "every operator started before it has exited. Bus defaults: peer mode on loopback, "
+            "no router.", _WIDTH),
+        epilog=_all_exits(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--bus", metavar="FILE", help="bus settings TOML (see configs/zenoh/)")
     p.add_argument("--team", help="team name (overrides the bus file)")
@@ -45,7 +113,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     sub = p.add_subparsers(dest="leader_verb", metavar="COMMAND", required=True)
 
     def verb(name: str, about: str) -> argparse.ArgumentParser:
-        return sub.add_parser(name, help=about, description=about)
+        return sub.add_parser(name, help=about, description=textwrap.fill(about, _WIDTH),
+                              epilog=f"exit codes:\n{_exit_lines(name)}",
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
 
     motion = "; taken only from the operator holding the team's lease"
     goto = verb("goto", "move the leader's target to X Y Z (ENU, m)" + motion)

@@ -13,6 +13,9 @@ from pathlib import Path
 import pytest
 
 from coop_fc.cli import build_parser, main
+from coop_fc.cli.leader import EXITS, exit_codes
+
+CONFIGS = Path(__file__).parents[2] / "configs"
 
 
 @pytest.mark.parametrize("option", ["--wait-s", "--ack-timeout-s"])
@@ -124,6 +127,7 @@ def test_the_router_stops_on_sigint_or_sigterm_also_started_with_sigint_ignored(
         assert "running" in proc.stdout.readline()
         proc.send_signal(stop)
         assert proc.wait(timeout=10) == 130
+        assert stop.name in exit_codes("router")[130]  # as its --help says
     finally:
         proc.kill()
         proc.wait()
@@ -180,6 +184,7 @@ def test_the_prompt_waits_on_its_line_on_a_terminal_and_the_end_of_the_input_end
         os.write(terminal, b"\x04")  # Ctrl-D: the end of the input, which echoes nothing
         screen += _read_until(terminal, b"\0")
         assert proc.wait(timeout=10) == 0
+        assert "the end of its input" in exit_codes("interactive")[0]  # as its --help says
         assert proc.stdout is not None
         said = proc.stdout.read().splitlines()
     finally:
@@ -217,8 +222,65 @@ def test_the_prompt_interrupted_ends_its_line_before_saying_so_and_exits_130() -
         proc.send_signal(signal.SIGINT)  # Ctrl-C
         screen += _read_until(terminal, b"\0")
         assert proc.wait(timeout=10) == 130
+        assert "Ctrl-C or SIGINT" in exit_codes("interactive")[130]  # as its --help says
     finally:
         proc.kill()
         proc.wait()
         os.close(terminal)
     assert screen == b"leader> \r\ncoop-fc: interrupted\r\n"
+
+
+
+def _help_of(verb: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    """`coop-fc leader [VERB] --help`, its whitespace made single spaces."""
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["leader", *verb, "--help"])
+    return " ".join(capsys.readouterr().out.split())
+
+
+def test_every_verb_s_help_says_its_exit_codes_and_the_leader_s_help_every_verb_s(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    # the router's 130 on Ctrl-C, every verb's 2 and 1 were said nowhere
+    every = _help_of([], capsys)
+    for verb in EXITS:
+        own = _help_of([verb], capsys)
+        for code, what in exit_codes(verb).items():
+            said = f"{code} {' '.join(what.split())}"
+            assert said in own and said in every, (verb, said)
+    assert exit_codes("router") == {
+        1: "the bus session cannot be opened (an endpoint unreachable, or in use)",
+        2: 'bus settings whose mode is not "router"; a bad option or argument, or bus settings '
+           "refused (the file, --set, --team)",
+        130: "stopped by Ctrl-C, SIGINT or SIGTERM, the only way it ends"}
+
+
+def _unreachable_router() -> list[str]:
+    from tests.netutil import free_tcp_port
+
+    return ["--bus", str(CONFIGS / "zenoh/client.toml"), "--set",
+            f'connect=["tcp/127.0.0.1:{free_tcp_port()}"]', "--set", "connect_timeout_s=0.2"]
+
+
+@pytest.mark.parametrize(("argv", "code", "says"), [
+    pytest.param(["--wait-s", "0.5", "hold"], 1, "no agent was alive within --wait-s",
+                 marks=pytest.mark.process),
+    (["goto", "a", "0", "1"], 2, "a value of the command refused (a coordinate"),
+    (["mission", "no-such-mission.toml"], 2, "the mission file refused at load"),
+    (["router"], 2, 'bus settings whose mode is not "router"'),
+    (["--set", "mode=nope", "interactive"], 2, "bus settings refused"),
+    (["--ack-timeout-s", "0", "spacing", "1"], 2, "a bad option"),
+    (["land", "now"], 2, "a bad option or argument"),
+    ([*_unreachable_router(), "abort"], 1, "the bus session cannot be opened"),
+])
+def test_a_verb_exits_with_the_code_its_help_says(
+        argv: list[str], code: int, says: str, capsys: pytest.CaptureFixture[str]) -> None:
+    from tests.netutil import unique_team
+
+    try:
+        done = main(["leader", "--team", unique_team("exits"), *argv])
+    except SystemExit as refused:  # argparse's refusal of an option or argument
+        assert isinstance(refused.code, int)
+        done = refused.code
+    assert done == code, capsys.readouterr()
+    verb = next(word for word in argv if word in EXITS)
+    assert says in exit_codes(verb)[code]
