@@ -153,7 +153,9 @@ def test_a_mission_file_error_names_the_dotted_key(old, new, message, tmp_path, 
 ])
 def test_a_reproduce_table_error_names_the_dotted_key(target, override, message, tmp_path,
                                                       capsys) -> None:
-    table = CONFIG_DIR / TABLE_FILES[target]
+    # named as in the project, not by the install's absolute path
+    table = f"configs/reproduce/{TABLE_FILES[target]}"
+    assert (CONFIG_DIR / TABLE_FILES[target]).is_file()
     assert _refusal(["reproduce", target, "--out", str(tmp_path / "out"),
                      "--set", override], capsys) == f"{table} (with --set): {message}"
     assert not (tmp_path / "out").exists()

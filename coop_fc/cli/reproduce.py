@@ -2,7 +2,9 @@
 
 Targets: pvtol (chapter 3), cooperative (chapter 4, proposed and impedance laws), cooperative-pvtol
 (chapter 4 with PVTOL agents), all. Exit status 1 when a done-criterion fails (each failure is
-printed with its numbers) or a run diverges (one line on stderr), 2 on a configuration error.
+printed with its numbers) or a run diverges (one line on stderr), 2 on a configuration error
+(one line naming the file, a --params file as given and the shipped table as
+configs/reproduce/<table>.toml, the dotted key and the reason).
 """
 
 from __future__ import annotations

@@ -19,7 +19,8 @@ from coop_fc.core.checks import is_whole_multiple, require_non_negative, require
 from coop_fc.typed_config import ConfigError, KeyedValueError, apply_overrides, load, read_toml
 
 SCHEMA_VERSION = 1
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "reproduce"
+PROJECT_DIR = Path(__file__).resolve().parents[2]
+CONFIG_DIR = PROJECT_DIR / "configs" / "reproduce"
 
 #: Reproduction targets and the shipped table of each.
 TABLE_FILES: dict[str, str] = {
@@ -337,7 +338,7 @@ def load_params(
         raise ConfigError("target", target, f"unknown target (known: {', '.join(TABLE_FILES)})")
     shipped = CONFIG_DIR / TABLE_FILES[target]
     data = read_toml(shipped)
-    source = str(shipped)
+    source = str(shipped.relative_to(PROJECT_DIR))  # as the project names it, not the install
     if params_file is not None:
         data = _merge(data, read_toml(params_file))
         source = str(params_file)

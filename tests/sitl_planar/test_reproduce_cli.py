@@ -37,6 +37,23 @@ def test_cli_reports_config_error_with_exit_2(tmp_path: Path,
                                        "be positive and finite, got -1.0\n")
 
 
+def test_a_refusal_names_the_shipped_table_as_in_the_project_and_a_params_file_as_given(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # the shipped table was named by its absolute path, the install's, wherever it was run
+    monkeypatch.chdir(tmp_path)
+    assert main(["reproduce", "pvtol", "--set", "nope=1", "--no-progress"]) == 2
+    assert capsys.readouterr().err.startswith(
+        "coop-fc: configuration error: configs/reproduce/pvtol.toml (with --set): nope: "
+        "unknown key (known: ")
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "bad.toml").write_text("[gains]\nk_p_1 = -1.0\n")
+    assert main(["reproduce", "cooperative", "--params", "mine/bad.toml", "--no-progress"]) == 2
+    assert capsys.readouterr().err == ("coop-fc: configuration error: mine/bad.toml: gains.k_p_1: "
+                                       "must be positive and finite, got -1.0\n")
+    assert not (tmp_path / "runs").exists()
+
+
 def test_short_horizon_fails_convergence_with_reason(tmp_path: Path,
                                                      capsys: pytest.CaptureFixture[str]) -> None:
     code = main(["reproduce", "cooperative", "--out", str(tmp_path), "--no-progress",
