@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -39,7 +39,7 @@ from sitl.autopilot import ned
 from sitl.autopilot.attitude_control import AttitudeController
 from sitl.flight import AgentSetup, CompanionAgent
 from sitl.physics.world import BodyState, World
-from sitl.scenario import LoadedScenario, Scenario
+from sitl.scenario import LoadedScenario, Scenario, VehicleEntry
 
 PHASES = ("takeoff", "transport", "land", "landed")
 # What flies every vehicle, whichever autopilot its scenario entry names.
@@ -193,15 +193,21 @@ class Mocap:
             self.frame = stamp_s, positions
 
 
+_ENTRY_DEFAULTS = {f.name: f.default for f in fields(VehicleEntry)}
+
+
 def autopilot_settings_not_applied(scenario: Scenario) -> list[str]:
     """The scenario's autopilot settings that only the real-time SITL applies (an autopilot other
-    than the PX4 default, a parameter file), as the keys that set them."""
+    than the PX4 default, a parameter file, its battery), as the keys that set them."""
     out = []
     for i, v in enumerate(scenario.vehicles):
         if v.autopilot != "px4":
             out.append(f'vehicles[{i}].autopilot = "{v.autopilot}"')
         if v.autopilot_params:
             out.append(f"vehicles[{i}].autopilot_params")
+        for key in ("battery_start_pct", "battery_drain_pct_per_min"):
+            if getattr(v, key) != _ENTRY_DEFAULTS[key]:
+                out.append(f"vehicles[{i}].{key}")
     return out
 
 

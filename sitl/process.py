@@ -28,6 +28,7 @@ from coop_fc.typed_config import to_dict
 from sitl.autopilot import ned
 from sitl.autopilot.ardu_emulator import ArduCopterEmulator
 from sitl.autopilot.attitude_control import AttitudeController, Command
+from sitl.autopilot.battery import Battery
 from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS, MavlinkEndpoint, Outgoing
 from sitl.autopilot.px4_emulator import Px4Emulator
 from sitl.autopilot.px4_estimator import InertialSample, inertial_from_truth
@@ -141,19 +142,20 @@ class _Vehicle:
         hover = round(spec.mass_kg * G_M_S2 / spec.max_thrust_n, 3)
         self.name = entry.name
         self.emulator: Autopilot
+        battery = Battery(entry.battery_start_pct, entry.battery_drain_pct_per_min)
         if entry.autopilot == "ardupilot":
             # MOT_THST_EXPO is ArduCopter's thrust curve, the same form as PX4's THR_MDL_FAC.
             params = autopilot_param_table(
                 entry, {"SYSID_THISMAV": i + 1, "MOT_THST_EXPO": thr_mdl_fac,
                         "MOT_THST_HOVER": hover}
             )
-            self.emulator = ArduCopterEmulator(params, boot_s=0.0)
+            self.emulator = ArduCopterEmulator(params, boot_s=0.0, battery=battery)
             thr_mdl_fac = params["MOT_THST_EXPO"]
         else:
             params = autopilot_param_table(
                 entry, {"MAV_SYS_ID": i + 1, "THR_MDL_FAC": thr_mdl_fac, "MPC_THR_HOVER": hover}
             )
-            self.emulator = Px4Emulator(params, boot_s=0.0)
+            self.emulator = Px4Emulator(params, boot_s=0.0, battery=battery)
             thr_mdl_fac = params["THR_MDL_FAC"]
         p = options.ports
         self.endpoint = MavlinkEndpoint(

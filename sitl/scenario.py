@@ -86,11 +86,18 @@ class VehicleEntry:
     # parameter file sets (names of that autopilot's table, e.g. ATC_ANGLE_BOOST = 0).
     autopilot: Literal["px4", "ardupilot"] = "px4"
     autopilot_params: dict[str, float] = field(default_factory=dict)
+    # The emulated autopilot's battery (`sitl.autopilot.battery`): its charge at start (%) and
+    # how fast it drains while armed (% per minute; 0: it does not).
+    battery_start_pct: float = 90.0
+    battery_drain_pct_per_min: float = 0.0
 
     def validate(self) -> None:
         q = self.companion_quadratic_factor
         if q is not None and not 0.0 <= q <= 1.0:  # the range of ThrustModel.quadratic_factor
             raise KeyedValueError("companion_quadratic_factor", f"must be in [0, 1], got {q}")
+        for key in ("battery_start_pct", "battery_drain_pct_per_min"):
+            if not 0.0 <= getattr(self, key) <= 100.0:
+                raise KeyedValueError(key, f"must be in 0..100, got {getattr(self, key)}")
 
 
 @dataclass(frozen=True)

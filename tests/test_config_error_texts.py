@@ -102,6 +102,8 @@ def test_a_scenario_file_error_names_the_dotted_key(old, new, message, tmp_path,
     ("cables[1].vehicle=5", "cables[1].vehicle: must be below 2 (there are 2 vehicles, indexed "
      "from 0), got 5"),
     ("load.spec.mass_kg=-1", "load.spec.mass_kg: must be > 0, got -1.0"),
+    ("vehicles[1].battery_start_pct=120",
+     "vehicles[1].battery_start_pct: must be in 0..100, got 120.0"),
 ])
 def test_a_scenario_override_error_names_the_dotted_key(override, message, tmp_path,
                                                         capsys) -> None:

@@ -23,6 +23,7 @@ from sitl.autopilot import ned
 from sitl.autopilot.ardu_modes import Mode, base_mode, mode_from_number
 from sitl.autopilot.ardu_params import EXTERNAL_NAV, STREAM_GROUPS
 from sitl.autopilot.attitude_control import Command
+from sitl.autopilot.battery import Battery
 from sitl.autopilot.emulated_autopilot import (
     EmulatedAutopilot,
     EmulatorCounters,
@@ -117,10 +118,13 @@ class ArduCopterEmulator(EmulatedAutopilot):
     mode: Mode
     counters: ArduCounters
 
-    def __init__(self, params: ParamTable, boot_s: float) -> None:
+    def __init__(
+        self, params: ParamTable, boot_s: float, battery: Battery | None = None
+    ) -> None:
         super().__init__(
             params, params.get_int("SYSID_THISMAV"), 1, boot_s,
             {link: _stream_rates(params, link) for link in (LINK_API, LINK_GCS)}, ArduCounters(),
+            battery or Battery(),
         )
         self.mode = Mode.STABILIZE
         self.land_complete = True

@@ -21,8 +21,9 @@ from typing import Any, ClassVar
 
 from pymavlink.dialects.v20 import common as mav
 
-from sitl.autopilot import ned
+from sitl.autopilot import battery, ned
 from sitl.autopilot.attitude_control import Command
+from sitl.autopilot.battery import Battery
 from sitl.autopilot.mav_enums import MAV_RESULT_ACCEPTED, MAV_RESULT_FAILED
 from sitl.autopilot.mavlink_endpoint import Outgoing, int_param, message_name
 from sitl.autopilot.ned import Vec3
@@ -38,8 +39,17 @@ SENSORS = (
     | mav.MAV_SYS_STATUS_AHRS
     | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 )
-BATTERY_CELLS, CELL_V = 4, 4.1
+# PX4's BAT_LOW_THR and BAT_CRIT_THR defaults (%): BATTERY_STATUS's charge state below them.
+BATTERY_LOW_PCT, BATTERY_CRITICAL_PCT = 15, 7
 WARNING_PERIOD_S = 5.0  # a repeated warning (e.g. each rejected pose) at most this often
+
+
+def _charge_state(remaining_pct: int) -> int:
+    if remaining_pct < BATTERY_CRITICAL_PCT:
+        return int(mav.MAV_BATTERY_CHARGE_STATE_CRITICAL)
+    if remaining_pct < BATTERY_LOW_PCT:
+        return int(mav.MAV_BATTERY_CHARGE_STATE_LOW)
+    return int(mav.MAV_BATTERY_CHARGE_STATE_OK)
 
 
 def pose_position_ned_m(m: Any) -> Vec3:
@@ -79,10 +89,11 @@ class EmulatedAutopilot(ABC):
 
     def __init__(
         self, params: ParamTable, sysid: int, compid: int, boot_s: float,
-        rates_hz: Mapping[int, dict[str, float]], counters: EmulatorCounters,
+        rates_hz: Mapping[int, dict[str, float]], counters: EmulatorCounters, battery: Battery,
     ) -> None:
         """`rates_hz`: each link's default stream rates by message name."""
         self.params = params
+        self.battery = battery
         self.sysid = sysid
         self.compid = compid
         self.boot_s = boot_s
@@ -129,6 +140,7 @@ class EmulatedAutopilot(ABC):
         valid = self.estimator.position_valid(now_s)
         if valid and self._home_ned_m is None:
             self._set_home()
+        self.battery.advance(dt_s, self.armed)
         self._advance(now_s, dt_s, on_ground, valid)
         return self._take()
 
@@ -350,9 +362,9 @@ class EmulatedAutopilot(ABC):
         if self._prearm_failure() is None:
             health |= mav.MAV_SYS_STATUS_PREARM_CHECK
         ext = self.SYS_STATUS_EXTENSION
-        voltage_mv = int(BATTERY_CELLS * CELL_V * 1000)
+        b = self.battery
         return mav.MAVLink_sys_status_message(
-            present | ext, present | ext, health | ext, 100, voltage_mv, 500, 90,
+            present | ext, present | ext, health | ext, 100, b.voltage_mv, 500, b.remaining_pct,
             0, 0, 0, 0, 0, 0, 0, 0, 0,
         )
 
@@ -366,10 +378,11 @@ class EmulatedAutopilot(ABC):
         return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, landed)
 
     def _msg_battery_status(self) -> Any:
-        cells = [int(CELL_V * 1000)] * BATTERY_CELLS + [65535] * 6
+        b = self.battery
+        cells = [b.cell_mv] * battery.CELLS + [65535] * (10 - battery.CELLS)
         return mav.MAVLink_battery_status_message(
             0, self.BATTERY_FUNCTION, self.BATTERY_TYPE, self.BATTERY_TEMPERATURE_CDEGC, cells,
-            500, -1, -1, 90, 0, mav.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0,
+            500, -1, -1, b.remaining_pct, 0, _charge_state(b.remaining_pct), [0, 0, 0, 0], 0, 0,
         )
 
     def _msg_autopilot_version(self) -> Any:

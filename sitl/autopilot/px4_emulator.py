@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from sitl.autopilot import ned, px4_outer_loop
 from sitl.autopilot.attitude_control import Command
+from sitl.autopilot.battery import Battery
 from sitl.autopilot.emulated_autopilot import (
     EmulatedAutopilot,
     EmulatorCounters,
@@ -120,10 +121,13 @@ class Px4Emulator(EmulatedAutopilot):
     mode: Mode  # in effect (nav_state): the user's, or a failsafe's fallback
     user_mode: Mode  # the mode last commanded (PX4's user_intended_mode)
 
-    def __init__(self, params: ParamTable, boot_s: float) -> None:
+    def __init__(
+        self, params: ParamTable, boot_s: float, battery: Battery | None = None
+    ) -> None:
         super().__init__(
             params, params.get_int("MAV_SYS_ID"), params.get_int("MAV_COMP_ID"), boot_s,
             {LINK_API: ONBOARD_RATES_HZ, LINK_GCS: NORMAL_RATES_HZ}, Px4Counters(),
+            battery or Battery(),
         )
         self.timesync = {LINK_API: Timesync(), LINK_GCS: Timesync()}  # one per MAVLink link
         self.user_mode = self.mode = Mode.AUTO_LOITER

@@ -13,6 +13,7 @@ from pymavlink.generator.mavcrc import x25crc
 from sitl.autopilot import ned
 from sitl.autopilot.ardu_emulator import ArduCopterEmulator
 from sitl.autopilot.ardu_params import SPECS as ARDU_SPECS
+from sitl.autopilot.battery import Battery
 from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS
 from sitl.autopilot.px4_emulator import Px4Emulator
 from sitl.autopilot.px4_estimator import InertialSample
@@ -570,3 +571,29 @@ def test_timesync_takes_quick_round_trips_and_restarts_after_a_jump() -> None:
         round_trip(60_000_000 + 100_000 * k, peer_ahead_us=6_000_000)
         assert sync.converged is (k < 5)
     assert sync.sync_stamp_us(123, now_us=77) == 77.0
+
+
+def test_the_battery_drains_only_while_armed_and_sys_status_and_battery_status_say_it() -> None:
+    rig = Rig()
+    rig.ap = Px4Emulator(ParamTable({}), boot_s=0.0, battery=Battery(50.0, 12.0))  # 0.2 %/s
+    rig.ap.update(0.0, LEVEL, on_ground=True)
+    rig.advance(10.0)  # disarmed: no drain
+    assert rig.ap._build("SYS_STATUS").battery_remaining == 50
+    rig.vision()
+    rig.attitude()
+    rig.command(176, 1, 6, 0)
+    ack(rig.command(400, 1), 400)
+    assert rig.ap.armed
+    rig.advance(5.0)  # 1 % armed
+    status, pack = rig.ap._build("SYS_STATUS"), rig.ap._build("BATTERY_STATUS")
+    assert rig.ap.battery.charge_pct == pytest.approx(49.0, abs=1e-6)
+    assert status.battery_remaining == int(rig.ap.battery.charge_pct)  # whole %, rounded down
+    cell_mv = int(1000 * (3.5 + 0.55 * rig.ap.battery.charge_pct / 100))  # PX4's linear estimate
+    assert status.voltage_battery == 4 * cell_mv
+    assert pack.battery_remaining == status.battery_remaining
+    assert pack.voltages[:4] == [cell_mv] * 4 and pack.voltages[4] == 65535
+    assert pack.charge_state == mav.MAV_BATTERY_CHARGE_STATE_OK
+    rig.ap.battery.charge_pct = 10.0
+    assert rig.ap._build("BATTERY_STATUS").charge_state == mav.MAV_BATTERY_CHARGE_STATE_LOW
+    rig.ap.battery.charge_pct = 5.0
+    assert rig.ap._build("BATTERY_STATUS").charge_state == mav.MAV_BATTERY_CHARGE_STATE_CRITICAL

@@ -108,6 +108,8 @@ def test_sim_says_lockstep_flies_no_autopilot_of_the_scenario(tmp_path, capsys):
     px4 = load_scenario("thesis-experiment", ("vehicles[1].autopilot_params={THR_MDL_FAC=0.3}",))
     assert autopilot_settings_not_applied(px4.scenario) == ["vehicles[1].autopilot_params"]
     assert autopilot_settings_not_applied(load_scenario("thesis-experiment").scenario) == []
+    battery = load_scenario("thesis-experiment", ("vehicles[0].battery_start_pct=25",))
+    assert autopilot_settings_not_applied(battery.scenario) == ["vehicles[0].battery_start_pct"]
 
 
 def _tall_leader_run(leader_first: bool):
