@@ -35,6 +35,7 @@ ARDUCOPTER_TELEMETRY_HZ = (
     (32, "LOCAL_POSITION_NED", 30.0),
     (245, "EXTENDED_SYS_STATE", 5.0),
     (83, "ATTITUDE_TARGET", 10.0),
+    (1, "SYS_STATUS", 2.0),  # the battery's charge (supervisor.battery_*)
 )
 # Asked for the flight log alone (its measured-attitude figures; nothing flies on it): ArduCopter
 # streams ATTITUDE in its EXTRA1 group, at the port's SRn_EXTRA1 rate, often a few Hz.
@@ -323,7 +324,7 @@ class Px4:
 
     def request_telemetry(self, link: AutopilotLink) -> tuple[list[str], list[str]]:
         """Nothing to ask: PX4's onboard link streams LOCAL_POSITION_NED, EXTENDED_SYS_STATE,
-        ATTITUDE_TARGET and ATTITUDE_QUATERNION by default."""
+        SYS_STATUS, ATTITUDE_TARGET and ATTITUDE_QUATERNION by default."""
         return [], []
 
     def mode_name(self, custom_mode: int) -> str:
@@ -477,7 +478,8 @@ class ArduCopter:
 
     def request_telemetry(self, link: AutopilotLink) -> tuple[list[str], list[str]]:
         """SET_MESSAGE_INTERVAL for what the companion reads: the fused estimate (its 1 s
-        freshness check needs more than the 1 Hz default), the landed state and the echo; and
+        freshness check needs more than the 1 Hz default), the landed state, the echo and the
+        battery's charge; and
         ATTITUDE for the flight log. (refusals, notes): a stream the flight needs that is
         refused is a refusal to fly; one for the log alone, a note."""
         problems = [p for msg_id, name, hz in ARDUCOPTER_TELEMETRY_HZ

@@ -78,6 +78,13 @@ class AutopilotIdentity:
         return f"system {self.sysid} at {self.address}{where}"
 
 
+def battery_remaining_pct(battery_remaining: int) -> int | None:
+    """SYS_STATUS battery_remaining (%) as the telemetry keeps it: None for -1, the value both
+    PX4 (no battery connected) and ArduPilot (no monitor, or no capacity set) send when they do
+    not know the charge."""
+    return None if battery_remaining < 0 else int(battery_remaining)
+
+
 def _is_loopback(host: str) -> bool:
     """Whether `host`, as a heartbeat's source address reads, is a loopback address."""
     try:
@@ -125,6 +132,8 @@ class Telemetry:
     # What a backend's own setpoint watchdog last did (MAVSDK's, `MavsdkLink`), for the loop to
     # log and publish; "" if nothing.
     setpoint_watchdog: str = ""
+    # SYS_STATUS battery_remaining, % (`battery_remaining_pct`); None until one reports a charge.
+    battery_remaining_pct: int | None = None
 
 
 @dataclasses.dataclass(frozen=True)

@@ -46,6 +46,7 @@ from coop_fc.adapters.link import (
     CommandResult,
     LinkError,
     Telemetry,
+    battery_remaining_pct,
 )
 from coop_fc.adapters.mavlink_frames import FrameEncoder
 from coop_fc.adapters.receive_thread import ReceiveThread
@@ -679,6 +680,11 @@ class MavlinkLink:
             elif mtype == "EXTENDED_SYS_STATE":
                 self._telemetry = dataclasses.replace(
                     self._telemetry, landed_state=int(msg.landed_state)
+                )
+            elif mtype == "SYS_STATUS":
+                self._telemetry = dataclasses.replace(
+                    self._telemetry,
+                    battery_remaining_pct=battery_remaining_pct(int(msg.battery_remaining)),
                 )
             elif mtype == "ATTITUDE_TARGET":
                 q_ned_frd: Quat = (

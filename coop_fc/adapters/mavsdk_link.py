@@ -4,7 +4,8 @@ MAVSDK does the connection, arming (Action), offboard start/stop and setpoint st
 (Offboard.set_attitude, re-sent by MAVSDK at 20 Hz: type_mask 7, thrust 0..1), mocap forwarding
 (Mocap.set_vision_position_estimate) and parameters (Param). Telemetry comes through the
 mavlink_direct plugin, which hands over every HEARTBEAT, LOCAL_POSITION_NED, EXTENDED_SYS_STATE,
-ATTITUDE_TARGET and STATUSTEXT with its fields, so both backends fill `Telemetry` the same way.
+SYS_STATUS, ATTITUDE_TARGET and STATUSTEXT with its fields, so both backends fill `Telemetry` the
+same way.
 
 Differences from the pymavlink backend, and why:
 - MAVSDK does not expose source addresses, so the identity check (one autopilot with our system
@@ -53,6 +54,7 @@ from coop_fc.adapters.link import (
     CommandResult,
     LinkError,
     Telemetry,
+    battery_remaining_pct,
 )
 from coop_fc.adapters.mavlink_link import MavlinkLink, RawSink, TextSink, UdpUrl
 from coop_fc.core import frames, quat
@@ -70,6 +72,7 @@ _SUBSCRIBED = (
     "HEARTBEAT",
     "LOCAL_POSITION_NED",
     "EXTENDED_SYS_STATE",
+    "SYS_STATUS",
     "ATTITUDE_TARGET",
     "STATUSTEXT",
 )
@@ -377,6 +380,10 @@ class MavsdkLink:
                 )
             elif name == "EXTENDED_SYS_STATE":
                 tel = dataclasses.replace(tel, landed_state=int(f["landed_state"]))
+            elif name == "SYS_STATUS":
+                tel = dataclasses.replace(
+                    tel, battery_remaining_pct=battery_remaining_pct(int(f["battery_remaining"]))
+                )
             elif name == "ATTITUDE_TARGET" and len(f["q"]) == 4:
                 w, x, y, z = (float(c) for c in f["q"])
                 thrust = float(f["thrust"])

@@ -927,6 +927,7 @@ class Companion:
                 "last_command_accepted": None if result is None else result.accepted,
                 "land_requested": st.land_requested,
                 "land_reason": st.land_reason,
+                "battery_pct": tel.battery_remaining_pct,
             },
         )
 

@@ -176,6 +176,12 @@ class SupervisorParams:
     # more, or further from the floor, is a wrong mocap.up_axis (or body), and no take-off.
     max_ground_tilt_rad: float = 0.35
     max_ground_height_m: float = 0.3
+    # The battery's charge (SYS_STATUS battery_remaining, %): below `battery_takeoff_min_pct`
+    # no take-off; in the air, at or below `battery_land_pct` the team lands together, before
+    # the autopilot's own low-battery fail-safe takes this vehicle out of the formation alone
+    # (PX4 warns at BAT_LOW_THR 15 % and acts at BAT_CRIT_THR 7 %). 0 turns a check off.
+    battery_takeoff_min_pct: float = 30.0
+    battery_land_pct: float = 20.0
 
     @cached_property
     def mocap_rate_reentry_hz(self) -> tuple[float, float]:
@@ -218,6 +224,16 @@ class SupervisorParams:
                 f"must be > 0 and at most max_ground_height_m "
                 f"({self.max_ground_height_m:g} m, the height a vehicle may stand at): a "
                 f"touchdown seen higher disarms in the air, got {self.landed_height_m}"
+            )
+        for key in ("battery_takeoff_min_pct", "battery_land_pct"):
+            if not 0.0 <= getattr(self, key) <= 100.0:
+                raise KeyedValueError(key, f"must be in 0..100 %, got {getattr(self, key)}")
+        if 0.0 < self.battery_takeoff_min_pct <= self.battery_land_pct:
+            raise KeyedValueError(
+                "battery_takeoff_min_pct",
+                f"must be above battery_land_pct ({self.battery_land_pct:g} %; or 0, no check): "
+                "a take-off at that charge would land at once, got "
+                f"{self.battery_takeoff_min_pct}"
             )
         if self.fresh_again_after_s > MAX_FRESH_AGAIN_AFTER_S:
             raise KeyedValueError(
@@ -295,6 +311,7 @@ class Observation:
     last_command_accepted: bool | None = None  # None: no ACK
     land_requested: bool = False  # operator land/abort, or SIGTERM/SIGINT
     land_reason: str = ""
+    battery_pct: int | None = None  # SYS_STATUS battery_remaining; None: no charge reported
 
 
 @dataclasses.dataclass(frozen=True)
@@ -716,7 +733,14 @@ def _advance(
         if obs.connect_problems:
             return _go(state, Phase.REFUSED, now, "; ".join(obs.connect_problems), events)
         if not problems:
-            return _go(state, Phase.STREAMING, now, "pre-flight checks passed", events)
+            unchecked = (
+                " (the autopilot reports no battery charge, SYS_STATUS battery_remaining -1 "
+                "or none yet: the battery is checked only once it does)"
+                if obs.battery_pct is None
+                and (params.battery_takeoff_min_pct or params.battery_land_pct) else ""
+            )
+            return _go(state, Phase.STREAMING, now, f"pre-flight checks passed{unchecked}",
+                       events)
         if elapsed > params.preflight_timeout_s:
             why = "; ".join(problems)
             return _go(state, Phase.REFUSED, now, f"pre-flight checks failed: {why}", events)
@@ -883,6 +907,11 @@ def _airborne_failsafe(
     if obs.own_mocap_age_s is None or obs.own_mocap_age_s > params.own_mocap_land_after_s:
         age = "never" if obs.own_mocap_age_s is None else f"{obs.own_mocap_age_s:.1f} s"
         return f"own mocap stale for {age}: landing on the autopilot's velocity estimate"
+    if (battery := obs.battery_pct) is not None and battery <= params.battery_land_pct:
+        return (
+            f"battery at {battery} %, at or below supervisor.battery_land_pct "
+            f"{params.battery_land_pct:g} %: landing with the team"
+        )
     outside = _outside_geofence(obs, params.geofence_margin_m)
     return f"{outside}: landing" if outside else ""
 
@@ -1089,6 +1118,11 @@ def _preflight_problems(obs: Observation, params: SupervisorParams) -> list[str]
             "faster (the own-mocap fail-safe damps on it)"
         )
     problems.extend(_ground_pose_problems(obs, params))
+    if (battery := obs.battery_pct) is not None and battery < params.battery_takeoff_min_pct:
+        problems.append(
+            f"battery at {battery} %, below supervisor.battery_takeoff_min_pct "
+            f"{params.battery_takeoff_min_pct:g} %: charge or change it"
+        )
     if outside := _outside_geofence(obs, params.geofence_margin_m):
         problems.append(f"{outside}: no take-off from there")
     return problems

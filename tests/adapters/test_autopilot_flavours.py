@@ -265,11 +265,12 @@ def test_arducopter_is_asked_for_the_telemetry_the_companion_reads():
             mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: pytest.approx(1e6 / 30.0),
             mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: pytest.approx(1e6 / 5.0),
             mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET: pytest.approx(1e6 / 10.0),
+            mavlink2.MAVLINK_MSG_ID_SYS_STATUS: pytest.approx(1e6 / 2.0),  # the battery
             mavlink2.MAVLINK_MSG_ID_ATTITUDE: pytest.approx(1e6 / 25.0),  # for the log
         }
         ap.refused_commands.add(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL)
         problems, notes = ARDU.request_telemetry(link)
-        assert len(problems) == 3
+        assert len(problems) == 4
         assert problems[0] == (
             "ArduCopter refused SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED at 30 Hz "
             "(MAV_RESULT 4); set the SRn_* stream rates of this port"

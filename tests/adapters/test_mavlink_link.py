@@ -242,6 +242,20 @@ def test_telemetry_converted_to_enu(pair):
     assert texts == ["Arming denied: test"] and tel.statustexts[-1] == "Arming denied: test"
 
 
+def _sys_status(ap, battery_remaining: int) -> None:
+    ap.mav.sys_status_send(0, 0, 0, 100, 15800, 500, battery_remaining, 0, 0, 0, 0, 0, 0)
+
+
+def test_sys_status_gives_the_batterys_charge_and_minus_one_none(pair):
+    link, ap, _ = pair
+    for sent, kept in ((57, 57), (-1, None), (0, 0)):
+        _sys_status(ap, sent)
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline and link.telemetry().battery_remaining_pct != kept:
+            time.sleep(0.01)
+        assert link.telemetry().battery_remaining_pct == kept
+
+
 def test_attitude_target_echo_mismatch_is_stamped_when_commanding(pair):
     link, ap, _ = pair
     ap.base_mode, ap.custom_mode = 1 | 128, 6 << 16

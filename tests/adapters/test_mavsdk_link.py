@@ -75,6 +75,16 @@ def test_heartbeat_fills_telemetry(pair):
     ap.base_mode, ap.custom_mode = 1, 0
 
 
+def test_sys_status_gives_the_batterys_charge_as_the_pymavlink_backend_does(pair):
+    link, ap = pair
+    for sent, kept in ((43, 43), (-1, None)):
+        ap.mav.sys_status_send(0, 0, 0, 100, 15800, 500, sent, 0, 0, 0, 0, 0, 0)
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline and link.telemetry().battery_remaining_pct != kept:
+            time.sleep(0.02)
+        assert link.telemetry().battery_remaining_pct == kept
+
+
 def test_attitude_target_echo_mismatch_is_stamped_when_commanding(pair):
     link, ap = pair
     ap.base_mode, ap.custom_mode = 1 | 128, 6 << 16  # armed in OFFBOARD

@@ -40,6 +40,8 @@ def test_shipped_config_loads(path):
          "must be > 0 and < pi/2, got 1.6"),
         ("supervisor.max_ground_height_m=0", "supervisor.max_ground_height_m",
          "must be finite and > 0, got 0"),
+        ("supervisor.battery_takeoff_min_pct=15", "supervisor.battery_takeoff_min_pct",
+         "must be above battery_land_pct (20 %; or 0, no check)"),
         ("control.rate_hz=5.0", "control.rate_hz", "must be in 20..1000"),
         ("link.timesync_rate_hz=100.0", "link.timesync_rate_hz", "must be 0 (off)"),
         ('mocap.load_body="leader"', "mocap.load_body", "'leader' must be a body of its own"),

@@ -1657,3 +1657,65 @@ def test_a_teammate_that_ended_its_flight_itself_cuts_no_landing_short_when_it_g
     f.run(0.05)
     touch_down(f)
     assert f.state.cut_short == ""
+
+
+def test_a_battery_below_the_take_off_minimum_refuses_naming_its_charge():
+    f = Flight()
+    d = f.run(P.preflight_timeout_s + 0.1, battery_pct=25)
+    assert d.phase == Phase.REFUSED
+    assert f.state.reason == (
+        "pre-flight checks failed: battery at 25 %, below supervisor.battery_takeoff_min_pct "
+        "30 %: charge or change it"
+    )
+    assert "engage" not in f.commands()
+
+
+def test_a_battery_that_falls_below_the_minimum_before_take_off_refuses():
+    f = armed_waiting_for_the_leader()
+    d = f.run(P.check_grace_s + 0.05, battery_pct=29)
+    assert d.phase == Phase.DISARMING
+    assert "battery at 29 %, below supervisor.battery_takeoff_min_pct 30 %" in f.state.reason
+
+
+def test_pre_flight_says_when_the_battery_cannot_be_checked():
+    unknown, known = Flight(), Flight()
+    unknown.run(0.05)
+    known.run(0.05, battery_pct=80)
+    assert unknown.events()[0] == (
+        "preflight → streaming: pre-flight checks passed (the autopilot reports no battery "
+        "charge, SYS_STATUS battery_remaining -1 or none yet: the battery is checked only once it "
+        "does)"
+    )
+    assert known.events()[0] == "preflight → streaming: pre-flight checks passed"
+    off = Flight(dataclasses.replace(P, battery_takeoff_min_pct=0.0, battery_land_pct=0.0))
+    off.run(0.05)
+    assert off.events()[0] == "preflight → streaming: pre-flight checks passed"
+
+
+def test_a_battery_at_the_landing_charge_in_flight_lands_the_team_as_a_fail_safe():
+    f = Flight()
+    f.world.update(battery_pct=80)
+    fly_to_active(f)
+    d = f.run(1.0, battery_pct=21)
+    assert d.phase == Phase.ACTIVE and d.health == "ok"
+    d = f.run(DT, battery_pct=20)
+    assert d.phase == Phase.LANDING and d.health == "failsafe"
+    assert f.state.failsafe == (
+        "battery at 20 %, at or below supervisor.battery_land_pct 20 %: landing with the team"
+    )
+    assert f.state.cut_short  # a landing that was not the mission's: exit 6
+    assert d.events == (f"active → landing: {f.state.failsafe}",)
+
+
+@pytest.mark.parametrize(("changes", "said"), [
+    ({"battery_land_pct": 101.0}, "battery_land_pct: must be in 0..100 %, got 101.0"),
+    ({"battery_takeoff_min_pct": -1.0}, "battery_takeoff_min_pct: must be in 0..100 %, got -1.0"),
+    ({"battery_takeoff_min_pct": 20.0},
+     "battery_takeoff_min_pct: must be above battery_land_pct (20 %; or 0, no check): a take-off "
+     "at that charge would land at once, got 20.0"),
+])
+def test_battery_thresholds_are_checked_at_load(changes, said):
+    with pytest.raises(ValueError) as e:
+        dataclasses.replace(P, **changes).validate()
+    assert str(e.value) == said
+    dataclasses.replace(P, battery_takeoff_min_pct=0.0).validate()  # both checks may be off

@@ -151,6 +151,7 @@ def test_companion_asks_arducopter_for_the_telemetry_it_reads(refused):
         mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: pytest.approx(1e6 / 30.0),
         mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: pytest.approx(1e6 / 5.0),
         mav.MAVLINK_MSG_ID_ATTITUDE_TARGET: pytest.approx(1e6 / 10.0),
+        mav.MAVLINK_MSG_ID_SYS_STATUS: pytest.approx(1e6 / 2.0),  # the battery
         mav.MAVLINK_MSG_ID_ATTITUDE: pytest.approx(1e6 / 25.0),  # for the flight log's figures
     }
 

@@ -1,0 +1,67 @@
+"""The battery checks over real sockets: the SITL's emulated PX4 reports a battery that drains
+while armed (SYS_STATUS), and the companions read it (real SITL process, two companions)."""
+
+from __future__ import annotations
+
+import pytest
+
+from coop_fc.app.companion import EXIT_CUT_SHORT, EXIT_REFUSED
+from tests.companion_process.harness import (
+    assert_setpoints_sane,
+    events,
+    kill_all,
+    start_companion,
+    ticks,
+    truth,
+)
+from tests.netutil import unique_team
+from tests.sitl_process.conftest import start_sitl
+
+pytestmark = [pytest.mark.process, pytest.mark.slow]
+
+MAX_TILT_RAD = 0.6
+
+
+def test_a_low_battery_refuses_the_take_off_naming_its_charge(tmp_path):
+    sitl = start_sitl(tmp_path, "--set", "vehicles[0].battery_start_pct=25")
+    c = start_companion(tmp_path, "thesis-leader.toml", api_port=sitl.api_base,
+                        natnet_port=sitl.natnet_port, team=unique_team("battery"),
+                        extra=("--set", "team.teammates=[]"))
+    try:
+        assert c.wait_exit(30.0) == EXIT_REFUSED, c.output()
+    finally:
+        kill_all(c)
+        sitl.stop()
+    assert ("pre-flight checks failed: battery at 25 %, below "
+            "supervisor.battery_takeoff_min_pct 30 %: charge or change it") in c.output()
+    assert truth(sitl)[-1]["armed"] == [False, False]
+
+
+def test_a_battery_running_down_in_flight_lands_the_team_together(tmp_path):
+    # The leader's at 22 %, 0.1 % a second while armed: the landing charge, 20 %, in flight.
+    sitl = start_sitl(tmp_path, "--set", "vehicles[0].battery_start_pct=22",
+                      "--set", "vehicles[0].battery_drain_pct_per_min=6")
+    team = unique_team("batteryland")
+    leader, follower = runs = [
+        start_companion(tmp_path, f"thesis-{role}.toml", api_port=sitl.api_base + i,
+                        natnet_port=sitl.natnet_port, team=team,
+                        extra=("--set", "supervisor.battery_takeoff_min_pct=21"))
+        for i, role in enumerate(("leader", "follower"))
+    ]
+    try:
+        for c in runs:
+            c.wait_for("takeoff → active", 60.0)
+        codes = [c.wait_exit(90.0) for c in runs]
+    finally:
+        kill_all(*runs)
+        sitl.stop()
+    assert codes == [EXIT_CUT_SHORT, 0], [c.output() for c in runs]
+    assert ("active → landing: battery at 20 %, at or below supervisor.battery_land_pct 20 %: "
+            "landing with the team") in events(leader)
+    assert "active → landing: teammate leader landing: descending in step with the team" in (
+        events(follower))
+    for c in runs:
+        assert_setpoints_sane(ticks(c), MAX_TILT_RAD)
+    samples = truth(sitl)
+    assert samples[-1]["armed"] == [False, False]
+    assert all(v["position_enu_m"][2] < 0.3 for v in samples[-1]["vehicles"])
