@@ -9,7 +9,8 @@ mocap positions, and the ramped reference.
 Three mission situations change parameters, as a companion would change them (and log them):
 while landing the agent runs its landing params (`coop_fc.core.landing.landing_params`: a
 formation follower holds its offset from the leader horizontally only and its altitude on a
-landing reference of its own, `landing_reference`), once the load rests on the floor the load
+landing reference of its own, `landing_reference`, ramped as its companion ramps it,
+`landing_reference_after`), once the load rests on the floor the load
 share of the gravity term is dropped (`load_share_kg = 0`), and the `all_failsafe` fault runs no
 objective terms (ψ = 0, §4.2.4).
 """
@@ -21,6 +22,8 @@ from dataclasses import dataclass, replace
 
 from coop_fc.core import agent_controller, controller_settings, velocity_filter
 from coop_fc.core.landing import (
+    landing_altitude_m,
+    landing_leader,
     landing_params,
     landing_start_reference,
     own_landing_axes,
@@ -103,6 +106,7 @@ class CompanionAgent:
         self._all_terms = tuple(t.name for t in loaded.terms)
         self.own_landing_reference = bool(own_landing_axes(loaded))
         """Whether it lands on a reference of its own (`landing_reference`), not the mission's."""
+        self._landing_leader = landing_leader(loaded)
 
     def reference_for(self, mission_reference: Vec3) -> Vec3:
         o = self.setup.reference_offset_m
@@ -116,6 +120,26 @@ class CompanionAgent:
         return landing_start_reference(
             self.reference_for(mission_reference), self.filter.position_enu_m, self.setup.params
         )
+
+    def landing_reference_after(
+        self,
+        reference_enu_m: Vec3,
+        floor_z_m: float,
+        bodies: Mapping[str, Vec3 | None],
+        land_speed_m_s: float,
+        follow_max_speed_m_s: float,
+        dt_s: float,
+    ) -> Vec3:
+        """Its own landing reference dt_s on, as its companion ramps it
+        (`landing_altitude_m`): down to floor_z_m at land_speed_m_s, lower where the leader's
+        mocap height in `bodies` (None: not seen) plus its offset z is, at most at
+        follow_max_speed_m_s."""
+        lead = self._landing_leader
+        leader_p = None if lead is None else bodies.get(lead.body)
+        target_z = None if lead is None or leader_p is None else leader_p[2] + lead.offset_z_m
+        z = landing_altitude_m(reference_enu_m[2], floor_z_m, land_speed_m_s, dt_s, target_z,
+                               follow_max_speed_m_s)
+        return reference_enu_m[0], reference_enu_m[1], z
 
     def observe(self, stamp_s: float, position_enu_m: Vec3) -> None:
         """Fold one new mocap sample of the own body (capture stamp, s; ENU, m)."""

@@ -100,7 +100,8 @@ class Mission:
 
     Every move of the reference goes through the core's rate limiter (`reference.ramp_toward`),
     with the limits a companion uses: the operator's horizontal speed, and the climb speed (take-off
-    and transport) or the landing speed (landing) vertically."""
+    and transport) or the landing speed (landing) vertically, or under `leader_lands_fast` that
+    fault's speed in the landing."""
 
     def __init__(self, loaded: LoadedScenario) -> None:
         sc = loaded.scenario
@@ -108,9 +109,15 @@ class Mission:
         speed = sc.controller.reference_speed_m_s
         self._ramp = RampLimits(speed, self._m.climb_speed_m_s)
         self.land_ramp = RampLimits(speed, self._m.land_speed_m_s)
-        """The landing's limits, also those of an agent's own landing reference."""
+        """The landing's limits."""
         self._ramp.validate()
         self.land_ramp.validate()
+        self._fast_landings = tuple(
+            (f.start_s, RampLimits(speed, f.speed_m_s))
+            for f in self._m.faults if f.kind == "leader_lands_fast"
+        )
+        self._transport_start_s = math.inf
+        self._leader_land_ramp = self.land_ramp
         names = [v.name for v in sc.vehicles]
         leader = names.index(sc.controller.objective.leader)
         x, y, z = loaded.world.start_enu_m[leader]
@@ -138,7 +145,7 @@ class Mission:
             # Aim below the floor: once the load rests, the objective must outweigh the load
             # share still in the gravity compensation for the vehicles to settle onto it.
             floor = self._ground_z - LAND_REFERENCE_DEPTH_M
-            self._ramp_to((x, y, floor), self.land_ramp, dt_s)
+            self._ramp_to((x, y, floor), self._leader_land_ramp, dt_s)
             if all_landed:
                 self._enter("landed", t_s)
 
@@ -157,6 +164,14 @@ class Mission:
     def _enter(self, phase: str, t_s: float) -> None:
         self.phase = phase
         self.phase_start_s = t_s
+        if phase == "transport":
+            self._transport_start_s = t_s
+        elif phase == "land":  # a `leader_lands_fast` fault's ramp from its start on
+            into_transport_s = t_s - self._transport_start_s
+            self._leader_land_ramp = next(
+                (ramp for start_s, ramp in self._fast_landings if start_s <= into_transport_s),
+                self.land_ramp,
+            )
 
 
 class Mocap:
@@ -337,23 +352,24 @@ def run(
             load_landed = (landing and seen_p is not None
                            and load_is_down(seen_p[n][2], load_rest_z))
             for i, agent in enumerate(agents):
+                bodies: dict[str, Vec3 | None] = {
+                    names[j]: None if seen_p is None else seen_p[j] for j in range(n) if j != i
+                }
+                if lost and i != agent.leader_index:
+                    bodies[names[agent.leader_index]] = None
                 own = own_refs[i]
                 if held and i == agent.leader_index:
                     if held_ref is None:
                         held_ref = agent.reference_for(mission.reference)
                     ref = held_ref
                 elif landing and own is not None:
-                    ref, _ = ramp_toward(own, (own[0], own[1], floor_z[i]), mission.land_ramp,
-                                         control_every * dt)
+                    ref = agent.landing_reference_after(
+                        own, floor_z[i], bodies, sc.mission.land_speed_m_s,
+                        sc.mission.land_follow_max_speed_m_s, control_every * dt)
                     own_refs[i] = ref
                 else:
                     ref = agent.reference_for(mission.reference)
                 refs.append(ref)
-                bodies: dict[str, Vec3 | None] = {
-                    names[j]: None if seen_p is None else seen_p[j] for j in range(n) if j != i
-                }
-                if lost and i != agent.leader_index:
-                    bodies[names[agent.leader_index]] = None
                 out = agent.step(t, bodies, ref, failsafe=failsafe, landing=landing,
                                  load_landed=load_landed)
                 q_ned_frd = frames.q_enu_flu_to_ned_frd(out.tick.q_enu_flu)

@@ -150,16 +150,23 @@ class Fault:
     `leader_reference_held`: the leader's reference stays where it is from `start_s` on, through
     the landing too: a leader that does not descend (taken by its pilot, or hovering on its
     autopilot after its companion was lost).
+    `leader_lands_fast`: a landing that begins from `start_s` on brings the leader's reference
+    down at `speed_m_s`, not at the mission's `land_speed_m_s`: a leader landed by its autopilot
+    (PX4's offboard-loss fail-safe lands at MPC_LAND_SPEED).
     """
 
     kind: str
     start_s: float
     duration_s: float = 0.0
+    speed_m_s: float = 0.0  # `leader_lands_fast` only
 
     def validate(self) -> None:
-        if self.kind not in ("leader_pose_lost", "all_failsafe", "leader_reference_held"):
+        kinds = ("leader_pose_lost", "all_failsafe", "leader_reference_held", "leader_lands_fast")
+        if self.kind not in kinds:
             raise KeyedValueError("kind", f"unknown fault kind {self.kind!r}")
-        require_non_negative(self, "start_s", "duration_s")
+        require_non_negative(self, "start_s", "duration_s", "speed_m_s")
+        if self.kind == "leader_lands_fast":
+            require_positive(self, "speed_m_s")
 
 
 @dataclass(frozen=True)
@@ -168,6 +175,9 @@ class MissionSection:
     waypoints: tuple[Waypoint, ...]
     climb_speed_m_s: float = 0.3
     land_speed_m_s: float = 0.25
+    # A formation follower follows a leader descending faster down to this speed, no faster
+    # (the companion's `mission.land_follow_max_speed_mps`, PX4's MPC_LAND_SPEED default).
+    land_follow_max_speed_m_s: float = 0.7
     # Hold after take-off before the transport starts (the load settles).
     hover_s: float = 4.0
     land: bool = True
@@ -175,6 +185,13 @@ class MissionSection:
 
     def validate(self) -> None:
         require_positive(self, "takeoff_altitude_m", "climb_speed_m_s", "land_speed_m_s")
+        if not self.land_follow_max_speed_m_s > self.land_speed_m_s:
+            raise KeyedValueError(
+                "land_follow_max_speed_m_s",
+                f"must exceed land_speed_m_s ({self.land_speed_m_s:g} m/s), got "
+                f"{self.land_follow_max_speed_m_s:g}: a follower lands no slower than its own "
+                "ramp"
+            )
         if not self.waypoints:
             raise KeyedValueError("waypoints", "at least one waypoint is needed")
         require_non_negative(self, "hover_s")

@@ -58,6 +58,10 @@ def _refusal(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
      "'a/b' is not a valid key chunk (letters, digits, '_', '-', '.' only)"),
     (["commands.geofence.max_enu_m=[3.0, -4.0, 2.5]"], f"{COMPANION} (with --set): "
      "commands.geofence.max_enu_m[1]: -4.0 must be above min_enu_m[1] (-3.0), the box's y side"),
+    # a check across two keys of a section, naming the one refused
+    (["mission.land_follow_max_speed_mps=0.3"], f"{COMPANION} (with --set): "
+     "mission.land_follow_max_speed_mps: must exceed land_speed_mps (0.3 m/s), got 0.3: a "
+     "follower lands no slower than its own ramp"),
     # a type error
     (['control.rate_hz="fast"'], f"{COMPANION} (with --set): control.rate_hz: expected a number, "
      "got str 'fast'"),
@@ -104,6 +108,10 @@ def test_a_scenario_file_error_names_the_dotted_key(old, new, message, tmp_path,
     ("load.spec.mass_kg=-1", "load.spec.mass_kg: must be > 0, got -1.0"),
     ("vehicles[1].battery_start_pct=120",
      "vehicles[1].battery_start_pct: must be in 0..100, got 120.0"),
+    ("mission.land_follow_max_speed_m_s=0.2", "mission.land_follow_max_speed_m_s: must exceed "
+     "land_speed_m_s (0.25 m/s), got 0.2: a follower lands no slower than its own ramp"),
+    ("mission.faults=[{kind='leader_lands_fast', start_s=0.0}]", "mission.faults[0].speed_m_s: "
+     "must be positive and finite, got 0.0"),
 ])
 def test_a_scenario_override_error_names_the_dotted_key(override, message, tmp_path,
                                                         capsys) -> None:

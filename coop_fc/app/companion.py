@@ -75,6 +75,9 @@ from coop_fc.bus.schema import AgentState, LeaderCommand, SchemaError, StatusEve
 from coop_fc.core import agent_controller, quat, velocity_filter
 from coop_fc.core.agent_controller import AgentParams, ControllerState, TickOutputs
 from coop_fc.core.landing import (
+    LandingLeader,
+    landing_altitude_m,
+    landing_leader,
     landing_params,
     landing_start_reference,
     load_is_down,
@@ -196,6 +199,8 @@ class _Loop:
     rates_measured_s: float = -math.inf
     load_rest_z_m: float | None = None  # the load body's height before take-off
     load_down: bool = False  # landing: the load rests on the floor again
+    # Landing: the leader a formation follower follows down (`landing.landing_leader`).
+    landing_leader: LandingLeader | None = None
     failed_ticks: int = 0
     thrust: float | None = None  # the collective thrust (0..1) of the last setpoint sent
     # Armed in the control mode, commanding: since when (None otherwise), for the echo watch.
@@ -264,7 +269,6 @@ class Companion:
             team.say_undecodable_states(self._say_undecodable_state)
         self.watch_fence = watch_fence(cfg, cfg.control.objective.spacing_m)
         self.ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.climb_speed_mps)
-        self.land_ramp = RampLimits(cfg.control.reference_speed_mps, cfg.mission.land_speed_mps)
         self.state = _Loop(ramp=self.ramp, mission_altitude_m=takeoff_z)
         self._writer = log_writer
         self._period_s = 1.0 / cfg.control.rate_hz
@@ -958,17 +962,23 @@ class Companion:
         """The landing begins (the operator's, or a fail-safe's): from this tick the landing
         params fly (`coop_fc.core.landing`), the reference starting where
         `landing_start_reference` says: a formation follower's altitude from its own height,
-        whatever the leader then does."""
+        whatever the leader then does, and going down no slower than its own ramp, with a
+        leader that descends faster (`landing_altitude_m`, its leader and offset z noted here
+        once, off the flying tick)."""
         st = self.state
         own = own_landing_axes(self.params)
         if own and st.reference_enu_m is not None:
             st.reference_enu_m = landing_start_reference(
                 st.reference_enu_m, st.filter.position_enu_m, self.params
             )
+            st.landing_leader = landing_leader(self.params)
+            leader = self.cfg.control.objective.leader
+            mission = self.cfg.mission
             self.event(
                 f"landing on a reference of its own from {st.reference_enu_m[2]:.2f} m at "
-                f"{self.cfg.mission.land_speed_mps:g} m/s: the offset from "
-                f"{self.cfg.control.objective.leader} held horizontally only"
+                f"{mission.land_speed_mps:g} m/s, faster with {leader} up to "
+                f"{mission.land_follow_max_speed_mps:g} m/s: the offset from {leader} held "
+                "horizontally only"
             )
         self._set_params(self.params)
 
@@ -1012,13 +1022,13 @@ class Companion:
         home = st.home_enu_m or position
         xy = st.goto_xy_m if st.goto_xy_m is not None and self.cfg.is_leader else home[:2]
         if decision.vertical == "mission":
-            target, ramp = (xy[0], xy[1], st.mission_altitude_m), st.ramp
-        else:
-            target, ramp = (
-                (st.reference_enu_m[0], st.reference_enu_m[1], home[2] - LAND_REFERENCE_DEPTH_M),
-                self.land_ramp,
+            st.reference_enu_m, _ = ramp_toward(
+                st.reference_enu_m, (xy[0], xy[1], st.mission_altitude_m), st.ramp,
+                self._period_s,
             )
-        st.reference_enu_m, _ = ramp_toward(st.reference_enu_m, target, ramp, self._period_s)
+        else:
+            st.reference_enu_m = self._landing_reference(st.reference_enu_m, home[2], bodies,
+                                                         decision.stale_neighbours)
         stale = decision.stale_neighbours
         reference = record(agent_controller.Reference, {
             "position_enu_m": st.reference_enu_m, "yaw_rad": self.cfg.vehicle.yaw_rad,
@@ -1050,6 +1060,26 @@ class Companion:
             self._inputs_ch.write(stamp, inputs)
             self._outputs_ch.write(stamp, out)
         return out
+
+    def _landing_reference(
+        self, reference: Vec3, home_z_m: float, bodies: dict[str, Vec3 | None],
+        stale: frozenset[str],
+    ) -> Vec3:
+        """The landing reference one period on (`landing.landing_altitude_m`): down toward
+        LAND_REFERENCE_DEPTH_M below the take-off point, a formation follower's lower where its
+        leader's fresh mocap height plus its offset z is (none while that pose is stale)."""
+        mission = self.cfg.mission
+        lead = self.state.landing_leader
+        target_z: float | None = None
+        if lead is not None and lead.body not in stale:
+            leader_p = bodies.get(lead.body)
+            if leader_p is not None:
+                target_z = leader_p[2] + lead.offset_z_m
+        z = landing_altitude_m(
+            reference[2], home_z_m - LAND_REFERENCE_DEPTH_M, mission.land_speed_mps,
+            self._period_s, target_z, mission.land_follow_max_speed_mps,
+        )
+        return reference[0], reference[1], z
 
     def _failed_tick(self, text: str) -> None:
         st = self.state

@@ -215,6 +215,10 @@ class MissionSection:
     takeoff_altitude_m: float
     climb_speed_mps: float = 0.3
     land_speed_mps: float = 0.3  # common descent rate of the team (match MPC_LAND_SPEED)
+    # A formation follower's landing follows a leader that descends faster than land_speed_mps
+    # down to this speed, no faster: PX4's own landing's MPC_LAND_SPEED default (0.7 m/s; above
+    # ArduCopter's LAND_SPEED, 0.5 m/s), at which an autopilot lands a leader it took back.
+    land_follow_max_speed_mps: float = 0.7
     blind_descent_speed_mps: float = 0.3  # descent without own mocap (damping about it)
     takeoff_tolerance_m: float = 0.15
 
@@ -224,9 +228,17 @@ class MissionSection:
             "takeoff_altitude_m",
             "climb_speed_mps",
             "land_speed_mps",
+            "land_follow_max_speed_mps",
             "blind_descent_speed_mps",
             "takeoff_tolerance_m",
         )
+        if not self.land_follow_max_speed_mps > self.land_speed_mps:
+            raise KeyedValueError(
+                "land_follow_max_speed_mps",
+                f"must exceed land_speed_mps ({self.land_speed_mps:g} m/s), got "
+                f"{self.land_follow_max_speed_mps:g}: a follower lands no slower than its own "
+                "ramp"
+            )
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,6 +1,7 @@
 """The companion's landing objective, tick by tick against an in-process link and mocap: a
 formation follower lands on a reference of its own, seeded from its own height, whatever its
-leader does (`coop_fc.core.landing`)."""
+leader does, and goes down with a leader that descends faster, at most at
+`mission.land_follow_max_speed_mps` (`coop_fc.core.landing`)."""
 
 from __future__ import annotations
 
@@ -10,12 +11,14 @@ from pathlib import Path
 
 import pytest
 
+from coop_fc.adapters.natnet_source import MocapSample
 from coop_fc.app.companion import Companion
 from coop_fc.app.config import load_config
 from coop_fc.app.supervisor import Decision, Phase
 from coop_fc.core.agent_controller import AgentParams
 from coop_fc.core.objectives import AltitudeHold, HorizontalOffsetFrom, OffsetFrom
 from coop_fc.core.vec import Vec3
+from coop_fc.flightlog.records import LogEvent
 from tests.app import test_companion_loop as loop
 from tests.app.test_companion_loop import PX4_OFFBOARD, ScriptedAutopilot
 
@@ -28,21 +31,26 @@ FLYING_Z = 1.35
 
 
 class Mocap(loop.Mocap):
-    """Every body fresh, where `positions` says (ENU m)."""
+    """Every body fresh, where `positions` says (ENU m), but those in `gone` (never seen)."""
 
     def __init__(self, bodies: tuple[str, ...], positions: dict[str, Vec3]) -> None:
         self.bodies = bodies
         self.positions = positions
+        self.gone: set[str] = set()
 
     def position_of(self, body: str) -> Vec3:
         return self.positions[body]
 
+    def latest(self, body: str) -> MocapSample | None:  # type: ignore[override]
+        return None if body in self.gone else super().latest(body)
+
 
 class Params:
-    """The flight log's channels, keeping the AgentParams written."""
+    """The flight log's channels, keeping the AgentParams and the events' texts written."""
 
     def __init__(self) -> None:
         self.params: list[AgentParams] = []
+        self.events: list[str] = []
 
     def channel(self, topic: str, _type: type) -> Params:
         return self
@@ -50,6 +58,8 @@ class Params:
     def write(self, _stamp_us: int, rec: object) -> None:
         if isinstance(rec, AgentParams):
             self.params.append(rec)
+        elif isinstance(rec, LogEvent):
+            self.events.append(rec.text)
 
 
 def flying(agent: str) -> tuple[Companion, Params]:
@@ -120,3 +130,43 @@ def test_the_formations_leader_lands_on_the_params_and_reference_it_flew_with():
     step = c.cfg.mission.land_speed_mps / c.cfg.control.rate_hz
     assert c.state.reference_enu_m is not None
     assert c.state.reference_enu_m[2] == pytest.approx(1.6 - step, abs=1e-12)
+
+
+def reference_z(c: Companion) -> float:
+    assert c.state.reference_enu_m is not None
+    return c.state.reference_enu_m[2]
+
+
+def test_a_formation_follower_follows_a_faster_leader_down_at_most_at_the_cap():
+    c, log = flying("left")
+    mocap = c.mocap
+    assert isinstance(mocap, Mocap)
+    mission, rate_hz = c.cfg.mission, c.cfg.control.rate_hz
+    assert mission.land_follow_max_speed_mps == 0.7  # the default, PX4's MPC_LAND_SPEED
+    tick(c)
+    c.state.land_requested, c.state.land_reason = True, "operator land"
+    tick(c)
+    assert c.state.supervisor.phase == Phase.LANDING
+    assert "landing on a reference of its own from 1.35 m at 0.3 m/s, faster with leader up to " \
+        "0.7 m/s: the offset from leader held horizontally only" in log.events
+    z = reference_z(c)
+    assert z == pytest.approx(FLYING_Z - mission.land_speed_mps / rate_hz, abs=1e-12)
+    x, y, _ = mocap.positions["leader"]
+    # The leader going down at 0.5 m/s in mocap (its offset has no height): followed exactly,
+    # faster than the own ramp.
+    for k in range(1, 11):
+        mocap.positions["leader"] = (x, y, z - 0.5 * k / rate_hz)
+        tick(c)
+        assert reference_z(c) == pytest.approx(z - 0.5 * k / rate_hz, abs=1e-12)
+    # Its pose a metre lower at once (a glitch, or a fall): followed at the cap, no faster.
+    z = reference_z(c)
+    mocap.positions["leader"] = (x, y, z - 1.0)
+    tick(c, 5)
+    cap_step = mission.land_follow_max_speed_mps / rate_hz
+    assert reference_z(c) == pytest.approx(z - 5 * cap_step, abs=1e-12)
+    # Its pose gone: the own ramp again.
+    z = reference_z(c)
+    mocap.gone.add("leader")
+    tick(c, 5)
+    own_step = mission.land_speed_mps / rate_hz
+    assert reference_z(c) == pytest.approx(z - 5 * own_step, abs=1e-12)

@@ -2,8 +2,9 @@
 real Zenoh) and lose the leader's companion in the transport.
 
 The leader's companion SIGKILLed on its way to the plate's waypoint: its PX4's offboard-loss
-fail-safe lands it; both formation followers lose it within a bounded time, land on ramps of
-their own at `land_speed_mps` (not on the faster pace of the leader's PX4), disarm and exit 6
+fail-safe lands it, faster than `land_speed_mps`; both formation followers lose it within a
+bounded time and land on references of their own that go down with the leader's mocap height
+(at most at `land_follow_max_speed_mps`), so they stay nearer its height, disarm and exit 6
 (landed by a fail-safe); the plate comes down with no cable pulled hard and no setpoint in any
 log is non-finite.
 """
@@ -16,6 +17,7 @@ import signal
 import time
 
 import pytest
+from pymavlink import mavutil
 
 from coop_fc.app.companion import EXIT_CUT_SHORT
 from tests.companion_process.harness import (
@@ -28,15 +30,21 @@ from tests.companion_process.harness import (
     truth,
 )
 from tests.netutil import unique_team
-from tests.sitl_process.conftest import start_sitl
+from tests.sitl_process.conftest import SitlRun, start_sitl
 
 pytestmark = [pytest.mark.process, pytest.mark.slow]
 
 ROLES = ("leader", "left", "right")
 MAX_TILT_RAD = 0.5
 LAND_SPEED_MPS = 0.3  # the plate configs' mission.land_speed_mps
+FOLLOW_MAX_SPEED_MPS = 0.7  # and land_follow_max_speed_mps
+# The highest height difference between the PX4-landed leader and a follower, from its Land to
+# the last disarm: 0.57-0.59 m measured (0.72-0.77 m while they kept to their own ramps). What
+# is left is the force law's lag behind a descending reference, damping × speed / gain (1 s ×
+# the leader's 0.64-0.67 m/s with the plate configs' gains).
+MAX_HEIGHT_DIFFERENCE_M = 0.66
 WAYPOINT = (1.5773502691896258, 0.5, 1.6)  # plate_transport.toml's: the plate's centre to (1, 0.5)
-MAX_TENSION_N = 8.0  # 4.2-4.6 N measured (1.5 N each at rest); the scenario's limit is 30 N
+MAX_TENSION_N = 8.0  # 5.1-5.5 N measured (4.2-4.6 on own ramps; 1.5 N at rest); the limit is 30 N
 
 
 def _descent_speed(samples: list[dict], vehicle: int) -> float:
@@ -51,7 +59,36 @@ def _descent_speed(samples: list[dict], vehicle: int) -> float:
     return dz / (down[low]["t_s"] - down[top]["t_s"])
 
 
-def test_plate_leader_killed_followers_land_on_their_own_ramps(tmp_path):
+def _wait_disarmed(sitl: SitlRun, sysid: int, timeout_s: float) -> bool:
+    """Whether vehicle `sysid`'s heartbeat on the SITL's GCS port says disarmed within
+    timeout_s: the followers, down with the leader, may exit before its PX4 disarms it (its land
+    detector and COM_DISARM_LAND, ~3 s after touch-down)."""
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{sitl.gcs_port}", source_system=255)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if (hb is not None and hb.get_srcSystem() == sysid
+                    and not hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED):
+                return True
+        return False
+    finally:
+        gcs.close()
+
+
+def _height_difference_m(samples: list[dict], start: int) -> float:
+    """The highest |z_follower − z_leader| (m) in the ground truth from sample `start` while any
+    vehicle is armed."""
+    worst = 0.0
+    for s in samples[start:]:
+        if not any(s["armed"]):
+            break
+        z = [v["position_enu_m"][2] for v in s["vehicles"]]
+        worst = max(worst, abs(z[1] - z[0]), abs(z[2] - z[0]))
+    return worst
+
+
+def test_plate_leader_killed_followers_land_with_it(tmp_path):
     sitl = start_sitl(tmp_path, scenario="three-agents-plate", vehicles=len(ROLES))
     team = unique_team("platekill")
     leader, left, right = runs = [
@@ -74,10 +111,12 @@ def test_plate_leader_killed_followers_land_on_their_own_ramps(tmp_path):
                 c.wait_for(": descending in step with the team", 10.0)
                 detected_s.append(time.monotonic() - killed_at)
             codes = [c.wait_exit(60.0) for c in (left, right)]
+            leader_disarmed = _wait_disarmed(sitl, 1, 10.0)
     finally:
         kill_all(*runs)
         sitl.stop()
     assert codes == [EXIT_CUT_SHORT, EXIT_CUT_SHORT], [left.output(), right.output()]
+    assert leader_disarmed
     assert max(detected_s) < 3.0, detected_s  # its token gone, or its states 1 s silent
     for c in (left, right):
         said = events(c)
@@ -85,7 +124,8 @@ def test_plate_leader_killed_followers_land_on_their_own_ramps(tmp_path):
                                 r"for 1 s\)): descending in step with the team", e)
                    for e in said), said
         assert any(e.startswith("landing on a reference of its own from ") and
-                   e.endswith("at 0.3 m/s: the offset from leader held horizontally only")
+                   e.endswith("at 0.3 m/s, faster with leader up to 0.7 m/s: the offset from "
+                              "leader held horizontally only")
                    for e in said), said
         assert_setpoints_sane(ticks(c), MAX_TILT_RAD)
     # The SIGKILLed leader's log is readable up to its last tick, in flight.
@@ -94,13 +134,19 @@ def test_plate_leader_killed_followers_land_on_their_own_ramps(tmp_path):
     assert_setpoints_sane(leader_ticks, MAX_TILT_RAD)
     samples = truth(sitl)
     # The leader's PX4 took it down (its offboard-loss fail-safe: Land) and disarmed it.
-    taken = next(s for s in samples if s["modes"][0] == "AUTO_LAND")
+    k_taken, taken = next((k, s) for k, s in enumerate(samples) if s["modes"][0] == "AUTO_LAND")
     assert taken["vehicles"][0]["position_enu_m"][2] > 1.0
     assert samples[-1]["armed"] == [False, False, False]
     assert all(v["position_enu_m"][2] < 0.3 for v in samples[-1]["vehicles"])
-    # The followers on ramps of their own at land_speed_mps, not the leader's PX4's pace.
+    # The leader down faster than land_speed_mps; the followers with it, faster than their own
+    # ramps, within the cap, and near its height all the way down.
+    leader_speed = _descent_speed(samples, 0)
+    assert leader_speed > LAND_SPEED_MPS + 0.2, leader_speed  # 0.64-0.67 m/s measured
     for vehicle in (1, 2):
-        assert _descent_speed(samples, vehicle) == pytest.approx(LAND_SPEED_MPS, abs=0.05)
+        speed = _descent_speed(samples, vehicle)  # 0.41-0.44 m/s measured, 0.30 before
+        assert LAND_SPEED_MPS + 0.08 < speed < FOLLOW_MAX_SPEED_MPS, (vehicle, speed)
+    difference = _height_difference_m(samples, k_taken)
+    assert difference < MAX_HEIGHT_DIFFERENCE_M, difference
     assert max(max(s["cable_tensions_n"]) for s in samples) < MAX_TENSION_N
     # Nobody was dragged: the leader came down where its PX4 took it, the followers beside it.
     for before, after in zip(taken["vehicles"], samples[-1]["vehicles"], strict=True):

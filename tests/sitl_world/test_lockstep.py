@@ -189,6 +189,53 @@ def test_formation_followers_land_on_their_own_ramps_under_a_leader_that_stays_u
         assert p[-1, i, 2] == pytest.approx(p[0, i, 2], abs=0.005)  # on the floor
 
 
+def _fast_leader_run(*overrides: str):
+    """three-agents-plate from 2.6 m (the plate hangs for most of the landing), the leader's
+    landing reference at 0.6 m/s as a leader's own PX4 landing would take it, the followers'
+    own ramps at land_speed_m_s (0.25 m/s)."""
+    fast = "mission.faults=[{kind='leader_lands_fast', start_s=0.0, speed_m_s=0.6}]"
+    high = ("mission.takeoff_altitude_m=2.6",
+            "mission.waypoints=[{position_enu_m=[1.5773502691896258, 0.5, 2.6], hold_s=8.0}]")
+    result = run(load_scenario("three-agents-plate", (fast, *high, *overrides)))
+    assert result.completed and "landed" in result.phase_times_s
+    a = result.trace.arrays()
+    landing = a["phase"] == "land"
+    return result, a, landing
+
+
+def test_formation_followers_follow_a_leader_landing_faster_than_their_ramps():
+    """The followers' references go down with the leader's mocap height where it is below their
+    own ramps, at most at land_follow_max_speed_m_s: the plate stays nearer level (the highest
+    height difference 0.62 m, where on their own ramps they were up to 1.37 m above the leader
+    and the hanging plate tilted 68°, now 43°). What is left is the force law's lag behind a
+    reference descending at v, damping × v / gain (0.6 m at 0.6 m/s here)."""
+    result, a, landing = _fast_leader_run()
+    cap = result.scenario.scenario.mission.land_follow_max_speed_m_s
+    assert cap == 0.7  # the default: PX4's MPC_LAND_SPEED
+    z = a["vehicle_p"][landing, :, 2]
+    assert np.max(z.max(axis=1) - z.min(axis=1)) < 0.7
+    tilts = [quat.tilt_rad(q) for q, down in zip(result.trace.load_q, landing, strict=True)
+             if down]
+    assert max(tilts) < math.radians(50.0)
+    t, ref = a["t_s"][landing], a["reference_p"][landing, :, 2]
+    rate = np.diff(ref, axis=0) / np.diff(t)[:, None]
+    assert np.min(rate[:, 0]) == pytest.approx(-0.6)  # the leader's, at the fault's speed
+    for i in (1, 2):
+        assert np.min(rate[:, i]) >= -cap - 1e-9  # the followers' never beyond the cap
+        assert np.min(rate[:, i]) < -0.6  # and faster than their own ramps
+        assert np.min(a["vehicle_v"][landing, i, 2]) > -cap  # nor the vehicles (0.57 m/s)
+
+
+def test_a_lower_follow_cap_holds_the_followers_references_to_it():
+    """The cap binds: followers that went down at 0.7 m/s behind the 0.6 m/s leader (above) go
+    at 0.4 m/s, no faster."""
+    result, a, landing = _fast_leader_run("mission.land_follow_max_speed_m_s=0.4")
+    assert result.scenario.scenario.mission.land_follow_max_speed_m_s == 0.4
+    t, ref = a["t_s"][landing], a["reference_p"][landing, 1:, 2]
+    rate = np.diff(ref, axis=0) / np.diff(t)[:, None]
+    assert np.min(rate) == pytest.approx(-0.4)
+
+
 def test_leader_pose_lost_for_2_s_drops_formation_terms_and_recovers():
     faults = ("mission.faults=[{kind='leader_pose_lost', start_s=2.0, duration_s=2.0}]",
               "mission.waypoints=[{position_enu_m=[1.0, -0.5, 1.6], hold_s=14.0}]")

@@ -1,14 +1,21 @@
-"""The landing's params and reference start, and the load's share leaving the gravity term once
-the load rests again (coop_fc.core.landing)."""
+"""The landing's params, reference start and altitude ramp (a formation follower following a
+faster leader down), and the load's share leaving the gravity term once the load rests again
+(coop_fc.core.landing)."""
 
 from __future__ import annotations
 
 import dataclasses
+import math
+
+import pytest
 
 from coop_fc.core.agent_controller import AgentParams
 from coop_fc.core.force_law import ForceLawParams
 from coop_fc.core.landing import (
     LOAD_DOWN_M,
+    LandingLeader,
+    landing_altitude_m,
+    landing_leader,
     landing_params,
     landing_start_reference,
     load_is_down,
@@ -75,3 +82,61 @@ def test_without_load_share_changes_the_share_and_nothing_else():
         unloaded, force_law=dataclasses.replace(unloaded.force_law, load_share_kg=0.435)
     )
     assert restored == params
+
+
+def test_the_leader_a_formation_follower_follows_down_is_its_offsets_body_and_z():
+    assert landing_leader(agent("left")) == LandingLeader("leader", 0.1)
+    assert landing_leader(agent("right")) == LandingLeader("leader", 0.0)
+    kind: ObjectiveKind
+    for name, kind in (("leader", "formation"), ("follower", "leader_follower"),
+                       ("follower", "academic")):
+        assert landing_leader(agent(name, kind)) is None, (name, kind)
+
+
+# One tick at 100 Hz of a landing from 1.2 m to a floor 0.3 m below a 0.08 m take-off point, at
+# 0.3 m/s, a leader followed at up to 0.7 m/s.
+DT_S, FLOOR_Z_M, LAND_MPS, CAP_MPS = 0.01, -0.22, 0.3, 0.7
+
+
+def step(reference_z_m: float, leader_target_z_m: float | None) -> float:
+    return landing_altitude_m(reference_z_m, FLOOR_Z_M, LAND_MPS, DT_S, leader_target_z_m,
+                              CAP_MPS)
+
+
+def test_a_leader_higher_held_or_not_seen_leaves_the_own_ramp():
+    own = 1.2 - LAND_MPS * DT_S
+    assert step(1.2, None) == pytest.approx(own, abs=1e-12)  # stale or absent
+    assert step(1.2, 1.2) == pytest.approx(own, abs=1e-12)  # held where we are
+    assert step(1.2, 1.6) == pytest.approx(own, abs=1e-12)  # above us
+    assert step(1.2, math.nan) == pytest.approx(own, abs=1e-12)
+    assert step(1.2, 1.2 - 0.5 * LAND_MPS * DT_S) == pytest.approx(own, abs=1e-12)
+    # Without a leader the own ramp is ramp_toward's: it stops at the floor, climbs to it.
+    assert landing_altitude_m(FLOOR_Z_M + 0.001, FLOOR_Z_M, LAND_MPS, DT_S) == FLOOR_Z_M
+    assert landing_altitude_m(FLOOR_Z_M - 0.1, FLOOR_Z_M, LAND_MPS, DT_S) == pytest.approx(
+        FLOOR_Z_M - 0.1 + LAND_MPS * DT_S, abs=1e-12)
+
+
+def test_a_leader_descending_faster_is_followed_to_its_height():
+    # 4 mm below the last reference: more than the own ramp's 3 mm a tick, within the cap's 7.
+    assert step(1.2, 1.196) == pytest.approx(1.196, abs=1e-12)
+    z = 1.2
+    for k in range(1, 101):  # a leader at 0.55 m/s for a second, followed tick by tick
+        z = step(z, 1.2 - 0.55 * k * DT_S)
+        assert z == pytest.approx(1.2 - 0.55 * k * DT_S, abs=1e-12)
+
+
+def test_a_falling_or_jumping_leader_pulls_at_most_at_the_cap():
+    capped = 1.2 - CAP_MPS * DT_S
+    assert step(1.2, 1.19) == pytest.approx(capped, abs=1e-12)
+    assert step(1.2, -5.0) == pytest.approx(capped, abs=1e-12)  # a glitching pose
+    z = 1.2
+    for _ in range(50):  # a leader dropped to the floor: half a second at the cap
+        z = step(z, 0.08)
+    assert z == pytest.approx(1.2 - 50 * CAP_MPS * DT_S, abs=1e-9)
+
+
+def test_never_below_the_floor_target():
+    assert step(FLOOR_Z_M + 0.005, FLOOR_Z_M - 1.0) == FLOOR_Z_M
+    assert step(FLOOR_Z_M, FLOOR_Z_M - 1.0) == FLOOR_Z_M
+    # An offset below the leader's (a follower flying lower) does not take it under the floor.
+    assert step(FLOOR_Z_M + 0.002, 0.08 - 0.5) == FLOOR_Z_M
