@@ -450,7 +450,8 @@ def team_settings(cfg: CompanionConfig) -> dict[str, object]:
     """The settings every companion of a team must configure alike, by dotted key: what the
     command gates measure from (take-off altitude, spacing but in a formation, leader, every
     `[commands]` limit) and what the team coordinates on (team and members, objective kind,
-    common descent rate, and a formation's shape: its offsets and separation radius).
+    common descent rate, and a formation's shape: its offsets and separation radius, and how
+    fast its followers may follow the leader down).
     The one list of them (docs/operator.md); per-agent settings (airframe, gains) are not in it.
     """
     objective = cfg.control.objective
@@ -468,6 +469,8 @@ def team_settings(cfg: CompanionConfig) -> dict[str, object]:
             name: list(offset) for name, offset in sorted(objective.offsets_enu_m.items())
         }
         shared["control.objective.separation_radius_m"] = objective.separation_radius_m
+        # how fast the followers go down with a leader landing faster: alike, or the load tilts
+        shared["mission.land_follow_max_speed_mps"] = cfg.mission.land_follow_max_speed_mps
     else:  # a formation flies no spacing: its fence and commands go by the offsets
         shared["control.objective.spacing_m"] = objective.spacing_m
     return shared

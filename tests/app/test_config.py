@@ -297,6 +297,9 @@ def test_a_formations_shape_is_a_team_setting_and_leader_follower_digests_stay()
     assert settings_digest(load_config(path, (*other, *team))) != base
     radius = "control.objective.separation_radius_m=0.9"
     assert settings_digest(load_config(path, (*FORMATION, *team, radius))) != base
+    follow = "mission.land_follow_max_speed_mps=0.5"  # one follower down with the leader slower
+    assert settings_digest(load_config(path, (*FORMATION, *team, follow))) != base
+    assert "mission.land_follow_max_speed_mps" not in team_settings(load_config(LEADER))
     assert "control.objective.offsets_enu_m" not in team_settings(load_config(LEADER))
     # a spacing a formation does not fly is no reason to refuse a teammate
     spacing = "control.objective.spacing_m=1.4"
