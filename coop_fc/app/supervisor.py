@@ -40,6 +40,7 @@ from functools import cached_property
 from typing import Literal
 
 from coop_fc.bus.command_check import Geofence
+from coop_fc.bus.text import agree, named
 from coop_fc.core.checks import KeyedValueError
 from coop_fc.core.records import record
 from coop_fc.core.vec import Vec3
@@ -490,7 +491,7 @@ def _lost_in_flight(newly_lost: frozenset[str], obs: Observation) -> str:
     teammate whose last state was terminal (handed back, link lost) ended its flight itself."""
     phases = dict(obs.teammate_phases)
     flying = sorted(n for n in newly_lost if phases.get(n) in AIRBORNE)
-    return f"teammate {', '.join(flying)} lost in the landing" if flying else ""
+    return f"{named('teammate', flying)} lost in the landing" if flying else ""
 
 
 def _track_seen_on_bus(state: SupervisorState, obs: Observation) -> SupervisorState:
@@ -753,7 +754,9 @@ def _advance(
         # Latched, as in flight: no mode change, arm or take-off beside a companion that left
         # (waiting for it would only say so `team_ready_timeout_s` later).
         return _refuse(
-            state, obs, f"teammate {', '.join(gone)} left the bus: no take-off without it",
+            state, obs,
+            f"{named('teammate', gone)} left the bus: no take-off without "
+            f"{agree(len(gone), 'it', 'them')}",
             events,
         )
     if phase in _ARMING_STEPS:
@@ -1195,11 +1198,12 @@ def _will_not_fly(obs: Observation, params: SupervisorParams, ended: list[str]) 
     """The refusal on teammates that will not fly, naming too the others not ready beside them:
     in a team of three or more, a refusal is often another's answer to the real cause (a
     teammate not started, killed or still in its checks), which this companion sees as well."""
-    reason = f"teammate {', '.join(ended)} will not fly: no take-off without it"
+    them = agree(len(ended), "it", "them")
+    reason = f"{named('teammate', ended)} will not fly: no take-off without {them}"
     rest = tuple((n, p) for n, p in obs.teammate_phases if p not in TERMINAL)
     others = _teammates_not_ready(dataclasses.replace(obs, teammate_phases=rest),
                                   CHECKED_PHASES, params)
-    return f"{reason} (not ready beside it: {', '.join(others)})" if others else reason
+    return f"{reason} (not ready beside {them}: {', '.join(others)})" if others else reason
 
 
 def _settings_differ(obs: Observation) -> str:
@@ -1209,10 +1213,9 @@ def _settings_differ(obs: Observation) -> str:
     differ = sorted((n, d) for n, d in obs.teammate_digests if d is not None and d != ours)
     if not differ:
         return ""
-    who = ", ".join(n for n, _ in differ)
     digests = ", ".join(f"{n} {d}" for n, d in differ)
     return (
-        f"team settings differ from teammate{'s' if len(differ) > 1 else ''} {who} (settings "
+        f"team settings differ from {named('teammate', [n for n, _ in differ])} (settings "
         f"digest {digests}, ours {ours}): the team's companions must configure the same shared "
         "settings (each logs them at start as 'team settings'; docs/operator.md)"
     )
@@ -1231,10 +1234,9 @@ def _same_autopilot(obs: Observation) -> str:
     same = sorted(n for n, a in known.teammates if a == ours)
     if not same:
         return ""
-    many = len(same) > 1
     return (
-        f"same autopilot as teammate{'s' if many else ''} {', '.join(same)} ({ours}): "
-        f"{'their companions' if many else 'its companion'} and this one would both stream "
+        f"same autopilot as {named('teammate', same)} ({ours}): "
+        f"{agree(len(same), 'its companion', 'their companions')} and this one would both stream "
         "setpoints to one vehicle, and another vehicle under the load would get none; check "
         "link.url and vehicle.sysid in each companion's configuration (each must reach its own "
         "vehicle's autopilot)"

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 from coop_fc.bus.schema import LeaderCommand, SchemaError, StatusEvent, decode_as
+from coop_fc.bus.text import named
 from coop_fc.core.checks import KeyedValueError, require_positive
 from coop_fc.core.vec import Vec3, norm, sub
 
@@ -249,7 +250,7 @@ def _team_absent(cmd: LeaderCommand, absent: Collection[str]) -> tuple[str, str]
     if not absent or cmd.kind not in REFERENCE_KINDS:
         return None
     return "teammate_absent", (
-        f"teammate {', '.join(map(repr, sorted(absent)))} not on the bus: this {cmd.kind}, "
+        f"{named('teammate', [repr(n) for n in sorted(absent)])} not on the bus: this {cmd.kind}, "
         "taken by only part of the team, would split it (start every companion first; hold, "
         "land and abort are still taken)"
     )

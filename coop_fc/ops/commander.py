@@ -16,6 +16,7 @@ from typing import Any
 
 from coop_fc.bus.schema import LeaderCommand, StatusEvent
 from coop_fc.bus.team_bus import TeamBus
+from coop_fc.bus.text import agree, named
 from coop_fc.ops.lease import OperatorLease
 
 
@@ -83,7 +84,7 @@ class Commander:
                 return cmd, verdicts
         silent = [a for a in expected if a not in verdicts]
         raise CommandError(
-            f"no acknowledgement of {kind} from {_agents(silent)} "
+            f"no acknowledgement of {kind} from {named('agent', silent)} "
             f"after {self.retries} attempts of {self.ack_timeout_s} s"
         )
 
@@ -115,23 +116,17 @@ def _rejection(kind: str, cmd: LeaderCommand, verdicts: dict[str, StatusEvent],
         if e.kind == "command_rejected":
             by_reason.setdefault((e.reason, e.code), []).append(a)
     said = [f"agent '{who[0]}' rejected {kind} (seq {cmd.seq}): {reason} [{code}]"
-            + (f", and so did {_agents(map(repr, who[1:]))}" if who[1:] else "")
+            + (f", and so did {named('agent', [repr(a) for a in who[1:]])}" if who[1:] else "")
             for (reason, code), who in by_reason.items()]
     accepted = sorted(a for a, e in verdicts.items() if e.kind != "command_rejected")
     if accepted:
-        flies = "flies" if len(accepted) == 1 else "fly"
-        said.append(f"{_agents(accepted)} accepted it and {flies} it: the team is split "
-                    "(send a command every agent accepts, or land the team)")
+        said.append(f"{named('agent', accepted)} accepted it and "
+                    f"{agree(len(accepted), 'flies', 'fly')} it: the team is split (send a "
+                    "command every agent accepts, or land the team)")
     silent = [a for a in expected if a not in verdicts]
     if silent:
-        said.append(f"no verdict from {_agents(silent)}")
+        said.append(f"no verdict from {named('agent', silent)}")
     return "; ".join(said)
-
-
-def _agents(names: Iterable[str]) -> str:
-    """"agent 1" or "agents 1, 2": `names` as the words naming them."""
-    listed = list(names)
-    return f"agent{'s' if len(listed) > 1 else ''} {', '.join(listed)}"
 
 
 def _answers(e: StatusEvent, cmd: LeaderCommand) -> bool:

@@ -25,6 +25,7 @@ from typing import Any
 from coop_fc.app.supervisor import TERMINAL, Phase
 from coop_fc.bus.schema import ON_GROUND_MODES, AgentState, StatusEvent
 from coop_fc.bus.team_bus import TeamBus
+from coop_fc.bus.text import named
 from coop_fc.ops.commander import Commander, CommandError
 from coop_fc.ops.lease import OperatorLease
 from coop_fc.ops.mission import Mission, MissionStep
@@ -150,9 +151,9 @@ class MissionRunner:
             detail = ", ".join(map(self._describe, waiting))
             ended = [a for a in waiting if self._alive.gone(a) or self._ended_mode(a)]
             if ended:
-                who = ", ".join(f"'{a}'" for a in ended)
+                who = named("agent", [f"'{a}'" for a in ended])
                 raise MissionError(
-                    f"agent{'s' if len(ended) > 1 else ''} {who} ended before the start on team "
+                    f"{who} ended before the start on team "
                     f"'{self.bus.team}': {detail}"
                 )
             if self._clock() > deadline:

@@ -341,6 +341,23 @@ def test_a_teammates_refusal_names_the_others_that_keep_the_team_down_beside_it(
     )
 
 
+def test_teammates_that_refused_are_named_in_the_plural():
+    f = Flight()
+    f.world.update(
+        teammates_alive=(("leader", True), ("right", True), ("left", True)),
+        teammate_phases=(("leader", "streaming"), ("right", "streaming"), ("left", "streaming")),
+    )
+    assert f.run(1.0).phase == Phase.STREAMING
+    f.world.update(teammate_phases=(("leader", "refused"), ("right", "refused"),
+                                    ("left", "preflight")))
+    f.run(0.05)
+    assert f.state.phase == Phase.REFUSED
+    assert f.state.reason == (
+        "teammates leader (refused), right (refused) will not fly: no take-off without them "
+        "(not ready beside them: left (in preflight))"
+    )
+
+
 def test_stale_neighbour_drops_terms_and_recovers():
     f = Flight()
     fly_to_active(f)
@@ -1348,6 +1365,20 @@ def test_a_teammate_that_leaves_the_bus_before_take_off_is_refused_at_once(when)
     )
 
 
+def test_teammates_that_leave_the_bus_before_take_off_are_named_in_the_plural():
+    f = Flight()
+    f.world.update(teammates_alive=(("leader", True), ("right", True)),
+                   teammate_phases=(("leader", "preflight"), ("right", "preflight")))
+    assert f.run(3.0).phase == Phase.STREAMING
+    f.world.update(teammates_alive=(("leader", False), ("right", False)))
+    f.run(DT)
+    assert f.state.phase == Phase.REFUSED
+    assert f.state.reason == (
+        "teammates leader (last: preflight), right (last: preflight) left the bus: no take-off "
+        "without them"
+    )
+
+
 def test_a_teammate_on_the_bus_before_its_first_state_that_leaves_is_named_so():
     f = Flight()
     f.world.update(teammate_phases=(("leader", "unknown"),))
@@ -1644,6 +1675,18 @@ def test_a_teammate_lost_while_landing_in_step_cuts_the_flight_short():
     f.run(0.05)
     touch_down(f)
     assert f.state.cut_short == "teammate leader lost in the landing"
+
+
+def test_teammates_lost_while_landing_in_step_are_named_in_the_plural():
+    f = Flight()
+    fly_to_active(f)
+    f.world.update(teammates_alive=(("leader", True), ("right", True)),
+                   teammate_phases=(("leader", "landing"), ("right", "active")))
+    assert f.run(0.05).phase == Phase.LANDING
+    f.world.update(teammates_alive=(("leader", False), ("right", False)))
+    f.run(0.05)
+    touch_down(f)
+    assert f.state.cut_short == "teammates leader, right lost in the landing"
 
 
 def test_a_teammate_that_ended_its_flight_itself_cuts_no_landing_short_when_it_goes():

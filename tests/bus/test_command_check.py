@@ -377,6 +377,8 @@ def test_a_reference_while_a_teammate_is_off_the_bus_is_rejected_and_a_stop_take
     assert verdict(goto((0.5, 0.0, 1.0)), ()).accepted
     for kind in ("hold", "land", "abort"):
         assert verdict(LeaderCommand(kind, 1, NOW, "op"), ("follower",)).accepted
+    v = verdict(goto((0.5, 0.0, 1.0)), ("right", "follower"))
+    assert v.reason.startswith("teammates 'follower', 'right' not on the bus: this goto, ")
 
 
 def test_the_phases_past_flying_are_the_supervisors_landing_and_after() -> None:

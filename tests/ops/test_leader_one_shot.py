@@ -12,9 +12,11 @@ import pytest
 
 from coop_fc.bus.command_check import CommandLimits, Geofence
 from coop_fc.bus.command_gate import CommandGate
+from coop_fc.bus.schema import EventKind, LeaderCommand, StatusEvent
 from coop_fc.bus.session import BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.ops import leader as ops
+from coop_fc.ops.commander import _rejection
 from tests.netutil import unique_team
 
 pytestmark = pytest.mark.process
@@ -162,3 +164,26 @@ def test_agents_rejecting_for_one_reason_are_named_in_one_sentence() -> None:
     assert code == 1 and received == []
     assert lines == ["refused: agent '1' rejected spacing (seq 1): spacing 5.0 m is outside "
                      "[0.3, 3.0] m [out_of_range], and so did agent '2'"]
+
+
+def test_several_agents_are_named_as_agents_in_a_rejection() -> None:
+    cmd = LeaderCommand("spacing", 4, 0.0, "op", spacing_m=1.5)
+
+    def verdict(source: str, kind: EventKind) -> StatusEvent:
+        return StatusEvent(source, 1, 0.0, kind, "out_of_range" if kind == "command_rejected"
+                           else "ok", "spacing 1.5 m is outside [0.3, 1.2] m", 4, "op")
+
+    verdicts = {"1": verdict("1", "command_rejected"), "2": verdict("2", "command_rejected"),
+                "3": verdict("3", "command_rejected"), "4": verdict("4", "command_accepted"),
+                "5": verdict("5", "command_accepted")}
+    assert _rejection("spacing", cmd, verdicts, ("1", "2", "3", "4", "5", "6", "7")) == (
+        "agent '1' rejected spacing (seq 4): spacing 1.5 m is outside [0.3, 1.2] m "
+        "[out_of_range], and so did agents '2', '3'; agents 4, 5 accepted it and fly it: the "
+        "team is split (send a command every agent accepts, or land the team); no verdict from "
+        "agents 6, 7"
+    )
+    del verdicts["3"], verdicts["5"]
+    assert _rejection("spacing", cmd, verdicts, ("1", "2", "4", "6")).endswith(
+        "[out_of_range], and so did agent '2'; agent 4 accepted it and flies it: the team is "
+        "split (send a command every agent accepts, or land the team); no verdict from agent 6"
+    )
