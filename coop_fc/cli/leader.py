@@ -6,6 +6,7 @@ import argparse
 import sys
 import textwrap
 import threading
+from typing import NoReturn
 
 from coop_fc.bus.session import BusError, BusSettings, check_files, open_session
 from coop_fc.bus.team_bus import TeamBus
@@ -181,15 +182,7 @@ def _dispatch(args: argparse.Namespace, bus: TeamBus, settings: BusSettings) -> 
 
     verb = args.leader_verb
     if verb == "router":
-        where = ", ".join(settings.listen) or "no endpoint (listen is empty)"
-        from coop_fc.ops.runner import stop_signals_interrupt
-
-        with stop_signals_interrupt():  # SIGTERM too, and SIGINT in a shell's background job
-            # Said once the stop signals are taken: a Ctrl-C right after the line stops it.
-            print(f"zenoh router {bus.session.info.zid()} running, listening on {where}; "
-                  "Ctrl-C stops it", flush=True)
-            threading.Event().wait()
-        return 0
+        _route(bus, settings)
     if verb == "mission":
         return _mission(args, bus)
     if verb == "interactive":
@@ -217,6 +210,20 @@ def _prompt(text: str) -> None:
     sys.stdout.flush()
     sys.stderr.write(text)
     sys.stderr.flush()
+
+
+def _route(bus: TeamBus, settings: BusSettings) -> NoReturn:
+    """Run the zenoh router of `bus`'s session until a stop signal ends it (Ctrl-C or SIGTERM,
+    raised as KeyboardInterrupt)."""
+    from coop_fc.ops.runner import stop_signals_interrupt
+
+    where = ", ".join(settings.listen) or "no endpoint (listen is empty)"
+    with stop_signals_interrupt():  # SIGTERM too, and SIGINT in a shell's background job
+        # Said once the stop signals are taken: a Ctrl-C right after the line stops it.
+        print(f"zenoh router {bus.session.info.zid()} running, listening on {where}; "
+              "Ctrl-C stops it", flush=True)
+        while True:  # nothing sets the event: only a stop signal ends the wait
+            threading.Event().wait()
 
 
 def _mission(args: argparse.Namespace, bus: TeamBus) -> int:
