@@ -5,10 +5,11 @@ token naming it and the time it took it (`keys.operator_lease`). The companions 
 spacing or altitude only from the holder of the team's current lease, the earliest of the tokens
 up (`command_check.current_lease`), and hold, land and abort from anyone. An operator started
 while another holds the lease waits in line: it holds the lease once every operator started
-before it has exited. One that runs on (the interactive prompt, a mission) says so at its start
-(`notice`) and sends no goto, spacing or altitude the companions would refuse (`refusal`); a
-one-shot command, which exits at once and so never comes to hold the lease, says it was not sent,
-who holds the lease and what to do (`one_shot_refusal`).
+before it has exited. One that runs on (the interactive prompt) says so at its start
+(`notice`) and sends no goto, spacing or altitude the companions would refuse (`refusal`); one
+that exits at once, and so never comes to hold the lease, says what it did not do, who holds the
+lease and what to do instead: a one-shot command (`one_shot_refusal`), a mission runner refused
+at its start (`not_run`).
 """
 
 from __future__ import annotations
@@ -68,9 +69,29 @@ class OperatorLease:
             time.sleep(left_s)
 
     def notice(self) -> str | None:
-        """What to tell the operator of a tool that runs on (the interactive prompt, a mission)
-        at its start when another holds the lease (after `settle`): who, and what this operator
-        can still do; None when it holds it."""
+        """What to tell the operator of a tool that runs on (the interactive prompt) at its start
+        when another holds the lease (after `settle`): who, and what this operator can still
+        do; None when it holds it."""
+        held = self._held_elsewhere()
+        if held is None:
+            return None
+        return (f"{held}; hold, land and abort are still taken from here. This operator holds "
+                "the lease once every operator started before it has exited")
+
+    def not_run(self, refused: str) -> str | None:
+        """Why a tool that exits at once does nothing when another holds the lease (after
+        `settle`): `refused` (what is not done, e.g. "mission 'M' not flown"), who holds the
+        lease, and what to do; None when this operator holds it. It will not wait in line for
+        the lease, so it is not told it will hold it."""
+        held = self._held_elsewhere()
+        if held is None:
+            return None
+        return (f"{refused}: {held}; start it again once that operator has exited (hold, land "
+                "and abort are taken from any operator)")
+
+    def _held_elsewhere(self) -> str | None:
+        """Who holds the lease, when another operator does (after `settle`), and what the
+        companions take from it alone; None when this operator holds it."""
         self.settle()
         holder = self.holder()
         if holder == self.own:
@@ -78,9 +99,7 @@ class OperatorLease:
         return (
             f"operator {holder.sender!r} holds the lease of team {self.bus.team!r}: the "
             "companions take goto, spacing and altitude from it alone, and refuse them from this "
-            f"operator ({self.own.sender!r}) [another_operator]; hold, land and abort are still "
-            "taken from here. This operator holds the lease once every operator started before "
-            "it has exited"
+            f"operator ({self.own.sender!r}) [another_operator]"
         )
 
     def holder_line(self) -> str:

@@ -167,9 +167,9 @@ class MissionRunner:
     def _check_lease(self) -> None:
         """Raise LeaseError, saying who holds it, when another operator holds the
         team's lease (waits for the lease's settling first)."""
-        notice = self._lease.notice()
-        if notice is not None:
-            raise LeaseError(f"mission '{self.mission.name}' not flown: {notice}")
+        refusal = self._lease.not_run(f"mission '{self.mission.name}' not flown")
+        if refusal is not None:
+            raise LeaseError(refusal)
 
     def _send_acknowledged(self, step: MissionStep) -> None:
         try:

@@ -167,8 +167,8 @@ def test_a_mission_started_while_another_operator_holds_the_lease_is_not_flown(
     assert result.reason == (
         f"mission 'second' not flown: operator 'first' holds the lease of team '{team}': the "
         "companions take goto, spacing and altitude from it alone, and refuse them from this "
-        "operator ('second') [another_operator]; hold, land and abort are still taken from "
-        "here. This operator holds the lease once every operator started before it has exited")
+        "operator ('second') [another_operator]; start it again once that operator has exited "
+        "(hold, land and abort are taken from any operator)")
     assert fake.received == []
 
 
