@@ -27,6 +27,9 @@ from coop_fc.core.checks import KeyedValueError as KeyedValueError
 
 T = TypeVar("T")
 
+#: The project's folder, which holds the shipped configs/ (`shipped_name`).
+PROJECT_DIR = Path(__file__).resolve().parents[1]
+
 # A --set key's dots, except inside brackets; one part: a name, then any number of [index].
 _KEY_DOT = re.compile(r"\.(?![^\[]*\])")
 _KEY_PART = re.compile(r"([^.\[\]]+)((?:\[[^\[\]]*\])*)")
@@ -44,23 +47,35 @@ class ConfigError(ValueError):
         super().__init__(f"{where}: {reason}")
 
 
-def read_toml(path: str | Path) -> dict[str, Any]:
+def shipped_name(path: Path) -> str:
+    """How messages name a file the project ships, found by a verb from a name or as its
+    default: from the project's folder (`configs/scenarios/thesis-experiment.toml`), whatever
+    the working folder. A file a user gives is named as they typed it, not through this."""
+    try:
+        return path.relative_to(PROJECT_DIR).as_posix()
+    except ValueError:  # not under the project's folder: its own path
+        return str(path)
+
+
+def read_toml(path: str | Path, *, name: str | None = None) -> dict[str, Any]:
     """Parse a TOML file; a syntax error is reported with file, line and column, a path that
-    cannot be read or text that is not UTF-8 with the file and the reason."""
+    cannot be read or text that is not UTF-8 with the file and the reason. The file is named
+    `name` when given (a shipped file's `shipped_name`), else by `path`."""
     p = Path(path)
+    source = str(p) if name is None else name
     try:
         with p.open("rb") as f:
             return tomllib.load(f)
     except FileNotFoundError:
-        raise ConfigError(str(p), "", "file not found") from None
+        raise ConfigError(source, "", "file not found") from None
     except IsADirectoryError:
-        raise ConfigError(str(p), "", "cannot read: is a directory") from None
+        raise ConfigError(source, "", "cannot read: is a directory") from None
     except OSError as e:
-        raise ConfigError(str(p), "", f"cannot read: {e.strerror}") from None
+        raise ConfigError(source, "", f"cannot read: {e.strerror}") from None
     except UnicodeDecodeError as e:
-        raise ConfigError(str(p), "", f"not UTF-8 text (byte {e.start}: {e.reason})") from None
+        raise ConfigError(source, "", f"not UTF-8 text (byte {e.start}: {e.reason})") from None
     except tomllib.TOMLDecodeError as e:
-        raise ConfigError(str(p), "", f"invalid TOML: {e}") from None
+        raise ConfigError(source, "", f"invalid TOML: {e}") from None
 
 
 def parse_override(text: str) -> tuple[str, Any]:
@@ -203,10 +218,12 @@ def source_of(path: str | Path, overrides: Sequence[str] = ()) -> str:
     return str(path) if not overrides else f"{path} (with --set)"
 
 
-def load_file(cls: type[T], path: str | Path, overrides: Sequence[str] = ()) -> T:
-    """Read `path`, apply overrides, build `cls`."""
-    data = apply_overrides(read_toml(path), overrides)
-    return load(cls, data, source=source_of(path, overrides))
+def load_file(cls: type[T], path: str | Path, overrides: Sequence[str] = (), *,
+              name: str | None = None) -> T:
+    """Read `path`, apply overrides, build `cls`; errors name the file `name` when given (a
+    shipped file's `shipped_name`), else by `path`."""
+    data = apply_overrides(read_toml(path, name=name), overrides)
+    return load(cls, data, source=source_of(path if name is None else name, overrides))
 
 
 def to_dict(obj: Any) -> Any:

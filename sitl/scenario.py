@@ -30,7 +30,7 @@ from sitl.physics.spec import (
 )
 
 SCHEMA_VERSION = 1
-CONFIGS_DIR = Path(__file__).resolve().parent.parent / "configs"
+CONFIGS_DIR = typed_config.PROJECT_DIR / "configs"
 SCENARIOS_DIR = CONFIGS_DIR / "scenarios"
 VEHICLE_TYPES_DIR = CONFIGS_DIR / "vehicle_types"
 
@@ -322,16 +322,20 @@ def available() -> list[str]:
 
 
 def load_scenario(name_or_path: str, overrides: tuple[str, ...] = ()) -> LoadedScenario:
+    """The scenario `name_or_path` names (`scenario_path`); its errors name a shipped one from
+    the project's folder (configs/scenarios/<name>.toml), a path as given."""
     path = scenario_path(name_or_path)
-    scenario = typed_config.load_file(Scenario, path, overrides)
-    source = typed_config.source_of(path, overrides)  # as the checks after the load name it
+    name = str(path) if path == Path(name_or_path) else typed_config.shipped_name(path)
+    scenario = typed_config.load_file(Scenario, path, overrides, name=name)
+    source = typed_config.source_of(name, overrides)  # as the checks after the load name it
     types: dict[str, VehicleSpec] = {}
     for k, v in enumerate(scenario.vehicles):
         if v.type not in types:
             type_path = VEHICLE_TYPES_DIR / f"{v.type}.toml"
             if not type_path.exists():
                 raise ConfigError(source, f"vehicles[{k}].type", f"no vehicle type {v.type!r}")
-            types[v.type] = typed_config.load_file(VehicleSpec, type_path)
+            types[v.type] = typed_config.load_file(
+                VehicleSpec, type_path, name=typed_config.shipped_name(type_path))
     specs = tuple(types[v.type] for v in scenario.vehicles)
     for k, (v, s) in enumerate(zip(scenario.vehicles, specs, strict=True)):
         try:
@@ -347,7 +351,7 @@ def load_scenario(name_or_path: str, overrides: tuple[str, ...] = ()) -> LoadedS
         load_shares([world.load.anchors[c.anchor] for c in world.cables], world.load.mass_kg)
     except LoadShareError as e:
         raise ConfigError(source, "cables", str(e)) from None
-    return LoadedScenario(scenario, str(path), specs, world)
+    return LoadedScenario(scenario, name, specs, world)
 
 
 def companion_quadratic_factor(entry: VehicleEntry, spec: VehicleSpec) -> float:

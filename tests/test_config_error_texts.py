@@ -119,6 +119,28 @@ def test_a_scenario_override_error_names_the_dotted_key(override, message, tmp_p
                      "--set", override], capsys) == f"{SCENARIO} (with --set): {message}"
 
 
+def test_a_shipped_scenario_is_named_from_the_project_in_any_working_folder(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # once by its absolute path: "/…/configs/scenarios/thesis-experiment.toml (with --set): …"
+    monkeypatch.chdir(tmp_path)
+    said = f"{SCENARIO} (with --set): seed: expected an integer, got str 'x'"
+    for argv in (["sim", "thesis-experiment", "--out", str(tmp_path / "out")],
+                 ["sitl", "thesis-experiment"],
+                 ["config", "show", "scenario", "thesis-experiment"]):
+        assert _refusal([*argv, "--set", "seed=x"], capsys) == said, argv
+    assert _refusal(["reproduce", "pvtol", "--out", str(tmp_path / "out"), "--set",
+                     "sim.log_step_s=0"], capsys) == (
+        "configs/reproduce/pvtol.toml (with --set): sim.log_step_s: must be positive and "
+        "finite, got 0.0")
+    # the demo's default mission, for a scenario without its agents
+    assert _refusal(["demo", "--scenario", "three-agents-plate", "--out",
+                     str(tmp_path / "runs")], capsys) == (
+        f"{MISSION}: agents: follower: not a vehicle of scenario 'three-agents-plate' (its "
+        "vehicles: leader, left, right)")
+    assert not (tmp_path / "out").exists() and not (tmp_path / "runs").exists()
+
+
 @pytest.mark.parametrize(("old", "new", "message"), [
     ("tolerance_m = 0.15", "tolerance_m = 0.0", "steps[1].tolerance_m: must be > 0, got 0.0"),
     ("hold_s = 1.0", 'hold_s = "long"', "steps[0].hold_s: expected a number, got str 'long'"),

@@ -487,9 +487,12 @@ def describe_team_settings(cfg: CompanionConfig) -> str:
     return "; ".join(f"{k}={json.dumps(v)}" for k, v in sorted(team_settings(cfg).items()))
 
 
-def load_config(path: str | Path, overrides: tuple[str, ...] = ()) -> CompanionConfig:
+def load_config(path: str | Path, overrides: tuple[str, ...] = (), *,
+                name: str | None = None) -> CompanionConfig:
     """Read a companion TOML file with `--set KEY=VALUE` overrides; ConfigError on any fault,
-    also a file its bus settings name that cannot be read."""
-    cfg = typed_config.load_file(CompanionConfig, path, overrides)
-    check_files(cfg.bus, source=typed_config.source_of(path, overrides), prefix="bus.")
+    also a file its bus settings name that cannot be read. Errors name the file `name` when
+    given (a shipped file's `shipped_name`), else by `path`."""
+    cfg = typed_config.load_file(CompanionConfig, path, overrides, name=name)
+    source = typed_config.source_of(path if name is None else name, overrides)
+    check_files(cfg.bus, source=source, prefix="bus.")
     return cfg

@@ -34,9 +34,10 @@ from coop_fc.ops.mission import Mission, load_mission
 from coop_fc.ops.process_group import COOP_FC, Child, ProcessGroup
 from coop_fc.ops.progress_line import ProgressLine
 from coop_fc.ops.runner import MissionResult, MissionRunner, Progress, stop_signals_interrupt
-from coop_fc.typed_config import ConfigError, KeyedValueError
+from coop_fc.typed_config import PROJECT_DIR, ConfigError, KeyedValueError, shipped_name
 
-REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+REPO_CONFIGS = PROJECT_DIR / "configs"
+DEFAULT_MISSION = REPO_CONFIGS / "missions" / "thesis_transport.toml"
 TRUTH_FILE = "sitl-truth.mcap"
 # The companion configs' suffix per autopilot: configs/companions/<prefix>-<agent><suffix>.toml.
 FLAVOUR_SUFFIX = {"px4": "", "ardupilot": "-ardupilot"}
@@ -55,7 +56,7 @@ class DemoOptions:
     configs/companions/ or a path prefix); "" picks it (`companion_configs`)."""
 
     scenario: str = "thesis-experiment"
-    mission: Path = REPO_CONFIGS / "missions" / "thesis_transport.toml"
+    mission: Path = DEFAULT_MISSION
     out_root: Path = Path("runs")
     team: str = ""
     companions: str = ""
@@ -111,14 +112,17 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
     mission, scenario or team name is a ConfigError before anything starts."""
     from sitl.scenario import load_scenario
 
-    mission = load_mission(opts.mission)
+    # the shipped default named from the project's folder, a file given as typed
+    mission_name = (shipped_name(opts.mission) if opts.mission == DEFAULT_MISSION
+                    else str(opts.mission))
+    mission = load_mission(opts.mission, name=mission_name)
     scenario = load_scenario(opts.scenario).scenario
     scenario_vehicles = scenario.vehicles
     vehicles = [v.name for v in scenario_vehicles]
     autopilots = {v.name: v.autopilot for v in scenario_vehicles}
     unserved = [a for a in mission.agents if a not in vehicles]
     if unserved:
-        raise ConfigError(str(opts.mission), "agents", (
+        raise ConfigError(mission_name, "agents", (
             f"{', '.join(unserved)}: not a vehicle of scenario {opts.scenario!r} "
             f"(its vehicles: {', '.join(vehicles)})"))
     team = opts.team or f"demo-{int(time.time())}"
@@ -215,28 +219,30 @@ def companion_configs(opts: DemoOptions, mission: Mission, autopilots: Mapping[s
     else:
         prefix = str(folder / DEFAULT_COMPANIONS)
     paths = {a: Path(prefix + end) for a, end in names.items()}
+    # a shipped config named from the project's folder, one under a prefix given as typed
+    shown = {a: str(p) if "/" in opts.companions else shipped_name(p) for a, p in paths.items()}
     missing = [a for a, p in paths.items() if not p.is_file()]
     if missing:
         chosen = (f"--companions {opts.companions}" if opts.companions
                   else f"the default prefix {DEFAULT_COMPANIONS!r}")
-        raise ConfigError(str(paths[missing[0]]), "", (
+        raise ConfigError(shown[missing[0]], "", (
             f"no such companion config for agent {missing[0]!r} of mission {mission.name!r} "
             f"(the demo starts each agent's companion from PREFIX-<agent>.toml, "
             f"PREFIX-<agent>-ardupilot.toml on ArduCopter; {chosen} has none for "
             f"{', '.join(missing)}); {hint}"))
     for agent, path in paths.items():
-        cfg = load_config(path)
+        cfg = load_config(path, name=shown[agent])
         if cfg.vehicle.id != agent:
-            raise ConfigError(str(path), "vehicle.id", (
+            raise ConfigError(shown[agent], "vehicle.id", (
                 f"{cfg.vehicle.id!r} is not the agent {agent!r} this config is started for; "
                 f"{hint}"))
         if cfg.link.autopilot != autopilots[agent]:
-            raise ConfigError(str(path), "link.autopilot", (
+            raise ConfigError(shown[agent], "link.autopilot", (
                 f"{cfg.link.autopilot!r}, but the scenario puts {agent!r} on "
                 f"{autopilots[agent]!r}"))
         if differs := _judged_difference(cfg.control.objective, objective):
             key, flown, judged = differs
-            raise ConfigError(str(path), f"control.objective.{key}", (
+            raise ConfigError(shown[agent], f"control.objective.{key}", (
                 f"{flown!r}, but the scenario's controller.objective.{key} is {judged!r}: the "
                 "demo judges the flight by the scenario's (its spacing or formation criteria)"))
     return paths

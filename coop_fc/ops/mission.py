@@ -115,6 +115,8 @@ class Mission:
             raise bad("ack_retries", f"must be >= 1, got {self.ack_retries}")
 
 
-def load_mission(path: str | Path, overrides: tuple[str, ...] = ()) -> Mission:
-    """Load and check a mission file; ConfigError names the file, key or line and the reason."""
-    return load_file(Mission, path, overrides)
+def load_mission(path: str | Path, overrides: tuple[str, ...] = (), *,
+                 name: str | None = None) -> Mission:
+    """Load and check a mission file; ConfigError names the file (`name` when given, a shipped
+    file's `shipped_name`), key or line and the reason."""
+    return load_file(Mission, path, overrides, name=name)

@@ -21,7 +21,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-import coop_fc
+from coop_fc.typed_config import PROJECT_DIR
 
 # Runs `coop-fc VERB ...` with this interpreter, installed or not.
 COOP_FC = [sys.executable, "-c", "import sys; from coop_fc.cli import main; sys.exit(main())"]
@@ -57,7 +57,7 @@ class ProcessGroup:
     def start(self, name: str, argv: list[str]) -> Child:
         log_path = self.log_dir / f"{name}.log"
         env = dict(os.environ)
-        root = str(Path(coop_fc.__file__).resolve().parents[1])
+        root = str(PROJECT_DIR)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
         env["PYTHONUNBUFFERED"] = "1"
         with log_path.open("wb") as log:

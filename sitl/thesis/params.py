@@ -16,10 +16,17 @@ from typing import Any
 import numpy as np
 
 from coop_fc.core.checks import is_whole_multiple, require_non_negative, require_positive
-from coop_fc.typed_config import ConfigError, KeyedValueError, apply_overrides, load, read_toml
+from coop_fc.typed_config import (
+    PROJECT_DIR,
+    ConfigError,
+    KeyedValueError,
+    apply_overrides,
+    load,
+    read_toml,
+    shipped_name,
+)
 
 SCHEMA_VERSION = 1
-PROJECT_DIR = Path(__file__).resolve().parents[2]
 CONFIG_DIR = PROJECT_DIR / "configs" / "reproduce"
 
 #: Reproduction targets and the shipped table of each.
@@ -337,8 +344,8 @@ def load_params(
     if target not in TABLE_FILES:
         raise ConfigError("target", target, f"unknown target (known: {', '.join(TABLE_FILES)})")
     shipped = CONFIG_DIR / TABLE_FILES[target]
-    data = read_toml(shipped)
-    source = str(shipped.relative_to(PROJECT_DIR))  # as the project names it, not the install
+    source = shipped_name(shipped)  # configs/reproduce/<table>.toml, from any working folder
+    data = read_toml(shipped, name=source)
     if params_file is not None:
         data = _merge(data, read_toml(params_file))
         source = str(params_file)

@@ -41,7 +41,7 @@ def test_the_default_team_keeps_the_thesis_configs_and_the_plate_team_gets_its_o
 def test_a_prefix_without_a_config_for_every_agent_is_refused_naming_the_file_and_the_fix():
     with pytest.raises(ConfigError) as e:
         companion_configs(DemoOptions(companions="thesis"), PLATE, PX4, PLATE_OBJECTIVE)
-    assert e.value.source == str(COMPANIONS / "thesis-left.toml")
+    assert e.value.source == "configs/companions/thesis-left.toml"  # shipped: from the project
     assert e.value.reason == (
         "no such companion config for agent 'left' of mission 'plate-transport' (the demo "
         "starts each agent's companion from PREFIX-<agent>.toml, PREFIX-<agent>-ardupilot.toml "
@@ -51,7 +51,7 @@ def test_a_prefix_without_a_config_for_every_agent_is_refused_naming_the_file_an
     ardupilot = {"leader": "ardupilot", "left": "ardupilot", "right": "ardupilot"}
     with pytest.raises(ConfigError) as e:
         companion_configs(DemoOptions(), PLATE, ardupilot, PLATE_OBJECTIVE)
-    assert e.value.source == str(COMPANIONS / "thesis-left-ardupilot.toml")
+    assert e.value.source == "configs/companions/thesis-left-ardupilot.toml"
     assert "the default prefix 'thesis' has none for left, right)" in e.value.reason
     assert e.value.reason.endswith(
         "add the missing files, or name their prefix with --companions PREFIX")
@@ -97,12 +97,13 @@ def test_a_config_of_another_vehicle_or_autopilot_is_refused(tmp_path: Path):
     assert e.value.reason == "'px4', but the scenario puts 'left' on 'ardupilot'"
 
 
-def test_the_demo_refuses_a_scenario_config_mismatch_with_exit_2_before_starting(tmp_path,
-                                                                                 capsys):
+def test_the_demo_refuses_a_scenario_config_mismatch_with_exit_2_before_starting(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch):
+    monkeypatch.chdir(tmp_path)  # a shipped file is named from the project's folder all the same
     runs = tmp_path / "runs"
     for args, text in (
-        (["--companions", "thesis"], f"{COMPANIONS / 'thesis-left.toml'}: no such companion "
-                                     "config for agent 'left'"),
+        (["--companions", "thesis"], "configuration error: configs/companions/thesis-left.toml: "
+                                     "no such companion config for agent 'left'"),
         (["--companions", "nope"], "--companions plate has a config for each of them"),
     ):
         code = main(["demo", "--scenario", "three-agents-plate", "--mission", PLATE_MISSION,
@@ -111,7 +112,7 @@ def test_the_demo_refuses_a_scenario_config_mismatch_with_exit_2_before_starting
         assert text in capsys.readouterr().err
     assert main(["demo", "--companions", "plate", "--out", str(runs)]) == 2
     err = capsys.readouterr().err
-    assert f"{COMPANIONS / 'plate-follower.toml'}: no such companion config" in err
+    assert "error: configs/companions/plate-follower.toml: no such companion config" in err
     assert "--companions thesis has a config for each of them" in err
     assert not runs.exists()  # refused before the run folder, let alone a process
 
