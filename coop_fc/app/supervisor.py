@@ -874,11 +874,11 @@ def _airborne_failsafe(
 ) -> str:
     if state.lost_teammates:
         alive = dict(obs.teammates_alive)
-        who = ", ".join(
+        who = [
             f"{n} silent (no state for {params.teammate_state_timeout_s:g} s)"
             if alive.get(n, False) else f"{n} gone" for n in sorted(state.lost_teammates)
-        )
-        return f"teammate {who}: descending in step with the team"
+        ]
+        return f"{named('teammate', who)}: descending in step with the team"
     if state.phase in _CLIMBING_OR_ACTIVE:  # (not landing: called in the airborne phases)
         # Any teammate not flying (back on the ground, refused, its link lost) leaves the load
         # to us: down together. One still waiting is its view lagging ours, for a moment.
@@ -891,11 +891,10 @@ def _airborne_failsafe(
             elif p not in AIRBORNE and not (syncing and p == Phase.WAITING_TEAM):
                 behind.append(f"{n} in {p}")
         if landing:
-            who = ", ".join(sorted(landing))
-            return f"teammate {who} landing: descending in step with the team"
+            return f"{named('teammate', sorted(landing))} landing: descending in step with the team"
         if behind:
-            who = ", ".join(sorted(behind))
-            return f"teammate {who}, not flying: descending in step with the team"
+            return (f"{named('teammate', sorted(behind))}, not flying: descending in step with "
+                    "the team")
     if obs.link_problem:
         return f"{obs.link_problem}: landing"
     estimate_age = obs.fused_estimate_age_s

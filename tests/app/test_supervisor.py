@@ -468,6 +468,31 @@ def test_a_landing_teammate_takes_the_team_down():
     assert d.phase == Phase.LANDING and "teammate leader landing" in f.state.reason
 
 
+@pytest.mark.parametrize(("phases", "said"), [
+    ((("leader", "landing"), ("right", "landing")),
+     "teammates leader, right landing: descending in step with the team"),
+    ((("leader", "landed"), ("right", "refused")),
+     "teammates leader in landed, right in refused, not flying: descending in step with the team"),
+])
+def test_several_teammates_down_are_named_in_the_plural(phases, said):
+    f = Flight()
+    f.world.update(teammates_alive=(("leader", True), ("right", True)),
+                   teammate_phases=(("leader", "waiting_team"), ("right", "waiting_team")))
+    fly_to_active(f)
+    assert f.run(0.05, teammate_phases=phases).phase == Phase.LANDING
+    assert f.state.reason == said
+
+
+def test_several_teammates_lost_are_named_in_the_plural():
+    f = Flight()
+    f.world.update(teammates_alive=(("leader", True), ("right", True)),
+                   teammate_phases=(("leader", "waiting_team"), ("right", "waiting_team")))
+    fly_to_active(f)
+    f.world.update(teammate_phases=(("leader", "active"), ("right", "active")))
+    f.run(0.05, teammates_alive=(("leader", False), ("right", False)))
+    assert f.state.reason == "teammates leader gone, right gone: descending in step with the team"
+
+
 def test_heartbeat_loss_stops_commanding():
     f = Flight()
     fly_to_active(f)
