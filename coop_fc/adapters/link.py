@@ -12,6 +12,7 @@ import ipaddress
 from collections.abc import Sequence
 from typing import Protocol
 
+from coop_fc.bus.schema import MAX_BATTERY_PCT
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
 
@@ -81,8 +82,11 @@ class AutopilotIdentity:
 def battery_remaining_pct(battery_remaining: int) -> int | None:
     """SYS_STATUS battery_remaining (%) as the telemetry keeps it: None for -1, the value both
     PX4 (no battery connected) and ArduPilot (no monitor, or no capacity set) send when they do
-    not know the charge."""
-    return None if battery_remaining < 0 else int(battery_remaining)
+    not know the charge, and for a value above 100, which is no charge either (the field is an
+    int8: the agent state the companion publishes carries 0 to 100 only)."""
+    if not 0 <= battery_remaining <= MAX_BATTERY_PCT:
+        return None
+    return int(battery_remaining)
 
 
 def _is_loopback(host: str) -> bool:

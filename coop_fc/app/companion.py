@@ -640,7 +640,7 @@ class Companion:
             self._poll_team(now, own)
         if decision.phase not in _NOT_FED:  # a refused vehicle gets nothing from us
             self._forward_mocap(now, own)
-        self._publish_state(now, decision, velocity, out)
+        self._publish_state(now, decision, velocity, out, tel)
         self._record(now, decision, obs, tel, own, source, setpoint, sent, compute_us)
         return decision
 
@@ -1111,6 +1111,7 @@ class Companion:
         decision: Decision,
         velocity: Vec3,
         out: TickOutputs | None,
+        tel: Telemetry,
     ) -> None:
         st = self.state
         # A new phase goes out on the tick it is entered, between the periodic states: the
@@ -1137,6 +1138,7 @@ class Companion:
                 load_position_enu_m=self._load_position(now),
                 settings_digest=self.settings_digest,
                 autopilot_id=self.autopilot_id or None,
+                battery_remaining_pct=tel.battery_remaining_pct,
             )
         )
 

@@ -23,18 +23,23 @@ from coop_fc.core.vec import Vec3
 from coop_fc.typed_config import ConfigError, load, to_dict
 
 SCHEMA_VERSION = 1  # of leader commands and status events
-# Agent states: 2 adds `autopilot_id`; a version-1 state (an older coop-fc's) decodes without it.
-AGENT_STATE_VERSION = 2
+# Agent states: 2 adds `autopilot_id`, 3 `battery_remaining_pct`; a state of an earlier version
+# (an older coop-fc's) decodes without the fields that came after it.
+AGENT_STATE_VERSION = 3
+# The agent-state version each of these optional fields came in: an earlier state cannot carry it.
+_AGENT_STATE_FIELD_VERSIONS: Mapping[str, int] = {"autopilot_id": 2, "battery_remaining_pct": 3}
 # The versions decoded, per payload type.
 SUPPORTED_VERSIONS: Mapping[str, frozenset[int]] = {
     "leader_command": frozenset({1}),
-    "agent_state": frozenset({1, AGENT_STATE_VERSION}),
+    "agent_state": frozenset({1, 2, AGENT_STATE_VERSION}),
     "status_event": frozenset({1}),
 }
 _ANY_VERSION = frozenset().union(*SUPPORTED_VERSIONS.values())  # a payload of no known type
 # The longest `autopilot_id` accepted: room for its longest form, a system id, an address and a
 # host name (at most 253 characters).
 MAX_AUTOPILOT_ID_CHARS = 300
+# An agent state's `battery_remaining_pct`: a percent, as SYS_STATUS battery_remaining reads.
+MAX_BATTERY_PCT = 100
 # The largest payload decoded: every legitimate one is well under 2 KiB, and a companion decodes
 # on its control thread, so a flood of large payloads must not cost it a long parse.
 MAX_PAYLOAD_BYTES = 8192
@@ -132,6 +137,11 @@ class AgentState:
     (`coop_fc.adapters.link.AutopilotIdentity.autopilot_id`); teammates refuse to take off
     beside an agent flying the same one. None: not known (its companion is not connected), or
     a version-1 state, which cannot carry it.
+
+    `battery_remaining_pct` (version 3) is the battery's charge its autopilot reports (SYS_STATUS
+    battery_remaining, `coop_fc.adapters.link.Telemetry.battery_remaining_pct`), an integer 0 to
+    100, for the operator to see. None: the autopilot reports none, or a version-1 or version-2
+    state, which cannot carry it.
     """
 
     agent_id: str
@@ -147,6 +157,7 @@ class AgentState:
     load_position_enu_m: Vec3 | None = None
     settings_digest: str | None = None
     autopilot_id: str | None = None
+    battery_remaining_pct: int | None = None
     schema_version: int = AGENT_STATE_VERSION
 
     def __post_init__(self) -> None:
@@ -158,17 +169,20 @@ class AgentState:
             raise ValueError(
                 f"settings_digest must be {SETTINGS_DIGEST_CHARS} lowercase hex digits, got {d!r}"
             )
+        for name, version in _AGENT_STATE_FIELD_VERSIONS.items():
+            if self.schema_version < version and getattr(self, name) is not None:
+                raise ValueError(
+                    f"{name} needs schema_version {version}, got {self.schema_version}"
+                )
         a = self.autopilot_id
-        if a is None:
-            return
-        if self.schema_version < AGENT_STATE_VERSION:
-            raise ValueError(
-                f"autopilot_id needs schema_version {AGENT_STATE_VERSION}, got "
-                f"{self.schema_version}"
-            )
-        if not 0 < len(a) <= MAX_AUTOPILOT_ID_CHARS:
+        if a is not None and not 0 < len(a) <= MAX_AUTOPILOT_ID_CHARS:
             raise ValueError(
                 f"autopilot_id must be 1 to {MAX_AUTOPILOT_ID_CHARS} characters, got {len(a)}"
+            )
+        b = self.battery_remaining_pct
+        if b is not None and not 0 <= b <= MAX_BATTERY_PCT:
+            raise ValueError(
+                f"battery_remaining_pct must be 0 to {MAX_BATTERY_PCT} (%), got {b}"
             )
 
 

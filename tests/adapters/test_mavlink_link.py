@@ -247,8 +247,9 @@ def _sys_status(ap, battery_remaining: int) -> None:
 
 
 def test_sys_status_gives_the_batterys_charge_and_minus_one_none(pair):
+    # above 100 no charge either: the agent state, 0 to 100 only, could not be built with it
     link, ap, _ = pair
-    for sent, kept in ((57, 57), (-1, None), (0, 0)):
+    for sent, kept in ((57, 57), (-1, None), (0, 0), (101, None), (100, 100)):
         _sys_status(ap, sent)
         deadline = time.monotonic() + 2.0
         while time.monotonic() < deadline and link.telemetry().battery_remaining_pct != kept:

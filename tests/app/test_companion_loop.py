@@ -52,12 +52,14 @@ ARM_ACK_S = 0.6
 
 class ScriptedAutopilot:
     """A PX4 in the loop's terms: ACKs every command (the arm after ARM_ACK_S, on the command
-    worker's thread), reports the vehicle at `position_enu_m`, records every setpoint."""
+    worker's thread), reports the vehicle at `position_enu_m` and the battery's charge
+    `battery_pct` (None: none reported), records every setpoint."""
 
     def __init__(self, on_arm_request: threading.Event | None = None) -> None:
         self.armed = False
         self.mode = 0
         self.position_enu_m: Vec3 = (0.0, 0.0, 0.0)
+        self.battery_pct: int | None = None
         # ("arm" | "disarm" | "land" | "mode", armed after)
         self.commands: list[tuple[str, bool]] = []
         self.setpoints: list[tuple[float, float]] = []  # (height m, thrust)
@@ -71,6 +73,7 @@ class ScriptedAutopilot:
             heartbeat_s=now, armed=self.armed, custom_mode=self.mode,
             landed_state=1 if self.position_enu_m[2] == 0.0 else 2,  # ON_GROUND, IN_AIR
             local_position_s=now, position_enu_m=self.position_enu_m,
+            battery_remaining_pct=self.battery_pct,
         )
 
     def command(self, command: int, params: tuple[float, ...]) -> CommandResult:
@@ -316,6 +319,18 @@ def test_a_follower_configured_with_another_take_off_altitude_is_refused_before_
     refusals = [e.reason for e in team.statuses if e.code == "refused"]
     assert refusals == [f"preflight → refused: {reason}"]
     assert team.states and {s.settings_digest for s in team.states} == {settings_digest(cfg)}
+
+
+def test_its_states_carry_the_batterys_charge_its_autopilot_reports():
+    # the operator's `status` could not show a vehicle's charge: the states carried none
+    ap = ScriptedAutopilot()
+    ap.battery_pct = 57
+    cfg = load_config(CONFIG)
+    team = TeamWithFollower("0" * 12)  # another digest: refused before arming
+    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
+    assert c.loop(threading.Event()) == EXIT_REFUSED
+    assert team.states and {s.battery_remaining_pct for s in team.states} == {57}
+    assert team.states[-1].mode == "refused"
 
 
 def test_a_follower_with_the_same_team_settings_takes_off_with_us():

@@ -27,14 +27,14 @@ from tests.netutil import unique_team
 pytestmark = pytest.mark.process
 
 CONFIG = Path(__file__).parents[2] / "configs" / "companions" / "thesis-leader.toml"
-SAID = "agent state of follower not decoded (unknown_version): unknown schema_version 3"
+SAID = "agent state of follower not decoded (unknown_version): unknown schema_version 4"
 
 
 def newer_state(seq: int) -> bytes:
-    """A follower's state as a newer coop-fc would publish it: version 3."""
+    """A follower's state as a newer coop-fc would publish it: version 4."""
     state = AgentState("follower", seq, time.time(), "follower", "streaming", "ok",
                        (1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 14.7))
-    return json.dumps({**json.loads(encode(state)), "schema_version": 3}).encode()
+    return json.dumps({**json.loads(encode(state)), "schema_version": 4}).encode()
 
 
 def test_a_teammates_undecodable_states_are_said_once(tmp_path: Path) -> None:
@@ -72,7 +72,7 @@ def test_a_teammates_undecodable_states_are_said_once(tmp_path: Path) -> None:
     said = [e["text"] for e in open_log(tmp_path / "f.mcap").payloads("/events")
             if e["text"].startswith("agent state of")]
     assert said == [
-        f"{SAID} (supported: 1, 2); skipped, and so are its next ones that do not decode, "
+        f"{SAID} (supported: 1, 2, 3); skipped, and so are its next ones that do not decode, "
         "without a word (a coop-fc of another version: upgrade every computer of the team "
         "together)"]
     assert [(e.source, e.reason) for e in heard if e.reason.startswith("agent state of")] == [

@@ -41,7 +41,7 @@ def test_companion_gate_rejects_and_reports_on_its_status_key() -> None:
         leader.command("goto", target_enu_m=(0.0, 9.0, 1.0))           # outside the fence
         leader.command("goto", target_enu_m=(1.0, 0.0, 1.2))           # fine
         key = f"coop/{settings.team}/leader/cmd"
-        leader.publish_raw(key, b'{"schema_version": 3}')
+        leader.publish_raw(key, b'{"schema_version": 4}')
         nan_spacing = (b'{"type":"leader_command","schema_version":1,"seq":99,"stamp_s":%f,'
                        b'"sender":"op","kind":"spacing","spacing_m":NaN}' % time.time())
         leader.publish_raw(key, nan_spacing)
@@ -162,7 +162,7 @@ def test_a_team_link_hands_on_each_senders_first_undecodable_state_only() -> Non
         other = TeamBus(other_s, settings.team)
         wait_for(lambda: other.publish_state(good) or link.poll_states())  # the peers found
         for _ in range(3):
-            other.publish_raw(keys.agent_state(settings.team, "left"), b'{"schema_version": 3}')
+            other.publish_raw(keys.agent_state(settings.team, "left"), b'{"schema_version": 4}')
             other.publish_raw(keys.agent_state(settings.team, "right"), b"{not json")
         last = replace(good, seq=2)
         other.publish_state(last)  # after them: its arrival tells they have come

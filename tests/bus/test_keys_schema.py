@@ -31,7 +31,7 @@ STATE = AgentState("2", 7, 55.0, "follower", "flying", "degraded", (0.1, 1.0, 1.
                    (0.0, -0.2, 0.05), (0.3, 0.1, 9.7), reference_enu_m=(0.0, 1.0, 1.3),
                    load_position_enu_m=(0.0, 0.5, 0.3))
 TEAM_STATE = replace(STATE, settings_digest="0123456789ab",
-                     autopilot_id="system 2, uid 0x5349544c00000002")
+                     autopilot_id="system 2, uid 0x5349544c00000002", battery_remaining_pct=57)
 EVENT = StatusEvent("2", 9, 56.0, "command_rejected", "outside_geofence", "target outside",
                     command_seq=4, command_sender="op")
 
@@ -68,7 +68,7 @@ def test_keys_refuse_wildcards_and_separators(bad: str) -> None:
 def test_every_payload_round_trips(payload: Payload) -> None:
     raw = encode(payload)
     data = json.loads(raw)
-    version = 2 if isinstance(payload, AgentState) else 1  # each type its own
+    version = 3 if isinstance(payload, AgentState) else 1  # each type its own
     assert data["schema_version"] == version and "seq" in data and "stamp_s" in data
     assert decode(raw) == payload
 
@@ -82,40 +82,89 @@ def _command_json(**changes: object) -> bytes:
 def test_a_state_without_a_settings_digest_still_decodes() -> None:
     data = json.loads(encode(TEAM_STATE))
     del data["settings_digest"]  # as a companion without team-settings digests publishes it
-    del data["autopilot_id"]
+    del data["autopilot_id"], data["battery_remaining_pct"]
     state = decode(json.dumps(data))
     assert state == STATE and isinstance(state, AgentState) and state.settings_digest is None
 
 
 def test_a_version_1_state_of_an_older_companion_decodes_without_an_autopilot_identity() -> None:
     data = {**json.loads(encode(TEAM_STATE)), "schema_version": 1}
-    del data["autopilot_id"]  # version 1 has no such field
+    del data["autopilot_id"], data["battery_remaining_pct"]  # version 1 has no such fields
     state = decode(json.dumps(data))
     assert isinstance(state, AgentState) and state.schema_version == 1
     assert state.autopilot_id is None and state.settings_digest == "0123456789ab"
+    assert state.battery_remaining_pct is None
+
+
+def test_a_version_2_state_of_an_older_companion_decodes_without_a_battery() -> None:
+    data = {**json.loads(encode(TEAM_STATE)), "schema_version": 2}
+    del data["battery_remaining_pct"]  # version 2 has no such field
+    state = decode(json.dumps(data))
+    assert isinstance(state, AgentState) and state.schema_version == 2
+    assert state.battery_remaining_pct is None
+    assert state.autopilot_id == "system 2, uid 0x5349544c00000002"
 
 
 def test_a_version_1_state_cannot_carry_an_autopilot_identity() -> None:
     data = {**json.loads(encode(TEAM_STATE)), "schema_version": 1}
+    del data["battery_remaining_pct"]
     with pytest.raises(SchemaError, match="autopilot_id needs schema_version 2, got 1") as e:
         decode(json.dumps(data))
     assert e.value.code == "malformed"
 
 
+@pytest.mark.parametrize("version", [1, 2])
+def test_a_state_before_version_3_cannot_carry_a_battery(version: int) -> None:
+    data = {**json.loads(encode(TEAM_STATE)), "schema_version": version}
+    del data["autopilot_id"]
+    with pytest.raises(SchemaError, match=f"battery_remaining_pct needs schema_version 3, got "
+                                          f"{version}") as e:
+        decode(json.dumps(data))
+    assert e.value.code == "malformed"
+
+
+@pytest.mark.parametrize("version", [2, 3])
 @pytest.mark.parametrize("payload", [COMMANDS[0], EVENT], ids=lambda p: type(p).__name__)
-def test_version_2_is_an_agent_states_only(payload: Payload) -> None:
-    # An older decoder drops a version-2 state as unknown_version; the other types stay 1.
-    data = {**json.loads(encode(payload)), "schema_version": 2}
-    with pytest.raises(SchemaError, match=r"unknown schema_version 2 \(supported: 1\)") as e:
+def test_versions_2_and_3_are_an_agent_states_only(payload: Payload, version: int) -> None:
+    # An older decoder drops a newer state as unknown_version; the other types stay 1.
+    data = {**json.loads(encode(payload)), "schema_version": version}
+    with pytest.raises(SchemaError,
+                       match=rf"unknown schema_version {version} \(supported: 1\)") as e:
         decode(json.dumps(data))
     assert e.value.code == "unknown_version"
 
 
 def test_an_agent_state_of_a_later_version_is_unknown_naming_the_ones_read() -> None:
-    data = {**json.loads(encode(TEAM_STATE)), "schema_version": 3}
-    with pytest.raises(SchemaError, match=r"unknown schema_version 3 \(supported: 1, 2\)") as e:
+    data = {**json.loads(encode(TEAM_STATE)), "schema_version": 4}
+    with pytest.raises(SchemaError,
+                       match=r"unknown schema_version 4 \(supported: 1, 2, 3\)") as e:
         decode(json.dumps(data))
     assert e.value.code == "unknown_version"
+
+
+@pytest.mark.parametrize("bad", [-1, 101, 127])
+def test_a_battery_charge_outside_0_to_100_is_malformed(bad: int) -> None:
+    data = {**json.loads(encode(TEAM_STATE)), "battery_remaining_pct": bad}
+    with pytest.raises(SchemaError,
+                       match=f"battery_remaining_pct must be 0 to 100 \\(%\\), got {bad}") as e:
+        decode(json.dumps(data))
+    assert e.value.code == "malformed"
+    with pytest.raises(ValueError, match="battery_remaining_pct must be 0 to 100"):
+        replace(STATE, battery_remaining_pct=bad)
+
+
+@pytest.mark.parametrize("bad", [57.5, True, "57"])
+def test_a_battery_charge_is_an_integer(bad: object) -> None:
+    data = {**json.loads(encode(TEAM_STATE)), "battery_remaining_pct": bad}
+    with pytest.raises(SchemaError, match="battery_remaining_pct: expected an integer") as e:
+        decode(json.dumps(data))
+    assert e.value.code == "malformed"
+
+
+@pytest.mark.parametrize("charge", [0, 100])
+def test_an_empty_and_a_full_battery_round_trip(charge: int) -> None:
+    state = replace(STATE, battery_remaining_pct=charge)
+    assert decode(encode(state)) == state
 
 
 @pytest.mark.parametrize("bad", ["", "x" * 301])

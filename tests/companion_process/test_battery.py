@@ -6,6 +6,9 @@ from __future__ import annotations
 import pytest
 
 from coop_fc.app.companion import EXIT_CUT_SHORT, EXIT_REFUSED
+from coop_fc.bus.schema import AgentState
+from coop_fc.bus.session import BusSettings, open_session
+from coop_fc.bus.team_bus import TeamBus
 from tests.companion_process.harness import (
     assert_setpoints_sane,
     events,
@@ -49,13 +52,21 @@ def test_a_battery_running_down_in_flight_lands_the_team_together(tmp_path):
         for i, role in enumerate(("leader", "follower"))
     ]
     try:
-        for c in runs:
-            c.wait_for("takeoff → active", 60.0)
+        with open_session(BusSettings(team=team)) as session:  # the operator's view
+            states = TeamBus(session, team).state_inbox()
+            for c in runs:
+                c.wait_for("takeoff → active", 60.0)
+            # the latest states, in flight: each carries its autopilot's charge
+            flying = [s for s in states.drain() if isinstance(s, AgentState)]
         codes = [c.wait_exit(90.0) for c in runs]
     finally:
         kill_all(*runs)
         sitl.stop()
     assert codes == [EXIT_CUT_SHORT, 0], [c.output() for c in runs]
+    charges = {a: {s.battery_remaining_pct for s in flying if s.agent_id == a}
+               for a in ("leader", "follower")}
+    assert charges["leader"] and charges["leader"] <= {20, 21, 22}, charges
+    assert charges["follower"] == {90}, charges  # not drained: 90 % throughout
     assert ("active → landing: battery at 20 %, at or below supervisor.battery_land_pct 20 %: "
             "landing with the team") in events(leader)
     assert "active → landing: teammate leader landing: descending in step with the team" in (
