@@ -242,8 +242,10 @@ def _report_events(events: Iterable[StatusEvent], out: Callable[[str], None]) ->
 
 
 def _status_lines(states: Iterable[AgentState], alive: set[str]) -> str:
-    """One line per agent: its last state, said to be the last of a companion gone from the bus
-    (its liveliness token went) where it is; agents alive with no state yet too."""
+    """One line per agent: its last state (with its battery's charge, "not reported" where its
+    autopilot reports none or an older companion sends none), said to be the last of a companion
+    gone from the bus (its liveliness token went) where it is; agents alive with no state yet
+    too."""
     by_id = {s.agent_id: s for s in states}
     lines = []
     for agent in sorted(by_id.keys() | alive):
@@ -252,7 +254,10 @@ def _status_lines(states: Iterable[AgentState], alive: set[str]) -> str:
             lines.append(f"agent {agent}: alive, no state received yet")
             continue
         p = s.position_enu_m
-        last = (f"({s.role}) {s.mode}/{s.health} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m")
+        b = s.battery_remaining_pct
+        battery = "not reported" if b is None else f"{b} %"
+        last = (f"({s.role}) {s.mode}/{s.health} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m, "
+                f"battery {battery}")
         lines.append(f"agent {agent} {last}" if agent in alive
                      else f"agent {agent}: gone from the bus (last: {last})")
     return "\n".join(lines)

@@ -1,7 +1,8 @@
 """A stand-in team for runner tests: kinematic agents behind real CommandGates on real zenoh.
 
 Each agent starts in mode `mode` ("active"), moves its position towards its reference at a fixed
-speed, publishes its AgentState at 20 Hz and its verdicts on its status key; land → mode "landed".
+speed, publishes its AgentState at 20 Hz (with its battery's charge in `batteries`, else none) and
+its verdicts on its status key; land → mode "landed".
 `leave(agent, mode, reason)` makes an agent change mode on its own, telling why on its status key
 first, as a companion does; with `then_exit` it then exits before its next state, as a companion
 that ends does when its state is not due. `kill(agent)` ends an agent's process without a word:
@@ -26,8 +27,9 @@ LIMITS = CommandLimits(Geofence((-3.0, -3.0, 0.0), (3.0, 3.0, 2.5)), max_step_m=
 
 class FakeTeam:
     def __init__(self, team: str, agents: dict[str, Vec3], speed_mps: float = 2.0,
-                 mode: str = "active") -> None:
+                 mode: str = "active", batteries: dict[str, int] | None = None) -> None:
         self.team = team
+        self.batteries = dict(batteries or {})
         self.positions = dict(agents)
         self.refs = dict(agents)
         self.modes = dict.fromkeys(agents, mode)
@@ -90,7 +92,8 @@ class FakeTeam:
                     buses[a].publish_state(AgentState(
                         a, buses[a].next_seq("state"), time.time(),
                         "leader" if a == "1" else "follower", self.modes[a], "ok",
-                        self.positions[a], (0.0, 0.0, 0.0), (0.0, 0.0, 9.8)))
+                        self.positions[a], (0.0, 0.0, 0.0), (0.0, 0.0, 9.8),
+                        battery_remaining_pct=self.batteries.get(a)))
                 time.sleep(dt)
             for t in tokens.values():
                 t.undeclare()

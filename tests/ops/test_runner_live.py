@@ -266,25 +266,30 @@ class _Typed:
 
 
 def test_interactive_status_says_which_agent_left_the_bus() -> None:
-    """`status` shows the last state of each agent, and of one whose companion is gone, that
-    it is gone (once shown as if it still flew)."""
+    """`status` shows the last state of each agent, its battery's charge or that none is
+    reported (once not shown at all), and of one whose companion is gone, that it is gone (once
+    shown as if it still flew)."""
     from coop_fc.ops.leader import interactive
 
     team = unique_team("status")
     said: list[str] = []
-    with FakeTeam(team, START) as fake, open_session(BusSettings(team=team)) as session:
+    with (
+        FakeTeam(team, START, batteries={"1": 57}) as fake,
+        open_session(BusSettings(team=team)) as session,
+    ):
         bus = TeamBus(session, team, sender="operator")
         typed = _Typed([("status", lambda: None), ("status", lambda: fake.kill("2")),
                         ("quit", lambda: None)], pause_s=1.5)
         assert interactive(bus, stdin=typed, out=said.append, ack_timeout_s=0.5) == 0  # type: ignore[arg-type]
     first, second = (text for text in said if text.startswith("agent"))
     assert first.splitlines() == [
-        "agent 1 (leader) active/ok at (0.00, 0.00, 1.00) m",
-        "agent 2 (follower) active/ok at (0.00, 1.00, 1.00) m",
+        "agent 1 (leader) active/ok at (0.00, 0.00, 1.00) m, battery 57 %",
+        "agent 2 (follower) active/ok at (0.00, 1.00, 1.00) m, battery not reported",
     ]
     assert second.splitlines() == [
-        "agent 1 (leader) active/ok at (0.00, 0.00, 1.00) m",
-        "agent 2: gone from the bus (last: (follower) active/ok at (0.00, 1.00, 1.00) m)",
+        "agent 1 (leader) active/ok at (0.00, 0.00, 1.00) m, battery 57 %",
+        "agent 2: gone from the bus (last: (follower) active/ok at (0.00, 1.00, 1.00) m, "
+        "battery not reported)",
     ]
 
 
@@ -380,7 +385,7 @@ def test_interactive_status_shows_a_state_that_came_during_its_liveliness_query(
     # the bus stands in for a TeamBus by the methods interactive calls, as `typed` for a TextIO
     assert interactive(bus, stdin=typed, out=said.append, ack_timeout_s=0.5) == 0  # type: ignore[arg-type]
     assert [text for text in said if text.startswith("agent")] == [
-        "agent 1 (leader) active/ok at (0.00, 0.00, 1.00) m"]
+        "agent 1 (leader) active/ok at (0.00, 0.00, 1.00) m, battery not reported"]
 
 
 def test_a_take_off_that_timed_out_is_named_by_its_own_reason(tmp_path: Path) -> None:
@@ -451,7 +456,7 @@ def test_interactive_commands_are_typed_on_the_prompts_line_and_events_follow_th
         f"{USAGE}\n"
         "leader> status\n"
         "agent 1: mode landing: active → landing: stop signal\n"
-        "agent 1 (leader) active/ok at (0.00, 0.00, 1.00) m\n"
+        "agent 1 (leader) active/ok at (0.00, 0.00, 1.00) m, battery not reported\n"
         "lease of team 'late': held by this operator ('operator'): the companions take its "
         "goto, spacing and altitude\n"
         "leader> \n")  # the line the end of the input left open is ended
