@@ -51,15 +51,47 @@ def test_a_controller_limit_the_core_refuses_stops_show_and_start_alike(capsys):
 def test_an_output_path_that_cannot_be_made_is_one_line_and_exit_2(tmp_path, capsys):
     blocker = tmp_path / "a-file"
     blocker.write_text("")
+    args = ["companion", "--config", "configs/companions/thesis-leader.toml",
+            "--log-file", str(blocker / "log" / "leader.mcap")]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.endswith(f"coop-fc: cannot write {blocker / 'log'}: Not a directory\n"), err
+
+
+@pytest.mark.parametrize("below", [False, True])
+def test_an_output_folder_that_is_a_file_is_refused_naming_it_before_any_run(tmp_path, capsys,
+                                                                             below):
+    # once "coop-fc: cannot write PATH: File exists" (or "Not a directory" below a file), and
+    # reproduce all ran pvtol before it found the file where cooperative's folder would be
+    file = tmp_path / "notes.txt"
+    file.write_text("mine")
+    out = file / "run" if below else file
+    why = "a file, not a folder (give --out a folder, or move the file away)"
     for args, path in (
-        (["sim", "thesis-experiment", "--out", str(blocker / "run")], blocker / "run"),
-        (["reproduce", "pvtol", "--out", str(blocker / "repro")], blocker / "repro" / "pvtol"),
-        (["companion", "--config", "configs/companions/thesis-leader.toml",
-          "--log-file", str(blocker / "log" / "leader.mcap")], blocker / "log"),
+        (["sim", "thesis-experiment", "--no-progress"], out),
+        (["reproduce", "pvtol", "--no-progress"], out / "pvtol"),
     ):
-        assert main(args) == 2, args
-        err = capsys.readouterr().err
-        assert err.endswith(f"coop-fc: cannot write {path}: Not a directory\n"), err
+        assert main([*args, "--out", str(out)]) == 2, args
+        what = "it is" if path == file else f"{file} is"
+        assert capsys.readouterr() == ("", f"coop-fc: cannot write {path}: {what} {why}\n")
+    assert main(["demo", "--out", str(out)]) == 2
+    std = capsys.readouterr()
+    assert std.out == "" and std.err.startswith(f"coop-fc: cannot write {out}/demo-")
+    assert std.err.endswith(f": {file} is {why}\n") and std.err.count("\n") == 1
+    assert file.read_text() == "mine"  # the demo's run folder lies below --out: below the file
+
+
+def test_reproduce_all_refuses_a_file_where_a_targets_folder_would_be_before_any_run(
+        tmp_path, capsys):
+    out = tmp_path / "repro"
+    out.mkdir()
+    (out / "cooperative").write_text("mine")
+    assert main(["reproduce", "all", "--out", str(out), "--no-progress"]) == 2
+    assert capsys.readouterr() == ("", (
+        f"coop-fc: cannot write {out / 'cooperative'}: it is a file, not a folder (give --out a "
+        "folder, or move the file away)\n"))
+    assert not list(out.rglob("summary.json"))  # no target ran
+    assert (out / "cooperative").read_text() == "mine"
 
 
 def test_an_existing_flight_log_is_not_overwritten(tmp_path, capsys):

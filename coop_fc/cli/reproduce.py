@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from coop_fc.cli.options import add_overrides
+from coop_fc.flightlog.output import check_output_folder
 from sitl import SimulationDivergedError
 from sitl.thesis.reproduce import TARGETS, reproduce
 
@@ -53,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    for target in targets:  # a file where a target's folder would be: refused before any run
+        check_output_folder(args.out / target)
     failed = 0
     for target in targets:
         try:

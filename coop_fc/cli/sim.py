@@ -38,6 +38,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def main(args: argparse.Namespace) -> int:
+    from coop_fc.flightlog.output import output_folder
     from coop_fc.flightlog.writer import TimeAnchor
     from sitl.figures import write_figures
     from sitl.lockstep import INNER_LOOP, autopilot_settings_not_applied, run
@@ -51,8 +52,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"coop-fc sim: note: lockstep emulates no autopilot, the setpoints go straight to "
               f"the simulator's inner loop ({INNER_LOOP}); not applied here, only by coop-fc "
               f"sitl: {', '.join(unapplied)}", file=sys.stderr)
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(args.out)  # a file there is refused before the run
     with tqdm(desc=loaded.scenario.name, unit=" sim s", leave=False,
               disable=args.no_progress) as bar:
         def progress(t_s: float) -> None:

@@ -16,36 +16,18 @@ a log of the MAVSDK backend, whose raw channel holds the messages it decoded as 
 from __future__ import annotations
 
 import csv
-import errno
 import json
 import struct
 from pathlib import Path
 
 from coop_fc.flightlog import mavlink_traffic
+from coop_fc.flightlog.output import output_folder
 from coop_fc.flightlog.reader import FlightLog
 from coop_fc.flightlog.records import TOPIC_MAVLINK
 from coop_fc.flightlog.writer import HEADER_METADATA, STATS_METADATA, metadata_values
 
 _RENAMED = {"t_s": "record.t_s"}
 """A record field named as a column the export adds, and the name it is written under."""
-
-
-def output_folder(path: Path) -> Path:
-    """Make the folder `path` (parents too) that a `log` verb writes into and return it; a file
-    where it or a folder above it would be is refused as an OSError naming `path`, which the
-    command line says in one line (`cannot write PATH: it is a file, not a folder (…)`)."""
-    for existing in (path, *path.parents):
-        if existing.exists():
-            if not existing.is_dir():
-                which = "it is" if existing == path else f"{existing} is"
-                raise FileExistsError(
-                    errno.EEXIST,
-                    f"{which} a file, not a folder (give --out a folder, or move the file away)",
-                    str(path),
-                )
-            break
-    path.mkdir(parents=True, exist_ok=True)
-    return path
 
 
 def _file_name(topic: str) -> str:

@@ -30,7 +30,7 @@ from coop_fc.core import quat
 from coop_fc.core.agent_controller import AgentParams
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog import codec, mavlink_traffic
-from coop_fc.flightlog.export import output_folder
+from coop_fc.flightlog.output import output_folder
 from coop_fc.flightlog.reader import FlightLog, LogFormatError
 from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_MAVLINK, TOPIC_OUTPUTS, TOPIC_PARAMS
 

@@ -35,8 +35,8 @@ from coop_fc.core.agent_controller import (
     step,
 )
 from coop_fc.flightlog import codec
-from coop_fc.flightlog.export import output_folder
 from coop_fc.flightlog.imports import VehicleSample, read_flight
+from coop_fc.flightlog.output import output_folder
 from coop_fc.flightlog.reader import FlightLog, LogFormatError, open_log
 from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_PARAMS, TOPIC_STATE
 

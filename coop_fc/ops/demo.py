@@ -30,6 +30,7 @@ from coop_fc.bus.keys import check_chunk
 from coop_fc.bus.session import BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.core.objective_catalogue import ObjectiveSpec
+from coop_fc.flightlog.output import output_folder
 from coop_fc.ops.mission import Mission, load_mission
 from coop_fc.ops.process_group import COOP_FC, Child, ProcessGroup
 from coop_fc.ops.progress_line import ProgressLine
@@ -132,7 +133,7 @@ def run_demo(opts: DemoOptions, out: Callable[[str], None] = print) -> tuple[int
         raise ConfigError("--team", "", e.reason) from None
     configs = companion_configs(opts, mission, autopilots, scenario.controller.objective)
     run_dir = opts.out_root / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
-    run_dir.mkdir(parents=True, exist_ok=True)
+    output_folder(run_dir)  # a file where it would be: refused before anything starts
     out(f"demo: run folder {run_dir}")
     missing = _missing_parts()
     if missing:
