@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import sys
 from collections.abc import Callable
@@ -36,7 +37,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "export",
         help="one CSV per channel, MAVLink as .tlog, metadata",
         description="Write one CSV per channel, the raw MAVLink traffic as mavlink.tlog (or, for "
-        "the MAVSDK backend, mavlink_messages.jsonl) and metadata.json into one folder.",
+        "the MAVSDK backend, mavlink_messages.jsonl) and metadata.json into one folder. A "
+        "folder that holds files of an earlier export is refused (which file is of which log "
+        "could not be told) unless --overwrite is given.",
     )
     export.add_argument("log", type=Path, metavar="LOG", help="a coop-fc flight log (MCAP)")
     export.add_argument(
@@ -46,6 +49,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         dest="out",
         metavar="DIR",
         help="output folder (default: LOG with suffix .export; --csv is its older name)",
+    )
+    export.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the files of an earlier export in DIR (its CSVs, which its metadata.json "
+        "names, mavlink.tlog, mavlink_messages.jsonl, metadata.json) and remove those this "
+        "export does not write, saying which; other files in DIR are left as they are",
     )
     export.set_defaults(func=_export)
 
@@ -136,14 +146,19 @@ def _info(args: argparse.Namespace) -> int:
 
 @_refusing_bad_input
 def _export(args: argparse.Namespace) -> int:
-    from coop_fc.flightlog.export import export_csv
+    from coop_fc.flightlog.export import earlier_export, export_csv
     from coop_fc.flightlog.reader import open_log
     from coop_fc.flightlog.records import TOPIC_MAVLINK
 
     log = open_log(args.log)
-    written = export_csv(log, args.out or args.log.with_suffix(".export"))
+    out: Path = args.out or args.log.with_suffix(".export")
+    earlier = earlier_export(out, log)
+    if _refused_for_earlier(args, out, earlier, _EXPORT):
+        return 2
+    written = export_csv(log, out)
     for path in written:
         print(path)
+    _replace_earlier(args, out, earlier, written, _EXPORT)
     if log.truncated:  # the export holds what the log kept; metadata.json says it too
         print(f"{args.log}: the log is cut short ({log.truncation}): exported up to its end",
               file=sys.stderr)
@@ -159,29 +174,63 @@ def _plot(args: argparse.Namespace) -> int:
     from coop_fc.flightlog.reader import open_log
 
     logs = [open_log(p) for p in args.logs]
-    # Figures of an earlier plot left beside this one's could not be told from them.
     earlier = earlier_figures(args.out)
-    if earlier and not args.overwrite:
-        print(f"coop-fc log plot: {args.out} holds figures of an earlier plot "
-              f"({_names(earlier)}): beside them, which figure is of which logs could not be "
-              "told; give --overwrite to replace them, or another --out folder", file=sys.stderr)
+    if _refused_for_earlier(args, args.out, earlier, _PLOT):
         return 2
     for warning in mismatches(logs):  # drawn all the same, and said on every figure
         print(f"coop-fc log plot: warning: {warning}", file=sys.stderr)
     written = plot_logs(logs, args.out)
     for path in written:
         print(path)
+    _replace_earlier(args, args.out, earlier, written, _PLOT)
+    return 0
+
+
+@dataclasses.dataclass(frozen=True)
+class _OwnFiles:
+    """How a verb that fills a folder with files of its own names says them."""
+
+    files: str
+    """What they are, in the plural: "figures"."""
+    file: str
+    of: str
+    """What each is of: "logs"."""
+    not_written: str
+    """Why an earlier run's file is removed with --overwrite: "these logs do not draw them"."""
+
+
+_PLOT = _OwnFiles("figures", "figure", "logs", "these logs do not draw them")
+_EXPORT = _OwnFiles("files", "file", "log", "this export does not write them")
+
+
+def _refused_for_earlier(args: argparse.Namespace, out: Path, earlier: list[Path],
+                         own: _OwnFiles) -> bool:
+    """Whether `out` holds an earlier run's files and no --overwrite: said on stderr, before
+    anything is written, since beside the new files nobody could tell which are of what."""
+    if not earlier or args.overwrite:
+        return False
+    verb = args.log_verb
+    print(f"coop-fc log {verb}: {out} holds {own.files} of an earlier {verb} ({_names(earlier)}): "
+          f"beside them, which {own.file} is of which {own.of} could not be told; give "
+          "--overwrite to replace them, or another --out folder", file=sys.stderr)
+    return True
+
+
+def _replace_earlier(args: argparse.Namespace, out: Path, earlier: list[Path],
+                     written: list[Path], own: _OwnFiles) -> None:
+    """With --overwrite, once the new files are written: remove the earlier run's files that
+    were not written again, and say which were replaced and which removed."""
+    verb = args.log_verb
     replaced = [p for p in earlier if p in written]
     stale = [p for p in earlier if p not in written]
     for path in stale:
         path.unlink()
     if replaced:
-        print(f"coop-fc log plot: --overwrite: replaced the earlier plot's {_names(replaced)} "
-              f"in {args.out}", file=sys.stderr)
+        print(f"coop-fc log {verb}: --overwrite: replaced the earlier {verb}'s "
+              f"{_names(replaced)} in {out}", file=sys.stderr)
     if stale:
-        print(f"coop-fc log plot: --overwrite: removed the earlier plot's {_names(stale)} from "
-              f"{args.out}: these logs do not draw them", file=sys.stderr)
-    return 0
+        print(f"coop-fc log {verb}: --overwrite: removed the earlier {verb}'s {_names(stale)} "
+              f"from {out}: {own.not_written}", file=sys.stderr)
 
 
 def _names(paths: list[Path]) -> str:

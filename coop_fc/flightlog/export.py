@@ -11,6 +11,10 @@ holds both directions in the format QGroundControl and MAVExplorer read (8-byte 
 wall-clock stamp, then the packet), in time order;
 a log of the MAVSDK backend, whose raw channel holds the messages it decoded as JSON text, gets
 `mavlink_messages.jsonl` instead (one line per message: `t_s`, `direction`, `message`).
+
+`earlier_export` finds the files an earlier export left in a folder (`output.earlier_files`):
+those named as this one's, and the CSVs of every channel the earlier `metadata.json` lists, so
+that an export of another log into the folder can replace them all.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import struct
 from pathlib import Path
 
 from coop_fc.flightlog import mavlink_traffic
-from coop_fc.flightlog.output import output_folder
+from coop_fc.flightlog.output import earlier_files, output_folder
 from coop_fc.flightlog.reader import FlightLog
 from coop_fc.flightlog.records import TOPIC_MAVLINK
 from coop_fc.flightlog.writer import HEADER_METADATA, STATS_METADATA, metadata_values
@@ -30,8 +34,30 @@ _RENAMED = {"t_s": "record.t_s"}
 """A record field named as a column the export adds, and the name it is written under."""
 
 
-def _file_name(topic: str) -> str:
-    return topic.strip("/").replace("/", "_") or "root"
+TLOG = "mavlink.tlog"
+JSONL = "mavlink_messages.jsonl"
+"""The raw traffic of a pymavlink-backend log, and the decoded messages of a MAVSDK-backend one."""
+METADATA = "metadata.json"
+
+
+def csv_name(topic: str) -> str:
+    """The CSV file a channel is exported to: its topic, `/` as `_`."""
+    return f"{topic.strip('/').replace('/', '_') or 'root'}.csv"
+
+
+def earlier_export(out_dir: str | Path, log: FlightLog) -> list[Path]:
+    """The files in `out_dir` named as an export's (an earlier one's): the CSV of a channel of
+    `log` or of the earlier export (its `metadata.json`'s channels), the raw traffic and the
+    metadata; the CSVs by name, then the others in the order an export writes them."""
+    out = Path(out_dir)
+    topics = set(log.channels)
+    try:
+        earlier = json.loads((out / METADATA).read_text()).get("channels")
+    except (OSError, ValueError, AttributeError):  # none, or not an export's
+        earlier = None
+    if isinstance(earlier, dict):
+        topics |= {t for t in earlier if isinstance(t, str)}
+    return earlier_files(out, [*sorted(map(csv_name, topics)), TLOG, JSONL, METADATA])
 
 
 def export_csv(log: FlightLog, out_dir: str | Path) -> list[Path]:
@@ -42,7 +68,7 @@ def export_csv(log: FlightLog, out_dir: str | Path) -> list[Path]:
     for topic in sorted(log.channels):
         cols = log.columns(topic)
         names = list(cols)
-        path = out / f"{_file_name(topic)}.csv"
+        path = out / csv_name(topic)
         with path.open("w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["t_s", *(_RENAMED.get(n, n) for n in names)])
@@ -56,13 +82,13 @@ def export_csv(log: FlightLog, out_dir: str | Path) -> list[Path]:
     # a later-stamped one, and a tlog reader expects its stamps never to go back.
     traffic = sorted(mavlink_traffic.datagrams(log), key=lambda d: d[0])
     if mavlink_traffic.holds_frames(log):
-        path = out / "mavlink.tlog"
+        path = out / TLOG
         with path.open("wb") as f:
             for t_us, _, data in traffic:
                 f.write(struct.pack(">Q", t_us) + data)
         written.append(path)
     elif log.has(TOPIC_MAVLINK):  # a MAVSDK-backend log: the messages it decoded, as JSON text
-        path = out / "mavlink_messages.jsonl"
+        path = out / JSONL
         with path.open("w") as f:
             for t_us, way, data in traffic:
                 line = {"t_s": (t_us - start_us) / 1e6, "direction": way,
@@ -81,7 +107,7 @@ def export_csv(log: FlightLog, out_dir: str | Path) -> list[Path]:
             for t, c in sorted(log.channels.items())
         },
     }
-    path = out / "metadata.json"
+    path = out / METADATA
     path.write_text(json.dumps(meta, indent=2) + "\n")
     written.append(path)
     return written

@@ -1,13 +1,17 @@
-"""The output folder a verb writes into.
+"""The output folder a verb writes into, and the files an earlier run of it left there.
 
 Shared by the `log` verbs (export, plot, replay) and by the verbs that write a run's results
 (`sim`, `reproduce`, `demo`): an output folder that is a file, or lies below one, is refused
-before anything is written, naming it, as the companion refuses a flight log that exists.
+before anything is written, naming it, as the companion refuses a flight log that exists. The
+`log` verbs that fill a folder with files of their own names (`log plot`, `log export`) find
+those of an earlier run with `earlier_files`, so that the command line refuses the folder, or
+with `--overwrite` replaces them and removes those it does not write again.
 """
 
 from __future__ import annotations
 
 import errno
+from collections.abc import Iterable
 from pathlib import Path
 
 
@@ -34,3 +38,10 @@ def check_output_folder(path: Path) -> None:
                     str(path),
                 )
             return
+
+
+def earlier_files(out_dir: str | Path, names: Iterable[str]) -> list[Path]:
+    """The files in `out_dir` named as one of `names` (a verb's own files: an earlier run's), in
+    the order of `names`, each once."""
+    out = Path(out_dir)
+    return [path for name in dict.fromkeys(names) if (path := out / name).is_file()]

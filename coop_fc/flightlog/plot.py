@@ -30,7 +30,7 @@ from coop_fc.core import quat
 from coop_fc.core.agent_controller import AgentParams
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog import codec, mavlink_traffic
-from coop_fc.flightlog.output import output_folder
+from coop_fc.flightlog.output import earlier_files, output_folder
 from coop_fc.flightlog.reader import FlightLog, LogFormatError
 from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_MAVLINK, TOPIC_OUTPUTS, TOPIC_PARAMS
 
@@ -74,8 +74,7 @@ FIGURES = ("positions", "spacing", "altitudes", "speeds", "attitude", "angular_s
 
 def earlier_figures(out_dir: str | Path) -> list[Path]:
     """The files in `out_dir` named as a figure of `FIGURES` (an earlier plot's), in that order."""
-    out = Path(out_dir)
-    return [path for name in FIGURES if (path := out / f"{name}.png").is_file()]
+    return earlier_files(out_dir, (f"{name}.png" for name in FIGURES))
 
 
 def _vec(cols: dict[str, np.ndarray], name: str, n: int = 3) -> np.ndarray:

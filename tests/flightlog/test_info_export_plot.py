@@ -284,6 +284,72 @@ def test_export_without_a_folder_writes_beside_the_log(logs, tmp_path, capsys):
     assert capsys.readouterr().out.splitlines()[-1] == str(out / "metadata.json")
 
 
+_LEADER_EXPORT = ["agent_params.csv", "controller_state.csv", "events.csv", "mavlink.csv",
+                  "tick_inputs.csv", "tick_outputs.csv", "mavlink.tlog", "metadata.json"]
+"""The files `log export` writes of the leader's log, in the order an earlier export names them."""
+
+
+def test_export_into_a_folder_of_an_earlier_export_is_refused_naming_its_files(logs, tmp_path,
+                                                                              capsys):
+    # once written beside them: the leader's mavlink.tlog and tick CSVs were left with the
+    # truth log's CSVs, as if of the same log
+    truth = tmp_path / "truth.mcap"
+    write_truth(truth)
+    out = tmp_path / "export"
+    assert main(["log", "export", str(logs[0]), "--out", str(out)]) == 0
+    (out / "notes.txt").write_text("mine")
+    (out / "other.csv").write_text("mine")
+    before = _folder_files(out)
+    capsys.readouterr()
+    for log in (truth, logs[0]):  # another log's export, and the same log's again
+        assert main(["log", "export", str(log), "--out", str(out)]) == 2
+        assert capsys.readouterr() == ("", (
+            f"coop-fc log export: {out} holds files of an earlier export "
+            f"({', '.join(_LEADER_EXPORT)}): beside them, which file is of which log could not "
+            "be told; give --overwrite to replace them, or another --out folder\n"))
+        assert _folder_files(out) == before  # nothing written, nothing removed
+    # and beside the log, where an export goes without --out
+    log = tmp_path / "leader.mcap"
+    log.write_bytes(logs[0].read_bytes())
+    assert main(["log", "export", str(log)]) == 0
+    capsys.readouterr()
+    assert main(["log", "export", str(log)]) == 2
+    assert capsys.readouterr().err.startswith(
+        f"coop-fc log export: {tmp_path / 'leader.export'} holds files of an earlier export (")
+
+
+def test_export_with_overwrite_replaces_the_earlier_exports_files_only(logs, tmp_path, capsys):
+    truth = tmp_path / "truth.mcap"
+    write_truth(truth)
+    out = tmp_path / "export"
+    assert main(["log", "export", str(logs[0]), "--out", str(out)]) == 0
+    (out / "notes.txt").write_text("mine")
+    (out / "other.csv").write_text("mine")
+    earlier = _folder_files(out)
+    capsys.readouterr()
+    assert main(["log", "export", str(truth), "--out", str(out), "--overwrite"]) == 0
+    std = capsys.readouterr()
+    exported = ["truth_cables.csv", "truth_load.csv", "truth_vehicle_follower.csv",
+                "truth_vehicle_leader.csv", "metadata.json"]
+    assert std.out.splitlines() == [str(out / name) for name in exported]
+    assert std.err.splitlines() == [
+        f"coop-fc log export: --overwrite: replaced the earlier export's metadata.json in {out}",
+        f"coop-fc log export: --overwrite: removed the earlier export's "
+        f"{', '.join(_LEADER_EXPORT[:-1])} from {out}: this export does not write them",
+    ]
+    now = _folder_files(out)
+    assert sorted(now) == sorted([*exported, "notes.txt", "other.csv"])
+    assert (now["notes.txt"], now["other.csv"]) == (b"mine", b"mine")
+    assert json.loads(now["metadata.json"])["header"]["role"] == "sitl-truth"
+    assert now["metadata.json"] != earlier["metadata.json"]
+    # Back to the leader's: the truth's CSVs, which its metadata.json names, are removed too.
+    assert main(["log", "export", str(logs[0]), "--out", str(out), "--overwrite"]) == 0
+    assert capsys.readouterr().err.splitlines()[1] == (
+        f"coop-fc log export: --overwrite: removed the earlier export's "
+        f"{', '.join(exported[:-1])} from {out}: this export does not write them")
+    assert sorted(_folder_files(out)) == sorted([*_LEADER_EXPORT, "notes.txt", "other.csv"])
+
+
 def test_plot_writes_the_chapter5_figures_for_two_agents_and_the_truth(logs, tmp_path):
     truth = tmp_path / "truth.mcap"
     write_truth(truth)
