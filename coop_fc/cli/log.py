@@ -25,7 +25,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "info",
         help="duration, channels, rates, gaps, events, signal ranges",
         description="Summarise one flight log: what kind of log it is (a companion's, the SITL's "
-        "ground truth), revision, start and duration, every channel's count and rates, gaps, "
+        "ground truth), revision, start and duration, the battery at its start and end (the "
+        "autopilot's SYS_STATUS), every channel's count and rates, gaps, "
         "mocap stale stretches and latency, the events, the MAVLink link's load per message "
         "type, and the range of every input and output signal; a line only for what the log "
         "holds (a truth log has no setpoint, gap or mocap line).",
@@ -63,7 +64,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "plot",
         help="the chapter-5 figures of one or more agents' logs",
         description="Draw the chapter-5 figures (positions, spacing, altitudes, speeds, attitude, "
-        "angular speed, 3-D trajectory, force, limits, cable tensions) of one flight's logs on "
+        "angular speed, 3-D trajectory, force, limits, battery, cable tensions) of one flight's "
+        "logs on "
         "their shared time base; logs that cannot be of one flight are drawn with a warning. A "
         "folder that holds figures of an earlier plot is refused (which figure is of which "
         "logs could not be told) unless --overwrite is given.",

@@ -1,6 +1,7 @@
 """`coop-fc log info`: what is in a flight log, in one screen.
 
-What kind of log it is (a companion's, the SITL's ground truth), duration, agent, channels with
+What kind of log it is (a companion's, the SITL's ground truth), duration, the battery at the
+log's start and end (the autopilot's SYS_STATUS in the raw MAVLink), agent, channels with
 their rates and largest gaps, the setpoint rate, every logged event (fail-safe and lifecycle
 transitions), stretches where the mocap input went stale, the MAVLink link's load per direction
 and message (the per-drone link budget), and the range of every numeric input and output signal.
@@ -16,7 +17,7 @@ import json
 
 import numpy as np
 
-from coop_fc.flightlog.mavlink_traffic import LinkTraffic, traffic
+from coop_fc.flightlog.mavlink_traffic import Battery, LinkTraffic, batteries, traffic
 from coop_fc.flightlog.reader import FlightLog
 from coop_fc.flightlog.records import TOPIC_EVENTS, TOPIC_INPUTS, TOPIC_OUTPUTS
 
@@ -116,6 +117,14 @@ class LogSummary:
     signals: tuple[SignalRange, ...]
     mocap_latency: MocapLatency | None = None
     """None for a log without the companion's per-tick record (or no own pose in it)."""
+    battery: tuple[Battery, Battery] | None = None
+    """The first and the last SYS_STATUS that reported a charge; None for a log without one."""
+
+
+def battery_span(log: FlightLog) -> tuple[Battery, Battery] | None:
+    """The battery at the log's start and end: its first and last SYS_STATUS with a charge."""
+    known = [b for _, b in batteries(log) if b.remaining_pct is not None]
+    return (known[0], known[-1]) if known else None
 
 
 def _finite(col: np.ndarray) -> np.ndarray:
@@ -249,6 +258,7 @@ def summarize(log: FlightLog) -> LogSummary:
         link=traffic(log),
         signals=tuple(signals),
         mocap_latency=mocap_latency(log),
+        battery=battery_span(log),
     )
 
 
@@ -263,6 +273,11 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
         f"start      {s.start_utc}, duration {s.duration_s:.3f} s"
         + (f"  [cut short: {s.truncation}]" if s.truncation else ""),
     ]
+    if s.battery is not None:
+        first, last = s.battery
+        volts = ("" if first.voltage_v is None and last.voltage_v is None else
+                 f" ({_volts(first.voltage_v)} → {_volts(last.voltage_v)})")
+        lines.append(f"battery    {first.remaining_pct} % → {last.remaining_pct} %{volts}")
     if TOPIC_OUTPUTS in topics:
         lines.append(f"setpoints  {_rate(s.setpoint_rate_hz, 0, unit=' Hz')}")
     lines.append("channels   topic                     count    rate_hz    mean_hz   max_gap_s")
@@ -318,3 +333,7 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
 def _rate(value: float | None, width: int, spec: str = ".1f", unit: str = "") -> str:
     """A rate right-aligned in `width` columns, with its unit; "–" where there is none."""
     return f"{value:>{width}{spec}}{unit}" if value is not None else f"{'–':>{width}}"
+
+
+def _volts(value: float | None) -> str:
+    return "–" if value is None else f"{value:.1f} V"

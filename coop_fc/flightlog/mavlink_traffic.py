@@ -1,18 +1,22 @@
 """The raw MAVLink channel of a companion log: its datagrams, the messages in them, the load;
-and the measured attitude a MAVLink message carries.
+and the measured attitude and the battery a MAVLink message carries.
 
 The companion logs every datagram it sends ("tx") and receives ("rx") on `TOPIC_MAVLINK` as
 bytes; pymavlink parses them back, one parser per direction (a datagram may hold several
 messages). `traffic` sums what the link carried per direction and message type: the per-drone
-link budget, measured on the flight rather than estimated.
+link budget, measured on the flight rather than estimated. `received` reads the messages the
+autopilot sent from the log of either backend: the MAVSDK backend logs no bytes, but the fields
+of the messages it receives as JSON text.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator
+import json
+from collections.abc import Collection, Iterator, Mapping
 from typing import Any
 
+from coop_fc.adapters.link import battery_remaining_pct
 from coop_fc.core import frames, quat
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
@@ -76,6 +80,57 @@ def measured_attitude(msg: Any) -> tuple[Quat, Vec3] | None:
         return None
     omega_frd = (float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))
     return frames.q_ned_frd_to_enu_flu(q_ned_frd), frames.frd_to_flu(omega_frd)
+
+
+def received(
+    log: FlightLog, kinds: Collection[str]
+) -> Iterator[tuple[int, str, Mapping[str, Any]]]:
+    """(log_time_us, message type, its fields by name) of every received message of `kinds`, in
+    write order: parsed from the frames of a pymavlink-backend log, or read from the JSON text
+    (`{"SYS_STATUS":{...}}`) of a MAVSDK-backend one."""
+    if holds_frames(log):
+        for t_us, _, msg in messages(log, "rx"):
+            if (kind := msg.get_type()) in kinds:
+                yield t_us, kind, msg.to_dict()
+        return
+    for t_us, way, data in datagrams(log):
+        if way != "rx" or data[:1] != b"{":
+            continue
+        try:
+            decoded = json.loads(data)
+        except ValueError:  # a line cut short
+            continue
+        if isinstance(decoded, dict) and len(decoded) == 1:
+            ((kind, fields),) = decoded.items()
+            if kind in kinds and isinstance(fields, dict):
+                yield t_us, kind, fields
+
+
+BATTERY_MESSAGE = "SYS_STATUS"
+"""The message the battery is read from: the one the companion's battery checks read
+(`supervisor.battery_takeoff_min_pct`, `battery_land_pct`), which both backends log."""
+VOLTAGE_UNKNOWN_MV = 0xFFFF
+"""SYS_STATUS voltage_battery (mV) of an autopilot that does not measure it: UINT16_MAX."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Battery:
+    remaining_pct: int | None
+    """battery_remaining, %, as the companion reads it (`battery_remaining_pct`); None for -1."""
+    voltage_v: float | None
+    """The pack voltage, V; None where the autopilot sent UINT16_MAX."""
+
+
+def battery(fields: Mapping[str, Any]) -> Battery:
+    """The battery of a SYS_STATUS message's fields (`received`)."""
+    mv = int(fields["voltage_battery"])
+    return Battery(battery_remaining_pct(int(fields["battery_remaining"])),
+                   None if mv == VOLTAGE_UNKNOWN_MV else mv / 1000.0)
+
+
+def batteries(log: FlightLog) -> list[tuple[int, Battery]]:
+    """(log_time_us, Battery) of every SYS_STATUS the autopilot sent, in write order."""
+    return [(t_us, battery(fields)) for t_us, _, fields in received(log, (BATTERY_MESSAGE,))]
 
 
 @dataclasses.dataclass(frozen=True)

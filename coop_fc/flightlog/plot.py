@@ -7,7 +7,9 @@ trajectory, plus force components, limits active and, when a SITL truth log is g
 true positions, the load and the cable tensions. Companion logs give the agent's own estimate
 (inputs), the commanded attitude (outputs) and, when the raw MAVLink traffic holds
 ATTITUDE_QUATERNION (PX4) or ATTITUDE (ArduCopter), the measured attitude and body rates (NED/FRD →
-ENU/FLU by `coop_fc.core.frames`). Time is seconds since the earliest record of all logs given.
+ENU/FLU by `coop_fc.core.frames`), and, when it holds SYS_STATUS with a known charge, the battery's
+charge and pack voltage with the companion's battery thresholds. Time is seconds since the
+earliest record of all logs given.
 
 Logs that cannot be of one flight (`mismatches`: time spans that do not overlap, companions of
 different teams) are still drawn, with a warning on every figure; `coop-fc log plot` says it on
@@ -55,6 +57,15 @@ class AgentSeries:
     """(M, 3) body rates FLU at `rpy_t_us` (measured only)."""
     force_enu_n: np.ndarray | None = None
     limits: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    battery_t_us: np.ndarray | None = None
+    """The autopilot's SYS_STATUS stamps; None when none reported a charge."""
+    battery_pct: np.ndarray | None = None
+    """Charge, %, at `battery_t_us`; NaN where it was not known (battery_remaining -1)."""
+    battery_v: np.ndarray | None = None
+    """Pack voltage, V, at `battery_t_us`; NaN where it was not known (UINT16_MAX)."""
+    battery_thresholds: dict[str, float] = dataclasses.field(default_factory=dict)
+    """The companion's battery checks in force (`BATTERY_THRESHOLDS` its configuration sets
+    above 0, which turns a check off), by key."""
 
 
 ATTITUDE_TITLE = ("body FLU (x forward, y left, z up) in world ENU (x east, y north, z up): "
@@ -67,8 +78,12 @@ ATTITUDE_AXES = ("roll [deg]\n> 0: right side down", "pitch [deg]\n> 0: nose dow
                  "yaw [deg]\nfrom east, counter-clockwise")
 
 
+BATTERY_THRESHOLDS = ("supervisor.battery_takeoff_min_pct", "supervisor.battery_land_pct")
+"""The companion's battery checks (`coop_fc.app.supervisor`), drawn on the battery figure when a
+log's configuration holds them: no take-off below the first, the team lands at the second."""
+
 FIGURES = ("positions", "spacing", "altitudes", "speeds", "attitude", "angular_speed",
-           "trajectory_3d", "force", "limits", "cable_tensions")
+           "trajectory_3d", "force", "limits", "battery", "cable_tensions")
 """Every figure `plot_logs` draws, by name (`NAME.png`); which of them depends on the logs."""
 
 
@@ -103,6 +118,10 @@ def _companion_series(log: FlightLog) -> AgentSeries:
         if measured is not None:
             s.rpy_t_us, s.rpy_rad, s.omega_rad_s = measured
             s.rpy_label = "measured"
+        battery = _battery(log)
+        if battery is not None:
+            s.battery_t_us, s.battery_pct, s.battery_v = battery
+            s.battery_thresholds = _battery_thresholds(log)
     return s
 
 
@@ -147,6 +166,32 @@ def _measured_attitude(log: FlightLog) -> tuple[np.ndarray, np.ndarray, np.ndarr
         if t:
             return np.array(t), np.array(rpy), np.array(omega)
     return None
+
+
+def _battery(log: FlightLog) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Stamps, charge (%) and pack voltage (V) of the autopilot's SYS_STATUS, NaN where not
+    known; None when no SYS_STATUS reported a charge."""
+    samples = mavlink_traffic.batteries(log)
+    if not any(b.remaining_pct is not None for _, b in samples):
+        return None
+    nan = float("nan")
+    return (np.array([t for t, _ in samples]),
+            np.array([nan if b.remaining_pct is None else b.remaining_pct for _, b in samples],
+                     dtype=float),
+            np.array([nan if b.voltage_v is None else b.voltage_v for _, b in samples],
+                     dtype=float))
+
+
+def _battery_thresholds(log: FlightLog) -> dict[str, float]:
+    """The `BATTERY_THRESHOLDS` a companion log's configuration sets above 0 (0: no check)."""
+    found = {}
+    for key in BATTERY_THRESHOLDS:
+        section, name = key.split(".")
+        table = log.config.get(section)
+        value = table.get(name) if isinstance(table, dict) else None
+        if isinstance(value, int | float) and not isinstance(value, bool) and value > 0:
+            found[key] = float(value)
+    return found
 
 
 def _truth_series(log: FlightLog) -> tuple[list[AgentSeries], dict[str, Any]]:
@@ -382,6 +427,35 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
         ax.set_xlabel("t [s]")
         ax.set_title("limits active" if row else "limits active: none")
         save(fig, "limits")
+
+    with_battery = [a for a in agents if a.battery_t_us is not None]
+    if with_battery:
+        fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+        for a in with_battery:
+            assert a.battery_t_us is not None and a.battery_pct is not None
+            assert a.battery_v is not None
+            line, = axes[0].plot(ts(a.battery_t_us), a.battery_pct, label=a.name)
+            axes[1].plot(ts(a.battery_t_us), a.battery_v, color=line.get_color(), label=a.name)
+        # One line per threshold and value; the agents named when they set it differently.
+        for key, style in zip(BATTERY_THRESHOLDS, (":", "--"), strict=True):
+            by_value: dict[float, list[str]] = {}
+            for a in with_battery:
+                if key in a.battery_thresholds:
+                    by_value.setdefault(a.battery_thresholds[key], []).append(a.name)
+            for value, names in by_value.items():
+                whose = f" ({', '.join(names)})" if len(by_value) > 1 else ""
+                axes[0].axhline(value, linestyle=style, color="tab:red",
+                                label=f"{key} {value:g} %{whose}")
+        axes[0].set_ylabel("charge [%]")
+        axes[0].legend(fontsize=7)
+        axes[1].set_ylabel("pack voltage [V]")
+        if all(np.isnan(a.battery_v).all() for a in with_battery if a.battery_v is not None):
+            axes[1].set_title("pack voltage: not reported", fontsize=8)
+        axes[0].set_title("battery: the autopilot's SYS_STATUS", fontsize=8)
+        for ax in axes:
+            ax.grid(True)
+        axes[-1].set_xlabel("t [s]")
+        save(fig, "battery")
 
     if "tension" in extra:
         fig, ax = plt.subplots(figsize=(8, 4))

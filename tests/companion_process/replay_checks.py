@@ -80,7 +80,10 @@ def assert_info_and_plot(runs: list[CompanionRun], out_dir: Path, capsys) -> Non
         assert main(["log", "info", str(run.log_path)]) == 0
         text = capsys.readouterr().out
         assert "/tick/outputs" in text and "lifecycle -> active" in text
+        # the emulated autopilot's SYS_STATUS: 90 % at the start (its battery drains only as
+        # a scenario asks), of either backend's raw channel
+        assert any(line.startswith("battery    90 % → ") for line in text.splitlines()), text
     assert main(["log", "plot", *(str(r.log_path) for r in runs), "--out", str(out_dir)]) == 0
     names = {p.stem for p in out_dir.glob("*.png")}
     assert {"positions", "spacing", "altitudes", "speeds", "attitude", "angular_speed",
-            "trajectory_3d", "force", "limits"} <= names
+            "trajectory_3d", "force", "limits", "battery"} <= names

@@ -3,7 +3,9 @@ through the flight-log writer: the same calls, in the same order, as the compani
 
 from __future__ import annotations
 
+import json
 import math
+from collections.abc import Mapping
 from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -58,6 +60,7 @@ def write_agent_log(
     damping: float = 2.7, gain_change_at_s: float | None = None, tick_clock_s: float = 0.0,
     failsafe_in_dropout: bool = False, load_down_at_s: float | None = None,
     team: str | None = None, start_wall_us: int = ANCHOR_WALL_US, attitude: str = "quaternion",
+    battery: bool = False, backend: str = "pymavlink", config: Mapping[str, object] | None = None,
 ) -> Path:
     """One agent's log. The leader's mocap drops out for 0.3 s at t = 2.5 s; the follower loses
     the leader's pose for 0.5 s from t = 1.5 s. `gain_change_at_s` logs new damping mid-flight.
@@ -67,12 +70,17 @@ def write_agent_log(
     `tick_clock_s` at the log's start; the log starts at `start_wall_us` (UNIX µs); its
     configuration names `team` as the companion's `bus.team`, when given. The autopilot's
     attitude comes back as ATTITUDE_QUATERNION (PX4), or as ATTITUDE with `attitude="euler"`
-    (ArduCopter)."""
+    (ArduCopter). With `battery` the autopilot sends SYS_STATUS every 0.5 s from the start:
+    the first not knowing the charge or the voltage (-1 %, UINT16_MAX mV), then 90 % and 16.0 V
+    draining evenly to 71 % and 15.2 V in the last. The raw channel holds MAVLink frames, or with
+    `backend="mavsdk"` the received messages' fields as JSON text, as the MAVSDK backend logs
+    them (and, as it, no attitude). `config` adds its tables to the logged configuration."""
     params = agent_params(agent, damping)
-    config: dict[str, object] = {"agent": agent, "damping_n_s_per_m": damping}
+    logged_config: dict[str, object] = {"agent": agent, "damping_n_s_per_m": damping,
+                                        **(config or {})}
     if team is not None:
-        config["bus"] = {"team": team}
-    header = LogHeader(agent, config=config, git_revision="test")
+        logged_config["bus"] = {"team": team}
+    header = LogHeader(agent, config=logged_config, git_revision="test")
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     dt_us = round(1e6 / rate_hz)
     with LogWriter(path, header, anchor=TimeAnchor(start_wall_us, 0), fsync=False) as log:
@@ -124,7 +132,18 @@ def write_agent_log(
                 ch_ev.write(t_us, LogEvent(kind, text, "damping_only" if out.dropped_terms
                                            else "nominal"))
             was_stale = out.own_position_stale
-            if k % 2 == 0:
+            if battery and k % 50 == 0:
+                known = k > 0
+                drained = (k - 50) / (int(duration_s * rate_hz) - 100) if known else 0.0
+                pct = round(90 - 19 * drained) if known else -1
+                mv = round(16000 - 800 * drained) if known else 0xFFFF
+                status = mavlink.MAVLink_sys_status_message(
+                    0, 0, 0, 100, mv, 500, pct, 0, 0, 0, 0, 0, 0)
+                data = (bytes(status.pack(mav)) if backend == "pymavlink" else
+                        json.dumps({"SYS_STATUS": {"voltage_battery": mv, "current_battery": 500,
+                                                   "battery_remaining": pct}}).encode())
+                ch_mav.write(t_us, MavlinkFrame("rx", data))
+            if k % 2 == 0 and backend == "pymavlink":
                 q = frames.q_enu_flu_to_ned_frd(out.q_enu_flu)
                 msg = mavlink.MAVLink_attitude_quaternion_message(
                     k * 10, *q, 0.01, -0.02, 0.03, [0.0] * 4

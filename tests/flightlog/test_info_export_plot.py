@@ -8,6 +8,7 @@ import itertools
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -350,14 +351,16 @@ def test_export_with_overwrite_replaces_the_earlier_exports_files_only(logs, tmp
     assert sorted(_folder_files(out)) == sorted([*_LEADER_EXPORT, "notes.txt", "other.csv"])
 
 
-def test_plot_writes_the_chapter5_figures_for_two_agents_and_the_truth(logs, tmp_path):
+def test_plot_writes_the_chapter5_figures_for_two_agents_and_the_truth(tmp_path):
+    logs = [write_agent_log(tmp_path / f"{agent}.mcap", agent, battery=True)
+            for agent in ("leader", "follower")]
     truth = tmp_path / "truth.mcap"
     write_truth(truth)
     out = tmp_path / "fig"
     assert main(["log", "plot", *map(str, logs), str(truth), "--out", str(out)]) == 0
     names = {p.stem for p in out.glob("*.png")}
     assert {"positions", "spacing", "altitudes", "speeds", "attitude", "angular_speed",
-            "trajectory_3d", "force", "limits", "cable_tensions"} == names
+            "trajectory_3d", "force", "limits", "battery", "cable_tensions"} == names
     assert set(plot.FIGURES) == names  # every figure drawn is one an earlier plot is found by
 
 
@@ -378,7 +381,7 @@ def test_plot_into_a_folder_of_an_earlier_plot_is_refused_naming_its_figures(log
     before = _folder_files(out)
     capsys.readouterr()
     assert main(["log", "plot", *map(str, logs), "--out", str(out)]) == 2
-    figures = ", ".join(f"{name}.png" for name in plot.FIGURES)
+    figures = ", ".join(f"{name}.png" for name in plot.FIGURES if name != "battery")
     assert capsys.readouterr() == ("", (
         f"coop-fc log plot: {out} holds figures of an earlier plot ({figures}): beside them, "
         "which figure is of which logs could not be told; give --overwrite to replace them, or "
@@ -397,7 +400,8 @@ def test_plot_with_overwrite_replaces_the_earlier_plots_figures_only(logs, tmp_p
     capsys.readouterr()
     assert main(["log", "plot", *map(str, logs), "--out", str(out), "--overwrite"]) == 0
     std = capsys.readouterr()
-    drawn = [name for name in plot.FIGURES if name != "cable_tensions"]  # no truth log now
+    # no truth log now; these logs' traffic holds no SYS_STATUS, so no battery either time
+    drawn = [name for name in plot.FIGURES if name not in ("cable_tensions", "battery")]
     assert std.out.splitlines() == [str(out / f"{name}.png") for name in drawn]
     assert std.err.splitlines() == [
         f"coop-fc log plot: --overwrite: replaced the earlier plot's "
@@ -575,6 +579,75 @@ def test_plot_draws_the_attitude_the_autopilot_measured_from_either_message(tmp_
     assert len(series.rpy_rad) == len(commanded) // 2
     assert series.rpy_rad == pytest.approx(np.array(commanded[::2]), abs=1e-6)
     assert series.omega_rad_s[0] == pytest.approx((0.01, 0.02, -0.03), abs=1e-7)
+
+
+def _saved_figures(monkeypatch) -> dict[str, Any]:
+    """The figures `log plot` saves, by name, to be read after it."""
+    import matplotlib.figure
+
+    saved: dict[str, Any] = {}
+    real = matplotlib.figure.Figure.savefig
+
+    def saving(fig, path, *args, **kwargs):
+        saved[Path(path).stem] = fig
+        return real(fig, path, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", saving)
+    return saved
+
+
+_THRESHOLDS = {"supervisor": {"battery_takeoff_min_pct": 30.0, "battery_land_pct": 20.0}}
+
+
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_plot_draws_the_battery_the_autopilot_reported_and_the_companions_thresholds(
+        tmp_path, monkeypatch, backend):
+    # once no battery figure: the charge the companion lands the team at was in no figure
+    saved = _saved_figures(monkeypatch)
+    log = write_agent_log(tmp_path / "leader.mcap", "leader", battery=True, backend=backend,
+                          config=_THRESHOLDS)
+    follower = write_agent_log(tmp_path / "follower.mcap", "follower", config={
+        "supervisor": {"battery_takeoff_min_pct": 0.0, "battery_land_pct": 25.0}}, battery=True)
+    out = tmp_path / "fig"
+    assert main(["log", "plot", str(log), str(follower), "--out", str(out)]) == 0
+    assert (out / "battery.png").is_file()
+    charge, voltage = saved["battery"].axes
+    lines = {line.get_label(): line for line in charge.get_lines()}
+    assert list(lines) == [
+        "leader", "follower", "supervisor.battery_takeoff_min_pct 30 %",  # 0: no check, no line
+        "supervisor.battery_land_pct 20 % (leader)", "supervisor.battery_land_pct 25 % (follower)"]
+    leader = lines["leader"]
+    assert leader.get_xdata() == pytest.approx([0.5 * k for k in range(8)])
+    assert np.isnan(leader.get_ydata()[0])  # -1: the charge not known yet
+    assert list(leader.get_ydata()[1:]) == [90, 87, 84, 80, 77, 74, 71]
+    assert list(lines["supervisor.battery_land_pct 20 % (leader)"].get_ydata()) == [20, 20]
+    (leader_v, _) = voltage.get_lines()
+    assert np.isnan(leader_v.get_ydata()[0])  # UINT16_MAX: not measured
+    assert leader_v.get_ydata()[1:] == pytest.approx([16.0, 15.867, 15.733, 15.6, 15.467, 15.333,
+                                                      15.2])
+    assert (charge.get_ylabel(), voltage.get_ylabel()) == ("charge [%]", "pack voltage [V]")
+
+
+def test_plot_draws_no_battery_for_logs_without_a_known_charge(logs, tmp_path):
+    # a SYS_STATUS with battery_remaining -1 (no monitor) only, and no SYS_STATUS at all
+    unknown = write_agent_log(tmp_path / "leader.mcap", "leader", duration_s=0.5, battery=True,
+                              config=_THRESHOLDS)
+    for given in ([unknown], list(logs)):
+        out = tmp_path / f"fig{len(given)}"
+        assert main(["log", "plot", *map(str, given), "--out", str(out)]) == 0
+        assert (out / "positions.png").is_file() and not (out / "battery.png").exists()
+
+
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_info_gives_the_battery_at_the_logs_start_and_end(tmp_path, capsys, backend):
+    log = write_agent_log(tmp_path / "leader.mcap", "leader", battery=True, backend=backend)
+    assert main(["log", "info", str(log)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    # the first SYS_STATUS knew no charge: the start is the first that did
+    assert lines[4] == "battery    90 % → 71 % (16.0 V → 15.2 V)"
+    unknown = write_agent_log(tmp_path / "unknown.mcap", "leader", duration_s=0.5, battery=True)
+    assert main(["log", "info", str(unknown)]) == 0
+    assert not any(ln.startswith("battery") for ln in capsys.readouterr().out.splitlines())
 
 
 def test_the_attitude_figure_names_its_frames_and_the_sense_of_its_angles(logs, tmp_path,
