@@ -19,7 +19,13 @@ import numpy as np
 
 from coop_fc.flightlog.mavlink_traffic import Battery, LinkTraffic, batteries, traffic
 from coop_fc.flightlog.reader import FlightLog
-from coop_fc.flightlog.records import TOPIC_EVENTS, TOPIC_INPUTS, TOPIC_OUTPUTS
+from coop_fc.flightlog.records import (
+    TOPIC_EVENTS,
+    TOPIC_INPUTS,
+    TOPIC_OUTPUTS,
+    TOPIC_PARAMS,
+    TOPIC_STATE,
+)
 
 GAP_FACTOR = 3.0
 """A gap is an interval longer than this many median periods of its channel."""
@@ -28,6 +34,17 @@ RATE_MIN_S = 1.0
 """A rate is given only over this long at least: a channel's when its intervals at that rate
 (within GAP_FACTOR median periods) add up to it, the link's when its span does. A median over a
 burst (events logged together, a log that ends at once) or counts over a few ms are no rate."""
+
+
+EVENT_CHANNELS = frozenset({
+    TOPIC_EVENTS,  # fail-safe and lifecycle transitions
+    TOPIC_PARAMS,  # the AgentParams, at start and on every change
+    TOPIC_STATE,  # the ControllerState, at start and whenever set other than by step
+    "companion/command",  # coop_fc.app.records.TOPIC_COMMAND: each leader command's verdict
+    "/truth/phase",  # sitl.truth_log: the mission phase, on every change
+})
+"""Channels of events: a record whenever something happens, not a stream. Their records are
+counted, without a rate (the interval between two phases is no period) or a largest gap."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,6 +60,9 @@ class ChannelSummary:
     channel that interleaves several streams (the raw MAVLink), whose median interval is that
     of its bursts; None over less than RATE_MIN_S."""
     max_gap_s: float
+    """The largest interval between two records (for an event channel no gap: not printed)."""
+    events: bool = False
+    """An event channel (`EVENT_CHANNELS`): no rate, counted only."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -189,13 +209,15 @@ def summarize(log: FlightLog) -> LogSummary:
         dt = _intervals_s(stamps)
         positive = dt[dt > 0]
         median = float(np.median(positive)) if positive.size else 0.0
+        of_events = topic in EVENT_CHANNELS
         channels.append(
             ChannelSummary(
                 topic,
                 info.count,
-                _median_rate_hz(dt, median),
-                _mean_rate_hz(dt),
+                None if of_events else _median_rate_hz(dt, median),
+                None if of_events else _mean_rate_hz(dt),
                 float(dt.max()) if dt.size else 0.0,
+                of_events,
             )
         )
         if topic in (TOPIC_INPUTS, TOPIC_OUTPUTS) and median > 0:
@@ -282,7 +304,8 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
         lines.append(f"setpoints  {_rate(s.setpoint_rate_hz, 0, unit=' Hz')}")
     lines.append("channels   topic                     count    rate_hz    mean_hz   max_gap_s")
     for c in s.channels:
-        row = (f"{c.topic:<24} {c.count:>6} {_rate(c.rate_hz, 10)} {_rate(c.mean_hz, 10)} "
+        row = (f"{c.topic:<24} {c.count:>6}   events, no rate" if c.events else
+               f"{c.topic:<24} {c.count:>6} {_rate(c.rate_hz, 10)} {_rate(c.mean_hz, 10)} "
                f"{c.max_gap_s:>11.3f}")
         lines.append(f"           {row}")
     if topics & {TOPIC_INPUTS, TOPIC_OUTPUTS}:

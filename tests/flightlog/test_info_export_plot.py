@@ -16,7 +16,7 @@ from pymavlink import mavutil
 
 from coop_fc.cli import main
 from coop_fc.core import frames, quat
-from coop_fc.flightlog import plot
+from coop_fc.flightlog import info, plot
 from coop_fc.flightlog.info import summarize
 from coop_fc.flightlog.reader import open_log
 from tests.flightlog.flights import circle_flight, write_tlog
@@ -72,18 +72,18 @@ def _heartbeat_frame() -> bytes:
 
 
 def test_info_gives_no_rate_for_a_burst_or_a_log_a_few_ms_long(tmp_path, capsys):
-    # A companion that refused at once: its events a burst (once "/events 11 3584.2 Hz"), a last
-    # one 10 s later, and MAVLink for 4 ms; beside a 100 Hz channel that lasts 1.5 s.
-    from coop_fc.flightlog.records import TOPIC_EVENTS, TOPIC_MAVLINK, LogEvent, MavlinkFrame
+    # A companion that refused at once: records of a stream a burst (once "11 3584.2 Hz"), a
+    # last one 10 s later, and MAVLink for 4 ms; beside a 100 Hz channel that lasts 1.5 s.
+    from coop_fc.flightlog.records import TOPIC_MAVLINK, LogEvent, MavlinkFrame
     from coop_fc.flightlog.writer import LogHeader, LogWriter
 
     frame = _heartbeat_frame()
     path = tmp_path / "refused.mcap"
     with LogWriter(path, LogHeader(vehicle_id="leader"), fsync=False) as w:
-        events = w.channel(TOPIC_EVENTS, LogEvent)
+        status = w.channel("/status", LogEvent)
         for k in range(10):
-            events.write(280 * k, LogEvent("note", f"line {k}"))
-        events.write(10_000_000, LogEvent("lifecycle", "preflight → refused: no heartbeat",
+            status.write(280 * k, LogEvent("note", f"line {k}"))
+        status.write(10_000_000, LogEvent("lifecycle", "preflight → refused: no heartbeat",
                                           "refused"))
         raw = w.channel(TOPIC_MAVLINK, MavlinkFrame)
         for k in range(5):
@@ -93,15 +93,42 @@ def test_info_gives_no_rate_for_a_burst_or_a_log_a_few_ms_long(tmp_path, capsys)
             tick.write(10_000 * k, LogEvent("tick", ""))
     s = summarize(open_log(path))
     rates = {c.topic: c.rate_hz for c in s.channels}
-    assert rates == {TOPIC_EVENTS: None, TOPIC_MAVLINK: None, "/tick": pytest.approx(100.0)}
+    assert rates == {"/status": None, TOPIC_MAVLINK: None, "/tick": pytest.approx(100.0)}
     assert s.setpoint_rate_hz is None  # no /tick/outputs at all
     assert main(["log", "info", str(path)]) == 0
     out = capsys.readouterr().out.splitlines()
     assert not any(ln.startswith("setpoints") for ln in out)  # of a log without setpoints
     # 10 intervals over 10 s: the mean is a rate even where the median is a burst's.
-    assert f"           {TOPIC_EVENTS:<24} {11:>6} {'–':>10} {1.0:>10.1f} {9.997:>11.3f}" in out
+    assert f"           {'/status':<24} {11:>6} {'–':>10} {1.0:>10.1f} {9.997:>11.3f}" in out
     assert "link       MAVLink over 0.004 s: too short for rates" in out
     assert f"           rx   {'HEARTBEAT':<30} {5:>7} {'–':>10} {'–':>8}" in out
+
+
+def test_info_counts_a_channel_of_events_without_a_rate(tmp_path, capsys):
+    # once "/truth/phase 4 0.1 0.1 11.340" of a sim's truth log: four mission phases are no
+    # stream of 0.1 Hz; and "/events 11 – 1.0 9.997" of a refused companion's events
+    from coop_fc.app.records import TOPIC_COMMAND
+    from coop_fc.flightlog.records import TOPIC_EVENTS, LogEvent
+    from coop_fc.flightlog.writer import LogHeader, LogWriter
+
+    assert TOPIC_COMMAND in info.EVENT_CHANNELS  # the companion's, named as it writes it
+    truth = tmp_path / "truth.mcap"
+    write_truth(truth, phases=True)
+    assert main(["log", "info", str(truth)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert f"           {'/truth/phase':<24} {4:>6}   events, no rate" in out
+    assert f"           {'/truth/load':<24} {200:>6} {50.0:>10.1f} {50.0:>10.1f} {0.02:>11.3f}" \
+        in out  # a stream beside it keeps its rates
+    (phase,) = (c for c in summarize(open_log(truth)).channels if c.topic == "/truth/phase")
+    assert (phase.events, phase.rate_hz, phase.mean_hz) == (True, None, None)
+    path = tmp_path / "refused.mcap"
+    with LogWriter(path, LogHeader(vehicle_id="leader"), fsync=False) as w:
+        events = w.channel(TOPIC_EVENTS, LogEvent)
+        for k in range(11):
+            events.write(1_000_000 * k, LogEvent("note", f"line {k}"))
+    assert main(["log", "info", str(path)]) == 0
+    assert f"           {TOPIC_EVENTS:<24} {11:>6}   events, no rate" in (
+        capsys.readouterr().out.splitlines())
 
 
 def test_info_gives_the_mean_rate_of_a_channel_of_interleaved_bursts(tmp_path, capsys):
@@ -250,12 +277,13 @@ def test_export_metadata_keeps_the_types_the_header_was_written_with(tmp_path):
         "schema_version": "two", "extra": "3"}
 
 
-def write_truth(path, *, cut_mid_step=False, clock="lockstep"):
+def write_truth(path, *, cut_mid_step=False, clock="lockstep", phases=False):
     """A lockstep truth log of 200 steps; `cut_mid_step`: the vehicles' records of a 201st
     step, as in a log cut between the records of one step; `clock` as its header names it
-    ("simulated": the real-time SITL process's)."""
+    ("simulated": the real-time SITL process's); `phases`: four mission phases on
+    `/truth/phase`, each where it begins, as `sitl.truth_log.write_truth_log` writes them."""
     from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor
-    from sitl.truth_log import CablesTruth, LoadTruth, VehicleTruth
+    from sitl.truth_log import CablesTruth, LoadTruth, PhaseTruth, VehicleTruth
     from tests.flightlog.synthetic import ANCHOR_WALL_US, positions
 
     header = LogHeader("sitl", role="sitl-truth", clock=clock)
@@ -263,7 +291,10 @@ def write_truth(path, *, cut_mid_step=False, clock="lockstep"):
         chans = [w.channel(f"/truth/vehicle/{n}", VehicleTruth) for n in ("leader", "follower")]
         load = w.channel("/truth/load", LoadTruth)
         cables = w.channel("/truth/cables", CablesTruth)
+        phase = w.channel("/truth/phase", PhaseTruth) if phases else None
         for k in range(0, 402 if cut_mid_step else 400, 2):
+            if phase is not None and k % 100 == 0:
+                phase.write(k * 10_000, PhaseTruth(("takeoff", "hold", "goto", "land")[k // 100]))
             t_us = k * 10_000
             for ch, p in zip(chans, positions(t_us * 1e-6), strict=True):
                 ch.write(t_us, VehicleTruth("x", p, (0.0, 0.0, 0.0), 0.0, p, 0.5, ()))
