@@ -328,11 +328,8 @@ def test_export_into_a_folder_of_an_earlier_export_is_refused_naming_its_files(l
     truth = tmp_path / "truth.mcap"
     write_truth(truth)
     out = tmp_path / "export"
-    assert main(["log", "export", str(logs[0]), "--out", str(out)]) == 0
-    (out / "notes.txt").write_text("mine")
-    (out / "other.csv").write_text("mine")
-    before = _folder_files(out)
-    capsys.readouterr()
+    before = _earlier_run(["log", "export", str(logs[0])], out, ("notes.txt", "other.csv"),
+                          capsys)
     for log in (truth, logs[0]):  # another log's export, and the same log's again
         assert main(["log", "export", str(log), "--out", str(out)]) == 2
         assert capsys.readouterr() == ("", (
@@ -354,11 +351,8 @@ def test_export_with_overwrite_replaces_the_earlier_exports_files_only(logs, tmp
     truth = tmp_path / "truth.mcap"
     write_truth(truth)
     out = tmp_path / "export"
-    assert main(["log", "export", str(logs[0]), "--out", str(out)]) == 0
-    (out / "notes.txt").write_text("mine")
-    (out / "other.csv").write_text("mine")
-    earlier = _folder_files(out)
-    capsys.readouterr()
+    earlier = _earlier_run(["log", "export", str(logs[0])], out, ("notes.txt", "other.csv"),
+                          capsys)
     assert main(["log", "export", str(truth), "--out", str(out), "--overwrite"]) == 0
     std = capsys.readouterr()
     exported = ["truth_cables.csv", "truth_load.csv", "truth_vehicle_follower.csv",
@@ -399,6 +393,16 @@ def _folder_files(folder: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
 
 
+def _earlier_run(argv: list[str], out: Path, mine: tuple[str, ...], capsys) -> dict[str, bytes]:
+    """`coop-fc ARGV --out OUT` once, then files of the user's own (`mine`) put beside its
+    output: the folder's files, the run's lines read off."""
+    assert main([*argv, "--out", str(out)]) == 0
+    for name in mine:
+        (out / name).write_bytes(b"mine")
+    capsys.readouterr()
+    return _folder_files(out)
+
+
 def test_plot_into_a_folder_of_an_earlier_plot_is_refused_naming_its_figures(logs, tmp_path,
                                                                               capsys):
     # once drawn beside them: the truth log's cable_tensions.png of the earlier plot was left
@@ -406,11 +410,8 @@ def test_plot_into_a_folder_of_an_earlier_plot_is_refused_naming_its_figures(log
     truth = tmp_path / "truth.mcap"
     write_truth(truth)
     out = tmp_path / "fig"
-    assert main(["log", "plot", *map(str, logs), str(truth), "--out", str(out)]) == 0
-    (out / "notes.txt").write_text("mine")
-    (out / "photo.png").write_bytes(b"mine")
-    before = _folder_files(out)
-    capsys.readouterr()
+    before = _earlier_run(["log", "plot", *map(str, logs), str(truth)], out,
+                          ("notes.txt", "photo.png"), capsys)
     assert main(["log", "plot", *map(str, logs), "--out", str(out)]) == 2
     figures = ", ".join(f"{name}.png" for name in plot.FIGURES if name != "battery")
     assert capsys.readouterr() == ("", (
@@ -424,11 +425,8 @@ def test_plot_with_overwrite_replaces_the_earlier_plots_figures_only(logs, tmp_p
     truth = tmp_path / "truth.mcap"
     write_truth(truth)
     out = tmp_path / "fig"
-    assert main(["log", "plot", *map(str, logs), str(truth), "--out", str(out)]) == 0
-    (out / "notes.txt").write_text("mine")
-    (out / "photo.png").write_bytes(b"mine")
-    earlier = _folder_files(out)
-    capsys.readouterr()
+    earlier = _earlier_run(["log", "plot", *map(str, logs), str(truth)], out,
+                          ("notes.txt", "photo.png"), capsys)
     assert main(["log", "plot", *map(str, logs), "--out", str(out), "--overwrite"]) == 0
     std = capsys.readouterr()
     # no truth log now; these logs' traffic holds no SYS_STATUS, so no battery either time
