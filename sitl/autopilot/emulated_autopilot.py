@@ -105,6 +105,7 @@ class EmulatedAutopilot(ABC):
         self._home_ned_m: Vec3 | None = None
         self._last_warning_s = -math.inf
         self._now_s = boot_s
+        self._updated_s = boot_s  # the last `update`'s time: its own dt's origin
         self._out: list[Outgoing] = []
         self._handlers: dict[str, Callable[[Any, int], None]] = {
             "COMMAND_LONG": self._on_command_long,
@@ -133,9 +134,11 @@ class EmulatedAutopilot(ABC):
 
     def update(self, now_s: float, sensors: InertialSample, on_ground: bool) -> list[Outgoing]:
         """Advance the estimator, take home at the first valid position, then the autopilot's
-        own timers and controllers (`_advance`); `on_ground` is the raw contact sense."""
-        dt_s = max(0.0, now_s - self._now_s)
-        self._now_s = now_s
+        own timers and controllers (`_advance`); `on_ground` is the raw contact sense. Its dt is
+        from the last update, not from the last message handled or telemetry sent (those come in
+        between, at the clock of their own moment)."""
+        dt_s = max(0.0, now_s - self._updated_s)
+        self._now_s = self._updated_s = now_s
         self.estimator.update(now_s, sensors)
         valid = self.estimator.position_valid(now_s)
         if valid and self._home_ned_m is None:

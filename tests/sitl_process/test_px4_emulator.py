@@ -597,3 +597,23 @@ def test_the_battery_drains_only_while_armed_and_sys_status_and_battery_status_s
     assert rig.ap._build("BATTERY_STATUS").charge_state == mav.MAV_BATTERY_CHARGE_STATE_LOW
     rig.ap.battery.charge_pct = 5.0
     assert rig.ap._build("BATTERY_STATUS").charge_state == mav.MAV_BATTERY_CHARGE_STATE_CRITICAL
+
+
+def test_an_update_integrates_over_the_time_since_the_last_update_not_the_last_message() -> None:
+    """Messages are handled and telemetry sent between updates, at their own moment's clock: the
+    next update's dt still runs from the update before (the battery drained at a quarter of
+    its rate while setpoints streamed, and so did the outer loop's integrators)."""
+    rig = Rig()
+    rig.ap = Px4Emulator(ParamTable({}), boot_s=0.0, battery=Battery(50.0, 60.0))  # 1 %/s
+    rig.ap.update(0.0, LEVEL, on_ground=True)
+    rig.vision()
+    rig.attitude()
+    rig.command(176, 1, 6, 0)
+    ack(rig.command(400, 1), 400)
+    for k in range(1, 101):  # 1 s of updates at 100 Hz, a message and telemetry between each
+        rig.t = k * 0.01 - 0.005
+        rig.attitude()
+        rig.ap.telemetry(rig.t, LINK_API)
+        rig.t = k * 0.01
+        rig.ap.update(rig.t, LEVEL, on_ground=True)
+    assert rig.ap.battery.charge_pct == pytest.approx(49.0, abs=1e-6)
