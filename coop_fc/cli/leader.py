@@ -21,7 +21,9 @@ _BUS_EXITS: Exits = (
     (1, "the bus session cannot be opened (an endpoint unreachable, or in use)"),
     (2, "a bad option or argument, or bus settings refused (the file, --set, --team)"),
 )
-_SIGTERM = "SIGTERM ends it by the signal itself, 143 in a shell"
+# Every verb takes SIGTERM, and SIGINT where its parent left it ignored (a shell's background
+# job), as Ctrl-C (`runner.stop_signals_interrupt`).
+_INTERRUPTED = "interrupted by Ctrl-C, SIGINT or SIGTERM"
 _ONE_SHOT_EXITS: Exits = (
     (0, "every agent accepted the command"),
     (1, "an agent rejected it, did not answer after three attempts, or came into view after it "
@@ -29,7 +31,7 @@ _ONE_SHOT_EXITS: Exits = (
         "spacing and altitude, another operator holds the team's lease"),
     (2, "a value of the command refused (a coordinate, a distance or an altitude that is not "
         "a number)"),
-    (130, f"interrupted by Ctrl-C or SIGINT ({_SIGTERM})"),
+    (130, _INTERRUPTED),
 )
 #: What each verb's exit codes mean, besides the bus's: its --help says them, `leader --help`
 #: every verb's (docs/operator.md, `coop-fc leader`, too).
@@ -44,7 +46,7 @@ EXITS: dict[str, Exits] = {
     ),
     "interactive": (
         (0, "quit, exit or the end of its input, whatever the verdicts on its commands"),
-        (130, f"interrupted by Ctrl-C or SIGINT ({_SIGTERM})"),
+        (130, _INTERRUPTED),
     ),
     "router": (
         (2, 'bus settings whose mode is not "router"'),
@@ -179,6 +181,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _dispatch(args: argparse.Namespace, bus: TeamBus, settings: BusSettings) -> int:
     from coop_fc.ops import leader as ops
+    from coop_fc.ops.runner import stop_signals_interrupt
 
     verb = args.leader_verb
     if verb == "router":
@@ -186,8 +189,10 @@ def _dispatch(args: argparse.Namespace, bus: TeamBus, settings: BusSettings) -> 
     if verb == "mission":
         return _mission(args, bus)
     if verb == "interactive":
-        return ops.interactive(bus, stdin=sys.stdin, out=print, ack_timeout_s=args.ack_timeout_s,
-                               prompt=_prompt if sys.stdin.isatty() else None)
+        with stop_signals_interrupt():
+            return ops.interactive(bus, stdin=sys.stdin, out=print,
+                                   ack_timeout_s=args.ack_timeout_s,
+                                   prompt=_prompt if sys.stdin.isatty() else None)
     words = [verb]
     if verb == "goto":
         words += [args.x, args.y, args.z, *([args.speed_mps] if args.speed_mps else [])]
@@ -196,9 +201,10 @@ def _dispatch(args: argparse.Namespace, bus: TeamBus, settings: BusSettings) -> 
     elif verb == "altitude":
         words += args.values
     try:
-        return ops.send_once(
-            bus, words, wait_s=args.wait_s, ack_timeout_s=args.ack_timeout_s, out=print
-        )
+        with stop_signals_interrupt():
+            return ops.send_once(
+                bus, words, wait_s=args.wait_s, ack_timeout_s=args.ack_timeout_s, out=print
+            )
     except ValueError as e:
         print(f"coop-fc leader: {e}", file=sys.stderr)
         return 2

@@ -158,14 +158,19 @@ def _interactive_stdout_lines(team: str) -> list[str]:
             f"lease of team '{team}': held by this operator ("]
 
 
-def _interactive_on_a_terminal(team: str) -> tuple[subprocess.Popen[str], int]:
+def _interactive_on_a_terminal(
+    team: str, *, sigint_ignored: bool = False
+) -> tuple[subprocess.Popen[str], int]:
     """`coop-fc leader interactive` typed at a terminal, which also shows its stderr; the
-    process and the terminal's other end (stdout a pipe)."""
+    process and the terminal's other end (stdout a pipe). `sigint_ignored`: started with SIGINT
+    ignored, as a shell starts a background job (and a test runner started as one passes on)."""
     from coop_fc.ops.process_group import COOP_FC
 
     terminal, typed_at = pty.openpty()
+    disposition = signal.SIG_IGN if sigint_ignored else signal.SIG_DFL
     proc = subprocess.Popen([*COOP_FC, "leader", "--team", team, "interactive"],
-                            stdin=typed_at, stdout=subprocess.PIPE, stderr=typed_at, text=True)
+                            stdin=typed_at, stdout=subprocess.PIPE, stderr=typed_at, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, disposition))
     os.close(typed_at)
     return proc, terminal
 
@@ -213,16 +218,25 @@ def test_the_prompt_is_not_shown_when_the_commands_come_from_a_pipe() -> None:
 
 
 @pytest.mark.process
-def test_the_prompt_interrupted_ends_its_line_before_saying_so_and_exits_130() -> None:
+@pytest.mark.parametrize(("stop", "sigint_ignored"), [
+    (signal.SIGINT, False),  # Ctrl-C
+    # started where SIGINT is ignored (a background job): it went on waiting for its input
+    (signal.SIGINT, True),
+    (signal.SIGTERM, False),  # it was killed by the signal, exit 143, its line left open
+], ids=["sigint", "sigint_ignored_by_the_parent", "sigterm"])
+def test_the_prompt_interrupted_ends_its_line_before_saying_so_and_exits_130(
+    stop: signal.Signals, sigint_ignored: bool
+) -> None:
     from tests.netutil import unique_team
 
-    proc, terminal = _interactive_on_a_terminal(unique_team("prompt"))
+    proc, terminal = _interactive_on_a_terminal(unique_team("prompt"),
+                                                sigint_ignored=sigint_ignored)
     try:
         screen = _read_until(terminal, b"leader> ")
-        proc.send_signal(signal.SIGINT)  # Ctrl-C
+        proc.send_signal(stop)
         screen += _read_until(terminal, b"\0")
         assert proc.wait(timeout=10) == 130
-        assert "Ctrl-C or SIGINT" in exit_codes("interactive")[130]  # as its --help says
+        assert stop.name in exit_codes("interactive")[130]  # as its --help says
     finally:
         proc.kill()
         proc.wait()
@@ -284,3 +298,40 @@ def test_a_verb_exits_with_the_code_its_help_says(
     assert done == code, capsys.readouterr()
     verb = next(word for word in argv if word in EXITS)
     assert says in exit_codes(verb)[code]
+
+
+def _wait_until_caught(pid: int, signum: signal.Signals, timeout_s: float = 30.0) -> None:
+    """Until process `pid` has a handler of its own for `signum` (Linux: its SigCgt mask)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        status = Path(f"/proc/{pid}/status").read_text()
+        caught = int(next(line for line in status.splitlines()
+                          if line.startswith("SigCgt:")).split()[1], 16)
+        if caught >> (signum - 1) & 1:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"process {pid} never caught {signum.name}")
+
+
+@pytest.mark.process
+@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGINT], ids=["sigterm", "sigint"])
+def test_a_one_shot_command_stopped_while_it_waits_for_the_team_exits_130(
+    stop: signal.Signals,
+) -> None:
+    # SIGTERM killed it (143); SIGINT, where its parent left it ignored, was not taken at all
+    from coop_fc.ops.process_group import COOP_FC
+    from tests.netutil import unique_team
+
+    proc = subprocess.Popen(
+        [*COOP_FC, "leader", "--team", unique_team("stop"), "--wait-s", "30", "hold"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),  # a background job
+    )
+    try:
+        _wait_until_caught(proc.pid, signal.SIGTERM)  # its handlers in place: the wait begun
+        proc.send_signal(stop)
+        assert proc.wait(timeout=10) == 130
+    finally:
+        proc.kill()
+        proc.wait()
+    assert stop.name in exit_codes("hold")[130]
