@@ -55,16 +55,24 @@ class ProcessGroup:
         log_dir.mkdir(parents=True, exist_ok=True)
 
     def start(self, name: str, argv: list[str]) -> Child:
+        """Start `argv` as a child of the group. A SIGINT or SIGTERM that comes while it starts
+        is handled once the group holds the child: raised inside `Popen`, after the child's exec,
+        it left a child the group did not know, which its stop never reached."""
         log_path = self.log_dir / f"{name}.log"
         env = dict(os.environ)
         root = str(PROJECT_DIR)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
         env["PYTHONUNBUFFERED"] = "1"
-        with log_path.open("wb") as log:
-            popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True)
-        child = Child(name, argv, log_path, popen)
-        self.children.append(child)
+        deferred: list[int] = []
+        with stop_signals(lambda signum, _frame: deferred.append(signum)):
+            with log_path.open("wb") as log:
+                popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
+                                         stdin=subprocess.DEVNULL, env=env,
+                                         start_new_session=True)
+            child = Child(name, argv, log_path, popen)
+            self.children.append(child)
+        for signum in deferred:  # to the handlers in place before: the group's stop reaches it
+            signal.raise_signal(signum)
         return child
 
     def first_exited(self) -> Child | None:

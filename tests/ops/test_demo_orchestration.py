@@ -56,6 +56,26 @@ def test_stop_all_escalates_until_every_child_is_gone(tmp_path: Path) -> None:
     assert (tmp_path / "polite.log").is_file()
 
 
+def test_a_stop_signal_while_a_child_starts_is_taken_once_the_group_holds_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the demo SIGTERMed as its last companion was being started: raised inside Popen, after
+    # the child's exec, the interrupt left that child out of the group, running on
+    real_popen = subprocess.Popen
+
+    def popen_then_signal(*args, **kwargs):
+        child = real_popen(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGINT)  # before Popen has returned
+        time.sleep(0.05)  # where Python would run the handler, inside Popen
+        return child
+
+    monkeypatch.setattr(subprocess, "Popen", popen_then_signal)
+    with pytest.raises(KeyboardInterrupt), ProcessGroup(tmp_path, grace_s=0.5) as group:
+        group.start("polite", [sys.executable, "-c", POLITE])
+    (child,) = group.children  # held, and stopped as the group's context ended
+    assert child.popen.returncode is not None and _gone(child.popen.pid)
+
+
 def test_a_child_that_dies_fails_the_demo_with_its_reason(tmp_path: Path) -> None:
     opts = DemoOptions(out_root=tmp_path, team=unique_team("demo"),
                        companion_args=("no-such-verb", "{agent}"))
