@@ -70,7 +70,9 @@ def test_a_stop_signal_while_a_child_starts_is_taken_once_the_group_holds_it(
         return child
 
     monkeypatch.setattr(subprocess, "Popen", popen_then_signal)
-    with pytest.raises(KeyboardInterrupt), ProcessGroup(tmp_path, grace_s=0.5) as group:
+    # as the demo takes the stop signals (also where its parent left SIGINT ignored)
+    with pytest.raises(KeyboardInterrupt), stop_signals_interrupt(), \
+            ProcessGroup(tmp_path, grace_s=0.5) as group:
         group.start("polite", [sys.executable, "-c", POLITE])
     (child,) = group.children  # held, and stopped as the group's context ended
     assert child.popen.returncode is not None and _gone(child.popen.pid)
