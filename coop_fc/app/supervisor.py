@@ -11,9 +11,10 @@ each phase has a timeout and a log line; stale neighbours drop their objective t
 own mocap means damping on the autopilot's velocity (as does an own velocity estimate that has
 just restarted; with that stale too, the autopilot's land mode), then a landing (stale data is
 fresh again once within its threshold for `fresh_again_after_s`); a mocap body received at a rate
-outside the band in flight is a warning (degraded health, logged and published), and so is an
-ATTITUDE_TARGET echo that goes on differing from the setpoints sent; a lost teammate means every
-survivor descends at the same rate; a lost autopilot link means stop commanding. An autopilot
+outside the band in flight is a warning (degraded health, logged and published), and so are an
+ATTITUDE_TARGET echo that goes on differing from the setpoints sent and the battery at its
+warning charge in flight (said once, degraded for the rest of the flight); a lost teammate means
+every survivor descends at the same rate; a lost autopilot link means stop commanding. An autopilot
 armed before we engage is refused untouched, one that disarms on its own or leaves the control
 mode in the air is handed back; an own body not standing level on the floor is no take-off (a
 wrong mocap up axis), and one outside the geofence (by a margin) in the air a landing. No I/O:
@@ -178,10 +179,12 @@ class SupervisorParams:
     max_ground_tilt_rad: float = 0.35
     max_ground_height_m: float = 0.3
     # The battery's charge (SYS_STATUS battery_remaining, %): below `battery_takeoff_min_pct`
-    # no take-off; in the air, at or below `battery_land_pct` the team lands together, before
+    # no take-off; in the air, at or below `battery_warn_pct` a warning (once a flight, health
+    # degraded from then on), at or below `battery_land_pct` the team lands together, before
     # the autopilot's own low-battery fail-safe takes this vehicle out of the formation alone
     # (PX4 warns at BAT_LOW_THR 15 % and acts at BAT_CRIT_THR 7 %). 0 turns a check off.
     battery_takeoff_min_pct: float = 30.0
+    battery_warn_pct: float = 25.0
     battery_land_pct: float = 20.0
 
     @cached_property
@@ -226,7 +229,7 @@ class SupervisorParams:
                 f"({self.max_ground_height_m:g} m, the height a vehicle may stand at): a "
                 f"touchdown seen higher disarms in the air, got {self.landed_height_m}"
             )
-        for key in ("battery_takeoff_min_pct", "battery_land_pct"):
+        for key in ("battery_takeoff_min_pct", "battery_warn_pct", "battery_land_pct"):
             if not 0.0 <= getattr(self, key) <= 100.0:
                 raise KeyedValueError(key, f"must be in 0..100 %, got {getattr(self, key)}")
         if 0.0 < self.battery_takeoff_min_pct <= self.battery_land_pct:
@@ -235,6 +238,21 @@ class SupervisorParams:
                 f"must be above battery_land_pct ({self.battery_land_pct:g} %; or 0, no check): "
                 "a take-off at that charge would land at once, got "
                 f"{self.battery_takeoff_min_pct}"
+            )
+        warn, land, takeoff = (
+            self.battery_warn_pct, self.battery_land_pct, self.battery_takeoff_min_pct
+        )
+        if 0.0 < warn <= land:
+            raise KeyedValueError(
+                "battery_warn_pct",
+                f"must be above battery_land_pct ({land:g} %; or 0, no warning): the landing "
+                f"would come before the warning, got {warn}"
+            )
+        if 0.0 < takeoff < warn:
+            raise KeyedValueError(
+                "battery_warn_pct",
+                f"must be at most battery_takeoff_min_pct ({takeoff:g} %; or 0, no warning): a "
+                f"take-off that charge allows would be warned of at once, got {warn}"
             )
         if self.fresh_again_after_s > MAX_FRESH_AGAIN_AFTER_S:
             raise KeyedValueError(
@@ -328,6 +346,9 @@ class SupervisorState:
     lost_teammates: frozenset[str] = frozenset()
     # Airborne: bodies whose receive rate is outside the band (a warning; staleness acts).
     off_rate_bodies: frozenset[str] = frozenset()
+    # In the air the charge has been at or below `battery_warn_pct`: said once, and health
+    # degraded from then on for the flight (the charge does not come back).
+    battery_warned: bool = False
     # The autopilot's ATTITUDE_TARGET differs from what we send (a warning: `_track_echo`).
     echo_mismatch: bool = False
     landed_since_s: float | None = None
@@ -677,6 +698,12 @@ def _advance(
         if failsafe:
             return _go(state, Phase.LANDING, now, failsafe, events, failsafe=failsafe,
                        cut_short=_cut_short(state, obs, failsafe))
+        # No fail-safe: the charge is above `battery_land_pct`, so above 0 too, and a warning
+        # turned off (0) never comes. One comparison a tick (the flag only once at or below).
+        if ((battery := obs.battery_pct) is not None and battery <= params.battery_warn_pct
+                and not state.battery_warned):
+            events.append(_battery_warning(battery, params))
+            state = dataclasses.replace(state, battery_warned=True)
         if phase == Phase.TAKEOFF:
             if obs.takeoff_complete:
                 return _go(state, Phase.ACTIVE, now, "take-off altitude reached", events)
@@ -738,7 +765,8 @@ def _advance(
                 " (the autopilot reports no battery charge, SYS_STATUS battery_remaining -1 "
                 "or none yet: the battery is checked only once it does)"
                 if obs.battery_pct is None
-                and (params.battery_takeoff_min_pct or params.battery_land_pct) else ""
+                and (params.battery_takeoff_min_pct or params.battery_warn_pct
+                     or params.battery_land_pct) else ""
             )
             return _go(state, Phase.STREAMING, now, f"pre-flight checks passed{unchecked}",
                        events)
@@ -916,6 +944,20 @@ def _airborne_failsafe(
         )
     outside = _outside_geofence(obs, params.geofence_margin_m)
     return f"{outside}: landing" if outside else ""
+
+
+def _battery_warning(battery: int, params: SupervisorParams) -> str:
+    """The warning said once a flight at `battery_warn_pct`: what comes next."""
+    land = params.battery_land_pct
+    then = (
+        f"the team lands at {land:g} % (supervisor.battery_land_pct)" if land
+        else "supervisor.battery_land_pct is 0, no landing on the charge: the autopilot's own "
+        "low-battery action is next"
+    )
+    return (
+        f"battery at {battery} %, at or below supervisor.battery_warn_pct "
+        f"{params.battery_warn_pct:g} %: {then}"
+    )
 
 
 def _loop_gap(
@@ -1303,6 +1345,7 @@ def _decide(
         bool(state.stale_neighbours or state.off_rate_bodies)
         or state.own_mocap_stale
         or state.echo_mismatch
+        or state.battery_warned
     )
     health: Literal["ok", "degraded", "failsafe"] = (
         "failsafe" if state.failsafe else ("degraded" if degraded else "ok")

@@ -1755,9 +1755,13 @@ def test_pre_flight_says_when_the_battery_cannot_be_checked():
         "does)"
     )
     assert known.events()[0] == "preflight → streaming: pre-flight checks passed"
-    off = Flight(dataclasses.replace(P, battery_takeoff_min_pct=0.0, battery_land_pct=0.0))
+    off = Flight(dataclasses.replace(P, battery_takeoff_min_pct=0.0, battery_warn_pct=0.0,
+                                     battery_land_pct=0.0))
     off.run(0.05)
     assert off.events()[0] == "preflight → streaming: pre-flight checks passed"
+    warn_only = Flight(dataclasses.replace(P, battery_takeoff_min_pct=0.0, battery_land_pct=0.0))
+    warn_only.run(0.05)
+    assert warn_only.events()[0] == unknown.events()[0]  # the warning reads the charge too
 
 
 def test_a_battery_at_the_landing_charge_in_flight_lands_the_team_as_a_fail_safe():
@@ -1765,7 +1769,7 @@ def test_a_battery_at_the_landing_charge_in_flight_lands_the_team_as_a_fail_safe
     f.world.update(battery_pct=80)
     fly_to_active(f)
     d = f.run(1.0, battery_pct=21)
-    assert d.phase == Phase.ACTIVE and d.health == "ok"
+    assert d.phase == Phase.ACTIVE  # warned at 21 (degraded), flying on
     d = f.run(DT, battery_pct=20)
     assert d.phase == Phase.LANDING and d.health == "failsafe"
     assert f.state.failsafe == (
@@ -1775,8 +1779,77 @@ def test_a_battery_at_the_landing_charge_in_flight_lands_the_team_as_a_fail_safe
     assert d.events == (f"active → landing: {f.state.failsafe}",)
 
 
+BATTERY_WARNING = ("battery at 25 %, at or below supervisor.battery_warn_pct 25 %: the team "
+                   "lands at 20 % (supervisor.battery_land_pct)")
+
+
+def battery_lines(f: Flight) -> list[str]:
+    return [e for e in f.events() if e.startswith("battery")]
+
+
+def test_a_battery_at_the_warning_charge_in_flight_is_said_once_and_degrades_health():
+    f = Flight()
+    f.world.update(battery_pct=80)
+    fly_to_active(f)
+    d = f.run(1.0, battery_pct=26)
+    assert (d.phase, d.health, battery_lines(f)) == (Phase.ACTIVE, "ok", [])  # above: nothing
+    d = f.run(DT, battery_pct=25)
+    assert d.events == (BATTERY_WARNING,)
+    assert (d.phase, d.health) == (Phase.ACTIVE, "degraded")  # flying on
+    for charge in (26, 25, 26, 25, 24):  # a charge read about the threshold: said once
+        d = f.run(0.5, battery_pct=charge)
+        assert (d.phase, d.health) == (Phase.ACTIVE, "degraded")
+    assert battery_lines(f) == [BATTERY_WARNING]
+    f.world.update(land_requested=True, land_reason="operator land")
+    d = f.run(0.05, battery_pct=26)
+    assert (d.phase, d.health) == (Phase.LANDING, "degraded")  # for the rest of the flight
+    assert battery_lines(f) == [BATTERY_WARNING]
+
+
+def test_the_battery_warning_comes_in_the_take_off_too_and_says_a_landing_turned_off():
+    f = Flight(dataclasses.replace(P, battery_land_pct=0.0))
+    take_off(f)
+    d = f.run(DT, battery_pct=22)
+    assert d.phase == Phase.TAKEOFF and d.health == "degraded"
+    assert d.events == ("battery at 22 %, at or below supervisor.battery_warn_pct 25 %: "
+                        "supervisor.battery_land_pct is 0, no landing on the charge: the "
+                        "autopilot's own low-battery action is next",)
+
+
+def test_no_battery_warning_on_the_ground_it_comes_on_the_first_tick_in_the_air():
+    f = Flight(dataclasses.replace(P, battery_takeoff_min_pct=0.0))  # 25 % takes off
+    f.world.update(battery_pct=25)
+    take_off(f)
+    lifted = next(i for i, d in enumerate(f.decisions)
+                  if any(e.startswith("waiting_team → takeoff") for e in d.events))
+    on_the_ground = f.decisions[:lifted + 1]
+    assert {d.health for d in on_the_ground} == {"ok"}
+    assert not any(e.startswith("battery") for d in on_the_ground for e in d.events)
+    assert f.decisions[lifted + 1].events == (BATTERY_WARNING,)
+    assert f.decisions[lifted + 1].health == "degraded"
+    assert battery_lines(f) == [BATTERY_WARNING]
+
+
+def test_no_battery_warning_when_turned_off():
+    off = Flight(dataclasses.replace(P, battery_warn_pct=0.0))
+    off.world.update(battery_pct=80)
+    fly_to_active(off)
+    d = off.run(1.0, battery_pct=21)
+    assert (d.phase, d.health, battery_lines(off)) == (Phase.ACTIVE, "ok", [])
+    d = off.run(DT, battery_pct=20)
+    assert d.phase == Phase.LANDING  # the landing charge acts all the same
+    assert battery_lines(off) == []  # said as the transition, not as a warning
+
+
 @pytest.mark.parametrize(("changes", "said"), [
     ({"battery_land_pct": 101.0}, "battery_land_pct: must be in 0..100 %, got 101.0"),
+    ({"battery_warn_pct": -1.0}, "battery_warn_pct: must be in 0..100 %, got -1.0"),
+    ({"battery_warn_pct": 20.0},
+     "battery_warn_pct: must be above battery_land_pct (20 %; or 0, no warning): the landing "
+     "would come before the warning, got 20.0"),
+    ({"battery_warn_pct": 31.0},
+     "battery_warn_pct: must be at most battery_takeoff_min_pct (30 %; or 0, no warning): a "
+     "take-off that charge allows would be warned of at once, got 31.0"),
     ({"battery_takeoff_min_pct": -1.0}, "battery_takeoff_min_pct: must be in 0..100 %, got -1.0"),
     ({"battery_takeoff_min_pct": 20.0},
      "battery_takeoff_min_pct: must be above battery_land_pct (20 %; or 0, no check): a take-off "
@@ -1787,3 +1860,8 @@ def test_battery_thresholds_are_checked_at_load(changes, said):
         dataclasses.replace(P, **changes).validate()
     assert str(e.value) == said
     dataclasses.replace(P, battery_takeoff_min_pct=0.0).validate()  # both checks may be off
+    dataclasses.replace(P, battery_warn_pct=30.0).validate()  # at the take-off minimum
+    dataclasses.replace(P, battery_warn_pct=0.0).validate()  # off
+    # with the landing or the take-off check off, nothing to be above or below
+    dataclasses.replace(P, battery_land_pct=0.0, battery_warn_pct=5.0).validate()
+    dataclasses.replace(P, battery_takeoff_min_pct=0.0, battery_warn_pct=90.0).validate()

@@ -40,15 +40,17 @@ def test_a_low_battery_refuses_the_take_off_naming_its_charge(tmp_path):
     assert truth(sitl)[-1]["armed"] == [False, False]
 
 
-def test_a_battery_running_down_in_flight_lands_the_team_together(tmp_path):
-    # The leader's at 22 %, 0.1 % a second while armed: the landing charge, 20 %, in flight.
+def test_a_battery_running_down_in_flight_warns_then_lands_the_team_together(tmp_path):
+    # The leader's at 22 %, 0.1 % a second while armed: the warning charge, 21 %, then the
+    # landing charge, 20 %, in flight.
     sitl = start_sitl(tmp_path, "--set", "vehicles[0].battery_start_pct=22",
                       "--set", "vehicles[0].battery_drain_pct_per_min=6")
     team = unique_team("batteryland")
     leader, follower = runs = [
         start_companion(tmp_path, f"thesis-{role}.toml", api_port=sitl.api_base + i,
                         natnet_port=sitl.natnet_port, team=team,
-                        extra=("--set", "supervisor.battery_takeoff_min_pct=21"))
+                        extra=("--set", "supervisor.battery_takeoff_min_pct=21",
+                               "--set", "supervisor.battery_warn_pct=21"))
         for i, role in enumerate(("leader", "follower"))
     ]
     try:
@@ -67,8 +69,14 @@ def test_a_battery_running_down_in_flight_lands_the_team_together(tmp_path):
                for a in ("leader", "follower")}
     assert charges["leader"] and charges["leader"] <= {20, 21, 22}, charges
     assert charges["follower"] == {90}, charges  # not drained: 90 % throughout
-    assert ("active → landing: battery at 20 %, at or below supervisor.battery_land_pct 20 %: "
-            "landing with the team") in events(leader)
+    said = events(leader)
+    warning = ("battery at 21 %, at or below supervisor.battery_warn_pct 21 %: the team lands at "
+               "20 % (supervisor.battery_land_pct)")
+    landing = ("active → landing: battery at 20 %, at or below supervisor.battery_land_pct 20 %: "
+               "landing with the team")
+    assert said.count(warning) == 1 and landing in said, said
+    assert said.index(warning) < said.index(landing)
+    assert "degraded" in {s.health for s in flying if s.agent_id == "leader"}  # the operator's
     assert "active → landing: teammate leader landing: descending in step with the team" in (
         events(follower))
     for c in runs:
