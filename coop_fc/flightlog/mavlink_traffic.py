@@ -108,7 +108,8 @@ def received(
 
 BATTERY_MESSAGE = "SYS_STATUS"
 """The message the battery is read from: the one the companion's battery checks read
-(`supervisor.battery_takeoff_min_pct`, `battery_land_pct`), which both backends log."""
+(`supervisor.battery_takeoff_min_pct`, `battery_warn_pct`, `battery_land_pct`), which both
+backends log."""
 VOLTAGE_UNKNOWN_MV = 0xFFFF
 """SYS_STATUS voltage_battery (mV) of an autopilot that does not measure it: UINT16_MAX."""
 

@@ -78,9 +78,11 @@ ATTITUDE_AXES = ("roll [deg]\n> 0: right side down", "pitch [deg]\n> 0: nose dow
                  "yaw [deg]\nfrom east, counter-clockwise")
 
 
-BATTERY_THRESHOLDS = ("supervisor.battery_takeoff_min_pct", "supervisor.battery_land_pct")
+BATTERY_THRESHOLDS = ("supervisor.battery_takeoff_min_pct", "supervisor.battery_warn_pct",
+                      "supervisor.battery_land_pct")
 """The companion's battery checks (`coop_fc.app.supervisor`), drawn on the battery figure when a
-log's configuration holds them: no take-off below the first, the team lands at the second."""
+log's configuration holds them: no take-off below the first, a warning in flight at the second,
+the team lands at the third."""
 
 FIGURES = ("positions", "spacing", "altitudes", "speeds", "attitude", "angular_speed",
            "trajectory_3d", "force", "limits", "battery", "cable_tensions")
@@ -437,7 +439,7 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
             line, = axes[0].plot(ts(a.battery_t_us), a.battery_pct, label=a.name)
             axes[1].plot(ts(a.battery_t_us), a.battery_v, color=line.get_color(), label=a.name)
         # One line per threshold and value; the agents named when they set it differently.
-        for key, style in zip(BATTERY_THRESHOLDS, (":", "--"), strict=True):
+        for key, style in zip(BATTERY_THRESHOLDS, (":", "-.", "--"), strict=True):
             by_value: dict[float, list[str]] = {}
             for a in with_battery:
                 if key in a.battery_thresholds:

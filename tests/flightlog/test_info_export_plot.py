@@ -625,7 +625,8 @@ def _saved_figures(monkeypatch) -> dict[str, Any]:
     return saved
 
 
-_THRESHOLDS = {"supervisor": {"battery_takeoff_min_pct": 30.0, "battery_land_pct": 20.0}}
+_THRESHOLDS = {"supervisor": {"battery_takeoff_min_pct": 30.0, "battery_warn_pct": 25.0,
+                               "battery_land_pct": 20.0}}
 
 
 @pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
@@ -636,7 +637,8 @@ def test_plot_draws_the_battery_the_autopilot_reported_and_the_companions_thresh
     log = write_agent_log(tmp_path / "leader.mcap", "leader", battery=True, backend=backend,
                           config=_THRESHOLDS)
     follower = write_agent_log(tmp_path / "follower.mcap", "follower", config={
-        "supervisor": {"battery_takeoff_min_pct": 0.0, "battery_land_pct": 25.0}}, battery=True)
+        "supervisor": {"battery_takeoff_min_pct": 0.0, "battery_warn_pct": 0.0,
+                       "battery_land_pct": 25.0}}, battery=True)
     out = tmp_path / "fig"
     assert main(["log", "plot", str(log), str(follower), "--out", str(out)]) == 0
     assert (out / "battery.png").is_file()
@@ -644,7 +646,9 @@ def test_plot_draws_the_battery_the_autopilot_reported_and_the_companions_thresh
     lines = {line.get_label(): line for line in charge.get_lines()}
     assert list(lines) == [
         "leader", "follower", "supervisor.battery_takeoff_min_pct 30 %",  # 0: no check, no line
+        "supervisor.battery_warn_pct 25 %",  # the leader's alone: the follower's is off
         "supervisor.battery_land_pct 20 % (leader)", "supervisor.battery_land_pct 25 % (follower)"]
+    assert lines["supervisor.battery_warn_pct 25 %"].get_linestyle() == "-."
     leader = lines["leader"]
     assert leader.get_xdata() == pytest.approx([0.5 * k for k in range(8)])
     assert np.isnan(leader.get_ydata()[0])  # -1: the charge not known yet
