@@ -91,7 +91,7 @@ def read_tlog(path: str | Path) -> list[VehicleSample]:
                     frames.ned_to_enu((float(msg.x), float(msg.y), float(msg.z))),
                     frames.ned_to_enu((float(msg.vx), float(msg.vy), float(msg.vz))),
                 ))
-            elif (measured := measured_attitude(msg)) is not None:
+            elif (measured := measured_attitude(msg.get_type(), msg.to_dict())) is not None:
                 attitudes[msg.get_type()].append(_Attitude(t_us, *measured))
     finally:
         mlog.close()

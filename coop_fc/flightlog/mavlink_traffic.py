@@ -6,7 +6,8 @@ bytes; pymavlink parses them back, one parser per direction (a datagram may hold
 messages). `traffic` sums what the link carried per direction and message type: the per-drone
 link budget, measured on the flight rather than estimated. `received` reads the messages the
 autopilot sent from the log of either backend: the MAVSDK backend logs no bytes, but the fields
-of the messages it receives as JSON text.
+of the messages it receives as JSON text; the measured attitude (`measured_attitude`) and the
+battery (`batteries`) are read through it.
 """
 
 from __future__ import annotations
@@ -68,17 +69,21 @@ ATTITUDE_MESSAGES = ("ATTITUDE_QUATERNION", "ATTITUDE")
 streams ATTITUDE only (its EXTRA1 stream; ATTITUDE_QUATERNION is not in its default streams)."""
 
 
-def measured_attitude(msg: Any) -> tuple[Quat, Vec3] | None:
-    """(q_enu_flu, body rates FLU rad/s) of an ATTITUDE_QUATERNION or ATTITUDE message (NED/FRD
-    on the wire; ATTITUDE's roll, pitch, yaw are intrinsic Z-Y-X); None for any other."""
-    kind = msg.get_type()
+def measured_attitude(kind: str, fields: Mapping[str, Any]) -> tuple[Quat, Vec3] | None:
+    """(q_enu_flu, body rates FLU rad/s) of an ATTITUDE_QUATERNION or ATTITUDE message of type
+    `kind`, from its fields by name (`received`; NED/FRD on the wire, ATTITUDE's roll, pitch,
+    yaw intrinsic Z-Y-X); None for any other type."""
     if kind == "ATTITUDE_QUATERNION":
-        q_ned_frd: Quat = (float(msg.q1), float(msg.q2), float(msg.q3), float(msg.q4))
+        q_ned_frd: Quat = (float(fields["q1"]), float(fields["q2"]), float(fields["q3"]),
+                           float(fields["q4"]))
     elif kind == "ATTITUDE":
-        q_ned_frd = quat.from_euler_zyx(float(msg.roll), float(msg.pitch), float(msg.yaw))
+        q_ned_frd = quat.from_euler_zyx(
+            float(fields["roll"]), float(fields["pitch"]), float(fields["yaw"])
+        )
     else:
         return None
-    omega_frd = (float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))
+    omega_frd = (float(fields["rollspeed"]), float(fields["pitchspeed"]),
+                 float(fields["yawspeed"]))
     return frames.q_ned_frd_to_enu_flu(q_ned_frd), frames.frd_to_flu(omega_frd)
 
 

@@ -5,11 +5,11 @@ Positions x, y, z per agent with references, spacing between agents, altitudes, 
 trajectory, plus force components, limits active and, when a SITL truth log is given
 (`sitl.truth_log.read_truth`: the lockstep run's or the real-time SITL process's), the vehicles'
 true positions, the load and the cable tensions. Companion logs give the agent's own estimate
-(inputs), the commanded attitude (outputs) and, when the raw MAVLink traffic holds
-ATTITUDE_QUATERNION (PX4) or ATTITUDE (ArduCopter), the measured attitude and body rates (NED/FRD →
-ENU/FLU by `coop_fc.core.frames`), and, when it holds SYS_STATUS with a known charge, the battery's
-charge and pack voltage with the companion's battery thresholds. Time is seconds since the
-earliest record of all logs given.
+(inputs), the commanded attitude (outputs) and, when the raw MAVLink channel (of either backend)
+holds ATTITUDE_QUATERNION (PX4) or ATTITUDE (ArduCopter), the measured attitude and body rates
+(NED/FRD → ENU/FLU by `coop_fc.core.frames`), and, when it holds SYS_STATUS with a known charge,
+the battery's charge and pack voltage with the companion's battery thresholds. Time is seconds
+since the earliest record of all logs given.
 
 Logs that cannot be of one flight (`mismatches`: time spans that do not overlap, companions of
 different teams) are still drawn, with a warning on every figure; `coop-fc log plot` says it on
@@ -152,15 +152,17 @@ def _reference_axes_read(log: FlightLog, n: int) -> np.ndarray:
 
 
 def _measured_attitude(log: FlightLog) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """The attitude and body rates the autopilot reported: its ATTITUDE_QUATERNION packets, or
-    its ATTITUDE packets when it sent no quaternion (ArduCopter)."""
+    """The attitude and body rates the autopilot reported: its ATTITUDE_QUATERNION messages, or
+    its ATTITUDE messages when it sent no quaternion (ArduCopter), in the raw channel of either
+    backend (`mavlink_traffic.received`)."""
+    kinds = mavlink_traffic.ATTITUDE_MESSAGES
     by_kind: dict[str, tuple[list[int], list[tuple[float, float, float]], list[Vec3]]] = {
-        kind: ([], [], []) for kind in mavlink_traffic.ATTITUDE_MESSAGES
+        kind: ([], [], []) for kind in kinds
     }
-    for t_us, _, msg in mavlink_traffic.messages(log, "rx"):
-        measured = mavlink_traffic.measured_attitude(msg)
+    for t_us, kind, fields in mavlink_traffic.received(log, kinds):
+        measured = mavlink_traffic.measured_attitude(kind, fields)
         if measured is not None:
-            t, rpy, omega = by_kind[msg.get_type()]
+            t, rpy, omega = by_kind[kind]
             t.append(t_us)
             rpy.append(quat.to_euler_zyx(measured[0]))
             omega.append(measured[1])

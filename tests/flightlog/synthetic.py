@@ -74,7 +74,7 @@ def write_agent_log(
     the first not knowing the charge or the voltage (-1 %, UINT16_MAX mV), then 90 % and 16.0 V
     draining evenly to 71 % and 15.2 V in the last. The raw channel holds MAVLink frames, or with
     `backend="mavsdk"` the received messages' fields as JSON text, as the MAVSDK backend logs
-    them (and, as it, no attitude). `config` adds its tables to the logged configuration."""
+    them. `config` adds its tables to the logged configuration."""
     params = agent_params(agent, damping)
     logged_config: dict[str, object] = {"agent": agent, "damping_n_s_per_m": damping,
                                         **(config or {})}
@@ -143,11 +143,15 @@ def write_agent_log(
                         json.dumps({"SYS_STATUS": {"voltage_battery": mv, "current_battery": 500,
                                                    "battery_remaining": pct}}).encode())
                 ch_mav.write(t_us, MavlinkFrame("rx", data))
-            if k % 2 == 0 and backend == "pymavlink":
+            if k % 2 == 0:
                 q = frames.q_enu_flu_to_ned_frd(out.q_enu_flu)
                 msg = mavlink.MAVLink_attitude_quaternion_message(
                     k * 10, *q, 0.01, -0.02, 0.03, [0.0] * 4
                 ) if attitude == "quaternion" else mavlink.MAVLink_attitude_message(
                     k * 10, *quat.to_euler_zyx(q), 0.01, -0.02, 0.03)
-                ch_mav.write(t_us, MavlinkFrame("rx", bytes(msg.pack(mav))))
+                packed = bytes(msg.pack(mav))
+                if backend != "pymavlink":
+                    fields = {n: v for n, v in msg.to_dict().items() if n != "mavpackettype"}
+                    packed = json.dumps({msg.get_type(): fields}).encode()
+                ch_mav.write(t_us, MavlinkFrame("rx", packed))
     return path

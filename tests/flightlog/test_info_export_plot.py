@@ -593,14 +593,18 @@ def test_plot_draws_only_the_reference_axes_the_objective_reads(logs):
     assert follower.p_ref_enu_m[:, 2].tolist() == logged_z
 
 
-@pytest.mark.parametrize("attitude", ["quaternion", "euler"])
-def test_plot_draws_the_attitude_the_autopilot_measured_from_either_message(tmp_path, attitude):
-    """PX4 streams ATTITUDE_QUATERNION, ArduCopter ATTITUDE only: from either, the attitude
-    figure is the measured one (here the autopilot echoes the commanded attitude, on every
-    second tick) and the body rates come back FRD → FLU."""
+@pytest.mark.parametrize(("attitude", "backend"), [
+    ("quaternion", "pymavlink"), ("euler", "pymavlink"), ("quaternion", "mavsdk")])
+def test_plot_draws_the_attitude_the_autopilot_measured_from_either_message(tmp_path, attitude,
+                                                                            backend):
+    """PX4 streams ATTITUDE_QUATERNION, ArduCopter ATTITUDE only: from either, in raw frames or
+    as the MAVSDK backend's JSON text, the attitude figure is the measured one (here the
+    autopilot echoes the commanded attitude, on every second tick) and the body rates come back
+    FRD → FLU. (A MAVSDK flight's once showed the commanded attitude only.)"""
     from coop_fc.flightlog.plot import _companion_series
 
-    log = open_log(write_agent_log(tmp_path / "a.mcap", "leader", attitude=attitude))
+    log = open_log(write_agent_log(tmp_path / "a.mcap", "leader", attitude=attitude,
+                                   backend=backend))
     series = _companion_series(log)
     commanded = [quat.to_euler_zyx(tuple(o["q_enu_flu"])) for o in log.payloads("/tick/outputs")]
     assert series.rpy_label == "measured"
