@@ -5,7 +5,8 @@ MAVSDK does the connection, arming (Action), offboard start/stop and setpoint st
 (Mocap.set_vision_position_estimate) and parameters (Param). Telemetry comes through the
 mavlink_direct plugin, which hands over every HEARTBEAT, LOCAL_POSITION_NED, EXTENDED_SYS_STATE,
 SYS_STATUS, ATTITUDE_TARGET and STATUSTEXT with its fields, so both backends fill `Telemetry` the
-same way.
+same way; and ATTITUDE_QUATERNION, which goes to the flight log only: the measured attitude
+`coop-fc log plot` draws, read from either backend's log by `flightlog.mavlink_traffic`.
 
 Differences from the pymavlink backend, and why:
 - MAVSDK does not expose source addresses, so the identity check (one autopilot with our system
@@ -15,7 +16,8 @@ Differences from the pymavlink backend, and why:
   away from pitch ±90°, which the tilt limit excludes).
 - PX4 only: MAVSDK's offboard watchdog stops the stream in GUIDED_NOGPS after 3 s
   (it decodes GUIDED_NOGPS as no offboard mode), so ArduPilot needs the pymavlink backend.
-- Raw bytes are not available: incoming messages are logged as their JSON fields instead.
+- Raw bytes are not available: the subscribed messages are logged as their JSON fields instead
+  (`{"ATTITUDE_QUATERNION":{"q1":…}}`), and nothing sent is logged.
 - MAVSDK goes on re-sending the last setpoint on its own thread whatever the caller does, so a
   control loop that stalls (alive but not ticking) would leave PX4 in OFFBOARD on it with no
   offboard-loss fail-safe. A watchdog thread here ends that: in OFFBOARD with no setpoint for
@@ -68,6 +70,9 @@ _REJECTED = 1  # MAV_RESULT_TEMPORARILY_REJECTED
 # profile, so a stalled loop is handled no later than a dead pymavlink stream would be.
 SETPOINT_STALL_S = 1.0
 _WATCH_PERIOD_S = 0.05
+# For the flight log alone (`on_raw`), not read into the telemetry: the measured attitude, as the
+# pymavlink backend logs it in the raw frames (PX4's onboard link streams it at 50 Hz unasked).
+_LOGGED_ONLY = ("ATTITUDE_QUATERNION",)
 _SUBSCRIBED = (
     "HEARTBEAT",
     "LOCAL_POSITION_NED",
@@ -75,6 +80,7 @@ _SUBSCRIBED = (
     "SYS_STATUS",
     "ATTITUDE_TARGET",
     "STATUSTEXT",
+    *_LOGGED_ONLY,
 )
 
 
@@ -358,6 +364,8 @@ class MavsdkLink:
         if self._on_raw is not None:
             self._on_raw("in", now, f'{{"{msg.message_name}":{msg.fields_json}}}'.encode())
         name = msg.message_name
+        if name in _LOGGED_ONLY:
+            return
         if msg.component_id != 1 and name != "STATUSTEXT":
             return  # another component of the vehicle, as in the pymavlink backend
         f = json.loads(msg.fields_json)

@@ -149,6 +149,45 @@ def test_land_goes_out_as_nav_land_and_a_refused_one_stops_the_setpoint_stream(p
     assert {(m.target_system, m.target_component) for m in modes_and_lands[-3:]} == {(1, 1)}
 
 
+def test_the_measured_attitude_lands_in_the_flight_log_as_log_plot_reads_it(tmp_path):
+    """PX4's ATTITUDE_QUATERNION (q NED←FRD, FRD rates) goes into the raw channel as MAVSDK
+    decoded it, and `log plot` reads it back as the attitude of the body FLU in ENU: the roll
+    the autopilot's, the pitch its opposite, the yaw 90° minus its heading, rates FRD → FLU.
+    (A MAVSDK flight's log once held no measured attitude: its figure was the commanded one.)"""
+    from coop_fc.flightlog.plot import _measured_attitude
+    from coop_fc.flightlog.reader import open_log
+    from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
+    from coop_fc.flightlog.writer import LogHeader, LogWriter
+
+    path = tmp_path / "mavsdk.mcap"
+    port = free_udp_port()
+    ap = FakeAutopilot(port)
+    with LogWriter(path, LogHeader(vehicle_id="leader"), fsync=False) as writer:
+        raw = writer.channel(TOPIC_MAVLINK, MavlinkFrame)
+
+        def on_raw(direction, t_s, data):  # as the companion logs the link
+            raw.write(int(t_s * 1e6), MavlinkFrame("rx" if direction == "in" else "tx", data))
+
+        link = MavsdkLink(f"udpin:127.0.0.1:{port}", sysid=1, identity_window_s=0.3,
+                          on_raw=on_raw, setpoint_stall_s=60.0)
+        try:
+            link.connect(timeout_s=5.0)
+            q_ned_frd = quat.from_euler_zyx(0.2, 0.3, 0.4)  # roll, pitch nose up, heading
+            for _ in range(10):
+                ap.mav.attitude_quaternion_send(1234, *q_ned_frd, 0.01, -0.02, 0.03, [0.0] * 4)
+                time.sleep(0.05)
+            time.sleep(0.3)  # MAVSDK hands them over on its own thread
+        finally:
+            link.close()
+            ap.close()
+    measured = _measured_attitude(open_log(path))
+    assert measured is not None
+    _t_us, rpy, omega = measured
+    assert len(rpy) >= 3
+    assert rpy[-1] == pytest.approx((0.2, -0.3, math.pi / 2 - 0.4), abs=1e-6)
+    assert omega[-1] == pytest.approx((0.01, 0.02, -0.03), abs=1e-7)
+
+
 def test_ardupilot_is_refused_with_the_reason():
     with pytest.raises(ValueError, match="GUIDED_NOGPS after 3 s"):
         MavsdkLink("udpin:127.0.0.1:1", sysid=1, autopilot="ardupilot")
