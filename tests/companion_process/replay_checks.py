@@ -6,8 +6,13 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 from coop_fc.cli import main
+from coop_fc.core import quat
 from coop_fc.flightlog.info import summarize
+from coop_fc.flightlog.plot import _companion_series
 from coop_fc.flightlog.reader import open_log
 from coop_fc.flightlog.replay import ParamChanges, replay_log
 from tests.companion_process.harness import CompanionRun
@@ -83,7 +88,30 @@ def assert_info_and_plot(runs: list[CompanionRun], out_dir: Path, capsys) -> Non
         # the emulated autopilot's SYS_STATUS: 90 % at the start (its battery drains only as
         # a scenario asks), of either backend's raw channel
         assert any(line.startswith("battery    90 % → ") for line in text.splitlines()), text
+        assert_measured_attitude_follows_the_commanded(run)
     assert main(["log", "plot", *(str(r.log_path) for r in runs), "--out", str(out_dir)]) == 0
     names = {p.stem for p in out_dir.glob("*.png")}
     assert {"positions", "spacing", "altitudes", "speeds", "attitude", "angular_speed",
             "trajectory_3d", "force", "limits", "battery"} <= names
+
+
+def assert_measured_attitude_follows_the_commanded(run: CompanionRun) -> None:
+    """The attitude figure's is the autopilot's measured attitude (PX4's ATTITUDE_QUATERNION, of
+    either backend's raw channel), in the world ENU: in flight it stays within a degree of the
+    attitude commanded last before it, and its pitch goes the commanded way (a world frame
+    mixed up shows as a yaw 90° off, a body frame as a pitch of the opposite sense)."""
+    log = open_log(run.log_path)
+    series = _companion_series(log)
+    assert series.rpy_label == "measured"
+    assert series.rpy_rad is not None and series.rpy_t_us is not None
+    t_out = np.array([r.log_time_us for r in log.topic_records("/tick/outputs")])
+    commanded = np.array([quat.to_euler_zyx(tuple(o["q_enu_flu"]))
+                          for o in log.payloads("/tick/outputs")])
+    flying = (series.rpy_t_us > t_out[0]) & (series.rpy_t_us < t_out[-1])
+    measured = series.rpy_rad[flying]
+    before = commanded[np.searchsorted(t_out, series.rpy_t_us[flying]) - 1]
+    off = measured - before
+    off[:, 2] = np.angle(np.exp(1j * off[:, 2]))  # yaw difference wrapped to (-π, π]
+    assert len(off) > 100
+    assert np.median(np.abs(off), axis=0) == pytest.approx(0.0, abs=math.radians(1.0))
+    assert np.corrcoef(measured[:, 1], before[:, 1])[0, 1] > 0.0

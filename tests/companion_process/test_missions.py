@@ -140,8 +140,8 @@ def test_two_companions_fly_the_thesis_experiment(tmp_path, backend, leader_spin
         assert_replays_bit_for_bit(c)
         assert_changed_damping_limit_shows_at_first_affected_tick(c)
     assert_changed_damping_gain_via_the_verb(follower, tmp_path / "replay", capsys)
-    if backend == "pymavlink":  # raw MAVLink in the log: measured attitude and rates
-        assert_info_and_plot([leader, follower], tmp_path / "figures", capsys)
+    # either backend's raw channel: the battery, the measured attitude and its rates
+    assert_info_and_plot([leader, follower], tmp_path / "figures", capsys)
 
 
 def test_a_frozen_follower_is_lost_by_its_silence_not_the_buss_lease(tmp_path):
