@@ -13,7 +13,7 @@ from coop_fc.cli.options import add_overrides, seconds
 from coop_fc.core.checks import KeyedValueError
 from sitl import SimulationDivergedError
 from sitl.mocap.mocap_model import MocapNoise
-from sitl.mocap.natnet_server import NatNetConfig, NatNetRestart
+from sitl.mocap.natnet_server import MAX_LATENCY_S, NatNetConfig, NatNetRestart
 from sitl.process import Ports, ProcessOptions, serve
 from sitl.scenario import load_scenario
 
@@ -40,7 +40,7 @@ _OPTION_OF = {
     "api_remote_base": "--mavlink-base-port",
     "gcs_remote": "--gcs-port",
     "rate_hz": "--natnet-rate-hz",
-    "latency_s": "--natnet-latency-ms (in ms: 0..1000)",
+    "latency_s": "--natnet-latency-ms",
     "command_port": "--natnet-port",
     "data_port": "--natnet-data-port",
     "position_std_m": "--mocap-noise-m",
@@ -98,7 +98,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--natnet-rate-hz", type=float, default=120.0, metavar="HZ",
                    help="mocap frame rate (default %(default)s)")
     p.add_argument("--natnet-latency-ms", type=float, default=5.0, metavar="MS",
-                   help="each frame is held back this long before it is sent (default %(default)s)")
+                   help=f"each frame is held back this long before it is sent (ms, 0.."
+                   f"{MAX_LATENCY_S * 1000:g}; default %(default)s)")
     p.add_argument("--up-axis", choices=("y", "z"), default="y",
                    help="Motive's up-axis setting (default %(default)s, Motive's)")
     p.add_argument("--mocap-noise-m", type=float, default=0.0005, metavar="M",
@@ -162,7 +163,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         options.validate()
     except KeyedValueError as e:
-        print(f"sitl: argument {_OPTION_OF.get(e.key, e.key)}: {e.reason}", file=sys.stderr)
+        reason = e.reason
+        if e.key == "latency_s":  # the setting is in s, the option in ms: say it as given
+            reason = f"must be in [0, {MAX_LATENCY_S * 1000:g}] ms, got {args.natnet_latency_ms:g}"
+        print(f"sitl: argument {_OPTION_OF.get(e.key, e.key)}: {reason}", file=sys.stderr)
         return 2
     try:
         serve(loaded, options)

@@ -71,6 +71,9 @@ class NatNetRestart:
             )
 
 
+MAX_LATENCY_S = 1.0  # the longest a frame may be held back (`NatNetConfig.latency_s`)
+
+
 @dataclass(frozen=True)
 class NatNetConfig:
     """Streaming settings, as Motive's Streaming pane offers them."""
@@ -88,8 +91,10 @@ class NatNetConfig:
     def validate(self) -> None:
         if not 1.0 <= self.rate_hz <= 1000.0:
             raise KeyedValueError("rate_hz", f"must be in [1, 1000], got {self.rate_hz}")
-        if not 0.0 <= self.latency_s <= 1.0:
-            raise KeyedValueError("latency_s", f"must be in [0, 1], got {self.latency_s}")
+        if not 0.0 <= self.latency_s <= MAX_LATENCY_S:
+            raise KeyedValueError(
+                "latency_s", f"must be in [0, {MAX_LATENCY_S:g}], got {self.latency_s}"
+            )
         check_port("command_port", self.command_port, any_ok=True)
         check_port("data_port", self.data_port, any_ok=True)
         self.noise.validate()

@@ -55,8 +55,10 @@ def test_only_a_port_in_use_gets_the_hint_about_another_sitl(monkeypatch, cause,
      "sitl: argument --mavlink-base-port: must be a UDP port in [1, 65519], "
      "got 70000"),
     (["--natnet-rate-hz", "0"], "sitl: argument --natnet-rate-hz: must be in [1, 1000]"),
-    (["--natnet-latency-ms", "-5"],
-     "sitl: argument --natnet-latency-ms (in ms: 0..1000): must be in"),
+    (["--natnet-latency-ms", "-5"],  # once "must be in [0, 1], got -0.005": in seconds
+     "sitl: argument --natnet-latency-ms: must be in [0, 1000] ms, got -5\n"),
+    (["--natnet-latency-ms", "1500"],
+     "sitl: argument --natnet-latency-ms: must be in [0, 1000] ms, got 1500\n"),
     (["--natnet-data-port", "70000"], "sitl: argument --natnet-data-port: must be"),
     (["--mocap-dropout", "2"],
      "sitl: argument --mocap-dropout: must be in [0, 1), got 2.0"),
