@@ -318,7 +318,12 @@ def scenario_path(name_or_path: str) -> Path:
 
 
 def available() -> list[str]:
-    return sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml"))
+    return _names_in(SCENARIOS_DIR)
+
+
+def _names_in(folder: Path) -> list[str]:
+    """The names of the TOML files in `folder`, as a scenario names them."""
+    return sorted(p.stem for p in folder.glob("*.toml"))
 
 
 def load_scenario(name_or_path: str, overrides: tuple[str, ...] = ()) -> LoadedScenario:
@@ -333,7 +338,10 @@ def load_scenario(name_or_path: str, overrides: tuple[str, ...] = ()) -> LoadedS
         if v.type not in types:
             type_path = VEHICLE_TYPES_DIR / f"{v.type}.toml"
             if not type_path.exists():
-                raise ConfigError(source, f"vehicles[{k}].type", f"no vehicle type {v.type!r}")
+                known = ", ".join(_names_in(VEHICLE_TYPES_DIR))
+                raise ConfigError(source, f"vehicles[{k}].type",
+                                  f"no vehicle type {v.type!r} in configs/vehicle_types/ "
+                                  f"(known: {known})")
             types[v.type] = typed_config.load_file(
                 VehicleSpec, type_path, name=typed_config.shipped_name(type_path))
     specs = tuple(types[v.type] for v in scenario.vehicles)

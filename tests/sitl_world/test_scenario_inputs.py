@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from coop_fc.typed_config import ConfigError
-from sitl.scenario import SCENARIOS_DIR, load_scenario
+from sitl.scenario import SCENARIOS_DIR, VEHICLE_TYPES_DIR, load_scenario
 
 
 def _variant(tmp_path: Path, old: str, new: str, name: str = "thesis-experiment") -> Path:
@@ -95,3 +95,14 @@ def test_an_autopilot_belief_without_a_calibrated_companion_model(tmp_path: Path
                     'type = "lab-quad-1500"\nautopilot_thr_mdl_fac = 0.3\n')
     with pytest.raises(ConfigError, match=r"vehicles\[0\]\.autopilot_thr_mdl_fac: no calibrated"):
         load_scenario(str(path))
+
+
+def test_an_unknown_vehicle_type_names_the_types_there_are() -> None:
+    # once "no vehicle type 'lab-quad'" alone: which names there were, the user had to look up
+    with pytest.raises(ConfigError) as info:
+        load_scenario("thesis-experiment", ("vehicles[1].type=lab-quad",))
+    known = sorted(p.stem for p in VEHICLE_TYPES_DIR.glob("*.toml"))
+    assert known and str(info.value) == (
+        "configs/scenarios/thesis-experiment.toml (with --set): vehicles[1].type: no vehicle "
+        f"type 'lab-quad' in configs/vehicle_types/ (known: {', '.join(known)})"
+    )
