@@ -242,3 +242,19 @@ def test_every_verb_refuses_a_key_set_twice(args, tmp_path, capsys):
         "coop-fc: configuration error: --set: seed: given twice (seed=1, then seed = 2): "
         "give each key once\n")
     assert not out.exists()
+
+
+def test_show_help_says_what_each_kind_is_read_by_and_the_exit_codes(capsys):
+    # `config --help` and `config show --help` once said nothing but their arguments' names
+    for argv in (["config", "--help"], ["config", "show", "--help"]):
+        with pytest.raises(SystemExit) as shown:
+            main(argv)
+        assert shown.value.code == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "coop-fc config show KIND FILE" in out
+    for kind, verb in (("companion", "coop-fc companion --config"),
+                       ("scenario", "coop-fc sim, sitl and demo --scenario"),
+                       ("mission", "coop-fc leader mission and demo --mission"),
+                       ("bus", "coop-fc leader --bus")):
+        assert f"{kind}, read by {verb}" in out
+    assert "Exit 0 with the JSON on stdout, or 2 with one line naming the file, the key" in out

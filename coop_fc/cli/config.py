@@ -53,12 +53,39 @@ LOADERS: dict[str, Callable[[str, tuple[str, ...]], Any]] = {
 }
 
 
+# Which verbs read a file of each kind, for the help.
+READ_BY = {
+    "companion": "coop-fc companion --config (configs/companions/)",
+    "scenario": "coop-fc sim, sitl and demo --scenario (configs/scenarios/, also by name; shown "
+    "with its vehicle types)",
+    "mission": "coop-fc leader mission and demo --mission (configs/missions/)",
+    "bus": "coop-fc leader --bus, as a companion's [bus] section (configs/zenoh/)",
+}
+
+SHOW_DESCRIPTION = (
+    "Load FILE as the verb that reads it does at start (the same schema, defaults and checks), "
+    "apply every --set, and print every value, defaults included, as JSON: what will really "
+    "fly. KIND is what the file configures: "
+    + "; ".join(f"{kind}, read by {verbs}" for kind, verbs in READ_BY.items())
+    + ". Exit 0 with the JSON on stdout, or 2 with one line naming the file, the key and the "
+    "reason, as that verb refuses it."
+)
+
+
 def register(subparsers: Any) -> None:
-    p = subparsers.add_parser("config", help="show the effective configuration of a file")
+    p = subparsers.add_parser(
+        "config",
+        help="show the effective configuration of a file",
+        description="Check a configuration file as the verb that reads it would, and show "
+        "every value it flies with: coop-fc config show KIND FILE.",
+    )
     sub = p.add_subparsers(dest="config_verb", metavar="show", required=True)
-    show = sub.add_parser("show", help="print every value, defaults included, as JSON")
-    show.add_argument("kind", choices=sorted(LOADERS), help="what the file configures")
-    show.add_argument("file", help="TOML path (a scenario may also be given by name)")
+    show = sub.add_parser("show", help="print every value, defaults included, as JSON",
+                          description=SHOW_DESCRIPTION)
+    show.add_argument("kind", choices=sorted(LOADERS), metavar="KIND",
+                      help=f"what the file configures: {', '.join(sorted(LOADERS))}")
+    show.add_argument("file", metavar="FILE",
+                      help="TOML path (a scenario may also be given by name)")
     add_overrides(show, "a value before showing it")
     show.set_defaults(func=main)
 
