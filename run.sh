@@ -1,10 +1,25 @@
 #!/usr/bin/env bash
 # One entry point for a fresh machine: makes .venv, installs coop-fc with its dev tools, runs a job.
-#   ./run.sh demo   the main job: a full SITL mission, two drones carrying the bar
-#   ./run.sh test   lint, type check of coop_fc, sitl (strict) and tests, and the test suite
-#   ./run.sh bench  the benchmarks (speed and latency targets)
+# usage: ./run.sh demo|test|bench [ARGS...]
+#   ./run.sh demo   the main job: a full SITL mission, two drones carrying the bar (coop-fc demo ARGS)
+#   ./run.sh test   lint, type check of coop_fc, sitl (strict) and tests, then pytest ARGS
+#   ./run.sh bench  the benchmarks (speed and latency targets; ./run.sh bench --help lists them)
 set -euo pipefail
 cd "$(dirname "$0")"
+usage() {
+    sed -n '/^# usage:/,/^[^#]/s/^# //p' "$0"
+}
+# The job first, so that asking for help or mistyping a job builds nothing.
+case "${1:-}" in
+    demo|test|bench) ;;
+    -h|--help|help)
+        usage
+        exit 0 ;;
+    *)
+        [ -n "${1:-}" ] && echo "run.sh: unknown job '$1'" >&2
+        usage >&2
+        exit 2 ;;
+esac
 python=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
     echo "run.sh: creating .venv with $($python --version)"
@@ -18,8 +33,8 @@ if [ ! -f "$stamp" ]; then
     touch "$stamp"
 fi
 export PATH="$PWD/.venv/bin:$PATH"
-job=${1:-}
-[ $# -gt 0 ] && shift
+job=$1
+shift
 case "$job" in
     demo)
         exec coop-fc demo "$@" ;;
@@ -29,7 +44,4 @@ case "$job" in
         exec python -m pytest "$@" ;;
     bench)
         exec python -m tests.benchmarks "$@" ;;
-    *)
-        echo "usage: ./run.sh demo|test|bench [args...]" >&2
-        exit 2 ;;
 esac
