@@ -16,6 +16,7 @@ import logging
 import os
 import signal
 import sys
+import textwrap
 import threading
 import time
 from pathlib import Path
@@ -32,33 +33,30 @@ from coop_fc.flightlog.records import TOPIC_EVENTS, TOPIC_MAVLINK, LogEvent, Mav
 from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError, git_revision
 from coop_fc.typed_config import to_dict
 
-DESCRIPTION = f"""\
-One drone's companion: its mocap over NatNet, the cooperative force law to its
-autopilot over MAVLink, its team over Zenoh, an MCAP flight log. One process
-per vehicle, started once its autopilot (or `coop-fc sitl`) runs: it waits
-link.connect_timeout_s ({LinkSection.connect_timeout_s:g} s by default) for the heartbeat, then
-refuses. It checks, arms, takes off with its team and flies the leader's
-commands until told to land.
-
-SIGINT (Ctrl-C) or SIGTERM: land if airborne, hand the vehicle back if still
-on the ground, close the flight log, exit. A second one: exit at once (130);
-the autopilot's offboard-loss fail-safe then has the vehicle. While still
-connecting and checking (nothing engaged yet) the first one exits at once (130);
-while the ports open, once they are (the team bus's open is waited out).
-
-exit codes: 0 landed (or handed back before take-off), 2 configuration error or
-a flight log that cannot be written, 3 refused to fly (the reason is printed;
-also a take-off that timed out and landed), 4 autopilot link lost, 5 handed
-back in the air (a landing that timed out, own mocap and the autopilot's
-estimate both lost, or the loop paused past supervisor.max_loop_gap_s: its land
-mode commanded; or the autopilot disarmed on its own or left the control mode
-in flight), 6 landed cut short (a fail-safe landing: a teammate lost, own mocap
-lost, the autopilot's estimate lost, outside the geofence, the battery at its
-landing charge; or a take-off
-aborted: the mission was not flown; a descent in step with a teammate's landing
-is 0, that teammate's code tells), 130 interrupted twice (or once while
-connecting). See docs/companion.md.
-"""
+_PARAGRAPHS = (
+    "One drone's companion: its mocap over NatNet, the cooperative force law to its autopilot "
+    "over MAVLink, its team over Zenoh, an MCAP flight log. One process per vehicle, started "
+    "once its autopilot (or `coop-fc sitl`) runs: it waits link.connect_timeout_s "
+    f"({LinkSection.connect_timeout_s:g} s by default) for the heartbeat, then refuses. It "
+    "checks, arms, takes off with its team and flies the leader's commands until told to land.",
+    "SIGINT (Ctrl-C) or SIGTERM: land if airborne, hand the vehicle back if still on the "
+    "ground, close the flight log, exit. A second one: exit at once (130); the autopilot's "
+    "offboard-loss fail-safe then has the vehicle. While still connecting and checking "
+    "(nothing engaged yet) the first one exits at once (130); one that comes while the ports "
+    "open is taken once they are open (the team bus's open, up to bus.connect_timeout_s, "
+    "cannot be interrupted).",
+    "exit codes: 0 landed (or handed back before take-off), 2 configuration error or a flight "
+    "log that cannot be written, 3 refused to fly (the reason is printed; also a take-off that "
+    "timed out and landed), 4 autopilot link lost, 5 handed back in the air (a landing that "
+    "timed out, own mocap and the autopilot's estimate both lost, or the loop paused past "
+    "supervisor.max_loop_gap_s: its land mode commanded; or the autopilot disarmed on its own "
+    "or left the control mode in flight), 6 landed cut short (a fail-safe landing: a teammate "
+    "lost, own mocap lost, the autopilot's estimate lost, outside the geofence, the battery at "
+    "its landing charge; or a take-off aborted: the mission was not flown; a descent in step "
+    "with a teammate's landing is 0, that teammate's code tells), 130 interrupted twice (or "
+    "once while connecting). See docs/companion.md.",
+)
+DESCRIPTION = "\n\n".join(textwrap.fill(p, 79) for p in _PARAGRAPHS) + "\n"
 
 
 def register(subparsers: Any) -> None:

@@ -38,5 +38,8 @@ def test_help_names_every_exit_code() -> None:
 def test_help_says_what_a_signal_does_and_how_long_it_waits_for_the_autopilot() -> None:
     text = companion_help()
     assert "SIGINT (Ctrl-C) or SIGTERM: land if airborne" in text
+    # once "...; while the ports open, once they are": which was taken when, unsaid
+    assert ("one that comes while the ports open is taken once they are open (the team bus's "
+            "open, up to bus.connect_timeout_s, cannot be interrupted)") in text
     assert f"link.connect_timeout_s ({LinkSection.connect_timeout_s:g} s by default)" in text
     assert "--config FILE.toml the companion's configuration" in text
