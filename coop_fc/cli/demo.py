@@ -24,8 +24,8 @@ def register(subparsers: Any) -> None:
                         "(default: %(default)s)")
     p.add_argument("--mission", type=Path, default=defaults.mission,
                    help="the mission TOML to fly (default: configs/missions/thesis_transport.toml)")
-    p.add_argument("--out", type=Path, default=defaults.out_root,
-                   help="parent of the run folder (default: %(default)s)")
+    p.add_argument("--out", type=Path, default=defaults.out_root, metavar="DIR",
+                   help="parent of the run folder, DIR/demo-<time>/ (default: %(default)s)")
     p.add_argument("--companions", default="", metavar="PREFIX",
                    help="the companion configs, PREFIX-<agent>.toml per mission agent "
                         "(PREFIX-<agent>-ardupilot.toml for a vehicle on ArduCopter): a name in "

@@ -31,7 +31,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--out",
         type=Path,
         default=Path("runs/reproduce"),
-        help="output directory; each target writes into OUT/TARGET/ (default: runs/reproduce)",
+        metavar="DIR",
+        help="output folder; each target writes into DIR/TARGET/ (default: runs/reproduce)",
     )
     p.add_argument(
         "--params",

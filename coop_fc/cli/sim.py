@@ -25,11 +25,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "sim", help="fly a scenario in lockstep SITL and judge it",
         description="Fly SCENARIO in lockstep (faster than real time, no sockets), judge it by "
         "its success criteria on the ground truth and write summary.json, truth.mcap and the "
-        "figures into --out. Exit 0 when every criterion holds, 1 when one fails, 2 on a bad "
-        "scenario or option.",
+        "figures into --out. Exit 0 when every criterion holds, 1 when one fails or the world "
+        "diverges (one line on stderr), 2 on a bad scenario or option.",
     )
-    p.add_argument("scenario", help="scenario name in configs/scenarios, or a path to a TOML file")
-    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("scenario", metavar="SCENARIO",
+                   help="scenario name in configs/scenarios, or a path to a TOML file")
+    p.add_argument("--out", required=True, type=Path, metavar="DIR",
+                   help="output folder, made if missing")
     add_overrides(p, "a scenario key, e.g. --set seed=3 or --set cables[0].length_m=1.2")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-progress", action="store_true",
