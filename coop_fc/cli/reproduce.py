@@ -1,10 +1,6 @@
 """`coop-fc reproduce TARGET`: re-run the thesis' academic examples, write figures and summary.
 
-Targets: pvtol (chapter 3), cooperative (chapter 4, proposed and impedance laws), cooperative-pvtol
-(chapter 4 with PVTOL agents), all. Exit status 1 when a done-criterion fails (each failure is
-printed with its numbers) or a run diverges (one line on stderr), 2 on a configuration error
-(one line naming the file, a --params file as given and the shipped table as
-configs/reproduce/<table>.toml, the dotted key and the reason).
+`DESCRIPTION` is its `--help`: the targets and the exit codes.
 """
 
 from __future__ import annotations
@@ -18,15 +14,25 @@ from coop_fc.flightlog.output import check_output_folder
 from sitl import SimulationDivergedError
 from sitl.thesis.reproduce import TARGETS, reproduce
 
+DESCRIPTION = (
+    "Re-run the thesis' academic examples in the planar models and write their figures and "
+    "summary.json into DIR/TARGET/. Targets: pvtol (chapter 3), cooperative (chapter 4, "
+    "proposed and impedance laws), cooperative-pvtol (chapter 4 with PVTOL agents), all. Exit "
+    "0 when every done-criterion holds, 1 when one fails (each failure is printed with its "
+    "numbers) or a run diverges (one line on stderr), 2 on a configuration error (one line "
+    "naming the file, a --params file as given and the shipped table as "
+    "configs/reproduce/<table>.toml, the dotted key and the reason)."
+)
+
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "reproduce",
         help="re-run the thesis' academic examples (figures + summary.json)",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=DESCRIPTION,
     )
-    p.add_argument("target", choices=(*TARGETS, "all"))
+    p.add_argument("target", choices=(*TARGETS, "all"), metavar="TARGET",
+                   help=f"what to re-run: {', '.join(TARGETS)}, or all")
     p.add_argument(
         "--out",
         type=Path,
