@@ -52,3 +52,9 @@ def test_reproduce_says_each_exit_code(capsys):
     assert ("Exit 0 when every done-criterion holds, 1 when one fails (each failure is printed "
             "with its numbers) or a run diverges (one line on stderr), 2 on a configuration "
             "error") in text
+
+
+def test_log_says_its_exit_codes(capsys):
+    text = help_of("log", capsys)
+    assert "Each exits 0 when done, 2 with one line naming the file and the reason" in text
+    assert "replay also 1 when a setpoint differs from the log's" in text

@@ -17,7 +17,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "log",
         help="inspect, plot, replay and export flight logs",
         description="Inspect, plot, replay and export coop-fc flight logs (MCAP); replay real "
-        "single-vehicle flights (.tlog, .ulg) through the controller.",
+        "single-vehicle flights (.tlog, .ulg) through the controller. Each exits 0 when done, "
+        "2 with one line naming the file and the reason when a LOG is missing, unreadable or "
+        "not a log it reads, a setting or --set is refused, or its output folder cannot be "
+        "written (or holds an earlier export's or plot's files, without --overwrite); replay "
+        "also 1 when a setpoint differs from the log's (or it has no tick).",
     )
     verbs = parser.add_subparsers(dest="log_verb", metavar="ACTION", required=True)
 
