@@ -13,12 +13,13 @@ twice.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import re
 import tomllib
 import types
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -179,6 +180,15 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
     return out
 
 
+def _unknown_key(name: str, known: Iterable[str]) -> str:
+    """The reason an unknown key `name` is refused: the keys there are, and the one it is most
+    likely a misspelling of, if one is close."""
+    known = sorted(known)
+    reason = f"unknown key (known: {', '.join(known)})"
+    close = difflib.get_close_matches(name, known, n=1)
+    return f"{reason}; did you mean {close[0]!r}?" if close else reason
+
+
 def load(cls: type[T], data: Mapping[str, Any], *, source: str, prefix: str = "") -> T:
     """Build dataclass `cls` from a TOML mapping, checking every key and type."""
     if not dataclasses.is_dataclass(cls):
@@ -189,9 +199,7 @@ def load(cls: type[T], data: Mapping[str, Any], *, source: str, prefix: str = ""
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields))
     if unknown:
-        raise ConfigError(
-            source, _join(prefix, unknown[0]), f"unknown key (known: {', '.join(sorted(fields))})"
-        )
+        raise ConfigError(source, _join(prefix, unknown[0]), _unknown_key(unknown[0], fields))
     kwargs: dict[str, Any] = {}
     for name, field in fields.items():
         key = _join(prefix, name)

@@ -69,6 +69,11 @@ def _refusal(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
     (["control.rate=100"], f"{COMPANION} (with --set): control.rate: unknown key (known: "
      "damping_limit_n, damping_n_s_per_m, max_thrust_fraction, max_tilt_rad, "
      "min_thrust_fraction, objective, rate_hz, reference_speed_mps, spin_s, spin_whole_period, "
+     "trigger); did you mean 'rate_hz'?"),
+    # an unknown key like none of those there are: no guess
+    (["control.xyz=1"], f"{COMPANION} (with --set): control.xyz: unknown key (known: "
+     "damping_limit_n, damping_n_s_per_m, max_thrust_fraction, max_tilt_rad, "
+     "min_thrust_fraction, objective, rate_hz, reference_speed_mps, spin_s, spin_whole_period, "
      "trigger)"),
     # a --set override that cannot be applied
     (["control.rate_hz=100", "control.rate_hz=200"], "--set: control.rate_hz: given twice "
@@ -91,7 +96,8 @@ def test_a_companion_file_error_names_the_file_and_the_dotted_key(tmp_path, caps
      "sim.mocap_latency_s: must be >= 0 and finite, got -0.1"),
     ("step_s = 0.001", 'step_s = "short"', "sim.step_s: expected a number, got str 'short'"),
     ("step_s = 0.001", "step_s = 0.001\nsteps = 3", "sim.steps: unknown key (known: "
-     "control_rate_hz, inner_loop, mocap_latency_s, mocap_noise_m, mocap_rate_hz, step_s)"),
+     "control_rate_hz, inner_loop, mocap_latency_s, mocap_noise_m, mocap_rate_hz, step_s); did "
+     "you mean 'step_s'?"),
 ])
 def test_a_scenario_file_error_names_the_dotted_key(old, new, message, tmp_path, capsys) -> None:
     path = _variant(tmp_path, SCENARIO, old, new)
@@ -200,3 +206,17 @@ def test_a_reproduce_params_file_error_names_the_file_and_the_dotted_key(tmp_pat
     assert _refusal(["reproduce", "cooperative-pvtol", "--params", str(path),
                      "--out", str(tmp_path / "out")], capsys) == (
         f"{path}: pvtol_agents.k_13: must be positive and finite, got 0.0")
+
+
+@pytest.mark.parametrize(("section", "typo", "meant"), [
+    # once the 32 keys of [supervisor] alone, to be read through for the one misspelt
+    ("supervisor", "own_mocap_stale_ss", "own_mocap_stale_s"),
+    ("checks", "set_param", "set_params"),
+    ("link", "conect_timeout_s", "connect_timeout_s"),
+])
+def test_a_misspelt_key_in_a_file_is_refused_with_the_key_meant(section, typo, meant, tmp_path,
+                                                              capsys) -> None:
+    path = _variant(tmp_path, COMPANION, f"[{section}]\n", f"[{section}]\n{typo} = 1\n")
+    refusal = _refusal(["companion", "--config", str(path)], capsys)
+    assert refusal.startswith(f"{path}: {section}.{typo}: unknown key (known: ")
+    assert refusal.endswith(f"); did you mean {meant!r}?")
