@@ -51,10 +51,10 @@ _PARAGRAPHS = (
     "timed out, own mocap and the autopilot's estimate both lost, or the loop paused past "
     "supervisor.max_loop_gap_s: its land mode commanded; or the autopilot disarmed on its own "
     "or left the control mode in flight), 6 landed cut short (a fail-safe landing: a teammate "
-    "lost, own mocap lost, the autopilot's estimate lost, outside the geofence, the battery at "
-    "its landing charge; or a take-off aborted: the mission was not flown; a descent in step "
-    "with a teammate's landing is 0, that teammate's code tells), 130 interrupted twice (or "
-    "once while connecting). See docs/companion.md.",
+    "lost, own mocap lost, the autopilot's estimate lost, a second autopilot with our system "
+    "id, outside the geofence, the battery at its landing charge; or a take-off aborted: the "
+    "mission was not flown; a descent in step with a teammate's landing is 0, that teammate's "
+    "code tells), 130 interrupted twice (or once while connecting). See docs/companion.md.",
 )
 DESCRIPTION = "\n\n".join(textwrap.fill(p, 79) for p in _PARAGRAPHS) + "\n"
 
