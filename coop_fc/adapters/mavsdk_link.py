@@ -16,8 +16,9 @@ Differences from the pymavlink backend, and why:
   away from pitch ±90°, which the tilt limit excludes).
 - PX4 only: MAVSDK's offboard watchdog stops the stream in GUIDED_NOGPS after 3 s
   (it decodes GUIDED_NOGPS as no offboard mode), so ArduPilot needs the pymavlink backend.
-- Raw bytes are not available: the subscribed messages are logged as their JSON fields instead
-  (`{"ATTITUDE_QUATERNION":{"q1":…}}`), and nothing sent is logged.
+- Raw bytes are not available: the subscribed messages are logged as their JSON fields instead,
+  with their sender's system and component id (`"source"`), which a frame's header would carry
+  (`{"ATTITUDE_QUATERNION":{"q1":…},"source":[1,1]}`), and nothing sent is logged.
 - MAVSDK goes on re-sending the last setpoint on its own thread whatever the caller does, so a
   control loop that stalls (alive but not ticking) would leave PX4 in OFFBOARD on it with no
   offboard-loss fail-safe. A watchdog thread here ends that: in OFFBOARD with no setpoint for
@@ -50,6 +51,7 @@ from coop_fc.adapters.link import (
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_NAV_LAND,
+    MAV_COMP_ID_AUTOPILOT1,
     MAV_COMP_ID_ONBOARD_COMPUTER,
     MAV_MODE_FLAG_SAFETY_ARMED,
     AutopilotIdentity,
@@ -361,12 +363,13 @@ class MavsdkLink:
         now = time.monotonic()
         if msg.system_id != self.sysid:
             return
-        if self._on_raw is not None:
-            self._on_raw("in", now, f'{{"{msg.message_name}":{msg.fields_json}}}'.encode())
+        if self._on_raw is not None:  # with its sender: the log tools read the autopilot's
+            self._on_raw("in", now, (f'{{"{msg.message_name}":{msg.fields_json},"source":'
+                                     f'[{msg.system_id},{msg.component_id}]}}').encode())
         name = msg.message_name
         if name in _LOGGED_ONLY:
             return
-        if msg.component_id != 1 and name != "STATUSTEXT":
+        if msg.component_id != MAV_COMP_ID_AUTOPILOT1 and name != "STATUSTEXT":
             return  # another component of the vehicle, as in the pymavlink backend
         f = json.loads(msg.fields_json)
         with self._lock:

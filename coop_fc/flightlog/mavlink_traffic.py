@@ -6,8 +6,10 @@ bytes; pymavlink parses them back, one parser per direction (a datagram may hold
 messages). `traffic` sums what the link carried per direction and message type: the per-drone
 link budget, measured on the flight rather than estimated. `received` reads the messages the
 autopilot sent from the log of either backend: the MAVSDK backend logs no bytes, but the fields
-of the messages it receives as JSON text; the measured attitude (`measured_attitude`) and the
-battery (`batteries`) are read through it.
+of the messages it receives as JSON text, with their sender; the measured attitude
+(`measured_attitude`) and the battery (`batteries`) are read through it. The autopilot is the
+sender the companion takes its telemetry from (`autopilot_source`): the autopilot component of
+the vehicle's system, not a gimbal or a camera of the vehicle, nor another system on the link.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import json
 from collections.abc import Collection, Iterator, Mapping
 from typing import Any
 
-from coop_fc.adapters.link import battery_remaining_pct
+from coop_fc.adapters.link import MAV_COMP_ID_AUTOPILOT1, battery_remaining_pct
 from coop_fc.core import frames, quat
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
@@ -87,28 +89,71 @@ def measured_attitude(kind: str, fields: Mapping[str, Any]) -> tuple[Quat, Vec3]
     return frames.q_ned_frd_to_enu_flu(q_ned_frd), frames.frd_to_flu(omega_frd)
 
 
+def autopilot_source(log: FlightLog) -> tuple[int | None, int]:
+    """(system id, component id) of the sender the companion takes its telemetry from, as both
+    backends do: the autopilot component (MAV_COMP_ID_AUTOPILOT1) of the system the log's
+    configuration names (`vehicle.sysid`); system None, any, for a log whose configuration names
+    none (not a companion's)."""
+    vehicle = log.config.get("vehicle")
+    sysid = vehicle.get("sysid") if isinstance(vehicle, dict) else None
+    return (sysid if type(sysid) is int else None), MAV_COMP_ID_AUTOPILOT1
+
+
+def _sent_by(source: tuple[int, int] | None, autopilot: tuple[int | None, int]) -> bool:
+    """Whether a message from `source` is one of `autopilot` (`autopilot_source`). A MAVSDK
+    backend's record of a log written before it logged the sender (no "source") is taken as the
+    autopilot's: that backend logged its own system's messages only, of which component the log
+    cannot tell."""
+    if source is None:
+        return True
+    sysid, compid = autopilot
+    return source[1] == compid and (sysid is None or source[0] == sysid)
+
+
+def _text_message(data: bytes) -> tuple[str, Mapping[str, Any], tuple[int, int] | None] | None:
+    """(message type, its fields, (system id, component id) of its sender) of a message the
+    MAVSDK backend logged as JSON text, `{"SYS_STATUS":{...},"source":[1,1]}` (the sender None
+    in a log written before it was logged); None for text that is no message (a line cut
+    short)."""
+    try:
+        decoded = json.loads(data)
+    except ValueError:
+        return None
+    if not isinstance(decoded, dict):
+        return None
+    source = decoded.pop("source", None)
+    if len(decoded) != 1:
+        return None
+    ((kind, fields),) = decoded.items()
+    if not isinstance(fields, dict):
+        return None
+    if source is None:
+        return kind, fields, None
+    if (isinstance(source, list) and len(source) == 2
+            and all(type(i) is int for i in source)):
+        return kind, fields, (source[0], source[1])
+    return None
+
+
 def received(
     log: FlightLog, kinds: Collection[str]
 ) -> Iterator[tuple[int, str, Mapping[str, Any]]]:
-    """(log_time_us, message type, its fields by name) of every received message of `kinds`, in
-    write order: parsed from the frames of a pymavlink-backend log, or read from the JSON text
-    (`{"SYS_STATUS":{...}}`) of a MAVSDK-backend one."""
+    """(log_time_us, message type, its fields by name) of every message of `kinds` the autopilot
+    sent (`autopilot_source`), in write order: parsed from the frames of a pymavlink-backend log,
+    or read from the JSON text of a MAVSDK-backend one (`_text_message`)."""
+    autopilot = autopilot_source(log)
     if holds_frames(log):
         for t_us, _, msg in messages(log, "rx"):
-            if (kind := msg.get_type()) in kinds:
+            if ((kind := msg.get_type()) in kinds
+                    and _sent_by((msg.get_srcSystem(), msg.get_srcComponent()), autopilot)):
                 yield t_us, kind, msg.to_dict()
         return
     for t_us, way, data in datagrams(log):
-        if way != "rx" or data[:1] != b"{":
+        if way != "rx" or data[:1] != b"{" or (message := _text_message(data)) is None:
             continue
-        try:
-            decoded = json.loads(data)
-        except ValueError:  # a line cut short
-            continue
-        if isinstance(decoded, dict) and len(decoded) == 1:
-            ((kind, fields),) = decoded.items()
-            if kind in kinds and isinstance(fields, dict):
-                yield t_us, kind, fields
+        kind, fields, source = message
+        if kind in kinds and _sent_by(source, autopilot):
+            yield t_us, kind, fields
 
 
 BATTERY_MESSAGE = "SYS_STATUS"
@@ -135,7 +180,8 @@ def battery(fields: Mapping[str, Any]) -> Battery:
 
 
 def batteries(log: FlightLog) -> list[tuple[int, Battery]]:
-    """(log_time_us, Battery) of every SYS_STATUS the autopilot sent, in write order."""
+    """(log_time_us, Battery) of every SYS_STATUS the autopilot sent (`autopilot_source`: not a
+    gimbal's or another system's), in write order."""
     return [(t_us, battery(fields)) for t_us, _, fields in received(log, (BATTERY_MESSAGE,))]
 
 

@@ -85,6 +85,35 @@ def test_sys_status_gives_the_batterys_charge_as_the_pymavlink_backend_does(pair
         assert link.telemetry().battery_remaining_pct == kept
 
 
+def test_the_logged_messages_name_their_sender_for_the_log_tools(tmp_path):
+    # once the text held the fields only: a gimbal's SYS_STATUS was the battery in the log too
+    import json
+    from types import SimpleNamespace
+
+    from coop_fc.flightlog import mavlink_traffic
+    from coop_fc.flightlog.reader import open_log
+    from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
+    from coop_fc.flightlog.writer import LogHeader, LogWriter
+
+    logged: list[bytes] = []
+    link = MavsdkLink("udpin:127.0.0.1:1", sysid=7,
+                      on_raw=lambda _way, _t, data: logged.append(data))
+    for compid, pct in ((154, 50), (1, 43)):  # a gimbal of the vehicle, then its autopilot
+        fields = {"voltage_battery": 15800, "current_battery": 500, "battery_remaining": pct}
+        link._on_message(SimpleNamespace(message_name="SYS_STATUS", system_id=7,
+                                         component_id=compid, fields_json=json.dumps(fields)),
+                         None)
+    assert link.telemetry().battery_remaining_pct == 43
+    assert [json.loads(text)["source"] for text in logged] == [[7, 154], [7, 1]]
+    path = tmp_path / "leader.mcap"
+    header = LogHeader(vehicle_id="leader", config={"vehicle": {"sysid": 7}})
+    with LogWriter(path, header, fsync=False) as w:
+        raw = w.channel(TOPIC_MAVLINK, MavlinkFrame)
+        for k, text in enumerate(logged):
+            raw.write(k * 1000, MavlinkFrame("rx", text))
+    assert [b.remaining_pct for _, b in mavlink_traffic.batteries(open_log(path))] == [43]
+
+
 def test_attitude_target_echo_mismatch_is_stamped_when_commanding(pair):
     link, ap = pair
     ap.base_mode, ap.custom_mode = 1 | 128, 6 << 16  # armed in OFFBOARD

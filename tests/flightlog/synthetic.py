@@ -7,6 +7,7 @@ import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -61,6 +62,7 @@ def write_agent_log(
     failsafe_in_dropout: bool = False, load_down_at_s: float | None = None,
     team: str | None = None, start_wall_us: int = ANCHOR_WALL_US, attitude: str = "quaternion",
     battery: bool = False, backend: str = "pymavlink", config: Mapping[str, object] | None = None,
+    other_senders: bool = False, sender_unlogged: bool = False,
 ) -> Path:
     """One agent's log. The leader's mocap drops out for 0.3 s at t = 2.5 s; the follower loses
     the leader's pose for 0.5 s from t = 1.5 s. `gain_change_at_s` logs new damping mid-flight.
@@ -74,14 +76,17 @@ def write_agent_log(
     the first not knowing the charge or the voltage (-1 %, UINT16_MAX mV), then 90 % and 16.0 V
     draining evenly to 71 % and 15.2 V in the last. The raw channel holds MAVLink frames, or with
     `backend="mavsdk"` the received messages' fields as JSON text, as the MAVSDK backend logs
-    them. `config` adds its tables to the logged configuration."""
+    them, each with its sender (`"source"`), or without it as before the backend logged it with
+    `sender_unlogged`. The vehicle is system 1 (`vehicle.sysid`); with `other_senders`, each
+    SYS_STATUS of its autopilot (component 1) comes after one of its gimbal (component 154) and
+    one of another system's autopilot (system 2, which the MAVSDK backend does not log), both at
+    50 % and 11.1 V. `config` adds its tables to the logged configuration."""
     params = agent_params(agent, damping)
     logged_config: dict[str, object] = {"agent": agent, "damping_n_s_per_m": damping,
-                                        **(config or {})}
+                                        "vehicle": {"sysid": 1}, **(config or {})}
     if team is not None:
         logged_config["bus"] = {"team": team}
     header = LogHeader(agent, config=logged_config, git_revision="test")
-    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     dt_us = round(1e6 / rate_hz)
     with LogWriter(path, header, anchor=TimeAnchor(start_wall_us, 0), fsync=False) as log:
         ch_params = log.channel(records.TOPIC_PARAMS, AgentParams)
@@ -137,21 +142,32 @@ def write_agent_log(
                 drained = (k - 50) / (int(duration_s * rate_hz) - 100) if known else 0.0
                 pct = round(90 - 19 * drained) if known else -1
                 mv = round(16000 - 800 * drained) if known else 0xFFFF
-                status = mavlink.MAVLink_sys_status_message(
-                    0, 0, 0, 100, mv, 500, pct, 0, 0, 0, 0, 0, 0)
-                data = (bytes(status.pack(mav)) if backend == "pymavlink" else
-                        json.dumps({"SYS_STATUS": {"voltage_battery": mv, "current_battery": 500,
-                                                   "battery_remaining": pct}}).encode())
-                ch_mav.write(t_us, MavlinkFrame("rx", data))
+                others = [(2, 1), (1, 154)] if other_senders else []
+                for sender, charge in [*((o, (50, 11100)) for o in others), ((1, 1), (pct, mv))]:
+                    if backend == "mavsdk" and sender[0] != 1:
+                        continue
+                    status = mavlink.MAVLink_sys_status_message(
+                        0, 0, 0, 100, charge[1], 500, charge[0], 0, 0, 0, 0, 0, 0)
+                    ch_mav.write(t_us, MavlinkFrame("rx", _as_logged(
+                        status, sender, backend, logs_sender=not sender_unlogged)))
             if k % 2 == 0:
                 q = frames.q_enu_flu_to_ned_frd(out.q_enu_flu)
                 msg = mavlink.MAVLink_attitude_quaternion_message(
                     k * 10, *q, 0.01, -0.02, 0.03, [0.0] * 4
                 ) if attitude == "quaternion" else mavlink.MAVLink_attitude_message(
                     k * 10, *quat.to_euler_zyx(q), 0.01, -0.02, 0.03)
-                packed = bytes(msg.pack(mav))
-                if backend != "pymavlink":
-                    fields = {n: v for n, v in msg.to_dict().items() if n != "mavpackettype"}
-                    packed = json.dumps({msg.get_type(): fields}).encode()
-                ch_mav.write(t_us, MavlinkFrame("rx", packed))
+                ch_mav.write(t_us, MavlinkFrame("rx", _as_logged(
+                    msg, (1, 1), backend, logs_sender=not sender_unlogged)))
     return path
+
+
+def _as_logged(msg: Any, sender: tuple[int, int], backend: str, *, logs_sender: bool) -> bytes:
+    """The pymavlink message `msg` from `sender` (system id, component id) as the `backend`
+    logs it: its frame, or its fields as JSON text, with the sender if `logs_sender`."""
+    if backend == "pymavlink":
+        return bytes(msg.pack(mavlink.MAVLink(None, srcSystem=sender[0], srcComponent=sender[1])))
+    fields = {n: v for n, v in msg.to_dict().items() if n != "mavpackettype"}
+    text: dict[str, object] = {msg.get_type(): fields}
+    if logs_sender:
+        text["source"] = list(sender)
+    return json.dumps(text).encode()

@@ -687,6 +687,31 @@ def test_info_gives_the_battery_at_the_logs_start_and_end(tmp_path, capsys, back
     assert not any(ln.startswith("battery") for ln in capsys.readouterr().out.splitlines())
 
 
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_the_battery_is_the_autopilots_not_another_components_or_systems(tmp_path, capsys,
+                                                                         monkeypatch, backend):
+    # once a gimbal's SYS_STATUS (50 %, 11.1 V) on the vehicle's link was the battery too, and
+    # another system's autopilot's in a pymavlink-backend log
+    log = write_agent_log(tmp_path / "leader.mcap", "leader", battery=True, backend=backend,
+                          other_senders=True)
+    assert main(["log", "info", str(log)]) == 0
+    assert capsys.readouterr().out.splitlines()[4] == "battery    90 % → 71 % (16.0 V → 15.2 V)"
+    saved = _saved_figures(monkeypatch)
+    assert main(["log", "plot", str(log), "--out", str(tmp_path / "fig")]) == 0
+    charge, voltage = saved["battery"].axes
+    (leader,) = charge.get_lines()
+    assert list(leader.get_ydata()[1:]) == [90, 87, 84, 80, 77, 74, 71]
+    assert 11.1 not in list(voltage.get_lines()[0].get_ydata())
+
+
+def test_the_battery_of_a_mavsdk_log_without_senders_is_read_as_before(tmp_path, capsys):
+    # a log of a MAVSDK backend that did not log the sender: of which component, it cannot tell
+    log = write_agent_log(tmp_path / "leader.mcap", "leader", battery=True, backend="mavsdk",
+                          sender_unlogged=True)
+    assert main(["log", "info", str(log)]) == 0
+    assert capsys.readouterr().out.splitlines()[4] == "battery    90 % → 71 % (16.0 V → 15.2 V)"
+
+
 def test_the_attitude_figure_names_its_frames_and_the_sense_of_its_angles(logs, tmp_path,
                                                                            monkeypatch):
     # once "roll [deg]", "pitch [deg]", "yaw [deg]" of no named frame: its pitch is the
