@@ -14,10 +14,11 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import json
+from collections.abc import Iterable
 
 import numpy as np
 
-from coop_fc.flightlog.mavlink_traffic import Battery, LinkTraffic, batteries, traffic
+from coop_fc.flightlog.mavlink_traffic import Battery, LinkTraffic, read_raw
 from coop_fc.flightlog.reader import FlightLog
 from coop_fc.flightlog.records import (
     TOPIC_EVENTS,
@@ -141,9 +142,10 @@ class LogSummary:
     """The first and the last SYS_STATUS that reported a charge; None for a log without one."""
 
 
-def battery_span(log: FlightLog) -> tuple[Battery, Battery] | None:
-    """The battery at the log's start and end: its first and last SYS_STATUS with a charge."""
-    known = [b for _, b in batteries(log) if b.remaining_pct is not None]
+def battery_span(batteries: Iterable[tuple[int, Battery]]) -> tuple[Battery, Battery] | None:
+    """The battery at the log's start and end: the first and the last of its `batteries`
+    (`RawChannel.batteries`) with a charge."""
+    known = [b for _, b in batteries if b.remaining_pct is not None]
     return (known[0], known[-1]) if known else None
 
 
@@ -263,6 +265,7 @@ def summarize(log: FlightLog) -> LogSummary:
         if log.start_us is not None
         else "-"
     )
+    raw = read_raw(log)  # one pass over the raw channel, most of a long flight's log
     return LogSummary(
         path=str(log.path),
         kind=log_kind(log.role, log.vehicle_id, log.header.get("clock", "")),
@@ -277,10 +280,10 @@ def summarize(log: FlightLog) -> LogSummary:
         gaps=tuple(gaps),
         mocap_stale=tuple(mocap_stale),
         events=tuple(events),
-        link=traffic(log),
+        link=raw.link,
         signals=tuple(signals),
         mocap_latency=mocap_latency(log),
-        battery=battery_span(log),
+        battery=battery_span(raw.batteries),
     )
 
 

@@ -3,11 +3,11 @@ and the measured attitude and the battery a MAVLink message carries.
 
 The companion logs every datagram it sends ("tx") and receives ("rx") on `TOPIC_MAVLINK` as
 bytes; pymavlink parses them back, one parser per direction (a datagram may hold several
-messages). `traffic` sums what the link carried per direction and message type: the per-drone
-link budget, measured on the flight rather than estimated. `received` reads the messages the
-autopilot sent from the log of either backend: the MAVSDK backend logs no bytes, but the fields
-of the messages it receives as JSON text, with their sender; the measured attitude
-(`measured_attitude`) and the battery (`batteries`) are read through it. The autopilot is the
+messages). `read_raw` takes from one pass over the channel (on a long flight most of the log)
+what the link carried per direction and message type, the per-drone link budget measured on the
+flight rather than estimated, and the measured attitude (`measured_attitude`) and the battery
+the autopilot reported, from the log of either backend: the MAVSDK backend logs no bytes, but
+the fields of the messages it receives as JSON text, with their sender. The autopilot is the
 sender the companion takes its telemetry from (`autopilot_source`): the autopilot component of
 the vehicle's system, not a gimbal or a camera of the vehicle, nor another system on the link.
 """
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Collection, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 from coop_fc.adapters.link import MAV_COMP_ID_AUTOPILOT1, battery_remaining_pct
@@ -48,21 +48,31 @@ def datagrams(log: FlightLog) -> Iterator[tuple[int, str, bytes]]:
         yield r.log_time_us, frame.direction, frame.data
 
 
-def messages(log: FlightLog, direction: str | None = None) -> Iterator[tuple[int, str, Any]]:
-    """(log_time_us, direction, pymavlink message) of every parsed message, optionally of one
-    direction only; bytes that do not parse (a torn datagram) are skipped."""
+def _frame_parser() -> Callable[[str, bytes], list[Any]]:
+    """A parse of one datagram of a direction into its pymavlink messages, with a parser per
+    direction (a frame may go on in the next datagram); bytes that do not parse (a torn
+    datagram) are skipped."""
     from pymavlink.dialects.v20 import common as mavlink
 
     parsers: dict[str, Any] = {}
-    for t_us, way, data in datagrams(log):
-        if direction is not None and way != direction:
-            continue
+
+    def parse(way: str, data: bytes) -> list[Any]:
         parser = parsers.get(way)
         if parser is None:
             parser = parsers[way] = mavlink.MAVLink(None)
             parser.robust_parsing = True
-        for msg in parser.parse_buffer(data) or []:
-            if msg.get_type() != "BAD_DATA":
+        return [msg for msg in parser.parse_buffer(data) or [] if msg.get_type() != "BAD_DATA"]
+
+    return parse
+
+
+def messages(log: FlightLog, direction: str | None = None) -> Iterator[tuple[int, str, Any]]:
+    """(log_time_us, direction, pymavlink message) of every parsed message, optionally of one
+    direction only."""
+    parse = _frame_parser()
+    for t_us, way, data in datagrams(log):
+        if direction is None or way == direction:
+            for msg in parse(way, data):
                 yield t_us, way, msg
 
 
@@ -73,8 +83,8 @@ streams ATTITUDE only (its EXTRA1 stream; ATTITUDE_QUATERNION is not in its defa
 
 def measured_attitude(kind: str, fields: Mapping[str, Any]) -> tuple[Quat, Vec3] | None:
     """(q_enu_flu, body rates FLU rad/s) of an ATTITUDE_QUATERNION or ATTITUDE message of type
-    `kind`, from its fields by name (`received`; NED/FRD on the wire, ATTITUDE's roll, pitch,
-    yaw intrinsic Z-Y-X); None for any other type."""
+    `kind`, from its fields by name (a parsed frame's or the MAVSDK backend's text; NED/FRD on
+    the wire, ATTITUDE's roll, pitch, yaw intrinsic Z-Y-X); None for any other type."""
     if kind == "ATTITUDE_QUATERNION":
         q_ned_frd: Quat = (float(fields["q1"]), float(fields["q2"]), float(fields["q3"]),
                            float(fields["q4"]))
@@ -135,27 +145,6 @@ def _text_message(data: bytes) -> tuple[str, Mapping[str, Any], tuple[int, int] 
     return None
 
 
-def received(
-    log: FlightLog, kinds: Collection[str]
-) -> Iterator[tuple[int, str, Mapping[str, Any]]]:
-    """(log_time_us, message type, its fields by name) of every message of `kinds` the autopilot
-    sent (`autopilot_source`), in write order: parsed from the frames of a pymavlink-backend log,
-    or read from the JSON text of a MAVSDK-backend one (`_text_message`)."""
-    autopilot = autopilot_source(log)
-    if holds_frames(log):
-        for t_us, _, msg in messages(log, "rx"):
-            if ((kind := msg.get_type()) in kinds
-                    and _sent_by((msg.get_srcSystem(), msg.get_srcComponent()), autopilot)):
-                yield t_us, kind, msg.to_dict()
-        return
-    for t_us, way, data in datagrams(log):
-        if way != "rx" or data[:1] != b"{" or (message := _text_message(data)) is None:
-            continue
-        kind, fields, source = message
-        if kind in kinds and _sent_by(source, autopilot):
-            yield t_us, kind, fields
-
-
 BATTERY_MESSAGE = "SYS_STATUS"
 """The message the battery is read from: the one the companion's battery checks read
 (`supervisor.battery_takeoff_min_pct`, `battery_warn_pct`, `battery_land_pct`), which both
@@ -173,16 +162,10 @@ class Battery:
 
 
 def battery(fields: Mapping[str, Any]) -> Battery:
-    """The battery of a SYS_STATUS message's fields (`received`)."""
+    """The battery of a SYS_STATUS message's fields."""
     mv = int(fields["voltage_battery"])
     return Battery(battery_remaining_pct(int(fields["battery_remaining"])),
                    None if mv == VOLTAGE_UNKNOWN_MV else mv / 1000.0)
-
-
-def batteries(log: FlightLog) -> list[tuple[int, Battery]]:
-    """(log_time_us, Battery) of every SYS_STATUS the autopilot sent (`autopilot_source`: not a
-    gimbal's or another system's), in write order."""
-    return [(t_us, battery(fields)) for t_us, _, fields in received(log, (BATTERY_MESSAGE,))]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -205,19 +188,67 @@ class LinkTraffic:
     """Per direction (tx first), largest load first."""
 
 
-def traffic(log: FlightLog) -> LinkTraffic | None:
-    """The link's load over the logged span; None when the log has no raw MAVLink."""
+@dataclasses.dataclass(frozen=True)
+class RawChannel:
+    """What `read_raw` takes from the raw channel."""
+
+    link: LinkTraffic | None
+    """The link's load over the logged span, every sender's; None without MAVLink frames (no
+    raw channel, or the MAVSDK backend's text)."""
+    batteries: tuple[tuple[int, Battery], ...]
+    """(log_time_us, Battery) of every SYS_STATUS the autopilot sent (`autopilot_source`: not a
+    gimbal's or another system's), in write order."""
+    attitudes: tuple[tuple[int, str, Quat, Vec3], ...]
+    """(log_time_us, message type, q_enu_flu, body rates FLU rad/s) of every ATTITUDE_QUATERNION
+    and ATTITUDE the autopilot sent (`measured_attitude`), in write order."""
+
+
+_READ = (BATTERY_MESSAGE, *ATTITUDE_MESSAGES)
+"""The autopilot's messages `read_raw` reads the fields of."""
+
+
+def read_raw(log: FlightLog) -> RawChannel:
+    """The link's load and the autopilot's measured attitude and battery, from one pass over the
+    raw channel: each datagram decoded once, and parsed as MAVLink frames (a pymavlink-backend
+    log) or read as the MAVSDK backend's JSON text of one received message (`_text_message`),
+    which opens with "{", as no frame does."""
+    autopilot = autopilot_source(log)
+    parse = _frame_parser()
     counts: dict[tuple[str, str], list[int]] = {}
     first = last = None
-    for t_us, way, msg in messages(log):
-        first = t_us if first is None else first
-        last = t_us
-        entry = counts.setdefault((way, msg.get_type()), [0, 0])
-        entry[0] += 1
-        entry[1] += len(msg.get_msgbuf())
-    if first is None or last is None:
-        return None
-    span_s = max((last - first) * 1e-6, 1e-6)
+    batteries: list[tuple[int, Battery]] = []
+    attitudes: list[tuple[int, str, Quat, Vec3]] = []
+
+    def take(t_us: int, kind: str, fields: Mapping[str, Any]) -> None:
+        if kind == BATTERY_MESSAGE:
+            batteries.append((t_us, battery(fields)))
+        elif (measured := measured_attitude(kind, fields)) is not None:
+            attitudes.append((t_us, kind, *measured))
+
+    for t_us, way, data in datagrams(log):
+        if data[:1] == b"{":
+            if way == "rx" and (message := _text_message(data)) is not None:
+                kind, fields, source = message
+                if kind in _READ and _sent_by(source, autopilot):
+                    take(t_us, kind, fields)
+            continue
+        for msg in parse(way, data):
+            first = t_us if first is None else first
+            last = t_us
+            kind = msg.get_type()
+            entry = counts.setdefault((way, kind), [0, 0])
+            entry[0] += 1
+            entry[1] += len(msg.get_msgbuf())
+            if (way == "rx" and kind in _READ
+                    and _sent_by((msg.get_srcSystem(), msg.get_srcComponent()), autopilot)):
+                take(t_us, kind, msg.to_dict())
+    link = None if first is None or last is None else _link_traffic(counts, last - first)
+    return RawChannel(link, tuple(batteries), tuple(attitudes))
+
+
+def _link_traffic(counts: Mapping[tuple[str, str], list[int]], span_us: int) -> LinkTraffic:
+    """The load of the (count, frame bytes) of each (direction, message type) over `span_us`."""
+    span_s = max(span_us * 1e-6, 1e-6)
     rows = [
         MessageTraffic(way, name, n, n / span_s, size / span_s)
         for (way, name), (n, size) in counts.items()

@@ -154,18 +154,15 @@ def _reference_axes_read(log: FlightLog, n: int) -> np.ndarray:
 def _measured_attitude(log: FlightLog) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The attitude and body rates the autopilot reported: its ATTITUDE_QUATERNION messages, or
     its ATTITUDE messages when it sent no quaternion (ArduCopter), in the raw channel of either
-    backend (`mavlink_traffic.received`)."""
-    kinds = mavlink_traffic.ATTITUDE_MESSAGES
+    backend (`mavlink_traffic.read_raw`)."""
     by_kind: dict[str, tuple[list[int], list[tuple[float, float, float]], list[Vec3]]] = {
-        kind: ([], [], []) for kind in kinds
+        kind: ([], [], []) for kind in mavlink_traffic.ATTITUDE_MESSAGES
     }
-    for t_us, kind, fields in mavlink_traffic.received(log, kinds):
-        measured = mavlink_traffic.measured_attitude(kind, fields)
-        if measured is not None:
-            t, rpy, omega = by_kind[kind]
-            t.append(t_us)
-            rpy.append(quat.to_euler_zyx(measured[0]))
-            omega.append(measured[1])
+    for t_us, kind, q_enu_flu, omega_flu in mavlink_traffic.read_raw(log).attitudes:
+        t, rpy, omega = by_kind[kind]
+        t.append(t_us)
+        rpy.append(quat.to_euler_zyx(q_enu_flu))
+        omega.append(omega_flu)
     for t, rpy, omega in by_kind.values():
         if t:
             return np.array(t), np.array(rpy), np.array(omega)
@@ -175,7 +172,7 @@ def _measured_attitude(log: FlightLog) -> tuple[np.ndarray, np.ndarray, np.ndarr
 def _battery(log: FlightLog) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Stamps, charge (%) and pack voltage (V) of the autopilot's SYS_STATUS, NaN where not
     known; None when no SYS_STATUS reported a charge."""
-    samples = mavlink_traffic.batteries(log)
+    samples = mavlink_traffic.read_raw(log).batteries
     if not any(b.remaining_pct is not None for _, b in samples):
         return None
     nan = float("nan")

@@ -111,7 +111,8 @@ def test_the_logged_messages_name_their_sender_for_the_log_tools(tmp_path):
         raw = w.channel(TOPIC_MAVLINK, MavlinkFrame)
         for k, text in enumerate(logged):
             raw.write(k * 1000, MavlinkFrame("rx", text))
-    assert [b.remaining_pct for _, b in mavlink_traffic.batteries(open_log(path))] == [43]
+    found = mavlink_traffic.read_raw(open_log(path)).batteries
+    assert [b.remaining_pct for _, b in found] == [43]
 
 
 def test_attitude_target_echo_mismatch_is_stamped_when_commanding(pair):

@@ -65,6 +65,61 @@ def test_info_measures_the_link_load_per_direction_and_message(logs, capsys):
     assert "rx   ATTITUDE_QUATERNION                200       50.3" in out
 
 
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_info_decodes_the_raw_channel_once_for_the_link_load_and_the_battery(
+        tmp_path, monkeypatch, backend):
+    # once three times: for the load, to tell the backend, for the battery
+    from coop_fc.flightlog import mavlink_traffic
+
+    log = open_log(write_agent_log(tmp_path / "leader.mcap", "leader", battery=True,
+                                   backend=backend, other_senders=True))
+    decoded = []
+    datagrams = mavlink_traffic.datagrams
+
+    def counted(of):
+        for datagram in datagrams(of):
+            decoded.append(datagram)
+            yield datagram
+
+    monkeypatch.setattr(mavlink_traffic, "datagrams", counted)
+    s = summarize(log)
+    assert len(decoded) == log.channels["/mavlink"].count
+    assert s.battery is not None and s.battery[0].remaining_pct == 90
+
+
+def test_info_gives_the_link_load_and_the_battery_each_pass_of_its_own_gave(tmp_path):
+    # the figures of one pass, against those of a pass over the messages for the load and one
+    # for the battery
+    from coop_fc.flightlog import mavlink_traffic
+
+    log = open_log(write_agent_log(tmp_path / "leader.mcap", "leader", battery=True,
+                                   other_senders=True))
+    s = summarize(log)
+    assert s.link is not None and s.battery is not None
+    counts: dict[tuple[str, str], list[int]] = {}
+    stamps = []
+    for t_us, way, msg in mavlink_traffic.messages(log):
+        stamps.append(t_us)
+        entry = counts.setdefault((way, msg.get_type()), [0, 0])
+        entry[0] += 1
+        entry[1] += len(msg.get_msgbuf())
+    span_s = (stamps[-1] - stamps[0]) * 1e-6
+    assert s.link.span_s == pytest.approx(span_s)
+    # every sender's SYS_STATUS is load on the link, the autopilot's alone the battery
+    assert counts[("rx", "SYS_STATUS")][0] == 3 * 8
+    assert {(m.direction, m.name): m.count for m in s.link.by_message} == {
+        key: n for key, (n, _) in counts.items()}
+    assert {(m.direction, m.name): m.bytes_per_s * span_s for m in s.link.by_message} == (
+        pytest.approx({key: size for key, (_, size) in counts.items()}))
+    assert s.link.rx_bytes_per_s * span_s == pytest.approx(sum(b for _, b in counts.values()))
+    known = [mavlink_traffic.battery(msg.to_dict()) for _, _, msg in mavlink_traffic.messages(
+        log, "rx") if msg.get_type() == "SYS_STATUS" and (msg.get_srcSystem(),
+                                                          msg.get_srcComponent()) == (1, 1)]
+    known = [b for b in known if b.remaining_pct is not None]
+    assert s.battery == (known[0], known[-1])
+    assert (known[0].remaining_pct, known[-1].voltage_v) == (90, 15.2)
+
+
 def _heartbeat_frame() -> bytes:
     from pymavlink.dialects.v20 import common as mavlink
 
