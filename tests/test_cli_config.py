@@ -48,14 +48,29 @@ def test_a_controller_limit_the_core_refuses_stops_show_and_start_alike(capsys):
             "control.max_tilt_rad: must be in (0, π/2), got 3.0\n")
 
 
-def test_an_output_path_that_cannot_be_made_is_one_line_and_exit_2(tmp_path, capsys):
+@pytest.mark.parametrize("below", [False, True])
+@pytest.mark.parametrize("given", ["--log-file", "log.folder"])
+def test_a_file_where_the_flight_logs_folder_would_be_is_refused_naming_it(
+        tmp_path, capsys, monkeypatch, given, below):
+    # once "cannot write PATH: Not a directory" (below the file) or "File exists" (the file
+    # itself where the folder would be): an OSError's words, the file in the way not named
+    import coop_fc.cli.companion as cli
+
+    for port in ("TeamLink", "NatNetSource", "make_link"):  # refused before any port opens
+        monkeypatch.setattr(cli, port, lambda *_a, _port=port, **_k: pytest.fail(f"{_port}"))
     blocker = tmp_path / "a-file"
-    blocker.write_text("")
+    blocker.write_text("mine")
+    folder = blocker / "log" if below else blocker
     args = ["companion", "--config", "configs/companions/thesis-leader.toml",
-            "--log-file", str(blocker / "log" / "leader.mcap")]
+            *(["--log-file", str(folder / "leader.mcap")] if given == "--log-file" else
+              ["--set", f"log.folder={folder}"])]
     assert main(args) == 2
-    err = capsys.readouterr().err
-    assert err.endswith(f"coop-fc: cannot write {blocker / 'log'}: Not a directory\n"), err
+    give = "--log-file a path in a folder" if given == "--log-file" else "log.folder a folder"
+    what = f"{blocker} is" if below else "it is"
+    assert capsys.readouterr().err == (
+        f"coop-fc: cannot write {folder}: {what} a file, not a folder (give {give}, or move the "
+        "file away)\n")
+    assert blocker.read_text() == "mine"
 
 
 @pytest.mark.parametrize("below", [False, True])

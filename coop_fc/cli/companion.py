@@ -29,6 +29,7 @@ from coop_fc.app.companion import EXIT_CUT_SHORT, EXIT_REFUSED, Companion
 from coop_fc.app.config import CompanionConfig, LinkSection, load_config
 from coop_fc.bus.session import BusError
 from coop_fc.cli.options import add_overrides
+from coop_fc.flightlog.output import output_folder
 from coop_fc.flightlog.records import TOPIC_EVENTS, TOPIC_MAVLINK, LogEvent, MavlinkFrame
 from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError, git_revision
 from coop_fc.typed_config import to_dict
@@ -171,7 +172,9 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
             path = log_file or Path(cfg.log.folder) / (
                 f"{cfg.vehicle.id}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
             )
-            path.parent.mkdir(parents=True, exist_ok=True)
+            # a file where its folder would be: refused naming it, before any port is opened
+            output_folder(path.parent, give="--log-file a path in a folder" if log_file
+                          else "log.folder a folder")
             reserve_log_file(path)
             writer = LogWriter(
                 path,
