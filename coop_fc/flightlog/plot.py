@@ -6,10 +6,12 @@ trajectory, plus force components, limits active and, when a SITL truth log is g
 (`sitl.truth_log.read_truth`: the lockstep run's or the real-time SITL process's), the vehicles'
 true positions, the load and the cable tensions. Companion logs give the agent's own estimate
 (inputs), the commanded attitude (outputs) and, when the raw MAVLink channel (of either backend)
-holds ATTITUDE_QUATERNION (PX4) or ATTITUDE (ArduCopter), the measured attitude and body rates
-(NED/FRD → ENU/FLU by `coop_fc.core.frames`), and, when it holds SYS_STATUS with a known charge,
-the battery's charge and pack voltage with the companion's battery thresholds. Time is seconds
-since the earliest record of all logs given.
+holds the autopilot's ATTITUDE_QUATERNION (PX4) or ATTITUDE (ArduCopter), the measured attitude
+and body rates (NED/FRD → ENU/FLU by `coop_fc.core.frames`), and, when it holds its SYS_STATUS
+with a known charge, the battery's charge and pack voltage with the companion's battery
+thresholds: both from one pass over the channel, `log info`'s (`mavlink_traffic.read_raw`), and
+of the sender the companion reads (not a gimbal's on the same link). Time is seconds since the
+earliest record of all logs given.
 
 Logs that cannot be of one flight (`mismatches`: time spans that do not overlap, companions of
 different teams) are still drawn, with a warning on every figure; `coop-fc log plot` says it on
@@ -116,11 +118,12 @@ def _companion_series(log: FlightLog) -> AgentSeries:
         s.rpy_rad = np.array([quat.to_euler_zyx(tuple(o["q_enu_flu"])) for o in outs])
         s.rpy_label = "commanded"
     if log.has(TOPIC_MAVLINK):
-        measured = _measured_attitude(log)
+        raw = mavlink_traffic.read_raw(log)  # one pass, most of a long flight's log
+        measured = _measured_attitude(raw)
         if measured is not None:
             s.rpy_t_us, s.rpy_rad, s.omega_rad_s = measured
             s.rpy_label = "measured"
-        battery = _battery(log)
+        battery = _battery(raw)
         if battery is not None:
             s.battery_t_us, s.battery_pct, s.battery_v = battery
             s.battery_thresholds = _battery_thresholds(log)
@@ -151,14 +154,16 @@ def _reference_axes_read(log: FlightLog, n: int) -> np.ndarray:
     return read
 
 
-def _measured_attitude(log: FlightLog) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """The attitude and body rates the autopilot reported: its ATTITUDE_QUATERNION messages, or
-    its ATTITUDE messages when it sent no quaternion (ArduCopter), in the raw channel of either
-    backend (`mavlink_traffic.read_raw`)."""
+def _measured_attitude(
+    raw: mavlink_traffic.RawChannel,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The attitude and body rates the autopilot reported (`RawChannel.attitudes`: not a
+    gimbal's or another system's): its ATTITUDE_QUATERNION messages, or its ATTITUDE messages
+    when it sent no quaternion (ArduCopter), in the raw channel of either backend."""
     by_kind: dict[str, tuple[list[int], list[tuple[float, float, float]], list[Vec3]]] = {
         kind: ([], [], []) for kind in mavlink_traffic.ATTITUDE_MESSAGES
     }
-    for t_us, kind, q_enu_flu, omega_flu in mavlink_traffic.read_raw(log).attitudes:
+    for t_us, kind, q_enu_flu, omega_flu in raw.attitudes:
         t, rpy, omega = by_kind[kind]
         t.append(t_us)
         rpy.append(quat.to_euler_zyx(q_enu_flu))
@@ -169,10 +174,10 @@ def _measured_attitude(log: FlightLog) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return None
 
 
-def _battery(log: FlightLog) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """Stamps, charge (%) and pack voltage (V) of the autopilot's SYS_STATUS, NaN where not
-    known; None when no SYS_STATUS reported a charge."""
-    samples = mavlink_traffic.read_raw(log).batteries
+def _battery(raw: mavlink_traffic.RawChannel) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Stamps, charge (%) and pack voltage (V) of the autopilot's SYS_STATUS
+    (`RawChannel.batteries`), NaN where not known; None when no SYS_STATUS reported a charge."""
+    samples = raw.batteries
     if not any(b.remaining_pct is not None for _, b in samples):
         return None
     nan = float("nan")

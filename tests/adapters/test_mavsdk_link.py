@@ -184,6 +184,7 @@ def test_the_measured_attitude_lands_in_the_flight_log_as_log_plot_reads_it(tmp_
     decoded it, and `log plot` reads it back as the attitude of the body FLU in ENU: the roll
     the autopilot's, the pitch its opposite, the yaw 90° minus its heading, rates FRD → FLU.
     (A MAVSDK flight's log once held no measured attitude: its figure was the commanded one.)"""
+    from coop_fc.flightlog import mavlink_traffic
     from coop_fc.flightlog.plot import _measured_attitude
     from coop_fc.flightlog.reader import open_log
     from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
@@ -210,7 +211,7 @@ def test_the_measured_attitude_lands_in_the_flight_log_as_log_plot_reads_it(tmp_
         finally:
             link.close()
             ap.close()
-    measured = _measured_attitude(open_log(path))
+    measured = _measured_attitude(mavlink_traffic.read_raw(open_log(path)))
     assert measured is not None
     _t_us, rpy, omega = measured
     assert len(rpy) >= 3

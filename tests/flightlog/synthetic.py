@@ -78,9 +78,10 @@ def write_agent_log(
     `backend="mavsdk"` the received messages' fields as JSON text, as the MAVSDK backend logs
     them, each with its sender (`"source"`), or without it as before the backend logged it with
     `sender_unlogged`. The vehicle is system 1 (`vehicle.sysid`); with `other_senders`, each
-    SYS_STATUS of its autopilot (component 1) comes after one of its gimbal (component 154) and
-    one of another system's autopilot (system 2, which the MAVSDK backend does not log), both at
-    50 % and 11.1 V. `config` adds its tables to the logged configuration."""
+    SYS_STATUS and attitude of its autopilot (component 1) comes after one of its gimbal
+    (component 154) and one of another system's autopilot (system 2, which the MAVSDK backend
+    does not log), both at 50 % and 11.1 V, and rolled 0.5 rad further with body rates of
+    0.5 rad/s. `config` adds its tables to the logged configuration."""
     params = agent_params(agent, damping)
     logged_config: dict[str, object] = {"agent": agent, "damping_n_s_per_m": damping,
                                         "vehicle": {"sysid": 1}, **(config or {})}
@@ -88,6 +89,9 @@ def write_agent_log(
         logged_config["bus"] = {"team": team}
     header = LogHeader(agent, config=logged_config, git_revision="test")
     dt_us = round(1e6 / rate_hz)
+    # the MAVSDK backend logs its own system's messages only
+    others = [o for o in ([(2, 1), (1, 154)] if other_senders else [])
+              if backend == "pymavlink" or o[0] == 1]
     with LogWriter(path, header, anchor=TimeAnchor(start_wall_us, 0), fsync=False) as log:
         ch_params = log.channel(records.TOPIC_PARAMS, AgentParams)
         ch_state = log.channel(records.TOPIC_STATE, ControllerState)
@@ -142,22 +146,23 @@ def write_agent_log(
                 drained = (k - 50) / (int(duration_s * rate_hz) - 100) if known else 0.0
                 pct = round(90 - 19 * drained) if known else -1
                 mv = round(16000 - 800 * drained) if known else 0xFFFF
-                others = [(2, 1), (1, 154)] if other_senders else []
                 for sender, charge in [*((o, (50, 11100)) for o in others), ((1, 1), (pct, mv))]:
-                    if backend == "mavsdk" and sender[0] != 1:
-                        continue
                     status = mavlink.MAVLink_sys_status_message(
                         0, 0, 0, 100, charge[1], 500, charge[0], 0, 0, 0, 0, 0, 0)
                     ch_mav.write(t_us, MavlinkFrame("rx", _as_logged(
                         status, sender, backend, logs_sender=not sender_unlogged)))
             if k % 2 == 0:
                 q = frames.q_enu_flu_to_ned_frd(out.q_enu_flu)
-                msg = mavlink.MAVLink_attitude_quaternion_message(
-                    k * 10, *q, 0.01, -0.02, 0.03, [0.0] * 4
-                ) if attitude == "quaternion" else mavlink.MAVLink_attitude_message(
-                    k * 10, *quat.to_euler_zyx(q), 0.01, -0.02, 0.03)
-                ch_mav.write(t_us, MavlinkFrame("rx", _as_logged(
-                    msg, (1, 1), backend, logs_sender=not sender_unlogged)))
+                roll, pitch, yaw = quat.to_euler_zyx(q)
+                rolled = quat.from_euler_zyx(roll + 0.5, pitch, yaw)
+                for sender, q_sent, rates in [*((o, rolled, (0.5, 0.5, 0.5)) for o in others),
+                                              ((1, 1), q, (0.01, -0.02, 0.03))]:
+                    msg = mavlink.MAVLink_attitude_quaternion_message(
+                        k * 10, *q_sent, *rates, [0.0] * 4
+                    ) if attitude == "quaternion" else mavlink.MAVLink_attitude_message(
+                        k * 10, *quat.to_euler_zyx(q_sent), *rates)
+                    ch_mav.write(t_us, MavlinkFrame("rx", _as_logged(
+                        msg, sender, backend, logs_sender=not sender_unlogged)))
     return path
 
 

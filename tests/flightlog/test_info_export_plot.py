@@ -669,6 +669,51 @@ def test_plot_draws_the_attitude_the_autopilot_measured_from_either_message(tmp_
     assert series.omega_rad_s[0] == pytest.approx((0.01, 0.02, -0.03), abs=1e-7)
 
 
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_plot_reads_the_raw_channel_once_for_the_attitude_and_the_battery(tmp_path, monkeypatch,
+                                                                          backend):
+    # once twice, as `log info` once did: for the measured attitude, for the battery
+    from coop_fc.flightlog import mavlink_traffic
+    from coop_fc.flightlog.plot import _companion_series
+
+    log = open_log(write_agent_log(tmp_path / "leader.mcap", "leader", battery=True,
+                                   backend=backend))
+    decoded = []
+    datagrams = mavlink_traffic.datagrams
+
+    def counted(of):
+        for datagram in datagrams(of):
+            decoded.append(datagram)
+            yield datagram
+
+    monkeypatch.setattr(mavlink_traffic, "datagrams", counted)
+    series = _companion_series(log)
+    assert len(decoded) == log.channels["/mavlink"].count
+    assert series.rpy_label == "measured"
+    assert series.battery_pct is not None and list(series.battery_pct[1:]) == [
+        90, 87, 84, 80, 77, 74, 71]
+
+
+@pytest.mark.parametrize(("attitude", "backend"), [
+    ("quaternion", "pymavlink"), ("euler", "pymavlink"), ("quaternion", "mavsdk")])
+def test_plot_draws_the_autopilots_attitude_not_a_gimbals_on_the_link(tmp_path, attitude,
+                                                                      backend):
+    # a gimbal's attitude (and, in a pymavlink-backend log, another system's autopilot's), rolled
+    # 0.5 rad from the vehicle's, comes before each of the autopilot's: drawn as the vehicle's,
+    # the roll would jump between the two
+    from coop_fc.flightlog.plot import _companion_series
+
+    log = open_log(write_agent_log(tmp_path / "a.mcap", "leader", attitude=attitude,
+                                   backend=backend, other_senders=True))
+    series = _companion_series(log)
+    commanded = [quat.to_euler_zyx(tuple(o["q_enu_flu"])) for o in log.payloads("/tick/outputs")]
+    assert series.rpy_label == "measured"
+    assert series.rpy_rad is not None and series.omega_rad_s is not None
+    assert series.rpy_rad == pytest.approx(np.array(commanded[::2]), abs=1e-6)
+    assert series.omega_rad_s == pytest.approx(np.array([(0.01, 0.02, -0.03)] * len(
+        commanded[::2])), abs=1e-7)
+
+
 def _saved_figures(monkeypatch) -> dict[str, Any]:
     """The figures `log plot` saves, by name, to be read after it."""
     import matplotlib.figure
