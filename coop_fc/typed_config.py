@@ -180,13 +180,18 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
     return out
 
 
+def did_you_mean(name: str, known: Iterable[str]) -> str:
+    """"; did you mean 'KEY'?" for the known key an unknown `name` is most likely a misspelling
+    of, "" when none is close (a key like none of them, e.g. a file given to the wrong verb)."""
+    close = difflib.get_close_matches(name, sorted(known), n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
 def _unknown_key(name: str, known: Iterable[str]) -> str:
-    """The reason an unknown key `name` is refused: the keys there are, and the one it is most
-    likely a misspelling of, if one is close."""
+    """The reason an unknown key `name` is refused: the keys there are, and the one it likely
+    misspells."""
     known = sorted(known)
-    reason = f"unknown key (known: {', '.join(known)})"
-    close = difflib.get_close_matches(name, known, n=1)
-    return f"{reason}; did you mean {close[0]!r}?" if close else reason
+    return f"unknown key (known: {', '.join(known)}){did_you_mean(name, known)}"
 
 
 def load(cls: type[T], data: Mapping[str, Any], *, source: str, prefix: str = "") -> T:

@@ -120,7 +120,8 @@ def _set_path(
         typed_config.check_step(node, path, depth, key)
         if isinstance(part, str) and part not in node:
             known = ", ".join(sorted(node))
-            raise ReplayError(f"--set {key}: no field {part!r} (fields: {known})")
+            raise ReplayError(f"--set {key}: no field {part!r} (fields: {known})"
+                              f"{typed_config.did_you_mean(part, node)}")
         if depth == len(path) - 1:
             node[part] = _checked(f"--set {key}", node[part], value)
         else:
@@ -160,7 +161,8 @@ def _merge(base: Any, patch: Mapping[str, Any], where: str) -> Any:
     out = dict(base)
     for k, v in patch.items():
         if k not in out:
-            raise ReplayError(f"{where}: no field {k!r} (fields: {', '.join(sorted(out))})")
+            raise ReplayError(f"{where}: no field {k!r} (fields: {', '.join(sorted(out))})"
+                              f"{typed_config.did_you_mean(k, out)}")
         key = f"{where}.{k}"
         out[k] = _merge(out[k], v, key) if isinstance(v, dict) else _checked(key, out[k], v)
     return out
@@ -446,8 +448,10 @@ def load_import_settings(path: str | Path, overrides: Sequence[str] = ()) -> Imp
     data = typed_config.read_toml(path)
     unknown = sorted(set(data) - {"params", "reference", "pose_age_s"})
     if unknown:
-        raise typed_config.ConfigError(str(path), unknown[0], "unknown key "
-                                       "(known: params, pose_age_s, reference)")
+        known = ("params", "pose_age_s", "reference")
+        hint = typed_config.did_you_mean(unknown[0], known)
+        raise typed_config.ConfigError(str(path), unknown[0],
+                                       f"unknown key (known: {', '.join(known)}){hint}")
     for key in ("params", "reference"):
         if key not in data:
             raise typed_config.ConfigError(str(path), key, "missing required table")

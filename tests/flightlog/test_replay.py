@@ -19,8 +19,10 @@ from coop_fc.flightlog.replay import (
     ReplayResult,
     change_report,
     first_difference,
+    load_import_settings,
     replay_log,
 )
+from coop_fc.typed_config import ConfigError
 from tests.flightlog.flights import circle_flight, write_tlog, write_ulog
 from tests.flightlog.synthetic import write_agent_log
 
@@ -79,6 +81,9 @@ def test_cli_replay_refuses_an_index_out_of_range_as_a_missing_field(follower_lo
     assert capsys.readouterr() == ("",
         "coop-fc log replay: --set force_law.dampign: no field 'dampign' (fields: "
         f"{', '.join(sorted(params['force_law']))})\n")
+    assert main(["log", "replay", str(follower_log), "--set", "force_law.damping_n_s_perm=1"]) == 2
+    assert capsys.readouterr().err.endswith(
+        "); did you mean 'damping_n_s_per_m'?\n")
     assert main(["log", "replay", str(follower_log), "--set", "terms[x]=1"]) == 2
     assert capsys.readouterr() == (
         "", "coop-fc log replay: --set terms[x]: index [x] of 'terms' is not an integer\n")
@@ -436,3 +441,12 @@ def test_a_term_no_record_has_is_refused_naming_the_key(landed_log, capsys):
         "coop-fc log replay: --set terms[5].value.gain_n_per_m: index [5] out of range: 'terms' "
         "has 1 entry, [0]\n"
     )
+
+
+def test_import_settings_refuse_a_misspelt_table_naming_the_one_meant(tmp_path):
+    path = tmp_path / "solo.toml"
+    path.write_text("[param]\nmass_kg = 1.5\n")
+    with pytest.raises(ConfigError) as e:
+        load_import_settings(path)
+    assert str(e.value) == (f"{path}: param: unknown key (known: params, pose_age_s, reference); "
+                            "did you mean 'params'?")
