@@ -41,8 +41,8 @@ class Mocap(loop.Mocap):
     def position_of(self, body: str) -> Vec3:
         return self.positions[body]
 
-    def latest(self, body: str) -> MocapSample | None:  # type: ignore[override]
-        return None if body in self.gone else super().latest(body)
+    def latest(self, body: str) -> MocapSample | None:
+        return None if body in self.gone else self.sample(body)
 
 
 class Params:
@@ -71,8 +71,7 @@ def flying(agent: str) -> tuple[Companion, Params]:
     positions["load"] = (1.0, 0.5, FLYING_Z - 1.0)
     ap.position_enu_m, ap.armed, ap.mode = positions[agent], True, PX4_OFFBOARD
     log = Params()
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, positions), team=None,  # type: ignore[arg-type]
-                  log_writer=log)  # type: ignore[arg-type]
+    c = loop.on_fakes(cfg, ap, Mocap(cfg.bodies, positions), log_writer=log)
     st = c.state
     st.supervisor = dataclasses.replace(st.supervisor, phase=Phase.ACTIVE)
     st.home_enu_m = HOME[agent]

@@ -10,7 +10,7 @@ import math
 import re
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import ClassVar
 
@@ -22,6 +22,7 @@ from coop_fc.adapters.link import (
     MAV_CMD_NAV_LAND,
     MAV_CMD_SET_MESSAGE_INTERVAL,
     AutopilotIdentity,
+    AutopilotLink,
     CommandResult,
     LinkError,
     Telemetry,
@@ -34,7 +35,7 @@ from coop_fc.app.companion import (
     EXIT_REFUSED,
     Companion,
 )
-from coop_fc.app.config import load_config, settings_digest
+from coop_fc.app.config import CompanionConfig, load_config, settings_digest
 from coop_fc.app.control import idle_setpoint
 from coop_fc.bus.schema import AgentState, StatusEvent, replace
 from coop_fc.core import quat
@@ -51,9 +52,12 @@ ARM_ACK_S = 0.6
 
 
 class ScriptedAutopilot:
-    """A PX4 in the loop's terms: ACKs every command (the arm after ARM_ACK_S, on the command
-    worker's thread), reports the vehicle at `position_enu_m` and the battery's charge
-    `battery_pct` (None: none reported), records every setpoint."""
+    """A PX4 in the loop's terms (an `AutopilotLink`): ACKs every command (the arm after
+    ARM_ACK_S, on the command worker's thread), reports the vehicle at `position_enu_m` and the
+    battery's charge `battery_pct` (None: none reported), records every setpoint; its parameters
+    the emulated PX4's defaults (which the profile accepts, writing what it sets)."""
+
+    sysid = 1
 
     def __init__(self, on_arm_request: threading.Event | None = None) -> None:
         self.armed = False
@@ -65,7 +69,15 @@ class ScriptedAutopilot:
         self.setpoints: list[tuple[float, float]] = []  # (height m, thrust)
         self.mocap_sent: list[object] = []  # the mocap samples forwarded
         self.setpoints_ended = 0  # `end_setpoints` calls
+        self.identity = AutopilotIdentity(1, 1, MAV_AUTOPILOT_PX4, 2, "127.0.0.1:14580")
+        self.params = ParamTable()
         self._on_arm_request = on_arm_request
+
+    def connect(self, timeout_s: float) -> AutopilotIdentity:
+        return self.identity
+
+    def close(self) -> None:
+        pass
 
     def telemetry(self) -> Telemetry:
         now = time.monotonic()
@@ -76,7 +88,7 @@ class ScriptedAutopilot:
             battery_remaining_pct=self.battery_pct,
         )
 
-    def command(self, command: int, params: tuple[float, ...]) -> CommandResult:
+    def command(self, command: int, params: Sequence[float]) -> CommandResult:
         if command == MAV_CMD_COMPONENT_ARM_DISARM and params[0] == 1.0:
             if self._on_arm_request is not None:
                 self._on_arm_request.set()
@@ -94,16 +106,28 @@ class ScriptedAutopilot:
             self.commands.append(("mode", self.armed))
         return CommandResult(command, 0, 1)
 
+    def read_param(self, name: str) -> float:
+        return self.params[name]
+
+    def set_param(self, name: str, value: float) -> float:
+        return self.params.set(name, value)
+
     def end_setpoints(self) -> None:
         self.setpoints_ended += 1
 
-    def send_attitude_target(self, q_enu_flu: quat.Quat, thrust: float, boot_ms: int) -> None:
+    def send_attitude_target(self, q_enu_flu: quat.Quat, thrust: float, time_boot_ms: int) -> None:
         self.setpoints.append((self.position_enu_m[2], thrust))
 
-    def send_mocap(self, *sample: object) -> None:
-        self.mocap_sent.append(sample)
+    def send_mocap(
+        self, position_enu_m: Vec3, q_enu_flu: quat.Quat, velocity_enu_mps: Vec3 | None,
+        time_usec: int,
+    ) -> None:
+        self.mocap_sent.append((position_enu_m, q_enu_flu, velocity_enu_mps, time_usec))
 
     def receive_on_caller(self) -> None:
+        pass
+
+    def read_waiting(self) -> None:
         pass
 
     def receive_on_thread(self) -> None:
@@ -126,9 +150,12 @@ class Mocap:
     def position_of(self, body: str) -> Vec3:
         return self._ap.position_enu_m if body == "leader" else (1.0, 0.0, 0.0)
 
-    def latest(self, body: str) -> MocapSample:
+    def sample(self, body: str) -> MocapSample:
         now = time.monotonic()
         return MocapSample(body, self.position_of(body), quat.IDENTITY, 0, now, now, None, True)
+
+    def latest(self, body: str) -> MocapSample | None:
+        return self.sample(body)
 
     def missing_bodies(self) -> tuple[str, ...]:
         return ()
@@ -171,11 +198,18 @@ class Team:
         self.statuses.append(event)
 
 
-# The fakes stand in for the autopilot link, the mocap source and the team link by their methods
-# alone: the companion is built on them with `# type: ignore[arg-type]`.
+def on_fakes(cfg: CompanionConfig, ap: AutopilotLink, mocap: Mocap, team: object = None,
+             log_writer: object = None) -> Companion:
+    """The companion on a link (checked as an `AutopilotLink`) and the fakes of the mocap source,
+    the team link and the log writer, which stand in for those classes by the methods the loop
+    calls."""
+    return Companion(cfg, link=ap,
+                     mocap=mocap, team=team, log_writer=log_writer)  # type: ignore[arg-type]
+
+
 def companion(ap: ScriptedAutopilot, *overrides: str) -> Companion:
     cfg = load_config(CONFIG, ("team.teammates=[]", *overrides))
-    return Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=None, log_writer=None)  # type: ignore[arg-type]
+    return on_fakes(cfg, ap, Mocap(cfg.bodies, ap))
 
 
 def test_a_stop_while_the_arm_ack_is_on_its_way_leaves_the_vehicle_disarmed():
@@ -242,7 +276,7 @@ def test_a_flight_log_error_is_said_once_and_published_and_the_flight_goes_on(
 
     monkeypatch.setattr(writer._file, "write", disk_full)
     team = Team()
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=writer)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap), team, writer)
     stop = threading.Event()
     said = "flight log error: flush failed: [Errno 28] No space left on device"
 
@@ -308,7 +342,7 @@ def test_a_follower_configured_with_another_take_off_altitude_is_refused_before_
     cfg = load_config(CONFIG)
     theirs = settings_digest(load_config(FOLLOWER_CONFIG, ("mission.takeoff_altitude_m=1.5",)))
     team = TeamWithFollower(theirs)
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap), team)
     assert c.loop(threading.Event()) == EXIT_REFUSED
     reason = c.state.supervisor.reason
     assert reason.startswith("team settings differ from teammate follower (settings digest "
@@ -327,7 +361,7 @@ def test_its_states_carry_the_batterys_charge_its_autopilot_reports():
     ap.battery_pct = 57
     cfg = load_config(CONFIG)
     team = TeamWithFollower("0" * 12)  # another digest: refused before arming
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap), team)
     assert c.loop(threading.Event()) == EXIT_REFUSED
     assert team.states and {s.battery_remaining_pct for s in team.states} == {57}
     assert team.states[-1].mode == "refused"
@@ -338,7 +372,7 @@ def test_a_follower_with_the_same_team_settings_takes_off_with_us():
     cfg = load_config(CONFIG)
     assert settings_digest(load_config(FOLLOWER_CONFIG)) == settings_digest(cfg)
     team = TeamWithFollower(settings_digest(cfg))
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap), team)
     assert fly_until_takeoff_then_land(c) == EXIT_CUT_SHORT
     assert any(e.code == "takeoff" and "common take-off" in e.reason for e in team.statuses)
     assert ("arm", True) in ap.commands and ("disarm", False) in ap.commands
@@ -376,7 +410,7 @@ def test_the_flight_log_files_only_transitions_as_lifecycle_events(tmp_path):
     cfg = load_config(CONFIG)
     writer = LogWriter(tmp_path / "f.mcap", LogHeader("leader"), fsync=False)
     team = TeamWithFollowerLate(settings_digest(cfg), late_s=2.0)
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=writer)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap), team, writer)
     assert fly_until_takeoff_then_land(c) == EXIT_CUT_SHORT
     writer.close()
     events = open_log(tmp_path / "f.mcap").payloads("/events")
@@ -420,13 +454,13 @@ class TeamWithFollowerLandingFirst(TeamWithFollower):
         return {"follower"} if self._alive else set()
 
 
-def test_a_teammate_that_landed_and_left_between_two_ticks_is_no_failsafe(caplog):
+def test_a_teammate_that_landed_and_left_between_two_ticks_is_no_failsafe(monkeypatch, caplog):
     """In flight the team's states are read after the setpoint: a teammate's last state
     (`landed`) and its token's end, come together, are read in that order, not as a loss."""
     ap = ScriptedAutopilot()
     cfg = load_config(CONFIG, ("mission.takeoff_altitude_m=0.3", "mission.climb_speed_mps=1.0"))
     team = TeamWithFollowerLandingFirst(settings_digest(cfg))
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap), team)
     stop = threading.Event()
 
     def phase(name: str) -> None:
@@ -448,7 +482,8 @@ def test_a_teammate_that_landed_and_left_between_two_ticks_is_no_failsafe(caplog
         ap.position_enu_m = (0.0, 0.0, 0.0)
 
     tick, ticks_after_end = c.tick, []
-    c.tick = lambda now: (ticks_after_end.extend([now] * (not team._alive)), tick(now))[1]  # type: ignore[method-assign]
+    monkeypatch.setattr(
+        c, "tick", lambda now: (ticks_after_end.extend([now] * (not team._alive)), tick(now))[1])
     threading.Thread(target=fly, daemon=True).start()
     with caplog.at_level("INFO", logger="coop_fc.companion"):
         assert c.loop(stop) == EXIT_LANDED
@@ -463,7 +498,7 @@ def test_a_teammate_that_landed_and_left_between_two_ticks_is_no_failsafe(caplog
 class LinkInUse(ScriptedAutopilot):
     """An autopilot link whose port another companion already listens on."""
 
-    def connect(self, _timeout_s: float) -> None:
+    def connect(self, timeout_s: float) -> AutopilotIdentity:
         raise LinkError("cannot open udpin:127.0.0.1:14540: [Errno 98] Address already in use")
 
 
@@ -496,7 +531,7 @@ def test_a_second_companion_for_a_vehicle_refuses_and_stays_off_the_team_bus():
     ap = LinkInUse()
     cfg = load_config(CONFIG)
     team = TeamWithLeaderFlying(cfg.vehicle.id)
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap), team)
     assert c.run(threading.Event()) == EXIT_REFUSED
     assert c.state.supervisor.reason.startswith("cannot open udpin:127.0.0.1:14540")
     assert c.connect_problems[1] == (
@@ -509,7 +544,7 @@ def test_a_companion_alone_with_its_id_announces_itself_on_the_team():
     ap = LinkInUse()
     cfg = load_config(FOLLOWER_CONFIG)
     team = TeamWithLeaderFlying(cfg.vehicle.id)
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap), team)
     assert c.run(threading.Event()) == EXIT_REFUSED  # its own link problem, said on the bus
     assert team.announced and c.connect_problems == (
         "cannot open udpin:127.0.0.1:14540: [Errno 98] Address already in use",)
@@ -530,17 +565,14 @@ class ConnectingFlyingAutopilot(FlyingAutopilot):
 
     def __init__(self) -> None:
         super().__init__()
-        self.params: list[str] = []
-
-    def connect(self, _timeout_s: float) -> AutopilotIdentity:
-        return AutopilotIdentity(1, 1, MAV_AUTOPILOT_PX4, 2, "127.0.0.1:14580")
+        self.param_calls: list[str] = []
 
     def read_param(self, name: str) -> float:
-        self.params.append(f"read {name}")
+        self.param_calls.append(f"read {name}")
         return 0.0
 
     def set_param(self, name: str, value: float) -> float:
-        self.params.append(f"set {name}")
+        self.param_calls.append(f"set {name}")
         return value
 
 
@@ -550,14 +582,15 @@ def test_a_companion_started_against_an_armed_autopilot_refuses_and_sends_it_not
     under whoever flies it, even with a stop signal already there (Ctrl-C while it connects)."""
     ap = ConnectingFlyingAutopilot()
     cfg = load_config(CONFIG, ("team.teammates=[]", "checks.set_params=true"))
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=None, log_writer=None)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap))
     stopped = threading.Event()
     if stop:
         stopped.set()
     assert c.run(stopped) == EXIT_REFUSED
     assert c.state.supervisor.reason.startswith(
         "the autopilot is armed before the companion engaged: ")
-    assert ap.params == [] and ap.commands == [] and ap.setpoints == [] and ap.mocap_sent == []
+    assert ap.param_calls == [] and ap.commands == [] and ap.setpoints == []
+    assert ap.mocap_sent == []
     assert ap.armed
 
 
@@ -565,7 +598,7 @@ def test_an_armed_autopilot_refused_in_the_loop_hears_of_it_on_the_team_bus():
     ap = FlyingAutopilot()
     team = Team()
     cfg = load_config(CONFIG, ("team.teammates=[]",))
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap), team)
     assert c.loop(threading.Event()) == EXIT_REFUSED
     assert ap.commands == [] and ap.setpoints == [] and ap.mocap_sent == [] and ap.armed
     assert [e.code for e in team.statuses] == ["refused"]
@@ -597,7 +630,7 @@ def test_the_own_mocap_position_leaving_the_geofence_in_flight_lands_and_says_so
     cfg = load_config(CONFIG, ("team.teammates=[]", "mission.takeoff_altitude_m=0.3",
                                "mission.climb_speed_mps=1.0"))
     team = Team()
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap), team)
     stop = threading.Event()
 
     def reached(phase: str) -> bool:
@@ -636,9 +669,9 @@ class Motive(Mocap):
         self._pose = to_enu(enu_to_motive(position_enu_m, served),
                             (x, y, z, w), configured)
 
-    def latest(self, body: str) -> MocapSample:
+    def sample(self, body: str) -> MocapSample:
         if body != "leader":
-            return super().latest(body)
+            return super().sample(body)
         now = time.monotonic()
         return MocapSample(body, *self._pose, 0, now, now, None, True)
 
@@ -665,7 +698,7 @@ def test_a_mocap_up_axis_that_is_not_motive_s_refuses_the_take_off(
     cfg = load_config(CONFIG, ("team.teammates=[]", f'mocap.up_axis="{configured}"',
                                "supervisor.preflight_timeout_s=0.3"))
     mocap = Motive(cfg.bodies, ap, served, configured, position_enu_m, heading_rad)
-    c = Companion(cfg, link=ap, mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, mocap)
     assert c.loop(threading.Event()) == EXIT_REFUSED
     assert refusal in c.state.supervisor.reason
     assert "check mocap.up_axis against Motive's Up Axis setting" in c.state.supervisor.reason
@@ -677,7 +710,7 @@ def test_a_mocap_up_axis_that_is_motive_s_passes_the_ground_checks_at_any_headin
     ap = ScriptedAutopilot()
     cfg = load_config(CONFIG, ("team.teammates=[]", f'mocap.up_axis="{axis}"'))
     mocap = Motive(cfg.bodies, ap, axis, axis, START, 2.5)
-    c = Companion(cfg, link=ap, mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, mocap)
     assert c.tick(time.monotonic()).phase == "streaming"
 
 
@@ -725,7 +758,9 @@ def test_a_pilot_taking_the_vehicle_in_flight_is_handed_back_and_fed_mocap_until
     assert "autopilot mode: OFFBOARD (393216) → POSCTL (196608)" in caplog.text
 
 
-def test_a_link_lost_after_a_hand_back_ends_the_forwarding_and_says_the_vehicle_was_armed(caplog):
+def test_a_link_lost_after_a_hand_back_ends_the_forwarding_and_says_the_vehicle_was_armed(
+    monkeypatch, caplog
+):
     """The autopilot's heartbeat stopping while it flies on its own: the forwarding ends, and
     the line says the link went with the vehicle last seen armed (not that it disarmed)."""
     ap = ScriptedAutopilot()
@@ -740,7 +775,7 @@ def test_a_link_lost_after_a_hand_back_ends_the_forwarding_and_says_the_vehicle_
             return tel
         return dataclasses.replace(tel, heartbeat_s=silent_since[0])
 
-    ap.telemetry = telemetry  # type: ignore[method-assign]
+    monkeypatch.setattr(ap, "telemetry", telemetry)
 
     def link_goes() -> None:
         silent_since.append(time.monotonic())
@@ -830,7 +865,7 @@ def fly_until_active_then(ap: ScriptedAutopilot, team: Team,
     active, then lands on the operator's stop."""
     cfg = load_config(CONFIG, ("team.teammates=[]", "mission.takeoff_altitude_m=0.3",
                                "mission.climb_speed_mps=1.0"))
-    c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap), team)
     stop = threading.Event()
 
     def fly() -> None:
@@ -895,14 +930,14 @@ def test_an_echo_that_never_comes_is_said_once_to_leave_the_check_blind(echoing)
     ] if not echoing else [])
 
 
-def test_a_line_of_the_links_setpoint_watchdog_is_logged_and_published(caplog):
+def test_a_line_of_the_links_setpoint_watchdog_is_logged_and_published(monkeypatch, caplog):
     """MAVSDK's watchdog acts on its own thread (the loop may be the one stalled); the loop
     logs its line in the flight log and on the bus when it ticks."""
     ap = ScriptedAutopilot()
     c = companion(ap)
     live = ap.telemetry
-    ap.telemetry = lambda: dataclasses.replace(  # type: ignore[method-assign]
-        live(), setpoint_watchdog="no setpoint from the control loop for 1.0 s in OFFBOARD …")
+    monkeypatch.setattr(ap, "telemetry", lambda: dataclasses.replace(
+        live(), setpoint_watchdog="no setpoint from the control loop for 1.0 s in OFFBOARD …"))
     with caplog.at_level("INFO"):
         c.tick(time.monotonic())
         c.tick(time.monotonic())
@@ -945,9 +980,9 @@ class StampedMocap(Mocap):
 
     latency_s: float | None = None
 
-    def latest(self, body: str) -> MocapSample:
+    def sample(self, body: str) -> MocapSample:
         return dataclasses.replace(
-            super().latest(body), server_latency_ticks=2000, server_latency_s=self.latency_s
+            super().sample(body), server_latency_ticks=2000, server_latency_s=self.latency_s
         )
 
 
@@ -955,7 +990,7 @@ def test_pre_flight_passes_only_once_the_servers_latency_is_measured():
     ap = ScriptedAutopilot()
     cfg = load_config(CONFIG, ("team.teammates=[]",))
     mocap = StampedMocap(cfg.bodies, ap)
-    c = Companion(cfg, link=ap, mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, mocap)
     assert c.tick(time.monotonic()).phase == "preflight"
     assert c.state.last_observation is not None
     assert c.state.last_observation.own_mocap_latency_unmeasured
@@ -966,25 +1001,13 @@ def test_pre_flight_passes_only_once_the_servers_latency_is_measured():
 
 
 class ConnectingAutopilot(ScriptedAutopilot):
-    """The scripted PX4 reached through `connect`, board uid `uid`, its parameters the
-    emulated PX4's defaults (which the profile accepts, writing what it sets)."""
+    """The scripted PX4 reached through `connect`, board uid `uid`."""
 
     def __init__(self, uid: int) -> None:
         super().__init__()
-        self.identity = AutopilotIdentity(1, 1, MAV_AUTOPILOT_PX4, 2, "127.0.0.1:14580", uid=uid,
-                                          flight_sw_version=0x010F0000)
-        self.params = ParamTable()
+        self.identity = dataclasses.replace(self.identity, uid=uid, flight_sw_version=0x010F0000)
 
-    def connect(self, _timeout_s: float) -> AutopilotIdentity:
-        return self.identity
-
-    def read_param(self, name: str) -> float:
-        return self.params[name]
-
-    def set_param(self, name: str, value: float) -> float:
-        return self.params.set(name, value)
-
-    def command(self, command: int, params: tuple[float, ...]) -> CommandResult:
+    def command(self, command: int, params: Sequence[float]) -> CommandResult:
         if command == MAV_CMD_SET_MESSAGE_INTERVAL:  # the telemetry asked for at connect
             return CommandResult(command, 0, 1)
         return super().command(command, params)
@@ -1019,7 +1042,7 @@ def test_a_follower_whose_companion_flies_our_autopilot_is_refused_naming_it_and
     cfg = load_config(CONFIG)
     ours = "system 1, uid 0x5349544c00000001"
     team = TeamWithFollowerOn(settings_digest(cfg), ours)
-    c = Companion(cfg, link=ap, mocap=StartedMocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, StartedMocap(cfg.bodies, ap), team)
     assert c.run(threading.Event()) == EXIT_REFUSED
     reason = c.state.supervisor.reason
     assert reason == (
@@ -1040,7 +1063,7 @@ def test_a_follower_on_its_own_autopilot_takes_off_with_us():
     ap = ConnectingAutopilot(uid=0x5349544C00000001)
     cfg = load_config(CONFIG)
     team = TeamWithFollowerOn(settings_digest(cfg), FOLLOWER_AUTOPILOT)
-    c = Companion(cfg, link=ap, mocap=StartedMocap(cfg.bodies, ap), team=team, log_writer=None)  # type: ignore[arg-type]
+    c = on_fakes(cfg, ap, StartedMocap(cfg.bodies, ap), team)
     c.connect_problems = c.connect()
     assert c.connect_problems == ()
     assert fly_until_takeoff_then_land(c) == EXIT_CUT_SHORT

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from coop_fc.adapters.team_link import TeamLink
-from coop_fc.app.companion import EXIT_REFUSED, Companion
+from coop_fc.app.companion import EXIT_REFUSED
 from coop_fc.app.config import load_config
 from coop_fc.bus import keys
 from coop_fc.bus.schema import AgentState, StatusEvent, encode
@@ -21,7 +21,7 @@ from coop_fc.bus.session import open_session
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.flightlog.reader import open_log
 from coop_fc.flightlog.writer import LogHeader, LogWriter
-from tests.app.test_companion_loop import Mocap, ScriptedAutopilot
+from tests.app.test_companion_loop import Mocap, ScriptedAutopilot, on_fakes
 from tests.netutil import unique_team
 
 pytestmark = pytest.mark.process
@@ -59,7 +59,7 @@ def test_a_teammates_undecodable_states_are_said_once(tmp_path: Path) -> None:
 
         publisher = threading.Thread(target=publish_newer_states, daemon=True)
         publisher.start()
-        c = Companion(cfg, link=ap, mocap=Mocap(cfg.bodies, ap), team=link, log_writer=writer)  # type: ignore[arg-type]
+        c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap), link, writer)
         try:
             assert c.loop(threading.Event()) == EXIT_REFUSED  # 2 s of its states: some 20
         finally:

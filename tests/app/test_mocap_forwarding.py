@@ -16,14 +16,16 @@ from coop_fc.app.config import load_config
 from coop_fc.app.supervisor import Phase, SupervisorState
 from coop_fc.core import quat
 from coop_fc.core.vec import Vec3
+from tests.app.test_companion_loop import ScriptedAutopilot
 
 LEADER = Path(__file__).resolve().parents[2] / "configs" / "companions" / "thesis-leader.toml"
 
 
-class _MocapSink:
-    """The link's `send_mocap` alone, recording the velocity each pose goes with."""
+class _MocapSink(ScriptedAutopilot):
+    """The scripted link, recording the velocity and the stamp each pose goes with."""
 
     def __init__(self) -> None:
+        super().__init__()
         self.velocities: list[Vec3 | None] = []
         self.stamps_us: list[int] = []
 
@@ -31,6 +33,7 @@ class _MocapSink:
         self, position_enu_m: Vec3, q_enu_flu: quat.Quat, velocity_enu_mps: Vec3 | None,
         time_usec: int,
     ) -> None:
+        super().send_mocap(position_enu_m, q_enu_flu, velocity_enu_mps, time_usec)
         self.velocities.append(velocity_enu_mps)
         self.stamps_us.append(time_usec)
 
@@ -39,7 +42,7 @@ def test_no_velocity_is_forwarded_until_the_filter_has_an_estimate_again():
     cfg = load_config(LEADER)
     sink = _MocapSink()
     mocap = NatNetSource(cfg.bodies)  # never started: the samples are handed in below
-    companion = Companion(cfg, link=sink, mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    companion = Companion(cfg, link=sink, mocap=mocap, team=None, log_writer=None)
     # Moving east at 1 m/s, a sample every 25 ms (each forwarded), with a 0.3 s gap after 0.5 s.
     stamps_s = [i * 0.025 for i in range(21)] + [0.8 + i * 0.025 for i in range(4)]
     try:
@@ -63,7 +66,7 @@ def test_the_velocity_is_integrated_on_the_frame_time_not_the_receive_time():
     1.05 m/s at the next."""
     cfg = load_config(LEADER)
     mocap = NatNetSource(cfg.bodies)  # never started: the samples are handed in below
-    companion = Companion(cfg, link=_MocapSink(), mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    companion = Companion(cfg, link=_MocapSink(), mocap=mocap, team=None, log_writer=None)
     speeds = []
     try:
         for n in range(240):
@@ -85,7 +88,7 @@ def test_a_forwarded_pose_is_stamped_with_its_frame_time_not_its_receive_time():
     cfg = load_config(LEADER)
     sink = _MocapSink()
     mocap = NatNetSource(cfg.bodies)  # never started: the samples are handed in below
-    companion = Companion(cfg, link=sink, mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    companion = Companion(cfg, link=sink, mocap=mocap, team=None, log_writer=None)
     try:
         for n in range(4):
             frame_s = 1.0 + n * 0.025
@@ -102,7 +105,7 @@ def test_a_forwarded_pose_is_stamped_with_its_frame_time_not_its_receive_time():
 def test_the_tick_after_a_restart_damps_on_the_autopilot_velocity():
     cfg = load_config(LEADER)
     mocap = NatNetSource(cfg.bodies)  # never started
-    companion = Companion(cfg, link=_MocapSink(), mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    companion = Companion(cfg, link=_MocapSink(), mocap=mocap, team=None, log_writer=None)
     state = SupervisorState(phase=Phase.ACTIVE, since_s=0.0)
     ap_velocity = (0.9, 0.1, 0.0)
     try:
@@ -128,7 +131,7 @@ def test_mocap_is_forwarded_at_the_configured_rate_from_jittering_ticks():
     cfg = load_config(LEADER)
     sink = _MocapSink()
     mocap = NatNetSource(cfg.bodies)  # never started: the samples are handed in below
-    companion = Companion(cfg, link=sink, mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    companion = Companion(cfg, link=sink, mocap=mocap, team=None, log_writer=None)
     try:
         for k in range(1000):  # 10 s
             now = k * 0.01 + (0.0003 if k % 2 else -0.0003)
@@ -168,7 +171,7 @@ def test_a_mocap_glitch_of_metres_is_neither_forwarded_nor_flown_nor_fenced():
     cfg = load_config(LEADER)
     sink = _PoseSink()
     mocap = NatNetSource(cfg.bodies)  # never started: the samples are handed in below
-    companion = Companion(cfg, link=sink, mocap=mocap, team=None, log_writer=None)  # type: ignore[arg-type]
+    companion = Companion(cfg, link=sink, mocap=mocap, team=None, log_writer=None)
     state = SupervisorState(phase=Phase.ACTIVE, since_s=0.0)
     events: list[str] = []
     speeds = []
