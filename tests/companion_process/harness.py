@@ -15,7 +15,7 @@ import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from coop_fc.bus.session import BusSettings, open_session
@@ -35,6 +35,7 @@ class CompanionRun:
     proc: subprocess.Popen[bytes]
     out_path: Path
     log_path: Path
+    _log: FlightLog | None = field(default=None, init=False, repr=False)
 
     def output(self) -> str:
         return self.out_path.read_text(errors="replace")
@@ -58,7 +59,12 @@ class CompanionRun:
             raise AssertionError(f"{self.name} did not exit:\n{self.output()}") from None
 
     def flight_log(self) -> FlightLog:
-        return open_log(self.log_path)
+        """Its flight log: read afresh while it runs, once when it has exited (final then)."""
+        if self.proc.poll() is None:
+            return open_log(self.log_path)
+        if self._log is None:
+            self._log = open_log(self.log_path)
+        return self._log
 
 
 def start_companion(

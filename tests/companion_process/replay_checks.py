@@ -11,9 +11,8 @@ import pytest
 
 from coop_fc.cli import main
 from coop_fc.core import quat
-from coop_fc.flightlog.info import summarize
+from coop_fc.flightlog.info import format_summary, summarize
 from coop_fc.flightlog.plot import _companion_series
-from coop_fc.flightlog.reader import open_log
 from coop_fc.flightlog.replay import ParamChanges, replay_log
 from tests.companion_process.harness import CompanionRun
 
@@ -70,10 +69,12 @@ def assert_changed_damping_gain_via_the_verb(run: CompanionRun, out_dir: Path, c
     assert (out_dir / "replay_comparison.png").stat().st_size > 0
 
 
-def assert_info_and_plot(runs: list[CompanionRun], out_dir: Path, capsys) -> None:
-    """`log info` reports the setpoint rate and the transitions; `log plot` draws both agents."""
+def assert_info_and_plot(runs: list[CompanionRun], out_dir: Path) -> None:
+    """`log info` reports the setpoint rate and the transitions; `log plot` draws both agents.
+    The report's text is the verb's, `format_summary` of the summary (the verb prints it): the
+    summary, read from the log's MAVLink traffic, is made once."""
     for run in runs:
-        s = summarize(open_log(run.log_path))
+        s = summarize(run.flight_log())
         assert s.vehicle_id == run.name.removeprefix("thesis-")
         assert s.setpoint_rate_hz is not None
         assert 90.0 < s.setpoint_rate_hz < 110.0  # control.rate_hz = 100
@@ -81,9 +82,7 @@ def assert_info_and_plot(runs: list[CompanionRun], out_dir: Path, capsys) -> Non
         assert "active" in states and "landed" in states
         thrust = next(x for x in s.signals if x.name == "out.thrust_norm")
         assert 0.0 <= thrust.minimum < thrust.maximum <= 1.0
-        capsys.readouterr()
-        assert main(["log", "info", str(run.log_path)]) == 0
-        text = capsys.readouterr().out
+        text = format_summary(s)
         assert "/tick/outputs" in text and "lifecycle -> active" in text
         # the emulated autopilot's SYS_STATUS: 90 % at the start (its battery drains only as
         # a scenario asks), of either backend's raw channel
@@ -100,7 +99,7 @@ def assert_measured_attitude_follows_the_commanded(run: CompanionRun) -> None:
     either backend's raw channel), in the world ENU: in flight it stays within a degree of the
     attitude commanded last before it, and its pitch goes the commanded way (a world frame
     mixed up shows as a yaw 90° off, a body frame as a pitch of the opposite sense)."""
-    log = open_log(run.log_path)
+    log = run.flight_log()
     series = _companion_series(log)
     assert series.rpy_label == "measured"
     assert series.rpy_rad is not None and series.rpy_t_us is not None

@@ -20,7 +20,6 @@ import time
 import pytest
 
 from coop_fc.app.companion import EXIT_CUT_SHORT
-from coop_fc.flightlog.reader import open_log
 from tests.companion_process.harness import (
     MavlinkGate,
     MocapGate,
@@ -141,7 +140,7 @@ def test_two_companions_fly_the_thesis_experiment(tmp_path, backend, leader_spin
         assert_changed_damping_limit_shows_at_first_affected_tick(c)
     assert_changed_damping_gain_via_the_verb(follower, tmp_path / "replay", capsys)
     # either backend's raw channel: the battery, the measured attitude and its rates
-    assert_info_and_plot([leader, follower], tmp_path / "figures", capsys)
+    assert_info_and_plot([leader, follower], tmp_path / "figures")
 
 
 def test_a_frozen_follower_is_lost_by_its_silence_not_the_buss_lease(tmp_path):
@@ -212,7 +211,7 @@ def test_leader_killed_follower_descends_in_step_and_log_survives(tmp_path):
         assert follower.wait_exit(40.0) == EXIT_CUT_SHORT, follower.output()
     assert detected_s < 8.0
     # The SIGKILLed companion's log is readable up to its last second.
-    log = open_log(leader.log_path)
+    log = leader.flight_log()
     recs = log.payloads("companion/tick")
     assert recs and recs[-1]["phase"] == "active"
     assert log.duration_s > 5.0
