@@ -26,10 +26,13 @@ MAX_TILT_RAD = 0.6
 
 
 def test_a_low_battery_refuses_the_take_off_naming_its_charge(tmp_path):
+    # The refusal comes at the end of the pre-flight checks' time (10 s by default): 3 s, past
+    # the mocap latency's measurement (the first second of frames), leaves the battery alone.
     sitl = start_sitl(tmp_path, "--set", "vehicles[0].battery_start_pct=25")
     c = start_companion(tmp_path, "thesis-leader.toml", api_port=sitl.api_base,
                         natnet_port=sitl.natnet_port, team=unique_team("battery"),
-                        extra=("--set", "team.teammates=[]"))
+                        extra=("--set", "team.teammates=[]",
+                               "--set", "supervisor.preflight_timeout_s=3.0"))
     try:
         assert c.wait_exit(30.0) == EXIT_REFUSED, c.output()
     finally:
