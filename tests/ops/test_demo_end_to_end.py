@@ -60,9 +60,13 @@ def test_demo_flies_the_thesis_mission_and_delivers_the_load(tmp_path: Path) -> 
 
 
 def test_an_unreachable_target_fails_the_demo_with_a_readable_reason(tmp_path: Path) -> None:
+    # The shipped mission with its last goto's target outside the geofence, the steps before it
+    # left out: the mission fails at that goto whichever step it is, and they would only delay it.
     text = (REPO_CONFIGS / "missions" / "thesis_transport.toml").read_text()
+    header, *steps = text.split("[[steps]]")
     bad = tmp_path / "unreachable.toml"
-    bad.write_text(text.replace("[1.0, -0.5, 1.6]", "[1.0, -9.5, 1.6]"))
+    bad.write_text("[[steps]]".join([header, *steps[3:]]).replace("[1.0, -0.5, 1.6]",
+                                                                    "[1.0, -9.5, 1.6]"))
     code, run_dir = run_demo(DemoOptions(mission=bad, out_root=tmp_path,
                                          team=unique_team("demo")), out=lambda _line: None)
     summary = json.loads((run_dir / "summary.json").read_text())
