@@ -458,7 +458,8 @@ def ardupilot_companion(
             *overrides,
         ),
     )
-    link = MavlinkLink(cfg.link.url, sysid=cfg.vehicle.sysid, autopilot="ardupilot")
+    link = MavlinkLink(cfg.link.url, sysid=cfg.vehicle.sysid, autopilot="ardupilot",
+                       identity_window_s=0.15)
     mocap = NatNetSource(
         cfg.bodies,
         command_port=cfg.mocap.command_port,
