@@ -16,7 +16,7 @@ from pymavlink import mavutil
 
 from coop_fc.cli import main
 from coop_fc.core import frames, quat
-from coop_fc.flightlog import info, plot
+from coop_fc.flightlog import info, mavlink_traffic, plot
 from coop_fc.flightlog.info import summarize
 from coop_fc.flightlog.reader import open_log
 from tests.flightlog.flights import circle_flight, write_tlog
@@ -65,15 +65,9 @@ def test_info_measures_the_link_load_per_direction_and_message(logs, capsys):
     assert "rx   ATTITUDE_QUATERNION                200       50.3" in out
 
 
-@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
-def test_info_decodes_the_raw_channel_once_for_the_link_load_and_the_battery(
-        tmp_path, monkeypatch, backend):
-    # once three times: for the load, to tell the backend, for the battery
-    from coop_fc.flightlog import mavlink_traffic
-
-    log = open_log(write_agent_log(tmp_path / "leader.mcap", "leader", battery=True,
-                                   backend=backend, other_senders=True))
-    decoded = []
+def _counting_decodes(monkeypatch: pytest.MonkeyPatch) -> list[object]:
+    """The raw channel's records decoded from now on, one entry each."""
+    decoded: list[object] = []
     datagrams = mavlink_traffic.datagrams
 
     def counted(of):
@@ -82,6 +76,16 @@ def test_info_decodes_the_raw_channel_once_for_the_link_load_and_the_battery(
             yield datagram
 
     monkeypatch.setattr(mavlink_traffic, "datagrams", counted)
+    return decoded
+
+
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_info_decodes_the_raw_channel_once_for_the_link_load_and_the_battery(
+        tmp_path, monkeypatch, backend):
+    # once: it was three times (for the load, to tell the backend, for the battery)
+    log = open_log(write_agent_log(tmp_path / "leader.mcap", "leader", battery=True,
+                                   backend=backend, other_senders=True))
+    decoded = _counting_decodes(monkeypatch)
     s = summarize(log)
     assert len(decoded) == log.channels["/mavlink"].count
     assert s.battery is not None and s.battery[0].remaining_pct == 90
@@ -90,8 +94,6 @@ def test_info_decodes_the_raw_channel_once_for_the_link_load_and_the_battery(
 def test_info_gives_the_link_load_and_the_battery_each_pass_of_its_own_gave(tmp_path):
     # the figures of one pass, against those of a pass over the messages for the load and one
     # for the battery
-    from coop_fc.flightlog import mavlink_traffic
-
     log = open_log(write_agent_log(tmp_path / "leader.mcap", "leader", battery=True,
                                    other_senders=True))
     s = summarize(log)
@@ -672,22 +674,11 @@ def test_plot_draws_the_attitude_the_autopilot_measured_from_either_message(tmp_
 @pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
 def test_plot_reads_the_raw_channel_once_for_the_attitude_and_the_battery(tmp_path, monkeypatch,
                                                                           backend):
-    # once twice, as `log info` once did: for the measured attitude, for the battery
-    from coop_fc.flightlog import mavlink_traffic
-    from coop_fc.flightlog.plot import _companion_series
-
+    # once: it was twice (for the measured attitude, for the battery)
     log = open_log(write_agent_log(tmp_path / "leader.mcap", "leader", battery=True,
                                    backend=backend))
-    decoded = []
-    datagrams = mavlink_traffic.datagrams
-
-    def counted(of):
-        for datagram in datagrams(of):
-            decoded.append(datagram)
-            yield datagram
-
-    monkeypatch.setattr(mavlink_traffic, "datagrams", counted)
-    series = _companion_series(log)
+    decoded = _counting_decodes(monkeypatch)
+    series = plot._companion_series(log)
     assert len(decoded) == log.channels["/mavlink"].count
     assert series.rpy_label == "measured"
     assert series.battery_pct is not None and list(series.battery_pct[1:]) == [
