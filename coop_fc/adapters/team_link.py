@@ -51,7 +51,8 @@ class TeamLink:
     def __enter__(self) -> TeamLink:
         session = self._stack.enter_context(open_session(self.settings))
         team = self.settings.team
-        self.bus = TeamBus(session, team, sender=self.agent_id)
+        self.bus = TeamBus(session, team, sender=self.agent_id,
+                           lease_timeout_s=self.settings.lease_timeout_s)
         self._commands = self.bus.command_inbox()
         self._states = self.bus.state_inbox(remote_only=True)
         self._alive = self.bus.alive_watch()
@@ -135,7 +136,8 @@ class TeamLink:
         return self._alive.poll()
 
     def leases(self) -> frozenset[Lease]:
-        """The operators' leases whose token is up (read as a command is checked)."""
+        """The operators' leases that count: token up and renewed within the bus's
+        `lease_timeout_s` (read as a command is checked)."""
         assert self._leases is not None
         return self._leases.leases()
 

@@ -449,14 +449,15 @@ def _require_two_periods(key: str, value_s: float, rate_key: str, rate_hz: float
 def team_settings(cfg: CompanionConfig) -> dict[str, object]:
     """The settings every companion of a team must configure alike, by dotted key: what the
     command gates measure from (take-off altitude, spacing but in a formation, leader, every
-    `[commands]` limit) and what the team coordinates on (team and members, objective kind,
-    common descent rate, and a formation's shape: its offsets and separation radius, and how
-    fast its followers may follow the leader down).
+    `[commands]` limit, the operators' lease timeout) and what the team coordinates on (team
+    and members, objective kind, common descent rate, and a formation's shape: its offsets and
+    separation radius, and how fast its followers may follow the leader down).
     The one list of them (docs/operator.md); per-agent settings (airframe, gains) are not in it.
     """
     objective = cfg.control.objective
     shared: dict[str, object] = {
         "bus.team": cfg.bus.team,
+        "bus.lease_timeout_s": cfg.bus.lease_timeout_s,  # when the gates take a lease as gone
         "team.members": sorted({cfg.vehicle.id, *cfg.team.teammates}),
         "control.objective.kind": objective.kind,
         "control.objective.leader": objective.leader,

@@ -11,9 +11,10 @@ one from a sender whose clock runs ahead, is still a stop (an operator whose clo
 still be able to land the team).
 
 A goto, spacing or altitude is taken only from the operator holding the team's current lease
-(`current_lease`: the earliest of the operators' lease tokens), so that two operators cannot
-give the agents references that each applies in its own order; hold, land and abort are taken
-from anyone (a safety pilot's second terminal must always be able to stop the team).
+(`current_lease`: the earliest of the operators' leases that count, `lease_book`), so that two
+operators cannot give the agents references that each applies in its own order; hold, land and
+abort are taken from anyone (a safety pilot's second terminal must always be able to stop the
+team).
 """
 
 from __future__ import annotations

@@ -9,8 +9,10 @@ Layout under the team prefix `coop/<team>`:
 - `coop/<team>/claim/<id>/<session>`  liveliness token of each companion's claim on its id, held
                                       from its team link's opening (the duplicate check)
 - `coop/<team>/operator/<sender>/<ns>` liveliness token of each running operator tool's lease,
-                                      taken at UNIX time <ns> (ns); the earliest is the team's
-                                      current lease (`command_check.current_lease`)
+                                      taken at UNIX time <ns> (ns), and its renewals (empty
+                                      samples); the earliest of those renewed in time is the
+                                      team's current lease (`command_check.current_lease`,
+                                      `lease_book`)
 - `coop/<team>/mission/status`        mission runner progress (StatusEvent from the leader side)
 """
 

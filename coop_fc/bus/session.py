@@ -31,6 +31,11 @@ _SCHEMES = ("tcp/", "udp/", "tls/", "quic/", "unixsock-stream/")
 
 # Zenoh takes the connect timeout as integer milliseconds; ten minutes is a typo already.
 MAX_CONNECT_TIMEOUT_S = 600.0
+# The bounds of `lease_timeout_s`, how long an operator's lease not renewed counts
+# (`bus.lease_book`): a fifth of it is the margin by which the companions' judgements of a
+# lease's going may differ (0.1 s at the least, well above a LAN's jitter) and the period of
+# the renewals, of which one comes within the leader tool's settling (`ops.lease`, 1 s).
+LEASE_TIMEOUT_RANGE_S = (0.5, 4.0)
 
 
 class BusError(RuntimeError):
@@ -99,6 +104,7 @@ class BusSettings:
     multicast_interface: str = "lo"
     multicast_address: str = "224.0.0.224:7446"
     connect_timeout_s: float = 5.0
+    lease_timeout_s: float = 2.5
     tls: TlsSettings | None = None
     auth: AuthSettings | None = None
 
@@ -128,6 +134,10 @@ class BusSettings:
         if not 0.0 < self.connect_timeout_s <= MAX_CONNECT_TIMEOUT_S:
             raise bad("connect_timeout_s", f"must be > 0 and at most "
                       f"{MAX_CONNECT_TIMEOUT_S:g}, got {self.connect_timeout_s}")
+        low, high = LEASE_TIMEOUT_RANGE_S
+        if not low <= self.lease_timeout_s <= high:
+            raise bad("lease_timeout_s", f"must be {low:g} to {high:g} s, got "
+                      f"{self.lease_timeout_s}")
 
     def _validate_tls(self, tls: TlsSettings) -> None:
         bad = KeyedValueError

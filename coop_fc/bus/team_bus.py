@@ -4,8 +4,8 @@ Subscriptions are polled (`Inbox.drain()`) so that a control loop reads them on 
 without callbacks running in zenoh's threads. Commands are queued (FIFO, nothing dropped unless
 the queue overflows); states keep only the newest samples (ring buffer). The operators' leases
 are the exception (`LeaseWatch`): read only when a command arrives, they are kept up to date by
-a callback, as a queue read that seldom could fill and stall zenoh, and a ring could drop a
-token's coming or going.
+callbacks, as a queue read that seldom could fill and stall zenoh, and a ring could drop a
+token's coming or going or a renewal.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import zenoh
 
 from coop_fc.bus import keys
 from coop_fc.bus.command_check import Lease
+from coop_fc.bus.lease_book import LeaseBook
 from coop_fc.bus.schema import (
     AgentState,
     LeaderCommand,
@@ -31,6 +32,7 @@ from coop_fc.bus.schema import (
     decode,
     encode,
 )
+from coop_fc.bus.session import BusSettings
 
 
 class Inbox:
@@ -98,49 +100,73 @@ class AliveWatch:
 
 
 class LeaseWatch:
-    """The operators' lease tokens of a team as they come and go (the ones already up
-    included), kept by zenoh's callback under a lock: `leases()` is what is up now, at no cost
-    but a copy. A token goes when its operator's session closes or dies."""
+    """The operators' leases of a team as this session hears them (the tokens already up
+    included): their liveliness tokens coming and going and their renewals, kept by zenoh's
+    callbacks under a lock in a `LeaseBook`, judged on `clock` at each receipt. `leases()` is
+    what counts now, at the cost of a copy. A token goes when its operator's session closes or
+    dies; a lease whose renewals stop (a frozen operator) lapses after `timeout_s`."""
 
-    def __init__(self, liveliness: zenoh.Liveliness, team: str) -> None:
+    def __init__(self, session: zenoh.Session, team: str, timeout_s: float, *,
+                 lag_s: float = 0.0, clock: Callable[[], float] = time.monotonic) -> None:
         self._lock = threading.Lock()
-        self._up: set[Lease] = set()
-        self._subscriber = liveliness.declare_subscriber(
-            keys.all_operator_leases(team), self._on_sample, history=True)
+        self._book = LeaseBook(timeout_s, lag_s)
+        self._clock = clock
+        key = keys.all_operator_leases(team)
+        self._tokens = session.liveliness().declare_subscriber(key, self._on_token,
+                                                               history=True)
+        self._renewals = session.declare_subscriber(key, self._on_renewal)
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
+    def _on_token(self, sample: zenoh.Sample) -> None:
         """Runs in a zenoh thread: one token up or gone (a key that names no lease is no
         operator's, and is left out)."""
-        try:
-            sender, taken_ns = keys.operator_lease_of(str(sample.key_expr))
-        except ValueError:
+        lease = _lease_of(sample)
+        if lease is None:
             return
         with self._lock:
             if sample.kind == zenoh.SampleKind.PUT:
-                self._up.add(Lease(taken_ns, sender))
+                self._book.token_up(lease, self._clock())
             else:
-                self._up.discard(Lease(taken_ns, sender))
+                self._book.token_gone(lease, self._clock())
+
+    def _on_renewal(self, sample: zenoh.Sample) -> None:
+        """Runs in a zenoh thread: one renewal."""
+        lease = _lease_of(sample)
+        if lease is not None:
+            with self._lock:
+                self._book.renewed(lease, self._clock())
 
     def leases(self) -> frozenset[Lease]:
-        """The leases whose token is up, as of the samples received so far."""
+        """The leases that count now, as of the samples received so far."""
         with self._lock:
-            return frozenset(self._up)
+            return self._book.live(self._clock())
 
     def close(self) -> None:
-        self._subscriber.undeclare()
+        self._renewals.undeclare()
+        self._tokens.undeclare()
+
+
+def _lease_of(sample: zenoh.Sample) -> Lease | None:
+    try:
+        sender, taken_ns = keys.operator_lease_of(str(sample.key_expr))
+    except ValueError:
+        return None
+    return Lease(taken_ns, sender)
 
 
 class TeamBus:
     """Publish and subscribe the payloads of one team (`coop/<team>/...`) on a session.
 
     `sender` names this process in the commands it sends (sequence numbers are per sender);
-    by default it is unique per process.
+    by default it is unique per process. `lease_timeout_s` is the team's operator lease timeout
+    (the bus settings' `lease_timeout_s`).
     """
 
-    def __init__(self, session: zenoh.Session, team: str, sender: str | None = None) -> None:
+    def __init__(self, session: zenoh.Session, team: str, sender: str | None = None, *,
+                 lease_timeout_s: float = BusSettings.lease_timeout_s) -> None:
         keys.check_chunk("team", team)
         self.session = session
         self.team = team
+        self.lease_timeout_s = lease_timeout_s
         self.sender = sender or f"{os.uname().nodename}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self._seq: defaultdict[str, int] = defaultdict(int)
 
@@ -180,6 +206,11 @@ class TeamBus:
         return self.session.liveliness().declare_token(
             keys.operator_lease(self.team, self.sender, taken_ns))
 
+    def renew_lease(self, taken_ns: int) -> None:
+        """Renew this operator's lease taken at `taken_ns`: a lease not renewed within
+        `lease_timeout_s` is gone (`bus.lease_book`)."""
+        self.session.put(keys.operator_lease(self.team, self.sender, taken_ns), b"")
+
     # --- subscribing ------------------------------------------------------------------------
 
     def command_inbox(self, capacity: int = 256) -> Inbox:
@@ -205,9 +236,10 @@ class TeamBus:
         return AliveWatch(self.session.liveliness().declare_subscriber(
             keys.all_alive(self.team), zenoh.handlers.FifoChannel(capacity), history=True))
 
-    def lease_watch(self) -> LeaseWatch:
-        """Follow the team's operator leases from now (with the ones already up)."""
-        return LeaseWatch(self.session.liveliness(), self.team)
+    def lease_watch(self, lag_s: float = 0.0) -> LeaseWatch:
+        """Follow the team's operator leases from now (with the tokens already up); `lag_s` as
+        `LeaseBook`'s (an operator's view of the others)."""
+        return LeaseWatch(self.session, self.team, self.lease_timeout_s, lag_s=lag_s)
 
     def alive_agents(self, timeout_s: float = 1.0) -> list[str]:
         """Ids of the agents whose liveliness token is visible now, sorted."""

@@ -172,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         with open_session(settings) as session:
-            bus = TeamBus(session, settings.team)
+            bus = TeamBus(session, settings.team, lease_timeout_s=settings.lease_timeout_s)
             return _dispatch(args, bus, settings)
     except BusError as e:
         print(f"coop-fc leader: {e}", file=sys.stderr)

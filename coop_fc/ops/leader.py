@@ -170,8 +170,9 @@ def interactive(
     prompt: Callable[[str], None] | None = None,
 ) -> int:
     """A small prompt loop: each line is a command for the live agents (see USAGE). A goto,
-    spacing or altitude is not sent while another operator holds the team's lease; `status`
-    says who holds it.
+    spacing or altitude is not sent while another operator holds the team's lease, nor once
+    this one has lost its own (said once, on the line after it is found out); `status` says
+    who holds it.
 
     `out` says one line (or several, joined by newlines); `prompt`, when given (a terminal to
     type at), writes `PROMPT` with no line end, the typed line's echo ending that line. The
@@ -182,6 +183,7 @@ def interactive(
     states = bus.state_inbox()
     latest: dict[str, AgentState] = {}
     commander = Commander(bus, ack_timeout_s=ack_timeout_s, lease=lease)
+    told_lost = False
 
     def take_states() -> None:
         for s in states.drain():
@@ -209,6 +211,9 @@ def interactive(
             words = line.split()
             take_states()
             _report_events(commander.poll(), out)
+            if not told_lost and lease.lost() is not None:  # said once, as it is found out
+                out(lease.lost_line())
+                told_lost = True
             if not words:
                 continue
             if words[0] in ("quit", "exit"):

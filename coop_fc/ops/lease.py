@@ -1,23 +1,29 @@
 """The operator's lease on its team: one operator at a time moves the team.
 
 While an operator tool runs (a `coop-fc leader` verb, a mission runner), it holds a liveliness
-token naming it and the time it took it (`keys.operator_lease`). The companions take a goto,
-spacing or altitude only from the holder of the team's current lease, the earliest of the tokens
-up (`command_check.current_lease`), and hold, land and abort from anyone. An operator started
-while another holds the lease waits in line: it holds the lease once every operator started
-before it has exited. One that runs on (the interactive prompt) says so at its start
-(`notice`) and sends no goto, spacing or altitude the companions would refuse (`refusal`); one
-that exits at once, and so never comes to hold the lease, says what it did not do, who holds the
-lease and what to do instead: a one-shot command (`one_shot_refusal`), a mission runner refused
-at its start (`not_run`).
+token naming it and the time it took it (`keys.operator_lease`), and renews the lease on that
+key every fifth of the bus's `lease_timeout_s`. The companions take a goto, spacing or altitude
+only from the holder of the team's current lease, the earliest of the leases that count
+(`command_check.current_lease`; `bus.lease_book`: token up, renewed within the timeout), and
+hold, land and abort from anyone. An operator started while another holds the lease waits in
+line: it holds the lease once every operator started before it has exited or stopped renewing,
+a margin after the companions have seen that. One that runs on (the interactive prompt) says so
+at its start (`notice`) and sends no goto, spacing or altitude the companions would refuse
+(`refusal`); one that exits at once, and so never comes to hold the lease, says what it did not
+do, who holds the lease and what to do instead: a one-shot command (`one_shot_refusal`), a
+mission runner refused at its start (`not_run`). An operator whose own renewals came too far
+apart (its process stopped, its computer suspended) has lost its lease (`lost`): it gives its
+token up, says so, and sends no goto, spacing or altitude again.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 
 from coop_fc.bus.command_check import REFERENCE_KINDS, Lease, current_lease
+from coop_fc.bus.lease_book import lease_held_s, lease_period_s
 from coop_fc.bus.team_bus import TeamBus
 
 # A session finds its peers, and their tokens, over a few hundred milliseconds: who holds the
@@ -26,18 +32,39 @@ from coop_fc.bus.team_bus import TeamBus
 LEASE_SETTLE_S = 1.0
 
 
+def since_boot() -> float:
+    """Seconds on a clock that counts a computer's suspension too (Linux's CLOCK_BOOTTIME;
+    elsewhere the monotonic clock): a holder suspended for longer than its lease lasts finds
+    out on resuming."""
+    return time.monotonic() if _BOOT_CLOCK is None else time.clock_gettime(_BOOT_CLOCK)
+
+
+_BOOT_CLOCK: int | None = getattr(time, "CLOCK_BOOTTIME", None)
+
+
 class OperatorLease:
-    """This operator's lease token on `bus`'s team, from construction to `close` (also a
-    context manager), and the team's leases as it sees them."""
+    """This operator's lease token on `bus`'s team, renewed by a thread of its own from
+    construction to `close` (also a context manager) or its loss, and the team's leases as it
+    sees them: the others' a renewal period after the companions would (`LeaseBook`'s
+    `lag_s`)."""
 
     def __init__(self, bus: TeamBus, *, settle_s: float = LEASE_SETTLE_S,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.bus = bus
-        self._watch = bus.lease_watch()
+        period_s = lease_period_s(bus.lease_timeout_s)
+        self._watch = bus.lease_watch(lag_s=period_s)
         self.own = Lease(time.time_ns(), bus.sender)
         self._token = bus.declare_lease(self.own.taken_ns)
         self._clock = clock
         self._settled_s = clock() + settle_s
+        self._lost: str | None = None  # why this operator's lease was lost, once it was
+        self._lock = threading.Lock()
+        self._closed = threading.Event()
+        self._renewed_s = since_boot()
+        bus.renew_lease(self.own.taken_ns)
+        self._renewer = threading.Thread(target=self._renew, args=(period_s,), daemon=True,
+                                         name="operator-lease")
+        self._renewer.start()
 
     def __enter__(self) -> OperatorLease:
         return self
@@ -46,15 +73,56 @@ class OperatorLease:
         self.close()
 
     def close(self) -> None:
-        self._token.undeclare()
+        self._closed.set()
+        self._renewer.join()
+        with self._lock:
+            if self._lost is None:
+                self._token.undeclare()
         self._watch.close()
 
-    def holder(self) -> Lease:
-        """The team's current lease as this operator sees it (its own among them: its token is
-        up from the start, whether or not its watch has heard it yet)."""
-        holder = current_lease(self._watch.leases() | {self.own})
-        assert holder is not None  # there is our own
-        return holder
+    def _renew(self, period_s: float) -> None:
+        """Renew the lease every `period_s` until `close`, or until renewals come too far
+        apart for every companion to have heard each within the lease timeout of the one
+        before: a renewal is not sent then, and one sent late (the process stopped in the
+        sending) gives the lease up at once, before a command could follow it."""
+        while not self._closed.wait(period_s):
+            previous_s = self._renewed_s
+            if self._lapsed(since_boot(), previous_s):
+                return
+            self._renewed_s = since_boot()
+            self.bus.renew_lease(self.own.taken_ns)
+            if self._lapsed(since_boot(), previous_s):
+                return
+
+    def _lapsed(self, now_s: float, renewed_s: float | None = None) -> bool:
+        """Whether the lease is lost at `now_s` (`since_boot`), the last renewal sent from
+        `renewed_s` (the last one's start by default): lost once, for good, the token given up,
+        and why kept in `lost`."""
+        gap_s = now_s - (self._renewed_s if renewed_s is None else renewed_s)
+        timeout_s = self.bus.lease_timeout_s
+        with self._lock:
+            if self._lost is None and gap_s > lease_held_s(timeout_s):
+                self._lost = (
+                    f"this operator ({self.own.sender!r}) lost the lease of team "
+                    f"{self.bus.team!r}: it was not renewed for {gap_s:.1f} s, and the companions "
+                    f"take a lease not renewed within bus.lease_timeout_s ({timeout_s:g} s) as "
+                    "gone (this operator's process was stopped, or its computer suspended)"
+                )
+                self._token.undeclare()
+            return self._lost is not None
+
+    def lost(self) -> str | None:
+        """Why this operator lost its lease (judged now), None while it holds on to it."""
+        self._lapsed(since_boot())
+        return self._lost
+
+    def holder(self) -> Lease | None:
+        """The team's current lease as this operator sees it (its own among them while it holds
+        on to it: its token is up from the start, whether or not its watch has heard it yet);
+        None when it has lost its own and no other counts."""
+        own = set() if self.lost() else {self.own}
+        # its own lease in the watch's view too, for a margin after it was lost
+        return current_lease(self._watch.leases() - {self.own} | own)
 
     def settled(self) -> bool:
         """Whether the leases of the operators already running have had the time to come into
@@ -73,8 +141,8 @@ class OperatorLease:
         when another holds the lease (after `settle`): who, and what this operator can still
         do; None when it holds it."""
         held = self._held_elsewhere()
-        if held is None:
-            return None
+        if held is None or self._lost is not None:
+            return held
         return (f"{held}; hold, land and abort are still taken from here. This operator holds "
                 "the lease once every operator started before it has exited")
 
@@ -86,30 +154,48 @@ class OperatorLease:
         held = self._held_elsewhere()
         if held is None:
             return None
+        if self._lost is not None:
+            return f"{refused}: {held}"
         return (f"{refused}: {held}; start it again once that operator has exited (hold, land "
                 "and abort are taken from any operator)")
 
     def _held_elsewhere(self) -> str | None:
         """Who holds the lease, when another operator does (after `settle`), and what the
-        companions take from it alone; None when this operator holds it."""
+        companions take from it alone, or that this operator lost its own; None when this
+        operator holds it."""
         self.settle()
         holder = self.holder()
+        if self._lost is not None:
+            return self.lost_line()
         if holder == self.own:
             return None
+        assert holder is not None  # ours counts while not lost
         return (
             f"operator {holder.sender!r} holds the lease of team {self.bus.team!r}: the "
             "companions take goto, spacing and altitude from it alone, and refuse them from this "
             f"operator ({self.own.sender!r}) [another_operator]"
         )
 
+    def lost_line(self) -> str:
+        """That this operator lost its lease, why, and what it still sends (once `lost`)."""
+        return (f"{self._lost}; no goto, spacing or altitude is sent from here again (start the "
+                "operator again to take a lease anew); hold, land and abort are still taken "
+                "from here")
+
     def holder_line(self) -> str:
         """Who holds the team's lease now, for the operator's `status`: this operator, or
-        another one (then what this one does not send until it holds the lease)."""
+        another one (then what this one does not send until it holds the lease), or none since
+        this one lost it."""
         holder = self.holder()
         team = self.bus.team
+        if self._lost is not None:
+            now = ("no operator holds it now" if holder is None
+                   else f"operator {holder.sender!r} holds it now")
+            return f"lease of team {team!r}: {now}; {self.lost_line()}"
         if holder == self.own:
             return (f"lease of team {team!r}: held by this operator ({self.own.sender!r}): the "
                     "companions take its goto, spacing and altitude")
+        assert holder is not None  # ours counts while not lost
         return (
             f"lease of team {team!r}: held by operator {holder.sender!r}, not this one "
             f"({self.own.sender!r}): no goto, spacing or altitude is sent from here until every "
@@ -118,10 +204,13 @@ class OperatorLease:
 
     def refusal(self, kind: str) -> str | None:
         """Why a `kind` command is not sent (None: it may be): a goto, spacing or altitude
-        while another operator holds the lease."""
+        while another operator holds the lease, or once this one has lost its own."""
         holder = self.holder()
         if kind not in REFERENCE_KINDS or holder == self.own:
             return None
+        if self._lost is not None:
+            return f"{kind} not sent: {self.lost_line()}"
+        assert holder is not None  # ours counts while not lost
         return (
             f"{kind} not sent: operator {holder.sender!r} holds the lease of team "
             f"{self.bus.team!r}, and the companions would refuse it [another_operator]"
@@ -131,7 +220,7 @@ class OperatorLease:
         """Why a one-shot `kind` command is not sent (None: it may be), as `refusal` says, and
         what to do: the command's process exits at once, so it never holds the lease."""
         refusal = self.refusal(kind)
-        if refusal is None:
-            return None
+        if refusal is None or self._lost is not None:
+            return refusal
         return (f"{refusal}; send it from that operator, or again once no other operator of the "
                 "team is running (hold, land and abort are taken from any operator)")

@@ -10,7 +10,8 @@ or an agent leaving the flying mode fails the mission, and the runner then sends
 every companion lands (awaiting the verdicts of the agents still on the bus and not ended).
 The runner holds the operator's lease on the team (`ops.lease`) while it runs; when another
 operator holds the team's lease at the start, the mission is not flown (and no abort is sent:
-the team is that operator's).
+the team is that operator's), and when the runner has lost its lease (its process stopped for
+longer than the lease lasts), no step is sent after, and no abort either.
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ class MissionError(RuntimeError):
 
 
 class LeaseError(MissionError):
-    """Another operator holds the team's lease at the start: the mission is not flown."""
+    """Another operator holds the team's lease at the start, or this one lost its lease: the
+    mission is not flown (on), and no abort is sent."""
 
 
 @dataclass(frozen=True)
@@ -172,6 +174,13 @@ class MissionRunner:
             raise LeaseError(refusal)
 
     def _send_acknowledged(self, step: MissionStep) -> None:
+        lost = self._lease.lost()
+        if lost is not None:  # no step of it, and no abort: the team may be another's now
+            raise LeaseError(
+                f"mission '{self.mission.name}' stopped before its {step.action}: {lost}; no "
+                "abort is sent, as the team may be another operator's now (land it from the "
+                "operator that holds the lease, or from here: land and abort are taken from "
+                "any operator)")
         try:
             self._commander.send(step.action, _command_fields(step), self.mission.agents)
         except CommandError as e:

@@ -77,6 +77,10 @@ def test_shipped_config_loads(path):
          "must be positive and at most 600, got 1e+300"),
         ("link.connect_timeout_s=3600", "link.connect_timeout_s", "must be positive and at most"),
         ("bus.connect_timeout_s=1e16", "bus.connect_timeout_s", "must be > 0 and at most 600"),
+        # a frozen operator would hold the team's lease that long (and the renewals' period,
+        # a fifth of it, must come within the operator's settling of a second)
+        ("bus.lease_timeout_s=10", "bus.lease_timeout_s", "must be 0.5 to 4 s, got 10"),
+        ("bus.lease_timeout_s=0.1", "bus.lease_timeout_s", "must be 0.5 to 4 s, got 0.1"),
         ('vehicle.id="a/b"', "vehicle.id", "'a/b' is not a valid key chunk"),
         ('vehicle.id=""', "vehicle.id", "'' is not a valid key chunk"),
         ("vehicle.mass_kg=0", "vehicle.mass_kg", "must be positive and finite, got 0"),
@@ -191,6 +195,7 @@ LEADER = CONFIGS[[p.stem for p in CONFIGS].index("thesis-leader")]
         ("commands.geofence.max_enu_m=[3.0, 3.0, 3.0]",),
         ('team.teammates=["follower", "third"]',),
         ('bus.team="other"',),
+        ("bus.lease_timeout_s=2.0",),
     ],
     ids=lambda o: o[0].split("=")[0],
 )

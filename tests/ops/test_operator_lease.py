@@ -19,10 +19,11 @@ from coop_fc.bus.command_gate import CommandGate
 from coop_fc.bus.schema import StatusEvent
 from coop_fc.bus.session import BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
+from coop_fc.ops.leader import interactive
 from coop_fc.ops.lease import OperatorLease
 from coop_fc.ops.mission import load_mission
 from coop_fc.ops.process_group import COOP_FC
-from coop_fc.ops.runner import MissionRunner
+from coop_fc.ops.runner import MissionRunner, Progress
 from tests.bus.polling import wait_for
 from tests.netutil import unique_team
 from tests.ops.fake_team import FakeTeam
@@ -33,13 +34,13 @@ LIMITS = CommandLimits(Geofence((-3.0, -3.0, 0.0), (3.0, 3.0, 2.5)), max_step_m=
 
 
 class _Companion:
-    """Agent "1"'s side as a companion has it: its team link (alive token, the operators'
+    """An agent's side as a companion has it: its team link (alive token, the operators'
     leases) and its command gate, polled every 10 ms in a thread; every verdict kept."""
 
     def __init__(self, link: TeamLink) -> None:
         self.link = link
         self.verdicts: list[StatusEvent] = []
-        self._gate = CommandGate(link.poll_commands, self, "1", LIMITS, leader_id="1",
+        self._gate = CommandGate(link.poll_commands, self, link.agent_id, LIMITS, leader_id="1",
                                  leases=link.leases)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -68,8 +69,8 @@ class _Companion:
 
 
 @contextlib.contextmanager
-def companion(settings: BusSettings) -> Iterator[_Companion]:
-    with TeamLink(settings, "1") as link:
+def companion(settings: BusSettings, agent: str = "1") -> Iterator[_Companion]:
+    with TeamLink(settings, agent) as link:
         link.announce()
         c = _Companion(link)
         try:
@@ -188,3 +189,176 @@ def test_two_operators_see_the_one_started_first_hold_the_lease() -> None:
         assert b.refusal("goto") == (
             f"goto not sent: operator 'zz-first' holds the lease of team '{team}', and the "
             "companions would refuse it [another_operator]")
+
+
+LEASE_TIMEOUT_S = 1.0  # short, for a quick test: renewed every 0.2 s, held on to for 0.8 s
+
+
+@contextlib.contextmanager
+def stoppable_renewals(bus: TeamBus, monkeypatch: pytest.MonkeyPatch) -> Iterator[threading.Event]:
+    """`bus`'s lease renewals, held up in the sending while the event is cleared, as the
+    process's stop (SIGSTOP, a computer suspended) holds them up; let go at the end, so that
+    the lease's close never waits on one."""
+    running = threading.Event()
+    running.set()
+    renew = bus.renew_lease
+
+    def held_up(taken_ns: int) -> None:
+        running.wait()
+        renew(taken_ns)
+
+    monkeypatch.setattr(bus, "renew_lease", held_up)
+    try:
+        yield running
+    finally:
+        running.set()
+
+
+def test_a_frozen_holder_is_replaced_after_the_lease_timeout_not_before_and_finds_it_lost(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # A holder whose process stopped (SIGSTOP, a laptop suspended) kept its token, and so the
+    # lease, for the bus's 10 s session lease: no other operator could move the team.
+    settings = BusSettings(team=unique_team("lease-frozen"), lease_timeout_s=LEASE_TIMEOUT_S)
+    team = settings.team
+    with (
+        companion(settings, "1") as one,
+        companion(settings, "2") as two,
+        open_session(settings) as a_s,
+        open_session(settings) as b_s,
+    ):
+        team_of_two = (one, two)
+        a_bus = TeamBus(a_s, team, sender="first", lease_timeout_s=LEASE_TIMEOUT_S)
+        b_bus = TeamBus(b_s, team, sender="second", lease_timeout_s=LEASE_TIMEOUT_S)
+
+        def verdicts(sender: str, seq: int) -> list[str]:
+            return [c.verdict_on(sender, seq).code for c in team_of_two]
+
+        def reasons(sender: str, seq: int) -> set[str]:
+            return {c.verdict_on(sender, seq).reason for c in team_of_two}
+
+        with (
+            OperatorLease(a_bus) as a,
+            stoppable_renewals(a_bus, monkeypatch) as running,  # cleared: the first stops
+        ):
+            time.sleep(0.05)  # the second starts after it
+            with OperatorLease(b_bus) as b:
+                wait_for(lambda: all(c.link.leases() == {a.own, b.own} for c in team_of_two))
+                b.settle()
+                assert b.holder() == a.own
+
+                running.clear()  # a stop shorter than the lease lasts changes nothing
+                time.sleep(0.3)
+                running.set()
+                time.sleep(0.3)
+                assert a.lost() is None and b.holder() == a.own
+                cmd = a_bus.command("altitude", altitudes_m={"*": 1.5})
+                assert verdicts("first", cmd.seq) == ["accepted", "accepted"]
+
+                running.clear()  # the holder's process stops for longer
+                stopped_s = time.monotonic()
+                assert a.refusal("altitude") is None  # not yet: its last renewal is recent
+                cmd = a_bus.command("altitude", altitudes_m={"*": 1.4})
+                assert verdicts("first", cmd.seq) == ["accepted", "accepted"]
+                cmd = b_bus.command("altitude", altitudes_m={"*": 1.3})
+                assert verdicts("second", cmd.seq) == ["another_operator"] * 2
+                assert all(r.startswith("operator 'first' holds the team's lease")
+                           for r in reasons("second", cmd.seq))
+
+                wait_for(lambda: b.holder() == b.own, timeout_s=5.0)
+                waited_s = time.monotonic() - stopped_s
+                # its last renewal went at most a period before it stopped; the second takes
+                # the lease a period after the companions' timeout: not before the timeout,
+                # and well before the bus's 10 s
+                assert LEASE_TIMEOUT_S <= waited_s < LEASE_TIMEOUT_S + 1.0, waited_s
+                assert all(c.link.leases() == {b.own} for c in team_of_two)
+                cmd = b_bus.command("altitude", altitudes_m={"*": 1.3})
+                assert verdicts("second", cmd.seq) == ["accepted", "accepted"]
+
+                # the first finds out, says so and sends nothing more; sent all the same, its
+                # altitude is refused by every companion, naming the new holder
+                refusal = a.refusal("altitude")
+                assert refusal is not None and refusal.startswith(
+                    f"altitude not sent: this operator ('first') lost the lease of team "
+                    f"'{team}': it was not renewed for ")
+                assert "within bus.lease_timeout_s (1 s) as gone" in refusal
+                assert a.refusal("land") is None  # a stop is still sent
+                cmd = a_bus.command("altitude", altitudes_m={"*": 1.6})
+                assert verdicts("first", cmd.seq) == ["another_operator"] * 2
+                assert all(r.startswith("operator 'second' holds the team's lease")
+                           for r in reasons("first", cmd.seq))
+
+                running.set()  # its process resumes: its late renewal gives it nothing back
+                time.sleep(3 * LEASE_TIMEOUT_S / 5)
+                assert all(c.link.leases() == {b.own} for c in team_of_two)
+                assert a.holder() == b.holder() == b.own
+                assert a.lost() is not None
+
+
+def test_a_mission_runner_stopped_for_longer_than_its_lease_flies_no_step_more_nor_aborts(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # its next goto, spacing or altitude would be refused, and its abort would land a team
+    # that may be another operator's by now
+    path = tmp_path / "m.toml"
+    path.write_text('schema_version = 1\nname = "stopped"\nagents = ["1", "2"]\nleader_id = "1"\n'
+                    'start_timeout_s = 10.0\n[[steps]]\naction = "hold"\nhold_s = 2.0\n'
+                    'timeout_s = 5.0\n[[steps]]\naction = "altitude"\n'
+                    'altitudes_m = { "1" = 1.2, "2" = 1.1 }\nhold_s = 0.2\ntimeout_s = 5.0\n')
+    team = unique_team("lease-stopped")
+    stop = threading.Event()
+
+    def stop_in_the_hold(progress: Progress) -> None:  # the runner's process stops 1.2 s
+        if progress.phase.startswith("step 1/2") and not stop.is_set():
+            stop.set()
+            running.clear()
+            threading.Timer(1.2, running.set).start()
+
+    with (
+        FakeTeam(team, {"1": (0.0, 0.0, 1.0), "2": (0.0, 1.0, 1.0)}) as fake,
+        open_session(BusSettings(team=team)) as session,
+    ):
+        bus = TeamBus(session, team, sender="runner", lease_timeout_s=LEASE_TIMEOUT_S)
+        with stoppable_renewals(bus, monkeypatch) as running:
+            result = MissionRunner(load_mission(path), bus, on_progress=stop_in_the_hold).run()
+    assert not result.success and result.steps_done == 1
+    assert result.reason.startswith(
+        f"mission 'stopped' stopped before its altitude: this operator ('runner') lost the "
+        f"lease of team '{team}': it was not renewed for ")
+    assert result.reason.endswith(
+        "; no abort is sent, as the team may be another operator's now (land it from the "
+        "operator that holds the lease, or from here: land and abort are taken from any "
+        "operator)")
+    assert sorted(fake.received) == ["1:hold", "2:hold"]
+
+
+def test_the_prompt_says_once_that_it_lost_the_lease_and_status_says_so_after(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    team = unique_team("lease-prompt")
+
+    class Typed:
+        """The operator's lines; the process stops (for longer than the lease lasts) while
+        the prompt waits for the second."""
+
+        def __init__(self) -> None:
+            self.lines = ["status\n", "status\n", "hold\n"]
+
+        def readline(self) -> str:
+            if len(self.lines) == 2:
+                running.clear()
+                time.sleep(1.2)
+                running.set()
+            return self.lines.pop(0) if self.lines else ""
+
+    said: list[str] = []
+    with open_session(BusSettings(team=team)) as session:
+        bus = TeamBus(session, team, sender="prompt", lease_timeout_s=LEASE_TIMEOUT_S)
+        with stoppable_renewals(bus, monkeypatch) as running:
+            typed = Typed()
+            assert interactive(bus, stdin=typed, out=said.append, ack_timeout_s=0.2) == 0  # type: ignore[arg-type]
+    leases = [line for line in said if line.startswith("lease of team")]
+    assert leases[0].startswith(f"lease of team '{team}': held by this operator ('prompt')")
+    lost = [line for line in said if line.startswith("this operator ('prompt') lost the lease")]
+    assert len(lost) == 1, said  # said once, on the line after it was found out
+    assert lost[0].endswith("; no goto, spacing or altitude is sent from here again (start the "
+                            "operator again to take a lease anew); hold, land and abort are "
+                            "still taken from here")
+    assert leases[1] == f"lease of team '{team}': no operator holds it now; {lost[0]}"

@@ -351,15 +351,19 @@ class _LateStatesBus:
 
     team = "late"
     sender = "operator"
+    lease_timeout_s = 2.5
 
     def __init__(self, state: object) -> None:
         self.states = _Inbox([[], [state]])
 
-    def lease_watch(self) -> _NoLeases:
+    def lease_watch(self, lag_s: float) -> _NoLeases:
         return _NoLeases()
 
     def declare_lease(self, _taken_ns: int) -> _NoLeases:
         return _NoLeases()
+
+    def renew_lease(self, _taken_ns: int) -> None:
+        pass
 
     def state_inbox(self) -> _Inbox:
         return self.states
