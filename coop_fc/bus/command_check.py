@@ -11,10 +11,10 @@ one from a sender whose clock runs ahead, is still a stop (an operator whose clo
 still be able to land the team).
 
 A goto, spacing or altitude is taken only from the operator holding the team's current lease
-(`current_lease`: the earliest of the operators' leases that count, `lease_book`), so that two
-operators cannot give the agents references that each applies in its own order; hold, land and
-abort are taken from anyone (a safety pilot's second terminal must always be able to stop the
-team).
+(`current_lease`: the first in order of the operators' leases that count, `lease_book`), so that
+two operators cannot give the agents references that each applies in its own order; hold, land
+and abort are taken from anyone (a safety pilot's second terminal must always be able to stop
+the team).
 """
 
 from __future__ import annotations
@@ -55,18 +55,20 @@ PAST_FLYING_PHASES = frozenset(
 
 
 class Lease(NamedTuple):
-    """An operator's lease token: taken by `sender` at `taken_ns` (UNIX time, ns, by its
-    clock). Leases order by that time, then by sender: the order of the fields."""
+    """An operator's lease token: `sender`'s, at its place `taken_ns` in the team's order (ns:
+    the UNIX time by its clock, or one past the latest lease it heard up when it joined, so
+    that it ranks after every one of them: `ops.lease.place_after`). Leases order by that
+    place, then by sender: the order of the fields."""
 
     taken_ns: int
     sender: str
 
 
 def current_lease(leases: Iterable[Lease]) -> Lease | None:
-    """The team's current lease: the earliest taken (a tie goes to the lower sender), None
+    """The team's current lease: the first in order (a tie goes to the lower sender), None
     when no operator holds one. Every agent computes it alike from the tokens it sees, and an
-    operator started later never displaces it: an agent that has not yet heard a newcomer's
-    token names the same holder as one that has."""
+    operator started later, placed after every lease up, never displaces it: an agent that has
+    not yet heard a newcomer's token names the same holder as one that has."""
     return min(leases, default=None)
 
 

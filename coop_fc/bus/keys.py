@@ -9,10 +9,11 @@ Layout under the team prefix `coop/<team>`:
 - `coop/<team>/claim/<id>/<session>`  liveliness token of each companion's claim on its id, held
                                       from its team link's opening (the duplicate check)
 - `coop/<team>/operator/<sender>/<ns>` liveliness token of each running operator tool's lease,
-                                      taken at UNIX time <ns> (ns), and its renewals (empty
-                                      samples); the earliest of those renewed in time is the
-                                      team's current lease (`command_check.current_lease`,
-                                      `lease_book`)
+                                      at its place <ns> in the team's order
+                                      (`ops.lease.place_after`), and its renewals (empty
+                                      samples); the first in that order of those renewed in
+                                      time is the team's current lease
+                                      (`command_check.current_lease`, `lease_book`)
 - `coop/<team>/mission/status`        mission runner progress (StatusEvent from the leader side)
 """
 
@@ -83,8 +84,8 @@ def claims(team: str, agent_id: str) -> str:
 
 def operator_lease(team: str, sender: str, taken_ns: int) -> str:
     """The key of the token by which operator `sender` holds (or waits for) the team's lease,
-    taken at `taken_ns` (UNIX time, ns): the time is in the key, so that every companion orders
-    the leases alike from the tokens alone."""
+    at its place `taken_ns` in the team's order (ns, `ops.lease.place_after`): the place is in
+    the key, so that every companion orders the leases alike from the tokens alone."""
     return f"{team_prefix(team)}/operator/{check_chunk('sender', sender)}/{taken_ns:d}"
 
 

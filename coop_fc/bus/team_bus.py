@@ -201,13 +201,14 @@ class TeamBus:
         return self.session.liveliness().declare_token(keys.alive(self.team, agent_id))
 
     def declare_lease(self, taken_ns: int) -> zenoh.LivelinessToken:
-        """Hold the returned token while this operator runs: its lease on the team, taken at
-        `taken_ns` (UNIX time, ns), seen by every `lease_watch`."""
+        """Hold the returned token while this operator runs: its lease on the team, at its
+        place `taken_ns` in the team's order (`keys.operator_lease`), seen by every
+        `lease_watch`."""
         return self.session.liveliness().declare_token(
             keys.operator_lease(self.team, self.sender, taken_ns))
 
     def renew_lease(self, taken_ns: int) -> None:
-        """Renew this operator's lease taken at `taken_ns`: a lease not renewed within
+        """Renew this operator's lease at `taken_ns`: a lease not renewed within
         `lease_timeout_s` is gone (`bus.lease_book`)."""
         self.session.put(keys.operator_lease(self.team, self.sender, taken_ns), b"")
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from coop_fc.adapters.team_link import TeamLink
-from coop_fc.bus.command_check import CommandLimits, Geofence
+from coop_fc.bus.command_check import CommandLimits, Geofence, current_lease
 from coop_fc.bus.command_gate import CommandGate
 from coop_fc.bus.schema import StatusEvent
 from coop_fc.bus.session import BusSettings, open_session
@@ -184,11 +184,83 @@ def test_two_operators_see_the_one_started_first_hold_the_lease() -> None:
         OperatorLease(TeamBus(b_s, team, sender="aa-second")) as b,
     ):
         wait_for(lambda: a.holder() == b.holder() == a.own)
+        assert a.own is not None and b.own is not None
         assert b.own.taken_ns > a.own.taken_ns and a.notice() is None
         assert a.refusal("goto") is None and b.refusal("land") is None
         assert b.refusal("goto") == (
             f"goto not sent: operator 'zz-first' holds the lease of team '{team}', and the "
             "companions would refuse it [another_operator]")
+
+
+S_NS = 1_000_000_000
+
+
+def test_a_newcomer_whose_clock_is_behind_waits_in_line_and_is_told_who_holds_the_lease() -> None:
+    # The order was the operators' clocks': a lab laptop 60 s behind, started while another
+    # operator held the lease, took it at once and displaced the holder mid-mission.
+    settings = BusSettings(team=unique_team("lease-clock"))
+    team = settings.team
+    with (
+        companion(settings) as agent,
+        open_session(settings) as a_s,
+        open_session(settings) as b_s,
+        open_session(settings) as c_s,
+        contextlib.ExitStack() as first,
+    ):
+        a_bus, b_bus = TeamBus(a_s, team, sender="first"), TeamBus(b_s, team, sender="behind")
+        c_bus = TeamBus(c_s, team, sender="further-behind")
+        a = first.enter_context(OperatorLease(a_bus))
+        a.settle()
+        with OperatorLease(b_bus, wall_clock_ns=lambda: time.time_ns() - 60 * S_NS) as b:
+            b.settle()  # then one further behind still, started after it
+            with OperatorLease(c_bus, wall_clock_ns=lambda: time.time_ns() - 120 * S_NS) as c:
+                assert b.holder() == c.holder() == a.holder() == a.own
+                assert b.notice() == (
+                    f"operator 'first' holds the lease of team '{team}': the companions take "
+                    "goto, spacing and altitude from it alone, and refuse them from this "
+                    "operator ('behind') [another_operator]; hold, land and abort are still "
+                    "taken from here. This operator holds the lease once every operator started "
+                    "before it has exited")
+                refusal = b.one_shot_refusal("altitude")
+                assert refusal is not None and refusal.startswith(
+                    f"altitude not sent: operator 'first' holds the lease of team '{team}'")
+                # the companion, whose clock need agree with no operator's, names it too
+                wait_for(lambda: agent.link.leases() == {a.own, b.own, c.own})
+                cmd = b_bus.command("altitude", altitudes_m={"*": 1.5})
+                assert agent.verdict_on("behind", cmd.seq).reason.startswith(
+                    "operator 'first' holds the team's lease: ")
+                cmd = a_bus.command("altitude", altitudes_m={"*": 1.4})
+                assert agent.verdict_on("first", cmd.seq).code == "accepted"
+
+                first.close()  # the holder exits: the one started next holds the lease
+                wait_for(lambda: b.holder() == c.holder() == b.own)
+                wait_for(lambda: agent.link.leases() == {b.own, c.own})
+                cmd = b_bus.command("altitude", altitudes_m={"*": 1.3})
+                assert agent.verdict_on("behind", cmd.seq).code == "accepted"
+                cmd = c_bus.command("altitude", altitudes_m={"*": 1.2})
+                assert agent.verdict_on("further-behind", cmd.seq).reason.startswith(
+                    "operator 'behind' holds the team's lease: ")
+
+
+def test_operators_started_at_the_same_moment_are_ordered_alike_by_every_companion() -> None:
+    # neither has heard the other's token when it declares its own: their places, here alike
+    # (the same clock), and the sender tie-break order them, the same for everyone
+    settings = BusSettings(team=unique_team("lease-tie"))
+    team = settings.team
+    same_ns = time.time_ns()
+    with (
+        companion(settings, "1") as one,
+        companion(settings, "2") as two,
+        open_session(settings) as a_s,
+        open_session(settings) as b_s,
+        OperatorLease(TeamBus(a_s, team, sender="zz-a"), wall_clock_ns=lambda: same_ns) as a,
+        OperatorLease(TeamBus(b_s, team, sender="aa-b"), wall_clock_ns=lambda: same_ns) as b,
+    ):
+        holder = a.holder()
+        assert holder in (a.own, b.own) and b.holder() == holder
+        wait_for(lambda: one.link.leases() == two.link.leases() == {a.own, b.own})
+        assert current_lease(one.link.leases()) == current_lease(two.link.leases()) == holder
+        assert [lease.refusal("goto") is None for lease in (a, b)].count(True) == 1
 
 
 LEASE_TIMEOUT_S = 1.0  # short, for a quick test: renewed every 0.2 s, held on to for 0.8 s
