@@ -87,12 +87,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
             "Publish leader references to the team: one command, a mission file, or an "
             "interactive prompt. While it runs, it holds an operator lease on the team (a "
             "liveliness token naming it): the companions take goto, spacing and altitude only "
-            "from the operator holding the team's lease, the earliest started of those running, "
-            "and hold, land and abort from any. Started while another operator holds it, it says "
-            "so and sends no goto, spacing or altitude: a one-shot one is refused (exit 1), a "
-            "mission is not flown (exit 1), and the interactive prompt holds the lease once "
-            "every operator started before it has exited. Bus defaults: peer mode on loopback, "
-            "no router.", _WIDTH),
+            "from the operator holding the team's lease, the first of those running to have "
+            "joined the team (in the order the team saw them start, whatever their computers' "
+            "clocks), and hold, land and abort from any. Started while another operator holds "
+            "it, it says so and sends no goto, spacing or altitude: a one-shot one is refused "
+            "(exit 1), a mission is not flown (exit 1), and the interactive prompt holds the "
+            "lease once every operator started before it has exited. Bus defaults: peer mode on "
+            "loopback, no router.", _WIDTH),
         epilog=_all_exits(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -73,8 +73,9 @@ def test_the_help_says_who_moves_the_team_and_who_can_stop_it(
         build_parser().parse_args(["leader", "--help"])
     said = " ".join(capsys.readouterr().out.split())
     assert ("the companions take goto, spacing and altitude only from the operator holding the "
-            "team's lease, the earliest started of those running, and hold, land and abort from "
-            "any") in said
+            "team's lease, the first of those running to have joined the team (in the order the "
+            "team saw them start, whatever their computers' clocks), and hold, land and abort "
+            "from any") in said
     assert "Started while another operator holds it, it says so and sends no goto" in said
     for verb, says in [("goto", "taken only from the operator holding the team's lease"),
                        ("altitude", "taken only from the operator holding the team's lease"),
