@@ -26,7 +26,6 @@ behind its numbering (a numbering that starts again above the last frame seen).
 from __future__ import annotations
 
 import collections
-import dataclasses
 import math
 import select
 import socket
@@ -37,6 +36,7 @@ from typing import Any, Literal
 
 import natnet
 
+from coop_fc.adapters.mocap import MocapError, MocapSample
 from coop_fc.adapters.natnet_parse import CachedBuffer, CachedVersion
 from coop_fc.adapters.receive_thread import ReceiveThread
 from coop_fc.core.quat import Quat
@@ -66,27 +66,6 @@ _CLOCK_DRIFT = 1e-3
 # A numbering that runs more than this many times ahead of the frame time, at the frame period
 # measured, is a new numbering (frames lost on the way advance both alike).
 _NUMBERING_AHEAD = 2.0
-
-
-class MocapError(RuntimeError):
-    """The mocap server cannot be reached or does not stream what is configured."""
-
-
-@dataclasses.dataclass(frozen=True)
-class MocapSample:
-    """One rigid-body pose: ENU position (m), attitude q_enu_flu, receive time (monotonic s)."""
-
-    body: str
-    position_enu_m: Vec3
-    q_enu_flu: Quat
-    frame_number: int
-    received_s: float
-    # The frame's time on the receive clock: its server timestamp plus the least delay seen
-    # (`NatNetSource._frame_time`); at most `received_s`. What the velocity filter's dt is from.
-    frame_s: float
-    server_latency_ticks: int | None
-    tracking_valid: bool
-    server_latency_s: float | None = None  # None until the server's clock rate is measured
 
 
 def to_enu(

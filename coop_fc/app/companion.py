@@ -50,8 +50,8 @@ from coop_fc.adapters.link import (
     autopilot_text,
     uid_text,
 )
-from coop_fc.adapters.natnet_source import MocapError, MocapSample, NatNetSource
-from coop_fc.adapters.team_link import TeamLink
+from coop_fc.adapters.mocap import MocapError, MocapSample, MocapSource
+from coop_fc.adapters.team import TeamChannel
 from coop_fc.app import records, supervisor
 from coop_fc.app.config import CompanionConfig, describe_team_settings, settings_digest
 from coop_fc.app.control import (
@@ -239,8 +239,8 @@ class Companion:
         cfg: CompanionConfig,
         *,
         link: AutopilotLink,
-        mocap: NatNetSource,
-        team: TeamLink | None,
+        mocap: MocapSource,
+        team: TeamChannel | None,
         log_writer: LogWriter | None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:

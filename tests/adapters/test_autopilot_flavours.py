@@ -437,6 +437,12 @@ def test_px4_heartbeat_type_must_be_a_multicopter(vehicle_type, problems):
 # -- the companion ---------------------------------------------------------------------------
 
 
+def natnet_source(companion: Companion) -> NatNetSource:
+    """The companion's mocap source as `ardupilot_companion` builds it: its client, its sockets."""
+    assert isinstance(companion.mocap, NatNetSource)
+    return companion.mocap
+
+
 @contextlib.contextmanager
 def ardupilot_companion(
     options: int, *overrides: str, log_writer: LogWriter | None = None,
@@ -707,7 +713,7 @@ def test_the_mocap_triggered_loop_reads_each_frame_on_its_own_thread_and_ticks_o
     ):
         assert companion.connect() == ()
         readers: list[int] = []
-        companion.mocap._client.on_data_frame_received_event.handlers.append(
+        natnet_source(companion)._client.on_data_frame_received_event.handlers.append(
             lambda _frame: readers.append(threading.get_ident())
         )
         tick, ticks_run = companion.tick, []
@@ -719,7 +725,7 @@ def test_the_mocap_triggered_loop_reads_each_frame_on_its_own_thread_and_ticks_o
             time.sleep(0.001)
         first_reader = len(readers)
         truncated = natnet_codec.packet(natnet_codec.NAT_FRAMEOFDATA, b"\x01\x00")
-        sender.sendto(truncated, companion.mocap._sockets()[0].getsockname())
+        sender.sendto(truncated, natnet_source(companion)._sockets()[0].getsockname())
         time.sleep(0.5)
         stop.set()
         loop.join(timeout=10.0)
@@ -742,7 +748,7 @@ def test_an_unreadable_mocap_datagram_is_said_and_the_periodic_loop_keeps_its_mo
         loop = threading.Thread(target=companion.loop, args=(stop,))
         loop.start()
         truncated = natnet_codec.packet(natnet_codec.NAT_FRAMEOFDATA, b"\x01\x00")
-        sender.sendto(truncated, companion.mocap._sockets()[0].getsockname())
+        sender.sendto(truncated, natnet_source(companion)._sockets()[0].getsockname())
         time.sleep(0.3)
         sample = companion.mocap.latest("leader")
         age_s = None if sample is None else time.monotonic() - sample.received_s

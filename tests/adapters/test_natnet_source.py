@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from coop_fc.adapters import natnet_source
+from coop_fc.adapters.mocap import MocapError
 from coop_fc.adapters.natnet_parse import CachedBuffer
 from coop_fc.adapters.natnet_source import (
     KEEP_ALIVE_PERIOD_S,
-    MocapError,
     NatNetSource,
     to_enu,
 )

@@ -8,7 +8,7 @@ import dataclasses
 import time
 from pathlib import Path
 
-from coop_fc.adapters.natnet_source import MocapSample
+from coop_fc.adapters.mocap import MocapSample
 from coop_fc.app import records
 from coop_fc.app.companion import Companion
 from coop_fc.app.config import load_config

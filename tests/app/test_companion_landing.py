@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from coop_fc.adapters.natnet_source import MocapSample
+from coop_fc.adapters.mocap import MocapSample
 from coop_fc.app.companion import Companion
 from coop_fc.app.config import load_config
 from coop_fc.app.supervisor import Decision, Phase

@@ -27,7 +27,8 @@ from coop_fc.adapters.link import (
     LinkError,
     Telemetry,
 )
-from coop_fc.adapters.natnet_source import MocapSample, UpAxis, to_enu
+from coop_fc.adapters.mocap import MocapSample
+from coop_fc.adapters.natnet_source import UpAxis, to_enu
 from coop_fc.app.companion import (
     EXIT_CUT_SHORT,
     EXIT_HANDED_BACK,

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from coop_fc.adapters.link import Telemetry
-from coop_fc.adapters.natnet_source import MocapSample, NatNetSource
+from coop_fc.adapters.mocap import MocapSample
+from coop_fc.adapters.natnet_source import NatNetSource
 from coop_fc.app import supervisor
 from coop_fc.app.companion import Companion, next_due
 from coop_fc.app.config import load_config

@@ -125,8 +125,10 @@ class _Probe:
         self._last_frame: int | None = None
         self._tick = companion.tick
         companion.tick = self.tick  # type: ignore[method-assign]
+        assert isinstance(companion.mocap, NatNetSource)  # its client's handlers and sockets
+        self._natnet = companion.mocap
         # First in line: the stamp must exist before the source's handler wakes the loop.
-        companion.mocap._client.on_data_frame_received_event.handlers.insert(0, self._on_frame)
+        self._natnet._client.on_data_frame_received_event.handlers.insert(0, self._on_frame)
 
     def _on_frame(self, frame: Any) -> None:
         """Runs where the datagram of `frame` was read (the NatNet receive thread, or the loop
@@ -135,7 +137,7 @@ class _Probe:
         # (the command socket), multicast arrives on the data socket. The datagram just read is
         # the newest one read on either.
         parsed_s = time.monotonic()
-        stamps = [s for s in map(_kernel_arrival_s, self.c.mocap._sockets()) if s is not None]
+        stamps = [s for s in map(_kernel_arrival_s, self._natnet._sockets()) if s is not None]
         if stamps:
             self._arrival_s[frame.prefix.frame_number] = (max(stamps), parsed_s)
 
