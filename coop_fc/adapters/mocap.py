@@ -46,7 +46,10 @@ class MocapSource(Protocol):
     last_bad_datagram: str
     bad_samples: int
     last_bad_sample: str
-    events: collections.deque[str]  # what the loop is to say (a restart), oldest first
+
+    @property
+    def events(self) -> collections.deque[str]:
+        """What the loop is to say (the stream restarted), oldest first; it pops them."""
 
     def start(self, timeout_s: float) -> None:
         """Connect and check every configured body is streamed; `MocapError` if not."""

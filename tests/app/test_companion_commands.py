@@ -18,12 +18,13 @@ from coop_fc.bus.schema import AgentState, LeaderCommand, StatusEvent, encode
 from coop_fc.core import quat
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog import records as log_records
+from tests.app import test_companion_loop as loop
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "companions"
 
 
 class _Team:
-    """The team link's command side: hands over the payloads sent and the teammates' states,
+    """The team channel's command side: hands over the payloads sent and the teammates' states,
     keeps the verdicts; operator "op" holds the team's lease."""
 
     def __init__(self) -> None:
@@ -43,6 +44,12 @@ class _Team:
     def leases(self) -> set[Lease]:
         return self.leases_up
 
+    def others_claim(self, _settle_s: float) -> bool:
+        return False
+
+    def announce(self) -> None:
+        pass
+
     def poll_states(self) -> list[AgentState]:
         states, self.states = self.states, []
         return states
@@ -60,14 +67,18 @@ class _Team:
     def next_seq(self, _topic: str) -> int:
         return len(self.verdicts)
 
+    def publish_state(self, _state: AgentState) -> None:
+        pass
+
     def publish_status(self, event: StatusEvent) -> None:
         self.verdicts.append(event)
 
 
-class _Mocap:
+class _Mocap(loop.Mocap):
     """The bodies at fixed positions (`positions`, ENU m); none seen until set."""
 
-    def __init__(self) -> None:
+    def __init__(self, bodies: tuple[str, ...]) -> None:
+        self.bodies = bodies
         self.positions: dict[str, Vec3] = {}
 
     def latest(self, body: str) -> MocapSample | None:
@@ -104,11 +115,13 @@ class _Channel:
 def companion(agent: str, *overrides: str, log: _Log | None = None,
               ) -> tuple[Companion, _Team, _Mocap]:
     cfg = load_config(CONFIGS / f"thesis-{agent}.toml", overrides)
-    team, mocap = _Team(), _Mocap()
+    team, mocap = _Team(), _Mocap(cfg.bodies)
     team.alive = {cfg.vehicle.id, *cfg.team.teammates}
-    # no link (the commands are checked, nothing flies); the fakes stand in for the mocap
-    # source, the team link and the log writer by the methods the command path calls
-    c = Companion(cfg, link=None, mocap=mocap, team=team, log_writer=log)  # type: ignore[arg-type]
+    # the mocap and team fakes checked as the ports, on a line of their own; no link (the
+    # commands are checked, nothing flies), and the fake stands in for the log writer by the
+    # channels the command path writes on
+    c = Companion(cfg, mocap=mocap, team=team,
+                  link=None, log_writer=log)  # type: ignore[arg-type]
     return c, team, mocap
 
 

@@ -71,7 +71,8 @@ def flying(agent: str) -> tuple[Companion, Params]:
     positions["load"] = (1.0, 0.5, FLYING_Z - 1.0)
     ap.position_enu_m, ap.armed, ap.mode = positions[agent], True, PX4_OFFBOARD
     log = Params()
-    c = loop.on_fakes(cfg, ap, Mocap(cfg.bodies, positions), log_writer=log)
+    # Params stands in for the log writer by the channels the tick writes on
+    c = loop.on_fakes(cfg, ap, Mocap(cfg.bodies, positions), log_writer=log)  # type: ignore[arg-type]
     st = c.state
     st.supervisor = dataclasses.replace(st.supervisor, phase=Phase.ACTIVE)
     st.home_enu_m = HOME[agent]

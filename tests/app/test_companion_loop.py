@@ -27,8 +27,9 @@ from coop_fc.adapters.link import (
     LinkError,
     Telemetry,
 )
-from coop_fc.adapters.mocap import MocapSample
+from coop_fc.adapters.mocap import MocapSample, MocapSource
 from coop_fc.adapters.natnet_source import UpAxis, to_enu
+from coop_fc.adapters.team import TeamChannel
 from coop_fc.app.companion import (
     EXIT_CUT_SHORT,
     EXIT_HANDED_BACK,
@@ -38,6 +39,7 @@ from coop_fc.app.companion import (
 )
 from coop_fc.app.config import CompanionConfig, load_config, settings_digest
 from coop_fc.app.control import idle_setpoint
+from coop_fc.bus.command_check import Lease
 from coop_fc.bus.schema import AgentState, StatusEvent, replace
 from coop_fc.core import quat
 from coop_fc.core.vec import Vec3
@@ -136,7 +138,8 @@ class ScriptedAutopilot:
 
 
 class Mocap:
-    """Every configured body fresh at 120 Hz; the own body where the autopilot says it is."""
+    """A `MocapSource` with every configured body fresh at 120 Hz (no frame waited for); the own
+    body where the autopilot says it is."""
 
     bad_datagrams = 0
     last_bad_datagram = ""
@@ -164,15 +167,28 @@ class Mocap:
     def rates_hz(self, _now_s: float) -> tuple[tuple[str, float], ...]:
         return tuple((b, 120.0) for b in self.bodies)
 
+    def start(self, _timeout_s: float) -> None:
+        pass
+
     def receive_on_caller(self) -> None:
         pass
 
+    def wait_frame(self, _timeout_s: float) -> bool:
+        return True
+
 
 class Team:
-    """A bus with no teammates that keeps what the companion publishes."""
+    """A `TeamChannel` with no teammates (and no other claim on our id) that keeps what the
+    companion publishes."""
 
     def __init__(self) -> None:
         self.statuses: list[StatusEvent] = []
+
+    def others_claim(self, _settle_s: float) -> bool:
+        return False
+
+    def announce(self) -> None:
+        pass
 
     def poll_states(self) -> list[AgentState]:
         return []
@@ -186,7 +202,7 @@ class Team:
     def poll_alive(self) -> set[str]:
         return set()
 
-    def leases(self) -> set[object]:
+    def leases(self) -> set[Lease]:
         return set()
 
     def next_seq(self, _stream: str) -> int:
@@ -199,13 +215,10 @@ class Team:
         self.statuses.append(event)
 
 
-def on_fakes(cfg: CompanionConfig, ap: AutopilotLink, mocap: Mocap, team: object = None,
-             log_writer: object = None) -> Companion:
-    """The companion on a link (checked as an `AutopilotLink`) and the fakes of the mocap source,
-    the team link and the log writer, which stand in for those classes by the methods the loop
-    calls."""
-    return Companion(cfg, link=ap,
-                     mocap=mocap, team=team, log_writer=log_writer)  # type: ignore[arg-type]
+def on_fakes(cfg: CompanionConfig, ap: AutopilotLink, mocap: MocapSource,
+             team: TeamChannel | None = None, log_writer: LogWriter | None = None) -> Companion:
+    """The companion on its ports (fakes, checked as what it takes) and a flight log."""
+    return Companion(cfg, link=ap, mocap=mocap, team=team, log_writer=log_writer)
 
 
 def companion(ap: ScriptedAutopilot, *overrides: str) -> Companion:
@@ -1014,11 +1027,6 @@ class ConnectingAutopilot(ScriptedAutopilot):
         return super().command(command, params)
 
 
-class StartedMocap(Mocap):
-    def start(self, _timeout_s: float) -> None:
-        pass
-
-
 class TeamWithFollowerOn(TeamWithFollower):
     """The follower, armed and waiting, publishing that its companion flies `autopilot_id`."""
 
@@ -1030,12 +1038,6 @@ class TeamWithFollowerOn(TeamWithFollower):
         return [replace(s, autopilot_id=self.autopilot_id)
                 for s in super().poll_states()]
 
-    def others_claim(self, _settle_s: float) -> bool:
-        return False
-
-    def announce(self) -> None:
-        pass
-
 
 def test_a_follower_whose_companion_flies_our_autopilot_is_refused_naming_it_and_the_fix():
     # Two configurations reaching one autopilot: each companion passes its own checks.
@@ -1043,7 +1045,7 @@ def test_a_follower_whose_companion_flies_our_autopilot_is_refused_naming_it_and
     cfg = load_config(CONFIG)
     ours = "system 1, uid 0x5349544c00000001"
     team = TeamWithFollowerOn(settings_digest(cfg), ours)
-    c = on_fakes(cfg, ap, StartedMocap(cfg.bodies, ap), team)
+    c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap), team)
     assert c.run(threading.Event()) == EXIT_REFUSED
     reason = c.state.supervisor.reason
     assert reason == (
@@ -1064,7 +1066,7 @@ def test_a_follower_on_its_own_autopilot_takes_off_with_us():
     ap = ConnectingAutopilot(uid=0x5349544C00000001)
     cfg = load_config(CONFIG)
     team = TeamWithFollowerOn(settings_digest(cfg), FOLLOWER_AUTOPILOT)
-    c = on_fakes(cfg, ap, StartedMocap(cfg.bodies, ap), team)
+    c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap), team)
     c.connect_problems = c.connect()
     assert c.connect_problems == ()
     assert fly_until_takeoff_then_land(c) == EXIT_CUT_SHORT
