@@ -196,9 +196,11 @@ def interactive(
             out(notice)
         out(USAGE)
         while True:
-            if prompt is not None:
-                prompt(PROMPT)
             try:
+                # An interrupt that comes while the prompt is written, its text out already,
+                # leaves its line open as one in the read does.
+                if prompt is not None:
+                    prompt(PROMPT)
                 line = stdin.readline()
             except KeyboardInterrupt:
                 if prompt is not None:

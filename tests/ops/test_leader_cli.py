@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 import pty
 import select
@@ -243,6 +244,28 @@ def test_the_prompt_interrupted_ends_its_line_before_saying_so_and_exits_130(
         proc.wait()
         os.close(terminal)
     assert screen == b"leader> \r\ncoop-fc: interrupted\r\n"
+
+
+def test_an_interrupt_as_the_prompt_is_written_ends_its_line() -> None:
+    # a stop signal taken as the prompt's text went out interrupted its writing, before the
+    # read: "leader> coop-fc: interrupted" on one line
+    from coop_fc.bus.session import BusSettings, open_session
+    from coop_fc.bus.team_bus import TeamBus
+    from coop_fc.ops.leader import PROMPT, interactive
+    from tests.netutil import unique_team
+
+    screen: list[str] = []
+
+    def prompt(text: str) -> None:
+        screen.append(text)
+        if text == PROMPT:  # its text out, the signal's handler runs as the write returns
+            raise KeyboardInterrupt
+
+    team = unique_team("prompt")
+    with open_session(BusSettings(team=team)) as session, pytest.raises(KeyboardInterrupt):
+        interactive(TeamBus(session, team), stdin=io.StringIO("status\n"), out=lambda _: None,
+                    ack_timeout_s=0.2, prompt=prompt)
+    assert screen == [PROMPT, "\n"]
 
 
 
