@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import select
 import sys
 import textwrap
-import threading
+from functools import partial
 from typing import NoReturn
 
 from coop_fc.bus.session import BusError, BusSettings, check_files, open_session
@@ -182,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _dispatch(args: argparse.Namespace, bus: TeamBus, settings: BusSettings) -> int:
     from coop_fc.ops import leader as ops
-    from coop_fc.ops.runner import stop_signals_interrupt
+    from coop_fc.ops.runner import stop_signal_wakeup, stop_signals_interrupt
 
     verb = args.leader_verb
     if verb == "router":
@@ -190,10 +191,10 @@ def _dispatch(args: argparse.Namespace, bus: TeamBus, settings: BusSettings) -> 
     if verb == "mission":
         return _mission(args, bus)
     if verb == "interactive":
-        with stop_signals_interrupt():
+        with stop_signals_interrupt(), stop_signal_wakeup() as stopped:
             return ops.interactive(bus, stdin=sys.stdin, out=print,
                                    ack_timeout_s=args.ack_timeout_s,
-                                   prompt=_prompt if sys.stdin.isatty() else None)
+                                   prompt=partial(_prompt, stopped) if sys.stdin.isatty() else None)
     words = [verb]
     if verb == "goto":
         words += [args.x, args.y, args.z, *([args.speed_mps] if args.speed_mps else [])]
@@ -211,26 +212,31 @@ def _dispatch(args: argparse.Namespace, bus: TeamBus, settings: BusSettings) -> 
         return 2
 
 
-def _prompt(text: str) -> None:
+def _prompt(stopped: int, text: str) -> None:
     """The interactive prompt, on stderr as a shell's is: stdout keeps the answers alone (also
-    when it is a file or a pipe), said before the prompt is."""
+    when it is a file or a pipe), said before the prompt is. Its line open, it returns once a
+    line is typed or a stop signal came (`stopped` readable), whichever is first, so that the
+    signal's interrupt is raised at once also where it came just before the read would begin."""
     sys.stdout.flush()
     sys.stderr.write(text)
     sys.stderr.flush()
+    if not text.endswith("\n"):  # a terminal gives its input line by line: none is buffered
+        select.select([sys.stdin, stopped], [], [])
 
 
 def _route(bus: TeamBus, settings: BusSettings) -> NoReturn:
     """Run the zenoh router of `bus`'s session until a stop signal ends it (Ctrl-C or SIGTERM,
     raised as KeyboardInterrupt)."""
-    from coop_fc.ops.runner import stop_signals_interrupt
+    from coop_fc.ops.runner import stop_signal_wakeup, stop_signals_interrupt
 
     where = ", ".join(settings.listen) or "no endpoint (listen is empty)"
-    with stop_signals_interrupt():  # SIGTERM too, and SIGINT in a shell's background job
+    # SIGTERM too, and SIGINT in a shell's background job
+    with stop_signals_interrupt(), stop_signal_wakeup() as stopped:
         # Said once the stop signals are taken: a Ctrl-C right after the line stops it.
         print(f"zenoh router {bus.session.info.zid()} running, listening on {where}; "
               "Ctrl-C stops it", flush=True)
-        while True:  # nothing sets the event: only a stop signal ends the wait
-            threading.Event().wait()
+        while True:  # only a stop signal ends the wait, its interrupt raised as it ends
+            select.select([stopped], [], [])
 
 
 def _mission(args: argparse.Namespace, bus: TeamBus) -> int:

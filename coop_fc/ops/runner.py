@@ -17,9 +17,11 @@ longer than the lease lasts), no step is sent after, and no abort either.
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -342,6 +344,26 @@ def stop_signals_interrupt() -> contextlib.AbstractContextManager[None]:
     """SIGTERM, and SIGINT even where the parent left it ignored (a shell's background job),
     interrupt as Ctrl-C does, so that a running mission sends the team abort before exiting."""
     return stop_signals(signal.default_int_handler)
+
+
+@contextlib.contextmanager
+def stop_signal_wakeup() -> Iterator[int]:
+    """A file descriptor that turns readable once a stop signal comes, for the block: a wait
+    that `select`s on it with what it waits for also ends for a signal that came just before
+    the wait began, or that another thread took (zenoh's), where the interrupt is raised only
+    once the wait has returned. Outside the main thread, where no signal is handled, it never
+    turns readable."""
+    woken, wake = os.pipe()
+    os.set_blocking(wake, False)  # the signal's handler never waits on it
+    main = threading.current_thread() is threading.main_thread()
+    before = signal.set_wakeup_fd(wake) if main else None
+    try:
+        yield woken
+    finally:
+        if before is not None:
+            signal.set_wakeup_fd(before)
+        os.close(woken)
+        os.close(wake)
 
 
 def _command_fields(step: MissionStep) -> dict[str, Any]:

@@ -8,7 +8,10 @@ import pty
 import select
 import signal
 import subprocess
+import sys
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -266,6 +269,84 @@ def test_an_interrupt_as_the_prompt_is_written_ends_its_line() -> None:
         interactive(TeamBus(session, team), stdin=io.StringIO("status\n"), out=lambda _: None,
                     ack_timeout_s=0.2, prompt=prompt)
     assert screen == [PROMPT, "\n"]
+
+
+def _asleep(tid: int) -> bool:
+    """Whether thread `tid` of this process sleeps in the kernel (Linux: its state), in its wait
+    and not only for the interpreter's lock: so still once the others have let it go."""
+    def state() -> str:
+        return Path(f"/proc/self/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+
+    if state() != "S":
+        return False
+    time.sleep(0.05)  # this thread let the interpreter's lock go meanwhile
+    return state() == "S"
+
+
+def _interrupted_from_another_thread(argv: list[str], ready: Callable[[], object]) -> bool:
+    """`coop-fc ARGV` run here, and SIGINT taken by another thread once `ready()` has returned
+    and this one waits: as zenoh's threads may take it, or as where it comes just before the
+    wait begins (its handler run, the wait not interrupted). Whether this thread's wait ended
+    on it (exit 130), not only once it was sent SIGINT of its own."""
+    waiting, tid = threading.get_ident(), threading.get_native_id()
+    ended, forced = threading.Event(), threading.Event()
+
+    def interrupt() -> None:
+        ready()
+        deadline = time.monotonic() + 20.0
+        while not _asleep(tid) and time.monotonic() < deadline:
+            pass
+        signal.pthread_kill(threading.get_ident(), signal.SIGINT)
+        if not ended.wait(5.0):
+            forced.set()
+            signal.pthread_kill(waiting, signal.SIGINT)  # its own: it interrupts the wait
+
+    other = threading.Thread(target=interrupt, daemon=True)
+    other.start()
+    try:
+        code = main(argv)
+    finally:
+        ended.set()
+        other.join()
+    assert code == 130
+    return not forced.is_set()
+
+
+def test_the_prompt_ends_on_a_stop_signal_that_did_not_interrupt_its_read(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # the interrupt was raised only once a line was typed: a Ctrl-C came to nothing till Enter
+    from tests.netutil import unique_team
+
+    terminal, typed_at = pty.openpty()
+    with open(typed_at, encoding="utf-8") as typed, \
+            open(typed_at, "w", encoding="utf-8", closefd=False) as shown:
+        monkeypatch.setattr(sys, "stdin", typed)
+        monkeypatch.setattr(sys, "stderr", shown)
+        try:
+            assert _interrupted_from_another_thread(
+                ["leader", "--team", unique_team("prompt"), "interactive"],
+                lambda: _read_until(terminal, b"leader> "))
+        finally:
+            os.close(terminal)
+
+
+def test_the_router_ends_on_a_stop_signal_that_did_not_interrupt_its_wait(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # it ran on until a second signal
+    from tests.netutil import free_tcp_port
+
+    said, out = os.pipe()
+    with open(out, "w", encoding="utf-8") as shown:
+        monkeypatch.setattr(sys, "stdout", shown)
+        try:
+            assert _interrupted_from_another_thread(
+                ["leader", "--bus", str(CONFIGS / "zenoh/router.toml"), "--set",
+                 f'listen=["tcp/127.0.0.1:{free_tcp_port()}"]', "router"],
+                lambda: _read_until(said, b"running"))
+        finally:
+            os.close(said)
 
 
 
