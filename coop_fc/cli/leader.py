@@ -191,10 +191,12 @@ def _dispatch(args: argparse.Namespace, bus: TeamBus, settings: BusSettings) -> 
     if verb == "mission":
         return _mission(args, bus)
     if verb == "interactive":
+        at_terminal = sys.stdin.isatty()
         with stop_signals_interrupt(), stop_signal_wakeup() as stopped:
             return ops.interactive(bus, stdin=sys.stdin, out=print,
                                    ack_timeout_s=args.ack_timeout_s,
-                                   prompt=partial(_prompt, stopped) if sys.stdin.isatty() else None)
+                                   prompt=_prompt if at_terminal else None,
+                                   typed=partial(_typed, stopped) if at_terminal else None)
     words = [verb]
     if verb == "goto":
         words += [args.x, args.y, args.z, *([args.speed_mps] if args.speed_mps else [])]
@@ -212,16 +214,20 @@ def _dispatch(args: argparse.Namespace, bus: TeamBus, settings: BusSettings) -> 
         return 2
 
 
-def _prompt(stopped: int, text: str) -> None:
+def _prompt(text: str) -> None:
     """The interactive prompt, on stderr as a shell's is: stdout keeps the answers alone (also
-    when it is a file or a pipe), said before the prompt is. Its line open, it returns once a
-    line is typed or a stop signal came (`stopped` readable), whichever is first, so that the
-    signal's interrupt is raised at once also where it came just before the read would begin."""
+    when it is a file or a pipe), said before the prompt is."""
     sys.stdout.flush()
     sys.stderr.write(text)
     sys.stderr.flush()
-    if not text.endswith("\n"):  # a terminal gives its input line by line: none is buffered
-        select.select([sys.stdin, stopped], [], [])
+
+
+def _typed(stopped: int, timeout_s: float) -> bool:
+    """Whether a line was typed at the terminal, or a stop signal came (`stopped` readable),
+    within `timeout_s`: so that the signal's interrupt is raised at once also where it came
+    just before the read would begin. A terminal gives its input line by line: none is
+    buffered."""
+    return bool(select.select([sys.stdin, stopped], [], [], timeout_s)[0])
 
 
 def _route(bus: TeamBus, settings: BusSettings) -> NoReturn:

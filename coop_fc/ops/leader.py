@@ -163,11 +163,17 @@ def _send_and_report(commander: Commander, kind: str, fields: dict[str, Any],
 
 
 PROMPT = "leader> "
+# Back to the start of the prompt's line, and that line erased: the events said at a terminal
+# while the prompt waits take its place, and the prompt is written again below them.
+ERASE_LINE = "\r\x1b[K"
+# How long the prompt waits for a line at a terminal before it says the events that came.
+IDLE_S = 0.2
 
 
 def interactive(
     bus: TeamBus, *, stdin: TextIO, out: Callable[[str], None], ack_timeout_s: float,
     prompt: Callable[[str], None] | None = None,
+    typed: Callable[[float], bool] | None = None,
 ) -> int:
     """A small prompt loop: each line is a command for the live agents (see USAGE). A goto,
     spacing or altitude is not sent while another operator holds the team's lease, nor once
@@ -176,9 +182,14 @@ def interactive(
 
     `out` says one line (or several, joined by newlines); `prompt`, when given (a terminal to
     type at), writes `PROMPT` with no line end, the typed line's echo ending that line. The
-    events that came while the prompt waited are said once the line is read, after its echo;
-    at the end of the input or an interrupt, where no echo ends the prompt's line, `prompt`
-    gets the newline that does."""
+    agents' events are said as they come while the prompt waits where `typed` is given with
+    it (it waits up to its seconds for a line, or a stop signal, and says whether one came):
+    every `IDLE_S` that none has, those that came are said over the prompt's line
+    (`ERASE_LINE`; what is typed of the line stays the terminal's to give) and the prompt is
+    written again below them. Those that came since are said once the line is read, after its
+    echo (all of them without `typed`: commands from a pipe or a file). At the end of the
+    input or an interrupt, where no echo ends the prompt's line, `prompt` gets the newline
+    that does."""
     lease = OperatorLease(bus)
     states = bus.state_inbox()
     latest: dict[str, AgentState] = {}
@@ -201,6 +212,12 @@ def interactive(
                 # leaves its line open as one in the read does.
                 if prompt is not None:
                     prompt(PROMPT)
+                    while typed is not None and not typed(IDLE_S):
+                        said = _event_lines(commander.poll())
+                        if said:
+                            prompt(ERASE_LINE)
+                            out(said)
+                            prompt(PROMPT)
                 line = stdin.readline()
             except KeyboardInterrupt:
                 if prompt is not None:
@@ -212,7 +229,9 @@ def interactive(
                 return 0
             words = line.split()
             take_states()
-            _report_events(commander.poll(), out)
+            said = _event_lines(commander.poll())
+            if said:
+                out(said)
             if not told_lost and lease.lost() is not None:  # said once, as it is found out
                 out(lease.lost_line())
                 told_lost = True
@@ -242,10 +261,10 @@ def interactive(
         lease.close()
 
 
-def _report_events(events: Iterable[StatusEvent], out: Callable[[str], None]) -> None:
-    for e in events:
-        if e.kind in ("failsafe", "mode"):
-            out(f"agent {e.source}: {e.kind} {e.code}: {e.reason}")
+def _event_lines(events: Iterable[StatusEvent]) -> str:
+    """The agents' fail-safes and mode changes among `events`, a line each ("" for none)."""
+    return "\n".join(f"agent {e.source}: {e.kind} {e.code}: {e.reason}"
+                     for e in events if e.kind in ("failsafe", "mode"))
 
 
 def _status_lines(states: Iterable[AgentState], alive: set[str]) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import pty
@@ -11,11 +12,12 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 
+from coop_fc.bus.team_bus import TeamBus
 from coop_fc.cli import build_parser, main
 from coop_fc.cli.leader import EXITS, exit_codes
 
@@ -164,17 +166,19 @@ def _interactive_stdout_lines(team: str) -> list[str]:
 
 
 def _interactive_on_a_terminal(
-    team: str, *, sigint_ignored: bool = False
+    team: str, *, sigint_ignored: bool = False, answers_shown: bool = False
 ) -> tuple[subprocess.Popen[str], int]:
     """`coop-fc leader interactive` typed at a terminal, which also shows its stderr; the
-    process and the terminal's other end (stdout a pipe). `sigint_ignored`: started with SIGINT
-    ignored, as a shell starts a background job (and a test runner started as one passes on)."""
+    process and the terminal's other end (stdout a pipe, or with `answers_shown` the terminal
+    too, as an operator's is). `sigint_ignored`: started with SIGINT ignored, as a shell starts
+    a background job (and a test runner started as one passes on)."""
     from coop_fc.ops.process_group import COOP_FC
 
     terminal, typed_at = pty.openpty()
     disposition = signal.SIG_IGN if sigint_ignored else signal.SIG_DFL
     proc = subprocess.Popen([*COOP_FC, "leader", "--team", team, "interactive"],
-                            stdin=typed_at, stdout=subprocess.PIPE, stderr=typed_at, text=True,
+                            stdin=typed_at, stdout=typed_at if answers_shown else subprocess.PIPE,
+                            stderr=typed_at, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, disposition))
     os.close(typed_at)
     return proc, terminal
@@ -253,7 +257,6 @@ def test_an_interrupt_as_the_prompt_is_written_ends_its_line() -> None:
     # a stop signal taken as the prompt's text went out interrupted its writing, before the
     # read: "leader> coop-fc: interrupted" on one line
     from coop_fc.bus.session import BusSettings, open_session
-    from coop_fc.bus.team_bus import TeamBus
     from coop_fc.ops.leader import PROMPT, interactive
     from tests.netutil import unique_team
 
@@ -269,6 +272,161 @@ def test_an_interrupt_as_the_prompt_is_written_ends_its_line() -> None:
         interactive(TeamBus(session, team), stdin=io.StringIO("status\n"), out=lambda _: None,
                     ack_timeout_s=0.2, prompt=prompt)
     assert screen == [PROMPT, "\n"]
+
+
+# An agent's fail-safe as its companion publishes it (its code the phase entered), and as the
+# prompt says it.
+_FAILSAFE = "active → landing: own mocap stale for 0.50 s (supervisor.mocap_timeout_s 0.5 s)"
+_FAILSAFE_LINE = f"agent leader: failsafe landing: {_FAILSAFE}"
+
+
+def _publish_failsafe(agent: TeamBus) -> None:
+    from coop_fc.bus.schema import StatusEvent
+
+    agent.publish_status(StatusEvent("leader", agent.next_seq("status"), time.time(),
+                                     "failsafe", "landing", _FAILSAFE))
+
+
+def _prompt_loop(screen: list[str], *, interrupt_on: str | None = None) -> list[float]:
+    """`interactive` at a terminal: what it writes onto `screen`, the prompt's texts and the
+    lines said in their order; the waits it asked of `typed`. The agent's fail-safe is
+    published as the prompt first waits, and a line is typed ("status", then the end of the
+    input) only once the event and the prompt after it are written. With `interrupt_on`, the
+    interrupt comes as that line is said."""
+    from coop_fc.bus.session import BusSettings, open_session
+    from coop_fc.ops.leader import PROMPT, interactive
+    from tests.netutil import unique_team
+
+    waits: list[float] = []
+
+    def out(text: str) -> None:
+        screen.append(text)
+        if text == interrupt_on:  # its text out, the signal's handler runs as the write returns
+            raise KeyboardInterrupt
+
+    team = unique_team("prompt")
+    with open_session(BusSettings(team=team)) as session:
+        agent = TeamBus(session, team, sender="leader")
+        deadline = time.monotonic() + 10.0
+
+        def typed(timeout_s: float) -> bool:
+            if not waits:
+                _publish_failsafe(agent)
+            waits.append(timeout_s)
+            time.sleep(0.01)
+            shown = _FAILSAFE_LINE in screen and screen[-1] == PROMPT
+            return shown or time.monotonic() > deadline
+
+        interactive(TeamBus(session, team), stdin=io.StringIO("status\n"), out=out,
+                    ack_timeout_s=0.2, prompt=screen.append, typed=typed)
+    return waits
+
+
+def test_an_event_that_comes_while_the_prompt_waits_is_said_over_its_line_at_once() -> None:
+    # an agent's fail-safe was said only once the operator's next line was read: a team landing
+    # on one went unseen at the prompt until Enter was pressed
+    from coop_fc.ops.leader import ERASE_LINE, IDLE_S, PROMPT, USAGE
+
+    screen: list[str] = []
+    waits = _prompt_loop(screen)
+    assert screen[:5] == [USAGE, PROMPT, ERASE_LINE, _FAILSAFE_LINE, PROMPT]
+    assert screen.count(_FAILSAFE_LINE) == 1  # not said again once the line is read
+    assert screen[5] == "no state received yet" and screen[-2:] == [PROMPT, "\n"]
+    assert set(waits) == {IDLE_S}
+
+
+def test_an_interrupt_as_an_event_is_said_at_the_prompt_ends_its_line() -> None:
+    from coop_fc.ops.leader import ERASE_LINE, PROMPT
+
+    screen: list[str] = []
+    with pytest.raises(KeyboardInterrupt):
+        _prompt_loop(screen, interrupt_on=_FAILSAFE_LINE)
+    assert screen[-4:] == [PROMPT, ERASE_LINE, _FAILSAFE_LINE, "\n"]
+
+
+@contextlib.contextmanager
+def _agent_in_view_of_the_prompt(team: str) -> Iterator[TeamBus]:
+    """An agent's bus on team `team`, once its session hears the prompt's operator lease: the
+    two sessions have found each other, and what the agent publishes reaches the prompt."""
+    from coop_fc.bus.session import BusSettings, open_session
+    from tests.bus.polling import wait_for
+
+    with open_session(BusSettings(team=team)) as session:
+        agent = TeamBus(session, team, sender="leader")
+        watch = agent.lease_watch()
+        try:
+            wait_for(watch.leases, timeout_s=20.0)
+        finally:
+            watch.close()
+        yield agent
+
+
+@pytest.mark.process
+@pytest.mark.parametrize("typed", ["", "stat"], ids=["nothing_typed", "a_line_partly_typed"])
+def test_an_event_is_shown_at_the_prompt_as_it_comes_and_the_typed_line_still_taken(
+    typed: str,
+) -> None:
+    # an agent's fail-safe was shown only once Enter was pressed: a team landing on one went
+    # unseen by the operator watching the prompt
+    from coop_fc.ops.leader import PROMPT
+    from tests.netutil import unique_team
+
+    team = unique_team("prompt")
+    proc, terminal = _interactive_on_a_terminal(team, answers_shown=True)
+    try:
+        screen = _read_until(terminal, PROMPT.encode())
+        with _agent_in_view_of_the_prompt(team) as agent:
+            os.write(terminal, typed.encode())
+            _read_until(terminal, typed.encode())  # its echo
+            _publish_failsafe(agent)
+            shown = _read_until(terminal, f"{_FAILSAFE_LINE}\r\n{PROMPT}".encode(), 5.0)
+            os.write(terminal, f"{'status'[len(typed):]}\n".encode())
+            answered = _read_until(terminal, PROMPT.encode())
+            os.write(terminal, b"\x04")
+            answered += _read_until(terminal, b"\0")
+        assert proc.wait(timeout=10) == 0
+    finally:
+        proc.kill()
+        proc.wait()
+        os.close(terminal)
+    # before any line is entered, over the prompt's line (and what is typed of it: back to its
+    # start, the line erased), the prompt below
+    assert shown.decode() == f"\r\x1b[K{_FAILSAFE_LINE}\r\n{PROMPT}"
+    said = answered.decode().splitlines()
+    assert said[1] == "no state received yet", said  # the line taken as typed, its first part too
+    assert _FAILSAFE_LINE not in answered.decode()  # said once
+    assert screen.endswith(PROMPT.encode())
+
+
+@pytest.mark.process
+def test_an_event_is_said_after_the_next_line_when_the_commands_come_from_a_pipe() -> None:
+    # a script's transcript keeps the events in their place among the answers, said after the
+    # line read next, as at a terminal they were before they were shown as they came
+    from coop_fc.ops.leader import USAGE
+    from coop_fc.ops.process_group import COOP_FC
+    from tests.netutil import unique_team
+
+    team = unique_team("prompt")
+    terminal, shown_at = pty.openpty()  # the answers on a terminal: shown at once when said
+    proc = subprocess.Popen([*COOP_FC, "leader", "--team", team, "interactive"],
+                            stdin=subprocess.PIPE, stdout=shown_at, stderr=shown_at, text=True)
+    os.close(shown_at)
+    try:
+        _read_until(terminal, USAGE.splitlines()[-1].encode() + b"\r\n")
+        with _agent_in_view_of_the_prompt(team) as agent:
+            _publish_failsafe(agent)
+            time.sleep(1.0)  # five of a terminal's waits
+            assert not select.select([terminal], [], [], 0.0)[0]  # nothing said meanwhile
+            assert proc.stdin is not None
+            proc.stdin.write("status\n")
+            proc.stdin.close()
+            said = _read_until(terminal, b"\0").decode().splitlines()
+        assert proc.wait(timeout=10) == 0
+    finally:
+        proc.kill()
+        proc.wait()
+        os.close(terminal)
+    assert said[:2] == [_FAILSAFE_LINE, "no state received yet"], said
 
 
 def _asleep(tid: int) -> bool:
