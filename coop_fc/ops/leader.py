@@ -195,11 +195,19 @@ def interactive(
     latest: dict[str, AgentState] = {}
     commander = Commander(bus, ack_timeout_s=ack_timeout_s, lease=lease)
     told_lost = False
+    told_events = 0  # of the commander's events: a command's wait for its verdicts keeps all
 
     def take_states() -> None:
         for s in states.drain():
             if isinstance(s, AgentState):
                 latest[s.agent_id] = s
+
+    def new_events() -> str:
+        """The events that came since the last said, those a command's wait took too."""
+        nonlocal told_events
+        commander.poll()
+        events, told_events = commander.events[told_events:], len(commander.events)
+        return _event_lines(events)
 
     try:
         notice = lease.notice()
@@ -213,7 +221,7 @@ def interactive(
                 if prompt is not None:
                     prompt(PROMPT)
                     while typed is not None and not typed(IDLE_S):
-                        said = _event_lines(commander.poll())
+                        said = new_events()
                         if said:
                             prompt(ERASE_LINE)
                             out(said)
@@ -229,7 +237,7 @@ def interactive(
                 return 0
             words = line.split()
             take_states()
-            said = _event_lines(commander.poll())
+            said = new_events()
             if said:
                 out(said)
             if not told_lost and lease.lost() is not None:  # said once, as it is found out

@@ -344,6 +344,44 @@ def test_an_interrupt_as_an_event_is_said_at_the_prompt_ends_its_line() -> None:
     assert screen[-4:] == [PROMPT, ERASE_LINE, _FAILSAFE_LINE, "\n"]
 
 
+def test_an_event_that_comes_while_a_command_is_answered_is_said_too() -> None:
+    # the command's wait for its verdicts took the events that came meanwhile, and they were
+    # said nowhere: a fail-safe that came as the team answered a hold went unseen
+    from coop_fc.bus.schema import LeaderCommand, StatusEvent
+    from coop_fc.bus.session import BusSettings, open_session
+    from coop_fc.ops.leader import interactive
+    from tests.bus.polling import wait_for
+    from tests.netutil import unique_team
+
+    team = unique_team("prompt")
+    said: list[str] = []
+    with open_session(BusSettings(team=team)) as session:
+        agent = TeamBus(session, team, sender="leader")
+        token = agent.declare_alive("leader")
+        commands = agent.command_inbox()
+
+        def answer() -> None:  # the fail-safe first, then the verdict the command waits for
+            cmd = wait_for(commands.drain, timeout_s=10.0)[0]
+            assert isinstance(cmd, LeaderCommand)
+            _publish_failsafe(agent)
+            agent.publish_status(StatusEvent(
+                "leader", agent.next_seq("status"), time.time(), "command_accepted", "ok",
+                "accepted", command_seq=cmd.seq, command_sender=cmd.sender))
+
+        answering = threading.Thread(target=answer, daemon=True)
+        answering.start()
+        try:
+            assert interactive(TeamBus(session, team), stdin=io.StringIO("hold\nstatus\n"),
+                               out=said.append, ack_timeout_s=5.0) == 0
+        finally:
+            answering.join(timeout=10.0)
+            commands.close()
+            token.undeclare()
+    answered = next(i for i, text in enumerate(said) if text.startswith("hold accepted by"))
+    assert said[answered + 1] == _FAILSAFE_LINE, said  # after the line read next
+    assert said.count(_FAILSAFE_LINE) == 1
+
+
 @contextlib.contextmanager
 def _agent_in_view_of_the_prompt(team: str) -> Iterator[TeamBus]:
     """An agent's bus on team `team`, once its session hears the prompt's operator lease: the
