@@ -177,13 +177,14 @@ def interactive(
 ) -> int:
     """A small prompt loop: each line is a command for the live agents (see USAGE). A goto,
     spacing or altitude is not sent while another operator holds the team's lease, nor once
-    this one has lost its own (said once, on the line after it is found out); `status` says
-    who holds it.
+    this one has lost its own (said once, as the events are, once it is found out); `status`
+    says who holds it.
 
     `out` says one line (or several, joined by newlines); `prompt`, when given (a terminal to
     type at), writes `PROMPT` with no line end, the typed line's echo ending that line. The
-    agents' events are said as they come while the prompt waits where `typed` is given with
-    it (it waits up to its seconds for a line, or a stop signal, and says whether one came):
+    agents' events, and a lost lease, are said as they come while the prompt waits where
+    `typed` is given with it (it waits up to its seconds for a line, or a stop signal, and says
+    whether one came):
     every `IDLE_S` that none has, those that came are said over the prompt's line
     (`ERASE_LINE`; what is typed of the line stays the terminal's to give) and the prompt is
     written again below them. Those that came since are said once the line is read, after its
@@ -202,12 +203,17 @@ def interactive(
             if isinstance(s, AgentState):
                 latest[s.agent_id] = s
 
-    def new_events() -> str:
-        """The events that came since the last said, those a command's wait took too."""
-        nonlocal told_events
+    def news() -> str:
+        """What came since it was last said: the team's events (those a command's wait took
+        too) and, once, that this operator lost its lease."""
+        nonlocal told_events, told_lost
         commander.poll()
         events, told_events = commander.events[told_events:], len(commander.events)
-        return _event_lines(events)
+        said = [_event_lines(events)]
+        if not told_lost and lease.lost() is not None:  # said once, as it is found out
+            said.append(lease.lost_line())
+            told_lost = True
+        return "\n".join(line for line in said if line)
 
     try:
         notice = lease.notice()
@@ -221,7 +227,7 @@ def interactive(
                 if prompt is not None:
                     prompt(PROMPT)
                     while typed is not None and not typed(IDLE_S):
-                        said = new_events()
+                        said = news()
                         if said:
                             prompt(ERASE_LINE)
                             out(said)
@@ -237,12 +243,9 @@ def interactive(
                 return 0
             words = line.split()
             take_states()
-            said = new_events()
+            said = news()
             if said:
                 out(said)
-            if not told_lost and lease.lost() is not None:  # said once, as it is found out
-                out(lease.lost_line())
-                told_lost = True
             if not words:
                 continue
             if words[0] in ("quit", "exit"):

@@ -5,6 +5,7 @@ team's lease."""
 from __future__ import annotations
 
 import contextlib
+import io
 import subprocess
 import threading
 import time
@@ -434,3 +435,37 @@ def test_the_prompt_says_once_that_it_lost_the_lease_and_status_says_so_after(
                             "operator again to take a lease anew); hold, land and abort are "
                             "still taken from here")
     assert leases[1] == f"lease of team '{team}': no operator holds it now; {lost[0]}"
+
+
+def test_the_prompt_at_a_terminal_says_it_lost_the_lease_as_it_waits(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # said only on the line after it was found out: an operator watching the prompt, its
+    # computer back from a suspension, went on believing it held the team
+    from coop_fc.ops.leader import ERASE_LINE, PROMPT
+
+    team = unique_team("lease-wait")
+    screen: list[str] = []
+    with open_session(BusSettings(team=team)) as session:
+        bus = TeamBus(session, team, sender="prompt", lease_timeout_s=LEASE_TIMEOUT_S)
+        with stoppable_renewals(bus, monkeypatch) as running:
+            deadline = time.monotonic() + 10.0
+
+            def typed(timeout_s: float) -> bool:
+                """No line typed: the renewals stop as the prompt first waits, and a line
+                (the end of the input) comes once the loss and the prompt after it are out,
+                the process going on (the held renewal let go)."""
+                time.sleep(0.01)
+                shown = any(line.startswith("this operator ('prompt') lost the lease")
+                            for line in screen) and screen[-1] == PROMPT
+                if shown or time.monotonic() > deadline:
+                    running.set()
+                    return True
+                running.clear()
+                return False
+
+            assert interactive(bus, stdin=io.StringIO(""), out=screen.append,
+                               ack_timeout_s=0.2, prompt=screen.append, typed=typed) == 0
+    lost = [k for k, line in enumerate(screen)
+            if line.startswith("this operator ('prompt') lost the lease")]
+    assert len(lost) == 1, screen
+    assert screen[lost[0] - 1] == ERASE_LINE and screen[lost[0] + 1] == PROMPT
