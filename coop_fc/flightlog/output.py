@@ -3,10 +3,10 @@
 Shared by the `log` verbs (export, plot, replay), by the verbs that write a run's results
 (`sim`, `reproduce`, `demo`) and by the companion for its flight log's folder: an output folder
 that is a file, or lies below one, is refused before anything is written, naming it, as the
-companion refuses a flight log that exists. The
-`log` verbs that fill a folder with files of their own names (`log plot`, `log export`) find
-those of an earlier run with `earlier_files`, so that the command line refuses the folder, or
-with `--overwrite` replaces them and removes those it does not write again.
+companion refuses a flight log that exists. The `log` verbs that fill a folder with files of
+their own names (`log plot`, `log export`) find those of an earlier run with `earlier_files`,
+so that the command line refuses the folder, or with `--overwrite` replaces them and removes
+those it does not write again.
 """
 
 from __future__ import annotations

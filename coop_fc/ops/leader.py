@@ -184,13 +184,12 @@ def interactive(
     type at), writes `PROMPT` with no line end, the typed line's echo ending that line. The
     agents' events, and a lost lease, are said as they come while the prompt waits where
     `typed` is given with it (it waits up to its seconds for a line, or a stop signal, and says
-    whether one came):
-    every `IDLE_S` that none has, those that came are said over the prompt's line
-    (`ERASE_LINE`; what is typed of the line stays the terminal's to give) and the prompt is
-    written again below them. Those that came since are said once the line is read, after its
-    echo (all of them without `typed`: commands from a pipe or a file). At the end of the
-    input or an interrupt, where no echo ends the prompt's line, `prompt` gets the newline
-    that does."""
+    whether one came): every `IDLE_S` that none has, those that came are said over the
+    prompt's line (`ERASE_LINE`; what is typed of the line stays the terminal's to give) and
+    the prompt is written again below them. Those that came since are said once the line is
+    read, after its echo (all of them without `typed`: commands from a pipe or a file). At the
+    end of the input or an interrupt, where no echo ends the prompt's line, `prompt` gets the
+    newline that does."""
     lease = OperatorLease(bus)
     states = bus.state_inbox()
     latest: dict[str, AgentState] = {}
