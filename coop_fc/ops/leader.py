@@ -218,6 +218,8 @@ def interactive(
         notice = lease.notice()
         if notice is not None:
             out(notice)
+            # a lease lost, or never declared, by the start is said by the notice, not again
+            told_lost = notice == lease.lost_line()
         out(USAGE)
         while True:
             try:

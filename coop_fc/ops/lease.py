@@ -19,7 +19,9 @@ the companions would refuse (`refusal`); one that exits at once, and so never co
 lease, says what it did not do, who holds the lease and what to do instead: a one-shot command
 (`one_shot_refusal`), a mission runner refused at its start (`not_run`). An operator whose own
 renewals came too far apart (its process stopped, its computer suspended) has lost its lease
-(`lost`): it gives its token up, says so, and sends no goto, spacing or altitude again.
+(`lost`): it gives its token up, says so, and sends no goto, spacing or altitude again. One
+whose token the bus would not declare (a zenoh error, its session closed) holds no lease either,
+and says so alike, naming the error.
 """
 
 from __future__ import annotations
@@ -79,7 +81,8 @@ class OperatorLease:
         self._wall_clock_ns = wall_clock_ns
         self._settled_s = 0.0  # on `clock`, set at the token's declaring
         self._declared = threading.Event()
-        self._lost: str | None = None  # why this operator's lease was lost, once it was
+        # why this operator holds no lease, once it lost it or its token could not be declared
+        self._lost: str | None = None
         self._lock = threading.Lock()
         self._closed = threading.Event()
         self._renewed_s = 0.0  # the last renewal's start (`since_boot`), from the declaring on
@@ -104,14 +107,21 @@ class OperatorLease:
     def _run(self, settle_s: float, period_s: float) -> None:
         """Listen `settle_s` for the leases already up, then declare this operator's token
         after them and renew it until `close` or its loss (`settle` waits no longer once this
-        has ended, whether or not the token was declared)."""
+        has ended, whether or not the token was declared). A token the bus would not declare
+        is kept as a loss, with the error (`lost`), not raised on this thread."""
         try:
             if self._closed.wait(settle_s):
                 return
             own = Lease(place_after(self._wall_clock_ns(), self._watch.leases()),
                         self.bus.sender)
             with self._lock:
-                self._token = self.bus.declare_lease(own.taken_ns)
+                try:
+                    self._token = self.bus.declare_lease(own.taken_ns)
+                except Exception as e:  # a zenoh error, the session closed meanwhile
+                    self._lost = (
+                        f"this operator ({self.bus.sender!r}) could not declare its lease of "
+                        f"team {self.bus.team!r} on the bus: {type(e).__name__}: {e}")
+                    return
                 self._renewed_s = since_boot()
                 self.own = own
             self.bus.renew_lease(own.taken_ns)
@@ -153,14 +163,15 @@ class OperatorLease:
             return self._lost is not None
 
     def lost(self) -> str | None:
-        """Why this operator lost its lease (judged now), None while it holds on to it."""
+        """Why this operator lost its lease (judged now), or could not declare it; None while
+        it holds on to it."""
         self._lapsed(since_boot())
         return self._lost
 
     def holder(self) -> Lease | None:
         """The team's current lease as this operator sees it, once settled (`settle` first):
         its own among them while it holds on to it, whether or not its watch has heard it yet;
-        None when it has lost its own and no other counts."""
+        None when it has lost its own (or could not declare it) and no other counts."""
         self.settle()
         own = self.own
         # its own lease in the watch's view too, for a margin after it was lost
@@ -250,12 +261,15 @@ class OperatorLease:
 
     def refusal(self, kind: str) -> str | None:
         """Why a `kind` command is not sent (None: it may be): a goto, spacing or altitude
-        while another operator holds the lease, or once this one has lost its own."""
+        while another operator holds the lease, or once this one has lost its own (or could
+        not declare it)."""
         holder = self.holder()
-        if kind not in REFERENCE_KINDS or holder == self.own:
+        if kind not in REFERENCE_KINDS:
             return None
         if self._lost is not None:
             return f"{kind} not sent: {self.lost_line()}"
+        if holder == self.own:
+            return None
         assert holder is not None  # ours counts while not lost
         return (
             f"{kind} not sent: operator {holder.sender!r} holds the lease of team "
