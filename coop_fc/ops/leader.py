@@ -187,9 +187,9 @@ def interactive(
     whether one came): every `IDLE_S` that none has, those that came are said over the
     prompt's line (`ERASE_LINE`; what is typed of the line stays the terminal's to give) and
     the prompt is written again below them. Those that came since are said once the line is
-    read, after its echo (all of them without `typed`: commands from a pipe or a file). At the
-    end of the input or an interrupt, where no echo ends the prompt's line, `prompt` gets the
-    newline that does."""
+    read, after its echo (all of them without `typed`: commands from a pipe or a file), and
+    those left at the end of the input before the prompt ends. At the end of the input or an
+    interrupt, where no echo ends the prompt's line, `prompt` gets the newline that does."""
     lease = OperatorLease(bus)
     states = bus.state_inbox()
     latest: dict[str, AgentState] = {}
@@ -238,15 +238,15 @@ def interactive(
                 if prompt is not None:
                     prompt("\n")
                 raise
-            if not line:
-                if prompt is not None:
-                    prompt("\n")
-                return 0
-            words = line.split()
+            if not line and prompt is not None:
+                prompt("\n")
             take_states()
-            said = news()
+            said = news()  # at the end of the input too: the events left are said before it
             if said:
                 out(said)
+            if not line:
+                return 0
+            words = line.split()
             if not words:
                 continue
             if words[0] in ("quit", "exit"):

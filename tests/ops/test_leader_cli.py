@@ -382,6 +382,42 @@ def test_an_event_that_comes_while_a_command_is_answered_is_said_too() -> None:
     assert said.count(_FAILSAFE_LINE) == 1
 
 
+def test_an_event_left_at_the_end_of_the_input_is_said_before_the_prompt_ends() -> None:
+    # commands from a pipe: an event that came after the last line was read was said nowhere,
+    # the script's transcript ending without the fail-safe that came as it ended
+    from coop_fc.bus.session import BusSettings, open_session
+    from coop_fc.ops.leader import interactive
+    from tests.bus.polling import wait_for
+    from tests.netutil import unique_team
+
+    team = unique_team("prompt")
+    said: list[str] = []
+    with open_session(BusSettings(team=team)) as session:
+        agent = TeamBus(session, team, sender="leader")
+        heard = agent.status_inbox()
+
+        class Piped:
+            """`status`, then the end of the input once the agent's fail-safe has reached
+            the session."""
+
+            def __init__(self) -> None:
+                self.lines = ["status\n"]
+
+            def readline(self) -> str:
+                if self.lines:
+                    return self.lines.pop(0)
+                _publish_failsafe(agent)
+                wait_for(heard.drain, timeout_s=5.0)
+                return ""
+
+        try:
+            assert interactive(TeamBus(session, team), stdin=Piped(),  # type: ignore[arg-type]
+                               out=said.append, ack_timeout_s=0.2) == 0
+        finally:
+            heard.close()
+    assert said[-1] == _FAILSAFE_LINE and said.count(_FAILSAFE_LINE) == 1, said
+
+
 @contextlib.contextmanager
 def _agent_in_view_of_the_prompt(team: str) -> Iterator[TeamBus]:
     """An agent's bus on team `team`, once its session hears the prompt's operator lease: the
