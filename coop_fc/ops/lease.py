@@ -26,6 +26,7 @@ and says so alike, naming the error.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -124,7 +125,8 @@ class OperatorLease:
                     return
                 self._renewed_s = since_boot()
                 self.own = own
-            self.bus.renew_lease(own.taken_ns)
+            if not self._put_renewal(own.taken_ns):
+                return
             self._settled_s = self._clock() + period_s
         finally:
             self._declared.set()
@@ -140,9 +142,26 @@ class OperatorLease:
             if self._lapsed(since_boot(), previous_s):
                 return
             self._renewed_s = since_boot()
-            self.bus.renew_lease(taken_ns)
-            if self._lapsed(since_boot(), previous_s):
+            if not self._put_renewal(taken_ns) or self._lapsed(since_boot(), previous_s):
                 return
+
+    def _put_renewal(self, taken_ns: int) -> bool:
+        """Put one renewal; a renewal the bus would not put (a zenoh error, the session closed)
+        loses the lease at once, the token given up and the error kept (`lost`), rather than
+        raised on this thread with the lease still counted as held (False then)."""
+        try:
+            self.bus.renew_lease(taken_ns)
+        except Exception as e:  # the companions would take the lease as gone soon anyway
+            with self._lock:
+                self._lost = (
+                    f"this operator ({self.bus.sender!r}) lost the lease of team "
+                    f"{self.bus.team!r}: a renewal could not be put on the bus: "
+                    f"{type(e).__name__}: {e}")
+                if self._token is not None:
+                    with contextlib.suppress(Exception):  # the same session: likely refused too
+                        self._token.undeclare()
+            return False
+        return True
 
     def _lapsed(self, now_s: float, renewed_s: float | None = None) -> bool:
         """Whether the lease is lost at `now_s` (`since_boot`), the last renewal sent from

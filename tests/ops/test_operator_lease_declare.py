@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -107,3 +108,40 @@ def test_a_mission_is_not_flown_and_sends_no_abort(
     assert not result.success and result.steps_done == 0
     assert result.reason == f"mission 'm' not flown: {_why(bus)}"
     assert raised == [] and put.drain_raw() == []
+
+
+@pytest.mark.parametrize("failing", [1, 2], ids=["first renewal", "a later renewal"])
+def test_a_renewal_the_bus_would_not_put_loses_the_lease_at_once(
+        monkeypatch: pytest.MonkeyPatch, failing: int) -> None:
+    # a renewal that raised ended the lease's thread with a traceback, and the lease, no longer
+    # renewed, was still counted as held: a goto was sent until the companions took it as gone
+    team = unique_team("lease-renewal-refused")
+    raised: list[str] = []
+    monkeypatch.setattr(threading, "excepthook",
+                        lambda args: raised.append(f"{args.thread}: {args.exc_value!r}"))
+    with open_session(BusSettings(team=team)) as session:
+        bus = TeamBus(session, team, sender="op", lease_timeout_s=0.5)
+        renewals: list[int] = []
+        renew = bus.renew_lease
+
+        def renew_lease(taken_ns: int) -> None:
+            renewals.append(taken_ns)
+            if len(renewals) == failing:
+                raise zenoh.ZError("session closed")
+            renew(taken_ns)
+
+        monkeypatch.setattr(bus, "renew_lease", renew_lease)
+        with OperatorLease(bus, settle_s=0.1) as lease:
+            lease.settle()
+            deadline = time.monotonic() + 2.0
+            while lease.lost() is None and time.monotonic() < deadline:
+                time.sleep(0.02)
+            why = (f"this operator ('op') lost the lease of team '{team}': a renewal could not "
+                   "be put on the bus: ZError: session closed")
+            assert (lease.lost() or "").startswith(why)
+            assert (lease.refusal("goto") or "").startswith(f"goto not sent: {why}")
+            assert lease.refusal("hold") is None
+            count = len(renewals)
+            time.sleep(0.3)  # three renewal periods: no renewal tried after the failed one
+            assert len(renewals) == count == failing
+    assert raised == []
