@@ -29,7 +29,8 @@ _ONE_SHOT_EXITS: Exits = (
     (0, "every agent accepted the command"),
     (1, "an agent rejected it, did not answer after three attempts, or came into view after it "
         "went out and gave no verdict, no agent was alive within --wait-s, or, for goto, "
-        "spacing and altitude, another operator holds the team's lease"),
+        "spacing and altitude, another operator holds the team's lease or this operator "
+        "holds none (lost, or not declared on the bus)"),
     (2, "a value of the command refused (a coordinate, a distance or an altitude that is not "
         "a number)"),
     (130, _INTERRUPTED),
@@ -40,8 +41,9 @@ EXITS: dict[str, Exits] = {
     **dict.fromkeys(_ONE_SHOT, _ONE_SHOT_EXITS),
     "mission": (
         (0, "the mission completed"),
-        (1, "it failed (abort sent, and what came of it said), or was not flown: another "
-            "operator holds the team's lease"),
+        (1, "it failed (abort sent, and what came of it said; none once this operator's "
+            "lease was lost), or was not flown: another operator holds the team's lease, or "
+            "this operator's could not be declared on the bus"),
         (2, "the mission file refused at load"),
         (130, "interrupted by Ctrl-C, SIGINT or SIGTERM (abort sent, and what came of it said)"),
     ),
