@@ -1188,6 +1188,7 @@ class Companion:
             "timesync_rtt_ns": tel.timesync_rtt_ns,
             "timesync_converged": tel.timesync_converged,
             "fused_estimate_age_s": obs.fused_estimate_age_s,
+            "battery_pct": obs.battery_pct,
         })
         self._tick_ch.write(_us(now), rec)
 

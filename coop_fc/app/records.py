@@ -63,6 +63,9 @@ class TickRecord:
     """Age of the autopilot's latest LOCAL_POSITION_NED at this tick, s (None: none yet). With
     own mocap stale, past `supervisor.autopilot_velocity_stale_s` it hands the vehicle back
     (records of older logs read None)."""
+    battery_pct: int | None = since_schema(3, None)
+    """The battery's charge the supervisor acts on at this tick: the autopilot's SYS_STATUS
+    battery_remaining, % (None: none reported, -1, or a record of an older log)."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -49,7 +49,7 @@ from mcap.writer import CompressionType, Writer
 from coop_fc import __version__
 from coop_fc.flightlog import codec
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 PROFILE = "coop-fc"
 HEADER_METADATA = "coop_fc.header"
 CONFIG_METADATA = "coop_fc.config"

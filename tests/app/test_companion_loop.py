@@ -6,6 +6,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import errno
+import json
 import math
 import re
 import threading
@@ -15,6 +16,7 @@ from pathlib import Path
 from typing import ClassVar
 
 import pytest
+from mcap.reader import make_reader
 
 from coop_fc.adapters.link import (
     MAV_AUTOPILOT_PX4,
@@ -379,6 +381,22 @@ def test_its_states_carry_the_batterys_charge_its_autopilot_reports():
     assert c.loop(threading.Event()) == EXIT_REFUSED
     assert team.states and {s.battery_remaining_pct for s in team.states} == {57}
     assert team.states[-1].mode == "refused"
+
+
+def test_its_tick_records_carry_the_batterys_charge_the_supervisor_acted_on(tmp_path):
+    # once only in the raw MAVLink traffic: `log plot` and `log info` decoded SYS_STATUS again
+    ap = ScriptedAutopilot()
+    ap.battery_pct = 57
+    cfg = load_config(CONFIG)
+    path = tmp_path / "leader.mcap"
+    writer = LogWriter(path, LogHeader("leader"), fsync=False)
+    c = on_fakes(cfg, ap, Mocap(cfg.bodies, ap), TeamWithFollower("0" * 12), writer)
+    assert c.loop(threading.Event()) == EXIT_REFUSED
+    writer.close()
+    with path.open("rb") as f:  # the mcap library's reader, as any tool reads the log
+        ticks = [json.loads(message.data) for _, _, message in
+                 make_reader(f).iter_messages(topics=["companion/tick"])]
+    assert ticks and {t["battery_pct"] for t in ticks} == {57}
 
 
 def test_a_follower_with_the_same_team_settings_takes_off_with_us():

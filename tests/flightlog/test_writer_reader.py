@@ -45,22 +45,24 @@ def write_log(path, n=300, config=None):
     return header
 
 
-def test_a_schema_1_companion_tick_reads_with_the_field_added_since(tmp_path):
-    """A companion/tick record as schema 1 wrote it (no fused_estimate_age_s) decodes as
-    today's TickRecord, the field None."""
+def test_a_schema_1_companion_tick_reads_with_the_fields_added_since(tmp_path):
+    """A companion/tick record as schema 1 wrote it (no fused_estimate_age_s, nor schema 3's
+    battery_pct) decodes as today's TickRecord, those fields None."""
     hints = typing.get_type_hints(TickRecord)
-    fields = [(name, hint) for name, hint in hints.items() if name != "fused_estimate_age_s"]
+    since = ("fused_estimate_age_s", "battery_pct")
+    fields = [(name, hint) for name, hint in hints.items() if name not in since]
     schema_1 = dataclasses.make_dataclass("TickRecord", fields, frozen=True)
     today = TickRecord(
         "active", "fly", "mission", "ok", "", (0.0, 0.0, 1.5), 0.004, None, "mocap", 0.2, True,
         6 << 16, (0.0, 0.0, 0.0), True, (1.0, 0.0, 0.0, 0.0), 0.5, 31.0, None, None, False, 0.02,
+        64,
     )
     with LogWriter(tmp_path / "v1.mcap", LogHeader("uav1"), anchor=ANCHOR, fsync=False) as w:
         w.channel(TOPIC_TICK, schema_1).write(5_000_000, schema_1(**{
             name: getattr(today, name) for name, _ in fields
         }))
     ((_, rec),) = open_log(tmp_path / "v1.mcap").decoded(TOPIC_TICK, TickRecord)
-    assert rec == dataclasses.replace(today, fused_estimate_age_s=None)
+    assert rec == dataclasses.replace(today, fused_estimate_age_s=None, battery_pct=None)
 
 
 def test_header_config_and_exact_records(tmp_path):
@@ -69,7 +71,7 @@ def test_header_config_and_exact_records(tmp_path):
     log = open_log(path)
     assert not log.truncated
     assert log.vehicle_id == "uav2" and log.role == "companion"
-    assert log.header["git_revision"] == "abc123" and log.header["schema_version"] == "2"
+    assert log.header["git_revision"] == "abc123" and log.header["schema_version"] == "3"
     assert log.config == {"gains": {"k_v": 1.25}}
     assert log.channels["/sample"].count == 300 and log.channels[TOPIC_MAVLINK].count == 30
     assert log.writer_stats is not None and log.writer_stats["messages"] == "330"
