@@ -1,10 +1,12 @@
 """`coop-fc log info`: what is in a flight log, in one screen.
 
 What kind of log it is (a companion's, the SITL's ground truth), duration, the battery at the
-log's start and end (the autopilot's SYS_STATUS in the raw MAVLink), agent, channels with
-their rates and largest gaps, the setpoint rate, every logged event (fail-safe and lifecycle
-transitions), stretches where the mocap input went stale, the MAVLink link's load per direction
-and message (the per-drone link budget), and the range of every numeric input and output signal.
+log's start and end (the charge the companion's tick records carry, or in a log of an older
+schema the autopilot's SYS_STATUS in the raw MAVLink; the voltage from SYS_STATUS), agent,
+channels with their rates and largest gaps, the setpoint rate, every logged event (fail-safe and
+lifecycle transitions), stretches where the mocap input went stale, the MAVLink link's load per
+direction and message (the per-drone link budget), and the range of every numeric input and
+output signal.
 A line is printed only for what the log holds: the SITL's truth log has no companion tick
 channels, so no setpoint rate, tick gaps or mocap lines.
 """
@@ -18,6 +20,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from coop_fc.flightlog import codec
 from coop_fc.flightlog.mavlink_traffic import Battery, LinkTraffic, read_raw
 from coop_fc.flightlog.reader import FlightLog
 from coop_fc.flightlog.records import (
@@ -103,6 +106,9 @@ class MocapLatency:
 # The companion's per-tick record carries these (coop_fc.app.records.TickRecord).
 _SERVER_LATENCY = "mocap_server_latency_s"
 _POSE_AGE = "own_mocap_age_s"
+TICK_TOPIC = "companion/tick"
+"""The companion's per-tick record's channel (coop_fc.app.records.TOPIC_TICK)."""
+_TICK_CHARGE = "battery_pct"
 
 
 def log_kind(role: str, vehicle_id: str, clock: str) -> str:
@@ -139,14 +145,41 @@ class LogSummary:
     mocap_latency: MocapLatency | None = None
     """None for a log without the companion's per-tick record (or no own pose in it)."""
     battery: tuple[Battery, Battery] | None = None
-    """The first and the last SYS_STATUS that reported a charge; None for a log without one."""
+    """The battery at the first and the last known charge (`battery_span`); None for a log
+    without one."""
 
 
-def battery_span(batteries: Iterable[tuple[int, Battery]]) -> tuple[Battery, Battery] | None:
+def tick_charges(log: FlightLog) -> list[tuple[int, int | None]] | None:
+    """(log_time_us, charge %) of every companion tick record: the charge its supervisor acted
+    on at that tick (`TickRecord.battery_pct`, None where none was reported); None for a log
+    whose tick records do not carry it (no such channel, or a log of schema 2 or older)."""
+    if not log.has(TICK_TOPIC):
+        return None
+    charges = []
+    for r in log.topic_records(TICK_TOPIC):
+        tick = codec.loads(r.data)
+        if _TICK_CHARGE not in tick:
+            return None
+        charges.append((r.log_time_us, tick[_TICK_CHARGE]))
+    return charges
+
+
+def battery_span(
+    batteries: Iterable[tuple[int, Battery]],
+    charges: Iterable[tuple[int, int | None]] | None = None,
+) -> tuple[Battery, Battery] | None:
     """The battery at the log's start and end: the first and the last of its `batteries`
-    (`RawChannel.batteries`) with a charge."""
+    (`RawChannel.batteries`) with a charge; with the tick records' `charges` (`tick_charges`),
+    the charge their first and last known one, the voltage still the SYS_STATUS'."""
     known = [b for _, b in batteries if b.remaining_pct is not None]
-    return (known[0], known[-1]) if known else None
+    if charges is None:
+        return (known[0], known[-1]) if known else None
+    pct = [c for _, c in charges if c is not None]
+    if not pct:
+        return None
+    first, last = (known[0], known[-1]) if known else (Battery(None, None),) * 2
+    return (dataclasses.replace(first, remaining_pct=pct[0]),
+            dataclasses.replace(last, remaining_pct=pct[-1]))
 
 
 def _finite(col: np.ndarray) -> np.ndarray:
@@ -283,7 +316,7 @@ def summarize(log: FlightLog) -> LogSummary:
         link=raw.link,
         signals=tuple(signals),
         mocap_latency=mocap_latency(log),
-        battery=battery_span(raw.batteries),
+        battery=battery_span(raw.batteries, tick_charges(log)),
     )
 
 

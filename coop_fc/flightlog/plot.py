@@ -7,11 +7,12 @@ trajectory, plus force components, limits active and, when a SITL truth log is g
 true positions, the load and the cable tensions. Companion logs give the agent's own estimate
 (inputs), the commanded attitude (outputs) and, when the raw MAVLink channel (of either backend)
 holds the autopilot's ATTITUDE_QUATERNION (PX4) or ATTITUDE (ArduCopter), the measured attitude
-and body rates (NED/FRD → ENU/FLU by `coop_fc.core.frames`), and, when it holds its SYS_STATUS
-with a known charge, the battery's charge and pack voltage with the companion's battery
-thresholds: both from one pass over the channel, `log info`'s (`mavlink_traffic.read_raw`), and
-of the sender the companion reads (not a gimbal's on the same link). Time is seconds since the
-earliest record of all logs given.
+and body rates (NED/FRD → ENU/FLU by `coop_fc.core.frames`), and, when a charge was known, the
+battery's charge and pack voltage with the companion's battery thresholds: the charge the
+companion's tick records carry (what its supervisor acted on), or, in a log of an older schema,
+its SYS_STATUS' as the voltage always; the raw channel's from one pass over it, `log info`'s
+(`mavlink_traffic.read_raw`), and of the sender the companion reads (not a gimbal's on the same
+link). Time is seconds since the earliest record of all logs given.
 
 Logs that cannot be of one flight (`mismatches`: time spans that do not overlap, companions of
 different teams) are still drawn, with a warning on every figure; `coop-fc log plot` says it on
@@ -34,6 +35,7 @@ from coop_fc.core import quat
 from coop_fc.core.agent_controller import AgentParams
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog import codec, mavlink_traffic
+from coop_fc.flightlog.info import tick_charges
 from coop_fc.flightlog.output import earlier_files, output_folder
 from coop_fc.flightlog.reader import FlightLog, LogFormatError
 from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_MAVLINK, TOPIC_OUTPUTS, TOPIC_PARAMS
@@ -60,11 +62,16 @@ class AgentSeries:
     force_enu_n: np.ndarray | None = None
     limits: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
     battery_t_us: np.ndarray | None = None
-    """The autopilot's SYS_STATUS stamps; None when none reported a charge."""
+    """The stamps of the charge: the companion's ticks, or the autopilot's SYS_STATUS in a log
+    whose tick records do not carry it; None when no charge was known."""
     battery_pct: np.ndarray | None = None
     """Charge, %, at `battery_t_us`; NaN where it was not known (battery_remaining -1)."""
+    battery_v_t_us: np.ndarray | None = None
+    """The autopilot's SYS_STATUS stamps (empty without one), when `battery_t_us` is set."""
     battery_v: np.ndarray | None = None
-    """Pack voltage, V, at `battery_t_us`; NaN where it was not known (UINT16_MAX)."""
+    """Pack voltage, V, at `battery_v_t_us`; NaN where it was not known (UINT16_MAX)."""
+    battery_from_ticks: bool = False
+    """The charge is the tick records' (else the SYS_STATUS')."""
     battery_thresholds: dict[str, float] = dataclasses.field(default_factory=dict)
     """The companion's battery checks in force (`BATTERY_THRESHOLDS` its configuration sets
     above 0, which turns a check off), by key."""
@@ -117,16 +124,27 @@ def _companion_series(log: FlightLog) -> AgentSeries:
         s.rpy_t_us = t_out
         s.rpy_rad = np.array([quat.to_euler_zyx(tuple(o["q_enu_flu"])) for o in outs])
         s.rpy_label = "commanded"
+    batteries: tuple[tuple[int, mavlink_traffic.Battery], ...] = ()
     if log.has(TOPIC_MAVLINK):
         raw = mavlink_traffic.read_raw(log)  # one pass, most of a long flight's log
         measured = _measured_attitude(raw)
         if measured is not None:
             s.rpy_t_us, s.rpy_rad, s.omega_rad_s = measured
             s.rpy_label = "measured"
-        battery = _battery(raw)
-        if battery is not None:
-            s.battery_t_us, s.battery_pct, s.battery_v = battery
-            s.battery_thresholds = _battery_thresholds(log)
+        batteries = raw.batteries
+    charges = tick_charges(log)
+    if charges is None:
+        charges = [(t, b.remaining_pct) for t, b in batteries]
+    else:
+        s.battery_from_ticks = True
+    if any(pct is not None for _, pct in charges):
+        nan = float("nan")
+        s.battery_t_us = np.array([t for t, _ in charges], dtype=np.int64)
+        s.battery_pct = np.array([nan if pct is None else pct for _, pct in charges], dtype=float)
+        s.battery_v_t_us = np.array([t for t, _ in batteries], dtype=np.int64)
+        s.battery_v = np.array([nan if b.voltage_v is None else b.voltage_v
+                                for _, b in batteries], dtype=float)
+        s.battery_thresholds = _battery_thresholds(log)
     return s
 
 
@@ -172,20 +190,6 @@ def _measured_attitude(
         if t:
             return np.array(t), np.array(rpy), np.array(omega)
     return None
-
-
-def _battery(raw: mavlink_traffic.RawChannel) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """Stamps, charge (%) and pack voltage (V) of the autopilot's SYS_STATUS
-    (`RawChannel.batteries`), NaN where not known; None when no SYS_STATUS reported a charge."""
-    samples = raw.batteries
-    if not any(b.remaining_pct is not None for _, b in samples):
-        return None
-    nan = float("nan")
-    return (np.array([t for t, _ in samples]),
-            np.array([nan if b.remaining_pct is None else b.remaining_pct for _, b in samples],
-                     dtype=float),
-            np.array([nan if b.voltage_v is None else b.voltage_v for _, b in samples],
-                     dtype=float))
 
 
 def _battery_thresholds(log: FlightLog) -> dict[str, float]:
@@ -439,9 +443,10 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
         fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
         for a in with_battery:
             assert a.battery_t_us is not None and a.battery_pct is not None
-            assert a.battery_v is not None
+            assert a.battery_v_t_us is not None and a.battery_v is not None
             line, = axes[0].plot(ts(a.battery_t_us), a.battery_pct, label=a.name)
-            axes[1].plot(ts(a.battery_t_us), a.battery_v, color=line.get_color(), label=a.name)
+            axes[1].plot(ts(a.battery_v_t_us), a.battery_v, color=line.get_color(),
+                         label=a.name)
         # One line per threshold and value; the agents named when they set it differently.
         for key, style in zip(BATTERY_THRESHOLDS, (":", "-.", "--"), strict=True):
             by_value: dict[float, list[str]] = {}
@@ -457,7 +462,10 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
         axes[1].set_ylabel("pack voltage [V]")
         if all(np.isnan(a.battery_v).all() for a in with_battery if a.battery_v is not None):
             axes[1].set_title("pack voltage: not reported", fontsize=8)
-        axes[0].set_title("battery: the autopilot's SYS_STATUS", fontsize=8)
+        from_ticks = {a.battery_from_ticks for a in with_battery}
+        axes[0].set_title("charge: " + " and ".join(
+            ("the companion's tick records" if ticks else "the autopilot's SYS_STATUS")
+            for ticks in sorted(from_ticks, reverse=True)), fontsize=8)
         for ax in axes:
             ax.grid(True)
         axes[-1].set_xlabel("t [s]")

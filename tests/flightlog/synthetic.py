@@ -3,6 +3,7 @@ through the flight-log writer: the same calls, in the same order, as the compani
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Mapping
@@ -12,6 +13,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from coop_fc.app.control import failsafe_params
+from coop_fc.app.records import TOPIC_TICK
 from coop_fc.core import frames, quat
 from coop_fc.core.agent_controller import (
     AgentParams,
@@ -26,6 +28,7 @@ from coop_fc.core.landing import without_load_share
 from coop_fc.core.objective_catalogue import ObjectiveSpec, build_terms
 from coop_fc.core.thrust_limits import ThrustLimits
 from coop_fc.core.thrust_model import ThrustModel
+from coop_fc.core.vec import Vec3
 from coop_fc.flightlog import records
 from coop_fc.flightlog.records import LogEvent, MavlinkFrame
 from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor
@@ -62,7 +65,7 @@ def write_agent_log(
     failsafe_in_dropout: bool = False, load_down_at_s: float | None = None,
     team: str | None = None, start_wall_us: int = ANCHOR_WALL_US, attitude: str = "quaternion",
     battery: bool = False, backend: str = "pymavlink", config: Mapping[str, object] | None = None,
-    other_senders: bool = False, sender_unlogged: bool = False,
+    other_senders: bool = False, sender_unlogged: bool = False, ticks: type | None = None,
 ) -> Path:
     """One agent's log. The leader's mocap drops out for 0.3 s at t = 2.5 s; the follower loses
     the leader's pose for 0.5 s from t = 1.5 s. `gain_change_at_s` logs new damping mid-flight.
@@ -81,7 +84,9 @@ def write_agent_log(
     SYS_STATUS and attitude of its autopilot (component 1) comes after one of its gimbal
     (component 154) and one of another system's autopilot (system 2, which the MAVSDK backend
     does not log), both at 50 % and 11.1 V, and rolled 0.5 rad further with body rates of
-    0.5 rad/s. `config` adds its tables to the logged configuration."""
+    0.5 rad/s. `config` adds its tables to the logged configuration. With `ticks`, the companion's
+tick record type (`TickRecord`, or one as an older schema wrote it), a record of it per tick on
+`companion/tick`, its `battery_pct` (where the type has it) `tick_charge_pct(t)`."""
     params = agent_params(agent, damping)
     logged_config: dict[str, object] = {"agent": agent, "damping_n_s_per_m": damping,
                                         "vehicle": {"sysid": 1}, **(config or {})}
@@ -99,6 +104,7 @@ def write_agent_log(
         ch_out = log.channel(records.TOPIC_OUTPUTS, TickOutputs)
         ch_mav = log.channel(records.TOPIC_MAVLINK, MavlinkFrame)
         ch_ev = log.channel(records.TOPIC_EVENTS, LogEvent)
+        ch_tick = log.channel(TOPIC_TICK, ticks) if ticks is not None else None
         state = ControllerState()
         ch_params.write(0, params)
         logged_params = params
@@ -135,6 +141,8 @@ def write_agent_log(
             ch_in.write(t_us, inputs)
             state, out = step(state, inputs, flown)
             ch_out.write(t_us, out)
+            if ch_tick is not None:
+                ch_tick.write(t_us, _tick_record(ticks, own, out.q_enu_flu, out.thrust_norm, t))
             if out.terms_changed or (k > 0 and out.own_position_stale != was_stale):
                 kind = "failsafe"
                 text = f"dropped {', '.join(out.dropped_terms) or 'nothing'}"
@@ -164,6 +172,25 @@ def write_agent_log(
                     ch_mav.write(t_us, MavlinkFrame("rx", _as_logged(
                         msg, sender, backend, logs_sender=not sender_unlogged)))
     return path
+
+
+def tick_charge_pct(t_s: float) -> int | None:
+    """The charge a synthetic log's tick records carry at `t_s`: none reported for the first
+    0.2 s, then 60 % less 1 % a second (not the SYS_STATUS' 90 % → 71 %)."""
+    return None if t_s < 0.2 else 60 - int(t_s)
+
+
+def _tick_record(cls: Any, own: Vec3, q: quat.Quat, thrust: float, t_s: float) -> Any:
+    values = {
+        "phase": "active", "control": "fly", "vertical": "mission", "health": "ok",
+        "failsafe": "", "own_mocap_enu_m": own, "own_mocap_age_s": 0.004,
+        "mocap_server_latency_s": None, "velocity_source": "mocap", "heartbeat_age_s": 0.1,
+        "armed": True, "custom_mode": 6 << 16, "autopilot_velocity_enu_mps": (0.0, 0.0, 0.0),
+        "sent": True, "q_enu_flu": q, "thrust": thrust, "compute_us": 20.0,
+        "timesync_offset_ns": None, "timesync_rtt_ns": None, "timesync_converged": False,
+        "fused_estimate_age_s": 0.01, "battery_pct": tick_charge_pct(t_s),
+    }
+    return cls(**{f.name: values[f.name] for f in dataclasses.fields(cls)})
 
 
 def _as_logged(msg: Any, sender: tuple[int, int], backend: str, *, logs_sender: bool) -> bytes:

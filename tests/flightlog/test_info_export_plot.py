@@ -7,6 +7,7 @@ import dataclasses
 import itertools
 import json
 import math
+import typing
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +21,7 @@ from coop_fc.flightlog import info, mavlink_traffic, plot
 from coop_fc.flightlog.info import summarize
 from coop_fc.flightlog.reader import open_log
 from tests.flightlog.flights import circle_flight, write_tlog
-from tests.flightlog.synthetic import write_agent_log
+from tests.flightlog.synthetic import tick_charge_pct, write_agent_log
 
 
 @pytest.fixture(scope="module")
@@ -776,6 +777,49 @@ def test_info_gives_the_battery_at_the_logs_start_and_end(tmp_path, capsys, back
     unknown = write_agent_log(tmp_path / "unknown.mcap", "leader", duration_s=0.5, battery=True)
     assert main(["log", "info", str(unknown)]) == 0
     assert not any(ln.startswith("battery") for ln in capsys.readouterr().out.splitlines())
+
+
+def _schema_2_tick_record() -> type:
+    """`TickRecord` as a log of schema 2 wrote it: without `battery_pct`."""
+    from coop_fc.app.records import TickRecord
+
+    fields = [(n, h) for n, h in typing.get_type_hints(TickRecord).items() if n != "battery_pct"]
+    return dataclasses.make_dataclass("TickRecord", fields, frozen=True)
+
+
+def test_info_and_plot_read_the_charge_the_companions_ticks_acted_on(tmp_path, capsys,
+                                                                    monkeypatch):
+    # once only the SYS_STATUS in the raw traffic: not the charge each tick's supervisor saw
+    from coop_fc.app.records import TickRecord
+
+    log = write_agent_log(tmp_path / "leader.mcap", "leader", battery=True, ticks=TickRecord,
+                          config=_THRESHOLDS)
+    ticks = open_log(log).payloads("companion/tick")
+    charges = [r["battery_pct"] for r in ticks]
+    assert charges[0] is None and charges[-1] == tick_charge_pct(3.99)
+    assert main(["log", "info", str(log)]) == 0
+    # the charge the ticks' first and last known, the voltage the SYS_STATUS' still
+    first = next(c for c in charges if c is not None)
+    assert capsys.readouterr().out.splitlines()[4] == (
+        f"battery    {first} % → {charges[-1]} % (16.0 V → 15.2 V)")
+    saved = _saved_figures(monkeypatch)
+    assert main(["log", "plot", str(log), "--out", str(tmp_path / "fig")]) == 0
+    charge, voltage = saved["battery"].axes
+    leader = charge.get_lines()[0]
+    assert leader.get_label() == "leader" and len(leader.get_xdata()) == len(ticks)
+    assert [None if math.isnan(y) else y for y in leader.get_ydata()] == charges
+    assert len(voltage.get_lines()[0].get_ydata()) == 8  # every SYS_STATUS, 0.5 s apart
+    assert "tick records" in charge.get_title()
+    capsys.readouterr()  # the figures' paths
+    # a log of schema 2, whose tick records carry no charge: the SYS_STATUS', as before
+    older = write_agent_log(tmp_path / "older.mcap", "leader", battery=True,
+                            ticks=_schema_2_tick_record())
+    assert "battery_pct" not in open_log(older).payloads("companion/tick")[0]
+    assert main(["log", "info", str(older)]) == 0
+    assert capsys.readouterr().out.splitlines()[4] == "battery    90 % → 71 % (16.0 V → 15.2 V)"
+    series = plot._companion_series(open_log(older))
+    assert series.battery_pct is not None and list(series.battery_pct[1:]) == [
+        90, 87, 84, 80, 77, 74, 71]
 
 
 @pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
