@@ -312,6 +312,60 @@ def encoded_path(obj: Any, path: Sequence[str | int]) -> tuple[tuple[str | int, 
     return tuple(out), kind
 
 
+@dataclasses.dataclass(frozen=True)
+class KeyProblem:
+    """A key of JSON data that does not fit its record type (`key_problem`)."""
+
+    path: tuple[str | int, ...]
+    """Where, as the data writes it: a field by name, an item by index, a tagged value's fields
+    under "value"."""
+    unknown: bool
+    """The last key of `path` is one the type has no field for (else a field it needs is
+    missing)."""
+    known: tuple[str, ...]
+    """The fields there, sorted."""
+
+
+def key_problem(tp: Any, data: Any) -> KeyProblem | None:
+    """The first key of JSON data `data` that does not fit type `tp`, in field order, depth
+    first: a key no field has, or a field's key missing (but one marked `since_schema`); None
+    when every key fits, whatever the values (the decoders judge those). So a settings file's
+    misspelt key can be named as written, where decoding it tells of the field it misses."""
+    tp = _single_arm(tp)
+    if dataclasses.is_dataclass(tp) and isinstance(data, dict):
+        cls = typing.cast(type, tp)
+        fields = [f for f in dataclasses.fields(cls) if f.init]
+        known = tuple(sorted(f.name for f in fields))
+        unknown = sorted(set(data) - set(known))
+        if unknown:
+            return KeyProblem((unknown[0],), True, known)
+        hints = _hints(cls)
+        for f in fields:
+            if f.name not in data:
+                if SINCE_SCHEMA in f.metadata:
+                    continue
+                return KeyProblem((f.name,), False, known)
+            found = key_problem(hints[f.name], data[f.name])
+            if found is not None:
+                return dataclasses.replace(found, path=(f.name, *found.path))
+        return None
+    if (_is_polymorphic(tp) and isinstance(data, dict) and set(data) == {"type", "value"}
+            and isinstance(data["type"], str)):
+        try:
+            cls = _resolve_tag(data["type"])
+        except CodecError:
+            return None
+        found = key_problem(cls, data["value"])
+        return None if found is None else dataclasses.replace(found, path=("value", *found.path))
+    if typing.get_origin(tp) in (tuple, list) and isinstance(data, list):
+        items, variable = _tuple_items(tp)
+        for i, item in enumerate(data if variable else data[:len(items)]):
+            found = key_problem(items[0] if variable else items[i], item)
+            if found is not None:
+                return dataclasses.replace(found, path=(i, *found.path))
+    return None
+
+
 def _single_arm(tp: Any) -> Any:
     """`X | None` → X, which the encoder writes as it writes X; any other hint as it is."""
     if _is_union(tp):

@@ -441,30 +441,48 @@ class ImportReplaySettings:
     pose_age_s: float = 0.0
 
 
+def _unknown_key(name: str, known: Sequence[str]) -> str:
+    """The reason a settings file's key `name` is refused: the keys there, the likeliest meant."""
+    return f"unknown key (known: {', '.join(known)}){typed_config.did_you_mean(name, known)}"
+
+
 def load_import_settings(path: str | Path, overrides: Sequence[str] = ()) -> ImportReplaySettings:
     """TOML with `[params]` (AgentParams fields; terms as {type, value} tables) and
     `[reference]` (position_enu_m, yaw_rad); `overrides` (`--set KEY=VALUE`) change `[params]`
-    fields by the same paths as in the replay of a coop-fc log."""
+    fields by the same paths as in the replay of a coop-fc log. A key misspelt or missing, in
+    any table, is refused naming it as the file writes it (`params.force_law.mass_kg`)."""
     data = typed_config.read_toml(path)
+    source = typed_config.source_of(path, overrides)
     unknown = sorted(set(data) - {"params", "reference", "pose_age_s"})
     if unknown:
         known = ("params", "pose_age_s", "reference")
-        hint = typed_config.did_you_mean(unknown[0], known)
-        raise typed_config.ConfigError(str(path), unknown[0],
-                                       f"unknown key (known: {', '.join(known)}){hint}")
+        raise typed_config.ConfigError(str(path), unknown[0], _unknown_key(unknown[0], known))
     for key in ("params", "reference"):
         if key not in data:
             raise typed_config.ConfigError(str(path), key, "missing required table")
     _override(data["params"], overrides)
-    source = typed_config.source_of(path, overrides)
+    for key, cls in (("params", AgentParams), ("reference", Reference)):
+        problem = codec.key_problem(cls, data[key])
+        if problem is not None:
+            where = typed_config.key_text((key, *problem.path))
+            name = str(problem.path[-1])
+            raise typed_config.ConfigError(source, where, _unknown_key(name, problem.known)
+                                           if problem.unknown else "missing required key")
     try:
         params = checked_params(data["params"])
-        reference: Reference = codec.from_jsonable(Reference, data["reference"])
     except typed_config.KeyedValueError as e:
         raise typed_config.ConfigError(source, f"params.{e.key}", e.reason) from None
     except (codec.CodecError, ValueError, TypeError) as e:
         raise typed_config.ConfigError(source, "params", str(e)) from None
-    return ImportReplaySettings(params, reference, float(data.get("pose_age_s", 0.0)))
+    try:
+        reference: Reference = codec.from_jsonable(Reference, data["reference"])
+    except (codec.CodecError, ValueError, TypeError) as e:
+        raise typed_config.ConfigError(source, "reference", str(e)) from None
+    try:
+        pose_age_s = codec.decoder(float)(data.get("pose_age_s", 0.0))
+    except codec.CodecError as e:
+        raise typed_config.ConfigError(source, "pose_age_s", str(e)) from None
+    return ImportReplaySettings(params, reference, pose_age_s)
 
 
 def replay_flight(

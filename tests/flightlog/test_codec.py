@@ -283,3 +283,13 @@ def test_a_fields_path_in_the_encoding_steps_into_the_value_of_a_tagged_one(path
     for step in expected:
         data = data[step]
     assert data == attribute
+
+
+def test_key_problem_names_the_key_written_where_a_decode_names_the_field_missed():
+    assert codec.key_problem(Sample, {"t_s": 1.0, "mode": "px4"}) is None  # age_s: since 2
+    typo = codec.key_problem(Sample, {"t_s": 1.0, "mod": "px4"})
+    assert typo == codec.KeyProblem(("mod",), True, ("age_s", "mode", "t_s"))
+    with pytest.raises(codec.CodecError, match="Sample: missing field 'mode'"):
+        codec.from_jsonable(Sample, {"t_s": 1.0, "mod": "px4"})
+    assert codec.key_problem(tuple[Sample, ...], [{"t_s": 1.0, "mode": "px4"}, {"t_s": 2.0}]) == (
+        codec.KeyProblem((1, "mode"), False, ("age_s", "mode", "t_s")))

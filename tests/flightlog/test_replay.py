@@ -450,3 +450,26 @@ def test_import_settings_refuse_a_misspelt_table_naming_the_one_meant(tmp_path):
         load_import_settings(path)
     assert str(e.value) == (f"{path}: param: unknown key (known: params, pose_age_s, reference); "
                             "did you mean 'params'?")
+
+
+@pytest.mark.parametrize(("old", "new", "message"), [
+    # once "params: AgentParams: missing field 'zero_force_n'": the field the record missed,
+    # not the key written
+    ("zero_force_n = 1e-6", "zero_force = 1e-6", "params.zero_force: unknown key (known: agent, "
+     "force_law, limits, max_own_pose_age_s, terms, thrust_model, zero_force_n); did you mean "
+     "'zero_force_n'?"),
+    ("zero_force_n = 1e-6", "", "params.zero_force_n: missing required key"),
+    # once keyed params
+    ("yaw_rad = 0.0", "", "reference.yaw_rad: missing required key"),
+    # once "could not convert string to float: 'soon'", naming no key
+    ("pose_age_s = 0.0", 'pose_age_s = "soon"', "pose_age_s: expected a number, got 'soon'"),
+])
+def test_import_settings_refuse_a_key_in_any_table_naming_it_as_written(tmp_path, old, new,
+                                                                         message):
+    text = Path("configs/replay/single-vehicle.toml").read_text()
+    assert old in text
+    path = tmp_path / "solo.toml"
+    path.write_text(text.replace(old, new, 1))
+    with pytest.raises(ConfigError) as e:
+        load_import_settings(path)
+    assert str(e.value) == f"{path}: {message}"
