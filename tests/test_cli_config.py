@@ -3,7 +3,9 @@ the one line any verb prints for an output path it cannot make."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -27,6 +29,103 @@ def test_show_resolves_a_scenario_by_name_with_its_vehicle_types(capsys):
     shown = json.loads(capsys.readouterr().out)
     assert shown["scenario"]["seed"] == 7
     assert len(shown["vehicle_types"]) == len(shown["scenario"]["vehicles"])
+
+
+def _toml(table: dict) -> str:
+    """JSON data `config show` printed, as a TOML file: tables inline, a null (not set) left
+    out."""
+    def value(v):
+        if isinstance(v, dict):
+            return "{" + ", ".join(f"{json.dumps(k)} = {value(x)}" for k, x in v.items()
+                                   if x is not None) + "}"
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return json.dumps(v)
+
+    return "".join(f"{json.dumps(k)} = {value(v)}\n" for k, v in table.items() if v is not None)
+
+
+def test_show_prints_a_reproduce_table_with_the_shipped_values_the_params_file_leaves(
+        tmp_path, capsys):
+    # once no kind for them: what `coop-fc reproduce cooperative --params` ran with was nowhere
+    from sitl.thesis.params import CONFIG_DIR, load_params
+
+    mine = tmp_path / "mine.toml"
+    mine.write_text("[sim]\nt_final_s = 12.0\n")
+    assert main(["config", "show", "reproduce", "cooperative", "--params", str(mine),
+                 "--set", "load.mass_kg=0.9"]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["sim"]["t_final_s"] == 12.0 and shown["load"]["mass_kg"] == 0.9
+    shipped = tomllib.loads((CONFIG_DIR / "cooperative.toml").read_text())
+    assert shown["gains"] == shipped["gains"]  # the file set none: the shipped table's
+    # every value printed, read back by the loader, is the same table
+    everything = tmp_path / "everything.toml"
+    everything.write_text(_toml(shown))
+    assert load_params("cooperative", everything) == load_params(
+        "cooperative", mine, ("load.mass_kg=0.9",))
+
+
+def test_a_bad_key_of_a_reproduce_params_file_is_refused_naming_it(tmp_path, capsys):
+    mine = tmp_path / "mine.toml"
+    mine.write_text("[sim]\nt_final = 12.0\n")
+    assert main(["config", "show", "reproduce", "pvtol", "--params", str(mine)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"coop-fc: configuration error: {mine}: sim.t_final: unknown key "
+                          "(known: ") and err.endswith("; did you mean 't_final_s'?\n")
+
+
+def test_show_prints_the_replay_settings_with_their_defaults(tmp_path, capsys):
+    # once no kind for them: the settings a .tlog/.ulg is replayed with could not be shown
+    from coop_fc.flightlog.replay import ImportReplaySettings, load_import_settings
+
+    shipped = Path("configs/replay/single-vehicle.toml")
+    text = shipped.read_text()
+    assert "\npose_age_s =" in text
+    settings = tmp_path / "settings.toml"
+    settings.write_text("\n".join(line for line in text.splitlines()
+                                  if not line.startswith("pose_age_s")))
+    assert main(["config", "show", "replay", str(settings),
+                 "--set", "force_law.damping_n_s_per_m=3.0"]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    default = next(f.default for f in dataclasses.fields(ImportReplaySettings)
+                   if f.name == "pose_age_s")
+    assert shown["pose_age_s"] == default  # the file did not set it
+    assert shown["params"]["force_law"]["damping_n_s_per_m"] == 3.0
+    assert shown["params"]["terms"][0]["type"] == "coop_fc.core.objectives:PositionHold"
+    everything = tmp_path / "everything.toml"
+    everything.write_text(_toml(shown))
+    assert load_import_settings(everything) == load_import_settings(
+        settings, ("force_law.damping_n_s_per_m=3.0",))
+
+
+@pytest.mark.parametrize(("old", "new", "key", "meant"), [
+    ("gain_n_per_m = 4.0", "gain_n_m = 4.0", "params.terms[0].value.gain_n_m", "gain_n_per_m"),
+    ("mass_kg = 1.5", "mass = 1.5", "params.force_law.mass", "mass_kg"),
+    ("yaw_rad = 0.0", "yaw = 0.0", "reference.yaw", "yaw_rad"),
+])
+def test_a_bad_key_of_the_replay_settings_is_refused_naming_it(tmp_path, capsys, old, new, key,
+                                                               meant):
+    # once "params: AgentParams: PositionHold: missing field 'gain_n_per_m'": the field the
+    # record missed, not the key written, and a [reference] error named params
+    text = Path("configs/replay/single-vehicle.toml").read_text()
+    assert old in text
+    settings = tmp_path / "settings.toml"
+    settings.write_text(text.replace(old, new, 1))
+    assert main(["config", "show", "replay", str(settings)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"coop-fc: configuration error: {settings}: {key}: unknown key "
+                          "(known: ") and err.endswith(f"; did you mean {meant!r}?\n")
+    assert main(["config", "show", "replay", "configs/replay/single-vehicle.toml",
+                 "--set", "force_law.mass=2.0"]) == 2
+    assert capsys.readouterr().err.startswith(
+        "coop-fc: configuration error: configs/replay/single-vehicle.toml (with --set): --set "
+        "force_law.mass: no field 'mass'")
+
+
+def test_params_is_refused_for_a_kind_other_than_reproduce(capsys):
+    assert main(["config", "show", "replay", "configs/replay/single-vehicle.toml",
+                 "--params", "x.toml"]) == 2
+    assert "--params is for reproduce" in capsys.readouterr().err
 
 
 def test_bad_value_is_refused_with_file_key_and_reason(capsys):

@@ -2,7 +2,8 @@
 
 Loads a file exactly as the verb that uses it would (same schema, same defaults, same checks),
 applies the overrides, and prints every value, defaults included: what will really fly. A bad
-value fails with the file, key and reason, as it would at start.
+value fails with the file, key and reason, as it would at start. A reproduction table is named
+by its target, as `coop-fc reproduce` takes it, and a `--params` file is merged over it.
 """
 
 from __future__ import annotations
@@ -45,11 +46,29 @@ def _bus(path: str, overrides: tuple[str, ...]) -> Any:
     return settings
 
 
+def _reproduce(target: str, overrides: tuple[str, ...], params_file: str | None = None) -> Any:
+    from sitl.thesis.params import load_params
+
+    return load_params(target, params_file, overrides)
+
+
+def _replay(path: str, overrides: tuple[str, ...]) -> Any:
+    from coop_fc.flightlog.replay import ReplayError, import_settings_table, load_import_settings
+    from coop_fc.typed_config import ConfigError, source_of
+
+    try:
+        return import_settings_table(load_import_settings(path, overrides))
+    except ReplayError as e:  # a --set refused as `log replay` refuses it: "--set KEY: why"
+        raise ConfigError(source_of(path, overrides), "", str(e)) from None
+
+
 LOADERS: dict[str, Callable[[str, tuple[str, ...]], Any]] = {
     "companion": _companion,
     "scenario": _scenario,
     "mission": _mission,
     "bus": _bus,
+    "reproduce": _reproduce,
+    "replay": _replay,
 }
 
 
@@ -60,6 +79,10 @@ READ_BY = {
     "with its vehicle types)",
     "mission": "coop-fc leader mission and demo --mission (configs/missions/)",
     "bus": "coop-fc leader --bus, as a companion's [bus] section (configs/zenoh/)",
+    "reproduce": "coop-fc reproduce TARGET --params (FILE is the TARGET: pvtol, cooperative or "
+    "cooperative-pvtol, its shipped table in configs/reproduce/, with --params merged over it)",
+    "replay": "coop-fc log replay FLIGHT.tlog|.ulg --config (configs/replay/; [params] as a "
+    "coop-fc log records them)",
 }
 
 SHOW_DESCRIPTION = (
@@ -85,13 +108,25 @@ def register(subparsers: Any) -> None:
     show.add_argument("kind", choices=sorted(LOADERS), metavar="KIND",
                       help=f"what the file configures: {', '.join(sorted(LOADERS))}")
     show.add_argument("file", metavar="FILE",
-                      help="TOML path (a scenario may also be given by name)")
+                      help="TOML path (a scenario may also be given by name; for reproduce, the "
+                      "target)")
+    show.add_argument("--params", metavar="FILE.toml", default=None,
+                      help="reproduce only: a TOML file merged over the target's shipped table, "
+                      "as coop-fc reproduce --params merges it")
     add_overrides(show, "a value before showing it")
     show.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
-    effective = LOADERS[args.kind](args.file, tuple(args.overrides))
+    overrides = tuple(args.overrides)
+    if args.kind == "reproduce":
+        effective = _reproduce(args.file, overrides, args.params)
+    elif args.params is not None:
+        print("coop-fc config show: --params is for reproduce (a file merged over a target's "
+              f"table); a {args.kind} file is FILE itself", file=sys.stderr)
+        return 2
+    else:
+        effective = LOADERS[args.kind](args.file, overrides)
     json.dump(to_dict(effective), sys.stdout, indent=2)
     sys.stdout.write("\n")
     return 0

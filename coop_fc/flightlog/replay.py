@@ -485,6 +485,14 @@ def load_import_settings(path: str | Path, overrides: Sequence[str] = ()) -> Imp
     return ImportReplaySettings(params, reference, pose_age_s)
 
 
+def import_settings_table(settings: ImportReplaySettings) -> dict[str, Any]:
+    """`settings` as their file writes them, every value given: `[params]` and `[reference]` as
+    a coop-fc log records them, and `pose_age_s` (`load_import_settings` reads it back)."""
+    return {"pose_age_s": settings.pose_age_s,
+            "reference": codec.to_jsonable(settings.reference),
+            "params": codec.to_jsonable(settings.params)}
+
+
 def replay_flight(
     samples: Sequence[VehicleSample], settings: ImportReplaySettings
 ) -> ReplayResult:
