@@ -35,7 +35,8 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from functools import cache
 from typing import Any, TypeVar
 
-from coop_fc.core.records import record
+from coop_fc.core.records import SINCE_SCHEMA, record
+from coop_fc.core.records import since_schema as since_schema
 
 Encoder = Callable[[Any], Any]
 Decoder = Callable[[Any], Any]
@@ -447,15 +448,6 @@ def _union_decoder(arms: list[Any], optional: bool) -> Decoder:
         raise CodecError(f"{v!r} matches none of {arms!r}: {'; '.join(errors)}")
 
     return dec_union
-
-
-SINCE_SCHEMA = "coop_fc_since_schema"
-
-
-def since_schema(version: int, default: Any) -> Any:
-    """A record field added in log schema `version`, with the `default` its records in older
-    logs decode with (an immutable JSON value, decoded as the field's type: no factory)."""
-    return dataclasses.field(default=default, metadata={SINCE_SCHEMA: version})
 
 
 def _dataclass_decoder(cls: type) -> Decoder:
