@@ -87,7 +87,7 @@ from coop_fc.core.landing import (
 from coop_fc.core.quat import Quat
 from coop_fc.core.records import record
 from coop_fc.core.reference import RampLimits, ramp_toward
-from coop_fc.core.vec import Vec3
+from coop_fc.core.vec import ZERO, Vec3
 from coop_fc.flightlog import records as log_records
 from coop_fc.flightlog.writer import LogChannel, LogWriter
 
@@ -1032,6 +1032,7 @@ class Companion:
         stale = decision.stale_neighbours
         reference = record(agent_controller.Reference, {
             "position_enu_m": st.reference_enu_m, "yaw_rad": self.cfg.vehicle.yaw_rad,
+            "velocity_enu_m_s": ZERO,
         })
         inputs = record(agent_controller.TickInputs, {
             "time_s": now,

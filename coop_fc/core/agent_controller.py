@@ -7,7 +7,9 @@ Pure and deterministic, float tuples in and out, no clock (time comes in `inputs
 1. objective: evaluate the agent's terms whose bodies have positions; drop exactly the others
    and report them. If the agent's own position is missing or older than `max_own_pose_age_s`,
    every term is dropped: ψ = 0, the fail-safe law of §4.2.4 (damping and gravity only);
-2. force law (4.37) with the agent's load share (`force_law`);
+2. force law (4.37) with the agent's load share (`force_law`), its damping on the velocity
+   relative to the reference's own (`Reference.velocity_enu_m_s`: zero but for a landing
+   reference, which moves) while an objective term runs;
 3. physical limits (thrust range, tilt; `thrust_limits`), reported when active;
 4. force → attitude with the reference yaw (Theorem D.1.1, `attitude`);
 5. newtons → normalised thrust (`thrust_model`).
@@ -29,10 +31,10 @@ from coop_fc.core.checks import KeyedValueError, require_positive
 from coop_fc.core.force_law import ForceLaw, ForceLawParams
 from coop_fc.core.objectives import Objective, ObjectiveSum, Term
 from coop_fc.core.quat import Quat
-from coop_fc.core.records import record
+from coop_fc.core.records import record, since_schema
 from coop_fc.core.thrust_limits import ThrustLimiter, ThrustLimits, limit_names
 from coop_fc.core.thrust_model import ThrustModel, thrust_n_to_normalized
-from coop_fc.core.vec import Vec3, is_finite
+from coop_fc.core.vec import ZERO, Vec3, is_finite
 
 
 @dataclass(frozen=True)
@@ -110,6 +112,12 @@ class Reference:
     position_enu_m: Vec3
     yaw_rad: float = 0.0
     """Desired heading of body x, ENU (from east, counter-clockwise), rad."""
+    velocity_enu_m_s: Vec3 = since_schema(3, ZERO)
+    """The reference's own velocity, m/s: the rate its ramp moves it at this tick. While an
+    objective term runs, the damping acts on the velocity relative to it, σ(k_v (v − v_ref)):
+    the rate of the tracking error, so that a vehicle keeps up with a moving reference instead
+    of lagging it by k_v v_ref / k. Zero (the thesis' law, damping on v) but while landing
+    (`reference.ramp_velocity`); records of older logs read zero."""
 
 
 @dataclass(frozen=True)
@@ -158,6 +166,7 @@ class TickOutputs:
     own_position_stale: bool
     objective_gradient_n: Vec3
     damping_n: Vec3
+    """σ_β(k_v (v − v_ref)), the damping force subtracted in the law, N."""
 
 
 _NO_GRADIENT: Vec3 = (0.0, 0.0, 0.0)
@@ -171,13 +180,16 @@ def step(
     last_time_s = state.last_time_s
     v = inputs.velocity_enu_m_s
     ref = inputs.reference
-    p_ref, yaw_rad = ref.position_enu_m, ref.yaw_rad
+    p_ref, yaw_rad, v_ref = ref.position_enu_m, ref.yaw_rad, ref.velocity_enu_m_s
+    moving = v_ref != ZERO  # a NaN too: it is checked below
     p = inputs.position_enu_m
     # A sum of finite values is finite unless it overflows, so one isfinite call checks every
     # input in the usual case; `_check_finite` names the first one that is not.
     total = time_s + v[0] + v[1] + v[2] + p_ref[0] + p_ref[1] + p_ref[2] + yaw_rad
     if p is not None:
         total += p[0] + p[1] + p[2]
+    if moving:
+        total += v_ref[0] + v_ref[1] + v_ref[2]
     if not isfinite(total):
         _check_finite(inputs, last_time_s)
     if last_time_s is not None and time_s < last_time_s:
@@ -194,6 +206,10 @@ def step(
                 raise ValueError(f"position of body {name!r} must be finite or None, got {pos}")
         objective = c.objective(p, bodies, p_ref)
     gradient, psi, psi_terms, active, dropped = objective
+    if moving and active:
+        # Damping on the tracking error's rate. With no term running (own pose stale, or the
+        # fail-safe's params) ψ = 0 and the law is the thesis' fail-safe: damping on v alone.
+        v = (v[0] - v_ref[0], v[1] - v_ref[1], v[2] - v_ref[2])
 
     force_request, damping, saturated = c.force_law(v, gradient)
     fx, fy, fz, tilt, max_thrust, min_thrust = c.limiter(*force_request)
@@ -240,7 +256,8 @@ def _check_finite(inputs: TickInputs, last_time_s: float | None) -> None:
     if not is_finite(inputs.velocity_enu_m_s):
         raise ValueError(f"own velocity must be finite, got {inputs.velocity_enu_m_s}")
     ref = inputs.reference
-    if not (is_finite(ref.position_enu_m) and isfinite(ref.yaw_rad)):
+    if not (is_finite(ref.position_enu_m) and isfinite(ref.yaw_rad)
+            and is_finite(ref.velocity_enu_m_s)):
         raise ValueError(f"reference must be finite, got {ref}")
     p = inputs.position_enu_m
     if p is not None and not is_finite(p):

@@ -3,6 +3,10 @@
 Used for take-off and landing ramps and for waypoint steps, so that a step in the operator's
 target never becomes a step in the objective's error. Horizontal and vertical speeds are bounded
 separately (the horizontal step keeps its direction). Pure: the caller passes dt from its clock.
+
+`ramp_velocity` is the rate a ramp moved its reference at over one step, from the two references
+the ramp itself gave (no measurement in it): the velocity a moving reference tells the force law
+(`agent_controller.Reference.velocity_enu_m_s`).
 """
 
 from __future__ import annotations
@@ -47,3 +51,13 @@ def ramp_toward(
     z = target_enu_m[2] if abs(dz) <= z_step else current_enu_m[2] + math.copysign(z_step, dz)
     arrived = h <= h_step and abs(dz) <= z_step
     return (x, y, z), arrived
+
+
+def ramp_velocity(before_enu_m: Vec3, after_enu_m: Vec3, dt_s: float) -> Vec3:
+    """The reference's velocity over the step of dt_s seconds its ramp made from `before_enu_m`
+    to `after_enu_m` (m/s): the ramp's speed while it moves (bounded as the step is), zero on
+    an axis it holds and once the ramp has arrived."""
+    if not dt_s > 0.0:
+        raise ValueError(f"dt_s must be > 0, got {dt_s}")
+    return ((after_enu_m[0] - before_enu_m[0]) / dt_s, (after_enu_m[1] - before_enu_m[1]) / dt_s,
+            (after_enu_m[2] - before_enu_m[2]) / dt_s)

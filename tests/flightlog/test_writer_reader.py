@@ -16,6 +16,8 @@ import pytest
 from mcap.reader import make_reader
 
 from coop_fc.app.records import TOPIC_TICK, TickRecord
+from coop_fc.core.agent_controller import Reference, TickInputs
+from coop_fc.flightlog import codec
 from coop_fc.flightlog.reader import LogFormatError, open_log
 from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
 from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError, TimeAnchor
@@ -63,6 +65,18 @@ def test_a_schema_1_companion_tick_reads_with_the_fields_added_since(tmp_path):
         }))
     ((_, rec),) = open_log(tmp_path / "v1.mcap").decoded(TOPIC_TICK, TickRecord)
     assert rec == dataclasses.replace(today, fused_estimate_age_s=None, battery_pct=None)
+
+
+def test_a_schema_2_tick_input_reads_with_a_reference_standing_still():
+    """Tick inputs as schema 2 wrote them, a reference with no velocity, decode with the
+    velocity zero: the thesis' law those logs' companions flew, so that replay matches them."""
+    today = TickInputs(1.0, (0.0, 0.0, 1.5), (0.0, 0.0, -0.1), 0.01,
+                       Reference((0.0, 0.0, 1.4), 0.2, (0.0, 0.0, -0.3)), {"leader": None})
+    schema_2 = json.loads(json.dumps(codec.to_jsonable(today)))
+    del schema_2["reference"]["velocity_enu_m_s"]
+    still = dataclasses.replace(today, reference=Reference((0.0, 0.0, 1.4), 0.2))
+    assert codec.from_jsonable(TickInputs, schema_2) == still
+    assert still.reference.velocity_enu_m_s == (0.0, 0.0, 0.0)
 
 
 def test_header_config_and_exact_records(tmp_path):

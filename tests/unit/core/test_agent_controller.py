@@ -48,8 +48,8 @@ FOLLOWER = make_params("follower")
 
 
 def tick(params, p, v=(0.0, 0.0, 0.0), ref=(0.0, 0.0, 1.5), yaw=0.0, bodies=None, age=0.01,
-         state=None, t=1.0):
-    inputs = TickInputs(t, p, v, age, Reference(ref, yaw), bodies or {})
+         state=None, t=1.0, ref_v=vec.ZERO):
+    inputs = TickInputs(t, p, v, age, Reference(ref, yaw, ref_v), bodies or {})
     return step(state or ControllerState(), inputs, params)
 
 
@@ -91,6 +91,36 @@ def test_stale_own_pose_falls_back_to_damping_only():
         assert out.force_request_enu_n == pytest.approx((-2.7, 0.0, (M + W) * G + 1.35))
 
 
+def test_the_damping_acts_on_the_velocity_relative_to_a_moving_reference():
+    """A reference moving at v_ref (a landing's): σ(k_v (v − v_ref)), so a vehicle at its
+    reference moving with it is damped by nothing; a still one (v_ref zero) is the thesis' law,
+    the same setpoint to the bit as a reference given no velocity."""
+    p, ref_v = (0.0, 0.0, 1.5), (0.0, 0.0, -0.6)
+    _, along = tick(LEADER, p, v=ref_v, ref_v=ref_v)
+    assert along.damping_n == (0.0, 0.0, 0.0)
+    assert along.force_request_enu_n == pytest.approx((0.0, 0.0, (M + W) * G))
+    _, slower = tick(LEADER, p, v=(0.1, 0.0, -0.4), ref_v=ref_v)
+    assert slower.damping_n == pytest.approx((2.7 * 0.1, 0.0, 2.7 * 0.2))
+    assert slower.force_request_enu_n == pytest.approx((-0.27, 0.0, (M + W) * G - 0.54))
+    v = (0.1, 0.0, -0.4)
+    inputs = TickInputs(1.0, p, v, 0.01, Reference((0.0, 0.0, 1.5)), {})
+    assert tick(LEADER, p, v=v, ref_v=(0.0, 0.0, 0.0)) == step(ControllerState(), inputs, LEADER)
+    assert tick(LEADER, p, v=v)[1].damping_n == pytest.approx((0.27, 0.0, -1.08))
+
+
+def test_with_no_term_running_the_damping_ignores_the_references_velocity():
+    """Own pose stale, or params with no terms (a companion's fail-safe law): ψ = 0 and the
+    damping is on the vehicle's own velocity, the thesis' fail-safe law, wherever the reference
+    goes."""
+    v, ref_v = (1.0, 0.0, -0.5), (0.0, 0.0, -0.6)
+    no_terms = dataclasses.replace(LEADER, terms=())
+    for params, p, age in ((LEADER, (3.0, 0.0, 1.5), 0.5), (LEADER, None, 0.0),
+                           (no_terms, (0.0, 0.0, 1.5), 0.01)):
+        _, out = tick(params, p, v=v, age=age, ref_v=ref_v)
+        assert out.active_terms == ()
+        assert out.damping_n == pytest.approx((2.7, 0.0, -1.35))
+
+
 def test_large_errors_are_limited_and_reported():
     _, out = tick(LEADER, (-30.0, 0.0, 1.5), v=(0.0, 0.0, 0.0))
     assert "tilt" in out.limits_active
@@ -123,6 +153,7 @@ def test_each_non_finite_input_is_named_and_huge_finite_inputs_pass(bad):
         (dict(t=bad), "tick time must be finite"),
         (dict(v=(0.0, bad, 0.0)), "own velocity must be finite"),
         (dict(ref=(0.0, 0.0, bad)), "reference must be finite"),
+        (dict(ref_v=(0.0, 0.0, bad)), "reference must be finite"),
         (dict(yaw=bad), "reference must be finite"),
         (dict(p=(bad, 0.0, 1.5)), "own position must be finite"),
         (dict(t=1.0, v=(bad, 0.0, 0.0)), "backwards"),  # the order comes before the velocity
@@ -189,3 +220,25 @@ def test_closed_loop_point_mass_settles_at_the_reference():
         p = vec.add(p, vec.scale(dt, v))
     assert p == pytest.approx(ref, abs=1e-2)
     assert vec.norm(v) < 1e-2
+
+
+def test_a_point_mass_keeps_up_with_a_descending_reference():
+    """A reference ramping down at 0.5 m/s, its rate given: the point mass flies at it, where on
+    the thesis' law (damping on its own velocity) it lags it by k_v v / k = 0.43 m."""
+    dt, speed = 0.01, 0.5
+
+    def fly(with_rate: bool) -> float:
+        p, v = (0.0, 0.0, 3.0), (0.0, 0.0, 0.0)
+        state = ControllerState()
+        for i in range(500):
+            ref = (0.0, 0.0, 3.0 - speed * i * dt)
+            ref_v = (0.0, 0.0, -speed) if with_rate else vec.ZERO
+            state, out = tick(LEADER, p, v=v, ref=ref, ref_v=ref_v, state=state, t=i * dt)
+            thrust = vec.scale(out.thrust_n, quat.rotate(out.q_enu_flu, (0.0, 0.0, 1.0)))
+            accel = vec.sub(vec.scale(1.0 / M, thrust), (0.0, 0.0, (M + W) * G / M))
+            v = vec.add(v, vec.scale(dt, accel))
+            p = vec.add(p, vec.scale(dt, v))
+        return p[2] - ref[2]
+
+    assert fly(with_rate=False) == pytest.approx(2.7 * speed / 3.16, abs=0.02)
+    assert abs(fly(with_rate=True)) < 0.01

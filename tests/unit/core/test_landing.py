@@ -24,6 +24,7 @@ from coop_fc.core.landing import (
 )
 from coop_fc.core.objective_catalogue import ObjectiveKind, ObjectiveSpec, build_terms
 from coop_fc.core.objectives import AltitudeHold, HorizontalOffsetFrom, OffsetFrom
+from coop_fc.core.reference import ramp_velocity
 from coop_fc.core.thrust_limits import ThrustLimits
 from coop_fc.core.thrust_model import ThrustModel
 
@@ -140,3 +141,22 @@ def test_never_below_the_floor_target():
     assert step(FLOOR_Z_M, FLOOR_Z_M - 1.0) == FLOOR_Z_M
     # An offset below the leader's (a follower flying lower) does not take it under the floor.
     assert step(FLOOR_Z_M + 0.002, 0.08 - 0.5) == FLOOR_Z_M
+
+
+def rate(reference_z_m: float, leader_target_z_m: float | None) -> float:
+    """The landing reference's rate over one tick (what the force law damps about)."""
+    after = step(reference_z_m, leader_target_z_m)
+    return ramp_velocity((0.5, 0.2, reference_z_m), (0.5, 0.2, after), DT_S)[2]
+
+
+def test_the_landing_references_rate_is_its_ramps_speed_bounded_and_zero_at_the_floor():
+    """From the ramp's own two references, not a measurement: the own ramp's speed, the speed of
+    a leader followed down, the cap for a leader that falls or jumps, and zero once the floor
+    target is reached; the horizontal axes, held, move at none."""
+    assert rate(1.2, None) == pytest.approx(-LAND_MPS)
+    assert rate(1.2, 1.2 - 0.55 * DT_S) == pytest.approx(-0.55)
+    assert rate(1.2, -5.0) == pytest.approx(-CAP_MPS)
+    assert rate(FLOOR_Z_M, None) == 0.0 and rate(FLOOR_Z_M, FLOOR_Z_M - 1.0) == 0.0
+    assert ramp_velocity((0.5, 0.2, 1.2), (0.5, 0.2, step(1.2, None)), DT_S)[:2] == (0.0, 0.0)
+    with pytest.raises(ValueError, match=r"^dt_s must be > 0, got 0\.0$"):
+        ramp_velocity((0.0, 0.0, 1.0), (0.0, 0.0, 1.0), 0.0)
