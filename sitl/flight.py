@@ -32,7 +32,7 @@ from coop_fc.core.landing import (
 from coop_fc.core.load_share import load_shares
 from coop_fc.core.objective_catalogue import build_terms
 from coop_fc.core.thrust_model import ThrustModel
-from coop_fc.core.vec import Vec3
+from coop_fc.core.vec import ZERO, Vec3
 from sitl.scenario import LoadedScenario, companion_quadratic_factor
 
 
@@ -151,12 +151,15 @@ class CompanionAgent:
         t_s: float,
         bodies: Mapping[str, Vec3 | None],
         reference_enu_m: Vec3,
+        reference_velocity_enu_m_s: Vec3 = ZERO,
         *,
         failsafe: bool = False,
         landing: bool = False,
         load_landed: bool = False,
     ) -> AgentOutput:
-        """One control tick at time t_s on the filtered own state and the neighbours' mocap."""
+        """One control tick at time t_s on the filtered own state and the neighbours' mocap,
+        toward `reference_enu_m` moving at `reference_velocity_enu_m_s` (`reference.
+        ramp_velocity`; zero but while landing, as on its companion)."""
         f = self.filter
         seen = f.stamp_s is not None
         inputs = agent_controller.TickInputs(
@@ -164,7 +167,8 @@ class CompanionAgent:
             position_enu_m=f.position_enu_m if seen else None,
             velocity_enu_m_s=f.velocity_enu_m_s,
             pose_age_s=t_s - f.stamp_s if f.stamp_s is not None else float("inf"),
-            reference=agent_controller.Reference(reference_enu_m, self.setup.yaw_rad),
+            reference=agent_controller.Reference(reference_enu_m, self.setup.yaw_rad,
+                                                 reference_velocity_enu_m_s),
             bodies=bodies,
         )
         params = self._params[failsafe, landing, load_landed]

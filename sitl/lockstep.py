@@ -33,8 +33,8 @@ import numpy as np
 from coop_fc.core import frames
 from coop_fc.core.landing import load_is_down
 from coop_fc.core.quat import tilt_rad
-from coop_fc.core.reference import RampLimits, ramp_toward
-from coop_fc.core.vec import Vec3
+from coop_fc.core.reference import RampLimits, ramp_toward, ramp_velocity
+from coop_fc.core.vec import ZERO, Vec3
 from sitl.autopilot import ned
 from sitl.autopilot.attitude_control import AttitudeController
 from sitl.flight import AgentSetup, CompanionAgent
@@ -123,6 +123,8 @@ class Mission:
         x, y, z = loaded.world.start_enu_m[leader]
         self._ground_z = z
         self.reference: Vec3 = (x, y, z)
+        self.velocity_enu_m_s: Vec3 = ZERO
+        """The reference's rate over the last update (`reference.ramp_velocity`)."""
         self.phase = "takeoff"
         self.phase_start_s = 0.0
         self._waypoint = 0
@@ -130,7 +132,7 @@ class Mission:
 
     def update(self, t_s: float, dt_s: float, all_landed: bool) -> None:
         m = self._m
-        x, y, _ = self.reference
+        before = x, y, _ = self.reference
         if self.phase == "takeoff":
             arrived = self._ramp_to((x, y, m.takeoff_altitude_m), self._ramp, dt_s)
             if arrived and self._hold(t_s, m.hover_s):
@@ -148,6 +150,7 @@ class Mission:
             self._ramp_to((x, y, floor), self._leader_land_ramp, dt_s)
             if all_landed:
                 self._enter("landed", t_s)
+        self.velocity_enu_m_s = ramp_velocity(before, self.reference, dt_s)
 
     def _ramp_to(self, target: Vec3, limits: RampLimits, dt_s: float) -> bool:
         self.reference, arrived = ramp_toward(self.reference, target, limits, dt_s)
@@ -358,6 +361,9 @@ def run(
                 if lost and i != agent.leader_index:
                     bodies[names[agent.leader_index]] = None
                 own = own_refs[i]
+                # While landing the law damps about the landing reference's rate, as its
+                # companion's does; every other phase flies the thesis' law.
+                ref_v = ZERO
                 if held and i == agent.leader_index:
                     if held_ref is None:
                         held_ref = agent.reference_for(mission.reference)
@@ -366,11 +372,14 @@ def run(
                     ref = agent.landing_reference_after(
                         own, floor_z[i], bodies, sc.mission.land_speed_m_s,
                         sc.mission.land_follow_max_speed_m_s, control_every * dt)
+                    ref_v = ramp_velocity(own, ref, control_every * dt)
                     own_refs[i] = ref
                 else:
                     ref = agent.reference_for(mission.reference)
+                    if landing:
+                        ref_v = mission.velocity_enu_m_s
                 refs.append(ref)
-                out = agent.step(t, bodies, ref, failsafe=failsafe, landing=landing,
+                out = agent.step(t, bodies, ref, ref_v, failsafe=failsafe, landing=landing,
                                  load_landed=load_landed)
                 q_ned_frd = frames.q_enu_flu_to_ned_frd(out.tick.q_enu_flu)
                 thrust = out.tick.thrust_norm if armed else 0.0

@@ -86,7 +86,7 @@ from coop_fc.core.landing import (
 )
 from coop_fc.core.quat import Quat
 from coop_fc.core.records import record
-from coop_fc.core.reference import RampLimits, ramp_toward
+from coop_fc.core.reference import RampLimits, ramp_toward, ramp_velocity
 from coop_fc.core.vec import ZERO, Vec3
 from coop_fc.flightlog import records as log_records
 from coop_fc.flightlog.writer import LogChannel, LogWriter
@@ -1021,18 +1021,23 @@ class Companion:
             st.reference_enu_m = position  # take-off starts from where the vehicle rests
         home = st.home_enu_m or position
         xy = st.goto_xy_m if st.goto_xy_m is not None and self.cfg.is_leader else home[:2]
+        reference_velocity = ZERO
         if decision.vertical == "mission":
             st.reference_enu_m, _ = ramp_toward(
                 st.reference_enu_m, (xy[0], xy[1], st.mission_altitude_m), st.ramp,
                 self._period_s,
             )
         else:
-            st.reference_enu_m = self._landing_reference(st.reference_enu_m, home[2], bodies,
+            # The landing reference moves: the law damps the velocity relative to its rate
+            # (the blind descent's fail-safe law, with no terms, damps its own way).
+            before = st.reference_enu_m
+            st.reference_enu_m = self._landing_reference(before, home[2], bodies,
                                                          decision.stale_neighbours)
+            reference_velocity = ramp_velocity(before, st.reference_enu_m, self._period_s)
         stale = decision.stale_neighbours
         reference = record(agent_controller.Reference, {
             "position_enu_m": st.reference_enu_m, "yaw_rad": self.cfg.vehicle.yaw_rad,
-            "velocity_enu_m_s": ZERO,
+            "velocity_enu_m_s": reference_velocity,
         })
         inputs = record(agent_controller.TickInputs, {
             "time_s": now,

@@ -12,10 +12,11 @@ from pathlib import Path
 import pytest
 
 from coop_fc.adapters.mocap import MocapSample
-from coop_fc.app.companion import Companion
+from coop_fc.app.companion import LAND_REFERENCE_DEPTH_M, Companion
 from coop_fc.app.config import load_config
 from coop_fc.app.supervisor import Decision, Phase
-from coop_fc.core.agent_controller import AgentParams
+from coop_fc.core import vec
+from coop_fc.core.agent_controller import AgentParams, TickInputs, TickOutputs
 from coop_fc.core.objectives import AltitudeHold, HorizontalOffsetFrom, OffsetFrom
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog.records import LogEvent
@@ -46,10 +47,13 @@ class Mocap(loop.Mocap):
 
 
 class Params:
-    """The flight log's channels, keeping the AgentParams and the events' texts written."""
+    """The flight log's channels, keeping the AgentParams, the ticks' inputs and outputs and
+    the events' texts written."""
 
     def __init__(self) -> None:
         self.params: list[AgentParams] = []
+        self.inputs: list[TickInputs] = []
+        self.outputs: list[TickOutputs] = []
         self.events: list[str] = []
 
     def channel(self, topic: str, _type: type) -> Params:
@@ -58,6 +62,10 @@ class Params:
     def write(self, _stamp_us: int, rec: object) -> None:
         if isinstance(rec, AgentParams):
             self.params.append(rec)
+        elif isinstance(rec, TickInputs):
+            self.inputs.append(rec)
+        elif isinstance(rec, TickOutputs):
+            self.outputs.append(rec)
         elif isinstance(rec, LogEvent):
             self.events.append(rec.text)
 
@@ -170,3 +178,42 @@ def test_a_formation_follower_follows_a_faster_leader_down_at_most_at_the_cap():
     tick(c, 5)
     own_step = mission.land_speed_mps / rate_hz
     assert reference_z(c) == pytest.approx(z - 5 * own_step, abs=1e-12)
+
+
+def test_the_law_damps_about_the_landing_references_rate_and_the_log_has_it():
+    """Each landing tick's reference carries its rate (`reference.ramp_velocity`), in the
+    logged inputs for replay: the own ramp's speed, a leader's followed down, zero once the
+    floor target is reached; in flight none. The damping acts on the velocity relative to it."""
+    c, log = flying("left")
+    mocap = c.mocap
+    assert isinstance(mocap, Mocap)
+    mission, k_v = c.cfg.mission, c.cfg.control.damping_n_s_per_m
+
+    def logged_rate() -> float:
+        inputs, out = log.inputs[-1], log.outputs[-1]
+        v, v_ref = inputs.velocity_enu_m_s, inputs.reference.velocity_enu_m_s
+        assert out.damping_n == pytest.approx(vec.scale(k_v, vec.sub(v, v_ref)))
+        assert v_ref[:2] == (0.0, 0.0)
+        return v_ref[2]
+
+    tick(c)
+    assert log.inputs[-1].reference.velocity_enu_m_s == (0.0, 0.0, 0.0)
+    c.state.land_requested, c.state.land_reason = True, "operator land"
+    tick(c)
+    assert c.state.supervisor.phase == Phase.LANDING
+    assert logged_rate() == pytest.approx(-mission.land_speed_mps)
+    x, y, _ = mocap.positions["leader"]
+    z = reference_z(c)
+    for k in range(1, 6):  # the leader going down at 0.5 m/s
+        mocap.positions["leader"] = (x, y, z - 0.5 * k / c.cfg.control.rate_hz)
+        tick(c)
+        assert logged_rate() == pytest.approx(-0.5)
+    floor_z = HOME["left"][2] - LAND_REFERENCE_DEPTH_M
+    mocap.gone.add("leader")
+    x, y, _ = c.state.reference_enu_m or HOME["left"]
+    c.state.reference_enu_m = (x, y, floor_z + 0.001)
+    tick(c)
+    assert reference_z(c) == floor_z
+    assert logged_rate() == pytest.approx(-0.001 * c.cfg.control.rate_hz)
+    tick(c)
+    assert logged_rate() == 0.0

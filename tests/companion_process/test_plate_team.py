@@ -39,12 +39,14 @@ MAX_TILT_RAD = 0.5
 LAND_SPEED_MPS = 0.3  # the plate configs' mission.land_speed_mps
 FOLLOW_MAX_SPEED_MPS = 0.7  # and land_follow_max_speed_mps
 # The highest height difference between the PX4-landed leader and a follower, from its Land to
-# the last disarm: 0.63 m measured (0.72-0.77 m while they kept to their own ramps). What is
-# left is the force law's lag behind a descending reference, damping × speed / gain (1 s × the
-# leader's 0.68 m/s with the plate configs' gains).
-MAX_HEIGHT_DIFFERENCE_M = 0.7
+# the last disarm: 0.25-0.28 m measured, the leader above them as its PX4 takes it (it rose
+# while its companion was gone and theirs began down); past them, they fly at most 0.12 m above
+# it, damping about their reference's rate. Damping their own velocity they lagged that
+# reference by damping × speed / gain (1 s × the leader's 0.68 m/s with the plate configs'
+# gains): 0.63 m, and 0.72-0.77 m while they kept to their own ramps.
+MAX_HEIGHT_DIFFERENCE_M = 0.4
 WAYPOINT = (1.5773502691896258, 0.5, 1.6)  # plate_transport.toml's: the plate's centre to (1, 0.5)
-MAX_TENSION_N = 8.0  # 5.1-5.6 N measured (4.2-4.6 on own ramps; 1.5 N at rest); the limit is 30 N
+MAX_TENSION_N = 8.0  # 5.1-5.9 N measured (4.2-4.6 on own ramps; 1.5 N at rest); the limit is 30 N
 
 
 def _descent_speed(samples: list[dict], vehicle: int) -> float:
@@ -143,7 +145,7 @@ def test_plate_leader_killed_followers_land_with_it(tmp_path):
     leader_speed = _descent_speed(samples, 0)
     assert leader_speed > LAND_SPEED_MPS + 0.2, leader_speed  # 0.68 m/s measured
     for vehicle in (1, 2):
-        speed = _descent_speed(samples, vehicle)  # 0.45 m/s measured, 0.30 on own ramps
+        speed = _descent_speed(samples, vehicle)  # 0.45-0.48 m/s measured, 0.30 on own ramps
         assert LAND_SPEED_MPS + 0.08 < speed < FOLLOW_MAX_SPEED_MPS, (vehicle, speed)
     difference = _height_difference_m(samples, k_taken)
     assert difference < MAX_HEIGHT_DIFFERENCE_M, difference

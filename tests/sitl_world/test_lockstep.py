@@ -153,7 +153,9 @@ def test_a_formation_lands_under_mocap_noise():
 def test_the_plate_team_lands_in_step_and_sets_the_plate_down_level():
     """Each follower on its own landing ramp, seeded from its own height, descends with the
     leader: before (on their offsets from the leader) they lagged it by up to 0.35 m, and the
-    plate touched down on the leader's corner first, tilted 17°."""
+    plate touched down on the leader's corner first, tilted 17°. While it hangs each cable
+    carries a third of it; its touch-down's contact can jerk one cable for a tick (up to 4.5 N
+    in the trace, by how the contact falls between the control ticks, at 0.24–0.30 m/s)."""
     result = run(load_scenario("three-agents-plate"))
     assert result.completed and "landed" in result.phase_times_s
     a = result.trace.arrays()
@@ -163,7 +165,8 @@ def test_the_plate_team_lands_in_step_and_sets_the_plate_down_level():
     tilts = [quat.tilt_rad(q) for q, down in zip(result.trace.load_q, landing, strict=True)
              if down]
     assert max(tilts) < math.radians(1.0)
-    assert np.max(a["tension_n"][landing]) < 1.6  # the plate's weight shared: 1.47 N a cable
+    hanging = landing & ~a["load_on_ground"]
+    assert np.max(a["tension_n"][hanging]) < 1.6  # the plate's weight shared: 1.47 N a cable
     summary = summarize(result)
     assert summary["success"], summary["criteria"]
     assert math.dist(summary["load_final_enu_m"][:2], (1.0, 0.5)) < 0.005
@@ -205,25 +208,32 @@ def _fast_leader_run(*overrides: str):
 
 def test_formation_followers_follow_a_leader_landing_faster_than_their_ramps():
     """The followers' references go down with the leader's mocap height where it is below their
-    own ramps, at most at land_follow_max_speed_m_s: the plate stays nearer level (the highest
-    height difference 0.62 m, where on their own ramps they were up to 1.37 m above the leader
-    and the hanging plate tilted 68°, now 43°). What is left is the force law's lag behind a
-    reference descending at v, damping × v / gain (0.6 m at 0.6 m/s here)."""
+    own ramps, at most at land_follow_max_speed_m_s, and each law damps about its reference's
+    rate: the followers fly at the leader's height, the plate nearly level (at most 0.18 m
+    above it as they take up its pace, 3 cm once they have; the hanging plate tilted 12°).
+    Damping their own velocity, they lagged their references by damping × v / gain, 0.59 m
+    at 0.6 m/s here (the plate tilted 43°), and on their own ramps they were up to 1.37 m
+    above the leader (68°)."""
     result, a, landing = _fast_leader_run()
     cap = result.scenario.scenario.mission.land_follow_max_speed_m_s
     assert cap == 0.7  # the default: PX4's MPC_LAND_SPEED
     z = a["vehicle_p"][landing, :, 2]
-    assert np.max(z.max(axis=1) - z.min(axis=1)) < 0.7
+    assert np.max(z.max(axis=1) - z.min(axis=1)) < 0.2
+    steady = (a["t_s"][landing] > result.phase_times_s["land"] + 3.0) & (z[:, 0] > 0.3)
+    assert np.any(steady)
+    assert np.max(z[steady, 1:] - z[steady, :1]) < 0.05
     tilts = [quat.tilt_rad(q) for q, down in zip(result.trace.load_q, landing, strict=True)
              if down]
-    assert max(tilts) < math.radians(50.0)
+    assert max(tilts) < math.radians(15.0)
     t, ref = a["t_s"][landing], a["reference_p"][landing, :, 2]
     rate = np.diff(ref, axis=0) / np.diff(t)[:, None]
     assert np.min(rate[:, 0]) == pytest.approx(-0.6)  # the leader's, at the fault's speed
     for i in (1, 2):
         assert np.min(rate[:, i]) >= -cap - 1e-9  # the followers' never beyond the cap
         assert np.min(rate[:, i]) < -0.6  # and faster than their own ramps
-        assert np.min(a["vehicle_v"][landing, i, 2]) > -cap  # nor the vehicles (0.57 m/s)
+        # The vehicles close the gap they opened as the leader set off: a little faster than
+        # the cap for a moment (0.78 m/s; 0.57 m/s when they lagged their references).
+        assert np.min(a["vehicle_v"][landing, i, 2]) > -cap - 0.1
 
 
 def test_a_lower_follow_cap_holds_the_followers_references_to_it():
