@@ -287,6 +287,32 @@ def test_all_agents_to_failsafe_while_moving_stops_every_vehicle():
     assert np.linalg.norm(a["load_v"][-1]) < 0.05
 
 
+def _gust_displacement(*faults: str) -> tuple[float, float, float]:
+    """The load's displacement by a 1 s 3 m/s gust at 20 s: at the run's end, 10 s after the
+    gust, and 5 s before that (m); and the vehicles' fastest speed at the end (m/s)."""
+    over = ("wind.gusts=[{start_s=20.0, duration_s=1.0, velocity_enu_m_s=[3.0, 0.0, 0.0]}]",
+            "mission.land=false",
+            "mission.waypoints=[{position_enu_m=[1.0, -0.5, 1.6], hold_s=20.0}]", *faults)
+    a = run(load_scenario("thesis-experiment", over)).trace.arrays()
+    t, load = a["t_s"], a["load_p"]
+    before = load[np.argmin(np.abs(t - 19.9))]
+    late = load[np.argmin(np.abs(t - (t[-1] - 5.0)))]
+    return (float(np.linalg.norm(load[-1] - before)), float(np.linalg.norm(late - before)),
+            float(np.linalg.norm(a["vehicle_v"][-1], axis=1).max()))
+
+
+def test_with_psi_0_the_bar_is_held_only_neutrally_a_gust_moves_it_for_good():
+    # With every term dropped (ψ = 0, all_failsafe from 18 s) the damping stops the team where
+    # the gust left it: nothing pulls it back (docs/control-core.md, "Neutral hold"). With the
+    # objective the same gust is undone.
+    shifted, earlier, speed = _gust_displacement(
+        "mission.faults=[{kind='all_failsafe', start_s=10.0}]")
+    # still moving off as its velocity dies out: never on its way back
+    assert shifted > 0.08 and shifted >= earlier and speed < 0.05, (shifted, earlier, speed)
+    shifted, earlier, speed = _gust_displacement()
+    assert shifted < 0.03 and shifted < earlier and speed < 0.05, (shifted, earlier, speed)
+
+
 def test_sim_verb_writes_summary_log_figures_and_exit_code(tmp_path):
     before_s = time.time()
     code = cli_main(["sim", "thesis-experiment", "--out", str(tmp_path)])
