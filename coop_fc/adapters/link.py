@@ -180,9 +180,12 @@ class AutopilotLink(Protocol):
         re-sends the last one on its own (MAVSDK) stops taking their absence for a stall."""
 
     def send_mocap(
-        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3 | None, time_usec: int
+        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3 | None, time_usec: int,
+        reset_counter: int,
     ) -> None:
-        """Forward a mocap pose; `velocity_enu_mps` None: no velocity estimate (yet)."""
+        """Forward a mocap pose; `velocity_enu_mps` None: no velocity estimate (yet).
+        `reset_counter` (0..255, the MAVLink field's uint8) changes where the poses jump: the
+        estimator resets its position to the pose instead of fusing it as a continuation."""
 
     def command(self, command: int, params: Sequence[float]) -> CommandResult: ...
 

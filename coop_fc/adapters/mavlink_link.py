@@ -323,7 +323,8 @@ class MavlinkLink:
         )
 
     def send_mocap(
-        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3 | None, time_usec: int
+        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3 | None, time_usec: int,
+        reset_counter: int,
     ) -> None:
         """Forward a mocap pose as the autopilot's estimator fuses it (vision-typed, NED/FRD).
 
@@ -352,7 +353,7 @@ class MavlinkLink:
             roll, pitch, yaw = quat.to_euler_zyx(q_ned_frd)
             self._send_framed(
                 self._vision_frame, time_usec, p_ned[0], p_ned[1], p_ned[2], roll, pitch, yaw,
-                *_NAN_COVARIANCE, 0,
+                *_NAN_COVARIANCE, reset_counter,
             )
             return
         # Velocity in the body FRD frame (child frame BODY_FRD).
@@ -366,7 +367,7 @@ class MavlinkLink:
             self._odometry_frame, time_usec, p_ned[0], p_ned[1], p_ned[2], *q_ned_frd,
             v_body_frd[0], v_body_frd[1], v_body_frd[2], math.nan, math.nan, math.nan,
             *_NAN_COVARIANCE, *_NAN_COVARIANCE, frame_id, mavlink2.MAV_FRAME_BODY_FRD,
-            0, mavlink2.MAV_ESTIMATOR_TYPE_VISION, 0,
+            reset_counter, mavlink2.MAV_ESTIMATOR_TYPE_VISION, 0,
         )
 
     def send_heartbeat(self) -> None:

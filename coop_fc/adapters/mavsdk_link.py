@@ -227,9 +227,12 @@ class MavsdkLink:
             self._last_setpoint_s = None
 
     def send_mocap(
-        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3 | None, time_usec: int
+        self, position_enu_m: Vec3, q_enu_flu: Quat, velocity_enu_mps: Vec3 | None, time_usec: int,
+        reset_counter: int,
     ) -> None:
-        """VISION_POSITION_ESTIMATE: the pose only, so the velocity is not used."""
+        """VISION_POSITION_ESTIMATE: the pose only, so the velocity is not used; its
+        `reset_counter` the one given (MAVSDK's field is 32 bits, the message's 8: it is given
+        wrapped)."""
         n, e, d = frames.enu_to_ned(position_enu_m)
         roll, pitch, yaw = quat.to_euler_zyx(frames.q_enu_flu_to_ned_frd(q_enu_flu))
         self._plugin("mocap").set_vision_position_estimate(
@@ -238,6 +241,7 @@ class MavsdkLink:
                 PositionBody(n, e, d),
                 AngleBody(roll, pitch, yaw),
                 Covariance([math.nan]),
+                reset_counter,
             )
         )
 

@@ -34,6 +34,10 @@ class MocapSample:
     server_latency_ticks: int | None
     tracking_valid: bool
     server_latency_s: float | None = None  # None until the server's clock rate is measured
+    # Breaks in this body's pose stream so far: the server restarted (its frame, its rigid
+    # bodies new), or the body was described anew (re-created in Motive, its pivot and id new).
+    # A pose of another epoch is no continuation of the last one.
+    pose_epoch: int = 0
 
 
 class MocapSource(Protocol):

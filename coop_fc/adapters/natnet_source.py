@@ -20,7 +20,9 @@ measured: mid-exposure ticks over the frame timestamp (s) elapsed since the firs
 second has passed (latency in explicit units).
 
 A server restart is a frame numbering that starts again, or a frame time that goes back or falls
-behind its numbering (a numbering that starts again above the last frame seen).
+behind its numbering (a numbering that starts again above the last frame seen). A restart, and a
+configured body described anew (another id, gone, back), starts a new `pose_epoch` of the
+body's samples: their poses continue none before.
 """
 
 from __future__ import annotations
@@ -143,6 +145,8 @@ class NatNetSource:
         self._stamps: dict[str, collections.deque[float]] = {
             b: collections.deque(maxlen=2000) for b in self.bodies
         }
+        # Each configured body's `MocapSample.pose_epoch` (receive thread only).
+        self._epochs: dict[str, int] = dict.fromkeys(self.bodies, 0)
         self.frames_received = 0
         self._clock_origin: tuple[float, int] | None = None  # (frame timestamp s, ticks)
         self.server_clock_hz: float | None = None
@@ -382,6 +386,7 @@ class NatNetSource:
             new = sorted(i for i, n in names.items() if n == body)
             if old == new:
                 continue
+            self._epochs[body] += 1  # its next pose, if any, is of another rigid body
             if not new:
                 changes.append(f"{body} no longer described (was id {_ids(old)}): no poses")
             elif body in duplicated:
@@ -460,6 +465,9 @@ class NatNetSource:
         self.frame_period_s = None
         self._awaiting_descriptions = True
         self._describe_due_s = 0.0
+        epochs = self._epochs
+        for body in epochs:  # the new server's poses continue none of the old
+            epochs[body] += 1
         self.events.append(f"{reason}: the server restarted; no poses until it describes its "
                            "rigid bodies again")
 
@@ -502,6 +510,7 @@ class NatNetSource:
         samples = []
         names = self._names
         duplicated = self._duplicated
+        epochs = self._epochs
         for rb in () if self._awaiting_descriptions else frame.rigid_bodies:
             name = names.get(rb.id_num)
             if name is None or name not in self._stamps or name in duplicated:
@@ -526,6 +535,7 @@ class NatNetSource:
                 "server_latency_ticks": latency,
                 "tracking_valid": True,
                 "server_latency_s": latency_s,
+                "pose_epoch": epochs[name],
             }))
         with self._lock:
             self.frames_received += 1

@@ -193,6 +193,11 @@ class _Loop:
     teammate_state_s: dict[str, float] = dataclasses.field(default_factory=dict)  # state came
     forward_due_s: float = -math.inf  # when the next mocap sample may be forwarded
     last_forwarded_sample_s: float | None = None
+    # The own pose's breaks seen (its `pose_epoch` + the velocity filter's restarts; None before
+    # the first sample), its epoch then, and the reset_counter forwarded with it (`_pose_broke`).
+    pose_breaks: int | None = None
+    pose_epoch: int = 0
+    reset_counter: int = 0
     state_due_s: float = -math.inf  # when the next agent state is due
     published_phase: str = ""  # the phase of the last agent state published
     mocap_rates_hz: tuple[tuple[str, float], ...] = ()
@@ -691,8 +696,39 @@ class Companion:
         st.filter = velocity_filter.update(  # on the frame's time: its receive time jitters
             st.filter, own.frame_s, own.position_enu_m, self.filter_params
         )
+        if own.pose_epoch + st.filter.restarts != st.pose_breaks:  # rare: the first, a jump
+            self._pose_broke(own)
         if st.home_enu_m is None:
             st.home_enu_m = own.position_enu_m
+
+    def _pose_broke(self, own: MocapSample) -> None:
+        """The own pose does not continue the last one forwarded: the mocap server restarted or
+        described the body anew (`pose_epoch`), or the velocity filter restarted (a gap longer
+        than `filter.max_gap_s`, or the body far from its prediction `max_rejected_in_row` times
+        in a row). The reset_counter forwarded from this sample on is one more (wrapped as the
+        field's uint8), so the autopilot's estimator resets its position to the pose rather
+        than fusing, or gating out, the jump; said. The first sample is no break."""
+        st = self.state
+        first = st.pose_breaks is None
+        epoch_changed = own.pose_epoch != st.pose_epoch
+        if epoch_changed and not first:
+            # A velocity across the break is none, and the pose may be anywhere: the filter
+            # starts at it (its gate would have rejected a jump, and the forwarding with it).
+            st.filter = velocity_filter.restart(
+                st.filter, own.frame_s, own.position_enu_m, self.filter_params
+            )
+        st.pose_breaks = own.pose_epoch + st.filter.restarts
+        st.pose_epoch = own.pose_epoch
+        if first:
+            return
+        st.reset_counter = (st.reset_counter + 1) & 0xFF
+        cause = (
+            "the mocap server restarted or described the body anew" if epoch_changed
+            else "the velocity filter restarted on it (a gap in the poses, or the body seen far "
+            "from its prediction several times in a row)"
+        )
+        self.event(f"own mocap pose jumped ({cause}): forwarded from now with reset_counter "
+                   f"{st.reset_counter}, for the autopilot's estimator to reset to it")
 
     def _neighbours(
         self, now: float
@@ -1109,7 +1145,9 @@ class Companion:
         velocity = f.velocity_enu_m_s if f.velocity_valid else None
         # Stamped with the frame's time (`frame_s`), the velocity's own: a frame held up on the
         # way keeps its place, as the estimator's delay compensation expects of a sample time.
-        self.link.send_mocap(own.position_enu_m, own.q_enu_flu, velocity, _us(own.frame_s))
+        self.link.send_mocap(
+            own.position_enu_m, own.q_enu_flu, velocity, _us(own.frame_s), st.reset_counter
+        )
 
     def _publish_state(
         self,

@@ -86,9 +86,12 @@ class VelocityFilterState:
     """Samples rejected since the last one accepted."""
 
 
-def _restart(
+def restart(
     state: VelocityFilterState, stamp_s: float, position: Vec3, params: VelocityFilterParams
 ) -> VelocityFilterState:
+    """The filter started again at a sample (counted in `restarts`, the counts kept): what a gap
+    or a run of rejections does, and what a pose that continues none before takes (the mocap
+    server restarted, the body re-created)."""
     return VelocityFilterState(
         stamp_s,
         position,
@@ -119,12 +122,12 @@ def update(
         raise ValueError(f"sample must be finite: stamp {stamp_s}, position {m}")
     last_s = state.stamp_s
     if last_s is None:
-        return _restart(state, stamp_s, m, params)
+        return restart(state, stamp_s, m, params)
     dt = stamp_s - last_s
     if dt <= 0.0:
         return dataclasses.replace(state, ignored_samples=state.ignored_samples + 1)
     if dt > params.max_gap_s:
-        return _restart(state, stamp_s, m, params)
+        return restart(state, stamp_s, m, params)
     # Predict: x ← F x, P ← F P Fᵀ + Q with F = [[1, dt], [0, 1]].
     qa = params.accel_noise_m_s2**2
     p_cross, p_vel = state.p_cross, state.p_vel
@@ -140,7 +143,7 @@ def update(
     gate = params.gate_m(dt, state.p_vel)
     if ix * ix + iy * iy + iz * iz > gate * gate:
         if state.rejected_in_row + 1 >= params.max_rejected_in_row:
-            return _restart(dataclasses.replace(
+            return restart(dataclasses.replace(
                 state, rejected_samples=state.rejected_samples + 1
             ), stamp_s, m, params)
         return dataclasses.replace(

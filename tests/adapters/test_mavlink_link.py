@@ -93,7 +93,7 @@ def test_bad_setpoint_is_refused_before_the_wire(pair, q, thrust):
 
 def test_vision_position_estimate_in_ned(pair):
     link, ap, _ = pair
-    link.send_mocap((1.0, 2.0, 3.0), quat.IDENTITY, (0.0, 0.0, 0.0), 5_000_000)
+    link.send_mocap((1.0, 2.0, 3.0), quat.IDENTITY, (0.0, 0.0, 0.0), 5_000_000, 0)
     msg = ap.wait_for("VISION_POSITION_ESTIMATE")
     assert (msg.x, msg.y, msg.z) == pytest.approx((2.0, 1.0, -3.0))
     assert msg.usec == 5_000_000
@@ -103,7 +103,7 @@ def test_vision_position_estimate_in_ned(pair):
 
 def test_ardupilot_odometry_frames_and_vision_type():
     with connected("ardupilot") as (link, ap):
-        link.send_mocap((1.0, 0.0, 2.0), quat.from_yaw(math.pi / 2), (0.0, 1.0, 0.0), 7)
+        link.send_mocap((1.0, 0.0, 2.0), quat.from_yaw(math.pi / 2), (0.0, 1.0, 0.0), 7, 0)
         msg = ap.wait_for("ODOMETRY")
         assert msg.frame_id == mavlink2.MAV_FRAME_LOCAL_FRD
         assert msg.child_frame_id == mavlink2.MAV_FRAME_BODY_FRD
@@ -115,18 +115,18 @@ def test_ardupilot_odometry_frames_and_vision_type():
 
 def test_px4_odometry_without_a_velocity_estimate_goes_as_the_pose_alone():
     with connected(mocap_message="odometry") as (link, ap):
-        link.send_mocap((1.0, 2.0, 3.0), quat.IDENTITY, None, 11)
+        link.send_mocap((1.0, 2.0, 3.0), quat.IDENTITY, None, 11, 0)
         msg = ap.wait_for("VISION_POSITION_ESTIMATE")
         assert (msg.x, msg.y, msg.z, msg.usec) == pytest.approx((2.0, 1.0, -3.0, 11))
-        link.send_mocap((1.0, 2.0, 3.0), quat.IDENTITY, (1.0, 0.0, 0.0), 12)
+        link.send_mocap((1.0, 2.0, 3.0), quat.IDENTITY, (1.0, 0.0, 0.0), 12, 0)
         assert ap.wait_for("ODOMETRY").time_usec == 12
         assert len(ap.of_type("VISION_POSITION_ESTIMATE")) == 1
 
 
 def test_ardupilot_gets_no_odometry_without_a_velocity_estimate():
     with connected("ardupilot") as (link, ap):
-        link.send_mocap((1.0, 0.0, 2.0), quat.IDENTITY, None, 21)
-        link.send_mocap((1.0, 0.0, 2.0), quat.IDENTITY, (0.0, 1.0, 0.0), 22)
+        link.send_mocap((1.0, 0.0, 2.0), quat.IDENTITY, None, 21, 0)
+        link.send_mocap((1.0, 0.0, 2.0), quat.IDENTITY, (0.0, 1.0, 0.0), 22, 0)
         assert ap.wait_for("ODOMETRY").time_usec == 22
         time.sleep(0.1)
         assert [m.time_usec for m in ap.of_type("ODOMETRY")] == [22]
@@ -454,3 +454,20 @@ def test_reading_goes_back_to_the_link_thread(pair):
     assert link.telemetry().position_enu_m == pytest.approx((5.0, 4.0, 6.0))
     link.close()
     assert _threads_named("mavlink-rx") == 0
+
+
+@pytest.mark.parametrize(("autopilot", "mocap_message", "message"), [
+    ("px4", "vision_position_estimate", "VISION_POSITION_ESTIMATE"),
+    ("px4", "odometry", "ODOMETRY"),
+    ("ardupilot", "odometry", "ODOMETRY"),
+])
+def test_the_mocap_goes_with_the_reset_counter_given(autopilot, mocap_message, message):
+    """PX4 copies it into the vision odometry EKF2 resets its position on; ArduPilot's EKF3
+    resets to the external navigation's pose when it changes."""
+    with connected(autopilot, mocap_message=mocap_message) as (link, ap):
+        for stamp_us, counter in ((31, 0), (32, 7), (33, 255)):
+            link.send_mocap((1.0, 0.0, 2.0), quat.IDENTITY, (0.0, 1.0, 0.0), stamp_us, counter)
+        ap.wait_for(message, where=lambda m: m.reset_counter == 255)
+        field = "usec" if message == "VISION_POSITION_ESTIMATE" else "time_usec"
+        assert [(getattr(m, field), m.reset_counter) for m in ap.of_type(message)] == [
+            (31, 0), (32, 7), (33, 255)]

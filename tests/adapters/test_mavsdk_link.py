@@ -48,10 +48,17 @@ def test_attitude_setpoint_is_type_mask_7_with_the_same_quaternion(pair):
 
 def test_mocap_goes_out_as_vision_position_estimate_in_ned(pair):
     link, ap = pair
-    link.send_mocap((1.0, 2.0, 3.0), quat.IDENTITY, (0.0, 0.0, 0.0), 1234)
+    link.send_mocap((1.0, 2.0, 3.0), quat.IDENTITY, (0.0, 0.0, 0.0), 1234, 0)
     msg = ap.wait_for("VISION_POSITION_ESTIMATE", timeout_s=3.0)
     assert (msg.x, msg.y, msg.z) == pytest.approx((2.0, 1.0, -3.0))
     assert msg.yaw == pytest.approx(math.pi / 2, abs=1e-5)
+
+
+def test_mocap_goes_with_the_reset_counter_given(pair):
+    link, ap = pair
+    link.send_mocap((1.0, 2.0, 3.0), quat.IDENTITY, None, 1235, 9)
+    msg = ap.wait_for("VISION_POSITION_ESTIMATE", timeout_s=3.0, where=lambda m: m.usec == 1235)
+    assert msg.reset_counter == 9
 
 
 def test_its_heartbeat_is_an_onboard_controllers_with_our_ids(pair):

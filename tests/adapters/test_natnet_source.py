@@ -535,3 +535,34 @@ def test_frames_lost_or_late_from_the_server_are_no_restart(frame, timestamp_s):
         assert source.latest("leader").frame_number == frame
     finally:
         source.close()
+
+
+def test_a_restart_and_a_body_described_anew_start_a_new_pose_epoch():
+    """The poses after either continue none before (another server's frame, another rigid
+    body's pivot): the companion tells the autopilot's estimator by them (reset_counter)."""
+    source = _described(["leader", "follower"])
+    source._client.request_modeldef = lambda: None
+
+    def epochs():
+        return source.latest("leader").pose_epoch, source.latest("follower").pose_epoch
+
+    def both(leader_id):
+        return [(leader_id, (5.0, 0.0, 1.0), _LEVEL), (2, (1.0, 0.0, 1.0), _LEVEL)]
+
+    try:
+        for n in (100, 101):
+            source._on_frame(_frame(n, both(1)))
+        assert epochs() == (0, 0)
+        _describe(source, [(3, "leader"), (2, "follower")])  # leader re-created in Motive
+        source._on_frame(_frame(102, both(3)))
+        assert epochs() == (1, 0)
+        # The server restarts; its bodies keep their ids.
+        source._on_frame(_frame(1, both(3), timestamp_s=0.01))
+        _describe(source, [(3, "leader"), (2, "follower")])
+        source._on_frame(_frame(2, both(3)))
+        assert epochs() == (2, 1)
+        for n in (3, 4):  # an epoch lasts until the next break
+            source._on_frame(_frame(n, both(3)))
+        assert epochs() == (2, 1)
+    finally:
+        source.close()

@@ -184,7 +184,7 @@ def test_link_offset_matches_the_emulated_boot_clock_and_stamps_mocap_in_it():
     try:
         link.connect(timeout_s=3.0)
         local_us = time.monotonic_ns() // 1000
-        link.send_mocap((1.0, 2.0, 0.5), quat.IDENTITY, (0.0, 0.0, 0.0), local_us)
+        link.send_mocap((1.0, 2.0, 0.5), quat.IDENTITY, (0.0, 0.0, 0.0), local_us, 0)
         deadline = time.monotonic() + 5.0
         while not link.telemetry().timesync_converged and time.monotonic() < deadline:
             time.sleep(0.05)
@@ -196,7 +196,7 @@ def test_link_offset_matches_the_emulated_boot_clock_and_stamps_mocap_in_it():
                                                                    expected_ns)
         assert 0 < tel.timesync_rtt_ns < PARAMS.max_rtt_ns
         link.send_mocap((1.0, 2.0, 0.5), quat.IDENTITY, (0.0, 0.0, 0.0),
-                        time.monotonic_ns() // 1000)
+                        time.monotonic_ns() // 1000, 0)
         deadline = time.monotonic() + 2.0
         while len(ap.vision) < 2 and time.monotonic() < deadline:
             time.sleep(0.01)

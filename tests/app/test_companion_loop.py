@@ -125,7 +125,7 @@ class ScriptedAutopilot:
 
     def send_mocap(
         self, position_enu_m: Vec3, q_enu_flu: quat.Quat, velocity_enu_mps: Vec3 | None,
-        time_usec: int,
+        time_usec: int, reset_counter: int,
     ) -> None:
         self.mocap_sent.append((position_enu_m, q_enu_flu, velocity_enu_mps, time_usec))
 

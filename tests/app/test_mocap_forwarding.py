@@ -1,13 +1,17 @@
 """The companion's velocity filter on the mocap samples: on the frames' own time, not their
 receive time; while it has no estimate (its first sample, and the first after a gap that
-restarts it) no velocity goes to the autopilot, and the damping takes the autopilot's."""
+restarts it) no velocity goes to the autopilot, and the damping takes the autopilot's; a jump of
+the pose (a server restart, a body re-created, the filter restarted) steps the reset_counter the
+poses go with."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
 
+from coop_fc.adapters import natnet_source
 from coop_fc.adapters.link import Telemetry
 from coop_fc.adapters.mocap import MocapSample
 from coop_fc.adapters.natnet_source import NatNetSource
@@ -17,6 +21,8 @@ from coop_fc.app.config import load_config
 from coop_fc.app.supervisor import Phase, SupervisorState
 from coop_fc.core import quat
 from coop_fc.core.vec import Vec3
+from tests.adapters.fake_autopilot import connected
+from tests.adapters.test_natnet_source import _LEVEL, _Clock, _describe, _frame
 from tests.app.test_companion_loop import ScriptedAutopilot
 
 LEADER = Path(__file__).resolve().parents[2] / "configs" / "companions" / "thesis-leader.toml"
@@ -32,9 +38,9 @@ class _MocapSink(ScriptedAutopilot):
 
     def send_mocap(
         self, position_enu_m: Vec3, q_enu_flu: quat.Quat, velocity_enu_mps: Vec3 | None,
-        time_usec: int,
+        time_usec: int, reset_counter: int,
     ) -> None:
-        super().send_mocap(position_enu_m, q_enu_flu, velocity_enu_mps, time_usec)
+        super().send_mocap(position_enu_m, q_enu_flu, velocity_enu_mps, time_usec, reset_counter)
         self.velocities.append(velocity_enu_mps)
         self.stamps_us.append(time_usec)
 
@@ -159,9 +165,9 @@ class _PoseSink(_MocapSink):
 
     def send_mocap(
         self, position_enu_m: Vec3, q_enu_flu: quat.Quat, velocity_enu_mps: Vec3 | None,
-        time_usec: int,
+        time_usec: int, reset_counter: int,
     ) -> None:
-        super().send_mocap(position_enu_m, q_enu_flu, velocity_enu_mps, time_usec)
+        super().send_mocap(position_enu_m, q_enu_flu, velocity_enu_mps, time_usec, reset_counter)
         self.positions.append(position_enu_m)
 
 
@@ -197,3 +203,56 @@ def test_a_mocap_glitch_of_metres_is_neither_forwarded_nor_flown_nor_fenced():
     assert max(speeds) < 0.5
     assert companion.state.filter.rejected_samples == 1
     assert not any("geofence" in e for e in events)
+
+
+def test_the_reset_counter_forwarded_steps_at_each_jump_of_the_own_pose(monkeypatch, caplog):
+    """Over the pymavlink link's socket, read back as the autopilot reads it: the poses of a
+    120 Hz stream go with reset_counter 0; Motive restarted with the body re-created 0.3 m off
+    (its pivot moved): the first pose after it goes at once with 1 (a velocity filter's gate
+    held it back, 5 samples, before it restarted on it); 0.4 s without poses restarts the
+    filter: 2. No other pose changes it: the estimator resets (PX4 EKF2, ArduPilot EKF3) on
+    a change only."""
+    clock = _Clock()
+    monkeypatch.setattr(natnet_source, "time", clock)  # the frames' receive clock
+    cfg = load_config(LEADER)
+    mocap = NatNetSource(cfg.bodies, up_axis="z")  # never started: frames handed in below
+    mocap._client.request_modeldef = lambda: None
+    _describe(mocap, [(1, "leader"), (2, "load")])
+    number = 0
+    with connected(timesync_rate_hz=0.0) as (link, ap):
+        companion = Companion(cfg, link=link, mocap=mocap, team=None, log_writer=None)
+
+        def frames(count: int, x_m: float, body_id: int, *, restart: bool = False) -> None:
+            nonlocal number
+            for k in range(count):
+                number = 1 if restart and k == 0 else number + 1
+                clock.now_s += 1 / 120.0
+                mocap._on_frame(_frame(number, [(body_id, (x_m, 0.0, 1.0), _LEVEL)],
+                                       timestamp_s=clock.now_s - 100.0))
+                if restart and k == 0:  # it describes its bodies again: the leader re-created
+                    _describe(mocap, [(3, "leader"), (2, "load")])
+                own = mocap.latest("leader")
+                companion._update_velocity(own)
+                companion._forward_mocap(clock.now_s, own)
+
+        try:
+            with caplog.at_level("INFO", logger="coop_fc.companion"):
+                frames(60, 0.5, 1)
+                frames(60, 0.8, 3, restart=True)
+                clock.now_s += 0.4  # no poses
+                frames(60, 0.8, 3)
+            time.sleep(0.2)  # the last datagrams on their way
+        finally:
+            mocap.close()
+        sent = [(m.reset_counter, m.y) for m in ap.of_type("VISION_POSITION_ESTIMATE")]
+    counters = [c for c, _ in sent]
+    assert len(sent) >= 70  # 50 Hz of 3 × 0.5 s of poses
+    first_1, first_2 = counters.index(1), counters.index(2)
+    assert counters == [0] * first_1 + [1] * (first_2 - first_1) + [2] * (len(sent) - first_2)
+    assert all(y == pytest.approx(0.5) for _, y in sent[:first_1])  # NED y: east
+    assert sent[first_1][1] == pytest.approx(0.8)  # the jumped pose, at once
+    assert first_2 - first_1 >= 23  # the poses after the restart forwarded, none held back
+    said = [r.getMessage() for r in caplog.records if "pose jumped" in r.getMessage()]
+    assert len(said) == 2
+    assert "mocap server restarted or described the body anew" in said[0]
+    assert "reset_counter 1" in said[0] and "reset_counter 2" in said[1]
