@@ -74,6 +74,8 @@ class EmulatedAutopilot(ABC):
     BROADCAST_COMMANDS: ClassVar[frozenset[int]] = frozenset()  # accepted with target system 0
     SET_MODE_ACK_COMMAND: ClassVar[int]  # the `command` field of SET_MODE's COMMAND_ACK
     REQUEST_REFUSED: ClassVar[int]  # MAV_RESULT of a REQUEST_MESSAGE it cannot serve
+    # Messages a request is answered with though no stream sends them.
+    ON_REQUEST: ClassVar[frozenset[str]] = frozenset({"AUTOPILOT_VERSION"})
     LAND_MODE: ClassVar[enum.Enum]  # the mode EXTENDED_SYS_STATE reports as LANDING
     SYS_STATUS_EXTENSION: ClassVar[int]  # sensor bits added to present, enabled and health
     BATTERY_FUNCTION: ClassVar[int]
@@ -237,10 +239,11 @@ class EmulatedAutopilot(ABC):
         return False
 
     def _request_message(self, msg_id: int, link: int) -> int:
-        """One message now on `link`: AUTOPILOT_VERSION always, HOME_POSITION once home is
-        set, any other that the link can stream and that has something to report."""
+        """One message now on `link`: those of `ON_REQUEST` (AUTOPILOT_VERSION) always,
+        HOME_POSITION once home is set, any other that the link can stream and that has
+        something to report."""
         name = message_name(msg_id)
-        if name is None or (name != "AUTOPILOT_VERSION" and not self.streams[link].known(name)):
+        if name is None or (name not in self.ON_REQUEST and not self.streams[link].known(name)):
             return self.REQUEST_REFUSED
         if name == "HOME_POSITION" and self._home_ned_m is None:
             return self.REQUEST_REFUSED

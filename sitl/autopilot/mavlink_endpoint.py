@@ -13,8 +13,9 @@ from __future__ import annotations
 import contextlib
 import math
 import socket
+import struct
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 from pymavlink.dialects.v20 import common as mav
 
@@ -159,10 +160,53 @@ class MavlinkEndpoint:
         return {"api": self.links[LINK_API].counters, "gcs": self.links[LINK_GCS].counters}
 
 
+MAVLINK_MSG_ID_PROTOCOL_VERSION = 300
+
+
+class ProtocolVersionMessage(mav.MAVLink_message):  # type: ignore[misc]  # pymavlink: untyped
+    """PROTOCOL_VERSION (#300), which pymavlink's generated dialects leave out (common.xml marks
+    it work in progress); laid out and framed as mavgen's classes are: version, min_version,
+    max_version (uint16), spec_version_hash and library_version_hash (uint8[8]), CRC_EXTRA 217.
+    Only MAVLink 2 carries it (a message id above 255)."""
+
+    id = MAVLINK_MSG_ID_PROTOCOL_VERSION
+    msgname = "PROTOCOL_VERSION"
+    fieldnames: ClassVar[list[str]] = [
+        "version", "min_version", "max_version", "spec_version_hash", "library_version_hash"]
+    ordered_fieldnames: ClassVar[list[str]] = fieldnames
+    crc_extra = 217
+    unpacker = struct.Struct("<HHH8s8s")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, version: int, min_version: int, max_version: int,
+                 spec_version_hash: bytes = bytes(8), library_version_hash: bytes = bytes(8),
+                 ) -> None:
+        mav.MAVLink_message.__init__(self, self.id, self.msgname)
+        self._fieldnames = self.fieldnames
+        self._instance_field = self.instance_field
+        self._instance_offset = self.instance_offset
+        self.version = version
+        self.min_version = min_version
+        self.max_version = max_version
+        self.spec_version_hash = spec_version_hash
+        self.library_version_hash = library_version_hash
+
+    def pack(self, mav_: Any, force_mavlink1: bool = False) -> bytes:
+        payload = self.unpacker.pack(self.version, self.min_version, self.max_version,
+                                     self.spec_version_hash, self.library_version_hash)
+        frame: bytes = self._pack(mav_, self.crc_extra, payload, force_mavlink1=force_mavlink1)
+        return frame
+
+
+# Messages an emulator sends that the dialect does not know, by id.
+_NOT_IN_DIALECT = {MAVLINK_MSG_ID_PROTOCOL_VERSION: ProtocolVersionMessage.msgname}
+
+
 def message_name(msg_id: int) -> str | None:
     """The MAVLink message name of an id (for SET_MESSAGE_INTERVAL, REQUEST_MESSAGE)."""
     cls = mav.mavlink_map.get(msg_id)
-    return None if cls is None else str(cls.msgname)
+    return _NOT_IN_DIALECT.get(msg_id) if cls is None else str(cls.msgname)
 
 
 def int_param(value: float) -> int:

@@ -37,6 +37,8 @@ from sitl.autopilot.mav_enums import (
 from sitl.autopilot.mavlink_endpoint import (
     LINK_API,
     LINK_GCS,
+    MAVLINK_MSG_ID_PROTOCOL_VERSION,
+    ProtocolVersionMessage,
     int_param,
     message_name,
 )
@@ -98,6 +100,9 @@ class Px4Emulator(EmulatedAutopilot):
     )
     SET_MODE_ACK_COMMAND = mav.MAV_CMD_DO_SET_MODE  # SET_MODE is converted into that command
     REQUEST_REFUSED = MAV_RESULT_DENIED
+    # PX4's mavlink module sends PROTOCOL_VERSION on request (MAV_CMD_REQUEST_MESSAGE 300 or
+    # the legacy MAV_CMD_REQUEST_PROTOCOL_VERSION), from no stream.
+    ON_REQUEST = frozenset({"AUTOPILOT_VERSION", "PROTOCOL_VERSION"})
     LAND_MODE = Mode.AUTO_LAND
     SYS_STATUS_EXTENSION = mav.MAV_SYS_STATUS_EXTENSION_USED
     BATTERY_FUNCTION = mav.MAV_BATTERY_FUNCTION_ALL
@@ -268,6 +273,8 @@ class Px4Emulator(EmulatedAutopilot):
             return self._get_message_interval(int_param(p[0]), link)
         if command == mav.MAV_CMD_GET_HOME_POSITION:
             return self._request_message(mav.MAVLINK_MSG_ID_HOME_POSITION, link)
+        if command == mav.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+            return self._request_message(MAVLINK_MSG_ID_PROTOCOL_VERSION, link)
         return MAV_RESULT_UNSUPPORTED
 
     def _arm_disarm(self, p1: float, p2: float) -> int | None:
@@ -569,6 +576,12 @@ class Px4Emulator(EmulatedAutopilot):
         if not self.armed:
             return MAV_STATE_STANDBY
         return MAV_STATE_CRITICAL if self.failsafe else MAV_STATE_ACTIVE
+
+    def _msg_protocol_version(self) -> Any:
+        """As PX4's `send_protocol_version`: version = the link's protocol × 100 (200: the
+        emulator speaks MAVLink 2 only), min 100, max 200; the hashes left zero (PX4 leaves the
+        spec's so, and fills the library's from its build)."""
+        return ProtocolVersionMessage(200, 100, 200)
 
     def _msg_heartbeat(self) -> Any:
         mode = Mode.MANUAL if self.terminated else self.mode

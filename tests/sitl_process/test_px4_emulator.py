@@ -1,9 +1,12 @@
-"""The emulated PX4's protocol state machine, fed decoded messages and a time (no sockets)."""
+"""The emulated PX4's protocol state machine, fed decoded messages and a time (no sockets; one
+request goes over its UDP endpoint)."""
 
 from __future__ import annotations
 
 import math
+import socket
 import struct
+import time
 from typing import Any
 
 import pytest
@@ -14,11 +17,12 @@ from sitl.autopilot import ned
 from sitl.autopilot.ardu_emulator import ArduCopterEmulator
 from sitl.autopilot.ardu_params import SPECS as ARDU_SPECS
 from sitl.autopilot.battery import Battery
-from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS
+from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS, MavlinkEndpoint
 from sitl.autopilot.px4_emulator import Px4Emulator
 from sitl.autopilot.px4_estimator import InertialSample
 from sitl.autopilot.px4_params import ParamTable, decode_int32, encode_int32
 from sitl.autopilot.px4_timesync import CONVERGENCE_SAMPLES, Timesync
+from tests.netutil import free_udp_port
 
 CLIENT = (1, 191)  # a companion on the vehicle's own system id
 LEVEL = InertialSample((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
@@ -278,6 +282,48 @@ def test_commands_requests_and_intervals() -> None:
     hb_base = rig.heartbeat().base_mode
     assert ack(rig.send(mav.MAVLink_set_mode_message(1, 1, 6 << 16)), 176).result == 1
     assert rig.heartbeat().base_mode == hb_base  # OFFBOARD refused: no stream
+
+
+@pytest.mark.parametrize("request_params", [(512, 300), (519, 1)],
+                         ids=["request_message", "request_protocol_version"])
+def test_protocol_version_is_answered_as_px4_answers_it(request_params) -> None:
+    """PX4's mavlink module sends PROTOCOL_VERSION (version 200, min 100, max 200), then
+    ACCEPTED; the emulator once answered DENIED (REQUEST_MESSAGE) and UNSUPPORTED (the legacy
+    command). Over its UDP endpoint, read off the wire: pymavlink's dialect has no such
+    message, so the frame is checked by hand."""
+    ap = Px4Emulator(ParamTable({}), boot_s=0.0)
+    ep = MavlinkEndpoint(1, free_udp_port(), 0, free_udp_port(), 0)
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.bind(("127.0.0.1", 0))
+    client.settimeout(1.0)
+    try:
+        enc = mav.MAVLink(None, srcSystem=CLIENT[0], srcComponent=CLIENT[1])
+        cmd, p1 = request_params
+        client.sendto(mav.MAVLink_command_long_message(1, 1, cmd, 0, p1, 0, 0, 0, 0, 0, 0)
+                      .pack(enc), ep.links[LINK_API].sock.getsockname())
+        msgs: list[Any] = []
+        deadline = time.monotonic() + 1.0
+        while not msgs and time.monotonic() < deadline:
+            msgs = ep.receive(LINK_API)
+        ep.send(ap.handle(msgs[0], 0.1, LINK_API))
+        frames: list[bytes] = []
+        while len(frames) < 2:
+            frames.append(client.recv(65535))
+    finally:
+        client.close()
+        ep.close()
+    by_id = {f[7] | f[8] << 8 | f[9] << 16: f for f in frames}  # MAVLink 2 only (0xFD)
+    assert all(f[0] == 0xFD for f in frames)
+    frame = by_id[300]
+    length = frame[1]
+    crc = x25crc(frame[1:10 + length])
+    crc.accumulate(bytes([217]))  # PROTOCOL_VERSION's CRC_EXTRA
+    assert struct.unpack("<H", frame[10 + length:12 + length])[0] == crc.crc
+    assert (frame[5], frame[6]) == (1, 1)
+    payload = frame[10:10 + length].ljust(22, b"\0")
+    assert struct.unpack("<HHH", payload[:6]) == (200, 100, 200)
+    ack_frame = mav.MAVLink(None).parse_buffer(by_id[mav.MAVLINK_MSG_ID_COMMAND_ACK])[0]
+    assert (ack_frame.command, ack_frame.result) == (cmd, mav.MAV_RESULT_ACCEPTED)
 
 
 def _board_uid(emulator: Any, sysid: int) -> int:
