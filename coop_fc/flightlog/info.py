@@ -4,7 +4,9 @@ What kind of log it is (a companion's, the SITL's ground truth), duration, the b
 log's start and end (the charge the companion's tick records carry, or in a log of an older
 schema the autopilot's SYS_STATUS in the raw MAVLink; the voltage from SYS_STATUS), agent,
 channels with their rates and largest gaps, the setpoint rate, every logged event (fail-safe and
-lifecycle transitions), stretches where the mocap input went stale, the MAVLink link's load per
+lifecycle transitions), stretches where the mocap input went stale, the own pose's latency and
+the vision delay it makes (the server's latency plus the pose's age at forwarding, with the
+estimator parameter of the log's autopilot to set it in), the MAVLink link's load per
 direction and message (the per-drone link budget), and the range of every numeric input and
 output signal.
 A line is printed only for what the log holds: the SITL's truth log has no companion tick
@@ -103,6 +105,26 @@ class MocapLatency:
     age_p99_ms: float
 
 
+@dataclasses.dataclass(frozen=True)
+class VisionDelay:
+    """How long after the camera took it the own pose reached the autopilot, measured: the
+    delay its estimator's vision delay parameter is to cover, and that parameter."""
+
+    delay_ms: float
+    """The median over the ticks with a pose of the server's latency (mid-exposure → sent) plus
+    the pose's age at the tick (received → tick), which the mocap forwarding goes out in; the age
+    alone where the server reported no latency (`server_included` False)."""
+    server_included: bool
+    ticks: int
+    """The ticks it is over."""
+    parameter: str
+    """The log's autopilot's parameter, in ms: PX4 EKF2_EV_DELAY, ArduPilot VISO_DELAY_MS."""
+
+
+DELAY_PARAMETER = {"px4": "EKF2_EV_DELAY", "ardupilot": "VISO_DELAY_MS"}
+"""The estimator's vision delay parameter (ms) per `link.autopilot`."""
+
+
 # The companion's per-tick record carries these (coop_fc.app.records.TickRecord).
 _SERVER_LATENCY = "mocap_server_latency_s"
 _POSE_AGE = "own_mocap_age_s"
@@ -147,6 +169,8 @@ class LogSummary:
     battery: tuple[Battery, Battery] | None = None
     """The battery at the first and the last known charge (`battery_span`); None for a log
     without one."""
+    vision_delay: VisionDelay | None = None
+    """None for a log without the companion's per-tick pose ages."""
 
 
 def tick_charges(log: FlightLog) -> list[tuple[int, int | None]] | None:
@@ -188,23 +212,51 @@ def _finite(col: np.ndarray) -> np.ndarray:
     return values[np.isfinite(values)]
 
 
-def mocap_latency(log: FlightLog) -> MocapLatency | None:
-    """From the channel carrying the companion's per-tick pose age and server latency."""
+def _latency_columns(log: FlightLog) -> dict[str, np.ndarray] | None:
+    """The columns of the channel carrying the companion's per-tick pose age and server
+    latency; None for a log without one."""
     for topic in log.channels:
         cols = log.columns(topic)
-        if _POSE_AGE not in cols or _SERVER_LATENCY not in cols:
-            continue
-        age = _finite(cols[_POSE_AGE])
-        if not age.size:
-            return None
-        server = _finite(cols[_SERVER_LATENCY])
-        return MocapLatency(
-            float(np.median(server)) * 1e3 if server.size else None,
-            float(server.max()) * 1e3 if server.size else None,
-            float(np.median(age)) * 1e3,
-            float(np.percentile(age, 99)) * 1e3,
-        )
+        if _POSE_AGE in cols and _SERVER_LATENCY in cols:
+            return cols
     return None
+
+
+def mocap_latency(log: FlightLog) -> MocapLatency | None:
+    """From the channel carrying the companion's per-tick pose age and server latency."""
+    cols = _latency_columns(log)
+    if cols is None:
+        return None
+    age = _finite(cols[_POSE_AGE])
+    if not age.size:
+        return None
+    server = _finite(cols[_SERVER_LATENCY])
+    return MocapLatency(
+        float(np.median(server)) * 1e3 if server.size else None,
+        float(server.max()) * 1e3 if server.size else None,
+        float(np.median(age)) * 1e3,
+        float(np.percentile(age, 99)) * 1e3,
+    )
+
+
+def vision_delay(log: FlightLog) -> VisionDelay | None:
+    """The own pose's delay from the camera to the forwarding (`VisionDelay`), per tick the
+    server's latency plus the pose's age, and the log's autopilot's parameter for it (its
+    configuration's `link.autopilot`, PX4 where it names none, as the companion's default);
+    None without the tick records' ages."""
+    cols = _latency_columns(log)
+    if cols is None:
+        return None
+    ages, servers = cols[_POSE_AGE], cols[_SERVER_LATENCY]
+    both = _finite(np.array([None if a is None or s is None else a + s
+                             for a, s in zip(ages, servers, strict=True)], dtype=object))
+    delays = both if both.size else _finite(ages)
+    if not delays.size:
+        return None
+    link = log.config.get("link")
+    autopilot = link.get("autopilot", "px4") if isinstance(link, dict) else "px4"
+    return VisionDelay(float(np.median(delays)) * 1e3, bool(both.size), int(delays.size),
+                       DELAY_PARAMETER.get(autopilot, DELAY_PARAMETER["px4"]))
 
 
 def _intervals_s(stamps_us: np.ndarray) -> np.ndarray:
@@ -316,6 +368,7 @@ def summarize(log: FlightLog) -> LogSummary:
         link=raw.link,
         signals=tuple(signals),
         mocap_latency=mocap_latency(log),
+        vision_delay=vision_delay(log),
         battery=battery_span(raw.batteries, tick_charges(log)),
     )
 
@@ -361,6 +414,12 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
         )
         lines.append(f"latency    own pose {server}age at the tick (received → tick) median "
                      f"{lat.age_median_ms:.1f} ms, p99 {lat.age_p99_ms:.1f} ms")
+    if s.vision_delay is not None:
+        v = s.vision_delay
+        measured = ("mocap server latency + pose age at forwarding" if v.server_included
+                    else "pose age at forwarding; the server reported no latency: add its own")
+        lines.append(f"vision     delay ~{v.delay_ms:.0f} ms measured ({measured}, median over "
+                     f"{v.ticks} ticks): set {v.parameter} ≈ {v.delay_ms:.0f}")
     if TOPIC_EVENTS in topics:
         lines.append(f"events     {len(s.events)}")
     for e in s.events:

@@ -1032,6 +1032,47 @@ def test_pre_flight_passes_only_once_the_servers_latency_is_measured():
     assert not c.state.last_observation.own_mocap_latency_unmeasured
 
 
+class LateMocap(StampedMocap):
+    """`StampedMocap` of a server 4 ms late, each pose read 6 ms after it came."""
+
+    latency_s = 0.004
+    age_s = 0.006
+
+    def sample(self, body: str) -> MocapSample:
+        s = super().sample(body)
+        return dataclasses.replace(
+            s, received_s=s.received_s - self.age_s, frame_s=s.frame_s - self.age_s
+        )
+
+
+@pytest.mark.parametrize(("autopilot", "parameter"), [
+    ("px4", "EKF2_EV_DELAY"), ("ardupilot", "VISO_DELAY_MS")])
+def test_log_info_gives_the_vision_delay_its_log_measured_and_where_to_set_it(
+    tmp_path, capsys, autopilot, parameter
+):
+    """Of the companion's own log: the server's latency and the pose's age at forwarding (what
+    the estimator's vision delay parameter covers; the docs once named EKF2_EV_DELAY without a
+    value and VISO_DELAY_MS nowhere), with the parameter of the log's autopilot."""
+    from coop_fc.cli import main
+    from coop_fc.typed_config import to_dict
+
+    ap = ScriptedAutopilot()
+    cfg = load_config(CONFIG)
+    path = tmp_path / "leader.mcap"
+    # The autopilot's flavour as the log's configuration names it (this loop flies PX4's).
+    logged = to_dict(cfg)
+    logged["link"]["autopilot"] = autopilot
+    writer = LogWriter(path, LogHeader("leader", config=logged), fsync=False)
+    c = on_fakes(cfg, ap, LateMocap(cfg.bodies, ap), TeamWithFollower("0" * 12), writer)
+    assert c.loop(threading.Event()) == EXIT_REFUSED
+    writer.close()
+    assert main(["log", "info", str(path)]) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("vision"))
+    assert line.startswith("vision     delay ~10 ms measured (mocap server latency + pose age at "
+                           "forwarding, median over ")
+    assert line.endswith(f" ticks): set {parameter} ≈ 10")
+
+
 class ConnectingAutopilot(ScriptedAutopilot):
     """The scripted PX4 reached through `connect`, board uid `uid`."""
 

@@ -238,6 +238,32 @@ def test_info_reports_the_mocap_latency_the_companion_saw(tmp_path, capsys):
             ) in capsys.readouterr().out.splitlines()
 
 
+def test_the_vision_delay_of_a_server_that_reports_no_latency_is_the_age_alone(tmp_path, capsys):
+    """A server without high-resolution stamps (or its clock not yet measured): the figure is
+    the pose's age at forwarding, and the line says the server's own latency is to be added."""
+    from coop_fc.app.records import TOPIC_TICK, TickRecord
+    from coop_fc.flightlog.writer import LogHeader, LogWriter
+
+    path = tmp_path / "unstamped-mocap.mcap"
+    with LogWriter(path, LogHeader(vehicle_id="leader"), fsync=False) as w:
+        ticks = w.channel(TOPIC_TICK, TickRecord)
+        for k in range(100):
+            ticks.write(10_000 * k, TickRecord(
+                phase="active", control="fly", vertical="mission", health="ok", failsafe="",
+                own_mocap_enu_m=(0.0, 0.0, 1.0), own_mocap_age_s=0.003 + 0.0002 * (k % 10),
+                mocap_server_latency_s=None, velocity_source="mocap", heartbeat_age_s=0.1,
+                armed=True, custom_mode=6 << 16, autopilot_velocity_enu_mps=(0.0, 0.0, 0.0),
+                sent=True, q_enu_flu=(1.0, 0.0, 0.0, 0.0), thrust=0.5, compute_us=20.0,
+                timesync_offset_ns=None, timesync_rtt_ns=None, timesync_converged=False))
+    delay = summarize(open_log(path)).vision_delay
+    assert delay is not None and not delay.server_included
+    assert delay.delay_ms == pytest.approx(3.9)
+    assert main(["log", "info", str(path)]) == 0
+    assert ("vision     delay ~4 ms measured (pose age at forwarding; the server reported no "
+            "latency: add its own, median over 100 ticks): set EKF2_EV_DELAY ≈ 4"
+            ) in capsys.readouterr().out.splitlines()
+
+
 @pytest.mark.parametrize("clock, run", [("lockstep", "a lockstep run (coop-fc sim)"),
                                         ("simulated", "the real-time SITL process (coop-fc sitl)")])
 def test_info_of_a_truth_log_says_what_it_is_and_only_what_it_holds(tmp_path, capsys, clock, run):
