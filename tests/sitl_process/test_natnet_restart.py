@@ -111,6 +111,7 @@ def test_a_restart_numbered_above_with_the_bodies_reversed_is_recovered(tmp_path
     )
     source = NatNetSource(BODIES, command_port=run.natnet_port, up_axis="y")
     poses: dict[str, list[tuple[int, np.ndarray, float, float]]] = {b: [] for b in BODIES}
+    epochs: dict[str, list[tuple[int, int]]] = {b: [] for b in BODIES}  # (frame, pose epoch)
     try:
         source.start(timeout_s=5.0)
         source.receive_on_caller()
@@ -125,6 +126,7 @@ def test_a_restart_numbered_above_with_the_bodies_reversed_is_recovered(tmp_path
                     poses[body].append(
                         (s.frame_number, np.array(s.position_enu_m), s.frame_s, s.received_s)
                     )
+                    epochs[body].append((s.frame_number, s.pose_epoch))
         said = "\n".join(source.events)
     finally:
         source.close()
@@ -137,6 +139,11 @@ def test_a_restart_numbered_above_with_the_bodies_reversed_is_recovered(tmp_path
         before = [p for n, p, _, _ in poses[body] if n < FIRST_FRAME]
         after = [p for n, p, _, _ in poses[body] if n >= FIRST_FRAME]
         assert len(before) > 100 and len(after) > 100, (body, len(before), len(after))
+        # One epoch before, another after: the poses after continue none before (the
+        # companion's reset_counter steps on it).
+        assert {e for n, e in epochs[body] if n < FIRST_FRAME} == {0}
+        (epoch_after,) = {e for n, e in epochs[body] if n >= FIRST_FRAME}
+        assert epoch_after >= 1
         # Resting bodies, no noise: each pose, before and after, is that body's truth.
         np.testing.assert_allclose(before, [truth[body]] * len(before), atol=1e-5)
         np.testing.assert_allclose(after, [truth[body]] * len(after), atol=1e-5)
