@@ -1,4 +1,4 @@
-"""The MAVSDK backend of `AutopilotLink` (native `mavsdk` ≥ 4 binding; select `link.backend`).
+"""The MAVSDK backend of `AutopilotLink` (native `mavsdk` ≥ 4.1 binding; select `link.backend`).
 
 MAVSDK does the connection, arming (Action), offboard start/stop and setpoint streaming
 (Offboard.set_attitude, re-sent by MAVSDK at 20 Hz: type_mask 7, thrust 0..1), mocap forwarding
