@@ -216,14 +216,16 @@ _ENTRY_DEFAULTS = {f.name: f.default for f in fields(VehicleEntry)}
 
 def autopilot_settings_not_applied(scenario: Scenario) -> list[str]:
     """The scenario's autopilot settings that only the real-time SITL applies (an autopilot other
-    than the PX4 default, a parameter file, its battery), as the keys that set them."""
+    than the PX4 default, a parameter file, its battery, a fault of its estimate), as the keys
+    that set them."""
     out = []
     for i, v in enumerate(scenario.vehicles):
         if v.autopilot != "px4":
             out.append(f'vehicles[{i}].autopilot = "{v.autopilot}"')
         if v.autopilot_params:
             out.append(f"vehicles[{i}].autopilot_params")
-        for key in ("battery_start_pct", "battery_drain_pct_per_min"):
+        for key in ("battery_start_pct", "battery_drain_pct_per_min",
+                    "autopilot_estimate_offset_m", "autopilot_heading_offset_rad"):
             if getattr(v, key) != _ENTRY_DEFAULTS[key]:
                 out.append(f"vehicles[{i}].{key}")
     return out

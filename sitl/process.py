@@ -162,6 +162,11 @@ class _Vehicle:
             i + 1, p.bind(p.api_bind_base, i), p.api_remote_base + i,
             p.bind(p.gcs_bind_base, i), p.gcs_remote,
         )
+        # The fault of the fused estimate (`VehicleEntry.autopilot_estimate_offset_m`,
+        # `autopilot_heading_offset_rad`): the autopilot senses, reports and flies its attitude
+        # turned about the vertical, and fuses every position shifted.
+        self.emulator.estimator.offset_ned_m = ned.enu_to_ned(entry.autopilot_estimate_offset_m)
+        self.heading_turn = quat.from_yaw(entry.autopilot_heading_offset_rad)
         self.inner = AttitudeController(spec, loaded.scenario.sim.inner_loop, thr_mdl_fac)
         self.motors: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
         self._rate_attitude: tuple[float, float, float, float] | None = None
@@ -173,10 +178,14 @@ class _Vehicle:
             self.motors = (0.0, 0.0, 0.0, 0.0)
             self._rate_attitude = None
             return
-        q_meas = ned.q_ned_frd_from_enu_flu(truth.q_enu_flu)
+        q_meas = ned.q_ned_frd_from_enu_flu(self.sensed_attitude(truth))
         rates = ned.flu_to_frd(truth.omega_flu_rad_s)
         q_sp = self._attitude_for(cmd, q_meas, dt_s)
         self.motors = self.inner.update(q_sp, cmd.collective, q_meas, rates)
+
+    def sensed_attitude(self, truth: BodyState) -> quat.Quat:
+        """The body's attitude (ENU←FLU) as the autopilot's estimator has it."""
+        return quat.mul(self.heading_turn, truth.q_enu_flu)
 
     def _attitude_for(self, cmd: Command, q_meas: ned.Quat, dt_s: float) -> ned.Quat:
         """Attitude setpoint; a body-rate setpoint is integrated into one (see the docs)."""
@@ -316,7 +325,8 @@ class SitlProcess:
                 for i, v in enumerate(self.vehicles):
                     s = world.vehicle(i)
                     sensors = inertial_from_truth(
-                        s.position_enu_m, s.velocity_enu_m_s, s.q_enu_flu, s.omega_flu_rad_s
+                        s.position_enu_m, s.velocity_enu_m_s, v.sensed_attitude(s),
+                        s.omega_flu_rad_s,
                     )
                     v.endpoint.send(v.emulator.update(t, sensors, world.vehicle_on_ground(i)))
                     v.control(s, dt * self.inner_every)

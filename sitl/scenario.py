@@ -7,6 +7,7 @@ resting on the floor, cables slack. Positions ENU in metres, yaws in rad (ENU, f
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -90,6 +91,12 @@ class VehicleEntry:
     # how fast it drains while armed (% per minute; 0: it does not).
     battery_start_pct: float = 90.0
     battery_drain_pct_per_min: float = 0.0
+    # A fault of the emulated autopilot's fused estimate: off the mocap pose it is sent, as an EKF
+    # fusing another vehicle's pose (its position shifted by this, ENU m) or aligned to its
+    # compass (its heading turned by this, rad, counter-clockwise seen from above). It flies on
+    # that estimate; the companion's pre-flight check refuses it.
+    autopilot_estimate_offset_m: Vec3T = (0.0, 0.0, 0.0)
+    autopilot_heading_offset_rad: float = 0.0
 
     def validate(self) -> None:
         q = self.companion_quadratic_factor
@@ -98,6 +105,12 @@ class VehicleEntry:
         for key in ("battery_start_pct", "battery_drain_pct_per_min"):
             if not 0.0 <= getattr(self, key) <= 100.0:
                 raise KeyedValueError(key, f"must be in 0..100, got {getattr(self, key)}")
+        if not all(math.isfinite(v) for v in self.autopilot_estimate_offset_m):
+            raise KeyedValueError("autopilot_estimate_offset_m",
+                                  f"must be finite, got {self.autopilot_estimate_offset_m}")
+        if not math.isfinite(self.autopilot_heading_offset_rad):
+            raise KeyedValueError("autopilot_heading_offset_rad",
+                                  f"must be finite, got {self.autopilot_heading_offset_rad}")
 
 
 @dataclass(frozen=True)

@@ -66,6 +66,9 @@ class Estimator:
 
     def __init__(self, aid_timeout_s: float = AID_TIMEOUT_S) -> None:
         self.aid_timeout_s = aid_timeout_s
+        # A fault (the scenario's `autopilot_estimate_offset_m`): every fused position shifted by
+        # this, as if another vehicle's pose came in.
+        self.offset_ned_m: Vec3 = (0.0, 0.0, 0.0)
         self.inertial: InertialSample | None = None
         self._fused_position_ned_m: Vec3 | None = None
         self._fused_at_s = -math.inf
@@ -92,10 +95,10 @@ class Estimator:
             raise VisionRejectedError("EKF2: vision position fusion disabled (EKF2_EV_CTRL)")
         if not all(math.isfinite(c) for c in position_ned_m):
             raise VisionRejectedError("EKF2: vision position not finite, rejected")
-        old = self.position_ned_m
-        x = position_ned_m[0] if ev_ctrl & EV_CTRL_HPOS else old[0]
-        y = position_ned_m[1] if ev_ctrl & EV_CTRL_HPOS else old[1]
-        z = position_ned_m[2] if ev_ctrl & EV_CTRL_VPOS else old[2]
+        old, d = self.position_ned_m, self.offset_ned_m
+        x = position_ned_m[0] + d[0] if ev_ctrl & EV_CTRL_HPOS else old[0]
+        y = position_ned_m[1] + d[1] if ev_ctrl & EV_CTRL_HPOS else old[1]
+        z = position_ned_m[2] + d[2] if ev_ctrl & EV_CTRL_VPOS else old[2]
         self.position_ned_m = (x, y, z)
         self._fused_position_ned_m = self.position_ned_m
         self._fused_at_s = now_s
