@@ -3,8 +3,10 @@
 The two autopilots read the same SET_ATTITUDE_TARGET differently (the thrust field above all),
 so each has its own flavour: the mode that accepts attitude + thrust, how to enter it, the
 parameters that must hold before the companion may fly, and the telemetry it must be asked for
-(PX4 streams what the companion reads on its onboard link; ArduCopter streams by its SRn_*
-rates, LOCAL_POSITION_NED at 1 Hz by default and EXTENDED_SYS_STATE not at all).
+(SET_MESSAGE_INTERVAL on the companion's link: PX4 streams what the companion reads on an
+onboard link, but LOCAL_POSITION_NED at 1 Hz and ATTITUDE_QUATERNION not at all on a normal one;
+ArduCopter streams by its SRn_* rates, LOCAL_POSITION_NED at 1 Hz by default and
+EXTENDED_SYS_STATE and ATTITUDE_QUATERNION not at all).
 """
 
 from __future__ import annotations
@@ -30,16 +32,26 @@ from coop_fc.adapters.link import (
 from coop_fc.core.checks import KeyedValueError, require_positive
 
 FORCE_MAGIC = 21196.0  # COMPONENT_ARM_DISARM p2 that forces a disarm in flight
-# (message id, name, Hz) the ArduCopter flavour asks for with SET_MESSAGE_INTERVAL.
+# (message id, name, Hz) each flavour asks for with SET_MESSAGE_INTERVAL: the fused estimate
+# (its freshness checks), the fused attitude (the heading check before take-off, and the flight
+# log's measured attitude), the landed state, the setpoint echo and the battery's charge
+# (supervisor.battery_*).
 ARDUCOPTER_TELEMETRY_HZ = (
     (32, "LOCAL_POSITION_NED", 30.0),
+    (31, "ATTITUDE_QUATERNION", 25.0),
     (245, "EXTENDED_SYS_STATE", 5.0),
     (83, "ATTITUDE_TARGET", 10.0),
-    (1, "SYS_STATUS", 2.0),  # the battery's charge (supervisor.battery_*)
+    (1, "SYS_STATUS", 2.0),
 )
-# Asked for the flight log alone (its measured-attitude figures; nothing flies on it): ArduCopter
-# streams ATTITUDE in its EXTRA1 group, at the port's SRn_EXTRA1 rate, often a few Hz.
-ARDUCOPTER_LOG_TELEMETRY_HZ = ((30, "ATTITUDE", 25.0),)
+# PX4's onboard-mode default rates (protocol facts §4): an onboard link is left as it streams, a
+# normal-mode one (LOCAL_POSITION_NED at 1 Hz, no ATTITUDE_QUATERNION) is brought up to them.
+PX4_TELEMETRY_HZ = (
+    (32, "LOCAL_POSITION_NED", 30.0),
+    (31, "ATTITUDE_QUATERNION", 50.0),
+    (245, "EXTENDED_SYS_STATE", 5.0),
+    (83, "ATTITUDE_TARGET", 10.0),
+    (1, "SYS_STATUS", 5.0),
+)
 
 
 # PX4 COM_OBL_RC_ACT, the action when offboard setpoints stop, by value (PX4's commander);
@@ -112,7 +124,7 @@ class Flavour(Protocol):
 
     def describe_profile(self, profile: SafetyProfile) -> str: ...
 
-    def request_telemetry(self, link: AutopilotLink) -> tuple[list[str], list[str]]: ...
+    def request_telemetry(self, link: AutopilotLink) -> list[str]: ...
 
     def engage(self, link: AutopilotLink) -> CommandResult: ...
 
@@ -322,10 +334,14 @@ class Px4:
 
         check.ensure("COM_RCL_EXCEPT", ok, wanted, why)
 
-    def request_telemetry(self, link: AutopilotLink) -> tuple[list[str], list[str]]:
-        """Nothing to ask: PX4's onboard link streams LOCAL_POSITION_NED, EXTENDED_SYS_STATE,
-        SYS_STATUS, ATTITUDE_TARGET and ATTITUDE_QUATERNION by default."""
-        return [], []
+    def request_telemetry(self, link: AutopilotLink) -> list[str]:
+        """SET_MESSAGE_INTERVAL, on this link (PX4 sets the rates of the link a request comes
+        on), for what the companion reads at PX4's onboard-mode rates (`PX4_TELEMETRY_HZ`); a
+        refusal of any is a refusal to fly."""
+        return _ask_intervals(
+            link, "PX4", PX4_TELEMETRY_HZ,
+            "set MAV_n_MODE of the companion's link to Onboard (2), which streams it by default",
+        )
 
     def mode_name(self, custom_mode: int) -> str:
         """The HEARTBEAT's custom_mode ((sub << 24) | (main << 16)) as PX4 names it."""
@@ -476,20 +492,12 @@ class ArduCopter:
                 why,
             )
 
-    def request_telemetry(self, link: AutopilotLink) -> tuple[list[str], list[str]]:
-        """SET_MESSAGE_INTERVAL for what the companion reads: the fused estimate (its 1 s
-        freshness check needs more than the 1 Hz default), the landed state, the echo and the
-        battery's charge; and
-        ATTITUDE for the flight log. (refusals, notes): a stream the flight needs that is
-        refused is a refusal to fly; one for the log alone, a note."""
-        problems = [p for msg_id, name, hz in ARDUCOPTER_TELEMETRY_HZ
-                    if (p := _ask_interval(link, msg_id, name, hz)) is not None]
-        notes = [
-            f"{p}: the flight log's attitude figures will have that rate"
-            for msg_id, name, hz in ARDUCOPTER_LOG_TELEMETRY_HZ
-            if (p := _ask_interval(link, msg_id, name, hz)) is not None
-        ]
-        return problems, notes
+    def request_telemetry(self, link: AutopilotLink) -> list[str]:
+        """SET_MESSAGE_INTERVAL for what the companion reads (`ARDUCOPTER_TELEMETRY_HZ`; the
+        fused estimate's 1 s freshness check needs more than the 1 Hz default); a refusal of any
+        is a refusal to fly."""
+        return _ask_intervals(link, "ArduCopter", ARDUCOPTER_TELEMETRY_HZ,
+                              "set the SRn_* stream rates of this port")
 
     def mode_name(self, custom_mode: int) -> str:
         """The HEARTBEAT's custom_mode as ArduCopter names it, with its number."""
@@ -500,16 +508,24 @@ class ArduCopter:
         return link.command(MAV_CMD_DO_SET_MODE, (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), mode))
 
 
-def _ask_interval(link: AutopilotLink, msg_id: int, name: str, rate_hz: float) -> str | None:
-    """SET_MESSAGE_INTERVAL for one ArduCopter message; what went wrong, or None."""
-    try:
-        result = link.command(MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), 1e6 / rate_hz))
-    except LinkError as e:
-        return f"asking ArduCopter for {name}: {e}"
-    if not result.accepted:
-        return (f"ArduCopter refused SET_MESSAGE_INTERVAL for {name} at {rate_hz:g} Hz "
-                f"(MAV_RESULT {result.result}); set the SRn_* stream rates of this port")
-    return None
+def _ask_intervals(
+    link: AutopilotLink, autopilot: str, rates_hz: tuple[tuple[int, str, float], ...], fix: str
+) -> list[str]:
+    """SET_MESSAGE_INTERVAL for each (message id, name, Hz) of `rates_hz`, each ACK checked:
+    what went wrong with each (`fix`: how else to have it streamed)."""
+    problems = []
+    for msg_id, name, rate_hz in rates_hz:
+        try:
+            result = link.command(MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), 1e6 / rate_hz))
+        except LinkError as e:
+            problems.append(f"asking {autopilot} for {name}: {e}")
+            continue
+        if not result.accepted:
+            answer = "did not answer" if result.result is None else "refused"
+            why = "no COMMAND_ACK" if result.result is None else f"MAV_RESULT {result.result}"
+            problems.append(f"{autopilot} {answer} SET_MESSAGE_INTERVAL for {name} at "
+                            f"{rate_hz:g} Hz ({why}); {fix}")
+    return problems
 
 
 FLAVOURS: dict[str, Flavour] = {"px4": Px4(), "ardupilot": ArduCopter()}

@@ -120,6 +120,10 @@ class Telemetry:
     local_position_s: float | None = None
     position_enu_m: Vec3 = (0.0, 0.0, 0.0)
     velocity_enu_mps: Vec3 = (0.0, 0.0, 0.0)
+    # The autopilot's fused attitude (ATTITUDE_QUATERNION): compared with the mocap's heading
+    # before take-off.
+    attitude_s: float | None = None
+    attitude_q_enu_flu: Quat | None = None
     attitude_target_s: float | None = None
     attitude_target_q_enu_flu: Quat | None = None
     attitude_target_thrust: float | None = None

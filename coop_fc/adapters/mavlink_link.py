@@ -678,6 +678,14 @@ class MavlinkLink:
                     position_enu_m=frames.ned_to_enu((msg.x, msg.y, msg.z)),
                     velocity_enu_mps=frames.ned_to_enu((msg.vx, msg.vy, msg.vz)),
                 )
+            elif mtype == "ATTITUDE_QUATERNION":
+                self._telemetry = dataclasses.replace(
+                    self._telemetry,
+                    attitude_s=now,
+                    attitude_q_enu_flu=frames.q_ned_frd_to_enu_flu(
+                        (float(msg.q1), float(msg.q2), float(msg.q3), float(msg.q4))
+                    ),
+                )
             elif mtype == "EXTENDED_SYS_STATE":
                 self._telemetry = dataclasses.replace(
                     self._telemetry, landed_state=int(msg.landed_state)

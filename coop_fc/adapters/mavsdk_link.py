@@ -3,10 +3,11 @@
 MAVSDK does the connection, arming (Action), offboard start/stop and setpoint streaming
 (Offboard.set_attitude, re-sent by MAVSDK at 20 Hz: type_mask 7, thrust 0..1), mocap forwarding
 (Mocap.set_vision_position_estimate) and parameters (Param). Telemetry comes through the
-mavlink_direct plugin, which hands over every HEARTBEAT, LOCAL_POSITION_NED, EXTENDED_SYS_STATE,
-SYS_STATUS, ATTITUDE_TARGET and STATUSTEXT with its fields, so both backends fill `Telemetry` the
-same way; and ATTITUDE_QUATERNION, which goes to the flight log only: the measured attitude
-`coop-fc log plot` draws, read from either backend's log by `flightlog.mavlink_traffic`.
+mavlink_direct plugin, which hands over every HEARTBEAT, LOCAL_POSITION_NED, ATTITUDE_QUATERNION,
+EXTENDED_SYS_STATE, SYS_STATUS, ATTITUDE_TARGET and STATUSTEXT with its fields, so both backends
+fill `Telemetry` the same way (ATTITUDE_QUATERNION is also the measured attitude `coop-fc log
+plot` draws, read from either backend's log by `flightlog.mavlink_traffic`); SET_MESSAGE_INTERVAL
+goes through it too, as a COMMAND_LONG whose COMMAND_ACK it waits for.
 
 Differences from the pymavlink backend, and why:
 - MAVSDK does not expose source addresses, so the identity check (one autopilot with our system
@@ -41,7 +42,12 @@ from typing import Any
 
 import mavsdk
 from mavsdk.plugins.action import Action, ActionError
-from mavsdk.plugins.mavlink_direct import MavlinkDirect
+from mavsdk.plugins.mavlink_direct import (
+    MavlinkDirect,
+    MavlinkDirectError,
+    MavlinkDirectResult,
+    MavlinkMessage,
+)
 from mavsdk.plugins.mocap import AngleBody, Covariance, Mocap, PositionBody, VisionPositionEstimate
 from mavsdk.plugins.offboard import Attitude, Offboard, OffboardError
 from mavsdk.plugins.param import Param, ParamError
@@ -51,6 +57,7 @@ from coop_fc.adapters.link import (
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_NAV_LAND,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_COMP_ID_AUTOPILOT1,
     MAV_COMP_ID_ONBOARD_COMPUTER,
     MAV_MODE_FLAG_SAFETY_ARMED,
@@ -72,17 +79,14 @@ _REJECTED = 1  # MAV_RESULT_TEMPORARILY_REJECTED
 # profile, so a stalled loop is handled no later than a dead pymavlink stream would be.
 SETPOINT_STALL_S = 1.0
 _WATCH_PERIOD_S = 0.05
-# For the flight log alone (`on_raw`), not read into the telemetry: the measured attitude, as the
-# pymavlink backend logs it in the raw frames (PX4's onboard link streams it at 50 Hz unasked).
-_LOGGED_ONLY = ("ATTITUDE_QUATERNION",)
 _SUBSCRIBED = (
     "HEARTBEAT",
     "LOCAL_POSITION_NED",
+    "ATTITUDE_QUATERNION",
     "EXTENDED_SYS_STATE",
     "SYS_STATUS",
     "ATTITUDE_TARGET",
     "STATUSTEXT",
-    *_LOGGED_ONLY,
 )
 
 
@@ -246,8 +250,10 @@ class MavsdkLink:
         )
 
     def command(self, command: int, params: Sequence[float]) -> CommandResult:
-        """Arm/disarm and land through Action, OFFBOARD through Offboard.start (others
-        refused)."""
+        """Arm/disarm and land through Action, OFFBOARD through Offboard.start,
+        SET_MESSAGE_INTERVAL as a COMMAND_LONG of mavlink_direct's (others refused)."""
+        if command == MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._direct_command(command, params)
         try:
             if command == MAV_CMD_DO_SET_MODE and len(params) > 1 and round(params[1]) == 6:
                 self._plugin("offboard").start()
@@ -270,6 +276,23 @@ class MavsdkLink:
             timeout = "TIMEOUT" in str(e).upper()
             return CommandResult(command, None if timeout else _REJECTED, 1)
         return CommandResult(command, 0, 1)
+
+    def _direct_command(self, command: int, params: Sequence[float]) -> CommandResult:
+        """A COMMAND_LONG to the autopilot through mavlink_direct, which re-sends it until its
+        COMMAND_ACK comes (MAV_RESULT in `result`; None: no ACK)."""
+        p = [*params, *[0.0] * (7 - len(params))]
+        fields = {"target_system": self.sysid, "target_component": MAV_COMP_ID_AUTOPILOT1,
+                  "command": command, "confirmation": 0,
+                  **{f"param{i + 1}": float(v) for i, v in enumerate(p)}}
+        message = MavlinkMessage("COMMAND_LONG", self.sysid, MAV_COMP_ID_ONBOARD_COMPUTER,
+                                 self.sysid, MAV_COMP_ID_AUTOPILOT1, json.dumps(fields))
+        try:
+            ack = self._plugin("direct").send_command(message)
+        except MavlinkDirectError as e:
+            if e.result == MavlinkDirectResult.TIMEOUT:
+                return CommandResult(command, None, 1)
+            raise LinkError(f"MAVSDK could not send command {command}: {e}") from None
+        return CommandResult(command, int(json.loads(ack.fields_json)["result"]), 1)
 
     def _land(self) -> None:
         """Action.land; refused (PX4 has no position), MAVSDK's 20 Hz re-sending of the last
@@ -371,8 +394,6 @@ class MavsdkLink:
             self._on_raw("in", now, (f'{{"{msg.message_name}":{msg.fields_json},"source":'
                                      f'[{msg.system_id},{msg.component_id}]}}').encode())
         name = msg.message_name
-        if name in _LOGGED_ONLY:
-            return
         if msg.component_id != MAV_COMP_ID_AUTOPILOT1 and name != "STATUSTEXT":
             return  # another component of the vehicle, as in the pymavlink backend
         f = json.loads(msg.fields_json)
@@ -392,6 +413,14 @@ class MavsdkLink:
                     local_position_s=now,
                     position_enu_m=frames.ned_to_enu((f["x"], f["y"], f["z"])),
                     velocity_enu_mps=frames.ned_to_enu((f["vx"], f["vy"], f["vz"])),
+                )
+            elif name == "ATTITUDE_QUATERNION":
+                tel = dataclasses.replace(
+                    tel,
+                    attitude_s=now,
+                    attitude_q_enu_flu=frames.q_ned_frd_to_enu_flu(
+                        (float(f["q1"]), float(f["q2"]), float(f["q3"]), float(f["q4"]))
+                    ),
                 )
             elif name == "EXTENDED_SYS_STATE":
                 tel = dataclasses.replace(tel, landed_state=int(f["landed_state"]))

@@ -359,10 +359,7 @@ class Companion:
                     + self.flavour.describe_profile(cfg.checks)
                 )
                 problems.extend(self._bound_loop_gap())
-            refusals, notes = self.flavour.request_telemetry(self.link)
-            problems.extend(refusals)
-            for note in notes:
-                self.event(note)
+            problems.extend(self.flavour.request_telemetry(self.link))
         self.event(f"connecting to the mocap server at {cfg.mocap.server_ip}")
         try:
             self.mocap.start(cfg.mocap.connect_timeout_s)

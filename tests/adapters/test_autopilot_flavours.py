@@ -256,31 +256,58 @@ def test_arducopter_ekf3_sources_off_the_mocap_refuse_and_are_written_with_set_p
 
 def test_arducopter_is_asked_for_the_telemetry_the_companion_reads():
     with connected("ardupilot", ardu_params(8)) as (link, ap):
-        assert ARDU.request_telemetry(link) == ([], [])
+        assert ARDU.request_telemetry(link) == []
         asked = {
             round(m.param1): m.param2 for m in ap.of_type("COMMAND_LONG")
             if m.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL
         }
         assert asked == {
             mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: pytest.approx(1e6 / 30.0),
+            # the heading check before take-off, and the flight log's attitude figures
+            mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: pytest.approx(1e6 / 25.0),
             mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: pytest.approx(1e6 / 5.0),
             mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET: pytest.approx(1e6 / 10.0),
             mavlink2.MAVLINK_MSG_ID_SYS_STATUS: pytest.approx(1e6 / 2.0),  # the battery
-            mavlink2.MAVLINK_MSG_ID_ATTITUDE: pytest.approx(1e6 / 25.0),  # for the log
         }
         ap.refused_commands.add(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL)
-        problems, notes = ARDU.request_telemetry(link)
-        assert len(problems) == 4
+        problems = ARDU.request_telemetry(link)
+        assert len(problems) == 5
         assert problems[0] == (
             "ArduCopter refused SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED at 30 Hz "
             "(MAV_RESULT 4); set the SRn_* stream rates of this port"
         )
-        # The log's stream refused: said, and no reason not to fly.
-        assert notes == [
-            "ArduCopter refused SET_MESSAGE_INTERVAL for ATTITUDE at 25 Hz (MAV_RESULT 4); set "
-            "the SRn_* stream rates of this port: the flight log's attitude figures will have "
-            "that rate"
-        ]
+
+
+def test_px4_is_asked_on_this_link_for_the_telemetry_the_companion_reads_at_onboard_rates():
+    # a NORMAL-mode link streams LOCAL_POSITION_NED at 1 Hz and no ATTITUDE_QUATERNION
+    with connected("px4", px4_params(0.5, 4)) as (link, ap):
+        unanswered = PX4.request_telemetry(link)  # nothing answers COMMAND_LONG yet
+        assert unanswered[0] == (
+            "PX4 did not answer SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED at 30 Hz (no "
+            "COMMAND_ACK); set MAV_n_MODE of the companion's link to Onboard (2), which streams "
+            "it by default"
+        )
+        ap.serve_commands([6 << 16])
+        ap.received.clear()
+        assert PX4.request_telemetry(link) == []
+        asked = {
+            round(m.param1): m.param2 for m in ap.of_type("COMMAND_LONG")
+            if m.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL
+        }
+        assert asked == {
+            mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: pytest.approx(1e6 / 30.0),
+            mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: pytest.approx(1e6 / 50.0),
+            mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: pytest.approx(1e6 / 5.0),
+            mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET: pytest.approx(1e6 / 10.0),
+            mavlink2.MAVLINK_MSG_ID_SYS_STATUS: pytest.approx(1e6 / 5.0),
+        }
+        ap.refused_commands.add(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL)
+        problems = PX4.request_telemetry(link)
+        assert len(problems) == 5
+        assert problems[1] == (
+            "PX4 refused SET_MESSAGE_INTERVAL for ATTITUDE_QUATERNION at 50 Hz (MAV_RESULT 4); "
+            "set MAV_n_MODE of the companion's link to Onboard (2), which streams it by default"
+        )
 
 
 # -- PX4 -------------------------------------------------------------------------------------

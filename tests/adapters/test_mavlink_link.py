@@ -257,6 +257,20 @@ def test_sys_status_gives_the_batterys_charge_and_minus_one_none(pair):
         assert link.telemetry().battery_remaining_pct == kept
 
 
+def test_attitude_quaternion_gives_the_fused_attitude_in_enu_flu(pair):
+    # NED←FRD heading 0 (north) → ENU heading π/2; the world and body frames both converted
+    link, ap, _ = pair
+    q_ned_frd = quat.from_euler_zyx(0.1, 0.0, 0.0)
+    ap.mav.attitude_quaternion_send(0, *q_ned_frd, 0.0, 0.0, 0.0)
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline and link.telemetry().attitude_q_enu_flu is None:
+        time.sleep(0.01)
+    tel = link.telemetry()
+    assert tel.attitude_s is not None and tel.attitude_q_enu_flu is not None
+    roll, pitch, yaw = quat.to_euler_zyx(tel.attitude_q_enu_flu)
+    assert (roll, pitch, yaw) == pytest.approx((0.1, 0.0, math.pi / 2), abs=1e-6)
+
+
 def test_attitude_target_echo_mismatch_is_stamped_when_commanding(pair):
     link, ap, _ = pair
     ap.base_mode, ap.custom_mode = 1 | 128, 6 << 16

@@ -92,6 +92,40 @@ def test_sys_status_gives_the_batterys_charge_as_the_pymavlink_backend_does(pair
         assert link.telemetry().battery_remaining_pct == kept
 
 
+def test_attitude_quaternion_gives_the_fused_attitude_as_the_pymavlink_backend_does(pair):
+    link, ap = pair
+    ap.mav.attitude_quaternion_send(0, *quat.from_euler_zyx(0.1, 0.0, 0.0), 0.0, 0.0, 0.0)
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline and link.telemetry().attitude_q_enu_flu is None:
+        time.sleep(0.02)
+    q = link.telemetry().attitude_q_enu_flu
+    assert q is not None
+    assert quat.to_euler_zyx(q) == pytest.approx((0.1, 0.0, math.pi / 2), abs=1e-6)
+
+
+def test_set_message_interval_goes_out_as_a_command_long_and_its_ack_is_read(pair):
+    link, ap = pair
+    ap.serve_commands([6 << 16])
+    try:
+        assert Px4().request_telemetry(link) == []
+        ap.refused_commands.add(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL)
+        refused = Px4().request_telemetry(link)
+    finally:
+        ap.reply.pop("COMMAND_LONG")
+        ap.reply.pop("SET_MODE")
+        ap.refused_commands.clear()
+    asked = {
+        (round(m.param1), round(m.param2)) for m in ap.of_type("COMMAND_LONG")
+        if m.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL
+        and (m.target_system, m.target_component) == (1, 1)
+    }
+    assert (mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, round(1e6 / 30.0)) in asked
+    assert (mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, round(1e6 / 50.0)) in asked
+    assert refused[0].startswith(
+        "PX4 refused SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED at 30 Hz (MAV_RESULT 4); "
+    )
+
+
 def test_the_logged_messages_name_their_sender_for_the_log_tools(tmp_path):
     # once the text held the fields only: a gimbal's SYS_STATUS was the battery in the log too
     import json

@@ -149,10 +149,11 @@ def test_companion_asks_arducopter_for_the_telemetry_it_reads(refused):
     }
     assert requested == {
         mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: pytest.approx(1e6 / 30.0),
+        # the heading check before take-off, and the flight log's figures
+        mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: pytest.approx(1e6 / 25.0),
         mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: pytest.approx(1e6 / 5.0),
         mav.MAVLINK_MSG_ID_ATTITUDE_TARGET: pytest.approx(1e6 / 10.0),
         mav.MAVLINK_MSG_ID_SYS_STATUS: pytest.approx(1e6 / 2.0),  # the battery
-        mav.MAVLINK_MSG_ID_ATTITUDE: pytest.approx(1e6 / 25.0),  # for the flight log's figures
     }
 
 
