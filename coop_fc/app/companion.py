@@ -63,6 +63,7 @@ from coop_fc.app.control import (
 )
 from coop_fc.app.supervisor import (
     Decision,
+    EstimateComparison,
     Observation,
     Phase,
     SupervisorState,
@@ -928,6 +929,12 @@ class Companion:
                     None if airborne or own is None or position is None
                     else quat.tilt_rad(own.q_enu_flu)
                 ),
+                # Compared before take-off only, with own mocap fresh: not built on the flying
+                # ticks.
+                "estimate": (
+                    None if airborne or position is None
+                    else self._estimate(now, tel, own, position, estimate_age)
+                ),
                 "own_velocity_valid": st.filter.velocity_valid,
                 "takeoff_complete": takeoff_done,
                 # The body check gates the take-off; the rates gate it and are watched in flight.
@@ -966,6 +973,29 @@ class Companion:
                 "land_reason": st.land_reason,
                 "battery_pct": tel.battery_remaining_pct,
             },
+        )
+
+    def _estimate(
+        self, now: float, tel: Telemetry, own: MocapSample | None, position: Vec3,
+        estimate_age: float | None,
+    ) -> EstimateComparison:
+        """Our mocap pose beside the autopilot's fused one, each of its parts while fresh (no
+        older than `autopilot_velocity_stale_s`), for the check before take-off."""
+        assert own is not None  # a fresh own position comes from an own sample
+        fresh_s = self.cfg.supervisor.autopilot_velocity_stale_s
+        attitude_age = None if tel.attitude_s is None else now - tel.attitude_s
+        return EstimateComparison(
+            own_position_enu_m=position,
+            own_q_enu_flu=own.q_enu_flu,
+            fused_position_enu_m=(
+                tel.position_enu_m if estimate_age is not None and estimate_age <= fresh_s
+                else None
+            ),
+            fused_q_enu_flu=(
+                tel.attitude_q_enu_flu if attitude_age is not None and attitude_age <= fresh_s
+                else None
+            ),
+            fused_attitude_age_s=attitude_age,
         )
 
     def _watch_load(self, now: float, phase: Phase) -> None:

@@ -17,7 +17,9 @@ warning charge in flight (said once, degraded for the rest of the flight); a los
 every survivor descends at the same rate; a lost autopilot link means stop commanding. An autopilot
 armed before we engage is refused untouched, one that disarms on its own or leaves the control
 mode in the air is handed back; an own body not standing level on the floor is no take-off (a
-wrong mocap up axis), and one outside the geofence (by a margin) in the air a landing. No I/O:
+wrong mocap up axis), nor one whose autopilot's fused position or heading is not our mocap's
+(another vehicle's pose on its link, an EKF heading from the compass), and one outside the
+geofence (by a margin) in the air a landing. No I/O:
 the runtime feeds observations and carries out the decision.
 
 Phases, in order: preflight → streaming → engaging → arming → waiting_team → takeoff → active →
@@ -42,7 +44,9 @@ from typing import Literal
 
 from coop_fc.bus.command_check import Geofence
 from coop_fc.bus.text import agree, named
+from coop_fc.core import quat
 from coop_fc.core.checks import KeyedValueError
+from coop_fc.core.quat import Quat
 from coop_fc.core.records import record
 from coop_fc.core.vec import Vec3
 
@@ -178,6 +182,11 @@ class SupervisorParams:
     # more, or further from the floor, is a wrong mocap.up_axis (or body), and no take-off.
     max_ground_tilt_rad: float = 0.35
     max_ground_height_m: float = 0.3
+    # Before take-off the autopilot's fused estimate must be the mocap pose we forward: its
+    # position (LOCAL_POSITION_NED) at most this far from our own mocap position horizontally,
+    # its heading (ATTITUDE_QUATERNION) at most this far from our mocap heading (15°).
+    max_estimate_offset_m: float = 0.3
+    max_estimate_heading_rad: float = 0.26
     # The battery's charge (SYS_STATUS battery_remaining, %): below `battery_takeoff_min_pct`
     # no take-off; in the air, at or below `battery_warn_pct` a warning (once a flight, health
     # degraded from then on), at or below `battery_land_pct` the team lands together, before
@@ -222,6 +231,12 @@ class SupervisorParams:
         if not 0.0 < self.max_ground_height_m < math.inf:
             raise KeyedValueError("max_ground_height_m", f"must be finite and > 0, got "
                                   f"{self.max_ground_height_m}")
+        if not 0.0 < self.max_estimate_offset_m < math.inf:
+            raise KeyedValueError("max_estimate_offset_m", f"must be finite and > 0, got "
+                                  f"{self.max_estimate_offset_m}")
+        if not 0.0 < self.max_estimate_heading_rad < math.pi:
+            raise KeyedValueError("max_estimate_heading_rad", f"must be > 0 and < pi, got "
+                                  f"{self.max_estimate_heading_rad}")
         if not 0.0 < self.landed_height_m <= self.max_ground_height_m:
             raise KeyedValueError(
                 "landed_height_m",
@@ -273,6 +288,20 @@ class TeamAutopilots:
 
 
 @dataclasses.dataclass(frozen=True)
+class EstimateComparison:
+    """Before take-off, with own mocap fresh: our mocap pose and the autopilot's fused estimate
+    (ENU/FLU), which must agree (`_estimate_problems`)."""
+
+    own_position_enu_m: Vec3
+    own_q_enu_flu: Quat
+    # LOCAL_POSITION_NED's position while fresh (None: the estimate's own age check says why).
+    fused_position_enu_m: Vec3 | None
+    # ATTITUDE_QUATERNION's attitude while fresh, and its age (None: never received).
+    fused_q_enu_flu: Quat | None
+    fused_attitude_age_s: float | None
+
+
+@dataclasses.dataclass(frozen=True)
 class Observation:
     """What the runtime saw at `now_s` (monotonic s). Ages are s; None means never seen."""
 
@@ -300,6 +329,7 @@ class Observation:
     own_position_enu_m: Vec3 | None = None  # own mocap position while fresh
     geofence: Geofence | None = None  # the command limits' box, watched in the air
     own_tilt_rad: float | None = None  # own mocap attitude's tilt, before take-off only
+    estimate: EstimateComparison | None = None  # before take-off only (None: not compared)
     # The mocap velocity filter has an estimate (False on its first sample and after a restart).
     own_velocity_valid: bool = True
     takeoff_complete: bool = False  # reference at mission altitude and the vehicle close to it
@@ -1162,6 +1192,8 @@ def _preflight_problems(obs: Observation, params: SupervisorParams) -> list[str]
             "faster (the own-mocap fail-safe damps on it)"
         )
     problems.extend(_ground_pose_problems(obs, params))
+    if obs.estimate is not None:
+        problems.extend(_estimate_problems(obs.estimate, params))
     if (battery := obs.battery_pct) is not None and battery < params.battery_takeoff_min_pct:
         problems.append(
             f"battery at {battery} %, below supervisor.battery_takeoff_min_pct "
@@ -1190,6 +1222,53 @@ def _ground_pose_problems(obs: Observation, params: SupervisorParams) -> list[st
             f"{params.max_ground_height_m:g} m from the floor: {hint}"
         )
     return problems
+
+
+def _estimate_problems(est: EstimateComparison, params: SupervisorParams) -> list[str]:
+    """The autopilot flies on its fused estimate, which must be the mocap pose this companion
+    forwards: a pose of another vehicle on its link (a router, a swapped link.url or sysid), or
+    an EKF heading from its compass, would turn or shift every setpoint, and nothing in flight
+    shows why. Horizontally only: the estimate's height follows PX4's EKF2_HGT_REF."""
+    problems = []
+    own_p, fused_p = est.own_position_enu_m, est.fused_position_enu_m
+    if fused_p is not None:
+        offset = math.hypot(fused_p[0] - own_p[0], fused_p[1] - own_p[1])
+        if offset > params.max_estimate_offset_m:
+            problems.append(
+                f"the autopilot's fused position (LOCAL_POSITION_NED) {_xy(fused_p)} m is "
+                f"{offset:.2f} m from our mocap position {_xy(own_p)} m horizontally, more than "
+                f"supervisor.max_estimate_offset_m {params.max_estimate_offset_m:g} m: it fuses "
+                "another pose than the one we forward (another vehicle's pose on this link: "
+                "check what else sends it mocap, a MAVLink router's routes, and link.url and "
+                "vehicle.sysid of each companion)"
+            )
+    fused_q = est.fused_q_enu_flu
+    limit = params.max_estimate_heading_rad
+    if fused_q is None:
+        age = est.fused_attitude_age_s
+        when = "none received" if age is None else f"the latest {age:.1f} s old"
+        problems.append(
+            f"no attitude from the autopilot (ATTITUDE_QUATERNION; {when}): its heading cannot "
+            "be compared with the mocap's"
+        )
+        return problems
+    own_yaw, fused_yaw = quat.yaw_of(est.own_q_enu_flu), quat.yaw_of(fused_q)
+    diff = abs(math.remainder(fused_yaw - own_yaw, math.tau))
+    if diff > limit:
+        problems.append(
+            f"the autopilot's heading (ATTITUDE_QUATERNION) {math.degrees(fused_yaw):.0f}° is "
+            f"{math.degrees(diff):.0f}° from our mocap heading {math.degrees(own_yaw):.0f}° "
+            f"(ENU, from east), more than supervisor.max_estimate_heading_rad {limit:g} rad "
+            f"({math.degrees(limit):.0f}°): every horizontal force would be turned by that much; "
+            "its EKF heading is not the mocap's (PX4: EKF2_EV_CTRL bit 3, vision yaw; "
+            "ArduPilot: EK3_SRC1_YAW 6, ExternalNav), or another vehicle's pose is on this "
+            "link, or mocap.up_axis is wrong (check it against Motive's Up Axis setting)"
+        )
+    return problems
+
+
+def _xy(v: Vec3) -> str:
+    return f"({v[0]:.2f}, {v[1]:.2f})"
 
 
 def armed_by_another(on_ground: bool, before: str) -> str:

@@ -59,7 +59,8 @@ ARM_ACK_S = 0.6
 class ScriptedAutopilot:
     """A PX4 in the loop's terms (an `AutopilotLink`): ACKs every command (the arm after
     ARM_ACK_S, on the command worker's thread), reports the vehicle at `position_enu_m` and the
-    battery's charge `battery_pct` (None: none reported), records every setpoint; its parameters
+    battery's charge `battery_pct` (None: none reported) and, as its fused attitude, the latest
+    mocap attitude forwarded (EKF2 fusing the vision yaw), records every setpoint; its parameters
     the emulated PX4's defaults (which the profile accepts, writing what it sets)."""
 
     sysid = 1
@@ -73,6 +74,7 @@ class ScriptedAutopilot:
         self.commands: list[tuple[str, bool]] = []
         self.setpoints: list[tuple[float, float]] = []  # (height m, thrust)
         self.mocap_sent: list[object] = []  # the mocap samples forwarded
+        self.fused_q_enu_flu: quat.Quat | None = None  # the latest attitude forwarded
         self.setpoints_ended = 0  # `end_setpoints` calls
         self.identity = AutopilotIdentity(1, 1, MAV_AUTOPILOT_PX4, 2, "127.0.0.1:14580")
         self.params = ParamTable()
@@ -90,6 +92,8 @@ class ScriptedAutopilot:
             heartbeat_s=now, armed=self.armed, custom_mode=self.mode,
             landed_state=1 if self.position_enu_m[2] == 0.0 else 2,  # ON_GROUND, IN_AIR
             local_position_s=now, position_enu_m=self.position_enu_m,
+            attitude_s=now if self.fused_q_enu_flu is not None else None,
+            attitude_q_enu_flu=self.fused_q_enu_flu,
             battery_remaining_pct=self.battery_pct,
         )
 
@@ -128,6 +132,7 @@ class ScriptedAutopilot:
         time_usec: int, reset_counter: int,
     ) -> None:
         self.mocap_sent.append((position_enu_m, q_enu_flu, velocity_enu_mps, time_usec))
+        self.fused_q_enu_flu = q_enu_flu
 
     def receive_on_caller(self) -> None:
         pass
@@ -741,8 +746,10 @@ def test_a_mocap_up_axis_that_is_not_motive_s_refuses_the_take_off(
 def test_a_mocap_up_axis_that_is_motive_s_passes_the_ground_checks_at_any_heading(axis):
     ap = ScriptedAutopilot()
     cfg = load_config(CONFIG, ("team.teammates=[]", f'mocap.up_axis="{axis}"'))
+    ap.position_enu_m = START  # the autopilot's fused estimate: where the mocap sees it
     mocap = Motive(cfg.bodies, ap, axis, axis, START, 2.5)
     c = on_fakes(cfg, ap, mocap)
+    c.tick(time.monotonic())  # forwards the first pose: the autopilot's heading from then on
     assert c.tick(time.monotonic()).phase == "streaming"
 
 

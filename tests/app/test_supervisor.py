@@ -9,6 +9,7 @@ import pytest
 
 from coop_fc.app.supervisor import (
     Decision,
+    EstimateComparison,
     Observation,
     Phase,
     SupervisorParams,
@@ -17,6 +18,7 @@ from coop_fc.app.supervisor import (
     step,
 )
 from coop_fc.bus.command_check import Geofence
+from coop_fc.core import quat
 
 P = SupervisorParams()
 DT = 0.01
@@ -1191,6 +1193,82 @@ def test_a_ground_pose_check_failing_after_arming_disarms_then_refuses():
     f = armed_waiting_for_the_leader()
     d = f.run(P.check_grace_s + 0.05, own_tilt_rad=0.5)
     assert d.phase == Phase.DISARMING and "own body tilted 29°" in f.state.reason
+
+
+def estimate(
+    fused_xy_m: tuple[float, float] = (0.0, -0.5), fused_yaw_rad: float | None = 0.3
+) -> EstimateComparison:
+    """Our mocap pose at (0, -0.5) m, heading 0.3 rad (ENU), beside the autopilot's fused one."""
+    return EstimateComparison(
+        own_position_enu_m=(0.0, -0.5, 0.08), own_q_enu_flu=quat.from_yaw(0.3),
+        fused_position_enu_m=(*fused_xy_m, -0.4),  # its height is not compared (EKF2_HGT_REF)
+        fused_q_enu_flu=None if fused_yaw_rad is None else quat.from_yaw(fused_yaw_rad),
+        fused_attitude_age_s=None if fused_yaw_rad is None else 0.02,
+    )
+
+
+def test_an_autopilot_estimate_within_the_tolerances_of_the_mocap_takes_off():
+    f = Flight()
+    f.world.update(estimate=estimate((0.2, -0.6), 0.3 - P.max_estimate_heading_rad + 0.01))
+    take_off(f)
+
+
+def test_an_autopilot_fusing_another_position_refuses_naming_both_the_key_and_the_causes():
+    f = Flight()
+    d = f.run(P.preflight_timeout_s + 0.5, estimate=estimate((0.0, 0.5)))  # the leader's place
+    assert d.phase == Phase.REFUSED and "arm" not in f.commands()
+    assert (
+        "the autopilot's fused position (LOCAL_POSITION_NED) (0.00, 0.50) m is 1.00 m from our "
+        "mocap position (0.00, -0.50) m horizontally, more than supervisor.max_estimate_offset_m "
+        "0.3 m: it fuses another pose than the one we forward (another vehicle's pose on this "
+        "link: check what else sends it mocap, a MAVLink router's routes, and link.url and "
+        "vehicle.sysid of each companion)"
+    ) in f.state.reason
+
+
+def test_an_autopilot_heading_off_the_mocaps_refuses_naming_both_the_key_and_the_causes():
+    f = Flight()
+    d = f.run(P.preflight_timeout_s + 0.5, estimate=estimate(fused_yaw_rad=0.3 - 3.0))
+    assert d.phase == Phase.REFUSED
+    assert (
+        "the autopilot's heading (ATTITUDE_QUATERNION) -155° is 172° from our mocap heading 17° "
+        "(ENU, from east), more than supervisor.max_estimate_heading_rad 0.26 rad (15°): every "
+        "horizontal force would be turned by that much; its EKF heading is not the mocap's (PX4: "
+        "EKF2_EV_CTRL bit 3, vision yaw; ArduPilot: EK3_SRC1_YAW 6, ExternalNav), or another "
+        "vehicle's pose is on this link, or mocap.up_axis is wrong (check it against Motive's Up "
+        "Axis setting)"
+    ) in f.state.reason
+
+
+def test_headings_either_side_of_the_half_turn_are_close():
+    own = dataclasses.replace(estimate(), own_q_enu_flu=quat.from_yaw(3.1))
+    f = Flight()
+    f.world.update(estimate=dataclasses.replace(own, fused_q_enu_flu=quat.from_yaw(-3.1)))
+    take_off(f)
+
+
+def test_no_attitude_from_the_autopilot_holds_the_take_off_and_says_why():
+    f = Flight()
+    d = f.run(P.preflight_timeout_s + 0.5, estimate=estimate(fused_yaw_rad=None))
+    assert d.phase == Phase.REFUSED
+    assert ("no attitude from the autopilot (ATTITUDE_QUATERNION; none received): its heading "
+            "cannot be compared with the mocap's") in f.state.reason
+
+
+def test_an_estimate_that_drifts_off_after_arming_disarms_then_refuses():
+    f = armed_waiting_for_the_leader()
+    d = f.run(P.check_grace_s + 0.05, estimate=estimate((0.5, -0.5)))
+    assert d.phase == Phase.DISARMING
+    assert "fused position (LOCAL_POSITION_NED) (0.50, -0.50) m is 0.50 m" in f.state.reason
+
+
+@pytest.mark.parametrize(("key", "value"), [
+    ("max_estimate_offset_m", 0.0), ("max_estimate_offset_m", float("inf")),
+    ("max_estimate_heading_rad", 0.0), ("max_estimate_heading_rad", 3.2),
+])
+def test_estimate_tolerances_are_validated_naming_the_key(key, value):
+    with pytest.raises(ValueError, match=key):
+        SupervisorParams(**{key: value}).validate()
 
 
 def test_a_mocap_latency_of_a_few_ms_passes():

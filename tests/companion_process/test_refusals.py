@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import base64
+import json
+import re
 import signal
 import time
 
 import pytest
+from pymavlink.dialects.v20 import common as mav
 
 from tests.companion_process.harness import events, kill_all, start_companion
 from tests.netutil import free_tcp_port, free_udp_port, unique_team
@@ -16,9 +20,11 @@ pytestmark = pytest.mark.process
 EXIT_REFUSED = 3
 
 
-def refused_output(tmp_path, config: str, vehicle: int, *extra: str) -> str:
+def refused_output(
+    tmp_path, config: str, vehicle: int, *extra: str, sitl_extra: tuple[str, ...] = ()
+) -> str:
     """What a companion for SITL vehicle `vehicle` printed before refusing (exit 3) to fly."""
-    sitl = start_sitl(tmp_path)
+    sitl = start_sitl(tmp_path, *sitl_extra)
     c = start_companion(
         tmp_path,
         config,
@@ -196,3 +202,56 @@ def test_two_companions_on_one_autopilot_both_refuse_to_arm_naming_each_other(tm
                 "under the load would get none; check link.url and vehicle.sysid in each "
                 "companion's configuration") in out, out
         assert "→ engaging" not in out and "arming" not in out  # no mode change, no arm
+
+
+def test_an_autopilot_fusing_another_pose_and_heading_than_the_mocaps_refuses_and_says_why(
+    tmp_path,
+):
+    # the leader's emulated PX4 as if the follower's pose came in on its link (1 m north), its
+    # EKF heading 40° off the mocap's (a compass heading)
+    out = refused_output(
+        tmp_path, "thesis-leader.toml", 0,
+        sitl_extra=("--set", "vehicles[0].autopilot_estimate_offset_m=[0.0, 1.0, 0.0]",
+                    "--set", "vehicles[0].autopilot_heading_offset_rad=0.7"),
+    )
+    assert "preflight → refused: pre-flight checks failed: " in out and "arming" not in out
+    assert re.search(
+        r"the autopilot's fused position \(LOCAL_POSITION_NED\) \(-?0\.00, 0\.50\) m is 1\.00 m "
+        r"from our mocap position \(0\.00, -0\.50\) m horizontally, more than "
+        r"supervisor\.max_estimate_offset_m 0\.3 m: it fuses another pose than the one we "
+        r"forward \(another vehicle's pose on this link", out), out
+    assert re.search(
+        r"the autopilot's heading \(ATTITUDE_QUATERNION\) 4\d° is 4\d° from our mocap heading "
+        r"-?\d° \(ENU, from east\), more than supervisor\.max_estimate_heading_rad 0\.26 rad "
+        r"\(15°\): .*EKF2_EV_CTRL bit 3.*EK3_SRC1_YAW 6.*mocap\.up_axis", out), out
+
+
+def test_a_px4_companion_on_a_normal_mode_link_asks_it_for_the_rates_it_reads(tmp_path):
+    # The emulated PX4's GCS link runs in NORMAL mode: LOCAL_POSITION_NED at 1 Hz, too slow for
+    # the fused-estimate checks, and no ATTITUDE_QUATERNION for the heading check. The
+    # companion's SET_MESSAGE_INTERVAL, on that link, brings both up to the onboard rates.
+    sitl = start_sitl(tmp_path)
+    c = start_companion(
+        tmp_path, "thesis-leader.toml",
+        link_url=f"udpout:127.0.0.1:{sitl.served_gcs_port('leader')}",
+        natnet_port=sitl.natnet_port, team=unique_team("normallink"),
+        extra=("--set", "team.teammates=[]"),
+    )
+    try:
+        c.wait_for("preflight → streaming: pre-flight checks passed", 30.0)
+        c.proc.send_signal(signal.SIGTERM)  # before any arm: nothing flies
+        c.wait_exit(20.0)
+    finally:
+        kill_all(c)
+        sitl.stop()
+    parser = mav.MAVLink(None)
+    stamps: dict[str, list[int]] = {"LOCAL_POSITION_NED": [], "ATTITUDE_QUATERNION": []}
+    for r in c.flight_log().topic_records("/mavlink"):
+        frame = json.loads(r.data)
+        if frame["direction"] == "rx":
+            for m in parser.parse_buffer(base64.b64decode(frame["data"])) or []:
+                if m.get_type() in stamps:
+                    stamps[m.get_type()].append(r.log_time_us)
+    for name, least_hz in (("LOCAL_POSITION_NED", 25.0), ("ATTITUDE_QUATERNION", 40.0)):
+        last_s = [t for t in stamps[name] if t > stamps[name][-1] - 1_000_000]
+        assert len(last_s) >= least_hz, (name, len(last_s))
