@@ -30,8 +30,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="duration, channels, rates, gaps, events, signal ranges",
         description="Summarise one flight log: what kind of log it is (a companion's, the SITL's "
         "ground truth), revision, start and duration, the battery at its start and end (the "
-        "autopilot's SYS_STATUS), every channel's count and rates (a count only for a channel "
-        "of events: /events, /truth/phase, ...), gaps, "
+        "autopilot's SYS_STATUS), the vehicle.thrust_model.max_thrust_n a steady hover in the "
+        "active phase fits (thrust-model calibration), every channel's count and rates (a "
+        "count only for a channel of events: /events, /truth/phase, ...), gaps, "
         "mocap stale stretches and latency, the events, the MAVLink link's load per message "
         "type, and the range of every input and output signal; a line only for what the log "
         "holds (a truth log has no setpoint, gap or mocap line).",

@@ -11,6 +11,8 @@ direction and message (the per-drone link budget), and the range of every numeri
 output signal.
 A line is printed only for what the log holds: the SITL's truth log has no companion tick
 channels, so no setpoint rate, tick gaps or mocap lines.
+A companion's log also gets the thrust model its steady hover fits (`steady_hover`, by
+`coop_fc.flightlog.hover`): the thrust calibration.
 """
 
 from __future__ import annotations
@@ -18,11 +20,16 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import json
+import math
 from collections.abc import Iterable
 
 import numpy as np
 
-from coop_fc.flightlog import codec
+from coop_fc.core import quat
+from coop_fc.core.agent_controller import AgentParams
+from coop_fc.core.force_law import ForceLaw
+from coop_fc.flightlog import codec, hover
+from coop_fc.flightlog.hover import HoverFit
 from coop_fc.flightlog.mavlink_traffic import Battery, LinkTraffic, read_raw
 from coop_fc.flightlog.reader import FlightLog
 from coop_fc.flightlog.records import (
@@ -171,6 +178,9 @@ class LogSummary:
     without one."""
     vision_delay: VisionDelay | None = None
     """None for a log without the companion's per-tick pose ages."""
+    hover: HoverFit | None = None
+    """The active phase's steady hover and the thrust model it fits (`steady_hover`); None for a
+    log without one."""
 
 
 def tick_charges(log: FlightLog) -> list[tuple[int, int | None]] | None:
@@ -257,6 +267,46 @@ def vision_delay(log: FlightLog) -> VisionDelay | None:
     autopilot = link.get("autopilot", "px4") if isinstance(link, dict) else "px4"
     return VisionDelay(float(np.median(delays)) * 1e3, bool(both.size), int(delays.size),
                        DELAY_PARAMETER.get(autopilot, DELAY_PARAMETER["px4"]))
+
+
+def steady_hover(log: FlightLog) -> HoverFit | None:
+    """`hover.hover_fit` of a companion's log: its flying ticks' inputs and outputs, eligible in
+    the active phase (their tick record's, at the same stamp) with the own pose fresh, each
+    carrying the weight of the AgentParams in force, (m + w) g, by the thrust model logged
+    first (a companion flies one); None without these channels or a stretch of steady hover.
+    Only the fields read are taken from each record (`FlightLog.columns` flattens them all)."""
+    if not all(log.has(t) for t in (TICK_TOPIC, TOPIC_PARAMS, TOPIC_INPUTS, TOPIC_OUTPUTS)):
+        return None
+    active_us = {r.log_time_us for r in log.topic_records(TICK_TOPIC)
+                 if codec.loads(r.data)["phase"] == "active"}
+    decode = codec.decoder(AgentParams)
+    models = []
+    lift_n = math.nan
+    t_s, velocity, weight, active = [], [], [], []
+    for r in log.records((TOPIC_PARAMS, TOPIC_INPUTS), order="write"):
+        if r.topic == TOPIC_PARAMS:
+            params: AgentParams = decode(codec.loads(r.data))
+            lift_n = ForceLaw(params.force_law).lift_n
+            models.append(params.thrust_model)
+            continue
+        tick = codec.loads(r.data)
+        t_s.append(tick["time_s"])
+        velocity.append(tick["velocity_enu_m_s"])
+        weight.append(lift_n)
+        active.append(r.log_time_us in active_us)
+    outputs = [codec.loads(r.data) for r in log.topic_records(TOPIC_OUTPUTS)]
+    n = min(len(t_s), len(outputs))  # a log cut short between a tick's inputs and outputs
+    weight_n = np.array(weight[:n])
+    return hover.hover_fit(
+        np.array(t_s[:n], dtype=np.float64),
+        np.array(velocity[:n], dtype=np.float64).reshape(n, 3),
+        np.array([quat.tilt_rad(o["q_enu_flu"]) for o in outputs[:n]]),
+        np.array(active[:n], dtype=bool) & np.isfinite(weight_n)
+        & ~np.array([o["own_position_stale"] for o in outputs[:n]], dtype=bool),
+        np.array([o["thrust_norm"] for o in outputs[:n]], dtype=np.float64),
+        weight_n,
+        models[0],
+    )
 
 
 def _intervals_s(stamps_us: np.ndarray) -> np.ndarray:
@@ -370,6 +420,7 @@ def summarize(log: FlightLog) -> LogSummary:
         mocap_latency=mocap_latency(log),
         vision_delay=vision_delay(log),
         battery=battery_span(raw.batteries, tick_charges(log)),
+        hover=steady_hover(log),
     )
 
 
@@ -389,6 +440,8 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
         volts = ("" if first.voltage_v is None and last.voltage_v is None else
                  f" ({_volts(first.voltage_v)} → {_volts(last.voltage_v)})")
         lines.append(f"battery    {first.remaining_pct} % → {last.remaining_pct} %{volts}")
+    if {TICK_TOPIC, TOPIC_OUTPUTS} <= topics:
+        lines.append(f"hover      {_hover(s.hover)}")
     if TOPIC_OUTPUTS in topics:
         lines.append(f"setpoints  {_rate(s.setpoint_rate_hz, 0, unit=' Hz')}")
     lines.append("channels   topic                     count    rate_hz    mean_hz   max_gap_s")
@@ -451,6 +504,20 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
 def _rate(value: float | None, width: int, spec: str = ".1f", unit: str = "") -> str:
     """A rate right-aligned in `width` columns, with its unit; "–" where there is none."""
     return f"{value:>{width}{spec}}{unit}" if value is not None else f"{'–':>{width}}"
+
+
+def _hover(fit: HoverFit | None) -> str:
+    if fit is None:
+        return (f"no steady hover in the active phase (speed ≤ {hover.SPEED_MAX_M_S:g} m/s, "
+                f"acceleration ≤ {hover.ACCEL_MAX_M_S2:g} m/s², tilt ≤ "
+                f"{math.degrees(hover.TILT_MAX_RAD):g}° for {hover.MIN_STRETCH_S:g} s)")
+    f = fit.model.quadratic_factor
+    return (f"{fit.thrust_norm:.2f} of full thrust over {fit.duration_s:.1f} s of steady hover "
+            f"holding (m + w) g = {fit.weight_n:.2f} N, the model's hover {fit.model_hover:.2f} "
+            f"(vehicle.thrust_model.max_thrust_n {fit.model.max_thrust_n:g} N"
+            + (f", quadratic_factor {f:g}" if f else "")
+            + f"); the hover fits max_thrust_n ≈ {fit.fitted_max_thrust_n:.1f} N"
+            + (" (quadratic_factor kept)" if f else ""))
 
 
 def _volts(value: float | None) -> str:

@@ -27,7 +27,7 @@ from coop_fc.core.force_law import ForceLawParams
 from coop_fc.core.landing import without_load_share
 from coop_fc.core.objective_catalogue import ObjectiveSpec, build_terms
 from coop_fc.core.thrust_limits import ThrustLimits
-from coop_fc.core.thrust_model import ThrustModel
+from coop_fc.core.thrust_model import ThrustModel, normalized_to_thrust_n
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog import records
 from coop_fc.flightlog.records import LogEvent, MavlinkFrame
@@ -180,9 +180,54 @@ def tick_charge_pct(t_s: float) -> int | None:
     return None if t_s < 0.2 else 60 - int(t_s)
 
 
-def _tick_record(cls: Any, own: Vec3, q: quat.Quat, thrust: float, t_s: float) -> Any:
+def write_hover_log(path: Path, *, vehicle_max_thrust_n: float, duration_s: float = 12.0,
+                    takeoff_s: float = 3.0, rate_hz: float = 100.0,
+                    cut_after_inputs: bool = False) -> Path:
+    """The leader's log of a hover over its take-off point, 1.5 m up, flown with `agent_params`'
+    thrust model by a vehicle whose thrust is `vehicle_max_thrust_n` · ((1 − f) u + f u²) (the
+    model's f): the vehicle and its load share, one point mass (m + w), starts at the reference
+    at rest and settles where the objective makes up for the model's error. Its tick records
+    (`TickRecord`) say "takeoff" for `takeoff_s`, then "active". With `cut_after_inputs` the log
+    ends with a tick's inputs, as a companion's killed before it logged the outputs."""
+    from coop_fc.app.records import TickRecord
+
+    params = agent_params("leader")
+    law = params.force_law
+    mass_kg = law.mass_kg + law.load_share_kg
+    truth = dataclasses.replace(params.thrust_model, max_thrust_n=vehicle_max_thrust_n)
+    header = LogHeader("leader", config={"vehicle": {"sysid": 1}}, git_revision="test")
+    dt = 1.0 / rate_hz
+    z, vz = 1.5, 0.0
+    with LogWriter(path, header, anchor=TimeAnchor(ANCHOR_WALL_US, 0), fsync=False) as log:
+        log.channel(records.TOPIC_PARAMS, AgentParams).write(0, params)
+        state = ControllerState()
+        log.channel(records.TOPIC_STATE, ControllerState).write(0, state)
+        ch_in = log.channel(records.TOPIC_INPUTS, TickInputs)
+        ch_out = log.channel(records.TOPIC_OUTPUTS, TickOutputs)
+        ch_tick = log.channel(TOPIC_TICK, TickRecord)
+        for k in range(round(duration_s * rate_hz)):
+            t_us = round(k * dt * 1e6)
+            own = (0.0, 0.0, z)
+            inputs = TickInputs(time_s=k * dt, position_enu_m=own, velocity_enu_m_s=(0.0, 0.0, vz),
+                                pose_age_s=0.004, reference=Reference((0.0, 0.0, 1.5), 0.0))
+            ch_in.write(t_us, inputs)
+            if cut_after_inputs and k == round(duration_s * rate_hz) - 1:
+                break
+            state, out = step(state, inputs, params)
+            ch_out.write(t_us, out)
+            phase = "takeoff" if k * dt < takeoff_s else "active"
+            ch_tick.write(t_us, _tick_record(TickRecord, own, out.q_enu_flu, out.thrust_norm,
+                                             k * dt, phase))
+            accel = normalized_to_thrust_n(out.thrust_norm, truth) / mass_kg - law.gravity_m_s2
+            vz += accel * dt
+            z += vz * dt
+    return path
+
+
+def _tick_record(cls: Any, own: Vec3, q: quat.Quat, thrust: float, t_s: float,
+                 phase: str = "active") -> Any:
     values = {
-        "phase": "active", "control": "fly", "vertical": "mission", "health": "ok",
+        "phase": phase, "control": "fly", "vertical": "mission", "health": "ok",
         "failsafe": "", "own_mocap_enu_m": own, "own_mocap_age_s": 0.004,
         "mocap_server_latency_s": None, "velocity_source": "mocap", "heartbeat_age_s": 0.1,
         "armed": True, "custom_mode": 6 << 16, "autopilot_velocity_enu_mps": (0.0, 0.0, 0.0),

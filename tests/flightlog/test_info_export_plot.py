@@ -7,6 +7,7 @@ import dataclasses
 import itertools
 import json
 import math
+import re
 import typing
 from pathlib import Path
 from typing import Any
@@ -17,11 +18,12 @@ from pymavlink import mavutil
 
 from coop_fc.cli import main
 from coop_fc.core import frames, quat
+from coop_fc.core.thrust_model import ThrustModel, normalized_to_thrust_n, thrust_n_to_normalized
 from coop_fc.flightlog import info, mavlink_traffic, plot
 from coop_fc.flightlog.info import summarize
 from coop_fc.flightlog.reader import open_log
 from tests.flightlog.flights import circle_flight, write_tlog
-from tests.flightlog.synthetic import tick_charge_pct, write_agent_log
+from tests.flightlog.synthetic import tick_charge_pct, write_agent_log, write_hover_log
 
 
 @pytest.fixture(scope="module")
@@ -262,6 +264,51 @@ def test_the_vision_delay_of_a_server_that_reports_no_latency_is_the_age_alone(t
     assert ("vision     delay ~4 ms measured (pose age at forwarding; the server reported no "
             "latency: add its own, median over 100 ticks): set EKF2_EV_DELAY ≈ 4"
             ) in capsys.readouterr().out.splitlines()
+
+
+@pytest.mark.parametrize("vehicle_max_thrust_n", [36.0, 44.0])
+def test_info_says_which_thrust_model_the_flights_steady_hover_fits(tmp_path, capsys,
+                                                                   vehicle_max_thrust_n):
+    # flown with a 40 N model (quadratic factor 0.3) that over- or understates the vehicle: it
+    # hovers off its reference, and only the hover's thrust tells
+    log = write_hover_log(tmp_path / "leader.mcap", vehicle_max_thrust_n=vehicle_max_thrust_n)
+    params = open_log(log).payloads("/agent/params")[0]
+    model = ThrustModel(**params["thrust_model"])
+    law = params["force_law"]
+    weight = (law["mass_kg"] + law["load_share_kg"]) * law["gravity_m_s2"]
+    assert main(["log", "info", str(log)]) == 0
+    (line,) = (ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("hover "))
+    found = re.fullmatch(
+        r"hover      (0\.\d\d) of full thrust over (\d+\.\d) s of steady hover holding "
+        r"\(m \+ w\) g = (\d+\.\d\d) N, the model's hover (0\.\d\d) "
+        r"\(vehicle\.thrust_model\.max_thrust_n 40 N, quadratic_factor 0\.3\); the hover fits "
+        r"max_thrust_n ≈ (\d+\.\d) N \(quadratic_factor kept\)", line)
+    assert found is not None, line
+    thrust, seconds, held, model_hover, fitted = map(float, found.groups())
+    assert fitted == pytest.approx(vehicle_max_thrust_n, rel=0.005)
+    assert held == pytest.approx(weight, abs=0.005)
+    assert model_hover == pytest.approx(thrust_n_to_normalized(weight, model), abs=0.005)
+    # the vehicle's true thrust at the command flown is its weight
+    true_model = ThrustModel(vehicle_max_thrust_n, model.quadratic_factor)
+    assert normalized_to_thrust_n(thrust, true_model) == pytest.approx(weight, rel=0.01)
+    assert 6.0 < seconds <= 9.0  # within the 9 s of the active phase
+
+
+def test_info_of_a_log_cut_after_a_ticks_inputs_still_gives_its_hover(tmp_path):
+    log = open_log(write_hover_log(tmp_path / "leader.mcap", vehicle_max_thrust_n=36.0,
+                                   cut_after_inputs=True))
+    assert len(log.topic_records("/tick/inputs")) == len(log.topic_records("/tick/outputs")) + 1
+    fit = summarize(log).hover
+    assert fit is not None and fit.fitted_max_thrust_n == pytest.approx(36.0, rel=0.005)
+
+
+def test_info_of_a_companion_log_without_a_steady_hover_says_so(tmp_path, capsys):
+    from coop_fc.app.records import TickRecord
+
+    log = write_agent_log(tmp_path / "leader.mcap", "leader", ticks=TickRecord)  # climbing, moving
+    assert main(["log", "info", str(log)]) == 0
+    assert ("hover      no steady hover in the active phase (speed ≤ 0.1 m/s, acceleration ≤ "
+            "0.2 m/s², tilt ≤ 3° for 2 s)") in capsys.readouterr().out.splitlines()
 
 
 @pytest.mark.parametrize("clock, run", [("lockstep", "a lockstep run (coop-fc sim)"),
