@@ -1260,6 +1260,7 @@ class Companion:
             "timesync_converged": tel.timesync_converged,
             "fused_estimate_age_s": obs.fused_estimate_age_s,
             "battery_pct": obs.battery_pct,
+            "own_mocap_frame_number": own.frame_number if own is not None else None,
         })
         self._tick_ch.write(_us(now), rec)
 

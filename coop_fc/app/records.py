@@ -66,6 +66,11 @@ class TickRecord:
     battery_pct: int | None = since_schema(3, None)
     """The battery's charge the supervisor acts on at this tick: the autopilot's SYS_STATUS
     battery_remaining, % (None: none reported, -1, or a record of an older log)."""
+    own_mocap_frame_number: int | None = since_schema(3, None)
+    """The mocap server's frame number of the own sample (`MocapSample.frame_number`; None: no
+    sample yet, or a record of an older log). Every companion of a team receives the same
+    frames, so a frame received at the tick's time minus `own_mocap_age_s` is an event common
+    to their logs: `coop-fc log plot` aligns their clocks on these (`flightlog.align`)."""
 
 
 @dataclasses.dataclass(frozen=True)

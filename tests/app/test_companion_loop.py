@@ -404,6 +404,36 @@ def test_its_tick_records_carry_the_batterys_charge_the_supervisor_acted_on(tmp_
     assert ticks and {t["battery_pct"] for t in ticks} == {57}
 
 
+class NumberedMocap(Mocap):
+    """Frames numbered as a 120 Hz server numbers them, each received at its frame's time."""
+
+    def sample(self, body: str) -> MocapSample:
+        number = int(time.monotonic() * 120.0)
+        received = number / 120.0
+        return MocapSample(body, self.position_of(body), quat.IDENTITY, number, received,
+                           received, None, True)
+
+
+def test_its_tick_records_carry_the_own_mocap_frame_and_when_it_was_received(tmp_path):
+    # every companion receives the same frames: a frame's number and its receive time on the
+    # log's clock are what `log plot` aligns several companions' logs by
+    ap = ScriptedAutopilot()
+    cfg = load_config(CONFIG)
+    path = tmp_path / "leader.mcap"
+    writer = LogWriter(path, LogHeader("leader"), fsync=False)
+    team = TeamWithFollower(settings_digest(cfg))
+    c = on_fakes(cfg, ap, NumberedMocap(cfg.bodies, ap), team, writer)
+    assert fly_until_takeoff_then_land(c) == EXIT_CUT_SHORT
+    writer.close()
+    with path.open("rb") as f:
+        stamped = [(message.publish_time // 1000, json.loads(message.data)) for _, _, message in
+                   make_reader(f).iter_messages(topics=["companion/tick"])]
+    assert len({t["own_mocap_frame_number"] for _, t in stamped}) > 10
+    for mono_us, t in stamped:
+        received_s = mono_us * 1e-6 - t["own_mocap_age_s"]
+        assert received_s == pytest.approx(t["own_mocap_frame_number"] / 120.0, abs=2e-6)
+
+
 def test_a_follower_with_the_same_team_settings_takes_off_with_us():
     ap = ScriptedAutopilot()
     cfg = load_config(CONFIG)

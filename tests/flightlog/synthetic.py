@@ -36,6 +36,8 @@ from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor
 SPEC = ObjectiveSpec("leader_follower", leader_gain_n_per_m=3.16, follower_gain_n_per_m=3.16,
                      spacing_m=1.0)
 ANCHOR_WALL_US = 1_765_000_000_000_000
+MOCAP_FRAME_0 = 52_000
+"""The mocap frame of a synthetic log's first tick: one frame a tick, received 4 ms before it."""
 
 
 def agent_params(agent: str, damping: float = 2.7) -> AgentParams:
@@ -86,7 +88,8 @@ def write_agent_log(
     does not log), both at 50 % and 11.1 V, and rolled 0.5 rad further with body rates of
     0.5 rad/s. `config` adds its tables to the logged configuration. With `ticks`, the companion's
 tick record type (`TickRecord`, or one as an older schema wrote it), a record of it per tick on
-`companion/tick`, its `battery_pct` (where the type has it) `tick_charge_pct(t)`."""
+`companion/tick`, its `battery_pct` (where the type has it) `tick_charge_pct(t)` and its own
+mocap frame (where the type has it) `MOCAP_FRAME_0` + the tick's index."""
     params = agent_params(agent, damping)
     logged_config: dict[str, object] = {"agent": agent, "damping_n_s_per_m": damping,
                                         "vehicle": {"sysid": 1}, **(config or {})}
@@ -142,7 +145,8 @@ tick record type (`TickRecord`, or one as an older schema wrote it), a record of
             state, out = step(state, inputs, flown)
             ch_out.write(t_us, out)
             if ch_tick is not None:
-                ch_tick.write(t_us, _tick_record(ticks, own, out.q_enu_flu, out.thrust_norm, t))
+                ch_tick.write(t_us, _tick_record(ticks, own, out.q_enu_flu, out.thrust_norm, t,
+                                                 MOCAP_FRAME_0 + k))
             if out.terms_changed or (k > 0 and out.own_position_stale != was_stale):
                 kind = "failsafe"
                 text = f"dropped {', '.join(out.dropped_terms) or 'nothing'}"
@@ -217,7 +221,7 @@ def write_hover_log(path: Path, *, vehicle_max_thrust_n: float, duration_s: floa
             ch_out.write(t_us, out)
             phase = "takeoff" if k * dt < takeoff_s else "active"
             ch_tick.write(t_us, _tick_record(TickRecord, own, out.q_enu_flu, out.thrust_norm,
-                                             k * dt, phase))
+                                             k * dt, k, phase))
             accel = normalized_to_thrust_n(out.thrust_norm, truth) / mass_kg - law.gravity_m_s2
             vz += accel * dt
             z += vz * dt
@@ -225,7 +229,7 @@ def write_hover_log(path: Path, *, vehicle_max_thrust_n: float, duration_s: floa
 
 
 def _tick_record(cls: Any, own: Vec3, q: quat.Quat, thrust: float, t_s: float,
-                 phase: str = "active") -> Any:
+                 frame: int, phase: str = "active") -> Any:
     values = {
         "phase": phase, "control": "fly", "vertical": "mission", "health": "ok",
         "failsafe": "", "own_mocap_enu_m": own, "own_mocap_age_s": 0.004,
@@ -234,6 +238,7 @@ def _tick_record(cls: Any, own: Vec3, q: quat.Quat, thrust: float, t_s: float,
         "sent": True, "q_enu_flu": q, "thrust": thrust, "compute_us": 20.0,
         "timesync_offset_ns": None, "timesync_rtt_ns": None, "timesync_converged": False,
         "fused_estimate_age_s": 0.01, "battery_pct": tick_charge_pct(t_s),
+        "own_mocap_frame_number": frame,
     }
     return cls(**{f.name: values[f.name] for f in dataclasses.fields(cls)})
 

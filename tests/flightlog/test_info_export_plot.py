@@ -853,10 +853,12 @@ def test_info_gives_the_battery_at_the_logs_start_and_end(tmp_path, capsys, back
 
 
 def _schema_2_tick_record() -> type:
-    """`TickRecord` as a log of schema 2 wrote it: without `battery_pct`."""
+    """`TickRecord` as a log of schema 2 wrote it: without `battery_pct` and
+    `own_mocap_frame_number`."""
     from coop_fc.app.records import TickRecord
 
-    fields = [(n, h) for n, h in typing.get_type_hints(TickRecord).items() if n != "battery_pct"]
+    fields = [(n, h) for n, h in typing.get_type_hints(TickRecord).items()
+              if n not in ("battery_pct", "own_mocap_frame_number")]
     return dataclasses.make_dataclass("TickRecord", fields, frozen=True)
 
 
