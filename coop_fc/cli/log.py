@@ -72,7 +72,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         description="Draw the chapter-5 figures (positions, spacing, altitudes, speeds, attitude, "
         "angular speed, 3-D trajectory, force, limits, battery, cable tensions) of one flight's "
         "logs on "
-        "their shared time base; logs that cannot be of one flight are drawn with a warning. A "
+        "one timeline: several companions' logs aligned by the mocap frames they all received "
+        "(unless --no-align), the others on their own clocks; logs that cannot be of one "
+        "flight are drawn with a warning. A "
         "folder that holds figures of an earlier plot is refused (which figure is of which "
         "logs could not be told) unless --overwrite is given.",
     )
@@ -91,6 +93,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="replace the figures of an earlier plot in DIR (files named as this verb's "
         "figures: positions.png, spacing.png, ...) and remove those this plot does not draw, "
         "saying which; other files in DIR are left as they are",
+    )
+    plot.add_argument(
+        "--no-align",
+        action="store_true",
+        help="draw every log on its own clock (its wall clock at open), as synchronised as "
+        "the computers' clocks were; by default several companions' logs are aligned by the "
+        "mocap frames they all received, each log's offset against the first said on stderr",
     )
     plot.set_defaults(func=_plot)
 
@@ -178,16 +187,20 @@ def _export(args: argparse.Namespace) -> int:
 
 @_refusing_bad_input
 def _plot(args: argparse.Namespace) -> int:
-    from coop_fc.flightlog.plot import earlier_figures, mismatches, plot_logs
+    from coop_fc.flightlog.plot import align_logs, earlier_figures, mismatches, plot_logs
     from coop_fc.flightlog.reader import open_log
 
     logs = [open_log(p) for p in args.logs]
     earlier = earlier_figures(args.out)
     if _refused_for_earlier(args, args.out, earlier, _PLOT):
         return 2
-    for warning in mismatches(logs):  # drawn all the same, and said on every figure
+    alignment = None if args.no_align else align_logs(logs)
+    offsets = None if alignment is None else [a.offset_us for a in alignment]
+    for a in alignment or ():
+        print(f"coop-fc log plot: {a.text}", file=sys.stderr)
+    for warning in mismatches(logs, offsets):  # drawn all the same, and said on every figure
         print(f"coop-fc log plot: warning: {warning}", file=sys.stderr)
-    written = plot_logs(logs, args.out)
+    written = plot_logs(logs, args.out, offsets)
     for path in written:
         print(path)
     _replace_earlier(args, args.out, earlier, written, _PLOT)

@@ -12,7 +12,9 @@ battery's charge and pack voltage with the companion's battery thresholds: the c
 companion's tick records carry (what its supervisor acted on), or, in a log of an older schema,
 its SYS_STATUS' as the voltage always; the raw channel's from one pass over it, `log info`'s
 (`mavlink_traffic.read_raw`), and of the sender the companion reads (not a gimbal's on the same
-link). Time is seconds since the earliest record of all logs given.
+link). Time is seconds since the earliest record of all logs given, on the logs' shared time base
+or, with `offsets_us` (`align_logs`: several companions' clocks put against the first's by the
+mocap frames they received, `flightlog.align`), with each log's clock offset taken off.
 
 Logs that cannot be of one flight (`mismatches`: time spans that do not overlap, companions of
 different teams) are still drawn, with a warning on every figure; `coop-fc log plot` says it on
@@ -35,7 +37,8 @@ from coop_fc.core import quat
 from coop_fc.core.agent_controller import AgentParams
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog import codec, mavlink_traffic
-from coop_fc.flightlog.info import tick_charges
+from coop_fc.flightlog.align import ClockOffset, Receptions, clock_offsets
+from coop_fc.flightlog.info import TICK_TOPIC, tick_charges
 from coop_fc.flightlog.output import earlier_files, output_folder
 from coop_fc.flightlog.reader import FlightLog, LogFormatError
 from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_MAVLINK, TOPIC_OUTPUTS, TOPIC_PARAMS
@@ -217,20 +220,95 @@ def _truth_series(log: FlightLog) -> tuple[list[AgentSeries], dict[str, Any]]:
     return agents, {"load": (tr.t_us, tr.load_p), "tension": (tr.t_us, tr.tension_n)}
 
 
+_TIME_FIELDS = ("t_us", "rpy_t_us", "battery_t_us", "battery_v_t_us")
+"""The stamps of an `AgentSeries` (µs on its log's timeline)."""
+
+
+def _shifted(s: AgentSeries, offset_us: int) -> AgentSeries:
+    """The series with `offset_us` taken off every stamp."""
+    if not offset_us:
+        return s
+    return dataclasses.replace(s, **{
+        name: t - offset_us for name in _TIME_FIELDS if (t := getattr(s, name)) is not None
+    })
+
+
+_FRAME = "own_mocap_frame_number"
+_AGE = "own_mocap_age_s"
+
+
+def _receptions(log: FlightLog) -> Receptions | str:
+    """The own mocap frames a companion log's tick records name, each received at the tick's
+    time less the sample's age; else why there are none."""
+    if log.role == "sitl-truth":
+        return "a SITL truth log names no mocap frame"
+    ticks = ([(r.log_time_us, codec.loads(r.data)) for r in log.topic_records(TICK_TOPIC)]
+             if log.has(TICK_TOPIC) else [])
+    if not ticks or _FRAME not in ticks[0][1]:  # one schema for every record of a log
+        return "its tick records name no mocap frame (a log written before they did)"
+    seen = [(t_us, tick) for t_us, tick in ticks if tick[_FRAME] is not None]
+    if not seen:
+        return "its tick records name no own mocap frame (none was received)"
+    return Receptions(np.array([tick[_FRAME] for _, tick in seen], dtype=np.int64),
+                      np.array([t_us - tick[_AGE] * 1e6 for t_us, tick in seen]))
+
+
+@dataclasses.dataclass(frozen=True)
+class LogAlignment:
+    """How one log is put on the timeline of the figures."""
+
+    offset_us: int
+    """Its clock against the reference log's: taken off its stamps (0: on its own clock)."""
+    text: str
+    """What was done, and why: "LOG: clock offset +3.20 ms against FIRST (…): aligned"."""
+
+
+def align_logs(logs: Sequence[FlightLog]) -> list[LogAlignment] | None:
+    """Each log's clock against the first companion log's whose ticks name mocap frames (the
+    reference), from the frames both received (`align.clock_offsets`); a log that cannot be put
+    against it (a truth log, an older log, too few frames in common) stays on its own clock,
+    saying why. None for fewer than two companion logs: nothing to align."""
+    if sum(log.role != "sitl-truth" for log in logs) < 2:
+        return None
+    found = [_receptions(log) for log in logs]
+    out = [LogAlignment(0, f"{log.path}: not aligned: {r}; on its own clock"
+                        if isinstance(r, str) else "") for log, r in zip(logs, found, strict=True)]
+    seen = [i for i, r in enumerate(found) if isinstance(r, Receptions)]
+    if not seen:
+        return out
+    receptions = [r for r in found if isinstance(r, Receptions)]
+    ref = logs[seen[0]].path
+    out[seen[0]] = LogAlignment(0, f"{ref}: the clock the others are aligned to "
+                                   f"({len(np.unique(receptions[0].frame_numbers))} mocap frames)")
+    for i, est in zip(seen[1:], clock_offsets(receptions) if len(seen) > 1 else [], strict=True):
+        path = logs[i].path
+        if isinstance(est, ClockOffset):
+            sign = "−" if est.offset_us < 0 else "+"
+            out[i] = LogAlignment(round(est.offset_us), (
+                f"{path}: clock offset {sign}{abs(est.offset_us) * 1e-3:.2f} ms against {ref} "
+                f"({est.shared_frames} shared mocap frames, spread {est.spread_us * 1e-3:.2f} "
+                "ms): aligned"))
+        else:
+            out[i] = LogAlignment(
+                0, f"{path}: not aligned against {ref}: {est.reason}; on its own clock")
+    return out
+
+
 def spacing_pairs(sources: list[list[AgentSeries]]) -> list[tuple[AgentSeries, AgentSeries]]:
     """Every pair of agents within each source (the companions' logs; each truth log)."""
     return [pair for agents in sources for pair in itertools.combinations(agents, 2)]
 
 
-def mismatches(logs: Sequence[FlightLog]) -> list[str]:
+def mismatches(logs: Sequence[FlightLog], offsets_us: Sequence[int] | None = None) -> list[str]:
     """Why the logs may not be of one flight, one line each: two logs whose time spans do not
-    overlap (another flight, or clocks far apart), companion logs whose configurations name
-    different teams (`bus.team`; a truth log names none), and two companion logs of one vehicle.
-    Empty when nothing is amiss."""
+    overlap (another flight, or clocks far apart), with `offsets_us` (`align_logs`') taken off,
+    companion logs whose configurations name different teams (`bus.team`; a truth log names
+    none), and two companion logs of one vehicle. Empty when nothing is amiss."""
     found = []
+    offsets = offsets_us if offsets_us is not None else [0] * len(logs)
     spans = sorted(
-        (log.start_us, log.end_us, str(log.path))
-        for log in logs
+        (log.start_us - off, log.end_us - off, str(log.path))
+        for log, off in zip(logs, offsets, strict=True)
         if log.start_us is not None and log.end_us is not None
     )
     for (_, end_a, a), (start_b, _, b) in itertools.combinations(spans, 2):
@@ -259,9 +337,11 @@ def _team(log: FlightLog) -> str | None:
     return team if isinstance(team, str) else None
 
 
-def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
-    """Write the figures (PNG) into `out_dir`; returns their paths. Each figure carries the
-    `mismatches` of the logs, if any, as its title."""
+def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path,
+              offsets_us: Sequence[int] | None = None) -> list[Path]:
+    """Write the figures (PNG) into `out_dir`; returns their paths. `offsets_us`, one per log
+    (`align_logs`'), are taken off its stamps; without them every log is on its own clock. Each
+    figure carries the `mismatches` of the logs, if any, as its title."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -275,14 +355,16 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
     # log's vehicles (a vehicle's estimate against its own truth is no spacing).
     sources: list[list[AgentSeries]] = [[]]
     extra: dict[str, Any] = {}
-    for log in logs:
+    offsets = offsets_us if offsets_us is not None else [0] * len(logs)
+    for log, off in zip(logs, offsets, strict=True):
         if log.role == "sitl-truth":
             truth_agents, truth_extra = _truth_series(log)
+            truth_agents = [_shifted(a, off) for a in truth_agents]
             agents += truth_agents
             sources.append(truth_agents)
-            extra.update(truth_extra)
+            extra.update({k: (t - off, v) for k, (t, v) in truth_extra.items()})
         elif log.has(TOPIC_INPUTS):
-            agents.append(_companion_series(log))
+            agents.append(_shifted(_companion_series(log), off))
             sources[0].append(agents[-1])
         elif TOPIC_INPUTS in log.channels:  # a companion that refused: no flying tick logged
             why = (f"the log is cut short ({log.truncation})" if log.truncated
@@ -296,10 +378,11 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path) -> list[Path]:
                 f"{log.path}: neither a companion log with {TOPIC_INPUTS} nor a SITL truth "
                 f"log{cut}"
             )
-    t0 = min(int(log.start_us) for log in logs if log.start_us is not None)
+    t0 = min(int(log.start_us) - off for log, off in zip(logs, offsets, strict=True)
+             if log.start_us is not None)
     warning = "\n".join(
         textwrap.fill(f"warning: {w}", 110, break_long_words=False, break_on_hyphens=False)
-        for w in mismatches(logs)
+        for w in mismatches(logs, offsets)
     )
 
     def ts(t_us: np.ndarray) -> np.ndarray:

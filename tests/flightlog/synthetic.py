@@ -37,7 +37,7 @@ SPEC = ObjectiveSpec("leader_follower", leader_gain_n_per_m=3.16, follower_gain_
                      spacing_m=1.0)
 ANCHOR_WALL_US = 1_765_000_000_000_000
 MOCAP_FRAME_0 = 52_000
-"""The mocap frame of a synthetic log's first tick: one frame a tick, received 4 ms before it."""
+"""The mocap frame of a synthetic log's first tick, by default."""
 
 
 def agent_params(agent: str, damping: float = 2.7) -> AgentParams:
@@ -68,6 +68,7 @@ def write_agent_log(
     team: str | None = None, start_wall_us: int = ANCHOR_WALL_US, attitude: str = "quaternion",
     battery: bool = False, backend: str = "pymavlink", config: Mapping[str, object] | None = None,
     other_senders: bool = False, sender_unlogged: bool = False, ticks: type | None = None,
+    mocap_frame_0: int = MOCAP_FRAME_0,
 ) -> Path:
     """One agent's log. The leader's mocap drops out for 0.3 s at t = 2.5 s; the follower loses
     the leader's pose for 0.5 s from t = 1.5 s. `gain_change_at_s` logs new damping mid-flight.
@@ -89,7 +90,8 @@ def write_agent_log(
     0.5 rad/s. `config` adds its tables to the logged configuration. With `ticks`, the companion's
 tick record type (`TickRecord`, or one as an older schema wrote it), a record of it per tick on
 `companion/tick`, its `battery_pct` (where the type has it) `tick_charge_pct(t)` and its own
-mocap frame (where the type has it) `MOCAP_FRAME_0` + the tick's index."""
+mocap frame (where the type has it) `mocap_frame_0` + the tick's index, received 4 ms before the
+tick."""
     params = agent_params(agent, damping)
     logged_config: dict[str, object] = {"agent": agent, "damping_n_s_per_m": damping,
                                         "vehicle": {"sysid": 1}, **(config or {})}
@@ -146,7 +148,7 @@ mocap frame (where the type has it) `MOCAP_FRAME_0` + the tick's index."""
             ch_out.write(t_us, out)
             if ch_tick is not None:
                 ch_tick.write(t_us, _tick_record(ticks, own, out.q_enu_flu, out.thrust_norm, t,
-                                                 MOCAP_FRAME_0 + k))
+                                                 mocap_frame_0 + k))
             if out.terms_changed or (k > 0 and out.own_position_stale != was_stale):
                 kind = "failsafe"
                 text = f"dropped {', '.join(out.dropped_terms) or 'nothing'}"

@@ -558,7 +558,9 @@ def test_plot_with_overwrite_replaces_the_earlier_plots_figures_only(logs, tmp_p
     out = tmp_path / "fig"
     earlier = _earlier_run(["log", "plot", *map(str, logs), str(truth)], out,
                           ("notes.txt", "photo.png"), capsys)
-    assert main(["log", "plot", *map(str, logs), "--out", str(out), "--overwrite"]) == 0
+    # (--no-align: nothing said of the logs' clocks, which these logs give nothing to align by)
+    assert main(["log", "plot", *map(str, logs), "--out", str(out), "--overwrite",
+                 "--no-align"]) == 0
     std = capsys.readouterr()
     # no truth log now; these logs' traffic holds no SYS_STATUS, so no battery either time
     drawn = [name for name in plot.FIGURES if name not in ("cable_tensions", "battery")]
@@ -580,7 +582,7 @@ def test_plot_into_a_folder_of_other_files_draws_beside_them(logs, tmp_path, cap
     out.mkdir()
     (out / "notes.txt").write_text("mine")
     (out / "photo.png").write_bytes(b"mine")
-    assert main(["log", "plot", *map(str, logs), "--out", str(out)]) == 0
+    assert main(["log", "plot", *map(str, logs), "--out", str(out), "--no-align"]) == 0
     assert capsys.readouterr().err == ""
     assert (out / "positions.png").is_file() and (out / "photo.png").read_bytes() == b"mine"
 
@@ -589,11 +591,14 @@ def test_plot_of_logs_of_other_flights_warns_and_still_draws(tmp_path, capsys, m
     # once drawn on one axis without a word: a follower of another team, flown 5 min later
     import matplotlib.figure
 
-    from tests.flightlog.synthetic import ANCHOR_WALL_US
+    from coop_fc.app.records import TickRecord
+    from tests.flightlog.synthetic import ANCHOR_WALL_US, MOCAP_FRAME_0
 
-    leader = write_agent_log(tmp_path / "leader.mcap", "leader", team="lab-a")
+    leader = write_agent_log(tmp_path / "leader.mcap", "leader", team="lab-a", ticks=TickRecord)
+    # its mocap frames are another flight's too: nothing to align it by
     follower = write_agent_log(tmp_path / "follower.mcap", "follower", team="lab-b",
-                               start_wall_us=ANCHOR_WALL_US + 300_000_000)
+                               start_wall_us=ANCHOR_WALL_US + 300_000_000, ticks=TickRecord,
+                               mocap_frame_0=MOCAP_FRAME_0 + 300 * 100)
     titles: list[str] = []
     real = matplotlib.figure.Figure.savefig
 
@@ -609,7 +614,10 @@ def test_plot_of_logs_of_other_flights_warns_and_still_draws(tmp_path, capsys, m
         f"the logs name different teams: {leader} team 'lab-a', {follower} team 'lab-b'",
     ]
     assert capsys.readouterr().err.splitlines() == [
-        f"coop-fc log plot: warning: {w}" for w in said]
+        f"coop-fc log plot: {leader}: the clock the others are aligned to (400 mocap frames)",
+        f"coop-fc log plot: {follower}: not aligned against {leader}: no mocap frame in common; "
+        "on its own clock",
+        *(f"coop-fc log plot: warning: {w}" for w in said)]
     assert (out / "positions.png").exists()
     assert titles and all(t.replace("\n", " ") == " ".join(f"warning: {w}" for w in said)
                           for t in titles)
@@ -624,9 +632,10 @@ def test_plot_of_one_vehicles_log_given_twice_warns(logs, tmp_path, capsys):
     shutil.copy(logs[0], again)
     assert main(["log", "plot", str(logs[0]), str(again), str(logs[1]),
                  "--out", str(tmp_path / "f")]) == 0
-    assert capsys.readouterr().err == (
+    warnings = [ln for ln in capsys.readouterr().err.splitlines() if ": warning: " in ln]
+    assert warnings == [
         f"coop-fc log plot: warning: the logs are of one vehicle twice: {logs[0]} and {again} "
-        "are both 'leader'\n")
+        "are both 'leader'"]
 
 
 def test_plot_of_one_flights_logs_warns_of_nothing(logs, tmp_path):
@@ -860,6 +869,104 @@ def _schema_2_tick_record() -> type:
     fields = [(n, h) for n, h in typing.get_type_hints(TickRecord).items()
               if n not in ("battery_pct", "own_mocap_frame_number")]
     return dataclasses.make_dataclass("TickRecord", fields, frozen=True)
+
+
+def _altitude_times(saved: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The altitude figure's time axis of each series, by label."""
+    return {ln.get_label(): np.asarray(ln.get_xdata()) for ln in saved["altitudes"].axes[0].lines}
+
+
+def test_plot_aligns_companions_clocks_by_the_mocap_frames_they_received(tmp_path, capsys,
+                                                                        monkeypatch):
+    # their logs were on one timeline only as far as their computers' wall clocks agreed
+    from coop_fc.app.records import TickRecord
+    from tests.flightlog.synthetic import ANCHOR_WALL_US
+
+    leader = write_agent_log(tmp_path / "leader.mcap", "leader", ticks=TickRecord)
+    # the same ticks and frames, on a clock 3.2 ms ahead
+    follower = write_agent_log(tmp_path / "follower.mcap", "follower", ticks=TickRecord,
+                               start_wall_us=ANCHOR_WALL_US + 3_200)
+    truth = tmp_path / "truth.mcap"
+    write_truth(truth)
+    saved = _saved_figures(monkeypatch)
+    out = tmp_path / "fig"
+    assert main(["log", "plot", str(leader), str(follower), str(truth), "--out", str(out)]) == 0
+    assert capsys.readouterr().err.splitlines() == [
+        f"coop-fc log plot: {leader}: the clock the others are aligned to (400 mocap frames)",
+        f"coop-fc log plot: {follower}: clock offset +3.20 ms against {leader} (400 shared mocap "
+        "frames, spread 0.00 ms): aligned",
+        f"coop-fc log plot: {truth}: not aligned: a SITL truth log names no mocap frame; on its "
+        "own clock",
+    ]
+    t = _altitude_times(saved)
+    np.testing.assert_array_equal(t["follower"], t["leader"])
+    assert t["leader"][0] == t["leader (truth)"][0] == 0.0
+    # on their own clocks: the follower 3.2 ms late, and nothing said
+    assert main(["log", "plot", str(leader), str(follower), str(truth), "--out", str(out),
+                 "--overwrite", "--no-align"]) == 0
+    assert all(ln.startswith("coop-fc log plot: --overwrite: ")
+               for ln in capsys.readouterr().err.splitlines())
+    t = _altitude_times(saved)
+    np.testing.assert_allclose(t["follower"] - t["leader"], 0.0032, atol=1e-9)
+
+
+def test_plot_of_clocks_minutes_apart_aligns_them_and_warns_of_no_gap(tmp_path, capsys):
+    # the same frames: one flight, whatever the clocks said
+    from coop_fc.app.records import TickRecord
+    from tests.flightlog.synthetic import ANCHOR_WALL_US
+
+    leader = write_agent_log(tmp_path / "leader.mcap", "leader", ticks=TickRecord)
+    follower = write_agent_log(tmp_path / "follower.mcap", "follower", ticks=TickRecord,
+                               start_wall_us=ANCHOR_WALL_US - 300_000_000)
+    out = tmp_path / "fig"
+    assert main(["log", "plot", str(leader), str(follower), "--out", str(out)]) == 0
+    assert capsys.readouterr().err.splitlines()[1:] == [
+        f"coop-fc log plot: {follower}: clock offset −300000.00 ms against {leader} (400 shared "
+        "mocap frames, spread 0.00 ms): aligned"]
+    assert main(["log", "plot", str(leader), str(follower), "--out", str(out), "--overwrite",
+                 "--no-align"]) == 0
+    assert (f"coop-fc log plot: warning: the logs do not overlap in time: {leader} starts 296.0 s "
+            f"after {follower} ends") in capsys.readouterr().err.splitlines()
+
+
+@pytest.mark.parametrize("case", ["older", "few", "none received"])
+def test_plot_leaves_a_log_it_cannot_align_on_its_own_clock_saying_why(tmp_path, capsys,
+                                                                      monkeypatch, case):
+    from coop_fc.app.records import TickRecord
+    from tests.flightlog.synthetic import ANCHOR_WALL_US, MOCAP_FRAME_0
+
+    leader = write_agent_log(tmp_path / "leader.mcap", "leader", ticks=TickRecord)
+    path = tmp_path / "follower.mcap"
+    late = ANCHOR_WALL_US + 3_200  # its clock 3.2 ms ahead
+    if case == "older":
+        write_agent_log(path, "follower", ticks=_schema_2_tick_record(), start_wall_us=late)
+        why = "not aligned: its tick records name no mocap frame (a log written before they did)"
+    elif case == "few":  # its frames' numbers overlap the leader's in the last 10 only
+        write_agent_log(path, "follower", ticks=TickRecord, mocap_frame_0=MOCAP_FRAME_0 + 390,
+                        start_wall_us=late)
+        why = (f"not aligned against {leader}: only 10 mocap frames in common (at least 20 "
+               "needed)")
+    else:
+        write_agent_log(path, "follower", ticks=_ticks_without_mocap(), start_wall_us=late)
+        why = "not aligned: its tick records name no own mocap frame (none was received)"
+    saved = _saved_figures(monkeypatch)
+    assert main(["log", "plot", str(leader), str(path), "--out", str(tmp_path / "fig")]) == 0
+    assert f"coop-fc log plot: {path}: {why}; on its own clock" in (
+        capsys.readouterr().err.splitlines())
+    t = _altitude_times(saved)
+    np.testing.assert_allclose(t["follower"] - t["leader"], 0.0032, atol=1e-9)
+
+
+def _ticks_without_mocap() -> type:
+    """`TickRecord` of a companion that never received its own mocap frame."""
+    from coop_fc.app.records import TickRecord
+
+    @dataclasses.dataclass(frozen=True)
+    class Blind(TickRecord):
+        def __post_init__(self) -> None:
+            object.__setattr__(self, "own_mocap_frame_number", None)
+
+    return Blind
 
 
 def test_info_and_plot_read_the_charge_the_companions_ticks_acted_on(tmp_path, capsys,
