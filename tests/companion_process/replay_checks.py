@@ -4,16 +4,21 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
 
 from coop_fc.cli import main
 from coop_fc.core import quat
 from coop_fc.flightlog.info import format_summary, summarize
-from coop_fc.flightlog.plot import _companion_series
+from coop_fc.flightlog.plot import _companion_series, align_logs
+from coop_fc.flightlog.reader import open_log
 from coop_fc.flightlog.replay import ParamChanges, replay_log
+from coop_fc.flightlog.writer import HEADER_METADATA
 from tests.companion_process.harness import CompanionRun
 
 
@@ -114,3 +119,60 @@ def assert_measured_attitude_follows_the_commanded(run: CompanionRun) -> None:
     assert len(off) > 100
     assert np.median(np.abs(off), axis=0) == pytest.approx(0.0, abs=math.radians(1.0))
     assert np.corrcoef(measured[:, 1], before[:, 1])[0, 1] > 0.0
+
+
+def shifted_copy(path: Path, out: Path, shift_us: int) -> Path:
+    """A copy of the log at `path` as written on a clock `shift_us` ahead: its header's time
+    anchor and every message's log time later by that, all else as it was."""
+    with path.open("rb") as f, out.open("wb") as g:
+        reader = make_reader(f)
+        writer = Writer(g)
+        writer.start(profile=reader.get_header().profile, library=reader.get_header().library)
+        for meta in reader.iter_metadata():
+            values = dict(meta.metadata)
+            if meta.name == HEADER_METADATA:
+                values["anchor_wall_us"] = str(int(values["anchor_wall_us"]) + shift_us)
+            writer.add_metadata(meta.name, values)
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.id not in channels:
+                if schema is not None and schema.id not in schemas:
+                    schemas[schema.id] = writer.register_schema(schema.name, schema.encoding,
+                                                                schema.data)
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding,
+                    schemas[schema.id] if schema is not None else 0, channel.metadata)
+            writer.add_message(channels[channel.id], message.log_time + shift_us * 1000,
+                               message.data, message.publish_time, message.sequence)
+        writer.finish()
+    return out
+
+
+def assert_plot_aligns_a_log_on_a_clock_ahead(runs: list[CompanionRun], out_dir: Path,
+                                              capsys) -> None:
+    """The companions' logs on one clock (one computer's), the last copied as if its clock were
+    a quarter second ahead: `log plot` puts it back by the mocap frames both received, within a
+    millisecond, and says so; the offset of the logs as written is the receive paths' (µs)."""
+    shift_us = 253_700
+    paths = [r.log_path for r in runs]
+    shifted = shifted_copy(paths[-1], out_dir.with_name(f"{paths[-1].stem}-ahead.mcap"),
+                           shift_us)
+    as_written = align_logs([open_log(p) for p in paths])
+    assert as_written is not None
+    assert abs(as_written[-1].offset_us) < 1000, as_written[-1].text
+    capsys.readouterr()
+    assert main(["log", "plot", *map(str, paths[:-1]), str(shifted), "--out", str(out_dir)]) == 0
+    said = capsys.readouterr().err.splitlines()
+    line = next(ln for ln in said if ln.startswith(f"coop-fc log plot: {shifted}: "))
+    m = re.fullmatch(rf"coop-fc log plot: {re.escape(str(shifted))}: clock offset \+([0-9.]+) "
+                     rf"ms against {re.escape(str(paths[0]))} \(([0-9]+) shared mocap frames, "
+                     r"spread ([0-9.]+) ms\): aligned", line)
+    assert m is not None, said
+    offset_ms, shared, spread_ms = float(m[1]), int(m[2]), float(m[3])
+    assert offset_ms == pytest.approx(shift_us * 1e-3, abs=1.0), line
+    assert shared > 1000 and spread_ms < 1.0, line  # 12 s and more of flight at 100 Hz
+    aligned = align_logs([*(open_log(p) for p in paths[:-1]), open_log(shifted)])
+    assert aligned is not None  # what the figures took off the copy's stamps
+    assert aligned[-1].offset_us == pytest.approx(shift_us, abs=1000), aligned[-1].text
+    assert not any("do not overlap" in ln for ln in said), said

@@ -1,7 +1,9 @@
 """Two companion processes fly the thesis experiment against the SITL process (real time).
 
 Done-when of issue 5: the mission succeeds with the criteria of the world issue, and both
-companions' logs replay bit for bit through `coop-fc log replay` (issue 7); a killed
+companions' logs replay bit for bit through `coop-fc log replay` (issue 7) and are put on one
+timeline by `coop-fc log plot` from the mocap frames both received, one copied onto a clock
+ahead; a killed
 leader is landed by its autopilot's offboard-loss fail-safe while the follower descends in step;
 own-mocap dropouts of 1 s are ridden out and of 5 s end in a landing (a half-rate stream is
 only a warning); the SIGKILLed companion's
@@ -36,6 +38,7 @@ from tests.companion_process.replay_checks import (
     assert_changed_damping_gain_via_the_verb,
     assert_changed_damping_limit_shows_at_first_affected_tick,
     assert_info_and_plot,
+    assert_plot_aligns_a_log_on_a_clock_ahead,
     assert_replays_bit_for_bit,
 )
 from tests.netutil import unique_team
@@ -141,6 +144,8 @@ def test_two_companions_fly_the_thesis_experiment(tmp_path, backend, leader_spin
     assert_changed_damping_gain_via_the_verb(follower, tmp_path / "replay", capsys)
     # either backend's raw channel: the battery, the measured attitude and its rates
     assert_info_and_plot([leader, follower], tmp_path / "figures")
+    # one timeline by the mocap frames both received, whatever the follower's clock says
+    assert_plot_aligns_a_log_on_a_clock_ahead([leader, follower], tmp_path / "aligned", capsys)
 
 
 def test_a_frozen_follower_is_lost_by_its_silence_not_the_buss_lease(tmp_path):
