@@ -32,6 +32,7 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
 MAVLINK_MSG_ID_AUTOPILOT_VERSION = 148
+REPORT_EVERY = 100  # a fault that repeats (an unreadable datagram) is said this often
 # Heartbeat MAV_TYPEs for which PX4's offboard `fill_thrust` puts the collective thrust on body z
 # (quadrotor, coaxial, helicopter, hexarotor, octorotor, tricopter).
 MULTICOPTER_TYPES = (2, 3, 4, 13, 14, 15)
@@ -196,3 +197,9 @@ class AutopilotLink(Protocol):
     def read_param(self, name: str) -> float: ...
 
     def set_param(self, name: str, value: float) -> float: ...
+
+
+def report_due(count: int, said: int) -> bool:
+    """Whether a growing fault count is to be said again: at its first, then once it has grown
+    by REPORT_EVERY since it was last said (`said`), however far it jumped between two looks."""
+    return count > said and (said == 0 or count - said >= REPORT_EVERY)

@@ -5,7 +5,9 @@ pymavlink's `encode` + `send` builds a message object and a header object for ev
 requires), ~10 µs with its pure-Python fallback. `FrameEncoder` takes the message's layout
 (payload struct, id, CRC_EXTRA) from pymavlink's message class once and frames with one
 `struct.pack` and a checksum in C: the same bytes in ~1 µs, whichever checksum pymavlink has.
-Unsigned frames only (the companion does not sign its link).
+`frame_signed` signs the frame as pymavlink does (`coop_fc.adapters.mavlink_signing`): one
+SHA-256 more, the timestamp taken from and stepped in pymavlink's signing state, so the frames
+of both encoders share one timestamp sequence.
 
 The checksum is CRC-16/MCRF4XX (X.25 polynomial 0x1021 reflected, init 0xFFFF, no final xor):
 the reflected CRC of the data equals the bit-reversed non-reflected CRC (`binascii.crc_hqx`,
@@ -15,12 +17,15 @@ CRC-CCITT) of the data with every byte bit-reversed, for the bit-reversed initia
 from __future__ import annotations
 
 import binascii
+import hashlib
 import struct
 from typing import Any
 
 _MAGIC_V2 = 0xFD
 _REVERSE8 = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
 _crc_hqx = binascii.crc_hqx
+_sha256 = hashlib.sha256
+_IFLAG_SIGNED = 0x01
 
 
 class FrameEncoder:
@@ -34,9 +39,13 @@ class FrameEncoder:
     payload and two joins.
     """
 
-    __slots__ = ("_extra", "_head", "_headers", "_pack")
+    __slots__ = ("_extra", "_head", "_headers", "_incompat", "_pack", "_signing")
 
-    def __init__(self, msg_class: Any, sysid: int, compid: int) -> None:
+    def __init__(self, msg_class: Any, sysid: int, compid: int, signing: Any = None) -> None:
+        """`signing`: pymavlink's `MAVLinkSigning` of the link's encoder, with its key, for
+        `frame_signed` (None: unsigned frames only)."""
+        self._signing = signing
+        self._incompat = 0 if signing is None else _IFLAG_SIGNED
         self._pack = struct.Struct(msg_class.unpacker.format).pack
         msgid = int(msg_class.id)
         # Bytes after (len, incompat, compat, seq): sysid, compid, 24-bit message id.
@@ -56,8 +65,18 @@ class FrameEncoder:
         c = _crc_hqx(self._extra, _crc_hqx(payload.translate(_REVERSE8), state))
         return header + payload + c.to_bytes(2, "big").translate(_REVERSE8)
 
+    def frame_signed(self, seq: int, *fields: Any) -> bytes:
+        """`frame`, signed: link id, the signing state's timestamp (then stepped by one) and the
+        signature appended (the header's incompat flag is set from the start)."""
+        signing = self._signing
+        stamp: int = signing.timestamp  # pymavlink is untyped: its timestamp is an int
+        signing.timestamp = stamp + 1
+        key: bytes = signing.secret_key
+        data = self.frame(seq, *fields) + bytes((signing.link_id,)) + stamp.to_bytes(6, "little")
+        return data + _sha256(key + data).digest()[:6]
+
     def _header(self, length: int, seq: int) -> tuple[bytes, int]:
         """The header of a `length`-byte payload numbered `seq`, and the checksum state after
         it (the magic byte is not checksummed)."""
-        header = bytes((_MAGIC_V2, length, 0, 0, seq)) + self._head
+        header = bytes((_MAGIC_V2, length, self._incompat, 0, seq)) + self._head
         return header, _crc_hqx(header[1:].translate(_REVERSE8), 0xFFFF)

@@ -13,6 +13,13 @@ feed `coop_fc.adapters.timesync`, whose estimate is in the telemetry. Once it ha
 forwarded mocap is stamped in the autopilot's clock (before: the companion's monotonic clock). The
 autopilot's own TIMESYNC requests are not answered: PX4 would then convert those stamps a second
 time (it adds its offset to the companion's clock once its filter converges).
+
+With a signing key (`link.signing_key_file`) every frame out is signed, pymavlink's and the
+directly framed alike (`mavlink_frames.FrameEncoder.frame_signed`, one timestamp sequence), and
+every frame in must be signed with that key: PX4 and ArduPilot sign all they send once keyed, so
+an unsigned frame (but a radio's RADIO_STATUS, `mavlink_signing.UNSIGNED_ALLOWED`) is not our
+autopilot's. Both kinds of dropped frames are counted and said (`on_fault`) at the first and
+every REPORT_EVERY more, and a connect that hears no heartbeat says which it dropped.
 """
 
 from __future__ import annotations
@@ -30,7 +37,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from coop_fc.adapters import timesync
+from coop_fc.adapters import mavlink_signing, timesync
 from coop_fc.adapters.attitude_echo import EchoCheck
 from coop_fc.adapters.link import (
     ATTITUDE_TYPE_MASK,
@@ -47,6 +54,7 @@ from coop_fc.adapters.link import (
     LinkError,
     Telemetry,
     battery_remaining_pct,
+    report_due,
 )
 from coop_fc.adapters.mavlink_frames import FrameEncoder
 from coop_fc.adapters.receive_thread import ReceiveThread
@@ -136,6 +144,8 @@ class MavlinkLink:
     commanding_mode : custom_mode in which ATTITUDE_TARGET echoes must match what was sent.
     timesync_rate_hz : TIMESYNC requests per second (0 = none: mocap keeps the companion's clock).
     timesync_params : the offset filter's settings (None: the defaults, after PX4's).
+    signing_key : the 32-byte MAVLink 2 signing key (None: frames go unsigned, and any are read).
+    on_fault : told, on the reading thread, of the frames dropped for their signature.
     """
 
     def __init__(
@@ -154,6 +164,8 @@ class MavlinkLink:
         on_statustext: TextSink | None = None,
         timesync_rate_hz: float = 2.0,
         timesync_params: timesync.TimesyncParams | None = None,
+        signing_key: bytes | None = None,
+        on_fault: TextSink | None = None,
     ) -> None:
         if not (timesync_rate_hz == 0.0 or 0.1 <= timesync_rate_hz <= 50.0):
             raise ValueError(f"timesync_rate_hz must be 0 (off) or 0.1..50, got {timesync_rate_hz}")
@@ -172,20 +184,32 @@ class MavlinkLink:
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self._on_raw = on_raw
         self._on_statustext = on_statustext
+        self._on_fault = on_fault
         self._tx = mavlink2.MAVLink(_Sender(self), sysid, MAV_COMP_ID_ONBOARD_COMPUTER)
+        self._rx = mavlink2.MAVLink(None, 0, 0)
+        self._rx.robust_parsing = True
+        self._signing = signing_key is not None
+        signing = None
+        if signing_key is not None:
+            mavlink_signing.set_up(self._tx, signing_key, sign_outgoing=True)
+            mavlink_signing.set_up(self._rx, signing_key, sign_outgoing=False)
+            signing = self._tx.signing
+        # Frames dropped for their signature (the reading thread), and the counts last said.
+        self.dropped_unsigned = self.dropped_bad_signature = 0
+        self._said_unsigned = self._said_bad_signature = 0
         # The per-tick messages are framed directly (same bytes, a fraction of the cost).
-        self._attitude_frame = FrameEncoder(
-            mavlink2.MAVLink_set_attitude_target_message, sysid, MAV_COMP_ID_ONBOARD_COMPUTER
-        ).frame
-        self._vision_frame = FrameEncoder(
-            mavlink2.MAVLink_vision_position_estimate_message, sysid, MAV_COMP_ID_ONBOARD_COMPUTER
-        ).frame
-        self._odometry_frame = FrameEncoder(
-            mavlink2.MAVLink_odometry_message, sysid, MAV_COMP_ID_ONBOARD_COMPUTER
-        ).frame
-        self._timesync_frame = FrameEncoder(
-            _TimesyncLayout, sysid, MAV_COMP_ID_ONBOARD_COMPUTER
-        ).frame
+        encoders = [
+            FrameEncoder(layout, sysid, MAV_COMP_ID_ONBOARD_COMPUTER, signing)
+            for layout in (
+                mavlink2.MAVLink_set_attitude_target_message,
+                mavlink2.MAVLink_vision_position_estimate_message,
+                mavlink2.MAVLink_odometry_message,
+                _TimesyncLayout,
+            )
+        ]
+        self._attitude_frame, self._vision_frame, self._odometry_frame, self._timesync_frame = (
+            e.frame if signing is None else e.frame_signed for e in encoders
+        )
         self.timesync_rate_hz = timesync_rate_hz
         self._timesync_params = timesync_params or timesync.TimesyncParams()
         self._timesync = timesync.TimesyncState()  # the reading thread only
@@ -194,8 +218,6 @@ class MavlinkLink:
         )
         # remote − local (ns) once converged, else None: read whole by the sending thread.
         self._clock_offset_ns: int | None = None
-        self._rx = mavlink2.MAVLink(None, 0, 0)
-        self._rx.robust_parsing = True
         self._sock: socket.socket | None = None
         self._peer: tuple[str, int] | None = None
         self._send_lock = threading.Lock()
@@ -233,7 +255,7 @@ class MavlinkLink:
                     seen = self._describe_sources()
                     raise LinkError(
                         f"no autopilot heartbeat with system id {self.sysid} on {self._url_text()}"
-                        f" within {timeout_s:.1f} s{seen}"
+                        f" within {timeout_s:.1f} s{seen}{self._dropped_hint()}"
                     )
                 self._state_lock.wait(min(remaining, 0.1))
         time.sleep(self.identity_window_s)
@@ -445,12 +467,53 @@ class MavlinkLink:
 
     def _unsigned_hint(self) -> str:
         """Why an autopilot that signs its frames may not answer: ours go unsigned."""
-        if not self._signed_seen:
+        if not self._signed_seen or self._signing:
             return ""
         return (
             " (its frames are signed, MAVLink 2 signing, and the companion's are not: a link "
-            "with signing enforced drops them; give the companion a link without signing)"
+            "with signing enforced drops them; set link.signing_key_file to the autopilot's key)"
         )
+
+    def _dropped_hint(self) -> str:
+        """What the frames dropped for their signature say of the autopilot's key."""
+        hints = []
+        if self.dropped_bad_signature:
+            hints.append(
+                f"{self.dropped_bad_signature} frames with a bad MAVLink 2 signature dropped: "
+                "the autopilot signs with another key than link.signing_key_file's"
+            )
+        if self.dropped_unsigned:
+            hints.append(
+                f"{self.dropped_unsigned} unsigned frames dropped: the autopilot does not sign; "
+                "give it link.signing_key_file's key (SETUP_SIGNING, MAVProxy's signing setup) "
+                "or leave the setting out"
+            )
+        return "".join(f" ({h})" for h in hints)
+
+    def _count_dropped(self, msg: Any) -> None:
+        """A frame pymavlink dropped for its signature, counted and said at the first and every
+        REPORT_EVERY more (the reading thread)."""
+        if mavlink_signing.rejected_unsigned(msg):
+            self.dropped_unsigned = count = self.dropped_unsigned + 1
+            if not report_due(count, self._said_unsigned):
+                return
+            self._said_unsigned = count
+            text = (
+                f"unsigned MAVLink frames dropped ({count} so far): the link signs "
+                "(link.signing_key_file) and a keyed autopilot signs all it sends, so these are "
+                "not its frames, or it has no key"
+            )
+        else:
+            self.dropped_bad_signature = count = self.dropped_bad_signature + 1
+            if not report_due(count, self._said_bad_signature):
+                return
+            self._said_bad_signature = count
+            text = (
+                f"MAVLink frames with a bad signature dropped ({count} so far): signed with "
+                "another key than link.signing_key_file's, or replayed"
+            )
+        if self._on_fault is not None:
+            self._on_fault(text)
 
     def set_param(self, name: str, value: float) -> float:
         """PARAM_SET with the parameter's own type; returns the value the autopilot echoes."""
@@ -667,6 +730,8 @@ class MavlinkLink:
                 self._state_lock.notify_all()
             return
         if not ours:
+            if mtype == "BAD_DATA" and self._signing and msg.reason == "Invalid signature":
+                self._count_dropped(msg)
             return
         if src_comp != MAV_COMP_ID_AUTOPILOT1 and mtype != "STATUSTEXT":
             return  # another component of the vehicle (a camera, a second companion's program)

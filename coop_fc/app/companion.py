@@ -48,6 +48,7 @@ from coop_fc.adapters.link import (
     LinkError,
     Telemetry,
     autopilot_text,
+    report_due,
     uid_text,
 )
 from coop_fc.adapters.mocap import MocapError, MocapSample, MocapSource
@@ -108,7 +109,6 @@ _FAILED_TICKS_LOGGED = 5
 # made the fewest late periods at 500 Hz (docs/companion.md, Timing).
 LOOP_SWITCH_INTERVAL_S = 0.00005
 MOCAP_RATE_PERIOD_S = 0.5
-REPORT_EVERY = 100  # a fault that repeats (an unreadable datagram) is said this often
 # Armed in the control mode with no ATTITUDE_TARGET for this long, the echo check is blind (PX4
 # and ArduCopter, as asked, send it at 10 Hz).
 ECHO_BLIND_S = 1.0
@@ -1335,12 +1335,6 @@ def next_due(due_s: float, now_s: float, period_s: float) -> float:
     period from now, not a burst to catch up."""
     following = due_s + period_s
     return following if following > now_s else now_s + period_s
-
-
-def report_due(count: int, said: int) -> bool:
-    """Whether a growing fault count is to be said again: at its first, then once it has grown
-    by REPORT_EVERY since it was last said (`said`), however far it jumped between two looks."""
-    return count > said and (said == 0 or count - said >= REPORT_EVERY)
 
 
 def sleep_until(deadline_s: float, spin_s: float, clock: Callable[[], float]) -> None:

@@ -18,9 +18,10 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from coop_fc.adapters.autopilot import ArduCopter, Px4, SafetyProfile, arm, check_vehicle_type
+from coop_fc.adapters.link import REPORT_EVERY
 from coop_fc.adapters.mavlink_link import MavlinkLink
 from coop_fc.adapters.natnet_source import NatNetSource
-from coop_fc.app.companion import EXIT_REFUSED, REPORT_EVERY, Companion, _FaultsSaid
+from coop_fc.app.companion import EXIT_REFUSED, Companion, _FaultsSaid
 from coop_fc.app.config import load_config
 from coop_fc.app.records import TOPIC_TICK, TickRecord
 from coop_fc.core import quat

@@ -7,6 +7,7 @@ import random
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from coop_fc.adapters import mavlink_signing
 from coop_fc.adapters.mavlink_frames import FrameEncoder
 
 _COV = [math.nan] + [0.0] * 20
@@ -98,3 +99,49 @@ def test_every_length_and_sequence_number_equals_pymavlink() -> None:
         msg = parser.parse_char(frame)
         assert msg is not None and (msg.get_seq(), msg.estimator_type) == (seq, 3)
     assert len(lengths) >= 4
+
+
+def test_signed_frames_equal_pymavlinks_signed_frames_and_share_its_timestamps() -> None:
+    """With signing set up, the direct frames are pymavlink's signed bytes (flag, link id,
+    timestamp, signature); framed and pymavlink-sent messages on one signing state get strictly
+    rising timestamps, and a parser with the key accepts them, one with another key drops them."""
+    key = bytes(range(32))
+    rng = random.Random(4)
+    out = _Capture()
+    mav = mavlink2.MAVLink(out, 5, 191)
+    mavlink_signing.set_up(mav, key, sign_outgoing=True, link_id=3)
+    attitude = FrameEncoder(
+        mavlink2.MAVLink_set_attitude_target_message, 5, 191, mav.signing
+    ).frame_signed
+    vision = FrameEncoder(
+        mavlink2.MAVLink_vision_position_estimate_message, 5, 191, mav.signing
+    ).frame_signed
+    parser = mavlink2.MAVLink(None, 0, 0)
+    mavlink_signing.set_up(parser, key, sign_outgoing=False)
+    stranger = mavlink2.MAVLink(None, 0, 0)
+    stranger.robust_parsing = True
+    mavlink_signing.set_up(stranger, bytes(32), sign_outgoing=False)
+    stamps: list[int] = []
+    for i in range(300):
+        q = [rng.uniform(-1.0, 1.0) for _ in range(4)]
+        thrust = 0.0 if i % 5 == 0 else rng.random()
+        seq, stamp = mav.seq, mav.signing.timestamp
+        mav.send(mav.set_attitude_target_encode(i, 5, 1, 7, q, 0.0, 0.0, 0.0, thrust))
+        reference = out.frames[-1]
+        mav.signing.timestamp = stamp  # the same frame again, framed directly
+        frame = attitude(seq, i, *q, 0.0, 0.0, 0.0, thrust, 5, 1, 7)
+        assert frame == reference and frame[2] == mavlink2.MAVLINK_IFLAG_SIGNED
+        assert frame[-13] == 3 and len(frame) == 10 + frame[1] + 2 + 13
+        mav.seq = (seq + 1) & 0xFF
+        pose = [rng.uniform(-5.0, 5.0) for _ in range(6)]
+        seq = mav.seq
+        mav.seq = (seq + 1) & 0xFF
+        framed = vision(seq, i, *pose, *_COV, 0)  # interleaved with pymavlink's heartbeat
+        mav.send(mav.heartbeat_encode(18, 8, 0, 0, 4))
+        for data in (frame, framed, out.frames[-1]):
+            stamps.append(int.from_bytes(data[-12:-6], "little"))
+            assert parser.parse_char(data) is not None  # pymavlink checks the signature
+            dropped = stranger.parse_char(data)
+            assert dropped.get_type() == "BAD_DATA" and dropped.reason == "Invalid signature"
+    assert stamps == sorted(set(stamps))  # strictly rising across both encoders
+    assert stamps[-1] - stamps[0] == len(stamps) - 1

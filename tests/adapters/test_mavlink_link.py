@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import math
+import re
 import time
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+from coop_fc.adapters import mavlink_signing
 from coop_fc.adapters.autopilot import land
-from coop_fc.adapters.link import AutopilotIdentity, LinkError
+from coop_fc.adapters.link import REPORT_EVERY, AutopilotIdentity, LinkError
 from coop_fc.adapters.mavlink_link import MavlinkLink, UdpUrl
 from coop_fc.core import quat
 from tests.adapters.fake_autopilot import FakeAutopilot, connected
@@ -221,7 +223,112 @@ def test_an_autopilot_that_signs_its_frames_gets_its_silence_explained(pair):
     assert str(signed.value) == (
         "autopilot did not answer a read of parameter COM_OF_LOSS_T (its frames are signed, "
         "MAVLink 2 signing, and the companion's are not: a link with signing enforced drops "
-        "them; give the companion a link without signing)"
+        "them; set link.signing_key_file to the autopilot's key)"
+    )
+
+
+KEY = bytes(range(32))
+
+
+def _signing_autopilot(port: int, key: bytes) -> FakeAutopilot:
+    """A scripted PX4 keyed with `key`: it signs all it sends and reads only frames signed
+    with its key (a robust parser: the others become BAD_DATA, not recorded as messages)."""
+    ap = FakeAutopilot(port, autopilot=mavlink2.MAV_AUTOPILOT_PX4)
+    mavlink_signing.set_up(ap.parser, key, sign_outgoing=False)
+    ap.parser.robust_parsing = True
+    mavlink_signing.set_up(ap.mav, key, sign_outgoing=True, link_id=1)
+    return ap
+
+
+def _signing_link(port: int, key: bytes, faults: list[str], raw: list[tuple[str, bytes]]
+                  ) -> MavlinkLink:
+    return MavlinkLink(
+        f"udpin:127.0.0.1:{port}", sysid=1, identity_window_s=0.15, command_timeout_s=0.15,
+        command_retries=1, signing_key=key, on_fault=faults.append,
+        on_raw=lambda d, _t, data: raw.append((d, data)),
+    )
+
+
+def test_a_keyed_link_signs_every_frame_and_reads_the_autopilots_signed_ones():
+    port = free_udp_port()
+    faults: list[str] = []
+    raw: list[tuple[str, bytes]] = []
+    link = _signing_link(port, KEY, faults, raw)
+    ap = _signing_autopilot(port, KEY)
+    ap.serve_params({"COM_OF_LOSS_T": 1.0})
+    try:
+        link.connect(timeout_s=3.0)
+        assert link.read_param("COM_OF_LOSS_T") == 1.0  # the autopilot read our signed request
+        link.send_attitude_target(quat.from_yaw(0.2), 0.4, 77)
+        link.send_mocap((1.0, 2.0, 0.5), quat.from_yaw(0.2), (0.1, 0.0, 0.0), 123, 0)
+        assert ap.wait_for("SET_ATTITUDE_TARGET").time_boot_ms == 77
+        assert ap.wait_for("VISION_POSITION_ESTIMATE").usec == 123
+        ap.wait_for("TIMESYNC")
+    finally:
+        link.close()
+        ap.close()
+    out = [data for d, data in raw if d == "out"]
+    assert out and all(data[2] & mavlink2.MAVLINK_IFLAG_SIGNED for data in out)
+    stamps = [int.from_bytes(data[-12:-6], "little") for data in out]
+    assert stamps == sorted(set(stamps))  # one rising sequence, framed and pymavlink-sent
+    assert abs(stamps[0] - mavlink_signing.wall_clock_timestamp()) < 10 * 100_000  # from the clock
+    assert ap.parser.signing.badsig_count == ap.parser.signing.reject_count == 0
+    assert link.dropped_unsigned == link.dropped_bad_signature == 0 and faults == []
+
+
+def test_a_keyed_link_to_an_autopilot_signing_with_another_key_says_so():
+    port = free_udp_port()
+    faults: list[str] = []
+    link = _signing_link(port, KEY, faults, [])
+    ap = _signing_autopilot(port, bytes(32))
+    try:
+        with pytest.raises(LinkError) as refused:
+            link.connect(timeout_s=1.0)
+    finally:
+        link.close()
+        ap.close()
+    n = link.dropped_bad_signature  # the heartbeats, maybe one more after the refusal
+    assert n >= 3 and link.dropped_unsigned == 0
+    said = re.search(
+        r"within 1.0 s \(no vehicle heartbeat at all\) \((\d+) frames with a bad MAVLink 2 "
+        r"signature dropped: the autopilot signs with another key than "
+        r"link.signing_key_file's\)$", str(refused.value))
+    assert said is not None and n - 1 <= int(said[1]) <= n
+    assert faults[0] == (
+        "MAVLink frames with a bad signature dropped (1 so far): signed with another key than "
+        "link.signing_key_file's, or replayed"
+    )
+    assert len(faults) == 1 + (n - 1) // REPORT_EVERY
+
+
+def test_a_keyed_link_drops_and_counts_unsigned_frames():
+    """An autopilot with a key signs all it sends: an unsigned frame is not its own (or it has
+    no key), dropped and said at the first and every REPORT_EVERY more."""
+    port = free_udp_port()
+    faults: list[str] = []
+    link = _signing_link(port, KEY, faults, [])
+    ap = FakeAutopilot(port, autopilot=mavlink2.MAV_AUTOPILOT_PX4)  # no key
+    try:
+        with pytest.raises(LinkError) as refused:
+            link.connect(timeout_s=0.5)
+        for _ in range(REPORT_EVERY + 1):
+            ap.mav.radio_status_send(200, 190, 80, 50, 40, 0, 0)  # a radio's own: let through
+            ap.mav.statustext_send(6, b"not ours")
+        time.sleep(0.5)
+    finally:
+        link.close()
+        ap.close()
+    assert "unsigned frames dropped: the autopilot does not sign; give it " in str(refused.value)
+    assert "link.signing_key_file's key (SETUP_SIGNING, MAVProxy's signing setup) or leave the "\
+        "setting out)" in str(refused.value)
+    # the statustexts and heartbeats, not the RADIO_STATUS
+    assert link.dropped_bad_signature == 0
+    assert REPORT_EVERY + 1 < link.dropped_unsigned < 2 * REPORT_EVERY
+    assert "not ours" not in link.telemetry().statustexts
+    said = [int(f.split("(")[1].split()[0]) for f in faults]
+    assert said[:2] == [1, 1 + REPORT_EVERY] and faults[0] == (
+        "unsigned MAVLink frames dropped (1 so far): the link signs (link.signing_key_file) "
+        "and a keyed autopilot signs all it sends, so these are not its frames, or it has no key"
     )
 
 

@@ -1,6 +1,6 @@
 """The rule for saying a repeating fault again (unreadable mocap datagrams)."""
 
-from coop_fc.app.companion import REPORT_EVERY, report_due
+from coop_fc.adapters.link import REPORT_EVERY, report_due
 
 
 def test_the_first_fault_is_said_at_once() -> None:
