@@ -372,3 +372,15 @@ def test_show_help_says_what_each_kind_is_read_by_and_the_exit_codes(capsys):
                        ("bus", "coop-fc leader --bus")):
         assert f"{kind}, read by {verb}" in out
     assert "Exit 0 with the JSON on stdout, or 2 with one line naming the file, the key" in out
+
+
+def test_show_names_the_signing_key_file_never_the_key(tmp_path, capsys):
+    key = tmp_path / "lab.key"
+    key.write_text("5a" * 32)
+    key.chmod(0o600)
+    code = main(["config", "show", "companion", "configs/companions/thesis-leader.toml",
+                 "--set", f'link.signing_key_file="{key}"'])
+    assert code == 0
+    out = capsys.readouterr().out
+    assert json.loads(out)["link"]["signing_key_file"] == str(key)
+    assert "5a5a" not in out.lower()

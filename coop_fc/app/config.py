@@ -12,10 +12,12 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 from pathlib import Path
 from typing import Literal
 
 from coop_fc import typed_config
+from coop_fc.adapters import mavlink_signing
 from coop_fc.adapters.autopilot import SafetyProfile
 from coop_fc.addresses import check_ipv4, check_multicast, check_port
 from coop_fc.app.supervisor import SupervisorParams
@@ -28,7 +30,7 @@ from coop_fc.core.checks import require_non_negative, require_positive, require_
 from coop_fc.core.force_law import STANDARD_GRAVITY_M_S2
 from coop_fc.core.objective_catalogue import ObjectiveSpec, build_terms
 from coop_fc.core.thrust_model import ThrustModel
-from coop_fc.typed_config import KeyedValueError
+from coop_fc.typed_config import ConfigError, KeyedValueError
 
 SCHEMA_VERSION = 1
 # Longest wait a setting may ask for (connect, command and identity timeouts): ten minutes is a
@@ -74,6 +76,9 @@ class LinkSection:
     # The board this companion belongs to: AUTOPILOT_VERSION's uid as the companion prints it
     # at connect ("0x…"); another board on the link is refused. None: not checked.
     autopilot_uid: str | None = None
+    # MAVLink 2 signing (pymavlink backend): a file holding the autopilot's 32-byte key as 64
+    # hex digits (`coop_fc.adapters.mavlink_signing`). None: frames go unsigned.
+    signing_key_file: str | None = None
 
     @property
     def forwarded_mocap_message(self) -> str:
@@ -128,6 +133,13 @@ class LinkSection:
                 "mocap_message",
                 "the MAVSDK backend forwards the mocap as VISION_POSITION_ESTIMATE only: set "
                 "'vision_position_estimate' or leave it out, or use backend = 'pymavlink'",
+            )
+        if self.backend == "mavsdk" and self.signing_key_file is not None:
+            raise KeyedValueError(
+                "signing_key_file",
+                "the MAVSDK backend cannot sign its frames (mavsdk 4.1's Python API has no "
+                "MAVLink 2 signing): use backend = 'pymavlink' to sign, or leave "
+                "signing_key_file out",
             )
         if not 1.0 <= self.mocap_forward_rate_hz <= 250.0:
             raise KeyedValueError(
@@ -496,4 +508,24 @@ def load_config(path: str | Path, overrides: tuple[str, ...] = (), *,
     cfg = typed_config.load_file(CompanionConfig, path, overrides, name=name)
     source = typed_config.source_of(path if name is None else name, overrides)
     check_files(cfg.bus, source=source, prefix="bus.")
+    signing_key(cfg.link, source=source)
     return cfg
+
+
+def signing_key(link: LinkSection, *, source: str = "", warn: bool = True) -> bytes | None:
+    """The key `link.signing_key_file` holds (None without one): ConfigError naming `source`
+    and the key when the file cannot be read or holds no key, and with `warn` a warning (never
+    the key) when other users may read it."""
+    path = link.signing_key_file
+    if path is None:
+        return None
+    try:
+        key = mavlink_signing.read_key_file(path)
+    except ValueError as e:
+        raise ConfigError(source, "link.signing_key_file", str(e)) from None
+    if warn and mavlink_signing.readable_by_others(path):
+        logging.getLogger("coop_fc.config").warning(
+            "link.signing_key_file %s can be read by every user of this computer (the MAVLink "
+            "signing key: whoever reads it can command the vehicle): chmod 600 %s", path, path
+        )
+    return key

@@ -26,7 +26,7 @@ from coop_fc.adapters.link import AutopilotLink
 from coop_fc.adapters.natnet_source import NatNetSource
 from coop_fc.adapters.team_link import TeamLink
 from coop_fc.app.companion import EXIT_CUT_SHORT, EXIT_REFUSED, Companion
-from coop_fc.app.config import CompanionConfig, LinkSection, load_config
+from coop_fc.app.config import CompanionConfig, LinkSection, load_config, signing_key
 from coop_fc.bus.session import BusError
 from coop_fc.cli.options import add_overrides
 from coop_fc.flightlog.output import output_folder
@@ -106,7 +106,14 @@ def make_link(cfg: CompanionConfig, on_raw: Any) -> AutopilotLink:
         )
     from coop_fc.adapters.mavlink_link import MavlinkLink
 
-    return MavlinkLink(cfg.link.url, timesync_rate_hz=cfg.link.timesync_rate_hz, **common)
+    return MavlinkLink(
+        cfg.link.url, timesync_rate_hz=cfg.link.timesync_rate_hz,
+        signing_key=signing_key(cfg.link, warn=False),  # said at load
+        on_fault=lambda text: logging.getLogger("coop_fc.link").warning(
+            "[%s] %s", cfg.vehicle.id, text
+        ),
+        **common,
+    )
 
 
 def close_log(writer: LogWriter) -> None:
@@ -118,8 +125,8 @@ def close_log(writer: LogWriter) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config, tuple(args.overrides))
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    cfg = load_config(args.config, tuple(args.overrides))
     return run(cfg, log_file=args.log_file)
 
 

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
-from coop_fc.app.config import load_config, settings_digest, team_settings
-from coop_fc.typed_config import ConfigError
+from coop_fc.app.config import load_config, settings_digest, signing_key, team_settings
+from coop_fc.typed_config import ConfigError, to_dict
 
 CONFIGS = sorted((Path(__file__).resolve().parents[2] / "configs" / "companions").glob("*.toml"))
 
@@ -318,3 +319,74 @@ def test_a_formations_shape_is_a_team_setting_and_leader_follower_digests_stay()
     spacing = "control.objective.spacing_m=1.4"
     assert settings_digest(load_config(path, (*FORMATION, *team, spacing))) == base
     assert settings_digest(load_config(LEADER, (spacing,))) != settings_digest(load_config(LEADER))
+
+
+KEY_HEX = bytes(range(32)).hex()
+
+
+def _key_file(tmp_path: Path, text: str, mode: int = 0o600) -> Path:
+    path = tmp_path / "lab.key"
+    path.write_text(text)
+    path.chmod(mode)
+    return path
+
+
+def test_a_signing_key_file_is_read_as_64_hex_digits(tmp_path, caplog):
+    path = _key_file(tmp_path, KEY_HEX.upper() + "\n")
+    leader = next(p for p in CONFIGS if p.stem == "thesis-leader")
+    cfg = load_config(leader, (f'link.signing_key_file="{path}"',))
+    assert signing_key(cfg.link) == bytes(range(32))
+    assert caplog.records == []  # owner-only: nothing to say
+    # What the flight log's config copy and `config show` print: the file, never the key.
+    shown = json.dumps(to_dict(cfg))
+    assert str(path) in shown and KEY_HEX not in shown.lower()
+
+
+@pytest.mark.parametrize(
+    ("text", "reason"),
+    [
+        ("abc", "must hold the 32-byte key as 64 hex digits, it holds 3 characters"),
+        ("zz" * 32, "must hold the 32-byte key as 64 hex digits (0-9, a-f), it holds other "
+                    "characters"),
+        (KEY_HEX + "00", "it holds 66 characters"),
+    ],
+)
+def test_a_signing_key_file_without_a_key_is_refused_naming_it(tmp_path, text, reason):
+    path = _key_file(tmp_path, text)
+    leader = next(p for p in CONFIGS if p.stem == "thesis-leader")
+    with pytest.raises(ConfigError) as e:
+        load_config(leader, (f'link.signing_key_file="{path}"',))
+    assert e.value.key == "link.signing_key_file"
+    assert e.value.reason.startswith(f"key file {path} ") and e.value.reason.endswith(reason)
+    assert text not in str(e.value)  # the file's content is never repeated
+
+
+def test_a_missing_or_unreadable_signing_key_file_is_refused_naming_it(tmp_path):
+    leader = next(p for p in CONFIGS if p.stem == "thesis-leader")
+    for path, reason in ((tmp_path / "none.key", f"key file not found: {tmp_path / 'none.key'}"),
+                         (tmp_path, f"cannot read key file {tmp_path}: Is a directory")):
+        with pytest.raises(ConfigError) as e:
+            load_config(leader, (f'link.signing_key_file="{path}"',))
+        assert (e.value.key, e.value.reason) == ("link.signing_key_file", reason)
+
+
+def test_a_signing_key_file_every_user_may_read_is_warned_about(tmp_path, caplog):
+    path = _key_file(tmp_path, KEY_HEX, mode=0o644)
+    leader = next(p for p in CONFIGS if p.stem == "thesis-leader")
+    load_config(leader, (f'link.signing_key_file="{path}"',))
+    assert [r.getMessage() for r in caplog.records] == [
+        f"link.signing_key_file {path} can be read by every user of this computer (the MAVLink "
+        f"signing key: whoever reads it can command the vehicle): chmod 600 {path}"
+    ]
+
+
+def test_signing_with_the_mavsdk_backend_is_refused_with_the_reason(tmp_path):
+    path = _key_file(tmp_path, KEY_HEX)
+    leader = next(p for p in CONFIGS if p.stem == "thesis-leader")
+    with pytest.raises(ConfigError) as e:
+        load_config(leader, ('link.backend="mavsdk"', f'link.signing_key_file="{path}"'))
+    assert e.value.key == "link.signing_key_file"
+    assert e.value.reason == (
+        "the MAVSDK backend cannot sign its frames (mavsdk 4.1's Python API has no MAVLink 2 "
+        "signing): use backend = 'pymavlink' to sign, or leave signing_key_file out"
+    )
