@@ -216,7 +216,8 @@ _ENTRY_DEFAULTS = {f.name: f.default for f in fields(VehicleEntry)}
 
 def autopilot_settings_not_applied(scenario: Scenario) -> list[str]:
     """The scenario's autopilot settings that only the real-time SITL applies (an autopilot other
-    than the PX4 default, a parameter file, its battery, a fault of its estimate), as the keys
+    than the PX4 default, a parameter file, its battery, a fault of its estimate, a signing
+    key), as the keys
     that set them."""
     out = []
     for i, v in enumerate(scenario.vehicles):
@@ -225,7 +226,8 @@ def autopilot_settings_not_applied(scenario: Scenario) -> list[str]:
         if v.autopilot_params:
             out.append(f"vehicles[{i}].autopilot_params")
         for key in ("battery_start_pct", "battery_drain_pct_per_min",
-                    "autopilot_estimate_offset_m", "autopilot_heading_offset_rad"):
+                    "autopilot_estimate_offset_m", "autopilot_heading_offset_rad",
+                    "autopilot_signing_key_file"):
             if getattr(v, key) != _ENTRY_DEFAULTS[key]:
                 out.append(f"vehicles[{i}].{key}")
     return out

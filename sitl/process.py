@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
+from coop_fc.adapters import mavlink_signing
 from coop_fc.core import quat
 from coop_fc.core.checks import KeyedValueError
 from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor, git_revision
@@ -29,12 +30,19 @@ from sitl.autopilot import ned
 from sitl.autopilot.ardu_emulator import ArduCopterEmulator
 from sitl.autopilot.attitude_control import AttitudeController, Command
 from sitl.autopilot.battery import Battery
-from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS, MavlinkEndpoint, Outgoing
+from sitl.autopilot.mavlink_endpoint import (
+    LINK_API,
+    LINK_GCS,
+    MavlinkEndpoint,
+    Outgoing,
+    Signing,
+)
 from sitl.autopilot.px4_emulator import Px4Emulator
 from sitl.autopilot.px4_estimator import InertialSample, inertial_from_truth
+from sitl.autopilot.px4_params import ParamTable
 from sitl.mocap.natnet_server import NatNetConfig, NatNetServer
 from sitl.physics import BodyState, World
-from sitl.scenario import LoadedScenario, autopilot_param_table
+from sitl.scenario import LoadedScenario, VehicleEntry, autopilot_param_table
 from sitl.truth_log import PROCESS_TRUTH_TOPIC
 
 G_M_S2 = 9.80665
@@ -160,7 +168,7 @@ class _Vehicle:
         p = options.ports
         self.endpoint = MavlinkEndpoint(
             i + 1, p.bind(p.api_bind_base, i), p.api_remote_base + i,
-            p.bind(p.gcs_bind_base, i), p.gcs_remote,
+            p.bind(p.gcs_bind_base, i), p.gcs_remote, signing=_signing(entry, params),
         )
         # The fault of the fused estimate (`VehicleEntry.autopilot_estimate_offset_m`,
         # `autopilot_heading_offset_rad`): the autopilot senses, reports and flies its attitude
@@ -387,6 +395,16 @@ class SitlProcess:
         log = getattr(self, "log", None)
         if log is not None:
             log.close()
+
+
+def _signing(entry: VehicleEntry, params: ParamTable) -> Signing | None:
+    """The vehicle's signing (None without a key): the links are UDP, never USB, so PX4
+    requires signed frames unless MAV_SIGN_CFG is 0, ArduPilot always."""
+    if entry.autopilot_signing_key_file is None:
+        return None
+    key = mavlink_signing.read_key_file(entry.autopilot_signing_key_file)  # checked at load
+    required = entry.autopilot == "ardupilot" or params.get_int("MAV_SIGN_CFG") != 0
+    return Signing(key, required)
 
 
 def _receiver(v: _Vehicle, link_id: int, proc: SitlProcess) -> Callable[[], None]:

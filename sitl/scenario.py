@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Literal
 
 from coop_fc import typed_config
+from coop_fc.adapters import mavlink_signing
 from coop_fc.core import controller_settings
 from coop_fc.core.checks import is_whole_multiple, require_non_negative, require_positive
 from coop_fc.core.load_share import LoadShareError, load_shares
@@ -97,6 +98,10 @@ class VehicleEntry:
     # that estimate; the companion's pre-flight check refuses it.
     autopilot_estimate_offset_m: Vec3T = (0.0, 0.0, 0.0)
     autopilot_heading_offset_rad: float = 0.0
+    # The emulated autopilot's MAVLink 2 signing key, a file of 64 hex digits as the companion's
+    # link.signing_key_file: with it the autopilot signs all it sends and, as PX4's
+    # MAV_SIGN_CFG (autopilot_params; ArduPilot: always) says, drops unsigned frames.
+    autopilot_signing_key_file: str | None = None
 
     def validate(self) -> None:
         q = self.companion_quadratic_factor
@@ -363,6 +368,13 @@ def load_scenario(name_or_path: str, overrides: tuple[str, ...] = ()) -> LoadedS
             autopilot_param_table(v)
         except px4_params.ParamError as e:
             raise ConfigError(source, f"vehicles[{k}].autopilot_params", str(e)) from None
+        if v.autopilot_signing_key_file is not None:
+            try:
+                mavlink_signing.read_key_file(v.autopilot_signing_key_file)
+            except ValueError as e:
+                raise ConfigError(
+                    source, f"vehicles[{k}].autopilot_signing_key_file", str(e)
+                ) from None
         try:
             companion_quadratic_factor(v, s)
         except ValueError as e:

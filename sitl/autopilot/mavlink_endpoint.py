@@ -6,6 +6,11 @@ once a packet arrives, replies to that packet's source address (the emulated Ard
 same two links). pymavlink's `MAVLink` class
 encodes (MAVLink 2 from the first packet) and decodes; garbage bytes and bad CRCs are counted and
 dropped, so one bad client cannot stop the others being served.
+
+With a signing key (`Signing`) both links sign all they send, as PX4 and ArduPilot do once
+keyed, and, when it is required, drop what is not signed with the key (PX4's MAV_SIGN_CFG 1 on
+a link other than USB, 2 on every link; ArduPilot on every link but USB) but the few messages
+they take unsigned (`mavlink_signing.UNSIGNED_ALLOWED`), counted (`unsigned`, `bad_signature`).
 """
 
 from __future__ import annotations
@@ -18,6 +23,8 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from pymavlink.dialects.v20 import common as mav
+
+from coop_fc.adapters import mavlink_signing
 
 # The two links of a vehicle; an emulator's reply names its link, None = every link.
 LINK_API, LINK_GCS = 0, 1
@@ -33,7 +40,18 @@ class LinkCounters:
     bad_crc: int = 0
     garbage_bytes: int = 0
     other_system: int = 0
+    unsigned: int = 0  # dropped: not signed, on a link requiring signing
+    bad_signature: int = 0  # dropped: signed with another key, or replayed
     by_type: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Signing:
+    """The vehicle's MAVLink 2 signing key, and whether its links require signed frames."""
+
+    key: bytes
+    required: bool
+
 
 
 class _Sink:
@@ -47,7 +65,8 @@ class _Sink:
 
 
 class _Link:
-    def __init__(self, sysid: int, compid: int, bind_port: int, remote_port: int) -> None:
+    def __init__(self, sysid: int, compid: int, bind_port: int, remote_port: int,
+                 link_id: int, signing: Signing | None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(("127.0.0.1", bind_port))
@@ -60,6 +79,12 @@ class _Link:
         self.encoder = mav.MAVLink(self.sink, srcSystem=sysid, srcComponent=compid)
         self.decoder = mav.MAVLink(None)
         self.decoder.robust_parsing = True
+        if signing is not None:
+            mavlink_signing.set_up(self.encoder, signing.key, sign_outgoing=True, link_id=link_id)
+            mavlink_signing.set_up(
+                self.decoder, signing.key, sign_outgoing=False,
+                allow_unsigned=mavlink_signing.UNSIGNED_ALLOWED if signing.required else None,
+            )
         self.counters = LinkCounters()
 
     @property
@@ -72,12 +97,12 @@ class MavlinkEndpoint:
 
     def __init__(
         self, sysid: int, api_bind_port: int, api_remote_port: int, gcs_bind_port: int,
-        gcs_remote_port: int, compid: int = 1,
+        gcs_remote_port: int, compid: int = 1, signing: Signing | None = None,
     ) -> None:
         self.sysid = sysid
         self.links = {
-            LINK_API: _Link(sysid, compid, api_bind_port, api_remote_port),
-            LINK_GCS: _Link(sysid, compid, gcs_bind_port, gcs_remote_port),
+            LINK_API: _Link(sysid, compid, api_bind_port, api_remote_port, LINK_API, signing),
+            LINK_GCS: _Link(sysid, compid, gcs_bind_port, gcs_remote_port, LINK_GCS, signing),
         }
 
     def sockets(self) -> list[tuple[int, socket.socket]]:
@@ -118,7 +143,13 @@ class MavlinkEndpoint:
         for m in msgs:
             kind = m.get_type()
             if kind == "BAD_DATA":
-                if "invalid MAVLink CRC" in str(getattr(m, "reason", "")):
+                reason = str(getattr(m, "reason", ""))
+                if reason == "Invalid signature":
+                    if mavlink_signing.rejected_unsigned(m):
+                        c.unsigned += 1
+                    else:
+                        c.bad_signature += 1
+                elif "invalid MAVLink CRC" in reason:
                     c.bad_crc += 1
                 else:
                     c.garbage_bytes += len(m.data)

@@ -43,6 +43,8 @@ SPECS: dict[str, ParamSpec] = {
     "MAV_COMP_ID": ParamSpec(1, True, 1, 250),
     "MAV_TYPE": ParamSpec(2, True, 0, 26),
     "MAV_FWDEXTSP": ParamSpec(1, True, 0, 1),
+    # MAVLink 2 signing once keyed: 0 unsigned accepted, 1 unsigned on USB only, 2 never.
+    "MAV_SIGN_CFG": ParamSpec(1, True, 0, 2),
     "COM_OF_LOSS_T": ParamSpec(1.0, False, 0.0, 60.0),
     "COM_OBL_RC_ACT": ParamSpec(0, True, 0, 7),
     "COM_OBC_LOSS_T": ParamSpec(5.0, False, 0.0, 60.0),

@@ -13,11 +13,12 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 from pymavlink.generator.mavcrc import x25crc
 
+from coop_fc.adapters import mavlink_signing
 from sitl.autopilot import ned
 from sitl.autopilot.ardu_emulator import ArduCopterEmulator
 from sitl.autopilot.ardu_params import SPECS as ARDU_SPECS
 from sitl.autopilot.battery import Battery
-from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS, MavlinkEndpoint
+from sitl.autopilot.mavlink_endpoint import LINK_API, LINK_GCS, MavlinkEndpoint, Signing
 from sitl.autopilot.px4_emulator import Px4Emulator
 from sitl.autopilot.px4_estimator import InertialSample
 from sitl.autopilot.px4_params import ParamTable, decode_int32, encode_int32
@@ -663,3 +664,49 @@ def test_an_update_integrates_over_the_time_since_the_last_update_not_the_last_m
         rig.t = k * 0.01
         rig.ap.update(rig.t, LEVEL, on_ground=True)
     assert rig.ap.battery.charge_pct == pytest.approx(49.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("required", [True, False], ids=["required", "optional"])
+def test_a_keyed_endpoint_signs_its_frames_and_drops_the_unsigned_when_required(required):
+    """Keyed, both links sign all they send; requiring signing (PX4 MAV_SIGN_CFG 1 or 2 on a
+    UDP link), they drop what is not signed with the key, counted, but a radio's RADIO_STATUS;
+    with MAV_SIGN_CFG 0 they read everything."""
+    key = bytes(range(32))
+    ep = MavlinkEndpoint(1, free_udp_port(), 0, free_udp_port(), 0,
+                         signing=Signing(key, required))
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.bind(("127.0.0.1", 0))
+    client.settimeout(1.0)
+    encoders = {}
+    for name, sign_with in (("signed", key), ("stranger", bytes(32)), ("unsigned", None)):
+        encoders[name] = mav.MAVLink(None, srcSystem=CLIENT[0], srcComponent=CLIENT[1])
+        if sign_with is not None:
+            mavlink_signing.set_up(encoders[name], sign_with, sign_outgoing=True, link_id=2)
+    address = ep.links[LINK_API].sock.getsockname()
+    try:
+        for name, enc in encoders.items():
+            client.sendto(mav.MAVLink_statustext_message(6, name.encode()).pack(enc), address)
+        client.sendto(mav.MAVLink_radio_status_message(1, 2, 3, 4, 5, 6, 7)
+                      .pack(encoders["unsigned"]), address)
+        received: list[Any] = []
+        deadline = time.monotonic() + 1.0
+        while len(received) < (2 if required else 4) and time.monotonic() < deadline:
+            received += ep.receive(LINK_API)
+        time.sleep(0.05)
+        received += ep.receive(LINK_API)
+        ep.send_on(LINK_API, [mav.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3)])
+        frame = client.recv(65535)
+    finally:
+        client.close()
+        ep.close()
+    texts = sorted(m.text for m in received if m.get_type() == "STATUSTEXT")
+    c = ep.counters()["api"]
+    if required:
+        assert texts == ["signed"] and (c.unsigned, c.bad_signature) == (1, 1)
+    else:
+        assert texts == ["signed", "stranger", "unsigned"] and c.unsigned == c.bad_signature == 0
+    assert "RADIO_STATUS" in [m.get_type() for m in received]
+    assert frame[2] & mav.MAVLINK_IFLAG_SIGNED and frame[-13] == LINK_API
+    checker = mav.MAVLink(None)
+    mavlink_signing.set_up(checker, key, sign_outgoing=False)
+    assert checker.parse_char(frame).get_type() == "HEARTBEAT"  # signed with the key

@@ -110,6 +110,11 @@ def test_sim_says_lockstep_flies_no_autopilot_of_the_scenario(tmp_path, capsys):
     assert autopilot_settings_not_applied(load_scenario("thesis-experiment").scenario) == []
     battery = load_scenario("thesis-experiment", ("vehicles[0].battery_start_pct=25",))
     assert autopilot_settings_not_applied(battery.scenario) == ["vehicles[0].battery_start_pct"]
+    key = tmp_path / "lab.key"
+    key.write_text("ab" * 32)
+    keyed = load_scenario("thesis-experiment", (f'vehicles[0].autopilot_signing_key_file="{key}"',))
+    assert autopilot_settings_not_applied(keyed.scenario) == [
+        "vehicles[0].autopilot_signing_key_file"]
 
 
 def _tall_leader_run(leader_first: bool):

@@ -106,3 +106,21 @@ def test_an_unknown_vehicle_type_names_the_types_there_are() -> None:
         "configs/scenarios/thesis-experiment.toml (with --set): vehicles[1].type: no vehicle "
         f"type 'lab-quad' in configs/vehicle_types/ (known: {', '.join(known)})"
     )
+
+
+def test_an_autopilot_signing_key_file_without_a_key_names_its_key(tmp_path: Path) -> None:
+    short = tmp_path / "short.key"
+    short.write_text("00" * 16)
+    for path, reason in ((short, f"key file {short} must hold the 32-byte key as 64 hex digits, "
+                                 "it holds 32 characters"),
+                         (tmp_path / "none.key", f"key file not found: {tmp_path / 'none.key'}")):
+        key = f'vehicles[1].autopilot_signing_key_file="{path}"'
+        with pytest.raises(ConfigError) as info:
+            load_scenario("thesis-experiment", (key,))
+        assert (info.value.key, info.value.reason) == (
+            "vehicles[1].autopilot_signing_key_file", reason)
+    short.write_text("ab" * 32)
+    loaded = load_scenario("thesis-experiment", (
+        f'vehicles[1].autopilot_signing_key_file="{short}"',
+        "vehicles[1].autopilot_params={MAV_SIGN_CFG=2}"))
+    assert loaded.scenario.vehicles[1].autopilot_params == {"MAV_SIGN_CFG": 2}
