@@ -11,6 +11,7 @@ QGroundControl turn a passphrase into the key with SHA-256, so the file of a lab
 
 from __future__ import annotations
 
+import logging
 import os
 import stat
 import time
@@ -66,17 +67,23 @@ def wall_clock_timestamp(now_s: float | None = None) -> int:
 
 
 def set_up(mav: Any, key: bytes, *, sign_outgoing: bool, link_id: int = 0,
-           allow_unsigned: frozenset[int] = UNSIGNED_ALLOWED) -> None:
+           allow_unsigned: frozenset[int] | None = UNSIGNED_ALLOWED) -> None:
     """Give a pymavlink `MAVLink` the key: it signs what it sends (`sign_outgoing`), starting at
     the wall clock's timestamp, and drops received frames not signed with the key but the
-    message ids in `allow_unsigned` (as a `MAVLink_bad_data` "Invalid signature" of robust
-    parsing)."""
+    message ids in `allow_unsigned` (None: it drops none), as a `MAVLink_bad_data` "Invalid
+    signature" of robust parsing."""
+    # pymavlink logs every frame it drops for its signature ("sig mismatch", at INFO): the
+    # link's counts say them instead, at the first and every REPORT_EVERY more.
+    logging.getLogger(mavlink2.__name__).setLevel(logging.WARNING)
     signing = mav.signing
     signing.secret_key = key
     signing.link_id = link_id
     signing.sign_outgoing = sign_outgoing
     signing.timestamp = wall_clock_timestamp()
-    signing.allow_unsigned_callback = lambda _mav, msg_id: msg_id in allow_unsigned
+    signing.allow_unsigned_callback = (
+        (lambda _mav, _msg_id: True) if allow_unsigned is None
+        else lambda _mav, msg_id: msg_id in allow_unsigned
+    )
 
 
 def rejected_unsigned(bad: Any) -> bool:
