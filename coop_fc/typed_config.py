@@ -269,7 +269,8 @@ def _convert(tp: Any, value: Any, source: str, key: str) -> Any:
     if origin is typing.Literal:
         if value not in args:
             allowed = ", ".join(map(repr, args))
-            raise ConfigError(source, key, f"must be one of {allowed}, got {value!r}")
+            meant = did_you_mean(value, map(str, args)) if isinstance(value, str) else ""
+            raise ConfigError(source, key, f"must be one of {allowed}, got {value!r}{meant}")
         return value
     if dataclasses.is_dataclass(tp):
         return load(typing.cast(type, tp), value, source=source, prefix=key)

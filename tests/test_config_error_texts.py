@@ -112,6 +112,8 @@ def test_a_scenario_file_error_names_the_dotted_key(old, new, message, tmp_path,
     ("cables[1].vehicle=5", "cables[1].vehicle: must be below 2 (there are 2 vehicles, indexed "
      "from 0), got 5"),
     ("load.spec.mass_kg=-1", "load.spec.mass_kg: must be > 0, got -1.0"),
+    ('vehicles[0].autopilot="ardupilt"', "vehicles[0].autopilot: must be one of 'px4', "
+     "'ardupilot', got 'ardupilt'; did you mean 'ardupilot'?"),
     ("vehicles[1].battery_start_pct=120",
      "vehicles[1].battery_start_pct: must be in 0..100, got 120.0"),
     ("mission.land_follow_max_speed_m_s=0.2", "mission.land_follow_max_speed_m_s: must exceed "
