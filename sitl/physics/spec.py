@@ -163,12 +163,26 @@ class LoadSpec:
         return self.contact_points_flu_m
 
 
+CableModel = Literal["spring_damper", "smoothed", "inelastic"]
+
+# ArduPilot's SITL slung payload ramps its line's tension in over 10 cm.
+DEFAULT_SMOOTHING_BAND_M = 0.1
+
+
 @dataclass(frozen=True)
 class CableSpec:
     """A massless tension-only cable from a vehicle's attach point to a load anchor.
 
-    Tension is `stiffness (stretch) + damping (stretch rate)` while stretched, clamped at zero:
-    the damping term alone never pushes (a cable cannot), and a slack cable carries nothing.
+    Every model carries nothing while slack (stretch s <= 0) and clamps its tension at zero (the
+    damping term alone never pushes: a cable cannot). `model`:
+
+    - `spring_damper`: tension `stiffness s + damping ds/dt`.
+    - `smoothed`: the same law on an effective stretch e(s) that ramps in over
+      `smoothing_band_m` (`smoothed_stretch`): tension `stiffness e + damping de/dt`, C¹ in s at
+      both ends of the band, the spring-damper shifted by half the band beyond it.
+    - `inelastic`: the spring-damper while taut; on the step the cable turns taut while its ends
+      separate, an impulse along it removes their separation velocity at once (a perfectly
+      inelastic jerk, `World.cable_jerks`).
     """
 
     vehicle: int
@@ -176,6 +190,9 @@ class CableSpec:
     length_m: float = 1.0
     stiffness_n_m: float = 2000.0
     damping_n_s_m: float = 4.0
+    model: CableModel = "spring_damper"
+    # A `smoothed` cable's transition band of stretch (m); None: DEFAULT_SMOOTHING_BAND_M.
+    smoothing_band_m: float | None = None
 
     def validate(self) -> None:
         for key in ("vehicle", "anchor"):
@@ -184,6 +201,41 @@ class CableSpec:
         _positive(self.length_m, "length_m")
         _positive(self.stiffness_n_m, "stiffness_n_m")
         _non_negative(self.damping_n_s_m, "damping_n_s_m")
+        if self.smoothing_band_m is not None:
+            if self.model != "smoothed":
+                raise KeyedValueError("smoothing_band_m", f"only a smoothed cable has a band "
+                                      f"(model = 'smoothed'), this one is {self.model!r}: leave "
+                                      "it out")
+            _positive(self.smoothing_band_m, "smoothing_band_m")
+
+    @property
+    def band_m(self) -> float:
+        """The transition band of a `smoothed` cable (m), 0 for the other models."""
+        if self.model != "smoothed":
+            return 0.0
+        return DEFAULT_SMOOTHING_BAND_M if self.smoothing_band_m is None else self.smoothing_band_m
+
+
+def smoothed_stretch(stretch_m: float, band_m: float) -> tuple[float, float]:
+    """A `smoothed` cable's effective stretch e(s) and its slope de/ds at stretch s > 0.
+
+    e = s²/(2 b) inside the band 0 < s < b, s − b/2 beyond: e and de/ds = min(s/b, 1) are
+    continuous at both ends, so the tension k e + c (de/ds) ds/dt rises from zero with zero
+    slope and joins the spring-damper (shifted by b/2) with its slope. Its elastic energy is
+    k `smoothed_energy`.
+    """
+    if stretch_m < band_m:
+        w = stretch_m / band_m
+        return 0.5 * w * stretch_m, w
+    return stretch_m - 0.5 * band_m, 1.0
+
+
+def smoothed_energy(stretch_m: float, band_m: float) -> float:
+    """∫ e ds from 0 to stretch s > 0 (m²): a smoothed cable of stiffness k stores k times this.
+    s³/(6 b) inside the band, ½ (s − b/2)² + b²/24 beyond."""
+    if stretch_m < band_m:
+        return stretch_m**3 / (6.0 * band_m)
+    return 0.5 * (stretch_m - 0.5 * band_m) ** 2 + band_m**2 / 24.0
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,7 @@ from coop_fc.core import quat, vec
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
 from sitl import SimulationDivergedError
-from sitl.physics.spec import WorldSpec
+from sitl.physics.spec import WorldSpec, smoothed_energy, smoothed_stretch
 
 # A state component (m, m/s, rad/s; quaternions stay within 1) beyond this has diverged: no lab
 # flight comes near it, and a diverging state passes it long before the values MAVLink's float32
@@ -51,6 +51,24 @@ class BodyState:
     velocity_enu_m_s: Vec3
     q_enu_flu: Quat
     omega_flu_rad_s: Vec3
+
+
+@dataclass(frozen=True)
+class CableJerk:
+    """An inelastic cable `cable` turning taut at `time_s` (the step's start) while its ends
+    separated at `rate_m_s`: the impulse `impulse_n_s` along it, pulling vehicle and load
+    together, removed that separation at once."""
+
+    time_s: float
+    cable: int
+    rate_m_s: float
+    impulse_n_s: float
+
+    @property
+    def energy_lost_j(self) -> float:
+        """The kinetic energy the jerk took: ½ impulse × rate = ½ m_eff rate², m_eff the ends'
+        effective mass along the cable."""
+        return 0.5 * self.impulse_n_s * self.rate_m_s
 
 
 class World:
@@ -96,11 +114,12 @@ class World:
         anchors = load.anchors
         self._cables = [
             (c.vehicle, spec.vehicles[c.vehicle].cable_attach_flu_m, anchors[c.anchor],
-             c.length_m, c.stiffness_n_m, c.damping_n_s_m)
+             c.length_m, c.stiffness_n_m, c.damping_n_s_m, c.band_m, c.model == "inelastic")
             for c in spec.cables
         ]
         self._tension_n = [0.0] * len(spec.cables)
         self._stretch_m = [0.0] * len(spec.cables)
+        self._jerks: list[CableJerk] = []
         self._crosswind: list[tuple[float, float, float, float, float]] | None = None
         """Per vehicle (w₁ x, w₁ y, w₂ x, w₂ y, w₂ z) of the current hold; None while all zero."""
         self._next_crosswind_s = 0.0
@@ -117,8 +136,11 @@ class World:
             if len(self._rotors[i]) != 4:
                 raise ValueError(f"vehicle {i}: expected 4 rotors, got {len(self._rotors[i])}")
             rotors = tuple(x for rx, ry, kq in self._rotors[i] for x in (-rx, ry, kq))
-            cables = tuple((k, *attach, *anchor, length, stiff, damp)
-                           for k, (j, attach, anchor, length, stiff, damp)
+            # The last entry: None for a spring-damper (the default, one test in the step),
+            # else (smoothing band, jerks) of a smoothed or inelastic cable.
+            cables = tuple((k, *attach, *anchor, length, stiff, damp,
+                            (band, jerk) if band or jerk else None)
+                           for k, (j, attach, anchor, length, stiff, damp, band, jerk)
                            in enumerate(self._cables) if j == i)
             self._vehicle_consts.append((
                 v.mass_kg, v.mass_kg * self._g, v.linear_drag_n_s_m, *v.inertia_kg_m2,
@@ -127,6 +149,8 @@ class World:
             ))
         self._load_drag = (load.linear_drag_n_s_m, load.mass_kg * self._g)
         self._load_consts = (load.mass_kg, *load.inertia, self._reach[n], self._contacts[n])
+        jx, jy, jz = load.inertia
+        self._load_mass_inertia = (load.mass_kg, jx, jy, jz)
 
     # ---- read-only access ---------------------------------------------------------------------
 
@@ -160,6 +184,11 @@ class World:
     def cable_slack(self) -> tuple[bool, ...]:
         """True for each cable that was not stretched in the last step."""
         return tuple(s <= 0.0 for s in self._stretch_m)
+
+    @property
+    def cable_jerks(self) -> tuple[CableJerk, ...]:
+        """Every inelastic cable's jerks so far, in the order they happened."""
+        return tuple(self._jerks)
 
     def vehicle_on_ground(self, i: int) -> bool:
         return self._contact_flags[i]
@@ -199,19 +228,20 @@ class World:
         self._rotor_thrust_n[i] = [float(t) for t in thrusts_n]
 
     def energy_j(self) -> float:
-        """Kinetic + gravitational (from z = 0) + cable spring energy of the current state, J."""
+        """Kinetic + gravitational (from z = 0) + cable spring energy of the current state, J (a
+        smoothed cable's k ∫ e ds, e its effective stretch)."""
         e = 0.0
         for b, s in enumerate(self._state):
             m, inertia = self._mass[b], self._inertia[b]
             e += 0.5 * m * (s[3] ** 2 + s[4] ** 2 + s[5] ** 2) + m * self._g * s[2]
             e += 0.5 * (inertia[0] * s[10] ** 2 + inertia[1] * s[11] ** 2 + inertia[2] * s[12] ** 2)
         load = self._state[self.n_vehicles]
-        for i, attach, anchor, length, k, _ in self._cables:
+        for i, attach, anchor, length, k, _, band, _ in self._cables:
             pa = _point(self._state[i], attach)
             pb = _point(load, anchor)
             stretch = math.dist(pa, pb) - length
             if stretch > 0.0:
-                e += 0.5 * k * stretch * stretch
+                e += k * smoothed_energy(stretch, band) if band else 0.5 * k * stretch * stretch
         return e
 
     # ---- the step -----------------------------------------------------------------------------
@@ -304,8 +334,9 @@ class World:
                 tz += w2z
             fz = c * (wz_air - vz) - mg + total * r8
 
-            # Cables: tension-only spring-dampers between a vehicle point and a load anchor.
-            for k, ax, ay, az, bx, by, bz, length, stiff, damp in cables:
+            # Cables: tension-only spring-dampers between a vehicle point and a load anchor (a
+            # smoothed one on its effective stretch; an inelastic one jerks as it turns taut).
+            for k, ax, ay, az, bx, by, bz, length, stiff, damp, model in cables:
                 # Vehicle attach point and its velocity (ω × r in body, rotated to world).
                 pax = px + r0 * ax + r1 * ay + r2 * az
                 pay = py + r3 * ax + r4 * ay + r5 * az
@@ -316,8 +347,8 @@ class World:
                 dz = lpz + l6 * bx + l7 * by + l8 * bz - paz
                 dist = sqrt(dx * dx + dy * dy + dz * dz)
                 stretch = dist - length
-                stretch_m[k] = stretch
                 if stretch <= 0.0:
+                    stretch_m[k] = stretch
                     tension_n[k] = 0.0
                     continue
                 cx, cy, cz = oy * az - oz * ay, oz * ax - ox * az, ox * ay - oy * ax
@@ -329,8 +360,30 @@ class World:
                 vby = lvy + l3 * cx + l4 * cy + l5 * cz
                 vbz = lvz + l6 * cx + l7 * cy + l8 * cz
                 ux, uy, uz = dx / dist, dy / dist, dz / dist
-                tension = stiff * stretch + damp * ((vbx - vax) * ux + (vby - vay) * uy
-                                                    + (vbz - vaz) * uz)
+                rate = (vbx - vax) * ux + (vby - vay) * uy + (vbz - vaz) * uz
+                if model is None:
+                    stretch_m[k] = stretch
+                else:
+                    band, jerk = model
+                    if jerk and stretch_m[k] <= 0.0 and rate > 0.0:
+                        # Taut while separating: the jerk sets both rows' velocities (vehicle
+                        # and load) at once; the cables after it see the load's new velocity.
+                        vrow, lrow = states[i], states[n]
+                        impulse = _jerk(vrow, (r0, r1, r2, r3, r4, r5, r6, r7, r8),
+                                        (ax, ay, az), (m, jx, jy, jz), lrow,
+                                        (l0, l1, l2, l3, l4, l5, l6, l7, l8), (bx, by, bz),
+                                        self._load_mass_inertia, (ux, uy, uz), rate)
+                        self._jerks.append(CableJerk(t, k, rate, impulse))
+                        vx, vy, vz = vrow[3], vrow[4], vrow[5]
+                        ox, oy, oz = vrow[10], vrow[11], vrow[12]
+                        lvx, lvy, lvz = lrow[3], lrow[4], lrow[5]
+                        lox, loy, loz = lrow[10], lrow[11], lrow[12]
+                        rate = 0.0
+                    stretch_m[k] = stretch
+                    if band:
+                        stretch, slope = smoothed_stretch(stretch, band)
+                        rate *= slope
+                tension = stiff * stretch + damp * rate
                 if tension < 0.0:
                     tension = 0.0
                 tension_n[k] = tension
@@ -430,6 +483,51 @@ def _stepped(
     inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
     return [px + dt_s * vx, py + dt_s * vy, pz + dt_s * vz, vx, vy, vz,
             nw * inv, nx * inv, ny * inv, nz * inv, ox, oy, oz]
+
+
+def _jerk(
+    vrow: list[float], r: tuple[float, ...], a: Vec3, vehicle: tuple[float, float, float, float],
+    lrow: list[float], rl: tuple[float, ...], b: Vec3, load: tuple[float, float, float, float],
+    u: Vec3, rate: float,
+) -> float:
+    """The impulse (N s) of a perfectly inelastic jerk along a cable, set into the vehicle's and
+    the load's state rows `vrow` and `lrow` (their velocities and body rates, in place).
+
+    The cable runs along the world unit vector `u` from the vehicle's point `a` to the load's
+    anchor `b` (body frames; rotations `r` and `rl`, row-major body→world), whose ends separate at
+    `rate` > 0 (m/s). The impulse P = rate / (1/m_v + 1/m_l + Σ nᵀ J⁻¹ n), n = the point × u in
+    each body's frame, pulls the vehicle by +P u and the load by −P u at those points: the
+    separation along the cable is zero after it, linear and angular momentum are kept, and the
+    kinetic energy falls by ½ P rate. `vehicle` and `load` are (mass, jx, jy, jz)."""
+    ux, uy, uz = u
+    m, jx, jy, jz = vehicle
+    ml, kx, ky, kz = load
+    ax, ay, az = a
+    bx, by, bz = b
+    ex = r[0] * ux + r[3] * uy + r[6] * uz
+    ey = r[1] * ux + r[4] * uy + r[7] * uz
+    ez = r[2] * ux + r[5] * uy + r[8] * uz
+    nx, ny, nz = ay * ez - az * ey, az * ex - ax * ez, ax * ey - ay * ex
+    ex = rl[0] * ux + rl[3] * uy + rl[6] * uz
+    ey = rl[1] * ux + rl[4] * uy + rl[7] * uz
+    ez = rl[2] * ux + rl[5] * uy + rl[8] * uz
+    qx, qy, qz = by * ez - bz * ey, bz * ex - bx * ez, bx * ey - by * ex
+    inverse_mass = (1.0 / m + nx * nx / jx + ny * ny / jy + nz * nz / jz
+                    + 1.0 / ml + qx * qx / kx + qy * qy / ky + qz * qz / kz)
+    p = rate / inverse_mass
+    vrow[3] += p * ux / m
+    vrow[4] += p * uy / m
+    vrow[5] += p * uz / m
+    vrow[10] += p * nx / jx
+    vrow[11] += p * ny / jy
+    vrow[12] += p * nz / jz
+    lrow[3] -= p * ux / ml
+    lrow[4] -= p * uy / ml
+    lrow[5] -= p * uz / ml
+    lrow[10] -= p * qx / kx
+    lrow[11] -= p * qy / ky
+    lrow[12] -= p * qz / kz
+    return p
 
 
 def _contact(
