@@ -38,7 +38,7 @@ from coop_fc.core.vec import ZERO, Vec3
 from sitl.autopilot import ned
 from sitl.autopilot.attitude_control import AttitudeController
 from sitl.flight import AgentSetup, CompanionAgent
-from sitl.physics.world import BodyState, World
+from sitl.physics.world import BodyState, CableJerk, World
 from sitl.scenario import LoadedScenario, Scenario, VehicleEntry
 
 PHASES = ("takeoff", "transport", "land", "landed")
@@ -239,6 +239,8 @@ class RunResult:
     trace: Trace
     duration_s: float
     phase_times_s: dict[str, float]
+    # The inelastic cables' jerks (`World.cable_jerks`), every one of the run.
+    cable_jerks: tuple[CableJerk, ...] = ()
 
     @property
     def completed(self) -> bool:
@@ -411,7 +413,7 @@ def run(
         if progress is not None and world.time_s >= next_progress:
             progress(world.time_s)
             next_progress += 1.0
-    return RunResult(loaded, trace, world.time_s, phase_times)
+    return RunResult(loaded, trace, world.time_s, phase_times, world.cable_jerks)
 
 
 def _record(

@@ -44,6 +44,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
         rest = bool(a["load_on_ground"][-1])
         criteria["load_on_floor_at_end"] = {"value": rest, "limit": True, "op": "==", "ok": rest}
     success = all(c["ok"] for c in criteria.values())
+    jerks = result.cable_jerks
     return {
         "scenario": sc.name,
         "success": success,
@@ -57,6 +58,12 @@ def summarize(result: RunResult) -> dict[str, Any]:
         "seed": sc.seed,
         "inner_loop": INNER_LOOP,
         "autopilot_settings_not_applied": autopilot_settings_not_applied(sc),
+        "cable_models": [c.model for c in sc.cables],
+        "cable_jerks": {
+            "count": len(jerks),
+            "max_impulse_n_s": max((j.impulse_n_s for j in jerks), default=0.0),
+            "energy_lost_j": sum(j.energy_lost_j for j in jerks),
+        },
     }
 
 

@@ -1,18 +1,24 @@
-"""The three cable models: their force laws and the inelastic jerk.
+"""The three cable models: their force laws, the inelastic jerk, and a mission across the switch.
 
 `spring_damper` (the default), `smoothed` (its tension ramps in over a band of stretch) and
 `inelastic` (a jerk removes the ends' separation as the cable turns taut, then the
 spring-damper): zero when slack, the smoothed ramp continuous at both ends of its band, the jerk
-keeping momentum and taking energy.
+keeping momentum and taking energy, and the thesis experiment flown on each, its cables taut at
+take-off, slack again at landing.
 """
 
 from __future__ import annotations
 
+import json
 import math
 
+import numpy as np
 import pytest
 
+from coop_fc.cli import main as cli_main
 from coop_fc.typed_config import ConfigError
+from sitl.lockstep import RunResult, run
+from sitl.outcome import summarize
 from sitl.physics import BodyState, CableSpec, GroundSpec, LoadSpec, VehicleSpec, World, WorldSpec
 from sitl.physics.spec import DEFAULT_SMOOTHING_BAND_M, CableModel, smoothed_stretch
 from sitl.scenario import load_scenario
@@ -245,3 +251,66 @@ def test_a_bad_cable_model_is_refused_naming_its_key(override: str, message: str
         load_scenario("thesis-experiment", overrides)
     said = message or "cables[0].smoothing_band_m: must be > 0, got 0.0"
     assert str(info.value).endswith(said)
+
+
+def _flown(model: CableModel) -> RunResult:
+    # Control (and so the trace) at the physics rate: every step's tension is seen.
+    return run(load_scenario("thesis-experiment", (
+        f'cables[0].model="{model}"', f'cables[1].model="{model}"',
+        "sim.control_rate_hz=1000")))
+
+
+@pytest.fixture(scope="module")
+def flights() -> dict[str, RunResult]:
+    return {m: _flown(m) for m in MODELS}
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_the_thesis_experiment_succeeds_across_the_switch_on_every_model(flights, model):
+    result = flights[model]
+    summary = summarize(result)
+    assert summary["success"], [k for k, c in summary["criteria"].items() if not c["ok"]]
+    assert summary["cable_models"] == [model, model]
+    a = result.trace.arrays()
+    assert all(np.isfinite(a[k]).all() for k in ("vehicle_p", "load_p", "tension_n"))
+    phase, slack = a["phase"], a["slack"]
+    # slack on the floor, taut once the load hangs, slack again once it is down
+    assert slack[0].all()
+    assert not slack[phase == "transport"].any()
+    assert slack[-1].all()
+    assert summary["criteria"]["max_tension_n"]["ok"]
+
+
+def test_re_tautening_at_take_off_peaks_as_each_model_implies(flights):
+    a = {m: flights[m].trace.arrays() for m in MODELS}
+    takeoff = {m: a[m]["tension_n"][a[m]["phase"] == "takeoff"].max() for m in MODELS}
+    jerks = flights["inelastic"].cable_jerks
+    # the inelastic cables jerk once each as they turn taut under the lifting vehicles
+    assert sorted(j.cable for j in jerks) == [0, 1]
+    assert all(j.impulse_n_s > 0.0 and j.energy_lost_j > 0.0 for j in jerks)
+    # and over one step that impulse is a far larger force than any spring's peak
+    assert min(j.impulse_n_s for j in jerks) / DT > 2.0 * takeoff["spring_damper"]
+    # the spring-damper catches with its damping jump and throws the load back: the highest
+    # tension; the ramp and the jerk (which took the separation) leave the springs less
+    assert takeoff["smoothed"] < takeoff["spring_damper"]
+    assert takeoff["inelastic"] < takeoff["spring_damper"]
+    # thrown back, the spring-damper's cables go slack and taut again; the others' catch once
+    turns_taut = {m: int((np.diff(a[m]["slack"].astype(int), axis=0) == -1).sum())
+                  for m in MODELS}
+    assert turns_taut["smoothed"] == turns_taut["inelastic"] == 2
+    assert turns_taut["spring_damper"] > 2
+    summary = summarize(flights["inelastic"])["cable_jerks"]
+    assert summary == {"count": 2, "max_impulse_n_s": max(j.impulse_n_s for j in jerks),
+                       "energy_lost_j": sum(j.energy_lost_j for j in jerks)}
+
+
+def test_sim_flies_the_scenario_s_cable_model_and_says_so(tmp_path):
+    code = cli_main(["sim", "thesis-experiment", "--out", str(tmp_path), "--no-figures",
+                     "--no-progress", "--set", 'cables[0].model="inelastic"',
+                     "--set", 'cables[1].model="smoothed"'])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert code == 0 and summary["success"] is True
+    assert summary["cable_models"] == ["inelastic", "smoothed"]
+    # only the inelastic cable jerked, once, as it turned taut at take-off
+    assert summary["cable_jerks"]["count"] == 1
+    assert summary["cable_jerks"]["energy_lost_j"] > 0.0
