@@ -152,15 +152,17 @@ def shifted_copy(path: Path, out: Path, shift_us: int) -> Path:
 def assert_plot_aligns_a_log_on_a_clock_ahead(runs: list[CompanionRun], out_dir: Path,
                                               capsys) -> None:
     """The companions' logs on one clock (one computer's), the last copied as if its clock were
-    a quarter second ahead: `log plot` puts it back by the mocap frames both received, within a
-    millisecond, and says so; the offset of the logs as written is the receive paths' (µs)."""
+    a quarter second ahead: `log plot` puts it back by the mocap frames both received, exactly
+    the shift more than the logs as written, and says so. The offset of the logs as written is
+    the two receive paths' difference: under a millisecond on a quiet machine, a few on a
+    loaded one (a companion reading mocap on its loop thread waits for its tick)."""
     shift_us = 253_700
     paths = [r.log_path for r in runs]
     shifted = shifted_copy(paths[-1], out_dir.with_name(f"{paths[-1].stem}-ahead.mcap"),
                            shift_us)
     as_written = align_logs([open_log(p) for p in paths])
     assert as_written is not None
-    assert abs(as_written[-1].offset_us) < 1000, as_written[-1].text
+    assert abs(as_written[-1].offset_us) < 10_000, as_written[-1].text
     capsys.readouterr()
     assert main(["log", "plot", *map(str, paths[:-1]), str(shifted), "--out", str(out_dir)]) == 0
     said = capsys.readouterr().err.splitlines()
@@ -170,9 +172,13 @@ def assert_plot_aligns_a_log_on_a_clock_ahead(runs: list[CompanionRun], out_dir:
                      r"spread ([0-9.]+) ms\): aligned", line)
     assert m is not None, said
     offset_ms, shared, spread_ms = float(m[1]), int(m[2]), float(m[3])
-    assert offset_ms == pytest.approx(shift_us * 1e-3, abs=1.0), line
-    assert shared > 1000 and spread_ms < 1.0, line  # 12 s and more of flight at 100 Hz
+    # every stamp of the copy moved by the shift: the estimate moves by it exactly (the line's
+    # rounding to 0.01 ms)
+    written_ms = as_written[-1].offset_us * 1e-3
+    assert offset_ms == pytest.approx(shift_us * 1e-3 + written_ms, abs=0.006), line
+    assert shared > 1000 and spread_ms < 10.0, line  # 12 s and more of flight at 100 Hz
     aligned = align_logs([*(open_log(p) for p in paths[:-1]), open_log(shifted)])
     assert aligned is not None  # what the figures took off the copy's stamps
-    assert aligned[-1].offset_us == pytest.approx(shift_us, abs=1000), aligned[-1].text
+    assert aligned[-1].offset_us == pytest.approx(shift_us + as_written[-1].offset_us,
+                                                  abs=1.0), aligned[-1].text
     assert not any("do not overlap" in ln for ln in said), said

@@ -329,7 +329,10 @@ def test_a_link_drop_shorter_than_the_heartbeat_timeout_lands_the_team(tmp_path)
         for c in (leader, follower):
             c.wait_for("takeoff → active", 40.0)
         time.sleep(1.0)
-        gate.drop(2.0)
+        # Longer than COM_OF_LOSS_T and the position's 1 s, and a heartbeat period (1 s) short of
+        # the heartbeat's 3 s timeout: the heartbeats dropped leave a gap of the drop and up to
+        # one period more (a 2 s drop left 3.0 s, and the link was judged lost at times).
+        gate.drop(1.5)
         leader.wait_for("no LOCAL_POSITION_NED from the autopilot for 1.", 10.0)
         follower.wait_for("teammate leader landing: descending in step with the team", 10.0)
         codes = [c.wait_exit(60.0) for c in (leader, follower)]
