@@ -302,8 +302,8 @@ def test_a_bad_index_is_refused_naming_the_key(override, reason, capsys):
     ("vehicles[1].start_xy_m[0]=true",
      "vehicles[1].start_xy_m[0]: expected a number, got bool True"),
     ("cables[1].lenght_m=1.2",
-     "cables[1].lenght_m: unknown key (known: anchor, damping_n_s_m, length_m, stiffness_n_m, "
-     "vehicle); did you mean 'length_m'?"),
+     "cables[1].lenght_m: unknown key (known: anchor, damping_n_s_m, length_m, model, "
+     "smoothing_band_m, stiffness_n_m, vehicle); did you mean 'length_m'?"),
 ])
 def test_an_indexed_value_is_checked_as_any_other(override, reason, capsys):
     assert main(["config", "show", "scenario", SCENARIO, "--set", override]) == 2
