@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import base64
+import itertools
 import json
 import re
 import signal
+import statistics
 import time
 
 import pytest
@@ -217,7 +219,7 @@ def test_an_autopilot_fusing_another_pose_and_heading_than_the_mocaps_refuses_an
     assert "preflight → refused: pre-flight checks failed: " in out and "arming" not in out
     assert re.search(
         r"the autopilot's fused position \(LOCAL_POSITION_NED\) \(-?0\.00, 0\.50\) m is 1\.00 m "
-        r"from our mocap position \(0\.00, -0\.50\) m horizontally, more than "
+        r"from our mocap position \(-?0\.00, -0\.50\) m horizontally, more than "
         r"supervisor\.max_estimate_offset_m 0\.3 m: it fuses another pose than the one we "
         r"forward \(another vehicle's pose on this link", out), out
     assert re.search(
@@ -252,6 +254,10 @@ def test_a_px4_companion_on_a_normal_mode_link_asks_it_for_the_rates_it_reads(tm
             for m in parser.parse_buffer(base64.b64decode(frame["data"])) or []:
                 if m.get_type() in stamps:
                     stamps[m.get_type()].append(r.log_time_us)
+    # The median interval of the last 15 received: at NORMAL mode's 1 Hz they would span 15 s,
+    # more than the whole run (a few seconds); a median, as a loaded machine delays a few.
     for name, least_hz in (("LOCAL_POSITION_NED", 25.0), ("ATTITUDE_QUATERNION", 40.0)):
-        last_s = [t for t in stamps[name] if t > stamps[name][-1] - 1_000_000]
-        assert len(last_s) >= least_hz, (name, len(last_s))
+        last = stamps[name][-16:]
+        assert len(last) == 16, (name, len(last))
+        interval_us = statistics.median(b - a for a, b in itertools.pairwise(last))
+        assert interval_us <= 1e6 / least_hz, (name, interval_us)
