@@ -38,7 +38,7 @@ from sitl.autopilot.mavlink_endpoint import (
     Signing,
 )
 from sitl.autopilot.px4_emulator import Px4Emulator
-from sitl.autopilot.px4_estimator import InertialSample, inertial_from_truth
+from sitl.autopilot.px4_estimator import Estimator, InertialSample, inertial_from_truth
 from sitl.autopilot.px4_params import ParamTable
 from sitl.mocap.natnet_server import NatNetConfig, NatNetServer
 from sitl.physics import BodyState, World
@@ -126,6 +126,7 @@ class Autopilot(Protocol):
     sysid: int
     armed: bool
     counters: Any
+    estimator: Estimator
 
     @property
     def mode(self) -> Any: ...
@@ -377,9 +378,11 @@ class SitlProcess:
         self._truth_channel.write(int(t * 1e6), sample)
 
     def counters(self) -> dict[str, Any]:
-        """Receive statistics per vehicle link and of the NatNet server."""
+        """Receive statistics per vehicle link (and what its estimator made of the vision poses)
+        and of the NatNet server."""
         out: dict[str, Any] = {
-            v.name: {**v.endpoint.counters(), "autopilot": v.emulator.counters}
+            v.name: {**v.endpoint.counters(), "autopilot": v.emulator.counters,
+                     "vision": v.emulator.estimator.vision}
             for v in self.vehicles
         }
         out["natnet"] = self.natnet.counters

@@ -57,6 +57,12 @@ AIRBORNE_S = 0.3  # no contact this long: no longer landed
 # descent (LAND_WITH_DELAY_MS).
 LAND_PAUSE_S = 4.0
 FS_GCS_LAND = 5  # FS_GCS_ENABLE: always Land
+# The ExternalNav position's innovation gate, in standard deviations, and its noise floor, m:
+# EK3_POS_I_GATE's default (500, in percent) and VISO_POS_M_NSE's (ArduPilot's parameter
+# reference). A pose gated out is reset to once the position has timed out (1 s, the
+# estimator's AID_TIMEOUT_S).
+POS_I_GATE_SD = 5.0
+VISO_POS_M_NSE = 0.2
 STREAM_PREFIX = {LINK_API: "SR1_", LINK_GCS: "SR0_"}
 ON_REQUEST_ONLY = ("ATTITUDE_QUATERNION", "ATTITUDE_TARGET", "EXTENDED_SYS_STATE")
 # REQUEST_DATA_STREAM ids (MAV_DATA_STREAM) of the groups served.
@@ -487,18 +493,20 @@ class ArduCopterEmulator(EmulatedAutopilot):
     # ---- mocap ingestion ------------------------------------------------------------------------
 
     def _on_att_pos_mocap(self, m: Any, link: int) -> None:
-        self._fuse(pose_position_ned_m(m))
+        self._fuse(pose_position_ned_m(m), 0)  # handle_att_pos_mocap passes no reset
 
     def _on_odometry(self, m: Any, link: int) -> None:
         """Accepted only in LOCAL_FRD with BODY_FRD velocity, else silently dropped."""
         if m.frame_id != FRAME_LOCAL_FRD or m.child_frame_id != FRAME_BODY_FRD:
             self.counters.dropped_poses += 1
             return
-        self._fuse(pose_position_ned_m(m))
+        self._fuse(pose_position_ned_m(m), m.reset_counter)
 
-    def _fuse(self, position_ned_m: Vec3) -> None:
+    def _fuse(self, position_ned_m: Vec3, reset_counter: int) -> None:
         """AP_VisualOdom → EKF3: only with VISO_TYPE = 1 and ExternalNav sources; fused at
-        arrival (its timestamp correction is not emulated, the stamp is not read)."""
+        arrival (its timestamp correction is not emulated, the stamp is not read). The gate:
+        EK3_POS_I_GATE's SDs of VISO_POS_M_NSE, the pose's noise floor (a message without a
+        covariance, as the companion sends, gets the floor), both at their defaults."""
         if self.params.get_int("VISO_TYPE") != 1:
             self.counters.dropped_poses += 1
             self._warning("VisualOdom: not enabled (VISO_TYPE)")
@@ -506,7 +514,9 @@ class ArduCopterEmulator(EmulatedAutopilot):
         bits = (1 if self.params.get_int("EK3_SRC1_POSXY") == EXTERNAL_NAV else 0) | (
             2 if self.params.get_int("EK3_SRC1_POSZ") == EXTERNAL_NAV else 0)
         try:
-            self.estimator.fuse_position(self._now_s, position_ned_m, bits)
+            self.estimator.fuse_position(
+                self._now_s, position_ned_m, bits, reset_counter, POS_I_GATE_SD * VISO_POS_M_NSE
+            )
         except VisionRejectedError:
             self.counters.dropped_poses += 1
             self._warning("EKF3: ExternalNav not a position source (EK3_SRC1_*)")

@@ -259,7 +259,7 @@ class EmulatedAutopilot(ABC):
     def _on_set_attitude_target(self, m: Any, link: int) -> None: ...
 
     def _on_vision_position(self, m: Any, link: int) -> None:
-        self._fuse(pose_position_ned_m(m))
+        self._fuse(pose_position_ned_m(m), m.reset_counter)
 
     @abstractmethod
     def _on_odometry(self, m: Any, link: int) -> None: ...
@@ -268,8 +268,9 @@ class EmulatedAutopilot(ABC):
     def _on_att_pos_mocap(self, m: Any, link: int) -> None: ...
 
     @abstractmethod
-    def _fuse(self, position_ned_m: Vec3) -> None:
-        """Hand a mocap position to the estimator now, as the autopilot's settings allow."""
+    def _fuse(self, position_ned_m: Vec3, reset_counter: int) -> None:
+        """Hand a mocap position to the estimator now, as the autopilot's settings allow, with
+        its innovation gate."""
 
     def _warning(self, text: str) -> None:
         """A WARNING STATUSTEXT at most once per WARNING_PERIOD_S, not at a pose stream's rate."""
@@ -361,7 +362,7 @@ class EmulatedAutopilot(ABC):
     def _msg_sys_status(self) -> Any:
         present = SENSORS | mav.MAV_SYS_STATUS_PREARM_CHECK
         health = SENSORS
-        if self.estimator.fused_count:
+        if self.estimator.vision.fused:
             present |= mav.MAV_SYS_STATUS_SENSOR_VISION_POSITION
         if self.estimator.position_valid(self._now_s):
             health |= mav.MAV_SYS_STATUS_SENSOR_VISION_POSITION

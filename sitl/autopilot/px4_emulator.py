@@ -65,6 +65,9 @@ POSITION_FRAMES = frozenset({mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_NED})
 # The hover-thrust estimate's time constant: PX4's estimator (MPC_USE_HTE) settles within
 # seconds of steady flight.
 HOVER_THRUST_TAU_S = 2.0
+# EKF2_EVP_GATE's default (PX4's parameter reference, params_external_vision.yaml): the vision
+# position's innovation gate, in standard deviations.
+EVP_GATE_SD = 5.0
 # Land detector hysteresis (PX4's LNDMC_TRIG_TIME is 1 s for "landed").
 TAKEOFF_TRIGGER_S, LAND_TRIGGER_S = 0.3, 1.0
 # Modes that hold the position (or height) the vehicle is at when they come into effect.
@@ -521,30 +524,35 @@ class Px4Emulator(EmulatedAutopilot):
         except VisionRejectedError as e:
             self._warning(str(e))
             return
-        self._fuse_at(position, int(m.time_usec), link)
+        self._fuse_at(position, int(m.time_usec), link, m.reset_counter)
 
     def _on_vision_position(self, m: Any, link: int) -> None:
-        self._fuse_at(pose_position_ned_m(m), int(m.usec), link)
+        self._fuse_at(pose_position_ned_m(m), int(m.usec), link, m.reset_counter)
 
     def _on_att_pos_mocap(self, m: Any, link: int) -> None:
         self._warning(
             "ATT_POS_MOCAP is not fused by EKF2: send VISION_POSITION_ESTIMATE or ODOMETRY"
         )
 
-    def _fuse_at(self, position_ned_m: Vec3, stamp_us: int, link: int) -> None:
+    def _fuse_at(
+        self, position_ned_m: Vec3, stamp_us: int, link: int, reset_counter: int
+    ) -> None:
         """EKF2 takes the sample, stamped `stamp_us` by its sender on `link`, at `sync_stamp` of
         that stamp; outside its fusion window it is not fused (and counted)."""
         sample_us = self.timesync[link].sync_stamp_us(stamp_us, self._boot_us())
         if not in_fusion_window(self.boot_s + sample_us * 1e-6, self._now_s):
             self.counters.mistimed_poses += 1
             return
-        self._fuse(position_ned_m)
+        self._fuse(position_ned_m, reset_counter)
 
-    def _fuse(self, position_ned_m: Vec3) -> None:
-        """EKF2_EV_CTRL says which axes of the pose are fused."""
+    def _fuse(self, position_ned_m: Vec3, reset_counter: int) -> None:
+        """EKF2_EV_CTRL says which axes of the pose are fused. The gate: EKF2_EVP_GATE's SDs of
+        EKF2_EVP_NOISE (EKF2_EV_NOISE_MD 0 takes the message's variance with the parameter as
+        its floor; the companion sends it unknown, and the emulator does not read it)."""
         try:
             self.estimator.fuse_position(
-                self._now_s, position_ned_m, self.params.get_int("EKF2_EV_CTRL")
+                self._now_s, position_ned_m, self.params.get_int("EKF2_EV_CTRL"), reset_counter,
+                EVP_GATE_SD * self.params["EKF2_EVP_NOISE"],
             )
         except VisionRejectedError as e:
             self._warning(str(e))

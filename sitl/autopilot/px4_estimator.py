@@ -8,6 +8,13 @@ velocity; it stops being valid `aid_timeout_s` after the last fused sample. ATT_
 ODOMETRY typed MOCAP(6) are not fused (EKF2 does not subscribe to `vehicle_mocap_odometry`).
 `in_fusion_window` tells whether a sample's time is still inside EKF2's fusion window.
 
+A pose is taken whole (the emulator trusts the mocap) unless its innovation gate rejects it: a
+fused axis further than the gate from the propagated estimate, with the same `reset_counter` as
+the pose before, is not fused and the estimate goes on propagating. A changed `reset_counter`
+resets the position to the pose at once (EKF2's `ev_reset`, EKF3's ExternalNav position reset),
+and so does the first pose once the position has timed out (`aid_timeout_s`: EKF2 resets to the
+sensor when its fusion has failed for EKF2_NOAID_TOUT; EKF3's own retry time is not emulated).
+
 All outputs are NED / FRD, metres, seconds.
 """
 
@@ -61,6 +68,15 @@ class VisionRejectedError(ValueError):
     """A pose message the estimator does not fuse; the text is what PX4 would report."""
 
 
+@dataclass
+class VisionCounts:
+    """What became of the vision positions handed to the estimator (the SITL's summary)."""
+
+    fused: int = 0  # taken, the resets included
+    gated: int = 0  # beyond the innovation gate with the reset_counter unchanged: not taken
+    resets: int = 0  # taken as a reset (a new reset_counter, or fusion timed out), not the first
+
+
 class Estimator:
     """Local-position state of the emulated EKF2."""
 
@@ -74,7 +90,8 @@ class Estimator:
         self._fused_at_s = -math.inf
         self._propagated_s = -math.inf
         self.position_ned_m: Vec3 = (0.0, 0.0, 0.0)
-        self.fused_count = 0
+        self._reset_counter: int | None = None  # the last fused pose's
+        self.vision = VisionCounts()
 
     def update(self, now_s: float, sample: InertialSample) -> None:
         """Propagate the position with the inertial velocity up to `now_s`."""
@@ -89,8 +106,15 @@ class Estimator:
     def position_valid(self, now_s: float) -> bool:
         return now_s - self._fused_at_s <= self.aid_timeout_s
 
-    def fuse_position(self, now_s: float, position_ned_m: Vec3, ev_ctrl: int) -> None:
-        """Fuse one external-vision position (NED) per the EKF2_EV_CTRL bits."""
+    def fuse_position(
+        self, now_s: float, position_ned_m: Vec3, ev_ctrl: int, reset_counter: int, gate_m: float
+    ) -> bool:
+        """Fuse one external-vision position (NED) per the EKF2_EV_CTRL bits; False: gated out.
+
+        `gate_m` is the innovation gate as a distance per fused axis: the gate's standard
+        deviations times the pose's noise, the innovation's variance taken as the pose's alone
+        (the state's own variance, with poses at the mocap rate, is far smaller).
+        """
         if not ev_ctrl & (EV_CTRL_HPOS | EV_CTRL_VPOS):
             raise VisionRejectedError("EKF2: vision position fusion disabled (EKF2_EV_CTRL)")
         if not all(math.isfinite(c) for c in position_ned_m):
@@ -99,11 +123,20 @@ class Estimator:
         x = position_ned_m[0] + d[0] if ev_ctrl & EV_CTRL_HPOS else old[0]
         y = position_ned_m[1] + d[1] if ev_ctrl & EV_CTRL_HPOS else old[1]
         z = position_ned_m[2] + d[2] if ev_ctrl & EV_CTRL_VPOS else old[2]
+        first = self._reset_counter is None
+        reset = reset_counter != self._reset_counter or not self.position_valid(now_s)
+        if not reset and max(abs(x - old[0]), abs(y - old[1]), abs(z - old[2])) > gate_m:
+            self.vision.gated += 1
+            return False
         self.position_ned_m = (x, y, z)
         self._fused_position_ned_m = self.position_ned_m
         self._fused_at_s = now_s
         self._propagated_s = now_s
-        self.fused_count += 1
+        self._reset_counter = reset_counter
+        self.vision.fused += 1
+        if reset and not first:
+            self.vision.resets += 1
+        return True
 
 
 def in_fusion_window(sample_s: float, now_s: float) -> bool:

@@ -587,19 +587,20 @@ def test_vision_is_fused_at_its_synced_stamp_only_within_ekf2s_window() -> None:
     rig.vision(n=2.0, usec=peer_us(age_s=0.5))  # PX4 converges after 500 samples
     assert rig.ap.estimator.position_ned_m[0] == 2.0
     answer_timesync(rig, peer_s, 1)
-    rig.vision(n=3.0, usec=peer_us(age_s=0.02))  # 20 ms old: fused
-    assert rig.ap.estimator.position_ned_m[0] == 3.0
+    rig.vision(n=2.25, usec=peer_us(age_s=0.02))  # 20 ms old: fused (inside the gate)
+    assert rig.ap.estimator.position_ned_m[0] == 2.25
     for usec in (peer_us(age_s=0.15), peer_us(age_s=-0.2), 10**15, 0):  # old, ahead, absurd
         rig.vision(n=9.0, usec=usec)
     nan21 = [math.nan] * 21
     rig.send(mav.MAVLink_odometry_message(
         peer_us(age_s=0.5), mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD, 9.0, 0.0, 0.0,
         [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, nan21, nan21, 0, 2, 100))
-    assert rig.ap.estimator.position_ned_m[0] == 3.0 and rig.ap.counters.mistimed_poses == 5
+    assert rig.ap.estimator.position_ned_m[0] == 2.25 and rig.ap.counters.mistimed_poses == 5
     assert rig.ap.timesync[LINK_API].offset_us == pytest.approx(-peer_s * 1e6, abs=100)
     # The GCS link's peer never answered: its stamps are not read.
-    rig.send(mav.MAVLink_vision_position_estimate_message(0, 4.0, 0, 0, 0, 0, 0), link=LINK_GCS)
-    assert rig.ap.estimator.position_ned_m[0] == 4.0
+    rig.send(mav.MAVLink_vision_position_estimate_message(0, 2.5, 2.0, -0.1, 0, 0, 0),
+             link=LINK_GCS)
+    assert rig.ap.estimator.position_ned_m[0] == 2.5
 
 
 def test_timesync_takes_quick_round_trips_and_restarts_after_a_jump() -> None:
