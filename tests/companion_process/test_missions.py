@@ -134,6 +134,12 @@ def test_two_companions_fly_the_thesis_experiment(tmp_path, backend, leader_spin
         assert len(down) == 1 and down[0].endswith("load share dropped from the gravity term")
         shares = [p["force_law"]["load_share_kg"] for p in c.flight_log().payloads("/agent/params")]
         assert shares[0] > 0.0 and shares[-1] == 0.0
+    # Every forwarded pose within the emulated EKF2's gate of its estimate: none gated out,
+    # no reset (the pose never jumped, the reset_counter stayed 0).
+    for name in ("leader", "follower"):
+        assert sitl.counter(name, "vision", "fused") > 1000
+        assert sitl.counter(name, "vision", "gated") == 0
+        assert sitl.counter(name, "vision", "resets") == 0
     # Judge the transport in the ground truth, at the end of the cruise (before the landing).
     samples = truth(sitl)
     assert_thesis_transport(samples, LOAD_GOAL_XY_M)
@@ -263,6 +269,10 @@ def test_mocap_dropouts_one_second_recovers_five_seconds_lands(tmp_path):
     assert [len(p["terms"]) > 0 for p in params][:3] == [True, False, True]
     assert_replays_bit_for_bit(follower)
     assert all(v["position_enu_m"][2] < 0.3 for v in truth(sitl)[-1]["vehicles"])
+    # The poses after a drop went with a new reset_counter (the velocity filter restarted on
+    # the gap): PX4's estimator reset to them rather than gating them.
+    assert sitl.counter("follower", "vision", "resets") >= 1
+    assert sitl.counter("follower", "vision", "gated") == 0
 
 
 def test_own_mocap_lost_past_ekf2s_dead_reckoning_hands_the_vehicle_to_px4s_fail_safe(tmp_path):
