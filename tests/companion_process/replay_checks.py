@@ -176,7 +176,9 @@ def assert_plot_aligns_a_log_on_a_clock_ahead(runs: list[CompanionRun], out_dir:
     # rounding to 0.01 ms)
     written_ms = as_written[-1].offset_us * 1e-3
     assert offset_ms == pytest.approx(shift_us * 1e-3 + written_ms, abs=0.006), line
-    assert shared > 1000 and spread_ms < 10.0, line  # 12 s and more of flight at 100 Hz
+    # 12 s and more of flight at 100 Hz; a loaded machine's late ticks skip frames, each
+    # companion its own
+    assert shared > 500 and spread_ms < 10.0, line
     aligned = align_logs([*(open_log(p) for p in paths[:-1]), open_log(shifted)])
     assert aligned is not None  # what the figures took off the copy's stamps
     assert aligned[-1].offset_us == pytest.approx(shift_us + as_written[-1].offset_us,

@@ -97,9 +97,10 @@ def active_pair_behind_a_gate(tmp_path, name, *, scenario="thesis-experiment", f
 
 # The leader spinning the whole period reads its link and mocap on the loop's thread (one
 # companion only: a spinning one takes a whole core of the two).
-@pytest.mark.parametrize(
-    ("backend", "leader_spins"), [("pymavlink", False), ("mavsdk", False), ("pymavlink", True)]
-)
+# The pymavlink flight's leader spins the whole period (reading its sockets on the loop thread),
+# its follower sleeps between ticks as by default (as every other flight's companions do): both
+# loops in one flight.
+@pytest.mark.parametrize(("backend", "leader_spins"), [("pymavlink", True), ("mavsdk", False)])
 def test_two_companions_fly_the_thesis_experiment(tmp_path, backend, leader_spins, capsys):
     sitl = start_sitl(tmp_path)
     team = unique_team("mission")
