@@ -3,6 +3,7 @@
 # usage: ./run.sh demo|test|bench [ARGS...]
 #   ./run.sh demo   the main job: a full SITL mission, two drones carrying the bar (coop-fc demo ARGS)
 #   ./run.sh test   lint, type check of coop_fc, sitl (strict) and tests, then pytest ARGS
+#                   (no ARGS: the suite, the tests without real processes on every core first)
 #   ./run.sh bench  the benchmarks (speed and latency targets; ./run.sh bench --help lists them)
 set -euo pipefail
 cd "$(dirname "$0")"
@@ -41,6 +42,12 @@ case "$job" in
     test)
         ruff check coop_fc sitl tests
         mypy
+        if [ $# -eq 0 ]; then
+            # The whole suite: the tests without real processes on every core at once, then
+            # the real-time ones (real processes, sockets and clocks) one after another.
+            python -m pytest -m "not process" -n auto
+            exec python -m pytest -m process
+        fi
         exec python -m pytest "$@" ;;
     bench)
         exec python -m tests.benchmarks "$@" ;;
