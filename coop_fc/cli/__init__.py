@@ -13,6 +13,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from coop_fc import __version__
+from coop_fc.extras import MissingExtraError
 from coop_fc.typed_config import ConfigError
 
 # Verb modules, in the order `coop-fc --help` lists them.
@@ -48,12 +49,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 def run_verb(
     func: Callable[[argparse.Namespace], int], args: argparse.Namespace, prog: str = "coop-fc"
 ) -> int:
-    """Run one verb; a configuration error, a path that cannot be written, an interrupt or a
-    closed pipe become one line on stderr and an exit code instead of a traceback."""
+    """Run one verb; a configuration error, a path that cannot be written, a package not
+    installed, an interrupt or a closed pipe become one line on stderr and an exit code instead
+    of a traceback."""
     try:
         return func(args)
     except ConfigError as e:
         print(f"{prog}: configuration error: {e}", file=sys.stderr)
+        return 2
+    except MissingExtraError as e:  # an environment error, as a path that cannot be written
+        print(f"{command_name(args, prog)}: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
@@ -68,6 +73,14 @@ def run_verb(
         # An output folder or file that cannot be made or written (a read-only disk, a typo).
         print(f"{prog}: cannot write {e.filename}: {e.strerror}", file=sys.stderr)
         return 2
+
+
+def command_name(args: argparse.Namespace, prog: str = "coop-fc") -> str:
+    """The command as typed, "coop-fc log plot": the verb (`verb`) and its action, which a verb
+    with actions keeps as `<verb>_verb`."""
+    verb = getattr(args, "verb", None)
+    words = [prog, verb, getattr(args, f"{verb}_verb", None) if verb else None]
+    return " ".join(w for w in words if w)
 
 
 if __name__ == "__main__":
