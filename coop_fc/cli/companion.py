@@ -29,6 +29,7 @@ from coop_fc.app.companion import EXIT_CUT_SHORT, EXIT_REFUSED, Companion
 from coop_fc.app.config import CompanionConfig, LinkSection, load_config, signing_key
 from coop_fc.bus.session import BusError
 from coop_fc.cli.options import add_overrides
+from coop_fc.extras import require
 from coop_fc.flightlog.output import output_folder
 from coop_fc.flightlog.records import TOPIC_EVENTS, TOPIC_MAVLINK, LogEvent, MavlinkFrame
 from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError, git_revision
@@ -144,6 +145,8 @@ def reserve_log_file(path: Path) -> None:
 
 def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
     """Run the companion until it has landed, refused or lost its link; returns the exit code."""
+    if cfg.link.backend == "mavsdk":  # refused before the log is made and the team joined
+        require("mavsdk")
     stop = threading.Event()
     signals = {"count": 0, "closing": False}  # closing: the flight is over, ports are closing
     companions: list[Companion] = []

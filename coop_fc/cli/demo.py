@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from coop_fc.extras import require
 from coop_fc.ops.demo import DemoOptions, run_demo
 
 
@@ -37,6 +38,7 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    require("sim")  # before the flight: its figures need matplotlib at the end
     code, _run_dir = run_demo(DemoOptions(scenario=args.scenario, mission=args.mission,
                                           out_root=args.out, team=args.team,
                                           companions=args.companions))

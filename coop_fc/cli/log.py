@@ -10,6 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from coop_fc.cli.options import add_overrides
+from coop_fc.extras import require
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -187,6 +188,7 @@ def _export(args: argparse.Namespace) -> int:
 
 @_refusing_bad_input
 def _plot(args: argparse.Namespace) -> int:
+    require("plot")  # before the logs are read and aligned
     from coop_fc.flightlog.plot import align_logs, earlier_figures, mismatches, plot_logs
     from coop_fc.flightlog.reader import open_log
 

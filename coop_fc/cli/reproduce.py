@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from coop_fc.cli.options import add_overrides
+from coop_fc.extras import require
 from coop_fc.flightlog.output import check_output_folder
 from sitl import SimulationDivergedError
 from sitl.thesis.reproduce import TARGETS, reproduce
@@ -53,6 +54,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def run(args: argparse.Namespace) -> int:
+    require("sim")
     targets = TARGETS if args.target == "all" else (args.target,)
     if args.target == "all" and (args.params is not None or args.overrides):
         print(

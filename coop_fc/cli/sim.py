@@ -14,9 +14,8 @@ import json
 import sys
 from pathlib import Path
 
-from tqdm import tqdm
-
 from coop_fc.cli.options import add_overrides
+from coop_fc.extras import require
 from sitl import SimulationDivergedError
 
 
@@ -40,6 +39,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def main(args: argparse.Namespace) -> int:
+    require("sim")
+    from tqdm import tqdm
+
     from coop_fc.flightlog.output import output_folder
     from coop_fc.flightlog.writer import TimeAnchor
     from sitl.figures import write_figures

@@ -16,7 +16,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import linalg  # type: ignore[import-untyped]
+
+from coop_fc.extras import needs
 
 
 def integrator_chain(order: int) -> tuple[np.ndarray, np.ndarray]:
@@ -31,6 +32,9 @@ def integrator_chain(order: int) -> tuple[np.ndarray, np.ndarray]:
 
 def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Continuous-time LQR gain K (shape m × n) for ẋ = Ax + Bu, u = −Kx."""
+    with needs("sim"):
+        from scipy import linalg  # type: ignore[import-untyped]
+
     P = linalg.solve_continuous_are(A, B, Q, R)
     K: np.ndarray = np.linalg.solve(R, B.T @ P)
     closed = np.linalg.eigvals(A - B @ K)

@@ -15,6 +15,7 @@ from pathlib import Path
 from coop_fc.core import frames
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
+from coop_fc.extras import needs
 from coop_fc.flightlog.mavlink_traffic import ATTITUDE_MESSAGES, measured_attitude
 from coop_fc.flightlog.reader import not_a_file
 
@@ -102,7 +103,8 @@ def read_tlog(path: str | Path) -> list[VehicleSample]:
 def read_ulog(path: str | Path) -> list[VehicleSample]:
     """Samples from a PX4 ULog (vehicle_local_position + vehicle_attitude, and
     vehicle_angular_velocity when logged)."""
-    from pyulog import ULog
+    with needs("ulog"):
+        from pyulog import ULog
 
     p = Path(path)
     if reason := not_a_file(p):

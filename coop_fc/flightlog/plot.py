@@ -36,6 +36,7 @@ import numpy as np
 from coop_fc.core import quat
 from coop_fc.core.agent_controller import AgentParams
 from coop_fc.core.vec import Vec3
+from coop_fc.extras import needs
 from coop_fc.flightlog import codec, mavlink_traffic
 from coop_fc.flightlog.align import ClockOffset, Receptions, clock_offsets
 from coop_fc.flightlog.info import TICK_TOPIC, tick_charges
@@ -342,10 +343,11 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path,
     """Write the figures (PNG) into `out_dir`; returns their paths. `offsets_us`, one per log
     (`align_logs`'), are taken off its stamps; without them every log is on its own clock. Each
     figure carries the `mismatches` of the logs, if any, as its title."""
-    import matplotlib
+    with needs("plot"):
+        import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
 
     if not logs:
         raise ValueError("no logs to plot")
@@ -575,10 +577,11 @@ def _pick(record: Any, name: str, index: int | None) -> float:
 def plot_replay_comparison(result: ReplayResult, out_dir: Path, changes: str = "") -> list[Path]:
     """Thrust, force and attitude: replayed (and logged, when there is a log) against time;
     `changes`, the parameter changes replayed, is the title (and the PNG's Description)."""
-    import matplotlib
+    with needs("plot"):
+        import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
 
     from coop_fc.flightlog import codec
 

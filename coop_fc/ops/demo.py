@@ -30,6 +30,7 @@ from coop_fc.bus.keys import check_chunk
 from coop_fc.bus.session import BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
 from coop_fc.core.objective_catalogue import ObjectiveSpec
+from coop_fc.extras import needs
 from coop_fc.flightlog.output import output_folder
 from coop_fc.ops.mission import Mission, load_mission
 from coop_fc.ops.process_group import COOP_FC, Child, ProcessGroup
@@ -397,10 +398,11 @@ def _write_figures(run_dir: Path, truth: Path, criteria: dict[str, dict[str, Any
 def _write_load_track(run_dir: Path, track: Any, targets: list[Any]) -> None:
     """load_track.png: the load's ground-truth track seen from above, with the leader's targets
     (the chapter-5 figures do not show the load)."""
-    import matplotlib
+    with needs("plot"):
+        import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5, 5))
     ax.plot(track[:, 0], track[:, 1], label="load (ground truth)")

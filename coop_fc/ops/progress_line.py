@@ -8,12 +8,14 @@ import sys
 import time
 from collections.abc import Callable
 from types import TracebackType
-from typing import NoReturn, TextIO
+from typing import TYPE_CHECKING, NoReturn, TextIO
 
-from tqdm import tqdm
-
+from coop_fc.extras import needs
 from coop_fc.ops.mission import Mission
 from coop_fc.ops.runner import Progress
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 
 class ProgressLine:
@@ -30,6 +32,9 @@ class ProgressLine:
         self._last_s = -float("inf")
         self._bar: tqdm[NoReturn] | None = None
         if self._stream.isatty():
+            with needs("operator"):
+                from tqdm import tqdm
+
             self._bar = tqdm(total=self._total, unit="step", desc=mission.name, file=self._stream,
                              bar_format="{desc} {n_fmt}/{total_fmt} [{elapsed}] {postfix}")
         self.extra = extra

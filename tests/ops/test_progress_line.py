@@ -1,9 +1,14 @@
-"""Progress off a terminal: plain lines on step/phase changes and at most every period."""
+"""Progress off a terminal: plain lines on step/phase changes and at most every period; on a
+terminal, a tqdm bar (the `operator` extra)."""
 
 from __future__ import annotations
 
 import io
+import sys
 
+import pytest
+
+from coop_fc.extras import MissingExtraError
 from coop_fc.ops.demo import DemoOptions
 from coop_fc.ops.mission import load_mission
 from coop_fc.ops.progress_line import ProgressLine
@@ -32,3 +37,15 @@ def test_a_pipe_gets_one_line_per_change_and_at_most_one_per_period() -> None:
         "thesis-transport 1/5 step 2/5 altitude: flying err 0.30 m",
         "thesis-transport 1/5 step 2/5 altitude: flying err 0.10 m",
     ]
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_a_terminal_without_tqdm_names_the_operator_extra(monkeypatch) -> None:
+    monkeypatch.setitem(sys.modules, "tqdm", None)  # as if not installed
+    with pytest.raises(MissingExtraError, match=r"^needs tqdm: pip install 'coop-fc\[operator\]'$"):
+        ProgressLine(load_mission(DemoOptions().mission), stream=_Terminal())
+
