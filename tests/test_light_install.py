@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -100,3 +101,23 @@ def test_the_simulator_verbs_name_the_sim_extra_before_any_work(argv, tmp_path):
         2, f"coop-fc {argv[0]}: needs matplotlib: pip install 'coop-fc[sim]'\n")
     assert not out.exists()
 
+
+def test_every_extra_is_pyprojects():
+    # EXTRAS names by import name what pyproject.toml's optional-dependencies install
+    table = tomllib.loads((PROJECT / "pyproject.toml").read_text())["project"]
+    extras = table["optional-dependencies"]
+
+    def packages(extra: str) -> set[str]:
+        names = set()
+        for requirement in extras[extra]:
+            name = requirement.split(">")[0].split("<")[0].split("=")[0].strip()
+            if name.startswith("coop-fc["):
+                for inner in name.removeprefix("coop-fc[").removesuffix("]").split(","):
+                    names |= packages(inner)
+            else:
+                names.add(name)
+        return names
+
+    assert {e: set(p) for e, p in EXTRAS.items()} == {e: packages(e) for e in EXTRAS}
+    assert packages("all") >= set(NOT_INSTALLED) and packages("dev") >= packages("all")
+    assert not set(NOT_INSTALLED) & {d.split(">")[0] for d in table["dependencies"]}
