@@ -18,6 +18,7 @@ import numpy as np
 from coop_fc import typed_config
 from coop_fc.core.quat import tilt_rad
 from coop_fc.flightlog.reader import FlightLog, LogFormatError
+from coop_fc.flightlog.records import TOPIC_TRUTH_PHASE
 from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor, git_revision
 
 if TYPE_CHECKING:
@@ -74,7 +75,7 @@ def write_truth_log(result: RunResult, path: Path, started: TimeAnchor | None = 
         vehicles = [log.channel(f"/truth/vehicle/{n}", VehicleTruth) for n in tr.names]
         load = log.channel("/truth/load", LoadTruth)
         cables = log.channel("/truth/cables", CablesTruth)
-        phase = log.channel("/truth/phase", PhaseTruth)
+        phase = log.channel(TOPIC_TRUTH_PHASE, PhaseTruth)
         last_phase = None
         for k, t in enumerate(tr.t_s):
             us = round(t * 1e6)

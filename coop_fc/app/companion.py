@@ -287,9 +287,9 @@ class Companion:
         self._inputs_ch: LogChannel | None = None
         self._outputs_ch: LogChannel | None = None
         if log_writer is not None:
-            self._tick_ch = log_writer.channel(records.TOPIC_TICK, records.TickRecord)
+            self._tick_ch = log_writer.channel(log_records.TOPIC_TICK, records.TickRecord)
             self._event_ch = log_writer.channel(log_records.TOPIC_EVENTS, log_records.LogEvent)
-            self._command_ch = log_writer.channel(records.TOPIC_COMMAND, records.CommandRecord)
+            self._command_ch = log_writer.channel(log_records.TOPIC_COMMAND, records.CommandRecord)
             self._params_ch = log_writer.channel(log_records.TOPIC_PARAMS, AgentParams)
             self._inputs_ch = log_writer.channel(
                 log_records.TOPIC_INPUTS, agent_controller.TickInputs

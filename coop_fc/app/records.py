@@ -6,7 +6,9 @@ The controller's own records go on the log layer's channels (`coop_fc.flightlog.
 `coop-fc log replay` re-runs the flight bit for bit. Events go to `/events` (`LogEvent`), raw
 MAVLink to `/mavlink` (`MavlinkFrame`). What only the runtime knows is recorded here: every
 tick's `TickRecord` (the supervisor's decision, telemetry, the raw mocap sample, the setpoint put
-on the wire) and every leader command's verdict. Stamps are the companion's monotonic clock, µs.
+on the wire) on `TOPIC_TICK` and every leader command's verdict on `TOPIC_COMMAND` (channels
+named in `coop_fc.flightlog.records`, where the log tools read them). Stamps are the companion's
+monotonic clock, µs.
 """
 
 from __future__ import annotations
@@ -16,9 +18,6 @@ import dataclasses
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog.codec import since_schema
-
-TOPIC_TICK = "companion/tick"
-TOPIC_COMMAND = "companion/command"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -33,11 +33,14 @@ from coop_fc.flightlog.hover import HoverFit
 from coop_fc.flightlog.mavlink_traffic import Battery, LinkTraffic, read_raw
 from coop_fc.flightlog.reader import FlightLog
 from coop_fc.flightlog.records import (
+    TOPIC_COMMAND,
     TOPIC_EVENTS,
     TOPIC_INPUTS,
     TOPIC_OUTPUTS,
     TOPIC_PARAMS,
     TOPIC_STATE,
+    TOPIC_TICK,
+    TOPIC_TRUTH_PHASE,
 )
 
 GAP_FACTOR = 3.0
@@ -53,8 +56,8 @@ EVENT_CHANNELS = frozenset({
     TOPIC_EVENTS,  # fail-safe and lifecycle transitions
     TOPIC_PARAMS,  # the AgentParams, at start and on every change
     TOPIC_STATE,  # the ControllerState, at start and whenever set other than by step
-    "companion/command",  # coop_fc.app.records.TOPIC_COMMAND: each leader command's verdict
-    "/truth/phase",  # sitl.truth_log: the mission phase, on every change
+    TOPIC_COMMAND,  # each leader command's verdict
+    TOPIC_TRUTH_PHASE,  # the mission phase, on every change
 })
 """Channels of events: a record whenever something happens, not a stream. Their records are
 counted, without a rate (the interval between two phases is no period) or a largest gap."""
@@ -135,8 +138,6 @@ DELAY_PARAMETER = {"px4": "EKF2_EV_DELAY", "ardupilot": "VISO_DELAY_MS"}
 # The companion's per-tick record carries these (coop_fc.app.records.TickRecord).
 _SERVER_LATENCY = "mocap_server_latency_s"
 _POSE_AGE = "own_mocap_age_s"
-TICK_TOPIC = "companion/tick"
-"""The companion's per-tick record's channel (coop_fc.app.records.TOPIC_TICK)."""
 _TICK_CHARGE = "battery_pct"
 
 
@@ -187,10 +188,10 @@ def tick_charges(log: FlightLog) -> list[tuple[int, int | None]] | None:
     """(log_time_us, charge %) of every companion tick record: the charge its supervisor acted
     on at that tick (`TickRecord.battery_pct`, None where none was reported); None for a log
     whose tick records do not carry it (no such channel, or a log of schema 2 or older)."""
-    if not log.has(TICK_TOPIC):
+    if not log.has(TOPIC_TICK):
         return None
     charges = []
-    for r in log.topic_records(TICK_TOPIC):
+    for r in log.topic_records(TOPIC_TICK):
         tick = codec.loads(r.data)
         if _TICK_CHARGE not in tick:
             return None
@@ -275,9 +276,9 @@ def steady_hover(log: FlightLog) -> HoverFit | None:
     carrying the weight of the AgentParams in force, (m + w) g, by the thrust model logged
     first (a companion flies one); None without these channels or a stretch of steady hover.
     Only the fields read are taken from each record (`FlightLog.columns` flattens them all)."""
-    if not all(log.has(t) for t in (TICK_TOPIC, TOPIC_PARAMS, TOPIC_INPUTS, TOPIC_OUTPUTS)):
+    if not all(log.has(t) for t in (TOPIC_TICK, TOPIC_PARAMS, TOPIC_INPUTS, TOPIC_OUTPUTS)):
         return None
-    active_us = {r.log_time_us for r in log.topic_records(TICK_TOPIC)
+    active_us = {r.log_time_us for r in log.topic_records(TOPIC_TICK)
                  if codec.loads(r.data)["phase"] == "active"}
     decode = codec.decoder(AgentParams)
     models = []
@@ -440,7 +441,7 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
         volts = ("" if first.voltage_v is None and last.voltage_v is None else
                  f" ({_volts(first.voltage_v)} → {_volts(last.voltage_v)})")
         lines.append(f"battery    {first.remaining_pct} % → {last.remaining_pct} %{volts}")
-    if {TICK_TOPIC, TOPIC_OUTPUTS} <= topics:
+    if {TOPIC_TICK, TOPIC_OUTPUTS} <= topics:
         lines.append(f"hover      {_hover(s.hover)}")
     if TOPIC_OUTPUTS in topics:
         lines.append(f"setpoints  {_rate(s.setpoint_rate_hz, 0, unit=' Hz')}")

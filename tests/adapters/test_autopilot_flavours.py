@@ -23,10 +23,11 @@ from coop_fc.adapters.mavlink_link import MavlinkLink
 from coop_fc.adapters.natnet_source import NatNetSource
 from coop_fc.app.companion import EXIT_REFUSED, Companion, _FaultsSaid
 from coop_fc.app.config import load_config
-from coop_fc.app.records import TOPIC_TICK, TickRecord
+from coop_fc.app.records import TickRecord
 from coop_fc.core import quat
 from coop_fc.core.agent_controller import Reference, TickInputs
 from coop_fc.flightlog.reader import open_log
+from coop_fc.flightlog.records import TOPIC_TICK
 from coop_fc.flightlog.writer import LogHeader, LogWriter
 from sitl.mocap import natnet_codec
 from tests.adapters.fake_autopilot import FakeAutopilot, arducopter, connected

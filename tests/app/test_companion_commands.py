@@ -146,7 +146,7 @@ def test_each_verdict_is_published_recorded_in_the_flight_log_and_said() -> None
         ("leader", 1, "command_accepted", "accepted", 2, "op"),
     ]
     reason = team.verdicts[0].reason
-    assert log.written[records.TOPIC_COMMAND] == [
+    assert log.written[log_records.TOPIC_COMMAND] == [
         (12_500_000, records.CommandRecord(False, "outside_geofence", reason, "goto")),
         (12_500_000, records.CommandRecord(True, "accepted", "goto accepted", "goto")),
     ]

@@ -13,7 +13,6 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from coop_fc.app.control import failsafe_params
-from coop_fc.app.records import TOPIC_TICK
 from coop_fc.core import frames, quat
 from coop_fc.core.agent_controller import (
     AgentParams,
@@ -30,7 +29,7 @@ from coop_fc.core.thrust_limits import ThrustLimits
 from coop_fc.core.thrust_model import ThrustModel, normalized_to_thrust_n
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog import records
-from coop_fc.flightlog.records import LogEvent, MavlinkFrame
+from coop_fc.flightlog.records import TOPIC_TICK, LogEvent, MavlinkFrame
 from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor
 
 SPEC = ObjectiveSpec("leader_follower", leader_gain_n_per_m=3.16, follower_gain_n_per_m=3.16,

@@ -167,8 +167,7 @@ def test_info_gives_no_rate_for_a_burst_or_a_log_a_few_ms_long(tmp_path, capsys)
 def test_info_counts_a_channel_of_events_without_a_rate(tmp_path, capsys):
     # once "/truth/phase 4 0.1 0.1 11.340" of a sim's truth log: four mission phases are no
     # stream of 0.1 Hz; and "/events 11 – 1.0 9.997" of a refused companion's events
-    from coop_fc.app.records import TOPIC_COMMAND
-    from coop_fc.flightlog.records import TOPIC_EVENTS, LogEvent
+    from coop_fc.flightlog.records import TOPIC_COMMAND, TOPIC_EVENTS, LogEvent
     from coop_fc.flightlog.writer import LogHeader, LogWriter
 
     assert TOPIC_COMMAND in info.EVENT_CHANNELS  # the companion's, named as it writes it
@@ -213,7 +212,8 @@ def test_info_gives_the_mean_rate_of_a_channel_of_interleaved_bursts(tmp_path, c
 def test_info_reports_the_mocap_latency_the_companion_saw(tmp_path, capsys):
     """The server's figure and the pose's age at the tick, from the companion's tick records
     (a lab's Motive at 150 ms latency once flew with no word of it anywhere but the CSV)."""
-    from coop_fc.app.records import TOPIC_TICK, TickRecord
+    from coop_fc.app.records import TickRecord
+    from coop_fc.flightlog.records import TOPIC_TICK
     from coop_fc.flightlog.writer import LogHeader, LogWriter
 
     path = tmp_path / "slow-mocap.mcap"
@@ -243,7 +243,8 @@ def test_info_reports_the_mocap_latency_the_companion_saw(tmp_path, capsys):
 def test_the_vision_delay_of_a_server_that_reports_no_latency_is_the_age_alone(tmp_path, capsys):
     """A server without high-resolution stamps (or its clock not yet measured): the figure is
     the pose's age at forwarding, and the line says the server's own latency is to be added."""
-    from coop_fc.app.records import TOPIC_TICK, TickRecord
+    from coop_fc.app.records import TickRecord
+    from coop_fc.flightlog.records import TOPIC_TICK
     from coop_fc.flightlog.writer import LogHeader, LogWriter
 
     path = tmp_path / "unstamped-mocap.mcap"
@@ -1158,11 +1159,12 @@ def test_replay_of_a_companion_that_never_flew_says_its_channels_are_empty(tmp_p
 def test_plot_of_a_log_without_controller_inputs_names_what_it_needs(tmp_path):
     from coop_fc.app import records as app
     from coop_fc.flightlog.plot import plot_logs
+    from coop_fc.flightlog.records import TOPIC_COMMAND
     from coop_fc.flightlog.writer import LogHeader, LogWriter
 
     path = tmp_path / "runtime-only.mcap"
     with LogWriter(path, LogHeader("uav1"), fsync=False) as w:
-        ch = w.channel(app.TOPIC_COMMAND, app.CommandRecord)
+        ch = w.channel(TOPIC_COMMAND, app.CommandRecord)
         ch.write(0, app.CommandRecord(True, "ok", "goto accepted", "goto"))
     with pytest.raises(ValueError, match="neither a companion log with /tick/inputs"):
         plot_logs([open_log(path)], tmp_path / "fig")

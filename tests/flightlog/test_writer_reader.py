@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from coop_fc.app.records import TOPIC_TICK, TickRecord
+from coop_fc.app.records import TickRecord
 from coop_fc.core.agent_controller import Reference, TickInputs
 from coop_fc.flightlog import codec
 from coop_fc.flightlog.reader import LogFormatError, open_log
-from coop_fc.flightlog.records import TOPIC_MAVLINK, MavlinkFrame
+from coop_fc.flightlog.records import TOPIC_MAVLINK, TOPIC_TICK, MavlinkFrame
 from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError, TimeAnchor
 
 
