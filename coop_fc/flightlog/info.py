@@ -22,6 +22,7 @@ import datetime
 import json
 import math
 from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 
@@ -184,19 +185,26 @@ class LogSummary:
     log without one."""
 
 
-def tick_charges(log: FlightLog) -> list[tuple[int, int | None]] | None:
-    """(log_time_us, charge %) of every companion tick record: the charge its supervisor acted
-    on at that tick (`TickRecord.battery_pct`, None where none was reported); None for a log
-    whose tick records do not carry it (no such channel, or a log of schema 2 or older)."""
+Tick = tuple[int, dict[str, Any]]
+"""A companion tick record: (log_time_us, its `TickRecord` payload as JSON data)."""
+
+
+def tick_records(log: FlightLog) -> list[Tick] | None:
+    """Every companion tick record decoded, in write order: decoded once for all that reads them
+    (`summarize` hands them to each of its sections); None for a log without the channel."""
     if not log.has(TOPIC_TICK):
         return None
-    charges = []
-    for r in log.topic_records(TOPIC_TICK):
-        tick = codec.loads(r.data)
-        if _TICK_CHARGE not in tick:
-            return None
-        charges.append((r.log_time_us, tick[_TICK_CHARGE]))
-    return charges
+    return [(r.log_time_us, codec.loads(r.data)) for r in log.topic_records(TOPIC_TICK)]
+
+
+def tick_charges(ticks: list[Tick] | None) -> list[tuple[int, int | None]] | None:
+    """(log_time_us, charge %) of every companion tick record (`tick_records`): the charge its
+    supervisor acted on at that tick (`TickRecord.battery_pct`, None where none was reported);
+    None for a log whose tick records do not carry it (no such channel, or a log of schema 2 or
+    older)."""
+    if ticks is None or any(_TICK_CHARGE not in tick for _, tick in ticks):
+        return None
+    return [(t_us, tick[_TICK_CHARGE]) for t_us, tick in ticks]
 
 
 def battery_span(
@@ -217,31 +225,31 @@ def battery_span(
             dataclasses.replace(last, remaining_pct=pct[-1]))
 
 
-def _finite(col: np.ndarray) -> np.ndarray:
-    """A column's finite numbers (a None, for no sample, dropped)."""
+def _finite(col: Iterable[float | None]) -> np.ndarray:
+    """A series' finite numbers (a None, for no sample, dropped)."""
     values = np.array([v for v in col if v is not None], dtype=np.float64)
     return values[np.isfinite(values)]
 
 
-def _latency_columns(log: FlightLog) -> dict[str, np.ndarray] | None:
-    """The columns of the channel carrying the companion's per-tick pose age and server
-    latency; None for a log without one."""
-    for topic in log.channels:
-        cols = log.columns(topic)
-        if _POSE_AGE in cols and _SERVER_LATENCY in cols:
-            return cols
-    return None
-
-
-def mocap_latency(log: FlightLog) -> MocapLatency | None:
-    """From the channel carrying the companion's per-tick pose age and server latency."""
-    cols = _latency_columns(log)
-    if cols is None:
+def _pose_latencies(
+    ticks: list[Tick] | None,
+) -> tuple[list[float | None], list[float | None]] | None:
+    """The tick records' own pose ages and the server's latencies (s, None where there was
+    none); None for a log without them."""
+    if not ticks or any(_POSE_AGE not in tick or _SERVER_LATENCY not in tick for _, tick in ticks):
         return None
-    age = _finite(cols[_POSE_AGE])
+    return [tick[_POSE_AGE] for _, tick in ticks], [tick[_SERVER_LATENCY] for _, tick in ticks]
+
+
+def mocap_latency(ticks: list[Tick] | None) -> MocapLatency | None:
+    """From the tick records' (`tick_records`) own pose ages and server latencies."""
+    latencies = _pose_latencies(ticks)
+    if latencies is None:
+        return None
+    age = _finite(latencies[0])
     if not age.size:
         return None
-    server = _finite(cols[_SERVER_LATENCY])
+    server = _finite(latencies[1])
     return MocapLatency(
         float(np.median(server)) * 1e3 if server.size else None,
         float(server.max()) * 1e3 if server.size else None,
@@ -250,17 +258,17 @@ def mocap_latency(log: FlightLog) -> MocapLatency | None:
     )
 
 
-def vision_delay(log: FlightLog) -> VisionDelay | None:
-    """The own pose's delay from the camera to the forwarding (`VisionDelay`), per tick the
-    server's latency plus the pose's age, and the log's autopilot's parameter for it (its
-    configuration's `link.autopilot`, PX4 where it names none, as the companion's default);
-    None without the tick records' ages."""
-    cols = _latency_columns(log)
-    if cols is None:
+def vision_delay(log: FlightLog, ticks: list[Tick] | None) -> VisionDelay | None:
+    """The own pose's delay from the camera to the forwarding (`VisionDelay`), per tick record
+    (`tick_records`) the server's latency plus the pose's age, and the log's autopilot's
+    parameter for it (its configuration's `link.autopilot`, PX4 where it names none, as the
+    companion's default); None without the tick records' ages."""
+    latencies = _pose_latencies(ticks)
+    if latencies is None:
         return None
-    ages, servers = cols[_POSE_AGE], cols[_SERVER_LATENCY]
-    both = _finite(np.array([None if a is None or s is None else a + s
-                             for a, s in zip(ages, servers, strict=True)], dtype=object))
+    ages, servers = latencies
+    both = _finite(None if a is None or s is None else a + s
+                   for a, s in zip(ages, servers, strict=True))
     delays = both if both.size else _finite(ages)
     if not delays.size:
         return None
@@ -270,16 +278,16 @@ def vision_delay(log: FlightLog) -> VisionDelay | None:
                        DELAY_PARAMETER.get(autopilot, DELAY_PARAMETER["px4"]))
 
 
-def steady_hover(log: FlightLog) -> HoverFit | None:
+def steady_hover(log: FlightLog, ticks: list[Tick] | None) -> HoverFit | None:
     """`hover.hover_fit` of a companion's log: its flying ticks' inputs and outputs, eligible in
-    the active phase (their tick record's, at the same stamp) with the own pose fresh, each
-    carrying the weight of the AgentParams in force, (m + w) g, by the thrust model logged
-    first (a companion flies one); None without these channels or a stretch of steady hover.
+    the active phase (their tick record's, `tick_records`, at the same stamp) with the own pose
+    fresh, each carrying the weight of the AgentParams in force, (m + w) g, by the thrust model
+    logged first (a companion flies one); None without these channels or a stretch of steady
+    hover.
     Only the fields read are taken from each record (`FlightLog.columns` flattens them all)."""
-    if not all(log.has(t) for t in (TOPIC_TICK, TOPIC_PARAMS, TOPIC_INPUTS, TOPIC_OUTPUTS)):
+    if ticks is None or not all(log.has(t) for t in (TOPIC_PARAMS, TOPIC_INPUTS, TOPIC_OUTPUTS)):
         return None
-    active_us = {r.log_time_us for r in log.topic_records(TOPIC_TICK)
-                 if codec.loads(r.data)["phase"] == "active"}
+    active_us = {t_us for t_us, tick in ticks if tick["phase"] == "active"}
     decode = codec.decoder(AgentParams)
     models = []
     lift_n = math.nan
@@ -362,11 +370,10 @@ def summarize(log: FlightLog) -> LogSummary:
             sorted_stamps = np.sort(stamps)
             for i in np.flatnonzero(dt > GAP_FACTOR * median):
                 gaps.append(Gap(topic, (sorted_stamps[i] - start_us) * 1e-6, float(dt[i])))
+    controller = {t: log.columns(t) for t in (TOPIC_INPUTS, TOPIC_OUTPUTS) if log.has(t)}
     mocap_stale = []
-    if log.has(TOPIC_OUTPUTS):
-        cols = log.columns(TOPIC_OUTPUTS)
-        if "own_position_stale" in cols:
-            mocap_stale = _stretches(cols["log_time_us"], cols["own_position_stale"], start_us)
+    if (cols := controller.get(TOPIC_OUTPUTS)) and "own_position_stale" in cols:
+        mocap_stale = _stretches(cols["log_time_us"], cols["own_position_stale"], start_us)
     rates = {c.topic: c.rate_hz for c in channels}
     events = []
     if log.has(TOPIC_EVENTS):
@@ -381,10 +388,8 @@ def summarize(log: FlightLog) -> LogSummary:
                 )
             )
     signals = []
-    for topic in (TOPIC_INPUTS, TOPIC_OUTPUTS):
-        if not log.has(topic):
-            continue
-        for name, col in log.columns(topic).items():
+    for topic, topic_cols in controller.items():
+        for name, col in topic_cols.items():
             if name in ("log_time_us", "mono_us") or col.dtype == object:
                 continue
             values = col.astype(np.float64)
@@ -402,6 +407,7 @@ def summarize(log: FlightLog) -> LogSummary:
         else "-"
     )
     raw = read_raw(log)  # one pass over the raw channel, most of a long flight's log
+    ticks = tick_records(log)
     return LogSummary(
         path=str(log.path),
         kind=log_kind(log.role, log.vehicle_id, log.header.get("clock", "")),
@@ -418,10 +424,10 @@ def summarize(log: FlightLog) -> LogSummary:
         events=tuple(events),
         link=raw.link,
         signals=tuple(signals),
-        mocap_latency=mocap_latency(log),
-        vision_delay=vision_delay(log),
-        battery=battery_span(raw.batteries, tick_charges(log)),
-        hover=steady_hover(log),
+        mocap_latency=mocap_latency(ticks),
+        vision_delay=vision_delay(log, ticks),
+        battery=battery_span(raw.batteries, tick_charges(ticks)),
+        hover=steady_hover(log, ticks),
     )
 
 

@@ -39,16 +39,10 @@ from coop_fc.core.vec import Vec3
 from coop_fc.extras import needs
 from coop_fc.flightlog import codec, mavlink_traffic
 from coop_fc.flightlog.align import ClockOffset, Receptions, clock_offsets
-from coop_fc.flightlog.info import tick_charges
+from coop_fc.flightlog.info import tick_charges, tick_records
 from coop_fc.flightlog.output import earlier_files, output_folder
 from coop_fc.flightlog.reader import FlightLog, LogFormatError
-from coop_fc.flightlog.records import (
-    TOPIC_INPUTS,
-    TOPIC_MAVLINK,
-    TOPIC_OUTPUTS,
-    TOPIC_PARAMS,
-    TOPIC_TICK,
-)
+from coop_fc.flightlog.records import TOPIC_INPUTS, TOPIC_MAVLINK, TOPIC_OUTPUTS, TOPIC_PARAMS
 
 if TYPE_CHECKING:
     from coop_fc.flightlog.replay import ReplayResult
@@ -142,7 +136,7 @@ def _companion_series(log: FlightLog) -> AgentSeries:
             s.rpy_t_us, s.rpy_rad, s.omega_rad_s = measured
             s.rpy_label = "measured"
         batteries = raw.batteries
-    charges = tick_charges(log)
+    charges = tick_charges(tick_records(log))
     if charges is None:
         charges = [(t, b.remaining_pct) for t, b in batteries]
     else:
@@ -249,8 +243,7 @@ def _receptions(log: FlightLog) -> Receptions | str:
     time less the sample's age; else why there are none."""
     if log.role == "sitl-truth":
         return "a SITL truth log names no mocap frame"
-    ticks = ([(r.log_time_us, codec.loads(r.data)) for r in log.topic_records(TOPIC_TICK)]
-             if log.has(TOPIC_TICK) else [])
+    ticks = tick_records(log) or []
     if not ticks or _FRAME not in ticks[0][1]:  # one schema for every record of a log
         return "its tick records name no mocap frame (a log written before they did)"
     seen = [(t_us, tick) for t_us, tick in ticks if tick[_FRAME] is not None]

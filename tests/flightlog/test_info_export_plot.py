@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import csv
 import dataclasses
 import itertools
@@ -301,6 +302,35 @@ def test_info_of_a_log_cut_after_a_ticks_inputs_still_gives_its_hover(tmp_path):
     assert len(log.topic_records("/tick/inputs")) == len(log.topic_records("/tick/outputs")) + 1
     fit = summarize(log).hover
     assert fit is not None and fit.fitted_max_thrust_n == pytest.approx(36.0, rel=0.005)
+
+
+def test_info_decodes_each_tick_record_once(tmp_path, monkeypatch):
+    """The battery, hover, latency and vision lines all read the tick records, most of a
+    companion log's payloads after the raw MAVLink: they are decoded once for all of them."""
+    from coop_fc.flightlog import codec
+    from coop_fc.flightlog.records import TOPIC_TICK
+
+    log = open_log(write_hover_log(tmp_path / "leader.mcap", vehicle_max_thrust_n=36.0))
+    ticks = {r.data for r in log.topic_records(TOPIC_TICK)}
+    assert len(ticks) == log.channels[TOPIC_TICK].count  # each tick's payload its own
+    decoded: collections.Counter[bytes] = collections.Counter()
+    flattened: list[str] = []
+    loads, columns = codec.loads, log.columns
+
+    def counted_loads(payload):
+        decoded.update([payload] if payload in ticks else [])
+        return loads(payload)
+
+    def counted_columns(topic):
+        flattened.append(topic)
+        return columns(topic)
+
+    monkeypatch.setattr(codec, "loads", counted_loads)
+    monkeypatch.setattr(log, "columns", counted_columns)
+    s = summarize(log)
+    assert None not in (s.battery, s.hover, s.mocap_latency, s.vision_delay)
+    assert TOPIC_TICK not in flattened
+    assert set(decoded[t] for t in ticks) == {1}
 
 
 def test_info_of_a_companion_log_without_a_steady_hover_says_so(tmp_path, capsys):
