@@ -74,6 +74,7 @@ from coop_fc.app.supervisor import (
 from coop_fc.bus.command_check import GateState, Geofence, Verdict, altitude_in_force
 from coop_fc.bus.command_gate import CommandGate
 from coop_fc.bus.schema import AgentState, LeaderCommand, SchemaError, StatusEvent
+from coop_fc.bus.text import number
 from coop_fc.core import agent_controller, quat, velocity_filter
 from coop_fc.core.agent_controller import AgentParams, ControllerState, TickOutputs
 from coop_fc.core.landing import (
@@ -679,7 +680,7 @@ class Companion:
         if tel.timesync_converged and tel.timesync_offset_ns is not None:
             self.event(
                 f"TIMESYNC converged: autopilot clock = companion clock "
-                f"{tel.timesync_offset_ns / 1e9:+.6f} s (round trip "
+                f"{number(tel.timesync_offset_ns / 1e9, '+.6f')} s (round trip "
                 f"{(tel.timesync_rtt_ns or 0) / 1e6:.2f} ms); mocap now stamped in its clock"
             )
         else:
@@ -1017,8 +1018,8 @@ class Companion:
             st.load_down = True
             self._set_params(self.params)
             self.event(
-                f"the load (mocap body {body}) is back on the floor at {z:.2f} m (rested at "
-                f"{st.load_rest_z_m:.2f} m): load share dropped from the gravity term"
+                f"the load (mocap body {body}) is back on the floor at {number(z)} m (rested at "
+                f"{number(st.load_rest_z_m)} m): load share dropped from the gravity term"
             )
 
     def _begin_landing(self) -> None:
@@ -1038,7 +1039,7 @@ class Companion:
             leader = self.cfg.control.objective.leader
             mission = self.cfg.mission
             self.event(
-                f"landing on a reference of its own from {st.reference_enu_m[2]:.2f} m at "
+                f"landing on a reference of its own from {number(st.reference_enu_m[2])} m at "
                 f"{mission.land_speed_mps:g} m/s, faster with {leader} up to "
                 f"{mission.land_follow_max_speed_mps:g} m/s: the offset from {leader} held "
                 "horizontally only"

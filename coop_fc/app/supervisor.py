@@ -43,7 +43,7 @@ from functools import cached_property
 from typing import Literal
 
 from coop_fc.bus.command_check import Geofence
-from coop_fc.bus.text import agree, named
+from coop_fc.bus.text import agree, named, number, point
 from coop_fc.core import quat
 from coop_fc.core.checks import KeyedValueError
 from coop_fc.core.quat import Quat
@@ -765,7 +765,7 @@ def _advance(
                 return _go(state, Phase.DISARMING, now, "landing timed out on the ground", events)
             # Idle thrust would drop the vehicle: the autopilot's own land mode takes it down
             # (ArduCopter's GUIDED_NOGPS would hold it in the air once setpoints stop).
-            height = "unknown" if obs.height_m is None else f"{obs.height_m:.2f} m"
+            height = "unknown" if obs.height_m is None else f"{number(obs.height_m)} m"
             return _go(
                 state,
                 Phase.HANDED_BACK,
@@ -1027,7 +1027,7 @@ def _takeoff_stalled(obs: Observation, params: SupervisorParams) -> str:
     climbs to, and the thrust commanded against the thrust model's hover (a vehicle commanding
     more than the model's hover needs more thrust than the model says: its max_thrust_n too
     high, or the masses too low)."""
-    where = "" if obs.altitude_m is None else f" at {obs.altitude_m:.2f} m"
+    where = "" if obs.altitude_m is None else f" at {number(obs.altitude_m)} m"
     if where and obs.takeoff_altitude_m is not None:
         where += f" of {obs.takeoff_altitude_m:.2f} m"
     thrust = ""
@@ -1057,13 +1057,9 @@ def _outside_geofence(obs: Observation, margin_m: float) -> str:
     ):
         return ""
     return (
-        f"own position {_xyz(p)} m outside the geofence {_xyz(lo)}..{_xyz(hi)} m by more than "
+        f"own position {point(p)} m outside the geofence {point(lo)}..{point(hi)} m by more than "
         f"{margin_m:g} m"
     )
-
-
-def _xyz(v: Vec3) -> str:
-    return f"({v[0]:.2f}, {v[1]:.2f}, {v[2]:.2f})"
 
 
 def _track_no_velocity(
@@ -1116,7 +1112,7 @@ def _autopilot_took_over(phase: Phase, obs: Observation) -> str:
     re-armed), or it left the control mode while armed (our setpoints no longer fly it). A
     disarm while landing is the expected end: touch-down decides there."""
     if not obs.armed and phase in _CLIMBING_OR_ACTIVE:
-        height = "unknown" if obs.height_m is None else f"{obs.height_m:.2f} m"
+        height = "unknown" if obs.height_m is None else f"{number(obs.height_m)} m"
         where = "on the ground" if obs.landed_state_on_ground else "in the air"
         return (
             f"the autopilot disarmed on its own in {phase} (height {height}, {where}): the "
@@ -1218,7 +1214,7 @@ def _ground_pose_problems(obs: Observation, params: SupervisorParams) -> list[st
     p = obs.own_position_enu_m
     if p is not None and abs(p[2]) > params.max_ground_height_m:
         problems.append(
-            f"own body at height {p[2]:.2f} m on the ground, more than max_ground_height_m "
+            f"own body at height {number(p[2])} m on the ground, more than max_ground_height_m "
             f"{params.max_ground_height_m:g} m from the floor: {hint}"
         )
     return problems
@@ -1235,12 +1231,12 @@ def _estimate_problems(est: EstimateComparison, params: SupervisorParams) -> lis
         offset = math.hypot(fused_p[0] - own_p[0], fused_p[1] - own_p[1])
         if offset > params.max_estimate_offset_m:
             problems.append(
-                f"the autopilot's fused position (LOCAL_POSITION_NED) {_xy(fused_p)} m is "
-                f"{offset:.2f} m from our mocap position {_xy(own_p)} m horizontally, more than "
-                f"supervisor.max_estimate_offset_m {params.max_estimate_offset_m:g} m: it fuses "
-                "another pose than the one we forward (another vehicle's pose on this link: "
-                "check what else sends it mocap, a MAVLink router's routes, and link.url and "
-                "vehicle.sysid of each companion)"
+                f"the autopilot's fused position (LOCAL_POSITION_NED) {point(fused_p[:2])} m "
+                f"is {offset:.2f} m from our mocap position {point(own_p[:2])} m horizontally, "
+                f"more than supervisor.max_estimate_offset_m {params.max_estimate_offset_m:g} m: "
+                "it fuses another pose than the one we forward (another vehicle's pose on this "
+                "link: check what else sends it mocap, a MAVLink router's routes, and link.url "
+                "and vehicle.sysid of each companion)"
             )
     fused_q = est.fused_q_enu_flu
     limit = params.max_estimate_heading_rad
@@ -1256,8 +1252,8 @@ def _estimate_problems(est: EstimateComparison, params: SupervisorParams) -> lis
     diff = abs(math.remainder(fused_yaw - own_yaw, math.tau))
     if diff > limit:
         problems.append(
-            f"the autopilot's heading (ATTITUDE_QUATERNION) {math.degrees(fused_yaw):.0f}° is "
-            f"{math.degrees(diff):.0f}° from our mocap heading {math.degrees(own_yaw):.0f}° "
+            f"the autopilot's heading (ATTITUDE_QUATERNION) {_degrees(fused_yaw)}° is "
+            f"{math.degrees(diff):.0f}° from our mocap heading {_degrees(own_yaw)}° "
             f"(ENU, from east), more than supervisor.max_estimate_heading_rad {limit:g} rad "
             f"({math.degrees(limit):.0f}°): every horizontal force would be turned by that much; "
             "its EKF heading is not the mocap's (PX4: EKF2_EV_CTRL bit 3, vision yaw; "
@@ -1267,8 +1263,9 @@ def _estimate_problems(est: EstimateComparison, params: SupervisorParams) -> lis
     return problems
 
 
-def _xy(v: Vec3) -> str:
-    return f"({v[0]:.2f}, {v[1]:.2f})"
+def _degrees(angle_rad: float) -> str:
+    """A heading in whole degrees, as a refusal names it."""
+    return number(math.degrees(angle_rad), ".0f")
 
 
 def armed_by_another(on_ground: bool, before: str) -> str:

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 from coop_fc.bus.schema import LeaderCommand, SchemaError, StatusEvent, decode_as
-from coop_fc.bus.text import named
+from coop_fc.bus.text import named, point
 from coop_fc.core.checks import KeyedValueError, require_positive
 from coop_fc.core.vec import Vec3, norm, sub
 
@@ -319,8 +319,8 @@ def _goto_fault(cmd: LeaderCommand, state: GateState, limits: CommandLimits,
     assert target is not None  # LeaderCommand.validate guarantees it for goto
     fence = limits.geofence
     if not fence.contains(target):
-        return "outside_geofence", (f"target {_fmt(target)} m is outside the geofence "
-                                    f"{_fmt(fence.min_enu_m)}..{_fmt(fence.max_enu_m)} m")
+        return "outside_geofence", (f"target {point(target)} m is outside the geofence "
+                                    f"{point(fence.min_enu_m)}..{point(fence.max_enu_m)} m")
     origin = state.target_enu_m or current_enu_m
     if origin is None:
         return "no_reference", "no current position or previous target to measure the step from"
@@ -387,7 +387,3 @@ def _apply(cmd: LeaderCommand, state: GateState, leader_id: str) -> GateState:
     if cmd.kind == "hold":  # the goto ends where the reference is: the next step counts from there
         return replace(state, last_seq=last_seq, target_enu_m=None)
     return replace(state, last_seq=last_seq)
-
-
-def _fmt(v: Vec3) -> str:
-    return "(" + ", ".join(f"{x:.2f}" for x in v) + ")"

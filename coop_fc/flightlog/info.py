@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from coop_fc.bus.text import number
 from coop_fc.core import quat
 from coop_fc.core.agent_controller import AgentParams
 from coop_fc.core.force_law import ForceLaw
@@ -502,7 +503,8 @@ def format_summary(s: LogSummary, *, max_signals: int = 60) -> str:
     if s.signals:
         lines.append("signals    name                                          min          max")
         for sig in s.signals[:max_signals]:
-            lines.append(f"           {sig.name:<40} {sig.minimum:>12.5g} {sig.maximum:>12.5g}")
+            lines.append(f"           {sig.name:<40} {number(sig.minimum, '>12.5g')} "
+                         f"{number(sig.maximum, '>12.5g')}")
         if len(s.signals) > max_signals:
             lines.append(f"           ... {len(s.signals) - max_signals} more (log export)")
     return "\n".join(lines)

@@ -29,6 +29,7 @@ from coop_fc.app.config import load_config
 from coop_fc.bus.keys import check_chunk
 from coop_fc.bus.session import BusSettings, open_session
 from coop_fc.bus.team_bus import TeamBus
+from coop_fc.bus.text import point
 from coop_fc.core.objective_catalogue import ObjectiveSpec
 from coop_fc.extras import needs
 from coop_fc.flightlog.output import output_folder
@@ -276,8 +277,7 @@ def _missing_parts() -> str:
 def _load_text(progress: Progress) -> str:
     for state in progress.states.values():
         if state.load_position_enu_m is not None:
-            x, y, z = state.load_position_enu_m
-            return f" | load ({x:.2f}, {y:.2f}, {z:.2f}) m"
+            return f" | load {point(state.load_position_enu_m)} m"
     return ""
 
 
@@ -375,7 +375,7 @@ def _delivery(final: Any, target_xy_m: tuple[float, float], tol_m: float) -> dic
     gx, gy = target_xy_m
     error_m = float(math.hypot(final[0] - gx, final[1] - gy))
     return {"ok": bool(error_m <= tol_m and final[2] < 0.2),
-            "detail": f"load rests at ({final[0]:.2f}, {final[1]:.2f}, {final[2]:.2f}) m, "
+            "detail": f"load rests at {point(final)} m, "
                       f"{error_m:.2f} m from the delivery point ({gx}, {gy}) (tolerance {tol_m})"}
 
 

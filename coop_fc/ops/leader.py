@@ -15,6 +15,7 @@ from typing import Any, TextIO
 
 from coop_fc.bus.schema import AgentState, StatusEvent
 from coop_fc.bus.team_bus import TeamBus
+from coop_fc.bus.text import point
 from coop_fc.ops.commander import Commander, CommandError
 from coop_fc.ops.lease import OperatorLease
 
@@ -291,11 +292,9 @@ def _status_lines(states: Iterable[AgentState], alive: set[str]) -> str:
         if s is None:
             lines.append(f"agent {agent}: alive, no state received yet")
             continue
-        p = s.position_enu_m
         b = s.battery_remaining_pct
         battery = "not reported" if b is None else f"{b} %"
-        last = (f"({s.role}) {s.mode}/{s.health} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m, "
-                f"battery {battery}")
+        last = f"({s.role}) {s.mode}/{s.health} at {point(s.position_enu_m)} m, battery {battery}"
         lines.append(f"agent {agent} {last}" if agent in alive
                      else f"agent {agent}: gone from the bus (last: {last})")
     return "\n".join(lines)

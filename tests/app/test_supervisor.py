@@ -1226,6 +1226,16 @@ def test_an_autopilot_fusing_another_position_refuses_naming_both_the_key_and_th
     ) in f.state.reason
 
 
+def test_a_refusal_names_a_mocap_position_a_hair_off_the_origin_without_a_sign():
+    # once "from our mocap position (-0.00, -0.50) m" on a machine whose mocap x read -0.001
+    f = Flight()
+    own = dataclasses.replace(estimate((0.0, 0.5)), own_position_enu_m=(-0.001, -0.5, 0.08))
+    d = f.run(P.preflight_timeout_s + 0.5, estimate=own)
+    assert d.phase == Phase.REFUSED
+    assert ("the autopilot's fused position (LOCAL_POSITION_NED) (0.00, 0.50) m is 1.00 m from "
+            "our mocap position (0.00, -0.50) m horizontally") in f.state.reason
+
+
 def test_an_autopilot_heading_off_the_mocaps_refuses_naming_both_the_key_and_the_causes():
     f = Flight()
     d = f.run(P.preflight_timeout_s + 0.5, estimate=estimate(fused_yaw_rad=0.3 - 3.0))

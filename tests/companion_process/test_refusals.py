@@ -218,14 +218,14 @@ def test_an_autopilot_fusing_another_pose_and_heading_than_the_mocaps_refuses_an
     )
     assert "preflight → refused: pre-flight checks failed: " in out and "arming" not in out
     assert re.search(
-        r"the autopilot's fused position \(LOCAL_POSITION_NED\) \(-?0\.00, 0\.50\) m is 1\.00 m "
-        r"from our mocap position \(-?0\.00, -0\.50\) m horizontally, more than "
+        r"the autopilot's fused position \(LOCAL_POSITION_NED\) \(0\.00, 0\.50\) m is 1\.00 m "
+        r"from our mocap position \(0\.00, -0\.50\) m horizontally, more than "
         r"supervisor\.max_estimate_offset_m 0\.3 m: it fuses another pose than the one we "
         r"forward \(another vehicle's pose on this link", out), out
     assert re.search(
         r"the autopilot's heading \(ATTITUDE_QUATERNION\) 4\d° is 4\d° from our mocap heading "
-        r"-?\d° \(ENU, from east\), more than supervisor\.max_estimate_heading_rad 0\.26 rad "
-        r"\(15°\): .*EKF2_EV_CTRL bit 3.*EK3_SRC1_YAW 6.*mocap\.up_axis", out), out
+        r"(?:0|-?[1-9])° \(ENU, from east\), more than supervisor\.max_estimate_heading_rad "
+        r"0\.26 rad \(15°\): .*EKF2_EV_CTRL bit 3.*EK3_SRC1_YAW 6.*mocap\.up_axis", out), out
 
 
 def test_a_px4_companion_on_a_normal_mode_link_asks_it_for_the_rates_it_reads(tmp_path):

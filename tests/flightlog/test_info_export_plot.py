@@ -126,6 +126,16 @@ def test_info_gives_the_link_load_and_the_battery_each_pass_of_its_own_gave(tmp_
     assert (known[0].remaining_pct, known[-1].voltage_v) == (90, 15.2)
 
 
+def test_info_gives_a_signal_that_reads_zero_no_sign(logs):
+    # a force component exactly -0.0 (the codec keeps its sign) read "-0" as the range's end
+    s = dataclasses.replace(summarize(open_log(logs[0])), signals=(
+        info.SignalRange("out.force_enu_n[1]", -0.0, 2.5e-7), info.SignalRange("x", -1e-9, 0.0)))
+    assert info.format_summary(s).splitlines()[-2:] == [
+        f"           {'out.force_enu_n[1]':<40} {'0':>12} {'2.5e-07':>12}",
+        f"           {'x':<40} {'-1e-09':>12} {'0':>12}",
+    ]
+
+
 def _heartbeat_frame() -> bytes:
     from pymavlink.dialects.v20 import common as mavlink
 
