@@ -6,9 +6,9 @@ The client library makes the connection and parses the packets (with cached
 arguments, `natnet_parse`); the datagrams are read here, by a receive thread of ours or by the
 caller's own thread (`receive_on_caller`), so that an unreadable datagram is skipped and counted
 rather than ending the stream, and the keep-alive goes out at its own period. The server's up
-axis (Motive streams Y-up unless set to Z-up) is converted to ENU here and nowhere else; body
-axes are converted the same way, so a body defined in Motive with its x axis forward comes out
-FLU.
+axis (Motive streams Y-up unless set to Z-up) is converted to ENU here (`mocap_poses.to_enu`);
+body axes are converted the same way, so a body defined in Motive with its x axis forward comes
+out FLU.
 
 Each sample carries the receiver's monotonic stamp (s), the frame's own time on that clock (the
 server's frame timestamp, s, plus the least delay seen: what the velocity filter integrates on, as
@@ -28,34 +28,28 @@ body's samples: their poses continue none before.
 from __future__ import annotations
 
 import collections
-import math
 import select
 import socket
 import threading
 import time
 from collections.abc import Sequence
-from typing import Any, Literal
+from typing import Any
 
 import natnet
 
 from coop_fc.adapters.mocap import MocapError, MocapSample
+from coop_fc.adapters.mocap_poses import BodyRates, UpAxis, bad_pose, to_enu
 from coop_fc.adapters.natnet_parse import CachedBuffer, CachedVersion
 from coop_fc.adapters.receive_thread import ReceiveThread
-from coop_fc.core.quat import Quat
 from coop_fc.core.records import record
-from coop_fc.core.vec import Vec3
 
-UpAxis = Literal["y", "z"]
 # Unicast keep-alive period, s (Motive and the in-repo server drop a unicast client after
 # seconds of silence).
 KEEP_ALIVE_PERIOD_S = 0.1
 _READER_WAIT_S = 0.1  # the receive thread's wait, s: how soon it sees `close`
 _DATAGRAM_BYTES = 64 * 1024
-_RATE_WINDOW_S = 1.0
 # Frame time over which the server's clock rate is measured before latencies get seconds, s.
 _CLOCK_BASELINE_S = 1.0
-# How far the squared norm of a streamed quaternion may be off 1 (float32 rounding is ~1e-7).
-_MAX_QUAT_NORM_ERROR = 1e-3
 # A frame numbered at most this many frames before the last one is late (UDP reordered it, or
 # repeated it) and dropped; one numbered farther back starts a new numbering: the server
 # restarted (or a recorded take looped).
@@ -68,39 +62,6 @@ _CLOCK_DRIFT = 1e-3
 # A numbering that runs more than this many times ahead of the frame time, at the frame period
 # measured, is a new numbering (frames lost on the way advance both alike).
 _NUMBERING_AHEAD = 2.0
-
-
-def to_enu(
-    position: Sequence[float], rot_xyzw: Sequence[float], up_axis: UpAxis
-) -> tuple[Vec3, Quat]:
-    """NatNet (x, y, z) and (qx, qy, qz, qw) in the server's frame → ENU position, q_enu_flu.
-
-    Y-up (x, y, z) maps to Z-up (x, -z, y), a proper rotation (+90° about x), applied to the
-    position and, by conjugation, to the quaternion's vector part.
-    """
-    x, y, z = (float(position[0]), float(position[1]), float(position[2]))
-    qx, qy, qz, qw = (
-        float(rot_xyzw[0]),
-        float(rot_xyzw[1]),
-        float(rot_xyzw[2]),
-        float(rot_xyzw[3]),
-    )
-    if up_axis == "z":
-        return (x, y, z), (qw, qx, qy, qz)
-    return (x, -z, y), (qw, qx, -qz, qy)
-
-
-def _bad_pose(position: Vec3, q: Quat) -> str:
-    """Why a pose is none (empty when it is one): a coordinate not finite, or a quaternion whose
-    norm is off 1 by more than `_MAX_QUAT_NORM_ERROR` (Motive's floats are within ~1e-7)."""
-    w, x, y, z = q
-    n2 = w * w + x * x + y * y + z * z
-    # One sum: finite unless a value is not (or the sum overflows, which is no pose either).
-    if not math.isfinite(position[0] + position[1] + position[2] + n2):
-        return f"not finite: position {position}, quaternion {q}"
-    if abs(n2 - 1.0) > _MAX_QUAT_NORM_ERROR:
-        return f"quaternion of norm {math.sqrt(n2):.4g}, not a rotation: {q}"
-    return ""
 
 
 def _ids(ids: Sequence[int]) -> str:
@@ -142,9 +103,7 @@ class NatNetSource:
         self._names: dict[int, str] = {}
         self._described = threading.Event()
         self._latest: dict[str, MocapSample] = {}
-        self._stamps: dict[str, collections.deque[float]] = {
-            b: collections.deque(maxlen=2000) for b in self.bodies
-        }
+        self._rates = BodyRates(self.bodies)
         # Each configured body's `MocapSample.pose_epoch` (receive thread only).
         self._epochs: dict[str, int] = dict.fromkeys(self.bodies, 0)
         self.frames_received = 0
@@ -332,13 +291,8 @@ class NatNetSource:
 
     def rates_hz(self, now_s: float) -> tuple[tuple[str, float], ...]:
         """Samples per second received for each body over the last second."""
-        out = []
         with self._lock:
-            for body, stamps in self._stamps.items():
-                while stamps and stamps[0] < now_s - _RATE_WINDOW_S:
-                    stamps.popleft()
-                out.append((body, len(stamps) / _RATE_WINDOW_S))
-        return tuple(out)
+            return self._rates.hz(now_s)
 
     def _measure_clock(self, timestamp_s: float, exposure_ticks: int) -> float | None:
         """The server's high-resolution clock rate (Hz) from the frames seen so far, or None
@@ -513,12 +467,12 @@ class NatNetSource:
         epochs = self._epochs
         for rb in () if self._awaiting_descriptions else frame.rigid_bodies:
             name = names.get(rb.id_num)
-            if name is None or name not in self._stamps or name in duplicated:
+            if name is None or name not in self._rates.stamps or name in duplicated:
                 continue
             if rb.tracking_valid is False:
                 continue  # an untracked body is a missing sample, never a zero pose
             position, q = to_enu(rb.pos, rb.rot, self.up_axis)
-            problem = _bad_pose(position, q)
+            problem = bad_pose(position, q)
             if problem:  # a missing sample too: never a NaN fed to the filter or the autopilot
                 self.bad_samples += 1
                 self.last_bad_sample = f"{name} in frame {frame_number}: {problem}"
@@ -539,9 +493,10 @@ class NatNetSource:
             }))
         with self._lock:
             self.frames_received += 1
+            stamps = self._rates.stamps
             for sample in samples:
                 self._latest[sample.body] = sample
-                self._stamps[sample.body].append(now)
+                stamps[sample.body].append(now)
         if samples:
             self._body_frames += 1
             if not self._on_caller:  # the receive thread's frames wake `wait_frame`

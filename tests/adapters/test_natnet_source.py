@@ -15,12 +15,9 @@ import pytest
 
 from coop_fc.adapters import natnet_source
 from coop_fc.adapters.mocap import MocapError
+from coop_fc.adapters.mocap_poses import to_enu
 from coop_fc.adapters.natnet_parse import CachedBuffer
-from coop_fc.adapters.natnet_source import (
-    KEEP_ALIVE_PERIOD_S,
-    NatNetSource,
-    to_enu,
-)
+from coop_fc.adapters.natnet_source import KEEP_ALIVE_PERIOD_S, NatNetSource
 from coop_fc.core import quat
 from sitl.mocap import natnet_codec
 from sitl.mocap.mocap_model import MocapNoise

@@ -30,7 +30,7 @@ from coop_fc.adapters.link import (
     Telemetry,
 )
 from coop_fc.adapters.mocap import MocapSample, MocapSource
-from coop_fc.adapters.natnet_source import UpAxis, to_enu
+from coop_fc.adapters.mocap_poses import UpAxis, to_enu
 from coop_fc.adapters.team import TeamChannel
 from coop_fc.app.companion import (
     EXIT_CUT_SHORT,
