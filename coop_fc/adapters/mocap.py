@@ -1,4 +1,5 @@
-"""What a mocap source offers the companion (the NatNet client, `natnet_source`, is the one).
+"""What a mocap source offers the companion: the NatNet client (`natnet_source`) or
+libmotioncapture (`motioncapture_source`), as `mocap.source` says.
 
 Poses crossing this interface are in coop-fc's frames: positions ENU in m, attitudes
 `q_enu_flu`, stamps on the receiver's monotonic clock (s). A source converts from its server's

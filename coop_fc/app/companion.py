@@ -362,7 +362,7 @@ class Companion:
                 )
                 problems.extend(self._bound_loop_gap())
             problems.extend(self.flavour.request_telemetry(self.link))
-        self.event(f"connecting to the mocap server at {cfg.mocap.server_ip}")
+        self.event(f"connecting to the mocap server at {cfg.mocap.server}")
         try:
             self.mocap.start(cfg.mocap.connect_timeout_s)
         except MocapError as e:

@@ -2,9 +2,10 @@
 
 Loaded with `coop_fc.typed_config`: unknown or missing keys and bad values stop the process at
 start with the file, the dotted key and the reason. Sections: [vehicle] identity and airframe,
-[link] MAVLink, [mocap] NatNet, [control] force law and objective, [mission] take-off and
-landing, [supervisor] timeouts and bands, [checks] autopilot fail-safe profile, [team] who flies
-with us, [bus] Zenoh, [commands] limits on leader commands, [log] the flight log.
+[link] MAVLink, [mocap] NatNet or libmotioncapture, [control] force law and objective,
+[mission] take-off and landing, [supervisor] timeouts and bands, [checks] autopilot fail-safe
+profile, [team] who flies with us, [bus] Zenoh, [commands] limits on leader commands, [log] the
+flight log.
 """
 
 from __future__ import annotations
@@ -14,11 +15,12 @@ import hashlib
 import json
 import logging
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args
 
 from coop_fc import typed_config
 from coop_fc.adapters import mavlink_signing
 from coop_fc.adapters.autopilot import SafetyProfile
+from coop_fc.adapters.motioncapture_source import MotioncaptureType
 from coop_fc.addresses import check_ipv4, check_multicast, check_port
 from coop_fc.app.supervisor import SupervisorParams
 from coop_fc.bus.command_check import CommandLimits, Geofence
@@ -165,8 +167,23 @@ class MocapSection:
     multicast_address: str = "239.255.42.99"
     up_axis: Literal["y", "z"] = "z"
     connect_timeout_s: float = 5.0
+    # Where the poses come from: "natnet", this package's NatNet client (the keys above, from
+    # server_ip to multicast_address); "motioncapture", libmotioncapture (the optional
+    # `motioncapture` package) for Vicon, Qualisys, VRPN or OptiTrack: the three keys below.
+    source: Literal["natnet", "motioncapture"] = "natnet"
+    motioncapture_type: MotioncaptureType | None = None
+    motioncapture_host: str | None = None  # the server's host name or address
+    motioncapture_port: int | None = None  # None: the system's (`DEFAULT_PORTS`)
+
+    @property
+    def server(self) -> str:
+        """The mocap server, as the companion names it when it connects."""
+        if self.source == "natnet":
+            return self.server_ip
+        return f"{self.motioncapture_host} ({self.motioncapture_type}, through libmotioncapture)"
 
     def validate(self) -> None:
+        self._check_source_keys()
         check_ipv4("server_ip", self.server_ip)
         check_ipv4("local_ip", self.local_ip)
         check_multicast("multicast_address", self.multicast_address)
@@ -179,6 +196,53 @@ class MocapSection:
         if len(set(self.neighbours)) != len(self.neighbours):
             raise KeyedValueError("neighbours", f"lists a body twice: {list(self.neighbours)}")
         require_positive_at_most(self, MAX_WAIT_S, "connect_timeout_s")
+
+    def _check_source_keys(self) -> None:
+        """A key of the source not chosen is a mistake (a NatNet key set other than its default
+        with source = "motioncapture", a motioncapture one with "natnet"): refused, naming it."""
+        if self.source == "natnet":
+            for key in _MOTIONCAPTURE_KEYS:
+                if getattr(self, key) is not None:
+                    raise KeyedValueError(
+                        key, "a libmotioncapture setting, but source = 'natnet': set source "
+                        "= 'motioncapture' to read the mocap through libmotioncapture, or leave "
+                        "it out"
+                    )
+            return
+        defaults = MocapSection()
+        for key in _NATNET_KEYS:
+            if getattr(self, key) != getattr(defaults, key):
+                raise KeyedValueError(
+                    key, "a NatNet setting, but source = 'motioncapture' (which reads "
+                    "motioncapture_host and motioncapture_port): leave it out"
+                )
+        if self.motioncapture_type is None:
+            raise KeyedValueError(
+                "motioncapture_type", "missing: source = 'motioncapture' needs the system's type, "
+                f"one of {', '.join(map(repr, get_args(MotioncaptureType)))}"
+            )
+        if not self.motioncapture_host:
+            raise KeyedValueError(
+                "motioncapture_host", "missing: source = 'motioncapture' needs the mocap "
+                "server's host name or address"
+            )
+        if self.motioncapture_port is not None:
+            check_port("motioncapture_port", self.motioncapture_port)
+        if self.motioncapture_type != "optitrack" and self.local_ip != defaults.local_ip:
+            raise KeyedValueError(
+                "local_ip", "libmotioncapture reads it for OptiTrack only (the interface that "
+                f"joins the multicast group), not {self.motioncapture_type!r}: leave it out"
+            )
+        if self.motioncapture_type == "vicon" and self.up_axis != "z":
+            raise KeyedValueError(
+                "up_axis", "libmotioncapture streams Vicon Z-up (it sets the DataStream's axes "
+                "forward, left, up): set 'z' or leave it out"
+            )
+
+
+# The keys only one source reads (`MocapSection._check_source_keys`).
+_NATNET_KEYS = ("server_ip", "command_port", "data_port", "multicast", "multicast_address")
+_MOTIONCAPTURE_KEYS = ("motioncapture_type", "motioncapture_host", "motioncapture_port")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -23,6 +23,8 @@ from pathlib import Path
 from typing import Any
 
 from coop_fc.adapters.link import AutopilotLink
+from coop_fc.adapters.mocap import MocapError
+from coop_fc.adapters.motioncapture_source import MotioncaptureSource
 from coop_fc.adapters.natnet_source import NatNetSource
 from coop_fc.adapters.team_link import TeamLink
 from coop_fc.app.companion import EXIT_CUT_SHORT, EXIT_REFUSED, Companion
@@ -36,8 +38,9 @@ from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError, git_r
 from coop_fc.typed_config import to_dict
 
 _PARAGRAPHS = (
-    "One drone's companion: its mocap over NatNet, the cooperative force law to its autopilot "
-    "over MAVLink, its team over Zenoh, an MCAP flight log. One process per vehicle, started "
+    "One drone's companion: its mocap over NatNet (or libmotioncapture), the cooperative force "
+    "law to its autopilot over MAVLink, its team over Zenoh, an MCAP flight log. One process per "
+    "vehicle, started "
     "once its autopilot (or `coop-fc sitl`) runs: it waits link.connect_timeout_s "
     f"({LinkSection.connect_timeout_s:g} s by default) for the heartbeat, then refuses. It "
     "checks, arms, takes off with its team and flies the leader's commands until told to land.",
@@ -115,6 +118,36 @@ def make_link(cfg: CompanionConfig, on_raw: Any) -> AutopilotLink:
         ),
         **common,
     )
+
+
+def make_mocap(cfg: CompanionConfig) -> NatNetSource | MotioncaptureSource:
+    """The configured mocap source (`mocap.source`); `MocapError` if its package is missing."""
+    m = cfg.mocap
+    if m.source == "motioncapture":
+        assert m.motioncapture_type is not None and m.motioncapture_host is not None  # validated
+        return MotioncaptureSource(
+            cfg.bodies, system=m.motioncapture_type, host=m.motioncapture_host,
+            port=m.motioncapture_port, local_ip=m.local_ip, up_axis=m.up_axis,
+        )
+    return NatNetSource(
+        cfg.bodies,
+        server_ip=m.server_ip,
+        local_ip=m.local_ip,
+        command_port=m.command_port,
+        data_port=m.data_port,
+        multicast=m.multicast,
+        multicast_address=m.multicast_address,
+        up_axis=m.up_axis,
+    )
+
+
+def refuse(cfg: CompanionConfig, writer: LogWriter | None, text: str) -> int:
+    """A refusal before the companion exists: said on stderr and in the flight log."""
+    logging.getLogger("coop_fc.companion").error("[%s] %s", cfg.vehicle.id, text)
+    if writer is not None:
+        events = writer.channel(TOPIC_EVENTS, LogEvent)
+        events.write(int(time.monotonic() * 1e6), LogEvent("lifecycle", text, "refused"))
+    return EXIT_REFUSED
 
 
 def close_log(writer: LogWriter) -> None:
@@ -203,24 +236,13 @@ def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
         try:  # before the autopilot and mocap: no team (e.g. its router not up), no flight
             team = stack.enter_context(TeamLink(cfg.bus, cfg.vehicle.id))
         except BusError as e:
-            text = f"refused to fly: cannot join team {cfg.bus.team!r}: {e}"
-            logging.getLogger("coop_fc.companion").error("[%s] %s", cfg.vehicle.id, text)
-            if writer is not None:
-                events = writer.channel(TOPIC_EVENTS, LogEvent)
-                events.write(int(time.monotonic() * 1e6), LogEvent("lifecycle", text, "refused"))
-            return EXIT_REFUSED
+            return refuse(cfg, writer, f"refused to fly: cannot join team {cfg.bus.team!r}: {e}")
         link = make_link(cfg, raw_sink)
         stack.callback(link.close)
-        mocap = NatNetSource(
-            cfg.bodies,
-            server_ip=cfg.mocap.server_ip,
-            local_ip=cfg.mocap.local_ip,
-            command_port=cfg.mocap.command_port,
-            data_port=cfg.mocap.data_port,
-            multicast=cfg.mocap.multicast,
-            multicast_address=cfg.mocap.multicast_address,
-            up_axis=cfg.mocap.up_axis,
-        )
+        try:
+            mocap = make_mocap(cfg)
+        except MocapError as e:  # the optional package missing
+            return refuse(cfg, writer, f"refused to fly: {e}")
         stack.callback(mocap.close)
         companion = Companion(cfg, link=link, mocap=mocap, team=team, log_writer=writer)
         if stop.is_set():  # stopped while the ports opened (the bus open is waited out)

@@ -177,6 +177,54 @@ def test_autopilot_uid_is_read_as_the_hex_the_companion_prints():
     assert load_config(path, ()).link.expected_uid is None
 
 
+MOTIONCAPTURE = ('mocap.source="motioncapture"', 'mocap.motioncapture_type="qualisys"',
+                 'mocap.motioncapture_host="qtm.lab"')
+
+
+def test_the_motioncapture_source_loads_with_its_type_and_host():
+    path = next(p for p in CONFIGS if p.stem == "thesis-follower")
+    mocap = load_config(path, MOTIONCAPTURE).mocap
+    assert (mocap.source, mocap.motioncapture_type, mocap.motioncapture_port) == (
+        "motioncapture", "qualisys", None)
+    assert mocap.server == "qtm.lab (qualisys, through libmotioncapture)"
+    assert load_config(path, ()).mocap.server == "127.0.0.1"  # NatNet's, as before
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key", "reason"),
+    [
+        # A type the library does not accept: the list, and the one likely meant.
+        ((MOTIONCAPTURE[0], 'mocap.motioncapture_type="vicn"', MOTIONCAPTURE[2]),
+         "mocap.motioncapture_type",
+         "must be one of 'optitrack', 'qualisys', 'vicon', 'vrpn', got 'vicn'; did you mean "
+         "'vicon'?"),
+        (MOTIONCAPTURE[::2], "mocap.motioncapture_type",
+         "missing: source = 'motioncapture' needs the system's type, one of 'optitrack', "),
+        (MOTIONCAPTURE[:2], "mocap.motioncapture_host", "missing: source = 'motioncapture' "
+         "needs the mocap server's host name or address"),
+        ((*MOTIONCAPTURE, "mocap.motioncapture_port=0"), "mocap.motioncapture_port",
+         "must be in 1..65535, got 0"),
+        # A NatNet key with the other source, and the other way round: a mistake, said.
+        ((*MOTIONCAPTURE, "mocap.command_port=1600"), "mocap.command_port",
+         "a NatNet setting, but source = 'motioncapture' (which reads motioncapture_host and "
+         "motioncapture_port): leave it out"),
+        ((*MOTIONCAPTURE, "mocap.multicast=true"), "mocap.multicast", "a NatNet setting"),
+        (('mocap.motioncapture_host="qtm.lab"',), "mocap.motioncapture_host",
+         "a libmotioncapture setting, but source = 'natnet': set source = 'motioncapture'"),
+        ((*MOTIONCAPTURE, 'mocap.local_ip="10.0.0.9"'), "mocap.local_ip",
+         "libmotioncapture reads it for OptiTrack only"),
+        ((MOTIONCAPTURE[0], 'mocap.motioncapture_type="vicon"', MOTIONCAPTURE[2]),
+         "mocap.up_axis",
+         "libmotioncapture streams Vicon Z-up"),
+    ],
+)
+def test_a_key_of_the_other_mocap_source_or_a_missing_one_is_refused(overrides, key, reason):
+    path = next(p for p in CONFIGS if p.stem == "thesis-follower")
+    with pytest.raises(ConfigError) as e:
+        load_config(path, overrides)
+    assert e.value.key == key and reason in e.value.reason
+
+
 @pytest.mark.parametrize("override", [
     'link.url="udpout:router.lab-1.local:14550"', 'link.url="udpin:localhost:14540"',
     "link.command_retries=0", 'mocap.server_ip="10.0.0.2"',
