@@ -72,13 +72,14 @@ def start_companion(
     config: str,
     *,
     api_port: int | None = None,
-    natnet_port: int,
+    natnet_port: int | None,
     team: str,
     extra: tuple[str, ...] = (),
     link_url: str | None = None,
 ) -> CompanionRun:
     """A companion process on `config`, its link listening on `api_port` (a SITL vehicle's API
-    link) or, instead, on `link_url`."""
+    link) or, instead, on `link_url`; its NatNet client on the server's `natnet_port` (None:
+    `extra` says where the mocap is)."""
     assert (api_port is None) != (link_url is None), "an API port or a link URL"
     url = link_url or f"udpin:127.0.0.1:{api_port}"
     name = Path(config).stem
@@ -93,8 +94,7 @@ def start_companion(
         str(CONFIGS / config),
         "--set",
         f'link.url="{url}"',
-        "--set",
-        f"mocap.command_port={natnet_port}",
+        *(("--set", f"mocap.command_port={natnet_port}") if natnet_port is not None else ()),
         "--set",
         f'bus.team="{team}"',
         "--set",

@@ -51,6 +51,30 @@ def test_missing_mocap_body_refuses_to_arm(tmp_path):
     assert "→ refused" in out and "arming" not in out
 
 
+def test_a_body_libmotioncapture_does_not_stream_refuses_to_arm(tmp_path):
+    """The companion builds the configured source: libmotioncapture's OptiTrack client on the
+    SITL's multicast stream, whose bodies are checked before take-off like NatNet's."""
+    sitl = start_sitl(tmp_path, "--multicast", "--natnet-data-port", str(free_udp_port()))
+    c = start_companion(
+        tmp_path, "thesis-follower.toml", api_port=sitl.api_base + 1, natnet_port=None,
+        team=unique_team("refusal"),
+        extra=("--set", 'mocap.source="motioncapture"',
+               "--set", 'mocap.motioncapture_type="optitrack"',
+               "--set", 'mocap.motioncapture_host="127.0.0.1"',
+               "--set", f"mocap.motioncapture_port={sitl.natnet_port}",
+               "--set", 'mocap.neighbours=["leader", "ghost"]'),
+    )
+    try:
+        assert c.wait_exit(30.0) == EXIT_REFUSED, c.output()
+    finally:
+        kill_all(c)
+        sitl.stop()
+    out = c.output()
+    assert "mocap server at 127.0.0.1 (optitrack, through libmotioncapture)" in out
+    assert "mocap bodies not streamed: ghost (the server streams: follower, leader, load)" in out
+    assert "→ refused" in out and "arming" not in out
+
+
 def test_a_companion_started_before_its_autopilot_refuses_after_the_connect_timeout(tmp_path):
     port = free_udp_port()  # no simulator yet
     c = start_companion(
