@@ -243,6 +243,10 @@ def _receptions(log: FlightLog) -> Receptions | str:
     time less the sample's age; else why there are none."""
     if log.role == "sitl-truth":
         return "a SITL truth log names no mocap frame"
+    source = log.config.get("mocap", {}).get("source", "natnet")
+    if source != "natnet":  # MocapSample.frame_number is then the companion's own count
+        return (f"its mocap frames are counted by the companion, not numbered by the server "
+                f"(mocap.source = {source!r})")
     ticks = tick_records(log) or []
     if not ticks or _FRAME not in ticks[0][1]:  # one schema for every record of a log
         return "its tick records name no mocap frame (a log written before they did)"

@@ -970,7 +970,7 @@ def test_plot_of_clocks_minutes_apart_aligns_them_and_warns_of_no_gap(tmp_path, 
             f"after {follower} ends") in capsys.readouterr().err.splitlines()
 
 
-@pytest.mark.parametrize("case", ["older", "few", "none received"])
+@pytest.mark.parametrize("case", ["older", "few", "none received", "counted"])
 def test_plot_leaves_a_log_it_cannot_align_on_its_own_clock_saying_why(tmp_path, capsys,
                                                                       monkeypatch, case):
     from coop_fc.app.records import TickRecord
@@ -987,9 +987,14 @@ def test_plot_leaves_a_log_it_cannot_align_on_its_own_clock_saying_why(tmp_path,
                         start_wall_us=late)
         why = (f"not aligned against {leader}: only 10 mocap frames in common (at least 20 "
                "needed)")
-    else:
+    elif case == "none received":
         write_agent_log(path, "follower", ticks=_ticks_without_mocap(), start_wall_us=late)
         why = "not aligned: its tick records name no own mocap frame (none was received)"
+    else:  # libmotioncapture's frames, numbered by each companion's count from its start
+        write_agent_log(path, "follower", ticks=TickRecord, start_wall_us=late,
+                        config={"mocap": {"source": "motioncapture"}})
+        why = ("not aligned: its mocap frames are counted by the companion, not numbered by "
+               "the server (mocap.source = 'motioncapture')")
     saved = _saved_figures(monkeypatch)
     assert main(["log", "plot", str(leader), str(path), "--out", str(tmp_path / "fig")]) == 0
     assert f"coop-fc log plot: {path}: {why}; on its own clock" in (
