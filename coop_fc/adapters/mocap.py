@@ -27,7 +27,7 @@ class MocapSample:
     body: str
     position_enu_m: Vec3
     q_enu_flu: Quat
-    frame_number: int
+    frame_number: int  # the server's (NatNet); libmotioncapture's source counts frames read
     received_s: float
     # The frame's time on the receive clock: its server timestamp plus the least delay seen
     # (`NatNetSource._frame_time`); at most `received_s`. What the velocity filter's dt is from.

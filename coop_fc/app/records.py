@@ -69,7 +69,8 @@ class TickRecord:
     """The mocap server's frame number of the own sample (`MocapSample.frame_number`; None: no
     sample yet, or a record of an older log). Every companion of a team receives the same
     frames, so a frame received at the tick's time minus `own_mocap_age_s` is an event common
-    to their logs: `coop-fc log plot` aligns their clocks on these (`flightlog.align`)."""
+    to their logs: `coop-fc log plot` aligns their clocks on these (`flightlog.align`). With
+    `mocap.source = "motioncapture"` it is the source's count of frames read, not aligned by."""
 
 
 @dataclasses.dataclass(frozen=True)
