@@ -16,6 +16,7 @@ from collections.abc import Iterator
 
 EXTRAS: dict[str, tuple[str, ...]] = {
     "mavsdk": ("mavsdk",),  # the MAVSDK link backend (link.backend = "mavsdk")
+    "motioncapture": ("motioncapture",),  # the second mocap source (mocap.source)
     "plot": ("matplotlib",),  # figures: log plot, a replay's comparison, the demo's
     "ulog": ("pyulog",),  # PX4 ULog import (log replay of a .ulg)
     "operator": ("tqdm",),  # the progress bar of leader mission on a terminal

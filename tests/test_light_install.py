@@ -15,7 +15,7 @@ from coop_fc.extras import EXTRAS
 from tests.flightlog.synthetic import write_agent_log
 
 PROJECT = Path(__file__).resolve().parents[1]
-NOT_INSTALLED = ("matplotlib", "mavsdk", "scipy", "pyulog", "tqdm")
+NOT_INSTALLED = ("matplotlib", "mavsdk", "motioncapture", "scipy", "pyulog", "tqdm")
 
 # Refuses the packages of NOT_INSTALLED as a missing one is refused, then runs `coop-fc ARGV`.
 LIGHT_PYTHON = """
@@ -79,6 +79,18 @@ def test_the_mavsdk_backend_names_its_extra_before_the_log_is_made(tmp_path):
                          "--set", "link.backend=mavsdk", "--log-file", log)
     assert (done.returncode, done.stderr) == (
         2, "coop-fc companion: needs mavsdk: pip install 'coop-fc[mavsdk]'\n")
+    assert not log.exists()
+
+
+def test_the_motioncapture_source_names_its_extra_before_the_log_is_made(tmp_path):
+    log = tmp_path / "leader.mcap"
+    done = coop_fc_light("companion", "--config", "configs/companions/thesis-leader.toml",
+                         "--set", 'mocap.source="motioncapture"',
+                         "--set", 'mocap.motioncapture_type="vicon"',
+                         "--set", 'mocap.motioncapture_host="vicon-pc"',
+                         "--set", 'mocap.up_axis="z"', "--log-file", log)
+    assert (done.returncode, done.stderr) == (
+        2, "coop-fc companion: needs motioncapture: pip install 'coop-fc[motioncapture]'\n")
     assert not log.exists()
 
 

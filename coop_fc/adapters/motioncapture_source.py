@@ -39,6 +39,7 @@ from typing import Any, Literal
 from coop_fc.adapters.mocap import MocapError, MocapSample
 from coop_fc.adapters.mocap_poses import BodyRates, UpAxis, bad_pose, to_enu
 from coop_fc.core.records import record
+from coop_fc.extras import needs
 
 # The system types libmotioncapture 1.1's wheel accepts (its "mock" aside): `motioncapture.connect`
 # refuses others ("nokov", "fzmotion", "optitrack_closed_source" are in later sources, not there).
@@ -47,22 +48,11 @@ MotioncaptureType = Literal["optitrack", "qualisys", "vicon", "vrpn"]
 # QTM's base port, the Vicon DataStream's and VRPN's.
 DEFAULT_PORTS: Mapping[str, int] = {"optitrack": 1510, "qualisys": 22222, "vicon": 801,
                                     "vrpn": 3883}
-INSTALL = "pip install 'coop-fc[motioncapture]'"
 # NatNet's connect request and the server's answer; the probe's disconnect (no payloads).
 _NAT_CONNECT = struct.pack("<HH", 0, 0)
 _NAT_SERVERINFO = 1
 _NAT_DISCONNECT = struct.pack("<HH", 9, 0)
 _STOP_WAIT_S = 0.5  # how long `close` waits for the receive thread's wait to return, s
-
-
-def _library() -> Any:
-    """The `motioncapture` module, or the error naming what to install."""
-    try:
-        import motioncapture
-    except ImportError:
-        raise MocapError(f"mocap.source = 'motioncapture' needs the motioncapture package, "
-                         f"which is not installed: {INSTALL}") from None
-    return motioncapture
 
 
 def library_config(
@@ -119,7 +109,9 @@ class MotioncaptureSource:
     ) -> None:
         if not bodies:
             raise ValueError("at least one mocap body must be configured")
-        self._library = _library()
+        with needs("motioncapture"):
+            import motioncapture
+        self._library: Any = motioncapture
         self.bodies = tuple(bodies)
         self.system = system
         self.host = host

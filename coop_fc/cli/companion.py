@@ -121,7 +121,8 @@ def make_link(cfg: CompanionConfig, on_raw: Any) -> AutopilotLink:
 
 
 def make_mocap(cfg: CompanionConfig) -> NatNetSource | MotioncaptureSource:
-    """The configured mocap source (`mocap.source`); `MocapError` if its package is missing."""
+    """The configured mocap source (`mocap.source`); `MissingExtraError` if its package is
+    missing."""
     m = cfg.mocap
     if m.source == "motioncapture":
         assert m.motioncapture_type is not None and m.motioncapture_host is not None  # validated
@@ -178,8 +179,11 @@ def reserve_log_file(path: Path) -> None:
 
 def run(cfg: CompanionConfig, *, log_file: Path | None = None) -> int:
     """Run the companion until it has landed, refused or lost its link; returns the exit code."""
-    if cfg.link.backend == "mavsdk":  # refused before the log is made and the team joined
+    # An extra a setting needs: refused before the log is made and the team joined.
+    if cfg.link.backend == "mavsdk":
         require("mavsdk")
+    if cfg.mocap.source == "motioncapture":
+        require("motioncapture")
     stop = threading.Event()
     signals = {"count": 0, "closing": False}  # closing: the flight is over, ports are closing
     companions: list[Companion] = []

@@ -20,6 +20,7 @@ from coop_fc.adapters.motioncapture_source import (
 )
 from coop_fc.app.config import load_config
 from coop_fc.cli.companion import make_mocap
+from coop_fc.extras import MissingExtraError
 from tests.app.test_config import CONFIGS
 from tests.netutil import free_tcp_port, free_udp_port
 
@@ -118,6 +119,6 @@ def test_without_the_package_the_source_names_what_to_install(monkeypatch):
     overrides = ('mocap.source="motioncapture"', 'mocap.motioncapture_type="vicon"',
                  'mocap.motioncapture_host="vicon-pc"', 'mocap.up_axis="z"')
     cfg = load_config(next(p for p in CONFIGS if p.stem == "thesis-follower"), overrides)
-    with pytest.raises(MocapError, match=r"needs the motioncapture package, which is not "
-                                         r"installed: pip install 'coop-fc\[motioncapture\]'"):
+    with pytest.raises(MissingExtraError, match=r"^needs motioncapture: pip install "
+                                                r"'coop-fc\[motioncapture\]'$"):
         make_mocap(cfg)
