@@ -201,6 +201,10 @@ class _UdpRelay:
             if self._cut_both_ways and time.monotonic() < self.drop_until:
                 continue
             self.fixed_side.sendto(data, self.fixed)
+            self._forwarded_from_learned(data)
+
+    def _forwarded_from_learned(self, data: bytes) -> None:
+        """Told of each datagram the learned peer sent, once it is forwarded."""
 
     def _from_fixed(self) -> None:
         count = 0
@@ -252,7 +256,32 @@ class MavlinkGate(_UdpRelay):
 
     def __init__(self, autopilot_port: int) -> None:
         self.companion_port = free_udp_port()
+        self._drop_after_heartbeat_s: float | None = None
+        self._heartbeat_passed = threading.Event()
         super().__init__(autopilot_port, self.companion_port, cut_both_ways=True)
+
+    def drop_after_heartbeat(self, seconds: float, timeout_s: float = 5.0) -> None:
+        """`drop(seconds)` from right after the autopilot's next HEARTBEAT has passed: with its
+        1 Hz heartbeats, a drop of under a second more than a period then loses exactly one of
+        them (a drop started anywhere loses one or two, a gap of 2 or 3 s)."""
+        self._heartbeat_passed.clear()
+        self._drop_after_heartbeat_s = seconds
+        if not self._heartbeat_passed.wait(timeout_s):
+            raise AssertionError(f"no autopilot HEARTBEAT through the gate in {timeout_s} s")
+
+    def _forwarded_from_learned(self, data: bytes) -> None:
+        seconds = self._drop_after_heartbeat_s
+        if seconds is not None and _is_heartbeat(data):
+            self._drop_after_heartbeat_s = None
+            self.drop(seconds)
+            self._heartbeat_passed.set()
+
+
+def _is_heartbeat(data: bytes) -> bool:
+    """Whether a datagram starts with a MAVLink 1 or 2 HEARTBEAT (message id 0)."""
+    if len(data) > 9 and data[0] == 0xFD:
+        return int.from_bytes(data[7:10], "little") == 0
+    return len(data) > 5 and data[0] == 0xFE and data[5] == 0
 
 
 def assert_thesis_transport(samples: list[dict], goal_xy_m: tuple[float, float]) -> None:

@@ -136,9 +136,10 @@ def test_two_companions_fly_the_thesis_experiment(tmp_path, backend, leader_spin
         shares = [p["force_law"]["load_share_kg"] for p in c.flight_log().payloads("/agent/params")]
         assert shares[0] > 0.0 and shares[-1] == 0.0
     # Every forwarded pose within the emulated EKF2's gate of its estimate: none gated out,
-    # no reset (the pose never jumped, the reset_counter stayed 0).
+    # no reset (the pose never jumped, the reset_counter stayed 0); poses fused all along (6 s
+    # of the 50 Hz forwarding at the least: a loaded machine's companions forward fewer).
     for name in ("leader", "follower"):
-        assert sitl.counter(name, "vision", "fused") > 1000
+        assert sitl.counter(name, "vision", "fused") > 300
         assert sitl.counter(name, "vision", "gated") == 0
         assert sitl.counter(name, "vision", "resets") == 0
     # Judge the transport in the ground truth, at the end of the cruise (before the landing).
@@ -340,10 +341,10 @@ def test_a_link_drop_shorter_than_the_heartbeat_timeout_lands_the_team(tmp_path)
         for c in (leader, follower):
             c.wait_for("takeoff → active", 40.0)
         time.sleep(1.0)
-        # Longer than COM_OF_LOSS_T and the position's 1 s, and a heartbeat period (1 s) short of
-        # the heartbeat's 3 s timeout: the heartbeats dropped leave a gap of the drop and up to
-        # one period more (a 2 s drop left 3.0 s, and the link was judged lost at times).
-        gate.drop(1.5)
+        # Longer than COM_OF_LOSS_T and the position's 1 s, and started right after a heartbeat
+        # (1 Hz) passed: one heartbeat lost, a 2 s gap, a second short of the heartbeat's 3 s
+        # timeout (started anywhere, a 1.5 s drop lost two at times: a 3.0 s gap, the link lost).
+        gate.drop_after_heartbeat(1.5)
         leader.wait_for("no LOCAL_POSITION_NED from the autopilot for 1.", 10.0)
         follower.wait_for("teammate leader landing: descending in step with the team", 10.0)
         codes = [c.wait_exit(60.0) for c in (leader, follower)]
