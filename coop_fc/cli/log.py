@@ -197,12 +197,12 @@ def _plot(args: argparse.Namespace) -> int:
     if _refused_for_earlier(args, args.out, earlier, _PLOT):
         return 2
     alignment = None if args.no_align else align_logs(logs)
-    offsets = None if alignment is None else [a.offset_us for a in alignment]
+    clocks = None if alignment is None else [a.clock for a in alignment]
     for a in alignment or ():
         print(f"coop-fc log plot: {a.text}", file=sys.stderr)
-    for warning in mismatches(logs, offsets):  # drawn all the same, and said on every figure
+    for warning in mismatches(logs, clocks):  # drawn all the same, and said on every figure
         print(f"coop-fc log plot: warning: {warning}", file=sys.stderr)
-    written = plot_logs(logs, args.out, offsets)
+    written = plot_logs(logs, args.out, clocks)
     for path in written:
         print(path)
     _replace_earlier(args, args.out, earlier, written, _PLOT)

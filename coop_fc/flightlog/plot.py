@@ -13,8 +13,8 @@ companion's tick records carry (what its supervisor acted on), or, in a log of a
 its SYS_STATUS' as the voltage always; the raw channel's from one pass over it, `log info`'s
 (`mavlink_traffic.read_raw`), and of the sender the companion reads (not a gimbal's on the same
 link). Time is seconds since the earliest record of all logs given, on the logs' shared time base
-or, with `offsets_us` (`align_logs`: several companions' clocks put against the first's by the
-mocap frames they received, `flightlog.align`), with each log's clock offset taken off.
+or, with `clocks` (`align_logs`: several companions' clocks put against the first's by the
+mocap frames they received, `flightlog.align`), with each log's clock offset and drift taken off.
 
 Logs that cannot be of one flight (`mismatches`: time spans that do not overlap, companions of
 different teams) are still drawn, with a warning on every figure; `coop-fc log plot` says it on
@@ -38,7 +38,7 @@ from coop_fc.core.agent_controller import AgentParams
 from coop_fc.core.vec import Vec3
 from coop_fc.extras import needs
 from coop_fc.flightlog import codec, mavlink_traffic
-from coop_fc.flightlog.align import ClockOffset, Receptions, clock_offsets
+from coop_fc.flightlog.align import ClockOffset, Receptions, clock_offsets, to_reference_us
 from coop_fc.flightlog.info import tick_charges, tick_records
 from coop_fc.flightlog.output import earlier_files, output_folder
 from coop_fc.flightlog.reader import FlightLog, LogFormatError
@@ -225,13 +225,27 @@ _TIME_FIELDS = ("t_us", "rpy_t_us", "battery_t_us", "battery_v_t_us")
 """The stamps of an `AgentSeries` (µs on its log's timeline)."""
 
 
-def _shifted(s: AgentSeries, offset_us: int) -> AgentSeries:
-    """The series with `offset_us` taken off every stamp."""
-    if not offset_us:
+def _shifted(s: AgentSeries, clock: ClockOffset | None) -> AgentSeries:
+    """The series with every stamp on the reference's timeline (`clock`: its log's clock
+    against it; None: left on its own)."""
+    if clock is None:
         return s
-    return dataclasses.replace(s, **{
-        name: t - offset_us for name in _TIME_FIELDS if (t := getattr(s, name)) is not None
-    })
+    stamps: dict[str, Any] = {name: _on_reference_us(t, clock) for name in _TIME_FIELDS
+                              if (t := getattr(s, name)) is not None}
+    return dataclasses.replace(s, **stamps)
+
+
+def _on_reference_us(t_us: np.ndarray, clock: ClockOffset | None) -> np.ndarray:
+    """A log's stamps on the reference's timeline (`clock` None: as they are)."""
+    return t_us if clock is None else to_reference_us(clock, t_us)
+
+
+def _span_on_reference_us(log: FlightLog, clock: ClockOffset | None) -> tuple[int, int] | None:
+    """The log's first and last stamps on the reference's timeline; None for an empty log."""
+    if log.start_us is None or log.end_us is None:
+        return None
+    start, end = _on_reference_us(np.array([log.start_us, log.end_us]), clock)
+    return int(start), int(end)
 
 
 _FRAME = "own_mocap_frame_number"
@@ -261,10 +275,12 @@ def _receptions(log: FlightLog) -> Receptions | str:
 class LogAlignment:
     """How one log is put on the timeline of the figures."""
 
-    offset_us: int
-    """Its clock against the reference log's: taken off its stamps (0: on its own clock)."""
+    clock: ClockOffset | None
+    """Its clock against the reference log's, taken off its stamps (`align.to_reference_us`);
+    None: on its own clock (the reference's, or one that could not be aligned)."""
     text: str
-    """What was done, and why: "LOG: clock offset +3.20 ms against FIRST (…): aligned"."""
+    """What was done, and why: "LOG: clock offset +3.20 ms, drift +41.8 ppm against FIRST (…):
+    aligned"."""
 
 
 def align_logs(logs: Sequence[FlightLog]) -> list[LogAlignment] | None:
@@ -275,27 +291,34 @@ def align_logs(logs: Sequence[FlightLog]) -> list[LogAlignment] | None:
     if sum(log.role != "sitl-truth" for log in logs) < 2:
         return None
     found = [_receptions(log) for log in logs]
-    out = [LogAlignment(0, f"{log.path}: not aligned: {r}; on its own clock"
+    out = [LogAlignment(None, f"{log.path}: not aligned: {r}; on its own clock"
                         if isinstance(r, str) else "") for log, r in zip(logs, found, strict=True)]
     seen = [i for i, r in enumerate(found) if isinstance(r, Receptions)]
     if not seen:
         return out
     receptions = [r for r in found if isinstance(r, Receptions)]
     ref = logs[seen[0]].path
-    out[seen[0]] = LogAlignment(0, f"{ref}: the clock the others are aligned to "
+    out[seen[0]] = LogAlignment(None, f"{ref}: the clock the others are aligned to "
                                    f"({len(np.unique(receptions[0].frame_numbers))} mocap frames)")
     for i, est in zip(seen[1:], clock_offsets(receptions) if len(seen) > 1 else [], strict=True):
         path = logs[i].path
         if isinstance(est, ClockOffset):
-            sign = "−" if est.offset_us < 0 else "+"
-            out[i] = LogAlignment(round(est.offset_us), (
-                f"{path}: clock offset {sign}{abs(est.offset_us) * 1e-3:.2f} ms against {ref} "
-                f"({est.shared_frames} shared mocap frames, spread {est.spread_us * 1e-3:.2f} "
-                "ms): aligned"))
+            drift = "" if est.drift_ppm is None else f", drift {_signed(est.drift_ppm, 1)} ppm"
+            how = "aligned" if est.drift_ppm is not None else (
+                f"aligned by the offset alone: {est.no_drift}")
+            out[i] = LogAlignment(est, (
+                f"{path}: clock offset {_signed(est.offset_us * 1e-3, 2)} ms{drift} against "
+                f"{ref} ({est.shared_frames} shared mocap frames, spread "
+                f"{est.spread_us * 1e-3:.2f} ms): {how}"))
         else:
             out[i] = LogAlignment(
-                0, f"{path}: not aligned against {ref}: {est.reason}; on its own clock")
+                None, f"{path}: not aligned against {ref}: {est.reason}; on its own clock")
     return out
+
+
+def _signed(value: float, decimals: int) -> str:
+    """`value` with its sign, a minus as printed ("−3.21")."""
+    return f"{'−' if value < 0 else '+'}{abs(value):.{decimals}f}"
 
 
 def spacing_pairs(sources: list[list[AgentSeries]]) -> list[tuple[AgentSeries, AgentSeries]]:
@@ -303,17 +326,17 @@ def spacing_pairs(sources: list[list[AgentSeries]]) -> list[tuple[AgentSeries, A
     return [pair for agents in sources for pair in itertools.combinations(agents, 2)]
 
 
-def mismatches(logs: Sequence[FlightLog], offsets_us: Sequence[int] | None = None) -> list[str]:
+def mismatches(logs: Sequence[FlightLog],
+               clocks: Sequence[ClockOffset | None] | None = None) -> list[str]:
     """Why the logs may not be of one flight, one line each: two logs whose time spans do not
-    overlap (another flight, or clocks far apart), with `offsets_us` (`align_logs`') taken off,
-    companion logs whose configurations name different teams (`bus.team`; a truth log names
-    none), and two companion logs of one vehicle. Empty when nothing is amiss."""
+    overlap (another flight, or clocks far apart), on the reference's timeline with `clocks`
+    (`align_logs`'), companion logs whose configurations name different teams (`bus.team`; a
+    truth log names none), and two companion logs of one vehicle. Empty when nothing is amiss."""
     found = []
-    offsets = offsets_us if offsets_us is not None else [0] * len(logs)
+    on = clocks if clocks is not None else [None] * len(logs)
     spans = sorted(
-        (log.start_us - off, log.end_us - off, str(log.path))
-        for log, off in zip(logs, offsets, strict=True)
-        if log.start_us is not None and log.end_us is not None
+        (*span, str(log.path)) for log, clock in zip(logs, on, strict=True)
+        if (span := _span_on_reference_us(log, clock)) is not None
     )
     for (_, end_a, a), (start_b, _, b) in itertools.combinations(spans, 2):
         if start_b > end_a:
@@ -342,9 +365,10 @@ def _team(log: FlightLog) -> str | None:
 
 
 def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path,
-              offsets_us: Sequence[int] | None = None) -> list[Path]:
-    """Write the figures (PNG) into `out_dir`; returns their paths. `offsets_us`, one per log
-    (`align_logs`'), are taken off its stamps; without them every log is on its own clock. Each
+              clocks: Sequence[ClockOffset | None] | None = None) -> list[Path]:
+    """Write the figures (PNG) into `out_dir`; returns their paths. `clocks`, one per log
+    (`align_logs`'), put its stamps on the reference's timeline; without them every log is on
+    its own clock. Each
     figure carries the `mismatches` of the logs, if any, as its title."""
     with needs("plot"):
         import matplotlib
@@ -360,16 +384,16 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path,
     # log's vehicles (a vehicle's estimate against its own truth is no spacing).
     sources: list[list[AgentSeries]] = [[]]
     extra: dict[str, Any] = {}
-    offsets = offsets_us if offsets_us is not None else [0] * len(logs)
-    for log, off in zip(logs, offsets, strict=True):
+    log_clocks = clocks if clocks is not None else [None] * len(logs)
+    for log, clock in zip(logs, log_clocks, strict=True):
         if log.role == "sitl-truth":
             truth_agents, truth_extra = _truth_series(log)
-            truth_agents = [_shifted(a, off) for a in truth_agents]
+            truth_agents = [_shifted(a, clock) for a in truth_agents]
             agents += truth_agents
             sources.append(truth_agents)
-            extra.update({k: (t - off, v) for k, (t, v) in truth_extra.items()})
+            extra.update({k: (_on_reference_us(t, clock), v) for k, (t, v) in truth_extra.items()})
         elif log.has(TOPIC_INPUTS):
-            agents.append(_shifted(_companion_series(log), off))
+            agents.append(_shifted(_companion_series(log), clock))
             sources[0].append(agents[-1])
         elif TOPIC_INPUTS in log.channels:  # a companion that refused: no flying tick logged
             why = (f"the log is cut short ({log.truncation})" if log.truncated
@@ -383,11 +407,11 @@ def plot_logs(logs: Sequence[FlightLog], out_dir: str | Path,
                 f"{log.path}: neither a companion log with {TOPIC_INPUTS} nor a SITL truth "
                 f"log{cut}"
             )
-    t0 = min(int(log.start_us) - off for log, off in zip(logs, offsets, strict=True)
-             if log.start_us is not None)
+    t0 = min(span[0] for log, clock in zip(logs, log_clocks, strict=True)
+             if (span := _span_on_reference_us(log, clock)) is not None)
     warning = "\n".join(
         textwrap.fill(f"warning: {w}", 110, break_long_words=False, break_on_hyphens=False)
-        for w in mismatches(logs, offsets)
+        for w in mismatches(logs, clocks)
     )
 
     def ts(t_us: np.ndarray) -> np.ndarray:

@@ -9,8 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mcap.reader import make_reader
-from mcap.writer import Writer
 
 from coop_fc.cli import main
 from coop_fc.core import quat
@@ -18,8 +16,8 @@ from coop_fc.flightlog.info import format_summary, summarize
 from coop_fc.flightlog.plot import _companion_series, align_logs
 from coop_fc.flightlog.reader import open_log
 from coop_fc.flightlog.replay import ParamChanges, replay_log
-from coop_fc.flightlog.writer import HEADER_METADATA
 from tests.companion_process.harness import CompanionRun
+from tests.flightlog.synthetic import shifted_copy
 
 
 def assert_replays_bit_for_bit(run: CompanionRun) -> int:
@@ -121,66 +119,47 @@ def assert_measured_attitude_follows_the_commanded(run: CompanionRun) -> None:
     assert np.corrcoef(measured[:, 1], before[:, 1])[0, 1] > 0.0
 
 
-def shifted_copy(path: Path, out: Path, shift_us: int) -> Path:
-    """A copy of the log at `path` as written on a clock `shift_us` ahead: its header's time
-    anchor and every message's log time later by that, all else as it was."""
-    with path.open("rb") as f, out.open("wb") as g:
-        reader = make_reader(f)
-        writer = Writer(g)
-        writer.start(profile=reader.get_header().profile, library=reader.get_header().library)
-        for meta in reader.iter_metadata():
-            values = dict(meta.metadata)
-            if meta.name == HEADER_METADATA:
-                values["anchor_wall_us"] = str(int(values["anchor_wall_us"]) + shift_us)
-            writer.add_metadata(meta.name, values)
-        schemas: dict[int, int] = {}
-        channels: dict[int, int] = {}
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
-            if channel.id not in channels:
-                if schema is not None and schema.id not in schemas:
-                    schemas[schema.id] = writer.register_schema(schema.name, schema.encoding,
-                                                                schema.data)
-                channels[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding,
-                    schemas[schema.id] if schema is not None else 0, channel.metadata)
-            writer.add_message(channels[channel.id], message.log_time + shift_us * 1000,
-                               message.data, message.publish_time, message.sequence)
-        writer.finish()
-    return out
-
-
 def assert_plot_aligns_a_log_on_a_clock_ahead(runs: list[CompanionRun], out_dir: Path,
                                               capsys) -> None:
     """The companions' logs on one clock (one computer's), the last copied as if its clock were
-    a quarter second ahead: `log plot` puts it back by the mocap frames both received, exactly
-    the shift more than the logs as written, and says so. The offset of the logs as written is
-    the two receive paths' difference: under a millisecond on a quiet machine, a few on a
-    loaded one (a companion reading mocap on its loop thread waits for its tick)."""
-    shift_us = 253_700
+    a quarter second ahead and 400 ppm fast: `log plot` puts it back by the mocap frames both
+    received, by that shift and drift more than the logs as written, and says so. The offset of
+    the logs as written is the two receive paths' difference: under a millisecond on a quiet
+    machine, a few on a loaded one (a companion reading mocap on its loop thread waits for its
+    tick); their drift is none but what those delays' scatter makes of the line."""
+    shift_us, stretch_ppm = 253_700, 400.0
     paths = [r.log_path for r in runs]
     shifted = shifted_copy(paths[-1], out_dir.with_name(f"{paths[-1].stem}-ahead.mcap"),
-                           shift_us)
+                           shift_us, stretch_ppm)
     as_written = align_logs([open_log(p) for p in paths])
     assert as_written is not None
-    assert abs(as_written[-1].offset_us) < 10_000, as_written[-1].text
+    written = as_written[-1].clock
+    # 12 s and more of flight: the drift is estimated
+    assert written is not None and written.drift_ppm is not None, as_written[-1].text
+    assert abs(written.offset_us) < 10_000 and abs(written.drift_ppm) < 250.0, as_written[-1].text
     capsys.readouterr()
     assert main(["log", "plot", *map(str, paths[:-1]), str(shifted), "--out", str(out_dir)]) == 0
     said = capsys.readouterr().err.splitlines()
     line = next(ln for ln in said if ln.startswith(f"coop-fc log plot: {shifted}: "))
     m = re.fullmatch(rf"coop-fc log plot: {re.escape(str(shifted))}: clock offset \+([0-9.]+) "
-                     rf"ms against {re.escape(str(paths[0]))} \(([0-9]+) shared mocap frames, "
-                     r"spread ([0-9.]+) ms\): aligned", line)
+                     rf"ms, drift ([+−][0-9.]+) ppm against {re.escape(str(paths[0]))} "
+                     r"\(([0-9]+) shared mocap frames, spread ([0-9.]+) ms\): aligned", line)
     assert m is not None, said
-    offset_ms, shared, spread_ms = float(m[1]), int(m[2]), float(m[3])
-    # every stamp of the copy moved by the shift: the estimate moves by it exactly (the line's
-    # rounding to 0.01 ms)
-    written_ms = as_written[-1].offset_us * 1e-3
-    assert offset_ms == pytest.approx(shift_us * 1e-3 + written_ms, abs=0.006), line
-    # 12 s and more of flight at 100 Hz; a loaded machine's late ticks skip frames, each
-    # companion its own
+    offset_ms, drift_ppm = float(m[1]), float(m[2].replace("−", "-"))
+    shared, spread_ms = int(m[3]), float(m[4])
+    # every stamp t of the copy later by shift + stretch · (t − the log's anchor): the offset
+    # (at the middle of the shared frames) and the drift move by that, within what the copy's
+    # stretch does to each span's median (µs) and the line's rounding
+    anchor_us = int(open_log(paths[-1]).header["anchor_wall_us"])
+    expected_us = (written.offset_us + shift_us
+                   + stretch_ppm * 1e-6 * (written.at_us + written.offset_us - anchor_us))
+    assert offset_ms == pytest.approx(expected_us * 1e-3, abs=0.05), line
+    assert drift_ppm == pytest.approx(written.drift_ppm + stretch_ppm, abs=10.0), line
+    # a loaded machine's late ticks skip frames, each companion its own
     assert shared > 500 and spread_ms < 10.0, line
     aligned = align_logs([*(open_log(p) for p in paths[:-1]), open_log(shifted)])
     assert aligned is not None  # what the figures took off the copy's stamps
-    assert aligned[-1].offset_us == pytest.approx(shift_us + as_written[-1].offset_us,
-                                                  abs=1.0), aligned[-1].text
+    copy = aligned[-1].clock
+    assert copy is not None and copy.at_us == written.at_us, aligned[-1].text
+    assert copy.offset_us == pytest.approx(expected_us, abs=50.0), aligned[-1].text
     assert not any("do not overlap" in ln for ln in said), said

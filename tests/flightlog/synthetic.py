@@ -10,6 +10,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from mcap.reader import make_reader
+from mcap.writer import Writer
 from pymavlink.dialects.v20 import common as mavlink
 
 from coop_fc.app.control import failsafe_params
@@ -30,7 +32,7 @@ from coop_fc.core.thrust_model import ThrustModel, normalized_to_thrust_n
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog import records
 from coop_fc.flightlog.records import TOPIC_TICK, LogEvent, MavlinkFrame
-from coop_fc.flightlog.writer import LogHeader, LogWriter, TimeAnchor
+from coop_fc.flightlog.writer import HEADER_METADATA, LogHeader, LogWriter, TimeAnchor
 
 SPEC = ObjectiveSpec("leader_follower", leader_gain_n_per_m=3.16, follower_gain_n_per_m=3.16,
                      spacing_m=1.0)
@@ -254,3 +256,37 @@ def _as_logged(msg: Any, sender: tuple[int, int], backend: str, *, logs_sender: 
     if logs_sender:
         text["source"] = list(sender)
     return json.dumps(text).encode()
+
+
+def shifted_copy(path: Path, out: Path, shift_us: int, stretch_ppm: float = 0.0) -> Path:
+    """A copy of the log at `path` as written on another clock: `shift_us` ahead at the log's
+    time anchor and running `stretch_ppm` faster (every message's log time t later by
+    shift_us + stretch_ppm · 1e-6 · (t − anchor), the header's anchor later by `shift_us`), all
+    else as it was."""
+    with path.open("rb") as f, out.open("wb") as g:
+        reader = make_reader(f)
+        writer = Writer(g)
+        writer.start(profile=reader.get_header().profile, library=reader.get_header().library)
+        anchor_ns = 0
+        for meta in reader.iter_metadata():
+            values = dict(meta.metadata)
+            if meta.name == HEADER_METADATA:
+                anchor_ns = int(values["anchor_wall_us"]) * 1000
+                values["anchor_wall_us"] = str(int(values["anchor_wall_us"]) + shift_us)
+            writer.add_metadata(meta.name, values)
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.id not in channels:
+                if schema is not None and schema.id not in schemas:
+                    schemas[schema.id] = writer.register_schema(schema.name, schema.encoding,
+                                                                schema.data)
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding,
+                    schemas[schema.id] if schema is not None else 0, channel.metadata)
+            stretch_ns = round(stretch_ppm * 1e-6 * (message.log_time - anchor_ns))
+            writer.add_message(channels[channel.id],
+                               message.log_time + shift_us * 1000 + stretch_ns,
+                               message.data, message.publish_time, message.sequence)
+        writer.finish()
+    return out

@@ -935,7 +935,8 @@ def test_plot_aligns_companions_clocks_by_the_mocap_frames_they_received(tmp_pat
     assert capsys.readouterr().err.splitlines() == [
         f"coop-fc log plot: {leader}: the clock the others are aligned to (400 mocap frames)",
         f"coop-fc log plot: {follower}: clock offset +3.20 ms against {leader} (400 shared mocap "
-        "frames, spread 0.00 ms): aligned",
+        "frames, spread 0.00 ms): aligned by the offset alone: the shared frames span 4.0 s, "
+        "under the 10 s a drift needs",
         f"coop-fc log plot: {truth}: not aligned: a SITL truth log names no mocap frame; on its "
         "own clock",
     ]
@@ -963,11 +964,34 @@ def test_plot_of_clocks_minutes_apart_aligns_them_and_warns_of_no_gap(tmp_path, 
     assert main(["log", "plot", str(leader), str(follower), "--out", str(out)]) == 0
     assert capsys.readouterr().err.splitlines()[1:] == [
         f"coop-fc log plot: {follower}: clock offset −300000.00 ms against {leader} (400 shared "
-        "mocap frames, spread 0.00 ms): aligned"]
+        "mocap frames, spread 0.00 ms): aligned by the offset alone: the shared frames span "
+        "4.0 s, under the 10 s a drift needs"]
     assert main(["log", "plot", str(leader), str(follower), "--out", str(out), "--overwrite",
                  "--no-align"]) == 0
     assert (f"coop-fc log plot: warning: the logs do not overlap in time: {leader} starts 296.0 s "
             f"after {follower} ends") in capsys.readouterr().err.splitlines()
+
+
+def test_plot_puts_a_drifting_clock_back_on_the_first_logs_timeline(tmp_path, capsys,
+                                                                   monkeypatch):
+    # 15 s of the same ticks and frames, the follower's clock 3.2 ms ahead at its start and
+    # running 41.8 ppm fast: a constant offset would leave its ends 0.3 ms apart
+    from coop_fc.app.records import TickRecord
+    from tests.flightlog.synthetic import shifted_copy
+
+    leader = write_agent_log(tmp_path / "leader.mcap", "leader", ticks=TickRecord,
+                             duration_s=15.0)
+    own = write_agent_log(tmp_path / "follower-own.mcap", "follower", ticks=TickRecord,
+                          duration_s=15.0)
+    follower = shifted_copy(own, tmp_path / "follower.mcap", 3_200, 41.8)
+    saved = _saved_figures(monkeypatch)
+    assert main(["log", "plot", str(leader), str(follower), "--out", str(tmp_path / "fig")]) == 0
+    # the offset at the middle of the shared frames, 7.5 s on
+    assert capsys.readouterr().err.splitlines()[1:] == [
+        f"coop-fc log plot: {follower}: clock offset +3.51 ms, drift +41.8 ppm against {leader} "
+        "(1500 shared mocap frames, spread 0.00 ms): aligned"]
+    t = _altitude_times(saved)
+    np.testing.assert_allclose(t["follower"], t["leader"], atol=1.5e-6)
 
 
 @pytest.mark.parametrize("case", ["older", "few", "none received", "counted"])
