@@ -1,6 +1,7 @@
 """Two companions with the ArduCopter flavour fly the thesis experiment against the SITL's emulated
 ArduCopters (GUIDED_NOGPS, ExternalNav, GUID_OPTIONS written by the companion), judged as the PX4
-mission is; a companion facing ArduCopter's default GUID_OPTIONS without `set_params` refuses.
+mission is, the follower reading its mocap through libmotioncapture; a companion facing
+ArduCopter's default GUID_OPTIONS without `set_params` refuses.
 """
 
 from __future__ import annotations
@@ -9,9 +10,11 @@ import base64
 import signal
 import time
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
+from coop_fc.flightlog.info import tick_records
 from tests.companion_process.harness import (
     CompanionRun,
     assert_setpoints_sane,
@@ -29,7 +32,7 @@ from tests.companion_process.test_missions import (
     TARGET,
     active_pair_behind_a_gate,
 )
-from tests.netutil import unique_team
+from tests.netutil import free_udp_port, unique_team
 from tests.sitl_process.conftest import start_sitl
 
 pytestmark = [pytest.mark.process, pytest.mark.slow]
@@ -42,12 +45,25 @@ LAND_SPEED_M_S = 0.5  # ArduCopter's LAND_SPEED default, 50 cm/s
 
 
 def test_two_ardupilot_companions_fly_the_thesis_experiment(tmp_path):
-    sitl = start_sitl(tmp_path, scenario=SCENARIO)
+    """The follower reads its mocap through libmotioncapture (type "optitrack" on the SITL's
+    multicast stream) and ticks on each frame; the leader through the NatNet client, multicast
+    too (the server streams one way or the other)."""
+    data_port = free_udp_port()
+    sitl = start_sitl(tmp_path, "--multicast", "--natnet-data-port", str(data_port),
+                      scenario=SCENARIO)
     team = unique_team("ardu-mission")
     pair = [
-        start_companion(tmp_path, f"thesis-{role}-ardupilot.toml", api_port=sitl.api_base + k,
-                        natnet_port=sitl.natnet_port, team=team)
-        for k, role in enumerate(("leader", "follower"))
+        start_companion(tmp_path, "thesis-leader-ardupilot.toml", api_port=sitl.api_base,
+                        natnet_port=sitl.natnet_port, team=team,
+                        extra=("--set", "mocap.multicast=true",
+                               "--set", f"mocap.data_port={data_port}")),
+        start_companion(tmp_path, "thesis-follower-ardupilot.toml", api_port=sitl.api_base + 1,
+                        natnet_port=None, team=team,
+                        extra=("--set", 'mocap.source="motioncapture"',
+                               "--set", 'mocap.motioncapture_type="optitrack"',
+                               "--set", 'mocap.motioncapture_host="127.0.0.1"',
+                               "--set", f"mocap.motioncapture_port={sitl.natnet_port}",
+                               "--set", 'control.trigger="mocap"')),
     ]
     try:
         with operator(team) as op:
@@ -70,6 +86,36 @@ def test_two_ardupilot_companions_fly_the_thesis_experiment(tmp_path):
     armed_modes = {m for s in samples for m, a in zip(s["modes"], s["armed"], strict=True) if a}
     assert armed_modes == {"GUIDED_NOGPS"}
     assert_thesis_transport(samples, LOAD_GOAL_XY_M)
+    assert_flown_on_motioncapture(pair[1])
+
+
+def assert_flown_on_motioncapture(run: CompanionRun) -> None:
+    """The companion's log shows it on libmotioncapture, reading the server's 120 Hz while the
+    machine lets it, and ticking on a frame as it comes (`control.trigger = "mocap"`)."""
+    log = run.flight_log()
+    assert log.config["mocap"]["source"] == "motioncapture"
+    assert log.config["mocap"]["motioncapture_type"] == "optitrack"
+    assert "mocap server at 127.0.0.1 (optitrack, through libmotioncapture)" in run.output()
+    active = [(t_us, tick) for t_us, tick in tick_records(log) or []
+              if tick["phase"] == "active"]
+    assert len(active) > 50 * 10, len(active)  # the goto's 12 s
+    t_s = np.array([t_us for t_us, _ in active]) * 1e-6
+    frames = np.array([tick["own_mocap_frame_number"] for _, tick in active])
+    steps = np.diff(frames)
+    assert np.all(steps >= 0)
+    # The source's count of the frames its thread read. The library's wait returns the newest
+    # of the datagrams waiting and drops the others: a reader starved of the CPU, or a server
+    # sending late frames in a burst (the SITL starved), loses frames the NatNet client's queue
+    # keeps. 120 Hz alone; in this flight 68-117 Hz on two loaded cores, a second as low as 11
+    # frames, while the leader's NatNet client read 119-120 Hz.
+    per_second = [np.ptp(frames[(t_s >= s) & (t_s < s + 1.0)])
+                  for s in np.arange(t_s[0], t_s[-1] - 1.0, 1.0)]
+    assert 115 <= max(per_second) <= 121, per_second  # the server's rate, no frame twice
+    assert (frames[-1] - frames[0]) / (t_s[-1] - t_s[0]) <= 121.0
+    # A tick on a new frame starts as the frame comes (median 0.5-1 ms, loaded or not), not
+    # up to a period later as a periodic loop's (a uniform 0-8 ms: about 4 ms).
+    ages_s = np.array([tick["own_mocap_age_s"] for _, tick in active])[1:][steps > 0]
+    assert np.median(ages_s) < 0.002, np.percentile(ages_s, [50, 90, 99])
 
 
 def test_a_follower_losing_its_mocap_is_landed_by_arducopters_land_mode(tmp_path):
