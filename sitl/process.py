@@ -16,7 +16,7 @@ import select
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TextIO
@@ -40,7 +40,7 @@ from sitl.autopilot.mavlink_endpoint import (
 from sitl.autopilot.px4_emulator import Px4Emulator
 from sitl.autopilot.px4_estimator import Estimator, InertialSample, inertial_from_truth
 from sitl.autopilot.px4_params import ParamTable
-from sitl.mocap.natnet_server import NatNetConfig, NatNetServer
+from sitl.mocap.natnet_server import EVERY_BODY, NatNetConfig, NatNetServer
 from sitl.physics import BodyState, World
 from sitl.scenario import LoadedScenario, VehicleEntry, autopilot_param_table
 from sitl.truth_log import PROCESS_TRUTH_TOPIC
@@ -81,14 +81,15 @@ class ProcessOptions:
     out_dir: Path | None = None
     duration_s: float | None = None
 
-    def validate(self) -> None:
+    def validate(self, served: Sequence[str]) -> None:
+        """Refuse values out of range; `served` are the NatNet rigid bodies (`served_bodies`)."""
         if not 0.05 <= self.speed <= 20.0:
             raise KeyedValueError("speed", f"must be in [0.05, 20], got {self.speed}")
         if not 0.0005 <= self.batch_period_s <= 0.02:
             raise KeyedValueError("batch_period_s",
                                   f"must be in [0.0005, 0.02], got {self.batch_period_s}")
         self.ports.validate()
-        self.natnet.validate()
+        self.natnet.validate(served)
 
 
 @dataclass(frozen=True)
@@ -118,6 +119,11 @@ class RunStats:
     @property
     def cpu_fraction(self) -> float:
         return self.cpu_time_s / self.wall_time_s if self.wall_time_s > 0 else 0.0
+
+
+def served_bodies(loaded: LoadedScenario) -> list[str]:
+    """The NatNet rigid bodies' names, in id order: the vehicles in scenario order, the load."""
+    return [v.name for v in loaded.scenario.vehicles] + [LOAD_BODY_NAME]
 
 
 class Autopilot(Protocol):
@@ -217,7 +223,8 @@ class SitlProcess:
     def __init__(
         self, loaded: LoadedScenario, options: ProcessOptions, clock: Callable[[], float]
     ) -> None:
-        options.validate()
+        names = served_bodies(loaded)
+        options.validate(names)
         self.loaded = loaded
         self.options = options
         self.clock = clock
@@ -228,7 +235,6 @@ class SitlProcess:
         try:
             for i in range(self.world.n_vehicles):
                 self.vehicles.append(_Vehicle(i, loaded, options))
-            names = [v.name for v in self.vehicles] + [LOAD_BODY_NAME]
             self.natnet = NatNetServer(options.natnet, names, start_s=0.0)
         except BaseException:
             self.close()
@@ -281,8 +287,12 @@ class SitlProcess:
         )
         for r in n.config.restarts:  # a fault: Motive restarts
             then = "re-numbered in reverse" if r.bodies == "reversed" else "as before"
+            shifted = "".join(
+                f", {'every body' if s.body == EVERY_BODY else s.body} shifted "
+                f"({', '.join(f'{c:g}' for c in s.enu_m)}) m ENU" for s in r.shifts
+            )
             lines.append(f"NatNet restarts at {r.at_s:g} s: silent {r.down_s:g} s, then frames "
-                         f"from {r.first_frame}, rigid bodies {then}")
+                         f"from {r.first_frame}, rigid bodies {then}{shifted}")
         return lines
 
     def request_stop(self, *_: object) -> None:

@@ -13,8 +13,14 @@ from coop_fc.cli.options import add_overrides, seconds
 from coop_fc.core.checks import KeyedValueError
 from sitl import SimulationDivergedError
 from sitl.mocap.mocap_model import MocapNoise
-from sitl.mocap.natnet_server import MAX_LATENCY_S, NatNetConfig, NatNetRestart
-from sitl.process import Ports, ProcessOptions, serve
+from sitl.mocap.natnet_server import (
+    EVERY_BODY,
+    MAX_LATENCY_S,
+    NatNetConfig,
+    NatNetRestart,
+    PoseShift,
+)
+from sitl.process import Ports, ProcessOptions, serve, served_bodies
 from sitl.scenario import load_scenario
 
 # --bind-ports any alone moves the local MAVLink ports only: the vehicles would still send to
@@ -49,7 +55,21 @@ _OPTION_OF = {
     "restart_at_s": "--natnet-restart",
     "restart_down_s": "--natnet-restart-down-s",
     "restart_first_frame": "--natnet-restart-first-frame",
+    "restart_shift_m": "--natnet-restart-shift-m",
 }
+
+
+def pose_shift(text: str) -> PoseShift:
+    """`[BODY=]E,N,U` (m, ENU): that body's poses shifted from a restart on, every body's
+    without a name."""
+    body, _, values = text.rpartition("=")
+    try:
+        e, n, u = (float(v) for v in values.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be [BODY=]E,N,U (three numbers, m ENU), got {text!r}"
+        ) from None
+    return PoseShift(body or EVERY_BODY, (e, n, u))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -132,6 +152,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--natnet-restart-bodies", choices=("reversed", "same"), default="reversed",
                    help="the rigid bodies' ids after a restart: in reverse order (new ids) or "
                    "as before (default %(default)s)")
+    p.add_argument(
+        "--natnet-restart-shift-m",
+        type=pose_shift,
+        action="append",
+        default=None,
+        metavar="[BODY=]E,N,U",
+        help="from each restart on, stream BODY's poses (every body's without BODY=) this far "
+        "off the truth, m ENU (repeatable, one per body): Motive re-calibrated or the body "
+        "re-created about another pivot; the bodies do not move (default: none)",
+    )
     p.add_argument("--multicast", action="store_true",
                    help="NatNet multicast transmission (Motive's default) instead of unicast")
 
@@ -153,15 +183,19 @@ def run(args: argparse.Namespace) -> int:
             seed=loaded.scenario.seed,
             restarts=tuple(
                 NatNetRestart(at_s, args.natnet_restart_down_s, args.natnet_restart_first_frame,
-                              args.natnet_restart_bodies)
+                              args.natnet_restart_bodies, tuple(args.natnet_restart_shift_m or ()))
                 for at_s in sorted(args.natnet_restart or ())
             ),
         ),
         out_dir=args.out,
         duration_s=args.duration_s,
     )
+    if args.natnet_restart_shift_m and not args.natnet_restart:
+        print("sitl: argument --natnet-restart-shift-m: shifts the poses from a restart on: "
+              "give --natnet-restart too", file=sys.stderr)
+        return 2
     try:
-        options.validate()
+        options.validate(served_bodies(loaded))
     except KeyedValueError as e:
         reason = e.reason
         if e.key == "latency_s":  # the setting is in s, the option in ms: say it as given

@@ -12,8 +12,10 @@ they are sent, so the stream lags the truth the way a real system's pipeline doe
 Restarts (`NatNetConfig.restarts`, a fault): Motive closed and started again. The server goes
 silent (no frames, no answers, its clients and its frames in flight forgotten) for `down_s`, then
 streams a new numbering from `first_frame` with its frame timestamps from 0, its rigid bodies
-re-numbered as `bodies` says; the high-resolution stamps are the host's clock and go on. A
-unicast client gets frames again once it keeps alive (or connects) again, as from Motive.
+re-numbered as `bodies` says and their poses shifted as `shifts` says (Motive re-calibrated, a
+body re-created about another pivot: the stream's frame moves, the bodies do not); the
+high-resolution stamps are the host's clock and go on. A unicast client gets frames again once
+it keeps alive (or connects) again, as from Motive.
 """
 
 from __future__ import annotations
@@ -23,15 +25,18 @@ import contextlib
 import itertools
 import math
 import socket
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 
 from coop_fc.addresses import check_port
+from coop_fc.core import vec
 from coop_fc.core.checks import KeyedValueError
 from coop_fc.core.quat import Quat
-from coop_fc.core.vec import Vec3
+from coop_fc.core.vec import ZERO, Vec3
+from coop_fc.typed_config import did_you_mean
 from sitl.mocap import natnet_codec as codec
 from sitl.mocap.mocap_model import MocapNoise, sample
 
@@ -39,6 +44,25 @@ MULTICAST_GROUP = "239.255.42.99"
 CLIENT_TIMEOUT_S = 10.0
 _MAX_FRAME_NUMBER = 2**32 - 1  # NatNet's frame number is a uint32
 _MAX_DOWN_S = 10.0
+_MAX_SHIFT_M = 10.0  # a re-calibration's or a re-created pivot's offset, not another room
+EVERY_BODY = "*"  # `PoseShift.body` for all the served bodies
+
+
+@dataclass(frozen=True)
+class PoseShift:
+    """From a restart on, `body`'s poses (every body's: `EVERY_BODY`) are streamed `enu_m` off
+    the truth (ENU m): where the restarted Motive's frame puts them."""
+
+    body: str
+    enu_m: Vec3
+
+    def validate(self) -> None:
+        if not all(math.isfinite(c) for c in self.enu_m) or math.hypot(*self.enu_m) > _MAX_SHIFT_M:
+            raise KeyedValueError(
+                "restart_shift_m",
+                f"must be finite and at most {_MAX_SHIFT_M:g} m long, got {self.enu_m} for "
+                f"{self.body!r}",
+            )
 
 
 @dataclass(frozen=True)
@@ -46,14 +70,18 @@ class NatNetRestart:
     """Motive restarted `at_s` after the server started (its clock: simulated s in the SITL):
     silent for `down_s`, then frames numbered from `first_frame` (above the last frame sent is a
     numbering that does not go back), its rigid bodies with ids in the order given
-    (`"same"`) or in the reverse one (`"reversed"`: every id but the middle one changes)."""
+    (`"same"`) or in the reverse one (`"reversed"`: every id but the middle one changes), and
+    from then on the poses of the bodies `shifts` names off the truth by their shift (the others
+    at the truth: each restart sets the stream's frame anew)."""
 
     at_s: float
     down_s: float = 0.5
     first_frame: int = 1
     bodies: Literal["same", "reversed"] = "reversed"
+    shifts: tuple[PoseShift, ...] = ()
 
-    def validate(self) -> None:
+    def validate(self, served: Sequence[str]) -> None:
+        """Refuse values out of range and a shift of a body not among `served`."""
         if not (math.isfinite(self.at_s) and self.at_s > 0.0):
             raise KeyedValueError("restart_at_s", f"must be a time > 0, got {self.at_s}")
         if not 0.0 <= self.down_s <= _MAX_DOWN_S:
@@ -69,6 +97,28 @@ class NatNetRestart:
             raise KeyedValueError(
                 "restart_bodies", f"must be same or reversed, got {self.bodies!r}"
             )
+        named = [s.body for s in self.shifts]
+        for shift in self.shifts:
+            shift.validate()
+            if shift.body != EVERY_BODY and shift.body not in served:
+                raise KeyedValueError(
+                    "restart_shift_m",
+                    f"no rigid body {shift.body!r} is served (bodies: {', '.join(served)})"
+                    f"{did_you_mean(shift.body, served)}",
+                )
+        if len(set(named)) < len(named) or (EVERY_BODY in named and len(named) > 1):
+            raise KeyedValueError(
+                "restart_shift_m",
+                f"one shift per body, either every body's or named ones, got bodies "
+                f"{', '.join(b if b != EVERY_BODY else '(every)' for b in named)}",
+            )
+
+    def shift_of(self, body: str) -> Vec3:
+        """The shift of `body`'s poses from this restart on (ENU m)."""
+        for s in self.shifts:
+            if s.body in (body, EVERY_BODY):
+                return s.enu_m
+        return ZERO
 
 
 MAX_LATENCY_S = 1.0  # the longest a frame may be held back (`NatNetConfig.latency_s`)
@@ -88,7 +138,8 @@ class NatNetConfig:
     seed: int = 0
     restarts: tuple[NatNetRestart, ...] = ()  # in time order, each over before the next
 
-    def validate(self) -> None:
+    def validate(self, served: Sequence[str]) -> None:
+        """Refuse values out of range; `served` are the rigid bodies' names (shifts name them)."""
         if not 1.0 <= self.rate_hz <= 1000.0:
             raise KeyedValueError("rate_hz", f"must be in [1, 1000], got {self.rate_hz}")
         if not 0.0 <= self.latency_s <= MAX_LATENCY_S:
@@ -99,7 +150,7 @@ class NatNetConfig:
         check_port("data_port", self.data_port, any_ok=True)
         self.noise.validate()
         for r in self.restarts:
-            r.validate()
+            r.validate(served)
         for before, after in itertools.pairwise(self.restarts):
             if after.at_s < before.at_s + before.down_s:
                 raise KeyedValueError(
@@ -120,12 +171,13 @@ class NatNetCounters:
 
 class NatNetServer:
     """Serves the rigid bodies named `bodies` (id = position in the list + 1; after a restart
-    with its bodies reversed, n − position)."""
+    with its bodies reversed, n − position), each at its pose plus its restart's shift."""
 
     def __init__(self, config: NatNetConfig, bodies: list[str], start_s: float) -> None:
         self.config = config
         self._names = list(bodies)  # the order `capture` takes the poses in
         self.bodies = self._numbered("same")  # (id, name) in the poses' order
+        self._shifts: list[Vec3] = [ZERO] * len(self._names)  # ENU m, in the poses' order
         self.counters = NatNetCounters()
         self._rng = np.random.default_rng(config.seed)
         self._clients: dict[tuple[str, int], float] = {}
@@ -182,7 +234,7 @@ class NatNetServer:
     def restart(self, now_s: float) -> None:
         """Motive closed and started again (the next of `config.restarts`): silent until
         `down_s` has passed, knowing no client and no frame in flight; then a new numbering, a
-        frame clock from 0 and the bodies re-numbered."""
+        frame clock from 0, the bodies re-numbered and their poses shifted as it says."""
         r = self._restarts.popleft()
         self._clients.clear()
         self._pending.clear()
@@ -192,6 +244,7 @@ class NatNetServer:
         self._next_frame_s = self._up_s
         self._frame = r.first_frame - 1
         self.bodies = self._numbered(r.bodies)
+        self._shifts = [r.shift_of(name) for name in self._names]
         self.counters.restarts += 1
         self.counters.clients = 0
 
@@ -251,8 +304,8 @@ class NatNetServer:
             self._next_frame_s = now_s + period
         cfg = self.config
         samples = [
-            sample(body_id, p, q, cfg.up_axis, cfg.noise, self._rng)
-            for (body_id, _), (p, q) in zip(self.bodies, poses, strict=True)
+            sample(body_id, vec.add(p, shift), q, cfg.up_axis, cfg.noise, self._rng)
+            for (body_id, _), (p, q), shift in zip(self.bodies, poses, self._shifts, strict=True)
         ]
         self._frame += 1
         exposure = self._ticks(now_s)

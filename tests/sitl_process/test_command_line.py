@@ -69,6 +69,19 @@ def test_only_a_port_in_use_gets_the_hint_about_another_sitl(monkeypatch, cause,
     (["--natnet-restart", "2", "--natnet-restart", "2.2"],  # the default 0.5 s down overlaps
      "sitl: argument --natnet-restart: must each come once the restart before is "
      "over (at 2 s, down 0.5 s), got 2.2 s"),
+    (["--natnet-restart", "2", "--natnet-restart-shift-m", "leadr=0.6,0,0"],
+     "sitl: argument --natnet-restart-shift-m: no rigid body 'leadr' is served (bodies: leader, "
+     "follower, load); did you mean 'leader'?\n"),
+    (["--natnet-restart", "2", "--natnet-restart-shift-m", "0.6,0,0",
+      "--natnet-restart-shift-m", "load=0,0,1"],
+     "sitl: argument --natnet-restart-shift-m: one shift per body, either every body's or named "
+     "ones, got bodies (every), load\n"),
+    (["--natnet-restart", "2", "--natnet-restart-shift-m", "leader=11,0,0"],
+     "sitl: argument --natnet-restart-shift-m: must be finite and at most 10 m long, got "
+     "(11.0, 0.0, 0.0) for 'leader'\n"),
+    (["--natnet-restart-shift-m", "0.6,0,0"],  # no restart: it would shift nothing
+     "sitl: argument --natnet-restart-shift-m: shifts the poses from a restart on: give "
+     "--natnet-restart too\n"),
     (["--mocap-noise-m", "-1"],
      "sitl: argument --mocap-noise-m: must be >= 0 and finite, got -1.0"),
 ])
@@ -86,3 +99,12 @@ def test_a_duration_that_is_not_a_positive_time_is_refused(value, capsys) -> Non
     assert stopped.value.code == 2
     assert (f"argument --duration-s: must be a finite number of seconds > 0, got '{value}'"
             in capsys.readouterr().err)
+
+
+@pytest.mark.parametrize("value", ["leader=0.6,0", "0.6;0;0", "leader=east,0,0"])
+def test_a_shift_that_is_not_three_numbers_is_refused(value, capsys) -> None:
+    with pytest.raises(SystemExit) as stopped:
+        parser().parse_args(["thesis-experiment", "--natnet-restart-shift-m", value])
+    assert stopped.value.code == 2
+    assert (f"argument --natnet-restart-shift-m: must be [BODY=]E,N,U (three numbers, m ENU), "
+            f"got '{value}'" in capsys.readouterr().err)

@@ -2,7 +2,7 @@
 server alone on a driven clock, and the companion's mocap adapter (`NatNetSource`) against the
 SITL process whose Motive restarts mid-run with a numbering that starts above the last frame and
 its rigid bodies re-numbered in reverse: the restart is told, the bodies described again, and
-every pose after it is the body's own."""
+every pose after it is the body's own (shifted where the restart shifts it)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from coop_fc.adapters.natnet_source import NatNetSource
 from coop_fc.core import quat
 from sitl.mocap import natnet_codec as codec
 from sitl.mocap.mocap_model import MocapNoise
-from sitl.mocap.natnet_server import NatNetConfig, NatNetRestart, NatNetServer
+from sitl.mocap.natnet_server import NatNetConfig, NatNetRestart, NatNetServer, PoseShift
 from tests.netutil import free_udp_port
 from tests.sitl_process.conftest import start_sitl
 from tests.sitl_process.test_natnet_clients import truth_positions
@@ -48,7 +48,8 @@ def _frames(packets: list[tuple[int, bytes]]) -> list[natnet.DataFrame]:
 
 
 def test_the_server_restarts_silent_then_numbered_anew_with_its_bodies_reversed() -> None:
-    restart = NatNetRestart(at_s=1.0, down_s=0.5, first_frame=7000, bodies="reversed")
+    restart = NatNetRestart(at_s=1.0, down_s=0.5, first_frame=7000, bodies="reversed",
+                            shifts=(PoseShift("follower", (0.6, 0.0, 0.0)),))
     cfg = NatNetConfig(rate_hz=100.0, latency_s=0.0, command_port=free_udp_port(),
                        noise=MocapNoise(0.0, 0.0), restarts=(restart,))
     server = NatNetServer(cfg, ["leader", "follower", "load"], start_s=10.0)
@@ -75,6 +76,7 @@ def test_the_server_restarts_silent_then_numbered_anew_with_its_bodies_reversed(
     try:
         before = _frames(run(10.0, 11.0, codec.NAT_CONNECT))
         assert [f.prefix.frame_number for f in before] == list(range(1, 101))
+        assert {rb.id_num: rb.pos[0] for rb in before[-1].rigid_bodies} == {1: 0.0, 2: 1.0, 3: 2.0}
         # Down: the keep-alive is not heard, nothing is sent, the client is forgotten.
         assert run(11.0, 11.5, codec.NAT_KEEPALIVE) == []
         assert server.counters.restarts == 1 and server.counters.clients == 0
@@ -99,8 +101,10 @@ def test_the_server_restarts_silent_then_numbered_anew_with_its_bodies_reversed(
         natnet.packet_buffer.PacketBuffer(payload), natnet.Version(4, 0, 0, 0))
     assert [(d.id_num, d.name) for d in models.rigid_bodies] == [
         (1, "load"), (2, "follower"), (3, "leader")]
-    by_id = {rb.id_num: rb.pos[0] for rb in after[0].rigid_bodies}
-    assert by_id == {3: 0.0, 2: 1.0, 1: 2.0}  # each pose under its body's new id
+    # Each pose under its body's new id, the follower's 0.6 m east (Y-up: x is east) from then on.
+    for f in after:
+        by_id = {rb.id_num: rb.pos[0] for rb in f.rigid_bodies}
+        assert by_id == {3: 0.0, 2: pytest.approx(1.6), 1: 2.0}
 
 
 def test_a_restart_numbered_above_with_the_bodies_reversed_is_recovered(tmp_path: Path) -> None:
