@@ -520,11 +520,15 @@ def _ask_intervals(
         except LinkError as e:
             problems.append(f"asking {autopilot} for {name}: {e}")
             continue
-        if not result.accepted:
-            answer = "did not answer" if result.result is None else "refused"
-            why = "no COMMAND_ACK" if result.result is None else f"MAV_RESULT {result.result}"
-            problems.append(f"{autopilot} {answer} SET_MESSAGE_INTERVAL for {name} at "
-                            f"{rate_hz:g} Hz ({why}); {fix}")
+        if result.result is None:
+            # An autopilot dropping our unsigned frames: no stream setting would help.
+            cause = link.unanswered_cause()
+            problems.append(f"{autopilot} did not answer SET_MESSAGE_INTERVAL for {name} at "
+                            f"{rate_hz:g} Hz (no COMMAND_ACK)"
+                            + (f": {cause}" if cause else f"; {fix}"))
+        elif not result.accepted:
+            problems.append(f"{autopilot} refused SET_MESSAGE_INTERVAL for {name} at "
+                            f"{rate_hz:g} Hz (MAV_RESULT {result.result}); {fix}")
     return problems
 
 

@@ -198,6 +198,10 @@ class AutopilotLink(Protocol):
 
     def set_param(self, name: str, value: float) -> float: ...
 
+    def unanswered_cause(self) -> str:
+        """What the link has seen that keeps the autopilot from answering us (its frames signed
+        while ours are not), for a text about a request it left unanswered; "" when nothing."""
+
 
 def report_due(count: int, said: int) -> bool:
     """Whether a growing fault count is to be said again: at its first, then once it has grown

@@ -462,17 +462,22 @@ class MavlinkLink:
                     value, param_type = self._params[name]
                     return self._decode_param(value, param_type)
         raise LinkError(
-            f"autopilot did not answer a read of parameter {name}{self._unsigned_hint()}"
+            f"autopilot did not answer a read of parameter {name}{self._unanswered_hint()}"
         )
 
-    def _unsigned_hint(self) -> str:
+    def unanswered_cause(self) -> str:
         """Why an autopilot that signs its frames may not answer: ours go unsigned."""
         if not self._signed_seen or self._signing:
             return ""
         return (
-            " (its frames are signed, MAVLink 2 signing, and the companion's are not: a link "
-            "with signing enforced drops them; set link.signing_key_file to the autopilot's key)"
+            "its frames are signed, MAVLink 2 signing, and the companion's are not: a link "
+            "with signing enforced drops them; set link.signing_key_file to the autopilot's key"
         )
+
+    def _unanswered_hint(self) -> str:
+        """`unanswered_cause` as a parenthesis after a message, or nothing."""
+        cause = self.unanswered_cause()
+        return f" ({cause})" if cause else ""
 
     def _dropped_hint(self) -> str:
         """What the frames dropped for their signature say of the autopilot's key."""
@@ -535,7 +540,7 @@ class MavlinkLink:
                     echoed, echoed_type = self._params[name]
                     return self._decode_param(echoed, echoed_type)
         raise LinkError(
-            f"autopilot did not acknowledge setting parameter {name}{self._unsigned_hint()}"
+            f"autopilot did not acknowledge setting parameter {name}{self._unanswered_hint()}"
         )
 
     # -- internals ---------------------------------------------------------------------------

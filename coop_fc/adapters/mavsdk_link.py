@@ -377,6 +377,10 @@ class MavsdkLink:
             raise LinkError(f"autopilot refused parameter {name} = {value}: {e}") from None
         return self.read_param(name)
 
+    def unanswered_cause(self) -> str:
+        """MAVSDK hands over no frame's signature flags: this link knows of no cause."""
+        return ""
+
     # -- internals -------------------------------------------------------------------------------
 
     def _plugin(self, name: str) -> Any:

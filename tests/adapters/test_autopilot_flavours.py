@@ -312,6 +312,24 @@ def test_px4_is_asked_on_this_link_for_the_telemetry_the_companion_reads_at_onbo
         )
 
 
+def test_unanswered_interval_requests_of_an_autopilot_that_signs_name_signing_not_streams():
+    """An autopilot enforcing MAVLink 2 signing drops our unsigned COMMAND_LONGs: its frames
+    are signed and ours are not, so the stream-rate setting is no fix."""
+    with connected("px4", px4_params(0.5, 4)) as (link, ap):
+        ap.mav.signing.secret_key = bytes(range(32))
+        ap.mav.signing.sign_outgoing = True
+        ap.mav.signing.link_id = 1
+        time.sleep(0.5)  # signed heartbeats
+        problems = PX4.request_telemetry(link)
+    assert len(problems) == 5
+    assert problems[0] == (
+        "PX4 did not answer SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED at 30 Hz (no "
+        "COMMAND_ACK): its frames are signed, MAVLink 2 signing, and the companion's are not: a "
+        "link with signing enforced drops them; set link.signing_key_file to the autopilot's key"
+    )
+    assert not any("MAV_n_MODE" in p for p in problems)
+
+
 # -- PX4 -------------------------------------------------------------------------------------
 
 

@@ -121,6 +121,9 @@ class ScriptedAutopilot:
     def set_param(self, name: str, value: float) -> float:
         return self.params.set(name, value)
 
+    def unanswered_cause(self) -> str:
+        return ""
+
     def end_setpoints(self) -> None:
         self.setpoints_ended += 1
 
