@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Protocol
 
 from coop_fc.adapters.link import (
@@ -73,6 +73,36 @@ _EXTERNAL_NAV_SOURCES = (
 
 
 @dataclasses.dataclass(frozen=True)
+class HeightSource:
+    """The parameter that says where an autopilot's estimate takes its height from: only when
+    that is the mocap we forward is its height ours to compare before take-off (a barometer's
+    drifts while the vehicle waits, a GNSS one is another datum)."""
+
+    param: str
+    mocap: int  # its value for the forwarded mocap (vision, ExternalNav)
+    names: Mapping[int, str]
+
+    def value_text(self, value: float) -> str:
+        """A value with its meaning: "1 (GNSS)"."""
+        number = _integer(value)
+        meaning = "unknown" if number is None else self.names.get(number, "unknown")
+        return f"{value:g} ({meaning})"
+
+    def from_mocap(self, value: float) -> bool:
+        return _integer(value) == self.mocap
+
+
+# PX4 EKF2_HGT_REF and ArduPilot EK3_SRC1_POSZ, by value.
+PX4_HEIGHT_SOURCE = HeightSource(
+    "EKF2_HGT_REF", 3, {0: "barometer", 1: "GNSS", 2: "range sensor", 3: "vision"}
+)
+ARDUCOPTER_HEIGHT_SOURCE = HeightSource(
+    "EK3_SRC1_POSZ", EXTERNAL_NAV,
+    {0: "none", 1: "barometer", 2: "range finder", 3: "GPS", 4: "beacon", 6: "ExternalNav"},
+)
+
+
+@dataclasses.dataclass(frozen=True)
 class SafetyProfile:
     """Autopilot-side fail-safe settings the companion requires before it flies."""
 
@@ -117,6 +147,7 @@ class Flavour(Protocol):
     echo_stream_fix: str  # how to have it send ATTITUDE_TARGET, for the blind echo check
     # The parameter (s) after which, without setpoints, its fail-safe takes the vehicle.
     setpoint_loss_param: str
+    height_source: HeightSource  # where its estimate's height comes from
 
     def check_params(
         self, link: AutopilotLink, profile: SafetyProfile, written: list[str] | None = None
@@ -226,6 +257,7 @@ class Px4:
     mav_autopilot = MAV_AUTOPILOT_PX4
     control_custom_mode = 6 << 16
     setpoint_loss_param = "COM_OF_LOSS_T"
+    height_source = PX4_HEIGHT_SOURCE
     vehicle_type_fix = (
         "PX4 puts the offboard thrust on body z for these only (MAV_TYPE 0 leaves it at 0 while "
         "OFFBOARD stays on); set PX4's MAV_TYPE to the airframe's (2 = quadrotor)"
@@ -366,6 +398,7 @@ class ArduCopter:
     mav_autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA
     control_custom_mode = 20
     setpoint_loss_param = "GUID_TIMEOUT"
+    height_source = ARDUCOPTER_HEIGHT_SOURCE
     vehicle_type_fix = "set FRAME_CLASS to the multicopter frame (the heartbeat's type follows it)"
     echo_stream_fix = (
         "ArduCopter sends it only when asked, and the companion asked at connect "

@@ -306,6 +306,9 @@ class Companion:
         # Published, and compared with the teammates' before take-off; "" until connected.
         self.autopilot_id = ""
         self.connect_problems: tuple[str, ...] = ()
+        # The autopilot's height parameter as read at connect when its height is the mocap's:
+        # the pre-flight estimate check compares the heights too (None: horizontally only).
+        self.height_source: str | None = None
         # Connecting and checking (before `loop`): nothing engaged or armed by us yet.
         self.connecting = True
         self.worker: CommandWorker | None = None
@@ -361,6 +364,7 @@ class Companion:
                     + self.flavour.describe_profile(cfg.checks)
                 )
                 problems.extend(self._bound_loop_gap())
+                self.height_source = self._height_from_mocap()
             problems.extend(self.flavour.request_telemetry(self.link))
         self.event(f"connecting to the mocap server at {cfg.mocap.server}")
         try:
@@ -389,6 +393,30 @@ class Companion:
                 "vehicle"
             )
         return []
+
+    def _height_from_mocap(self) -> str | None:
+        """The autopilot's height parameter as read ("EKF2_HGT_REF 3 (vision)") when it says
+        the estimate's height is the mocap we forward; else None, said once, and the pre-flight
+        estimate check leaves the height alone (a barometer's drifts while the vehicle waits, a
+        GNSS one has its own datum)."""
+        source = self.flavour.height_source
+        unchecked = (
+            "pre-flight compares the autopilot's fused position with the mocap's horizontally "
+            "only"
+        )
+        try:
+            value = self.link.read_param(source.param)
+        except LinkError as e:
+            self.event(f"{unchecked}: {e}, so its height source is unknown")
+            return None
+        if source.from_mocap(value):
+            return f"{source.param} {source.value_text(value)}"
+        self.event(
+            f"{unchecked}: {source.param} is {source.value_text(value)}, not "
+            f"{source.value_text(source.mocap)}, so its height follows another reference than "
+            "the mocap"
+        )
+        return None
 
     def _join_team(self) -> tuple[str, ...]:
         """Announce this agent on the team bus, unless another companion claims its id too:
@@ -997,6 +1025,7 @@ class Companion:
                 else None
             ),
             fused_attitude_age_s=attitude_age,
+            height_source=self.height_source,
         )
 
     def _watch_load(self, now: float, phase: Phase) -> None:

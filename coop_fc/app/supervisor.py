@@ -184,7 +184,9 @@ class SupervisorParams:
     max_ground_height_m: float = 0.3
     # Before take-off the autopilot's fused estimate must be the mocap pose we forward: its
     # position (LOCAL_POSITION_NED) at most this far from our own mocap position horizontally,
-    # its heading (ATTITUDE_QUATERNION) at most this far from our mocap heading (15°).
+    # and vertically when its height comes from the mocap (PX4 EKF2_HGT_REF 3, ArduPilot
+    # EK3_SRC1_POSZ 6), its heading (ATTITUDE_QUATERNION) at most this far from our mocap
+    # heading (15°).
     max_estimate_offset_m: float = 0.3
     max_estimate_heading_rad: float = 0.26
     # The battery's charge (SYS_STATUS battery_remaining, %): below `battery_takeoff_min_pct`
@@ -299,6 +301,10 @@ class EstimateComparison:
     # ATTITUDE_QUATERNION's attitude while fresh, and its age (None: never received).
     fused_q_enu_flu: Quat | None
     fused_attitude_age_s: float | None
+    # The autopilot's height parameter as read at connect ("EKF2_HGT_REF 3 (vision)") when it
+    # says the estimate's height is the mocap we forward: the heights are compared too. None:
+    # horizontally only (its height follows another reference, which need not be the mocap's).
+    height_source: str | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -1220,23 +1226,39 @@ def _ground_pose_problems(obs: Observation, params: SupervisorParams) -> list[st
     return problems
 
 
+# Why an autopilot's fused position is not the mocap we forward, and what to check.
+_ANOTHER_POSE = (
+    "(another vehicle's pose on this link: check what else sends it mocap, a MAVLink router's "
+    "routes, and link.url and vehicle.sysid of each companion)"
+)
+
+
 def _estimate_problems(est: EstimateComparison, params: SupervisorParams) -> list[str]:
     """The autopilot flies on its fused estimate, which must be the mocap pose this companion
     forwards: a pose of another vehicle on its link (a router, a swapped link.url or sysid), or
     an EKF heading from its compass, would turn or shift every setpoint, and nothing in flight
-    shows why. Horizontally only: the estimate's height follows PX4's EKF2_HGT_REF."""
+    shows why. The heights too when the autopilot takes its height from the mocap
+    (`EstimateComparison.height_source`), each against `max_estimate_offset_m`."""
     problems = []
     own_p, fused_p = est.own_position_enu_m, est.fused_position_enu_m
+    limit_m = params.max_estimate_offset_m
     if fused_p is not None:
         offset = math.hypot(fused_p[0] - own_p[0], fused_p[1] - own_p[1])
-        if offset > params.max_estimate_offset_m:
+        if offset > limit_m:
             problems.append(
                 f"the autopilot's fused position (LOCAL_POSITION_NED) {point(fused_p[:2])} m "
                 f"is {offset:.2f} m from our mocap position {point(own_p[:2])} m horizontally, "
-                f"more than supervisor.max_estimate_offset_m {params.max_estimate_offset_m:g} m: "
-                "it fuses another pose than the one we forward (another vehicle's pose on this "
-                "link: check what else sends it mocap, a MAVLink router's routes, and link.url "
-                "and vehicle.sysid of each companion)"
+                f"more than supervisor.max_estimate_offset_m {limit_m:g} m: it fuses another "
+                f"pose than the one we forward {_ANOTHER_POSE}"
+            )
+        height_source = est.height_source
+        if height_source is not None and abs(fused_p[2] - own_p[2]) > limit_m:
+            problems.append(
+                f"the autopilot's fused height (LOCAL_POSITION_NED) {number(fused_p[2])} m is "
+                f"{abs(fused_p[2] - own_p[2]):.2f} m from our mocap height {number(own_p[2])} m, "
+                f"more than supervisor.max_estimate_offset_m {limit_m:g} m: its height comes "
+                f"from the mocap ({height_source}), so it fuses another pose than the one we "
+                f"forward {_ANOTHER_POSE}"
             )
     fused_q = est.fused_q_enu_flu
     limit = params.max_estimate_heading_rad

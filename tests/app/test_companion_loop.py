@@ -1170,3 +1170,50 @@ def test_a_follower_on_its_own_autopilot_takes_off_with_us():
     assert c.connect_problems == ()
     assert fly_until_takeoff_then_land(c) == EXIT_CUT_SHORT
     assert ("arm", True) in ap.commands
+
+
+class HeightOffAutopilot(ConnectingAutopilot):
+    """The scripted PX4 whose fused position is 0.5 m above where the mocap sees the vehicle,
+    as if another vehicle's pose (or another height reference) fed its estimate."""
+
+    def __init__(self, height_ref: int) -> None:
+        super().__init__(uid=0x5349544C00000001)
+        self.params.set("EKF2_HGT_REF", height_ref)
+
+    def telemetry(self) -> Telemetry:
+        tel = super().telemetry()
+        x, y, z = tel.position_enu_m
+        return dataclasses.replace(tel, position_enu_m=(x, y, z + 0.5))
+
+
+HORIZONTAL_ONLY = "pre-flight compares the autopilot's fused position with the mocap's horizontally"
+
+
+def test_an_estimate_whose_height_is_the_mocaps_and_is_off_refuses_naming_the_parameter(caplog):
+    ap = HeightOffAutopilot(height_ref=3)  # vision
+    c = companion(ap)
+    with caplog.at_level("INFO", logger="coop_fc.companion"):
+        assert c.run(threading.Event()) == EXIT_REFUSED
+    assert (
+        "the autopilot's fused height (LOCAL_POSITION_NED) 0.50 m is 0.50 m from our mocap "
+        "height 0.00 m, more than supervisor.max_estimate_offset_m 0.3 m: its height comes from "
+        "the mocap (EKF2_HGT_REF 3 (vision)), so it fuses another pose than the one we forward "
+        "(another vehicle's pose on this link"
+    ) in c.state.supervisor.reason
+    assert not ap.armed and HORIZONTAL_ONLY not in caplog.text
+
+
+def test_an_estimate_on_another_height_reference_is_compared_horizontally_and_says_so(caplog):
+    ap = HeightOffAutopilot(height_ref=1)  # GNSS: its own datum, not the mocap's
+    c = companion(ap)
+    with caplog.at_level("INFO", logger="coop_fc.companion"):
+        c.connect_problems = c.connect()
+        assert c.connect_problems == ()
+        assert fly_until_takeoff_then_land(c) == EXIT_CUT_SHORT
+    assert ("arm", True) in ap.commands
+    said = [r.getMessage() for r in caplog.records if HORIZONTAL_ONLY in r.getMessage()]
+    assert said == [
+        "[leader] pre-flight compares the autopilot's fused position with the mocap's "
+        "horizontally only: EKF2_HGT_REF is 1 (GNSS), not 3 (vision), so its height follows "
+        "another reference than the mocap"
+    ]

@@ -1201,7 +1201,8 @@ def estimate(
     """Our mocap pose at (0, -0.5) m, heading 0.3 rad (ENU), beside the autopilot's fused one."""
     return EstimateComparison(
         own_position_enu_m=(0.0, -0.5, 0.08), own_q_enu_flu=quat.from_yaw(0.3),
-        fused_position_enu_m=(*fused_xy_m, -0.4),  # its height is not compared (EKF2_HGT_REF)
+        # its height is compared only with `height_source` set (EKF2_HGT_REF 3, vision)
+        fused_position_enu_m=(*fused_xy_m, -0.4),
         fused_q_enu_flu=None if fused_yaw_rad is None else quat.from_yaw(fused_yaw_rad),
         fused_attitude_age_s=None if fused_yaw_rad is None else 0.02,
     )
@@ -1224,6 +1225,41 @@ def test_an_autopilot_fusing_another_position_refuses_naming_both_the_key_and_th
         "link: check what else sends it mocap, a MAVLink router's routes, and link.url and "
         "vehicle.sysid of each companion)"
     ) in f.state.reason
+
+
+VISION_HEIGHT = "EKF2_HGT_REF 3 (vision)"
+
+
+def test_an_autopilot_whose_height_is_the_mocaps_but_off_refuses_naming_it_and_both_heights():
+    f = Flight()
+    est = dataclasses.replace(estimate(), height_source=VISION_HEIGHT)  # 0.48 m below ours
+    d = f.run(P.preflight_timeout_s + 0.5, estimate=est)
+    assert d.phase == Phase.REFUSED and "arm" not in f.commands()
+    assert (
+        "the autopilot's fused height (LOCAL_POSITION_NED) -0.40 m is 0.48 m from our mocap "
+        "height 0.08 m, more than supervisor.max_estimate_offset_m 0.3 m: its height comes from "
+        "the mocap (EKF2_HGT_REF 3 (vision)), so it fuses another pose than the one we forward "
+        "(another vehicle's pose on this link: check what else sends it mocap, a MAVLink "
+        "router's routes, and link.url and vehicle.sysid of each companion)"
+    ) in f.state.reason
+    assert "horizontally" not in f.state.reason  # its horizontal position is ours
+
+
+def test_an_autopilot_height_off_the_mocaps_on_another_reference_takes_off():
+    f = Flight()
+    f.world.update(estimate=estimate())  # 0.48 m below ours, its height_source None
+    take_off(f)
+
+
+def test_an_autopilot_height_from_the_mocap_within_the_tolerance_takes_off():
+    est = estimate()
+    own_z = est.own_position_enu_m[2]
+    f = Flight()
+    f.world.update(estimate=dataclasses.replace(
+        est, height_source=VISION_HEIGHT,
+        fused_position_enu_m=(0.0, -0.5, own_z + P.max_estimate_offset_m - 0.01),
+    ))
+    take_off(f)
 
 
 def test_a_refusal_names_a_mocap_position_a_hair_off_the_origin_without_a_sign():

@@ -252,6 +252,50 @@ def test_an_autopilot_fusing_another_pose_and_heading_than_the_mocaps_refuses_an
         r"0\.26 rad \(15°\): .*EKF2_EV_CTRL bit 3.*EK3_SRC1_YAW 6.*mocap\.up_axis", out), out
 
 
+def test_an_autopilot_fusing_another_height_than_the_mocaps_refuses_naming_its_reference(
+    tmp_path,
+):
+    # the leader's emulated PX4 takes its height from vision (EKF2_HGT_REF 3, as a mocap lab
+    # sets it), and its estimate is 0.5 m above the pose the companion forwards
+    out = refused_output(
+        tmp_path, "thesis-leader.toml", 0,
+        sitl_extra=("--set", "vehicles[0].autopilot_estimate_offset_m=[0.0, 0.0, 0.5]"),
+    )
+    assert "preflight → refused: pre-flight checks failed: " in out and "arming" not in out
+    assert re.search(
+        r"the autopilot's fused height \(LOCAL_POSITION_NED\) 0\.5\d m is 0\.5\d m from our "
+        r"mocap height 0\.0\d m, more than supervisor\.max_estimate_offset_m 0\.3 m: its height "
+        r"comes from the mocap \(EKF2_HGT_REF 3 \(vision\)\), so it fuses another pose", out), out
+    assert "fused position (LOCAL_POSITION_NED)" not in out and "horizontally only" not in out
+
+
+def test_an_autopilot_on_another_height_reference_has_its_height_left_alone_and_says_so(
+    tmp_path,
+):
+    # the same estimate 0.5 m above the mocap, on a GNSS height reference (EKF2_HGT_REF 1,
+    # PX4's upstream default): another datum, not compared
+    sitl = start_sitl(
+        tmp_path, "--set", "vehicles[0].autopilot_estimate_offset_m=[0.0, 0.0, 0.5]",
+        "--set", "vehicles[0].autopilot_params={EKF2_HGT_REF=1}",
+    )
+    c = start_companion(
+        tmp_path, "thesis-leader.toml", api_port=sitl.api_base, natnet_port=sitl.natnet_port,
+        team=unique_team("heightref"), extra=("--set", "team.teammates=[]"),
+    )
+    try:
+        c.wait_for("preflight → streaming: pre-flight checks passed", 30.0)
+        c.proc.send_signal(signal.SIGTERM)  # before any arm: nothing flies
+        c.wait_exit(20.0)
+    finally:
+        kill_all(c)
+        sitl.stop()
+    out = c.output()
+    assert out.count("horizontally only") == 1, out
+    assert ("pre-flight compares the autopilot's fused position with the mocap's horizontally "
+            "only: EKF2_HGT_REF is 1 (GNSS), not 3 (vision), so its height follows another "
+            "reference than the mocap") in out
+
+
 def test_a_px4_companion_on_a_normal_mode_link_asks_it_for_the_rates_it_reads(tmp_path):
     # The emulated PX4's GCS link runs in NORMAL mode: LOCAL_POSITION_NED at 1 Hz, too slow for
     # the fused-estimate checks, and no ATTITUDE_QUATERNION for the heading check. The
