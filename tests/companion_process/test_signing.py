@@ -63,6 +63,10 @@ def test_a_px4_requiring_signing_serves_the_companion_with_its_key_and_refuses_t
     assert ("(its frames are signed, MAVLink 2 signing, and the companion's are not: a link with "
             "signing enforced drops them; set link.signing_key_file to the autopilot's key)"
             ) in outputs["none"]
+    # and its unanswered stream requests name signing, not the link's stream settings
+    assert ("PX4 did not answer SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED at 30 Hz (no "
+            "COMMAND_ACK): its frames are signed") in outputs["none"]
+    assert "MAV_n_MODE" not in outputs["none"]
     assert "arming" not in outputs["none"] and "arming" not in wrong
     # With the key: parameters read and written, every pre-flight check passed, and the wait
     # for the (absent) follower is all that stops it.
