@@ -12,6 +12,7 @@ import collections
 import dataclasses
 from typing import Protocol
 
+from coop_fc.core.pose_jump import PoseBreak
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
 
@@ -55,6 +56,11 @@ class MocapSource(Protocol):
     @property
     def events(self) -> collections.deque[str]:
         """What the loop is to say (the stream restarted), oldest first; it pops them."""
+
+    @property
+    def pose_breaks(self) -> collections.deque[PoseBreak]:
+        """Each body's first sample of a new `pose_epoch` with the old one's last, oldest
+        first; the loop pops them (never on the tick)."""
 
     def start(self, timeout_s: float) -> None:
         """Connect and check every configured body is streamed; `MocapError` if not."""

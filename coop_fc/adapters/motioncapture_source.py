@@ -38,6 +38,7 @@ from typing import Any, Literal
 
 from coop_fc.adapters.mocap import MocapError, MocapSample
 from coop_fc.adapters.mocap_poses import BodyRates, UpAxis, bad_pose, to_enu
+from coop_fc.core.pose_jump import PoseBreak
 from coop_fc.core.records import record
 from coop_fc.extras import needs
 
@@ -130,6 +131,8 @@ class MotioncaptureSource:
         self.bad_samples = 0  # configured bodies with a pose that is none, and the last reason
         self.last_bad_sample = ""
         self.events: collections.deque[str] = collections.deque(maxlen=32)
+        # None ever: a server restart is not seen here (`pose_epoch` stays 0).
+        self.pose_breaks: collections.deque[PoseBreak] = collections.deque(maxlen=1)
 
     def start(self, timeout_s: float) -> None:
         """Connect, read frames and check every configured body is in one within `timeout_s`."""

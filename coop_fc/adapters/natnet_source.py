@@ -22,7 +22,9 @@ second has passed (latency in explicit units).
 A server restart is a frame numbering that starts again, or a frame time that goes back or falls
 behind its numbering (a numbering that starts again above the last frame seen). A restart, and a
 configured body described anew (another id, gone, back), starts a new `pose_epoch` of the
-body's samples: their poses continue none before.
+body's samples: their poses continue none before. The first sample of a new epoch is queued
+with the old epoch's last ones as a `PoseBreak` (`pose_breaks`), for the companion to measure
+how far the body jumped (`coop_fc.core.pose_jump`).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from coop_fc.adapters.mocap import MocapError, MocapSample
 from coop_fc.adapters.mocap_poses import BodyRates, UpAxis, bad_pose, to_enu
 from coop_fc.adapters.natnet_parse import CachedBuffer, CachedVersion
 from coop_fc.adapters.receive_thread import ReceiveThread
+from coop_fc.core.pose_jump import PoseBreak
 from coop_fc.core.records import record
 
 # Unicast keep-alive period, s (Motive and the in-repo server drop a unicast client after
@@ -62,6 +65,9 @@ _CLOCK_DRIFT = 1e-3
 # A numbering that runs more than this many times ahead of the frame time, at the frame period
 # measured, is a new numbering (frames lost on the way advance both alike).
 _NUMBERING_AHEAD = 2.0
+# Each body's latest samples kept for the velocity across a break of its stream (0.2 s at
+# 120 Hz): a velocity over one frame's interval would carry the poses' noise times the gap.
+VELOCITY_WINDOW_SAMPLES = 24
 
 
 def _ids(ids: Sequence[int]) -> str:
@@ -106,6 +112,15 @@ class NatNetSource:
         self._rates = BodyRates(self.bodies)
         # Each configured body's `MocapSample.pose_epoch` (receive thread only).
         self._epochs: dict[str, int] = dict.fromkeys(self.bodies, 0)
+        # Each body's latest samples (`VELOCITY_WINDOW_SAMPLES`), and why its epoch last changed
+        # while no sample of the new one has come (receive thread only).
+        self._recent: dict[str, collections.deque[MocapSample]] = {
+            b: collections.deque(maxlen=VELOCITY_WINDOW_SAMPLES) for b in self.bodies
+        }
+        self._break_causes: dict[str, str] = {}
+        # A body's first sample of a new epoch with the old one's last, oldest first: the
+        # companion pops them between ticks.
+        self.pose_breaks: collections.deque[PoseBreak] = collections.deque(maxlen=32)
         self.frames_received = 0
         self._clock_origin: tuple[float, int] | None = None  # (frame timestamp s, ticks)
         self.server_clock_hz: float | None = None
@@ -341,6 +356,7 @@ class NatNetSource:
             if old == new:
                 continue
             self._epochs[body] += 1  # its next pose, if any, is of another rigid body
+            self._break_causes.setdefault(body, "as the mocap server described it anew")
             if not new:
                 changes.append(f"{body} no longer described (was id {_ids(old)}): no poses")
             elif body in duplicated:
@@ -422,8 +438,20 @@ class NatNetSource:
         epochs = self._epochs
         for body in epochs:  # the new server's poses continue none of the old
             epochs[body] += 1
+            self._break_causes.setdefault(body, "at a mocap server restart")
         self.events.append(f"{reason}: the server restarted; no poses until it describes its "
                            "rigid bodies again")
+
+    def _queue_break(self, window: collections.deque[MocapSample], first: MocapSample) -> None:
+        """The first sample of a new epoch after `window`, the old one's latest: queued with
+        them as a `PoseBreak`; the window starts again from it."""
+        start, last = window[0], window[-1]
+        self.pose_breaks.append(PoseBreak(
+            first.body, start.position_enu_m, start.frame_s, last.position_enu_m, last.frame_s,
+            first.position_enu_m, first.frame_s,
+            self._break_causes.pop(first.body, "at a break of its pose stream"),
+        ))
+        window.clear()
 
     def _frame_time(self, now: float, frame_number: int, timestamp_s: float) -> float:
         """The frame's time on the receive clock (receive thread only): its server timestamp
@@ -494,9 +522,14 @@ class NatNetSource:
         with self._lock:
             self.frames_received += 1
             stamps = self._rates.stamps
+            recent = self._recent
             for sample in samples:
                 self._latest[sample.body] = sample
                 stamps[sample.body].append(now)
+                window = recent[sample.body]
+                if window and window[-1].pose_epoch != sample.pose_epoch:
+                    self._queue_break(window, sample)
+                window.append(sample)
         if samples:
             self._body_frames += 1
             if not self._on_caller:  # the receive thread's frames wake `wait_frame`

@@ -563,3 +563,32 @@ def test_a_restart_and_a_body_described_anew_start_a_new_pose_epoch():
         assert epochs() == (2, 1)
     finally:
         source.close()
+
+
+def test_the_first_pose_of_a_new_epoch_is_queued_with_the_old_epochs_last_ones():
+    """What the companion measures a body's jump across a restart by: the old epoch's recent
+    window (its velocity) and last pose, the new epoch's first, and the cause."""
+    source = _described(["leader", "follower"])
+    source._client.request_modeldef = lambda: None
+    try:
+        for n in range(100, 140):  # the leader moves 1.2 m/s east; frames at 120 Hz
+            leader = (1, (0.01 * (n - 100), 0.0, 1.0), _LEVEL)
+            source._on_frame(_frame(n, [leader, (2, (1.0, 0.0, 1.0), _LEVEL)]))
+        assert not source.pose_breaks  # no break: nothing queued, frame after frame
+        source._on_frame(_frame(1, [(1, (5.0, 0.0, 1.0), _LEVEL)], timestamp_s=0.01))  # restart
+        _describe(source, [(1, "leader"), (2, "follower")])
+        source._on_frame(_frame(2, [(1, (5.0, -0.6, 1.0), _LEVEL)]))
+        (brk,) = source.pose_breaks
+        first_window = 140 - natnet_source.VELOCITY_WINDOW_SAMPLES
+        assert brk.body == "leader" and brk.cause == "at a mocap server restart"
+        assert brk.window_start_enu_m == pytest.approx((0.01 * (first_window - 100), 0.0, 1.0))
+        assert brk.last_enu_m == pytest.approx((0.39, 0.0, 1.0))
+        assert brk.first_new_enu_m == pytest.approx((5.0, -0.6, 1.0))
+        assert brk.window_start_s <= brk.last_s <= brk.first_new_s  # frame times (s)
+        source._on_frame(_frame(3, [(1, (5.0, -0.6, 1.0), _LEVEL)]))
+        assert len(source.pose_breaks) == 1  # the new epoch goes on: one break only
+        _describe(source, [(3, "leader"), (2, "follower")])  # the leader re-created in Motive
+        source._on_frame(_frame(4, [(3, (5.0, -0.6, 1.0), _LEVEL)]))
+        assert source.pose_breaks[-1].cause == "as the mocap server described it anew"
+    finally:
+        source.close()

@@ -44,6 +44,7 @@ from coop_fc.app.control import idle_setpoint
 from coop_fc.bus.command_check import Lease
 from coop_fc.bus.schema import AgentState, StatusEvent, replace
 from coop_fc.core import quat
+from coop_fc.core.pose_jump import PoseBreak
 from coop_fc.core.vec import Vec3
 from coop_fc.flightlog.writer import LogHeader, LogWriter, LogWriterError
 from sitl.autopilot.px4_params import ParamTable
@@ -167,6 +168,10 @@ class Mocap:
     def sample(self, body: str) -> MocapSample:
         now = time.monotonic()
         return MocapSample(body, self.position_of(body), quat.IDENTITY, 0, now, now, None, True)
+
+    @property
+    def pose_breaks(self) -> collections.deque[PoseBreak]:
+        return collections.deque()  # no restart of the stream
 
     def latest(self, body: str) -> MocapSample | None:
         return self.sample(body)
