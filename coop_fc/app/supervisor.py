@@ -13,7 +13,9 @@ just restarted; with that stale too, the autopilot's land mode), then a landing 
 fresh again once within its threshold for `fresh_again_after_s`); a mocap body received at a rate
 outside the band in flight is a warning (degraded health, logged and published), and so are an
 ATTITUDE_TARGET echo that goes on differing from the setpoints sent and the battery at its
-warning charge in flight (said once, degraded for the rest of the flight); a lost teammate means
+warning charge in flight (said once, degraded for the rest of the flight); a mocap body that
+jumped at a new pose epoch (`PoseJumps`, measured by the runtime) lands the team in flight, its
+terms dropped for good when a neighbour's, and is no take-off on the ground; a lost teammate means
 every survivor descends at the same rate; a lost autopilot link means stop commanding. An autopilot
 armed before we engage is refused untouched, one that disarms on its own or leaves the control
 mode in the air is handed back; an own body not standing level on the floor is no take-off (a
@@ -197,6 +199,12 @@ class SupervisorParams:
     battery_takeoff_min_pct: float = 30.0
     battery_warn_pct: float = 25.0
     battery_land_pct: float = 20.0
+    # A mocap body (own, neighbour) whose pose, at a new pose epoch (the server restarted, the
+    # body described anew), lies farther than this from where its last one and velocity put it
+    # (`coop_fc.core.pose_jump`): the frame it is seen in moved. In the air the team lands,
+    # a neighbour's terms dropped, our own reference shifted by the jump; before take-off, no
+    # take-off.
+    max_pose_jump_m: float = 0.15
 
     @cached_property
     def mocap_rate_reentry_hz(self) -> tuple[float, float]:
@@ -233,6 +241,9 @@ class SupervisorParams:
         if not 0.0 < self.max_ground_height_m < math.inf:
             raise KeyedValueError("max_ground_height_m", f"must be finite and > 0, got "
                                   f"{self.max_ground_height_m}")
+        if not 0.0 < self.max_pose_jump_m < math.inf:
+            raise KeyedValueError("max_pose_jump_m", f"must be finite and > 0, got "
+                                  f"{self.max_pose_jump_m}")
         if not 0.0 < self.max_estimate_offset_m < math.inf:
             raise KeyedValueError("max_estimate_offset_m", f"must be finite and > 0, got "
                                   f"{self.max_estimate_offset_m}")
@@ -308,6 +319,23 @@ class EstimateComparison:
 
 
 @dataclasses.dataclass(frozen=True)
+class PoseJumps:
+    """The mocap bodies (own, neighbours) seen jumping at a new pose epoch: what was said of
+    them (`coop_fc.core.pose_jump.describe_jump`, joined) and the neighbours among them, whose
+    objective terms are dropped as a stale neighbour's."""
+
+    text: str
+    neighbours: frozenset[str]
+
+
+def describe_pose_jump(body: str, jump_enu_m: Vec3, cause: str) -> str:
+    """What `PoseJumps.text` says of one body's jump (ENU m) and its cause ("at a mocap server
+    restart")."""
+    return (f"mocap body {body} jumped {number(math.hypot(*jump_enu_m))} m {point(jump_enu_m)} "
+            f"{cause}: the frame it is seen in moved")
+
+
+@dataclasses.dataclass(frozen=True)
 class Observation:
     """What the runtime saw at `now_s` (monotonic s). Ages are s; None means never seen."""
 
@@ -367,6 +395,9 @@ class Observation:
     land_requested: bool = False  # operator land/abort, or SIGTERM/SIGINT
     land_reason: str = ""
     battery_pct: int | None = None  # SYS_STATUS battery_remaining; None: no charge reported
+    # The mocap bodies seen jumping at a new pose epoch, latched by the runtime for the rest
+    # of its run (None: none).
+    pose_jumps: PoseJumps | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -458,6 +489,8 @@ def _track_inputs(
         if age is None or age > limit_s:
             stale = frozenset(n for n, a in obs.neighbour_ages_s if a is None or a > limit_s)
             break
+    if obs.pose_jumps:  # rare: for the rest of the flight, as a stale neighbour's, never fresh
+        stale = stale | obs.pose_jumps.neighbours
     fresh_since: tuple[tuple[str, float], ...] = ()
     if state.stale_neighbours:  # the stale ones within the threshold again wait out the dwell
         since = dict(state.neighbours_fresh_since_s)
@@ -469,8 +502,13 @@ def _track_inputs(
         fresh_since = tuple(waiting)
         stale = stale | frozenset(name for name, _ in waiting)
     if stale != state.stale_neighbours and state.phase != Phase.PREFLIGHT:
+        jumped = obs.pose_jumps.neighbours if obs.pose_jumps else _NO_NAMES
         for name in sorted(stale - state.stale_neighbours):
-            events.append(f"neighbour {name} stale: its objective terms dropped, damping kept")
+            events.append(
+                f"neighbour {name} jumped: its objective terms dropped for the rest of the "
+                "flight, damping kept" if name in jumped
+                else f"neighbour {name} stale: its objective terms dropped, damping kept"
+            )
         for name in sorted(state.stale_neighbours - stale):
             events.append(
                 f"neighbour {name} fresh again (for {dwell_s:g} s): its objective terms restored"
@@ -943,6 +981,8 @@ def _airborne_failsafe(
             if alive.get(n, False) else f"{n} gone" for n in sorted(state.lost_teammates)
         ]
         return f"{named('teammate', who)}: descending in step with the team"
+    if obs.pose_jumps:
+        return f"{obs.pose_jumps.text}; landing with the team"
     if state.phase in _CLIMBING_OR_ACTIVE:  # (not landing: called in the airborne phases)
         # Any teammate not flying (back on the ground, refused, its link lost) leaves the load
         # to us: down together. One still waiting is its view lagging ours, for a moment.
@@ -1203,6 +1243,9 @@ def _preflight_problems(obs: Observation, params: SupervisorParams) -> list[str]
         )
     if outside := _outside_geofence(obs, params.geofence_margin_m):
         problems.append(f"{outside}: no take-off from there")
+    if obs.pose_jumps:
+        problems.append(f"{obs.pose_jumps.text}: no take-off (the jump is latched until the "
+                        "companion restarts)")
     return problems
 
 

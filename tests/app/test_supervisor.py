@@ -12,9 +12,11 @@ from coop_fc.app.supervisor import (
     EstimateComparison,
     Observation,
     Phase,
+    PoseJumps,
     SupervisorParams,
     SupervisorState,
     TeamAutopilots,
+    describe_pose_jump,
     step,
 )
 from coop_fc.bus.command_check import Geofence
@@ -1989,3 +1991,74 @@ def test_battery_thresholds_are_checked_at_load(changes, said):
     # with the landing or the take-off check off, nothing to be above or below
     dataclasses.replace(P, battery_land_pct=0.0, battery_warn_pct=5.0).validate()
     dataclasses.replace(P, battery_takeoff_min_pct=0.0, battery_warn_pct=90.0).validate()
+
+
+LEADER_JUMP = ("mocap body leader jumped 0.60 m (0.00, -0.60, 0.00) at a mocap server restart: "
+               "the frame it is seen in moved")
+
+
+def test_a_pose_jump_is_said_with_its_size_vector_and_cause():
+    assert describe_pose_jump("leader", (0.0, -0.6, -1e-4), "at a mocap server restart") == (
+        LEADER_JUMP)
+
+
+def test_a_neighbours_pose_jump_in_flight_lands_the_team_without_its_terms_for_good():
+    f = Flight()
+    fly_to_active(f)
+    jumps = PoseJumps(LEADER_JUMP, frozenset({"leader"}))
+    d = f.run(DT, pose_jumps=jumps)
+    assert d.phase == Phase.LANDING and d.health == "failsafe"
+    assert d.stale_neighbours == {"leader"}  # its terms dropped, damping kept
+    assert f.state.failsafe == f"{LEADER_JUMP}; landing with the team"
+    assert d.events == (
+        "neighbour leader jumped: its objective terms dropped for the rest of the flight, "
+        "damping kept",
+        f"active → landing: {LEADER_JUMP}; landing with the team",
+    )
+    assert f.state.cut_short
+    d = f.run(P.fresh_again_after_s + 0.5, pose_jumps=jumps)  # its poses fresh all along
+    assert d.stale_neighbours == {"leader"} and d.phase == Phase.LANDING
+    assert not [e for e in f.events() if "fresh again" in e]  # not restored, nor said twice
+    assert sum(LEADER_JUMP in e for e in f.events()) == 1
+
+
+def test_our_own_pose_jump_in_flight_lands_the_team_keeping_every_neighbour():
+    f = Flight()
+    fly_to_active(f)
+    own = ("mocap body follower jumped 0.30 m (0.30, 0.00, 0.00) as the mocap server described "
+           "it anew: the frame it is seen in moved")
+    d = f.run(DT, pose_jumps=PoseJumps(own, frozenset()))
+    assert (d.phase, d.stale_neighbours, d.health) == (Phase.LANDING, frozenset(), "failsafe")
+    assert d.events == (f"active → landing: {own}; landing with the team",)
+
+
+def test_a_pose_jump_while_landing_is_said_once_as_a_fail_safe():
+    f = Flight()
+    fly_to_active(f)
+    f.world.update(land_requested=True, land_reason="operator land")
+    assert f.run(0.05).phase == Phase.LANDING
+    d = f.run(0.1, pose_jumps=PoseJumps(LEADER_JUMP, frozenset({"leader"})))
+    assert d.stale_neighbours == {"leader"}
+    assert [e for e in f.events() if LEADER_JUMP in e] == [
+        f"fail-safe while landing: {LEADER_JUMP}; landing with the team"
+    ]
+
+
+def test_a_pose_jump_before_take_off_refuses_saying_it():
+    f = Flight()
+    d = f.run(P.preflight_timeout_s + 0.1, pose_jumps=PoseJumps(LEADER_JUMP, frozenset({"leader"})))
+    assert d.phase == Phase.REFUSED
+    assert f.state.reason == (
+        f"pre-flight checks failed: {LEADER_JUMP}: no take-off (the jump is latched until the "
+        "companion restarts)"
+    )
+    g = armed_waiting_for_the_leader()
+    d = g.run(P.check_grace_s + 0.05, pose_jumps=PoseJumps(LEADER_JUMP, frozenset({"leader"})))
+    assert d.phase == Phase.DISARMING and LEADER_JUMP in g.state.reason
+
+
+@pytest.mark.parametrize("value", [0.0, -0.1, float("inf"), float("nan")])
+def test_max_pose_jump_is_checked_at_load(value):
+    with pytest.raises(ValueError) as e:
+        dataclasses.replace(P, max_pose_jump_m=value).validate()
+    assert str(e.value) == f"max_pose_jump_m: must be finite and > 0, got {value}"
