@@ -67,6 +67,7 @@ from coop_fc.app.supervisor import (
     EstimateComparison,
     Observation,
     Phase,
+    PoseJumps,
     SupervisorState,
     TeamAutopilots,
     armed_by_another,
@@ -75,7 +76,7 @@ from coop_fc.bus.command_check import GateState, Geofence, Verdict, altitude_in_
 from coop_fc.bus.command_gate import CommandGate
 from coop_fc.bus.schema import AgentState, LeaderCommand, SchemaError, StatusEvent
 from coop_fc.bus.text import number
-from coop_fc.core import agent_controller, quat, velocity_filter
+from coop_fc.core import agent_controller, pose_jump, quat, velocity_filter
 from coop_fc.core.agent_controller import AgentParams, ControllerState, TickOutputs
 from coop_fc.core.landing import (
     LandingLeader,
@@ -90,7 +91,7 @@ from coop_fc.core.landing import (
 from coop_fc.core.quat import Quat
 from coop_fc.core.records import record
 from coop_fc.core.reference import RampLimits, ramp_toward, ramp_velocity
-from coop_fc.core.vec import ZERO, Vec3
+from coop_fc.core.vec import ZERO, Vec3, add
 from coop_fc.flightlog import records as log_records
 from coop_fc.flightlog.writer import LogChannel, LogWriter
 
@@ -227,6 +228,9 @@ class _Loop:
     # the setpoint (`Companion._observation`): read so again only when that set changes.
     tokens_gone: frozenset[str] = frozenset()
     loop_gap_s: float = 0.0  # how long the loop did not run before this tick
+    # The mocap bodies (own, neighbours) seen jumping at a new pose epoch, latched for the rest
+    # of the run (`Companion._take_pose_breaks`; None: none).
+    pose_jumps: PoseJumps | None = None
 
 
 class _FaultsSaid:
@@ -476,6 +480,8 @@ class Companion:
                                "process was stopped, or starved of the CPU)", publish=True)
                 self.state.loop_gap_s = now - last_tick_s
                 last_tick_s = now
+                if self.mocap.pose_breaks:  # rare: a body's stream broke (a new pose epoch)
+                    self._take_pose_breaks()
                 if stop.is_set() and not self.state.land_requested:
                     self.state.land_requested = True
                     self.state.land_reason = "stop signal"
@@ -545,6 +551,36 @@ class Companion:
                 "own mocap samples rejected, too far from the velocity filter's prediction (a "
                 f"glitch of the mocap; neither flown nor forwarded): {rejected} so far",
                 publish=True)
+
+    def _take_pose_breaks(self) -> None:
+        """Between two ticks: measure each own or neighbour body's jump across a break of its
+        stream (`coop_fc.core.pose_jump`). One beyond `supervisor.max_pose_jump_m` is latched
+        for the supervisor (in the air the team lands, before take-off none); a neighbour's
+        terms are dropped; our own reference and home shift by our jump, so that the vehicle
+        stays where it is in the world rather than flying the jump out. A break within the
+        threshold changes nothing."""
+        st = self.state
+        own_id = self.cfg.vehicle.id
+        breaks = self.mocap.pose_breaks
+        while breaks:
+            brk = breaks.popleft()
+            if brk.body != own_id and brk.body not in self.cfg.mocap.neighbours:
+                continue
+            jump = pose_jump.jump_beyond_enu_m(brk, self.supervisor_params.max_pose_jump_m)
+            if jump is None:
+                continue
+            text = supervisor.describe_pose_jump(brk.body, jump, brk.cause)
+            seen = st.pose_jumps
+            neighbours = frozenset() if brk.body == own_id else frozenset({brk.body})
+            st.pose_jumps = PoseJumps(text, neighbours) if seen is None else (
+                PoseJumps(f"{seen.text}; {text}", seen.neighbours | neighbours)
+            )
+            if neighbours:
+                continue
+            if st.reference_enu_m is not None:
+                st.reference_enu_m = add(st.reference_enu_m, jump)
+            if st.home_enu_m is not None:
+                st.home_enu_m = add(st.home_enu_m, jump)
 
     def _feeds_the_autopilot(self) -> bool:
         """After a hand-back the loop goes on forwarding mocap (no setpoint; no command but the
@@ -1001,6 +1037,7 @@ class Companion:
                 "land_requested": st.land_requested,
                 "land_reason": st.land_reason,
                 "battery_pct": tel.battery_remaining_pct,
+                "pose_jumps": st.pose_jumps,
             },
         )
 
