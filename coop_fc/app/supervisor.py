@@ -439,6 +439,8 @@ class SupervisorState:
     resumed_s: float | None = None
     # Before take-off: the teammates whose companion has been seen on the bus (its alive token).
     seen_on_bus: frozenset[str] = frozenset()
+    # In the air: the pose jumps said (`PoseJumps.text`), each once whatever began the landing.
+    jumps_said: str = ""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -771,7 +773,8 @@ def _advance(
         failsafe = _airborne_failsafe(state, obs, params, elapsed)
         if failsafe:
             return _go(state, Phase.LANDING, now, failsafe, events, failsafe=failsafe,
-                       cut_short=_cut_short(state, obs, failsafe))
+                       cut_short=_cut_short(state, obs, failsafe),
+                       jumps_said=_jumps_in(obs, failsafe))
         # No fail-safe: the charge is above `battery_land_pct`, so above 0 too, and a warning
         # turned off (0) never comes. One comparison a tick (the flag only once at or below).
         if ((battery := obs.battery_pct) is not None and battery <= params.battery_warn_pct
@@ -791,8 +794,16 @@ def _advance(
     if phase == Phase.LANDING:
         failsafe = _airborne_failsafe(state, obs, params, elapsed)
         if failsafe and not state.failsafe:
-            state = dataclasses.replace(state, failsafe=failsafe)
+            state = dataclasses.replace(state, failsafe=failsafe,
+                                        jumps_said=_jumps_in(obs, failsafe))
             events.append(f"fail-safe while landing: {failsafe}")
+        elif obs.pose_jumps and obs.pose_jumps.text != state.jumps_said:
+            # A jump seen once the landing began on another fail-safe (a teammate's landing
+            # that came first), or a second one: said too, once.
+            said, text = state.jumps_said, obs.pose_jumps.text
+            new = text.removeprefix(f"{said}; ") if said else text
+            events.append(f"fail-safe while landing: {new}; landing with the team")
+            state = dataclasses.replace(state, jumps_said=text)
         # Our own height decides (the autopilot's land detector waits for low thrust, which
         # comes only in the disarming phase's idle setpoints); its ON_GROUND also counts.
         on_ground = obs.landed_state_on_ground or (
@@ -1020,6 +1031,12 @@ def _airborne_failsafe(
         )
     outside = _outside_geofence(obs, params.geofence_margin_m)
     return f"{outside}: landing" if outside else ""
+
+
+def _jumps_in(obs: Observation, failsafe: str) -> str:
+    """The pose jumps a fail-safe line says (`PoseJumps.text`; "": none)."""
+    jumps = obs.pose_jumps
+    return jumps.text if jumps and jumps.text in failsafe else ""
 
 
 def _battery_warning(battery: int, params: SupervisorParams) -> str:

@@ -2057,6 +2057,24 @@ def test_a_pose_jump_before_take_off_refuses_saying_it():
     assert d.phase == Phase.DISARMING and LEADER_JUMP in g.state.reason
 
 
+def test_a_pose_jump_after_a_teammates_landing_began_ours_is_said_each_once():
+    """The teammate saw the restart a frame earlier and landed: our landing, in step with it,
+    had begun when our own jump came (once unsaid)."""
+    f = Flight()
+    fly_to_active(f)
+    f.run(DT, teammate_phases=(("leader", "landing"),))
+    assert f.state.phase == Phase.LANDING
+    own = ("mocap body follower jumped 0.30 m (0.30, 0.00, 0.00) at a mocap server restart: the "
+           "frame it is seen in moved")
+    f.world.update(teammate_phases=(("leader", "landing"),))
+    f.run(0.1, pose_jumps=PoseJumps(own, frozenset()))
+    f.run(0.1, pose_jumps=PoseJumps(f"{own}; {LEADER_JUMP}", frozenset({"leader"})))
+    assert [e for e in f.events() if "jumped" in e and "neighbour" not in e] == [
+        f"fail-safe while landing: {own}; landing with the team",
+        f"fail-safe while landing: {LEADER_JUMP}; landing with the team",
+    ]
+
+
 @pytest.mark.parametrize("value", [0.0, -0.1, float("inf"), float("nan")])
 def test_max_pose_jump_is_checked_at_load(value):
     with pytest.raises(ValueError) as e:

@@ -132,14 +132,19 @@ def test_a_restart_shifting_the_leader_toward_the_follower_in_flight_lands_the_p
     led, followed = said[leader.name], said[follower.name]
     jump = ("mocap body leader jumped 0.60 m (0.00, -0.60, 0.00) at a mocap server restart: the "
             "frame it is seen in moved; landing with the team")
-    assert f"active → landing: {jump}" in led, led
-    assert f"active → landing: {jump}" in followed, followed
+    # Said once by each, as its landing began, or while it landed already in step with the
+    # other's (the one that saw the restart a frame sooner).
+    for lines in (led, followed):
+        assert [e for e in lines if jump in e and "landing: " in e] in (
+            [f"active → landing: {jump}"], [f"fail-safe while landing: {jump}"]), lines
     # The follower's law without the leader's terms from the restart on (stale in the gap,
     # then jumped: never restored), to the floor.
     seen = [i["bodies"]["leader"] for i in follower.flight_log().payloads(TOPIC_INPUTS)]
     dropped = seen.index(None)
     assert dropped > 0 and all(p is None for p in seen[dropped:]), seen[dropped:]
-    assert codes == [EXIT_CUT_SHORT, EXIT_CUT_SHORT], [c.output() for c in runs]
+    # A fail-safe's landing (6), or the descent in step with it (0: the other's to report).
+    assert EXIT_CUT_SHORT in codes and set(codes) <= {0, EXIT_CUT_SHORT}, [
+        c.output() for c in runs]
     for c in runs:
         assert_setpoints_sane(ticks(c), 0.6)
     samples = truth(sitl)
