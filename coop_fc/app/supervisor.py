@@ -321,7 +321,7 @@ class EstimateComparison:
 @dataclasses.dataclass(frozen=True)
 class PoseJumps:
     """The mocap bodies (own, neighbours) seen jumping at a new pose epoch: what was said of
-    them (`coop_fc.core.pose_jump.describe_jump`, joined) and the neighbours among them, whose
+    them (`describe_pose_jump`, joined) and the neighbours among them, whose
     objective terms are dropped as a stale neighbour's."""
 
     text: str
