@@ -11,7 +11,7 @@ from __future__ import annotations
 import collections
 import math
 from collections.abc import Iterable, Sequence
-from typing import Literal
+from typing import Literal, Protocol
 
 from coop_fc.core.quat import Quat
 from coop_fc.core.vec import Vec3
@@ -53,6 +53,28 @@ def bad_pose(position: Vec3, q: Quat) -> str:
     if abs(n2 - 1.0) > MAX_QUAT_NORM_ERROR:
         return f"quaternion of norm {math.sqrt(n2):.4g}, not a rotation: {q}"
     return ""
+
+
+class CountsBadSamples(Protocol):
+    """A source's count of the rigid-body samples with no pose, and the last one's reason."""
+
+    bad_samples: int
+    last_bad_sample: str
+
+
+def checked_enu_pose(
+    source: CountsBadSamples, body: str, frame_number: int, position: Sequence[float],
+    rot_xyzw: Sequence[float], up_axis: UpAxis,
+) -> tuple[Vec3, Quat] | None:
+    """A server's pose of `body` in ENU (`to_enu`), or None when it is none (`bad_pose`),
+    counted on `source` as a missing sample: never a NaN fed to the filter or the autopilot."""
+    position_enu, q = to_enu(position, rot_xyzw, up_axis)
+    problem = bad_pose(position_enu, q)
+    if problem:
+        source.bad_samples += 1
+        source.last_bad_sample = f"{body} in frame {frame_number}: {problem}"
+        return None
+    return position_enu, q
 
 
 class BodyRates:

@@ -37,7 +37,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any, Literal
 
 from coop_fc.adapters.mocap import MocapError, MocapSample
-from coop_fc.adapters.mocap_poses import BodyRates, UpAxis, bad_pose, to_enu
+from coop_fc.adapters.mocap_poses import BodyRates, UpAxis, checked_enu_pose
 from coop_fc.core.pose_jump import PoseBreak
 from coop_fc.core.records import record
 from coop_fc.extras import needs
@@ -209,12 +209,11 @@ class MotioncaptureSource:
             if rb is None:
                 continue  # not tracked in this frame: a missing sample
             q = rb.rotation
-            position, q_enu = to_enu(rb.position, (q.x, q.y, q.z, q.w), self.up_axis)
-            problem = bad_pose(position, q_enu)
-            if problem:  # a missing sample too: never a NaN fed to the filter or the autopilot
-                self.bad_samples += 1
-                self.last_bad_sample = f"{name} in frame {frame_number}: {problem}"
-                continue
+            pose = checked_enu_pose(self, name, frame_number, rb.position,
+                                    (q.x, q.y, q.z, q.w), self.up_axis)
+            if pose is None:
+                continue  # a missing sample too
+            position, q_enu = pose
             samples.append(record(MocapSample, {
                 "body": name,
                 "position_enu_m": position,

@@ -40,7 +40,7 @@ from typing import Any
 import natnet
 
 from coop_fc.adapters.mocap import MocapError, MocapSample
-from coop_fc.adapters.mocap_poses import BodyRates, UpAxis, bad_pose, to_enu
+from coop_fc.adapters.mocap_poses import BodyRates, UpAxis, checked_enu_pose
 from coop_fc.adapters.natnet_parse import CachedBuffer, CachedVersion
 from coop_fc.adapters.receive_thread import ReceiveThread
 from coop_fc.core.pose_jump import PoseBreak
@@ -499,12 +499,10 @@ class NatNetSource:
                 continue
             if rb.tracking_valid is False:
                 continue  # an untracked body is a missing sample, never a zero pose
-            position, q = to_enu(rb.pos, rb.rot, self.up_axis)
-            problem = bad_pose(position, q)
-            if problem:  # a missing sample too: never a NaN fed to the filter or the autopilot
-                self.bad_samples += 1
-                self.last_bad_sample = f"{name} in frame {frame_number}: {problem}"
-                continue
+            pose = checked_enu_pose(self, name, frame_number, rb.pos, rb.rot, self.up_axis)
+            if pose is None:
+                continue  # a missing sample too
+            position, q = pose
             # `record`: the frame → setpoint path, where the frozen __init__'s per-field
             # __setattr__ would cost more than the conversion.
             samples.append(record(MocapSample, {
