@@ -283,14 +283,14 @@ def test_a_keyed_link_to_an_autopilot_signing_with_another_key_says_so():
     ap = _signing_autopilot(port, bytes(32))
     try:
         with pytest.raises(LinkError) as refused:
-            link.connect(timeout_s=1.0)
+            link.connect(timeout_s=2.0)  # ~10 heartbeats at 5 Hz: 3 on a loaded machine
     finally:
         link.close()
         ap.close()
     n = link.dropped_bad_signature  # the heartbeats, maybe one more after the refusal
     assert n >= 3 and link.dropped_unsigned == 0
     said = re.search(
-        r"within 1.0 s \(no vehicle heartbeat at all\) \((\d+) frames with a bad MAVLink 2 "
+        r"within 2.0 s \(no vehicle heartbeat at all\) \((\d+) frames with a bad MAVLink 2 "
         r"signature dropped: the autopilot signs with another key than "
         r"link.signing_key_file's\)$", str(refused.value))
     assert said is not None and n - 1 <= int(said[1]) <= n
