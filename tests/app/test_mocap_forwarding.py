@@ -205,6 +205,28 @@ def test_a_mocap_glitch_of_metres_is_neither_forwarded_nor_flown_nor_fenced():
     assert not any("geofence" in e for e in events)
 
 
+class FrameFeed:
+    """Hands a never-started NatNet source frames of one body on the test clock (120 Hz), the
+    companion forwarding each pose as its loop would; `restart`: the first frame is frame 1 of a
+    server that restarted, which then describes its bodies again (the leader re-created, id 3)."""
+
+    def __init__(self, mocap: NatNetSource, clock: _Clock, companion: Companion) -> None:
+        self.mocap, self.clock, self.companion = mocap, clock, companion
+        self.number = 0
+
+    def __call__(self, count: int, x_m: float, body_id: int, *, restart: bool = False) -> None:
+        for k in range(count):
+            self.number = 1 if restart and k == 0 else self.number + 1
+            self.clock.now_s += 1 / 120.0
+            self.mocap._on_frame(_frame(self.number, [(body_id, (x_m, 0.0, 1.0), _LEVEL)],
+                                        timestamp_s=self.clock.now_s - 100.0))
+            if restart and k == 0:
+                _describe(self.mocap, [(3, "leader"), (2, "load")])
+            own = self.mocap.latest("leader")
+            self.companion._update_velocity(own)
+            self.companion._forward_mocap(self.clock.now_s, own)
+
+
 def test_the_reset_counter_forwarded_steps_at_each_jump_of_the_own_pose(monkeypatch, caplog):
     """Over the pymavlink link's socket, read back as the autopilot reads it: the poses of a
     120 Hz stream go with reset_counter 0; Motive restarted with the body re-created 0.3 m off
@@ -218,22 +240,10 @@ def test_the_reset_counter_forwarded_steps_at_each_jump_of_the_own_pose(monkeypa
     mocap = NatNetSource(cfg.bodies, up_axis="z")  # never started: frames handed in below
     mocap._client.request_modeldef = lambda: None
     _describe(mocap, [(1, "leader"), (2, "load")])
-    number = 0
     with connected(timesync_rate_hz=0.0) as (link, ap):
         companion = Companion(cfg, link=link, mocap=mocap, team=None, log_writer=None)
 
-        def frames(count: int, x_m: float, body_id: int, *, restart: bool = False) -> None:
-            nonlocal number
-            for k in range(count):
-                number = 1 if restart and k == 0 else number + 1
-                clock.now_s += 1 / 120.0
-                mocap._on_frame(_frame(number, [(body_id, (x_m, 0.0, 1.0), _LEVEL)],
-                                       timestamp_s=clock.now_s - 100.0))
-                if restart and k == 0:  # it describes its bodies again: the leader re-created
-                    _describe(mocap, [(3, "leader"), (2, "load")])
-                own = mocap.latest("leader")
-                companion._update_velocity(own)
-                companion._forward_mocap(clock.now_s, own)
+        frames = FrameFeed(mocap, clock, companion)
 
         try:
             with caplog.at_level("INFO", logger="coop_fc.companion"):

@@ -25,8 +25,8 @@ from sitl.autopilot.px4_emulator import Px4Emulator
 from sitl.autopilot.px4_estimator import Estimator, InertialSample, VisionCounts
 from sitl.autopilot.px4_params import ParamTable
 from tests.adapters.fake_autopilot import connected
-from tests.adapters.test_natnet_source import _LEVEL, _Clock, _describe, _frame
-from tests.app.test_mocap_forwarding import LEADER
+from tests.adapters.test_natnet_source import _Clock, _describe
+from tests.app.test_mocap_forwarding import LEADER, FrameFeed
 from tests.sitl_process.test_px4_emulator import LEVEL, decoded
 
 HPOS_VPOS = 3
@@ -142,22 +142,10 @@ def _forwarded(autopilot: str, monkeypatch: pytest.MonkeyPatch) -> list[Any]:
     mocap = NatNetSource(cfg.bodies, up_axis="z")  # never started: frames handed in below
     mocap._client.request_modeldef = lambda: None
     _describe(mocap, [(1, "leader"), (2, "load")])
-    number = 0
     with connected(autopilot, timesync_rate_hz=0.0) as (link, ap):
         companion = Companion(cfg, link=link, mocap=mocap, team=None, log_writer=None)
 
-        def frames(count: int, x_m: float, body_id: int, *, restart: bool = False) -> None:
-            nonlocal number
-            for k in range(count):
-                number = 1 if restart and k == 0 else number + 1
-                clock.now_s += 1 / 120.0
-                mocap._on_frame(_frame(number, [(body_id, (x_m, 0.0, 1.0), _LEVEL)],
-                                       timestamp_s=clock.now_s - 100.0))
-                if restart and k == 0:
-                    _describe(mocap, [(3, "leader"), (2, "load")])
-                own = mocap.latest("leader")
-                companion._update_velocity(own)
-                companion._forward_mocap(clock.now_s, own)
+        frames = FrameFeed(mocap, clock, companion)
 
         try:
             frames(60, 0.5, 1)
